@@ -1,0 +1,125 @@
+"""Ground truth, for evaluation only: true light positions and projections, the true rim point p,
+its surface normal, and the angles that say how well T_p(S) projects to an image row.
+
+Nothing in the control path imports this module; the controllers see only images.
+Poses come from the DH product (which the plant's kinematics match to 1e-9, tests/test_puma.py).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import puma
+
+
+def _mount_matrix(scenario) -> np.ndarray:
+    from .station import mount_transform
+    return mount_transform(scenario).GetAsMatrix4()
+
+
+def object_pose(scenario, q: np.ndarray) -> np.ndarray:
+    """4×4 pose of the object frame O in the world at joint angles q (rad)."""
+    return puma.dh_forward_kinematics(np.asarray(q, float), 6) @ _mount_matrix(scenario)
+
+
+def light_positions(scenario, q: np.ndarray) -> np.ndarray:
+    T = object_pose(scenario, q)
+    L = np.asarray(scenario.end_effector.lights, float)
+    return L @ T[:3, :3].T + T[:3, 3]
+
+
+def true_light_projections(scenario, camera, q: np.ndarray) -> np.ndarray:
+    """n×2 pixel projections of the lights (Drake's half-pixel convention, see CameraModel)."""
+    return camera.project(light_positions(scenario, q))
+
+
+@dataclass(frozen=True)
+class SurfacePoint:
+    """A point of the head surface in the object frame, with its outward unit normal."""
+    p_O: np.ndarray
+    n_O: np.ndarray
+
+
+def head_apex(scenario) -> SurfacePoint:
+    e = scenario.end_effector
+    return SurfacePoint(np.array([0.0, 0.0, e.head_center_z + e.head_semi_axes[2]]), np.array([0.0, 0.0, 1.0]))
+
+
+def head_normal(scenario, p_O: np.ndarray) -> np.ndarray:
+    e = scenario.end_effector
+    d = (np.asarray(p_O, float) - [0.0, 0.0, e.head_center_z]) / np.square(e.head_semi_axes)
+    return d / np.linalg.norm(d)
+
+
+def rim_point_for_pixel(scenario, camera, q, uv) -> SurfacePoint:
+    """The head surface point where the line of sight through image point `uv` grazes the head:
+    the ray's closest approach to the head ellipsoid, in the ellipsoid's unit-sphere coordinates."""
+    e = scenario.end_effector
+    T = object_pose(scenario, q)
+    K_inv_ray = np.array([(uv[0] + 0.5 - camera.cx) / camera.fx, (uv[1] + 0.5 - camera.cy) / camera.fy, 1.0])
+    R_WC, c_W = camera.X_WC.rotation().matrix(), camera.X_WC.translation()
+    d_W = R_WC @ K_inv_ray
+    # Into the head's frame, scaled so the head is the unit sphere.
+    R_OW = T[:3, :3].T
+    centre = np.array([0.0, 0.0, e.head_center_z])
+    abc = np.asarray(e.head_semi_axes, float)
+    o = (R_OW @ (c_W - T[:3, 3]) - centre) / abc
+    d = (R_OW @ d_W) / abc
+    t = -o.dot(d) / d.dot(d)
+    x = o + t * d
+    x /= np.linalg.norm(x)
+    p_O = centre + x * abc
+    return SurfacePoint(p_O, head_normal(scenario, p_O))
+
+
+def world_point_and_normal(scenario, q, sp: SurfacePoint):
+    T = object_pose(scenario, q)
+    return T[:3, :3] @ sp.p_O + T[:3, 3], T[:3, :3] @ sp.n_O
+
+
+def rim_angle_deg(scenario, camera, q, sp: SurfacePoint) -> float:
+    """Angle between the line of sight to p and T_p(S): 0 when p is on the rim."""
+    p, n = world_point_and_normal(scenario, q, sp)
+    ray = p - camera.X_WC.translation()
+    return float(np.degrees(np.arcsin(abs(n.dot(ray)) / np.linalg.norm(ray))))
+
+
+def tangent_plane_error_deg(scenario, camera, q, sp: SurfacePoint) -> float:
+    """Angle between the true normal at p and the normal r1 × (p − c) of the plane holding the line
+    of sight to p and the image-row direction: 0 when T_p(S) projects exactly to a row and p is on
+    the rim (the re-orientation goal, §4.1)."""
+    p, n = world_point_and_normal(scenario, q, sp)
+    r1 = camera.X_WC.rotation().matrix()[:, 0]
+    m = np.cross(r1, p - camera.X_WC.translation())
+    c = abs(n.dot(m)) / np.linalg.norm(m)
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def goal_residual(scenario, camera, q, sp: SurfacePoint) -> np.ndarray:
+    """Two signed conditions that vanish at the goal: n·(p−c)/|p−c| (p on the rim) and n·r1 (T_p(S)
+    contains the row direction)."""
+    p, n = world_point_and_normal(scenario, q, sp)
+    ray = p - camera.X_WC.translation()
+    r1 = camera.X_WC.rotation().matrix()[:, 0]
+    return np.array([n.dot(ray) / np.linalg.norm(ray), n.dot(r1)])
+
+
+def solve_goal(scenario, camera, q_start, sp: SurfacePoint, joints=(4, 5), tol=1e-13, max_iter=50) -> np.ndarray:
+    """Joint angles (moving only `joints`, 0-based: 4, 5 = joints 5 and 6) where T_p(S) projects to
+    a row, by Newton's method from q_start on the true geometry. Evaluation only."""
+    q = np.array(q_start, float)
+    for _ in range(max_iter):
+        r = goal_residual(scenario, camera, q, sp)
+        if np.linalg.norm(r) < tol:
+            break
+        J = np.zeros((2, 2))
+        h = 1e-7
+        for k, j in enumerate(joints):
+            dq = np.zeros(6)
+            dq[j] = h
+            J[:, k] = (goal_residual(scenario, camera, q + dq, sp) - r) / h
+        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+        n = np.linalg.norm(step)
+        if n > 0.2:
+            step *= 0.2 / n
+        q[list(joints)] += step
+    return q

@@ -1,0 +1,183 @@
+"""One function builds the whole station from a `Scenario` (the pattern of
+`manipulation/station.py`): the PUMA in a discrete MultibodyPlant holding the object and its
+lights, SceneGraph with RenderEngineVtk, the RgbdSensor camera, and the arm's joint controller.
+
+Exported ports of the station diagram:
+  input  `joint_desired_state` (12: q, v)  position control of the six joints
+  output `color_image` (ImageRgba8U)        rendered only when evaluated
+  output `plant_state` (12)                 for evaluation and logging only
+  output `body_poses`, `query_object`       for ground truth and visualisation
+"""
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import (ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera,
+                              Ellipsoid, Cylinder, LightParameter, MakeRenderEngineVtk,
+                              RenderCameraCore, RenderEngineVtkParams, Sphere, Rgba)
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.multibody.tree import SpatialInertia, UnitInertia
+from pydrake.systems.controllers import InverseDynamicsController
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.sensors import CameraInfo, RgbdSensor
+
+from . import meshes, puma
+from .scenario import Scenario
+
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+RENDERER = "vtk"
+
+
+@dataclass
+class CameraModel:
+    """The camera the station renders through: for ground truth and set-up only; nothing in the
+    control path reads it (the paper's camera is uncalibrated)."""
+    X_WC: RigidTransform
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def project(self, p_W: np.ndarray) -> np.ndarray:
+        """Pinhole projection of world points (n×3) to pixel indices (n×2) in the convention the
+        rendered images follow: Drake's images sit half a pixel up-left of the pinhole model
+        (a point on the optical axis renders at (cx - 0.5, cy - 0.5)), NOTES.md."""
+        p_C = self.X_WC.inverse().multiply(np.atleast_2d(p_W).T).T
+        u = self.fx * p_C[:, 0] / p_C[:, 2] + self.cx - 0.5
+        v = self.fy * p_C[:, 1] / p_C[:, 2] + self.cy - 0.5
+        return np.column_stack([u, v])
+
+
+def add_puma(plant: MultibodyPlant):
+    """The arm, from the generated URDF under models/ (falls back to the generator's text when the
+    package is installed without the repository's models/ folder)."""
+    parser = Parser(plant)
+    urdf = MODELS_DIR / "puma" / "puma560.urdf"
+    if urdf.is_file():
+        parser.package_map().Add("tanview_models", str(MODELS_DIR))
+        (instance,) = parser.AddModels(str(urdf))
+    else:
+        (instance,) = parser.AddModelsFromString(puma.urdf_text(), "urdf")
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base", instance))
+    return instance
+
+
+def mount_transform(s: Scenario) -> RigidTransform:
+    e = s.end_effector
+    return RigidTransform(RollPitchYaw(np.deg2rad(e.mount_rpy_deg)), np.asarray(e.mount_xyz, float))
+
+
+def add_object(plant: MultibodyPlant, s: Scenario, instance, visual: bool = True):
+    """The end-effector: body, head, rod and lights, one rigid body welded to the flange."""
+    e = s.end_effector
+    M = SpatialInertia(e.mass_kg, np.zeros(3), UnitInertia.SolidEllipsoid(*e.body_semi_axes))
+    body = plant.AddRigidBody("object", instance, M)
+    plant.WeldFrames(plant.GetFrameByName("flange", instance), body.body_frame(), mount_transform(s))
+    if visual:
+        col = np.asarray(e.object_rgba, float)
+        head = RigidTransform([0, 0, e.head_center_z])
+        # The camera sees finely tessellated ellipsoids (perception role); Meshcat draws Drake's
+        # primitives (illustration role), which are light to send and to replay.
+        for name, X, axes in (("body", RigidTransform(), e.body_semi_axes), ("head", head, e.head_semi_axes)):
+            _register(plant, body, X, Ellipsoid(*axes), name, col, perception=False)
+            _register(plant, body, X, meshes.ellipsoid_mesh(axes), name + "_fine", col, illustration=False)
+        rod_z = e.head_center_z + e.head_semi_axes[2] + e.rod_height
+        plant.RegisterVisualGeometry(body, RigidTransform(RotationMatrix.MakeYRotation(np.pi / 2), [0, 0, rod_z]),
+                                     Cylinder(e.rod_radius, e.rod_length), "rod", np.asarray(e.rod_rgba, float))
+        for i, p in enumerate(e.lights):
+            plant.RegisterVisualGeometry(body, RigidTransform(np.asarray(p, float)), Sphere(e.light_radius),
+                                         f"light{i}", np.ones(4))
+    return body
+
+
+def _register(plant, body, X, shape, name, rgba, illustration=True, perception=True):
+    from pydrake.geometry import GeometryInstance, IllustrationProperties, PerceptionProperties
+    inst = GeometryInstance(X, shape, name)
+    if illustration:
+        props = IllustrationProperties()
+        props.AddProperty("phong", "diffuse", Rgba(*rgba))
+        inst.set_illustration_properties(props)
+    if perception:
+        props = PerceptionProperties()
+        props.AddProperty("phong", "diffuse", Rgba(*rgba))
+        inst.set_perception_properties(props)
+    plant.RegisterVisualGeometry(body, inst)
+
+
+def camera_model(s: Scenario) -> CameraModel:
+    """Camera pose from the nominal arm pose: optical ray along joint 6's axis, looking back at the
+    wrist from `distance_m`; image columns along the projection of joint 4's axis (paper, §5)."""
+    q = s.nominal_q()
+    T6 = puma.dh_forward_kinematics(q, 6)
+    T3 = puma.dh_forward_kinematics(q, 3)
+    z6, wrist, z4axis = T6[:3, 2], T6[:3, 3], T3[:3, 2]
+    Zc = -z6
+    Yc = -(z4axis - z4axis.dot(Zc) * Zc)
+    if np.linalg.norm(Yc) < 1e-6:
+        raise ValueError("joint 4's axis is along the optical ray at the nominal pose: no image columns")
+    Yc /= np.linalg.norm(Yc)
+    Xc = np.cross(Yc, Zc)
+    R = RotationMatrix(np.column_stack([Xc, Yc, Zc])) @ RotationMatrix.MakeZRotation(np.deg2rad(s.camera.roll_deg))
+    X_WC = RigidTransform(R, wrist + s.camera.distance_m * z6)
+    info = CameraInfo(s.camera.width, s.camera.height, np.deg2rad(s.camera.fov_y_deg))
+    return CameraModel(X_WC, s.camera.width, s.camera.height, info.focal_x(), info.focal_y(),
+                       info.center_x(), info.center_y())
+
+
+def _control_plant(s: Scenario) -> MultibodyPlant:
+    plant = MultibodyPlant(0.0)
+    inst = add_puma(plant)
+    add_object(plant, s, inst, visual=False)
+    plant.Finalize()
+    return plant
+
+
+def make_station(s: Scenario, meshcat=None):
+    """Build the station Diagram for scenario `s`. Returns (diagram, camera_model)."""
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=s.plant_time_step)
+    plant.set_name("plant")
+    inst = add_puma(plant)
+    add_object(plant, s, inst)
+    plant.Finalize()
+
+    scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(RenderEngineVtkParams(
+        default_clear_color=[0.0, 0.0, 0.0],
+        lights=[LightParameter(type="point", frame="camera", intensity=s.camera.light_intensity)])))
+    cam = camera_model(s)
+    core = RenderCameraCore(RENDERER, CameraInfo(cam.width, cam.height, np.deg2rad(s.camera.fov_y_deg)),
+                            ClippingRange(s.camera.near_m, s.camera.far_m), RigidTransform())
+    sensor = builder.AddSystem(RgbdSensor(scene_graph.world_frame_id(), cam.X_WC, ColorRenderCamera(core, False),
+                                          DepthRenderCamera(core, DepthRange(s.camera.near_m + 0.01, s.camera.far_m - 0.01))))
+    sensor.set_name("camera")
+    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+
+    n = plant.num_positions()
+    ctrl = builder.AddSystem(InverseDynamicsController(_control_plant(s), kp=[s.kp] * n, ki=[0.0] * n,
+                                                       kd=[s.kd] * n, has_reference_acceleration=False))
+    ctrl.set_name("joint_controller")
+    builder.Connect(plant.get_state_output_port(), ctrl.get_input_port_estimated_state())
+    builder.Connect(ctrl.get_output_port_control(), plant.get_actuation_input_port())
+
+    builder.ExportInput(ctrl.get_input_port_desired_state(), "joint_desired_state")
+    builder.ExportOutput(sensor.color_image_output_port(), "color_image")
+    builder.ExportOutput(plant.get_state_output_port(), "plant_state")
+    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, MeshcatVisualizerParams())
+
+    diagram = builder.Build()
+    diagram.set_name("station")
+    return diagram, cam
+
+
+def set_initial_joints(station, context, q: np.ndarray) -> None:
+    plant = station.GetSubsystemByName("plant")
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(context), np.asarray(q, float))
