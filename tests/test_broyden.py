@@ -1,0 +1,145 @@
+"""Tests of the Broyden servo on synthetic smooth 2-D maps with a root."""
+
+import numpy as np
+import pytest
+
+from tanview_drake.broyden import BroydenServo, broyden_update
+
+A_LIN = np.array([[1.2, 0.4], [-0.3, 0.9]])
+Q_ROOT = np.deg2rad([12.0, -9.0])
+
+
+def f_mild(q):
+    """y = A q + 0.1 sin(q) - b with its root at Q_ROOT."""
+    g = lambda x: A_LIN @ x + 0.1 * np.sin(x)
+    return g(q) - g(Q_ROOT)
+
+
+def f_rot(q):
+    """Rotation-like coupling: the error vector turned by an angle that depends on q."""
+    e = np.sin(q - Q_ROOT)
+    a = 0.8 + 0.5 * q[0]
+    Rm = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    return Rm @ (np.array([1.0, 0.6]) * e) + 0.2 * np.array([e[0] * e[1], e[1] ** 2])
+
+
+def run(servo, f, n_calls, noise=0.0, rng=None):
+    qs, ys = [servo.q], []
+    for _ in range(n_calls):
+        y = f(servo.q)
+        if noise:
+            y = y + noise * rng.normal(size=2)
+        ys.append(y)
+        qs.append(servo.update(y))
+    return np.array(qs), np.array(ys)
+
+
+@pytest.mark.parametrize("f", [f_mild, f_rot])
+def test_converges_from_no_jacobian(f):
+    servo = BroydenServo()
+    assert np.all(np.isnan(servo.jacobian)) and servo.phase == "probe"
+    assert np.isnan(servo.condition_number)
+    qs, ys = run(servo, f, 3 + 15)
+    assert servo.phase == "servo"
+    assert np.linalg.norm(f(servo.q)) < 1e-6
+    np.testing.assert_allclose(servo.q, Q_ROOT, atol=1e-5)
+    assert np.all(np.linalg.norm(np.diff(qs, axis=0), axis=1) <= servo.max_step + 1e-15)
+    assert servo.n_updates >= 1
+    d = servo.state_dict()
+    assert d["phase"] == "servo" and len(d["jacobian"]) == 2 and d["n_calls"] == 18
+
+
+def test_probe_sequence_and_initial_jacobian():
+    servo = BroydenServo(probe_step=0.01)
+    p = 0.01
+    y = lambda q: A_LIN @ q - np.array([0.5, 0.2])
+    np.testing.assert_allclose(servo.update(y(servo.q)), [p, 0])
+    np.testing.assert_allclose(servo.update(y(servo.q)), [p, p])
+    servo.update(y(servo.q))
+    np.testing.assert_allclose(servo.jacobian, A_LIN, atol=1e-12)
+    assert servo.phase == "servo"
+
+
+def test_far_start_steps_clipped():
+    servo = BroydenServo(max_step=np.deg2rad(3))
+    far = lambda q: f_mild(q - np.deg2rad([40.0, 30.0]))
+    qs, _ = run(servo, far, 30)
+    steps = np.linalg.norm(np.diff(qs, axis=0), axis=1)
+    assert np.all(steps <= servo.max_step + 1e-15)
+    assert steps.max() == pytest.approx(servo.max_step)
+    assert np.linalg.norm(far(servo.q)) < 1e-6
+
+
+def test_tiny_steps_do_not_update_jacobian():
+    servo = BroydenServo()
+    p = servo.probe_step
+    b = A_LIN @ np.array([p, p]) + 1e-6            # root within a hair of the probe end point
+    y = lambda q: A_LIN @ q - b
+    for _ in range(3):
+        servo.update(y(servo.q))
+    J0 = servo.jacobian
+    assert np.linalg.norm(servo.last_step) < servo.min_update_step
+    servo.update(y(servo.q) + np.array([1e-4, -2e-4]))   # noise that would corrupt J
+    np.testing.assert_array_equal(servo.jacobian, J0)
+    assert servo.n_updates == 0 and servo.n_skipped_small == 1
+
+
+def test_ill_conditioned_update_rejected():
+    servo = BroydenServo(max_condition=1e3)
+    y = lambda q: q - np.deg2rad([5.0, 5.0])
+    for _ in range(3):
+        y_last = y(servo.q)
+        servo.update(y_last)
+    J0 = servo.jacobian
+    np.testing.assert_allclose(J0, np.eye(2), atol=1e-12)
+    assert np.linalg.norm(servo.last_step) > servo.min_update_step
+    # y did not change although the joints moved: the secant would make J singular.
+    dq = servo.last_step
+    assert np.linalg.cond(broyden_update(J0, dq, np.zeros(2))) > 1e3
+    servo.update(y_last)
+    np.testing.assert_array_equal(servo.jacobian, J0)
+    assert servo.n_rejected == 1 and servo.n_updates == 0
+
+
+def test_nan_holds_command():
+    servo = BroydenServo()
+    run(servo, f_mild, 5)
+    q0, J0, n0 = servo.q, servo.jacobian, servo.n_updates
+    for _ in range(3):
+        q = servo.update([np.nan, 0.0])
+        np.testing.assert_array_equal(q, q0)
+        np.testing.assert_array_equal(servo.last_step, [0.0, 0.0])
+    np.testing.assert_array_equal(servo.jacobian, J0)
+    assert servo.n_updates == n0 and servo.n_held == 3
+    # NaN during probing holds too, and probing resumes afterwards.
+    s2 = BroydenServo()
+    np.testing.assert_array_equal(s2.update([np.nan, np.nan]), [0, 0])
+    assert s2.phase == "probe"
+    run(s2, f_mild, 3 + 15)
+    assert np.linalg.norm(f_mild(s2.q)) < 1e-6
+
+
+def test_ill_conditioned_probe_retries_larger():
+    servo = BroydenServo(probe_step=np.deg2rad(0.5), max_condition=1e3)
+    # Joint b has no effect until it has moved more than 1 deg: a small probe sees a flat map.
+    dead = np.deg2rad(1.0)
+    y = lambda q: np.array([q[0] - 0.1, np.sign(q[1]) * max(abs(q[1]) - dead, 0.0) + 0.05 * q[0]])
+    for _ in range(3):
+        servo.update(y(servo.q))
+    assert servo.phase == "probe"          # first round rejected, retrying with a larger step
+    for _ in range(4):
+        servo.update(y(servo.q))
+    assert servo.phase == "servo" and servo.condition_number < 1e3
+    assert servo.warning == ""
+
+
+def test_broyden_update_secant():
+    rng = np.random.default_rng(0)
+    J = rng.normal(size=(2, 2))
+    dq, dy = rng.normal(size=2), rng.normal(size=2)
+    Jn = broyden_update(J, dq, dy)
+    np.testing.assert_allclose(Jn @ dq, dy, atol=1e-12)
+    # The change is rank one and orthogonal to directions perpendicular to dq.
+    perp = np.array([-dq[1], dq[0]])
+    np.testing.assert_allclose(Jn @ perp, J @ perp, atol=1e-12)
+    np.testing.assert_array_equal(broyden_update(J, np.zeros(2), dy), J)
