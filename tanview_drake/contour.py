@@ -1,0 +1,593 @@
+"""Occluding-contour measurement from a rendered image (numpy + OpenCV, no Drake).
+
+Pipeline: :func:`silhouette_mask` (colour segmentation of the object) ->
+:func:`object_contour` (sub-pixel closed outer boundary) -> local fits:
+:func:`fit_tangent`, :func:`snap_to_contour`, :func:`uppermost_point`,
+:func:`extreme_point_along`, :func:`point_with_tangent_angle`,
+:func:`contour_curvature`.
+
+Conventions
+-----------
+* Points are ``(x, y) = (column, row)``, OpenCV pixel-index convention (pixel
+  ``(i, j)`` has its centre at ``(j, i)``); y grows downwards.
+* A contour is an (N, 2) float array, a closed polyline (the last point
+  connects back to the first; it is not repeated), sampled at a uniform arc
+  length spacing and oriented so that its shoelace area
+  ``0.5 * sum(x_k y_{k+1} - x_{k+1} y_k)`` is positive.  With that
+  orientation the interior is on the side of ``(-dy, dx)`` for a traversal
+  direction ``(dx, dy)``, and the signed curvature of a convex arc is
+  positive.
+* Tangent angles are ``atan2(ty, tx)`` in image coordinates (y down) of the
+  unit tangent with ``tx >= 0`` (``+y`` if vertical), i.e. in (-90, 90]
+  degrees: 0 is an image row, +45 points right-and-down.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "TangentFit",
+    "silhouette_mask",
+    "object_contour",
+    "marching_squares",
+    "snap_to_contour",
+    "fit_tangent",
+    "contour_curvature",
+    "uppermost_point",
+    "extreme_point_along",
+    "point_with_tangent_angle",
+]
+
+
+# --------------------------------------------------------------------------
+# Segmentation
+# --------------------------------------------------------------------------
+def _chroma(rgb: np.ndarray) -> np.ndarray:
+    s = rgb.sum(axis=-1, keepdims=True)
+    return rgb / np.maximum(s, 1e-6)
+
+
+def silhouette_mask(rgba: np.ndarray, object_rgb, tol: float = 0.06,
+                    min_value: float = 8.0, white_level: int = 200,
+                    exclude_rgb=(), open_px: int = 1,
+                    fill_holes: bool = True, soft: bool = False) -> np.ndarray:
+    """Binary mask (uint8 0/255) of the object's silhouette.
+
+    The object is one diffuse colour lit by a light at the camera, so each of
+    its pixels is (up to quantisation) a scaled copy of ``object_rgb``; its
+    chromaticity ``rgb / (r + g + b)`` is constant.  A pixel belongs to the
+    object when
+
+    * its chromaticity is within ``tol`` (Euclidean, chromaticity units) of the
+      object's,
+    * its largest channel is ``>= min_value`` (dark pixels have meaningless
+      chromaticity; the headlight shading goes to zero at the limb, so this
+      floor moves the boundary inwards by a small fraction of a pixel),
+    * it is not white (``min(r, g, b) < white_level``: rejects the lights even
+      for a grey object),
+    * its chromaticity is not closer to any colour in ``exclude_rgb`` (e.g.
+      the reference rod) than to the object's.
+
+    Then a morphological opening (radius ``open_px``) removes specks, the
+    largest 8-connected component is kept and, if ``fill_holes``, its interior
+    holes are filled (a light in front of the object's interior leaves a hole;
+    filling it does not change the outer contour).  A light that overlaps the
+    object's *outline* dents the silhouette; that cannot be repaired here, but
+    :func:`fit_tangent` will normally report such a point as not smooth.
+
+    ``soft=False`` returns 0/255.  A binary mask throws away the sub-pixel
+    position of the edge; its staircase limits contour tangents to about 1-3
+    degrees and curvature to tens of percent.  ``soft=True`` keeps it: pixels
+    within one pixel of the binary boundary get ``255 * clip(v / (2 *
+    min_value), 0, 1)`` (``v`` = largest channel), so the 0.5 level of the
+    result is the iso-brightness line ``v = min_value`` interpolated between
+    pixels (the anti-aliased edge of the render), interior pixels are 255 and
+    the 0.5 level never crosses the binary decision (in-mask pixels are kept
+    above, out-of-mask ones below).  Feed the soft mask to
+    :func:`object_contour`; use ``mask >= 128`` for a binary view of it.
+    """
+    a = np.asarray(rgba)
+    planes8 = [np.ascontiguousarray(a[..., k]) for k in range(3)]
+    vmax = cv2.max(cv2.max(planes8[0], planes8[1]), planes8[2])
+    vmin = cv2.min(cv2.min(planes8[0], planes8[1]), planes8[2])
+    planes = [p.astype(np.float32) for p in planes8]
+    inv_s = 1.0 / np.maximum(planes[0] + planes[1] + planes[2], 1e-6)
+    chroma = [p * inv_s for p in planes]
+
+    def dist2(rgb_ref):
+        c = _chroma(np.asarray(rgb_ref, np.float32)[None, :3])[0]
+        d = (chroma[0] - c[0]) ** 2
+        d += (chroma[1] - c[1]) ** 2
+        d += (chroma[2] - c[2]) ** 2
+        return d
+
+    d_obj = dist2(object_rgb)
+    keep = (d_obj <= tol * tol) & (vmax >= min_value) & (vmin < white_level)
+    for ex in exclude_rgb:
+        keep &= d_obj < dist2(ex)
+    mask = keep.astype(np.uint8) * 255
+    if open_px > 0:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
+                                      (2 * open_px + 1, 2 * open_px + 1))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n <= 1:
+        return np.zeros(mask.shape, np.uint8)
+    big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    mask = (lab == big).astype(np.uint8) * 255
+    if fill_holes:
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL,
+                                       cv2.CHAIN_APPROX_NONE)
+        filled = np.zeros_like(mask)
+        cv2.drawContours(filled, contours, -1, 255, thickness=cv2.FILLED)
+        mask = filled
+    if not soft:
+        return mask
+    k3 = np.ones((3, 3), np.uint8)
+    inside = mask > 0
+    band = cv2.dilate(mask, k3) > 0
+    core = cv2.erode(mask, k3) > 0
+    ramp = np.clip(vmax.astype(np.float32) / (2.0 * max(min_value, 1e-3)), 0.0, 1.0)
+    out = np.where(band, ramp, 0.0)
+    out[core] = 1.0
+    hi, lo = 0.5 + 1.0 / 255.0, 0.5 - 1.0 / 255.0
+    out[inside] = np.maximum(out[inside], hi)
+    outside_band = band & ~inside
+    out[outside_band] = np.minimum(out[outside_band], lo)
+    return np.round(out * 255.0).astype(np.uint8)
+
+
+# --------------------------------------------------------------------------
+# Sub-pixel contour
+# --------------------------------------------------------------------------
+def marching_squares(field: np.ndarray, level: float = 0.5) -> list[np.ndarray]:
+    """All closed iso-lines of ``field`` at ``level`` (linear interpolation on
+    the pixel-centre grid).  The field is padded by one low-valued pixel so
+    every curve closes.  Returns a list of (K, 2) (x, y) closed polylines.
+    Saddle cells are resolved by the mean of the four corners.
+    """
+    f = np.asarray(field, np.float64)
+    lo = min(float(f.min()), level) - 1.0
+    f = np.pad(f, 1, constant_values=lo)
+    H, W = f.shape
+    B = f >= level
+    hx = B[:, :-1] != B[:, 1:]          # edge (i,j)-(i,j+1)
+    vx = B[:-1, :] != B[1:, :]          # edge (i,j)-(i+1,j)
+    nh = H * (W - 1)
+    hid = np.arange(nh).reshape(H, W - 1)
+    vid = nh + np.arange((H - 1) * W).reshape(H - 1, W)
+    # crossing coordinates for every crossed edge
+    ih, jh = np.nonzero(hx)
+    t = (level - f[ih, jh]) / (f[ih, jh + 1] - f[ih, jh])
+    iv, jv = np.nonzero(vx)
+    s = (level - f[iv, jv]) / (f[iv + 1, jv] - f[iv, jv])
+    node_ids = np.concatenate([hid[ih, jh], vid[iv, jv]])
+    node_xy = np.concatenate([np.column_stack([jh + t, ih]),
+                              np.column_stack([jv, iv + s])]) - 1.0
+    if node_ids.size == 0:
+        return []
+    # cells: edges top, right, bottom, left
+    E = np.stack([hid[:-1, :], vid[:, 1:], hid[1:, :], vid[:, :-1]])
+    C = np.stack([hx[:-1, :], vx[:, 1:], hx[1:, :], vx[:, :-1]])
+    ncross = C.sum(axis=0)
+    segs = []
+    two = ncross == 2
+    if two.any():
+        Ct = C[:, two]
+        Et = E[:, two]
+        first = np.argmax(Ct, axis=0)
+        last = 3 - np.argmax(Ct[::-1], axis=0)
+        cols = np.arange(Ct.shape[1])
+        segs.append(np.column_stack([Et[first, cols], Et[last, cols]]))
+    four = ncross == 4
+    if four.any():
+        ci, cj = np.nonzero(four)
+        tl = B[ci, cj]
+        centre = 0.25 * (f[ci, cj] + f[ci, cj + 1] + f[ci + 1, cj] + f[ci + 1, cj + 1])
+        cin = centre >= level
+        e = E[:, ci, cj]
+        # tl inside (code 1010): centre inside -> cut off tr and bl corners.
+        # tl outside (0101): centre inside -> cut off tl and br corners.
+        cut_tr_bl = tl == cin
+        pa = np.where(cut_tr_bl, e[0], e[0])
+        pb = np.where(cut_tr_bl, e[1], e[3])
+        qa = np.where(cut_tr_bl, e[2], e[1])
+        qb = np.where(cut_tr_bl, e[3], e[2])
+        segs.append(np.column_stack([pa, pb]))
+        segs.append(np.column_stack([qa, qb]))
+    if not segs:
+        return []
+    segs = np.concatenate(segs)
+    order = np.argsort(node_ids)
+    sorted_ids = node_ids[order]
+    a = order[np.searchsorted(sorted_ids, segs[:, 0])]
+    b = order[np.searchsorted(sorted_ids, segs[:, 1])]
+    K = node_ids.size
+    src = np.concatenate([a, b])
+    dst = np.concatenate([b, a])
+    o = np.argsort(src, kind="stable")
+    src, dst = src[o], dst[o]
+    deg = np.bincount(src, minlength=K)
+    if not np.all(deg == 2):  # should not happen with the padding
+        raise RuntimeError("marching squares: inconsistent topology")
+    nb = dst.reshape(K, 2)
+    visited = np.zeros(K, bool)
+    loops = []
+    nb0 = nb[:, 0].tolist()
+    nb1 = nb[:, 1].tolist()
+    vis = visited.tolist()
+    for start in range(K):
+        if vis[start]:
+            continue
+        path = [start]
+        vis[start] = True
+        prev, cur = start, nb0[start]
+        while cur != start:
+            path.append(cur)
+            vis[cur] = True
+            nxt = nb0[cur] if nb0[cur] != prev else nb1[cur]
+            prev, cur = cur, nxt
+        loops.append(node_xy[path])
+    return loops
+
+
+def _signed_area(p: np.ndarray) -> float:
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _resample_closed(p: np.ndarray, spacing: float) -> np.ndarray:
+    q = np.vstack([p, p[:1]])
+    d = np.hypot(*np.diff(q, axis=0).T)
+    q = q[np.concatenate([[True], d > 1e-12])]
+    d = d[d > 1e-12]
+    cum = np.concatenate([[0.0], np.cumsum(d)])
+    L = cum[-1]
+    n = max(int(round(L / spacing)), 8)
+    s = np.arange(n) * (L / n)
+    return np.column_stack([np.interp(s, cum, q[:, 0]), np.interp(s, cum, q[:, 1])])
+
+
+def object_contour(mask: np.ndarray, sigma: float = 2.0,
+                   spacing: float = 0.5, level: float = 0.5) -> np.ndarray:
+    """Sub-pixel outer boundary of the largest blob in ``mask``.
+
+    ``mask``: uint8 (0..255) or bool/float (0..1); soft (anti-aliased) edges
+    are used as such.  It is normalised to [0, 1], smoothed with a Gaussian of
+    standard deviation ``sigma`` px, and the iso-line at
+    ``level`` is extracted by marching squares on a crop around the mask.  The
+    closed curve enclosing the largest area is returned, positively oriented
+    (see module doc), resampled at ``spacing`` px, starting at its uppermost
+    sample.  Smoothing a convex boundary of radius R by sigma moves the 0.5
+    level inwards by about sigma^2 / (2 R) (0.02 px for sigma 2, R 100).
+    Returns an empty (0, 2) array if the mask is empty.  A mask touching the
+    image edge is closed along the edge (zero outside): those straight
+    stretches are not the object's contour, so callers should ignore contour
+    points within a few pixels of the image border.
+    """
+    m = np.asarray(mask)
+    if m.dtype == np.bool_:
+        f = m.astype(np.float32)
+    elif m.dtype == np.uint8:
+        f = m.astype(np.float32) / 255.0
+    else:
+        f = m.astype(np.float32)
+        mx = float(f.max()) if f.size else 0.0
+        if mx > 1.0:
+            f = f / mx
+    if f.size == 0 or not np.any(f >= level):
+        return np.zeros((0, 2))
+    ys, xs = np.nonzero(f > 0)
+    pad = int(np.ceil(4 * sigma)) + 2
+    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, f.shape[0])
+    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, f.shape[1])
+    crop = f[y0:y1, x0:x1]
+    if sigma > 0:
+        crop = cv2.GaussianBlur(crop, (0, 0), sigmaX=sigma, sigmaY=sigma,
+                                borderType=cv2.BORDER_CONSTANT)
+    loops = marching_squares(crop, level)
+    if not loops:
+        return np.zeros((0, 2))
+    areas = [abs(_signed_area(lp)) for lp in loops]
+    best = loops[int(np.argmax(areas))] + np.array([x0, y0], float)
+    if _signed_area(best) < 0:
+        best = best[::-1]
+    c = _resample_closed(best, spacing)
+    top = int(np.argmin(c[:, 1] * 1e6 + c[:, 0]))
+    return np.roll(c, -top, axis=0)
+
+
+# --------------------------------------------------------------------------
+# Local fits
+# --------------------------------------------------------------------------
+@dataclass
+class TangentFit:
+    point: np.ndarray        # (2,) point on the fitted curve
+    tangent: np.ndarray      # (2,) unit, tangent[0] >= 0 (+y if vertical)
+    angle_deg: float         # atan2(tangent[1], tangent[0]) in (-90, 90]
+    curvature: float         # 1/px, > 0 where the contour is convex
+    residual_px: float       # RMS distance of the window samples to the fit
+    smooth: bool             # False at corners / badly fitting points
+    direction: np.ndarray    # (2,) unit tangent along the contour traversal
+    index: int               # contour index the fit is centred on
+
+
+def _canonical_tangent(d: np.ndarray) -> np.ndarray:
+    t = np.asarray(d, float) / max(float(np.hypot(*d)), 1e-300)
+    if t[0] < 0 or (t[0] == 0 and t[1] < 0):
+        t = -t
+    if abs(t[0]) < 1e-15:
+        t = np.array([0.0, 1.0])
+    return t
+
+
+def _angle_of(t: np.ndarray) -> float:
+    a = float(np.degrees(np.arctan2(t[1], t[0])))
+    if a <= -90.0:
+        a += 180.0
+    return a
+
+
+def _window(contour: np.ndarray, index: int, half: float) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the samples within arc length ``half`` of ``index`` (both
+    sides, never wrapping onto itself) and their signed arc offsets."""
+    N = contour.shape[0]
+    seg = np.hypot(*np.diff(np.vstack([contour, contour[:1]]), axis=0).T)
+    segr = np.roll(seg, -index)              # segr[k]: sample index+k -> index+k+1
+    fwd = np.cumsum(segr)[: N // 2]          # arc offset of index+1, index+2, ...
+    bwd = np.cumsum(segr[::-1])[: (N - 1) // 2]  # arc offset of index-1, index-2, ...
+    nf = int(np.count_nonzero(fwd <= half))
+    nb = int(np.count_nonzero(bwd <= half))
+    rel = np.arange(-nb, nf + 1)
+    off = np.concatenate([-bwd[:nb][::-1], [0.0], fwd[:nf]])
+    return (index + rel) % N, off
+
+
+def _local_fit(contour: np.ndarray, index: int, half: float, at=None, degree: int = 3):
+    """Quadratic w = c0 + c1 s + c2 s^2 in the frame of the window's chord.
+
+    Returns dict with p0 (origin), d (chord direction along traversal),
+    n (interior normal (-dy, dx)), coefficients, residual and the abscissa of
+    the evaluation point."""
+    idx, _ = _window(contour, index, half)
+    P = contour[idx]
+    p0 = contour[index]
+    chord = P[-1] - P[0]
+    if np.hypot(*chord) < 1e-9:
+        chord = P[min(1, len(P) - 1)] - P[0]
+    d = chord / max(np.hypot(*chord), 1e-300)
+    nrm = np.array([-d[1], d[0]])
+    rel = P - p0
+    s = rel @ d
+    w = rel @ nrm
+    A = np.column_stack([np.ones_like(s), s, s * s, s * s * s][:degree + 1])
+    if P.shape[0] < degree + 3:
+        coef = np.zeros(degree + 1)
+        resid = float("inf")
+    else:
+        coef, *_ = np.linalg.lstsq(A, w, rcond=None)
+        r = w - A @ coef
+        resid = float(np.sqrt(np.mean(r * r)))
+    s_at = 0.0 if at is None else float((np.asarray(at, float) - p0) @ d)
+    return dict(p0=p0, d=d, n=nrm, c=coef, resid=resid, s_at=s_at,
+                s_min=float(s.min()), s_max=float(s.max()))
+
+
+def _eval_fit(F, s):
+    c = np.concatenate([F["c"], np.zeros(4 - len(F["c"]))])
+    c0, c1, c2, c3 = c
+    w = c0 + c1 * s + c2 * s * s + c3 * s ** 3
+    slope = c1 + 2 * c2 * s + 3 * c3 * s * s
+    curv2 = 2 * c2 + 6 * c3 * s
+    point = F["p0"] + s * F["d"] + w * F["n"]
+    direction = F["d"] + slope * F["n"]
+    direction = direction / np.hypot(*direction)
+    kappa = curv2 / (1 + slope * slope) ** 1.5
+    return point, direction, float(kappa)
+
+
+def fit_tangent(contour: np.ndarray, index: int, half_window_px: float = 15.0,
+                at=None, max_residual_px: float = 0.25,
+                max_curvature: float = 0.5,
+                max_curvature_jump: float = 0.5) -> TangentFit:
+    """Local polynomial fit around ``contour[index]``.
+
+    The samples within arc length ``half_window_px`` on either side are
+    expressed in the frame of the window's chord (abscissa ``s`` along the
+    chord, ordinate ``w`` along the interior normal) and fitted by least
+    squares with ``w = c0 + c1 s + c2 s^2 + c3 s^3``.  (A plain quadratic
+    lets the change of curvature along the window tilt the tangent: about
+    0.5 deg on a 120 x 70 px ellipse with a 15 px half-window; the cubic term
+    absorbs it.)  The fit is evaluated at the foot of ``contour[index]`` (or
+    of ``at``, a point near the contour such as the one returned by
+    :func:`snap_to_contour`), giving a sub-pixel point, the unit tangent, its
+    angle and the signed curvature ``w'' / (1 + w'^2)^1.5`` (positive =
+    convex, for a positively oriented contour).  ``residual_px`` is the RMS of
+    the fit residuals.
+
+    Accuracy measured on a 640 x 480 image, ellipse 120 x 70 px, 15 px
+    half-window: anti-aliased mask, tangent <= 0.11 deg, curvature <= 4 %;
+    binary (pixel-centre) mask, tangent up to ~3 deg and curvature tens of %
+    (a 25 px half-window halves that); soft mask from a headlit shaded render
+    (:func:`silhouette_mask` with ``soft=True``), tangent <= 0.35 deg
+    (0.19 deg with a 25 px half-window).
+
+    ``smooth`` is False when the RMS residual exceeds ``max_residual_px``,
+    when the curvature exceeds ``max_curvature`` (radius < 2 px cannot be
+    resolved), or when the curvature of the fit over half the window differs
+    from the full-window one by more than ``max_curvature_jump`` times the
+    larger magnitude plus 0.02/px (curvature changing abruptly: a corner).
+    """
+    c = np.asarray(contour, float)
+    N = c.shape[0]
+    index = int(index) % N
+    F = _local_fit(c, index, half_window_px, at)
+    point, direction, kappa = _eval_fit(F, F["s_at"])
+    smooth = np.isfinite(F["resid"]) and F["resid"] <= max_residual_px \
+        and abs(kappa) <= max_curvature
+    if smooth and max_curvature_jump is not None:
+        Fh = _local_fit(c, index, 0.5 * half_window_px, at)
+        if np.isfinite(Fh["resid"]):
+            _, _, kh = _eval_fit(Fh, Fh["s_at"])
+            tol = max_curvature_jump * max(abs(kh), abs(kappa)) + 0.02
+            if abs(kh - kappa) > tol:
+                smooth = False
+    t = _canonical_tangent(direction)
+    return TangentFit(point=point, tangent=t, angle_deg=_angle_of(t),
+                      curvature=kappa, residual_px=F["resid"], smooth=bool(smooth),
+                      direction=direction, index=index)
+
+
+def contour_curvature(contour: np.ndarray, index: int,
+                      half_window_px: float = 15.0) -> float:
+    """Signed curvature (1/px, > 0 convex) from :func:`fit_tangent`."""
+    return fit_tangent(contour, index, half_window_px).curvature
+
+
+def snap_to_contour(contour: np.ndarray, point) -> tuple[int, np.ndarray]:
+    """Nearest contour sample index and the nearest point on the polyline."""
+    c = np.asarray(contour, float)
+    q = np.asarray(point, float).reshape(2)
+    a = c
+    b = np.roll(c, -1, axis=0)
+    ab = b - a
+    L2 = np.maximum((ab * ab).sum(axis=1), 1e-300)
+    t = np.clip(((q - a) * ab).sum(axis=1) / L2, 0.0, 1.0)
+    proj = a + t[:, None] * ab
+    d2 = ((proj - q) ** 2).sum(axis=1)
+    k = int(np.argmin(d2))
+    p = proj[k]
+    N = c.shape[0]
+    idx = k if t[k] <= 0.5 else (k + 1) % N
+    return idx, p
+
+
+def extreme_point_along(contour: np.ndarray, direction,
+                        half_window_px: float = 15.0,
+                        refine: bool = True) -> tuple[int, np.ndarray]:
+    """Contour point maximising ``dot(point, direction)``.
+
+    Returns ``(index, point)``; with ``refine`` the point is the sub-sample
+    extremum of the local fit (see :func:`fit_tangent`) (where the tangent is perpendicular
+    to ``direction``) and index is the sample nearest to it.
+    """
+    c = np.asarray(contour, float)
+    u = np.asarray(direction, float).reshape(2)
+    u = u / np.hypot(*u)
+    k = int(np.argmax(c @ u))
+    if not refine:
+        return k, c[k].copy()
+    F = _local_fit(c, k, half_window_px)
+    ud, un = float(u @ F["d"]), float(u @ F["n"])
+    # maximise u.(s d + w(s) n): g(s) = ud + un * w'(s) = 0, Newton from s = 0
+    s = 0.0
+    ok = False
+    for _ in range(20):
+        cc = np.concatenate([F["c"], np.zeros(4 - len(F["c"]))])
+        g = ud + un * (cc[1] + 2 * cc[2] * s + 3 * cc[3] * s * s)
+        dg = un * (2 * cc[2] + 6 * cc[3] * s)
+        if abs(dg) < 1e-12:
+            break
+        step = g / dg
+        s -= step
+        if abs(step) < 1e-10:
+            ok = True
+            break
+    if ok and F["s_min"] <= s <= F["s_max"]:
+        p, _, _ = _eval_fit(F, s)
+        if p @ u >= c[k] @ u - 1e-6:
+            idx, _ = snap_to_contour(c, p)
+            return idx, p
+    return k, c[k].copy()
+
+
+def uppermost_point(contour: np.ndarray, half_window_px: float = 15.0,
+                    refine: bool = True) -> tuple[int, np.ndarray]:
+    """Topmost contour point (smallest y), see :func:`extreme_point_along`."""
+    return extreme_point_along(contour, (0.0, -1.0), half_window_px, refine)
+
+
+def _chord_angles(c: np.ndarray, k: int) -> np.ndarray:
+    d = np.roll(c, -k, axis=0) - np.roll(c, k, axis=0)
+    a = np.degrees(np.arctan2(d[:, 1], d[:, 0]))
+    return a
+
+
+def _wrap180(a):
+    return (np.asarray(a) + 90.0) % 180.0 - 90.0
+
+
+def point_with_tangent_angle(contour: np.ndarray, angle_deg: float,
+                             half_window_px: float = 15.0,
+                             tie_deg: float = 0.5,
+                             return_fit: bool = False):
+    """Index of the smooth contour point whose tangent angle is closest to
+    ``angle_deg`` (an undirected line angle, compared modulo 180 deg).
+
+    Candidates are the local minima of the angle error of a chord-based
+    tangent estimate along the contour; each is refined by :func:`fit_tangent`
+    on its neighbourhood and non-smooth ones are dropped.  Among the
+    candidates whose error is within ``tie_deg`` of the best, the one nearest
+    the top of the image (smallest y) is returned (e.g. for 0 deg on a convex
+    outline: the top, not the bottom).  Returns None if no smooth point
+    exists.  With ``return_fit`` returns ``(index, TangentFit)`` where the
+    fit is evaluated at the sub-sample point of the chosen stretch whose
+    tangent has exactly the requested angle (when the fit allows it).
+    """
+    c = np.asarray(contour, float)
+    N = c.shape[0]
+    if N < 8:
+        return (None, None) if return_fit else None
+    seg = float(np.mean(np.hypot(*np.diff(np.vstack([c, c[:1]]), axis=0).T)))
+    k = max(1, int(round(0.5 * half_window_px / max(seg, 1e-9))))
+    k = min(k, N // 4)
+    err = np.abs(_wrap180(_chord_angles(c, k) - angle_deg))
+    left, right = np.roll(err, 1), np.roll(err, -1)
+    cand = np.flatnonzero((err <= left) & (err <= right) & (err < 20.0))
+    if cand.size == 0:
+        cand = np.array([int(np.argmin(err))])
+    # collapse plateaus: keep the best sample of each run of neighbours
+    results = []
+    for j in cand:
+        best = None
+        for di in range(-3, 4):
+            i = (j + di) % N
+            f = fit_tangent(c, i, half_window_px)
+            e = abs(float(_wrap180(f.angle_deg - angle_deg)))
+            if best is None or e < best[0]:
+                best = (e, i, f)
+        if best[2].smooth:
+            results.append(best)
+    if not results:
+        return (None, None) if return_fit else None
+    emin = min(r[0] for r in results)
+    ties = [r for r in results if r[0] <= emin + tie_deg]
+    e, i, f = min(ties, key=lambda r: (r[2].point[1], r[2].point[0]))
+    # sub-sample refinement: where the local fit's tangent has the angle
+    F = _local_fit(c, i, half_window_px)
+    theta_d = float(np.degrees(np.arctan2(F["d"][1], F["d"][0])))
+    want = float(_wrap180(angle_deg - theta_d))
+    if abs(want) < 89.0:
+        target = np.tan(np.radians(want))
+        cc = np.concatenate([F["c"], np.zeros(4 - len(F["c"]))])
+        s_ = 0.0
+        for _ in range(20):
+            g = cc[1] + 2 * cc[2] * s_ + 3 * cc[3] * s_ * s_ - target
+            dg = 2 * cc[2] + 6 * cc[3] * s_
+            if abs(dg) < 1e-12:
+                break
+            step = g / dg
+            s_ -= step
+            if abs(step) < 1e-10:
+                break
+        if abs(s_) <= 4.0 * seg:
+            at = F["p0"] + s_ * F["d"]
+            f2 = fit_tangent(c, i, half_window_px, at=at)
+            if abs(float(_wrap180(f2.angle_deg - angle_deg))) <= e:
+                f = f2
+                i, _ = snap_to_contour(c, f2.point)
+    return (i, f) if return_fit else i

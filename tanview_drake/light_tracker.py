@@ -1,0 +1,133 @@
+"""Drake LeafSystem wrapper around :func:`tanview_drake.blobs.track_frame`.
+
+Wire ``RgbdSensor.color_image_output_port()`` straight into ``color_image``:
+the frame is rendered only when this system reads it, which happens only in
+its own periodic discrete update (default 30 Hz).  The outputs are computed
+from the discrete state, so they are sampled-and-held between updates.
+
+Ports
+-----
+input  ``color_image``   abstract ``ImageRgba8U``
+output ``light_uv``      vector 2n, [x0, y0, x1, y1, ...] (OpenCV pixel-index
+                         convention), NaN for invalid lights
+output ``light_valid``   vector n, 1.0 / 0.0
+output ``tracker_stats`` vector 3: [n_blobs, extra_blobs, frames]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.sensors import ImageRgba8U
+
+from .blobs import TrackParams, track_frame
+
+__all__ = ["LightTracker"]
+
+
+class LightTracker(LeafSystem):
+    """Tracks ``n_lights`` white blobs in the camera image at a fixed period.
+
+    Discrete state groups: ``uv`` (2n, NaN = invalid), ``valid`` (n, 0/1),
+    ``last_known`` (2n, last known / predicted position used for
+    re-acquisition; all NaN until the first successful initialisation) and
+    ``stats`` (3: n_blobs, extra_blobs, frames processed).
+
+    Until a frame shows exactly ``n_lights`` clean blobs every light stays
+    invalid and each new frame is tried again; then identities are assigned
+    by :func:`tanview_drake.blobs.initial_identities` and kept by gated
+    assignment (see :mod:`tanview_drake.blobs`).  A missing, empty,
+    wrongly-sized or all-black image yields all-invalid outputs for that frame
+    and never raises.
+
+    ``params`` (a :class:`~tanview_drake.blobs.TrackParams`) overrides
+    ``threshold``, ``min_area`` and ``gate_px`` when given; ``expected_size``
+    is ``(W, H)`` or None (any size accepted).
+    """
+
+    def __init__(self, n_lights: int, period: float = 1.0 / 30.0,
+                 threshold: int = 200, min_area: int = 4,
+                 gate_px: float = 25.0, expected_size=None,
+                 params: TrackParams | None = None):
+        super().__init__()
+        n = int(n_lights)
+        if n < 1:
+            raise ValueError("n_lights must be >= 1")
+        self._n = n
+        self._period = float(period)
+        if params is None:
+            params = TrackParams(threshold=int(threshold), min_area=int(min_area),
+                                 gate_px=float(gate_px))
+        if expected_size is not None:
+            params = dataclasses.replace(
+                params, expected_size=(int(expected_size[0]), int(expected_size[1])))
+        self._params = params
+
+        self._image_port = self.DeclareAbstractInputPort(
+            "color_image", AbstractValue.Make(ImageRgba8U()))
+
+        nan2 = np.full(2 * n, np.nan)
+        self._uv_index = self.DeclareDiscreteState(nan2.copy())
+        self._valid_index = self.DeclareDiscreteState(np.zeros(n))
+        self._last_known_index = self.DeclareDiscreteState(nan2.copy())
+        self._stats_index = self.DeclareDiscreteState(np.zeros(3))
+
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
+        # Lets tests / callers run one tracking step on demand.
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+
+        self.DeclareStateOutputPort("light_uv", self._uv_index)
+        self.DeclareStateOutputPort("light_valid", self._valid_index)
+        self.DeclareStateOutputPort("tracker_stats", self._stats_index)
+
+    # ------------------------------------------------------------------
+    @property
+    def n_lights(self) -> int:
+        return self._n
+
+    @property
+    def period(self) -> float:
+        return self._period
+
+    @property
+    def params(self) -> TrackParams:
+        return self._params
+
+    def get_color_image_input_port(self):
+        return self._image_port
+
+    # ------------------------------------------------------------------
+    def _read_image(self, context):
+        """Copy of the input image as (H, W, 4) uint8, or None."""
+        if not self._image_port.HasValue(context):
+            return None
+        img = self._image_port.Eval(context)
+        if img is None or img.width() <= 0 or img.height() <= 0:
+            return None
+        # img.data is a read-only view into a cache entry: copy it.
+        return np.array(img.data, dtype=np.uint8, copy=True)
+
+    def _update(self, context, discrete_state):
+        n = self._n
+        prev_uv = np.asarray(context.get_discrete_state(self._uv_index).value(), float)
+        last_known = np.asarray(
+            context.get_discrete_state(self._last_known_index).value(), float)
+        stats = np.asarray(context.get_discrete_state(self._stats_index).value(), float)
+        try:
+            image = self._read_image(context)
+        except Exception:  # e.g. a render failure: report all invalid
+            image = None
+        res = track_frame(prev_uv.reshape(n, 2), image, n, self._params,
+                          last_known.reshape(n, 2))
+        discrete_state.get_mutable_vector(self._uv_index).SetFromVector(
+            res.uv.reshape(-1))
+        discrete_state.get_mutable_vector(self._valid_index).SetFromVector(
+            res.valid.astype(float))
+        discrete_state.get_mutable_vector(self._last_known_index).SetFromVector(
+            res.last_known.reshape(-1))
+        discrete_state.get_mutable_vector(self._stats_index).SetFromVector(
+            np.array([res.n_blobs, res.extra_blobs, stats[2] + 1.0]))
+        return EventStatus.Succeeded()
