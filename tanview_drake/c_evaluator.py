@@ -1,0 +1,41 @@
+"""`CEvaluator`: Step 5 of the strategy. From Π(t) and the tangent plane T_p(S) = span(Ξ(0), Q)
+evaluates Theorem 1's functions C1, C2 (Eq. 3) and the signed residuals s1, s2 (C_i = s_i²), and
+outputs the pair that drives the controller (`residual`: "signed" or "paper")."""
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from . import affine
+
+
+class CEvaluator(LeafSystem):
+    """Inputs: `projection` (8), `projection_valid` (1), `tangent_plane` (6: Ξ(0), Q),
+    `tangent_plane_valid` (1). Outputs: `c_functions` (2), `signed_residuals` (2),
+    `control_vector` (2, NaN when undefined), `control_valid` (1). Stateless: a direct feedthrough
+    of sampled inputs, so the controller sees the value of the latest tracked frame."""
+
+    def __init__(self, residual: str = "signed"):
+        super().__init__()
+        if residual not in ("signed", "paper"):
+            raise ValueError(f"residual must be 'signed' or 'paper', got {residual!r}")
+        self.residual = residual
+        self._pi = self.DeclareVectorInputPort("projection", 8)
+        self._pi_valid = self.DeclareVectorInputPort("projection_valid", 1)
+        self._plane = self.DeclareVectorInputPort("tangent_plane", 6)
+        self._plane_valid = self.DeclareVectorInputPort("tangent_plane_valid", 1)
+        self.DeclareVectorOutputPort("c_functions", 2, lambda c, o: o.SetFromVector(self._values(c)[0]))
+        self.DeclareVectorOutputPort("signed_residuals", 2, lambda c, o: o.SetFromVector(self._values(c)[1]))
+        self.DeclareVectorOutputPort("control_vector", 2, lambda c, o: o.SetFromVector(self._values(c)[2]))
+        self.DeclareVectorOutputPort("control_valid", 1,
+                                     lambda c, o: o.SetAtIndex(0, float(np.all(np.isfinite(self._values(c)[2])))))
+
+    def _values(self, context):
+        nan2 = np.full(2, np.nan)
+        if self._pi_valid.Eval(context)[0] < 0.5 or self._plane_valid.Eval(context)[0] < 0.5:
+            return nan2, nan2, nan2
+        Pi, _ = affine.vector_to_pi(self._pi.Eval(context))
+        plane = self._plane.Eval(context)
+        Xi0, Q = plane[:3], plane[3:]
+        C = np.array(affine.c_functions(Pi, Xi0, Q), float)
+        s = np.array(affine.signed_residuals(Pi, Xi0, Q), float)
+        return C, s, (s if self.residual == "signed" else C)
+

@@ -1,0 +1,42 @@
+"""Smooth joint-target profiles. Targets change only at update times; between them the commanded
+joint state follows a quintic (minimum-jerk) blend, so the arm moves, and the tracker sees it
+move, continuously, as on the real system."""
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Move:
+    """A blend from q_from to q_to over [t0, t0 + duration]; holds q_to afterwards."""
+    q_from: np.ndarray
+    q_to: np.ndarray
+    t0: float
+    duration: float
+
+    def state(self, t: float) -> np.ndarray:
+        """Joint positions and velocities (12) at time t."""
+        if self.duration <= 0.0:
+            return np.concatenate([self.q_to, np.zeros_like(self.q_to)])
+        tau = np.clip((t - self.t0) / self.duration, 0.0, 1.0)
+        s = tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau ** 2)
+        ds = 30.0 * tau ** 2 * (1.0 - tau) ** 2 / self.duration
+        d = self.q_to - self.q_from
+        return np.concatenate([self.q_from + s * d, ds * d])
+
+    def position(self, t: float) -> np.ndarray:
+        return self.state(t)[: len(self.q_to)]
+
+    def done(self, t: float) -> bool:
+        return t >= self.t0 + self.duration - 1e-9
+
+
+def hold(q: np.ndarray, t: float = 0.0) -> Move:
+    q = np.asarray(q, float)
+    return Move(q, q, t, 0.0)
+
+
+def blend_duration(q_from, q_to, speed_rad_s: float, min_duration: float = 0.2) -> float:
+    """A quintic's peak speed is 15/8 of its mean: size the blend so the peak stays at `speed`."""
+    dist = float(np.max(np.abs(np.asarray(q_to) - np.asarray(q_from))))
+    return max(min_duration, 1.875 * dist / speed_rad_s)
