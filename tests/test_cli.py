@@ -1,0 +1,115 @@
+"""The `tanview` command line: bad input exits 2 with one line on stderr (in-process and as a real
+process), `tanview render` writes a loadable image and prints the per-light error table, and an
+--out that is a regular file is refused without touching it."""
+import re
+import subprocess
+import sys
+
+import cv2
+import pytest
+
+from tanview_drake import cli
+
+LOW_RES = "camera: {width: 160, height: 120}\n"
+
+BAD_SCENARIOS = {
+    "unknown_key": "bogus_key: 1\n",
+    "wrong_type": "camera: {width: 1.5}\n",
+    "width_zero": "camera: {width: 0, height: 120}\n",
+    "three_lights": "end_effector: {lights: [[0.1, 0, 0.1], [-0.1, 0, 0.1], [0, 0.1, 0.2]]}\n",
+    "joint_outside_limits": "nominal_joints_deg: [0, 90, 180, 0, 90, 0]\n",
+}
+KEYWORD = {"unknown_key": "bogus_key", "wrong_type": "width", "width_zero": "resolution",
+           "three_lights": "lights", "joint_outside_limits": "joint 3"}
+
+ROW = re.compile(r"^\s*(\d+)\s+(\d+)\s+(-?\d+\.\d+)\s+(-?\d+\.\d+)\s+(\d+\.\d+|invalid)\s*$")
+
+
+def _assert_one_error_line(stderr, keyword=None):
+    assert "Traceback" not in stderr
+    lines = stderr.splitlines()
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("tanview: error:"), stderr
+    if keyword:
+        assert keyword in lines[0], stderr
+
+
+def _write(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SCENARIOS))
+def test_bad_scenario_in_process(tmp_path, capsys, case):
+    path = _write(tmp_path, f"{case}.yaml", BAD_SCENARIOS[case])
+    out = tmp_path / "out"
+    rc = cli.main(["render", "--scenario", str(path), "--out", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 2
+    _assert_one_error_line(cap.err, KEYWORD[case])
+    assert cap.out == ""
+    assert not out.exists(), "bad input must not create the output directory"
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SCENARIOS))
+def test_bad_scenario_subprocess(tmp_path, case):
+    path = _write(tmp_path, f"{case}.yaml", BAD_SCENARIOS[case])
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "tanview_drake.cli", "render", "--scenario", str(path),
+                           "--out", str(out)], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    _assert_one_error_line(proc.stderr, KEYWORD[case])
+    assert not out.exists()
+
+
+def test_missing_scenario_file(tmp_path, capsys):
+    rc = cli.main(["render", "--scenario", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "out")])
+    assert rc == 2
+    _assert_one_error_line(capsys.readouterr().err, "not found")
+
+
+def test_usage_errors_exit_2(capsys):
+    assert cli.main(["render", "--no-such-option"]) == 2
+    _assert_one_error_line(capsys.readouterr().err, "--no-such-option")
+    assert cli.main(["no-such-command"]) == 2
+    _assert_one_error_line(capsys.readouterr().err)
+
+
+def test_render_writes_image_and_table(tmp_path, capsys):
+    scenario = _write(tmp_path, "lowres.yaml", LOW_RES)
+    out = tmp_path / "out"
+    rc = cli.main(["render", "--scenario", str(scenario), "--out", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    png = out / "render.png"
+    assert png.is_file() and png.stat().st_size > 0
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape == (120, 160, 3)
+    assert img.max() == 255  # the lights are there
+    assert sorted(p.name for p in out.iterdir()) == ["render.png"], "no temporary files left behind"
+
+    lines = cap.out.splitlines()
+    assert lines[0].split() == ["light", "model#", "u", "(px)", "v", "(px)", "error", "(px)"]
+    rows = [ROW.match(line) for line in lines[1:6]]
+    assert all(rows), cap.out
+    assert [int(r.group(1)) for r in rows] == list(range(5))
+    assert sorted(int(r.group(2)) for r in rows) == list(range(5))
+    errors = [float(r.group(5)) for r in rows]          # all five valid: no "invalid"
+    assert max(errors) < 0.5, cap.out
+    assert re.search(r"RMS tracking error \d+\.\d+ px over 5/5 lights", lines[6]), cap.out
+    assert str(png) in lines[6]
+
+
+def test_render_refuses_a_regular_file_as_out(tmp_path, capsys):
+    scenario = _write(tmp_path, "lowres.yaml", LOW_RES)
+    target = tmp_path / "results"
+    original = b"precious earlier results\n"
+    target.write_bytes(original)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    rc = cli.main(["render", "--scenario", str(scenario), "--out", str(target)])
+    cap = capsys.readouterr()
+    assert rc == 2
+    _assert_one_error_line(cap.err, "not a directory")
+    assert target.read_bytes() == original
+    assert sorted(p.name for p in tmp_path.iterdir()) == before, "nothing half-written"

@@ -1,0 +1,122 @@
+"""The station diagram: it builds, holds and moves the arm under position control, renders the five
+lights as saturated blobs, its camera is aligned as the paper requires, and its ground truth agrees
+with what it renders."""
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from tanview_drake import blobs, ground_truth, puma, render
+from tanview_drake.scenario import load_scenario
+from tanview_drake.station import camera_model, make_station, set_initial_joints
+
+LOW_RES = "camera: {width: 160, height: 120}"
+HOLD_TOL_DEG = 0.1
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(data=LOW_RES)
+
+
+@pytest.fixture(scope="module")
+def built(scenario):
+    station, cam = make_station(scenario)
+    return station, cam
+
+
+def _fresh(station, q):
+    ctx = station.CreateDefaultContext()
+    set_initial_joints(station, ctx, q)
+    station.GetInputPort("joint_desired_state").FixValue(ctx, np.r_[q, np.zeros(6)])
+    return ctx
+
+
+def test_ports(built):
+    station, _ = built
+    for name in ("color_image", "plant_state", "body_poses", "query_object"):
+        station.GetOutputPort(name)
+    assert station.GetInputPort("joint_desired_state").size() == 12
+    assert station.GetOutputPort("plant_state").size() == 12
+
+
+def test_holds_the_initial_pose_and_reaches_a_nearby_command(scenario, built):
+    station, _ = built
+    q0 = scenario.initial_q()
+    ctx = _fresh(station, q0)
+    sim = Simulator(station, ctx)
+    sim.Initialize()
+    # sample the state along the hold, not only at its end
+    for t in np.linspace(0.1, 1.0, 10):
+        sim.AdvanceTo(t)
+        q = station.GetOutputPort("plant_state").Eval(ctx)[:6]
+        assert np.all(np.abs(np.degrees(q - q0)) < HOLD_TOL_DEG), (t, np.degrees(q - q0))
+
+    q1 = q0.copy()
+    q1[3:6] += np.deg2rad(5.0)          # joints 4-6
+    assert puma.within_limits(q1).all()
+    station.GetInputPort("joint_desired_state").FixValue(ctx, np.r_[q1, np.zeros(6)])
+    sim.AdvanceTo(1.0 + 1.5)
+    x = station.GetOutputPort("plant_state").Eval(ctx)
+    err_deg = np.degrees(x[:6] - q1)
+    assert np.all(np.abs(err_deg) < HOLD_TOL_DEG), err_deg
+    assert np.all(np.abs(np.degrees(x[6:])) < 0.5), "arm still moving after 1.5 s"
+
+
+def test_color_image_shows_five_saturated_lights(scenario, built):
+    station, cam = built
+    ctx = _fresh(station, scenario.initial_q())
+    img = station.GetOutputPort("color_image").Eval(ctx)
+    assert (img.width(), img.height()) == (scenario.camera.width, scenario.camera.height)
+    rgba = np.array(img.data, copy=True)
+    assert rgba.shape == (scenario.camera.height, scenario.camera.width, 4)
+    assert rgba.dtype == np.uint8
+    found = blobs.detect_blobs(rgba)
+    assert len(found) == len(scenario.end_effector.lights) == 5
+    assert not found.touches_border.any()
+    g = blobs.brightness_image(rgba)
+    for x, y, w, h in found.bboxes:
+        assert g[y:y + h, x:x + w].max() == 255, "light not saturated"
+    # the background is black and nothing else is that bright
+    assert np.count_nonzero(g >= 200) == found.areas.sum()
+    # each blob is near a true projection (the full accuracy check runs at 640x480 below)
+    truth = ground_truth.true_light_projections(scenario, cam, scenario.initial_q())
+    d = np.linalg.norm(found.centroids[:, None] - truth[None], axis=2)
+    assert np.all(d.min(axis=1) < 0.5)
+
+
+def test_camera_model_alignment():
+    s = load_scenario(data=LOW_RES)
+    cam = camera_model(s)
+    q = s.nominal_q()
+    T6 = puma.dh_forward_kinematics(q, 6)
+    T3 = puma.dh_forward_kinematics(q, 3)
+    wrist, z6, z4_axis = T6[:3, 3], T6[:3, 2], T3[:3, 2]
+    # the wrist centre (DH frames 4-6 share their origin) sits on joint 4's axis
+    np.testing.assert_allclose(T3[:3, 3] + puma.DH_D[3] * z4_axis, wrist, atol=1e-12)
+    centre = np.array([cam.cx - 0.5, cam.cy - 0.5])
+    np.testing.assert_allclose(cam.project(wrist)[0], centre, atol=1e-6)
+    # optical ray along joint 6: every point of joint 6's axis images at the centre
+    np.testing.assert_allclose(cam.project(np.array([wrist + 0.2 * z6, wrist - 0.2 * z6])),
+                               [centre, centre], atol=1e-6)
+    # the camera looks back at the wrist from distance_m along +z6
+    np.testing.assert_allclose(cam.X_WC.translation(), wrist + s.camera.distance_m * z6, atol=1e-12)
+    # joint 4's axis images to a column
+    uv = cam.project(np.array([wrist - 0.1 * z4_axis, wrist, wrist + 0.15 * z4_axis]))
+    np.testing.assert_allclose(uv[:, 0], uv[1, 0], atol=1e-6)
+    assert abs(uv[0, 1] - uv[2, 1]) > 10.0
+    # a roll of the camera turns that column away from the image columns
+    rolled = camera_model(load_scenario(data="camera: {width: 160, height: 120, roll_deg: 30}"))
+    uv = rolled.project(np.array([wrist, wrist + 0.15 * z4_axis]))
+    assert abs(uv[1, 0] - uv[0, 0]) > 5.0
+
+
+def test_ground_truth_matches_rendering_at_640x480(tmp_path):
+    """Issue target: the tracked centroids agree with the true projections to <= 0.15 px RMS."""
+    s = load_scenario()
+    assert (s.camera.width, s.camera.height) == (640, 480)
+    rep = render.render_tracked(s, tmp_path / "out")
+    assert rep["valid"].all()
+    assert sorted(render.match_to_truth(rep["uv"], rep["truth"])) == list(range(5))
+    assert rep["rms_px"] <= 0.15, rep["table"]
+    assert np.nanmax(rep["error_px"]) < 0.3, rep["table"]
+    assert (tmp_path / "out" / "render.png").stat().st_size > 0
