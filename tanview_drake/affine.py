@@ -507,3 +507,32 @@ def vector_to_pi(v):
     """Inverse of pi_to_vector: 8-vector -> (Pi 2x3, o 2)."""
     v = np.asarray(v, dtype=float).reshape(8)
     return v[:6].reshape(2, 3).copy(), v[6:].copy()
+
+
+def consistent_identities(points, uv, uncertain):
+    """Order of the lights in `uncertain` that best agrees with the affine frame.
+
+    When two lights have merged or been hidden together and reappear, their blobs can be taken
+    by either identity. Property 1 decides: with the right identities one Π explains every light,
+    with a swap it does not. Returns a permutation `perm` of `uncertain` (uv[uncertain] should be
+    replaced by uv[perm]) and the residual (px RMS) of the best fit; the identity permutation when
+    fewer than two are uncertain or fewer than 5 lights are visible (4 lights fit any Π)."""
+    import itertools
+    A = np.asarray(points, float)
+    q = np.asarray(uv, float)
+    unc = [int(i) for i in uncertain]
+    ok = np.all(np.isfinite(q), axis=1)
+    if len(unc) < 2 or ok.sum() < 5 or not ok[unc].all():
+        return list(unc), float("nan")
+    best, best_r = list(unc), np.inf
+    for perm in itertools.permutations(unc):
+        trial = q.copy()
+        trial[unc] = q[list(perm)]
+        try:
+            Pi, o = projection_matrix(A, trial, ok)
+        except DegenerateFrameError:
+            continue
+        r = float(np.sqrt(np.mean(np.sum((A[ok] @ Pi.T + o - trial[ok]) ** 2, axis=1))))
+        if r < best_r - 1e-9:
+            best, best_r = list(perm), r
+    return best, best_r

@@ -24,6 +24,13 @@ class EstimatorState:
     Pi: np.ndarray = field(default_factory=lambda: np.full(8, np.nan))
     Pi_valid: float = 0.0
 
+    def __deepcopy__(self, memo):
+        # Drake clones abstract state at every update; the recorded frames are never changed
+        # once appended and the frame is immutable, so share them instead of copying the sweep
+        # (a deep copy made the update cost grow with the sweep's length).
+        return EstimatorState(list(self.tracks), self.recording, self.frame, self.status, self.message,
+                              self.Pi.copy(), self.Pi_valid)
+
 
 class AffineEstimator(LeafSystem):
     """Inputs: `light_uv` (2n), `light_valid` (n), `recording` (1).

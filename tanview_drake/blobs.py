@@ -241,17 +241,22 @@ def _background_plane(g: np.ndarray, lab_crop: np.ndarray, thr: int):
     return np.minimum(plane, cap)
 
 
+def _area_vs_others(areas: np.ndarray) -> np.ndarray:
+    """Each blob's area over the median area of the other blobs (1 when alone)."""
+    areas = np.asarray(areas, float)
+    if areas.size < 2:
+        return np.ones(areas.size)
+    return np.array([areas[k] / max(float(np.median(np.delete(areas, k))), 1e-9) for k in range(areas.size)])
+
+
 def merged_flags(areas: np.ndarray, ratio: float = 1.8) -> np.ndarray:
     """True for blobs whose area is > ``ratio`` x the median of the others."""
-    areas = np.asarray(areas, float)
-    m = areas.size
-    out = np.zeros(m, bool)
-    if m < 2:
-        return out
-    for k in range(m):
-        others = np.delete(areas, k)
-        out[k] = areas[k] > ratio * float(np.median(others))
-    return out
+    return _area_vs_others(areas) > ratio
+
+
+def partial_flags(areas: np.ndarray, ratio: float = 0.55) -> np.ndarray:
+    """True for blobs whose area is < ``ratio`` x the median of the others."""
+    return _area_vs_others(areas) < ratio
 
 
 # --------------------------------------------------------------------------
@@ -404,6 +409,9 @@ class TrackParams:
     gate_px: float = 25.0
     reacquire_gate_px: float | None = None   # None -> 3 * gate_px
     merge_area_ratio: float = 1.8
+    # A blob smaller than this fraction of the median of the others is a light partly hidden
+    # (by the object or the image edge): its centroid is biased by pixels, so it is not used.
+    partial_area_ratio: float = 0.55
     share_ratio: float = 2.0
     expected_size: tuple[int, int] | None = None   # (W, H)
     dilate_px: int = 2
@@ -487,7 +495,8 @@ def track_frame(previous_uv, image, n_lights: int,
     m = len(blobs)
     extra = max(0, m - n)
     merged = merged_flags(blobs.areas, p.merge_area_ratio)
-    clean = ~merged & ~blobs.touches_border
+    partial = partial_flags(blobs.areas, p.partial_area_ratio)
+    clean = ~merged & ~partial & ~blobs.touches_border
     dets = blobs.centroids
 
     if not initialised:
@@ -512,6 +521,9 @@ def track_frame(previous_uv, image, n_lights: int,
         if merged[idx[k]]:
             valid[k] = False
             notes.append(f"L{k} merged")
+        elif partial[idx[k]]:
+            valid[k] = False
+            notes.append(f"L{k} partly hidden")
         elif blobs.touches_border[idx[k]]:
             valid[k] = False
             notes.append(f"L{k} at border")

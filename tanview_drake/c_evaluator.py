@@ -2,7 +2,8 @@
 evaluates Theorem 1's functions C1, C2 (Eq. 3) and the signed residuals s1, s2 (C_i = s_i²), and
 outputs the pair that drives the controller (`residual`: "signed" or "paper")."""
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from . import affine
 
@@ -22,20 +23,26 @@ class CEvaluator(LeafSystem):
         self._pi_valid = self.DeclareVectorInputPort("projection_valid", 1)
         self._plane = self.DeclareVectorInputPort("tangent_plane", 6)
         self._plane_valid = self.DeclareVectorInputPort("tangent_plane_valid", 1)
-        self.DeclareVectorOutputPort("c_functions", 2, lambda c, o: o.SetFromVector(self._values(c)[0]))
-        self.DeclareVectorOutputPort("signed_residuals", 2, lambda c, o: o.SetFromVector(self._values(c)[1]))
-        self.DeclareVectorOutputPort("control_vector", 2, lambda c, o: o.SetFromVector(self._values(c)[2]))
+        # One evaluation per change of the inputs serves all four outputs and every reader.
+        self._cache = self.DeclareCacheEntry(
+            "c_values", ValueProducer(allocate=AbstractValue.Make(np.zeros((3, 2))).Clone,
+                                      calc=lambda c, v: v.set_value(self._compute(c))),
+            {self.all_input_ports_ticket()})
+        values = lambda c: self._cache.Eval(c)  # noqa: E731
+        self.DeclareVectorOutputPort("c_functions", 2, lambda c, o: o.SetFromVector(values(c)[0]))
+        self.DeclareVectorOutputPort("signed_residuals", 2, lambda c, o: o.SetFromVector(values(c)[1]))
+        self.DeclareVectorOutputPort("control_vector", 2, lambda c, o: o.SetFromVector(values(c)[2]))
         self.DeclareVectorOutputPort("control_valid", 1,
-                                     lambda c, o: o.SetAtIndex(0, float(np.all(np.isfinite(self._values(c)[2])))))
+                                     lambda c, o: o.SetAtIndex(0, float(np.all(np.isfinite(values(c)[2])))))
 
-    def _values(self, context):
-        nan2 = np.full(2, np.nan)
+    def _compute(self, context) -> np.ndarray:
+        """Rows: (C1, C2), (s1, s2), the control vector."""
         if self._pi_valid.Eval(context)[0] < 0.5 or self._plane_valid.Eval(context)[0] < 0.5:
-            return nan2, nan2, nan2
+            return np.full((3, 2), np.nan)
         Pi, _ = affine.vector_to_pi(self._pi.Eval(context))
         plane = self._plane.Eval(context)
         Xi0, Q = plane[:3], plane[3:]
         C = np.array(affine.c_functions(Pi, Xi0, Q), float)
         s = np.array(affine.signed_residuals(Pi, Xi0, Q), float)
-        return C, s, (s if self.residual == "signed" else C)
+        return np.array([C, s, s if self.residual == "signed" else C])
 

@@ -23,6 +23,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
+from . import affine
 from .blobs import TrackParams, track_frame
 
 __all__ = ["LightTracker"]
@@ -68,12 +69,17 @@ class LightTracker(LeafSystem):
 
         self._image_port = self.DeclareAbstractInputPort(
             "color_image", AbstractValue.Make(ImageRgba8U()))
+        # Optional: the affine estimator's frame, (AffineFrame or None, message). With it, lights
+        # re-acquired after a merge or an occlusion get the identities the frame agrees with.
+        self._frame_port = self.DeclareAbstractInputPort(
+            "affine_frame", AbstractValue.Make((None, "")))
 
         nan2 = np.full(2 * n, np.nan)
         self._uv_index = self.DeclareDiscreteState(nan2.copy())
         self._valid_index = self.DeclareDiscreteState(np.zeros(n))
         self._last_known_index = self.DeclareDiscreteState(nan2.copy())
         self._stats_index = self.DeclareDiscreteState(np.zeros(3))
+        self._since_index = self.DeclareDiscreteState(np.full(n, 1e9))  # frames since re-acquired
 
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         # Lets tests / callers run one tracking step on demand.
@@ -110,6 +116,20 @@ class LightTracker(LeafSystem):
         # img.data is a read-only view into a cache entry: copy it.
         return np.array(img.data, dtype=np.uint8, copy=True)
 
+    RECENT_FRAMES = 15
+
+    def _resolve_identities(self, context, res, since):
+        if not self._frame_port.HasValue(context):
+            return
+        frame, _ = self._frame_port.Eval(context)
+        uncertain = np.flatnonzero(res.valid & (since < self.RECENT_FRAMES))
+        if frame is None or len(uncertain) < 2:
+            return
+        perm, _ = affine.consistent_identities(frame.points, res.uv, uncertain)
+        if list(perm) != list(uncertain):
+            res.uv[uncertain] = res.uv[perm]
+            res.last_known[uncertain] = res.last_known[perm]
+
     def _update(self, context, discrete_state):
         n = self._n
         prev_uv = np.asarray(context.get_discrete_state(self._uv_index).value(), float)
@@ -122,6 +142,11 @@ class LightTracker(LeafSystem):
             image = None
         res = track_frame(prev_uv.reshape(n, 2), image, n, self._params,
                           last_known.reshape(n, 2))
+        since = np.asarray(context.get_discrete_state(self._since_index).value(), float).copy()
+        was_valid = np.isfinite(prev_uv.reshape(n, 2)).all(axis=1)
+        since = np.where(res.valid & ~was_valid, 0.0, since + 1.0)
+        self._resolve_identities(context, res, since)
+        discrete_state.get_mutable_vector(self._since_index).SetFromVector(since)
         discrete_state.get_mutable_vector(self._uv_index).SetFromVector(
             res.uv.reshape(-1))
         discrete_state.get_mutable_vector(self._valid_index).SetFromVector(

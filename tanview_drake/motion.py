@@ -15,12 +15,13 @@ class Move:
     duration: float
 
     def state(self, t: float) -> np.ndarray:
-        """Joint positions and velocities (12) at time t."""
-        if self.duration <= 0.0:
+        """Joint positions and velocities (12) at time t. Evaluated at every plant step, so
+        scalar arithmetic rather than array calls."""
+        if self.duration <= 0.0 or t >= self.t0 + self.duration:
             return np.concatenate([self.q_to, np.zeros_like(self.q_to)])
-        tau = np.clip((t - self.t0) / self.duration, 0.0, 1.0)
-        s = tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau ** 2)
-        ds = 30.0 * tau ** 2 * (1.0 - tau) ** 2 / self.duration
+        tau = max(0.0, (t - self.t0) / self.duration)
+        s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+        ds = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / self.duration
         d = self.q_to - self.q_from
         return np.concatenate([self.q_from + s * d, ds * d])
 

@@ -7,6 +7,7 @@ finally restores the view by rotating joint 4 (Step 8).
 It sees only images, tracked lights, quantities computed from them and its own joint commands:
 no plant state, no camera model, no ground truth.
 """
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,8 +18,8 @@ from pydrake.systems.sensors import ImageRgba8U
 from . import affine, motion, tangent
 from .affine_estimator import FRAME_FAILED, FRAME_READY
 
-PHASES = ("init", "sweep", "settle", "build_frame", "measure_tangent", "servo",
-          "restore_view", "tangential", "done", "failed")
+PHASES = ("init", "record_reference", "move_to_start", "sweep", "settle", "build_frame", "measure_tangent",
+          "servo", "restore_view", "tangential", "done", "failed")
 PHASE_CODE = {name: i for i, name in enumerate(PHASES)}
 
 
@@ -43,10 +44,10 @@ class SupervisorParams:
     step8_speed: float = np.deg2rad(20.0)
     limit_margin: float = np.deg2rad(0.5)
     tangent_spec: tangent.TangentSpec = field(default_factory=tangent.TangentSpec)
-    # A recorded reference view (light projections n×2 and contour tangent [u v]) replaces the
-    # Step-3 measurement: the accuracy experiment drives back to a recorded goal this way.
-    reference_uv: np.ndarray | None = None
-    reference_tangent: np.ndarray | None = None
+    # The accuracy experiment (§5): record the view at the pose the arm starts in (tracked lights
+    # and contour tangent), move to `q_run_start` while tracking, then drive back to that view.
+    record_reference: bool = False
+    q_run_start: np.ndarray | None = None
     # Tangential viewpoint control after Step 8 (joint-4 range in rad; 0 = none).
     tangential_range: float = 0.0
     tangential_speed: float = np.deg2rad(10.0)
@@ -64,6 +65,8 @@ class SupervisorState:
     plane: np.ndarray = field(default_factory=lambda: np.full(6, np.nan))
     uv0: np.ndarray | None = None                      # initial projections (Step 3a)
     tangent_fit: dict = field(default_factory=dict)
+    ref_uv: np.ndarray | None = None                   # recorded reference view (accuracy runs)
+    ref_tangent: np.ndarray | None = None
     seen_updates: float = 0.0
     ok_count: int = 0
     limit_count: int = 0
@@ -72,6 +75,17 @@ class SupervisorState:
     step8: dict = field(default_factory=dict)
     reason: str = ""
     history: list = field(default_factory=list)         # per control update: t, y, q5, q6
+
+    def __deepcopy__(self, memo):
+        # Drake clones abstract state at every update. Histories and samples are append-only
+        # lists of immutable rows and moves are frozen, so copy the lists, not their rows.
+        new = copy.copy(self)
+        for name in ("plan", "samples", "history"):
+            setattr(new, name, list(getattr(self, name)))
+        new.log = [list(entry) for entry in self.log]
+        new.tangent_fit, new.step8 = dict(self.tangent_fit), dict(self.step8)
+        new.plane = self.plane.copy()
+        return new
 
 
 class ReorientationSupervisor(LeafSystem):
@@ -178,18 +192,45 @@ class ReorientationSupervisor(LeafSystem):
         # Step 1: wait until the tracker holds every light.
         _, valid = self._tracked(context)
         if valid.all():
-            q0 = self.p.q_home.copy()
-            a, d = self.p.sweep_amplitude, self.p.sweep_duration
-            plus, minus = q0.copy(), q0.copy()
-            plus[3] += a
-            minus[3] -= a
-            if not (self._limits_ok(plus) and self._limits_ok(minus)):
-                self._enter(s, "failed", t, f"the joint-4 sweep of +/-{np.degrees(a):.1f} deg would pass joint 4's limits")
-                return
-            s.plan = [(plus, d / 4, "sweep"), (minus, d / 2, "sweep"), (q0, d / 4, "sweep")]
-            self._enter(s, "sweep", t)
+            if self.p.record_reference:
+                self._enter(s, "record_reference", t)
+            else:
+                self._start_sweep(s, t)
         elif t - s.phase_t0 > 3.0:
             self._enter(s, "failed", t, f"the tracker does not see all {self.p.n_lights} lights at the start")
+
+    def _phase_record_reference(self, context, s, t):
+        uv, valid = self._tracked(context)
+        fit = self._measure_contour(context, s, t)
+        if fit is None:
+            return
+        s.ref_uv, s.ref_tangent, s.tangent_fit = uv, fit.tangent, fit.as_dict()
+        q = np.asarray(self.p.q_run_start, float)
+        if not self._limits_ok(q):
+            self._enter(s, "failed", t, "the run's start pose is outside the joint limits")
+            return
+        self._go(s, q, motion.blend_duration(self._command(s), q, np.deg2rad(30.0)), t, "to_start")
+        self._enter(s, "move_to_start", t)
+
+    def _phase_move_to_start(self, context, s, t):
+        if s.move.done(t) and t - (s.move.t0 + s.move.duration) >= self.p.settle:
+            _, valid = self._tracked(context)
+            if valid.all():
+                self._start_sweep(s, t)
+            elif t - s.phase_t0 > 10.0:
+                self._enter(s, "failed", t, "lights not all tracked at the run's start pose")
+
+    def _start_sweep(self, s, t):
+        q0 = self._command(s)
+        a, d = self.p.sweep_amplitude, self.p.sweep_duration
+        plus, minus = q0.copy(), q0.copy()
+        plus[3] += a
+        minus[3] -= a
+        if not (self._limits_ok(plus) and self._limits_ok(minus)):
+            self._enter(s, "failed", t, f"the joint-4 sweep of +/-{np.degrees(a):.1f} deg would pass joint 4's limits")
+            return
+        s.plan = [(plus, d / 4, "sweep"), (minus, d / 2, "sweep"), (q0, d / 4, "sweep")]
+        self._enter(s, "sweep", t)
 
     def _phase_sweep(self, context, s, t):
         # Step 2a: rotate z1 (joint 4) while the estimator records.
@@ -210,27 +251,34 @@ class ReorientationSupervisor(LeafSystem):
         elif t - s.phase_t0 > 1.0:
             self._enter(s, "failed", t, "the affine estimator built no frame")
 
+    def _measure_contour(self, context, s, t):
+        """The contour point and tangent in the current image, or None (and `failed`)."""
+        image = self._image.Eval(context)
+        try:
+            return tangent.measure(np.array(image.data, copy=True), self.p.tangent_spec)
+        except tangent.ContourError as exc:
+            self._enter(s, "failed", t, f"contour tangent: {exc}")
+            return None
+
     def _phase_measure_tangent(self, context, s, t):
         # Step 3: Π(t0) from the tracked lights, [u v] from the contour, Q = u R(0) + v C(0).
-        uv, valid = self._tracked(context)
-        if self.p.reference_uv is not None:
+        if s.ref_uv is not None:
+            # Accuracy runs: t0 is the recorded reference view; its Π comes from its recorded
+            # light projections in the affine frame built by this run's sweep.
             frame, _ = self._affine.Eval(context)
-            s.uv0 = np.asarray(self.p.reference_uv, float)
-            uv_t = np.asarray(self.p.reference_tangent, float)
-            Pi0, _ = affine.projection_matrix(frame.points, s.uv0, np.all(np.isfinite(s.uv0), axis=1))
-            self._set_plane(s, Pi0, uv_t)
-            s.tangent_fit = {"tangent": uv_t.tolist(), "source": "reference view"}
+            ok = np.all(np.isfinite(s.ref_uv), axis=1)
+            Pi0, _ = affine.projection_matrix(frame.points, s.ref_uv, ok)
+            s.uv0 = s.ref_uv
+            self._set_plane(s, Pi0, s.ref_tangent)
             self._start_servo(s, t)
             return
+        uv, valid = self._tracked(context)
         if self._pi_valid.Eval(context)[0] < 0.5 or not valid.all():
             if t - s.phase_t0 > 1.0:
                 self._enter(s, "failed", t, "lights not all tracked at t0: cannot compute Pi(t0)")
             return
-        image = self._image.Eval(context)
-        try:
-            fit = tangent.measure(np.array(image.data, copy=True), self.p.tangent_spec)
-        except tangent.ContourError as exc:
-            self._enter(s, "failed", t, f"contour tangent: {exc}")
+        fit = self._measure_contour(context, s, t)
+        if fit is None:
             return
         Pi0, _ = affine.vector_to_pi(self._pi.Eval(context))
         self._set_plane(s, Pi0, fit.tangent)
@@ -261,7 +309,7 @@ class ReorientationSupervisor(LeafSystem):
         q_new = s.q_servo0.copy()
         q_new[4:6] += offsets
         q_clip = self._clip(q_new)
-        s.history.append([t, float(y[0]), float(y[1]), float(q_clip[4]), float(q_clip[5])])
+        s.history.append((t, float(y[0]), float(y[1]), float(q_clip[4]), float(q_clip[5])))
         s.limit_count = s.limit_count + 1 if np.any(q_clip != q_new) else 0
         self._go(s, q_clip, self.p.move_fraction * self.p.control_period, t, "servo")
         s.nan_count = s.nan_count + 1 if not np.isfinite(err) else 0

@@ -64,7 +64,8 @@ class ContourPointParams:
     mode: str = "head_top"
     point_px: list[float] = field(default_factory=list)
     tangent_angle_deg: float = 0.0
-    half_window_px: float = 15.0
+    half_window_px: float = 15.0       # for 480 image rows; scaled with the resolution
+    conic_half_arc_px: float = 45.0    # arc of contour fitted by a conic for tangent and curvature
 
 
 @dataclass
@@ -107,7 +108,7 @@ class Scenario:
     strategy: StrategyParams = field(default_factory=StrategyParams)
     # Gaussian intensity noise (grey levels, 0-255 scale) added to each rendered frame.
     image_noise_std: float = 0.0
-    plant_time_step: float = 0.001
+    plant_time_step: float = 0.002
     # Inverse-dynamics joint controller (gains in 1/s^2 and 1/s).
     kp: float = 400.0
     kd: float = 40.0
