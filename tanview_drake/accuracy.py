@@ -1,0 +1,138 @@
+"""The paper's accuracy experiment (§5, Figure 4(g)–(j)): put T_p(S) of a chosen contour point
+along the image rows and record that pose as the goal; from random poses about ±π/4 away on
+joints 5 and 6, run the strategy and measure how far from the goal it ends, in joint space.
+
+The goal pose comes from ground truth (the true head geometry), so the joint-space error is the
+error against the true goal. Each run is one simulation: the arm starts at the goal, the
+supervisor records the view there (tracked lights and contour tangent), the arm moves to the
+random start while the tracker follows the lights, and the strategy drives back."""
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from . import ground_truth, puma
+from .light_projector import projector_source, visible_light_projections
+from .reorientation import public, run_reorientation
+from .station import camera_model
+
+START_MARGIN_DEG = 2.0
+
+
+def goal_pose(s) -> np.ndarray:
+    """Joint angles where T_p(S) at the top of the head projects to an image row (joints 5, 6
+    moved from the scenario's initial pose; ground truth)."""
+    cam = camera_model(s)
+    return ground_truth.solve_goal(s, cam, s.initial_q(), ground_truth.head_apex(s))
+
+
+def _start_ok(s, cam, q) -> bool:
+    """Experiment design (not control): the start pose is within the joint limits and shows all
+    lights, apart from each other and not hidden by the object."""
+    if not np.all(puma.within_limits(q, np.deg2rad(START_MARGIN_DEG))):
+        return False
+    from pydrake.math import RigidTransform
+    uv, valid = visible_light_projections(s, cam, RigidTransform(ground_truth.object_pose(s, q)))
+    e = s.end_effector
+    if not valid.all():
+        return False
+    r_px = e.light_radius * cam.fx / s.camera.distance_m
+    d = np.linalg.norm(uv[:, None] - uv[None], axis=2) + np.eye(len(uv)) * 1e9
+    return bool(d.min() > 4.0 * r_px)
+
+
+def start_poses(s, n_runs: int, seed: int, spread_deg: float = 45.0):
+    """Seeded start poses: joints 5 and 6 uniform within ±spread of the goal; a draw outside the
+    joint limits or hiding a light is drawn again (from the run's own stream, so a run's start
+    depends only on (seed, run index))."""
+    cam = camera_model(s)
+    qg = goal_pose(s)
+    starts = []
+    for k in range(n_runs):
+        rng = np.random.default_rng([seed, k])
+        for _ in range(1000):
+            q = qg.copy()
+            q[4:6] += np.deg2rad(rng.uniform(-spread_deg, spread_deg, 2))
+            if _start_ok(s, cam, q):
+                break
+        else:
+            raise RuntimeError(f"no admissible start pose for run {k}")
+        starts.append(q)
+    return qg, starts
+
+
+def one_run(args) -> dict:
+    s, k, q_goal, q_start, camera, noise_px, seed = args
+    light_source = projector_source(s, noise_px, seed * 1000 + k) if camera == "projected" else None
+    t0 = time.perf_counter()
+    r = run_reorientation(s, q0=q_goal, run_start=q_start, light_source=light_source, keep_images=False)
+    qf = np.asarray(r["final_joints_deg"])
+    err = qf[3:6] - np.degrees(q_goal[3:6])
+    err = (err + 180.0) % 360.0 - 180.0
+    joint_error = float(np.linalg.norm(err))
+    rec = {
+        "run": k,
+        "start_joints_deg": np.degrees(q_start).tolist(),
+        "final_joints_deg": qf.tolist(),
+        "joint_errors_deg": err.tolist(),          # joints 4, 5, 6
+        "joint_error_deg": joint_error,            # Euclidean over joints 4-6
+        "solution": "goal" if joint_error < 5.0 else "other",
+        "tangent_plane_error_deg": r["tangent_plane_error_deg"],
+        "rim_angle_deg": r["rim_angle_deg"],
+        "control_updates": r["control_updates"],
+        "converged": bool(r["converged"]),
+        "reason": r["reason"],
+        "sim_time_s": r["sim_time_s"],
+        "wall_time_s": time.perf_counter() - t0,
+        "path_deg": [[np.degrees(h[3]), np.degrees(h[4])] for h in r["history"]],
+    }
+    return rec
+
+
+def summarize(records: list, wall: float) -> dict:
+    ok = [r for r in records if r["converged"]]
+    je = np.array([r["joint_error_deg"] for r in ok]) if ok else np.array([np.nan])
+    te = np.array([r["tangent_plane_error_deg"] for r in ok]) if ok else np.array([np.nan])
+    return {
+        "runs": len(records),
+        "median_joint_error_deg": float(np.median(je)),
+        "max_joint_error_deg": float(np.max(je)),
+        "median_tangent_plane_error_deg": float(np.median(te)),
+        "max_tangent_plane_error_deg": float(np.max(te)),
+        "converged_fraction": len(ok) / max(1, len(records)),
+        "median_control_updates": float(np.median([r["control_updates"] for r in records])),
+        "other_solution_runs": [r["run"] for r in ok if r["solution"] == "other"],
+        "wall_time_s": wall,
+    }
+
+
+def run_accuracy(s, n_runs: int = 20, workers: int = 1, camera: str = "rendered", noise_px: float = 0.05,
+                 seed: int = 0, on_result=None) -> dict:
+    """All runs; the per-run results depend only on (scenario, seed, run index), not on workers."""
+    q_goal, starts = start_poses(s, n_runs, seed)
+    jobs = [(s, k, q_goal, q, camera, noise_px, seed) for k, q in enumerate(starts)]
+    t0 = time.perf_counter()
+    records = []
+    if workers <= 1:
+        for job in jobs:
+            records.append(one_run(job))
+            if on_result:
+                on_result(records[-1])
+    else:
+        # Each worker builds its own diagrams; one thread each keeps 2 workers on 2 cores.
+        env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+        os.environ.update({k: os.environ.get(k, v) for k, v in env.items()})
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for rec in pool.map(one_run, jobs):
+                records.append(rec)
+                if on_result:
+                    on_result(rec)
+    records.sort(key=lambda r: r["run"])
+    summary = summarize(records, time.perf_counter() - t0)
+    return {"goal_joints_deg": np.degrees(q_goal).tolist(), "camera": camera, "residual": s.controller.residual,
+            "noise_px": noise_px if camera == "projected" else None, "seed": seed,
+            "summary": summary, "runs": records}
+
+
+__all__ = ["goal_pose", "start_poses", "run_accuracy", "one_run", "summarize", "public"]

@@ -1,0 +1,174 @@
+"""Figure 4(a)–(f): the predicted variation of the control vector. As in the paper: rotate joint 4
+while tracking the lights to build the affine frame, return it, then evaluate C1 and C2 from the
+tracked rendered lights at every point of a grid of joint-5/6 angles around the initial pose, for
+T_p(S) along an image row there and for other orientations of [u v] (the valleys "shift").
+
+The grid is rendered kinematically (the arm is placed at each pose, no dynamics): every frame is
+rendered by the station's RgbdSensor and tracked by the LightTracker's own `track_frame`, in a
+serpentine order so that light identities carry from frame to frame."""
+from dataclasses import dataclass
+
+import numpy as np
+
+from pydrake.common.value import AbstractValue
+from pydrake.systems.sensors import ImageRgba8U
+
+from . import affine, puma, tangent
+from .light_tracker import LightTracker
+from .reorientation import tangent_spec
+from .station import make_station
+
+LIMIT_MARGIN_DEG = 0.5
+
+
+class KinematicCamera:
+    """Render the station's camera at given joint angles."""
+
+    def __init__(self, s):
+        self.s = s
+        self.station, self.camera = make_station(s)
+        self.context = self.station.CreateDefaultContext()
+        self.plant = self.station.GetSubsystemByName("plant")
+        self._pc = self.plant.GetMyMutableContextFromRoot(self.context)
+        self.station.GetInputPort("joint_desired_state").FixValue(self.context, np.zeros(12))
+        self._port = self.station.GetOutputPort("color_image")
+
+    def render(self, q) -> np.ndarray:
+        self.plant.SetPositions(self._pc, np.asarray(q, float))
+        return np.array(self._port.Eval(self.context).data, copy=True)
+
+
+class TrackedSequence:
+    """Renders poses one after another and tracks them with the LightTracker system itself
+    (forced updates on its own context), so identities carry over from frame to frame."""
+
+    def __init__(self, cam: KinematicCamera):
+        self.cam = cam
+        self.n = len(cam.s.end_effector.lights)
+        self.tracker = LightTracker(self.n, expected_size=(cam.s.camera.width, cam.s.camera.height))
+        self.context = self.tracker.CreateDefaultContext()
+        self._image = ImageRgba8U(cam.s.camera.width, cam.s.camera.height)
+        self._state = self.context.get_discrete_state().Clone()
+        self.set_frame(None)
+
+    def set_frame(self, frame):
+        """Once the affine frame exists, re-acquired lights take the identities it agrees with."""
+        self.tracker.GetInputPort("affine_frame").FixValue(self.context, AbstractValue.Make((frame, "")))
+
+    def step(self, q):
+        image = self.cam.render(q)
+        self._image.mutable_data[:] = image
+        self.tracker.GetInputPort("color_image").FixValue(self.context, self._image)
+        self.tracker.CalcForcedDiscreteVariableUpdate(self.context, self._state)
+        self.context.SetDiscreteState(self._state)
+        uv = self.tracker.GetOutputPort("light_uv").Eval(self.context).reshape(self.n, 2)
+        return uv.copy(), image
+
+
+def ramp(q_from, q_to, step_deg=1.0):
+    """Intermediate poses from q_from to q_to, at most step_deg apart on any joint."""
+    q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
+    n = max(1, int(np.ceil(np.degrees(np.max(np.abs(q_to - q_from))) / step_deg)))
+    return [q_from + (q_to - q_from) * (k / n) for k in range(1, n + 1)]
+
+
+@dataclass
+class Fig4Grid:
+    q5_deg: np.ndarray          # grid axes (absolute joint angles, deg)
+    q6_deg: np.ndarray
+    C1: np.ndarray              # [orientation, i5, i6]
+    C2: np.ndarray
+    s1: np.ndarray
+    s2: np.ndarray
+    reachable: np.ndarray       # [i5, i6] False where the pose is outside the joint limits
+    tangents: np.ndarray        # [orientation, 2]: the [u v] used
+    tangent_angles_deg: np.ndarray
+    q_center: np.ndarray
+    frame: affine.AffineFrame
+    image0: np.ndarray
+
+
+def affine_frame_by_sweep(seq: TrackedSequence, q0, amplitude_deg: float, step_deg: float = 1.0):
+    """Step 2: rotate joint 4 by ±amplitude and back while tracking; factorise."""
+    plus, minus = np.array(q0, float), np.array(q0, float)
+    plus[3] += np.deg2rad(amplitude_deg)
+    minus[3] -= np.deg2rad(amplitude_deg)
+    seq.step(q0)
+    seq.step(q0)
+    tracks = []
+    for q in ramp(q0, plus, step_deg) + ramp(plus, minus, step_deg) + ramp(minus, q0, step_deg):
+        tracks.append(seq.step(q)[0])
+    return affine.factorize(np.array(tracks))
+
+
+def compute_grid(s, q_center, span_deg: float = 20.0, n: int = 41, extra_tangent_deg=(-20.0, 20.0),
+                 on_progress=None) -> Fig4Grid:
+    """C1, C2 (and s1, s2) over joints 5, 6 within ±span of q_center, from tracked rendered
+    lights, for the contour tangent measured at q_center and for tangents rotated from it."""
+    cam = KinematicCamera(s)
+    seq = TrackedSequence(cam)
+    frame = affine_frame_by_sweep(seq, q_center, s.strategy.sweep_amplitude_deg)
+    seq.set_frame(frame)
+    uv0, image0 = seq.step(q_center)
+    ok0 = np.all(np.isfinite(uv0), axis=1)
+    Pi0, _ = affine.projection_matrix(frame.points, uv0, ok0)
+    fit = tangent.measure(image0, tangent_spec(s))
+    base = np.degrees(np.arctan2(fit.tangent[1], fit.tangent[0]))
+    angles = np.array([base] + [base + d for d in extra_tangent_deg])
+    tangents = np.column_stack([np.cos(np.deg2rad(angles)), np.sin(np.deg2rad(angles))])
+    _, _, Xi0 = affine.camera_vectors(Pi0)
+    Qs = [affine.tangent_vector(Pi0, t) for t in tangents]
+
+    off = np.linspace(-span_deg, span_deg, n)
+    q5 = np.degrees(q_center[4]) + off
+    q6 = np.degrees(q_center[5]) + off
+    shape = (len(angles), n, n)
+    C1, C2, S1, S2 = (np.full(shape, np.nan) for _ in range(4))
+    reachable = np.zeros((n, n), bool)
+    for i in range(n):
+        for j in range(n):
+            q = np.array(q_center, float)
+            q[4], q[5] = np.deg2rad(q5[i]), np.deg2rad(q6[j])
+            reachable[i, j] = bool(np.all(puma.within_limits(q, np.deg2rad(LIMIT_MARGIN_DEG))))
+    # Serpentine over the reachable grid, led in from the centre so identities carry over.
+    order = [(i, j) for i in range(n) for j in (range(n) if i % 2 == 0 else range(n - 1, -1, -1)) if reachable[i, j]]
+    q_prev = np.array(q_center, float)
+    total = len(order)
+    for k, (i, j) in enumerate(order):
+        q = np.array(q_center, float)
+        q[4], q[5] = np.deg2rad(q5[i]), np.deg2rad(q6[j])
+        for q_mid in ramp(q_prev, q, 1.0)[:-1]:
+            seq.step(q_mid)
+        uv, _ = seq.step(q)
+        q_prev = q
+        valid = np.all(np.isfinite(uv), axis=1)
+        try:
+            Pi, _ = affine.projection_matrix(frame.points, uv, valid)
+        except affine.DegenerateFrameError:
+            continue
+        for m, Q in enumerate(Qs):
+            C1[m, i, j], C2[m, i, j] = affine.c_functions(Pi, Xi0, Q)
+            S1[m, i, j], S2[m, i, j] = affine.signed_residuals(Pi, Xi0, Q)
+        if on_progress:
+            on_progress(k + 1, total)
+    return Fig4Grid(q5, q6, C1, C2, S1, S2, reachable, tangents, angles, np.asarray(q_center, float), frame, image0)
+
+
+def key_numbers(g: Fig4Grid) -> dict:
+    """For the row-aligned case (orientation 0): √(C1² + C2²) at the initial pose and at its
+    minimum over the grid, and where the minimum is."""
+    r = np.sqrt(g.C1[0] ** 2 + g.C2[0] ** 2)
+    c = len(g.q5_deg) // 2
+    k = np.nanargmin(r)
+    i, j = np.unravel_index(k, r.shape)
+    return {
+        "tangent_angle_deg": float(g.tangent_angles_deg[0]),
+        "norm_at_initial_pose": float(r[c, c]),
+        "norm_max_over_grid": float(np.nanmax(r)),
+        "norm_at_initial_over_max": float(r[c, c] / np.nanmax(r)),
+        "norm_min_over_grid": float(r[i, j]),
+        "min_at_joints_deg": [float(g.q5_deg[i]), float(g.q6_deg[j])],
+        "initial_joints_deg": [float(g.q5_deg[c]), float(g.q6_deg[c])],
+        "unreachable_fraction": float(1.0 - g.reachable.mean()),
+        "affine_sigma43": float(g.frame.sigma_ratio_43),
+    }

@@ -1,0 +1,81 @@
+"""`LightProjector`: a stand-in for RgbdSensor + LightTracker in fast studies (`--camera
+projected`). It projects the lights' true 3-D positions through the same camera, adds Gaussian
+pixel noise and drops lights hidden behind the object or outside the image. It is a simulated
+sensor: it reads the plant's body poses as a camera would see them, and the strategy downstream
+still sees only light positions. Never used for the results reported as the system's accuracy."""
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+
+
+def ray_hits_ellipsoid(origin, target, centre, R, semi_axes, margin=1.0) -> bool:
+    """Whether the segment origin→target passes through the ellipsoid (centre, rotation R of its
+    axes, semi_axes) before reaching target. margin < 1 shrinks the ellipsoid."""
+    a = np.asarray(semi_axes, float) * margin
+    o = (R.T @ (origin - centre)) / a
+    d = (R.T @ (target - origin)) / a
+    A, B, C = d @ d, 2 * o @ d, o @ o - 1.0
+    disc = B * B - 4 * A * C
+    if disc <= 0:
+        return False
+    t1 = (-B - np.sqrt(disc)) / (2 * A)
+    return 1e-9 < t1 < 1.0 - 1e-6
+
+
+def visible_light_projections(scenario, camera, X_WO: RigidTransform):
+    """True projections of the lights (n×2) and whether each is seen: inside the image and not
+    behind the object's body or head."""
+    e = scenario.end_effector
+    blockers = [(np.zeros(3), np.asarray(e.body_semi_axes, float)),
+                (np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float))]
+    R, p = X_WO.rotation().matrix(), X_WO.translation()
+    L = np.asarray(e.lights, float) @ R.T + p
+    uv = camera.project(L)
+    c = camera.X_WC.translation()
+    r = e.light_radius / np.linalg.norm(L - c, axis=1) * camera.fx
+    valid = ((uv[:, 0] - r > 0) & (uv[:, 0] + r < camera.width - 1)
+             & (uv[:, 1] - r > 0) & (uv[:, 1] + r < camera.height - 1))
+    for i in range(len(L)):
+        if valid[i]:
+            valid[i] = not any(ray_hits_ellipsoid(c, L[i], R @ ctr + p, R, ax) for ctr, ax in blockers)
+    return uv, valid
+
+
+class LightProjector(LeafSystem):
+    """Input `body_poses` (the plant's). Outputs `light_uv` (2n), `light_valid` (n)."""
+
+    def __init__(self, scenario, camera, object_body_index: int, period: float = 1.0 / 30.0,
+                 noise_px: float = 0.05, seed: int = 0):
+        super().__init__()
+        self._scenario = scenario
+        self._n = len(scenario.end_effector.lights)
+        self._cam = camera
+        self._index = int(object_body_index)
+        self._noise = float(noise_px)
+        self._rng = np.random.default_rng(seed)
+        self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
+        self._uv = self.DeclareDiscreteState(np.full(2 * self._n, np.nan))
+        self._valid = self.DeclareDiscreteState(np.zeros(self._n))
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareStateOutputPort("light_uv", self._uv)
+        self.DeclareStateOutputPort("light_valid", self._valid)
+
+    def _update(self, context, state):
+        X_WO = self._poses.Eval(context)[self._index]
+        uv, valid = visible_light_projections(self._scenario, self._cam, X_WO)
+        uv = uv + self._noise * self._rng.standard_normal(uv.shape)
+        uv[~valid] = np.nan
+        state.get_mutable_vector(self._uv).SetFromVector(uv.ravel())
+        state.get_mutable_vector(self._valid).SetFromVector(valid.astype(float))
+
+
+def projector_source(scenario, noise_px: float, seed: int):
+    """A `light_source` for build_reorientation_diagram."""
+    def make(builder, station, camera):
+        plant = station.GetSubsystemByName("plant")
+        index = int(plant.GetBodyByName("object").index())
+        proj = builder.AddSystem(LightProjector(scenario, camera, index, 1.0 / scenario.camera.fps, noise_px, seed))
+        builder.Connect(station.GetOutputPort("body_poses"), proj.GetInputPort("body_poses"))
+        return proj
+    return make

@@ -1,0 +1,79 @@
+"""`tanview render`: the camera image at the initial pose, the lights tracked on it, and the
+tracking error against the true projections (ground truth, evaluation only)."""
+import itertools
+
+import cv2
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from . import ground_truth, outputs
+from .light_tracker import LightTracker
+from .station import make_station
+
+
+def tracked_station(s):
+    """Station + LightTracker, the arm held at the initial pose."""
+    builder = DiagramBuilder()
+    station, cam = make_station(s)
+    builder.AddSystem(station)
+    n = len(s.end_effector.lights)
+    tracker = builder.AddSystem(LightTracker(n, period=1.0 / s.camera.fps, expected_size=(s.camera.width, s.camera.height)))
+    tracker.set_name("light_tracker")
+    builder.Connect(station.GetOutputPort("color_image"), tracker.GetInputPort("color_image"))
+    builder.ExportInput(station.GetInputPort("joint_desired_state"), "joint_desired_state")
+    builder.ExportOutput(tracker.GetOutputPort("light_uv"), "light_uv")
+    builder.ExportOutput(tracker.GetOutputPort("light_valid"), "light_valid")
+    builder.ExportOutput(station.GetOutputPort("color_image"), "color_image")
+    return builder.Build(), station, tracker, cam
+
+
+def match_to_truth(uv: np.ndarray, truth: np.ndarray) -> list:
+    """Tracker identity -> true light index, by the assignment of least total distance (the
+    tracker's identities come from its own deterministic rule, not from the model)."""
+    n = len(truth)
+    ok = np.all(np.isfinite(uv), axis=1)
+    best, best_cost = list(range(n)), np.inf
+    for perm in itertools.permutations(range(n)):
+        cost = sum(np.linalg.norm(uv[i] - truth[perm[i]]) for i in range(n) if ok[i])
+        if cost < best_cost:
+            best, best_cost = list(perm), cost
+    return best
+
+
+def draw_tracks(rgba: np.ndarray, uv: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    img = np.ascontiguousarray(rgba[:, :, :3]).copy()
+    for i, (p, ok) in enumerate(zip(uv, valid)):
+        if not ok:
+            continue
+        c = (int(round(p[0])), int(round(p[1])))
+        cv2.drawMarker(img, c, (255, 40, 40), cv2.MARKER_CROSS, 14, 1)
+        cv2.putText(img, str(i), (c[0] + 8, c[1] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (80, 200, 255), 1, cv2.LINE_AA)
+    return img
+
+
+def render_tracked(s, out_dir) -> dict:
+    out = outputs.prepare_dir(out_dir)
+    diagram, station, tracker, cam = tracked_station(s)
+    ctx = diagram.CreateDefaultContext()
+    q = s.initial_q()
+    plant = station.GetSubsystemByName("plant")
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), q)
+    diagram.GetInputPort("joint_desired_state").FixValue(ctx, np.r_[q, np.zeros(6)])
+    sim = Simulator(diagram, ctx)
+    sim.AdvanceTo(2.0 / s.camera.fps)
+    n = len(s.end_effector.lights)
+    uv = diagram.GetOutputPort("light_uv").Eval(ctx).reshape(n, 2)
+    valid = diagram.GetOutputPort("light_valid").Eval(ctx) > 0.5
+    image = np.array(diagram.GetOutputPort("color_image").Eval(ctx).data, copy=True)
+    truth = ground_truth.true_light_projections(s, cam, plant.GetPositions(plant.GetMyContextFromRoot(ctx)))
+    match = match_to_truth(uv, truth)
+    err = np.array([np.linalg.norm(uv[i] - truth[match[i]]) if valid[i] else np.nan for i in range(n)])
+    outputs.write_png(out / "render.png", draw_tracks(image, uv, valid))
+    rows = ["light  model#      u (px)      v (px)   error (px)"]
+    for i in range(n):
+        rows.append(f"{i:5d}  {match[i]:6d}  {uv[i, 0]:10.3f}  {uv[i, 1]:10.3f}  "
+                    + (f"{err[i]:10.3f}" if valid[i] else "   invalid"))
+    rms = float(np.sqrt(np.nanmean(err ** 2))) if valid.any() else float("nan")
+    rows.append(f"RMS tracking error {rms:.3f} px over {int(valid.sum())}/{n} lights; image: {out / 'render.png'}")
+    return {"uv": uv, "valid": valid, "truth": truth, "error_px": err, "rms_px": rms, "table": "\n".join(rows)}
