@@ -167,6 +167,35 @@ def validate(s: Scenario) -> Scenario:
     return s
 
 
+def _check_types(value, schema, path: str) -> None:
+    """Name the offending key: yaml_load_typed's own errors ("invalid literal for int()") do not."""
+    import typing
+    if dataclasses.is_dataclass(schema):
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{path or 'scenario'} must be a mapping of keys, got {value!r}")
+        hints = typing.get_type_hints(schema)
+        for key, v in value.items():
+            where = f"{path}.{key}" if path else str(key)
+            if key not in hints:
+                raise ScenarioError(f"unknown key {where!r}")
+            _check_types(v, hints[key], where)
+        return
+    origin = typing.get_origin(schema)
+    if origin is list:
+        if not isinstance(value, list):
+            raise ScenarioError(f"{path} must be a list, got {value!r}")
+        (item,) = typing.get_args(schema) or (None,)
+        for i, v in enumerate(value):
+            if item is not None:
+                _check_types(v, item, f"{path}[{i}]")
+        return
+    ok = {int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+          float: lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+          str: lambda v: isinstance(v, str), bool: lambda v: isinstance(v, bool)}.get(schema)
+    if ok is not None and not ok(value):
+        raise ScenarioError(f"{path} must be {schema.__name__}, got {value!r}")
+
+
 def load_scenario(filename=None, data: str | None = None) -> Scenario:
     """Load and validate a scenario: the packaged default (`default.yaml`) overridden by the keys
     of `filename` or of the YAML text `data`.
@@ -177,6 +206,18 @@ def load_scenario(filename=None, data: str | None = None) -> Scenario:
         filename = DEFAULT_SCENARIO
     if filename is not None and not Path(filename).is_file():
         raise ScenarioError(f"scenario file not found: {filename}")
+    import yaml
+    try:
+        text = data if data is not None else Path(filename).read_text()
+        raw = yaml.safe_load(text)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"cannot read scenario {filename}: {exc}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ScenarioError(f"bad scenario {filename or '<data>'}: not valid YAML{where}: "
+                            f"{getattr(exc, 'problem', None) or 'parse error'}") from None
+    _check_types({} if raw is None else raw, Scenario, "")
     try:
         # A scenario file or snippet overrides the packaged default scenario key by key.
         base = yaml_load_typed(schema=Scenario, filename=str(DEFAULT_SCENARIO), defaults=Scenario())
