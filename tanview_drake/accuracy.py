@@ -12,7 +12,9 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from . import ground_truth, puma
+from pydrake.math import RigidTransform
+
+from . import blobs, ground_truth, puma
 from .light_projector import projector_source, visible_light_projections
 from .reorientation import public, run_reorientation
 from .station import camera_model
@@ -27,26 +29,40 @@ def goal_pose(s) -> np.ndarray:
     return ground_truth.solve_goal(s, cam, s.initial_q(), ground_truth.head_apex(s))
 
 
-def _start_ok(s, cam, q) -> bool:
-    """Experiment design (not control): the start pose is within the joint limits and shows all
-    lights, apart from each other and not hidden by the object."""
+def _start_ok(s, cam, q, render=None) -> bool:
+    """Experiment design (not control): the start pose is within the joint limits, and over the
+    joint-4 sweep made there every light is seen, apart from the others and not hidden: by the
+    true geometry of the object and, when `render` is given, in the rendered image too (the arm
+    can hide a light as well)."""
     if not np.all(puma.within_limits(q, np.deg2rad(START_MARGIN_DEG))):
         return False
-    from pydrake.math import RigidTransform
-    uv, valid = visible_light_projections(s, cam, RigidTransform(ground_truth.object_pose(s, q)))
     e = s.end_effector
-    if not valid.all():
-        return False
+    amp = np.deg2rad(s.strategy.sweep_amplitude_deg)
     r_px = e.light_radius * cam.fx / s.camera.distance_m
-    d = np.linalg.norm(uv[:, None] - uv[None], axis=2) + np.eye(len(uv)) * 1e9
-    return bool(d.min() > 4.0 * r_px)
+    for d4 in (-amp, -amp / 2, 0.0, amp / 2, amp):
+        qs = np.array(q, float)
+        qs[3] += d4
+        uv, valid = visible_light_projections(s, cam, RigidTransform(ground_truth.object_pose(s, qs)))
+        if not valid.all():
+            return False
+        d = np.linalg.norm(uv[:, None] - uv[None], axis=2) + np.eye(len(uv)) * 1e9
+        if d.min() < 4.0 * r_px:
+            return False
+        if render is not None:
+            b = blobs.detect_blobs(render(qs))
+            if (len(b) != len(uv) or b.touches_border.any() or blobs.merged_flags(b.areas).any()
+                    or blobs.partial_flags(b.areas).any()):
+                return False
+    return True
 
 
 def start_poses(s, n_runs: int, seed: int, spread_deg: float = 45.0):
     """Seeded start poses: joints 5 and 6 uniform within ±spread of the goal; a draw outside the
-    joint limits or hiding a light is drawn again (from the run's own stream, so a run's start
-    depends only on (seed, run index))."""
-    cam = camera_model(s)
+    joint limits, or where a light would be hidden during the sweep, is drawn again (from the
+    run's own stream, so a run's start depends only on (seed, run index))."""
+    from .fig4 import KinematicCamera
+    kin = KinematicCamera(s)
+    cam = kin.camera
     qg = goal_pose(s)
     starts = []
     for k in range(n_runs):
@@ -54,7 +70,7 @@ def start_poses(s, n_runs: int, seed: int, spread_deg: float = 45.0):
         for _ in range(1000):
             q = qg.copy()
             q[4:6] += np.deg2rad(rng.uniform(-spread_deg, spread_deg, 2))
-            if _start_ok(s, cam, q):
+            if _start_ok(s, cam, q, kin.render):
                 break
         else:
             raise RuntimeError(f"no admissible start pose for run {k}")
