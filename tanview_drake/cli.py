@@ -3,8 +3,6 @@ Bad input prints one line naming the problem, never a traceback."""
 import argparse
 import sys
 
-import numpy as np
-
 from .outputs import OutputError
 from .scenario import ScenarioError
 
@@ -77,11 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
     _add_meshcat(p)
     p.set_defaults(func=cmd_reorient)
-    try:
-        from . import experiments
-        experiments.add_commands(sub, _add_common, _add_meshcat)
-    except ImportError:
-        pass
+    from . import experiments
+    experiments.add_commands(sub, _add_common, _add_meshcat)
     return parser
 
 

@@ -102,9 +102,10 @@ def affine_frame_by_sweep(seq: TrackedSequence, q0, amplitude_deg: float, step_d
 
 
 def compute_grid(s, q_center, span_deg: float = 20.0, n: int = 41, extra_tangent_deg=(-20.0, 20.0),
-                 on_progress=None) -> Fig4Grid:
-    """C1, C2 (and s1, s2) over joints 5, 6 within ±span of q_center, from tracked rendered
-    lights, for the contour tangent measured at q_center and for tangents rotated from it."""
+                 on_progress=None, grid_offset_deg=(0.0, 0.0), span6_deg: float | None = None) -> Fig4Grid:
+    """C1, C2 (and s1, s2) over joints 5, 6 within ±span of q_center (shifted by
+    `grid_offset_deg`; joint 6 may have its own `span6_deg`), from tracked rendered lights, for
+    the contour tangent measured at q_center and for tangents rotated from it."""
     cam = KinematicCamera(s)
     seq = TrackedSequence(cam)
     frame = affine_frame_by_sweep(seq, q_center, s.strategy.sweep_amplitude_deg)
@@ -119,9 +120,9 @@ def compute_grid(s, q_center, span_deg: float = 20.0, n: int = 41, extra_tangent
     _, _, Xi0 = affine.camera_vectors(Pi0)
     Qs = [affine.tangent_vector(Pi0, t) for t in tangents]
 
-    off = np.linspace(-span_deg, span_deg, n)
-    q5 = np.degrees(q_center[4]) + off
-    q6 = np.degrees(q_center[5]) + off
+    off = np.linspace(-1.0, 1.0, n)
+    q5 = np.degrees(q_center[4]) + grid_offset_deg[0] + span_deg * off
+    q6 = np.degrees(q_center[5]) + grid_offset_deg[1] + (span6_deg or span_deg) * off
     shape = (len(angles), n, n)
     C1, C2, S1, S2 = (np.full(shape, np.nan) for _ in range(4))
     reachable = np.zeros((n, n), bool)
@@ -158,7 +159,7 @@ def key_numbers(g: Fig4Grid) -> dict:
     """For the row-aligned case (orientation 0): √(C1² + C2²) at the initial pose and at its
     minimum over the grid, and where the minimum is."""
     r = np.sqrt(g.C1[0] ** 2 + g.C2[0] ** 2)
-    c = len(g.q5_deg) // 2
+    c = len(g.q5_deg) // 2  # the initial pose (key numbers are for an unshifted grid)
     k = np.nanargmin(r)
     i, j = np.unravel_index(k, r.shape)
     return {

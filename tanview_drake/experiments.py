@@ -1,0 +1,218 @@
+"""The paper's Section-5 experiments as `tanview` sub-commands: `fig4` (the predicted variation of
+the control vector and one run over it) and `accuracy` (re-orientation accuracy from random
+starts). Each writes its data and figures to --out and prints its key numbers."""
+import json
+
+import numpy as np
+
+from . import outputs, plots
+from .progress import Progress
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures
+def _limit_overlay(ax, g):
+    """Hatch the grid poses the arm cannot reach (joint limits) and, differently, those where
+    fewer than 4 lights were tracked (C undefined): shown, not silently clipped."""
+    notes = []
+    blocked = (~g.reachable).T.astype(float)
+    if blocked.any():
+        ax.contourf(g.q5_deg, g.q6_deg, blocked, levels=[0.5, 1.5], colors="none", hatches=["////"])
+        ax.contour(g.q5_deg, g.q6_deg, blocked, levels=[0.5], colors="k", linewidths=1.0)
+        notes.append("//// beyond joint limits")
+    lost = (g.reachable & ~np.isfinite(g.C1[0])).T.astype(float)
+    if lost.any():
+        ax.contourf(g.q5_deg, g.q6_deg, lost, levels=[0.5, 1.5], colors=[(0.6, 0.6, 0.6, 0.5)])
+        notes.append("grey: < 4 lights tracked")
+    if notes:
+        ax.text(0.02, 0.02, "; ".join(notes), transform=ax.transAxes, fontsize=7,
+                bbox=dict(facecolor="white", alpha=0.8, lw=0))
+
+
+def figure_surfaces(g, title_prefix=""):
+    """Figure 4(a),(b): C1 and C2 over joints 5 and 6 (surface and contour plot each)."""
+    import matplotlib.pyplot as plt
+    with plots.style():
+        fig = plt.figure(figsize=(12, 8.5))
+        X, Y = np.meshgrid(g.q5_deg, g.q6_deg)
+        for k, (name, Z) in enumerate((("C1", g.C1[0].T), ("C2", g.C2[0].T))):
+            ax = fig.add_subplot(2, 2, 1 + 2 * k, projection="3d")
+            ax.plot_surface(X, Y, np.where(np.isfinite(Z), Z, np.nan), cmap="viridis", linewidth=0, antialiased=True)
+            ax.set_xlabel("joint 5 (deg)")
+            ax.set_ylabel("joint 6 (deg)")
+            ax.set_zlabel(name)
+            ax.set_title(f"{title_prefix}({'ab'[k]}) {name}")
+            ax2 = fig.add_subplot(2, 2, 2 + 2 * k)
+            cs = ax2.contour(g.q5_deg, g.q6_deg, Z, levels=14, cmap="viridis")
+            ax2.clabel(cs, fontsize=6, fmt="%.2f")
+            c = len(g.q5_deg) // 2
+            ax2.plot(g.q5_deg[c], g.q6_deg[c], "k+", ms=12, label="initial pose")
+            _limit_overlay(ax2, g)
+            ax2.set_xlabel("joint 5 (deg)")
+            ax2.set_ylabel("joint 6 (deg)")
+            ax2.set_title(f"{name} contours (T_p(S) along a row at the initial pose)")
+            ax2.legend(loc="upper right")
+        fig.tight_layout()
+    return fig
+
+
+def figure_valleys(g):
+    """The valleys of C1 and C2 'shift' when [u v] is not along the rows at the initial pose."""
+    import matplotlib.pyplot as plt
+    m = len(g.tangent_angles_deg)
+    with plots.style():
+        fig, axes = plt.subplots(2, m, figsize=(4.2 * m, 7.5), squeeze=False)
+        for j in range(m):
+            for k, (name, A) in enumerate((("C1", g.C1), ("C2", g.C2))):
+                ax = axes[k, j]
+                ax.contour(g.q5_deg, g.q6_deg, A[j].T, levels=12, cmap="viridis")
+                ax.contour(g.q5_deg, g.q6_deg, A[j].T, levels=[0.01], colors="r", linewidths=1.5)
+                _limit_overlay(ax, g)
+                ax.set_title(f"{name}, tangent {g.tangent_angles_deg[j]:+.1f} deg")
+                ax.set_xlabel("joint 5 (deg)")
+                ax.set_ylabel("joint 6 (deg)")
+        fig.suptitle("Valleys (red: C = 0.01) for three orientations of [u v]")
+        fig.tight_layout()
+    return fig
+
+
+def figure_run(g, run):
+    """Figure 4(c)–(f): the strategy's joint path over the contours of C1 and of C2, and the
+    initial and final images (the rod shows the tangent plane)."""
+    import matplotlib.pyplot as plt
+    path = np.degrees(np.array([[h[3], h[4]] for h in run["history"]])) if run["history"] else np.zeros((0, 2))
+    q0 = np.asarray(run["q0_deg"])
+    path = np.vstack([q0[4:6], path]) if len(path) else q0[None, 4:6]
+    with plots.style():
+        fig, axes = plt.subplots(2, 2, figsize=(11, 9))
+        for ax, (name, A) in zip(axes[0], (("C1", g.C1), ("C2", g.C2))):
+            plots.joint_path_over_contours(ax, g.q5_deg, g.q6_deg, A[0].T, path[:, 0], path[:, 1],
+                                           title=f"joint path over {name}", log=True)
+            _limit_overlay(ax, g)
+        for ax, key, title in ((axes[1, 0], "_image0", "(c) initial image"), (axes[1, 1], "_image_final", "(d) final image")):
+            img = run.get(key)
+            if img is not None:
+                ax.imshow(img[:, :, :3])
+            ax.set_title(title + (f", rod {run['rod_angle_deg']:.2f} deg off the rows" if key == "_image_final" else ""))
+            ax.axis("off")
+        fig.tight_layout()
+    return fig
+
+
+# ---------------------------------------------------------------------------------------------
+def fig4_experiment(s, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=None) -> dict:
+    from . import accuracy, fig4
+    from .reorientation import run_reorientation
+    out = outputs.prepare_dir(out_dir)
+    total = 2 * n * n
+    done = [0]
+    with Progress(total, "fig4") as bar:
+        def tick(k, _):
+            bar.update(done[0] + k)
+        q_goal = accuracy.goal_pose(s)
+        g_row = fig4.compute_grid(s, q_goal, span_deg=span_deg, n=n, on_progress=tick)
+        done[0] = n * n
+        run = run_reorientation(s, meshcat=meshcat)
+        # The run's grid covers its path: centred between start and end, wide enough for both.
+        d = np.asarray(run["final_joints_deg"][4:6]) - np.degrees(s.initial_q()[4:6])
+        g_run = fig4.compute_grid(s, s.initial_q(), span_deg=max(span_deg, abs(d[0]) / 2 + 8), n=n,
+                                  extra_tangent_deg=(), on_progress=tick, grid_offset_deg=d / 2,
+                                  span6_deg=max(span_deg, abs(d[1]) / 2 + 8))
+        bar.update(total)
+    key = fig4.key_numbers(g_row)
+    key["strategy_run"] = {k: run[k] for k in ("converged", "control_updates", "tangent_plane_error_deg",
+                                               "rod_angle_deg", "final_joints_deg")}
+    key["grid"] = {"n": n, "span_deg": span_deg, "resolution": [s.camera.width, s.camera.height]}
+    for name, g in (("row_aligned", g_row), ("run", g_run)):
+        outputs.write_npz(out / f"fig4_{name}.npz", q5_deg=g.q5_deg, q6_deg=g.q6_deg, C1=g.C1, C2=g.C2, s1=g.s1,
+                          s2=g.s2, reachable=g.reachable, tangent_angles_deg=g.tangent_angles_deg)
+    outputs.save_figure(out / "fig4_ab.png", figure_surfaces(g_row))
+    outputs.save_figure(out / "fig4_valleys.png", figure_valleys(g_row))
+    outputs.save_figure(out / "fig4_cf.png", figure_run(g_run, run))
+    outputs.write_json(out / "fig4.json", key)
+    return key
+
+
+def accuracy_experiment(s, out_dir, runs: int, workers: int, camera: str, noise_px: float, seed: int) -> dict:
+    from . import accuracy, fig4
+    out = outputs.prepare_dir(out_dir)
+    with Progress(runs, f"accuracy ({camera})") as bar:
+        done = []
+
+        def on_result(rec):
+            done.append(rec)
+            bar.update(len(done), f"run {rec['run']}: {rec['joint_error_deg']:.3f} deg")
+        res = accuracy.run_accuracy(s, n_runs=runs, workers=workers, camera=camera, noise_px=noise_px,
+                                    seed=seed, on_result=on_result)
+    outputs.write_json(out / "accuracy.json", res)
+    # Figure 4(j): one run's path over √(C1² + C2²) around the goal, from the recorded goal view.
+    try:
+        q_goal = np.deg2rad(res["goal_joints_deg"])
+        g = fig4.compute_grid(s, q_goal, span_deg=45.0, n=31, extra_tangent_deg=())
+        rec = res["runs"][0]
+        path = np.array([rec["start_joints_deg"][4:6]] + rec["path_deg"])
+        import matplotlib.pyplot as plt
+        with plots.style():
+            fig, ax = plt.subplots(figsize=(6.5, 5.5))
+            plots.joint_path_over_contours(ax, g.q5_deg, g.q6_deg, np.sqrt(g.C1[0] ** 2 + g.C2[0] ** 2).T,
+                                           path[:, 0], path[:, 1], title="(j) run 0 over sqrt(C1^2 + C2^2)")
+            _limit_overlay(ax, g)
+            ax.plot(np.degrees(q_goal[4]), np.degrees(q_goal[5]), "kx", ms=10)
+        outputs.save_figure(out / "fig4j.png", fig)
+    except Exception as exc:  # the figure is a view of the data; the data is already written
+        print(f"tanview: warning: Figure 4(j) not drawn: {exc}")
+    return res
+
+
+# ---------------------------------------------------------------------------------------------
+def _positive_int(text):
+    v = int(text)
+    if v < 1:
+        raise ValueError(text)
+    return v
+
+
+def add_commands(sub, add_common, add_meshcat):
+    p = sub.add_parser("fig4", help="Figure 4(a)-(f): C1, C2 over joints 5 and 6, and one run over them")
+    add_common(p, "out/fig4")
+    p.add_argument("--grid", type=_positive_int, default=41, help="grid points per joint (default 41)")
+    p.add_argument("--span", type=float, default=20.0, help="grid half-width in degrees (default 20)")
+    add_meshcat(p)
+    p.set_defaults(func=cmd_fig4)
+
+    p = sub.add_parser("accuracy", help="re-orientation accuracy from random starts (Figure 4(g)-(j))")
+    add_common(p, "out/accuracy")
+    p.add_argument("--runs", type=_positive_int, default=20)
+    p.add_argument("--workers", type=_positive_int, default=1)
+    p.add_argument("--residual", choices=("paper", "signed"), default=None)
+    p.add_argument("--camera", choices=("rendered", "projected"), default="rendered")
+    p.add_argument("--noise-px", type=float, default=0.05,
+                   help="pixel noise of --camera projected (default: the rendered tracker's measured error)")
+    p.add_argument("--seed", type=int, default=None)
+    p.set_defaults(func=cmd_accuracy)
+
+
+def cmd_fig4(args) -> int:
+    from .cli import UsageError, _meshcat, _scenario
+    if args.grid < 3 or args.grid % 2 == 0:
+        raise UsageError("--grid must be an odd number >= 3 (the initial pose is the centre)")
+    if not 0 < args.span <= 60:
+        raise UsageError("--span must be in (0, 60] degrees")
+    s = _scenario(args)
+    key = fig4_experiment(s, args.out, n=args.grid, span_deg=args.span, meshcat=_meshcat(args))
+    print(json.dumps({k: key[k] for k in ("norm_at_initial_pose", "norm_at_initial_over_max", "min_at_joints_deg",
+                                          "initial_joints_deg")}, indent=1))
+    print(f"outputs in {args.out}")
+    return 0
+
+
+def cmd_accuracy(args) -> int:
+    from .cli import UsageError, _scenario
+    if args.noise_px < 0:
+        raise UsageError("--noise-px must be >= 0")
+    s = _scenario(args)
+    res = accuracy_experiment(s, args.out, args.runs, args.workers, args.camera, args.noise_px,
+                              s.seed if args.seed is None else args.seed)
+    print(json.dumps(res["summary"], indent=1))
+    print(f"outputs in {args.out}")
+    return 0 if res["summary"]["converged_fraction"] == 1.0 else 1
