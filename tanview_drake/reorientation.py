@@ -1,6 +1,7 @@
 """The whole re-orientation diagram: station + LightTracker + AffineEstimator + CEvaluator +
 AdaptiveController + ReorientationSupervisor, and `run_reorientation`, which simulates it and
 returns what happened, with ground-truth figures computed afterwards for evaluation."""
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -59,7 +60,7 @@ class ReorientationDiagram:
 
 def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_start=None,
                                 tangential_range_deg: float = 0.0, light_source=None,
-                                diagram_hook=None) -> ReorientationDiagram:
+                                diagram_hook=None, supervisor_overrides=None) -> ReorientationDiagram:
     """Wire the strategy. `light_source`, if given, is a callable (builder, station, camera) ->
     system with outputs `light_uv` and `light_valid` that replaces the rendered tracker (the
     `--camera projected` studies); the supervisor still reads the rendered image in Step 3.
@@ -82,8 +83,10 @@ def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_star
     controller = builder.AddSystem(AdaptiveController(
         period=c.period_s, probe_step=np.deg2rad(c.probe_deg), max_step=np.deg2rad(c.max_step_deg),
         min_update_step=np.deg2rad(c.min_update_deg), max_condition=c.max_condition))
-    supervisor = builder.AddSystem(ReorientationSupervisor(
-        supervisor_params(s, q_home, run_start, tangential_range_deg)))
+    params = supervisor_params(s, q_home, run_start, tangential_range_deg)
+    if supervisor_overrides:
+        params = dataclasses.replace(params, **supervisor_overrides)
+    supervisor = builder.AddSystem(ReorientationSupervisor(params))
     for sys_, name in ((estimator, "affine_estimator"), (evaluator, "c_evaluator"),
                        (controller, "adaptive_controller"), (supervisor, "reorientation_supervisor")):
         sys_.set_name(name)
@@ -180,11 +183,12 @@ def run_reorientation(s: Scenario, meshcat=None, q0=None, run_start=None, tangen
     q0 = s.initial_q() if q0 is None else np.asarray(q0, float)
     d = build_reorientation_diagram(s, meshcat, q_home=q0, run_start=run_start,
                                     tangential_range_deg=tangential_range_deg, light_source=light_source,
-                                    diagram_hook=diagram_hook)
+                                    diagram_hook=diagram_hook, supervisor_overrides=supervisor_overrides)
     if max_time is None:
-        st = s.strategy
-        max_time = (st.sweep_duration_s + 6 + s.controller.max_updates * s.controller.period_s
-                    + 4 * st.step8_range_deg / st.step8_speed_deg_s + 8 + 6 * tangential_range_deg / 10.0)
+        p = d.supervisor.p
+        extra = 4 * (p.tangential_range + p.comparison_range) / p.tangential_speed
+        max_time = (p.sweep_duration + 12 + p.max_updates * p.control_period
+                    + 4 * p.step8_range / p.step8_speed + 8 + extra)
     wall0 = time.perf_counter()
     image0 = None
     if keep_images:

@@ -19,7 +19,7 @@ from . import affine, motion, tangent
 from .affine_estimator import FRAME_FAILED, FRAME_READY
 
 PHASES = ("init", "record_reference", "move_to_start", "sweep", "settle", "build_frame", "measure_tangent",
-          "servo", "restore_view", "tangential", "done", "failed")
+          "servo", "restore_view", "tangential", "comparison", "done", "failed")
 PHASE_CODE = {name: i for i, name in enumerate(PHASES)}
 
 
@@ -48,9 +48,12 @@ class SupervisorParams:
     # and contour tangent), move to `q_run_start` while tracking, then drive back to that view.
     record_reference: bool = False
     q_run_start: np.ndarray | None = None
-    # Tangential viewpoint control after Step 8 (joint-4 range in rad; 0 = none).
+    # Tangential viewpoint control after Step 8 (joint-4 range in rad; 0 = none), then, for
+    # comparison, the same kind of sweep of a joint that is not normal to T_p(S) (index, rad).
     tangential_range: float = 0.0
     tangential_speed: float = np.deg2rad(10.0)
+    comparison_joint: int = 4
+    comparison_range: float = 0.0
 
 
 @dataclass
@@ -375,19 +378,29 @@ class ReorientationSupervisor(LeafSystem):
 
     # Tangential viewpoint control (after Step 8) ------------------------------------------
     def _start_tangential(self, s, t):
+        s.step8["q4_restored"] = float(self._command(s)[3])
+        self._start_joint_sweep(s, t, 3, self.p.tangential_range, "tangential")
+
+    def _start_joint_sweep(self, s, t, joint, rng, phase):
+        """q -> q - rng -> q + rng -> q on one joint (bounded by the limits) at tangential_speed."""
         q = self._command(s)
         lo, hi = q.copy(), q.copy()
-        lo[3] -= self.p.tangential_range
-        hi[3] += self.p.tangential_range
+        lo[joint] -= rng
+        hi[joint] += rng
         lo, hi = self._clip(lo), self._clip(hi)
         v = self.p.tangential_speed
-        s.plan = [(lo, motion.blend_duration(q, lo, v), "tangential"),
-                  (hi, motion.blend_duration(lo, hi, v), "tangential"),
-                  (q, motion.blend_duration(hi, q, v), "tangential")]
-        s.step8["q4_restored"] = float(q[3])
-        self._enter(s, "tangential", t)
+        s.plan = [(lo, motion.blend_duration(q, lo, v), phase), (hi, motion.blend_duration(lo, hi, v), phase),
+                  (q, motion.blend_duration(hi, q, v), phase)]
+        self._enter(s, phase, t)
 
     def _phase_tangential(self, context, s, t):
+        if self._queue(s, t):
+            if self.p.comparison_range > 0:
+                self._start_joint_sweep(s, t, self.p.comparison_joint, self.p.comparison_range, "comparison")
+            else:
+                self._enter(s, "done", t)
+
+    def _phase_comparison(self, context, s, t):
         if self._queue(s, t):
             self._enter(s, "done", t)
 

@@ -60,7 +60,8 @@ class EndEffectorParams:
 class ContourPointParams:
     # head_top: the head's silhouette point farthest along the object's image axis (body -> head);
     # image_point: `point_px` snapped to the silhouette; tangent_angle: the contour point whose
-    # tangent has angle `tangent_angle_deg` in the image.
+    # tangent has angle `tangent_angle_deg` in the image; image_line: the plane whose image is the
+    # line through `point_px` at `tangent_angle_deg` (no contour involved).
     mode: str = "head_top"
     point_px: list[float] = field(default_factory=list)
     tangent_angle_deg: float = 0.0
@@ -156,10 +157,11 @@ def validate(s: Scenario) -> Scenario:
         raise ScenarioError(f"controller.residual must be 'signed' or 'paper', got {s.controller.residual!r}")
     if s.controller.period_s <= 0:
         raise ScenarioError(f"controller.period_s must be positive, got {s.controller.period_s}")
-    if s.contour_point.mode not in ("head_top", "image_point", "tangent_angle"):
-        raise ScenarioError(f"contour_point.mode must be head_top, image_point or tangent_angle, got {s.contour_point.mode!r}")
-    if s.contour_point.mode == "image_point" and len(s.contour_point.point_px) != 2:
-        raise ScenarioError("contour_point.point_px must be [x, y] when mode is image_point")
+    modes = ("head_top", "uppermost", "image_point", "tangent_angle", "image_line")
+    if s.contour_point.mode not in modes:
+        raise ScenarioError(f"contour_point.mode must be one of {', '.join(modes)}, got {s.contour_point.mode!r}")
+    if s.contour_point.mode in ("image_point", "image_line") and len(s.contour_point.point_px) != 2:
+        raise ScenarioError(f"contour_point.point_px must be [x, y] when mode is {s.contour_point.mode}")
     if s.image_noise_std < 0:
         raise ScenarioError(f"image_noise_std must be >= 0, got {s.image_noise_std}")
     if s.plant_time_step <= 0:

@@ -18,7 +18,7 @@ class ContourError(ValueError):
 
 @dataclass
 class TangentSpec:
-    mode: str = "head_top"                 # head_top | uppermost | image_point | tangent_angle
+    mode: str = "head_top"                 # head_top | uppermost | image_point | tangent_angle | image_line
     point_px: list = field(default_factory=list)
     tangent_angle_deg: float = 0.0
     half_window_px: float = 15.0           # local smoothness check (polynomial fit)
@@ -68,7 +68,15 @@ def object_silhouette(rgba: np.ndarray, spec: TangentSpec):
 
 
 def measure(rgba: np.ndarray, spec: TangentSpec) -> TangentMeasurement:
-    """Find p's projection by `spec.mode` and fit the contour tangent there."""
+    """Find p's projection by `spec.mode` and fit the contour tangent there. `image_line` takes
+    the plane's image line as given (point `point_px`, angle `tangent_angle_deg`): any plane
+    whose intersection with the image is known (§1), no contour needed."""
+    if spec.mode == "image_line":
+        a = np.deg2rad(spec.tangent_angle_deg)
+        t = np.array([np.cos(a), np.sin(a)])
+        t = t if t[0] > 0 or (t[0] == 0 and t[1] > 0) else -t
+        return TangentMeasurement(np.asarray(spec.point_px, float), t, float((spec.tangent_angle_deg + 90) % 180 - 90),
+                                  float("nan"), 0.0, spec.mode)
     mask, c = object_silhouette(rgba, spec)
     h = spec.half_window_px
     if spec.mode == "head_top":
