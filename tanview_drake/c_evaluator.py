@@ -42,7 +42,7 @@ class CEvaluator(LeafSystem):
         Pi, _ = affine.vector_to_pi(self._pi.Eval(context))
         plane = self._plane.Eval(context)
         Xi0, Q = plane[:3], plane[3:]
-        C = np.array(affine.c_functions(Pi, Xi0, Q), float)
         s = np.array(affine.signed_residuals(Pi, Xi0, Q), float)
+        C = s * s  # C_i = s_i² exactly (affine.signed_residuals); one null-space solve serves both
         return np.array([C, s, s if self.residual == "signed" else C])
 

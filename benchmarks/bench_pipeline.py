@@ -1,0 +1,122 @@
+"""Speed of the pipeline, measured in one run and printed side by side (ratios, not timed tests):
+
+- median render time of one 640×480 colour frame, and of the LightTracker's update on it;
+- real-time factor of the station with the 30 Hz tracker, against the render-only bound
+  1 / (30 × render time);
+- cost of one AdaptiveController update and of one CEvaluator evaluation.
+
+Usage: .venv/bin/python benchmarks/bench_pipeline.py [--width 640 --height 480 --seconds 5]
+"""
+import argparse
+import time
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+from tanview_drake import affine
+from tanview_drake.adaptive_controller import AdaptiveController
+from tanview_drake.c_evaluator import CEvaluator
+from tanview_drake.fig4 import KinematicCamera
+from tanview_drake.render import tracked_station
+from tanview_drake.scenario import load_scenario
+
+
+def median_time(fn, n):
+    ts = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds for the real-time factor")
+    args = ap.parse_args()
+    s = load_scenario(data=f"camera: {{width: {args.width}, height: {args.height}}}")
+
+    # Render: a new pose each frame so nothing is cached.
+    cam = KinematicCamera(s)
+    q0 = s.initial_q()
+    k = [0]
+
+    def render():
+        q = q0.copy()
+        q[3] += 1e-4 * k[0]
+        k[0] += 1
+        cam.render(q)
+    render()
+    t_render = median_time(render, 60)
+
+    # Tracker update on a rendered frame (forced update on its own context).
+    from tanview_drake.fig4 import TrackedSequence
+    seq = TrackedSequence(cam)
+    seq.step(q0)
+    image = cam.render(q0)
+    seq._image.mutable_data[:] = image
+    seq.tracker.GetInputPort("color_image").FixValue(seq.context, seq._image)
+
+    def track():
+        seq.tracker.CalcForcedDiscreteVariableUpdate(seq.context, seq._state)
+    t_track = median_time(track, 200)
+
+    # Station + 30 Hz tracker, arm moving (joint 4 sinusoid) so frames differ.
+    diagram, station, tracker, _ = tracked_station(s)
+    ctx = diagram.CreateDefaultContext()
+    plant = station.GetSubsystemByName("plant")
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), q0)
+    diagram.GetInputPort("joint_desired_state").FixValue(ctx, np.r_[q0, np.zeros(6)])
+    sim = Simulator(diagram, ctx)
+    sim.Initialize()
+    t0 = time.perf_counter()
+    sim.AdvanceTo(args.seconds)
+    rtf = args.seconds / (time.perf_counter() - t0)
+    bound = 1.0 / (30.0 * t_render)
+
+    # Controller and evaluator costs.
+    # A lone controller in a Simulator: one AdvanceTo per 1 Hz update (includes the small
+    # Simulator overhead, so it bounds the update cost from above).
+    ctrl = AdaptiveController(period=1.0)
+    csim = Simulator(ctrl)
+    cctx = csim.get_mutable_context()
+    ctrl.GetInputPort("enable").FixValue(cctx, [1.0])
+    kk = [0]
+
+    def control():
+        q = ctrl.GetOutputPort("joint_offsets").Eval(cctx)
+        ctrl.GetInputPort("control_vector").FixValue(cctx, np.array([[1.2, 0.3], [-0.4, 0.9]]) @ (q - 0.05))
+        csim.AdvanceTo(kk[0] + 0.5)
+        kk[0] += 1
+    t_ctrl = median_time(control, 300)
+
+    ev = CEvaluator("signed")
+    ectx = ev.CreateDefaultContext()
+    R = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))[0]
+    Pi0 = R[:2]
+    _, _, Xi0 = affine.camera_vectors(Pi0)
+    ev.GetInputPort("tangent_plane").FixValue(ectx, np.r_[Xi0, affine.tangent_vector(Pi0, [0.8, 0.6])])
+    ev.GetInputPort("tangent_plane_valid").FixValue(ectx, [1.0])
+    ev.GetInputPort("projection_valid").FixValue(ectx, [1.0])
+    j = [0]
+
+    def evaluate():
+        j[0] += 1
+        ev.GetInputPort("projection").FixValue(ectx, affine.pi_to_vector(Pi0 + 1e-3 * j[0], np.zeros(2)))
+        ev.GetOutputPort("control_vector").Eval(ectx)
+    t_eval = median_time(evaluate, 500)
+
+    print(f"resolution                         {args.width}x{args.height}")
+    print(f"render per frame (median)          {1e3 * t_render:7.2f} ms")
+    print(f"tracker update per frame (median)  {1e3 * t_track:7.2f} ms   (goal <= 2 ms at 640x480)")
+    print(f"render-only real-time bound        {bound:7.2f} x   (1 / (30 x render))")
+    print(f"station + 30 Hz tracker            {rtf:7.2f} x real time = {100 * rtf / bound:5.1f} % of the bound"
+          "   (goal >= 90 %)")
+    print(f"AdaptiveController update          {1e3 * t_ctrl:7.3f} ms   (goal <= 1 ms)")
+    print(f"CEvaluator evaluation              {1e3 * t_eval:7.3f} ms   (goal <= 0.2 ms)")
+
+
+if __name__ == "__main__":
+    main()
