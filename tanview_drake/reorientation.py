@@ -175,7 +175,7 @@ def plant_positions(d: ReorientationDiagram, context) -> np.ndarray:
 def run_reorientation(s: Scenario, meshcat=None, q0=None, run_start=None, tangential_range_deg: float = 0.0,
                       light_source=None, max_time: float | None = None, on_progress=None,
                       keep_images: bool = True, diagram_hook=None, after_run=None, before_run=None,
-                      realtime_rate: float | None = None) -> dict:
+                      realtime_rate: float | None = None, supervisor_overrides=None) -> dict:
     """Run Steps 1–8 on scenario `s` and return the result: the supervisor's record, the logs,
     and ground-truth evaluation (computed here, after the run, never fed back).
     `before_run(d)` is called just before the simulation starts (e.g. to start a recording);

@@ -370,7 +370,12 @@ class ReorientationSupervisor(LeafSystem):
             q = self._command(s)
             q[3] = best["q4"]
             self._go(s, q, motion.blend_duration(s.move.position(t), q, self.p.step8_speed), t, "final")
-        elif s.tag == "final":
+        elif s.tag == "final" and t - (s.move.t0 + s.move.duration) >= self.p.settle:
+            # Step 8's result: the restored view against the initial one, up to a rotation and a
+            # translation in the image.
+            if valid.all() and s.uv0 is not None:
+                angle, _, rms = affine.image_procrustes(s.uv0, uv)
+                s.step8.update(final_rms_px=float(rms), final_image_rotation_deg=float(np.degrees(angle)))
             if self.p.tangential_range > 0:
                 self._start_tangential(s, t)
             else:
