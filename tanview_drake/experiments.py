@@ -146,16 +146,18 @@ def accuracy_experiment(s, out_dir, runs: int, workers: int, camera: str, noise_
                                     seed=seed, on_result=on_result)
     outputs.write_json(out / "accuracy.json", res)
     # Figure 4(j): one run's path over √(C1² + C2²) around the goal, from the recorded goal view.
+    # The background is computed from the lights' true projections (a view of the function, not
+    # a measurement), which takes seconds instead of rendering ~1000 frames.
     try:
         q_goal = np.deg2rad(res["goal_joints_deg"])
-        g = fig4.compute_grid(s, q_goal, span_deg=45.0, n=31, extra_tangent_deg=())
+        g = fig4.compute_grid(s, q_goal, span_deg=45.0, n=31, extra_tangent_deg=(), projected=True)
         rec = res["runs"][0]
         path = np.array([rec["start_joints_deg"][4:6]] + rec["path_deg"])
         import matplotlib.pyplot as plt
         with plots.style():
             fig, ax = plt.subplots(figsize=(6.5, 5.5))
             plots.joint_path_over_contours(ax, g.q5_deg, g.q6_deg, np.sqrt(g.C1[0] ** 2 + g.C2[0] ** 2).T,
-                                           path[:, 0], path[:, 1], title="(j) run 0 over sqrt(C1^2 + C2^2)")
+                                           path[:, 0], path[:, 1], title="(j) run 0 over sqrt(C1^2 + C2^2) (from projected lights)")
             _limit_overlay(ax, g)
             ax.plot(np.degrees(q_goal[4]), np.degrees(q_goal[5]), "kx", ms=10)
         outputs.save_figure(out / "fig4j.png", fig)

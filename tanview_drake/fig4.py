@@ -65,6 +65,27 @@ class TrackedSequence:
         return uv.copy(), image
 
 
+class ProjectedSequence:
+    """The same interface from the lights' true projections (no rendering, no noise): for quick
+    contour backgrounds of figures, labelled as such."""
+
+    def __init__(self, cam: KinematicCamera):
+        self.cam = cam
+
+    def set_frame(self, frame):
+        pass
+
+    def step(self, q):
+        from pydrake.math import RigidTransform
+        from . import ground_truth
+        from .light_projector import visible_light_projections
+        uv, valid = visible_light_projections(self.cam.s, self.cam.camera,
+                                              RigidTransform(ground_truth.object_pose(self.cam.s, q)))
+        uv = uv.copy()
+        uv[~valid] = np.nan
+        return uv, None
+
+
 def ramp(q_from, q_to, step_deg=1.0):
     """Intermediate poses from q_from to q_to, at most step_deg apart on any joint."""
     q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
@@ -102,15 +123,19 @@ def affine_frame_by_sweep(seq: TrackedSequence, q0, amplitude_deg: float, step_d
 
 
 def compute_grid(s, q_center, span_deg: float = 20.0, n: int = 41, extra_tangent_deg=(-20.0, 20.0),
-                 on_progress=None, grid_offset_deg=(0.0, 0.0), span6_deg: float | None = None) -> Fig4Grid:
+                 on_progress=None, grid_offset_deg=(0.0, 0.0), span6_deg: float | None = None,
+                 projected: bool = False) -> Fig4Grid:
     """C1, C2 (and s1, s2) over joints 5, 6 within ±span of q_center (shifted by
     `grid_offset_deg`; joint 6 may have its own `span6_deg`), from tracked rendered lights, for
-    the contour tangent measured at q_center and for tangents rotated from it."""
+    the contour tangent measured at q_center and for tangents rotated from it. `projected`
+    takes the lights' true projections instead of tracking rendered frames (the contour tangent
+    is still measured on the rendered initial image)."""
     cam = KinematicCamera(s)
-    seq = TrackedSequence(cam)
+    seq = ProjectedSequence(cam) if projected else TrackedSequence(cam)
     frame = affine_frame_by_sweep(seq, q_center, s.strategy.sweep_amplitude_deg)
     seq.set_frame(frame)
-    uv0, image0 = seq.step(q_center)
+    uv0, _ = seq.step(q_center)
+    image0 = cam.render(q_center)
     ok0 = np.all(np.isfinite(uv0), axis=1)
     Pi0, _ = affine.projection_matrix(frame.points, uv0, ok0)
     fit = tangent.measure(image0, tangent_spec(s))
