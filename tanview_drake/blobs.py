@@ -111,6 +111,17 @@ def brightness_image(rgba_or_gray: np.ndarray) -> np.ndarray:
     return g
 
 
+def add_image_noise(rgba: np.ndarray, std: float, rng) -> np.ndarray:
+    """The scenario's camera noise: Gaussian intensity noise (grey levels) on the colour channels,
+    rounded and clipped to uint8 like a sensor's output. Returns a new image."""
+    if std <= 0:
+        return rgba
+    out = rgba.copy()
+    noisy = out[..., :3].astype(np.float32) + rng.normal(0.0, std, out[..., :3].shape).astype(np.float32)
+    out[..., :3] = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+    return out
+
+
 def detect_blobs(rgba_or_gray: np.ndarray, threshold: int = 200,
                  min_area: int = 4, dilate_px: int = 2,
                  border_margin: int = 1,

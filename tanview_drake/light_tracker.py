@@ -24,7 +24,7 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from . import affine
-from .blobs import TrackParams, track_frame
+from .blobs import TrackParams, add_image_noise, track_frame
 
 __all__ = ["LightTracker"]
 
@@ -52,13 +52,16 @@ class LightTracker(LeafSystem):
     def __init__(self, n_lights: int, period: float = 1.0 / 30.0,
                  threshold: int = 200, min_area: int = 4,
                  gate_px: float = 25.0, expected_size=None,
-                 params: TrackParams | None = None):
+                 params: TrackParams | None = None, noise_std: float = 0.0, seed: int = 0):
         super().__init__()
         n = int(n_lights)
         if n < 1:
             raise ValueError("n_lights must be >= 1")
         self._n = n
         self._period = float(period)
+        # The camera's intensity noise (scenario.image_noise_std), drawn per frame, seeded.
+        self._noise_std = float(noise_std)
+        self._rng = np.random.default_rng(seed)
         if params is None:
             params = TrackParams(threshold=int(threshold), min_area=int(min_area),
                                  gate_px=float(gate_px))
@@ -114,7 +117,7 @@ class LightTracker(LeafSystem):
         if img is None or img.width() <= 0 or img.height() <= 0:
             return None
         # img.data is a read-only view into a cache entry: copy it.
-        return np.array(img.data, dtype=np.uint8, copy=True)
+        return add_image_noise(np.array(img.data, dtype=np.uint8, copy=True), self._noise_std, self._rng)
 
     RECENT_FRAMES = 15
 

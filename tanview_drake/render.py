@@ -18,7 +18,8 @@ def tracked_station(s):
     station, cam = make_station(s)
     builder.AddSystem(station)
     n = len(s.end_effector.lights)
-    tracker = builder.AddSystem(LightTracker(n, period=1.0 / s.camera.fps, expected_size=(s.camera.width, s.camera.height)))
+    tracker = builder.AddSystem(LightTracker(n, period=1.0 / s.camera.fps, expected_size=(s.camera.width, s.camera.height),
+                                             noise_std=s.image_noise_std, seed=s.seed))
     tracker.set_name("light_tracker")
     builder.Connect(station.GetOutputPort("color_image"), tracker.GetInputPort("color_image"))
     builder.ExportInput(station.GetInputPort("joint_desired_state"), "joint_desired_state")

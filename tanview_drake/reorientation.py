@@ -40,7 +40,8 @@ def supervisor_params(s: Scenario, q_home=None, run_start=None, tangential_range
         move_fraction=st.move_fraction, sweep_amplitude=np.deg2rad(st.sweep_amplitude_deg),
         sweep_duration=st.sweep_duration_s, settle=st.settle_s,
         step8_range=np.deg2rad(st.step8_range_deg), step8_speed=np.deg2rad(st.step8_speed_deg_s),
-        tangent_spec=tangent_spec(s), record_reference=run_start is not None,
+        tangent_spec=tangent_spec(s), image_noise_std=s.image_noise_std, seed=s.seed,
+        record_reference=run_start is not None,
         q_run_start=None if run_start is None else np.asarray(run_start, float),
         tangential_range=np.deg2rad(tangential_range_deg))
 
@@ -72,7 +73,8 @@ def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_star
     n = len(s.end_effector.lights)
     if light_source is None:
         tracker = builder.AddSystem(LightTracker(n, period=1.0 / s.camera.fps,
-                                                 expected_size=(s.camera.width, s.camera.height)))
+                                                 expected_size=(s.camera.width, s.camera.height),
+                                                 noise_std=s.image_noise_std, seed=s.seed))
         builder.Connect(station.GetOutputPort("color_image"), tracker.GetInputPort("color_image"))
     else:
         tracker = light_source(builder, station, cam)

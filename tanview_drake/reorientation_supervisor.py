@@ -15,7 +15,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
-from . import affine, motion, tangent
+from . import affine, blobs, motion, tangent
 from .affine_estimator import FRAME_FAILED, FRAME_READY
 
 PHASES = ("init", "record_reference", "move_to_start", "sweep", "settle", "build_frame", "measure_tangent",
@@ -44,6 +44,8 @@ class SupervisorParams:
     step8_speed: float = np.deg2rad(20.0)
     limit_margin: float = np.deg2rad(0.5)
     tangent_spec: tangent.TangentSpec = field(default_factory=tangent.TangentSpec)
+    image_noise_std: float = 0.0            # the camera's intensity noise, as the tracker sees it
+    seed: int = 0
     # The accuracy experiment (§5): record the view at the pose the arm starts in (tracked lights
     # and contour tangent), move to `q_run_start` while tracking, then drive back to that view.
     record_reference: bool = False
@@ -256,9 +258,10 @@ class ReorientationSupervisor(LeafSystem):
 
     def _measure_contour(self, context, s, t):
         """The contour point and tangent in the current image, or None (and `failed`)."""
-        image = self._image.Eval(context)
+        image = blobs.add_image_noise(np.array(self._image.Eval(context).data, copy=True), self.p.image_noise_std,
+                                      np.random.default_rng([self.p.seed, int(round(t * 1000))]))
         try:
-            return tangent.measure(np.array(image.data, copy=True), self.p.tangent_spec)
+            return tangent.measure(image, self.p.tangent_spec)
         except tangent.ContourError as exc:
             self._enter(s, "failed", t, f"contour tangent: {exc}")
             return None
