@@ -107,9 +107,11 @@ def one_run(args) -> dict:
 
 
 def summarize(records: list, wall: float) -> dict:
+    """Errors over every run, converged or not (a run that ran out of its update budget still
+    ends somewhere; the paper's residual often does, see the README)."""
+    je = np.array([r["joint_error_deg"] for r in records], float)
+    te = np.array([r["tangent_plane_error_deg"] for r in records], float)
     ok = [r for r in records if r["converged"]]
-    je = np.array([r["joint_error_deg"] for r in ok]) if ok else np.array([np.nan])
-    te = np.array([r["tangent_plane_error_deg"] for r in ok]) if ok else np.array([np.nan])
     return {
         "runs": len(records),
         "median_joint_error_deg": float(np.median(je)),
@@ -118,7 +120,7 @@ def summarize(records: list, wall: float) -> dict:
         "max_tangent_plane_error_deg": float(np.max(te)),
         "converged_fraction": len(ok) / max(1, len(records)),
         "median_control_updates": float(np.median([r["control_updates"] for r in records])),
-        "other_solution_runs": [r["run"] for r in ok if r["solution"] == "other"],
+        "other_solution_runs": [r["run"] for r in records if r["solution"] == "other"],
         "wall_time_s": wall,
     }
 
