@@ -5,7 +5,7 @@ VENV := .venv
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: reorient render test bench clean
+.PHONY: reorient render test bench clean browser
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,8 +19,18 @@ reorient: $(STAMP)
 render: $(STAMP)
 	$(VENV)/bin/tanview render --out $(OUT)/render
 
-test: $(STAMP)
+test: $(STAMP) browser
 	$(VENV)/bin/python -m pytest -q
+
+# Headless chromium for tests/test_visualization.py (loads the replay HTML). Installed with apt only
+# when it is missing and apt is available; never fails the build (the browser test then skips).
+browser:
+	@if command -v chromium >/dev/null 2>&1 || [ -x /usr/bin/chromium ]; then :; \
+	elif command -v apt-get >/dev/null 2>&1; then \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y chromium >/dev/null 2>&1 \
+	  || { apt-get update >/dev/null 2>&1 && DEBIAN_FRONTEND=noninteractive apt-get install -y chromium >/dev/null 2>&1; } \
+	  || echo "browser: could not install chromium; the replay browser test will skip"; \
+	else echo "browser: no chromium and no apt-get; the replay browser test will skip"; fi
 
 bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/bench_pipeline.py

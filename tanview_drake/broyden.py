@@ -52,7 +52,8 @@ class BroydenServo:
     used and ``warning`` says so. Phase 'servo': Broyden update with the last move (skipped when
     |dq| < min_update_step, since tiny moves mostly measure noise; rejected, keeping the last good
     J, when the updated J has cond > max_condition), then the Newton step, clipped to max_step.
-    A measurement containing NaN changes nothing: no update, no step (the command is held).
+    A measurement containing NaN updates nothing and moves the command halfway back towards the
+    last command that had a finite measurement (held if there is none).
     """
 
     def __init__(self, probe_step: float = np.deg2rad(2.0), max_step: float = np.deg2rad(8.0),
@@ -150,8 +151,12 @@ class BroydenServo:
         self.n_calls += 1
         self._y_last = y.copy()
         if not np.all(np.isfinite(y)):
+            # No measurement here (lights lost, Eq. 3 undefined): no update, and back off halfway
+            # towards the last command that was measured, where the control vector existed;
+            # holding still would wait for lights that the pose keeps hidden.
             self.n_held += 1
-            return self._command(np.zeros(2))
+            back = np.zeros(2) if self._q_ref is None else 0.5 * (self._q_ref - self._q)
+            return self._command(back)
         if self._phase == "probe":
             return self._probe(y)
         return self._servo(y)

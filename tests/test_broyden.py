@@ -101,16 +101,22 @@ def test_ill_conditioned_update_rejected():
     assert servo.n_rejected == 1 and servo.n_updates == 0
 
 
-def test_nan_holds_command():
+def test_nan_backs_off_towards_the_last_measured_command():
     servo = BroydenServo()
     run(servo, f_mild, 5)
-    q0, J0, n0 = servo.q, servo.jacobian, servo.n_updates
+    q_measured = servo.q.copy()          # run() measured here; the next update moves on
+    q_moved = servo.update(f_mild(q_measured))
+    J0, n0 = servo.jacobian, servo.n_updates
+    expected = q_moved.copy()
     for _ in range(3):
         q = servo.update([np.nan, 0.0])
-        np.testing.assert_array_equal(q, q0)
-        np.testing.assert_array_equal(servo.last_step, [0.0, 0.0])
+        expected = expected + 0.5 * (q_measured - expected)
+        np.testing.assert_allclose(q, expected)
     np.testing.assert_array_equal(servo.jacobian, J0)
     assert servo.n_updates == n0 and servo.n_held == 3
+    # A finite measurement afterwards resumes servoing from there.
+    run(servo, f_mild, 15)
+    assert np.linalg.norm(f_mild(servo.q)) < 1e-6
     # NaN during probing holds too, and probing resumes afterwards.
     s2 = BroydenServo()
     np.testing.assert_array_equal(s2.update([np.nan, np.nan]), [0, 0])
