@@ -31,9 +31,8 @@ def goal_pose(s) -> np.ndarray:
 
 def _start_ok(s, cam, q, render=None) -> bool:
     """Experiment design (not control): the start pose is within the joint limits, and over the
-    joint-4 sweep made there every light is seen, apart from the others and not hidden: by the
-    true geometry of the object and, when `render` is given, in the rendered image too (the arm
-    can hide a light as well)."""
+    joint-4 sweep made there every light is seen, apart from the others and hidden neither by the
+    object nor by the arm (true geometry; with `render`, also checked on rendered images)."""
     if not np.all(puma.within_limits(q, np.deg2rad(START_MARGIN_DEG))):
         return False
     e = s.end_effector
@@ -42,7 +41,7 @@ def _start_ok(s, cam, q, render=None) -> bool:
     for d4 in (-amp, -amp / 2, 0.0, amp / 2, amp):
         qs = np.array(q, float)
         qs[3] += d4
-        uv, valid = visible_light_projections(s, cam, RigidTransform(ground_truth.object_pose(s, qs)))
+        uv, valid = visible_light_projections(s, cam, RigidTransform(ground_truth.object_pose(s, qs)), qs)
         if not valid.all():
             return False
         d = np.linalg.norm(uv[:, None] - uv[None], axis=2) + np.eye(len(uv)) * 1e9
@@ -60,9 +59,7 @@ def start_poses(s, n_runs: int, seed: int, spread_deg: float = 45.0):
     """Seeded start poses: joints 5 and 6 uniform within ±spread of the goal; a draw outside the
     joint limits, or where a light would be hidden during the sweep, is drawn again (from the
     run's own stream, so a run's start depends only on (seed, run index))."""
-    from .fig4 import KinematicCamera
-    kin = KinematicCamera(s)
-    cam = kin.camera
+    cam = camera_model(s)
     qg = goal_pose(s)
     starts = []
     for k in range(n_runs):
@@ -70,7 +67,7 @@ def start_poses(s, n_runs: int, seed: int, spread_deg: float = 45.0):
         for _ in range(1000):
             q = qg.copy()
             q[4:6] += np.deg2rad(rng.uniform(-spread_deg, spread_deg, 2))
-            if _start_ok(s, cam, q, kin.render):
+            if _start_ok(s, cam, q):
                 break
         else:
             raise RuntimeError(f"no admissible start pose for run {k}")

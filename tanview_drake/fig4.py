@@ -80,7 +80,7 @@ class ProjectedSequence:
         from . import ground_truth
         from .light_projector import visible_light_projections
         uv, valid = visible_light_projections(self.cam.s, self.cam.camera,
-                                              RigidTransform(ground_truth.object_pose(self.cam.s, q)))
+                                              RigidTransform(ground_truth.object_pose(self.cam.s, q)), q)
         uv = uv.copy()
         uv[~valid] = np.nan
         return uv, None

@@ -23,9 +23,38 @@ def ray_hits_ellipsoid(origin, target, centre, R, semi_axes, margin=1.0) -> bool
     return 1e-9 < t1 < 1.0 - 1e-6
 
 
-def visible_light_projections(scenario, camera, X_WO: RigidTransform):
+def _segment_distance(p0, p1, q0, q1):
+    """Smallest distance between segments p0p1 and q0q1, and the parameter along p0p1."""
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a, e, f = d1 @ d1, d2 @ d2, d2 @ r
+    c, b = d1 @ r, d1 @ d2
+    den = a * e - b * b
+    s = np.clip((b * f - c * e) / den, 0.0, 1.0) if den > 1e-15 else 0.0
+    t = (b * s + f) / e if e > 1e-15 else 0.0
+    if t < 0.0 or t > 1.0:
+        t = np.clip(t, 0.0, 1.0)
+        s = np.clip((b * t - c) / a, 0.0, 1.0) if a > 1e-15 else 0.0
+    return float(np.linalg.norm(p0 + s * d1 - (q0 + t * d2))), float(s)
+
+
+def arm_capsules(q) -> list:
+    """The arm's visual geometry near the wrist as capsules (a, b, radius) in the world: the
+    elbow, the forearm and the wrist (the parts that can stand between the camera and a light)."""
+    from . import puma
+    out = []
+    for link, (z0, z1, r) in ((3, (0.0, puma.DH_D[2], 0.06)), (4, (0.04, puma.DH_D[3] - 0.04, 0.04)),
+                              (5, (0.0, 0.0, 0.04))):
+        T = puma.dh_forward_kinematics(q, link - 1)
+        c, s_ = np.cos(q[link - 1]), np.sin(q[link - 1])
+        R = T[:3, :3] @ np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
+        out.append((T[:3, 3] + R[:, 2] * z0, T[:3, 3] + R[:, 2] * z1, r))
+    return out
+
+
+def visible_light_projections(scenario, camera, X_WO: RigidTransform, q=None):
     """True projections of the lights (n×2) and whether each is seen: inside the image and not
-    behind the object's body or head."""
+    behind the object's body or head, nor (given the joint angles q) behind the arm. The lights'
+    own radius is added to every blocker, so a light partly hidden counts as hidden."""
     e = scenario.end_effector
     blockers = [(np.zeros(3), np.asarray(e.body_semi_axes, float)),
                 (np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float))]
@@ -36,14 +65,24 @@ def visible_light_projections(scenario, camera, X_WO: RigidTransform):
     r = e.light_radius / np.linalg.norm(L - c, axis=1) * camera.fx
     valid = ((uv[:, 0] - r > 0) & (uv[:, 0] + r < camera.width - 1)
              & (uv[:, 1] - r > 0) & (uv[:, 1] + r < camera.height - 1))
+    capsules = [] if q is None else arm_capsules(np.asarray(q, float))
+    pad = e.light_radius
     for i in range(len(L)):
         if valid[i]:
-            valid[i] = not any(ray_hits_ellipsoid(c, L[i], R @ ctr + p, R, ax) for ctr, ax in blockers)
+            valid[i] = not any(ray_hits_ellipsoid(c, L[i], R @ ctr + p, R, np.asarray(ax) + pad)
+                               for ctr, ax in blockers)
+        if valid[i]:
+            for a, b, r in capsules:
+                dist, s_ = _segment_distance(c, L[i], a, b)
+                if dist < r + pad and s_ < 1.0 - 1e-6:
+                    valid[i] = False
+                    break
     return uv, valid
 
 
 class LightProjector(LeafSystem):
-    """Input `body_poses` (the plant's). Outputs `light_uv` (2n), `light_valid` (n)."""
+    """Inputs `body_poses` and `plant_state` (the plant's: where a camera would see things).
+    Outputs `light_uv` (2n), `light_valid` (n)."""
 
     def __init__(self, scenario, camera, object_body_index: int, period: float = 1.0 / 30.0,
                  noise_px: float = 0.05, seed: int = 0):
@@ -55,6 +94,7 @@ class LightProjector(LeafSystem):
         self._noise = float(noise_px)
         self._rng = np.random.default_rng(seed)
         self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
+        self._q = self.DeclareVectorInputPort("plant_state", 12)
         self._uv = self.DeclareDiscreteState(np.full(2 * self._n, np.nan))
         self._valid = self.DeclareDiscreteState(np.zeros(self._n))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
@@ -63,7 +103,7 @@ class LightProjector(LeafSystem):
 
     def _update(self, context, state):
         X_WO = self._poses.Eval(context)[self._index]
-        uv, valid = visible_light_projections(self._scenario, self._cam, X_WO)
+        uv, valid = visible_light_projections(self._scenario, self._cam, X_WO, self._q.Eval(context)[:6])
         uv = uv + self._noise * self._rng.standard_normal(uv.shape)
         uv[~valid] = np.nan
         state.get_mutable_vector(self._uv).SetFromVector(uv.ravel())
@@ -77,5 +117,6 @@ def projector_source(scenario, noise_px: float, seed: int):
         index = int(plant.GetBodyByName("object").index())
         proj = builder.AddSystem(LightProjector(scenario, camera, index, 1.0 / scenario.camera.fps, noise_px, seed))
         builder.Connect(station.GetOutputPort("body_poses"), proj.GetInputPort("body_poses"))
+        builder.Connect(station.GetOutputPort("plant_state"), proj.GetInputPort("plant_state"))
         return proj
     return make

@@ -338,25 +338,27 @@ class ReorientationSupervisor(LeafSystem):
 
     # Step 8 -------------------------------------------------------------------------------
     def _start_step8(self, s, t):
+        """Step 8: rotate z1 (joint 4) to where the current projections match the initial ones up
+        to an image rotation and translation: a fast sweep over ±step8_range finds the minimum of
+        the Procrustes residual roughly, a slow sweep up and down around it finds it exactly."""
         q = self._command(s)
         lo, hi = q.copy(), q.copy()
-        r = self.p.step8_range
-        lo[3] -= r
-        hi[3] += r
+        lo[3] -= self.p.step8_range
+        hi[3] += self.p.step8_range
         lo, hi = self._clip(lo), self._clip(hi)
-        speed = self.p.step8_speed
-        d_sweep = abs(hi[3] - lo[3]) / speed
-        # Sweep both ways: the arm and the tracker lag the command, and the lag reverses with the
-        # direction, so the mean of the two minima cancels it.
-        s.plan = [(lo, motion.blend_duration(q, lo, 2 * speed), "move"),
-                  (hi, d_sweep, "up"), (lo, d_sweep, "down")]
+        fast = 3.0 * self.p.step8_speed
+        s.plan = [(lo, motion.blend_duration(q, lo, fast), "move"),
+                  (hi, motion.blend_duration(lo, hi, fast), "coarse")]
         s.samples = []
         s.step8 = {"q4_lo": float(lo[3]), "q4_hi": float(hi[3])}
         self._enter(s, "restore_view", t)
 
+    # The fast sweep's minimum lags by up to a few degrees (arm and tracker behind the command).
+    FINE_HALF_RANGE = np.deg2rad(6.0)
+
     def _phase_restore_view(self, context, s, t):
         uv, valid = self._tracked(context)
-        if s.tag in ("up", "down") and valid.all() and s.uv0 is not None:
+        if s.tag in ("coarse", "up", "down") and valid.all() and s.uv0 is not None:
             try:
                 _, _, rms = affine.image_procrustes(uv, s.uv0)
                 s.samples.append((s.tag, float(s.move.position(t)[3]), float(rms)))
@@ -364,10 +366,25 @@ class ReorientationSupervisor(LeafSystem):
                 pass
         if not self._queue(s, t):
             return
-        if s.tag == "down":
+        if s.tag == "coarse":
+            rough = procrustes_minimum(s.samples, ("coarse",))
+            if rough is None:
+                self._enter(s, "failed", t, "Step 8: no Procrustes minimum inside the joint-4 range")
+                return
+            q = self._command(s)
+            a, b = q.copy(), q.copy()
+            a[3], b[3] = rough["q4"] - self.FINE_HALF_RANGE, rough["q4"] + self.FINE_HALF_RANGE
+            a, b = self._clip(a), self._clip(b)
+            # Slowly, both ways: the arm and the tracker lag the command, and the lag reverses
+            # with the direction, so the mean of the two minima cancels it.
+            slow = self.p.step8_speed / 2.0
+            s.plan = [(a, motion.blend_duration(q, a, 3.0 * self.p.step8_speed), "move"),
+                      (b, motion.blend_duration(a, b, slow), "up"), (a, motion.blend_duration(b, a, slow), "down")]
+            s.step8["coarse_q4"] = rough["q4"]
+        elif s.tag == "down":
             best = procrustes_minimum(s.samples)
             if best is None:
-                self._enter(s, "failed", t, "Step 8: no Procrustes minimum inside the joint-4 range")
+                self._enter(s, "failed", t, "Step 8: no Procrustes minimum inside the fine joint-4 range")
                 return
             s.step8.update(best)
             q = self._command(s)
@@ -419,13 +436,13 @@ class ReorientationSupervisor(LeafSystem):
         pass
 
 
-def procrustes_minimum(samples):
+def procrustes_minimum(samples, tags=("up", "down")):
     """Step 8: the joint-4 command where the Procrustes residual between the current and the
     initial projections is least. `samples` are (direction, q4, rms) from a sweep up and a sweep
     down; each direction's minimum is refined by a parabola through its three lowest neighbours,
     and the two are averaged so that the lag of arm and tracker behind the command cancels."""
     minima = {}
-    for tag in ("up", "down"):
+    for tag in tags:
         pts = np.array([(q, r) for d, q, r in samples if d == tag], float)
         if len(pts) < 3:
             continue
