@@ -75,11 +75,12 @@ def start_poses(s, n_runs: int, seed: int, spread_deg: float = 45.0):
     return qg, starts
 
 
-def one_run(args) -> dict:
+def one_run(args, meshcat=None) -> dict:
     s, k, q_goal, q_start, camera, noise_px, seed = args
     light_source = projector_source(s, noise_px, seed * 1000 + k) if camera == "projected" else None
     t0 = time.perf_counter()
-    r = run_reorientation(s, q0=q_goal, run_start=q_start, light_source=light_source, keep_images=False)
+    r = run_reorientation(s, meshcat=meshcat, q0=q_goal, run_start=q_start, light_source=light_source,
+                          keep_images=False)
     qf = np.asarray(r["final_joints_deg"])
     err = qf[3:6] - np.degrees(q_goal[3:6])
     err = (err + 180.0) % 360.0 - 180.0
@@ -123,12 +124,17 @@ def summarize(records: list, wall: float) -> dict:
 
 
 def run_accuracy(s, n_runs: int = 20, workers: int = 1, camera: str = "rendered", noise_px: float = 0.05,
-                 seed: int = 0, on_result=None) -> dict:
-    """All runs; the per-run results depend only on (scenario, seed, run index), not on workers."""
+                 seed: int = 0, on_result=None, meshcat=None) -> dict:
+    """All runs; the per-run results depend only on (scenario, seed, run index), not on workers.
+    With `meshcat`, the first run is shown in it (run here, before the others)."""
     q_goal, starts = start_poses(s, n_runs, seed)
     jobs = [(s, k, q_goal, q, camera, noise_px, seed) for k, q in enumerate(starts)]
     t0 = time.perf_counter()
     records = []
+    if meshcat is not None and jobs:
+        records.append(one_run(jobs.pop(0), meshcat=meshcat))
+        if on_result:
+            on_result(records[-1])
     if workers <= 1:
         for job in jobs:
             records.append(one_run(job))

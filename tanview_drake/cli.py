@@ -30,7 +30,9 @@ def _meshcat(args):
     if not getattr(args, "meshcat", False):
         return None
     from . import visualization
-    return visualization.start_meshcat(args.meshcat_host, args.meshcat_port)
+    meshcat = visualization.start_meshcat(args.meshcat_host, args.meshcat_port)
+    print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    return meshcat
 
 
 # ----------------------------------------------------------------------------------------------

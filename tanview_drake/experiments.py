@@ -1,6 +1,7 @@
 """The paper's Section-5 experiments as `tanview` sub-commands: `fig4` (the predicted variation of
-the control vector and one run over it) and `accuracy` (re-orientation accuracy from random
-starts). Each writes its data and figures to --out and prints its key numbers."""
+the control vector and one run over it), `accuracy` (re-orientation accuracy from random
+starts) and `explore` (tangential viewpoint control after re-orientation, §1-2: rim stationarity
+and contour curvature, see explore.py). Each writes its data and figures to --out and prints its key numbers."""
 import json
 
 import numpy as np
@@ -133,7 +134,8 @@ def fig4_experiment(s, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=Non
     return key
 
 
-def accuracy_experiment(s, out_dir, runs: int, workers: int, camera: str, noise_px: float, seed: int) -> dict:
+def accuracy_experiment(s, out_dir, runs: int, workers: int, camera: str, noise_px: float, seed: int,
+                        meshcat=None) -> dict:
     from . import accuracy, fig4
     out = outputs.prepare_dir(out_dir)
     with Progress(runs, f"accuracy ({camera})") as bar:
@@ -143,7 +145,7 @@ def accuracy_experiment(s, out_dir, runs: int, workers: int, camera: str, noise_
             done.append(rec)
             bar.update(len(done), f"run {rec['run']}: {rec['joint_error_deg']:.3f} deg")
         res = accuracy.run_accuracy(s, n_runs=runs, workers=workers, camera=camera, noise_px=noise_px,
-                                    seed=seed, on_result=on_result)
+                                    seed=seed, on_result=on_result, meshcat=meshcat)
     outputs.write_json(out / "accuracy.json", res)
     # Figure 4(j): one run's path over √(C1² + C2²) around the goal, from the recorded goal view.
     # The background is computed from the lights' true projections (a view of the function, not
@@ -191,7 +193,27 @@ def add_commands(sub, add_common, add_meshcat):
     p.add_argument("--noise-px", type=float, default=0.05,
                    help="pixel noise of --camera projected (default: the rendered tracker's measured error)")
     p.add_argument("--seed", type=int, default=None)
+    add_meshcat(p)
     p.set_defaults(func=cmd_accuracy)
+
+    p = sub.add_parser("explore", help="re-orientation, then tangential viewpoint control by the turntable "
+                                       "(joint 4) and a comparison on joint 5: rim stationarity and contour curvature")
+    add_common(p, "out/explore")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--point", metavar="X,Y", default=None,
+                   help="p: the contour point nearest this image location (pixels; snapped to the silhouette)")
+    g.add_argument("--tangent-angle", metavar="DEG", type=float, default=None,
+                   help="p: the smooth contour point whose tangent has this angle (deg, 0 = image row, + down-right)")
+    g.add_argument("--line", metavar="X,Y,DEG", default=None,
+                   help="the plane whose image is the line through (X, Y) at DEG (no contour needed)")
+    p.add_argument("--range", type=float, default=60.0, metavar="DEG",
+                   help="turntable (joint 4) range either side of its restored value (default 60; clipped by the limits)")
+    p.add_argument("--comparison", type=float, default=10.0, metavar="DEG",
+                   help="joint 5 range either side for the comparison (default 10; 0 = none)")
+    p.add_argument("--sample-every", type=_positive_int, default=3, metavar="N",
+                   help="analyse every N-th camera frame (default 3)")
+    add_meshcat(p)
+    p.set_defaults(func=cmd_explore)
 
 
 def cmd_fig4(args) -> int:
@@ -209,12 +231,89 @@ def cmd_fig4(args) -> int:
 
 
 def cmd_accuracy(args) -> int:
-    from .cli import UsageError, _scenario
+    from .cli import UsageError, _meshcat, _scenario
     if args.noise_px < 0:
         raise UsageError("--noise-px must be >= 0")
     s = _scenario(args)
     res = accuracy_experiment(s, args.out, args.runs, args.workers, args.camera, args.noise_px,
-                              s.seed if args.seed is None else args.seed)
+                              s.seed if args.seed is None else args.seed, meshcat=_meshcat(args))
     print(json.dumps(res["summary"], indent=1))
     print(f"outputs in {args.out}")
     return 0 if res["summary"]["converged_fraction"] == 1.0 else 1
+
+
+def _numbers(text, n, option):
+    from .cli import UsageError
+    parts = [v.strip() for v in str(text).split(",")]
+    try:
+        vals = [float(v) for v in parts]
+    except ValueError:
+        vals = []
+    if len(vals) != n or not all(np.isfinite(vals)):
+        raise UsageError(f"{option} takes {n} comma-separated numbers, got {text!r}")
+    return vals
+
+
+def explore_scenario(args):
+    """The scenario with --point / --tangent-angle / --line applied (they override contour_point)."""
+    from .cli import UsageError, _scenario
+    from .scenario import validate
+    if not 0 < args.range <= 180:
+        raise UsageError("--range must be in (0, 180] degrees")
+    if not 0 <= args.comparison <= 45:
+        raise UsageError("--comparison must be in [0, 45] degrees")
+    s = _scenario(args)
+    cp = s.contour_point
+    if args.point is not None:
+        cp.mode, cp.point_px = "image_point", _numbers(args.point, 2, "--point")
+    elif args.tangent_angle is not None:
+        if not np.isfinite(args.tangent_angle):
+            raise UsageError("--tangent-angle must be a finite angle in degrees")
+        cp.mode, cp.tangent_angle_deg = "tangent_angle", float(args.tangent_angle)
+    elif args.line is not None:
+        x, y, a = _numbers(args.line, 3, "--line")
+        cp.mode, cp.point_px, cp.tangent_angle_deg = "image_line", [x, y], a
+    return validate(s)
+
+
+def explore_experiment(s, out_dir, range_deg=60.0, comparison_deg=10.0, sample_every=3, meshcat=None,
+                       camera=None) -> dict:
+    from . import explore
+    out = outputs.prepare_dir(out_dir)
+    with Progress(1.0, "explore") as bar:
+        res = explore.run_explore(s, range_deg=range_deg, comparison_deg=comparison_deg, sample_every=sample_every,
+                                  on_progress=lambda f, note: bar.update(f, note), meshcat=meshcat, camera=camera)
+    return explore.write_outputs(res, out)
+
+
+def cmd_explore(args) -> int:
+    from .cli import UsageError, _meshcat
+    from . import explore, tangent
+    from .fig4 import KinematicCamera
+    s = explore_scenario(args)
+    # Check the initial image before anything runs: the point must be usable by Step 3.
+    cam = KinematicCamera(s)
+    try:
+        explore.check_contour_point(s, camera=cam)
+    except tangent.ContourError as exc:
+        raise UsageError(f"contour point: {exc}") from None
+    data = explore_experiment(s, args.out, args.range, args.comparison, args.sample_every, _meshcat(args), cam)
+    summ = data.get("summary", {})
+    if not data.get("converged"):
+        print(f"re-orientation failed: {data.get('reason', '')}")
+        print(f"outputs in {args.out}")
+        return 1
+    keys = ("max_rim_angle_deg", "max_abs_silhouette_distance_px", "triangulation_rms_px",
+            "comparison_max_rim_angle_deg", "range_clipped")
+    shown = {k: summ.get(k) for k in keys}
+    ce = summ.get("curvature_error", {})
+    shown["curvature_error_median_max"] = [ce.get("median_abs_rel"), ce.get("max_abs_rel")]
+    pk = summ.get("curvature_peak_turntable_deg", {})
+    shown["curvature_peak_in_range_deg_measured_predicted"] = [(pk.get("measured") or {}).get("model_max_deg"),
+                                                               (pk.get("predicted") or {}).get("model_max_deg")]
+    shown["curvature_peak_full_turn_deg_measured_predicted"] = [
+        (pk.get("measured") or {}).get("model_peak_over_full_turn_deg"),
+        (pk.get("predicted") or {}).get("model_peak_over_full_turn_deg")]
+    print(json.dumps(outputs._jsonable(shown), indent=1))
+    print(f"outputs in {args.out}")
+    return 0

@@ -26,7 +26,8 @@ def tangent_spec(s: Scenario) -> tangent.TangentSpec:
     k = s.camera.height / 480.0
     return tangent.TangentSpec(mode=cp.mode, point_px=list(cp.point_px), tangent_angle_deg=cp.tangent_angle_deg,
                                half_window_px=cp.half_window_px * k, conic_half_arc_px=cp.conic_half_arc_px * k,
-                               contour_sigma_px=max(1.0, 3.0 * k), object_rgb=tuple(e.object_rgba[:3]),
+                               contour_sigma_px=max(1.0, 3.0 * k), max_conic_residual_px=max(0.3, 0.6 * k),
+                               object_rgb=tuple(e.object_rgba[:3]),
                                exclude_rgb=(tuple(e.rod_rgba[:3]),))
 
 
@@ -187,10 +188,11 @@ def run_reorientation(s: Scenario, meshcat=None, q0=None, run_start=None, tangen
                                     tangential_range_deg=tangential_range_deg, light_source=light_source,
                                     diagram_hook=diagram_hook, supervisor_overrides=supervisor_overrides)
     if max_time is None:
+        # Each sweep goes q -> q - r -> q + r -> q: 4 r at a blend's mean speed, 8/15 of its peak.
         p = d.supervisor.p
-        extra = 4 * (p.tangential_range + p.comparison_range) / p.tangential_speed
-        max_time = (p.sweep_duration + 12 + p.max_updates * p.control_period
-                    + 4 * p.step8_range / p.step8_speed + 8 + extra)
+        extra = 1.875 * 4 * (p.tangential_range + p.comparison_range) / p.tangential_speed
+        max_time = (p.sweep_duration + 15 + p.max_updates * p.control_period
+                    + 1.875 * 4 * p.step8_range / p.step8_speed + 8 + extra)
     wall0 = time.perf_counter()
     image0 = None
     if keep_images:

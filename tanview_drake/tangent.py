@@ -24,6 +24,7 @@ class TangentSpec:
     half_window_px: float = 15.0           # local smoothness check (polynomial fit)
     conic_half_arc_px: float = 45.0        # tangent and curvature (conic fit)
     contour_sigma_px: float = 3.0
+    max_conic_residual_px: float = 0.6     # a worse conic fit means the contour is not smooth there
     object_rgb: tuple = (0.45, 0.22, 0.07)
     exclude_rgb: tuple = ()                 # other colours in the scene (the rod)
 
@@ -97,6 +98,9 @@ def measure(rgba: np.ndarray, spec: TangentSpec) -> TangentMeasurement:
         raise ContourError(f"the contour is not smooth at ({local.point[0]:.1f}, {local.point[1]:.1f}) "
                            f"(fit residual {local.residual_px:.2f} px, curvature {local.curvature:.3f}/px)")
     fit = fit_conic(c, np.asarray(local.point, float), spec.conic_half_arc_px)
+    if fit.residual_px > spec.max_conic_residual_px:
+        raise ContourError(f"the contour is not smooth around ({fit.point[0]:.1f}, {fit.point[1]:.1f}): "
+                           f"a conic fits it to {fit.residual_px:.2f} px RMS (limit {spec.max_conic_residual_px:.2f})")
     return TangentMeasurement(fit.point, fit.tangent, fit.angle_deg, fit.curvature, fit.residual_px, spec.mode)
 
 

@@ -1,0 +1,73 @@
+"""Tangential exploration at full resolution, against its targets (a check, not a timed test):
+re-orientation, the turntable (joint 4) over ±60 deg and the joint-5 comparison over ±10 deg, then
+
+- max rim-stationarity angle over the turntable motion (ground truth)         target <= 0.5 deg
+- max |distance from p's predicted projection to the silhouette| (image only)  target <= 1 px
+- contour-curvature error at p where p is not near an occlusion               target <= 10 %
+- max rim angle in the comparison (joint 5 is not normal to T_p(S))           target > 5 deg
+
+Writes explore.json, explore.png and curvature.png to --out (default out/bench_explore).
+Takes a few minutes (the simulation runs at about real time at 640x480).
+
+Usage: .venv/bin/python benchmarks/bench_explore.py [--width 640 --height 480 --range 60 --comparison 10]
+"""
+import argparse
+import time
+
+from tanview_drake import explore
+from tanview_drake.scenario import load_scenario
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--range", type=float, default=60.0)
+    ap.add_argument("--comparison", type=float, default=10.0)
+    ap.add_argument("--out", default="out/bench_explore")
+    args = ap.parse_args()
+    s = load_scenario(data=f"camera: {{width: {args.width}, height: {args.height}}}")
+    t0 = time.perf_counter()
+    res = explore.run_explore(s, range_deg=args.range, comparison_deg=args.comparison)
+    data = explore.write_outputs(res, args.out)
+    wall = time.perf_counter() - t0
+    if not data["converged"]:
+        print(f"re-orientation failed: {data['reason']}")
+        return 1
+    sm = data["summary"]
+    ce = sm["curvature_error"]
+    T = explore.TARGETS
+    rows = [
+        ("max rim angle, turntable +/-%g deg" % args.range, sm["max_rim_angle_deg"], "deg",
+         sm["max_rim_angle_deg"] <= T["max_rim_angle_deg"], "<= %g" % T["max_rim_angle_deg"]),
+        ("max |p's projection to silhouette|", sm["max_abs_silhouette_distance_px"], "px",
+         sm["max_abs_silhouette_distance_px"] <= T["max_abs_silhouette_distance_px"],
+         "<= %g" % T["max_abs_silhouette_distance_px"]),
+        ("curvature error, median", 100 * ce["median_abs_rel"], "%", ce["median_abs_rel"] <= T["curvature_rel_error"],
+         "<= %g" % (100 * T["curvature_rel_error"])),
+        ("curvature error, max", 100 * ce["max_abs_rel"], "%", ce["max_abs_rel"] <= T["curvature_rel_error"],
+         "<= %g" % (100 * T["curvature_rel_error"])),
+        ("comparison max rim angle, joint 5 +/-%g deg" % args.comparison, sm["comparison_max_rim_angle_deg"], "deg",
+         sm["comparison_max_rim_angle_deg"] > T["comparison_min_max_rim_angle_deg"],
+         "> %g" % T["comparison_min_max_rim_angle_deg"]),
+    ]
+    print(f"tangential exploration at {args.width}x{args.height} ({wall:.0f} s wall)")
+    for name, v, unit, ok, target in rows:
+        print(f"  {name:<44s} {v:8.3f} {unit:<3s} target {target:<6s} {'ok' if ok else 'MISSED'}")
+    pk = sm["curvature_peak_turntable_deg"]
+    print(f"  curvature samples used / excluded             {ce['samples_used']} / {ce['samples_excluded']} "
+          f"{ce['excluded_by_reason']}")
+    print(f"  normalised curvature error, median / max     {100 * ce['normalised_at_turntable_0']['median_abs_rel']:.2f} % / "
+          f"{100 * ce['normalised_at_turntable_0']['max_abs_rel']:.2f} %")
+    print(f"  largest curvature in range, measured / predicted  {pk['measured']['model_max_deg']:+.1f} / "
+          f"{pk['predicted']['model_max_deg']:+.1f} deg (model peak over a full turn: "
+          f"{pk['measured']['model_peak_over_full_turn_deg']:+.1f} / {pk['predicted']['model_peak_over_full_turn_deg']:+.1f} deg)")
+    print(f"  p's affine triangulation residual             {sm['triangulation_rms_px']:.3f} px rms")
+    print(f"  max |contour tangent angle at p| (unoccluded) {sm['max_abs_contour_tangent_deg_unoccluded']:.2f} deg")
+    print(f"  range clipped by joint limits                 {sm['range_clipped']}")
+    print(f"outputs in {args.out}")
+    return 0 if all(r[3] for r in rows) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
