@@ -32,7 +32,7 @@ import time
 import cv2
 import numpy as np
 
-from . import affine, contour, tangent
+from . import affine, contour, ground_truth, tangent
 
 # ---------------------------------------------------------------------------------------------
 # Surface geometry (ground truth for the prediction; pure numpy)
@@ -158,32 +158,17 @@ def signed_contour_distance(c: np.ndarray, point):
     return (-d if inside else d), foot, idx
 
 
-def _arc_window(c: np.ndarray, index: int, half_arc: float) -> np.ndarray:
-    """Indices of the contour samples within ±half_arc of arc length of sample `index`."""
-    seg = np.linalg.norm(np.diff(c, axis=0, append=c[:1]), axis=1)
-    arc = np.cumsum(seg)
-    total = arc[-1]
-    s = (arc - arc[index] + total / 2) % total - total / 2
-    return np.flatnonzero(np.abs(s) <= half_arc)
-
-
-def _conic_coeffs(P: np.ndarray, centre, scale: float) -> np.ndarray:
-    x, y = (P[:, 0] - centre[0]) / scale, (P[:, 1] - centre[1]) / scale
-    D = np.column_stack([x * x, x * y, y * y, x, y, np.ones_like(x)])
-    return np.linalg.svd(D, full_matrices=False)[2][-1]
-
-
 def conic_point_with_angle(c: np.ndarray, near, angle_deg: float, half_arc: float):
     """The point near `near` where a conic fitted to the contour over ±half_arc around the
     contour sample nearest `near` has tangent angle `angle_deg` (Newton on f = 0 and ∇f ⟂ t).
     Returns (point, converged)."""
     c = np.asarray(c, float)
     idx, foot = contour.snap_to_contour(c, near)
-    P = c[_arc_window(c, idx, half_arc)]
+    P = c[tangent.arc_window(c, idx, half_arc)]
     if len(P) < 12:
         return foot, False
     scale = max(half_arc, 1.0)
-    A, B, C, D, E, F = _conic_coeffs(P, foot, scale)
+    A, B, C, D, E, F = tangent.conic_coeffs(P, foot, scale)
     t = np.array([np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))])
     x = np.zeros(2)
     for _ in range(30):
@@ -326,7 +311,7 @@ def contour_at(c, point, spec: tangent.TangentSpec, occ_at_contour=None, shape=N
     except tangent.ContourError:
         ang, kap, res = float("nan"), float("nan"), float("inf")
     smooth = contour.fit_tangent(c, idx, spec.half_window_px, at=foot_poly).smooth
-    win = _arc_window(c, idx, h)
+    win = tangent.arc_window(c, idx, h)
     arc = c[win]
     occ_px = border = float("inf")
     if occ_at_contour is not None and len(arc):
@@ -342,51 +327,15 @@ def contour_at(c, point, spec: tangent.TangentSpec, occ_at_contour=None, shape=N
 # ---------------------------------------------------------------------------------------------
 
 
-def object_ellipsoids(s):
-    """(name, centre in O, semi-axes) of the object's two ellipsoids."""
-    e = s.end_effector
-    return (("head", np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float)),
-            ("body", np.zeros(3), np.asarray(e.body_semi_axes, float)))
-
-
-def rim_point_for_pixel(s, cam, q, uv) -> dict:
-    """The surface point where the line of sight through `uv` grazes the object (head or body:
-    ground_truth.rim_point_for_pixel knows only the head): for each ellipsoid the ray's closest
-    approach in its unit-sphere coordinates, projected onto it; the ellipsoid the ray grazes
-    most nearly, among points not hidden inside the other, wins. Evaluation only."""
-    from . import ground_truth
-    T = ground_truth.object_pose(s, q)
-    ray = np.array([(uv[0] + 0.5 - cam.cx) / cam.fx, (uv[1] + 0.5 - cam.cy) / cam.fy, 1.0])
-    d_W = cam.X_WC.rotation().matrix() @ ray
-    R_OW = T[:3, :3].T
-    eye_O = R_OW @ (cam.X_WC.translation() - T[:3, 3])
-    d_O = R_OW @ d_W
-    best = None
-    ells = object_ellipsoids(s)
-    for name, ctr, abc in ells:
-        o, dd = (eye_O - ctr) / abc, d_O / abc
-        t = -o.dot(dd) / dd.dot(dd)
-        x = o + t * dd
-        miss = abs(np.linalg.norm(x) - 1.0)
-        p_O = ctr + x / np.linalg.norm(x) * abc
-        hidden = any(np.sum(((p_O - c2) / a2) ** 2) < 1.0 - 1e-9 for n2, c2, a2 in ells if n2 != name)
-        key = (hidden, miss)
-        if best is None or key < best[0]:
-            best = (key, name, p_O, ctr, abc)
-    _, name, p_O, ctr, abc = best
-    return {"part": name, "p_O": p_O, "n_O": ellipsoid_normal(abc, p_O - ctr), "centre_O": ctr, "semi_axes": abc}
-
-
-def truth_at(s, cam, q, pt: dict) -> dict:
+def truth_at(s, cam, q, pt: ground_truth.SurfacePoint) -> dict:
     """Ground truth at joint angles q for the surface point `pt`: rim angle, the true projection,
     and the predicted contour curvature (1/px) K / κ_n(line of sight) · Z / f."""
-    from . import ground_truth
     T = ground_truth.object_pose(s, q)
-    p_W = T[:3, :3] @ pt["p_O"] + T[:3, 3]
-    n_W = T[:3, :3] @ pt["n_O"]
+    p_W = T[:3, :3] @ pt.p_O + T[:3, 3]
+    n_W = T[:3, :3] @ pt.n_O
     eye_W = cam.X_WC.translation()
     eye_O = T[:3, :3].T @ (eye_W - T[:3, 3])
-    kappa_m = apparent_curvature(pt["semi_axes"], pt["p_O"] - pt["centre_O"], eye_O - pt["centre_O"])
+    kappa_m = apparent_curvature(pt.semi_axes, pt.p_O - pt.centre_O, eye_O - pt.centre_O)
     depth = float((cam.X_WC.inverse().multiply(p_W.reshape(3, 1))).ravel()[2])
     return {"rim_angle_deg": rim_angle_deg(p_W, n_W, eye_W), "uv": cam.project(p_W[None])[0],
             "curvature_per_px": image_curvature_px(kappa_m, depth, cam.fx), "curvature_per_m": kappa_m,
@@ -719,8 +668,8 @@ def analyse(s, run: dict, logs: dict, frame, range_deg: float, comparison_deg: f
     out["affine_p"] = affine_p
 
     # Pass 2: predicted projection, distance, tangent, curvature; ground truth.
-    pt = rim_point_for_pixel(s, cam_model, s.initial_q(), p0)
-    out["p_object"] = {"part": pt["part"], "p_O_m": pt["p_O"], "n_O": pt["n_O"]}
+    pt = ground_truth.rim_point_for_pixel(s, cam_model, s.initial_q(), p0)
+    out["p_object"] = {"part": pt.part, "p_O_m": pt.p_O, "n_O": pt.n_O}
     rows = []
     for r in samples:
         tr = truth_at(s, cam_model, r["q"], pt)

@@ -34,41 +34,51 @@ def true_light_projections(scenario, camera, q: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class SurfacePoint:
-    """A point of the head surface in the object frame, with its outward unit normal."""
+    """A point of the object's surface in the object frame, with its outward unit normal and the
+    ellipsoid it lies on (part name, centre in O, semi-axes)."""
     p_O: np.ndarray
     n_O: np.ndarray
+    part: str = "head"
+    centre_O: np.ndarray = None
+    semi_axes: np.ndarray = None
+
+
+def object_ellipsoids(scenario):
+    """(name, centre in O, semi-axes) of the object's two ellipsoids."""
+    e = scenario.end_effector
+    return (("head", np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float)),
+            ("body", np.zeros(3), np.asarray(e.body_semi_axes, float)))
 
 
 def head_apex(scenario) -> SurfacePoint:
     e = scenario.end_effector
-    return SurfacePoint(np.array([0.0, 0.0, e.head_center_z + e.head_semi_axes[2]]), np.array([0.0, 0.0, 1.0]))
-
-
-def head_normal(scenario, p_O: np.ndarray) -> np.ndarray:
-    e = scenario.end_effector
-    d = (np.asarray(p_O, float) - [0.0, 0.0, e.head_center_z]) / np.square(e.head_semi_axes)
-    return d / np.linalg.norm(d)
+    return SurfacePoint(np.array([0.0, 0.0, e.head_center_z + e.head_semi_axes[2]]), np.array([0.0, 0.0, 1.0]),
+                        "head", np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float))
 
 
 def rim_point_for_pixel(scenario, camera, q, uv) -> SurfacePoint:
-    """The head surface point where the line of sight through image point `uv` grazes the head:
-    the ray's closest approach to the head ellipsoid, in the ellipsoid's unit-sphere coordinates."""
-    e = scenario.end_effector
+    """The surface point where the line of sight through image point `uv` grazes the object: for
+    each ellipsoid (head, body) the ray's closest approach in its unit-sphere coordinates,
+    projected onto it; the one the ray grazes most nearly, among points not inside the other,
+    wins."""
     T = object_pose(scenario, q)
-    K_inv_ray = np.array([(uv[0] + 0.5 - camera.cx) / camera.fx, (uv[1] + 0.5 - camera.cy) / camera.fy, 1.0])
-    R_WC, c_W = camera.X_WC.rotation().matrix(), camera.X_WC.translation()
-    d_W = R_WC @ K_inv_ray
-    # Into the head's frame, scaled so the head is the unit sphere.
+    ray = np.array([(uv[0] + 0.5 - camera.cx) / camera.fx, (uv[1] + 0.5 - camera.cy) / camera.fy, 1.0])
     R_OW = T[:3, :3].T
-    centre = np.array([0.0, 0.0, e.head_center_z])
-    abc = np.asarray(e.head_semi_axes, float)
-    o = (R_OW @ (c_W - T[:3, 3]) - centre) / abc
-    d = (R_OW @ d_W) / abc
-    t = -o.dot(d) / d.dot(d)
-    x = o + t * d
-    x /= np.linalg.norm(x)
-    p_O = centre + x * abc
-    return SurfacePoint(p_O, head_normal(scenario, p_O))
+    eye_O = R_OW @ (camera.X_WC.translation() - T[:3, 3])
+    d_O = R_OW @ (camera.X_WC.rotation().matrix() @ ray)
+    best = None
+    ells = object_ellipsoids(scenario)
+    for name, ctr, abc in ells:
+        o, dd = (eye_O - ctr) / abc, d_O / abc
+        x = o - (o.dot(dd) / dd.dot(dd)) * dd
+        miss = abs(np.linalg.norm(x) - 1.0)
+        p_O = ctr + x / np.linalg.norm(x) * abc
+        hidden = any(np.sum(((p_O - c2) / a2) ** 2) < 1.0 - 1e-9 for n2, c2, a2 in ells if n2 != name)
+        if best is None or (hidden, miss) < best[0]:
+            best = ((hidden, miss), name, p_O, ctr, abc)
+    _, name, p_O, ctr, abc = best
+    d = (p_O - ctr) / np.square(abc)
+    return SurfacePoint(p_O, d / np.linalg.norm(d), name, ctr, abc)
 
 
 def world_point_and_normal(scenario, q, sp: SurfacePoint):

@@ -129,21 +129,32 @@ def _conic_eval(a, x, y):
     return f, fx, fy
 
 
-def _fit_conic_coeffs(contour_pts, centre, half_arc_px):
-    c = np.asarray(contour_pts, float)
-    k = int(np.argmin(np.linalg.norm(c - centre, axis=1)))
+def arc_window(c: np.ndarray, index: int, half_arc: float) -> np.ndarray:
+    """Indices of the contour samples within ±half_arc of arc length of sample `index`."""
     seg = np.linalg.norm(np.diff(c, axis=0, append=c[:1]), axis=1)
     arc = np.cumsum(seg)
     total = arc[-1]
-    s = (arc - arc[k] + total / 2) % total - total / 2
-    P = c[np.abs(s) <= half_arc_px]
+    s = (arc - arc[index] + total / 2) % total - total / 2
+    return np.flatnonzero(np.abs(s) <= half_arc)
+
+
+def conic_coeffs(P: np.ndarray, centre, scale: float) -> np.ndarray:
+    """Algebraic conic A x² + B xy + C y² + D x + E y + F = 0 through points P (coordinates
+    relative to `centre`, divided by `scale`), unit-norm coefficients by SVD."""
+    x, y = (P[:, 0] - centre[0]) / scale, (P[:, 1] - centre[1]) / scale
+    D = np.column_stack([x * x, x * y, y * y, x, y, np.ones_like(x)])
+    return np.linalg.svd(D, full_matrices=False)[2][-1]
+
+
+def _fit_conic_coeffs(contour_pts, centre, half_arc_px):
+    c = np.asarray(contour_pts, float)
+    k = int(np.argmin(np.linalg.norm(c - centre, axis=1)))
+    P = c[arc_window(c, k, half_arc_px)]
     if len(P) < 12:
         raise ContourError("too few contour points for a conic fit")
     scale = max(half_arc_px, 1.0)
     x, y = (P[:, 0] - centre[0]) / scale, (P[:, 1] - centre[1]) / scale
-    D = np.column_stack([x * x, x * y, y * y, x, y, np.ones_like(x)])
-    _, _, Vt = np.linalg.svd(D, full_matrices=False)
-    return Vt[-1], scale, x, y
+    return conic_coeffs(P, centre, scale), scale, x, y
 
 
 def fit_conic(contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float = 35.0) -> ConicFit:
