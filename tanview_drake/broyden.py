@@ -52,13 +52,14 @@ class BroydenServo:
     used and ``warning`` says so. Phase 'servo': Broyden update with the last move (skipped when
     |dq| < min_update_step, since tiny moves mostly measure noise; rejected, keeping the last good
     J, when the updated J has cond > max_condition), then the Newton step, clipped to max_step.
-    A measurement containing NaN updates nothing and moves the command halfway back towards the
-    last command that had a finite measurement (held if there is none).
+    A measurement containing NaN updates nothing; the servo repeats its last Newton step up to
+    ``max_blind_steps`` times (to cross a short blind spot, e.g. two lights merging in the image),
+    then moves the command halfway back towards the last command that had a finite measurement.
     """
 
     def __init__(self, probe_step: float = np.deg2rad(2.0), max_step: float = np.deg2rad(8.0),
                  min_update_step: float = np.deg2rad(0.05), max_condition: float = 1e4,
-                 gain: float = 1.0, max_probe_rounds: int = 3):
+                 gain: float = 1.0, max_probe_rounds: int = 3, max_blind_steps: int = 2):
         if not (0 < probe_step <= max_step):
             raise ValueError("need 0 < probe_step <= max_step")
         if min_update_step < 0 or max_condition <= 1 or not (0 < gain <= 1.0 + 1e-12):
@@ -69,12 +70,15 @@ class BroydenServo:
         self.max_condition = float(max_condition)
         self.gain = float(gain)
         self.max_probe_rounds = int(max_probe_rounds)
+        self.max_blind_steps = int(max_blind_steps)
         self.reset()
 
     def reset(self) -> None:
         """Forget everything: next ``update`` starts probing again from q = 0."""
         self._J = np.full((2, 2), np.nan)
         self._q = np.zeros(2)
+        self._blind = 0
+        self._servo_step = np.zeros(2)   # the last Newton step, repeated through a short blind spot
         self._last_step = np.zeros(2)
         self._phase = "probe"
         # Last finite measurement and the command it was measured at: the Broyden secant pair
@@ -151,12 +155,17 @@ class BroydenServo:
         self.n_calls += 1
         self._y_last = y.copy()
         if not np.all(np.isfinite(y)):
-            # No measurement here (lights lost, Eq. 3 undefined): no update, and back off halfway
-            # towards the last command that was measured, where the control vector existed;
-            # holding still would wait for lights that the pose keeps hidden.
+            # No measurement here (lights merged or hidden, Eq. 3 undefined): no update. Lights
+            # that merge in the image part again a few degrees on, so first keep going the way
+            # the last step went (up to max_blind_steps); then back off halfway towards the last
+            # command that was measured. Holding still would wait for lights that the pose hides.
             self.n_held += 1
+            self._blind += 1
+            if self._phase == "servo" and self._blind <= self.max_blind_steps and np.any(self._servo_step):
+                return self._command(self._servo_step)
             back = np.zeros(2) if self._q_ref is None else 0.5 * (self._q_ref - self._q)
             return self._command(back)
+        self._blind = 0
         if self._phase == "probe":
             return self._probe(y)
         return self._servo(y)
@@ -216,4 +225,5 @@ class BroydenServo:
         norm = float(np.linalg.norm(step))
         if norm > self.max_step:
             step *= self.max_step / norm
+        self._servo_step = step.copy()
         return self._command(step)

@@ -102,7 +102,7 @@ def test_ill_conditioned_update_rejected():
 
 
 def test_nan_backs_off_towards_the_last_measured_command():
-    servo = BroydenServo()
+    servo = BroydenServo(max_blind_steps=0)
     run(servo, f_mild, 5)
     q_measured = servo.q.copy()          # run() measured here; the next update moves on
     q_moved = servo.update(f_mild(q_measured))
@@ -149,3 +149,19 @@ def test_broyden_update_secant():
     perp = np.array([-dq[1], dq[0]])
     np.testing.assert_allclose(Jn @ perp, J @ perp, atol=1e-12)
     np.testing.assert_array_equal(broyden_update(J, np.zeros(2), dy), J)
+
+
+def test_nan_first_keeps_going_through_a_blind_spot():
+    servo = BroydenServo(max_blind_steps=2)
+    run(servo, f_mild, 5)
+    q_measured = servo.q.copy()
+    q1 = servo.update(f_mild(q_measured))
+    step = q1 - q_measured
+    q2 = servo.update([np.nan, np.nan])
+    q3 = servo.update([np.nan, np.nan])
+    np.testing.assert_allclose(q2 - q1, step)
+    np.testing.assert_allclose(q3 - q2, step)
+    q4 = servo.update([np.nan, np.nan])          # blind budget spent: back off
+    np.testing.assert_allclose(q4, q3 + 0.5 * (q_measured - q3))
+    run(servo, f_mild, 15)
+    assert np.linalg.norm(f_mild(servo.q)) < 1e-6
