@@ -210,6 +210,7 @@ def add_commands(sub, add_common, add_meshcat):
                    help="turntable (joint 4) range either side of its restored value (default 60; clipped by the limits)")
     p.add_argument("--comparison", type=float, default=10.0, metavar="DEG",
                    help="joint 5 range either side for the comparison (default 10; 0 = none)")
+    p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
     p.add_argument("--sample-every", type=_positive_int, default=3, metavar="N",
                    help="analyse every N-th camera frame (default 3)")
     add_meshcat(p)
@@ -277,12 +278,13 @@ def explore_scenario(args):
 
 
 def explore_experiment(s, out_dir, range_deg=60.0, comparison_deg=10.0, sample_every=3, meshcat=None,
-                       camera=None) -> dict:
+                       camera=None, replay=True) -> dict:
     from . import explore
     out = outputs.prepare_dir(out_dir)
     with Progress(1.0, "explore") as bar:
         res = explore.run_explore(s, range_deg=range_deg, comparison_deg=comparison_deg, sample_every=sample_every,
-                                  on_progress=lambda f, note: bar.update(f, note), meshcat=meshcat, camera=camera)
+                                  on_progress=lambda f, note: bar.update(f, note), meshcat=meshcat, camera=camera,
+                                  replay=replay)
     return explore.write_outputs(res, out)
 
 
@@ -297,7 +299,8 @@ def cmd_explore(args) -> int:
         explore.check_contour_point(s, camera=cam)
     except tangent.ContourError as exc:
         raise UsageError(f"contour point: {exc}") from None
-    data = explore_experiment(s, args.out, args.range, args.comparison, args.sample_every, _meshcat(args), cam)
+    data = explore_experiment(s, args.out, args.range, args.comparison, args.sample_every, _meshcat(args), cam,
+                              replay=not args.no_replay)
     summ = data.get("summary", {})
     if not data.get("converged"):
         print(f"re-orientation failed: {data.get('reason', '')}")

@@ -446,7 +446,8 @@ def _range_info(requested_deg, q_ref, joint, samples_deg):
 
 
 def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample_every: int = 3,
-                on_progress=None, meshcat=None, camera=None, params: ExploreParams | None = None) -> dict:
+                on_progress=None, meshcat=None, camera=None, params: ExploreParams | None = None,
+                replay: bool = True) -> dict:
     """Re-orientation, then the tangential motion and the comparison, then the measurements.
     `on_progress(fraction, note)`; `camera` a fig4.KinematicCamera to reuse. Returns a dict
     (JSON-ready apart from keys starting with "_")."""
@@ -460,36 +461,33 @@ def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample
     expected_sim = 28.5 + 0.75 * (range_deg + comparison_deg)
     hooks = [_log_hook(s)]
     recorder = None
-    if meshcat is not None:
+    if meshcat is not None or replay:
         from . import visualization
-        recorder = visualization.Recorder(meshcat, record=False, scenario=s)
+        recorder = visualization.Recorder(meshcat, record=replay, scenario=s)
         hooks.append(recorder.hook)
 
     def hook(builder, d):
         for h in hooks:
             h(builder, d)
 
-    # run_reorientation's default time budget counts 4 r / speed per sweep, but the supervisor's
-    # quintic blends take 1.875 times that (peak speed = tangential speed): give it the real time.
-    from .reorientation_supervisor import SupervisorParams
-    st, c = s.strategy, s.controller
-    v = np.degrees(SupervisorParams.tangential_speed)
-    max_time = (st.sweep_duration_s + 12 + c.max_updates * c.period_s + 4 * st.step8_range_deg / st.step8_speed_deg_s
-                + 8 + 1.875 * 4 * (range_deg + comparison_deg) / v + 5)
     run = run_reorientation(
-        s, meshcat=None, tangential_range_deg=range_deg, keep_images=False, diagram_hook=hook, max_time=max_time,
+        s, meshcat=None, tangential_range_deg=range_deg, keep_images=False, diagram_hook=hook,
         supervisor_overrides={"comparison_joint": 4, "comparison_range": np.deg2rad(comparison_deg)},
         on_progress=lambda t, ph: prog(min(0.8, 0.8 * t / expected_sim), f"t={t:.0f}s {ph}"),
         before_run=None if recorder is None else recorder.start,
         realtime_rate=1.0 if meshcat is not None else None)
+    replay_html = None
     if recorder is not None:
         recorder.finish()
+        if replay:
+            replay_html = recorder.static_html()
     frame = None
     if run["converged"]:
         d = run["_diagram"]
         frame = d.estimator.GetOutputPort("affine_frame").Eval(d.estimator.GetMyContextFromRoot(run["_context"]))[0]
     out = analyse(s, run, run["_logs"], frame, range_deg, comparison_deg, sample_every, prog, camera, p)
     out["_run"] = run
+    out["_replay_html"] = replay_html
     out["wall_time_s"] = float(time.perf_counter() - wall0)
     prog(1.0, "done")
     return out
@@ -965,6 +963,9 @@ def write_outputs(res: dict, out_dir) -> dict:
         outputs.save_figure(out / "explore.png", figure_stationarity(res))
         outputs.save_figure(out / "curvature.png", figure_curvature(res))
         files = {"stationarity": "explore.png", "curvature": "curvature.png"}
+    if res.get("_replay_html"):
+        outputs.write_bytes(out / "replay.html", res["_replay_html"].encode())
+        files["replay"] = "replay.html"
     data["figures"] = files
     outputs.write_json(out / "explore.json", data)
     return data

@@ -246,6 +246,7 @@ def test_explore_command_low_resolution(tmp_path, capsys):
     assert data["converged"]
     for f in ("explore.png", "curvature.png"):
         assert (out / f).stat().st_size > 10_000
+    assert (out / "replay.html").stat().st_size > 100_000 and data["figures"]["replay"] == "replay.html"
     row_keys = {"turntable_deg", "rim_angle_deg", "silhouette_distance_px", "contour_tangent_deg",
                 "contour_curvature_per_px", "predicted_curvature_per_px", "excluded", "phase"}
     assert data["samples"] and row_keys <= set(data["samples"][0])
