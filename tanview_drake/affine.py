@@ -509,6 +509,19 @@ def vector_to_pi(v):
     return v[:6].reshape(2, 3).copy(), v[6:].copy()
 
 
+def affine_residual(points, uv) -> float:
+    """RMS (px) of the least-squares affine projection of the visible lights (Eq. 1): sub-pixel
+    for a rigid set seen in weak perspective with the right identities; inf when undetermined."""
+    A = np.asarray(points, float)
+    q = np.asarray(uv, float)
+    ok = np.all(np.isfinite(q), axis=1)
+    try:
+        Pi, o = projection_matrix(A, q, ok)
+    except DegenerateFrameError:
+        return float("inf")
+    return float(np.sqrt(np.mean(np.sum((A[ok] @ Pi.T + o - q[ok]) ** 2, axis=1))))
+
+
 def consistent_identities(points, uv, uncertain):
     """Order of the lights in `uncertain` that best agrees with the affine frame.
 
@@ -528,11 +541,7 @@ def consistent_identities(points, uv, uncertain):
     for perm in itertools.permutations(unc):
         trial = q.copy()
         trial[unc] = q[list(perm)]
-        try:
-            Pi, o = projection_matrix(A, trial, ok)
-        except DegenerateFrameError:
-            continue
-        r = float(np.sqrt(np.mean(np.sum((A[ok] @ Pi.T + o - trial[ok]) ** 2, axis=1))))
+        r = affine_residual(A, np.where(ok[:, None], trial, np.nan))
         if r < best_r - 1e-9:
             best, best_r = list(perm), r
     return best, best_r

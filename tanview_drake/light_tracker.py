@@ -121,17 +121,31 @@ class LightTracker(LeafSystem):
 
     RECENT_FRAMES = 15
 
+    # An affine fit of 5+ correctly identified lights leaves sub-pixel residuals (perspective);
+    # a swap leaves tens of pixels. Above this (px, at 480 rows) every identity is put in doubt.
+    SWAP_RESIDUAL_PX = 3.0
+
     def _resolve_identities(self, context, res, since):
         if not self._frame_port.HasValue(context):
             return
         frame, _ = self._frame_port.Eval(context)
+        if frame is None:
+            return
         uncertain = np.flatnonzero(res.valid & (since < self.RECENT_FRAMES))
-        if frame is None or len(uncertain) < 2:
+        if len(uncertain) < 2 and res.valid.sum() >= 5:
+            limit = self.SWAP_RESIDUAL_PX * max(1.0, self._params_height() / 480.0)
+            if affine.affine_residual(frame.points, res.uv) > limit:
+                uncertain = np.flatnonzero(res.valid)
+        if len(uncertain) < 2:
             return
         perm, _ = affine.consistent_identities(frame.points, res.uv, uncertain)
         if list(perm) != list(uncertain):
             res.uv[uncertain] = res.uv[perm]
             res.last_known[uncertain] = res.last_known[perm]
+
+    def _params_height(self) -> float:
+        size = getattr(self._params, "expected_size", None)
+        return float(size[1]) if size else 480.0
 
     def _update(self, context, discrete_state):
         n = self._n
