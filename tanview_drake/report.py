@@ -37,12 +37,9 @@ def write_run(r: dict, out: Path, name: str = "summary.json") -> dict:
     if r.get("_image_final") is not None:
         outputs.write_png(out / "final.png", r["_image_final"])
         summary["final_image"] = "final.png"
-    try:
-        from . import plots
-        outputs.save_figure(out / "report.png", plots.run_report(r))
-        summary["report"] = "report.png"
-    except ImportError:
-        pass
+    from . import plots
+    outputs.save_figure(out / "report.png", plots.run_report(r))
+    summary["report"] = "report.png"
     outputs.write_json(out / name, summary)
     return summary
 
@@ -59,7 +56,8 @@ def reorient_and_report(s, out_dir, meshcat=None, replay: bool = True, on_progre
     with Progress(1.0, "reorient") as bar:
         # The recorder's hook adds the MeshcatVisualizer itself, so the station gets no meshcat.
         r = run_reorientation(s, meshcat=None,
-                              on_progress=lambda t, ph: bar.update(0.0, f"t={t:.0f}s {ph}"),
+                              # a default run takes about 30 s of simulated time
+                              on_progress=lambda t, ph: bar.update(min(0.95, t / 30.0), f"t={t:.0f}s {ph}"),
                               diagram_hook=None if recorder is None else recorder.hook,
                               before_run=None if recorder is None else recorder.start,
                               realtime_rate=1.0 if meshcat is not None else None)
