@@ -132,7 +132,10 @@ class LightTracker(LeafSystem):
         if frame is None:
             return
         uncertain = np.flatnonzero(res.valid & (since < self.RECENT_FRAMES))
-        if len(uncertain) < 2 and res.valid.sum() >= 5:
+        if len(uncertain) and res.valid.sum() >= 5:
+            # A re-acquired light may have taken a neighbour's blob: doubt every identity.
+            uncertain = np.flatnonzero(res.valid)
+        elif res.valid.sum() >= 5:
             limit = self.SWAP_RESIDUAL_PX * max(1.0, self._params_height() / 480.0)
             if affine.affine_residual(frame.points, res.uv) > limit:
                 uncertain = np.flatnonzero(res.valid)
