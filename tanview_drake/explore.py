@@ -101,12 +101,8 @@ def image_curvature_px(kappa_m: float, depth_m: float, focal_px: float) -> float
     return float(kappa_m) * float(depth_m) / float(focal_px)
 
 
-def rim_angle_deg(p, n, eye) -> float:
-    """Angle between the line of sight eye -> p and the tangent plane with normal n at p
-    (0 when p is on the rim)."""
-    ray = np.asarray(p, float) - np.asarray(eye, float)
-    n = np.asarray(n, float)
-    return float(np.degrees(np.arcsin(min(1.0, abs(n.dot(ray)) / (np.linalg.norm(ray) * np.linalg.norm(n))))))
+# Angle between the line of sight and the tangent plane at p (0 on the rim), as ground truth has it.
+rim_angle_deg = ground_truth.sight_angle_deg
 
 
 def silhouette_discriminant(semi_axes, eye, d) -> np.ndarray:
@@ -376,17 +372,9 @@ def check_contour_point(s, image=None, camera=None) -> tangent.TangentMeasuremen
             raise tangent.ContourError(
                 f"point ({cp.point_px[0]:g}, {cp.point_px[1]:g}) is {abs(d):.1f} px from the object's silhouette "
                 f"(nearest contour point ({foot[0]:.1f}, {foot[1]:.1f})); give one within {lim:.0f} px")
+    # tangent.measure refuses points where the contour is not smooth, on its short window and on
+    # the long conic arc that gives the tangent (near a corner such as the neck it is off by degrees).
     m = tangent.measure(image, spec)
-    if cp.mode != "image_line":
-        # tangent.measure checks smoothness on a short window; the tangent it returns comes from a
-        # conic over ±conic_half_arc_px, which must fit too (it does not where the arc reaches a
-        # corner such as the neck: the tangent is then off by degrees).
-        lim = 2.0 * ExploreParams.max_conic_residual_px * max(s.camera.height / 480.0, 0.5)
-        if not np.isfinite(m.curvature) or m.residual_px > lim:
-            raise tangent.ContourError(
-                f"the contour is not smooth around ({m.point[0]:.1f}, {m.point[1]:.1f}): a conic over "
-                f"+/-{spec.conic_half_arc_px:.0f} px of contour fits it to {m.residual_px:.2f} px RMS (> {lim:.2f} px); "
-                "choose a point farther from corners and occlusions")
     return m
 
 

@@ -86,11 +86,17 @@ def world_point_and_normal(scenario, q, sp: SurfacePoint):
     return T[:3, :3] @ sp.p_O + T[:3, 3], T[:3, :3] @ sp.n_O
 
 
+def sight_angle_deg(p, n, eye) -> float:
+    """Angle between the line of sight eye -> p and the plane with normal n at p."""
+    ray = np.asarray(p, float) - np.asarray(eye, float)
+    n = np.asarray(n, float)
+    return float(np.degrees(np.arcsin(min(1.0, abs(n.dot(ray)) / (np.linalg.norm(ray) * np.linalg.norm(n))))))
+
+
 def rim_angle_deg(scenario, camera, q, sp: SurfacePoint) -> float:
     """Angle between the line of sight to p and T_p(S): 0 when p is on the rim."""
     p, n = world_point_and_normal(scenario, q, sp)
-    ray = p - camera.X_WC.translation()
-    return float(np.degrees(np.arcsin(abs(n.dot(ray)) / np.linalg.norm(ray))))
+    return sight_angle_deg(p, n, camera.X_WC.translation())
 
 
 def tangent_plane_error_deg(scenario, camera, q, sp: SurfacePoint) -> float:
