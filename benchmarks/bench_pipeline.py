@@ -13,12 +13,12 @@ import time
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from tanview_drake import affine
-from tanview_drake.adaptive_controller import AdaptiveController
-from tanview_drake.c_evaluator import CEvaluator
-from tanview_drake.fig4 import KinematicCamera
-from tanview_drake.render import tracked_station
-from tanview_drake.scenario import load_scenario
+from tanview_drake.core import affine
+from tanview_drake.systems.adaptive_controller import AdaptiveController
+from tanview_drake.systems.c_evaluator import CEvaluator
+from tanview_drake.experiments.fig4 import KinematicCamera
+from tanview_drake.experiments.render import tracked_station
+from tanview_drake.sim.scenario import load_scenario
 
 
 def median_time(fn, n):
@@ -52,7 +52,7 @@ def main():
     t_render = median_time(render, 60)
 
     # Tracker update on a rendered frame (forced update on its own context).
-    from tanview_drake.fig4 import TrackedSequence
+    from tanview_drake.experiments.fig4 import TrackedSequence
     seq = TrackedSequence(cam)
     seq.step(q0)
     image = cam.render(q0)

@@ -1,4 +1,4 @@
-"""Timing check (not a test): median tanview_drake.blobs.track_frame time on a
+"""Timing check (not a test): median tanview_drake.vision.blobs.track_frame time on a
 synthetic 640x480 RGBA frame with 5 white lights (7-9 px radius) over a dim
 coloured ellipse, the lights drifting a few pixels per frame.
 
@@ -11,7 +11,7 @@ import time
 import cv2
 import numpy as np
 
-from tanview_drake.blobs import TrackParams, detect_blobs, track_frame
+from tanview_drake.vision.blobs import TrackParams, detect_blobs, track_frame
 
 H, W = 480, 640
 PATTERN = np.array([[250.3, 180.7], [330.1, 190.2], [290.6, 250.4],
@@ -61,7 +61,7 @@ def main():
     print(f"  of which detect_blobs:       median {dmed:.3f} ms, p95 {dp95:.3f} ms")
     try:
         from pydrake.systems.sensors import ImageRgba8U
-        from tanview_drake.light_tracker import LightTracker
+        from tanview_drake.systems.light_tracker import LightTracker
         sysm = LightTracker(5, expected_size=(W, H))
         ctx = sysm.CreateDefaultContext()
         imgs = []

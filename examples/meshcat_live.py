@@ -2,8 +2,9 @@
 
     python examples/meshcat_live.py            # open the printed URL in a browser
 """
-from tanview_drake import report, visualization
-from tanview_drake.scenario import load_scenario
+from tanview_drake.experiments import reorient as report
+from tanview_drake.viz import meshcat as visualization
+from tanview_drake.sim.scenario import load_scenario
 
 meshcat = visualization.start_meshcat("localhost")
 print("Meshcat:", meshcat.web_url())

@@ -1,4 +1,4 @@
-"""Tests of tanview_drake.affine against an analytic (scaled) orthographic camera.
+"""Tests of tanview_drake.core.affine against an analytic (scaled) orthographic camera.
 
 Camera model: image = s * E * Rot * P + o, with E = [[1,0,0],[0,1,0]] (rows: image u, v; the
 camera looks along +z of its own frame). In the object frame the camera's row axis is Rot^T e1,
@@ -8,7 +8,7 @@ its column axis Rot^T e2 and its viewing direction Rot^T e3.
 import numpy as np
 import pytest
 
-from tanview_drake.affine import (
+from tanview_drake.core.affine import (
     AffineFrame,
     DegenerateFrameError,
     c_functions,

@@ -1,11 +1,11 @@
-"""Tests for tanview_drake.blobs on synthetic, supersampled light images."""
+"""Tests for tanview_drake.vision.blobs on synthetic, supersampled light images."""
 
 import itertools
 
 import numpy as np
 import pytest
 
-from tanview_drake.blobs import (Blobs, TrackParams, _gated_assignment,
+from tanview_drake.vision.blobs import (Blobs, TrackParams, _gated_assignment,
                                  _hungarian, assign_identities, detect_blobs,
                                  initial_identities, merged_flags, track_frame)
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from tanview_drake.broyden import BroydenServo, broyden_update
+from tanview_drake.core.broyden import BroydenServo, broyden_update
 
 A_LIN = np.array([[1.2, 0.4], [-0.3, 0.9]])
 Q_ROOT = np.deg2rad([12.0, -9.0])

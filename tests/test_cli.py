@@ -8,7 +8,7 @@ import sys
 import cv2
 import pytest
 
-from tanview_drake import cli
+from tanview_drake.cli import main as cli
 
 LOW_RES = "camera: {width: 160, height: 120}\n"
 
@@ -56,7 +56,7 @@ def test_bad_scenario_in_process(tmp_path, capsys, case):
 def test_bad_scenario_subprocess(tmp_path, case):
     path = _write(tmp_path, f"{case}.yaml", BAD_SCENARIOS[case])
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "tanview_drake.cli", "render", "--scenario", str(path),
+    proc = subprocess.run([sys.executable, "-m", "tanview_drake.cli.main", "render", "--scenario", str(path),
                            "--out", str(out)], capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert proc.returncode == 2, proc.stderr
     _assert_one_error_line(proc.stderr, KEYWORD[case])

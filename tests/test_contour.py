@@ -1,10 +1,10 @@
-"""Tests for tanview_drake.contour on synthetic ellipses and polygons."""
+"""Tests for tanview_drake.vision.contour on synthetic ellipses and polygons."""
 
 import cv2
 import numpy as np
 import pytest
 
-from tanview_drake.contour import (_signed_area, contour_curvature,
+from tanview_drake.vision.contour import (_signed_area, contour_curvature,
                                    extreme_point_along, fit_tangent,
                                    marching_squares, object_contour,
                                    point_with_tangent_angle, silhouette_mask,

@@ -5,8 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from tanview_drake import accuracy, cli
-from tanview_drake.scenario import load_scenario
+from tanview_drake.experiments import accuracy
+from tanview_drake.cli import main as cli
+from tanview_drake.sim.scenario import load_scenario
 
 LOW_RES = "camera: {width: 320, height: 240}\n"
 
@@ -31,7 +32,7 @@ def test_fig4_small_grid(tmp_path):
 
 
 def test_fig4_grid_shows_joint_limits(tmp_path):
-    from tanview_drake import fig4
+    from tanview_drake.experiments import fig4
     s = load_scenario(data=LOW_RES)
     q = accuracy.goal_pose(s)
     q[4] = np.deg2rad(97.0)  # 3 deg from joint 5's limit: part of a +-6 deg grid is unreachable

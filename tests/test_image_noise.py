@@ -1,9 +1,9 @@
 """The scenario's image-noise level reaches the images the tracker and Step 3 see."""
 import numpy as np
 
-from tanview_drake import blobs
-from tanview_drake.render import render_tracked
-from tanview_drake.scenario import load_scenario
+from tanview_drake.vision import blobs
+from tanview_drake.experiments.render import render_tracked
+from tanview_drake.sim.scenario import load_scenario
 
 
 def test_add_image_noise_statistics_and_seed():

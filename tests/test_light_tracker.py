@@ -8,8 +8,8 @@ from pydrake.systems.primitives import ConstantValueSource
 from pydrake.common.value import AbstractValue
 from pydrake.systems.sensors import ImageRgba8U
 
-from tanview_drake.blobs import initial_identities
-from tanview_drake.light_tracker import LightTracker
+from tanview_drake.vision.blobs import initial_identities
+from tanview_drake.systems.light_tracker import LightTracker
 
 H, W = 480, 640
 PATTERN = np.array([[250.3, 180.7], [330.1, 190.2], [290.6, 250.4],

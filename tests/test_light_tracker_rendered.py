@@ -14,10 +14,12 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
 
-from tanview_drake import ground_truth, puma, render
-from tanview_drake.light_tracker import LightTracker
-from tanview_drake.scenario import load_scenario
-from tanview_drake.station import camera_model, make_station
+from tanview_drake.evaluation import ground_truth
+from tanview_drake.core import puma
+from tanview_drake.experiments import render
+from tanview_drake.systems.light_tracker import LightTracker
+from tanview_drake.sim.scenario import load_scenario
+from tanview_drake.sim.station import camera_model, make_station
 
 W, H = 320, 240
 FPS = 30.0

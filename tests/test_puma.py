@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
-from tanview_drake import puma, station
+from tanview_drake.core import puma
+from tanview_drake.sim import station
 
 REPO = Path(__file__).resolve().parent.parent
 URDF = REPO / "models" / "puma" / "puma560.urdf"

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from tanview_drake import cli
+from tanview_drake.cli import main as cli
 
 LOW_RES = "camera: {width: 320, height: 240}\n"
 

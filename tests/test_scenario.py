@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import yaml
 
-from tanview_drake import puma
-from tanview_drake.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario, with_overrides
+from tanview_drake.core import puma
+from tanview_drake.sim.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario, with_overrides
 
 THREE_LIGHTS = "end_effector: {lights: [[0.1, 0, 0.1], [-0.1, 0, 0.1], [0, 0.1, 0.2]]}"
 

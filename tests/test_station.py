@@ -5,9 +5,12 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from tanview_drake import blobs, ground_truth, puma, render
-from tanview_drake.scenario import load_scenario
-from tanview_drake.station import camera_model, make_station, set_initial_joints
+from tanview_drake.vision import blobs
+from tanview_drake.evaluation import ground_truth
+from tanview_drake.core import puma
+from tanview_drake.experiments import render
+from tanview_drake.sim.scenario import load_scenario
+from tanview_drake.sim.station import camera_model, make_station, set_initial_joints
 
 LOW_RES = "camera: {width: 160, height: 120}"
 HOLD_TOL_DEG = 0.1

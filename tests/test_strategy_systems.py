@@ -5,13 +5,13 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageRgba8U
 
-from tanview_drake import affine
-from tanview_drake.adaptive_controller import AdaptiveController
-from tanview_drake.affine_estimator import FRAME_FAILED, FRAME_NONE, FRAME_READY, AffineEstimator
-from tanview_drake.c_evaluator import CEvaluator
-from tanview_drake.reorientation_supervisor import (PHASE_CODE, ReorientationSupervisor, SupervisorParams,
+from tanview_drake.core import affine
+from tanview_drake.systems.adaptive_controller import AdaptiveController
+from tanview_drake.systems.affine_estimator import FRAME_FAILED, FRAME_NONE, FRAME_READY, AffineEstimator
+from tanview_drake.systems.c_evaluator import CEvaluator
+from tanview_drake.systems.reorientation_supervisor import (PHASE_CODE, ReorientationSupervisor, SupervisorParams,
                                                     procrustes_minimum)
-from tanview_drake import puma
+from tanview_drake.core import puma
 
 
 def rot_z(a):

@@ -12,8 +12,9 @@ import cv2
 import numpy as np
 import pytest
 
-from tanview_drake import report, visualization
-from tanview_drake.scenario import load_scenario
+from tanview_drake.experiments import reorient as report
+from tanview_drake.viz import meshcat as visualization
+from tanview_drake.sim.scenario import load_scenario
 
 SMALL = "camera: {width: 160, height: 120}\nstrategy: {step8_range_deg: 10.0}\ncontroller: {max_updates: 4}"
 

@@ -23,10 +23,11 @@ from pydrake.systems.controllers import InverseDynamicsController
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
-from . import meshes, puma
+from . import meshes
+from ..core import puma
 from .scenario import Scenario
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 RENDERER = "vtk"
 
 

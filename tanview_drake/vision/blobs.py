@@ -1,7 +1,7 @@
 """Bright-blob detection and identity tracking for the end-effector lights.
 
 Plain numpy + OpenCV; no Drake.  The Drake wrapper is
-:class:`tanview_drake.light_tracker.LightTracker`, which only calls
+:class:`tanview_drake.systems.light_tracker.LightTracker`, which only calls
 :func:`track_frame` once per camera frame.
 
 Conventions

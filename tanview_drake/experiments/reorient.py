@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 
 from . import outputs
-from .reorientation import public, run_reorientation
+from ..sim.diagram import public, run_reorientation
 
 SUMMARY_KEYS = ("converged", "phase", "reason", "phases", "control_updates", "sim_time_s", "wall_time_s",
                 "residual", "final_joints_deg", "final_C", "final_s", "tangent_plane_error_deg",
@@ -37,7 +37,7 @@ def write_run(r: dict, out: Path, name: str = "summary.json") -> dict:
     if r.get("_image_final") is not None:
         outputs.write_png(out / "final.png", r["_image_final"])
         summary["final_image"] = "final.png"
-    from . import plots
+    from ..viz import plots
     outputs.save_figure(out / "report.png", plots.run_report(r))
     summary["report"] = "report.png"
     outputs.write_json(out / name, summary)
@@ -50,7 +50,7 @@ def reorient_and_report(s, out_dir, meshcat=None, replay: bool = True, on_progre
     out = outputs.prepare_dir(out_dir)
     recorder = None
     if replay or meshcat is not None:
-        from . import visualization
+        from ..viz import meshcat as visualization
         recorder = visualization.Recorder(meshcat, record=replay, scenario=s)
     from .progress import Progress
     with Progress(1.0, "reorient") as bar:

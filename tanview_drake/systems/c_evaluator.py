@@ -5,7 +5,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from . import affine
+from ..core import affine
 
 
 class CEvaluator(LeafSystem):

@@ -7,9 +7,10 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from . import ground_truth, outputs
-from .light_tracker import LightTracker
-from .station import make_station
+from ..evaluation import ground_truth
+from . import outputs
+from ..systems.light_tracker import LightTracker
+from ..sim.station import make_station
 
 
 def tracked_station(s):

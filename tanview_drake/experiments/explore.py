@@ -32,7 +32,10 @@ import time
 import cv2
 import numpy as np
 
-from . import affine, contour, ground_truth, tangent
+from ..core import affine
+from ..vision import contour
+from ..evaluation import ground_truth
+from ..vision import contour_point as tangent
 
 # ---------------------------------------------------------------------------------------------
 # Surface geometry (ground truth for the prediction; pure numpy)
@@ -352,7 +355,7 @@ def check_contour_point(s, image=None, camera=None) -> tangent.TangentMeasuremen
     """Measure the contour point in the initial image as Step 3 will, and refuse (ContourError,
     one line) a point the strategy cannot use: no silhouette, a contour that is not smooth there,
     an --point farther than `max_snap_px` from the silhouette, a line point outside the image."""
-    from .reorientation import tangent_spec
+    from ..sim.diagram import tangent_spec
     if image is None:
         if camera is None:
             from .fig4 import KinematicCamera
@@ -398,7 +401,7 @@ class ExploreParams:
 
 
 def _phase_code(name):
-    from .reorientation_supervisor import PHASES
+    from ..systems.reorientation_supervisor import PHASES
     return PHASES.index(name)
 
 
@@ -417,7 +420,7 @@ def _log_hook(s):
 
 
 def _range_info(requested_deg, q_ref, joint, samples_deg):
-    from . import puma
+    from ..core import puma
     lo_lim, hi_lim = np.degrees(puma.LIMITS_RAD[joint]) + np.array([0.5, -0.5])
     ach_lo = float(np.min(samples_deg)) if len(samples_deg) else float("nan")
     ach_hi = float(np.max(samples_deg)) if len(samples_deg) else float("nan")
@@ -439,7 +442,7 @@ def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample
     """Re-orientation, then the tangential motion and the comparison, then the measurements.
     `on_progress(fraction, note)`; `camera` a fig4.KinematicCamera to reuse. Returns a dict
     (JSON-ready apart from keys starting with "_")."""
-    from .reorientation import run_reorientation
+    from ..sim.diagram import run_reorientation
 
     p = params or ExploreParams()
     wall0 = time.perf_counter()
@@ -450,7 +453,7 @@ def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample
     hooks = [_log_hook(s)]
     recorder = None
     if meshcat is not None or replay:
-        from . import visualization
+        from ..viz import meshcat as visualization
         recorder = visualization.Recorder(meshcat, record=replay, scenario=s)
         hooks.append(recorder.hook)
 
@@ -485,10 +488,10 @@ def analyse(s, run: dict, logs: dict, frame, range_deg: float, comparison_deg: f
             on_progress=None, camera=None, params: ExploreParams | None = None) -> dict:
     """The measurements of `run_explore` on a finished run: `run` (run_reorientation's result),
     `logs` ({name: (times, data)} with light_uv and light_valid) and the run's affine frame."""
-    from . import blobs
+    from ..vision import blobs
     from .fig4 import KinematicCamera
-    from .reorientation import tangent_spec
-    from .station import camera_model
+    from ..sim.diagram import tangent_spec
+    from ..sim.station import camera_model
     p = params or ExploreParams()
     prog = on_progress or (lambda f, n: None)
     k480 = s.camera.height / 480.0
@@ -820,7 +823,7 @@ def figure_stationarity(res: dict):
     """explore.png: rim stationarity (ground truth and image) against the turntable angle, the
     same against the comparison joint, and both against time with the phases shaded."""
     from matplotlib.figure import Figure
-    from . import plots
+    from ..viz import plots
     rows = res["samples"]
     tang = [r for r in rows if r["phase"] == "tangential"]
     comp = [r for r in rows if r["phase"] == "comparison"]
@@ -889,7 +892,7 @@ def figure_curvature(res: dict):
     """curvature.png: measured and predicted contour curvature at p against the turntable angle,
     in 1/px and normalised by the values at turntable 0."""
     from matplotlib.figure import Figure
-    from . import plots
+    from ..viz import plots
     tang = [r for r in res["samples"] if r["phase"] == "tangential"]
     used = [r for r in tang if r["excluded"] is None]
     exc = [r for r in tang if r["excluded"] is not None and r["contour_curvature_per_px"] is not None]

@@ -10,12 +10,14 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import VectorLogSink
 
-from . import ground_truth, puma, tangent
-from .adaptive_controller import AdaptiveController
-from .affine_estimator import AffineEstimator
-from .c_evaluator import CEvaluator
-from .light_tracker import LightTracker
-from .reorientation_supervisor import PHASES, ReorientationSupervisor, SupervisorParams
+from ..evaluation import ground_truth
+from ..core import puma
+from ..vision import contour_point as tangent
+from ..systems.adaptive_controller import AdaptiveController
+from ..systems.affine_estimator import AffineEstimator
+from ..systems.c_evaluator import CEvaluator
+from ..systems.light_tracker import LightTracker
+from ..systems.reorientation_supervisor import PHASES, ReorientationSupervisor, SupervisorParams
 from .scenario import Scenario
 from .station import make_station
 

@@ -8,7 +8,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from . import affine
+from ..core import affine
 
 # frame_status values
 FRAME_NONE, FRAME_READY, FRAME_FAILED = 0.0, 1.0, -1.0

@@ -41,9 +41,9 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
-from . import ground_truth
+from ..evaluation import ground_truth
 from .plots import COMPONENT_COLORS, phase_color, phase_label
-from .reorientation_supervisor import PHASES, SupervisorState
+from ..systems.reorientation_supervisor import PHASES, SupervisorState
 
 ROOT = "/tanview"
 

@@ -13,10 +13,12 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.sensors import ImageRgba8U
 
-from . import affine, puma, tangent
-from .light_tracker import LightTracker
-from .reorientation import tangent_spec
-from .station import make_station
+from ..core import affine
+from ..core import puma
+from ..vision import contour_point as tangent
+from ..systems.light_tracker import LightTracker
+from ..sim.diagram import tangent_spec
+from ..sim.station import make_station
 
 LIMIT_MARGIN_DEG = 0.5
 
@@ -77,8 +79,8 @@ class ProjectedSequence:
 
     def step(self, q):
         from pydrake.math import RigidTransform
-        from . import ground_truth
-        from .light_projector import visible_light_projections
+        from ..evaluation import ground_truth
+        from ..sim.light_projector import visible_light_projections
         uv, valid = visible_light_projections(self.cam.s, self.cam.camera,
                                               RigidTransform(ground_truth.object_pose(self.cam.s, q)), q)
         uv = uv.copy()

@@ -14,10 +14,12 @@ import numpy as np
 
 from pydrake.math import RigidTransform
 
-from . import blobs, ground_truth, puma
-from .light_projector import projector_source, visible_light_projections
-from .reorientation import public, run_reorientation
-from .station import camera_model
+from ..vision import blobs
+from ..evaluation import ground_truth
+from ..core import puma
+from ..sim.light_projector import projector_source, visible_light_projections
+from ..sim.diagram import public, run_reorientation
+from ..sim.station import camera_model
 
 START_MARGIN_DEG = 2.0
 

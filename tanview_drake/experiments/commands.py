@@ -6,7 +6,8 @@ import json
 
 import numpy as np
 
-from . import outputs, plots
+from . import outputs
+from ..viz import plots
 from .progress import Progress
 
 
@@ -102,8 +103,9 @@ def figure_run(g, run):
 
 # ---------------------------------------------------------------------------------------------
 def fig4_experiment(s, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=None) -> dict:
-    from . import accuracy, fig4
-    from .reorientation import run_reorientation
+    from . import accuracy
+    from . import fig4
+    from ..sim.diagram import run_reorientation
     out = outputs.prepare_dir(out_dir)
     total = 2 * n * n
     done = [0]
@@ -136,7 +138,8 @@ def fig4_experiment(s, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=Non
 
 def accuracy_experiment(s, out_dir, runs: int, workers: int, camera: str, noise_px: float, seed: int,
                         meshcat=None) -> dict:
-    from . import accuracy, fig4
+    from . import accuracy
+    from . import fig4
     out = outputs.prepare_dir(out_dir)
     with Progress(runs, f"accuracy ({camera})") as bar:
         done = []
@@ -218,7 +221,7 @@ def add_commands(sub, add_common, add_meshcat):
 
 
 def cmd_fig4(args) -> int:
-    from .cli import UsageError, _meshcat, _scenario
+    from ..cli.main import UsageError, _meshcat, _scenario
     if args.grid < 3 or args.grid % 2 == 0:
         raise UsageError("--grid must be an odd number >= 3 (the initial pose is the centre)")
     if not 0 < args.span <= 60:
@@ -232,7 +235,7 @@ def cmd_fig4(args) -> int:
 
 
 def cmd_accuracy(args) -> int:
-    from .cli import UsageError, _meshcat, _scenario
+    from ..cli.main import UsageError, _meshcat, _scenario
     if args.noise_px < 0:
         raise UsageError("--noise-px must be >= 0")
     s = _scenario(args)
@@ -244,7 +247,7 @@ def cmd_accuracy(args) -> int:
 
 
 def _numbers(text, n, option):
-    from .cli import UsageError
+    from ..cli.main import UsageError
     parts = [v.strip() for v in str(text).split(",")]
     try:
         vals = [float(v) for v in parts]
@@ -257,8 +260,8 @@ def _numbers(text, n, option):
 
 def explore_scenario(args):
     """The scenario with --point / --tangent-angle / --line applied (they override contour_point)."""
-    from .cli import UsageError, _scenario
-    from .scenario import validate
+    from ..cli.main import UsageError, _scenario
+    from ..sim.scenario import validate
     if not 0 < args.range <= 180:
         raise UsageError("--range must be in (0, 180] degrees")
     if not 0 <= args.comparison <= 45:
@@ -289,8 +292,9 @@ def explore_experiment(s, out_dir, range_deg=60.0, comparison_deg=10.0, sample_e
 
 
 def cmd_explore(args) -> int:
-    from .cli import UsageError, _meshcat
-    from . import explore, tangent
+    from ..cli.main import UsageError, _meshcat
+    from . import explore
+    from ..vision import contour_point as tangent
     from .fig4 import KinematicCamera
     s = explore_scenario(args)
     # Check the initial image before anything runs: the point must be usable by Step 3.

@@ -3,8 +3,8 @@ Bad input prints one line naming the problem, never a traceback."""
 import argparse
 import sys
 
-from .outputs import OutputError
-from .scenario import ScenarioError
+from ..experiments.outputs import OutputError
+from ..sim.scenario import ScenarioError
 
 
 class UsageError(ValueError):
@@ -17,7 +17,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _scenario(args):
-    from .scenario import load_scenario, validate
+    from ..sim.scenario import load_scenario, validate
     s = load_scenario(args.scenario)
     if getattr(args, "seed", None) is not None:
         s.seed = int(args.seed)
@@ -29,7 +29,7 @@ def _scenario(args):
 def _meshcat(args):
     if not getattr(args, "meshcat", False):
         return None
-    from . import visualization
+    from ..viz import meshcat as visualization
     meshcat = visualization.start_meshcat(args.meshcat_host, args.meshcat_port)
     print(f"Meshcat: {meshcat.web_url()}", flush=True)
     return meshcat
@@ -37,7 +37,7 @@ def _meshcat(args):
 
 # ----------------------------------------------------------------------------------------------
 def cmd_render(args) -> int:
-    from . import render
+    from ..experiments import render
     s = _scenario(args)
     report = render.render_tracked(s, args.out)
     print(report["table"])
@@ -45,7 +45,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_reorient(args) -> int:
-    from . import report
+    from ..experiments import reorient as report
     s = _scenario(args)
     summary = report.reorient_and_report(s, args.out, meshcat=_meshcat(args), replay=not args.no_replay)
     print(summary["table"])
@@ -77,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
     _add_meshcat(p)
     p.set_defaults(func=cmd_reorient)
-    from . import experiments
+    from ..experiments import commands as experiments
     experiments.add_commands(sub, _add_common, _add_meshcat)
     return parser
 

@@ -40,7 +40,7 @@ def _segment_distance(p0, p1, q0, q1):
 def arm_capsules(q) -> list:
     """The arm's visual geometry near the wrist as capsules (a, b, radius) in the world: the
     elbow, the forearm and the wrist (the parts that can stand between the camera and a light)."""
-    from . import puma
+    from ..core import puma
     out = []
     for link, (z0, z1, r) in ((3, (0.0, puma.DH_D[2], 0.06)), (4, (0.04, puma.DH_D[3] - 0.04, 0.04)),
                               (5, (0.0, 0.0, 0.04))):

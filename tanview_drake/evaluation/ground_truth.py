@@ -8,11 +8,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import puma
+from ..core import puma
 
 
 def _mount_matrix(scenario) -> np.ndarray:
-    from .station import mount_transform
+    from ..sim.station import mount_transform
     return mount_transform(scenario).GetAsMatrix4()
 
 

@@ -15,7 +15,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
-from . import affine, blobs, motion, tangent
+from ..core import affine
+from ..vision import blobs
+from ..core import motion
+from ..vision import contour_point as tangent
 from .affine_estimator import FRAME_FAILED, FRAME_READY
 
 PHASES = ("init", "record_reference", "move_to_start", "sweep", "settle", "build_frame", "measure_tangent",

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import puma
+from ..core import puma
 
 DEFAULT_SCENARIO = Path(__file__).parent / "scenarios" / "default.yaml"
 

@@ -6,7 +6,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from .broyden import BroydenServo
+from ..core.broyden import BroydenServo
 
 
 class AdaptiveController(LeafSystem):
