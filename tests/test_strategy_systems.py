@@ -9,6 +9,7 @@ from tanview_drake.core import affine
 from tanview_drake.systems.adaptive_controller import AdaptiveController
 from tanview_drake.systems.affine_estimator import FRAME_FAILED, FRAME_NONE, FRAME_READY, AffineEstimator
 from tanview_drake.systems.c_evaluator import CEvaluator
+from tanview_drake.systems.port_types import AffineFrameValue
 from tanview_drake.systems.reorientation_supervisor import (PHASE_CODE, ReorientationSupervisor, SupervisorParams,
                                                     procrustes_minimum)
 from tanview_drake.core import puma
@@ -55,7 +56,8 @@ def test_affine_estimator_records_builds_and_outputs_projection():
     assert est.GetOutputPort("frame_status").Eval(ctx)[0] == FRAME_READY
     assert est.GetOutputPort("projection_valid").Eval(ctx)[0] == 1.0
     Pi, o = affine.vector_to_pi(est.GetOutputPort("projection").Eval(ctx))
-    frame, msg = est.GetOutputPort("affine_frame").Eval(ctx)
+    value = est.GetOutputPort("affine_frame").Eval(ctx)
+    frame, msg = value.frame, value.message
     uv = ortho_uv(rot_x(0.3))
     assert np.allclose(frame.points @ Pi.T + o, uv, atol=1e-6)
     assert "sigma4/sigma3" in msg
@@ -74,7 +76,7 @@ def test_affine_estimator_reports_degenerate_sweep():
     sim.AdvanceTo(11.5)
     assert est.GetOutputPort("frame_status").Eval(ctx)[0] == FRAME_FAILED
     assert est.GetOutputPort("projection_valid").Eval(ctx)[0] == 0.0
-    _, msg = est.GetOutputPort("affine_frame").Eval(ctx)
+    msg = est.GetOutputPort("affine_frame").Eval(ctx).message
     assert "sweep" in msg or "coplanar" in msg
 
 
@@ -179,7 +181,7 @@ def _supervisor(**kw):
     fix("projection").FixValue(ctx, np.zeros(8))
     fix("projection_valid").FixValue(ctx, [0.0])
     fix("frame_status").FixValue(ctx, [FRAME_NONE])
-    fix("affine_frame").FixValue(ctx, AbstractValue.Make((None, "")))
+    fix("affine_frame").FixValue(ctx, AbstractValue.Make(AffineFrameValue()))
     fix("control_vector").FixValue(ctx, [np.nan, np.nan])
     fix("joint_offsets").FixValue(ctx, np.zeros(2))
     fix("controller_updates").FixValue(ctx, [0.0])
@@ -200,7 +202,7 @@ def test_supervisor_sweeps_joint4_smoothly_while_recording_then_builds_the_frame
     assert max(rec) == 1.0 and rec[-1] == 0.0
     assert sup.GetOutputPort("phase").Eval(ctx)[0] == PHASE_CODE["build_frame"]
     sup.GetInputPort("frame_status").FixValue(ctx, [FRAME_FAILED])
-    sup.GetInputPort("affine_frame").FixValue(ctx, AbstractValue.Make((None, "lights coplanar")))
+    sup.GetInputPort("affine_frame").FixValue(ctx, AbstractValue.Make(AffineFrameValue(None, "lights coplanar")))
     sim.AdvanceTo(sim.get_context().get_time() + 0.1)
     state = sup.GetOutputPort("supervisor_state").Eval(ctx)
     assert state.phase == "failed" and "coplanar" in state.reason

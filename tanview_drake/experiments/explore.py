@@ -475,7 +475,7 @@ def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample
     frame = None
     if run["converged"]:
         d = run["_diagram"]
-        frame = d.estimator.GetOutputPort("affine_frame").Eval(d.estimator.GetMyContextFromRoot(run["_context"]))[0]
+        frame = d.estimator.GetOutputPort("affine_frame").Eval(d.estimator.GetMyContextFromRoot(run["_context"])).frame
     out = analyse(s, run, run["_logs"], frame, range_deg, comparison_deg, sample_every, prog, camera, p)
     out["_run"] = run
     out["_replay_html"] = replay_html

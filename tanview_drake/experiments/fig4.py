@@ -17,6 +17,7 @@ from ..core import affine
 from ..core import puma
 from ..vision import contour_point as tangent
 from ..systems.light_tracker import LightTracker
+from ..systems.port_types import AffineFrameValue
 from ..sim.diagram import tangent_spec
 from ..sim.station import make_station
 
@@ -55,7 +56,7 @@ class TrackedSequence:
 
     def set_frame(self, frame):
         """Once the affine frame exists, re-acquired lights take the identities it agrees with."""
-        self.tracker.GetInputPort("affine_frame").FixValue(self.context, AbstractValue.Make((frame, "")))
+        self.tracker.GetInputPort("affine_frame").FixValue(self.context, AbstractValue.Make(AffineFrameValue(frame)))
 
     def step(self, q):
         image = self.cam.render(q)

@@ -9,6 +9,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..core import affine
+from .port_types import AffineFrameValue
 
 # frame_status values
 FRAME_NONE, FRAME_READY, FRAME_FAILED = 0.0, 1.0, -1.0
@@ -35,7 +36,7 @@ class EstimatorState:
 class AffineEstimator(LeafSystem):
     """Inputs: `light_uv` (2n), `light_valid` (n), `recording` (1).
     Outputs: `projection` (8: Π row-major then o), `projection_valid` (1), `frame_status` (1:
-    0 none, 1 ready, −1 failed), `affine_frame` (abstract: AffineFrame or None, and the message)."""
+    0 none, 1 ready, −1 failed), `affine_frame` (abstract `AffineFrameValue`)."""
 
     def __init__(self, n_lights: int, period: float = 1.0 / 30.0, min_sigma3_ratio: float = 1e-3,
                  max_sigma43_ratio: float = 0.2):
@@ -53,8 +54,8 @@ class AffineEstimator(LeafSystem):
             prerequisites_of_calc={self.abstract_state_ticket(self._state)})
         self.DeclareVectorOutputPort("frame_status", 1, lambda c, o: o.SetAtIndex(0, self._s(c).status),
             prerequisites_of_calc={self.abstract_state_ticket(self._state)})
-        self.DeclareAbstractOutputPort("affine_frame", lambda: AbstractValue.Make((None, "")),
-                                       lambda c, o: o.set_value((self._s(c).frame, self._s(c).message)),
+        self.DeclareAbstractOutputPort("affine_frame", lambda: AbstractValue.Make(AffineFrameValue()),
+                                       lambda c, o: o.set_value(AffineFrameValue(self._s(c).frame, self._s(c).message)),
             prerequisites_of_calc={self.abstract_state_ticket(self._state)})
 
     def _s(self, context) -> EstimatorState:

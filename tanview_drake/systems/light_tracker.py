@@ -25,6 +25,7 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from ..core import affine
 from ..vision.blobs import TrackParams, add_image_noise, track_frame
+from .port_types import AffineFrameValue
 
 __all__ = ["LightTracker"]
 
@@ -75,7 +76,7 @@ class LightTracker(LeafSystem):
         # Optional: the affine estimator's frame, (AffineFrame or None, message). With it, lights
         # re-acquired after a merge or an occlusion get the identities the frame agrees with.
         self._frame_port = self.DeclareAbstractInputPort(
-            "affine_frame", AbstractValue.Make((None, "")))
+            "affine_frame", AbstractValue.Make(AffineFrameValue()))
 
         nan2 = np.full(2 * n, np.nan)
         self._uv_index = self.DeclareDiscreteState(nan2.copy())
@@ -128,7 +129,7 @@ class LightTracker(LeafSystem):
     def _resolve_identities(self, context, res, since):
         if not self._frame_port.HasValue(context):
             return
-        frame, _ = self._frame_port.Eval(context)
+        frame = self._frame_port.Eval(context).frame
         if frame is None:
             return
         uncertain = np.flatnonzero(res.valid & (since < self.RECENT_FRAMES))

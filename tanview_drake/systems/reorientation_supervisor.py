@@ -20,6 +20,7 @@ from ..vision import blobs
 from ..core import motion
 from ..vision import contour_point as tangent
 from .affine_estimator import FRAME_FAILED, FRAME_READY
+from .port_types import AffineFrameValue
 
 PHASES = ("init", "record_reference", "move_to_start", "sweep", "settle", "build_frame", "measure_tangent",
           "servo", "restore_view", "tangential", "comparison", "done", "failed")
@@ -116,7 +117,7 @@ class ReorientationSupervisor(LeafSystem):
         self._offsets = self.DeclareVectorInputPort("joint_offsets", 2)
         self._updates = self.DeclareVectorInputPort("controller_updates", 1)
         self._image = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U()))
-        self._affine = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make((None, "")))
+        self._affine = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make(AffineFrameValue()))
         init = SupervisorState(move=motion.hold(params.q_home))
         self._state = self.DeclareAbstractState(AbstractValue.Make(init))
         self.DeclarePeriodicUnrestrictedUpdateEvent(params.period, 0.0, self._update)
@@ -255,7 +256,7 @@ class ReorientationSupervisor(LeafSystem):
         if status == FRAME_READY:
             self._enter(s, "measure_tangent", t)
         elif status == FRAME_FAILED:
-            self._enter(s, "failed", t, f"affine frame: {self._affine.Eval(context)[1]}")
+            self._enter(s, "failed", t, f"affine frame: {self._affine.Eval(context).message}")
         elif t - s.phase_t0 > 1.0:
             self._enter(s, "failed", t, "the affine estimator built no frame")
 
@@ -274,7 +275,7 @@ class ReorientationSupervisor(LeafSystem):
         if s.ref_uv is not None:
             # Accuracy runs: t0 is the recorded reference view; its Π comes from its recorded
             # light projections in the affine frame built by this run's sweep.
-            frame, _ = self._affine.Eval(context)
+            frame = self._affine.Eval(context).frame
             ok = np.all(np.isfinite(s.ref_uv), axis=1)
             Pi0, _ = affine.projection_matrix(frame.points, s.ref_uv, ok)
             s.uv0 = s.ref_uv
