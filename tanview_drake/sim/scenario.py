@@ -1,9 +1,20 @@
 """The `Scenario`: everything a run depends on, loaded from YAML with pydrake's `yaml_load_typed`
-(the pattern of `manipulation/station.py`). Bad values raise `ScenarioError` with one line."""
+(the pattern of `manipulation/station.py`). Bad values raise `ScenarioError` with one line.
 
+Every field carries its own documentation (meaning, unit, range) in its dataclass metadata, written
+with `param`; `validate` checks every value against it, and `describe_scenario` renders it as the
+scenario reference (`tanview scenario --describe`, `docs/scenario.md`). Checks that need the
+station's geometry (lights hidden at the start pose, the clipping range) are in `scenario_checks`.
+"""
+
+import copy
 import dataclasses
+import math
+import textwrap
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -11,170 +22,385 @@ from ..core import puma
 
 DEFAULT_SCENARIO = Path(__file__).parent / "scenarios" / "default.yaml"
 
+# Largest image side. The colour and depth images of one frame cost 8 bytes per pixel in the
+# renderer and the tracker holds several float copies of each frame (about 40 bytes per pixel in
+# all): 8192 x 8192 is already a few GB, and 8192 is a common maximum of OpenGL render buffers.
+# A 100000 x 100000 camera would need 40 GB for one RGBA frame and runs until it is killed.
+MAX_IMAGE_SIDE = 8192
+
+_LIMITS = ", ".join(f"q{i + 1} [{lo:g}, {hi:g}]" for i, (lo, hi) in enumerate(puma.LIMITS_DEG))
+CONTOUR_POINT_MODES = ("head_top", "uppermost", "image_point", "tangent_angle", "image_line")
+RESIDUALS = ("signed", "paper")
+
 
 class ScenarioError(ValueError):
-    """A scenario that cannot be run; the message is one line naming the problem."""
+    """A scenario that cannot be run; the message is one line naming the key and the problem."""
+
+
+@dataclass(frozen=True)
+class Range:
+    """The values a number may take: an interval with open or closed ends (None: unbounded).
+    Every number must also be finite; NaN and infinity are never in range."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def __contains__(self, x: float) -> bool:
+        if not math.isfinite(x):
+            return False
+        if self.lo is not None and (x <= self.lo if self.lo_open else x < self.lo):
+            return False
+        return not (self.hi is not None and (x >= self.hi if self.hi_open else x > self.hi))
+
+    def __str__(self) -> str:
+        lo = "-inf" if self.lo is None else _num(self.lo)
+        hi = "inf" if self.hi is None else _num(self.hi)
+        left = "(" if self.lo_open or self.lo is None else "["
+        right = ")" if self.hi_open or self.hi is None else "]"
+        return f"{left}{lo}, {hi}{right}"
+
+
+def _num(v: float) -> str:
+    """A number as a user wrote it: integers in full, floats in their shortest form."""
+    return str(int(v)) if isinstance(v, (int, np.integer)) else f"{v:g}"
+
+
+FINITE = Range()
+POSITIVE = Range(0.0, None, lo_open=True)
+NON_NEGATIVE = Range(0.0)
+COLOUR = Range(0.0, 1.0)
+COUNT = Range(1)
+
+
+def param(default: Any, doc: str, unit: str = "", range: Range | None = FINITE, *,
+          choices: tuple[str, ...] = (), lengths: tuple[int, ...] = (), row_length: int = 0,
+          min_rows: int = 0, also: str = "") -> Any:
+    """A documented dataclass field. `doc` says what the field means (in the paper's terms),
+    `unit` its unit ("" for a pure number or a count), `range` the interval of each number in it
+    (None for text), `choices` the allowed words, `lengths` the allowed lengths of a vector,
+    `row_length`/`min_rows` the shape of a list of vectors, `also` the conditions that involve
+    other fields (checked by `validate` or `scenario_checks`, shown in the reference). The metadata does not change how
+    pydrake's yaml_load_typed reads the field."""
+    meta = {"doc": " ".join(doc.split()), "unit": unit, "range": range, "choices": tuple(choices),
+            "lengths": tuple(lengths), "row_length": int(row_length), "min_rows": int(min_rows),
+            "also": also}
+    if isinstance(default, list):
+        return field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
+    return field(default=default, metadata=meta)
 
 
 @dataclass
 class CameraParams:
-    # The camera looks along -z6 of the arm at the nominal pose, from this far off the wrist.
-    distance_m: float = 3.0
-    width: int = 640
-    height: int = 480
-    fov_y_deg: float = 10.0
-    fps: float = 30.0
-    near_m: float = 1.0
-    far_m: float = 6.0
-    light_intensity: float = 3.0
-    # Extra roll of the camera about its optical ray (deg). 0 puts the image columns along the
-    # projection of joint 4's axis, as the paper's set-up requires.
-    roll_deg: float = 0.0
+    """The camera nobody calibrated (paper §5: a camcorder about 3 m from the end-effector, its
+    columns aligned by hand with joint 4). It is placed from the arm's nominal pose; nothing in the
+    control path reads these values."""
+
+    distance_m: float = param(3.0, """Distance of the camera's optical centre from the wrist (the
+        origin of joint 6's frame), along joint 6's axis at the nominal pose; the camera looks back
+        along that axis. Must lie between near_m and far_m, with the whole object inside the
+        clipping range at the start pose.""", "m", POSITIVE,
+        also="near_m < distance_m < far_m; the object inside the clipping range at the start pose")
+    width: int = param(640, f"""Image width. At most {MAX_IMAGE_SIDE} pixels: above that one frame's
+        colour, depth and tracker copies take several GB.""", "px", Range(1, MAX_IMAGE_SIDE))
+    height: int = param(480, f"""Image height. Pixel lengths in contour_point are given for 480
+        rows and scale with it. At most {MAX_IMAGE_SIDE} pixels, as width.""", "px",
+        Range(1, MAX_IMAGE_SIDE))
+    fov_y_deg: float = param(10.0, """Vertical field of view (the camcorder's zoom). At 10 deg the
+        0.3 m object fills about half the image height at 3 m, close to the weak perspective the
+        paper assumes.""", "deg", Range(0.0, 170.0, lo_open=True, hi_open=True))
+    fps: float = param(30.0, """Frame rate: images are rendered and the lights tracked at this rate
+        (the paper tracked its lights at 30 Hz).""", "Hz", POSITIVE)
+    near_m: float = param(1.0, """Near clipping distance of the renderer (depth along the optical
+        axis). The depth image starts 1 cm beyond it. Must be nearer than every point of the
+        object at the start pose.""", "m", POSITIVE, also="< far_m - 0.02")
+    far_m: float = param(6.0, """Far clipping distance of the renderer; more than 0.02 m beyond
+        near_m (the depth image ends 1 cm before it) and farther than every point of the object at
+        the start pose: beyond it nothing is rendered and the image is black.""", "m", POSITIVE,
+        also="> near_m + 0.02")
+    light_intensity: float = param(3.0, """Intensity of the renderer's point light at the camera
+        (RenderEngineVtk's LightParameter.intensity, 1 = nominal): it makes the white light spheres
+        bright, even blobs on the black background.""", "", POSITIVE)
+    roll_deg: float = param(0.0, """Extra roll of the camera about its optical ray. 0 puts the
+        image columns along the projection of joint 4's axis, as the paper's set-up requires; other
+        values break that alignment on purpose.""", "deg", Range(-180.0, 180.0))
 
 
 @dataclass
 class EndEffectorParams:
     """The curved object standing in for the paper's doll: an ellipsoid body and an ellipsoid head
     (distinct principal curvatures at the top, so the curvature experiments test something), a
-    thin reference rod above the head, and the lights. Object frame O: origin at the body centre,
-    +z from body to head, +x along the rod. Lengths in metres."""
-    body_semi_axes: list[float] = field(default_factory=lambda: [0.05, 0.04, 0.08])
-    head_semi_axes: list[float] = field(default_factory=lambda: [0.045, 0.035, 0.04])
-    head_center_z: float = 0.115
-    object_rgba: list[float] = field(default_factory=lambda: [0.45, 0.22, 0.07, 1.0])
-    rod_rgba: list[float] = field(default_factory=lambda: [0.1, 0.35, 0.1, 1.0])
-    rod_length: float = 0.16
-    rod_radius: float = 0.0025
-    rod_height: float = 0.03   # rod axis height above the top of the head, parallel to T_p(S) there
-    light_radius: float = 0.01
-    lights: list[list[float]] = field(default_factory=lambda: [
+    thin reference rod above the head, and the lights (Step 1's p_1 ... p_n). Object frame O:
+    origin at the body centre, +z from body to head, +x along the rod."""
+
+    body_semi_axes: list[float] = param([0.05, 0.04, 0.08], """Semi-axes (x, y, z) of the body
+        ellipsoid, centred at O's origin with its axes along O's.""", "m", POSITIVE, lengths=(3,))
+    head_semi_axes: list[float] = param([0.045, 0.035, 0.04], """Semi-axes (x, y, z) of the head
+        ellipsoid, centred at (0, 0, head_center_z). Distinct x and y give distinct principal
+        curvatures at the top of the head.""", "m", POSITIVE, lengths=(3,))
+    head_center_z: float = param(0.115, "Height of the head's centre above the body's centre, along O's z.", "m")
+    object_rgba: list[float] = param([0.45, 0.22, 0.07, 1.0], """Colour of body and head (red, green,
+        blue, alpha, each 0-1). Step 3 segments the silhouette by this colour.""", "", COLOUR,
+        lengths=(4,))
+    rod_rgba: list[float] = param([0.1, 0.35, 0.1, 1.0], """Colour of the reference rod (each 0-1):
+        segmented to measure the rod's image angle (Figure 4(d)) and kept out of the
+        silhouette.""", "", COLOUR, lengths=(4,))
+    rod_length: float = param(0.16, "Length of the reference rod (along O's x).", "m", POSITIVE)
+    rod_radius: float = param(0.0025, "Radius of the reference rod.", "m", POSITIVE)
+    rod_height: float = param(0.03, """Height of the rod's axis above the top of the head. The rod is
+        parallel to T_p(S) at the top of the head, so its image angle shows how far that plane is
+        from an image row; a 3-D marker for evaluation, never read by the strategy.""", "m",
+        NON_NEGATIVE)
+    light_radius: float = param(0.01, """Radius of each light's white sphere (about 9 px in the
+        image at 3 m, 10 deg, 640x480). Lights closer than two radii merge into one blob.""", "m",
+        POSITIVE, also="lights at least 2 light_radius apart")
+    lights: list[list[float]] = param([
         [0.11, -0.02, 0.155], [-0.11, 0.06, 0.175], [0.04, -0.14, 0.225],
-        [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]])
-    # Pose of O in the flange frame.
-    mount_xyz: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.15])
-    mount_rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    mass_kg: float = 0.3
+        [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]], """Centres of the lights in O, one [x, y, z]
+        per light: the tracked points of Step 1. At least 4 and not coplanar (the affine frame of
+        Step 2 needs four non-coplanar points, Property 2), at least 2 light_radius apart, outside
+        body and head, and at least 4 of them visible at the start pose.""", "m", FINITE,
+        row_length=3, min_rows=4, also="not coplanar; at least 2 light_radius apart; outside body "
+        "and head; at least 4 visible at the start pose")
+    mount_xyz: list[float] = param([0.0, 0.0, 0.15], "Position of O's origin in the flange frame (joint 6's DH frame).",
+                                   "m", lengths=(3,))
+    mount_rpy_deg: list[float] = param([0.0, 0.0, 0.0], """Orientation of O in the flange frame:
+        roll, pitch, yaw (Drake's RollPitchYaw: about the fixed x, then y, then z axis).""", "deg",
+        Range(-360.0, 360.0), lengths=(3,))
+    mass_kg: float = param(0.3, """Mass of the object, for the arm's dynamics (inertia of a solid
+        ellipsoid with the body's semi-axes).""", "kg", POSITIVE)
 
 
 @dataclass
 class ContourPointParams:
-    # head_top: the head's silhouette point farthest along the object's image axis (body -> head);
-    # image_point: `point_px` snapped to the silhouette; tangent_angle: the contour point whose
-    # tangent has angle `tangent_angle_deg` in the image; image_line: the plane whose image is the
-    # line through `point_px` at `tangent_angle_deg` (no contour involved).
-    mode: str = "head_top"
-    point_px: list[float] = field(default_factory=list)
-    tangent_angle_deg: float = 0.0
-    half_window_px: float = 15.0       # for 480 image rows; scaled with the resolution
-    conic_half_arc_px: float = 45.0    # arc of contour fitted by a conic for tangent and curvature
+    """Step 3: which point p of the occluding contour is re-oriented, and how its contour tangent
+    [u v] is measured in the initial image (T_p(S) = span(Xi(t0), u R(t0) + v C(t0)))."""
+
+    mode: str = param("head_top", """How p is chosen. head_top: the silhouette point farthest along
+        the silhouette's principal axis, upwards (the paper's "top of the head", Figure 4(c)).
+        uppermost: the literal topmost silhouette point (smallest image row); its tangent is always
+        horizontal, so T_p(S) already projects to a row before any motion. image_point: point_px
+        snapped to the nearest point of the silhouette. tangent_angle: the smooth contour point
+        whose tangent is closest to tangent_angle_deg. image_line: no contour at all: the plane
+        whose image is the line through point_px at tangent_angle_deg (§1: any plane whose
+        intersection with the image is known).""", "", None, choices=CONTOUR_POINT_MODES)
+    point_px: list[float] = param([], """Image point [x, y] (x = column, y = row, from the centre of
+        the top-left pixel). Required for image_point and image_line, ignored (may be empty)
+        otherwise; must lie inside the image: 0 <= x <= width - 1, 0 <= y <= height - 1.""", "px",
+        lengths=(0, 2), also="2 entries, inside the image, for image_point and image_line")
+    tangent_angle_deg: float = param(0.0, """Angle against the image rows of the wanted tangent
+        (tangent_angle) or of the line (image_line); positive turns down-right (image y points
+        down); compared modulo 180 deg.""", "deg", Range(-180.0, 180.0))
+    half_window_px: float = param(15.0, """Half-length of the contour arc that checks the contour is
+        smooth at p and refines p (local polynomial fit). Given for 480 image rows; scaled by
+        height / 480.""", "px", POSITIVE)
+    conic_half_arc_px: float = param(45.0, """Half-length of the contour arc fitted by a conic, which
+        gives the tangent [u v] and the curvature at p. Given for 480 image rows; scaled by
+        height / 480.""", "px", POSITIVE)
 
 
 @dataclass
 class ControllerParams:
-    period_s: float = 1.0
-    residual: str = "signed"  # signed | paper
-    probe_deg: float = 2.0
-    max_step_deg: float = 8.0
-    min_update_deg: float = 0.02
-    max_condition: float = 1e4
-    tolerance: float = 2e-3
-    consecutive: int = 2
-    max_updates: int = 30
+    """Steps 4-7: the adaptive (Broyden) Jacobian controller of joints 5 and 6 (the paper's ref.
+    [20]) and its stopping rule. It sees only the control vector and its own joint commands."""
+
+    period_s: float = param(1.0, """Control period: one Jacobian update and one new command for
+        joints 5 and 6 per period (the paper's adaptive loop ran at about 1 Hz).""", "s", POSITIVE)
+    residual: str = param("signed", """What the controller drives to zero. signed: the signed
+        residuals s_i = lambda_i / sqrt(kappa_i^2 + lambda_i^2), with C_i = s_i^2: the same zero
+        set as Theorem 1 but a regular root, so the Broyden steps do not stall near the goal.
+        paper: Theorem 1's C_1, C_2 (Eq. 3) themselves, as the paper did.""", "", None,
+        choices=RESIDUALS)
+    probe_deg: float = param(2.0, """Size of the exploratory move of each of joints 5 and 6 that
+        gives the initial Jacobian by finite differences (no prior estimate, Lemma 1); doubled, up
+        to max_step_deg, while that Jacobian is ill-conditioned.""", "deg", POSITIVE,
+        also="<= max_step_deg")
+    max_step_deg: float = param(8.0, """Largest joint move per control period (norm over joints 5
+        and 6); longer Newton steps are shortened to it.""", "deg", Range(0.0, 90.0, lo_open=True))
+    min_update_deg: float = param(0.02, """Moves shorter than this do not update the Broyden
+        Jacobian: they mostly measure tracking noise.""", "deg", NON_NEGATIVE)
+    max_condition: float = param(1e4, """Largest accepted condition number of the 2x2 Jacobian
+        estimate; an update beyond it is rejected and the last good Jacobian kept.""", "",
+        Range(1.0, None, lo_open=True))
+    tolerance: float = param(2e-3, """Convergence threshold (Step 7) on |s| (residual: signed) or
+        on sqrt(|C|) (residual: paper): a pure number, the sine of an angle measured in the affine
+        frame, so at most 1.""", "", Range(0.0, 1.0, lo_open=True))
+    consecutive: int = param(2, "Consecutive control updates below tolerance that count as converged.", "", COUNT)
+    max_updates: int = param(30, """Budget of control updates, probes included; a run not converged
+        within it ends failed.""", "", COUNT)
 
 
 @dataclass
 class StrategyParams:
-    sweep_amplitude_deg: float = 20.0
-    sweep_duration_s: float = 3.0
-    settle_s: float = 0.5
-    step8_range_deg: float = 40.0
-    step8_speed_deg_s: float = 20.0
-    # Fraction of each control period spent moving to the new command (smooth interpolation);
-    # the rest lets the arm settle before the next sample of the control vector.
-    move_fraction: float = 0.6
+    """Steps 2 and 8 of the Object Re-Orientation Strategy, and how joint commands become
+    motion."""
+
+    sweep_amplitude_deg: float = param(20.0, """Step 2: joint 4 (the paper's z_1) turns by + and -
+        this amplitude while the lights are tracked; the factorisation of all those frames gives
+        the affine frame. The sweep must stay inside joint 4's limits.""", "deg",
+        Range(0.0, 180.0, lo_open=True), also="start joint 4 +/- it within joint 4's limits")
+    sweep_duration_s: float = param(3.0, "Step 2: duration of the whole sweep (to +a, to -a, back).", "s", POSITIVE)
+    settle_s: float = param(0.5, """Wait after a move before measuring: after the start move, after
+        the Step-2 sweep and after Step 8's final move (the arm and the tracker lag the
+        command).""", "s", POSITIVE)
+    step8_range_deg: float = param(40.0, """Step 8: joint 4 is swept by +/- this range around its
+        value at convergence, looking for the minimum of the 2-D Procrustes residual between the
+        current and the initial light projections (same view up to an image rotation and
+        translation). Clipped by joint 4's limits.""", "deg", Range(0.0, 180.0, lo_open=True))
+    step8_speed_deg_s: float = param(20.0, """Step 8's joint-4 speed: the coarse sweep runs at 3x it,
+        the two fine sweeps (up and down around the coarse minimum) at half of it.""", "deg/s",
+        POSITIVE)
+    move_fraction: float = param(0.6, """Fraction of each control period spent moving smoothly to the
+        new command; the rest lets the arm settle before the control vector is sampled again.""",
+        "", Range(0.0, 1.0, lo_open=True))
 
 
 @dataclass
 class Scenario:
-    seed: int = 0
-    # The pose at which the camera is aligned: joint 4 along the image columns, joint 6 on the
-    # optical ray (a 90 deg wrist bend on joint 5).
-    nominal_joints_deg: list[float] = field(default_factory=lambda: [0.0, 90.0, -90.0, 0.0, 90.0, 0.0])
-    # Where runs start; empty means the nominal pose.
-    initial_joints_deg: list[float] = field(default_factory=list)
+    """One run's whole set-up: the arm's poses, the camera, the object and its lights, Step 3's
+    contour point, the controller, the strategy, the camera noise and the simulation."""
+
+    seed: int = param(0, """Seed of every random draw: the camera's intensity noise (drawn from the
+        seed and the frame time) and the accuracy experiment's start poses. Same seed, same
+        run.""", "", Range(0, 2**32 - 1))
+    nominal_joints_deg: list[float] = param([0.0, 90.0, -90.0, 0.0, 90.0, 0.0], """Joint angles 1-6 of
+        the pose the camera is aligned at (paper §5): it looks along joint 6's axis, image columns
+        along joint 4's axis; the 90 deg bend of joint 5 puts joint 6 on the optical ray. Changing
+        it moves the camera, not the start of the run. Within the PUMA 560's joint limits.""",
+        "deg", lengths=(6,), also=f"within the joint limits {_LIMITS}")
+    initial_joints_deg: list[float] = param([], """Joint angles 1-6 every run starts from (the
+        initial view of Step 1, Figure 4(c)); empty means nominal_joints_deg, the camera already
+        aligned (Figure 4(a,b)). The packaged default starts joint 5 at 75 deg, 15 deg off the
+        alignment. Within the joint limits.""", "deg", lengths=(0, 6),
+        also="within the joint limits, as nominal_joints_deg")
     camera: CameraParams = field(default_factory=CameraParams)
     end_effector: EndEffectorParams = field(default_factory=EndEffectorParams)
     contour_point: ContourPointParams = field(default_factory=ContourPointParams)
     controller: ControllerParams = field(default_factory=ControllerParams)
     strategy: StrategyParams = field(default_factory=StrategyParams)
-    # Gaussian intensity noise (grey levels, 0-255 scale) added to each rendered frame.
-    image_noise_std: float = 0.0
-    plant_time_step: float = 0.002
-    # Inverse-dynamics joint controller (gains in 1/s^2 and 1/s).
-    kp: float = 400.0
-    kd: float = 40.0
+    image_noise_std: float = param(0.0, """Standard deviation of the zero-mean Gaussian intensity
+        noise added to every rendered frame before the strategy reads it (the tracker and Step 3), in
+        grey levels of the 8-bit image (0-255 scale). 0: noiseless images.""",
+        "grey levels (0-255)", Range(0.0, 255.0))
+    plant_time_step: float = param(0.002, """Time step of the arm's discrete MultibodyPlant; at most
+        one camera frame (1 / camera.fps).""", "s", POSITIVE, also="<= 1 / camera.fps")
+    kp: float = param(400.0, """Proportional gain of the arm's own joint controller (inverse
+        dynamics, the same on every joint): the low-level position servo under the strategy's
+        commands (the paper's RCCL), not the visual servo.""", "1/s^2", POSITIVE)
+    kd: float = param(40.0, """Derivative gain of that joint controller; kd = 2 sqrt(kp) is critical
+        damping.""", "1/s", POSITIVE)
 
     def initial_q(self) -> np.ndarray:
+        """The start pose (rad): `initial_joints_deg`, or the nominal pose when it is empty."""
         q = self.initial_joints_deg or self.nominal_joints_deg
         return np.deg2rad(np.asarray(q, float))
 
     def nominal_q(self) -> np.ndarray:
+        """The pose the camera is aligned at (rad)."""
         return np.deg2rad(np.asarray(self.nominal_joints_deg, float))
 
 
+# ----------------------------------------------------------------------------------------------
+# Validation: every number finite and in its documented range, then the relations between fields
+# ----------------------------------------------------------------------------------------------
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
+def _fmt(v: Any, limit: int = 60) -> str:
+    text = repr(v)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _check_number(key: str, v: Any, rng: Range | None, unit: str) -> None:
+    if not _number(v):
+        raise ScenarioError(f"{key} must be a number, got {_fmt(v)}")
+    if not math.isfinite(float(v)):
+        raise ScenarioError(f"{key} must be a finite number, got {v}")
+    if rng is not None and float(v) not in rng:
+        raise ScenarioError(f"{key} must be in {rng}{' ' + unit if unit else ''}, got {_num(v)}")
+
+
+def _check_fields(obj: Any, prefix: str = "") -> None:
+    """Each field against its metadata (param): lengths, finiteness, range, choices."""
+    for f in dataclasses.fields(obj):
+        key, v, m = f"{prefix}{f.name}", getattr(obj, f.name), f.metadata
+        if dataclasses.is_dataclass(v):
+            _check_fields(v, key + ".")
+        elif m.get("choices"):
+            if v not in m["choices"]:
+                raise ScenarioError(f"{key} must be one of {', '.join(m['choices'])}, got {v!r}")
+        elif isinstance(v, list):
+            if m.get("lengths") and len(v) not in m["lengths"]:
+                want = " or ".join(str(n) for n in m["lengths"])
+                raise ScenarioError(f"{key} must have {want} entries, got {len(v)}")
+            for i, item in enumerate(v):
+                if m.get("row_length"):
+                    if not isinstance(item, list) or len(item) != m["row_length"]:
+                        raise ScenarioError(f"{key}[{i}] must be [x, y, z], got {_fmt(item)}")
+                    for j, x in enumerate(item):
+                        _check_number(f"{key}[{i}][{j}]", x, m["range"], m["unit"])
+                else:
+                    _check_number(f"{key}[{i}]", item, m["range"], m["unit"])
+        else:
+            _check_number(key, v, m.get("range"), m.get("unit", ""))
+
+
 def validate(s: Scenario) -> Scenario:
+    """Refuse (ScenarioError, one line naming the key) any value outside its documented range,
+    NaN or infinity, a vector of the wrong length, and relations between fields that cannot hold.
+    Needs no geometry; `scenario_checks.check_scenario` adds the checks that do."""
     c = s.camera
-    if c.width <= 0 or c.height <= 0:
-        raise ScenarioError(f"camera resolution must be positive, got {c.width}x{c.height}")
-    if not 0.0 < c.fov_y_deg < 170.0:
-        raise ScenarioError(f"camera.fov_y_deg must be in (0, 170), got {c.fov_y_deg}")
-    if c.fps <= 0:
-        raise ScenarioError(f"camera.fps must be positive, got {c.fps}")
-    if c.distance_m <= c.near_m:
-        raise ScenarioError(f"camera.distance_m ({c.distance_m}) must exceed camera.near_m ({c.near_m})")
-    e = s.end_effector
-    if len(e.lights) < 4:
-        raise ScenarioError(f"need at least 4 lights for an affine frame, got {len(e.lights)}")
-    for i, p in enumerate(e.lights):
-        if len(p) != 3:
-            raise ScenarioError(f"end_effector.lights[{i}] must be [x, y, z], got {p}")
-    for name in ("body_semi_axes", "head_semi_axes"):
-        v = getattr(e, name)
-        if len(v) != 3 or min(v) <= 0:
-            raise ScenarioError(f"end_effector.{name} must be three positive lengths, got {v}")
+    if not (1 <= c.width <= MAX_IMAGE_SIDE and 1 <= c.height <= MAX_IMAGE_SIDE):
+        raise ScenarioError(f"camera resolution (camera.width x camera.height) must be positive and at most "
+                            f"{MAX_IMAGE_SIDE} per side, got {c.width}x{c.height}")
+    lights = s.end_effector.lights
+    if len(lights) < 4:
+        raise ScenarioError(f"need at least 4 lights for an affine frame (end_effector.lights), got {len(lights)}")
+    _check_fields(s)
+
+    if c.far_m <= c.near_m + 0.02:
+        raise ScenarioError(f"camera.far_m ({c.far_m:g} m) must exceed camera.near_m ({c.near_m:g} m) by more "
+                            "than 0.02 m (the depth image spans 1 cm inside each end)")
+    if not c.near_m < c.distance_m < c.far_m:
+        raise ScenarioError(f"camera.distance_m ({c.distance_m:g} m) must lie inside the clipping range "
+                            f"camera.near_m .. camera.far_m ({c.near_m:g} .. {c.far_m:g} m)")
+    if s.plant_time_step > 1.0 / c.fps:
+        raise ScenarioError(f"plant_time_step ({s.plant_time_step:g} s) must not exceed one camera frame "
+                            f"(1 / camera.fps = {1.0 / c.fps:g} s)")
     for name in ("nominal_joints_deg", "initial_joints_deg"):
         q = getattr(s, name)
-        if name == "initial_joints_deg" and not q:
+        if not q:
             continue
-        if len(q) != 6:
-            raise ScenarioError(f"{name} must have 6 entries, got {len(q)}")
         bad = ~puma.within_limits(np.deg2rad(q))
         if bad.any():
             j = int(np.argmax(bad))
             lo, hi = puma.LIMITS_DEG[j]
             raise ScenarioError(f"{name}: joint {j + 1} = {q[j]} deg is outside its limits [{lo:g}, {hi:g}] deg")
-    if s.controller.residual not in ("signed", "paper"):
-        raise ScenarioError(f"controller.residual must be 'signed' or 'paper', got {s.controller.residual!r}")
-    if s.controller.period_s <= 0:
-        raise ScenarioError(f"controller.period_s must be positive, got {s.controller.period_s}")
-    modes = ("head_top", "uppermost", "image_point", "tangent_angle", "image_line")
-    if s.contour_point.mode not in modes:
-        raise ScenarioError(f"contour_point.mode must be one of {', '.join(modes)}, got {s.contour_point.mode!r}")
-    if s.contour_point.mode in ("image_point", "image_line") and len(s.contour_point.point_px) != 2:
-        raise ScenarioError(f"contour_point.point_px must be [x, y] when mode is {s.contour_point.mode}")
-    if s.image_noise_std < 0:
-        raise ScenarioError(f"image_noise_std must be >= 0, got {s.image_noise_std}")
-    if s.plant_time_step <= 0:
-        raise ScenarioError(f"plant_time_step must be positive, got {s.plant_time_step}")
+    ctl = s.controller
+    if ctl.probe_deg > ctl.max_step_deg:
+        raise ScenarioError(f"controller.probe_deg ({ctl.probe_deg:g} deg) must not exceed controller.max_step_deg "
+                            f"({ctl.max_step_deg:g} deg)")
+    cp = s.contour_point
+    if cp.mode in ("image_point", "image_line"):
+        if len(cp.point_px) != 2:
+            raise ScenarioError(f"contour_point.point_px must be [x, y] when mode is {cp.mode}")
+        x, y = cp.point_px
+        if not (0 <= x <= c.width - 1 and 0 <= y <= c.height - 1):
+            raise ScenarioError(f"contour_point.point_px ({x:g}, {y:g}) is outside the {c.width}x{c.height} image "
+                                f"(0 <= x <= {c.width - 1}, 0 <= y <= {c.height - 1})")
     return s
 
 
-def _check_types(value, schema, path: str) -> None:
+# ----------------------------------------------------------------------------------------------
+# Loading and writing
+# ----------------------------------------------------------------------------------------------
+def _check_types(value: Any, schema: Any, path: str) -> None:
     """Name the offending key: yaml_load_typed's own errors ("invalid literal for int()") do not."""
-    import typing
     if dataclasses.is_dataclass(schema):
         if not isinstance(value, dict):
-            raise ScenarioError(f"{path or 'scenario'} must be a mapping of keys, got {value!r}")
+            raise ScenarioError(f"{path or 'the scenario'} must be a mapping of keys, got {_fmt(value)}")
         hints = typing.get_type_hints(schema)
         for key, v in value.items():
             where = f"{path}.{key}" if path else str(key)
@@ -185,7 +411,7 @@ def _check_types(value, schema, path: str) -> None:
     origin = typing.get_origin(schema)
     if origin is list:
         if not isinstance(value, list):
-            raise ScenarioError(f"{path} must be a list, got {value!r}")
+            raise ScenarioError(f"{path} must be a list, got {_fmt(value)}")
         (item,) = typing.get_args(schema) or (None,)
         for i, v in enumerate(value):
             if item is not None:
@@ -195,20 +421,22 @@ def _check_types(value, schema, path: str) -> None:
           float: lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
           str: lambda v: isinstance(v, str), bool: lambda v: isinstance(v, bool)}.get(schema)
     if ok is not None and not ok(value):
-        raise ScenarioError(f"{path} must be {schema.__name__}, got {value!r}")
+        raise ScenarioError(f"{path} must be {schema.__name__}, got {_fmt(value)}")
 
 
-def load_scenario(filename=None, data: str | None = None) -> Scenario:
+def load_scenario(filename: str | Path | None = None, data: str | None = None) -> Scenario:
     """Load and validate a scenario: the packaged default (`default.yaml`) overridden by the keys
-    of `filename` or of the YAML text `data`.
-    Unknown keys, wrong types and impossible values raise ScenarioError (one line)."""
+    of `filename` or of the YAML text `data`. A file or text with no keys at all (empty, or only
+    comments) overrides nothing, so it means the packaged default. Unknown keys, wrong types and
+    impossible values raise ScenarioError (one line naming the key)."""
+    import yaml
     from pydrake.common.yaml import yaml_load_typed
 
     if filename is None and data is None:
         filename = DEFAULT_SCENARIO
     if filename is not None and not Path(filename).is_file():
         raise ScenarioError(f"scenario file not found: {filename}")
-    import yaml
+    where = filename or "<data>"
     try:
         text = data if data is not None else Path(filename).read_text()
         raw = yaml.safe_load(text)
@@ -216,24 +444,136 @@ def load_scenario(filename=None, data: str | None = None) -> Scenario:
         raise ScenarioError(f"cannot read scenario {filename}: {exc}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ScenarioError(f"bad scenario {filename or '<data>'}: not valid YAML{where}: "
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ScenarioError(f"bad scenario {where}: not valid YAML{at}: "
                             f"{getattr(exc, 'problem', None) or 'parse error'}") from None
-    _check_types({} if raw is None else raw, Scenario, "")
+    if raw is not None:
+        _check_types(raw, Scenario, "")
     try:
         # A scenario file or snippet overrides the packaged default scenario key by key.
         base = yaml_load_typed(schema=Scenario, filename=str(DEFAULT_SCENARIO), defaults=Scenario())
-        if data is not None:
-            s = yaml_load_typed(schema=Scenario, data=data, defaults=base)
-        elif Path(filename).resolve() == DEFAULT_SCENARIO.resolve():
+        if raw is None or (filename is not None and Path(filename).resolve() == DEFAULT_SCENARIO.resolve()):
             s = base
+        elif data is not None:
+            s = yaml_load_typed(schema=Scenario, data=data, defaults=base)
         else:
             s = yaml_load_typed(schema=Scenario, filename=str(filename), defaults=base)
     except Exception as exc:  # yaml_load_typed raises RuntimeError/TypeError with long text
         msg = " ".join(str(exc).split())
-        raise ScenarioError(f"bad scenario {filename or '<data>'}: {msg}") from None
+        raise ScenarioError(f"bad scenario {where}: {msg}") from None
     return validate(s)
 
 
-def with_overrides(s: Scenario, **changes) -> Scenario:
+def with_overrides(s: Scenario, **changes: Any) -> Scenario:
+    """A copy of `s` with top-level fields replaced, validated."""
     return validate(dataclasses.replace(s, **changes))
+
+
+def dump_scenario(s: Scenario) -> str:
+    """Every key of `s` as YAML (pydrake's yaml_dump_typed), loadable again by `load_scenario`."""
+    from pydrake.common.yaml import yaml_dump_typed
+    return yaml_dump_typed(s)
+
+
+# ----------------------------------------------------------------------------------------------
+# The scenario reference, rendered from the fields' metadata
+# ----------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FieldDoc:
+    """One leaf key of the scenario, as the reference shows it."""
+
+    key: str            # dotted path, e.g. camera.distance_m
+    type: str           # int, float, str, list[float], list[list[float]]
+    doc: str
+    unit: str
+    allowed: str        # range, choices or shape, in words
+    default: Any        # the packaged default scenario's value
+
+
+def _type_name(t: Any) -> str:
+    return t.__name__ if isinstance(t, type) else str(t).replace("typing.", "")
+
+
+def _allowed(m: dict) -> str:
+    text = _shape_and_range(m)
+    return f"{text}; {m['also']}" if m.get("also") else text
+
+
+def _shape_and_range(m: dict) -> str:
+    if m.get("choices"):
+        return " | ".join(m["choices"])
+    rng = "" if m.get("range") in (None, FINITE) else str(m["range"])
+    if m.get("row_length"):
+        shape = f"n x {m['row_length']}, n >= {m['min_rows']}"
+        return f"{shape}; each {rng}" if rng else f"{shape}; finite"
+    if m.get("lengths"):
+        shape = " or ".join(str(n) for n in m["lengths"]) + " entries"
+        return f"{shape}; each {rng}" if rng else f"{shape}; finite"
+    return rng or "finite"
+
+
+def scenario_fields(schema: type = Scenario, default: Any = None, prefix: str = "") -> list[FieldDoc]:
+    """Every leaf key of the scenario with its documentation and its value in `default` (the
+    packaged default scenario when None), in declaration order."""
+    if default is None:
+        default = load_scenario()
+    hints = typing.get_type_hints(schema)
+    out = []
+    for f in dataclasses.fields(schema):
+        value, key = getattr(default, f.name), prefix + f.name
+        if dataclasses.is_dataclass(hints[f.name]):
+            out += scenario_fields(hints[f.name], value, key + ".")
+            continue
+        m = f.metadata
+        out.append(FieldDoc(key, _type_name(hints[f.name]), m.get("doc", ""), m.get("unit", ""),
+                            _allowed(m), value))
+    return out
+
+
+def _yaml_value(v: Any) -> str:
+    if isinstance(v, list):
+        return "[" + ", ".join(_yaml_value(x) for x in v) + "]"
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+_REFERENCE_INTRO = """\
+Every key of a scenario file, generated from the dataclasses in `tanview_drake/sim/scenario.py`.
+A scenario file overrides the packaged default (`tanview_drake/sim/scenarios/default.yaml`) key by
+key; the default column is that packaged value, which is what runs without `--scenario`. An empty
+file overrides nothing. `tanview scenario --show F` prints the scenario that F resolves to.
+Every number must be finite and in its range; a value that is not is refused before anything is
+built, with one line naming the key (exit 2)."""
+
+
+def describe_scenario(markdown: bool = False) -> str:
+    """The scenario reference: every key with its meaning, unit, range and default, as plain text
+    for the terminal or as Markdown (docs/scenario.md is this, with markdown=True)."""
+    groups: dict[str, list[FieldDoc]] = {}
+    for fd in scenario_fields():
+        groups.setdefault(fd.key.split(".")[0] if "." in fd.key else "", []).append(fd)
+    hints = typing.get_type_hints(Scenario)
+    lines: list[str] = []
+    if markdown:
+        lines += ["<!-- Generated by `tanview scenario --describe --markdown > docs/scenario.md` "
+                  "(make docs); do not edit. -->", "", "# Scenario reference", "", _REFERENCE_INTRO]
+    else:
+        lines += ["Scenario reference", "", _REFERENCE_INTRO]
+    for group, fields in groups.items():
+        title = "top level" if not group else group
+        intro = " ".join((Scenario.__doc__ if not group else hints[group].__doc__ or "").split())
+        lines.append("")
+        if markdown:
+            lines += [f"## {'`' + group + '`' if group else 'Top-level keys'}", "", intro, "",
+                      "| key | unit | allowed | default | meaning |", "|---|---|---|---|---|"]
+            for fd in fields:
+                cells = [f"`{fd.key}`", fd.unit or "-", fd.allowed, f"`{_yaml_value(fd.default)}`", fd.doc]
+                lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+        else:
+            lines += [f"[{title}]", *textwrap.wrap(intro, 96)]
+            for fd in fields:
+                unit = f", {fd.unit}" if fd.unit else ""
+                lines += ["", f"  {fd.key} = {_yaml_value(fd.default)}   ({fd.type}{unit})",
+                          *textwrap.wrap(f"allowed: {fd.allowed}", 96, initial_indent=" " * 6,
+                                         subsequent_indent=" " * 15),
+                          *textwrap.wrap(fd.doc, 96, initial_indent=" " * 6, subsequent_indent=" " * 6)]
+    return "\n".join(lines) + "\n"

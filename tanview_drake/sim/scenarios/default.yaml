@@ -1,3 +1,7 @@
+# Every key, its meaning, unit, allowed values and default: docs/scenario.md, or
+# `tanview scenario --describe`. A scenario file of your own overrides these keys one by one;
+# `tanview scenario --show F` prints what F resolves to.
+#
 # Default scenario: the paper's Figure 4(c)-(f) run. The camera is aligned at the nominal pose
 # (joint 4 along the image columns, joint 6 on the optical ray: a 90 deg bend of joint 5). The run
 # starts with joint 5 at 75 deg, so joint 6 is 15 deg off the optical ray, and the object is
@@ -28,6 +32,7 @@ end_effector:
     - [-0.12, -0.10, 0.095]
     - [0.08, 0.20, 0.125]
   light_radius: 0.01
+  # Pose of O in the flange frame, chosen so that the top of the head is on the rim at the start.
   mount_xyz: [-0.12234, 0.08891, 0.06605]
   mount_rpy_deg: [77.1924, -8.8234, 55.9912]
 strategy:
@@ -37,4 +42,4 @@ contour_point:
 controller:
   period_s: 1.0
   residual: signed
-image_noise_std: 0.0
+image_noise_std: 0.0  # grey levels (0-255 scale)
