@@ -5,6 +5,7 @@ import sys
 
 from ..experiments.outputs import OutputError
 from ..sim.scenario import ScenarioError
+from . import scenario_command
 
 
 class UsageError(ValueError):
@@ -17,13 +18,14 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _scenario(args):
-    from ..sim.scenario import load_scenario, validate
+    from ..sim.scenario import load_scenario
+    from ..sim.scenario_checks import check_scenario
     s = load_scenario(args.scenario)
     if getattr(args, "seed", None) is not None:
         s.seed = int(args.seed)
     if getattr(args, "residual", None):
         s.controller.residual = args.residual
-    return validate(s)
+    return check_scenario(s)
 
 
 def _meshcat(args):
@@ -79,6 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_reorient)
     from ..experiments import commands as experiments
     experiments.add_commands(sub, _add_common, _add_meshcat)
+    scenario_command.add_command(sub)
     return parser
 
 

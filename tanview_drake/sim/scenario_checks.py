@@ -1,0 +1,142 @@
+"""Checks of a scenario that need its geometry: the lights (Step 1's points must give Step 2 an
+affine frame), the camera's clipping range and what the camera sees at the start pose.
+
+This is input checking before anything is built, not the control path: it may read the true
+geometry (the station's camera model, the object's pose from the arm's kinematics). The CLI calls
+`check_scenario` on every scenario before it builds a diagram, so a scenario that cannot work is
+refused with one line naming the key (ScenarioError) instead of failing, or running on, later.
+"""
+
+import numpy as np
+from pydrake.math import RigidTransform
+
+from ..core import puma
+from .light_projector import visible_light_projections
+from .scenario import Scenario, ScenarioError, validate
+from .station import CameraModel, camera_model, mount_transform
+
+# The affine frame's third axis is the lights' spread out of their best-fit plane: below 1 % of
+# their largest spread, that axis is mostly tracking noise and Step 2's factorisation is not rank 3.
+MIN_OUT_OF_PLANE_RATIO = 1e-2
+# The supervisor keeps its commands this far inside the joint limits (SupervisorParams.limit_margin).
+LIMIT_MARGIN_DEG = 0.5
+MIN_VISIBLE_LIGHTS = 4
+
+
+def check_scenario(s: Scenario) -> Scenario:
+    """Refuse, with one line naming the key (ScenarioError), a scenario that cannot run: every
+    check of `validate`, then the lights' geometry, the Step-2 sweep against joint 4's limits,
+    the clipping range and the lights seen at the start pose. Returns `s` unchanged."""
+    validate(s)
+    check_lights(s)
+    check_sweep_limits(s)
+    cam = _camera(s)
+    X_WO = object_pose(s, s.initial_q())
+    check_clipping_range(s, cam, X_WO)
+    check_start_view(s, cam, X_WO)
+    return s
+
+
+def _camera(s: Scenario) -> CameraModel:
+    try:
+        return camera_model(s)
+    except ValueError as exc:
+        raise ScenarioError(f"nominal_joints_deg: {exc}") from None
+
+
+def object_pose(s: Scenario, q: np.ndarray) -> RigidTransform:
+    """Pose of the object frame O in the world at joint angles q (rad), from the DH kinematics
+    (which the plant matches, tests/test_puma.py)."""
+    return RigidTransform(puma.dh_forward_kinematics(np.asarray(q, float), 6)).multiply(mount_transform(s))
+
+
+def _ellipsoids(s: Scenario) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    e = s.end_effector
+    return [("body", np.zeros(3), np.asarray(e.body_semi_axes, float)),
+            ("head", np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float))]
+
+
+def check_lights(s: Scenario) -> None:
+    """Step 2 needs four non-coplanar lights (Property 2), each its own blob, and each outside
+    the object that would hide it."""
+    e = s.end_effector
+    L = np.asarray(e.lights, float)
+    d = np.linalg.norm(L[:, None, :] - L[None, :, :], axis=2)
+    i, j = np.triu_indices(len(L), 1)
+    close = d[i, j] < 2.0 * e.light_radius
+    if close.any():
+        k = int(np.argmax(close))
+        raise ScenarioError(f"end_effector.lights[{i[k]}] and lights[{j[k]}] are {d[i[k], j[k]]:.4g} m apart, "
+                            f"less than 2 end_effector.light_radius ({2 * e.light_radius:g} m): they overlap")
+    sigma = np.linalg.svd(L - L.mean(axis=0), compute_uv=False)
+    ratio = sigma[2] / sigma[0]
+    if ratio < MIN_OUT_OF_PLANE_RATIO:
+        raise ScenarioError(f"end_effector.lights are coplanar: their spread out of their best plane is {ratio:.2g} "
+                            f"of their largest spread (need >= {MIN_OUT_OF_PLANE_RATIO:g}); the affine frame needs "
+                            "four non-coplanar lights")
+    for k, p in enumerate(L):
+        for name, centre, axes in _ellipsoids(s):
+            if np.linalg.norm((p - centre) / axes) < 1.0:
+                raise ScenarioError(f"end_effector.lights[{k}] {p.tolist()} is inside the object's {name}")
+
+
+def check_sweep_limits(s: Scenario) -> None:
+    """Step 2's joint-4 sweep from the start pose must stay inside joint 4's limits."""
+    q4 = float(np.degrees(s.initial_q()[3]))
+    a = s.strategy.sweep_amplitude_deg
+    lo, hi = puma.LIMITS_DEG[3] + [LIMIT_MARGIN_DEG, -LIMIT_MARGIN_DEG]
+    if q4 - a < lo or q4 + a > hi:
+        raise ScenarioError(f"strategy.sweep_amplitude_deg: the Step-2 sweep of joint 4 over {q4:g} +/- {a:g} deg "
+                            f"passes joint 4's limits [{puma.LIMITS_DEG[3][0]:g}, {puma.LIMITS_DEG[3][1]:g}] deg")
+
+
+def object_depths(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> tuple[float, float]:
+    """Nearest and farthest depth (along the optical axis) of the object's body, head, rod and
+    lights in the camera at object pose X_WO."""
+    e = s.end_effector
+    R_WO, p_WO = X_WO.rotation().matrix(), X_WO.translation()
+    z_W = cam.X_WC.rotation().matrix()[:, 2]
+    z_O = R_WO.T @ z_W
+    eye = cam.X_WC.translation()
+
+    def depth(p_O: np.ndarray) -> float:
+        return float(z_W @ (R_WO @ p_O + p_WO - eye))
+
+    spans = [(depth(c), float(np.linalg.norm(z_O * a))) for _, c, a in _ellipsoids(s)]
+    rod_z = e.head_center_z + e.head_semi_axes[2] + e.rod_height
+    spans.append((depth(np.array([0.0, 0.0, rod_z])), abs(z_O[0]) * e.rod_length / 2 + e.rod_radius))
+    spans += [(depth(np.asarray(p, float)), e.light_radius) for p in e.lights]
+    return min(c - h for c, h in spans), max(c + h for c, h in spans)
+
+
+def check_clipping_range(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> None:
+    """Outside the clipping range nothing is rendered: a black image, not an error."""
+    c = s.camera
+    near, far = object_depths(s, cam, X_WO)
+    if near <= c.near_m or far >= c.far_m:
+        side = f"nearer than camera.near_m ({c.near_m:g} m)" if near <= c.near_m else \
+               f"beyond camera.far_m ({c.far_m:g} m)"
+        raise ScenarioError(f"the object spans depths {near:.3g} to {far:.3g} m from the camera at the start pose, "
+                            f"{side}: change camera.distance_m, camera.near_m or camera.far_m")
+
+
+def check_start_view(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> None:
+    """At least four lights seen at the start pose, as visible_light_projections judges it
+    (inside the image, not behind the object or the arm), and no two of them on one blob."""
+    uv, valid = visible_light_projections(s, cam, X_WO, s.initial_q())
+    n = len(valid)
+    if valid.sum() < MIN_VISIBLE_LIGHTS:
+        hidden = ", ".join(f"lights[{k}]" for k in np.flatnonzero(~valid))
+        raise ScenarioError(f"only {int(valid.sum())} of {n} end_effector.lights are visible at the start pose "
+                            f"(initial_joints_deg), need {MIN_VISIBLE_LIGHTS}: {hidden} hidden by the object or "
+                            "the arm, or not inside the image")
+    eye = cam.X_WC.translation()
+    L_W = np.asarray(s.end_effector.lights, float) @ X_WO.rotation().matrix().T + X_WO.translation()
+    r_px = s.end_effector.light_radius * cam.fx / np.linalg.norm(L_W - eye, axis=1)
+    seen = np.flatnonzero(valid)
+    for a in range(len(seen)):
+        for b in range(a + 1, len(seen)):
+            i, j = seen[a], seen[b]
+            if np.linalg.norm(uv[i] - uv[j]) < r_px[i] + r_px[j]:
+                raise ScenarioError(f"end_effector.lights[{i}] and lights[{j}] overlap in the image at the start pose "
+                                    f"({np.linalg.norm(uv[i] - uv[j]):.1f} px apart): the tracker sees one blob")
