@@ -35,5 +35,11 @@ browser:
 bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/bench_pipeline.py
 
+# docs/scenario.md is generated from the Scenario dataclasses' documentation (tests fail when stale).
+.PHONY: docs scenario-docs
+docs: scenario-docs
+scenario-docs: $(STAMP)
+	$(VENV)/bin/tanview scenario --describe --markdown > docs/scenario.md.tmp && mv docs/scenario.md.tmp docs/scenario.md
+
 clean:
 	rm -rf $(VENV) $(OUT)
