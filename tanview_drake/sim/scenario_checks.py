@@ -114,25 +114,28 @@ def check_clipping_range(s: Scenario, cam: CameraModel, X_WO: RigidTransform) ->
     c = s.camera
     near, far = object_depths(s, cam, X_WO)
     if near <= c.near_m or far >= c.far_m:
-        side = f"nearer than camera.near_m ({c.near_m:g} m)" if near <= c.near_m else \
-               f"beyond camera.far_m ({c.far_m:g} m)"
-        raise ScenarioError(f"the object spans depths {near:.3g} to {far:.3g} m from the camera at the start pose, "
-                            f"{side}: change camera.distance_m, camera.near_m or camera.far_m")
+        key, value = ("camera.near_m", c.near_m) if near <= c.near_m else ("camera.far_m", c.far_m)
+        raise ScenarioError(f"{key} ({value:g} m) cuts the object, which spans depths {near:.3g} to {far:.3g} m from "
+                            "the camera at the start pose: the clipping range camera.near_m .. camera.far_m must "
+                            "contain it (or change camera.distance_m)")
 
 
 def check_start_view(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> None:
     """At least four lights seen at the start pose, as visible_light_projections judges it
     (inside the image, not behind the object or the arm), and no two of them on one blob."""
     uv, valid = visible_light_projections(s, cam, X_WO, s.initial_q())
-    n = len(valid)
-    if valid.sum() < MIN_VISIBLE_LIGHTS:
-        hidden = ", ".join(f"lights[{k}]" for k in np.flatnonzero(~valid))
-        raise ScenarioError(f"only {int(valid.sum())} of {n} end_effector.lights are visible at the start pose "
-                            f"(initial_joints_deg), need {MIN_VISIBLE_LIGHTS}: {hidden} hidden by the object or "
-                            "the arm, or not inside the image")
     eye = cam.X_WC.translation()
     L_W = np.asarray(s.end_effector.lights, float) @ X_WO.rotation().matrix().T + X_WO.translation()
     r_px = s.end_effector.light_radius * cam.fx / np.linalg.norm(L_W - eye, axis=1)
+    if valid.sum() < MIN_VISIBLE_LIGHTS:
+        # Only to word the message: visible_light_projections counts a disc that crosses the border as unseen.
+        inside = ((uv[:, 0] - r_px > 0) & (uv[:, 0] + r_px < cam.width - 1)
+                  & (uv[:, 1] - r_px > 0) & (uv[:, 1] + r_px < cam.height - 1))
+        why = [f"{', '.join(f'lights[{k}]' for k in np.flatnonzero(sel))} {what}"
+               for sel, what in ((~valid & ~inside, "not wholly inside the image"),
+                                 (~valid & inside, "hidden by the object or the arm")) if sel.any()]
+        raise ScenarioError(f"only {int(valid.sum())} of {len(valid)} end_effector.lights are visible at the start "
+                            f"pose (initial_joints_deg), need {MIN_VISIBLE_LIGHTS}: {'; '.join(why)}")
     seen = np.flatnonzero(valid)
     for a in range(len(seen)):
         for b in range(a + 1, len(seen)):
