@@ -1,0 +1,182 @@
+"""Bad scenarios end cleanly before anything is built: `tanview render --scenario F --out D` exits 2
+with one line `tanview: error: ...` naming the key, no traceback, and D is neither created nor
+touched (issue 14, "Bad input"). A few go through a real process to prove that no traceback
+escapes; the rest run in-process."""
+import os
+import subprocess
+import sys
+
+import pytest
+
+from tanview_drake.cli import main as cli
+from tanview_drake.sim.scenario import Scenario, ScenarioError, load_scenario
+
+FLAT = "[[0.1, 0.0, 0.3], [-0.1, 0.0, 0.3], [0.0, 0.1, 0.3], [0.05, -0.1, 0.3], [0.02, 0.03, 0.3]]"
+TWINS = "[[0.11, -0.02, 0.155], [0.11, -0.02, 0.155], [0.04, -0.14, 0.225], [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]]"
+BURIED = "[[0.0, 0.0, 0.0], [-0.11, 0.06, 0.175], [0.04, -0.14, 0.225], [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]]"
+NAN_LIGHT = "[[0.11, -0.02, 0.155], [-0.11, 0.06, 0.175], [0.04, .nan, 0.225], [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]]"
+
+# (id, scenario file text, words that the one error line must contain: the key and the problem)
+BAD = [
+    ("distance_nan", "camera: {distance_m: .nan}", ["camera.distance_m", "finite"]),
+    ("distance_infinite", "camera: {distance_m: .inf}", ["camera.distance_m", "finite"]),
+    ("distance_beyond_far", "camera: {distance_m: 8}", ["camera.distance_m", "camera.far_m"]),
+    ("object_beyond_far", "camera: {far_m: 3.02}", ["camera.far_m", "cuts the object"]),
+    ("object_before_near", "camera: {near_m: 2.8}", ["camera.near_m", "cuts the object"]),
+    ("near_not_below_far", "camera: {near_m: 6, far_m: 5}", ["camera.far_m", "camera.near_m"]),
+    ("huge_camera", "camera: {width: 100000, height: 100000}", ["resolution", "8192"]),
+    ("fps_zero", "camera: {fps: 0}", ["camera.fps", "got 0"]),
+    ("fov_180", "camera: {fov_y_deg: 180}", ["camera.fov_y_deg", "(0, 170)"]),
+    ("light_radius_negative", "end_effector: {light_radius: -0.01}", ["end_effector.light_radius", "-0.01"]),
+    ("mount_xyz_two_entries", "end_effector: {mount_xyz: [0, 0]}", ["end_effector.mount_xyz", "3 entries"]),
+    ("semi_axis_zero", "end_effector: {body_semi_axes: [0.05, 0, 0.08]}", ["end_effector.body_semi_axes[1]"]),
+    ("colour_above_one", "end_effector: {object_rgba: [2, 0, 0, 1]}", ["end_effector.object_rgba[0]", "[0, 1]"]),
+    ("light_nan", f"end_effector: {{lights: {NAN_LIGHT}}}", ["end_effector.lights[2][1]", "finite"]),
+    ("coplanar_lights", f"end_effector: {{lights: {FLAT}}}", ["end_effector.lights", "coplanar"]),
+    ("duplicate_lights", f"end_effector: {{lights: {TWINS}}}", ["lights[0]", "lights[1]", "overlap"]),
+    ("light_inside_body", f"end_effector: {{lights: {BURIED}}}", ["end_effector.lights[0]", "inside", "body"]),
+    ("lights_hidden_at_start", "initial_joints_deg: [0, 90, -90, 0, -75, 0]",
+     ["only 3 of 5", "lights[2], lights[4] hidden by the object or the arm", "initial_joints_deg"]),
+    ("lights_outside_image", "camera: {fov_y_deg: 0.5}", ["only 0 of 5", "not wholly inside the image"]),
+    ("seed_negative", "seed: -5", ["seed", "-5"]),
+    ("kp_nan", "kp: .nan", ["kp", "finite"]),
+    ("kd_zero", "kd: 0", ["kd", "(0, inf)"]),
+    ("plant_time_step_zero", "plant_time_step: 0", ["plant_time_step"]),
+    ("plant_time_step_above_frame", "plant_time_step: 0.1", ["plant_time_step", "camera.fps"]),
+    ("noise_nan", "image_noise_std: .nan", ["image_noise_std", "finite"]),
+    ("initial_pose_two_joints", "initial_joints_deg: [0, 90]", ["initial_joints_deg", "0 or 6 entries"]),
+    ("max_updates_zero", "controller: {max_updates: 0}", ["controller.max_updates", "got 0"]),
+    ("consecutive_negative", "controller: {consecutive: -1}", ["controller.consecutive", "-1"]),
+    ("tolerance_zero", "controller: {tolerance: 0}", ["controller.tolerance"]),
+    ("period_negative", "controller: {period_s: -1}", ["controller.period_s", "-1"]),
+    ("probe_above_max_step", "controller: {probe_deg: 10, max_step_deg: 5}", ["controller.probe_deg", "max_step_deg"]),
+    ("max_condition_one", "controller: {max_condition: 1}", ["controller.max_condition"]),
+    ("min_update_negative", "controller: {min_update_deg: -0.5}", ["controller.min_update_deg"]),
+    ("sweep_duration_zero", "strategy: {sweep_duration_s: 0}", ["strategy.sweep_duration_s"]),
+    ("settle_negative", "strategy: {settle_s: -0.5}", ["strategy.settle_s"]),
+    ("step8_speed_zero", "strategy: {step8_speed_deg_s: 0}", ["strategy.step8_speed_deg_s"]),
+    ("move_fraction_above_one", "strategy: {move_fraction: 1.5}", ["strategy.move_fraction", "(0, 1]"]),
+    ("move_fraction_zero", "strategy: {move_fraction: 0}", ["strategy.move_fraction"]),
+    ("sweep_past_joint4_limit", "strategy: {sweep_amplitude_deg: 150}", ["strategy.sweep_amplitude_deg", "joint 4"]),
+    ("point_outside_image", "contour_point: {mode: image_point, point_px: [5000, 5000]}",
+     ["contour_point.point_px", "outside", "640x480"]),
+    ("point_missing", "contour_point: {mode: image_line}", ["contour_point.point_px"]),
+    ("unknown_mode", "contour_point: {mode: top}", ["contour_point.mode", "head_top"]),
+    ("scalar_root", "5", ["scenario", "mapping"]),
+    ("list_root", "[1, 2]", ["scenario", "mapping"]),
+]
+IDS = [b[0] for b in BAD]
+CASES = {b[0]: b[1:] for b in BAD}
+
+
+def _assert_one_error_line(stderr: str, words: list[str]) -> None:
+    assert "Traceback" not in stderr
+    lines = stderr.splitlines()
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("tanview: error: "), stderr
+    for w in words:
+        assert w in lines[0], f"{w!r} not in {lines[0]!r}"
+
+
+def _snapshot(d) -> dict:
+    return {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in d.iterdir()}
+
+
+def test_at_least_25_kinds():
+    assert len(set(IDS)) == len(IDS) >= 25
+
+
+@pytest.mark.parametrize("case", IDS)
+def test_bad_scenario_refused_before_anything_is_built(tmp_path, capsys, case):
+    text, words = CASES[case]
+    path = tmp_path / f"{case}.yaml"
+    path.write_text(text + "\n")
+    out = tmp_path / "out"
+    rc = cli.main(["render", "--scenario", str(path), "--out", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 2
+    _assert_one_error_line(cap.err, words)
+    assert cap.out == ""
+    assert not out.exists(), "bad input must not create the output directory"
+
+
+@pytest.mark.parametrize("case", ["distance_nan", "coplanar_lights", "lights_hidden_at_start", "seed_negative"])
+def test_bad_scenario_leaves_an_existing_output_directory_untouched(tmp_path, capsys, case):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text('{"from": "an earlier run"}')
+    (out / "frame.png").write_bytes(b"\x89PNG earlier")
+    before = _snapshot(out)
+    path = tmp_path / "bad.yaml"
+    path.write_text(CASES[case][0] + "\n")
+    assert cli.main(["render", "--scenario", str(path), "--out", str(out)]) == 2
+    _assert_one_error_line(capsys.readouterr().err, CASES[case][1])
+    assert _snapshot(out) == before
+
+
+@pytest.mark.parametrize("case", ["mount_xyz_two_entries", "light_radius_negative", "kp_nan", "huge_camera"])
+def test_bad_scenario_in_a_real_process_prints_no_traceback(tmp_path, case):
+    """These four ended in a pybind traceback, a Drake assertion, a Drake RuntimeError and a run
+    killed for memory before they were checked."""
+    path = tmp_path / "bad.yaml"
+    path.write_text(CASES[case][0] + "\n")
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "tanview_drake.cli.main", "render", "--scenario", str(path),
+                           "--out", str(out)], check=False, capture_output=True, text=True, cwd=tmp_path, timeout=120,
+                          env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert proc.returncode == 2, proc.stderr
+    _assert_one_error_line(proc.stderr, CASES[case][1])
+    assert proc.stdout == ""
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("argv,words", [(["reorient", "--seed", "-5"], ["seed", "-5"]),
+                                        (["reorient", "--seed", "4294967296"], ["seed"])])
+def test_bad_seed_on_the_command_line(tmp_path, capsys, argv, words):
+    out = tmp_path / "out"
+    assert cli.main([*argv, "--out", str(out)]) == 2
+    _assert_one_error_line(capsys.readouterr().err, words)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("text", ["", "# every key commented out\n# seed: 3\n"])
+def test_an_empty_override_file_means_the_packaged_default(tmp_path, capsys, text):
+    """An empty file overrides nothing (a file whose keys are all commented out is the same
+    thing), so it resolves to the packaged default rather than to an error."""
+    path = tmp_path / "empty.yaml"
+    path.write_text(text)
+    assert load_scenario(path) == load_scenario()
+    assert load_scenario(data=text) == load_scenario()
+    assert cli.main(["scenario", "--show", str(path)]) == 0
+    assert cli.main(["scenario", "--show"]) == 0
+    shown_file, shown_default = capsys.readouterr().out.split("# The packaged default scenario")
+    assert shown_file.split("\n", 1)[1] == shown_default.split("\n", 1)[1]
+
+
+def _numeric_keys(schema=Scenario, prefix=""):
+    """(dotted key, type) of every numeric scalar field of the dataclasses."""
+    import dataclasses
+    import typing
+    hints = typing.get_type_hints(schema)
+    for f in dataclasses.fields(schema):
+        t = hints[f.name]
+        if dataclasses.is_dataclass(t):
+            yield from _numeric_keys(t, prefix + f.name + ".")
+        elif t in (int, float):
+            yield prefix + f.name, t
+
+
+NUMERIC = dict(_numeric_keys())
+
+
+@pytest.mark.parametrize("key", sorted(NUMERIC))
+def test_every_number_refuses_nan_and_infinity(key):
+    """Not a hand-picked list: every numeric key of the dataclasses, so a new field is covered.
+    An int field cannot hold NaN: there a non-integer is refused by type."""
+    head, _, leaf = key.rpartition(".")
+    for bad in ((".nan", ".inf", "-.inf") if NUMERIC[key] is float else ("1.5", ".nan")):
+        text = f"{head}: {{{leaf}: {bad}}}" if head else f"{leaf}: {bad}"
+        with pytest.raises(ScenarioError) as info:
+            load_scenario(data=text)
+        msg = str(info.value)
+        assert leaf in msg and "\n" not in msg, msg
