@@ -108,7 +108,7 @@ class CameraParams:
         rows and scale with it. At most {MAX_IMAGE_SIDE} pixels, as width.""", "px",
         Range(1, MAX_IMAGE_SIDE))
     fov_y_deg: float = param(10.0, """Vertical field of view (the camcorder's zoom). At 10 deg the
-        0.3 m object fills about half the image height at 3 m, close to the weak perspective the
+        object (about 0.25 m tall) fills about half the image height at 3 m, close to the weak perspective the
         paper assumes.""", "deg", Range(0.0, 170.0, lo_open=True, hi_open=True))
     fps: float = param(30.0, """Frame rate: images are rendered and the lights tracked at this rate
         (the paper tracked its lights at 30 Hz).""", "Hz", POSITIVE)
@@ -152,8 +152,8 @@ class EndEffectorParams:
         parallel to T_p(S) at the top of the head, so its image angle shows how far that plane is
         from an image row; a 3-D marker for evaluation, never read by the strategy.""", "m",
         NON_NEGATIVE)
-    light_radius: float = param(0.01, """Radius of each light's white sphere (about 9 px in the
-        image at 3 m, 10 deg, 640x480). Lights closer than two radii merge into one blob.""", "m",
+    light_radius: float = param(0.01, """Radius of each light's white sphere (about 9 px in
+        radius in the image at 3 m, 10 deg, 640x480). Lights closer than two radii merge into one blob.""", "m",
         POSITIVE, also="lights at least 2 light_radius apart")
     lights: list[list[float]] = param([
         [0.11, -0.02, 0.155], [-0.11, 0.06, 0.175], [0.04, -0.14, 0.225],
