@@ -1,4 +1,4 @@
-"""Timing check (not a test): median tanview_drake.vision.blobs.track_frame time on a
+"""Timing check (not a test): median tanview_drake.vision.tracking.track_frame time on a
 synthetic 640x480 RGBA frame with 5 white lights (7-9 px radius) over a dim
 coloured ellipse, the lights drifting a few pixels per frame.
 
@@ -11,7 +11,8 @@ import time
 import cv2
 import numpy as np
 
-from tanview_drake.vision.blobs import TrackParams, detect_blobs, track_frame
+from tanview_drake.vision.detection import detect_blobs
+from tanview_drake.vision.tracking import TrackParams, track_frame
 
 H, W = 480, 640
 PATTERN = np.array([[250.3, 180.7], [330.1, 190.2], [290.6, 250.4],

@@ -1,19 +1,19 @@
-"""Tests for tanview_drake.vision.blobs on synthetic, supersampled light images."""
+"""Tests for Step 1's tracking (tanview_drake.vision: detection, assignment, tracking) on synthetic,
+supersampled light images."""
 
 import itertools
 
 import numpy as np
 import pytest
 
-from tanview_drake.vision.blobs import (Blobs, TrackParams, _gated_assignment,
-                                 _hungarian, assign_identities, detect_blobs,
-                                 initial_identities, merged_flags, track_frame)
+from tanview_drake.vision.assignment import assign_identities, gated_assignment, initial_identities, match_points
+from tanview_drake.vision.detection import Blobs, detect_blobs, merged_flags
+from tanview_drake.vision.tracking import TrackParams, track_frame
 
 H, W = 480, 640
 
 
-def render_discs(centres, radii=8.0, shape=(H, W), ss=8, shaded=True,
-                 gain=3.0, rgba=True, background=None):
+def render_discs(centres, radii=8.0, shape=(H, W), ss=8, shaded=True, gain=3.0, rgba=True, background=None):
     """Discs rendered by supersampling (ss x ss samples per pixel, box filter).
 
     Pixel (i, j) covers [j - 0.5, j + 0.5] x [i - 0.5, i + 0.5].  ``shaded``
@@ -22,18 +22,14 @@ def render_discs(centres, radii=8.0, shape=(H, W), ss=8, shaded=True,
     img = np.zeros(shape, np.float64) if background is None else background.astype(float)
     radii = np.broadcast_to(np.asarray(radii, float), (len(centres),))
     off = (np.arange(ss) + 0.5) / ss - 0.5
-    for (cx, cy), r in zip(centres, radii):
+    for (cx, cy), r in zip(centres, radii, strict=True):
         x0, x1 = max(int(np.floor(cx - r - 2)), 0), min(int(np.ceil(cx + r + 3)), shape[1])
         y0, y1 = max(int(np.floor(cy - r - 2)), 0), min(int(np.ceil(cy + r + 3)), shape[0])
         if x1 <= x0 or y1 <= y0:
             continue
-        X, Y = np.meshgrid((np.arange(x0, x1)[:, None] + off).ravel(),
-                           (np.arange(y0, y1)[:, None] + off).ravel())
-        rho2 = ((X - cx) ** 2 + (Y - cy) ** 2) / r ** 2
-        if shaded:
-            val = np.minimum(1.0, gain * np.sqrt(np.clip(1 - rho2, 0, 1))) * 255.0
-        else:
-            val = np.full_like(rho2, 255.0)
+        X, Y = np.meshgrid((np.arange(x0, x1)[:, None] + off).ravel(), (np.arange(y0, y1)[:, None] + off).ravel())
+        rho2 = ((X - cx) ** 2 + (Y - cy) ** 2) / r**2
+        val = np.minimum(1.0, gain * np.sqrt(np.clip(1 - rho2, 0, 1))) * 255.0 if shaded else np.full_like(rho2, 255.0)
         val = np.where(rho2 <= 1.0, val, 0.0)
         blk = val.reshape(y1 - y0, ss, x1 - x0, ss).mean(axis=(1, 3))
         img[y0:y1, x0:x1] = np.maximum(img[y0:y1, x0:x1], blk)
@@ -43,8 +39,7 @@ def render_discs(centres, radii=8.0, shape=(H, W), ss=8, shaded=True,
     return np.dstack([g, g, g, np.full(shape, 255, np.uint8)])
 
 
-PATTERN = np.array([[250.3, 180.7], [330.1, 190.2], [290.6, 250.4],
-                    [230.9, 300.8], [350.2, 310.5]])
+PATTERN = np.array([[250.3, 180.7], [330.1, 190.2], [290.6, 250.4], [230.9, 300.8], [350.2, 310.5]])
 
 
 def run_sequence(frames, n, params=None):
@@ -93,7 +88,7 @@ def test_centroid_over_shaded_background():
     bg = np.clip(100 + 2.5 * (xx - 300) + 1.0 * (yy - 200), 0, 190)
     g = alpha * 255 + (1 - alpha) * bg
     img = np.dstack([np.round(g).astype(np.uint8)] * 3 + [np.full((H, W), 255, np.uint8)])
-    img[..., 0] = np.maximum(img[..., 0], 200)    # reddish object: min-over-RGB is the ramp
+    img[..., 0] = np.maximum(img[..., 0], 200)  # reddish object: min-over-RGB is the ramp
     b = detect_blobs(img)
     assert len(b) == 1
     assert np.hypot(*(b.centroids[0] - c)) <= 0.05
@@ -101,8 +96,8 @@ def test_centroid_over_shaded_background():
 
 def test_coloured_saturated_pixels_are_not_lights():
     img = np.zeros((H, W, 4), np.uint8)
-    img[100:120, 100:140] = (255, 40, 40, 255)    # saturated red
-    img[300:310, 300:400] = (30, 255, 30, 255)    # saturated green rod
+    img[100:120, 100:140] = (255, 40, 40, 255)  # saturated red
+    img[300:310, 300:400] = (30, 255, 30, 255)  # saturated green rod
     assert len(detect_blobs(img)) == 0
 
 
@@ -122,18 +117,51 @@ def test_border_flag():
 
 
 # ---------------------------------------------------------------- assignment
-def test_hungarian_matches_brute_force():
+def _brute_force_gated(prev, dets, gate):
+    """Least cost over every one-to-one partial matching: d^2 inside the gate, gate^2 unassigned."""
+    best, best_cost = None, np.inf
+    choices = [
+        [-1] + [j for j in range(len(dets)) if np.sum((prev[i] - dets[j]) ** 2) <= gate**2]
+        if np.isfinite(prev[i]).all()
+        else [-1]
+        for i in range(len(prev))
+    ]
+    for pick in itertools.product(*choices):
+        taken = [j for j in pick if j >= 0]
+        if len(taken) != len(set(taken)):
+            continue
+        cost = sum(np.sum((prev[i] - dets[j]) ** 2) if j >= 0 else gate**2 for i, j in enumerate(pick))
+        if cost < best_cost:
+            best, best_cost = list(pick), cost
+    return best
+
+
+def test_gated_assignment_matches_brute_force():
     rng = np.random.default_rng(2)
-    for _ in range(50):
-        m = int(rng.integers(1, 8))
-        n = min(int(rng.integers(1, 6)), m)
-        cost = rng.uniform(0, 10, (n, m))
-        cols = _hungarian(cost)
-        assert len(set(cols)) == n
-        got = sum(cost[i, j] for i, j in enumerate(cols))
-        best = min(sum(cost[i, p[i]] for i in range(n))
-                   for p in itertools.permutations(range(m), n))
-        assert got == pytest.approx(best)
+    for _ in range(60):
+        k, m = int(rng.integers(1, 6)), int(rng.integers(0, 7))
+        prev = rng.uniform(0, 100, (k, 2))
+        prev[rng.uniform(size=k) < 0.2] = np.nan
+        dets = rng.uniform(0, 100, (m, 2))
+        got = gated_assignment(prev, dets, gate=30.0)
+        assert got.tolist() == _brute_force_gated(prev, dets, 30.0)
+
+
+def test_match_points_is_least_total_distance():
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        n = int(rng.integers(1, 6))
+        truth = rng.uniform(0, 100, (n, 2))
+        pts = truth[rng.permutation(n)] + rng.normal(0, 20, (n, 2))
+        pts[rng.uniform(size=n) < 0.3] = np.nan
+        perm = match_points(pts, truth)
+        assert sorted(perm.tolist()) == list(range(n))
+
+        seen = np.all(np.isfinite(pts), axis=1)
+        costs = [
+            np.linalg.norm(pts[seen] - truth[list(p)][seen], axis=1).sum() for p in itertools.permutations(range(n))
+        ]
+        assert np.linalg.norm(pts[seen] - truth[perm][seen], axis=1).sum() == pytest.approx(min(costs))
 
 
 def test_gate_never_guesses():
@@ -143,7 +171,7 @@ def test_gate_never_guesses():
     assert valid.tolist() == [True, False, False]
     np.testing.assert_allclose(uv[0], dets[0])
     assert np.isnan(uv[1]).all() and np.isnan(uv[2]).all()
-    assert _gated_assignment(prev, np.zeros((0, 2)), 25.0).tolist() == [-1, -1, -1]
+    assert gated_assignment(prev, np.zeros((0, 2)), 25.0).tolist() == [-1, -1, -1]
 
 
 def test_initial_identities_rule():
@@ -172,20 +200,24 @@ def test_first_frame_initialises_deterministically():
 
 
 def test_waits_for_exactly_n_blobs():
-    frames = [render_discs(PATTERN[:4]), render_discs(np.vstack([PATTERN, [[500, 400]]])),
-              render_discs(PATTERN)]
+    frames = [render_discs(PATTERN[:4]), render_discs(np.vstack([PATTERN, [[500, 400]]])), render_discs(PATTERN)]
     res = run_sequence(frames, 5)
     assert not res[0].valid.any() and not res[1].valid.any()
     assert res[1].extra_blobs == 1
     assert res[2].valid.all()
 
 
-@pytest.mark.parametrize("image", [None,
-                                   np.zeros((H, W, 4), np.uint8),
-                                   np.zeros((240, 320, 4), np.uint8),
-                                   np.zeros((H, W, 4), np.float32),
-                                   np.zeros((H, W, 2), np.uint8),
-                                   np.zeros((0, 0, 4), np.uint8)])
+@pytest.mark.parametrize(
+    "image",
+    [
+        None,
+        np.zeros((H, W, 4), np.uint8),
+        np.zeros((240, 320, 4), np.uint8),
+        np.zeros((H, W, 4), np.float32),
+        np.zeros((H, W, 2), np.uint8),
+        np.zeros((0, 0, 4), np.uint8),
+    ],
+)
 def test_bad_images_all_invalid_no_exception(image):
     p = TrackParams(expected_size=(W, H))
     prev = PATTERN.copy()
@@ -216,7 +248,7 @@ def test_identity_kept_under_10px_motion():
     truth_seq, frames = [], []
     off = np.zeros(2)
     ang = 0.0
-    for k in range(20):
+    for _ in range(20):
         step = rng.normal(size=2)
         off = off + 10.0 * step / np.linalg.norm(step)
         ang += 0.03
@@ -226,7 +258,7 @@ def test_identity_kept_under_10px_motion():
         frames.append(render_discs(t))
     res = run_sequence(frames, 5)
     order = initial_identities(truth_seq[0], 5)
-    for r, t in zip(res, truth_seq):
+    for r, t in zip(res, truth_seq, strict=True):
         assert r.valid.all()
         np.testing.assert_allclose(r.uv, t[order], atol=0.05)
 
@@ -244,23 +276,22 @@ def test_identity_kept_when_two_lights_pass_each_other():
     assert truth[-1][0, 0] > truth[-1][1, 0]  # they did swap left-right order
     res = run_sequence(frames, 5)
     order = initial_identities(truth[0], 5)
-    for r, t in zip(res, truth):
+    for r, t in zip(res, truth, strict=True):
         assert r.valid.all(), r.status_str
         np.testing.assert_allclose(r.uv, t[order], atol=0.05)
 
 
 def test_merged_lights_both_invalid():
-    start = np.array([[200.0, 200.0], [260.0, 200.0], [400.0, 300.0],
-                      [150.0, 350.0], [500.0, 100.0]])
+    start = np.array([[200.0, 200.0], [260.0, 200.0], [400.0, 300.0], [150.0, 350.0], [500.0, 100.0]])
     frames, truth = [], []
     for k in range(10):
         t = start.copy()
-        t[0, 0] += 6.0 * k          # light 0 walks into light 1
+        t[0, 0] += 6.0 * k  # light 0 walks into light 1
         truth.append(t)
         frames.append(render_discs(t, 7.0))
     res = run_sequence(frames, 5)
     order = initial_identities(start, 5)
-    inv = np.argsort(order)       # light index of each truth row
+    inv = np.argsort(order)  # light index of each truth row
     la, lb = inv[0], inv[1]
     merged_frames = [k for k in range(10) if np.hypot(*(truth[k][0] - truth[k][1])) < 14.0]
     assert merged_frames, "test setup: the two lights must touch"
@@ -279,7 +310,7 @@ def test_merged_lights_both_invalid():
         truth2.append(t)
         frames2.append(render_discs(t, 7.0))
     prev, lk = res[-1].uv, res[-1].last_known
-    for img, t in zip(frames2, truth2):
+    for img in frames2:
         r = track_frame(prev, img, 5, TrackParams(), lk)
         prev, lk = r.uv, r.last_known
     assert r.valid.all(), r.status_str
@@ -291,14 +322,14 @@ def test_light_leaving_image_is_invalid():
     frames, truth = [], []
     for k in range(30):
         t = start.copy()
-        t[4, 0] += 10.0 * k       # light moves right, out of the image
+        t[4, 0] += 10.0 * k  # light moves right, out of the image
         truth.append(t)
         frames.append(render_discs(t, 8.0))
     res = run_sequence(frames, 5)
     order = initial_identities(start, 5)
     L = int(np.argsort(order)[4])
-    for r, t in zip(res, truth):
-        if t[4, 0] + 8.0 >= W - 1.5:      # touching the border or gone
+    for r, t in zip(res, truth, strict=True):
+        if t[4, 0] + 8.0 >= W - 1.5:  # touching the border or gone
             assert not r.valid[L]
         elif t[4, 0] + 8.0 < W - 4:
             assert r.valid[L]
@@ -323,7 +354,7 @@ def test_extra_blob_reported_not_assigned():
 
 def test_reacquisition_after_disappearing():
     order = initial_identities(PATTERN, 5)
-    L = int(np.argsort(order)[2])   # light index of PATTERN row 2
+    L = int(np.argsort(order)[2])  # light index of PATTERN row 2
     frames, truth = [], []
     for k in range(25):
         t = PATTERN + [2.0 * k, 1.0 * k]
@@ -331,7 +362,7 @@ def test_reacquisition_after_disappearing():
         shown = t if not (5 <= k < 15) else np.delete(t, 2, axis=0)
         frames.append(render_discs(shown))
     res = run_sequence(frames, 5)
-    for k, (r, t) in enumerate(zip(res, truth)):
+    for k, (r, t) in enumerate(zip(res, truth, strict=True)):
         if 5 <= k < 15:
             assert not r.valid[L] and np.isnan(r.uv[L]).all()
             assert r.valid[[i for i in range(5) if i != L]].all()

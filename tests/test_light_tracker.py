@@ -8,7 +8,7 @@ from pydrake.systems.primitives import ConstantValueSource
 from pydrake.common.value import AbstractValue
 from pydrake.systems.sensors import ImageRgba8U
 
-from tanview_drake.vision.blobs import initial_identities
+from tanview_drake.vision.assignment import initial_identities
 from tanview_drake.systems.light_tracker import LightTracker
 
 H, W = 480, 640

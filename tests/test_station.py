@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from tanview_drake.vision import blobs
+from tanview_drake.vision import detection
 from tanview_drake.evaluation import ground_truth
 from tanview_drake.core import puma
 from tanview_drake.experiments import render
@@ -73,10 +73,10 @@ def test_color_image_shows_five_saturated_lights(scenario, built):
     rgba = np.array(img.data, copy=True)
     assert rgba.shape == (scenario.camera.height, scenario.camera.width, 4)
     assert rgba.dtype == np.uint8
-    found = blobs.detect_blobs(rgba)
+    found = detection.detect_blobs(rgba)
     assert len(found) == len(scenario.end_effector.lights) == 5
     assert not found.touches_border.any()
-    g = blobs.brightness_image(rgba)
+    g = detection.brightness_image(rgba)
     for x, y, w, h in found.bboxes:
         assert g[y:y + h, x:x + w].max() == 255, "light not saturated"
     # the background is black and nothing else is that bright

@@ -18,6 +18,8 @@ Pure numpy; nothing here knows about Drake.
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -522,7 +524,8 @@ def affine_residual(points, uv) -> float:
     return float(np.sqrt(np.mean(np.sum((A[ok] @ Pi.T + o - q[ok]) ** 2, axis=1))))
 
 
-def consistent_identities(points, uv, uncertain):
+def consistent_identities(points: np.ndarray, uv: np.ndarray,
+                          uncertain: Sequence[int]) -> tuple[list[int], float]:
     """Order of the lights in `uncertain` that best agrees with the affine frame.
 
     When two lights have merged or been hidden together and reappear, their blobs can be taken
@@ -530,7 +533,11 @@ def consistent_identities(points, uv, uncertain):
     with a swap it does not. Returns a permutation `perm` of `uncertain` (uv[uncertain] should be
     replaced by uv[perm]) and the residual (px RMS) of the best fit; the identity permutation when
     fewer than two are uncertain or fewer than 5 lights are visible (4 lights fit any Π)."""
-    import itertools
+    # A search over permutations, not a linear assignment (scipy's linear_sum_assignment): the cost
+    # of giving a blob to a light is the residual of one Π fitted to all lights, so it depends on
+    # the whole permutation; with 5 lights and two or more uncertain, the certain ones (<= 3) are
+    # too few to fix Π first and score each pair alone. At most 5! = 120 small fits, only on the
+    # rare frames after a merge or a joint occlusion.
     A = np.asarray(points, float)
     q = np.asarray(uv, float)
     unc = [int(i) for i in uncertain]

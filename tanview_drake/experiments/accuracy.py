@@ -14,7 +14,7 @@ import numpy as np
 
 from pydrake.math import RigidTransform
 
-from ..vision import blobs
+from ..vision import detection
 from ..evaluation import ground_truth
 from ..core import puma
 from ..sim.light_projector import projector_source, visible_light_projections
@@ -50,9 +50,9 @@ def _start_ok(s, cam, q, render=None) -> bool:
         if d.min() < 4.0 * r_px:
             return False
         if render is not None:
-            b = blobs.detect_blobs(render(qs))
-            if (len(b) != len(uv) or b.touches_border.any() or blobs.merged_flags(b.areas).any()
-                    or blobs.partial_flags(b.areas).any()):
+            b = detection.detect_blobs(render(qs))
+            if (len(b) != len(uv) or b.touches_border.any() or detection.merged_flags(b.areas).any()
+                    or detection.partial_flags(b.areas).any()):
                 return False
     return True
 

@@ -20,7 +20,7 @@ Steps 1–8, then the supervisor's `tangential` phase (joint 4: q4r -> q4r - ran
 
 The images are not logged during the simulation: each sample's image is re-rendered at the
 logged joint angles (`fig4.KinematicCamera`) and its lights are re-tracked by the tracker's own
-`blobs.track_frame`, identities carried from the run's tracker log. Pure-numpy helpers (surface
+`tracking.track_frame`, identities carried from the run's tracker log. Pure-numpy helpers (surface
 geometry of an ellipsoid, affine triangulation, contour distance) come first; they know nothing of
 Drake.
 """
@@ -488,7 +488,7 @@ def analyse(s, run: dict, logs: dict, frame, range_deg: float, comparison_deg: f
             on_progress=None, camera=None, params: ExploreParams | None = None) -> dict:
     """The measurements of `run_explore` on a finished run: `run` (run_reorientation's result),
     `logs` ({name: (times, data)} with light_uv and light_valid) and the run's affine frame."""
-    from ..vision import blobs
+    from ..vision import tracking
     from .fig4 import KinematicCamera
     from ..sim.diagram import tangent_spec
     from ..sim.station import camera_model
@@ -519,7 +519,7 @@ def analyse(s, run: dict, logs: dict, frame, range_deg: float, comparison_deg: f
     n_l = len(s.end_effector.lights)
     cam_model = camera_model(s)
     cam = camera or KinematicCamera(s)
-    track_params = blobs.TrackParams(expected_size=(s.camera.width, s.camera.height))
+    track_params = tracking.TrackParams(expected_size=(s.camera.width, s.camera.height))
     ph = PH[0].astype(int)
     code_t, code_c = _phase_code("tangential"), _phase_code("comparison")
     q4r = float(run["step8"]["q4_restored"])
@@ -537,7 +537,7 @@ def analyse(s, run: dict, logs: dict, frame, range_deg: float, comparison_deg: f
         j = min(k + 1, U.shape[1] - 1)
         prev = U[:, j].reshape(n_l, 2).copy()
         prev[V[:, j] < 0.5] = np.nan
-        r = blobs.track_frame(prev, image, n_l, track_params, prev)
+        r = tracking.track_frame(prev, image, n_l, track_params, prev)
         uv = r.uv.copy()
         uv[~r.valid] = np.nan
         return uv, r.valid

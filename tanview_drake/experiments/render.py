@@ -1,6 +1,5 @@
 """`tanview render`: the camera image at the initial pose, the lights tracked on it, and the
 tracking error against the true projections (ground truth, evaluation only)."""
-import itertools
 
 import cv2
 import numpy as np
@@ -11,6 +10,7 @@ from ..evaluation import ground_truth
 from . import outputs
 from ..systems.light_tracker import LightTracker
 from ..sim.station import make_station
+from ..vision import assignment
 
 
 def tracked_station(s):
@@ -30,17 +30,11 @@ def tracked_station(s):
     return builder.Build(), station, tracker, cam
 
 
-def match_to_truth(uv: np.ndarray, truth: np.ndarray) -> list:
+def match_to_truth(uv: np.ndarray, truth: np.ndarray) -> list[int]:
     """Tracker identity -> true light index, by the assignment of least total distance (the
-    tracker's identities come from its own deterministic rule, not from the model)."""
-    n = len(truth)
-    ok = np.all(np.isfinite(uv), axis=1)
-    best, best_cost = list(range(n)), np.inf
-    for perm in itertools.permutations(range(n)):
-        cost = sum(np.linalg.norm(uv[i] - truth[perm[i]]) for i in range(n) if ok[i])
-        if cost < best_cost:
-            best, best_cost = list(perm), cost
-    return best
+    tracker's identities come from its own deterministic rule, not from the model); lights the
+    tracker lost take the true lights left over."""
+    return assignment.match_points(uv, truth).tolist()
 
 
 def draw_tracks(rgba: np.ndarray, uv: np.ndarray, valid: np.ndarray) -> np.ndarray:

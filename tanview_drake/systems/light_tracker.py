@@ -1,4 +1,4 @@
-"""Drake LeafSystem wrapper around :func:`tanview_drake.vision.blobs.track_frame`.
+"""Drake LeafSystem wrapper around :func:`tanview_drake.vision.tracking.track_frame`.
 
 Wire ``RgbdSensor.color_image_output_port()`` straight into ``color_image``:
 the frame is rendered only when this system reads it, which happens only in
@@ -24,7 +24,8 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from ..core import affine
-from ..vision.blobs import TrackParams, add_image_noise, track_frame
+from ..vision.image_noise import add_image_noise
+from ..vision.tracking import TrackParams, track_frame
 from .port_types import AffineFrameValue
 
 __all__ = ["LightTracker"]
@@ -40,12 +41,12 @@ class LightTracker(LeafSystem):
 
     Until a frame shows exactly ``n_lights`` clean blobs every light stays
     invalid and each new frame is tried again; then identities are assigned
-    by :func:`tanview_drake.vision.blobs.initial_identities` and kept by gated
-    assignment (see :mod:`tanview_drake.vision.blobs`).  A missing, empty,
+    by :func:`tanview_drake.vision.assignment.initial_identities` and kept by gated
+    assignment (see :mod:`tanview_drake.vision.tracking`).  A missing, empty,
     wrongly-sized or all-black image yields all-invalid outputs for that frame
     and never raises.
 
-    ``params`` (a :class:`~tanview_drake.vision.blobs.TrackParams`) overrides
+    ``params`` (a :class:`~tanview_drake.vision.tracking.TrackParams`) overrides
     ``threshold``, ``min_area`` and ``gate_px`` when given; ``expected_size``
     is ``(W, H)`` or None (any size accepted).
     """

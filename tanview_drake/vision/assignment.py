@@ -1,0 +1,112 @@
+"""Light identities: which detection is which light (the tracking half of Step 1).
+
+Identities are kept by an optimal one-to-one assignment (``scipy.optimize.linear_sum_assignment``)
+of previous positions to detections, gated so that a light is never guessed; the first frame's
+identities come from a deterministic reading order of the image (:func:`initial_identities`).
+Plain numpy + scipy; no Drake.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from .detection import Blobs
+
+__all__ = [
+    "assign_identities",
+    "gated_assignment",
+    "initial_identities",
+    "match_points",
+]
+
+
+def gated_assignment(prev: np.ndarray, dets: np.ndarray, gate: float) -> np.ndarray:
+    """Optimal one-to-one matching of rows of ``prev`` (k, 2) to ``dets`` (m, 2).
+
+    Minimises the sum of squared distances, where leaving a row unassigned costs ``gate**2``: one
+    dummy column per row carries that cost, so an assignment always exists and a detection outside
+    the gate (infinite cost) is never taken.  Rows with NaN are never assigned.  Returns (k,)
+    detection index or -1.
+    """
+    k = prev.shape[0]
+    out = -np.ones(k, int)
+    m = dets.shape[0]
+    rows = np.flatnonzero(np.all(np.isfinite(prev), axis=1))
+    if rows.size == 0 or m == 0:
+        return out
+    d2 = ((prev[rows, None, :] - dets[None, :, :]) ** 2).sum(axis=2)
+    g2 = float(gate) ** 2
+    cost = np.full((rows.size, m + rows.size), g2)
+    cost[:, :m] = np.where(d2 <= g2, d2, np.inf)
+    r_ind, cols = linear_sum_assignment(cost)
+    taken = cols < m
+    out[rows[r_ind[taken]]] = cols[taken]
+    return out
+
+
+def match_points(points: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """The permutation ``perm`` (target index of each point) of least total distance.
+
+    ``points`` (n, 2) may hold NaN rows (lights not seen): they cost nothing anywhere and take the
+    targets left over.  ``targets`` is (n, 2).  Returns (n,) int, a permutation of ``range(n)``.
+    """
+    p = np.asarray(points, float).reshape(-1, 2)
+    t = np.asarray(targets, float).reshape(-1, 2)
+    if p.shape != t.shape:
+        raise ValueError(f"points {p.shape} and targets {t.shape} differ in shape")
+    d = np.linalg.norm(p[:, None, :] - t[None, :, :], axis=2)
+    d[~np.all(np.isfinite(p), axis=1)] = 0.0
+    _, perm = linear_sum_assignment(d)
+    return perm
+
+
+def assign_identities(
+    previous: np.ndarray, detections: Blobs | np.ndarray, gate_px: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Keep light identities by gated optimal assignment to previous positions.
+
+    previous: (n, 2) last positions, NaN rows for lights not currently valid.
+    detections: :class:`Blobs` or (m, 2) array of centroids.
+    Returns ``(uv, valid)``: (n, 2) positions (NaN where invalid) and (n,)
+    bool.  Only the gate/assignment rule is applied here; merge, border and
+    re-acquisition rules are in :func:`track_frame`.
+    """
+    prev = np.asarray(previous, float).reshape(-1, 2)
+    dets = _centroids_of(detections)
+    idx = gated_assignment(prev, dets, gate_px)
+    uv = np.full(prev.shape, np.nan)
+    valid = idx >= 0
+    uv[valid] = dets[idx[valid]]
+    return uv, valid
+
+
+def initial_identities(detections: Blobs | np.ndarray, n: int, row_tol_px: float = 10.0) -> np.ndarray | None:
+    """Deterministic identity order for the first frame.
+
+    Requires exactly ``n`` detections (else returns None).  Rule: sort the
+    centroids by row (y); walking down that list, a new "row band" starts
+    whenever a centroid is more than ``row_tol_px`` below the first centroid
+    of the current band; bands are taken top to bottom and, inside a band,
+    left to right (x).  Light k is detection ``order[k]``.  Identical input
+    gives identical identities.
+    """
+    c = _centroids_of(detections)
+    if c.shape[0] != n:
+        return None
+    by_y = np.lexsort((c[:, 0], c[:, 1]))
+    bands: list[list[int]] = []
+    band_top = None
+    for i in by_y:
+        if band_top is None or c[i, 1] - band_top > row_tol_px:
+            bands.append([])
+            band_top = c[i, 1]
+        bands[-1].append(int(i))
+    order = [i for b in bands for i in sorted(b, key=lambda j: (c[j, 0], c[j, 1]))]
+    return np.asarray(order, int)
+
+
+def _centroids_of(detections: Blobs | np.ndarray) -> np.ndarray:
+    if isinstance(detections, Blobs):
+        return detections.centroids
+    return np.asarray(detections, float).reshape(-1, 2)
