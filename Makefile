@@ -1,11 +1,13 @@
 # Two entry points on a fresh machine: `make reorient` (the main job) and `make test`.
 # Each creates .venv and installs the package (editable) on first use; later runs reuse it.
+# Nothing here installs system packages except `make browser`, which says so.
 PYTHON ?= python3
 VENV := .venv
 STAMP := $(VENV)/.installed
 OUT ?= out
+LOCK := requirements-lock.txt
 
-.PHONY: reorient render test bench clean browser
+.PHONY: reorient render test test-quick lint dev bench browser lock install-locked clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,11 +21,29 @@ reorient: $(STAMP)
 render: $(STAMP)
 	$(VENV)/bin/tanview render --out $(OUT)/render
 
-test: $(STAMP) browser
-	$(VENV)/bin/python -m pytest -q
+# The whole suite on two processes (pytest-xdist; PYTEST_JOBS=0 runs it in one); --dist loadfile
+# keeps each file on one worker, so a module's fixture (one strategy run shared by its tests) runs
+# once.
+PYTEST_JOBS ?= 2
+test: $(STAMP)
+	$(VENV)/bin/python -m pytest -q -n $(PYTEST_JOBS) --dist loadfile
 
-# Headless chromium for tests/test_visualization.py (loads the replay HTML). Installed with apt only
-# when it is missing and apt is available; never fails the build (the browser test then skips).
+# The edit-and-run loop: everything but the tests marked slow (whole strategy runs, grids).
+test-quick: $(STAMP)
+	$(VENV)/bin/python -m pytest -q -m "not slow"
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+# Development tools (pre-commit, pre-commit-hooks, pip-tools) and the git hook of .pre-commit-config.yaml.
+dev: $(STAMP)
+	$(VENV)/bin/pip install --quiet -e '.[dev]'
+	$(VENV)/bin/pre-commit install
+
+# Headless chromium for tests/test_visualization.py (loads the replay HTML): a SYSTEM package,
+# installed with apt-get (as root) only when it is missing; never fails (the browser test then
+# skips with a reason). Run it yourself once; .ci/run calls it before `make test`.
 browser:
 	@if command -v chromium >/dev/null 2>&1 || [ -x /usr/bin/chromium ]; then :; \
 	elif command -v apt-get >/dev/null 2>&1; then \
@@ -31,6 +51,26 @@ browser:
 	  || { apt-get update >/dev/null 2>&1 && DEBIAN_FRONTEND=noninteractive apt-get install -y chromium >/dev/null 2>&1; } \
 	  || echo "browser: could not install chromium; the replay browser test will skip"; \
 	else echo "browser: no chromium and no apt-get; the replay browser test will skip"; fi
+
+# The exact versions of the environment the README's figures were measured with (drake 1.51.1 on
+# Python 3.11): pip-compile resolves pyproject's dependencies and the test extra, constrained to
+# the versions installed in $(VENV) (build/installed-versions.txt), so the lock records what ran
+# rather than what is newest today.
+lock: $(STAMP)
+	$(VENV)/bin/pip install --quiet pip-tools
+	mkdir -p build
+	$(VENV)/bin/pip freeze --exclude-editable > build/installed-versions.txt
+	CUSTOM_COMPILE_COMMAND="make lock" $(VENV)/bin/pip-compile --quiet --no-emit-index-url \
+	  --no-emit-find-links --strip-extras --extra test --constraint build/installed-versions.txt \
+	  --output-file $(LOCK) pyproject.toml
+
+# A venv with exactly the locked versions (use Python 3.11: the lock pins drake 1.51.1).
+install-locked:
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --upgrade pip
+	$(VENV)/bin/pip install --quiet -r $(LOCK)
+	$(VENV)/bin/pip install --quiet --no-deps -e .
+	touch $(STAMP)
 
 bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/bench_pipeline.py

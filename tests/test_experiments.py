@@ -12,6 +12,7 @@ from tanview_drake.sim.scenario import load_scenario
 LOW_RES = "camera: {width: 320, height: 240}\n"
 
 
+@pytest.mark.slow
 def test_fig4_small_grid(tmp_path):
     (tmp_path / "low.yaml").write_text(LOW_RES)
     out = tmp_path / "out"
@@ -31,6 +32,7 @@ def test_fig4_small_grid(tmp_path):
     assert key["strategy_run"]["converged"]
 
 
+@pytest.mark.slow
 def test_fig4_grid_shows_joint_limits(tmp_path):
     from tanview_drake.experiments import fig4
     s = load_scenario(data=LOW_RES)
@@ -46,6 +48,7 @@ def test_bad_fig4_arguments_exit_2(tmp_path, capsys):
     assert "odd" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_accuracy_projected_independent_of_workers(tmp_path):
     (tmp_path / "low.yaml").write_text(LOW_RES)
     results = {}

@@ -237,6 +237,7 @@ def _one_error_line(err, *words):
         assert w in lines[0], err
 
 
+@pytest.mark.slow
 def test_explore_command_low_resolution(tmp_path, capsys):
     scen = tmp_path / "low.yaml"
     scen.write_text(LOW)

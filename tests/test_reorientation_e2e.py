@@ -19,6 +19,7 @@ def reoriented(tmp_path_factory):
     return code, summary, d / "out"
 
 
+@pytest.mark.slow
 def test_reorient_converges_on_rendered_images(reoriented):
     code, r, out = reoriented
     assert code == 0 and r["converged"], r["reason"]
@@ -37,6 +38,7 @@ def test_reorient_converges_on_rendered_images(reoriented):
     assert (out / "initial.png").stat().st_size > 0 and (out / "final.png").stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_step8_restores_the_initial_image_up_to_a_rotation(reoriented):
     _, r, _ = reoriented
     step8 = r["step8"]

@@ -70,6 +70,7 @@ def small_run(tmp_path_factory):
     return out, summary
 
 
+@pytest.mark.slow
 def test_short_run_writes_report_and_replay(small_run):
     out, summary = small_run
     png = out / "report.png"
@@ -92,6 +93,7 @@ def _chromium():
     return None
 
 
+@pytest.mark.slow
 def test_replay_renders_in_headless_browser(small_run, tmp_path):
     exe = _chromium()
     if exe is None:
