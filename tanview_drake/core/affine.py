@@ -9,8 +9,8 @@ Kutulakos & Jagersand, "Exploring Objects By Invariant-Based Tangential Viewpoin
   factorisation of the whole sweep, with missing observations handled by alternating least squares.
 * Definition 1: ``pinv(Pi) = [R C]`` and ``Xi = R x C`` (row, column and viewing vectors).
 * Section 3 / Step 3c: ``Q = u R(0) + v C(0)``; the tangent plane is ``T_p(S) = span(Xi(0), Q)``.
-* Theorem 1, Eqs. (2)-(3): the functions C1, C2, read as in NOTES.md (the second row of the system
-  is C(t) in both cases), plus a signed residual s_i with C_i = s_i**2 and a regular root.
+* Theorem 1, Eqs. (2)-(3): the functions C1, C2, read as in docs/math-notes.md (the second row of
+  the system is C(t) in both cases), plus a signed residual s_i with C_i = s_i**2 and a regular root.
 * Step 8: a 2-D Procrustes fit (image rotation + translation) between two point sets.
 
 Pure numpy; nothing here knows about Drake.
@@ -422,7 +422,8 @@ def _theorem1_unit(Pi_t, Xi0, Q):
         return None, None
     Xi0 = np.asarray(Xi0, dtype=float).reshape(3)
     Q = np.asarray(Q, dtype=float).reshape(3)
-    # NOTES.md: the second row of Eq. (2) is C(t) for both i (the printed "C_i(t)" is a typo).
+    # The second row of Eq. (2) is C(t) for both i; the printed "C_i(t)" is a typo
+    # (docs/math-notes.md, "Theorem 1, Eq. (2): a typo").
     return _unit_kappa_lambda(R, C, Xi0, Q), _unit_kappa_lambda(Xi, C, Xi0, Q)
 
 
@@ -431,7 +432,7 @@ def signed_residuals(Pi_t, Xi0, Q):
 
     Same zero set as C_i (C_i = s_i**2 exactly) but a regular root: |s_i| grows linearly with the
     orientation error where C_i grows quadratically, so a Newton/Broyden step on (s1, s2) does not
-    face a vanishing Jacobian at the goal (NOTES.md). NaN where Eq. (3) is undefined. The sign is a
+    face a vanishing Jacobian at the goal (docs/math-notes.md, "the signed residual"). NaN where Eq. (3) is undefined. The sign is a
     convention of the affine frame (it flips with the frame's handedness, and jumps where
     kappa = 0, i.e. at |s_i| = 1, far from the goal).
     """

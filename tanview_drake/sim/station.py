@@ -46,7 +46,7 @@ class CameraModel:
     def project(self, p_W: np.ndarray) -> np.ndarray:
         """Pinhole projection of world points (n×3) to pixel indices (n×2) in the convention the
         rendered images follow: Drake's images sit half a pixel up-left of the pinhole model
-        (a point on the optical axis renders at (cx - 0.5, cy - 0.5)), NOTES.md."""
+        (a point on the optical axis renders at (cx - 0.5, cy - 0.5)), docs/drake-facts.md."""
         p_C = self.X_WC.inverse().multiply(np.atleast_2d(p_W).T).T
         u = self.fx * p_C[:, 0] / p_C[:, 2] + self.cx - 0.5
         v = self.fy * p_C[:, 1] / p_C[:, 2] + self.cy - 0.5
