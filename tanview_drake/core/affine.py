@@ -18,6 +18,7 @@ Pure numpy; nothing here knows about Drake.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -82,7 +83,7 @@ class AffineFrame:
 # --------------------------------------------------------------------------------------------
 
 
-def _centred_svd(W: np.ndarray):
+def _centred_svd(W: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """SVD of a complete 2F x n measurement matrix after removing each row's mean (per-frame o)."""
     Wc = W - W.mean(axis=1, keepdims=True)
     U, s, Vt = np.linalg.svd(Wc, full_matrices=False)
@@ -118,7 +119,7 @@ def _check_rank3(s: np.ndarray, Wc: np.ndarray, min_sigma3_ratio: float,
             "3-D signal of the sweep (nearly coplanar lights or too small a sweep).")
 
 
-def _solve_frames(A: np.ndarray, uv: np.ndarray, vis: np.ndarray):
+def _solve_frames(A: np.ndarray, uv: np.ndarray, vis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame least squares for [Pi_f | o_f] from the lights visible in frame f (Eq. 1)."""
     Ah = np.concatenate([A, np.ones((A.shape[0], 1))], axis=1)          # n x 4
     w = vis.astype(float)                                                 # F x n
@@ -139,7 +140,7 @@ def _solve_points(Pi: np.ndarray, o: np.ndarray, uv: np.ndarray, vis: np.ndarray
     return (np.linalg.pinv(H, hermitian=True) @ g[..., None])[..., 0]
 
 
-def _observed_rms(A, Pi, o, uv, vis) -> float:
+def _observed_rms(A: np.ndarray, Pi: np.ndarray, o: np.ndarray, uv: np.ndarray, vis: np.ndarray) -> float:
     pred = np.einsum("fab,ib->fia", Pi, A) + o[:, None, :]
     d = (pred - uv)[vis]
     return float(np.sqrt(np.mean(d ** 2)))
@@ -150,7 +151,7 @@ def _to_W(x: np.ndarray) -> np.ndarray:
     return np.transpose(x, (0, 2, 1)).reshape(2 * x.shape[0], x.shape[1])
 
 
-def _candidate_blocks(vis: np.ndarray):
+def _candidate_blocks(vis: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     """Complete sub-blocks (lights S, frames seeing all of S) to start the factorisation from.
 
     Greedy: from all lights, repeatedly drop the light whose removal leaves the most complete
@@ -172,7 +173,7 @@ def _candidate_blocks(vis: np.ndarray):
     return out
 
 
-def _grow(A: np.ndarray, uv: np.ndarray, vis: np.ndarray):
+def _grow(A: np.ndarray, uv: np.ndarray, vis: np.ndarray) -> np.ndarray | None:
     """Extend affine coordinates known for some lights to all (resection / intersection, Eq. 1).
 
     Frames seeing >= 4 known, non-coplanar lights get Pi_f, o_f; an unknown light seen by solved
@@ -188,10 +189,8 @@ def _grow(A: np.ndarray, uv: np.ndarray, vis: np.ndarray):
         for f in range(len(uv)):
             m = vis[f] & known
             if m.sum() >= 4:
-                try:
+                with contextlib.suppress(DegenerateFrameError):
                     solved[f] = projection_matrix(A, uv[f], m)
-                except DegenerateFrameError:
-                    pass
         grew = False
         for i in np.flatnonzero(~known):
             fs = [f for f in solved if vis[f, i]]
@@ -235,7 +234,7 @@ def _initial_points(uv: np.ndarray, vis: np.ndarray, min_sigma3_ratio: float) ->
         "the factorisation: too many lights were lost during the sweep")
 
 
-def factorize(tracks, min_sigma3_ratio: float = 1e-3,
+def factorize(tracks: np.ndarray, min_sigma3_ratio: float = 1e-3,
               max_sigma43_ratio: float = 0.2) -> AffineFrame:
     """Affine coordinates of the tracked lights from a sweep (Step 2, Property 2).
 
@@ -318,7 +317,8 @@ def factorize(tracks, min_sigma3_ratio: float = 1e-3,
 # --------------------------------------------------------------------------------------------
 
 
-def projection_matrix(points, uv, valid=None):
+def projection_matrix(points: np.ndarray, uv: np.ndarray,
+                      valid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares Pi (2x3), o (2,) with uv ~ Pi A + o over the valid lights (Eq. 1, Step 4).
 
     ``valid`` is an optional boolean mask over the n lights; rows of ``uv`` (or ``points``) that
@@ -351,7 +351,7 @@ def projection_matrix(points, uv, valid=None):
     return Pi, o
 
 
-def camera_vectors(Pi):
+def camera_vectors(Pi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Definition 1: ``pinv(Pi) = [R C]`` (3x2 Moore-Penrose), ``Xi = R x C``.
 
     R maps to the image row direction (Pi R = [1, 0]), C to the column direction (Pi C = [0, 1]);
@@ -370,7 +370,7 @@ def camera_vectors(Pi):
     return R, C, np.cross(R, C)
 
 
-def tangent_vector(Pi0, uv_tangent):
+def tangent_vector(Pi0: np.ndarray, uv_tangent: np.ndarray) -> np.ndarray:
     """Step 3c: ``Q = u R(0) + v C(0)``, the affine vector imaging to the contour tangent [u v]."""
     R0, C0, _ = camera_vectors(Pi0)
     u, v = np.asarray(uv_tangent, dtype=float).reshape(2)
@@ -382,7 +382,8 @@ def tangent_vector(Pi0, uv_tangent):
 # --------------------------------------------------------------------------------------------
 
 
-def _unit_kappa_lambda(X, Cvec, Xi0, Q):
+def _unit_kappa_lambda(X: np.ndarray, Cvec: np.ndarray, Xi0: np.ndarray,
+                       Q: np.ndarray) -> tuple[float, float] | None:
     """Null vector [kappa lambda mu nu] of the 3x4 matrix [X C(t) Xi(0) Q] (Eq. 2, columns).
 
     Returns (kappa, lambda) scaled to unit length with the sign fixed so kappa >= 0 (lambda >= 0 if
@@ -406,15 +407,17 @@ def _unit_kappa_lambda(X, Cvec, Xi0, Q):
     nvec = Vt[-1]
     if nvec[0] ** 2 + nvec[1] ** 2 < NULL_KL_ATOL:
         return None
-    k, l = nvec[0] / d[0], nvec[1] / d[1]
-    h = np.hypot(k, l)
-    k, l = k / h, l / h
-    if k < 0 or (k == 0 and l < 0):
-        k, l = -k, -l
-    return k, l
+    k, lam = nvec[0] / d[0], nvec[1] / d[1]
+    h = np.hypot(k, lam)
+    k, lam = k / h, lam / h
+    if k < 0 or (k == 0 and lam < 0):
+        k, lam = -k, -lam
+    return float(k), float(lam)
 
 
-def _theorem1_unit(Pi_t, Xi0, Q):
+def _theorem1_unit(
+    Pi_t: np.ndarray, Xi0: np.ndarray, Q: np.ndarray
+) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
     """(kappa_i, lambda_i) for i = 1 (X = R(t)) and i = 2 (X = Xi(t)); None where undefined."""
     try:
         R, C, Xi = camera_vectors(Pi_t)
@@ -427,14 +430,14 @@ def _theorem1_unit(Pi_t, Xi0, Q):
     return _unit_kappa_lambda(R, C, Xi0, Q), _unit_kappa_lambda(Xi, C, Xi0, Q)
 
 
-def signed_residuals(Pi_t, Xi0, Q):
+def signed_residuals(Pi_t: np.ndarray, Xi0: np.ndarray, Q: np.ndarray) -> tuple[float, float]:
     """Signed Theorem-1 residuals ``s_i = lambda_i / sqrt(kappa_i^2 + lambda_i^2)``, kappa_i >= 0.
 
     Same zero set as C_i (C_i = s_i**2 exactly) but a regular root: |s_i| grows linearly with the
     orientation error where C_i grows quadratically, so a Newton/Broyden step on (s1, s2) does not
-    face a vanishing Jacobian at the goal (docs/math-notes.md, "the signed residual"). NaN where Eq. (3) is undefined. The sign is a
-    convention of the affine frame (it flips with the frame's handedness, and jumps where
-    kappa = 0, i.e. at |s_i| = 1, far from the goal).
+    face a vanishing Jacobian at the goal (docs/math-notes.md, "the signed residual"). NaN where
+    Eq. (3) is undefined. The sign is a convention of the affine frame (it flips with the frame's
+    handedness, and jumps where kappa = 0, i.e. at |s_i| = 1, far from the goal).
     """
     out = []
     for kl in _theorem1_unit(Pi_t, Xi0, Q):
@@ -442,7 +445,7 @@ def signed_residuals(Pi_t, Xi0, Q):
     return out[0], out[1]
 
 
-def c_functions(Pi_t, Xi0, Q):
+def c_functions(Pi_t: np.ndarray, Xi0: np.ndarray, Q: np.ndarray) -> tuple[float, float]:
     """Theorem 1, Eq. (3): ``C_i = 1 - kappa_i^2/(kappa_i^2 + lambda_i^2) = lambda_i^2/(...)``.
 
     [kappa lambda mu nu] is the null vector of Eq. (2) with rows X_i(t), C(t), Xi(0), Q, where
@@ -464,7 +467,8 @@ def c_functions(Pi_t, Xi0, Q):
 # --------------------------------------------------------------------------------------------
 
 
-def image_procrustes(uv_a, uv_b, valid=None):
+def image_procrustes(uv_a: np.ndarray, uv_b: np.ndarray,
+                     valid: np.ndarray | None = None) -> tuple[float, np.ndarray, float]:
     """Step 8: rotation angle (rad) and translation with ``b ~ Rot(angle) a + t``, and its rms (px).
 
     Least squares over lights valid in both sets (NaN rows dropped). Rigid in the image (no scale):
@@ -500,19 +504,19 @@ def image_procrustes(uv_a, uv_b, valid=None):
 # --------------------------------------------------------------------------------------------
 
 
-def pi_to_vector(Pi, o):
+def pi_to_vector(Pi: np.ndarray, o: np.ndarray) -> np.ndarray:
     """Pack (Pi, o) as an 8-vector: Pi row-major, then o (for Drake vector ports)."""
     return np.concatenate([np.asarray(Pi, dtype=float).reshape(6),
                            np.asarray(o, dtype=float).reshape(2)])
 
 
-def vector_to_pi(v):
+def vector_to_pi(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Inverse of pi_to_vector: 8-vector -> (Pi 2x3, o 2)."""
     v = np.asarray(v, dtype=float).reshape(8)
     return v[:6].reshape(2, 3).copy(), v[6:].copy()
 
 
-def affine_residual(points, uv) -> float:
+def affine_residual(points: np.ndarray, uv: np.ndarray) -> float:
     """RMS (px) of the least-squares affine projection of the visible lights (Eq. 1): sub-pixel
     for a rigid set seen in weak perspective with the right identities; inf when undetermined."""
     A = np.asarray(points, float)

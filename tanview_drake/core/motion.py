@@ -37,7 +37,7 @@ def hold(q: np.ndarray, t: float = 0.0) -> Move:
     return Move(q, q, t, 0.0)
 
 
-def blend_duration(q_from, q_to, speed_rad_s: float, min_duration: float = 0.2) -> float:
+def blend_duration(q_from: np.ndarray, q_to: np.ndarray, speed_rad_s: float, min_duration: float = 0.2) -> float:
     """A quintic's peak speed is 15/8 of its mean: size the blend so the peak stays at `speed`."""
     dist = float(np.max(np.abs(np.asarray(q_to) - np.asarray(q_from))))
     return max(min_duration, 1.875 * dist / speed_rad_s)

@@ -6,6 +6,8 @@ by construction, the DH product A1...A6 (tests hold the two together to 1e-9).
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 DH_D = np.array([0.6718, 0.0, 0.15005, 0.4318, 0.0, 0.0])
@@ -123,6 +125,6 @@ def urdf_text() -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_urdf(path) -> None:
+def write_urdf(path: str | os.PathLike) -> None:
     with open(path, "w") as f:
         f.write(urdf_text())
