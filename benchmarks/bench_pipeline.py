@@ -52,15 +52,17 @@ def main():
     t_render = median_time(render, 60)
 
     # Tracker update on a rendered frame (forced update on its own context).
-    from tanview_drake.experiments.fig4 import TrackedSequence
-    seq = TrackedSequence(cam)
-    seq.step(q0)
-    image = cam.render(q0)
-    seq._image.mutable_data[:] = image
-    seq.tracker.GetInputPort("color_image").FixValue(seq.context, seq._image)
+    from pydrake.systems.sensors import ImageRgba8U
+    from tanview_drake.sim.tracking import make_light_tracker
+    tracker = make_light_tracker(s)
+    tracker_ctx = tracker.CreateDefaultContext()
+    frame = ImageRgba8U(args.width, args.height)
+    frame.mutable_data[:] = cam.render(q0)
+    tracker.GetInputPort("color_image").FixValue(tracker_ctx, frame)
+    tracker_state = tracker_ctx.get_discrete_state().Clone()
 
     def track():
-        seq.tracker.CalcForcedDiscreteVariableUpdate(seq.context, seq._state)
+        tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
     t_track = median_time(track, 200)
 
     # Station + 30 Hz tracker, arm moving (joint 4 sinusoid) so frames differ.

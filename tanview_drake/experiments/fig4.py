@@ -16,10 +16,12 @@ from pydrake.systems.sensors import ImageRgba8U
 from ..core import affine
 from ..core import puma
 from ..vision import contour_point as tangent
-from ..systems.light_tracker import LightTracker
+from pydrake.systems.framework import DiagramBuilder
+
 from ..systems.port_types import AffineFrameValue
 from ..sim.diagram import tangent_spec
 from ..sim.station import make_station
+from ..sim.tracking import add_light_tracking
 
 LIMIT_MARGIN_DEG = 0.5
 
@@ -42,29 +44,39 @@ class KinematicCamera:
 
 
 class TrackedSequence:
-    """Renders poses one after another and tracks them with the LightTracker system itself
-    (forced updates on its own context), so identities carry over from frame to frame."""
+    """Renders poses one after another and tracks them through the scenario's image path itself
+    (image noise, then the LightTracker, as in the re-orientation diagram), one camera frame per
+    pose: forced updates on its own context, whose time advances by one frame period per pose so
+    that every frame draws its own noise, and identities carry over from frame to frame."""
 
     def __init__(self, cam: KinematicCamera):
         self.cam = cam
         self.n = len(cam.s.end_effector.lights)
-        self.tracker = LightTracker(self.n, expected_size=(cam.s.camera.width, cam.s.camera.height))
-        self.context = self.tracker.CreateDefaultContext()
+        builder = DiagramBuilder()
+        _, self.tracker = add_light_tracking(builder, cam.s, None)
+        self.diagram = builder.Build()
+        self.context = self.diagram.CreateDefaultContext()
+        self._tracker_context = self.tracker.GetMyContextFromRoot(self.context)
         self._image = ImageRgba8U(cam.s.camera.width, cam.s.camera.height)
         self._state = self.context.get_discrete_state().Clone()
+        self._frames = 0
         self.set_frame(None)
 
-    def set_frame(self, frame):
+    def set_frame(self, frame: affine.AffineFrame | None) -> None:
         """Once the affine frame exists, re-acquired lights take the identities it agrees with."""
-        self.tracker.GetInputPort("affine_frame").FixValue(self.context, AbstractValue.Make(AffineFrameValue(frame)))
+        self.tracker.GetInputPort("affine_frame").FixValue(self._tracker_context,
+                                                           AbstractValue.Make(AffineFrameValue(frame)))
 
-    def step(self, q):
+    def step(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Track the frame rendered at joint angles q: (light_uv as n×2, NaN = invalid; the clean image)."""
         image = self.cam.render(q)
         self._image.mutable_data[:] = image
-        self.tracker.GetInputPort("color_image").FixValue(self.context, self._image)
-        self.tracker.CalcForcedDiscreteVariableUpdate(self.context, self._state)
+        self.context.SetTime(self._frames * self.tracker.period)
+        self._frames += 1
+        self.diagram.GetInputPort("color_image").FixValue(self.context, self._image)
+        self.diagram.CalcForcedDiscreteVariableUpdate(self.context, self._state)
         self.context.SetDiscreteState(self._state)
-        uv = self.tracker.GetOutputPort("light_uv").Eval(self.context).reshape(self.n, 2)
+        uv = self.tracker.GetOutputPort("light_uv").Eval(self._tracker_context).reshape(self.n, 2)
         return uv.copy(), image
 
 

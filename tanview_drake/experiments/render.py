@@ -9,24 +9,21 @@ from pydrake.systems.framework import DiagramBuilder
 
 from ..evaluation import ground_truth
 from . import outputs
-from ..systems.light_tracker import LightTracker
 from ..sim.station import make_station
+from ..sim.tracking import add_light_tracking
 
 
 def tracked_station(s):
-    """Station + LightTracker, the arm held at the initial pose."""
+    """Station + image noise + LightTracker, the arm held at the initial pose. The exported
+    `color_image` is the noisy frame the tracker sees."""
     builder = DiagramBuilder()
     station, cam = make_station(s)
     builder.AddSystem(station)
-    n = len(s.end_effector.lights)
-    tracker = builder.AddSystem(LightTracker(n, period=1.0 / s.camera.fps, expected_size=(s.camera.width, s.camera.height),
-                                             noise_std=s.image_noise_std, seed=s.seed))
-    tracker.set_name("light_tracker")
-    builder.Connect(station.GetOutputPort("color_image"), tracker.GetInputPort("color_image"))
+    noise, tracker = add_light_tracking(builder, s, station.GetOutputPort("color_image"))
     builder.ExportInput(station.GetInputPort("joint_desired_state"), "joint_desired_state")
     builder.ExportOutput(tracker.GetOutputPort("light_uv"), "light_uv")
     builder.ExportOutput(tracker.GetOutputPort("light_valid"), "light_valid")
-    builder.ExportOutput(station.GetOutputPort("color_image"), "color_image")
+    builder.ExportOutput(noise.GetOutputPort("color_image"), "color_image")
     return builder.Build(), station, tracker, cam
 
 

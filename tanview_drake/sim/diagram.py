@@ -16,10 +16,12 @@ from ..vision import contour_point as tangent
 from ..systems.adaptive_controller import AdaptiveController
 from ..systems.affine_estimator import AffineEstimator
 from ..systems.c_evaluator import CEvaluator
+from ..systems.image_noise import ImageNoise
 from ..systems.light_tracker import LightTracker
 from ..systems.reorientation_supervisor import PHASES, ReorientationSupervisor, SupervisorParams
 from .scenario import Scenario
-from .station import make_station
+from .station import PlantState, make_station
+from .tracking import add_light_tracking
 
 
 def tangent_spec(s: Scenario) -> tangent.TangentSpec:
@@ -60,6 +62,7 @@ class ReorientationDiagram:
     controller: AdaptiveController
     supervisor: ReorientationSupervisor
     logs: dict = field(default_factory=dict)
+    image_noise: ImageNoise | None = None
 
 
 def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_start=None,
@@ -74,14 +77,12 @@ def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_star
     station, cam = make_station(s, meshcat=meshcat)
     builder.AddSystem(station)
     n = len(s.end_effector.lights)
-    if light_source is None:
-        tracker = builder.AddSystem(LightTracker(n, period=1.0 / s.camera.fps,
-                                                 expected_size=(s.camera.width, s.camera.height),
-                                                 noise_std=s.image_noise_std, seed=s.seed))
-        builder.Connect(station.GetOutputPort("color_image"), tracker.GetInputPort("color_image"))
-    else:
+    # One noisy frame per camera tick, read by the tracker and by Step 3 alike.
+    image_noise, tracker = add_light_tracking(builder, s, station.GetOutputPort("color_image"),
+                                              tracker=light_source is None)
+    if light_source is not None:
         tracker = light_source(builder, station, cam)
-    tracker.set_name("light_tracker")
+        tracker.set_name("light_tracker")
     estimator = builder.AddSystem(AffineEstimator(n, period=1.0 / s.camera.fps))
     evaluator = builder.AddSystem(CEvaluator(s.controller.residual))
     c = s.controller
@@ -114,9 +115,12 @@ def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_star
     builder.Connect(supervisor.GetOutputPort("servo_enable"), controller.GetInputPort("enable"))
     builder.Connect(controller.GetOutputPort("joint_offsets"), supervisor.GetInputPort("joint_offsets"))
     builder.Connect(controller.GetOutputPort("controller_updates"), supervisor.GetInputPort("controller_updates"))
-    builder.Connect(station.GetOutputPort("color_image"), supervisor.GetInputPort("color_image"))
+    builder.Connect(image_noise.GetOutputPort("color_image"), supervisor.GetInputPort("color_image"))
     builder.Connect(supervisor.GetOutputPort("joint_desired_state"), station.GetInputPort("joint_desired_state"))
 
+    # Rows of the `plant_state` log are laid out as `PlantState`: PlantState(data).q5 is joint 5's
+    # angle at every sample.
+    assert station.GetOutputPort("plant_state").size() == len(PlantState.get_fields())
     logs = {}
     period = 1.0 / s.camera.fps
     for name, port in (("phase", supervisor.GetOutputPort("phase")),
@@ -128,7 +132,8 @@ def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_star
         sink.set_name(f"log_{name}")
         builder.Connect(port, sink.get_input_port())
         logs[name] = sink
-    d = ReorientationDiagram(None, station, cam, tracker, estimator, evaluator, controller, supervisor, logs)
+    d = ReorientationDiagram(None, station, cam, tracker, estimator, evaluator, controller, supervisor, logs,
+                             image_noise)
     if diagram_hook is not None:
         diagram_hook(builder, d)
     d.diagram = builder.Build()

@@ -5,13 +5,14 @@ lights, SceneGraph with RenderEngineVtk, the RgbdSensor camera, and the arm's jo
 Exported ports of the station diagram:
   input  `joint_desired_state` (12: q, v)  position control of the six joints
   output `color_image` (ImageRgba8U)        rendered only when evaluated
-  output `plant_state` (12)                 for evaluation and logging only
+  output `plant_state` (12, `PlantState`: q then v) for evaluation and logging only
   output `body_poses`, `query_object`       for ground truth and visualisation
 """
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pydrake.common.containers import namedview
 from pydrake.geometry import (ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera,
                               Ellipsoid, Cylinder, LightParameter, MakeRenderEngineVtk,
                               RenderCameraCore, RenderEngineVtkParams, Sphere, Rgba)
@@ -29,6 +30,15 @@ from .scenario import Scenario
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 RENDERER = "vtk"
+
+# The `plant_state` port: the six joint angles (rad), then their rates, in the arm's joint order.
+PlantState = namedview("PlantState", [f"q{j}" for j in range(1, 7)] + [f"v{j}" for j in range(1, 7)])
+N_JOINTS = 6
+
+
+def joint_angles(x: np.ndarray) -> np.ndarray:
+    """The joint angles of a `plant_state` value (12,) or of its log (12, T)."""
+    return np.asarray(x)[:N_JOINTS]
 
 
 @dataclass

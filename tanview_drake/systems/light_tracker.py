@@ -7,11 +7,13 @@ from the discrete state, so they are sampled-and-held between updates.
 
 Ports
 -----
-input  ``color_image``   abstract ``ImageRgba8U``
+input  ``color_image``   abstract ``ImageRgba8U`` (from :class:`~tanview_drake.systems.image_noise.
+                         ImageNoise`, which carries the camera's noise)
+input  ``affine_frame``  abstract ``AffineFrameValue`` (optional)
 output ``light_uv``      vector 2n, [x0, y0, x1, y1, ...] (OpenCV pixel-index
                          convention), NaN for invalid lights
 output ``light_valid``   vector n, 1.0 / 0.0
-output ``tracker_stats`` vector 3: [n_blobs, extra_blobs, frames]
+output ``tracker_stats`` vector 3, laid out as :data:`~tanview_drake.systems.port_types.TrackerStats`
 """
 
 from __future__ import annotations
@@ -20,12 +22,12 @@ import dataclasses
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import Context, DiscreteValues, EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from ..core import affine
-from ..vision.blobs import TrackParams, add_image_noise, track_frame
-from .port_types import AffineFrameValue
+from ..vision.blobs import TrackParams, TrackResult, track_frame
+from .port_types import AffineFrameValue, TrackerStats
 
 __all__ = ["LightTracker"]
 
@@ -36,7 +38,8 @@ class LightTracker(LeafSystem):
     Discrete state groups: ``uv`` (2n, NaN = invalid), ``valid`` (n, 0/1),
     ``last_known`` (2n, last known / predicted position used for
     re-acquisition; all NaN until the first successful initialisation) and
-    ``stats`` (3: n_blobs, extra_blobs, frames processed).
+    ``stats`` (:data:`~tanview_drake.systems.port_types.TrackerStats`: n_blobs, extra_blobs,
+    frames processed).
 
     Until a frame shows exactly ``n_lights`` clean blobs every light stays
     invalid and each new frame is tried again; then identities are assigned
@@ -47,22 +50,20 @@ class LightTracker(LeafSystem):
 
     ``params`` (a :class:`~tanview_drake.vision.blobs.TrackParams`) overrides
     ``threshold``, ``min_area`` and ``gate_px`` when given; ``expected_size``
-    is ``(W, H)`` or None (any size accepted).
+    is ``(W, H)`` or None (any size accepted). The camera's noise is not the tracker's
+    business: it is added upstream, by ``ImageNoise``, on the image that Step 3 reads too.
     """
 
     def __init__(self, n_lights: int, period: float = 1.0 / 30.0,
                  threshold: int = 200, min_area: int = 4,
-                 gate_px: float = 25.0, expected_size=None,
-                 params: TrackParams | None = None, noise_std: float = 0.0, seed: int = 0):
+                 gate_px: float = 25.0, expected_size: tuple[int, int] | None = None,
+                 params: TrackParams | None = None):
         super().__init__()
         n = int(n_lights)
         if n < 1:
             raise ValueError("n_lights must be >= 1")
         self._n = n
         self._period = float(period)
-        # The camera's intensity noise (scenario.image_noise_std), drawn per frame, seeded.
-        self._noise_std = float(noise_std)
-        self._rng = np.random.default_rng(seed)
         if params is None:
             params = TrackParams(threshold=int(threshold), min_area=int(min_area),
                                  gate_px=float(gate_px))
@@ -82,7 +83,7 @@ class LightTracker(LeafSystem):
         self._uv_index = self.DeclareDiscreteState(nan2.copy())
         self._valid_index = self.DeclareDiscreteState(np.zeros(n))
         self._last_known_index = self.DeclareDiscreteState(nan2.copy())
-        self._stats_index = self.DeclareDiscreteState(np.zeros(3))
+        self._stats_index = self.DeclareDiscreteState(np.zeros(len(TrackerStats.get_fields())))
         self._since_index = self.DeclareDiscreteState(np.full(n, 1e9))  # frames since re-acquired
 
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
@@ -106,11 +107,8 @@ class LightTracker(LeafSystem):
     def params(self) -> TrackParams:
         return self._params
 
-    def get_color_image_input_port(self):
-        return self._image_port
-
     # ------------------------------------------------------------------
-    def _read_image(self, context):
+    def _read_image(self, context: Context) -> np.ndarray | None:
         """Copy of the input image as (H, W, 4) uint8, or None."""
         if not self._image_port.HasValue(context):
             return None
@@ -118,7 +116,7 @@ class LightTracker(LeafSystem):
         if img is None or img.width() <= 0 or img.height() <= 0:
             return None
         # img.data is a read-only view into a cache entry: copy it.
-        return add_image_noise(np.array(img.data, dtype=np.uint8, copy=True), self._noise_std, self._rng)
+        return np.array(img.data, dtype=np.uint8, copy=True)
 
     RECENT_FRAMES = 15
 
@@ -126,7 +124,7 @@ class LightTracker(LeafSystem):
     # a swap leaves tens of pixels. Above this (px, at 480 rows) every identity is put in doubt.
     SWAP_RESIDUAL_PX = 3.0
 
-    def _resolve_identities(self, context, res, since):
+    def _resolve_identities(self, context: Context, res: TrackResult, since: np.ndarray) -> None:
         if not self._frame_port.HasValue(context):
             return
         frame = self._frame_port.Eval(context).frame
@@ -151,12 +149,12 @@ class LightTracker(LeafSystem):
         size = getattr(self._params, "expected_size", None)
         return float(size[1]) if size else 480.0
 
-    def _update(self, context, discrete_state):
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         n = self._n
         prev_uv = np.asarray(context.get_discrete_state(self._uv_index).value(), float)
         last_known = np.asarray(
             context.get_discrete_state(self._last_known_index).value(), float)
-        stats = np.asarray(context.get_discrete_state(self._stats_index).value(), float)
+        frames = TrackerStats(context.get_discrete_state(self._stats_index).value()).frames
         try:
             image = self._read_image(context)
         except Exception:  # e.g. a render failure: report all invalid
@@ -174,6 +172,6 @@ class LightTracker(LeafSystem):
             res.valid.astype(float))
         discrete_state.get_mutable_vector(self._last_known_index).SetFromVector(
             res.last_known.reshape(-1))
-        discrete_state.get_mutable_vector(self._stats_index).SetFromVector(
-            np.array([res.n_blobs, res.extra_blobs, stats[2] + 1.0]))
+        stats = TrackerStats(discrete_state.get_mutable_value(self._stats_index))
+        stats.n_blobs, stats.extra_blobs, stats.frames = res.n_blobs, res.extra_blobs, frames + 1.0
         return EventStatus.Succeeded()

@@ -16,7 +16,6 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from ..core import affine
-from ..vision import blobs
 from ..core import motion
 from ..vision import contour_point as tangent
 from .affine_estimator import FRAME_FAILED, FRAME_READY
@@ -262,8 +261,8 @@ class ReorientationSupervisor(LeafSystem):
 
     def _measure_contour(self, context, s, t):
         """The contour point and tangent in the current image, or None (and `failed`)."""
-        image = blobs.add_image_noise(np.array(self._image.Eval(context).data, copy=True), self.p.image_noise_std,
-                                      np.random.default_rng([self.p.seed, int(round(t * 1000))]))
+        # The input is the noisy frame the tracker sees too (ImageNoise, upstream).
+        image = np.array(self._image.Eval(context).data, copy=True)
         try:
             return tangent.measure(image, self.p.tangent_spec)
         except tangent.ContourError as exc:

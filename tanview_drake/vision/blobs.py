@@ -53,6 +53,7 @@ Identity rules (what :func:`track_frame` does)
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import cv2
@@ -61,6 +62,8 @@ import numpy as np
 __all__ = [
     "Blobs",
     "TrackParams",
+    "add_image_noise",
+    "frame_seed",
     "TrackResult",
     "brightness_image",
     "detect_blobs",
@@ -111,14 +114,25 @@ def brightness_image(rgba_or_gray: np.ndarray) -> np.ndarray:
     return g
 
 
-def add_image_noise(rgba: np.ndarray, std: float, rng) -> np.ndarray:
+def frame_seed(seed: int, t: float, stream: int = 0) -> np.random.SeedSequence:
+    """The seed of one frame's noise: a pure function of the scenario's seed, the frame time
+    (microseconds; frames are tens of milliseconds apart) and the noise source (`stream`: image
+    noise and simulated pixel noise draw independent numbers from the same seed and time), so
+    that re-simulating a run, or a clone of its context, draws the same noise on the same frame."""
+    return np.random.SeedSequence([int(seed), int(round(float(t) * 1e6)), int(stream)])
+
+
+def add_image_noise(rgba: np.ndarray, std: float, seed: np.random.SeedSequence | int | Sequence[int]) -> np.ndarray:
     """The scenario's camera noise: Gaussian intensity noise (grey levels) on the colour channels,
-    rounded and clipped to uint8 like a sensor's output. Returns a new image."""
+    rounded and clipped to uint8 like a sensor's output. The noise is drawn from a generator made
+    from `seed` here and dropped, so equal seeds give equal images. Returns a new image, or
+    `rgba` itself when std <= 0."""
     if std <= 0:
         return rgba
+    rng = np.random.default_rng(seed)
     out = rgba.copy()
-    noisy = out[..., :3].astype(np.float32) + rng.normal(0.0, std, out[..., :3].shape).astype(np.float32)
-    out[..., :3] = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+    noise = rng.standard_normal(out[..., :3].shape, dtype=np.float32) * np.float32(std)
+    out[..., :3] = np.clip(np.rint(out[..., :3] + noise), 0, 255).astype(np.uint8)
     return out
 
 

@@ -1,0 +1,69 @@
+"""`ImageNoise`: the camera's intensity noise (the scenario's `image_noise_std`) as one system on the
+image path, between the station's camera and everything that reads its frames (the tracker and
+Step 3), so that they all see the same noise on the same frame.
+
+The noise of a frame is drawn from a seed made of the scenario's seed and the frame time
+(:func:`tanview_drake.vision.blobs.frame_seed`): the output is a pure function of the context, so
+re-simulating a diagram, or simulating a clone of its context, reproduces it. No generator is
+kept anywhere.
+
+Ports
+-----
+input  ``color_image``  abstract ``ImageRgba8U`` (the rendered frame)
+output ``color_image``  abstract ``ImageRgba8U`` (a noisy copy; the same image when std is 0)
+"""
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import Context, LeafSystem
+from pydrake.systems.sensors import ImageRgba8U
+
+from ..vision.blobs import add_image_noise, frame_seed
+
+__all__ = ["ImageNoise"]
+
+
+class ImageNoise(LeafSystem):
+    """Adds Gaussian intensity noise of `std` grey levels to every frame it passes on.
+
+    The output is an output port (a cache entry), not state: it is computed when a reader first
+    asks for it at a given time and shared by all readers at that time, and the upstream render
+    is still done only when someone reads the frame."""
+
+    def __init__(self, std: float = 0.0, seed: int = 0):
+        super().__init__()
+        if std < 0:
+            raise ValueError("image noise std must be >= 0")
+        if int(seed) < 0:
+            raise ValueError("the noise seed must be >= 0")
+        self._std = float(std)
+        self._seed = int(seed)
+        self._input = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U()))
+        # Noise-free frames do not depend on time: no recomputation as time advances.
+        prerequisites = {self.input_port_ticket(self._input.get_index())}
+        if self._std > 0:
+            prerequisites.add(self.time_ticket())
+        self.DeclareAbstractOutputPort("color_image", lambda: AbstractValue.Make(ImageRgba8U()), self._calc,
+                                       prerequisites_of_calc=prerequisites)
+
+    @property
+    def std(self) -> float:
+        return self._std
+
+    @property
+    def seed(self) -> int:
+        return self._seed
+
+    def _calc(self, context: Context, output: AbstractValue) -> None:
+        out = output.get_mutable_value()
+        if not self._input.HasValue(context):
+            out.resize(0, 0)
+            return
+        image = self._input.Eval(context)
+        if out.width() != image.width() or out.height() != image.height():
+            out.resize(image.width(), image.height())
+        if image.width() <= 0 or image.height() <= 0:
+            return
+        out.mutable_data[:] = add_image_noise(np.asarray(image.data), self._std,
+                                              frame_seed(self._seed, context.get_time()))
