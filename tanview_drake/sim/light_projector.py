@@ -3,10 +3,18 @@ projected`). It projects the lights' true 3-D positions through the same camera,
 pixel noise and drops lights hidden behind the object or outside the image. It is a simulated
 sensor: it reads the plant's body poses as a camera would see them, and the strategy downstream
 still sees only light positions. Never used for the results reported as the system's accuracy."""
+from __future__ import annotations
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import Context, DiagramBuilder, DiscreteValues, LeafSystem
+
+from ..vision.blobs import frame_seed
+from .station import PlantState, joint_angles
+
+# The noise stream of simulated pixel noise (image noise, `ImageNoise`, is stream 0).
+PIXEL_NOISE_STREAM = 1
 
 
 def ray_hits_ellipsoid(origin, target, centre, R, semi_axes, margin=1.0) -> bool:
@@ -81,8 +89,11 @@ def visible_light_projections(scenario, camera, X_WO: RigidTransform, q=None):
 
 
 class LightProjector(LeafSystem):
-    """Inputs `body_poses` and `plant_state` (the plant's: where a camera would see things).
-    Outputs `light_uv` (2n), `light_valid` (n)."""
+    """Inputs `body_poses` and `plant_state` (`PlantState`; the plant's: where a camera would see
+    things). Outputs `light_uv` (2n), `light_valid` (n).
+
+    The pixel noise of each frame is drawn from a seed made of `seed` and the frame time, so a
+    re-simulated run, or a clone of its context, sees the same noise (no generator is kept)."""
 
     def __init__(self, scenario, camera, object_body_index: int, period: float = 1.0 / 30.0,
                  noise_px: float = 0.05, seed: int = 0):
@@ -92,19 +103,20 @@ class LightProjector(LeafSystem):
         self._cam = camera
         self._index = int(object_body_index)
         self._noise = float(noise_px)
-        self._rng = np.random.default_rng(seed)
+        self._seed = int(seed)
         self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
-        self._q = self.DeclareVectorInputPort("plant_state", 12)
+        self._q = self.DeclareVectorInputPort("plant_state", len(PlantState.get_fields()))
         self._uv = self.DeclareDiscreteState(np.full(2 * self._n, np.nan))
         self._valid = self.DeclareDiscreteState(np.zeros(self._n))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareStateOutputPort("light_uv", self._uv)
         self.DeclareStateOutputPort("light_valid", self._valid)
 
-    def _update(self, context, state):
+    def _update(self, context: Context, state: DiscreteValues) -> None:
         X_WO = self._poses.Eval(context)[self._index]
-        uv, valid = visible_light_projections(self._scenario, self._cam, X_WO, self._q.Eval(context)[:6])
-        uv = uv + self._noise * self._rng.standard_normal(uv.shape)
+        uv, valid = visible_light_projections(self._scenario, self._cam, X_WO, joint_angles(self._q.Eval(context)))
+        rng = np.random.default_rng(frame_seed(self._seed, context.get_time(), PIXEL_NOISE_STREAM))
+        uv = uv + self._noise * rng.standard_normal(uv.shape)
         uv[~valid] = np.nan
         state.get_mutable_vector(self._uv).SetFromVector(uv.ravel())
         state.get_mutable_vector(self._valid).SetFromVector(valid.astype(float))
@@ -112,7 +124,7 @@ class LightProjector(LeafSystem):
 
 def projector_source(scenario, noise_px: float, seed: int):
     """A `light_source` for build_reorientation_diagram."""
-    def make(builder, station, camera):
+    def make(builder: DiagramBuilder, station, camera) -> LightProjector:
         plant = station.GetSubsystemByName("plant")
         index = int(plant.GetBodyByName("object").index())
         proj = builder.AddSystem(LightProjector(scenario, camera, index, 1.0 / scenario.camera.fps, noise_px, seed))
