@@ -25,9 +25,12 @@ Replay: SetObject is not animatable in Meshcat, so while recording each camera f
 separate textured quad made visible for its interval, and the plot is drawn complete at the end
 with an animated cover that uncovers it in step with the replay's clock.
 
-Cost: everything runs in one periodic publish event at the camera's frame rate (the frame is read
-at the times the tracker reads it, so it is rendered once for both); the work is spread over the
-ticks so that no tick costs more than a few ms (`SceneDecorations.stats()` reports it).
+Cost: everything runs in one periodic publish event at the camera's frame rate; the work is spread
+over the ticks so that no tick costs more than a few ms (`SceneDecorations.stats()` reports it).
+The camera frame is read in that publish event at the tracker's own frame times (a publish at t
+comes before the updates at t), so it is the frame the tracker reads next. On ticks where the
+plant also steps the tracker renders it again (measured: the cache does not survive the step),
+so the dashboard costs one extra render per image refresh (every 0.5 s live, 1 s recorded).
 """
 import time
 
@@ -228,12 +231,6 @@ class SceneDecorations(LeafSystem):
         self._image = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U()))
         self.DeclareInitializationPublishEvent(self._on_init)
         self.DeclarePeriodicPublishEvent(self.period, 0.0, self._on_tick)
-        # The camera frame is grabbed in a discrete update at the tracker's own times: both read
-        # the colour port in the same update pass, so the frame is rendered once for both (a
-        # publish-time read would come after other updates had invalidated the render cache).
-        # The grab only stashes a copy for the next publish; the state is a dummy.
-        self.DeclareDiscreteState(1)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._grab_frame)
         # y range of the plot in log10 units.
         self.y_range = (-4.0, 0.5) if residual == "signed" else (-8.0, 1.0)
         self._reset()
@@ -252,11 +249,12 @@ class SceneDecorations(LeafSystem):
         self._ticks = 0
         self._cost = {"tick": [], "scene": [], "image": [], "plot": [], "render_wait": []}
         self._finalized = False
-        self._grabbed = None        # (t, downscaled rgb, full width) of the last grabbed frame
+        self._grabbed = None        # (t, downscaled rgb, full width) of the frame to draw next
+        self._t_grab = None         # time of the last grab (the initialisation tick repeats t = 0)
 
     def stats(self) -> dict:
         """Mean and max cost (ms) of each kind of work, and how often each ran: "tick" is a whole
-        publish event, "render_wait" the frame grab in the discrete update."""
+        publish event, "render_wait" the frame grab (reading the camera image)."""
         out = {}
         for k, v in self._cost.items():
             if v:
@@ -413,8 +411,10 @@ class SceneDecorations(LeafSystem):
             self._update_scene(context, t)
             self._cost["scene"].append(time.perf_counter() - w0)
         if self.show_image and self._grabbed is not None:
+            # Drawn one tick after its grab: the tracker's outputs now hold that frame's lights.
             self._update_image(context, *self._grabbed)
             self._grabbed = None
+        self._grab_frame(context, t, k)
         if k % self._plot_every == self._plot_offset:
             w0 = time.perf_counter()
             self._draw_plot(t)
@@ -461,17 +461,18 @@ class SceneDecorations(LeafSystem):
         m.SetTransform(f"{ROOT}/view_ray", RigidTransform(RotationMatrix.MakeFromOneVector(d, 2), c), rt)
         m.SetProperty(f"{ROOT}/view_ray/scaled", "scale", [1.0, 1.0, dist], rt)
 
-    def _grab_frame(self, context, discrete_state):
-        t = context.get_time()
-        if self.show_image and int(round(t / self.period)) % self._image_every == 0:
+    def _grab_frame(self, context, t: float, k: int) -> None:
+        """On image ticks, keep a downscaled copy of the camera frame that the tracker reads at
+        this time, to be drawn on the next tick."""
+        if self.show_image and k % self._image_every == 0 and t != self._t_grab:
+            self._t_grab = t
             w0 = time.perf_counter()
-            img = self._image.Eval(context)     # the tracker reads this same frame in this pass
+            img = self._image.Eval(context)
             if img.width() > 0 and img.height() > 0:
                 W, H = self.L.image_px
                 self._grabbed = (t, cv2.resize(np.asarray(img.data)[:, :, :3], (W, H), interpolation=cv2.INTER_AREA),
                                  img.width())
             self._cost["render_wait"].append(time.perf_counter() - w0)
-        return EventStatus.DidNothing()
 
     def _update_image(self, context, t, small, full_width):
         w1 = time.perf_counter()
@@ -648,7 +649,8 @@ class Recorder:
         dec.set_name("scene_decorations")
         builder.AddSystem(dec)
         builder.Connect(d.station.GetOutputPort("plant_state"), dec.GetInputPort("plant_state"))
-        builder.Connect(d.station.GetOutputPort("color_image"), dec.GetInputPort("color_image"))
+        # The frame as the tracker and Step 3 see it, camera noise included.
+        builder.Connect(d.image_noise.GetOutputPort("color_image"), dec.GetInputPort("color_image"))
         builder.Connect(d.supervisor.GetOutputPort("supervisor_state"), dec.GetInputPort("supervisor_state"))
         builder.Connect(d.evaluator.GetOutputPort("c_functions"), dec.GetInputPort("c_functions"))
         builder.Connect(d.evaluator.GetOutputPort("signed_residuals"), dec.GetInputPort("signed_residuals"))
