@@ -9,17 +9,32 @@ enough to carry information, and a (damped, clipped) Newton step ``dq = -gain J^
 
 The servo only ever sees the measured 2-vector y and its own joint commands q (offsets, radians,
 relative to the servo start): no plant state, no camera model. Plain numpy; the Drake LeafSystem
-that calls ``update`` once per control period lives elsewhere.
+that calls ``broyden_step`` once per control period lives elsewhere.
+
+The servo is a pure function, ``broyden_step(state, y, params) -> (new_state, q)``, over a frozen
+``BroydenState`` (its arrays read-only), so that the state can live in a Drake Context and be
+replaced, never changed in place. ``BroydenServo`` wraps it for use outside Drake.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass, field
+
 import numpy as np
 
-__all__ = ["broyden_update", "BroydenServo"]
+__all__ = ["broyden_update", "broyden_step", "BroydenParams", "BroydenState", "BroydenServo",
+           "PROBE_STEP_DEG", "MAX_STEP_DEG", "MIN_UPDATE_STEP_DEG", "MAX_CONDITION"]
+
+# The servo's defaults, in the units a scenario states them in (deg); the scenario, the
+# controller system and the servo all take them from here.
+PROBE_STEP_DEG = 2.0
+MAX_STEP_DEG = 8.0
+MIN_UPDATE_STEP_DEG = 0.02
+MAX_CONDITION = 1e4
 
 
-def broyden_update(J, dq, dy):
+def broyden_update(J: np.ndarray, dq: np.ndarray, dy: np.ndarray) -> np.ndarray:
     """Broyden's rank-one secant update: the smallest change of J with ``J_new dq = dy``.
 
     Returns a new array; for dq = 0 (no information) J is returned unchanged (as a copy).
@@ -39,8 +54,199 @@ def _cond(J) -> float:
     return float(np.linalg.cond(J))
 
 
+@dataclass(frozen=True)
+class BroydenParams:
+    """The servo's settings (radians). See :class:`BroydenServo` for what each one does."""
+
+    probe_step: float = float(np.deg2rad(PROBE_STEP_DEG))
+    max_step: float = float(np.deg2rad(MAX_STEP_DEG))
+    min_update_step: float = float(np.deg2rad(MIN_UPDATE_STEP_DEG))
+    max_condition: float = MAX_CONDITION
+    gain: float = 1.0
+    max_probe_rounds: int = 3
+    max_blind_steps: int = 2
+
+    def __post_init__(self) -> None:
+        if not (0 < self.probe_step <= self.max_step):
+            raise ValueError("need 0 < probe_step <= max_step")
+        if self.min_update_step < 0 or self.max_condition <= 1 or not (0 < self.gain <= 1.0 + 1e-12):
+            raise ValueError("need min_update_step >= 0, max_condition > 1, 0 < gain <= 1")
+        for name in ("probe_step", "max_step", "min_update_step", "max_condition", "gain"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+        for name in ("max_probe_rounds", "max_blind_steps"):
+            object.__setattr__(self, name, int(getattr(self, name)))
+
+
+def _nan(*shape: int) -> np.ndarray:
+    return np.full(shape, np.nan)
+
+
+@dataclass(frozen=True)
+class BroydenState:
+    """Everything the servo knows between two control periods. Immutable: its arrays are
+    read-only and `broyden_step` returns a new state, so a copy can be shared (a Drake Context
+    clones its abstract state at every update; sharing costs nothing and cannot alias)."""
+
+    phase: str = "probe"                                   # probe | servo
+    J: np.ndarray = field(default_factory=lambda: _nan(2, 2))  # current estimate dy/dq
+    q: np.ndarray = field(default_factory=lambda: np.zeros(2))  # joint-offset command (rad)
+    last_step: np.ndarray = field(default_factory=lambda: np.zeros(2))  # the last update's move
+    servo_step: np.ndarray = field(default_factory=lambda: np.zeros(2))  # repeated through a blind spot
+    y_last: np.ndarray = field(default_factory=lambda: _nan(2))
+    blind: int = 0                                         # NaN measurements in a row
+    # Last finite measurement and the command it was measured at: the Broyden secant pair spans
+    # from there even if NaN measurements (holds) came in between.
+    y_ref: np.ndarray | None = None
+    q_ref: np.ndarray | None = None
+    probe_joint: int = 0                                   # which column the pending probe measures
+    probe_round: int = 0
+    probe_step: float = float(np.deg2rad(PROBE_STEP_DEG))  # the current round's probe move
+    probe_J: np.ndarray = field(default_factory=lambda: _nan(2, 2))
+    best_probe_J: np.ndarray | None = None
+    n_calls: int = 0
+    n_updates: int = 0
+    n_rejected: int = 0
+    n_skipped_small: int = 0
+    n_held: int = 0
+    warning: str = ""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, np.ndarray):
+                a = np.array(v, dtype=float)
+                a.flags.writeable = False
+                object.__setattr__(self, f.name, a)
+
+    @staticmethod
+    def initial(params: BroydenParams) -> "BroydenState":
+        """No Jacobian yet: the next step starts probing from q = 0."""
+        return BroydenState(probe_step=params.probe_step)
+
+    def __copy__(self) -> "BroydenState":
+        return self
+
+    def __deepcopy__(self, memo) -> "BroydenState":
+        return self
+
+    @property
+    def condition_number(self) -> float:
+        """cond(J) (2-norm); NaN before J is known."""
+        if not np.all(np.isfinite(self.J)):
+            return float("nan")
+        return _cond(self.J)
+
+    def as_dict(self) -> dict:
+        """Plain-Python snapshot for logging."""
+        return {
+            "phase": self.phase,
+            "q": self.q.tolist(),
+            "last_step": self.last_step.tolist(),
+            "y": self.y_last.tolist(),
+            "jacobian": self.J.tolist(),
+            "condition_number": self.condition_number,
+            "n_calls": self.n_calls,
+            "n_updates": self.n_updates,
+            "n_rejected": self.n_rejected,
+            "n_skipped_small": self.n_skipped_small,
+            "n_held": self.n_held,
+            "probe_step": self.probe_step,
+            "warning": self.warning,
+        }
+
+
+_replace = dataclasses.replace
+
+
+def broyden_step(state: BroydenState, y: np.ndarray, params: BroydenParams) -> tuple[BroydenState, np.ndarray]:
+    """One control period (Step 6): take y (2,) measured at the current command ``state.q``,
+    return the new state and the next joint-offset command q (2,). `state` is not changed."""
+    y = np.asarray(y, dtype=float).reshape(2)
+    s = _replace(state, n_calls=state.n_calls + 1, y_last=y)
+    if not np.all(np.isfinite(y)):
+        # No measurement here (lights merged or hidden, Eq. 3 undefined): no update. Lights
+        # that merge in the image part again a few degrees on, so first keep going the way
+        # the last step went (up to max_blind_steps); then back off halfway towards the last
+        # command that was measured. Holding still would wait for lights that the pose hides.
+        s = _replace(s, n_held=s.n_held + 1, blind=s.blind + 1)
+        if s.phase == "servo" and s.blind <= params.max_blind_steps and np.any(s.servo_step):
+            return _command(s, s.servo_step)
+        back = np.zeros(2) if s.q_ref is None else 0.5 * (s.q_ref - s.q)
+        return _command(s, back)
+    s = _replace(s, blind=0)
+    if s.phase == "probe":
+        return _probe(s, y, params)
+    return _servo(s, y, params)
+
+
+def _command(s: BroydenState, dq) -> tuple[BroydenState, np.ndarray]:
+    dq = np.array(dq, dtype=float)
+    s = _replace(s, last_step=dq, q=s.q + dq)
+    return s, s.q.copy()
+
+
+def _probe(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenState, np.ndarray]:
+    probe_J, probe_joint = s.probe_J, s.probe_joint
+    if s.y_ref is not None:
+        dq = s.q - s.q_ref
+        probe_J = probe_J.copy()
+        probe_J[:, probe_joint] = (y - s.y_ref) / dq[probe_joint]
+        probe_joint += 1
+    s = _replace(s, probe_J=probe_J, probe_joint=probe_joint, y_ref=y, q_ref=s.q)
+    if probe_joint < 2:
+        step = np.zeros(2)
+        step[probe_joint] = s.probe_step
+        return _command(s, step)
+
+    Jp = s.probe_J
+    c = _cond(Jp)
+    best = s.best_probe_J
+    if best is None or c < _cond(best):
+        best = Jp
+    s = _replace(s, best_probe_J=best, probe_round=s.probe_round + 1)
+    if c > p.max_condition:
+        if s.probe_round < p.max_probe_rounds and s.probe_step < p.max_step:
+            # A tiny probe can drown in noise or sit on a flat spot: probe again, larger.
+            probe_step = min(2.0 * s.probe_step, p.max_step)
+            s = _replace(s, probe_step=probe_step, probe_joint=0, probe_J=_nan(2, 2))
+            return _command(s, np.array([probe_step, 0.0]))
+        Jp = s.best_probe_J
+        s = _replace(s, warning=(f"initial Jacobian ill-conditioned after {s.probe_round} probe "
+                                 f"round(s) (cond = {_cond(Jp):.3g} > {p.max_condition:g}); "
+                                 "servoing with the best one found"))
+    s = _replace(s, J=Jp, phase="servo")
+    return _newton(s, y, p)
+
+
+def _servo(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenState, np.ndarray]:
+    dq = s.q - s.q_ref
+    if np.linalg.norm(dq) >= p.min_update_step:
+        J_new = broyden_update(s.J, dq, y - s.y_ref)
+        if _cond(J_new) <= p.max_condition:
+            s = _replace(s, J=J_new, n_updates=s.n_updates + 1)
+        else:
+            s = _replace(s, n_rejected=s.n_rejected + 1)
+    else:
+        s = _replace(s, n_skipped_small=s.n_skipped_small + 1)
+    s = _replace(s, y_ref=y, q_ref=s.q)
+    return _newton(s, y, p)
+
+
+def _newton(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenState, np.ndarray]:
+    # lstsq instead of inv: a nearly singular J gives the minimum-norm step, not a blow-up.
+    step = -p.gain * np.linalg.lstsq(s.J, y, rcond=None)[0]
+    if not np.all(np.isfinite(step)):
+        step = np.zeros(2)
+    norm = float(np.linalg.norm(step))
+    if norm > p.max_step:
+        step *= p.max_step / norm
+    s = _replace(s, servo_step=step)
+    return _command(s, step)
+
+
 class BroydenServo:
-    """Uncalibrated 2-joint servo on a 2-vector y, with an online Broyden Jacobian estimate.
+    """Uncalibrated 2-joint servo on a 2-vector y, with an online Broyden Jacobian estimate: the
+    pure :func:`broyden_step` with its state kept here, for use outside a Drake Context.
 
     Call ``update(y)`` once per control period with y measured after the previous command has
     settled; it returns the next joint-offset command q (2,), in radians.
@@ -57,173 +263,90 @@ class BroydenServo:
     then moves the command halfway back towards the last command that had a finite measurement.
     """
 
-    def __init__(self, probe_step: float = np.deg2rad(2.0), max_step: float = np.deg2rad(8.0),
-                 min_update_step: float = np.deg2rad(0.05), max_condition: float = 1e4,
-                 gain: float = 1.0, max_probe_rounds: int = 3, max_blind_steps: int = 2):
-        if not (0 < probe_step <= max_step):
-            raise ValueError("need 0 < probe_step <= max_step")
-        if min_update_step < 0 or max_condition <= 1 or not (0 < gain <= 1.0 + 1e-12):
-            raise ValueError("need min_update_step >= 0, max_condition > 1, 0 < gain <= 1")
-        self.probe_step = float(probe_step)
-        self.max_step = float(max_step)
-        self.min_update_step = float(min_update_step)
-        self.max_condition = float(max_condition)
-        self.gain = float(gain)
-        self.max_probe_rounds = int(max_probe_rounds)
-        self.max_blind_steps = int(max_blind_steps)
+    def __init__(self, probe_step: float = BroydenParams.probe_step, max_step: float = BroydenParams.max_step,
+                 min_update_step: float = BroydenParams.min_update_step,
+                 max_condition: float = BroydenParams.max_condition, gain: float = BroydenParams.gain,
+                 max_probe_rounds: int = BroydenParams.max_probe_rounds,
+                 max_blind_steps: int = BroydenParams.max_blind_steps):
+        self.params = BroydenParams(probe_step, max_step, min_update_step, max_condition, gain,
+                                    max_probe_rounds, max_blind_steps)
         self.reset()
 
     def reset(self) -> None:
         """Forget everything: next ``update`` starts probing again from q = 0."""
-        self._J = np.full((2, 2), np.nan)
-        self._q = np.zeros(2)
-        self._blind = 0
-        self._servo_step = np.zeros(2)   # the last Newton step, repeated through a short blind spot
-        self._last_step = np.zeros(2)
-        self._phase = "probe"
-        # Last finite measurement and the command it was measured at: the Broyden secant pair
-        # spans from there even if NaN measurements (holds) came in between.
-        self._y_ref = None
-        self._q_ref = None
-        self._probe_joint = 0          # which column the pending probe move measures
-        self._probe_round = 0
-        self._probe_cur = self.probe_step
-        self._probe_J = np.full((2, 2), np.nan)
-        self._best_probe_J = None
-        self.n_calls = 0
-        self.n_updates = 0
-        self.n_rejected = 0
-        self.n_skipped_small = 0
-        self.n_held = 0
-        self.warning = ""
-        self._y_last = np.full(2, np.nan)
+        self.state = BroydenState.initial(self.params)
+
+    def update(self, y: np.ndarray) -> np.ndarray:
+        """One control period: take y (2,) measured at the current command, return the next q."""
+        self.state, q = broyden_step(self.state, y, self.params)
+        return q
+
+    # -- settings ------------------------------------------------------------------------------
+    @property
+    def probe_step(self) -> float:
+        return self.params.probe_step
+
+    @property
+    def max_step(self) -> float:
+        return self.params.max_step
+
+    @property
+    def min_update_step(self) -> float:
+        return self.params.min_update_step
+
+    @property
+    def max_condition(self) -> float:
+        return self.params.max_condition
 
     # -- reporting -----------------------------------------------------------------------------
     @property
     def jacobian(self) -> np.ndarray:
         """Current Jacobian estimate dy/dq (2x2); NaN-filled until probing has produced one."""
-        return self._J.copy()
+        return self.state.J.copy()
 
     @property
     def condition_number(self) -> float:
         """cond(J) (2-norm); NaN before J is known."""
-        if not np.all(np.isfinite(self._J)):
-            return float("nan")
-        return _cond(self._J)
+        return self.state.condition_number
 
     @property
     def last_step(self) -> np.ndarray:
         """The joint move commanded by the last ``update`` (zeros on a hold)."""
-        return self._last_step.copy()
+        return self.state.last_step.copy()
 
     @property
     def q(self) -> np.ndarray:
         """Current joint-offset command (rad), relative to the servo start."""
-        return self._q.copy()
+        return self.state.q.copy()
 
     @property
     def phase(self) -> str:
-        return self._phase
+        return self.state.phase
+
+    @property
+    def warning(self) -> str:
+        return self.state.warning
+
+    @property
+    def n_calls(self) -> int:
+        return self.state.n_calls
+
+    @property
+    def n_updates(self) -> int:
+        return self.state.n_updates
+
+    @property
+    def n_rejected(self) -> int:
+        return self.state.n_rejected
+
+    @property
+    def n_skipped_small(self) -> int:
+        return self.state.n_skipped_small
+
+    @property
+    def n_held(self) -> int:
+        return self.state.n_held
 
     def state_dict(self) -> dict:
         """Plain-Python snapshot for logging."""
-        return {
-            "phase": self._phase,
-            "q": self._q.tolist(),
-            "last_step": self._last_step.tolist(),
-            "y": self._y_last.tolist(),
-            "jacobian": self._J.tolist(),
-            "condition_number": self.condition_number,
-            "n_calls": self.n_calls,
-            "n_updates": self.n_updates,
-            "n_rejected": self.n_rejected,
-            "n_skipped_small": self.n_skipped_small,
-            "n_held": self.n_held,
-            "probe_step": self._probe_cur,
-            "warning": self.warning,
-        }
-
-    # -- control -------------------------------------------------------------------------------
-    def _command(self, dq) -> np.ndarray:
-        self._last_step = np.asarray(dq, dtype=float).copy()
-        self._q = self._q + self._last_step
-        return self._q.copy()
-
-    def update(self, y) -> np.ndarray:
-        """One control period: take y (2,) measured at the current command, return the next q."""
-        y = np.asarray(y, dtype=float).reshape(2)
-        self.n_calls += 1
-        self._y_last = y.copy()
-        if not np.all(np.isfinite(y)):
-            # No measurement here (lights merged or hidden, Eq. 3 undefined): no update. Lights
-            # that merge in the image part again a few degrees on, so first keep going the way
-            # the last step went (up to max_blind_steps); then back off halfway towards the last
-            # command that was measured. Holding still would wait for lights that the pose hides.
-            self.n_held += 1
-            self._blind += 1
-            if self._phase == "servo" and self._blind <= self.max_blind_steps and np.any(self._servo_step):
-                return self._command(self._servo_step)
-            back = np.zeros(2) if self._q_ref is None else 0.5 * (self._q_ref - self._q)
-            return self._command(back)
-        self._blind = 0
-        if self._phase == "probe":
-            return self._probe(y)
-        return self._servo(y)
-
-    def _probe(self, y) -> np.ndarray:
-        if self._y_ref is not None:
-            dq = self._q - self._q_ref
-            j = self._probe_joint
-            self._probe_J[:, j] = (y - self._y_ref) / dq[j]
-            self._probe_joint += 1
-        self._y_ref, self._q_ref = y.copy(), self._q.copy()
-        if self._probe_joint < 2:
-            step = np.zeros(2)
-            step[self._probe_joint] = self._probe_cur
-            return self._command(step)
-
-        Jp = self._probe_J.copy()
-        c = _cond(Jp)
-        if self._best_probe_J is None or c < _cond(self._best_probe_J):
-            self._best_probe_J = Jp
-        self._probe_round += 1
-        if c > self.max_condition:
-            if self._probe_round < self.max_probe_rounds and self._probe_cur < self.max_step:
-                # A tiny probe can drown in noise or sit on a flat spot: probe again, larger.
-                self._probe_cur = min(2.0 * self._probe_cur, self.max_step)
-                self._probe_joint = 0
-                self._probe_J = np.full((2, 2), np.nan)
-                step = np.array([self._probe_cur, 0.0])
-                return self._command(step)
-            Jp = self._best_probe_J
-            self.warning = (f"initial Jacobian ill-conditioned after {self._probe_round} probe "
-                            f"round(s) (cond = {_cond(Jp):.3g} > {self.max_condition:g}); "
-                            "servoing with the best one found")
-        self._J = Jp
-        self._phase = "servo"
-        return self._newton(y)
-
-    def _servo(self, y) -> np.ndarray:
-        dq = self._q - self._q_ref
-        if np.linalg.norm(dq) >= self.min_update_step:
-            J_new = broyden_update(self._J, dq, y - self._y_ref)
-            if _cond(J_new) <= self.max_condition:
-                self._J = J_new
-                self.n_updates += 1
-            else:
-                self.n_rejected += 1
-        else:
-            self.n_skipped_small += 1
-        self._y_ref, self._q_ref = y.copy(), self._q.copy()
-        return self._newton(y)
-
-    def _newton(self, y) -> np.ndarray:
-        # lstsq instead of inv: a nearly singular J gives the minimum-norm step, not a blow-up.
-        step = -self.gain * np.linalg.lstsq(self._J, y, rcond=None)[0]
-        if not np.all(np.isfinite(step)):
-            step = np.zeros(2)
-        norm = float(np.linalg.norm(step))
-        if norm > self.max_step:
-            step *= self.max_step / norm
-        self._servo_step = step.copy()
-        return self._command(step)
+        return self.state.as_dict()

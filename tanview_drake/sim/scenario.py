@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import puma
+from ..core import broyden, puma
 
 DEFAULT_SCENARIO = Path(__file__).parent / "scenarios" / "default.yaml"
 
@@ -73,10 +73,11 @@ class ContourPointParams:
 class ControllerParams:
     period_s: float = 1.0
     residual: str = "signed"  # signed | paper
-    probe_deg: float = 2.0
-    max_step_deg: float = 8.0
-    min_update_deg: float = 0.02
-    max_condition: float = 1e4
+    # The servo's own defaults (core/broyden.py), stated once.
+    probe_deg: float = broyden.PROBE_STEP_DEG
+    max_step_deg: float = broyden.MAX_STEP_DEG
+    min_update_deg: float = broyden.MIN_UPDATE_STEP_DEG
+    max_condition: float = broyden.MAX_CONDITION
     tolerance: float = 2e-3
     consecutive: int = 2
     max_updates: int = 30

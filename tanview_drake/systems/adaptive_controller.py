@@ -2,11 +2,12 @@
 joints 5 and 6 (the paper's ref. [20]) at the paper's 1 Hz. It sees only the control vector and
 its own joint commands (offsets from where the servo started): no camera, no plant state, no
 ground truth."""
-import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
+from __future__ import annotations
 
-from ..core.broyden import BroydenServo
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import Context, LeafSystem, State
+
+from ..core.broyden import BroydenParams, BroydenState, broyden_step
 
 
 class AdaptiveController(LeafSystem):
@@ -14,51 +15,55 @@ class AdaptiveController(LeafSystem):
     Outputs: `joint_offsets` (2, rad, for joints 5 and 6), `controller_updates` (1: control updates
     made in this servo run), `jacobian` (4, row-major), `condition_number` (1), `step` (2, rad).
 
-    The estimate lives in abstract state (a `BroydenServo`), so the periodic event is the
-    unrestricted kind: a discrete update cannot write abstract state. Each rising edge of
-    `enable` starts afresh: no prior Jacobian, the first estimate from exploratory moves."""
+    State: the Broyden estimate, a frozen `BroydenState` in abstract state, which each update
+    replaces by the one `broyden_step` returns; the update count and the last `enable` in
+    discrete state. Abstract state makes the periodic event the unrestricted kind (a discrete
+    update cannot write abstract state). Each rising edge of `enable` starts afresh: no prior
+    Jacobian, the first estimate from exploratory moves."""
 
-    def __init__(self, period: float = 1.0, probe_step: float = np.deg2rad(2.0),
-                 max_step: float = np.deg2rad(8.0), min_update_step: float = np.deg2rad(0.02),
-                 max_condition: float = 1e4):
+    def __init__(self, period: float = 1.0, probe_step: float = BroydenParams.probe_step,
+                 max_step: float = BroydenParams.max_step,
+                 min_update_step: float = BroydenParams.min_update_step,
+                 max_condition: float = BroydenParams.max_condition):
         super().__init__()
-        self._servo_args = dict(probe_step=probe_step, max_step=max_step,
-                                min_update_step=min_update_step, max_condition=max_condition)
+        self._params = BroydenParams(probe_step=probe_step, max_step=max_step,
+                                     min_update_step=min_update_step, max_condition=max_condition)
         self._y = self.DeclareVectorInputPort("control_vector", 2)
         self._enable = self.DeclareVectorInputPort("enable", 1)
-        self._servo = self.DeclareAbstractState(AbstractValue.Make(self._new_servo()))
-        self._count = self.DeclareAbstractState(AbstractValue.Make(0))
-        self._was_enabled = self.DeclareAbstractState(AbstractValue.Make(False))
+        self._servo = self.DeclareAbstractState(AbstractValue.Make(BroydenState.initial(self._params)))
+        self._count = self.DeclareDiscreteState(1)
+        self._was_enabled = self.DeclareDiscreteState(1)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
-        get = self._get
-        self.DeclareVectorOutputPort("joint_offsets", 2, lambda c, o: o.SetFromVector(get(c).q),
-            prerequisites_of_calc={self.all_state_ticket()})
-        self.DeclareVectorOutputPort("controller_updates", 1,
-                                     lambda c, o: o.SetAtIndex(0, c.get_abstract_state(self._count).get_value()),
-            prerequisites_of_calc={self.all_state_ticket()})
-        self.DeclareVectorOutputPort("jacobian", 4, lambda c, o: o.SetFromVector(get(c).jacobian.ravel()),
-            prerequisites_of_calc={self.all_state_ticket()})
-        self.DeclareVectorOutputPort("condition_number", 1, lambda c, o: o.SetAtIndex(0, get(c).condition_number),
-            prerequisites_of_calc={self.all_state_ticket()})
-        self.DeclareVectorOutputPort("step", 2, lambda c, o: o.SetFromVector(get(c).last_step),
-            prerequisites_of_calc={self.all_state_ticket()})
+        servo = self._get
+        ticket = {self.abstract_state_ticket(self._servo)}
+        self.DeclareVectorOutputPort("joint_offsets", 2, lambda c, o: o.SetFromVector(servo(c).q),
+                                     prerequisites_of_calc=ticket)
+        self.DeclareStateOutputPort("controller_updates", self._count)
+        self.DeclareVectorOutputPort("jacobian", 4, lambda c, o: o.SetFromVector(servo(c).J.ravel()),
+                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("condition_number", 1,
+                                     lambda c, o: o.SetAtIndex(0, servo(c).condition_number),
+                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("step", 2, lambda c, o: o.SetFromVector(servo(c).last_step),
+                                     prerequisites_of_calc=ticket)
 
-    def _new_servo(self) -> BroydenServo:
-        return BroydenServo(**self._servo_args)
+    @property
+    def params(self) -> BroydenParams:
+        return self._params
 
-    def _get(self, context) -> BroydenServo:
+    def _get(self, context: Context) -> BroydenState:
         return context.get_abstract_state(self._servo).get_value()
 
-    def _update(self, context, state):
+    def _update(self, context: Context, state: State) -> None:
         enabled = self._enable.Eval(context)[0] > 0.5
-        was = state.get_mutable_abstract_state(self._was_enabled)
-        if enabled and not was.get_value():
-            state.get_mutable_abstract_state(self._servo).set_value(self._new_servo())
-            state.get_mutable_abstract_state(self._count).set_value(0)
-        was.set_value(enabled)
-        if not enabled:
-            return
-        servo = state.get_mutable_abstract_state(self._servo).get_mutable_value()
-        servo.update(self._y.Eval(context))
-        count = state.get_mutable_abstract_state(self._count)
-        count.set_value(count.get_value() + 1)
+        was_enabled = context.get_discrete_state(self._was_enabled).GetAtIndex(0) > 0.5
+        servo = self._get(context)
+        count = context.get_discrete_state(self._count).GetAtIndex(0)
+        if enabled and not was_enabled:
+            servo, count = BroydenState.initial(self._params), 0.0
+        if enabled:
+            servo, _ = broyden_step(servo, self._y.Eval(context), self._params)
+            count += 1.0
+        state.get_mutable_abstract_state(self._servo).set_value(servo)
+        state.get_mutable_discrete_state(self._count).SetAtIndex(0, count)
+        state.get_mutable_discrete_state(self._was_enabled).SetAtIndex(0, float(enabled))
