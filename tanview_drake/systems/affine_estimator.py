@@ -2,17 +2,30 @@
 `recording` input is high (the joint-4 sweep), builds the affine frame (Property 2, by
 factorisation) when recording ends, and from then on outputs the projection matrix Π(t) of every
 tracked frame (Property 1)."""
+from __future__ import annotations
+
 from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import Context, LeafSystem, State
 
 from ..core import affine
-from .port_types import AffineFrameValue
+from .port_types import AffineFrameValue, Projection
 
 # frame_status values
 FRAME_NONE, FRAME_READY, FRAME_FAILED = 0.0, 1.0, -1.0
+
+PROJECTION_SIZE = len(Projection.get_fields())
+
+
+def projection_vector(Pi: np.ndarray, o: np.ndarray) -> np.ndarray:
+    """Π(t) and o(t) (Property 1: q = Π A + o) laid out as the `projection` port's `Projection`."""
+    v = np.empty(PROJECTION_SIZE)
+    p = Projection(v)
+    (p.pi_00, p.pi_01, p.pi_02), (p.pi_10, p.pi_11, p.pi_12) = np.asarray(Pi, float)
+    p.o_u, p.o_v = np.asarray(o, float)
+    return v
 
 
 @dataclass
@@ -22,7 +35,7 @@ class EstimatorState:
     frame: object = None                            # affine.AffineFrame
     status: float = FRAME_NONE
     message: str = ""
-    Pi: np.ndarray = field(default_factory=lambda: np.full(8, np.nan))
+    Pi: np.ndarray = field(default_factory=lambda: np.full(PROJECTION_SIZE, np.nan))  # a `Projection`
     Pi_valid: float = 0.0
 
     def __deepcopy__(self, memo):
@@ -35,8 +48,8 @@ class EstimatorState:
 
 class AffineEstimator(LeafSystem):
     """Inputs: `light_uv` (2n), `light_valid` (n), `recording` (1).
-    Outputs: `projection` (8: Π row-major then o), `projection_valid` (1), `frame_status` (1:
-    0 none, 1 ready, −1 failed), `affine_frame` (abstract `AffineFrameValue`)."""
+    Outputs: `projection` (8, `Projection`: Π row-major then o), `projection_valid` (1),
+    `frame_status` (1: 0 none, 1 ready, −1 failed), `affine_frame` (abstract `AffineFrameValue`)."""
 
     def __init__(self, n_lights: int, period: float = 1.0 / 30.0, min_sigma3_ratio: float = 1e-3,
                  max_sigma43_ratio: float = 0.2):
@@ -48,7 +61,7 @@ class AffineEstimator(LeafSystem):
         self._rec = self.DeclareVectorInputPort("recording", 1)
         self._state = self.DeclareAbstractState(AbstractValue.Make(EstimatorState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("projection", 8, lambda c, o: o.SetFromVector(self._s(c).Pi),
+        self.DeclareVectorOutputPort("projection", PROJECTION_SIZE, lambda c, o: o.SetFromVector(self._s(c).Pi),
             prerequisites_of_calc={self.abstract_state_ticket(self._state)})
         self.DeclareVectorOutputPort("projection_valid", 1, lambda c, o: o.SetAtIndex(0, self._s(c).Pi_valid),
             prerequisites_of_calc={self.abstract_state_ticket(self._state)})
@@ -58,10 +71,10 @@ class AffineEstimator(LeafSystem):
                                        lambda c, o: o.set_value(AffineFrameValue(self._s(c).frame, self._s(c).message)),
             prerequisites_of_calc={self.abstract_state_ticket(self._state)})
 
-    def _s(self, context) -> EstimatorState:
+    def _s(self, context: Context) -> EstimatorState:
         return context.get_abstract_state(self._state).get_value()
 
-    def _update(self, context, state):
+    def _update(self, context: Context, state: State) -> None:
         s = state.get_mutable_abstract_state(self._state).get_mutable_value()
         uv = self._uv.Eval(context).reshape(self._n, 2).copy()
         valid = self._valid.Eval(context) > 0.5
@@ -84,6 +97,6 @@ class AffineEstimator(LeafSystem):
         if s.frame is not None:
             try:
                 Pi, o = affine.projection_matrix(s.frame.points, uv, valid)
-                s.Pi, s.Pi_valid = affine.pi_to_vector(Pi, o), 1.0
+                s.Pi, s.Pi_valid = projection_vector(Pi, o), 1.0
             except affine.DegenerateFrameError:
                 pass
