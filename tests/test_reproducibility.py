@@ -1,0 +1,73 @@
+"""All state is in the Context: a noisy run of the re-orientation diagram (rendered, 160x120, image
+noise on) simulated twice from the same initial context, and once from a clone of it, tracks the
+same lights and commands the same joints, sample for sample."""
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.primitives import VectorLogSink
+
+from tanview_drake.sim import diagram as reorientation
+from tanview_drake.sim.scenario import load_scenario
+
+# Short phases so that the servo has made Newton steps (which depend on the measured control
+# vector, hence on the noise) within a few simulated seconds.
+NOISY = """
+camera: {width: 160, height: 120}
+image_noise_std: 3.0
+seed: 5
+strategy: {sweep_duration_s: 1.5, settle_s: 0.2}
+controller: {period_s: 0.5}
+"""
+T_END = 3.6
+
+
+@pytest.fixture(scope="module")
+def noisy():
+    s = load_scenario(data=NOISY)
+    sinks = {}
+
+    def log_tracks_and_offsets(builder, d):
+        period = 1.0 / s.camera.fps
+        for name, port in (("light_uv", d.tracker.GetOutputPort("light_uv")),
+                           ("joint_offsets", d.controller.GetOutputPort("joint_offsets"))):
+            sinks[name] = builder.AddSystem(VectorLogSink(port.size(), period))
+            builder.Connect(port, sinks[name].get_input_port())
+
+    d = reorientation.build_reorientation_diagram(s, diagram_hook=log_tracks_and_offsets)
+    sinks["command"] = d.logs["command"]
+    return s, d, sinks
+
+
+def _run(d, sinks, context) -> dict:
+    sim = Simulator(d.diagram, context)
+    sim.AdvanceTo(T_END)
+    return {name: sink.FindLog(context).data().copy() for name, sink in sinks.items()}
+
+
+def test_noisy_run_repeats_from_the_same_context_and_from_a_clone(noisy):
+    s, d, sinks = noisy
+    context = reorientation.initial_context(d, s.initial_q())
+    initial = context.Clone()
+    first = _run(d, sinks, context)
+
+    context.SetTimeStateAndParametersFrom(initial)
+    for sink in sinks.values():
+        sink.FindMutableLog(context).Clear()
+    again = _run(d, sinks, context)
+    cloned = _run(d, sinks, initial.Clone())
+
+    # The run did something that depends on the noisy images: lights tracked, servo stepping.
+    tracked = np.isfinite(first["light_uv"]).reshape(5, 2, -1).all(axis=1).sum(axis=0)
+    assert tracked.max() == 5 and tracked[-1] >= 4
+    assert np.abs(first["joint_offsets"][:, -1]).max() > np.deg2rad(2.5)  # past the 2 deg probes
+    for other in (again, cloned):
+        for name in sinks:
+            assert other[name].shape == first[name].shape, name
+            np.testing.assert_array_equal(other[name], first[name], err_msg=name)
+
+    # And the tracker did see noise: the frame it reads is not the clean render.
+    noise_ctx = d.image_noise.GetMyContextFromRoot(context)
+    station_ctx = d.station.GetMyContextFromRoot(context)
+    noisy_frame = np.asarray(d.image_noise.GetOutputPort("color_image").Eval(noise_ctx).data)
+    clean_frame = np.asarray(d.station.GetOutputPort("color_image").Eval(station_ctx).data)
+    assert not np.array_equal(noisy_frame, clean_frame)
