@@ -1,9 +1,13 @@
 """Tests of the Broyden servo on synthetic smooth 2-D maps with a root."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from tanview_drake.core.broyden import BroydenServo, broyden_update
+from tanview_drake.core.broyden import BroydenParams, BroydenServo, BroydenState, broyden_step, broyden_update
+from tanview_drake.sim.scenario import ControllerParams
+from tanview_drake.systems.adaptive_controller import AdaptiveController
 
 A_LIN = np.array([[1.2, 0.4], [-0.3, 0.9]])
 Q_ROOT = np.deg2rad([12.0, -9.0])
@@ -165,3 +169,44 @@ def test_nan_first_keeps_going_through_a_blind_spot():
     np.testing.assert_allclose(q4, q3 + 0.5 * (q_measured - q3))
     run(servo, f_mild, 15)
     assert np.linalg.norm(f_mild(servo.q)) < 1e-6
+
+
+def test_broyden_step_is_pure_and_drives_the_servo():
+    """The servo is `broyden_step` over a frozen state: the old state is never changed, the new
+    one cannot be changed in place, and a servo object is only that function with its state."""
+    params = BroydenParams()
+    state = BroydenState.initial(params)
+    servo = BroydenServo()
+    history = [state]
+    for _ in range(3 + 10):
+        y = f_mild(state.q)
+        before = (state.q.copy(), state.J.copy(), state.n_calls)
+        state, q = broyden_step(state, y, params)
+        np.testing.assert_array_equal(q, servo.update(y))
+        # The previous state is untouched (a context holding it still reads the same values).
+        np.testing.assert_array_equal(history[-1].q, before[0])
+        np.testing.assert_array_equal(history[-1].J, before[1])
+        assert history[-1].n_calls == before[2]
+        history.append(state)
+    assert state.phase == "servo" and np.linalg.norm(f_mild(state.q)) < 1e-6
+    with pytest.raises(ValueError):
+        state.J[0, 0] = 1.0                     # read-only arrays
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        state.phase = "probe"                  # type: ignore[misc]
+    q = state.q.copy()
+    broyden_step(state, [np.nan, np.nan], params)[1][0] = 99.0   # the command is the caller's copy
+    np.testing.assert_array_equal(state.q, q)
+
+
+def test_one_default_for_the_servo_settings():
+    """The scenario, the controller system and the servo agree on every default (they all take
+    it from core/broyden.py): 0.02 deg for the smallest move that updates J."""
+    c = ControllerParams()
+    servo = BroydenServo()
+    ctrl = AdaptiveController()
+    assert servo.min_update_step == pytest.approx(np.deg2rad(0.02))
+    for deg, rad in ((c.min_update_deg, servo.min_update_step), (c.probe_deg, servo.probe_step),
+                     (c.max_step_deg, servo.max_step)):
+        assert np.deg2rad(deg) == pytest.approx(rad)
+    assert c.max_condition == servo.max_condition
+    assert ctrl.params == servo.params

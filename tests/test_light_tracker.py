@@ -10,6 +10,7 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from tanview_drake.vision.blobs import initial_identities
 from tanview_drake.systems.light_tracker import LightTracker
+from tanview_drake.systems.port_types import TrackerStats
 
 H, W = 480, 640
 PATTERN = np.array([[250.3, 180.7], [330.1, 190.2], [290.6, 250.4],
@@ -51,8 +52,8 @@ def step(system, context, arr):
 def outputs(system, context):
     uv = system.GetOutputPort("light_uv").Eval(context)
     valid = system.GetOutputPort("light_valid").Eval(context)
-    stats = system.GetOutputPort("tracker_stats").Eval(context)
-    return np.asarray(uv), np.asarray(valid), np.asarray(stats)
+    stats = TrackerStats(np.asarray(system.GetOutputPort("tracker_stats").Eval(context)))
+    return np.asarray(uv), np.asarray(valid), stats
 
 
 def test_ports_and_initial_outputs():
@@ -63,7 +64,8 @@ def test_ports_and_initial_outputs():
     assert s.GetOutputPort("tracker_stats").size() == 3
     ctx = s.CreateDefaultContext()
     uv, valid, stats = outputs(s, ctx)
-    assert np.isnan(uv).all() and (valid == 0).all() and (stats == 0).all()
+    assert np.isnan(uv).all() and (valid == 0).all()
+    assert stats.n_blobs == stats.extra_blobs == stats.frames == 0
 
 
 def test_forced_update_tracks_and_holds():
@@ -74,7 +76,7 @@ def test_forced_update_tracks_and_holds():
     uv, valid, stats = outputs(s, ctx)
     assert (valid == 1).all()
     np.testing.assert_allclose(uv.reshape(5, 2), PATTERN[order], atol=0.05)
-    np.testing.assert_array_equal(stats, [5, 0, 1])
+    assert (stats.n_blobs, stats.extra_blobs, stats.frames) == (5, 0, 1)
     # move by 8 px: identities are kept
     step(s, ctx, render_discs(PATTERN + [8.0, -5.0]))
     uv, valid, stats = outputs(s, ctx)
@@ -90,13 +92,13 @@ def test_first_frames_without_n_blobs_stay_invalid_then_initialise():
     ctx = s.CreateDefaultContext()
     step(s, ctx, render_discs(PATTERN[:3]))
     _, valid, stats = outputs(s, ctx)
-    assert (valid == 0).all() and stats[0] == 3
+    assert (valid == 0).all() and stats.n_blobs == 3
     step(s, ctx, render_discs(np.vstack([PATTERN, [[550.0, 420.0]]])))
     _, valid, stats = outputs(s, ctx)
-    assert (valid == 0).all() and stats[1] == 1
+    assert (valid == 0).all() and stats.extra_blobs == 1
     step(s, ctx, render_discs(PATTERN))
     _, valid, stats = outputs(s, ctx)
-    assert (valid == 1).all() and stats[2] == 3
+    assert (valid == 1).all() and stats.frames == 3
 
 
 @pytest.mark.parametrize("arr", [np.zeros((H, W, 4), np.uint8),          # all black
@@ -107,7 +109,7 @@ def test_bad_frames_all_invalid_and_keeps_running(arr):
     step(s, ctx, render_discs(PATTERN))
     step(s, ctx, arr)
     uv, valid, stats = outputs(s, ctx)
-    assert (valid == 0).all() and np.isnan(uv).all() and stats[2] == 2
+    assert (valid == 0).all() and np.isnan(uv).all() and stats.frames == 2
     step(s, ctx, render_discs(PATTERN + 2.0))
     uv, valid, _ = outputs(s, ctx)
     assert (valid == 1).all()
@@ -122,13 +124,13 @@ def test_empty_image_and_unconnected_input():
     s.CalcForcedDiscreteVariableUpdate(ctx, state)      # input not connected
     ctx.SetDiscreteState(state)
     _, valid, stats = outputs(s, ctx)
-    assert (valid == 0).all() and stats[2] == 1
+    assert (valid == 0).all() and stats.frames == 1
     s.get_input_port(0).FixValue(ctx, ImageRgba8U())     # 0 x 0 image
     state = ctx.get_discrete_state().Clone()
     s.CalcForcedDiscreteVariableUpdate(ctx, state)
     ctx.SetDiscreteState(state)
     _, valid, stats = outputs(s, ctx)
-    assert (valid == 0).all() and stats[2] == 2
+    assert (valid == 0).all() and stats.frames == 2
 
 
 def test_simulator_periodic_update_in_diagram():
@@ -147,4 +149,30 @@ def test_simulator_periodic_update_in_diagram():
     order = initial_identities(PATTERN, 5)
     np.testing.assert_allclose(uv.reshape(5, 2), PATTERN[order], atol=0.05)
     # updates at t = 0, 1/30, ..., 7/30 (< 0.25)
-    assert stats[2] == 8
+    assert stats.frames == 8
+
+
+def test_one_factory_gives_every_tracker_the_scenarios_rate_size_and_noise():
+    """The re-orientation diagram, `tanview render` and Figure 4's sequence build the image path
+    with the same factory: the scenario's frame rate, image size, noise and seed."""
+    from tanview_drake.experiments.fig4 import KinematicCamera, TrackedSequence
+    from tanview_drake.experiments.render import tracked_station
+    from tanview_drake.sim.diagram import build_reorientation_diagram
+    from tanview_drake.sim.scenario import load_scenario
+
+    s = load_scenario(data="camera: {width: 160, height: 120, fps: 20.0}\nimage_noise_std: 2.5\nseed: 9")
+    d = build_reorientation_diagram(s)
+    render_diagram, _, render_tracker, _ = tracked_station(s)
+    seq = TrackedSequence(KinematicCamera(s))
+    for diagram, tracker in ((d.diagram, d.tracker), (render_diagram, render_tracker), (seq.diagram, seq.tracker)):
+        assert tracker.period == pytest.approx(1.0 / 20.0)
+        assert tracker.params.expected_size == (160, 120)
+        noise = diagram.GetSubsystemByName("image_noise")
+        assert (noise.std, noise.seed) == (2.5, 9)
+    # Step 3 reads the same noisy frame as the tracker.
+    sup_image = d.supervisor.GetInputPort("color_image")
+    trk_image = d.tracker.GetInputPort("color_image")
+    conn = d.diagram.connection_map()
+    key = lambda port: (port.get_system(), port.get_index())  # noqa: E731
+    assert conn[key(sup_image)] == conn[key(trk_image)]
+    assert conn[key(trk_image)][0] is d.image_noise

@@ -1,6 +1,7 @@
 """All state is in the Context: a noisy run of the re-orientation diagram (rendered, 160x120, image
 noise on) simulated twice from the same initial context, and once from a clone of it, tracks the
-same lights and commands the same joints, sample for sample."""
+same lights and commands the same joints, sample for sample; and the controller's state (its
+Broyden estimate, update count, last `enable`) is context state that a clone carries."""
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
@@ -8,6 +9,7 @@ from pydrake.systems.primitives import VectorLogSink
 
 from tanview_drake.sim import diagram as reorientation
 from tanview_drake.sim.scenario import load_scenario
+from tanview_drake.systems.adaptive_controller import AdaptiveController
 
 # Short phases so that the servo has made Newton steps (which depend on the measured control
 # vector, hence on the noise) within a few simulated seconds.
@@ -71,3 +73,34 @@ def test_noisy_run_repeats_from_the_same_context_and_from_a_clone(noisy):
     noisy_frame = np.asarray(d.image_noise.GetOutputPort("color_image").Eval(noise_ctx).data)
     clean_frame = np.asarray(d.station.GetOutputPort("color_image").Eval(station_ctx).data)
     assert not np.array_equal(noisy_frame, clean_frame)
+
+
+def test_controller_state_lives_in_its_context():
+    """The servo's estimate, its update count and the last `enable` are context state: a clone
+    taken mid-run continues exactly as the original, and updating one leaves the other as it was."""
+    A = np.array([[1.1, 0.3], [-0.2, 0.8]])
+    goal = np.deg2rad([4.0, -6.0])
+    ctrl = AdaptiveController(period=1.0)
+
+    def run(sim, ctx, t0, n):
+        qs = []
+        for k in range(n):
+            q = ctrl.GetOutputPort("joint_offsets").Eval(ctx)
+            ctrl.GetInputPort("control_vector").FixValue(ctx, A @ (q - goal))
+            sim.AdvanceTo(t0 + k + 0.5)
+            qs.append(ctrl.GetOutputPort("joint_offsets").Eval(ctx).copy())
+        return np.array(qs)
+
+    sim = Simulator(ctrl)
+    ctx = sim.get_mutable_context()
+    ctrl.GetInputPort("enable").FixValue(ctx, [1.0])
+    run(sim, ctx, 0.0, 4)                       # probes done, servoing
+    clone = ctx.Clone()
+    assert clone.get_discrete_state().num_groups() == 2    # update count, last enable
+    frozen = ctrl.GetOutputPort("jacobian").Eval(clone).copy()
+    ahead = run(sim, ctx, 4.0, 5)
+    np.testing.assert_array_equal(ctrl.GetOutputPort("jacobian").Eval(clone), frozen)
+    assert ctrl.GetOutputPort("controller_updates").Eval(clone)[0] == 4
+    assert ctrl.GetOutputPort("controller_updates").Eval(ctx)[0] == 9
+    sim2 = Simulator(ctrl, clone)
+    np.testing.assert_array_equal(run(sim2, clone, 4.0, 5), ahead)

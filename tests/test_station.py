@@ -10,7 +10,7 @@ from tanview_drake.evaluation import ground_truth
 from tanview_drake.core import puma
 from tanview_drake.experiments import render
 from tanview_drake.sim.scenario import load_scenario
-from tanview_drake.sim.station import camera_model, make_station, set_initial_joints
+from tanview_drake.sim.station import PlantState, camera_model, joint_angles, make_station, set_initial_joints
 
 LOW_RES = "camera: {width: 160, height: 120}"
 HOLD_TOL_DEG = 0.1
@@ -39,7 +39,25 @@ def test_ports(built):
     for name in ("color_image", "plant_state", "body_poses", "query_object"):
         station.GetOutputPort(name)
     assert station.GetInputPort("joint_desired_state").size() == 12
-    assert station.GetOutputPort("plant_state").size() == 12
+    assert station.GetOutputPort("plant_state").size() == len(PlantState.get_fields())
+
+
+def test_plant_state_is_laid_out_as_PlantState(built):
+    """q1..q6 then v1..v6, in the arm's joint order (joint 1 at the base)."""
+    station, _ = built
+    q = np.deg2rad([1.0, 80.0, -95.0, 4.0, 70.0, 6.0])
+    v = np.array([0.1, -0.2, 0.3, -0.4, 0.5, -0.6])
+    ctx = _fresh(station, q)
+    plant = station.GetSubsystemByName("plant")
+    plant.SetVelocities(plant.GetMyMutableContextFromRoot(ctx), v)
+    x = PlantState(station.GetOutputPort("plant_state").Eval(ctx))
+    assert (x.q1, x.q5, x.q6) == pytest.approx((q[0], q[4], q[5]))
+    assert (x.v2, x.v4) == pytest.approx((v[1], v[3]))
+    np.testing.assert_allclose(joint_angles(station.GetOutputPort("plant_state").Eval(ctx)), q)
+    # The view's names follow the plant's own state names, joint by joint.
+    names = plant.GetStateNames(add_model_instance_prefix=False)
+    assert [n.split("_")[0] for n in names] == [f"joint{j}" for j in range(1, 7)] * 2
+    assert [f[0] for f in PlantState.get_fields()] == ["q"] * 6 + ["v"] * 6
 
 
 def test_holds_the_initial_pose_and_reaches_a_nearby_command(scenario, built):
@@ -51,7 +69,7 @@ def test_holds_the_initial_pose_and_reaches_a_nearby_command(scenario, built):
     # sample the state along the hold, not only at its end
     for t in np.linspace(0.1, 1.0, 10):
         sim.AdvanceTo(t)
-        q = station.GetOutputPort("plant_state").Eval(ctx)[:6]
+        q = joint_angles(station.GetOutputPort("plant_state").Eval(ctx))
         assert np.all(np.abs(np.degrees(q - q0)) < HOLD_TOL_DEG), (t, np.degrees(q - q0))
 
     q1 = q0.copy()

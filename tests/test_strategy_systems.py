@@ -9,7 +9,7 @@ from tanview_drake.core import affine
 from tanview_drake.systems.adaptive_controller import AdaptiveController
 from tanview_drake.systems.affine_estimator import FRAME_FAILED, FRAME_NONE, FRAME_READY, AffineEstimator
 from tanview_drake.systems.c_evaluator import CEvaluator
-from tanview_drake.systems.port_types import AffineFrameValue
+from tanview_drake.systems.port_types import AffineFrameValue, Projection
 from tanview_drake.systems.reorientation_supervisor import (PHASE_CODE, ReorientationSupervisor, SupervisorParams,
                                                     procrustes_minimum)
 from tanview_drake.core import puma
@@ -55,7 +55,10 @@ def test_affine_estimator_records_builds_and_outputs_projection():
     sim.AdvanceTo(t + 0.5)
     assert est.GetOutputPort("frame_status").Eval(ctx)[0] == FRAME_READY
     assert est.GetOutputPort("projection_valid").Eval(ctx)[0] == 1.0
-    Pi, o = affine.vector_to_pi(est.GetOutputPort("projection").Eval(ctx))
+    p = Projection(est.GetOutputPort("projection").Eval(ctx))
+    Pi = np.array([[p.pi_00, p.pi_01, p.pi_02], [p.pi_10, p.pi_11, p.pi_12]])
+    o = np.array([p.o_u, p.o_v])
+    np.testing.assert_array_equal(affine.pi_to_vector(Pi, o), est.GetOutputPort("projection").Eval(ctx))
     value = est.GetOutputPort("affine_frame").Eval(ctx)
     frame, msg = value.frame, value.message
     uv = ortho_uv(rot_x(0.3))
