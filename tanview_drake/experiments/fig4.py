@@ -11,13 +11,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import ImageRgba8U
 
 from ..core import affine
 from ..core import puma
 from ..vision import contour_point as tangent
-from pydrake.systems.framework import DiagramBuilder
-
 from ..systems.port_types import AffineFrameValue
 from ..sim.diagram import tangent_spec
 from ..sim.station import make_station
