@@ -1,9 +1,11 @@
 """Drake LeafSystem wrapper around :func:`tanview_drake.vision.blobs.track_frame`.
 
-Wire ``RgbdSensor.color_image_output_port()`` straight into ``color_image``:
-the frame is rendered only when this system reads it, which happens only in
-its own periodic discrete update (default 30 Hz).  The outputs are computed
-from the discrete state, so they are sampled-and-held between updates.
+Wire ``RgbdSensor.color_image_output_port()`` into ``color_image`` through
+``ImageNoise`` (an output port, no state: :func:`tanview_drake.sim.tracking.
+add_light_tracking` does both): the frame is rendered only when this system
+reads it, which happens only in its own periodic discrete update (default
+30 Hz).  The outputs are computed from the discrete state, so they are
+sampled-and-held between updates.
 
 Ports
 -----
