@@ -111,12 +111,15 @@ class BroydenState:
     warning: str = ""
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, np.ndarray):
-                a = np.array(v, dtype=float)
-                a.flags.writeable = False
-                object.__setattr__(self, f.name, a)
+        for name in _ARRAY_FIELDS:
+            v = getattr(self, name)
+            # An array already frozen here owns its data and has no writable alias: keep it.
+            if v is None or (isinstance(v, np.ndarray) and not v.flags.writeable and v.base is None
+                             and v.dtype == float):
+                continue
+            a = np.array(v, dtype=float)
+            a.flags.writeable = False
+            object.__setattr__(self, name, a)
 
     @staticmethod
     def initial(params: BroydenParams) -> "BroydenState":
@@ -155,6 +158,7 @@ class BroydenState:
         }
 
 
+_ARRAY_FIELDS = ("J", "q", "last_step", "servo_step", "y_last", "y_ref", "q_ref", "probe_J", "best_probe_J")
 _replace = dataclasses.replace
 
 
