@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core import puma
+from ..core import broyden, puma
 
 DEFAULT_SCENARIO = Path(__file__).parent / "scenarios" / "default.yaml"
 
@@ -212,15 +212,15 @@ class ControllerParams:
         set as Theorem 1 but a regular root, so the Broyden steps do not stall near the goal.
         paper: Theorem 1's C_1, C_2 (Eq. 3) themselves, as the paper did.""", "", None,
         choices=RESIDUALS)
-    probe_deg: float = param(2.0, """Size of the exploratory move of each of joints 5 and 6 that
+    probe_deg: float = param(broyden.PROBE_STEP_DEG, """Size of the exploratory move of each of joints 5 and 6 that
         gives the initial Jacobian by finite differences (no prior estimate, Lemma 1); doubled, up
         to max_step_deg, while that Jacobian is ill-conditioned.""", "deg", POSITIVE,
         also="<= max_step_deg")
-    max_step_deg: float = param(8.0, """Largest joint move per control period (norm over joints 5
+    max_step_deg: float = param(broyden.MAX_STEP_DEG, """Largest joint move per control period (norm over joints 5
         and 6); longer Newton steps are shortened to it.""", "deg", Range(0.0, 90.0, lo_open=True))
-    min_update_deg: float = param(0.02, """Moves shorter than this do not update the Broyden
+    min_update_deg: float = param(broyden.MIN_UPDATE_STEP_DEG, """Moves shorter than this do not update the Broyden
         Jacobian: they mostly measure tracking noise.""", "deg", NON_NEGATIVE)
-    max_condition: float = param(1e4, """Largest accepted condition number of the 2x2 Jacobian
+    max_condition: float = param(broyden.MAX_CONDITION, """Largest accepted condition number of the 2x2 Jacobian
         estimate; an update beyond it is rejected and the last good Jacobian kept.""", "",
         Range(1.0, None, lo_open=True))
     tolerance: float = param(2e-3, """Convergence threshold (Step 7) on |s| (residual: signed) or
