@@ -14,8 +14,8 @@ Usage: .venv/bin/python benchmarks/bench_explore.py [--width 640 --height 480 --
 import argparse
 import time
 
+from tanview_drake import load_scenario
 from tanview_drake.experiments import explore
-from tanview_drake.sim.scenario import load_scenario
 
 
 def main():

@@ -13,12 +13,10 @@ import time
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
+from tanview_drake import AdaptiveController, CEvaluator, load_scenario
 from tanview_drake.core import affine
-from tanview_drake.systems.adaptive_controller import AdaptiveController
-from tanview_drake.systems.c_evaluator import CEvaluator
-from tanview_drake.experiments.fig4 import KinematicCamera
 from tanview_drake.experiments.render import tracked_station
-from tanview_drake.sim.scenario import load_scenario
+from tanview_drake.sim.kinematic_camera import KinematicCamera
 
 
 def median_time(fn, n):

@@ -61,7 +61,8 @@ def main():
     print(f"  of which detect_blobs:       median {dmed:.3f} ms, p95 {dp95:.3f} ms")
     try:
         from pydrake.systems.sensors import ImageRgba8U
-        from tanview_drake.systems.light_tracker import LightTracker
+
+        from tanview_drake import LightTracker
         sysm = LightTracker(5, expected_size=(W, H))
         ctx = sysm.CreateDefaultContext()
         imgs = []

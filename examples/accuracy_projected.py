@@ -5,8 +5,8 @@ accuracy figures come from the rendered pipeline).
 """
 import json
 
+from tanview_drake import load_scenario
 from tanview_drake.experiments.accuracy import run_accuracy
-from tanview_drake.sim.scenario import load_scenario
 
 scenario = load_scenario()
 result = run_accuracy(scenario, n_runs=3, camera="projected", noise_px=0.05, seed=1)

@@ -3,8 +3,8 @@
 
     python examples/explore_tangential.py      # a few minutes at 640x480; writes out/examples/explore
 """
+from tanview_drake import load_scenario
 from tanview_drake.experiments import explore
-from tanview_drake.sim.scenario import load_scenario
 
 scenario = load_scenario()
 result = explore.run_explore(scenario, range_deg=30.0, comparison_deg=10.0)

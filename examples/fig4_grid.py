@@ -3,13 +3,9 @@ projects to a row, from tracked rendered lights (a coarse 11x11 grid here).
 
     python examples/fig4_grid.py                # writes out/examples/fig4_grid.png
 """
-import numpy as np
-
-from tanview_drake.experiments import accuracy
-from tanview_drake.experiments import fig4
-from tanview_drake.experiments import outputs
-from tanview_drake.experiments.commands import figure_surfaces
-from tanview_drake.sim.scenario import load_scenario
+from tanview_drake import load_scenario
+from tanview_drake.experiments import accuracy, fig4, outputs
+from tanview_drake.viz.fig4_figures import figure_surfaces
 
 scenario = load_scenario(data="camera: {width: 320, height: 240}")
 grid = fig4.compute_grid(scenario, accuracy.goal_pose(scenario), span_deg=20.0, n=11)

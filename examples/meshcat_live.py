@@ -2,12 +2,14 @@
 
     python examples/meshcat_live.py            # open the printed URL in a browser
 """
-from tanview_drake.experiments import reorient as report
-from tanview_drake.viz import meshcat as visualization
-from tanview_drake.sim.scenario import load_scenario
+from tanview_drake import load_scenario
+from tanview_drake.cli.commands import reorient_and_report
+from tanview_drake.viz.meshcat import start_meshcat
 
-meshcat = visualization.start_meshcat("localhost")
+meshcat = start_meshcat("localhost")
 print("Meshcat:", meshcat.web_url())
-summary = report.reorient_and_report(load_scenario(), "out/examples/meshcat", meshcat=meshcat, replay=True)
+# The command's own composition: the run with Meshcat's Recorder as its hooks, then report.png,
+# replay.html, summary.json.
+summary = reorient_and_report(load_scenario(), "out/examples/meshcat", meshcat=meshcat, replay=True)
 print(summary["table"])
 print("replay: out/examples/meshcat/replay.html")

@@ -2,8 +2,8 @@
 
     python examples/render_lights.py            # writes out/examples/render/render.png
 """
+from tanview_drake import load_scenario
 from tanview_drake.experiments.render import render_tracked
-from tanview_drake.sim.scenario import load_scenario
 
 scenario = load_scenario()  # the packaged default; pass a YAML file to change anything
 report = render_tracked(scenario, "out/examples/render")

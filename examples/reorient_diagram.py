@@ -5,8 +5,7 @@ ports: the same systems `tanview reorient` uses, without the CLI.
 """
 import numpy as np
 
-from tanview_drake.sim.diagram import build_reorientation_diagram, simulate
-from tanview_drake.sim.scenario import load_scenario
+from tanview_drake import build_reorientation_diagram, load_scenario, simulate
 
 scenario = load_scenario(data="camera: {width: 320, height: 240}")  # quicker at low resolution
 d = build_reorientation_diagram(scenario)

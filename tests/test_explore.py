@@ -268,7 +268,7 @@ def test_explore_command_low_resolution(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def low_res_contour():
-    from tanview_drake.experiments.fig4 import KinematicCamera
+    from tanview_drake.sim.kinematic_camera import KinematicCamera
     from tanview_drake.sim.diagram import tangent_spec
     from tanview_drake.sim.scenario import load_scenario
     s = load_scenario(data=LOW)
@@ -313,7 +313,7 @@ def test_contour_point_modes_from_the_initial_image(low_res_contour):
     """--tangent-angle picks the smooth contour point with that tangent (its fit quality is
     reported); --point snaps to the silhouette; a --line point outside the image is refused."""
     import dataclasses
-    from tanview_drake.experiments.fig4 import KinematicCamera
+    from tanview_drake.sim.kinematic_camera import KinematicCamera
     s, spec, c = low_res_contour
     img = KinematicCamera(s).render(s.initial_q())
     def with_point(**kw):

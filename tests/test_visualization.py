@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tanview_drake.experiments import reorient as report
+from tanview_drake.cli import commands
 from tanview_drake.viz import meshcat as visualization
 from tanview_drake.sim.scenario import load_scenario
 
@@ -66,7 +66,7 @@ def test_meshcat_answers_on_localhost_only():
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("vis")
-    summary = report.reorient_and_report(load_scenario(data=SMALL), out)
+    summary = commands.reorient_and_report(load_scenario(data=SMALL), out)
     return out, summary
 
 

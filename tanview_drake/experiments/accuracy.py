@@ -158,4 +158,16 @@ def run_accuracy(s, n_runs: int = 20, workers: int = 1, camera: str = "rendered"
             "summary": summary, "runs": records}
 
 
-__all__ = ["goal_pose", "start_poses", "run_accuracy", "one_run", "summarize", "public"]
+__all__ = ["goal_pose", "start_poses", "run_accuracy", "accuracy_experiment", "one_run", "summarize", "public"]
+
+
+def accuracy_experiment(s, out_dir, n_runs: int = 20, workers: int = 1, camera: str = "rendered",
+                        noise_px: float = 0.05, seed: int = 0, on_result=None, meshcat=None) -> dict:
+    """`run_accuracy`, its result written to `out_dir`/accuracy.json (the directory is checked
+    before anything runs). Returns the result."""
+    from . import outputs
+    out = outputs.prepare_dir(out_dir)
+    res = run_accuracy(s, n_runs=n_runs, workers=workers, camera=camera, noise_px=noise_px, seed=seed,
+                       on_result=on_result, meshcat=meshcat)
+    outputs.write_json(out / "accuracy.json", res)
+    return res

@@ -19,7 +19,7 @@ Steps 1–8, then the supervisor's `tangential` phase (joint 4: q4r -> q4r - ran
   apparent curvature = K / κ_n(line of sight), times Z / f in pixels).
 
 The images are not logged during the simulation: each sample's image is re-rendered at the
-logged joint angles (`fig4.KinematicCamera`) and its lights are re-tracked by the tracker's own
+logged joint angles (`sim.kinematic_camera.KinematicCamera`) and its lights are re-tracked by the tracker's own
 `blobs.track_frame`, identities carried from the run's tracker log. Pure-numpy helpers (surface
 geometry of an ellipsoid, affine triangulation, contour distance) come first; they know nothing of
 Drake.
@@ -358,7 +358,7 @@ def check_contour_point(s, image=None, camera=None) -> tangent.TangentMeasuremen
     from ..sim.diagram import tangent_spec
     if image is None:
         if camera is None:
-            from .fig4 import KinematicCamera
+            from ..sim.kinematic_camera import KinematicCamera
             camera = KinematicCamera(s)
         image = camera.render(s.initial_q())
     spec = tangent_spec(s)
@@ -437,11 +437,12 @@ def _range_info(requested_deg, q_ref, joint, samples_deg):
 
 
 def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample_every: int = 3,
-                on_progress=None, meshcat=None, camera=None, params: ExploreParams | None = None,
-                replay: bool = True) -> dict:
+                on_progress=None, camera=None, params: ExploreParams | None = None,
+                diagram_hook=None, before_run=None, after_run=None, realtime_rate: float | None = None) -> dict:
     """Re-orientation, then the tangential motion and the comparison, then the measurements.
-    `on_progress(fraction, note)`; `camera` a fig4.KinematicCamera to reuse. Returns a dict
-    (JSON-ready apart from keys starting with "_")."""
+    `on_progress(fraction, note)`; `camera` a sim.kinematic_camera.KinematicCamera to reuse;
+    `diagram_hook`, `before_run(d)`, `after_run(d, context)` attach a viewer or recorder (made by
+    the caller, e.g. viz.meshcat.Recorder). Returns a dict (JSON-ready apart from keys starting with "_")."""
     from ..sim.diagram import run_reorientation
 
     p = params or ExploreParams()
@@ -450,12 +451,7 @@ def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample
     # Steps 1-8 take about 28 s of simulated time; each sweep q -> q-r -> q+r -> q is 4 r of travel
     # in quintic blends whose peak speed is the tangential speed (10 deg/s): 7.5 r / 10 s.
     expected_sim = 28.5 + 0.75 * (range_deg + comparison_deg)
-    hooks = [_log_hook(s)]
-    recorder = None
-    if meshcat is not None or replay:
-        from ..viz import meshcat as visualization
-        recorder = visualization.Recorder(meshcat, record=replay, scenario=s)
-        hooks.append(recorder.hook)
+    hooks = [_log_hook(s)] + ([diagram_hook] if diagram_hook is not None else [])
 
     def hook(builder, d):
         for h in hooks:
@@ -465,20 +461,13 @@ def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample
         s, meshcat=None, tangential_range_deg=range_deg, keep_images=False, diagram_hook=hook,
         supervisor_overrides={"comparison_joint": 4, "comparison_range": np.deg2rad(comparison_deg)},
         on_progress=lambda t, ph: prog(min(0.8, 0.8 * t / expected_sim), f"t={t:.0f}s {ph}"),
-        before_run=None if recorder is None else recorder.start,
-        realtime_rate=1.0 if meshcat is not None else None)
-    replay_html = None
-    if recorder is not None:
-        recorder.finish()
-        if replay:
-            replay_html = recorder.static_html()
+        before_run=before_run, after_run=after_run, realtime_rate=realtime_rate)
     frame = None
     if run["converged"]:
         d = run["_diagram"]
         frame = d.estimator.GetOutputPort("affine_frame").Eval(d.estimator.GetMyContextFromRoot(run["_context"])).frame
     out = analyse(s, run, run["_logs"], frame, range_deg, comparison_deg, sample_every, prog, camera, p)
     out["_run"] = run
-    out["_replay_html"] = replay_html
     out["wall_time_s"] = float(time.perf_counter() - wall0)
     prog(1.0, "done")
     return out
@@ -489,7 +478,7 @@ def analyse(s, run: dict, logs: dict, frame, range_deg: float, comparison_deg: f
     """The measurements of `run_explore` on a finished run: `run` (run_reorientation's result),
     `logs` ({name: (times, data)} with light_uv and light_valid) and the run's affine frame."""
     from ..vision import blobs
-    from .fig4 import KinematicCamera
+    from ..sim.kinematic_camera import KinematicCamera
     from ..sim.diagram import tangent_spec
     from ..sim.station import camera_model
     p = params or ExploreParams()

@@ -6,6 +6,7 @@ T_p(S) along an image row there and for other orientations of [u v] (the valleys
 The grid is rendered kinematically (the arm is placed at each pose, no dynamics): every frame is
 rendered by the station's RgbdSensor and tracked by the LightTracker's own `track_frame`, in a
 serpentine order so that light identities carry from frame to frame."""
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,26 +20,10 @@ from ..vision import contour_point as tangent
 from ..systems.light_tracker import LightTracker
 from ..systems.port_types import AffineFrameValue
 from ..sim.diagram import tangent_spec
-from ..sim.station import make_station
+from ..sim.kinematic_camera import KinematicCamera
+from . import outputs
 
 LIMIT_MARGIN_DEG = 0.5
-
-
-class KinematicCamera:
-    """Render the station's camera at given joint angles."""
-
-    def __init__(self, s):
-        self.s = s
-        self.station, self.camera = make_station(s)
-        self.context = self.station.CreateDefaultContext()
-        self.plant = self.station.GetSubsystemByName("plant")
-        self._pc = self.plant.GetMyMutableContextFromRoot(self.context)
-        self.station.GetInputPort("joint_desired_state").FixValue(self.context, np.zeros(12))
-        self._port = self.station.GetOutputPort("color_image")
-
-    def render(self, q) -> np.ndarray:
-        self.plant.SetPositions(self._pc, np.asarray(q, float))
-        return np.array(self._port.Eval(self.context).data, copy=True)
 
 
 class TrackedSequence:
@@ -201,3 +186,60 @@ def key_numbers(g: Fig4Grid) -> dict:
         "unreachable_fraction": float(1.0 - g.reachable.mean()),
         "affine_sigma43": float(g.frame.sigma_ratio_43),
     }
+
+
+# ---------------------------------------------------------------------------------------------
+# The `tanview fig4` experiment and the background of Figure 4(j)
+
+
+@dataclass
+class Fig4Result:
+    """What `run_fig4` measured: the key numbers (also in fig4.json), the row-aligned grid around
+    the goal (Figure 4(a),(b), valleys), the grid around the strategy's path and its run ((c)-(f))."""
+    key: dict
+    row_aligned: Fig4Grid
+    run_grid: Fig4Grid
+    run: dict
+
+
+def run_fig4(s, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=None,
+             on_progress: Callable[[int, int], None] | None = None) -> Fig4Result:
+    """Figure 4(a)-(f)'s data: C1, C2 over joints 5, 6 around the pose where T_p(S) projects to a
+    row, then one run of Steps 1-8 from the initial pose and a grid that covers its path. Writes
+    fig4_row_aligned.npz, fig4_run.npz and fig4.json to `out_dir`; `on_progress(done, total)` counts
+    grid poses over both grids; `meshcat` shows the run live."""
+    from ..sim.diagram import run_reorientation
+    from .accuracy import goal_pose
+    out = outputs.prepare_dir(out_dir)
+    total = 2 * n * n
+    done = [0]
+
+    def tick(k: int, _total: int) -> None:
+        if on_progress is not None:
+            on_progress(done[0] + k, total)
+    g_row = compute_grid(s, goal_pose(s), span_deg=span_deg, n=n, on_progress=tick)
+    done[0] = n * n
+    run = run_reorientation(s, meshcat=meshcat)
+    # The run's grid covers its path: centred between start and end, wide enough for both.
+    d = np.asarray(run["final_joints_deg"][4:6]) - np.degrees(s.initial_q()[4:6])
+    g_run = compute_grid(s, s.initial_q(), span_deg=max(span_deg, abs(d[0]) / 2 + 8), n=n,
+                         extra_tangent_deg=(), on_progress=tick, grid_offset_deg=d / 2,
+                         span6_deg=max(span_deg, abs(d[1]) / 2 + 8))
+    if on_progress is not None:
+        on_progress(total, total)
+    key = key_numbers(g_row)
+    key["strategy_run"] = {k: run[k] for k in ("converged", "control_updates", "tangent_plane_error_deg",
+                                               "rod_angle_deg", "final_joints_deg")}
+    key["grid"] = {"n": n, "span_deg": span_deg, "resolution": [s.camera.width, s.camera.height]}
+    for name, g in (("row_aligned", g_row), ("run", g_run)):
+        outputs.write_npz(out / f"fig4_{name}.npz", q5_deg=g.q5_deg, q6_deg=g.q6_deg, C1=g.C1, C2=g.C2, s1=g.s1,
+                          s2=g.s2, reachable=g.reachable, tangent_angles_deg=g.tangent_angles_deg)
+    outputs.write_json(out / "fig4.json", key)
+    return Fig4Result(key, g_row, g_run, run)
+
+
+def goal_grid(s, goal_joints_deg) -> Fig4Grid:
+    """Figure 4(j)'s background: √(C1² + C2²) around the accuracy experiment's goal pose, from the
+    lights' true projections (a view of the function, not a measurement): seconds instead of
+    rendering ~1000 frames."""
+    return compute_grid(s, np.deg2rad(goal_joints_deg), span_deg=45.0, n=31, extra_tangent_deg=(), projected=True)

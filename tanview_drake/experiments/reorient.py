@@ -1,11 +1,11 @@
-"""`tanview reorient`: run the strategy, write summary.json, the initial and final images, the
-report figure and the replay, and print a short table."""
+"""`tanview reorient`: run the strategy (Steps 1-8), write summary.json and the initial and final
+images, and make the short table the CLI prints (the report figure and the replay are viz's)."""
+from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
-from . import outputs
 from ..sim.diagram import public, run_reorientation
+from ..sim.scenario import Scenario
+from . import outputs
 
 SUMMARY_KEYS = ("converged", "phase", "reason", "phases", "control_updates", "sim_time_s", "wall_time_s",
                 "residual", "final_joints_deg", "final_C", "final_s", "tangent_plane_error_deg",
@@ -20,7 +20,7 @@ def summary_table(r: dict) -> str:
         f"phases                  {phases}",
         f"control updates         {r['control_updates']}",
         f"residual                {r['residual']}",
-        f"final joints 4-6 (deg)  " + "  ".join(f"{q:8.3f}" for q in r["final_joints_deg"][3:]),
+        "final joints 4-6 (deg)  " + "  ".join(f"{q:8.3f}" for q in r["final_joints_deg"][3:]),
         f"final C1, C2            {r['final_C'][0]:.3e}  {r['final_C'][1]:.3e}",
         f"tangent-plane error     {r['tangent_plane_error_deg']:.3f} deg (ground truth, evaluation only)",
         f"rod angle               {r['rod_angle_deg']:.3f} deg (from the final image)",
@@ -29,7 +29,10 @@ def summary_table(r: dict) -> str:
     return "\n".join(rows)
 
 
-def write_run(r: dict, out: Path, name: str = "summary.json") -> dict:
+def write_run(r: dict, out: Path, files: dict[str, str] | None = None, name: str = "summary.json") -> dict:
+    """Write the run's initial and final images and its summary (JSON) to `out`; `files` names the
+    other files already written there for this run (e.g. {"report": "report.png"}), listed in the
+    summary. Returns the summary."""
     summary = {k: r.get(k) for k in SUMMARY_KEYS}
     if r.get("_image0") is not None:
         outputs.write_png(out / "initial.png", r["_image0"])
@@ -37,37 +40,27 @@ def write_run(r: dict, out: Path, name: str = "summary.json") -> dict:
     if r.get("_image_final") is not None:
         outputs.write_png(out / "final.png", r["_image_final"])
         summary["final_image"] = "final.png"
-    from ..viz import plots
-    outputs.save_figure(out / "report.png", plots.run_report(r))
-    summary["report"] = "report.png"
+    summary.update(files or {})
     outputs.write_json(out / name, summary)
     return summary
 
 
-def reorient_and_report(s, out_dir, meshcat=None, replay: bool = True, on_progress=None) -> dict:
-    """Run, write the outputs and return the summary (with a printable "table"). `meshcat`: watch
-    live (the run is then paced at real time); `replay`: write replay.html."""
-    out = outputs.prepare_dir(out_dir)
-    recorder = None
-    if replay or meshcat is not None:
-        from ..viz import meshcat as visualization
-        recorder = visualization.Recorder(meshcat, record=replay, scenario=s)
-    from .progress import Progress
-    with Progress(1.0, "reorient") as bar:
-        # The recorder's hook adds the MeshcatVisualizer itself, so the station gets no meshcat.
-        r = run_reorientation(s, meshcat=None,
-                              # a default run takes about 30 s of simulated time
-                              on_progress=lambda t, ph: bar.update(min(0.95, t / 30.0), f"t={t:.0f}s {ph}"),
-                              diagram_hook=None if recorder is None else recorder.hook,
-                              before_run=None if recorder is None else recorder.start,
-                              realtime_rate=1.0 if meshcat is not None else None)
-        bar.update(1.0, "done")
-    if recorder is not None:
-        recorder.finish()
-    summary = write_run(r, out)
-    if recorder is not None and replay:
-        outputs.write_bytes(out / "replay.html", recorder.static_html().encode())
-        summary["replay"] = "replay.html"
-        outputs.write_json(out / "summary.json", summary)
-    summary["table"] = summary_table(public(r)) + f"\noutputs                 {out}"
-    return summary
+def reorient(s: Scenario, diagram_hook: Callable | None = None, before_run: Callable | None = None,
+             after_run: Callable | None = None, realtime_rate: float | None = None,
+             on_progress: Callable[[float, str], None] | None = None) -> dict:
+    """Run Steps 1-8 from the scenario's initial pose and return run_reorientation's result.
+    `diagram_hook`, `before_run(d)`, `after_run(d, context)` attach a viewer or recorder (e.g.
+    viz.meshcat.Recorder's; the station itself gets no Meshcat); `on_progress(fraction, note)`."""
+    prog = on_progress or (lambda f, note: None)
+    r = run_reorientation(s, meshcat=None,
+                          # a default run takes about 30 s of simulated time
+                          on_progress=lambda t, ph: prog(min(0.95, t / 30.0), f"t={t:.0f}s {ph}"),
+                          diagram_hook=diagram_hook, before_run=before_run, after_run=after_run,
+                          realtime_rate=realtime_rate)
+    prog(1.0, "done")
+    return r
+
+
+def table(summary: dict, out: Path) -> str:
+    """The printable table of a run's summary and where its outputs are."""
+    return summary_table(public(summary)) + f"\noutputs                 {out}"

@@ -2,14 +2,14 @@
 the Meshcat scene (`PHASE_COLORS`), `shade_phases`, the run report figure `run_report(result)` and
 `joint_path_over_contours` for the joint-space figures (paper, Figure 4(j)).
 
-Only the Agg backend is used (no display needed); nothing here feeds back into a simulation."""
+Figures are `matplotlib.figure.Figure` objects, never pyplot's: importing this module leaves
+matplotlib's backend alone, and a figure is freed when its last reference goes (no display needed).
+Nothing here feeds back into a simulation."""
 
 import matplotlib
-
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
 # Phase colours (RGB in [0, 1]); the Meshcat scene colours its T_p(S) patch with the same ones.
 PHASE_COLORS = {
@@ -67,11 +67,6 @@ RC = {
 def style():
     """The common look, as a context manager: `with plots.style(): fig = ...`."""
     return matplotlib.rc_context(RC)
-
-
-def apply_style() -> None:
-    """The common look, set globally (for scripts that make many figures)."""
-    matplotlib.rcParams.update(RC)
 
 
 def phase_color(name: str):
@@ -286,5 +281,5 @@ def joint_path_over_contours(ax, q5_grid_deg, q6_grid_deg, Z, path_q5_deg, path_
     return ax
 
 
-__all__ = ["style", "apply_style", "shade_phases", "content_box", "run_report", "joint_path_over_contours",
+__all__ = ["style", "shade_phases", "content_box", "run_report", "joint_path_over_contours",
            "PHASE_COLORS", "PHASE_LABELS"]
