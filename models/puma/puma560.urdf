@@ -3,17 +3,25 @@
      SI units, with the PUMA 560's joint limits. The paper used a PUMA 760, whose limits it
      does not give. The 560's +/-100 deg on joint 5 is kept, NOT widened: the 90 deg wrist
      bend that puts joint 6 on the optical ray leaves 10 deg of joint-5 headroom on one side,
-     so sweeps and start poses that would pass the limit are refused or shown, never run. -->
-<robot name="puma560">
+     so sweeps and start poses that would pass the limit are refused or shown, never run.
+     Visuals: 'camera' geometry is what the camera renders (perception only); the rest is
+     illustration only (Meshcat): links along their DH offsets that join at the joints. -->
+<robot name="puma560" xmlns:drake="http://drake.mit.edu">
   <material name="puma_grey"><color rgba="0.03 0.03 0.035 1"/></material>
   <material name="pedestal_grey"><color rgba="0.03 0.03 0.03 1"/></material>
+  <material name="link"><color rgba="0.8 0.78 0.72 1"/></material>
+  <material name="housing"><color rgba="0.25 0.36 0.55 1"/></material>
+  <material name="pedestal"><color rgba="0.4 0.4 0.43 1"/></material>
   <link name="base">
     <inertial><mass value="50"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial>
-    <visual><origin xyz="0 0 0.23590"/><geometry><cylinder radius="0.09" length="0.47180"/></geometry><material name="pedestal_grey"/></visual>
+    <visual name="base_camera"><origin xyz="0 0 0.23590"/><geometry><cylinder radius="0.09" length="0.47180"/></geometry><material name="pedestal_grey"/><drake:illustration_properties enabled="false"/></visual>
+    <visual name="base_segment0"><origin xyz="0.00000 0.00000 0.26590" rpy="0 0 0"/><geometry><cylinder radius="0.1" length="0.53180"/></geometry><material name="pedestal"/><drake:perception_properties enabled="false"/></visual>
   </link>
   <link name="link1">
     <inertial><mass value="4.43"/><inertia ixx="0.0218547" ixy="0" ixz="0" iyy="0.0218547" iyz="0" izz="0.014176"/></inertial>
-    <visual><origin xyz="0 0 0"/><geometry><cylinder radius="0.08" length="0.2"/></geometry><material name="puma_grey"/></visual>
+    <visual name="link1_camera"><origin xyz="0 0 0"/><geometry><cylinder radius="0.08" length="0.2"/></geometry><material name="puma_grey"/><drake:illustration_properties enabled="false"/></visual>
+    <visual name="link1_segment0"><origin xyz="0.00000 0.00000 0.60180" rpy="0 0 0"/><geometry><cylinder radius="0.075" length="0.14000"/></geometry><material name="link"/><drake:perception_properties enabled="false"/></visual>
+    <visual name="link1_joint1"><origin xyz="0.00000 0.00000 0.53180" rpy="0 0 0"/><geometry><cylinder radius="0.085" length="0.05000"/></geometry><material name="housing"/><drake:perception_properties enabled="false"/></visual>
   </link>
   <joint name="joint1" type="revolute">
     <parent link="base"/><child link="link1"/>
@@ -24,7 +32,9 @@
   </joint>
   <link name="link2">
     <inertial><mass value="17.4"/><inertia ixx="0.286014" ixy="0" ixz="0" iyy="0.286014" iyz="0" izz="0.03132"/></inertial>
-    <visual><origin xyz="0.21590 0 0" rpy="0 1.570796 0"/><geometry><box size="0.1 0.1 0.43180"/></geometry><material name="puma_grey"/></visual>
+    <visual name="link2_camera"><origin xyz="0.21590 0 0" rpy="0 1.570796 0"/><geometry><box size="0.1 0.1 0.43180"/></geometry><material name="puma_grey"/><drake:illustration_properties enabled="false"/></visual>
+    <visual name="link2_segment0"><origin xyz="0.21590 0.00000 0.00000" rpy="0 1.570796 0"/><geometry><cylinder radius="0.06" length="0.43180"/></geometry><material name="link"/><drake:perception_properties enabled="false"/></visual>
+    <visual name="link2_joint2"><origin xyz="0.00000 0.00000 0.00000" rpy="0 0 0"/><geometry><cylinder radius="0.1" length="0.24000"/></geometry><material name="housing"/><drake:perception_properties enabled="false"/></visual>
   </link>
   <joint name="joint2" type="revolute">
     <parent link="link1"/><child link="link2"/>
@@ -35,7 +45,10 @@
   </joint>
   <link name="link3">
     <inertial><mass value="4.8"/><inertia ixx="0.013326" ixy="0" ixz="0" iyy="0.013326" iyz="0" izz="0.00864"/></inertial>
-    <visual><origin xyz="0 0 0.07502"/><geometry><cylinder radius="0.06" length="0.15005"/></geometry><material name="puma_grey"/></visual>
+    <visual name="link3_camera"><origin xyz="0 0 0.07502"/><geometry><cylinder radius="0.06" length="0.15005"/></geometry><material name="puma_grey"/><drake:illustration_properties enabled="false"/></visual>
+    <visual name="link3_segment0"><origin xyz="0.00000 0.00000 0.07502" rpy="0 0 0"/><geometry><cylinder radius="0.055" length="0.15005"/></geometry><material name="link"/><drake:perception_properties enabled="false"/></visual>
+    <visual name="link3_segment1"><origin xyz="0.01015 0.00000 0.15005" rpy="0 1.570796 0"/><geometry><cylinder radius="0.055" length="0.02030"/></geometry><material name="link"/><drake:perception_properties enabled="false"/></visual>
+    <visual name="link3_joint3"><origin xyz="0.00000 0.00000 0.00000" rpy="0 0 0"/><geometry><cylinder radius="0.08" length="0.14000"/></geometry><material name="housing"/><drake:perception_properties enabled="false"/></visual>
   </link>
   <joint name="joint3" type="revolute">
     <parent link="link2"/><child link="link3"/>
@@ -46,7 +59,9 @@
   </joint>
   <link name="link4">
     <inertial><mass value="0.82"/><inertia ixx="0.0130688" ixy="0" ixz="0" iyy="0.0130688" iyz="0" izz="0.000656"/></inertial>
-    <visual><origin xyz="0 0 0.21590"/><geometry><cylinder radius="0.04" length="0.35180"/></geometry><material name="puma_grey"/></visual>
+    <visual name="link4_camera"><origin xyz="0 0 0.21590"/><geometry><cylinder radius="0.04" length="0.35180"/></geometry><material name="puma_grey"/><drake:illustration_properties enabled="false"/></visual>
+    <visual name="link4_segment0"><origin xyz="0.00000 0.00000 0.21590" rpy="0 0 0"/><geometry><cylinder radius="0.045" length="0.43180"/></geometry><material name="link"/><drake:perception_properties enabled="false"/></visual>
+    <visual name="link4_joint4"><origin xyz="0.00000 0.00000 0.00000" rpy="0 0 0"/><geometry><cylinder radius="0.055" length="0.06000"/></geometry><material name="housing"/><drake:perception_properties enabled="false"/></visual>
   </link>
   <joint name="joint4" type="revolute">
     <parent link="link3"/><child link="link4"/>
@@ -57,7 +72,8 @@
   </joint>
   <link name="link5">
     <inertial><mass value="0.34"/><inertia ixx="0.000317333" ixy="0" ixz="0" iyy="0.000317333" iyz="0" izz="0.000272"/></inertial>
-    <visual><origin xyz="0 0 0"/><geometry><sphere radius="0.04"/></geometry><material name="puma_grey"/></visual>
+    <visual name="link5_camera"><origin xyz="0 0 0"/><geometry><sphere radius="0.04"/></geometry><material name="puma_grey"/><drake:illustration_properties enabled="false"/></visual>
+    <visual name="link5_joint5"><origin xyz="0.00000 0.00000 0.00000" rpy="0 0 0"/><geometry><cylinder radius="0.05" length="0.11000"/></geometry><material name="housing"/><drake:perception_properties enabled="false"/></visual>
   </link>
   <joint name="joint5" type="revolute">
     <parent link="link4"/><child link="link5"/>
@@ -68,7 +84,8 @@
   </joint>
   <link name="link6">
     <inertial><mass value="0.09"/><inertia ixx="2.325e-05" ixy="0" ixz="0" iyy="2.325e-05" iyz="0" izz="4.05e-05"/></inertial>
-    <visual><origin xyz="0 0 -0.01"/><geometry><cylinder radius="0.03" length="0.02"/></geometry><material name="puma_grey"/></visual>
+    <visual name="link6_camera"><origin xyz="0 0 -0.01"/><geometry><cylinder radius="0.03" length="0.02"/></geometry><material name="puma_grey"/><drake:illustration_properties enabled="false"/></visual>
+    <visual name="link6_joint6"><origin xyz="0.00000 0.00000 0.00000" rpy="0 0 0"/><geometry><cylinder radius="0.035" length="0.03000"/></geometry><material name="housing"/><drake:perception_properties enabled="false"/></visual>
   </link>
   <joint name="joint6" type="revolute">
     <parent link="link5"/><child link="link6"/>
