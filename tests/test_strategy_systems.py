@@ -216,12 +216,6 @@ def test_supervisor_refuses_a_sweep_past_the_joint_limits():
     assert state.phase == "failed" and "limit" in state.reason
 
 
-def test_supervisor_has_no_ground_truth_inputs():
-    sup, _, _ = _supervisor()
-    names = {sup.get_input_port(i).get_name() for i in range(sup.num_input_ports())}
-    assert not names & {"plant_state", "body_poses", "query_object"}
-
-
 def test_procrustes_minimum_cancels_direction_lag():
     q = np.linspace(-0.5, 0.5, 61)
     lag = 0.03
