@@ -1,6 +1,7 @@
 """The `tanview` command line: bad input exits 2 with one line on stderr (in-process and as a real
 process), `tanview render` writes a loadable image and prints the per-light error table, and an
 --out that is a regular file is refused without touching it."""
+import io
 import re
 import subprocess
 import sys
@@ -113,3 +114,28 @@ def test_render_refuses_a_regular_file_as_out(tmp_path, capsys):
     _assert_one_error_line(cap.err, "not a directory")
     assert target.read_bytes() == original
     assert sorted(p.name for p in tmp_path.iterdir()) == before, "nothing half-written"
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_bar_draws_on_a_terminal_only(monkeypatch):
+    from tanview_drake.cli import commands
+    for stream, drawn in ((io.StringIO(), False), (_Terminal(), True)):
+        monkeypatch.setattr(sys, "stderr", stream)
+        with commands.progress_bar(4, "runs") as update:
+            for k in range(1, 5):
+                update(k, f"run {k}")
+        text = stream.getvalue()
+        assert bool(text) == drawn, text
+        if drawn:
+            assert "runs" in text and "100.0%" in text and "run 4" in text
+
+
+def test_help_lists_every_command(capsys):
+    assert cli.main([]) == 2
+    out = capsys.readouterr().out
+    for name in ("render", "reorient", "fig4", "accuracy", "explore"):
+        assert name in out

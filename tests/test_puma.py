@@ -23,7 +23,7 @@ def arm():
 
 
 def _set_joints(plant, ctx, q):
-    for name, qi in zip(puma.JOINT_NAMES, q):
+    for name, qi in zip(puma.JOINT_NAMES, q, strict=True):
         plant.GetJointByName(name).set_angle(ctx, float(qi))
 
 
@@ -67,7 +67,7 @@ def test_committed_urdf_is_the_generated_one():
 
 def test_urdf_joint_limits_are_the_560s(arm):
     plant, _ = arm
-    for name, (lo_deg, hi_deg) in zip(puma.JOINT_NAMES, puma.LIMITS_DEG):
+    for name, (lo_deg, hi_deg) in zip(puma.JOINT_NAMES, puma.LIMITS_DEG, strict=True):
         joint = plant.GetJointByName(name)
         np.testing.assert_allclose(joint.position_lower_limits(), [np.deg2rad(lo_deg)], rtol=0, atol=1e-11)
         np.testing.assert_allclose(joint.position_upper_limits(), [np.deg2rad(hi_deg)], rtol=0, atol=1e-11)

@@ -146,9 +146,12 @@ def urdf_text() -> str:
     # The camera's geometry of each link (unchanged: the renders, and so the results, stay as measured).
     link_vis = {
         1: '<origin xyz="0 0 0"/><geometry><cylinder radius="0.08" length="0.2"/></geometry>',
-        2: f'<origin xyz="{DH_A[1] / 2:.5f} 0 0" rpy="0 {np.pi / 2:.6f} 0"/><geometry><box size="0.1 0.1 {DH_A[1]:.5f}"/></geometry>',
-        3: f'<origin xyz="0 0 {DH_D[2] / 2:.5f}"/><geometry><cylinder radius="0.06" length="{DH_D[2]:.5f}"/></geometry>',
-        4: f'<origin xyz="0 0 {DH_D[3] / 2:.5f}"/><geometry><cylinder radius="0.04" length="{DH_D[3] - 0.08:.5f}"/></geometry>',
+        2: f'<origin xyz="{DH_A[1] / 2:.5f} 0 0" rpy="0 {np.pi / 2:.6f} 0"/>'
+           f'<geometry><box size="0.1 0.1 {DH_A[1]:.5f}"/></geometry>',
+        3: f'<origin xyz="0 0 {DH_D[2] / 2:.5f}"/>'
+           f'<geometry><cylinder radius="0.06" length="{DH_D[2]:.5f}"/></geometry>',
+        4: f'<origin xyz="0 0 {DH_D[3] / 2:.5f}"/>'
+           f'<geometry><cylinder radius="0.04" length="{DH_D[3] - 0.08:.5f}"/></geometry>',
         5: '<origin xyz="0 0 0"/><geometry><sphere radius="0.04"/></geometry>',
         6: '<origin xyz="0 0 -0.01"/><geometry><cylinder radius="0.03" length="0.02"/></geometry>',
     }
@@ -162,7 +165,8 @@ def urdf_text() -> str:
         lo, hi = LIMITS_RAD[i - 1]
         lines += [
             f'  <link name="link{i}">',
-            f'    <inertial><mass value="{LINK_MASS[i - 1]}"/><inertia ixx="{ixx:.6g}" ixy="0" ixz="0" iyy="{iyy:.6g}" iyz="0" izz="{izz:.6g}"/></inertial>',
+            f'    <inertial><mass value="{LINK_MASS[i - 1]}"/><inertia ixx="{ixx:.6g}" ixy="0" ixz="0" '
+            f'iyy="{iyy:.6g}" iyz="0" izz="{izz:.6g}"/></inertial>',
             f'    <visual name="link{i}_camera">{link_vis[i]}<material name="puma_grey"/>'
             '<drake:illustration_properties enabled="false"/></visual>',
             *_illustration(i),
