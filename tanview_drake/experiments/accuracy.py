@@ -8,10 +8,13 @@ supervisor records the view there (tracked lights and contour tangent), the arm 
 random start while the tracker follows the lights, and the strategy drives back."""
 import os
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 
+from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform
 
 from ..vision import blobs
@@ -161,8 +164,9 @@ def run_accuracy(s, n_runs: int = 20, workers: int = 1, camera: str = "rendered"
 __all__ = ["goal_pose", "start_poses", "run_accuracy", "accuracy_experiment", "one_run", "summarize", "public"]
 
 
-def accuracy_experiment(s, out_dir, n_runs: int = 20, workers: int = 1, camera: str = "rendered",
-                        noise_px: float = 0.05, seed: int = 0, on_result=None, meshcat=None) -> dict:
+def accuracy_experiment(s, out_dir: str | Path, n_runs: int = 20, workers: int = 1, camera: str = "rendered",
+                        noise_px: float = 0.05, seed: int = 0, on_result: Callable[[dict], None] | None = None,
+                        meshcat: Meshcat | None = None) -> dict:
     """`run_accuracy`, its result written to `out_dir`/accuracy.json (the directory is checked
     before anything runs). Returns the result."""
     from . import outputs

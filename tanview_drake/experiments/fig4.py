@@ -6,12 +6,14 @@ T_p(S) along an image row there and for other orientations of [u v] (the valleys
 The grid is rendered kinematically (the arm is placed at each pose, no dynamics): every frame is
 rendered by the station's RgbdSensor and tracked by the LightTracker's own `track_frame`, in a
 serpentine order so that light identities carry from frame to frame."""
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from pydrake.common.value import AbstractValue
+from pydrake.geometry import Meshcat
 from pydrake.systems.sensors import ImageRgba8U
 
 from ..core import affine
@@ -21,6 +23,7 @@ from ..systems.light_tracker import LightTracker
 from ..systems.port_types import AffineFrameValue
 from ..sim.diagram import tangent_spec
 from ..sim.kinematic_camera import KinematicCamera
+from ..sim.scenario import Scenario
 from . import outputs
 
 LIMIT_MARGIN_DEG = 0.5
@@ -202,7 +205,7 @@ class Fig4Result:
     run: dict
 
 
-def run_fig4(s, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=None,
+def run_fig4(s: Scenario, out_dir: str | Path, n: int = 41, span_deg: float = 20.0, meshcat: Meshcat | None = None,
              on_progress: Callable[[int, int], None] | None = None) -> Fig4Result:
     """Figure 4(a)-(f)'s data: C1, C2 over joints 5, 6 around the pose where T_p(S) projects to a
     row, then one run of Steps 1-8 from the initial pose and a grid that covers its path. Writes
@@ -238,7 +241,7 @@ def run_fig4(s, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=None,
     return Fig4Result(key, g_row, g_run, run)
 
 
-def goal_grid(s, goal_joints_deg) -> Fig4Grid:
+def goal_grid(s: Scenario, goal_joints_deg: Sequence[float]) -> Fig4Grid:
     """Figure 4(j)'s background: √(C1² + C2²) around the accuracy experiment's goal pose, from the
     lights' true projections (a view of the function, not a measurement): seconds instead of
     rendering ~1000 frames."""

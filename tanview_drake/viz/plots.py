@@ -6,6 +6,8 @@ Figures are `matplotlib.figure.Figure` objects, never pyplot's: importing this m
 matplotlib's backend alone, and a figure is freed when its last reference goes (no display needed).
 Nothing here feeds back into a simulation."""
 
+import contextlib
+
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
@@ -64,12 +66,12 @@ RC = {
 }
 
 
-def style():
+def style() -> contextlib.AbstractContextManager:
     """The common look, as a context manager: `with plots.style(): fig = ...`."""
     return matplotlib.rc_context(RC)
 
 
-def phase_color(name: str):
+def phase_color(name: str) -> tuple[float, float, float]:
     return PHASE_COLORS.get(name, (0.7, 0.7, 0.7))
 
 
@@ -197,7 +199,8 @@ def run_report(result: dict) -> Figure:
         axc.set_ylabel("control vector (log |.|)")
         axc.set_xlabel("time (s)")
         resid = result.get("residual", "signed")
-        axc.set_title(f"control vector (the controller drives the {'signed residuals s' if resid == 'signed' else 'paper C functions'})")
+        driven = "signed residuals s" if resid == "signed" else "paper C functions"
+        axc.set_title(f"control vector (the controller drives the {driven})")
         if axc.get_lines():
             lo, hi = axc.get_ylim()
             axc.set_ylim(max(lo, 1e-9), min(max(hi, 1.0), 10.0))
