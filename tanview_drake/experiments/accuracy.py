@@ -8,10 +8,13 @@ supervisor records the view there (tracked lights and contour tangent), the arm 
 random start while the tracker follows the lights, and the strategy drives back."""
 import os
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 
+from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform
 
 from ..vision import detection
@@ -158,4 +161,17 @@ def run_accuracy(s, n_runs: int = 20, workers: int = 1, camera: str = "rendered"
             "summary": summary, "runs": records}
 
 
-__all__ = ["goal_pose", "start_poses", "run_accuracy", "one_run", "summarize", "public"]
+__all__ = ["goal_pose", "start_poses", "run_accuracy", "accuracy_experiment", "one_run", "summarize", "public"]
+
+
+def accuracy_experiment(s, out_dir: str | Path, n_runs: int = 20, workers: int = 1, camera: str = "rendered",
+                        noise_px: float = 0.05, seed: int = 0, on_result: Callable[[dict], None] | None = None,
+                        meshcat: Meshcat | None = None) -> dict:
+    """`run_accuracy`, its result written to `out_dir`/accuracy.json (the directory is checked
+    before anything runs). Returns the result."""
+    from . import outputs
+    out = outputs.prepare_dir(out_dir)
+    res = run_accuracy(s, n_runs=n_runs, workers=workers, camera=camera, noise_px=noise_px, seed=seed,
+                       on_result=on_result, meshcat=meshcat)
+    outputs.write_json(out / "accuracy.json", res)
+    return res
