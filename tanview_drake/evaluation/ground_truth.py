@@ -7,8 +7,9 @@ Poses come from the DH product (which the plant's kinematics match to 1e-9, test
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import optimize
 
-from ..core import puma
+from ..core import ellipsoid, puma
 
 
 def _mount_matrix(scenario) -> np.ndarray:
@@ -69,16 +70,14 @@ def rim_point_for_pixel(scenario, camera, q, uv) -> SurfacePoint:
     best = None
     ells = object_ellipsoids(scenario)
     for name, ctr, abc in ells:
-        o, dd = (eye_O - ctr) / abc, d_O / abc
-        x = o - (o.dot(dd) / dd.dot(dd)) * dd
-        miss = abs(np.linalg.norm(x) - 1.0)
-        p_O = ctr + x / np.linalg.norm(x) * abc
-        hidden = any(np.sum(((p_O - c2) / a2) ** 2) < 1.0 - 1e-9 for n2, c2, a2 in ells if n2 != name)
+        x = eye_O - ctr + float(ellipsoid.ray_intersection(eye_O, d_O, abc, ctr).t_closest) * d_O
+        miss = abs(float(np.linalg.norm(x / abc)) - 1.0)
+        p_O = ctr + ellipsoid.radial_projection(abc, x)
+        hidden = any(ellipsoid.implicit(a2, p_O - c2) < -1e-9 for n2, c2, a2 in ells if n2 != name)
         if best is None or (hidden, miss) < best[0]:
             best = ((hidden, miss), name, p_O, ctr, abc)
     _, name, p_O, ctr, abc = best
-    d = (p_O - ctr) / np.square(abc)
-    return SurfacePoint(p_O, d / np.linalg.norm(d), name, ctr, abc)
+    return SurfacePoint(p_O, ellipsoid.normal(abc, p_O - ctr), name, ctr, abc)
 
 
 def world_point_and_normal(scenario, q, sp: SurfacePoint):
@@ -119,23 +118,20 @@ def goal_residual(scenario, camera, q, sp: SurfacePoint) -> np.ndarray:
     return np.array([n.dot(ray) / np.linalg.norm(ray), n.dot(r1)])
 
 
-def solve_goal(scenario, camera, q_start, sp: SurfacePoint, joints=(4, 5), tol=1e-13, max_iter=50) -> np.ndarray:
+def solve_goal(scenario, camera, q_start, sp: SurfacePoint, joints=(4, 5), tol: float = 1e-13) -> np.ndarray:
     """Joint angles (moving only `joints`, 0-based: 4, 5 = joints 5 and 6) where T_p(S) projects to
-    a row, by Newton's method from q_start on the true geometry. Evaluation only."""
-    q = np.array(q_start, float)
-    for _ in range(max_iter):
-        r = goal_residual(scenario, camera, q, sp)
-        if np.linalg.norm(r) < tol:
-            break
-        J = np.zeros((2, 2))
-        h = 1e-7
-        for k, j in enumerate(joints):
-            dq = np.zeros(6)
-            dq[j] = h
-            J[:, k] = (goal_residual(scenario, camera, q + dq, sp) - r) / h
-        step = np.linalg.lstsq(J, -r, rcond=None)[0]
-        n = np.linalg.norm(step)
-        if n > 0.2:
-            step *= 0.2 / n
-        q[list(joints)] += step
+    a row (`goal_residual` = 0), by a Powell hybrid root solve (MINPACK) from q_start on the true
+    geometry. The root is regular (§4.1), so the solver's finite-difference Jacobian suffices.
+    Evaluation only."""
+    q0 = np.array(q_start, float)
+    idx = list(joints)
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        q = q0.copy()
+        q[idx] = x
+        return goal_residual(scenario, camera, q, sp)
+
+    sol = optimize.root(residual, q0[idx], method="hybr", options={"xtol": tol})
+    q = q0.copy()
+    q[idx] = sol.x
     return q

@@ -8,19 +8,17 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
+from ..core import ellipsoid
 
-def ray_hits_ellipsoid(origin, target, centre, R, semi_axes, margin=1.0) -> bool:
+
+def ray_hits_ellipsoid(origin, target, centre, R, semi_axes, margin: float = 1.0) -> bool:
     """Whether the segment origin→target passes through the ellipsoid (centre, rotation R of its
     axes, semi_axes) before reaching target. margin < 1 shrinks the ellipsoid."""
-    a = np.asarray(semi_axes, float) * margin
-    o = (R.T @ (origin - centre)) / a
-    d = (R.T @ (target - origin)) / a
-    A, B, C = d @ d, 2 * o @ d, o @ o - 1.0
-    disc = B * B - 4 * A * C
-    if disc <= 0:
-        return False
-    t1 = (-B - np.sqrt(disc)) / (2 * A)
-    return 1e-9 < t1 < 1.0 - 1e-6
+    origin = np.asarray(origin, float)
+    hit = ellipsoid.ray_intersection(origin, np.asarray(target, float) - origin, np.asarray(semi_axes, float) * margin,
+                                     centre, R)
+    # The entry point only: a light on the ellipsoid's far side is hidden, one in front is not.
+    return bool(hit.discriminant > 0 and 1e-9 < hit.t_near < 1.0 - 1e-6)
 
 
 def _segment_distance(p0, p1, q0, q1):
