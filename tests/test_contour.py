@@ -4,11 +4,10 @@ import cv2
 import numpy as np
 import pytest
 
-from tanview_drake.vision.contour import (_signed_area, contour_curvature,
-                                   extreme_point_along, fit_tangent,
-                                   marching_squares, object_contour,
-                                   point_with_tangent_angle, silhouette_mask,
-                                   snap_to_contour, uppermost_point)
+from tanview_drake.vision.contour import (_signed_area, arc_window, extreme_point_along, fit_tangent, iso_lines,
+                                          object_contour, point_with_tangent_angle, signed_distance,
+                                          silhouette_mask, snap_to_contour, tangent_angle_crossings,
+                                          uppermost_point)
 
 H, W = 480, 640
 C0 = (320.37, 240.61)
@@ -123,7 +122,6 @@ def test_curvature_at_axis_ends(aa_contours, phi):
         want = ell_curvature(t)          # a/b^2 at t=0, pi; b/a^2 at pi/2, 3pi/2
         assert k > 0
         assert abs(k / want - 1) < 0.05, (t, k, want)
-    assert contour_curvature(c, 0, 15) > 0
 
 
 def test_hard_mask_is_worse_but_bounded():
@@ -207,13 +205,62 @@ def test_polygon_corner_not_smooth(nside):
     assert i is None or fit_tangent(c, i).smooth
 
 
-def test_marching_squares_and_empty():
+def test_iso_lines_and_empty():
     f = np.zeros((5, 5))
     f[2, 2] = 1.0
-    loops = marching_squares(f, 0.5)
+    loops = iso_lines(f, 0.5)
     assert len(loops) == 1 and loops[0].shape == (4, 2)
     np.testing.assert_allclose(sorted(loops[0][:, 0]), [1.5, 2.0, 2.0, 2.5])
     assert object_contour(np.zeros((20, 20), np.uint8)).shape == (0, 2)
+
+
+def test_iso_lines_interpolate_the_level_between_pixel_centres():
+    """skimage's marching squares on a field linear across each cell edge (a cone, R - r):
+    its vertices are on the circle r = R to the interpolation error (the crossing is exact
+    along the edge where the field is linear in it, off by < R (1 - cos) elsewhere), and the
+    iso-line closes even where it touches the padded border."""
+    R, cx, cy = 23.3, 30.4, 31.7
+    ys, xs = np.mgrid[0:64, 0:64].astype(float)
+    f = R - np.hypot(xs - cx, ys - cy)
+    (loop,) = iso_lines(f, 0.0)
+    r = np.hypot(loop[:, 0] - cx, loop[:, 1] - cy)
+    assert np.max(np.abs(r - R)) < 0.02
+    assert abs(abs(_signed_area(loop)) - np.pi * R * R) / (np.pi * R * R) < 1e-3
+    edge = np.zeros((10, 10))
+    edge[:, :4] = 1.0                          # touches three borders: closed along them
+    (loop,) = iso_lines(edge, 0.5)
+    assert np.isclose(abs(_signed_area(loop)), 3.5 * 10.0, atol=1.0)
+
+
+def test_arc_window_keeps_traversal_order_and_never_wraps_onto_itself(aa_contours):
+    c = aa_contours[0.0]
+    N = len(c)
+    idx, off = arc_window(c, 3, 10.0)                     # crosses index 0
+    assert idx[0] == (3 - len(idx) // 2) % N and np.all(np.diff(off) > 0)
+    assert np.max(np.abs(off)) <= 10.0 and np.isclose(off[-1], 10.0, atol=0.5)
+    assert idx[np.argmin(np.abs(off))] == 3
+    idx, _ = arc_window(c, 0, 1e6)                        # longer than the contour
+    assert len(idx) == N and len(set(idx.tolist())) == N
+
+
+def test_signed_distance_is_negative_inside(aa_contours):
+    c = aa_contours[0.0]
+    top = ell_point(-np.pi / 2)                           # (x, y - b): y grows downwards
+    for dy, sign in ((3.0, -1.0), (-3.0, 1.0)):
+        d, foot, i = signed_distance(c, top + [0.0, dy])
+        assert np.sign(d) == sign and abs(abs(d) - 3.0) < 0.1, d
+        assert np.linalg.norm(foot - top) < 0.2 and np.linalg.norm(c[i] - foot) <= 0.5
+
+
+def test_tangent_angle_crossings_on_an_ellipse(aa_contours):
+    c = aa_contours[0.3]
+    for ang in (0.0, 35.0, -70.0):
+        pts = tangent_angle_crossings(c, ang, 15.0)
+        assert len(pts) == 2, (ang, pts)
+        for p in pts:
+            t = ell_param_of(p, phi=0.3)
+            assert angle_err(ell_tangent_deg(t, phi=0.3), ang) < 1.0
+            assert np.linalg.norm(p - ell_point(t, phi=0.3)) < 0.3
 
 
 # ------------------------------------------------------------------ segmentation

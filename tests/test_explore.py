@@ -1,4 +1,4 @@
-"""Tangential exploration (explore.py): the contour-curvature estimator on synthetic conics, the
+"""Tangential exploration: the contour-curvature estimator on synthetic conics, the
 rim-stationarity measures on a synthetic sphere, the apparent-curvature prediction against a
 brute-force projection of an ellipsoid's silhouette, the affine triangulation of p, and a short
 low-resolution `tanview explore` run plus bad contour points refused before anything runs."""
@@ -9,8 +9,11 @@ import numpy as np
 import pytest
 
 from tanview_drake.cli import main as cli
-from tanview_drake.vision import contour
+from tanview_drake.core import affine, ellipsoid
+from tanview_drake.evaluation import ground_truth
 from tanview_drake.experiments import explore
+from tanview_drake.vision import contour
+from tanview_drake.vision import contour_measures as measures
 from tanview_drake.vision import contour_point as tangent
 
 RGB = (0.45, 0.22, 0.07)
@@ -61,7 +64,7 @@ def test_conic_curvature_on_synthetic_ellipses(a, b, supersample, tol):
     errs, cubic = [], []
     for t in np.radians([0, 30, 60, 90, 135, 200, 270, 320]):
         p = ellipse_point(centre, a, b, rot, t)
-        at = explore.contour_at(c, p, spec)
+        at = measures.contour_at(c, p, spec)
         errs.append(at.curvature / ellipse_curvature(a, b, t) - 1.0)
         i, foot = contour.snap_to_contour(c, p)
         cubic.append(contour.fit_tangent(c, i, 15.0, at=foot).curvature / ellipse_curvature(a, b, t) - 1.0)
@@ -78,12 +81,12 @@ def test_nearest_row_tangent_point_is_the_top_of_an_ellipse():
     img = ellipse_image(640, 480, centre, a, b, rot)
     _, c = tangent.object_silhouette(img, tangent.TangentSpec(object_rgb=RGB, contour_sigma_px=3.0))
     top = np.array([centre[0], centre[1] - b])
-    p = explore.nearest_tangent_point(c, top + [6.0, 2.0], 0.0, 15.0, 45.0, gate_px=12.0)
+    p = measures.nearest_tangent_point(c, top + [6.0, 2.0], 0.0, 15.0, 45.0, gate_px=12.0)
     assert p is not None and np.linalg.norm(p - top) < 0.3, p
     bottom = np.array([centre[0], centre[1] + b])
-    p = explore.nearest_tangent_point(c, bottom + [-5.0, 0.0], 0.0, 15.0, 45.0, gate_px=12.0)
+    p = measures.nearest_tangent_point(c, bottom + [-5.0, 0.0], 0.0, 15.0, 45.0, gate_px=12.0)
     assert p is not None and np.linalg.norm(p - bottom) < 0.3, p
-    assert explore.nearest_tangent_point(c, centre + np.array([a, 0.0]), 0.0, 15.0, 45.0, gate_px=12.0) is None
+    assert measures.nearest_tangent_point(c, centre + np.array([a, 0.0]), 0.0, 15.0, 45.0, gate_px=12.0) is None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -100,7 +103,7 @@ def sphere_image(C, r, ss=4):
     ys, xs = np.mgrid[0:H * ss, 0:W * ss].astype(float)
     xs, ys = (xs + 0.5) / ss - 0.5, (ys + 0.5) / ss - 0.5
     d = np.stack([(xs - CX) / F, (ys - CY) / F, np.ones_like(xs)], axis=-1)
-    disc = explore.silhouette_discriminant([r, r, r], -np.asarray(C, float), d)
+    disc = ellipsoid.silhouette_discriminant([r, r, r], -np.asarray(C, float), d)
     # Soft (area coverage) mask: a binary one is off by up to half a pixel where the outline is
     # parallel to the rows or columns (its staircase has one step there).
     return cv2.resize((disc > 0).astype(np.float32), (W, H), interpolation=cv2.INTER_AREA)
@@ -119,15 +122,15 @@ def test_rim_measures_on_a_sphere():
         u = np.cos(phi) * e1 + np.sin(phi) * e2
         rim = C + r * ((r / d) * w + np.sqrt(1 - (r / d) ** 2) * u)   # (x - C).(x - eye) = 0
         n = (rim - C) / r
-        assert explore.rim_angle_deg(rim, n, eye) < 1e-6
-        dist, _, _ = explore.signed_contour_distance(c, project(rim))
+        assert ground_truth.sight_angle_deg(rim, n, eye) < 1e-6
+        dist, _, _ = contour.signed_distance(c, project(rim))
         assert abs(dist) < 0.1, dist
         # 10 deg along the great circle towards the camera: off the rim, projecting inside.
         beta = np.radians(10.0)
         off_n = np.cos(beta) * n + np.sin(beta) * np.cross(np.cross(n, w), n) / np.linalg.norm(np.cross(n, w))
         off = C + r * off_n
-        assert explore.rim_angle_deg(off, off_n, eye) > 5.0
-        dist_off, _, _ = explore.signed_contour_distance(c, project(off))
+        assert ground_truth.sight_angle_deg(off, off_n, eye) > 5.0
+        dist_off, _, _ = contour.signed_distance(c, project(off))
         # the exact silhouette of the sphere: ray angles beyond asin(r / d) are outside it
         ang = np.arccos(np.dot(off - eye, C - eye) / (np.linalg.norm(off - eye) * d))
         assert ang < np.arcsin(r / d) and dist_off < -0.5, dist_off
@@ -143,14 +146,14 @@ def test_affine_triangulation_recovers_a_point():
         o = rng.uniform(100, 200, 2)
         Pis.append(Pi)
         os_.append(o)
-        uvs.append(explore.project_affine(Pi, o, A))
-    A_hat, res, rms, _ = explore.triangulate_affine(Pis, os_, uvs)
+        uvs.append(affine.project_affine(Pi, o, A))
+    A_hat, res, rms, _ = affine.triangulate_affine(Pis, os_, uvs)
     assert np.allclose(A_hat, A, atol=1e-9) and rms < 1e-9
     noisy = [u + rng.normal(0, 0.1, 2) for u in uvs]
-    _, _, rms, _ = explore.triangulate_affine(Pis, os_, noisy)
+    _, _, rms, _ = affine.triangulate_affine(Pis, os_, noisy)
     assert 0 < rms < 0.3
-    with pytest.raises(Exception):
-        explore.triangulate_affine(Pis[:1], os_[:1], uvs[:1])     # one view: rank 2
+    with pytest.raises(affine.DegenerateFrameError):
+        affine.triangulate_affine(Pis[:1], os_[:1], uvs[:1])     # one view: rank 2
 
 
 # ---------------------------------------------------------------------------------------------
@@ -158,13 +161,13 @@ def test_affine_triangulation_recovers_a_point():
 def test_ellipsoid_shape_operator_at_the_apex():
     abc = np.array([0.045, 0.035, 0.04])
     x = np.array([0.0, 0.0, abc[2]])
-    k1, k2, d1, d2 = explore.principal_curvatures(abc, x)
+    k1, k2, d1, d2 = ellipsoid.principal_curvatures(abc, x)
     assert np.isclose(k1, abc[2] / abc[1] ** 2) and np.isclose(k2, abc[2] / abc[0] ** 2)
     assert abs(d1[1]) > 0.999 and abs(d2[0]) > 0.999
-    assert np.isclose(explore.gaussian_curvature(abc, x), k1 * k2)
+    assert np.isclose(ellipsoid.gaussian_curvature(abc, x), k1 * k2)
     # seen along x, the contour is the y-z section (curvature c / b^2), and vice versa
-    assert np.isclose(explore.apparent_curvature(abc, x, x + [3.0, 0, 0]), abc[2] / abc[1] ** 2)
-    assert np.isclose(explore.apparent_curvature(abc, x, x + [0, 3.0, 0]), abc[2] / abc[0] ** 2)
+    assert np.isclose(ellipsoid.apparent_curvature(abc, x, x + [3.0, 0, 0]), abc[2] / abc[1] ** 2)
+    assert np.isclose(ellipsoid.apparent_curvature(abc, x, x + [0, 3.0, 0]), abc[2] / abc[0] ** 2)
 
 
 def _bisect(f, lo, hi, n=80):
@@ -188,7 +191,7 @@ def brute_force_curvature_px(abc, centre, R_CE, eye, x, f):
         return R_CE @ np.array([uv[0] / f, uv[1] / f, 1.0])
 
     def disc(uv):
-        return float(explore.silhouette_discriminant(abc, eye - centre, ray(uv)))
+        return float(ellipsoid.silhouette_discriminant(abc, eye - centre, ray(uv)))
     xc = R_CE.T @ (x - eye)
     uv0 = f * xc[:2] / xc[2]
     h = 1e-3
@@ -210,7 +213,7 @@ def test_apparent_curvature_against_brute_force(seed):
     # a surface point, a line of sight tangent to the surface there, the eye 3 m back along it
     u = rng.normal(size=3)
     x = centre + abc * u / np.linalg.norm(u)
-    n = explore.ellipsoid_normal(abc, x - centre)
+    n = ellipsoid.normal(abc, x - centre)
     t = np.cross(n, rng.normal(size=3))
     t /= np.linalg.norm(t)
     eye = x - 3.0 * t
@@ -220,7 +223,7 @@ def test_apparent_curvature_against_brute_force(seed):
     xax /= np.linalg.norm(xax)
     R_CE = np.column_stack([xax, np.cross(z, xax), z])
     depth = float((R_CE.T @ (x - eye))[2])
-    pred = explore.image_curvature_px(explore.apparent_curvature(abc, x - centre, eye - centre), depth, f)
+    pred = ellipsoid.image_curvature_px(ellipsoid.apparent_curvature(abc, x - centre, eye - centre), depth, f)
     brute = brute_force_curvature_px(abc, centre, R_CE, eye, x, f)
     assert abs(brute / pred - 1.0) < 0.01, (brute, pred)
 
@@ -323,11 +326,18 @@ def test_contour_point_modes_from_the_initial_image(low_res_contour):
     # -30 deg is found on the body next to the neck, where the conic window reaches the corner
     with pytest.raises(tangent.ContourError, match="not smooth around"):
         explore.check_contour_point(with_point(mode="tangent_angle", tangent_angle_deg=-30.0), img)
-    near = c[len(c) // 3] + [1.5, -1.0]
-    try:
-        m = explore.check_contour_point(with_point(mode="image_point", point_px=near.tolist()), img)
-        assert np.linalg.norm(m.point - c[len(c) // 3]) < 3.0
-    except tangent.ContourError as exc:          # a non-smooth place is refused, with the reason
-        assert "not smooth" in str(exc)
+    # --point snaps to the silhouette: a smooth place is measured there, the neck is refused.
+    fits = [contour.fit_tangent(c, i, spec.half_window_px) for i in range(len(c))]
+    smooth = [i for i, f in enumerate(fits) if f.smooth and f.residual_px < 0.1
+              and all(fits[(i + d) % len(c)].smooth for d in range(-90, 91, 10))]
+    assert smooth, "the default object has smooth stretches"
+    i = smooth[len(smooth) // 2]
+    tdir = c[(i + 1) % len(c)] - c[i - 1]
+    outward = np.array([tdir[1], -tdir[0]]) / np.linalg.norm(tdir)     # the interior is on (-dy, dx)
+    m = explore.check_contour_point(with_point(mode="image_point", point_px=(c[i] + 1.5 * outward).tolist()), img)
+    assert np.linalg.norm(m.point - c[i]) < 1.0, (m.point, c[i])
+    corner = max((f.residual_px, k) for k, f in enumerate(fits) if not f.smooth and f.residual_px < 5)[1]
+    with pytest.raises(tangent.ContourError, match="not smooth"):
+        explore.check_contour_point(with_point(mode="image_point", point_px=c[corner].tolist()), img)
     with pytest.raises(tangent.ContourError, match="outside"):
         explore.check_contour_point(with_point(mode="image_line", point_px=[-5.0, 10.0], tangent_angle_deg=0.0), img)

@@ -32,6 +32,8 @@ __all__ = [
     "c_functions",
     "signed_residuals",
     "image_procrustes",
+    "project_affine",
+    "triangulate_affine",
     "pi_to_vector",
     "vector_to_pi",
 ]
@@ -347,6 +349,26 @@ def projection_matrix(points, uv, valid=None):
     Pi = PiT.T
     o = qm - Pi @ Am
     return Pi, o
+
+
+def project_affine(Pi, o, A) -> np.ndarray:
+    """Property 1: the image uv = Π A + o of the point with affine coordinates A."""
+    return np.asarray(Pi, float) @ np.asarray(A, float) + np.asarray(o, float)
+
+
+def triangulate_affine(Pis, offsets, uvs) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """Affine coordinates A (3) of a point seen at uvs[k] in views k with uv = Π_k A + o_k
+    (Property 2, least squares). Returns (A, residuals (K, 2) px, rms px, singular values of the
+    stacked Π). Needs views whose stacked Π has rank 3 (e.g. two views rotated about an axis not
+    along the ray), else DegenerateFrameError."""
+    H = np.concatenate([np.asarray(P, float) for P in Pis])
+    r = np.concatenate([np.asarray(u, float) - np.asarray(o, float) for u, o in zip(uvs, offsets)])
+    sv = np.linalg.svd(H, compute_uv=False)
+    if len(Pis) < 2 or sv[2] < 1e-6 * sv[0]:
+        raise DegenerateFrameError("the views do not determine the point's affine coordinates (stacked Π rank < 3)")
+    A = np.linalg.lstsq(H, r, rcond=None)[0]
+    res = (H @ A - r).reshape(-1, 2)
+    return A, res, float(np.sqrt(np.mean(np.sum(res ** 2, axis=1)))), sv
 
 
 def camera_vectors(Pi):

@@ -292,6 +292,7 @@ def explore_experiment(s, out_dir, range_deg=60.0, comparison_deg=10.0, sample_e
 
 
 def cmd_explore(args) -> int:
+    """`tanview explore`: check the contour point, run, write explore.json, the figures and the replay."""
     from ..cli.main import UsageError, _meshcat
     from . import explore
     from ..vision import contour_point as tangent
@@ -305,6 +306,15 @@ def cmd_explore(args) -> int:
         raise UsageError(f"contour point: {exc}") from None
     data = explore_experiment(s, args.out, args.range, args.comparison, args.sample_every, _meshcat(args), cam,
                               replay=not args.no_replay)
+    if data.get("samples"):
+        # Temporary upward import (experiments -> viz), only here, until the CLI saves the figures itself.
+        from ..viz import explore_figures
+        out = outputs.prepare_dir(args.out)
+        for name, file, draw in (("stationarity", "explore.png", explore_figures.figure_stationarity),
+                                 ("curvature", "curvature.png", explore_figures.figure_curvature)):
+            outputs.save_figure(out / file, draw(data))
+            data["figures"][name] = file
+        outputs.write_json(out / "explore.json", data)
     summ = data.get("summary", {})
     if not data.get("converged"):
         print(f"re-orientation failed: {data.get('reason', '')}")

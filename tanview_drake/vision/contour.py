@@ -2,9 +2,10 @@
 
 Pipeline: :func:`silhouette_mask` (colour segmentation of the object) ->
 :func:`object_contour` (sub-pixel closed outer boundary) -> local fits:
-:func:`fit_tangent`, :func:`snap_to_contour`, :func:`uppermost_point`,
-:func:`extreme_point_along`, :func:`point_with_tangent_angle`,
-:func:`contour_curvature`.
+:func:`fit_tangent`, :func:`snap_to_contour`, :func:`signed_distance`,
+:func:`uppermost_point`, :func:`extreme_point_along`, :func:`point_with_tangent_angle`,
+:func:`tangent_angle_crossings` (both on :func:`chord_angle_error`), all taking their
+samples from :func:`arc_window`.
 
 Conventions
 -----------
@@ -28,18 +29,22 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from skimage import measure
 
 __all__ = [
     "TangentFit",
     "silhouette_mask",
     "object_contour",
-    "marching_squares",
+    "iso_lines",
+    "arc_window",
     "snap_to_contour",
+    "signed_distance",
     "fit_tangent",
-    "contour_curvature",
     "uppermost_point",
     "extreme_point_along",
     "point_with_tangent_angle",
+    "chord_angle_error",
+    "tangent_angle_crossings",
 ]
 
 
@@ -144,95 +149,20 @@ def silhouette_mask(rgba: np.ndarray, object_rgb, tol: float = 0.06,
 # --------------------------------------------------------------------------
 # Sub-pixel contour
 # --------------------------------------------------------------------------
-def marching_squares(field: np.ndarray, level: float = 0.5) -> list[np.ndarray]:
-    """All closed iso-lines of ``field`` at ``level`` (linear interpolation on
-    the pixel-centre grid).  The field is padded by one low-valued pixel so
-    every curve closes.  Returns a list of (K, 2) (x, y) closed polylines.
-    Saddle cells are resolved by the mean of the four corners.
+def iso_lines(field: np.ndarray, level: float = 0.5) -> list[np.ndarray]:
+    """All closed iso-lines of ``field`` at ``level`` as (K, 2) (x, y) polylines (not repeating
+    their first point), by ``skimage.measure.find_contours`` (marching squares, linear
+    interpolation on the pixel-centre grid).  The field is padded by one low-valued pixel so
+    every curve closes.
+
+    skimage replaces a hand-written marching squares: on the smoothed masks of these renders
+    (anti-aliased and hard-edged ellipses, 15-120 px) the two gave the same vertices to the
+    last bit (tests/test_contour.py checks the accuracy against the true ellipse).
     """
     f = np.asarray(field, np.float64)
-    lo = min(float(f.min()), level) - 1.0
+    lo = min(float(f.min()), level) - 1.0 if f.size else level - 1.0
     f = np.pad(f, 1, constant_values=lo)
-    H, W = f.shape
-    B = f >= level
-    hx = B[:, :-1] != B[:, 1:]          # edge (i,j)-(i,j+1)
-    vx = B[:-1, :] != B[1:, :]          # edge (i,j)-(i+1,j)
-    nh = H * (W - 1)
-    hid = np.arange(nh).reshape(H, W - 1)
-    vid = nh + np.arange((H - 1) * W).reshape(H - 1, W)
-    # crossing coordinates for every crossed edge
-    ih, jh = np.nonzero(hx)
-    t = (level - f[ih, jh]) / (f[ih, jh + 1] - f[ih, jh])
-    iv, jv = np.nonzero(vx)
-    s = (level - f[iv, jv]) / (f[iv + 1, jv] - f[iv, jv])
-    node_ids = np.concatenate([hid[ih, jh], vid[iv, jv]])
-    node_xy = np.concatenate([np.column_stack([jh + t, ih]),
-                              np.column_stack([jv, iv + s])]) - 1.0
-    if node_ids.size == 0:
-        return []
-    # cells: edges top, right, bottom, left
-    E = np.stack([hid[:-1, :], vid[:, 1:], hid[1:, :], vid[:, :-1]])
-    C = np.stack([hx[:-1, :], vx[:, 1:], hx[1:, :], vx[:, :-1]])
-    ncross = C.sum(axis=0)
-    segs = []
-    two = ncross == 2
-    if two.any():
-        Ct = C[:, two]
-        Et = E[:, two]
-        first = np.argmax(Ct, axis=0)
-        last = 3 - np.argmax(Ct[::-1], axis=0)
-        cols = np.arange(Ct.shape[1])
-        segs.append(np.column_stack([Et[first, cols], Et[last, cols]]))
-    four = ncross == 4
-    if four.any():
-        ci, cj = np.nonzero(four)
-        tl = B[ci, cj]
-        centre = 0.25 * (f[ci, cj] + f[ci, cj + 1] + f[ci + 1, cj] + f[ci + 1, cj + 1])
-        cin = centre >= level
-        e = E[:, ci, cj]
-        # tl inside (code 1010): centre inside -> cut off tr and bl corners.
-        # tl outside (0101): centre inside -> cut off tl and br corners.
-        cut_tr_bl = tl == cin
-        pa = np.where(cut_tr_bl, e[0], e[0])
-        pb = np.where(cut_tr_bl, e[1], e[3])
-        qa = np.where(cut_tr_bl, e[2], e[1])
-        qb = np.where(cut_tr_bl, e[3], e[2])
-        segs.append(np.column_stack([pa, pb]))
-        segs.append(np.column_stack([qa, qb]))
-    if not segs:
-        return []
-    segs = np.concatenate(segs)
-    order = np.argsort(node_ids)
-    sorted_ids = node_ids[order]
-    a = order[np.searchsorted(sorted_ids, segs[:, 0])]
-    b = order[np.searchsorted(sorted_ids, segs[:, 1])]
-    K = node_ids.size
-    src = np.concatenate([a, b])
-    dst = np.concatenate([b, a])
-    o = np.argsort(src, kind="stable")
-    src, dst = src[o], dst[o]
-    deg = np.bincount(src, minlength=K)
-    if not np.all(deg == 2):  # should not happen with the padding
-        raise RuntimeError("marching squares: inconsistent topology")
-    nb = dst.reshape(K, 2)
-    visited = np.zeros(K, bool)
-    loops = []
-    nb0 = nb[:, 0].tolist()
-    nb1 = nb[:, 1].tolist()
-    vis = visited.tolist()
-    for start in range(K):
-        if vis[start]:
-            continue
-        path = [start]
-        vis[start] = True
-        prev, cur = start, nb0[start]
-        while cur != start:
-            path.append(cur)
-            vis[cur] = True
-            nxt = nb0[cur] if nb0[cur] != prev else nb1[cur]
-            prev, cur = cur, nxt
-        loops.append(node_xy[path])
-    return loops
+    return [lp[:-1, ::-1] - 1.0 for lp in measure.find_contours(f, level) if len(lp) > 3]
 
 
 def _signed_area(p: np.ndarray) -> float:
@@ -259,7 +189,7 @@ def object_contour(mask: np.ndarray, sigma: float = 2.0,
     ``mask``: uint8 (0..255) or bool/float (0..1); soft (anti-aliased) edges
     are used as such.  It is normalised to [0, 1], smoothed with a Gaussian of
     standard deviation ``sigma`` px, and the iso-line at
-    ``level`` is extracted by marching squares on a crop around the mask.  The
+    ``level`` is extracted by marching squares (:func:`iso_lines`) on a crop around the mask.  The
     closed curve enclosing the largest area is returned, positively oriented
     (see module doc), resampled at ``spacing`` px, starting at its uppermost
     sample.  Smoothing a convex boundary of radius R by sigma moves the 0.5
@@ -289,13 +219,16 @@ def object_contour(mask: np.ndarray, sigma: float = 2.0,
     if sigma > 0:
         crop = cv2.GaussianBlur(crop, (0, 0), sigmaX=sigma, sigmaY=sigma,
                                 borderType=cv2.BORDER_CONSTANT)
-    loops = marching_squares(crop, level)
+    loops = iso_lines(crop, level)
     if not loops:
         return np.zeros((0, 2))
     areas = [abs(_signed_area(lp)) for lp in loops]
     best = loops[int(np.argmax(areas))] + np.array([x0, y0], float)
     if _signed_area(best) < 0:
         best = best[::-1]
+    # Resample from the uppermost vertex so that the samples do not depend on where the
+    # iso-line extraction happened to start the loop.
+    best = np.roll(best, -int(np.argmin(best[:, 1] * 1e6 + best[:, 0])), axis=0)
     c = _resample_closed(best, spacing)
     top = int(np.argmin(c[:, 1] * 1e6 + c[:, 0]))
     return np.roll(c, -top, axis=0)
@@ -332,10 +265,13 @@ def _angle_of(t: np.ndarray) -> float:
     return a
 
 
-def _window(contour: np.ndarray, index: int, half: float) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of the samples within arc length ``half`` of ``index`` (both
-    sides, never wrapping onto itself) and their signed arc offsets."""
+def arc_window(contour: np.ndarray, index: int, half: float) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the samples within arc length ``half`` of ``contour[index]`` (both sides, in
+    traversal order, never wrapping onto itself) and their signed arc offsets.  Every local fit
+    (the cubic of :func:`fit_tangent`, the conic of Step 3 and of the explore measurements) takes
+    its samples from here."""
     N = contour.shape[0]
+    index = int(index) % N
     seg = np.hypot(*np.diff(np.vstack([contour, contour[:1]]), axis=0).T)
     segr = np.roll(seg, -index)              # segr[k]: sample index+k -> index+k+1
     fwd = np.cumsum(segr)[: N // 2]          # arc offset of index+1, index+2, ...
@@ -353,7 +289,7 @@ def _local_fit(contour: np.ndarray, index: int, half: float, at=None, degree: in
     Returns dict with p0 (origin), d (chord direction along traversal),
     n (interior normal (-dy, dx)), coefficients, residual and the abscissa of
     the evaluation point."""
-    idx, _ = _window(contour, index, half)
+    idx, _ = arc_window(contour, index, half)
     P = contour[idx]
     p0 = contour[index]
     chord = P[-1] - P[0]
@@ -388,6 +324,15 @@ def _eval_fit(F, s):
     direction = direction / np.hypot(*direction)
     kappa = curv2 / (1 + slope * slope) ** 1.5
     return point, direction, float(kappa)
+
+
+def _abscissa_with_slope(F, slope: float) -> float | None:
+    """The abscissa s nearest the window's origin where the local fit's slope w'(s) equals
+    ``slope`` (w' is a quadratic: its real root nearest 0), or None if there is none."""
+    c = np.concatenate([F["c"], np.zeros(4 - len(F["c"]))])
+    roots = np.roots([3 * c[3], 2 * c[2], c[1] - slope]) if abs(c[3]) > 1e-15 or abs(c[2]) > 1e-15 else []
+    real = [float(r.real) for r in np.atleast_1d(roots) if abs(r.imag) <= 1e-12 * max(1.0, abs(r.real))]
+    return min(real, key=abs) if real else None
 
 
 def fit_tangent(contour: np.ndarray, index: int, half_window_px: float = 15.0,
@@ -442,12 +387,6 @@ def fit_tangent(contour: np.ndarray, index: int, half_window_px: float = 15.0,
                       direction=direction, index=index)
 
 
-def contour_curvature(contour: np.ndarray, index: int,
-                      half_window_px: float = 15.0) -> float:
-    """Signed curvature (1/px, > 0 convex) from :func:`fit_tangent`."""
-    return fit_tangent(contour, index, half_window_px).curvature
-
-
 def snap_to_contour(contour: np.ndarray, point) -> tuple[int, np.ndarray]:
     """Nearest contour sample index and the nearest point on the polyline."""
     c = np.asarray(contour, float)
@@ -464,6 +403,16 @@ def snap_to_contour(contour: np.ndarray, point) -> tuple[int, np.ndarray]:
     N = c.shape[0]
     idx = k if t[k] <= 0.5 else (k + 1) % N
     return idx, p
+
+
+def signed_distance(contour: np.ndarray, point) -> tuple[float, np.ndarray, int]:
+    """(d, foot, index): distance from ``point`` to the closed contour polyline, negative inside
+    the silhouette; ``foot`` is the nearest point on the polyline, ``index`` the nearest sample."""
+    idx, foot = snap_to_contour(contour, point)
+    d = float(np.linalg.norm(np.asarray(point, float) - foot))
+    inside = cv2.pointPolygonTest(np.asarray(contour, np.float32).reshape(-1, 1, 2),
+                                  (float(point[0]), float(point[1])), False) > 0
+    return (-d if inside else d), foot, idx
 
 
 def extreme_point_along(contour: np.ndarray, direction,
@@ -483,20 +432,9 @@ def extreme_point_along(contour: np.ndarray, direction,
         return k, c[k].copy()
     F = _local_fit(c, k, half_window_px)
     ud, un = float(u @ F["d"]), float(u @ F["n"])
-    # maximise u.(s d + w(s) n): g(s) = ud + un * w'(s) = 0, Newton from s = 0
-    s = 0.0
-    ok = False
-    for _ in range(20):
-        cc = np.concatenate([F["c"], np.zeros(4 - len(F["c"]))])
-        g = ud + un * (cc[1] + 2 * cc[2] * s + 3 * cc[3] * s * s)
-        dg = un * (2 * cc[2] + 6 * cc[3] * s)
-        if abs(dg) < 1e-12:
-            break
-        step = g / dg
-        s -= step
-        if abs(step) < 1e-10:
-            ok = True
-            break
+    # maximise u.(s d + w(s) n): ud + un * w'(s) = 0
+    s = _abscissa_with_slope(F, -ud / un) if abs(un) > 1e-12 else None
+    ok = s is not None
     if ok and F["s_min"] <= s <= F["s_max"]:
         p, _, _ = _eval_fit(F, s)
         if p @ u >= c[k] @ u - 1e-6:
@@ -511,14 +449,40 @@ def uppermost_point(contour: np.ndarray, half_window_px: float = 15.0,
     return extreme_point_along(contour, (0.0, -1.0), half_window_px, refine)
 
 
-def _chord_angles(c: np.ndarray, k: int) -> np.ndarray:
-    d = np.roll(c, -k, axis=0) - np.roll(c, k, axis=0)
-    a = np.degrees(np.arctan2(d[:, 1], d[:, 0]))
-    return a
-
-
 def _wrap180(a):
     return (np.asarray(a) + 90.0) % 180.0 - 90.0
+
+
+def chord_angle_error(contour: np.ndarray, angle_deg: float, half_window_px: float) -> np.ndarray:
+    """Signed error (deg, wrapped to [-90, 90)) of a cheap tangent estimate at every sample
+    against the line angle ``angle_deg``: the direction of the chord between the samples
+    ``half_window_px / 2`` of arc before and after.  The one tangent-angle search of the
+    package: :func:`point_with_tangent_angle` takes its local minima of ``|error|``,
+    :func:`tangent_angle_crossings` its zero crossings."""
+    c = np.asarray(contour, float)
+    N = c.shape[0]
+    seg = float(np.mean(np.hypot(*np.diff(np.vstack([c, c[:1]]), axis=0).T)))
+    k = max(1, min(N // 8, int(round(0.5 * half_window_px / max(seg, 1e-9)))))
+    d = np.roll(c, -k, axis=0) - np.roll(c, k, axis=0)
+    return _wrap180(np.degrees(np.arctan2(d[:, 1], d[:, 0])) - angle_deg)
+
+
+def tangent_angle_crossings(contour: np.ndarray, angle_deg: float, half_window_px: float) -> list[np.ndarray]:
+    """Contour points whose tangent has angle ``angle_deg`` (mod 180): the zero crossings of
+    :func:`chord_angle_error` along the contour, linearly interpolated, one point per crossing
+    (a jump of 30 deg or more is the error wrapping, not a crossing)."""
+    c = np.asarray(contour, float)
+    N = c.shape[0]
+    if N < 16:
+        return []
+    err = chord_angle_error(c, angle_deg, half_window_px)
+    nxt = np.roll(err, -1)
+    cross = np.flatnonzero((np.sign(err) != np.sign(nxt)) & (np.abs(err - nxt) < 30.0))
+    out = []
+    for i in cross:
+        w = err[i] / (err[i] - nxt[i]) if err[i] != nxt[i] else 0.0
+        out.append(c[i] + w * (c[(i + 1) % N] - c[i]))
+    return out
 
 
 def point_with_tangent_angle(contour: np.ndarray, angle_deg: float,
@@ -543,9 +507,7 @@ def point_with_tangent_angle(contour: np.ndarray, angle_deg: float,
     if N < 8:
         return (None, None) if return_fit else None
     seg = float(np.mean(np.hypot(*np.diff(np.vstack([c, c[:1]]), axis=0).T)))
-    k = max(1, int(round(0.5 * half_window_px / max(seg, 1e-9))))
-    k = min(k, N // 4)
-    err = np.abs(_wrap180(_chord_angles(c, k) - angle_deg))
+    err = np.abs(chord_angle_error(c, angle_deg, half_window_px))
     left, right = np.roll(err, 1), np.roll(err, -1)
     cand = np.flatnonzero((err <= left) & (err <= right) & (err < 20.0))
     if cand.size == 0:
@@ -572,19 +534,8 @@ def point_with_tangent_angle(contour: np.ndarray, angle_deg: float,
     theta_d = float(np.degrees(np.arctan2(F["d"][1], F["d"][0])))
     want = float(_wrap180(angle_deg - theta_d))
     if abs(want) < 89.0:
-        target = np.tan(np.radians(want))
-        cc = np.concatenate([F["c"], np.zeros(4 - len(F["c"]))])
-        s_ = 0.0
-        for _ in range(20):
-            g = cc[1] + 2 * cc[2] * s_ + 3 * cc[3] * s_ * s_ - target
-            dg = 2 * cc[2] + 6 * cc[3] * s_
-            if abs(dg) < 1e-12:
-                break
-            step = g / dg
-            s_ -= step
-            if abs(step) < 1e-10:
-                break
-        if abs(s_) <= 4.0 * seg:
+        s_ = _abscissa_with_slope(F, float(np.tan(np.radians(want))))
+        if s_ is not None and abs(s_) <= 4.0 * seg:
             at = F["p0"] + s_ * F["d"]
             f2 = fit_tangent(c, i, half_window_px, at=at)
             if abs(float(_wrap180(f2.angle_deg - angle_deg))) <= e:

@@ -129,15 +129,6 @@ def _conic_eval(a, x, y):
     return f, fx, fy
 
 
-def arc_window(c: np.ndarray, index: int, half_arc: float) -> np.ndarray:
-    """Indices of the contour samples within ±half_arc of arc length of sample `index`."""
-    seg = np.linalg.norm(np.diff(c, axis=0, append=c[:1]), axis=1)
-    arc = np.cumsum(seg)
-    total = arc[-1]
-    s = (arc - arc[index] + total / 2) % total - total / 2
-    return np.flatnonzero(np.abs(s) <= half_arc)
-
-
 def conic_coeffs(P: np.ndarray, centre, scale: float) -> np.ndarray:
     """Algebraic conic A x² + B xy + C y² + D x + E y + F = 0 through points P (coordinates
     relative to `centre`, divided by `scale`), unit-norm coefficients by SVD."""
@@ -149,7 +140,7 @@ def conic_coeffs(P: np.ndarray, centre, scale: float) -> np.ndarray:
 def _fit_conic_coeffs(contour_pts, centre, half_arc_px):
     c = np.asarray(contour_pts, float)
     k = int(np.argmin(np.linalg.norm(c - centre, axis=1)))
-    P = c[arc_window(c, k, half_arc_px)]
+    P = c[contour.arc_window(c, k, half_arc_px)[0]]
     if len(P) < 12:
         raise ContourError("too few contour points for a conic fit")
     scale = max(half_arc_px, 1.0)
@@ -182,3 +173,25 @@ def fit_conic(contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float = 
     resid = float(np.sqrt(np.mean((fr / np.maximum(np.hypot(gx, gy), 1e-12)) ** 2)) * scale)
     angle = float((np.degrees(np.arctan2(t[1], t[0])) + 90.0) % 180.0 - 90.0)
     return ConicFit(np.array([centre[0] + px * scale, centre[1] + py * scale]), t, angle, float(kappa), resid)
+
+
+def fit_conic_on_bending_arc(contour_pts: np.ndarray, centre, half_arc_px: float, min_turn_rad: float = 1.2,
+                             max_grow: float = 4.0) -> tuple[ConicFit, float]:
+    """`fit_conic` at `centre` on an arc long enough to bend: an algebraic conic fitted to a
+    nearly straight arc is ill-conditioned (a 120 x 70 px ellipse's flank, ±45 px: 47 % error in
+    curvature), so while the arc turns by less than `min_turn_rad` (κ · 2 · half_arc) it is
+    lengthened (up to `max_grow` times, and at most 0.3 of the contour). The apparent-contour
+    curvature at p of Figure 1(b),(c) is measured this way. Returns (ConicFit, half arc used)."""
+    c = np.asarray(contour_pts, float)
+    fit = fit_conic(c, centre, half_arc_px)
+    h = half_arc_px
+    total = float(np.sum(np.linalg.norm(np.diff(c, axis=0, append=c[:1]), axis=1)))
+    for _ in range(3):
+        if not np.isfinite(fit.curvature) or fit.curvature * 2 * h >= min_turn_rad:
+            break
+        h_new = min(max_grow * half_arc_px, 0.5 * min_turn_rad / max(fit.curvature, 1e-9), 0.3 * total)
+        if h_new <= 1.05 * h:
+            break
+        h = h_new
+        fit = fit_conic(c, centre, h)
+    return fit, h

@@ -1,0 +1,149 @@
+"""What the image says at a point near the occluding contour (§2, the tangential exploration):
+the signed distance to the silhouette, the contour's tangent angle and apparent curvature there,
+the contour point with a given tangent angle nearest a guess (p's image while p stays on the
+rim has a row-parallel tangent), and how close lights or the reference rod come to the arc used.
+
+Image only (numpy + OpenCV on contours from `contour.object_contour`); nothing here reads true
+geometry. The contour conventions are those of `contour`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from . import contour
+from .contour_point import ContourError, TangentSpec, conic_coeffs, fit_conic_on_bending_arc
+
+__all__ = ["ContourAt", "contour_at", "conic_point_with_angle", "nearest_tangent_point", "occluder_mask",
+           "occluder_distance"]
+
+
+def conic_point_with_angle(c: np.ndarray, near, angle_deg: float, half_arc: float) -> tuple[np.ndarray, bool]:
+    """The point near `near` where a conic fitted to the contour over ±half_arc around the
+    contour sample nearest `near` has tangent angle `angle_deg`. Returns (point, found).
+
+    On the conic f(x) = xᵀ M x / 2 + gᵀ x + F = 0 the tangent is t where ∇f · t = 0, a line
+    (M t) · x = -g · t (∇f is linear in x); the line meets the conic in at most two points, and
+    the one nearest the foot of `near` is taken (found: within the fitted arc)."""
+    c = np.asarray(c, float)
+    idx, foot = contour.snap_to_contour(c, near)
+    P = c[contour.arc_window(c, idx, half_arc)[0]]
+    if len(P) < 12:
+        return foot, False
+    scale = max(half_arc, 1.0)
+    A, B, C, D, E, F = conic_coeffs(P, foot, scale)
+    M, g = np.array([[2 * A, B], [B, 2 * C]]), np.array([D, E])
+    t = np.array([np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))])
+    m = M @ t
+    mm = float(m @ m)
+    if mm < 1e-24:
+        return foot, False
+    x0, w = -(g @ t) / mm * m, np.array([-m[1], m[0]]) / np.sqrt(mm)
+    # f(x0 + s w) = a s² + b s + f(x0)
+    a, b = 0.5 * w @ M @ w, (M @ x0 + g) @ w
+    f0 = 0.5 * x0 @ M @ x0 + g @ x0 + F
+    roots = np.roots([a, b, f0]) if abs(a) > 1e-15 or abs(b) > 1e-15 else []
+    pts = [x0 + float(r.real) * w for r in np.atleast_1d(roots) if abs(r.imag) <= 1e-12 * max(1.0, abs(r.real))]
+    if not pts:
+        return foot, False
+    x = min(pts, key=np.linalg.norm)
+    ok = bool(np.all(np.isfinite(x)) and np.linalg.norm(x) <= 1.0)
+    return (foot + x * scale if ok else foot), ok
+
+
+def nearest_tangent_point(c: np.ndarray, near, angle_deg: float, half_window_px: float, half_arc: float,
+                          gate_px: float) -> np.ndarray | None:
+    """The contour point with tangent angle `angle_deg` nearest `near` (within gate_px), refined
+    on a fitted conic; None if there is none."""
+    cands = contour.tangent_angle_crossings(c, angle_deg, half_window_px)
+    if not cands:
+        return None
+    near = np.asarray(near, float)
+    best = min(cands, key=lambda q: np.linalg.norm(q - near))
+    if np.linalg.norm(best - near) > gate_px:
+        return None
+    p, ok = conic_point_with_angle(c, best, angle_deg, half_arc)
+    # The conic refines the crossing; a refined point far along the arc is a different stretch.
+    if not ok or np.linalg.norm(p - best) > 0.25 * half_arc:
+        p = best
+    return p
+
+
+def occluder_mask(rgba: np.ndarray, rod_rgb=None, white_level: int = 200) -> np.ndarray:
+    """Pixels of things that can hide or dent the object's outline: the lights (white) and the
+    reference rod (its colour)."""
+    a = np.asarray(rgba)
+    occ = np.min(a[:, :, :3], axis=2) >= white_level
+    if rod_rgb is not None:
+        rod = contour.silhouette_mask(a, rod_rgb, fill_holes=False, open_px=0)
+        occ |= rod > 0
+    return occ
+
+
+def occluder_distance(occ: np.ndarray, points=None) -> np.ndarray:
+    """Distance (px) of every pixel (or of the given (x, y) points, nearest pixel) to the nearest
+    occluder pixel (1e6 where there is none)."""
+    if not occ.any():
+        dist = np.full(occ.shape, 1e6, np.float32)
+    else:
+        dist = cv2.distanceTransform((~occ).astype(np.uint8), cv2.DIST_L2, 5)
+    if points is None:
+        return dist
+    ij = np.clip(np.round(np.asarray(points, float)[:, ::-1]).astype(int), 0, np.array(dist.shape) - 1)
+    return dist[ij[:, 0], ij[:, 1]]
+
+
+@dataclass
+class ContourAt:
+    """What the image says at a point near the contour."""
+    distance_px: float          # to the fitted conic, negative inside the silhouette
+    foot: np.ndarray
+    tangent_deg: float
+    curvature: float            # 1/px, of the apparent contour (conic on a bending arc)
+    conic_residual_px: float
+    smooth: bool                # contour.fit_tangent's smoothness on its short window
+    occluder_px: float          # distance from the fitted arc to the nearest light / rod pixel
+    border_px: float            # distance from the fitted arc to the image border
+    half_arc_px: float = float("nan")
+    polyline_distance_px: float = float("nan")
+
+
+def contour_at(c: np.ndarray, point, spec: TangentSpec, occ_at_contour=None, shape=None) -> ContourAt:
+    """Signed distance from `point` to the silhouette (negative inside) and the contour's tangent
+    angle, curvature and conic residual at the nearest contour point; `occ_at_contour[i]`:
+    distance of contour sample i to the nearest occluder pixel (see `occluder_distance`).
+
+    The distance is taken to the conic fitted over ±conic_half_arc_px (`fit_conic_on_bending_arc`),
+    not to the contour polyline: the renders are not anti-aliased, and where the outline runs along
+    a row or a column (p's image is a row-parallel point) the binary staircase has a single step,
+    so the polyline there is off by up to half a pixel; the conic is pinned by the whole arc. The
+    polyline distance is kept as `polyline_distance_px`."""
+    c = np.asarray(c, float)
+    d_poly, foot_poly, idx = contour.signed_distance(c, point)
+    h = spec.conic_half_arc_px
+    d, foot = d_poly, foot_poly
+    try:
+        fit, h = fit_conic_on_bending_arc(c, point, spec.conic_half_arc_px)
+        ang, kap, res = fit.angle_deg, fit.curvature, fit.residual_px
+        if np.all(np.isfinite(fit.point)) and np.linalg.norm(fit.point - foot_poly) < 2.0 + abs(d_poly):
+            N = len(c)
+            tdir = c[(idx + 1) % N] - c[(idx - 1) % N]
+            n_in = np.array([-tdir[1], tdir[0]]) / max(np.linalg.norm(tdir), 1e-12)   # interior side
+            nc = np.array([-fit.tangent[1], fit.tangent[0]])
+            nc = nc if nc.dot(n_in) >= 0 else -nc
+            foot = fit.point
+            d = float(-(np.asarray(point, float) - foot).dot(nc))
+    except ContourError:
+        ang, kap, res = float("nan"), float("nan"), float("inf")
+    smooth = contour.fit_tangent(c, idx, spec.half_window_px, at=foot_poly).smooth
+    win = contour.arc_window(c, idx, h)[0]
+    arc = c[win]
+    occ_px = border = float("inf")
+    if occ_at_contour is not None and len(arc):
+        occ_px = float(np.min(np.asarray(occ_at_contour)[win]))
+    if shape is not None and len(arc):
+        hh, ww = shape[:2]
+        border = float(np.min(np.concatenate([arc[:, 0], arc[:, 1], ww - 1 - arc[:, 0], hh - 1 - arc[:, 1]])))
+    return ContourAt(d, foot, ang, kap, res, bool(smooth), occ_px, border, h, d_poly)
