@@ -4,10 +4,20 @@ import cv2
 import numpy as np
 import pytest
 
-from tanview_drake.vision.contour import (_signed_area, arc_window, extreme_point_along, fit_tangent, iso_lines,
-                                          object_contour, point_with_tangent_angle, signed_distance,
-                                          silhouette_mask, snap_to_contour, tangent_angle_crossings,
-                                          uppermost_point)
+from tanview_drake.vision.contour import (
+    _signed_area,
+    arc_window,
+    extreme_point_along,
+    fit_tangent,
+    iso_lines,
+    object_contour,
+    point_with_tangent_angle,
+    signed_distance,
+    silhouette_mask,
+    snap_to_contour,
+    tangent_angle_crossings,
+    uppermost_point,
+)
 
 H, W = 480, 640
 C0 = (320.37, 240.61)

@@ -199,7 +199,7 @@ def brute_force_curvature_px(abc, centre, R_CE, eye, x, f):
     nrm = g / np.linalg.norm(g)            # towards the inside (discriminant grows)
     tan = np.array([-nrm[1], nrm[0]])
     s = np.linspace(-3.0, 3.0, 25)
-    w = [_bisect(lambda ww: disc(uv0 + si * tan + ww * nrm), -2.0, 2.0) for si in s]
+    w = [_bisect(lambda ww, si=si: disc(uv0 + si * tan + ww * nrm), -2.0, 2.0) for si in s]
     c2, c1, _ = np.polyfit(s, w, 2)
     return 2 * c2 / (1 + c1 ** 2) ** 1.5
 
@@ -316,6 +316,7 @@ def test_contour_point_modes_from_the_initial_image(low_res_contour):
     """--tangent-angle picks the smooth contour point with that tangent (its fit quality is
     reported); --point snaps to the silhouette; a --line point outside the image is refused."""
     import dataclasses
+
     from tanview_drake.experiments.fig4 import KinematicCamera
     s, spec, c = low_res_contour
     img = KinematicCamera(s).render(s.initial_q())

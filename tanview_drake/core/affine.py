@@ -362,7 +362,7 @@ def triangulate_affine(Pis, offsets, uvs) -> tuple[np.ndarray, np.ndarray, float
     stacked Π). Needs views whose stacked Π has rank 3 (e.g. two views rotated about an axis not
     along the ray), else DegenerateFrameError."""
     H = np.concatenate([np.asarray(P, float) for P in Pis])
-    r = np.concatenate([np.asarray(u, float) - np.asarray(o, float) for u, o in zip(uvs, offsets)])
+    r = np.concatenate([np.asarray(u, float) - np.asarray(o, float) for u, o in zip(uvs, offsets, strict=True)])
     sv = np.linalg.svd(H, compute_uv=False)
     if len(Pis) < 2 or sv[2] < 1e-6 * sv[0]:
         raise DegenerateFrameError("the views do not determine the point's affine coordinates (stacked Π rank < 3)")

@@ -329,12 +329,13 @@ def triangulate_p(views: list[ImageSample], params: AnalysisParams, range_deg: f
     a = view_angle_deg(params, range_deg)
     report = {"views": [{"turntable_deg": v.turntable_deg, "t": v.t, "uv": v.tracked_px,
                          "lights_valid": v.lights_valid} for v in views],
-              "rule": f"turntable within {params.view_tolerance_deg:g} deg of 0, -{a:.0f}, +{a:.0f} deg, clean contour, "
-                      "every light tracked if possible; p's image there: the contour point with a row-parallel tangent, "
-                      "followed from p's initial image mapped by the Step-8 image rotation"}
+              "rule": f"turntable within {params.view_tolerance_deg:g} deg of 0, -{a:.0f}, +{a:.0f} deg, clean "
+                      "contour, every light tracked if possible; p's image there: the contour point with a "
+                      "row-parallel tangent, followed from p's initial image mapped by the Step-8 image rotation"}
     if len(views) < 2:
-        report["error"] = (f"p's image was found in {len(views)} clean view(s) near turntable 0, -{a:.0f}, +{a:.0f} deg "
-                           "(a contour point with a row-parallel tangent near p's image after Step 8); need 2")
+        report["error"] = (f"p's image was found in {len(views)} clean view(s) near turntable 0, -{a:.0f}, "
+                           f"+{a:.0f} deg (a contour point with a row-parallel tangent near p's image after Step 8); "
+                           "need 2")
         return None, report
     try:
         A_p, res, rms, sv = affine.triangulate_affine([v.Pi for v in views], [v.o for v in views],
@@ -432,7 +433,8 @@ def analyse(s, run: dict, logs: dict, frame, camera, range_deg: float, compariso
     A_p, out["affine_p"] = triangulate_p(views, params, range_deg)
 
     cam_model = camera_model(s)
-    pt = ground_truth.rim_point_for_pixel(s, cam_model, s.initial_q(), np.asarray(run["tangent_fit"]["point_px"], float))
+    p0 = np.asarray(run["tangent_fit"]["point_px"], float)
+    pt = ground_truth.rim_point_for_pixel(s, cam_model, s.initial_q(), p0)
     out["p_object"] = {"part": pt.part, "p_O_m": pt.p_O, "n_O": pt.n_O}
     rows = [evaluate_sample(r, A_p, truth_at(s, cam_model, r.q, pt), spec, limits) for r in samples]
     out["samples"] = rows

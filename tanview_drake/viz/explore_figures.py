@@ -25,10 +25,10 @@ def figure_stationarity(res: dict) -> Figure:
     with plots.style():
         fig = Figure(figsize=(12.0, 10.5))
         gs = fig.add_gridspec(3, 2, hspace=0.42, wspace=0.42)
-        for j, (rs, xkey, xlabel, what) in enumerate(((tang, "turntable_deg", "turntable (joint 4) angle from q4r (deg)",
-                                                       "tangential motion"),
-                                                      (comp, "comparison_deg", "joint 5 angle from its restored value (deg)",
-                                                       "comparison: joint 5 (not normal to T_p(S))"))):
+        panels = ((tang, "turntable_deg", "turntable (joint 4) angle from q4r (deg)", "tangential motion"),
+                  (comp, "comparison_deg", "joint 5 angle from its restored value (deg)",
+                   "comparison: joint 5 (not normal to T_p(S))"))
+        for j, (rs, xkey, xlabel, what) in enumerate(panels):
             x = _col(rs, xkey)
             ax = fig.add_subplot(gs[0, j])
             ax.plot(x, _col(rs, "rim_angle_deg"), ".", ms=3, color=(0.84, 0.15, 0.16))

@@ -1,0 +1,137 @@
+"""The pieces of the explore analysis without a run: the conic point with a given tangent, the
+exclusion rules, the per-sample records, the view choice and triangulation of p, the summary and
+the figures (drawn from JSON-ready data, never through pyplot)."""
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+from tanview_drake.core import affine
+from tanview_drake.evaluation import explore as ev
+from tanview_drake.experiments import explore, outputs
+from tanview_drake.vision import contour
+from tanview_drake.vision import contour_measures as measures
+from tanview_drake.vision import contour_point as tangent
+from tanview_drake.viz import explore_figures
+
+
+def ellipse_contour(centre=(200.3, 150.6), a=60.0, b=35.0, rot_deg=20.0, n=1500):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    r = np.radians(rot_deg)
+    x, y = a * np.cos(t), b * np.sin(t)
+    return np.column_stack([centre[0] + np.cos(r) * x - np.sin(r) * y, centre[1] + np.sin(r) * x + np.cos(r) * y])
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0, -55.0, 89.0])
+def test_conic_point_with_angle_is_exact_on_an_exact_conic(angle):
+    c = ellipse_contour()
+    for guess in contour.tangent_angle_crossings(c, angle, 15.0):
+        p, ok = measures.conic_point_with_angle(c, guess, angle, 45.0)
+        assert ok and np.linalg.norm(p - guess) < 1.0
+        fit = tangent.fit_conic(c, p, 45.0)
+        assert np.linalg.norm(fit.point - p) < 1e-6
+        assert abs((fit.angle_deg - angle + 90.0) % 180.0 - 90.0) < 1e-6
+
+
+LIMITS = ev.ExclusionLimits(occluder_px=3.0, border_px=3.0, residual_px=0.3, half_arc_px=45.0)
+
+
+def _at(**kw):
+    base = dict(distance_px=0.1, foot=np.zeros(2), tangent_deg=0.0, curvature=0.02, conic_residual_px=0.1,
+                smooth=True, occluder_px=50.0, border_px=50.0)
+    return measures.ContourAt(**{**base, **kw})
+
+
+def test_exclusion_rules_in_order_of_cause():
+    assert ev.exclusion(_at(), LIMITS) is None
+    assert ev.exclusion(_at(occluder_px=2.0, border_px=1.0), LIMITS) is ev.Exclusion.OCCLUDED
+    assert ev.exclusion(_at(border_px=1.0, conic_residual_px=1.0), LIMITS) is ev.Exclusion.AT_BORDER
+    assert ev.exclusion(_at(curvature=float("nan")), LIMITS) is ev.Exclusion.BAD_FIT
+    assert ev.exclusion(_at(conic_residual_px=0.5, smooth=False), LIMITS) is ev.Exclusion.BAD_FIT
+    assert ev.exclusion(_at(smooth=False), LIMITS) is ev.Exclusion.NOT_SMOOTH
+    rules = ev.Exclusion.rules(LIMITS)
+    assert set(rules) == {e.label for e in ev.Exclusion} and len(rules) == len(ev.Exclusion)
+    assert "3.0 px" in rules[ev.Exclusion.OCCLUDED.label] and "0.30 px" in rules[ev.Exclusion.BAD_FIT.label]
+
+
+def test_records_mark_their_evaluation_only_fields_once():
+    fields = ev.evaluation_only_fields()
+    assert {"rim_angle_deg", "predicted_curvature_per_px", "p_true_px", "p_pred_error_px"} <= set(fields)
+    assert "silhouette_distance_px" not in fields and "contour_curvature_per_px" not in fields
+    rec = ev.SampleRecord("tangential", 1.0, 2.0, None, 5, None, excluded=ev.Exclusion.NOT_SMOOTH)
+    d = rec.as_dict()
+    assert d["excluded"] == "contour not smooth there" and set(fields) <= set(d)
+    json.dumps(outputs._jsonable(d))
+
+
+def _sample(theta_deg, Pi, o, A, lights=5):
+    return ev.ImageSample(k=0, t=theta_deg, phase="tangential", q=np.zeros(6), turntable_deg=theta_deg,
+                          comparison_deg=None, uv=np.zeros((5, 2)), valid=np.arange(5) < lights, shape=(240, 320, 4),
+                          Pi=Pi, o=o, contour=ellipse_contour(), tracked_px=affine.project_affine(Pi, o, A))
+
+
+def test_views_prefer_every_light_and_triangulate_p(monkeypatch):
+    A = np.array([0.2, -0.4, 0.9])
+    samples = []
+    for th in (-41.0, -40.0, -1.0, 0.5, 39.0, 10.0):
+        r = np.radians(th)
+        Pi = 100.0 * np.array([[np.cos(r), 0.0, np.sin(r)], [0.0, 1.0, 0.1]])
+        samples.append(_sample(th, Pi, np.array([160.0, 120.0]), A, lights=4 if th == -40.0 else 5))
+    params = explore.ExploreParams()
+    monkeypatch.setattr(ev, "measure_at", lambda r, at, spec, limits: (None, None))    # every contour clean
+    views = ev.choose_views(samples, 60.0, params, tangent.TangentSpec(), LIMITS, 5)
+    assert [v.turntable_deg for v in views] == [0.5, -41.0, 39.0]      # -40 has a light hidden
+    A_hat, report = ev.triangulate_p(views, params, 60.0)
+    assert np.allclose(A_hat, A) and report["triangulation_rms_px"] < 1e-9
+    A_none, report = ev.triangulate_p(views[:1], params, 60.0)
+    assert A_none is None and "need 2" in report["error"]
+
+
+def _synthetic_result():
+    rng = np.random.default_rng(1)
+    rows = []
+    for k, th in enumerate(np.linspace(-20, 20, 21)):
+        kp = 1.0 / (50.0 - 5.0 * np.cos(np.radians(2 * th - 30)))      # the quadric's model, peak at +15 deg
+        rows.append(ev.SampleRecord("tangential", float(k), float(th), None, 5, None,
+                                    excluded=ev.Exclusion.OCCLUDED if k == 3 else None,
+                                    silhouette_distance_px=float(rng.normal(0, 0.2)), contour_tangent_deg=0.1,
+                                    contour_curvature_per_px=kp * 1.02, rim_angle_deg=0.1 + 0.01 * k,
+                                    predicted_curvature_per_px=kp, p_pred_error_px=0.3))
+    for k, th in enumerate(np.linspace(-5, 5, 5)):
+        rows.append(ev.SampleRecord("comparison", 30.0 + k, 0.0, float(th), 4, None, excluded=ev.Exclusion.NO_PREDICTION,
+                                    rim_angle_deg=abs(th), predicted_curvature_per_px=0.02))
+    out = {"samples": rows, "n_lights": 5, "range": {"clipped_by_joint_limits": False},
+           "affine_p": {"views": [{"turntable_deg": 0.0}], "triangulation_rms_px": 0.1},
+           "phases": [{"name": "tangential", "start": 0.0, "end": 21.0},
+                      {"name": "comparison", "start": 21.0, "end": 40.0}]}
+    out["summary"] = explore.summarize(out)
+    return out
+
+
+def test_summary_of_records():
+    s = _synthetic_result()["summary"]
+    ce = s["curvature_error"]
+    assert ce["samples_used"] == 20 and ce["excluded_by_reason"] == {"light or rod near the contour arc": 1}
+    assert np.isclose(ce["median_abs_rel"], 0.02) and abs(ce["normalised_at_turntable_0"]["max_abs_rel"]) < 1e-9
+    assert np.isclose(s["max_rim_angle_deg"], 0.3) and np.isclose(s["comparison_max_rim_angle_deg"], 5.0)
+    assert s["comparison_max_abs_silhouette_distance_px"] is None
+    assert abs(s["curvature_peak_turntable_deg"]["predicted"]["model_max_deg"] - 15.0) < 0.05
+    assert abs(s["curvature_peak_turntable_deg"]["measured"]["model_peak_over_full_turn_deg"] - 15.0) < 1e-6
+
+
+def test_figures_draw_from_the_json_data(tmp_path):
+    import matplotlib.pyplot as plt
+    res = _synthetic_result()
+    data = explore.write_outputs(res, tmp_path)
+    assert json.loads((tmp_path / "explore.json").read_text())["samples"][3]["excluded"] == ev.Exclusion.OCCLUDED.label
+    assert not list(tmp_path.glob("*.png"))                  # the JSON only: the figures are the caller's
+    before = plt.get_fignums()
+    for draw in (explore_figures.figure_stationarity, explore_figures.figure_curvature):
+        fig = draw(data)
+        assert isinstance(fig, Figure) and len(fig.axes) >= 2
+        outputs.save_figure(tmp_path / "f.png", fig)
+        assert (tmp_path / "f.png").stat().st_size > 10_000
+    assert plt.get_fignums() == before
+    assert dataclasses.is_dataclass(res["samples"][0])
