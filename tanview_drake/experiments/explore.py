@@ -14,7 +14,9 @@ reduces them to the numbers of the README, `write_outputs` writes explore.json. 
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -149,7 +151,8 @@ def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample
 
 
 def analyse(s, run: dict, logs: dict, frame, range_deg: float, comparison_deg: float, sample_every: int = 3,
-            on_progress=None, camera=None, params: ExploreParams | None = None) -> dict:
+            on_progress: Callable[[float, str], None] | None = None, camera=None,
+            params: ExploreParams | None = None) -> dict:
     """The measurements of `run_explore` on a finished run (`evaluation.explore.analyse`) and
     their `summarize`; `camera` a fig4.KinematicCamera to reuse."""
     from .fig4 import KinematicCamera
@@ -165,7 +168,7 @@ def analyse(s, run: dict, logs: dict, frame, range_deg: float, comparison_deg: f
 # ---------------------------------------------------------------------------------------------
 
 
-def _peak_angle(theta_deg, kappa):
+def _peak_angle(theta_deg, kappa) -> dict:
     """Turntable angle of the largest curvature: the sample maximum, and the maximum of the
     model 1/κ = A + B cos 2θ + C sin 2θ (exact for rotation about the normal of a rim point of a
     quadric, where κ_n(θ) = κ1 cos²(θ-θ1) + κ2 sin²(θ-θ1)) fitted to the samples and evaluated
@@ -303,7 +306,7 @@ def public_result(res: dict) -> dict:
     return keep
 
 
-def write_outputs(res: dict, out_dir) -> dict:
+def write_outputs(res: dict, out_dir: str | os.PathLike) -> dict:
     """Writes explore.json (and replay.html when the run recorded one) to out_dir; returns the
     JSON data, which is also what viz.explore_figures draws from (the caller saves the figures
     and lists them under data["figures"])."""

@@ -182,6 +182,18 @@ def _resample_closed(p: np.ndarray, spacing: float) -> np.ndarray:
     return np.column_stack([np.interp(s, cum, q[:, 0]), np.interp(s, cum, q[:, 1])])
 
 
+def _resampling_start(loop: np.ndarray) -> int:
+    """Index of the vertex the resampling of a positively oriented iso-line starts from: the one
+    after the leftmost crossing of the topmost pixel row crossed. The resampled samples depend on
+    it (by a fraction of the spacing); this is where the former hand-written marching squares
+    started, so the contour, and Step 3's measurement on it, did not change with skimage."""
+    on_row = np.flatnonzero(loop[:, 1] == np.round(loop[:, 1]))     # crossings of horizontal cell edges
+    if not len(on_row):
+        return 0
+    first = on_row[np.lexsort((loop[on_row, 0], loop[on_row, 1]))[0]]
+    return int(first + 1) % len(loop)
+
+
 def object_contour(mask: np.ndarray, sigma: float = 2.0,
                    spacing: float = 0.5, level: float = 0.5) -> np.ndarray:
     """Sub-pixel outer boundary of the largest blob in ``mask``.
@@ -226,9 +238,7 @@ def object_contour(mask: np.ndarray, sigma: float = 2.0,
     best = loops[int(np.argmax(areas))] + np.array([x0, y0], float)
     if _signed_area(best) < 0:
         best = best[::-1]
-    # Resample from the uppermost vertex so that the samples do not depend on where the
-    # iso-line extraction happened to start the loop.
-    best = np.roll(best, -int(np.argmin(best[:, 1] * 1e6 + best[:, 0])), axis=0)
+    best = np.roll(best, -_resampling_start(best), axis=0)
     c = _resample_closed(best, spacing)
     top = int(np.argmin(c[:, 1] * 1e6 + c[:, 0]))
     return np.roll(c, -top, axis=0)
