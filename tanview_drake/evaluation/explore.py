@@ -416,6 +416,7 @@ def analyse(s, run: dict, logs: dict, frame, camera, range_deg: float, compariso
     `camera` that renders the scene at joint angles q (`.render(q)`, e.g. fig4.KinematicCamera)
     and `phase_code(name)`, the supervisor's code of a phase. Returns a dict whose "samples" are
     `SampleRecord`s (no summary: experiments.explore.summarize)."""
+    # Drake is needed only here: the pieces above work on plain arrays.
     from ..sim.diagram import tangent_spec
     from ..sim.station import camera_model
     prog = on_progress or (lambda f, n: None)
