@@ -100,7 +100,8 @@ def _synthetic_result():
                                     contour_curvature_per_px=kp * 1.02, rim_angle_deg=0.1 + 0.01 * k,
                                     predicted_curvature_per_px=kp, p_pred_error_px=0.3))
     for k, th in enumerate(np.linspace(-5, 5, 5)):
-        rows.append(ev.SampleRecord("comparison", 30.0 + k, 0.0, float(th), 4, None, excluded=ev.Exclusion.NO_PREDICTION,
+        rows.append(ev.SampleRecord("comparison", 30.0 + k, 0.0, float(th), 4, None,
+                                    excluded=ev.Exclusion.NO_PREDICTION,
                                     rim_angle_deg=abs(th), predicted_curvature_per_px=0.02))
     out = {"samples": rows, "n_lights": 5, "range": {"clipped_by_joint_limits": False},
            "affine_p": {"views": [{"turntable_deg": 0.0}], "triangulation_rms_px": 0.1},
