@@ -19,8 +19,6 @@ CONTROL_PATH = ("core", "vision", "systems")
 KNOWN_UPWARD = {
     # run_reorientation evaluates the finished run against ground truth (after the run, never fed back)
     ("sim.diagram", "evaluation.ground_truth"),
-    # explore's figures, until they move to viz/explore_figures.py
-    ("experiments.explore", "viz.plots"),
 }
 
 

@@ -155,7 +155,8 @@ def test_simulator_periodic_update_in_diagram():
 def test_one_factory_gives_every_tracker_the_scenarios_rate_size_and_noise():
     """The re-orientation diagram, `tanview render` and Figure 4's sequence build the image path
     with the same factory: the scenario's frame rate, image size, noise and seed."""
-    from tanview_drake.experiments.fig4 import KinematicCamera, TrackedSequence
+    from tanview_drake.experiments.fig4 import TrackedSequence
+    from tanview_drake.sim.kinematic_camera import KinematicCamera
     from tanview_drake.experiments.render import tracked_station
     from tanview_drake.sim.diagram import build_reorientation_diagram
     from tanview_drake.sim.scenario import load_scenario

@@ -179,9 +179,15 @@ def explore_and_figures(s: Scenario, out_dir, range_deg: float = 60.0, compariso
                                   realtime_rate=1.0 if meshcat is not None else None)
     if recorder is not None and replay:
         res["_replay_html"] = recorder.static_html()
-    # write_outputs writes explore.json and replay.html and, until explore's figures move to
-    # viz/explore_figures.py, explore.png and curvature.png (experiments/explore.py's figure functions).
-    return explore.write_outputs(res, out)
+    data = explore.write_outputs(res, out)
+    if data.get("samples"):
+        from ..viz import explore_figures
+        for name, file, draw in (("stationarity", "explore.png", explore_figures.figure_stationarity),
+                                 ("curvature", "curvature.png", explore_figures.figure_curvature)):
+            outputs.save_figure(out / file, draw(data))
+            data["figures"][name] = file
+        outputs.write_json(out / "explore.json", data)
+    return data
 
 
 # ---------------------------------------------------------------------------------------------
