@@ -37,7 +37,17 @@ def hold(q: np.ndarray, t: float = 0.0) -> Move:
     return Move(q, q, t, 0.0)
 
 
-def blend_duration(q_from, q_to, speed_rad_s: float, min_duration: float = 0.2) -> float:
-    """A quintic's peak speed is 15/8 of its mean: size the blend so the peak stays at `speed`."""
+# A quintic (minimum-jerk) blend's peak speed is 15/8 of its mean speed.
+PEAK_TO_MEAN_SPEED = 15.0 / 8.0
+
+
+def blend_time(distance: float, peak_speed: float) -> float:
+    """How long a quintic blend over `distance` takes when its peak speed is `peak_speed`."""
+    return PEAK_TO_MEAN_SPEED * float(distance) / float(peak_speed)
+
+
+def blend_duration(q_from: np.ndarray, q_to: np.ndarray, speed_rad_s: float, min_duration: float = 0.2) -> float:
+    """The blend from q_from to q_to whose fastest joint peaks at `speed_rad_s` (at least
+    `min_duration`, so that a tiny move is not a jerk)."""
     dist = float(np.max(np.abs(np.asarray(q_to) - np.asarray(q_from))))
-    return max(min_duration, 1.875 * dist / speed_rad_s)
+    return max(min_duration, blend_time(dist, speed_rad_s))

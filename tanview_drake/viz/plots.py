@@ -1,5 +1,5 @@
 """Matplotlib figures with one look for every experiment: `style()`, the phase colours shared with
-the Meshcat scene (`PHASE_COLORS`), `shade_phases`, the run report figure `run_report(result)` and
+the Meshcat scene (carried by systems.phases.Phase), `shade_phases`, the run report figure `run_report(result)` and
 `joint_path_over_contours` for the joint-space figures (paper, Figure 4(j)).
 
 Only the Agg backend is used (no display needed); nothing here feeds back into a simulation."""
@@ -11,37 +11,8 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-# Phase colours (RGB in [0, 1]); the Meshcat scene colours its T_p(S) patch with the same ones.
-PHASE_COLORS = {
-    "init": (0.55, 0.55, 0.55),
-    "record_reference": (0.55, 0.34, 0.29),
-    "move_to_start": (0.74, 0.74, 0.13),
-    "sweep": (0.12, 0.47, 0.71),
-    "settle": (0.45, 0.68, 0.86),
-    "build_frame": (0.58, 0.40, 0.74),
-    "measure_tangent": (1.00, 0.50, 0.05),
-    "servo": (0.84, 0.15, 0.16),
-    "restore_view": (0.17, 0.63, 0.17),
-    "tangential": (0.09, 0.75, 0.81),
-    "comparison": (0.89, 0.47, 0.76),
-    "done": (0.05, 0.40, 0.10),
-    "failed": (0.15, 0.15, 0.15),
-}
-PHASE_LABELS = {
-    "init": "init (Step 1)",
-    "record_reference": "record reference view",
-    "move_to_start": "move to the start pose",
-    "sweep": "sweep joint 4 (Step 2)",
-    "settle": "settle (Step 2)",
-    "build_frame": "affine frame (Step 2)",
-    "measure_tangent": "contour tangent (Step 3)",
-    "servo": "servo joints 5, 6 (Steps 4-7)",
-    "restore_view": "restore view (Step 8)",
-    "tangential": "tangential control",
-    "comparison": "comparison sweep",
-    "done": "done",
-    "failed": "failed",
-}
+from ..systems.phases import Phase  # noqa: E402
+
 # Colours of the two components of the control vector (C1 / s1 and C2 / s2).
 COMPONENT_COLORS = ((0.05, 0.20, 0.55), (0.80, 0.05, 0.55))
 JOINT_COLORS = {4: (0.12, 0.47, 0.71), 5: (0.84, 0.15, 0.16), 6: (0.17, 0.63, 0.17)}
@@ -74,16 +45,17 @@ def apply_style() -> None:
     matplotlib.rcParams.update(RC)
 
 
-def phase_color(name: str):
-    return PHASE_COLORS.get(name, (0.7, 0.7, 0.7))
+def phase_color(name: str) -> tuple[float, float, float]:
+    """The colour of a phase (by name) in every figure and in the Meshcat scene."""
+    return Phase.from_key(name).color
 
 
 def phase_label(name: str) -> str:
-    return PHASE_LABELS.get(name, name.replace("_", " "))
+    return Phase.from_key(name).label
 
 
 def shade_phases(ax, phases, alpha: float = 0.13, legend: bool = True, legend_loc="upper right",
-                 skip=("done", "failed"), bbox_to_anchor=None):
+                 skip=(Phase.DONE.key, Phase.FAILED.key), bbox_to_anchor=None):
     """Shade the time axis of `ax` by phase. `phases`: [{name, start, end}] (a result's "phases").
     Zero-length phases get a thin line; one legend entry per phase name, in order of appearance.
     The phase legend becomes the axes' legend and is returned; a legend the axes already had is
@@ -286,5 +258,4 @@ def joint_path_over_contours(ax, q5_grid_deg, q6_grid_deg, Z, path_q5_deg, path_
     return ax
 
 
-__all__ = ["style", "apply_style", "shade_phases", "content_box", "run_report", "joint_path_over_contours",
-           "PHASE_COLORS", "PHASE_LABELS"]
+__all__ = ["style", "apply_style", "shade_phases", "content_box", "run_report", "joint_path_over_contours"]
