@@ -7,16 +7,18 @@ import numpy as np
 
 from tanview_drake.sim.diagram import build_reorientation_diagram, simulate
 from tanview_drake.sim.scenario import load_scenario
+from tanview_drake.systems.phases import phase_intervals
 
 scenario = load_scenario(data="camera: {width: 320, height: 240}")  # quicker at low resolution
 d = build_reorientation_diagram(scenario)
 sim, context = simulate(d, scenario.initial_q(), max_time=60.0)
 
-state = d.supervisor.GetOutputPort("supervisor_state").Eval(d.supervisor.GetMyContextFromRoot(context))
-for name, start, end in state.log:
-    print(f"{name:16s} {start:6.2f} s -> {end if end is not None else context.get_time():6.2f} s")
+times, codes = d.logs["phase"].FindLog(context).sample_times(), d.logs["phase"].FindLog(context).data()[0]
+for p in phase_intervals(times, codes, context.get_time()):
+    print(f"{p['name']:16s} {p['start']:6.2f} s -> {p['end']:6.2f} s")
 ev = d.evaluator.GetMyContextFromRoot(context)
 print("C1, C2 =", d.evaluator.GetOutputPort("c_functions").Eval(ev))
 J = d.controller.GetOutputPort("jacobian").Eval(d.controller.GetMyContextFromRoot(context)).reshape(2, 2)
 print("controller's Jacobian estimate:\n", np.round(J, 4))
-print("final phase:", state.phase, state.reason)
+state = d.supervisor.state(d.supervisor.GetMyContextFromRoot(context))
+print("final phase:", state.phase.key, state.reason)

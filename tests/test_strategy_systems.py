@@ -10,8 +10,12 @@ from tanview_drake.systems.adaptive_controller import AdaptiveController
 from tanview_drake.systems.affine_estimator import FRAME_FAILED, FRAME_NONE, FRAME_READY, AffineEstimator
 from tanview_drake.systems.c_evaluator import CEvaluator
 from tanview_drake.systems.port_types import AffineFrameValue
-from tanview_drake.systems.reorientation_supervisor import (PHASE_CODE, ReorientationSupervisor, SupervisorParams,
-                                                    procrustes_minimum)
+from tanview_drake.systems.contour_point_measurer import ContourMeasurement
+from tanview_drake.systems.phases import Phase
+from tanview_drake.systems.port_types import ServoRecord
+from tanview_drake.systems.reference_view import ReferenceView
+from tanview_drake.systems.reorientation_supervisor import ReorientationSupervisor, SupervisorParams, procrustes_minimum
+from tanview_drake.vision.contour_point import TangentMeasurement
 from tanview_drake.core import puma
 
 
@@ -169,13 +173,16 @@ def test_controller_restarts_with_no_prior_jacobian_on_enable():
 
 
 # --- ReorientationSupervisor ----------------------------------------------------------------
+Q_HOME = np.deg2rad([0, 90, -90, 0, 75, 0])
+
+
 def _supervisor(**kw):
-    params = SupervisorParams(q_home=np.deg2rad([0, 90, -90, 0, 75, 0]), n_lights=5,
-                              joint_limits=puma.LIMITS_RAD.copy(), settle=0.1, **kw)
+    params = SupervisorParams(q_home=Q_HOME, n_lights=5, joint_limits=puma.LIMITS_RAD.copy(), settle=0.1, **kw)
     sup = ReorientationSupervisor(params)
     sim = Simulator(sup)
     ctx = sim.get_mutable_context()
     fix = sup.GetInputPort
+    fix("start").FixValue(ctx, [1.0])
     fix("light_uv").FixValue(ctx, ortho_uv(np.eye(3)).ravel())
     fix("light_valid").FixValue(ctx, np.ones(5))
     fix("projection").FixValue(ctx, np.zeros(8))
@@ -185,41 +192,262 @@ def _supervisor(**kw):
     fix("control_vector").FixValue(ctx, [np.nan, np.nan])
     fix("joint_offsets").FixValue(ctx, np.zeros(2))
     fix("controller_updates").FixValue(ctx, [0.0])
-    fix("color_image").FixValue(ctx, ImageRgba8U(64, 48))
+    fix("contour_measurement").FixValue(ctx, AbstractValue.Make(ContourMeasurement()))
+    fix("reference_view").FixValue(ctx, AbstractValue.Make(ReferenceView()))
     return sup, sim, ctx
+
+
+def _phase(sup, ctx) -> Phase:
+    return Phase.from_code(sup.GetOutputPort("phase").Eval(ctx)[0])
+
+
+def _step(sim, dt=1.0 / 30.0):
+    sim.AdvanceTo(sim.get_context().get_time() + dt)
 
 
 def test_supervisor_sweeps_joint4_smoothly_while_recording_then_builds_the_frame():
     sup, sim, ctx = _supervisor()
-    q4, rec = [], []
+    q4, rec, phases = [], [], []
     for k in range(100):
         sim.AdvanceTo(k / 30.0)
         q4.append(sup.GetOutputPort("joint_desired_state").Eval(ctx)[3])
         rec.append(sup.GetOutputPort("recording").Eval(ctx)[0])
+        if not phases or phases[-1] is not _phase(sup, ctx):
+            phases.append(_phase(sup, ctx))
     q4 = np.degrees(q4)
     assert q4.max() == pytest.approx(20.0, abs=0.5) and q4.min() == pytest.approx(-20.0, abs=0.5)
     assert np.max(np.abs(np.diff(q4))) < 3.0  # blended, not jumping
     assert max(rec) == 1.0 and rec[-1] == 0.0
-    assert sup.GetOutputPort("phase").Eval(ctx)[0] == PHASE_CODE["build_frame"]
+    assert phases == [Phase.SWEEP, Phase.SETTLE, Phase.BUILD_FRAME]  # lights held from the first frame
     sup.GetInputPort("frame_status").FixValue(ctx, [FRAME_FAILED])
     sup.GetInputPort("affine_frame").FixValue(ctx, AbstractValue.Make(AffineFrameValue(None, "lights coplanar")))
     sim.AdvanceTo(sim.get_context().get_time() + 0.1)
-    state = sup.GetOutputPort("supervisor_state").Eval(ctx)
-    assert state.phase == "failed" and "coplanar" in state.reason
-    assert [p[0] for p in state.log][:4] == ["init", "sweep", "settle", "build_frame"]
+    state = sup.state(ctx)
+    assert state.phase is Phase.FAILED and "coplanar" in state.reason
+
+
+def test_supervisor_waits_for_start_and_gives_up_after_its_timeout():
+    sup, sim, ctx = _supervisor(start_timeout=1.0)
+    sup.GetInputPort("start").FixValue(ctx, [0.0])
+    sim.AdvanceTo(0.9)
+    assert _phase(sup, ctx) is Phase.INIT
+    assert sup.GetOutputPort("joint_desired_state").Eval(ctx)[:6] == pytest.approx(Q_HOME)
+    sim.AdvanceTo(1.2)
+    assert _phase(sup, ctx) is Phase.FAILED and "no start" in sup.state(ctx).reason
+
+
+def test_supervisor_starts_the_sweep_only_after_start():
+    sup, sim, ctx = _supervisor()
+    sup.GetInputPort("start").FixValue(ctx, [0.0])
+    sim.AdvanceTo(0.5)
+    assert _phase(sup, ctx) is Phase.INIT
+    sup.GetInputPort("start").FixValue(ctx, [1.0])
+    sim.AdvanceTo(0.6)
+    assert _phase(sup, ctx) is Phase.SWEEP
 
 
 def test_supervisor_refuses_a_sweep_past_the_joint_limits():
     sup, sim, ctx = _supervisor(sweep_amplitude=np.deg2rad(150.0))
     sim.AdvanceTo(0.2)
-    state = sup.GetOutputPort("supervisor_state").Eval(ctx)
-    assert state.phase == "failed" and "limit" in state.reason
+    state = sup.state(ctx)
+    assert state.phase is Phase.FAILED and "limit" in state.reason
 
 
-def test_supervisor_has_no_ground_truth_inputs():
+def test_supervisor_has_no_ground_truth_or_image_inputs():
     sup, _, _ = _supervisor()
     names = {sup.get_input_port(i).get_name() for i in range(sup.num_input_ports())}
-    assert not names & {"plant_state", "body_poses", "query_object"}
+    assert not names & {"plant_state", "body_poses", "query_object", "color_image"}
+
+
+def _tangent_measurement(tangent=(1.0, 0.0)):
+    t = np.asarray(tangent, float)
+    return ContourMeasurement(TangentMeasurement(np.array([320.0, 200.0]), t / np.linalg.norm(t), 0.0, 0.01,
+                                                 0.1, "head_top"))
+
+
+def _to_servo(sup, sim, ctx):
+    """Steps 1-3 with FixValue: a frame, an ideal orthographic Π(t0) and a measured tangent."""
+    for _ in range(400):
+        ph = _phase(sup, ctx)
+        if ph is Phase.BUILD_FRAME:
+            sup.GetInputPort("frame_status").FixValue(ctx, [FRAME_READY])
+        if ph is Phase.MEASURE_TANGENT:
+            assert sup.GetOutputPort("measure_request").Eval(ctx)[0] == 1.0
+            sup.GetInputPort("projection").FixValue(ctx, affine.pi_to_vector(rot_x(0.3)[:2, :], np.zeros(2)))
+            sup.GetInputPort("projection_valid").FixValue(ctx, [1.0])
+            sup.GetInputPort("contour_measurement").FixValue(ctx, AbstractValue.Make(_tangent_measurement((1, 0.5))))
+        if ph is Phase.SERVO:
+            return
+        _step(sim)
+    raise AssertionError(f"never reached servo (phase {_phase(sup, ctx)})")
+
+
+def _control_update(sup, sim, ctx, n, y, offsets=(0.0, 0.0)):
+    sup.GetInputPort("control_vector").FixValue(ctx, np.asarray(y, float))
+    sup.GetInputPort("joint_offsets").FixValue(ctx, np.asarray(offsets, float))
+    sup.GetInputPort("controller_updates").FixValue(ctx, [float(n)])
+    _step(sim)
+
+
+def test_supervisor_step3_sets_the_tangent_plane_from_the_measurement():
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    plane = sup.GetOutputPort("tangent_plane").Eval(ctx)
+    Pi0 = rot_x(0.3)[:2, :]
+    assert plane[3:] == pytest.approx(affine.tangent_vector(Pi0, np.array([1, 0.5]) / np.hypot(1, 0.5)))
+    assert sup.GetOutputPort("tangent_plane_valid").Eval(ctx)[0] == 1.0
+    assert sup.GetOutputPort("servo_enable").Eval(ctx)[0] == 1.0
+    assert sup.GetOutputPort("measure_request").Eval(ctx)[0] == 0.0
+    assert sup.GetOutputPort("tangent_fit").Eval(ctx)["point_px"] == [320.0, 200.0]
+
+
+def test_supervisor_step3_fails_with_the_measurers_reason():
+    sup, sim, ctx = _supervisor()
+    for _ in range(200):
+        if _phase(sup, ctx) is Phase.BUILD_FRAME:
+            sup.GetInputPort("frame_status").FixValue(ctx, [FRAME_READY])
+            sup.GetInputPort("contour_measurement").FixValue(
+                ctx, AbstractValue.Make(ContourMeasurement(failure="contour tangent: no object silhouette")))
+        if _phase(sup, ctx) is Phase.FAILED:
+            break
+        _step(sim)
+    assert "no object silhouette" in sup.state(ctx).reason
+
+
+def test_servo_fails_when_the_controller_keeps_commanding_past_a_joint_limit():
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    past = puma.LIMITS_RAD[4, 1] - Q_HOME[4] + 0.2  # joint 5 beyond its upper limit
+    hits = sup.p.max_limit_updates
+    for n in range(1, hits):
+        _control_update(sup, sim, ctx, n, [0.1, 0.1], [past, 0.0])
+        assert _phase(sup, ctx) is Phase.SERVO
+        # The command is clipped inside the limit, not sent past it.
+        assert sup.GetOutputPort("servo_record").Eval(ctx)[4] <= puma.LIMITS_RAD[4, 1]
+    _control_update(sup, sim, ctx, hits, [0.1, 0.1], [past, 0.0])
+    assert _phase(sup, ctx) is Phase.FAILED and "joint limit" in sup.state(ctx).reason
+
+
+def test_servo_limit_counter_restarts_when_a_command_is_inside_the_limits():
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    past = puma.LIMITS_RAD[4, 1] - Q_HOME[4] + 0.2
+    n = 0
+    for _ in range(2):
+        for off in [past] * (sup.p.max_limit_updates - 1) + [0.0]:
+            n += 1
+            _control_update(sup, sim, ctx, n, [0.1, 0.1], [off, 0.0])
+    assert _phase(sup, ctx) is Phase.SERVO
+
+
+def test_servo_fails_when_the_control_vector_stays_undefined():
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    for n in range(1, sup.p.max_undefined_updates):
+        _control_update(sup, sim, ctx, n, [np.nan, np.nan])
+        assert _phase(sup, ctx) is Phase.SERVO
+    _control_update(sup, sim, ctx, sup.p.max_undefined_updates, [np.nan, np.nan])
+    assert _phase(sup, ctx) is Phase.FAILED and "undefined" in sup.state(ctx).reason
+
+
+def test_servo_fails_when_the_update_budget_is_used_up():
+    sup, sim, ctx = _supervisor(max_updates=4)
+    _to_servo(sup, sim, ctx)
+    for n in range(1, 4):
+        _control_update(sup, sim, ctx, n, [0.1, -0.1])
+        assert _phase(sup, ctx) is Phase.SERVO
+    _control_update(sup, sim, ctx, 4, [0.1, -0.1])
+    assert _phase(sup, ctx) is Phase.FAILED and "within 4 control updates" in sup.state(ctx).reason
+
+
+def test_servo_records_each_control_update_once():
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    _control_update(sup, sim, ctx, 1, [0.2, -0.1], [0.01, 0.02])
+    rec = ServoRecord(sup.GetOutputPort("servo_record").Eval(ctx).copy())
+    assert (rec.update, rec.y1, rec.y2) == (1.0, 0.2, -0.1)
+    assert (rec.q5, rec.q6) == pytest.approx((Q_HOME[4] + 0.01, Q_HOME[5] + 0.02))
+    _step(sim)  # no new update: the record stays
+    assert sup.GetOutputPort("servo_record").Eval(ctx)[0] == 1.0
+
+
+def test_step8_restores_the_view_coarse_then_fine_then_final():
+    """Step 8 on a synthetic Procrustes residual: the lights deform (not rigidly in the image) in
+    proportion to the joint-4 command's distance from q4*, so the residual's minimum is at q4*."""
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    uv0 = ortho_uv(np.eye(3))
+    q4_star = np.deg2rad(-7.3)
+    _control_update(sup, sim, ctx, 1, [1e-4, 1e-4])
+    _control_update(sup, sim, ctx, 2, [1e-4, 1e-4])
+    assert _phase(sup, ctx) is Phase.RESTORE_VIEW
+    tags = []
+    for _ in range(30 * 40):
+        q4 = sup.GetOutputPort("joint_desired_state").Eval(ctx)[3]
+        uv = uv0.copy()
+        uv[:, 0] = 320.0 + (uv0[:, 0] - 320.0) * (1.0 + 0.5 * abs(q4 - q4_star))  # stretch along u only
+        sup.GetInputPort("light_uv").FixValue(ctx, uv.ravel())
+        _step(sim)
+        tag = sup.state(ctx).tag
+        if not tags or tags[-1] != tag:
+            tags.append(tag)
+        if _phase(sup, ctx) is not Phase.RESTORE_VIEW:
+            break
+    assert _phase(sup, ctx) is Phase.DONE, sup.state(ctx).reason
+    assert tags == ["move", "coarse", "move", "up", "down", "final"]
+    step8 = sup.state(ctx).step8
+    assert step8["coarse_q4"] == pytest.approx(q4_star, abs=np.deg2rad(3.0))
+    assert step8["q4"] == pytest.approx(q4_star, abs=np.deg2rad(0.3))
+    assert step8["q4_restored"] == pytest.approx(step8["q4"])
+    assert sup.GetOutputPort("done").Eval(ctx)[0] == 1.0
+
+
+def test_accuracy_runs_take_t0_from_the_reference_view():
+    sup, sim, ctx = _supervisor(use_reference_view=True)
+    ref_uv = ortho_uv(rot_x(0.2))
+    sup.GetInputPort("reference_view").FixValue(
+        ctx, AbstractValue.Make(ReferenceView(ref_uv, _tangent_measurement((1.0, 0.0)))))
+    est = AffineEstimator(5, period=1.0)
+    value = _built_frame(est, est.CreateDefaultContext())
+    sup.GetInputPort("affine_frame").FixValue(ctx, AbstractValue.Make(value))
+    for _ in range(400):
+        if _phase(sup, ctx) is Phase.BUILD_FRAME:
+            sup.GetInputPort("frame_status").FixValue(ctx, [FRAME_READY])
+        assert sup.GetOutputPort("measure_request").Eval(ctx)[0] == 0.0  # Step 3 does not measure
+        if _phase(sup, ctx) is Phase.SERVO:
+            break
+        _step(sim)
+    assert _phase(sup, ctx) is Phase.SERVO
+    assert sup.state(ctx).uv0 == pytest.approx(ref_uv)
+    Pi0, _ = affine.projection_matrix(value.frame.points, ref_uv, np.ones(5, bool))
+    assert sup.GetOutputPort("tangent_plane").Eval(ctx)[3:] == pytest.approx(affine.tangent_vector(Pi0, [1.0, 0.0]))
+
+
+def test_accuracy_runs_fail_when_the_reference_view_could_not_be_measured():
+    sup, sim, ctx = _supervisor(use_reference_view=True)
+    sup.GetInputPort("start").FixValue(ctx, [0.0])
+    sup.GetInputPort("reference_view").FixValue(
+        ctx, AbstractValue.Make(ReferenceView(None, ContourMeasurement(failure="contour tangent: not smooth"))))
+    sim.AdvanceTo(0.1)
+    assert _phase(sup, ctx) is Phase.FAILED and "not smooth" in sup.state(ctx).reason
+
+
+def _built_frame(est, ctx):
+    """An affine frame from a synthetic joint-4 sweep (as in the estimator's own test)."""
+    sim = Simulator(est, ctx)
+    ctx = sim.get_mutable_context()
+    est.GetInputPort("light_valid").FixValue(ctx, np.ones(5))
+    t = 0.0
+    for a in np.linspace(-0.4, 0.4, 25):
+        est.GetInputPort("light_uv").FixValue(ctx, ortho_uv(rot_x(0.3) @ rot_z(a)).ravel())
+        est.GetInputPort("recording").FixValue(ctx, [1.0])
+        t += 1.0
+        sim.AdvanceTo(t - 0.5)
+    est.GetInputPort("recording").FixValue(ctx, [0.0])
+    sim.AdvanceTo(t + 1.5)
+    value = est.GetOutputPort("affine_frame").Eval(ctx)
+    assert value.frame is not None, value.message
+    return value
 
 
 def test_procrustes_minimum_cancels_direction_lag():

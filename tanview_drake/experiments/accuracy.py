@@ -6,7 +6,6 @@ The goal pose comes from ground truth (the true head geometry), so the joint-spa
 error against the true goal. Each run is one simulation: the arm starts at the goal, the
 supervisor records the view there (tracked lights and contour tangent), the arm moves to the
 random start while the tracker follows the lights, and the strategy drives back."""
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 
@@ -18,6 +17,7 @@ from ..vision import blobs
 from ..evaluation import ground_truth
 from ..core import puma
 from ..sim.light_projector import projector_source, visible_light_projections
+from ..evaluation.reorientation import evaluate_run
 from ..sim.diagram import public, run_reorientation
 from ..sim.station import camera_model
 
@@ -77,12 +77,21 @@ def start_poses(s, n_runs: int, seed: int, spread_deg: float = 45.0):
     return qg, starts
 
 
+def _single_threaded() -> None:
+    """A worker's initializer: BLAS/OpenMP and OpenCV on one thread each (set at run time, so it
+    holds whether the worker was forked or spawned)."""
+    import cv2
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(limits=1)
+    cv2.setNumThreads(1)
+
+
 def one_run(args, meshcat=None) -> dict:
     s, k, q_goal, q_start, camera, noise_px, seed = args
     light_source = projector_source(s, noise_px, seed * 1000 + k) if camera == "projected" else None
     t0 = time.perf_counter()
-    r = run_reorientation(s, meshcat=meshcat, q0=q_goal, run_start=q_start, light_source=light_source,
-                          keep_images=False)
+    r = evaluate_run(s, run_reorientation(s, meshcat=meshcat, q0=q_goal, run_start=q_start,
+                                          light_source=light_source, keep_images=False))
     qf = np.asarray(r["final_joints_deg"])
     err = qf[3:6] - np.degrees(q_goal[3:6])
     err = (err + 180.0) % 360.0 - 180.0
@@ -144,9 +153,7 @@ def run_accuracy(s, n_runs: int = 20, workers: int = 1, camera: str = "rendered"
                 on_result(records[-1])
     else:
         # Each worker builds its own diagrams; one thread each keeps 2 workers on 2 cores.
-        env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-        os.environ.update({k: os.environ.get(k, v) for k, v in env.items()})
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_single_threaded) as pool:
             for rec in pool.map(one_run, jobs):
                 records.append(rec)
                 if on_result:

@@ -105,6 +105,7 @@ def figure_run(g, run):
 def fig4_experiment(s, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=None) -> dict:
     from . import accuracy
     from . import fig4
+    from ..evaluation.reorientation import evaluate_run
     from ..sim.diagram import run_reorientation
     out = outputs.prepare_dir(out_dir)
     total = 2 * n * n
@@ -115,7 +116,7 @@ def fig4_experiment(s, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=Non
         q_goal = accuracy.goal_pose(s)
         g_row = fig4.compute_grid(s, q_goal, span_deg=span_deg, n=n, on_progress=tick)
         done[0] = n * n
-        run = run_reorientation(s, meshcat=meshcat)
+        run = evaluate_run(s, run_reorientation(s, meshcat=meshcat))
         # The run's grid covers its path: centred between start and end, wide enough for both.
         d = np.asarray(run["final_joints_deg"][4:6]) - np.degrees(s.initial_q()[4:6])
         g_run = fig4.compute_grid(s, s.initial_q(), span_deg=max(span_deg, abs(d[0]) / 2 + 8), n=n,

@@ -36,6 +36,7 @@ from ..core import affine
 from ..vision import contour
 from ..evaluation import ground_truth
 from ..vision import contour_point as tangent
+from ..systems.phases import Phase
 
 # ---------------------------------------------------------------------------------------------
 # Surface geometry (ground truth for the prediction; pure numpy)
@@ -400,9 +401,9 @@ class ExploreParams:
     max_conic_residual_px: float = 0.3   # at 480 rows
 
 
-def _phase_code(name):
-    from ..systems.reorientation_supervisor import PHASES
-    return PHASES.index(name)
+def _phase_code(name: str) -> int:
+    """The code a run's `phase` log holds for a phase name ("tangential", ...)."""
+    return Phase.from_key(name).code
 
 
 def _log_hook(s):
@@ -442,14 +443,16 @@ def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample
     """Re-orientation, then the tangential motion and the comparison, then the measurements.
     `on_progress(fraction, note)`; `camera` a fig4.KinematicCamera to reuse. Returns a dict
     (JSON-ready apart from keys starting with "_")."""
-    from ..sim.diagram import run_reorientation
+    from ..core import motion
+    from ..evaluation.reorientation import evaluate_run
+    from ..sim.diagram import TANGENTIAL_SPEED, run_reorientation
 
     p = params or ExploreParams()
     wall0 = time.perf_counter()
     prog = on_progress or (lambda f, n: None)
     # Steps 1-8 take about 28 s of simulated time; each sweep q -> q-r -> q+r -> q is 4 r of travel
-    # in quintic blends whose peak speed is the tangential speed (10 deg/s): 7.5 r / 10 s.
-    expected_sim = 28.5 + 0.75 * (range_deg + comparison_deg)
+    # in quintic blends whose peak speed is the tangential speed.
+    expected_sim = 28.5 + motion.blend_time(4 * np.deg2rad(range_deg + comparison_deg), TANGENTIAL_SPEED)
     hooks = [_log_hook(s)]
     recorder = None
     if meshcat is not None or replay:
@@ -462,11 +465,12 @@ def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample
             h(builder, d)
 
     run = run_reorientation(
-        s, meshcat=None, tangential_range_deg=range_deg, keep_images=False, diagram_hook=hook,
-        supervisor_overrides={"comparison_joint": 4, "comparison_range": np.deg2rad(comparison_deg)},
+        s, meshcat=None, tangential_range_deg=range_deg, comparison_range_deg=comparison_deg, comparison_joint=4,
+        keep_images=False, diagram_hook=hook,
         on_progress=lambda t, ph: prog(min(0.8, 0.8 * t / expected_sim), f"t={t:.0f}s {ph}"),
         before_run=None if recorder is None else recorder.start,
         realtime_rate=1.0 if meshcat is not None else None)
+    evaluate_run(s, run)
     replay_html = None
     if recorder is not None:
         recorder.finish()

@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 
 from . import outputs
+from ..evaluation.reorientation import evaluate_run
 from ..sim.diagram import public, run_reorientation
 
 SUMMARY_KEYS = ("converged", "phase", "reason", "phases", "control_updates", "sim_time_s", "wall_time_s",
@@ -61,6 +62,7 @@ def reorient_and_report(s, out_dir, meshcat=None, replay: bool = True, on_progre
                               diagram_hook=None if recorder is None else recorder.hook,
                               before_run=None if recorder is None else recorder.start,
                               realtime_rate=1.0 if meshcat is not None else None)
+        evaluate_run(s, r)
         bar.update(1.0, "done")
     if recorder is not None:
         recorder.finish()

@@ -1,6 +1,7 @@
 """The whole re-orientation diagram: station + LightTracker + AffineEstimator + CEvaluator +
-AdaptiveController + ReorientationSupervisor, and `run_reorientation`, which simulates it and
-returns what happened, with ground-truth figures computed afterwards for evaluation."""
+AdaptiveController + ContourPointMeasurer + ReorientationSupervisor, the joint scripts an
+experiment composes around the strategy, and `run_reorientation`, which simulates it and returns
+what happened. Ground truth is not read here (evaluation/reorientation.py does, afterwards)."""
 import dataclasses
 import time
 from dataclasses import dataclass, field
@@ -8,16 +9,20 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import VectorLogSink
+from pydrake.systems.primitives import Adder, ConstantVectorSource, VectorLogSink
 
-from ..evaluation import ground_truth
-from ..core import puma
+from ..core import motion, puma
 from ..vision import contour_point as tangent
 from ..systems.adaptive_controller import AdaptiveController
 from ..systems.affine_estimator import AffineEstimator
 from ..systems.c_evaluator import CEvaluator
+from ..systems.contour_point_measurer import ContourPointMeasurer
+from ..systems.joint_script import JointScript, ScriptMove, StageSequencer, joint_sweep
 from ..systems.light_tracker import LightTracker
-from ..systems.reorientation_supervisor import PHASES, ReorientationSupervisor, SupervisorParams
+from ..systems.phases import Phase, phase_intervals
+from ..systems.port_types import ServoRecord
+from ..systems.reference_view import ReferenceViewRecorder
+from ..systems.reorientation_supervisor import ReorientationSupervisor, SupervisorParams
 from .scenario import Scenario
 from .station import make_station
 
@@ -33,7 +38,8 @@ def tangent_spec(s: Scenario) -> tangent.TangentSpec:
                                exclude_rgb=(tuple(e.rod_rgba[:3]),))
 
 
-def supervisor_params(s: Scenario, q_home=None, run_start=None, tangential_range_deg: float = 0.0) -> SupervisorParams:
+def supervisor_params(s: Scenario, q_home: np.ndarray | None = None, use_reference_view: bool = False) -> SupervisorParams:
+    """The strategy's parameters from the scenario; `q_home`: where the strategy takes over."""
     st, c = s.strategy, s.controller
     return SupervisorParams(
         q_home=np.asarray(s.initial_q() if q_home is None else q_home, float),
@@ -43,10 +49,14 @@ def supervisor_params(s: Scenario, q_home=None, run_start=None, tangential_range
         move_fraction=st.move_fraction, sweep_amplitude=np.deg2rad(st.sweep_amplitude_deg),
         sweep_duration=st.sweep_duration_s, settle=st.settle_s,
         step8_range=np.deg2rad(st.step8_range_deg), step8_speed=np.deg2rad(st.step8_speed_deg_s),
-        tangent_spec=tangent_spec(s), image_noise_std=s.image_noise_std, seed=s.seed,
-        record_reference=run_start is not None,
-        q_run_start=None if run_start is None else np.asarray(run_start, float),
-        tangential_range=np.deg2rad(tangential_range_deg))
+        use_reference_view=use_reference_view)
+
+
+# The accuracy experiment's move from the goal to a run's start: brisk, the tracker follows it.
+START_MOVE_SPEED = np.deg2rad(30.0)
+# Tangential viewpoint control after Step 8 (and its comparison sweep): slow enough that the
+# views along it can be sampled densely at the camera's rate.
+TANGENTIAL_SPEED = np.deg2rad(10.0)
 
 
 @dataclass
@@ -59,41 +69,70 @@ class ReorientationDiagram:
     evaluator: CEvaluator
     controller: AdaptiveController
     supervisor: ReorientationSupervisor
+    measurer: ContourPointMeasurer
+    sequencer: StageSequencer
+    q0: np.ndarray                                      # the pose the run starts in
+    before: JointScript | None = None                   # the stage before the strategy, if any
+    after: JointScript | None = None                    # the stage after it, if any
+    reference: ReferenceViewRecorder | None = None
     logs: dict = field(default_factory=dict)
+
+
+def after_strategy_moves(tangential_range_deg: float = 0.0, comparison_range_deg: float = 0.0,
+                         comparison_joint: int = 4) -> list[ScriptMove]:
+    """Tangential viewpoint control after Step 8 (joint 4, normal to T_p(S): q4r -> q4r - range ->
+    q4r + range -> q4r), then, for comparison, the same on a joint that is not (index)."""
+    moves: list[ScriptMove] = []
+    if tangential_range_deg > 0:
+        moves += joint_sweep(Phase.TANGENTIAL, 3, np.deg2rad(tangential_range_deg), TANGENTIAL_SPEED)
+        if comparison_range_deg > 0:
+            moves += joint_sweep(Phase.COMPARISON, comparison_joint, np.deg2rad(comparison_range_deg),
+                                 TANGENTIAL_SPEED)
+    return moves
 
 
 def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_start=None,
                                 tangential_range_deg: float = 0.0, light_source=None,
-                                diagram_hook=None, supervisor_overrides=None) -> ReorientationDiagram:
-    """Wire the strategy. `light_source`, if given, is a callable (builder, station, camera) ->
-    system with outputs `light_uv` and `light_valid` that replaces the rendered tracker (the
-    `--camera projected` studies); the supervisor still reads the rendered image in Step 3.
-    `diagram_hook(builder, d)`, if given, is called with the ReorientationDiagram (diagram still
-    None) before the diagram is built, to add visualisation systems."""
+                                diagram_hook=None, supervisor_overrides=None, comparison_range_deg: float = 0.0,
+                                comparison_joint: int = 4) -> ReorientationDiagram:
+    """Wire the strategy, and the stages composed around it. `q_home`: the pose the run starts
+    in. `run_start` (accuracy runs): record the view at `q_home` first (lights and contour
+    tangent), move to `run_start`, and let the strategy drive back to that view.
+    `tangential_range_deg` / `comparison_range_deg` (explore): the motions after Step 8.
+    `light_source`, if given, is a callable (builder, station, camera) -> system with outputs
+    `light_uv` and `light_valid` that replaces the rendered tracker (the `--camera projected`
+    studies); Step 3 still measures the rendered image. `diagram_hook(builder, d)`, if given, is
+    called with the ReorientationDiagram (diagram still None) before the diagram is built, to add
+    visualisation systems."""
     builder = DiagramBuilder()
     station, cam = make_station(s, meshcat=meshcat)
     builder.AddSystem(station)
+    q0 = np.asarray(s.initial_q() if q_home is None else q_home, float)
     n = len(s.end_effector.lights)
+    period = 1.0 / s.camera.fps
+    # The image the strategy sees: the tracker and Step 3 read this same port.
+    image = station.GetOutputPort("color_image")
     if light_source is None:
-        tracker = builder.AddSystem(LightTracker(n, period=1.0 / s.camera.fps,
-                                                 expected_size=(s.camera.width, s.camera.height),
+        tracker = builder.AddSystem(LightTracker(n, period=period, expected_size=(s.camera.width, s.camera.height),
                                                  noise_std=s.image_noise_std, seed=s.seed))
-        builder.Connect(station.GetOutputPort("color_image"), tracker.GetInputPort("color_image"))
+        builder.Connect(image, tracker.GetInputPort("color_image"))
     else:
         tracker = light_source(builder, station, cam)
     tracker.set_name("light_tracker")
-    estimator = builder.AddSystem(AffineEstimator(n, period=1.0 / s.camera.fps))
+    estimator = builder.AddSystem(AffineEstimator(n, period=period))
     evaluator = builder.AddSystem(CEvaluator(s.controller.residual))
     c = s.controller
     controller = builder.AddSystem(AdaptiveController(
         period=c.period_s, probe_step=np.deg2rad(c.probe_deg), max_step=np.deg2rad(c.max_step_deg),
         min_update_step=np.deg2rad(c.min_update_deg), max_condition=c.max_condition))
-    params = supervisor_params(s, q_home, run_start, tangential_range_deg)
+    params = supervisor_params(s, q0 if run_start is None else run_start, use_reference_view=run_start is not None)
     if supervisor_overrides:
         params = dataclasses.replace(params, **supervisor_overrides)
     supervisor = builder.AddSystem(ReorientationSupervisor(params))
+    measurer = builder.AddSystem(ContourPointMeasurer(tangent_spec(s), period=period))
     for sys_, name in ((estimator, "affine_estimator"), (evaluator, "c_evaluator"),
-                       (controller, "adaptive_controller"), (supervisor, "reorientation_supervisor")):
+                       (controller, "adaptive_controller"), (supervisor, "reorientation_supervisor"),
+                       (measurer, "contour_point_measurer")):
         sys_.set_name(name)
 
     for port in ("light_uv", "light_valid"):
@@ -114,21 +153,69 @@ def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_star
     builder.Connect(supervisor.GetOutputPort("servo_enable"), controller.GetInputPort("enable"))
     builder.Connect(controller.GetOutputPort("joint_offsets"), supervisor.GetInputPort("joint_offsets"))
     builder.Connect(controller.GetOutputPort("controller_updates"), supervisor.GetInputPort("controller_updates"))
-    builder.Connect(station.GetOutputPort("color_image"), supervisor.GetInputPort("color_image"))
-    builder.Connect(supervisor.GetOutputPort("joint_desired_state"), station.GetInputPort("joint_desired_state"))
+    builder.Connect(image, measurer.GetInputPort("color_image"))
+    builder.Connect(measurer.GetOutputPort("contour_measurement"), supervisor.GetInputPort("contour_measurement"))
+
+    # The stages of the run, in order: [record the reference and move to the start], the strategy,
+    # [the motions after Step 8]. Each takes over from the previous one's command.
+    stages = []
+    before = after = reference = None
+    if run_start is not None:
+        if not puma.within_limits(np.asarray(run_start, float), params.limit_margin).all():
+            raise ValueError("the run's start pose is outside the joint limits")
+        reference = builder.AddSystem(ReferenceViewRecorder(n, period=period))
+        reference.set_name("reference_view_recorder")
+        for port in ("light_uv", "light_valid"):
+            builder.Connect(tracker.GetOutputPort(port), reference.GetInputPort(port))
+        builder.Connect(measurer.GetOutputPort("contour_measurement"), reference.GetInputPort("contour_measurement"))
+        builder.Connect(reference.GetOutputPort("reference_view"), supervisor.GetInputPort("reference_view"))
+        requests = builder.AddSystem(Adder(2, 1))
+        requests.set_name("measure_requests")
+        builder.Connect(reference.GetOutputPort("measure_request"), requests.get_input_port(0))
+        builder.Connect(supervisor.GetOutputPort("measure_request"), requests.get_input_port(1))
+        builder.Connect(requests.get_output_port(), measurer.GetInputPort("measure_request"))
+        before = builder.AddSystem(JointScript(
+            [ScriptMove(Phase.MOVE_TO_START, START_MOVE_SPEED, target=tuple(np.asarray(run_start, float)),
+                        settle=params.settle)],
+            params.joint_limits, params.limit_margin, period, waiting_phase=Phase.RECORD_REFERENCE))
+        before.set_name("move_to_start")
+        hold = builder.AddSystem(ConstantVectorSource(np.concatenate([q0, np.zeros(6)])))
+        builder.Connect(hold.get_output_port(), before.GetInputPort("q_from"))
+        builder.Connect(reference.GetOutputPort("recorded"), before.GetInputPort("start"))
+        builder.Connect(before.GetOutputPort("done"), supervisor.GetInputPort("start"))
+        stages.append(before)
+    else:
+        builder.Connect(supervisor.GetOutputPort("measure_request"), measurer.GetInputPort("measure_request"))
+        go = builder.AddSystem(ConstantVectorSource([1.0]))
+        builder.Connect(go.get_output_port(), supervisor.GetInputPort("start"))
+    stages.append(supervisor)
+    moves = after_strategy_moves(tangential_range_deg, comparison_range_deg, comparison_joint)
+    if moves:
+        after = builder.AddSystem(JointScript(moves, params.joint_limits, params.limit_margin, period))
+        after.set_name("tangential_motion")
+        builder.Connect(supervisor.GetOutputPort("joint_desired_state"), after.GetInputPort("q_from"))
+        builder.Connect(supervisor.GetOutputPort("done"), after.GetInputPort("start"))
+        stages.append(after)
+    sequencer = builder.AddSystem(StageSequencer(len(stages)))
+    sequencer.set_name("stage_sequencer")
+    for i, stage in enumerate(stages):
+        builder.Connect(stage.GetOutputPort("joint_desired_state"), sequencer.GetInputPort(f"joint_desired_state_{i}"))
+        builder.Connect(stage.GetOutputPort("phase"), sequencer.GetInputPort(f"phase_{i}"))
+    builder.Connect(sequencer.GetOutputPort("joint_desired_state"), station.GetInputPort("joint_desired_state"))
 
     logs = {}
-    period = 1.0 / s.camera.fps
-    for name, port in (("phase", supervisor.GetOutputPort("phase")),
+    for name, port in (("phase", sequencer.GetOutputPort("phase")),
                        ("c_functions", evaluator.GetOutputPort("c_functions")),
                        ("signed_residuals", evaluator.GetOutputPort("signed_residuals")),
-                       ("command", supervisor.GetOutputPort("joint_desired_state")),
-                       ("plant_state", station.GetOutputPort("plant_state"))):
+                       ("command", sequencer.GetOutputPort("joint_desired_state")),
+                       ("plant_state", station.GetOutputPort("plant_state")),
+                       ("servo_record", supervisor.GetOutputPort("servo_record"))):
         sink = builder.AddSystem(VectorLogSink(port.size(), period))
         sink.set_name(f"log_{name}")
         builder.Connect(port, sink.get_input_port())
         logs[name] = sink
-    d = ReorientationDiagram(None, station, cam, tracker, estimator, evaluator, controller, supervisor, logs)
+    d = ReorientationDiagram(None, station, cam, tracker, estimator, evaluator, controller, supervisor, measurer,
+                             sequencer, q0, before, after, reference, logs)
     if diagram_hook is not None:
         diagram_hook(builder, d)
     d.diagram = builder.Build()
@@ -145,23 +232,24 @@ def initial_context(d: ReorientationDiagram, q0) -> object:
 
 def simulate(d: ReorientationDiagram, q0, max_time: float = 120.0, check_every: float = 0.5,
              on_progress=None, realtime_rate: float | None = None):
-    """Advance until the supervisor is done or failed (or max_time). Returns (simulator, context).
-    `realtime_rate` (e.g. 1.0 when someone watches in Meshcat) paces the simulation; None = as fast
-    as possible."""
+    """Advance until the run is done or failed (its `phase`; or max_time). Returns (simulator,
+    context). `on_progress(t, phase name)`. `realtime_rate` (e.g. 1.0 when someone watches in
+    Meshcat) paces the simulation; None = as fast as possible."""
     sim = Simulator(d.diagram, initial_context(d, q0))
     if realtime_rate is not None:
         sim.set_target_realtime_rate(float(realtime_rate))
     sim.Initialize()
     ctx = sim.get_mutable_context()
-    sup_ctx = d.supervisor.GetMyContextFromRoot(ctx)
+    phase_port = d.sequencer.GetOutputPort("phase")
+    seq_ctx = d.sequencer.GetMyContextFromRoot(ctx)
     t = 0.0
     while t < max_time:
         t = min(t + check_every, max_time)
         sim.AdvanceTo(t)
-        phase = d.supervisor.GetOutputPort("supervisor_state").Eval(sup_ctx).phase
+        phase = Phase.from_code(phase_port.Eval(seq_ctx)[0])
         if on_progress is not None:
-            on_progress(t, phase)
-        if phase in ("done", "failed"):
+            on_progress(t, phase.key)
+        if phase.terminal:
             break
     return sim, ctx
 
@@ -177,24 +265,50 @@ def plant_positions(d: ReorientationDiagram, context) -> np.ndarray:
     return plant.GetPositions(plant.GetMyContextFromRoot(context))
 
 
+def time_budget(d: ReorientationDiagram) -> float:
+    """Simulated time a run may take: Step 2's sweep, Steps 4-7's update budget, Step 8's sweeps
+    (q -> q - r -> q + r and the fine ones: about 4 r at its speed), the stages composed around the
+    strategy, and slack for Steps 1 and 3 and the settles."""
+    p = d.supervisor.p
+    t = (p.sweep_duration + 15 + p.max_updates * p.control_period
+         + motion.blend_time(4 * p.step8_range, p.step8_speed) + 8)
+    for script in (d.before, d.after):
+        if script is not None:
+            t += script.duration_bound(d.q0 if script is d.before else p.q_home)
+    return t
+
+
+def servo_history(records: np.ndarray) -> list[tuple[float, float, float, float, float]]:
+    """Steps 4-7 as the supervisor judged them, one (t, y1, y2, q5, q6) row per control update,
+    from the logged `servo_record` (each record is held, hence logged, until the next update)."""
+    rows, last = [], None
+    fields = ServoRecord.get_fields()
+    for r in records.T:
+        rec = dict(zip(fields, r))
+        if not np.isfinite(rec["update"]) or rec["update"] == last:
+            continue
+        last = rec["update"]
+        rows.append((float(rec["t"]), float(rec["y1"]), float(rec["y2"]), float(rec["q5"]), float(rec["q6"])))
+    return rows
+
+
 def run_reorientation(s: Scenario, meshcat=None, q0=None, run_start=None, tangential_range_deg: float = 0.0,
                       light_source=None, max_time: float | None = None, on_progress=None,
                       keep_images: bool = True, diagram_hook=None, after_run=None, before_run=None,
-                      realtime_rate: float | None = None, supervisor_overrides=None) -> dict:
-    """Run Steps 1–8 on scenario `s` and return the result: the supervisor's record, the logs,
-    and ground-truth evaluation (computed here, after the run, never fed back).
-    `before_run(d)` is called just before the simulation starts (e.g. to start a recording);
-    `realtime_rate` is passed to `simulate`."""
+                      realtime_rate: float | None = None, supervisor_overrides=None,
+                      comparison_range_deg: float = 0.0, comparison_joint: int = 4) -> dict:
+    """Run Steps 1–8 on scenario `s` (and the stages composed around them, see
+    `build_reorientation_diagram`) and return what happened: the supervisor's record and the logs.
+    Ground-truth figures are not computed here: `evaluation.reorientation.evaluate_run(s, result)`
+    adds them afterwards. `before_run(d)` is called just before the simulation starts (e.g. to
+    start a recording); `realtime_rate` is passed to `simulate`."""
     q0 = s.initial_q() if q0 is None else np.asarray(q0, float)
     d = build_reorientation_diagram(s, meshcat, q_home=q0, run_start=run_start,
                                     tangential_range_deg=tangential_range_deg, light_source=light_source,
-                                    diagram_hook=diagram_hook, supervisor_overrides=supervisor_overrides)
+                                    diagram_hook=diagram_hook, supervisor_overrides=supervisor_overrides,
+                                    comparison_range_deg=comparison_range_deg, comparison_joint=comparison_joint)
     if max_time is None:
-        # Each sweep goes q -> q - r -> q + r -> q: 4 r at a blend's mean speed, 8/15 of its peak.
-        p = d.supervisor.p
-        extra = 1.875 * 4 * (p.tangential_range + p.comparison_range) / p.tangential_speed
-        max_time = (p.sweep_duration + 15 + p.max_updates * p.control_period
-                    + 1.875 * 4 * p.step8_range / p.step8_speed + 8 + extra)
+        max_time = time_budget(d)
     wall0 = time.perf_counter()
     image0 = None
     if keep_images:
@@ -205,25 +319,39 @@ def run_reorientation(s: Scenario, meshcat=None, q0=None, run_start=None, tangen
     wall = time.perf_counter() - wall0
     if after_run is not None:
         after_run(d, ctx)
-    sup = d.supervisor.GetOutputPort("supervisor_state").Eval(d.supervisor.GetMyContextFromRoot(ctx))
+    sup = d.supervisor.state(d.supervisor.GetMyContextFromRoot(ctx))
+    seq_ctx = d.sequencer.GetMyContextFromRoot(ctx)
+    run_phase = Phase.from_code(d.sequencer.GetOutputPort("phase").Eval(seq_ctx)[0])
     t_end = ctx.get_time()
-    phases = [{"name": n, "start": float(a), "end": float(b if b is not None else t_end)} for n, a, b in sup.log]
-    q_final = plant_positions(d, ctx)
     logs = {k: (v.FindLog(ctx).sample_times().copy(), v.FindLog(ctx).data().copy()) for k, v in d.logs.items()}
+    # The sinks publish before the updates of their tick: a value logged at t was set at t - period.
+    t_ph, codes = logs["phase"]
+    period = d.supervisor.p.period
+    phases = phase_intervals(np.maximum(0.0, t_ph - period), codes[0], t_end) if t_ph.size else []
+    if not phases or phases[-1]["name"] != run_phase.key:   # entered after the last sample
+        if phases:
+            phases[-1]["end"] = float(t_end)
+        t_in = sup.phase_t0 if run_phase is sup.phase else t_end
+        phases.append({"name": run_phase.key, "start": float(t_in), "end": float(t_in)})
+    records = logs["servo_record"][1]
+    final_record = d.supervisor.GetOutputPort("servo_record").Eval(d.supervisor.GetMyContextFromRoot(ctx))
+    history = servo_history(np.column_stack([records, final_record]))
+    q_final = plant_positions(d, ctx)
+    command = d.sequencer.GetOutputPort("joint_desired_state").Eval(seq_ctx)[:6]
     result = {
-        "converged": sup.phase == "done",
-        "phase": sup.phase,
+        "converged": sup.phase is Phase.DONE,
+        "phase": run_phase.key,
         "reason": sup.reason,
         "phases": phases,
-        "control_updates": int(len(sup.history)),
+        "control_updates": len(history),
         "sim_time_s": float(t_end),
         "wall_time_s": float(wall),
         "residual": s.controller.residual,
         "final_joints_deg": np.degrees(q_final).tolist(),
-        "final_command_deg": np.degrees(sup.move.q_to).tolist(),
-        "tangent_fit": sup.tangent_fit,
-        "step8": sup.step8,
-        "history": sup.history,
+        "final_command_deg": np.degrees(command).tolist(),
+        "tangent_fit": dict(sup.tangent_fit),
+        "step8": dict(sup.step8),
+        "history": history,
         "q0_deg": np.degrees(q0).tolist(),
     }
     C = logs["c_functions"][1]
@@ -236,35 +364,7 @@ def run_reorientation(s: Scenario, meshcat=None, q0=None, run_start=None, tangen
     if keep_images:
         result["_image0"] = image0
         result["_image_final"] = image_of(d, ctx)
-    evaluate(s, d, q0, q_final, sup, result)
     return result
-
-
-def evaluate(s: Scenario, d: ReorientationDiagram, q0, q_final, sup, result: dict) -> None:
-    """Ground-truth figures (evaluation only): the true rim point p picked in the initial image,
-    the angle of its tangent plane against the row plane at the end, and the rod's image angle."""
-    cam = d.camera
-    fit = sup.tangent_fit or {}
-    if "point_px" in fit:
-        sp = ground_truth.rim_point_for_pixel(s, cam, q0, fit["point_px"])
-    else:
-        sp = ground_truth.head_apex(s)
-    result["p_object_m"] = sp.p_O.tolist()
-    result["tangent_plane_error_deg"] = ground_truth.tangent_plane_error_deg(s, cam, q_final, sp)
-    result["rim_angle_deg"] = ground_truth.rim_angle_deg(s, cam, q_final, sp)
-    result["initial_tangent_plane_error_deg"] = ground_truth.tangent_plane_error_deg(s, cam, q0, sp)
-    img = result.get("_image_final")
-    result["rod_angle_deg"] = float("nan")
-    if img is not None:
-        try:
-            result["rod_angle_deg"] = abs(tangent.line_angle_deg(img, tuple(s.end_effector.rod_rgba[:3])))
-        except tangent.ContourError:
-            pass
-        if result.get("_image0") is not None:
-            try:
-                result["rod_angle_initial_deg"] = tangent.line_angle_deg(result["_image0"], tuple(s.end_effector.rod_rgba[:3]))
-            except tangent.ContourError:
-                pass
 
 
 def public(result: dict) -> dict:
@@ -272,4 +372,5 @@ def public(result: dict) -> dict:
     return {k: v for k, v in result.items() if not k.startswith("_")}
 
 
-__all__ = ["build_reorientation_diagram", "run_reorientation", "simulate", "public", "PHASES"]
+__all__ = ["build_reorientation_diagram", "run_reorientation", "simulate", "public", "supervisor_params",
+           "tangent_spec", "after_strategy_moves", "time_budget"]

@@ -19,6 +19,10 @@ TrackerStats = namedview("TrackerStats", ["n_blobs", "extra_blobs", "frames"])
 # The control vector (Theorem 1): (C1, C2), or the signed residuals (s1, s2).
 ControlVector = namedview("ControlVector", ["y1", "y2"])
 
+# One control update of Steps 4-7 as the supervisor judged it: the controller's update count, its
+# time, the control vector and the (clipped) joint-5/6 command it led to.
+ServoRecord = namedview("ServoRecord", ["update", "t", "y1", "y2", "q5", "q6"])
+
 
 @dataclass(frozen=True)
 class AffineFrameValue:

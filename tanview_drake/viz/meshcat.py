@@ -43,7 +43,7 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from ..evaluation import ground_truth
 from .plots import COMPONENT_COLORS, phase_color, phase_label
-from ..systems.reorientation_supervisor import PHASES, SupervisorState
+from ..systems.phases import Phase
 
 ROOT = "/tanview"
 
@@ -186,7 +186,8 @@ class SceneDecorations(LeafSystem):
     """Draws the camera, p, T_p(S), the viewing direction, the phase, the camera image and the
     control-vector plot in Meshcat (see the module docstring). Display only: no output ports.
 
-    Inputs: `plant_state` (12), `supervisor_state` (abstract SupervisorState), `c_functions` (2),
+    Inputs: `plant_state` (12), `phase` (1: the run's Phase code), `tangent_fit` (abstract dict:
+    Step 3's measurement), `c_functions` (2),
     `signed_residuals` (2), `light_uv` (2n), `light_valid` (n), `color_image` (ImageRgba8U).
     One periodic publish event at `period` (the camera's frame period): the scene is updated every
     `scene_every` ticks (about 10 Hz), the camera image every `image_period` s and the plot every
@@ -220,7 +221,8 @@ class SceneDecorations(LeafSystem):
             1 for k in range(o, lcm, self._plot_every)
             if k % self._scene_every == 0 or k % self._image_every == 1 % self._image_every))
         self._q = self.DeclareVectorInputPort("plant_state", 12)
-        self._sup = self.DeclareAbstractInputPort("supervisor_state", AbstractValue.Make(SupervisorState()))
+        self._phase_in = self.DeclareVectorInputPort("phase", 1)
+        self._fit = self.DeclareAbstractInputPort("tangent_fit", AbstractValue.Make({}))
         self._C = self.DeclareVectorInputPort("c_functions", 2)
         self._s = self.DeclareVectorInputPort("signed_residuals", 2)
         self._uv = self.DeclareVectorInputPort("light_uv", 2 * self.n)
@@ -320,7 +322,7 @@ class SceneDecorations(LeafSystem):
         m.SetObject(f"{base}/dot", Sphere(0.008), Rgba(1.0, 0.85, 0.1, 1.0))
         m.SetObject(f"{base}/normal/rod", Cylinder(0.0015, 0.06), Rgba(0.9, 0.9, 0.1, 1.0))
         m.SetTransform(f"{base}/normal/rod", RigidTransform([0, 0, 0.03]))
-        for name in PHASES:
+        for name in (p.key for p in Phase):
             m.SetObject(f"{base}/patch/{name}", Box(0.12, 0.12, 0.0012), _rgba(phase_color(name), 0.45))
             m.SetProperty(f"{base}/patch/{name}", "visible", False, self._rec_t(0.0))
         if self.scenario is None:
@@ -385,14 +387,14 @@ class SceneDecorations(LeafSystem):
         # Legend board and the phase labels (one per phase; only the current one visible).
         lw_, lh_ = L.legend_size_m
         rows = [("phases", None, (0.1, 0.1, 0.1))] + [(phase_label(p), phase_color(p), (0.1, 0.1, 0.1))
-                                                     for p in PHASES]
+                                                     for p in (ph.key for ph in Phase)]
         leg = text_image(rows, int(lw_ * 500), int(lh_ * 500), bg=(0.97, 0.97, 0.97), scale=0.6,
                          thickness=1, swatch_px=20)
         m.SetObject(self._D("legend"), textured_quad(_png(leg), lw_, lh_))
         lx, _, lz = L.legend_centre_D
         m.SetTransform(self._D("legend"), RigidTransform([lx, 0.0, lz]))
         sw, sh = L.label_size_m
-        for name in PHASES:
+        for name in (p.key for p in Phase):
             img = text_image([(f"phase: {name}   --   {phase_label(name)}", phase_color(name), (0.05, 0.05, 0.05))],
                              int(sw * 400), int(sh * 400), bg=_pale(phase_color(name), 0.35), scale=1.0,
                              thickness=2, swatch_px=40)
@@ -424,24 +426,26 @@ class SceneDecorations(LeafSystem):
 
     def _update_scene(self, context, t):
         m = self.meshcat
-        sup = self._sup.Eval(context)
+        phase = Phase.from_code(self._phase_in.Eval(context)[0]).key
         rt = self._rec_t(t)
-        # Phase: label and patch colour.
-        if sup.phase != self._phase:
+        # Phase: label and patch colour; the plot's bands from the phases seen so far.
+        if phase != self._phase:
             if self._phase is not None:
                 m.SetProperty(self._D(f"phase/{self._phase}"), "visible", False, rt)
                 m.SetProperty(f"{ROOT}/object/p/patch/{self._phase}", "visible", False, rt)
-            m.SetProperty(self._D(f"phase/{sup.phase}"), "visible", True, rt)
-            m.SetProperty(f"{ROOT}/object/p/patch/{sup.phase}", "visible", True, rt)
-            self._phase = sup.phase
-        self._phase_log = [(n, float(a), None if b is None else float(b)) for n, a, b in sup.log]
+            m.SetProperty(self._D(f"phase/{phase}"), "visible", True, rt)
+            m.SetProperty(f"{ROOT}/object/p/patch/{phase}", "visible", True, rt)
+            self._phase = phase
+            if self._phase_log:
+                self._phase_log[-1] = (self._phase_log[-1][0], self._phase_log[-1][1], float(t))
+            self._phase_log.append((phase, float(t), float(t) if Phase.from_key(phase).terminal else None))
         # Control vector sample.
         y = self._s.Eval(context) if self.residual == "signed" else self._C.Eval(context)
         self._samples.append((t, float(y[0]), float(y[1])))
         if self.scenario is None:
             return
         # p (object frame) from the ground truth: display only.
-        fit = sup.tangent_fit or {}
+        fit = self._fit.Eval(context) or {}
         if self._sp is None or (not self._sp_from_fit and "point_px" in fit):
             if "point_px" in fit and self.q_home is not None:
                 self._sp = ground_truth.rim_point_for_pixel(self.scenario, self.camera, self.q_home, fit["point_px"])
@@ -483,8 +487,7 @@ class SceneDecorations(LeafSystem):
             if ok and np.isfinite(u) and np.isfinite(v):
                 p = (int(round((u + 0.5) * k - 0.5)), int(round((v + 0.5) * k - 0.5)))
                 cv2.drawMarker(small, p, (60, 255, 60), cv2.MARKER_CROSS, 14, 1, cv2.LINE_AA)
-        sup = self._sup.Eval(context)
-        fit = sup.tangent_fit or {}
+        fit = self._fit.Eval(context) or {}
         if "point_px" in fit:
             u, v = fit["point_px"]
             p = np.array([(u + 0.5) * k - 0.5, (v + 0.5) * k - 0.5])
@@ -494,7 +497,7 @@ class SceneDecorations(LeafSystem):
                 tg = tg / np.linalg.norm(tg) * 0.15 * W
                 a, b = (p - tg).round().astype(int), (p + tg).round().astype(int)
                 cv2.line(small, tuple(a), tuple(b), (255, 230, 30), 1, cv2.LINE_AA)
-        cv2.putText(small, f"t = {t:5.1f} s   {sup.phase}", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+        cv2.putText(small, f"t = {t:5.1f} s   {Phase.from_code(self._phase_in.Eval(context)[0]).key}", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                     (230, 230, 230), 1, cv2.LINE_AA)
         mesh = textured_quad(_jpg(small), *self.L.image_size_m, ext=".jpg")
         m = self.meshcat
@@ -574,7 +577,7 @@ class SceneDecorations(LeafSystem):
         m.Delete(self._D("plot/bands"))
         for i, (name, a, b) in enumerate(self._phase_log):
             b = t if b is None else b
-            if name in ("done", "failed"):
+            if Phase.from_key(name).terminal:
                 continue
             a, b = max(0.0, a), min(b, self._extent)
             w = pw * (b - a) / self._extent
@@ -642,14 +645,15 @@ class Recorder:
             MeshcatVisualizerParams(publish_period=1.0 / 30.0))
         p = d.supervisor.p
         dec = SceneDecorations(self.meshcat, d.camera, n_lights=p.n_lights, period=p.period,
-                               scenario=self.scenario, q_home=p.q_home, residual=p.residual,
+                               scenario=self.scenario, q_home=d.q0, residual=p.residual,
                                tolerance=p.tolerance, record=self.record, show_image=self.show_image,
                                layout=self.layout)
         dec.set_name("scene_decorations")
         builder.AddSystem(dec)
         builder.Connect(d.station.GetOutputPort("plant_state"), dec.GetInputPort("plant_state"))
         builder.Connect(d.station.GetOutputPort("color_image"), dec.GetInputPort("color_image"))
-        builder.Connect(d.supervisor.GetOutputPort("supervisor_state"), dec.GetInputPort("supervisor_state"))
+        builder.Connect(d.sequencer.GetOutputPort("phase"), dec.GetInputPort("phase"))
+        builder.Connect(d.supervisor.GetOutputPort("tangent_fit"), dec.GetInputPort("tangent_fit"))
         builder.Connect(d.evaluator.GetOutputPort("c_functions"), dec.GetInputPort("c_functions"))
         builder.Connect(d.evaluator.GetOutputPort("signed_residuals"), dec.GetInputPort("signed_residuals"))
         builder.Connect(d.tracker.GetOutputPort("light_uv"), dec.GetInputPort("light_uv"))

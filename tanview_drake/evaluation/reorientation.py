@@ -1,0 +1,50 @@
+"""Ground-truth figures of one re-orientation run (evaluation only, after the run, never fed
+back): how far T_p(S) of the true rim point p is from the row plane at the end, the rim's and the
+rod's image angles."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..sim.scenario import Scenario
+from ..sim.station import camera_model
+from ..vision import contour_point
+from . import ground_truth
+
+
+def evaluate_run(s: Scenario, result: dict, camera=None) -> dict:
+    """Add the ground-truth figures to `result` (a `run_reorientation` result) and return it:
+    `p_object_m` (the true rim point picked by Step 3's pixel, or the head apex), the final and
+    initial `tangent_plane_error_deg`, `rim_angle_deg`, and, from the kept images,
+    `rod_angle_deg` (|angle| at the end) and `rod_angle_initial_deg`. `camera`: the run's camera
+    model (default: its diagram's, else the scenario's)."""
+    if camera is None:
+        d = result.get("_diagram")
+        camera = d.camera if d is not None else camera_model(s)
+    q0 = np.deg2rad(result["q0_deg"])
+    q_final = np.deg2rad(result["final_joints_deg"])
+    fit = result.get("tangent_fit") or {}
+    if "point_px" in fit:
+        sp = ground_truth.rim_point_for_pixel(s, camera, q0, fit["point_px"])
+    else:
+        sp = ground_truth.head_apex(s)
+    result["p_object_m"] = sp.p_O.tolist()
+    result["tangent_plane_error_deg"] = ground_truth.tangent_plane_error_deg(s, camera, q_final, sp)
+    result["rim_angle_deg"] = ground_truth.rim_angle_deg(s, camera, q_final, sp)
+    result["initial_tangent_plane_error_deg"] = ground_truth.tangent_plane_error_deg(s, camera, q0, sp)
+    rod = tuple(s.end_effector.rod_rgba[:3])
+    result["rod_angle_deg"] = float("nan")
+    img = result.get("_image_final")
+    if img is not None:
+        try:
+            result["rod_angle_deg"] = abs(contour_point.line_angle_deg(img, rod))
+        except contour_point.ContourError:
+            pass
+        if result.get("_image0") is not None:
+            try:
+                result["rod_angle_initial_deg"] = contour_point.line_angle_deg(result["_image0"], rod)
+            except contour_point.ContourError:
+                pass
+    return result
+
+
+__all__ = ["evaluate_run"]
