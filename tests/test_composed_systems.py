@@ -113,7 +113,8 @@ def test_joint_script_holds_the_previous_command_until_started_then_plays_its_mo
 
 def test_joint_sweep_is_relative_to_where_the_script_started_and_stays_inside_the_limits():
     r = np.deg2rad(10.0)
-    moves = joint_sweep(Phase.TANGENTIAL, 3, r, np.deg2rad(40.0)) + joint_sweep(Phase.COMPARISON, 4, 4.0, np.deg2rad(80.0))
+    moves = (joint_sweep(Phase.TANGENTIAL, 3, r, np.deg2rad(40.0))
+             + joint_sweep(Phase.COMPARISON, 4, 4.0, np.deg2rad(80.0)))
     script, sim, ctx = _script(moves)
     script.GetInputPort("start").FixValue(ctx, [1.0])
     q4, q5, phases = [], [], []
@@ -142,7 +143,8 @@ def test_stage_sequencer_hands_over_when_a_stage_is_done_and_stops_at_a_failure(
     def run(*phases):
         for i, p in enumerate(phases):
             seq.GetInputPort(f"phase_{i}").FixValue(ctx, [p.code])
-        return seq.GetOutputPort("joint_desired_state").Eval(ctx)[0], Phase.from_code(seq.GetOutputPort("phase").Eval(ctx)[0])
+        q = seq.GetOutputPort("joint_desired_state").Eval(ctx)[0]
+        return q, Phase.from_code(seq.GetOutputPort("phase").Eval(ctx)[0])
 
     assert run(Phase.RECORD_REFERENCE, Phase.INIT, Phase.TANGENTIAL) == (0.0, Phase.RECORD_REFERENCE)
     assert run(Phase.DONE, Phase.SERVO, Phase.TANGENTIAL) == (1.0, Phase.SERVO)
@@ -209,7 +211,8 @@ def test_a_script_composed_after_a_strategy_takes_over_from_its_final_command():
     assert names == ["servo", "tangential", "done"]
     # The sweep happens about the first stage's final pose (joint 5 moved), continuously.
     assert np.max(q[4]) == pytest.approx(Q0[4] + np.deg2rad(10.0))
-    assert np.max(q[3]) == pytest.approx(Q0[3] + np.deg2rad(5.0)) and np.min(q[3]) == pytest.approx(Q0[3] - np.deg2rad(5.0))
+    assert np.max(q[3]) == pytest.approx(Q0[3] + np.deg2rad(5.0))
+    assert np.min(q[3]) == pytest.approx(Q0[3] - np.deg2rad(5.0))
     assert np.max(np.abs(np.diff(q[:6], axis=1))) < np.deg2rad(1.5)
     assert q[:6, -1] == pytest.approx(Q0 + np.deg2rad([0, 0, 0, 0, 10, 0]))
 

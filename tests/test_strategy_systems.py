@@ -3,20 +3,17 @@ import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.sensors import ImageRgba8U
 
-from tanview_drake.core import affine
+from tanview_drake.core import affine, puma
 from tanview_drake.systems.adaptive_controller import AdaptiveController
 from tanview_drake.systems.affine_estimator import FRAME_FAILED, FRAME_NONE, FRAME_READY, AffineEstimator
 from tanview_drake.systems.c_evaluator import CEvaluator
-from tanview_drake.systems.port_types import AffineFrameValue
 from tanview_drake.systems.contour_point_measurer import ContourMeasurement
 from tanview_drake.systems.phases import Phase
-from tanview_drake.systems.port_types import ServoRecord
+from tanview_drake.systems.port_types import AffineFrameValue, ServoRecord
 from tanview_drake.systems.reference_view import ReferenceView
 from tanview_drake.systems.reorientation_supervisor import ReorientationSupervisor, SupervisorParams, procrustes_minimum
 from tanview_drake.vision.contour_point import TangentMeasurement
-from tanview_drake.core import puma
 
 
 def rot_z(a):

@@ -12,7 +12,6 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, VectorLogSink
 
 from ..core import motion, puma
-from ..vision import contour_point as tangent
 from ..systems.adaptive_controller import AdaptiveController
 from ..systems.affine_estimator import AffineEstimator
 from ..systems.c_evaluator import CEvaluator
@@ -23,6 +22,7 @@ from ..systems.phases import Phase, phase_intervals
 from ..systems.port_types import ServoRecord
 from ..systems.reference_view import ReferenceViewRecorder
 from ..systems.reorientation_supervisor import ReorientationSupervisor, SupervisorParams
+from ..vision import contour_point as tangent
 from .scenario import Scenario
 from .station import make_station
 
@@ -38,7 +38,8 @@ def tangent_spec(s: Scenario) -> tangent.TangentSpec:
                                exclude_rgb=(tuple(e.rod_rgba[:3]),))
 
 
-def supervisor_params(s: Scenario, q_home: np.ndarray | None = None, use_reference_view: bool = False) -> SupervisorParams:
+def supervisor_params(s: Scenario, q_home: np.ndarray | None = None,
+                      use_reference_view: bool = False) -> SupervisorParams:
     """The strategy's parameters from the scenario; `q_home`: where the strategy takes over."""
     st, c = s.strategy, s.controller
     return SupervisorParams(

@@ -147,7 +147,8 @@ class ReorientationSupervisor(LeafSystem):
                                      prerequisites_of_calc=ticket)
         self.DeclareStateOutputPort("servo_record", self._record)
         self.DeclareAbstractOutputPort("tangent_fit", lambda: AbstractValue.Make({}),
-                                       lambda c, o: o.set_value(self.state(c).tangent_fit), prerequisites_of_calc=ticket)
+                                       lambda c, o: o.set_value(self.state(c).tangent_fit),
+                                       prerequisites_of_calc=ticket)
 
     # ----------------------------------------------------------------------------------------
     def state(self, context: Context) -> SupervisorState:
@@ -326,7 +327,8 @@ class ReorientationSupervisor(LeafSystem):
             self._enter(s, Phase.FAILED, t, f"the control vector has been undefined for "
                         f"{self.p.max_undefined_updates} updates (lights lost?)")
         elif updates >= self.p.max_updates:
-            self._enter(s, Phase.FAILED, t, f"not converged within {self.p.max_updates} control updates (|y| = {err:.3g})")
+            self._enter(s, Phase.FAILED, t,
+                        f"not converged within {self.p.max_updates} control updates (|y| = {err:.3g})")
         return row
 
     def error_norm(self, y: Sequence[float]) -> float:
@@ -403,7 +405,8 @@ class ReorientationSupervisor(LeafSystem):
         pass
 
 
-def procrustes_minimum(samples: Sequence[tuple[str, float, float]], tags: Sequence[str] = ("up", "down")) -> dict | None:
+def procrustes_minimum(samples: Sequence[tuple[str, float, float]],
+                       tags: Sequence[str] = ("up", "down")) -> dict | None:
     """Step 8: the joint-4 command where the Procrustes residual between the current and the
     initial projections is least. `samples` are (direction, q4, rms) from a sweep up and a sweep
     down; each direction's minimum is refined by a parabola through its three lowest neighbours,
