@@ -10,16 +10,15 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
-
 from pydrake.math import RigidTransform
 
-from ..vision import blobs
-from ..evaluation import ground_truth
 from ..core import puma
-from ..sim.light_projector import projector_source, visible_light_projections
+from ..evaluation import ground_truth
 from ..evaluation.reorientation import evaluate_run
 from ..sim.diagram import public, run_reorientation
+from ..sim.light_projector import projector_source, visible_light_projections
 from ..sim.station import camera_model
+from ..vision import blobs
 
 START_MARGIN_DEG = 2.0
 
@@ -78,12 +77,12 @@ def start_poses(s, n_runs: int, seed: int, spread_deg: float = 45.0):
 
 
 def _single_threaded() -> None:
-    """A worker's initializer: BLAS/OpenMP and OpenCV on one thread each (set at run time, so it
-    holds whether the worker was forked or spawned)."""
-    import cv2
+    """A worker's initializer: BLAS and OpenMP pools on one thread (set at run time, so it holds
+    whether the worker was forked or spawned; environment variables would not reach a forked
+    worker's already loaded libraries). OpenCV's pool is left alone: resizing it in a forked
+    child whose parent had used it deadlocks."""
     from threadpoolctl import threadpool_limits
     threadpool_limits(limits=1)
-    cv2.setNumThreads(1)
 
 
 def one_run(args, meshcat=None) -> dict:
