@@ -386,8 +386,7 @@ class SceneDecorations(LeafSystem):
         m.SetLine(self._D("plot/axes"), box, 1.5, Rgba(0.2, 0.2, 0.2, 1.0))
         # Legend board and the phase labels (one per phase; only the current one visible).
         lw_, lh_ = L.legend_size_m
-        rows = [("phases", None, (0.1, 0.1, 0.1))] + [(phase_label(p), phase_color(p), (0.1, 0.1, 0.1))
-                                                     for p in (ph.key for ph in Phase)]
+        rows = [("phases", None, (0.1, 0.1, 0.1))] + [(p.label, p.color, (0.1, 0.1, 0.1)) for p in Phase]
         leg = text_image(rows, int(lw_ * 500), int(lh_ * 500), bg=(0.97, 0.97, 0.97), scale=0.6,
                          thickness=1, swatch_px=20)
         m.SetObject(self._D("legend"), textured_quad(_png(leg), lw_, lh_))
@@ -497,7 +496,8 @@ class SceneDecorations(LeafSystem):
                 tg = tg / np.linalg.norm(tg) * 0.15 * W
                 a, b = (p - tg).round().astype(int), (p + tg).round().astype(int)
                 cv2.line(small, tuple(a), tuple(b), (255, 230, 30), 1, cv2.LINE_AA)
-        cv2.putText(small, f"t = {t:5.1f} s   {Phase.from_code(self._phase_in.Eval(context)[0]).key}", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+        phase = Phase.from_code(self._phase_in.Eval(context)[0]).key
+        cv2.putText(small, f"t = {t:5.1f} s   {phase}", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                     (230, 230, 230), 1, cv2.LINE_AA)
         mesh = textured_quad(_jpg(small), *self.L.image_size_m, ext=".jpg")
         m = self.meshcat
