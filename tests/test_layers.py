@@ -14,14 +14,6 @@ PACKAGE = Path(__file__).resolve().parent.parent / "tanview_drake"
 LAYERS = ("core", "vision", "systems", "sim", "evaluation", "experiments", "viz", "cli")
 CONTROL_PATH = ("core", "vision", "systems")
 
-# Upward imports that exist today and are owned by other parts of the redesign (issue 9); each
-# entry must disappear with its fix, and this list with them (the test fails on a stale entry).
-KNOWN_UPWARD = {
-    # run_reorientation evaluates the finished run against ground truth (after the run, never fed back)
-    ("sim.diagram", "evaluation.ground_truth"),
-}
-
-
 def _modules():
     for f in sorted(PACKAGE.rglob("*.py")):
         rel = f.relative_to(PACKAGE).with_suffix("")
@@ -81,8 +73,7 @@ def test_imports_point_down_the_layers():
         for target in _imports(name, path, modules):
             if target and _layer(target) is not None and _layer(target) > _layer(name):
                 upward.add((name, target))
-    assert upward - KNOWN_UPWARD == set(), f"imports from a higher layer: {sorted(upward - KNOWN_UPWARD)}"
-    assert KNOWN_UPWARD - upward == set(), f"fixed, remove from KNOWN_UPWARD: {sorted(KNOWN_UPWARD - upward)}"
+    assert upward == set(), f"imports from a higher layer: {sorted(upward)}"
 
 
 def test_control_path_loads_no_ground_truth():
@@ -162,8 +153,11 @@ def test_controller_and_supervisor_see_the_plant_only_through_the_camera(diagram
     sources = _upstream(diagram, system)
     from_station = {port for sys_name, port in sources if sys_name == diagram.station.get_name()}
     assert from_station == {"color_image"}, f"{name} reads the station's {from_station - {'color_image'}}"
-    # Every input is wired, so none is silently open to a later FixValue of true state.
-    connected = {int(i) for (dst, i) in diagram.diagram.connection_map() if dst is system}
-    assert connected == set(range(system.num_input_ports()))
+    # Every input is wired, so none is silently open to a later FixValue of true state; only the
+    # recorded reference view of accuracy runs is absent from a plain re-orientation.
+    connected = {system.get_input_port(int(i)).get_name()
+                 for (dst, i) in diagram.diagram.connection_map() if dst is system}
+    names = {system.get_input_port(i).get_name() for i in range(system.num_input_ports())}
+    assert connected == names - {"reference_view"}
     # And the check can fail: the station's state feeds the loggers.
     assert ("station", "plant_state") in _upstream(diagram, diagram.logs["plant_state"])

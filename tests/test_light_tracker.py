@@ -171,7 +171,7 @@ def test_one_factory_gives_every_tracker_the_scenarios_rate_size_and_noise():
         noise = diagram.GetSubsystemByName("image_noise")
         assert (noise.std, noise.seed) == (2.5, 9)
     # Step 3 reads the same noisy frame as the tracker.
-    sup_image = d.supervisor.GetInputPort("color_image")
+    sup_image = d.measurer.GetInputPort("color_image")
     trk_image = d.tracker.GetInputPort("color_image")
     conn = d.diagram.connection_map()
     key = lambda port: (port.get_system(), port.get_index())  # noqa: E731

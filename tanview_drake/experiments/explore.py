@@ -23,6 +23,7 @@ import numpy as np
 from ..evaluation import explore as evaluation
 from ..vision import contour
 from ..vision import contour_point as tangent
+from ..systems.phases import Phase
 
 # ---------------------------------------------------------------------------------------------
 # Input check (before any simulation)
@@ -83,9 +84,9 @@ class ExploreParams:
     max_conic_residual_px: float = 0.3   # at 480 rows
 
 
-def _phase_code(name):
-    from ..systems.reorientation_supervisor import PHASES
-    return PHASES.index(name)
+def _phase_code(name: str) -> int:
+    """The code a run's `phase` log holds for a phase name ("tangential", ...)."""
+    return Phase.from_key(name).code
 
 
 def _log_hook(s):
@@ -109,14 +110,16 @@ def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample
     `on_progress(fraction, note)`; `camera` a sim.kinematic_camera.KinematicCamera to reuse;
     `diagram_hook`, `before_run(d)`, `after_run(d, context)` attach a viewer or recorder (made by
     the caller, e.g. viz.meshcat.Recorder). Returns a dict (JSON-ready apart from keys starting with "_")."""
-    from ..sim.diagram import run_reorientation
+    from ..core import motion
+    from ..evaluation.reorientation import evaluate_run
+    from ..sim.diagram import TANGENTIAL_SPEED, run_reorientation
 
     p = params or ExploreParams()
     wall0 = time.perf_counter()
     prog = on_progress or (lambda f, n: None)
     # Steps 1-8 take about 28 s of simulated time; each sweep q -> q-r -> q+r -> q is 4 r of travel
-    # in quintic blends whose peak speed is the tangential speed (10 deg/s): 7.5 r / 10 s.
-    expected_sim = 28.5 + 0.75 * (range_deg + comparison_deg)
+    # in quintic blends whose peak speed is the tangential speed.
+    expected_sim = 28.5 + motion.blend_time(4 * np.deg2rad(range_deg + comparison_deg), TANGENTIAL_SPEED)
     hooks = [_log_hook(s)] + ([diagram_hook] if diagram_hook is not None else [])
 
     def hook(builder, d):
@@ -124,10 +127,11 @@ def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample
             h(builder, d)
 
     run = run_reorientation(
-        s, meshcat=None, tangential_range_deg=range_deg, keep_images=False, diagram_hook=hook,
-        supervisor_overrides={"comparison_joint": 4, "comparison_range": np.deg2rad(comparison_deg)},
+        s, meshcat=None, tangential_range_deg=range_deg, comparison_range_deg=comparison_deg, comparison_joint=4,
+        keep_images=False, diagram_hook=hook,
         on_progress=lambda t, ph: prog(min(0.8, 0.8 * t / expected_sim), f"t={t:.0f}s {ph}"),
         before_run=before_run, after_run=after_run, realtime_rate=realtime_rate)
+    evaluate_run(s, run)
     frame = None
     if run["converged"]:
         d = run["_diagram"]

@@ -223,6 +223,7 @@ def run_fig4(s: Scenario, out_dir: str | Path, n: int = 41, span_deg: float = 20
     row, then one run of Steps 1-8 from the initial pose and a grid that covers its path. Writes
     fig4_row_aligned.npz, fig4_run.npz and fig4.json to `out_dir`; `on_progress(done, total)` counts
     grid poses over both grids; `meshcat` shows the run live."""
+    from ..evaluation.reorientation import evaluate_run
     from ..sim.diagram import run_reorientation
     from .accuracy import goal_pose
     out = outputs.prepare_dir(out_dir)
@@ -234,7 +235,7 @@ def run_fig4(s: Scenario, out_dir: str | Path, n: int = 41, span_deg: float = 20
             on_progress(done[0] + k, total)
     g_row = compute_grid(s, goal_pose(s), span_deg=span_deg, n=n, on_progress=tick)
     done[0] = n * n
-    run = run_reorientation(s, meshcat=meshcat)
+    run = evaluate_run(s, run_reorientation(s, meshcat=meshcat))
     # The run's grid covers its path: centred between start and end, wide enough for both.
     d = np.asarray(run["final_joints_deg"][4:6]) - np.degrees(s.initial_q()[4:6])
     g_run = compute_grid(s, s.initial_q(), span_deg=max(span_deg, abs(d[0]) / 2 + 8), n=n,

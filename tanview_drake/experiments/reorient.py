@@ -3,6 +3,7 @@ images, and make the short table the CLI prints (the report figure and the repla
 from collections.abc import Callable
 from pathlib import Path
 
+from ..evaluation.reorientation import evaluate_run
 from ..sim.diagram import public, run_reorientation
 from ..sim.scenario import Scenario
 from . import outputs
@@ -57,6 +58,7 @@ def reorient(s: Scenario, diagram_hook: Callable | None = None, before_run: Call
                           on_progress=lambda t, ph: prog(min(0.95, t / 30.0), f"t={t:.0f}s {ph}"),
                           diagram_hook=diagram_hook, before_run=before_run, after_run=after_run,
                           realtime_rate=realtime_rate)
+    evaluate_run(s, r)
     prog(1.0, "done")
     return r
 
