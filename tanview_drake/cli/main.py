@@ -5,6 +5,7 @@ import sys
 
 from ..experiments.outputs import OutputError
 from ..sim.scenario import ScenarioError
+from . import sweep_command
 
 
 class UsageError(ValueError):
@@ -79,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_reorient)
     from ..experiments import commands as experiments
     experiments.add_commands(sub, _add_common, _add_meshcat)
+    sweep_command.add_command(sub)
     return parser
 
 

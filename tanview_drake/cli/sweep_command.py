@@ -1,0 +1,76 @@
+"""`tanview sweep SPEC [--workers K | --scheduler ADDRESS] [--resume] [--out DIR]`: a parameter
+sweep of the accuracy experiment (experiments/sweep.py) on a local process pool or a Dask
+cluster; results appended to DIR/results.jsonl as trials finish, then summary.json, the summary
+table and one figure per grid (sweep_<grid>.png). Exit 0 when every trial finished, 1 when some
+failed, 2 on bad input (nothing written), 130 on Ctrl-C (results file intact; --resume continues)."""
+import argparse
+import sys
+from pathlib import Path
+
+INSTALL_HINT = "--scheduler needs Dask's distributed: pip install 'tanview_drake[cluster]'"
+
+
+def _positive_int(text: str) -> int:
+    v = int(text)
+    if v < 1:
+        raise ValueError(text)
+    return v
+
+
+def add_command(subparsers) -> None:
+    p = subparsers.add_parser("sweep", help="parameter sweep of the accuracy experiment (local pool or Dask cluster)")
+    p.add_argument("spec", help="sweep spec YAML, or the name of a shipped study (noise_and_perspective)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_positive_int, default=1, metavar="K", help="local worker processes (default 1)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="a Dask scheduler, e.g. tcp://10.0.0.5:8786 (needs tanview_drake[cluster])")
+    p.add_argument("--resume", action="store_true", help="skip the trials already in DIR/results.jsonl")
+    p.add_argument("--out", default=None, metavar="DIR", help="output directory (default out/sweep/<spec name>)")
+    p.set_defaults(func=cmd_sweep)
+
+
+def _client(address: str):
+    from .main import UsageError
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UsageError(INSTALL_HINT) from None
+    try:
+        return Client(address, timeout="10s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise UsageError(f"cannot reach the Dask scheduler at {address}: {' '.join(str(exc).split())}") from None
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from ..experiments import outputs, sweep
+    from .main import UsageError
+
+    spec = sweep.load_spec(args.spec)
+    trials = sweep.expand(spec)
+    out = Path(args.out) if args.out else Path("out/sweep") / sweep.find_spec(args.spec).stem
+    sweep.check_out_dir(out, args.resume)
+    if args.scheduler is not None:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise UsageError(INSTALL_HINT) from None
+    client = _client(args.scheduler) if args.scheduler else None
+    try:
+        summary = sweep.run_sweep(trials, out, workers=args.workers, client=client, resume=args.resume)
+    except KeyboardInterrupt:
+        done = len(sweep.read_results(out / sweep.RESULTS_NAME))
+        print(f"tanview: {done} trials recorded in {out / sweep.RESULTS_NAME}; continue with --resume",
+              file=sys.stderr)
+        raise
+    finally:
+        if client is not None:
+            client.close()
+    print(sweep.format_table(summary))
+    try:
+        from ..viz import sweep_figures
+        for name, fig in sweep_figures.sweep_figures(summary).items():
+            outputs.save_figure(out / f"sweep_{name}.png", fig)
+    except Exception as exc:  # the figures are a view of the data; the data is already written
+        print(f"tanview: warning: sweep figures not drawn: {exc}", file=sys.stderr)
+    print(f"outputs in {out}")
+    return 0 if summary["failed"] == 0 and summary["missing"] == 0 else 1

@@ -1,0 +1,625 @@
+"""Parameter sweeps of the accuracy experiment (§5, Figure 4(g)-(j)) at scale: where the
+re-orientation strategy holds and where it breaks.
+
+A sweep spec (YAML, loaded with pydrake's `yaml_load_typed`) names a base scenario, grids of axes,
+the runs per cell and a seed. Each grid is the Cartesian product of its axes; each point of it is a
+*cell*, and each cell is run `runs_per_cell` times. One run is a *trial*: one accuracy run (goal
+pose from ground truth, a seeded start pose about it, the strategy driven back, the error against
+the goal). A trial is a pure function of its scenario and its seed, and its seed derives from
+(spec seed, cell index, run index) only, so its result does not depend on where or in what order
+it ran: a local process pool and a Dask cluster give the same records.
+
+Spec format::
+
+    scenario_file: ""            # base scenario, relative to the spec; "" = the packaged default
+    scenario:                    # inline overrides of the base scenario, key by key (optional)
+      controller: {max_updates: 30}
+    experiment:                  # the experiment's own settings, unless an axis sets them
+      camera_mode: projected     # projected (LightProjector + pixel noise) | rendered
+      noise_px: 0.05             # pixel noise of the projected camera
+      perturbation_deg: 45.0     # start poses: joints 5, 6 uniform within +-this of the goal
+    fixed_image_size: false      # derived-axis rule, see below
+    runs_per_cell: 10
+    seed: 0
+    grids:
+      - name: noise
+        axes:
+          - {field: noise_px, range: {start: 0.0, stop: 0.5, num: 6}}   # np.linspace
+          - {field: residual, values: [signed, paper]}
+
+An axis `field` is a dotted scalar field of the Scenario (`image_noise_std`, `camera.distance_m`,
+`end_effector.light_radius`, `controller.max_updates`, ...) or an experiment field: `residual`
+(= controller.residual), `camera_mode`, `noise_px`, `perturbation_deg`. Its values are a list
+(`values`) or a range (`range: {start, stop, num}`).
+
+Derived-axis rule `fixed_image_size: true`: where a cell sets `camera.distance_m` to d, the camera
+keeps the base scenario's image of the object (focal length over distance constant), i.e.
+tan(fov_y/2) = tan(fov_y0/2)·d0/d, and its clipping range scales with d (near0·d/d0, far0·d/d0).
+Only perspective changes: the object's depth relative to its distance, hence how far the affine
+camera the strategy fits is from the true projection. A cell may not set camera.fov_y_deg too.
+"""
+
+import copy
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import os
+import socket
+import sys
+import time
+import typing
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..sim.scenario import Scenario, ScenarioError, load_scenario, validate
+from . import outputs
+
+STUDIES_DIR = Path(__file__).parent / "studies"
+RESULTS_NAME = "results.jsonl"
+SUMMARY_NAME = "summary.json"
+EXPERIMENT_FIELDS = ("camera_mode", "noise_px", "perturbation_deg")
+# `residual` is the paper's name for the choice; it lives in the scenario's controller section.
+ALIASES = {"residual": "controller.residual"}
+CAMERA_MODES = ("projected", "rendered")
+
+
+class SpecError(ScenarioError):
+    """A sweep spec that cannot be run; the message is one line naming the problem."""
+
+
+@dataclass
+class ValueRange:
+    start: float = 0.0
+    stop: float = 1.0
+    num: int = 2
+
+
+@dataclass
+class Axis:
+    field: str = ""
+    values: list[typing.Union[float, str]] = dataclasses.field(default_factory=list)
+    range: typing.Optional[ValueRange] = None
+
+
+@dataclass
+class Grid:
+    name: str = ""
+    axes: list[Axis] = dataclasses.field(default_factory=list)
+
+
+@dataclass
+class ExperimentParams:
+    camera_mode: str = "projected"
+    noise_px: float = 0.05
+    perturbation_deg: float = 45.0
+
+
+@dataclass
+class SweepSpec:
+    scenario_file: str = ""
+    scenario: Scenario = dataclasses.field(default_factory=Scenario)
+    experiment: ExperimentParams = dataclasses.field(default_factory=ExperimentParams)
+    fixed_image_size: bool = False
+    runs_per_cell: int = 1
+    seed: int = 0
+    grids: list[Grid] = dataclasses.field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One accuracy run. `key` identifies its content (scenario, experiment settings, seed), so a
+    resumed sweep skips exactly the trials already recorded, even if the spec was reordered."""
+    key: str
+    grid: str
+    cell: int
+    run: int
+    seed: int
+    settings: tuple          # ((axis field, value), ...) in the grid's axis order
+    scenario: Scenario
+    experiment: ExperimentParams
+
+
+# ---------------------------------------------------------------------------------------------
+# Loading and expanding a spec
+def _check(value, schema, path: str) -> None:
+    """Name the offending key: yaml_load_typed's own errors are long and do not."""
+    origin = typing.get_origin(schema)
+    if origin is typing.Union:
+        options = [a for a in typing.get_args(schema) if a is not type(None)]
+        if value is None and len(options) < len(typing.get_args(schema)):
+            return
+        for option in options:
+            try:
+                _check(value, option, path)
+                return
+            except SpecError:
+                pass
+        names = " or ".join(getattr(o, "__name__", str(o)) for o in options)
+        raise SpecError(f"{path} must be {names}, got {value!r}")
+    if dataclasses.is_dataclass(schema):
+        if not isinstance(value, dict):
+            raise SpecError(f"{path or 'spec'} must be a mapping of keys, got {value!r}")
+        hints = typing.get_type_hints(schema)
+        for key, v in value.items():
+            where = f"{path}.{key}" if path else str(key)
+            if key not in hints:
+                raise SpecError(f"unknown key {where!r}")
+            _check(v, hints[key], where)
+        return
+    if origin is list:
+        if not isinstance(value, list):
+            raise SpecError(f"{path} must be a list, got {value!r}")
+        (item,) = typing.get_args(schema)
+        for i, v in enumerate(value):
+            _check(v, item, f"{path}[{i}]")
+        return
+    ok = {int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+          float: lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+          str: lambda v: isinstance(v, str), bool: lambda v: isinstance(v, bool)}[schema]
+    if not ok(value):
+        raise SpecError(f"{path} must be {schema.__name__}, got {value!r}")
+
+
+def _field_type(field: str) -> type:
+    """The type of an axis field: an experiment field or a dotted scalar Scenario field."""
+    if field in EXPERIMENT_FIELDS:
+        return typing.get_type_hints(ExperimentParams)[field]
+    schema = Scenario
+    for part in ALIASES.get(field, field).split("."):
+        hints = typing.get_type_hints(schema) if dataclasses.is_dataclass(schema) else {}
+        if part not in hints:
+            raise SpecError(f"axis field {field!r} is neither a scenario field nor one of "
+                            f"residual, {', '.join(EXPERIMENT_FIELDS)}")
+        schema = hints[part]
+    if schema not in (int, float, str, bool):
+        raise SpecError(f"axis field {field!r} is not a scalar (int, float, str or bool) field")
+    return schema
+
+
+def _coerce(field: str, kind: type, value):
+    if kind is float and isinstance(value, (int, float)):
+        return float(value)
+    if kind is int and isinstance(value, (int, float)) and float(value).is_integer():
+        return int(value)
+    if kind is bool and str(value).lower() in ("true", "false"):
+        return str(value).lower() == "true"
+    if kind is str and isinstance(value, str):
+        return value
+    raise SpecError(f"axis {field!r} takes {kind.__name__} values, got {value!r}")
+
+
+def axis_values(axis: Axis) -> list:
+    kind = _field_type(axis.field)
+    if bool(axis.values) == (axis.range is not None):
+        raise SpecError(f"axis {axis.field!r} needs either values or a range (one of them)")
+    if axis.range is not None:
+        r = axis.range
+        if r.num < 1 or not (math.isfinite(r.start) and math.isfinite(r.stop)):
+            raise SpecError(f"axis {axis.field!r}: range needs finite start, stop and num >= 1")
+        vals = np.linspace(r.start, r.stop, r.num).tolist() if r.num > 1 else [r.start]
+    else:
+        vals = list(axis.values)
+    return [_coerce(axis.field, kind, v) for v in vals]
+
+
+def _set_field(s: Scenario, field: str, value) -> None:
+    *parents, leaf = ALIASES.get(field, field).split(".")
+    obj = s
+    for p in parents:
+        obj = getattr(obj, p)
+    setattr(obj, leaf, value)
+
+
+def fixed_image_size_camera(base: Scenario, s: Scenario) -> None:
+    """The derived-axis rule (module docstring): the camera at s's distance sees the object as
+    large as the base camera does: tan(fov/2)·d = tan(fov0/2)·d0; clipping scales with d."""
+    c0, c = base.camera, s.camera
+    ratio = c.distance_m / c0.distance_m
+    c.fov_y_deg = float(np.degrees(2.0 * np.arctan(np.tan(np.radians(c0.fov_y_deg) / 2.0) / ratio)))
+    c.near_m, c.far_m = c0.near_m * ratio, c0.far_m * ratio
+
+
+def cell_setup(spec: SweepSpec, settings: dict) -> tuple[Scenario, ExperimentParams]:
+    """The scenario and experiment settings of one cell (validated; SpecError if impossible)."""
+    s = copy.deepcopy(spec.scenario)
+    exp = dataclasses.replace(spec.experiment)
+    for field, value in settings.items():
+        if field in EXPERIMENT_FIELDS:
+            setattr(exp, field, value)
+        else:
+            _set_field(s, field, value)
+    where = ", ".join(f"{k}={v}" for k, v in settings.items()) or "base"
+    if spec.fixed_image_size and "camera.distance_m" in settings:
+        if "camera.fov_y_deg" in settings:
+            raise SpecError(f"cell {where}: fixed_image_size derives camera.fov_y_deg; do not set it too")
+        fixed_image_size_camera(spec.scenario, s)
+    if exp.camera_mode not in CAMERA_MODES:
+        raise SpecError(f"cell {where}: camera_mode must be one of {', '.join(CAMERA_MODES)}, got {exp.camera_mode!r}")
+    if not (exp.noise_px >= 0 and math.isfinite(exp.noise_px)):
+        raise SpecError(f"cell {where}: noise_px must be >= 0, got {exp.noise_px}")
+    if not 0 < exp.perturbation_deg <= 180:
+        raise SpecError(f"cell {where}: perturbation_deg must be in (0, 180], got {exp.perturbation_deg}")
+    try:
+        validate(s)
+    except ScenarioError as exc:
+        raise SpecError(f"cell {where}: {exc}") from None
+    return s, exp
+
+
+def trial_seed(spec_seed: int, cell: int, run: int) -> int:
+    """Independent streams per trial that depend on (spec seed, cell, run) only (31 bits, so
+    every seeded component downstream accepts it)."""
+    return int(np.random.SeedSequence([spec_seed, cell, run]).generate_state(1, np.uint32)[0] >> 1)
+
+
+def _trial_key(s: Scenario, exp: ExperimentParams, run: int, seed: int) -> str:
+    content = {"scenario": dataclasses.asdict(s), "experiment": dataclasses.asdict(exp), "run": run, "seed": seed}
+    return hashlib.sha1(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def expand(spec: SweepSpec) -> list[Trial]:
+    """Every trial of the spec, cell by cell (cells numbered across grids in spec order)."""
+    if spec.runs_per_cell < 1:
+        raise SpecError(f"runs_per_cell must be >= 1, got {spec.runs_per_cell}")
+    if not spec.grids:
+        raise SpecError("the spec has no grids: nothing to sweep")
+    trials, names, cell = [], set(), 0
+    for g, grid in enumerate(spec.grids):
+        name = grid.name or f"grid{g}"
+        if name in names:
+            raise SpecError(f"two grids are named {name!r}")
+        names.add(name)
+        fields = [a.field for a in grid.axes]
+        if len(set(fields)) != len(fields):
+            raise SpecError(f"grid {name!r} has an axis twice")
+        for combo in itertools.product(*(axis_values(a) for a in grid.axes)):
+            settings = dict(zip(fields, combo))
+            s, exp = cell_setup(spec, settings)
+            for run in range(spec.runs_per_cell):
+                seed = trial_seed(spec.seed, cell, run)
+                trials.append(Trial(_trial_key(s, exp, run, seed), name, cell, run, seed,
+                                    tuple(settings.items()), s, exp))
+            cell += 1
+    return trials
+
+
+def find_spec(name_or_path: str) -> Path:
+    """A spec file, or the name of a study shipped in the package (`noise_and_perspective`)."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    shipped = STUDIES_DIR / f"{p.stem}.yaml"
+    if p.parent == Path(".") and shipped.is_file():
+        return shipped
+    known = ", ".join(sorted(f.stem for f in STUDIES_DIR.glob("*.yaml")))
+    raise SpecError(f"sweep spec not found: {name_or_path} (shipped studies: {known})")
+
+
+def load_spec(name_or_path: str) -> SweepSpec:
+    """Load and check a spec; the base scenario is `scenario_file` with `scenario` applied on top."""
+    import yaml
+    from pydrake.common.yaml import yaml_load_typed
+
+    path = find_spec(name_or_path)
+    try:
+        text = path.read_text()
+        raw = yaml.safe_load(text)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(f"cannot read sweep spec {path}: {exc}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise SpecError(f"bad sweep spec {path}: not valid YAML{where}") from None
+    raw = {} if raw is None else raw
+    _check(raw, SweepSpec, "")
+    base_file = raw.get("scenario_file") or None
+    if base_file is not None and not Path(base_file).is_absolute():
+        base_file = path.parent / base_file
+    base = load_scenario(base_file)
+    try:
+        spec = yaml_load_typed(schema=SweepSpec, data=text, defaults=SweepSpec(scenario=base))
+    except Exception as exc:  # yaml_load_typed raises RuntimeError/TypeError with long text
+        raise SpecError(f"bad sweep spec {path}: {' '.join(str(exc).split())}") from None
+    try:
+        validate(spec.scenario)
+    except ScenarioError as exc:
+        raise SpecError(f"bad sweep spec {path}: scenario: {exc}") from None
+    return spec
+
+
+# ---------------------------------------------------------------------------------------------
+# One trial
+RESULT_KEYS = ("joint_error_deg", "joint_errors_deg", "solution", "tangent_plane_error_deg", "rim_angle_deg",
+               "control_updates", "converged", "reason", "sim_time_s", "start_joints_deg", "final_joints_deg",
+               "path_deg")
+
+
+def run_trial(trial: Trial) -> dict:
+    """One accuracy run (experiments/accuracy.py): the goal pose of the trial's scenario, one start
+    pose drawn from the trial's seed within ±perturbation_deg on joints 5 and 6, the strategy run
+    back. Pure: the result depends on (scenario, experiment settings, seed) only."""
+    from . import accuracy
+
+    s = copy.deepcopy(trial.scenario)
+    s.seed = trial.seed  # the rendered tracker's image noise stream
+    exp = trial.experiment
+    q_goal, (q_start,) = accuracy.start_poses(s, 1, trial.seed, spread_deg=exp.perturbation_deg)
+    rec = accuracy.one_run((s, 0, q_goal, q_start, exp.camera_mode, exp.noise_px, trial.seed))
+    out = {k: rec[k] for k in RESULT_KEYS if k in rec}
+    out["goal_joints_deg"] = np.degrees(q_goal).tolist()
+    return outputs._jsonable(out)
+
+
+def _execute(trial_fn, trial: Trial) -> dict:
+    """Runs on the worker: the trial, and where and how long (kept apart from the pure result)."""
+    t0 = time.perf_counter()
+    result = trial_fn(trial)
+    return {"result": result, "wall_time_s": time.perf_counter() - t0,
+            "worker": f"{socket.gethostname()}:{os.getpid()}"}
+
+
+# ---------------------------------------------------------------------------------------------
+# Results file: one JSON record a line, appended as trials finish
+def read_results(path) -> dict:
+    """Records by trial key. A last line without its newline (a sweep killed while writing it)
+    or any line that is not a JSON record is ignored."""
+    records = {}
+    p = Path(path)
+    if not p.exists():
+        return records
+    for line in p.read_text().splitlines(keepends=True):
+        if not line.endswith("\n"):
+            break
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(rec, dict) and "key" in rec:
+            records[rec["key"]] = rec
+    return records
+
+
+class ResultsFile:
+    """Appends records, each one write of one whole line, flushed and fsynced: a crash loses at
+    most the line being written, which read_results then ignores."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        # Cut a partial last line, so the next record starts on a line of its own.
+        if self.path.exists():
+            data = self.path.read_bytes()
+            keep = data.rfind(b"\n") + 1
+            if keep < len(data):
+                with open(self.path, "r+b") as f:
+                    f.truncate(keep)
+        self._f = open(self.path, "a", encoding="utf-8")
+
+    def append(self, record: dict) -> None:
+        self._f.write(json.dumps(outputs._jsonable(record), allow_nan=False) + "\n")
+        self._f.flush()
+        os.fsync(self._f.fileno())
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def _record(trial: Trial, status: str, reason: str = "", done: dict | None = None, attempts: int = 1) -> dict:
+    done = done or {}
+    return {"key": trial.key, "grid": trial.grid, "cell": trial.cell, "run": trial.run, "seed": trial.seed,
+            "settings": dict(trial.settings), "status": status, "reason": reason,
+            "result": done.get("result"), "attempts": attempts,
+            "wall_time_s": done.get("wall_time_s"), "worker": done.get("worker")}
+
+
+def _reason(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:500]
+
+
+# ---------------------------------------------------------------------------------------------
+# Executors
+def _run_local(todo: list[Trial], workers: int, trial_fn, max_lost: int, emit) -> None:
+    """A process pool kept `workers` trials deep. A worker that dies breaks the whole pool
+    (BrokenProcessPool names no trial), so the trials in flight are re-run one at a time on a new
+    pool: only a trial that breaks the pool while alone in it is charged, and after `max_lost`
+    resubmissions it is recorded as failed. The others lose only their unfinished work."""
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    pending = deque((t, 0) for t in todo)
+    suspects: deque = deque()
+    inflight: dict = {}
+    pool = ProcessPoolExecutor(max_workers=workers)
+    try:
+        while pending or suspects or inflight:
+            if suspects:
+                if not inflight:
+                    t, lost = suspects.popleft()
+                    inflight[pool.submit(_execute, trial_fn, t)] = (t, lost, True)
+            else:
+                while pending and len(inflight) < workers:
+                    t, lost = pending.popleft()
+                    inflight[pool.submit(_execute, trial_fn, t)] = (t, lost, False)
+            done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+            broken = False
+            for f in done:
+                t, lost, alone = inflight.pop(f)
+                exc = f.exception()
+                if isinstance(exc, BrokenProcessPool):
+                    broken = True
+                    if not alone:
+                        suspects.append((t, lost))
+                    elif lost + 1 > max_lost:
+                        emit(_record(t, "failed", f"worker lost {lost + 1} times ({_reason(exc)})", attempts=lost + 1))
+                    else:
+                        suspects.append((t, lost + 1))
+                elif exc is not None:
+                    emit(_record(t, "failed", _reason(exc), attempts=lost + 1))
+                else:
+                    emit(_record(t, "ok", done=f.result(), attempts=lost + 1))
+            if broken:
+                # Every other future of the broken pool fails too: move them to the suspects.
+                for f, (t, lost, alone) in list(inflight.items()):
+                    if f.done():
+                        del inflight[f]
+                        suspects.append((t, lost))
+                if not inflight:
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    pool = ProcessPoolExecutor(max_workers=workers)
+    except BaseException:
+        # Ctrl-C: stop now rather than after the trials in flight (no public API stops a worker).
+        for p in list(getattr(pool, "_processes", {}).values()):
+            p.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _run_dask(todo: list[Trial], client, trial_fn, emit) -> None:
+    """The same trials on a Dask cluster. The scheduler itself reruns a task whose worker died,
+    up to its `distributed.scheduler.allowed-failures` (default 3), then reports KilledWorker:
+    recorded as failed with that reason."""
+    from distributed import as_completed
+
+    futures = {client.submit(_execute, trial_fn, t, key=f"trial-{t.key}", pure=False): t for t in todo}
+    try:
+        for f in as_completed(futures):
+            t = futures.pop(f)
+            exc = f.exception()
+            if exc is None:
+                emit(_record(t, "ok", done=f.result()))
+            else:
+                emit(_record(t, "failed", _reason(exc)))
+            f.release()
+    except BaseException:
+        client.cancel(list(futures))
+        raise
+
+
+def check_out_dir(out_dir, resume: bool) -> None:
+    """Refuse, before anything is written, to mix a new sweep into an earlier one's results."""
+    path = Path(out_dir) / RESULTS_NAME
+    if Path(out_dir).exists() and not Path(out_dir).is_dir():
+        raise SpecError(f"output path exists and is not a directory: {out_dir}")
+    if not resume and path.exists() and path.stat().st_size > 0:
+        raise SpecError(f"{path} exists: pass --resume to continue that sweep, or another --out")
+
+
+def run_sweep(trials: list[Trial], out_dir, workers: int = 1, client=None, resume: bool = False,
+              trial_fn=run_trial, max_lost: int = 2, progress: bool | None = None) -> dict:
+    """Run the trials not yet in `out_dir/results.jsonl` (all of them unless `resume`), appending
+    each record as it finishes; then the summary of every trial in the spec (also summary.json).
+    `client`: a Dask distributed Client, else a local pool of `workers` processes."""
+    from tqdm import tqdm
+
+    check_out_dir(out_dir, resume)
+    out = outputs.prepare_dir(out_dir)
+    path = out / RESULTS_NAME
+    previous = read_results(path) if resume else {}
+    todo = [t for t in trials if t.key not in previous]
+    records = {k: r for k, r in previous.items()}
+    t0 = time.perf_counter()
+    results = ResultsFile(path)
+    wanted = {t.key for t in trials}
+    failed = [sum(1 for k, r in previous.items() if k in wanted and r["status"] != "ok")]
+    bar = tqdm(total=len(trials), initial=len(trials) - len(todo), unit="trial", desc="sweep",
+               disable=(not sys.stderr.isatty()) if progress is None else not progress, dynamic_ncols=True)
+    bar.set_postfix(failed=failed[0])
+
+    def emit(rec: dict) -> None:
+        results.append(rec)
+        records[rec["key"]] = rec
+        failed[0] += rec["status"] != "ok"
+        bar.set_postfix(failed=failed[0], refresh=False)
+        bar.update(1)
+
+    try:
+        if todo:
+            if client is not None:
+                _run_dask(todo, client, trial_fn, emit)
+            else:
+                _run_local(todo, max(1, int(workers)), trial_fn, max_lost, emit)
+    finally:
+        bar.close()
+        results.close()
+    summary = summarize(trials, records)
+    summary["sweep"] = {"trials_run_now": len(todo), "wall_time_s": time.perf_counter() - t0,
+                        "executor": "dask" if client is not None else f"local x{max(1, int(workers))}"}
+    outputs.write_json(out / SUMMARY_NAME, summary)
+    return summary
+
+
+# ---------------------------------------------------------------------------------------------
+# Summary
+def _stats(values) -> tuple:
+    v = np.asarray([x for x in values if x is not None], float)
+    if not len(v):
+        return None, None
+    return float(np.median(v)), float(np.percentile(v, 90))
+
+
+def summarize(trials: list[Trial], records: dict) -> dict:
+    """Per cell: n finished, failed, converged, median and 90th percentile of the joint-space and
+    tangent-plane errors (every finished run, converged or not, as in accuracy.summarize), median
+    control updates. Timing is left out: the table depends on the trials' results only."""
+    cells, grids = {}, {}
+    for t in trials:
+        c = cells.setdefault(t.cell, {"grid": t.grid, "cell": t.cell, "settings": dict(t.settings), "planned": 0,
+                                      "_ok": [], "failed": 0})
+        c["planned"] += 1
+        g = grids.setdefault(t.grid, {"name": t.grid, "axes": {}})
+        for k, v in t.settings:
+            vals = g["axes"].setdefault(k, [])
+            if v not in vals:
+                vals.append(v)
+        r = records.get(t.key)
+        if r is None:
+            continue
+        if r["status"] == "ok":
+            c["_ok"].append(r["result"])
+        else:
+            c["failed"] += 1
+    rows = []
+    for c in sorted(cells.values(), key=lambda c: c["cell"]):
+        ok = c.pop("_ok")
+        je = _stats(r["joint_error_deg"] for r in ok)
+        te = _stats(r["tangent_plane_error_deg"] for r in ok)
+        conv = sum(bool(r["converged"]) for r in ok)
+        c.update(n=len(ok), converged=conv, converged_fraction=conv / len(ok) if ok else None,
+                 median_joint_error_deg=je[0], p90_joint_error_deg=je[1],
+                 median_tangent_plane_error_deg=te[0], p90_tangent_plane_error_deg=te[1],
+                 median_control_updates=float(np.median([r["control_updates"] for r in ok])) if ok else None)
+        rows.append(c)
+    done = sum(c["n"] for c in rows)
+    failed = sum(c["failed"] for c in rows)
+    return {"trials": len(trials), "finished": done, "failed": failed, "missing": len(trials) - done - failed,
+            "grids": [{"name": g["name"], "axes": [{"field": k, "values": v} for k, v in g["axes"].items()]}
+                      for g in grids.values()],
+            "cells": rows}
+
+
+def format_table(summary: dict) -> str:
+    """The summary as a fixed-width table, one row per cell."""
+    def num(v, fmt="{:.3f}"):
+        return "-" if v is None else fmt.format(v)
+    head = (f"{'grid':<12} {'settings':<44} {'n':>3} {'fail':>4} {'conv':>4} {'joint med':>9} {'joint p90':>9} "
+            f"{'tan med':>8} {'tan p90':>8} {'upd':>5}")
+    lines = [head, "-" * len(head)]
+    for c in summary["cells"]:
+        settings = " ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in c["settings"].items())
+        lines.append(f"{c['grid'][:12]:<12} {settings[:44]:<44} {c['n']:>3} {c['failed']:>4} {c['converged']:>4} "
+                     f"{num(c['median_joint_error_deg']):>9} {num(c['p90_joint_error_deg']):>9} "
+                     f"{num(c['median_tangent_plane_error_deg']):>8} {num(c['p90_tangent_plane_error_deg']):>8} "
+                     f"{num(c['median_control_updates'], '{:.0f}'):>5}")
+    lines.append(f"{summary['finished']} of {summary['trials']} trials finished, {summary['failed']} failed"
+                 + (f", {summary['missing']} missing" if summary["missing"] else ""))
+    return "\n".join(lines)
+
+
+__all__ = ["SweepSpec", "Axis", "Grid", "ValueRange", "ExperimentParams", "Trial", "SpecError", "load_spec",
+           "find_spec", "expand", "run_trial", "run_sweep", "read_results", "summarize", "format_table",
+           "trial_seed", "fixed_image_size_camera"]
