@@ -433,43 +433,42 @@ def _run_local(todo: list[Trial], workers: int, trial_fn, max_lost: int, emit) -
     pending = deque((t, 0) for t in todo)
     suspects: deque = deque()
     inflight: dict = {}
-    pool = ProcessPoolExecutor(max_workers=workers)
+    pool, broken = ProcessPoolExecutor(max_workers=workers), False
     try:
         while pending or suspects or inflight:
-            if suspects:
-                if not inflight:
-                    t, lost = suspects.popleft()
-                    inflight[pool.submit(_execute, trial_fn, t)] = (t, lost, True)
-            else:
-                while pending and len(inflight) < workers:
-                    t, lost = pending.popleft()
-                    inflight[pool.submit(_execute, trial_fn, t)] = (t, lost, False)
-            done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
-            broken = False
-            for f in done:
-                t, lost, alone = inflight.pop(f)
-                exc = f.exception()
-                if isinstance(exc, BrokenProcessPool):
+            # After a break, the suspects run one at a time; otherwise the pool is kept full.
+            queue, depth = (suspects, 1) if suspects else (pending, workers)
+            while not broken and queue and len(inflight) < depth:
+                t, lost = queue[0]
+                try:
+                    f = pool.submit(_execute, trial_fn, t)
+                except BrokenProcessPool:  # the pool broke before its futures told us
                     broken = True
-                    if not alone:
-                        suspects.append((t, lost))
-                    elif lost + 1 > max_lost:
-                        emit(_record(t, "failed", f"worker lost {lost + 1} times ({_reason(exc)})", attempts=lost + 1))
+                    break
+                queue.popleft()
+                inflight[f] = (t, lost, queue is suspects)
+            if inflight:
+                done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+                for f in done:
+                    t, lost, alone = inflight.pop(f)
+                    exc = f.exception()
+                    if isinstance(exc, BrokenProcessPool):
+                        broken = True
+                        if not alone:
+                            suspects.append((t, lost))
+                        elif lost + 1 > max_lost:
+                            emit(_record(t, "failed", f"worker lost {lost + 1} times ({_reason(exc)})",
+                                         attempts=lost + 1))
+                        else:
+                            suspects.append((t, lost + 1))
+                    elif exc is not None:
+                        emit(_record(t, "failed", _reason(exc), attempts=lost + 1))
                     else:
-                        suspects.append((t, lost + 1))
-                elif exc is not None:
-                    emit(_record(t, "failed", _reason(exc), attempts=lost + 1))
-                else:
-                    emit(_record(t, "ok", done=f.result(), attempts=lost + 1))
-            if broken:
-                # Every other future of the broken pool fails too: move them to the suspects.
-                for f, (t, lost, alone) in list(inflight.items()):
-                    if f.done():
-                        del inflight[f]
-                        suspects.append((t, lost))
-                if not inflight:
-                    pool.shutdown(wait=False, cancel_futures=True)
-                    pool = ProcessPoolExecutor(max_workers=workers)
+                        emit(_record(t, "ok", done=f.result(), attempts=lost + 1))
+            # Every future of a broken pool fails: once they all have, start a new pool.
+            if broken and not inflight:
+                pool.shutdown(wait=False, cancel_futures=True)
+                pool, broken = ProcessPoolExecutor(max_workers=workers), False
     except BaseException:
         # Ctrl-C: stop now rather than after the trials in flight (no public API stops a worker).
         for p in list(getattr(pool, "_processes", {}).values()):
