@@ -70,7 +70,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         from ..viz import sweep_figures
         for name, fig in sweep_figures.sweep_figures(summary).items():
             outputs.save_figure(out / f"sweep_{name}.png", fig)
-    except Exception as exc:  # the figures are a view of the data; the data is already written
+    except Exception as exc:  # noqa: BLE001 (the figures are a view of the data; the data is already written)
         print(f"tanview: warning: sweep figures not drawn: {exc}", file=sys.stderr)
     print(f"outputs in {out}")
     return 0 if summary["failed"] == 0 and summary["missing"] == 0 else 1

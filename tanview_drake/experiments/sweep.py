@@ -49,6 +49,7 @@ import os
 import socket
 import sys
 import time
+import types
 import typing
 from collections import deque
 from dataclasses import dataclass
@@ -58,6 +59,9 @@ import numpy as np
 
 from ..sim.scenario import Scenario, ScenarioError, load_scenario, validate
 from . import outputs
+
+if typing.TYPE_CHECKING:
+    from distributed import Client
 
 STUDIES_DIR = Path(__file__).parent / "studies"
 RESULTS_NAME = "results.jsonl"
@@ -82,8 +86,8 @@ class ValueRange:
 @dataclass
 class Axis:
     field: str = ""
-    values: list[typing.Union[float, str]] = dataclasses.field(default_factory=list)
-    range: typing.Optional[ValueRange] = None
+    values: list[float | str] = dataclasses.field(default_factory=list)
+    range: ValueRange | None = None
 
 
 @dataclass
@@ -129,7 +133,7 @@ class Trial:
 def _check(value, schema, path: str) -> None:
     """Name the offending key: yaml_load_typed's own errors are long and do not."""
     origin = typing.get_origin(schema)
-    if origin is typing.Union:
+    if origin in (typing.Union, types.UnionType):
         options = [a for a in typing.get_args(schema) if a is not type(None)]
         if value is None and len(options) < len(typing.get_args(schema)):
             return
@@ -323,7 +327,7 @@ def load_spec(name_or_path: str) -> SweepSpec:
     base = load_scenario(base_file)
     try:
         spec = yaml_load_typed(schema=SweepSpec, data=text, defaults=SweepSpec(scenario=base))
-    except Exception as exc:  # yaml_load_typed raises RuntimeError/TypeError with long text
+    except (RuntimeError, TypeError, ValueError) as exc:  # yaml_load_typed's errors are long
         raise SpecError(f"bad sweep spec {path}: {' '.join(str(exc).split())}") from None
     try:
         validate(spec.scenario)
@@ -355,7 +359,10 @@ def run_trial(trial: Trial) -> dict:
     return outputs._jsonable(out)
 
 
-def _execute(trial_fn, trial: Trial) -> dict:
+TrialFn = typing.Callable[[Trial], dict]
+
+
+def _execute(trial_fn: TrialFn, trial: Trial) -> dict:
     """Runs on the worker: the trial, and where and how long (kept apart from the pure result)."""
     t0 = time.perf_counter()
     result = trial_fn(trial)
@@ -365,7 +372,7 @@ def _execute(trial_fn, trial: Trial) -> dict:
 
 # ---------------------------------------------------------------------------------------------
 # Results file: one JSON record a line, appended as trials finish
-def read_results(path) -> dict:
+def read_results(path: str | Path) -> dict:
     """Records by trial key. A last line without its newline (a sweep killed while writing it)
     or any line that is not a JSON record is ignored."""
     records = {}
@@ -388,7 +395,7 @@ class ResultsFile:
     """Appends records, each one write of one whole line, flushed and fsynced: a crash loses at
     most the line being written, which read_results then ignores."""
 
-    def __init__(self, path):
+    def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         # Cut a partial last line, so the next record starts on a line of its own.
         if self.path.exists():
@@ -397,7 +404,7 @@ class ResultsFile:
             if keep < len(data):
                 with open(self.path, "r+b") as f:
                     f.truncate(keep)
-        self._f = open(self.path, "a", encoding="utf-8")
+        self._f = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 (open for the whole sweep)
 
     def append(self, record: dict) -> None:
         self._f.write(json.dumps(outputs._jsonable(record), allow_nan=False) + "\n")
@@ -422,7 +429,7 @@ def _reason(exc: BaseException) -> str:
 
 # ---------------------------------------------------------------------------------------------
 # Executors
-def _run_local(todo: list[Trial], workers: int, trial_fn, max_lost: int, emit) -> None:
+def _run_local(todo: list[Trial], workers: int, trial_fn: TrialFn, max_lost: int, emit) -> None:
     """A process pool kept `workers` trials deep. A worker that dies breaks the whole pool
     (BrokenProcessPool names no trial), so the trials in flight are re-run one at a time on a new
     pool: only a trial that breaks the pool while alone in it is charged, and after `max_lost`
@@ -461,6 +468,9 @@ def _run_local(todo: list[Trial], workers: int, trial_fn, max_lost: int, emit) -
                                          attempts=lost + 1))
                         else:
                             suspects.append((t, lost + 1))
+                    elif isinstance(exc, KeyboardInterrupt):
+                        # Ctrl-C on a terminal reaches the workers too: not the trial's failure.
+                        raise KeyboardInterrupt
                     elif exc is not None:
                         emit(_record(t, "failed", _reason(exc), attempts=lost + 1))
                     else:
@@ -478,7 +488,7 @@ def _run_local(todo: list[Trial], workers: int, trial_fn, max_lost: int, emit) -
         pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _run_dask(todo: list[Trial], client, trial_fn, emit) -> None:
+def _run_dask(todo: list[Trial], client, trial_fn: TrialFn, emit) -> None:
     """The same trials on a Dask cluster. The scheduler itself reruns a task whose worker died,
     up to its `distributed.scheduler.allowed-failures` (default 3), then reports KilledWorker:
     recorded as failed with that reason."""
@@ -499,7 +509,7 @@ def _run_dask(todo: list[Trial], client, trial_fn, emit) -> None:
         raise
 
 
-def check_out_dir(out_dir, resume: bool) -> None:
+def check_out_dir(out_dir: str | Path, resume: bool) -> None:
     """Refuse, before anything is written, to mix a new sweep into an earlier one's results."""
     path = Path(out_dir) / RESULTS_NAME
     if Path(out_dir).exists() and not Path(out_dir).is_dir():
@@ -508,8 +518,9 @@ def check_out_dir(out_dir, resume: bool) -> None:
         raise SpecError(f"{path} exists: pass --resume to continue that sweep, or another --out")
 
 
-def run_sweep(trials: list[Trial], out_dir, workers: int = 1, client=None, resume: bool = False,
-              trial_fn=run_trial, max_lost: int = 2, progress: bool | None = None) -> dict:
+def run_sweep(trials: list[Trial], out_dir: str | Path, workers: int = 1, client: "Client | None" = None,
+              resume: bool = False, trial_fn: TrialFn = run_trial, max_lost: int = 2,
+              progress: bool | None = None) -> dict:
     """Run the trials not yet in `out_dir/results.jsonl` (all of them unless `resume`), appending
     each record as it finishes; then the summary of every trial in the spec (also summary.json).
     `client`: a Dask distributed Client, else a local pool of `workers` processes."""
@@ -561,7 +572,7 @@ def _stats(values) -> tuple:
     return float(np.median(v)), float(np.percentile(v, 90))
 
 
-def summarize(trials: list[Trial], records: dict) -> dict:
+def summarize(trials: list[Trial], records: dict[str, dict]) -> dict:
     """Per cell: n finished, failed, converged, median and 90th percentile of the joint-space and
     tangent-plane errors (every finished run, converged or not, as in accuracy.summarize), median
     control updates. Timing is left out: the table depends on the trials' results only."""
@@ -619,6 +630,6 @@ def format_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["SweepSpec", "Axis", "Grid", "ValueRange", "ExperimentParams", "Trial", "SpecError", "load_spec",
-           "find_spec", "expand", "run_trial", "run_sweep", "read_results", "summarize", "format_table",
-           "trial_seed", "fixed_image_size_camera"]
+__all__ = ["Axis", "ExperimentParams", "Grid", "SpecError", "SweepSpec", "Trial", "ValueRange", "check_out_dir",
+           "expand", "find_spec", "fixed_image_size_camera", "format_table", "load_spec", "read_results",
+           "run_sweep", "run_trial", "summarize", "trial_seed"]
