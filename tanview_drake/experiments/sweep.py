@@ -37,6 +37,10 @@ keeps the base scenario's image of the object (focal length over distance consta
 tan(fov_y/2) = tan(fov_y0/2)·d0/d, and its clipping range scales with d (near0·d/d0, far0·d/d0).
 Only perspective changes: the object's depth relative to its distance, hence how far the affine
 camera the strategy fits is from the true projection. A cell may not set camera.fov_y_deg too.
+
+Outputs in DIR: `results.jsonl`, one record a line appended as each trial finishes (key, grid,
+cell, run, seed, settings, status ok|failed, reason, result = the accuracy run's figures,
+attempts, wall_time_s, worker); `summary.json`, the per-cell table (format_table prints it).
 """
 
 import copy
