@@ -209,7 +209,8 @@ def axis_values(axis: Axis) -> list:
         r = axis.range
         if r.num < 1 or not (math.isfinite(r.start) and math.isfinite(r.stop)):
             raise SpecError(f"axis {axis.field!r}: range needs finite start, stop and num >= 1")
-        vals = np.linspace(r.start, r.stop, r.num).tolist() if r.num > 1 else [r.start]
+        # 12 digits: 0.3, not linspace's 0.30000000000000004, in keys, tables and legends.
+        vals = [float(f"{v:.12g}") for v in np.linspace(r.start, r.stop, r.num)] if r.num > 1 else [r.start]
     else:
         vals = list(axis.values)
     return [_coerce(axis.field, kind, v) for v in vals]
