@@ -30,20 +30,21 @@ def add_command(subparsers) -> None:
 
 
 def _client(address: str):
-    from .main import UsageError
+    # SpecError, not cli.main's UsageError: under `python -m tanview_drake.cli.main` that module is
+    # __main__, and a class imported from it again would not be the one main() catches.
+    from ..experiments.sweep import SpecError
     try:
         from distributed import Client
     except ImportError:
-        raise UsageError(INSTALL_HINT) from None
+        raise SpecError(INSTALL_HINT) from None
     try:
         return Client(address, timeout="10s")
     except (OSError, TimeoutError, ValueError) as exc:
-        raise UsageError(f"cannot reach the Dask scheduler at {address}: {' '.join(str(exc).split())}") from None
+        raise SpecError(f"cannot reach the Dask scheduler at {address}: {' '.join(str(exc).split())}") from None
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from ..experiments import outputs, sweep
-    from .main import UsageError
 
     spec = sweep.load_spec(args.spec)
     trials = sweep.expand(spec)
@@ -53,7 +54,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         try:
             import distributed  # noqa: F401
         except ImportError:
-            raise UsageError(INSTALL_HINT) from None
+            raise sweep.SpecError(INSTALL_HINT) from None
     client = _client(args.scheduler) if args.scheduler else None
     try:
         summary = sweep.run_sweep(trials, out, workers=args.workers, client=client, resume=args.resume)

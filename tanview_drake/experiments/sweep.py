@@ -77,7 +77,8 @@ CAMERA_MODES = ("projected", "rendered")
 
 
 class SpecError(ScenarioError):
-    """A sweep spec that cannot be run; the message is one line naming the problem."""
+    """A sweep spec (or sweep arguments) that cannot be run; the message is one line naming the
+    problem. A ScenarioError, so that `tanview` exits 2 with it."""
 
 
 @dataclass
