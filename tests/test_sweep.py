@@ -234,8 +234,8 @@ def test_bad_arguments_exit_2(small_spec, tmp_path, capsys, monkeypatch):
     code = ("import runpy, sys; sys.modules['distributed'] = None; sys.argv = ['tanview', 'sweep', sys.argv[1], "
             "'--scheduler', 'tcp://127.0.0.1:1', '--out', sys.argv[2]]; runpy.run_module('tanview_drake.cli.main', "
             "run_name='__main__')")
-    proc = subprocess.run([sys.executable, "-c", code, str(small_spec), str(tmp_path / "o")], capture_output=True,
-                          text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=120)
+    proc = subprocess.run([sys.executable, "-c", code, str(small_spec), str(tmp_path / "o")], check=False,
+                          capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=120)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "[cluster]" in proc.stderr, proc.stderr
     assert not (tmp_path / "o").exists()
     # An earlier sweep's results are not mixed with a new one unless --resume says so.
