@@ -40,7 +40,7 @@ camera the strategy fits is from the true projection. A cell may not set camera.
 
 Outputs in DIR: `results.jsonl`, one record a line appended as each trial finishes (key, grid,
 cell, run, seed, settings, status ok|failed, reason, result = the accuracy run's figures,
-attempts, wall_time_s, worker); `summary.json`, the per-cell table (format_table prints it).
+attempts, wall_time_s, cpu_time_s, worker); `summary.json`, the per-cell table (format_table prints it).
 """
 
 import copy
@@ -370,9 +370,10 @@ TrialFn = typing.Callable[[Trial], dict]
 
 def _execute(trial_fn: TrialFn, trial: Trial) -> dict:
     """Runs on the worker: the trial, and where and how long (kept apart from the pure result)."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = trial_fn(trial)
-    return {"result": result, "wall_time_s": time.perf_counter() - t0,
+    # CPU next to wall time: on a shared machine, their ratio shows the contention.
+    return {"result": result, "wall_time_s": time.perf_counter() - t0, "cpu_time_s": time.process_time() - c0,
             "worker": f"{socket.gethostname()}:{os.getpid()}"}
 
 
@@ -426,7 +427,7 @@ def _record(trial: Trial, status: str, reason: str = "", done: dict | None = Non
     return {"key": trial.key, "grid": trial.grid, "cell": trial.cell, "run": trial.run, "seed": trial.seed,
             "settings": dict(trial.settings), "status": status, "reason": reason,
             "result": done.get("result"), "attempts": attempts,
-            "wall_time_s": done.get("wall_time_s"), "worker": done.get("worker")}
+            "wall_time_s": done.get("wall_time_s"), "cpu_time_s": done.get("cpu_time_s"), "worker": done.get("worker")}
 
 
 def _reason(exc: BaseException) -> str:
@@ -563,7 +564,8 @@ def run_sweep(trials: list[Trial], out_dir: str | Path, workers: int = 1, client
         bar.close()
         results.close()
     summary = summarize(trials, records)
-    summary["sweep"] = {"trials_run_now": len(todo), "wall_time_s": time.perf_counter() - t0,
+    cpu = sum(records[t.key].get("cpu_time_s") or 0.0 for t in todo if t.key in records)
+    summary["sweep"] = {"trials_run_now": len(todo), "wall_time_s": time.perf_counter() - t0, "trial_cpu_time_s": cpu,
                         "executor": "dask" if client is not None else f"local x{max(1, int(workers))}"}
     outputs.write_json(out / SUMMARY_NAME, summary)
     return summary
