@@ -5,7 +5,7 @@ import sys
 
 from ..experiments.outputs import OutputError
 from ..sim.scenario import ScenarioError
-from . import commands, scenario_command
+from . import commands, scenario_command, sweep_command
 from .errors import UsageError
 
 
@@ -19,6 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     commands.add_commands(sub)
     scenario_command.add_command(sub)
+    sweep_command.add_command(sub)
     return parser
 
 
