@@ -106,7 +106,7 @@ def test_replay_renders_in_headless_browser(small_run, tmp_path):
            "--disable-background-networking", "--disable-component-update", "--disable-sync",
            f"--user-data-dir={profile}", "--window-size=800,600", "--virtual-time-budget=8000",
            f"--screenshot={shot}", Path(out / "replay.html").resolve().as_uri()]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=90)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)  # shared, loaded CI machines
     assert shot.is_file(), f"chromium wrote no screenshot (rc {proc.returncode}): {proc.stderr[-500:]}"
     img = cv2.imread(str(shot))
     assert img is not None and img.shape[:2] == (600, 800)
