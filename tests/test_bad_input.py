@@ -175,7 +175,9 @@ def test_every_number_refuses_nan_and_infinity(key):
     An int field cannot hold NaN: there a non-integer is refused by type."""
     head, _, leaf = key.rpartition(".")
     for bad in ((".nan", ".inf", "-.inf") if NUMERIC[key] is float else ("1.5", ".nan")):
-        text = f"{head}: {{{leaf}: {bad}}}" if head else f"{leaf}: {bad}"
+        text = f"{leaf}: {bad}"
+        for part in reversed(head.split(".") if head else []):  # nested groups: end_effector.object
+            text = f"{part}: {{{text}}}"
         with pytest.raises(ScenarioError) as info:
             load_scenario(data=text)
         msg = str(info.value)

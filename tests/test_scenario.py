@@ -163,7 +163,8 @@ def test_every_field_is_documented(key, type_, f):
     if numeric:
         assert isinstance(m.get("range"), Range), f"{key} states no range"
     else:
-        assert m.get("choices"), f"{key} (text) lists no choices"
+        # text is a choice among words, or a file (unit "path": checked where it is read)
+        assert m.get("choices") or m.get("unit") == "path", f"{key} (text) lists no choices"
 
 
 def test_reference_lists_every_key_with_its_packaged_default():

@@ -8,6 +8,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
+from . import objects
+
 
 def ray_hits_ellipsoid(origin, target, centre, R, semi_axes, margin=1.0) -> bool:
     """Whether the segment origin→target passes through the ellipsoid (centre, rotation R of its
@@ -67,6 +69,9 @@ def visible_light_projections(scenario, camera, X_WO: RigidTransform, q=None):
              & (uv[:, 1] - r > 0) & (uv[:, 1] + r < camera.height - 1))
     capsules = [] if q is None else arm_capsules(np.asarray(q, float))
     pad = e.light_radius
+    if objects.is_mesh_object(scenario):
+        valid &= ~objects.segments_blocked(scenario, R.T @ (c - p), np.asarray(e.lights, float), pad)
+        blockers = []
     for i in range(len(L)):
         if valid[i]:
             valid[i] = not any(ray_hits_ellipsoid(c, L[i], R @ ctr + p, R, np.asarray(ax) + pad)

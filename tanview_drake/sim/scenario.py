@@ -127,6 +127,43 @@ class CameraParams:
         values break that alignment on purpose.""", "deg", Range(-180.0, 180.0))
 
 
+OBJECT_KINDS = ("ellipsoids", "mesh", "doll")
+MESH_SUFFIXES = (".obj", ".stl", ".ply")
+
+
+@dataclass
+class ObjectParams:
+    """The object's surface S: the present ellipsoid body and head, a triangle mesh of your own,
+    or the project's doll (an implicit surface meshed at load time). A mesh is placed in O by
+    `scale`, `xyz` and `rpy_deg`, then smoothed (Loop subdivision, Taubin smoothing) so that its
+    silhouette is smooth enough for Step 3; the camera, Meshcat and the ground truth all use that
+    same smoothed mesh (`sim/objects.py`). The lights stay `end_effector.lights`, in O."""
+
+    kind: str = param("ellipsoids", """ellipsoids: body and head from body_semi_axes, head_semi_axes,
+        head_center_z, with the reference rod (the paper's Figure 4 set-up). mesh: the triangle
+        mesh in `mesh`. doll: the project's own doll-like figure (head, neck, body, arms, legs: a
+        smooth union of ellipsoids and capsules whose body and head are those of ellipsoids),
+        which needs no file. mesh and doll have no reference rod.""", "", None,
+        choices=OBJECT_KINDS)
+    mesh: str = param("", """The mesh file when kind is mesh: a path (.obj, .stl or .ply; relative
+        to the working directory), a package:// URI (Drake's package map) or
+        pybullet_data://NAME (a mesh shipped in the pybullet package: pip install
+        'tanview_drake[objects]'). Ignored for the other kinds.""", "path", None,
+        also="required, an existing .obj/.stl/.ply, when kind is mesh")
+    scale: float = param(1.0, """Scale from the mesh file's units to metres (the doll is
+        built in metres: 1 keeps its height of about 0.31 m).""", "", POSITIVE)
+    xyz: list[float] = param([0.0, 0.0, 0.0], """Position of the mesh file's origin in O (after
+        scaling), so that O's origin can sit inside the object.""", "m", lengths=(3,))
+    rpy_deg: list[float] = param([0.0, 0.0, 0.0], """Orientation of the mesh file's axes in O: roll,
+        pitch, yaw (as mount_rpy_deg).""", "deg", Range(-360.0, 360.0), lengths=(3,))
+    max_edge_m: float = param(0.003, """Loop subdivision is repeated (at most 3 times) until the
+        mesh's mean edge is at most this long: facets of a coarse mesh would bend the measured
+        contour tangents.""", "m", POSITIVE)
+    smoothing_iterations: int = param(10, """Iterations of Taubin smoothing (a Laplacian filter that
+        keeps the volume) after subdivision; 0 keeps the subdivided surface.""", "",
+        Range(0, 500))
+
+
 @dataclass
 class EndEffectorParams:
     """The curved object standing in for the paper's doll: an ellipsoid body and an ellipsoid head
@@ -169,7 +206,9 @@ class EndEffectorParams:
         roll, pitch, yaw (Drake's RollPitchYaw: about the fixed x, then y, then z axis).""", "deg",
         Range(-360.0, 360.0), lengths=(3,))
     mass_kg: float = param(0.3, """Mass of the object, for the arm's dynamics (inertia of a solid
-        ellipsoid with the body's semi-axes).""", "kg", POSITIVE)
+        ellipsoid with the body's semi-axes; for a mesh or the doll, with its bounding box's
+        half-extents, at the box's centre).""", "kg", POSITIVE)
+    object: ObjectParams = field(default_factory=ObjectParams)
 
 
 @dataclass
@@ -331,6 +370,8 @@ def _check_fields(obj: Any, prefix: str = "") -> None:
         elif m.get("choices"):
             if v not in m["choices"]:
                 raise ScenarioError(f"{key} must be one of {', '.join(m['choices'])}, got {v!r}")
+        elif isinstance(v, str):
+            continue  # free text (a file name): checked where it is used
         elif isinstance(v, list):
             if m.get("lengths") and len(v) not in m["lengths"]:
                 want = " or ".join(str(n) for n in m["lengths"])
@@ -390,7 +431,21 @@ def validate(s: Scenario) -> Scenario:
         if not (0 <= x <= c.width - 1 and 0 <= y <= c.height - 1):
             raise ScenarioError(f"contour_point.point_px ({x:g}, {y:g}) is outside the {c.width}x{c.height} image "
                                 f"(0 <= x <= {c.width - 1}, 0 <= y <= {c.height - 1})")
+    _check_object(s.end_effector.object)
     return s
+
+
+def _check_object(o: ObjectParams) -> None:
+    """A mesh object needs a mesh file that exists (or whose package is installed)."""
+    if o.kind != "mesh":
+        return
+    from .objects import MeshSourceError, resolve_mesh
+    if not o.mesh:
+        raise ScenarioError("end_effector.object.mesh must name a mesh file when end_effector.object.kind is mesh")
+    try:
+        resolve_mesh(o.mesh)
+    except MeshSourceError as exc:
+        raise ScenarioError(f"end_effector.object.mesh: {exc}") from None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -502,6 +557,8 @@ def _allowed(m: dict) -> str:
 def _shape_and_range(m: dict) -> str:
     if m.get("choices"):
         return " | ".join(m["choices"])
+    if m.get("unit") == "path":
+        return "file path or URI"
     rng = "" if m.get("range") in (None, FINITE) else str(m["range"])
     if m.get("row_length"):
         shape = f"n x {m['row_length']}, n >= {m['min_rows']}"

@@ -11,6 +11,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from ..core import puma
+from . import objects
 from .light_projector import visible_light_projections
 from .scenario import Scenario, ScenarioError, validate
 from .station import CameraModel, camera_model, mount_transform
@@ -74,6 +75,12 @@ def check_lights(s: Scenario) -> None:
         raise ScenarioError(f"end_effector.lights are coplanar: their spread out of their best plane is {ratio:.2g} "
                             f"of their largest spread (need >= {MIN_OUT_OF_PLANE_RATIO:g}); the affine frame needs "
                             "four non-coplanar lights")
+    if objects.is_mesh_object(s):
+        inside = objects.contains(s, L)
+        if inside.any():
+            k = int(np.argmax(inside))
+            raise ScenarioError(f"end_effector.lights[{k}] {L[k].tolist()} is inside the object's mesh")
+        return
     for k, p in enumerate(L):
         for name, centre, axes in _ellipsoids(s):
             if np.linalg.norm((p - centre) / axes) < 1.0:
@@ -102,9 +109,13 @@ def object_depths(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> tuple[
     def depth(p_O: np.ndarray) -> float:
         return float(z_W @ (R_WO @ p_O + p_WO - eye))
 
-    spans = [(depth(c), float(np.linalg.norm(z_O * a))) for _, c, a in _ellipsoids(s)]
-    rod_z = e.head_center_z + e.head_semi_axes[2] + e.rod_height
-    spans.append((depth(np.array([0.0, 0.0, rod_z])), abs(z_O[0]) * e.rod_length / 2 + e.rod_radius))
+    if objects.is_mesh_object(s):  # no rod; the mesh's own vertices
+        near, far = objects.depth_span(s, R_WO, p_WO, eye, z_W)
+        spans = [((near + far) / 2, (far - near) / 2)]
+    else:
+        spans = [(depth(c), float(np.linalg.norm(z_O * a))) for _, c, a in _ellipsoids(s)]
+        rod_z = e.head_center_z + e.head_semi_axes[2] + e.rod_height
+        spans.append((depth(np.array([0.0, 0.0, rod_z])), abs(z_O[0]) * e.rod_length / 2 + e.rod_radius))
     spans += [(depth(np.asarray(p, float)), e.light_radius) for p in e.lights]
     return min(c - h for c, h in spans), max(c + h for c, h in spans)
 

@@ -23,7 +23,7 @@ from pydrake.systems.controllers import InverseDynamicsController
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
-from . import meshes
+from . import meshes, objects
 from ..core import puma
 from .scenario import Scenario
 
@@ -75,10 +75,15 @@ def mount_transform(s: Scenario) -> RigidTransform:
 def add_object(plant: MultibodyPlant, s: Scenario, instance, visual: bool = True):
     """The end-effector: body, head, rod and lights, one rigid body welded to the flange."""
     e = s.end_effector
-    M = SpatialInertia(e.mass_kg, np.zeros(3), UnitInertia.SolidEllipsoid(*e.body_semi_axes))
+    if objects.is_mesh_object(s):
+        M = objects.spatial_inertia(s)
+    else:
+        M = SpatialInertia(e.mass_kg, np.zeros(3), UnitInertia.SolidEllipsoid(*e.body_semi_axes))
     body = plant.AddRigidBody("object", instance, M)
     plant.WeldFrames(plant.GetFrameByName("flange", instance), body.body_frame(), mount_transform(s))
-    if visual:
+    if visual and objects.is_mesh_object(s):
+        _add_mesh_visuals(plant, body, s)
+    elif visual:
         col = np.asarray(e.object_rgba, float)
         head = RigidTransform([0, 0, e.head_center_z])
         # The camera sees finely tessellated ellipsoids (perception role); Meshcat draws Drake's
@@ -93,6 +98,16 @@ def add_object(plant: MultibodyPlant, s: Scenario, instance, visual: bool = True
             plant.RegisterVisualGeometry(body, RigidTransform(np.asarray(p, float)), Sphere(e.light_radius),
                                          f"light{i}", np.ones(4))
     return body
+
+
+def _add_mesh_visuals(plant, body, s: Scenario) -> None:
+    """A mesh object (sim/objects.py) and its lights; no reference rod. One smoothed mesh for both
+    roles, so that the camera and Meshcat show the same triangles."""
+    e = s.end_effector
+    _register(plant, body, RigidTransform(), objects.drake_shape(s), "object_mesh", np.asarray(e.object_rgba, float))
+    for i, p in enumerate(e.lights):
+        plant.RegisterVisualGeometry(body, RigidTransform(np.asarray(p, float)), Sphere(e.light_radius),
+                                     f"light{i}", np.ones(4))
 
 
 def _register(plant, body, X, shape, name, rgba, illustration=True, perception=True):

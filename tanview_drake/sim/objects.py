@@ -1,0 +1,312 @@
+"""The object on the end-effector as a triangle mesh: a mesh file of your own (OBJ, STL, PLY, a
+package:// URI or a mesh of the pybullet package) or the project's doll, smoothed once and
+written to a cache OBJ that the camera, Meshcat and the ground truth all read.
+
+Why smoothing: Step 3 fits the occluding contour's tangent and curvature over tens of pixels; the
+silhouette of a faceted mesh is a polygon whose corners bend those fits (the ellipsoid object
+needed 1.5 deg facets, `meshes.py`). Loop subdivision makes the surface C1 away from extraordinary
+vertices and Taubin smoothing removes the ridges of scanned or marched meshes without shrinking
+them. The smoothed mesh is expressed in the object frame O (scale and pose applied), so that the
+renderer's geometry and the evaluation's ray casting are the same triangles.
+
+The ellipsoid object (kind `ellipsoids`) does not come through here: its ground truth is analytic.
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:  # the scenario imports this module lazily; avoid the import cycle
+    import trimesh
+
+    from .scenario import ObjectParams, Scenario
+
+# Bump when the smoothing or the doll changes, so that stale cache files are not reused.
+CACHE_VERSION = "1"
+MAX_SUBDIVISIONS = 3
+# Loop subdivision quadruples the faces; beyond this the renderer and ray casting get slow.
+MAX_FACES = 400_000
+PYBULLET_HINT = ("pip install 'tanview_drake[objects]' (the pybullet package; its registry here has a wheel "
+                 f"for Python 3.11 only, this is Python {sys.version_info.major}.{sys.version_info.minor}")
+
+
+class MeshSourceError(ValueError):
+    """A mesh file that cannot be found or read; one line saying what to do."""
+
+
+def cache_dir() -> Path:
+    """Where smoothed meshes are written: $TANVIEW_CACHE, else the user's cache directory, else
+    the system temporary directory."""
+    root = os.environ.get("TANVIEW_CACHE") or os.environ.get("XDG_CACHE_HOME")
+    base = Path(root) if root else Path.home() / ".cache"
+    d = (base if os.environ.get("TANVIEW_CACHE") else base / "tanview_drake") / "objects"
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        return d
+    except OSError:
+        d = Path(tempfile.gettempdir()) / "tanview_drake_objects"
+        d.mkdir(parents=True, exist_ok=True)
+        return d
+
+
+def resolve_mesh(uri: str) -> Path:
+    """The file a scenario's `end_effector.object.mesh` names: a path, package://PKG/PATH
+    (Drake's package map) or pybullet_data://PATH (inside the installed pybullet package)."""
+    from .scenario import MESH_SUFFIXES
+    if uri.startswith("pybullet_data://"):
+        try:
+            import pybullet_data
+        except ImportError:
+            raise MeshSourceError(f"{uri} needs the pybullet package, which is not installed: {PYBULLET_HINT}; "
+                                  "on other versions it builds from source or fails)") from None
+        path = Path(pybullet_data.getDataPath()) / uri[len("pybullet_data://"):]
+    elif uri.startswith("package://"):
+        from pydrake.multibody.parsing import PackageMap
+        try:
+            path = Path(PackageMap().ResolveUrl(uri))
+        except Exception as exc:  # noqa: BLE001 -- pydrake raises RuntimeError with long text
+            raise MeshSourceError(f"cannot resolve {uri}: {' '.join(str(exc).split())}") from None
+    else:
+        path = Path(uri).expanduser()
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise MeshSourceError(f"{uri} is not a mesh file ({', '.join(MESH_SUFFIXES)})")
+    if not path.is_file():
+        raise MeshSourceError(f"mesh file not found: {path}")
+    return path
+
+
+# ----------------------------------------------------------------------------------------------
+# The project's own object: a doll-like figure, an implicit surface
+# ----------------------------------------------------------------------------------------------
+# Parts of the doll as fractions of the body's semi-axes (a, b, c) = body_semi_axes: capsules
+# (start, end, radius) for the neck, arms and legs. Body and head are the scenario's ellipsoids,
+# so the head's top (the default p) and the lights placed around it are those of `ellipsoids`.
+DOLL_BLEND_M = 0.008      # radius of the smooth union: fillets at the neck, shoulders and hips
+DOLL_VOXEL_M = 0.0015     # marching-cubes grid: facets well below Step 3's 15 px windows
+
+
+def _ellipsoid_sdf(P: np.ndarray, centre: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """Approximate signed distance to an ellipsoid (exact zero set; Quilez's k0 (k0 - 1) / k1)."""
+    X = (P - centre)
+    k0 = np.linalg.norm(X / axes, axis=-1)
+    k1 = np.linalg.norm(X / axes ** 2, axis=-1)
+    return k0 * (k0 - 1.0) / np.maximum(k1, 1e-12)
+
+
+def _capsule_sdf(P: np.ndarray, a: np.ndarray, b: np.ndarray, r: float) -> np.ndarray:
+    ab = b - a
+    h = np.clip(((P - a) @ ab) / ab.dot(ab), 0.0, 1.0)
+    return np.linalg.norm(P - a - h[..., None] * ab, axis=-1) - r
+
+
+def _smooth_union(d1: np.ndarray, d2: np.ndarray, k: float) -> np.ndarray:
+    """Polynomial smooth minimum: the union of two solids with a fillet of size about k."""
+    h = np.clip(0.5 + 0.5 * (d2 - d1) / k, 0.0, 1.0)
+    return d2 * (1 - h) + d1 * h - k * h * (1 - h)
+
+
+def doll_parts(body_axes, head_axes, head_center_z: float) -> tuple[list, list]:
+    """(ellipsoids [(centre, axes)], capsules [(a, b, radius)]) of the doll in O, in metres."""
+    a, b, c = np.asarray(body_axes, float)
+    ells = [(np.zeros(3), np.array([a, b, c])), (np.array([0.0, 0.0, head_center_z]), np.asarray(head_axes, float))]
+    caps = [
+        (np.array([0.0, 0.0, 0.6 * c]), np.array([0.0, 0.0, head_center_z - 0.5 * head_axes[2]]), 0.35 * b),  # neck
+        (np.array([0.7 * a, 0.0, 0.55 * c]), np.array([1.55 * a, 0.1 * b, -0.35 * c]), 0.32 * b),           # arms
+        (np.array([-0.7 * a, 0.0, 0.55 * c]), np.array([-1.55 * a, 0.1 * b, -0.35 * c]), 0.32 * b),
+        (np.array([0.4 * a, 0.0, -0.6 * c]), np.array([0.5 * a, 0.0, -1.75 * c]), 0.42 * b),             # legs
+        (np.array([-0.4 * a, 0.0, -0.6 * c]), np.array([-0.5 * a, 0.0, -1.75 * c]), 0.42 * b),
+    ]
+    return ells, caps
+
+
+def doll_sdf(P: np.ndarray, body_axes, head_axes, head_center_z: float) -> np.ndarray:
+    """Signed distance (approximate, < 0 inside) to the doll at points P (..., 3) in O."""
+    ells, caps = doll_parts(body_axes, head_axes, head_center_z)
+    d = _ellipsoid_sdf(P, *ells[0])
+    for centre, axes in ells[1:]:
+        d = _smooth_union(d, _ellipsoid_sdf(P, centre, axes), DOLL_BLEND_M)
+    for a, b, r in caps:
+        d = _smooth_union(d, _capsule_sdf(P, a, b, r), DOLL_BLEND_M)
+    return d
+
+
+def doll_mesh(body_axes, head_axes, head_center_z: float, voxel_m: float = DOLL_VOXEL_M) -> "trimesh.Trimesh":
+    """The doll's surface by marching cubes (scikit-image) on its signed distance: deterministic,
+    a closed, outward-oriented triangle mesh in O."""
+    import trimesh
+    from skimage.measure import marching_cubes
+    ells, caps = doll_parts(body_axes, head_axes, head_center_z)
+    pts = [c + s * ax for c, ax in ells for s in (-1, 1)] + [p + s * r for a, b, r in caps for p in (a, b) for s in (-1, 1)]
+    lo = np.min(pts, axis=0) - 4 * voxel_m - DOLL_BLEND_M
+    hi = np.max(pts, axis=0) + 4 * voxel_m + DOLL_BLEND_M
+    axes = [np.arange(lo[i], hi[i] + voxel_m, voxel_m) for i in range(3)]
+    G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+    vol = doll_sdf(G, body_axes, head_axes, head_center_z)
+    verts, faces, _, _ = marching_cubes(vol, level=0.0, spacing=(voxel_m,) * 3)
+    mesh = trimesh.Trimesh(verts + lo, faces, process=True)
+    trimesh.repair.fix_normals(mesh)
+    return mesh
+
+
+# ----------------------------------------------------------------------------------------------
+# Loading and smoothing
+# ----------------------------------------------------------------------------------------------
+def load_raw_mesh(path: Path) -> "trimesh.Trimesh":
+    """One triangle mesh from a file (all its parts), vertices merged so that subdivision and
+    smoothing see a connected surface (OBJ files split vertices at texture seams)."""
+    import trimesh
+    try:
+        loaded = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # noqa: BLE001 -- trimesh raises many kinds on a bad file
+        raise MeshSourceError(f"cannot read mesh {path}: {' '.join(str(exc).split())}") from None
+    if len(loaded.faces) == 0:
+        raise MeshSourceError(f"mesh {path} has no triangles")
+    mesh = trimesh.Trimesh(np.asarray(loaded.vertices, float), np.asarray(loaded.faces), process=True)
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.update_faces(mesh.unique_faces())
+    mesh.remove_unreferenced_vertices()
+    trimesh.repair.fix_normals(mesh)
+    return mesh
+
+
+def pose_matrix(scale: float, xyz, rpy_deg) -> np.ndarray:
+    """4x4 map from the mesh file's coordinates to O: scale, then rotate (RollPitchYaw), then
+    translate."""
+    from pydrake.math import RollPitchYaw
+    T = np.eye(4)
+    T[:3, :3] = RollPitchYaw(np.deg2rad(np.asarray(rpy_deg, float))).ToRotationMatrix().matrix() * float(scale)
+    T[:3, 3] = np.asarray(xyz, float)
+    return T
+
+
+def smooth_mesh(mesh: "trimesh.Trimesh", max_edge_m: float, smoothing_iterations: int) -> "trimesh.Trimesh":
+    """Loop subdivision until the mean edge is at most max_edge_m (at most MAX_SUBDIVISIONS
+    times and MAX_FACES faces), then Taubin smoothing; returns a new mesh."""
+    import trimesh
+    m = mesh.copy()
+    for _ in range(MAX_SUBDIVISIONS):
+        if m.edges_unique_length.mean() <= max_edge_m or 4 * len(m.faces) > MAX_FACES:
+            break
+        m = m.subdivide_loop(iterations=1)
+    if smoothing_iterations > 0:
+        trimesh.smoothing.filter_taubin(m, iterations=int(smoothing_iterations))
+    m.fix_normals()
+    return m
+
+
+def _source(s: "Scenario") -> tuple[dict, bytes]:
+    """What the smoothed mesh depends on (for the cache key) and the source file's bytes."""
+    o, e = s.end_effector.object, s.end_effector
+    spec = {"version": CACHE_VERSION, "kind": o.kind, "scale": o.scale, "xyz": list(o.xyz), "rpy_deg": list(o.rpy_deg),
+            "max_edge_m": o.max_edge_m, "smoothing_iterations": o.smoothing_iterations}
+    if o.kind == "doll":
+        spec.update(body=list(e.body_semi_axes), head=list(e.head_semi_axes), head_z=e.head_center_z,
+                    blend=DOLL_BLEND_M, voxel=DOLL_VOXEL_M)
+        return spec, b""
+    path = resolve_mesh(o.mesh)
+    return spec, path.read_bytes()
+
+
+def is_mesh_object(s: "Scenario") -> bool:
+    """Whether the scenario's object is a mesh (kind mesh or doll) rather than the ellipsoids."""
+    return s.end_effector.object.kind != "ellipsoids"
+
+
+def object_obj_path(s: "Scenario") -> Path:
+    """The cache OBJ of the scenario's smoothed object mesh, in O, with vertex normals: written
+    once per content hash (atomically, so parallel runs can share the cache)."""
+    spec, data = _source(s)
+    key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode() + data).hexdigest()[:20]
+    out = cache_dir() / f"{s.end_effector.object.kind}-{key}.obj"
+    if out.is_file():
+        return out
+    o, e = s.end_effector.object, s.end_effector
+    if o.kind == "doll":
+        raw = doll_mesh(e.body_semi_axes, e.head_semi_axes, e.head_center_z)
+    else:
+        raw = load_raw_mesh(resolve_mesh(o.mesh))
+    raw.apply_transform(pose_matrix(o.scale, o.xyz, o.rpy_deg))
+    mesh = smooth_mesh(raw, o.max_edge_m, o.smoothing_iterations)
+    text = mesh.export(file_type="obj", include_normals=True, include_texture=False, digits=8)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".obj.tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, out)
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _load_cached(path: str) -> "trimesh.Trimesh":
+    import trimesh
+    mesh = trimesh.load(path, force="mesh", process=False)
+    # The renderer merges nothing either: the triangles of the file are the object.
+    return trimesh.Trimesh(mesh.vertices, mesh.faces, process=True)
+
+
+def object_mesh(s: "Scenario") -> "trimesh.Trimesh":
+    """The scenario's smoothed object mesh in O (the cache OBJ's triangles), shared in-process."""
+    return _load_cached(str(object_obj_path(s)))
+
+
+def drake_shape(s: "Scenario"):
+    """The Drake Mesh shape of the smoothed object (its vertices already in O, scale 1)."""
+    from pydrake.geometry import Mesh
+    return Mesh(str(object_obj_path(s)), 1.0)
+
+
+def bounding_box(s: "Scenario") -> tuple[np.ndarray, np.ndarray]:
+    """(centre, half-extents) in O of the smoothed mesh's axis-aligned bounding box."""
+    lo, hi = object_mesh(s).bounds
+    return (lo + hi) / 2, (hi - lo) / 2
+
+
+def contains(s: "Scenario", points_O: np.ndarray) -> np.ndarray:
+    """Whether each point (n x 3, in O) is inside the closed object mesh."""
+    return np.asarray(object_mesh(s).contains(np.atleast_2d(np.asarray(points_O, float))), bool)
+
+
+def depth_span(s: "Scenario", R_WO: np.ndarray, p_WO: np.ndarray, eye: np.ndarray, z_W: np.ndarray) -> tuple[float, float]:
+    """Nearest and farthest depth along the optical axis z_W of the mesh's vertices at pose
+    (R_WO, p_WO), from the camera at eye."""
+    d = (object_mesh(s).vertices @ R_WO.T + p_WO - eye) @ z_W
+    return float(d.min()), float(d.max())
+
+
+def segments_blocked(s: "Scenario", origin_O: np.ndarray, targets_O: np.ndarray, pad: float) -> np.ndarray:
+    """Whether the mesh stands between origin (in O) and each target (n x 3, in O), or comes
+    within `pad` of the line of sight (rays to the target and to four points `pad` off it):
+    lights partly hidden count as hidden, as for the ellipsoids."""
+    mesh = object_mesh(s)
+    targets_O = np.atleast_2d(np.asarray(targets_O, float))
+    out = np.zeros(len(targets_O), bool)
+    for i, t in enumerate(targets_O):
+        d = t - origin_O
+        dist = np.linalg.norm(d)
+        d = d / dist
+        u = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+        u /= np.linalg.norm(u)
+        v = np.cross(d, u)
+        ends = [t] + [t + pad * w for w in (u, -u, v, -v)]
+        dirs = np.array([(e - origin_O) / np.linalg.norm(e - origin_O) for e in ends])
+        locs, rays, _ = mesh.ray.intersects_location(np.tile(origin_O, (len(dirs), 1)), dirs, multiple_hits=False)
+        if len(rays):
+            reach = np.linalg.norm(locs - origin_O, axis=1)
+            out[i] = bool(np.any(reach < dist - pad))
+    return out
+
+
+def spatial_inertia(s: "Scenario"):
+    """The arm's load for a mesh object: a solid ellipsoid of mass_kg with the bounding box's
+    half-extents, at the box's centre (the dynamics need no more than the right size)."""
+    from pydrake.multibody.tree import SpatialInertia, UnitInertia
+    centre, half = bounding_box(s)
+    G = UnitInertia.SolidEllipsoid(*half).ShiftFromCenterOfMass(-centre)
+    return SpatialInertia(s.end_effector.mass_kg, centre, G)
