@@ -50,7 +50,15 @@ def object_ellipsoids(scenario):
             ("body", np.zeros(3), np.asarray(e.body_semi_axes, float)))
 
 
+def _is_mesh(scenario) -> bool:
+    """A mesh object (kind mesh or doll): its ground truth comes from the mesh (mesh_truth)."""
+    return scenario.end_effector.object.kind != "ellipsoids"
+
+
 def head_apex(scenario) -> SurfacePoint:
+    if _is_mesh(scenario):
+        from . import mesh_truth
+        return mesh_truth.head_apex(scenario)
     e = scenario.end_effector
     return SurfacePoint(np.array([0.0, 0.0, e.head_center_z + e.head_semi_axes[2]]), np.array([0.0, 0.0, 1.0]),
                         "head", np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float))
@@ -60,7 +68,10 @@ def rim_point_for_pixel(scenario, camera, q, uv) -> SurfacePoint:
     """The surface point where the line of sight through image point `uv` grazes the object: for
     each ellipsoid (head, body) the ray's closest approach in its unit-sphere coordinates,
     projected onto it; the one the ray grazes most nearly, among points not inside the other,
-    wins."""
+    wins. A mesh object: mesh_truth.rim_point_for_pixel."""
+    if _is_mesh(scenario):
+        from . import mesh_truth
+        return mesh_truth.rim_point_for_pixel(scenario, camera, q, uv)
     T = object_pose(scenario, q)
     ray = np.array([(uv[0] + 0.5 - camera.cx) / camera.fx, (uv[1] + 0.5 - camera.cy) / camera.fy, 1.0])
     R_OW = T[:3, :3].T

@@ -30,7 +30,7 @@ if TYPE_CHECKING:  # the scenario imports this module lazily; avoid the import c
     from .scenario import ObjectParams, Scenario
 
 # Bump when the smoothing or the doll changes, so that stale cache files are not reused.
-CACHE_VERSION = "1"
+CACHE_VERSION = "3"
 MAX_SUBDIVISIONS = 3
 # Loop subdivision quadruples the faces; beyond this the renderer and ray casting get slow.
 MAX_FACES = 400_000
@@ -151,8 +151,24 @@ def doll_mesh(body_axes, head_axes, head_center_z: float, voxel_m: float = DOLL_
     G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
     vol = doll_sdf(G, body_axes, head_axes, head_center_z)
     verts, faces, _, _ = marching_cubes(vol, level=0.0, spacing=(voxel_m,) * 3)
-    mesh = trimesh.Trimesh(verts + lo, faces, process=True)
+    V = verts + lo
+    # Marching cubes interpolates the zero crossing linearly along grid edges, which leaves
+    # ridges of a few tenths of a degree in the normals; Newton steps along the gradient put
+    # every vertex on the implicit surface itself.
+    h = 1e-5
+    for _ in range(4):
+        f = doll_sdf(V, body_axes, head_axes, head_center_z)
+        g = np.column_stack([(doll_sdf(V + h * np.eye(3)[i], body_axes, head_axes, head_center_z) - f) / h
+                             for i in range(3)])
+        V = V - (f / np.maximum(np.sum(g * g, axis=1), 1e-12))[:, None] * g
+    mesh = trimesh.Trimesh(V, faces, process=True)
     trimesh.repair.fix_normals(mesh)
+    # Normals averaged from marching cubes' irregular triangles are off by ~0.4 deg (more at
+    # slivers); the implicit surface's gradient is the exact normal, for shading and ground truth.
+    f = doll_sdf(mesh.vertices, body_axes, head_axes, head_center_z)
+    g = np.column_stack([(doll_sdf(mesh.vertices + h * np.eye(3)[i], body_axes, head_axes, head_center_z) - f) / h
+                         for i in range(3)])
+    mesh.vertex_normals = g / np.linalg.norm(g, axis=1, keepdims=True)
     return mesh
 
 
@@ -234,7 +250,8 @@ def object_obj_path(s: "Scenario") -> Path:
     else:
         raw = load_raw_mesh(resolve_mesh(o.mesh))
     raw.apply_transform(pose_matrix(o.scale, o.xyz, o.rpy_deg))
-    mesh = smooth_mesh(raw, o.max_edge_m, o.smoothing_iterations)
+    # The doll's vertices are on its smooth implicit surface already: smoothing would only move them off it.
+    mesh = raw if o.kind == "doll" else smooth_mesh(raw, o.max_edge_m, o.smoothing_iterations)
     text = mesh.export(file_type="obj", include_normals=True, include_texture=False, digits=8)
     fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".obj.tmp")
     with os.fdopen(fd, "w") as f:
@@ -246,9 +263,12 @@ def object_obj_path(s: "Scenario") -> Path:
 @functools.lru_cache(maxsize=8)
 def _load_cached(path: str) -> "trimesh.Trimesh":
     import trimesh
-    mesh = trimesh.load(path, force="mesh", process=False)
-    # The renderer merges nothing either: the triangles of the file are the object.
-    return trimesh.Trimesh(mesh.vertices, mesh.faces, process=True)
+    from trimesh.exchange.obj import load_obj
+    with open(path) as f:
+        (g,) = load_obj(f)["geometry"].values()
+    # The file's vertex normals (the renderer shades with them) are the ground truth's normals
+    # too; trimesh.load would recompute them from the faces.
+    return trimesh.Trimesh(g["vertices"], g["faces"], vertex_normals=g["vertex_normals"], process=False)
 
 
 def object_mesh(s: "Scenario") -> "trimesh.Trimesh":

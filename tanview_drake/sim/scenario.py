@@ -158,9 +158,9 @@ class ObjectParams:
         pitch, yaw (as mount_rpy_deg).""", "deg", Range(-360.0, 360.0), lengths=(3,))
     max_edge_m: float = param(0.003, """Loop subdivision is repeated (at most 3 times) until the
         mesh's mean edge is at most this long: facets of a coarse mesh would bend the measured
-        contour tangents.""", "m", POSITIVE)
+        contour tangents. Mesh files only: the doll is built on its exact surface.""", "m", POSITIVE)
     smoothing_iterations: int = param(10, """Iterations of Taubin smoothing (a Laplacian filter that
-        keeps the volume) after subdivision; 0 keeps the subdivided surface.""", "",
+        keeps the volume) after subdivision; 0 keeps the subdivided surface. Mesh files only.""", "",
         Range(0, 500))
 
 

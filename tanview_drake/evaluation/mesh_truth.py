@@ -1,0 +1,216 @@
+"""Ground truth on a mesh object (evaluation only): the rim point seen at a contour pixel, its
+surface normal, and the principal curvatures at p, from the same smoothed triangles the camera
+renders (`sim/objects.py`). `ground_truth` dispatches here for kind mesh and doll; the
+tangent-plane error and the rim angle then follow from (p, n) as for the ellipsoids.
+
+The surface is the piecewise-linear mesh with smooth vertex normals interpolated barycentrically
+(Phong normals), the same normals the renderer shades with. Its rim (the contour generator, paper
+§2) is where that normal field is perpendicular to the line of sight: on each edge the quadratic
+n(t)·(x(t) − c) = 0 is solved exactly, so the rim is a polyline with one segment per crossed
+triangle, and the normal on it is exactly perpendicular to the line of sight.
+"""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .ground_truth import SurfacePoint, object_pose
+
+if TYPE_CHECKING:
+    import trimesh
+
+# A line of sight that grazes the rim runs along the facets beside it; hits this many mean edge
+# lengths around the rim point are that surface itself, not an occluder.
+GRAZE_EDGES = 5.0
+# Rim candidates, nearest the line of sight first, are tested for occlusion this many at a time.
+CANDIDATE_BATCH = 64
+
+
+def interpolated_normals(mesh: "trimesh.Trimesh", points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(closest points on the mesh, unit normals there): the vertex normals interpolated
+    barycentrically in the triangle nearest each point (n x 3)."""
+    import trimesh
+    P = np.atleast_2d(np.asarray(points, float))
+    closest, _, tri = trimesh.proximity.closest_point(mesh, P)
+    bary = trimesh.triangles.points_to_barycentric(mesh.triangles[tri], closest)
+    N = np.einsum("ij,ijk->ik", bary, mesh.vertex_normals[mesh.faces[tri]])
+    return closest, N / np.linalg.norm(N, axis=1, keepdims=True)
+
+
+def rim_segments(mesh: "trimesh.Trimesh", eye: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rim seen from `eye` (all in the mesh's frame) as segments: (S, 2, 3) end points and
+    (S, 2, 3) unit normals there, one segment per triangle the rim crosses."""
+    V, N = np.asarray(mesh.vertices, float), np.asarray(mesh.vertex_normals, float)
+    E = mesh.edges_unique
+    A, B = V[E[:, 0]] - eye, V[E[:, 1]] - eye
+    Na, Nb = N[E[:, 0]], N[E[:, 1]]
+    g0, g2 = np.sum(Na * A, 1), np.sum(Nb * B, 1)
+    g1 = np.sum(Na * B, 1) + np.sum(Nb * A, 1)
+    crossed = g0 * g2 < 0
+    # g(t) = g0 (1-t)^2 + g1 t (1-t) + g2 t^2, with x(t) and n(t) both linear along the edge.
+    a2, a1, a0 = g0 - g1 + g2, g1 - 2 * g0, g0
+    t = np.where(crossed, g0 / np.where(crossed, g0 - g2, 1.0), np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        disc = np.sqrt(np.maximum(a1 * a1 - 4 * a2 * a0, 0.0))
+        for r in ((-a1 - disc) / (2 * a2), (-a1 + disc) / (2 * a2)):
+            ok = crossed & (np.abs(a2) > 1e-15) & (r >= 0) & (r <= 1)
+            t = np.where(ok, r, t)
+    X = V[E[:, 0]] + t[:, None] * (V[E[:, 1]] - V[E[:, 0]])
+    Nx = Na + t[:, None] * (Nb - Na)
+    fe = mesh.faces_unique_edges
+    hit = crossed[fe]
+    faces = np.flatnonzero(hit.sum(1) == 2)
+    pair = fe[faces][hit[faces]].reshape(-1, 2)  # row-major: each row's two crossed edges
+    Nx = Nx / np.linalg.norm(Nx, axis=1, keepdims=True)
+    return X[pair], Nx[pair]
+
+
+def _closest_on_segments(P0, P1, eye, d):
+    """Per segment P0P1: the parameter s in [0, 1] of its point nearest the line eye + λ d (unit d)
+    and the angle (rad) of that point off the line, seen from eye."""
+    u = P1 - P0
+    w = P0 - eye
+    ud, wd = u @ d, w @ d
+    uu, uw = np.sum(u * u, 1), np.sum(u * w, 1)
+    # minimise |w + s u - ((w + s u)·d) d|^2 over s
+    den = uu - ud * ud
+    s = np.clip(np.where(den > 1e-20, -(uw - ud * wd) / np.where(den > 1e-20, den, 1.0), 0.0), 0.0, 1.0)
+    X = P0 + s[:, None] * u
+    R = X - eye
+    along = R @ d
+    off = np.linalg.norm(R - along[:, None] * d, axis=1)
+    return s, np.arctan2(off, along)
+
+
+def occluded(mesh: "trimesh.Trimesh", eye: np.ndarray, X: np.ndarray, tol: float) -> np.ndarray:
+    """Whether the mesh hides each point of X (n x 3) from eye; hits within `tol` of the point
+    (the grazing surface itself) do not count."""
+    X = np.atleast_2d(X)
+    D = X - eye
+    dist = np.linalg.norm(D, axis=1)
+    locs, rays, _ = mesh.ray.intersects_location(np.tile(eye, (len(X), 1)), D / dist[:, None], multiple_hits=True)
+    out = np.zeros(len(X), bool)
+    if len(locs):
+        reach = np.linalg.norm(locs - eye, axis=1)
+        block = (reach < dist[rays] - tol) & (np.linalg.norm(locs - X[rays], axis=1) > tol)
+        out[rays[block]] = True
+    return out
+
+
+def rim_point_on_ray(mesh: "trimesh.Trimesh", eye: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(p, n): the visible rim point nearest the line of sight eye + λ d (mesh frame) and its
+    interpolated unit normal, perpendicular to the line of sight to p. The rim point seen at a
+    contour pixel (Step 3's p) is the one whose line of sight passes through that pixel."""
+    d = np.asarray(d, float) / np.linalg.norm(d)
+    eye = np.asarray(eye, float)
+    seg, nrm = rim_segments(mesh, eye)
+    if len(seg) == 0:
+        raise ValueError("the mesh has no rim seen from this eye point")
+    s, ang = _closest_on_segments(seg[:, 0], seg[:, 1], eye, d)
+    tol = GRAZE_EDGES * float(mesh.edges_unique_length.mean())
+    X = seg[:, 0] + s[:, None] * (seg[:, 1] - seg[:, 0])
+    order = np.argsort(ang)
+    k = order[0]  # all hidden (cannot happen on a closed mesh): the nearest by angle
+    for start in range(0, len(order), CANDIDATE_BATCH):
+        batch = order[start:start + CANDIDATE_BATCH]
+        seen = ~occluded(mesh, eye, X[batch], tol)
+        if seen.any():
+            k = batch[int(np.argmax(seen))]
+            break
+    x = X[k]
+    n = (1 - s[k]) * nrm[k, 0] + s[k] * nrm[k, 1]
+    return x, n / np.linalg.norm(n)
+
+
+def rim_point_for_pixel(scenario, camera, q: np.ndarray, uv) -> SurfacePoint:
+    """The surface point where the line of sight through image point `uv` grazes the mesh
+    object (the mesh counterpart of ground_truth.rim_point_for_pixel)."""
+    from ..sim import objects
+    T = object_pose(scenario, q)
+    ray = np.array([(uv[0] + 0.5 - camera.cx) / camera.fx, (uv[1] + 0.5 - camera.cy) / camera.fy, 1.0])
+    R_OW = T[:3, :3].T
+    eye_O = R_OW @ (camera.X_WC.translation() - T[:3, 3])
+    d_O = R_OW @ (camera.X_WC.rotation().matrix() @ ray)
+    p, n = rim_point_on_ray(objects.object_mesh(scenario), eye_O, d_O)
+    return SurfacePoint(p, n, "mesh")
+
+
+def apex(mesh: "trimesh.Trimesh", up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+    """(p, n) at the mesh's highest point along `up` (the doll's top of the head), the mesh
+    counterpart of ground_truth.head_apex."""
+    up = np.asarray(up, float)
+    i = int(np.argmax(mesh.vertices @ up))
+    p, n = interpolated_normals(mesh, mesh.vertices[i][None])
+    return p[0], n[0]
+
+
+def head_apex(scenario) -> SurfacePoint:
+    from ..sim import objects
+    p, n = apex(objects.object_mesh(scenario))
+    return SurfacePoint(p, n, "mesh")
+
+
+# ----------------------------------------------------------------------------------------------
+# Curvature at p: a local fit of a height function over the tangent plane
+# ----------------------------------------------------------------------------------------------
+def shape_operator(mesh: "trimesh.Trimesh", p: np.ndarray, n: np.ndarray | None = None,
+                   radius: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(n, S): unit outward normal at p and the 3x3 shape operator (> 0 convex, as
+    explore.ellipsoid_shape_operator) from a weighted least-squares fit of a cubic height
+    function z(x, y) over the tangent plane to the vertices within `radius` of p (default 6 mean
+    edge lengths, at least 4 mm). The cubic terms keep the fit's curvature at p unbiased where
+    the curvature changes across the patch."""
+    p = np.asarray(p, float)
+    if n is None:
+        _, nn = interpolated_normals(mesh, p[None])
+        n = nn[0]
+    n = np.asarray(n, float) / np.linalg.norm(n)
+    if radius is None:
+        radius = max(6.0 * float(mesh.edges_unique_length.mean()), 0.004)
+    V, VN = np.asarray(mesh.vertices, float), np.asarray(mesh.vertex_normals, float)
+    near = (np.linalg.norm(V - p, axis=1) < radius) & (VN @ n > 0.3)  # not the far side of a thin part
+    if near.sum() < 12:
+        raise ValueError(f"too few vertices ({int(near.sum())}) within {radius:g} m of p for a curvature fit")
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    L = V[near] - p
+    x, y, z = L @ e1, L @ e2, L @ n
+    M = np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y, x ** 3, x * x * y, x * y * y, y ** 3])
+    w = np.exp(-0.5 * (np.hypot(x, y) / (0.5 * radius)) ** 2)
+    c = np.linalg.lstsq(M * w[:, None], z * w, rcond=None)[0]
+    hx, hy = c[1], c[2]
+    H = np.array([[2 * c[3], c[4]], [c[4], 2 * c[5]]])
+    # Weingarten map of the graph z = h(x, y) at 0: I^-1 II, with II = -H / sqrt(1 + |grad h|^2)
+    # for the normal along +z (convex: h curves away from n, H < 0).
+    I1 = np.array([[1 + hx * hx, hx * hy], [hx * hy, 1 + hy * hy]])
+    S2 = -np.linalg.solve(I1, H) / np.sqrt(1 + hx * hx + hy * hy)
+    S2 = 0.5 * (S2 + S2.T)  # symmetric in the (nearly orthonormal, |grad h| ~ 0) tangent basis
+    Bt = np.column_stack([e1, e2])
+    return n, Bt @ S2 @ Bt.T
+
+
+def principal_curvatures(mesh: "trimesh.Trimesh", p: np.ndarray, n: np.ndarray | None = None,
+                         radius: float | None = None):
+    """(k1, k2, d1, d2): principal curvatures (k1 >= k2, 1/m, > 0 convex) and directions at p,
+    as explore.principal_curvatures gives them for an ellipsoid."""
+    nn, S = shape_operator(mesh, p, n, radius)
+    w, V = np.linalg.eigh(S)
+    order = np.argsort(-np.abs(w))[:2]
+    (k1, d1), (k2, d2) = sorted(((w[i], V[:, i]) for i in order), key=lambda e: -e[0])
+    return float(k1), float(k2), d1, d2
+
+
+def apparent_curvature(mesh: "trimesh.Trimesh", p: np.ndarray, eye: np.ndarray, n: np.ndarray | None = None,
+                       radius: float | None = None) -> float:
+    """Curvature (1/m, > 0 convex) of the apparent contour at the rim point p seen from eye:
+    K / κ_n(line of sight) (Koenderink), as explore.apparent_curvature for an ellipsoid, for
+    explore's curvature prediction."""
+    nn, S = shape_operator(mesh, p, n, radius)
+    w = np.linalg.eigvalsh(S)
+    k = sorted(w, key=abs)[1:]           # the eigenvalue along n is 0
+    v = np.asarray(p, float) - np.asarray(eye, float)
+    v = v - nn * nn.dot(v)
+    v /= np.linalg.norm(v)
+    return float(k[0] * k[1] / (v @ S @ v))

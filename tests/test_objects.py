@@ -1,0 +1,210 @@
+"""Mesh objects on the end-effector (issue 12): the scenario's `end_effector.object`, the doll,
+smoothing and the cache, and mesh ground truth checked against the analytic ellipsoid on a finely
+tessellated ellipsoid mesh."""
+import numpy as np
+import pytest
+
+trimesh = pytest.importorskip("trimesh")
+
+from tanview_drake.evaluation import ground_truth, mesh_truth  # noqa: E402
+from tanview_drake.sim import objects  # noqa: E402
+from tanview_drake.sim.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario  # noqa: E402
+from tanview_drake.sim.station import camera_model  # noqa: E402
+
+SCENARIOS = DEFAULT_SCENARIO.parent
+HEAD = np.array([0.045, 0.035, 0.04])
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("TANVIEW_CACHE", str(tmp_path_factory.getbasetemp() / "tanview_cache"))
+
+
+def ellipsoid_mesh(axes, subdivisions: int = 6) -> "trimesh.Trimesh":
+    m = trimesh.creation.icosphere(subdivisions=subdivisions)
+    m.apply_scale(axes)
+    return m
+
+
+def analytic_normal(axes, x):
+    g = np.asarray(x) / np.square(axes)
+    return g / np.linalg.norm(g, axis=-1, keepdims=True)
+
+
+def angle_deg(a, b):
+    return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)))
+
+
+@pytest.fixture(scope="module")
+def ellipsoid_scenario(tmp_path_factory):
+    """The same ellipsoid twice: as the analytic head (the body shrunk inside it) and as a mesh
+    object (an icosphere of 82k faces scaled to the head's semi-axes, not smoothed)."""
+    path = tmp_path_factory.mktemp("mesh") / "ellipsoid.obj"
+    ellipsoid_mesh(HEAD).export(str(path))
+    common = (f"  head_semi_axes: {HEAD.tolist()}\n  head_center_z: 0.0\n"
+              "  body_semi_axes: [0.01, 0.01, 0.01]\n")
+    analytic = load_scenario(data="end_effector:\n" + common)
+    mesh = load_scenario(data="end_effector:\n" + common + f"  object: {{kind: mesh, mesh: '{path}', "
+                         "max_edge_m: 1.0, smoothing_iterations: 0}\n")
+    return analytic, mesh
+
+
+def test_default_object_is_the_ellipsoids_and_mesh_kinds_are_mesh_objects():
+    s = load_scenario()
+    assert s.end_effector.object.kind == "ellipsoids" and not objects.is_mesh_object(s)
+    assert objects.is_mesh_object(load_scenario(SCENARIOS / "doll.yaml"))
+
+
+@pytest.mark.parametrize("data,words", [
+    ("end_effector: {object: {kind: mesh}}", ["end_effector.object.mesh", "kind is mesh"]),
+    ("end_effector: {object: {kind: mesh, mesh: /nonexistent/x.obj}}", ["end_effector.object.mesh", "not found"]),
+    ("end_effector: {object: {kind: mesh, mesh: model.dae}}", ["end_effector.object.mesh", ".obj"]),
+    ("end_effector: {object: {kind: cube}}", ["end_effector.object.kind", "cube"]),
+    ("end_effector: {object: {scale: 0}}", ["end_effector.object.scale"]),
+])
+def test_bad_object_is_refused_in_one_line(data, words):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(data=data)
+    msg = str(info.value)
+    assert "\n" not in msg and all(w in msg for w in words), msg
+
+
+def test_pybullet_mesh_without_the_extra_names_what_to_install(monkeypatch):
+    import sys
+    monkeypatch.setitem(sys.modules, "pybullet_data", None)  # import fails as if not installed
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(data="end_effector: {object: {kind: mesh, mesh: 'pybullet_data://bunny.obj'}}")
+    msg = str(info.value)
+    assert "\n" not in msg and "tanview_drake[objects]" in msg and "3.11" in msg, msg
+
+
+def test_doll_is_a_closed_smooth_figure_around_the_default_head_and_clear_of_the_lights():
+    s = load_scenario(SCENARIOS / "doll.yaml")
+    m = objects.object_mesh(s)
+    assert m.is_watertight and m.volume > 0
+    # the head's top is the default object's (the lights' centroid): p = (0, 0, 0.155)
+    e = s.end_effector
+    p, n = mesh_truth.apex(m)
+    top = e.head_center_z + e.head_semi_axes[2]
+    assert abs(p[2] - top) < 5e-4 and angle_deg(n, np.array([0, 0, 1.0])) < 2.0
+    assert np.linalg.norm(np.mean(e.lights, axis=0) - p) < 0.01
+    # arms and legs: wider and taller than the body alone
+    lo, hi = m.bounds
+    assert hi[0] - lo[0] > 3 * e.body_semi_axes[0] and lo[2] < -1.5 * e.body_semi_axes[2]
+    assert not objects.contains(s, e.lights).any()
+    # the head above its equator is the scenario's ellipsoid: marched and smoothed, its normals
+    # are its gradient: the analytic normals (no marching-cubes ridges)
+    ctr = np.array([0, 0, e.head_center_z])
+    top_v = m.vertices[m.vertices[:, 2] > e.head_center_z + 0.01]
+    n_true = analytic_normal(np.asarray(e.head_semi_axes), top_v - ctr)
+    assert np.percentile(angle_deg(m.vertex_normals[m.vertices[:, 2] > e.head_center_z + 0.01], n_true), 99) < 0.1
+    assert np.max(np.abs(np.linalg.norm((top_v - ctr) / e.head_semi_axes, axis=1) - 1)) < 0.01
+
+
+def test_smoothed_mesh_is_cached_by_content_and_shared(tmp_path):
+    path = tmp_path / "blob.obj"
+    ellipsoid_mesh([0.05, 0.04, 0.03], subdivisions=2).export(str(path))   # coarse: 320 faces
+    s = load_scenario(data=f"end_effector: {{object: {{kind: mesh, mesh: '{path}', max_edge_m: 0.004}}}}")
+    out = objects.object_obj_path(s)
+    assert out.is_file() and objects.object_obj_path(s) == out
+    m = objects.object_mesh(s)
+    assert len(m.faces) >= 320 * 16 and m.edges_unique_length.mean() <= 0.004 * 1.5  # Loop-subdivided
+    assert "vn " in out.read_text()  # the renderer shades with the same normals
+    ellipsoid_mesh([0.05, 0.04, 0.031], subdivisions=2).export(str(path))  # new content, new file
+    assert objects.object_obj_path(s) != out
+
+
+def test_mesh_scale_and_pose_place_the_file_in_O(tmp_path):
+    path = tmp_path / "box.stl"
+    trimesh.creation.box([2.0, 1.0, 1.0]).export(str(path))
+    s = load_scenario(data=f"end_effector: {{object: {{kind: mesh, mesh: '{path}', scale: 0.05, "
+                           "xyz: [0, 0, 0.1], rpy_deg: [0, 0, 90], max_edge_m: 1.0, smoothing_iterations: 0}}")
+    centre, half = objects.bounding_box(s)
+    np.testing.assert_allclose(centre, [0, 0, 0.1], atol=1e-9)
+    np.testing.assert_allclose(half, [0.025, 0.05, 0.025], atol=1e-9)  # the long side turned onto y
+
+
+def test_interpolated_normals_match_the_ellipsoid():
+    m = ellipsoid_mesh(HEAD)
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(300, 3))
+    x = u / np.linalg.norm(u, axis=1, keepdims=True) * HEAD
+    p, n = mesh_truth.interpolated_normals(m, x)
+    assert np.max(np.linalg.norm(p - x, axis=1)) < 2e-4
+    assert np.max(angle_deg(n, analytic_normal(HEAD, p))) < 0.3
+
+
+def _analytic_rim_pixels(s, cam, q, k=12):
+    """Image points of the ellipsoid's true rim (its circle of tangency in unit-sphere coords)."""
+    T = ground_truth.object_pose(s, q)
+    eye = T[:3, :3].T @ (cam.X_WC.translation() - T[:3, 3])
+    o = eye / HEAD
+    c = o / o.dot(o)
+    r = np.sqrt(1 - 1 / o.dot(o))
+    a = np.cross(o, [1.0, 0, 0])
+    a /= np.linalg.norm(a)
+    b = np.cross(o / np.linalg.norm(o), a)
+    th = np.linspace(0, 2 * np.pi, k, endpoint=False)
+    X_O = (c + r * (np.cos(th)[:, None] * a + np.sin(th)[:, None] * b)) * HEAD
+    X_W = X_O @ T[:3, :3].T + T[:3, 3]
+    return X_O, cam.project(X_W)
+
+
+def test_mesh_rim_point_and_normal_match_the_analytic_ellipsoid(ellipsoid_scenario):
+    analytic, mesh = ellipsoid_scenario
+    cam, q = camera_model(analytic), analytic.initial_q()
+    X_O, uv = _analytic_rim_pixels(analytic, cam, q)
+    for x, px in zip(X_O, uv):
+        a = ground_truth.rim_point_for_pixel(analytic, cam, q, px)
+        b = ground_truth.rim_point_for_pixel(mesh, cam, q, px)
+        assert b.part == "mesh" and a.part == "head"
+        assert np.linalg.norm(a.p_O - x) < 1e-6
+        assert np.linalg.norm(b.p_O - a.p_O) < 3e-4          # 0.3 mm (edges are 1.2 mm long)
+        assert angle_deg(a.n_O, b.n_O) < 0.3
+        # the mesh rim point is on the rim of its own normal field: rim angle ~ 0
+        assert ground_truth.rim_angle_deg(mesh, cam, q, b) < 1e-3
+        # and the evaluation's figures agree
+        e_a = ground_truth.tangent_plane_error_deg(analytic, cam, q, a)
+        e_b = ground_truth.tangent_plane_error_deg(mesh, cam, q, b)
+        assert abs(e_a - e_b) < 0.3
+
+
+def test_hidden_rim_is_not_the_one_seen(tmp_path):
+    """Two spheres one behind the other: at a pixel on the back sphere's rim that the front
+    sphere covers, the visible rim point is the front sphere's, not the nearer-by-angle back rim."""
+    front = trimesh.creation.icosphere(subdivisions=5, radius=0.05)
+    back = trimesh.creation.icosphere(subdivisions=5, radius=0.05)
+    back.apply_translation([0.03, 1.0, 0.0])
+    m = trimesh.util.concatenate([front, back])
+    eye = np.array([0.0, -3.0, 0.0])
+    # the line of sight that grazes the back sphere's rim at its left side passes through the front sphere
+    target = np.array([0.03 - 0.05, 1.0, 0.0])
+    p, n = mesh_truth.rim_point_on_ray(m, eye, target - eye)
+    assert p[1] < 0.5                                     # on the front sphere
+    assert abs(n @ (p - eye)) < 1e-4 * np.linalg.norm(p - eye)  # on its rim
+
+
+@pytest.mark.parametrize("x_dir", [[0, 0, 1.0], [1.0, 0.3, 0.5], [0.2, -1.0, 0.1]])
+def test_mesh_curvatures_match_the_ellipsoid(x_dir):
+    m = ellipsoid_mesh(HEAD)
+    u = np.asarray(x_dir) / np.linalg.norm(x_dir)
+    x = u / np.linalg.norm(u / HEAD)                      # on the ellipsoid
+    n = analytic_normal(HEAD, x)
+    # analytic shape operator (explore.ellipsoid_shape_operator's formula)
+    D = np.diag(1 / HEAD ** 2)
+    g = D @ x
+    P = np.eye(3) - np.outer(n, n)
+    S = P @ D @ P / np.linalg.norm(g)
+    w = sorted(np.linalg.eigvalsh(S), key=abs)[1:]
+    k1, k2, d1, _ = mesh_truth.principal_curvatures(m, x)
+    np.testing.assert_allclose([k1, k2], sorted(w, reverse=True), rtol=0.05)
+    # direction of largest curvature agrees (where the two differ by more than the tolerance)
+    wv, V = np.linalg.eigh(S)
+    d_true = V[:, int(np.argmax(wv))]
+    assert abs(d1 @ d_true) > 0.95
+    eye = x + 3.0 * np.cross(n, d_true)                   # a line of sight tangent at x
+    kappa = mesh_truth.apparent_curvature(m, x, eye)
+    K = k1 * k2
+    kn = (np.cross(n, d_true) @ S @ np.cross(n, d_true))
+    np.testing.assert_allclose(kappa, np.prod(w) / kn, rtol=0.08)
+    assert K > 0
