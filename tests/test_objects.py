@@ -208,3 +208,71 @@ def test_mesh_curvatures_match_the_ellipsoid(x_dir):
     kn = (np.cross(n, d_true) @ S @ np.cross(n, d_true))
     np.testing.assert_allclose(kappa, np.prod(w) / kn, rtol=0.08)
     assert K > 0
+
+
+# ----------------------------------------------------------------------------------------------
+# The doll in the camera: Step 3 on a real silhouette, and the whole strategy end to end
+# ----------------------------------------------------------------------------------------------
+DOLL_LOW_RES = "end_effector: {object: {kind: doll}}\ncamera: {width: 320, height: 240}\n"
+
+
+@pytest.fixture(scope="module")
+def doll_image():
+    from tanview_drake.sim.station import make_station, set_initial_joints
+    s = load_scenario(data=DOLL_LOW_RES)
+    station, cam = make_station(s)
+    ctx = station.CreateDefaultContext()
+    set_initial_joints(station, ctx, s.initial_q())
+    return s, cam, np.array(station.GetOutputPort("color_image").Eval(ctx).data, copy=True)
+
+
+def _turning(c: np.ndarray, k: int) -> np.ndarray:
+    """Signed turning angle of the closed contour over +-k samples (> 0 convex)."""
+    a, b = c - np.roll(c, k, axis=0), np.roll(c, -k, axis=0) - c
+    return np.arctan2(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], np.sum(a * b, axis=1))
+
+
+def test_step3_refuses_the_concave_corners_of_the_doll_silhouette_and_takes_its_head(doll_image):
+    """Where an arm's rim ends against the body's (a T-junction of the rims, a concave corner
+    of the silhouette) Step 3 refuses the point, with its reason; the top of the head is taken,
+    and its tangent is the true rim's."""
+    from tanview_drake.sim.diagram import tangent_spec
+    from tanview_drake.vision import contour_point
+    s, cam, rgba = doll_image
+    spec = tangent_spec(s)
+    mask, c = contour_point.object_silhouette(rgba, spec)
+    turn = _turning(c, 4)
+    corners = np.flatnonzero((turn < np.roll(turn, 1)) & (turn <= np.roll(turn, -1)) & (turn < -0.5))
+    assert len(corners) >= 2, "the doll's silhouette has concave corners (armpits, crotch)"
+    refused = 0
+    for i in corners:
+        spec.mode, spec.point_px = "image_point", c[i].tolist()
+        with pytest.raises(contour_point.ContourError) as info:
+            contour_point.measure(rgba, spec)
+        assert "not smooth" in str(info.value)
+        refused += 1
+    assert refused == len(corners)
+    spec.mode, spec.point_px = "head_top", []
+    m = contour_point.measure(rgba, spec)
+    truth = ground_truth.rim_point_for_pixel(s, cam, s.initial_q(), m.point)
+    assert np.linalg.norm(truth.p_O - [0, 0, 0.155]) < 0.01   # the doll's top of the head
+    # the measured tangent is the projection of the true rim's tangent there (T_p(S) ∩ image)
+    assert ground_truth.rim_angle_deg(s, cam, s.initial_q(), truth) < 0.01
+
+
+@pytest.mark.slow
+def test_reorient_converges_on_the_doll(tmp_path):
+    """Steps 1-8 on rendered images of the project's own mesh object at 320x240; the ground
+    truth comes from the mesh."""
+    import json
+
+    from tanview_drake.cli import main as cli
+    (tmp_path / "doll.yaml").write_text(DOLL_LOW_RES)
+    code = cli.main(["reorient", "--scenario", str(tmp_path / "doll.yaml"), "--out", str(tmp_path / "out"),
+                     "--no-replay"])
+    r = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert code == 0 and r["converged"], r["reason"]
+    assert r["initial_tangent_plane_error_deg"] > 20
+    assert r["tangent_plane_error_deg"] < 0.6
+    assert r["rim_angle_deg"] < 0.6
+    assert np.linalg.norm(np.array(r["p_object_m"]) - [0, 0, 0.155]) < 0.01
