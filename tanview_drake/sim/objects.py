@@ -302,7 +302,7 @@ def depth_span(s: "Scenario", R_WO: np.ndarray, p_WO: np.ndarray, eye: np.ndarra
 
 def segments_blocked(s: "Scenario", origin_O: np.ndarray, targets_O: np.ndarray, pad: float) -> np.ndarray:
     """Whether the mesh stands between origin (in O) and each target (n x 3, in O), or comes
-    within `pad` of the line of sight (rays to the target and to four points `pad` off it):
+    within `pad` of the line of sight (rays to the target and to eight points `pad` off it):
     lights partly hidden count as hidden, as for the ellipsoids."""
     mesh = object_mesh(s)
     targets_O = np.atleast_2d(np.asarray(targets_O, float))
@@ -314,7 +314,7 @@ def segments_blocked(s: "Scenario", origin_O: np.ndarray, targets_O: np.ndarray,
         u = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
         u /= np.linalg.norm(u)
         v = np.cross(d, u)
-        ends = [t] + [t + pad * w for w in (u, -u, v, -v)]
+        ends = [t] + [t + pad * (np.cos(a) * u + np.sin(a) * v) for a in np.linspace(0, 2 * np.pi, 8, endpoint=False)]
         dirs = np.array([(e - origin_O) / np.linalg.norm(e - origin_O) for e in ends])
         locs, rays, _ = mesh.ray.intersects_location(np.tile(origin_O, (len(dirs), 1)), dirs, multiple_hits=False)
         if len(rays):
