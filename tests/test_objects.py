@@ -276,3 +276,34 @@ def test_reorient_converges_on_the_doll(tmp_path):
     assert r["tangent_plane_error_deg"] < 0.6
     assert r["rim_angle_deg"] < 0.6
     assert np.linalg.norm(np.array(r["p_object_m"]) - [0, 0, 0.155]) < 0.01
+
+
+def test_camera_and_meshcat_get_the_same_smoothed_mesh():
+    """One geometry with both roles (perception for the camera, illustration for Meshcat), the
+    cache OBJ; no reference rod for a mesh object."""
+    from pydrake.geometry import Role
+
+    from tanview_drake.sim.station import make_station
+    s = load_scenario(SCENARIOS / "doll.yaml")
+    station, _ = make_station(s)
+    sg = station.GetSubsystemByName("scene_graph")
+    inspector = sg.model_inspector()
+    ids = {inspector.GetName(g).split("::")[-1]: g for g in inspector.GetAllGeometryIds()}
+    assert "object_mesh" in ids and not any(n.startswith("rod") for n in ids)
+    g = ids["object_mesh"]
+    assert inspector.GetPerceptionProperties(g) is not None
+    assert inspector.GetIllustrationProperties(g) is not None
+    assert str(inspector.GetShape(g).source().path()) == str(objects.object_obj_path(s))
+
+
+@pytest.mark.parametrize("name", ["bunny", "duck", "mug"])
+def test_pybullet_scenarios_load_and_pass_the_checks(name):
+    pytest.importorskip("pybullet_data")
+    from tanview_drake.sim.scenario_checks import check_scenario
+    s = check_scenario(load_scenario(SCENARIOS / f"{name}.yaml"))
+    m = objects.object_mesh(s)
+    # smoothed to the requested edge length; p = (0, 0, 0.155) is on the surface, normal +z
+    assert m.edges_unique_length.mean() <= 2 * s.end_effector.object.max_edge_m
+    p, n = mesh_truth.interpolated_normals(m, np.array([[0, 0, 0.155]]))
+    assert np.linalg.norm(p[0] - [0, 0, 0.155]) < 1e-3 and n[0][2] > 0.99
+    assert np.linalg.norm(np.mean(s.end_effector.lights, axis=0) - p[0]) < 0.01
