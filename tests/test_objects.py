@@ -88,6 +88,8 @@ def test_doll_is_a_closed_smooth_figure_around_the_default_head_and_clear_of_the
     top = e.head_center_z + e.head_semi_axes[2]
     assert abs(p[2] - top) < 5e-4 and angle_deg(n, np.array([0, 0, 1.0])) < 2.0
     assert np.linalg.norm(np.mean(e.lights, axis=0) - p) < 0.01
+    sp = ground_truth.head_apex(s)  # p without a contour pixel: nearest the lights' centroid
+    assert sp.part == "mesh" and np.linalg.norm(sp.p_O - p) < 2e-3 and angle_deg(sp.n_O, n) < 2.0
     # arms and legs: wider and taller than the body alone
     lo, hi = m.bounds
     assert hi[0] - lo[0] > 3 * e.body_semi_axes[0] and lo[2] < -1.5 * e.body_semi_axes[2]

@@ -146,9 +146,14 @@ def apex(mesh: "trimesh.Trimesh", up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.nd
 
 
 def head_apex(scenario) -> SurfacePoint:
+    """The mesh object's default p where no contour pixel picks one (image_line, the accuracy
+    experiment): the surface point nearest the lights' centroid. Lights are placed around p
+    (their centroid at p makes the affine camera the perspective one linearised at p), so this
+    is the doll's top of the head and the point the packaged mesh scenarios are built around."""
     from ..sim import objects
-    p, n = apex(objects.object_mesh(scenario))
-    return SurfacePoint(p, n, "mesh")
+    mesh = objects.object_mesh(scenario)
+    p, n = interpolated_normals(mesh, np.mean(np.asarray(scenario.end_effector.lights, float), axis=0)[None])
+    return SurfacePoint(p[0], n[0], "mesh")
 
 
 # ----------------------------------------------------------------------------------------------
