@@ -260,6 +260,15 @@ def test_step3_refuses_the_concave_corners_of_the_doll_silhouette_and_takes_its_
     assert np.linalg.norm(truth.p_O - [0, 0, 0.155]) < 0.01   # the doll's top of the head
     # the measured tangent is the projection of the true rim's tangent there (T_p(S) ∩ image)
     assert ground_truth.rim_angle_deg(s, cam, s.initial_q(), truth) < 0.01
+    # explore's curvature prediction from the mesh (Koenderink, scaled by depth / focal length)
+    # agrees with the contour curvature Step 3 measures there
+    q = s.initial_q()
+    T = ground_truth.object_pose(s, q)
+    eye_O = T[:3, :3].T @ (cam.X_WC.translation() - T[:3, 3])
+    kappa_m = mesh_truth.apparent_curvature(objects.object_mesh(s), truth.p_O, eye_O, truth.n_O)
+    p_W, _ = ground_truth.world_point_and_normal(s, q, truth)
+    depth = (p_W - cam.X_WC.translation()) @ cam.X_WC.rotation().matrix()[:, 2]
+    assert kappa_m * depth / cam.fx == pytest.approx(m.curvature, rel=0.15)
 
 
 @pytest.mark.slow
