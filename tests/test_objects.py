@@ -6,10 +6,10 @@ import pytest
 
 trimesh = pytest.importorskip("trimesh")
 
-from tanview_drake.evaluation import ground_truth, mesh_truth  # noqa: E402
-from tanview_drake.sim import objects  # noqa: E402
-from tanview_drake.sim.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario  # noqa: E402
-from tanview_drake.sim.station import camera_model  # noqa: E402
+from tanview_drake.evaluation import ground_truth, mesh_truth
+from tanview_drake.sim import objects
+from tanview_drake.sim.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+from tanview_drake.sim.station import camera_model
 
 SCENARIOS = DEFAULT_SCENARIO.parent
 HEAD = np.array([0.045, 0.035, 0.04])
@@ -242,7 +242,7 @@ def test_step3_refuses_the_concave_corners_of_the_doll_silhouette_and_takes_its_
     from tanview_drake.vision import contour_point
     s, cam, rgba = doll_image
     spec = tangent_spec(s)
-    mask, c = contour_point.object_silhouette(rgba, spec)
+    _, c = contour_point.object_silhouette(rgba, spec)
     turn = _turning(c, 4)
     corners = np.flatnonzero((turn < np.roll(turn, 1)) & (turn <= np.roll(turn, -1)) & (turn < -0.5))
     assert len(corners) >= 2, "the doll's silhouette has concave corners (armpits, crotch)"
@@ -292,7 +292,6 @@ def test_reorient_converges_on_the_doll(tmp_path):
 def test_camera_and_meshcat_get_the_same_smoothed_mesh():
     """One geometry with both roles (perception for the camera, illustration for Meshcat), the
     cache OBJ; no reference rod for a mesh object."""
-    from pydrake.geometry import Role
 
     from tanview_drake.sim.station import make_station
     s = load_scenario(SCENARIOS / "doll.yaml")

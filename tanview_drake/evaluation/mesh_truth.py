@@ -27,7 +27,7 @@ GRAZE_EDGES = 5.0
 CANDIDATE_BATCH = 64
 
 
-def interpolated_normals(mesh: "trimesh.Trimesh", points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def interpolated_normals(mesh: trimesh.Trimesh, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(closest points on the mesh, unit normals there): the vertex normals interpolated
     barycentrically in the triangle nearest each point (n x 3)."""
     import trimesh
@@ -38,7 +38,7 @@ def interpolated_normals(mesh: "trimesh.Trimesh", points: np.ndarray) -> tuple[n
     return closest, N / np.linalg.norm(N, axis=1, keepdims=True)
 
 
-def rim_segments(mesh: "trimesh.Trimesh", eye: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def rim_segments(mesh: trimesh.Trimesh, eye: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The rim seen from `eye` (all in the mesh's frame) as segments: (S, 2, 3) end points and
     (S, 2, 3) unit normals there, one segment per triangle the rim crosses."""
     V, N = np.asarray(mesh.vertices, float), np.asarray(mesh.vertex_normals, float)
@@ -83,7 +83,7 @@ def _closest_on_segments(P0, P1, eye, d):
     return s, np.arctan2(off, along)
 
 
-def occluded(mesh: "trimesh.Trimesh", eye: np.ndarray, X: np.ndarray, tol: float) -> np.ndarray:
+def occluded(mesh: trimesh.Trimesh, eye: np.ndarray, X: np.ndarray, tol: float) -> np.ndarray:
     """Whether the mesh hides each point of X (n x 3) from eye; hits within `tol` of the point
     (the grazing surface itself) do not count."""
     X = np.atleast_2d(X)
@@ -98,7 +98,7 @@ def occluded(mesh: "trimesh.Trimesh", eye: np.ndarray, X: np.ndarray, tol: float
     return out
 
 
-def rim_point_on_ray(mesh: "trimesh.Trimesh", eye: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def rim_point_on_ray(mesh: trimesh.Trimesh, eye: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(p, n): the visible rim point nearest the line of sight eye + λ d (mesh frame) and its
     interpolated unit normal, perpendicular to the line of sight to p. The rim point seen at a
     contour pixel (Step 3's p) is the one whose line of sight passes through that pixel."""
@@ -136,7 +136,7 @@ def rim_point_for_pixel(scenario, camera, q: np.ndarray, uv) -> SurfacePoint:
     return SurfacePoint(p, n, "mesh")
 
 
-def apex(mesh: "trimesh.Trimesh", up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+def apex(mesh: trimesh.Trimesh, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
     """(p, n) at the mesh's highest point along `up` (the doll's top of the head), the mesh
     counterpart of ground_truth.head_apex."""
     up = np.asarray(up, float)
@@ -159,7 +159,7 @@ def head_apex(scenario) -> SurfacePoint:
 # ----------------------------------------------------------------------------------------------
 # Curvature at p: a local fit of a height function over the tangent plane
 # ----------------------------------------------------------------------------------------------
-def shape_operator(mesh: "trimesh.Trimesh", p: np.ndarray, n: np.ndarray | None = None,
+def shape_operator(mesh: trimesh.Trimesh, p: np.ndarray, n: np.ndarray | None = None,
                    radius: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(n, S): unit outward normal at p and the 3x3 shape operator (> 0 convex, as
     explore.ellipsoid_shape_operator) from a weighted least-squares fit of a cubic height
@@ -196,18 +196,18 @@ def shape_operator(mesh: "trimesh.Trimesh", p: np.ndarray, n: np.ndarray | None 
     return n, Bt @ S2 @ Bt.T
 
 
-def principal_curvatures(mesh: "trimesh.Trimesh", p: np.ndarray, n: np.ndarray | None = None,
+def principal_curvatures(mesh: trimesh.Trimesh, p: np.ndarray, n: np.ndarray | None = None,
                          radius: float | None = None):
     """(k1, k2, d1, d2): principal curvatures (k1 >= k2, 1/m, > 0 convex) and directions at p,
     as explore.principal_curvatures gives them for an ellipsoid."""
-    nn, S = shape_operator(mesh, p, n, radius)
+    _, S = shape_operator(mesh, p, n, radius)
     w, V = np.linalg.eigh(S)
     order = np.argsort(-np.abs(w))[:2]
     (k1, d1), (k2, d2) = sorted(((w[i], V[:, i]) for i in order), key=lambda e: -e[0])
     return float(k1), float(k2), d1, d2
 
 
-def apparent_curvature(mesh: "trimesh.Trimesh", p: np.ndarray, eye: np.ndarray, n: np.ndarray | None = None,
+def apparent_curvature(mesh: trimesh.Trimesh, p: np.ndarray, eye: np.ndarray, n: np.ndarray | None = None,
                        radius: float | None = None) -> float:
     """Curvature (1/m, > 0 convex) of the apparent contour at the rim point p seen from eye:
     K / κ_n(line of sight) (Koenderink), as explore.apparent_curvature for an ellipsoid, for

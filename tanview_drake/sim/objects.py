@@ -27,7 +27,7 @@ import numpy as np
 if TYPE_CHECKING:  # the scenario imports this module lazily; avoid the import cycle
     import trimesh
 
-    from .scenario import ObjectParams, Scenario
+    from .scenario import Scenario
 
 # Bump when the smoothing or the doll changes, so that stale cache files are not reused.
 CACHE_VERSION = "3"
@@ -138,7 +138,7 @@ def doll_sdf(P: np.ndarray, body_axes, head_axes, head_center_z: float) -> np.nd
     return d
 
 
-def doll_mesh(body_axes, head_axes, head_center_z: float, voxel_m: float = DOLL_VOXEL_M) -> "trimesh.Trimesh":
+def doll_mesh(body_axes, head_axes, head_center_z: float, voxel_m: float = DOLL_VOXEL_M) -> trimesh.Trimesh:
     """The doll's surface by marching cubes (scikit-image) on its signed distance: deterministic,
     a closed, outward-oriented triangle mesh in O."""
     import trimesh
@@ -175,7 +175,7 @@ def doll_mesh(body_axes, head_axes, head_center_z: float, voxel_m: float = DOLL_
 # ----------------------------------------------------------------------------------------------
 # Loading and smoothing
 # ----------------------------------------------------------------------------------------------
-def load_raw_mesh(path: Path) -> "trimesh.Trimesh":
+def load_raw_mesh(path: Path) -> trimesh.Trimesh:
     """One triangle mesh from a file (all its parts), vertices merged so that subdivision and
     smoothing see a connected surface (OBJ files split vertices at texture seams)."""
     import trimesh
@@ -203,7 +203,7 @@ def pose_matrix(scale: float, xyz, rpy_deg) -> np.ndarray:
     return T
 
 
-def smooth_mesh(mesh: "trimesh.Trimesh", max_edge_m: float, smoothing_iterations: int) -> "trimesh.Trimesh":
+def smooth_mesh(mesh: trimesh.Trimesh, max_edge_m: float, smoothing_iterations: int) -> trimesh.Trimesh:
     """Loop subdivision until the mean edge is at most max_edge_m (at most MAX_SUBDIVISIONS
     times and MAX_FACES faces), then Taubin smoothing; returns a new mesh."""
     import trimesh
@@ -218,7 +218,7 @@ def smooth_mesh(mesh: "trimesh.Trimesh", max_edge_m: float, smoothing_iterations
     return m
 
 
-def _source(s: "Scenario") -> tuple[dict, bytes]:
+def _source(s: Scenario) -> tuple[dict, bytes]:
     """What the smoothed mesh depends on (for the cache key) and the source file's bytes."""
     o, e = s.end_effector.object, s.end_effector
     spec = {"version": CACHE_VERSION, "kind": o.kind, "scale": o.scale, "xyz": list(o.xyz), "rpy_deg": list(o.rpy_deg),
@@ -231,12 +231,12 @@ def _source(s: "Scenario") -> tuple[dict, bytes]:
     return spec, path.read_bytes()
 
 
-def is_mesh_object(s: "Scenario") -> bool:
+def is_mesh_object(s: Scenario) -> bool:
     """Whether the scenario's object is a mesh (kind mesh or doll) rather than the ellipsoids."""
     return s.end_effector.object.kind != "ellipsoids"
 
 
-def object_obj_path(s: "Scenario") -> Path:
+def object_obj_path(s: Scenario) -> Path:
     """The cache OBJ of the scenario's smoothed object mesh, in O, with vertex normals: written
     once per content hash (atomically, so parallel runs can share the cache)."""
     spec, data = _source(s)
@@ -261,7 +261,7 @@ def object_obj_path(s: "Scenario") -> Path:
 
 
 @functools.lru_cache(maxsize=8)
-def _load_cached(path: str) -> "trimesh.Trimesh":
+def _load_cached(path: str) -> trimesh.Trimesh:
     import trimesh
     from trimesh.exchange.obj import load_obj
     with open(path) as f:
@@ -271,36 +271,36 @@ def _load_cached(path: str) -> "trimesh.Trimesh":
     return trimesh.Trimesh(g["vertices"], g["faces"], vertex_normals=g["vertex_normals"], process=False)
 
 
-def object_mesh(s: "Scenario") -> "trimesh.Trimesh":
+def object_mesh(s: Scenario) -> trimesh.Trimesh:
     """The scenario's smoothed object mesh in O (the cache OBJ's triangles), shared in-process."""
     return _load_cached(str(object_obj_path(s)))
 
 
-def drake_shape(s: "Scenario"):
+def drake_shape(s: Scenario):
     """The Drake Mesh shape of the smoothed object (its vertices already in O, scale 1)."""
     from pydrake.geometry import Mesh
     return Mesh(str(object_obj_path(s)), 1.0)
 
 
-def bounding_box(s: "Scenario") -> tuple[np.ndarray, np.ndarray]:
+def bounding_box(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """(centre, half-extents) in O of the smoothed mesh's axis-aligned bounding box."""
     lo, hi = object_mesh(s).bounds
     return (lo + hi) / 2, (hi - lo) / 2
 
 
-def contains(s: "Scenario", points_O: np.ndarray) -> np.ndarray:
+def contains(s: Scenario, points_O: np.ndarray) -> np.ndarray:
     """Whether each point (n x 3, in O) is inside the closed object mesh."""
     return np.asarray(object_mesh(s).contains(np.atleast_2d(np.asarray(points_O, float))), bool)
 
 
-def depth_span(s: "Scenario", R_WO: np.ndarray, p_WO: np.ndarray, eye: np.ndarray, z_W: np.ndarray) -> tuple[float, float]:
+def depth_span(s: Scenario, R_WO: np.ndarray, p_WO: np.ndarray, eye: np.ndarray, z_W: np.ndarray) -> tuple[float, float]:
     """Nearest and farthest depth along the optical axis z_W of the mesh's vertices at pose
     (R_WO, p_WO), from the camera at eye."""
     d = (object_mesh(s).vertices @ R_WO.T + p_WO - eye) @ z_W
     return float(d.min()), float(d.max())
 
 
-def segments_blocked(s: "Scenario", origin_O: np.ndarray, targets_O: np.ndarray, pad: float) -> np.ndarray:
+def segments_blocked(s: Scenario, origin_O: np.ndarray, targets_O: np.ndarray, pad: float) -> np.ndarray:
     """Whether the mesh stands between origin (in O) and each target (n x 3, in O), or comes
     within `pad` of the line of sight (rays to the target and to eight points `pad` off it):
     lights partly hidden count as hidden, as for the ellipsoids."""
@@ -323,7 +323,7 @@ def segments_blocked(s: "Scenario", origin_O: np.ndarray, targets_O: np.ndarray,
     return out
 
 
-def spatial_inertia(s: "Scenario"):
+def spatial_inertia(s: Scenario):
     """The arm's load for a mesh object: a solid ellipsoid of mass_kg with the bounding box's
     half-extents, at the box's centre (the dynamics need no more than the right size)."""
     from pydrake.multibody.tree import SpatialInertia, UnitInertia
