@@ -317,3 +317,34 @@ def test_pybullet_scenarios_load_and_pass_the_checks(name):
     p, n = mesh_truth.interpolated_normals(m, np.array([[0, 0, 0.155]]))
     assert np.linalg.norm(p[0] - [0, 0, 0.155]) < 1e-3 and n[0][2] > 0.99
     assert np.linalg.norm(np.mean(s.end_effector.lights, axis=0) - p[0]) < 0.01
+
+
+@pytest.mark.parametrize("name", ["doll", "bunny", "duck", "mug"])
+def test_step3_segments_the_whole_object(name):
+    """The colour segmentation keeps the whole silhouette: a colour that saturates under the
+    camera's light is dropped from it (the default orange on the bunny's flank kept 40 %)."""
+    import cv2
+    from scipy.ndimage import binary_fill_holes
+
+    from tanview_drake.sim.diagram import tangent_spec
+    from tanview_drake.sim.station import make_station, set_initial_joints
+    from tanview_drake.vision import contour_point
+    if name != "doll":
+        pytest.importorskip("pybullet_data")
+    s = load_scenario(SCENARIOS / f"{name}.yaml")
+    station, cam = make_station(s)
+    ctx = station.CreateDefaultContext()
+    set_initial_joints(station, ctx, s.initial_q())
+    rgba = np.array(station.GetOutputPort("color_image").Eval(ctx).data, copy=True)
+    mask, _ = contour_point.object_silhouette(rgba, tangent_spec(s))
+    # the mesh's own projection, triangle by triangle
+    T = ground_truth.object_pose(s, s.initial_q())
+    m = objects.object_mesh(s)
+    uv = cam.project(m.vertices @ T[:3, :3].T + T[:3, 3])
+    truth = np.zeros(mask.shape, np.uint8)
+    cv2.fillPoly(truth, list(np.round(uv[m.faces]).astype(np.int32)), 255)
+    truth = binary_fill_holes(truth > 0)          # as the mask: the mug's handle encloses background
+    lights = rgba[..., :3].min(axis=-1) > 200     # lights in front of the object are not its colour
+    inter = np.count_nonzero((mask > 0) & truth & ~lights)
+    union = np.count_nonzero(((mask > 0) | truth) & ~lights)
+    assert inter / union > 0.97

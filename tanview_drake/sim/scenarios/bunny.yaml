@@ -4,7 +4,12 @@
 # about 37 and 26 1/m) at O's (0, 0, 0.155), its normal along O's +z and the head along O's +x,
 # so that the default mount, start pose and lights (centred on p) put p on the rim at the start,
 # 35 deg from the rows. p is picked in the image at its pixel: head_top would take the ears.
+# A darker orange than the default: in this pose the bunny's flank faces the camera's light and
+# the default colour saturates there, which Step 3's colour segmentation drops from the silhouette
+# (only the rear half was left). Step 3's tangent at p depends on the shading: measured against
+# the true one it is -0.1 deg off with this colour, +1.5 deg with [0.3, 0.15, 0.05].
 end_effector:
+  object_rgba: [0.38, 0.19, 0.06, 1.0]
   object:
     kind: mesh
     mesh: pybullet_data://bunny.obj
