@@ -88,7 +88,8 @@ def test_render_writes_image_and_table(tmp_path, capsys):
     img = cv2.imread(str(png))
     assert img is not None and img.shape == (120, 160, 3)
     assert img.max() == 255  # the lights are there
-    assert sorted(p.name for p in out.iterdir()) == ["render.png"], "no temporary files left behind"
+    assert sorted(p.name for p in out.iterdir()) == ["render.json", "render.png", "scenario.yaml"], \
+        "no temporary files left behind"
 
     lines = cap.out.splitlines()
     assert lines[0].split() == ["light", "model#", "u", "(px)", "v", "(px)", "error", "(px)"]

@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
+import logging
+import math
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 
-from ..experiments import outputs
+from ..experiments import outputs, public
 from ..sim.scenario import Scenario
 from .errors import UsageError
 
@@ -58,11 +60,69 @@ def progress_bar(total: float, label: str) -> Iterator[Callable[..., None]]:
         yield update
 
 
-def _positive_int(text: str) -> int:
-    v = int(text)
-    if v < 1:
-        raise ValueError(text)
-    return v
+@contextlib.contextmanager
+def quiet_drake_info() -> Iterator[None]:
+    """Drake's INFO lines off (e.g. "Meshcat listening for connections at ..." when a Meshcat is
+    made only to record a replay nobody connects to); warnings and errors still show. pydrake
+    routes its C++ log to Python's `drake` logger and follows that logger's level."""
+    log = logging.getLogger("drake")
+    old = log.level
+    log.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        log.setLevel(old)
+
+
+def recorder_for(s: Scenario, meshcat, replay: bool):
+    """A viz.meshcat.Recorder when there is a live view or a replay to keep, else None; a Meshcat
+    made for the replay alone is made quietly."""
+    if not replay and meshcat is None:
+        return None
+    from ..viz.meshcat import Recorder
+    with quiet_drake_info() if meshcat is None else contextlib.nullcontext():
+        return Recorder(meshcat, record=replay, scenario=s)
+
+
+# Argument types: bad values say, in the user's terms, which option wants what (argparse turns an
+# ArgumentTypeError into "argument --x: MESSAGE"; _Parser.error in main.py drops that prefix).
+def whole_number(option: str, minimum: int, maximum: int | None = None, odd: bool = False,
+                 why: str = "") -> Callable[[str], int]:
+    """An argparse `type`: a whole number in [minimum, maximum] (odd if `odd`)."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            v = None
+        if v is None or v < minimum or (maximum is not None and v > maximum) or (odd and v % 2 == 0):
+            want = f"{'an odd' if odd else 'a'} whole number >= {minimum}"
+            want += f" and <= {maximum}" if maximum is not None else ""
+            raise argparse.ArgumentTypeError(f"{option} must be {want}{why}, got {text}")
+        return v
+    return parse
+
+
+def real_number(option: str, low: float = -math.inf, high: float = math.inf, low_open: bool = False,
+                high_open: bool = False, unit: str = "") -> Callable[[str], float]:
+    """An argparse `type`: a finite number in the interval [low, high] (ends open as asked)."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        ok = math.isfinite(v) and (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
+        if not ok:
+            if math.isinf(low) and math.isinf(high):
+                want = "a finite number"
+            elif math.isinf(high):
+                want = f"a finite number {'>' if low_open else '>='} {low:g}"
+            else:
+                lo = "-inf" if math.isinf(low) else f"{low:g}"
+                hi = "inf" if math.isinf(high) else f"{high:g}"
+                want = f"a number in {'(' if low_open else '['}{lo}, {hi}{')' if high_open else ']'}"
+            raise argparse.ArgumentTypeError(f"{option} must be {want}{' ' + unit if unit else ''}, got {text}")
+        return v
+    return parse
 
 
 def _numbers(text: str, n: int, option: str) -> list[float]:
@@ -76,100 +136,184 @@ def _numbers(text: str, n: int, option: str) -> list[float]:
     return vals
 
 
+FORCE_HELP = ("if --out holds another run's files, delete them first (only the files tanview writes: "
+              + ", ".join(outputs.RUN_FILES) + "; nothing else is touched); without --force such a "
+              "directory is refused")
+
+
 def add_common(p: argparse.ArgumentParser, out_default: str) -> None:
-    p.add_argument("--scenario", default=None, help="scenario YAML (default: the packaged default)")
-    p.add_argument("--out", default=out_default, help="output directory")
+    p.add_argument("--scenario", default=None, metavar="F",
+                   help="scenario YAML whose keys override the packaged default (default: the packaged default; "
+                        "`tanview scenario --describe` lists the keys)")
+    p.add_argument("--out", default=out_default, metavar="D",
+                   help=f"output directory, created if missing (default: {out_default}); the resolved scenario "
+                        "is written there as scenario.yaml")
+    p.add_argument("--force", action="store_true", help=FORCE_HELP)
 
 
 def add_meshcat(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat")
+    p.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (its URL is printed)")
     p.add_argument("--meshcat-host", default="localhost",
-                   help="interface Meshcat listens on (default localhost; '*' opens it to every interface)")
-    p.add_argument("--meshcat-port", type=int, default=None)
+                   help="interface Meshcat listens on (default: localhost; '*' opens it to every interface)")
+    p.add_argument("--meshcat-port", type=whole_number("--meshcat-port", 1, 65535), default=None, metavar="PORT",
+                   help="TCP port of the live Meshcat (default: Drake's choice, the first free from 7000)")
+
+
+def add_seed(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seed", type=whole_number("--seed", 0), default=None, metavar="N",
+                   help="seed of the image noise and of the random draws (default: the scenario's `seed`)")
+
+
+def add_residual(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--residual", choices=("signed", "paper"), default=None,
+                   help="what the controller drives to zero: 'signed' (s_i, regular root) or 'paper' "
+                        "(Theorem 1's C_i) (default: the scenario's controller.residual)")
+
+
+def begin_run(args: argparse.Namespace, s: Scenario, seed: int | None = None) -> tuple[Path, dict]:
+    """The run's output directory (refused if it holds another run's files, cleared with --force)
+    with scenario.yaml written in it, and the provenance block for its JSON."""
+    out = outputs.prepare_run_dir(args.out, force=getattr(args, "force", False))
+    started = time.time()
+    outputs.write_scenario(out, s)
+    return out, outputs.provenance(getattr(args, "argv", None), s.seed if seed is None else seed, started)
+
+
+def _provenance(s: Scenario, seed: int | None = None) -> dict:
+    """Provenance of a run started from Python (no command line)."""
+    return outputs.provenance(None, s.seed if seed is None else seed, time.time())
 
 
 # ---------------------------------------------------------------------------------------------
-# Experiment + figures + files, callable without argparse (examples, tests)
-def render_and_report(s: Scenario, out_dir) -> dict:
-    """`tanview render`: the initial image with the tracked lights, and the error table."""
+# Experiment + figures + files, callable without argparse (examples, tests). Each writes
+# scenario.yaml and its JSON with `provenance` (given by the CLI; made here when called from Python)
+# and `verdict`, and returns the public JSON with the printable "table".
+def render_and_report(s: Scenario, out_dir, provenance: dict | None = None) -> dict:
+    """`tanview render`: the initial image with the tracked lights (render.png), the per-light
+    error table and render.json."""
     from ..experiments import render
-    return render.render_tracked(s, out_dir)
+    out = outputs.prepare_dir(out_dir)
+    outputs.write_scenario(out, s)
+    report = render.render_tracked(s, out)
+    data = public.render_json(report, render.match_to_truth(report["uv"], report["truth"]))
+    data["verdict"] = public.render_verdict(data)
+    data["provenance"] = provenance or _provenance(s)
+    outputs.write_json(out / "render.json", data)
+    data["table"] = report["table"] + "\n" + public.verdict_table(data["verdict"])
+    return data
 
 
-def reorient_and_report(s: Scenario, out_dir, meshcat=None, replay: bool = True) -> dict:
+def reorient_and_report(s: Scenario, out_dir, meshcat=None, replay: bool = True,
+                        provenance: dict | None = None) -> dict:
     """`tanview reorient`: run Steps 1-8, write summary.json, initial.png, final.png, the report
     figure (report.png) and, with `replay`, the Meshcat replay (replay.html); `meshcat` watches the
     run live (then paced at real time). Returns the summary with a printable "table"."""
     from ..experiments import reorient
     from ..viz import plots
     out = outputs.prepare_dir(out_dir)
-    recorder = None
-    if replay or meshcat is not None:
-        from ..viz.meshcat import Recorder
-        recorder = Recorder(meshcat, record=replay, scenario=s)
+    outputs.write_scenario(out, s)
+    recorder = recorder_for(s, meshcat, replay)
     with progress_bar(1.0, "reorient") as update:
         r = reorient.reorient(s, diagram_hook=None if recorder is None else recorder.hook,
                               before_run=None if recorder is None else recorder.start,
                               after_run=None if recorder is None else (lambda d, ctx: recorder.finish()),
                               realtime_rate=1.0 if meshcat is not None else None, on_progress=update)
+    files = {"scenario_file": "scenario.yaml"}
+    if r.get("_image0") is not None:
+        outputs.write_png(out / "initial.png", r["_image0"])
+        files["initial_image"] = "initial.png"
+    if r.get("_image_final") is not None:
+        outputs.write_png(out / "final.png", r["_image_final"])
+        files["final_image"] = "final.png"
     outputs.save_figure(out / "report.png", plots.run_report(r))
-    files = {"report": "report.png"}
+    files["report"] = "report.png"
     if recorder is not None and replay:
         outputs.write_bytes(out / "replay.html", recorder.static_html().encode())
         files["replay"] = "replay.html"
-    summary = reorient.write_run(r, out, files)
-    summary["table"] = reorient.table(summary, out)
+    summary = public.reorient_json(r)
+    summary.update(files)
+    summary["verdict"] = public.reorient_verdict(summary)
+    summary["provenance"] = provenance or _provenance(s)
+    outputs.write_json(out / "summary.json", summary)
+    summary["table"] = public.reorient_table(summary, out)
     return summary
 
 
-def fig4_and_figures(s: Scenario, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=None) -> dict:
+def fig4_and_figures(s: Scenario, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=None,
+                     provenance: dict | None = None) -> dict:
     """`tanview fig4`: the grids and the run (experiments.fig4.run_fig4, which writes the data),
-    then Figure 4(a),(b) (fig4_ab.png), the valleys (fig4_valleys.png) and (c)-(f) (fig4_cf.png).
-    Returns the key numbers."""
+    then Figure 4(a),(b) (fig4_ab.png), the valleys (fig4_valleys.png) and (c)-(f) (fig4_cf.png);
+    fig4.json gets the verdict and the provenance. Returns the key numbers."""
     from ..experiments import fig4
     from ..viz import fig4_figures
+    out = outputs.prepare_dir(out_dir)
+    outputs.write_scenario(out, s)
     with progress_bar(2 * n * n, "fig4") as update:
-        res = fig4.run_fig4(s, out_dir, n=n, span_deg=span_deg, meshcat=meshcat,
+        res = fig4.run_fig4(s, out, n=n, span_deg=span_deg, meshcat=meshcat,
                             on_progress=lambda done, total: update(done))
-    out = Path(out_dir)
     outputs.save_figure(out / "fig4_ab.png", fig4_figures.figure_surfaces(res.row_aligned))
     outputs.save_figure(out / "fig4_valleys.png", fig4_figures.figure_valleys(res.row_aligned))
     outputs.save_figure(out / "fig4_cf.png", fig4_figures.figure_run(res.run_grid, res.run))
-    return res.key
+    key = dict(res.key)
+    key["verdict"] = public.fig4_verdict(key)
+    key["provenance"] = provenance or _provenance(s)
+    outputs.write_json(out / "fig4.json", key)
+    return key
 
 
 def accuracy_and_figure(s: Scenario, out_dir, runs: int, workers: int, camera: str, noise_px: float, seed: int,
-                        meshcat=None) -> dict:
-    """`tanview accuracy`: the runs (accuracy.json), then Figure 4(j) for run 0 (fig4j.png).
-    Returns the result."""
+                        meshcat=None, provenance: dict | None = None) -> dict:
+    """`tanview accuracy`: the runs (accuracy.json, rewritten in its public form with the verdict
+    and provenance), then Figure 4(j) for run 0 (fig4j.png). Returns the result."""
     from ..experiments import accuracy, fig4
     from ..viz import fig4_figures
+    out = outputs.prepare_dir(out_dir)
+    outputs.write_scenario(out, s)
     with progress_bar(runs, f"accuracy ({camera})") as update:
         done = []
 
         def on_result(rec: dict) -> None:
             done.append(rec)
             update(len(done), f"run {rec['run']}: {rec['joint_error_deg']:.3f} deg")
-        res = accuracy.accuracy_experiment(s, out_dir, n_runs=runs, workers=workers, camera=camera,
+        res = accuracy.accuracy_experiment(s, out, n_runs=runs, workers=workers, camera=camera,
                                            noise_px=noise_px, seed=seed, on_result=on_result, meshcat=meshcat)
+    data = public.accuracy_json(res)
+    data["verdict"] = public.accuracy_verdict(res)
+    data["provenance"] = provenance or _provenance(s, seed)
+    outputs.write_json(out / "accuracy.json", data)
     try:
         g = fig4.goal_grid(s, res["goal_joints_deg"])
-        outputs.save_figure(Path(out_dir) / "fig4j.png", fig4_figures.figure_4j(g, res))
+        outputs.save_figure(out / "fig4j.png", fig4_figures.figure_4j(g, res))
     except Exception as exc:  # the figure is a view of the data; the data is already written
         print(f"tanview: warning: Figure 4(j) not drawn: {exc}")
-    return res
+    data["table"] = public.verdict_table(data["verdict"])
+    return data
+
+
+def _drop_empty_comparison(fig) -> None:
+    """explore.png without a comparison (--comparison 0): its two comparison panels (the right
+    column, and the twin axis on it) would be empty, so they go and the tangential column takes
+    the figure's width."""
+    axes = [ax for ax in fig.axes if ax.get_subplotspec() is not None]
+    right = [ax for ax in axes if ax.get_subplotspec().colspan.start == 1 and ax.get_subplotspec().colspan.stop == 2]
+    left = [ax for ax in axes if ax.get_subplotspec().colspan.start == 0 and ax.get_subplotspec().colspan.stop == 1]
+    for ax in right:
+        fig.delaxes(ax)
+    for ax in left:
+        spec = ax.get_subplotspec()
+        ax.set_subplotspec(spec.get_gridspec()[spec.rowspan.start, :])
 
 
 def explore_and_figures(s: Scenario, out_dir, range_deg: float = 60.0, comparison_deg: float = 10.0,
-                        sample_every: int = 3, meshcat=None, camera=None, replay: bool = True) -> dict:
+                        sample_every: int = 3, meshcat=None, camera=None, replay: bool = True,
+                        provenance: dict | None = None) -> dict:
     """`tanview explore`: re-orientation, the tangential motion and the comparison, their analysis,
-    explore.json, the figures and (with `replay`) replay.html. Returns what write_outputs wrote."""
+    explore.json (with the verdict and provenance), the figures and (with `replay`) replay.html.
+    Returns what was written to explore.json, with the printable "table"."""
     from ..experiments import explore
     out = outputs.prepare_dir(out_dir)
-    recorder = None
-    if replay or meshcat is not None:
-        from ..viz.meshcat import Recorder
-        recorder = Recorder(meshcat, record=replay, scenario=s)
+    outputs.write_scenario(out, s)
+    recorder = recorder_for(s, meshcat, replay)
     with progress_bar(1.0, "explore") as update:
         res = explore.run_explore(s, range_deg=range_deg, comparison_deg=comparison_deg, sample_every=sample_every,
                                   on_progress=update, camera=camera,
@@ -181,66 +325,84 @@ def explore_and_figures(s: Scenario, out_dir, range_deg: float = 60.0, compariso
         res["_replay_html"] = recorder.static_html()
     # write_outputs writes explore.json and replay.html and, until explore's figures move to
     # viz/explore_figures.py, explore.png and curvature.png (experiments/explore.py's figure functions).
-    return explore.write_outputs(res, out)
+    data = explore.write_outputs(res, out)
+    if comparison_deg <= 0 and res.get("samples"):
+        fig = explore.figure_stationarity(res)
+        _drop_empty_comparison(fig)
+        outputs.save_figure(out / "explore.png", fig)
+    data["scenario_file"] = "scenario.yaml"
+    data["verdict"] = public.explore_verdict(data, comparison_deg)
+    data["provenance"] = provenance or _provenance(s)
+    outputs.write_json(out / "explore.json", data)
+    data["table"] = public.verdict_table(data["verdict"])
+    return data
 
 
 # ---------------------------------------------------------------------------------------------
-# argparse handlers
+# argparse handlers: check everything that can be known before a run, then prepare --out.
 def cmd_render(args: argparse.Namespace) -> int:
-    report = render_and_report(scenario_from(args), args.out)
+    s = scenario_from(args)
+    out, prov = begin_run(args, s)
+    report = render_and_report(s, out, provenance=prov)
     print(report["table"])
     return 0
 
 
 def cmd_reorient(args: argparse.Namespace) -> int:
     s = scenario_from(args)
-    summary = reorient_and_report(s, args.out, meshcat=meshcat_from(args), replay=not args.no_replay)
+    out, prov = begin_run(args, s)
+    summary = reorient_and_report(s, out, meshcat=meshcat_from(args), replay=not args.no_replay, provenance=prov)
     print(summary["table"])
     return 0 if summary["converged"] else 1
 
 
 def cmd_fig4(args: argparse.Namespace) -> int:
-    if args.grid < 3 or args.grid % 2 == 0:
-        raise UsageError("--grid must be an odd number >= 3 (the initial pose is the centre)")
-    if not 0 < args.span <= 60:
-        raise UsageError("--span must be in (0, 60] degrees")
     s = scenario_from(args)
-    key = fig4_and_figures(s, args.out, n=args.grid, span_deg=args.span, meshcat=meshcat_from(args))
-    print(json.dumps({k: key[k] for k in ("norm_at_initial_pose", "norm_at_initial_over_max", "min_at_joints_deg",
-                                          "initial_joints_deg")}, indent=1))
-    print(f"outputs in {args.out}")
+    out, prov = begin_run(args, s)
+    key = fig4_and_figures(s, out, n=args.grid, span_deg=args.span, meshcat=meshcat_from(args), provenance=prov)
+    print(f"|C| at the initial pose {key['norm_at_initial_pose']:.3e}, over the grid max "
+          f"{key['norm_at_initial_over_max']:.3e}; grid minimum at joints 5, 6 = "
+          + ", ".join(f"{q:.2f}" for q in key["min_at_joints_deg"]) + " deg")
+    print(public.verdict_table(key["verdict"]))
+    print(f"outputs in {out}")
     return 0
 
 
 def cmd_accuracy(args: argparse.Namespace) -> int:
-    if args.noise_px < 0:
-        raise UsageError("--noise-px must be >= 0")
     s = scenario_from(args)
-    res = accuracy_and_figure(s, args.out, args.runs, args.workers, args.camera, args.noise_px,
-                              s.seed if args.seed is None else args.seed, meshcat=meshcat_from(args))
-    print(json.dumps(res["summary"], indent=1))
-    print(f"outputs in {args.out}")
-    return 0 if res["summary"]["converged_fraction"] == 1.0 else 1
+    seed = s.seed if args.seed is None else args.seed
+    out, prov = begin_run(args, s, seed=seed)
+    res = accuracy_and_figure(s, out, args.runs, args.workers, args.camera, args.noise_px, seed,
+                              meshcat=meshcat_from(args), provenance=prov)
+    summ = res["summary"]
+    print(f"{summ['runs']} runs ({args.camera}, residual {res['residual']}): joint error median "
+          f"{summ['median_joint_error_deg']:.3f} deg, max {summ['max_joint_error_deg']:.3f} deg; tangent-plane error "
+          f"median {summ['median_tangent_plane_error_deg']:.3f} deg; median {summ['median_control_updates']:g} "
+          f"updates; {summ['wall_time_s']:.1f} s")
+    print(res["table"])
+    print(f"outputs in {out}")
+    return 0 if summ["converged_fraction"] == 1.0 else 1
 
 
 def explore_scenario(args: argparse.Namespace) -> Scenario:
     """The scenario with --point / --tangent-angle / --line applied (they override contour_point)."""
     from ..sim.scenario_checks import check_scenario
-    if not 0 < args.range <= 180:
-        raise UsageError("--range must be in (0, 180] degrees")
-    if not 0 <= args.comparison <= 45:
-        raise UsageError("--comparison must be in [0, 45] degrees")
     s = scenario_from(args)
     cp = s.contour_point
-    if args.point is not None:
-        cp.mode, cp.point_px = "image_point", _numbers(args.point, 2, "--point")
-    elif args.tangent_angle is not None:
-        if not np.isfinite(args.tangent_angle):
-            raise UsageError("--tangent-angle must be a finite angle in degrees")
+    w, h = s.camera.width, s.camera.height
+    for option, text in (("--point", args.point), ("--line", args.line)):
+        if text is None:
+            continue
+        vals = _numbers(text, 2 if option == "--point" else 3, option)
+        if not (0 <= vals[0] <= w - 1 and 0 <= vals[1] <= h - 1):
+            raise UsageError(f"{option} {vals[0]:g},{vals[1]:g} is outside the {w}x{h} image "
+                             f"(x in [0, {w - 1}], y in [0, {h - 1}] pixels)")
+        if option == "--point":
+            cp.mode, cp.point_px = "image_point", vals
+        else:
+            cp.mode, cp.point_px, cp.tangent_angle_deg = "image_line", vals[:2], vals[2]
+    if args.tangent_angle is not None:
         cp.mode, cp.tangent_angle_deg = "tangent_angle", float(args.tangent_angle)
-    elif args.line is not None:
-        x, y, a = _numbers(args.line, 3, "--line")
-        cp.mode, cp.point_px, cp.tangent_angle_deg = "image_line", [x, y], a
     return check_scenario(s)
 
 
@@ -255,60 +417,65 @@ def cmd_explore(args: argparse.Namespace) -> int:
         explore.check_contour_point(s, camera=cam)
     except contour_point.ContourError as exc:
         raise UsageError(f"contour point: {exc}") from None
-    data = explore_and_figures(s, args.out, args.range, args.comparison, args.sample_every, meshcat_from(args),
-                               cam, replay=not args.no_replay)
-    summ = data.get("summary", {})
+    out, prov = begin_run(args, s)
+    data = explore_and_figures(s, out, args.range, args.comparison, args.sample_every, meshcat_from(args),
+                               cam, replay=not args.no_replay, provenance=prov)
     if not data.get("converged"):
-        print(f"re-orientation failed: {data.get('reason', '')}")
-        print(f"outputs in {args.out}")
+        print(f"re-orientation failed: {public.short_reason(data.get('reason'))}")
+        print(f"outputs in {out}")
         return 1
-    keys = ("max_rim_angle_deg", "max_abs_silhouette_distance_px", "triangulation_rms_px",
-            "comparison_max_rim_angle_deg", "range_clipped")
-    shown = {k: summ.get(k) for k in keys}
-    ce = summ.get("curvature_error", {})
-    shown["curvature_error_median_max"] = [ce.get("median_abs_rel"), ce.get("max_abs_rel")]
-    pk = summ.get("curvature_peak_turntable_deg", {})
-    shown["curvature_peak_in_range_deg_measured_predicted"] = [(pk.get("measured") or {}).get("model_max_deg"),
-                                                               (pk.get("predicted") or {}).get("model_max_deg")]
-    shown["curvature_peak_full_turn_deg_measured_predicted"] = [
-        (pk.get("measured") or {}).get("model_peak_over_full_turn_deg"),
-        (pk.get("predicted") or {}).get("model_peak_over_full_turn_deg")]
-    print(json.dumps(outputs._jsonable(shown), indent=1))
-    print(f"outputs in {args.out}")
+    summ = data.get("summary", {})
+    pk = summ.get("curvature_peak_turntable_deg") or {}
+    peak = [(pk.get(k) or {}).get("model_peak_over_full_turn_deg") for k in ("measured", "predicted")]
+    if all(v is not None for v in peak):
+        print(f"largest apparent curvature over a full turn at turntable {peak[0]:.1f} deg (measured fit), "
+              f"{peak[1]:.1f} deg (predicted)")
+    if summ.get("range_clipped"):
+        print("the turntable range was clipped by joint 4's limits")
+    print(data["table"])
+    print(f"outputs in {out}")
     return 0
 
 
 # ---------------------------------------------------------------------------------------------
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register render, reorient, fig4, accuracy and explore with their options."""
-    p = sub.add_parser("render", help="render the nominal image with tracked lights")
+    p = sub.add_parser("render", help="render the initial image (the scenario's initial pose) with the tracked "
+                                      "lights and their error against the true projections")
     add_common(p, "out/render")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("reorient", help="run the Object Re-Orientation Strategy (Steps 1-8)")
     add_common(p, "out/reorient")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--residual", choices=("signed", "paper"), default=None)
-    p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
+    add_seed(p)
+    add_residual(p)
+    p.add_argument("--no-replay", action="store_true", help="do not write replay.html (default: write it)")
     add_meshcat(p)
     p.set_defaults(func=cmd_reorient)
 
     p = sub.add_parser("fig4", help="Figure 4(a)-(f): C1, C2 over joints 5 and 6, and one run over them")
     add_common(p, "out/fig4")
-    p.add_argument("--grid", type=_positive_int, default=41, help="grid points per joint (default 41)")
-    p.add_argument("--span", type=float, default=20.0, help="grid half-width in degrees (default 20)")
+    p.add_argument("--grid", type=whole_number("--grid", 3, 201, odd=True, why=" (the initial pose is the centre)"),
+                   default=41, metavar="N", help="grid points per joint, odd (default: 41)")
+    p.add_argument("--span", type=real_number("--span", 0.0, 60.0, low_open=True, unit="degrees"), default=20.0,
+                   metavar="DEG", help="grid half-width on joints 5 and 6, in degrees, in (0, 60] (default: 20)")
     add_meshcat(p)
     p.set_defaults(func=cmd_fig4)
 
     p = sub.add_parser("accuracy", help="re-orientation accuracy from random starts (Figure 4(g)-(j))")
     add_common(p, "out/accuracy")
-    p.add_argument("--runs", type=_positive_int, default=20)
-    p.add_argument("--workers", type=_positive_int, default=1)
-    p.add_argument("--residual", choices=("paper", "signed"), default=None)
-    p.add_argument("--camera", choices=("rendered", "projected"), default="rendered")
-    p.add_argument("--noise-px", type=float, default=0.05,
-                   help="pixel noise of --camera projected (default: the rendered tracker's measured error)")
-    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--runs", type=whole_number("--runs", 1), default=20, metavar="N",
+                   help="number of runs from random starts (default: 20)")
+    p.add_argument("--workers", type=whole_number("--workers", 1), default=1, metavar="K",
+                   help="worker processes; results do not depend on it (default: 1)")
+    add_residual(p)
+    p.add_argument("--camera", choices=("rendered", "projected"), default="rendered",
+                   help="'rendered': tracked lights in rendered images; 'projected': the true projections plus "
+                        "--noise-px of noise, no rendering (default: rendered)")
+    p.add_argument("--noise-px", type=real_number("--noise-px", 0.0, unit="pixels"), default=0.05, metavar="PX",
+                   help="pixel noise (standard deviation) of --camera projected, in pixels, >= 0 "
+                        "(default: 0.05, the rendered tracker's measured error)")
+    add_seed(p)
     add_meshcat(p)
     p.set_defaults(func=cmd_accuracy)
 
@@ -317,18 +484,22 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     add_common(p, "out/explore")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--point", metavar="X,Y", default=None,
-                   help="p: the contour point nearest this image location (pixels; snapped to the silhouette)")
-    g.add_argument("--tangent-angle", metavar="DEG", type=float, default=None,
-                   help="p: the smooth contour point whose tangent has this angle (deg, 0 = image row, + down-right)")
+                   help="p: the contour point nearest this image location (pixels, inside the image; snapped to "
+                        "the silhouette) (default: the scenario's contour_point)")
+    g.add_argument("--tangent-angle", metavar="DEG", type=real_number("--tangent-angle", unit="degrees"), default=None,
+                   help="p: the smooth contour point whose tangent has this angle (degrees, 0 = image row, "
+                        "+ down-right) (default: the scenario's contour_point)")
     g.add_argument("--line", metavar="X,Y,DEG", default=None,
-                   help="the plane whose image is the line through (X, Y) at DEG (no contour needed)")
-    p.add_argument("--range", type=float, default=60.0, metavar="DEG",
-                   help="turntable (joint 4) range either side of its restored value "
-                        "(default 60; clipped by the limits)")
-    p.add_argument("--comparison", type=float, default=10.0, metavar="DEG",
-                   help="joint 5 range either side for the comparison (default 10; 0 = none)")
-    p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
-    p.add_argument("--sample-every", type=_positive_int, default=3, metavar="N",
-                   help="analyse every N-th camera frame (default 3)")
+                   help="the plane whose image is the line through (X, Y) (pixels) at DEG (degrees); no contour "
+                        "needed (default: the scenario's contour_point)")
+    p.add_argument("--range", type=real_number("--range", 0.0, 180.0, low_open=True, unit="degrees"), default=60.0,
+                   metavar="DEG", help="turntable (joint 4) range either side of its restored value, in degrees, "
+                                       "in (0, 180] (default: 60; clipped by the joint limits)")
+    p.add_argument("--comparison", type=real_number("--comparison", 0.0, 45.0, unit="degrees"), default=10.0,
+                   metavar="DEG", help="joint 5 range either side for the comparison, in degrees, in [0, 45] "
+                                       "(default: 10; 0 = no comparison)")
+    p.add_argument("--no-replay", action="store_true", help="do not write replay.html (default: write it)")
+    p.add_argument("--sample-every", type=whole_number("--sample-every", 1), default=3, metavar="N",
+                   help="analyse every N-th camera frame (default: 3)")
     add_meshcat(p)
     p.set_defaults(func=cmd_explore)

@@ -1,6 +1,9 @@
-"""`tanview`: the command line. Exit codes: 0 success, 1 the strategy failed, 2 bad input.
-Bad input prints one line naming the problem, never a traceback."""
+"""`tanview`: the command line. Exit codes: 0 success, 1 the strategy failed, 2 bad input,
+130 interrupted (Ctrl-C). Bad input prints one line naming the problem, never a traceback, and
+writes nothing. Every run writes, beside its results, the resolved scenario (scenario.yaml) and a
+`provenance` and a `verdict` block in its JSON (docs/outputs.md)."""
 import argparse
+import re
 import sys
 
 from ..experiments.outputs import OutputError
@@ -9,9 +12,24 @@ from . import commands, scenario_command
 from .errors import UsageError
 
 
+def user_message(message: str) -> str:
+    """argparse's message in the user's terms: "argument --runs: --runs must be ..." loses its
+    prefix, and "invalid choice: 'x' (choose from 'a', 'b')" names the option and its values."""
+    m = re.match(r"argument ([^:]+): (.*)$", message, re.S)
+    if not m:
+        return message
+    option, text = m.group(1).split("/")[-1], m.group(2)
+    if text.startswith(option):
+        return text
+    choice = re.match(r"invalid choice: (.*) \(choose from (.*)\)$", text)
+    if choice:
+        return f"{option} must be one of {choice.group(2).replace(chr(39), '')}, got {choice.group(1)}"
+    return f"{option}: {text}"
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):
-        raise UsageError(message)
+        raise UsageError(user_message(message))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)  # for the outputs' provenance
         if not getattr(args, "func", None):
             parser.print_help()
             return 2

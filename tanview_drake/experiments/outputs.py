@@ -86,3 +86,95 @@ def save_figure(path, fig) -> Path:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     return write_bytes(path, buf.getvalue())
+
+
+# ---------------------------------------------------------------------------------------------
+# One run per output directory, and where each run came from (issue 13: reproducible outputs)
+
+#: Every file a `tanview` command writes into its --out directory (glob patterns), and the hidden
+#: temporary names `_atomic` uses while writing them. `--force` clears exactly these, nothing else.
+RUN_FILES = ("scenario.yaml", "render.png", "render.json", "summary.json", "initial.png", "final.png",
+             "report.png", "replay.html", "fig4.json", "fig4_*.npz", "fig4_*.png", "accuracy.json", "fig4j.png",
+             "explore.json", "explore.png", "curvature.png")
+
+
+def run_files(path: str | Path) -> list[Path]:
+    """The files in `path` that a `tanview` run wrote (RUN_FILES, and their leftover temporaries)."""
+    p = Path(path)
+    if not p.is_dir():
+        return []
+    found = set()
+    for pattern in RUN_FILES:
+        found.update(f for f in p.glob(pattern) if f.is_file())
+        found.update(f for f in p.glob(f".{pattern}.*") if f.is_file())
+    return sorted(found)
+
+
+def prepare_run_dir(path: str | Path, force: bool = False) -> Path:
+    """The output directory of a new run (created if missing). A directory that holds another run's
+    files is refused, so that a run never leaves them beside its own, unless `force`: then those
+    files (run_files) are deleted and every other file is left alone."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"output path exists and is not a directory: {p}")
+    stale = run_files(p)
+    if stale and not force:
+        names = ", ".join(f.name for f in stale[:4]) + (", ..." if len(stale) > 4 else "")
+        raise OutputError(f"--out {p} holds another run's files ({names}); choose another directory "
+                          f"or add --force to delete them")
+    p = prepare_dir(p)
+    for f in stale:
+        try:
+            f.unlink()
+        except FileNotFoundError:
+            pass
+        except OSError as exc:
+            raise OutputError(f"cannot delete {f} (--force): {exc.strerror}") from None
+    return p
+
+
+def versions() -> dict[str, str | None]:
+    """The versions a run's figures depend on: this package, Drake, Python, numpy (and OpenCV,
+    whose rendering-free image processing the tracker uses)."""
+    import platform
+    from importlib import metadata
+
+    def dist(name: str) -> str | None:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return None
+    import cv2
+    return {"tanview_drake": dist("tanview_drake"), "drake": dist("drake"), "python": platform.python_version(),
+            "numpy": np.__version__, "opencv": cv2.__version__, "platform": platform.platform()}
+
+
+def provenance(argv: list[str] | None, seed: int | None, started: float) -> dict:
+    """The `provenance` block of a command's JSON: its command line (`argv` as given to `tanview`,
+    None when called from Python), the versions, the seed and the start time (`started`: a
+    `time.time()`), so that a result can be traced back and re-run (with the `scenario.yaml` beside it)."""
+    import datetime
+    import shlex
+    import sys
+    return {
+        "command_line": None if argv is None else shlex.join(["tanview", *argv]),
+        "argv": None if argv is None else list(argv),
+        "cwd": os.getcwd(),
+        "versions": versions(),
+        "seed": seed,
+        "started_utc": datetime.datetime.fromtimestamp(started, datetime.timezone.utc).isoformat(timespec="seconds"),
+        "python_executable": sys.executable,
+        "scenario_file": "scenario.yaml",
+    }
+
+
+def write_scenario(out: str | Path, s) -> Path:
+    """scenario.yaml: the resolved scenario of the run (every key, as `tanview scenario --show`),
+    loadable with `--scenario` to run it again."""
+    from ..sim.scenario import dump_scenario
+    text = "# The resolved scenario of this run; `--scenario` loads it again.\n" + dump_scenario(s)
+    return write_bytes(Path(out) / "scenario.yaml", text.encode())
+
+
+def read_json(path: str | Path) -> dict:
+    return json.loads(Path(path).read_text())

@@ -168,6 +168,28 @@ def _show_image(ax, img, title, point=None, tangent=None, row_line=False, box=No
         ax.text(0.01, 0.01, f"crop of the {w}x{h} image", color="0.75", fontsize=7, transform=ax.transAxes)
 
 
+def report_title(result: dict, width: int = 110) -> str:
+    """The run report's title: the outcome (a failure's reason as its first sentence, wrapped to
+    `width` characters so that the figure keeps its width) and the key numbers; the rod angle only
+    when the contour point is the head top, where the rod is a 3-D marker of T_p(S)."""
+    import textwrap
+    err = result.get("tangent_plane_error_deg")
+    err = float("nan") if err is None else err
+    if result.get("converged"):
+        status = "converged"
+    else:
+        reason = " ".join(str(result.get("reason") or "").split()).split(". ")[0].rstrip(".")
+        status = "not converged" + (f" ({textwrap.shorten(reason, 3 * width, placeholder=' ...')})" if reason else "")
+    numbers = f"tangent-plane error {err:.2f} deg (ground truth)"
+    rod = result.get("rod_angle_deg")
+    if rod is not None and (result.get("tangent_fit") or {}).get("mode", "head_top") == "head_top":
+        numbers += f", rod marker angle {rod:.2f} deg"
+    t_sim = float(result.get("sim_time_s", 0.0))
+    numbers += f", {result.get('control_updates', 0)} control updates, {t_sim:.1f} s simulated"
+    lines = textwrap.wrap(f"Object re-orientation: {status}", width) + textwrap.wrap(numbers, width)
+    return "\n".join(lines)
+
+
 def run_report(result: dict) -> Figure:
     """One run on one figure: the initial and final camera images with the contour point, the
     control vector (C1, C2 and |s1|, |s2|, log axis) and joints 4-6 against time, phases shaded."""
@@ -227,13 +249,7 @@ def run_report(result: dict) -> Figure:
         if t_end > 0:
             axc.set_xlim(0.0, t_end)
 
-        err = result.get("tangent_plane_error_deg", float("nan"))
-        rod = result.get("rod_angle_deg", float("nan"))
-        status = "converged" if result.get("converged") else f"not converged ({result.get('reason', '')})"
-        fig.suptitle(f"Object re-orientation: {status}\n"
-                     f"tangent-plane error {err:.2f} deg (ground truth), rod angle {rod:.2f} deg, "
-                     f"{result.get('control_updates', 0)} control updates, {t_end:.1f} s simulated",
-                     fontsize=10.5)
+        fig.suptitle(report_title(result), fontsize=10.5)
     return fig
 
 

@@ -1,0 +1,289 @@
+"""What the CLI writes and prints: each command's result turned into its public JSON (degrees, or
+keys that name their unit; named fields instead of bare rows; documented in docs/outputs.md), and
+its verdict against the README's targets (a short table, ✓/✗ with the number and unit).
+
+The conversion is done here, at the JSON boundary, so that the run code keeps its own units
+(radians inside the supervisor and the controller)."""
+from __future__ import annotations
+
+import math
+import textwrap
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+# The README's Results targets (the figures there are measured at 640x480).
+REORIENT_TARGETS = {"tangent_plane_error_deg": 0.3, "control_updates": 15, "rod_angle_deg": 0.5}
+ACCURACY_TARGETS = {"median_joint_error_deg": 0.1, "max_joint_error_deg": 0.5}
+EXPLORE_TARGETS = {"max_rim_angle_deg": 0.5, "max_abs_silhouette_distance_px": 1.0, "curvature_error_percent": 10.0,
+                   "comparison_max_rim_angle_deg": 5.0}
+FIG4_TARGETS = {"norm_at_initial_over_max": 1e-3}
+RENDER_TARGETS = {"rms_px": 0.15}
+
+# Step 8's record (the supervisor's, in radians): the joint-4 angles it holds, and what becomes of
+# them in the JSON. Its other keys (rms_px, final_rms_px, final_image_rotation_deg) already name
+# their unit and pass through.
+STEP8_RADIANS = {"q4_lo": "q4_lo_deg", "q4_hi": "q4_hi_deg", "coarse_q4": "coarse_q4_deg", "q4": "q4_deg",
+                 "q4_restored": "q4_restored_deg", "minima": "minima_q4_deg"}
+
+
+def short_reason(reason: str | None, width: int = 100) -> str:
+    """A failure reason as one short line (its first sentence, cut at `width` characters); the full
+    text stays in the JSON's `reason`."""
+    text = " ".join(str(reason or "").split())
+    first = text.split(". ")[0].rstrip(".")
+    return textwrap.shorten(first, width=width, placeholder=" ...") if first else ""
+
+
+# ---------------------------------------------------------------------------------------------
+# Verdicts
+@dataclass(frozen=True)
+class Check:
+    """One line of a verdict: `name` measured `value` (in `unit`) against `target` (text such as
+    "<= 0.3"); `passed` None marks a line shown for information, not part of the verdict."""
+    name: str
+    value: float | bool | str | None
+    unit: str
+    target: str
+    passed: bool | None
+
+
+def _le(name: str, value, limit: float, unit: str) -> Check:
+    ok = value is not None and math.isfinite(float(value)) and float(value) <= limit
+    return Check(name, value, unit, f"<= {_fmt(limit, unit)}", bool(ok))
+
+
+def _gt(name: str, value, limit: float, unit: str) -> Check:
+    ok = value is not None and math.isfinite(float(value)) and float(value) > limit
+    return Check(name, value, unit, f"> {_fmt(limit, unit)}", bool(ok))
+
+
+def verdict(checks: Iterable[Check], note: str = "") -> dict:
+    """The `verdict` block of a JSON: `passed` (every counted check met) and one entry per check."""
+    checks = list(checks)
+    counted = [c for c in checks if c.passed is not None]
+    return {"passed": bool(counted) and all(c.passed for c in counted),
+            "checks": [{"name": c.name, "value": c.value, "unit": c.unit, "target": c.target, "passed": c.passed}
+                       for c in checks],
+            "note": note}
+
+
+def _fmt(value, unit: str) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, str):
+        return value
+    v = float(value)
+    if not math.isfinite(v):
+        return "n/a"
+    text = f"{v:.3g}" if (abs(v) < 1e-2 and v != 0) or abs(v) >= 1e4 else f"{v:.3f}".rstrip("0").rstrip(".")
+    if float(value).is_integer() and unit in ("", "updates", "runs"):
+        text = str(int(v))
+    return f"{text}{'°' if unit == 'deg' else (' ' + unit if unit else '')}"
+
+
+def verdict_table(v: dict, title: str = "verdict") -> str:
+    """The printable verdict: one row per check (✓ met, ✗ missed, · for information)."""
+    marks = {True: "✓", False: "✗", None: "·"}
+    rows = [(c["name"], _fmt(c["value"], c["unit"]), c["target"] or "-", marks[c["passed"]]) for c in v["checks"]]
+    w0 = max([len(r[0]) for r in rows] + [5])
+    w1 = max([len(r[1]) for r in rows] + [8])
+    lines = [f"{title}: {'all targets met' if v['passed'] else 'targets missed'}"]
+    lines += [f"  {mark} {name:<{w0}}  {val:>{w1}}   target {target}" for name, val, target, mark in rows]
+    if v.get("note"):
+        lines += textwrap.wrap(v["note"], width=100, initial_indent="  ", subsequent_indent="  ")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# reorient: summary.json
+SUMMARY_KEYS = ("converged", "phase", "reason", "phases", "control_updates", "sim_time_s", "wall_time_s",
+                "residual", "final_joints_deg", "final_C", "final_s", "tangent_plane_error_deg",
+                "rim_angle_deg", "rod_angle_deg", "initial_tangent_plane_error_deg", "tangent_fit", "step8",
+                "q0_deg", "p_object_m", "history")
+
+
+def measures_rod(r: dict) -> bool:
+    """The rod is a 3-D marker in the tangent plane at the very top of the head: its angle in the
+    final image measures something only when the contour point is the head top."""
+    return (r.get("tangent_fit") or {}).get("mode", "head_top") == "head_top"
+
+
+def _deg(x):
+    if isinstance(x, dict):
+        return {k: _deg(v) for k, v in x.items()}
+    return None if x is None else float(np.degrees(x))
+
+
+def step8_public(step8: dict | None) -> dict:
+    """Step 8's record with its joint-4 angles in degrees (keys renamed *_deg)."""
+    return {STEP8_RADIANS.get(k, k): (_deg(v) if k in STEP8_RADIANS else v) for k, v in (step8 or {}).items()}
+
+
+def history_public(history: Sequence[Sequence[float]]) -> list[dict]:
+    """The supervisor's control-update rows (t, y1, y2, q5, q6 in s and rad) as named fields in
+    seconds and degrees: y is the control vector the controller drove (s or C, see `residual`)."""
+    return [{"t_s": float(h[0]), "y1": float(h[1]), "y2": float(h[2]), "q5_deg": float(np.degrees(h[3])),
+             "q6_deg": float(np.degrees(h[4]))} for h in history or []]
+
+
+def phases_public(phases: Sequence[dict]) -> list[dict]:
+    return [{"name": p["name"], "start_s": p.get("start"), "end_s": p.get("end")} for p in phases or []]
+
+
+def reorient_json(r: dict, files: dict[str, str] | None = None) -> dict:
+    """summary.json: a run_reorientation result in degrees and seconds with named fields (see
+    docs/outputs.md), `files` (e.g. {"report": "report.png"}) listing the files written beside it."""
+    out = {k: r.get(k) for k in SUMMARY_KEYS}
+    out["reason_short"] = short_reason(r.get("reason"))
+    out["phases"] = phases_public(r.get("phases"))
+    out["history"] = history_public(r.get("history"))
+    out["step8"] = step8_public(r.get("step8"))
+    if not measures_rod(r):
+        out["rod_angle_deg"] = None
+    out["files"] = dict(files or {})
+    return out
+
+
+def reorient_verdict(summary: dict) -> dict:
+    checks = [Check("converged", bool(summary.get("converged")), "", "yes", bool(summary.get("converged"))),
+              _le("tangent-plane error (ground truth)", summary.get("tangent_plane_error_deg"),
+                  REORIENT_TARGETS["tangent_plane_error_deg"], "deg"),
+              _le("control updates", summary.get("control_updates"), REORIENT_TARGETS["control_updates"], "updates")]
+    if summary.get("rod_angle_deg") is not None:
+        rod = summary["rod_angle_deg"]
+        checks.append(Check("rod angle (3-D marker at the head top)", rod, "deg",
+                            f"<= {REORIENT_TARGETS['rod_angle_deg']:g}° (a marker: not counted)", None))
+    return verdict(checks, note="" if summary.get("converged") else f"reason: {short_reason(summary.get('reason'))}")
+
+
+def reorient_table(summary: dict, out) -> str:
+    """What `tanview reorient` prints: the run in a few lines, then its verdict."""
+    phases = " -> ".join(f"{p['name']}@{p['start_s']:.1f}s" for p in summary["phases"])
+    fj = summary.get("final_joints_deg") or [math.nan] * 6
+    fc = summary.get("final_C") or [math.nan, math.nan]
+    rows = [
+        f"converged               {summary['converged']}" + ("" if summary["converged"]
+                                                              else f"  ({summary['reason_short']})"),
+        f"phases                  {phases}",
+        f"control updates         {summary['control_updates']}",
+        f"residual                {summary['residual']}",
+        "final joints 4-6 (deg)  " + "  ".join(f"{q:8.3f}" for q in fj[3:]),
+        f"final C1, C2            {fc[0]:.3e}  {fc[1]:.3e}",
+        f"tangent-plane error     {summary['tangent_plane_error_deg']:.3f} deg (ground truth, evaluation only)",
+    ]
+    if summary.get("rod_angle_deg") is not None:
+        rows.append(f"rod angle               {summary['rod_angle_deg']:.3f} deg "
+                    "(3-D marker at the head top, from the final image)")
+    rows += [f"sim / wall time         {summary['sim_time_s']:.1f} s / {summary['wall_time_s']:.1f} s",
+             f"outputs                 {out}", verdict_table(summary["verdict"])]
+    return "\n".join(rows)
+
+
+# ---------------------------------------------------------------------------------------------
+# render: render.json
+def render_json(report: dict, model_index: Sequence[int]) -> dict:
+    """render.json: the `render` table as named fields, one entry per tracked light."""
+    uv, valid, err = np.asarray(report["uv"]), np.asarray(report["valid"]), np.asarray(report["error_px"])
+    lights = [{"light": i, "model_light": int(model_index[i]), "u_px": float(uv[i, 0]), "v_px": float(uv[i, 1]),
+               "valid": bool(valid[i]), "error_px": float(err[i]) if valid[i] else None} for i in range(len(uv))]
+    return {"lights": lights, "lights_tracked": int(valid.sum()), "n_lights": len(uv),
+            "rms_error_px": report["rms_px"], "image": "render.png"}
+
+
+def render_verdict(data: dict) -> dict:
+    n, k = data["n_lights"], data["lights_tracked"]
+    return verdict([Check("lights tracked", f"{k}/{n}", "", f"{n}/{n}", k == n),
+                    _le("RMS tracking error vs true projection", data["rms_error_px"], RENDER_TARGETS["rms_px"],
+                        "px")], note="target measured at 640x480")
+
+
+# ---------------------------------------------------------------------------------------------
+# accuracy: accuracy.json
+def accuracy_json(res: dict) -> dict:
+    """accuracy.json: run_accuracy's result with each run's joint path as named fields."""
+    out = {k: v for k, v in res.items() if not str(k).startswith("_")}
+    runs = []
+    for rec in res.get("runs", []):
+        rec = dict(rec)
+        rec["reason_short"] = short_reason(rec.get("reason"))
+        rec["path_deg"] = [{"q5_deg": float(p[0]), "q6_deg": float(p[1])} for p in rec.get("path_deg", [])]
+        runs.append(rec)
+    out["runs"] = runs
+    return out
+
+
+def accuracy_verdict(res: dict) -> dict:
+    s = res["summary"]
+    n = s["runs"]
+    conv = round(s["converged_fraction"] * n)
+    return verdict([_le("median joint error (joints 4-6)", s["median_joint_error_deg"],
+                        ACCURACY_TARGETS["median_joint_error_deg"], "deg"),
+                    _le("max joint error (joints 4-6)", s["max_joint_error_deg"],
+                        ACCURACY_TARGETS["max_joint_error_deg"], "deg"),
+                    Check("converged", f"{conv}/{n}", "runs", f"{n}/{n}", conv == n)],
+                   note="targets for the rendered camera and the signed residual")
+
+
+# ---------------------------------------------------------------------------------------------
+# fig4: fig4.json
+def fig4_verdict(key: dict) -> dict:
+    checks = [_le("|C| at the initial pose / grid max", key.get("norm_at_initial_over_max"),
+                  FIG4_TARGETS["norm_at_initial_over_max"], ""),
+              Check("grid minimum at the initial pose", bool(np.allclose(key.get("min_at_joints_deg", [np.nan]),
+                                                                          key.get("initial_joints_deg", [0.0]))),
+                    "", "yes", None)]
+    run = key.get("strategy_run") or {}
+    if run:
+        ok = bool(run.get("converged"))
+        checks.append(Check("strategy run converged", ok, "", "yes", ok))
+    return verdict(checks)
+
+
+# ---------------------------------------------------------------------------------------------
+# explore: explore.json
+def explore_verdict(data: dict, comparison_deg: float) -> dict:
+    """Rim stationarity, silhouette distance and curvature (percent) against the README's targets;
+    the comparison only when it ran (`comparison_deg` > 0)."""
+    if not data.get("converged"):
+        return verdict([Check("re-orientation converged", False, "", "yes", False)],
+                       note=f"reason: {short_reason(data.get('reason'))}")
+    summ = data.get("summary", {})
+    ce = summ.get("curvature_error") or {}
+    pct = None if ce.get("max_abs_rel") is None else 100.0 * ce["max_abs_rel"]
+    med = None if ce.get("median_abs_rel") is None else 100.0 * ce["median_abs_rel"]
+    checks = [_le("rim angle, tangential motion (max, ground truth)", summ.get("max_rim_angle_deg"),
+                  EXPLORE_TARGETS["max_rim_angle_deg"], "deg"),
+              _le("p's projection to the silhouette (max)", summ.get("max_abs_silhouette_distance_px"),
+                  EXPLORE_TARGETS["max_abs_silhouette_distance_px"], "px"),
+              _le("curvature error vs prediction (max)", pct, EXPLORE_TARGETS["curvature_error_percent"], "%"),
+              Check("curvature error vs prediction (median)", med, "%", "", None)]
+    if comparison_deg > 0:
+        checks.append(_gt("rim angle, comparison on joint 5 (max)", summ.get("comparison_max_rim_angle_deg"),
+                          EXPLORE_TARGETS["comparison_max_rim_angle_deg"], "deg"))
+    return verdict(checks, note="targets measured at 640x480, turntable ±60°")
+
+
+# ---------------------------------------------------------------------------------------------
+def key_paths(obj, prefix: str = "") -> set[str]:
+    """Every key of a JSON document as a dotted path, list items as `[]` (e.g. `history[].t_s`);
+    the keys of a mapping whose keys are data (run indices, names of reasons) are `*`."""
+    paths = set()
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            name = "*" if (str(k).lstrip("-").isdigit()) else str(k)
+            p = f"{prefix}.{name}" if prefix else name
+            paths.add(p)
+            paths |= key_paths(v, p)
+    elif isinstance(obj, list):
+        for v in obj:
+            paths |= key_paths(v, prefix + "[]")
+    return paths
+
+
+__all__ = ["Check", "verdict", "verdict_table", "short_reason", "reorient_json", "reorient_verdict",
+           "reorient_table", "render_json", "render_verdict", "accuracy_json", "accuracy_verdict", "fig4_verdict",
+           "explore_verdict", "key_paths", "history_public", "step8_public"]
