@@ -180,3 +180,52 @@ def test_every_number_refuses_nan_and_infinity(key):
             load_scenario(data=text)
         msg = str(info.value)
         assert leaf in msg and "\n" not in msg, msg
+
+
+# Bad command-line arguments (issue 14): one line in the user's terms, exit 2, nothing written.
+BAD_ARGS = [
+    (["accuracy", "--runs", "0"], "--runs must be a whole number >= 1, got 0"),
+    (["accuracy", "--runs", "-3"], "--runs must be a whole number >= 1, got -3"),
+    (["accuracy", "--runs", "2.5"], "--runs must be a whole number >= 1, got 2.5"),
+    (["accuracy", "--workers", "0"], "--workers must be a whole number >= 1, got 0"),
+    (["accuracy", "--camera", "pinhole"], "--camera must be one of rendered, projected, got 'pinhole'"),
+    (["accuracy", "--noise-px", "nan"], "--noise-px must be a finite number of pixels >= 0, got nan"),
+    (["accuracy", "--noise-px", "-0.1"], "--noise-px must be a finite number of pixels >= 0, got -0.1"),
+    (["accuracy", "--residual", "squared"], "--residual must be one of signed, paper, got 'squared'"),
+    (["fig4", "--grid", "1"], "--grid must be an odd whole number >= 3"),
+    (["fig4", "--grid", "4"], "--grid must be an odd whole number >= 3"),
+    (["fig4", "--span", "0"], "--span must be a number of degrees in (0, 60], got 0"),
+    (["fig4", "--span", "90"], "--span must be a number of degrees in (0, 60], got 90"),
+    (["fig4", "--span", "inf"], "--span must be a number of degrees in (0, 60], got inf"),
+    (["reorient", "--seed", "abc"], "--seed must be a whole number >= 0, got abc"),
+    (["reorient", "--meshcat-port", "70000"], "--meshcat-port must be a whole number >= 1 and <= 65535"),
+    (["explore", "--range", "-5"], "--range must be a number of degrees in (0, 180], got -5"),
+    (["explore", "--comparison", "60"], "--comparison must be a number of degrees in [0, 45], got 60"),
+    (["explore", "--sample-every", "0"], "--sample-every must be a whole number >= 1, got 0"),
+    (["explore", "--tangent-angle", "nan"], "--tangent-angle must be a finite number of degrees, got nan"),
+    (["explore", "--point", "5000,5000"], "--point 5000,5000 is outside the 640x480 image"),
+    (["explore", "--point=-1,10"], "--point -1,10 is outside the 640x480 image"),
+    (["explore", "--line", "10,900,0"], "--line 10,900 is outside the 640x480 image"),
+    (["explore", "--point", "nan,3"], "--point takes 2 comma-separated numbers"),
+]
+
+
+@pytest.mark.parametrize("argv,message", BAD_ARGS, ids=[" ".join(a) for a, _ in BAD_ARGS])
+def test_bad_command_line_argument(tmp_path, capsys, argv, message):
+    out = tmp_path / "out"
+    assert cli.main([*argv, "--out", str(out)]) == 2
+    cap = capsys.readouterr()
+    _assert_one_error_line(cap.err, [message])
+    assert "invalid" not in cap.err and "argument" not in cap.err  # argparse's wording, not the user's
+    assert cap.out == ""
+    assert not out.exists()
+
+
+def test_bad_argument_leaves_an_earlier_run_untouched(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "accuracy.json").write_text('{"from": "an earlier run"}')
+    before = _snapshot(out)
+    assert cli.main(["accuracy", "--runs", "0", "--force", "--out", str(out)]) == 2
+    _assert_one_error_line(capsys.readouterr().err, ["--runs"])
+    assert _snapshot(out) == before

@@ -140,3 +140,38 @@ def test_help_lists_every_command(capsys):
     out = capsys.readouterr().out
     for name in ("render", "reorient", "fig4", "accuracy", "explore"):
         assert name in out
+
+
+def _subparsers():
+    import argparse
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices
+
+
+def test_help_of_every_command_explains_every_option(capsys):
+    """Every option of every command has a help text, shown by `tanview CMD --help`; one with a
+    default states it."""
+    import argparse
+    for name, p in _subparsers().items():
+        with pytest.raises(SystemExit) as info:
+            cli.main([name, "--help"])
+        assert info.value.code == 0
+        text = " ".join(capsys.readouterr().out.split())
+        for action in p._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue
+            assert action.help and action.help != argparse.SUPPRESS, f"{name} {action.option_strings}: no help"
+            assert " ".join(action.help.split()) in text, f"{name} {action.option_strings}: help not shown"
+            if action.default not in (None, False) and action.option_strings:
+                assert "default" in action.help, f"{name} {action.option_strings}: default not stated"
+
+
+def test_run_commands_say_what_force_clears(capsys):
+    from tanview_drake.experiments import outputs
+    for name in ("render", "reorient", "fig4", "accuracy", "explore"):
+        with pytest.raises(SystemExit):
+            cli.main([name, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert "--force" in text and "refused" in text and "nothing else" in text
+        assert all(f in text for f in outputs.RUN_FILES)

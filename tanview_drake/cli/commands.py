@@ -112,15 +112,15 @@ def real_number(option: str, low: float = -math.inf, high: float = math.inf, low
             v = math.nan
         ok = math.isfinite(v) and (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
         if not ok:
+            number = f"number of {unit}" if unit else "number"
             if math.isinf(low) and math.isinf(high):
-                want = "a finite number"
+                want = f"a finite {number}"
             elif math.isinf(high):
-                want = f"a finite number {'>' if low_open else '>='} {low:g}"
+                want = f"a finite {number} {'>' if low_open else '>='} {low:g}"
             else:
                 lo = "-inf" if math.isinf(low) else f"{low:g}"
-                hi = "inf" if math.isinf(high) else f"{high:g}"
-                want = f"a number in {'(' if low_open else '['}{lo}, {hi}{')' if high_open else ']'}"
-            raise argparse.ArgumentTypeError(f"{option} must be {want}{' ' + unit if unit else ''}, got {text}")
+                want = f"a {number} in {'(' if low_open else '['}{lo}, {high:g}{')' if high_open else ']'}"
+            raise argparse.ArgumentTypeError(f"{option} must be {want}, got {text}")
         return v
     return parse
 
@@ -325,7 +325,7 @@ def explore_and_figures(s: Scenario, out_dir, range_deg: float = 60.0, compariso
         res["_replay_html"] = recorder.static_html()
     # write_outputs writes explore.json and replay.html and, until explore's figures move to
     # viz/explore_figures.py, explore.png and curvature.png (experiments/explore.py's figure functions).
-    data = explore.write_outputs(res, out)
+    data = public.explore_json(explore.write_outputs(res, out))
     if comparison_deg <= 0 and res.get("samples"):
         fig = explore.figure_stationarity(res)
         _drop_empty_comparison(fig)

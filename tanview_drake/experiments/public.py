@@ -144,7 +144,7 @@ def reorient_json(r: dict, files: dict[str, str] | None = None) -> dict:
     out["step8"] = step8_public(r.get("step8"))
     if not measures_rod(r):
         out["rod_angle_deg"] = None
-    out["files"] = dict(files or {})
+    out.update(files or {})
     return out
 
 
@@ -245,6 +245,24 @@ def fig4_verdict(key: dict) -> dict:
 
 # ---------------------------------------------------------------------------------------------
 # explore: explore.json
+def explore_json(data: dict) -> dict:
+    """explore.json: explore's result with its times named in seconds (`t` -> `t_s`, phases'
+    `start_s`/`end_s`) and Step 8's joint-4 angles in degrees."""
+    out = dict(data)
+    out["phases"] = phases_public(data.get("phases"))
+    if "step8" in data:
+        out["step8"] = step8_public(data.get("step8"))
+    out["samples"] = [_renamed(r, {"t": "t_s"}) for r in data.get("samples") or []]
+    if isinstance(data.get("affine_p"), dict) and "views" in data["affine_p"]:
+        out["affine_p"] = dict(data["affine_p"], views=[_renamed(v, {"t": "t_s"}) for v in data["affine_p"]["views"]])
+    out["reason_short"] = short_reason(data.get("reason"))
+    return out
+
+
+def _renamed(row: dict, names: dict[str, str]) -> dict:
+    return {names.get(k, k): v for k, v in row.items()}
+
+
 def explore_verdict(data: dict, comparison_deg: float) -> dict:
     """Rim stationarity, silhouette distance and curvature (percent) against the README's targets;
     the comparison only when it ran (`comparison_deg` > 0)."""
@@ -274,7 +292,7 @@ def key_paths(obj, prefix: str = "") -> set[str]:
     paths = set()
     if isinstance(obj, dict):
         for k, v in obj.items():
-            name = "*" if (str(k).lstrip("-").isdigit()) else str(k)
+            name = "*" if (str(k).lstrip("-").isdigit() or " " in str(k)) else str(k)
             p = f"{prefix}.{name}" if prefix else name
             paths.add(p)
             paths |= key_paths(v, p)
@@ -286,4 +304,4 @@ def key_paths(obj, prefix: str = "") -> set[str]:
 
 __all__ = ["Check", "verdict", "verdict_table", "short_reason", "reorient_json", "reorient_verdict",
            "reorient_table", "render_json", "render_verdict", "accuracy_json", "accuracy_verdict", "fig4_verdict",
-           "explore_verdict", "key_paths", "history_public", "step8_public"]
+           "explore_json", "explore_verdict", "key_paths", "history_public", "step8_public"]
