@@ -81,5 +81,15 @@ docs: scenario-docs
 scenario-docs: $(STAMP)
 	$(VENV)/bin/tanview scenario --describe --markdown > docs/scenario.md.tmp && mv docs/scenario.md.tmp docs/scenario.md
 
+# The API reference, generated from the docstrings by pdoc (in the `dev` extra) into build/api/
+# (not committed): open build/api/index.html. The LeafSystems' pages list their ports.
+API_MODULES := tanview_drake tanview_drake.core tanview_drake.vision tanview_drake.systems tanview_drake.sim \
+	tanview_drake.evaluation tanview_drake.experiments tanview_drake.viz tanview_drake.cli
+.PHONY: api-docs
+api-docs: $(STAMP)
+	@$(VENV)/bin/python -c "import pdoc" 2>/dev/null || $(VENV)/bin/pip install --quiet -e '.[dev]'
+	rm -rf build/api
+	$(VENV)/bin/pdoc --docformat markdown -o build/api $(API_MODULES)
+
 clean:
 	rm -rf $(VENV) $(OUT)

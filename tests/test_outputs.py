@@ -76,7 +76,8 @@ def test_render_writes_scenario_provenance_and_verdict(tmp_path, tiny, capsys):
     assert prov["seed"] == load_scenario(tiny).seed and re.match(r"\d{4}-\d\d-\d\dT", prov["started_utc"])
     # The verdict is in the JSON and on the terminal, number and target on each line.
     names = [c["name"] for c in data["verdict"]["checks"]]
-    assert "lights tracked" in names and data["verdict"]["passed"] == all(c["passed"] for c in data["verdict"]["checks"])
+    assert "lights tracked" in names
+    assert data["verdict"]["passed"] == all(c["passed"] for c in data["verdict"]["checks"])
     assert "verdict:" in printed and "target <= 0.15 px" in printed
     assert [lt["model_light"] for lt in sorted(data["lights"], key=lambda x: x["model_light"])] == list(range(5))
     assert undocumented(out / "render.json") == set()
@@ -202,7 +203,7 @@ def test_reorient_is_reproduced_from_its_scenario_yaml(tmp_path, caplog):
     assert sa == sb
     # the public form: named rows, degrees, a verdict; and every key documented
     assert set(sa["history"][0]) == {"t_s", "y1", "y2", "q5_deg", "q6_deg"}
-    assert "q4_restored_deg" in sa["step8"] and abs(sa["step8"]["q4_restored_deg"]) > 0.5
+    assert sa["step8"]["q4_deg"] == pytest.approx(sa["final_joints_deg"][3], abs=1.0)  # degrees, not radians
     assert [c["name"] for c in sa["verdict"]["checks"]][:3] == ["converged", "tangent-plane error (ground truth)",
                                                                 "control updates"]
     assert undocumented(a / "summary.json") == set()

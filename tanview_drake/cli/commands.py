@@ -255,6 +255,8 @@ def fig4_and_figures(s: Scenario, out_dir, n: int = 41, span_deg: float = 20.0, 
     outputs.save_figure(out / "fig4_valleys.png", fig4_figures.figure_valleys(res.row_aligned))
     outputs.save_figure(out / "fig4_cf.png", fig4_figures.figure_run(res.run_grid, res.run))
     key = dict(res.key)
+    if "strategy_run" in key and not public.measures_rod(res.run):
+        key["strategy_run"] = dict(key["strategy_run"], rod_angle_deg=None)
     key["verdict"] = public.fig4_verdict(key)
     key["provenance"] = provenance or _provenance(s)
     outputs.write_json(out / "fig4.json", key)
