@@ -153,7 +153,7 @@ def add_common(p: argparse.ArgumentParser, out_default: str) -> None:
 
 def add_meshcat(p: argparse.ArgumentParser) -> None:
     p.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (its URL is printed)")
-    p.add_argument("--meshcat-host", default="localhost",
+    p.add_argument("--meshcat-host", default="localhost", metavar="HOST",
                    help="interface Meshcat listens on (default: localhost; '*' opens it to every interface)")
     p.add_argument("--meshcat-port", type=whole_number("--meshcat-port", 1, 65535), default=None, metavar="PORT",
                    help="TCP port of the live Meshcat (default: Drake's choice, the first free from 7000)")
