@@ -176,7 +176,9 @@ def test_explore_figure_without_comparison_has_no_empty_panels():
         fig.add_subplot(gs[0, j])
         fig.add_subplot(gs[1, j]).twinx()
     fig.add_subplot(gs[2, :])
+    fig.suptitle("rim stationarity (max rim angle 0.25 deg over the turntable motion, n/a deg for joint 5)")
     commands._drop_empty_comparison(fig)
+    assert fig._suptitle.get_text() == "rim stationarity (max rim angle 0.25 deg over the turntable motion)"
     specs = [(ax.get_subplotspec().rowspan, ax.get_subplotspec().colspan) for ax in fig.axes]
     assert len(fig.axes) == 4  # two tangential panels, the twin axis, the time panel
     assert all(c == range(0, 2) for _, c in specs)

@@ -10,6 +10,7 @@ import argparse
 import contextlib
 import logging
 import math
+import re
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -304,6 +305,9 @@ def _drop_empty_comparison(fig) -> None:
     for ax in left:
         spec = ax.get_subplotspec()
         ax.set_subplotspec(spec.get_gridspec()[spec.rowspan.start, :])
+    title = getattr(fig, "_suptitle", None)
+    if title is not None:  # the title's "n/a deg for joint 5": no comparison to quote
+        title.set_text(re.sub(r", [^,()]*for joint 5", "", title.get_text()))
 
 
 def explore_and_figures(s: Scenario, out_dir, range_deg: float = 60.0, comparison_deg: float = 10.0,
