@@ -136,3 +136,14 @@ def test_figures_draw_from_the_json_data(tmp_path):
         assert (tmp_path / "f.png").stat().st_size > 10_000
     assert plt.get_fignums() == before
     assert dataclasses.is_dataclass(res["samples"][0])
+
+
+def test_stationarity_figure_without_a_comparison_has_no_empty_column(tmp_path):
+    res = _synthetic_result()
+    data = explore.write_outputs(res, tmp_path)
+    full = explore_figures.figure_stationarity(data)
+    data["samples"] = [r for r in data["samples"] if r["phase"] != "comparison"]
+    fig = explore_figures.figure_stationarity(data)
+    columns = {ax.get_subplotspec().get_geometry()[1] for ax in fig.axes if ax.get_subplotspec() is not None}
+    assert columns == {1} and len(fig.axes) < len(full.axes)
+    assert "joint 5" not in fig._suptitle.get_text() and "joint 5" in full._suptitle.get_text()

@@ -23,11 +23,13 @@ def figure_stationarity(res: dict) -> Figure:
     tang = [r for r in rows if r["phase"] == "tangential"]
     comp = [r for r in rows if r["phase"] == "comparison"]
     with plots.style():
-        fig = Figure(figsize=(12.0, 10.5))
-        gs = fig.add_gridspec(3, 2, hspace=0.42, wspace=0.42)
-        panels = ((tang, "turntable_deg", "turntable (joint 4) angle from q4r (deg)", "tangential motion"),
-                  (comp, "comparison_deg", "joint 5 angle from its restored value (deg)",
-                   "comparison: joint 5 (not normal to T_p(S))"))
+        # Without a comparison motion (explore --comparison 0) its column would be empty: leave it out.
+        panels = [(tang, "turntable_deg", "turntable (joint 4) angle from q4r (deg)", "tangential motion")]
+        if comp:
+            panels.append((comp, "comparison_deg", "joint 5 angle from its restored value (deg)",
+                           "comparison: joint 5 (not normal to T_p(S))"))
+        fig = Figure(figsize=(6.5 * len(panels) - 1.0, 10.5))
+        gs = fig.add_gridspec(3, len(panels), hspace=0.42, wspace=0.42)
         for j, (rs, xkey, xlabel, what) in enumerate(panels):
             x = _col(rs, xkey)
             ax = fig.add_subplot(gs[0, j])
@@ -78,9 +80,10 @@ def figure_stationarity(res: dict) -> Figure:
             ax3.set_xlim(np.nanmin(t) - 1, np.nanmax(t) + 1)
         s = res["summary"]
         fmt = lambda v, d: "n/a" if v is None else f"{v:.{d}f}"  # noqa: E731
-        fig.suptitle("Tangential viewpoint control: rim stationarity of p "
-                     f"(max rim angle {fmt(s.get('max_rim_angle_deg'), 3)} deg over the turntable motion, "
-                     f"{fmt(s.get('comparison_max_rim_angle_deg'), 2)} deg for joint 5)", fontsize=10.5)
+        quoted = f"max rim angle {fmt(s.get('max_rim_angle_deg'), 3)} deg over the turntable motion"
+        if comp:
+            quoted += f", {fmt(s.get('comparison_max_rim_angle_deg'), 2)} deg for joint 5"
+        fig.suptitle(f"Tangential viewpoint control: rim stationarity of p ({quoted})", fontsize=10.5)
     return fig
 
 
