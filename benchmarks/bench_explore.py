@@ -11,6 +11,7 @@ Takes a few minutes (the simulation runs at about real time at 640x480).
 
 Usage: .venv/bin/python benchmarks/bench_explore.py [--width 640 --height 480 --range 60 --comparison 10]
 """
+
 import argparse
 import time
 
@@ -38,30 +39,61 @@ def main():
     ce = sm["curvature_error"]
     T = explore.TARGETS
     rows = [
-        ("max rim angle, turntable +/-%g deg" % args.range, sm["max_rim_angle_deg"], "deg",
-         sm["max_rim_angle_deg"] <= T["max_rim_angle_deg"], "<= %g" % T["max_rim_angle_deg"]),
-        ("max |p's projection to silhouette|", sm["max_abs_silhouette_distance_px"], "px",
-         sm["max_abs_silhouette_distance_px"] <= T["max_abs_silhouette_distance_px"],
-         "<= %g" % T["max_abs_silhouette_distance_px"]),
-        ("curvature error, median", 100 * ce["median_abs_rel"], "%", ce["median_abs_rel"] <= T["curvature_rel_error"],
-         "<= %g" % (100 * T["curvature_rel_error"])),
-        ("curvature error, max", 100 * ce["max_abs_rel"], "%", ce["max_abs_rel"] <= T["curvature_rel_error"],
-         "<= %g" % (100 * T["curvature_rel_error"])),
-        ("comparison max rim angle, joint 5 +/-%g deg" % args.comparison, sm["comparison_max_rim_angle_deg"], "deg",
-         sm["comparison_max_rim_angle_deg"] > T["comparison_min_max_rim_angle_deg"],
-         "> %g" % T["comparison_min_max_rim_angle_deg"]),
+        (
+            f"max rim angle, turntable +/-{args.range:g} deg",
+            sm["max_rim_angle_deg"],
+            "deg",
+            sm["max_rim_angle_deg"] <= T["max_rim_angle_deg"],
+            "<= {:g}".format(T["max_rim_angle_deg"]),
+        ),
+        (
+            "max |p's projection to silhouette|",
+            sm["max_abs_silhouette_distance_px"],
+            "px",
+            sm["max_abs_silhouette_distance_px"] <= T["max_abs_silhouette_distance_px"],
+            "<= {:g}".format(T["max_abs_silhouette_distance_px"]),
+        ),
+        (
+            "curvature error, median",
+            100 * ce["median_abs_rel"],
+            "%",
+            ce["median_abs_rel"] <= T["curvature_rel_error"],
+            "<= %g" % (100 * T["curvature_rel_error"]),
+        ),
+        (
+            "curvature error, max",
+            100 * ce["max_abs_rel"],
+            "%",
+            ce["max_abs_rel"] <= T["curvature_rel_error"],
+            "<= %g" % (100 * T["curvature_rel_error"]),
+        ),
+        (
+            f"comparison max rim angle, joint 5 +/-{args.comparison:g} deg",
+            sm["comparison_max_rim_angle_deg"],
+            "deg",
+            sm["comparison_max_rim_angle_deg"] > T["comparison_min_max_rim_angle_deg"],
+            "> {:g}".format(T["comparison_min_max_rim_angle_deg"]),
+        ),
     ]
     print(f"tangential exploration at {args.width}x{args.height} ({wall:.0f} s wall)")
     for name, v, unit, ok, target in rows:
         print(f"  {name:<44s} {v:8.3f} {unit:<3s} target {target:<6s} {'ok' if ok else 'MISSED'}")
     pk = sm["curvature_peak_turntable_deg"]
-    print(f"  curvature samples used / excluded             {ce['samples_used']} / {ce['samples_excluded']} "
-          f"{ce['excluded_by_reason']}")
-    print(f"  normalised curvature error, median / max     {100 * ce['normalised_at_turntable_0']['median_abs_rel']:.2f} % / "
-          f"{100 * ce['normalised_at_turntable_0']['max_abs_rel']:.2f} %")
-    print(f"  largest curvature in range, measured / predicted  {pk['measured']['model_max_deg']:+.1f} / "
-          f"{pk['predicted']['model_max_deg']:+.1f} deg (model peak over a full turn: "
-          f"{pk['measured']['model_peak_over_full_turn_deg']:+.1f} / {pk['predicted']['model_peak_over_full_turn_deg']:+.1f} deg)")
+    print(
+        f"  curvature samples used / excluded             {ce['samples_used']} / {ce['samples_excluded']} "
+        f"{ce['excluded_by_reason']}"
+    )
+    norm = ce["normalised_at_turntable_0"]
+    print(
+        f"  normalised curvature error, median / max     {100 * norm['median_abs_rel']:.2f} % / "
+        f"{100 * norm['max_abs_rel']:.2f} %"
+    )
+    print(
+        f"  largest curvature in range, measured / predicted  {pk['measured']['model_max_deg']:+.1f} / "
+        f"{pk['predicted']['model_max_deg']:+.1f} deg (model peak over a full turn: "
+        f"{pk['measured']['model_peak_over_full_turn_deg']:+.1f} / "
+        f"{pk['predicted']['model_peak_over_full_turn_deg']:+.1f} deg)"
+    )
     print(f"  p's affine triangulation residual             {sm['triangulation_rms_px']:.3f} px rms")
     print(f"  max |contour tangent angle at p| (unoccluded) {sm['max_abs_contour_tangent_deg_unoccluded']:.2f} deg")
     print(f"  range clipped by joint limits                 {sm['range_clipped']}")

@@ -7,6 +7,7 @@
 
 Usage: .venv/bin/python benchmarks/bench_pipeline.py [--width 640 --height 480 --seconds 5]
 """
+
 import argparse
 import time
 
@@ -46,12 +47,15 @@ def main():
         q[3] += 1e-4 * k[0]
         k[0] += 1
         cam.render(q)
+
     render()
     t_render = median_time(render, 60)
 
     # Tracker update on a rendered frame (forced update on its own context).
     from pydrake.systems.sensors import ImageRgba8U
+
     from tanview_drake.sim.tracking import make_light_tracker
+
     tracker = make_light_tracker(s)
     tracker_ctx = tracker.CreateDefaultContext()
     frame = ImageRgba8U(args.width, args.height)
@@ -61,6 +65,7 @@ def main():
 
     def track():
         tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
+
     t_track = median_time(track, 200)
 
     # Station + 30 Hz tracker, arm moving (joint 4 sinusoid) so frames differ.
@@ -90,6 +95,7 @@ def main():
         ctrl.GetInputPort("control_vector").FixValue(cctx, np.array([[1.2, 0.3], [-0.4, 0.9]]) @ (q - 0.05))
         csim.AdvanceTo(kk[0] + 0.5)
         kk[0] += 1
+
     t_ctrl = median_time(control, 300)
 
     ev = CEvaluator("signed")
@@ -106,14 +112,17 @@ def main():
         j[0] += 1
         ev.GetInputPort("projection").FixValue(ectx, affine.pi_to_vector(Pi0 + 1e-3 * j[0], np.zeros(2)))
         ev.GetOutputPort("control_vector").Eval(ectx)
+
     t_eval = median_time(evaluate, 500)
 
     print(f"resolution                         {args.width}x{args.height}")
     print(f"render per frame (median)          {1e3 * t_render:7.2f} ms")
     print(f"tracker update per frame (median)  {1e3 * t_track:7.2f} ms   (goal <= 2 ms at 640x480)")
     print(f"render-only real-time bound        {bound:7.2f} x   (1 / (30 x render))")
-    print(f"station + 30 Hz tracker            {rtf:7.2f} x real time = {100 * rtf / bound:5.1f} % of the bound"
-          "   (goal >= 90 %)")
+    print(
+        f"station + 30 Hz tracker            {rtf:7.2f} x real time = {100 * rtf / bound:5.1f} % of the bound"
+        "   (goal >= 90 %)"
+    )
     print(f"AdaptiveController update          {1e3 * t_ctrl:7.3f} ms   (goal <= 1 ms)")
     print(f"CEvaluator evaluation              {1e3 * t_eval:7.3f} ms   (goal <= 0.2 ms)")
 

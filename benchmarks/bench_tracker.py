@@ -15,8 +15,7 @@ from tanview_drake.vision.detection import detect_blobs
 from tanview_drake.vision.tracking import TrackParams, track_frame
 
 H, W = 480, 640
-PATTERN = np.array([[250.3, 180.7], [330.1, 190.2], [290.6, 250.4],
-                    [230.9, 300.8], [350.2, 310.5]])
+PATTERN = np.array([[250.3, 180.7], [330.1, 190.2], [290.6, 250.4], [230.9, 300.8], [350.2, 310.5]])
 
 
 def frame(offset):
@@ -25,8 +24,15 @@ def frame(offset):
     cv2.ellipse(img, (320, 260), (150, 90), 15, 0, 360, (90, 50, 25, 255), -1, cv2.LINE_AA)
     shift = 4  # sub-pixel centres
     for k, (x, y) in enumerate(PATTERN + offset):
-        cv2.circle(img, (int(round(x * 16)), int(round(y * 16))), (7 + k % 3) * 16,
-                   (255, 255, 255, 255), -1, cv2.LINE_AA, shift)
+        cv2.circle(
+            img,
+            (int(round(x * 16)), int(round(y * 16))),
+            (7 + k % 3) * 16,
+            (255, 255, 255, 255),
+            -1,
+            cv2.LINE_AA,
+            shift,
+        )
     return img
 
 
@@ -57,13 +63,16 @@ def main():
     track_frame(None, frames[0], 5, params)  # warm-up
     med, p95 = median_ms(step, frames)
     dmed, dp95 = median_ms(lambda f: detect_blobs(f), frames)
-    print(f"track_frame 640x480, 5 lights: median {med:.3f} ms, p95 {p95:.3f} ms "
-          f"({state['valid']}/{5 * n} light-frames valid)")
+    print(
+        f"track_frame 640x480, 5 lights: median {med:.3f} ms, p95 {p95:.3f} ms "
+        f"({state['valid']}/{5 * n} light-frames valid)"
+    )
     print(f"  of which detect_blobs:       median {dmed:.3f} ms, p95 {dp95:.3f} ms")
     try:
         from pydrake.systems.sensors import ImageRgba8U
 
         from tanview_drake import LightTracker
+
         sysm = LightTracker(5, expected_size=(W, H))
         ctx = sysm.CreateDefaultContext()
         imgs = []
@@ -79,8 +88,7 @@ def main():
             ctx.SetDiscreteState(st)
 
         lmed, lp95 = median_ms(leaf, imgs)
-        print(f"LightTracker forced update (incl. FixValue + copy): median {lmed:.3f} ms, "
-              f"p95 {lp95:.3f} ms")
+        print(f"LightTracker forced update (incl. FixValue + copy): median {lmed:.3f} ms, p95 {lp95:.3f} ms")
     except ImportError:
         pass
 

@@ -3,6 +3,7 @@ accuracy figures come from the rendered pipeline).
 
     python examples/accuracy_projected.py       # about 15 s
 """
+
 import json
 
 from tanview_drake import load_scenario

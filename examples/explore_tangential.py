@@ -3,6 +3,7 @@
 
     python examples/explore_tangential.py      # a few minutes at 640x480; writes out/examples/explore
 """
+
 from tanview_drake import load_scenario
 from tanview_drake.experiments import explore
 

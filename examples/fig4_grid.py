@@ -3,6 +3,7 @@ projects to a row, from tracked rendered lights (a coarse 11x11 grid here).
 
     python examples/fig4_grid.py                # writes out/examples/fig4_grid.png
 """
+
 from tanview_drake import load_scenario
 from tanview_drake.experiments import accuracy, fig4, outputs
 from tanview_drake.viz.fig4_figures import figure_surfaces

@@ -1,7 +1,8 @@
 """Watch a re-orientation live in Meshcat (bound to localhost) and keep its replay.
 
-    python examples/meshcat_live.py            # open the printed URL in a browser
+python examples/meshcat_live.py            # open the printed URL in a browser
 """
+
 from tanview_drake import load_scenario
 from tanview_drake.cli.commands import reorient_and_report
 from tanview_drake.viz.meshcat import start_meshcat

@@ -3,6 +3,7 @@ ports: the same systems `tanview reorient` uses, without the CLI.
 
     python examples/reorient_diagram.py         # about 30 s at 640x480; prints the phases
 """
+
 import numpy as np
 
 from tanview_drake import build_reorientation_diagram, load_scenario, simulate

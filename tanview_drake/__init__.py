@@ -15,6 +15,7 @@ Layers, lowest first (a module imports only from its own layer or lower ones):
   viz/          matplotlib figures and Meshcat
   cli/          the `tanview` command line
 """
+
 from __future__ import annotations
 
 import importlib

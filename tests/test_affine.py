@@ -47,14 +47,12 @@ def random_points(rng, n=7, spread=(1.0, 0.8, 0.6)):
     return rng.normal(size=(n, 3)) * np.asarray(spread)
 
 
-def sweep(rng, P, n_frames=30, amplitude=np.deg2rad(20), axis=(0, 1, 0), scale=300.0,
-          noise=0.05, base=None):
+def sweep(rng, P, n_frames=30, amplitude=np.pi / 9, axis=(0, 1, 0), scale=300.0, noise=0.05, base=None):
     """Tracks F x n x 2 of a rotation about one axis (Step 2a), with pixel noise."""
     base = np.eye(3) if base is None else base
     out = []
     for a in np.linspace(-amplitude, amplitude, n_frames):
-        Pi, o = camera(rot(axis, a) @ base, scale=scale,
-                       offset=(320.0 + 3 * a, 240.0 - 2 * a))
+        Pi, o = camera(rot(axis, a) @ base, scale=scale, offset=(320.0 + 3 * a, 240.0 - 2 * a))
         out.append(project(P, Pi, o))
     tracks = np.array(out)
     return tracks + noise * rng.normal(size=tracks.shape)
@@ -224,7 +222,7 @@ def test_factorize_too_few_lights_or_frames_raises():
     with pytest.raises(DegenerateFrameError, match="at least 4"):
         factorize(tracks[:, :3])
     t = tracks.copy()
-    t[1:, :3] = np.nan          # only frame 0 sees >= 4 lights
+    t[1:, :3] = np.nan  # only frame 0 sees >= 4 lights
     with pytest.raises(DegenerateFrameError, match="2 frames"):
         factorize(t)
 
@@ -322,12 +320,14 @@ def test_signed_residual_regular_root():
     # Error about the viewing axis drives only C1 / s1; about the row axis only C2 / s2.
     for idx, axis in ((0, [0, 0, 1]), (1, [1, 0, 0])):
         e = 1e-3
-        (C_a, s_a), (C_b, s_b), (_, s_m) = (sc.evaluate(rot(axis, e)),
-                                            sc.evaluate(rot(axis, 2 * e)),
-                                            sc.evaluate(rot(axis, -e)))
+        (C_a, s_a), (C_b, s_b), (_, s_m) = (
+            sc.evaluate(rot(axis, e)),
+            sc.evaluate(rot(axis, 2 * e)),
+            sc.evaluate(rot(axis, -e)),
+        )
         assert s_a[idx] * s_m[idx] < 0, "s must change sign across the zero set"
-        assert s_b[idx] / s_a[idx] == pytest.approx(2.0, rel=1e-2)   # linear
-        assert C_b[idx] / C_a[idx] == pytest.approx(4.0, rel=2e-2)   # quadratic
+        assert s_b[idx] / s_a[idx] == pytest.approx(2.0, rel=1e-2)  # linear
+        assert C_b[idx] / C_a[idx] == pytest.approx(4.0, rel=2e-2)  # quadratic
         assert s_m[idx] == pytest.approx(-s_a[idx], rel=1e-2)
 
 
@@ -358,14 +358,14 @@ def test_affine_change_of_frame_keeps_goal_and_c2_zero_set():
     sc = Scene(seed=15)
     M = np.array([[1.3, 0.4, -0.2], [0.1, 0.7, 0.5], [-0.3, 0.2, 1.6]])
     pts = sc.P @ M.T + 0.3
-    C, _ = sc.evaluate(rot([0, 1, 0], 0.9), points=pts)          # goal
+    C, _ = sc.evaluate(rot([0, 1, 0], 0.9), points=pts)  # goal
     assert np.all(C <= 1e-12), C
-    C, _ = sc.evaluate(rot([0, 0, 1], 0.2), points=pts)          # only Xi(t) in T
+    C, _ = sc.evaluate(rot([0, 0, 1], 0.2), points=pts)  # only Xi(t) in T
     assert C[1] <= 1e-12 and C[0] > 1e-4, C
-    C_true, _ = sc.evaluate(rot([1, 0, 0], 0.2))                 # only R(t) in T (true frame)
+    C_true, _ = sc.evaluate(rot([1, 0, 0], 0.2))  # only R(t) in T (true frame)
     C_aff, _ = sc.evaluate(rot([1, 0, 0], 0.2), points=pts)
     assert C_true[0] <= 1e-12
-    assert C_aff[0] > 1e-6 and C_aff[1] > 1e-6                   # frame-dependent C1 zero set
+    assert C_aff[0] > 1e-6 and C_aff[1] > 1e-6  # frame-dependent C1 zero set
 
 
 def test_goal_in_factorized_frame():
@@ -390,7 +390,7 @@ def test_c_functions_undefined_cases_return_nan():
     C = c_functions(Pit, Xi0, Q)
     s = signed_residuals(Pit, Xi0, Q)
     assert np.isnan(C[0]) and np.isnan(s[0])
-    assert C[1] == pytest.approx(1.0)         # Xi(t) is normal to T: C2 is defined (= 1)
+    assert C[1] == pytest.approx(1.0)  # Xi(t) is normal to T: C2 is defined (= 1)
     # Zero tangent: null vector (0, 0, 0, 1), kappa^2 + lambda^2 = 0.
     C = c_functions(Pit, Xi0, np.zeros(3))
     assert np.all(np.isnan(C))
@@ -413,8 +413,8 @@ def test_c_values_scale_with_pi_but_zero_sets_do_not():
     Q = tangent_vector(Pi0, sc.uv_tan)
     C_a = c_functions(Pit, Xi0, Q)
     C_b = c_functions(10.0 * Pit, Xi0, Q)
-    assert C_b[0] == pytest.approx(C_a[0], rel=1e-9)   # R, C scale together: C1 unchanged
-    assert C_b[1] < 0.05 * C_a[1]                       # Xi shrinks faster than C: C2 shrinks
+    assert C_b[0] == pytest.approx(C_a[0], rel=1e-9)  # R, C scale together: C1 unchanged
+    assert C_b[1] < 0.05 * C_a[1]  # Xi shrinks faster than C: C2 shrinks
 
 
 # -- Step 8 -------------------------------------------------------------------------------------

@@ -2,6 +2,7 @@
 with one line `tanview: error: ...` naming the key, no traceback, and D is neither created nor
 touched (issue 14, "Bad input"). A few go through a real process to prove that no traceback
 escapes; the rest run in-process."""
+
 import os
 import subprocess
 import sys
@@ -14,7 +15,9 @@ from tanview_drake.sim.scenario import Scenario, ScenarioError, load_scenario
 FLAT = "[[0.1, 0.0, 0.3], [-0.1, 0.0, 0.3], [0.0, 0.1, 0.3], [0.05, -0.1, 0.3], [0.02, 0.03, 0.3]]"
 TWINS = "[[0.11, -0.02, 0.155], [0.11, -0.02, 0.155], [0.04, -0.14, 0.225], [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]]"
 BURIED = "[[0.0, 0.0, 0.0], [-0.11, 0.06, 0.175], [0.04, -0.14, 0.225], [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]]"
-NAN_LIGHT = "[[0.11, -0.02, 0.155], [-0.11, 0.06, 0.175], [0.04, .nan, 0.225], [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]]"
+NAN_LIGHT = (
+    "[[0.11, -0.02, 0.155], [-0.11, 0.06, 0.175], [0.04, .nan, 0.225], [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]]"
+)
 
 # (id, scenario file text, words that the one error line must contain: the key and the problem)
 BAD = [
@@ -35,8 +38,11 @@ BAD = [
     ("coplanar_lights", f"end_effector: {{lights: {FLAT}}}", ["end_effector.lights", "coplanar"]),
     ("duplicate_lights", f"end_effector: {{lights: {TWINS}}}", ["lights[0]", "lights[1]", "overlap"]),
     ("light_inside_body", f"end_effector: {{lights: {BURIED}}}", ["end_effector.lights[0]", "inside", "body"]),
-    ("lights_hidden_at_start", "initial_joints_deg: [0, 90, -90, 0, -75, 0]",
-     ["only 3 of 5", "lights[2], lights[4] hidden by the object or the arm", "initial_joints_deg"]),
+    (
+        "lights_hidden_at_start",
+        "initial_joints_deg: [0, 90, -90, 0, -75, 0]",
+        ["only 3 of 5", "lights[2], lights[4] hidden by the object or the arm", "initial_joints_deg"],
+    ),
     ("lights_outside_image", "camera: {fov_y_deg: 0.5}", ["only 0 of 5", "not wholly inside the image"]),
     ("seed_negative", "seed: -5", ["seed", "-5"]),
     ("kp_nan", "kp: .nan", ["kp", "finite"]),
@@ -58,8 +64,11 @@ BAD = [
     ("move_fraction_above_one", "strategy: {move_fraction: 1.5}", ["strategy.move_fraction", "(0, 1]"]),
     ("move_fraction_zero", "strategy: {move_fraction: 0}", ["strategy.move_fraction"]),
     ("sweep_past_joint4_limit", "strategy: {sweep_amplitude_deg: 150}", ["strategy.sweep_amplitude_deg", "joint 4"]),
-    ("point_outside_image", "contour_point: {mode: image_point, point_px: [5000, 5000]}",
-     ["contour_point.point_px", "outside", "640x480"]),
+    (
+        "point_outside_image",
+        "contour_point: {mode: image_point, point_px: [5000, 5000]}",
+        ["contour_point.point_px", "outside", "640x480"],
+    ),
     ("point_missing", "contour_point: {mode: image_line}", ["contour_point.point_px"]),
     ("unknown_mode", "contour_point: {mode: top}", ["contour_point.mode", "head_top"]),
     ("scalar_root", "5", ["scenario", "mapping"]),
@@ -121,17 +130,24 @@ def test_bad_scenario_in_a_real_process_prints_no_traceback(tmp_path, case):
     path = tmp_path / "bad.yaml"
     path.write_text(CASES[case][0] + "\n")
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "tanview_drake.cli.main", "render", "--scenario", str(path),
-                           "--out", str(out)], check=False, capture_output=True, text=True, cwd=tmp_path, timeout=120,
-                          env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    proc = subprocess.run(
+        [sys.executable, "-m", "tanview_drake.cli.main", "render", "--scenario", str(path), "--out", str(out)],
+        check=False,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+    )
     assert proc.returncode == 2, proc.stderr
     _assert_one_error_line(proc.stderr, CASES[case][1])
     assert proc.stdout == ""
     assert not out.exists()
 
 
-@pytest.mark.parametrize("argv,words", [(["reorient", "--seed", "-5"], ["seed", "-5"]),
-                                        (["reorient", "--seed", "4294967296"], ["seed"])])
+@pytest.mark.parametrize(
+    "argv,words", [(["reorient", "--seed", "-5"], ["seed", "-5"]), (["reorient", "--seed", "4294967296"], ["seed"])]
+)
 def test_bad_seed_on_the_command_line(tmp_path, capsys, argv, words):
     out = tmp_path / "out"
     assert cli.main([*argv, "--out", str(out)]) == 2
@@ -157,6 +173,7 @@ def _numeric_keys(schema=Scenario, prefix=""):
     """(dotted key, type) of every numeric scalar field of the dataclasses."""
     import dataclasses
     import typing
+
     hints = typing.get_type_hints(schema)
     for f in dataclasses.fields(schema):
         t = hints[f.name]
@@ -174,7 +191,7 @@ def test_every_number_refuses_nan_and_infinity(key):
     """Not a hand-picked list: every numeric key of the dataclasses, so a new field is covered.
     An int field cannot hold NaN: there a non-integer is refused by type."""
     head, _, leaf = key.rpartition(".")
-    for bad in ((".nan", ".inf", "-.inf") if NUMERIC[key] is float else ("1.5", ".nan")):
+    for bad in (".nan", ".inf", "-.inf") if NUMERIC[key] is float else ("1.5", ".nan"):
         text = f"{leaf}: {bad}"
         for part in reversed(head.split(".") if head else []):  # nested groups: end_effector.object
             text = f"{part}: {{{text}}}"

@@ -15,7 +15,10 @@ Q_ROOT = np.deg2rad([12.0, -9.0])
 
 def f_mild(q):
     """y = A q + 0.1 sin(q) - b with its root at Q_ROOT."""
-    g = lambda x: A_LIN @ x + 0.1 * np.sin(x)
+
+    def g(x):
+        return A_LIN @ x + 0.1 * np.sin(x)
+
     return g(q) - g(Q_ROOT)
 
 
@@ -56,7 +59,10 @@ def test_converges_from_no_jacobian(f):
 def test_probe_sequence_and_initial_jacobian():
     servo = BroydenServo(probe_step=0.01)
     p = 0.01
-    y = lambda q: A_LIN @ q - np.array([0.5, 0.2])
+
+    def y(q):
+        return A_LIN @ q - np.array([0.5, 0.2])
+
     np.testing.assert_allclose(servo.update(y(servo.q)), [p, 0])
     np.testing.assert_allclose(servo.update(y(servo.q)), [p, p])
     servo.update(y(servo.q))
@@ -66,7 +72,10 @@ def test_probe_sequence_and_initial_jacobian():
 
 def test_far_start_steps_clipped():
     servo = BroydenServo(max_step=np.deg2rad(3))
-    far = lambda q: f_mild(q - np.deg2rad([40.0, 30.0]))
+
+    def far(q):
+        return f_mild(q - np.deg2rad([40.0, 30.0]))
+
     qs, _ = run(servo, far, 30)
     steps = np.linalg.norm(np.diff(qs, axis=0), axis=1)
     assert np.all(steps <= servo.max_step + 1e-15)
@@ -77,20 +86,26 @@ def test_far_start_steps_clipped():
 def test_tiny_steps_do_not_update_jacobian():
     servo = BroydenServo()
     p = servo.probe_step
-    b = A_LIN @ np.array([p, p]) + 1e-6            # root within a hair of the probe end point
-    y = lambda q: A_LIN @ q - b
+    b = A_LIN @ np.array([p, p]) + 1e-6  # root within a hair of the probe end point
+
+    def y(q):
+        return A_LIN @ q - b
+
     for _ in range(3):
         servo.update(y(servo.q))
     J0 = servo.jacobian
     assert np.linalg.norm(servo.last_step) < servo.min_update_step
-    servo.update(y(servo.q) + np.array([1e-4, -2e-4]))   # noise that would corrupt J
+    servo.update(y(servo.q) + np.array([1e-4, -2e-4]))  # noise that would corrupt J
     np.testing.assert_array_equal(servo.jacobian, J0)
     assert servo.n_updates == 0 and servo.n_skipped_small == 1
 
 
 def test_ill_conditioned_update_rejected():
     servo = BroydenServo(max_condition=1e3)
-    y = lambda q: q - np.deg2rad([5.0, 5.0])
+
+    def y(q):
+        return q - np.deg2rad([5.0, 5.0])
+
     for _ in range(3):
         y_last = y(servo.q)
         servo.update(y_last)
@@ -108,7 +123,7 @@ def test_ill_conditioned_update_rejected():
 def test_nan_backs_off_towards_the_last_measured_command():
     servo = BroydenServo(max_blind_steps=0)
     run(servo, f_mild, 5)
-    q_measured = servo.q.copy()          # run() measured here; the next update moves on
+    q_measured = servo.q.copy()  # run() measured here; the next update moves on
     q_moved = servo.update(f_mild(q_measured))
     J0, n0 = servo.jacobian, servo.n_updates
     expected = q_moved.copy()
@@ -133,10 +148,13 @@ def test_ill_conditioned_probe_retries_larger():
     servo = BroydenServo(probe_step=np.deg2rad(0.5), max_condition=1e3)
     # Joint b has no effect until it has moved more than 1 deg: a small probe sees a flat map.
     dead = np.deg2rad(1.0)
-    y = lambda q: np.array([q[0] - 0.1, np.sign(q[1]) * max(abs(q[1]) - dead, 0.0) + 0.05 * q[0]])
+
+    def y(q):
+        return np.array([q[0] - 0.1, np.sign(q[1]) * max(abs(q[1]) - dead, 0.0) + 0.05 * q[0]])
+
     for _ in range(3):
         servo.update(y(servo.q))
-    assert servo.phase == "probe"          # first round rejected, retrying with a larger step
+    assert servo.phase == "probe"  # first round rejected, retrying with a larger step
     for _ in range(4):
         servo.update(y(servo.q))
     assert servo.phase == "servo" and servo.condition_number < 1e3
@@ -165,7 +183,7 @@ def test_nan_first_keeps_going_through_a_blind_spot():
     q3 = servo.update([np.nan, np.nan])
     np.testing.assert_allclose(q2 - q1, step)
     np.testing.assert_allclose(q3 - q2, step)
-    q4 = servo.update([np.nan, np.nan])          # blind budget spent: back off
+    q4 = servo.update([np.nan, np.nan])  # blind budget spent: back off
     np.testing.assert_allclose(q4, q3 + 0.5 * (q_measured - q3))
     run(servo, f_mild, 15)
     assert np.linalg.norm(f_mild(servo.q)) < 1e-6
@@ -190,11 +208,11 @@ def test_broyden_step_is_pure_and_drives_the_servo():
         history.append(state)
     assert state.phase == "servo" and np.linalg.norm(f_mild(state.q)) < 1e-6
     with pytest.raises(ValueError):
-        state.J[0, 0] = 1.0                     # read-only arrays
+        state.J[0, 0] = 1.0  # read-only arrays
     with pytest.raises(dataclasses.FrozenInstanceError):
-        state.phase = "probe"                  # type: ignore[misc]
+        state.phase = "probe"  # type: ignore[misc]
     q = state.q.copy()
-    broyden_step(state, [np.nan, np.nan], params)[1][0] = 99.0   # the command is the caller's copy
+    broyden_step(state, [np.nan, np.nan], params)[1][0] = 99.0  # the command is the caller's copy
     np.testing.assert_array_equal(state.q, q)
 
 
@@ -205,8 +223,11 @@ def test_one_default_for_the_servo_settings():
     servo = BroydenServo()
     ctrl = AdaptiveController()
     assert servo.min_update_step == pytest.approx(np.deg2rad(0.02))
-    for deg, rad in ((c.min_update_deg, servo.min_update_step), (c.probe_deg, servo.probe_step),
-                     (c.max_step_deg, servo.max_step)):
+    for deg, rad in (
+        (c.min_update_deg, servo.min_update_step),
+        (c.probe_deg, servo.probe_step),
+        (c.max_step_deg, servo.max_step),
+    ):
         assert np.deg2rad(deg) == pytest.approx(rad)
     assert c.max_condition == servo.max_condition
     assert ctrl.params == servo.params

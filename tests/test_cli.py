@@ -1,6 +1,7 @@
 """The `tanview` command line: bad input exits 2 with one line on stderr (in-process and as a real
 process), `tanview render` writes a loadable image and prints the per-light error table, and an
 --out that is a regular file is refused without touching it."""
+
 import io
 import re
 import subprocess
@@ -20,8 +21,13 @@ BAD_SCENARIOS = {
     "three_lights": "end_effector: {lights: [[0.1, 0, 0.1], [-0.1, 0, 0.1], [0, 0.1, 0.2]]}\n",
     "joint_outside_limits": "nominal_joints_deg: [0, 90, 180, 0, 90, 0]\n",
 }
-KEYWORD = {"unknown_key": "bogus_key", "wrong_type": "width", "width_zero": "resolution",
-           "three_lights": "lights", "joint_outside_limits": "joint 3"}
+KEYWORD = {
+    "unknown_key": "bogus_key",
+    "wrong_type": "width",
+    "width_zero": "resolution",
+    "three_lights": "lights",
+    "joint_outside_limits": "joint 3",
+}
 
 ROW = re.compile(r"^\s*(\d+)\s+(\d+)\s+(-?\d+\.\d+)\s+(-?\d+\.\d+)\s+(\d+\.\d+|invalid)\s*$")
 
@@ -57,8 +63,13 @@ def test_bad_scenario_in_process(tmp_path, capsys, case):
 def test_bad_scenario_subprocess(tmp_path, case):
     path = _write(tmp_path, f"{case}.yaml", BAD_SCENARIOS[case])
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "tanview_drake.cli.main", "render", "--scenario", str(path),
-                           "--out", str(out)], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "tanview_drake.cli.main", "render", "--scenario", str(path), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
     assert proc.returncode == 2, proc.stderr
     _assert_one_error_line(proc.stderr, KEYWORD[case])
     assert not out.exists()
@@ -88,8 +99,9 @@ def test_render_writes_image_and_table(tmp_path, capsys):
     img = cv2.imread(str(png))
     assert img is not None and img.shape == (120, 160, 3)
     assert img.max() == 255  # the lights are there
-    assert sorted(p.name for p in out.iterdir()) == ["render.json", "render.png", "scenario.yaml"], \
+    assert sorted(p.name for p in out.iterdir()) == ["render.json", "render.png", "scenario.yaml"], (
         "no temporary files left behind"
+    )
 
     lines = cap.out.splitlines()
     assert lines[0].split() == ["light", "model#", "u", "(px)", "v", "(px)", "error", "(px)"]
@@ -97,7 +109,7 @@ def test_render_writes_image_and_table(tmp_path, capsys):
     assert all(rows), cap.out
     assert [int(r.group(1)) for r in rows] == list(range(5))
     assert sorted(int(r.group(2)) for r in rows) == list(range(5))
-    errors = [float(r.group(5)) for r in rows]          # all five valid: no "invalid"
+    errors = [float(r.group(5)) for r in rows]  # all five valid: no "invalid"
     assert max(errors) < 0.5, cap.out
     assert re.search(r"RMS tracking error \d+\.\d+ px over 5/5 lights", lines[6]), cap.out
     assert str(png) in lines[6]
@@ -124,6 +136,7 @@ class _Terminal(io.StringIO):
 
 def test_progress_bar_draws_on_a_terminal_only(monkeypatch):
     from tanview_drake.cli import commands
+
     for stream, drawn in ((io.StringIO(), False), (_Terminal(), True)):
         monkeypatch.setattr(sys, "stderr", stream)
         with commands.progress_bar(4, "runs") as update:
@@ -144,6 +157,7 @@ def test_help_lists_every_command(capsys):
 
 def _subparsers():
     import argparse
+
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     return sub.choices
@@ -153,6 +167,7 @@ def test_help_of_every_command_explains_every_option(capsys):
     """Every option of every command has a help text, shown by `tanview CMD --help`; one with a
     default states it."""
     import argparse
+
     for name, p in _subparsers().items():
         with pytest.raises(SystemExit) as info:
             cli.main([name, "--help"])
@@ -169,6 +184,7 @@ def test_help_of_every_command_explains_every_option(capsys):
 
 def test_run_commands_say_what_force_clears(capsys):
     from tanview_drake.experiments import outputs
+
     for name in ("render", "reorient", "fig4", "accuracy", "explore"):
         with pytest.raises(SystemExit):
             cli.main([name, "--help"])

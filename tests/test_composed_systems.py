@@ -1,6 +1,7 @@
 """The systems composed around the strategy, alone through Drake contexts (FixValue, no render):
 Step 3's ContourPointMeasurer on a synthetic frame, the JointScript, the StageSequencer, the
 ReferenceViewRecorder, and a small diagram that runs a script after a stand-in strategy."""
+
 import cv2
 import numpy as np
 import pytest
@@ -34,8 +35,16 @@ def _ellipse_image(angle_deg: float, w: int = 320, h: int = 240) -> ImageRgba8U:
 
 
 def _measurer():
-    m = ContourPointMeasurer(TangentSpec(mode="head_top", object_rgb=OBJECT_RGB, half_window_px=8.0,
-                                         conic_half_arc_px=22.0, contour_sigma_px=1.5, max_conic_residual_px=0.5))
+    m = ContourPointMeasurer(
+        TangentSpec(
+            mode="head_top",
+            object_rgb=OBJECT_RGB,
+            half_window_px=8.0,
+            conic_half_arc_px=22.0,
+            contour_sigma_px=1.5,
+            max_conic_residual_px=0.5,
+        )
+    )
     sim = Simulator(m)
     ctx = sim.get_mutable_context()
     return m, sim, ctx
@@ -105,7 +114,7 @@ def test_joint_script_holds_the_previous_command_until_started_then_plays_its_mo
     # Blended: the peak joint speed is the script's speed, reached, not exceeded.
     assert max(speeds) == pytest.approx(np.deg2rad(30.0), rel=0.05)
     sim.AdvanceTo(t + 0.3)
-    assert out("done")[0] == 0.0                      # still settling
+    assert out("done")[0] == 0.0  # still settling
     sim.AdvanceTo(t + 0.6)
     assert out("done")[0] == 1.0 and Phase.from_code(out("phase")[0]) is Phase.DONE
     assert out("joint_desired_state")[:6] == pytest.approx(target)
@@ -113,8 +122,9 @@ def test_joint_script_holds_the_previous_command_until_started_then_plays_its_mo
 
 def test_joint_sweep_is_relative_to_where_the_script_started_and_stays_inside_the_limits():
     r = np.deg2rad(10.0)
-    moves = (joint_sweep(Phase.TANGENTIAL, 3, r, np.deg2rad(40.0))
-             + joint_sweep(Phase.COMPARISON, 4, 4.0, np.deg2rad(80.0)))
+    moves = joint_sweep(Phase.TANGENTIAL, 3, r, np.deg2rad(40.0)) + joint_sweep(
+        Phase.COMPARISON, 4, 4.0, np.deg2rad(80.0)
+    )
     script, sim, ctx = _script(moves)
     script.GetInputPort("start").FixValue(ctx, [1.0])
     q4, q5, phases = [], [], []
@@ -162,11 +172,11 @@ def test_reference_view_recorder_asks_for_a_measurement_once_the_lights_are_trac
     rec.GetInputPort("light_valid").FixValue(ctx, [1.0, 0.0])
     rec.GetInputPort("contour_measurement").FixValue(ctx, AbstractValue.Make(ContourMeasurement()))
     sim.AdvanceTo(0.2)
-    assert rec.GetOutputPort("measure_request").Eval(ctx)[0] == 0.0   # a light is missing
+    assert rec.GetOutputPort("measure_request").Eval(ctx)[0] == 0.0  # a light is missing
     rec.GetInputPort("light_valid").FixValue(ctx, [1.0, 1.0])
     sim.AdvanceTo(0.3)
     assert rec.GetOutputPort("measure_request").Eval(ctx)[0] == 1.0
-    assert rec.GetOutputPort("recorded").Eval(ctx)[0] == 0.0          # waiting for the measurement
+    assert rec.GetOutputPort("recorded").Eval(ctx)[0] == 0.0  # waiting for the measurement
     m, msim, mctx = _measurer()
     m.GetInputPort("color_image").FixValue(mctx, _ellipse_image(0.0))
     m.GetInputPort("measure_request").FixValue(mctx, [1.0])
@@ -185,10 +195,14 @@ def test_a_script_composed_after_a_strategy_takes_over_from_its_final_command():
     b = DiagramBuilder()
     hold = b.AddSystem(ConstantVectorSource(np.concatenate([Q0, np.zeros(6)])))
     go = b.AddSystem(ConstantVectorSource([1.0]))
-    first = b.AddSystem(JointScript([ScriptMove(Phase.SERVO, np.deg2rad(30.0), joint=4, offset=np.deg2rad(10.0))],
-                                    puma.LIMITS_RAD.copy()))
-    after = b.AddSystem(JointScript(joint_sweep(Phase.TANGENTIAL, 3, np.deg2rad(5.0), np.deg2rad(20.0)),
-                                    puma.LIMITS_RAD.copy()))
+    first = b.AddSystem(
+        JointScript(
+            [ScriptMove(Phase.SERVO, np.deg2rad(30.0), joint=4, offset=np.deg2rad(10.0))], puma.LIMITS_RAD.copy()
+        )
+    )
+    after = b.AddSystem(
+        JointScript(joint_sweep(Phase.TANGENTIAL, 3, np.deg2rad(5.0), np.deg2rad(20.0)), puma.LIMITS_RAD.copy())
+    )
     seq = b.AddSystem(StageSequencer(2))
     b.Connect(hold.get_output_port(), first.GetInputPort("q_from"))
     b.Connect(go.get_output_port(), first.GetInputPort("start"))
@@ -221,6 +235,9 @@ def test_phase_intervals_keep_terminal_phases_as_instants():
     t = np.arange(6) / 10.0
     codes = [Phase.INIT.code, Phase.INIT.code, Phase.SWEEP.code, Phase.SWEEP.code, Phase.FAILED.code, Phase.FAILED.code]
     iv = phase_intervals(t, codes, 0.9)
-    assert [(p["name"], p["start"], p["end"]) for p in iv] == [("init", 0.0, 0.2), ("sweep", 0.2, 0.4),
-                                                                ("failed", 0.4, 0.4)]
+    assert [(p["name"], p["start"], p["end"]) for p in iv] == [
+        ("init", 0.0, 0.2),
+        ("sweep", 0.2, 0.4),
+        ("failed", 0.4, 0.4),
+    ]
     assert phase_intervals(t[:2], codes[:2], 0.9)[-1]["end"] == 0.9

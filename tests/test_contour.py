@@ -129,7 +129,7 @@ def test_curvature_at_axis_ends(aa_contours, phi):
     for t in (0.0, np.pi / 2, np.pi, 3 * np.pi / 2):
         i, q = snap_to_contour(c, ell_point(t, phi=phi))
         k = fit_tangent(c, i, 15, at=q).curvature
-        want = ell_curvature(t)          # a/b^2 at t=0, pi; b/a^2 at pi/2, 3pi/2
+        want = ell_curvature(t)  # a/b^2 at t=0, pi; b/a^2 at pi/2, 3pi/2
         assert k > 0
         assert abs(k / want - 1) < 0.05, (t, k, want)
 
@@ -152,7 +152,7 @@ def test_hard_mask_is_worse_but_bounded():
 
 def test_snap_to_contour(aa_contours):
     c = aa_contours[0.0]
-    p = np.array([C0[0] + 30.0, C0[1] - B - 7.0])          # above the top
+    p = np.array([C0[0] + 30.0, C0[1] - B - 7.0])  # above the top
     i, q = snap_to_contour(c, p)
     d = np.hypot(*(c - p).T)
     assert i == int(np.argmin(d)) or abs(d[i] - d.min()) < 0.3
@@ -179,7 +179,7 @@ def test_point_with_tangent_angle(aa_contours):
     c = aa_contours[0.3]
     i, f = point_with_tangent_angle(c, 0.0, return_fit=True)
     _, top = uppermost_point(c)
-    assert np.hypot(*(f.point - top)) < 1.0           # the top, not the bottom
+    assert np.hypot(*(f.point - top)) < 1.0  # the top, not the bottom
     assert point_with_tangent_angle(c, 0.0) == i
     for ang in (30.0, -45.0, 89.0):
         i, f = point_with_tangent_angle(c, ang, return_fit=True)
@@ -237,7 +237,7 @@ def test_iso_lines_interpolate_the_level_between_pixel_centres():
     assert np.max(np.abs(r - R)) < 0.02
     assert abs(abs(_signed_area(loop)) - np.pi * R * R) / (np.pi * R * R) < 1e-3
     edge = np.zeros((10, 10))
-    edge[:, :4] = 1.0                          # touches three borders: closed along them
+    edge[:, :4] = 1.0  # touches three borders: closed along them
     (loop,) = iso_lines(edge, 0.5)
     assert np.isclose(abs(_signed_area(loop)), 3.5 * 10.0, atol=1.0)
 
@@ -245,17 +245,17 @@ def test_iso_lines_interpolate_the_level_between_pixel_centres():
 def test_arc_window_keeps_traversal_order_and_never_wraps_onto_itself(aa_contours):
     c = aa_contours[0.0]
     N = len(c)
-    idx, off = arc_window(c, 3, 10.0)                     # crosses index 0
+    idx, off = arc_window(c, 3, 10.0)  # crosses index 0
     assert idx[0] == (3 - len(idx) // 2) % N and np.all(np.diff(off) > 0)
     assert np.max(np.abs(off)) <= 10.0 and np.isclose(off[-1], 10.0, atol=0.5)
     assert idx[np.argmin(np.abs(off))] == 3
-    idx, _ = arc_window(c, 0, 1e6)                        # longer than the contour
+    idx, _ = arc_window(c, 0, 1e6)  # longer than the contour
     assert len(idx) == N and len(set(idx.tolist())) == N
 
 
 def test_signed_distance_is_negative_inside(aa_contours):
     c = aa_contours[0.0]
-    top = ell_point(-np.pi / 2)                           # (x, y - b): y grows downwards
+    top = ell_point(-np.pi / 2)  # (x, y - b): y grows downwards
     for dy, sign in ((3.0, -1.0), (-3.0, 1.0)):
         d, foot, i = signed_distance(c, top + [0.0, dy])
         assert np.sign(d) == sign and abs(abs(d) - 3.0) < 0.1, d
@@ -296,7 +296,7 @@ def _scene(phi=0.3, ss=4):
     img[..., 3] = 255
     for k in range(3):
         img[..., k] = np.round(OBJ[k] * shade)
-    cv2.line(img, (40, 60), (300, 120), ROD + (255,), 3, cv2.LINE_AA)     # rod
+    cv2.line(img, (40, 60), (300, 120), ROD + (255,), 3, cv2.LINE_AA)  # rod
     cv2.circle(img, (330, 250), 8, (255, 255, 255, 255), -1, cv2.LINE_AA)  # light on object
     cv2.circle(img, (560, 420), 8, (255, 255, 255, 255), -1, cv2.LINE_AA)  # light off object
     return img, rho2
@@ -314,9 +314,9 @@ def test_silhouette_mask_keeps_only_object(scene):
     inside = rho2 <= 1.0
     core = cv2.erode(inside.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     outer = cv2.dilate(inside.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    assert (m[core] == 255).all()                 # includes the hole under the light
-    assert (m[~outer] == 0).all()                 # no rod, no outside light
-    assert m[60:121, 40:301].max() == 0          # the rod
+    assert (m[core] == 255).all()  # includes the hole under the light
+    assert (m[~outer] == 0).all()  # no rod, no outside light
+    assert m[60:121, 40:301].max() == 0  # the rod
     assert m[420, 560] == 0 and m[250, 330] == 255
 
 

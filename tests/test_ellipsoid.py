@@ -1,5 +1,6 @@
 """core/ellipsoid.py: the one ray–ellipsoid intersection (against a dense march along the ray, and
 as the light projector and ground truth use it) and the surface geometry on random ellipsoids."""
+
 import numpy as np
 import pytest
 
@@ -18,8 +19,8 @@ def test_ray_intersection_against_marching_along_the_ray(seed):
     abc = rng.uniform(0.03, 0.09, 3)
     centre, R = rng.normal(0, 0.1, 3), _rotation(rng)
     origin = centre + rng.normal(0, 1.0, 3) + np.array([0, 0, 1.0])
-    targets = centre + (abc * rng.uniform(-1.6, 1.6, (64, 3))) @ R.T     # around the ellipsoid
-    dirs = (targets - origin) * rng.uniform(0.5, 2.0, (64, 1))       # direction lengths do not matter
+    targets = centre + (abc * rng.uniform(-1.6, 1.6, (64, 3))) @ R.T  # around the ellipsoid
+    dirs = (targets - origin) * rng.uniform(0.5, 2.0, (64, 1))  # direction lengths do not matter
     hit = ellipsoid.ray_intersection(origin, dirs, abc, centre, R)
     ts = np.linspace(0.0, 3.0, 30001)
     for k, d in enumerate(dirs):
@@ -37,9 +38,9 @@ def test_ray_intersection_against_marching_along_the_ray(seed):
 def test_the_light_projector_hides_lights_behind_an_ellipsoid_only():
     abc, centre, R = np.array([0.05, 0.04, 0.08]), np.array([0.0, 0.0, 1.0]), np.eye(3)
     eye = np.zeros(3)
-    assert ray_hits_ellipsoid(eye, np.array([0.0, 0.0, 1.5]), centre, R, abc)          # behind it
-    assert not ray_hits_ellipsoid(eye, np.array([0.0, 0.0, 0.85]), centre, R, abc)     # in front of it
-    assert not ray_hits_ellipsoid(eye, np.array([0.2, 0.0, 1.5]), centre, R, abc)      # beside it
+    assert ray_hits_ellipsoid(eye, np.array([0.0, 0.0, 1.5]), centre, R, abc)  # behind it
+    assert not ray_hits_ellipsoid(eye, np.array([0.0, 0.0, 0.85]), centre, R, abc)  # in front of it
+    assert not ray_hits_ellipsoid(eye, np.array([0.2, 0.0, 1.5]), centre, R, abc)  # beside it
     assert not ray_hits_ellipsoid(eye, np.array([0.0, 0.0, 1.5]), centre, R, abc, margin=0.0 + 1e-9)
 
 
@@ -68,8 +69,8 @@ def test_silhouette_discriminant_vanishes_on_the_rim():
     abc = np.array([0.045, 0.035, 0.04])
     x = ellipsoid.radial_projection(abc, [0.3, -0.5, 0.8])
     t = np.cross(ellipsoid.normal(abc, x), [0.2, 0.9, -0.1])
-    eye = x - 2.0 * t / np.linalg.norm(t)                    # a line of sight tangent at x
+    eye = x - 2.0 * t / np.linalg.norm(t)  # a line of sight tangent at x
     assert abs(ellipsoid.silhouette_discriminant(abc, eye, x - eye)) < 1e-12
     n = ellipsoid.normal(abc, x)
-    assert ellipsoid.silhouette_discriminant(abc, eye, x - 1e-3 * n - eye) > 0   # inside: pierces
-    assert ellipsoid.silhouette_discriminant(abc, eye, x + 1e-3 * n - eye) < 0   # outside: misses
+    assert ellipsoid.silhouette_discriminant(abc, eye, x - 1e-3 * n - eye) > 0  # inside: pierces
+    assert ellipsoid.silhouette_discriminant(abc, eye, x + 1e-3 * n - eye) < 0  # outside: misses

@@ -1,12 +1,13 @@
 """Short versions of `tanview fig4` and `tanview accuracy`: the files appear with their keys and
 the numbers mean what they say."""
+
 import json
 
 import numpy as np
 import pytest
 
-from tanview_drake.experiments import accuracy
 from tanview_drake.cli import main as cli
+from tanview_drake.experiments import accuracy
 from tanview_drake.sim.scenario import load_scenario
 
 LOW_RES = "camera: {width: 320, height: 240}\n"
@@ -16,8 +17,10 @@ LOW_RES = "camera: {width: 320, height: 240}\n"
 def test_fig4_small_grid(tmp_path):
     (tmp_path / "low.yaml").write_text(LOW_RES)
     out = tmp_path / "out"
-    assert cli.main(["fig4", "--scenario", str(tmp_path / "low.yaml"), "--grid", "5", "--span", "6",
-                     "--out", str(out)]) == 0
+    assert (
+        cli.main(["fig4", "--scenario", str(tmp_path / "low.yaml"), "--grid", "5", "--span", "6", "--out", str(out)])
+        == 0
+    )
     key = json.loads((out / "fig4.json").read_text())
     for name in ("fig4_ab.png", "fig4_valleys.png", "fig4_cf.png", "fig4_row_aligned.npz", "fig4_run.npz"):
         assert (out / name).stat().st_size > 1000, name
@@ -35,6 +38,7 @@ def test_fig4_small_grid(tmp_path):
 @pytest.mark.slow
 def test_fig4_grid_shows_joint_limits(tmp_path):
     from tanview_drake.experiments import fig4
+
     s = load_scenario(data=LOW_RES)
     q = accuracy.goal_pose(s)
     q[4] = np.deg2rad(97.0)  # 3 deg from joint 5's limit: part of a +-6 deg grid is unreachable
@@ -54,15 +58,37 @@ def test_accuracy_projected_independent_of_workers(tmp_path):
     results = {}
     for workers in (1, 2):
         out = tmp_path / f"w{workers}"
-        code = cli.main(["accuracy", "--scenario", str(tmp_path / "low.yaml"), "--runs", "2", "--workers",
-                         str(workers), "--camera", "projected", "--seed", "3", "--out", str(out)])
+        code = cli.main(
+            [
+                "accuracy",
+                "--scenario",
+                str(tmp_path / "low.yaml"),
+                "--runs",
+                "2",
+                "--workers",
+                str(workers),
+                "--camera",
+                "projected",
+                "--seed",
+                "3",
+                "--out",
+                str(out),
+            ]
+        )
         results[workers] = json.loads((out / "accuracy.json").read_text())
         assert code == 0
     a, b = results[1], results[2]
-    for key in ("median_joint_error_deg", "max_joint_error_deg", "median_tangent_plane_error_deg",
-                "max_tangent_plane_error_deg", "converged_fraction", "median_control_updates", "wall_time_s"):
+    for key in (
+        "median_joint_error_deg",
+        "max_joint_error_deg",
+        "median_tangent_plane_error_deg",
+        "max_tangent_plane_error_deg",
+        "converged_fraction",
+        "median_control_updates",
+        "wall_time_s",
+    ):
         assert key in a["summary"]
-    for ra, rb in zip(a["runs"], b["runs"]):
+    for ra, rb in zip(a["runs"], b["runs"], strict=False):
         assert ra["start_joints_deg"] == rb["start_joints_deg"]
         assert ra["final_joints_deg"] == pytest.approx(rb["final_joints_deg"], abs=1e-9)
     s = a["summary"]

@@ -2,6 +2,7 @@
 rim-stationarity measures on a synthetic sphere, the apparent-curvature prediction against a
 brute-force projection of an ellipsoid's silhouette, the affine triangulation of p, and a short
 low-resolution `tanview explore` run plus bad contour points refused before anything runs."""
+
 import json
 
 import cv2
@@ -25,7 +26,7 @@ def ellipse_image(W, H, centre, a, b, rot_deg, supersample=1):
     """RGBA image of a filled ellipse in the object's colour on black: hard edges (pixel centre
     inside) or, with supersample > 1, area-averaged (anti-aliased) edges."""
     ss = supersample
-    ys, xs = np.mgrid[0:H * ss, 0:W * ss].astype(float)
+    ys, xs = np.mgrid[0 : H * ss, 0 : W * ss].astype(float)
     xs, ys = (xs + 0.5) / ss - 0.5, (ys + 0.5) / ss - 0.5
     r = np.radians(rot_deg)
     dx, dy = xs - centre[0], ys - centre[1]
@@ -50,13 +51,15 @@ def ellipse_curvature(a, b, t):
     return a * b / (a * a * np.sin(t) ** 2 + b * b * np.cos(t) ** 2) ** 1.5
 
 
-@pytest.mark.parametrize("a,b,supersample,tol", [(40, 30, 1, 0.03), (40, 30, 8, 0.03), (55, 35, 1, 0.03),
-                                                  (120, 70, 1, 0.03), (20, 15, 1, 0.06)])
+@pytest.mark.parametrize(
+    "a,b,supersample,tol",
+    [(40, 30, 1, 0.03), (40, 30, 8, 0.03), (55, 35, 1, 0.03), (120, 70, 1, 0.03), (20, 15, 1, 0.06)],
+)
 def test_conic_curvature_on_synthetic_ellipses(a, b, supersample, tol):
     """The head's silhouette at 640x480 is about 40 x 35 px; the estimator (conic fit over ±45 px,
     lengthened on flat arcs) is within a few % at points all round; the short cubic window of
     contour.fit_tangent is not (its errors are reported for comparison, 5-30 %)."""
-    W, H = int(2 * a + 60), int(2 * a + 60)     # a small canvas keeps the supersampled render cheap
+    W, H = int(2 * a + 60), int(2 * a + 60)  # a small canvas keeps the supersampled render cheap
     centre, rot = (W / 2 + 0.3, H / 2 + 0.7), 17.0
     img = ellipse_image(W, H, centre, a, b, rot, supersample)
     spec = tangent.TangentSpec(object_rgb=RGB, contour_sigma_px=3.0)
@@ -100,7 +103,7 @@ def project(x):
 
 
 def sphere_image(C, r, ss=4):
-    ys, xs = np.mgrid[0:H * ss, 0:W * ss].astype(float)
+    ys, xs = np.mgrid[0 : H * ss, 0 : W * ss].astype(float)
     xs, ys = (xs + 0.5) / ss - 0.5, (ys + 0.5) / ss - 0.5
     d = np.stack([(xs - CX) / F, (ys - CY) / F, np.ones_like(xs)], axis=-1)
     disc = ellipsoid.silhouette_discriminant([r, r, r], -np.asarray(C, float), d)
@@ -110,7 +113,7 @@ def sphere_image(C, r, ss=4):
 
 
 def test_rim_measures_on_a_sphere():
-    C, r = np.array([0.03, -0.02, 1.0]), 0.1          # sphere centre (camera frame), radius
+    C, r = np.array([0.03, -0.02, 1.0]), 0.1  # sphere centre (camera frame), radius
     eye = np.zeros(3)
     d = np.linalg.norm(C - eye)
     w = (eye - C) / d
@@ -120,7 +123,7 @@ def test_rim_measures_on_a_sphere():
     c = contour.object_contour(sphere_image(C, r), sigma=2.0)
     for phi in np.radians([0.0, 70.0, 160.0, 250.0]):
         u = np.cos(phi) * e1 + np.sin(phi) * e2
-        rim = C + r * ((r / d) * w + np.sqrt(1 - (r / d) ** 2) * u)   # (x - C).(x - eye) = 0
+        rim = C + r * ((r / d) * w + np.sqrt(1 - (r / d) ** 2) * u)  # (x - C).(x - eye) = 0
         n = (rim - C) / r
         assert ground_truth.sight_angle_deg(rim, n, eye) < 1e-6
         dist, _, _ = contour.signed_distance(c, project(rim))
@@ -140,7 +143,7 @@ def test_affine_triangulation_recovers_a_point():
     rng = np.random.default_rng(3)
     A = np.array([0.3, -0.7, 1.2])
     Pis, os_, uvs = [], [], []
-    for th in np.radians([-40.0, 0.0, 40.0]):                   # rotations about the image column axis
+    for th in np.radians([-40.0, 0.0, 40.0]):  # rotations about the image column axis
         R = np.array([[np.cos(th), 0, np.sin(th)], [0, 1, 0], [-np.sin(th), 0, np.cos(th)]])
         Pi = 150.0 * R[:2] @ np.array([[1, 0.2, 0], [0, 1, 0.1], [0.3, 0, 1]])
         o = rng.uniform(100, 200, 2)
@@ -153,7 +156,7 @@ def test_affine_triangulation_recovers_a_point():
     _, _, rms, _ = affine.triangulate_affine(Pis, os_, noisy)
     assert 0 < rms < 0.3
     with pytest.raises(affine.DegenerateFrameError):
-        affine.triangulate_affine(Pis[:1], os_[:1], uvs[:1])     # one view: rank 2
+        affine.triangulate_affine(Pis[:1], os_[:1], uvs[:1])  # one view: rank 2
 
 
 # ---------------------------------------------------------------------------------------------
@@ -187,21 +190,23 @@ def brute_force_curvature_px(abc, centre, R_CE, eye, x, f):
     silhouette is where the ray through an image point grazes the ellipsoid (discriminant 0);
     it is found by bisection along the normal at points along the tangent, and a quadratic is
     fitted. Camera at `eye`, rotation R_CE (camera axes in the ellipsoid frame), pinhole f."""
+
     def ray(uv):
         return R_CE @ np.array([uv[0] / f, uv[1] / f, 1.0])
 
     def disc(uv):
         return float(ellipsoid.silhouette_discriminant(abc, eye - centre, ray(uv)))
+
     xc = R_CE.T @ (x - eye)
     uv0 = f * xc[:2] / xc[2]
     h = 1e-3
     g = np.array([disc(uv0 + [h, 0]) - disc(uv0 - [h, 0]), disc(uv0 + [0, h]) - disc(uv0 - [0, h])])
-    nrm = g / np.linalg.norm(g)            # towards the inside (discriminant grows)
+    nrm = g / np.linalg.norm(g)  # towards the inside (discriminant grows)
     tan = np.array([-nrm[1], nrm[0]])
     s = np.linspace(-3.0, 3.0, 25)
     w = [_bisect(lambda ww, si=si: disc(uv0 + si * tan + ww * nrm), -2.0, 2.0) for si in s]
     c2, c1, _ = np.polyfit(s, w, 2)
-    return 2 * c2 / (1 + c1 ** 2) ** 1.5
+    return 2 * c2 / (1 + c1**2) ** 1.5
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -245,8 +250,21 @@ def test_explore_command_low_resolution(tmp_path, capsys):
     scen = tmp_path / "low.yaml"
     scen.write_text(LOW)
     out = tmp_path / "out"
-    rc = cli.main(["explore", "--scenario", str(scen), "--range", "20", "--comparison", "5",
-                   "--sample-every", "6", "--out", str(out)])
+    rc = cli.main(
+        [
+            "explore",
+            "--scenario",
+            str(scen),
+            "--range",
+            "20",
+            "--comparison",
+            "5",
+            "--sample-every",
+            "6",
+            "--out",
+            str(out),
+        ]
+    )
     cap = capsys.readouterr()
     assert rc == 0, cap.err + cap.out
     data = json.loads((out / "explore.json").read_text())
@@ -254,12 +272,27 @@ def test_explore_command_low_resolution(tmp_path, capsys):
     for f in ("explore.png", "curvature.png"):
         assert (out / f).stat().st_size > 10_000
     assert (out / "replay.html").stat().st_size > 100_000 and data["figures"]["replay"] == "replay.html"
-    row_keys = {"turntable_deg", "rim_angle_deg", "silhouette_distance_px", "contour_tangent_deg",
-                "contour_curvature_per_px", "predicted_curvature_per_px", "excluded", "phase"}
+    row_keys = {
+        "turntable_deg",
+        "rim_angle_deg",
+        "silhouette_distance_px",
+        "contour_tangent_deg",
+        "contour_curvature_per_px",
+        "predicted_curvature_per_px",
+        "excluded",
+        "phase",
+    }
     assert data["samples"] and row_keys <= set(data["samples"][0])
     summ = data["summary"]
-    for k in ("max_rim_angle_deg", "max_abs_silhouette_distance_px", "curvature_error", "curvature_peak_turntable_deg",
-              "comparison_max_rim_angle_deg", "triangulation_rms_px", "range_clipped"):
+    for k in (
+        "max_rim_angle_deg",
+        "max_abs_silhouette_distance_px",
+        "curvature_error",
+        "curvature_peak_turntable_deg",
+        "comparison_max_rim_angle_deg",
+        "triangulation_rms_px",
+        "range_clipped",
+    ):
         assert k in summ, k
     assert {"median_abs_rel", "max_abs_rel", "excluded_by_reason", "samples_used"} <= set(summ["curvature_error"])
     assert data["range"]["clipped_by_joint_limits"] is False
@@ -272,9 +305,10 @@ def test_explore_command_low_resolution(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def low_res_contour():
-    from tanview_drake.sim.kinematic_camera import KinematicCamera
     from tanview_drake.sim.diagram import tangent_spec
+    from tanview_drake.sim.kinematic_camera import KinematicCamera
     from tanview_drake.sim.scenario import load_scenario
+
     s = load_scenario(data=LOW)
     img = KinematicCamera(s).render(s.initial_q())
     spec = tangent_spec(s)
@@ -299,15 +333,23 @@ def test_explore_refuses_a_point_where_the_contour_is_not_smooth(tmp_path, capsy
     i = max(bad)[1]
     scen = tmp_path / "low.yaml"
     scen.write_text(LOW)
-    rc = cli.main(["explore", "--scenario", str(scen), "--point", f"{c[i][0]:.3f},{c[i][1]:.3f}",
-                   "--out", str(tmp_path / "out")])
+    rc = cli.main(
+        ["explore", "--scenario", str(scen), "--point", f"{c[i][0]:.3f},{c[i][1]:.3f}", "--out", str(tmp_path / "out")]
+    )
     assert rc == 2
     _one_error_line(capsys.readouterr().err, "not smooth")
 
 
-@pytest.mark.parametrize("argv,word", [(["--point", "1,2,3"], "--point"), (["--line", "10,20"], "--line"),
-                                       (["--point", "5,5", "--tangent-angle", "10"], "not allowed"),
-                                       (["--range", "0"], "--range"), (["--tangent-angle", "abc"], "tangent-angle")])
+@pytest.mark.parametrize(
+    "argv,word",
+    [
+        (["--point", "1,2,3"], "--point"),
+        (["--line", "10,20"], "--line"),
+        (["--point", "5,5", "--tangent-angle", "10"], "not allowed"),
+        (["--range", "0"], "--range"),
+        (["--tangent-angle", "abc"], "tangent-angle"),
+    ],
+)
 def test_explore_bad_arguments(tmp_path, capsys, argv, word):
     assert cli.main(["explore", *argv, "--out", str(tmp_path / "out")]) == 2
     _one_error_line(capsys.readouterr().err, word)
@@ -317,11 +359,15 @@ def test_contour_point_modes_from_the_initial_image(low_res_contour):
     """--tangent-angle picks the smooth contour point with that tangent (its fit quality is
     reported); --point snaps to the silhouette; a --line point outside the image is refused."""
     import dataclasses
+
     from tanview_drake.sim.kinematic_camera import KinematicCamera
+
     s, spec, c = low_res_contour
     img = KinematicCamera(s).render(s.initial_q())
+
     def with_point(**kw):
         return dataclasses.replace(s, contour_point=dataclasses.replace(s.contour_point, **kw))
+
     m = explore.check_contour_point(with_point(mode="tangent_angle", tangent_angle_deg=20.0), img)
     assert abs(m.angle_deg - 20.0) < 1.0 and m.residual_px < 0.3 and m.curvature > 0
     # -30 deg is found on the body next to the neck, where the conic window reaches the corner
@@ -329,12 +375,15 @@ def test_contour_point_modes_from_the_initial_image(low_res_contour):
         explore.check_contour_point(with_point(mode="tangent_angle", tangent_angle_deg=-30.0), img)
     # --point snaps to the silhouette: a smooth place is measured there, the neck is refused.
     fits = [contour.fit_tangent(c, i, spec.half_window_px) for i in range(len(c))]
-    smooth = [i for i, f in enumerate(fits) if f.smooth and f.residual_px < 0.1
-              and all(fits[(i + d) % len(c)].smooth for d in range(-90, 91, 10))]
+    smooth = [
+        i
+        for i, f in enumerate(fits)
+        if f.smooth and f.residual_px < 0.1 and all(fits[(i + d) % len(c)].smooth for d in range(-90, 91, 10))
+    ]
     assert smooth, "the default object has smooth stretches"
     i = smooth[len(smooth) // 2]
     tdir = c[(i + 1) % len(c)] - c[i - 1]
-    outward = np.array([tdir[1], -tdir[0]]) / np.linalg.norm(tdir)     # the interior is on (-dy, dx)
+    outward = np.array([tdir[1], -tdir[0]]) / np.linalg.norm(tdir)  # the interior is on (-dy, dx)
     m = explore.check_contour_point(with_point(mode="image_point", point_px=(c[i] + 1.5 * outward).tolist()), img)
     assert np.linalg.norm(m.point - c[i]) < 1.0, (m.point, c[i])
     corner = max((f.residual_px, k) for k, f in enumerate(fits) if not f.smooth and f.residual_px < 5)[1]

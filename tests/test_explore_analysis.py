@@ -1,6 +1,7 @@
 """The pieces of the explore analysis without a run: the conic point with a given tangent, the
 exclusion rules, the per-sample records, the view choice and triangulation of p, the summary and
 the figures (drawn from JSON-ready data, never through pyplot)."""
+
 import dataclasses
 import json
 
@@ -39,8 +40,16 @@ LIMITS = ev.ExclusionLimits(occluder_px=3.0, border_px=3.0, residual_px=0.3, hal
 
 
 def _at(**kw):
-    base = dict(distance_px=0.1, foot=np.zeros(2), tangent_deg=0.0, curvature=0.02, conic_residual_px=0.1,
-                smooth=True, occluder_px=50.0, border_px=50.0)
+    base = dict(
+        distance_px=0.1,
+        foot=np.zeros(2),
+        tangent_deg=0.0,
+        curvature=0.02,
+        conic_residual_px=0.1,
+        smooth=True,
+        occluder_px=50.0,
+        border_px=50.0,
+    )
     return measures.ContourAt(**{**base, **kw})
 
 
@@ -67,9 +76,21 @@ def test_records_mark_their_evaluation_only_fields_once():
 
 
 def _sample(theta_deg, Pi, o, A, lights=5):
-    return ev.ImageSample(k=0, t=theta_deg, phase="tangential", q=np.zeros(6), turntable_deg=theta_deg,
-                          comparison_deg=None, uv=np.zeros((5, 2)), valid=np.arange(5) < lights, shape=(240, 320, 4),
-                          Pi=Pi, o=o, contour=ellipse_contour(), tracked_px=affine.project_affine(Pi, o, A))
+    return ev.ImageSample(
+        k=0,
+        t=theta_deg,
+        phase="tangential",
+        q=np.zeros(6),
+        turntable_deg=theta_deg,
+        comparison_deg=None,
+        uv=np.zeros((5, 2)),
+        valid=np.arange(5) < lights,
+        shape=(240, 320, 4),
+        Pi=Pi,
+        o=o,
+        contour=ellipse_contour(),
+        tracked_px=affine.project_affine(Pi, o, A),
+    )
 
 
 def test_views_prefer_every_light_and_triangulate_p(monkeypatch):
@@ -80,9 +101,9 @@ def test_views_prefer_every_light_and_triangulate_p(monkeypatch):
         Pi = 100.0 * np.array([[np.cos(r), 0.0, np.sin(r)], [0.0, 1.0, 0.1]])
         samples.append(_sample(th, Pi, np.array([160.0, 120.0]), A, lights=4 if th == -40.0 else 5))
     params = explore.ExploreParams()
-    monkeypatch.setattr(ev, "measure_at", lambda r, at, spec, limits: (None, None))    # every contour clean
+    monkeypatch.setattr(ev, "measure_at", lambda r, at, spec, limits: (None, None))  # every contour clean
     views = ev.choose_views(samples, 60.0, params, tangent.TangentSpec(), LIMITS, 5)
-    assert [v.turntable_deg for v in views] == [0.5, -41.0, 39.0]      # -40 has a light hidden
+    assert [v.turntable_deg for v in views] == [0.5, -41.0, 39.0]  # -40 has a light hidden
     A_hat, report = ev.triangulate_p(views, params, 60.0)
     assert np.allclose(A_hat, A) and report["triangulation_rms_px"] < 1e-9
     A_none, report = ev.triangulate_p(views[:1], params, 60.0)
@@ -93,20 +114,48 @@ def _synthetic_result():
     rng = np.random.default_rng(1)
     rows = []
     for k, th in enumerate(np.linspace(-20, 20, 21)):
-        kp = 1.0 / (50.0 - 5.0 * np.cos(np.radians(2 * th - 30)))      # the quadric's model, peak at +15 deg
-        rows.append(ev.SampleRecord("tangential", float(k), float(th), None, 5, None,
-                                    excluded=ev.Exclusion.OCCLUDED if k == 3 else None,
-                                    silhouette_distance_px=float(rng.normal(0, 0.2)), contour_tangent_deg=0.1,
-                                    contour_curvature_per_px=kp * 1.02, rim_angle_deg=0.1 + 0.01 * k,
-                                    predicted_curvature_per_px=kp, p_pred_error_px=0.3))
+        kp = 1.0 / (50.0 - 5.0 * np.cos(np.radians(2 * th - 30)))  # the quadric's model, peak at +15 deg
+        rows.append(
+            ev.SampleRecord(
+                "tangential",
+                float(k),
+                float(th),
+                None,
+                5,
+                None,
+                excluded=ev.Exclusion.OCCLUDED if k == 3 else None,
+                silhouette_distance_px=float(rng.normal(0, 0.2)),
+                contour_tangent_deg=0.1,
+                contour_curvature_per_px=kp * 1.02,
+                rim_angle_deg=0.1 + 0.01 * k,
+                predicted_curvature_per_px=kp,
+                p_pred_error_px=0.3,
+            )
+        )
     for k, th in enumerate(np.linspace(-5, 5, 5)):
-        rows.append(ev.SampleRecord("comparison", 30.0 + k, 0.0, float(th), 4, None,
-                                    excluded=ev.Exclusion.NO_PREDICTION,
-                                    rim_angle_deg=abs(th), predicted_curvature_per_px=0.02))
-    out = {"samples": rows, "n_lights": 5, "range": {"clipped_by_joint_limits": False},
-           "affine_p": {"views": [{"turntable_deg": 0.0}], "triangulation_rms_px": 0.1},
-           "phases": [{"name": "tangential", "start": 0.0, "end": 21.0},
-                      {"name": "comparison", "start": 21.0, "end": 40.0}]}
+        rows.append(
+            ev.SampleRecord(
+                "comparison",
+                30.0 + k,
+                0.0,
+                float(th),
+                4,
+                None,
+                excluded=ev.Exclusion.NO_PREDICTION,
+                rim_angle_deg=abs(th),
+                predicted_curvature_per_px=0.02,
+            )
+        )
+    out = {
+        "samples": rows,
+        "n_lights": 5,
+        "range": {"clipped_by_joint_limits": False},
+        "affine_p": {"views": [{"turntable_deg": 0.0}], "triangulation_rms_px": 0.1},
+        "phases": [
+            {"name": "tangential", "start": 0.0, "end": 21.0},
+            {"name": "comparison", "start": 21.0, "end": 40.0},
+        ],
+    }
     out["summary"] = explore.summarize(out)
     return out
 
@@ -124,10 +173,11 @@ def test_summary_of_records():
 
 def test_figures_draw_from_the_json_data(tmp_path):
     import matplotlib.pyplot as plt
+
     res = _synthetic_result()
     data = explore.write_outputs(res, tmp_path)
     assert json.loads((tmp_path / "explore.json").read_text())["samples"][3]["excluded"] == ev.Exclusion.OCCLUDED.label
-    assert not list(tmp_path.glob("*.png"))                  # the JSON only: the figures are the caller's
+    assert not list(tmp_path.glob("*.png"))  # the JSON only: the figures are the caller's
     before = plt.get_fignums()
     for draw in (explore_figures.figure_stationarity, explore_figures.figure_curvature):
         fig = draw(data)

@@ -1,5 +1,6 @@
 """The scenario's image-noise level reaches the images the tracker and Step 3 see, through one
 system on the image path whose output is a pure function of (seed, frame time, image)."""
+
 import numpy as np
 import pytest
 from pydrake.systems.sensors import ImageRgba8U

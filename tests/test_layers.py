@@ -2,6 +2,7 @@
 evaluation < experiments < viz < cli); the control path (core, vision, systems) loads no ground
 truth; in the assembled diagram, the controller and the supervisor see the plant only through the
 camera image; the public API at the package's top level resolves, lazily."""
+
 import ast
 import json
 import subprocess
@@ -13,6 +14,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / "tanview_drake"
 LAYERS = ("core", "vision", "systems", "sim", "evaluation", "experiments", "viz", "cli")
 CONTROL_PATH = ("core", "vision", "systems")
+
 
 def _modules():
     for f in sorted(PACKAGE.rglob("*.py")):
@@ -31,7 +33,7 @@ def _imports(name: str, path: Path, modules) -> set:
     def add(dotted: str) -> None:
         if dotted != "tanview_drake" and not dotted.startswith("tanview_drake."):
             return
-        rel = dotted[len("tanview_drake."):] if dotted != "tanview_drake" else ""
+        rel = dotted[len("tanview_drake.") :] if dotted != "tanview_drake" else ""
         while rel and rel not in modules:
             rel = rel.rpartition(".")[0]
         found.add(rel)
@@ -48,7 +50,7 @@ def _imports(name: str, path: Path, modules) -> set:
                 mod = node.module or ""
             for a in node.names:
                 sub = f"{mod}.{a.name}"
-                rel = sub[len("tanview_drake."):] if sub.startswith("tanview_drake.") else None
+                rel = sub[len("tanview_drake.") :] if sub.startswith("tanview_drake.") else None
                 add(sub if rel in modules else mod)
     found.discard(name)
     return found
@@ -82,12 +84,13 @@ def test_control_path_loads_no_ground_truth():
     from a layer above systems is loaded."""
     names = [f"tanview_drake.{n}" for n, _ in _modules() if n and n.split(".")[0] in CONTROL_PATH]
     assert any(n.startswith("tanview_drake.systems.") for n in names)
-    code = ("import importlib, json, sys\n"
-            f"for n in {names!r}:\n"
-            "    importlib.import_module(n)\n"
-            "print(json.dumps(sorted(m for m in sys.modules if m.startswith('tanview_drake'))))\n")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                          cwd=PACKAGE.parent)
+    code = (
+        "import importlib, json, sys\n"
+        f"for n in {names!r}:\n"
+        "    importlib.import_module(n)\n"
+        "print(json.dumps(sorted(m for m in sys.modules if m.startswith('tanview_drake'))))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=PACKAGE.parent)
     assert proc.returncode == 0, proc.stderr
     loaded = json.loads(proc.stdout.strip().splitlines()[-1])
     assert set(names) <= set(loaded)
@@ -98,19 +101,21 @@ def test_control_path_loads_no_ground_truth():
 
 
 def test_public_api_resolves_lazily():
-    code = ("import json, sys\n"
-            "import tanview_drake as t\n"
-            "cheap = sorted(m for m in sys.modules if m.startswith(('tanview_drake.', 'pydrake')))\n"
-            "missing = [n for n in t.__all__ if getattr(t, n, None) is None]\n"
-            "listed = [n for n in t.__all__ if n not in dir(t)]\n"
-            "print(json.dumps({'cheap': cheap, 'missing': missing, 'listed': listed}))\n")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                          cwd=PACKAGE.parent)
+    code = (
+        "import json, sys\n"
+        "import tanview_drake as t\n"
+        "cheap = sorted(m for m in sys.modules if m.startswith(('tanview_drake.', 'pydrake')))\n"
+        "missing = [n for n in t.__all__ if getattr(t, n, None) is None]\n"
+        "listed = [n for n in t.__all__ if n not in dir(t)]\n"
+        "print(json.dumps({'cheap': cheap, 'missing': missing, 'listed': listed}))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=PACKAGE.parent)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["cheap"] == [], "import tanview_drake must load nothing else"
     assert out["missing"] == [] and out["listed"] == []
     import tanview_drake
+
     with pytest.raises(AttributeError):
         tanview_drake.no_such_name  # noqa: B018
 
@@ -120,6 +125,7 @@ def test_public_api_names_the_defining_objects():
     from tanview_drake.core import affine
     from tanview_drake.sim import diagram
     from tanview_drake.systems.adaptive_controller import AdaptiveController
+
     assert tanview_drake.AdaptiveController is AdaptiveController
     assert tanview_drake.c_functions is affine.c_functions
     assert tanview_drake.run_reorientation is diagram.run_reorientation
@@ -128,6 +134,7 @@ def test_public_api_names_the_defining_objects():
 @pytest.fixture(scope="module")
 def diagram():
     from tanview_drake import build_reorientation_diagram, load_scenario
+
     return build_reorientation_diagram(load_scenario(data="camera: {width: 160, height: 120}"))
 
 
@@ -155,8 +162,9 @@ def test_controller_and_supervisor_see_the_plant_only_through_the_camera(diagram
     assert from_station == {"color_image"}, f"{name} reads the station's {from_station - {'color_image'}}"
     # Every input is wired, so none is silently open to a later FixValue of true state; only the
     # recorded reference view of accuracy runs is absent from a plain re-orientation.
-    connected = {system.get_input_port(int(i)).get_name()
-                 for (dst, i) in diagram.diagram.connection_map() if dst is system}
+    connected = {
+        system.get_input_port(int(i)).get_name() for (dst, i) in diagram.diagram.connection_map() if dst is system
+    }
     names = {system.get_input_port(i).get_name() for i in range(system.num_input_ports())}
     assert connected == names - {"reference_view"}
     # And the check can fail: the station's state feeds the loggers.

@@ -2,19 +2,18 @@
 
 import numpy as np
 import pytest
+from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
-from pydrake.common.value import AbstractValue
 from pydrake.systems.sensors import ImageRgba8U
 
-from tanview_drake.vision.assignment import initial_identities
 from tanview_drake.systems.light_tracker import LightTracker
 from tanview_drake.systems.port_types import TrackerStats
+from tanview_drake.vision.assignment import initial_identities
 
 H, W = 480, 640
-PATTERN = np.array([[250.3, 180.7], [330.1, 190.2], [290.6, 250.4],
-                    [230.9, 300.8], [350.2, 310.5]])
+PATTERN = np.array([[250.3, 180.7], [330.1, 190.2], [290.6, 250.4], [230.9, 300.8], [350.2, 310.5]])
 
 
 def render_discs(centres, r=7.0, shape=(H, W), ss=8):
@@ -26,11 +25,9 @@ def render_discs(centres, r=7.0, shape=(H, W), ss=8):
         y0, y1 = max(int(cy - r - 2), 0), min(int(cy + r + 3), shape[0])
         if x1 <= x0 or y1 <= y0:
             continue
-        X, Y = np.meshgrid((np.arange(x0, x1)[:, None] + off).ravel(),
-                           (np.arange(y0, y1)[:, None] + off).ravel())
+        X, Y = np.meshgrid((np.arange(x0, x1)[:, None] + off).ravel(), (np.arange(y0, y1)[:, None] + off).ravel())
         inside = ((X - cx) ** 2 + (Y - cy) ** 2 <= r * r) * 255.0
-        img[y0:y1, x0:x1] = np.maximum(
-            img[y0:y1, x0:x1], inside.reshape(y1 - y0, ss, x1 - x0, ss).mean(axis=(1, 3)))
+        img[y0:y1, x0:x1] = np.maximum(img[y0:y1, x0:x1], inside.reshape(y1 - y0, ss, x1 - x0, ss).mean(axis=(1, 3)))
     g = np.round(img).astype(np.uint8)
     return np.dstack([g, g, g, np.full(shape, 255, np.uint8)])
 
@@ -101,8 +98,13 @@ def test_first_frames_without_n_blobs_stay_invalid_then_initialise():
     assert (valid == 1).all() and stats.frames == 3
 
 
-@pytest.mark.parametrize("arr", [np.zeros((H, W, 4), np.uint8),          # all black
-                                 np.zeros((240, 320, 4), np.uint8)])      # wrong size
+@pytest.mark.parametrize(
+    "arr",
+    [
+        np.zeros((H, W, 4), np.uint8),  # all black
+        np.zeros((240, 320, 4), np.uint8),
+    ],
+)  # wrong size
 def test_bad_frames_all_invalid_and_keeps_running(arr):
     s = LightTracker(5, expected_size=(W, H))
     ctx = s.CreateDefaultContext()
@@ -121,11 +123,11 @@ def test_empty_image_and_unconnected_input():
     s = LightTracker(5)
     ctx = s.CreateDefaultContext()
     state = ctx.get_discrete_state().Clone()
-    s.CalcForcedDiscreteVariableUpdate(ctx, state)      # input not connected
+    s.CalcForcedDiscreteVariableUpdate(ctx, state)  # input not connected
     ctx.SetDiscreteState(state)
     _, valid, stats = outputs(s, ctx)
     assert (valid == 0).all() and stats.frames == 1
-    s.get_input_port(0).FixValue(ctx, ImageRgba8U())     # 0 x 0 image
+    s.get_input_port(0).FixValue(ctx, ImageRgba8U())  # 0 x 0 image
     state = ctx.get_discrete_state().Clone()
     s.CalcForcedDiscreteVariableUpdate(ctx, state)
     ctx.SetDiscreteState(state)
@@ -135,8 +137,7 @@ def test_empty_image_and_unconnected_input():
 
 def test_simulator_periodic_update_in_diagram():
     builder = DiagramBuilder()
-    src = builder.AddSystem(ConstantValueSource(
-        AbstractValue.Make(to_image(render_discs(PATTERN)))))
+    src = builder.AddSystem(ConstantValueSource(AbstractValue.Make(to_image(render_discs(PATTERN)))))
     tracker = builder.AddSystem(LightTracker(5, period=1.0 / 30.0, expected_size=(W, H)))
     builder.Connect(src.get_output_port(0), tracker.GetInputPort("color_image"))
     diagram = builder.Build()
@@ -156,9 +157,9 @@ def test_one_factory_gives_every_tracker_the_scenarios_rate_size_and_noise():
     """The re-orientation diagram, `tanview render` and Figure 4's sequence build the image path
     with the same factory: the scenario's frame rate, image size, noise and seed."""
     from tanview_drake.experiments.fig4 import TrackedSequence
-    from tanview_drake.sim.kinematic_camera import KinematicCamera
     from tanview_drake.experiments.render import tracked_station
     from tanview_drake.sim.diagram import build_reorientation_diagram
+    from tanview_drake.sim.kinematic_camera import KinematicCamera
     from tanview_drake.sim.scenario import load_scenario
 
     s = load_scenario(data="camera: {width: 160, height: 120, fps: 20.0}\nimage_noise_std: 2.5\nseed: 9")

@@ -7,6 +7,7 @@ and a publish at t_k happens before the discrete updates at t_k. So the plant st
 is the one the camera renders for the tracker update at t_k, and that update's result is what the
 tracker log holds at t_{k+1}: pair tracker sample k+1 with plant sample k.
 """
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
@@ -14,12 +15,12 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
 
-from tanview_drake.evaluation import ground_truth
 from tanview_drake.core import puma
+from tanview_drake.evaluation import ground_truth
 from tanview_drake.experiments import render
-from tanview_drake.systems.light_tracker import LightTracker
 from tanview_drake.sim.scenario import load_scenario
 from tanview_drake.sim.station import camera_model, make_station
+from tanview_drake.systems.light_tracker import LightTracker
 
 W, H = 320, 240
 FPS = 30.0
@@ -37,7 +38,7 @@ def scenario():
 def hermite(q_of_t, t_end, dt=0.02):
     """Desired-state trajectory (q, v) from a function returning (q, qdot) at t."""
     ts = np.arange(0.0, t_end + 0.5 * dt, dt)
-    qs, vs = zip(*(q_of_t(t) for t in ts))
+    qs, vs = zip(*(q_of_t(t) for t in ts), strict=False)
     return PiecewisePolynomial.CubicHermite(ts, np.array(qs).T, np.array(vs).T)
 
 
@@ -53,9 +54,11 @@ def run_tracked(s, traj, t_end):
     builder.Connect(source.get_output_port(), station.GetInputPort("joint_desired_state"))
     builder.Connect(station.GetOutputPort("color_image"), tracker.GetInputPort("color_image"))
     logs = {}
-    for name, port in (("uv", tracker.GetOutputPort("light_uv")),
-                       ("valid", tracker.GetOutputPort("light_valid")),
-                       ("x", station.GetOutputPort("plant_state"))):
+    for name, port in (
+        ("uv", tracker.GetOutputPort("light_uv")),
+        ("valid", tracker.GetOutputPort("light_valid")),
+        ("x", station.GetOutputPort("plant_state")),
+    ):
         logs[name] = builder.AddSystem(VectorLogSink(port.size(), 1.0 / FPS))
         builder.Connect(port, logs[name].get_input_port())
     diagram = builder.Build()
@@ -215,20 +218,24 @@ def test_ray_helpers():
     # unit sphere at 5 m along x, rays from the origin
     dirs = np.array([[1.0, 0, 0], [1.0, 0.3, 0], [-1.0, 0, 0]])
     dirs /= np.linalg.norm(dirs, axis=1)[:, None]
-    hit = ray_hits_ellipsoid(np.zeros(3), dirs, np.array([10.0, 10.0, 10.0]), np.array([5.0, 0, 0]),
-                             np.eye(3), [1.0, 1.0, 1.0])
+    hit = ray_hits_ellipsoid(
+        np.zeros(3), dirs, np.array([10.0, 10.0, 10.0]), np.array([5.0, 0, 0]), np.eye(3), [1.0, 1.0, 1.0]
+    )
     np.testing.assert_array_equal(hit, [True, False, False])
     # a ray that stops before the sphere is not blocked
-    assert not ray_hits_ellipsoid(np.zeros(3), dirs[:1], np.array([3.9]), np.array([5.0, 0, 0]), np.eye(3),
-                                  [1.0, 1.0, 1.0])[0]
+    assert not ray_hits_ellipsoid(
+        np.zeros(3), dirs[:1], np.array([3.9]), np.array([5.0, 0, 0]), np.eye(3), [1.0, 1.0, 1.0]
+    )[0]
     # an ellipsoid long along y, turned 90 deg about z, is long along x: t in (2, 8)
     Rz = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
     assert ray_hits_ellipsoid(np.zeros(3), dirs[:1], np.array([2.5]), np.array([5.0, 0, 0]), Rz, [0.5, 3.0, 0.5])[0]
-    d = ray_segment_distance(np.zeros(3), np.array([[1.0, 0, 0]]), np.array([10.0]),
-                             np.array([5.0, 2.0, -1.0]), np.array([5.0, 2.0, 1.0]))
+    d = ray_segment_distance(
+        np.zeros(3), np.array([[1.0, 0, 0]]), np.array([10.0]), np.array([5.0, 2.0, -1.0]), np.array([5.0, 2.0, 1.0])
+    )
     np.testing.assert_allclose(d, [2.0], atol=1e-12)
-    d = ray_segment_distance(np.zeros(3), np.array([[1.0, 0, 0]]), np.array([1.0]),
-                             np.array([5.0, 0.0, -1.0]), np.array([5.0, 0.0, 1.0]))
+    d = ray_segment_distance(
+        np.zeros(3), np.array([[1.0, 0, 0]]), np.array([1.0]), np.array([5.0, 0.0, -1.0]), np.array([5.0, 0.0, 1.0])
+    )
     np.testing.assert_allclose(d, [4.0], atol=1e-12)
 
 
@@ -286,7 +293,7 @@ def find_hiding_rotation(s, cam):
                 runs.append((j0, j - 1))
             j += 1
         for j0, j1 in runs:
-            if j1 - j0 < 4:                       # want >= 4 deg of hidden margin either side
+            if j1 - j0 < 4:  # want >= 4 deg of hidden margin either side
                 continue
             jh = (j0 + j1) // 2
             for step in (-1, 1):
@@ -294,11 +301,10 @@ def find_hiding_rotation(s, cam):
                 while 0 <= j + step < len(rows):
                     j += step
                     obj, arm, D, inside = rows[j]
-                    if not (others_clean(j, k) and arm[k] == 0 and
-                            (obj[k] == 1.0 or (inside[k] and D[k].min() >= 30))):
+                    if not (others_clean(j, k) and arm[k] == 0 and (obj[k] == 1.0 or (inside[k] and D[k].min() >= 30))):
                         break
                     if obj[k] == 0:
-                        js = j + 3 * step     # 6 deg past the first fully visible angle
+                        js = j + 3 * step  # 6 deg past the first fully visible angle
                         if 0 <= js < len(rows) and all(all_clean(i) for i in range(j, js + step, step)):
                             cand = (abs(js - jh), k, angles[js], angles[jh])
                             best = cand if best is None or cand < best else best
@@ -316,7 +322,7 @@ def test_hidden_light_flagged_invalid_and_recovered(scenario):
 
     q_base = s.nominal_q()
     q_base[4:6] = np.deg2rad([SEARCH_Q5_DEG, SEARCH_Q6_DEG])
-    hold, speed = 0.3, 25.0                     # s; deg/s on average while moving
+    hold, speed = 0.3, 25.0  # s; deg/s on average while moving
     move = abs(a_h - a_s) / speed
     segments = [(hold, a_s, a_s), (move, a_s, a_h), (hold, a_h, a_h), (move, a_h, a_s), (hold, a_s, a_s)]
     t_end = sum(seg[0] for seg in segments)
@@ -324,7 +330,7 @@ def test_hidden_light_flagged_invalid_and_recovered(scenario):
     def q_of_t(t):
         q, v = q_base.copy(), np.zeros(6)
         t0 = 0.0
-        for dur, x0, x1 in segments:        # cosine blends between the angles
+        for dur, x0, x1 in segments:  # cosine blends between the angles
             if t <= t0 + dur:
                 u = (t - t0) / dur
                 q[3] = np.deg2rad(x0 + (x1 - x0) * (1 - np.cos(np.pi * u)) / 2)
@@ -344,19 +350,19 @@ def test_hidden_light_flagged_invalid_and_recovered(scenario):
     first, ident = identity_map(s, cam, q, uv, valid)
     assert first == 0
     err, nearest = errors_vs_truth(s, cam, q, uv, ident)
-    me = int(np.flatnonzero(ident == k)[0])      # the tracker's identity of light k
-    others = np.arange(len(ident)) != me         # tracker identities of the other lights
-    others_true = ident[others]                  # ... and the true lights they are on
+    me = int(np.flatnonzero(ident == k)[0])  # the tracker's identity of light k
+    others = np.arange(len(ident)) != me  # tracker identities of the other lights
+    others_true = ident[others]  # ... and the true lights they are on
 
     hidden = by_obj[:, k] == 1.0
     visible = (by_obj[:, k] == 0) & (by_arm[:, k] == 0)
     first_hidden = int(np.argmax(hidden))
     last_hidden = len(hidden) - 1 - int(np.argmax(hidden[::-1]))
     after = np.zeros(len(q), bool)
-    after[last_hidden + 1:] = True
+    after[last_hidden + 1 :] = True
     assert hidden.sum() >= 10, "the light was not hidden long enough to test anything"
     assert (visible & after).sum() >= 10, "the light did not come back into view long enough"
-    assert not (visible[first_hidden:last_hidden + 1]).any(), "hidden twice: the test assumes one occlusion"
+    assert not (visible[first_hidden : last_hidden + 1]).any(), "hidden twice: the test assumes one occlusion"
 
     # the others stay fully visible, valid, on their own true light, within 1 px
     assert (by_obj[:, others_true] == 0).all() and (by_arm[:, others_true] == 0).all()

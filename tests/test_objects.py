@@ -1,10 +1,10 @@
 """Mesh objects on the end-effector (issue 12): the scenario's `end_effector.object`, the doll,
 smoothing and the cache, and mesh ground truth checked against the analytic ellipsoid on a finely
 tessellated ellipsoid mesh."""
+
 import numpy as np
 import pytest
-
-trimesh = pytest.importorskip("trimesh")
+import trimesh
 
 from tanview_drake.evaluation import ground_truth, mesh_truth
 from tanview_drake.sim import objects
@@ -41,11 +41,12 @@ def ellipsoid_scenario(tmp_path_factory):
     object (an icosphere of 82k faces scaled to the head's semi-axes, not smoothed)."""
     path = tmp_path_factory.mktemp("mesh") / "ellipsoid.obj"
     ellipsoid_mesh(HEAD).export(str(path))
-    common = (f"  head_semi_axes: {HEAD.tolist()}\n  head_center_z: 0.0\n"
-              "  body_semi_axes: [0.01, 0.01, 0.01]\n")
+    common = f"  head_semi_axes: {HEAD.tolist()}\n  head_center_z: 0.0\n  body_semi_axes: [0.01, 0.01, 0.01]\n"
     analytic = load_scenario(data="end_effector:\n" + common)
-    mesh = load_scenario(data="end_effector:\n" + common + f"  object: {{kind: mesh, mesh: '{path}', "
-                         "max_edge_m: 1.0, smoothing_iterations: 0}\n")
+    mesh = load_scenario(
+        data="end_effector:\n" + common + f"  object: {{kind: mesh, mesh: '{path}', "
+        "max_edge_m: 1.0, smoothing_iterations: 0}\n"
+    )
     return analytic, mesh
 
 
@@ -55,13 +56,16 @@ def test_default_object_is_the_ellipsoids_and_mesh_kinds_are_mesh_objects():
     assert objects.is_mesh_object(load_scenario(SCENARIOS / "doll.yaml"))
 
 
-@pytest.mark.parametrize("data,words", [
-    ("end_effector: {object: {kind: mesh}}", ["end_effector.object.mesh", "kind is mesh"]),
-    ("end_effector: {object: {kind: mesh, mesh: /nonexistent/x.obj}}", ["end_effector.object.mesh", "not found"]),
-    ("end_effector: {object: {kind: mesh, mesh: model.dae}}", ["end_effector.object.mesh", ".obj"]),
-    ("end_effector: {object: {kind: cube}}", ["end_effector.object.kind", "cube"]),
-    ("end_effector: {object: {scale: 0}}", ["end_effector.object.scale"]),
-])
+@pytest.mark.parametrize(
+    "data,words",
+    [
+        ("end_effector: {object: {kind: mesh}}", ["end_effector.object.mesh", "kind is mesh"]),
+        ("end_effector: {object: {kind: mesh, mesh: /nonexistent/x.obj}}", ["end_effector.object.mesh", "not found"]),
+        ("end_effector: {object: {kind: mesh, mesh: model.dae}}", ["end_effector.object.mesh", ".obj"]),
+        ("end_effector: {object: {kind: cube}}", ["end_effector.object.kind", "cube"]),
+        ("end_effector: {object: {scale: 0}}", ["end_effector.object.scale"]),
+    ],
+)
 def test_bad_object_is_refused_in_one_line(data, words):
     with pytest.raises(ScenarioError) as info:
         load_scenario(data=data)
@@ -71,6 +75,7 @@ def test_bad_object_is_refused_in_one_line(data, words):
 
 def test_pybullet_mesh_without_the_extra_names_what_to_install(monkeypatch):
     import sys
+
     monkeypatch.setitem(sys.modules, "pybullet_data", None)  # import fails as if not installed
     with pytest.raises(ScenarioError) as info:
         load_scenario(data="end_effector: {object: {kind: mesh, mesh: 'pybullet_data://bunny.obj'}}")
@@ -105,7 +110,7 @@ def test_doll_is_a_closed_smooth_figure_around_the_default_head_and_clear_of_the
 
 def test_smoothed_mesh_is_cached_by_content_and_shared(tmp_path):
     path = tmp_path / "blob.obj"
-    ellipsoid_mesh([0.05, 0.04, 0.03], subdivisions=2).export(str(path))   # coarse: 320 faces
+    ellipsoid_mesh([0.05, 0.04, 0.03], subdivisions=2).export(str(path))  # coarse: 320 faces
     s = load_scenario(data=f"end_effector: {{object: {{kind: mesh, mesh: '{path}', max_edge_m: 0.004}}}}")
     out = objects.object_obj_path(s)
     assert out.is_file() and objects.object_obj_path(s) == out
@@ -119,8 +124,10 @@ def test_smoothed_mesh_is_cached_by_content_and_shared(tmp_path):
 def test_mesh_scale_and_pose_place_the_file_in_O(tmp_path):
     path = tmp_path / "box.stl"
     trimesh.creation.box([2.0, 1.0, 1.0]).export(str(path))
-    s = load_scenario(data=f"end_effector: {{object: {{kind: mesh, mesh: '{path}', scale: 0.05, "
-                           "xyz: [0, 0, 0.1], rpy_deg: [0, 0, 90], max_edge_m: 1.0, smoothing_iterations: 0}}")
+    s = load_scenario(
+        data=f"end_effector: {{object: {{kind: mesh, mesh: '{path}', scale: 0.05, "
+        "xyz: [0, 0, 0.1], rpy_deg: [0, 0, 90], max_edge_m: 1.0, smoothing_iterations: 0}}"
+    )
     centre, half = objects.bounding_box(s)
     np.testing.assert_allclose(centre, [0, 0, 0.1], atol=1e-9)
     np.testing.assert_allclose(half, [0.025, 0.05, 0.025], atol=1e-9)  # the long side turned onto y
@@ -156,12 +163,12 @@ def test_mesh_rim_point_and_normal_match_the_analytic_ellipsoid(ellipsoid_scenar
     analytic, mesh = ellipsoid_scenario
     cam, q = camera_model(analytic), analytic.initial_q()
     X_O, uv = _analytic_rim_pixels(analytic, cam, q)
-    for x, px in zip(X_O, uv):
+    for x, px in zip(X_O, uv, strict=False):
         a = ground_truth.rim_point_for_pixel(analytic, cam, q, px)
         b = ground_truth.rim_point_for_pixel(mesh, cam, q, px)
         assert b.part == "mesh" and a.part == "head"
         assert np.linalg.norm(a.p_O - x) < 1e-6
-        assert np.linalg.norm(b.p_O - a.p_O) < 3e-4          # 0.3 mm (edges are 1.2 mm long)
+        assert np.linalg.norm(b.p_O - a.p_O) < 3e-4  # 0.3 mm (edges are 1.2 mm long)
         assert angle_deg(a.n_O, b.n_O) < 0.3
         # the mesh rim point is on the rim of its own normal field: rim angle ~ 0
         assert ground_truth.rim_angle_deg(mesh, cam, q, b) < 1e-3
@@ -182,7 +189,7 @@ def test_hidden_rim_is_not_the_one_seen(tmp_path):
     # the line of sight that grazes the back sphere's rim at its left side passes through the front sphere
     target = np.array([0.03 - 0.05, 1.0, 0.0])
     p, n = mesh_truth.rim_point_on_ray(m, eye, target - eye)
-    assert p[1] < 0.5                                     # on the front sphere
+    assert p[1] < 0.5  # on the front sphere
     assert abs(n @ (p - eye)) < 1e-4 * np.linalg.norm(p - eye)  # on its rim
 
 
@@ -190,10 +197,10 @@ def test_hidden_rim_is_not_the_one_seen(tmp_path):
 def test_mesh_curvatures_match_the_ellipsoid(x_dir):
     m = ellipsoid_mesh(HEAD)
     u = np.asarray(x_dir) / np.linalg.norm(x_dir)
-    x = u / np.linalg.norm(u / HEAD)                      # on the ellipsoid
+    x = u / np.linalg.norm(u / HEAD)  # on the ellipsoid
     n = analytic_normal(HEAD, x)
     # analytic shape operator (explore.ellipsoid_shape_operator's formula)
-    D = np.diag(1 / HEAD ** 2)
+    D = np.diag(1 / HEAD**2)
     g = D @ x
     P = np.eye(3) - np.outer(n, n)
     S = P @ D @ P / np.linalg.norm(g)
@@ -204,10 +211,10 @@ def test_mesh_curvatures_match_the_ellipsoid(x_dir):
     wv, V = np.linalg.eigh(S)
     d_true = V[:, int(np.argmax(wv))]
     assert abs(d1 @ d_true) > 0.95
-    eye = x + 3.0 * np.cross(n, d_true)                   # a line of sight tangent at x
+    eye = x + 3.0 * np.cross(n, d_true)  # a line of sight tangent at x
     kappa = mesh_truth.apparent_curvature(m, x, eye)
     K = k1 * k2
-    kn = (np.cross(n, d_true) @ S @ np.cross(n, d_true))
+    kn = np.cross(n, d_true) @ S @ np.cross(n, d_true)
     np.testing.assert_allclose(kappa, np.prod(w) / kn, rtol=0.08)
     assert K > 0
 
@@ -221,6 +228,7 @@ DOLL_LOW_RES = "end_effector: {object: {kind: doll}}\ncamera: {width: 320, heigh
 @pytest.fixture(scope="module")
 def doll_image():
     from tanview_drake.sim.station import make_station, set_initial_joints
+
     s = load_scenario(data=DOLL_LOW_RES)
     station, cam = make_station(s)
     ctx = station.CreateDefaultContext()
@@ -240,6 +248,7 @@ def test_step3_refuses_the_concave_corners_of_the_doll_silhouette_and_takes_its_
     and its tangent is the true rim's."""
     from tanview_drake.sim.diagram import tangent_spec
     from tanview_drake.vision import contour_point
+
     s, cam, rgba = doll_image
     spec = tangent_spec(s)
     _, c = contour_point.object_silhouette(rgba, spec)
@@ -257,7 +266,7 @@ def test_step3_refuses_the_concave_corners_of_the_doll_silhouette_and_takes_its_
     spec.mode, spec.point_px = "head_top", []
     m = contour_point.measure(rgba, spec)
     truth = ground_truth.rim_point_for_pixel(s, cam, s.initial_q(), m.point)
-    assert np.linalg.norm(truth.p_O - [0, 0, 0.155]) < 0.01   # the doll's top of the head
+    assert np.linalg.norm(truth.p_O - [0, 0, 0.155]) < 0.01  # the doll's top of the head
     # the measured tangent is the projection of the true rim's tangent there (T_p(S) ∩ image)
     assert ground_truth.rim_angle_deg(s, cam, s.initial_q(), truth) < 0.01
     # explore's curvature prediction from the mesh (Koenderink, scaled by depth / focal length)
@@ -278,9 +287,11 @@ def test_reorient_converges_on_the_doll(tmp_path):
     import json
 
     from tanview_drake.cli import main as cli
+
     (tmp_path / "doll.yaml").write_text(DOLL_LOW_RES)
-    code = cli.main(["reorient", "--scenario", str(tmp_path / "doll.yaml"), "--out", str(tmp_path / "out"),
-                     "--no-replay"])
+    code = cli.main(
+        ["reorient", "--scenario", str(tmp_path / "doll.yaml"), "--out", str(tmp_path / "out"), "--no-replay"]
+    )
     r = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert code == 0 and r["converged"], r["reason"]
     assert r["initial_tangent_plane_error_deg"] > 20
@@ -294,6 +305,7 @@ def test_camera_and_meshcat_get_the_same_smoothed_mesh():
     cache OBJ; no reference rod for a mesh object."""
 
     from tanview_drake.sim.station import make_station
+
     s = load_scenario(SCENARIOS / "doll.yaml")
     station, _ = make_station(s)
     sg = station.GetSubsystemByName("scene_graph")
@@ -310,6 +322,7 @@ def test_camera_and_meshcat_get_the_same_smoothed_mesh():
 def test_pybullet_scenarios_load_and_pass_the_checks(name):
     pytest.importorskip("pybullet_data")
     from tanview_drake.sim.scenario_checks import check_scenario
+
     s = check_scenario(load_scenario(SCENARIOS / f"{name}.yaml"))
     m = objects.object_mesh(s)
     # smoothed to the requested edge length; p = (0, 0, 0.155) is on the surface, normal +z
@@ -329,6 +342,7 @@ def test_step3_segments_the_whole_object(name):
     from tanview_drake.sim.diagram import tangent_spec
     from tanview_drake.sim.station import make_station, set_initial_joints
     from tanview_drake.vision import contour_point
+
     if name != "doll":
         pytest.importorskip("pybullet_data")
     s = load_scenario(SCENARIOS / f"{name}.yaml")
@@ -343,8 +357,8 @@ def test_step3_segments_the_whole_object(name):
     uv = cam.project(m.vertices @ T[:3, :3].T + T[:3, 3])
     truth = np.zeros(mask.shape, np.uint8)
     cv2.fillPoly(truth, list(np.round(uv[m.faces]).astype(np.int32)), 255)
-    truth = binary_fill_holes(truth > 0)          # as the mask: the mug's handle encloses background
-    lights = rgba[..., :3].min(axis=-1) > 200     # lights in front of the object are not its colour
+    truth = binary_fill_holes(truth > 0)  # as the mask: the mug's handle encloses background
+    lights = rgba[..., :3].min(axis=-1) > 200  # lights in front of the object are not its colour
     inter = np.count_nonzero((mask > 0) & truth & ~lights)
     union = np.count_nonzero(((mask > 0) | truth) & ~lights)
     assert inter / union > 0.97

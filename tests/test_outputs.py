@@ -2,6 +2,7 @@
 every result, one run per directory (refused without --force, which clears only this package's
 files), a verdict in every JSON, every key documented in docs/outputs.md, and a reorient run
 reproduced from its own scenario.yaml."""
+
 import json
 import logging
 import re
@@ -9,7 +10,6 @@ from pathlib import Path
 
 import pytest
 
-from tanview_drake.cli import commands
 from tanview_drake.cli import main as cli
 from tanview_drake.experiments import outputs, public
 from tanview_drake.sim.scenario import load_scenario
@@ -125,9 +125,13 @@ def test_force_clears_only_the_packages_files(tmp_path):
 
 
 def test_verdict_table_marks_and_units():
-    v = public.verdict([public._le("tangent-plane error", 0.42, 0.3, "deg"),
-                        public._le("control updates", 12, 15, "updates"),
-                        public.Check("rod angle", 0.5, "deg", "<= 0.5°", None)])
+    v = public.verdict(
+        [
+            public._le("tangent-plane error", 0.42, 0.3, "deg"),
+            public._le("control updates", 12, 15, "updates"),
+            public.Check("rod angle", 0.5, "deg", "<= 0.5°", None),
+        ]
+    )
     assert v["passed"] is False
     lines = public.verdict_table(v).splitlines()
     assert lines[0] == "verdict: targets missed"
@@ -138,8 +142,10 @@ def test_verdict_table_marks_and_units():
 
 
 def test_short_reason_is_one_line_of_the_first_sentence():
-    long = ("sweep is not rank 3: sigma4/sigma3 = 0.2 > 0.05. Possible causes: a light hidden by the arm, "
-            "two lights merged, " + "the sweep too short, " * 20)
+    long = (
+        "sweep is not rank 3: sigma4/sigma3 = 0.2 > 0.05. Possible causes: a light hidden by the arm, "
+        "two lights merged, " + "the sweep too short, " * 20
+    )
     short = public.short_reason(long)
     assert short == "sweep is not rank 3: sigma4/sigma3 = 0.2 > 0.05"
     assert len(public.short_reason("x" * 50 + " word" * 60)) <= 100
@@ -148,9 +154,16 @@ def test_short_reason_is_one_line_of_the_first_sentence():
 
 def test_report_title_wraps_and_shows_the_rod_only_at_the_head_top():
     from tanview_drake.viz import plots
-    failed = {"converged": False, "reason": "sweep is not rank 3 " + "because of something long " * 12 + ". More.",
-              "tangent_plane_error_deg": 3.0, "rod_angle_deg": 21.6, "control_updates": 4, "sim_time_s": 9.0,
-              "tangent_fit": {"mode": "image_point"}}
+
+    failed = {
+        "converged": False,
+        "reason": "sweep is not rank 3 " + "because of something long " * 12 + ". More.",
+        "tangent_plane_error_deg": 3.0,
+        "rod_angle_deg": 21.6,
+        "control_updates": 4,
+        "sim_time_s": 9.0,
+        "tangent_fit": {"mode": "image_point"},
+    }
     title = plots.report_title(failed)
     assert all(len(line) <= 110 for line in title.splitlines()) and len(title.splitlines()) >= 3
     assert "rod" not in title and "More" not in title
@@ -160,12 +173,18 @@ def test_report_title_wraps_and_shows_the_rod_only_at_the_head_top():
 
 def test_history_and_step8_in_degrees_with_named_fields():
     import numpy as np
+
     rows = public.history_public([(4.0, 0.5, -0.1, np.deg2rad(77.0), np.deg2rad(-2.0))])
     assert rows == [{"t_s": 4.0, "y1": 0.5, "y2": -0.1, "q5_deg": pytest.approx(77.0), "q6_deg": pytest.approx(-2.0)}]
-    s8 = public.step8_public({"q4": np.deg2rad(-8.8), "minima": {"up": np.deg2rad(1.0)}, "rms_px": 0.2,
-                              "final_image_rotation_deg": 3.0})
-    assert s8 == {"q4_deg": pytest.approx(-8.8), "minima_q4_deg": {"up": pytest.approx(1.0)}, "rms_px": 0.2,
-                  "final_image_rotation_deg": 3.0}
+    s8 = public.step8_public(
+        {"q4": np.deg2rad(-8.8), "minima": {"up": np.deg2rad(1.0)}, "rms_px": 0.2, "final_image_rotation_deg": 3.0}
+    )
+    assert s8 == {
+        "q4_deg": pytest.approx(-8.8),
+        "minima_q4_deg": {"up": pytest.approx(1.0)},
+        "rms_px": 0.2,
+        "final_image_rotation_deg": 3.0,
+    }
 
 
 @pytest.mark.slow
@@ -176,8 +195,9 @@ def test_reorient_is_reproduced_from_its_scenario_yaml(tmp_path, caplog):
     scen.write_text(LOW + "image_noise_std: 2.0\n")
     a, b = tmp_path / "a", tmp_path / "b"
     with caplog.at_level(logging.INFO, logger="drake"):
-        assert cli.main(["reorient", "--scenario", str(scen), "--seed", "7", "--residual", "signed",
-                         "--out", str(a)]) == 0
+        assert (
+            cli.main(["reorient", "--scenario", str(scen), "--seed", "7", "--residual", "signed", "--out", str(a)]) == 0
+        )
     assert not [r for r in caplog.records if "Meshcat listening" in r.getMessage()]
     assert (a / "replay.html").is_file()
     assert cli.main(["reorient", "--scenario", str(a / "scenario.yaml"), "--no-replay", "--out", str(b)]) == 0
@@ -190,8 +210,11 @@ def test_reorient_is_reproduced_from_its_scenario_yaml(tmp_path, caplog):
     # the public form: named rows, degrees, a verdict; and every key documented
     assert set(sa["history"][0]) == {"t_s", "y1", "y2", "q5_deg", "q6_deg"}
     assert sa["step8"]["q4_deg"] == pytest.approx(sa["final_joints_deg"][3], abs=1.0)  # degrees, not radians
-    assert [c["name"] for c in sa["verdict"]["checks"]][:3] == ["converged", "tangent-plane error (ground truth)",
-                                                                "control updates"]
+    assert [c["name"] for c in sa["verdict"]["checks"]][:3] == [
+        "converged",
+        "tangent-plane error (ground truth)",
+        "control updates",
+    ]
     assert undocumented(a / "summary.json") == set()
 
 
@@ -225,8 +248,22 @@ def test_explore_without_comparison(tmp_path, capsys):
     scen = tmp_path / "low.yaml"
     scen.write_text(LOW)
     out = tmp_path / "out"
-    rc = cli.main(["explore", "--scenario", str(scen), "--range", "15", "--comparison", "0", "--sample-every", "8",
-                   "--no-replay", "--out", str(out)])
+    rc = cli.main(
+        [
+            "explore",
+            "--scenario",
+            str(scen),
+            "--range",
+            "15",
+            "--comparison",
+            "0",
+            "--sample-every",
+            "8",
+            "--no-replay",
+            "--out",
+            str(out),
+        ]
+    )
     printed = capsys.readouterr().out
     assert rc == 0, printed
     data = json.loads((out / "explore.json").read_text())

@@ -1,5 +1,6 @@
 """The PUMA model: the URDF's MultibodyPlant kinematics are the DH product, the committed URDF is
 the generated one, and its joint limits are the 560's."""
+
 from pathlib import Path
 
 import numpy as np
@@ -61,8 +62,9 @@ def test_intermediate_dh_frames_are_on_the_joint_axes(arm):
 
 def test_committed_urdf_is_the_generated_one():
     assert URDF.is_file()
-    assert URDF.read_bytes() == puma.urdf_text().encode(), \
+    assert URDF.read_bytes() == puma.urdf_text().encode(), (
         "models/puma/puma560.urdf differs from puma.urdf_text(): regenerate it with puma.write_urdf"
+    )
 
 
 def test_urdf_joint_limits_are_the_560s(arm):
@@ -79,6 +81,7 @@ def test_urdf_joint_limits_are_the_560s(arm):
 def test_models_folder_is_a_drake_package():
     """models/package.xml lets Drake resolve package://tanview_models/ URLs to the committed URDF."""
     from pydrake.multibody.parsing import Parser
+
     plant = MultibodyPlant(0.0)
     parser = Parser(plant)
     parser.package_map().AddPackageXml(str(REPO / "models" / "package.xml"))
@@ -140,8 +143,9 @@ def test_arm_links_join_at_the_joints(arm_with_geometry):
             i, j = np.unravel_index(np.argmin(gaps), gaps.shape)
             assert gaps[i, j] < 3e-3, f"{bodies[k].name()} and {bodies[k + 1].name()} are {gaps[i, j]:.3f} m apart"
             meet = (points[k][i] + points[k + 1][j]) / 2
-            X_WJ = plant.CalcRelativeTransform(ctx, plant.world_frame(),
-                                               plant.GetJointByName(puma.JOINT_NAMES[k]).frame_on_child())
+            X_WJ = plant.CalcRelativeTransform(
+                ctx, plant.world_frame(), plant.GetJointByName(puma.JOINT_NAMES[k]).frame_on_child()
+            )
             axis, off = X_WJ.rotation().matrix()[:, 2], meet - X_WJ.translation()
             assert np.linalg.norm(off - off.dot(axis) * axis) < 3e-3, f"off joint {k + 1}'s axis"
             housing = parts[k + 1][1][0]

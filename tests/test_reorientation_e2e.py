@@ -1,8 +1,8 @@
 """End to end, at low resolution: `tanview reorient` runs Steps 1–8 on rendered images and
 converges; Step 8 restores the initial image up to a rotation."""
+
 import json
 
-import numpy as np
 import pytest
 
 from tanview_drake.cli import main as cli

@@ -2,6 +2,7 @@
 noise on) simulated twice from the same initial context, and once from a clone of it, tracks the
 same lights and commands the same joints, sample for sample; and the controller's state (its
 Broyden estimate, update count, last `enable`) is context state that a clone carries."""
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
@@ -30,8 +31,10 @@ def noisy():
 
     def log_tracks_and_offsets(builder, d):
         period = 1.0 / s.camera.fps
-        for name, port in (("light_uv", d.tracker.GetOutputPort("light_uv")),
-                           ("joint_offsets", d.controller.GetOutputPort("joint_offsets"))):
+        for name, port in (
+            ("light_uv", d.tracker.GetOutputPort("light_uv")),
+            ("joint_offsets", d.controller.GetOutputPort("joint_offsets")),
+        ):
             sinks[name] = builder.AddSystem(VectorLogSink(port.size(), period))
             builder.Connect(port, sinks[name].get_input_port())
 
@@ -94,9 +97,9 @@ def test_controller_state_lives_in_its_context():
     sim = Simulator(ctrl)
     ctx = sim.get_mutable_context()
     ctrl.GetInputPort("enable").FixValue(ctx, [1.0])
-    run(sim, ctx, 0.0, 4)                       # probes done, servoing
+    run(sim, ctx, 0.0, 4)  # probes done, servoing
     clone = ctx.Clone()
-    assert clone.get_discrete_state().num_groups() == 2    # update count, last enable
+    assert clone.get_discrete_state().num_groups() == 2  # update count, last enable
     frozen = ctrl.GetOutputPort("jacobian").Eval(clone).copy()
     ahead = run(sim, ctx, 4.0, 5)
     np.testing.assert_array_equal(ctrl.GetOutputPort("jacobian").Eval(clone), frozen)

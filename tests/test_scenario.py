@@ -1,6 +1,7 @@
 """Scenario loading: bad input raises ScenarioError with one line naming the problem; a valid
 override keeps the packaged default's other values. The scenario reference: every field
 documented, `tanview scenario --describe/--show`, and docs/scenario.md generated from the code."""
+
 import dataclasses
 import typing
 from pathlib import Path
@@ -11,8 +12,17 @@ import yaml
 
 from tanview_drake.cli import main as cli
 from tanview_drake.core import puma
-from tanview_drake.sim.scenario import (DEFAULT_SCENARIO, Range, Scenario, ScenarioError, describe_scenario,
-                                        dump_scenario, load_scenario, scenario_fields, with_overrides)
+from tanview_drake.sim.scenario import (
+    DEFAULT_SCENARIO,
+    Range,
+    Scenario,
+    ScenarioError,
+    describe_scenario,
+    dump_scenario,
+    load_scenario,
+    scenario_fields,
+    with_overrides,
+)
 
 THREE_LIGHTS = "end_effector: {lights: [[0.1, 0, 0.1], [-0.1, 0, 0.1], [0, 0.1, 0.2]]}"
 
@@ -27,10 +37,16 @@ BAD = [
     ("height_negative", "camera: {height: -5}", ["resolution", "-5"]),
     ("three_lights", THREE_LIGHTS, ["4 lights", "end_effector.lights", "got 3"]),
     ("light_not_xyz", "end_effector: {lights: [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0]]}", ["lights[3]"]),
-    ("nominal_joint3_plus_180", "nominal_joints_deg: [0, 90, 180, 0, 90, 0]",
-     ["nominal_joints_deg", "joint 3", "limits"]),
-    ("initial_joint5_past_limit", "initial_joints_deg: [0, 90, -90, 0, 101, 0]",
-     ["initial_joints_deg", "joint 5", "limits"]),
+    (
+        "nominal_joint3_plus_180",
+        "nominal_joints_deg: [0, 90, 180, 0, 90, 0]",
+        ["nominal_joints_deg", "joint 3", "limits"],
+    ),
+    (
+        "initial_joint5_past_limit",
+        "initial_joints_deg: [0, 90, -90, 0, 101, 0]",
+        ["initial_joints_deg", "joint 5", "limits"],
+    ),
     ("five_joints", "nominal_joints_deg: [0, 90, -90, 0, 90]", ["nominal_joints_deg", "6"]),
     ("residual", "controller: {residual: squared}", ["residual", "squared"]),
     ("negative_noise", "image_noise_std: -1", ["image_noise_std"]),
@@ -184,8 +200,9 @@ def test_reference_lists_every_key_with_its_packaged_default():
 
 def test_docs_scenario_md_is_generated_from_the_code():
     """Regenerate with `tanview scenario --describe --markdown > docs/scenario.md` (make docs)."""
-    assert DOCS.read_text() == describe_scenario(markdown=True), \
+    assert DOCS.read_text() == describe_scenario(markdown=True), (
         "docs/scenario.md is stale: run `tanview scenario --describe --markdown > docs/scenario.md`"
+    )
 
 
 def test_cli_describe_prints_the_reference(capsys):
@@ -215,8 +232,14 @@ def test_dump_round_trips_a_changed_scenario():
     assert load_scenario(data=dump_scenario(s)) == s
 
 
-@pytest.mark.parametrize("argv,word", [(["scenario"], "--describe"), (["scenario", "--show", "--markdown"], "--markdown"),
-                                       (["scenario", "--describe", "--show"], "not allowed")])
+@pytest.mark.parametrize(
+    "argv,word",
+    [
+        (["scenario"], "--describe"),
+        (["scenario", "--show", "--markdown"], "--markdown"),
+        (["scenario", "--describe", "--show"], "not allowed"),
+    ],
+)
 def test_cli_scenario_usage_errors(capsys, argv, word):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err

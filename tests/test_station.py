@@ -1,16 +1,17 @@
 """The station diagram: it builds, holds and moves the arm under position control, renders the five
 lights as saturated blobs, its camera is aligned as the paper requires, and its ground truth agrees
 with what it renders."""
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from tanview_drake.vision import detection
-from tanview_drake.evaluation import ground_truth
 from tanview_drake.core import puma
+from tanview_drake.evaluation import ground_truth
 from tanview_drake.experiments import render
 from tanview_drake.sim.scenario import load_scenario
 from tanview_drake.sim.station import PlantState, camera_model, joint_angles, make_station, set_initial_joints
+from tanview_drake.vision import detection
 
 LOW_RES = "camera: {width: 160, height: 120}"
 HOLD_TOL_DEG = 0.1
@@ -73,7 +74,7 @@ def test_holds_the_initial_pose_and_reaches_a_nearby_command(scenario, built):
         assert np.all(np.abs(np.degrees(q - q0)) < HOLD_TOL_DEG), (t, np.degrees(q - q0))
 
     q1 = q0.copy()
-    q1[3:6] += np.deg2rad(5.0)          # joints 4-6
+    q1[3:6] += np.deg2rad(5.0)  # joints 4-6
     assert puma.within_limits(q1).all()
     station.GetInputPort("joint_desired_state").FixValue(ctx, np.r_[q1, np.zeros(6)])
     sim.AdvanceTo(1.0 + 1.5)
@@ -96,7 +97,7 @@ def test_color_image_shows_five_saturated_lights(scenario, built):
     assert not found.touches_border.any()
     g = detection.brightness_image(rgba)
     for x, y, w, h in found.bboxes:
-        assert g[y:y + h, x:x + w].max() == 255, "light not saturated"
+        assert g[y : y + h, x : x + w].max() == 255, "light not saturated"
     # the background is black and nothing else is that bright
     assert np.count_nonzero(g >= 200) == found.areas.sum()
     # each blob is near a true projection (the full accuracy check runs at 640x480 below)
@@ -117,8 +118,7 @@ def test_camera_model_alignment():
     centre = np.array([cam.cx - 0.5, cam.cy - 0.5])
     np.testing.assert_allclose(cam.project(wrist)[0], centre, atol=1e-6)
     # optical ray along joint 6: every point of joint 6's axis images at the centre
-    np.testing.assert_allclose(cam.project(np.array([wrist + 0.2 * z6, wrist - 0.2 * z6])),
-                               [centre, centre], atol=1e-6)
+    np.testing.assert_allclose(cam.project(np.array([wrist + 0.2 * z6, wrist - 0.2 * z6])), [centre, centre], atol=1e-6)
     # the camera looks back at the wrist from distance_m along +z6
     np.testing.assert_allclose(cam.X_WC.translation(), wrist + s.camera.distance_m * z6, atol=1e-12)
     # joint 4's axis images to a column

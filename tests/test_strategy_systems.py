@@ -1,4 +1,5 @@
 """Each strategy LeafSystem alone, through Drake contexts with FixValue (no station, no render)."""
+
 import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
@@ -108,7 +109,7 @@ def test_c_evaluator_zero_at_goal_and_switches_residual(residual):
     C = ev.GetOutputPort("c_functions").Eval(ctx)
     s = ev.GetOutputPort("signed_residuals").Eval(ctx)
     assert np.all(C > 1e-4)
-    assert np.allclose(C, s ** 2)
+    assert np.allclose(C, s**2)
     y = ev.GetOutputPort("control_vector").Eval(ctx)
     assert np.allclose(y, s if residual == "signed" else C)
     assert ev.GetOutputPort("control_valid").Eval(ctx)[0] == 1.0
@@ -261,8 +262,9 @@ def test_supervisor_has_no_ground_truth_or_image_inputs():
 
 def _tangent_measurement(tangent=(1.0, 0.0)):
     t = np.asarray(tangent, float)
-    return ContourMeasurement(TangentMeasurement(np.array([320.0, 200.0]), t / np.linalg.norm(t), 0.0, 0.01,
-                                                 0.1, "head_top"))
+    return ContourMeasurement(
+        TangentMeasurement(np.array([320.0, 200.0]), t / np.linalg.norm(t), 0.0, 0.01, 0.1, "head_top")
+    )
 
 
 def _to_servo(sup, sim, ctx):
@@ -307,7 +309,8 @@ def test_supervisor_step3_fails_with_the_measurers_reason():
         if _phase(sup, ctx) is Phase.BUILD_FRAME:
             sup.GetInputPort("frame_status").FixValue(ctx, [FRAME_READY])
             sup.GetInputPort("contour_measurement").FixValue(
-                ctx, AbstractValue.Make(ContourMeasurement(failure="contour tangent: no object silhouette")))
+                ctx, AbstractValue.Make(ContourMeasurement(failure="contour tangent: no object silhouette"))
+            )
         if _phase(sup, ctx) is Phase.FAILED:
             break
         _step(sim)
@@ -406,7 +409,8 @@ def test_accuracy_runs_take_t0_from_the_reference_view():
     sup, sim, ctx = _supervisor(use_reference_view=True)
     ref_uv = ortho_uv(rot_x(0.2))
     sup.GetInputPort("reference_view").FixValue(
-        ctx, AbstractValue.Make(ReferenceView(ref_uv, _tangent_measurement((1.0, 0.0)))))
+        ctx, AbstractValue.Make(ReferenceView(ref_uv, _tangent_measurement((1.0, 0.0))))
+    )
     est = AffineEstimator(5, period=1.0)
     value = _built_frame(est, est.CreateDefaultContext())
     sup.GetInputPort("affine_frame").FixValue(ctx, AbstractValue.Make(value))
@@ -427,7 +431,8 @@ def test_accuracy_runs_fail_when_the_reference_view_could_not_be_measured():
     sup, sim, ctx = _supervisor(use_reference_view=True)
     sup.GetInputPort("start").FixValue(ctx, [0.0])
     sup.GetInputPort("reference_view").FixValue(
-        ctx, AbstractValue.Make(ReferenceView(None, ContourMeasurement(failure="contour tangent: not smooth"))))
+        ctx, AbstractValue.Make(ReferenceView(None, ContourMeasurement(failure="contour tangent: not smooth")))
+    )
     sim.AdvanceTo(0.1)
     assert _phase(sup, ctx) is Phase.FAILED and "not smooth" in sup.state(ctx).reason
 

@@ -4,6 +4,7 @@ part-way and resumed gives the same table as an uninterrupted one; a trial that 
 worker dies is recorded as failed and the sweep goes on; bad specs exit 2 with one line and
 write nothing. The trials are cut short (4 control updates, short sweeps) to keep this fast: the
 engine is under test here, not the strategy."""
+
 import json
 import os
 import signal
@@ -79,20 +80,32 @@ def test_local_sweep_records_every_trial_and_draws_figures(reference, small_spec
 def test_dask_cluster_gives_the_same_per_trial_results(reference, small_spec, tmp_path):
     distributed = pytest.importorskip("distributed", reason="Dask distributed not installed (tanview_drake[cluster])")
     out_ref, _ = reference
-    with distributed.LocalCluster(host="127.0.0.1", n_workers=1, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        host="127.0.0.1", n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
         rc = cli.main(["sweep", str(small_spec), "--scheduler", cluster.scheduler_address, "--out", str(tmp_path)])
     assert rc == 0
     assert _results(tmp_path) == _results(out_ref)
     workers = {r["worker"] for r in sweep.read_results(tmp_path / sweep.RESULTS_NAME).values()}
-    assert len(workers) == 1 and not workers & {r["worker"] for r in sweep.read_results(out_ref / sweep.RESULTS_NAME).values()}
+    assert len(workers) == 1 and not workers & {
+        r["worker"] for r in sweep.read_results(out_ref / sweep.RESULTS_NAME).values()
+    }
 
 
 def test_resume_after_ctrl_c_gives_the_uninterrupted_table(reference, small_spec, tmp_path):
     _, ref_summary = reference
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "tanview_drake.cli.main", "sweep", str(small_spec), "--workers", "1",
-           "--out", str(tmp_path)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "tanview_drake.cli.main",
+        "sweep",
+        str(small_spec),
+        "--workers",
+        "1",
+        "--out",
+        str(tmp_path),
+    ]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     results = tmp_path / sweep.RESULTS_NAME
     deadline = time.time() + 120
@@ -121,8 +134,12 @@ def test_resume_after_ctrl_c_gives_the_uninterrupted_table(reference, small_spec
 # ---------------------------------------------------------------------------------------------
 # Failures, with stand-in trials (module-level, so the forked workers can unpickle them)
 def _fake_result(trial) -> dict:
-    return {"joint_error_deg": float(trial.seed % 97), "tangent_plane_error_deg": 1.0, "control_updates": 3,
-            "converged": True}
+    return {
+        "joint_error_deg": float(trial.seed % 97),
+        "tangent_plane_error_deg": 1.0,
+        "control_updates": 3,
+        "converged": True,
+    }
 
 
 def _raises_in_cell_1(trial) -> dict:
@@ -174,8 +191,10 @@ def test_trials_are_seeded_by_spec_seed_cell_and_run(small_spec):
 
 def test_fixed_image_size_keeps_the_object_image_size(tmp_path):
     spec = tmp_path / "d.yaml"
-    spec.write_text("fixed_image_size: true\ngrids:\n  - axes: [{field: camera.distance_m, "
-                    "range: {start: 2.0, stop: 6.0, num: 3}}]\n")
+    spec.write_text(
+        "fixed_image_size: true\ngrids:\n  - axes: [{field: camera.distance_m, "
+        "range: {start: 2.0, stop: 6.0, num: 3}}]\n"
+    )
     trials = sweep.expand(sweep.load_spec(str(spec)))
     base = load_scenario()
     size0 = camera_model(base).fx / base.camera.distance_m
@@ -231,11 +250,19 @@ def test_bad_arguments_exit_2(small_spec, tmp_path, capsys, monkeypatch):
     assert len(err) == 1 and "pip install 'tanview_drake[cluster]'" in err[0]
     assert not (tmp_path / "o").exists()
     # The same as a real `python -m tanview_drake.cli.main` process (cli.main is __main__ there).
-    code = ("import runpy, sys; sys.modules['distributed'] = None; sys.argv = ['tanview', 'sweep', sys.argv[1], "
-            "'--scheduler', 'tcp://127.0.0.1:1', '--out', sys.argv[2]]; runpy.run_module('tanview_drake.cli.main', "
-            "run_name='__main__')")
-    proc = subprocess.run([sys.executable, "-c", code, str(small_spec), str(tmp_path / "o")], check=False,
-                          capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=120)
+    code = (
+        "import runpy, sys; sys.modules['distributed'] = None; sys.argv = ['tanview', 'sweep', sys.argv[1], "
+        "'--scheduler', 'tcp://127.0.0.1:1', '--out', sys.argv[2]]; runpy.run_module('tanview_drake.cli.main', "
+        "run_name='__main__')"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code, str(small_spec), str(tmp_path / "o")],
+        check=False,
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        timeout=120,
+    )
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "[cluster]" in proc.stderr, proc.stderr
     assert not (tmp_path / "o").exists()
     # An earlier sweep's results are not mixed with a new one unless --resume says so.

@@ -1,5 +1,6 @@
 """Meshcat visualisation: the server is reachable on localhost only; a short run writes a
 non-blank report figure and a self-contained replay; the replay renders in a headless browser."""
+
 import os
 import re
 import shutil
@@ -102,10 +103,22 @@ def test_replay_renders_in_headless_browser(small_run, tmp_path):
     shot = tmp_path / "replay.png"
     profile = tmp_path / "profile"
     profile.mkdir()
-    cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-           "--disable-background-networking", "--disable-component-update", "--disable-sync",
-           f"--user-data-dir={profile}", "--window-size=800,600", "--virtual-time-budget=8000",
-           f"--screenshot={shot}", Path(out / "replay.html").resolve().as_uri()]
+    cmd = [
+        exe,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={profile}",
+        "--window-size=800,600",
+        "--virtual-time-budget=8000",
+        f"--screenshot={shot}",
+        Path(out / "replay.html").resolve().as_uri(),
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)  # shared, loaded CI machines
     assert shot.is_file(), f"chromium wrote no screenshot (rc {proc.returncode}): {proc.stderr[-500:]}"
     img = cv2.imread(str(shot))
@@ -122,17 +135,25 @@ def test_figures_leave_matplotlib_alone():
     nothing global changes and no figure stays open (a fresh interpreter)."""
     import json
     import sys
-    code = ("import json, sys, matplotlib\n"
-            # the raw setting: get_backend() would itself import pyplot to resolve "auto"
-            "before = dict.__getitem__(matplotlib.rcParams, 'backend')\n"
-            "from tanview_drake.viz import plots, fig4_figures\n"
-            "from tanview_drake.cli import commands\n"
-            "fig = plots.run_report({})\n"
-            "print(json.dumps({'pyplot': 'matplotlib.pyplot' in sys.modules,\n"
-            "                  'backend': [repr(before), repr(dict.__getitem__(matplotlib.rcParams, 'backend'))],\n"
-            "                  'axes': len(fig.axes)}))\n")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                          cwd=Path(__file__).resolve().parent.parent)
+
+    code = (
+        "import json, sys, matplotlib\n"
+        # the raw setting: get_backend() would itself import pyplot to resolve "auto"
+        "before = dict.__getitem__(matplotlib.rcParams, 'backend')\n"
+        "from tanview_drake.viz import plots, fig4_figures\n"
+        "from tanview_drake.cli import commands\n"
+        "fig = plots.run_report({})\n"
+        "print(json.dumps({'pyplot': 'matplotlib.pyplot' in sys.modules,\n"
+        "                  'backend': [repr(before), repr(dict.__getitem__(matplotlib.rcParams, 'backend'))],\n"
+        "                  'axes': len(fig.axes)}))\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=Path(__file__).resolve().parent.parent,
+    )
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["pyplot"] is False
@@ -142,26 +163,51 @@ def test_figures_leave_matplotlib_alone():
 
 def _grid(n=7, m=3):
     from tanview_drake.experiments.fig4 import Fig4Grid
+
     q5, q6 = np.linspace(80, 100, n), np.linspace(-10, 10, n)
     Q5, Q6 = np.meshgrid(q5, q6, indexing="ij")
     C = np.stack([((Q5 - 90 - 3 * k) ** 2 + (Q6 - k) ** 2) / 400 for k in range(m)])
     reachable = Q5 < 98  # a strip beyond the joint limit, hatched
     C[:, ~reachable] = np.nan
-    return Fig4Grid(q5, q6, C, C / 2, np.sqrt(C), -np.sqrt(C), reachable, np.zeros((m, 2)),
-                    np.array([0.0, -20.0, 20.0][:m]), np.zeros(6), None, None)
+    return Fig4Grid(
+        q5,
+        q6,
+        C,
+        C / 2,
+        np.sqrt(C),
+        -np.sqrt(C),
+        reachable,
+        np.zeros((m, 2)),
+        np.array([0.0, -20.0, 20.0][:m]),
+        np.zeros(6),
+        None,
+        None,
+    )
 
 
 def test_figure4_figures_draw_the_grid_and_the_paths(tmp_path):
     from tanview_drake.experiments import outputs
     from tanview_drake.viz import fig4_figures
+
     g = _grid()
     image = np.zeros((12, 16, 4), np.uint8)
-    run = {"history": [[0, 0, 0, np.deg2rad(92.0), np.deg2rad(2.0)], [0, 0, 0, np.deg2rad(90.5), 0.0]],
-           "q0_deg": [0, 0, 0, 0, 94.0, 4.0], "_image0": image, "_image_final": image, "rod_angle_deg": 0.1}
-    acc = {"goal_joints_deg": [0, 0, 0, 0, 90.0, 0.0],
-           "runs": [{"run": 0, "start_joints_deg": [0, 0, 0, 0, 95.0, 5.0], "path_deg": [[93.0, 3.0], [90.2, 0.1]]}]}
-    figs = {"ab": fig4_figures.figure_surfaces(g), "valleys": fig4_figures.figure_valleys(g),
-            "cf": fig4_figures.figure_run(g, run), "j": fig4_figures.figure_4j(g, acc)}
+    run = {
+        "history": [[0, 0, 0, np.deg2rad(92.0), np.deg2rad(2.0)], [0, 0, 0, np.deg2rad(90.5), 0.0]],
+        "q0_deg": [0, 0, 0, 0, 94.0, 4.0],
+        "_image0": image,
+        "_image_final": image,
+        "rod_angle_deg": 0.1,
+    }
+    acc = {
+        "goal_joints_deg": [0, 0, 0, 0, 90.0, 0.0],
+        "runs": [{"run": 0, "start_joints_deg": [0, 0, 0, 0, 95.0, 5.0], "path_deg": [[93.0, 3.0], [90.2, 0.1]]}],
+    }
+    figs = {
+        "ab": fig4_figures.figure_surfaces(g),
+        "valleys": fig4_figures.figure_valleys(g),
+        "cf": fig4_figures.figure_run(g, run),
+        "j": fig4_figures.figure_4j(g, acc),
+    }
     assert len(figs["valleys"].axes) == 2 * 3
     for name, fig in figs.items():
         png = outputs.save_figure(tmp_path / f"{name}.png", fig)

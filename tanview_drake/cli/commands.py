@@ -4,6 +4,7 @@ key numbers. Meshcat (live view and replay) is made here and handed to the exper
 
 Heavy modules (Drake, matplotlib) are imported inside the commands so that `tanview --help` and
 bad input answer at once."""
+
 from __future__ import annotations
 
 import argparse
@@ -28,6 +29,7 @@ def scenario_from(args: argparse.Namespace) -> Scenario:
     (values, and what can be known before simulating) before anything is built."""
     from ..sim.scenario import load_scenario
     from ..sim.scenario_checks import check_scenario
+
     s = load_scenario(args.scenario)
     if getattr(args, "seed", None) is not None:
         s.seed = int(args.seed)
@@ -41,6 +43,7 @@ def meshcat_from(args: argparse.Namespace):
     if not getattr(args, "meshcat", False):
         return None
     from ..viz.meshcat import start_meshcat
+
     meshcat = start_meshcat(args.meshcat_host, args.meshcat_port)
     print(f"Meshcat: {meshcat.web_url()}", flush=True)
     return meshcat
@@ -51,12 +54,21 @@ def progress_bar(total: float, label: str) -> Iterator[Callable[..., None]]:
     """A tqdm bar on stderr, silent when stderr is not a terminal; yields `update(done, note="")`
     that sets the absolute progress (`done` of `total`)."""
     from tqdm import tqdm
-    with tqdm(total=total, desc=label, disable=None, leave=True, dynamic_ncols=True,
-              bar_format="{desc} |{bar:30}| {percentage:5.1f}% {elapsed} {postfix}") as bar:
+
+    with tqdm(
+        total=total,
+        desc=label,
+        disable=None,
+        leave=True,
+        dynamic_ncols=True,
+        bar_format="{desc} |{bar:30}| {percentage:5.1f}% {elapsed} {postfix}",
+    ) as bar:
+
         def update(done: float, note: str = "") -> None:
             if note:
                 bar.set_postfix_str(note, refresh=False)
             bar.update(min(float(done), total) - bar.n)
+
         yield update
 
 
@@ -80,15 +92,18 @@ def recorder_for(s: Scenario, meshcat, replay: bool):
     if not replay and meshcat is None:
         return None
     from ..viz.meshcat import Recorder
+
     with quiet_drake_info() if meshcat is None else contextlib.nullcontext():
         return Recorder(meshcat, record=replay, scenario=s)
 
 
 # Argument types: bad values say, in the user's terms, which option wants what (argparse turns an
 # ArgumentTypeError into "argument --x: MESSAGE"; _Parser.error in main.py drops that prefix).
-def whole_number(option: str, minimum: int, maximum: int | None = None, odd: bool = False,
-                 why: str = "") -> Callable[[str], int]:
+def whole_number(
+    option: str, minimum: int, maximum: int | None = None, odd: bool = False, why: str = ""
+) -> Callable[[str], int]:
     """An argparse `type`: a whole number in [minimum, maximum] (odd if `odd`)."""
+
     def parse(text: str) -> int:
         try:
             v = int(text)
@@ -99,12 +114,20 @@ def whole_number(option: str, minimum: int, maximum: int | None = None, odd: boo
             want += f" and <= {maximum}" if maximum is not None else ""
             raise argparse.ArgumentTypeError(f"{option} must be {want}{why}, got {text}")
         return v
+
     return parse
 
 
-def real_number(option: str, low: float = -math.inf, high: float = math.inf, low_open: bool = False,
-                high_open: bool = False, unit: str = "") -> Callable[[str], float]:
+def real_number(
+    option: str,
+    low: float = -math.inf,
+    high: float = math.inf,
+    low_open: bool = False,
+    high_open: bool = False,
+    unit: str = "",
+) -> Callable[[str], float]:
     """An argparse `type`: a finite number in the interval [low, high] (ends open as asked)."""
+
     def parse(text: str) -> float:
         try:
             v = float(text)
@@ -122,6 +145,7 @@ def real_number(option: str, low: float = -math.inf, high: float = math.inf, low
                 want = f"a {number} in {'(' if low_open else '['}{lo}, {high:g}{')' if high_open else ']'}"
             raise argparse.ArgumentTypeError(f"{option} must be {want}, got {text}")
         return v
+
     return parse
 
 
@@ -136,38 +160,67 @@ def _numbers(text: str, n: int, option: str) -> list[float]:
     return vals
 
 
-FORCE_HELP = ("if --out holds another run's files, delete them first (only the files tanview writes: "
-              + ", ".join(outputs.RUN_FILES) + "; nothing else is touched); without --force such a "
-              "directory is refused")
+FORCE_HELP = (
+    "if --out holds another run's files, delete them first (only the files tanview writes: "
+    + ", ".join(outputs.RUN_FILES)
+    + "; nothing else is touched); without --force such a "
+    "directory is refused"
+)
 
 
 def add_common(p: argparse.ArgumentParser, out_default: str) -> None:
-    p.add_argument("--scenario", default=None, metavar="F",
-                   help="scenario YAML whose keys override the packaged default (default: the packaged default; "
-                        "`tanview scenario --describe` lists the keys)")
-    p.add_argument("--out", default=out_default, metavar="D",
-                   help=f"output directory, created if missing (default: {out_default}); the resolved scenario "
-                        "is written there as scenario.yaml")
+    p.add_argument(
+        "--scenario",
+        default=None,
+        metavar="F",
+        help="scenario YAML whose keys override the packaged default (default: the packaged default; "
+        "`tanview scenario --describe` lists the keys)",
+    )
+    p.add_argument(
+        "--out",
+        default=out_default,
+        metavar="D",
+        help=f"output directory, created if missing (default: {out_default}); the resolved scenario "
+        "is written there as scenario.yaml",
+    )
     p.add_argument("--force", action="store_true", help=FORCE_HELP)
 
 
 def add_meshcat(p: argparse.ArgumentParser) -> None:
     p.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (its URL is printed)")
-    p.add_argument("--meshcat-host", default="localhost", metavar="HOST",
-                   help="interface Meshcat listens on (default: localhost; '*' opens it to every interface)")
-    p.add_argument("--meshcat-port", type=whole_number("--meshcat-port", 1, 65535), default=None, metavar="PORT",
-                   help="TCP port of the live Meshcat (default: Drake's choice, the first free from 7000)")
+    p.add_argument(
+        "--meshcat-host",
+        default="localhost",
+        metavar="HOST",
+        help="interface Meshcat listens on (default: localhost; '*' opens it to every interface)",
+    )
+    p.add_argument(
+        "--meshcat-port",
+        type=whole_number("--meshcat-port", 1, 65535),
+        default=None,
+        metavar="PORT",
+        help="TCP port of the live Meshcat (default: Drake's choice, the first free from 7000)",
+    )
 
 
 def add_seed(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seed", type=whole_number("--seed", 0), default=None, metavar="N",
-                   help="seed of the image noise and of the random draws (default: the scenario's `seed`)")
+    p.add_argument(
+        "--seed",
+        type=whole_number("--seed", 0),
+        default=None,
+        metavar="N",
+        help="seed of the image noise and of the random draws (default: the scenario's `seed`)",
+    )
 
 
 def add_residual(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--residual", choices=("signed", "paper"), default=None,
-                   help="what the controller drives to zero: 'signed' (s_i, regular root) or 'paper' "
-                        "(Theorem 1's C_i) (default: the scenario's controller.residual)")
+    p.add_argument(
+        "--residual",
+        choices=("signed", "paper"),
+        default=None,
+        help="what the controller drives to zero: 'signed' (s_i, regular root) or 'paper' "
+        "(Theorem 1's C_i) (default: the scenario's controller.residual)",
+    )
 
 
 def begin_run(args: argparse.Namespace, s: Scenario, seed: int | None = None) -> tuple[Path, dict]:
@@ -192,6 +245,7 @@ def render_and_report(s: Scenario, out_dir, provenance: dict | None = None) -> d
     """`tanview render`: the initial image with the tracked lights (render.png), the per-light
     error table and render.json."""
     from ..experiments import render
+
     out = outputs.prepare_dir(out_dir)
     outputs.write_scenario(out, s)
     report = render.render_tracked(s, out)
@@ -203,21 +257,27 @@ def render_and_report(s: Scenario, out_dir, provenance: dict | None = None) -> d
     return data
 
 
-def reorient_and_report(s: Scenario, out_dir, meshcat=None, replay: bool = True,
-                        provenance: dict | None = None) -> dict:
+def reorient_and_report(
+    s: Scenario, out_dir, meshcat=None, replay: bool = True, provenance: dict | None = None
+) -> dict:
     """`tanview reorient`: run Steps 1-8, write summary.json, initial.png, final.png, the report
     figure (report.png) and, with `replay`, the Meshcat replay (replay.html); `meshcat` watches the
     run live (then paced at real time). Returns the summary with a printable "table"."""
     from ..experiments import reorient
     from ..viz import plots
+
     out = outputs.prepare_dir(out_dir)
     outputs.write_scenario(out, s)
     recorder = recorder_for(s, meshcat, replay)
     with progress_bar(1.0, "reorient") as update:
-        r = reorient.reorient(s, diagram_hook=None if recorder is None else recorder.hook,
-                              before_run=None if recorder is None else recorder.start,
-                              after_run=None if recorder is None else (lambda d, ctx: recorder.finish()),
-                              realtime_rate=1.0 if meshcat is not None else None, on_progress=update)
+        r = reorient.reorient(
+            s,
+            diagram_hook=None if recorder is None else recorder.hook,
+            before_run=None if recorder is None else recorder.start,
+            after_run=None if recorder is None else (lambda d, ctx: recorder.finish()),
+            realtime_rate=1.0 if meshcat is not None else None,
+            on_progress=update,
+        )
     files = {"scenario_file": "scenario.yaml"}
     if r.get("_image0") is not None:
         outputs.write_png(out / "initial.png", r["_image0"])
@@ -239,18 +299,21 @@ def reorient_and_report(s: Scenario, out_dir, meshcat=None, replay: bool = True,
     return summary
 
 
-def fig4_and_figures(s: Scenario, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=None,
-                     provenance: dict | None = None) -> dict:
+def fig4_and_figures(
+    s: Scenario, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=None, provenance: dict | None = None
+) -> dict:
     """`tanview fig4`: the grids and the run (experiments.fig4.run_fig4, which writes the data),
     then Figure 4(a),(b) (fig4_ab.png), the valleys (fig4_valleys.png) and (c)-(f) (fig4_cf.png);
     fig4.json gets the verdict and the provenance. Returns the key numbers."""
     from ..experiments import fig4
     from ..viz import fig4_figures
+
     out = outputs.prepare_dir(out_dir)
     outputs.write_scenario(out, s)
     with progress_bar(2 * n * n, "fig4") as update:
-        res = fig4.run_fig4(s, out, n=n, span_deg=span_deg, meshcat=meshcat,
-                            on_progress=lambda done, total: update(done))
+        res = fig4.run_fig4(
+            s, out, n=n, span_deg=span_deg, meshcat=meshcat, on_progress=lambda done, total: update(done)
+        )
     outputs.save_figure(out / "fig4_ab.png", fig4_figures.figure_surfaces(res.row_aligned))
     outputs.save_figure(out / "fig4_valleys.png", fig4_figures.figure_valleys(res.row_aligned))
     outputs.save_figure(out / "fig4_cf.png", fig4_figures.figure_run(res.run_grid, res.run))
@@ -263,12 +326,22 @@ def fig4_and_figures(s: Scenario, out_dir, n: int = 41, span_deg: float = 20.0, 
     return key
 
 
-def accuracy_and_figure(s: Scenario, out_dir, runs: int, workers: int, camera: str, noise_px: float, seed: int,
-                        meshcat=None, provenance: dict | None = None) -> dict:
+def accuracy_and_figure(
+    s: Scenario,
+    out_dir,
+    runs: int,
+    workers: int,
+    camera: str,
+    noise_px: float,
+    seed: int,
+    meshcat=None,
+    provenance: dict | None = None,
+) -> dict:
     """`tanview accuracy`: the runs (accuracy.json, rewritten in its public form with the verdict
     and provenance), then Figure 4(j) for run 0 (fig4j.png). Returns the result."""
     from ..experiments import accuracy, fig4
     from ..viz import fig4_figures
+
     out = outputs.prepare_dir(out_dir)
     outputs.write_scenario(out, s)
     with progress_bar(runs, f"accuracy ({camera})") as update:
@@ -277,8 +350,18 @@ def accuracy_and_figure(s: Scenario, out_dir, runs: int, workers: int, camera: s
         def on_result(rec: dict) -> None:
             done.append(rec)
             update(len(done), f"run {rec['run']}: {rec['joint_error_deg']:.3f} deg")
-        res = accuracy.accuracy_experiment(s, out, n_runs=runs, workers=workers, camera=camera,
-                                           noise_px=noise_px, seed=seed, on_result=on_result, meshcat=meshcat)
+
+        res = accuracy.accuracy_experiment(
+            s,
+            out,
+            n_runs=runs,
+            workers=workers,
+            camera=camera,
+            noise_px=noise_px,
+            seed=seed,
+            on_result=on_result,
+            meshcat=meshcat,
+        )
     data = public.accuracy_json(res)
     data["verdict"] = public.accuracy_verdict(res)
     data["provenance"] = provenance or _provenance(s, seed)
@@ -292,30 +375,48 @@ def accuracy_and_figure(s: Scenario, out_dir, runs: int, workers: int, camera: s
     return data
 
 
-def explore_and_figures(s: Scenario, out_dir, range_deg: float = 60.0, comparison_deg: float = 10.0,
-                        sample_every: int = 3, meshcat=None, camera=None, replay: bool = True,
-                        provenance: dict | None = None) -> dict:
+def explore_and_figures(
+    s: Scenario,
+    out_dir,
+    range_deg: float = 60.0,
+    comparison_deg: float = 10.0,
+    sample_every: int = 3,
+    meshcat=None,
+    camera=None,
+    replay: bool = True,
+    provenance: dict | None = None,
+) -> dict:
     """`tanview explore`: re-orientation, the tangential motion and the comparison, their analysis,
     explore.json (with the verdict and provenance), the figures and (with `replay`) replay.html.
     Returns what was written to explore.json, with the printable "table"."""
     from ..experiments import explore
+
     out = outputs.prepare_dir(out_dir)
     outputs.write_scenario(out, s)
     recorder = recorder_for(s, meshcat, replay)
     with progress_bar(1.0, "explore") as update:
-        res = explore.run_explore(s, range_deg=range_deg, comparison_deg=comparison_deg, sample_every=sample_every,
-                                  on_progress=update, camera=camera,
-                                  diagram_hook=None if recorder is None else recorder.hook,
-                                  before_run=None if recorder is None else recorder.start,
-                                  after_run=None if recorder is None else (lambda d, ctx: recorder.finish()),
-                                  realtime_rate=1.0 if meshcat is not None else None)
+        res = explore.run_explore(
+            s,
+            range_deg=range_deg,
+            comparison_deg=comparison_deg,
+            sample_every=sample_every,
+            on_progress=update,
+            camera=camera,
+            diagram_hook=None if recorder is None else recorder.hook,
+            before_run=None if recorder is None else recorder.start,
+            after_run=None if recorder is None else (lambda d, ctx: recorder.finish()),
+            realtime_rate=1.0 if meshcat is not None else None,
+        )
     if recorder is not None and replay:
         res["_replay_html"] = recorder.static_html()
     data = explore.write_outputs(res, out)
     if data.get("samples"):
         from ..viz import explore_figures
-        for name, file, draw in (("stationarity", "explore.png", explore_figures.figure_stationarity),
-                                 ("curvature", "curvature.png", explore_figures.figure_curvature)):
+
+        for name, file, draw in (
+            ("stationarity", "explore.png", explore_figures.figure_stationarity),
+            ("curvature", "curvature.png", explore_figures.figure_curvature),
+        ):
             outputs.save_figure(out / file, draw(data))
             data["figures"][name] = file
     data = public.explore_json(data)
@@ -349,9 +450,12 @@ def cmd_fig4(args: argparse.Namespace) -> int:
     s = scenario_from(args)
     out, prov = begin_run(args, s)
     key = fig4_and_figures(s, out, n=args.grid, span_deg=args.span, meshcat=meshcat_from(args), provenance=prov)
-    print(f"|C| at the initial pose {key['norm_at_initial_pose']:.3e}, over the grid max "
-          f"{key['norm_at_initial_over_max']:.3e}; grid minimum at joints 5, 6 = "
-          + ", ".join(f"{q:.2f}" for q in key["min_at_joints_deg"]) + " deg")
+    print(
+        f"|C| at the initial pose {key['norm_at_initial_pose']:.3e}, over the grid max "
+        f"{key['norm_at_initial_over_max']:.3e}; grid minimum at joints 5, 6 = "
+        + ", ".join(f"{q:.2f}" for q in key["min_at_joints_deg"])
+        + " deg"
+    )
     print(public.verdict_table(key["verdict"]))
     print(f"outputs in {out}")
     return 0
@@ -361,13 +465,16 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
     s = scenario_from(args)
     seed = s.seed if args.seed is None else args.seed
     out, prov = begin_run(args, s, seed=seed)
-    res = accuracy_and_figure(s, out, args.runs, args.workers, args.camera, args.noise_px, seed,
-                              meshcat=meshcat_from(args), provenance=prov)
+    res = accuracy_and_figure(
+        s, out, args.runs, args.workers, args.camera, args.noise_px, seed, meshcat=meshcat_from(args), provenance=prov
+    )
     summ = res["summary"]
-    print(f"{summ['runs']} runs ({args.camera}, residual {res['residual']}): joint error median "
-          f"{summ['median_joint_error_deg']:.3f} deg, max {summ['max_joint_error_deg']:.3f} deg; tangent-plane error "
-          f"median {summ['median_tangent_plane_error_deg']:.3f} deg; median {summ['median_control_updates']:g} "
-          f"updates; {summ['wall_time_s']:.1f} s")
+    print(
+        f"{summ['runs']} runs ({args.camera}, residual {res['residual']}): joint error median "
+        f"{summ['median_joint_error_deg']:.3f} deg, max {summ['max_joint_error_deg']:.3f} deg; tangent-plane error "
+        f"median {summ['median_tangent_plane_error_deg']:.3f} deg; median {summ['median_control_updates']:g} "
+        f"updates; {summ['wall_time_s']:.1f} s"
+    )
     print(res["table"])
     print(f"outputs in {out}")
     return 0 if summ["converged_fraction"] == 1.0 else 1
@@ -376,6 +483,7 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
 def explore_scenario(args: argparse.Namespace) -> Scenario:
     """The scenario with --point / --tangent-angle / --line applied (they override contour_point)."""
     from ..sim.scenario_checks import check_scenario
+
     s = scenario_from(args)
     cp = s.contour_point
     w, h = s.camera.width, s.camera.height
@@ -384,8 +492,10 @@ def explore_scenario(args: argparse.Namespace) -> Scenario:
             continue
         vals = _numbers(text, 2 if option == "--point" else 3, option)
         if not (0 <= vals[0] <= w - 1 and 0 <= vals[1] <= h - 1):
-            raise UsageError(f"{option} {vals[0]:g},{vals[1]:g} is outside the {w}x{h} image "
-                             f"(x in [0, {w - 1}], y in [0, {h - 1}] pixels)")
+            raise UsageError(
+                f"{option} {vals[0]:g},{vals[1]:g} is outside the {w}x{h} image "
+                f"(x in [0, {w - 1}], y in [0, {h - 1}] pixels)"
+            )
         if option == "--point":
             cp.mode, cp.point_px = "image_point", vals
         else:
@@ -399,6 +509,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
     from ..experiments import explore
     from ..sim.kinematic_camera import KinematicCamera
     from ..vision import contour_point
+
     s = explore_scenario(args)
     # Check the initial image before anything runs: the point must be usable by Step 3.
     cam = KinematicCamera(s)
@@ -407,8 +518,17 @@ def cmd_explore(args: argparse.Namespace) -> int:
     except contour_point.ContourError as exc:
         raise UsageError(f"contour point: {exc}") from None
     out, prov = begin_run(args, s)
-    data = explore_and_figures(s, out, args.range, args.comparison, args.sample_every, meshcat_from(args),
-                               cam, replay=not args.no_replay, provenance=prov)
+    data = explore_and_figures(
+        s,
+        out,
+        args.range,
+        args.comparison,
+        args.sample_every,
+        meshcat_from(args),
+        cam,
+        replay=not args.no_replay,
+        provenance=prov,
+    )
     if not data.get("converged"):
         print(f"re-orientation failed: {public.short_reason(data.get('reason'))}")
         print(f"outputs in {out}")
@@ -417,8 +537,10 @@ def cmd_explore(args: argparse.Namespace) -> int:
     pk = summ.get("curvature_peak_turntable_deg") or {}
     peak = [(pk.get(k) or {}).get("model_peak_over_full_turn_deg") for k in ("measured", "predicted")]
     if all(v is not None for v in peak):
-        print(f"largest apparent curvature over a full turn at turntable {peak[0]:.1f} deg (measured fit), "
-              f"{peak[1]:.1f} deg (predicted)")
+        print(
+            f"largest apparent curvature over a full turn at turntable {peak[0]:.1f} deg (measured fit), "
+            f"{peak[1]:.1f} deg (predicted)"
+        )
     if summ.get("range_clipped"):
         print("the turntable range was clipped by joint 4's limits")
     print(data["table"])
@@ -429,8 +551,11 @@ def cmd_explore(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------------------------
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register render, reorient, fig4, accuracy and explore with their options."""
-    p = sub.add_parser("render", help="render the initial image (the scenario's initial pose) with the tracked "
-                                      "lights and their error against the true projections")
+    p = sub.add_parser(
+        "render",
+        help="render the initial image (the scenario's initial pose) with the tracked "
+        "lights and their error against the true projections",
+    )
     add_common(p, "out/render")
     p.set_defaults(func=cmd_render)
 
@@ -444,51 +569,110 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("fig4", help="Figure 4(a)-(f): C1, C2 over joints 5 and 6, and one run over them")
     add_common(p, "out/fig4")
-    p.add_argument("--grid", type=whole_number("--grid", 3, 201, odd=True, why=" (the initial pose is the centre)"),
-                   default=41, metavar="N", help="grid points per joint, odd (default: 41)")
-    p.add_argument("--span", type=real_number("--span", 0.0, 60.0, low_open=True, unit="degrees"), default=20.0,
-                   metavar="DEG", help="grid half-width on joints 5 and 6, in degrees, in (0, 60] (default: 20)")
+    p.add_argument(
+        "--grid",
+        type=whole_number("--grid", 3, 201, odd=True, why=" (the initial pose is the centre)"),
+        default=41,
+        metavar="N",
+        help="grid points per joint, odd (default: 41)",
+    )
+    p.add_argument(
+        "--span",
+        type=real_number("--span", 0.0, 60.0, low_open=True, unit="degrees"),
+        default=20.0,
+        metavar="DEG",
+        help="grid half-width on joints 5 and 6, in degrees, in (0, 60] (default: 20)",
+    )
     add_meshcat(p)
     p.set_defaults(func=cmd_fig4)
 
     p = sub.add_parser("accuracy", help="re-orientation accuracy from random starts (Figure 4(g)-(j))")
     add_common(p, "out/accuracy")
-    p.add_argument("--runs", type=whole_number("--runs", 1), default=20, metavar="N",
-                   help="number of runs from random starts (default: 20)")
-    p.add_argument("--workers", type=whole_number("--workers", 1), default=1, metavar="K",
-                   help="worker processes; results do not depend on it (default: 1)")
+    p.add_argument(
+        "--runs",
+        type=whole_number("--runs", 1),
+        default=20,
+        metavar="N",
+        help="number of runs from random starts (default: 20)",
+    )
+    p.add_argument(
+        "--workers",
+        type=whole_number("--workers", 1),
+        default=1,
+        metavar="K",
+        help="worker processes; results do not depend on it (default: 1)",
+    )
     add_residual(p)
-    p.add_argument("--camera", choices=("rendered", "projected"), default="rendered",
-                   help="'rendered': tracked lights in rendered images; 'projected': the true projections plus "
-                        "--noise-px of noise, no rendering (default: rendered)")
-    p.add_argument("--noise-px", type=real_number("--noise-px", 0.0, unit="pixels"), default=0.05, metavar="PX",
-                   help="pixel noise (standard deviation) of --camera projected, in pixels, >= 0 "
-                        "(default: 0.05, the rendered tracker's measured error)")
+    p.add_argument(
+        "--camera",
+        choices=("rendered", "projected"),
+        default="rendered",
+        help="'rendered': tracked lights in rendered images; 'projected': the true projections plus "
+        "--noise-px of noise, no rendering (default: rendered)",
+    )
+    p.add_argument(
+        "--noise-px",
+        type=real_number("--noise-px", 0.0, unit="pixels"),
+        default=0.05,
+        metavar="PX",
+        help="pixel noise (standard deviation) of --camera projected, in pixels, >= 0 "
+        "(default: 0.05, the rendered tracker's measured error)",
+    )
     add_seed(p)
     add_meshcat(p)
     p.set_defaults(func=cmd_accuracy)
 
-    p = sub.add_parser("explore", help="re-orientation, then tangential viewpoint control by the turntable "
-                                       "(joint 4) and a comparison on joint 5: rim stationarity and contour curvature")
+    p = sub.add_parser(
+        "explore",
+        help="re-orientation, then tangential viewpoint control by the turntable "
+        "(joint 4) and a comparison on joint 5: rim stationarity and contour curvature",
+    )
     add_common(p, "out/explore")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--point", metavar="X,Y", default=None,
-                   help="p: the contour point nearest this image location (pixels, inside the image; snapped to "
-                        "the silhouette) (default: the scenario's contour_point)")
-    g.add_argument("--tangent-angle", metavar="DEG", type=real_number("--tangent-angle", unit="degrees"), default=None,
-                   help="p: the smooth contour point whose tangent has this angle (degrees, 0 = image row, "
-                        "+ down-right) (default: the scenario's contour_point)")
-    g.add_argument("--line", metavar="X,Y,DEG", default=None,
-                   help="the plane whose image is the line through (X, Y) (pixels) at DEG (degrees); no contour "
-                        "needed (default: the scenario's contour_point)")
-    p.add_argument("--range", type=real_number("--range", 0.0, 180.0, low_open=True, unit="degrees"), default=60.0,
-                   metavar="DEG", help="turntable (joint 4) range either side of its restored value, in degrees, "
-                                       "in (0, 180] (default: 60; clipped by the joint limits)")
-    p.add_argument("--comparison", type=real_number("--comparison", 0.0, 45.0, unit="degrees"), default=10.0,
-                   metavar="DEG", help="joint 5 range either side for the comparison, in degrees, in [0, 45] "
-                                       "(default: 10; 0 = no comparison)")
+    g.add_argument(
+        "--point",
+        metavar="X,Y",
+        default=None,
+        help="p: the contour point nearest this image location (pixels, inside the image; snapped to "
+        "the silhouette) (default: the scenario's contour_point)",
+    )
+    g.add_argument(
+        "--tangent-angle",
+        metavar="DEG",
+        type=real_number("--tangent-angle", unit="degrees"),
+        default=None,
+        help="p: the smooth contour point whose tangent has this angle (degrees, 0 = image row, "
+        "+ down-right) (default: the scenario's contour_point)",
+    )
+    g.add_argument(
+        "--line",
+        metavar="X,Y,DEG",
+        default=None,
+        help="the plane whose image is the line through (X, Y) (pixels) at DEG (degrees); no contour "
+        "needed (default: the scenario's contour_point)",
+    )
+    p.add_argument(
+        "--range",
+        type=real_number("--range", 0.0, 180.0, low_open=True, unit="degrees"),
+        default=60.0,
+        metavar="DEG",
+        help="turntable (joint 4) range either side of its restored value, in degrees, "
+        "in (0, 180] (default: 60; clipped by the joint limits)",
+    )
+    p.add_argument(
+        "--comparison",
+        type=real_number("--comparison", 0.0, 45.0, unit="degrees"),
+        default=10.0,
+        metavar="DEG",
+        help="joint 5 range either side for the comparison, in degrees, in [0, 45] (default: 10; 0 = no comparison)",
+    )
     p.add_argument("--no-replay", action="store_true", help="do not write replay.html (default: write it)")
-    p.add_argument("--sample-every", type=whole_number("--sample-every", 1), default=3, metavar="N",
-                   help="analyse every N-th camera frame (default: 3)")
+    p.add_argument(
+        "--sample-every",
+        type=whole_number("--sample-every", 1),
+        default=3,
+        metavar="N",
+        help="analyse every N-th camera frame (default: 3)",
+    )
     add_meshcat(p)
     p.set_defaults(func=cmd_explore)

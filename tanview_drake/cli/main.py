@@ -2,6 +2,7 @@
 130 interrupted (Ctrl-C). Bad input prints one line naming the problem, never a traceback, and
 writes nothing. Every run writes, beside its results, the resolved scenario (scenario.yaml) and a
 `provenance` and a `verdict` block in its JSON (docs/outputs.md)."""
+
 import argparse
 import re
 import sys

@@ -1,6 +1,7 @@
 """`tanview scenario`: the scenario reference (`--describe`, generated from the dataclasses'
 documentation) and the scenario a file resolves to (`--show [F]`: the packaged default merged
 with F, as YAML that `--scenario` loads again). Bad input exits 2 with one line, as every command."""
+
 import argparse
 
 DESCRIPTION = """Without a run: --describe prints every scenario key with its meaning, unit, allowed
@@ -12,13 +13,25 @@ and prints it as YAML, every key, loadable again with --scenario."""
 
 def add_command(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register `scenario` on the CLI's subparsers; returns its parser."""
-    p = subparsers.add_parser("scenario", help="the scenario reference (--describe) or the resolved scenario (--show F)",
-                              description=DESCRIPTION)
+    p = subparsers.add_parser(
+        "scenario",
+        help="the scenario reference (--describe) or the resolved scenario (--show F)",
+        description=DESCRIPTION,
+    )
     what = p.add_mutually_exclusive_group(required=True)
-    what.add_argument("--describe", action="store_true",
-                      help="print the reference of every scenario key: meaning, unit, allowed values, default")
-    what.add_argument("--show", nargs="?", const="", default=None, metavar="F",
-                      help="print the scenario F resolves to as YAML (default: the packaged default scenario)")
+    what.add_argument(
+        "--describe",
+        action="store_true",
+        help="print the reference of every scenario key: meaning, unit, allowed values, default",
+    )
+    what.add_argument(
+        "--show",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="F",
+        help="print the scenario F resolves to as YAML (default: the packaged default scenario)",
+    )
     p.add_argument("--markdown", action="store_true", help="with --describe: print Markdown (docs/scenario.md)")
     p.set_defaults(func=cmd_scenario, parser=p)
     return p
@@ -29,6 +42,7 @@ def cmd_scenario(args: argparse.Namespace) -> int:
     (the CLI prints its one line and exits 2)."""
     from ..sim.scenario import describe_scenario, dump_scenario, load_scenario
     from ..sim.scenario_checks import check_scenario
+
     if args.markdown and not args.describe:
         args.parser.error("--markdown goes with --describe")
     if args.describe:

@@ -3,6 +3,7 @@ sweep of the accuracy experiment (experiments/sweep.py) on a local process pool 
 cluster; results appended to DIR/results.jsonl as trials finish, then summary.json, the summary
 table and one figure per grid (sweep_<grid>.png). Exit 0 when every trial finished, 1 when some
 failed, 2 on bad input (nothing written), 130 on Ctrl-C (results file intact; --resume continues)."""
+
 import argparse
 import sys
 from pathlib import Path
@@ -21,9 +22,15 @@ def add_command(subparsers) -> None:
     p = subparsers.add_parser("sweep", help="parameter sweep of the accuracy experiment (local pool or Dask cluster)")
     p.add_argument("spec", help="sweep spec YAML, or the name of a shipped study (noise_and_perspective)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=_positive_int, default=1, metavar="K", help="local worker processes (default 1)")
-    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                       help="a Dask scheduler, e.g. tcp://10.0.0.5:8786 (needs tanview_drake[cluster])")
+    where.add_argument(
+        "--workers", type=_positive_int, default=1, metavar="K", help="local worker processes (default 1)"
+    )
+    where.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="a Dask scheduler, e.g. tcp://10.0.0.5:8786 (needs tanview_drake[cluster])",
+    )
     p.add_argument("--resume", action="store_true", help="skip the trials already in DIR/results.jsonl")
     p.add_argument("--out", default=None, metavar="DIR", help="output directory (default out/sweep/<spec name>)")
     p.set_defaults(func=cmd_sweep)
@@ -33,6 +40,7 @@ def _client(address: str):
     # SpecError, not cli.main's UsageError: under `python -m tanview_drake.cli.main` that module is
     # __main__, and a class imported from it again would not be the one main() catches.
     from ..experiments.sweep import SpecError
+
     try:
         from distributed import Client
     except ImportError:
@@ -60,8 +68,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         summary = sweep.run_sweep(trials, out, workers=args.workers, client=client, resume=args.resume)
     except KeyboardInterrupt:
         done = len(sweep.read_results(out / sweep.RESULTS_NAME))
-        print(f"tanview: {done} trials recorded in {out / sweep.RESULTS_NAME}; continue with --resume",
-              file=sys.stderr)
+        print(f"tanview: {done} trials recorded in {out / sweep.RESULTS_NAME}; continue with --resume", file=sys.stderr)
         raise
     finally:
         if client is not None:
@@ -69,6 +76,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(sweep.format_table(summary))
     try:
         from ..viz import sweep_figures
+
         for name, fig in sweep_figures.sweep_figures(summary).items():
             outputs.save_figure(out / f"sweep_{name}.png", fig)
     except Exception as exc:  # noqa: BLE001 (the figures are a view of the data; the data is already written)

@@ -99,18 +99,17 @@ def _motion_rms(Wc: np.ndarray) -> float:
     return float(np.sqrt(np.mean((frames - frames.mean(axis=0)) ** 2)))
 
 
-def _check_rank3(s: np.ndarray, Wc: np.ndarray, min_sigma3_ratio: float,
-                 max_sigma43_ratio: float) -> None:
+def _check_rank3(s: np.ndarray, Wc: np.ndarray, min_sigma3_ratio: float, max_sigma43_ratio: float) -> None:
     if s[0] <= 0:
-        raise DegenerateFrameError(
-            "all tracked lights project to a single image point: no affine frame can be built")
+        raise DegenerateFrameError("all tracked lights project to a single image point: no affine frame can be built")
     r3 = s[2] / s[0] if len(s) > 2 else 0.0
     if r3 < min_sigma3_ratio:
         raise DegenerateFrameError(
             f"lights coplanar or sweep too small: sigma3/sigma1 = {r3:.3g} < {min_sigma3_ratio:g} "
             f"(image motion rms about the mean frame = {_motion_rms(Wc):.3g} px). The measurement "
             "matrix is rank 2: use >= 4 lights that are not in one plane, and sweep the object "
-            "about an axis that is not the viewing direction, by a larger angle.")
+            "about an axis that is not the viewing direction, by a larger angle."
+        )
     r43 = s[3] / s[2] if len(s) > 3 else 0.0
     if r43 > max_sigma43_ratio:
         raise DegenerateFrameError(
@@ -118,34 +117,35 @@ def _check_rank3(s: np.ndarray, Wc: np.ndarray, min_sigma3_ratio: float,
             f"(sigma3/sigma1 = {r3:.3g}). The weak-perspective model does not explain the tracks: "
             "strong perspective (object too close / too deep for its distance), light identities "
             "swapped between frames, outlier detections, or tracking noise comparable to the "
-            "3-D signal of the sweep (nearly coplanar lights or too small a sweep).")
+            "3-D signal of the sweep (nearly coplanar lights or too small a sweep)."
+        )
 
 
 def _solve_frames(A: np.ndarray, uv: np.ndarray, vis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame least squares for [Pi_f | o_f] from the lights visible in frame f (Eq. 1)."""
-    Ah = np.concatenate([A, np.ones((A.shape[0], 1))], axis=1)          # n x 4
-    w = vis.astype(float)                                                 # F x n
-    G = np.einsum("fi,ij,ik->fjk", w, Ah, Ah)                             # F x 4 x 4
+    Ah = np.concatenate([A, np.ones((A.shape[0], 1))], axis=1)  # n x 4
+    w = vis.astype(float)  # F x n
+    G = np.einsum("fi,ij,ik->fjk", w, Ah, Ah)  # F x 4 x 4
     b = np.einsum("fi,ij,fik->fjk", w, Ah, np.where(vis[..., None], uv, 0.0))  # F x 4 x 2
-    X = np.linalg.pinv(G, hermitian=True) @ b                             # F x 4 x 2
-    Pi = np.transpose(X[:, :3, :], (0, 2, 1))                             # F x 2 x 3
-    o = X[:, 3, :]                                                        # F x 2
+    X = np.linalg.pinv(G, hermitian=True) @ b  # F x 4 x 2
+    Pi = np.transpose(X[:, :3, :], (0, 2, 1))  # F x 2 x 3
+    o = X[:, 3, :]  # F x 2
     return Pi, o
 
 
 def _solve_points(Pi: np.ndarray, o: np.ndarray, uv: np.ndarray, vis: np.ndarray) -> np.ndarray:
     """Per-light least squares for A_i from the frames that see light i (Eq. 1)."""
     w = vis.astype(float)
-    H = np.einsum("fi,fja,fjb->iab", w, Pi, Pi)                           # n x 3 x 3
-    r = np.where(vis[..., None], uv - o[:, None, :], 0.0)                 # F x n x 2
-    g = np.einsum("fi,fja,fij->ia", w, Pi, r)                             # n x 3
+    H = np.einsum("fi,fja,fjb->iab", w, Pi, Pi)  # n x 3 x 3
+    r = np.where(vis[..., None], uv - o[:, None, :], 0.0)  # F x n x 2
+    g = np.einsum("fi,fja,fij->ia", w, Pi, r)  # n x 3
     return (np.linalg.pinv(H, hermitian=True) @ g[..., None])[..., 0]
 
 
 def _observed_rms(A: np.ndarray, Pi: np.ndarray, o: np.ndarray, uv: np.ndarray, vis: np.ndarray) -> float:
     pred = np.einsum("fab,ib->fia", Pi, A) + o[:, None, :]
     d = (pred - uv)[vis]
-    return float(np.sqrt(np.mean(d ** 2)))
+    return float(np.sqrt(np.mean(d**2)))
 
 
 def _to_W(x: np.ndarray) -> np.ndarray:
@@ -233,11 +233,11 @@ def _initial_points(uv: np.ndarray, vis: np.ndarray, min_sigma3_ratio: float) ->
         raise first_err
     raise DegenerateFrameError(
         "no set of >= 4 lights is seen together in >= 2 frames with enough 3-D motion to start "
-        "the factorisation: too many lights were lost during the sweep")
+        "the factorisation: too many lights were lost during the sweep"
+    )
 
 
-def factorize(tracks: np.ndarray, min_sigma3_ratio: float = 1e-3,
-              max_sigma43_ratio: float = 0.2) -> AffineFrame:
+def factorize(tracks: np.ndarray, min_sigma3_ratio: float = 1e-3, max_sigma43_ratio: float = 0.2) -> AffineFrame:
     """Affine coordinates of the tracked lights from a sweep (Step 2, Property 2).
 
     ``tracks`` is F x n x 2 pixel positions, NaN where a light was not seen. The model is Eq. (1),
@@ -266,15 +266,15 @@ def factorize(tracks: np.ndarray, min_sigma3_ratio: float = 1e-3,
         raise ValueError(f"tracks must be F x n x 2, got shape {tracks.shape}")
     F, n, _ = tracks.shape
     if n < 4:
-        raise DegenerateFrameError(
-            f"need at least 4 tracked lights (not all coplanar) for an affine frame, got {n}")
+        raise DegenerateFrameError(f"need at least 4 tracked lights (not all coplanar) for an affine frame, got {n}")
 
-    seen = np.all(np.isfinite(tracks), axis=2)                            # F x n
+    seen = np.all(np.isfinite(tracks), axis=2)  # F x n
     usable = seen.sum(axis=1) >= 4
     if usable.sum() < 2:
         raise DegenerateFrameError(
             f"need at least 2 frames that each see >= 4 lights, got {int(usable.sum())} of {F}: "
-            "the sweep was too short or the lights were mostly lost")
+            "the sweep was too short or the lights were mostly lost"
+        )
     uv = tracks[usable]
     vis = seen[usable]
     Fu = uv.shape[0]
@@ -283,7 +283,8 @@ def factorize(tracks: np.ndarray, min_sigma3_ratio: float = 1e-3,
         bad = np.flatnonzero(per_light < 2).tolist()
         raise DegenerateFrameError(
             f"lights {bad} are seen in fewer than 2 usable frames: their affine coordinates "
-            "cannot be recovered (Property 2 needs two views)")
+            "cannot be recovered (Property 2 needs two views)"
+        )
 
     A = _initial_points(uv, vis, min_sigma3_ratio)
 
@@ -319,8 +320,9 @@ def factorize(tracks: np.ndarray, min_sigma3_ratio: float = 1e-3,
 # --------------------------------------------------------------------------------------------
 
 
-def projection_matrix(points: np.ndarray, uv: np.ndarray,
-                      valid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def projection_matrix(
+    points: np.ndarray, uv: np.ndarray, valid: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares Pi (2x3), o (2,) with uv ~ Pi A + o over the valid lights (Eq. 1, Step 4).
 
     ``valid`` is an optional boolean mask over the n lights; rows of ``uv`` (or ``points``) that
@@ -335,8 +337,7 @@ def projection_matrix(points: np.ndarray, uv: np.ndarray,
         ok &= np.asarray(valid, dtype=bool).reshape(-1)
     k = int(ok.sum())
     if k < 4:
-        raise DegenerateFrameError(
-            f"projection matrix needs >= 4 visible lights with affine coordinates, got {k}")
+        raise DegenerateFrameError(f"projection matrix needs >= 4 visible lights with affine coordinates, got {k}")
     A, q = A[ok], q[ok]
     Am, qm = A.mean(axis=0), q.mean(axis=0)
     Ac = A - Am
@@ -345,7 +346,8 @@ def projection_matrix(points: np.ndarray, uv: np.ndarray,
         ratio = sv[2] / sv[0] if sv[0] > 0 else 0.0
         raise DegenerateFrameError(
             f"the {k} visible lights are (nearly) coplanar in the affine frame "
-            f"(sigma3/sigma1 = {ratio:.3g} < {PROJECTION_MIN_SIGMA_RATIO:g}): Pi is undetermined")
+            f"(sigma3/sigma1 = {ratio:.3g} < {PROJECTION_MIN_SIGMA_RATIO:g}): Pi is undetermined"
+        )
     # Centring separates o from Pi, so lstsq only solves the well-conditioned 3-column part.
     PiT, *_ = np.linalg.lstsq(Ac, q - qm, rcond=None)
     Pi = PiT.T
@@ -370,7 +372,7 @@ def triangulate_affine(Pis, offsets, uvs) -> tuple[np.ndarray, np.ndarray, float
         raise DegenerateFrameError("the views do not determine the point's affine coordinates (stacked Π rank < 3)")
     A = np.linalg.lstsq(H, r, rcond=None)[0]
     res = (H @ A - r).reshape(-1, 2)
-    return A, res, float(np.sqrt(np.mean(np.sum(res ** 2, axis=1)))), sv
+    return A, res, float(np.sqrt(np.mean(np.sum(res**2, axis=1)))), sv
 
 
 def camera_vectors(Pi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -404,8 +406,7 @@ def tangent_vector(Pi0: np.ndarray, uv_tangent: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 
 
-def _unit_kappa_lambda(X: np.ndarray, Cvec: np.ndarray, Xi0: np.ndarray,
-                       Q: np.ndarray) -> tuple[float, float] | None:
+def _unit_kappa_lambda(X: np.ndarray, Cvec: np.ndarray, Xi0: np.ndarray, Q: np.ndarray) -> tuple[float, float] | None:
     """Null vector [kappa lambda mu nu] of the 3x4 matrix [X C(t) Xi(0) Q] (Eq. 2, columns).
 
     Returns (kappa, lambda) scaled to unit length with the sign fixed so kappa >= 0 (lambda >= 0 if
@@ -489,8 +490,9 @@ def c_functions(Pi_t: np.ndarray, Xi0: np.ndarray, Q: np.ndarray) -> tuple[float
 # --------------------------------------------------------------------------------------------
 
 
-def image_procrustes(uv_a: np.ndarray, uv_b: np.ndarray,
-                     valid: np.ndarray | None = None) -> tuple[float, np.ndarray, float]:
+def image_procrustes(
+    uv_a: np.ndarray, uv_b: np.ndarray, valid: np.ndarray | None = None
+) -> tuple[float, np.ndarray, float]:
     """Step 8: rotation angle (rad) and translation with ``b ~ Rot(angle) a + t``, and its rms (px).
 
     Least squares over lights valid in both sets (NaN rows dropped). Rigid in the image (no scale):
@@ -517,7 +519,7 @@ def image_procrustes(uv_a: np.ndarray, uv_b: np.ndarray,
     Rot = np.array([[c, -s], [s, c]])
     t = bm - Rot @ am
     res = b - (a @ Rot.T + t)
-    rms = float(np.sqrt(np.mean(np.sum(res ** 2, axis=1))))
+    rms = float(np.sqrt(np.mean(np.sum(res**2, axis=1))))
     return angle, t, rms
 
 
@@ -528,8 +530,7 @@ def image_procrustes(uv_a: np.ndarray, uv_b: np.ndarray,
 
 def pi_to_vector(Pi: np.ndarray, o: np.ndarray) -> np.ndarray:
     """Pack (Pi, o) as an 8-vector: Pi row-major, then o (for Drake vector ports)."""
-    return np.concatenate([np.asarray(Pi, dtype=float).reshape(6),
-                           np.asarray(o, dtype=float).reshape(2)])
+    return np.concatenate([np.asarray(Pi, dtype=float).reshape(6), np.asarray(o, dtype=float).reshape(2)])
 
 
 def vector_to_pi(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -551,8 +552,7 @@ def affine_residual(points: np.ndarray, uv: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((A[ok] @ Pi.T + o - q[ok]) ** 2, axis=1))))
 
 
-def consistent_identities(points: np.ndarray, uv: np.ndarray,
-                          uncertain: Sequence[int]) -> tuple[list[int], float]:
+def consistent_identities(points: np.ndarray, uv: np.ndarray, uncertain: Sequence[int]) -> tuple[list[int], float]:
     """Order of the lights in `uncertain` that best agrees with the affine frame.
 
     When two lights have merged or been hidden together and reappear, their blobs can be taken

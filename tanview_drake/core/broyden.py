@@ -23,8 +23,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["broyden_update", "broyden_step", "BroydenParams", "BroydenState", "BroydenServo",
-           "PROBE_STEP_DEG", "MAX_STEP_DEG", "MIN_UPDATE_STEP_DEG", "MAX_CONDITION"]
+__all__ = [
+    "broyden_update",
+    "broyden_step",
+    "BroydenParams",
+    "BroydenState",
+    "BroydenServo",
+    "PROBE_STEP_DEG",
+    "MAX_STEP_DEG",
+    "MIN_UPDATE_STEP_DEG",
+    "MAX_CONDITION",
+]
 
 # The servo's defaults, in the units a scenario states them in (deg); the scenario, the
 # controller system and the servo all take them from here.
@@ -87,18 +96,18 @@ class BroydenState:
     read-only and `broyden_step` returns a new state, so a copy can be shared (a Drake Context
     clones its abstract state at every update; sharing costs nothing and cannot alias)."""
 
-    phase: str = "probe"                                   # probe | servo
+    phase: str = "probe"  # probe | servo
     J: np.ndarray = field(default_factory=lambda: _nan(2, 2))  # current estimate dy/dq
     q: np.ndarray = field(default_factory=lambda: np.zeros(2))  # joint-offset command (rad)
     last_step: np.ndarray = field(default_factory=lambda: np.zeros(2))  # the last update's move
     servo_step: np.ndarray = field(default_factory=lambda: np.zeros(2))  # repeated through a blind spot
     y_last: np.ndarray = field(default_factory=lambda: _nan(2))
-    blind: int = 0                                         # NaN measurements in a row
+    blind: int = 0  # NaN measurements in a row
     # Last finite measurement and the command it was measured at: the Broyden secant pair spans
     # from there even if NaN measurements (holds) came in between.
     y_ref: np.ndarray | None = None
     q_ref: np.ndarray | None = None
-    probe_joint: int = 0                                   # which column the pending probe measures
+    probe_joint: int = 0  # which column the pending probe measures
     probe_round: int = 0
     probe_step: float = float(np.deg2rad(PROBE_STEP_DEG))  # the current round's probe move
     probe_J: np.ndarray = field(default_factory=lambda: _nan(2, 2))
@@ -114,22 +123,23 @@ class BroydenState:
         for name in _ARRAY_FIELDS:
             v = getattr(self, name)
             # An array already frozen here owns its data and has no writable alias: keep it.
-            if v is None or (isinstance(v, np.ndarray) and not v.flags.writeable and v.base is None
-                             and v.dtype == float):
+            if v is None or (
+                isinstance(v, np.ndarray) and not v.flags.writeable and v.base is None and v.dtype == float
+            ):
                 continue
             a = np.array(v, dtype=float)
             a.flags.writeable = False
             object.__setattr__(self, name, a)
 
     @staticmethod
-    def initial(params: BroydenParams) -> "BroydenState":
+    def initial(params: BroydenParams) -> BroydenState:
         """No Jacobian yet: the next step starts probing from q = 0."""
         return BroydenState(probe_step=params.probe_step)
 
-    def __copy__(self) -> "BroydenState":
+    def __copy__(self) -> BroydenState:
         return self
 
-    def __deepcopy__(self, memo) -> "BroydenState":
+    def __deepcopy__(self, memo) -> BroydenState:
         return self
 
     @property
@@ -215,9 +225,14 @@ def _probe(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenSta
             s = _replace(s, probe_step=probe_step, probe_joint=0, probe_J=_nan(2, 2))
             return _command(s, np.array([probe_step, 0.0]))
         Jp = s.best_probe_J
-        s = _replace(s, warning=(f"initial Jacobian ill-conditioned after {s.probe_round} probe "
-                                 f"round(s) (cond = {_cond(Jp):.3g} > {p.max_condition:g}); "
-                                 "servoing with the best one found"))
+        s = _replace(
+            s,
+            warning=(
+                f"initial Jacobian ill-conditioned after {s.probe_round} probe "
+                f"round(s) (cond = {_cond(Jp):.3g} > {p.max_condition:g}); "
+                "servoing with the best one found"
+            ),
+        )
     s = _replace(s, J=Jp, phase="servo")
     return _newton(s, y, p)
 
@@ -267,13 +282,19 @@ class BroydenServo:
     then moves the command halfway back towards the last command that had a finite measurement.
     """
 
-    def __init__(self, probe_step: float = BroydenParams.probe_step, max_step: float = BroydenParams.max_step,
-                 min_update_step: float = BroydenParams.min_update_step,
-                 max_condition: float = BroydenParams.max_condition, gain: float = BroydenParams.gain,
-                 max_probe_rounds: int = BroydenParams.max_probe_rounds,
-                 max_blind_steps: int = BroydenParams.max_blind_steps):
-        self.params = BroydenParams(probe_step, max_step, min_update_step, max_condition, gain,
-                                    max_probe_rounds, max_blind_steps)
+    def __init__(
+        self,
+        probe_step: float = BroydenParams.probe_step,
+        max_step: float = BroydenParams.max_step,
+        min_update_step: float = BroydenParams.min_update_step,
+        max_condition: float = BroydenParams.max_condition,
+        gain: float = BroydenParams.gain,
+        max_probe_rounds: int = BroydenParams.max_probe_rounds,
+        max_blind_steps: int = BroydenParams.max_blind_steps,
+    ):
+        self.params = BroydenParams(
+            probe_step, max_step, min_update_step, max_condition, gain, max_probe_rounds, max_blind_steps
+        )
         self.reset()
 
     def reset(self) -> None:

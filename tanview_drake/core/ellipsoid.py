@@ -9,15 +9,27 @@ ray–ellipsoid intersection (silhouette discriminant, entry point, closest appr
 Points and directions are in the ellipsoid's centred frame unless a centre and rotation are given.
 Nothing here knows about Drake.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["implicit", "normal", "radial_projection", "shape_operator", "principal_curvatures",
-           "gaussian_curvature", "normal_curvature", "apparent_curvature", "image_curvature_px",
-           "RayHit", "ray_intersection", "silhouette_discriminant"]
+__all__ = [
+    "implicit",
+    "normal",
+    "radial_projection",
+    "shape_operator",
+    "principal_curvatures",
+    "gaussian_curvature",
+    "normal_curvature",
+    "apparent_curvature",
+    "image_curvature_px",
+    "RayHit",
+    "ray_intersection",
+    "silhouette_discriminant",
+]
 
 
 def implicit(semi_axes, x) -> np.ndarray:
@@ -46,7 +58,7 @@ def shape_operator(semi_axes, x) -> tuple[np.ndarray, np.ndarray]:
     along n; its two non-zero eigenvalues are the principal curvatures (> 0: convex), and the
     normal curvature along a unit tangent v is vᵀ S v."""
     a = np.asarray(semi_axes, float)
-    D = np.diag(1.0 / a ** 2)
+    D = np.diag(1.0 / a**2)
     g = D @ np.asarray(x, float)
     gn = float(np.linalg.norm(g))
     n = g / gn
@@ -58,7 +70,7 @@ def principal_curvatures(semi_axes, x) -> tuple[float, float, np.ndarray, np.nda
     """(k1, k2, d1, d2): principal curvatures (k1 >= k2) and their directions at x."""
     _, S = shape_operator(semi_axes, x)
     w, V = np.linalg.eigh(S)
-    order = np.argsort(-np.abs(w))[:2]          # the third eigenvalue (along n) is 0
+    order = np.argsort(-np.abs(w))[:2]  # the third eigenvalue (along n) is 0
     (k1, d1), (k2, d2) = sorted(((w[i], V[:, i]) for i in order), key=lambda e: -e[0])
     return float(k1), float(k2), d1, d2
 
@@ -66,7 +78,7 @@ def principal_curvatures(semi_axes, x) -> tuple[float, float, np.ndarray, np.nda
 def gaussian_curvature(semi_axes, x) -> float:
     """K = 1 / (a² b² c² |D x|⁴) for the ellipsoid; equals k1 k2 of the shape operator."""
     a = np.asarray(semi_axes, float)
-    g = np.asarray(x, float) / a ** 2
+    g = np.asarray(x, float) / a**2
     return float(1.0 / (np.prod(a) ** 2 * np.dot(g, g) ** 2))
 
 
@@ -101,6 +113,7 @@ class RayHit:
     silhouette), < 0 where it misses; t_near, t_far: the entry and exit parameters (NaN when it
     misses); t_closest: the parameter of the closest approach to the centre in the ellipsoid's
     unit-sphere coordinates (the midpoint of the chord; the grazing point when it grazes)."""
+
     discriminant: np.ndarray
     t_near: np.ndarray
     t_far: np.ndarray

@@ -1,6 +1,7 @@
 """Smooth joint-target profiles. Targets change only at update times; between them the commanded
 joint state follows a quintic (minimum-jerk) blend, so the arm moves, and the tracker sees it
 move, continuously, as on the real system."""
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -9,6 +10,7 @@ import numpy as np
 @dataclass(frozen=True)
 class Move:
     """A blend from q_from to q_to over [t0, t0 + duration]; holds q_to afterwards."""
+
     q_from: np.ndarray
     q_to: np.ndarray
     t0: float

@@ -4,6 +4,7 @@ The numbers are Corke's Robotics Toolbox `models/DH/Puma560.py` in SI units. The
 `models/puma/` is generated from these by `write_urdf` so that MultibodyPlant's flange frame is,
 by construction, the DH product A1...A6 (tests hold the two together to 1e-9).
 """
+
 from __future__ import annotations
 
 import os
@@ -33,10 +34,9 @@ LINK_MASS = np.array([4.43, 17.4, 4.8, 0.82, 0.34, 0.09])
 def dh_transform(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
     """Standard DH: Rz(theta) Tz(d) Tx(a) Rx(alpha)."""
     ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
-    return np.array([[ct, -st * ca, st * sa, a * ct],
-                     [st, ct * ca, -ct * sa, a * st],
-                     [0.0, sa, ca, d],
-                     [0.0, 0.0, 0.0, 1.0]])
+    return np.array(
+        [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]]
+    )
 
 
 def dh_forward_kinematics(q: np.ndarray, upto: int = 6) -> np.ndarray:
@@ -61,9 +61,15 @@ def _cylinder_inertia(m: float, r: float, h: float) -> tuple[float, float, float
 # then x by a) and a housing on each joint axis, so that the links join at the joints.
 PEDESTAL_TOP_M = DH_D[0] - 0.14  # joint 1's column rises from the pedestal to the shoulder
 SEGMENT_RADIUS_M = {0: 0.10, 1: 0.075, 2: 0.06, 3: 0.055, 4: 0.045}  # link index (0 = base)
-HOUSING_M = {1: (0.085, 0.05), 2: (0.10, 0.24), 3: (0.08, 0.14), 4: (0.055, 0.06), 5: (0.05, 0.11),
-             6: (0.035, 0.03)}  # joint i: (radius, length) of its housing, centred on link i's origin
-LINK_RGBA = (0.80, 0.78, 0.72, 1.0)     # the 560's ivory
+HOUSING_M = {
+    1: (0.085, 0.05),
+    2: (0.10, 0.24),
+    3: (0.08, 0.14),
+    4: (0.055, 0.06),
+    5: (0.05, 0.11),
+    6: (0.035, 0.03),
+}  # joint i: (radius, length) of its housing, centred on link i's origin
+LINK_RGBA = (0.80, 0.78, 0.72, 1.0)  # the 560's ivory
 HOUSING_RGBA = (0.25, 0.36, 0.55, 1.0)  # joints in slate blue
 PEDESTAL_RGBA = (0.40, 0.40, 0.43, 1.0)
 
@@ -98,15 +104,24 @@ def _cylinder_visual(name: str, p0: np.ndarray, p1: np.ndarray, radius: float, m
     mid, length = (p0 + p1) / 2, float(np.linalg.norm(p1 - p0))
     along_x = abs(p1[0] - p0[0]) > 0
     rpy = f"0 {np.pi / 2:.6f} 0" if along_x else "0 0 0"
-    return (f'    <visual name="{name}"><origin xyz="{mid[0]:.5f} {mid[1]:.5f} {mid[2]:.5f}" rpy="{rpy}"/>'
-            f'<geometry><cylinder radius="{radius:g}" length="{length:.5f}"/></geometry>'
-            f'<material name="{material}"/><drake:perception_properties enabled="false"/></visual>')
+    return (
+        f'    <visual name="{name}"><origin xyz="{mid[0]:.5f} {mid[1]:.5f} {mid[2]:.5f}" rpy="{rpy}"/>'
+        f'<geometry><cylinder radius="{radius:g}" length="{length:.5f}"/></geometry>'
+        f'<material name="{material}"/><drake:perception_properties enabled="false"/></visual>'
+    )
 
 
 def _illustration(i: int) -> list[str]:
-    lines = [_cylinder_visual(f"{'base' if i == 0 else f'link{i}'}_segment{k}", p0, p1, SEGMENT_RADIUS_M[i],
-                              "pedestal" if i == 0 else "link")
-             for k, (p0, p1) in enumerate(link_segments(i))]
+    lines = [
+        _cylinder_visual(
+            f"{'base' if i == 0 else f'link{i}'}_segment{k}",
+            p0,
+            p1,
+            SEGMENT_RADIUS_M[i],
+            "pedestal" if i == 0 else "link",
+        )
+        for k, (p0, p1) in enumerate(link_segments(i))
+    ]
     if i > 0:
         r, h = HOUSING_M[i]
         c = housing_center(i)
@@ -149,11 +164,11 @@ def urdf_text() -> str:
     link_vis = {
         1: '<origin xyz="0 0 0"/><geometry><cylinder radius="0.08" length="0.2"/></geometry>',
         2: f'<origin xyz="{DH_A[1] / 2:.5f} 0 0" rpy="0 {np.pi / 2:.6f} 0"/>'
-           f'<geometry><box size="0.1 0.1 {DH_A[1]:.5f}"/></geometry>',
+        f'<geometry><box size="0.1 0.1 {DH_A[1]:.5f}"/></geometry>',
         3: f'<origin xyz="0 0 {DH_D[2] / 2:.5f}"/>'
-           f'<geometry><cylinder radius="0.06" length="{DH_D[2]:.5f}"/></geometry>',
+        f'<geometry><cylinder radius="0.06" length="{DH_D[2]:.5f}"/></geometry>',
         4: f'<origin xyz="0 0 {DH_D[3] / 2:.5f}"/>'
-           f'<geometry><cylinder radius="0.04" length="{DH_D[3] - 0.08:.5f}"/></geometry>',
+        f'<geometry><cylinder radius="0.04" length="{DH_D[3] - 0.08:.5f}"/></geometry>',
         5: '<origin xyz="0 0 0"/><geometry><sphere radius="0.04"/></geometry>',
         6: '<origin xyz="0 0 -0.01"/><geometry><cylinder radius="0.03" length="0.02"/></geometry>',
     }

@@ -15,8 +15,10 @@ Two passes over the samples of the `tangential` and `comparison` phases:
 Every sample ends as a `SampleRecord`; its evaluation-only fields are marked once, in the
 dataclass, and a sample left out of the curvature statistics carries one `Exclusion`.
 """
+
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 from collections.abc import Callable
@@ -25,9 +27,9 @@ from typing import Protocol
 import numpy as np
 
 from ..core import affine, ellipsoid
-from ..vision import tracking
 from ..vision import contour_measures as measures
 from ..vision import contour_point as tangent
+from ..vision import tracking
 from . import ground_truth
 
 EVALUATION_ONLY = {"evaluation_only": True}
@@ -35,6 +37,7 @@ EVALUATION_ONLY = {"evaluation_only": True}
 
 class AnalysisParams(Protocol):
     """The thresholds the analysis reads (experiments.explore.ExploreParams)."""
+
     view_angle_deg: float
     view_tolerance_deg: float
     first_gate_px: float
@@ -47,6 +50,7 @@ class AnalysisParams(Protocol):
 @dataclasses.dataclass(frozen=True)
 class ExclusionLimits:
     """The thresholds of the exclusion rules, in pixels at the run's resolution."""
+
     occluder_px: float
     border_px: float
     residual_px: float
@@ -57,19 +61,28 @@ class ExclusionLimits:
         """Occluder margin and conic residual scale with the image (given at 480 rows, never below
         half of it); the border margin is in pixels of the image itself."""
         k = max(k480, 0.5)
-        return cls(params.occluder_margin_px * k, params.border_margin_px, params.max_conic_residual_px * k,
-                   spec.conic_half_arc_px)
+        return cls(
+            params.occluder_margin_px * k,
+            params.border_margin_px,
+            params.max_conic_residual_px * k,
+            spec.conic_half_arc_px,
+        )
 
 
 class Exclusion(enum.Enum):
     """Why a sample is left out of the curvature statistics: a label (written to the samples)
     and the rule, filled in with `ExclusionLimits`."""
-    NO_PREDICTION = ("no affine prediction of p (fewer than 4 lights or no A_p)",
-                     "Π(t) undefined or A_p not triangulated")
+
+    NO_PREDICTION = (
+        "no affine prediction of p (fewer than 4 lights or no A_p)",
+        "Π(t) undefined or A_p not triangulated",
+    )
     NO_SILHOUETTE = ("no silhouette", "no object silhouette found in the image")
-    OCCLUDED = ("light or rod near the contour arc",
-                "a light or rod pixel within {occluder_px:.1f} px of the contour arc (+/-{half_arc_px:.0f} px) "
-                "used for the fit")
+    OCCLUDED = (
+        "light or rod near the contour arc",
+        "a light or rod pixel within {occluder_px:.1f} px of the contour arc (+/-{half_arc_px:.0f} px) "
+        "used for the fit",
+    )
     AT_BORDER = ("contour arc at the image border", "the arc within {border_px:g} px of the image border")
     BAD_FIT = ("conic fit residual too large", "RMS residual of the conic fit > {residual_px:.2f} px")
     NOT_SMOOTH = ("contour not smooth there", "contour.fit_tangent reports a corner / bad local fit")
@@ -107,20 +120,21 @@ def exclusion(ca: measures.ContourAt, limits: ExclusionLimits) -> Exclusion | No
 @dataclasses.dataclass
 class ImageSample:
     """Pass 1, image only: one re-rendered sample of the tangential or comparison motion."""
-    k: int                       # index into the run's logs
+
+    k: int  # index into the run's logs
     t: float
     phase: str
     q: np.ndarray
-    turntable_deg: float         # joint 4 from its restored value q4r
+    turntable_deg: float  # joint 4 from its restored value q4r
     comparison_deg: float | None  # joint 5 from its restored value (comparison phase only)
-    uv: np.ndarray               # re-tracked lights (NaN where lost)
+    uv: np.ndarray  # re-tracked lights (NaN where lost)
     valid: np.ndarray
     shape: tuple
     Pi: np.ndarray | None = None
     o: np.ndarray | None = None
     contour: np.ndarray | None = None
     occ_at_contour: np.ndarray | None = None
-    tracked_px: np.ndarray | None = None    # the row-parallel contour point followed from frame to frame
+    tracked_px: np.ndarray | None = None  # the row-parallel contour point followed from frame to frame
 
     @property
     def lights_valid(self) -> int:
@@ -130,6 +144,7 @@ class ImageSample:
 @dataclasses.dataclass
 class SampleRecord:
     """One sample of explore.json's "samples" (fields marked EVALUATION_ONLY read ground truth)."""
+
     phase: str
     t: float
     turntable_deg: float
@@ -170,8 +185,8 @@ def evaluation_only_fields() -> list[str]:
 @dataclasses.dataclass(frozen=True)
 class TruthAt:
     rim_angle_deg: float
-    uv: np.ndarray               # p's true projection
-    curvature_per_px: float      # predicted apparent-contour curvature at p
+    uv: np.ndarray  # p's true projection
+    curvature_per_px: float  # predicted apparent-contour curvature at p
     curvature_per_m: float
     depth_m: float
 
@@ -186,8 +201,13 @@ def truth_at(s, cam, q: np.ndarray, pt: ground_truth.SurfacePoint) -> TruthAt:
     eye_O = T[:3, :3].T @ (eye_W - T[:3, 3])
     kappa_m = ellipsoid.apparent_curvature(pt.semi_axes, pt.p_O - pt.centre_O, eye_O - pt.centre_O)
     depth = float((cam.X_WC.inverse().multiply(p_W.reshape(3, 1))).ravel()[2])
-    return TruthAt(ground_truth.sight_angle_deg(p_W, n_W, eye_W), cam.project(p_W[None])[0],
-                   ellipsoid.image_curvature_px(kappa_m, depth, cam.fx), kappa_m, depth)
+    return TruthAt(
+        ground_truth.sight_angle_deg(p_W, n_W, eye_W),
+        cam.project(p_W[None])[0],
+        ellipsoid.image_curvature_px(kappa_m, depth, cam.fx),
+        kappa_m,
+        depth,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -197,7 +217,7 @@ def truth_at(s, cam, q: np.ndarray, pt: ground_truth.SurfacePoint) -> TruthAt:
 
 def sample_indices(phase_log: np.ndarray, code: int, every: int) -> np.ndarray:
     idx = np.flatnonzero(phase_log == code)
-    return idx[::max(1, int(every))] if len(idx) else idx
+    return idx[:: max(1, int(every))] if len(idx) else idx
 
 
 def logged_lights(U: np.ndarray, V: np.ndarray, k: int, n_lights: int) -> np.ndarray:
@@ -228,9 +248,18 @@ def initial_guess(p0: np.ndarray, uv0: np.ndarray, uv: np.ndarray) -> np.ndarray
     return R @ p0 + tr
 
 
-def measure_images(s, run: dict, logs: dict, frame, cam, spec: tangent.TangentSpec, params: AnalysisParams,
-                   phase_code: Callable[[str], int], sample_every: int,
-                   on_progress: Callable[[float, str], None]) -> list[ImageSample]:
+def measure_images(
+    s,
+    run: dict,
+    logs: dict,
+    frame,
+    cam,
+    spec: tangent.TangentSpec,
+    params: AnalysisParams,
+    phase_code: Callable[[str], int],
+    sample_every: int,
+    on_progress: Callable[[float, str], None],
+) -> list[ImageSample]:
     """Pass 1 (image only): every sample's image, lights, Π, contour, occluders; p followed along
     the tangential motion from p's Step-3 image mapped by Step 8."""
     tq, Q = logs["plant_state"]
@@ -258,27 +287,38 @@ def measure_images(s, run: dict, logs: dict, frame, cam, spec: tangent.TangentSp
         q = Q[:6, k].copy()
         image = cam.render(q)
         uv, valid = retrack_lights(logged_lights(U, V, k, n_l), image, track_params)
-        smp = ImageSample(int(k), float(tq[k]), phase, q, float(np.degrees(q[3] - q4r)),
-                          float(np.degrees(q[4] - q5r)) if phase == "comparison" else None, uv, valid, image.shape)
-        try:
+        smp = ImageSample(
+            int(k),
+            float(tq[k]),
+            phase,
+            q,
+            float(np.degrees(q[3] - q4r)),
+            float(np.degrees(q[4] - q5r)) if phase == "comparison" else None,
+            uv,
+            valid,
+            image.shape,
+        )
+        with contextlib.suppress(affine.DegenerateFrameError):
             smp.Pi, smp.o = affine.projection_matrix(frame.points, uv, valid)
-        except affine.DegenerateFrameError:
-            pass
-        try:
+        with contextlib.suppress(tangent.ContourError):
             smp.contour = tangent.object_silhouette(image, spec)[1]
-        except tangent.ContourError:
-            pass
         if smp.contour is not None:
             smp.occ_at_contour = measures.occluder_distance(measures.occluder_mask(image, rod_rgb), smp.contour)
             # The row-parallel contour point near the previous one: p's image while p stays on
             # the rim (tangential); in the comparison it is where the rim has slid to.
             if prev_p is None and phase == "tangential" and abs(smp.turntable_deg) < 3.0:
                 prev_p = found = measures.nearest_tangent_point(
-                    smp.contour, initial_guess(p0, uv0, uv), 0.0, spec.half_window_px, spec.conic_half_arc_px,
-                    first_gate)
+                    smp.contour,
+                    initial_guess(p0, uv0, uv),
+                    0.0,
+                    spec.half_window_px,
+                    spec.conic_half_arc_px,
+                    first_gate,
+                )
             elif prev_p is not None:
-                found = measures.nearest_tangent_point(smp.contour, prev_p, 0.0, spec.half_window_px,
-                                                       spec.conic_half_arc_px, gate)
+                found = measures.nearest_tangent_point(
+                    smp.contour, prev_p, 0.0, spec.half_window_px, spec.conic_half_arc_px, gate
+                )
             else:
                 found = None
             if found is not None:
@@ -293,8 +333,9 @@ def measure_images(s, run: dict, logs: dict, frame, cam, spec: tangent.TangentSp
 # ---------------------------------------------------------------------------------------------
 
 
-def measure_at(smp: ImageSample, at, spec: tangent.TangentSpec,
-               limits: ExclusionLimits) -> tuple[measures.ContourAt, Exclusion | None]:
+def measure_at(
+    smp: ImageSample, at, spec: tangent.TangentSpec, limits: ExclusionLimits
+) -> tuple[measures.ContourAt, Exclusion | None]:
     """The contour measured at `at` in the sample's image, and whether it is clean."""
     ca = measures.contour_at(smp.contour, at, spec, smp.occ_at_contour, smp.shape)
     return ca, exclusion(ca, limits)
@@ -305,8 +346,14 @@ def view_angle_deg(params: AnalysisParams, range_deg: float) -> float:
     return min(params.view_angle_deg, 2.0 / 3.0 * range_deg)
 
 
-def choose_views(samples: list[ImageSample], range_deg: float, params: AnalysisParams, spec: tangent.TangentSpec,
-                 limits: ExclusionLimits, n_lights: int) -> list[ImageSample]:
+def choose_views(
+    samples: list[ImageSample],
+    range_deg: float,
+    params: AnalysisParams,
+    spec: tangent.TangentSpec,
+    limits: ExclusionLimits,
+    n_lights: int,
+) -> list[ImageSample]:
     """Views for A_p: turntable ≈ 0, -a, +a with p's image tracked and its contour clean. Within
     the tolerance of a target a view where every light is tracked is preferred (Π from 4 lights
     has no redundancy and, under perspective, a larger affine error at p), then the nearest angle."""
@@ -314,8 +361,11 @@ def choose_views(samples: list[ImageSample], range_deg: float, params: AnalysisP
     tang = [r for r in samples if r.phase == "tangential" and r.tracked_px is not None and r.Pi is not None]
     views: list[ImageSample] = []
     for target in (0.0, -a, a):
-        cands = [r for r in tang if abs(r.turntable_deg - target) <= params.view_tolerance_deg
-                 and not any(r is v for v in views)]
+        cands = [
+            r
+            for r in tang
+            if abs(r.turntable_deg - target) <= params.view_tolerance_deg and not any(r is v for v in views)
+        ]
         cands.sort(key=lambda r: (r.lights_valid < n_lights, abs(r.turntable_deg - target), r.t))
         for r in cands:
             if measure_at(r, r.tracked_px, spec, limits)[1] is None:
@@ -327,35 +377,57 @@ def choose_views(samples: list[ImageSample], range_deg: float, params: AnalysisP
 def triangulate_p(views: list[ImageSample], params: AnalysisParams, range_deg: float) -> tuple[np.ndarray | None, dict]:
     """A_p by least squares from the chosen views (Property 2), and its report."""
     a = view_angle_deg(params, range_deg)
-    report = {"views": [{"turntable_deg": v.turntable_deg, "t": v.t, "uv": v.tracked_px,
-                         "lights_valid": v.lights_valid} for v in views],
-              "rule": f"turntable within {params.view_tolerance_deg:g} deg of 0, -{a:.0f}, +{a:.0f} deg, clean "
-                      "contour, every light tracked if possible; p's image there: the contour point with a "
-                      "row-parallel tangent, followed from p's initial image mapped by the Step-8 image rotation"}
+    report = {
+        "views": [
+            {"turntable_deg": v.turntable_deg, "t": v.t, "uv": v.tracked_px, "lights_valid": v.lights_valid}
+            for v in views
+        ],
+        "rule": f"turntable within {params.view_tolerance_deg:g} deg of 0, -{a:.0f}, +{a:.0f} deg, clean "
+        "contour, every light tracked if possible; p's image there: the contour point with a "
+        "row-parallel tangent, followed from p's initial image mapped by the Step-8 image rotation",
+    }
     if len(views) < 2:
-        report["error"] = (f"p's image was found in {len(views)} clean view(s) near turntable 0, -{a:.0f}, "
-                           f"+{a:.0f} deg (a contour point with a row-parallel tangent near p's image after Step 8); "
-                           "need 2")
+        report["error"] = (
+            f"p's image was found in {len(views)} clean view(s) near turntable 0, -{a:.0f}, "
+            f"+{a:.0f} deg (a contour point with a row-parallel tangent near p's image after Step 8); "
+            "need 2"
+        )
         return None, report
     try:
-        A_p, res, rms, sv = affine.triangulate_affine([v.Pi for v in views], [v.o for v in views],
-                                                      [v.tracked_px for v in views])
+        A_p, res, rms, sv = affine.triangulate_affine(
+            [v.Pi for v in views], [v.o for v in views], [v.tracked_px for v in views]
+        )
     except affine.DegenerateFrameError as exc:
         report["error"] = str(exc)
         return None, report
-    report.update({"A_p": A_p, "residuals_px": res, "triangulation_rms_px": rms,
-                   "triangulation_max_px": float(np.max(np.linalg.norm(res, axis=1))),
-                   "stacked_pi_singular_values": sv})
+    report.update(
+        {
+            "A_p": A_p,
+            "residuals_px": res,
+            "triangulation_rms_px": rms,
+            "triangulation_max_px": float(np.max(np.linalg.norm(res, axis=1))),
+            "stacked_pi_singular_values": sv,
+        }
+    )
     return A_p, report
 
 
-def evaluate_sample(smp: ImageSample, A_p: np.ndarray | None, truth: TruthAt, spec: tangent.TangentSpec,
-                    limits: ExclusionLimits) -> SampleRecord:
+def evaluate_sample(
+    smp: ImageSample, A_p: np.ndarray | None, truth: TruthAt, spec: tangent.TangentSpec, limits: ExclusionLimits
+) -> SampleRecord:
     """p's predicted projection Π(t) A_p + o(t), the contour measured there (image only) and at
     p's true projection (evaluation), against the ground truth."""
-    rec = SampleRecord(smp.phase, smp.t, smp.turntable_deg, smp.comparison_deg, smp.lights_valid, smp.tracked_px,
-                       rim_angle_deg=truth.rim_angle_deg, predicted_curvature_per_px=truth.curvature_per_px,
-                       p_true_px=truth.uv)
+    rec = SampleRecord(
+        smp.phase,
+        smp.t,
+        smp.turntable_deg,
+        smp.comparison_deg,
+        smp.lights_valid,
+        smp.tracked_px,
+        rim_angle_deg=truth.rim_angle_deg,
+        predicted_curvature_per_px=truth.curvature_per_px,
+        p_true_px=truth.uv,
+    )
     if A_p is None or smp.Pi is None:
         rec.excluded = Exclusion.NO_PREDICTION
         return rec
@@ -379,18 +451,27 @@ def range_info(requested_deg: float, q_ref_deg: float, joint: int, samples_deg) 
     """The range a joint (0-based) was asked to sweep about q_ref, what the joint limits allowed
     (0.5 deg margin) and what the samples reached."""
     from ..core import puma
+
     lo_lim, hi_lim = np.degrees(puma.LIMITS_RAD[joint]) + np.array([0.5, -0.5])
     ach_lo = float(np.min(samples_deg)) if len(samples_deg) else float("nan")
     ach_hi = float(np.max(samples_deg)) if len(samples_deg) else float("nan")
     clipped = bool(q_ref_deg - requested_deg < lo_lim or q_ref_deg + requested_deg > hi_lim)
-    info = {"joint": joint + 1, "requested_deg": float(requested_deg), "restored_deg": float(q_ref_deg),
-            "commanded_lo_deg": float(max(-requested_deg, lo_lim - q_ref_deg)),
-            "commanded_hi_deg": float(min(requested_deg, hi_lim - q_ref_deg)),
-            "measured_lo_deg": ach_lo, "measured_hi_deg": ach_hi, "clipped_by_joint_limits": clipped,
-            "joint_limits_deg": [float(lo_lim + 0.5), float(hi_lim - 0.5)]}
+    info = {
+        "joint": joint + 1,
+        "requested_deg": float(requested_deg),
+        "restored_deg": float(q_ref_deg),
+        "commanded_lo_deg": float(max(-requested_deg, lo_lim - q_ref_deg)),
+        "commanded_hi_deg": float(min(requested_deg, hi_lim - q_ref_deg)),
+        "measured_lo_deg": ach_lo,
+        "measured_hi_deg": ach_hi,
+        "clipped_by_joint_limits": clipped,
+        "joint_limits_deg": [float(lo_lim + 0.5), float(hi_lim - 0.5)],
+    }
     if clipped:
-        info["note"] = (f"joint {joint + 1} limits [{lo_lim + 0.5:g}, {hi_lim - 0.5:g}] deg (0.5 deg margin) clip the "
-                        f"requested +/-{requested_deg:g} deg about {q_ref_deg:.2f} deg")
+        info["note"] = (
+            f"joint {joint + 1} limits [{lo_lim + 0.5:g}, {hi_lim - 0.5:g}] deg (0.5 deg margin) clip the "
+            f"requested +/-{requested_deg:g} deg about {q_ref_deg:.2f} deg"
+        )
     return info
 
 
@@ -400,17 +481,43 @@ def run_header(s, run: dict) -> dict:
     # Re-orientation converged when Step 8 handed over to the tangential phase; the run is
     # complete when the supervisor reached "done" (after the comparison).
     converged = bool(run["converged"]) or "tangential" in reached
-    return {"converged": converged, "completed": run["phase"] == "done", "final_phase": run["phase"],
-            "reason": run["reason"], "phases": run["phases"],
-            "resolution": [s.camera.width, s.camera.height], "contour_point": run["tangent_fit"],
-            "contour_point_mode": s.contour_point.mode, "step8": run["step8"],
-            "reorientation": {k: run[k] for k in ("tangent_plane_error_deg", "rim_angle_deg", "control_updates",
-                                                   "final_joints_deg", "sim_time_s", "wall_time_s")}}
+    return {
+        "converged": converged,
+        "completed": run["phase"] == "done",
+        "final_phase": run["phase"],
+        "reason": run["reason"],
+        "phases": run["phases"],
+        "resolution": [s.camera.width, s.camera.height],
+        "contour_point": run["tangent_fit"],
+        "contour_point_mode": s.contour_point.mode,
+        "step8": run["step8"],
+        "reorientation": {
+            k: run[k]
+            for k in (
+                "tangent_plane_error_deg",
+                "rim_angle_deg",
+                "control_updates",
+                "final_joints_deg",
+                "sim_time_s",
+                "wall_time_s",
+            )
+        },
+    }
 
 
-def analyse(s, run: dict, logs: dict, frame, camera, range_deg: float, comparison_deg: float,
-            params: AnalysisParams, phase_code: Callable[[str], int], sample_every: int = 3,
-            on_progress: Callable[[float, str], None] | None = None) -> dict:
+def analyse(
+    s,
+    run: dict,
+    logs: dict,
+    frame,
+    camera,
+    range_deg: float,
+    comparison_deg: float,
+    params: AnalysisParams,
+    phase_code: Callable[[str], int],
+    sample_every: int = 3,
+    on_progress: Callable[[float, str], None] | None = None,
+) -> dict:
     """The measurements on a finished run: `run` (run_reorientation's result), `logs` ({name:
     (times, data)} with plant_state, phase, light_uv and light_valid), the run's affine frame, a
     `camera` that renders the scene at joint angles q (`.render(q)`, e.g. sim.kinematic_camera.KinematicCamera)
@@ -419,6 +526,7 @@ def analyse(s, run: dict, logs: dict, frame, camera, range_deg: float, compariso
     # Drake is needed only here: the pieces above work on plain arrays.
     from ..sim.diagram import tangent_spec
     from ..sim.station import camera_model
+
     prog = on_progress or (lambda f, n: None)
     out = run_header(s, run)
     if not out["converged"] or "q4_restored" not in (run["step8"] or {}) or frame is None:
@@ -445,11 +553,24 @@ def analyse(s, run: dict, logs: dict, frame, camera, range_deg: float, compariso
     comp = [r for r in samples if r.phase == "comparison"]
     q5r = float(comp[0].q[4]) if comp else float("nan")
     out["range"] = range_info(range_deg, np.degrees(q4r), 3, [r.turntable_deg for r in rows if r.phase == "tangential"])
-    out["comparison"] = range_info(comparison_deg, np.degrees(q5r), 4,
-                                   [r.comparison_deg for r in rows if r.phase == "comparison"])
+    out["comparison"] = range_info(
+        comparison_deg, np.degrees(q5r), 4, [r.comparison_deg for r in rows if r.phase == "comparison"]
+    )
     out["exclusion_rules"] = Exclusion.rules(limits)
     return out
 
 
-__all__ = ["Exclusion", "ExclusionLimits", "SampleRecord", "ImageSample", "TruthAt", "truth_at", "analyse",
-           "measure_images", "choose_views", "triangulate_p", "evaluate_sample", "evaluation_only_fields"]
+__all__ = [
+    "Exclusion",
+    "ExclusionLimits",
+    "SampleRecord",
+    "ImageSample",
+    "TruthAt",
+    "truth_at",
+    "analyse",
+    "measure_images",
+    "choose_views",
+    "triangulate_p",
+    "evaluate_sample",
+    "evaluation_only_fields",
+]

@@ -4,6 +4,7 @@ its surface normal, and the angles that say how well T_p(S) projects to an image
 Nothing in the control path imports this module; the controllers see only images.
 Poses come from the DH product (which the plant's kinematics match to 1e-9, tests/test_puma.py).
 """
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +15,7 @@ from ..core import ellipsoid, puma
 
 def _mount_matrix(scenario) -> np.ndarray:
     from ..sim.station import mount_transform
+
     return mount_transform(scenario).GetAsMatrix4()
 
 
@@ -37,6 +39,7 @@ def true_light_projections(scenario, camera, q: np.ndarray) -> np.ndarray:
 class SurfacePoint:
     """A point of the object's surface in the object frame, with its outward unit normal and the
     ellipsoid it lies on (part name, centre in O, semi-axes)."""
+
     p_O: np.ndarray
     n_O: np.ndarray
     part: str = "head"
@@ -47,8 +50,10 @@ class SurfacePoint:
 def object_ellipsoids(scenario):
     """(name, centre in O, semi-axes) of the object's two ellipsoids."""
     e = scenario.end_effector
-    return (("head", np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float)),
-            ("body", np.zeros(3), np.asarray(e.body_semi_axes, float)))
+    return (
+        ("head", np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float)),
+        ("body", np.zeros(3), np.asarray(e.body_semi_axes, float)),
+    )
 
 
 def _is_mesh(scenario) -> bool:
@@ -59,10 +64,16 @@ def _is_mesh(scenario) -> bool:
 def head_apex(scenario) -> SurfacePoint:
     if _is_mesh(scenario):
         from . import mesh_truth
+
         return mesh_truth.head_apex(scenario)
     e = scenario.end_effector
-    return SurfacePoint(np.array([0.0, 0.0, e.head_center_z + e.head_semi_axes[2]]), np.array([0.0, 0.0, 1.0]),
-                        "head", np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float))
+    return SurfacePoint(
+        np.array([0.0, 0.0, e.head_center_z + e.head_semi_axes[2]]),
+        np.array([0.0, 0.0, 1.0]),
+        "head",
+        np.array([0.0, 0.0, e.head_center_z]),
+        np.asarray(e.head_semi_axes, float),
+    )
 
 
 def rim_point_for_pixel(scenario, camera, q, uv) -> SurfacePoint:
@@ -72,6 +83,7 @@ def rim_point_for_pixel(scenario, camera, q, uv) -> SurfacePoint:
     wins. A mesh object: mesh_truth.rim_point_for_pixel."""
     if _is_mesh(scenario):
         from . import mesh_truth
+
         return mesh_truth.rim_point_for_pixel(scenario, camera, q, uv)
     T = object_pose(scenario, q)
     ray = np.array([(uv[0] + 0.5 - camera.cx) / camera.fx, (uv[1] + 0.5 - camera.cy) / camera.fy, 1.0])

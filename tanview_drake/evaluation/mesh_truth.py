@@ -9,6 +9,7 @@ The surface is the piecewise-linear mesh with smooth vertex normals interpolated
 n(t)·(x(t) − c) = 0 is solved exactly, so the rim is a polyline with one segment per crossed
 triangle, and the normal on it is exactly perpendicular to the line of sight.
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
@@ -31,6 +32,7 @@ def interpolated_normals(mesh: trimesh.Trimesh, points: np.ndarray) -> tuple[np.
     """(closest points on the mesh, unit normals there): the vertex normals interpolated
     barycentrically in the triangle nearest each point (n x 3)."""
     import trimesh
+
     P = np.atleast_2d(np.asarray(points, float))
     closest, _, tri = trimesh.proximity.closest_point(mesh, P)
     bary = trimesh.triangles.points_to_barycentric(mesh.triangles[tri], closest)
@@ -113,7 +115,7 @@ def rim_point_on_ray(mesh: trimesh.Trimesh, eye: np.ndarray, d: np.ndarray) -> t
     order = np.argsort(ang)
     k = order[0]  # all hidden (cannot happen on a closed mesh): the nearest by angle
     for start in range(0, len(order), CANDIDATE_BATCH):
-        batch = order[start:start + CANDIDATE_BATCH]
+        batch = order[start : start + CANDIDATE_BATCH]
         seen = ~occluded(mesh, eye, X[batch], tol)
         if seen.any():
             k = batch[int(np.argmax(seen))]
@@ -127,6 +129,7 @@ def rim_point_for_pixel(scenario, camera, q: np.ndarray, uv) -> SurfacePoint:
     """The surface point where the line of sight through image point `uv` grazes the mesh
     object (the mesh counterpart of ground_truth.rim_point_for_pixel)."""
     from ..sim import objects
+
     T = object_pose(scenario, q)
     ray = np.array([(uv[0] + 0.5 - camera.cx) / camera.fx, (uv[1] + 0.5 - camera.cy) / camera.fy, 1.0])
     R_OW = T[:3, :3].T
@@ -151,6 +154,7 @@ def head_apex(scenario) -> SurfacePoint:
     (their centroid at p makes the affine camera the perspective one linearised at p), so this
     is the doll's top of the head and the point the packaged mesh scenarios are built around."""
     from ..sim import objects
+
     mesh = objects.object_mesh(scenario)
     p, n = interpolated_normals(mesh, np.mean(np.asarray(scenario.end_effector.lights, float), axis=0)[None])
     return SurfacePoint(p[0], n[0], "mesh")
@@ -159,8 +163,9 @@ def head_apex(scenario) -> SurfacePoint:
 # ----------------------------------------------------------------------------------------------
 # Curvature at p: a local fit of a height function over the tangent plane
 # ----------------------------------------------------------------------------------------------
-def shape_operator(mesh: trimesh.Trimesh, p: np.ndarray, n: np.ndarray | None = None,
-                   radius: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def shape_operator(
+    mesh: trimesh.Trimesh, p: np.ndarray, n: np.ndarray | None = None, radius: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(n, S): unit outward normal at p and the 3x3 shape operator (> 0 convex, as
     explore.ellipsoid_shape_operator) from a weighted least-squares fit of a cubic height
     function z(x, y) over the tangent plane to the vertices within `radius` of p (default 6 mean
@@ -182,7 +187,7 @@ def shape_operator(mesh: trimesh.Trimesh, p: np.ndarray, n: np.ndarray | None = 
     e2 = np.cross(n, e1)
     L = V[near] - p
     x, y, z = L @ e1, L @ e2, L @ n
-    M = np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y, x ** 3, x * x * y, x * y * y, y ** 3])
+    M = np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y, x**3, x * x * y, x * y * y, y**3])
     w = np.exp(-0.5 * (np.hypot(x, y) / (0.5 * radius)) ** 2)
     c = np.linalg.lstsq(M * w[:, None], z * w, rcond=None)[0]
     hx, hy = c[1], c[2]
@@ -196,8 +201,9 @@ def shape_operator(mesh: trimesh.Trimesh, p: np.ndarray, n: np.ndarray | None = 
     return n, Bt @ S2 @ Bt.T
 
 
-def principal_curvatures(mesh: trimesh.Trimesh, p: np.ndarray, n: np.ndarray | None = None,
-                         radius: float | None = None):
+def principal_curvatures(
+    mesh: trimesh.Trimesh, p: np.ndarray, n: np.ndarray | None = None, radius: float | None = None
+):
     """(k1, k2, d1, d2): principal curvatures (k1 >= k2, 1/m, > 0 convex) and directions at p,
     as explore.principal_curvatures gives them for an ellipsoid."""
     _, S = shape_operator(mesh, p, n, radius)
@@ -207,14 +213,15 @@ def principal_curvatures(mesh: trimesh.Trimesh, p: np.ndarray, n: np.ndarray | N
     return float(k1), float(k2), d1, d2
 
 
-def apparent_curvature(mesh: trimesh.Trimesh, p: np.ndarray, eye: np.ndarray, n: np.ndarray | None = None,
-                       radius: float | None = None) -> float:
+def apparent_curvature(
+    mesh: trimesh.Trimesh, p: np.ndarray, eye: np.ndarray, n: np.ndarray | None = None, radius: float | None = None
+) -> float:
     """Curvature (1/m, > 0 convex) of the apparent contour at the rim point p seen from eye:
     K / κ_n(line of sight) (Koenderink), as explore.apparent_curvature for an ellipsoid, for
     explore's curvature prediction."""
     nn, S = shape_operator(mesh, p, n, radius)
     w = np.linalg.eigvalsh(S)
-    k = sorted(w, key=abs)[1:]           # the eigenvalue along n is 0
+    k = sorted(w, key=abs)[1:]  # the eigenvalue along n is 0
     v = np.asarray(p, float) - np.asarray(eye, float)
     v = v - nn * nn.dot(v)
     v /= np.linalg.norm(v)

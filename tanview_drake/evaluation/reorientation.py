@@ -1,7 +1,10 @@
 """Ground-truth figures of one re-orientation run (evaluation only, after the run, never fed
 back): how far T_p(S) of the true rim point p is from the row plane at the end, the rim's and the
 rod's image angles."""
+
 from __future__ import annotations
+
+import contextlib
 
 import numpy as np
 
@@ -35,15 +38,11 @@ def evaluate_run(s: Scenario, result: dict, camera=None) -> dict:
     result["rod_angle_deg"] = float("nan")
     img = result.get("_image_final")
     if img is not None:
-        try:
+        with contextlib.suppress(contour_point.ContourError):
             result["rod_angle_deg"] = abs(contour_point.line_angle_deg(img, rod))
-        except contour_point.ContourError:
-            pass
         if result.get("_image0") is not None:
-            try:
+            with contextlib.suppress(contour_point.ContourError):
                 result["rod_angle_initial_deg"] = contour_point.line_angle_deg(result["_image0"], rod)
-            except contour_point.ContourError:
-                pass
     return result
 
 

@@ -6,13 +6,13 @@ The goal pose comes from ground truth (the true head geometry), so the joint-spa
 error against the true goal. Each run is one simulation: the arm starts at the goal, the
 supervisor records the view there (tracked lights and contour tangent), the arm moves to the
 random start while the tracker follows the lights, and the strategy drives back."""
+
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
-
 from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform
 
@@ -54,8 +54,12 @@ def _start_ok(s, cam, q, render=None) -> bool:
             return False
         if render is not None:
             b = detection.detect_blobs(render(qs))
-            if (len(b) != len(uv) or b.touches_border.any() or detection.merged_flags(b.areas).any()
-                    or detection.partial_flags(b.areas).any()):
+            if (
+                len(b) != len(uv)
+                or b.touches_border.any()
+                or detection.merged_flags(b.areas).any()
+                or detection.partial_flags(b.areas).any()
+            ):
                 return False
     return True
 
@@ -86,6 +90,7 @@ def _single_threaded() -> None:
     worker's already loaded libraries). OpenCV's pool is left alone: resizing it in a forked
     child whose parent had used it deadlocks."""
     from threadpoolctl import threadpool_limits
+
     threadpool_limits(limits=1)
 
 
@@ -93,8 +98,12 @@ def one_run(args, meshcat=None) -> dict:
     s, k, q_goal, q_start, camera, noise_px, seed = args
     light_source = projector_source(s, noise_px, seed * 1000 + k) if camera == "projected" else None
     t0 = time.perf_counter()
-    r = evaluate_run(s, run_reorientation(s, meshcat=meshcat, q0=q_goal, run_start=q_start,
-                                          light_source=light_source, keep_images=False))
+    r = evaluate_run(
+        s,
+        run_reorientation(
+            s, meshcat=meshcat, q0=q_goal, run_start=q_start, light_source=light_source, keep_images=False
+        ),
+    )
     qf = np.asarray(r["final_joints_deg"])
     err = qf[3:6] - np.degrees(q_goal[3:6])
     err = (err + 180.0) % 360.0 - 180.0
@@ -103,8 +112,8 @@ def one_run(args, meshcat=None) -> dict:
         "run": k,
         "start_joints_deg": np.degrees(q_start).tolist(),
         "final_joints_deg": qf.tolist(),
-        "joint_errors_deg": err.tolist(),          # joints 4, 5, 6
-        "joint_error_deg": joint_error,            # Euclidean over joints 4-6
+        "joint_errors_deg": err.tolist(),  # joints 4, 5, 6
+        "joint_error_deg": joint_error,  # Euclidean over joints 4-6
         "solution": "goal" if joint_error < 5.0 else "other",
         "tangent_plane_error_deg": r["tangent_plane_error_deg"],
         "rim_angle_deg": r["rim_angle_deg"],
@@ -137,8 +146,16 @@ def summarize(records: list, wall: float) -> dict:
     }
 
 
-def run_accuracy(s, n_runs: int = 20, workers: int = 1, camera: str = "rendered", noise_px: float = 0.05,
-                 seed: int = 0, on_result=None, meshcat=None) -> dict:
+def run_accuracy(
+    s,
+    n_runs: int = 20,
+    workers: int = 1,
+    camera: str = "rendered",
+    noise_px: float = 0.05,
+    seed: int = 0,
+    on_result=None,
+    meshcat=None,
+) -> dict:
     """All runs; the per-run results depend only on (scenario, seed, run index), not on workers.
     With `meshcat`, the first run is shown in it (run here, before the others)."""
     q_goal, starts = start_poses(s, n_runs, seed)
@@ -163,22 +180,45 @@ def run_accuracy(s, n_runs: int = 20, workers: int = 1, camera: str = "rendered"
                     on_result(rec)
     records.sort(key=lambda r: r["run"])
     summary = summarize(records, time.perf_counter() - t0)
-    return {"goal_joints_deg": np.degrees(q_goal).tolist(), "camera": camera, "residual": s.controller.residual,
-            "noise_px": noise_px if camera == "projected" else None, "seed": seed,
-            "summary": summary, "runs": records}
+    return {
+        "goal_joints_deg": np.degrees(q_goal).tolist(),
+        "camera": camera,
+        "residual": s.controller.residual,
+        "noise_px": noise_px if camera == "projected" else None,
+        "seed": seed,
+        "summary": summary,
+        "runs": records,
+    }
 
 
 __all__ = ["goal_pose", "start_poses", "run_accuracy", "accuracy_experiment", "one_run", "summarize", "public"]
 
 
-def accuracy_experiment(s, out_dir: str | Path, n_runs: int = 20, workers: int = 1, camera: str = "rendered",
-                        noise_px: float = 0.05, seed: int = 0, on_result: Callable[[dict], None] | None = None,
-                        meshcat: Meshcat | None = None) -> dict:
+def accuracy_experiment(
+    s,
+    out_dir: str | Path,
+    n_runs: int = 20,
+    workers: int = 1,
+    camera: str = "rendered",
+    noise_px: float = 0.05,
+    seed: int = 0,
+    on_result: Callable[[dict], None] | None = None,
+    meshcat: Meshcat | None = None,
+) -> dict:
     """`run_accuracy`, its result written to `out_dir`/accuracy.json (the directory is checked
     before anything runs). Returns the result."""
     from . import outputs
+
     out = outputs.prepare_dir(out_dir)
-    res = run_accuracy(s, n_runs=n_runs, workers=workers, camera=camera, noise_px=noise_px, seed=seed,
-                       on_result=on_result, meshcat=meshcat)
+    res = run_accuracy(
+        s,
+        n_runs=n_runs,
+        workers=workers,
+        camera=camera,
+        noise_px=noise_px,
+        seed=seed,
+        on_result=on_result,
+        meshcat=meshcat,
+    )
     outputs.write_json(out / "accuracy.json", res)
     return res

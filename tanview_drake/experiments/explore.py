@@ -11,6 +11,7 @@ reduces them to the numbers of the README, `write_outputs` writes explore.json. 
 
 `check_contour_point` refuses, before anything runs, a contour point Step 3 cannot use.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -21,9 +22,9 @@ from collections.abc import Callable
 import numpy as np
 
 from ..evaluation import explore as evaluation
+from ..systems.phases import Phase
 from ..vision import contour
 from ..vision import contour_point as tangent
-from ..systems.phases import Phase
 
 # ---------------------------------------------------------------------------------------------
 # Input check (before any simulation)
@@ -40,9 +41,11 @@ def check_contour_point(s, image=None, camera=None) -> tangent.TangentMeasuremen
     one line) a point the strategy cannot use: no silhouette, a contour that is not smooth there,
     an --point farther than `max_snap_px` from the silhouette, a line point outside the image."""
     from ..sim.diagram import tangent_spec
+
     if image is None:
         if camera is None:
             from ..sim.kinematic_camera import KinematicCamera
+
             camera = KinematicCamera(s)
         image = camera.render(s.initial_q())
     spec = tangent_spec(s)
@@ -58,7 +61,8 @@ def check_contour_point(s, image=None, camera=None) -> tangent.TangentMeasuremen
         if abs(d) > lim:
             raise tangent.ContourError(
                 f"point ({cp.point_px[0]:g}, {cp.point_px[1]:g}) is {abs(d):.1f} px from the object's silhouette "
-                f"(nearest contour point ({foot[0]:.1f}, {foot[1]:.1f})); give one within {lim:.0f} px")
+                f"(nearest contour point ({foot[0]:.1f}, {foot[1]:.1f})); give one within {lim:.0f} px"
+            )
     # tangent.measure refuses points where the contour is not smooth, on its short window and on
     # the long conic arc that gives the tangent (near a corner such as the neck it is off by degrees).
     m = tangent.measure(image, spec)
@@ -69,19 +73,23 @@ def check_contour_point(s, image=None, camera=None) -> tangent.TangentMeasuremen
 # The experiment
 # ---------------------------------------------------------------------------------------------
 
-TARGETS = {"max_rim_angle_deg": 0.5, "max_abs_silhouette_distance_px": 1.0, "curvature_rel_error": 0.10,
-           "comparison_min_max_rim_angle_deg": 5.0}
+TARGETS = {
+    "max_rim_angle_deg": 0.5,
+    "max_abs_silhouette_distance_px": 1.0,
+    "curvature_rel_error": 0.10,
+    "comparison_min_max_rim_angle_deg": 5.0,
+}
 
 
 @dataclasses.dataclass
 class ExploreParams:
-    view_angle_deg: float = 40.0         # |turntable angle| of the outer views for A_p (capped at 2/3 range)
+    view_angle_deg: float = 40.0  # |turntable angle| of the outer views for A_p (capped at 2/3 range)
     view_tolerance_deg: float = 4.0
-    first_gate_px: float = 12.0          # p's image after Step 8 vs. the initial one mapped by it (480 rows)
-    track_gate_px: float = 6.0           # per sample (480 rows)
-    occluder_margin_px: float = 3.0      # a light or the rod this close to the fitted arc: excluded
+    first_gate_px: float = 12.0  # p's image after Step 8 vs. the initial one mapped by it (480 rows)
+    track_gate_px: float = 6.0  # per sample (480 rows)
+    occluder_margin_px: float = 3.0  # a light or the rod this close to the fitted arc: excluded
     border_margin_px: float = 3.0
-    max_conic_residual_px: float = 0.3   # at 480 rows
+    max_conic_residual_px: float = 0.3  # at 480 rows
 
 
 def _phase_code(name: str) -> int:
@@ -100,12 +108,23 @@ def _log_hook(s):
             sink.set_name(f"log_{name}")
             builder.Connect(port, sink.get_input_port())
             d.logs[name] = sink
+
     return hook
 
 
-def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample_every: int = 3,
-                on_progress=None, camera=None, params: ExploreParams | None = None,
-                diagram_hook=None, before_run=None, after_run=None, realtime_rate: float | None = None) -> dict:
+def run_explore(
+    s,
+    range_deg: float = 60.0,
+    comparison_deg: float = 10.0,
+    sample_every: int = 3,
+    on_progress=None,
+    camera=None,
+    params: ExploreParams | None = None,
+    diagram_hook=None,
+    before_run=None,
+    after_run=None,
+    realtime_rate: float | None = None,
+) -> dict:
     """Re-orientation, then the tangential motion and the comparison, then the measurements.
     `on_progress(fraction, note)`; `camera` a sim.kinematic_camera.KinematicCamera to reuse;
     `diagram_hook`, `before_run(d)`, `after_run(d, context)` attach a viewer or recorder (made by
@@ -127,10 +146,18 @@ def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample
             h(builder, d)
 
     run = run_reorientation(
-        s, meshcat=None, tangential_range_deg=range_deg, comparison_range_deg=comparison_deg, comparison_joint=4,
-        keep_images=False, diagram_hook=hook,
+        s,
+        meshcat=None,
+        tangential_range_deg=range_deg,
+        comparison_range_deg=comparison_deg,
+        comparison_joint=4,
+        keep_images=False,
+        diagram_hook=hook,
         on_progress=lambda t, ph: prog(min(0.8, 0.8 * t / expected_sim), f"t={t:.0f}s {ph}"),
-        before_run=before_run, after_run=after_run, realtime_rate=realtime_rate)
+        before_run=before_run,
+        after_run=after_run,
+        realtime_rate=realtime_rate,
+    )
     evaluate_run(s, run)
     frame = None
     if run["converged"]:
@@ -143,14 +170,35 @@ def run_explore(s, range_deg: float = 60.0, comparison_deg: float = 10.0, sample
     return out
 
 
-def analyse(s, run: dict, logs: dict, frame, range_deg: float, comparison_deg: float, sample_every: int = 3,
-            on_progress: Callable[[float, str], None] | None = None, camera=None,
-            params: ExploreParams | None = None) -> dict:
+def analyse(
+    s,
+    run: dict,
+    logs: dict,
+    frame,
+    range_deg: float,
+    comparison_deg: float,
+    sample_every: int = 3,
+    on_progress: Callable[[float, str], None] | None = None,
+    camera=None,
+    params: ExploreParams | None = None,
+) -> dict:
     """The measurements of `run_explore` on a finished run (`evaluation.explore.analyse`) and
     their `summarize`; `camera` a sim.kinematic_camera.KinematicCamera to reuse."""
     from ..sim.kinematic_camera import KinematicCamera
-    out = evaluation.analyse(s, run, logs, frame, camera or KinematicCamera(s), range_deg, comparison_deg,
-                             params or ExploreParams(), _phase_code, sample_every, on_progress)
+
+    out = evaluation.analyse(
+        s,
+        run,
+        logs,
+        frame,
+        camera or KinematicCamera(s),
+        range_deg,
+        comparison_deg,
+        params or ExploreParams(),
+        _phase_code,
+        sample_every,
+        on_progress,
+    )
     if "samples" in out:
         out["summary"] = summarize(out)
     return out
@@ -184,11 +232,15 @@ def _peak_angle(theta_deg, kappa) -> dict:
     phi = np.degrees(np.arctan2(coef[2], coef[1]))
     full = ((phi + 180.0) / 2.0 + 90.0) % 180.0 - 90.0
     amp = np.hypot(coef[1], coef[2])
-    return {"sample_max_deg": float(th[int(np.argmax(k))]), "model_max_deg": float(grid[j]),
-            "model_max_at_range_end": bool(at_end), "model_curvature_max_per_px": float(1.0 / inv[j]),
-            "model_curvature_min_per_px": float(1.0 / np.max(inv)),
-            "model_peak_over_full_turn_deg": float(full),
-            "model_peak_curvature_per_px": float(1.0 / (coef[0] - amp)) if coef[0] > amp else None}
+    return {
+        "sample_max_deg": float(th[int(np.argmax(k))]),
+        "model_max_deg": float(grid[j]),
+        "model_max_at_range_end": bool(at_end),
+        "model_curvature_max_per_px": float(1.0 / inv[j]),
+        "model_curvature_min_per_px": float(1.0 / np.max(inv)),
+        "model_peak_over_full_turn_deg": float(full),
+        "model_peak_curvature_per_px": float(1.0 / (coef[0] - amp)) if coef[0] > amp else None,
+    }
 
 
 def _nanmax_abs(v) -> float | None:
@@ -206,8 +258,10 @@ def _median_at_turntable_0(rows: list[evaluation.SampleRecord], values: np.ndarr
 
 
 def _rel_stats(rel: np.ndarray) -> dict:
-    return {"median_abs_rel": float(np.median(np.abs(rel))) if len(rel) else None,
-            "max_abs_rel": float(np.max(np.abs(rel))) if len(rel) else None}
+    return {
+        "median_abs_rel": float(np.median(np.abs(rel))) if len(rel) else None,
+        "max_abs_rel": float(np.max(np.abs(rel))) if len(rel) else None,
+    }
 
 
 def curvature_error(tang: list[evaluation.SampleRecord]) -> dict:
@@ -221,26 +275,35 @@ def curvature_error(tang: list[evaluation.SampleRecord]) -> dict:
     km = np.array([r.contour_curvature_per_px for r in used], float)
     kp = np.array([r.predicted_curvature_per_px for r in used], float)
     rel = (km - kp) / kp
-    rel_norm = (km / _median_at_turntable_0(used, km)) / (kp / _median_at_turntable_0(used, kp)) - 1.0 \
-        if len(used) else np.array([])
-    return {"definition": "relative error (measured - predicted) / predicted of the contour curvature at p's "
-                          "predicted projection, over the tangential samples not excluded (see exclusion_rules)",
-            **_rel_stats(rel),
-            "median_rel": float(np.median(rel)) if len(rel) else None,
-            "normalised_at_turntable_0": {
-                "definition": "(measured / measured at 0) / (predicted / predicted at 0) - 1: free of the image scale",
-                **_rel_stats(rel_norm)},
-            "samples_used": len(used), "samples_excluded": int(len(tang) - len(used)), "excluded_by_reason": excluded}
+    rel_norm = (
+        (km / _median_at_turntable_0(used, km)) / (kp / _median_at_turntable_0(used, kp)) - 1.0
+        if len(used)
+        else np.array([])
+    )
+    return {
+        "definition": "relative error (measured - predicted) / predicted of the contour curvature at p's "
+        "predicted projection, over the tangential samples not excluded (see exclusion_rules)",
+        **_rel_stats(rel),
+        "median_rel": float(np.median(rel)) if len(rel) else None,
+        "normalised_at_turntable_0": {
+            "definition": "(measured / measured at 0) / (predicted / predicted at 0) - 1: free of the image scale",
+            **_rel_stats(rel_norm),
+        },
+        "samples_used": len(used),
+        "samples_excluded": int(len(tang) - len(used)),
+        "excluded_by_reason": excluded,
+    }
 
 
 NOTES = {
     "silhouette_distance": "second order in the rim angle: a surface point a small angle α off the rim "
-                           "projects inside the silhouette by about α²/(2 κ_n) (≈ 0.7 px at 10° for this head "
-                           "at 640x480), so it is small in the comparison too",
+    "projects inside the silhouette by about α²/(2 κ_n) (≈ 0.7 px at 10° for this head "
+    "at 640x480), so it is small in the comparison too",
     "offset_to_row_point": "image only, first order: distance from p's predicted projection to the contour "
-                           "point with a row-parallel tangent followed from frame to frame (where the rim "
-                           "grazes the T_p(S) direction); ~0 while p stays on the rim",
-    "true_p_*": "evaluation only: the same measures at the true projection of p"}
+    "point with a row-parallel tangent followed from frame to frame (where the rim "
+    "grazes the T_p(S) direction); ~0 while p stays on the rim",
+    "true_p_*": "evaluation only: the same measures at the true projection of p",
+}
 
 
 def summarize(out: dict) -> dict:
@@ -268,12 +331,14 @@ def summarize(out: dict) -> dict:
         "curvature_error": curvature_error(tang),
         "curvature_peak_turntable_deg": {
             "measured": _peak_angle(col(used, "turntable_deg"), col(used, "contour_curvature_per_px")),
-            "predicted": _peak_angle(col(tang, "turntable_deg"), col(tang, "predicted_curvature_per_px"))},
+            "predicted": _peak_angle(col(tang, "turntable_deg"), col(tang, "predicted_curvature_per_px")),
+        },
         "curvature_variation": {
             "measured_min_per_px": min(col(used, "contour_curvature_per_px"), default=None),
             "measured_max_per_px": max(col(used, "contour_curvature_per_px"), default=None),
             "predicted_min_per_px": min(col(tang, "predicted_curvature_per_px"), default=None),
-            "predicted_max_per_px": max(col(tang, "predicted_curvature_per_px"), default=None)},
+            "predicted_max_per_px": max(col(tang, "predicted_curvature_per_px"), default=None),
+        },
         "comparison_max_rim_angle_deg": max(col(comp, "rim_angle_deg"), default=None),
         "comparison_max_abs_silhouette_distance_px": _nanmax_abs(col(comp, "silhouette_distance_px")),
         "comparison_max_offset_to_row_point_px": _nanmax_abs(col(comp, "offset_to_tracked_px")),
@@ -299,6 +364,7 @@ def write_outputs(res: dict, out_dir: str | os.PathLike) -> dict:
     JSON data, which is also what viz.explore_figures draws from (the caller saves the figures
     and lists them under data["figures"])."""
     from . import outputs
+
     out = outputs.prepare_dir(out_dir)
     data = public_result(res)
     data["figures"] = {}
@@ -309,5 +375,14 @@ def write_outputs(res: dict, out_dir: str | os.PathLike) -> dict:
     return data
 
 
-__all__ = ["run_explore", "analyse", "summarize", "write_outputs", "public_result", "check_contour_point",
-           "max_snap_px", "ExploreParams", "TARGETS"]
+__all__ = [
+    "run_explore",
+    "analyse",
+    "summarize",
+    "write_outputs",
+    "public_result",
+    "check_contour_point",
+    "max_snap_px",
+    "ExploreParams",
+    "TARGETS",
+]

@@ -6,26 +6,24 @@ T_p(S) along an image row there and for other orientations of [u v] (the valleys
 The grid is rendered kinematically (the arm is placed at each pose, no dynamics): every frame is
 rendered by the station's RgbdSensor and tracked by the LightTracker's own `track_frame`, in a
 serpentine order so that light identities carry from frame to frame."""
+
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import DiagramBuilder
 from pydrake.geometry import Meshcat
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import ImageRgba8U
 
-from ..core import affine
-from ..core import puma
-from ..vision import contour_point as tangent
-from ..systems.port_types import AffineFrameValue
+from ..core import affine, puma
 from ..sim.diagram import tangent_spec
-from ..sim.station import make_station
-from ..sim.tracking import add_light_tracking
 from ..sim.kinematic_camera import KinematicCamera
 from ..sim.scenario import Scenario
+from ..sim.tracking import add_light_tracking
+from ..systems.port_types import AffineFrameValue
+from ..vision import contour_point as tangent
 from . import outputs
 
 LIMIT_MARGIN_DEG = 0.5
@@ -52,8 +50,9 @@ class TrackedSequence:
 
     def set_frame(self, frame: affine.AffineFrame | None) -> None:
         """Once the affine frame exists, re-acquired lights take the identities it agrees with."""
-        self.tracker.GetInputPort("affine_frame").FixValue(self._tracker_context,
-                                                           AbstractValue.Make(AffineFrameValue(frame)))
+        self.tracker.GetInputPort("affine_frame").FixValue(
+            self._tracker_context, AbstractValue.Make(AffineFrameValue(frame))
+        )
 
     def step(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Track the frame rendered at joint angles q: (light_uv as n×2, NaN = invalid; the clean image)."""
@@ -80,10 +79,13 @@ class ProjectedSequence:
 
     def step(self, q):
         from pydrake.math import RigidTransform
+
         from ..evaluation import ground_truth
         from ..sim.light_projector import visible_light_projections
-        uv, valid = visible_light_projections(self.cam.s, self.cam.camera,
-                                              RigidTransform(ground_truth.object_pose(self.cam.s, q)), q)
+
+        uv, valid = visible_light_projections(
+            self.cam.s, self.cam.camera, RigidTransform(ground_truth.object_pose(self.cam.s, q)), q
+        )
         uv = uv.copy()
         uv[~valid] = np.nan
         return uv, None
@@ -98,14 +100,14 @@ def ramp(q_from, q_to, step_deg=1.0):
 
 @dataclass
 class Fig4Grid:
-    q5_deg: np.ndarray          # grid axes (absolute joint angles, deg)
+    q5_deg: np.ndarray  # grid axes (absolute joint angles, deg)
     q6_deg: np.ndarray
-    C1: np.ndarray              # [orientation, i5, i6]
+    C1: np.ndarray  # [orientation, i5, i6]
     C2: np.ndarray
     s1: np.ndarray
     s2: np.ndarray
-    reachable: np.ndarray       # [i5, i6] False where the pose is outside the joint limits
-    tangents: np.ndarray        # [orientation, 2]: the [u v] used
+    reachable: np.ndarray  # [i5, i6] False where the pose is outside the joint limits
+    tangents: np.ndarray  # [orientation, 2]: the [u v] used
     tangent_angles_deg: np.ndarray
     q_center: np.ndarray
     frame: affine.AffineFrame
@@ -125,9 +127,17 @@ def affine_frame_by_sweep(seq: TrackedSequence, q0, amplitude_deg: float, step_d
     return affine.factorize(np.array(tracks))
 
 
-def compute_grid(s, q_center, span_deg: float = 20.0, n: int = 41, extra_tangent_deg=(-20.0, 20.0),
-                 on_progress=None, grid_offset_deg=(0.0, 0.0), span6_deg: float | None = None,
-                 projected: bool = False) -> Fig4Grid:
+def compute_grid(
+    s,
+    q_center,
+    span_deg: float = 20.0,
+    n: int = 41,
+    extra_tangent_deg=(-20.0, 20.0),
+    on_progress=None,
+    grid_offset_deg=(0.0, 0.0),
+    span6_deg: float | None = None,
+    projected: bool = False,
+) -> Fig4Grid:
     """C1, C2 (and s1, s2) over joints 5, 6 within ±span of q_center (shifted by
     `grid_offset_deg`; joint 6 may have its own `span6_deg`), from tracked rendered lights, for
     the contour tangent measured at q_center and for tangents rotated from it. `projected`
@@ -211,14 +221,21 @@ def key_numbers(g: Fig4Grid) -> dict:
 class Fig4Result:
     """What `run_fig4` measured: the key numbers (also in fig4.json), the row-aligned grid around
     the goal (Figure 4(a),(b), valleys), the grid around the strategy's path and its run ((c)-(f))."""
+
     key: dict
     row_aligned: Fig4Grid
     run_grid: Fig4Grid
     run: dict
 
 
-def run_fig4(s: Scenario, out_dir: str | Path, n: int = 41, span_deg: float = 20.0, meshcat: Meshcat | None = None,
-             on_progress: Callable[[int, int], None] | None = None) -> Fig4Result:
+def run_fig4(
+    s: Scenario,
+    out_dir: str | Path,
+    n: int = 41,
+    span_deg: float = 20.0,
+    meshcat: Meshcat | None = None,
+    on_progress: Callable[[int, int], None] | None = None,
+) -> Fig4Result:
     """Figure 4(a)-(f)'s data: C1, C2 over joints 5, 6 around the pose where T_p(S) projects to a
     row, then one run of Steps 1-8 from the initial pose and a grid that covers its path. Writes
     fig4_row_aligned.npz, fig4_run.npz and fig4.json to `out_dir`; `on_progress(done, total)` counts
@@ -226,6 +243,7 @@ def run_fig4(s: Scenario, out_dir: str | Path, n: int = 41, span_deg: float = 20
     from ..evaluation.reorientation import evaluate_run
     from ..sim.diagram import run_reorientation
     from .accuracy import goal_pose
+
     out = outputs.prepare_dir(out_dir)
     total = 2 * n * n
     done = [0]
@@ -233,23 +251,42 @@ def run_fig4(s: Scenario, out_dir: str | Path, n: int = 41, span_deg: float = 20
     def tick(k: int, _total: int) -> None:
         if on_progress is not None:
             on_progress(done[0] + k, total)
+
     g_row = compute_grid(s, goal_pose(s), span_deg=span_deg, n=n, on_progress=tick)
     done[0] = n * n
     run = evaluate_run(s, run_reorientation(s, meshcat=meshcat))
     # The run's grid covers its path: centred between start and end, wide enough for both.
     d = np.asarray(run["final_joints_deg"][4:6]) - np.degrees(s.initial_q()[4:6])
-    g_run = compute_grid(s, s.initial_q(), span_deg=max(span_deg, abs(d[0]) / 2 + 8), n=n,
-                         extra_tangent_deg=(), on_progress=tick, grid_offset_deg=d / 2,
-                         span6_deg=max(span_deg, abs(d[1]) / 2 + 8))
+    g_run = compute_grid(
+        s,
+        s.initial_q(),
+        span_deg=max(span_deg, abs(d[0]) / 2 + 8),
+        n=n,
+        extra_tangent_deg=(),
+        on_progress=tick,
+        grid_offset_deg=d / 2,
+        span6_deg=max(span_deg, abs(d[1]) / 2 + 8),
+    )
     if on_progress is not None:
         on_progress(total, total)
     key = key_numbers(g_row)
-    key["strategy_run"] = {k: run[k] for k in ("converged", "control_updates", "tangent_plane_error_deg",
-                                               "rod_angle_deg", "final_joints_deg")}
+    key["strategy_run"] = {
+        k: run[k]
+        for k in ("converged", "control_updates", "tangent_plane_error_deg", "rod_angle_deg", "final_joints_deg")
+    }
     key["grid"] = {"n": n, "span_deg": span_deg, "resolution": [s.camera.width, s.camera.height]}
     for name, g in (("row_aligned", g_row), ("run", g_run)):
-        outputs.write_npz(out / f"fig4_{name}.npz", q5_deg=g.q5_deg, q6_deg=g.q6_deg, C1=g.C1, C2=g.C2, s1=g.s1,
-                          s2=g.s2, reachable=g.reachable, tangent_angles_deg=g.tangent_angles_deg)
+        outputs.write_npz(
+            out / f"fig4_{name}.npz",
+            q5_deg=g.q5_deg,
+            q6_deg=g.q6_deg,
+            C1=g.C1,
+            C2=g.C2,
+            s1=g.s1,
+            s2=g.s2,
+            reachable=g.reachable,
+            tangent_angles_deg=g.tangent_angles_deg,
+        )
     outputs.write_json(out / "fig4.json", key)
     return Fig4Result(key, g_row, g_run, run)
 

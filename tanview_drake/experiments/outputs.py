@@ -1,5 +1,6 @@
 """Writing results: every file is written to a temporary name and renamed into place, so an
 interrupted or failed run never leaves a half-written file nor clobbers an earlier good one."""
+
 import json
 import os
 import tempfile
@@ -65,6 +66,7 @@ def write_json(path, data) -> Path:
 
 def write_png(path, rgb_or_rgba: np.ndarray) -> Path:
     import cv2
+
     img = np.asarray(rgb_or_rgba)
     bgr = cv2.cvtColor(img[:, :, :3].astype(np.uint8), cv2.COLOR_RGB2BGR) if img.ndim == 3 else img
     ok, buf = cv2.imencode(".png", bgr)
@@ -83,6 +85,7 @@ def write_bytes(path, data: bytes) -> Path:
 
 def save_figure(path, fig) -> Path:
     import io
+
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     return write_bytes(path, buf.getvalue())
@@ -93,9 +96,24 @@ def save_figure(path, fig) -> Path:
 
 #: Every file a `tanview` command writes into its --out directory (glob patterns), and the hidden
 #: temporary names `_atomic` uses while writing them. `--force` clears exactly these, nothing else.
-RUN_FILES = ("scenario.yaml", "render.png", "render.json", "summary.json", "initial.png", "final.png",
-             "report.png", "replay.html", "fig4.json", "fig4_*.npz", "fig4_*.png", "accuracy.json", "fig4j.png",
-             "explore.json", "explore.png", "curvature.png")
+RUN_FILES = (
+    "scenario.yaml",
+    "render.png",
+    "render.json",
+    "summary.json",
+    "initial.png",
+    "final.png",
+    "report.png",
+    "replay.html",
+    "fig4.json",
+    "fig4_*.npz",
+    "fig4_*.png",
+    "accuracy.json",
+    "fig4j.png",
+    "explore.json",
+    "explore.png",
+    "curvature.png",
+)
 
 
 def run_files(path: str | Path) -> list[Path]:
@@ -120,8 +138,9 @@ def prepare_run_dir(path: str | Path, force: bool = False) -> Path:
     stale = run_files(p)
     if stale and not force:
         names = ", ".join(f.name for f in stale[:4]) + (", ..." if len(stale) > 4 else "")
-        raise OutputError(f"--out {p} holds another run's files ({names}); choose another directory "
-                          f"or add --force to delete them")
+        raise OutputError(
+            f"--out {p} holds another run's files ({names}); choose another directory or add --force to delete them"
+        )
     p = prepare_dir(p)
     for f in stale:
         try:
@@ -144,9 +163,17 @@ def versions() -> dict[str, str | None]:
             return metadata.version(name)
         except metadata.PackageNotFoundError:
             return None
+
     import cv2
-    return {"tanview_drake": dist("tanview_drake"), "drake": dist("drake"), "python": platform.python_version(),
-            "numpy": np.__version__, "opencv": cv2.__version__, "platform": platform.platform()}
+
+    return {
+        "tanview_drake": dist("tanview_drake"),
+        "drake": dist("drake"),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "opencv": cv2.__version__,
+        "platform": platform.platform(),
+    }
 
 
 def provenance(argv: list[str] | None, seed: int | None, started: float) -> dict:
@@ -156,6 +183,7 @@ def provenance(argv: list[str] | None, seed: int | None, started: float) -> dict
     import datetime
     import shlex
     import sys
+
     return {
         "command_line": None if argv is None else shlex.join(["tanview", *argv]),
         "argv": None if argv is None else list(argv),
@@ -172,6 +200,7 @@ def write_scenario(out: str | Path, s) -> Path:
     """scenario.yaml: the resolved scenario of the run (every key, as `tanview scenario --show`),
     loadable with `--scenario` to run it again."""
     from ..sim.scenario import dump_scenario
+
     text = "# The resolved scenario of this run; `--scenario` loads it again.\n" + dump_scenario(s)
     return write_bytes(Path(out) / "scenario.yaml", text.encode())
 

@@ -4,6 +4,7 @@ its verdict against the README's targets (a short table, ✓/✗ with the number
 
 The conversion is done here, at the JSON boundary, so that the run code keeps its own units
 (radians inside the supervisor and the controller)."""
+
 from __future__ import annotations
 
 import math
@@ -16,16 +17,26 @@ import numpy as np
 # The README's Results targets (the figures there are measured at 640x480).
 REORIENT_TARGETS = {"tangent_plane_error_deg": 0.3, "control_updates": 15, "rod_angle_deg": 0.5}
 ACCURACY_TARGETS = {"median_joint_error_deg": 0.1, "max_joint_error_deg": 0.5}
-EXPLORE_TARGETS = {"max_rim_angle_deg": 0.5, "max_abs_silhouette_distance_px": 1.0, "curvature_error_percent": 10.0,
-                   "comparison_max_rim_angle_deg": 5.0}
+EXPLORE_TARGETS = {
+    "max_rim_angle_deg": 0.5,
+    "max_abs_silhouette_distance_px": 1.0,
+    "curvature_error_percent": 10.0,
+    "comparison_max_rim_angle_deg": 5.0,
+}
 FIG4_TARGETS = {"norm_at_initial_over_max": 1e-3}
 RENDER_TARGETS = {"rms_px": 0.15}
 
 # Step 8's record (the supervisor's, in radians): the joint-4 angles it holds, and what becomes of
 # them in the JSON. Its other keys (rms_px, final_rms_px, final_image_rotation_deg) already name
 # their unit and pass through.
-STEP8_RADIANS = {"q4_lo": "q4_lo_deg", "q4_hi": "q4_hi_deg", "coarse_q4": "coarse_q4_deg", "q4": "q4_deg",
-                 "q4_restored": "q4_restored_deg", "minima": "minima_q4_deg"}
+STEP8_RADIANS = {
+    "q4_lo": "q4_lo_deg",
+    "q4_hi": "q4_hi_deg",
+    "coarse_q4": "coarse_q4_deg",
+    "q4": "q4_deg",
+    "q4_restored": "q4_restored_deg",
+    "minima": "minima_q4_deg",
+}
 
 
 def short_reason(reason: str | None, width: int = 100) -> str:
@@ -42,6 +53,7 @@ def short_reason(reason: str | None, width: int = 100) -> str:
 class Check:
     """One line of a verdict: `name` measured `value` (in `unit`) against `target` (text such as
     "<= 0.3"); `passed` None marks a line shown for information, not part of the verdict."""
+
     name: str
     value: float | bool | str | None
     unit: str
@@ -63,10 +75,13 @@ def verdict(checks: Iterable[Check], note: str = "") -> dict:
     """The `verdict` block of a JSON: `passed` (every counted check met) and one entry per check."""
     checks = list(checks)
     counted = [c for c in checks if c.passed is not None]
-    return {"passed": bool(counted) and all(c.passed for c in counted),
-            "checks": [{"name": c.name, "value": c.value, "unit": c.unit, "target": c.target, "passed": c.passed}
-                       for c in checks],
-            "note": note}
+    return {
+        "passed": bool(counted) and all(c.passed for c in counted),
+        "checks": [
+            {"name": c.name, "value": c.value, "unit": c.unit, "target": c.target, "passed": c.passed} for c in checks
+        ],
+        "note": note,
+    }
 
 
 def _fmt(value, unit: str) -> str:
@@ -100,10 +115,28 @@ def verdict_table(v: dict, title: str = "verdict") -> str:
 
 # ---------------------------------------------------------------------------------------------
 # reorient: summary.json
-SUMMARY_KEYS = ("converged", "phase", "reason", "phases", "control_updates", "sim_time_s", "wall_time_s",
-                "residual", "final_joints_deg", "final_C", "final_s", "tangent_plane_error_deg",
-                "rim_angle_deg", "rod_angle_deg", "initial_tangent_plane_error_deg", "tangent_fit", "step8",
-                "q0_deg", "p_object_m", "history")
+SUMMARY_KEYS = (
+    "converged",
+    "phase",
+    "reason",
+    "phases",
+    "control_updates",
+    "sim_time_s",
+    "wall_time_s",
+    "residual",
+    "final_joints_deg",
+    "final_C",
+    "final_s",
+    "tangent_plane_error_deg",
+    "rim_angle_deg",
+    "rod_angle_deg",
+    "initial_tangent_plane_error_deg",
+    "tangent_fit",
+    "step8",
+    "q0_deg",
+    "p_object_m",
+    "history",
+)
 
 
 def measures_rod(r: dict) -> bool:
@@ -126,8 +159,16 @@ def step8_public(step8: dict | None) -> dict:
 def history_public(history: Sequence[Sequence[float]]) -> list[dict]:
     """The supervisor's control-update rows (t, y1, y2, q5, q6 in s and rad) as named fields in
     seconds and degrees: y is the control vector the controller drove (s or C, see `residual`)."""
-    return [{"t_s": float(h[0]), "y1": float(h[1]), "y2": float(h[2]), "q5_deg": float(np.degrees(h[3])),
-             "q6_deg": float(np.degrees(h[4]))} for h in history or []]
+    return [
+        {
+            "t_s": float(h[0]),
+            "y1": float(h[1]),
+            "y2": float(h[2]),
+            "q5_deg": float(np.degrees(h[3])),
+            "q6_deg": float(np.degrees(h[4])),
+        }
+        for h in history or []
+    ]
 
 
 def phases_public(phases: Sequence[dict]) -> list[dict]:
@@ -149,14 +190,27 @@ def reorient_json(r: dict, files: dict[str, str] | None = None) -> dict:
 
 
 def reorient_verdict(summary: dict) -> dict:
-    checks = [Check("converged", bool(summary.get("converged")), "", "yes", bool(summary.get("converged"))),
-              _le("tangent-plane error (ground truth)", summary.get("tangent_plane_error_deg"),
-                  REORIENT_TARGETS["tangent_plane_error_deg"], "deg"),
-              _le("control updates", summary.get("control_updates"), REORIENT_TARGETS["control_updates"], "updates")]
+    checks = [
+        Check("converged", bool(summary.get("converged")), "", "yes", bool(summary.get("converged"))),
+        _le(
+            "tangent-plane error (ground truth)",
+            summary.get("tangent_plane_error_deg"),
+            REORIENT_TARGETS["tangent_plane_error_deg"],
+            "deg",
+        ),
+        _le("control updates", summary.get("control_updates"), REORIENT_TARGETS["control_updates"], "updates"),
+    ]
     if summary.get("rod_angle_deg") is not None:
         rod = summary["rod_angle_deg"]
-        checks.append(Check("rod angle (3-D marker at the head top)", rod, "deg",
-                            f"<= {REORIENT_TARGETS['rod_angle_deg']:g}° (a marker: not counted)", None))
+        checks.append(
+            Check(
+                "rod angle (3-D marker at the head top)",
+                rod,
+                "deg",
+                f"<= {REORIENT_TARGETS['rod_angle_deg']:g}° (a marker: not counted)",
+                None,
+            )
+        )
     return verdict(checks, note="" if summary.get("converged") else f"reason: {short_reason(summary.get('reason'))}")
 
 
@@ -166,8 +220,8 @@ def reorient_table(summary: dict, out) -> str:
     fj = summary.get("final_joints_deg") or [math.nan] * 6
     fc = summary.get("final_C") or [math.nan, math.nan]
     rows = [
-        f"converged               {summary['converged']}" + ("" if summary["converged"]
-                                                              else f"  ({summary['reason_short']})"),
+        f"converged               {summary['converged']}"
+        + ("" if summary["converged"] else f"  ({summary['reason_short']})"),
         f"phases                  {phases}",
         f"control updates         {summary['control_updates']}",
         f"residual                {summary['residual']}",
@@ -176,10 +230,15 @@ def reorient_table(summary: dict, out) -> str:
         f"tangent-plane error     {summary['tangent_plane_error_deg']:.3f} deg (ground truth, evaluation only)",
     ]
     if summary.get("rod_angle_deg") is not None:
-        rows.append(f"rod angle               {summary['rod_angle_deg']:.3f} deg "
-                    "(3-D marker at the head top, from the final image)")
-    rows += [f"sim / wall time         {summary['sim_time_s']:.1f} s / {summary['wall_time_s']:.1f} s",
-             f"outputs                 {out}", verdict_table(summary["verdict"])]
+        rows.append(
+            f"rod angle               {summary['rod_angle_deg']:.3f} deg "
+            "(3-D marker at the head top, from the final image)"
+        )
+    rows += [
+        f"sim / wall time         {summary['sim_time_s']:.1f} s / {summary['wall_time_s']:.1f} s",
+        f"outputs                 {out}",
+        verdict_table(summary["verdict"]),
+    ]
     return "\n".join(rows)
 
 
@@ -188,17 +247,35 @@ def reorient_table(summary: dict, out) -> str:
 def render_json(report: dict, model_index: Sequence[int]) -> dict:
     """render.json: the `render` table as named fields, one entry per tracked light."""
     uv, valid, err = np.asarray(report["uv"]), np.asarray(report["valid"]), np.asarray(report["error_px"])
-    lights = [{"light": i, "model_light": int(model_index[i]), "u_px": float(uv[i, 0]), "v_px": float(uv[i, 1]),
-               "valid": bool(valid[i]), "error_px": float(err[i]) if valid[i] else None} for i in range(len(uv))]
-    return {"lights": lights, "lights_tracked": int(valid.sum()), "n_lights": len(uv),
-            "rms_error_px": report["rms_px"], "image": "render.png"}
+    lights = [
+        {
+            "light": i,
+            "model_light": int(model_index[i]),
+            "u_px": float(uv[i, 0]),
+            "v_px": float(uv[i, 1]),
+            "valid": bool(valid[i]),
+            "error_px": float(err[i]) if valid[i] else None,
+        }
+        for i in range(len(uv))
+    ]
+    return {
+        "lights": lights,
+        "lights_tracked": int(valid.sum()),
+        "n_lights": len(uv),
+        "rms_error_px": report["rms_px"],
+        "image": "render.png",
+    }
 
 
 def render_verdict(data: dict) -> dict:
     n, k = data["n_lights"], data["lights_tracked"]
-    return verdict([Check("lights tracked", f"{k}/{n}", "", f"{n}/{n}", k == n),
-                    _le("RMS tracking error vs true projection", data["rms_error_px"], RENDER_TARGETS["rms_px"],
-                        "px")], note="target measured at 640x480")
+    return verdict(
+        [
+            Check("lights tracked", f"{k}/{n}", "", f"{n}/{n}", k == n),
+            _le("RMS tracking error vs true projection", data["rms_error_px"], RENDER_TARGETS["rms_px"], "px"),
+        ],
+        note="target measured at 640x480",
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -220,22 +297,41 @@ def accuracy_verdict(res: dict) -> dict:
     s = res["summary"]
     n = s["runs"]
     conv = round(s["converged_fraction"] * n)
-    return verdict([_le("median joint error (joints 4-6)", s["median_joint_error_deg"],
-                        ACCURACY_TARGETS["median_joint_error_deg"], "deg"),
-                    _le("max joint error (joints 4-6)", s["max_joint_error_deg"],
-                        ACCURACY_TARGETS["max_joint_error_deg"], "deg"),
-                    Check("converged", f"{conv}/{n}", "runs", f"{n}/{n}", conv == n)],
-                   note="targets for the rendered camera and the signed residual")
+    return verdict(
+        [
+            _le(
+                "median joint error (joints 4-6)",
+                s["median_joint_error_deg"],
+                ACCURACY_TARGETS["median_joint_error_deg"],
+                "deg",
+            ),
+            _le(
+                "max joint error (joints 4-6)", s["max_joint_error_deg"], ACCURACY_TARGETS["max_joint_error_deg"], "deg"
+            ),
+            Check("converged", f"{conv}/{n}", "runs", f"{n}/{n}", conv == n),
+        ],
+        note="targets for the rendered camera and the signed residual",
+    )
 
 
 # ---------------------------------------------------------------------------------------------
 # fig4: fig4.json
 def fig4_verdict(key: dict) -> dict:
-    checks = [_le("|C| at the initial pose / grid max", key.get("norm_at_initial_over_max"),
-                  FIG4_TARGETS["norm_at_initial_over_max"], ""),
-              Check("grid minimum at the initial pose", bool(np.allclose(key.get("min_at_joints_deg", [np.nan]),
-                                                                          key.get("initial_joints_deg", [0.0]))),
-                    "", "yes", None)]
+    checks = [
+        _le(
+            "|C| at the initial pose / grid max",
+            key.get("norm_at_initial_over_max"),
+            FIG4_TARGETS["norm_at_initial_over_max"],
+            "",
+        ),
+        Check(
+            "grid minimum at the initial pose",
+            bool(np.allclose(key.get("min_at_joints_deg", [np.nan]), key.get("initial_joints_deg", [0.0]))),
+            "",
+            "yes",
+            None,
+        ),
+    ]
     run = key.get("strategy_run") or {}
     if run:
         ok = bool(run.get("converged"))
@@ -267,21 +363,39 @@ def explore_verdict(data: dict, comparison_deg: float) -> dict:
     """Rim stationarity, silhouette distance and curvature (percent) against the README's targets;
     the comparison only when it ran (`comparison_deg` > 0)."""
     if not data.get("converged"):
-        return verdict([Check("re-orientation converged", False, "", "yes", False)],
-                       note=f"reason: {short_reason(data.get('reason'))}")
+        return verdict(
+            [Check("re-orientation converged", False, "", "yes", False)],
+            note=f"reason: {short_reason(data.get('reason'))}",
+        )
     summ = data.get("summary", {})
     ce = summ.get("curvature_error") or {}
     pct = None if ce.get("max_abs_rel") is None else 100.0 * ce["max_abs_rel"]
     med = None if ce.get("median_abs_rel") is None else 100.0 * ce["median_abs_rel"]
-    checks = [_le("rim angle, tangential motion (max, ground truth)", summ.get("max_rim_angle_deg"),
-                  EXPLORE_TARGETS["max_rim_angle_deg"], "deg"),
-              _le("p's projection to the silhouette (max)", summ.get("max_abs_silhouette_distance_px"),
-                  EXPLORE_TARGETS["max_abs_silhouette_distance_px"], "px"),
-              _le("curvature error vs prediction (max)", pct, EXPLORE_TARGETS["curvature_error_percent"], "%"),
-              Check("curvature error vs prediction (median)", med, "%", "", None)]
+    checks = [
+        _le(
+            "rim angle, tangential motion (max, ground truth)",
+            summ.get("max_rim_angle_deg"),
+            EXPLORE_TARGETS["max_rim_angle_deg"],
+            "deg",
+        ),
+        _le(
+            "p's projection to the silhouette (max)",
+            summ.get("max_abs_silhouette_distance_px"),
+            EXPLORE_TARGETS["max_abs_silhouette_distance_px"],
+            "px",
+        ),
+        _le("curvature error vs prediction (max)", pct, EXPLORE_TARGETS["curvature_error_percent"], "%"),
+        Check("curvature error vs prediction (median)", med, "%", "", None),
+    ]
     if comparison_deg > 0:
-        checks.append(_gt("rim angle, comparison on joint 5 (max)", summ.get("comparison_max_rim_angle_deg"),
-                          EXPLORE_TARGETS["comparison_max_rim_angle_deg"], "deg"))
+        checks.append(
+            _gt(
+                "rim angle, comparison on joint 5 (max)",
+                summ.get("comparison_max_rim_angle_deg"),
+                EXPLORE_TARGETS["comparison_max_rim_angle_deg"],
+                "deg",
+            )
+        )
     return verdict(checks, note="targets measured at 640x480, turntable ±60°")
 
 
@@ -302,6 +416,22 @@ def key_paths(obj, prefix: str = "") -> set[str]:
     return paths
 
 
-__all__ = ["Check", "verdict", "verdict_table", "short_reason", "reorient_json", "reorient_verdict",
-           "reorient_table", "render_json", "render_verdict", "accuracy_json", "accuracy_verdict", "fig4_verdict",
-           "explore_json", "explore_verdict", "key_paths", "history_public", "step8_public"]
+__all__ = [
+    "Check",
+    "verdict",
+    "verdict_table",
+    "short_reason",
+    "reorient_json",
+    "reorient_verdict",
+    "reorient_table",
+    "render_json",
+    "render_verdict",
+    "accuracy_json",
+    "accuracy_verdict",
+    "fig4_verdict",
+    "explore_json",
+    "explore_verdict",
+    "key_paths",
+    "history_public",
+    "step8_public",
+]

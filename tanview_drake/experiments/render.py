@@ -7,10 +7,10 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from ..evaluation import ground_truth
-from . import outputs
 from ..sim.station import make_station
-from ..vision import assignment
 from ..sim.tracking import add_light_tracking
+from ..vision import assignment
+from . import outputs
 
 
 def tracked_station(s):
@@ -36,7 +36,7 @@ def match_to_truth(uv: np.ndarray, truth: np.ndarray) -> list[int]:
 
 def draw_tracks(rgba: np.ndarray, uv: np.ndarray, valid: np.ndarray) -> np.ndarray:
     img = np.ascontiguousarray(rgba[:, :, :3]).copy()
-    for i, (p, ok) in enumerate(zip(uv, valid)):
+    for i, (p, ok) in enumerate(zip(uv, valid, strict=False)):
         if not ok:
             continue
         c = (int(round(p[0])), int(round(p[1])))
@@ -65,8 +65,10 @@ def render_tracked(s, out_dir) -> dict:
     outputs.write_png(out / "render.png", draw_tracks(image, uv, valid))
     rows = ["light  model#      u (px)      v (px)   error (px)"]
     for i in range(n):
-        rows.append(f"{i:5d}  {match[i]:6d}  {uv[i, 0]:10.3f}  {uv[i, 1]:10.3f}  "
-                    + (f"{err[i]:10.3f}" if valid[i] else "   invalid"))
-    rms = float(np.sqrt(np.nanmean(err ** 2))) if valid.any() else float("nan")
+        rows.append(
+            f"{i:5d}  {match[i]:6d}  {uv[i, 0]:10.3f}  {uv[i, 1]:10.3f}  "
+            + (f"{err[i]:10.3f}" if valid[i] else "   invalid")
+        )
+    rms = float(np.sqrt(np.nanmean(err**2))) if valid.any() else float("nan")
     rows.append(f"RMS tracking error {rms:.3f} px over {int(valid.sum())}/{n} lights; image: {out / 'render.png'}")
     return {"uv": uv, "valid": valid, "truth": truth, "error_px": err, "rms_px": rms, "table": "\n".join(rows)}

@@ -1,5 +1,6 @@
 """`tanview reorient`: run the strategy (Steps 1-8), write summary.json and the initial and final
 images, and make the short table the CLI prints (the report figure and the replay are viz's)."""
+
 from collections.abc import Callable
 from pathlib import Path
 
@@ -8,10 +9,28 @@ from ..sim.diagram import public, run_reorientation
 from ..sim.scenario import Scenario
 from . import outputs
 
-SUMMARY_KEYS = ("converged", "phase", "reason", "phases", "control_updates", "sim_time_s", "wall_time_s",
-                "residual", "final_joints_deg", "final_C", "final_s", "tangent_plane_error_deg",
-                "rim_angle_deg", "rod_angle_deg", "initial_tangent_plane_error_deg", "tangent_fit", "step8",
-                "q0_deg", "p_object_m", "history")
+SUMMARY_KEYS = (
+    "converged",
+    "phase",
+    "reason",
+    "phases",
+    "control_updates",
+    "sim_time_s",
+    "wall_time_s",
+    "residual",
+    "final_joints_deg",
+    "final_C",
+    "final_s",
+    "tangent_plane_error_deg",
+    "rim_angle_deg",
+    "rod_angle_deg",
+    "initial_tangent_plane_error_deg",
+    "tangent_fit",
+    "step8",
+    "q0_deg",
+    "p_object_m",
+    "history",
+)
 
 
 def summary_table(r: dict) -> str:
@@ -46,18 +65,28 @@ def write_run(r: dict, out: Path, files: dict[str, str] | None = None, name: str
     return summary
 
 
-def reorient(s: Scenario, diagram_hook: Callable | None = None, before_run: Callable | None = None,
-             after_run: Callable | None = None, realtime_rate: float | None = None,
-             on_progress: Callable[[float, str], None] | None = None) -> dict:
+def reorient(
+    s: Scenario,
+    diagram_hook: Callable | None = None,
+    before_run: Callable | None = None,
+    after_run: Callable | None = None,
+    realtime_rate: float | None = None,
+    on_progress: Callable[[float, str], None] | None = None,
+) -> dict:
     """Run Steps 1-8 from the scenario's initial pose and return run_reorientation's result.
     `diagram_hook`, `before_run(d)`, `after_run(d, context)` attach a viewer or recorder (e.g.
     viz.meshcat.Recorder's; the station itself gets no Meshcat); `on_progress(fraction, note)`."""
     prog = on_progress or (lambda f, note: None)
-    r = run_reorientation(s, meshcat=None,
-                          # a default run takes about 30 s of simulated time
-                          on_progress=lambda t, ph: prog(min(0.95, t / 30.0), f"t={t:.0f}s {ph}"),
-                          diagram_hook=diagram_hook, before_run=before_run, after_run=after_run,
-                          realtime_rate=realtime_rate)
+    r = run_reorientation(
+        s,
+        meshcat=None,
+        # a default run takes about 30 s of simulated time
+        on_progress=lambda t, ph: prog(min(0.95, t / 30.0), f"t={t:.0f}s {ph}"),
+        diagram_hook=diagram_hook,
+        before_run=before_run,
+        after_run=after_run,
+        realtime_rate=realtime_rate,
+    )
     evaluate_run(s, r)
     prog(1.0, "done")
     return r

@@ -123,12 +123,13 @@ class SweepSpec:
 class Trial:
     """One accuracy run. `key` identifies its content (scenario, experiment settings, seed), so a
     resumed sweep skips exactly the trials already recorded, even if the spec was reordered."""
+
     key: str
     grid: str
     cell: int
     run: int
     seed: int
-    settings: tuple          # ((axis field, value), ...) in the grid's axis order
+    settings: tuple  # ((axis field, value), ...) in the grid's axis order
     scenario: Scenario
     experiment: ExperimentParams
 
@@ -167,9 +168,12 @@ def _check(value, schema, path: str) -> None:
         for i, v in enumerate(value):
             _check(v, item, f"{path}[{i}]")
         return
-    ok = {int: lambda v: isinstance(v, int) and not isinstance(v, bool),
-          float: lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
-          str: lambda v: isinstance(v, str), bool: lambda v: isinstance(v, bool)}[schema]
+    ok = {
+        int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+        float: lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+        str: lambda v: isinstance(v, str),
+        bool: lambda v: isinstance(v, bool),
+    }[schema]
     if not ok(value):
         raise SpecError(f"{path} must be {schema.__name__}, got {value!r}")
 
@@ -182,8 +186,9 @@ def _field_type(field: str) -> type:
     for part in ALIASES.get(field, field).split("."):
         hints = typing.get_type_hints(schema) if dataclasses.is_dataclass(schema) else {}
         if part not in hints:
-            raise SpecError(f"axis field {field!r} is neither a scenario field nor one of "
-                            f"residual, {', '.join(EXPERIMENT_FIELDS)}")
+            raise SpecError(
+                f"axis field {field!r} is neither a scenario field nor one of residual, {', '.join(EXPERIMENT_FIELDS)}"
+            )
         schema = hints[part]
     if schema not in (int, float, str, bool):
         raise SpecError(f"axis field {field!r} is not a scalar (int, float, str or bool) field")
@@ -288,12 +293,13 @@ def expand(spec: SweepSpec) -> list[Trial]:
         if len(set(fields)) != len(fields):
             raise SpecError(f"grid {name!r} has an axis twice")
         for combo in itertools.product(*(axis_values(a) for a in grid.axes)):
-            settings = dict(zip(fields, combo))
+            settings = dict(zip(fields, combo, strict=False))
             s, exp = cell_setup(spec, settings)
             for run in range(spec.runs_per_cell):
                 seed = trial_seed(spec.seed, cell, run)
-                trials.append(Trial(_trial_key(s, exp, run, seed), name, cell, run, seed,
-                                    tuple(settings.items()), s, exp))
+                trials.append(
+                    Trial(_trial_key(s, exp, run, seed), name, cell, run, seed, tuple(settings.items()), s, exp)
+                )
             cell += 1
     return trials
 
@@ -344,9 +350,20 @@ def load_spec(name_or_path: str) -> SweepSpec:
 
 # ---------------------------------------------------------------------------------------------
 # One trial
-RESULT_KEYS = ("joint_error_deg", "joint_errors_deg", "solution", "tangent_plane_error_deg", "rim_angle_deg",
-               "control_updates", "converged", "reason", "sim_time_s", "start_joints_deg", "final_joints_deg",
-               "path_deg")
+RESULT_KEYS = (
+    "joint_error_deg",
+    "joint_errors_deg",
+    "solution",
+    "tangent_plane_error_deg",
+    "rim_angle_deg",
+    "control_updates",
+    "converged",
+    "reason",
+    "sim_time_s",
+    "start_joints_deg",
+    "final_joints_deg",
+    "path_deg",
+)
 
 
 def run_trial(trial: Trial) -> dict:
@@ -373,8 +390,12 @@ def _execute(trial_fn: TrialFn, trial: Trial) -> dict:
     t0, c0 = time.perf_counter(), time.process_time()
     result = trial_fn(trial)
     # CPU next to wall time: on a shared machine, their ratio shows the contention.
-    return {"result": result, "wall_time_s": time.perf_counter() - t0, "cpu_time_s": time.process_time() - c0,
-            "worker": f"{socket.gethostname()}:{os.getpid()}"}
+    return {
+        "result": result,
+        "wall_time_s": time.perf_counter() - t0,
+        "cpu_time_s": time.process_time() - c0,
+        "worker": f"{socket.gethostname()}:{os.getpid()}",
+    }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -424,10 +445,21 @@ class ResultsFile:
 
 def _record(trial: Trial, status: str, reason: str = "", done: dict | None = None, attempts: int = 1) -> dict:
     done = done or {}
-    return {"key": trial.key, "grid": trial.grid, "cell": trial.cell, "run": trial.run, "seed": trial.seed,
-            "settings": dict(trial.settings), "status": status, "reason": reason,
-            "result": done.get("result"), "attempts": attempts,
-            "wall_time_s": done.get("wall_time_s"), "cpu_time_s": done.get("cpu_time_s"), "worker": done.get("worker")}
+    return {
+        "key": trial.key,
+        "grid": trial.grid,
+        "cell": trial.cell,
+        "run": trial.run,
+        "seed": trial.seed,
+        "settings": dict(trial.settings),
+        "status": status,
+        "reason": reason,
+        "result": done.get("result"),
+        "attempts": attempts,
+        "wall_time_s": done.get("wall_time_s"),
+        "cpu_time_s": done.get("cpu_time_s"),
+        "worker": done.get("worker"),
+    }
 
 
 def _reason(exc: BaseException) -> str:
@@ -471,8 +503,11 @@ def _run_local(todo: list[Trial], workers: int, trial_fn: TrialFn, max_lost: int
                         if not alone:
                             suspects.append((t, lost))
                         elif lost + 1 > max_lost:
-                            emit(_record(t, "failed", f"worker lost {lost + 1} times ({_reason(exc)})",
-                                         attempts=lost + 1))
+                            emit(
+                                _record(
+                                    t, "failed", f"worker lost {lost + 1} times ({_reason(exc)})", attempts=lost + 1
+                                )
+                            )
                         else:
                             suspects.append((t, lost + 1))
                     elif isinstance(exc, KeyboardInterrupt):
@@ -525,9 +560,16 @@ def check_out_dir(out_dir: str | Path, resume: bool) -> None:
         raise SpecError(f"{path} exists: pass --resume to continue that sweep, or another --out")
 
 
-def run_sweep(trials: list[Trial], out_dir: str | Path, workers: int = 1, client: "Client | None" = None,
-              resume: bool = False, trial_fn: TrialFn = run_trial, max_lost: int = 2,
-              progress: bool | None = None) -> dict:
+def run_sweep(
+    trials: list[Trial],
+    out_dir: str | Path,
+    workers: int = 1,
+    client: "Client | None" = None,
+    resume: bool = False,
+    trial_fn: TrialFn = run_trial,
+    max_lost: int = 2,
+    progress: bool | None = None,
+) -> dict:
     """Run the trials not yet in `out_dir/results.jsonl` (all of them unless `resume`), appending
     each record as it finishes; then the summary of every trial in the spec (also summary.json).
     `client`: a Dask distributed Client, else a local pool of `workers` processes."""
@@ -543,8 +585,14 @@ def run_sweep(trials: list[Trial], out_dir: str | Path, workers: int = 1, client
     results = ResultsFile(path)
     wanted = {t.key for t in trials}
     failed = [sum(1 for k, r in previous.items() if k in wanted and r["status"] != "ok")]
-    bar = tqdm(total=len(trials), initial=len(trials) - len(todo), unit="trial", desc="sweep",
-               disable=(not sys.stderr.isatty()) if progress is None else not progress, dynamic_ncols=True)
+    bar = tqdm(
+        total=len(trials),
+        initial=len(trials) - len(todo),
+        unit="trial",
+        desc="sweep",
+        disable=(not sys.stderr.isatty()) if progress is None else not progress,
+        dynamic_ncols=True,
+    )
     bar.set_postfix(failed=failed[0])
 
     def emit(rec: dict) -> None:
@@ -565,8 +613,12 @@ def run_sweep(trials: list[Trial], out_dir: str | Path, workers: int = 1, client
         results.close()
     summary = summarize(trials, records)
     cpu = sum(records[t.key].get("cpu_time_s") or 0.0 for t in todo if t.key in records)
-    summary["sweep"] = {"trials_run_now": len(todo), "wall_time_s": time.perf_counter() - t0, "trial_cpu_time_s": cpu,
-                        "executor": "dask" if client is not None else f"local x{max(1, int(workers))}"}
+    summary["sweep"] = {
+        "trials_run_now": len(todo),
+        "wall_time_s": time.perf_counter() - t0,
+        "trial_cpu_time_s": cpu,
+        "executor": "dask" if client is not None else f"local x{max(1, int(workers))}",
+    }
     outputs.write_json(out / SUMMARY_NAME, summary)
     return summary
 
@@ -586,8 +638,9 @@ def summarize(trials: list[Trial], records: dict[str, dict]) -> dict:
     control updates. Timing is left out: the table depends on the trials' results only."""
     cells, grids = {}, {}
     for t in trials:
-        c = cells.setdefault(t.cell, {"grid": t.grid, "cell": t.cell, "settings": dict(t.settings), "planned": 0,
-                                      "_ok": [], "failed": 0})
+        c = cells.setdefault(
+            t.cell, {"grid": t.grid, "cell": t.cell, "settings": dict(t.settings), "planned": 0, "_ok": [], "failed": 0}
+        )
         c["planned"] += 1
         g = grids.setdefault(t.grid, {"name": t.grid, "axes": {}})
         for k, v in t.settings:
@@ -607,37 +660,75 @@ def summarize(trials: list[Trial], records: dict[str, dict]) -> dict:
         je = _stats(r["joint_error_deg"] for r in ok)
         te = _stats(r["tangent_plane_error_deg"] for r in ok)
         conv = sum(bool(r["converged"]) for r in ok)
-        c.update(n=len(ok), converged=conv, converged_fraction=conv / len(ok) if ok else None,
-                 median_joint_error_deg=je[0], p90_joint_error_deg=je[1],
-                 median_tangent_plane_error_deg=te[0], p90_tangent_plane_error_deg=te[1],
-                 median_control_updates=float(np.median([r["control_updates"] for r in ok])) if ok else None)
+        c.update(
+            n=len(ok),
+            converged=conv,
+            converged_fraction=conv / len(ok) if ok else None,
+            median_joint_error_deg=je[0],
+            p90_joint_error_deg=je[1],
+            median_tangent_plane_error_deg=te[0],
+            p90_tangent_plane_error_deg=te[1],
+            median_control_updates=float(np.median([r["control_updates"] for r in ok])) if ok else None,
+        )
         rows.append(c)
     done = sum(c["n"] for c in rows)
     failed = sum(c["failed"] for c in rows)
-    return {"trials": len(trials), "finished": done, "failed": failed, "missing": len(trials) - done - failed,
-            "grids": [{"name": g["name"], "axes": [{"field": k, "values": v} for k, v in g["axes"].items()]}
-                      for g in grids.values()],
-            "cells": rows}
+    return {
+        "trials": len(trials),
+        "finished": done,
+        "failed": failed,
+        "missing": len(trials) - done - failed,
+        "grids": [
+            {"name": g["name"], "axes": [{"field": k, "values": v} for k, v in g["axes"].items()]}
+            for g in grids.values()
+        ],
+        "cells": rows,
+    }
 
 
 def format_table(summary: dict) -> str:
     """The summary as a fixed-width table, one row per cell."""
+
     def num(v, fmt="{:.3f}"):
         return "-" if v is None else fmt.format(v)
-    head = (f"{'grid':<12} {'settings':<44} {'n':>3} {'fail':>4} {'conv':>4} {'joint med':>9} {'joint p90':>9} "
-            f"{'tan med':>8} {'tan p90':>8} {'upd':>5}")
+
+    head = (
+        f"{'grid':<12} {'settings':<44} {'n':>3} {'fail':>4} {'conv':>4} {'joint med':>9} {'joint p90':>9} "
+        f"{'tan med':>8} {'tan p90':>8} {'upd':>5}"
+    )
     lines = [head, "-" * len(head)]
     for c in summary["cells"]:
         settings = " ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in c["settings"].items())
-        lines.append(f"{c['grid'][:12]:<12} {settings[:44]:<44} {c['n']:>3} {c['failed']:>4} {c['converged']:>4} "
-                     f"{num(c['median_joint_error_deg']):>9} {num(c['p90_joint_error_deg']):>9} "
-                     f"{num(c['median_tangent_plane_error_deg']):>8} {num(c['p90_tangent_plane_error_deg']):>8} "
-                     f"{num(c['median_control_updates'], '{:.0f}'):>5}")
-    lines.append(f"{summary['finished']} of {summary['trials']} trials finished, {summary['failed']} failed"
-                 + (f", {summary['missing']} missing" if summary["missing"] else ""))
+        lines.append(
+            f"{c['grid'][:12]:<12} {settings[:44]:<44} {c['n']:>3} {c['failed']:>4} {c['converged']:>4} "
+            f"{num(c['median_joint_error_deg']):>9} {num(c['p90_joint_error_deg']):>9} "
+            f"{num(c['median_tangent_plane_error_deg']):>8} {num(c['p90_tangent_plane_error_deg']):>8} "
+            f"{num(c['median_control_updates'], '{:.0f}'):>5}"
+        )
+    lines.append(
+        f"{summary['finished']} of {summary['trials']} trials finished, {summary['failed']} failed"
+        + (f", {summary['missing']} missing" if summary["missing"] else "")
+    )
     return "\n".join(lines)
 
 
-__all__ = ["Axis", "ExperimentParams", "Grid", "SpecError", "SweepSpec", "Trial", "ValueRange", "check_out_dir",
-           "expand", "find_spec", "fixed_image_size_camera", "format_table", "load_spec", "read_results",
-           "run_sweep", "run_trial", "summarize", "trial_seed"]
+__all__ = [
+    "Axis",
+    "ExperimentParams",
+    "Grid",
+    "SpecError",
+    "SweepSpec",
+    "Trial",
+    "ValueRange",
+    "check_out_dir",
+    "expand",
+    "find_spec",
+    "fixed_image_size_camera",
+    "format_table",
+    "load_spec",
+    "read_results",
+    "run_sweep",
+    "run_trial",
+    "summarize",
+    "trial_seed",
+]

@@ -2,6 +2,7 @@
 AdaptiveController + ContourPointMeasurer + ReorientationSupervisor, the joint scripts an
 experiment composes around the strategy, and `run_reorientation`, which simulates it and returns
 what happened. Ground truth is not read here (evaluation/reorientation.py does, afterwards)."""
+
 import dataclasses
 import time
 from dataclasses import dataclass, field
@@ -15,8 +16,8 @@ from ..core import motion, puma
 from ..systems.adaptive_controller import AdaptiveController
 from ..systems.affine_estimator import AffineEstimator
 from ..systems.c_evaluator import CEvaluator
-from ..systems.image_noise import ImageNoise
 from ..systems.contour_point_measurer import ContourPointMeasurer
+from ..systems.image_noise import ImageNoise
 from ..systems.joint_script import JointScript, ScriptMove, StageSequencer, joint_sweep
 from ..systems.light_tracker import LightTracker
 from ..systems.phases import Phase, phase_intervals
@@ -33,26 +34,42 @@ def tangent_spec(s: Scenario) -> tangent.TangentSpec:
     """Image-measurement settings; pixel lengths are given for 480 rows and scale with the image."""
     cp, e = s.contour_point, s.end_effector
     k = s.camera.height / 480.0
-    return tangent.TangentSpec(mode=cp.mode, point_px=list(cp.point_px), tangent_angle_deg=cp.tangent_angle_deg,
-                               half_window_px=cp.half_window_px * k, conic_half_arc_px=cp.conic_half_arc_px * k,
-                               contour_sigma_px=max(1.0, 3.0 * k), max_conic_residual_px=max(0.3, 0.6 * k),
-                               object_rgb=tuple(e.object_rgba[:3]),
-                               exclude_rgb=(tuple(e.rod_rgba[:3]),))
+    return tangent.TangentSpec(
+        mode=cp.mode,
+        point_px=list(cp.point_px),
+        tangent_angle_deg=cp.tangent_angle_deg,
+        half_window_px=cp.half_window_px * k,
+        conic_half_arc_px=cp.conic_half_arc_px * k,
+        contour_sigma_px=max(1.0, 3.0 * k),
+        max_conic_residual_px=max(0.3, 0.6 * k),
+        object_rgb=tuple(e.object_rgba[:3]),
+        exclude_rgb=(tuple(e.rod_rgba[:3]),),
+    )
 
 
-def supervisor_params(s: Scenario, q_home: np.ndarray | None = None,
-                      use_reference_view: bool = False) -> SupervisorParams:
+def supervisor_params(
+    s: Scenario, q_home: np.ndarray | None = None, use_reference_view: bool = False
+) -> SupervisorParams:
     """The strategy's parameters from the scenario; `q_home`: where the strategy takes over."""
     st, c = s.strategy, s.controller
     return SupervisorParams(
         q_home=np.asarray(s.initial_q() if q_home is None else q_home, float),
-        n_lights=len(s.end_effector.lights), joint_limits=puma.LIMITS_RAD.copy(),
-        period=1.0 / s.camera.fps, control_period=c.period_s, residual=c.residual,
-        tolerance=c.tolerance, consecutive=c.consecutive, max_updates=c.max_updates,
-        move_fraction=st.move_fraction, sweep_amplitude=np.deg2rad(st.sweep_amplitude_deg),
-        sweep_duration=st.sweep_duration_s, settle=st.settle_s,
-        step8_range=np.deg2rad(st.step8_range_deg), step8_speed=np.deg2rad(st.step8_speed_deg_s),
-        use_reference_view=use_reference_view)
+        n_lights=len(s.end_effector.lights),
+        joint_limits=puma.LIMITS_RAD.copy(),
+        period=1.0 / s.camera.fps,
+        control_period=c.period_s,
+        residual=c.residual,
+        tolerance=c.tolerance,
+        consecutive=c.consecutive,
+        max_updates=c.max_updates,
+        move_fraction=st.move_fraction,
+        sweep_amplitude=np.deg2rad(st.sweep_amplitude_deg),
+        sweep_duration=st.sweep_duration_s,
+        settle=st.settle_s,
+        step8_range=np.deg2rad(st.step8_range_deg),
+        step8_speed=np.deg2rad(st.step8_speed_deg_s),
+        use_reference_view=use_reference_view,
+    )
 
 
 # The accuracy experiment's move from the goal to a run's start: brisk, the tracker follows it.
@@ -74,31 +91,39 @@ class ReorientationDiagram:
     supervisor: ReorientationSupervisor
     measurer: ContourPointMeasurer
     sequencer: StageSequencer
-    q0: np.ndarray                                      # the pose the run starts in
-    before: JointScript | None = None                   # the stage before the strategy, if any
-    after: JointScript | None = None                    # the stage after it, if any
+    q0: np.ndarray  # the pose the run starts in
+    before: JointScript | None = None  # the stage before the strategy, if any
+    after: JointScript | None = None  # the stage after it, if any
     reference: ReferenceViewRecorder | None = None
     logs: dict = field(default_factory=dict)
     image_noise: ImageNoise | None = None
 
 
-def after_strategy_moves(tangential_range_deg: float = 0.0, comparison_range_deg: float = 0.0,
-                         comparison_joint: int = 4) -> list[ScriptMove]:
+def after_strategy_moves(
+    tangential_range_deg: float = 0.0, comparison_range_deg: float = 0.0, comparison_joint: int = 4
+) -> list[ScriptMove]:
     """Tangential viewpoint control after Step 8 (joint 4, normal to T_p(S): q4r -> q4r - range ->
     q4r + range -> q4r), then, for comparison, the same on a joint that is not (index)."""
     moves: list[ScriptMove] = []
     if tangential_range_deg > 0:
         moves += joint_sweep(Phase.TANGENTIAL, 3, np.deg2rad(tangential_range_deg), TANGENTIAL_SPEED)
         if comparison_range_deg > 0:
-            moves += joint_sweep(Phase.COMPARISON, comparison_joint, np.deg2rad(comparison_range_deg),
-                                 TANGENTIAL_SPEED)
+            moves += joint_sweep(Phase.COMPARISON, comparison_joint, np.deg2rad(comparison_range_deg), TANGENTIAL_SPEED)
     return moves
 
 
-def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_start=None,
-                                tangential_range_deg: float = 0.0, light_source=None,
-                                diagram_hook=None, supervisor_overrides=None, comparison_range_deg: float = 0.0,
-                                comparison_joint: int = 4) -> ReorientationDiagram:
+def build_reorientation_diagram(
+    s: Scenario,
+    meshcat=None,
+    q_home=None,
+    run_start=None,
+    tangential_range_deg: float = 0.0,
+    light_source=None,
+    diagram_hook=None,
+    supervisor_overrides=None,
+    comparison_range_deg: float = 0.0,
+    comparison_joint: int = 4,
+) -> ReorientationDiagram:
     """Wire the strategy, and the stages composed around it. `q_home`: the pose the run starts
     in. `run_start` (accuracy runs): record the view at `q_home` first (lights and contour
     tangent), move to `run_start`, and let the strategy drive back to that view.
@@ -116,8 +141,9 @@ def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_star
     period = 1.0 / s.camera.fps
     # The image the strategy sees: one noisy frame per camera tick, read by the tracker and by
     # Step 3 alike.
-    image_noise, tracker = add_light_tracking(builder, s, station.GetOutputPort("color_image"),
-                                              tracker=light_source is None)
+    image_noise, tracker = add_light_tracking(
+        builder, s, station.GetOutputPort("color_image"), tracker=light_source is None
+    )
     image = image_noise.GetOutputPort("color_image")
     if light_source is not None:
         tracker = light_source(builder, station, cam)
@@ -125,17 +151,27 @@ def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_star
     estimator = builder.AddSystem(AffineEstimator(n, period=period))
     evaluator = builder.AddSystem(CEvaluator(s.controller.residual))
     c = s.controller
-    controller = builder.AddSystem(AdaptiveController(
-        period=c.period_s, probe_step=np.deg2rad(c.probe_deg), max_step=np.deg2rad(c.max_step_deg),
-        min_update_step=np.deg2rad(c.min_update_deg), max_condition=c.max_condition))
+    controller = builder.AddSystem(
+        AdaptiveController(
+            period=c.period_s,
+            probe_step=np.deg2rad(c.probe_deg),
+            max_step=np.deg2rad(c.max_step_deg),
+            min_update_step=np.deg2rad(c.min_update_deg),
+            max_condition=c.max_condition,
+        )
+    )
     params = supervisor_params(s, q0 if run_start is None else run_start, use_reference_view=run_start is not None)
     if supervisor_overrides:
         params = dataclasses.replace(params, **supervisor_overrides)
     supervisor = builder.AddSystem(ReorientationSupervisor(params))
     measurer = builder.AddSystem(ContourPointMeasurer(tangent_spec(s), period=period))
-    for sys_, name in ((estimator, "affine_estimator"), (evaluator, "c_evaluator"),
-                       (controller, "adaptive_controller"), (supervisor, "reorientation_supervisor"),
-                       (measurer, "contour_point_measurer")):
+    for sys_, name in (
+        (estimator, "affine_estimator"),
+        (evaluator, "c_evaluator"),
+        (controller, "adaptive_controller"),
+        (supervisor, "reorientation_supervisor"),
+        (measurer, "contour_point_measurer"),
+    ):
         sys_.set_name(name)
 
     for port in ("light_uv", "light_valid"):
@@ -177,10 +213,22 @@ def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_star
         builder.Connect(reference.GetOutputPort("measure_request"), requests.get_input_port(0))
         builder.Connect(supervisor.GetOutputPort("measure_request"), requests.get_input_port(1))
         builder.Connect(requests.get_output_port(), measurer.GetInputPort("measure_request"))
-        before = builder.AddSystem(JointScript(
-            [ScriptMove(Phase.MOVE_TO_START, START_MOVE_SPEED, target=tuple(np.asarray(run_start, float)),
-                        settle=params.settle)],
-            params.joint_limits, params.limit_margin, period, waiting_phase=Phase.RECORD_REFERENCE))
+        before = builder.AddSystem(
+            JointScript(
+                [
+                    ScriptMove(
+                        Phase.MOVE_TO_START,
+                        START_MOVE_SPEED,
+                        target=tuple(np.asarray(run_start, float)),
+                        settle=params.settle,
+                    )
+                ],
+                params.joint_limits,
+                params.limit_margin,
+                period,
+                waiting_phase=Phase.RECORD_REFERENCE,
+            )
+        )
         before.set_name("move_to_start")
         hold = builder.AddSystem(ConstantVectorSource(np.concatenate([q0, np.zeros(6)])))
         builder.Connect(hold.get_output_port(), before.GetInputPort("q_from"))
@@ -210,18 +258,36 @@ def build_reorientation_diagram(s: Scenario, meshcat=None, q_home=None, run_star
     # angle at every sample.
     assert station.GetOutputPort("plant_state").size() == len(PlantState.get_fields())
     logs = {}
-    for name, port in (("phase", sequencer.GetOutputPort("phase")),
-                       ("c_functions", evaluator.GetOutputPort("c_functions")),
-                       ("signed_residuals", evaluator.GetOutputPort("signed_residuals")),
-                       ("command", sequencer.GetOutputPort("joint_desired_state")),
-                       ("plant_state", station.GetOutputPort("plant_state")),
-                       ("servo_record", supervisor.GetOutputPort("servo_record"))):
+    for name, port in (
+        ("phase", sequencer.GetOutputPort("phase")),
+        ("c_functions", evaluator.GetOutputPort("c_functions")),
+        ("signed_residuals", evaluator.GetOutputPort("signed_residuals")),
+        ("command", sequencer.GetOutputPort("joint_desired_state")),
+        ("plant_state", station.GetOutputPort("plant_state")),
+        ("servo_record", supervisor.GetOutputPort("servo_record")),
+    ):
         sink = builder.AddSystem(VectorLogSink(port.size(), period))
         sink.set_name(f"log_{name}")
         builder.Connect(port, sink.get_input_port())
         logs[name] = sink
-    d = ReorientationDiagram(None, station, cam, tracker, estimator, evaluator, controller, supervisor, measurer,
-                             sequencer, q0, before, after, reference, logs, image_noise)
+    d = ReorientationDiagram(
+        None,
+        station,
+        cam,
+        tracker,
+        estimator,
+        evaluator,
+        controller,
+        supervisor,
+        measurer,
+        sequencer,
+        q0,
+        before,
+        after,
+        reference,
+        logs,
+        image_noise,
+    )
     if diagram_hook is not None:
         diagram_hook(builder, d)
     d.diagram = builder.Build()
@@ -236,8 +302,14 @@ def initial_context(d: ReorientationDiagram, q0) -> object:
     return context
 
 
-def simulate(d: ReorientationDiagram, q0, max_time: float = 120.0, check_every: float = 0.5,
-             on_progress=None, realtime_rate: float | None = None):
+def simulate(
+    d: ReorientationDiagram,
+    q0,
+    max_time: float = 120.0,
+    check_every: float = 0.5,
+    on_progress=None,
+    realtime_rate: float | None = None,
+):
     """Advance until the run is done or failed (its `phase`; or max_time). Returns (simulator,
     context). `on_progress(t, phase name)`. `realtime_rate` (e.g. 1.0 when someone watches in
     Meshcat) paces the simulation; None = as fast as possible."""
@@ -276,8 +348,13 @@ def time_budget(d: ReorientationDiagram) -> float:
     (q -> q - r -> q + r and the fine ones: about 4 r at its speed), the stages composed around the
     strategy, and slack for Steps 1 and 3 and the settles."""
     p = d.supervisor.p
-    t = (p.sweep_duration + 15 + p.max_updates * p.control_period
-         + motion.blend_time(4 * p.step8_range, p.step8_speed) + 8)
+    t = (
+        p.sweep_duration
+        + 15
+        + p.max_updates * p.control_period
+        + motion.blend_time(4 * p.step8_range, p.step8_speed)
+        + 8
+    )
     for script in (d.before, d.after):
         if script is not None:
             t += script.duration_bound(d.q0 if script is d.before else p.q_home)
@@ -290,7 +367,7 @@ def servo_history(records: np.ndarray) -> list[tuple[float, float, float, float,
     rows, last = [], None
     fields = ServoRecord.get_fields()
     for r in records.T:
-        rec = dict(zip(fields, r))
+        rec = dict(zip(fields, r, strict=False))
         if not np.isfinite(rec["update"]) or rec["update"] == last:
             continue
         last = rec["update"]
@@ -298,21 +375,42 @@ def servo_history(records: np.ndarray) -> list[tuple[float, float, float, float,
     return rows
 
 
-def run_reorientation(s: Scenario, meshcat=None, q0=None, run_start=None, tangential_range_deg: float = 0.0,
-                      light_source=None, max_time: float | None = None, on_progress=None,
-                      keep_images: bool = True, diagram_hook=None, after_run=None, before_run=None,
-                      realtime_rate: float | None = None, supervisor_overrides=None,
-                      comparison_range_deg: float = 0.0, comparison_joint: int = 4) -> dict:
+def run_reorientation(
+    s: Scenario,
+    meshcat=None,
+    q0=None,
+    run_start=None,
+    tangential_range_deg: float = 0.0,
+    light_source=None,
+    max_time: float | None = None,
+    on_progress=None,
+    keep_images: bool = True,
+    diagram_hook=None,
+    after_run=None,
+    before_run=None,
+    realtime_rate: float | None = None,
+    supervisor_overrides=None,
+    comparison_range_deg: float = 0.0,
+    comparison_joint: int = 4,
+) -> dict:
     """Run Steps 1–8 on scenario `s` (and the stages composed around them, see
     `build_reorientation_diagram`) and return what happened: the supervisor's record and the logs.
     Ground-truth figures are not computed here: `evaluation.reorientation.evaluate_run(s, result)`
     adds them afterwards. `before_run(d)` is called just before the simulation starts (e.g. to
     start a recording); `realtime_rate` is passed to `simulate`."""
     q0 = s.initial_q() if q0 is None else np.asarray(q0, float)
-    d = build_reorientation_diagram(s, meshcat, q_home=q0, run_start=run_start,
-                                    tangential_range_deg=tangential_range_deg, light_source=light_source,
-                                    diagram_hook=diagram_hook, supervisor_overrides=supervisor_overrides,
-                                    comparison_range_deg=comparison_range_deg, comparison_joint=comparison_joint)
+    d = build_reorientation_diagram(
+        s,
+        meshcat,
+        q_home=q0,
+        run_start=run_start,
+        tangential_range_deg=tangential_range_deg,
+        light_source=light_source,
+        diagram_hook=diagram_hook,
+        supervisor_overrides=supervisor_overrides,
+        comparison_range_deg=comparison_range_deg,
+        comparison_joint=comparison_joint,
+    )
     if max_time is None:
         max_time = time_budget(d)
     wall0 = time.perf_counter()
@@ -334,7 +432,7 @@ def run_reorientation(s: Scenario, meshcat=None, q0=None, run_start=None, tangen
     t_ph, codes = logs["phase"]
     period = d.supervisor.p.period
     phases = phase_intervals(np.maximum(0.0, t_ph - period), codes[0], t_end) if t_ph.size else []
-    if not phases or phases[-1]["name"] != run_phase.key:   # entered after the last sample
+    if not phases or phases[-1]["name"] != run_phase.key:  # entered after the last sample
         if phases:
             phases[-1]["end"] = float(t_end)
         t_in = sup.phase_t0 if run_phase is sup.phase else t_end
@@ -378,5 +476,13 @@ def public(result: dict) -> dict:
     return {k: v for k, v in result.items() if not k.startswith("_")}
 
 
-__all__ = ["build_reorientation_diagram", "run_reorientation", "simulate", "public", "supervisor_params",
-           "tangent_spec", "after_strategy_moves", "time_budget"]
+__all__ = [
+    "build_reorientation_diagram",
+    "run_reorientation",
+    "simulate",
+    "public",
+    "supervisor_params",
+    "tangent_spec",
+    "after_strategy_moves",
+    "time_budget",
+]

@@ -1,5 +1,6 @@
 """Render the station's camera at given joint angles, without dynamics: the arm is placed at each
 pose (for grids of poses, re-tracking logged runs and checking the initial image)."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -3,6 +3,7 @@ projected`). It projects the lights' true 3-D positions through the same camera,
 pixel noise and drops lights hidden behind the object or outside the image. It is a simulated
 sensor: it reads the plant's body poses as a camera would see them, and the strategy downstream
 still sees only light positions. Never used for the results reported as the system's accuracy."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -10,23 +11,22 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import Context, DiagramBuilder, DiscreteValues, LeafSystem
 
+from ..core import ellipsoid
 from ..vision.image_noise import frame_seed
+from . import objects
 from .station import PlantState, joint_angles
 
 # The noise stream of simulated pixel noise (image noise, `ImageNoise`, is stream 0).
 PIXEL_NOISE_STREAM = 1
-
-from ..core import ellipsoid
-
-from . import objects
 
 
 def ray_hits_ellipsoid(origin, target, centre, R, semi_axes, margin: float = 1.0) -> bool:
     """Whether the segment origin→target passes through the ellipsoid (centre, rotation R of its
     axes, semi_axes) before reaching target. margin < 1 shrinks the ellipsoid."""
     origin = np.asarray(origin, float)
-    hit = ellipsoid.ray_intersection(origin, np.asarray(target, float) - origin, np.asarray(semi_axes, float) * margin,
-                                     centre, R)
+    hit = ellipsoid.ray_intersection(
+        origin, np.asarray(target, float) - origin, np.asarray(semi_axes, float) * margin, centre, R
+    )
     # The entry point only: a light on the ellipsoid's far side is hidden, one in front is not.
     return bool(hit.discriminant > 0 and 1e-9 < hit.t_near < 1.0 - 1e-6)
 
@@ -49,9 +49,13 @@ def arm_capsules(q) -> list:
     """The arm's visual geometry near the wrist as capsules (a, b, radius) in the world: the
     elbow, the forearm and the wrist (the parts that can stand between the camera and a light)."""
     from ..core import puma
+
     out = []
-    for link, (z0, z1, r) in ((3, (0.0, puma.DH_D[2], 0.06)), (4, (0.04, puma.DH_D[3] - 0.04, 0.04)),
-                              (5, (0.0, 0.0, 0.04))):
+    for link, (z0, z1, r) in (
+        (3, (0.0, puma.DH_D[2], 0.06)),
+        (4, (0.04, puma.DH_D[3] - 0.04, 0.04)),
+        (5, (0.0, 0.0, 0.04)),
+    ):
         T = puma.dh_forward_kinematics(q, link - 1)
         c, s_ = np.cos(q[link - 1]), np.sin(q[link - 1])
         R = T[:3, :3] @ np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
@@ -64,15 +68,18 @@ def visible_light_projections(scenario, camera, X_WO: RigidTransform, q=None):
     behind the object's body or head, nor (given the joint angles q) behind the arm. The lights'
     own radius is added to every blocker, so a light partly hidden counts as hidden."""
     e = scenario.end_effector
-    blockers = [(np.zeros(3), np.asarray(e.body_semi_axes, float)),
-                (np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float))]
+    blockers = [
+        (np.zeros(3), np.asarray(e.body_semi_axes, float)),
+        (np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float)),
+    ]
     R, p = X_WO.rotation().matrix(), X_WO.translation()
     L = np.asarray(e.lights, float) @ R.T + p
     uv = camera.project(L)
     c = camera.X_WC.translation()
     r = e.light_radius / np.linalg.norm(L - c, axis=1) * camera.fx
-    valid = ((uv[:, 0] - r > 0) & (uv[:, 0] + r < camera.width - 1)
-             & (uv[:, 1] - r > 0) & (uv[:, 1] + r < camera.height - 1))
+    valid = (
+        (uv[:, 0] - r > 0) & (uv[:, 0] + r < camera.width - 1) & (uv[:, 1] - r > 0) & (uv[:, 1] + r < camera.height - 1)
+    )
     capsules = [] if q is None else arm_capsules(np.asarray(q, float))
     pad = e.light_radius
     if objects.is_mesh_object(scenario):
@@ -80,8 +87,9 @@ def visible_light_projections(scenario, camera, X_WO: RigidTransform, q=None):
         blockers = []
     for i in range(len(L)):
         if valid[i]:
-            valid[i] = not any(ray_hits_ellipsoid(c, L[i], R @ ctr + p, R, np.asarray(ax) + pad)
-                               for ctr, ax in blockers)
+            valid[i] = not any(
+                ray_hits_ellipsoid(c, L[i], R @ ctr + p, R, np.asarray(ax) + pad) for ctr, ax in blockers
+            )
         if valid[i]:
             for a, b, r in capsules:
                 dist, s_ = _segment_distance(c, L[i], a, b)
@@ -98,8 +106,15 @@ class LightProjector(LeafSystem):
     The pixel noise of each frame is drawn from a seed made of `seed` and the frame time, so a
     re-simulated run, or a clone of its context, sees the same noise (no generator is kept)."""
 
-    def __init__(self, scenario, camera, object_body_index: int, period: float = 1.0 / 30.0,
-                 noise_px: float = 0.05, seed: int = 0):
+    def __init__(
+        self,
+        scenario,
+        camera,
+        object_body_index: int,
+        period: float = 1.0 / 30.0,
+        noise_px: float = 0.05,
+        seed: int = 0,
+    ):
         super().__init__()
         self._scenario = scenario
         self._n = len(scenario.end_effector.lights)
@@ -127,6 +142,7 @@ class LightProjector(LeafSystem):
 
 def projector_source(scenario, noise_px: float, seed: int):
     """A `light_source` for build_reorientation_diagram."""
+
     def make(builder: DiagramBuilder, station, camera) -> LightProjector:
         plant = station.GetSubsystemByName("plant")
         index = int(plant.GetBodyByName("object").index())
@@ -134,4 +150,5 @@ def projector_source(scenario, noise_px: float, seed: int):
         builder.Connect(station.GetOutputPort("body_poses"), proj.GetInputPort("body_poses"))
         builder.Connect(station.GetOutputPort("plant_state"), proj.GetInputPort("plant_state"))
         return proj
+
     return make

@@ -2,6 +2,7 @@
 tessellates its Ellipsoid primitive coarsely, and the facets of that polygonal silhouette bent the
 measured contour tangents by up to ~0.9° at 640×480; facets of 1.5° bring that far below the
 tracker's noise."""
+
 import functools
 
 import numpy as np
@@ -25,9 +26,9 @@ def unit_sphere_obj(n_theta: int = 240, n_phi: int = 120) -> str:
         for j in range(n_theta):
             a, b, c, d = ring(i, j), ring(i, j + 1), ring(i + 1, j), ring(i + 1, j + 1)
             faces += [(a, c, b), (b, c, d)]
-    lines = ["v %.7f %.7f %.7f" % tuple(v) for v in V]
-    lines += ["vn %.7f %.7f %.7f" % tuple(v) for v in V]
-    lines += ["f %d//%d %d//%d %d//%d" % (a, a, b, b, c, c) for a, b, c in faces]
+    lines = ["v {:.7f} {:.7f} {:.7f}".format(*tuple(v)) for v in V]
+    lines += ["vn {:.7f} {:.7f} {:.7f}".format(*tuple(v)) for v in V]
+    lines += [f"f {a}//{a} {b}//{b} {c}//{c}" for a, b, c in faces]
     return "\n".join(lines) + "\n"
 
 
@@ -35,5 +36,6 @@ def ellipsoid_mesh(semi_axes):
     """A Drake Mesh shape: the fine unit sphere scaled to the ellipsoid's semi-axes."""
     from pydrake.common import MemoryFile
     from pydrake.geometry import InMemoryMesh, Mesh
+
     mesh = InMemoryMesh(mesh_file=MemoryFile(unit_sphere_obj(), ".obj", "unit_sphere.obj"))
     return Mesh(mesh, np.asarray(semi_axes, float))

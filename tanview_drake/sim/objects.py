@@ -11,6 +11,7 @@ renderer's geometry and the evaluation's ray casting are the same triangles.
 
 The ellipsoid object (kind `ellipsoids`) does not come through here: its ground truth is analytic.
 """
+
 from __future__ import annotations
 
 import functools
@@ -34,8 +35,10 @@ CACHE_VERSION = "3"
 MAX_SUBDIVISIONS = 3
 # Loop subdivision quadruples the faces; beyond this the renderer and ray casting get slow.
 MAX_FACES = 400_000
-PYBULLET_HINT = ("pip install 'tanview_drake[objects]' (the pybullet package; its registry here has a wheel "
-                 f"for Python 3.11 only, this is Python {sys.version_info.major}.{sys.version_info.minor}")
+PYBULLET_HINT = (
+    "pip install 'tanview_drake[objects]' (the pybullet package; its registry here has a wheel "
+    f"for Python 3.11 only, this is Python {sys.version_info.major}.{sys.version_info.minor}"
+)
 
 
 class MeshSourceError(ValueError):
@@ -61,15 +64,19 @@ def resolve_mesh(uri: str) -> Path:
     """The file a scenario's `end_effector.object.mesh` names: a path, package://PKG/PATH
     (Drake's package map) or pybullet_data://PATH (inside the installed pybullet package)."""
     from .scenario import MESH_SUFFIXES
+
     if uri.startswith("pybullet_data://"):
         try:
             import pybullet_data
         except ImportError:
-            raise MeshSourceError(f"{uri} needs the pybullet package, which is not installed: {PYBULLET_HINT}; "
-                                  "on other versions it builds from source or fails)") from None
-        path = Path(pybullet_data.getDataPath()) / uri[len("pybullet_data://"):]
+            raise MeshSourceError(
+                f"{uri} needs the pybullet package, which is not installed: {PYBULLET_HINT}; "
+                "on other versions it builds from source or fails)"
+            ) from None
+        path = Path(pybullet_data.getDataPath()) / uri[len("pybullet_data://") :]
     elif uri.startswith("package://"):
         from pydrake.multibody.parsing import PackageMap
+
         try:
             path = Path(PackageMap().ResolveUrl(uri))
         except Exception as exc:  # noqa: BLE001 -- pydrake raises RuntimeError with long text
@@ -89,15 +96,15 @@ def resolve_mesh(uri: str) -> Path:
 # Parts of the doll as fractions of the body's semi-axes (a, b, c) = body_semi_axes: capsules
 # (start, end, radius) for the neck, arms and legs. Body and head are the scenario's ellipsoids,
 # so the head's top (the default p) and the lights placed around it are those of `ellipsoids`.
-DOLL_BLEND_M = 0.008      # radius of the smooth union: fillets at the neck, shoulders and hips
-DOLL_VOXEL_M = 0.0015     # marching-cubes grid: facets well below Step 3's 15 px windows
+DOLL_BLEND_M = 0.008  # radius of the smooth union: fillets at the neck, shoulders and hips
+DOLL_VOXEL_M = 0.0015  # marching-cubes grid: facets well below Step 3's 15 px windows
 
 
 def _ellipsoid_sdf(P: np.ndarray, centre: np.ndarray, axes: np.ndarray) -> np.ndarray:
     """Approximate signed distance to an ellipsoid (exact zero set; Quilez's k0 (k0 - 1) / k1)."""
-    X = (P - centre)
+    X = P - centre
     k0 = np.linalg.norm(X / axes, axis=-1)
-    k1 = np.linalg.norm(X / axes ** 2, axis=-1)
+    k1 = np.linalg.norm(X / axes**2, axis=-1)
     return k0 * (k0 - 1.0) / np.maximum(k1, 1e-12)
 
 
@@ -119,9 +126,9 @@ def doll_parts(body_axes, head_axes, head_center_z: float) -> tuple[list, list]:
     ells = [(np.zeros(3), np.array([a, b, c])), (np.array([0.0, 0.0, head_center_z]), np.asarray(head_axes, float))]
     caps = [
         (np.array([0.0, 0.0, 0.6 * c]), np.array([0.0, 0.0, head_center_z - 0.5 * head_axes[2]]), 0.35 * b),  # neck
-        (np.array([0.7 * a, 0.0, 0.55 * c]), np.array([1.55 * a, 0.1 * b, -0.35 * c]), 0.32 * b),           # arms
+        (np.array([0.7 * a, 0.0, 0.55 * c]), np.array([1.55 * a, 0.1 * b, -0.35 * c]), 0.32 * b),  # arms
         (np.array([-0.7 * a, 0.0, 0.55 * c]), np.array([-1.55 * a, 0.1 * b, -0.35 * c]), 0.32 * b),
-        (np.array([0.4 * a, 0.0, -0.6 * c]), np.array([0.5 * a, 0.0, -1.75 * c]), 0.42 * b),             # legs
+        (np.array([0.4 * a, 0.0, -0.6 * c]), np.array([0.5 * a, 0.0, -1.75 * c]), 0.42 * b),  # legs
         (np.array([-0.4 * a, 0.0, -0.6 * c]), np.array([-0.5 * a, 0.0, -1.75 * c]), 0.42 * b),
     ]
     return ells, caps
@@ -143,8 +150,11 @@ def doll_mesh(body_axes, head_axes, head_center_z: float, voxel_m: float = DOLL_
     a closed, outward-oriented triangle mesh in O."""
     import trimesh
     from skimage.measure import marching_cubes
+
     ells, caps = doll_parts(body_axes, head_axes, head_center_z)
-    pts = [c + s * ax for c, ax in ells for s in (-1, 1)] + [p + s * r for a, b, r in caps for p in (a, b) for s in (-1, 1)]
+    pts = [c + s * ax for c, ax in ells for s in (-1, 1)] + [
+        p + s * r for a, b, r in caps for p in (a, b) for s in (-1, 1)
+    ]
     lo = np.min(pts, axis=0) - 4 * voxel_m - DOLL_BLEND_M
     hi = np.max(pts, axis=0) + 4 * voxel_m + DOLL_BLEND_M
     axes = [np.arange(lo[i], hi[i] + voxel_m, voxel_m) for i in range(3)]
@@ -158,16 +168,18 @@ def doll_mesh(body_axes, head_axes, head_center_z: float, voxel_m: float = DOLL_
     h = 1e-5
     for _ in range(4):
         f = doll_sdf(V, body_axes, head_axes, head_center_z)
-        g = np.column_stack([(doll_sdf(V + h * np.eye(3)[i], body_axes, head_axes, head_center_z) - f) / h
-                             for i in range(3)])
+        g = np.column_stack(
+            [(doll_sdf(V + h * np.eye(3)[i], body_axes, head_axes, head_center_z) - f) / h for i in range(3)]
+        )
         V = V - (f / np.maximum(np.sum(g * g, axis=1), 1e-12))[:, None] * g
     mesh = trimesh.Trimesh(V, faces, process=True)
     trimesh.repair.fix_normals(mesh)
     # Normals averaged from marching cubes' irregular triangles are off by ~0.4 deg (more at
     # slivers); the implicit surface's gradient is the exact normal, for shading and ground truth.
     f = doll_sdf(mesh.vertices, body_axes, head_axes, head_center_z)
-    g = np.column_stack([(doll_sdf(mesh.vertices + h * np.eye(3)[i], body_axes, head_axes, head_center_z) - f) / h
-                         for i in range(3)])
+    g = np.column_stack(
+        [(doll_sdf(mesh.vertices + h * np.eye(3)[i], body_axes, head_axes, head_center_z) - f) / h for i in range(3)]
+    )
     mesh.vertex_normals = g / np.linalg.norm(g, axis=1, keepdims=True)
     return mesh
 
@@ -179,6 +191,7 @@ def load_raw_mesh(path: Path) -> trimesh.Trimesh:
     """One triangle mesh from a file (all its parts), vertices merged so that subdivision and
     smoothing see a connected surface (OBJ files split vertices at texture seams)."""
     import trimesh
+
     try:
         loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # noqa: BLE001 -- trimesh raises many kinds on a bad file
@@ -197,6 +210,7 @@ def pose_matrix(scale: float, xyz, rpy_deg) -> np.ndarray:
     """4x4 map from the mesh file's coordinates to O: scale, then rotate (RollPitchYaw), then
     translate."""
     from pydrake.math import RollPitchYaw
+
     T = np.eye(4)
     T[:3, :3] = RollPitchYaw(np.deg2rad(np.asarray(rpy_deg, float))).ToRotationMatrix().matrix() * float(scale)
     T[:3, 3] = np.asarray(xyz, float)
@@ -207,6 +221,7 @@ def smooth_mesh(mesh: trimesh.Trimesh, max_edge_m: float, smoothing_iterations: 
     """Loop subdivision until the mean edge is at most max_edge_m (at most MAX_SUBDIVISIONS
     times and MAX_FACES faces), then Taubin smoothing; returns a new mesh."""
     import trimesh
+
     m = mesh.copy()
     for _ in range(MAX_SUBDIVISIONS):
         if m.edges_unique_length.mean() <= max_edge_m or 4 * len(m.faces) > MAX_FACES:
@@ -221,11 +236,23 @@ def smooth_mesh(mesh: trimesh.Trimesh, max_edge_m: float, smoothing_iterations: 
 def _source(s: Scenario) -> tuple[dict, bytes]:
     """What the smoothed mesh depends on (for the cache key) and the source file's bytes."""
     o, e = s.end_effector.object, s.end_effector
-    spec = {"version": CACHE_VERSION, "kind": o.kind, "scale": o.scale, "xyz": list(o.xyz), "rpy_deg": list(o.rpy_deg),
-            "max_edge_m": o.max_edge_m, "smoothing_iterations": o.smoothing_iterations}
+    spec = {
+        "version": CACHE_VERSION,
+        "kind": o.kind,
+        "scale": o.scale,
+        "xyz": list(o.xyz),
+        "rpy_deg": list(o.rpy_deg),
+        "max_edge_m": o.max_edge_m,
+        "smoothing_iterations": o.smoothing_iterations,
+    }
     if o.kind == "doll":
-        spec.update(body=list(e.body_semi_axes), head=list(e.head_semi_axes), head_z=e.head_center_z,
-                    blend=DOLL_BLEND_M, voxel=DOLL_VOXEL_M)
+        spec.update(
+            body=list(e.body_semi_axes),
+            head=list(e.head_semi_axes),
+            head_z=e.head_center_z,
+            blend=DOLL_BLEND_M,
+            voxel=DOLL_VOXEL_M,
+        )
         return spec, b""
     path = resolve_mesh(o.mesh)
     return spec, path.read_bytes()
@@ -264,6 +291,7 @@ def object_obj_path(s: Scenario) -> Path:
 def _load_cached(path: str) -> trimesh.Trimesh:
     import trimesh
     from trimesh.exchange.obj import load_obj
+
     with open(path) as f:
         (g,) = load_obj(f)["geometry"].values()
     # The file's vertex normals (the renderer shades with them) are the ground truth's normals
@@ -279,6 +307,7 @@ def object_mesh(s: Scenario) -> trimesh.Trimesh:
 def drake_shape(s: Scenario):
     """The Drake Mesh shape of the smoothed object (its vertices already in O, scale 1)."""
     from pydrake.geometry import Mesh
+
     return Mesh(str(object_obj_path(s)), 1.0)
 
 
@@ -293,7 +322,9 @@ def contains(s: Scenario, points_O: np.ndarray) -> np.ndarray:
     return np.asarray(object_mesh(s).contains(np.atleast_2d(np.asarray(points_O, float))), bool)
 
 
-def depth_span(s: Scenario, R_WO: np.ndarray, p_WO: np.ndarray, eye: np.ndarray, z_W: np.ndarray) -> tuple[float, float]:
+def depth_span(
+    s: Scenario, R_WO: np.ndarray, p_WO: np.ndarray, eye: np.ndarray, z_W: np.ndarray
+) -> tuple[float, float]:
     """Nearest and farthest depth along the optical axis z_W of the mesh's vertices at pose
     (R_WO, p_WO), from the camera at eye."""
     d = (object_mesh(s).vertices @ R_WO.T + p_WO - eye) @ z_W
@@ -327,6 +358,7 @@ def spatial_inertia(s: Scenario):
     """The arm's load for a mesh object: a solid ellipsoid of mass_kg with the bounding box's
     half-extents, at the box's centre (the dynamics need no more than the right size)."""
     from pydrake.multibody.tree import SpatialInertia, UnitInertia
+
     centre, half = bounding_box(s)
     G = UnitInertia.SolidEllipsoid(*half).ShiftFromCenterOfMass(-centre)
     return SpatialInertia(s.end_effector.mass_kg, centre, G)

@@ -74,18 +74,34 @@ COLOUR = Range(0.0, 1.0)
 COUNT = Range(1)
 
 
-def param(default: Any, doc: str, unit: str = "", range: Range | None = FINITE, *,
-          choices: tuple[str, ...] = (), lengths: tuple[int, ...] = (), row_length: int = 0,
-          min_rows: int = 0, also: str = "") -> Any:
+def param(
+    default: Any,
+    doc: str,
+    unit: str = "",
+    range: Range | None = FINITE,
+    *,
+    choices: tuple[str, ...] = (),
+    lengths: tuple[int, ...] = (),
+    row_length: int = 0,
+    min_rows: int = 0,
+    also: str = "",
+) -> Any:
     """A documented dataclass field. `doc` says what the field means (in the paper's terms),
     `unit` its unit ("" for a pure number or a count), `range` the interval of each number in it
     (None for text), `choices` the allowed words, `lengths` the allowed lengths of a vector,
     `row_length`/`min_rows` the shape of a list of vectors, `also` the conditions that involve
     other fields (checked by `validate` or `scenario_checks`, shown in the reference). The metadata does not change how
     pydrake's yaml_load_typed reads the field."""
-    meta = {"doc": " ".join(doc.split()), "unit": unit, "range": range, "choices": tuple(choices),
-            "lengths": tuple(lengths), "row_length": int(row_length), "min_rows": int(min_rows),
-            "also": also}
+    meta = {
+        "doc": " ".join(doc.split()),
+        "unit": unit,
+        "range": range,
+        "choices": tuple(choices),
+        "lengths": tuple(lengths),
+        "row_length": int(row_length),
+        "min_rows": int(min_rows),
+        "also": also,
+    }
     if isinstance(default, list):
         return field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
     return field(default=default, metadata=meta)
@@ -97,34 +113,79 @@ class CameraParams:
     columns aligned by hand with joint 4). It is placed from the arm's nominal pose; nothing in the
     control path reads these values."""
 
-    distance_m: float = param(3.0, """Distance of the camera's optical centre from the wrist (the
+    distance_m: float = param(
+        3.0,
+        """Distance of the camera's optical centre from the wrist (the
         origin of joint 6's frame), along joint 6's axis at the nominal pose; the camera looks back
         along that axis. Must lie between near_m and far_m, with the whole object inside the
-        clipping range at the start pose.""", "m", POSITIVE,
-        also="near_m < distance_m < far_m; the object inside the clipping range at the start pose")
-    width: int = param(640, f"""Image width. At most {MAX_IMAGE_SIDE} pixels: above that one frame's
-        colour, depth and tracker copies take several GB.""", "px", Range(1, MAX_IMAGE_SIDE))
-    height: int = param(480, f"""Image height. Pixel lengths in contour_point are given for 480
-        rows and scale with it. At most {MAX_IMAGE_SIDE} pixels, as width.""", "px",
-        Range(1, MAX_IMAGE_SIDE))
-    fov_y_deg: float = param(10.0, """Vertical field of view (the camcorder's zoom). At 10 deg the
+        clipping range at the start pose.""",
+        "m",
+        POSITIVE,
+        also="near_m < distance_m < far_m; the object inside the clipping range at the start pose",
+    )
+    width: int = param(
+        640,
+        f"""Image width. At most {MAX_IMAGE_SIDE} pixels: above that one frame's
+        colour, depth and tracker copies take several GB.""",
+        "px",
+        Range(1, MAX_IMAGE_SIDE),
+    )
+    height: int = param(
+        480,
+        f"""Image height. Pixel lengths in contour_point are given for 480
+        rows and scale with it. At most {MAX_IMAGE_SIDE} pixels, as width.""",
+        "px",
+        Range(1, MAX_IMAGE_SIDE),
+    )
+    fov_y_deg: float = param(
+        10.0,
+        """Vertical field of view (the camcorder's zoom). At 10 deg the
         object (about 0.25 m tall) fills about half the image height at 3 m, close to the weak perspective the
-        paper assumes.""", "deg", Range(0.0, 170.0, lo_open=True, hi_open=True))
-    fps: float = param(30.0, """Frame rate: images are rendered and the lights tracked at this rate
-        (the paper tracked its lights at 30 Hz).""", "Hz", POSITIVE)
-    near_m: float = param(1.0, """Near clipping distance of the renderer (depth along the optical
+        paper assumes.""",
+        "deg",
+        Range(0.0, 170.0, lo_open=True, hi_open=True),
+    )
+    fps: float = param(
+        30.0,
+        """Frame rate: images are rendered and the lights tracked at this rate
+        (the paper tracked its lights at 30 Hz).""",
+        "Hz",
+        POSITIVE,
+    )
+    near_m: float = param(
+        1.0,
+        """Near clipping distance of the renderer (depth along the optical
         axis). The depth image starts 1 cm beyond it. Must be nearer than every point of the
-        object at the start pose.""", "m", POSITIVE, also="< far_m - 0.02")
-    far_m: float = param(6.0, """Far clipping distance of the renderer; more than 0.02 m beyond
+        object at the start pose.""",
+        "m",
+        POSITIVE,
+        also="< far_m - 0.02",
+    )
+    far_m: float = param(
+        6.0,
+        """Far clipping distance of the renderer; more than 0.02 m beyond
         near_m (the depth image ends 1 cm before it) and farther than every point of the object at
-        the start pose: beyond it nothing is rendered and the image is black.""", "m", POSITIVE,
-        also="> near_m + 0.02")
-    light_intensity: float = param(3.0, """Intensity of the renderer's point light at the camera
+        the start pose: beyond it nothing is rendered and the image is black.""",
+        "m",
+        POSITIVE,
+        also="> near_m + 0.02",
+    )
+    light_intensity: float = param(
+        3.0,
+        """Intensity of the renderer's point light at the camera
         (RenderEngineVtk's LightParameter.intensity, 1 = nominal): it makes the white light spheres
-        bright, even blobs on the black background.""", "", POSITIVE)
-    roll_deg: float = param(0.0, """Extra roll of the camera about its optical ray. 0 puts the
+        bright, even blobs on the black background.""",
+        "",
+        POSITIVE,
+    )
+    roll_deg: float = param(
+        0.0,
+        """Extra roll of the camera about its optical ray. 0 puts the
         image columns along the projection of joint 4's axis, as the paper's set-up requires; other
-        values break that alignment on purpose.""", "deg", Range(-180.0, 180.0))
+        values break that alignment on purpose.""",
+        "deg",
+        Range(-180.0, 180.0),
+    )
 
 
 OBJECT_KINDS = ("ellipsoids", "mesh", "doll")
@@ -139,29 +200,64 @@ class ObjectParams:
     silhouette is smooth enough for Step 3; the camera, Meshcat and the ground truth all use that
     same smoothed mesh (`sim/objects.py`). The lights stay `end_effector.lights`, in O."""
 
-    kind: str = param("ellipsoids", """ellipsoids: body and head from body_semi_axes, head_semi_axes,
+    kind: str = param(
+        "ellipsoids",
+        """ellipsoids: body and head from body_semi_axes, head_semi_axes,
         head_center_z, with the reference rod (the paper's Figure 4 set-up). mesh: the triangle
         mesh in `mesh`. doll: the project's own doll-like figure (head, neck, body, arms, legs: a
         smooth union of ellipsoids and capsules whose body and head are those of ellipsoids),
-        which needs no file. mesh and doll have no reference rod.""", "", None,
-        choices=OBJECT_KINDS)
-    mesh: str = param("", """The mesh file when kind is mesh: a path (.obj, .stl or .ply; relative
+        which needs no file. mesh and doll have no reference rod.""",
+        "",
+        None,
+        choices=OBJECT_KINDS,
+    )
+    mesh: str = param(
+        "",
+        """The mesh file when kind is mesh: a path (.obj, .stl or .ply; relative
         to the working directory), a package:// URI (Drake's package map) or
         pybullet_data://NAME (a mesh shipped in the pybullet package: pip install
-        'tanview_drake[objects]'). Ignored for the other kinds.""", "path", None,
-        also="required, an existing .obj/.stl/.ply, when kind is mesh")
-    scale: float = param(1.0, """Scale from the mesh file's units to metres (the doll is
-        built in metres: 1 keeps its height of about 0.31 m).""", "", POSITIVE)
-    xyz: list[float] = param([0.0, 0.0, 0.0], """Position of the mesh file's origin in O (after
-        scaling), so that O's origin can sit inside the object.""", "m", lengths=(3,))
-    rpy_deg: list[float] = param([0.0, 0.0, 0.0], """Orientation of the mesh file's axes in O: roll,
-        pitch, yaw (as mount_rpy_deg).""", "deg", Range(-360.0, 360.0), lengths=(3,))
-    max_edge_m: float = param(0.003, """Loop subdivision is repeated (at most 3 times) until the
+        'tanview_drake[objects]'). Ignored for the other kinds.""",
+        "path",
+        None,
+        also="required, an existing .obj/.stl/.ply, when kind is mesh",
+    )
+    scale: float = param(
+        1.0,
+        """Scale from the mesh file's units to metres (the doll is
+        built in metres: 1 keeps its height of about 0.31 m).""",
+        "",
+        POSITIVE,
+    )
+    xyz: list[float] = param(
+        [0.0, 0.0, 0.0],
+        """Position of the mesh file's origin in O (after
+        scaling), so that O's origin can sit inside the object.""",
+        "m",
+        lengths=(3,),
+    )
+    rpy_deg: list[float] = param(
+        [0.0, 0.0, 0.0],
+        """Orientation of the mesh file's axes in O: roll,
+        pitch, yaw (as mount_rpy_deg).""",
+        "deg",
+        Range(-360.0, 360.0),
+        lengths=(3,),
+    )
+    max_edge_m: float = param(
+        0.003,
+        """Loop subdivision is repeated (at most 3 times) until the
         mesh's mean edge is at most this long: facets of a coarse mesh would bend the measured
-        contour tangents. Mesh files only: the doll is built on its exact surface.""", "m", POSITIVE)
-    smoothing_iterations: int = param(10, """Iterations of Taubin smoothing (a Laplacian filter that
-        keeps the volume) after subdivision; 0 keeps the subdivided surface. Mesh files only.""", "",
-        Range(0, 500))
+        contour tangents. Mesh files only: the doll is built on its exact surface.""",
+        "m",
+        POSITIVE,
+    )
+    smoothing_iterations: int = param(
+        10,
+        """Iterations of Taubin smoothing (a Laplacian filter that
+        keeps the volume) after subdivision; 0 keeps the subdivided surface. Mesh files only.""",
+        "",
+        Range(0, 500),
+    )
 
 
 @dataclass
@@ -171,43 +267,90 @@ class EndEffectorParams:
     thin reference rod above the head, and the lights (Step 1's p_1 ... p_n). Object frame O:
     origin at the body centre, +z from body to head, +x along the rod."""
 
-    body_semi_axes: list[float] = param([0.05, 0.04, 0.08], """Semi-axes (x, y, z) of the body
-        ellipsoid, centred at O's origin with its axes along O's.""", "m", POSITIVE, lengths=(3,))
-    head_semi_axes: list[float] = param([0.045, 0.035, 0.04], """Semi-axes (x, y, z) of the head
+    body_semi_axes: list[float] = param(
+        [0.05, 0.04, 0.08],
+        """Semi-axes (x, y, z) of the body
+        ellipsoid, centred at O's origin with its axes along O's.""",
+        "m",
+        POSITIVE,
+        lengths=(3,),
+    )
+    head_semi_axes: list[float] = param(
+        [0.045, 0.035, 0.04],
+        """Semi-axes (x, y, z) of the head
         ellipsoid, centred at (0, 0, head_center_z). Distinct x and y give distinct principal
-        curvatures at the top of the head.""", "m", POSITIVE, lengths=(3,))
+        curvatures at the top of the head.""",
+        "m",
+        POSITIVE,
+        lengths=(3,),
+    )
     head_center_z: float = param(0.115, "Height of the head's centre above the body's centre, along O's z.", "m")
-    object_rgba: list[float] = param([0.45, 0.22, 0.07, 1.0], """Colour of body and head (red, green,
-        blue, alpha, each 0-1). Step 3 segments the silhouette by this colour.""", "", COLOUR,
-        lengths=(4,))
-    rod_rgba: list[float] = param([0.1, 0.35, 0.1, 1.0], """Colour of the reference rod (each 0-1):
+    object_rgba: list[float] = param(
+        [0.45, 0.22, 0.07, 1.0],
+        """Colour of body and head (red, green,
+        blue, alpha, each 0-1). Step 3 segments the silhouette by this colour.""",
+        "",
+        COLOUR,
+        lengths=(4,),
+    )
+    rod_rgba: list[float] = param(
+        [0.1, 0.35, 0.1, 1.0],
+        """Colour of the reference rod (each 0-1):
         segmented to measure the rod's image angle (Figure 4(d)) and kept out of the
-        silhouette.""", "", COLOUR, lengths=(4,))
+        silhouette.""",
+        "",
+        COLOUR,
+        lengths=(4,),
+    )
     rod_length: float = param(0.16, "Length of the reference rod (along O's x).", "m", POSITIVE)
     rod_radius: float = param(0.0025, "Radius of the reference rod.", "m", POSITIVE)
-    rod_height: float = param(0.03, """Height of the rod's axis above the top of the head. The rod is
+    rod_height: float = param(
+        0.03,
+        """Height of the rod's axis above the top of the head. The rod is
         parallel to T_p(S) at the top of the head, so its image angle shows how far that plane is
-        from an image row; a 3-D marker for evaluation, never read by the strategy.""", "m",
-        NON_NEGATIVE)
-    light_radius: float = param(0.01, """Radius of each light's white sphere (about 9 px in
-        radius in the image at 3 m, 10 deg, 640x480). Lights closer than two radii merge into one blob.""", "m",
-        POSITIVE, also="lights at least 2 light_radius apart")
-    lights: list[list[float]] = param([
-        [0.11, -0.02, 0.155], [-0.11, 0.06, 0.175], [0.04, -0.14, 0.225],
-        [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]], """Centres of the lights in O, one [x, y, z]
+        from an image row; a 3-D marker for evaluation, never read by the strategy.""",
+        "m",
+        NON_NEGATIVE,
+    )
+    light_radius: float = param(
+        0.01,
+        """Radius of each light's white sphere (about 9 px in
+        radius in the image at 3 m, 10 deg, 640x480). Lights closer than two radii merge into one blob.""",
+        "m",
+        POSITIVE,
+        also="lights at least 2 light_radius apart",
+    )
+    lights: list[list[float]] = param(
+        [[0.11, -0.02, 0.155], [-0.11, 0.06, 0.175], [0.04, -0.14, 0.225], [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]],
+        """Centres of the lights in O, one [x, y, z]
         per light: the tracked points of Step 1. At least 4 and not coplanar (the affine frame of
         Step 2 needs four non-coplanar points, Property 2), at least 2 light_radius apart, outside
-        body and head, and at least 4 of them visible at the start pose.""", "m", FINITE,
-        row_length=3, min_rows=4, also="not coplanar; at least 2 light_radius apart; outside body "
-        "and head; at least 4 visible at the start pose")
-    mount_xyz: list[float] = param([0.0, 0.0, 0.15], "Position of O's origin in the flange frame (joint 6's DH frame).",
-                                   "m", lengths=(3,))
-    mount_rpy_deg: list[float] = param([0.0, 0.0, 0.0], """Orientation of O in the flange frame:
-        roll, pitch, yaw (Drake's RollPitchYaw: about the fixed x, then y, then z axis).""", "deg",
-        Range(-360.0, 360.0), lengths=(3,))
-    mass_kg: float = param(0.3, """Mass of the object, for the arm's dynamics (inertia of a solid
+        body and head, and at least 4 of them visible at the start pose.""",
+        "m",
+        FINITE,
+        row_length=3,
+        min_rows=4,
+        also="not coplanar; at least 2 light_radius apart; outside body and head; at least 4 visible at the start pose",
+    )
+    mount_xyz: list[float] = param(
+        [0.0, 0.0, 0.15], "Position of O's origin in the flange frame (joint 6's DH frame).", "m", lengths=(3,)
+    )
+    mount_rpy_deg: list[float] = param(
+        [0.0, 0.0, 0.0],
+        """Orientation of O in the flange frame:
+        roll, pitch, yaw (Drake's RollPitchYaw: about the fixed x, then y, then z axis).""",
+        "deg",
+        Range(-360.0, 360.0),
+        lengths=(3,),
+    )
+    mass_kg: float = param(
+        0.3,
+        """Mass of the object, for the arm's dynamics (inertia of a solid
         ellipsoid with the body's semi-axes; for a mesh or the doll, with its bounding box's
-        half-extents, at the box's centre).""", "kg", POSITIVE)
+        half-extents, at the box's centre).""",
+        "kg",
+        POSITIVE,
+    )
     object: ObjectParams = field(default_factory=ObjectParams)
 
 
@@ -216,27 +359,53 @@ class ContourPointParams:
     """Step 3: which point p of the occluding contour is re-oriented, and how its contour tangent
     [u v] is measured in the initial image (T_p(S) = span(Xi(t0), u R(t0) + v C(t0)))."""
 
-    mode: str = param("head_top", """How p is chosen. head_top: the silhouette point farthest along
+    mode: str = param(
+        "head_top",
+        """How p is chosen. head_top: the silhouette point farthest along
         the silhouette's principal axis, upwards (the paper's "top of the head", Figure 4(c)).
         uppermost: the literal topmost silhouette point (smallest image row); its tangent is always
         horizontal, so T_p(S) already projects to a row before any motion. image_point: point_px
         snapped to the nearest point of the silhouette. tangent_angle: the smooth contour point
         whose tangent is closest to tangent_angle_deg. image_line: no contour at all: the plane
         whose image is the line through point_px at tangent_angle_deg (§1: any plane whose
-        intersection with the image is known).""", "", None, choices=CONTOUR_POINT_MODES)
-    point_px: list[float] = param([], """Image point [x, y] (x = column, y = row, from the centre of
+        intersection with the image is known).""",
+        "",
+        None,
+        choices=CONTOUR_POINT_MODES,
+    )
+    point_px: list[float] = param(
+        [],
+        """Image point [x, y] (x = column, y = row, from the centre of
         the top-left pixel). Required for image_point and image_line, ignored (may be empty)
-        otherwise; must lie inside the image: 0 <= x <= width - 1, 0 <= y <= height - 1.""", "px",
-        lengths=(0, 2), also="2 entries, inside the image, for image_point and image_line")
-    tangent_angle_deg: float = param(0.0, """Angle against the image rows of the wanted tangent
+        otherwise; must lie inside the image: 0 <= x <= width - 1, 0 <= y <= height - 1.""",
+        "px",
+        lengths=(0, 2),
+        also="2 entries, inside the image, for image_point and image_line",
+    )
+    tangent_angle_deg: float = param(
+        0.0,
+        """Angle against the image rows of the wanted tangent
         (tangent_angle) or of the line (image_line); positive turns down-right (image y points
-        down); compared modulo 180 deg.""", "deg", Range(-180.0, 180.0))
-    half_window_px: float = param(15.0, """Half-length of the contour arc that checks the contour is
+        down); compared modulo 180 deg.""",
+        "deg",
+        Range(-180.0, 180.0),
+    )
+    half_window_px: float = param(
+        15.0,
+        """Half-length of the contour arc that checks the contour is
         smooth at p and refines p (local polynomial fit). Given for 480 image rows; scaled by
-        height / 480.""", "px", POSITIVE)
-    conic_half_arc_px: float = param(45.0, """Half-length of the contour arc fitted by a conic, which
+        height / 480.""",
+        "px",
+        POSITIVE,
+    )
+    conic_half_arc_px: float = param(
+        45.0,
+        """Half-length of the contour arc fitted by a conic, which
         gives the tangent [u v] and the curvature at p. Given for 480 image rows; scaled by
-        height / 480.""", "px", POSITIVE)
+        height / 480.""",
+        "px",
+        POSITIVE,
+    )
 
 
 @dataclass
@@ -244,30 +413,69 @@ class ControllerParams:
     """Steps 4-7: the adaptive (Broyden) Jacobian controller of joints 5 and 6 (the paper's ref.
     [20]) and its stopping rule. It sees only the control vector and its own joint commands."""
 
-    period_s: float = param(1.0, """Control period: one Jacobian update and one new command for
-        joints 5 and 6 per period (the paper's adaptive loop ran at about 1 Hz).""", "s", POSITIVE)
-    residual: str = param("signed", """What the controller drives to zero. signed: the signed
+    period_s: float = param(
+        1.0,
+        """Control period: one Jacobian update and one new command for
+        joints 5 and 6 per period (the paper's adaptive loop ran at about 1 Hz).""",
+        "s",
+        POSITIVE,
+    )
+    residual: str = param(
+        "signed",
+        """What the controller drives to zero. signed: the signed
         residuals s_i = lambda_i / sqrt(kappa_i^2 + lambda_i^2), with C_i = s_i^2: the same zero
         set as Theorem 1 but a regular root, so the Broyden steps do not stall near the goal.
-        paper: Theorem 1's C_1, C_2 (Eq. 3) themselves, as the paper did.""", "", None,
-        choices=RESIDUALS)
-    probe_deg: float = param(broyden.PROBE_STEP_DEG, """Size of the exploratory move of each of joints 5 and 6 that
+        paper: Theorem 1's C_1, C_2 (Eq. 3) themselves, as the paper did.""",
+        "",
+        None,
+        choices=RESIDUALS,
+    )
+    probe_deg: float = param(
+        broyden.PROBE_STEP_DEG,
+        """Size of the exploratory move of each of joints 5 and 6 that
         gives the initial Jacobian by finite differences (no prior estimate, Lemma 1); doubled, up
-        to max_step_deg, while that Jacobian is ill-conditioned.""", "deg", POSITIVE,
-        also="<= max_step_deg")
-    max_step_deg: float = param(broyden.MAX_STEP_DEG, """Largest joint move per control period (norm over joints 5
-        and 6); longer Newton steps are shortened to it.""", "deg", Range(0.0, 90.0, lo_open=True))
-    min_update_deg: float = param(broyden.MIN_UPDATE_STEP_DEG, """Moves shorter than this do not update the Broyden
-        Jacobian: they mostly measure tracking noise.""", "deg", NON_NEGATIVE)
-    max_condition: float = param(broyden.MAX_CONDITION, """Largest accepted condition number of the 2x2 Jacobian
-        estimate; an update beyond it is rejected and the last good Jacobian kept.""", "",
-        Range(1.0, None, lo_open=True))
-    tolerance: float = param(2e-3, """Convergence threshold (Step 7) on |s| (residual: signed) or
+        to max_step_deg, while that Jacobian is ill-conditioned.""",
+        "deg",
+        POSITIVE,
+        also="<= max_step_deg",
+    )
+    max_step_deg: float = param(
+        broyden.MAX_STEP_DEG,
+        """Largest joint move per control period (norm over joints 5
+        and 6); longer Newton steps are shortened to it.""",
+        "deg",
+        Range(0.0, 90.0, lo_open=True),
+    )
+    min_update_deg: float = param(
+        broyden.MIN_UPDATE_STEP_DEG,
+        """Moves shorter than this do not update the Broyden
+        Jacobian: they mostly measure tracking noise.""",
+        "deg",
+        NON_NEGATIVE,
+    )
+    max_condition: float = param(
+        broyden.MAX_CONDITION,
+        """Largest accepted condition number of the 2x2 Jacobian
+        estimate; an update beyond it is rejected and the last good Jacobian kept.""",
+        "",
+        Range(1.0, None, lo_open=True),
+    )
+    tolerance: float = param(
+        2e-3,
+        """Convergence threshold (Step 7) on |s| (residual: signed) or
         on sqrt(|C|) (residual: paper): a pure number, the sine of an angle measured in the affine
-        frame, so at most 1.""", "", Range(0.0, 1.0, lo_open=True))
+        frame, so at most 1.""",
+        "",
+        Range(0.0, 1.0, lo_open=True),
+    )
     consecutive: int = param(2, "Consecutive control updates below tolerance that count as converged.", "", COUNT)
-    max_updates: int = param(30, """Budget of control updates, probes included; a run not converged
-        within it ends failed.""", "", COUNT)
+    max_updates: int = param(
+        30,
+        """Budget of control updates, probes included; a run not converged
+        within it ends failed.""",
+        "",
+        COUNT,
+    )
 
 
 @dataclass
@@ -275,24 +483,47 @@ class StrategyParams:
     """Steps 2 and 8 of the Object Re-Orientation Strategy, and how joint commands become
     motion."""
 
-    sweep_amplitude_deg: float = param(20.0, """Step 2: joint 4 (the paper's z_1) turns by + and -
+    sweep_amplitude_deg: float = param(
+        20.0,
+        """Step 2: joint 4 (the paper's z_1) turns by + and -
         this amplitude while the lights are tracked; the factorisation of all those frames gives
-        the affine frame. The sweep must stay inside joint 4's limits.""", "deg",
-        Range(0.0, 180.0, lo_open=True), also="start joint 4 +/- it within joint 4's limits")
+        the affine frame. The sweep must stay inside joint 4's limits.""",
+        "deg",
+        Range(0.0, 180.0, lo_open=True),
+        also="start joint 4 +/- it within joint 4's limits",
+    )
     sweep_duration_s: float = param(3.0, "Step 2: duration of the whole sweep (to +a, to -a, back).", "s", POSITIVE)
-    settle_s: float = param(0.5, """Wait after a move before measuring: after the start move, after
+    settle_s: float = param(
+        0.5,
+        """Wait after a move before measuring: after the start move, after
         the Step-2 sweep and after Step 8's final move (the arm and the tracker lag the
-        command).""", "s", POSITIVE)
-    step8_range_deg: float = param(40.0, """Step 8: joint 4 is swept by +/- this range around its
+        command).""",
+        "s",
+        POSITIVE,
+    )
+    step8_range_deg: float = param(
+        40.0,
+        """Step 8: joint 4 is swept by +/- this range around its
         value at convergence, looking for the minimum of the 2-D Procrustes residual between the
         current and the initial light projections (same view up to an image rotation and
-        translation). Clipped by joint 4's limits.""", "deg", Range(0.0, 180.0, lo_open=True))
-    step8_speed_deg_s: float = param(20.0, """Step 8's joint-4 speed: the coarse sweep runs at 3x it,
-        the two fine sweeps (up and down around the coarse minimum) at half of it.""", "deg/s",
-        POSITIVE)
-    move_fraction: float = param(0.6, """Fraction of each control period spent moving smoothly to the
+        translation). Clipped by joint 4's limits.""",
+        "deg",
+        Range(0.0, 180.0, lo_open=True),
+    )
+    step8_speed_deg_s: float = param(
+        20.0,
+        """Step 8's joint-4 speed: the coarse sweep runs at 3x it,
+        the two fine sweeps (up and down around the coarse minimum) at half of it.""",
+        "deg/s",
+        POSITIVE,
+    )
+    move_fraction: float = param(
+        0.6,
+        """Fraction of each control period spent moving smoothly to the
         new command; the rest lets the arm settle before the control vector is sampled again.""",
-        "", Range(0.0, 1.0, lo_open=True))
+        "",
+        Range(0.0, 1.0, lo_open=True),
+    )
 
 
 @dataclass
@@ -300,35 +531,70 @@ class Scenario:
     """One run's whole set-up: the arm's poses, the camera, the object and its lights, Step 3's
     contour point, the controller, the strategy, the camera noise and the simulation."""
 
-    seed: int = param(0, """Seed of every random draw: the camera's intensity noise (drawn from the
+    seed: int = param(
+        0,
+        """Seed of every random draw: the camera's intensity noise (drawn from the
         seed and the frame time) and the accuracy experiment's start poses. Same seed, same
-        run.""", "", Range(0, 2**32 - 1))
-    nominal_joints_deg: list[float] = param([0.0, 90.0, -90.0, 0.0, 90.0, 0.0], """Joint angles 1-6 of
+        run.""",
+        "",
+        Range(0, 2**32 - 1),
+    )
+    nominal_joints_deg: list[float] = param(
+        [0.0, 90.0, -90.0, 0.0, 90.0, 0.0],
+        """Joint angles 1-6 of
         the pose the camera is aligned at (paper §5): it looks along joint 6's axis, image columns
         along joint 4's axis; the 90 deg bend of joint 5 puts joint 6 on the optical ray. Changing
         it moves the camera, not the start of the run. Within the PUMA 560's joint limits.""",
-        "deg", lengths=(6,), also=f"within the joint limits {_LIMITS}")
-    initial_joints_deg: list[float] = param([], """Joint angles 1-6 every run starts from (the
+        "deg",
+        lengths=(6,),
+        also=f"within the joint limits {_LIMITS}",
+    )
+    initial_joints_deg: list[float] = param(
+        [],
+        """Joint angles 1-6 every run starts from (the
         initial view of Step 1, Figure 4(c)); empty means nominal_joints_deg, the camera already
         aligned (Figure 4(a,b)). The packaged default starts joint 5 at 75 deg, 15 deg off the
-        alignment. Within the joint limits.""", "deg", lengths=(0, 6),
-        also="within the joint limits, as nominal_joints_deg")
+        alignment. Within the joint limits.""",
+        "deg",
+        lengths=(0, 6),
+        also="within the joint limits, as nominal_joints_deg",
+    )
     camera: CameraParams = field(default_factory=CameraParams)
     end_effector: EndEffectorParams = field(default_factory=EndEffectorParams)
     contour_point: ContourPointParams = field(default_factory=ContourPointParams)
     controller: ControllerParams = field(default_factory=ControllerParams)
     strategy: StrategyParams = field(default_factory=StrategyParams)
-    image_noise_std: float = param(0.0, """Standard deviation of the zero-mean Gaussian intensity
+    image_noise_std: float = param(
+        0.0,
+        """Standard deviation of the zero-mean Gaussian intensity
         noise added to every rendered frame before the strategy reads it (the tracker and Step 3), in
         grey levels of the 8-bit image (0-255 scale). 0: noiseless images.""",
-        "grey levels (0-255)", Range(0.0, 255.0))
-    plant_time_step: float = param(0.002, """Time step of the arm's discrete MultibodyPlant; at most
-        one camera frame (1 / camera.fps).""", "s", POSITIVE, also="<= 1 / camera.fps")
-    kp: float = param(400.0, """Proportional gain of the arm's own joint controller (inverse
+        "grey levels (0-255)",
+        Range(0.0, 255.0),
+    )
+    plant_time_step: float = param(
+        0.002,
+        """Time step of the arm's discrete MultibodyPlant; at most
+        one camera frame (1 / camera.fps).""",
+        "s",
+        POSITIVE,
+        also="<= 1 / camera.fps",
+    )
+    kp: float = param(
+        400.0,
+        """Proportional gain of the arm's own joint controller (inverse
         dynamics, the same on every joint): the low-level position servo under the strategy's
-        commands (the paper's RCCL), not the visual servo.""", "1/s^2", POSITIVE)
-    kd: float = param(40.0, """Derivative gain of that joint controller; kd = 2 sqrt(kp) is critical
-        damping.""", "1/s", POSITIVE)
+        commands (the paper's RCCL), not the visual servo.""",
+        "1/s^2",
+        POSITIVE,
+    )
+    kd: float = param(
+        40.0,
+        """Derivative gain of that joint controller; kd = 2 sqrt(kp) is critical
+        damping.""",
+        "1/s",
+        POSITIVE,
+    )
 
     def initial_q(self) -> np.ndarray:
         """The start pose (rad): `initial_joints_deg`, or the nominal pose when it is empty."""
@@ -394,22 +660,30 @@ def validate(s: Scenario) -> Scenario:
     Needs no geometry; `scenario_checks.check_scenario` adds the checks that do."""
     c = s.camera
     if not (1 <= c.width <= MAX_IMAGE_SIDE and 1 <= c.height <= MAX_IMAGE_SIDE):
-        raise ScenarioError(f"camera resolution (camera.width x camera.height) must be positive and at most "
-                            f"{MAX_IMAGE_SIDE} per side, got {c.width}x{c.height}")
+        raise ScenarioError(
+            f"camera resolution (camera.width x camera.height) must be positive and at most "
+            f"{MAX_IMAGE_SIDE} per side, got {c.width}x{c.height}"
+        )
     lights = s.end_effector.lights
     if len(lights) < 4:
         raise ScenarioError(f"need at least 4 lights for an affine frame (end_effector.lights), got {len(lights)}")
     _check_fields(s)
 
     if c.far_m <= c.near_m + 0.02:
-        raise ScenarioError(f"camera.far_m ({c.far_m:g} m) must exceed camera.near_m ({c.near_m:g} m) by more "
-                            "than 0.02 m (the depth image spans 1 cm inside each end)")
+        raise ScenarioError(
+            f"camera.far_m ({c.far_m:g} m) must exceed camera.near_m ({c.near_m:g} m) by more "
+            "than 0.02 m (the depth image spans 1 cm inside each end)"
+        )
     if not c.near_m < c.distance_m < c.far_m:
-        raise ScenarioError(f"camera.distance_m ({c.distance_m:g} m) must lie inside the clipping range "
-                            f"camera.near_m .. camera.far_m ({c.near_m:g} .. {c.far_m:g} m)")
+        raise ScenarioError(
+            f"camera.distance_m ({c.distance_m:g} m) must lie inside the clipping range "
+            f"camera.near_m .. camera.far_m ({c.near_m:g} .. {c.far_m:g} m)"
+        )
     if s.plant_time_step > 1.0 / c.fps:
-        raise ScenarioError(f"plant_time_step ({s.plant_time_step:g} s) must not exceed one camera frame "
-                            f"(1 / camera.fps = {1.0 / c.fps:g} s)")
+        raise ScenarioError(
+            f"plant_time_step ({s.plant_time_step:g} s) must not exceed one camera frame "
+            f"(1 / camera.fps = {1.0 / c.fps:g} s)"
+        )
     for name in ("nominal_joints_deg", "initial_joints_deg"):
         q = getattr(s, name)
         if not q:
@@ -421,16 +695,20 @@ def validate(s: Scenario) -> Scenario:
             raise ScenarioError(f"{name}: joint {j + 1} = {q[j]} deg is outside its limits [{lo:g}, {hi:g}] deg")
     ctl = s.controller
     if ctl.probe_deg > ctl.max_step_deg:
-        raise ScenarioError(f"controller.probe_deg ({ctl.probe_deg:g} deg) must not exceed controller.max_step_deg "
-                            f"({ctl.max_step_deg:g} deg)")
+        raise ScenarioError(
+            f"controller.probe_deg ({ctl.probe_deg:g} deg) must not exceed controller.max_step_deg "
+            f"({ctl.max_step_deg:g} deg)"
+        )
     cp = s.contour_point
     if cp.mode in ("image_point", "image_line"):
         if len(cp.point_px) != 2:
             raise ScenarioError(f"contour_point.point_px must be [x, y] when mode is {cp.mode}")
         x, y = cp.point_px
         if not (0 <= x <= c.width - 1 and 0 <= y <= c.height - 1):
-            raise ScenarioError(f"contour_point.point_px ({x:g}, {y:g}) is outside the {c.width}x{c.height} image "
-                                f"(0 <= x <= {c.width - 1}, 0 <= y <= {c.height - 1})")
+            raise ScenarioError(
+                f"contour_point.point_px ({x:g}, {y:g}) is outside the {c.width}x{c.height} image "
+                f"(0 <= x <= {c.width - 1}, 0 <= y <= {c.height - 1})"
+            )
     _check_object(s.end_effector.object)
     return s
 
@@ -440,6 +718,7 @@ def _check_object(o: ObjectParams) -> None:
     if o.kind != "mesh":
         return
     from .objects import MeshSourceError, resolve_mesh
+
     if not o.mesh:
         raise ScenarioError("end_effector.object.mesh must name a mesh file when end_effector.object.kind is mesh")
     try:
@@ -455,7 +734,9 @@ def _check_types(value: Any, schema: Any, path: str) -> None:
     """Name the offending key: yaml_load_typed's own errors ("invalid literal for int()") do not."""
     if dataclasses.is_dataclass(schema):
         if not isinstance(value, dict):
-            raise ScenarioError(f"{path or 'the scenario (its YAML root)'} must be a mapping of keys, got {_fmt(value)}")
+            raise ScenarioError(
+                f"{path or 'the scenario (its YAML root)'} must be a mapping of keys, got {_fmt(value)}"
+            )
         hints = typing.get_type_hints(schema)
         for key, v in value.items():
             where = f"{path}.{key}" if path else str(key)
@@ -472,9 +753,12 @@ def _check_types(value: Any, schema: Any, path: str) -> None:
             if item is not None:
                 _check_types(v, item, f"{path}[{i}]")
         return
-    ok = {int: lambda v: isinstance(v, int) and not isinstance(v, bool),
-          float: lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
-          str: lambda v: isinstance(v, str), bool: lambda v: isinstance(v, bool)}.get(schema)
+    ok = {
+        int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+        float: lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+        str: lambda v: isinstance(v, str),
+        bool: lambda v: isinstance(v, bool),
+    }.get(schema)
     if ok is not None and not ok(value):
         raise ScenarioError(f"{path} must be {schema.__name__}, got {_fmt(value)}")
 
@@ -500,8 +784,9 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ScenarioError(f"bad scenario {where}: not valid YAML{at}: "
-                            f"{getattr(exc, 'problem', None) or 'parse error'}") from None
+        raise ScenarioError(
+            f"bad scenario {where}: not valid YAML{at}: {getattr(exc, 'problem', None) or 'parse error'}"
+        ) from None
     if raw is not None:
         _check_types(raw, Scenario, "")
     try:
@@ -527,6 +812,7 @@ def with_overrides(s: Scenario, **changes: Any) -> Scenario:
 def dump_scenario(s: Scenario) -> str:
     """Every key of `s` as YAML (pydrake's yaml_dump_typed), loadable again by `load_scenario`."""
     from pydrake.common.yaml import yaml_dump_typed
+
     return yaml_dump_typed(s)
 
 
@@ -537,12 +823,12 @@ def dump_scenario(s: Scenario) -> str:
 class FieldDoc:
     """One leaf key of the scenario, as the reference shows it."""
 
-    key: str            # dotted path, e.g. camera.distance_m
-    type: str           # int, float, str, list[float], list[list[float]]
+    key: str  # dotted path, e.g. camera.distance_m
+    type: str  # int, float, str, list[float], list[list[float]]
     doc: str
     unit: str
-    allowed: str        # range, choices or shape, in words
-    default: Any        # the packaged default scenario's value
+    allowed: str  # range, choices or shape, in words
+    default: Any  # the packaged default scenario's value
 
 
 def _type_name(t: Any) -> str:
@@ -582,8 +868,7 @@ def scenario_fields(schema: type = Scenario, default: Any = None, prefix: str = 
             out += scenario_fields(hints[f.name], value, key + ".")
             continue
         m = f.metadata
-        out.append(FieldDoc(key, _type_name(hints[f.name]), m.get("doc", ""), m.get("unit", ""),
-                            _allowed(m), value))
+        out.append(FieldDoc(key, _type_name(hints[f.name]), m.get("doc", ""), m.get("unit", ""), _allowed(m), value))
     return out
 
 
@@ -602,8 +887,9 @@ Every number must be finite and in its range; a value that is not is refused bef
 built, with one line naming the key (exit 2)."""
 
 
-_GENERATED_BY = ("<!-- Generated by `tanview scenario --describe --markdown > docs/scenario.md` "
-                 "(make docs); do not edit. -->")
+_GENERATED_BY = (
+    "<!-- Generated by `tanview scenario --describe --markdown > docs/scenario.md` (make docs); do not edit. -->"
+)
 
 
 def describe_scenario(markdown: bool = False) -> str:
@@ -619,12 +905,18 @@ def describe_scenario(markdown: bool = False) -> str:
     else:
         lines += ["Scenario reference", "", _REFERENCE_INTRO]
     for group, fields in groups.items():
-        title = "top level" if not group else group
+        title = group if group else "top level"
         intro = " ".join((Scenario.__doc__ if not group else hints[group].__doc__ or "").split())
         lines.append("")
         if markdown:
-            lines += [f"## {'`' + group + '`' if group else 'Top-level keys'}", "", intro, "",
-                      "| key | unit | allowed | default | meaning |", "|---|---|---|---|---|"]
+            lines += [
+                f"## {'`' + group + '`' if group else 'Top-level keys'}",
+                "",
+                intro,
+                "",
+                "| key | unit | allowed | default | meaning |",
+                "|---|---|---|---|---|",
+            ]
             for fd in fields:
                 cells = [f"`{fd.key}`", fd.unit or "-", fd.allowed, f"`{_yaml_value(fd.default)}`", fd.doc]
                 lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
@@ -632,8 +924,10 @@ def describe_scenario(markdown: bool = False) -> str:
             lines += [f"[{title}]", *textwrap.wrap(intro, 96)]
             for fd in fields:
                 unit = f", {fd.unit}" if fd.unit else ""
-                lines += ["", f"  {fd.key} = {_yaml_value(fd.default)}   ({fd.type}{unit})",
-                          *textwrap.wrap(f"allowed: {fd.allowed}", 96, initial_indent=" " * 6,
-                                         subsequent_indent=" " * 15),
-                          *textwrap.wrap(fd.doc, 96, initial_indent=" " * 6, subsequent_indent=" " * 6)]
+                lines += [
+                    "",
+                    f"  {fd.key} = {_yaml_value(fd.default)}   ({fd.type}{unit})",
+                    *textwrap.wrap(f"allowed: {fd.allowed}", 96, initial_indent=" " * 6, subsequent_indent=" " * 15),
+                    *textwrap.wrap(fd.doc, 96, initial_indent=" " * 6, subsequent_indent=" " * 6),
+                ]
     return "\n".join(lines) + "\n"

@@ -53,8 +53,10 @@ def object_pose(s: Scenario, q: np.ndarray) -> RigidTransform:
 
 def _ellipsoids(s: Scenario) -> list[tuple[str, np.ndarray, np.ndarray]]:
     e = s.end_effector
-    return [("body", np.zeros(3), np.asarray(e.body_semi_axes, float)),
-            ("head", np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float))]
+    return [
+        ("body", np.zeros(3), np.asarray(e.body_semi_axes, float)),
+        ("head", np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float)),
+    ]
 
 
 def check_lights(s: Scenario) -> None:
@@ -67,14 +69,18 @@ def check_lights(s: Scenario) -> None:
     close = d[i, j] < 2.0 * e.light_radius
     if close.any():
         k = int(np.argmax(close))
-        raise ScenarioError(f"end_effector.lights[{i[k]}] and lights[{j[k]}] are {d[i[k], j[k]]:.4g} m apart, "
-                            f"less than 2 end_effector.light_radius ({2 * e.light_radius:g} m): they overlap")
+        raise ScenarioError(
+            f"end_effector.lights[{i[k]}] and lights[{j[k]}] are {d[i[k], j[k]]:.4g} m apart, "
+            f"less than 2 end_effector.light_radius ({2 * e.light_radius:g} m): they overlap"
+        )
     sigma = np.linalg.svd(L - L.mean(axis=0), compute_uv=False)
     ratio = sigma[2] / sigma[0]
     if ratio < MIN_OUT_OF_PLANE_RATIO:
-        raise ScenarioError(f"end_effector.lights are coplanar: their spread out of their best plane is {ratio:.2g} "
-                            f"of their largest spread (need >= {MIN_OUT_OF_PLANE_RATIO:g}); the affine frame needs "
-                            "four non-coplanar lights")
+        raise ScenarioError(
+            f"end_effector.lights are coplanar: their spread out of their best plane is {ratio:.2g} "
+            f"of their largest spread (need >= {MIN_OUT_OF_PLANE_RATIO:g}); the affine frame needs "
+            "four non-coplanar lights"
+        )
     if objects.is_mesh_object(s):
         inside = objects.contains(s, L)
         if inside.any():
@@ -93,8 +99,10 @@ def check_sweep_limits(s: Scenario) -> None:
     a = s.strategy.sweep_amplitude_deg
     lo, hi = puma.LIMITS_DEG[3] + [LIMIT_MARGIN_DEG, -LIMIT_MARGIN_DEG]
     if q4 - a < lo or q4 + a > hi:
-        raise ScenarioError(f"strategy.sweep_amplitude_deg: the Step-2 sweep of joint 4 over {q4:g} +/- {a:g} deg "
-                            f"passes joint 4's limits [{puma.LIMITS_DEG[3][0]:g}, {puma.LIMITS_DEG[3][1]:g}] deg")
+        raise ScenarioError(
+            f"strategy.sweep_amplitude_deg: the Step-2 sweep of joint 4 over {q4:g} +/- {a:g} deg "
+            f"passes joint 4's limits [{puma.LIMITS_DEG[3][0]:g}, {puma.LIMITS_DEG[3][1]:g}] deg"
+        )
 
 
 def object_depths(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> tuple[float, float]:
@@ -126,9 +134,11 @@ def check_clipping_range(s: Scenario, cam: CameraModel, X_WO: RigidTransform) ->
     near, far = object_depths(s, cam, X_WO)
     if near <= c.near_m or far >= c.far_m:
         key, value = ("camera.near_m", c.near_m) if near <= c.near_m else ("camera.far_m", c.far_m)
-        raise ScenarioError(f"{key} ({value:g} m) cuts the object, which spans depths {near:.3g} to {far:.3g} m from "
-                            "the camera at the start pose: the clipping range camera.near_m .. camera.far_m must "
-                            "contain it (or change camera.distance_m)")
+        raise ScenarioError(
+            f"{key} ({value:g} m) cuts the object, which spans depths {near:.3g} to {far:.3g} m from "
+            "the camera at the start pose: the clipping range camera.near_m .. camera.far_m must "
+            "contain it (or change camera.distance_m)"
+        )
 
 
 def check_start_view(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> None:
@@ -140,17 +150,30 @@ def check_start_view(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> Non
     r_px = s.end_effector.light_radius * cam.fx / np.linalg.norm(L_W - eye, axis=1)
     if valid.sum() < MIN_VISIBLE_LIGHTS:
         # Only to word the message: visible_light_projections counts a disc that crosses the border as unseen.
-        inside = ((uv[:, 0] - r_px > 0) & (uv[:, 0] + r_px < cam.width - 1)
-                  & (uv[:, 1] - r_px > 0) & (uv[:, 1] + r_px < cam.height - 1))
-        why = [f"{', '.join(f'lights[{k}]' for k in np.flatnonzero(sel))} {what}"
-               for sel, what in ((~valid & ~inside, "not wholly inside the image"),
-                                 (~valid & inside, "hidden by the object or the arm")) if sel.any()]
-        raise ScenarioError(f"only {int(valid.sum())} of {len(valid)} end_effector.lights are visible at the start "
-                            f"pose (initial_joints_deg), need {MIN_VISIBLE_LIGHTS}: {'; '.join(why)}")
+        inside = (
+            (uv[:, 0] - r_px > 0)
+            & (uv[:, 0] + r_px < cam.width - 1)
+            & (uv[:, 1] - r_px > 0)
+            & (uv[:, 1] + r_px < cam.height - 1)
+        )
+        why = [
+            f"{', '.join(f'lights[{k}]' for k in np.flatnonzero(sel))} {what}"
+            for sel, what in (
+                (~valid & ~inside, "not wholly inside the image"),
+                (~valid & inside, "hidden by the object or the arm"),
+            )
+            if sel.any()
+        ]
+        raise ScenarioError(
+            f"only {int(valid.sum())} of {len(valid)} end_effector.lights are visible at the start "
+            f"pose (initial_joints_deg), need {MIN_VISIBLE_LIGHTS}: {'; '.join(why)}"
+        )
     seen = np.flatnonzero(valid)
     for a in range(len(seen)):
         for b in range(a + 1, len(seen)):
             i, j = seen[a], seen[b]
             if np.linalg.norm(uv[i] - uv[j]) < r_px[i] + r_px[j]:
-                raise ScenarioError(f"end_effector.lights[{i}] and lights[{j}] overlap in the image at the start pose "
-                                    f"({np.linalg.norm(uv[i] - uv[j]):.1f} px apart): the tracker sees one blob")
+                raise ScenarioError(
+                    f"end_effector.lights[{i}] and lights[{j}] overlap in the image at the start pose "
+                    f"({np.linalg.norm(uv[i] - uv[j]):.1f} px apart): the tracker sees one blob"
+                )

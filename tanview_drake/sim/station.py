@@ -8,14 +8,26 @@ Exported ports of the station diagram:
   output `plant_state` (12, `PlantState`: q then v) for evaluation and logging only
   output `body_poses`, `query_object`       for ground truth and visualisation
 """
+
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from pydrake.common.containers import namedview
-from pydrake.geometry import (ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera,
-                              Ellipsoid, Cylinder, LightParameter, MakeRenderEngineVtk,
-                              RenderCameraCore, RenderEngineVtkParams, Sphere, Rgba)
+from pydrake.geometry import (
+    ClippingRange,
+    ColorRenderCamera,
+    Cylinder,
+    DepthRange,
+    DepthRenderCamera,
+    Ellipsoid,
+    LightParameter,
+    MakeRenderEngineVtk,
+    RenderCameraCore,
+    RenderEngineVtkParams,
+    Rgba,
+    Sphere,
+)
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
@@ -24,8 +36,8 @@ from pydrake.systems.controllers import InverseDynamicsController
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
-from . import meshes, objects
 from ..core import puma
+from . import meshes, objects
 from .scenario import Scenario
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
@@ -45,6 +57,7 @@ def joint_angles(x: np.ndarray) -> np.ndarray:
 class CameraModel:
     """The camera the station renders through: for ground truth and set-up only; nothing in the
     control path reads it (the paper's camera is uncalibrated)."""
+
     X_WC: RigidTransform
     width: int
     height: int
@@ -102,11 +115,17 @@ def add_object(plant: MultibodyPlant, s: Scenario, instance, visual: bool = True
             _register(plant, body, X, Ellipsoid(*axes), name, col, perception=False)
             _register(plant, body, X, meshes.ellipsoid_mesh(axes), name + "_fine", col, illustration=False)
         rod_z = e.head_center_z + e.head_semi_axes[2] + e.rod_height
-        plant.RegisterVisualGeometry(body, RigidTransform(RotationMatrix.MakeYRotation(np.pi / 2), [0, 0, rod_z]),
-                                     Cylinder(e.rod_radius, e.rod_length), "rod", np.asarray(e.rod_rgba, float))
+        plant.RegisterVisualGeometry(
+            body,
+            RigidTransform(RotationMatrix.MakeYRotation(np.pi / 2), [0, 0, rod_z]),
+            Cylinder(e.rod_radius, e.rod_length),
+            "rod",
+            np.asarray(e.rod_rgba, float),
+        )
         for i, p in enumerate(e.lights):
-            plant.RegisterVisualGeometry(body, RigidTransform(np.asarray(p, float)), Sphere(e.light_radius),
-                                         f"light{i}", np.ones(4))
+            plant.RegisterVisualGeometry(
+                body, RigidTransform(np.asarray(p, float)), Sphere(e.light_radius), f"light{i}", np.ones(4)
+            )
     return body
 
 
@@ -116,12 +135,14 @@ def _add_mesh_visuals(plant, body, s: Scenario) -> None:
     e = s.end_effector
     _register(plant, body, RigidTransform(), objects.drake_shape(s), "object_mesh", np.asarray(e.object_rgba, float))
     for i, p in enumerate(e.lights):
-        plant.RegisterVisualGeometry(body, RigidTransform(np.asarray(p, float)), Sphere(e.light_radius),
-                                     f"light{i}", np.ones(4))
+        plant.RegisterVisualGeometry(
+            body, RigidTransform(np.asarray(p, float)), Sphere(e.light_radius), f"light{i}", np.ones(4)
+        )
 
 
 def _register(plant, body, X, shape, name, rgba, illustration=True, perception=True):
     from pydrake.geometry import GeometryInstance, IllustrationProperties, PerceptionProperties
+
     inst = GeometryInstance(X, shape, name)
     if illustration:
         props = IllustrationProperties()
@@ -150,8 +171,9 @@ def camera_model(s: Scenario) -> CameraModel:
     R = RotationMatrix(np.column_stack([Xc, Yc, Zc])) @ RotationMatrix.MakeZRotation(np.deg2rad(s.camera.roll_deg))
     X_WC = RigidTransform(R, wrist + s.camera.distance_m * z6)
     info = CameraInfo(s.camera.width, s.camera.height, np.deg2rad(s.camera.fov_y_deg))
-    return CameraModel(X_WC, s.camera.width, s.camera.height, info.focal_x(), info.focal_y(),
-                       info.center_x(), info.center_y())
+    return CameraModel(
+        X_WC, s.camera.width, s.camera.height, info.focal_x(), info.focal_y(), info.center_x(), info.center_y()
+    )
 
 
 def _control_plant(s: Scenario) -> MultibodyPlant:
@@ -171,20 +193,39 @@ def make_station(s: Scenario, meshcat=None):
     add_object(plant, s, inst)
     plant.Finalize()
 
-    scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(RenderEngineVtkParams(
-        default_clear_color=[0.0, 0.0, 0.0],
-        lights=[LightParameter(type="point", frame="camera", intensity=s.camera.light_intensity)])))
+    scene_graph.AddRenderer(
+        RENDERER,
+        MakeRenderEngineVtk(
+            RenderEngineVtkParams(
+                default_clear_color=[0.0, 0.0, 0.0],
+                lights=[LightParameter(type="point", frame="camera", intensity=s.camera.light_intensity)],
+            )
+        ),
+    )
     cam = camera_model(s)
-    core = RenderCameraCore(RENDERER, CameraInfo(cam.width, cam.height, np.deg2rad(s.camera.fov_y_deg)),
-                            ClippingRange(s.camera.near_m, s.camera.far_m), RigidTransform())
-    sensor = builder.AddSystem(RgbdSensor(scene_graph.world_frame_id(), cam.X_WC, ColorRenderCamera(core, False),
-                                          DepthRenderCamera(core, DepthRange(s.camera.near_m + 0.01, s.camera.far_m - 0.01))))
+    core = RenderCameraCore(
+        RENDERER,
+        CameraInfo(cam.width, cam.height, np.deg2rad(s.camera.fov_y_deg)),
+        ClippingRange(s.camera.near_m, s.camera.far_m),
+        RigidTransform(),
+    )
+    sensor = builder.AddSystem(
+        RgbdSensor(
+            scene_graph.world_frame_id(),
+            cam.X_WC,
+            ColorRenderCamera(core, False),
+            DepthRenderCamera(core, DepthRange(s.camera.near_m + 0.01, s.camera.far_m - 0.01)),
+        )
+    )
     sensor.set_name("camera")
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
 
     n = plant.num_positions()
-    ctrl = builder.AddSystem(InverseDynamicsController(_control_plant(s), kp=[s.kp] * n, ki=[0.0] * n,
-                                                       kd=[s.kd] * n, has_reference_acceleration=False))
+    ctrl = builder.AddSystem(
+        InverseDynamicsController(
+            _control_plant(s), kp=[s.kp] * n, ki=[0.0] * n, kd=[s.kd] * n, has_reference_acceleration=False
+        )
+    )
     ctrl.set_name("joint_controller")
     builder.Connect(plant.get_state_output_port(), ctrl.get_input_port_estimated_state())
     builder.Connect(ctrl.get_output_port_control(), plant.get_actuation_input_port())
@@ -197,6 +238,7 @@ def make_station(s: Scenario, meshcat=None):
 
     if meshcat is not None:
         from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+
         MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, MeshcatVisualizerParams())
 
     diagram = builder.Build()

@@ -3,6 +3,7 @@ lights (the re-orientation diagram, `tanview render`, Figure 4's kinematic seque
 rendered frame goes through `ImageNoise` (the scenario's `image_noise_std`, seeded from its
 `seed` and the frame time) and on to the `LightTracker` at the camera's frame rate, so that all
 of them see the same noise and track at the same rate with the same settings."""
+
 from __future__ import annotations
 
 from pydrake.systems.framework import DiagramBuilder, OutputPort
@@ -23,14 +24,16 @@ def make_image_noise(s: Scenario) -> ImageNoise:
 
 def make_light_tracker(s: Scenario) -> LightTracker:
     """The scenario's light tracker at the camera's frame rate, named `light_tracker`."""
-    tracker = LightTracker(len(s.end_effector.lights), period=1.0 / s.camera.fps,
-                           expected_size=(s.camera.width, s.camera.height))
+    tracker = LightTracker(
+        len(s.end_effector.lights), period=1.0 / s.camera.fps, expected_size=(s.camera.width, s.camera.height)
+    )
     tracker.set_name("light_tracker")
     return tracker
 
 
-def add_light_tracking(builder: DiagramBuilder, s: Scenario, color_image: OutputPort | None,
-                       tracker: bool = True) -> tuple[ImageNoise, LightTracker | None]:
+def add_light_tracking(
+    builder: DiagramBuilder, s: Scenario, color_image: OutputPort | None, tracker: bool = True
+) -> tuple[ImageNoise, LightTracker | None]:
     """Add the image path to `builder`: `color_image` (the camera's output port; None exports the
     noise system's input as the diagram's `color_image`) -> `ImageNoise` -> `LightTracker`.
     `tracker=False` adds the noise alone, for diagrams whose lights come from elsewhere but

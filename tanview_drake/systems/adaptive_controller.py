@@ -2,6 +2,7 @@
 joints 5 and 6 (the paper's ref. [20]) at the paper's 1 Hz. It sees only the control vector and
 its own joint commands (offsets from where the servo started): no camera, no plant state, no
 ground truth."""
+
 from __future__ import annotations
 
 from pydrake.common.value import AbstractValue
@@ -21,13 +22,18 @@ class AdaptiveController(LeafSystem):
     update cannot write abstract state). Each rising edge of `enable` starts afresh: no prior
     Jacobian, the first estimate from exploratory moves."""
 
-    def __init__(self, period: float = 1.0, probe_step: float = BroydenParams.probe_step,
-                 max_step: float = BroydenParams.max_step,
-                 min_update_step: float = BroydenParams.min_update_step,
-                 max_condition: float = BroydenParams.max_condition):
+    def __init__(
+        self,
+        period: float = 1.0,
+        probe_step: float = BroydenParams.probe_step,
+        max_step: float = BroydenParams.max_step,
+        min_update_step: float = BroydenParams.min_update_step,
+        max_condition: float = BroydenParams.max_condition,
+    ):
         super().__init__()
-        self._params = BroydenParams(probe_step=probe_step, max_step=max_step,
-                                     min_update_step=min_update_step, max_condition=max_condition)
+        self._params = BroydenParams(
+            probe_step=probe_step, max_step=max_step, min_update_step=min_update_step, max_condition=max_condition
+        )
         self._y = self.DeclareVectorInputPort("control_vector", 2)
         self._enable = self.DeclareVectorInputPort("enable", 1)
         self._servo = self.DeclareAbstractState(AbstractValue.Make(BroydenState.initial(self._params)))
@@ -36,16 +42,19 @@ class AdaptiveController(LeafSystem):
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         servo = self._get
         ticket = {self.abstract_state_ticket(self._servo)}
-        self.DeclareVectorOutputPort("joint_offsets", 2, lambda c, o: o.SetFromVector(servo(c).q),
-                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort(
+            "joint_offsets", 2, lambda c, o: o.SetFromVector(servo(c).q), prerequisites_of_calc=ticket
+        )
         self.DeclareStateOutputPort("controller_updates", self._count)
-        self.DeclareVectorOutputPort("jacobian", 4, lambda c, o: o.SetFromVector(servo(c).J.ravel()),
-                                     prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("condition_number", 1,
-                                     lambda c, o: o.SetAtIndex(0, servo(c).condition_number),
-                                     prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("step", 2, lambda c, o: o.SetFromVector(servo(c).last_step),
-                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort(
+            "jacobian", 4, lambda c, o: o.SetFromVector(servo(c).J.ravel()), prerequisites_of_calc=ticket
+        )
+        self.DeclareVectorOutputPort(
+            "condition_number", 1, lambda c, o: o.SetAtIndex(0, servo(c).condition_number), prerequisites_of_calc=ticket
+        )
+        self.DeclareVectorOutputPort(
+            "step", 2, lambda c, o: o.SetFromVector(servo(c).last_step), prerequisites_of_calc=ticket
+        )
 
     @property
     def params(self) -> BroydenParams:

@@ -1,6 +1,7 @@
 """`CEvaluator`: Step 5 of the strategy. From Π(t) and the tangent plane T_p(S) = span(Ξ(0), Q)
 evaluates Theorem 1's functions C1, C2 (Eq. 3) and the signed residuals s1, s2 (C_i = s_i²), and
 outputs the pair that drives the controller (`residual`: "signed" or "paper")."""
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
@@ -25,15 +26,19 @@ class CEvaluator(LeafSystem):
         self._plane_valid = self.DeclareVectorInputPort("tangent_plane_valid", 1)
         # One evaluation per change of the inputs serves all four outputs and every reader.
         self._cache = self.DeclareCacheEntry(
-            "c_values", ValueProducer(allocate=AbstractValue.Make(np.zeros((3, 2))).Clone,
-                                      calc=lambda c, v: v.set_value(self._compute(c))),
-            {self.all_input_ports_ticket()})
+            "c_values",
+            ValueProducer(
+                allocate=AbstractValue.Make(np.zeros((3, 2))).Clone, calc=lambda c, v: v.set_value(self._compute(c))
+            ),
+            {self.all_input_ports_ticket()},
+        )
         values = lambda c: self._cache.Eval(c)  # noqa: E731
         self.DeclareVectorOutputPort("c_functions", 2, lambda c, o: o.SetFromVector(values(c)[0]))
         self.DeclareVectorOutputPort("signed_residuals", 2, lambda c, o: o.SetFromVector(values(c)[1]))
         self.DeclareVectorOutputPort("control_vector", 2, lambda c, o: o.SetFromVector(values(c)[2]))
-        self.DeclareVectorOutputPort("control_valid", 1,
-                                     lambda c, o: o.SetAtIndex(0, float(np.all(np.isfinite(values(c)[2])))))
+        self.DeclareVectorOutputPort(
+            "control_valid", 1, lambda c, o: o.SetAtIndex(0, float(np.all(np.isfinite(values(c)[2]))))
+        )
 
     def _compute(self, context) -> np.ndarray:
         """Rows: (C1, C2), (s1, s2), the control vector."""
@@ -45,4 +50,3 @@ class CEvaluator(LeafSystem):
         s = np.array(affine.signed_residuals(Pi, Xi0, Q), float)
         C = s * s  # C_i = s_i² exactly (affine.signed_residuals); one null-space solve serves both
         return np.array([C, s, s if self.residual == "signed" else C])
-

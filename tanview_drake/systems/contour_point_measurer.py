@@ -1,6 +1,7 @@
 """`ContourPointMeasurer`: Step 3's image measurement as its own system. When asked, it finds the
 contour point p's projection and the contour tangent [u v] there in the current image
 (vision/contour_point.measure) and holds the result until the request is withdrawn."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -12,6 +12,7 @@ Ports
 input  ``color_image``  abstract ``ImageRgba8U`` (the rendered frame)
 output ``color_image``  abstract ``ImageRgba8U`` (a noisy copy; the same image when std is 0)
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -44,8 +45,9 @@ class ImageNoise(LeafSystem):
         prerequisites = {self.input_port_ticket(self._input.get_index())}
         if self._std > 0:
             prerequisites.add(self.time_ticket())
-        self.DeclareAbstractOutputPort("color_image", lambda: AbstractValue.Make(ImageRgba8U()), self._calc,
-                                       prerequisites_of_calc=prerequisites)
+        self.DeclareAbstractOutputPort(
+            "color_image", lambda: AbstractValue.Make(ImageRgba8U()), self._calc, prerequisites_of_calc=prerequisites
+        )
 
     @property
     def std(self) -> float:
@@ -65,5 +67,6 @@ class ImageNoise(LeafSystem):
             out.resize(image.width(), image.height())
         if image.width() <= 0 or image.height() <= 0:
             return
-        out.mutable_data[:] = add_image_noise(np.asarray(image.data), self._std,
-                                              frame_seed(self._seed, context.get_time()))
+        out.mutable_data[:] = add_image_noise(
+            np.asarray(image.data), self._std, frame_seed(self._seed, context.get_time())
+        )

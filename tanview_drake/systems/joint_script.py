@@ -2,6 +2,7 @@
 blended joint moves once it is told to start (the accuracy experiment's move from the goal to a
 run's start, explore's tangential and comparison sweeps after Step 8), and `StageSequencer` hands
 the station the command of whichever stage of the run is current."""
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -23,7 +24,7 @@ class ScriptMove:
     afterwards before the next move (or before the script reports done)."""
 
     phase: Phase
-    speed: float                                 # rad/s, peak of the quintic blend
+    speed: float  # rad/s, peak of the quintic blend
     target: tuple[float, ...] | None = None
     joint: int | None = None
     offset: float = 0.0
@@ -41,16 +42,18 @@ class ScriptMove:
 def joint_sweep(phase: Phase, joint: int, half_range: float, speed: float) -> list[ScriptMove]:
     """q -> q - r -> q + r -> q on one joint: the tangential motion (joint 4, the axis normal to
     T_p(S) after Step 8) or, for comparison, the same on another joint."""
-    return [ScriptMove(phase, speed, joint=joint, offset=-half_range),
-            ScriptMove(phase, speed, joint=joint, offset=half_range),
-            ScriptMove(phase, speed, joint=joint, offset=0.0)]
+    return [
+        ScriptMove(phase, speed, joint=joint, offset=-half_range),
+        ScriptMove(phase, speed, joint=joint, offset=half_range),
+        ScriptMove(phase, speed, joint=joint, offset=0.0),
+    ]
 
 
 @dataclass(frozen=True)
 class ScriptState:
     started: bool = False
-    index: int = -1                              # the move being played
-    q_origin: tuple[float, ...] = ()             # where the script started
+    index: int = -1  # the move being played
+    q_origin: tuple[float, ...] = ()  # where the script started
     move: motion.Move | None = None
     finished: bool = False
 
@@ -62,8 +65,14 @@ class JointScript(LeafSystem):
     Until it starts it passes `q_from` through, so a stage waiting to take over holds the pose
     the previous stage commands."""
 
-    def __init__(self, moves: Sequence[ScriptMove], joint_limits: np.ndarray, limit_margin: float = np.deg2rad(0.5),
-                 period: float = 1.0 / 30.0, waiting_phase: Phase | None = None):
+    def __init__(
+        self,
+        moves: Sequence[ScriptMove],
+        joint_limits: np.ndarray,
+        limit_margin: float = np.deg2rad(0.5),
+        period: float = 1.0 / 30.0,
+        waiting_phase: Phase | None = None,
+    ):
         super().__init__()
         if not moves:
             raise ValueError("a JointScript needs at least one move")
@@ -76,10 +85,18 @@ class JointScript(LeafSystem):
         self._state = self.DeclareAbstractState(AbstractValue.Make(ScriptState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort("joint_desired_state", 12, self._calc_desired)
-        self.DeclareVectorOutputPort("phase", 1, lambda c, o: o.SetAtIndex(0, self.phase(c).code),
-                                     prerequisites_of_calc={self.abstract_state_ticket(self._state)})
-        self.DeclareVectorOutputPort("done", 1, lambda c, o: o.SetAtIndex(0, float(self._s(c).finished)),
-                                     prerequisites_of_calc={self.abstract_state_ticket(self._state)})
+        self.DeclareVectorOutputPort(
+            "phase",
+            1,
+            lambda c, o: o.SetAtIndex(0, self.phase(c).code),
+            prerequisites_of_calc={self.abstract_state_ticket(self._state)},
+        )
+        self.DeclareVectorOutputPort(
+            "done",
+            1,
+            lambda c, o: o.SetAtIndex(0, float(self._s(c).finished)),
+            prerequisites_of_calc={self.abstract_state_ticket(self._state)},
+        )
 
     def _s(self, context: Context) -> ScriptState:
         return context.get_abstract_state(self._state).get_value()
@@ -143,8 +160,9 @@ class StageSequencer(LeafSystem):
         super().__init__()
         self._q = [self.DeclareVectorInputPort(f"joint_desired_state_{i}", 12) for i in range(n_stages)]
         self._ph = [self.DeclareVectorInputPort(f"phase_{i}", 1) for i in range(n_stages)]
-        self.DeclareVectorOutputPort("joint_desired_state", 12,
-                                     lambda c, o: o.SetFromVector(self._q[self.current(c)].Eval(c)))
+        self.DeclareVectorOutputPort(
+            "joint_desired_state", 12, lambda c, o: o.SetFromVector(self._q[self.current(c)].Eval(c))
+        )
         self.DeclareVectorOutputPort("phase", 1, lambda c, o: o.SetAtIndex(0, self.run_phase(c).code))
 
     def current(self, context: Context) -> int:

@@ -56,10 +56,16 @@ class LightTracker(LeafSystem):
     business: it is added upstream, by ``ImageNoise``, on the image that Step 3 reads too.
     """
 
-    def __init__(self, n_lights: int, period: float = 1.0 / 30.0,
-                 threshold: int = 200, min_area: int = 4,
-                 gate_px: float = 25.0, expected_size: tuple[int, int] | None = None,
-                 params: TrackParams | None = None):
+    def __init__(
+        self,
+        n_lights: int,
+        period: float = 1.0 / 30.0,
+        threshold: int = 200,
+        min_area: int = 4,
+        gate_px: float = 25.0,
+        expected_size: tuple[int, int] | None = None,
+        params: TrackParams | None = None,
+    ):
         super().__init__()
         n = int(n_lights)
         if n < 1:
@@ -67,19 +73,15 @@ class LightTracker(LeafSystem):
         self._n = n
         self._period = float(period)
         if params is None:
-            params = TrackParams(threshold=int(threshold), min_area=int(min_area),
-                                 gate_px=float(gate_px))
+            params = TrackParams(threshold=int(threshold), min_area=int(min_area), gate_px=float(gate_px))
         if expected_size is not None:
-            params = dataclasses.replace(
-                params, expected_size=(int(expected_size[0]), int(expected_size[1])))
+            params = dataclasses.replace(params, expected_size=(int(expected_size[0]), int(expected_size[1])))
         self._params = params
 
-        self._image_port = self.DeclareAbstractInputPort(
-            "color_image", AbstractValue.Make(ImageRgba8U()))
+        self._image_port = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U()))
         # Optional: the affine estimator's frame, (AffineFrame or None, message). With it, lights
         # re-acquired after a merge or an occlusion get the identities the frame agrees with.
-        self._frame_port = self.DeclareAbstractInputPort(
-            "affine_frame", AbstractValue.Make(AffineFrameValue()))
+        self._frame_port = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make(AffineFrameValue()))
 
         nan2 = np.full(2 * n, np.nan)
         self._uv_index = self.DeclareDiscreteState(nan2.copy())
@@ -154,26 +156,21 @@ class LightTracker(LeafSystem):
     def _update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         n = self._n
         prev_uv = np.asarray(context.get_discrete_state(self._uv_index).value(), float)
-        last_known = np.asarray(
-            context.get_discrete_state(self._last_known_index).value(), float)
+        last_known = np.asarray(context.get_discrete_state(self._last_known_index).value(), float)
         frames = TrackerStats(context.get_discrete_state(self._stats_index).value()).frames
         try:
             image = self._read_image(context)
         except Exception:  # e.g. a render failure: report all invalid
             image = None
-        res = track_frame(prev_uv.reshape(n, 2), image, n, self._params,
-                          last_known.reshape(n, 2))
+        res = track_frame(prev_uv.reshape(n, 2), image, n, self._params, last_known.reshape(n, 2))
         since = np.asarray(context.get_discrete_state(self._since_index).value(), float).copy()
         was_valid = np.isfinite(prev_uv.reshape(n, 2)).all(axis=1)
         since = np.where(res.valid & ~was_valid, 0.0, since + 1.0)
         self._resolve_identities(context, res, since)
         discrete_state.get_mutable_vector(self._since_index).SetFromVector(since)
-        discrete_state.get_mutable_vector(self._uv_index).SetFromVector(
-            res.uv.reshape(-1))
-        discrete_state.get_mutable_vector(self._valid_index).SetFromVector(
-            res.valid.astype(float))
-        discrete_state.get_mutable_vector(self._last_known_index).SetFromVector(
-            res.last_known.reshape(-1))
+        discrete_state.get_mutable_vector(self._uv_index).SetFromVector(res.uv.reshape(-1))
+        discrete_state.get_mutable_vector(self._valid_index).SetFromVector(res.valid.astype(float))
+        discrete_state.get_mutable_vector(self._last_known_index).SetFromVector(res.last_known.reshape(-1))
         stats = TrackerStats(discrete_state.get_mutable_value(self._stats_index))
         stats.n_blobs, stats.extra_blobs, stats.frames = res.n_blobs, res.extra_blobs, frames + 1.0
         return EventStatus.Succeeded()

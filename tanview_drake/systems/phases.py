@@ -2,6 +2,7 @@
 scripts the experiments compose around it (the accuracy experiment's move to its start, explore's
 tangential and comparison motions). Each member carries the integer code put on `phase` ports and
 logs, the label figures and the Meshcat legend show, and its colour (RGB in [0, 1])."""
+
 from __future__ import annotations
 
 import enum
@@ -50,15 +51,24 @@ _BY_CODE = {p.code: p for p in Phase}
 
 # The phases the ReorientationSupervisor itself goes through (Steps 1–8 and its two ends); the
 # others belong to the joint scripts composed around it.
-STRATEGY_PHASES = (Phase.INIT, Phase.SWEEP, Phase.SETTLE, Phase.BUILD_FRAME, Phase.MEASURE_TANGENT, Phase.SERVO,
-                   Phase.RESTORE_VIEW, Phase.DONE, Phase.FAILED)
+STRATEGY_PHASES = (
+    Phase.INIT,
+    Phase.SWEEP,
+    Phase.SETTLE,
+    Phase.BUILD_FRAME,
+    Phase.MEASURE_TANGENT,
+    Phase.SERVO,
+    Phase.RESTORE_VIEW,
+    Phase.DONE,
+    Phase.FAILED,
+)
 
 
 def phase_intervals(times, codes, t_end: float | None = None) -> list[dict]:
     """A logged `phase` signal as [{name, start, end}], one entry per run of equal codes. A terminal
     phase (done, failed) is an instant: it starts and ends where it was entered."""
     out: list[dict] = []
-    for t, c in zip(times, codes):
+    for t, c in zip(times, codes, strict=False):
         ph = Phase.from_code(c)
         if out and out[-1]["name"] == ph.key:
             continue

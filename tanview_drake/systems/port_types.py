@@ -1,5 +1,6 @@
 """The layouts of the strategy's vector ports and the values of its abstract ports, named once so
 that every system, test and log reads them by name instead of by index."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

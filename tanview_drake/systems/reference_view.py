@@ -2,6 +2,7 @@
 in, once every light is tracked, it asks the ContourPointMeasurer for the contour tangent and
 records it with the tracked lights; the supervisor then uses this view as its t0 (Step 3)
 instead of measuring one, and the run's start move waits for `recorded`."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -52,12 +53,21 @@ class ReferenceViewRecorder(LeafSystem):
         self._state = self.DeclareAbstractState(AbstractValue.Make(_RecorderState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         ticket = {self.abstract_state_ticket(self._state)}
-        self.DeclareVectorOutputPort("measure_request", 1, lambda c, o: o.SetAtIndex(0, float(self._s(c).requesting)),
-                                     prerequisites_of_calc=ticket)
-        self.DeclareAbstractOutputPort("reference_view", lambda: AbstractValue.Make(ReferenceView()),
-                                       lambda c, o: o.set_value(self._s(c).view), prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("recorded", 1, lambda c, o: o.SetAtIndex(0, float(self._s(c).view.recorded)),
-                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort(
+            "measure_request",
+            1,
+            lambda c, o: o.SetAtIndex(0, float(self._s(c).requesting)),
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareAbstractOutputPort(
+            "reference_view",
+            lambda: AbstractValue.Make(ReferenceView()),
+            lambda c, o: o.set_value(self._s(c).view),
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareVectorOutputPort(
+            "recorded", 1, lambda c, o: o.SetAtIndex(0, float(self._s(c).view.recorded)), prerequisites_of_calc=ticket
+        )
 
     def _s(self, context: Context) -> _RecorderState:
         return context.get_abstract_state(self._state).get_value()

@@ -8,6 +8,7 @@ finally restores the view by rotating joint 4 (Step 8). Motions before or after 
 It sees only tracked lights, quantities computed from them, Step 3's measurement and its own
 joint commands: no image, no plant state, no camera model, no ground truth.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -29,19 +30,20 @@ from .reference_view import ReferenceView
 class SupervisorParams:
     """What the strategy needs to know: its own commands, rates, tolerances, budgets and waits.
     No calibration."""
-    q_home: np.ndarray                      # joint command at the start (rad)
+
+    q_home: np.ndarray  # joint command at the start (rad)
     n_lights: int
-    joint_limits: np.ndarray                # 6×2 (rad): the arm's own limits, to stay inside
-    period: float = 1.0 / 30.0              # the camera's frame period: the supervisor's rate
-    control_period: float = 1.0             # the controller's (the paper's 1 Hz)
+    joint_limits: np.ndarray  # 6×2 (rad): the arm's own limits, to stay inside
+    period: float = 1.0 / 30.0  # the camera's frame period: the supervisor's rate
+    control_period: float = 1.0  # the controller's (the paper's 1 Hz)
     residual: str = "signed"
-    tolerance: float = 2e-3                 # on |s| (signed) or on sqrt|C| (paper)
-    consecutive: int = 2                    # updates within tolerance in a row = converged
-    max_updates: int = 30                   # Steps 4-7 budget (control updates)
-    move_fraction: float = 0.6              # a servo step's blend takes this share of a control period
+    tolerance: float = 2e-3  # on |s| (signed) or on sqrt|C| (paper)
+    consecutive: int = 2  # updates within tolerance in a row = converged
+    max_updates: int = 30  # Steps 4-7 budget (control updates)
+    move_fraction: float = 0.6  # a servo step's blend takes this share of a control period
     sweep_amplitude: float = np.deg2rad(20.0)
     sweep_duration: float = 3.0
-    settle: float = 0.5                     # hold after a sweep or Step 8's final move
+    settle: float = 0.5  # hold after a sweep or Step 8's final move
     step8_range: float = np.deg2rad(40.0)
     step8_speed: float = np.deg2rad(20.0)
     limit_margin: float = np.deg2rad(0.5)
@@ -79,21 +81,22 @@ class SupervisorParams:
 class SupervisorState:
     """The strategy's phase and what it carries between its updates (cloned by Drake at each
     update: only small values and immutable tuples)."""
+
     phase: Phase = Phase.INIT
     phase_t0: float = 0.0
-    started_at: float | None = None                    # when `start` arrived (Step 1)
+    started_at: float | None = None  # when `start` arrived (Step 1)
     move: motion.Move | None = None
-    plan: tuple = ()                                   # queued (q_to, duration, tag)
+    plan: tuple = ()  # queued (q_to, duration, tag)
     tag: str = ""
-    q_servo0: np.ndarray | None = None                 # command when the servo started
+    q_servo0: np.ndarray | None = None  # command when the servo started
     plane: np.ndarray = field(default_factory=lambda: np.full(6, np.nan))
-    uv0: np.ndarray | None = None                      # initial projections (Step 3a)
+    uv0: np.ndarray | None = None  # initial projections (Step 3a)
     tangent_fit: dict = field(default_factory=dict)
     seen_updates: float = 0.0
     ok_count: int = 0
     limit_count: int = 0
     nan_count: int = 0
-    samples: tuple = ()                                # Step 8: (tag, q4 command, rms)
+    samples: tuple = ()  # Step 8: (tag, q4 command, rms)
     step8: dict = field(default_factory=dict)
     reason: str = ""
 
@@ -131,24 +134,35 @@ class ReorientationSupervisor(LeafSystem):
         self._record = self.DeclareDiscreteState(np.full(len(ServoRecord.get_fields()), np.nan))
         self.DeclarePeriodicUnrestrictedUpdateEvent(params.period, 0.0, self._update)
         ticket = {self.abstract_state_ticket(self._state)}
-        self.DeclareVectorOutputPort("joint_desired_state", 12, self._calc_desired,
-                                     prerequisites_of_calc={self.time_ticket(), *ticket})
+        self.DeclareVectorOutputPort(
+            "joint_desired_state", 12, self._calc_desired, prerequisites_of_calc={self.time_ticket(), *ticket}
+        )
         flag = lambda f: lambda c, o: o.SetAtIndex(0, float(f(self.state(c))))  # noqa: E731
         self.DeclareVectorOutputPort("phase", 1, flag(lambda s: s.phase.code), prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("done", 1, flag(lambda s: s.phase is Phase.DONE), prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("recording", 1, flag(lambda s: s.phase is Phase.SWEEP),
-                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort(
+            "recording", 1, flag(lambda s: s.phase is Phase.SWEEP), prerequisites_of_calc=ticket
+        )
         self.DeclareVectorOutputPort("measure_request", 1, flag(self._wants_measurement), prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("servo_enable", 1, flag(lambda s: s.phase is Phase.SERVO),
-                                     prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("tangent_plane", len(TangentPlane.get_fields()),
-                                     lambda c, o: o.SetFromVector(self.state(c).plane), prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("tangent_plane_valid", 1, flag(lambda s: np.all(np.isfinite(s.plane))),
-                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort(
+            "servo_enable", 1, flag(lambda s: s.phase is Phase.SERVO), prerequisites_of_calc=ticket
+        )
+        self.DeclareVectorOutputPort(
+            "tangent_plane",
+            len(TangentPlane.get_fields()),
+            lambda c, o: o.SetFromVector(self.state(c).plane),
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareVectorOutputPort(
+            "tangent_plane_valid", 1, flag(lambda s: np.all(np.isfinite(s.plane))), prerequisites_of_calc=ticket
+        )
         self.DeclareStateOutputPort("servo_record", self._record)
-        self.DeclareAbstractOutputPort("tangent_fit", lambda: AbstractValue.Make({}),
-                                       lambda c, o: o.set_value(self.state(c).tangent_fit),
-                                       prerequisites_of_calc=ticket)
+        self.DeclareAbstractOutputPort(
+            "tangent_fit",
+            lambda: AbstractValue.Make({}),
+            lambda c, o: o.set_value(self.state(c).tangent_fit),
+            prerequisites_of_calc=ticket,
+        )
 
     # ----------------------------------------------------------------------------------------
     def state(self, context: Context) -> SupervisorState:
@@ -231,8 +245,9 @@ class ReorientationSupervisor(LeafSystem):
         plus[3] += a
         minus[3] -= a
         if not (self._limits_ok(plus) and self._limits_ok(minus)):
-            self._enter(s, Phase.FAILED, t,
-                        f"the joint-4 sweep of +/-{np.degrees(a):.1f} deg would pass joint 4's limits")
+            self._enter(
+                s, Phase.FAILED, t, f"the joint-4 sweep of +/-{np.degrees(a):.1f} deg would pass joint 4's limits"
+            )
             return
         s.plan = ((plus, d / 4, "sweep"), (minus, d / 2, "sweep"), (q0, d / 4, "sweep"))
         self._enter(s, Phase.SWEEP, t)
@@ -312,8 +327,14 @@ class ReorientationSupervisor(LeafSystem):
         q_clip = self._clip(q_new)
         row = np.zeros(len(ServoRecord.get_fields()))
         record = ServoRecord(row)
-        record.update, record.t, record.y1, record.y2, record.q5, record.q6 = \
-            updates, t, y[0], y[1], q_clip[4], q_clip[5]
+        record.update, record.t, record.y1, record.y2, record.q5, record.q6 = (
+            updates,
+            t,
+            y[0],
+            y[1],
+            q_clip[4],
+            q_clip[5],
+        )
         s.limit_count = s.limit_count + 1 if np.any(q_clip != q_new) else 0
         self._go(s, q_clip, self.p.move_fraction * self.p.control_period, t, "servo")
         s.nan_count = s.nan_count + 1 if not np.isfinite(err) else 0
@@ -324,11 +345,16 @@ class ReorientationSupervisor(LeafSystem):
         elif s.limit_count >= self.p.max_limit_updates:
             self._enter(s, Phase.FAILED, t, "the controller keeps commanding past a joint limit of joints 5/6")
         elif s.nan_count >= self.p.max_undefined_updates:
-            self._enter(s, Phase.FAILED, t, f"the control vector has been undefined for "
-                        f"{self.p.max_undefined_updates} updates (lights lost?)")
+            self._enter(
+                s,
+                Phase.FAILED,
+                t,
+                f"the control vector has been undefined for {self.p.max_undefined_updates} updates (lights lost?)",
+            )
         elif updates >= self.p.max_updates:
-            self._enter(s, Phase.FAILED, t,
-                        f"not converged within {self.p.max_updates} control updates (|y| = {err:.3g})")
+            self._enter(
+                s, Phase.FAILED, t, f"not converged within {self.p.max_updates} control updates (|y| = {err:.3g})"
+            )
         return row
 
     def error_norm(self, y: Sequence[float]) -> float:
@@ -377,8 +403,11 @@ class ReorientationSupervisor(LeafSystem):
             # with the direction, so the mean of the two minima cancels it.
             slow = self.p.step8_slow_factor * self.p.step8_speed
             fast = self.p.step8_fast_factor * self.p.step8_speed
-            s.plan = ((a, motion.blend_duration(q, a, fast), "move"),
-                      (b, motion.blend_duration(a, b, slow), "up"), (a, motion.blend_duration(b, a, slow), "down"))
+            s.plan = (
+                (a, motion.blend_duration(q, a, fast), "move"),
+                (b, motion.blend_duration(a, b, slow), "up"),
+                (a, motion.blend_duration(b, a, slow), "down"),
+            )
             s.step8["coarse_q4"] = rough["q4"]
         elif s.tag == "down":
             best = procrustes_minimum(s.samples)
@@ -405,8 +434,9 @@ class ReorientationSupervisor(LeafSystem):
         pass
 
 
-def procrustes_minimum(samples: Sequence[tuple[str, float, float]],
-                       tags: Sequence[str] = ("up", "down")) -> dict | None:
+def procrustes_minimum(
+    samples: Sequence[tuple[str, float, float]], tags: Sequence[str] = ("up", "down")
+) -> dict | None:
     """Step 8: the joint-4 command where the Procrustes residual between the current and the
     initial projections is least. `samples` are (direction, q4, rms) from a sweep up and a sweep
     down; each direction's minimum is refined by a parabola through its three lowest neighbours,
@@ -428,8 +458,11 @@ def procrustes_minimum(samples: Sequence[tuple[str, float, float]],
     if not minima:
         return None
     q4 = float(np.mean([m[0] for m in minima.values()]))
-    return {"q4": q4, "rms_px": float(min(m[1] for m in minima.values())),
-            "minima": {k: v[0] for k, v in minima.items()}}
+    return {
+        "q4": q4,
+        "rms_px": float(min(m[1] for m in minima.values())),
+        "minima": {k: v[0] for k, v in minima.items()},
+    }
 
 
 __all__ = ["ReorientationSupervisor", "SupervisorParams", "SupervisorState", "procrustes_minimum"]

@@ -56,10 +56,17 @@ def _chroma(rgb: np.ndarray) -> np.ndarray:
     return rgb / np.maximum(s, 1e-6)
 
 
-def silhouette_mask(rgba: np.ndarray, object_rgb, tol: float = 0.06,
-                    min_value: float = 8.0, white_level: int = 200,
-                    exclude_rgb=(), open_px: int = 1,
-                    fill_holes: bool = True, soft: bool = False) -> np.ndarray:
+def silhouette_mask(
+    rgba: np.ndarray,
+    object_rgb,
+    tol: float = 0.06,
+    min_value: float = 8.0,
+    white_level: int = 200,
+    exclude_rgb=(),
+    open_px: int = 1,
+    fill_holes: bool = True,
+    soft: bool = False,
+) -> np.ndarray:
     """Binary mask (uint8 0/255) of the object's silhouette.
 
     The object is one diffuse colour lit by a light at the camera, so each of
@@ -116,8 +123,7 @@ def silhouette_mask(rgba: np.ndarray, object_rgb, tol: float = 0.06,
         keep &= d_obj < dist2(ex)
     mask = keep.astype(np.uint8) * 255
     if open_px > 0:
-        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
-                                      (2 * open_px + 1, 2 * open_px + 1))
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * open_px + 1, 2 * open_px + 1))
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
     n, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
@@ -125,8 +131,7 @@ def silhouette_mask(rgba: np.ndarray, object_rgb, tol: float = 0.06,
     big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     mask = (lab == big).astype(np.uint8) * 255
     if fill_holes:
-        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL,
-                                       cv2.CHAIN_APPROX_NONE)
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         filled = np.zeros_like(mask)
         cv2.drawContours(filled, contours, -1, 255, thickness=cv2.FILLED)
         mask = filled
@@ -187,15 +192,14 @@ def _resampling_start(loop: np.ndarray) -> int:
     after the leftmost crossing of the topmost pixel row crossed. The resampled samples depend on
     it (by a fraction of the spacing); this is where the former hand-written marching squares
     started, so the contour, and Step 3's measurement on it, did not change with skimage."""
-    on_row = np.flatnonzero(loop[:, 1] == np.round(loop[:, 1]))     # crossings of horizontal cell edges
+    on_row = np.flatnonzero(loop[:, 1] == np.round(loop[:, 1]))  # crossings of horizontal cell edges
     if not len(on_row):
         return 0
     first = on_row[np.lexsort((loop[on_row, 0], loop[on_row, 1]))[0]]
     return int(first + 1) % len(loop)
 
 
-def object_contour(mask: np.ndarray, sigma: float = 2.0,
-                   spacing: float = 0.5, level: float = 0.5) -> np.ndarray:
+def object_contour(mask: np.ndarray, sigma: float = 2.0, spacing: float = 0.5, level: float = 0.5) -> np.ndarray:
     """Sub-pixel outer boundary of the largest blob in ``mask``.
 
     ``mask``: uint8 (0..255) or bool/float (0..1); soft (anti-aliased) edges
@@ -229,8 +233,7 @@ def object_contour(mask: np.ndarray, sigma: float = 2.0,
     x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, f.shape[1])
     crop = f[y0:y1, x0:x1]
     if sigma > 0:
-        crop = cv2.GaussianBlur(crop, (0, 0), sigmaX=sigma, sigmaY=sigma,
-                                borderType=cv2.BORDER_CONSTANT)
+        crop = cv2.GaussianBlur(crop, (0, 0), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_CONSTANT)
     loops = iso_lines(crop, level)
     if not loops:
         return np.zeros((0, 2))
@@ -249,14 +252,14 @@ def object_contour(mask: np.ndarray, sigma: float = 2.0,
 # --------------------------------------------------------------------------
 @dataclass
 class TangentFit:
-    point: np.ndarray        # (2,) point on the fitted curve
-    tangent: np.ndarray      # (2,) unit, tangent[0] >= 0 (+y if vertical)
-    angle_deg: float         # atan2(tangent[1], tangent[0]) in (-90, 90]
-    curvature: float         # 1/px, > 0 where the contour is convex
-    residual_px: float       # RMS distance of the window samples to the fit
-    smooth: bool             # False at corners / badly fitting points
-    direction: np.ndarray    # (2,) unit tangent along the contour traversal
-    index: int               # contour index the fit is centred on
+    point: np.ndarray  # (2,) point on the fitted curve
+    tangent: np.ndarray  # (2,) unit, tangent[0] >= 0 (+y if vertical)
+    angle_deg: float  # atan2(tangent[1], tangent[0]) in (-90, 90]
+    curvature: float  # 1/px, > 0 where the contour is convex
+    residual_px: float  # RMS distance of the window samples to the fit
+    smooth: bool  # False at corners / badly fitting points
+    direction: np.ndarray  # (2,) unit tangent along the contour traversal
+    index: int  # contour index the fit is centred on
 
 
 def _canonical_tangent(d: np.ndarray) -> np.ndarray:
@@ -283,8 +286,8 @@ def arc_window(contour: np.ndarray, index: int, half: float) -> tuple[np.ndarray
     N = contour.shape[0]
     index = int(index) % N
     seg = np.hypot(*np.diff(np.vstack([contour, contour[:1]]), axis=0).T)
-    segr = np.roll(seg, -index)              # segr[k]: sample index+k -> index+k+1
-    fwd = np.cumsum(segr)[: N // 2]          # arc offset of index+1, index+2, ...
+    segr = np.roll(seg, -index)  # segr[k]: sample index+k -> index+k+1
+    fwd = np.cumsum(segr)[: N // 2]  # arc offset of index+1, index+2, ...
     bwd = np.cumsum(segr[::-1])[: (N - 1) // 2]  # arc offset of index-1, index-2, ...
     nf = int(np.count_nonzero(fwd <= half))
     nb = int(np.count_nonzero(bwd <= half))
@@ -310,7 +313,7 @@ def _local_fit(contour: np.ndarray, index: int, half: float, at=None, degree: in
     rel = P - p0
     s = rel @ d
     w = rel @ nrm
-    A = np.column_stack([np.ones_like(s), s, s * s, s * s * s][:degree + 1])
+    A = np.column_stack([np.ones_like(s), s, s * s, s * s * s][: degree + 1])
     if P.shape[0] < degree + 3:
         coef = np.zeros(degree + 1)
         resid = float("inf")
@@ -319,14 +322,13 @@ def _local_fit(contour: np.ndarray, index: int, half: float, at=None, degree: in
         r = w - A @ coef
         resid = float(np.sqrt(np.mean(r * r)))
     s_at = 0.0 if at is None else float((np.asarray(at, float) - p0) @ d)
-    return dict(p0=p0, d=d, n=nrm, c=coef, resid=resid, s_at=s_at,
-                s_min=float(s.min()), s_max=float(s.max()))
+    return dict(p0=p0, d=d, n=nrm, c=coef, resid=resid, s_at=s_at, s_min=float(s.min()), s_max=float(s.max()))
 
 
 def _eval_fit(F, s):
     c = np.concatenate([F["c"], np.zeros(4 - len(F["c"]))])
     c0, c1, c2, c3 = c
-    w = c0 + c1 * s + c2 * s * s + c3 * s ** 3
+    w = c0 + c1 * s + c2 * s * s + c3 * s**3
     slope = c1 + 2 * c2 * s + 3 * c3 * s * s
     curv2 = 2 * c2 + 6 * c3 * s
     point = F["p0"] + s * F["d"] + w * F["n"]
@@ -345,10 +347,15 @@ def _abscissa_with_slope(F, slope: float) -> float | None:
     return min(real, key=abs) if real else None
 
 
-def fit_tangent(contour: np.ndarray, index: int, half_window_px: float = 15.0,
-                at=None, max_residual_px: float = 0.25,
-                max_curvature: float = 0.5,
-                max_curvature_jump: float = 0.5) -> TangentFit:
+def fit_tangent(
+    contour: np.ndarray,
+    index: int,
+    half_window_px: float = 15.0,
+    at=None,
+    max_residual_px: float = 0.25,
+    max_curvature: float = 0.5,
+    max_curvature_jump: float = 0.5,
+) -> TangentFit:
     """Local polynomial fit around ``contour[index]``.
 
     The samples within arc length ``half_window_px`` on either side are
@@ -382,8 +389,7 @@ def fit_tangent(contour: np.ndarray, index: int, half_window_px: float = 15.0,
     index = int(index) % N
     F = _local_fit(c, index, half_window_px, at)
     point, direction, kappa = _eval_fit(F, F["s_at"])
-    smooth = np.isfinite(F["resid"]) and F["resid"] <= max_residual_px \
-        and abs(kappa) <= max_curvature
+    smooth = np.isfinite(F["resid"]) and F["resid"] <= max_residual_px and abs(kappa) <= max_curvature
     if smooth and max_curvature_jump is not None:
         Fh = _local_fit(c, index, 0.5 * half_window_px, at)
         if np.isfinite(Fh["resid"]):
@@ -392,9 +398,16 @@ def fit_tangent(contour: np.ndarray, index: int, half_window_px: float = 15.0,
             if abs(kh - kappa) > tol:
                 smooth = False
     t = _canonical_tangent(direction)
-    return TangentFit(point=point, tangent=t, angle_deg=_angle_of(t),
-                      curvature=kappa, residual_px=F["resid"], smooth=bool(smooth),
-                      direction=direction, index=index)
+    return TangentFit(
+        point=point,
+        tangent=t,
+        angle_deg=_angle_of(t),
+        curvature=kappa,
+        residual_px=F["resid"],
+        smooth=bool(smooth),
+        direction=direction,
+        index=index,
+    )
 
 
 def snap_to_contour(contour: np.ndarray, point) -> tuple[int, np.ndarray]:
@@ -420,14 +433,18 @@ def signed_distance(contour: np.ndarray, point) -> tuple[float, np.ndarray, int]
     the silhouette; ``foot`` is the nearest point on the polyline, ``index`` the nearest sample."""
     idx, foot = snap_to_contour(contour, point)
     d = float(np.linalg.norm(np.asarray(point, float) - foot))
-    inside = cv2.pointPolygonTest(np.asarray(contour, np.float32).reshape(-1, 1, 2),
-                                  (float(point[0]), float(point[1])), False) > 0
+    inside = (
+        cv2.pointPolygonTest(
+            np.asarray(contour, np.float32).reshape(-1, 1, 2), (float(point[0]), float(point[1])), False
+        )
+        > 0
+    )
     return (-d if inside else d), foot, idx
 
 
-def extreme_point_along(contour: np.ndarray, direction,
-                        half_window_px: float = 15.0,
-                        refine: bool = True) -> tuple[int, np.ndarray]:
+def extreme_point_along(
+    contour: np.ndarray, direction, half_window_px: float = 15.0, refine: bool = True
+) -> tuple[int, np.ndarray]:
     """Contour point maximising ``dot(point, direction)``.
 
     Returns ``(index, point)``; with ``refine`` the point is the sub-sample
@@ -453,8 +470,7 @@ def extreme_point_along(contour: np.ndarray, direction,
     return k, c[k].copy()
 
 
-def uppermost_point(contour: np.ndarray, half_window_px: float = 15.0,
-                    refine: bool = True) -> tuple[int, np.ndarray]:
+def uppermost_point(contour: np.ndarray, half_window_px: float = 15.0, refine: bool = True) -> tuple[int, np.ndarray]:
     """Topmost contour point (smallest y), see :func:`extreme_point_along`."""
     return extreme_point_along(contour, (0.0, -1.0), half_window_px, refine)
 
@@ -495,10 +511,9 @@ def tangent_angle_crossings(contour: np.ndarray, angle_deg: float, half_window_p
     return out
 
 
-def point_with_tangent_angle(contour: np.ndarray, angle_deg: float,
-                             half_window_px: float = 15.0,
-                             tie_deg: float = 0.5,
-                             return_fit: bool = False):
+def point_with_tangent_angle(
+    contour: np.ndarray, angle_deg: float, half_window_px: float = 15.0, tie_deg: float = 0.5, return_fit: bool = False
+):
     """Index of the smooth contour point whose tangent angle is closest to
     ``angle_deg`` (an undirected line angle, compared modulo 180 deg).
 

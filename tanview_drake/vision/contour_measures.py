@@ -6,6 +6,7 @@ rim has a row-parallel tangent), and how close lights or the reference rod come 
 Image only (numpy + OpenCV on contours from `contour.object_contour`); nothing here reads true
 geometry. The contour conventions are those of `contour`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -16,8 +17,14 @@ import numpy as np
 from . import contour
 from .contour_point import ContourError, TangentSpec, conic_coeffs, fit_conic_on_bending_arc
 
-__all__ = ["ContourAt", "contour_at", "conic_point_with_angle", "nearest_tangent_point", "occluder_mask",
-           "occluder_distance"]
+__all__ = [
+    "ContourAt",
+    "contour_at",
+    "conic_point_with_angle",
+    "nearest_tangent_point",
+    "occluder_mask",
+    "occluder_distance",
+]
 
 
 def conic_point_with_angle(c: np.ndarray, near, angle_deg: float, half_arc: float) -> tuple[np.ndarray, bool]:
@@ -53,8 +60,9 @@ def conic_point_with_angle(c: np.ndarray, near, angle_deg: float, half_arc: floa
     return (foot + x * scale if ok else foot), ok
 
 
-def nearest_tangent_point(c: np.ndarray, near, angle_deg: float, half_window_px: float, half_arc: float,
-                          gate_px: float) -> np.ndarray | None:
+def nearest_tangent_point(
+    c: np.ndarray, near, angle_deg: float, half_window_px: float, half_arc: float, gate_px: float
+) -> np.ndarray | None:
     """The contour point with tangent angle `angle_deg` nearest `near` (within gate_px), refined
     on a fitted conic; None if there is none."""
     cands = contour.tangent_angle_crossings(c, angle_deg, half_window_px)
@@ -98,14 +106,15 @@ def occluder_distance(occ: np.ndarray, points=None) -> np.ndarray:
 @dataclass
 class ContourAt:
     """What the image says at a point near the contour."""
-    distance_px: float          # to the fitted conic, negative inside the silhouette
+
+    distance_px: float  # to the fitted conic, negative inside the silhouette
     foot: np.ndarray
     tangent_deg: float
-    curvature: float            # 1/px, of the apparent contour (conic on a bending arc)
+    curvature: float  # 1/px, of the apparent contour (conic on a bending arc)
     conic_residual_px: float
-    smooth: bool                # contour.fit_tangent's smoothness on its short window
-    occluder_px: float          # distance from the fitted arc to the nearest light / rod pixel
-    border_px: float            # distance from the fitted arc to the image border
+    smooth: bool  # contour.fit_tangent's smoothness on its short window
+    occluder_px: float  # distance from the fitted arc to the nearest light / rod pixel
+    border_px: float  # distance from the fitted arc to the image border
     half_arc_px: float = float("nan")
     polyline_distance_px: float = float("nan")
 
@@ -130,7 +139,7 @@ def contour_at(c: np.ndarray, point, spec: TangentSpec, occ_at_contour=None, sha
         if np.all(np.isfinite(fit.point)) and np.linalg.norm(fit.point - foot_poly) < 2.0 + abs(d_poly):
             N = len(c)
             tdir = c[(idx + 1) % N] - c[(idx - 1) % N]
-            n_in = np.array([-tdir[1], tdir[0]]) / max(np.linalg.norm(tdir), 1e-12)   # interior side
+            n_in = np.array([-tdir[1], tdir[0]]) / max(np.linalg.norm(tdir), 1e-12)  # interior side
             nc = np.array([-fit.tangent[1], fit.tangent[0]])
             nc = nc if nc.dot(n_in) >= 0 else -nc
             foot = fit.point

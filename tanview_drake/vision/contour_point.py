@@ -5,6 +5,7 @@ The literal "uppermost point" of a smooth silhouette always has a horizontal tan
 would make T_p(S) project to a row before any motion; the paper's "top of the head" is the top
 along the object's own axis, so `head_top` takes the silhouette point farthest along the
 silhouette's principal axis (upwards end)."""
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,30 +19,35 @@ class ContourError(ValueError):
 
 @dataclass
 class TangentSpec:
-    mode: str = "head_top"                 # head_top | uppermost | image_point | tangent_angle | image_line
+    mode: str = "head_top"  # head_top | uppermost | image_point | tangent_angle | image_line
     point_px: list = field(default_factory=list)
     tangent_angle_deg: float = 0.0
-    half_window_px: float = 15.0           # local smoothness check (polynomial fit)
-    conic_half_arc_px: float = 45.0        # tangent and curvature (conic fit)
+    half_window_px: float = 15.0  # local smoothness check (polynomial fit)
+    conic_half_arc_px: float = 45.0  # tangent and curvature (conic fit)
     contour_sigma_px: float = 3.0
-    max_conic_residual_px: float = 0.6     # a worse conic fit means the contour is not smooth there
+    max_conic_residual_px: float = 0.6  # a worse conic fit means the contour is not smooth there
     object_rgb: tuple = (0.45, 0.22, 0.07)
-    exclude_rgb: tuple = ()                 # other colours in the scene (the rod)
+    exclude_rgb: tuple = ()  # other colours in the scene (the rod)
 
 
 @dataclass
 class TangentMeasurement:
-    point: np.ndarray        # p's projection (pixels, sub-pixel)
-    tangent: np.ndarray      # unit [u v], u >= 0
-    angle_deg: float         # of the tangent against the rows
-    curvature: float         # 1/px, > 0 convex
+    point: np.ndarray  # p's projection (pixels, sub-pixel)
+    tangent: np.ndarray  # unit [u v], u >= 0
+    angle_deg: float  # of the tangent against the rows
+    curvature: float  # 1/px, > 0 convex
     residual_px: float
     mode: str
 
     def as_dict(self) -> dict:
-        return {"point_px": self.point.tolist(), "tangent": self.tangent.tolist(),
-                "angle_deg": self.angle_deg, "curvature_per_px": self.curvature,
-                "fit_residual_px": self.residual_px, "mode": self.mode}
+        return {
+            "point_px": self.point.tolist(),
+            "tangent": self.tangent.tolist(),
+            "angle_deg": self.angle_deg,
+            "curvature_per_px": self.curvature,
+            "fit_residual_px": self.residual_px,
+            "mode": self.mode,
+        }
 
 
 def major_axis(mask: np.ndarray, what: str = "object silhouette") -> np.ndarray:
@@ -76,8 +82,14 @@ def measure(rgba: np.ndarray, spec: TangentSpec) -> TangentMeasurement:
         a = np.deg2rad(spec.tangent_angle_deg)
         t = np.array([np.cos(a), np.sin(a)])
         t = t if t[0] > 0 or (t[0] == 0 and t[1] > 0) else -t
-        return TangentMeasurement(np.asarray(spec.point_px, float), t, float((spec.tangent_angle_deg + 90) % 180 - 90),
-                                  float("nan"), 0.0, spec.mode)
+        return TangentMeasurement(
+            np.asarray(spec.point_px, float),
+            t,
+            float((spec.tangent_angle_deg + 90) % 180 - 90),
+            float("nan"),
+            0.0,
+            spec.mode,
+        )
     mask, c = object_silhouette(rgba, spec)
     h = spec.half_window_px
     if spec.mode == "head_top":
@@ -95,12 +107,16 @@ def measure(rgba: np.ndarray, spec: TangentSpec) -> TangentMeasurement:
         raise ContourError(f"unknown contour point mode {spec.mode!r}")
     local = contour.fit_tangent(c, idx, h, at=pt)
     if not local.smooth:
-        raise ContourError(f"the contour is not smooth at ({local.point[0]:.1f}, {local.point[1]:.1f}) "
-                           f"(fit residual {local.residual_px:.2f} px, curvature {local.curvature:.3f}/px)")
+        raise ContourError(
+            f"the contour is not smooth at ({local.point[0]:.1f}, {local.point[1]:.1f}) "
+            f"(fit residual {local.residual_px:.2f} px, curvature {local.curvature:.3f}/px)"
+        )
     fit = fit_conic(c, np.asarray(local.point, float), spec.conic_half_arc_px)
     if fit.residual_px > spec.max_conic_residual_px:
-        raise ContourError(f"the contour is not smooth around ({fit.point[0]:.1f}, {fit.point[1]:.1f}): "
-                           f"a conic fits it to {fit.residual_px:.2f} px RMS (limit {spec.max_conic_residual_px:.2f})")
+        raise ContourError(
+            f"the contour is not smooth around ({fit.point[0]:.1f}, {fit.point[1]:.1f}): "
+            f"a conic fits it to {fit.residual_px:.2f} px RMS (limit {spec.max_conic_residual_px:.2f})"
+        )
     return TangentMeasurement(fit.point, fit.tangent, fit.angle_deg, fit.curvature, fit.residual_px, spec.mode)
 
 
@@ -115,11 +131,11 @@ def line_angle_deg(rgba: np.ndarray, rgb, tol: float = 0.06) -> float:
 
 @dataclass
 class ConicFit:
-    point: np.ndarray        # foot of the query point on the fitted conic
-    tangent: np.ndarray      # unit, tangent[0] >= 0
+    point: np.ndarray  # foot of the query point on the fitted conic
+    tangent: np.ndarray  # unit, tangent[0] >= 0
     angle_deg: float
-    curvature: float         # 1/px, > 0 where the silhouette is convex
-    residual_px: float       # RMS geometric distance of the window's contour points to the conic
+    curvature: float  # 1/px, > 0 where the silhouette is convex
+    residual_px: float  # RMS geometric distance of the window's contour points to the conic
 
 
 def _conic_eval(a, x, y):
@@ -168,15 +184,16 @@ def fit_conic(contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float = 
     t = np.array([fy, -fx]) / grad
     if t[0] < 0 or (t[0] == 0 and t[1] < 0):
         t = -t
-    kappa = abs(fy * fy * 2 * A - 2 * fx * fy * B + fx * fx * 2 * C) / grad ** 3 / scale
+    kappa = abs(fy * fy * 2 * A - 2 * fx * fy * B + fx * fx * 2 * C) / grad**3 / scale
     fr, gx, gy = _conic_eval(a, x, y)
     resid = float(np.sqrt(np.mean((fr / np.maximum(np.hypot(gx, gy), 1e-12)) ** 2)) * scale)
     angle = float((np.degrees(np.arctan2(t[1], t[0])) + 90.0) % 180.0 - 90.0)
     return ConicFit(np.array([centre[0] + px * scale, centre[1] + py * scale]), t, angle, float(kappa), resid)
 
 
-def fit_conic_on_bending_arc(contour_pts: np.ndarray, centre, half_arc_px: float, min_turn_rad: float = 1.2,
-                             max_grow: float = 4.0) -> tuple[ConicFit, float]:
+def fit_conic_on_bending_arc(
+    contour_pts: np.ndarray, centre, half_arc_px: float, min_turn_rad: float = 1.2, max_grow: float = 4.0
+) -> tuple[ConicFit, float]:
     """`fit_conic` at `centre` on an arc long enough to bend: an algebraic conic fitted to a
     nearly straight arc is ill-conditioned (a 120 x 70 px ellipse's flank, ±45 px: 47 % error in
     curvature), so while the arc turns by less than `min_turn_rad` (κ · 2 · half_arc) it is

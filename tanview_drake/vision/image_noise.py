@@ -22,7 +22,9 @@ def frame_seed(seed: int, t: float, stream: int = 0) -> np.random.SeedSequence:
     return np.random.SeedSequence([int(seed), int(round(float(t) * 1e6)), int(stream)])
 
 
-def add_image_noise(rgba: np.ndarray, std: float, seed: np.random.SeedSequence | int | Sequence[int] | None) -> np.ndarray:
+def add_image_noise(
+    rgba: np.ndarray, std: float, seed: np.random.SeedSequence | int | Sequence[int] | None
+) -> np.ndarray:
     """The scenario's camera noise: Gaussian intensity noise (grey levels) on the colour channels,
     rounded and clipped to uint8 like a sensor's output. The noise is drawn from a generator made
     from `seed` here and dropped, so equal seeds give equal images. Returns a new image, or

@@ -2,6 +2,7 @@
 `experiments.explore.write_outputs` returns (explore.json's content): `figure_stationarity`
 (explore.png) and `figure_curvature` (curvature.png). Each returns a `matplotlib.figure.Figure`
 not registered with pyplot, so nothing stays open; the caller saves it."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -26,8 +27,14 @@ def figure_stationarity(res: dict) -> Figure:
         # Without a comparison motion (explore --comparison 0) its column would be empty: leave it out.
         panels = [(tang, "turntable_deg", "turntable (joint 4) angle from q4r (deg)", "tangential motion")]
         if comp:
-            panels.append((comp, "comparison_deg", "joint 5 angle from its restored value (deg)",
-                           "comparison: joint 5 (not normal to T_p(S))"))
+            panels.append(
+                (
+                    comp,
+                    "comparison_deg",
+                    "joint 5 angle from its restored value (deg)",
+                    "comparison: joint 5 (not normal to T_p(S))",
+                )
+            )
         fig = Figure(figsize=(6.5 * len(panels) - 1.0, 10.5))
         gs = fig.add_gridspec(3, len(panels), hspace=0.42, wspace=0.42)
         for j, (rs, xkey, xlabel, what) in enumerate(panels):
@@ -46,12 +53,24 @@ def figure_stationarity(res: dict) -> Figure:
             exc = np.array([r["excluded"] is not None for r in rs], bool)
             ax2.plot(x[~exc], d[~exc], ".", ms=3, color=(0.05, 0.20, 0.55), label="distance to silhouette")
             ax2.plot(x[exc], d[exc], ".", ms=3, color=(0.6, 0.6, 0.6), label="(excluded: occluded / bad fit)")
-            ax2.plot(x, _col(rs, "true_p_silhouette_distance_px"), ".", ms=1.5, color=(0.55, 0.75, 0.55),
-                     label="evaluation: p's true projection to the silhouette")
+            ax2.plot(
+                x,
+                _col(rs, "true_p_silhouette_distance_px"),
+                ".",
+                ms=1.5,
+                color=(0.55, 0.75, 0.55),
+                label="evaluation: p's true projection to the silhouette",
+            )
             lost = np.array([r["lights_valid"] < res["n_lights"] for r in rs], bool) if "n_lights" in res else None
             if lost is not None and lost.any():
-                ax2.plot(x[lost], np.full(lost.sum(), ax2.get_ylim()[0]), "|", ms=6, color=(0.3, 0.3, 0.3),
-                         label="a light hidden: Π(t) from 4 lights")
+                ax2.plot(
+                    x[lost],
+                    np.full(lost.sum(), ax2.get_ylim()[0]),
+                    "|",
+                    ms=6,
+                    color=(0.3, 0.3, 0.3),
+                    label="a light hidden: Π(t) from 4 lights",
+                )
             ax2.set_xlabel(xlabel)
             ax2.set_ylabel("p's predicted projection (px)")
             ax2.set_title("from the image: Π(t) A_p + o(t) to the silhouette (inside < 0)")
@@ -68,14 +87,24 @@ def figure_stationarity(res: dict) -> Figure:
         ax3 = fig.add_subplot(gs[2, :])
         t = _col(rows, "t")
         ax3.plot(t, _col(rows, "rim_angle_deg"), ".", ms=2.5, color=(0.84, 0.15, 0.16), label="rim angle (deg)")
-        ax3.plot(t, np.abs(_col(rows, "silhouette_distance_px")), ".", ms=2.5, color=(0.05, 0.20, 0.55),
-                 label="|distance to silhouette| (px)")
+        ax3.plot(
+            t,
+            np.abs(_col(rows, "silhouette_distance_px")),
+            ".",
+            ms=2.5,
+            color=(0.05, 0.20, 0.55),
+            label="|distance to silhouette| (px)",
+        )
         ax3.set_yscale("symlog", linthresh=0.1)
         ax3.set_xlabel("time (s)")
         ax3.set_title("both measures over the run (phases shaded)")
         ax3.legend(loc="upper left")
-        plots.shade_phases(ax3, [ph for ph in res["phases"] if ph["name"] in ("tangential", "comparison", "done")],
-                           legend=True, legend_loc="upper right")
+        plots.shade_phases(
+            ax3,
+            [ph for ph in res["phases"] if ph["name"] in ("tangential", "comparison", "done")],
+            legend=True,
+            legend_loc="upper right",
+        )
         if len(t):
             ax3.set_xlim(np.nanmin(t) - 1, np.nanmax(t) + 1)
         s = res["summary"]
@@ -99,13 +128,31 @@ def figure_curvature(res: dict) -> Figure:
         ax, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
         x_all = _col(tang, "turntable_deg")
         o = np.argsort(x_all, kind="stable")
-        ax.plot(x_all[o], _col(tang, "predicted_curvature_per_px")[o], "-", color="k", lw=1.2,
-                label="predicted: K / κ_n(line of sight) · Z / f")
-        ax.plot(_col(used, "turntable_deg"), _col(used, "contour_curvature_per_px"), ".", ms=3.5,
-                color=(0.84, 0.15, 0.16), label="measured (conic fit at p's predicted projection)")
+        ax.plot(
+            x_all[o],
+            _col(tang, "predicted_curvature_per_px")[o],
+            "-",
+            color="k",
+            lw=1.2,
+            label="predicted: K / κ_n(line of sight) · Z / f",
+        )
+        ax.plot(
+            _col(used, "turntable_deg"),
+            _col(used, "contour_curvature_per_px"),
+            ".",
+            ms=3.5,
+            color=(0.84, 0.15, 0.16),
+            label="measured (conic fit at p's predicted projection)",
+        )
         if exc:
-            ax.plot(_col(exc, "turntable_deg"), _col(exc, "contour_curvature_per_px"), "x", ms=3,
-                    color=(0.6, 0.6, 0.6), label="excluded samples")
+            ax.plot(
+                _col(exc, "turntable_deg"),
+                _col(exc, "contour_curvature_per_px"),
+                "x",
+                ms=3,
+                color=(0.6, 0.6, 0.6),
+                label="excluded samples",
+            )
         pk = s["curvature_peak_turntable_deg"]
         for key, col, lab in (("measured", (0.84, 0.15, 0.16), "measured"), ("predicted", "k", "predicted")):
             v = (pk.get(key) or {}).get("model_max_deg")
@@ -115,8 +162,10 @@ def figure_curvature(res: dict) -> Figure:
         ax.set_ylabel("contour curvature at p (1/px)")
         ce = s["curvature_error"]
         med = ce["median_abs_rel"]
-        ax.set_title("occluding-contour curvature at p" +
-                     (f" (median |error| {100 * med:.1f} %, {ce['samples_used']} samples)" if med is not None else ""))
+        ax.set_title(
+            "occluding-contour curvature at p"
+            + (f" (median |error| {100 * med:.1f} %, {ce['samples_used']} samples)" if med is not None else "")
+        )
         ax.legend(loc="best", fontsize=7)
         if used:
             th = _col(used, "turntable_deg")
@@ -130,7 +179,8 @@ def figure_curvature(res: dict) -> Figure:
         ax2.set_ylabel("curvature / curvature at turntable 0")
         ax2.set_title("normalised (weak perspective: free of the image scale)")
         ax2.legend(loc="best", fontsize=7)
-        fig.suptitle("The special viewpoint (Figure 1(b),(c)): contour curvature at p along the tangential motion",
-                     fontsize=10.5)
+        fig.suptitle(
+            "The special viewpoint (Figure 1(b),(c)): contour curvature at p along the tangential motion", fontsize=10.5
+        )
         fig.tight_layout()
     return fig

@@ -2,6 +2,7 @@
 the valleys for other orientations of [u v], (c)-(f) the strategy's path and its images, and (j)
 one accuracy run's path over √(C1² + C2²). Each function returns a `matplotlib.figure.Figure`
 (no pyplot: nothing global, nothing left open)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -26,8 +27,14 @@ def _limit_overlay(ax: Axes, g: Fig4Grid) -> None:
         ax.contourf(g.q5_deg, g.q6_deg, lost, levels=[0.5, 1.5], colors=[(0.6, 0.6, 0.6, 0.5)])
         notes.append("grey: < 4 lights tracked")
     if notes:
-        ax.text(0.02, 0.02, "; ".join(notes), transform=ax.transAxes, fontsize=7,
-                bbox=dict(facecolor="white", alpha=0.8, lw=0))
+        ax.text(
+            0.02,
+            0.02,
+            "; ".join(notes),
+            transform=ax.transAxes,
+            fontsize=7,
+            bbox=dict(facecolor="white", alpha=0.8, lw=0),
+        )
 
 
 def figure_surfaces(g: Fig4Grid, title_prefix: str = "") -> Figure:
@@ -86,11 +93,14 @@ def figure_run(g: Fig4Grid, run: dict) -> Figure:
         fig = Figure(figsize=(11, 9))
         axes = fig.subplots(2, 2)
         for ax, (name, A) in zip(axes[0], (("C1", g.C1), ("C2", g.C2)), strict=True):
-            plots.joint_path_over_contours(ax, g.q5_deg, g.q6_deg, A[0].T, path[:, 0], path[:, 1],
-                                           title=f"joint path over {name}", log=True)
+            plots.joint_path_over_contours(
+                ax, g.q5_deg, g.q6_deg, A[0].T, path[:, 0], path[:, 1], title=f"joint path over {name}", log=True
+            )
             _limit_overlay(ax, g)
-        for ax, key, title in ((axes[1, 0], "_image0", "(c) initial image"),
-                               (axes[1, 1], "_image_final", "(d) final image")):
+        for ax, key, title in (
+            (axes[1, 0], "_image0", "(c) initial image"),
+            (axes[1, 1], "_image_final", "(d) final image"),
+        ):
             img = run.get(key)
             if img is not None:
                 ax.imshow(img[:, :, :3])
@@ -110,9 +120,15 @@ def figure_4j(g: Fig4Grid, accuracy_result: dict, run: int = 0) -> Figure:
     with plots.style():
         fig = Figure(figsize=(6.5, 5.5))
         ax = fig.add_subplot(1, 1, 1)
-        plots.joint_path_over_contours(ax, g.q5_deg, g.q6_deg, np.sqrt(g.C1[0] ** 2 + g.C2[0] ** 2).T,
-                                       path[:, 0], path[:, 1],
-                                       title=f"(j) run {rec['run']} over sqrt(C1^2 + C2^2) (from projected lights)")
+        plots.joint_path_over_contours(
+            ax,
+            g.q5_deg,
+            g.q6_deg,
+            np.sqrt(g.C1[0] ** 2 + g.C2[0] ** 2).T,
+            path[:, 0],
+            path[:, 1],
+            title=f"(j) run {rec['run']} over sqrt(C1^2 + C2^2) (from projected lights)",
+        )
         _limit_overlay(ax, g)
         ax.plot(q_goal[4], q_goal[5], "kx", ms=10)
     return fig

@@ -32,21 +32,32 @@ comes before the updates at t), so it is the frame the tracker reads next. On ti
 plant also steps the tracker renders it again (measured: the cache does not survive the step),
 so the dashboard costs one extra render per image refresh (every 0.5 s live, 1 s recorded).
 """
+
 import time
 
 import cv2
 import numpy as np
 from pydrake.common import MemoryFile
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import (Box, Cylinder, InMemoryMesh, Mesh, Meshcat, MeshcatParams, MeshcatVisualizer,
-                              MeshcatVisualizerParams, Rgba, Sphere)
+from pydrake.geometry import (
+    Box,
+    Cylinder,
+    InMemoryMesh,
+    Mesh,
+    Meshcat,
+    MeshcatParams,
+    MeshcatVisualizer,
+    MeshcatVisualizerParams,
+    Rgba,
+    Sphere,
+)
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from ..evaluation import ground_truth
-from .plots import COMPONENT_COLORS, phase_color, phase_label
 from ..systems.phases import Phase
+from .plots import COMPONENT_COLORS, phase_color, phase_label
 
 ROOT = "/tanview"
 
@@ -91,14 +102,22 @@ def textured_quad(image: bytes, width: float, height: float, ext: str = ".png") 
     _quad_counter[0] += 1
     name = f"tex{_quad_counter[0]}"
     w, h = width / 2.0, height / 2.0
-    obj = (f"mtllib {name}.mtl\n"
-           f"v {-w} 0 {-h}\nv {w} 0 {-h}\nv {w} 0 {h}\nv {-w} 0 {h}\n"
-           "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 -1 0\n"
-           f"usemtl {name}\nf 1/1/1 2/2/1 3/3/1 4/4/1\n")
+    obj = (
+        f"mtllib {name}.mtl\n"
+        f"v {-w} 0 {-h}\nv {w} 0 {-h}\nv {w} 0 {h}\nv {-w} 0 {h}\n"
+        "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 -1 0\n"
+        f"usemtl {name}\nf 1/1/1 2/2/1 3/3/1 4/4/1\n"
+    )
     mtl = f"newmtl {name}\nKa 0 0 0\nKd 0 0 0\nKs 0 0 0\nKe 1 1 1\nmap_Ke {name}{ext}\n"
-    return Mesh(InMemoryMesh(mesh_file=MemoryFile(obj, ".obj", f"{name}.obj"),
-                             supporting_files={f"{name}.mtl": MemoryFile(mtl, ".mtl", f"{name}.mtl"),
-                                               f"{name}{ext}": MemoryFile(image, ext, f"{name}{ext}")}))
+    return Mesh(
+        InMemoryMesh(
+            mesh_file=MemoryFile(obj, ".obj", f"{name}.obj"),
+            supporting_files={
+                f"{name}.mtl": MemoryFile(mtl, ".mtl", f"{name}.mtl"),
+                f"{name}{ext}": MemoryFile(image, ext, f"{name}{ext}"),
+            },
+        )
+    )
 
 
 _flat_png_cache = {}
@@ -112,8 +131,17 @@ def flat_quad(rgb, width: float, height: float) -> Mesh:
     return textured_quad(_flat_png_cache[key], width, height)
 
 
-def text_image(lines, width_px: int, height_px: int, bg=(1.0, 1.0, 1.0), fg=(0.1, 0.1, 0.1),
-               scale: float = 1.0, thickness: int = 2, align: str = "left", swatch_px: int = 0) -> np.ndarray:
+def text_image(
+    lines,
+    width_px: int,
+    height_px: int,
+    bg=(1.0, 1.0, 1.0),
+    fg=(0.1, 0.1, 0.1),
+    scale: float = 1.0,
+    thickness: int = 2,
+    align: str = "left",
+    swatch_px: int = 0,
+) -> np.ndarray:
     """An RGB image holding `lines` of text, each a str or (str, swatch_rgb, text_rgb)."""
     img = np.zeros((height_px, width_px, 3), np.uint8)
     img[:] = [int(255 * c) for c in bg]
@@ -127,8 +155,9 @@ def text_image(lines, width_px: int, height_px: int, bg=(1.0, 1.0, 1.0), fg=(0.1
         x = 8
         if swatch is not None and swatch_px:
             s = swatch_px
-            cv2.rectangle(img, (x, int(y - th / 2 - s / 2)), (x + s, int(y - th / 2 + s / 2)),
-                          [int(255 * c) for c in swatch], -1)
+            cv2.rectangle(
+                img, (x, int(y - th / 2 - s / 2)), (x + s, int(y - th / 2 + s / 2)), [int(255 * c) for c in swatch], -1
+            )
             x += s + 10
         if align == "center":
             x = max(2, (width_px - tw) // 2)
@@ -138,8 +167,9 @@ def text_image(lines, width_px: int, height_px: int, bg=(1.0, 1.0, 1.0), fg=(0.1
     return img
 
 
-def text_runs(runs, width_px: int, height_px: int, bg=(1.0, 1.0, 1.0), scale: float = 0.75,
-              thickness: int = 1) -> np.ndarray:
+def text_runs(
+    runs, width_px: int, height_px: int, bg=(1.0, 1.0, 1.0), scale: float = 0.75, thickness: int = 1
+) -> np.ndarray:
     """An RGB image holding one line of text made of (text, rgb) runs, each in its own colour."""
     img = np.zeros((height_px, width_px, 3), np.uint8)
     img[:] = [int(255 * c) for c in bg]
@@ -147,8 +177,9 @@ def text_runs(runs, width_px: int, height_px: int, bg=(1.0, 1.0, 1.0), scale: fl
     x = 8
     for text, col in runs:
         (tw, th), _ = cv2.getTextSize(text, font, scale, thickness)
-        cv2.putText(img, text, (x, (height_px + th) // 2), font, scale, [int(255 * c) for c in col], thickness,
-                    cv2.LINE_AA)
+        cv2.putText(
+            img, text, (x, (height_px + th) // 2), font, scale, [int(255 * c) for c in col], thickness, cv2.LINE_AA
+        )
         x += tw
     return img
 
@@ -168,16 +199,17 @@ def _nice_extent(t: float) -> float:
 class Layout:
     """Where things go (world frame, metres). The dashboard is a board in its own frame D
     (x right, z up, facing -y towards the default view)."""
+
     X_WD = RigidTransform([-1.35, 0.9, 1.72])
     view_camera = np.array([-1.3, -5.6, 2.6])
     view_target = np.array([-1.3, 0.3, 1.6])
     view_fov_deg = 42.0
-    frustum_depth = 3.25                       # m, far rectangle of the drawn frustum
-    image_size_m = (1.16, 0.87)                # image panel (4:3)
+    frustum_depth = 3.25  # m, far rectangle of the drawn frustum
+    image_size_m = (1.16, 0.87)  # image panel (4:3)
     image_centre_D = (-1.45, 0.0, 0.55)
-    image_px = (320, 240)                      # texture resolution of the camera image
-    plot_rect_D = (-0.55, 0.20, 2.15, 0.78)    # data area x0, z0, width, height
-    board_margin = (0.22, 0.16, 0.06, 0.16)    # left, bottom, right, top around the data area
+    image_px = (320, 240)  # texture resolution of the camera image
+    plot_rect_D = (-0.55, 0.20, 2.15, 0.78)  # data area x0, z0, width, height
+    board_margin = (0.22, 0.16, 0.06, 0.16)  # left, bottom, right, top around the data area
     legend_centre_D = (2.12, 0.0, 0.59)
     legend_size_m = (0.8, 0.98)
     label_centre_D = (0.52, 0.0, 1.25)
@@ -196,10 +228,23 @@ class SceneDecorations(LeafSystem):
     `scene_every` ticks (about 10 Hz), the camera image every `image_period` s and the plot every
     `plot_period` s. `record`: also write the animated replay (see `finalize`)."""
 
-    def __init__(self, meshcat: Meshcat, camera, n_lights: int, period: float = 1.0 / 30.0, scenario=None,
-                 q_home=None, residual: str = "signed", tolerance: float = 2e-3, record: bool = False,
-                 image_period: float | None = None, plot_period: float = 0.5, scene_every: int = 3,
-                 show_image: bool = True, layout: Layout | None = None):
+    def __init__(
+        self,
+        meshcat: Meshcat,
+        camera,
+        n_lights: int,
+        period: float = 1.0 / 30.0,
+        scenario=None,
+        q_home=None,
+        residual: str = "signed",
+        tolerance: float = 2e-3,
+        record: bool = False,
+        image_period: float | None = None,
+        plot_period: float = 0.5,
+        scene_every: int = 3,
+        show_image: bool = True,
+        layout: Layout | None = None,
+    ):
         super().__init__()
         self.meshcat = meshcat
         self.camera = camera
@@ -220,9 +265,14 @@ class SceneDecorations(LeafSystem):
         # Spread the work: scene ticks k = 0 (mod scene_every); a grabbed frame is drawn on the tick
         # after the grab, k = 1 (mod image_every); the plot goes on the ticks that clash least.
         lcm = int(np.lcm.reduce([self._plot_every, self._scene_every, self._image_every]))
-        self._plot_offset = min(range(self._plot_every), key=lambda o: sum(
-            1 for k in range(o, lcm, self._plot_every)
-            if k % self._scene_every == 0 or k % self._image_every == 1 % self._image_every))
+        self._plot_offset = min(
+            range(self._plot_every),
+            key=lambda o: sum(
+                1
+                for k in range(o, lcm, self._plot_every)
+                if k % self._scene_every == 0 or k % self._image_every == 1 % self._image_every
+            ),
+        )
         self._q = self.DeclareVectorInputPort("plant_state", 12)
         self._phase_in = self.DeclareVectorInputPort("phase", 1)
         self._fit = self.DeclareAbstractInputPort("tangent_fit", AbstractValue.Make({}))
@@ -239,20 +289,20 @@ class SceneDecorations(LeafSystem):
 
     # -- bookkeeping (display only: Python-side, never read by the control diagram) -------------
     def _reset(self):
-        self._samples = []          # (t, y1, y2)
+        self._samples = []  # (t, y1, y2)
         self._phase = None
         self._phase_log_len = 0
         self._phase_log = []
-        self._sp = None             # SurfacePoint of p
+        self._sp = None  # SurfacePoint of p
         self._sp_from_fit = False
         self._extent = None
-        self._frames = []           # recorded image frames: (path, t)
+        self._frames = []  # recorded image frames: (path, t)
         self._t_last = 0.0
         self._ticks = 0
         self._cost = {"tick": [], "scene": [], "image": [], "plot": [], "render_wait": []}
         self._finalized = False
-        self._grabbed = None        # (t, downscaled rgb, full width) of the frame to draw next
-        self._t_grab = None         # time of the last grab (the initialisation tick repeats t = 0)
+        self._grabbed = None  # (t, downscaled rgb, full width) of the frame to draw next
+        self._t_grab = None  # time of the last grab (the initialisation tick repeats t = 0)
 
     def stats(self) -> dict:
         """Mean and max cost (ms) of each kind of work, and how often each ran: "tick" is a whole
@@ -261,8 +311,12 @@ class SceneDecorations(LeafSystem):
         for k, v in self._cost.items():
             if v:
                 a = 1e3 * np.asarray(v)
-                out[k] = {"n": len(v), "mean_ms": float(a.mean()), "max_ms": float(a.max()),
-                          "total_s": float(a.sum() / 1e3)}
+                out[k] = {
+                    "n": len(v),
+                    "mean_ms": float(a.mean()),
+                    "max_ms": float(a.max()),
+                    "total_s": float(a.sum() / 1e3),
+                }
         out["ticks"] = self._ticks
         out["sim_time_s"] = self._t_last
         return out
@@ -291,8 +345,10 @@ class SceneDecorations(LeafSystem):
         vs = np.array([-0.5, cam.height - 0.5])
 
         def corners(depth):
-            pts = [[(u + 0.5 - cam.cx) / cam.fx * depth, (v + 0.5 - cam.cy) / cam.fy * depth, depth]
-                   for u, v in ((us[0], vs[0]), (us[1], vs[0]), (us[1], vs[1]), (us[0], vs[1]))]
+            pts = [
+                [(u + 0.5 - cam.cx) / cam.fx * depth, (v + 0.5 - cam.cy) / cam.fy * depth, depth]
+                for u, v in ((us[0], vs[0]), (us[1], vs[0]), (us[1], vs[1]), (us[0], vs[1]))
+            ]
             return X.multiply(np.array(pts).T)
 
         far, near = corners(L.frustum_depth), corners(0.35)
@@ -338,8 +394,15 @@ class SceneDecorations(LeafSystem):
         cx, _, cz = L.image_centre_D
         m.SetObject(self._D("image/frame"), flat_quad((0.15, 0.15, 0.15), w + 0.04, h + 0.04))
         m.SetTransform(self._D("image/frame"), RigidTransform([cx, 0.012, cz]))
-        title = text_image(["camera image: tracked lights (green),", "contour point and its tangent (yellow)"],
-                           600, 100, bg=(0.97, 0.97, 0.97), scale=0.75, thickness=1, align="center")
+        title = text_image(
+            ["camera image: tracked lights (green),", "contour point and its tangent (yellow)"],
+            600,
+            100,
+            bg=(0.97, 0.97, 0.97),
+            scale=0.75,
+            thickness=1,
+            align="center",
+        )
         m.SetObject(self._D("image/title"), textured_quad(_png(title), w + 0.04, (w + 0.04) * 100 / 600))
         m.SetTransform(self._D("image/title"), RigidTransform([cx, 0.0, cz + h / 2 + 0.02 + (w + 0.04) * 50 / 600]))
         # Plot board and fixed labels.
@@ -356,7 +419,7 @@ class SceneDecorations(LeafSystem):
         lab_h = int(round(ph * px_per_m))
         lab_w = int(round((ml - 0.02) * px_per_m))
         img = np.full((lab_h, lab_w, 3), 255, np.uint8)
-        for dec, z in zip(decades, self._zdec):
+        for dec, z in zip(decades, self._zdec, strict=False):
             yy = int(round(lab_h - (z - z0) * px_per_m))
             txt = "1" if dec == 0 else ("10" if dec == 1 else f"1e{int(dec)}")
             (tw, th), _ = cv2.getTextSize(txt, cv2.FONT_HERSHEY_DUPLEX, 0.6, 1)
@@ -366,35 +429,56 @@ class SceneDecorations(LeafSystem):
         m.SetTransform(self._D("plot/ylabels"), RigidTransform([x0 - 0.01 - lab_w / px_per_m / 2, 0.0, z0 + ph / 2]))
         names = ("|s1|", "|s2|") if self.residual == "signed" else ("C1", "C2")
         tol = "tolerance" if self.residual == "signed" else "tolerance^2"
-        img1 = text_runs([("control vector vs time (log):  ", (0.1, 0.1, 0.1)), (names[0], COMPONENT_COLORS[0]),
-                          ("   ", (0, 0, 0)), (names[1], COMPONENT_COLORS[1]), (f"   - - {tol}", (0.35, 0.35, 0.35))],
-                         800, 44, scale=0.75)
+        img1 = text_runs(
+            [
+                ("control vector vs time (log):  ", (0.1, 0.1, 0.1)),
+                (names[0], COMPONENT_COLORS[0]),
+                ("   ", (0, 0, 0)),
+                (names[1], COMPONENT_COLORS[1]),
+                (f"   - - {tol}", (0.35, 0.35, 0.35)),
+            ],
+            800,
+            44,
+            scale=0.75,
+        )
         m.SetObject(self._D("plot/title"), textured_quad(_png(img1), 800 / 400, 44 / 400))
         m.SetTransform(self._D("plot/title"), RigidTransform([x0 + 1.0, 0.0, z0 + ph + mt / 2]))
         # Decade grid and tolerance line are fixed; the time grid is redrawn with the extent.
         st = np.array([[x0, 0.0, z] for z in self._zdec]).T
         en = np.array([[x0 + pw, 0.0, z] for z in self._zdec]).T
         m.SetLineSegments(self._D("plot/ygrid"), st, en, 1.0, Rgba(0.75, 0.75, 0.75, 1.0))
-        tol_v = self.tolerance if self.residual == "signed" else self.tolerance ** 2
+        tol_v = self.tolerance if self.residual == "signed" else self.tolerance**2
         zt = z0 + ph * (np.clip(np.log10(tol_v), lo, hi) - lo) / (hi - lo)
         xs = np.linspace(x0, x0 + pw, 61)
-        m.SetLineSegments(self._D("plot/tolerance"), np.array([xs[0:-1:2], np.zeros(30), np.full(30, zt)]),
-                          np.array([xs[1::2], np.zeros(30), np.full(30, zt)]), 1.5, Rgba(0.35, 0.35, 0.35, 1.0))
+        m.SetLineSegments(
+            self._D("plot/tolerance"),
+            np.array([xs[0:-1:2], np.zeros(30), np.full(30, zt)]),
+            np.array([xs[1::2], np.zeros(30), np.full(30, zt)]),
+            1.5,
+            Rgba(0.35, 0.35, 0.35, 1.0),
+        )
         box = np.array([[x0, 0, z0], [x0 + pw, 0, z0], [x0 + pw, 0, z0 + ph], [x0, 0, z0 + ph], [x0, 0, z0]]).T
         m.SetLine(self._D("plot/axes"), box, 1.5, Rgba(0.2, 0.2, 0.2, 1.0))
         # Legend board and the phase labels (one per phase; only the current one visible).
         lw_, lh_ = L.legend_size_m
         rows = [("phases", None, (0.1, 0.1, 0.1))] + [(p.label, p.color, (0.1, 0.1, 0.1)) for p in Phase]
-        leg = text_image(rows, int(lw_ * 500), int(lh_ * 500), bg=(0.97, 0.97, 0.97), scale=0.6,
-                         thickness=1, swatch_px=20)
+        leg = text_image(
+            rows, int(lw_ * 500), int(lh_ * 500), bg=(0.97, 0.97, 0.97), scale=0.6, thickness=1, swatch_px=20
+        )
         m.SetObject(self._D("legend"), textured_quad(_png(leg), lw_, lh_))
         lx, _, lz = L.legend_centre_D
         m.SetTransform(self._D("legend"), RigidTransform([lx, 0.0, lz]))
         sw, sh = L.label_size_m
         for name in (p.key for p in Phase):
-            img = text_image([(f"phase: {name}   --   {phase_label(name)}", phase_color(name), (0.05, 0.05, 0.05))],
-                             int(sw * 400), int(sh * 400), bg=_pale(phase_color(name), 0.35), scale=1.0,
-                             thickness=2, swatch_px=40)
+            img = text_image(
+                [(f"phase: {name}   --   {phase_label(name)}", phase_color(name), (0.05, 0.05, 0.05))],
+                int(sw * 400),
+                int(sh * 400),
+                bg=_pale(phase_color(name), 0.35),
+                scale=1.0,
+                thickness=2,
+                swatch_px=40,
+            )
             path = self._D(f"phase/{name}")
             m.SetObject(path, textured_quad(_png(img), sw, sh))
             m.SetTransform(path, RigidTransform(list(L.label_centre_D)))
@@ -473,8 +557,11 @@ class SceneDecorations(LeafSystem):
             img = self._image.Eval(context)
             if img.width() > 0 and img.height() > 0:
                 W, H = self.L.image_px
-                self._grabbed = (t, cv2.resize(np.asarray(img.data)[:, :, :3], (W, H), interpolation=cv2.INTER_AREA),
-                                 img.width())
+                self._grabbed = (
+                    t,
+                    cv2.resize(np.asarray(img.data)[:, :, :3], (W, H), interpolation=cv2.INTER_AREA),
+                    img.width(),
+                )
             self._cost["render_wait"].append(time.perf_counter() - w0)
 
     def _update_image(self, context, t, small, full_width):
@@ -483,7 +570,7 @@ class SceneDecorations(LeafSystem):
         k = W / full_width
         uv = self._uv.Eval(context).reshape(-1, 2)
         valid = self._valid.Eval(context) > 0.5
-        for (u, v), ok in zip(uv, valid):
+        for (u, v), ok in zip(uv, valid, strict=False):
             if ok and np.isfinite(u) and np.isfinite(v):
                 p = (int(round((u + 0.5) * k - 0.5)), int(round((v + 0.5) * k - 0.5)))
                 cv2.drawMarker(small, p, (60, 255, 60), cv2.MARKER_CROSS, 14, 1, cv2.LINE_AA)
@@ -498,8 +585,9 @@ class SceneDecorations(LeafSystem):
                 a, b = (p - tg).round().astype(int), (p + tg).round().astype(int)
                 cv2.line(small, tuple(a), tuple(b), (255, 230, 30), 1, cv2.LINE_AA)
         phase = Phase.from_code(self._phase_in.Eval(context)[0]).key
-        cv2.putText(small, f"t = {t:5.1f} s   {phase}", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                    (230, 230, 230), 1, cv2.LINE_AA)
+        cv2.putText(
+            small, f"t = {t:5.1f} s   {phase}", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (230, 230, 230), 1, cv2.LINE_AA
+        )
         mesh = textured_quad(_jpg(small), *self.L.image_size_m, ext=".jpg")
         m = self.meshcat
         cx, _, cz = self.L.image_centre_D
@@ -555,13 +643,17 @@ class SceneDecorations(LeafSystem):
         step = 5.0 if ext <= 40 else (10.0 if ext <= 100 else 20.0)
         ticks = np.arange(0.0, ext + 1e-9, step)
         xs = x0 + pw * ticks / ext
-        m.SetLineSegments(self._D("plot/xgrid"), np.array([xs, np.zeros_like(xs), np.full_like(xs, z0)]),
-                          np.array([xs, np.zeros_like(xs), np.full_like(xs, z0 + ph)]), 1.0,
-                          Rgba(0.8, 0.8, 0.8, 1.0))
+        m.SetLineSegments(
+            self._D("plot/xgrid"),
+            np.array([xs, np.zeros_like(xs), np.full_like(xs, z0)]),
+            np.array([xs, np.zeros_like(xs), np.full_like(xs, z0 + ph)]),
+            1.0,
+            Rgba(0.8, 0.8, 0.8, 1.0),
+        )
         px_per_m = 500
         wpx, hpx = int(round((pw + 0.2) * px_per_m)), int(round(0.13 * px_per_m))
         img = np.full((hpx, wpx, 3), 255, np.uint8)
-        for tk, x in zip(ticks, xs):
+        for tk, x in zip(ticks, xs, strict=False):
             txt = f"{tk:g}"
             (tw, th), _ = cv2.getTextSize(txt, cv2.FONT_HERSHEY_DUPLEX, 0.6, 1)
             xp = int(round((x - x0 + 0.1) * px_per_m - tw / 2))
@@ -622,8 +714,14 @@ class Recorder:
     Use: `rec = Recorder(meshcat, record=True, scenario=s)`; pass `rec.hook` as `diagram_hook` and
     `rec.start` as `before_run` of `run_reorientation`; afterwards `rec.static_html()`."""
 
-    def __init__(self, meshcat: Meshcat | None = None, record: bool = True, scenario=None,
-                 show_image: bool = True, layout: Layout | None = None):
+    def __init__(
+        self,
+        meshcat: Meshcat | None = None,
+        record: bool = True,
+        scenario=None,
+        show_image: bool = True,
+        layout: Layout | None = None,
+    ):
         if meshcat is None and record:
             # Private server for the offline replay only: bound to localhost, nobody watches it.
             meshcat = Meshcat(MeshcatParams(host="localhost", show_stats_plot=False))
@@ -642,13 +740,25 @@ class Recorder:
         if self.meshcat is None:
             return
         self.visualizer = MeshcatVisualizer.AddToBuilder(
-            builder, d.station.GetOutputPort("query_object"), self.meshcat,
-            MeshcatVisualizerParams(publish_period=1.0 / 30.0))
+            builder,
+            d.station.GetOutputPort("query_object"),
+            self.meshcat,
+            MeshcatVisualizerParams(publish_period=1.0 / 30.0),
+        )
         p = d.supervisor.p
-        dec = SceneDecorations(self.meshcat, d.camera, n_lights=p.n_lights, period=p.period,
-                               scenario=self.scenario, q_home=d.q0, residual=p.residual,
-                               tolerance=p.tolerance, record=self.record, show_image=self.show_image,
-                               layout=self.layout)
+        dec = SceneDecorations(
+            self.meshcat,
+            d.camera,
+            n_lights=p.n_lights,
+            period=p.period,
+            scenario=self.scenario,
+            q_home=d.q0,
+            residual=p.residual,
+            tolerance=p.tolerance,
+            record=self.record,
+            show_image=self.show_image,
+            layout=self.layout,
+        )
         dec.set_name("scene_decorations")
         builder.AddSystem(dec)
         builder.Connect(d.station.GetOutputPort("plant_state"), dec.GetInputPort("plant_state"))
@@ -666,7 +776,7 @@ class Recorder:
     def start(self, d=None) -> None:
         """Before the simulation (a `before_run`): start the visualizer's recording."""
         if self.record and self.visualizer is not None and not self._started:
-            self.meshcat.DeleteRecording()      # a reused Meshcat may hold an earlier run's frames
+            self.meshcat.DeleteRecording()  # a reused Meshcat may hold an earlier run's frames
             self.visualizer.StartRecording(set_transforms_while_recording=True)
             self._started = True
 
@@ -688,5 +798,13 @@ class Recorder:
         return {} if self.decorations is None else self.decorations.stats()
 
 
-__all__ = ["start_meshcat", "Recorder", "SceneDecorations", "textured_quad", "flat_quad", "text_image", "text_runs",
-           "Layout"]
+__all__ = [
+    "start_meshcat",
+    "Recorder",
+    "SceneDecorations",
+    "textured_quad",
+    "flat_quad",
+    "text_image",
+    "text_runs",
+    "Layout",
+]

@@ -51,8 +51,15 @@ def phase_label(name: str) -> str:
     return Phase.from_key(name).label
 
 
-def shade_phases(ax, phases, alpha: float = 0.13, legend: bool = True, legend_loc="upper right",
-                 skip=(Phase.DONE.key, Phase.FAILED.key), bbox_to_anchor=None):
+def shade_phases(
+    ax,
+    phases,
+    alpha: float = 0.13,
+    legend: bool = True,
+    legend_loc="upper right",
+    skip=(Phase.DONE.key, Phase.FAILED.key),
+    bbox_to_anchor=None,
+):
     """Shade the time axis of `ax` by phase. `phases`: [{name, start, end}] (a result's "phases").
     Zero-length phases get a thin line; one legend entry per phase name, in order of appearance.
     The phase legend becomes the axes' legend and is returned; a legend the axes already had is
@@ -71,10 +78,18 @@ def shade_phases(ax, phases, alpha: float = 0.13, legend: bool = True, legend_lo
             seen.append(name)
     if legend and seen:
         old = ax.get_legend()
-        handles = [Patch(facecolor=phase_color(n), alpha=min(1.0, 3 * alpha), label=phase_label(n))
-                   for n in seen]
-        leg = ax.legend(handles=handles, loc=legend_loc, fontsize=7, ncol=1, frameon=bbox_to_anchor is None,
-                        framealpha=0.85, bbox_to_anchor=bbox_to_anchor, title="phases", title_fontsize=7.5)
+        handles = [Patch(facecolor=phase_color(n), alpha=min(1.0, 3 * alpha), label=phase_label(n)) for n in seen]
+        leg = ax.legend(
+            handles=handles,
+            loc=legend_loc,
+            fontsize=7,
+            ncol=1,
+            frameon=bbox_to_anchor is None,
+            framealpha=0.85,
+            bbox_to_anchor=bbox_to_anchor,
+            title="phases",
+            title_fontsize=7.5,
+        )
         if old is not None:  # an axes has one legend_: keep the earlier one as a plain artist
             ax.add_artist(old)
             old.set_clip_on(False)
@@ -145,6 +160,7 @@ def report_title(result: dict, width: int = 110) -> str:
     `width` characters so that the figure keeps its width) and the key numbers; the rod angle only
     when the contour point is the head top, where the rod is a 3-D marker of T_p(S)."""
     import textwrap
+
     err = result.get("tangent_plane_error_deg")
     err = float("nan") if err is None else err
     if result.get("converged"):
@@ -171,15 +187,28 @@ def run_report(result: dict) -> Figure:
     point = fit.get("point_px")
     with style():
         fig = Figure(figsize=(11.0, 9.5))
-        gs = fig.add_gridspec(3, 2, height_ratios=[1.25, 1.0, 1.0], hspace=0.32, wspace=0.06,
-                              left=0.07, right=0.82, top=0.91, bottom=0.05)
+        gs = fig.add_gridspec(
+            3, 2, height_ratios=[1.25, 1.0, 1.0], hspace=0.32, wspace=0.06, left=0.07, right=0.82, top=0.91, bottom=0.05
+        )
         ax0 = fig.add_subplot(gs[0, 0])
         ax1 = fig.add_subplot(gs[0, 1])
         box = content_box([result.get("_image0"), result.get("_image_final")])
-        _show_image(ax0, result.get("_image0"), "initial image: contour point and its tangent", point,
-                    fit.get("tangent"), box=box)
-        _show_image(ax1, result.get("_image_final"), "final image: the initial point and its row (dashed)",
-                    point, row_line=True, box=box)
+        _show_image(
+            ax0,
+            result.get("_image0"),
+            "initial image: contour point and its tangent",
+            point,
+            fit.get("tangent"),
+            box=box,
+        )
+        _show_image(
+            ax1,
+            result.get("_image_final"),
+            "final image: the initial point and its row (dashed)",
+            point,
+            row_line=True,
+            box=box,
+        )
 
         axc = fig.add_subplot(gs[1, :])
         t_end = float(result.get("sim_time_s", 0.0))
@@ -225,8 +254,18 @@ def run_report(result: dict) -> Figure:
     return fig
 
 
-def joint_path_over_contours(ax, q5_grid_deg, q6_grid_deg, Z, path_q5_deg, path_q6_deg, title: str = "",
-                             levels=12, log: bool = True, cmap: str = "viridis"):
+def joint_path_over_contours(
+    ax,
+    q5_grid_deg,
+    q6_grid_deg,
+    Z,
+    path_q5_deg,
+    path_q6_deg,
+    title: str = "",
+    levels=12,
+    log: bool = True,
+    cmap: str = "viridis",
+):
     """Contours of Z over (joint 5, joint 6) with a joint-space path on top (paper, Figure 4(j)).
     `Z` has shape (len(q6_grid_deg), len(q5_grid_deg)) (rows: joint 6), e.g. sqrt(C1^2 + C2^2);
     or a list of such arrays (e.g. [C1, C2] or [s1, s2]) whose zero sets are drawn in turn.

@@ -3,12 +3,16 @@ figures (§5, Figure 4(g)-(i)) against the grid's swept quantity: joint-space an
 error (median and 90th percentile over each cell's runs), convergence rate and control updates.
 One line per combination of the grid's other axes (e.g. the paper's residual and the signed one).
 Built on matplotlib.figure.Figure (no pyplot state), from summary.json's cells alone."""
+
 from matplotlib.figure import Figure
 
 from . import plots
 
-LABELS = {"noise_px": "tracking noise (px, projected camera)", "camera.distance_m": "camera distance (m), fixed image size",
-          "perturbation_deg": "start perturbation (deg, joints 5 and 6)"}
+LABELS = {
+    "noise_px": "tracking noise (px, projected camera)",
+    "camera.distance_m": "camera distance (m), fixed image size",
+    "perturbation_deg": "start perturbation (deg, joints 5 and 6)",
+}
 
 
 def _v(x) -> float:
@@ -44,8 +48,10 @@ def _grid_figure(summary: dict, grid_name: str) -> Figure:
         series.setdefault(label, []).append((x, c))
     fig = Figure(figsize=(11, 8), layout="constrained")
     axes = fig.subplots(2, 2)
-    panels = ((axes[0, 0], "joint_error_deg", "joint-space error (deg, joints 4-6)"),
-              (axes[0, 1], "tangent_plane_error_deg", "tangent-plane error (deg)"))
+    panels = (
+        (axes[0, 0], "joint_error_deg", "joint-space error (deg, joints 4-6)"),
+        (axes[0, 1], "tangent_plane_error_deg", "tangent-plane error (deg)"),
+    )
     for n, (label, pts) in enumerate(series.items()):
         pts.sort(key=lambda p: p[0])
         xs = [p[0] for p in pts]
