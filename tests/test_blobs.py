@@ -193,18 +193,54 @@ def test_first_frame_initialises_deterministically():
     img = render_discs(PATTERN)
     r1 = track_frame(None, img, 5)
     r2 = track_frame(None, img.copy(), 5)
-    assert r1.valid.all() and r1.status_str == "initialised"
+    assert r1.valid.all() and r1.status_str.startswith("initialised")
     np.testing.assert_array_equal(r1.uv, r2.uv)
     order = initial_identities(PATTERN, 5)
     np.testing.assert_allclose(r1.uv, PATTERN[order], atol=0.05)
 
 
-def test_waits_for_exactly_n_blobs():
-    frames = [render_discs(PATTERN[:4]), render_discs(np.vstack([PATTERN, [[500, 400]]])), render_discs(PATTERN)]
+def test_waits_for_four_to_n_clean_blobs():
+    # 3 lights: too few for an affine frame; 6 blobs: more than there are lights. Neither starts.
+    frames = [render_discs(PATTERN[:3]), render_discs(np.vstack([PATTERN, [[500, 400]]])), render_discs(PATTERN)]
     res = run_sequence(frames, 5)
     assert not res[0].valid.any() and not res[1].valid.any()
     assert res[1].extra_blobs == 1
     assert res[2].valid.all()
+
+
+@pytest.mark.parametrize("hidden", range(5))
+def test_starts_with_four_of_five_and_picks_up_the_fifth(hidden):
+    # Light `hidden` is out of sight for the first frames while the object moves; tracking starts
+    # on the other four, and when it appears it gets the identity left free and keeps it.
+    shift = np.array([1.5, -1.0])
+    seq = [PATTERN + k * shift for k in range(8)]
+    frames = [render_discs(np.delete(c, hidden, axis=0)) if k < 4 else render_discs(c) for k, c in enumerate(seq)]
+    res = run_sequence(frames, 5)
+    assert res[0].valid.sum() == 4
+    first = res[0].uv[res[0].valid]
+    order = initial_identities(np.delete(PATTERN, hidden, axis=0), 4)
+    np.testing.assert_allclose(first, np.delete(PATTERN, hidden, axis=0)[order], atol=0.05)
+    free = int(np.flatnonzero(~res[0].valid)[0])
+    for k in range(1, 4):
+        assert res[k].valid.sum() == 4 and not res[k].valid[free]
+    for k in range(4, 8):
+        assert res[k].valid.all(), (k, res[k].status_str)
+        # every identity stays on the same physical light: the fifth on the one that was hidden
+        err = np.linalg.norm(res[k].uv - (res[0].uv + k * shift), axis=1)
+        assert np.all(err[res[0].valid] < 0.1)
+        assert np.linalg.norm(res[k].uv[free] - seq[k][hidden]) < 0.1
+
+
+def test_a_cut_light_is_not_taken_as_a_new_light():
+    # The fifth light appears cut (a third of it behind an occluder): it gets no identity until
+    # it is whole.
+    frames = [render_discs(PATTERN[:4])]
+    cut = render_discs(PATTERN)
+    x, y = PATTERN[4]
+    cut[int(y) - 12:int(y) + 12, int(x) + 3:int(x) + 12, :3] = 30
+    frames += [cut, render_discs(PATTERN)]
+    res = run_sequence(frames, 5)
+    assert res[0].valid.sum() == 4 and res[1].valid.sum() == 4 and res[2].valid.all()
 
 
 @pytest.mark.parametrize(

@@ -53,7 +53,7 @@ class LightTracker(LeafSystem):
 
     def __init__(self, n_lights: int, period: float = 1.0 / 30.0,
                  threshold: int = 200, min_area: int = 4,
-                 gate_px: float = 25.0, expected_size=None,
+                 gate_px: float | None = None, expected_size=None,
                  params: TrackParams | None = None, noise_std: float = 0.0, seed: int = 0):
         super().__init__()
         n = int(n_lights)
@@ -66,7 +66,7 @@ class LightTracker(LeafSystem):
         self._rng = np.random.default_rng(seed)
         if params is None:
             params = TrackParams(threshold=int(threshold), min_area=int(min_area),
-                                 gate_px=float(gate_px))
+                                 gate_px=None if gate_px is None else float(gate_px))
         if expected_size is not None:
             params = dataclasses.replace(
                 params, expected_size=(int(expected_size[0]), int(expected_size[1])))

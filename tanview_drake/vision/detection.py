@@ -22,7 +22,9 @@ import numpy as np
 __all__ = [
     "Blobs",
     "brightness_image",
+    "cut_flags",
     "detect_blobs",
+    "expected_light_radius",
     "merged_flags",
     "partial_flags",
 ]
@@ -37,15 +39,42 @@ class Blobs:
     touches_border: (m,) bool, the blob's thresholded pixels come within
         ``border_margin`` px of the image edge (its centroid is unreliable).
     bboxes: (m, 4) int, (x, y, w, h) of the thresholded pixels.
+    radii: (m,) float, moment radius ``sqrt(2 (l1 + l2))`` of the coverage weights (l1, l2 the
+        eigenvalues of their covariance, less a pixel's own 1/12): the radius of a whole disc.
+    anisotropy: (m,) float, ``1 - l_min / l_max``: 0 for a disc, grows with a cut (see
+        :func:`cut_flags`).
+    fill: (m,) float, coverage mass over ``pi * radii**2``: 1 for a disc, below for a disc with a
+        notch or a hole (a rod across it).
+    solidity: (m,) float, thresholded area over the area of its convex hull: below 1 when a curved
+        occluder bites into the disc.
+    crowded: (m,) bool, another blob's rim reaches into this one's footprint (its anti-aliased
+        edge would weigh in the centroid).
+    noise: (m,) float, robust std (grey levels) of the background ring around the blob.
     """
 
     centroids: np.ndarray
     areas: np.ndarray
     touches_border: np.ndarray
     bboxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), int))
+    radii: np.ndarray | None = None
+    anisotropy: np.ndarray | None = None
+    fill: np.ndarray | None = None
+    solidity: np.ndarray | None = None
+    crowded: np.ndarray | None = None
+    noise: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        # Blobs built by hand (tests, other callers) without shape measurements count as discs.
+        m = len(self)
+        self.radii = np.sqrt(np.asarray(self.areas, float) / np.pi) if self.radii is None else self.radii
+        self.anisotropy = np.zeros(m) if self.anisotropy is None else self.anisotropy
+        self.fill = np.ones(m) if self.fill is None else self.fill
+        self.solidity = np.ones(m) if self.solidity is None else self.solidity
+        self.crowded = np.zeros(m, bool) if self.crowded is None else self.crowded
+        self.noise = np.zeros(m) if self.noise is None else self.noise
 
     def __len__(self) -> int:
-        return int(self.centroids.shape[0])
+        return int(np.asarray(self.centroids).shape[0])
 
     @staticmethod
     def empty() -> Blobs:
@@ -72,7 +101,7 @@ def detect_blobs(
     border_margin: int = 1,
     subtract_background: bool = True,
 ) -> Blobs:
-    """Find bright blobs and their intensity-weighted sub-pixel centroids.
+    """Find bright blobs, their intensity-weighted sub-pixel centroids and their shape (Step 1).
 
     Pixels with brightness (min over RGB, see module doc) ``>= threshold`` are
     grouped into 8-connected components; components smaller than
@@ -81,12 +110,20 @@ def detect_blobs(
     dilated by ``dilate_px`` (so the anti-aliased rim below the threshold
     counts), minus pixels of other components.  The weight of a pixel is its
     estimated coverage by the light, ``clip((v - bg) / (peak - bg), 0, 1)``,
-    with ``peak`` the blob's brightest value and ``bg`` a plane fitted to the
-    ring of pixels just outside the crop (so a light in front of a shaded
-    object is not pulled towards the brighter side; inside a saturated light
-    the background is hidden and every pixel weighs 1).  On a black
-    background this is plain intensity weighting.  All per-blob work is done
-    on a small crop around its bounding box.
+    with ``bg`` a plane fitted robustly to the ring of pixels just outside the
+    crop (so a light in front of a shaded object is not pulled towards the
+    brighter side; inside a saturated light the background is hidden and every
+    pixel weighs 1).  Under intensity noise of std ``s`` (measured on that same
+    ring, never assumed) the weights are matched to it: a pixel less than
+    ``2 s`` above the background weighs 0 and one within ``2 s`` of the
+    light's plateau weighs 1, so the noise of the many background and plateau
+    pixels does not enter the centroid, only that of the thin anti-aliased rim.
+    ``dilate_px`` and ``border_margin`` are pixel-level (the width of the
+    renderer's anti-aliased rim), not scale lengths.  The same weights give
+    each blob's moment radius, anisotropy and fill, the thresholded pixels
+    its solidity (:class:`Blobs`), from which :func:`cut_flags` tells a whole
+    light from a cut one.  All per-blob work is done on a small crop around
+    its bounding box.
     """
     a = np.asarray(rgba_or_gray)
     if a.dtype != np.uint8:
@@ -110,11 +147,13 @@ def detect_blobs(
     if n_lab <= 1:
         return Blobs.empty()
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    pad = max(int(dilate_px), 0) + 1
-    kernel = (
-        cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dilate_px + 1, 2 * dilate_px + 1)) if dilate_px > 0 else None
-    )
-    cents, areas, border, boxes = [], [], [], []
+    dil = max(int(dilate_px), 0)
+    # The crop holds this blob's footprint and, around it, the footprint of any neighbour that
+    # could reach into it (2 * dil), plus the background ring.
+    pad = 2 * dil + 2
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dil + 1, 2 * dil + 1)) if dil > 0 else None
+    kernel2 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (4 * dil + 1, 4 * dil + 1)) if dil > 0 else None
+    rows = []
     seen = set()
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
@@ -131,43 +170,67 @@ def detect_blobs(
         if area < min_area:
             continue
         g = (brightness_image(a[y0:y1, x0:x1]) if gray is None else gray[y0:y1, x0:x1]).astype(np.float32)
+        others = (lab_crop != 0) & ~own
         if kernel is not None:
-            foot = cv2.dilate(own.view(np.uint8), kernel).astype(bool)
-            foot &= (lab_crop == 0) | own
+            own8 = own.view(np.uint8)
+            foot = cv2.dilate(own8, kernel).astype(bool) & ~others
+            crowded = bool((cv2.dilate(own8, kernel2).astype(bool) & others).any())
         else:
-            foot = own
-        peak = float(g[own].max())
+            foot, crowded = own, False
         if subtract_background:
-            bg = _background_plane(g, lab_crop, thr)
-            den = np.maximum(peak - bg, 1.0)
-            wgt = np.where(foot, np.clip((g - bg) / den, 0.0, 1.0), 0.0)
+            bg, noise = _background_plane(g, lab_crop, thr)
         else:
-            wgt = np.where(foot, g / max(peak, 1.0), 0.0)
+            bg, noise = 0.0, 0.0
+        # The plateau: a robust peak (a high percentile, not the noisy maximum).
+        peak = float(np.percentile(g[own], 90)) if area >= 10 else float(g[own].max())
+        lo_cut, hi_cut = 2.0 * noise, 2.0 * noise
+        den = np.maximum(peak - bg - hi_cut, 1.0)
+        v = g - bg
+        wgt = np.where(foot & (v > lo_cut), np.clip(v / den, 0.0, 1.0), 0.0)
         s = float(wgt.sum())
         if s <= 0.0:
             continue
-        cx = float((wgt.sum(axis=0) * np.arange(x0, x1)).sum() / s)
-        cy = float((wgt.sum(axis=1) * np.arange(y0, y1)).sum() / s)
-        cents.append((cx, cy))
-        areas.append(area)
+        xs, ys = np.arange(x0, x1, dtype=float), np.arange(y0, y1, dtype=float)
+        wx, wy = wgt.sum(axis=0), wgt.sum(axis=1)
+        cx, cy = float((wx * xs).sum() / s), float((wy * ys).sum() / s)
+        dx, dy = xs - cx, ys - cy
+        # Each pixel is a unit box: its own variance, 1/12 per axis, is not the light's.
+        sxx = float((wx * dx * dx).sum() / s) - 1.0 / 12.0
+        syy = float((wy * dy * dy).sum() / s) - 1.0 / 12.0
+        sxy = float((wgt * dy[:, None] * dx[None, :]).sum() / s)
+        half_tr, half_diff = 0.5 * (sxx + syy), np.hypot(0.5 * (sxx - syy), sxy)
+        l_max, l_min = half_tr + half_diff, max(half_tr - half_diff, 0.0)
+        radius = float(np.sqrt(max(2.0 * (l_max + l_min), 1e-12)))
+        hull = cv2.contourArea(cv2.convexHull(c))
+        solidity = min(1.0, cv2.contourArea(c) / hull) if hull > 0 else 1.0
         m = int(border_margin)
-        border.append(x <= m or y <= m or x + w >= W - m or y + h >= H - m)
-        boxes.append((x, y, w, h))
-    if not cents:
+        rows.append((
+            cx, cy, area, x <= m or y <= m or x + w >= W - m or y + h >= H - m, (x, y, w, h), radius,
+            1.0 - l_min / l_max if l_max > 0 else 0.0, s / (np.pi * radius**2), solidity, crowded, noise,
+        ))
+    if not rows:
         return Blobs.empty()
+    cols = list(zip(*rows, strict=True))
+    cents = np.column_stack([cols[0], cols[1]]).astype(float)
     # Deterministic order independent of OpenCV's contour order.
-    cents = np.asarray(cents, float)
     order = np.lexsort((cents[:, 0], cents[:, 1]))
+
+    def arr(k: int, dtype: type) -> np.ndarray:
+        return np.asarray(cols[k], dtype)[order]
+
     return Blobs(
-        cents[order], np.asarray(areas, int)[order], np.asarray(border, bool)[order], np.asarray(boxes, int)[order]
+        cents[order], arr(2, int), arr(3, bool), np.asarray(cols[4], int).reshape(-1, 4)[order],
+        radii=arr(5, float), anisotropy=arr(6, float), fill=arr(7, float), solidity=arr(8, float),
+        crowded=arr(9, bool), noise=arr(10, float),
     )
 
 
-def _background_plane(g: np.ndarray, lab_crop: np.ndarray, thr: int) -> np.ndarray | float:
-    """Background under a blob: a plane a + b x + c y fitted to the crop's
-    outer ring of pixels (those not in any component), one outlier-rejection
-    pass; falls back to the ring median with fewer than 8 pixels.  Returns a
-    crop-shaped array (or a scalar), capped at ``0.9 * thr``."""
+def _background_plane(g: np.ndarray, lab_crop: np.ndarray, thr: int) -> tuple[np.ndarray | float, float]:
+    """Background under a blob and its noise: a plane a + b x + c y fitted to the crop's outer
+    ring of pixels (those not in any component), with one outlier-rejection pass (an edge of the
+    object or the rod crossing the ring); falls back to the ring median with fewer than 8 pixels.
+    Returns the plane (crop-shaped array or scalar, capped at ``0.9 * thr``) and the robust std
+    (1.4826 MAD, grey levels) of the ring about it, the noise the weights are matched to."""
     h, w = g.shape
     ys = np.concatenate([np.zeros(w, int), np.full(w, h - 1), np.arange(1, h - 1), np.arange(1, h - 1)])
     xs = np.concatenate([np.arange(w), np.arange(w), np.zeros(h - 2, int), np.full(h - 2, w - 1)])
@@ -176,9 +239,9 @@ def _background_plane(g: np.ndarray, lab_crop: np.ndarray, thr: int) -> np.ndarr
     v = g[ys, xs].astype(np.float64)
     cap = 0.9 * thr
     if v.size < 8:
-        return min(float(np.median(v)) if v.size else 0.0, cap)
+        return min(float(np.median(v)) if v.size else 0.0, cap), 0.0
     if v.max() - v.min() < 1.0:  # flat (e.g. black): no fit needed
-        return min(float(v.mean()), cap)
+        return min(float(v.mean()), cap), 0.0
     A = np.column_stack([np.ones_like(v), xs, ys])
 
     def fit(Am: np.ndarray, vm: np.ndarray) -> np.ndarray:
@@ -190,8 +253,13 @@ def _background_plane(g: np.ndarray, lab_crop: np.ndarray, thr: int) -> np.ndarr
     ok = np.abs(r) <= 4.0 * mad
     if 8 <= ok.sum() < v.size:
         coef = fit(A[ok], v[ok])
+        r = v[ok] - A[ok] @ coef
+    # Quantisation alone (uint8) leaves a MAD of ~0.25 on a clean ramp: below one grey level
+    # there is no noise to match.
+    noise = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    noise = noise if noise >= 1.0 else 0.0
     plane = coef[0] + coef[1] * np.arange(w)[None, :] + coef[2] * np.arange(h)[:, None]
-    return np.minimum(plane, cap)
+    return np.minimum(plane, cap), noise
 
 
 def _area_vs_others(areas: np.ndarray) -> np.ndarray:
@@ -210,3 +278,50 @@ def merged_flags(areas: np.ndarray, ratio: float = 1.8) -> np.ndarray:
 def partial_flags(areas: np.ndarray, ratio: float = 0.55) -> np.ndarray:
     """True for blobs whose area is < ``ratio`` x the median of the others."""
     return _area_vs_others(areas) < ratio
+
+
+# A straight cut that moves a disc's centroid by b (px) leaves its coverage covariance with an
+# anisotropy of about 3.5 b / r (measured on supersampled discs of radius 3-18 px cut at every
+# depth); the renderer's own raster leaves a whole light with up to ~2 / r**2 (its anti-aliasing
+# is coarse at a few pixels of radius). Both are pixel-level facts, not lengths of the scene.
+_ANISOTROPY_PER_BIAS = 3.2
+_RASTER_ANISOTROPY_PX2 = 2.0
+# A pixel polygon's hull exceeds it by about one pixel of rim: solidity 1 - ~0.5 / r for a disc.
+_RASTER_SOLIDITY_PX = 0.9
+_MIN_FILL = 0.93
+_MIN_RADIUS_VS_OTHERS = 0.8
+
+
+def expected_light_radius(blobs: Blobs) -> float:
+    """The radius (px) of a whole light in this image: the median moment radius of the blobs
+    (most lights are whole in any frame the tracker can use), NaN without blobs. This, not an
+    image-size constant, is the scale every window and gate of Step 1 follows."""
+    return float(np.median(blobs.radii)) if len(blobs) else float("nan")
+
+
+def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
+    """True for blobs whose shape is not that of a whole light (Step 1: a light cut by the object,
+    the arm, the rod, another light or the image edge must never be reported with a biased
+    centroid).
+
+    A whole light is a disc: its coverage covariance is isotropic (a cut that biases the centroid
+    by ``max_bias_px`` raises the anisotropy to ~3.5 ``max_bias_px`` / r), its mass is that of a
+    disc of its moment radius (a notch or a rod across it lowers the fill), its outline is convex
+    (a curved occluder lowers the solidity), its rim is its own (not ``crowded``) and its radius
+    is within 20 % of the other blobs' (lights differ in depth by a few percent only)."""
+    m = len(blobs)
+    if m == 0:
+        return np.zeros(0, bool)
+    r = np.maximum(np.asarray(blobs.radii, float), 0.5)
+    max_aniso = _ANISOTROPY_PER_BIAS * float(max_bias_px) / r + _RASTER_ANISOTROPY_PX2 / r**2
+    small = np.zeros(m, bool)
+    if m >= 2:
+        med_others = np.array([np.median(np.delete(r, k)) for k in range(m)])
+        small = r < _MIN_RADIUS_VS_OTHERS * med_others
+    return (
+        (np.asarray(blobs.anisotropy) > max_aniso)
+        | (np.asarray(blobs.fill) < _MIN_FILL)
+        | (np.asarray(blobs.solidity) < 1.0 - _RASTER_SOLIDITY_PX / r)
+        | np.asarray(blobs.crowded, bool)
+        | small
+    )

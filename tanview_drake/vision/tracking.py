@@ -6,18 +6,27 @@ per camera frame.  Detection is :mod:`.detection`, the assignment itself :mod:`.
 
 Identity rules (what :func:`track_frame` does)
 ----------------------------------------------
-1. **First frame** (no light has ever been seen): exactly ``n`` clean blobs
-   (none touching the border, none suspected merged) are required.  They are
-   ordered by :func:`initial_identities` (top-to-bottom rows, left-to-right
-   within a row).  Otherwise every light stays invalid and the next frame is
-   tried again.
+0. **Scale**: every window and gate is a multiple of the radius of a whole
+   light in the current image (:func:`.detection.expected_light_radius`), so
+   resolution and camera distance change nothing but the information
+   available; an explicit ``*_px`` in :class:`TrackParams` overrides.
+1. **First frame** (no light has ever been seen): between ``min_lights``
+   (4, what the affine frame needs) and ``n`` clean blobs (whole lights: not
+   touching the border, not merged, not cut, see :func:`.detection.cut_flags`).
+   They take identities 0..k-1 in the order of :func:`initial_identities`
+   (top-to-bottom rows, left-to-right within a row); the other identities
+   wait for rule 7.  Otherwise every light stays invalid and the next frame
+   is tried again.  The identities only need to be consistent from frame to
+   frame (Step 2 factorises tracks with missing entries); which model light
+   each one is, is for evaluation alone.
 2. **Tracking**: every light that was valid in the previous frame is matched
    to a detection by an optimal assignment (:func:`.assignment.gated_assignment`) minimising the sum of
-   squared distances, with a gate of ``gate_px`` around its previous position.
+   squared distances, with a gate of ``gate_radii`` light radii around its previous position.
    A light with no detection inside its gate is invalid (NaN), never guessed.
-3. **Merged lights**: a detection whose area exceeds ``merge_area_ratio``
-   times the median area of the other detections is "merged"; a light
-   assigned to it is invalid.  A detection is also treated as shared when a
+3. **Merged or cut lights**: a detection whose area exceeds ``merge_area_ratio``
+   times the median area of the other detections is "merged", one whose
+   shape is not that of a whole light is "cut"; a light
+   assigned to either is invalid.  A detection is also treated as shared when a
    previously-valid light that got no detection has it inside its gate and is
    nearly as close to it as the light it was assigned to
    (``d_lost <= share_ratio * max(d_owner, 1 px)``): then both lights are
@@ -38,6 +47,11 @@ Identity rules (what :func:`track_frame` does)
    blob.
 6. **Extra blobs**: ``extra_blobs = max(0, n_blobs - n_lights)`` is reported.
    Extra detections are only ever assigned through a gate.
+7. **New lights**: an identity that has never been seen (hidden at the start)
+   takes a leftover clean detection that is farther than the gate from every
+   tracked light and farther than the re-acquisition gate from every lost
+   light's last known position (so it cannot be a lost light coming back);
+   several at once in reading order.
 """
 
 from __future__ import annotations
@@ -47,7 +61,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .assignment import gated_assignment, initial_identities
-from .detection import Blobs, detect_blobs, merged_flags, partial_flags
+from .detection import Blobs, cut_flags, detect_blobs, expected_light_radius, merged_flags, partial_flags
 
 __all__ = ["TrackParams", "TrackResult", "track_frame"]
 
@@ -58,8 +72,11 @@ class TrackParams:
 
     threshold: int = 200
     min_area: int = 4
-    gate_px: float = 25.0
-    reacquire_gate_px: float | None = None  # None -> 3 * gate_px
+    # Gates in light radii (a light moves a few radii per frame at most in any set-up where it is
+    # tracked at all): 3 radii is the former 25 px at 480 rows. gate_px, if given, overrides.
+    gate_radii: float = 3.0
+    gate_px: float | None = None
+    reacquire_gate_px: float | None = None  # None -> 3 * gate
     merge_area_ratio: float = 1.8
     # A blob smaller than this fraction of the median of the others is a light partly hidden
     # (by the object or the image edge): its centroid is biased by pixels, so it is not used.
@@ -68,11 +85,28 @@ class TrackParams:
     expected_size: tuple[int, int] | None = None  # (W, H)
     dilate_px: int = 2
     border_margin: int = 1
-    row_tol_px: float = 10.0
+    # Two lights are in one row of the reading order when their heights differ by less than this
+    # many light radii (the former 10 px at 480 rows).
+    row_tol_radii: float = 1.2
+    row_tol_px: float | None = None
+    # The most a cut may bias a centroid before the light is flagged (see detection.cut_flags).
+    max_bias_px: float = 0.1
+    # The affine frame needs four lights (Step 2): tracking may start with that many.
+    min_lights: int = 4
 
-    @property
-    def reacquire_gate(self) -> float:
-        return 3.0 * self.gate_px if self.reacquire_gate_px is None else float(self.reacquire_gate_px)
+    def gate(self, light_radius_px: float) -> float:
+        """The tracking gate (px) for lights of this radius in the image."""
+        return float(self.gate_px) if self.gate_px is not None else self.gate_radii * float(light_radius_px)
+
+    def reacquire_gate(self, light_radius_px: float) -> float:
+        """The re-acquisition gate (px) around a lost light's last known position."""
+        if self.reacquire_gate_px is not None:
+            return float(self.reacquire_gate_px)
+        return 3.0 * self.gate(light_radius_px)
+
+    def row_tol(self, light_radius_px: float) -> float:
+        """The row band (px) of the first frame's reading order."""
+        return float(self.row_tol_px) if self.row_tol_px is not None else self.row_tol_radii * float(light_radius_px)
 
 
 @dataclass
@@ -150,18 +184,27 @@ def track_frame(
     extra = max(0, m - n)
     merged = merged_flags(blobs.areas, p.merge_area_ratio)
     partial = partial_flags(blobs.areas, p.partial_area_ratio)
-    clean = ~merged & ~partial & ~blobs.touches_border
+    cut = cut_flags(blobs, p.max_bias_px) & ~merged & ~partial
+    clean = ~merged & ~partial & ~cut & ~blobs.touches_border
     dets = blobs.centroids
+    radius = expected_light_radius(blobs)
+    gate = p.gate(radius) if m else 0.0
+    reacquire_gate = p.reacquire_gate(radius) if m else 0.0
 
     if not initialised:
-        if m == n and clean.all():
-            order = initial_identities(blobs, n, p.row_tol_px)
-            uv = dets[order].copy()
-            return TrackResult(uv, np.ones(n, bool), m, extra, "initialised", uv.copy(), order, blobs)
+        k = int(clean.sum())
+        if min(p.min_lights, n) <= k <= n:
+            cl = np.flatnonzero(clean)
+            order = cl[initial_identities(dets[cl], k, p.row_tol(radius))]
+            uv = np.full((n, 2), np.nan)
+            uv[:k] = dets[order]
+            valid = np.arange(n) < k
+            assigned = np.r_[order, -np.ones(n - k, int)]
+            return TrackResult(uv, valid, m, extra, f"initialised with {k}/{n}", uv.copy(), assigned, blobs)
         res = _invalid_result(
             n,
-            f"waiting for {n} clean blobs (found {m}"
-            f"{', merged' if merged.any() else ''}"
+            f"waiting for {min(p.min_lights, n)}..{n} clean blobs (found {k} clean of {m}"
+            f"{', merged' if merged.any() else ''}{', cut' if cut.any() else ''}"
             f"{', border' if blobs.touches_border.any() else ''})",
             None,
             m,
@@ -170,7 +213,7 @@ def track_frame(
         return res
 
     # --- tracking of previously valid lights ---------------------------------
-    idx = gated_assignment(prev, dets, p.gate_px) if m else -np.ones(n, int)
+    idx = gated_assignment(prev, dets, gate) if m else -np.ones(n, int)
     valid = idx >= 0
     notes = []
     # merged / border detections -> invalid light
@@ -178,7 +221,7 @@ def track_frame(
         if merged[idx[k]]:
             valid[k] = False
             notes.append(f"L{k} merged")
-        elif partial[idx[k]]:
+        elif partial[idx[k]] or cut[idx[k]]:
             valid[k] = False
             notes.append(f"L{k} partly hidden")
         elif blobs.touches_border[idx[k]]:
@@ -191,7 +234,7 @@ def track_frame(
             D = dets[idx[M]]
             dL = float(np.hypot(*(D - prev[L])))
             dM = float(np.hypot(*(D - prev[M])))
-            if dL <= p.gate_px and dL <= p.share_ratio * max(dM, 1.0):
+            if dL <= gate and dL <= p.share_ratio * max(dM, 1.0):
                 if valid[M]:
                     notes.append(f"L{L}/L{M} share a blob")
                 valid[M] = False
@@ -222,12 +265,12 @@ def track_frame(
                 continue
             if anchors.shape[0]:
                 dmin = float(np.min(np.hypot(*(anchors - dets[j]).T)))
-                if dmin <= p.gate_px:
+                if dmin <= gate:
                     continue
             left.append(j)
         if left:
             lost_idx = np.flatnonzero(lost)
-            ridx = gated_assignment(new_lk[lost_idx], dets[left], p.reacquire_gate)
+            ridx = gated_assignment(new_lk[lost_idx], dets[left], reacquire_gate)
             for a, (L, r) in enumerate(zip(lost_idx, ridx, strict=True)):
                 if r < 0:
                     continue
@@ -240,7 +283,7 @@ def track_frame(
                     if b2 == a or ridx[b2] >= 0:
                         continue
                     d2 = float(np.hypot(*(dets[j] - new_lk[L2])))
-                    if d2 <= max(p.gate_px, p.share_ratio * max(dL, 1.0)):
+                    if d2 <= max(gate, p.share_ratio * max(dL, 1.0)):
                         amb = True
                         break
                 if amb:
@@ -250,6 +293,29 @@ def track_frame(
                 valid[L] = True
                 uv[L] = dets[j]
                 notes.append(f"L{L} re-acquired")
+
+    # --- new lights: identities hidden since the start ----------------------
+    never = ~np.all(np.isfinite(lk), axis=1) & ~valid
+    if never.any() and m:
+        used = set(int(i) for i in idx[idx >= 0])
+        anchors = np.vstack([uv[valid], prev[prev_ok]])
+        known_lost = new_lk[~valid & np.all(np.isfinite(new_lk), axis=1)]
+        fresh = []
+        for j in range(m):
+            if j in used or not clean[j]:
+                continue
+            if anchors.shape[0] and float(np.min(np.hypot(*(anchors - dets[j]).T))) <= gate:
+                continue
+            if known_lost.shape[0] and float(np.min(np.hypot(*(known_lost - dets[j]).T))) <= reacquire_gate:
+                continue
+            fresh.append(j)
+        if fresh:
+            fresh = np.asarray(fresh)[initial_identities(dets[fresh], len(fresh), p.row_tol(radius))]
+            for L, j in zip(np.flatnonzero(never), fresh, strict=False):
+                idx[L] = j
+                valid[L] = True
+                uv[L] = dets[j]
+                notes.append(f"L{L} new")
     new_lk[valid] = uv[valid]
 
     nv = int(valid.sum())
