@@ -204,10 +204,21 @@ def detect_blobs(
         hull = cv2.contourArea(cv2.convexHull(c))
         solidity = min(1.0, cv2.contourArea(c) / hull) if hull > 0 else 1.0
         m = int(border_margin)
-        rows.append((
-            cx, cy, area, x <= m or y <= m or x + w >= W - m or y + h >= H - m, (x, y, w, h), radius,
-            1.0 - l_min / l_max if l_max > 0 else 0.0, s / (np.pi * radius**2), solidity, crowded, noise,
-        ))
+        rows.append(
+            (
+                cx,
+                cy,
+                area,
+                x <= m or y <= m or x + w >= W - m or y + h >= H - m,
+                (x, y, w, h),
+                radius,
+                1.0 - l_min / l_max if l_max > 0 else 0.0,
+                s / (np.pi * radius**2),
+                solidity,
+                crowded,
+                noise,
+            )
+        )
     if not rows:
         return Blobs.empty()
     cols = list(zip(*rows, strict=True))
@@ -219,9 +230,16 @@ def detect_blobs(
         return np.asarray(cols[k], dtype)[order]
 
     return Blobs(
-        cents[order], arr(2, int), arr(3, bool), np.asarray(cols[4], int).reshape(-1, 4)[order],
-        radii=arr(5, float), anisotropy=arr(6, float), fill=arr(7, float), solidity=arr(8, float),
-        crowded=arr(9, bool), noise=arr(10, float),
+        cents[order],
+        arr(2, int),
+        arr(3, bool),
+        np.asarray(cols[4], int).reshape(-1, 4)[order],
+        radii=arr(5, float),
+        anisotropy=arr(6, float),
+        fill=arr(7, float),
+        solidity=arr(8, float),
+        crowded=arr(9, bool),
+        noise=arr(10, float),
     )
 
 
