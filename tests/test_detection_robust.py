@@ -16,7 +16,7 @@ from test_light_tracker_rendered import hidden_fractions
 from tanview_drake.core import puma
 from tanview_drake.evaluation import ground_truth
 from tanview_drake.sim.scenario import load_scenario
-from tanview_drake.sim.station import camera_model, make_station, set_initial_joints
+from tanview_drake.sim.station import make_station, set_initial_joints
 from tanview_drake.systems.light_tracker import LightTracker
 from tanview_drake.vision.detection import cut_flags, detect_blobs, expected_light_radius
 from tanview_drake.vision.tracking import TrackParams, track_frame
