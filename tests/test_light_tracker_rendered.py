@@ -138,8 +138,10 @@ def test_identities_preserved_over_wrist_motion(scenario):
     assert np.nanmax(np.where(ok, err, np.nan)) < MAX_ERR_PX, np.nanmax(np.where(ok, err, np.nan))
     # invalid lights report NaN, valid ones finite
     assert np.all(np.isfinite(uv[ok])) and np.all(np.isnan(uv[~ok]))
-    # and with this motion no light is ever lost
-    assert valid.all(), np.argwhere(~valid)[:10]
+    # and with this motion no light is lost for long: the forearm grazes one light's rim for a few
+    # frames (its centroid then 0.3-0.4 px off at this resolution), where the tracker rightly
+    # drops it (issue 10: a cut light is flagged, never reported with a biased centroid)
+    assert valid.mean(axis=0).min() > 0.8, np.argwhere(~valid)[:10]
 
 
 # ------------------------------------------------------------------------------------------------

@@ -181,9 +181,10 @@ def detect_blobs(
             bg, noise = _background_plane(g, lab_crop, thr)
         else:
             bg, noise = 0.0, 0.0
-        # The plateau: a robust peak (a high percentile, not the noisy maximum).
-        peak = float(np.percentile(g[own], 90)) if area >= 10 else float(g[own].max())
-        lo_cut, hi_cut = 2.0 * noise, 2.0 * noise
+        peak, plateau_noise = _plateau(g, own)
+        # Dead zones of two noise stds at both ends: background noise weighs nothing, plateau
+        # noise (a saturated light's pixels pulled below 255) does not dent the light.
+        lo_cut, hi_cut = 2.0 * noise, 2.0 * plateau_noise
         den = np.maximum(peak - bg - hi_cut, 1.0)
         v = g - bg
         wgt = np.where(foot & (v > lo_cut), np.clip(v / den, 0.0, 1.0), 0.0)
@@ -243,6 +244,17 @@ def detect_blobs(
     )
 
 
+def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
+    """A light's plateau level and the noise on it, from its core (its thresholded pixels less a
+    one-pixel rim): the level is a high percentile (not the noisy maximum), the noise the robust
+    spread below it. Saturated and noise-free: (255, 0)."""
+    core = cv2.erode(own.view(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    v = g[core] if np.count_nonzero(core) >= 5 else g[own]
+    level = float(np.percentile(v, 90))
+    spread = 1.4826 * float(np.median(np.abs(v - level)))
+    return level, spread if spread >= 1.0 else 0.0
+
+
 def _background_plane(g: np.ndarray, lab_crop: np.ndarray, thr: int) -> tuple[np.ndarray | float, float]:
     """Background under a blob and its noise: a plane a + b x + c y fitted to the crop's outer
     ring of pixels (those not in any component), with one outlier-rejection pass (an edge of the
@@ -300,10 +312,10 @@ def partial_flags(areas: np.ndarray, ratio: float = 0.55) -> np.ndarray:
 
 # A straight cut that moves a disc's centroid by b (px) leaves its coverage covariance with an
 # anisotropy of about 3.5 b / r (measured on supersampled discs of radius 3-18 px cut at every
-# depth); the renderer's own raster leaves a whole light with up to ~2 / r**2 (its anti-aliasing
+# depth); the renderer's own raster leaves a whole light with up to ~3 / r**2 (its anti-aliasing
 # is coarse at a few pixels of radius). Both are pixel-level facts, not lengths of the scene.
 _ANISOTROPY_PER_BIAS = 3.2
-_RASTER_ANISOTROPY_PX2 = 2.0
+_RASTER_ANISOTROPY_PX2 = 3.0
 # A pixel polygon's hull exceeds it by about one pixel of rim: solidity 1 - ~0.5 / r for a disc.
 _RASTER_SOLIDITY_PX = 0.9
 _MIN_FILL = 0.93
