@@ -276,3 +276,28 @@ def test_gates_follow_the_light_size():
             moved = start + [jump * 7.0 * k, 0.0]
             r1 = track_frame(r0.uv, render_discs(moved, 7.0 * k, shape=shape), 5, None, r0.last_known)
             assert r1.valid.all() == followed, (k, jump, r1.status_str)
+
+
+# ------------------------------------------------------------------------------------------------
+# Starting with four lights
+# ------------------------------------------------------------------------------------------------
+def test_affine_frame_from_a_sweep_that_never_sees_one_light():
+    """Step 2 with light 2 hidden for the whole sweep: the frame is built from the other four
+    (its row NaN), and Π of a later view that sees all five is fitted on those four."""
+    from tanview_drake.core import affine
+
+    rng = np.random.default_rng(2)
+    X = rng.normal(0.0, 0.1, (5, 3))
+    tracks = []
+    for a in np.linspace(-0.4, 0.4, 15):
+        R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+        Pi = 2000.0 * np.array([[1.0, 0.0, 0.0], [0.0, 0.6, 0.8]]) @ R
+        tracks.append(X @ Pi.T + [320.0, 240.0])
+    tracks = np.array(tracks)
+    tracks[:, 2] = np.nan
+    frame = affine.factorize(tracks)
+    assert np.isnan(frame.points[2]).all() and np.isfinite(np.delete(frame.points, 2, axis=0)).all()
+    assert affine.affine_residual(frame.points, tracks[7]) < 1e-6
+    later = tracks[7].copy()
+    later[2] = [100.0, 100.0]  # the fifth light, now seen: no coordinates yet, so not used
+    assert affine.affine_residual(frame.points, later) < 1e-6

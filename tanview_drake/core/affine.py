@@ -277,11 +277,20 @@ def factorize(tracks: np.ndarray, min_sigma3_ratio: float = 1e-3,
     vis = seen[usable]
     Fu = uv.shape[0]
     per_light = vis.sum(axis=0)
-    if np.any(per_light < 2):
-        bad = np.flatnonzero(per_light < 2).tolist()
-        raise DegenerateFrameError(
-            f"lights {bad} are seen in fewer than 2 usable frames: their affine coordinates "
-            "cannot be recovered (Property 2 needs two views)")
+    kept = per_light >= 2
+    if not kept.all():
+        # A light hidden for the whole sweep has no affine coordinates (Property 2 needs two
+        # views); the frame is built from the others, its row NaN (issue 10: >= 4 lights suffice).
+        if kept.sum() < 4:
+            bad = np.flatnonzero(~kept).tolist()
+            raise DegenerateFrameError(
+                f"lights {bad} are seen in fewer than 2 usable frames: their affine coordinates "
+                "cannot be recovered (Property 2 needs two views), and fewer than 4 others are")
+        frame = factorize(tracks[:, kept], min_sigma3_ratio, max_sigma43_ratio)
+        points = np.full((n, 3), np.nan)
+        points[kept] = frame.points
+        return AffineFrame(points=points, singular_values=frame.singular_values,
+                           n_frames_used=frame.n_frames_used)
 
     A = _initial_points(uv, vis, min_sigma3_ratio)
 
@@ -521,7 +530,7 @@ def affine_residual(points: np.ndarray, uv: np.ndarray) -> float:
     for a rigid set seen in weak perspective with the right identities; inf when undetermined."""
     A = np.asarray(points, float)
     q = np.asarray(uv, float)
-    ok = np.all(np.isfinite(q), axis=1)
+    ok = np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(A), axis=1)
     try:
         Pi, o = projection_matrix(A, q, ok)
     except DegenerateFrameError:
@@ -546,7 +555,7 @@ def consistent_identities(points: np.ndarray, uv: np.ndarray,
     A = np.asarray(points, float)
     q = np.asarray(uv, float)
     unc = [int(i) for i in uncertain]
-    ok = np.all(np.isfinite(q), axis=1)
+    ok = np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(A), axis=1)
     if len(unc) < 2 or ok.sum() < 5 or not ok[unc].all():
         return list(unc), float("nan")
     best, best_r = list(unc), np.inf

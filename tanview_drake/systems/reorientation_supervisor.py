@@ -47,6 +47,7 @@ class SupervisorParams:
     step8_range: float = np.deg2rad(40.0)
     step8_speed: float = np.deg2rad(20.0)
     limit_margin: float = np.deg2rad(0.5)
+    min_lights: int = 4                     # Steps 1, 3: the affine frame needs four (issue 10)
     tangent_spec: tangent.TangentSpec = field(default_factory=tangent.TangentSpec)
     image_noise_std: float = 0.0            # the camera's intensity noise, as the tracker sees it
     seed: int = 0
@@ -198,15 +199,15 @@ class ReorientationSupervisor(LeafSystem):
         getattr(self, "_phase_" + s.phase)(context, s, t)
 
     def _phase_init(self, context, s, t):
-        # Step 1: wait until the tracker holds every light.
+        # Step 1: wait until the tracker holds enough lights for the affine frame (issue 10).
         _, valid = self._tracked(context)
-        if valid.all():
+        if valid.sum() >= self.p.min_lights:
             if self.p.record_reference:
                 self._enter(s, "record_reference", t)
             else:
                 self._start_sweep(s, t)
         elif t - s.phase_t0 > 3.0:
-            self._enter(s, "failed", t, f"the tracker does not see all {self.p.n_lights} lights at the start")
+            self._enter(s, "failed", t, f"the tracker does not see {self.p.min_lights} of the {self.p.n_lights} lights at the start")
 
     def _phase_record_reference(self, context, s, t):
         uv, valid = self._tracked(context)
@@ -224,7 +225,7 @@ class ReorientationSupervisor(LeafSystem):
     def _phase_move_to_start(self, context, s, t):
         if s.move.done(t) and t - (s.move.t0 + s.move.duration) >= self.p.settle:
             _, valid = self._tracked(context)
-            if valid.all():
+            if valid.sum() >= self.p.min_lights:
                 self._start_sweep(s, t)
             elif t - s.phase_t0 > 10.0:
                 self._enter(s, "failed", t, "lights not all tracked at the run's start pose")
@@ -283,7 +284,7 @@ class ReorientationSupervisor(LeafSystem):
             self._start_servo(s, t)
             return
         uv, valid = self._tracked(context)
-        if self._pi_valid.Eval(context)[0] < 0.5 or not valid.all():
+        if self._pi_valid.Eval(context)[0] < 0.5 or valid.sum() < self.p.min_lights:
             if t - s.phase_t0 > 1.0:
                 self._enter(s, "failed", t, "lights not all tracked at t0: cannot compute Pi(t0)")
             return
@@ -357,12 +358,17 @@ class ReorientationSupervisor(LeafSystem):
         s.step8 = {"q4_lo": float(lo[3]), "q4_hi": float(hi[3])}
         self._enter(s, "restore_view", t)
 
+    @staticmethod
+    def _holds_t0_lights(valid, s) -> bool:
+        """Step 8 compares with t0's view over one set of lights: those tracked at t0, all now."""
+        return bool(valid[np.all(np.isfinite(s.uv0), axis=1)].all())
+
     # The fast sweep's minimum lags by up to a few degrees (arm and tracker behind the command).
     FINE_HALF_RANGE = np.deg2rad(6.0)
 
     def _phase_restore_view(self, context, s, t):
         uv, valid = self._tracked(context)
-        if s.tag in ("coarse", "up", "down") and valid.all() and s.uv0 is not None:
+        if s.tag in ("coarse", "up", "down") and s.uv0 is not None and self._holds_t0_lights(valid, s):
             try:
                 _, _, rms = affine.image_procrustes(uv, s.uv0)
                 s.samples.append((s.tag, float(s.move.position(t)[3]), float(rms)))
@@ -397,7 +403,7 @@ class ReorientationSupervisor(LeafSystem):
         elif s.tag == "final" and t - (s.move.t0 + s.move.duration) >= self.p.settle:
             # Step 8's result: the restored view against the initial one, up to a rotation and a
             # translation in the image.
-            if valid.all() and s.uv0 is not None:
+            if s.uv0 is not None and self._holds_t0_lights(valid, s):
                 angle, _, rms = affine.image_procrustes(s.uv0, uv)
                 s.step8.update(final_rms_px=float(rms), final_image_rotation_deg=float(np.degrees(angle)))
             if self.p.tangential_range > 0:
