@@ -1,0 +1,3 @@
+# Robustness family (issue 10): another start pose (joint 4 at 10 deg, joint 6 at -20 deg)
+# with lights[3] wholly hidden at the start.
+initial_joints_deg: [0.0, 90.0, -90.0, 10.0, 75.0, -20.0]
