@@ -81,19 +81,23 @@ def assign_identities(
     return uv, valid
 
 
-def initial_identities(detections: Blobs | np.ndarray, n: int, row_tol_px: float = 10.0) -> np.ndarray | None:
-    """Deterministic identity order for the first frame.
+def initial_identities(detections: Blobs | np.ndarray, n: int, row_tol_px: float | None = None) -> np.ndarray | None:
+    """Deterministic identity order for the first frame (Step 1).
 
     Requires exactly ``n`` detections (else returns None).  Rule: sort the
     centroids by row (y); walking down that list, a new "row band" starts
     whenever a centroid is more than ``row_tol_px`` below the first centroid
     of the current band; bands are taken top to bottom and, inside a band,
     left to right (x).  Light k is detection ``order[k]``.  Identical input
-    gives identical identities.
+    gives identical identities.  Without ``row_tol_px`` the band follows the
+    image: 1.2 light radii for :class:`Blobs`, a quarter of the median
+    nearest-neighbour spacing for bare points.
     """
     c = _centroids_of(detections)
     if c.shape[0] != n:
         return None
+    if row_tol_px is None:
+        row_tol_px = _row_tolerance(detections, c)
     by_y = np.lexsort((c[:, 0], c[:, 1]))
     bands: list[list[int]] = []
     band_top = None
@@ -104,6 +108,16 @@ def initial_identities(detections: Blobs | np.ndarray, n: int, row_tol_px: float
         bands[-1].append(int(i))
     order = [i for b in bands for i in sorted(b, key=lambda j: (c[j, 0], c[j, 1]))]
     return np.asarray(order, int)
+
+
+def _row_tolerance(detections: Blobs | np.ndarray, c: np.ndarray) -> float:
+    if isinstance(detections, Blobs) and len(detections):
+        return 1.2 * float(np.median(detections.radii))
+    if c.shape[0] < 2:
+        return 0.0
+    d = np.linalg.norm(c[:, None] - c[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    return 0.25 * float(np.median(d.min(axis=1)))
 
 
 def _centroids_of(detections: Blobs | np.ndarray) -> np.ndarray:

@@ -1,0 +1,172 @@
+"""The robustness family (issue 10), rendered, against its targets (a check, not a timed test).
+
+Runs the packaged default and every scenario of tanview_drake/sim/scenarios/robustness/ through
+the public run function (`run_reorientation`, the rendered camera and the LightTracker), K at a
+time in separate processes, and prints one table:
+
+- converged, and the number of control updates;
+- tangent-plane error at the end (ground truth)        target <= 0.2 deg (<= 0.3 deg at 8 grey
+                                                       levels of noise; the default <= 0.15 deg);
+- Step 3's tangent error: the measured contour tangent [u v] at t0 against the image of the true
+  tangent plane at p (ground truth);
+- worst valid-light error: over every frame of the run, the largest distance of a light the
+  tracker reported valid from the true projection of the light that identity is on (ground
+  truth; identity -> light from the first frame each identity is valid)   target <= 0.2 px.
+
+Ground truth is read here, after each run, never fed back. Whole runs are rendered: several
+minutes per scenario on one core.
+
+Usage: .venv/bin/python benchmarks/bench_robustness.py [--workers 2] [--only noise_8 res_320x240]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+import tanview_drake.sim.scenario as scenario_module
+
+FAMILY = Path(scenario_module.__file__).parent / "scenarios" / "robustness"
+MAX_VALID_ERR_PX = 0.2
+
+
+def target_deg(name: str, noise: float) -> float:
+    if name == "default":
+        return 0.15
+    return 0.3 if noise >= 8.0 else 0.2
+
+
+def step3_tangent_error_deg(s, cam, q0: np.ndarray, fit: dict) -> float:
+    """Angle (deg, modulo 180) between Step 3's measured tangent and the true one: the image of the
+    tangent plane at the rim point under the measured point (that plane holds the line of sight,
+    so its image is a line, the contour tangent), from p along n x (p - eye)."""
+    from tanview_drake.evaluation import ground_truth
+
+    if not fit or "point_px" not in fit:
+        return float("nan")
+    sp = ground_truth.rim_point_for_pixel(s, cam, q0, fit["point_px"])
+    p, n = ground_truth.world_point_and_normal(s, q0, sp)
+    d = np.cross(n, p - cam.X_WC.translation())
+    d *= 1e-3 / np.linalg.norm(d)
+    a, b = cam.project(np.array([p - d, p + d]))
+    true = (b - a) / np.linalg.norm(b - a)
+    t = np.asarray(fit["tangent"], float)
+    c = abs(float(true @ t)) / float(np.linalg.norm(t))
+    return float(np.degrees(np.arccos(min(1.0, c))))
+
+
+def worst_valid_light_error_px(s, cam, uv_log: np.ndarray, valid_log: np.ndarray, q_log: np.ndarray) -> float:
+    """Largest error of a valid light over the run. Tracker sample k + 1 holds what the tracker saw
+    in the frame rendered at plant sample k (both logs publish at the tracker's update times,
+    before its update)."""
+    from tanview_drake.evaluation import ground_truth
+
+    n = valid_log.shape[1]
+    uv, valid, q = uv_log[1:].reshape(-1, n, 2), valid_log[1:] > 0.5, q_log[:-1]
+    truths = np.array([ground_truth.true_light_projections(s, cam, qk) for qk in q])
+    light_of = -np.ones(n, int)
+    worst = 0.0
+    for k in range(len(q)):
+        for i in np.flatnonzero(valid[k]):
+            if light_of[i] < 0:
+                light_of[i] = int(np.argmin(np.linalg.norm(truths[k] - uv[k, i], axis=1)))
+            worst = max(worst, float(np.linalg.norm(uv[k, i] - truths[k, light_of[i]])))
+    return worst
+
+
+def run_one(name: str, path: str | None) -> dict:
+    """One scenario through `run_reorientation`, with the tracker's outputs logged for evaluation."""
+    from pydrake.systems.primitives import VectorLogSink
+
+    from tanview_drake.sim.diagram import run_reorientation
+    from tanview_drake.sim.scenario import load_scenario
+
+    s = load_scenario(path) if path else load_scenario()
+    sinks = {}
+
+    def hook(builder, d) -> None:
+        for port in ("light_uv", "light_valid"):
+            out = d.tracker.GetOutputPort(port)
+            sinks[port] = builder.AddSystem(VectorLogSink(out.size(), 1.0 / s.camera.fps))
+            builder.Connect(out, sinks[port].get_input_port())
+
+    t0 = time.perf_counter()
+    r = run_reorientation(s, keep_images=False, diagram_hook=hook)
+    ctx = r["_context"]
+    uv = sinks["light_uv"].FindLog(ctx).data().T
+    valid = sinks["light_valid"].FindLog(ctx).data().T
+    q = r["_logs"]["plant_state"][1].T[:, :6]
+    cam = r["_diagram"].camera
+    m = min(len(uv), len(q))
+    return {
+        "name": name,
+        "noise": s.image_noise_std,
+        "converged": r["converged"],
+        "reason": r["reason"],
+        "updates": r["control_updates"],
+        "tp_err_deg": r["tangent_plane_error_deg"],
+        "step3_err_deg": step3_tangent_error_deg(s, cam, np.radians(r["q0_deg"]), r["tangent_fit"]),
+        "light_err_px": worst_valid_light_error_px(s, cam, uv[:m], valid[:m], q[:m]),
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def table(rows: list[dict]) -> str:
+    head = (
+        f"{'scenario':26s} {'conv':>4s} {'upd':>4s} {'T_p err':>8s} {'target':>6s} "
+        f"{'Step3 tan':>9s} {'light px':>8s} {'wall s':>6s}"
+    )
+    out = [head, "-" * len(head)]
+    for r in rows:
+        tgt = target_deg(r["name"], r["noise"])
+        ok = r["converged"] and r["tp_err_deg"] <= tgt and r["light_err_px"] <= MAX_VALID_ERR_PX
+        out.append(
+            f"{r['name']:26s} {'yes' if r['converged'] else 'NO':>4s} {r['updates']:4d} {r['tp_err_deg']:7.3f}° "
+            f"{tgt:5.2f}° {r['step3_err_deg']:8.3f}° {r['light_err_px']:8.3f} {r['wall_s']:6.0f}"
+            + ("" if ok else "   <- misses a target" + ("" if r["converged"] else f": {r['reason']}"))
+        )
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--workers", type=int, default=1, help="scenarios run at once, one process each")
+    ap.add_argument("--only", nargs="*", help="scenario names (file stems, or 'default') to run")
+    args = ap.parse_args(argv)
+    jobs = [("default", None)] + [(p.stem, str(p)) for p in sorted(FAMILY.glob("*.yaml"))]
+    if args.only:
+        jobs = [j for j in jobs if j[0] in set(args.only)]
+    rows = []
+    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
+        futures = {pool.submit(run_one, name, path): name for name, path in jobs}
+        for f in as_completed(futures):
+            try:
+                rows.append(f.result())
+            except Exception as exc:  # one broken scenario must not hide the others' results
+                rows.append(
+                    {
+                        "name": futures[f],
+                        "noise": 0.0,
+                        "converged": False,
+                        "reason": repr(exc),
+                        "updates": 0,
+                        "tp_err_deg": math.nan,
+                        "step3_err_deg": math.nan,
+                        "light_err_px": math.nan,
+                        "wall_s": 0.0,
+                    }
+                )
+            print(f"done {futures[f]}", file=sys.stderr, flush=True)
+    order = {name: i for i, (name, _) in enumerate(jobs)}
+    print(table(sorted(rows, key=lambda r: order[r["name"]])))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
