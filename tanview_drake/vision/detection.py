@@ -250,8 +250,12 @@ def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
     spread below it. Saturated and noise-free: (255, 0)."""
     core = cv2.erode(own.view(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     v = g[core] if np.count_nonzero(core) >= 5 else g[own]
-    level = float(np.percentile(v, 90))
-    spread = 1.4826 * float(np.median(np.abs(v - level)))
+    if v.min() == v.max():  # a saturated light without noise: nothing to estimate
+        return float(v[0]), 0.0
+    k = int(0.9 * (v.size - 1))
+    level = float(np.partition(v, k)[k])
+    dev = np.abs(v - level)
+    spread = 1.4826 * float(np.partition(dev, dev.size // 2)[dev.size // 2])
     return level, spread if spread >= 1.0 else 0.0
 
 
