@@ -61,22 +61,33 @@ def step3_tangent_error_deg(s, cam, q0: np.ndarray, fit: dict) -> float:
     return float(np.degrees(np.arccos(min(1.0, c))))
 
 
-def worst_valid_light_error_px(s, cam, uv_log: np.ndarray, valid_log: np.ndarray, q_log: np.ndarray) -> float:
+def worst_valid_light_error_px(s, cam, uv_log: np.ndarray, valid_log: np.ndarray, x_log: np.ndarray) -> float:
     """Largest error of a valid light over the run. Tracker sample k + 1 holds what the tracker saw
     in the frame rendered at plant sample k (both logs publish at the tracker's update times,
-    before its update)."""
+    before its update). Where a step of the discrete plant falls on a frame time (every third
+    frame at 30 Hz and 2 ms), the frame may show the state one plant step later than the logged
+    one: the error is taken against the nearer of the two, an evaluation artefact otherwise
+    worth up to 0.6 px at Step 8's speeds."""
     from tanview_drake.evaluation import ground_truth
 
     n = valid_log.shape[1]
-    uv, valid, q = uv_log[1:].reshape(-1, n, 2), valid_log[1:] > 0.5, q_log[:-1]
-    truths = np.array([ground_truth.true_light_projections(s, cam, qk) for qk in q])
+    uv, valid, x = uv_log[1:].reshape(-1, n, 2), valid_log[1:] > 0.5, x_log[:-1]
+    q, v = x[:, :6], x[:, 6:12]
+    h = s.plant_time_step
+    truths = np.array(
+        [
+            [ground_truth.true_light_projections(s, cam, qk + a * h * vk) for a in (0.0, 1.0)]
+            for qk, vk in zip(q, v, strict=True)
+        ]
+    )
     light_of = -np.ones(n, int)
     worst = 0.0
     for k in range(len(q)):
         for i in np.flatnonzero(valid[k]):
             if light_of[i] < 0:
-                light_of[i] = int(np.argmin(np.linalg.norm(truths[k] - uv[k, i], axis=1)))
-            worst = max(worst, float(np.linalg.norm(uv[k, i] - truths[k, light_of[i]])))
+                light_of[i] = int(np.argmin(np.linalg.norm(truths[k, 0] - uv[k, i], axis=1)))
+            e = np.linalg.norm(truths[k, :, light_of[i]] - uv[k, i], axis=1).min()
+            worst = max(worst, float(e))
     return worst
 
 
@@ -101,9 +112,9 @@ def run_one(name: str, path: str | None) -> dict:
     ctx = r["_context"]
     uv = sinks["light_uv"].FindLog(ctx).data().T
     valid = sinks["light_valid"].FindLog(ctx).data().T
-    q = r["_logs"]["plant_state"][1].T[:, :6]
+    x = r["_logs"]["plant_state"][1].T
     cam = r["_diagram"].camera
-    m = min(len(uv), len(q))
+    m = min(len(uv), len(x))
     return {
         "name": name,
         "noise": s.image_noise_std,
@@ -112,7 +123,7 @@ def run_one(name: str, path: str | None) -> dict:
         "updates": r["control_updates"],
         "tp_err_deg": r["tangent_plane_error_deg"],
         "step3_err_deg": step3_tangent_error_deg(s, cam, np.radians(r["q0_deg"]), r["tangent_fit"]),
-        "light_err_px": worst_valid_light_error_px(s, cam, uv[:m], valid[:m], q[:m]),
+        "light_err_px": worst_valid_light_error_px(s, cam, uv[:m], valid[:m], x[:m]),
         "wall_s": time.perf_counter() - t0,
     }
 

@@ -301,3 +301,42 @@ def test_affine_frame_from_a_sweep_that_never_sees_one_light():
     later = tracks[7].copy()
     later[2] = [100.0, 100.0]  # the fifth light, now seen: no coordinates yet, so not used
     assert affine.affine_residual(frame.points, later) < 1e-6
+
+
+def test_lost_light_is_looked_for_where_the_affine_frame_puts_it():
+    """Two of six lights merge while one of them, deeper, moves unlike the others; when they part,
+    the mean motion of the others hands each blob to the wrong identity. With Step 2's affine
+    coordinates each lost light is predicted by Eq. 1 fitted to the four still valid instead."""
+    from tanview_drake.core import affine
+
+    X = np.array(
+        [
+            [-0.08, -0.06, 0.0],
+            [0.08, -0.06, 0.02],
+            [-0.07, 0.07, -0.02],
+            [0.07, 0.07, 0.03],
+            [0.0, 0.0, 0.0],
+            [0.0, 0.004, 0.12],
+        ]
+    )
+
+    def view(a):
+        R = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+        return X @ (1500.0 * R[:2]).T + [320.0 + 300.0 * a, 240.0]
+
+    seq = [view(a) for a in np.linspace(-0.25, 0.25, 26)]
+    first = track_frame(None, render_discs(seq[0], 7.0), 6)
+    assert first.valid.all()
+    ident = np.argmin(np.linalg.norm(first.uv[:, None] - seq[0][None], axis=2), axis=1)  # identity -> light
+    frame = affine.factorize(np.array(seq)[:, ident])
+    wrong, lost = {}, {}
+    for name, points in (("mean motion", None), ("affine frame", frame.points)):
+        prev, lk, wrong[name], lost[name] = None, None, 0, 0
+        for c in seq:
+            r = track_frame(prev, render_discs(c, 7.0), 6, None, lk, points)
+            prev, lk = r.uv, r.last_known
+            wrong[name] += int(np.sum(np.linalg.norm(r.uv[r.valid] - c[ident][r.valid], axis=1) > 1.0))
+            lost[name] += int((~r.valid).sum())
+    assert lost["affine frame"] > 0, "the lights never merged: nothing tested"
+    assert wrong["mean motion"] > 0, "the sequence does not fool the mean motion: nothing tested"
+    assert wrong["affine frame"] == 0, wrong

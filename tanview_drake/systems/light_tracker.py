@@ -162,8 +162,9 @@ class LightTracker(LeafSystem):
             image = self._read_image(context)
         except Exception:  # e.g. a render failure: report all invalid
             image = None
+        frame = self._frame_port.Eval(context).frame if self._frame_port.HasValue(context) else None
         res = track_frame(prev_uv.reshape(n, 2), image, n, self._params,
-                          last_known.reshape(n, 2))
+                          last_known.reshape(n, 2), None if frame is None else frame.points)
         since = np.asarray(context.get_discrete_state(self._since_index).value(), float).copy()
         was_valid = np.isfinite(prev_uv.reshape(n, 2)).all(axis=1)
         since = np.where(res.valid & ~was_valid, 0.0, since + 1.0)

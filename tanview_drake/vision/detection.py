@@ -179,6 +179,7 @@ def detect_blobs(
             foot, crowded = own, False
         if subtract_background:
             bg, noise = _background_plane(g, lab_crop, thr)
+            bg = _local_background(g, bg, foot | others, noise, 0.9 * thr)
         else:
             bg, noise = 0.0, 0.0
         peak, plateau_noise = _plateau(g, own)
@@ -257,6 +258,32 @@ def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
     dev = np.abs(v - level)
     spread = 1.4826 * float(np.partition(dev, dev.size // 2)[dev.size // 2])
     return level, spread if spread >= 1.0 else 0.0
+
+
+def _local_background(
+    g: np.ndarray, plane: np.ndarray | float, inside: np.ndarray, noise: float, cap: float
+) -> np.ndarray:
+    """The background under each pixel of a light's footprint: the fitted plane plus the residual
+    (image minus plane) of the nearest pixel outside the footprint. A plane cannot follow the
+    step where the light sits on an edge of the object or the arm; the nearest outside pixel can,
+    and on a smooth ramp its residual is ~0, so the plane's unbiased fit is kept there. Under
+    noise the outside residuals are first averaged over 3 x 3 (outside pixels only)."""
+    plane = np.broadcast_to(np.asarray(plane, np.float32), g.shape)
+    out = ~inside
+    if not out.any():
+        return np.asarray(plane)
+    resid = np.where(out, g - plane, 0.0).astype(np.float32)
+    if noise > 0:
+        w = out.astype(np.float32)
+        resid = cv2.boxFilter(resid, -1, (3, 3), normalize=False) / np.maximum(
+            cv2.boxFilter(w, -1, (3, 3), normalize=False), 1e-6
+        )
+    _, lab = cv2.distanceTransformWithLabels(inside.astype(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL)
+    # DIST_LABEL_PIXEL gives every outside (zero) pixel its own label, and every pixel the label
+    # of the outside pixel nearest to it.
+    lut = np.zeros(int(lab.max()) + 1, np.float32)
+    lut[lab[out]] = resid[out]
+    return np.minimum(plane + lut[lab], cap)
 
 
 def _background_plane(g: np.ndarray, lab_crop: np.ndarray, thr: int) -> tuple[np.ndarray | float, float]:

@@ -36,7 +36,11 @@ Identity rules (what :func:`track_frame` does)
    another light) but its light is reported invalid.
 5. **Re-acquisition**: a lost light keeps a *last known position*, which is
    moved every frame by the mean image displacement of the lights that were
-   valid in both the previous and the current frame.  A leftover detection
+   valid in both the previous and the current frame or, once Step 2 has built
+   the affine frame (``points``) and four lights with coordinates are valid,
+   set to the frame's prediction ``Π A_i + o`` (Eq. 1 fitted to them): a
+   light that moves unlike the others (its depth differs) is then looked for
+   where it is, not where the mean motion puts it.  A leftover detection
    (unassigned, clean, and farther than ``gate_px`` from every light valid in
    this or the previous frame) may re-acquire a lost light if it lies within
    ``reacquire_gate_px`` of that light's last known position (again an
@@ -60,6 +64,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core import affine
 from .assignment import gated_assignment, initial_identities
 from .detection import Blobs, cut_flags, detect_blobs, expected_light_radius, merged_flags, partial_flags
 
@@ -147,12 +152,28 @@ def _check_image(image: np.ndarray | None, params: TrackParams) -> str | None:
     return None
 
 
+def _affine_prediction(points: np.ndarray | None, uv: np.ndarray, valid: np.ndarray) -> np.ndarray | None:
+    """Every light's image position by the affine frame fitted to this frame's valid lights
+    (Eq. 1, as Step 4's Π), or None without a frame or with fewer than four of them."""
+    if points is None:
+        return None
+    A = np.asarray(points, float).reshape(-1, 3)
+    if A.shape[0] != uv.shape[0]:
+        return None
+    try:
+        Pi, o = affine.projection_matrix(A, uv, valid)
+    except (affine.DegenerateFrameError, ValueError):
+        return None
+    return A @ Pi.T + o
+
+
 def track_frame(
     previous_uv: np.ndarray | None,
     image: np.ndarray | None,
     n_lights: int,
     params: TrackParams | None = None,
     last_known: np.ndarray | None = None,
+    points: np.ndarray | None = None,
 ) -> TrackResult:
     """Detect the lights in ``image`` and carry their identities forward.
 
@@ -163,6 +184,8 @@ def track_frame(
         :class:`TrackResult`), or None.  If every entry of both
         ``previous_uv`` and ``last_known`` is NaN/None, the tracker is not yet
         initialised and the first-frame rule applies.
+    points: (n, 3) affine coordinates of the lights from Step 2 (NaN rows for lights without
+        any), or None: with them lost lights are predicted by the affine frame (rule 5).
     Never raises for a bad image: returns all-invalid with a status string.
     See the module docstring for the rules.
     """
@@ -254,6 +277,11 @@ def track_frame(
     for k in np.flatnonzero(just_lost & (idx >= 0)):
         if blobs.touches_border[idx[k]]:
             new_lk[k] = dets[idx[k]]
+    predicted = _affine_prediction(points, uv, valid)
+    if predicted is not None:
+        use = ~valid & np.all(np.isfinite(predicted), axis=1)
+        new_lk[use] = predicted[use]
+        lost = lost | (use & ~prev_ok)
 
     # --- re-acquisition ------------------------------------------------------
     used = set(int(i) for i in idx[idx >= 0])
