@@ -273,6 +273,8 @@ def _local_background(
     if not out.any():
         return np.asarray(plane)
     resid = np.where(out, g - plane, 0.0).astype(np.float32)
+    if float(np.abs(resid).max()) < 1.0:  # the plane explains the ring (e.g. black): done
+        return np.minimum(np.asarray(plane), cap)
     if noise > 0:
         w = out.astype(np.float32)
         resid = cv2.boxFilter(resid, -1, (3, 3), normalize=False) / np.maximum(
