@@ -207,7 +207,8 @@ class ReorientationSupervisor(LeafSystem):
             else:
                 self._start_sweep(s, t)
         elif t - s.phase_t0 > 3.0:
-            self._enter(s, "failed", t, f"the tracker does not see {self.p.min_lights} of the {self.p.n_lights} lights at the start")
+            self._enter(s, "failed", t,
+                        f"the tracker does not see {self.p.min_lights} of the {self.p.n_lights} lights at the start")
 
     def _phase_record_reference(self, context, s, t):
         uv, valid = self._tracked(context)
