@@ -62,7 +62,7 @@ class LightTracker(LeafSystem):
         period: float = 1.0 / 30.0,
         threshold: int = 200,
         min_area: int = 4,
-        gate_px: float = 25.0,
+        gate_px: float | None = None,
         expected_size: tuple[int, int] | None = None,
         params: TrackParams | None = None,
     ):
@@ -73,7 +73,9 @@ class LightTracker(LeafSystem):
         self._n = n
         self._period = float(period)
         if params is None:
-            params = TrackParams(threshold=int(threshold), min_area=int(min_area), gate_px=float(gate_px))
+            params = TrackParams(
+                threshold=int(threshold), min_area=int(min_area), gate_px=None if gate_px is None else float(gate_px)
+            )
         if expected_size is not None:
             params = dataclasses.replace(params, expected_size=(int(expected_size[0]), int(expected_size[1])))
         self._params = params
@@ -162,7 +164,15 @@ class LightTracker(LeafSystem):
             image = self._read_image(context)
         except Exception:  # e.g. a render failure: report all invalid
             image = None
-        res = track_frame(prev_uv.reshape(n, 2), image, n, self._params, last_known.reshape(n, 2))
+        frame = self._frame_port.Eval(context).frame if self._frame_port.HasValue(context) else None
+        res = track_frame(
+            prev_uv.reshape(n, 2),
+            image,
+            n,
+            self._params,
+            last_known.reshape(n, 2),
+            None if frame is None else frame.points,
+        )
         since = np.asarray(context.get_discrete_state(self._since_index).value(), float).copy()
         was_valid = np.isfinite(prev_uv.reshape(n, 2)).all(axis=1)
         since = np.where(res.valid & ~was_valid, 0.0, since + 1.0)

@@ -50,6 +50,8 @@ class SupervisorParams:
     # The accuracy experiment (§5): t0 is a view recorded at the goal (`reference_view` input),
     # not the image where the strategy starts.
     use_reference_view: bool = False
+    # Steps 1 and 3: the affine frame needs four lights, not all of them (issue 10).
+    min_lights: int = 4
     # Step 1. A run composed after a scripted move gets `start` when the move has settled: the
     # accuracy experiment's move to its start takes under 4 s (45 deg at 30 deg/s, blended, and
     # its settle), so 10 s means the script is stuck, not slow.
@@ -233,10 +235,16 @@ class ReorientationSupervisor(LeafSystem):
             if s.started_at is None:
                 return
         _, valid = self._tracked(context)
-        if valid.all():
+        if valid.sum() >= self.p.min_lights:
             self._start_sweep(s, t)
         elif t - s.started_at > self.p.lights_timeout:
-            self._enter(s, Phase.FAILED, t, f"the tracker does not see all {self.p.n_lights} lights at the start")
+            self._enter(
+                s,
+                Phase.FAILED,
+                t,
+                f"the tracker sees {int(valid.sum())} of the {self.p.n_lights} lights at the start "
+                f"(lights {np.flatnonzero(~valid).tolist()} missing; the affine frame needs {self.p.min_lights})",
+            )
 
     def _start_sweep(self, s: SupervisorState, t: float) -> None:
         q0 = s.move.q_to.copy()
@@ -292,9 +300,11 @@ class ReorientationSupervisor(LeafSystem):
             self._enter(s, Phase.FAILED, t, contour.failure)
             return
         uv, valid = self._tracked(context)
-        if self._pi_valid.Eval(context)[0] < 0.5 or not valid.all():
+        if self._pi_valid.Eval(context)[0] < 0.5 or valid.sum() < self.p.min_lights:
             if t - s.phase_t0 > self.p.measure_timeout:
-                self._enter(s, Phase.FAILED, t, "lights not all tracked at t0: cannot compute Pi(t0)")
+                self._enter(
+                    s, Phase.FAILED, t, f"fewer than {self.p.min_lights} lights tracked at t0: cannot compute Pi(t0)"
+                )
             return
         if contour.pending:
             return
@@ -380,9 +390,14 @@ class ReorientationSupervisor(LeafSystem):
         s.step8 = {"q4_lo": float(lo[3]), "q4_hi": float(hi[3])}
         self._enter(s, Phase.RESTORE_VIEW, t)
 
+    @staticmethod
+    def _holds_t0_lights(valid: np.ndarray, s: SupervisorState) -> bool:
+        """Step 8 compares with t0's view over one set of lights: those tracked at t0, all now."""
+        return bool(valid[np.all(np.isfinite(s.uv0), axis=1)].all())
+
     def _phase_restore_view(self, context: Context, s: SupervisorState, t: float) -> None:
         uv, valid = self._tracked(context)
-        if s.tag in ("coarse", "up", "down") and valid.all() and s.uv0 is not None:
+        if s.tag in ("coarse", "up", "down") and s.uv0 is not None and self._holds_t0_lights(valid, s):
             try:
                 _, _, rms = affine.image_procrustes(uv, s.uv0)
                 s.samples = s.samples + ((s.tag, float(s.move.position(t)[3]), float(rms)),)
@@ -421,7 +436,7 @@ class ReorientationSupervisor(LeafSystem):
         elif s.tag == "final" and t - (s.move.t0 + s.move.duration) >= self.p.settle:
             # Step 8's result: the restored view against the initial one, up to a rotation and a
             # translation in the image.
-            if valid.all() and s.uv0 is not None:
+            if s.uv0 is not None and self._holds_t0_lights(valid, s):
                 angle, _, rms = affine.image_procrustes(s.uv0, uv)
                 s.step8.update(final_rms_px=float(rms), final_image_rotation_deg=float(np.degrees(angle)))
             s.step8["q4_restored"] = float(s.move.q_to[3])
