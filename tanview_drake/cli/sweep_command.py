@@ -29,7 +29,7 @@ def add_command(subparsers) -> None:
         "--scheduler",
         default=None,
         metavar="ADDRESS",
-        help="a Dask scheduler, e.g. tcp://10.0.0.5:8786 (needs tanview_drake[cluster])",
+        help="a Dask scheduler, e.g. tcp://HOST:8786 (needs tanview_drake[cluster])",
     )
     p.add_argument("--resume", action="store_true", help="skip the trials already in DIR/results.jsonl")
     p.add_argument("--out", default=None, metavar="DIR", help="output directory (default out/sweep/<spec name>)")
