@@ -4,9 +4,10 @@ outputs the pair that drives the controller (`residual`: "signed" or "paper").""
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem, ValueProducer
+from pydrake.systems.framework import Context, LeafSystem, ValueProducer
 
 from ..core import affine
+from .port_types import TangentPlane
 
 
 class CEvaluator(LeafSystem):
@@ -22,7 +23,7 @@ class CEvaluator(LeafSystem):
         self.residual = residual
         self._pi = self.DeclareVectorInputPort("projection", 8)
         self._pi_valid = self.DeclareVectorInputPort("projection_valid", 1)
-        self._plane = self.DeclareVectorInputPort("tangent_plane", 6)
+        self._plane = self.DeclareVectorInputPort("tangent_plane", len(TangentPlane.get_fields()))
         self._plane_valid = self.DeclareVectorInputPort("tangent_plane_valid", 1)
         # One evaluation per change of the inputs serves all four outputs and every reader.
         self._cache = self.DeclareCacheEntry(
@@ -40,13 +41,14 @@ class CEvaluator(LeafSystem):
             "control_valid", 1, lambda c, o: o.SetAtIndex(0, float(np.all(np.isfinite(values(c)[2]))))
         )
 
-    def _compute(self, context) -> np.ndarray:
+    def _compute(self, context: Context) -> np.ndarray:
         """Rows: (C1, C2), (s1, s2), the control vector."""
         if self._pi_valid.Eval(context)[0] < 0.5 or self._plane_valid.Eval(context)[0] < 0.5:
             return np.full((3, 2), np.nan)
         Pi, _ = affine.vector_to_pi(self._pi.Eval(context))
-        plane = self._plane.Eval(context)
-        Xi0, Q = plane[:3], plane[3:]
+        plane = TangentPlane(self._plane.Eval(context))
+        Xi0 = np.array([plane.xi0_x, plane.xi0_y, plane.xi0_z])
+        Q = np.array([plane.q_x, plane.q_y, plane.q_z])
         s = np.array(affine.signed_residuals(Pi, Xi0, Q), float)
         C = s * s  # C_i = s_i² exactly (affine.signed_residuals); one null-space solve serves both
         return np.array([C, s, s if self.residual == "signed" else C])

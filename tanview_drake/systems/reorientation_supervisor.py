@@ -182,7 +182,7 @@ class ReorientationSupervisor(LeafSystem):
         if reason:
             s.reason = reason
 
-    def _go(self, s: SupervisorState, q_to, duration: float, t: float, tag: str = "") -> None:
+    def _go(self, s: SupervisorState, q_to: np.ndarray, duration: float, t: float, tag: str = "") -> None:
         s.move = motion.Move(s.move.position(t), np.asarray(q_to, float), t, duration)
         s.tag = tag
 
@@ -199,11 +199,11 @@ class ReorientationSupervisor(LeafSystem):
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self.p.joint_limits[:, 0] + self.p.limit_margin, self.p.joint_limits[:, 1] - self.p.limit_margin
 
-    def _limits_ok(self, q) -> bool:
+    def _limits_ok(self, q: np.ndarray) -> bool:
         lo, hi = self._bounds()
         return bool(np.all((q >= lo) & (q <= hi)))
 
-    def _clip(self, q) -> np.ndarray:
+    def _clip(self, q: np.ndarray) -> np.ndarray:
         return np.clip(q, *self._bounds())
 
     def _tracked(self, context: Context) -> tuple[np.ndarray, np.ndarray]:
@@ -316,7 +316,10 @@ class ReorientationSupervisor(LeafSystem):
     def _set_plane(self, s: SupervisorState, Pi0: np.ndarray, uv_tangent: np.ndarray) -> None:
         _, _, Xi0 = affine.camera_vectors(Pi0)
         Q = affine.tangent_vector(Pi0, uv_tangent)
-        s.plane = np.concatenate([Xi0, Q])
+        plane = TangentPlane.Zero()
+        plane.xi0_x, plane.xi0_y, plane.xi0_z = Xi0
+        plane.q_x, plane.q_y, plane.q_z = Q
+        s.plane = plane[:]
 
     def _start_servo(self, s: SupervisorState, t: float) -> None:
         s.q_servo0 = s.move.q_to.copy()
