@@ -14,12 +14,19 @@ import math
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..experiments import outputs, public
 from ..sim.scenario import Scenario
 from .errors import UsageError
+
+if TYPE_CHECKING:
+    from pydrake.geometry import Meshcat
+
+    from ..sim.kinematic_camera import KinematicCamera
+    from ..viz.meshcat import Recorder
 
 
 # ---------------------------------------------------------------------------------------------
@@ -38,7 +45,7 @@ def scenario_from(args: argparse.Namespace) -> Scenario:
     return check_scenario(s)
 
 
-def meshcat_from(args: argparse.Namespace):
+def meshcat_from(args: argparse.Namespace) -> Meshcat | None:
     """A live Meshcat server if --meshcat was given (its URL printed), else None."""
     if not getattr(args, "meshcat", False):
         return None
@@ -86,7 +93,7 @@ def quiet_drake_info() -> Iterator[None]:
         log.setLevel(old)
 
 
-def recorder_for(s: Scenario, meshcat, replay: bool):
+def recorder_for(s: Scenario, meshcat: Meshcat | None, replay: bool) -> Recorder | None:
     """A viz.meshcat.Recorder when there is a live view or a replay to keep, else None; a Meshcat
     made for the replay alone is made quietly."""
     if not replay and meshcat is None:
@@ -241,7 +248,7 @@ def _provenance(s: Scenario, seed: int | None = None) -> dict:
 # Experiment + figures + files, callable without argparse (examples, tests). Each writes
 # scenario.yaml and its JSON with `provenance` (given by the CLI; made here when called from Python)
 # and `verdict`, and returns the public JSON with the printable "table".
-def render_and_report(s: Scenario, out_dir, provenance: dict | None = None) -> dict:
+def render_and_report(s: Scenario, out_dir: str | Path, provenance: dict | None = None) -> dict:
     """`tanview render`: the initial image with the tracked lights (render.png), the per-light
     error table and render.json."""
     from ..experiments import render
@@ -258,7 +265,11 @@ def render_and_report(s: Scenario, out_dir, provenance: dict | None = None) -> d
 
 
 def reorient_and_report(
-    s: Scenario, out_dir, meshcat=None, replay: bool = True, provenance: dict | None = None
+    s: Scenario,
+    out_dir: str | Path,
+    meshcat: Meshcat | None = None,
+    replay: bool = True,
+    provenance: dict | None = None,
 ) -> dict:
     """`tanview reorient`: run Steps 1-8, write summary.json, initial.png, final.png, the report
     figure (report.png) and, with `replay`, the Meshcat replay (replay.html); `meshcat` watches the
@@ -300,7 +311,12 @@ def reorient_and_report(
 
 
 def fig4_and_figures(
-    s: Scenario, out_dir, n: int = 41, span_deg: float = 20.0, meshcat=None, provenance: dict | None = None
+    s: Scenario,
+    out_dir: str | Path,
+    n: int = 41,
+    span_deg: float = 20.0,
+    meshcat: Meshcat | None = None,
+    provenance: dict | None = None,
 ) -> dict:
     """`tanview fig4`: the grids and the run (experiments.fig4.run_fig4, which writes the data),
     then Figure 4(a),(b) (fig4_ab.png), the valleys (fig4_valleys.png) and (c)-(f) (fig4_cf.png);
@@ -328,13 +344,13 @@ def fig4_and_figures(
 
 def accuracy_and_figure(
     s: Scenario,
-    out_dir,
+    out_dir: str | Path,
     runs: int,
     workers: int,
     camera: str,
     noise_px: float,
     seed: int,
-    meshcat=None,
+    meshcat: Meshcat | None = None,
     provenance: dict | None = None,
 ) -> dict:
     """`tanview accuracy`: the runs (accuracy.json, rewritten in its public form with the verdict
@@ -377,12 +393,12 @@ def accuracy_and_figure(
 
 def explore_and_figures(
     s: Scenario,
-    out_dir,
+    out_dir: str | Path,
     range_deg: float = 60.0,
     comparison_deg: float = 10.0,
     sample_every: int = 3,
-    meshcat=None,
-    camera=None,
+    meshcat: Meshcat | None = None,
+    camera: KinematicCamera | None = None,
     replay: bool = True,
     provenance: dict | None = None,
 ) -> dict:

@@ -18,7 +18,7 @@ def _positive_int(text: str) -> int:
     return v
 
 
-def add_command(subparsers) -> None:
+def add_command(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("sweep", help="parameter sweep of the accuracy experiment (local pool or Dask cluster)")
     p.add_argument("spec", help="sweep spec YAML, or the name of a shipped study (noise_and_perspective)")
     where = p.add_mutually_exclusive_group()

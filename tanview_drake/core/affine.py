@@ -363,12 +363,14 @@ def projection_matrix(
     return Pi, o
 
 
-def project_affine(Pi, o, A) -> np.ndarray:
+def project_affine(Pi: np.ndarray, o: np.ndarray, A: np.ndarray) -> np.ndarray:
     """Property 1: the image uv = Π A + o of the point with affine coordinates A."""
     return np.asarray(Pi, float) @ np.asarray(A, float) + np.asarray(o, float)
 
 
-def triangulate_affine(Pis, offsets, uvs) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+def triangulate_affine(
+    Pis: Sequence[np.ndarray], offsets: Sequence[np.ndarray], uvs: Sequence[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
     """Affine coordinates A (3) of a point seen at uvs[k] in views k with uv = Π_k A + o_k
     (Property 2, least squares). Returns (A, residuals (K, 2) px, rms px, singular values of the
     stacked Π). Needs views whose stacked Π has rank 3 (e.g. two views rotated about an axis not

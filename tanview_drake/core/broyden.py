@@ -57,7 +57,7 @@ def broyden_update(J: np.ndarray, dq: np.ndarray, dy: np.ndarray) -> np.ndarray:
     return J + np.outer(dy - J @ dq, dq) / nn
 
 
-def _cond(J) -> float:
+def _cond(J: np.ndarray) -> float:
     if not np.all(np.isfinite(J)):
         return float("inf")
     return float(np.linalg.cond(J))
@@ -139,7 +139,7 @@ class BroydenState:
     def __copy__(self) -> BroydenState:
         return self
 
-    def __deepcopy__(self, memo) -> BroydenState:
+    def __deepcopy__(self, memo: dict) -> BroydenState:
         return self
 
     @property
@@ -193,7 +193,7 @@ def broyden_step(state: BroydenState, y: np.ndarray, params: BroydenParams) -> t
     return _servo(s, y, params)
 
 
-def _command(s: BroydenState, dq) -> tuple[BroydenState, np.ndarray]:
+def _command(s: BroydenState, dq: np.ndarray) -> tuple[BroydenState, np.ndarray]:
     dq = np.array(dq, dtype=float)
     s = _replace(s, last_step=dq, q=s.q + dq)
     return s, s.q.copy()

@@ -13,8 +13,12 @@ Nothing here knows about Drake.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 __all__ = [
     "implicit",
@@ -32,25 +36,25 @@ __all__ = [
 ]
 
 
-def implicit(semi_axes, x) -> np.ndarray:
+def implicit(semi_axes: ArrayLike, x: np.ndarray) -> np.ndarray:
     """F(x) = sum (x_i / a_i)² - 1 over the last axis: < 0 inside, 0 on the surface."""
     return np.sum(np.square(np.asarray(x, float) / np.asarray(semi_axes, float)), axis=-1) - 1.0
 
 
-def normal(semi_axes, x) -> np.ndarray:
+def normal(semi_axes: ArrayLike, x: np.ndarray) -> np.ndarray:
     """Outward unit normal ∇F / |∇F| at the surface point x."""
     g = np.asarray(x, float) / np.square(np.asarray(semi_axes, float))
     return g / np.linalg.norm(g)
 
 
-def radial_projection(semi_axes, x) -> np.ndarray:
+def radial_projection(semi_axes: ArrayLike, x: np.ndarray) -> np.ndarray:
     """The surface point on the ray from the centre through x (x scaled onto F = 0)."""
     a = np.asarray(semi_axes, float)
     u = np.asarray(x, float) / a
     return u / np.linalg.norm(u) * a
 
 
-def shape_operator(semi_axes, x) -> tuple[np.ndarray, np.ndarray]:
+def shape_operator(semi_axes: ArrayLike, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(n, S): outward unit normal and shape operator at the surface point x.
 
     With g = D x (D = diag(1/a_i²), half the gradient), n = g / |g| and dn = P D P / |g| dx
@@ -66,7 +70,7 @@ def shape_operator(semi_axes, x) -> tuple[np.ndarray, np.ndarray]:
     return n, P @ D @ P / gn
 
 
-def principal_curvatures(semi_axes, x) -> tuple[float, float, np.ndarray, np.ndarray]:
+def principal_curvatures(semi_axes: ArrayLike, x: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
     """(k1, k2, d1, d2): principal curvatures (k1 >= k2) and their directions at x."""
     _, S = shape_operator(semi_axes, x)
     w, V = np.linalg.eigh(S)
@@ -75,14 +79,14 @@ def principal_curvatures(semi_axes, x) -> tuple[float, float, np.ndarray, np.nda
     return float(k1), float(k2), d1, d2
 
 
-def gaussian_curvature(semi_axes, x) -> float:
+def gaussian_curvature(semi_axes: ArrayLike, x: np.ndarray) -> float:
     """K = 1 / (a² b² c² |D x|⁴) for the ellipsoid; equals k1 k2 of the shape operator."""
     a = np.asarray(semi_axes, float)
     g = np.asarray(x, float) / a**2
     return float(1.0 / (np.prod(a) ** 2 * np.dot(g, g) ** 2))
 
 
-def normal_curvature(semi_axes, x, v) -> float:
+def normal_curvature(semi_axes: ArrayLike, x: np.ndarray, v: np.ndarray) -> float:
     """Normal curvature vᵀ S v along the tangent direction v (projected onto the tangent plane)."""
     n, S = shape_operator(semi_axes, x)
     v = np.asarray(v, float)
@@ -91,7 +95,7 @@ def normal_curvature(semi_axes, x, v) -> float:
     return float(v @ S @ v)
 
 
-def apparent_curvature(semi_axes, x, eye) -> float:
+def apparent_curvature(semi_axes: ArrayLike, x: np.ndarray, eye: np.ndarray) -> float:
     """Curvature (1/m, > 0 convex) of the apparent contour at the rim point x seen from `eye`:
     K / κ_n(v), v the line of sight (Koenderink). It is the curvature of the contour's image in a
     plane through x perpendicular to the line of sight, at x's distance; multiply by depth /
@@ -120,7 +124,13 @@ class RayHit:
     t_closest: np.ndarray
 
 
-def ray_intersection(origin, direction, semi_axes, centre=None, R=None) -> RayHit:
+def ray_intersection(
+    origin: np.ndarray,
+    direction: np.ndarray,
+    semi_axes: ArrayLike,
+    centre: ArrayLike | None = None,
+    R: np.ndarray | None = None,
+) -> RayHit:
     """Intersection of the lines origin + t·direction (direction: (..., 3)) with the ellipsoid of
     `semi_axes` centred at `centre` with axes the columns of R (both optional: the centred,
     axis-aligned frame). In unit-sphere coordinates e = R^T (origin - centre) / a,
@@ -139,7 +149,7 @@ def ray_intersection(origin, direction, semi_axes, centre=None, R=None) -> RayHi
     return RayHit(disc, (-b - root) / A, (-b + root) / A, -b / A)
 
 
-def silhouette_discriminant(semi_axes, eye, d) -> np.ndarray:
+def silhouette_discriminant(semi_axes: ArrayLike, eye: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Ray–ellipsoid discriminant along rays eye + t d (centred frame): > 0 where the ray pierces
     the ellipsoid, 0 on its silhouette seen from `eye`."""
     return ray_intersection(eye, d, semi_axes).discriminant

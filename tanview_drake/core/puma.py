@@ -8,8 +8,12 @@ by construction, the DH product A1...A6 (tests hold the two together to 1e-9).
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
 
 DH_D = np.array([0.6718, 0.0, 0.15005, 0.4318, 0.0, 0.0])
 DH_A = np.array([0.0, 0.4318, 0.0203, 0.0, 0.0, 0.0])
@@ -95,7 +99,7 @@ def housing_center(i: int) -> np.ndarray:
     return np.array([0.0, 0.0, PEDESTAL_TOP_M if i == 1 else 0.0])
 
 
-def _rgba(c) -> str:
+def _rgba(c: Sequence[float]) -> str:
     return " ".join(f"{v:g}" for v in c)
 
 

@@ -22,7 +22,7 @@ import contextlib
 import dataclasses
 import enum
 from collections.abc import Callable
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -31,6 +31,14 @@ from ..vision import contour_measures as measures
 from ..vision import contour_point as tangent
 from ..vision import tracking
 from . import ground_truth
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from ..core.affine import AffineFrame
+    from ..sim.kinematic_camera import KinematicCamera
+    from ..sim.scenario import Scenario
+    from ..sim.station import CameraModel
 
 EVALUATION_ONLY = {"evaluation_only": True}
 
@@ -191,7 +199,7 @@ class TruthAt:
     depth_m: float
 
 
-def truth_at(s, cam, q: np.ndarray, pt: ground_truth.SurfacePoint) -> TruthAt:
+def truth_at(s: Scenario, cam: CameraModel, q: np.ndarray, pt: ground_truth.SurfacePoint) -> TruthAt:
     """Ground truth at joint angles q for the surface point `pt`: rim angle, the true projection,
     and the predicted contour curvature (1/px) K / κ_n(line of sight) · Z / f (Koenderink)."""
     T = ground_truth.object_pose(s, q)
@@ -229,7 +237,9 @@ def logged_lights(U: np.ndarray, V: np.ndarray, k: int, n_lights: int) -> np.nda
     return uv
 
 
-def retrack_lights(prev: np.ndarray, image: np.ndarray, track_params) -> tuple[np.ndarray, np.ndarray]:
+def retrack_lights(
+    prev: np.ndarray, image: np.ndarray, track_params: tracking.TrackParams
+) -> tuple[np.ndarray, np.ndarray]:
     """The lights in the re-rendered image, gated on the run's own track (identities kept)."""
     r = tracking.track_frame(prev, image, len(prev), track_params, prev)
     uv = r.uv.copy()
@@ -249,11 +259,11 @@ def initial_guess(p0: np.ndarray, uv0: np.ndarray, uv: np.ndarray) -> np.ndarray
 
 
 def measure_images(
-    s,
+    s: Scenario,
     run: dict,
     logs: dict,
-    frame,
-    cam,
+    frame: AffineFrame,
+    cam: KinematicCamera,
     spec: tangent.TangentSpec,
     params: AnalysisParams,
     phase_code: Callable[[str], int],
@@ -334,7 +344,7 @@ def measure_images(
 
 
 def measure_at(
-    smp: ImageSample, at, spec: tangent.TangentSpec, limits: ExclusionLimits
+    smp: ImageSample, at: np.ndarray, spec: tangent.TangentSpec, limits: ExclusionLimits
 ) -> tuple[measures.ContourAt, Exclusion | None]:
     """The contour measured at `at` in the sample's image, and whether it is clean."""
     ca = measures.contour_at(smp.contour, at, spec, smp.occ_at_contour, smp.shape)
@@ -447,7 +457,7 @@ def evaluate_sample(
     return rec
 
 
-def range_info(requested_deg: float, q_ref_deg: float, joint: int, samples_deg) -> dict:
+def range_info(requested_deg: float, q_ref_deg: float, joint: int, samples_deg: ArrayLike) -> dict:
     """The range a joint (0-based) was asked to sweep about q_ref, what the joint limits allowed
     (0.5 deg margin) and what the samples reached."""
     from ..core import puma
@@ -475,7 +485,7 @@ def range_info(requested_deg: float, q_ref_deg: float, joint: int, samples_deg) 
     return info
 
 
-def run_header(s, run: dict) -> dict:
+def run_header(s: Scenario, run: dict) -> dict:
     """What the run itself reports (re-orientation, Step 8), before any measurement."""
     reached = {ph["name"] for ph in run["phases"]}
     # Re-orientation converged when Step 8 handed over to the tangential phase; the run is
@@ -506,11 +516,11 @@ def run_header(s, run: dict) -> dict:
 
 
 def analyse(
-    s,
+    s: Scenario,
     run: dict,
     logs: dict,
-    frame,
-    camera,
+    frame: AffineFrame,
+    camera: KinematicCamera,
     range_deg: float,
     comparison_deg: float,
     params: AnalysisParams,

@@ -5,32 +5,41 @@ Nothing in the control path imports this module; the controllers see only images
 Poses come from the DH product (which the plant's kinematics match to 1e-9, tests/test_puma.py).
 """
 
+from __future__ import annotations
+
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import optimize
 
 from ..core import ellipsoid, puma
 
+if TYPE_CHECKING:
+    from collections.abc import Sequence
 
-def _mount_matrix(scenario) -> np.ndarray:
+    from ..sim.scenario import Scenario
+    from ..sim.station import CameraModel
+
+
+def _mount_matrix(scenario: Scenario) -> np.ndarray:
     from ..sim.station import mount_transform
 
     return mount_transform(scenario).GetAsMatrix4()
 
 
-def object_pose(scenario, q: np.ndarray) -> np.ndarray:
+def object_pose(scenario: Scenario, q: np.ndarray) -> np.ndarray:
     """4×4 pose of the object frame O in the world at joint angles q (rad)."""
     return puma.dh_forward_kinematics(np.asarray(q, float), 6) @ _mount_matrix(scenario)
 
 
-def light_positions(scenario, q: np.ndarray) -> np.ndarray:
+def light_positions(scenario: Scenario, q: np.ndarray) -> np.ndarray:
     T = object_pose(scenario, q)
     L = np.asarray(scenario.end_effector.lights, float)
     return L @ T[:3, :3].T + T[:3, 3]
 
 
-def true_light_projections(scenario, camera, q: np.ndarray) -> np.ndarray:
+def true_light_projections(scenario: Scenario, camera: CameraModel, q: np.ndarray) -> np.ndarray:
     """n×2 pixel projections of the lights (Drake's half-pixel convention, see CameraModel)."""
     return camera.project(light_positions(scenario, q))
 
@@ -47,7 +56,7 @@ class SurfacePoint:
     semi_axes: np.ndarray = None
 
 
-def object_ellipsoids(scenario):
+def object_ellipsoids(scenario: Scenario) -> tuple[tuple[str, np.ndarray, np.ndarray], ...]:
     """(name, centre in O, semi-axes) of the object's two ellipsoids."""
     e = scenario.end_effector
     return (
@@ -56,12 +65,12 @@ def object_ellipsoids(scenario):
     )
 
 
-def _is_mesh(scenario) -> bool:
+def _is_mesh(scenario: Scenario) -> bool:
     """A mesh object (kind mesh or doll): its ground truth comes from the mesh (mesh_truth)."""
     return scenario.end_effector.object.kind != "ellipsoids"
 
 
-def head_apex(scenario) -> SurfacePoint:
+def head_apex(scenario: Scenario) -> SurfacePoint:
     if _is_mesh(scenario):
         from . import mesh_truth
 
@@ -76,7 +85,7 @@ def head_apex(scenario) -> SurfacePoint:
     )
 
 
-def rim_point_for_pixel(scenario, camera, q, uv) -> SurfacePoint:
+def rim_point_for_pixel(scenario: Scenario, camera: CameraModel, q: np.ndarray, uv: np.ndarray) -> SurfacePoint:
     """The surface point where the line of sight through image point `uv` grazes the object: for
     each ellipsoid (head, body) the ray's closest approach in its unit-sphere coordinates,
     projected onto it; the one the ray grazes most nearly, among points not inside the other,
@@ -103,25 +112,25 @@ def rim_point_for_pixel(scenario, camera, q, uv) -> SurfacePoint:
     return SurfacePoint(p_O, ellipsoid.normal(abc, p_O - ctr), name, ctr, abc)
 
 
-def world_point_and_normal(scenario, q, sp: SurfacePoint):
+def world_point_and_normal(scenario: Scenario, q: np.ndarray, sp: SurfacePoint) -> tuple[np.ndarray, np.ndarray]:
     T = object_pose(scenario, q)
     return T[:3, :3] @ sp.p_O + T[:3, 3], T[:3, :3] @ sp.n_O
 
 
-def sight_angle_deg(p, n, eye) -> float:
+def sight_angle_deg(p: np.ndarray, n: np.ndarray, eye: np.ndarray) -> float:
     """Angle between the line of sight eye -> p and the plane with normal n at p."""
     ray = np.asarray(p, float) - np.asarray(eye, float)
     n = np.asarray(n, float)
     return float(np.degrees(np.arcsin(min(1.0, abs(n.dot(ray)) / (np.linalg.norm(ray) * np.linalg.norm(n))))))
 
 
-def rim_angle_deg(scenario, camera, q, sp: SurfacePoint) -> float:
+def rim_angle_deg(scenario: Scenario, camera: CameraModel, q: np.ndarray, sp: SurfacePoint) -> float:
     """Angle between the line of sight to p and T_p(S): 0 when p is on the rim."""
     p, n = world_point_and_normal(scenario, q, sp)
     return sight_angle_deg(p, n, camera.X_WC.translation())
 
 
-def tangent_plane_error_deg(scenario, camera, q, sp: SurfacePoint) -> float:
+def tangent_plane_error_deg(scenario: Scenario, camera: CameraModel, q: np.ndarray, sp: SurfacePoint) -> float:
     """Angle between the true normal at p and the normal r1 × (p − c) of the plane holding the line
     of sight to p and the image-row direction: 0 when T_p(S) projects exactly to a row and p is on
     the rim (the re-orientation goal, §4.1)."""
@@ -132,7 +141,7 @@ def tangent_plane_error_deg(scenario, camera, q, sp: SurfacePoint) -> float:
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
-def goal_residual(scenario, camera, q, sp: SurfacePoint) -> np.ndarray:
+def goal_residual(scenario: Scenario, camera: CameraModel, q: np.ndarray, sp: SurfacePoint) -> np.ndarray:
     """Two signed conditions that vanish at the goal: n·(p−c)/|p−c| (p on the rim) and n·r1 (T_p(S)
     contains the row direction)."""
     p, n = world_point_and_normal(scenario, q, sp)
@@ -141,7 +150,14 @@ def goal_residual(scenario, camera, q, sp: SurfacePoint) -> np.ndarray:
     return np.array([n.dot(ray) / np.linalg.norm(ray), n.dot(r1)])
 
 
-def solve_goal(scenario, camera, q_start, sp: SurfacePoint, joints=(4, 5), tol: float = 1e-13) -> np.ndarray:
+def solve_goal(
+    scenario: Scenario,
+    camera: CameraModel,
+    q_start: np.ndarray,
+    sp: SurfacePoint,
+    joints: Sequence[int] = (4, 5),
+    tol: float = 1e-13,
+) -> np.ndarray:
     """Joint angles (moving only `joints`, 0-based: 4, 5 = joints 5 and 6) where T_p(S) projects to
     a row (`goal_residual` = 0), by a Powell hybrid root solve (MINPACK) from q_start on the true
     geometry. The root is regular (§4.1), so the solver's finite-difference Jacobian suffices.

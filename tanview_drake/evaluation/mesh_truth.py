@@ -20,6 +20,11 @@ from .ground_truth import SurfacePoint, object_pose
 
 if TYPE_CHECKING:
     import trimesh
+    from numpy.typing import ArrayLike
+
+    from ..sim.scenario import Scenario
+    from ..sim.station import CameraModel
+
 
 # A line of sight that grazes the rim runs along the facets beside it; hits this many mean edge
 # lengths around the rim point are that surface itself, not an occluder.
@@ -68,7 +73,7 @@ def rim_segments(mesh: trimesh.Trimesh, eye: np.ndarray) -> tuple[np.ndarray, np
     return X[pair], Nx[pair]
 
 
-def _closest_on_segments(P0, P1, eye, d):
+def _closest_on_segments(P0: np.ndarray, P1: np.ndarray, eye: np.ndarray, d: np.ndarray):
     """Per segment P0P1: the parameter s in [0, 1] of its point nearest the line eye + λ d (unit d)
     and the angle (rad) of that point off the line, seen from eye."""
     u = P1 - P0
@@ -125,7 +130,7 @@ def rim_point_on_ray(mesh: trimesh.Trimesh, eye: np.ndarray, d: np.ndarray) -> t
     return x, n / np.linalg.norm(n)
 
 
-def rim_point_for_pixel(scenario, camera, q: np.ndarray, uv) -> SurfacePoint:
+def rim_point_for_pixel(scenario: Scenario, camera: CameraModel, q: np.ndarray, uv: np.ndarray) -> SurfacePoint:
     """The surface point where the line of sight through image point `uv` grazes the mesh
     object (the mesh counterpart of ground_truth.rim_point_for_pixel)."""
     from ..sim import objects
@@ -139,7 +144,7 @@ def rim_point_for_pixel(scenario, camera, q: np.ndarray, uv) -> SurfacePoint:
     return SurfacePoint(p, n, "mesh")
 
 
-def apex(mesh: trimesh.Trimesh, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+def apex(mesh: trimesh.Trimesh, up: ArrayLike = (0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
     """(p, n) at the mesh's highest point along `up` (the doll's top of the head), the mesh
     counterpart of ground_truth.head_apex."""
     up = np.asarray(up, float)
@@ -148,7 +153,7 @@ def apex(mesh: trimesh.Trimesh, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndar
     return p[0], n[0]
 
 
-def head_apex(scenario) -> SurfacePoint:
+def head_apex(scenario: Scenario) -> SurfacePoint:
     """The mesh object's default p where no contour pixel picks one (image_line, the accuracy
     experiment): the surface point nearest the lights' centroid. Lights are placed around p
     (their centroid at p makes the affine camera the perspective one linearised at p), so this
@@ -203,7 +208,7 @@ def shape_operator(
 
 def principal_curvatures(
     mesh: trimesh.Trimesh, p: np.ndarray, n: np.ndarray | None = None, radius: float | None = None
-):
+) -> tuple[float, float, np.ndarray, np.ndarray]:
     """(k1, k2, d1, d2): principal curvatures (k1 >= k2, 1/m, > 0 convex) and directions at p,
     as explore.principal_curvatures gives them for an ellipsoid."""
     _, S = shape_operator(mesh, p, n, radius)

@@ -5,6 +5,7 @@ rod's image angles."""
 from __future__ import annotations
 
 import contextlib
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -13,8 +14,11 @@ from ..sim.station import camera_model
 from ..vision import contour_point
 from . import ground_truth
 
+if TYPE_CHECKING:
+    from ..sim.kinematic_camera import KinematicCamera
 
-def evaluate_run(s: Scenario, result: dict, camera=None) -> dict:
+
+def evaluate_run(s: Scenario, result: dict, camera: KinematicCamera | None = None) -> dict:
     """Add the ground-truth figures to `result` (a `run_reorientation` result) and return it:
     `p_object_m` (the true rim point picked by Step 3's pixel, or the head apex), the final and
     initial `tangent_plane_error_deg`, `rim_angle_deg`, and, from the kept images,

@@ -7,10 +7,13 @@ error against the true goal. Each run is one simulation: the arm starts at the g
 supervisor records the view there (tracked lights and contour tangent), the arm moves to the
 random start while the tracker follows the lights, and the strategy drives back."""
 
+from __future__ import annotations
+
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydrake.geometry import Meshcat
@@ -24,17 +27,23 @@ from ..sim.light_projector import projector_source, visible_light_projections
 from ..sim.station import camera_model
 from ..vision import detection
 
+if TYPE_CHECKING:
+    from ..sim.kinematic_camera import KinematicCamera
+    from ..sim.scenario import Scenario
+
 START_MARGIN_DEG = 2.0
 
 
-def goal_pose(s) -> np.ndarray:
+def goal_pose(s: Scenario) -> np.ndarray:
     """Joint angles where T_p(S) at the top of the head projects to an image row (joints 5, 6
     moved from the scenario's initial pose; ground truth)."""
     cam = camera_model(s)
     return ground_truth.solve_goal(s, cam, s.initial_q(), ground_truth.head_apex(s))
 
 
-def _start_ok(s, cam, q, render=None) -> bool:
+def _start_ok(
+    s: Scenario, cam: KinematicCamera, q: np.ndarray, render: Callable[[np.ndarray], np.ndarray] | None = None
+) -> bool:
     """Experiment design (not control): the start pose is within the joint limits, and over the
     joint-4 sweep made there every light is seen, apart from the others and hidden neither by the
     object nor by the arm (true geometry; with `render`, also checked on rendered images)."""
@@ -64,7 +73,7 @@ def _start_ok(s, cam, q, render=None) -> bool:
     return True
 
 
-def start_poses(s, n_runs: int, seed: int, spread_deg: float = 45.0):
+def start_poses(s: Scenario, n_runs: int, seed: int, spread_deg: float = 45.0) -> tuple[np.ndarray, list[np.ndarray]]:
     """Seeded start poses: joints 5 and 6 uniform within ±spread of the goal; a draw outside the
     joint limits, or where a light would be hidden during the sweep, is drawn again (from the
     run's own stream, so a run's start depends only on (seed, run index))."""
@@ -94,7 +103,7 @@ def _single_threaded() -> None:
     threadpool_limits(limits=1)
 
 
-def one_run(args, meshcat=None) -> dict:
+def one_run(args: tuple, meshcat: Meshcat | None = None) -> dict:
     s, k, q_goal, q_start, camera, noise_px, seed = args
     light_source = projector_source(s, noise_px, seed * 1000 + k) if camera == "projected" else None
     t0 = time.perf_counter()
@@ -147,14 +156,14 @@ def summarize(records: list, wall: float) -> dict:
 
 
 def run_accuracy(
-    s,
+    s: Scenario,
     n_runs: int = 20,
     workers: int = 1,
     camera: str = "rendered",
     noise_px: float = 0.05,
     seed: int = 0,
-    on_result=None,
-    meshcat=None,
+    on_result: Callable[[dict], None] | None = None,
+    meshcat: Meshcat | None = None,
 ) -> dict:
     """All runs; the per-run results depend only on (scenario, seed, run index), not on workers.
     With `meshcat`, the first run is shown in it (run here, before the others)."""
@@ -195,7 +204,7 @@ __all__ = ["goal_pose", "start_poses", "run_accuracy", "accuracy_experiment", "o
 
 
 def accuracy_experiment(
-    s,
+    s: Scenario,
     out_dir: str | Path,
     n_runs: int = 20,
     workers: int = 1,

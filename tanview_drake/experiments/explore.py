@@ -18,6 +18,7 @@ import dataclasses
 import os
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,17 +27,28 @@ from ..systems.phases import Phase
 from ..vision import contour
 from ..vision import contour_point as tangent
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+    from pydrake.systems.framework import Context, DiagramBuilder
+
+    from ..core.affine import AffineFrame
+    from ..sim.diagram import ReorientationDiagram
+    from ..sim.kinematic_camera import KinematicCamera
+    from ..sim.scenario import Scenario
+
 # ---------------------------------------------------------------------------------------------
 # Input check (before any simulation)
 # ---------------------------------------------------------------------------------------------
 
 
-def max_snap_px(s) -> float:
+def max_snap_px(s: Scenario) -> float:
     """How far an --point may be from the silhouette: the smoothness window (15 px at 480 rows)."""
     return float(s.contour_point.half_window_px) * s.camera.height / 480.0
 
 
-def check_contour_point(s, image=None, camera=None) -> tangent.TangentMeasurement:
+def check_contour_point(
+    s: Scenario, image: np.ndarray | None = None, camera: KinematicCamera | None = None
+) -> tangent.TangentMeasurement:
     """Measure the contour point in the initial image as Step 3 will, and refuse (ContourError,
     one line) a point the strategy cannot use: no silhouette, a contour that is not smooth there,
     an --point farther than `max_snap_px` from the silhouette, a line point outside the image."""
@@ -97,11 +109,11 @@ def _phase_code(name: str) -> int:
     return Phase.from_key(name).code
 
 
-def _log_hook(s):
+def _log_hook(s: Scenario):
     """A diagram hook that also logs the tracker's lights (identities for the re-tracking)."""
     from pydrake.systems.primitives import VectorLogSink
 
-    def hook(builder, d):
+    def hook(builder: DiagramBuilder, d: ReorientationDiagram):
         for name in ("light_uv", "light_valid"):
             port = d.tracker.GetOutputPort(name)
             sink = builder.AddSystem(VectorLogSink(port.size(), 1.0 / s.camera.fps))
@@ -113,16 +125,16 @@ def _log_hook(s):
 
 
 def run_explore(
-    s,
+    s: Scenario,
     range_deg: float = 60.0,
     comparison_deg: float = 10.0,
     sample_every: int = 3,
-    on_progress=None,
-    camera=None,
+    on_progress: Callable[[float, str], None] | None = None,
+    camera: KinematicCamera | None = None,
     params: ExploreParams | None = None,
-    diagram_hook=None,
-    before_run=None,
-    after_run=None,
+    diagram_hook: Callable[[DiagramBuilder, ReorientationDiagram], None] | None = None,
+    before_run: Callable[[ReorientationDiagram], None] | None = None,
+    after_run: Callable[[ReorientationDiagram, Context], None] | None = None,
     realtime_rate: float | None = None,
 ) -> dict:
     """Re-orientation, then the tangential motion and the comparison, then the measurements.
@@ -141,7 +153,7 @@ def run_explore(
     expected_sim = 28.5 + motion.blend_time(4 * np.deg2rad(range_deg + comparison_deg), TANGENTIAL_SPEED)
     hooks = [_log_hook(s)] + ([diagram_hook] if diagram_hook is not None else [])
 
-    def hook(builder, d):
+    def hook(builder: DiagramBuilder, d: ReorientationDiagram):
         for h in hooks:
             h(builder, d)
 
@@ -171,15 +183,15 @@ def run_explore(
 
 
 def analyse(
-    s,
+    s: Scenario,
     run: dict,
     logs: dict,
-    frame,
+    frame: AffineFrame,
     range_deg: float,
     comparison_deg: float,
     sample_every: int = 3,
     on_progress: Callable[[float, str], None] | None = None,
-    camera=None,
+    camera: KinematicCamera | None = None,
     params: ExploreParams | None = None,
 ) -> dict:
     """The measurements of `run_explore` on a finished run (`evaluation.explore.analyse`) and
@@ -209,7 +221,7 @@ def analyse(
 # ---------------------------------------------------------------------------------------------
 
 
-def _peak_angle(theta_deg, kappa) -> dict:
+def _peak_angle(theta_deg: np.ndarray, kappa: np.ndarray) -> dict:
     """Turntable angle of the largest curvature: the sample maximum, and the maximum of the
     model 1/κ = A + B cos 2θ + C sin 2θ (exact for rotation about the normal of a rim point of a
     quadric, where κ_n(θ) = κ1 cos²(θ-θ1) + κ2 sin²(θ-θ1)) fitted to the samples and evaluated
@@ -243,7 +255,7 @@ def _peak_angle(theta_deg, kappa) -> dict:
     }
 
 
-def _nanmax_abs(v) -> float | None:
+def _nanmax_abs(v: ArrayLike) -> float | None:
     v = np.array([np.nan if x is None else x for x in v], float)
     return float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else None
 
@@ -315,7 +327,7 @@ def summarize(out: dict) -> dict:
     used = [r for r in tang if r.excluded is None]
     measured = [r for r in tang if r.silhouette_distance_px is not None]
 
-    def col(rs, name):
+    def col(rs: list[dict], name: str):
         return [getattr(r, name) for r in rs]
 
     return {

@@ -7,9 +7,12 @@ The grid is rendered kinematically (the arm is placed at each pose, no dynamics)
 rendered by the station's RgbdSensor and tracked by the LightTracker's own `track_frame`, in a
 serpentine order so that light identities carry from frame to frame."""
 
+from __future__ import annotations
+
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -25,6 +28,9 @@ from ..sim.tracking import add_light_tracking
 from ..systems.port_types import AffineFrameValue
 from ..vision import contour_point as tangent
 from . import outputs
+
+if TYPE_CHECKING:
+    from ..core.affine import AffineFrame
 
 LIMIT_MARGIN_DEG = 0.5
 
@@ -74,10 +80,10 @@ class ProjectedSequence:
     def __init__(self, cam: KinematicCamera):
         self.cam = cam
 
-    def set_frame(self, frame):
+    def set_frame(self, frame: AffineFrame) -> None:
         pass
 
-    def step(self, q):
+    def step(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         from pydrake.math import RigidTransform
 
         from ..evaluation import ground_truth
@@ -91,7 +97,7 @@ class ProjectedSequence:
         return uv, None
 
 
-def ramp(q_from, q_to, step_deg=1.0):
+def ramp(q_from: np.ndarray, q_to: np.ndarray, step_deg: float = 1.0) -> list[np.ndarray]:
     """Intermediate poses from q_from to q_to, at most step_deg apart on any joint."""
     q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
     n = max(1, int(np.ceil(np.degrees(np.max(np.abs(q_to - q_from))) / step_deg)))
@@ -114,7 +120,9 @@ class Fig4Grid:
     image0: np.ndarray
 
 
-def affine_frame_by_sweep(seq: TrackedSequence, q0, amplitude_deg: float, step_deg: float = 1.0):
+def affine_frame_by_sweep(
+    seq: TrackedSequence, q0: np.ndarray, amplitude_deg: float, step_deg: float = 1.0
+) -> AffineFrame:
     """Step 2: rotate joint 4 by ±amplitude and back while tracking; factorise."""
     plus, minus = np.array(q0, float), np.array(q0, float)
     plus[3] += np.deg2rad(amplitude_deg)
@@ -128,13 +136,13 @@ def affine_frame_by_sweep(seq: TrackedSequence, q0, amplitude_deg: float, step_d
 
 
 def compute_grid(
-    s,
-    q_center,
+    s: Scenario,
+    q_center: np.ndarray,
     span_deg: float = 20.0,
     n: int = 41,
-    extra_tangent_deg=(-20.0, 20.0),
-    on_progress=None,
-    grid_offset_deg=(0.0, 0.0),
+    extra_tangent_deg: tuple[float, float] = (-20.0, 20.0),
+    on_progress: Callable[[int, int], None] | None = None,
+    grid_offset_deg: tuple[float, float] = (0.0, 0.0),
     span6_deg: float | None = None,
     projected: bool = False,
 ) -> Fig4Grid:

@@ -1,19 +1,30 @@
 """Writing results: every file is written to a temporary name and renamed into place, so an
 interrupted or failed run never leaves a half-written file nor clobbers an earlier good one."""
 
+from __future__ import annotations
+
 import json
 import os
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+    from typing import Any
+
+    from matplotlib.figure import Figure
+
+    from ..sim.scenario import Scenario
 
 
 class OutputError(RuntimeError):
     pass
 
 
-def prepare_dir(path) -> Path:
+def prepare_dir(path: str | Path) -> Path:
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise OutputError(f"output path exists and is not a directory: {p}")
@@ -26,7 +37,7 @@ def prepare_dir(path) -> Path:
     return p
 
 
-def _atomic(path: Path, write) -> Path:
+def _atomic(path: Path, write: Callable[[Path], None]) -> Path:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     umask = os.umask(0)
@@ -43,7 +54,7 @@ def _atomic(path: Path, write) -> Path:
     return path
 
 
-def _jsonable(x):
+def _jsonable(x: Any):
     if isinstance(x, dict):
         return {str(k): _jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -59,12 +70,12 @@ def _jsonable(x):
     return x
 
 
-def write_json(path, data) -> Path:
+def write_json(path: str | Path, data: Any) -> Path:
     text = json.dumps(_jsonable(data), indent=2, allow_nan=False).encode()
     return _atomic(Path(path), lambda f: f.write(text))
 
 
-def write_png(path, rgb_or_rgba: np.ndarray) -> Path:
+def write_png(path: str | Path, rgb_or_rgba: np.ndarray) -> Path:
     import cv2
 
     img = np.asarray(rgb_or_rgba)
@@ -75,15 +86,15 @@ def write_png(path, rgb_or_rgba: np.ndarray) -> Path:
     return _atomic(Path(path), lambda f: f.write(buf.tobytes()))
 
 
-def write_npz(path, **arrays) -> Path:
+def write_npz(path: str | Path, **arrays: np.ndarray) -> Path:
     return _atomic(Path(path), lambda f: np.savez_compressed(f, **arrays))
 
 
-def write_bytes(path, data: bytes) -> Path:
+def write_bytes(path: str | Path, data: bytes) -> Path:
     return _atomic(Path(path), lambda f: f.write(data))
 
 
-def save_figure(path, fig) -> Path:
+def save_figure(path: str | Path, fig: Figure) -> Path:
     import io
 
     buf = io.BytesIO()
@@ -196,7 +207,7 @@ def provenance(argv: list[str] | None, seed: int | None, started: float) -> dict
     }
 
 
-def write_scenario(out: str | Path, s) -> Path:
+def write_scenario(out: str | Path, s: Scenario) -> Path:
     """scenario.yaml: the resolved scenario of the run (every key, as `tanview scenario --show`),
     loadable with `--scenario` to run it again."""
     from ..sim.scenario import dump_scenario

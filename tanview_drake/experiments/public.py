@@ -11,8 +11,13 @@ import math
 import textwrap
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from pathlib import Path
+    from typing import Any
 
 # The README's Results targets (the figures there are measured at 640x480).
 REORIENT_TARGETS = {"tangent_plane_error_deg": 0.3, "control_updates": 15, "rod_angle_deg": 0.5}
@@ -61,12 +66,12 @@ class Check:
     passed: bool | None
 
 
-def _le(name: str, value, limit: float, unit: str) -> Check:
+def _le(name: str, value: float | None, limit: float, unit: str) -> Check:
     ok = value is not None and math.isfinite(float(value)) and float(value) <= limit
     return Check(name, value, unit, f"<= {_fmt(limit, unit)}", bool(ok))
 
 
-def _gt(name: str, value, limit: float, unit: str) -> Check:
+def _gt(name: str, value: float | None, limit: float, unit: str) -> Check:
     ok = value is not None and math.isfinite(float(value)) and float(value) > limit
     return Check(name, value, unit, f"> {_fmt(limit, unit)}", bool(ok))
 
@@ -84,7 +89,7 @@ def verdict(checks: Iterable[Check], note: str = "") -> dict:
     }
 
 
-def _fmt(value, unit: str) -> str:
+def _fmt(value: Any, unit: str) -> str:
     if value is None:
         return "n/a"
     if isinstance(value, bool):
@@ -145,7 +150,7 @@ def measures_rod(r: dict) -> bool:
     return (r.get("tangent_fit") or {}).get("mode", "head_top") == "head_top"
 
 
-def _deg(x):
+def _deg(x: float | None):
     if isinstance(x, dict):
         return {k: _deg(v) for k, v in x.items()}
     return None if x is None else float(np.degrees(x))
@@ -214,7 +219,7 @@ def reorient_verdict(summary: dict) -> dict:
     return verdict(checks, note="" if summary.get("converged") else f"reason: {short_reason(summary.get('reason'))}")
 
 
-def reorient_table(summary: dict, out) -> str:
+def reorient_table(summary: dict, out: str | Path) -> str:
     """What `tanview reorient` prints: the run in a few lines, then its verdict."""
     phases = " -> ".join(f"{p['name']}@{p['start_s']:.1f}s" for p in summary["phases"])
     fj = summary.get("final_joints_deg") or [math.nan] * 6
@@ -400,7 +405,7 @@ def explore_verdict(data: dict, comparison_deg: float) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------
-def key_paths(obj, prefix: str = "") -> set[str]:
+def key_paths(obj: Any, prefix: str = "") -> set[str]:
     """Every key of a JSON document as a dotted path, list items as `[]` (e.g. `history[].t_s`);
     the keys of a mapping whose keys are data (run indices, names of reasons) are `*`."""
     paths = set()

@@ -1,6 +1,10 @@
 """`tanview render`: the camera image at the initial pose, the lights tracked on it, and the
 tracking error against the true projections (ground truth, evaluation only)."""
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -12,8 +16,17 @@ from ..sim.tracking import add_light_tracking
 from ..vision import assignment
 from . import outputs
 
+if TYPE_CHECKING:
+    from pathlib import Path
 
-def tracked_station(s):
+    from pydrake.systems.framework import Diagram
+
+    from ..sim.scenario import Scenario
+    from ..sim.station import CameraModel
+    from ..systems.light_tracker import LightTracker
+
+
+def tracked_station(s: Scenario) -> tuple[Diagram, Diagram, LightTracker, CameraModel]:
     """Station + image noise + LightTracker, the arm held at the initial pose. The exported
     `color_image` is the noisy frame the tracker sees."""
     builder = DiagramBuilder()
@@ -45,7 +58,7 @@ def draw_tracks(rgba: np.ndarray, uv: np.ndarray, valid: np.ndarray) -> np.ndarr
     return img
 
 
-def render_tracked(s, out_dir) -> dict:
+def render_tracked(s: Scenario, out_dir: str | Path) -> dict:
     out = outputs.prepare_dir(out_dir)
     diagram, station, tracker, cam = tracked_station(s)
     ctx = diagram.CreateDefaultContext()

@@ -56,13 +56,18 @@ import time
 import types
 import typing
 from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..sim.scenario import Scenario, ScenarioError, load_scenario, validate
 from . import outputs
+
+if TYPE_CHECKING:
+    import distributed
 
 if typing.TYPE_CHECKING:
     from distributed import Client
@@ -136,7 +141,7 @@ class Trial:
 
 # ---------------------------------------------------------------------------------------------
 # Loading and expanding a spec
-def _check(value, schema, path: str) -> None:
+def _check(value: Any, schema: Any, path: str) -> None:
     """Name the offending key: yaml_load_typed's own errors are long and do not."""
     origin = typing.get_origin(schema)
     if origin in (typing.Union, types.UnionType):
@@ -195,7 +200,7 @@ def _field_type(field: str) -> type:
     return schema
 
 
-def _coerce(field: str, kind: type, value):
+def _coerce(field: str, kind: type, value: Any):
     if kind is float and isinstance(value, (int, float)):
         return float(value)
     if kind is int and isinstance(value, (int, float)) and float(value).is_integer():
@@ -222,7 +227,7 @@ def axis_values(axis: Axis) -> list:
     return [_coerce(axis.field, kind, v) for v in vals]
 
 
-def _set_field(s: Scenario, field: str, value) -> None:
+def _set_field(s: Scenario, field: str, value: Any) -> None:
     *parents, leaf = ALIASES.get(field, field).split(".")
     obj = s
     for p in parents:
@@ -468,7 +473,7 @@ def _reason(exc: BaseException) -> str:
 
 # ---------------------------------------------------------------------------------------------
 # Executors
-def _run_local(todo: list[Trial], workers: int, trial_fn: TrialFn, max_lost: int, emit) -> None:
+def _run_local(todo: list[Trial], workers: int, trial_fn: TrialFn, max_lost: int, emit: Callable[[dict], None]) -> None:
     """A process pool kept `workers` trials deep. A worker that dies breaks the whole pool
     (BrokenProcessPool names no trial), so the trials in flight are re-run one at a time on a new
     pool: only a trial that breaks the pool while alone in it is charged, and after `max_lost`
@@ -530,7 +535,7 @@ def _run_local(todo: list[Trial], workers: int, trial_fn: TrialFn, max_lost: int
         pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _run_dask(todo: list[Trial], client, trial_fn: TrialFn, emit) -> None:
+def _run_dask(todo: list[Trial], client: "distributed.Client", trial_fn: TrialFn, emit: Callable[[dict], None]) -> None:
     """The same trials on a Dask cluster. The scheduler itself reruns a task whose worker died,
     up to its `distributed.scheduler.allowed-failures` (default 3), then reports KilledWorker:
     recorded as failed with that reason."""
@@ -625,7 +630,7 @@ def run_sweep(
 
 # ---------------------------------------------------------------------------------------------
 # Summary
-def _stats(values) -> tuple:
+def _stats(values: Sequence[float | None]) -> tuple:
     v = np.asarray([x for x in values if x is not None], float)
     if not len(v):
         return None, None
@@ -689,7 +694,7 @@ def summarize(trials: list[Trial], records: dict[str, dict]) -> dict:
 def format_table(summary: dict) -> str:
     """The summary as a fixed-width table, one row per cell."""
 
-    def num(v, fmt="{:.3f}"):
+    def num(v: float | None, fmt: str = "{:.3f}"):
         return "-" if v is None else fmt.format(v)
 
     head = (

@@ -3,9 +3,12 @@ AdaptiveController + ContourPointMeasurer + ReorientationSupervisor, the joint s
 experiment composes around the strategy, and `run_reorientation`, which simulates it and returns
 what happened. Ground truth is not read here (evaluation/reorientation.py does, afterwards)."""
 
+from __future__ import annotations
+
 import dataclasses
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -28,6 +31,14 @@ from ..vision import contour_point as tangent
 from .scenario import Scenario
 from .station import PlantState, make_station
 from .tracking import add_light_tracking
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from pydrake.geometry import Meshcat
+    from pydrake.systems.framework import Context, Diagram, LeafSystem
+
+    from .station import CameraModel
 
 
 def tangent_spec(s: Scenario) -> tangent.TangentSpec:
@@ -114,13 +125,13 @@ def after_strategy_moves(
 
 def build_reorientation_diagram(
     s: Scenario,
-    meshcat=None,
-    q_home=None,
-    run_start=None,
+    meshcat: Meshcat | None = None,
+    q_home: np.ndarray | None = None,
+    run_start: np.ndarray | None = None,
     tangential_range_deg: float = 0.0,
-    light_source=None,
-    diagram_hook=None,
-    supervisor_overrides=None,
+    light_source: Callable[[DiagramBuilder, Diagram, CameraModel], LeafSystem] | None = None,
+    diagram_hook: Callable[[DiagramBuilder, ReorientationDiagram], None] | None = None,
+    supervisor_overrides: dict | None = None,
     comparison_range_deg: float = 0.0,
     comparison_joint: int = 4,
 ) -> ReorientationDiagram:
@@ -295,7 +306,7 @@ def build_reorientation_diagram(
     return d
 
 
-def initial_context(d: ReorientationDiagram, q0) -> object:
+def initial_context(d: ReorientationDiagram, q0: np.ndarray) -> object:
     context = d.diagram.CreateDefaultContext()
     plant = d.station.GetSubsystemByName("plant")
     plant.SetPositions(plant.GetMyMutableContextFromRoot(context), np.asarray(q0, float))
@@ -304,12 +315,12 @@ def initial_context(d: ReorientationDiagram, q0) -> object:
 
 def simulate(
     d: ReorientationDiagram,
-    q0,
+    q0: np.ndarray,
     max_time: float = 120.0,
     check_every: float = 0.5,
-    on_progress=None,
+    on_progress: Callable[[float, str], None] | None = None,
     realtime_rate: float | None = None,
-):
+) -> tuple[Simulator, Context]:
     """Advance until the run is done or failed (its `phase`; or max_time). Returns (simulator,
     context). `on_progress(t, phase name)`. `realtime_rate` (e.g. 1.0 when someone watches in
     Meshcat) paces the simulation; None = as fast as possible."""
@@ -332,13 +343,13 @@ def simulate(
     return sim, ctx
 
 
-def image_of(d: ReorientationDiagram, context) -> np.ndarray:
+def image_of(d: ReorientationDiagram, context: Context) -> np.ndarray:
     """The camera image at the context's state (rendered now; for reports and evaluation)."""
     st_ctx = d.station.GetMyContextFromRoot(context)
     return np.array(d.station.GetOutputPort("color_image").Eval(st_ctx).data, copy=True)
 
 
-def plant_positions(d: ReorientationDiagram, context) -> np.ndarray:
+def plant_positions(d: ReorientationDiagram, context: Context) -> np.ndarray:
     plant = d.station.GetSubsystemByName("plant")
     return plant.GetPositions(plant.GetMyContextFromRoot(context))
 
@@ -377,19 +388,19 @@ def servo_history(records: np.ndarray) -> list[tuple[float, float, float, float,
 
 def run_reorientation(
     s: Scenario,
-    meshcat=None,
-    q0=None,
-    run_start=None,
+    meshcat: Meshcat | None = None,
+    q0: np.ndarray | None = None,
+    run_start: np.ndarray | None = None,
     tangential_range_deg: float = 0.0,
-    light_source=None,
+    light_source: Callable[[DiagramBuilder, Diagram, CameraModel], LeafSystem] | None = None,
     max_time: float | None = None,
-    on_progress=None,
+    on_progress: Callable[[float, str], None] | None = None,
     keep_images: bool = True,
-    diagram_hook=None,
-    after_run=None,
-    before_run=None,
+    diagram_hook: Callable[[DiagramBuilder, ReorientationDiagram], None] | None = None,
+    after_run: Callable[[ReorientationDiagram, Context], None] | None = None,
+    before_run: Callable[[ReorientationDiagram], None] | None = None,
     realtime_rate: float | None = None,
-    supervisor_overrides=None,
+    supervisor_overrides: dict | None = None,
     comparison_range_deg: float = 0.0,
     comparison_joint: int = 4,
 ) -> dict:

@@ -6,6 +6,8 @@ still sees only light positions. Never used for the results reported as the syst
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
@@ -16,11 +18,22 @@ from ..vision.image_noise import frame_seed
 from . import objects
 from .station import PlantState, joint_angles
 
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from numpy.typing import ArrayLike
+    from pydrake.systems.framework import Diagram
+
+    from .scenario import Scenario
+    from .station import CameraModel
+
 # The noise stream of simulated pixel noise (image noise, `ImageNoise`, is stream 0).
 PIXEL_NOISE_STREAM = 1
 
 
-def ray_hits_ellipsoid(origin, target, centre, R, semi_axes, margin: float = 1.0) -> bool:
+def ray_hits_ellipsoid(
+    origin: np.ndarray, target: np.ndarray, centre: np.ndarray, R: np.ndarray, semi_axes: ArrayLike, margin: float = 1.0
+) -> bool:
     """Whether the segment origin→target passes through the ellipsoid (centre, rotation R of its
     axes, semi_axes) before reaching target. margin < 1 shrinks the ellipsoid."""
     origin = np.asarray(origin, float)
@@ -31,7 +44,7 @@ def ray_hits_ellipsoid(origin, target, centre, R, semi_axes, margin: float = 1.0
     return bool(hit.discriminant > 0 and 1e-9 < hit.t_near < 1.0 - 1e-6)
 
 
-def _segment_distance(p0, p1, q0, q1):
+def _segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray):
     """Smallest distance between segments p0p1 and q0q1, and the parameter along p0p1."""
     d1, d2, r = p1 - p0, q1 - q0, p0 - q0
     a, e, f = d1 @ d1, d2 @ d2, d2 @ r
@@ -45,7 +58,7 @@ def _segment_distance(p0, p1, q0, q1):
     return float(np.linalg.norm(p0 + s * d1 - (q0 + t * d2))), float(s)
 
 
-def arm_capsules(q) -> list:
+def arm_capsules(q: np.ndarray) -> list:
     """The arm's visual geometry near the wrist as capsules (a, b, radius) in the world: the
     elbow, the forearm and the wrist (the parts that can stand between the camera and a light)."""
     from ..core import puma
@@ -63,7 +76,9 @@ def arm_capsules(q) -> list:
     return out
 
 
-def visible_light_projections(scenario, camera, X_WO: RigidTransform, q=None):
+def visible_light_projections(
+    scenario: Scenario, camera: CameraModel, X_WO: RigidTransform, q: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """True projections of the lights (n×2) and whether each is seen: inside the image and not
     behind the object's body or head, nor (given the joint angles q) behind the arm. The lights'
     own radius is added to every blocker, so a light partly hidden counts as hidden."""
@@ -108,8 +123,8 @@ class LightProjector(LeafSystem):
 
     def __init__(
         self,
-        scenario,
-        camera,
+        scenario: Scenario,
+        camera: CameraModel,
         object_body_index: int,
         period: float = 1.0 / 30.0,
         noise_px: float = 0.05,
@@ -140,10 +155,12 @@ class LightProjector(LeafSystem):
         state.get_mutable_vector(self._valid).SetFromVector(valid.astype(float))
 
 
-def projector_source(scenario, noise_px: float, seed: int):
+def projector_source(
+    scenario: Scenario, noise_px: float, seed: int
+) -> Callable[[DiagramBuilder, Diagram, CameraModel], LightProjector]:
     """A `light_source` for build_reorientation_diagram."""
 
-    def make(builder: DiagramBuilder, station, camera) -> LightProjector:
+    def make(builder: DiagramBuilder, station: Diagram, camera: CameraModel) -> LightProjector:
         plant = station.GetSubsystemByName("plant")
         index = int(plant.GetBodyByName("object").index())
         proj = builder.AddSystem(LightProjector(scenario, camera, index, 1.0 / scenario.camera.fps, noise_px, seed))

@@ -3,9 +3,16 @@ tessellates its Ellipsoid primitive coarsely, and the facets of that polygonal s
 measured contour tangents by up to ~0.9° at 640×480; facets of 1.5° bring that far below the
 tracker's noise."""
 
+from __future__ import annotations
+
 import functools
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+    from pydrake.geometry import Mesh
 
 
 @functools.lru_cache(maxsize=4)
@@ -32,7 +39,7 @@ def unit_sphere_obj(n_theta: int = 240, n_phi: int = 120) -> str:
     return "\n".join(lines) + "\n"
 
 
-def ellipsoid_mesh(semi_axes):
+def ellipsoid_mesh(semi_axes: ArrayLike) -> Mesh:
     """A Drake Mesh shape: the fine unit sphere scaled to the ellipsoid's semi-axes."""
     from pydrake.common import MemoryFile
     from pydrake.geometry import InMemoryMesh, Mesh

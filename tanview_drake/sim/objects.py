@@ -25,10 +25,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:  # the scenario imports this module lazily; avoid the import cycle
+if TYPE_CHECKING:
     import trimesh
+    from numpy.typing import ArrayLike
+    from pydrake.geometry import Mesh
+    from pydrake.multibody.tree import SpatialInertia
 
     from .scenario import Scenario
+
 
 # Bump when the smoothing or the doll changes, so that stale cache files are not reused.
 CACHE_VERSION = "3"
@@ -120,7 +124,7 @@ def _smooth_union(d1: np.ndarray, d2: np.ndarray, k: float) -> np.ndarray:
     return d2 * (1 - h) + d1 * h - k * h * (1 - h)
 
 
-def doll_parts(body_axes, head_axes, head_center_z: float) -> tuple[list, list]:
+def doll_parts(body_axes: ArrayLike, head_axes: ArrayLike, head_center_z: float) -> tuple[list, list]:
     """(ellipsoids [(centre, axes)], capsules [(a, b, radius)]) of the doll in O, in metres."""
     a, b, c = np.asarray(body_axes, float)
     ells = [(np.zeros(3), np.array([a, b, c])), (np.array([0.0, 0.0, head_center_z]), np.asarray(head_axes, float))]
@@ -134,7 +138,7 @@ def doll_parts(body_axes, head_axes, head_center_z: float) -> tuple[list, list]:
     return ells, caps
 
 
-def doll_sdf(P: np.ndarray, body_axes, head_axes, head_center_z: float) -> np.ndarray:
+def doll_sdf(P: np.ndarray, body_axes: ArrayLike, head_axes: ArrayLike, head_center_z: float) -> np.ndarray:
     """Signed distance (approximate, < 0 inside) to the doll at points P (..., 3) in O."""
     ells, caps = doll_parts(body_axes, head_axes, head_center_z)
     d = _ellipsoid_sdf(P, *ells[0])
@@ -145,7 +149,9 @@ def doll_sdf(P: np.ndarray, body_axes, head_axes, head_center_z: float) -> np.nd
     return d
 
 
-def doll_mesh(body_axes, head_axes, head_center_z: float, voxel_m: float = DOLL_VOXEL_M) -> trimesh.Trimesh:
+def doll_mesh(
+    body_axes: ArrayLike, head_axes: ArrayLike, head_center_z: float, voxel_m: float = DOLL_VOXEL_M
+) -> trimesh.Trimesh:
     """The doll's surface by marching cubes (scikit-image) on its signed distance: deterministic,
     a closed, outward-oriented triangle mesh in O."""
     import trimesh
@@ -206,7 +212,7 @@ def load_raw_mesh(path: Path) -> trimesh.Trimesh:
     return mesh
 
 
-def pose_matrix(scale: float, xyz, rpy_deg) -> np.ndarray:
+def pose_matrix(scale: float, xyz: ArrayLike, rpy_deg: ArrayLike) -> np.ndarray:
     """4x4 map from the mesh file's coordinates to O: scale, then rotate (RollPitchYaw), then
     translate."""
     from pydrake.math import RollPitchYaw
@@ -304,7 +310,7 @@ def object_mesh(s: Scenario) -> trimesh.Trimesh:
     return _load_cached(str(object_obj_path(s)))
 
 
-def drake_shape(s: Scenario):
+def drake_shape(s: Scenario) -> Mesh:
     """The Drake Mesh shape of the smoothed object (its vertices already in O, scale 1)."""
     from pydrake.geometry import Mesh
 
@@ -354,7 +360,7 @@ def segments_blocked(s: Scenario, origin_O: np.ndarray, targets_O: np.ndarray, p
     return out
 
 
-def spatial_inertia(s: Scenario):
+def spatial_inertia(s: Scenario) -> SpatialInertia:
     """The arm's load for a mesh object: a solid ellipsoid of mass_kg with the bounding box's
     half-extents, at the box's centre (the dynamics need no more than the right size)."""
     from pydrake.multibody.tree import SpatialInertia, UnitInertia

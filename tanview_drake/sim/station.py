@@ -9,8 +9,11 @@ Exported ports of the station diagram:
   output `body_poses`, `query_object`       for ground truth and visualisation
 """
 
+from __future__ import annotations
+
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydrake.common.containers import namedview
@@ -39,6 +42,13 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 from ..core import puma
 from . import meshes, objects
 from .scenario import Scenario
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from pydrake.geometry import Meshcat, Shape
+    from pydrake.multibody.tree import ModelInstanceIndex, RigidBody
+    from pydrake.systems.framework import Context, Diagram
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 RENDERER = "vtk"
@@ -76,7 +86,7 @@ class CameraModel:
         return np.column_stack([u, v])
 
 
-def add_puma(plant: MultibodyPlant):
+def add_puma(plant: MultibodyPlant) -> ModelInstanceIndex:
     """The arm, from the generated URDF under models/ (falls back to the generator's text when the
     package is installed without the repository's models/ folder)."""
     parser = Parser(plant)
@@ -95,7 +105,7 @@ def mount_transform(s: Scenario) -> RigidTransform:
     return RigidTransform(RollPitchYaw(np.deg2rad(e.mount_rpy_deg)), np.asarray(e.mount_xyz, float))
 
 
-def add_object(plant: MultibodyPlant, s: Scenario, instance, visual: bool = True):
+def add_object(plant: MultibodyPlant, s: Scenario, instance: ModelInstanceIndex, visual: bool = True) -> RigidBody:
     """The end-effector: body, head, rod and lights, one rigid body welded to the flange."""
     e = s.end_effector
     if objects.is_mesh_object(s):
@@ -129,7 +139,7 @@ def add_object(plant: MultibodyPlant, s: Scenario, instance, visual: bool = True
     return body
 
 
-def _add_mesh_visuals(plant, body, s: Scenario) -> None:
+def _add_mesh_visuals(plant: MultibodyPlant, body: RigidBody, s: Scenario) -> None:
     """A mesh object (sim/objects.py) and its lights; no reference rod. One smoothed mesh for both
     roles, so that the camera and Meshcat show the same triangles."""
     e = s.end_effector
@@ -140,7 +150,16 @@ def _add_mesh_visuals(plant, body, s: Scenario) -> None:
         )
 
 
-def _register(plant, body, X, shape, name, rgba, illustration=True, perception=True):
+def _register(
+    plant: MultibodyPlant,
+    body: RigidBody,
+    X: RigidTransform,
+    shape: Shape,
+    name: str,
+    rgba: Sequence[float],
+    illustration: bool = True,
+    perception: bool = True,
+):
     from pydrake.geometry import GeometryInstance, IllustrationProperties, PerceptionProperties
 
     inst = GeometryInstance(X, shape, name)
@@ -184,7 +203,7 @@ def _control_plant(s: Scenario) -> MultibodyPlant:
     return plant
 
 
-def make_station(s: Scenario, meshcat=None):
+def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, CameraModel]:
     """Build the station Diagram for scenario `s`. Returns (diagram, camera_model)."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=s.plant_time_step)
@@ -246,6 +265,6 @@ def make_station(s: Scenario, meshcat=None):
     return diagram, cam
 
 
-def set_initial_joints(station, context, q: np.ndarray) -> None:
+def set_initial_joints(station: Diagram, context: Context, q: np.ndarray) -> None:
     plant = station.GetSubsystemByName("plant")
     plant.SetPositions(plant.GetMyMutableContextFromRoot(context), np.asarray(q, float))

@@ -39,7 +39,7 @@ class EstimatorState:
     Pi: np.ndarray = field(default_factory=lambda: np.full(PROJECTION_SIZE, np.nan))  # a `Projection`
     Pi_valid: float = 0.0
 
-    def __deepcopy__(self, memo):
+    def __deepcopy__(self, memo: dict) -> EstimatorState:
         # Drake clones abstract state at every update; the recorded frames are never changed
         # once appended and the frame is immutable, so share them instead of copying the sweep
         # (a deep copy made the update cost grow with the sweep's length).

@@ -29,7 +29,7 @@ class ContourMeasurement:
     def ok(self) -> bool:
         return self.measurement is not None
 
-    def __deepcopy__(self, memo):
+    def __deepcopy__(self, memo: dict) -> ContourMeasurement:
         # Immutable once made (the measurement's arrays are never written): Drake's clones of
         # the state can share it.
         return self

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import enum
 
+import numpy as np
+
 
 class Phase(enum.Enum):
     # Codes are the order of a run; they are what the `phase` logs hold, so they stay fixed.
@@ -64,7 +66,7 @@ STRATEGY_PHASES = (
 )
 
 
-def phase_intervals(times, codes, t_end: float | None = None) -> list[dict]:
+def phase_intervals(times: np.ndarray, codes: np.ndarray, t_end: float | None = None) -> list[dict]:
     """A logged `phase` signal as [{name, start, end}], one entry per run of equal codes. A terminal
     phase (done, failed) is an instant: it starts and ends where it was entered."""
     out: list[dict] = []

@@ -30,7 +30,7 @@ class ReferenceView:
     def failure(self) -> str:
         return self.contour.failure
 
-    def __deepcopy__(self, memo):
+    def __deepcopy__(self, memo: dict) -> ReferenceView:
         return self  # never written after it is made
 
 

@@ -26,10 +26,14 @@ Conventions
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 from skimage import measure
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
 
 __all__ = [
     "TangentFit",
@@ -58,11 +62,11 @@ def _chroma(rgb: np.ndarray) -> np.ndarray:
 
 def silhouette_mask(
     rgba: np.ndarray,
-    object_rgb,
+    object_rgb: Sequence[float],
     tol: float = 0.06,
     min_value: float = 8.0,
     white_level: int = 200,
-    exclude_rgb=(),
+    exclude_rgb: Sequence[Sequence[float]] = (),
     open_px: int = 1,
     fill_holes: bool = True,
     soft: bool = False,
@@ -110,7 +114,7 @@ def silhouette_mask(
     inv_s = 1.0 / np.maximum(planes[0] + planes[1] + planes[2], 1e-6)
     chroma = [p * inv_s for p in planes]
 
-    def dist2(rgb_ref):
+    def dist2(rgb_ref: Sequence[float]):
         c = _chroma(np.asarray(rgb_ref, np.float32)[None, :3])[0]
         d = (chroma[0] - c[0]) ** 2
         d += (chroma[1] - c[1]) ** 2
@@ -296,7 +300,7 @@ def arc_window(contour: np.ndarray, index: int, half: float) -> tuple[np.ndarray
     return (index + rel) % N, off
 
 
-def _local_fit(contour: np.ndarray, index: int, half: float, at=None, degree: int = 3):
+def _local_fit(contour: np.ndarray, index: int, half: float, at: np.ndarray | None = None, degree: int = 3):
     """Quadratic w = c0 + c1 s + c2 s^2 in the frame of the window's chord.
 
     Returns dict with p0 (origin), d (chord direction along traversal),
@@ -325,7 +329,7 @@ def _local_fit(contour: np.ndarray, index: int, half: float, at=None, degree: in
     return dict(p0=p0, d=d, n=nrm, c=coef, resid=resid, s_at=s_at, s_min=float(s.min()), s_max=float(s.max()))
 
 
-def _eval_fit(F, s):
+def _eval_fit(F: dict, s: float | np.ndarray):
     c = np.concatenate([F["c"], np.zeros(4 - len(F["c"]))])
     c0, c1, c2, c3 = c
     w = c0 + c1 * s + c2 * s * s + c3 * s**3
@@ -338,7 +342,7 @@ def _eval_fit(F, s):
     return point, direction, float(kappa)
 
 
-def _abscissa_with_slope(F, slope: float) -> float | None:
+def _abscissa_with_slope(F: dict, slope: float) -> float | None:
     """The abscissa s nearest the window's origin where the local fit's slope w'(s) equals
     ``slope`` (w' is a quadratic: its real root nearest 0), or None if there is none."""
     c = np.concatenate([F["c"], np.zeros(4 - len(F["c"]))])
@@ -351,7 +355,7 @@ def fit_tangent(
     contour: np.ndarray,
     index: int,
     half_window_px: float = 15.0,
-    at=None,
+    at: np.ndarray | None = None,
     max_residual_px: float = 0.25,
     max_curvature: float = 0.5,
     max_curvature_jump: float = 0.5,
@@ -410,7 +414,7 @@ def fit_tangent(
     )
 
 
-def snap_to_contour(contour: np.ndarray, point) -> tuple[int, np.ndarray]:
+def snap_to_contour(contour: np.ndarray, point: np.ndarray) -> tuple[int, np.ndarray]:
     """Nearest contour sample index and the nearest point on the polyline."""
     c = np.asarray(contour, float)
     q = np.asarray(point, float).reshape(2)
@@ -428,7 +432,7 @@ def snap_to_contour(contour: np.ndarray, point) -> tuple[int, np.ndarray]:
     return idx, p
 
 
-def signed_distance(contour: np.ndarray, point) -> tuple[float, np.ndarray, int]:
+def signed_distance(contour: np.ndarray, point: np.ndarray) -> tuple[float, np.ndarray, int]:
     """(d, foot, index): distance from ``point`` to the closed contour polyline, negative inside
     the silhouette; ``foot`` is the nearest point on the polyline, ``index`` the nearest sample."""
     idx, foot = snap_to_contour(contour, point)
@@ -443,7 +447,7 @@ def signed_distance(contour: np.ndarray, point) -> tuple[float, np.ndarray, int]
 
 
 def extreme_point_along(
-    contour: np.ndarray, direction, half_window_px: float = 15.0, refine: bool = True
+    contour: np.ndarray, direction: np.ndarray, half_window_px: float = 15.0, refine: bool = True
 ) -> tuple[int, np.ndarray]:
     """Contour point maximising ``dot(point, direction)``.
 
@@ -475,7 +479,7 @@ def uppermost_point(contour: np.ndarray, half_window_px: float = 15.0, refine: b
     return extreme_point_along(contour, (0.0, -1.0), half_window_px, refine)
 
 
-def _wrap180(a):
+def _wrap180(a: float | np.ndarray):
     return (np.asarray(a) + 90.0) % 180.0 - 90.0
 
 
@@ -513,7 +517,7 @@ def tangent_angle_crossings(contour: np.ndarray, angle_deg: float, half_window_p
 
 def point_with_tangent_angle(
     contour: np.ndarray, angle_deg: float, half_window_px: float = 15.0, tie_deg: float = 0.5, return_fit: bool = False
-):
+) -> int | None | tuple[int | None, TangentFit | None]:
     """Index of the smooth contour point whose tangent angle is closest to
     ``angle_deg`` (an undirected line angle, compared modulo 180 deg).
 

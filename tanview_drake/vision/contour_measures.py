@@ -10,12 +10,16 @@ geometry. The contour conventions are those of `contour`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from . import contour
 from .contour_point import ContourError, TangentSpec, conic_coeffs, fit_conic_on_bending_arc
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
 
 __all__ = [
     "ContourAt",
@@ -27,7 +31,9 @@ __all__ = [
 ]
 
 
-def conic_point_with_angle(c: np.ndarray, near, angle_deg: float, half_arc: float) -> tuple[np.ndarray, bool]:
+def conic_point_with_angle(
+    c: np.ndarray, near: np.ndarray, angle_deg: float, half_arc: float
+) -> tuple[np.ndarray, bool]:
     """The point near `near` where a conic fitted to the contour over ±half_arc around the
     contour sample nearest `near` has tangent angle `angle_deg`. Returns (point, found).
 
@@ -61,7 +67,7 @@ def conic_point_with_angle(c: np.ndarray, near, angle_deg: float, half_arc: floa
 
 
 def nearest_tangent_point(
-    c: np.ndarray, near, angle_deg: float, half_window_px: float, half_arc: float, gate_px: float
+    c: np.ndarray, near: np.ndarray, angle_deg: float, half_window_px: float, half_arc: float, gate_px: float
 ) -> np.ndarray | None:
     """The contour point with tangent angle `angle_deg` nearest `near` (within gate_px), refined
     on a fitted conic; None if there is none."""
@@ -79,7 +85,7 @@ def nearest_tangent_point(
     return p
 
 
-def occluder_mask(rgba: np.ndarray, rod_rgb=None, white_level: int = 200) -> np.ndarray:
+def occluder_mask(rgba: np.ndarray, rod_rgb: Sequence[float] | None = None, white_level: int = 200) -> np.ndarray:
     """Pixels of things that can hide or dent the object's outline: the lights (white) and the
     reference rod (its colour)."""
     a = np.asarray(rgba)
@@ -90,7 +96,7 @@ def occluder_mask(rgba: np.ndarray, rod_rgb=None, white_level: int = 200) -> np.
     return occ
 
 
-def occluder_distance(occ: np.ndarray, points=None) -> np.ndarray:
+def occluder_distance(occ: np.ndarray, points: np.ndarray | None = None) -> np.ndarray:
     """Distance (px) of every pixel (or of the given (x, y) points, nearest pixel) to the nearest
     occluder pixel (1e6 where there is none)."""
     if not occ.any():
@@ -119,7 +125,13 @@ class ContourAt:
     polyline_distance_px: float = float("nan")
 
 
-def contour_at(c: np.ndarray, point, spec: TangentSpec, occ_at_contour=None, shape=None) -> ContourAt:
+def contour_at(
+    c: np.ndarray,
+    point: np.ndarray,
+    spec: TangentSpec,
+    occ_at_contour: np.ndarray | None = None,
+    shape: tuple[int, int] | None = None,
+) -> ContourAt:
     """Signed distance from `point` to the silhouette (negative inside) and the contour's tangent
     angle, curvature and conic residual at the nearest contour point; `occ_at_contour[i]`:
     distance of contour sample i to the nearest occluder pixel (see `occluder_distance`).

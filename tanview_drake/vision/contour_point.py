@@ -6,11 +6,17 @@ would make T_p(S) project to a row before any motion; the paper's "top of the he
 along the object's own axis, so `head_top` takes the silhouette point farthest along the
 silhouette's principal axis (upwards end)."""
 
+from __future__ import annotations
+
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import contour
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
 
 
 class ContourError(ValueError):
@@ -67,7 +73,7 @@ def principal_axis_up(mask: np.ndarray) -> np.ndarray:
     return d if d[1] < 0 else -d
 
 
-def object_silhouette(rgba: np.ndarray, spec: TangentSpec):
+def object_silhouette(rgba: np.ndarray, spec: TangentSpec) -> tuple[np.ndarray, np.ndarray]:
     mask = contour.silhouette_mask(rgba, spec.object_rgb, exclude_rgb=spec.exclude_rgb)
     if mask is None or int(np.count_nonzero(mask)) < 10:
         raise ContourError("no object silhouette in the image")
@@ -120,7 +126,7 @@ def measure(rgba: np.ndarray, spec: TangentSpec) -> TangentMeasurement:
     return TangentMeasurement(fit.point, fit.tangent, fit.angle_deg, fit.curvature, fit.residual_px, spec.mode)
 
 
-def line_angle_deg(rgba: np.ndarray, rgb, tol: float = 0.06) -> float:
+def line_angle_deg(rgba: np.ndarray, rgb: Sequence[float], tol: float = 0.06) -> float:
     """Angle (deg, in (-90, 90]) against the image rows of the line drawn by the pixels of colour
     `rgb` (the reference rod of Figure 4(d)): principal axis of the segmented pixels."""
     # open_px=0: the default speck removal would erase a rod two pixels wide.
@@ -138,14 +144,14 @@ class ConicFit:
     residual_px: float  # RMS geometric distance of the window's contour points to the conic
 
 
-def _conic_eval(a, x, y):
+def _conic_eval(a: np.ndarray, x: float | np.ndarray, y: float | np.ndarray):
     A, B, C, D, E, F = a
     f = A * x * x + B * x * y + C * y * y + D * x + E * y + F
     fx, fy = 2 * A * x + B * y + D, B * x + 2 * C * y + E
     return f, fx, fy
 
 
-def conic_coeffs(P: np.ndarray, centre, scale: float) -> np.ndarray:
+def conic_coeffs(P: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
     """Algebraic conic A x² + B xy + C y² + D x + E y + F = 0 through points P (coordinates
     relative to `centre`, divided by `scale`), unit-norm coefficients by SVD."""
     x, y = (P[:, 0] - centre[0]) / scale, (P[:, 1] - centre[1]) / scale
@@ -153,7 +159,7 @@ def conic_coeffs(P: np.ndarray, centre, scale: float) -> np.ndarray:
     return np.linalg.svd(D, full_matrices=False)[2][-1]
 
 
-def _fit_conic_coeffs(contour_pts, centre, half_arc_px):
+def _fit_conic_coeffs(contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float):
     c = np.asarray(contour_pts, float)
     k = int(np.argmin(np.linalg.norm(c - centre, axis=1)))
     P = c[contour.arc_window(c, k, half_arc_px)[0]]
@@ -192,7 +198,7 @@ def fit_conic(contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float = 
 
 
 def fit_conic_on_bending_arc(
-    contour_pts: np.ndarray, centre, half_arc_px: float, min_turn_rad: float = 1.2, max_grow: float = 4.0
+    contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float, min_turn_rad: float = 1.2, max_grow: float = 4.0
 ) -> tuple[ConicFit, float]:
     """`fit_conic` at `centre` on an arc long enough to bend: an algebraic conic fitted to a
     nearly straight arc is ill-conditioned (a 120 x 70 px ellipse's flank, ±45 px: 47 % error in

@@ -33,7 +33,10 @@ plant also steps the tracker renders it again (measured: the cache does not surv
 so the dashboard costs one extra render per image refresh (every 0.5 s live, 1 s recorded).
 """
 
+from __future__ import annotations
+
 import time
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -59,6 +62,15 @@ from ..evaluation import ground_truth
 from ..systems.phases import Phase
 from .plots import COMPONENT_COLORS, phase_color, phase_label
 
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from pydrake.systems.framework import Context, DiagramBuilder
+
+    from ..sim.diagram import ReorientationDiagram
+    from ..sim.scenario import Scenario
+    from ..sim.station import CameraModel
+
 ROOT = "/tanview"
 
 
@@ -70,11 +82,11 @@ def start_meshcat(host: str = "localhost", port: int | None = None) -> Meshcat:
 
 # ---------------------------------------------------------------------------------------------
 # Small drawing helpers
-def _rgba(rgb, a=1.0) -> Rgba:
+def _rgba(rgb: Sequence[float], a: float = 1.0) -> Rgba:
     return Rgba(float(rgb[0]), float(rgb[1]), float(rgb[2]), float(a))
 
 
-def _pale(rgb, k=0.22):
+def _pale(rgb: Sequence[float], k: float = 0.22):
     """`rgb` blended with white (opaque stand-in for a translucent band)."""
     return tuple(1.0 - k * (1.0 - float(c)) for c in rgb)
 
@@ -123,7 +135,7 @@ def textured_quad(image: bytes, width: float, height: float, ext: str = ".png") 
 _flat_png_cache = {}
 
 
-def flat_quad(rgb, width: float, height: float) -> Mesh:
+def flat_quad(rgb: Sequence[float], width: float, height: float) -> Mesh:
     """A self-lit rectangle of one colour (same look as the textures beside it)."""
     key = tuple(int(round(255 * float(c))) for c in rgb[:3])
     if key not in _flat_png_cache:
@@ -132,11 +144,11 @@ def flat_quad(rgb, width: float, height: float) -> Mesh:
 
 
 def text_image(
-    lines,
+    lines: Sequence[str | tuple],
     width_px: int,
     height_px: int,
-    bg=(1.0, 1.0, 1.0),
-    fg=(0.1, 0.1, 0.1),
+    bg: Sequence[float] = (1.0, 1.0, 1.0),
+    fg: Sequence[float] = (0.1, 0.1, 0.1),
     scale: float = 1.0,
     thickness: int = 2,
     align: str = "left",
@@ -168,7 +180,12 @@ def text_image(
 
 
 def text_runs(
-    runs, width_px: int, height_px: int, bg=(1.0, 1.0, 1.0), scale: float = 0.75, thickness: int = 1
+    runs: Sequence[tuple[str, Sequence[float]]],
+    width_px: int,
+    height_px: int,
+    bg: Sequence[float] = (1.0, 1.0, 1.0),
+    scale: float = 0.75,
+    thickness: int = 1,
 ) -> np.ndarray:
     """An RGB image holding one line of text made of (text, rgb) runs, each in its own colour."""
     img = np.zeros((height_px, width_px, 3), np.uint8)
@@ -231,11 +248,11 @@ class SceneDecorations(LeafSystem):
     def __init__(
         self,
         meshcat: Meshcat,
-        camera,
+        camera: CameraModel,
         n_lights: int,
         period: float = 1.0 / 30.0,
-        scenario=None,
-        q_home=None,
+        scenario: Scenario | None = None,
+        q_home: np.ndarray | None = None,
         residual: str = "signed",
         tolerance: float = 2e-3,
         record: bool = False,
@@ -321,11 +338,11 @@ class SceneDecorations(LeafSystem):
         out["sim_time_s"] = self._t_last
         return out
 
-    def _rec_t(self, t):
+    def _rec_t(self, t: float):
         return t if self.record else None
 
     # -- static scene ---------------------------------------------------------------------------
-    def _on_init(self, context, event=None):
+    def _on_init(self, context: Context, event: object | None = None):
         self._reset()
         m = self.meshcat
         m.Delete(ROOT)
@@ -344,7 +361,7 @@ class SceneDecorations(LeafSystem):
         us = np.array([-0.5, cam.width - 0.5])
         vs = np.array([-0.5, cam.height - 0.5])
 
-        def corners(depth):
+        def corners(depth: float):
             pts = [
                 [(u + 0.5 - cam.cx) / cam.fx * depth, (v + 0.5 - cam.cy) / cam.fy * depth, depth]
                 for u, v in ((us[0], vs[0]), (us[1], vs[0]), (us[1], vs[1]), (us[0], vs[1]))
@@ -383,7 +400,7 @@ class SceneDecorations(LeafSystem):
             m.SetProperty(f"{ROOT}/object", "visible", False, self._rec_t(0.0))
             m.SetProperty(f"{ROOT}/view_ray", "visible", False, self._rec_t(0.0))
 
-    def _D(self, p):
+    def _D(self, p: np.ndarray):
         return f"{ROOT}/dashboard/{p}"
 
     def _draw_dashboard_static(self):
@@ -485,7 +502,7 @@ class SceneDecorations(LeafSystem):
             m.SetProperty(path, "visible", False, self._rec_t(0.0))
 
     # -- per tick -------------------------------------------------------------------------------
-    def _on_tick(self, context, event=None):
+    def _on_tick(self, context: Context, event: object | None = None):
         w_tick = time.perf_counter()
         t = context.get_time()
         k = int(round(t / self.period))
@@ -507,7 +524,7 @@ class SceneDecorations(LeafSystem):
         self._cost["tick"].append(time.perf_counter() - w_tick)
         return EventStatus.Succeeded()
 
-    def _update_scene(self, context, t):
+    def _update_scene(self, context: Context, t: float):
         m = self.meshcat
         phase = Phase.from_code(self._phase_in.Eval(context)[0]).key
         rt = self._rec_t(t)
@@ -548,7 +565,7 @@ class SceneDecorations(LeafSystem):
         m.SetTransform(f"{ROOT}/view_ray", RigidTransform(RotationMatrix.MakeFromOneVector(d, 2), c), rt)
         m.SetProperty(f"{ROOT}/view_ray/scaled", "scale", [1.0, 1.0, dist], rt)
 
-    def _grab_frame(self, context, t: float, k: int) -> None:
+    def _grab_frame(self, context: Context, t: float, k: int) -> None:
         """On image ticks, keep a downscaled copy of the camera frame that the tracker reads at
         this time, to be drawn on the next tick."""
         if self.show_image and k % self._image_every == 0 and t != self._t_grab:
@@ -564,7 +581,7 @@ class SceneDecorations(LeafSystem):
                 )
             self._cost["render_wait"].append(time.perf_counter() - w0)
 
-    def _update_image(self, context, t, small, full_width):
+    def _update_image(self, context: Context, t: float, small: bool, full_width: bool):
         w1 = time.perf_counter()
         W, H = self.L.image_px
         k = W / full_width
@@ -607,7 +624,7 @@ class SceneDecorations(LeafSystem):
         self._cost["image"].append(time.perf_counter() - w1)
 
     # -- plot -----------------------------------------------------------------------------------
-    def _xz(self, t, v):
+    def _xz(self, t: float, v: np.ndarray):
         x0, z0, pw, ph = self.L.plot_rect_D
         lo, hi = self.y_range
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -615,7 +632,7 @@ class SceneDecorations(LeafSystem):
         lv = np.where(np.isfinite(lv), np.clip(lv, lo, hi), np.where(np.abs(v) == 0, lo, np.nan))
         return x0 + pw * np.asarray(t) / self._extent, z0 + ph * (lv - lo) / (hi - lo)
 
-    def _draw_plot(self, t, final=False):
+    def _draw_plot(self, t: float, final: bool = False):
         m = self.meshcat
         extent = _nice_extent(t) if not final else float(max(1.0, t))
         if self._extent is None or t > self._extent - 1.0 or final:
@@ -664,7 +681,7 @@ class SceneDecorations(LeafSystem):
         m.SetObject(self._D("plot/xlabels"), textured_quad(_png(img), wpx / px_per_m, hpx / px_per_m))
         m.SetTransform(self._D("plot/xlabels"), RigidTransform([x0 + pw / 2, 0.0, z0 - 0.015 - hpx / px_per_m / 2]))
 
-    def _draw_bands(self, t):
+    def _draw_bands(self, t: float):
         m = self.meshcat
         x0, z0, pw, ph = self.L.plot_rect_D
         m.Delete(self._D("plot/bands"))
@@ -718,7 +735,7 @@ class Recorder:
         self,
         meshcat: Meshcat | None = None,
         record: bool = True,
-        scenario=None,
+        scenario: Scenario | None = None,
         show_image: bool = True,
         layout: Layout | None = None,
     ):
@@ -735,7 +752,7 @@ class Recorder:
         self._started = False
         self._published = False
 
-    def hook(self, builder, d) -> None:
+    def hook(self, builder: DiagramBuilder, d: ReorientationDiagram) -> None:
         """A `diagram_hook`: adds the MeshcatVisualizer and the SceneDecorations to `builder`."""
         if self.meshcat is None:
             return
@@ -773,7 +790,7 @@ class Recorder:
         self.decorations = dec
         self._started = self._published = False
 
-    def start(self, d=None) -> None:
+    def start(self, d: ReorientationDiagram | None = None) -> None:
         """Before the simulation (a `before_run`): start the visualizer's recording."""
         if self.record and self.visualizer is not None and not self._started:
             self.meshcat.DeleteRecording()  # a reused Meshcat may hold an earlier run's frames

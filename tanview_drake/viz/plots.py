@@ -6,7 +6,10 @@ Figures are `matplotlib.figure.Figure` objects, never pyplot's: importing this m
 matplotlib's backend alone, and a figure is freed when its last reference goes (no display needed).
 Nothing here feeds back into a simulation."""
 
+from __future__ import annotations
+
 import contextlib
+from typing import TYPE_CHECKING
 
 import matplotlib
 import numpy as np
@@ -14,6 +17,13 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from ..systems.phases import Phase  # noqa: E402
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+    from typing import Any
+
+    from matplotlib.axes import Axes
+    from matplotlib.legend import Legend
 
 # Colours of the two components of the control vector (C1 / s1 and C2 / s2).
 COMPONENT_COLORS = ((0.05, 0.20, 0.55), (0.80, 0.05, 0.55))
@@ -52,14 +62,14 @@ def phase_label(name: str) -> str:
 
 
 def shade_phases(
-    ax,
-    phases,
+    ax: Axes,
+    phases: list[dict],
     alpha: float = 0.13,
     legend: bool = True,
-    legend_loc="upper right",
-    skip=(Phase.DONE.key, Phase.FAILED.key),
-    bbox_to_anchor=None,
-):
+    legend_loc: str = "upper right",
+    skip: Sequence[str] = (Phase.DONE.key, Phase.FAILED.key),
+    bbox_to_anchor: tuple[float, float] | None = None,
+) -> Legend | None:
     """Shade the time axis of `ax` by phase. `phases`: [{name, start, end}] (a result's "phases").
     Zero-length phases get a thin line; one legend entry per phase name, in order of appearance.
     The phase legend becomes the axes' legend and is returned; a legend the axes already had is
@@ -97,13 +107,15 @@ def shade_phases(
     return None
 
 
-def _log_series(ax, t, v, **kw):
+def _log_series(ax: Axes, t: np.ndarray, v: np.ndarray, **kw: Any):
     v = np.abs(np.asarray(v, float))
     v = np.where(v > 0, v, np.nan)
     ax.semilogy(t, v, **kw)
 
 
-def content_box(images, threshold: int = 40, pad: float = 0.25, aspect: float = 4.0 / 3.0):
+def content_box(
+    images: Sequence[np.ndarray], threshold: int = 40, pad: float = 0.25, aspect: float = 4.0 / 3.0
+) -> tuple[float, float, float, float] | None:
     """(x0, x1, y0, y1) pixel window around the non-black content of `images` (same size), padded
     and widened to `aspect`; the whole image when there is no content."""
     imgs = [np.asarray(i) for i in images if i is not None]
@@ -126,7 +138,15 @@ def content_box(images, threshold: int = 40, pad: float = 0.25, aspect: float = 
     return (x0, x0 + bw, y0, y0 + bh)
 
 
-def _show_image(ax, img, title, point=None, tangent=None, row_line=False, box=None):
+def _show_image(
+    ax: Axes,
+    img: np.ndarray,
+    title: str,
+    point: np.ndarray | None = None,
+    tangent: np.ndarray | None = None,
+    row_line: bool = False,
+    box: tuple[float, float, float, float] | None = None,
+):
     if img is None:
         ax.text(0.5, 0.5, "no image", ha="center", va="center", transform=ax.transAxes)
         ax.set_axis_off()
@@ -255,17 +275,17 @@ def run_report(result: dict) -> Figure:
 
 
 def joint_path_over_contours(
-    ax,
-    q5_grid_deg,
-    q6_grid_deg,
-    Z,
-    path_q5_deg,
-    path_q6_deg,
+    ax: Axes,
+    q5_grid_deg: np.ndarray,
+    q6_grid_deg: np.ndarray,
+    Z: np.ndarray,
+    path_q5_deg: np.ndarray,
+    path_q6_deg: np.ndarray,
     title: str = "",
-    levels=12,
+    levels: int | Sequence[float] = 12,
     log: bool = True,
     cmap: str = "viridis",
-):
+) -> Axes:
     """Contours of Z over (joint 5, joint 6) with a joint-space path on top (paper, Figure 4(j)).
     `Z` has shape (len(q6_grid_deg), len(q5_grid_deg)) (rows: joint 6), e.g. sqrt(C1^2 + C2^2);
     or a list of such arrays (e.g. [C1, C2] or [s1, s2]) whose zero sets are drawn in turn.

@@ -15,7 +15,7 @@ LABELS = {
 }
 
 
-def _v(x) -> float:
+def _v(x: float | None) -> float:
     """A cell without finished runs has no statistics (None): a gap in the line."""
     return float("nan") if x is None else float(x)
 
