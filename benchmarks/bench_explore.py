@@ -6,7 +6,7 @@ re-orientation, the turntable (joint 4) over ±60 deg and the joint-5 comparison
 - contour-curvature error at p where p is not near an occlusion               target <= 10 %
 - max rim angle in the comparison (joint 5 is not normal to T_p(S))           target > 5 deg
 
-Writes explore.json, explore.png and curvature.png to --out (default out/bench_explore).
+Writes explore.json to --out (default out/bench_explore); `tanview explore` draws the figures.
 Takes a few minutes (the simulation runs at about real time at 640x480).
 
 Usage: .venv/bin/python benchmarks/bench_explore.py [--width 640 --height 480 --range 60 --comparison 10]

@@ -4,12 +4,19 @@
     python examples/explore_tangential.py      # a few minutes at 640x480; writes out/examples/explore
 """
 
+from pathlib import Path
+
 from tanview_drake import load_scenario
-from tanview_drake.experiments import explore
+from tanview_drake.experiments import explore, outputs
+from tanview_drake.viz import explore_figures
 
 scenario = load_scenario()
 result = explore.run_explore(scenario, range_deg=30.0, comparison_deg=10.0)
-explore.write_outputs(result, "out/examples/explore")
+data = explore.write_outputs(result, "out/examples/explore")  # explore.json
+if data.get("samples"):
+    out = Path("out/examples/explore")
+    outputs.save_figure(out / "explore.png", explore_figures.figure_stationarity(data))
+    outputs.save_figure(out / "curvature.png", explore_figures.figure_curvature(data))
 summary = result["summary"]
 for key in sorted(summary):
     print(f"{key:45s} {summary[key]}")
