@@ -30,6 +30,7 @@ from ..core import affine, ellipsoid
 from ..vision import contour_measures as measures
 from ..vision import contour_point as tangent
 from ..vision import tracking
+from ..vision.image_scale import pixel_scale
 from . import ground_truth
 
 if TYPE_CHECKING:
@@ -277,7 +278,7 @@ def measure_images(
     _, U = logs["light_uv"]
     _, V = logs["light_valid"]
     n_l = len(s.end_effector.lights)
-    k480 = s.camera.height / 480.0
+    k480 = pixel_scale(s.camera.height)
     track_params = tracking.TrackParams(expected_size=(s.camera.width, s.camera.height))
     ph = PH[0].astype(int)
     code_t, code_c, code_m = phase_code("tangential"), phase_code("comparison"), phase_code("measure_tangent")
@@ -545,7 +546,7 @@ def analyse(
     if not out["completed"]:
         out["note"] = f"the run stopped in phase {run['phase']} at {run['sim_time_s']:.1f} s (time budget)"
     spec = tangent_spec(s)
-    limits = ExclusionLimits.from_params(params, s.camera.height / 480.0, spec)
+    limits = ExclusionLimits.from_params(params, pixel_scale(s.camera.height), spec)
     n_l = len(s.end_effector.lights)
     samples = measure_images(s, run, logs, frame, camera, spec, params, phase_code, sample_every, prog)
     views = choose_views(samples, range_deg, params, spec, limits, n_l)

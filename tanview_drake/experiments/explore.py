@@ -26,6 +26,7 @@ from ..evaluation import explore as evaluation
 from ..systems.phases import Phase
 from ..vision import contour
 from ..vision import contour_point as tangent
+from ..vision.image_scale import pixel_scale
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -43,7 +44,7 @@ if TYPE_CHECKING:
 
 def max_snap_px(s: Scenario) -> float:
     """How far an --point may be from the silhouette: the smoothness window (15 px at 480 rows)."""
-    return float(s.contour_point.half_window_px) * s.camera.height / 480.0
+    return float(s.contour_point.half_window_px) * pixel_scale(s.camera.height)
 
 
 def check_contour_point(

@@ -28,6 +28,7 @@ from ..systems.port_types import ServoRecord
 from ..systems.reference_view import ReferenceViewRecorder
 from ..systems.reorientation_supervisor import ReorientationSupervisor, SupervisorParams
 from ..vision import contour_point as tangent
+from ..vision.image_scale import pixel_scale
 from .scenario import Scenario
 from .station import PlantState, make_station
 from .tracking import add_light_tracking
@@ -42,9 +43,10 @@ if TYPE_CHECKING:
 
 
 def tangent_spec(s: Scenario) -> tangent.TangentSpec:
-    """Image-measurement settings; pixel lengths are given for 480 rows and scale with the image."""
+    """Image-measurement settings; pixel lengths are given for 480 rows and scale with the image
+    (`vision.image_scale`)."""
     cp, e = s.contour_point, s.end_effector
-    k = s.camera.height / 480.0
+    k = pixel_scale(s.camera.height)
     return tangent.TangentSpec(
         mode=cp.mode,
         point_px=list(cp.point_px),

@@ -28,6 +28,7 @@ from pydrake.systems.framework import Context, DiscreteValues, EventStatus, Leaf
 from pydrake.systems.sensors import ImageRgba8U
 
 from ..core import affine
+from ..vision.image_scale import REFERENCE_ROWS, pixel_scale
 from ..vision.tracking import TrackParams, TrackResult, track_frame
 from .port_types import AffineFrameValue, TrackerStats
 
@@ -141,7 +142,7 @@ class LightTracker(LeafSystem):
             # A re-acquired light may have taken a neighbour's blob: doubt every identity.
             uncertain = np.flatnonzero(res.valid)
         elif res.valid.sum() >= 5:
-            limit = self.SWAP_RESIDUAL_PX * max(1.0, self._params_height() / 480.0)
+            limit = self.SWAP_RESIDUAL_PX * max(1.0, pixel_scale(self._params_height()))
             if affine.affine_residual(frame.points, res.uv) > limit:
                 uncertain = np.flatnonzero(res.valid)
         if len(uncertain) < 2:
@@ -153,7 +154,7 @@ class LightTracker(LeafSystem):
 
     def _params_height(self) -> float:
         size = getattr(self._params, "expected_size", None)
-        return float(size[1]) if size else 480.0
+        return float(size[1]) if size else float(REFERENCE_ROWS)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         n = self._n
