@@ -362,3 +362,20 @@ def test_step3_segments_the_whole_object(name):
     inter = np.count_nonzero((mask > 0) & truth & ~lights)
     union = np.count_nonzero(((mask > 0) | truth) & ~lights)
     assert inter / union > 0.97
+
+
+def test_explore_truth_on_a_mesh_object_uses_the_mesh_curvature():
+    """explore's ground truth at p on the doll (whose head is the default ellipsoid) predicts the
+    same rim angle and apparent curvature as the analytic head: the mesh path, not the ellipsoid's."""
+    from tanview_drake.evaluation import explore as ev
+
+    doll, plain = load_scenario(SCENARIOS / "doll.yaml"), load_scenario()
+    q = plain.initial_q()
+    p_mesh, p_head = ground_truth.head_apex(doll), ground_truth.head_apex(plain)
+    assert p_mesh.part == "mesh" and p_mesh.semi_axes is None
+    t_mesh, t_head = (
+        ev.truth_at(doll, camera_model(doll), q, p_mesh),
+        ev.truth_at(plain, camera_model(plain), q, p_head),
+    )
+    assert t_mesh.rim_angle_deg == pytest.approx(t_head.rim_angle_deg, abs=0.3)
+    assert t_mesh.curvature_per_m == pytest.approx(t_head.curvature_per_m, rel=0.06)

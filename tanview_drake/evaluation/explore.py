@@ -27,11 +27,12 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from ..core import affine, ellipsoid
+from ..sim import objects
 from ..vision import contour_measures as measures
 from ..vision import contour_point as tangent
 from ..vision import tracking
 from ..vision.image_scale import pixel_scale
-from . import ground_truth
+from . import ground_truth, mesh_truth
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -208,7 +209,10 @@ def truth_at(s: Scenario, cam: CameraModel, q: np.ndarray, pt: ground_truth.Surf
     n_W = T[:3, :3] @ pt.n_O
     eye_W = cam.X_WC.translation()
     eye_O = T[:3, :3].T @ (eye_W - T[:3, 3])
-    kappa_m = ellipsoid.apparent_curvature(pt.semi_axes, pt.p_O - pt.centre_O, eye_O - pt.centre_O)
+    if pt.part == "mesh":  # a mesh object: the curvature from a local fit to the mesh at p
+        kappa_m = mesh_truth.apparent_curvature(objects.object_mesh(s), pt.p_O, eye_O, pt.n_O)
+    else:
+        kappa_m = ellipsoid.apparent_curvature(pt.semi_axes, pt.p_O - pt.centre_O, eye_O - pt.centre_O)
     depth = float((cam.X_WC.inverse().multiply(p_W.reshape(3, 1))).ravel()[2])
     return TruthAt(
         ground_truth.sight_angle_deg(p_W, n_W, eye_W),
