@@ -53,7 +53,6 @@ import os
 import socket
 import sys
 import time
-import types
 import typing
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -63,7 +62,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..sim.scenario import Scenario, ScenarioError, load_scenario, validate
+from ..sim.scenario import Scenario, ScenarioError, check_yaml_types, load_scenario, validate
 from . import outputs
 
 if TYPE_CHECKING:
@@ -141,48 +140,6 @@ class Trial:
 
 # ---------------------------------------------------------------------------------------------
 # Loading and expanding a spec
-def _check(value: Any, schema: Any, path: str) -> None:
-    """Name the offending key: yaml_load_typed's own errors are long and do not."""
-    origin = typing.get_origin(schema)
-    if origin in (typing.Union, types.UnionType):
-        options = [a for a in typing.get_args(schema) if a is not type(None)]
-        if value is None and len(options) < len(typing.get_args(schema)):
-            return
-        for option in options:
-            try:
-                _check(value, option, path)
-                return
-            except SpecError:
-                pass
-        names = " or ".join(getattr(o, "__name__", str(o)) for o in options)
-        raise SpecError(f"{path} must be {names}, got {value!r}")
-    if dataclasses.is_dataclass(schema):
-        if not isinstance(value, dict):
-            raise SpecError(f"{path or 'spec'} must be a mapping of keys, got {value!r}")
-        hints = typing.get_type_hints(schema)
-        for key, v in value.items():
-            where = f"{path}.{key}" if path else str(key)
-            if key not in hints:
-                raise SpecError(f"unknown key {where!r}")
-            _check(v, hints[key], where)
-        return
-    if origin is list:
-        if not isinstance(value, list):
-            raise SpecError(f"{path} must be a list, got {value!r}")
-        (item,) = typing.get_args(schema)
-        for i, v in enumerate(value):
-            _check(v, item, f"{path}[{i}]")
-        return
-    ok = {
-        int: lambda v: isinstance(v, int) and not isinstance(v, bool),
-        float: lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
-        str: lambda v: isinstance(v, str),
-        bool: lambda v: isinstance(v, bool),
-    }[schema]
-    if not ok(value):
-        raise SpecError(f"{path} must be {schema.__name__}, got {value!r}")
-
-
 def _field_type(field: str) -> type:
     """The type of an axis field: an experiment field or a dotted scalar Scenario field."""
     if field in EXPERIMENT_FIELDS:
@@ -337,7 +294,7 @@ def load_spec(name_or_path: str) -> SweepSpec:
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         raise SpecError(f"bad sweep spec {path}: not valid YAML{where}") from None
     raw = {} if raw is None else raw
-    _check(raw, SweepSpec, "")
+    check_yaml_types(raw, SweepSpec, error=SpecError, root="spec")
     base_file = raw.get("scenario_file") or None
     if base_file is not None and not Path(base_file).is_absolute():
         base_file = path.parent / base_file

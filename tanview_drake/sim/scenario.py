@@ -11,6 +11,7 @@ import copy
 import dataclasses
 import math
 import textwrap
+import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -730,28 +731,47 @@ def _check_object(o: ObjectParams) -> None:
 # ----------------------------------------------------------------------------------------------
 # Loading and writing
 # ----------------------------------------------------------------------------------------------
-def _check_types(value: Any, schema: Any, path: str) -> None:
-    """Name the offending key: yaml_load_typed's own errors ("invalid literal for int()") do not."""
+def check_yaml_types(
+    value: Any,
+    schema: Any,
+    path: str = "",
+    error: type[ScenarioError] = ScenarioError,
+    root: str = "the scenario (its YAML root)",
+) -> None:
+    """Check raw YAML `value` against a dataclass `schema` (nested dataclasses, lists, optional
+    and union fields, int/float/str/bool) before `yaml_load_typed` reads it, and raise `error`
+    naming the offending key: yaml_load_typed's own errors ("invalid literal for int()") do not.
+    Used for scenarios and for sweep specs (`root` names the top level in messages)."""
+    origin = typing.get_origin(schema)
+    if origin in (typing.Union, types.UnionType):
+        options = [a for a in typing.get_args(schema) if a is not type(None)]
+        if value is None and len(options) < len(typing.get_args(schema)):
+            return
+        for option in options:
+            try:
+                check_yaml_types(value, option, path, error, root)
+                return
+            except ScenarioError:
+                pass
+        names = " or ".join(getattr(o, "__name__", str(o)) for o in options)
+        raise error(f"{path} must be {names}, got {_fmt(value)}")
     if dataclasses.is_dataclass(schema):
         if not isinstance(value, dict):
-            raise ScenarioError(
-                f"{path or 'the scenario (its YAML root)'} must be a mapping of keys, got {_fmt(value)}"
-            )
+            raise error(f"{path or root} must be a mapping of keys, got {_fmt(value)}")
         hints = typing.get_type_hints(schema)
         for key, v in value.items():
             where = f"{path}.{key}" if path else str(key)
             if key not in hints:
-                raise ScenarioError(f"unknown key {where!r}")
-            _check_types(v, hints[key], where)
+                raise error(f"unknown key {where!r}")
+            check_yaml_types(v, hints[key], where, error, root)
         return
-    origin = typing.get_origin(schema)
     if origin is list:
         if not isinstance(value, list):
-            raise ScenarioError(f"{path} must be a list, got {_fmt(value)}")
+            raise error(f"{path} must be a list, got {_fmt(value)}")
         (item,) = typing.get_args(schema) or (None,)
         for i, v in enumerate(value):
             if item is not None:
-                _check_types(v, item, f"{path}[{i}]")
+                check_yaml_types(v, item, f"{path}[{i}]", error, root)
         return
     ok = {
         int: lambda v: isinstance(v, int) and not isinstance(v, bool),
@@ -760,7 +780,7 @@ def _check_types(value: Any, schema: Any, path: str) -> None:
         bool: lambda v: isinstance(v, bool),
     }.get(schema)
     if ok is not None and not ok(value):
-        raise ScenarioError(f"{path} must be {schema.__name__}, got {_fmt(value)}")
+        raise error(f"{path} must be {schema.__name__}, got {_fmt(value)}")
 
 
 def load_scenario(filename: str | Path | None = None, data: str | None = None) -> Scenario:
@@ -788,7 +808,7 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
             f"bad scenario {where}: not valid YAML{at}: {getattr(exc, 'problem', None) or 'parse error'}"
         ) from None
     if raw is not None:
-        _check_types(raw, Scenario, "")
+        check_yaml_types(raw, Scenario)
     try:
         # A scenario file or snippet overrides the packaged default scenario key by key.
         base = yaml_load_typed(schema=Scenario, filename=str(DEFAULT_SCENARIO), defaults=Scenario())
