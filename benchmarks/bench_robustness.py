@@ -25,12 +25,13 @@ import argparse
 import math
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 
 import numpy as np
 
 import tanview_drake.sim.scenario as scenario_module
+from tanview_drake.experiments.workers import process_pool
 
 FAMILY = Path(scenario_module.__file__).parent / "scenarios" / "robustness"
 MAX_VALID_ERR_PX = 0.2
@@ -154,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.only:
         jobs = [j for j in jobs if j[0] in set(args.only)]
     rows = []
-    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
+    with process_pool(max(1, args.workers)) as pool:
         futures = {pool.submit(run_one, name, path): name for name, path in jobs}
         for f in as_completed(futures):
             try:

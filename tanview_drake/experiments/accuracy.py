@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -26,6 +25,7 @@ from ..sim.diagram import public, run_reorientation
 from ..sim.light_projector import projector_source, visible_light_projections
 from ..sim.station import camera_model
 from ..vision import detection
+from .workers import process_pool
 
 if TYPE_CHECKING:
     from ..sim.kinematic_camera import KinematicCamera
@@ -182,7 +182,7 @@ def run_accuracy(
                 on_result(records[-1])
     else:
         # Each worker builds its own diagrams; one thread each keeps 2 workers on 2 cores.
-        with ProcessPoolExecutor(max_workers=workers, initializer=_single_threaded) as pool:
+        with process_pool(workers, initializer=_single_threaded) as pool:
             for rec in pool.map(one_run, jobs):
                 records.append(rec)
                 if on_result:

@@ -64,6 +64,7 @@ import numpy as np
 
 from ..sim.scenario import Scenario, ScenarioError, check_yaml_types, load_scenario, validate
 from . import outputs
+from .workers import process_pool
 
 if TYPE_CHECKING:
     import distributed
@@ -435,13 +436,13 @@ def _run_local(todo: list[Trial], workers: int, trial_fn: TrialFn, max_lost: int
     (BrokenProcessPool names no trial), so the trials in flight are re-run one at a time on a new
     pool: only a trial that breaks the pool while alone in it is charged, and after `max_lost`
     resubmissions it is recorded as failed. The others lose only their unfinished work."""
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, wait
     from concurrent.futures.process import BrokenProcessPool
 
     pending = deque((t, 0) for t in todo)
     suspects: deque = deque()
     inflight: dict = {}
-    pool, broken = ProcessPoolExecutor(max_workers=workers), False
+    pool, broken = process_pool(workers), False
     try:
         while pending or suspects or inflight:
             # After a break, the suspects run one at a time; otherwise the pool is kept full.
@@ -482,7 +483,7 @@ def _run_local(todo: list[Trial], workers: int, trial_fn: TrialFn, max_lost: int
             # Every future of a broken pool fails: once they all have, start a new pool.
             if broken and not inflight:
                 pool.shutdown(wait=False, cancel_futures=True)
-                pool, broken = ProcessPoolExecutor(max_workers=workers), False
+                pool, broken = process_pool(workers), False
     except BaseException:
         # Ctrl-C: stop now rather than after the trials in flight (no public API stops a worker).
         for p in list(getattr(pool, "_processes", {}).values()):
