@@ -14,6 +14,8 @@ import numpy as np
 from scipy import optimize
 
 from ..core import ellipsoid, puma
+from ..sim import objects
+from . import mesh_truth
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -72,9 +74,12 @@ def _is_mesh(scenario: Scenario) -> bool:
 
 def head_apex(scenario: Scenario) -> SurfacePoint:
     if _is_mesh(scenario):
-        from . import mesh_truth
-
-        return mesh_truth.head_apex(scenario)
+        # The mesh's default p: the surface point nearest the lights' centroid. Lights are placed
+        # around p (their centroid at p makes the affine camera the perspective one linearised at
+        # p), so this is the doll's top of the head and the point the mesh scenarios are built around.
+        centroid = np.mean(np.asarray(scenario.end_effector.lights, float), axis=0)
+        p, n = mesh_truth.interpolated_normals(objects.object_mesh(scenario), centroid[None])
+        return SurfacePoint(p[0], n[0], "mesh")
     e = scenario.end_effector
     return SurfacePoint(
         np.array([0.0, 0.0, e.head_center_z + e.head_semi_axes[2]]),
@@ -89,16 +94,15 @@ def rim_point_for_pixel(scenario: Scenario, camera: CameraModel, q: np.ndarray, 
     """The surface point where the line of sight through image point `uv` grazes the object: for
     each ellipsoid (head, body) the ray's closest approach in its unit-sphere coordinates,
     projected onto it; the one the ray grazes most nearly, among points not inside the other,
-    wins. A mesh object: mesh_truth.rim_point_for_pixel."""
-    if _is_mesh(scenario):
-        from . import mesh_truth
-
-        return mesh_truth.rim_point_for_pixel(scenario, camera, q, uv)
+    wins. A mesh object: the visible point of the mesh's rim on that ray (mesh_truth)."""
     T = object_pose(scenario, q)
     ray = np.array([(uv[0] + 0.5 - camera.cx) / camera.fx, (uv[1] + 0.5 - camera.cy) / camera.fy, 1.0])
     R_OW = T[:3, :3].T
     eye_O = R_OW @ (camera.X_WC.translation() - T[:3, 3])
     d_O = R_OW @ (camera.X_WC.rotation().matrix() @ ray)
+    if _is_mesh(scenario):
+        p, n = mesh_truth.rim_point_on_ray(objects.object_mesh(scenario), eye_O, d_O)
+        return SurfacePoint(p, n, "mesh")
     best = None
     ells = object_ellipsoids(scenario)
     for name, ctr, abc in ells:

@@ -1,6 +1,6 @@
 """Ground truth on a mesh object (evaluation only): the rim point seen at a contour pixel, its
 surface normal, and the principal curvatures at p, from the same smoothed triangles the camera
-renders (`sim/objects.py`). `ground_truth` dispatches here for kind mesh and doll; the
+renders (`sim/objects.py`). `ground_truth` uses it for kind mesh and doll; the
 tangent-plane error and the rim angle then follow from (p, n) as for the ellipsoids.
 
 The surface is the piecewise-linear mesh with smooth vertex normals interpolated barycentrically
@@ -16,14 +16,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .ground_truth import SurfacePoint, object_pose
-
 if TYPE_CHECKING:
     import trimesh
     from numpy.typing import ArrayLike
-
-    from ..sim.scenario import Scenario
-    from ..sim.station import CameraModel
 
 
 # A line of sight that grazes the rim runs along the facets beside it; hits this many mean edge
@@ -130,20 +125,6 @@ def rim_point_on_ray(mesh: trimesh.Trimesh, eye: np.ndarray, d: np.ndarray) -> t
     return x, n / np.linalg.norm(n)
 
 
-def rim_point_for_pixel(scenario: Scenario, camera: CameraModel, q: np.ndarray, uv: np.ndarray) -> SurfacePoint:
-    """The surface point where the line of sight through image point `uv` grazes the mesh
-    object (the mesh counterpart of ground_truth.rim_point_for_pixel)."""
-    from ..sim import objects
-
-    T = object_pose(scenario, q)
-    ray = np.array([(uv[0] + 0.5 - camera.cx) / camera.fx, (uv[1] + 0.5 - camera.cy) / camera.fy, 1.0])
-    R_OW = T[:3, :3].T
-    eye_O = R_OW @ (camera.X_WC.translation() - T[:3, 3])
-    d_O = R_OW @ (camera.X_WC.rotation().matrix() @ ray)
-    p, n = rim_point_on_ray(objects.object_mesh(scenario), eye_O, d_O)
-    return SurfacePoint(p, n, "mesh")
-
-
 def apex(mesh: trimesh.Trimesh, up: ArrayLike = (0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
     """(p, n) at the mesh's highest point along `up` (the doll's top of the head), the mesh
     counterpart of ground_truth.head_apex."""
@@ -151,18 +132,6 @@ def apex(mesh: trimesh.Trimesh, up: ArrayLike = (0.0, 0.0, 1.0)) -> tuple[np.nda
     i = int(np.argmax(mesh.vertices @ up))
     p, n = interpolated_normals(mesh, mesh.vertices[i][None])
     return p[0], n[0]
-
-
-def head_apex(scenario: Scenario) -> SurfacePoint:
-    """The mesh object's default p where no contour pixel picks one (image_line, the accuracy
-    experiment): the surface point nearest the lights' centroid. Lights are placed around p
-    (their centroid at p makes the affine camera the perspective one linearised at p), so this
-    is the doll's top of the head and the point the packaged mesh scenarios are built around."""
-    from ..sim import objects
-
-    mesh = objects.object_mesh(scenario)
-    p, n = interpolated_normals(mesh, np.mean(np.asarray(scenario.end_effector.lights, float), axis=0)[None])
-    return SurfacePoint(p[0], n[0], "mesh")
 
 
 # ----------------------------------------------------------------------------------------------

@@ -18,12 +18,13 @@ import functools
 import hashlib
 import json
 import os
-import sys
 import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from .mesh_source import MeshSourceError, resolve_mesh
 
 if TYPE_CHECKING:
     import trimesh
@@ -39,14 +40,6 @@ CACHE_VERSION = "3"
 MAX_SUBDIVISIONS = 3
 # Loop subdivision quadruples the faces; beyond this the renderer and ray casting get slow.
 MAX_FACES = 400_000
-PYBULLET_HINT = (
-    "pip install 'tanview_drake[objects]' (the pybullet package; its registry here has a wheel "
-    f"for Python 3.11 only, this is Python {sys.version_info.major}.{sys.version_info.minor}"
-)
-
-
-class MeshSourceError(ValueError):
-    """A mesh file that cannot be found or read; one line saying what to do."""
 
 
 def cache_dir() -> Path:
@@ -62,36 +55,6 @@ def cache_dir() -> Path:
         d = Path(tempfile.gettempdir()) / "tanview_drake_objects"
         d.mkdir(parents=True, exist_ok=True)
         return d
-
-
-def resolve_mesh(uri: str) -> Path:
-    """The file a scenario's `end_effector.object.mesh` names: a path, package://PKG/PATH
-    (Drake's package map) or pybullet_data://PATH (inside the installed pybullet package)."""
-    from .scenario import MESH_SUFFIXES
-
-    if uri.startswith("pybullet_data://"):
-        try:
-            import pybullet_data
-        except ImportError:
-            raise MeshSourceError(
-                f"{uri} needs the pybullet package, which is not installed: {PYBULLET_HINT}; "
-                "on other versions it builds from source or fails)"
-            ) from None
-        path = Path(pybullet_data.getDataPath()) / uri[len("pybullet_data://") :]
-    elif uri.startswith("package://"):
-        from pydrake.multibody.parsing import PackageMap
-
-        try:
-            path = Path(PackageMap().ResolveUrl(uri))
-        except Exception as exc:  # noqa: BLE001 -- pydrake raises RuntimeError with long text
-            raise MeshSourceError(f"cannot resolve {uri}: {' '.join(str(exc).split())}") from None
-    else:
-        path = Path(uri).expanduser()
-    if path.suffix.lower() not in MESH_SUFFIXES:
-        raise MeshSourceError(f"{uri} is not a mesh file ({', '.join(MESH_SUFFIXES)})")
-    if not path.is_file():
-        raise MeshSourceError(f"mesh file not found: {path}")
-    return path
 
 
 # ----------------------------------------------------------------------------------------------

@@ -190,7 +190,6 @@ class CameraParams:
 
 
 OBJECT_KINDS = ("ellipsoids", "mesh", "doll")
-MESH_SUFFIXES = (".obj", ".stl", ".ply")
 
 
 @dataclass
@@ -718,7 +717,7 @@ def _check_object(o: ObjectParams) -> None:
     """A mesh object needs a mesh file that exists (or whose package is installed)."""
     if o.kind != "mesh":
         return
-    from .objects import MeshSourceError, resolve_mesh
+    from .mesh_source import MeshSourceError, resolve_mesh
 
     if not o.mesh:
         raise ScenarioError("end_effector.object.mesh must name a mesh file when end_effector.object.kind is mesh")
