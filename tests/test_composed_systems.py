@@ -189,6 +189,30 @@ def test_reference_view_recorder_asks_for_a_measurement_once_the_lights_are_trac
     assert rec.GetOutputPort("measure_request").Eval(ctx)[0] == 0.0
 
 
+def test_reference_view_is_recorded_with_four_lights_and_the_hidden_one_as_nan():
+    rec = ReferenceViewRecorder(5, min_lights=4)
+    sim = Simulator(rec)
+    ctx = sim.get_mutable_context()
+    uv = np.arange(10.0)
+    rec.GetInputPort("light_uv").FixValue(ctx, uv)
+    rec.GetInputPort("light_valid").FixValue(ctx, [1.0, 1.0, 0.0, 1.0, 0.0])
+    rec.GetInputPort("contour_measurement").FixValue(ctx, AbstractValue.Make(ContourMeasurement()))
+    sim.AdvanceTo(0.2)
+    assert rec.GetOutputPort("measure_request").Eval(ctx)[0] == 0.0  # three lights: not enough
+    rec.GetInputPort("light_valid").FixValue(ctx, [1.0, 1.0, 0.0, 1.0, 1.0])
+    sim.AdvanceTo(0.3)
+    assert rec.GetOutputPort("measure_request").Eval(ctx)[0] == 1.0
+    m, msim, mctx = _measurer()
+    m.GetInputPort("color_image").FixValue(mctx, _ellipse_image(0.0))
+    m.GetInputPort("measure_request").FixValue(mctx, [1.0])
+    msim.AdvanceTo(0.0)
+    rec.GetInputPort("contour_measurement").FixValue(ctx, AbstractValue.Make(m.measure(mctx)))
+    sim.AdvanceTo(0.4)
+    view = rec.GetOutputPort("reference_view").Eval(ctx)
+    assert view.recorded and np.isnan(view.uv[2]).all()
+    assert view.uv[[0, 1, 3, 4]] == pytest.approx(uv.reshape(5, 2)[[0, 1, 3, 4]])
+
+
 def test_a_script_composed_after_a_strategy_takes_over_from_its_final_command():
     """A stand-in strategy (a script that moves joint 5 and ends DONE) and, after it, a joint-4
     sweep started by the first one's `done`, both through a StageSequencer, logged as one phase."""

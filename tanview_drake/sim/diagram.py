@@ -215,7 +215,7 @@ def build_reorientation_diagram(
     if run_start is not None:
         if not puma.within_limits(np.asarray(run_start, float), params.limit_margin).all():
             raise ValueError("the run's start pose is outside the joint limits")
-        reference = builder.AddSystem(ReferenceViewRecorder(n, period=period))
+        reference = builder.AddSystem(ReferenceViewRecorder(n, period=period, min_lights=params.min_lights))
         reference.set_name("reference_view_recorder")
         for port in ("light_uv", "light_valid"):
             builder.Connect(tracker.GetOutputPort(port), reference.GetInputPort(port))

@@ -44,9 +44,12 @@ class ReferenceViewRecorder(LeafSystem):
     """Inputs: `light_uv` (2n), `light_valid` (n), `contour_measurement` (abstract).
     Outputs: `measure_request` (1), `reference_view` (abstract ReferenceView), `recorded` (1)."""
 
-    def __init__(self, n_lights: int, period: float = 1.0 / 30.0):
+    def __init__(self, n_lights: int, period: float = 1.0 / 30.0, min_lights: int | None = None):
+        """`min_lights`: how many lights must be tracked to record the view (the affine frame
+        needs four; default every light); the others are recorded as NaN."""
         super().__init__()
         self.n = int(n_lights)
+        self.min_lights = self.n if min_lights is None else int(min_lights)
         self._uv = self.DeclareVectorInputPort("light_uv", 2 * self.n)
         self._valid = self.DeclareVectorInputPort("light_valid", self.n)
         self._contour = self.DeclareAbstractInputPort("contour_measurement", AbstractValue.Make(ContourMeasurement()))
@@ -77,7 +80,7 @@ class ReferenceViewRecorder(LeafSystem):
         if s.view.recorded or s.view.failure:
             return
         valid = self._valid.Eval(context) > 0.5
-        if not valid.all():
+        if valid.sum() < self.min_lights:
             return
         if not s.requesting:
             state.get_mutable_abstract_state(self._state).set_value(_RecorderState(True, s.view))
@@ -86,6 +89,7 @@ class ReferenceViewRecorder(LeafSystem):
         if contour.pending:
             return
         uv = self._uv.Eval(context).reshape(self.n, 2).copy()
+        uv[~valid] = np.nan
         state.get_mutable_abstract_state(self._state).set_value(_RecorderState(False, ReferenceView(uv, contour)))
 
 
