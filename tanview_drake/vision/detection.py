@@ -50,6 +50,9 @@ class Blobs:
     crowded: (m,) bool, another blob's rim reaches into this one's footprint (its anti-aliased
         edge would weigh in the centroid).
     noise: (m,) float, robust std (grey levels) of the background ring around the blob.
+    asymmetry: (m,) float, ``|E[(z - c)^3]| / radii**2`` of the coverage weights (z = x + i y,
+        c the centroid): 0 for any centrally symmetric blob, about the centroid shift (px) that
+        a cut has left (see :func:`cut_flags`).
     """
 
     centroids: np.ndarray
@@ -62,6 +65,7 @@ class Blobs:
     solidity: np.ndarray | None = None
     crowded: np.ndarray | None = None
     noise: np.ndarray | None = None
+    asymmetry: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         # Blobs built by hand (tests, other callers) without shape measurements count as discs.
@@ -72,6 +76,7 @@ class Blobs:
         self.solidity = np.ones(m) if self.solidity is None else self.solidity
         self.crowded = np.zeros(m, bool) if self.crowded is None else self.crowded
         self.noise = np.zeros(m) if self.noise is None else self.noise
+        self.asymmetry = np.zeros(m) if self.asymmetry is None else self.asymmetry
 
     def __len__(self) -> int:
         return int(np.asarray(self.centroids).shape[0])
@@ -141,84 +146,55 @@ def detect_blobs(
         gray = brightness_image(a)
         _, binary = cv2.threshold(gray, thr - 1, 255, cv2.THRESH_BINARY)
     H, W = binary.shape
-    # connectedComponents without stats is ~7x cheaper than WithStats on this
-    # machine; the outer contours give the bounding boxes for almost nothing.
-    n_lab, labels = cv2.connectedComponents(binary, connectivity=8, ltype=cv2.CV_32S)
-    if n_lab <= 1:
-        return Blobs.empty()
+    # One outer contour per 8-connected component gives every blob's box for a fraction of a
+    # full-frame labelling; the components are labelled inside each box only.
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return Blobs.empty()
     dil = max(int(dilate_px), 0)
-    # The crop holds this blob's footprint and, around it, the footprint of any neighbour that
-    # could reach into it (2 * dil), plus the background ring.
     pad = 2 * dil + 2
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dil + 1, 2 * dil + 1)) if dil > 0 else None
     kernel2 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (4 * dil + 1, 4 * dil + 1)) if dil > 0 else None
+    m_border = int(border_margin)
     rows = []
-    seen = set()
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
-        px, py = int(c[0, 0, 0]), int(c[0, 0, 1])
-        lab = int(labels[py, px])
-        if lab == 0 or lab in seen:
+        if w * h < min_area:  # cheap check first: the box bounds the area
             continue
-        seen.add(lab)
         x0, y0 = max(x - pad, 0), max(y - pad, 0)
         x1, y1 = min(x + w + pad, W), min(y + h + pad, H)
-        lab_crop = labels[y0:y1, x0:x1]
-        own = lab_crop == lab
+        bin_crop = binary[y0:y1, x0:x1]
+        n_lab, lab_crop = cv2.connectedComponents(bin_crop, connectivity=8, ltype=cv2.CV_32S)
+        components = lab_crop != 0
+        if n_lab == 2:
+            own, others = components, None
+        else:
+            own = lab_crop == lab_crop[int(c[0, 0, 1]) - y0, int(c[0, 0, 0]) - x0]
+            others = components & ~own
         area = int(np.count_nonzero(own))
         if area < min_area:
             continue
         g = (brightness_image(a[y0:y1, x0:x1]) if gray is None else gray[y0:y1, x0:x1]).astype(np.float32)
-        others = (lab_crop != 0) & ~own
-        if kernel is not None:
-            own8 = own.view(np.uint8)
-            foot = cv2.dilate(own8, kernel).astype(bool) & ~others
-            crowded = bool((cv2.dilate(own8, kernel2).astype(bool) & others).any())
-        else:
-            foot, crowded = own, False
-        if subtract_background:
-            bg, noise = _background_plane(g, lab_crop, thr)
-            bg = _local_background(g, bg, foot | others, noise, 0.9 * thr)
-        else:
-            bg, noise = 0.0, 0.0
-        peak, plateau_noise = _plateau(g, own)
-        # Dead zones of two noise stds at both ends: background noise weighs nothing, plateau
-        # noise (a saturated light's pixels pulled below 255) does not dent the light.
-        lo_cut, hi_cut = 2.0 * noise, 2.0 * plateau_noise
-        den = np.maximum(peak - bg - hi_cut, 1.0)
-        v = g - bg
-        wgt = np.where(foot & (v > lo_cut), np.clip(v / den, 0.0, 1.0), 0.0)
-        s = float(wgt.sum())
-        if s <= 0.0:
+        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background)
+        if meas is None:
             continue
-        xs, ys = np.arange(x0, x1, dtype=float), np.arange(y0, y1, dtype=float)
-        wx, wy = wgt.sum(axis=0), wgt.sum(axis=1)
-        cx, cy = float((wx * xs).sum() / s), float((wy * ys).sum() / s)
-        dx, dy = xs - cx, ys - cy
-        # Each pixel is a unit box: its own variance, 1/12 per axis, is not the light's.
-        sxx = float((wx * dx * dx).sum() / s) - 1.0 / 12.0
-        syy = float((wy * dy * dy).sum() / s) - 1.0 / 12.0
-        sxy = float((wgt * dy[:, None] * dx[None, :]).sum() / s)
-        half_tr, half_diff = 0.5 * (sxx + syy), np.hypot(0.5 * (sxx - syy), sxy)
-        l_max, l_min = half_tr + half_diff, max(half_tr - half_diff, 0.0)
-        radius = float(np.sqrt(max(2.0 * (l_max + l_min), 1e-12)))
+        cx, cy, radius, aniso, fill, crowded, noise, asym = meas
         hull = cv2.contourArea(cv2.convexHull(c))
         solidity = min(1.0, cv2.contourArea(c) / hull) if hull > 0 else 1.0
-        m = int(border_margin)
         rows.append(
             (
-                cx,
-                cy,
+                cx + x0,
+                cy + y0,
                 area,
-                x <= m or y <= m or x + w >= W - m or y + h >= H - m,
+                x <= m_border or y <= m_border or x + w >= W - m_border or y + h >= H - m_border,
                 (x, y, w, h),
                 radius,
-                1.0 - l_min / l_max if l_max > 0 else 0.0,
-                s / (np.pi * radius**2),
+                aniso,
+                fill,
                 solidity,
                 crowded,
                 noise,
+                asym,
             )
         )
     if not rows:
@@ -242,7 +218,68 @@ def detect_blobs(
         solidity=arr(8, float),
         crowded=arr(9, bool),
         noise=arr(10, float),
+        asymmetry=arr(11, float),
     )
+
+
+def _measure(
+    g: np.ndarray,
+    own: np.ndarray,
+    others: np.ndarray | None,
+    components: np.ndarray,
+    kernel: np.ndarray | None,
+    kernel2: np.ndarray | None,
+    thr: int,
+    subtract_background: bool,
+) -> tuple[float, float, float, float, float, bool, float, float] | None:
+    """One blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill,
+    crowding and background noise, from its crop ``g`` (see :func:`detect_blobs`); None if no
+    pixel weighs anything."""
+    if kernel is not None:
+        own8 = own.view(np.uint8)
+        foot = cv2.dilate(own8, kernel).view(bool)
+        crowded = False
+        if others is not None:
+            crowded = bool((cv2.dilate(own8, kernel2).view(bool) & others).any())
+            foot = foot & ~others
+    else:
+        foot, crowded = own, False
+    if subtract_background:
+        bg, noise = _background_plane(g, components, thr)
+        bg = _local_background(g, bg, foot if others is None else foot | others, noise, 0.9 * thr)
+    else:
+        bg, noise = 0.0, 0.0
+    peak, plateau_noise = _plateau(g, own)
+    # Dead zones of two noise stds at both ends: background noise weighs nothing, plateau
+    # noise (a saturated light's pixels pulled below 255) does not dent the light.
+    lo_cut, hi_cut = 2.0 * noise, 2.0 * plateau_noise
+    v = g - bg
+    wgt = v / np.maximum(peak - bg - hi_cut, 1.0)
+    np.clip(wgt, 0.0, 1.0, out=wgt)
+    wgt[~foot | (v <= lo_cut)] = 0.0
+    wx, wy = wgt.sum(axis=0, dtype=np.float64), wgt.sum(axis=1, dtype=np.float64)
+    s = float(wx.sum())
+    if s <= 0.0:
+        return None
+    xs, ys = np.arange(g.shape[1], dtype=np.float64), np.arange(g.shape[0], dtype=np.float64)
+    cx, cy = float(wx @ xs) / s, float(wy @ ys) / s
+    dx, dy = xs - cx, ys - cy
+    # Each pixel is a unit box: its own variance, 1/12 per axis, is not the light's.
+    sxx = float(wx @ (dx * dx)) / s - 1.0 / 12.0
+    syy = float(wy @ (dy * dy)) / s - 1.0 / 12.0
+    sxy = float(dy @ wgt @ dx) / s
+    half_tr, half_diff = 0.5 * (sxx + syy), float(np.hypot(0.5 * (sxx - syy), sxy))
+    l_max, l_min = half_tr + half_diff, max(half_tr - half_diff, 0.0)
+    radius = float(np.sqrt(max(2.0 * (l_max + l_min), 1e-12)))
+    aniso = 1.0 - l_min / l_max if l_max > 0 else 0.0
+    # The third complex moment E[(z - c)^3], z = x + i y, vanishes for any centrally symmetric
+    # blob; a cut that removes mass e at the rim leaves -e r^3 e^{3 i theta} while it moves the
+    # centroid by e r, so |E[(z - c)^3]| / r^2 reads the bias itself.
+    dx2, dy2 = dx * dx, dy * dy
+    re3 = float(wx @ (dx2 * dx)) - 3.0 * float(dy2 @ wgt @ dx)
+    im3 = 3.0 * float(dy @ wgt @ dx2) - float(wy @ (dy2 * dy))
+    asym = float(np.hypot(re3, im3)) / s / radius**2
+    return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym
 
 
 def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
@@ -262,19 +299,19 @@ def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
 
 def _local_background(
     g: np.ndarray, plane: np.ndarray | float, inside: np.ndarray, noise: float, cap: float
-) -> np.ndarray:
+) -> np.ndarray | float:
     """The background under each pixel of a light's footprint: the fitted plane plus the residual
     (image minus plane) of the nearest pixel outside the footprint. A plane cannot follow the
     step where the light sits on an edge of the object or the arm; the nearest outside pixel can,
     and on a smooth ramp its residual is ~0, so the plane's unbiased fit is kept there. Under
     noise the outside residuals are first averaged over 3 x 3 (outside pixels only)."""
-    plane = np.broadcast_to(np.asarray(plane, np.float32), g.shape)
     out = ~inside
     if not out.any():
-        return np.asarray(plane)
-    resid = np.where(out, g - plane, 0.0).astype(np.float32)
+        return plane
+    resid = (g - plane).astype(np.float32, copy=False)
+    resid[inside] = 0.0
     if float(np.abs(resid).max()) < 1.0:  # the plane explains the ring (e.g. black): done
-        return np.minimum(np.asarray(plane), cap)
+        return np.minimum(plane, cap)
     if noise > 0:
         w = out.astype(np.float32)
         resid = cv2.boxFilter(resid, -1, (3, 3), normalize=False) / np.maximum(
@@ -288,24 +325,27 @@ def _local_background(
     return np.minimum(plane + lut[lab], cap)
 
 
-def _background_plane(g: np.ndarray, lab_crop: np.ndarray, thr: int) -> tuple[np.ndarray | float, float]:
+def _ring(a: np.ndarray) -> np.ndarray:
+    """The outermost pixels of a crop, as one flat array."""
+    return np.concatenate((a[0], a[-1], a[1:-1, 0], a[1:-1, -1]))
+
+
+def _background_plane(g: np.ndarray, components: np.ndarray, thr: int) -> tuple[np.ndarray | float, float]:
     """Background under a blob and its noise: a plane a + b x + c y fitted to the crop's outer
     ring of pixels (those not in any component), with one outlier-rejection pass (an edge of the
     object or the rod crossing the ring); falls back to the ring median with fewer than 8 pixels.
     Returns the plane (crop-shaped array or scalar, capped at ``0.9 * thr``) and the robust std
     (1.4826 MAD, grey levels) of the ring about it, the noise the weights are matched to."""
     h, w = g.shape
-    ys = np.concatenate([np.zeros(w, int), np.full(w, h - 1), np.arange(1, h - 1), np.arange(1, h - 1)])
-    xs = np.concatenate([np.arange(w), np.arange(w), np.zeros(h - 2, int), np.full(h - 2, w - 1)])
-    keep = lab_crop[ys, xs] == 0
-    ys, xs = ys[keep], xs[keep]
-    v = g[ys, xs].astype(np.float64)
+    keep = ~_ring(components)
+    v = _ring(g)[keep].astype(np.float64)
     cap = 0.9 * thr
     if v.size < 8:
         return min(float(np.median(v)) if v.size else 0.0, cap), 0.0
     if v.max() - v.min() < 1.0:  # flat (e.g. black): no fit needed
         return min(float(v.mean()), cap), 0.0
-    A = np.column_stack([np.ones_like(v), xs, ys])
+    cols, rows = np.meshgrid(np.arange(w), np.arange(h))
+    A = np.column_stack([np.ones_like(v), _ring(cols)[keep], _ring(rows)[keep]])
 
     def fit(Am: np.ndarray, vm: np.ndarray) -> np.ndarray:
         return np.linalg.solve(Am.T @ Am + 1e-9 * np.eye(3), Am.T @ vm)
@@ -349,9 +389,14 @@ def partial_flags(areas: np.ndarray, ratio: float = 0.55) -> np.ndarray:
 # is coarse at a few pixels of radius). Both are pixel-level facts, not lengths of the scene.
 _ANISOTROPY_PER_BIAS = 3.2
 _RASTER_ANISOTROPY_PX2 = 3.0
+# The third moment reads a cut's bias directly (Blobs.asymmetry); the renderer's sampling of the
+# rim leaves a whole light with up to ~0.8 / r of it (rendered lights of radius 4-9 px, 0-8 grey
+# levels of noise): a light is cut when its asymmetry exceeds the bias allowed plus a margin of
+# that size. The coverage sampled on a disc's rim also loses mass, ~0.08 / r of it at most.
+_RASTER_ASYMMETRY_PX2 = 0.3
+_RASTER_FILL_DEFICIT_PX = 0.1
 # A pixel polygon's hull exceeds it by about one pixel of rim: solidity 1 - ~0.5 / r for a disc.
 _RASTER_SOLIDITY_PX = 0.9
-_MIN_FILL = 0.93
 _MIN_RADIUS_VS_OTHERS = 0.8
 
 
@@ -367,23 +412,28 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     the arm, the rod, another light or the image edge must never be reported with a biased
     centroid).
 
-    A whole light is a disc: its coverage covariance is isotropic (a cut that biases the centroid
-    by ``max_bias_px`` raises the anisotropy to ~3.5 ``max_bias_px`` / r), its mass is that of a
-    disc of its moment radius (a notch or a rod across it lowers the fill), its outline is convex
-    (a curved occluder lowers the solidity), its rim is its own (not ``crowded``) and its radius
-    is within 20 % of the other blobs' (lights differ in depth by a few percent only)."""
+    A whole light is a disc: centrally symmetric (its third moment, :attr:`Blobs.asymmetry`,
+    reads the centroid's bias itself, allowed ``max_bias_px`` plus the raster's own ~0.3 / r),
+    its coverage covariance isotropic (a cut that biases the centroid by ``max_bias_px`` raises
+    the anisotropy to ~3.5 ``max_bias_px`` / r), its mass that of a disc of its moment radius
+    (a notch or a rod across it lowers the fill below the raster's 1 - ~0.1 / r), its outline
+    convex (a curved occluder lowers the solidity), its rim its own (not ``crowded``) and its
+    radius within 20 % of the other blobs' (lights differ in depth by a few percent only). Every
+    allowance is in units of the blob's own radius r (px), none is an image-size constant."""
     m = len(blobs)
     if m == 0:
         return np.zeros(0, bool)
     r = np.maximum(np.asarray(blobs.radii, float), 0.5)
     max_aniso = _ANISOTROPY_PER_BIAS * float(max_bias_px) / r + _RASTER_ANISOTROPY_PX2 / r**2
+    max_asym = float(max_bias_px) + _RASTER_ASYMMETRY_PX2 / r
     small = np.zeros(m, bool)
     if m >= 2:
         med_others = np.array([np.median(np.delete(r, k)) for k in range(m)])
         small = r < _MIN_RADIUS_VS_OTHERS * med_others
     return (
-        (np.asarray(blobs.anisotropy) > max_aniso)
-        | (np.asarray(blobs.fill) < _MIN_FILL)
+        (np.asarray(blobs.asymmetry) > max_asym)
+        | (np.asarray(blobs.anisotropy) > max_aniso)
+        | (np.asarray(blobs.fill) < 1.0 - _RASTER_FILL_DEFICIT_PX / r)
         | (np.asarray(blobs.solidity) < 1.0 - _RASTER_SOLIDITY_PX / r)
         | np.asarray(blobs.crowded, bool)
         | small
