@@ -1,18 +1,26 @@
 """Timing check (not a test): median tanview_drake.vision.tracking.track_frame time on a
 synthetic 640x480 RGBA frame with 5 white lights (7-9 px radius) over a dim
-coloured ellipse, the lights drifting a few pixels per frame.
+coloured ellipse, the lights drifting a few pixels per frame, and on the default scenario's
+rendered first frame; of which detect_blobs. With --baseline REV the detector of git revision
+REV is timed in the same run, frame by frame alternately, and the ratio printed (the machine's
+load changes from run to run, not within one).
 
-    .venv/bin/python benchmarks/bench_tracker.py [--frames 300]
+    .venv/bin/python benchmarks/bench_tracker.py [--frames 300] [--baseline 2d6eb9c]
 """
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
 
-from tanview_drake.vision.detection import detect_blobs
-from tanview_drake.vision.tracking import TrackParams, track_frame
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from baseline import load_detection, tracking_with  # noqa: E402
+
+from tanview_drake.vision import detection  # noqa: E402
+from tanview_drake.vision.tracking import TrackParams, track_frame  # noqa: E402
 
 H, W = 480, 640
 PATTERN = np.array([[250.3, 180.7], [330.1, 190.2], [290.6, 250.4], [230.9, 300.8], [350.2, 310.5]])
@@ -36,38 +44,80 @@ def frame(offset):
     return img
 
 
-def median_ms(fn, frames):
-    ts = []
-    for f in frames:
-        t0 = time.perf_counter()
-        fn(f)
-        ts.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(ts)), 1e3 * float(np.percentile(ts, 95))
+def rendered_frame():
+    """The default scenario's first frame (None without Drake's renderer)."""
+    try:
+        from tanview_drake.sim.kinematic_camera import KinematicCamera
+        from tanview_drake.sim.scenario import load_scenario
+    except ImportError:
+        return None
+    s = load_scenario()
+    return KinematicCamera(s).render(s.initial_q())
+
+
+def timed(fns, frames):
+    """Per function, the times (s) of one call on each frame; the functions take turns on every
+    frame, in alternating order, so that a change of load hits them alike."""
+    ts = [[] for _ in fns]
+    for k, f in enumerate(frames):
+        order = range(len(fns)) if k % 2 == 0 else reversed(range(len(fns)))
+        for i in order:
+            t0 = time.perf_counter()
+            fns[i](f)
+            ts[i].append(time.perf_counter() - t0)
+    return [(1e3 * float(np.median(t)), 1e3 * float(np.percentile(t, 95))) for t in ts]
+
+
+def tracker(det):
+    """A track_frame loop over consecutive frames, detecting with module `det`."""
+    params = TrackParams(expected_size=(W, H))
+    state = {"uv": None, "lk": None, "valid": 0}
+
+    def step(img):
+        with tracking_with(det):
+            r = track_frame(state["uv"], img, 5, params, state["lk"])
+        state["uv"], state["lk"] = r.uv, r.last_known
+        state["valid"] += int(r.valid.sum())
+
+    return step, state
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=300)
-    n = ap.parse_args().frames
+    ap.add_argument("--baseline", help="git revision whose vision/detection.py to time alongside")
+    args = ap.parse_args()
+    n = args.frames
+    if n < 1:
+        sys.exit(f"bench: error: --frames must be >= 1, got {n}")
+    dets = [("now", detection)] + ([(args.baseline, load_detection(args.baseline))] if args.baseline else [])
     offs = [np.array([3.0 * np.sin(0.1 * k), 2.0 * np.cos(0.13 * k)]) for k in range(n)]
     frames = [frame(o) for o in offs]
-    params = TrackParams(expected_size=(W, H))
-
-    state = {"uv": None, "lk": None, "valid": 0}
-
-    def step(img):
-        r = track_frame(state["uv"], img, 5, params, state["lk"])
-        state["uv"], state["lk"] = r.uv, r.last_known
-        state["valid"] += int(r.valid.sum())
-
-    track_frame(None, frames[0], 5, params)  # warm-up
-    med, p95 = median_ms(step, frames)
-    dmed, dp95 = median_ms(lambda f: detect_blobs(f), frames)
-    print(
-        f"track_frame 640x480, 5 lights: median {med:.3f} ms, p95 {p95:.3f} ms "
-        f"({state['valid']}/{5 * n} light-frames valid)"
-    )
-    print(f"  of which detect_blobs:       median {dmed:.3f} ms, p95 {dp95:.3f} ms")
+    steps = [tracker(d) for _, d in dets]
+    for (step, state), (_, d) in zip(steps, dets, strict=True):
+        step(frames[0])  # warm-up
+        d.detect_blobs(frames[0])
+        state["valid"] = 0
+    t_track = timed([s for s, _ in steps], frames)
+    t_det = timed([lambda f, d=d: d.detect_blobs(f) for _, d in dets], frames)
+    rendered = rendered_frame()
+    t_rend = None
+    if rendered is not None:
+        t_rend = timed([lambda f, d=d: d.detect_blobs(f) for _, d in dets], [rendered] * n)
+    print(f"640x480, 5 lights, {n} frames; median / p95 ms")
+    for i, (name, _) in enumerate(dets):
+        valid = steps[i][1]["valid"]
+        print(
+            f"[{name}] track_frame {t_track[i][0]:.3f} / {t_track[i][1]:.3f}   detect_blobs {t_det[i][0]:.3f} / "
+            f"{t_det[i][1]:.3f}"
+            + (f"   detect_blobs on a rendered frame {t_rend[i][0]:.3f} / {t_rend[i][1]:.3f}" if t_rend else "")
+            + f"   ({valid}/{5 * n} light-frames valid)"
+        )
+    if len(dets) == 2:
+        ratio = [t_track[1][0] / t_track[0][0], t_det[1][0] / t_det[0][0]]
+        if t_rend:
+            ratio.append(t_rend[1][0] / t_rend[0][0])
+        print(f"speed-up {args.baseline} -> now: " + ", ".join(f"{r:.2f}x" for r in ratio) + " (same order as above)")
     try:
         from pydrake.systems.sensors import ImageRgba8U
 
@@ -87,7 +137,7 @@ def main():
             sysm.CalcForcedDiscreteVariableUpdate(ctx, st)
             ctx.SetDiscreteState(st)
 
-        lmed, lp95 = median_ms(leaf, imgs)
+        ((lmed, lp95),) = timed([leaf], imgs)
         print(f"LightTracker forced update (incl. FixValue + copy): median {lmed:.3f} ms, p95 {lp95:.3f} ms")
     except ImportError:
         pass

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
 __all__ = [
     "Blobs",
@@ -244,11 +245,17 @@ def _measure(
             foot = foot & ~others
     else:
         foot, crowded = own, False
+    bg, noise = 0.0, 0.0
     if subtract_background:
-        bg, noise = _background_plane(g, components, thr)
-        bg = _local_background(g, bg, foot if others is None else foot | others, noise, 0.9 * thr)
-    else:
-        bg, noise = 0.0, 0.0
+        inside = foot if others is None else foot | others
+        outside = g[~inside]
+        # Cheap check first: most lights sit on a flat (black) background, which every pixel
+        # outside the footprint shows to within a grey level; then that level is the background.
+        if outside.size >= 8 and float(outside.max()) - float(outside.min()) < 1.0:
+            bg = min(float(outside.mean()), 0.9 * thr)
+        else:
+            plane, noise = _background_plane(g, components, thr)
+            bg = _local_background(g, plane, inside, noise, 0.9 * thr)
     peak, plateau_noise = _plateau(g, own)
     # Dead zones of two noise stds at both ends: background noise weighs nothing, plateau
     # noise (a saturated light's pixels pulled below 255) does not dent the light.
@@ -257,17 +264,23 @@ def _measure(
     wgt = v / np.maximum(peak - bg - hi_cut, 1.0)
     np.clip(wgt, 0.0, 1.0, out=wgt)
     wgt[~foot | (v <= lo_cut)] = 0.0
-    wx, wy = wgt.sum(axis=0, dtype=np.float64), wgt.sum(axis=1, dtype=np.float64)
-    s = float(wx.sum())
+    # Every raw moment up to the third, sum w x^p y^q (p, q <= 3), in one product; coordinates
+    # about the crop's centre keep the central moments below clear of cancellation.
+    h, w = g.shape
+    M = (
+        np.vander(np.arange(h) - 0.5 * h, 4, increasing=True).T
+        @ wgt
+        @ np.vander(np.arange(w) - 0.5 * w, 4, increasing=True)
+    )
+    s = float(M[0, 0])
     if s <= 0.0:
         return None
-    xs, ys = np.arange(g.shape[1], dtype=np.float64), np.arange(g.shape[0], dtype=np.float64)
-    cx, cy = float(wx @ xs) / s, float(wy @ ys) / s
-    dx, dy = xs - cx, ys - cy
+    M = M / s
+    mx, my = float(M[0, 1]), float(M[1, 0])
     # Each pixel is a unit box: its own variance, 1/12 per axis, is not the light's.
-    sxx = float(wx @ (dx * dx)) / s - 1.0 / 12.0
-    syy = float(wy @ (dy * dy)) / s - 1.0 / 12.0
-    sxy = float(dy @ wgt @ dx) / s
+    sxx = float(M[0, 2]) - mx * mx - 1.0 / 12.0
+    syy = float(M[2, 0]) - my * my - 1.0 / 12.0
+    sxy = float(M[1, 1]) - mx * my
     half_tr, half_diff = 0.5 * (sxx + syy), float(np.hypot(0.5 * (sxx - syy), sxy))
     l_max, l_min = half_tr + half_diff, max(half_tr - half_diff, 0.0)
     radius = float(np.sqrt(max(2.0 * (l_max + l_min), 1e-12)))
@@ -275,10 +288,12 @@ def _measure(
     # The third complex moment E[(z - c)^3], z = x + i y, vanishes for any centrally symmetric
     # blob; a cut that removes mass e at the rim leaves -e r^3 e^{3 i theta} while it moves the
     # centroid by e r, so |E[(z - c)^3]| / r^2 reads the bias itself.
-    dx2, dy2 = dx * dx, dy * dy
-    re3 = float(wx @ (dx2 * dx)) - 3.0 * float(dy2 @ wgt @ dx)
-    im3 = 3.0 * float(dy @ wgt @ dx2) - float(wy @ (dy2 * dy))
-    asym = float(np.hypot(re3, im3)) / s / radius**2
+    u30 = float(M[0, 3]) - 3.0 * mx * float(M[0, 2]) + 2.0 * mx**3
+    u03 = float(M[3, 0]) - 3.0 * my * float(M[2, 0]) + 2.0 * my**3
+    u21 = float(M[1, 2]) - my * float(M[0, 2]) - 2.0 * mx * float(M[1, 1]) + 2.0 * mx * mx * my
+    u12 = float(M[2, 1]) - mx * float(M[2, 0]) - 2.0 * my * float(M[1, 1]) + 2.0 * mx * my * my
+    asym = float(np.hypot(u30 - 3.0 * u12, 3.0 * u21 - u03)) / radius**2
+    cx, cy = mx + 0.5 * w, my + 0.5 * h
     return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym
 
 
@@ -317,17 +332,25 @@ def _local_background(
         resid = cv2.boxFilter(resid, -1, (3, 3), normalize=False) / np.maximum(
             cv2.boxFilter(w, -1, (3, 3), normalize=False), 1e-6
         )
-    _, lab = cv2.distanceTransformWithLabels(inside.astype(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL)
-    # DIST_LABEL_PIXEL gives every outside (zero) pixel its own label, and every pixel the label
-    # of the outside pixel nearest to it.
-    lut = np.zeros(int(lab.max()) + 1, np.float32)
-    lut[lab[out]] = resid[out]
-    return np.minimum(plane + lut[lab], cap)
+    # The exact Euclidean transform gives every pixel the index of the outside pixel nearest to it
+    # (single-threaded: OpenCV's threaded transform stalls for milliseconds on a busy machine).
+    iy, ix = ndimage.distance_transform_edt(inside, return_distances=False, return_indices=True)
+    return np.minimum(plane + resid[iy, ix], cap)
 
 
 def _ring(a: np.ndarray) -> np.ndarray:
     """The outermost pixels of a crop, as one flat array."""
     return np.concatenate((a[0], a[-1], a[1:-1, 0], a[1:-1, -1]))
+
+
+def _median(v: np.ndarray) -> float:
+    """np.median of a 1-d array by partition (a fraction of np.median's overhead on small rings)."""
+    n = v.size
+    k = n // 2
+    if n % 2:
+        return float(np.partition(v, k)[k])
+    p = np.partition(v, (k - 1, k))
+    return 0.5 * float(p[k - 1] + p[k])
 
 
 def _background_plane(g: np.ndarray, components: np.ndarray, thr: int) -> tuple[np.ndarray | float, float]:
@@ -341,10 +364,10 @@ def _background_plane(g: np.ndarray, components: np.ndarray, thr: int) -> tuple[
     v = _ring(g)[keep].astype(np.float64)
     cap = 0.9 * thr
     if v.size < 8:
-        return min(float(np.median(v)) if v.size else 0.0, cap), 0.0
+        return min(_median(v) if v.size else 0.0, cap), 0.0
     if v.max() - v.min() < 1.0:  # flat (e.g. black): no fit needed
         return min(float(v.mean()), cap), 0.0
-    cols, rows = np.meshgrid(np.arange(w), np.arange(h))
+    cols, rows = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
     A = np.column_stack([np.ones_like(v), _ring(cols)[keep], _ring(rows)[keep]])
 
     def fit(Am: np.ndarray, vm: np.ndarray) -> np.ndarray:
@@ -352,17 +375,38 @@ def _background_plane(g: np.ndarray, components: np.ndarray, thr: int) -> tuple[
 
     coef = fit(A, v)
     r = v - A @ coef
-    mad = float(np.median(np.abs(r))) + 0.5
-    ok = np.abs(r) <= 4.0 * mad
+    ar = np.abs(r)
+    ok = ar <= 4.0 * (_median(ar) + 0.5)
     if 8 <= ok.sum() < v.size:
         coef = fit(A[ok], v[ok])
         r = v[ok] - A[ok] @ coef
     # Quantisation alone (uint8) leaves a MAD of ~0.25 on a clean ramp: below one grey level
     # there is no noise to match.
-    noise = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    noise = 1.4826 * _median(np.abs(r - _median(r)))
     noise = noise if noise >= 1.0 else 0.0
-    plane = coef[0] + coef[1] * np.arange(w)[None, :] + coef[2] * np.arange(h)[:, None]
+    plane = coef[0] + coef[1] * cols[0][None, :] + coef[2] * rows[:, :1]
     return np.minimum(plane, cap), noise
+
+
+def _median_of_others(a: np.ndarray) -> np.ndarray:
+    """For each entry, the median of all the other entries (the entry itself when alone), from
+    one sort: dropping the entry at sorted position i shifts every later one down by one."""
+    a = np.asarray(a, float)
+    m = a.size
+    if m < 2:
+        return a.copy()
+    order = np.argsort(a, kind="stable")
+    srt = a[order]
+    pos = np.empty(m, int)
+    pos[order] = np.arange(m)
+    n = m - 1
+
+    def kth_of_rest(j: int) -> np.ndarray:
+        return np.where(j < pos, srt[j], srt[min(j + 1, m - 1)])
+
+    if n % 2:
+        return kth_of_rest(n // 2)
+    return 0.5 * (kth_of_rest(n // 2 - 1) + kth_of_rest(n // 2))
 
 
 def _area_vs_others(areas: np.ndarray) -> np.ndarray:
@@ -370,7 +414,7 @@ def _area_vs_others(areas: np.ndarray) -> np.ndarray:
     areas = np.asarray(areas, float)
     if areas.size < 2:
         return np.ones(areas.size)
-    return np.array([areas[k] / max(float(np.median(np.delete(areas, k))), 1e-9) for k in range(areas.size)])
+    return areas / np.maximum(_median_of_others(areas), 1e-9)
 
 
 def merged_flags(areas: np.ndarray, ratio: float = 1.8) -> np.ndarray:
@@ -426,10 +470,7 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     r = np.maximum(np.asarray(blobs.radii, float), 0.5)
     max_aniso = _ANISOTROPY_PER_BIAS * float(max_bias_px) / r + _RASTER_ANISOTROPY_PX2 / r**2
     max_asym = float(max_bias_px) + _RASTER_ASYMMETRY_PX2 / r
-    small = np.zeros(m, bool)
-    if m >= 2:
-        med_others = np.array([np.median(np.delete(r, k)) for k in range(m)])
-        small = r < _MIN_RADIUS_VS_OTHERS * med_others
+    small = r < _MIN_RADIUS_VS_OTHERS * _median_of_others(r) if m >= 2 else np.zeros(m, bool)
     return (
         (np.asarray(blobs.asymmetry) > max_asym)
         | (np.asarray(blobs.anisotropy) > max_aniso)

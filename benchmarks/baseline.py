@@ -1,0 +1,45 @@
+"""Load an earlier revision's Step 1 detector (vision/detection.py at a git revision) so that a
+benchmark can time it against the working tree's in the same run (a loaded machine makes
+figures from separate runs incomparable; their ratio in one run is not)."""
+
+from __future__ import annotations
+
+import contextlib
+import subprocess
+import sys
+import types
+from collections.abc import Iterator
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+DETECTION = "tanview_drake/vision/detection.py"
+# The names tracking.py takes from detection.py: swapped together so track_frame runs the old code.
+_SWAPPED = ("Blobs", "cut_flags", "detect_blobs", "expected_light_radius", "merged_flags", "partial_flags")
+
+
+def load_detection(rev: str) -> types.ModuleType:
+    """vision/detection.py as it was at git revision `rev`, as a module of its own."""
+    src = subprocess.run(["git", "show", f"{rev}:{DETECTION}"], cwd=REPO, capture_output=True, text=True, check=False)
+    if src.returncode != 0:
+        sys.exit(f"bench: error: no {DETECTION} at revision {rev!r}: {src.stderr.strip()}")
+    name = f"baseline_detection_{rev}"
+    mod = types.ModuleType(name)
+    mod.__file__ = f"{rev}:{DETECTION}"
+    sys.modules[name] = mod  # dataclasses resolve their module by name
+    exec(compile(src.stdout, mod.__file__, "exec"), mod.__dict__)
+    return mod
+
+
+@contextlib.contextmanager
+def tracking_with(detection: types.ModuleType) -> Iterator[None]:
+    """Within the block, vision.tracking (and so the LightTracker) detects with `detection`."""
+    from tanview_drake.vision import tracking
+
+    saved = {k: getattr(tracking, k) for k in _SWAPPED}
+    try:
+        for k in _SWAPPED:
+            setattr(tracking, k, getattr(detection, k))
+        yield
+    finally:
+        for k, v in saved.items():
+            setattr(tracking, k, v)
