@@ -5,14 +5,23 @@
   1 / (30 × render time);
 - cost of one AdaptiveController update and of one CEvaluator evaluation.
 
+- with --baseline REV, the tracker's update with the detector of git revision REV, timed in
+  turns with today's on the same frame (the machine's load changes between runs, not within one).
+
 Usage: .venv/bin/python benchmarks/bench_pipeline.py [--width 640 --height 480 --seconds 5]
+       [--baseline 2d6eb9c]
 """
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from baseline import load_detection, tracking_with  # noqa: E402
 
 from tanview_drake import AdaptiveController, CEvaluator, load_scenario
 from tanview_drake.core import affine
@@ -34,7 +43,9 @@ def main():
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds for the real-time factor")
+    ap.add_argument("--baseline", help="git revision whose vision/detection.py the tracker is also timed with")
     args = ap.parse_args()
+    baseline = load_detection(args.baseline) if args.baseline else None
     s = load_scenario(data=f"camera: {{width: {args.width}, height: {args.height}}}")
 
     # Render: a new pose each frame so nothing is cached.
@@ -66,7 +77,18 @@ def main():
     def track():
         tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
 
-    t_track = median_time(track, 200)
+    def track_baseline():
+        with tracking_with(baseline):
+            tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
+
+    t_track, t_track_base = [], []
+    for _ in range(200):
+        for fn, ts in ((track, t_track), (track_baseline, t_track_base)) if baseline else ((track, t_track),):
+            t0 = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t0)
+    t_track = float(np.median(t_track))
+    t_render_again = median_time(render, 30)  # the load may have changed while tracking
 
     # Station + 30 Hz tracker, arm moving (joint 4 sinusoid) so frames differ.
     diagram, station, tracker, _ = tracked_station(s)
@@ -118,6 +140,16 @@ def main():
     print(f"resolution                         {args.width}x{args.height}")
     print(f"render per frame (median)          {1e3 * t_render:7.2f} ms")
     print(f"tracker update per frame (median)  {1e3 * t_track:7.2f} ms   (goal <= 2 ms at 640x480)")
+    print(
+        f"tracker update / render              {100 * t_track / np.mean([t_render, t_render_again]):5.1f} %"
+        "   (the same run's render, before and after: a figure the machine's load cancels from)"
+    )
+    if baseline is not None:
+        t_base = float(np.median(t_track_base))
+        print(
+            f"tracker update with {args.baseline} detection {1e3 * t_base:7.2f} ms   "
+            f"({t_base / t_track:.2f}x today's, timed in turns)"
+        )
     print(f"render-only real-time bound        {bound:7.2f} x   (1 / (30 x render))")
     print(
         f"station + 30 Hz tracker            {rtf:7.2f} x real time = {100 * rtf / bound:5.1f} % of the bound"

@@ -6,11 +6,12 @@ The cut poses are found on the true geometry (ray casting against the object's e
 the arm's capsules, as in test_light_tracker_rendered.py), then rendered by the station."""
 
 import itertools
+from pathlib import Path
 
 import numpy as np
 import pytest
 from pydrake.systems.sensors import ImageRgba8U
-from test_blobs import PATTERN, render_discs
+from test_blobs import PATTERN, H, W, render_discs
 from test_light_tracker_rendered import hidden_fractions
 
 from tanview_drake.core import puma
@@ -18,7 +19,14 @@ from tanview_drake.evaluation import ground_truth
 from tanview_drake.sim.scenario import load_scenario
 from tanview_drake.sim.station import make_station, set_initial_joints
 from tanview_drake.systems.light_tracker import LightTracker
-from tanview_drake.vision.detection import cut_flags, detect_blobs, expected_light_radius
+from tanview_drake.vision.detection import (
+    Blobs,
+    cut_flags,
+    detect_blobs,
+    expected_light_radius,
+    merged_flags,
+    partial_flags,
+)
 from tanview_drake.vision.tracking import TrackParams, track_frame
 
 # Issue 10's target: no valid light farther than this from its true projection.
@@ -340,3 +348,119 @@ def test_lost_light_is_looked_for_where_the_affine_frame_puts_it():
     assert lost["affine frame"] > 0, "the lights never merged: nothing tested"
     assert wrong["mean motion"] > 0, "the sequence does not fool the mean motion: nothing tested"
     assert wrong["affine frame"] == 0, wrong
+
+
+# ------------------------------------------------------------------------------------------------
+# Cuts at other scales (issue 10: no 480-row constants)
+# ------------------------------------------------------------------------------------------------
+FAMILY = Path(__file__).resolve().parents[1] / "tanview_drake" / "sim" / "scenarios" / "robustness"
+
+
+def rod_cut_sweep(name: str) -> list[tuple[Blobs, np.ndarray]]:
+    """Step 2's sweep of joint 4 at joint 5 = 75.14 deg, in 0.25 deg steps across 17-21 deg: in
+    the robustness scenario `name` the reference rod slides over the bottom of one light there
+    (the frames of distance_6m where a rod-cut light was once reported 0.25 px off). Per pose,
+    the blobs and the true projections."""
+    s = load_scenario(FAMILY / f"{name}.yaml")
+    station, cam = make_station(s)
+    ctx = station.CreateDefaultContext()
+    out = []
+    for a4 in np.arange(17.0, 21.01, 0.25):
+        q = s.initial_q()
+        q[3:6] = np.deg2rad([a4, 75.14, -0.16])
+        set_initial_joints(station, ctx, q)
+        image = np.array(station.GetOutputPort("color_image").Eval(ctx).data, copy=True)
+        out.append((detect_blobs(image), ground_truth.true_light_projections(s, cam, q)))
+    return out
+
+
+def whole_lights(b: Blobs) -> np.ndarray:
+    """The blobs the tracker takes for whole lights (vision.tracking's `clean`)."""
+    return ~cut_flags(b) & ~merged_flags(b.areas) & ~partial_flags(b.areas) & ~b.touches_border
+
+
+@pytest.mark.slow
+def test_light_under_the_rod_flagged_at_6m():
+    """At 6 m every blob taken for a whole light is within 0.2 px of its true projection while the
+    rod crosses one light's rim, and the crossing is seen (some light is flagged)."""
+    worst, flagged = 0.0, 0
+    for b, truth in rod_cut_sweep("distance_6m"):
+        whole = whole_lights(b)
+        d = np.linalg.norm(b.centroids[:, None] - truth[None], axis=2).min(axis=1)
+        worst = max(worst, float(d[whole].max()))
+        flagged += int((~whole).sum())
+        # where the rod biases a light, its third moment reads that bias to within a half
+        biased = d > MAX_VALID_ERR_PX
+        assert np.all(np.abs(b.asymmetry[biased] - d[biased]) < 0.5 * d[biased]), (d, b.asymmetry)
+    assert flagged > 0, "the rod never cut a light: nothing tested"
+    assert worst < MAX_VALID_ERR_PX, worst
+
+
+@pytest.mark.slow
+def test_light_under_the_rod_flagged_at_320x240():
+    """The same sweep at 320 x 240 (lights of ~4.5 px radius): a light the rod biases by more than
+    0.2 px is flagged, and the others stay whole."""
+    seen = 0
+    for b, truth in rod_cut_sweep("res_320x240"):
+        whole = whole_lights(b)
+        d = np.linalg.norm(b.centroids[:, None] - truth[None], axis=2).min(axis=1)
+        biased = d > 0.25
+        seen += int(biased.sum())
+        assert not (whole & biased).any(), (d, b.fill, b.asymmetry)
+        assert whole.sum() >= len(b) - 1, (b.radii, b.fill, b.asymmetry, b.anisotropy)
+    assert seen > 0, "no light was biased by the rod: nothing tested"
+
+
+@pytest.mark.parametrize("radius", [4.5, 6.0, 9.0])
+def test_a_cut_never_biases_a_whole_light(radius):
+    """Five synthetic lights of 4.5-9 px radius (320 x 240 to 640 x 480), one of them cut by a
+    straight occluder (dark, or grey like the rod) at every depth and angle: a blob taken for a
+    whole light is within 0.2 px of its light's centre, the cut is flagged at some depth, and
+    uncut lights are whole."""
+    rng = np.random.default_rng(int(radius * 10))
+    yy, xx = np.mgrid[0:H, 0:W]
+    flagged = 0
+    for depth in np.linspace(0.0, 0.6, 13) * radius:
+        for _ in range(4):
+            c = PATTERN + rng.uniform(-0.5, 0.5, PATTERN.shape)
+            r = radius * rng.uniform(0.97, 1.03, len(c))
+            img = render_discs(c, r, shaded=True).astype(float)
+            k = int(rng.integers(len(c)))
+            # the occluder: beyond a chord `depth` inside light k's rim
+            n = np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a)])
+            beyond = (xx - c[k, 0]) * n[0] + (yy - c[k, 1]) * n[1] > r[k] - depth
+            near = np.hypot(xx - c[k, 0], yy - c[k, 1]) < 2.5 * r[k]  # a bar, not over the others
+            if depth > 0:
+                img[beyond & near, :3] = rng.choice([0.0, 70.0])
+            b = detect_blobs(np.clip(img, 0, 255).astype(np.uint8))
+            d = np.linalg.norm(b.centroids[:, None] - c[None], axis=2)
+            err, light = d.min(axis=1), d.argmin(axis=1)
+            whole = ~cut_flags(b)
+            assert err[whole].max() < MAX_VALID_ERR_PX, (radius, depth, err, b.asymmetry, b.fill)
+            assert whole[light != k].all(), (b.asymmetry, b.fill, b.anisotropy)
+            if depth == 0:
+                assert whole.all() and err.max() < 0.05, (err, b.asymmetry, b.fill, b.anisotropy)
+            flagged += int((~whole[light == k]).sum())
+    assert flagged > 0
+
+
+@pytest.mark.parametrize("noise", [4.0, 8.0])
+def test_small_lights_under_intensity_noise(noise):
+    """Lights of 3-5 px radius (a 320 x 240 image, or 6 m away) on black and on a dim shaded
+    object, with Gaussian intensity noise up to 8 grey levels: each is whole and within 0.2 px
+    of its centre."""
+    rng = np.random.default_rng(100 + int(noise))
+    errs = []
+    for trial in range(8):
+        c = PATTERN + rng.uniform(-20, 20, PATTERN.shape)
+        r = rng.uniform(3, 5) * rng.uniform(0.95, 1.05, 5)
+        img = render_discs(c, r, shaded=True).astype(float)
+        if trial % 2:
+            yy, xx = np.mgrid[0 : img.shape[0], 0 : img.shape[1]]
+            img[..., :3] = np.maximum(img[..., :3], np.clip(40 + 0.1 * (xx - 300) + 0.05 * yy, 0, 120)[..., None])
+        img[..., :3] += rng.normal(0.0, noise, img[..., :3].shape)
+        b = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+        assert len(b) == 5
+        assert not cut_flags(b).any(), (b.asymmetry, b.fill, b.anisotropy, b.solidity)
+        errs += list(np.linalg.norm(b.centroids[:, None] - c[None], axis=2).min(axis=1))
+    assert max(errs) < MAX_VALID_ERR_PX, max(errs)

@@ -433,10 +433,14 @@ def partial_flags(areas: np.ndarray, ratio: float = 0.55) -> np.ndarray:
 # is coarse at a few pixels of radius). Both are pixel-level facts, not lengths of the scene.
 _ANISOTROPY_PER_BIAS = 3.2
 _RASTER_ANISOTROPY_PX2 = 3.0
-# The third moment reads a cut's bias directly (Blobs.asymmetry); the renderer's sampling of the
-# rim leaves a whole light with up to ~0.8 / r of it (rendered lights of radius 4-9 px, 0-8 grey
-# levels of noise): a light is cut when its asymmetry exceeds the bias allowed plus a margin of
-# that size. The coverage sampled on a disc's rim also loses mass, ~0.08 / r of it at most.
+# The third moment reads a cut's bias directly (Blobs.asymmetry): ~0.6-0.9 of it for a chord
+# cut (supersampled discs of radius 3-14 px, cuts shallow enough to pass every other test). The
+# renderer's own sampling of the rim adds to it on whole lights: measured on the image as the
+# median over its blobs (most are whole), whole lights reach ~2x that median (rendered lights of
+# 4-9 px radius, 0-8 grey levels of noise); with fewer than three blobs to measure it on, the
+# most seen, ~0.3 / r. The coverage sampled on a disc's rim also loses mass, ~0.08 / r at most.
+_ASYMMETRY_PER_BIAS = 0.6
+_RASTER_ASYMMETRY_SPREAD = 2.0
 _RASTER_ASYMMETRY_PX2 = 0.3
 _RASTER_FILL_DEFICIT_PX = 0.1
 # A pixel polygon's hull exceeds it by about one pixel of rim: solidity 1 - ~0.5 / r for a disc.
@@ -457,7 +461,8 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     centroid).
 
     A whole light is a disc: centrally symmetric (its third moment, :attr:`Blobs.asymmetry`,
-    reads the centroid's bias itself, allowed ``max_bias_px`` plus the raster's own ~0.3 / r),
+    reads ~0.6 of the centroid's bias; allowed that of ``max_bias_px`` plus the raster's own,
+    measured on the image's blobs),
     its coverage covariance isotropic (a cut that biases the centroid by ``max_bias_px`` raises
     the anisotropy to ~3.5 ``max_bias_px`` / r), its mass that of a disc of its moment radius
     (a notch or a rod across it lowers the fill below the raster's 1 - ~0.1 / r), its outline
@@ -469,10 +474,12 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
         return np.zeros(0, bool)
     r = np.maximum(np.asarray(blobs.radii, float), 0.5)
     max_aniso = _ANISOTROPY_PER_BIAS * float(max_bias_px) / r + _RASTER_ANISOTROPY_PX2 / r**2
-    max_asym = float(max_bias_px) + _RASTER_ASYMMETRY_PX2 / r
+    asym = np.asarray(blobs.asymmetry, float)
+    raster = _RASTER_ASYMMETRY_SPREAD * float(np.median(asym)) if m >= 3 else _RASTER_ASYMMETRY_PX2 / r
+    max_asym = _ASYMMETRY_PER_BIAS * float(max_bias_px) + raster
     small = r < _MIN_RADIUS_VS_OTHERS * _median_of_others(r) if m >= 2 else np.zeros(m, bool)
     return (
-        (np.asarray(blobs.asymmetry) > max_asym)
+        (asym > max_asym)
         | (np.asarray(blobs.anisotropy) > max_aniso)
         | (np.asarray(blobs.fill) < 1.0 - _RASTER_FILL_DEFICIT_PX / r)
         | (np.asarray(blobs.solidity) < 1.0 - _RASTER_SOLIDITY_PX / r)
