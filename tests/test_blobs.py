@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tanview_drake.vision.assignment import assign_identities, gated_assignment, initial_identities, match_points
-from tanview_drake.vision.detection import Blobs, detect_blobs, merged_flags
+from tanview_drake.vision.detection import Blobs, detect_blobs, merged_flags, partial_flags
 from tanview_drake.vision.tracking import TrackParams, track_frame
 
 H, W = 480, 640
@@ -419,3 +419,13 @@ def test_reacquisition_rejects_blob_near_a_valid_light():
     r = track_frame(prev, img, 5, TrackParams(), lk)
     assert not r.valid[2]
     assert r.valid[[0, 1, 3, 4]].all()
+
+
+def test_area_flags_compare_each_blob_with_the_median_of_the_others():
+    rng = np.random.default_rng(6)
+    for _ in range(300):
+        m = int(rng.integers(1, 8))
+        areas = rng.integers(20, 200, m) if rng.uniform() < 0.5 else rng.choice([50, 50, 100, 20], m)
+        ratio = areas / np.array([np.median(np.delete(areas, k)) for k in range(m)]) if m > 1 else np.ones(m)
+        assert merged_flags(areas).tolist() == (ratio > 1.8).tolist()
+        assert partial_flags(areas).tolist() == (ratio < 0.55).tolist()

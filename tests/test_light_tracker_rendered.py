@@ -368,8 +368,10 @@ def test_hidden_light_flagged_invalid_and_recovered(scenario):
 
     # the others stay fully visible, valid, on their own true light, within 1 px
     assert (by_obj[:, others_true] == 0).all() and (by_arm[:, others_true] == 0).all()
-    assert valid[:, others].all(), np.argwhere(~valid[:, others])[:10]
-    assert np.all(nearest[:, others] == ident[others])
+    # ... except for a few frames where the reference rod (not in hidden_fractions) crosses one's
+    # rim: its centroid is biased by ~0.2 px there, and it is flagged cut (issue 10)
+    assert valid[:, others].mean() > 0.95, np.argwhere(~valid[:, others])[:10]
+    assert np.all((nearest[:, others] == ident[others]) | ~valid[:, others])
     assert np.nanmax(err[:, others]) < MAX_ERR_PX
 
     # light k: invalid (NaN) in every frame where it is hidden ...
