@@ -435,13 +435,15 @@ _ANISOTROPY_PER_BIAS = 3.2
 _RASTER_ANISOTROPY_PX2 = 3.0
 # The third moment reads a cut's bias directly (Blobs.asymmetry): ~0.6-0.9 of it for a chord
 # cut (supersampled discs of radius 3-14 px, cuts shallow enough to pass every other test). The
-# renderer's own sampling of the rim adds to it on whole lights: measured on the image as the
-# median over its blobs (most are whole), whole lights reach ~2x that median (rendered lights of
-# 4-9 px radius, 0-8 grey levels of noise); with fewer than three blobs to measure it on, the
-# most seen, ~0.3 / r. The coverage sampled on a disc's rim also loses mass, ~0.08 / r at most.
+# renderer's own sampling of the rim adds to it on whole lights: measured on the image as twice
+# the median over its blobs (most are whole), capped at 0.4 / r so that a frame full of cuts
+# cannot raise it (the cap alone with fewer than three blobs). Set on rendered runs at 6 m and
+# at 320 x 240 (lights of 4-9 px radius), re-rendered frame by frame: every light the rod cut
+# by more than 0.1 px flagged, about 1 % of whole lights. The coverage sampled on a disc's rim
+# also loses mass, ~0.08 / r of it at most.
 _ASYMMETRY_PER_BIAS = 0.6
 _RASTER_ASYMMETRY_SPREAD = 2.0
-_RASTER_ASYMMETRY_PX2 = 0.3
+_RASTER_ASYMMETRY_PX2 = 0.4
 _RASTER_FILL_DEFICIT_PX = 0.1
 # A pixel polygon's hull exceeds it by about one pixel of rim: solidity 1 - ~0.5 / r for a disc.
 _RASTER_SOLIDITY_PX = 0.9
@@ -462,8 +464,7 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
 
     A whole light is a disc: centrally symmetric (its third moment, :attr:`Blobs.asymmetry`,
     reads ~0.6 of the centroid's bias; allowed that of ``max_bias_px`` plus the raster's own,
-    measured on the image's blobs),
-    its coverage covariance isotropic (a cut that biases the centroid by ``max_bias_px`` raises
+    twice the image's median, at most 0.4 / r), its coverage covariance isotropic (a cut that biases the centroid by ``max_bias_px`` raises
     the anisotropy to ~3.5 ``max_bias_px`` / r), its mass that of a disc of its moment radius
     (a notch or a rod across it lowers the fill below the raster's 1 - ~0.1 / r), its outline
     convex (a curved occluder lowers the solidity), its rim its own (not ``crowded``) and its
@@ -475,7 +476,9 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     r = np.maximum(np.asarray(blobs.radii, float), 0.5)
     max_aniso = _ANISOTROPY_PER_BIAS * float(max_bias_px) / r + _RASTER_ANISOTROPY_PX2 / r**2
     asym = np.asarray(blobs.asymmetry, float)
-    raster = _RASTER_ASYMMETRY_SPREAD * float(np.median(asym)) if m >= 3 else _RASTER_ASYMMETRY_PX2 / r
+    raster = _RASTER_ASYMMETRY_PX2 / r
+    if m >= 3:
+        raster = np.minimum(_RASTER_ASYMMETRY_SPREAD * float(np.median(asym)), raster)
     max_asym = _ASYMMETRY_PER_BIAS * float(max_bias_px) + raster
     small = r < _MIN_RADIUS_VS_OTHERS * _median_of_others(r) if m >= 2 else np.zeros(m, bool)
     return (
