@@ -464,12 +464,13 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
 
     A whole light is a disc: centrally symmetric (its third moment, :attr:`Blobs.asymmetry`,
     reads ~0.6 of the centroid's bias; allowed that of ``max_bias_px`` plus the raster's own,
-    twice the image's median, at most 0.4 / r), its coverage covariance isotropic (a cut that biases the centroid by ``max_bias_px`` raises
-    the anisotropy to ~3.5 ``max_bias_px`` / r), its mass that of a disc of its moment radius
-    (a notch or a rod across it lowers the fill below the raster's 1 - ~0.1 / r), its outline
-    convex (a curved occluder lowers the solidity), its rim its own (not ``crowded``) and its
-    radius within 20 % of the other blobs' (lights differ in depth by a few percent only). Every
-    allowance is in units of the blob's own radius r (px), none is an image-size constant."""
+    twice the image's median, at most 0.4 / r), its coverage covariance isotropic (a cut that
+    biases the centroid by ``max_bias_px`` raises the anisotropy to ~3.5 ``max_bias_px`` / r),
+    its mass that of a disc of its moment radius (a notch or a rod across it lowers the fill
+    below the raster's 1 - ~0.1 / r), its outline convex (a curved occluder lowers the
+    solidity), its rim its own (not ``crowded``) and its radius within 20 % of the other blobs'
+    (lights differ in depth by a few percent only). Every allowance is in units of the blob's
+    own radius r (px), none is an image-size constant."""
     m = len(blobs)
     if m == 0:
         return np.zeros(0, bool)
