@@ -13,7 +13,7 @@ from tanview_drake.systems.contour_point_measurer import ContourMeasurement
 from tanview_drake.systems.phases import Phase
 from tanview_drake.systems.port_types import AffineFrameValue, Projection, ServoRecord
 from tanview_drake.systems.reference_view import ReferenceView
-from tanview_drake.systems.reorientation_supervisor import ReorientationSupervisor, SupervisorParams, procrustes_minimum
+from tanview_drake.systems.reorientation_supervisor import ReorientationSupervisor, SupervisorParams
 from tanview_drake.vision.contour_point import TangentMeasurement
 
 
@@ -374,7 +374,7 @@ def test_servo_records_each_control_update_once():
     assert sup.GetOutputPort("servo_record").Eval(ctx)[0] == 1.0
 
 
-def test_step8_restores_the_view_coarse_then_fine_then_final():
+def test_step8_restores_the_view_probes_then_final():
     """Step 8 on a synthetic Procrustes residual: the lights deform (not rigidly in the image) in
     proportion to the joint-4 command's distance from q4*, so the residual's minimum is at q4*."""
     sup, sim, ctx = _supervisor()
@@ -397,9 +397,9 @@ def test_step8_restores_the_view_coarse_then_fine_then_final():
         if _phase(sup, ctx) is not Phase.RESTORE_VIEW:
             break
     assert _phase(sup, ctx) is Phase.DONE, sup.state(ctx).reason
-    assert tags == ["move", "coarse", "move", "up", "down", "final"]
+    assert tags == ["probe", "final"]
     step8 = sup.state(ctx).step8
-    assert step8["coarse_q4"] == pytest.approx(q4_star, abs=np.deg2rad(3.0))
+    assert 3 <= step8["probes"] <= 6
     assert step8["q4"] == pytest.approx(q4_star, abs=np.deg2rad(0.3))
     assert step8["q4_restored"] == pytest.approx(step8["q4"])
     assert sup.GetOutputPort("done").Eval(ctx)[0] == 1.0
@@ -453,13 +453,3 @@ def _built_frame(est, ctx):
     value = est.GetOutputPort("affine_frame").Eval(ctx)
     assert value.frame is not None, value.message
     return value
-
-
-def test_procrustes_minimum_cancels_direction_lag():
-    q = np.linspace(-0.5, 0.5, 61)
-    lag = 0.03
-    up = [("up", qi, abs(qi - lag - 0.1) + 0.01) for qi in q]
-    down = [("down", qi, abs(qi + lag - 0.1) + 0.01) for qi in q[::-1]]
-    best = procrustes_minimum(up + down)
-    assert best["q4"] == pytest.approx(0.1, abs=0.01)
-    assert procrustes_minimum([("up", qi, qi) for qi in q]) is None  # minimum at the range end

@@ -15,7 +15,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, VectorLogSink
 
-from ..core import motion, puma
+from ..core import puma
 from ..systems.adaptive_controller import AdaptiveController
 from ..systems.affine_estimator import AffineEstimator
 from ..systems.c_evaluator import CEvaluator
@@ -357,17 +357,11 @@ def plant_positions(d: ReorientationDiagram, context: Context) -> np.ndarray:
 
 
 def time_budget(d: ReorientationDiagram) -> float:
-    """Simulated time a run may take: Step 2's sweep, Steps 4-7's update budget, Step 8's sweeps
-    (q -> q - r -> q + r and the fine ones: about 4 r at its speed), the stages composed around the
-    strategy, and slack for Steps 1 and 3 and the settles."""
+    """Simulated time a run may take: Step 2's sweep, Steps 4-7's update budget, Step 8's probes
+    (each at most one step8_range move), the stages composed around the strategy, and slack for
+    Steps 1 and 3 and the settles."""
     p = d.supervisor.p
-    t = (
-        p.sweep_duration
-        + 15
-        + p.max_updates * p.control_period
-        + motion.blend_time(4 * p.step8_range, p.step8_speed)
-        + 8
-    )
+    t = p.sweep_duration + 15 + p.max_updates * p.control_period + p.step8_time_bound() + 8
     for script in (d.before, d.after):
         if script is not None:
             t += script.duration_bound(d.q0 if script is d.before else p.q_home)

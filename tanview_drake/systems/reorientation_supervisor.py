@@ -18,7 +18,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
-from ..core import affine, motion
+from ..core import affine, motion, restore_view
 from .affine_estimator import FRAME_FAILED, FRAME_READY
 from .contour_point_measurer import ContourMeasurement
 from .phases import Phase
@@ -43,8 +43,8 @@ class SupervisorParams:
     move_fraction: float = 0.6  # a servo step's blend takes this share of a control period
     sweep_amplitude: float = np.deg2rad(20.0)
     sweep_duration: float = 3.0
-    settle: float = 0.5  # hold after a sweep or Step 8's final move
-    step8_range: float = np.deg2rad(40.0)
+    settle: float = 0.5  # hold after the Step-2 sweep
+    step8_range: float = np.deg2rad(40.0)  # Step 8: the largest single joint-4 move of its search
     step8_speed: float = np.deg2rad(20.0)
     limit_margin: float = np.deg2rad(0.5)
     # The accuracy experiment (§5): t0 is a view recorded at the goal (`reference_view` input),
@@ -70,13 +70,37 @@ class SupervisorParams:
     # in a row (5 s at 1 Hz) are lights lost, not a tracker hiccup.
     max_limit_updates: int = 3
     max_undefined_updates: int = 5
-    # Step 8: the coarse sweep runs this many times faster than `step8_speed` (it only brackets the
-    # minimum), the fine sweeps at this fraction of it (the lag behind the command is smaller).
+    # Step 8 (core/restore_view.py): joint 4 is probed at still poses. Probe 1 is
+    # `step8_first_step` from where the servo converged: at about 1.5 px of Procrustes rms per
+    # degree of joint 4 (the default object, 3 m), 5 deg moves the rms by ~8 px, far above the
+    # tracker's 0.05 px, so the secant through probes 0 and 1 already predicts the minimum; a
+    # bracket then grows by at most `step8_growth` times its last step and `step8_range`, up to
+    # joint 4's limits (with limit_margin).
+    step8_first_step: float = np.deg2rad(5.0)
+    step8_growth: float = 2.0
+    # Between probes the arm moves this many times faster than `step8_speed` (the old coarse
+    # sweep's 60 deg/s, which the tracker follows): it is still when the residual is measured.
     step8_fast_factor: float = 3.0
-    step8_slow_factor: float = 0.5
-    # The fast sweep's minimum lags by up to a few degrees (arm and tracker behind the command):
-    # the fine sweeps cover ±6 deg around it.
-    step8_fine_half_range: float = np.deg2rad(6.0)
+    # Each probe waits this long after its move ends, then averages the rms over this many frames.
+    # The arm's joint servo (kp = 400 1/s^2, critically damped: a double pole at 50 ms) is within
+    # 0.01 deg of a quintic blend's end 0.15 s after it, and the tracker reports a frame late (33
+    # ms): 0.2 s. Three frames average the rms over image noise.
+    step8_hold: float = 0.2
+    step8_probe_frames: int = 3
+    # Stop when the parabola on rms² promises less than this over the best probe: a tenth of the
+    # tracked centroids' own error (0.05 px RMS), too little to measure.
+    step8_rms_tolerance: float = 0.01
+    # A parabola's interpolation converges superlinearly; 12 probes are a stuck search.
+    step8_max_probes: int = 12
+    # Where t0's lights were lost at a probe, the search closes in to this far from it: a light is
+    # cut or hidden over degrees of joint 4, not fractions of one.
+    step8_barrier_gap: float = np.deg2rad(1.0)
+
+    def step8_time_bound(self) -> float:
+        """Simulated time Step 8 may take: every probe (and the final move) one longest move,
+        its hold and its frames."""
+        move = motion.blend_duration(0.0, self.step8_range, self.step8_fast_factor * self.step8_speed)
+        return (self.step8_max_probes + 1) * (move + self.step8_hold + self.step8_probe_frames * self.period)
 
 
 @dataclass
@@ -98,7 +122,8 @@ class SupervisorState:
     ok_count: int = 0
     limit_count: int = 0
     nan_count: int = 0
-    samples: tuple = ()  # Step 8: (tag, q4 command, rms)
+    samples: tuple = ()  # Step 8: the finished probes, (q4 command, rms px)
+    probe_rms: tuple = ()  # Step 8: the current probe's rms, one per frame (NaN: t0's lights not held)
     step8: dict = field(default_factory=dict)
     reason: str = ""
 
@@ -378,19 +403,26 @@ class ReorientationSupervisor(LeafSystem):
         return float(np.linalg.norm(y))
 
     # Step 8 -------------------------------------------------------------------------------
+    def _search_params(self) -> restore_view.SearchParams:
+        p = self.p
+        return restore_view.SearchParams(
+            first_step=p.step8_first_step,
+            max_step=p.step8_range,
+            growth=p.step8_growth,
+            rms_tolerance=p.step8_rms_tolerance,
+            max_probes=p.step8_max_probes,
+            barrier_gap=p.step8_barrier_gap,
+        )
+
     def _start_step8(self, s: SupervisorState, t: float) -> None:
         """Step 8: rotate z1 (joint 4) to where the current projections match the initial ones up
-        to an image rotation and translation: a fast sweep over ±step8_range finds the minimum of
-        the Procrustes residual roughly, a slow sweep up and down around it finds it exactly."""
-        q = s.move.q_to.copy()
-        lo, hi = q.copy(), q.copy()
-        lo[3] -= self.p.step8_range
-        hi[3] += self.p.step8_range
-        lo, hi = self._clip(lo), self._clip(hi)
-        fast = self.p.step8_fast_factor * self.p.step8_speed
-        s.plan = ((lo, motion.blend_duration(q, lo, fast), "move"), (hi, motion.blend_duration(lo, hi, fast), "coarse"))
-        s.samples = ()
-        s.step8 = {"q4_lo": float(lo[3]), "q4_hi": float(hi[3])}
+        to an image rotation and translation: a search over still joint-4 probes for the minimum
+        of the Procrustes residual (core/restore_view.py), the first probe where the servo
+        converged."""
+        s.samples, s.probe_rms = (), ()
+        s.tag = "probe"
+        q4 = float(s.move.q_to[3])
+        s.step8 = {"q4_lo": q4, "q4_hi": q4, "probes": 0}
         self._enter(s, Phase.RESTORE_VIEW, t)
 
     @staticmethod
@@ -398,52 +430,53 @@ class ReorientationSupervisor(LeafSystem):
         """Step 8 compares with t0's view over one set of lights: those tracked at t0, all now."""
         return bool(valid[np.all(np.isfinite(s.uv0), axis=1)].all())
 
-    def _phase_restore_view(self, context: Context, s: SupervisorState, t: float) -> None:
+    def _probe_rms(self, context: Context, s: SupervisorState, t: float) -> float | None:
+        """The current probe's rms once the arm has been still `step8_hold` and enough frames are
+        in (+inf when t0's lights were never all tracked there); None while still measuring."""
+        if not s.move.done(t) or t - (s.move.t0 + s.move.duration) < self.p.step8_hold - 1e-9:
+            return None
         uv, valid = self._tracked(context)
-        if s.tag in ("coarse", "up", "down") and s.uv0 is not None and self._holds_t0_lights(valid, s):
-            try:
-                _, _, rms = affine.image_procrustes(uv, s.uv0)
-                s.samples = s.samples + ((s.tag, float(s.move.position(t)[3]), float(rms)),)
-            except ValueError:
-                pass
-        if not self._queue(s, t):
+        rms = np.nan
+        if s.uv0 is not None and self._holds_t0_lights(valid, s):  # then >= min_lights in common
+            rms = affine.image_procrustes(uv, s.uv0)[2]
+        s.probe_rms = s.probe_rms + (float(rms),)
+        if len(s.probe_rms) < self.p.step8_probe_frames:
+            return None
+        got = np.array(s.probe_rms)
+        s.probe_rms = ()
+        return float(np.mean(got[np.isfinite(got)])) if np.isfinite(got).any() else float("inf")
+
+    def _phase_restore_view(self, context: Context, s: SupervisorState, t: float) -> None:
+        rms = self._probe_rms(context, s, t)
+        if rms is None:
             return
-        if s.tag == "coarse":
-            rough = procrustes_minimum(s.samples, ("coarse",))
-            if rough is None:
-                self._enter(s, Phase.FAILED, t, "Step 8: no Procrustes minimum inside the joint-4 range")
-                return
-            q = s.move.q_to.copy()
-            a, b = q.copy(), q.copy()
-            a[3], b[3] = rough["q4"] - self.p.step8_fine_half_range, rough["q4"] + self.p.step8_fine_half_range
-            a, b = self._clip(a), self._clip(b)
-            # Slowly, both ways: the arm and the tracker lag the command, and the lag reverses
-            # with the direction, so the mean of the two minima cancels it.
-            slow = self.p.step8_slow_factor * self.p.step8_speed
-            fast = self.p.step8_fast_factor * self.p.step8_speed
-            s.plan = (
-                (a, motion.blend_duration(q, a, fast), "move"),
-                (b, motion.blend_duration(a, b, slow), "up"),
-                (a, motion.blend_duration(b, a, slow), "down"),
-            )
-            s.step8["coarse_q4"] = rough["q4"]
-        elif s.tag == "down":
-            best = procrustes_minimum(s.samples)
-            if best is None:
-                self._enter(s, Phase.FAILED, t, "Step 8: no Procrustes minimum inside the fine joint-4 range")
-                return
-            s.step8.update(best)
-            q = s.move.q_to.copy()
-            q[3] = best["q4"]
-            self._go(s, q, motion.blend_duration(s.move.position(t), q, self.p.step8_speed), t, "final")
-        elif s.tag == "final" and t - (s.move.t0 + s.move.duration) >= self.p.settle:
+        q4 = float(s.move.q_to[3])
+        if s.tag == "final":
             # Step 8's result: the restored view against the initial one, up to a rotation and a
             # translation in the image.
+            uv, valid = self._tracked(context)
             if s.uv0 is not None and self._holds_t0_lights(valid, s):
-                angle, _, rms = affine.image_procrustes(s.uv0, uv)
+                angle, _, _ = affine.image_procrustes(s.uv0, uv)
                 s.step8.update(final_rms_px=float(rms), final_image_rotation_deg=float(np.degrees(angle)))
-            s.step8["q4_restored"] = float(s.move.q_to[3])
+            s.step8["q4_restored"] = q4
             self._enter(s, Phase.DONE, t)
+            return
+        s.samples = s.samples + ((q4, rms),)
+        qs = [q for q, _ in s.samples]
+        s.step8.update(q4_lo=min(qs), q4_hi=max(qs), probes=len(s.samples))
+        lo, hi = self._bounds()
+        step = restore_view.next_probe(s.samples, float(lo[3]), float(hi[3]), self._search_params())
+        if step.kind == "failed":
+            self._enter(s, Phase.FAILED, t, step.reason)
+            return
+        q = s.move.q_to.copy()
+        q[3] = step.q4
+        self._go(s, q, motion.blend_duration(s.move.q_to, q, self.p.step8_fast_factor * self.p.step8_speed), t)
+        s.tag = "probe"
+        if step.kind == "done":
+            finite = [r for _, r in s.samples if np.isfinite(r)]
+            s.step8.update(q4=float(step.q4), rms_px=float(min(finite)))
+            s.tag = "final"
 
     def _phase_done(self, context: Context, s: SupervisorState, t: float) -> None:
         pass
@@ -452,35 +485,4 @@ class ReorientationSupervisor(LeafSystem):
         pass
 
 
-def procrustes_minimum(
-    samples: Sequence[tuple[str, float, float]], tags: Sequence[str] = ("up", "down")
-) -> dict | None:
-    """Step 8: the joint-4 command where the Procrustes residual between the current and the
-    initial projections is least. `samples` are (direction, q4, rms) from a sweep up and a sweep
-    down; each direction's minimum is refined by a parabola through its three lowest neighbours,
-    and the two are averaged so that the lag of arm and tracker behind the command cancels."""
-    minima = {}
-    for tag in tags:
-        pts = np.array([(q, r) for d, q, r in samples if d == tag], float)
-        if len(pts) < 3:
-            continue
-        k = int(np.argmin(pts[:, 1]))
-        if k == 0 or k == len(pts) - 1:
-            continue  # at the end of the range: no minimum inside it
-        (q0, r0), (q1, r1), (q2, r2) = pts[k - 1], pts[k], pts[k + 1]
-        den = (q0 - q1) * (q0 - q2) * (q1 - q2)
-        a = (q2 * (r1 - r0) + q1 * (r0 - r2) + q0 * (r2 - r1)) / den if den else 0.0
-        b = (q2 * q2 * (r0 - r1) + q1 * q1 * (r2 - r0) + q0 * q0 * (r1 - r2)) / den if den else 0.0
-        qm = -b / (2 * a) if a > 0 else q1
-        minima[tag] = (float(np.clip(qm, min(q0, q2), max(q0, q2))), float(r1))
-    if not minima:
-        return None
-    q4 = float(np.mean([m[0] for m in minima.values()]))
-    return {
-        "q4": q4,
-        "rms_px": float(min(m[1] for m in minima.values())),
-        "minima": {k: v[0] for k, v in minima.items()},
-    }
-
-
-__all__ = ["ReorientationSupervisor", "SupervisorParams", "SupervisorState", "procrustes_minimum"]
+__all__ = ["ReorientationSupervisor", "SupervisorParams", "SupervisorState"]

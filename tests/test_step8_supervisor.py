@@ -1,0 +1,85 @@
+"""Step 8 in the ReorientationSupervisor (FixValue, no station): still probes, the limits, the
+reason when there is no minimum, the state all in the Context."""
+
+import numpy as np
+import pytest
+from test_strategy_systems import _control_update, _phase, _step, _supervisor, _to_servo, ortho_uv
+
+from tanview_drake.core import puma
+from tanview_drake.systems.phases import Phase
+
+D = np.deg2rad
+
+
+def _restore(sup, sim, ctx, q4_star, lag_s=0.0, seconds=40.0):
+    """Run Step 8 against lights that deform in proportion to joint 4's distance from q4_star, as
+    seen by an arm that follows the command `lag_s` late; returns the joint-4 commands and the
+    joint-4 positions at which frames were taken while the command was still."""
+    uv0 = ortho_uv(np.eye(3))
+    _control_update(sup, sim, ctx, 1, [1e-4, 1e-4])
+    _control_update(sup, sim, ctx, 2, [1e-4, 1e-4])
+    assert _phase(sup, ctx) is Phase.RESTORE_VIEW
+    commands = []
+    for _ in range(int(30 * seconds)):
+        t = ctx.get_time()
+        q4 = sup.state(ctx).move.position(max(0.0, t - lag_s))[3]
+        commands.append(sup.GetOutputPort("joint_desired_state").Eval(ctx)[3])
+        uv = uv0.copy()
+        uv[:, 0] = 320.0 + (uv0[:, 0] - 320.0) * (1.0 + 0.5 * abs(q4 - q4_star))
+        sup.GetInputPort("light_uv").FixValue(ctx, uv.ravel())
+        _step(sim)
+        if _phase(sup, ctx) is not Phase.RESTORE_VIEW:
+            break
+    return np.array(commands)
+
+
+def test_probes_wait_for_the_arm_so_a_lagging_arm_finds_the_same_minimum():
+    """An arm 0.1 s behind its command: each probe is measured after the hold, at rest."""
+    q4_star = D(12.0)
+    results = []
+    for lag in (0.0, 0.1):
+        sup, sim, ctx = _supervisor()
+        _to_servo(sup, sim, ctx)
+        _restore(sup, sim, ctx, q4_star, lag_s=lag)
+        assert _phase(sup, ctx) is Phase.DONE, sup.state(ctx).reason
+        results.append(sup.state(ctx).step8)
+    for step8 in results:
+        assert step8["q4"] == pytest.approx(q4_star, abs=D(0.1))
+        assert step8["final_rms_px"] == pytest.approx(0.0, abs=0.5)
+    assert results[0]["q4"] == pytest.approx(results[1]["q4"], abs=D(0.05))
+
+
+def test_minimum_past_joint_4_limit_fails_with_the_reason_and_never_commands_past_it():
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    hi = puma.LIMITS_RAD[3, 1] - sup.p.limit_margin
+    commands = _restore(sup, sim, ctx, q4_star=hi + D(15.0), seconds=60.0)
+    assert _phase(sup, ctx) is Phase.FAILED
+    assert "no minimum inside the joint-4 limits" in sup.state(ctx).reason
+    assert commands.max() <= hi + 1e-9
+    assert commands.max() == pytest.approx(hi)  # it looked all the way to the limit
+
+
+def test_minimum_far_outside_the_old_sweep_is_found():
+    """Joint 4's minimum 55 deg from where the servo converged: the old +/-40 deg sweep failed."""
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    q4_star = sup.p.q_home[3] - D(55.0)
+    commands = _restore(sup, sim, ctx, q4_star)
+    assert _phase(sup, ctx) is Phase.DONE, sup.state(ctx).reason
+    assert sup.state(ctx).step8["q4_restored"] == pytest.approx(q4_star, abs=D(0.1))
+    assert np.max(np.abs(np.diff(commands))) * 30 <= sup.p.step8_fast_factor * sup.p.step8_speed * 1.9
+
+
+def test_lights_lost_at_every_probe_fail_with_the_reason():
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    _control_update(sup, sim, ctx, 1, [1e-4, 1e-4])
+    _control_update(sup, sim, ctx, 2, [1e-4, 1e-4])
+    valid = np.ones(5)
+    valid[2] = 0.0
+    sup.GetInputPort("light_valid").FixValue(ctx, valid)
+    for _ in range(30 * 5):
+        _step(sim)
+    assert _phase(sup, ctx) is Phase.FAILED
+    assert "t0's lights are not all tracked" in sup.state(ctx).reason
