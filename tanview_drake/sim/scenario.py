@@ -495,25 +495,24 @@ class StrategyParams:
     sweep_duration_s: float = param(3.0, "Step 2: duration of the whole sweep (to +a, to -a, back).", "s", POSITIVE)
     settle_s: float = param(
         0.5,
-        """Wait after a move before measuring: after the start move, after
-        the Step-2 sweep and after Step 8's final move (the arm and the tracker lag the
-        command).""",
+        """Wait after a move before measuring: after the start move and
+        after the Step-2 sweep (the arm and the tracker lag the command).""",
         "s",
         POSITIVE,
     )
     step8_range_deg: float = param(
         40.0,
-        """Step 8: joint 4 is swept by +/- this range around its
-        value at convergence, looking for the minimum of the 2-D Procrustes residual between the
-        current and the initial light projections (same view up to an image rotation and
-        translation). Clipped by joint 4's limits.""",
+        """Step 8: the longest single joint-4 move of its search for
+        the minimum of the 2-D Procrustes residual between the current and the initial light
+        projections (same view up to an image rotation and translation). The search starts where
+        the servo converged and may go, in such steps, as far as joint 4's limits.""",
         "deg",
         Range(0.0, 180.0, lo_open=True),
     )
     step8_speed_deg_s: float = param(
         20.0,
-        """Step 8's joint-4 speed: the coarse sweep runs at 3x it,
-        the two fine sweeps (up and down around the coarse minimum) at half of it.""",
+        """Step 8's joint-4 speed: its moves between the still poses
+        where it measures the residual peak at 3x it.""",
         "deg/s",
         POSITIVE,
     )
