@@ -7,7 +7,7 @@ from tanview_drake.core.restore_view import SearchParams, next_probe, parabola_v
 
 D = np.deg2rad
 LO, HI = D(-109.5), D(169.5)  # the PUMA's joint-4 limits less the supervisor's margin
-P = SearchParams(first_step=D(5.0), max_step=D(40.0), growth=2.0, rms_tolerance=0.01, max_probes=12)
+P = SearchParams(first_step=D(5.0), max_step=D(40.0), growth=3.0, rms_tolerance=0.05, max_probes=12)
 
 
 def hyperbola(q_star, slope_px_per_deg=1.5, floor_px=0.2):

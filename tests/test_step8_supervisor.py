@@ -71,13 +71,27 @@ def test_minimum_far_outside_the_old_sweep_is_found():
     assert np.max(np.abs(np.diff(commands))) * 30 <= sup.p.step8_fast_factor * sup.p.step8_speed * 1.9
 
 
-def test_lights_lost_at_every_probe_fail_with_the_reason():
+def test_step8_compares_the_lights_tracked_where_it_starts():
+    """A light of t0's view lost where the servo converged: Step 8 compares the other four."""
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    valid = np.ones(5)
+    valid[2] = 0.0
+    sup.GetInputPort("light_valid").FixValue(ctx, valid)
+    q4_star = sup.p.q_home[3] + D(9.0)
+    _restore(sup, sim, ctx, q4_star)
+    assert _phase(sup, ctx) is Phase.DONE, sup.state(ctx).reason
+    assert sup.state(ctx).step8_lights == (True, True, False, True, True)
+    assert sup.state(ctx).step8["q4_restored"] == pytest.approx(q4_star, abs=D(0.1))
+
+
+def test_fewer_than_four_lights_at_every_probe_fail_with_the_reason():
     sup, sim, ctx = _supervisor()
     _to_servo(sup, sim, ctx)
     _control_update(sup, sim, ctx, 1, [1e-4, 1e-4])
     _control_update(sup, sim, ctx, 2, [1e-4, 1e-4])
     valid = np.ones(5)
-    valid[2] = 0.0
+    valid[[1, 2]] = 0.0
     sup.GetInputPort("light_valid").FixValue(ctx, valid)
     for _ in range(30 * 5):
         _step(sim)

@@ -10,11 +10,12 @@ away from the minimum, about A|q - q*|. The search probes joint 4 at a few still
 * probe 0 is where the servo converged; probe 1 one `first_step` away;
 * with two probes, the secant through their rms (the |q - q*| model) predicts q*;
 * with three or more, the parabola through the best probe and its two neighbours (in q) on rms²
-  predicts q* and the rms there: inside a bracket (a probe each side higher) it interpolates,
-  at an edge it extrapolates, the bracket growing by at most `growth` times its last step and
+  predicts q*: inside a bracket (a probe each side higher) it interpolates; at an edge the search
+  steps outwards, towards the parabola's vertex, by at most `growth` times its last step and
   `max_step`, never past the joint-4 limits;
-* it stops when the parabola promises less than `rms_tolerance` px over the best probe, and fails
-  only when the residual still falls at a joint-4 limit (or where t0's lights stop being tracked).
+* it stops, inside a bracket, when the step to the parabola's vertex would move the rms by less
+  than `rms_tolerance` px (at the parabola's steepest slope), and fails only when the residual
+  still falls at a joint-4 limit (or where t0's lights stop being tracked).
 
 Plain numpy, no Drake: the supervisor keeps the probes in its Context and calls `next_probe`.
 """
@@ -35,8 +36,8 @@ class SearchParams:
 
     first_step: float
     max_step: float
-    growth: float = 2.0
-    rms_tolerance: float = 0.01
+    growth: float = 3.0
+    rms_tolerance: float = 0.05
     max_probes: int = 12
     # How close the search closes in on a probe where t0's lights were lost (rad).
     barrier_gap: float = float(np.deg2rad(1.0))
@@ -138,29 +139,35 @@ def next_probe(
     j = min(max(k, 1), len(q) - 2)
     trio = slice(j - 1, j + 2)
     vertex = parabola_vertex(q[trio], r[trio] ** 2)
-    bracketed = 0 < k < len(q) - 1
-    if bracketed:
+    if 0 < k < len(q) - 1:
+        # Bracketed: interpolate. Done when the step to the vertex would change the rms by at most
+        # rms_tolerance even at the parabola's asymptotic slope sqrt(a) (px/rad), which bounds it.
         if vertex is None:
             return Decision("done", float(q[k]), predicted_rms=float(r[k]))
         x = float(np.clip(vertex[0], q[k - 1], q[k + 1]))
         rms_x = float(np.sqrt(max(vertex[1], 0.0)))
-        if r[k] - rms_x <= p.rms_tolerance or np.min(np.abs(q - x)) < eps:
+        slope = _asymptotic_slope(q[trio], r[trio] ** 2)
+        if slope * abs(x - q[k]) <= p.rms_tolerance or np.min(np.abs(q - x)) < 1e-9:
             return Decision("done", x, predicted_rms=rms_x)
         return Decision("probe", x, predicted_rms=rms_x)
-    # The best probe is at an edge: the minimum lies beyond it.
+    # The best probe is at an edge: the minimum lies beyond it. Step out a little past the
+    # parabola's vertex (1.2 times as far: far from the minimum the vertex errs, rms² being a
+    # parabola only near it) so that the next probe brackets the minimum; at least an eighth of
+    # the last step (a vertex on the inner side says nothing), at most one growing step.
     outward = -1.0 if k == 0 else 1.0
     neighbour = q[1] if k == 0 else q[-2]
     last = abs(q[k] - neighbour)
     cap = min(p.growth * last, p.max_step)
-    if vertex is None or (vertex[0] - q[k]) * outward > cap:
-        # No parabola, or its minimum farther out than one step: expand the bracket.
-        return _expand_or_fail(q[k], r[k], q[k] + outward * cap, bounded, lo_eff, hi_eff, lo, hi, p.barrier_gap)
-    # The parabola's minimum within reach (beyond the edge, or back towards the neighbour).
-    x = float(np.clip(vertex[0], min(neighbour, q[k] + outward * cap), max(neighbour, q[k] + outward * cap)))
-    rms_x = float(np.sqrt(max(vertex[1], 0.0)))
-    if bounded(x) == x and (r[k] - rms_x <= p.rms_tolerance or np.min(np.abs(q - x)) < eps):
-        return Decision("done", x, predicted_rms=rms_x)
-    return _expand_or_fail(q[k], r[k], x, bounded, lo_eff, hi_eff, lo, hi, p.barrier_gap)
+    reach = (vertex[0] - q[k]) * outward if vertex is not None else cap
+    step = float(np.clip(1.2 * reach, last / 8, cap))
+    return _expand_or_fail(q[k], r[k], q[k] + outward * step, bounded, lo_eff, hi_eff, lo, hi, p.barrier_gap)
+
+
+def _asymptotic_slope(q: np.ndarray, r2: np.ndarray) -> float:
+    """sqrt(a) of the parabola a q² + b q + c through three (q, rms²) points: the rms's slope far
+    from the minimum (px/rad), and an upper bound of it everywhere."""
+    a = np.polyfit(q - q[1], r2, 2)[0]
+    return float(np.sqrt(max(a, 0.0)))
 
 
 def _expand_or_fail(

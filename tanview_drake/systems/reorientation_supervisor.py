@@ -75,21 +75,26 @@ class SupervisorParams:
     # degree of joint 4 (the default object, 3 m), 5 deg moves the rms by ~8 px, far above the
     # tracker's 0.05 px, so the secant through probes 0 and 1 already predicts the minimum; a
     # bracket then grows by at most `step8_growth` times its last step and `step8_range`, up to
-    # joint 4's limits (with limit_margin).
+    # joint 4's limits (with limit_margin). 3 rather than 2: on synthetic residuals with minima
+    # 5-60 deg away it saves a probe more often than it overshoots (tests/test_step8_search.py).
     step8_first_step: float = np.deg2rad(5.0)
-    step8_growth: float = 2.0
+    step8_growth: float = 3.0
     # Between probes the arm moves this many times faster than `step8_speed` (the old coarse
     # sweep's 60 deg/s, which the tracker follows): it is still when the residual is measured.
     step8_fast_factor: float = 3.0
-    # Each probe waits this long after its move ends, then averages the rms over this many frames.
-    # The arm's joint servo (kp = 400 1/s^2, critically damped: a double pole at 50 ms) is within
-    # 0.01 deg of a quintic blend's end 0.15 s after it, and the tracker reports a frame late (33
-    # ms): 0.2 s. Three frames average the rms over image noise.
-    step8_hold: float = 0.2
+    # Each probe is measured once the arm is still: no tracked light moved more than
+    # `step8_still_px` between two frames. At ~1.7 px per degree of joint 4 that is the arm turning
+    # under 0.4 deg/s, i.e. (critically damped at 20 rad/s) within ~0.02 deg of rest; under image
+    # noise the lights jitter more than that and the probe waits the whole hold. Measured on the
+    # default run (rendered, kp = 400): after a 60 deg/s blend ends the arm is
+    # 1.3 deg behind its command, 0.23 deg 0.2 s later and 0.0004 deg 0.3 s later, so
+    # `step8_hold` = 0.3 s, after which the rms is averaged over `step8_probe_frames` frames.
+    step8_still_px: float = 0.02
+    step8_hold: float = 0.3
     step8_probe_frames: int = 3
-    # Stop when the parabola on rms² promises less than this over the best probe: a tenth of the
-    # tracked centroids' own error (0.05 px RMS), too little to measure.
-    step8_rms_tolerance: float = 0.01
+    # Stop, inside a bracket, when the step to the parabola's vertex would move the rms by less
+    # than this: the tracked centroids' own error (0.05 px RMS), too little to measure.
+    step8_rms_tolerance: float = 0.05
     # A parabola's interpolation converges superlinearly; 12 probes are a stuck search.
     step8_max_probes: int = 12
     # Where t0's lights were lost at a probe, the search closes in to this far from it: a light is
@@ -97,10 +102,10 @@ class SupervisorParams:
     step8_barrier_gap: float = np.deg2rad(1.0)
 
     def step8_time_bound(self) -> float:
-        """Simulated time Step 8 may take: every probe (and the final move) one longest move,
-        its hold and its frames."""
+        """Simulated time Step 8 may take: every probe (and the final move) one longest move and
+        its hold."""
         move = motion.blend_duration(0.0, self.step8_range, self.step8_fast_factor * self.step8_speed)
-        return (self.step8_max_probes + 1) * (move + self.step8_hold + self.step8_probe_frames * self.period)
+        return (self.step8_max_probes + 1) * (move + self.step8_hold + 2 * self.period)
 
 
 @dataclass
@@ -124,6 +129,8 @@ class SupervisorState:
     nan_count: int = 0
     samples: tuple = ()  # Step 8: the finished probes, (q4 command, rms px)
     probe_rms: tuple = ()  # Step 8: the current probe's rms, one per frame (NaN: t0's lights not held)
+    probe_uv: np.ndarray | None = None  # Step 8: the lights in the probe's previous frame
+    step8_lights: tuple = ()  # Step 8: the lights it compares (tracked at t0 and where it starts)
     step8: dict = field(default_factory=dict)
     reason: str = ""
 
@@ -419,32 +426,50 @@ class ReorientationSupervisor(LeafSystem):
         to an image rotation and translation: a search over still joint-4 probes for the minimum
         of the Procrustes residual (core/restore_view.py), the first probe where the servo
         converged."""
-        s.samples, s.probe_rms = (), ()
+        s.samples, s.probe_rms, s.probe_uv, s.step8_lights = (), (), None, ()
         s.tag = "probe"
         q4 = float(s.move.q_to[3])
         s.step8 = {"q4_lo": q4, "q4_hi": q4, "probes": 0}
         self._enter(s, Phase.RESTORE_VIEW, t)
 
-    @staticmethod
-    def _holds_t0_lights(valid: np.ndarray, s: SupervisorState) -> bool:
-        """Step 8 compares with t0's view over one set of lights: those tracked at t0, all now."""
-        return bool(valid[np.all(np.isfinite(s.uv0), axis=1)].all())
+    def _step8_lights(self, valid: np.ndarray, s: SupervisorState) -> np.ndarray | None:
+        """The lights Step 8 compares with t0's view, one set for the whole search (rms over other
+        sets would not compare): those tracked at t0 and where the search starts. None when
+        fewer than `min_lights`."""
+        if not s.step8_lights:
+            both = np.all(np.isfinite(s.uv0), axis=1) & valid
+            if both.sum() < self.p.min_lights:
+                return None
+            s.step8_lights = tuple(bool(b) for b in both)
+        return np.array(s.step8_lights)
 
     def _probe_rms(self, context: Context, s: SupervisorState, t: float) -> float | None:
-        """The current probe's rms once the arm has been still `step8_hold` and enough frames are
-        in (+inf when t0's lights were never all tracked there); None while still measuring."""
-        if not s.move.done(t) or t - (s.move.t0 + s.move.duration) < self.p.step8_hold - 1e-9:
+        """The current probe's rms once the arm is still (the lights stopped moving), or after
+        `step8_hold` the mean over the last frames (+inf when t0's lights were never all tracked
+        there); None while the arm moves or settles."""
+        if not s.move.done(t):
+            s.probe_rms, s.probe_uv = (), None
             return None
         uv, valid = self._tracked(context)
         rms = np.nan
-        if s.uv0 is not None and self._holds_t0_lights(valid, s):  # then >= min_lights in common
-            rms = affine.image_procrustes(uv, s.uv0)[2]
-        s.probe_rms = s.probe_rms + (float(rms),)
-        if len(s.probe_rms) < self.p.step8_probe_frames:
+        lights = self._step8_lights(valid, s)
+        if lights is not None and valid[lights].all():
+            rms = affine.image_procrustes(uv, s.uv0, lights)[2]
+        moved = np.inf
+        if s.probe_uv is not None:
+            d = np.abs(uv - s.probe_uv)
+            d = d[np.all(np.isfinite(d), axis=1)]
+            moved = float(d.max()) if d.size else np.inf
+        s.probe_rms, s.probe_uv = s.probe_rms + (float(rms),), uv
+        last = np.array(s.probe_rms[-self.p.step8_probe_frames :])
+        if moved <= self.p.step8_still_px and np.all(np.isfinite(last[-2:])):
+            value = float(np.mean(last[-2:]))
+        elif t - (s.move.t0 + s.move.duration) >= self.p.step8_hold - 1e-9:
+            value = float(np.mean(last[np.isfinite(last)])) if np.isfinite(last).any() else float("inf")
+        else:
             return None
-        got = np.array(s.probe_rms)
-        s.probe_rms = ()
-        return float(np.mean(got[np.isfinite(got)])) if np.isfinite(got).any() else float("inf")
+        s.probe_rms, s.probe_uv = (), None
+        return value
 
     def _phase_restore_view(self, context: Context, s: SupervisorState, t: float) -> None:
         rms = self._probe_rms(context, s, t)
@@ -455,8 +480,9 @@ class ReorientationSupervisor(LeafSystem):
             # Step 8's result: the restored view against the initial one, up to a rotation and a
             # translation in the image.
             uv, valid = self._tracked(context)
-            if s.uv0 is not None and self._holds_t0_lights(valid, s):
-                angle, _, _ = affine.image_procrustes(s.uv0, uv)
+            lights = np.array(s.step8_lights)
+            if valid[lights].all():
+                angle, _, _ = affine.image_procrustes(s.uv0, uv, lights)
                 s.step8.update(final_rms_px=float(rms), final_image_rotation_deg=float(np.degrees(angle)))
             s.step8["q4_restored"] = q4
             self._enter(s, Phase.DONE, t)

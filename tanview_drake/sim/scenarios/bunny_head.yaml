@@ -1,0 +1,16 @@
+# The Stanford bunny (bunny.yaml: needs pip install 'tanview_drake[objects]'), p on its head: the
+# smooth contour point whose tangent is nearest -25 deg (bunny.yaml's back is +35 deg; at the head's
+# top in front of the ear the ear's rim is too close for a smooth conic). Joint 4 restores the view
+# far from where the servo converges. Mount, colour and lights as bunny.yaml.
+end_effector:
+  object_rgba: [0.38, 0.19, 0.06, 1.0]
+  object:
+    kind: mesh
+    mesh: pybullet_data://bunny.obj
+    scale: 0.1
+    xyz: [0.02650, 0.00017, 0.10709]
+    rpy_deg: [99.145, -0.821, 89.868]
+contour_point:
+  mode: tangent_angle
+  tangent_angle_deg: -25.0
+  conic_half_arc_px: 25.0
