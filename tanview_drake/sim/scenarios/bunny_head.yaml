@@ -1,7 +1,8 @@
-# The Stanford bunny (bunny.yaml: needs pip install 'tanview_drake[objects]'), p on its head: the
-# smooth contour point whose tangent is nearest -25 deg (bunny.yaml's back is +35 deg; at the head's
-# top in front of the ear the ear's rim is too close for a smooth conic). Joint 4 restores the view
-# far from where the servo converges. Mount, colour and lights as bunny.yaml.
+# The Stanford bunny (bunny.yaml: needs pip install 'tanview_drake[objects]'): the smooth contour
+# point whose tangent is nearest -25 deg (bunny.yaml's back is +35 deg). Step 3 takes it on the
+# upper rim of the ear, near (249, 158) px: a thin, strongly curved part whose shading puts Step 3's
+# tangent over a degree off. Step 8 restores the view at joint 4 = +6.6 deg (the old sweep reported
+# "no Procrustes minimum inside the joint-4 range" here). Mount, colour and lights as bunny.yaml.
 end_effector:
   object_rgba: [0.38, 0.19, 0.06, 1.0]
   object:

@@ -1,6 +1,6 @@
 # The project's doll (doll.yaml), p on the side of its head: the smooth contour point whose
-# tangent is nearest -30 deg (the head top's is +35 deg). Joint 4 then ends about 40 deg from its
-# value at convergence, where a fixed +/-40 deg Step-8 sweep used to find no minimum.
+# tangent is nearest -30 deg (the head top's is +35 deg). Step 8 restores the view at joint 4 =
+# +7.9 deg (the old sweep reported "no Procrustes minimum inside the joint-4 range" here).
 end_effector:
   object:
     kind: doll
