@@ -1,5 +1,7 @@
 # The pybullet duck (duck.yaml: needs pip install 'tanview_drake[objects]'), p on the front of its
-# head, between the top and the beak (tangent about -30 deg). Mount and lights as duck.yaml.
+# head, between the top and the beak (tangent about -15 deg), over a 25 px conic arc: the default
+# 45 px reach the beak, where Step 3 finds the contour not smooth. Converges, but 1.1 deg from the
+# true tangent plane (Step 3's tangent on the shaded head). Mount and lights as duck.yaml.
 end_effector:
   object:
     kind: mesh
@@ -15,4 +17,5 @@ end_effector:
     - [0.08, 0.20, 0.125]
 contour_point:
   mode: image_point
-  point_px: [262.0, 212.0]
+  point_px: [284.0, 206.0]
+  conic_half_arc_px: 25.0
