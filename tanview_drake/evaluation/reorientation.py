@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..sim.faults_camera import camera_at
 from ..sim.scenario import Scenario
 from ..sim.station import camera_model
 from ..vision import contour_point
@@ -23,7 +24,8 @@ def evaluate_run(s: Scenario, result: dict, camera: KinematicCamera | None = Non
     `p_object_m` (the true rim point picked by Step 3's pixel, or the head apex), the final and
     initial `tangent_plane_error_deg`, `rim_angle_deg`, and, from the kept images,
     `rod_angle_deg` (|angle| at the end) and `rod_angle_initial_deg`. `camera`: the run's camera
-    model (default: its diagram's, else the scenario's)."""
+    model at the start (default: its diagram's, else the scenario's). The final figures are taken
+    in the camera as it is at the end of the run: moved by a camera bump, zoomed (issue 14)."""
     if camera is None:
         d = result.get("_diagram")
         camera = d.camera if d is not None else camera_model(s)
@@ -35,8 +37,9 @@ def evaluate_run(s: Scenario, result: dict, camera: KinematicCamera | None = Non
     else:
         sp = ground_truth.head_apex(s)
     result["p_object_m"] = sp.p_O.tolist()
-    result["tangent_plane_error_deg"] = ground_truth.tangent_plane_error_deg(s, camera, q_final, sp)
-    result["rim_angle_deg"] = ground_truth.rim_angle_deg(s, camera, q_final, sp)
+    final_camera = camera_at(s, camera, result.get("sim_time_s", 0.0))
+    result["tangent_plane_error_deg"] = ground_truth.tangent_plane_error_deg(s, final_camera, q_final, sp)
+    result["rim_angle_deg"] = ground_truth.rim_angle_deg(s, final_camera, q_final, sp)
     result["initial_tangent_plane_error_deg"] = ground_truth.tangent_plane_error_deg(s, camera, q0, sp)
     rod = tuple(s.end_effector.rod_rgba[:3])
     result["rod_angle_deg"] = float("nan")

@@ -32,6 +32,7 @@ MAX_IMAGE_SIDE = 8192
 _LIMITS = ", ".join(f"q{i + 1} [{lo:g}, {hi:g}]" for i, (lo, hi) in enumerate(puma.LIMITS_DEG))
 CONTOUR_POINT_MODES = ("head_top", "uppermost", "image_point", "tangent_angle", "image_line")
 RESIDUALS = ("signed", "paper")
+AT_JOINT_LIMIT = ("other_solution", "fail")
 
 
 class ScenarioError(ValueError):
@@ -476,6 +477,18 @@ class ControllerParams:
         "",
         COUNT,
     )
+    at_joint_limit: str = param(
+        "other_solution",
+        """What Steps 4-7 do when the zero of C they head for lies past
+        joint 5's limit (the controller keeps pushing a joint held at its limit, issue 14 fault 5).
+        other_solution: turn joint 6 half a turn (it lies near the optical ray, paper §5), which
+        turns the image of T_p(S) by 180 deg, and servo again from there towards the zero set's
+        other solution (Figure 3). fail: end failed, "goal beyond joint 5's limit". Commands never
+        pass a limit either way.""",
+        "",
+        None,
+        choices=AT_JOINT_LIMIT,
+    )
 
 
 @dataclass
@@ -527,9 +540,91 @@ class StrategyParams:
 
 
 @dataclass
+class ZoomFault:
+    """Fault 1 (issue 14): the camcorder's zoom changes its focal length during the run (the
+    paper's camera had a zoom). The controller is not told: the affine frame and Theorem 1's
+    C functions are measured in whatever image arrives, and the Broyden Jacobian adapts. The
+    station renders it by resampling about the principal point (`sim/faults_camera.py`)."""
+
+    t: float = param(
+        0.0,
+        """Simulated time at which the zoom starts, from the start of the
+        run (the default scenario servos from about 5 s to 20 s).""",
+        "s",
+        NON_NEGATIVE,
+    )
+    factor: float = param(
+        1.0,
+        """Focal length after the zoom over the focal length before it:
+        1 is no zoom (no fault), 1.3 zooms in by 30 %, 0.7 out by 30 %. A zoom in is rendered at
+        ceil(factor) times the resolution so that the magnified frames keep their detail.""",
+        "",
+        Range(0.5, 2.0),
+        also="width and height x ceil(factor) <= 8192 when factor > 1",
+    )
+    duration_s: float = param(
+        1.0,
+        """Time the zoom takes, from the old focal length to the new one
+        (a smooth blend; a camcorder's zoom motor takes about a second for 30 %); 0 is a jump
+        between two frames.""",
+        "s",
+        NON_NEGATIVE,
+    )
+
+
+@dataclass
+class CameraBumpFault:
+    """Fault 2 (issue 14): the camera is knocked during the run: it turns about its optical ray
+    and/or moves, between two frames, and stays there. The affine frame (attached to the lights)
+    stays valid; the goal becomes T_p(S) projecting to a row of the moved camera, and the ground
+    truth is evaluated in the moved camera."""
+
+    t: float = param(
+        0.0,
+        """Simulated time of the bump, from the start of the run. No bump
+        while roll_deg and shift_m are zero.""",
+        "s",
+        NON_NEGATIVE,
+    )
+    roll_deg: float = param(
+        0.0,
+        """Turn of the camera about its own optical ray (positive turns the
+        image clockwise: x right, y down, z along the ray).""",
+        "deg",
+        Range(-45.0, 45.0),
+    )
+    shift_m: list[float] = param(
+        [0.0, 0.0, 0.0],
+        """Move of the camera's optical centre in its own frame before
+        the bump (x along the image rows, y down the columns, z along the ray).""",
+        "m",
+        Range(-0.5, 0.5),
+        lengths=(3,),
+    )
+
+
+@dataclass
+class Faults:
+    """Faults during a run (issue 14), each at a time of its own; none by default. The control
+    path is never told of them: the run must cope with what the camera shows."""
+
+    zoom: ZoomFault = field(default_factory=ZoomFault)
+    camera_bump: CameraBumpFault = field(default_factory=CameraBumpFault)
+
+    def zooms(self) -> bool:
+        """True when the focal length changes during the run."""
+        return self.zoom.factor != 1.0
+
+    def bumps(self) -> bool:
+        """True when the camera is moved during the run."""
+        return self.camera_bump.roll_deg != 0.0 or any(x != 0.0 for x in self.camera_bump.shift_m)
+
+
+@dataclass
 class Scenario:
     """One run's whole set-up: the arm's poses, the camera, the object and its lights, Step 3's
-    contour point, the controller, the strategy, the camera noise and the simulation."""
+    contour point, the controller, the strategy, the camera noise, the simulation and the faults
+    during the run."""
 
     seed: int = param(
         0,
@@ -595,6 +690,7 @@ class Scenario:
         "1/s",
         POSITIVE,
     )
+    faults: Faults = field(default_factory=Faults)
 
     def initial_q(self) -> np.ndarray:
         """The start pose (rad): `initial_joints_deg`, or the nominal pose when it is empty."""
@@ -709,6 +805,12 @@ def validate(s: Scenario) -> Scenario:
                 f"contour_point.point_px ({x:g}, {y:g}) is outside the {c.width}x{c.height} image "
                 f"(0 <= x <= {c.width - 1}, 0 <= y <= {c.height - 1})"
             )
+    z = s.faults.zoom
+    if z.factor > 1.0 and max(c.width, c.height) * math.ceil(z.factor) > MAX_IMAGE_SIDE:
+        raise ScenarioError(
+            f"faults.zoom.factor {z.factor:g}: a zoom in renders at {math.ceil(z.factor)}x the "
+            f"{c.width}x{c.height} image, more than {MAX_IMAGE_SIDE} px a side"
+        )
     _check_object(s.end_effector.object)
     return s
 

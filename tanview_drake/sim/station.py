@@ -40,15 +40,15 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from ..core import puma
-from . import meshes, objects
+from . import faults_camera, meshes, objects
 from .scenario import Scenario
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from pydrake.geometry import Meshcat, Shape
+    from pydrake.geometry import Meshcat, SceneGraph, Shape
     from pydrake.multibody.tree import ModelInstanceIndex, RigidBody
-    from pydrake.systems.framework import Context, Diagram
+    from pydrake.systems.framework import Context, Diagram, OutputPort
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 RENDERER = "vtk"
@@ -195,6 +195,68 @@ def camera_model(s: Scenario) -> CameraModel:
     )
 
 
+def _add_sensor(
+    builder: DiagramBuilder, scene_graph: SceneGraph, s: Scenario, X_WC: RigidTransform, scale: int, name: str
+) -> RgbdSensor:
+    """One RgbdSensor at X_WC with the scenario's field of view, at `scale` x its resolution."""
+    c = s.camera
+    core = RenderCameraCore(
+        RENDERER,
+        CameraInfo(scale * c.width, scale * c.height, np.deg2rad(c.fov_y_deg)),
+        ClippingRange(c.near_m, c.far_m),
+        RigidTransform(),
+    )
+    sensor = builder.AddSystem(
+        RgbdSensor(
+            scene_graph.world_frame_id(),
+            X_WC,
+            ColorRenderCamera(core, False),
+            DepthRenderCamera(core, DepthRange(c.near_m + 0.01, c.far_m - 0.01)),
+        )
+    )
+    sensor.set_name(name)
+    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    return sensor
+
+
+def _add_cameras(builder: DiagramBuilder, scene_graph: SceneGraph, s: Scenario, cam: CameraModel) -> OutputPort:
+    """The camera, and the faults of the camera during the run (sim/faults_camera.py): a second
+    sensor at the knocked pose switched in at the bump, a sensor at a finer resolution for a zoom
+    in, the zoom lens. Returns the port of the image the camera delivers."""
+    f = s.faults
+    sensor = _add_sensor(builder, scene_graph, s, cam.X_WC, 1, "camera")
+    if not (f.zooms() or f.bumps()):
+        return sensor.color_image_output_port()
+    poses = [("camera", cam.X_WC)]
+    if f.bumps():
+        poses.append(("camera_bumped", cam.X_WC.multiply(faults_camera.bump_transform(f.camera_bump))))
+    k = faults_camera.fine_scale(f.zoom)
+    images = {}
+    for scale in sorted({1, k}):
+        ports = []
+        for name, X_WC in poses:
+            if scale == 1 and name == "camera":
+                one = sensor
+            else:
+                one = _add_sensor(builder, scene_graph, s, X_WC, scale, name if scale == 1 else f"{name}_x{scale}")
+            ports.append(one.color_image_output_port())
+        if len(ports) > 1:
+            switch = builder.AddSystem(faults_camera.CameraSwitch([f.camera_bump.t]))
+            switch.set_name("camera_bump" if scale == 1 else f"camera_bump_x{scale}")
+            for i, port in enumerate(ports):
+                builder.Connect(port, switch.GetInputPort(f"color_image_{i}"))
+            ports = [switch.GetOutputPort("color_image")]
+        images[scale] = ports[0]
+    if not f.zooms():
+        return images[1]
+    lens = builder.AddSystem(faults_camera.ZoomLens(f.zoom, cam.width, cam.height, cam.cx, cam.cy, fine=k))
+    lens.set_name("zoom_lens")
+    builder.Connect(images[1], lens.GetInputPort("color_image"))
+    if k > 1:
+        builder.Connect(images[k], lens.GetInputPort("color_image_fine"))
+    return lens.GetOutputPort("color_image")
+
+
 def _control_plant(s: Scenario) -> MultibodyPlant:
     plant = MultibodyPlant(0.0)
     inst = add_puma(plant)
@@ -222,22 +284,7 @@ def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, 
         ),
     )
     cam = camera_model(s)
-    core = RenderCameraCore(
-        RENDERER,
-        CameraInfo(cam.width, cam.height, np.deg2rad(s.camera.fov_y_deg)),
-        ClippingRange(s.camera.near_m, s.camera.far_m),
-        RigidTransform(),
-    )
-    sensor = builder.AddSystem(
-        RgbdSensor(
-            scene_graph.world_frame_id(),
-            cam.X_WC,
-            ColorRenderCamera(core, False),
-            DepthRenderCamera(core, DepthRange(s.camera.near_m + 0.01, s.camera.far_m - 0.01)),
-        )
-    )
-    sensor.set_name("camera")
-    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    image_port = _add_cameras(builder, scene_graph, s, cam)
 
     n = plant.num_positions()
     ctrl = builder.AddSystem(
@@ -250,7 +297,7 @@ def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, 
     builder.Connect(ctrl.get_output_port_control(), plant.get_actuation_input_port())
 
     builder.ExportInput(ctrl.get_input_port_desired_state(), "joint_desired_state")
-    builder.ExportOutput(sensor.color_image_output_port(), "color_image")
+    builder.ExportOutput(image_port, "color_image")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
