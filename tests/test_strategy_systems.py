@@ -127,10 +127,10 @@ def test_c_evaluator_invalid_inputs_give_nan_not_zero():
 
 
 # --- AdaptiveController ---------------------------------------------------------------------
-def test_controller_sees_only_the_control_vector_and_enable():
+def test_controller_sees_only_the_control_vector_enable_and_its_own_joint_limits():
     ctrl = AdaptiveController()
     names = sorted(ctrl.get_input_port(i).get_name() for i in range(ctrl.num_input_ports()))
-    assert names == ["control_vector", "enable"]
+    assert names == ["control_vector", "enable", "offset_limits"]
 
 
 def test_controller_converges_on_a_plant_it_does_not_know():
@@ -317,8 +317,16 @@ def test_supervisor_step3_fails_with_the_measurers_reason():
     assert "no object silhouette" in sup.state(ctx).reason
 
 
+def _until_servo_ends(sup, sim, ctx, seconds=10.0):
+    """A failing servo first returns to its best pose (issue 14): step until it has left SERVO."""
+    for _ in range(int(30 * seconds)):
+        if _phase(sup, ctx) is not Phase.SERVO:
+            return
+        _step(sim)
+
+
 def test_servo_fails_when_the_controller_keeps_commanding_past_a_joint_limit():
-    sup, sim, ctx = _supervisor()
+    sup, sim, ctx = _supervisor(at_joint_limit="fail")
     _to_servo(sup, sim, ctx)
     past = puma.LIMITS_RAD[4, 1] - Q_HOME[4] + 0.2  # joint 5 beyond its upper limit
     hits = sup.p.max_limit_updates
@@ -328,7 +336,8 @@ def test_servo_fails_when_the_controller_keeps_commanding_past_a_joint_limit():
         # The command is clipped inside the limit, not sent past it.
         assert sup.GetOutputPort("servo_record").Eval(ctx)[4] <= puma.LIMITS_RAD[4, 1]
     _control_update(sup, sim, ctx, hits, [0.1, 0.1], [past, 0.0])
-    assert _phase(sup, ctx) is Phase.FAILED and "joint limit" in sup.state(ctx).reason
+    _until_servo_ends(sup, sim, ctx)
+    assert _phase(sup, ctx) is Phase.FAILED and "goal beyond joint 5's limit" in sup.state(ctx).reason
 
 
 def test_servo_limit_counter_restarts_when_a_command_is_inside_the_limits():
@@ -360,6 +369,7 @@ def test_servo_fails_when_the_update_budget_is_used_up():
         _control_update(sup, sim, ctx, n, [0.1, -0.1])
         assert _phase(sup, ctx) is Phase.SERVO
     _control_update(sup, sim, ctx, 4, [0.1, -0.1])
+    _until_servo_ends(sup, sim, ctx)
     assert _phase(sup, ctx) is Phase.FAILED and "within 4 control updates" in sup.state(ctx).reason
 
 

@@ -112,6 +112,12 @@ class BroydenState:
     probe_step: float = float(np.deg2rad(PROBE_STEP_DEG))  # the current round's probe move
     probe_J: np.ndarray = field(default_factory=lambda: _nan(2, 2))
     best_probe_J: np.ndarray | None = None
+    # The box the commands must stay in (offsets, rad; None: unbounded): the joints' own limits
+    # seen from the servo start. A command that would leave it is cut at its face, and `pressed`
+    # says which joints were cut (1.0) on the last update.
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    pressed: np.ndarray = field(default_factory=lambda: np.zeros(2))
     n_calls: int = 0
     n_updates: int = 0
     n_rejected: int = 0
@@ -168,15 +174,39 @@ class BroydenState:
         }
 
 
-_ARRAY_FIELDS = ("J", "q", "last_step", "servo_step", "y_last", "y_ref", "q_ref", "probe_J", "best_probe_J")
+_ARRAY_FIELDS = (
+    "J",
+    "q",
+    "last_step",
+    "servo_step",
+    "y_last",
+    "y_ref",
+    "q_ref",
+    "probe_J",
+    "best_probe_J",
+    "lower",
+    "upper",
+    "pressed",
+)
 _replace = dataclasses.replace
 
 
-def broyden_step(state: BroydenState, y: np.ndarray, params: BroydenParams) -> tuple[BroydenState, np.ndarray]:
+def broyden_step(
+    state: BroydenState,
+    y: np.ndarray,
+    params: BroydenParams,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[BroydenState, np.ndarray]:
     """One control period (Step 6): take y (2,) measured at the current command ``state.q``,
-    return the new state and the next joint-offset command q (2,). `state` is not changed."""
+    return the new state and the next joint-offset command q (2,). `state` is not changed.
+    `bounds` (lower, upper offsets, rad): the command never leaves that box (the joint limits,
+    issue 14 fault 5); a probe that would leave it probes the other way, a Newton step is cut at
+    the box's face and the new state's `pressed` flags the joints that were cut."""
     y = np.asarray(y, dtype=float).reshape(2)
-    s = _replace(state, n_calls=state.n_calls + 1, y_last=y)
+    s = _replace(state, n_calls=state.n_calls + 1, y_last=y, pressed=np.zeros(2))
+    if bounds is not None:
+        lo, hi = (np.asarray(b, dtype=float).reshape(2) for b in bounds)
+        s = _replace(s, lower=np.where(np.isfinite(lo), lo, -np.inf), upper=np.where(np.isfinite(hi), hi, np.inf))
     if not np.all(np.isfinite(y)):
         # No measurement here (lights merged or hidden, Eq. 3 undefined): no update. Lights
         # that merge in the image part again a few degrees on, so first keep going the way
@@ -194,9 +224,23 @@ def broyden_step(state: BroydenState, y: np.ndarray, params: BroydenParams) -> t
 
 
 def _command(s: BroydenState, dq: np.ndarray) -> tuple[BroydenState, np.ndarray]:
-    dq = np.array(dq, dtype=float)
-    s = _replace(s, last_step=dq, q=s.q + dq)
+    want = s.q + np.array(dq, dtype=float)
+    q = want
+    if s.lower is not None:
+        q = np.clip(want, s.lower, s.upper)
+    # The step actually commanded: the next secant update must pair y's change with it.
+    s = _replace(s, last_step=q - s.q, q=q, pressed=(q != want).astype(float))
     return s, s.q.copy()
+
+
+def _probe_move(s: BroydenState, joint: int, size: float) -> np.ndarray:
+    """A probe of `size` on `joint`, reversed when it would leave the bounds (the finite
+    difference needs a move, not one cut to nothing at a limit)."""
+    step = np.zeros(2)
+    step[joint] = size
+    if s.upper is not None and s.q[joint] + size > s.upper[joint]:
+        step[joint] = -size
+    return step
 
 
 def _probe(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenState, np.ndarray]:
@@ -208,9 +252,7 @@ def _probe(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenSta
         probe_joint += 1
     s = _replace(s, probe_J=probe_J, probe_joint=probe_joint, y_ref=y, q_ref=s.q)
     if probe_joint < 2:
-        step = np.zeros(2)
-        step[probe_joint] = s.probe_step
-        return _command(s, step)
+        return _command(s, _probe_move(s, probe_joint, s.probe_step))
 
     Jp = s.probe_J
     c = _cond(Jp)
@@ -223,7 +265,7 @@ def _probe(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenSta
             # A tiny probe can drown in noise or sit on a flat spot: probe again, larger.
             probe_step = min(2.0 * s.probe_step, p.max_step)
             s = _replace(s, probe_step=probe_step, probe_joint=0, probe_J=_nan(2, 2))
-            return _command(s, np.array([probe_step, 0.0]))
+            return _command(s, _probe_move(s, 0, probe_step))
         Jp = s.best_probe_J
         s = _replace(
             s,

@@ -139,6 +139,7 @@ SUMMARY_KEYS = (
     "tangent_fit",
     "step8",
     "q0_deg",
+    "best_servo",
     "p_object_m",
     "history",
 )

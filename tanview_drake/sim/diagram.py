@@ -75,6 +75,7 @@ def supervisor_params(
         tolerance=c.tolerance,
         consecutive=c.consecutive,
         max_updates=c.max_updates,
+        at_joint_limit=c.at_joint_limit,
         move_fraction=st.move_fraction,
         sweep_amplitude=np.deg2rad(st.sweep_amplitude_deg),
         sweep_duration=st.sweep_duration_s,
@@ -205,6 +206,8 @@ def build_reorientation_diagram(
     builder.Connect(supervisor.GetOutputPort("servo_enable"), controller.GetInputPort("enable"))
     builder.Connect(controller.GetOutputPort("joint_offsets"), supervisor.GetInputPort("joint_offsets"))
     builder.Connect(controller.GetOutputPort("controller_updates"), supervisor.GetInputPort("controller_updates"))
+    builder.Connect(controller.GetOutputPort("at_limit"), supervisor.GetInputPort("at_limit"))
+    builder.Connect(supervisor.GetOutputPort("offset_limits"), controller.GetInputPort("offset_limits"))
     builder.Connect(image, measurer.GetInputPort("color_image"))
     builder.Connect(measurer.GetOutputPort("contour_measurement"), supervisor.GetInputPort("contour_measurement"))
 
@@ -368,6 +371,11 @@ def time_budget(d: ReorientationDiagram) -> float:
         + motion.blend_time(4 * p.step8_range, p.step8_speed)
         + 8
     )
+    # Steps 4-7's own moves: the return to the best pose, and the half turn of joint 6 to the other
+    # solution followed by a second servo run (issue 14 fault 5).
+    t += motion.blend_time(np.pi, p.servo_move_speed) + p.settle + p.control_period
+    if p.at_joint_limit == "other_solution":
+        t += motion.blend_time(np.pi, p.servo_move_speed) + p.settle + p.control_period
     for script in (d.before, d.after):
         if script is not None:
             t += script.duration_bound(d.q0 if script is d.before else p.q_home)
@@ -386,6 +394,14 @@ def servo_history(records: np.ndarray) -> list[tuple[float, float, float, float,
         last = rec["update"]
         rows.append((float(rec["t"]), float(rec["y1"]), float(rec["y2"]), float(rec["q5"]), float(rec["q6"])))
     return rows
+
+
+def best_servo(sup: object) -> dict | None:
+    """Steps 4-7's best pose: the lowest |y| measured and the joints it was measured at (deg)."""
+    if not sup.best:
+        return None
+    err, q, t = sup.best
+    return {"error": float(err), "joints_deg": np.degrees(np.asarray(q, float)).tolist(), "t_s": float(t)}
 
 
 def run_reorientation(
@@ -470,6 +486,7 @@ def run_reorientation(
         "step8": dict(sup.step8),
         "history": history,
         "q0_deg": np.degrees(q0).tolist(),
+        "best_servo": best_servo(sup),
     }
     C = logs["c_functions"][1]
     S = logs["signed_residuals"][1]

@@ -5,6 +5,7 @@ ground truth."""
 
 from __future__ import annotations
 
+import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
 
@@ -12,9 +13,13 @@ from ..core.broyden import BroydenParams, BroydenState, broyden_step
 
 
 class AdaptiveController(LeafSystem):
-    """Inputs: `control_vector` (2), `enable` (1).
+    """Inputs: `control_vector` (2), `enable` (1), `offset_limits` (4, rad: lower 5, lower 6,
+    upper 5, upper 6, the joint limits as offsets from the servo start; optional, NaN or
+    unconnected: unbounded).
     Outputs: `joint_offsets` (2, rad, for joints 5 and 6), `controller_updates` (1: control updates
-    made in this servo run), `jacobian` (4, row-major), `condition_number` (1), `step` (2, rad).
+    made in this servo run), `jacobian` (4, row-major), `condition_number` (1), `step` (2, rad),
+    `at_limit` (2: 1 where the last update's command was cut at a limit). The controller knows
+    its own joints' limits, nothing of the camera: it never commands past them (issue 14 fault 5).
 
     State: the Broyden estimate, a frozen `BroydenState` in abstract state, which each update
     replaces by the one `broyden_step` returns; the update count and the last `enable` in
@@ -36,6 +41,7 @@ class AdaptiveController(LeafSystem):
         )
         self._y = self.DeclareVectorInputPort("control_vector", 2)
         self._enable = self.DeclareVectorInputPort("enable", 1)
+        self._limits = self.DeclareVectorInputPort("offset_limits", 4)
         self._servo = self.DeclareAbstractState(AbstractValue.Make(BroydenState.initial(self._params)))
         self._count = self.DeclareDiscreteState(1)
         self._was_enabled = self.DeclareDiscreteState(1)
@@ -55,6 +61,9 @@ class AdaptiveController(LeafSystem):
         self.DeclareVectorOutputPort(
             "step", 2, lambda c, o: o.SetFromVector(servo(c).last_step), prerequisites_of_calc=ticket
         )
+        self.DeclareVectorOutputPort(
+            "at_limit", 2, lambda c, o: o.SetFromVector(servo(c).pressed), prerequisites_of_calc=ticket
+        )
 
     @property
     def params(self) -> BroydenParams:
@@ -62,6 +71,12 @@ class AdaptiveController(LeafSystem):
 
     def _get(self, context: Context) -> BroydenState:
         return context.get_abstract_state(self._servo).get_value()
+
+    def _bounds(self, context: Context) -> tuple[np.ndarray, np.ndarray] | None:
+        if not self._limits.HasValue(context):
+            return None
+        v = self._limits.Eval(context)
+        return v[:2], v[2:]
 
     def _update(self, context: Context, state: State) -> None:
         enabled = self._enable.Eval(context)[0] > 0.5
@@ -71,7 +86,7 @@ class AdaptiveController(LeafSystem):
         if enabled and not was_enabled:
             servo, count = BroydenState.initial(self._params), 0.0
         if enabled:
-            servo, _ = broyden_step(servo, self._y.Eval(context), self._params)
+            servo, _ = broyden_step(servo, self._y.Eval(context), self._params, self._bounds(context))
             count += 1.0
         state.get_mutable_abstract_state(self._servo).set_value(servo)
         state.get_mutable_discrete_state(self._count).SetAtIndex(0, count)

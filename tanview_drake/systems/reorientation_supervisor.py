@@ -70,6 +70,13 @@ class SupervisorParams:
     # in a row (5 s at 1 Hz) are lights lost, not a tracker hiccup.
     max_limit_updates: int = 3
     max_undefined_updates: int = 5
+    # Steps 4-7 at a joint limit (issue 14 fault 5): "other_solution" turns joint 6 half a turn and
+    # servos again (the zero set's other solution, Figure 3), "fail" ends failed.
+    at_joint_limit: str = "other_solution"
+    # That half turn, and the return to the best pose when the servo gives up: the tracker's gate
+    # (3 light radii a frame) follows far faster; at 45 deg/s peak a light 150 px from the centre
+    # of the turn moves 4 px a frame.
+    servo_move_speed: float = np.deg2rad(45.0)
     # Step 8: the coarse sweep runs this many times faster than `step8_speed` (it only brackets the
     # minimum), the fine sweeps at this fraction of it (the lag behind the command is smaller).
     step8_fast_factor: float = 3.0
@@ -98,6 +105,15 @@ class SupervisorState:
     ok_count: int = 0
     limit_count: int = 0
     nan_count: int = 0
+    # Steps 4-7's own moves, while the controller is disabled: "flip" (half a turn of joint 6 to
+    # the other solution), "return" (to the best pose, then failed with `pending_reason`).
+    servo_move: str = ""
+    servo_move_t0: float = 0.0
+    pending_reason: str = ""
+    flipped: bool = False
+    restarting: bool = False  # after the flip, until the controller's first update of its new run
+    updates_before: float = 0.0  # control updates of the servo runs before the flip
+    best: tuple = ()  # (|y|, joint command where y was measured (6,), t): the lowest |y| so far
     samples: tuple = ()  # Step 8: (tag, q4 command, rms)
     step8: dict = field(default_factory=dict)
     reason: str = ""
@@ -106,12 +122,14 @@ class SupervisorState:
 class ReorientationSupervisor(LeafSystem):
     """Inputs: `start` (1: Step 1 waits for it), `light_uv` (2n), `light_valid` (n),
     `projection` (8), `projection_valid` (1), `frame_status` (1), `affine_frame` (abstract),
-    `control_vector` (2), `joint_offsets` (2), `controller_updates` (1), `contour_measurement`
+    `control_vector` (2), `joint_offsets` (2), `controller_updates` (1), `at_limit` (2: the
+    controller's last command cut at a limit of joint 5, 6), `contour_measurement`
     (abstract ContourMeasurement), `reference_view` (abstract ReferenceView; read only with
     `use_reference_view`).
     Outputs: `joint_desired_state` (12), `phase` (1, Phase code), `done` (1), `recording` (1),
     `measure_request` (1), `servo_enable` (1), `tangent_plane` (6, TangentPlane),
     `tangent_plane_valid` (1), `servo_record` (6, ServoRecord: the latest control update),
+    `offset_limits` (4: joints 5 and 6's limits as offsets from the servo start, for the controller),
     `tangent_fit` (abstract dict: Step 3's measurement as used)."""
 
     def __init__(self, params: SupervisorParams):
@@ -127,6 +145,7 @@ class ReorientationSupervisor(LeafSystem):
         self._y = self.DeclareVectorInputPort("control_vector", 2)
         self._offsets = self.DeclareVectorInputPort("joint_offsets", 2)
         self._updates = self.DeclareVectorInputPort("controller_updates", 1)
+        self._at_limit = self.DeclareVectorInputPort("at_limit", 2)
         self._affine = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make(AffineFrameValue()))
         self._contour = self.DeclareAbstractInputPort("contour_measurement", AbstractValue.Make(ContourMeasurement()))
         self._reference = self.DeclareAbstractInputPort("reference_view", AbstractValue.Make(ReferenceView()))
@@ -147,7 +166,16 @@ class ReorientationSupervisor(LeafSystem):
         )
         self.DeclareVectorOutputPort("measure_request", 1, flag(self._wants_measurement), prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort(
-            "servo_enable", 1, flag(lambda s: s.phase is Phase.SERVO), prerequisites_of_calc=ticket
+            "servo_enable",
+            1,
+            flag(lambda s: s.phase is Phase.SERVO and not s.servo_move),
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareVectorOutputPort(
+            "offset_limits",
+            4,
+            lambda c, o: o.SetFromVector(self._offset_limits(self.state(c))),
+            prerequisites_of_calc=ticket,
         )
         self.DeclareVectorOutputPort(
             "tangent_plane",
@@ -326,29 +354,50 @@ class ReorientationSupervisor(LeafSystem):
         s.ok_count = s.limit_count = s.nan_count = 0
         self._enter(s, Phase.SERVO, t)
 
+    def _offset_limits(self, s: SupervisorState) -> np.ndarray:
+        """Joints 5 and 6's limits (inside the margin) as offsets from the servo start: the box
+        the controller's commands stay in. NaN (unbounded) before the servo starts."""
+        if s.q_servo0 is None:
+            return np.full(4, np.nan)
+        lo, hi = self._bounds()
+        return np.concatenate([lo[4:6] - s.q_servo0[4:6], hi[4:6] - s.q_servo0[4:6]])
+
     def _phase_servo(self, context: Context, s: SupervisorState, t: float) -> np.ndarray | None:
         # Steps 4–7: the controller closes the loop at its own rate; here its commands become
         # smooth joint targets and convergence is judged on each of its updates.
-        updates = self._updates.Eval(context)[0]
-        if updates == s.seen_updates:
+        if s.servo_move:
+            self._servo_move(s, t)
             return None
-        s.seen_updates = updates
+        updates = self._updates.Eval(context)[0]
+        # After the flip the controller starts a new run (the rising edge of servo_enable) whose
+        # first update counts 1; until then its count is the old run's, which probing alone takes
+        # to 3 before any command can be cut at a limit, so the two cannot be confused.
+        if updates == s.seen_updates or (s.restarting and updates != 1.0):
+            return None
+        s.seen_updates, s.restarting = updates, False
+        total = s.updates_before + updates
         y = self._y.Eval(context)
         err = self.error_norm(y)
+        if np.isfinite(err) and (not s.best or err < s.best[0]):
+            # y was measured at the command of the previous update, which the arm has reached.
+            s.best = (err, tuple(s.move.q_to), t)
         q_new = s.q_servo0.copy()
         q_new[4:6] += self._offsets.Eval(context)
-        q_clip = self._clip(q_new)
+        q_clip = self._clip(q_new)  # the controller keeps inside the limits; this only guards
         row = np.zeros(len(ServoRecord.get_fields()))
         record = ServoRecord(row)
         record.update, record.t, record.y1, record.y2, record.q5, record.q6 = (
-            updates,
+            total,
             t,
             y[0],
             y[1],
             q_clip[4],
             q_clip[5],
         )
-        s.limit_count = s.limit_count + 1 if np.any(q_clip != q_new) else 0
+        pressed = q_clip[4:6] != q_new[4:6]
+        if self._at_limit.HasValue(context):
+            pressed |= self._at_limit.Eval(context) > 0.5
+        s.limit_count = s.limit_count + 1 if pressed.any() else 0
         self._go(s, q_clip, self.p.move_fraction * self.p.control_period, t, "servo")
         s.nan_count = s.nan_count + 1 if not np.isfinite(err) else 0
         s.ok_count = s.ok_count + 1 if err < self.p.tolerance else 0
@@ -356,7 +405,7 @@ class ReorientationSupervisor(LeafSystem):
             self._go(s, s.move.position(t), 0.0, t, "hold")  # converged: stay where it is
             self._start_step8(s, t)
         elif s.limit_count >= self.p.max_limit_updates:
-            self._enter(s, Phase.FAILED, t, "the controller keeps commanding past a joint limit of joints 5/6")
+            self._at_joint_limit(s, t, 4 if pressed[0] else 5)
         elif s.nan_count >= self.p.max_undefined_updates:
             self._enter(
                 s,
@@ -364,11 +413,63 @@ class ReorientationSupervisor(LeafSystem):
                 t,
                 f"the control vector has been undefined for {self.p.max_undefined_updates} updates (lights lost?)",
             )
-        elif updates >= self.p.max_updates:
-            self._enter(
-                s, Phase.FAILED, t, f"not converged within {self.p.max_updates} control updates (|y| = {err:.3g})"
-            )
+        elif total >= self.p.max_updates:
+            self._give_up(s, t, f"not converged within {self.p.max_updates} control updates (|y| = {err:.3g})")
         return row
+
+    def _at_joint_limit(self, s: SupervisorState, t: float, joint: int) -> None:
+        """The controller has held `joint` at its limit for max_limit_updates updates: the zero it
+        heads for lies past the limit. Joint 5: turn joint 6 half a turn, towards the other
+        solution of the zero set (Figure 3), once; otherwise give up."""
+        lo, hi = self._bounds()
+        at = np.degrees(s.move.q_to[joint])
+        lim_lo, lim_hi = np.degrees(self.p.joint_limits[joint])
+        why = (
+            f"goal beyond joint {joint + 1}'s limit: the controller held joint {joint + 1} at {at:.1f} deg "
+            f"(limits [{lim_lo:g}, {lim_hi:g}] deg) for {s.limit_count} updates"
+        )
+        if joint != 4 or self.p.at_joint_limit != "other_solution" or s.flipped:
+            self._give_up(s, t, why + (", also after turning to the other solution" if s.flipped else ""))
+            return
+        q = s.move.q_to.copy()
+        turns = [q[5] + np.pi, q[5] - np.pi]
+        turns = sorted((q6 for q6 in turns if lo[5] <= q6 <= hi[5]), key=abs)
+        if not turns:
+            self._give_up(s, t, why + "; joint 6 cannot turn half a turn to the other solution within its limits")
+            return
+        q[5] = turns[0]
+        self._go(s, q, motion.blend_duration(s.move.position(t), q, self.p.servo_move_speed), t, "flip")
+        s.servo_move, s.servo_move_t0, s.flipped = "flip", t, True
+
+    def _give_up(self, s: SupervisorState, t: float, reason: str) -> None:
+        """Steps 4-7 end failed: back to the best pose reached (lowest |y|), then FAILED with the
+        reason and that pose."""
+        if not s.best:
+            self._enter(s, Phase.FAILED, t, reason)
+            return
+        err, q_best, _ = s.best
+        q_best = np.asarray(q_best, float)
+        s.pending_reason = (
+            f"{reason}; best |y| = {err:.3g} at joints 5, 6 = {np.degrees(q_best[4]):.2f}, "
+            f"{np.degrees(q_best[5]):.2f} deg, where the arm returned"
+        )
+        self._go(s, q_best, motion.blend_duration(s.move.position(t), q_best, self.p.servo_move_speed), t, "return")
+        s.servo_move, s.servo_move_t0 = "return", t
+
+    def _servo_move(self, s: SupervisorState, t: float) -> None:
+        """The flip or the return, with the controller disabled; after it settles (and at least a
+        control period, so that the controller sees servo_enable fall and starts afresh)."""
+        settled = s.move.done(t) and t - (s.move.t0 + s.move.duration) >= self.p.settle
+        if not settled or t - s.servo_move_t0 < self.p.control_period:
+            return
+        if s.servo_move == "return":
+            s.servo_move = ""
+            self._enter(s, Phase.FAILED, t, s.pending_reason)
+            return
+        s.servo_move, s.restarting = "", True
+        s.updates_before += s.seen_updates
+        s.q_servo0 = s.move.q_to.copy()
+        s.ok_count = s.limit_count = s.nan_count = 0
 
     def error_norm(self, y: Sequence[float]) -> float:
         """|y| for the convergence test: |s| (signed), or sqrt|C| (paper) so both are in radians."""
