@@ -111,6 +111,7 @@ class SupervisorState:
     servo_move_t0: float = 0.0
     pending_reason: str = ""
     flipped: bool = False
+    flip_targets: tuple = ()  # joint 6's other half turn, not yet tried
     restarting: bool = False  # after the flip, until the controller's first update of its new run
     updates_before: float = 0.0  # control updates of the servo runs before the flip
     best: tuple = ()  # (|y|, joint command where y was measured (6,), t): the lowest |y| so far
@@ -366,7 +367,7 @@ class ReorientationSupervisor(LeafSystem):
         # Steps 4–7: the controller closes the loop at its own rate; here its commands become
         # smooth joint targets and convergence is judged on each of its updates.
         if s.servo_move:
-            self._servo_move(s, t)
+            self._servo_move(context, s, t)
             return None
         updates = self._updates.Eval(context)[0]
         # After the flip the controller starts a new run (the rising edge of servo_enable) whose
@@ -431,15 +432,22 @@ class ReorientationSupervisor(LeafSystem):
         if joint != 4 or self.p.at_joint_limit != "other_solution" or s.flipped:
             self._give_up(s, t, why + (", also after turning to the other solution" if s.flipped else ""))
             return
-        q = s.move.q_to.copy()
-        turns = [q[5] + np.pi, q[5] - np.pi]
-        turns = sorted((q6 for q6 in turns if lo[5] <= q6 <= hi[5]), key=abs)
+        q6 = s.move.q_to[5]
+        turns = sorted((x for x in (q6 + np.pi, q6 - np.pi) if lo[5] <= x <= hi[5]), key=abs)
         if not turns:
             self._give_up(s, t, why + "; joint 6 cannot turn half a turn to the other solution within its limits")
             return
-        q[5] = turns[0]
+        s.flip_targets, s.flipped = tuple(turns), True
+        s.pending_reason = why
+        self._turn_joint6(s, t)
+
+    def _turn_joint6(self, s: SupervisorState, t: float) -> None:
+        """Half a turn of joint 6, the next way not tried yet (the lights' paths differ: one way
+        may pass them across each other or behind the object)."""
+        q = s.move.q_to.copy()
+        q[5], s.flip_targets = s.flip_targets[0], s.flip_targets[1:]
         self._go(s, q, motion.blend_duration(s.move.position(t), q, self.p.servo_move_speed), t, "flip")
-        s.servo_move, s.servo_move_t0, s.flipped = "flip", t, True
+        s.servo_move, s.servo_move_t0 = "flip", t
 
     def _give_up(self, s: SupervisorState, t: float, reason: str) -> None:
         """Steps 4-7 end failed: back to the best pose reached (lowest |y|), then FAILED with the
@@ -456,10 +464,25 @@ class ReorientationSupervisor(LeafSystem):
         self._go(s, q_best, motion.blend_duration(s.move.position(t), q_best, self.p.servo_move_speed), t, "return")
         s.servo_move, s.servo_move_t0 = "return", t
 
-    def _servo_move(self, s: SupervisorState, t: float) -> None:
+    def _servo_move(self, context: Context, s: SupervisorState, t: float) -> None:
         """The flip or the return, with the controller disabled; after it settles (and at least a
-        control period, so that the controller sees servo_enable fall and starts afresh)."""
+        control period, so that the controller sees servo_enable fall and starts afresh). A flip
+        that loses the lights (fewer than min_lights tracked) turns back and tries the other way;
+        with none left, or still without them at the end, the servo gives up."""
         settled = s.move.done(t) and t - (s.move.t0 + s.move.duration) >= self.p.settle
+        if s.servo_move == "flip":
+            n_valid = int(self._tracked(context)[1].sum())
+            if n_valid < self.p.min_lights and s.flip_targets:
+                self._turn_joint6(s, t)
+                return
+            if settled and n_valid < self.p.min_lights:
+                self._give_up(
+                    s,
+                    t,
+                    f"{s.pending_reason}; turning joint 6 to the other solution lost the lights "
+                    f"({n_valid} of {self.p.n_lights} tracked)",
+                )
+                return
         if not settled or t - s.servo_move_t0 < self.p.control_period:
             return
         if s.servo_move == "return":
