@@ -472,8 +472,9 @@ class ControllerParams:
     consecutive: int = param(2, "Consecutive control updates below tolerance that count as converged.", "", COUNT)
     max_updates: int = param(
         30,
-        """Budget of control updates, probes included; a run not converged
-        within it ends failed.""",
+        """Budget of control updates, probes included, of each servo run (the
+        half turn to the other solution at a joint limit starts a second run); a run not
+        converged within it ends failed, back at its best pose.""",
         "",
         COUNT,
     )

@@ -414,7 +414,9 @@ class ReorientationSupervisor(LeafSystem):
                 t,
                 f"the control vector has been undefined for {self.p.max_undefined_updates} updates (lights lost?)",
             )
-        elif total >= self.p.max_updates:
+        elif updates >= self.p.max_updates:
+            # The budget is per servo run: the run after the flip starts far from its zero, with no
+            # Jacobian, as the first one did.
             self._give_up(s, t, f"not converged within {self.p.max_updates} control updates (|y| = {err:.3g})")
         return row
 
