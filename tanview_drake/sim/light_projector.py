@@ -16,6 +16,7 @@ from pydrake.systems.framework import Context, DiagramBuilder, DiscreteValues, L
 from ..core import ellipsoid
 from ..vision.image_noise import frame_seed
 from . import objects
+from .faults_camera import camera_at
 from .station import PlantState, joint_angles
 
 if TYPE_CHECKING:
@@ -147,7 +148,9 @@ class LightProjector(LeafSystem):
 
     def _update(self, context: Context, state: DiscreteValues) -> None:
         X_WO = self._poses.Eval(context)[self._index]
-        uv, valid = visible_light_projections(self._scenario, self._cam, X_WO, joint_angles(self._q.Eval(context)))
+        # The camera as it is now: a camera fault (sim/faults_camera.py) moves or zooms it mid-run.
+        cam = camera_at(self._scenario, self._cam, context.get_time())
+        uv, valid = visible_light_projections(self._scenario, cam, X_WO, joint_angles(self._q.Eval(context)))
         rng = np.random.default_rng(frame_seed(self._seed, context.get_time(), PIXEL_NOISE_STREAM))
         uv = uv + self._noise * rng.standard_normal(uv.shape)
         uv[~valid] = np.nan
