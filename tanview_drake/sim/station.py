@@ -4,7 +4,8 @@ lights, SceneGraph with RenderEngineVtk, the RgbdSensor camera, and the arm's jo
 
 Exported ports of the station diagram:
   input  `joint_desired_state` (12: q, v)  position control of the six joints
-  output `color_image` (ImageRgba8U)        rendered only when evaluated
+  output `color_image` (ImageRgba8U)        rendered only when evaluated; through the scenario's
+                                            camera faults, zoom and bump (sim/faults_camera.py)
   output `plant_state` (12, `PlantState`: q then v) for evaluation and logging only
   output `body_poses`, `query_object`       for ground truth and visualisation
 """
