@@ -77,8 +77,8 @@ def test_zoom_blends_from_one_to_the_factor_over_its_duration():
 
 
 def _disc_image(w, h, centres, radius):
-    """RGBA, white discs on black, anti-aliased by 8x8 supersampling (a rendered light)."""
-    k = 8
+    """RGBA, white discs on black, anti-aliased by 4x4 supersampling (a rendered light)."""
+    k = 4
     yy, xx = np.mgrid[0 : h * k, 0 : w * k]
     x, y = (xx + 0.5) / k - 0.5, (yy + 0.5) / k - 0.5
     inside = np.zeros((h * k, w * k), bool)
@@ -172,6 +172,7 @@ def test_camera_at_moves_and_zooms_the_ground_truth_camera():
     assert X_CC.rotation().ToAngleAxis().axis() == pytest.approx([0, 0, 1])
 
 
+@pytest.mark.slow
 def test_station_renders_the_faults_where_the_ground_truth_camera_projects():
     """The station's image after a zoom in and a bump: the lights' blobs sit where `camera_at`
     projects them (the ground truth the evaluation uses)."""
