@@ -71,6 +71,11 @@ BAD = [
     ),
     ("point_missing", "contour_point: {mode: image_line}", ["contour_point.point_px"]),
     ("unknown_mode", "contour_point: {mode: top}", ["contour_point.mode", "head_top"]),
+    ("zoom_factor_nan", "faults: {zoom: {t: 8, factor: .nan}}", ["faults.zoom.factor", "finite"]),
+    ("zoom_factor_out_of_range", "faults: {zoom: {t: 8, factor: 5}}", ["faults.zoom.factor", "[0.5, 2]"]),
+    ("bump_shift_two_entries", "faults: {camera_bump: {shift_m: [0.02, 0]}}", ["faults.camera_bump.shift_m"]),
+    ("bump_time_negative", "faults: {camera_bump: {t: -3, roll_deg: 2}}", ["faults.camera_bump.t", "-3"]),
+    ("unknown_joint_limit_policy", "controller: {at_joint_limit: widen}", ["controller.at_joint_limit"]),
     ("scalar_root", "5", ["scenario", "mapping"]),
     ("list_root", "[1, 2]", ["scenario", "mapping"]),
 ]
