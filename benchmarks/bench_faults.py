@@ -6,8 +6,12 @@ scenario without its `faults` block (the no-fault baseline; one run per distinct
 a time in separate processes, and prints one table:
 
 - converged, control updates, and the outcome (the reason of a failed run);
-- tangent-plane error at the end (ground truth, in the camera as it is at the end: moved by a
-  bump, zoomed), the baseline's, and their ratio              target <= 2x (faults 1-4);
+- tangent-plane error (ground truth, in the camera as it is then: moved by a bump, zoomed) at
+  convergence of Steps 4-7, the baseline's, and their ratio   target <= 2x (faults 1-4);
+  and at the end, after Step 8. Step 8 turns joint 4, which keeps T_p(S) on a row only while
+  joint 4 projects to an image column (the paper's set-up, §5): a camera rolled by a bump, or
+  rolled on purpose (the joint-limit scenarios), breaks that, so the end figure grows with the
+  roll whatever the servo did;
 - joint 5's largest command over the run against its limit (100 deg; never past it);
 - fault 5 (joint limits): converged at the other solution (joint 6 half a turn from the
   nearer zero) or failed with "goal beyond joint 5's limit", as the scenario asks;
@@ -89,18 +93,37 @@ def run_one(name: str, s: object) -> dict:
     r = run_reorientation(s, keep_images=False)
     evaluate_run(s, r)
     q5_cmd = np.degrees(r["_logs"]["command"][1][4])
+    servo_err = servo_error_deg(s, r)
     return {
         "name": name,
         "converged": bool(r["converged"]),
         "reason": r["reason"],
         "updates": int(r["control_updates"]),
-        "tp_err_deg": float(r["tangent_plane_error_deg"]),
+        "tp_err_deg": servo_err,
+        "end_err_deg": float(r["tangent_plane_error_deg"]),
         "max_q5_cmd_deg": float(np.max(q5_cmd)) if q5_cmd.size else math.nan,
         "q0_deg": r["q0_deg"],
         "final_joints_deg": r["final_joints_deg"],
         "best_servo": r.get("best_servo"),
         "wall_s": time.perf_counter() - t0,
     }
+
+
+def servo_error_deg(s: object, r: dict) -> float:
+    """Tangent-plane error (ground truth) where Steps 4-7 ended: at the start of Step 8, or at
+    the end of a run that never got there."""
+    from tanview_drake.evaluation import ground_truth
+    from tanview_drake.sim.faults_camera import camera_at
+
+    t_end = next((p["start"] for p in r["phases"] if p["name"] == "restore_view"), r["sim_time_s"])
+    t, x = r["_logs"]["plant_state"]
+    q = x[:6, min(int(np.searchsorted(t, t_end)), x.shape[1] - 1)]
+    cam = r["_diagram"].camera
+    fit = r.get("tangent_fit") or {}
+    q0 = np.radians(r["q0_deg"])
+    sp = ground_truth.rim_point_for_pixel(s, cam, q0, fit["point_px"]) if "point_px" in fit else None
+    sp = sp or ground_truth.head_apex(s)
+    return float(ground_truth.tangent_plane_error_deg(s, camera_at(s, cam, t_end), q, sp))
 
 
 def _failed_row(name: str, exc: BaseException) -> dict:
@@ -110,6 +133,7 @@ def _failed_row(name: str, exc: BaseException) -> dict:
         "reason": repr(exc),
         "updates": 0,
         "tp_err_deg": math.nan,
+        "end_err_deg": math.nan,
         "max_q5_cmd_deg": math.nan,
         "q0_deg": [math.nan] * 6,
         "final_joints_deg": [math.nan] * 6,
@@ -141,7 +165,7 @@ def verdict(row: dict, expect: str, base: dict | None) -> tuple[bool, str]:
 def table(jobs: list, rows: dict, baselines: dict, base_of: dict) -> str:
     head = (
         f"{'scenario':28s} {'fault':>5s} {'conv':>4s} {'upd':>4s} {'T_p err':>8s} {'no fault':>8s} "
-        f"{'ratio':>6s} {'max q5':>7s} {'wall s':>6s}  outcome"
+        f"{'ratio':>6s} {'at end':>7s} {'max q5':>7s} {'wall s':>6s}  outcome"
     )
     out = [head, "-" * len(head)]
     for name, fault, expect, _ in jobs:
@@ -152,14 +176,16 @@ def table(jobs: list, rows: dict, baselines: dict, base_of: dict) -> str:
         ok, outcome = verdict(r, expect, base)
         out.append(
             f"{name:28s} {fault or '?':>5} {'yes' if r['converged'] else 'no':>4s} {r['updates']:4d} "
-            f"{r['tp_err_deg']:7.3f}° {base_err:7.3f}° {ratio:6.2f} {r['max_q5_cmd_deg']:6.1f}° {r['wall_s']:6.0f}  "
+            f"{r['tp_err_deg']:7.3f}° {base_err:7.3f}° {ratio:6.2f} {r['end_err_deg']:6.3f}° "
+            f"{r['max_q5_cmd_deg']:6.1f}° {r['wall_s']:6.0f}  "
             f"{'ok' if ok else 'MISSES'}: {outcome}"
         )
     for key, b in baselines.items():
         names = [n for n, k in base_of.items() if k == key]
         out.append(
             f"  baseline of {', '.join(names)}: {'converged' if b['converged'] else b['reason']}, "
-            f"{b['updates']} updates, {b['tp_err_deg']:.3f}°, {b['wall_s']:.0f} s"
+            f"{b['updates']} updates, {b['tp_err_deg']:.3f}° at convergence, {b['end_err_deg']:.3f}° at the end, "
+            f"{b['wall_s']:.0f} s"
         )
     return "\n".join(out)
 
