@@ -15,7 +15,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, VectorLogSink
 
-from ..core import puma
+from ..core import motion, puma
 from ..systems.adaptive_controller import AdaptiveController
 from ..systems.affine_estimator import AffineEstimator
 from ..systems.c_evaluator import CEvaluator
