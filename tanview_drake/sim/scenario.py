@@ -7,7 +7,6 @@ scenario reference (`tanview scenario --describe`, `docs/scenario.md`). Checks t
 station's geometry (lights hidden at the start pose, the clipping range) are in `scenario_checks`.
 """
 
-import copy
 import dataclasses
 import math
 import textwrap
@@ -20,6 +19,8 @@ from typing import Any
 import numpy as np
 
 from ..core import broyden, puma
+from .faults_image import OcclusionFault, ReflectionFault
+from .scenario_fields import COLOUR, COUNT, FINITE, NON_NEGATIVE, POSITIVE, Range, _num, param
 
 DEFAULT_SCENARIO = Path(__file__).parent / "scenarios" / "default.yaml"
 
@@ -36,76 +37,6 @@ RESIDUALS = ("signed", "paper")
 
 class ScenarioError(ValueError):
     """A scenario that cannot be run; the message is one line naming the key and the problem."""
-
-
-@dataclass(frozen=True)
-class Range:
-    """The values a number may take: an interval with open or closed ends (None: unbounded).
-    Every number must also be finite; NaN and infinity are never in range."""
-
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False
-    hi_open: bool = False
-
-    def __contains__(self, x: float) -> bool:
-        if not math.isfinite(x):
-            return False
-        if self.lo is not None and (x <= self.lo if self.lo_open else x < self.lo):
-            return False
-        return not (self.hi is not None and (x >= self.hi if self.hi_open else x > self.hi))
-
-    def __str__(self) -> str:
-        lo = "-inf" if self.lo is None else _num(self.lo)
-        hi = "inf" if self.hi is None else _num(self.hi)
-        left = "(" if self.lo_open or self.lo is None else "["
-        right = ")" if self.hi_open or self.hi is None else "]"
-        return f"{left}{lo}, {hi}{right}"
-
-
-def _num(v: float) -> str:
-    """A number as a user wrote it: integers in full, floats in their shortest form."""
-    return str(int(v)) if isinstance(v, (int, np.integer)) else f"{v:g}"
-
-
-FINITE = Range()
-POSITIVE = Range(0.0, None, lo_open=True)
-NON_NEGATIVE = Range(0.0)
-COLOUR = Range(0.0, 1.0)
-COUNT = Range(1)
-
-
-def param(
-    default: Any,
-    doc: str,
-    unit: str = "",
-    range: Range | None = FINITE,
-    *,
-    choices: tuple[str, ...] = (),
-    lengths: tuple[int, ...] = (),
-    row_length: int = 0,
-    min_rows: int = 0,
-    also: str = "",
-) -> Any:
-    """A documented dataclass field. `doc` says what the field means (in the paper's terms),
-    `unit` its unit ("" for a pure number or a count), `range` the interval of each number in it
-    (None for text), `choices` the allowed words, `lengths` the allowed lengths of a vector,
-    `row_length`/`min_rows` the shape of a list of vectors, `also` the conditions that involve
-    other fields (checked by `validate` or `scenario_checks`, shown in the reference). The metadata does not change how
-    pydrake's yaml_load_typed reads the field."""
-    meta = {
-        "doc": " ".join(doc.split()),
-        "unit": unit,
-        "range": range,
-        "choices": tuple(choices),
-        "lengths": tuple(lengths),
-        "row_length": int(row_length),
-        "min_rows": int(min_rows),
-        "also": also,
-    }
-    if isinstance(default, list):
-        return field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
-    return field(default=default, metadata=meta)
 
 
 @dataclass
@@ -572,6 +503,8 @@ class Scenario:
         "grey levels (0-255)",
         Range(0.0, 255.0),
     )
+    occlusion: OcclusionFault = field(default_factory=OcclusionFault)  # issue 14 fault 3 (sim/faults_image.py)
+    reflection: ReflectionFault = field(default_factory=ReflectionFault)  # issue 14 fault 4 (sim/faults_image.py)
     plant_time_step: float = param(
         0.002,
         """Time step of the arm's discrete MultibodyPlant; at most
