@@ -5,6 +5,7 @@ ground truth."""
 
 from __future__ import annotations
 
+import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
 
@@ -14,7 +15,13 @@ from ..core.broyden import BroydenParams, BroydenState, broyden_step
 class AdaptiveController(LeafSystem):
     """Inputs: `control_vector` (2), `enable` (1).
     Outputs: `joint_offsets` (2, rad, for joints 5 and 6), `controller_updates` (1: control updates
-    made in this servo run), `jacobian` (4, row-major), `condition_number` (1), `step` (2, rad).
+    made in this servo run), `jacobian` (4, row-major), `condition_number` (1), `step` (2, rad),
+    `held_updates` (1: control periods in a row skipped because the control vector was undefined).
+
+    An undefined control vector (fewer than four valid lights: Π, hence Eq. 3, undefined) is no
+    measurement: the controller holds its command, makes no Broyden update and does not count the
+    period (issue 14, fault 3: an occluder passing leaves the arm still; it resumes when the lights
+    return). `held_updates` tells the supervisor how long it has been holding.
 
     State: the Broyden estimate, a frozen `BroydenState` in abstract state, which each update
     replaces by the one `broyden_step` returns; the update count and the last `enable` in
@@ -39,6 +46,7 @@ class AdaptiveController(LeafSystem):
         self._servo = self.DeclareAbstractState(AbstractValue.Make(BroydenState.initial(self._params)))
         self._count = self.DeclareDiscreteState(1)
         self._was_enabled = self.DeclareDiscreteState(1)
+        self._held = self.DeclareDiscreteState(1)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         servo = self._get
         ticket = {self.abstract_state_ticket(self._servo)}
@@ -46,6 +54,7 @@ class AdaptiveController(LeafSystem):
             "joint_offsets", 2, lambda c, o: o.SetFromVector(servo(c).q), prerequisites_of_calc=ticket
         )
         self.DeclareStateOutputPort("controller_updates", self._count)
+        self.DeclareStateOutputPort("held_updates", self._held)
         self.DeclareVectorOutputPort(
             "jacobian", 4, lambda c, o: o.SetFromVector(servo(c).J.ravel()), prerequisites_of_calc=ticket
         )
@@ -68,11 +77,17 @@ class AdaptiveController(LeafSystem):
         was_enabled = context.get_discrete_state(self._was_enabled).GetAtIndex(0) > 0.5
         servo = self._get(context)
         count = context.get_discrete_state(self._count).GetAtIndex(0)
+        held = context.get_discrete_state(self._held).GetAtIndex(0)
         if enabled and not was_enabled:
-            servo, count = BroydenState.initial(self._params), 0.0
+            servo, count, held = BroydenState.initial(self._params), 0.0, 0.0
         if enabled:
-            servo, _ = broyden_step(servo, self._y.Eval(context), self._params)
-            count += 1.0
+            y = self._y.Eval(context)
+            if np.all(np.isfinite(y)):
+                servo, _ = broyden_step(servo, y, self._params)
+                count, held = count + 1.0, 0.0
+            else:
+                held += 1.0
         state.get_mutable_abstract_state(self._servo).set_value(servo)
         state.get_mutable_discrete_state(self._count).SetAtIndex(0, count)
         state.get_mutable_discrete_state(self._was_enabled).SetAtIndex(0, float(enabled))
+        state.get_mutable_discrete_state(self._held).SetAtIndex(0, held if enabled else 0.0)

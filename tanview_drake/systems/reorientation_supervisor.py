@@ -127,6 +127,8 @@ class ReorientationSupervisor(LeafSystem):
         self._y = self.DeclareVectorInputPort("control_vector", 2)
         self._offsets = self.DeclareVectorInputPort("joint_offsets", 2)
         self._updates = self.DeclareVectorInputPort("controller_updates", 1)
+        # The controller's periods held for want of a control vector (fewer than four lights).
+        self._held = self.DeclareVectorInputPort("controller_held", 1)
         self._affine = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make(AffineFrameValue()))
         self._contour = self.DeclareAbstractInputPort("contour_measurement", AbstractValue.Make(ContourMeasurement()))
         self._reference = self.DeclareAbstractInputPort("reference_view", AbstractValue.Make(ReferenceView()))
@@ -330,6 +332,16 @@ class ReorientationSupervisor(LeafSystem):
         # Steps 4–7: the controller closes the loop at its own rate; here its commands become
         # smooth joint targets and convergence is judged on each of its updates.
         updates = self._updates.Eval(context)[0]
+        held = self._held.Eval(context)[0] if self._held.HasValue(context) else 0.0
+        if held >= self.p.max_undefined_updates:
+            self._enter(
+                s,
+                Phase.FAILED,
+                t,
+                f"the controller held still for {int(held)} control periods: fewer than "
+                f"{self.p.min_lights} lights valid (lights lost?)",
+            )
+            return None
         if updates == s.seen_updates:
             return None
         s.seen_updates = updates
