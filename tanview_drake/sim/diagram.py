@@ -29,9 +29,11 @@ from ..systems.reference_view import ReferenceViewRecorder
 from ..systems.reorientation_supervisor import ReorientationSupervisor, SupervisorParams
 from ..vision import contour_point as tangent
 from ..vision.image_scale import pixel_scale
+from .faults_image import any_image_fault
+from .light_projector import projector_source
 from .scenario import Scenario
 from .station import PlantState, make_station
-from .tracking import add_light_tracking
+from .tracking import add_light_tracking, image_output
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -154,10 +156,17 @@ def build_reorientation_diagram(
     period = 1.0 / s.camera.fps
     # The image the strategy sees: one noisy frame per camera tick, read by the tracker and by
     # Step 3 alike.
+    # An occluder (issue 14, fault 3) is part of the simulated world: it knows where the light it
+    # hides is, from the true projections (noise-free); the strategy still sees only the image.
+    truth = None
+    if any_image_fault(s.occlusion, s.reflection):
+        truth = projector_source(s, 0.0, s.seed)(builder, station, cam)
+        truth.set_name("occluder_light_truth")
+        truth = truth.GetOutputPort("light_uv")
     image_noise, tracker = add_light_tracking(
-        builder, s, station.GetOutputPort("color_image"), tracker=light_source is None
+        builder, s, station.GetOutputPort("color_image"), tracker=light_source is None, light_uv_true=truth
     )
-    image = image_noise.GetOutputPort("color_image")
+    image = image_output(builder, image_noise)
     if light_source is not None:
         tracker = light_source(builder, station, cam)
     tracker.set_name("light_tracker")
@@ -191,6 +200,8 @@ def build_reorientation_diagram(
         builder.Connect(tracker.GetOutputPort(port), estimator.GetInputPort(port))
         builder.Connect(tracker.GetOutputPort(port), supervisor.GetInputPort(port))
     builder.Connect(supervisor.GetOutputPort("recording"), estimator.GetInputPort("recording"))
+    if light_source is None:  # the rendered tracker measures the light radius the residuals are judged in
+        builder.Connect(tracker.GetOutputPort("light_radius_px"), estimator.GetInputPort("light_radius_px"))
     for port in ("projection", "projection_valid"):
         builder.Connect(estimator.GetOutputPort(port), evaluator.GetInputPort(port))
         builder.Connect(estimator.GetOutputPort(port), supervisor.GetInputPort(port))
@@ -205,6 +216,7 @@ def build_reorientation_diagram(
     builder.Connect(supervisor.GetOutputPort("servo_enable"), controller.GetInputPort("enable"))
     builder.Connect(controller.GetOutputPort("joint_offsets"), supervisor.GetInputPort("joint_offsets"))
     builder.Connect(controller.GetOutputPort("controller_updates"), supervisor.GetInputPort("controller_updates"))
+    builder.Connect(controller.GetOutputPort("held_updates"), supervisor.GetInputPort("controller_held"))
     builder.Connect(image, measurer.GetInputPort("color_image"))
     builder.Connect(measurer.GetOutputPort("contour_measurement"), supervisor.GetInputPort("contour_measurement"))
 

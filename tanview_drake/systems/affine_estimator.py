@@ -1,10 +1,18 @@
 """`AffineEstimator`: Step 2 and Step 4 of the strategy. Records the tracked lights while its
 `recording` input is high (the joint-4 sweep), builds the affine frame (Property 2, by
 factorisation) when recording ends, and from then on outputs the projection matrix Π(t) of every
-tracked frame (Property 1)."""
+tracked frame (Property 1).
+
+Measurements that the affine model does not explain are rejected before they reach Π(t), hence
+the control vector and the Broyden update (issue 14, fault 4: a reflection taken for a light, a
+light mis-tracked for a few frames): a light whose residual against the fit of Eq. 1 exceeds
+`outlier_radii` light radii is dropped (:func:`affine_inliers`), in every frame of Step 2's sweep
+(then the frame is factorised again) and in every frame after it. The light radius comes from the
+tracker (`light_radius_px`), so the threshold follows the image."""
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,6 +26,66 @@ from .port_types import AffineFrameValue, Projection
 FRAME_NONE, FRAME_READY, FRAME_FAILED = 0.0, 1.0, -1.0
 
 PROJECTION_SIZE = len(Projection.get_fields())
+
+
+def _fit_residuals(A: np.ndarray, uv: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Π, o fitted to the `ok` lights and every light's residual (px) against them."""
+    Pi, o = affine.projection_matrix(A, uv, ok)
+    return Pi, o, np.linalg.norm(A @ Pi.T + o - uv, axis=1)
+
+
+def affine_inliers(
+    points: np.ndarray,
+    uv: np.ndarray,
+    valid: np.ndarray,
+    tolerance_px: float,
+    reference: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """The valid lights that one affine projection explains (Eq. 1: q = Π A + o) within
+    `tolerance_px`, dropping one light at a time while the fit's worst residual exceeds it.
+
+    Four lights fit any Π exactly, so with five the light to drop is not the one with the largest
+    least-squares residual (the fit spreads one bad light's error over all) but the one whose
+    removal leaves a projection that explains the rest and, when `reference` (the last accepted
+    Π, o) is given, moves the image of the frame least from it: the lights move smoothly between
+    frames, a mis-tracked one does not. Returns the inlier mask (all False when no four lights
+    agree)."""
+    A = np.asarray(points, float)
+    q = np.asarray(uv, float)
+    ok = np.asarray(valid, bool) & np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(A), axis=1)
+    tol = float(tolerance_px)
+    while ok.sum() >= 4:
+        try:
+            _, _, r = _fit_residuals(A, q, ok)
+        except affine.DegenerateFrameError:
+            return ok
+        if r[ok].max() <= tol:
+            return ok
+        if ok.sum() == 4:
+            return np.zeros_like(ok)  # four lights fit any Π exactly: here the fit is degenerate
+        best, best_cost = -1, (np.inf, 0.0)
+        for j in np.flatnonzero(ok):
+            trial = ok.copy()
+            trial[j] = False
+            try:
+                Pi, o, rj = _fit_residuals(A, q, trial)
+            except affine.DegenerateFrameError:
+                continue
+            if rj[j] <= tol:
+                continue  # the others predict this light well: it is not the bad one
+            misfit = float(np.sqrt(np.mean(rj[trial] ** 2)))
+            if reference is not None:
+                Pr, orf = reference
+                misfit += float(np.sqrt(np.mean(np.sum((A[trial] @ (Pi - Pr).T + (o - orf)) ** 2, axis=1))))
+            # Ties (five lights, no reference: every four fit exactly) go to the light the others
+            # explain least.
+            cost = (misfit, -float(rj[j]))
+            if cost < best_cost:
+                best, best_cost = j, cost
+        if best < 0:
+            return ok  # every light is predicted by the others: the spread is the model's, keep all
+        ok[best] = False
+    return ok
 
 
 def projection_vector(Pi: np.ndarray, o: np.ndarray) -> np.ndarray:
@@ -38,30 +106,51 @@ class EstimatorState:
     message: str = ""
     Pi: np.ndarray = field(default_factory=lambda: np.full(PROJECTION_SIZE, np.nan))  # a `Projection`
     Pi_valid: float = 0.0
+    rejected: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (n,) 1: dropped this frame
 
     def __deepcopy__(self, memo: dict) -> EstimatorState:
         # Drake clones abstract state at every update; the recorded frames are never changed
         # once appended and the frame is immutable, so share them instead of copying the sweep
         # (a deep copy made the update cost grow with the sweep's length).
         return EstimatorState(
-            list(self.tracks), self.recording, self.frame, self.status, self.message, self.Pi.copy(), self.Pi_valid
+            list(self.tracks),
+            self.recording,
+            self.frame,
+            self.status,
+            self.message,
+            self.Pi.copy(),
+            self.Pi_valid,
+            self.rejected.copy(),
         )
 
 
 class AffineEstimator(LeafSystem):
-    """Inputs: `light_uv` (2n), `light_valid` (n), `recording` (1).
+    """Inputs: `light_uv` (2n), `light_valid` (n), `recording` (1), `light_radius_px` (1, optional:
+    without it no measurement is rejected).
     Outputs: `projection` (8, `Projection`: Π row-major then o), `projection_valid` (1),
-    `frame_status` (1: 0 none, 1 ready, −1 failed), `affine_frame` (abstract `AffineFrameValue`)."""
+    `frame_status` (1: 0 none, 1 ready, −1 failed), `affine_frame` (abstract `AffineFrameValue`),
+    `rejected_lights` (n: 1 for a valid light this frame's fit rejected).
+
+    `outlier_radii`: the largest residual (light radii) of a light against the affine fit; a
+    whole light's centroid is good to a small fraction of a pixel and weak perspective leaves
+    sub-pixel residuals, while a reflection or a mis-tracked blob is off by a radius or more."""
 
     def __init__(
-        self, n_lights: int, period: float = 1.0 / 30.0, min_sigma3_ratio: float = 1e-3, max_sigma43_ratio: float = 0.2
+        self,
+        n_lights: int,
+        period: float = 1.0 / 30.0,
+        min_sigma3_ratio: float = 1e-3,
+        max_sigma43_ratio: float = 0.2,
+        outlier_radii: float = 0.5,
     ):
         super().__init__()
         self._n = n_lights
         self._thresholds = dict(min_sigma3_ratio=min_sigma3_ratio, max_sigma43_ratio=max_sigma43_ratio)
+        self._outlier_radii = float(outlier_radii)
         self._uv = self.DeclareVectorInputPort("light_uv", 2 * n_lights)
         self._valid = self.DeclareVectorInputPort("light_valid", n_lights)
         self._rec = self.DeclareVectorInputPort("recording", 1)
+        self._radius = self.DeclareVectorInputPort("light_radius_px", 1)
         self._state = self.DeclareAbstractState(AbstractValue.Make(EstimatorState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort(
@@ -88,15 +177,45 @@ class AffineEstimator(LeafSystem):
             lambda c, o: o.set_value(AffineFrameValue(self._s(c).frame, self._s(c).message)),
             prerequisites_of_calc={self.abstract_state_ticket(self._state)},
         )
+        self.DeclareVectorOutputPort(
+            "rejected_lights",
+            n_lights,
+            lambda c, o: o.SetFromVector(self._s(c).rejected if self._s(c).rejected.size else np.zeros(n_lights)),
+            prerequisites_of_calc={self.abstract_state_ticket(self._state)},
+        )
 
     def _s(self, context: Context) -> EstimatorState:
         return context.get_abstract_state(self._state).get_value()
+
+    def _tolerance(self, context: Context) -> float | None:
+        """The rejection threshold (px), or None without the tracker's light radius."""
+        if not self._radius.HasValue(context):
+            return None
+        r = float(self._radius.Eval(context)[0])
+        return self._outlier_radii * r if np.isfinite(r) and r > 0 else None
+
+    def _factorize(self, tracks: np.ndarray, tol: float | None) -> affine.AffineFrame:
+        """Step 2b, then the sweep's frames cleaned of measurements that frame does not explain
+        (each frame's fit referred to the previous frame's) and factorised again."""
+        frame = affine.factorize(tracks, **self._thresholds)
+        if tol is None:
+            return frame
+        cleaned, ref, dropped = tracks.copy(), None, 0
+        for f in range(len(cleaned)):
+            seen = np.all(np.isfinite(cleaned[f]), axis=1)
+            keep = affine_inliers(frame.points, cleaned[f], seen, tol, ref)
+            dropped += int((seen & ~keep).sum())
+            cleaned[f][~keep] = np.nan
+            with contextlib.suppress(affine.DegenerateFrameError):
+                ref = affine.projection_matrix(frame.points, cleaned[f], keep)
+        return affine.factorize(cleaned, **self._thresholds) if dropped else frame
 
     def _update(self, context: Context, state: State) -> None:
         s = state.get_mutable_abstract_state(self._state).get_mutable_value()
         uv = self._uv.Eval(context).reshape(self._n, 2).copy()
         valid = self._valid.Eval(context) > 0.5
         uv[~valid] = np.nan
+        tol = self._tolerance(context)
         recording = self._rec.Eval(context)[0] > 0.5
         if recording:
             if not s.recording:  # a new sweep starts a new frame
@@ -104,7 +223,7 @@ class AffineEstimator(LeafSystem):
             s.tracks.append(uv)
         elif s.recording:
             try:
-                s.frame = affine.factorize(np.array(s.tracks), **self._thresholds)
+                s.frame = self._factorize(np.array(s.tracks), tol)
                 s.status, s.message = (
                     FRAME_READY,
                     (f"affine frame from {s.frame.n_frames_used} frames, sigma4/sigma3 = {s.frame.sigma_ratio_43:.3g}"),
@@ -112,10 +231,22 @@ class AffineEstimator(LeafSystem):
             except affine.DegenerateFrameError as exc:
                 s.frame, s.status, s.message = None, FRAME_FAILED, str(exc)
         s.recording = recording
+        was_valid = s.Pi_valid > 0.5
         s.Pi_valid = 0.0
+        s.rejected = np.zeros(self._n)
         if s.frame is not None:
+            use = valid
+            if tol is not None:
+                p = Projection(s.Pi)
+                ref = (
+                    (np.array([[p.pi_00, p.pi_01, p.pi_02], [p.pi_10, p.pi_11, p.pi_12]]), np.array([p.o_u, p.o_v]))
+                    if was_valid
+                    else None
+                )
+                use = affine_inliers(s.frame.points, uv, valid, tol, ref)
+                s.rejected = (valid & ~use).astype(float)
             try:
-                Pi, o = affine.projection_matrix(s.frame.points, uv, valid)
+                Pi, o = affine.projection_matrix(s.frame.points, uv, use)
                 s.Pi, s.Pi_valid = projection_vector(Pi, o), 1.0
             except affine.DegenerateFrameError:
                 pass

@@ -16,6 +16,14 @@ output ``light_uv``      vector 2n, [x0, y0, x1, y1, ...] (OpenCV pixel-index
                          convention), NaN for invalid lights
 output ``light_valid``   vector n, 1.0 / 0.0
 output ``tracker_stats`` vector 3, laid out as :data:`~tanview_drake.systems.port_types.TrackerStats`
+output ``light_status``  vector n: :data:`LIGHT_VALID` (measured), :data:`LIGHT_PREDICTED` (hidden,
+                         its image predicted by the affine frame from the valid lights, Eq. 1) or
+                         :data:`LIGHT_LOST`
+output ``light_predicted_uv`` vector 2n: the measured position of valid lights, the predicted one of
+                         predicted lights, NaN for lost ones. For display only: a prediction is never
+                         a measurement (the estimator and the controller read ``light_uv``)
+output ``light_radius_px`` vector 1: the radius of a whole light in the last frame (rule 0), the
+                         unit of every gate and residual threshold downstream
 """
 
 from __future__ import annotations
@@ -28,11 +36,13 @@ from pydrake.systems.framework import Context, DiscreteValues, EventStatus, Leaf
 from pydrake.systems.sensors import ImageRgba8U
 
 from ..core import affine
-from ..vision.image_scale import REFERENCE_ROWS, pixel_scale
 from ..vision.tracking import TrackParams, TrackResult, track_frame
 from .port_types import AffineFrameValue, TrackerStats
 
-__all__ = ["LightTracker"]
+__all__ = ["LightTracker", "LIGHT_LOST", "LIGHT_VALID", "LIGHT_PREDICTED"]
+
+# `light_status` values.
+LIGHT_LOST, LIGHT_VALID, LIGHT_PREDICTED = 0.0, 1.0, 2.0
 
 
 class LightTracker(LeafSystem):
@@ -92,6 +102,11 @@ class LightTracker(LeafSystem):
         self._last_known_index = self.DeclareDiscreteState(nan2.copy())
         self._stats_index = self.DeclareDiscreteState(np.zeros(len(TrackerStats.get_fields())))
         self._since_index = self.DeclareDiscreteState(np.full(n, 1e9))  # frames since re-acquired
+        self._status_index = self.DeclareDiscreteState(np.full(n, LIGHT_LOST))
+        self._predicted_index = self.DeclareDiscreteState(nan2.copy())
+        self._radius_index = self.DeclareDiscreteState(np.full(1, np.nan))
+        self._velocity_index = self.DeclareDiscreteState(np.zeros(2 * n))  # px per frame (rule 2)
+        self._lost_for_index = self.DeclareDiscreteState(np.zeros(n))  # frames since valid
 
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         # Lets tests / callers run one tracking step on demand.
@@ -100,6 +115,9 @@ class LightTracker(LeafSystem):
         self.DeclareStateOutputPort("light_uv", self._uv_index)
         self.DeclareStateOutputPort("light_valid", self._valid_index)
         self.DeclareStateOutputPort("tracker_stats", self._stats_index)
+        self.DeclareStateOutputPort("light_status", self._status_index)
+        self.DeclareStateOutputPort("light_predicted_uv", self._predicted_index)
+        self.DeclareStateOutputPort("light_radius_px", self._radius_index)
 
     # ------------------------------------------------------------------
     @property
@@ -127,34 +145,43 @@ class LightTracker(LeafSystem):
 
     RECENT_FRAMES = 15
 
-    # An affine fit of 5+ correctly identified lights leaves sub-pixel residuals (perspective);
-    # a swap leaves tens of pixels. Above this (px, at 480 rows) every identity is put in doubt.
-    SWAP_RESIDUAL_PX = 3.0
+    # An affine fit of 5+ correctly identified lights leaves sub-pixel residuals (weak perspective)
+    # and a swap residuals of the order of the lights' spacing, many light radii: above this many
+    # light radii (RMS) every identity is put in doubt.
+    SWAP_RESIDUAL_RADII = 0.75
+    # A permutation replaces the tracked identities only when it explains the frame clearly better:
+    # its residual below this fraction of theirs, and lower by at least SWAP_MARGIN_RADII radii.
+    SWAP_RATIO = 0.5
+    SWAP_MARGIN_RADII = 0.25
 
     def _resolve_identities(self, context: Context, res: TrackResult, since: np.ndarray) -> None:
+        """Identities by Property 1 (one Π explains every light, a swap does not): checked after a
+        re-acquisition and whenever the affine residual of the tracked identities is large."""
         if not self._frame_port.HasValue(context):
             return
         frame = self._frame_port.Eval(context).frame
-        if frame is None:
+        if frame is None or res.valid.sum() < 5 or not np.isfinite(res.radius_px):
             return
-        uncertain = np.flatnonzero(res.valid & (since < self.RECENT_FRAMES))
-        if len(uncertain) and res.valid.sum() >= 5:
-            # A re-acquired light may have taken a neighbour's blob: doubt every identity.
-            uncertain = np.flatnonzero(res.valid)
-        elif res.valid.sum() >= 5:
-            limit = self.SWAP_RESIDUAL_PX * max(1.0, pixel_scale(self._params_height()))
-            if affine.affine_residual(frame.points, res.uv) > limit:
-                uncertain = np.flatnonzero(res.valid)
-        if len(uncertain) < 2:
+        radius = float(res.radius_px)
+        residual = affine.affine_residual(frame.points, res.uv)
+        recent = res.valid & (since < self.RECENT_FRAMES)
+        if not recent.any() and residual <= self.SWAP_RESIDUAL_RADII * radius:
             return
-        perm, _ = affine.consistent_identities(frame.points, res.uv, uncertain)
-        if list(perm) != list(uncertain):
-            res.uv[uncertain] = res.uv[perm]
-            res.last_known[uncertain] = res.last_known[perm]
-
-    def _params_height(self) -> float:
-        size = getattr(self._params, "expected_size", None)
-        return float(size[1]) if size else float(REFERENCE_ROWS)
+        # A re-acquired light may have taken a neighbour's blob: doubt every identity.
+        uncertain = np.flatnonzero(res.valid)
+        perm, best = affine.consistent_identities(frame.points, res.uv, uncertain)
+        if list(perm) == list(uncertain) or not np.isfinite(best):
+            return
+        if best > self.SWAP_RATIO * residual or residual - best < self.SWAP_MARGIN_RADII * radius:
+            return
+        res.uv[uncertain] = res.uv[perm]
+        res.last_known[uncertain] = res.last_known[perm]
+        moved = uncertain[np.asarray(perm) != uncertain]
+        # Their velocities were measured against the wrong previous positions: take the others'.
+        still = res.valid.copy()
+        still[moved] = False
+        if res.velocity.shape == (self._n, 2) and still.any():
+            res.velocity[moved] = res.velocity[still].mean(axis=0)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         n = self._n
@@ -173,6 +200,8 @@ class LightTracker(LeafSystem):
             self._params,
             last_known.reshape(n, 2),
             None if frame is None else frame.points,
+            np.asarray(context.get_discrete_state(self._velocity_index).value(), float).reshape(n, 2),
+            np.asarray(context.get_discrete_state(self._lost_for_index).value(), float),
         )
         since = np.asarray(context.get_discrete_state(self._since_index).value(), float).copy()
         was_valid = np.isfinite(prev_uv.reshape(n, 2)).all(axis=1)
@@ -182,6 +211,18 @@ class LightTracker(LeafSystem):
         discrete_state.get_mutable_vector(self._uv_index).SetFromVector(res.uv.reshape(-1))
         discrete_state.get_mutable_vector(self._valid_index).SetFromVector(res.valid.astype(float))
         discrete_state.get_mutable_vector(self._last_known_index).SetFromVector(res.last_known.reshape(-1))
+        predicted = res.predicted if res.predicted.shape == (n,) else np.zeros(n, bool)
+        predicted = predicted & ~res.valid
+        shown = np.where(res.valid[:, None], res.uv, np.where(predicted[:, None], res.last_known, np.nan))
+        status = np.where(res.valid, LIGHT_VALID, np.where(predicted, LIGHT_PREDICTED, LIGHT_LOST))
+        discrete_state.get_mutable_vector(self._status_index).SetFromVector(status)
+        discrete_state.get_mutable_vector(self._predicted_index).SetFromVector(shown.reshape(-1))
+        velocity = res.velocity if res.velocity.shape == (n, 2) else np.zeros((n, 2))
+        lost_for = res.lost_frames if res.lost_frames.shape == (n,) else np.where(res.valid, 0.0, 1.0)
+        discrete_state.get_mutable_vector(self._velocity_index).SetFromVector(velocity.reshape(-1))
+        discrete_state.get_mutable_vector(self._lost_for_index).SetFromVector(lost_for)
+        if np.isfinite(res.radius_px):
+            discrete_state.get_mutable_vector(self._radius_index).SetAtIndex(0, res.radius_px)
         stats = TrackerStats(discrete_state.get_mutable_value(self._stats_index))
         stats.n_blobs, stats.extra_blobs, stats.frames = res.n_blobs, res.extra_blobs, frames + 1.0
         return EventStatus.Succeeded()

@@ -98,6 +98,10 @@ class TrackParams:
     max_bias_px: float = 0.1
     # The affine frame needs four lights (Step 2): tracking may start with that many.
     min_lights: int = 4
+    # A light lost with fewer than four others valid (no affine prediction) coasts at its own
+    # last velocity for this many frames (two lights crossing in a fast sweep move apart at their
+    # own speeds, not at the others' mean), then follows the others' mean motion.
+    coast_frames: int = 15
 
     def gate(self, light_radius_px: float) -> float:
         """The tracking gate (px) for lights of this radius in the image."""
@@ -126,6 +130,14 @@ class TrackResult:
     last_known: np.ndarray  # (n, 2) last known / predicted positions (NaN: never seen)
     assigned: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # det index or -1
     blobs: Blobs | None = None
+    # Invalid lights whose `last_known` is this frame's affine prediction (Eq. 1 from the valid
+    # ones): an estimate to show, never a measurement.
+    predicted: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    radius_px: float = float("nan")  # the radius of a whole light in this frame (rule 0)
+    # (n, 2) image velocity (px per frame) of each light: measured for valid lights, the motion
+    # given to its prediction for the others (rule 2); and frames since each light was valid.
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    lost_frames: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def _invalid_result(n: int, status: str, last_known: np.ndarray | None, n_blobs: int = 0) -> TrackResult:
@@ -174,6 +186,8 @@ def track_frame(
     params: TrackParams | None = None,
     last_known: np.ndarray | None = None,
     points: np.ndarray | None = None,
+    velocity: np.ndarray | None = None,
+    lost_frames: np.ndarray | None = None,
 ) -> TrackResult:
     """Detect the lights in ``image`` and carry their identities forward.
 
@@ -186,6 +200,8 @@ def track_frame(
         initialised and the first-frame rule applies.
     points: (n, 3) affine coordinates of the lights from Step 2 (NaN rows for lights without
         any), or None: with them lost lights are predicted by the affine frame (rule 5).
+    velocity, lost_frames: the previous result's (constant-velocity prediction, rule 2), or None
+        (no motion known).
     Never raises for a bad image: returns all-invalid with a status string.
     See the module docstring for the rules.
     """
@@ -195,6 +211,8 @@ def track_frame(
     lk = prev.copy() if last_known is None else np.array(last_known, float).reshape(n, 2)
     lk = np.where(np.isfinite(prev), prev, lk)
     initialised = bool(np.isfinite(lk).any())
+    vel = np.zeros((n, 2)) if velocity is None else np.nan_to_num(np.array(velocity, float).reshape(n, 2))
+    lost_for = np.zeros(n) if lost_frames is None else np.array(lost_frames, float).reshape(n)
 
     err = _check_image(image, p)
     if err is not None:
@@ -236,7 +254,10 @@ def track_frame(
         return res
 
     # --- tracking of previously valid lights ---------------------------------
-    idx = gated_assignment(prev, dets, gate) if m else -np.ones(n, int)
+    # Each light is looked for where its own velocity takes it (rule 2): in Step 8's fast sweep
+    # lights move several radii per frame, and two that cross move in opposite directions.
+    ahead = prev + vel
+    idx = gated_assignment(ahead, dets, gate) if m else -np.ones(n, int)
     valid = idx >= 0
     notes = []
     # merged / border detections -> invalid light
@@ -255,8 +276,8 @@ def track_frame(
     for L in np.flatnonzero(prev_ok & (idx < 0)):
         for M in np.flatnonzero(idx >= 0):
             D = dets[idx[M]]
-            dL = float(np.hypot(*(D - prev[L])))
-            dM = float(np.hypot(*(D - prev[M])))
+            dL = float(np.hypot(*(D - ahead[L])))
+            dM = float(np.hypot(*(D - ahead[M])))
             if dL <= gate and dL <= p.share_ratio * max(dM, 1.0):
                 if valid[M]:
                     notes.append(f"L{L}/L{M} share a blob")
@@ -269,24 +290,30 @@ def track_frame(
     shift = (uv[both] - prev[both]).mean(axis=0) if both.any() else np.zeros(2)
     new_lk = lk.copy()
     lost = ~prev_ok & np.all(np.isfinite(lk), axis=1)
-    new_lk[lost] += shift
-    # lights that just became invalid keep their previous position (+shift),
+    # A light lost for a few frames coasts at its own velocity, one lost for longer follows the
+    # others' mean motion (its own would carry it away).
+    coasting = lost_for < p.coast_frames
+    own = vel + (~coasting)[:, None] * (shift - vel)
+    new_lk[lost] += own[lost]
+    # lights that just became invalid go on from their previous position at their own velocity,
     # except border blobs, whose (biased) centroid is still the best estimate
     just_lost = prev_ok & ~valid
-    new_lk[just_lost] = prev[just_lost] + shift
+    new_lk[just_lost] = ahead[just_lost]
     for k in np.flatnonzero(just_lost & (idx >= 0)):
         if blobs.touches_border[idx[k]]:
             new_lk[k] = dets[idx[k]]
     predicted = _affine_prediction(points, uv, valid)
+    by_frame = np.zeros(n, bool)
     if predicted is not None:
         use = ~valid & np.all(np.isfinite(predicted), axis=1)
         new_lk[use] = predicted[use]
         lost = lost | (use & ~prev_ok)
+        by_frame = use
 
     # --- re-acquisition ------------------------------------------------------
     used = set(int(i) for i in idx[idx >= 0])
     if lost.any() and m:
-        anchors = np.vstack([uv[valid], prev[prev_ok]]) if (valid.any() or prev_ok.any()) else np.zeros((0, 2))
+        anchors = np.vstack([uv[valid], ahead[prev_ok]]) if (valid.any() or prev_ok.any()) else np.zeros((0, 2))
         left = []
         for j in range(m):
             if j in used or not clean[j]:
@@ -326,7 +353,7 @@ def track_frame(
     never = ~np.all(np.isfinite(lk), axis=1) & ~valid
     if never.any() and m:
         used = set(int(i) for i in idx[idx >= 0])
-        anchors = np.vstack([uv[valid], prev[prev_ok]])
+        anchors = np.vstack([uv[valid], ahead[prev_ok]])
         known_lost = new_lk[~valid & np.all(np.isfinite(new_lk), axis=1)]
         fresh = []
         for j in range(m):
@@ -345,6 +372,11 @@ def track_frame(
                 uv[L] = dets[j]
                 notes.append(f"L{L} new")
     new_lk[valid] = uv[valid]
+    # Velocities: measured where a light was valid in both frames, the others' mean for one that
+    # (re)appears, and for a lost light the motion its prediction was given.
+    new_vel = np.where((valid & prev_ok)[:, None], uv - prev, np.where(valid[:, None], shift, own))
+    new_vel = np.nan_to_num(new_vel)
+    lost_for = np.where(valid, 0.0, lost_for + 1.0)
 
     nv = int(valid.sum())
     status = f"tracking {nv}/{n} valid, {m} blobs"
@@ -353,4 +385,6 @@ def track_frame(
     if notes:
         status += "; " + "; ".join(notes)
     assigned = np.where(valid, idx, -1)
-    return TrackResult(uv, valid, m, extra, status, new_lk, assigned, blobs)
+    return TrackResult(
+        uv, valid, m, extra, status, new_lk, assigned, blobs, by_frame & ~valid, radius, new_vel, lost_for
+    )
