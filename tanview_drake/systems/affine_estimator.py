@@ -42,28 +42,21 @@ def affine_inliers(
     reference: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """The valid lights that one affine projection explains (Eq. 1: q = Π A + o) within
-    `tolerance_px`, dropping one light at a time while the fit's worst residual exceeds it.
+    `tolerance_px`, dropping one light at a time while some light is not where the others put it.
 
-    Four lights fit any Π exactly, so with five the light to drop is not the one with the largest
-    least-squares residual (the fit spreads one bad light's error over all) but the one whose
-    removal leaves a projection that explains the rest and, when `reference` (the last accepted
-    Π, o) is given, moves the image of the frame least from it: the lights move smoothly between
-    frames, a mis-tracked one does not. Returns the inlier mask (all False when no four lights
-    agree)."""
+    Four lights fit any Π exactly and five leave only two redundant equations, so the
+    least-squares residual hides one bad light (the fit spreads its error over all). Each light is
+    therefore predicted from the others (a leave-one-out fit). With a bad light, every prediction
+    may be off; the one to drop is the one whose removal leaves a projection that explains the
+    rest and, when `reference` (the last accepted Π, o) is given, moves the image of the lights
+    least from it: lights move smoothly between frames, a mis-tracked one does not. Returns the
+    inlier mask; with four lights left nothing more can be checked."""
     A = np.asarray(points, float)
     q = np.asarray(uv, float)
     ok = np.asarray(valid, bool) & np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(A), axis=1)
     tol = float(tolerance_px)
-    while ok.sum() >= 4:
-        try:
-            _, _, r = _fit_residuals(A, q, ok)
-        except affine.DegenerateFrameError:
-            return ok
-        if r[ok].max() <= tol:
-            return ok
-        if ok.sum() == 4:
-            return np.zeros_like(ok)  # four lights fit any Π exactly: here the fit is degenerate
-        best, best_cost = -1, (np.inf, 0.0)
+    while ok.sum() >= 5:
+        best, best_cost, worst = -1, (np.inf, 0.0), 0.0
         for j in np.flatnonzero(ok):
             trial = ok.copy()
             trial[j] = False
@@ -71,6 +64,7 @@ def affine_inliers(
                 Pi, o, rj = _fit_residuals(A, q, trial)
             except affine.DegenerateFrameError:
                 continue
+            worst = max(worst, float(rj[j]))
             if rj[j] <= tol:
                 continue  # the others predict this light well: it is not the bad one
             misfit = float(np.sqrt(np.mean(rj[trial] ** 2)))
@@ -82,8 +76,8 @@ def affine_inliers(
             cost = (misfit, -float(rj[j]))
             if cost < best_cost:
                 best, best_cost = j, cost
-        if best < 0:
-            return ok  # every light is predicted by the others: the spread is the model's, keep all
+        if worst <= tol or best < 0:
+            return ok
         ok[best] = False
     return ok
 
@@ -131,9 +125,10 @@ class AffineEstimator(LeafSystem):
     `frame_status` (1: 0 none, 1 ready, −1 failed), `affine_frame` (abstract `AffineFrameValue`),
     `rejected_lights` (n: 1 for a valid light this frame's fit rejected).
 
-    `outlier_radii`: the largest residual (light radii) of a light against the affine fit; a
-    whole light's centroid is good to a small fraction of a pixel and weak perspective leaves
-    sub-pixel residuals, while a reflection or a mis-tracked blob is off by a radius or more."""
+    `outlier_radii`: the largest residual (light radii) of a light against the fit of the others;
+    a whole light's centroid is good to a tenth of a pixel and weak perspective leaves sub-pixel
+    residuals (a light is about 9 px in radius at 480 rows: 0.25 radii is 2 px), while a
+    reflection or a mis-tracked blob is off by a radius or more."""
 
     def __init__(
         self,
@@ -141,7 +136,7 @@ class AffineEstimator(LeafSystem):
         period: float = 1.0 / 30.0,
         min_sigma3_ratio: float = 1e-3,
         max_sigma43_ratio: float = 0.2,
-        outlier_radii: float = 0.5,
+        outlier_radii: float = 0.25,
     ):
         super().__init__()
         self._n = n_lights

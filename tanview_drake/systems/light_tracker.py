@@ -147,16 +147,19 @@ class LightTracker(LeafSystem):
 
     # An affine fit of 5+ correctly identified lights leaves sub-pixel residuals (weak perspective)
     # and a swap residuals of the order of the lights' spacing, many light radii: above this many
-    # light radii (RMS) every identity is put in doubt.
-    SWAP_RESIDUAL_RADII = 0.75
+    # light radii (RMS; the former 3 px at 480 rows, where a light is 9 px across) every identity
+    # is put in doubt.
+    SWAP_RESIDUAL_RADII = 0.35
     # A permutation replaces the tracked identities only when it explains the frame clearly better:
     # its residual below this fraction of theirs, and lower by at least SWAP_MARGIN_RADII radii.
     SWAP_RATIO = 0.5
     SWAP_MARGIN_RADII = 0.25
 
     def _resolve_identities(self, context: Context, res: TrackResult, since: np.ndarray) -> None:
-        """Identities by Property 1 (one Π explains every light, a swap does not): checked after a
-        re-acquisition and whenever the affine residual of the tracked identities is large."""
+        """Identities by Property 1 (one Π explains every light, a swap does not): a new order of
+        the valid lights replaces the tracked one only when the tracked one leaves a residual of
+        more than SWAP_RESIDUAL_RADII light radii and the new one is clearly better. `since`
+        (frames since each light was re-acquired) is kept for callers; the residual decides."""
         if not self._frame_port.HasValue(context):
             return
         frame = self._frame_port.Eval(context).frame
@@ -164,8 +167,10 @@ class LightTracker(LeafSystem):
             return
         radius = float(res.radius_px)
         residual = affine.affine_residual(frame.points, res.uv)
-        recent = res.valid & (since < self.RECENT_FRAMES)
-        if not recent.any() and residual <= self.SWAP_RESIDUAL_RADII * radius:
+        # Identities one Π explains are kept, even just after a re-acquisition: with five lights
+        # only two equations are redundant, so among the 120 orders of a nearly symmetric set one
+        # may fit a little better by chance (lights_offset took one for a frame in Step 8).
+        if residual <= self.SWAP_RESIDUAL_RADII * radius:
             return
         # A re-acquired light may have taken a neighbour's blob: doubt every identity.
         uncertain = np.flatnonzero(res.valid)
