@@ -175,7 +175,7 @@ def test_every_field_is_documented(key, type_, f):
     m = f.metadata
     assert len(m.get("doc", "")) >= 20, f"{key} has no documentation"
     assert "unit" in m, f"{key} states no unit ('' for a pure number)"
-    numeric = type_ in (int, float) or type_ in (list[float], list[list[float]])
+    numeric = type_ in (int, float) or type_ in (list[int], list[float], list[list[float]])
     if numeric:
         assert isinstance(m.get("range"), Range), f"{key} states no range"
     else:

@@ -23,7 +23,14 @@ class OcclusionFault:
 
     t_start_s: float = param(0.0, "Simulated time at which the occluder starts hiding the light.", "s", NON_NEGATIVE)
     duration_s: float = param(0.0, "How long the light stays hidden; 0: no occlusion.", "s", Range(0.0, 600.0))
-    light: int = param(0, "Which light is hidden (index into end_effector.lights).", "", Range(0.0, 63.0))
+    lights: list[int] = param(
+        [0],
+        """Which lights are hidden (indices into end_effector.lights): one for an occluder passing
+        in front of a light, more to take the view below the four lights the affine frame needs
+        (the controller then holds still).""",
+        "",
+        Range(0.0, 63.0),
+    )
     radius_radii: float = param(
         2.5,
         """Radius of the occluder's dark disc, in radii of the light's blob (it covers the blob

@@ -30,8 +30,9 @@ def make_image_faults(s: Scenario) -> ImageFaults | None:
     if not any_image_fault(s.occlusion, s.reflection):
         return None
     n = len(s.end_effector.lights)
-    if s.occlusion.active() and not 0 <= s.occlusion.light < n:
-        raise ScenarioError(f"occlusion.light must name one of the {n} lights (0..{n - 1}), got {s.occlusion.light}")
+    bad = [k for k in s.occlusion.lights if not 0 <= k < n]
+    if s.occlusion.active() and bad:
+        raise ScenarioError(f"occlusion.lights must name lights 0..{n - 1} (end_effector.lights), got {bad}")
     faults = ImageFaults(n, s.occlusion, s.reflection, seed=s.seed)
     faults.set_name("image_faults")
     return faults

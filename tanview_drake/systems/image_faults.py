@@ -161,7 +161,8 @@ class ImageFaults(LeafSystem):
             blobs = detect_blobs(rgba, self._threshold)
             if hide:
                 uv = np.asarray(self._truth.Eval(context), float).reshape(self._n, 2)
-                occlude_light(rgba, blobs, uv[int(occ.light)], occ.radius_radii)
+                for k in occ.lights:
+                    occlude_light(rgba, blobs, uv[int(k)], occ.radius_radii)
             if reflect:
                 rng = np.random.default_rng(frame_seed(self._seed, t, FAULT_STREAM))
                 add_reflections(
