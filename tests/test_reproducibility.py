@@ -99,7 +99,7 @@ def test_controller_state_lives_in_its_context():
     ctrl.GetInputPort("enable").FixValue(ctx, [1.0])
     run(sim, ctx, 0.0, 4)  # probes done, servoing
     clone = ctx.Clone()
-    assert clone.get_discrete_state().num_groups() == 2  # update count, last enable
+    assert clone.get_discrete_state().num_groups() == 3  # update count, last enable, held periods
     frozen = ctrl.GetOutputPort("jacobian").Eval(clone).copy()
     ahead = run(sim, ctx, 4.0, 5)
     np.testing.assert_array_equal(ctrl.GetOutputPort("jacobian").Eval(clone), frozen)
