@@ -50,9 +50,11 @@ class LightTracker(LeafSystem):
 
     Discrete state groups: ``uv`` (2n, NaN = invalid), ``valid`` (n, 0/1),
     ``last_known`` (2n, last known / predicted position used for
-    re-acquisition; all NaN until the first successful initialisation) and
+    re-acquisition; all NaN until the first successful initialisation),
     ``stats`` (:data:`~tanview_drake.systems.port_types.TrackerStats`: n_blobs, extra_blobs,
-    frames processed).
+    frames processed), ``status`` and ``predicted`` (the two display outputs), ``radius`` (px),
+    ``velocity`` (2n, px per frame: each light's constant-velocity prediction, rule 2) and
+    ``lost_for`` (n, frames since each light was valid).
 
     Until a frame shows exactly ``n_lights`` clean blobs every light stays
     invalid and each new frame is tried again; then identities are assigned
@@ -101,7 +103,6 @@ class LightTracker(LeafSystem):
         self._valid_index = self.DeclareDiscreteState(np.zeros(n))
         self._last_known_index = self.DeclareDiscreteState(nan2.copy())
         self._stats_index = self.DeclareDiscreteState(np.zeros(len(TrackerStats.get_fields())))
-        self._since_index = self.DeclareDiscreteState(np.full(n, 1e9))  # frames since re-acquired
         self._status_index = self.DeclareDiscreteState(np.full(n, LIGHT_LOST))
         self._predicted_index = self.DeclareDiscreteState(nan2.copy())
         self._radius_index = self.DeclareDiscreteState(np.full(1, np.nan))
@@ -143,8 +144,6 @@ class LightTracker(LeafSystem):
         # img.data is a read-only view into a cache entry: copy it.
         return np.array(img.data, dtype=np.uint8, copy=True)
 
-    RECENT_FRAMES = 15
-
     # An affine fit of 5+ correctly identified lights leaves sub-pixel residuals (weak perspective)
     # and a swap residuals of the order of the lights' spacing, many light radii: above this many
     # light radii (RMS; the former 3 px at 480 rows, where a light is 9 px across) every identity
@@ -155,11 +154,10 @@ class LightTracker(LeafSystem):
     SWAP_RATIO = 0.5
     SWAP_MARGIN_RADII = 0.25
 
-    def _resolve_identities(self, context: Context, res: TrackResult, since: np.ndarray) -> None:
+    def _resolve_identities(self, context: Context, res: TrackResult) -> None:
         """Identities by Property 1 (one Π explains every light, a swap does not): a new order of
         the valid lights replaces the tracked one only when the tracked one leaves a residual of
-        more than SWAP_RESIDUAL_RADII light radii and the new one is clearly better. `since`
-        (frames since each light was re-acquired) is kept for callers; the residual decides."""
+        more than SWAP_RESIDUAL_RADII light radii and the new one is clearly better."""
         if not self._frame_port.HasValue(context):
             return
         frame = self._frame_port.Eval(context).frame
@@ -208,11 +206,7 @@ class LightTracker(LeafSystem):
             np.asarray(context.get_discrete_state(self._velocity_index).value(), float).reshape(n, 2),
             np.asarray(context.get_discrete_state(self._lost_for_index).value(), float),
         )
-        since = np.asarray(context.get_discrete_state(self._since_index).value(), float).copy()
-        was_valid = np.isfinite(prev_uv.reshape(n, 2)).all(axis=1)
-        since = np.where(res.valid & ~was_valid, 0.0, since + 1.0)
-        self._resolve_identities(context, res, since)
-        discrete_state.get_mutable_vector(self._since_index).SetFromVector(since)
+        self._resolve_identities(context, res)
         discrete_state.get_mutable_vector(self._uv_index).SetFromVector(res.uv.reshape(-1))
         discrete_state.get_mutable_vector(self._valid_index).SetFromVector(res.valid.astype(float))
         discrete_state.get_mutable_vector(self._last_known_index).SetFromVector(res.last_known.reshape(-1))

@@ -21,7 +21,9 @@ Identity rules (what :func:`track_frame` does)
    each one is, is for evaluation alone.
 2. **Tracking**: every light that was valid in the previous frame is matched
    to a detection by an optimal assignment (:func:`.assignment.gated_assignment`) minimising the sum of
-   squared distances, with a gate of ``gate_radii`` light radii around its previous position.
+   squared distances, with a gate of ``gate_radii`` light radii around its constant-velocity
+   prediction (previous position plus its last image velocity: in Step 8's fast sweep lights
+   move several radii per frame and two that cross move in opposite directions).
    A light with no detection inside its gate is invalid (NaN), never guessed.
 3. **Merged or cut lights**: a detection whose area exceeds ``merge_area_ratio``
    times the median area of the other detections is "merged", one whose
@@ -34,8 +36,11 @@ Identity rules (what :func:`track_frame` does)
 4. **Border**: a detection touching the image border (within
    ``border_margin`` px) is assigned like any other (so it cannot be handed to
    another light) but its light is reported invalid.
-5. **Re-acquisition**: a lost light keeps a *last known position*, which is
-   moved every frame by the mean image displacement of the lights that were
+5. **Re-acquisition**: a lost light keeps a *last known position*, which
+   coasts at the light's own last velocity for ``coast_frames`` frames (two
+   lights that merge while crossing come apart where their own motion takes
+   them: the swaps of the robustness family), then is moved every frame by the
+   mean image displacement of the lights that were
    valid in both the previous and the current frame or, once Step 2 has built
    the affine frame (``points``) and four lights with coordinates are valid,
    set to the frame's prediction ``Π A_i + o`` (Eq. 1 fitted to them): a
