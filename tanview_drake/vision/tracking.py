@@ -297,7 +297,7 @@ def track_frame(
     lost = ~prev_ok & np.all(np.isfinite(lk), axis=1)
     # A light lost for a few frames coasts at its own velocity, one lost for longer follows the
     # others' mean motion (its own would carry it away).
-    coasting = lost_for < p.coast_frames
+    coasting = (lost_for < p.coast_frames) & (velocity is not None)  # without velocities: mean motion
     own = vel + (~coasting)[:, None] * (shift - vel)
     new_lk[lost] += own[lost]
     # lights that just became invalid go on from their previous position at their own velocity,
