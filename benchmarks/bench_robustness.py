@@ -11,7 +11,8 @@ time in separate processes, and prints one table:
   tangent plane at p (ground truth);
 - worst valid-light error: over every frame of the run, the largest distance of a light the
   tracker reported valid from the true projection of the light that identity is on (ground
-  truth; identity -> light from the first frame each identity is valid)   target <= 0.2 px.
+  truth; identity -> light from the first frame each identity is valid)   target <= 0.2 px;
+- identity swaps: tracker samples at which a valid identity sits on another light  target 0.
 
 Ground truth is read here, after each run, never fed back. Whole runs are rendered: several
 minutes per scenario on one core.
@@ -62,13 +63,17 @@ def step3_tangent_error_deg(s, cam, q0: np.ndarray, fit: dict) -> float:
     return float(np.degrees(np.arccos(min(1.0, c))))
 
 
-def worst_valid_light_error_px(s, cam, uv_log: np.ndarray, valid_log: np.ndarray, x_log: np.ndarray) -> float:
+def worst_valid_light_error_px(
+    s, cam, uv_log: np.ndarray, valid_log: np.ndarray, x_log: np.ndarray
+) -> tuple[float, int]:
     """Largest error of a valid light over the run. Tracker sample k + 1 holds what the tracker saw
     in the frame rendered at plant sample k (both logs publish at the tracker's update times,
     before its update). Where a step of the discrete plant falls on a frame time (every third
     frame at 30 Hz and 2 ms), the frame may show the state one plant step later than the logged
     one: the error is taken against the nearer of the two, an evaluation artefact otherwise
-    worth up to 0.6 px at Step 8's speeds."""
+    worth up to 0.6 px at Step 8's speeds. Also returns the number of identity swaps: samples at
+    which a valid identity is on another light's image (nearer to it than to its own, and more
+    than 2 px from its own); those samples are left out of the worst error."""
     from tanview_drake.evaluation import ground_truth
 
     n = valid_log.shape[1]
@@ -82,14 +87,18 @@ def worst_valid_light_error_px(s, cam, uv_log: np.ndarray, valid_log: np.ndarray
         ]
     )
     light_of = -np.ones(n, int)
-    worst = 0.0
+    worst, swaps = 0.0, 0
     for k in range(len(q)):
         for i in np.flatnonzero(valid[k]):
+            d = np.linalg.norm(truths[k, 0] - uv[k, i], axis=1)
             if light_of[i] < 0:
-                light_of[i] = int(np.argmin(np.linalg.norm(truths[k, 0] - uv[k, i], axis=1)))
+                light_of[i] = int(np.argmin(d))
             e = np.linalg.norm(truths[k, :, light_of[i]] - uv[k, i], axis=1).min()
+            if e > 2.0 and int(np.argmin(d)) != light_of[i]:
+                swaps += 1
+                continue
             worst = max(worst, float(e))
-    return worst
+    return worst, swaps
 
 
 def run_one(name: str, path: str | None) -> dict:
@@ -110,6 +119,9 @@ def run_one(name: str, path: str | None) -> dict:
 
     t0 = time.perf_counter()
     r = run_reorientation(s, keep_images=False, diagram_hook=hook)
+    from tanview_drake.evaluation.reorientation import evaluate_run
+
+    evaluate_run(s, r)  # the ground-truth figures (tangent-plane error)
     ctx = r["_context"]
     uv = sinks["light_uv"].FindLog(ctx).data().T
     valid = sinks["light_valid"].FindLog(ctx).data().T
@@ -124,7 +136,9 @@ def run_one(name: str, path: str | None) -> dict:
         "updates": r["control_updates"],
         "tp_err_deg": r["tangent_plane_error_deg"],
         "step3_err_deg": step3_tangent_error_deg(s, cam, np.radians(r["q0_deg"]), r["tangent_fit"]),
-        "light_err_px": worst_valid_light_error_px(s, cam, uv[:m], valid[:m], x[:m]),
+        **dict(
+            zip(("light_err_px", "swaps"), worst_valid_light_error_px(s, cam, uv[:m], valid[:m], x[:m]), strict=True)
+        ),
         "wall_s": time.perf_counter() - t0,
     }
 
@@ -132,15 +146,15 @@ def run_one(name: str, path: str | None) -> dict:
 def table(rows: list[dict]) -> str:
     head = (
         f"{'scenario':26s} {'conv':>4s} {'upd':>4s} {'T_p err':>8s} {'target':>6s} "
-        f"{'Step3 tan':>9s} {'light px':>8s} {'wall s':>6s}"
+        f"{'Step3 tan':>9s} {'light px':>8s} {'swaps':>5s} {'wall s':>6s}"
     )
     out = [head, "-" * len(head)]
     for r in rows:
         tgt = target_deg(r["name"], r["noise"])
-        ok = r["converged"] and r["tp_err_deg"] <= tgt and r["light_err_px"] <= MAX_VALID_ERR_PX
+        ok = r["converged"] and r["tp_err_deg"] <= tgt and r["light_err_px"] <= MAX_VALID_ERR_PX and not r["swaps"]
         out.append(
             f"{r['name']:26s} {'yes' if r['converged'] else 'NO':>4s} {r['updates']:4d} {r['tp_err_deg']:7.3f}° "
-            f"{tgt:5.2f}° {r['step3_err_deg']:8.3f}° {r['light_err_px']:8.3f} {r['wall_s']:6.0f}"
+            f"{tgt:5.2f}° {r['step3_err_deg']:8.3f}° {r['light_err_px']:8.3f} {r['swaps']:5d} {r['wall_s']:6.0f}"
             + ("" if ok else "   <- misses a target" + ("" if r["converged"] else f": {r['reason']}"))
         )
     return "\n".join(out)
@@ -171,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
                         "tp_err_deg": math.nan,
                         "step3_err_deg": math.nan,
                         "light_err_px": math.nan,
+                        "swaps": 0,
                         "wall_s": 0.0,
                     }
                 )
