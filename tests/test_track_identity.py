@@ -106,27 +106,38 @@ def test_a_reflection_next_to_a_light_does_not_take_its_identity():
     assert (identities(tracker, ctx, 41 * dt) == first).all()
 
 
-def test_two_lights_crossing_fast_keep_their_identities():
-    """Step 8's fast sweep: two lights cross, 8 px per frame each way, while two others hide."""
+@pytest.mark.parametrize("motion", ["cross", "turn back"])
+def test_two_lights_that_merge_keep_their_identities(motion):
+    """One joint moves all lights along one speed profile s(t). Two of them approach, merge and
+    either cross (Step 8's fast sweep, 8 px per frame each way) or turn back with the others
+    (the end of Step 2's sweep): when they part each keeps its identity."""
     tracker = LightTracker(5, expected_size=(W, H))
     ctx = tracker.CreateDefaultContext()
     base = np.array([[200.0, 100.0], [420.0, 120.0], [300.0, 380.0], [260.0, 240.0], [380.0, 242.0]])
+    direction = np.array([[1.0, 0.3], [0.5, 1.0], [-0.4, 0.6], [8.0, 0.0], [-8.0, 0.0]]) / 8.0
+    frames = 16
+    if motion == "cross":
+        s = 8.0 * np.arange(frames)
+    else:  # up to s = 57 (the two 6 px apart) and back, slowing at the turn
+        s = 57.0 * np.sin(np.pi * np.arange(frames) / (frames - 1))
 
     def at(k: int) -> np.ndarray:
-        p = base.copy()
-        p[3, 0] += 8.0 * k
-        p[4, 0] -= 8.0 * k
-        return p
+        return base + s[k] * direction
 
     step(tracker, ctx, render_discs(at(0), r=R_PX))
     first = tracker.GetOutputPort("light_uv").Eval(ctx).reshape(5, 2)
-    who = [int(np.argmin(np.linalg.norm(first - at(0)[j], axis=1))) for j in (3, 4)]
-    for k in range(1, 16):
+    who = [int(np.argmin(np.linalg.norm(first - at(0)[j], axis=1))) for j in range(5)]
+    merged = False
+    for k in range(1, frames):
         step(tracker, ctx, render_discs(at(k), r=R_PX))
-    uv = tracker.GetOutputPort("light_uv").Eval(ctx).reshape(5, 2)
-    for j, i in zip((3, 4), who, strict=True):
-        if np.all(np.isfinite(uv[i])):
-            assert np.linalg.norm(uv[i] - at(15)[j]) < 1.0, "the crossing lights swapped"
+        valid = tracker.GetOutputPort("light_valid").Eval(ctx)
+        merged |= bool(valid[who[3]] == 0.0)
+        uv = tracker.GetOutputPort("light_uv").Eval(ctx).reshape(5, 2)
+        for j, i in enumerate(who):
+            if valid[i]:
+                assert np.linalg.norm(uv[i] - at(k)[j]) < 1.0, f"frame {k}: identity {i} left light {j}"
+    assert merged, "the two lights never merged: nothing tested"
+    assert tracker.GetOutputPort("light_valid").Eval(ctx).all()
 
 
 def test_occluder_hides_the_light_and_reflections_follow_the_seed():

@@ -184,6 +184,16 @@ def _affine_prediction(points: np.ndarray | None, uv: np.ndarray, valid: np.ndar
     return A @ Pi.T + o
 
 
+def _speed_ratio(v_now: np.ndarray, v_before: np.ndarray, radius_px: float) -> float:
+    """How the image motion of the tracked lights scales from the previous frame to this one
+    (least squares: v_now ~ k v_before), or NaN when they were at rest (below a hundredth of a
+    light radius per frame: no direction to scale)."""
+    den = float(np.sum(v_before**2))
+    if v_now.shape[0] == 0 or not np.isfinite(radius_px) or den < v_now.shape[0] * (0.01 * radius_px) ** 2:
+        return float("nan")
+    return float(np.clip(np.sum(v_now * v_before) / den, -3.0, 3.0))
+
+
 def track_frame(
     previous_uv: np.ndarray | None,
     image: np.ndarray | None,
@@ -295,15 +305,19 @@ def track_frame(
     shift = (uv[both] - prev[both]).mean(axis=0) if both.any() else np.zeros(2)
     new_lk = lk.copy()
     lost = ~prev_ok & np.all(np.isfinite(lk), axis=1)
-    # A light lost for a few frames coasts at its own velocity, one lost for longer follows the
-    # others' mean motion (its own would carry it away).
+    # A light lost for a few frames coasts at its own velocity scaled as the others' velocities
+    # scale from frame to frame: every motion of the strategy is one joint-space path (a sweep, a
+    # servo step's blend), so all image velocities follow one speed profile, and two lights that
+    # merge come apart where their own motion takes them, crossing (Step 8) or turning back with
+    # the others (the end of a sweep). One lost for longer follows the others' mean motion.
     coasting = (lost_for < p.coast_frames) & (velocity is not None)  # without velocities: mean motion
-    own = vel + (~coasting)[:, None] * (shift - vel)
+    own = np.where(coasting[:, None], _speed_ratio(uv[both] - prev[both], vel[both], radius) * vel, shift)
+    own[coasting & ~np.isfinite(own).all(axis=1)] = shift
     new_lk[lost] += own[lost]
-    # lights that just became invalid go on from their previous position at their own velocity,
+    # lights that just became invalid go on from their previous position likewise,
     # except border blobs, whose (biased) centroid is still the best estimate
     just_lost = prev_ok & ~valid
-    new_lk[just_lost] = ahead[just_lost]
+    new_lk[just_lost] = prev[just_lost] + own[just_lost]
     for k in np.flatnonzero(just_lost & (idx >= 0)):
         if blobs.touches_border[idx[k]]:
             new_lk[k] = dets[idx[k]]
