@@ -116,10 +116,9 @@ def test_two_lights_that_merge_keep_their_identities(motion):
     base = np.array([[200.0, 100.0], [420.0, 120.0], [300.0, 380.0], [260.0, 240.0], [380.0, 242.0]])
     direction = np.array([[1.0, 0.3], [0.5, 1.0], [-0.4, 0.6], [8.0, 0.0], [-8.0, 0.0]]) / 8.0
     frames = 16
-    if motion == "cross":
-        s = 8.0 * np.arange(frames)
-    else:  # up to s = 57 (the two 6 px apart) and back, slowing at the turn
-        s = 57.0 * np.sin(np.pi * np.arange(frames) / (frames - 1))
+    # crossing at a constant speed, or up to s = 57 (the two 6 px apart) and back, slowing at the turn
+    k = np.arange(frames)
+    s = 8.0 * k if motion == "cross" else 57.0 * np.sin(np.pi * k / (frames - 1))
 
     def at(k: int) -> np.ndarray:
         return base + s[k] * direction
