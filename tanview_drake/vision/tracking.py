@@ -140,7 +140,8 @@ class TrackResult:
     predicted: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     radius_px: float = float("nan")  # the radius of a whole light in this frame (rule 0)
     # (n, 2) image velocity (px per frame) of each light: measured for valid lights, the motion
-    # given to its prediction for the others (rule 2); and frames since each light was valid.
+    # given to its prediction for the others (rule 2); and frames since each light was valid or
+    # predicted by the affine frame (how long its prediction has been a guess).
     velocity: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     lost_frames: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
@@ -342,18 +343,26 @@ def track_frame(
                 if dmin <= gate:
                     continue
             left.append(j)
-        if left:
-            lost_idx = np.flatnonzero(lost)
-            ridx = gated_assignment(new_lk[lost_idx], dets[left], reacquire_gate)
-            for a, (L, r) in enumerate(zip(lost_idx, ridx, strict=True)):
+        # Lights whose prediction is fresh (by the affine frame this frame, or coasting) choose
+        # first; those moved only by the others' mean motion for a while take what is left:
+        # a stale guess must not take the blob a good prediction puts another light on (the
+        # swaps of start_light_hidden when a long-hidden light reappears next to one just lost).
+        lost_all = np.flatnonzero(lost)
+        fresh_guess = (coasting | by_frame)[lost_all]
+        for group in (lost_all[fresh_guess], lost_all[~fresh_guess]):
+            free = [j for j in left if j not in set(int(i) for i in idx[idx >= 0])]
+            if not group.size or not free:
+                continue
+            ridx = gated_assignment(new_lk[group], dets[free], reacquire_gate)
+            for a, (L, r) in enumerate(zip(group, ridx, strict=True)):
                 if r < 0:
                     continue
-                j = left[r]
-                # ambiguous if another lost light that found nothing could
+                j = free[r]
+                # ambiguous if another lost light of the group that found nothing could
                 # equally be this blob (e.g. two lost lights now merged)
                 dL = float(np.hypot(*(dets[j] - new_lk[L])))
                 amb = False
-                for b2, L2 in enumerate(lost_idx):
+                for b2, L2 in enumerate(group):
                     if b2 == a or ridx[b2] >= 0:
                         continue
                     d2 = float(np.hypot(*(dets[j] - new_lk[L2])))
@@ -393,9 +402,13 @@ def track_frame(
     new_lk[valid] = uv[valid]
     # Velocities: measured where a light was valid in both frames, the others' mean for one that
     # (re)appears, and for a lost light the motion its prediction was given.
+    # A light the affine frame predicted moves as predicted, and may coast on from there.
+    # (Only after a frame it was seen or predicted in: the first prediction corrects a guess.)
+    motion = by_frame & (lost_for == 0) & np.all(np.isfinite(new_lk - lk), axis=1)
+    own = np.where(motion[:, None], new_lk - lk, own)
     new_vel = np.where((valid & prev_ok)[:, None], uv - prev, np.where(valid[:, None], shift, own))
     new_vel = np.nan_to_num(new_vel)
-    lost_for = np.where(valid, 0.0, lost_for + 1.0)
+    lost_for = np.where(valid | by_frame, 0.0, lost_for + 1.0)
 
     nv = int(valid.sum())
     status = f"tracking {nv}/{n} valid, {m} blobs"
