@@ -202,3 +202,25 @@ def test_lost_status_without_a_frame():
     step(tracker, ctx, render_discs(truth(0.0)[:4], r=R_PX))
     status = tracker.GetOutputPort("light_status").Eval(ctx)
     assert sorted(status) == [LIGHT_LOST] + [LIGHT_VALID] * 4  # no frame: nothing to predict by
+
+
+def test_supervisor_waits_while_the_controller_holds_then_fails_after_its_budget():
+    """Steps 4-7 with the controller holding (fewer than four lights): the servo waits, and fails
+    with the reason after max_undefined_updates held periods; a return of the lights resumes."""
+    from test_strategy_systems import _control_update, _phase, _step, _supervisor, _to_servo
+
+    from tanview_drake.systems.phases import Phase
+
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    _control_update(sup, sim, ctx, 1, [0.1, 0.1])
+    for held in range(1, sup.p.max_undefined_updates):
+        sup.GetInputPort("controller_held").FixValue(ctx, [float(held)])
+        _step(sim)
+        assert _phase(sup, ctx) is Phase.SERVO
+    sup.GetInputPort("controller_held").FixValue(ctx, [0.0])  # the lights are back
+    _control_update(sup, sim, ctx, 2, [0.05, 0.05])
+    assert _phase(sup, ctx) is Phase.SERVO
+    sup.GetInputPort("controller_held").FixValue(ctx, [float(sup.p.max_undefined_updates)])
+    _step(sim)
+    assert _phase(sup, ctx) is Phase.FAILED and "held still" in sup.state(ctx).reason
