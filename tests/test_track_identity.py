@@ -163,16 +163,23 @@ def test_occluder_hides_the_light_and_reflections_follow_the_seed():
 
 
 def test_the_affine_fit_rejects_a_mis_tracked_light():
-    uv = truth(0.3)
-    valid = np.ones(5, bool)
+    """Weak perspective leaves each light some px off the others' fit, slowly varying; a
+    mis-tracked blob makes that error jump, and is rejected for as long as it lasts."""
+    rng = np.random.default_rng(0)
+    model_error = rng.normal(0.0, 3.0, (5, 2))  # larger than the tolerance: not what is judged
     tol = 0.25 * R_PX
-    assert affine_inliers(A, uv + 0.1, valid, tol).all()
     for bad in range(5):
-        moved = uv.copy()
-        moved[bad] += [1.5 * R_PX, 0.5 * R_PX]
-        ref = camera(0.3 - 1.0 / 30.0)
-        keep = affine_inliers(A, moved, valid, tol, ref)
-        assert keep.sum() == 4 and not keep[bad], f"light {bad}"
+        ref = None
+        for k in range(12):
+            t = k / 30.0
+            uv = truth(t) + model_error * (1.0 + 0.1 * t)
+            if 4 <= k < 8:  # mis-tracked for four frames
+                uv[bad] += [1.5 * R_PX, 0.5 * R_PX]
+            keep, ref = affine_inliers(A, uv, np.ones(5, bool), tol, ref)
+            expected = np.ones(5, bool)
+            if 4 <= k < 8:
+                expected[bad] = False
+            np.testing.assert_array_equal(keep, expected, err_msg=f"light {bad}, frame {k}")
 
 
 def test_controller_holds_still_and_uncounted_while_the_control_vector_is_undefined():

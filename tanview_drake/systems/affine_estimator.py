@@ -5,9 +5,10 @@ tracked frame (Property 1).
 
 Measurements that the affine model does not explain are rejected before they reach Π(t), hence
 the control vector and the Broyden update (issue 14, fault 4: a reflection taken for a light, a
-light mis-tracked for a few frames): a light whose residual against the fit of Eq. 1 exceeds
-`outlier_radii` light radii is dropped (:func:`affine_inliers`), in every frame of Step 2's sweep
-(then the frame is factorised again) and in every frame after it. The light radius comes from the
+light mis-tracked for a few frames): a light whose error against Eq. 1 fitted to the others jumps
+by more than `outlier_radii` light radii from one frame to the next is dropped
+(:func:`affine_inliers`), in every frame of Step 2's sweep (then the frame is factorised again)
+and in every frame after it. The light radius comes from the
 tracker (`light_radius_px`), so the threshold follows the image."""
 
 from __future__ import annotations
@@ -28,10 +29,29 @@ FRAME_NONE, FRAME_READY, FRAME_FAILED = 0.0, 1.0, -1.0
 PROJECTION_SIZE = len(Projection.get_fields())
 
 
-def _fit_residuals(A: np.ndarray, uv: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Π, o fitted to the `ok` lights and every light's residual (px) against them."""
-    Pi, o = affine.projection_matrix(A, uv, ok)
-    return Pi, o, np.linalg.norm(A @ Pi.T + o - uv, axis=1)
+def leave_one_out_errors(points: np.ndarray, uv: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Each `ok` light's image minus its prediction by Eq. 1 fitted to the other `ok` lights
+    ((n, 2), NaN elsewhere or where the others do not determine Π)."""
+    A, q = np.asarray(points, float), np.asarray(uv, float)
+    out = np.full(q.shape, np.nan)
+    for j in np.flatnonzero(ok):
+        others = ok.copy()
+        others[j] = False
+        with contextlib.suppress(affine.DegenerateFrameError):
+            Pi, o = affine.projection_matrix(A, q, others)
+            out[j] = q[j] - (A[j] @ Pi.T + o)
+    return out
+
+
+@dataclass(frozen=True)
+class JumpReference:
+    """The last accepted frame's leave-one-out errors and Π, o, against which the next frame's
+    are compared (`affine_inliers`), and how many frames ago it was accepted."""
+
+    errors: np.ndarray
+    Pi: np.ndarray
+    o: np.ndarray
+    age: int = 0
 
 
 def affine_inliers(
@@ -39,47 +59,60 @@ def affine_inliers(
     uv: np.ndarray,
     valid: np.ndarray,
     tolerance_px: float,
-    reference: tuple[np.ndarray, np.ndarray] | None = None,
-) -> np.ndarray:
-    """The valid lights that one affine projection explains (Eq. 1: q = Π A + o) within
-    `tolerance_px`, dropping one light at a time while some light is not where the others put it.
+    reference: JumpReference | None = None,
+    max_age: int = 15,
+) -> tuple[np.ndarray, JumpReference | None]:
+    """The valid lights whose measurement is consistent with the last accepted frame, and the
+    reference for the next frame.
 
-    Four lights fit any Π exactly and five leave only two redundant equations, so the
-    least-squares residual hides one bad light (the fit spreads its error over all). Each light is
-    therefore predicted from the others (a leave-one-out fit). With a bad light, every prediction
-    may be off; the one to drop is the one whose removal leaves a projection that explains the
-    rest and, when `reference` (the last accepted Π, o) is given, moves the image of the lights
-    least from it: lights move smoothly between frames, a mis-tracked one does not. Returns the
-    inlier mask; with four lights left nothing more can be checked."""
+    The weak-perspective model error is not small against a light radius everywhere: predicted
+    from the other four by Eq. 1 (four lights fit any Π exactly), a correctly tracked light can be
+    several pixels off where the lights are far from p (lights_offset: 4 px typical, 15 px at
+    worst). But that error changes slowly with the view, while a reflection taken for a light or a
+    mis-tracked blob makes it jump. So each light's leave-one-out error is compared with the last
+    accepted frame's; when some light's moved by more than `tolerance_px`, the light dropped is
+    the one whose removal leaves the Π that moves least from the last accepted one (lights move
+    smoothly between frames, a mis-tracked one does not), and the reference is kept, so that a
+    light mis-tracked for a few frames stays rejected; after `max_age` frames, or when the set of
+    lights changes, the frame is accepted and becomes the reference."""
     A = np.asarray(points, float)
     q = np.asarray(uv, float)
     ok = np.asarray(valid, bool) & np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(A), axis=1)
-    tol = float(tolerance_px)
-    while ok.sum() >= 5:
-        best, best_cost, worst = -1, (np.inf, 0.0), 0.0
-        for j in np.flatnonzero(ok):
-            trial = ok.copy()
-            trial[j] = False
-            try:
-                Pi, o, rj = _fit_residuals(A, q, trial)
-            except affine.DegenerateFrameError:
-                continue
-            worst = max(worst, float(rj[j]))
-            if rj[j] <= tol:
-                continue  # the others predict this light well: it is not the bad one
-            misfit = float(np.sqrt(np.mean(rj[trial] ** 2)))
-            if reference is not None:
-                Pr, orf = reference
-                misfit += float(np.sqrt(np.mean(np.sum((A[trial] @ (Pi - Pr).T + (o - orf)) ** 2, axis=1))))
-            # Ties (five lights, no reference: every four fit exactly) go to the light the others
-            # explain least.
-            cost = (misfit, -float(rj[j]))
-            if cost < best_cost:
-                best, best_cost = j, cost
-        if worst <= tol or best < 0:
-            return ok
-        ok[best] = False
-    return ok
+    if ok.sum() < 5:
+        return ok, None  # four lights fit any Π: nothing to check
+    errors = leave_one_out_errors(A, q, ok)
+
+    def accept() -> tuple[np.ndarray, JumpReference | None]:
+        try:
+            Pi, o = affine.projection_matrix(A, q, ok)
+        except affine.DegenerateFrameError:
+            return ok, None
+        return ok, JumpReference(errors, Pi, o)
+
+    if reference is None or reference.age >= max_age:
+        return accept()
+    same = np.all(np.isfinite(reference.errors), axis=1)
+    if not np.array_equal(same, ok):
+        return accept()  # another set of lights: other fits, not comparable
+    jump = np.linalg.norm(errors - reference.errors, axis=1)
+    if np.nanmax(jump[ok]) <= float(tolerance_px):
+        return accept()
+    best, best_cost = -1, np.inf
+    for j in np.flatnonzero(ok):
+        trial = ok.copy()
+        trial[j] = False
+        try:
+            Pi, o = affine.projection_matrix(A, q, trial)
+        except affine.DegenerateFrameError:
+            continue
+        cost = float(np.sqrt(np.mean(np.sum((A[trial] @ (Pi - reference.Pi).T + (o - reference.o)) ** 2, axis=1))))
+        if cost < best_cost:
+            best, best_cost = j, cost
+    if best < 0:
+        return accept()
+    keep = ok.copy()
+    keep[best] = False
+    return keep, JumpReference(reference.errors, reference.Pi, reference.o, reference.age + 1)
 
 
 def projection_vector(Pi: np.ndarray, o: np.ndarray) -> np.ndarray:
@@ -101,6 +134,7 @@ class EstimatorState:
     Pi: np.ndarray = field(default_factory=lambda: np.full(PROJECTION_SIZE, np.nan))  # a `Projection`
     Pi_valid: float = 0.0
     rejected: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (n,) 1: dropped this frame
+    reference: object = None  # JumpReference: the last accepted frame (immutable)
 
     def __deepcopy__(self, memo: dict) -> EstimatorState:
         # Drake clones abstract state at every update; the recorded frames are never changed
@@ -115,6 +149,7 @@ class EstimatorState:
             self.Pi.copy(),
             self.Pi_valid,
             self.rejected.copy(),
+            self.reference,
         )
 
 
@@ -125,10 +160,10 @@ class AffineEstimator(LeafSystem):
     `frame_status` (1: 0 none, 1 ready, −1 failed), `affine_frame` (abstract `AffineFrameValue`),
     `rejected_lights` (n: 1 for a valid light this frame's fit rejected).
 
-    `outlier_radii`: the largest residual (light radii) of a light against the fit of the others;
-    a whole light's centroid is good to a tenth of a pixel and weak perspective leaves sub-pixel
-    residuals (a light is about 9 px in radius at 480 rows: 0.25 radii is 2 px), while a
-    reflection or a mis-tracked blob is off by a radius or more."""
+    `outlier_radii`: the largest change (light radii) from one frame to the next of a light's error
+    against the fit of the others; a whole light's centroid is good to a tenth of a pixel and the
+    model error changes slowly with the view (a light is about 9 px in radius at 480 rows: 0.25
+    radii is 2 px), while a reflection or a mis-tracked blob moves it by a radius or more."""
 
     def __init__(
         self,
@@ -198,11 +233,10 @@ class AffineEstimator(LeafSystem):
         cleaned, ref, dropped = tracks.copy(), None, 0
         for f in range(len(cleaned)):
             seen = np.all(np.isfinite(cleaned[f]), axis=1)
-            keep = affine_inliers(frame.points, cleaned[f], seen, tol, ref)
-            dropped += int((seen & ~keep).sum())
-            cleaned[f][~keep] = np.nan
-            with contextlib.suppress(affine.DegenerateFrameError):
-                ref = affine.projection_matrix(frame.points, cleaned[f], keep)
+            keep, ref = affine_inliers(frame.points, cleaned[f], seen, tol, ref)
+            bad = seen & ~keep & np.all(np.isfinite(frame.points), axis=1)
+            dropped += int(bad.sum())
+            cleaned[f][bad] = np.nan
         return affine.factorize(cleaned, **self._thresholds) if dropped else frame
 
     def _update(self, context: Context, state: State) -> None:
@@ -214,7 +248,7 @@ class AffineEstimator(LeafSystem):
         recording = self._rec.Eval(context)[0] > 0.5
         if recording:
             if not s.recording:  # a new sweep starts a new frame
-                s.tracks, s.frame, s.status, s.message = [], None, FRAME_NONE, ""
+                s.tracks, s.frame, s.status, s.message, s.reference = [], None, FRAME_NONE, "", None
             s.tracks.append(uv)
         elif s.recording:
             try:
@@ -226,19 +260,13 @@ class AffineEstimator(LeafSystem):
             except affine.DegenerateFrameError as exc:
                 s.frame, s.status, s.message = None, FRAME_FAILED, str(exc)
         s.recording = recording
-        was_valid = s.Pi_valid > 0.5
         s.Pi_valid = 0.0
         s.rejected = np.zeros(self._n)
         if s.frame is not None:
             use = valid
             if tol is not None:
-                p = Projection(s.Pi)
-                ref = (
-                    (np.array([[p.pi_00, p.pi_01, p.pi_02], [p.pi_10, p.pi_11, p.pi_12]]), np.array([p.o_u, p.o_v]))
-                    if was_valid
-                    else None
-                )
-                use = affine_inliers(s.frame.points, uv, valid, tol, ref)
+                use, s.reference = affine_inliers(s.frame.points, uv, valid, tol, s.reference)
+                use = use | (valid & ~np.all(np.isfinite(s.frame.points), axis=1))
                 s.rejected = (valid & ~use).astype(float)
             try:
                 Pi, o = affine.projection_matrix(s.frame.points, uv, use)
