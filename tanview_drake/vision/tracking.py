@@ -37,9 +37,11 @@ Identity rules (what :func:`track_frame` does)
    ``border_margin`` px) is assigned like any other (so it cannot be handed to
    another light) but its light is reported invalid.
 5. **Re-acquisition**: a lost light keeps a *last known position*, which
-   coasts at the light's own last velocity for ``coast_frames`` frames (two
-   lights that merge while crossing come apart where their own motion takes
-   them: the swaps of the robustness family), then is moved every frame by the
+   coasts at the light's own last velocity, scaled as the tracked lights'
+   velocities scale from frame to frame, for ``coast_frames`` frames (two
+   lights that merge come apart where their own motion takes them, crossing
+   or turning back with the others: the swaps of the robustness family), then
+   is moved every frame by the
    mean image displacement of the lights that were
    valid in both the previous and the current frame or, once Step 2 has built
    the affine frame (``points``) and four lights with coordinates are valid,
@@ -49,7 +51,9 @@ Identity rules (what :func:`track_frame` does)
    (unassigned, clean, and farther than ``gate_px`` from every light valid in
    this or the previous frame) may re-acquire a lost light if it lies within
    ``reacquire_gate_px`` of that light's last known position (again an
-   optimal gated assignment).  The re-acquisition is refused as ambiguous if
+   optimal gated assignment, first among the lights whose position is a fresh
+   prediction, by the affine frame or coasting, then among the others on the
+   detections left).  The re-acquisition is refused as ambiguous if
    another lost light that got no detection has its last known position
    within ``max(gate_px, share_ratio * d)`` of the same detection (``d``: the
    distance of the winning light), e.g. two lost lights now merged into one
