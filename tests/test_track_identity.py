@@ -231,3 +231,21 @@ def test_supervisor_waits_while_the_controller_holds_then_fails_after_its_budget
     sup.GetInputPort("controller_held").FixValue(ctx, [float(sup.p.max_undefined_updates)])
     _step(sim)
     assert _phase(sup, ctx) is Phase.FAILED and "held still" in sup.state(ctx).reason
+
+
+def test_crossing_lights_keep_their_identities_through_a_frame_with_no_light():
+    """A frame where every light is lost (the image flickers) while two cross: their velocities
+    carry them on, not the others' (undefined) mean motion."""
+    tracker = LightTracker(5, expected_size=(W, H))
+    ctx = tracker.CreateDefaultContext()
+    base = np.array([[200.0, 100.0], [420.0, 120.0], [300.0, 380.0], [260.0, 240.0], [380.0, 242.0]])
+    direction = np.array([[1.0, 0.3], [0.5, 1.0], [-0.4, 0.6], [8.0, 0.0], [-8.0, 0.0]]) / 8.0
+    at = lambda k: base + 8.0 * k * direction  # noqa: E731
+    step(tracker, ctx, render_discs(at(0), r=R_PX))
+    first = tracker.GetOutputPort("light_uv").Eval(ctx).reshape(5, 2)
+    who = [int(np.argmin(np.linalg.norm(first - at(0)[j], axis=1))) for j in range(5)]
+    for k in range(1, 16):
+        step(tracker, ctx, render_discs(at(k) if k != 6 else np.zeros((0, 2)), r=R_PX))
+    uv = tracker.GetOutputPort("light_uv").Eval(ctx).reshape(5, 2)
+    for j, i in enumerate(who):
+        assert np.linalg.norm(uv[i] - at(15)[j]) < 1.0, f"identity {i} left light {j}"

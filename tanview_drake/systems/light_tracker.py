@@ -196,6 +196,8 @@ class LightTracker(LeafSystem):
         except Exception:  # e.g. a render failure: report all invalid
             image = None
         frame = self._frame_port.Eval(context).frame if self._frame_port.HasValue(context) else None
+        prev_velocity = np.asarray(context.get_discrete_state(self._velocity_index).value(), float).reshape(n, 2)
+        prev_lost_for = np.asarray(context.get_discrete_state(self._lost_for_index).value(), float)
         res = track_frame(
             prev_uv.reshape(n, 2),
             image,
@@ -203,8 +205,8 @@ class LightTracker(LeafSystem):
             self._params,
             last_known.reshape(n, 2),
             None if frame is None else frame.points,
-            np.asarray(context.get_discrete_state(self._velocity_index).value(), float).reshape(n, 2),
-            np.asarray(context.get_discrete_state(self._lost_for_index).value(), float),
+            prev_velocity,
+            prev_lost_for,
         )
         self._resolve_identities(context, res)
         discrete_state.get_mutable_vector(self._uv_index).SetFromVector(res.uv.reshape(-1))
@@ -216,8 +218,10 @@ class LightTracker(LeafSystem):
         status = np.where(res.valid, LIGHT_VALID, np.where(predicted, LIGHT_PREDICTED, LIGHT_LOST))
         discrete_state.get_mutable_vector(self._status_index).SetFromVector(status)
         discrete_state.get_mutable_vector(self._predicted_index).SetFromVector(shown.reshape(-1))
-        velocity = res.velocity if res.velocity.shape == (n, 2) else np.zeros((n, 2))
-        lost_for = res.lost_frames if res.lost_frames.shape == (n,) else np.where(res.valid, 0.0, 1.0)
+        # A frame that could not be tracked at all (no image, nothing detected) changes no velocity:
+        # the lights go on moving while the image is missing.
+        velocity = res.velocity if res.velocity.shape == (n, 2) else prev_velocity
+        lost_for = res.lost_frames if res.lost_frames.shape == (n,) else np.where(res.valid, 0.0, prev_lost_for + 1.0)
         discrete_state.get_mutable_vector(self._velocity_index).SetFromVector(velocity.reshape(-1))
         discrete_state.get_mutable_vector(self._lost_for_index).SetFromVector(lost_for)
         if np.isfinite(res.radius_px):

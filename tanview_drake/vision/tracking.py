@@ -192,9 +192,13 @@ def _affine_prediction(points: np.ndarray | None, uv: np.ndarray, valid: np.ndar
 def _speed_ratio(v_now: np.ndarray, v_before: np.ndarray, radius_px: float) -> float:
     """How the image motion of the tracked lights scales from the previous frame to this one
     (least squares: v_now ~ k v_before), or NaN when they were at rest (below a hundredth of a
-    light radius per frame: no direction to scale)."""
+    light radius per frame: no direction to scale); 1 when no light was tracked in both frames
+    (start_light_hidden_b lost every light for one frame while two crossed: setting the lost
+    ones' velocities to the others' mean motion, zero, froze them and swapped the two)."""
+    if v_now.shape[0] == 0:
+        return 1.0  # no light tracked in both frames (all merged or hidden): keep every velocity
     den = float(np.sum(v_before**2))
-    if v_now.shape[0] == 0 or not np.isfinite(radius_px) or den < v_now.shape[0] * (0.01 * radius_px) ** 2:
+    if not np.isfinite(radius_px) or den < v_now.shape[0] * (0.01 * radius_px) ** 2:
         return float("nan")
     return float(np.clip(np.sum(v_now * v_before) / den, -3.0, 3.0))
 
@@ -404,13 +408,13 @@ def track_frame(
                 uv[L] = dets[j]
                 notes.append(f"L{L} new")
     new_lk[valid] = uv[valid]
-    # Velocities: measured where a light was valid in both frames, the others' mean for one that
-    # (re)appears, and for a lost light the motion its prediction was given.
+    # Velocities: measured where a light was valid in both frames, else the motion its prediction
+    # was given (a light found again after a blank frame keeps its own, not the others' mean).
     # A light the affine frame predicted moves as predicted, and may coast on from there.
     # (Only after a frame it was seen or predicted in: the first prediction corrects a guess.)
     motion = by_frame & (lost_for == 0) & np.all(np.isfinite(new_lk - lk), axis=1)
     own = np.where(motion[:, None], new_lk - lk, own)
-    new_vel = np.where((valid & prev_ok)[:, None], uv - prev, np.where(valid[:, None], shift, own))
+    new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
     new_vel = np.nan_to_num(new_vel)
     lost_for = np.where(valid | by_frame, 0.0, lost_for + 1.0)
 
