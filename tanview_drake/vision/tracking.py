@@ -355,13 +355,20 @@ def track_frame(
         # first; those moved only by the others' mean motion for a while take what is left:
         # a stale guess must not take the blob a good prediction puts another light on (the
         # swaps of start_light_hidden when a long-hidden light reappears next to one just lost).
+        # A light the affine frame predicts is looked for within the tracking gate only: the
+        # prediction is good to a pixel or two, and a reflection a few radii from another light
+        # must not pass for it (issue 14, fault 4).
         lost_all = np.flatnonzero(lost)
-        fresh_guess = (coasting | by_frame)[lost_all]
-        for group in (lost_all[fresh_guess], lost_all[~fresh_guess]):
+        framed, coasts = by_frame[lost_all], (coasting & ~by_frame)[lost_all]
+        for group, group_gate in (
+            (lost_all[framed], gate),
+            (lost_all[coasts], reacquire_gate),
+            (lost_all[~framed & ~coasts], reacquire_gate),
+        ):
             free = [j for j in left if j not in set(int(i) for i in idx[idx >= 0])]
             if not group.size or not free:
                 continue
-            ridx = gated_assignment(new_lk[group], dets[free], reacquire_gate)
+            ridx = gated_assignment(new_lk[group], dets[free], group_gate)
             for a, (L, r) in enumerate(zip(group, ridx, strict=True)):
                 if r < 0:
                     continue
