@@ -46,8 +46,8 @@ def faulted_run():
 
 @pytest.mark.slow
 @pytest.mark.xfail(
-    reason="open (wt-trackid, 13:10): with the occluder and the reflections together the servo did not "
-    "converge within 30 updates (|y| about 0.4) at 320x240; which fault stops it is not yet known",
+    reason="open: with the reflections (20 % of frames, 5 % mis-tracked) the servo does not converge "
+    "within 30 updates (|y| about 0.4) at 320x240; the occluder alone converges (12 updates, 0.27 deg)",
     strict=False,
 )
 def test_faulted_run_converges_without_a_swap_and_predicts_the_hidden_light(faulted_run):
