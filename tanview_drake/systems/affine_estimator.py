@@ -1,10 +1,19 @@
 """`AffineEstimator`: Step 2 and Step 4 of the strategy. Records the tracked lights while its
 `recording` input is high (the joint-4 sweep), builds the affine frame (Property 2, by
 factorisation) when recording ends, and from then on outputs the projection matrix Π(t) of every
-tracked frame (Property 1)."""
+tracked frame (Property 1).
+
+Measurements that the affine model does not explain are rejected before they reach Π(t), hence
+the control vector and the Broyden update (issue 14, fault 4: a reflection taken for a light, a
+light mis-tracked for a few frames): a light whose error against Eq. 1 fitted to the others jumps
+by more than `outlier_radii` light radii from one frame to the next is dropped
+(:func:`affine_inliers`), in every frame of Step 2's sweep (then the frame is factorised again)
+and in every frame after it. The light radius comes from the
+tracker (`light_radius_px`), so the threshold follows the image."""
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,6 +27,92 @@ from .port_types import AffineFrameValue, Projection
 FRAME_NONE, FRAME_READY, FRAME_FAILED = 0.0, 1.0, -1.0
 
 PROJECTION_SIZE = len(Projection.get_fields())
+
+
+def leave_one_out_errors(points: np.ndarray, uv: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Each `ok` light's image minus its prediction by Eq. 1 fitted to the other `ok` lights
+    ((n, 2), NaN elsewhere or where the others do not determine Π)."""
+    A, q = np.asarray(points, float), np.asarray(uv, float)
+    out = np.full(q.shape, np.nan)
+    for j in np.flatnonzero(ok):
+        others = ok.copy()
+        others[j] = False
+        with contextlib.suppress(affine.DegenerateFrameError):
+            Pi, o = affine.projection_matrix(A, q, others)
+            out[j] = q[j] - (A[j] @ Pi.T + o)
+    return out
+
+
+@dataclass(frozen=True)
+class JumpReference:
+    """The last accepted frame's leave-one-out errors and Π, o, against which the next frame's
+    are compared (`affine_inliers`), and how many frames ago it was accepted."""
+
+    errors: np.ndarray
+    Pi: np.ndarray
+    o: np.ndarray
+    age: int = 0
+
+
+def affine_inliers(
+    points: np.ndarray,
+    uv: np.ndarray,
+    valid: np.ndarray,
+    tolerance_px: float,
+    reference: JumpReference | None = None,
+    max_age: int = 15,
+) -> tuple[np.ndarray, JumpReference | None]:
+    """The valid lights whose measurement is consistent with the last accepted frame, and the
+    reference for the next frame.
+
+    The weak-perspective model error is not small against a light radius everywhere: predicted
+    from the other four by Eq. 1 (four lights fit any Π exactly), a correctly tracked light can be
+    several pixels off where the lights are far from p (lights_offset: 4 px typical, 15 px at
+    worst). But that error changes slowly with the view, while a reflection taken for a light or a
+    mis-tracked blob makes it jump. So each light's leave-one-out error is compared with the last
+    accepted frame's; when some light's moved by more than `tolerance_px`, the light dropped is
+    the one whose removal leaves the Π that moves least from the last accepted one (lights move
+    smoothly between frames, a mis-tracked one does not), and the reference is kept, so that a
+    light mis-tracked for a few frames stays rejected; after `max_age` frames, or when the set of
+    lights changes, the frame is accepted and becomes the reference."""
+    A = np.asarray(points, float)
+    q = np.asarray(uv, float)
+    ok = np.asarray(valid, bool) & np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(A), axis=1)
+    if ok.sum() < 5:
+        return ok, None  # four lights fit any Π: nothing to check
+    errors = leave_one_out_errors(A, q, ok)
+
+    def accept() -> tuple[np.ndarray, JumpReference | None]:
+        try:
+            Pi, o = affine.projection_matrix(A, q, ok)
+        except affine.DegenerateFrameError:
+            return ok, None
+        return ok, JumpReference(errors, Pi, o)
+
+    if reference is None or reference.age >= max_age:
+        return accept()
+    same = np.all(np.isfinite(reference.errors), axis=1)
+    if not np.array_equal(same, ok):
+        return accept()  # another set of lights: other fits, not comparable
+    jump = np.linalg.norm(errors - reference.errors, axis=1)
+    if np.nanmax(jump[ok]) <= float(tolerance_px):
+        return accept()
+    best, best_cost = -1, np.inf
+    for j in np.flatnonzero(ok):
+        trial = ok.copy()
+        trial[j] = False
+        try:
+            Pi, o = affine.projection_matrix(A, q, trial)
+        except affine.DegenerateFrameError:
+            continue
+        cost = float(np.sqrt(np.mean(np.sum((A[trial] @ (Pi - reference.Pi).T + (o - reference.o)) ** 2, axis=1))))
+        if cost < best_cost:
+            best, best_cost = j, cost
+    if best < 0:
+        return accept()
+    keep = ok.copy()
+    keep[best] = False
+    return keep, JumpReference(reference.errors, reference.Pi, reference.o, reference.age + 1)
 
 
 def projection_vector(Pi: np.ndarray, o: np.ndarray) -> np.ndarray:
@@ -38,30 +133,54 @@ class EstimatorState:
     message: str = ""
     Pi: np.ndarray = field(default_factory=lambda: np.full(PROJECTION_SIZE, np.nan))  # a `Projection`
     Pi_valid: float = 0.0
+    rejected: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (n,) 1: dropped this frame
+    reference: object = None  # JumpReference: the last accepted frame (immutable)
 
     def __deepcopy__(self, memo: dict) -> EstimatorState:
         # Drake clones abstract state at every update; the recorded frames are never changed
         # once appended and the frame is immutable, so share them instead of copying the sweep
         # (a deep copy made the update cost grow with the sweep's length).
         return EstimatorState(
-            list(self.tracks), self.recording, self.frame, self.status, self.message, self.Pi.copy(), self.Pi_valid
+            list(self.tracks),
+            self.recording,
+            self.frame,
+            self.status,
+            self.message,
+            self.Pi.copy(),
+            self.Pi_valid,
+            self.rejected.copy(),
+            self.reference,
         )
 
 
 class AffineEstimator(LeafSystem):
-    """Inputs: `light_uv` (2n), `light_valid` (n), `recording` (1).
+    """Inputs: `light_uv` (2n), `light_valid` (n), `recording` (1), `light_radius_px` (1, optional:
+    without it no measurement is rejected).
     Outputs: `projection` (8, `Projection`: Π row-major then o), `projection_valid` (1),
-    `frame_status` (1: 0 none, 1 ready, −1 failed), `affine_frame` (abstract `AffineFrameValue`)."""
+    `frame_status` (1: 0 none, 1 ready, −1 failed), `affine_frame` (abstract `AffineFrameValue`),
+    `rejected_lights` (n: 1 for a valid light this frame's fit rejected).
+
+    `outlier_radii`: the largest change (light radii) from one frame to the next of a light's error
+    against the fit of the others; a whole light's centroid is good to a tenth of a pixel and the
+    model error changes slowly with the view (a light is about 9 px in radius at 480 rows: 0.25
+    radii is 2 px), while a reflection or a mis-tracked blob moves it by a radius or more."""
 
     def __init__(
-        self, n_lights: int, period: float = 1.0 / 30.0, min_sigma3_ratio: float = 1e-3, max_sigma43_ratio: float = 0.2
+        self,
+        n_lights: int,
+        period: float = 1.0 / 30.0,
+        min_sigma3_ratio: float = 1e-3,
+        max_sigma43_ratio: float = 0.2,
+        outlier_radii: float = 0.25,
     ):
         super().__init__()
         self._n = n_lights
         self._thresholds = dict(min_sigma3_ratio=min_sigma3_ratio, max_sigma43_ratio=max_sigma43_ratio)
+        self._outlier_radii = float(outlier_radii)
         self._uv = self.DeclareVectorInputPort("light_uv", 2 * n_lights)
         self._valid = self.DeclareVectorInputPort("light_valid", n_lights)
         self._rec = self.DeclareVectorInputPort("recording", 1)
+        self._radius = self.DeclareVectorInputPort("light_radius_px", 1)
         self._state = self.DeclareAbstractState(AbstractValue.Make(EstimatorState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort(
@@ -88,23 +207,52 @@ class AffineEstimator(LeafSystem):
             lambda c, o: o.set_value(AffineFrameValue(self._s(c).frame, self._s(c).message)),
             prerequisites_of_calc={self.abstract_state_ticket(self._state)},
         )
+        self.DeclareVectorOutputPort(
+            "rejected_lights",
+            n_lights,
+            lambda c, o: o.SetFromVector(self._s(c).rejected if self._s(c).rejected.size else np.zeros(n_lights)),
+            prerequisites_of_calc={self.abstract_state_ticket(self._state)},
+        )
 
     def _s(self, context: Context) -> EstimatorState:
         return context.get_abstract_state(self._state).get_value()
+
+    def _tolerance(self, context: Context) -> float | None:
+        """The rejection threshold (px), or None without the tracker's light radius."""
+        if not self._radius.HasValue(context):
+            return None
+        r = float(self._radius.Eval(context)[0])
+        return self._outlier_radii * r if np.isfinite(r) and r > 0 else None
+
+    def _factorize(self, tracks: np.ndarray, tol: float | None) -> affine.AffineFrame:
+        """Step 2b, then the sweep's frames cleaned of measurements that frame does not explain
+        (each frame's fit referred to the previous frame's) and factorised again."""
+        frame = affine.factorize(tracks, **self._thresholds)
+        if tol is None:
+            return frame
+        cleaned, ref, dropped = tracks.copy(), None, 0
+        for f in range(len(cleaned)):
+            seen = np.all(np.isfinite(cleaned[f]), axis=1)
+            keep, ref = affine_inliers(frame.points, cleaned[f], seen, tol, ref)
+            bad = seen & ~keep & np.all(np.isfinite(frame.points), axis=1)
+            dropped += int(bad.sum())
+            cleaned[f][bad] = np.nan
+        return affine.factorize(cleaned, **self._thresholds) if dropped else frame
 
     def _update(self, context: Context, state: State) -> None:
         s = state.get_mutable_abstract_state(self._state).get_mutable_value()
         uv = self._uv.Eval(context).reshape(self._n, 2).copy()
         valid = self._valid.Eval(context) > 0.5
         uv[~valid] = np.nan
+        tol = self._tolerance(context)
         recording = self._rec.Eval(context)[0] > 0.5
         if recording:
             if not s.recording:  # a new sweep starts a new frame
-                s.tracks, s.frame, s.status, s.message = [], None, FRAME_NONE, ""
+                s.tracks, s.frame, s.status, s.message, s.reference = [], None, FRAME_NONE, "", None
             s.tracks.append(uv)
         elif s.recording:
             try:
-                s.frame = affine.factorize(np.array(s.tracks), **self._thresholds)
+                s.frame = self._factorize(np.array(s.tracks), tol)
                 s.status, s.message = (
                     FRAME_READY,
                     (f"affine frame from {s.frame.n_frames_used} frames, sigma4/sigma3 = {s.frame.sigma_ratio_43:.3g}"),
@@ -113,9 +261,15 @@ class AffineEstimator(LeafSystem):
                 s.frame, s.status, s.message = None, FRAME_FAILED, str(exc)
         s.recording = recording
         s.Pi_valid = 0.0
+        s.rejected = np.zeros(self._n)
         if s.frame is not None:
+            use = valid
+            if tol is not None:
+                use, s.reference = affine_inliers(s.frame.points, uv, valid, tol, s.reference)
+                use = use | (valid & ~np.all(np.isfinite(s.frame.points), axis=1))
+                s.rejected = (valid & ~use).astype(float)
             try:
-                Pi, o = affine.projection_matrix(s.frame.points, uv, valid)
+                Pi, o = affine.projection_matrix(s.frame.points, uv, use)
                 s.Pi, s.Pi_valid = projection_vector(Pi, o), 1.0
             except affine.DegenerateFrameError:
                 pass

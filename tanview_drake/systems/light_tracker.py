@@ -16,6 +16,14 @@ output ``light_uv``      vector 2n, [x0, y0, x1, y1, ...] (OpenCV pixel-index
                          convention), NaN for invalid lights
 output ``light_valid``   vector n, 1.0 / 0.0
 output ``tracker_stats`` vector 3, laid out as :data:`~tanview_drake.systems.port_types.TrackerStats`
+output ``light_status``  vector n: :data:`LIGHT_VALID` (measured), :data:`LIGHT_PREDICTED` (hidden,
+                         its image predicted by the affine frame from the valid lights, Eq. 1) or
+                         :data:`LIGHT_LOST`
+output ``light_predicted_uv`` vector 2n: the measured position of valid lights, the predicted one of
+                         predicted lights, NaN for lost ones. For display only: a prediction is never
+                         a measurement (the estimator and the controller read ``light_uv``)
+output ``light_radius_px`` vector 1: the radius of a whole light in the last frame (rule 0), the
+                         unit of every gate and residual threshold downstream
 """
 
 from __future__ import annotations
@@ -28,11 +36,13 @@ from pydrake.systems.framework import Context, DiscreteValues, EventStatus, Leaf
 from pydrake.systems.sensors import ImageRgba8U
 
 from ..core import affine
-from ..vision.image_scale import REFERENCE_ROWS, pixel_scale
 from ..vision.tracking import TrackParams, TrackResult, track_frame
 from .port_types import AffineFrameValue, TrackerStats
 
-__all__ = ["LightTracker"]
+__all__ = ["LightTracker", "LIGHT_LOST", "LIGHT_VALID", "LIGHT_PREDICTED"]
+
+# `light_status` values.
+LIGHT_LOST, LIGHT_VALID, LIGHT_PREDICTED = 0.0, 1.0, 2.0
 
 
 class LightTracker(LeafSystem):
@@ -40,9 +50,11 @@ class LightTracker(LeafSystem):
 
     Discrete state groups: ``uv`` (2n, NaN = invalid), ``valid`` (n, 0/1),
     ``last_known`` (2n, last known / predicted position used for
-    re-acquisition; all NaN until the first successful initialisation) and
+    re-acquisition; all NaN until the first successful initialisation),
     ``stats`` (:data:`~tanview_drake.systems.port_types.TrackerStats`: n_blobs, extra_blobs,
-    frames processed).
+    frames processed), ``status`` and ``predicted`` (the two display outputs), ``radius`` (px),
+    ``velocity`` (2n, px per frame: each light's constant-velocity prediction, rule 2) and
+    ``lost_for`` (n, frames since each light was valid).
 
     Until a frame shows exactly ``n_lights`` clean blobs every light stays
     invalid and each new frame is tried again; then identities are assigned
@@ -91,7 +103,11 @@ class LightTracker(LeafSystem):
         self._valid_index = self.DeclareDiscreteState(np.zeros(n))
         self._last_known_index = self.DeclareDiscreteState(nan2.copy())
         self._stats_index = self.DeclareDiscreteState(np.zeros(len(TrackerStats.get_fields())))
-        self._since_index = self.DeclareDiscreteState(np.full(n, 1e9))  # frames since re-acquired
+        self._status_index = self.DeclareDiscreteState(np.full(n, LIGHT_LOST))
+        self._predicted_index = self.DeclareDiscreteState(nan2.copy())
+        self._radius_index = self.DeclareDiscreteState(np.full(1, np.nan))
+        self._velocity_index = self.DeclareDiscreteState(np.zeros(2 * n))  # px per frame (rule 2)
+        self._lost_for_index = self.DeclareDiscreteState(np.zeros(n))  # frames since valid
 
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         # Lets tests / callers run one tracking step on demand.
@@ -100,6 +116,9 @@ class LightTracker(LeafSystem):
         self.DeclareStateOutputPort("light_uv", self._uv_index)
         self.DeclareStateOutputPort("light_valid", self._valid_index)
         self.DeclareStateOutputPort("tracker_stats", self._stats_index)
+        self.DeclareStateOutputPort("light_status", self._status_index)
+        self.DeclareStateOutputPort("light_predicted_uv", self._predicted_index)
+        self.DeclareStateOutputPort("light_radius_px", self._radius_index)
 
     # ------------------------------------------------------------------
     @property
@@ -125,36 +144,47 @@ class LightTracker(LeafSystem):
         # img.data is a read-only view into a cache entry: copy it.
         return np.array(img.data, dtype=np.uint8, copy=True)
 
-    RECENT_FRAMES = 15
+    # An affine fit of 5+ correctly identified lights leaves sub-pixel residuals (weak perspective)
+    # and a swap residuals of the order of the lights' spacing, many light radii: above this many
+    # light radii (RMS; the former 3 px at 480 rows, where a light is 9 px across) every identity
+    # is put in doubt.
+    SWAP_RESIDUAL_RADII = 0.35
+    # A permutation replaces the tracked identities only when it explains the frame clearly better:
+    # its residual below this fraction of theirs, and lower by at least SWAP_MARGIN_RADII radii.
+    SWAP_RATIO = 0.5
+    SWAP_MARGIN_RADII = 0.25
 
-    # An affine fit of 5+ correctly identified lights leaves sub-pixel residuals (perspective);
-    # a swap leaves tens of pixels. Above this (px, at 480 rows) every identity is put in doubt.
-    SWAP_RESIDUAL_PX = 3.0
-
-    def _resolve_identities(self, context: Context, res: TrackResult, since: np.ndarray) -> None:
+    def _resolve_identities(self, context: Context, res: TrackResult) -> None:
+        """Identities by Property 1 (one Π explains every light, a swap does not): a new order of
+        the valid lights replaces the tracked one only when the tracked one leaves a residual of
+        more than SWAP_RESIDUAL_RADII light radii and the new one is clearly better."""
         if not self._frame_port.HasValue(context):
             return
         frame = self._frame_port.Eval(context).frame
-        if frame is None:
+        if frame is None or res.valid.sum() < 5 or not np.isfinite(res.radius_px):
             return
-        uncertain = np.flatnonzero(res.valid & (since < self.RECENT_FRAMES))
-        if len(uncertain) and res.valid.sum() >= 5:
-            # A re-acquired light may have taken a neighbour's blob: doubt every identity.
-            uncertain = np.flatnonzero(res.valid)
-        elif res.valid.sum() >= 5:
-            limit = self.SWAP_RESIDUAL_PX * max(1.0, pixel_scale(self._params_height()))
-            if affine.affine_residual(frame.points, res.uv) > limit:
-                uncertain = np.flatnonzero(res.valid)
-        if len(uncertain) < 2:
+        radius = float(res.radius_px)
+        residual = affine.affine_residual(frame.points, res.uv)
+        # Identities one Π explains are kept, even just after a re-acquisition: with five lights
+        # only two equations are redundant, so among the 120 orders of a nearly symmetric set one
+        # may fit a little better by chance (lights_offset took one for a frame in Step 8).
+        if residual <= self.SWAP_RESIDUAL_RADII * radius:
             return
-        perm, _ = affine.consistent_identities(frame.points, res.uv, uncertain)
-        if list(perm) != list(uncertain):
-            res.uv[uncertain] = res.uv[perm]
-            res.last_known[uncertain] = res.last_known[perm]
-
-    def _params_height(self) -> float:
-        size = getattr(self._params, "expected_size", None)
-        return float(size[1]) if size else float(REFERENCE_ROWS)
+        # A re-acquired light may have taken a neighbour's blob: doubt every identity.
+        uncertain = np.flatnonzero(res.valid)
+        perm, best = affine.consistent_identities(frame.points, res.uv, uncertain)
+        if list(perm) == list(uncertain) or not np.isfinite(best):
+            return
+        if best > self.SWAP_RATIO * residual or residual - best < self.SWAP_MARGIN_RADII * radius:
+            return
+        res.uv[uncertain] = res.uv[perm]
+        res.last_known[uncertain] = res.last_known[perm]
+        moved = uncertain[np.asarray(perm) != uncertain]
+        # Their velocities were measured against the wrong previous positions: take the others'.
+        still = res.valid.copy()
+        still[moved] = False
+        if res.velocity.shape == (self._n, 2) and still.any():
+            res.velocity[moved] = res.velocity[still].mean(axis=0)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         n = self._n
@@ -166,6 +196,8 @@ class LightTracker(LeafSystem):
         except Exception:  # e.g. a render failure: report all invalid
             image = None
         frame = self._frame_port.Eval(context).frame if self._frame_port.HasValue(context) else None
+        prev_velocity = np.asarray(context.get_discrete_state(self._velocity_index).value(), float).reshape(n, 2)
+        prev_lost_for = np.asarray(context.get_discrete_state(self._lost_for_index).value(), float)
         res = track_frame(
             prev_uv.reshape(n, 2),
             image,
@@ -173,15 +205,27 @@ class LightTracker(LeafSystem):
             self._params,
             last_known.reshape(n, 2),
             None if frame is None else frame.points,
+            prev_velocity,
+            prev_lost_for,
         )
-        since = np.asarray(context.get_discrete_state(self._since_index).value(), float).copy()
-        was_valid = np.isfinite(prev_uv.reshape(n, 2)).all(axis=1)
-        since = np.where(res.valid & ~was_valid, 0.0, since + 1.0)
-        self._resolve_identities(context, res, since)
-        discrete_state.get_mutable_vector(self._since_index).SetFromVector(since)
+        self._resolve_identities(context, res)
         discrete_state.get_mutable_vector(self._uv_index).SetFromVector(res.uv.reshape(-1))
         discrete_state.get_mutable_vector(self._valid_index).SetFromVector(res.valid.astype(float))
         discrete_state.get_mutable_vector(self._last_known_index).SetFromVector(res.last_known.reshape(-1))
+        predicted = res.predicted if res.predicted.shape == (n,) else np.zeros(n, bool)
+        predicted = predicted & ~res.valid
+        shown = np.where(res.valid[:, None], res.uv, np.where(predicted[:, None], res.last_known, np.nan))
+        status = np.where(res.valid, LIGHT_VALID, np.where(predicted, LIGHT_PREDICTED, LIGHT_LOST))
+        discrete_state.get_mutable_vector(self._status_index).SetFromVector(status)
+        discrete_state.get_mutable_vector(self._predicted_index).SetFromVector(shown.reshape(-1))
+        # A frame that could not be tracked at all (no image, nothing detected) changes no velocity:
+        # the lights go on moving while the image is missing.
+        velocity = res.velocity if res.velocity.shape == (n, 2) else prev_velocity
+        lost_for = res.lost_frames if res.lost_frames.shape == (n,) else np.where(res.valid, 0.0, prev_lost_for + 1.0)
+        discrete_state.get_mutable_vector(self._velocity_index).SetFromVector(velocity.reshape(-1))
+        discrete_state.get_mutable_vector(self._lost_for_index).SetFromVector(lost_for)
+        if np.isfinite(res.radius_px):
+            discrete_state.get_mutable_vector(self._radius_index).SetAtIndex(0, res.radius_px)
         stats = TrackerStats(discrete_state.get_mutable_value(self._stats_index))
         stats.n_blobs, stats.extra_blobs, stats.frames = res.n_blobs, res.extra_blobs, frames + 1.0
         return EventStatus.Succeeded()

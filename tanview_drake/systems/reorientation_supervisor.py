@@ -179,6 +179,8 @@ class ReorientationSupervisor(LeafSystem):
         self._offsets = self.DeclareVectorInputPort("joint_offsets", 2)
         self._updates = self.DeclareVectorInputPort("controller_updates", 1)
         self._at_limit = self.DeclareVectorInputPort("at_limit", 2)
+        # The controller's periods held for want of a control vector (fewer than four lights).
+        self._held = self.DeclareVectorInputPort("controller_held", 1)
         self._affine = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make(AffineFrameValue()))
         self._contour = self.DeclareAbstractInputPort("contour_measurement", AbstractValue.Make(ContourMeasurement()))
         self._reference = self.DeclareAbstractInputPort("reference_view", AbstractValue.Make(ReferenceView()))
@@ -400,6 +402,16 @@ class ReorientationSupervisor(LeafSystem):
         # smooth joint targets and convergence is judged on each of its updates.
         if s.servo_move:
             self._servo_move(context, s, t)
+            return None
+        held = self._held.Eval(context)[0] if self._held.HasValue(context) else 0.0
+        if held >= self.p.max_undefined_updates:
+            self._enter(
+                s,
+                Phase.FAILED,
+                t,
+                f"the controller held still for {int(held)} control periods: fewer than "
+                f"{self.p.min_lights} lights valid (lights lost?)",
+            )
             return None
         updates = self._updates.Eval(context)[0]
         # After the flip the controller starts a new run (the rising edge of servo_enable) whose

@@ -21,7 +21,9 @@ Identity rules (what :func:`track_frame` does)
    each one is, is for evaluation alone.
 2. **Tracking**: every light that was valid in the previous frame is matched
    to a detection by an optimal assignment (:func:`.assignment.gated_assignment`) minimising the sum of
-   squared distances, with a gate of ``gate_radii`` light radii around its previous position.
+   squared distances, with a gate of ``gate_radii`` light radii around its constant-velocity
+   prediction (previous position plus its last image velocity: in Step 8's fast sweep lights
+   move several radii per frame and two that cross move in opposite directions).
    A light with no detection inside its gate is invalid (NaN), never guessed.
 3. **Merged or cut lights**: a detection whose area exceeds ``merge_area_ratio``
    times the median area of the other detections is "merged", one whose
@@ -34,8 +36,13 @@ Identity rules (what :func:`track_frame` does)
 4. **Border**: a detection touching the image border (within
    ``border_margin`` px) is assigned like any other (so it cannot be handed to
    another light) but its light is reported invalid.
-5. **Re-acquisition**: a lost light keeps a *last known position*, which is
-   moved every frame by the mean image displacement of the lights that were
+5. **Re-acquisition**: a lost light keeps a *last known position*, which
+   coasts at the light's own last velocity, scaled as the tracked lights'
+   velocities scale from frame to frame, for ``coast_frames`` frames (two
+   lights that merge come apart where their own motion takes them, crossing
+   or turning back with the others: the swaps of the robustness family), then
+   is moved every frame by the
+   mean image displacement of the lights that were
    valid in both the previous and the current frame or, once Step 2 has built
    the affine frame (``points``) and four lights with coordinates are valid,
    set to the frame's prediction ``Π A_i + o`` (Eq. 1 fitted to them): a
@@ -44,7 +51,9 @@ Identity rules (what :func:`track_frame` does)
    (unassigned, clean, and farther than ``gate_px`` from every light valid in
    this or the previous frame) may re-acquire a lost light if it lies within
    ``reacquire_gate_px`` of that light's last known position (again an
-   optimal gated assignment).  The re-acquisition is refused as ambiguous if
+   optimal gated assignment, first among the lights whose position is a fresh
+   prediction, by the affine frame or coasting, then among the others on the
+   detections left).  The re-acquisition is refused as ambiguous if
    another lost light that got no detection has its last known position
    within ``max(gate_px, share_ratio * d)`` of the same detection (``d``: the
    distance of the winning light), e.g. two lost lights now merged into one
@@ -98,6 +107,10 @@ class TrackParams:
     max_bias_px: float = 0.1
     # The affine frame needs four lights (Step 2): tracking may start with that many.
     min_lights: int = 4
+    # A light lost with fewer than four others valid (no affine prediction) coasts at its own
+    # last velocity for this many frames (two lights crossing in a fast sweep move apart at their
+    # own speeds, not at the others' mean), then follows the others' mean motion.
+    coast_frames: int = 15
 
     def gate(self, light_radius_px: float) -> float:
         """The tracking gate (px) for lights of this radius in the image."""
@@ -126,6 +139,15 @@ class TrackResult:
     last_known: np.ndarray  # (n, 2) last known / predicted positions (NaN: never seen)
     assigned: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # det index or -1
     blobs: Blobs | None = None
+    # Invalid lights whose `last_known` is this frame's affine prediction (Eq. 1 from the valid
+    # ones): an estimate to show, never a measurement.
+    predicted: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    radius_px: float = float("nan")  # the radius of a whole light in this frame (rule 0)
+    # (n, 2) image velocity (px per frame) of each light: measured for valid lights, the motion
+    # given to its prediction for the others (rule 2); and frames since each light was valid or
+    # predicted by the affine frame (how long its prediction has been a guess).
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    lost_frames: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def _invalid_result(n: int, status: str, last_known: np.ndarray | None, n_blobs: int = 0) -> TrackResult:
@@ -167,6 +189,20 @@ def _affine_prediction(points: np.ndarray | None, uv: np.ndarray, valid: np.ndar
     return A @ Pi.T + o
 
 
+def _speed_ratio(v_now: np.ndarray, v_before: np.ndarray, radius_px: float) -> float:
+    """How the image motion of the tracked lights scales from the previous frame to this one
+    (least squares: v_now ~ k v_before), or NaN when they were at rest (below a hundredth of a
+    light radius per frame: no direction to scale); 1 when no light was tracked in both frames
+    (start_light_hidden_b lost every light for one frame while two crossed: setting the lost
+    ones' velocities to the others' mean motion, zero, froze them and swapped the two)."""
+    if v_now.shape[0] == 0:
+        return 1.0  # no light tracked in both frames (all merged or hidden): keep every velocity
+    den = float(np.sum(v_before**2))
+    if not np.isfinite(radius_px) or den < v_now.shape[0] * (0.01 * radius_px) ** 2:
+        return float("nan")
+    return float(np.clip(np.sum(v_now * v_before) / den, -3.0, 3.0))
+
+
 def track_frame(
     previous_uv: np.ndarray | None,
     image: np.ndarray | None,
@@ -174,6 +210,8 @@ def track_frame(
     params: TrackParams | None = None,
     last_known: np.ndarray | None = None,
     points: np.ndarray | None = None,
+    velocity: np.ndarray | None = None,
+    lost_frames: np.ndarray | None = None,
 ) -> TrackResult:
     """Detect the lights in ``image`` and carry their identities forward.
 
@@ -186,6 +224,8 @@ def track_frame(
         initialised and the first-frame rule applies.
     points: (n, 3) affine coordinates of the lights from Step 2 (NaN rows for lights without
         any), or None: with them lost lights are predicted by the affine frame (rule 5).
+    velocity, lost_frames: the previous result's (constant-velocity prediction, rule 2), or None
+        (no motion known).
     Never raises for a bad image: returns all-invalid with a status string.
     See the module docstring for the rules.
     """
@@ -195,6 +235,8 @@ def track_frame(
     lk = prev.copy() if last_known is None else np.array(last_known, float).reshape(n, 2)
     lk = np.where(np.isfinite(prev), prev, lk)
     initialised = bool(np.isfinite(lk).any())
+    vel = np.zeros((n, 2)) if velocity is None else np.nan_to_num(np.array(velocity, float).reshape(n, 2))
+    lost_for = np.zeros(n) if lost_frames is None else np.array(lost_frames, float).reshape(n)
 
     err = _check_image(image, p)
     if err is not None:
@@ -236,7 +278,10 @@ def track_frame(
         return res
 
     # --- tracking of previously valid lights ---------------------------------
-    idx = gated_assignment(prev, dets, gate) if m else -np.ones(n, int)
+    # Each light is looked for where its own velocity takes it (rule 2): in Step 8's fast sweep
+    # lights move several radii per frame, and two that cross move in opposite directions.
+    ahead = prev + vel
+    idx = gated_assignment(ahead, dets, gate) if m else -np.ones(n, int)
     valid = idx >= 0
     notes = []
     # merged / border detections -> invalid light
@@ -255,8 +300,8 @@ def track_frame(
     for L in np.flatnonzero(prev_ok & (idx < 0)):
         for M in np.flatnonzero(idx >= 0):
             D = dets[idx[M]]
-            dL = float(np.hypot(*(D - prev[L])))
-            dM = float(np.hypot(*(D - prev[M])))
+            dL = float(np.hypot(*(D - ahead[L])))
+            dM = float(np.hypot(*(D - ahead[M])))
             if dL <= gate and dL <= p.share_ratio * max(dM, 1.0):
                 if valid[M]:
                     notes.append(f"L{L}/L{M} share a blob")
@@ -269,24 +314,34 @@ def track_frame(
     shift = (uv[both] - prev[both]).mean(axis=0) if both.any() else np.zeros(2)
     new_lk = lk.copy()
     lost = ~prev_ok & np.all(np.isfinite(lk), axis=1)
-    new_lk[lost] += shift
-    # lights that just became invalid keep their previous position (+shift),
+    # A light lost for a few frames coasts at its own velocity scaled as the others' velocities
+    # scale from frame to frame: every motion of the strategy is one joint-space path (a sweep, a
+    # servo step's blend), so all image velocities follow one speed profile, and two lights that
+    # merge come apart where their own motion takes them, crossing (Step 8) or turning back with
+    # the others (the end of a sweep). One lost for longer follows the others' mean motion.
+    coasting = (lost_for < p.coast_frames) & (velocity is not None)  # without velocities: mean motion
+    own = np.where(coasting[:, None], _speed_ratio(uv[both] - prev[both], vel[both], radius) * vel, shift)
+    own[coasting & ~np.isfinite(own).all(axis=1)] = shift
+    new_lk[lost] += own[lost]
+    # lights that just became invalid go on from their previous position likewise,
     # except border blobs, whose (biased) centroid is still the best estimate
     just_lost = prev_ok & ~valid
-    new_lk[just_lost] = prev[just_lost] + shift
+    new_lk[just_lost] = prev[just_lost] + own[just_lost]
     for k in np.flatnonzero(just_lost & (idx >= 0)):
         if blobs.touches_border[idx[k]]:
             new_lk[k] = dets[idx[k]]
     predicted = _affine_prediction(points, uv, valid)
+    by_frame = np.zeros(n, bool)
     if predicted is not None:
         use = ~valid & np.all(np.isfinite(predicted), axis=1)
         new_lk[use] = predicted[use]
         lost = lost | (use & ~prev_ok)
+        by_frame = use
 
     # --- re-acquisition ------------------------------------------------------
     used = set(int(i) for i in idx[idx >= 0])
     if lost.any() and m:
-        anchors = np.vstack([uv[valid], prev[prev_ok]]) if (valid.any() or prev_ok.any()) else np.zeros((0, 2))
+        anchors = np.vstack([uv[valid], ahead[prev_ok]]) if (valid.any() or prev_ok.any()) else np.zeros((0, 2))
         left = []
         for j in range(m):
             if j in used or not clean[j]:
@@ -296,18 +351,33 @@ def track_frame(
                 if dmin <= gate:
                     continue
             left.append(j)
-        if left:
-            lost_idx = np.flatnonzero(lost)
-            ridx = gated_assignment(new_lk[lost_idx], dets[left], reacquire_gate)
-            for a, (L, r) in enumerate(zip(lost_idx, ridx, strict=True)):
+        # Lights whose prediction is fresh (by the affine frame this frame, or coasting) choose
+        # first; those moved only by the others' mean motion for a while take what is left:
+        # a stale guess must not take the blob a good prediction puts another light on (the
+        # swaps of start_light_hidden when a long-hidden light reappears next to one just lost).
+        # A light the affine frame predicts is looked for within the tracking gate only: the
+        # prediction is good to a pixel or two, and a reflection a few radii from another light
+        # must not pass for it (issue 14, fault 4).
+        lost_all = np.flatnonzero(lost)
+        framed, coasts = by_frame[lost_all], (coasting & ~by_frame)[lost_all]
+        for group, group_gate in (
+            (lost_all[framed], gate),
+            (lost_all[coasts], reacquire_gate),
+            (lost_all[~framed & ~coasts], reacquire_gate),
+        ):
+            free = [j for j in left if j not in set(int(i) for i in idx[idx >= 0])]
+            if not group.size or not free:
+                continue
+            ridx = gated_assignment(new_lk[group], dets[free], group_gate)
+            for a, (L, r) in enumerate(zip(group, ridx, strict=True)):
                 if r < 0:
                     continue
-                j = left[r]
-                # ambiguous if another lost light that found nothing could
+                j = free[r]
+                # ambiguous if another lost light of the group that found nothing could
                 # equally be this blob (e.g. two lost lights now merged)
                 dL = float(np.hypot(*(dets[j] - new_lk[L])))
                 amb = False
-                for b2, L2 in enumerate(lost_idx):
+                for b2, L2 in enumerate(group):
                     if b2 == a or ridx[b2] >= 0:
                         continue
                     d2 = float(np.hypot(*(dets[j] - new_lk[L2])))
@@ -326,7 +396,7 @@ def track_frame(
     never = ~np.all(np.isfinite(lk), axis=1) & ~valid
     if never.any() and m:
         used = set(int(i) for i in idx[idx >= 0])
-        anchors = np.vstack([uv[valid], prev[prev_ok]])
+        anchors = np.vstack([uv[valid], ahead[prev_ok]])
         known_lost = new_lk[~valid & np.all(np.isfinite(new_lk), axis=1)]
         fresh = []
         for j in range(m):
@@ -345,6 +415,15 @@ def track_frame(
                 uv[L] = dets[j]
                 notes.append(f"L{L} new")
     new_lk[valid] = uv[valid]
+    # Velocities: measured where a light was valid in both frames, else the motion its prediction
+    # was given (a light found again after a blank frame keeps its own, not the others' mean).
+    # A light the affine frame predicted moves as predicted, and may coast on from there.
+    # (Only after a frame it was seen or predicted in: the first prediction corrects a guess.)
+    motion = by_frame & (lost_for == 0) & np.all(np.isfinite(new_lk - lk), axis=1)
+    own = np.where(motion[:, None], new_lk - lk, own)
+    new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
+    new_vel = np.nan_to_num(new_vel)
+    lost_for = np.where(valid | by_frame, 0.0, lost_for + 1.0)
 
     nv = int(valid.sum())
     status = f"tracking {nv}/{n} valid, {m} blobs"
@@ -353,4 +432,6 @@ def track_frame(
     if notes:
         status += "; " + "; ".join(notes)
     assigned = np.where(valid, idx, -1)
-    return TrackResult(uv, valid, m, extra, status, new_lk, assigned, blobs)
+    return TrackResult(
+        uv, valid, m, extra, status, new_lk, assigned, blobs, by_frame & ~valid, radius, new_vel, lost_for
+    )
