@@ -84,6 +84,45 @@ def test_holds_the_initial_pose_and_reaches_a_nearby_command(scenario, built):
     assert np.all(np.abs(np.degrees(x[6:])) < 0.5), "arm still moving after 1.5 s"
 
 
+def test_station_is_discrete_only(built):
+    """No continuous state: the Simulator only steps the plant, never integrates between steps
+    (each integrator stage would evaluate the commanded trajectory again)."""
+    station, _ = built
+    assert station.CreateDefaultContext().num_continuous_states() == 0
+
+
+def test_joint_controller_matches_drakes_inverse_dynamics_controller(scenario, built):
+    """The station's servo gives the torques of Drake's InverseDynamicsController with ki = 0 (the
+    controller it replaces) at an arbitrary state and command."""
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.systems.controllers import InverseDynamicsController
+
+    from tanview_drake.sim.station import add_object, add_puma
+
+    station, _ = built
+    rng = np.random.default_rng(3)
+    q, v = scenario.initial_q() + rng.uniform(-0.2, 0.2, 6), rng.uniform(-0.5, 0.5, 6)
+    xd = np.r_[q + rng.uniform(-0.1, 0.1, 6), rng.uniform(-0.5, 0.5, 6)]
+    ctx = _fresh(station, q)
+    plant = station.GetSubsystemByName("plant")
+    plant.SetVelocities(plant.GetMyMutableContextFromRoot(ctx), v)
+    station.GetInputPort("joint_desired_state").FixValue(ctx, xd)
+    servo = station.GetSubsystemByName("joint_controller")
+    tau = servo.get_output_port_generalized_force().Eval(servo.GetMyContextFromRoot(ctx))
+
+    model = MultibodyPlant(0.0)
+    add_object(model, scenario, add_puma(model), visual=False)
+    model.Finalize()
+    n = model.num_positions()
+    ref = InverseDynamicsController(
+        model, kp=[scenario.kp] * n, ki=[0.0] * n, kd=[scenario.kd] * n, has_reference_acceleration=False
+    )
+    rctx = ref.CreateDefaultContext()
+    ref.get_input_port_estimated_state().FixValue(rctx, np.r_[q, v])
+    ref.get_input_port_desired_state().FixValue(rctx, xd)
+    np.testing.assert_allclose(tau, ref.get_output_port_control().Eval(rctx), rtol=1e-9, atol=1e-9)
+
+
 def test_color_image_shows_five_saturated_lights(scenario, built):
     station, cam = built
     ctx = _fresh(station, scenario.initial_q())

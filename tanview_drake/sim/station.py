@@ -35,8 +35,9 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
-from pydrake.systems.controllers import InverseDynamicsController
+from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import MatrixGain, Multiplexer
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from ..core import puma
@@ -48,7 +49,7 @@ if TYPE_CHECKING:
 
     from pydrake.geometry import Meshcat, Shape
     from pydrake.multibody.tree import ModelInstanceIndex, RigidBody
-    from pydrake.systems.framework import Context, Diagram
+    from pydrake.systems.framework import Context, Diagram, InputPort
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 RENDERER = "vtk"
@@ -195,12 +196,33 @@ def camera_model(s: Scenario) -> CameraModel:
     )
 
 
-def _control_plant(s: Scenario) -> MultibodyPlant:
-    plant = MultibodyPlant(0.0)
-    inst = add_puma(plant)
-    add_object(plant, s, inst, visual=False)
-    plant.Finalize()
-    return plant
+def add_joint_controller(builder: DiagramBuilder, plant: MultibodyPlant, kp: float, kd: float) -> InputPort:
+    """The arm's own position servo (the paper's RCCL): inverse dynamics of a PD law,
+    tau = M(q) (kp (q_d - q) + kd (v_d - v)) + C(q, v) - g(q). Returns its desired-state input (12).
+
+    Drake's InverseDynamicsController computes the same torques but carries a PID integral
+    state even with ki = 0: continuous state makes the Simulator integrate between the plant's
+    steps and evaluate the commanded trajectory (Python) at every integrator stage. Built from
+    C++ primitives without it, the diagram is discrete-only. The model is the station's own plant
+    (the same arm and object; InverseDynamics keeps its own context of it), which the diagram
+    owns, so it lives as long as the controller does."""
+    n = plant.num_positions()
+    # [x_d; x] -> kp (q_d - q) + kd (v_d - v), the desired acceleration.
+    K = np.hstack([kp * np.eye(n), kd * np.eye(n)])
+    stack = builder.AddSystem(Multiplexer([2 * n, 2 * n]))
+    stack.set_name("joint_errors")
+    pd = builder.AddSystem(MatrixGain(np.hstack([K, -K])))
+    pd.set_name("joint_pd")
+    inverse_dynamics = builder.AddSystem(InverseDynamics(plant))
+    inverse_dynamics.set_name("joint_controller")
+    builder.Connect(plant.get_state_output_port(), stack.get_input_port(1))
+    builder.Connect(stack.get_output_port(), pd.get_input_port())
+    builder.Connect(pd.get_output_port(), inverse_dynamics.get_input_port_desired_acceleration())
+    builder.Connect(plant.get_state_output_port(), inverse_dynamics.get_input_port_estimated_state())
+    # One actuator per joint, in joint order (B = I), so generalized forces are the actuation.
+    assert np.array_equal(plant.MakeActuationMatrix(), np.eye(n))
+    builder.Connect(inverse_dynamics.get_output_port_generalized_force(), plant.get_actuation_input_port())
+    return stack.get_input_port(0)
 
 
 def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, CameraModel]:
@@ -239,17 +261,9 @@ def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, 
     sensor.set_name("camera")
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
 
-    n = plant.num_positions()
-    ctrl = builder.AddSystem(
-        InverseDynamicsController(
-            _control_plant(s), kp=[s.kp] * n, ki=[0.0] * n, kd=[s.kd] * n, has_reference_acceleration=False
-        )
-    )
-    ctrl.set_name("joint_controller")
-    builder.Connect(plant.get_state_output_port(), ctrl.get_input_port_estimated_state())
-    builder.Connect(ctrl.get_output_port_control(), plant.get_actuation_input_port())
+    desired = add_joint_controller(builder, plant, s.kp, s.kd)
 
-    builder.ExportInput(ctrl.get_input_port_desired_state(), "joint_desired_state")
+    builder.ExportInput(desired, "joint_desired_state")
     builder.ExportOutput(sensor.color_image_output_port(), "color_image")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
