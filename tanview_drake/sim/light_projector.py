@@ -44,18 +44,22 @@ def ray_hits_ellipsoid(
     return bool(hit.discriminant > 0 and 1e-9 < hit.t_near < 1.0 - 1e-6)
 
 
-def _segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray):
-    """Smallest distance between segments p0p1 and q0q1, and the parameter along p0p1."""
-    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
-    a, e, f = d1 @ d1, d2 @ d2, d2 @ r
+def _segment_distances(p0: np.ndarray, P1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> tuple:
+    """Smallest distances between the segments p0→P1[i] (P1: n×3, one per light) and q0q1, and
+    the parameters along p0→P1[i]: the closest-points computation of two segments, over all
+    lights at once (this runs at every camera frame of a projected study)."""
+    d1, d2, r = P1 - p0, q1 - q0, p0 - q0
+    a, e, f = np.sum(d1 * d1, axis=1), d2 @ d2, d2 @ r
     c, b = d1 @ r, d1 @ d2
     den = a * e - b * b
-    s = np.clip((b * f - c * e) / den, 0.0, 1.0) if den > 1e-15 else 0.0
-    t = (b * s + f) / e if e > 1e-15 else 0.0
-    if t < 0.0 or t > 1.0:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(den > 1e-15, np.clip((b * f - c * e) / den, 0.0, 1.0), 0.0)
+        t = (b * s + f) / e if e > 1e-15 else np.zeros_like(s)
+        out = (t < 0.0) | (t > 1.0)
         t = np.clip(t, 0.0, 1.0)
-        s = np.clip((b * t - c) / a, 0.0, 1.0) if a > 1e-15 else 0.0
-    return float(np.linalg.norm(p0 + s * d1 - (q0 + t * d2))), float(s)
+        s = np.where(out, np.where(a > 1e-15, np.clip((b * t - c) / a, 0.0, 1.0), 0.0), s)
+    gap = p0 + s[:, None] * d1 - (q0 + t[:, None] * d2)
+    return np.linalg.norm(gap, axis=1), s
 
 
 def arm_capsules(q: np.ndarray) -> list:
@@ -100,17 +104,13 @@ def visible_light_projections(
     if objects.is_mesh_object(scenario):
         valid &= ~objects.segments_blocked(scenario, R.T @ (c - p), np.asarray(e.lights, float), pad)
         blockers = []
-    for i in range(len(L)):
-        if valid[i]:
-            valid[i] = not any(
-                ray_hits_ellipsoid(c, L[i], R @ ctr + p, R, np.asarray(ax) + pad) for ctr, ax in blockers
-            )
-        if valid[i]:
-            for a, b, r in capsules:
-                dist, s_ = _segment_distance(c, L[i], a, b)
-                if dist < r + pad and s_ < 1.0 - 1e-6:
-                    valid[i] = False
-                    break
+    for ctr, ax in blockers:
+        # The entry point only: a light on the ellipsoid's far side is hidden, one in front is not.
+        hit = ellipsoid.ray_intersection(c, L - c, np.asarray(ax) + pad, R @ ctr + p, R)
+        valid &= ~((hit.discriminant > 0) & (hit.t_near > 1e-9) & (hit.t_near < 1.0 - 1e-6))
+    for a, b, r in capsules:
+        dist, s_ = _segment_distances(c, L, a, b)
+        valid &= ~((dist < r + pad) & (s_ < 1.0 - 1e-6))
     return uv, valid
 
 
