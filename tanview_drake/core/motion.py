@@ -27,6 +27,11 @@ class Move:
         d = self.q_to - self.q_from
         return np.concatenate([self.q_from + s * d, ds * d])
 
+    def __deepcopy__(self, memo: dict) -> "Move":
+        # Immutable once made (its arrays are only read): Drake clones the abstract states that
+        # hold a Move at every update, and sharing it saves a copy per clone.
+        return self
+
     def position(self, t: float) -> np.ndarray:
         return self.state(t)[: len(self.q_to)]
 

@@ -57,6 +57,10 @@ class ScriptState:
     move: motion.Move | None = None
     finished: bool = False
 
+    def __deepcopy__(self, memo: dict) -> ScriptState:
+        # Frozen and replaced whole at each change: Drake's clones of the state can share it.
+        return self
+
 
 class JointScript(LeafSystem):
     """Inputs: `start` (1: play when > 0.5, latched), `q_from` (12: the command it takes over from;
