@@ -235,8 +235,10 @@ def trial_seed(spec_seed: int, cell: int, run: int) -> int:
     return int(np.random.SeedSequence([spec_seed, cell, run]).generate_state(1, np.uint32)[0] >> 1)
 
 
-def _trial_key(s: Scenario, exp: ExperimentParams, run: int, seed: int) -> str:
+def _trial_key(s: Scenario, exp: ExperimentParams, run: int, seed: int, extra: dict | None = None) -> str:
     content = {"scenario": dataclasses.asdict(s), "experiment": dataclasses.asdict(exp), "run": run, "seed": seed}
+    if extra:  # other experiments' settings (tanview accuracy's); absent, a sweep's keys are as before
+        content["extra"] = extra
     return hashlib.sha1(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -431,7 +433,14 @@ def _reason(exc: BaseException) -> str:
 
 # ---------------------------------------------------------------------------------------------
 # Executors
-def _run_local(todo: list[Trial], workers: int, trial_fn: TrialFn, max_lost: int, emit: Callable[[dict], None]) -> None:
+def _run_local(
+    todo: list[Trial],
+    workers: int,
+    trial_fn: TrialFn,
+    max_lost: int,
+    emit: Callable[[dict], None],
+    initializer: Callable[[], None] | None = None,
+) -> None:
     """A process pool kept `workers` trials deep. A worker that dies breaks the whole pool
     (BrokenProcessPool names no trial), so the trials in flight are re-run one at a time on a new
     pool: only a trial that breaks the pool while alone in it is charged, and after `max_lost`
@@ -442,7 +451,7 @@ def _run_local(todo: list[Trial], workers: int, trial_fn: TrialFn, max_lost: int
     pending = deque((t, 0) for t in todo)
     suspects: deque = deque()
     inflight: dict = {}
-    pool, broken = process_pool(workers), False
+    pool, broken = process_pool(workers, initializer=initializer), False
     try:
         while pending or suspects or inflight:
             # After a break, the suspects run one at a time; otherwise the pool is kept full.
@@ -483,7 +492,7 @@ def _run_local(todo: list[Trial], workers: int, trial_fn: TrialFn, max_lost: int
             # Every future of a broken pool fails: once they all have, start a new pool.
             if broken and not inflight:
                 pool.shutdown(wait=False, cancel_futures=True)
-                pool, broken = process_pool(workers), False
+                pool, broken = process_pool(workers, initializer=initializer), False
     except BaseException:
         # Ctrl-C: stop now rather than after the trials in flight (no public API stops a worker).
         for p in list(getattr(pool, "_processes", {}).values()):
@@ -514,13 +523,90 @@ def _run_dask(todo: list[Trial], client: "distributed.Client", trial_fn: TrialFn
         raise
 
 
-def check_out_dir(out_dir: str | Path, resume: bool) -> None:
+def check_out_dir(out_dir: str | Path, resume: bool, results_name: str = RESULTS_NAME) -> None:
     """Refuse, before anything is written, to mix a new sweep into an earlier one's results."""
-    path = Path(out_dir) / RESULTS_NAME
+    path = Path(out_dir) / results_name
     if Path(out_dir).exists() and not Path(out_dir).is_dir():
         raise SpecError(f"output path exists and is not a directory: {out_dir}")
     if not resume and path.exists() and path.stat().st_size > 0:
         raise SpecError(f"{path} exists: pass --resume to continue that sweep, or another --out")
+
+
+def run_trials(
+    trials: list[Trial],
+    out_dir: str | Path,
+    results_name: str = RESULTS_NAME,
+    workers: int = 1,
+    client: "Client | None" = None,
+    resume: bool = False,
+    trial_fn: TrialFn = run_trial,
+    max_lost: int = 2,
+    progress: bool | None = None,
+    inline: bool = False,
+    on_record: Callable[[dict], None] | None = None,
+    desc: str = "sweep",
+    initializer: Callable[[], None] | None = None,
+) -> tuple[dict[str, dict], list[Trial]]:
+    """Resumable execution, shared by `tanview sweep` and `tanview accuracy --resume`: run the
+    trials not yet in `out_dir/results_name` (all of them unless `resume`), appending each record
+    (`_record`) as it finishes. `client`: a Dask distributed Client, else a local pool of `workers`
+    processes; `inline`: in this process instead (one worker, no pool: a trial that raises is
+    recorded, one that kills the process is not). `on_record(record)` is called as each finishes;
+    `initializer` runs once in each worker of the local pool. Returns (records by key, finished
+    now or before; the trials run now)."""
+    from tqdm import tqdm
+
+    check_out_dir(out_dir, resume, results_name)
+    out = outputs.prepare_dir(out_dir)
+    path = out / results_name
+    previous = read_results(path) if resume else {}
+    todo = [t for t in trials if t.key not in previous]
+    records = {k: r for k, r in previous.items()}
+    results = ResultsFile(path)
+    wanted = {t.key for t in trials}
+    failed = [sum(1 for k, r in previous.items() if k in wanted and r["status"] != "ok")]
+    bar = tqdm(
+        total=len(trials),
+        initial=len(trials) - len(todo),
+        unit="trial",
+        desc=desc,
+        disable=(not sys.stderr.isatty()) if progress is None else not progress,
+        dynamic_ncols=True,
+    )
+    bar.set_postfix(failed=failed[0])
+
+    def emit(rec: dict) -> None:
+        results.append(rec)
+        records[rec["key"]] = rec
+        failed[0] += rec["status"] != "ok"
+        bar.set_postfix(failed=failed[0], refresh=False)
+        bar.update(1)
+        if on_record is not None:
+            on_record(rec)
+
+    try:
+        if todo:
+            if client is not None:
+                _run_dask(todo, client, trial_fn, emit)
+            elif inline:
+                _run_inline(todo, trial_fn, emit)
+            else:
+                _run_local(todo, max(1, int(workers)), trial_fn, max_lost, emit, initializer)
+    finally:
+        bar.close()
+        results.close()
+    return records, todo
+
+
+def _run_inline(todo: list[Trial], trial_fn: TrialFn, emit: Callable[[dict], None]) -> None:
+    """The trials one after another in this process (a viewer such as Meshcat lives here)."""
+    for t in todo:
+        try:
+            done = _execute(trial_fn, t)
+        except Exception as exc:  # noqa: BLE001 (a trial that raises is recorded; the others go on)
+            emit(_record(t, "failed", _reason(exc)))
+        else:
+            emit(_record(t, "ok", done=done))
 
 
 def run_sweep(
@@ -536,44 +622,17 @@ def run_sweep(
     """Run the trials not yet in `out_dir/results.jsonl` (all of them unless `resume`), appending
     each record as it finishes; then the summary of every trial in the spec (also summary.json).
     `client`: a Dask distributed Client, else a local pool of `workers` processes."""
-    from tqdm import tqdm
-
-    check_out_dir(out_dir, resume)
-    out = outputs.prepare_dir(out_dir)
-    path = out / RESULTS_NAME
-    previous = read_results(path) if resume else {}
-    todo = [t for t in trials if t.key not in previous]
-    records = {k: r for k, r in previous.items()}
     t0 = time.perf_counter()
-    results = ResultsFile(path)
-    wanted = {t.key for t in trials}
-    failed = [sum(1 for k, r in previous.items() if k in wanted and r["status"] != "ok")]
-    bar = tqdm(
-        total=len(trials),
-        initial=len(trials) - len(todo),
-        unit="trial",
-        desc="sweep",
-        disable=(not sys.stderr.isatty()) if progress is None else not progress,
-        dynamic_ncols=True,
+    records, todo = run_trials(
+        trials,
+        out_dir,
+        workers=workers,
+        client=client,
+        resume=resume,
+        trial_fn=trial_fn,
+        max_lost=max_lost,
+        progress=progress,
     )
-    bar.set_postfix(failed=failed[0])
-
-    def emit(rec: dict) -> None:
-        results.append(rec)
-        records[rec["key"]] = rec
-        failed[0] += rec["status"] != "ok"
-        bar.set_postfix(failed=failed[0], refresh=False)
-        bar.update(1)
-
-    try:
-        if todo:
-            if client is not None:
-                _run_dask(todo, client, trial_fn, emit)
-            else:
-                _run_local(todo, max(1, int(workers)), trial_fn, max_lost, emit)
-    finally:
-        bar.close()
-        results.close()
     summary = summarize(trials, records)
     cpu = sum(records[t.key].get("cpu_time_s") or 0.0 for t in todo if t.key in records)
     summary["sweep"] = {
@@ -582,7 +641,7 @@ def run_sweep(
         "trial_cpu_time_s": cpu,
         "executor": "dask" if client is not None else f"local x{max(1, int(workers))}",
     }
-    outputs.write_json(out / SUMMARY_NAME, summary)
+    outputs.write_json(Path(out_dir) / SUMMARY_NAME, summary)
     return summary
 
 
