@@ -233,7 +233,12 @@ def add_residual(p: argparse.ArgumentParser) -> None:
 def begin_run(args: argparse.Namespace, s: Scenario, seed: int | None = None) -> tuple[Path, dict]:
     """The run's output directory (refused if it holds another run's files, cleared with --force)
     with scenario.yaml written in it, and the provenance block for its JSON."""
-    out = outputs.prepare_run_dir(args.out, force=getattr(args, "force", False))
+    if getattr(args, "resume", False):
+        if getattr(args, "force", False):
+            raise UsageError("--resume keeps the runs in --out and --force deletes them: pass one of them")
+        out = outputs.prepare_dir(args.out)  # the earlier run's files are what it resumes
+    else:
+        out = outputs.prepare_run_dir(args.out, force=getattr(args, "force", False))
     started = time.time()
     outputs.write_scenario(out, s)
     return out, outputs.provenance(getattr(args, "argv", None), s.seed if seed is None else seed, started)
@@ -352,9 +357,12 @@ def accuracy_and_figure(
     seed: int,
     meshcat: Meshcat | None = None,
     provenance: dict | None = None,
+    resume: bool = False,
+    box: str = "visible",
 ) -> dict:
-    """`tanview accuracy`: the runs (accuracy.json, rewritten in its public form with the verdict
-    and provenance), then Figure 4(j) for run 0 (fig4j.png). Returns the result."""
+    """`tanview accuracy`: the runs (accuracy_runs.jsonl as they finish; accuracy.json, rewritten
+    in its public form with the verdict and provenance), then Figure 4(j) for run 0 (fig4j.png).
+    `resume`: keep the runs already in accuracy_runs.jsonl. Returns the result."""
     from ..experiments import accuracy, fig4
     from ..viz import fig4_figures
 
@@ -377,6 +385,8 @@ def accuracy_and_figure(
             seed=seed,
             on_result=on_result,
             meshcat=meshcat,
+            resume=resume,
+            box=box,
         )
     data = public.accuracy_json(res)
     data["verdict"] = public.accuracy_verdict(res)
@@ -482,7 +492,17 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
     seed = s.seed if args.seed is None else args.seed
     out, prov = begin_run(args, s, seed=seed)
     res = accuracy_and_figure(
-        s, out, args.runs, args.workers, args.camera, args.noise_px, seed, meshcat=meshcat_from(args), provenance=prov
+        s,
+        out,
+        args.runs,
+        args.workers,
+        args.camera,
+        args.noise_px,
+        seed,
+        meshcat=meshcat_from(args),
+        provenance=prov,
+        resume=args.resume,
+        box=args.box,
     )
     summ = res["summary"]
     print(
@@ -491,6 +511,8 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
         f"median {summ['median_tangent_plane_error_deg']:.3f} deg; median {summ['median_control_updates']:g} "
         f"updates; {summ['wall_time_s']:.1f} s"
     )
+    for f in summ.get("failed_runs", []):
+        print(f"run {f['run']} failed: {public.short_reason(f['reason'])}")
     print(res["table"])
     print(f"outputs in {out}")
     return 0 if summ["converged_fraction"] == 1.0 else 1
@@ -633,6 +655,20 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         metavar="PX",
         help="pixel noise (standard deviation) of --camera projected, in pixels, >= 0 "
         "(default: 0.05, the rendered tracker's measured error)",
+    )
+    p.add_argument(
+        "--box",
+        choices=("visible", "full"),
+        default="visible",
+        help="where the starts are drawn (joints 5, 6 within +-45 deg of the goal): 'visible' redraws "
+        "those that would hide a light during Step 2's sweep; 'full' is the paper's whole box, refusing "
+        "only poses beyond the joint limits (default: visible)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the runs already recorded in --out (accuracy_runs.jsonl) for the same scenario and "
+        "options, and run the rest, as `tanview sweep --resume` (default: start afresh)",
     )
     add_seed(p)
     add_meshcat(p)

@@ -9,8 +9,9 @@ random start while the tracker follows the lights, and the strategy drives back.
 
 from __future__ import annotations
 
+import functools
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -25,13 +26,18 @@ from ..sim.diagram import public, run_reorientation
 from ..sim.light_projector import projector_source, visible_light_projections
 from ..sim.station import camera_model
 from ..vision import detection
-from .workers import process_pool
+from . import outputs, sweep
 
 if TYPE_CHECKING:
     from ..sim.kinematic_camera import KinematicCamera
     from ..sim.scenario import Scenario
 
 START_MARGIN_DEG = 2.0
+# Where the starts are drawn from: "visible", the ±45° box less the draws that would hide a light
+# during Step 2's sweep (today's default, about −25…+15° on joint 5); "full", the paper's whole box
+# less the poses beyond the joint limits (for a tracker that handles occlusion).
+BOXES = ("visible", "full")
+RUNS_NAME = "accuracy_runs.jsonl"
 
 
 def goal_pose(s: Scenario) -> np.ndarray:
@@ -42,13 +48,20 @@ def goal_pose(s: Scenario) -> np.ndarray:
 
 
 def _start_ok(
-    s: Scenario, cam: KinematicCamera, q: np.ndarray, render: Callable[[np.ndarray], np.ndarray] | None = None
+    s: Scenario,
+    cam: KinematicCamera,
+    q: np.ndarray,
+    render: Callable[[np.ndarray], np.ndarray] | None = None,
+    box: str = "visible",
 ) -> bool:
-    """Experiment design (not control): the start pose is within the joint limits, and over the
-    joint-4 sweep made there every light is seen, apart from the others and hidden neither by the
-    object nor by the arm (true geometry; with `render`, also checked on rendered images)."""
+    """Experiment design (not control): the start pose is within the joint limits, and (box
+    "visible") over the joint-4 sweep made there every light is seen, apart from the others and
+    hidden neither by the object nor by the arm (true geometry; with `render`, also checked on
+    rendered images). Box "full" (the paper's whole ±45° box) asks only for the limits."""
     if not np.all(puma.within_limits(q, np.deg2rad(START_MARGIN_DEG))):
         return False
+    if box == "full":
+        return True
     e = s.end_effector
     amp = np.deg2rad(s.strategy.sweep_amplitude_deg)
     r_px = e.light_radius * cam.fx / s.camera.distance_m
@@ -73,24 +86,36 @@ def _start_ok(
     return True
 
 
-def start_poses(s: Scenario, n_runs: int, seed: int, spread_deg: float = 45.0) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Seeded start poses: joints 5 and 6 uniform within ±spread of the goal; a draw outside the
-    joint limits, or where a light would be hidden during the sweep, is drawn again (from the
-    run's own stream, so a run's start depends only on (seed, run index))."""
+def start_pose(
+    s: Scenario,
+    cam: KinematicCamera,
+    q_goal: np.ndarray,
+    k: int,
+    seed: int,
+    spread_deg: float = 45.0,
+    box: str = "visible",
+) -> np.ndarray:
+    """Run k's start: joints 5 and 6 uniform within ±spread of the goal; a draw that `_start_ok`
+    refuses (box) is drawn again, from the run's own stream, so that a run's start depends only on
+    (seed, run index, box)."""
+    if box not in BOXES:
+        raise ValueError(f"box must be one of {', '.join(BOXES)}, got {box!r}")
+    rng = np.random.default_rng([seed, k])
+    for _ in range(1000):
+        q = np.array(q_goal, float)
+        q[4:6] += np.deg2rad(rng.uniform(-spread_deg, spread_deg, 2))
+        if _start_ok(s, cam, q, box=box):
+            return q
+    raise RuntimeError(f"no admissible start pose for run {k}")
+
+
+def start_poses(
+    s: Scenario, n_runs: int, seed: int, spread_deg: float = 45.0, box: str = "visible"
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The goal and the seeded start poses of runs 0..n_runs-1 (`start_pose`)."""
     cam = camera_model(s)
     qg = goal_pose(s)
-    starts = []
-    for k in range(n_runs):
-        rng = np.random.default_rng([seed, k])
-        for _ in range(1000):
-            q = qg.copy()
-            q[4:6] += np.deg2rad(rng.uniform(-spread_deg, spread_deg, 2))
-            if _start_ok(s, cam, q):
-                break
-        else:
-            raise RuntimeError(f"no admissible start pose for run {k}")
-        starts.append(q)
-    return qg, starts
+    return qg, [start_pose(s, cam, qg, k, seed, spread_deg, box) for k in range(n_runs)]
 
 
 def _single_threaded() -> None:
@@ -155,6 +180,30 @@ def summarize(records: list, wall: float) -> dict:
     }
 
 
+def _trial(
+    trial: sweep.Trial, q_goal: np.ndarray, starts: Sequence[np.ndarray], meshcat: Meshcat | None = None
+) -> dict:
+    """One accuracy run as a resumable trial (sweep.run_trials): run `trial.run` from its start."""
+    exp = trial.experiment
+    rec = one_run(
+        (trial.scenario, trial.run, q_goal, starts[trial.run], exp.camera_mode, exp.noise_px, trial.seed), meshcat
+    )
+    return outputs._jsonable(rec)
+
+
+def accuracy_trials(
+    s: Scenario, n_runs: int, camera: str, noise_px: float, seed: int, box: str = "visible", spread_deg: float = 45.0
+) -> list[sweep.Trial]:
+    """The runs as trials: each keyed by its content (scenario, camera, noise, seed, box, run), so
+    that `--resume` skips exactly the runs already recorded for the same experiment."""
+    exp = sweep.ExperimentParams(camera_mode=camera, noise_px=noise_px, perturbation_deg=spread_deg)
+    extra = {"experiment": "accuracy", "box": box}
+    return [
+        sweep.Trial(sweep._trial_key(s, exp, k, seed, extra), "accuracy", 0, k, seed, (("box", box),), s, exp)
+        for k in range(n_runs)
+    ]
+
+
 def run_accuracy(
     s: Scenario,
     n_runs: int = 20,
@@ -164,43 +213,84 @@ def run_accuracy(
     seed: int = 0,
     on_result: Callable[[dict], None] | None = None,
     meshcat: Meshcat | None = None,
+    out_dir: str | Path | None = None,
+    resume: bool = False,
+    box: str = "visible",
 ) -> dict:
-    """All runs; the per-run results depend only on (scenario, seed, run index), not on workers.
+    """All runs; the per-run results depend only on (scenario, seed, run index, box), not on
+    workers. Each finished run is appended to `out_dir`/accuracy_runs.jsonl (a temporary directory
+    when None) by the sweep's resumable runner; `resume` keeps the runs already there and runs
+    the rest. A run that raises is recorded as failed (summary.failed_runs) and the others go on.
     With `meshcat`, the first run is shown in it (run here, before the others)."""
-    q_goal, starts = start_poses(s, n_runs, seed)
-    jobs = [(s, k, q_goal, q, camera, noise_px, seed) for k, q in enumerate(starts)]
+    import tempfile
+
+    q_goal, starts = start_poses(s, n_runs, seed, box=box)
+    trials = accuracy_trials(s, n_runs, camera, noise_px, seed, box)
     t0 = time.perf_counter()
-    records = []
-    if meshcat is not None and jobs:
-        records.append(one_run(jobs.pop(0), meshcat=meshcat))
-        if on_result:
-            on_result(records[-1])
-    if workers <= 1:
-        for job in jobs:
-            records.append(one_run(job))
-            if on_result:
-                on_result(records[-1])
-    else:
-        # Each worker builds its own diagrams; one thread each keeps 2 workers on 2 cores.
-        with process_pool(workers, initializer=_single_threaded) as pool:
-            for rec in pool.map(one_run, jobs):
-                records.append(rec)
-                if on_result:
-                    on_result(rec)
-    records.sort(key=lambda r: r["run"])
-    summary = summarize(records, time.perf_counter() - t0)
+    with tempfile.TemporaryDirectory(prefix="tanview-accuracy-") as tmp:
+        out = Path(tmp if out_dir is None else out_dir)
+        wanted = {t.key for t in trials}
+
+        def notify(rec: dict) -> None:
+            if on_result is None or rec["key"] not in wanted:
+                return
+            r = rec["result"] if rec["status"] == "ok" else {"run": rec["run"], "joint_error_deg": float("nan")}
+            on_result(r)
+
+        if resume:
+            for rec in sweep.read_results(out / RUNS_NAME).values():
+                notify(rec)
+        common = dict(results_name=RUNS_NAME, progress=False, on_record=notify, desc="accuracy")
+        todo = trials
+        if meshcat is not None and trials:
+            shown = functools.partial(_trial, q_goal=q_goal, starts=starts, meshcat=meshcat)
+            sweep.run_trials(trials[:1], out, resume=resume, inline=True, trial_fn=shown, **common)
+            resume, todo = True, trials[1:]
+        records, _ = sweep.run_trials(
+            todo,
+            out,
+            workers=workers,
+            resume=resume,
+            inline=workers <= 1,
+            trial_fn=functools.partial(_trial, q_goal=q_goal, starts=starts),
+            # Each worker builds its own diagrams; one thread each keeps 2 workers on 2 cores.
+            initializer=_single_threaded,
+            **common,
+        )
+        records.update(sweep.read_results(out / RUNS_NAME))
+    done = [records[t.key] for t in trials if t.key in records]
+    failed = [{"run": r["run"], "reason": r["reason"]} for r in done if r["status"] != "ok"]
+    ok = sorted((r["result"] for r in done if r["status"] == "ok"), key=lambda r: r["run"])
+    if not ok:
+        raise RuntimeError(f"every accuracy run failed; run {failed[0]['run']}: {failed[0]['reason']}")
+    summary = summarize(ok, time.perf_counter() - t0)
+    summary["failed_runs"] = failed
+    summary["converged_fraction"] = sum(r["converged"] for r in ok) / n_runs
     return {
         "goal_joints_deg": np.degrees(q_goal).tolist(),
         "camera": camera,
         "residual": s.controller.residual,
         "noise_px": noise_px if camera == "projected" else None,
         "seed": seed,
+        "box": box,
         "summary": summary,
-        "runs": records,
+        "runs": ok,
     }
 
 
-__all__ = ["goal_pose", "start_poses", "run_accuracy", "accuracy_experiment", "one_run", "summarize", "public"]
+__all__ = [
+    "BOXES",
+    "RUNS_NAME",
+    "goal_pose",
+    "start_pose",
+    "start_poses",
+    "accuracy_trials",
+    "run_accuracy",
+    "accuracy_experiment",
+    "one_run",
+    "summarize",
+    "public",
+]
 
 
 def accuracy_experiment(
@@ -213,11 +303,12 @@ def accuracy_experiment(
     seed: int = 0,
     on_result: Callable[[dict], None] | None = None,
     meshcat: Meshcat | None = None,
+    resume: bool = False,
+    box: str = "visible",
 ) -> dict:
-    """`run_accuracy`, its result written to `out_dir`/accuracy.json (the directory is checked
-    before anything runs). Returns the result."""
-    from . import outputs
-
+    """`run_accuracy`, its runs recorded in `out_dir`/accuracy_runs.jsonl as they finish and its
+    result written to `out_dir`/accuracy.json (the directory is checked before anything runs).
+    `resume`: keep the runs already recorded there. Returns the result."""
     out = outputs.prepare_dir(out_dir)
     res = run_accuracy(
         s,
@@ -228,6 +319,9 @@ def accuracy_experiment(
         seed=seed,
         on_result=on_result,
         meshcat=meshcat,
+        out_dir=out,
+        resume=resume,
+        box=box,
     )
     outputs.write_json(out / "accuracy.json", res)
     return res

@@ -120,6 +120,7 @@ RUN_FILES = (
     "fig4_*.npz",
     "fig4_*.png",
     "accuracy.json",
+    "accuracy_runs.jsonl",
     "fig4j.png",
     "explore.json",
     "explore.png",
