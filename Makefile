@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 OUT ?= out
 LOCK := requirements-lock.txt
 
-.PHONY: reorient render test test-quick lint dev bench browser lock install-locked clean
+.PHONY: reorient render test test-quick lint dev bench browser xvfb lock install-locked clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -51,6 +51,19 @@ browser:
 	  || { apt-get update >/dev/null 2>&1 && DEBIAN_FRONTEND=noninteractive apt-get install -y chromium >/dev/null 2>&1; } \
 	  || echo "browser: could not install chromium; the replay browser test will skip"; \
 	else echo "browser: no chromium and no apt-get; the replay browser test will skip"; fi
+
+# A virtual X display for `--renderer gl` (Drake's RenderEngineGl needs one): Xvfb, a SYSTEM
+# package, installed with apt-get (as root) only when it is missing; never fails (without it,
+# `--renderer gl` says so and exits 2, and the gl tests skip with a reason). Run it yourself once;
+# then start a display, e.g. `Xvfb :99 -screen 0 1024x768x24 & export DISPLAY=:99`, or prefix a
+# command with `xvfb-run -a`.
+xvfb:
+	@if command -v Xvfb >/dev/null 2>&1; then :; \
+	elif command -v apt-get >/dev/null 2>&1; then \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y xvfb xauth >/dev/null 2>&1 \
+	  || { apt-get update >/dev/null 2>&1 && DEBIAN_FRONTEND=noninteractive apt-get install -y xvfb xauth >/dev/null 2>&1; } \
+	  || echo "xvfb: could not install Xvfb; --renderer gl will be refused and its tests skip"; \
+	else echo "xvfb: no Xvfb and no apt-get; --renderer gl will be refused and its tests skip"; fi
 
 # The exact versions of the environment the README's figures were measured with (drake 1.51.1 on
 # Python 3.11): pip-compile resolves pyproject's dependencies and the test extra, constrained to

@@ -36,12 +36,16 @@ def scenario_from(args: argparse.Namespace) -> Scenario:
     (values, and what can be known before simulating) before anything is built."""
     from ..sim.scenario import load_scenario
     from ..sim.scenario_checks import check_scenario
+    from ..sim.station import check_renderer
 
     s = load_scenario(args.scenario)
     if getattr(args, "seed", None) is not None:
         s.seed = int(args.seed)
     if getattr(args, "residual", None):
         s.controller.residual = args.residual
+    if getattr(args, "renderer", None):
+        s.camera.renderer = args.renderer
+    check_renderer(s)
     return check_scenario(s)
 
 
@@ -191,6 +195,14 @@ def add_common(p: argparse.ArgumentParser, out_default: str) -> None:
         "is written there as scenario.yaml",
     )
     p.add_argument("--force", action="store_true", help=FORCE_HELP)
+    p.add_argument(
+        "--renderer",
+        choices=("vtk", "gl"),
+        default=None,
+        help="the camera's render engine: 'vtk' (RenderEngineVtk, needs nothing) or 'gl' (RenderEngineGl, "
+        "faster, needs an X display: `make xvfb`, then `xvfb-run -a tanview ...`) (default: the scenario's "
+        "camera.renderer, vtk)",
+    )
 
 
 def add_meshcat(p: argparse.ArgumentParser) -> None:

@@ -32,6 +32,7 @@ MAX_IMAGE_SIDE = 8192
 _LIMITS = ", ".join(f"q{i + 1} [{lo:g}, {hi:g}]" for i, (lo, hi) in enumerate(puma.LIMITS_DEG))
 CONTOUR_POINT_MODES = ("head_top", "uppermost", "image_point", "tangent_angle", "image_line")
 RESIDUALS = ("signed", "paper")
+RENDERERS = ("vtk", "gl")
 
 
 class ScenarioError(ValueError):
@@ -186,6 +187,15 @@ class CameraParams:
         values break that alignment on purpose.""",
         "deg",
         Range(-180.0, 180.0),
+    )
+    renderer: str = param(
+        "vtk",
+        """Drake's render engine for the camera. vtk: RenderEngineVtk,
+        which needs nothing (the default). gl: RenderEngineGl, faster, which needs an X display
+        (DISPLAY set; on a headless machine a virtual one: `make xvfb`, then Xvfb or xvfb-run).""",
+        "",
+        None,
+        choices=RENDERERS,
     )
 
 

@@ -11,6 +11,8 @@ Exported ports of the station diagram:
 
 from __future__ import annotations
 
+import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -25,8 +27,10 @@ from pydrake.geometry import (
     DepthRenderCamera,
     Ellipsoid,
     LightParameter,
+    MakeRenderEngineGl,
     MakeRenderEngineVtk,
     RenderCameraCore,
+    RenderEngineGlParams,
     RenderEngineVtkParams,
     Rgba,
     Sphere,
@@ -42,12 +46,12 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from ..core import puma
 from . import meshes, objects
-from .scenario import Scenario
+from .scenario import Scenario, ScenarioError
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from pydrake.geometry import Meshcat, Shape
+    from pydrake.geometry import Meshcat, RenderEngine, Shape
     from pydrake.multibody.tree import ModelInstanceIndex, RigidBody
     from pydrake.systems.framework import Context, Diagram, InputPort
 
@@ -225,6 +229,39 @@ def add_joint_controller(builder: DiagramBuilder, plant: MultibodyPlant, kp: flo
     return stack.get_input_port(0)
 
 
+def gl_display_problem(display: str | None = None) -> str | None:
+    """Why RenderEngineGl cannot open its X display here, or None when it can (as far as can be
+    known without connecting: DISPLAY set, and for a local display its server's socket present)."""
+    display = os.environ.get("DISPLAY") if display is None else display
+    if not display:
+        return "DISPLAY is not set"
+    m = re.fullmatch(r"(unix)?:(\d+)(\.\d+)?", display)
+    if m and not Path(f"/tmp/.X11-unix/X{m.group(2)}").exists():
+        return f"no X server on DISPLAY {display}"
+    return None
+
+
+def check_renderer(s: Scenario) -> None:
+    """Refuse (ScenarioError, one line) a renderer this machine cannot run, before anything is built."""
+    if s.camera.renderer == "gl":
+        problem = gl_display_problem()
+        if problem:
+            raise ScenarioError(
+                f"camera.renderer gl (--renderer gl) needs an X display, and {problem}: run `make xvfb` once, "
+                "then run under `xvfb-run -a`, or use the default renderer vtk"
+            )
+
+
+def make_render_engine(s: Scenario) -> RenderEngine:
+    """The scenario's render engine, lit by one point light at the camera (white light spheres:
+    bright, even blobs on the black background). "vtk" needs nothing; "gl" an X display."""
+    light = LightParameter(type="point", frame="camera", intensity=s.camera.light_intensity)
+    if s.camera.renderer == "gl":
+        check_renderer(s)
+        return MakeRenderEngineGl(RenderEngineGlParams(default_clear_color=Rgba(0.0, 0.0, 0.0, 1.0), lights=[light]))
+    return MakeRenderEngineVtk(RenderEngineVtkParams(default_clear_color=[0.0, 0.0, 0.0], lights=[light]))
+
+
 def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, CameraModel]:
     """Build the station Diagram for scenario `s`. Returns (diagram, camera_model)."""
     builder = DiagramBuilder()
@@ -234,15 +271,7 @@ def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, 
     add_object(plant, s, inst)
     plant.Finalize()
 
-    scene_graph.AddRenderer(
-        RENDERER,
-        MakeRenderEngineVtk(
-            RenderEngineVtkParams(
-                default_clear_color=[0.0, 0.0, 0.0],
-                lights=[LightParameter(type="point", frame="camera", intensity=s.camera.light_intensity)],
-            )
-        ),
-    )
+    scene_graph.AddRenderer(RENDERER, make_render_engine(s))
     cam = camera_model(s)
     core = RenderCameraCore(
         RENDERER,
