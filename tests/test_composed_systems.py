@@ -13,7 +13,7 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from tanview_drake.core import motion, puma
 from tanview_drake.systems.contour_point_measurer import ContourMeasurement, ContourPointMeasurer
-from tanview_drake.systems.joint_script import JointScript, ScriptMove, StageSequencer, joint_sweep
+from tanview_drake.systems.joint_script import JointScript, ScriptMove, StageSequencer, add_command_switch, joint_sweep
 from tanview_drake.systems.phases import Phase, phase_intervals
 from tanview_drake.systems.reference_view import ReferenceViewRecorder
 from tanview_drake.vision.contour_point import TangentSpec
@@ -161,6 +161,35 @@ def test_stage_sequencer_hands_over_when_a_stage_is_done_and_stops_at_a_failure(
     assert run(Phase.DONE, Phase.FAILED, Phase.TANGENTIAL) == (1.0, Phase.FAILED)
     assert run(Phase.DONE, Phase.DONE, Phase.COMPARISON) == (2.0, Phase.COMPARISON)
     assert run(Phase.DONE, Phase.DONE, Phase.DONE) == (2.0, Phase.DONE)
+
+
+def test_command_switch_passes_on_the_current_stages_command():
+    """The PortSwitch the station reads (add_command_switch) gives what the sequencer's own
+    `joint_desired_state` gives, stage by stage."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    b = DiagramBuilder()
+    seq = b.AddSystem(StageSequencer(3))
+    commands = [b.AddSystem(ConstantVectorSource(np.full(12, 10.0 + i))).get_output_port() for i in range(3)]
+    for i, port in enumerate(commands):
+        b.Connect(port, seq.GetInputPort(f"joint_desired_state_{i}"))
+    switch = add_command_switch(b, seq, commands)
+    for i in range(3):
+        b.ExportInput(seq.GetInputPort(f"phase_{i}"), f"phase_{i}")
+    d = b.Build()
+    ctx = d.CreateDefaultContext()
+    for phases in (
+        (Phase.RECORD_REFERENCE, Phase.INIT, Phase.TANGENTIAL),
+        (Phase.DONE, Phase.SERVO, Phase.TANGENTIAL),
+        (Phase.DONE, Phase.DONE, Phase.COMPARISON),
+        (Phase.DONE, Phase.DONE, Phase.DONE),
+    ):
+        for i, p in enumerate(phases):
+            d.GetInputPort(f"phase_{i}").FixValue(ctx, [p.code])
+        want = seq.GetOutputPort("joint_desired_state").Eval(seq.GetMyContextFromRoot(ctx))
+        got = switch.get_output_port().Eval(switch.GetMyContextFromRoot(ctx))
+        assert got[0] == want[0] == 10.0 + seq.current(seq.GetMyContextFromRoot(ctx))
 
 
 def test_reference_view_recorder_asks_for_a_measurement_once_the_lights_are_tracked():

@@ -21,7 +21,7 @@ from ..systems.affine_estimator import AffineEstimator
 from ..systems.c_evaluator import CEvaluator
 from ..systems.contour_point_measurer import ContourPointMeasurer
 from ..systems.image_noise import ImageNoise
-from ..systems.joint_script import JointScript, ScriptMove, StageSequencer, joint_sweep
+from ..systems.joint_script import JointScript, ScriptMove, StageSequencer, add_command_switch, joint_sweep
 from ..systems.light_tracker import LightTracker
 from ..systems.phases import Phase, phase_intervals
 from ..systems.port_types import ServoRecord
@@ -265,7 +265,8 @@ def build_reorientation_diagram(
     for i, stage in enumerate(stages):
         builder.Connect(stage.GetOutputPort("joint_desired_state"), sequencer.GetInputPort(f"joint_desired_state_{i}"))
         builder.Connect(stage.GetOutputPort("phase"), sequencer.GetInputPort(f"phase_{i}"))
-    builder.Connect(sequencer.GetOutputPort("joint_desired_state"), station.GetInputPort("joint_desired_state"))
+    command = add_command_switch(builder, sequencer, [st.GetOutputPort("joint_desired_state") for st in stages])
+    builder.Connect(command.get_output_port(), station.GetInputPort("joint_desired_state"))
 
     # Rows of the `plant_state` log are laid out as `PlantState`: PlantState(data).q5 is joint 5's
     # angle at every sample.

@@ -10,7 +10,16 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
+from pydrake.systems.framework import (
+    BasicVector,
+    Context,
+    DiagramBuilder,
+    InputPortIndex,
+    LeafSystem,
+    OutputPort,
+    State,
+)
+from pydrake.systems.primitives import PortSwitch
 
 from ..core import motion
 from .phases import Phase
@@ -158,16 +167,29 @@ class StageSequencer(LeafSystem):
     """Inputs, for each stage i of a run in order: `joint_desired_state_i` (12), `phase_i` (1).
     Outputs: `joint_desired_state` (12) and `phase` (1) of the current stage, the first one that is
     not done; a failed stage stays current (the run ends there). When every stage is done, the
-    last one's command and DONE. Stateless: a direct feedthrough."""
+    last one's command and DONE. `stage` (abstract InputPortIndex): the current stage as the
+    selector of a PortSwitch whose inputs 1..n are the stages' commands (`add_command_switch`).
+    Stateless: a direct feedthrough."""
 
     def __init__(self, n_stages: int):
         super().__init__()
         self._q = [self.DeclareVectorInputPort(f"joint_desired_state_{i}", 12) for i in range(n_stages)]
         self._ph = [self.DeclareVectorInputPort(f"phase_{i}", 1) for i in range(n_stages)]
+        phases = {self.input_port_ticket(p.get_index()) for p in self._ph}
         self.DeclareVectorOutputPort(
             "joint_desired_state", 12, lambda c, o: o.SetFromVector(self._q[self.current(c)].Eval(c))
         )
-        self.DeclareVectorOutputPort("phase", 1, lambda c, o: o.SetAtIndex(0, self.run_phase(c).code))
+        self.DeclareVectorOutputPort(
+            "phase", 1, lambda c, o: o.SetAtIndex(0, self.run_phase(c).code), prerequisites_of_calc=phases
+        )
+        # Depends on the phases only, which change at the stages' updates: the selector is
+        # recomputed at the camera rate, not at every plant step as a command is.
+        self.DeclareAbstractOutputPort(
+            "stage",
+            lambda: AbstractValue.Make(InputPortIndex(1)),
+            lambda c, o: o.set_value(InputPortIndex(1 + self.current(c))),
+            prerequisites_of_calc=phases,
+        )
 
     def current(self, context: Context) -> int:
         for i, port in enumerate(self._ph):
@@ -179,4 +201,18 @@ class StageSequencer(LeafSystem):
         return Phase.from_code(self._ph[self.current(context)].Eval(context)[0])
 
 
-__all__ = ["ScriptMove", "joint_sweep", "JointScript", "StageSequencer"]
+def add_command_switch(
+    builder: DiagramBuilder, sequencer: StageSequencer, commands: Sequence[OutputPort]
+) -> PortSwitch:
+    """The current stage's command as a PortSwitch (C++) selected by `sequencer`'s `stage`: the
+    command is read at every plant step, and through the switch that read costs no Python beyond
+    the current stage's own."""
+    switch = builder.AddSystem(PortSwitch(12))
+    switch.set_name("stage_command")
+    for i, port in enumerate(commands):
+        builder.Connect(port, switch.DeclareInputPort(f"joint_desired_state_{i}"))
+    builder.Connect(sequencer.GetOutputPort("stage"), switch.get_port_selector_input_port())
+    return switch
+
+
+__all__ = ["ScriptMove", "joint_sweep", "JointScript", "StageSequencer", "add_command_switch"]
