@@ -44,22 +44,24 @@ def ray_hits_ellipsoid(
     return bool(hit.discriminant > 0 and 1e-9 < hit.t_near < 1.0 - 1e-6)
 
 
-def _segment_distances(p0: np.ndarray, P1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> tuple:
-    """Smallest distances between the segments p0→P1[i] (P1: n×3, one per light) and q0q1, and
-    the parameters along p0→P1[i]: the closest-points computation of two segments, over all
-    lights at once (this runs at every camera frame of a projected study)."""
-    d1, d2, r = P1 - p0, q1 - q0, p0 - q0
-    a, e, f = np.sum(d1 * d1, axis=1), d2 @ d2, d2 @ r
-    c, b = d1 @ r, d1 @ d2
+def _segment_distances(p0: np.ndarray, P1: np.ndarray, A: np.ndarray, B: np.ndarray) -> tuple:
+    """Smallest distances between the segments p0→P1[i] (P1: n×3, one per light) and A[j]B[j]
+    (m×3 each, one per capsule), and the parameters along p0→P1[i] (both n×m): the closest points
+    of two segments, over every light and capsule at once (this runs at every camera frame of a
+    projected study)."""
+    d1, d2, r = P1 - p0, B - A, p0 - A
+    a = np.sum(d1 * d1, axis=1)[:, None]
+    e, f = np.sum(d2 * d2, axis=1)[None, :], np.sum(d2 * r, axis=1)[None, :]
+    c, b = d1 @ r.T, d1 @ d2.T
     den = a * e - b * b
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.where(den > 1e-15, np.clip((b * f - c * e) / den, 0.0, 1.0), 0.0)
-        t = (b * s + f) / e if e > 1e-15 else np.zeros_like(s)
+        t = np.where(e > 1e-15, (b * s + f) / e, 0.0)
         out = (t < 0.0) | (t > 1.0)
         t = np.clip(t, 0.0, 1.0)
         s = np.where(out, np.where(a > 1e-15, np.clip((b * t - c) / a, 0.0, 1.0), 0.0), s)
-    gap = p0 + s[:, None] * d1 - (q0 + t[:, None] * d2)
-    return np.linalg.norm(gap, axis=1), s
+    gap = p0 + s[:, :, None] * d1[:, None, :] - (A[None] + t[:, :, None] * d2[None])
+    return np.linalg.norm(gap, axis=2), s
 
 
 def arm_capsules(q: np.ndarray) -> list:
@@ -67,13 +69,16 @@ def arm_capsules(q: np.ndarray) -> list:
     elbow, the forearm and the wrist (the parts that can stand between the camera and a light)."""
     from ..core import puma
 
+    frames = [np.eye(4)]  # DH frames 0..4 along the chain, each computed once
+    for i in range(4):
+        frames.append(frames[-1] @ puma.dh_transform(q[i], puma.DH_D[i], puma.DH_A[i], puma.DH_ALPHA[i]))
     out = []
     for link, (z0, z1, r) in (
         (3, (0.0, puma.DH_D[2], 0.06)),
         (4, (0.04, puma.DH_D[3] - 0.04, 0.04)),
         (5, (0.0, 0.0, 0.04)),
     ):
-        T = puma.dh_forward_kinematics(q, link - 1)
+        T = frames[link - 1]
         c, s_ = np.cos(q[link - 1]), np.sin(q[link - 1])
         R = T[:3, :3] @ np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
         out.append((T[:3, 3] + R[:, 2] * z0, T[:3, 3] + R[:, 2] * z1, r))
@@ -108,9 +113,10 @@ def visible_light_projections(
         # The entry point only: a light on the ellipsoid's far side is hidden, one in front is not.
         hit = ellipsoid.ray_intersection(c, L - c, np.asarray(ax) + pad, R @ ctr + p, R)
         valid &= ~((hit.discriminant > 0) & (hit.t_near > 1e-9) & (hit.t_near < 1.0 - 1e-6))
-    for a, b, r in capsules:
-        dist, s_ = _segment_distances(c, L, a, b)
-        valid &= ~((dist < r + pad) & (s_ < 1.0 - 1e-6))
+    if capsules:
+        A, B, radius = (np.array(x, float) for x in zip(*capsules, strict=True))
+        dist, s_ = _segment_distances(c, L, A, B)
+        valid &= ~np.any((dist < radius + pad) & (s_ < 1.0 - 1e-6), axis=1)
     return uv, valid
 
 
