@@ -78,3 +78,23 @@ def test_trial_keys_depend_on_the_box_and_the_run(tmp_path):
     keys = {t.key for t in visible} | {t.key for t in full}
     assert len(keys) == 4
     assert [t.key for t in visible] == [t.key for t in accuracy.accuracy_trials(s, 2, "projected", 0.05, 0)]
+
+
+def test_full_box_refuses_only_poses_beyond_the_joint_limits():
+    import numpy as np
+
+    from tanview_drake.core import puma
+    from tanview_drake.sim.scenario import load_scenario
+
+    s = load_scenario(data=LOW_RES)
+    q_goal, visible = accuracy.start_poses(s, 12, 0)
+    _, full = accuracy.start_poses(s, 12, 0, box="full")
+    redrawn = 0
+    for qv, qf in zip(visible, full, strict=True):
+        off = np.degrees(qf[4:6] - q_goal[4:6])
+        assert np.all(np.abs(off) <= 45.0) and puma.within_limits(qf).all()
+        # Each run draws from its own stream: where the visible box took the first draw, so does the full one.
+        redrawn += not np.allclose(qv, qf)
+    assert redrawn > 0  # some draws hid a light during the sweep: only the visible box redrew them
+    with pytest.raises(ValueError, match="box must be one of"):
+        accuracy.start_poses(s, 1, 0, box="half")
