@@ -98,3 +98,24 @@ def test_full_box_refuses_only_poses_beyond_the_joint_limits():
     assert redrawn > 0  # some draws hid a light during the sweep: only the visible box redrew them
     with pytest.raises(ValueError, match="box must be one of"):
         accuracy.start_poses(s, 1, 0, box="half")
+
+
+@pytest.mark.slow
+def test_a_run_that_raises_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
+    from tanview_drake.sim.scenario import load_scenario
+
+    one_run = accuracy.one_run
+
+    def flaky(job, meshcat=None):
+        if job[1] == 0:
+            raise RuntimeError("simulated\ncrash")
+        return one_run(job, meshcat)
+
+    monkeypatch.setattr(accuracy, "one_run", flaky)
+    res = accuracy.run_accuracy(load_scenario(data=LOW_RES), n_runs=2, camera="projected", out_dir=tmp_path)
+    s = res["summary"]
+    assert s["failed_runs"] == [{"run": 0, "reason": "RuntimeError: simulated crash"}]
+    assert [r["run"] for r in res["runs"]] == [1]
+    assert s["runs"] == 2 and s["converged_fraction"] <= 0.5
+    recs = [json.loads(x) for x in (tmp_path / accuracy.RUNS_NAME).read_text().splitlines()]
+    assert sorted(r["status"] for r in recs) == ["failed", "ok"]

@@ -264,6 +264,8 @@ def run_accuracy(
     if not ok:
         raise RuntimeError(f"every accuracy run failed; run {failed[0]['run']}: {failed[0]['reason']}")
     summary = summarize(ok, time.perf_counter() - t0)
+    # A failed run counts as a run that did not converge; the errors are over the others.
+    summary["runs"] = n_runs
     summary["failed_runs"] = failed
     summary["converged_fraction"] = sum(r["converged"] for r in ok) / n_runs
     return {
