@@ -34,6 +34,7 @@ _LIMITS = ", ".join(f"q{i + 1} [{lo:g}, {hi:g}]" for i, (lo, hi) in enumerate(pu
 CONTOUR_POINT_MODES = ("head_top", "uppermost", "image_point", "tangent_angle", "image_line")
 RESIDUALS = ("signed", "paper")
 AT_JOINT_LIMIT = ("other_solution", "fail")
+RENDERERS = ("vtk", "gl")
 
 
 class ScenarioError(ValueError):
@@ -118,6 +119,15 @@ class CameraParams:
         values break that alignment on purpose.""",
         "deg",
         Range(-180.0, 180.0),
+    )
+    renderer: str = param(
+        "vtk",
+        """Drake's render engine for the camera. vtk: RenderEngineVtk,
+        which needs nothing (the default). gl: RenderEngineGl, faster, which needs an X display
+        (DISPLAY set; on a headless machine a virtual one: `make xvfb`, then Xvfb or xvfb-run).""",
+        "",
+        None,
+        choices=RENDERERS,
     )
 
 

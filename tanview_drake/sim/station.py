@@ -12,6 +12,8 @@ Exported ports of the station diagram:
 
 from __future__ import annotations
 
+import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -26,8 +28,10 @@ from pydrake.geometry import (
     DepthRenderCamera,
     Ellipsoid,
     LightParameter,
+    MakeRenderEngineGl,
     MakeRenderEngineVtk,
     RenderCameraCore,
+    RenderEngineGlParams,
     RenderEngineVtkParams,
     Rgba,
     Sphere,
@@ -36,20 +40,21 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
-from pydrake.systems.controllers import InverseDynamicsController
+from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import MatrixGain, Multiplexer
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from ..core import puma
 from . import faults_camera, meshes, objects
-from .scenario import Scenario
+from .scenario import Scenario, ScenarioError
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from pydrake.geometry import Meshcat, SceneGraph, Shape
+    from pydrake.geometry import Meshcat, RenderEngine, SceneGraph, Shape
     from pydrake.multibody.tree import ModelInstanceIndex, RigidBody
-    from pydrake.systems.framework import Context, Diagram, OutputPort
+    from pydrake.systems.framework import Context, Diagram, InputPort, OutputPort
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 RENDERER = "vtk"
@@ -258,12 +263,66 @@ def _add_cameras(builder: DiagramBuilder, scene_graph: SceneGraph, s: Scenario, 
     return lens.GetOutputPort("color_image")
 
 
-def _control_plant(s: Scenario) -> MultibodyPlant:
-    plant = MultibodyPlant(0.0)
-    inst = add_puma(plant)
-    add_object(plant, s, inst, visual=False)
-    plant.Finalize()
-    return plant
+def add_joint_controller(builder: DiagramBuilder, plant: MultibodyPlant, kp: float, kd: float) -> InputPort:
+    """The arm's own position servo (the paper's RCCL): inverse dynamics of a PD law,
+    tau = M(q) (kp (q_d - q) + kd (v_d - v)) + C(q, v) - g(q). Returns its desired-state input (12).
+
+    Drake's InverseDynamicsController computes the same torques but carries a PID integral
+    state even with ki = 0: continuous state makes the Simulator integrate between the plant's
+    steps and evaluate the commanded trajectory (Python) at every integrator stage. Built from
+    C++ primitives without it, the diagram is discrete-only. The model is the station's own plant
+    (the same arm and object; InverseDynamics keeps its own context of it), which the diagram
+    owns, so it lives as long as the controller does."""
+    n = plant.num_positions()
+    # [x_d; x] -> kp (q_d - q) + kd (v_d - v), the desired acceleration.
+    K = np.hstack([kp * np.eye(n), kd * np.eye(n)])
+    stack = builder.AddSystem(Multiplexer([2 * n, 2 * n]))
+    stack.set_name("joint_errors")
+    pd = builder.AddSystem(MatrixGain(np.hstack([K, -K])))
+    pd.set_name("joint_pd")
+    inverse_dynamics = builder.AddSystem(InverseDynamics(plant))
+    inverse_dynamics.set_name("joint_controller")
+    builder.Connect(plant.get_state_output_port(), stack.get_input_port(1))
+    builder.Connect(stack.get_output_port(), pd.get_input_port())
+    builder.Connect(pd.get_output_port(), inverse_dynamics.get_input_port_desired_acceleration())
+    builder.Connect(plant.get_state_output_port(), inverse_dynamics.get_input_port_estimated_state())
+    # One actuator per joint, in joint order (B = I), so generalized forces are the actuation.
+    assert np.array_equal(plant.MakeActuationMatrix(), np.eye(n))
+    builder.Connect(inverse_dynamics.get_output_port_generalized_force(), plant.get_actuation_input_port())
+    return stack.get_input_port(0)
+
+
+def gl_display_problem(display: str | None = None) -> str | None:
+    """Why RenderEngineGl cannot open its X display here, or None when it can (as far as can be
+    known without connecting: DISPLAY set, and for a local display its server's socket present)."""
+    display = os.environ.get("DISPLAY") if display is None else display
+    if not display:
+        return "DISPLAY is not set"
+    m = re.fullmatch(r"(unix)?:(\d+)(\.\d+)?", display)
+    if m and not Path(f"/tmp/.X11-unix/X{m.group(2)}").exists():
+        return f"no X server on DISPLAY {display}"
+    return None
+
+
+def check_renderer(s: Scenario) -> None:
+    """Refuse (ScenarioError, one line) a renderer this machine cannot run, before anything is built."""
+    if s.camera.renderer == "gl":
+        problem = gl_display_problem()
+        if problem:
+            raise ScenarioError(
+                f"camera.renderer gl (--renderer gl) needs an X display, and {problem}: run `make xvfb` once, "
+                "then run under `xvfb-run -a`, or use the default renderer vtk"
+            )
+
+
+def make_render_engine(s: Scenario) -> RenderEngine:
+    """The scenario's render engine, lit by one point light at the camera (white light spheres:
+    bright, even blobs on the black background). "vtk" needs nothing; "gl" an X display."""
+    light = LightParameter(type="point", frame="camera", intensity=s.camera.light_intensity)
+    if s.camera.renderer == "gl":
+        check_renderer(s)
+        return MakeRenderEngineGl(RenderEngineGlParams(default_clear_color=Rgba(0.0, 0.0, 0.0, 1.0), lights=[light]))
+    return MakeRenderEngineVtk(RenderEngineVtkParams(default_clear_color=[0.0, 0.0, 0.0], lights=[light]))
 
 
 def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, CameraModel]:
@@ -275,29 +334,13 @@ def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, 
     add_object(plant, s, inst)
     plant.Finalize()
 
-    scene_graph.AddRenderer(
-        RENDERER,
-        MakeRenderEngineVtk(
-            RenderEngineVtkParams(
-                default_clear_color=[0.0, 0.0, 0.0],
-                lights=[LightParameter(type="point", frame="camera", intensity=s.camera.light_intensity)],
-            )
-        ),
-    )
+    scene_graph.AddRenderer(RENDERER, make_render_engine(s))
     cam = camera_model(s)
     image_port = _add_cameras(builder, scene_graph, s, cam)
 
-    n = plant.num_positions()
-    ctrl = builder.AddSystem(
-        InverseDynamicsController(
-            _control_plant(s), kp=[s.kp] * n, ki=[0.0] * n, kd=[s.kd] * n, has_reference_acceleration=False
-        )
-    )
-    ctrl.set_name("joint_controller")
-    builder.Connect(plant.get_state_output_port(), ctrl.get_input_port_estimated_state())
-    builder.Connect(ctrl.get_output_port_control(), plant.get_actuation_input_port())
+    desired = add_joint_controller(builder, plant, s.kp, s.kd)
 
-    builder.ExportInput(ctrl.get_input_port_desired_state(), "joint_desired_state")
+    builder.ExportInput(desired, "joint_desired_state")
     builder.ExportOutput(image_port, "color_image")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")

@@ -1,0 +1,121 @@
+"""`tanview accuracy --resume`: the sweep's resumable runner under the accuracy experiment. Runs
+already recorded are kept, the rest run, and the final table is the uninterrupted one's."""
+
+import json
+
+import pytest
+
+from tanview_drake.cli import main as cli
+from tanview_drake.experiments import accuracy
+
+LOW_RES = "camera: {width: 320, height: 240}\n"
+
+
+def _args(scen, out, *extra):
+    return ["accuracy", "--scenario", str(scen), "--runs", "2", "--camera", "projected", "--seed", "3"] + [
+        "--out",
+        str(out),
+        *extra,
+    ]
+
+
+def _without_times(runs):
+    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in runs]
+
+
+@pytest.mark.slow
+def test_resume_keeps_finished_runs_and_gives_the_same_table(tmp_path, monkeypatch, capsys):
+    scen = tmp_path / "low.yaml"
+    scen.write_text(LOW_RES)
+    whole = tmp_path / "whole"
+    assert cli.main(_args(scen, whole)) == 0
+    table = capsys.readouterr().out.split("verdict")[1].split("outputs in")[0]
+    lines = (whole / accuracy.RUNS_NAME).read_text().splitlines(keepends=True)
+    assert len(lines) == 2 and all(json.loads(x)["status"] == "ok" for x in lines)
+
+    # A run killed while writing its second record: one whole line, then part of the next.
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    (cut / accuracy.RUNS_NAME).write_text(lines[0] + lines[1][: len(lines[1]) // 2])
+    ran = []
+    one_run = accuracy.one_run
+    monkeypatch.setattr(accuracy, "one_run", lambda job, meshcat=None: ran.append(job[1]) or one_run(job, meshcat))
+    assert cli.main(_args(scen, cut, "--resume")) == 0
+    assert ran == [json.loads(lines[1])["run"]]  # only the unfinished run ran again
+    assert capsys.readouterr().out.split("verdict")[1].split("outputs in")[0] == table
+
+    a = json.loads((whole / "accuracy.json").read_text())
+    b = json.loads((cut / "accuracy.json").read_text())
+    assert _without_times(a["runs"]) == _without_times(b["runs"])
+    assert {k: v for k, v in a["summary"].items() if k != "wall_time_s"} == {
+        k: v for k, v in b["summary"].items() if k != "wall_time_s"
+    }
+    assert len((cut / accuracy.RUNS_NAME).read_text().splitlines()) == 2
+
+    # Resuming a finished experiment runs nothing; other options are other runs.
+    ran.clear()
+    assert cli.main(_args(scen, cut, "--resume")) == 0
+    assert ran == []
+
+
+def test_a_recorded_experiment_is_refused_without_resume_and_resume_with_force(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / accuracy.RUNS_NAME).write_text("")
+    assert cli.main(["accuracy", "--out", str(out)]) == 2
+    assert accuracy.RUNS_NAME in capsys.readouterr().err
+    assert cli.main(["accuracy", "--out", str(out), "--resume", "--force"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--resume" in err[0]
+
+
+def test_trial_keys_depend_on_the_box_and_the_run(tmp_path):
+    from tanview_drake.sim.scenario import load_scenario
+
+    s = load_scenario(data=LOW_RES)
+    visible = accuracy.accuracy_trials(s, 2, "projected", 0.05, 0, "visible")
+    full = accuracy.accuracy_trials(s, 2, "projected", 0.05, 0, "full")
+    keys = {t.key for t in visible} | {t.key for t in full}
+    assert len(keys) == 4
+    assert [t.key for t in visible] == [t.key for t in accuracy.accuracy_trials(s, 2, "projected", 0.05, 0)]
+
+
+def test_full_box_refuses_only_poses_beyond_the_joint_limits():
+    import numpy as np
+
+    from tanview_drake.core import puma
+    from tanview_drake.sim.scenario import load_scenario
+
+    s = load_scenario(data=LOW_RES)
+    q_goal, visible = accuracy.start_poses(s, 12, 0)
+    _, full = accuracy.start_poses(s, 12, 0, box="full")
+    redrawn = 0
+    for qv, qf in zip(visible, full, strict=True):
+        off = np.degrees(qf[4:6] - q_goal[4:6])
+        assert np.all(np.abs(off) <= 45.0) and puma.within_limits(qf).all()
+        # Each run draws from its own stream: where the visible box took the first draw, so does the full one.
+        redrawn += not np.allclose(qv, qf)
+    assert redrawn > 0  # some draws hid a light during the sweep: only the visible box redrew them
+    with pytest.raises(ValueError, match="box must be one of"):
+        accuracy.start_poses(s, 1, 0, box="half")
+
+
+@pytest.mark.slow
+def test_a_run_that_raises_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
+    from tanview_drake.sim.scenario import load_scenario
+
+    one_run = accuracy.one_run
+
+    def flaky(job, meshcat=None):
+        if job[1] == 0:
+            raise RuntimeError("simulated\ncrash")
+        return one_run(job, meshcat)
+
+    monkeypatch.setattr(accuracy, "one_run", flaky)
+    res = accuracy.run_accuracy(load_scenario(data=LOW_RES), n_runs=2, camera="projected", out_dir=tmp_path)
+    s = res["summary"]
+    assert s["failed_runs"] == [{"run": 0, "reason": "RuntimeError: simulated crash"}]
+    assert [r["run"] for r in res["runs"]] == [1]
+    assert s["runs"] == 2 and s["converged_fraction"] <= 0.5
+    recs = [json.loads(x) for x in (tmp_path / accuracy.RUNS_NAME).read_text().splitlines()]
+    assert sorted(r["status"] for r in recs) == ["failed", "ok"]
