@@ -516,7 +516,12 @@ def tangent_angle_crossings(contour: np.ndarray, angle_deg: float, half_window_p
 
 
 def point_with_tangent_angle(
-    contour: np.ndarray, angle_deg: float, half_window_px: float = 15.0, tie_deg: float = 0.5, return_fit: bool = False
+    contour: np.ndarray,
+    angle_deg: float,
+    half_window_px: float = 15.0,
+    tie_deg: float = 0.5,
+    return_fit: bool = False,
+    info: dict | None = None,
 ) -> int | None | tuple[int | None, TangentFit | None]:
     """Index of the smooth contour point whose tangent angle is closest to
     ``angle_deg`` (an undirected line angle, compared modulo 180 deg).
@@ -529,8 +534,13 @@ def point_with_tangent_angle(
     outline: the top, not the bottom).  Returns None if no smooth point
     exists.  With ``return_fit`` returns ``(index, TangentFit)`` where the
     fit is evaluated at the sub-sample point of the chosen stretch whose
-    tangent has exactly the requested angle (when the fit allows it).
+    tangent has exactly the requested angle (when the fit allows it). ``info``, if given, is
+    filled with ``candidates`` (stretches whose tangent comes near the angle), ``smooth`` (how
+    many of them are smooth) and ``angle_deg`` (the chosen point's tangent angle), so that the
+    caller can say which candidate it took.
     """
+    info = {} if info is None else info
+    info.update(candidates=0, smooth=0)
     c = np.asarray(contour, float)
     N = c.shape[0]
     if N < 8:
@@ -553,6 +563,7 @@ def point_with_tangent_angle(
                 best = (e, i, f)
         if best[2].smooth:
             results.append(best)
+    info.update(candidates=int(len(cand)), smooth=len(results))
     if not results:
         return (None, None) if return_fit else None
     emin = min(r[0] for r in results)
@@ -570,4 +581,5 @@ def point_with_tangent_angle(
             if abs(float(_wrap180(f2.angle_deg - angle_deg))) <= e:
                 f = f2
                 i, _ = snap_to_contour(c, f2.point)
+    info["angle_deg"] = float(f.angle_deg)
     return (i, f) if return_fit else i

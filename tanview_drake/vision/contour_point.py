@@ -8,15 +8,17 @@ silhouette's principal axis (upwards end)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 from . import contour
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Callable, Sequence
 
 
 class ContourError(ValueError):
@@ -31,9 +33,17 @@ class TangentSpec:
     half_window_px: float = 15.0  # local smoothness check (polynomial fit)
     conic_half_arc_px: float = 45.0  # tangent and curvature (conic fit)
     contour_sigma_px: float = 3.0
-    max_conic_residual_px: float = 0.6  # a worse conic fit means the contour is not smooth there
+    max_conic_residual_px: float = 0.6  # on a noise-free frame; the image's edge noise is added
+    max_local_residual_px: float = 0.25  # the same for the short smoothness fit
     object_rgb: tuple = (0.45, 0.22, 0.07)
     exclude_rgb: tuple = ()  # other colours in the scene (the rod)
+    # Frames averaged (the arm is at rest at t0): as many as bring the image noise down to
+    # `target_noise_grey`, at most `max_frames` (a second at 30 Hz). 0.5 grey levels: with more,
+    # the dim limb pixels flip across the segmentation's floor from frame to frame and Step 3's
+    # tangent scatters by 0.1-0.5 deg at 2 grey levels of noise (benchmarks/bench_step3.py).
+    target_noise_grey: float = 0.5
+    max_frames: int = 32
+    groups: int = 4  # disjoint frame groups whose spread gives the tangent's noise uncertainty
 
 
 @dataclass
@@ -44,6 +54,13 @@ class TangentMeasurement:
     curvature: float  # 1/px, > 0 convex
     residual_px: float
     mode: str
+    sigma_deg: float = float("nan")  # the tangent angle's standard uncertainty (fit and frames)
+    sigma_fit_deg: float = float("nan")  # from the fit residuals alone
+    sigma_frames_deg: float = 0.0  # from the spread between frame groups (image noise)
+    frames: int = 1  # frames averaged
+    noise_std: float = 0.0  # image noise measured on the frames (grey levels, one frame)
+    residual_limit_px: float = float("nan")  # the conic-residual gate applied
+    note: str = ""  # which candidate was taken (tangent_angle mode)
 
     def as_dict(self) -> dict:
         return {
@@ -53,7 +70,18 @@ class TangentMeasurement:
             "curvature_per_px": self.curvature,
             "fit_residual_px": self.residual_px,
             "mode": self.mode,
+            "tangent_sigma_deg": _finite_or_none(self.sigma_deg),
+            "tangent_sigma_fit_deg": _finite_or_none(self.sigma_fit_deg),
+            "tangent_sigma_frames_deg": _finite_or_none(self.sigma_frames_deg),
+            "frames": int(self.frames),
+            "image_noise_std": _finite_or_none(self.noise_std),
+            "fit_residual_limit_px": _finite_or_none(self.residual_limit_px),
+            "note": self.note,
         }
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if x is not None and math.isfinite(x) else None
 
 
 def major_axis(mask: np.ndarray, what: str = "object silhouette") -> np.ndarray:
@@ -74,16 +102,51 @@ def principal_axis_up(mask: np.ndarray) -> np.ndarray:
 
 
 def object_silhouette(rgba: np.ndarray, spec: TangentSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The object's silhouette mask and its sub-pixel outer contour."""
     mask = contour.silhouette_mask(rgba, spec.object_rgb, exclude_rgb=spec.exclude_rgb)
     if mask is None or int(np.count_nonzero(mask)) < 10:
         raise ContourError("no object silhouette in the image")
     return mask, contour.object_contour(mask, sigma=spec.contour_sigma_px)
 
 
-def measure(rgba: np.ndarray, spec: TangentSpec) -> TangentMeasurement:
+def edge_contrast(rgba: np.ndarray, mask: np.ndarray) -> float:
+    """Grey levels per pixel across the silhouette's edge: the median brightest channel of the
+    object's pixels one pixel inside its boundary (the headlit limb rises from 0 there). Image
+    noise of std s moves the segmented edge by about s / edge_contrast px."""
+    inside = mask > 0
+    k3 = np.ones((3, 3), np.uint8)
+    e1 = cv2.erode(inside.astype(np.uint8), k3) > 0
+    ring = e1 & ~(cv2.erode(e1.astype(np.uint8), k3) > 0)
+    if not ring.any():
+        return float("nan")
+    return float(np.median(np.max(np.asarray(rgba)[..., :3][ring], axis=-1)))
+
+
+def tangent_sigma_fit_deg(c: np.ndarray, fit: ConicFit, half_arc_px: float, correlation_px: float) -> float:
+    """Standard error (deg) of the tangent angle at p from the conic fit's residuals: the residuals'
+    RMS, the samples correlated over `correlation_px` of arc (the contour's smoothing), propagated
+    through a local cubic w(s) in p's tangent frame (the slope at s = 0 is the tangent's angle)."""
+    k = int(np.argmin(np.linalg.norm(c - fit.point, axis=1)))
+    idx, _ = contour.arc_window(c, k, half_arc_px)
+    P = c[idx] - fit.point
+    sv = P @ fit.tangent
+    A = np.column_stack([np.ones_like(sv), sv, sv * sv, sv**3])
+    if len(sv) < 8:
+        return float("nan")
+    spacing = float(np.mean(np.linalg.norm(np.diff(c[idx], axis=0), axis=1)))
+    per_sample = max(1.0, correlation_px / max(spacing, 1e-9))  # samples per independent one
+    cov = np.linalg.pinv(A.T @ A) * fit.residual_px**2 * per_sample
+    return float(np.degrees(np.sqrt(max(cov[1, 1], 0.0))))
+
+
+def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames: int = 1) -> TangentMeasurement:
     """Find p's projection by `spec.mode` and fit the contour tangent there. `image_line` takes
     the plane's image line as given (point `point_px`, angle `tangent_angle_deg`): any plane
-    whose intersection with the image is known (§1), no contour needed."""
+    whose intersection with the image is known (§1), no contour needed.
+
+    `noise_std`: the image's noise (grey levels; of the frame average when `frames` > 1). Both
+    smoothness gates are their noise-free limit plus three times the edge noise it causes
+    (noise_std / edge_contrast px): a noisy but smooth contour is not refused as a corner."""
     if spec.mode == "image_line":
         a = np.deg2rad(spec.tangent_angle_deg)
         t = np.array([np.cos(a), np.sin(a)])
@@ -95,9 +158,17 @@ def measure(rgba: np.ndarray, spec: TangentSpec) -> TangentMeasurement:
             float("nan"),
             0.0,
             spec.mode,
+            sigma_deg=0.0,
+            sigma_fit_deg=0.0,
+            frames=frames,
+            noise_std=noise_std,
         )
     mask, c = object_silhouette(rgba, spec)
+    edge_noise = noise_std / edge_contrast(rgba, mask) if noise_std > 0 else 0.0
+    if not math.isfinite(edge_noise):
+        edge_noise = 0.0
     h = spec.half_window_px
+    note = ""
     if spec.mode == "head_top":
         idx, pt = contour.extreme_point_along(c, principal_axis_up(mask), h)
     elif spec.mode == "uppermost":
@@ -105,25 +176,181 @@ def measure(rgba: np.ndarray, spec: TangentSpec) -> TangentMeasurement:
     elif spec.mode == "image_point":
         idx, pt = contour.snap_to_contour(c, np.asarray(spec.point_px, float))
     elif spec.mode == "tangent_angle":
-        idx = contour.point_with_tangent_angle(c, spec.tangent_angle_deg, h)
+        info: dict = {}
+        idx = contour.point_with_tangent_angle(c, spec.tangent_angle_deg, h, info=info)
         if idx is None:
-            raise ContourError(f"no smooth contour point has tangent angle {spec.tangent_angle_deg} deg")
+            raise ContourError(
+                f"no smooth contour point has tangent angle {spec.tangent_angle_deg} deg "
+                f"({info.get('candidates', 0)} candidates, none smooth)"
+            )
         pt = c[idx]
+        note = (
+            f"the smooth candidate nearest {spec.tangent_angle_deg:g} deg: tangent {info['angle_deg']:.2f} deg "
+            f"at ({pt[0]:.1f}, {pt[1]:.1f}), {info['smooth']} smooth of {info['candidates']} candidates"
+        )
     else:
         raise ContourError(f"unknown contour point mode {spec.mode!r}")
-    local = contour.fit_tangent(c, idx, h, at=pt)
+    local_limit = spec.max_local_residual_px + 3.0 * edge_noise
+    local = contour.fit_tangent(c, idx, h, at=pt, max_residual_px=local_limit)
     if not local.smooth:
         raise ContourError(
             f"the contour is not smooth at ({local.point[0]:.1f}, {local.point[1]:.1f}) "
-            f"(fit residual {local.residual_px:.2f} px, curvature {local.curvature:.3f}/px)"
+            f"(fit residual {local.residual_px:.2f} px, limit {local_limit:.2f}; curvature {local.curvature:.3f}/px)"
         )
     fit = fit_conic(c, np.asarray(local.point, float), spec.conic_half_arc_px)
-    if fit.residual_px > spec.max_conic_residual_px:
+    limit = spec.max_conic_residual_px + 3.0 * edge_noise
+    if fit.residual_px > limit:
         raise ContourError(
             f"the contour is not smooth around ({fit.point[0]:.1f}, {fit.point[1]:.1f}): "
-            f"a conic fits it to {fit.residual_px:.2f} px RMS (limit {spec.max_conic_residual_px:.2f})"
+            f"a conic fits it to {fit.residual_px:.2f} px RMS (limit {limit:.2f})"
         )
-    return TangentMeasurement(fit.point, fit.tangent, fit.angle_deg, fit.curvature, fit.residual_px, spec.mode)
+    sig = tangent_sigma_fit_deg(c, fit, spec.conic_half_arc_px, 2.0 * spec.contour_sigma_px)
+    return TangentMeasurement(
+        fit.point,
+        fit.tangent,
+        fit.angle_deg,
+        fit.curvature,
+        fit.residual_px,
+        spec.mode,
+        sigma_deg=sig,
+        sigma_fit_deg=sig,
+        frames=frames,
+        noise_std=noise_std,
+        residual_limit_px=limit,
+        note=note,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Several frames at rest (Step 3 at t0): the camera's noise is independent from frame to frame.
+def noise_std_from_pair(f0: np.ndarray, f1: np.ndarray) -> float:
+    """The image noise (grey levels, one frame) from two frames of a still scene: the robust spread
+    (MAD) of their difference over pixels away from the clipping ends (the black background
+    clips the noise at 0, which would shrink it), divided by sqrt(2). 0 for identical frames."""
+    a = np.asarray(f0, np.float32)[..., :3]
+    b = np.asarray(f1, np.float32)[..., :3]
+    mean = 0.5 * (a + b)
+    sel = (mean >= 32.0) & (mean <= 223.0)
+    if np.count_nonzero(sel) < 200:
+        sel = (mean >= 8.0) & (mean <= 247.0)
+    if np.count_nonzero(sel) < 20:
+        return 0.0
+    d = (a - b)[sel]
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(2.0))
+
+
+def frames_needed(noise_std: float, spec: TangentSpec) -> int:
+    """Frames to average so that the noise falls to spec.target_noise_grey (noise / sqrt(N)), at
+    least 1, at most spec.max_frames."""
+    if noise_std <= spec.target_noise_grey:
+        return 1
+    return int(min(spec.max_frames, math.ceil((noise_std / spec.target_noise_grey) ** 2)))
+
+
+@dataclass(frozen=True)
+class FrameStack:
+    """Step 3's frames at t0, summed in `groups` interleaved groups (frame k into group k mod G):
+    the average of all is measured, the groups' spread gives the tangent's noise uncertainty.
+    Immutable: `add` returns a new stack sharing the untouched sums, so a Drake state holding it
+    is cloned for nothing."""
+
+    sums: tuple = ()  # per group: float32 (H, W, 3) sum of its frames
+    counts: tuple = ()
+    first: np.ndarray | None = None  # frame 0, kept to measure the noise against frame 1
+    noise_std: float = float("nan")  # measured once two frames are in
+    needed: int = 2  # frames wanted (2 until the noise is known)
+
+    @property
+    def frames(self) -> int:
+        return int(sum(self.counts))
+
+    @property
+    def complete(self) -> bool:
+        return self.frames >= self.needed
+
+    def add(self, rgba: np.ndarray, spec: TangentSpec) -> FrameStack:
+        f = np.asarray(rgba)[..., :3]
+        g = max(1, int(spec.groups))
+        k = self.frames % g
+        sums = list(self.sums) + [None] * (g - len(self.sums))
+        counts = list(self.counts) + [0] * (g - len(self.counts))
+        sums[k] = f.astype(np.float32) if sums[k] is None else sums[k] + f
+        counts[k] += 1
+        first, noise, needed = self.first, self.noise_std, self.needed
+        if self.frames == 0:
+            first = np.array(f, copy=True)
+        elif self.frames == 1:
+            noise = noise_std_from_pair(first, f)
+            needed = max(2, frames_needed(noise, spec))
+            first = None
+        return FrameStack(tuple(sums), tuple(counts), first, noise, needed)
+
+    def __deepcopy__(self, memo: dict) -> FrameStack:
+        return self
+
+
+def unclipped_mean(mean: np.ndarray, noise_std: float) -> np.ndarray:
+    """The noise-free intensity whose frames, with Gaussian noise of `noise_std` clipped to
+    [0, 255] by the sensor, average to `mean`. Clipping biases the average of dark pixels up (the
+    black background averages to about 0.4 noise_std, not 0, and a dim limb pixel turns grey), which
+    would move the silhouette's boundary; E[clip(x + n)] is monotone in x, so it is inverted by
+    interpolation."""
+    if noise_std <= 0:
+        return mean
+    from scipy.stats import norm
+
+    x = np.linspace(-4.0 * noise_std, 255.0 + 4.0 * noise_std, 2048)
+    lo, hi = (0.0 - x) / noise_std, (255.0 - x) / noise_std
+    # E[clip(x + n, 0, 255)] for n ~ N(0, noise_std^2)
+    e = x * (norm.cdf(hi) - norm.cdf(lo)) + noise_std * (norm.pdf(lo) - norm.pdf(hi)) + 255.0 * norm.sf(hi)
+    return np.interp(mean, e, x).astype(np.float32)
+
+
+def _as_image(sum_rgb: np.ndarray, count: int, noise_std: float = 0.0) -> np.ndarray:
+    mean = sum_rgb / max(count, 1)
+    if count > 1:
+        mean = unclipped_mean(mean, noise_std)
+    rgb = np.clip(np.rint(mean), 0, 255).astype(np.uint8)
+    return np.concatenate([rgb, np.full(rgb.shape[:2] + (1,), 255, np.uint8)], axis=-1)
+
+
+def measure_stack(stack: FrameStack, spec: TangentSpec) -> TangentMeasurement:
+    """Step 3 on the average of the stack's frames (noise / sqrt(N)), with the tangent's standard
+    uncertainty: the fit's (residuals) and, with noise, the spread of the angle measured on each
+    frame group's average (standard error of the mean over the groups), combined in quadrature."""
+    used = [k for k, n in enumerate(stack.counts) if n > 0]
+    if not used:
+        raise ContourError("no camera frame")
+    n = stack.frames
+    noise = stack.noise_std if math.isfinite(stack.noise_std) else 0.0
+    total = sum(stack.sums[k] for k in used)
+    m = measure(_as_image(total, n, noise), spec, noise / math.sqrt(n), n)
+    m.noise_std = noise
+    if noise > 0 and len(used) >= 2 and spec.mode != "image_line":
+        angles = []
+        for k in used:
+            sub = replace(spec, mode="image_point", point_px=list(m.point))
+            try:
+                image = _as_image(stack.sums[k], stack.counts[k], noise)
+                angles.append(measure(image, sub, noise / math.sqrt(stack.counts[k])).angle_deg)
+            except ContourError:
+                continue
+        if len(angles) >= 2:
+            a = np.asarray(angles)
+            d = (a - m.angle_deg + 90.0) % 180.0 - 90.0
+            m.sigma_frames_deg = float(np.std(d, ddof=1) / math.sqrt(len(d)))
+    fit_part = m.sigma_fit_deg if math.isfinite(m.sigma_fit_deg) else 0.0
+    m.sigma_deg = float(math.hypot(fit_part, m.sigma_frames_deg))
+    return m
+
+
+def measure_frames(frame: Callable[[int], np.ndarray], spec: TangentSpec) -> TangentMeasurement:
+    """Step 3 on consecutive frames `frame(0)`, `frame(1)`, ... of a still scene, as many as the
+    noise measured on the first two asks for (`FrameStack`, `measure_stack`)."""
+    stack = FrameStack()
+    while not stack.complete:
+        stack = stack.add(frame(stack.frames), spec)
+    return measure_stack(stack, spec)
 
 
 def line_angle_deg(rgba: np.ndarray, rgb: Sequence[float], tol: float = 0.06) -> float:

@@ -1,0 +1,119 @@
+"""Step 3 alone (a check, not a timed test): the contour tangent measured at the scenario's start
+pose against the true one, without running the servo.
+
+For each scenario: render the clean frame at the initial pose once, add the scenario's camera
+noise for the consecutive frames Step 3 reads (the same `frame_seed` as `ImageNoise`), run
+`vision.contour_point.measure_frames` on them and print the measured angle, its reported
+uncertainty, the frames used and the error against the image of the true tangent plane
+(`bench_robustness.step3_tangent_error_deg`, ground truth, read here only).
+
+Usage: .venv/bin/python benchmarks/bench_step3.py [--only default noise_8 bunny] [--trials 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import tanview_drake.sim.scenario as scenario_module
+
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_robustness import step3_tangent_error_deg  # noqa: E402
+
+SCEN = Path(scenario_module.__file__).parent / "scenarios"
+DEFAULT = [
+    "default",
+    "noise_2",
+    "noise_5",
+    "noise_8",
+    "res_320x240",
+    "distance_4p5m",
+    "start_light_cut",
+    "start_light_cut_b",
+    "contour_body",
+    "bunny",
+    "duck",
+]
+
+
+def scenario_path(name: str) -> str | None:
+    if name == "default":
+        return None
+    for p in (SCEN / f"{name}.yaml", SCEN / "robustness" / f"{name}.yaml"):
+        if p.exists():
+            return str(p)
+    raise SystemExit(f"no scenario {name}")
+
+
+def clean_frame(s) -> tuple[np.ndarray, object, np.ndarray]:
+    from pydrake.systems.framework import DiagramBuilder
+
+    from tanview_drake.sim.station import make_station
+
+    builder = DiagramBuilder()
+    station, cam = make_station(s)
+    builder.AddSystem(station)
+    builder.ExportInput(station.GetInputPort("joint_desired_state"), "q")
+    builder.ExportOutput(station.GetOutputPort("color_image"), "image")
+    d = builder.Build()
+    ctx = d.CreateDefaultContext()
+    q = s.initial_q()
+    plant = station.GetSubsystemByName("plant")
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), q)
+    d.GetInputPort("q").FixValue(ctx, np.r_[q, np.zeros(6)])
+    img = np.array(d.GetOutputPort("image").Eval(ctx).data, copy=True)
+    return img, cam, q
+
+
+def main(argv: list[str] | None = None) -> int:
+    from tanview_drake.sim.diagram import tangent_spec
+    from tanview_drake.sim.scenario import load_scenario
+    from tanview_drake.vision import contour_point
+    from tanview_drake.vision.image_noise import add_image_noise, frame_seed
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--only", nargs="*", default=DEFAULT)
+    ap.add_argument("--trials", type=int, default=3, help="noise draws (start times) per noisy scenario")
+    args = ap.parse_args(argv)
+    cols = ("trial", 5), ("angle", 8), ("sigma", 7), ("frames", 6), ("noise", 6), ("error", 7), ("ms", 5)
+    print(f"{'scenario':20s} " + " ".join(f"{c:>{w}s}" for c, w in cols))
+    for name in args.only:
+        path = scenario_path(name)
+        s = load_scenario(path) if path else load_scenario()
+        img, cam, q0 = clean_frame(s)
+        spec = tangent_spec(s)
+        period = 1.0 / s.camera.fps
+        trials = args.trials if s.image_noise_std > 0 else 1
+        errs = []
+        for trial in range(trials):
+            t0 = 10.0 + 3.1 * trial
+
+            def frame(k: int, t0: float = t0, img: np.ndarray = img, s=s, period: float = period) -> np.ndarray:
+                return add_image_noise(img, s.image_noise_std, frame_seed(s.seed, t0 + k * period))
+
+            tic = time.perf_counter()
+            try:
+                m = contour_point.measure_frames(frame, spec)
+            except contour_point.ContourError as exc:
+                print(f"{name:20s} {trial:5d}  refused: {exc}")
+                continue
+            ms = 1e3 * (time.perf_counter() - tic)
+            d = m.as_dict()
+            e = step3_tangent_error_deg(s, cam, q0, d)
+            errs.append(e)
+            print(
+                f"{name:20s} {trial:5d} {m.angle_deg:8.3f} {m.sigma_deg:7.3f} {m.frames:6d} "
+                f"{m.noise_std:6.2f} {e:7.3f} {ms:5.0f}",
+                flush=True,
+            )
+        if errs:
+            print(f"{name:20s}   max error {max(errs):.3f} deg over {len(errs)} draws", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""Step 3 on rendered frames (issues 10 and 12): under image noise, at two resolutions, and
+refusing a T-junction of two rims on a rendered mesh silhouette, with its reason."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tanview_drake.evaluation import ground_truth
+from tanview_drake.sim.diagram import tangent_spec
+from tanview_drake.sim.scenario import load_scenario
+from tanview_drake.sim.station import make_station, set_initial_joints
+from tanview_drake.vision import contour_point
+from tanview_drake.vision.image_noise import add_image_noise, frame_seed
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "tanview_drake" / "sim" / "scenarios"
+
+
+def _render(s):
+    station, cam = make_station(s)
+    ctx = station.CreateDefaultContext()
+    set_initial_joints(station, ctx, s.initial_q())
+    return cam, np.array(station.GetOutputPort("color_image").Eval(ctx).data, copy=True)
+
+
+def _true_tangent_error_deg(s, cam, m: contour_point.TangentMeasurement) -> float:
+    """Angle between the measured tangent and the image of the true tangent plane at the rim
+    point under the measured point (ground truth, as benchmarks/bench_robustness.py)."""
+    q0 = s.initial_q()
+    sp = ground_truth.rim_point_for_pixel(s, cam, q0, m.point)
+    p, n = ground_truth.world_point_and_normal(s, q0, sp)
+    d = np.cross(n, p - cam.X_WC.translation())
+    d *= 1e-3 / np.linalg.norm(d)
+    a, b = cam.project(np.array([p - d, p + d]))
+    true = (b - a) / np.linalg.norm(b - a)
+    return float(np.degrees(np.arccos(min(1.0, abs(float(true @ m.tangent))))))
+
+
+@pytest.fixture(scope="module")
+def default_frame():
+    s = load_scenario()
+    cam, rgba = _render(s)
+    return s, cam, rgba
+
+
+def test_step3_on_noisy_frames_measures_the_noise_and_averages_enough_frames(default_frame):
+    """8 grey levels of noise (the most issue 10 asks for): Step 3 measures the noise on its first
+    two frames, averages as many as that needs, and its tangent stays within its target of the
+    true one (issue 10: <= 0.3 deg at 8 grey levels); its reported uncertainty is finite and holds
+    the frame-to-frame spread."""
+    s, cam, clean = default_frame
+    spec = tangent_spec(s)
+    std = 8.0
+
+    def frame(k: int) -> np.ndarray:
+        return add_image_noise(clean, std, frame_seed(7, 4.0 + k / 30.0))
+
+    m = contour_point.measure_frames(frame, spec)
+    assert m.noise_std == pytest.approx(std, rel=0.15)
+    assert m.frames == spec.max_frames  # (8 / 0.5)^2 frames, capped
+    assert _true_tangent_error_deg(s, cam, m) < 0.3
+    assert 0.0 < m.sigma_deg < 1.0 and m.sigma_frames_deg > 0.0
+    # p (the head top along the silhouette's axis) moves along the contour with the noise, and
+    # the tangent with it, so p is compared here and the tangent against the truth at p above.
+    assert np.linalg.norm(m.point - contour_point.measure(clean, spec).point) < 2.0
+    d = m.as_dict()
+    assert d["frames"] == m.frames and d["tangent_sigma_deg"] == pytest.approx(m.sigma_deg)
+
+
+def test_step3_on_a_clean_frame_reads_two_frames_and_reports_the_fit_uncertainty(default_frame):
+    s, cam, clean = default_frame
+    m = contour_point.measure_frames(lambda k: clean, tangent_spec(s))
+    assert m.frames == 2 and m.noise_std == 0.0 and m.sigma_frames_deg == 0.0
+    assert 0.0 < m.sigma_fit_deg == m.sigma_deg < 0.5
+    assert _true_tangent_error_deg(s, cam, m) < 3.0 * m.sigma_deg + 0.05
+
+
+def test_noise_measured_from_two_frames_of_a_still_scene(default_frame):
+    _, _, clean = default_frame
+    for std in (0.0, 2.0, 5.0):
+        a = add_image_noise(clean, std, frame_seed(1, 0.0))
+        b = add_image_noise(clean, std, frame_seed(1, 1 / 30))
+        assert contour_point.noise_std_from_pair(a, b) == pytest.approx(std, abs=0.1 + 0.1 * std)
+
+
+@pytest.mark.slow
+def test_step3_at_two_resolutions_agrees_within_its_target():
+    """The same view at 320x240 and 640x480 (pixel lengths scale with the image): the two tangents
+    agree within 0.2 deg and each is within 0.2 deg of the true one."""
+    out = []
+    for w, h in ((320, 240), (640, 480)):
+        s = load_scenario(data=f"camera: {{width: {w}, height: {h}}}\n")
+        cam, rgba = _render(s)
+        m = contour_point.measure(rgba, tangent_spec(s))
+        assert _true_tangent_error_deg(s, cam, m) < 0.2
+        out.append(m.angle_deg)
+    assert abs(out[0] - out[1]) < 0.2
+
+
+def _turning(c: np.ndarray, k: int) -> np.ndarray:
+    a, b = c - np.roll(c, k, axis=0), np.roll(c, -k, axis=0) - c
+    return np.arctan2(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], np.sum(a * b, axis=1))
+
+
+@pytest.mark.slow
+def test_step3_refuses_a_t_junction_of_two_rims_on_the_rendered_bunny():
+    """Where the bunny's ear passes in front of its head, the ear's rim ends against the head's
+    (a T-junction: the two sides of the silhouette corner lie on surface parts centimetres apart
+    in depth). Step 3 refuses a contour point there, saying the contour is not smooth; a point on
+    the smooth back is measured."""
+    pytest.importorskip("pybullet_data")
+    s = load_scenario(SCENARIOS / "bunny.yaml")
+    cam, rgba = _render(s)
+    spec = tangent_spec(s)
+    _, c = contour_point.object_silhouette(rgba, spec)
+    turn = _turning(c, 8)
+    corners = np.flatnonzero((turn < np.roll(turn, 1)) & (turn <= np.roll(turn, -1)) & (turn < -0.4))
+    q0 = s.initial_q()
+    R_WC = cam.X_WC.rotation().matrix()
+
+    def depth(uv: np.ndarray) -> float:
+        p, _ = ground_truth.world_point_and_normal(s, q0, ground_truth.rim_point_for_pixel(s, cam, q0, uv))
+        return float((p - cam.X_WC.translation()) @ R_WC[:, 2])
+
+    k = 16  # 8 px either side
+    jumps = [abs(depth(c[(i - k) % len(c)]) - depth(c[(i + k) % len(c)])) for i in corners]
+    junctions = [i for i, j in zip(corners, jumps, strict=True) if j > 0.01]
+    assert junctions, "the bunny's ear crosses its head's rim"
+    for i in junctions:
+        spec.mode, spec.point_px = "image_point", c[i].tolist()
+        with pytest.raises(contour_point.ContourError, match="not smooth"):
+            contour_point.measure(rgba, spec)
+    spec = tangent_spec(s)
+    m = contour_point.measure(rgba, spec)
+    assert _true_tangent_error_deg(s, cam, m) < 0.3
+
+
+def test_tangent_angle_mode_says_which_candidate_it_took(default_frame):
+    s, _, clean = default_frame
+    spec = tangent_spec(s)
+    spec.mode, spec.tangent_angle_deg = "tangent_angle", 20.0
+    m = contour_point.measure(clean, spec)
+    assert abs(m.angle_deg - 20.0) < 1.0
+    assert "nearest 20 deg" in m.note and "smooth of" in m.note
+    assert m.as_dict()["note"] == m.note
