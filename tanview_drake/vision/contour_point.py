@@ -1,5 +1,13 @@
 """Step 3's image measurement: the contour point p's projection and the contour tangent [u v]
-there, from the rendered initial image alone (OpenCV segmentation, sub-pixel contour fit).
+there, from the initial images alone (OpenCV segmentation, sub-pixel contour fit).
+
+The arm is at rest at t0 and the camera's noise is independent from frame to frame, so Step 3
+reads consecutive frames (`FrameStack`): the noise is measured on the first two
+(`noise_std_from_pair`), as many frames are averaged as bring it to `target_noise_grey`
+(`frames_needed`), the average is corrected for the sensor's clipping at 0 (`unclipped_mean`: the
+black background would otherwise average to a grey that shifts the dim limb) and measured; the
+smoothness gates add the edge noise left, and the tangent comes with its standard uncertainty
+(`measure_stack`).
 
 The literal "uppermost point" of a smooth silhouette always has a horizontal tangent, which
 would make T_p(S) project to a row before any motion; the paper's "top of the head" is the top
