@@ -25,17 +25,25 @@ def _render(s):
     return cam, np.array(station.GetOutputPort("color_image").Eval(ctx).data, copy=True)
 
 
-def _true_tangent_error_deg(s, cam, m: contour_point.TangentMeasurement) -> float:
-    """Angle between the measured tangent and the image of the true tangent plane at the rim
-    point under the measured point (ground truth, as benchmarks/bench_robustness.py)."""
+def _true_tangent(s, cam, m: contour_point.TangentMeasurement) -> np.ndarray:
+    """The image of the true tangent plane at the rim point under the measured point (ground
+    truth, as benchmarks/bench_robustness.py), a unit direction."""
     q0 = s.initial_q()
     sp = ground_truth.rim_point_for_pixel(s, cam, q0, m.point)
     p, n = ground_truth.world_point_and_normal(s, q0, sp)
     d = np.cross(n, p - cam.X_WC.translation())
     d *= 1e-3 / np.linalg.norm(d)
     a, b = cam.project(np.array([p - d, p + d]))
-    true = (b - a) / np.linalg.norm(b - a)
-    return float(np.degrees(np.arccos(min(1.0, abs(float(true @ m.tangent))))))
+    return (b - a) / np.linalg.norm(b - a)
+
+
+def _true_tangent_error_deg(s, cam, m: contour_point.TangentMeasurement) -> float:
+    """Angle between the measured tangent and the true one under the measured point."""
+    return float(np.degrees(np.arccos(min(1.0, abs(float(_true_tangent(s, cam, m) @ m.tangent))))))
+
+
+def _line_angle_deg(t: np.ndarray) -> float:
+    return float((np.degrees(np.arctan2(t[1], t[0])) + 90.0) % 180.0 - 90.0)
 
 
 @pytest.fixture(scope="module")
@@ -87,16 +95,19 @@ def test_noise_measured_from_two_frames_of_a_still_scene(default_frame):
 
 @pytest.mark.slow
 def test_step3_at_two_resolutions_agrees_within_its_target():
-    """The same view at 320x240 and 640x480 (pixel lengths scale with the image): the two tangents
-    agree within 0.2 deg and each is within 0.2 deg of the true one."""
-    out = []
+    """The same view at 320x240 and 640x480 (pixel lengths scale with the image): each tangent is
+    within 0.2 deg of the true one, and the two differ by what the truth does between the two
+    points p found (a fraction of a pixel apart on a contour turning 1-2 deg per pixel) within
+    0.2 deg: no bias from the resolution."""
+    measured, true = [], []
     for w, h in ((320, 240), (640, 480)):
         s = load_scenario(data=f"camera: {{width: {w}, height: {h}}}\n")
         cam, rgba = _render(s)
         m = contour_point.measure(rgba, tangent_spec(s))
         assert _true_tangent_error_deg(s, cam, m) < 0.2
-        out.append(m.angle_deg)
-    assert abs(out[0] - out[1]) < 0.2
+        measured.append(m.angle_deg)
+        true.append(_line_angle_deg(_true_tangent(s, cam, m)))
+    assert abs((measured[0] - measured[1]) - (true[0] - true[1])) < 0.2
 
 
 def _turning(c: np.ndarray, k: int) -> np.ndarray:

@@ -29,6 +29,9 @@ if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
 
 
+_SEGMENTATION_FLOOR = 8.0  # contour.silhouette_mask's default brightness floor (grey levels)
+
+
 class ContourError(ValueError):
     """The contour point cannot be measured (no silhouette, or the contour is not smooth there)."""
 
@@ -52,6 +55,15 @@ class TangentSpec:
     target_noise_grey: float = 0.5
     max_frames: int = 32
     groups: int = 4  # disjoint frame groups whose spread gives the tangent's noise uncertainty
+    # On a noise-free frame (issue 10) the renders are not anti-aliased and the limb is where the
+    # headlit shading falls to 0: the binary edge at the segmentation's floor (8 grey levels)
+    # follows the mesh's raster staircase and tilts the tangent by 0.1-0.5 deg. The edge where
+    # the shading reaches this fraction of the edge contrast (the brightness one pixel inside the
+    # limb, `edge_contrast`) lies on the smooth shading ramp instead: median tangent error along
+    # the family's contours 0.24 -> 0.10 deg with `grow_clean_arc` (benchmarks/bench_step3.py
+    # --along); 0.3 breaks the bunny's fit, 0.1 keeps most of the staircase.
+    clean_floor_of_edge_contrast: float = 0.2
+    grow_clean_arc: bool = True  # noise-free frames: `fit_conic_on_longest_conic_arc`
 
 
 @dataclass
@@ -109,9 +121,12 @@ def principal_axis_up(mask: np.ndarray) -> np.ndarray:
     return d if d[1] < 0 else -d
 
 
-def object_silhouette(rgba: np.ndarray, spec: TangentSpec) -> tuple[np.ndarray, np.ndarray]:
-    """The object's silhouette mask and its sub-pixel outer contour."""
-    mask = contour.silhouette_mask(rgba, spec.object_rgb, exclude_rgb=spec.exclude_rgb)
+def object_silhouette(
+    rgba: np.ndarray, spec: TangentSpec, min_value: float = _SEGMENTATION_FLOOR
+) -> tuple[np.ndarray, np.ndarray]:
+    """The object's silhouette mask and its sub-pixel outer contour; `min_value`: the brightness
+    floor of the object's pixels (`contour.silhouette_mask`)."""
+    mask = contour.silhouette_mask(rgba, spec.object_rgb, exclude_rgb=spec.exclude_rgb, min_value=min_value)
     if mask is None or int(np.count_nonzero(mask)) < 10:
         raise ContourError("no object silhouette in the image")
     return mask, contour.object_contour(mask, sigma=spec.contour_sigma_px)
@@ -198,6 +213,19 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
         )
     else:
         raise ContourError(f"unknown contour point mode {spec.mode!r}")
+    if edge_noise == 0.0 and spec.clean_floor_of_edge_contrast > 0:
+        # A noise-free frame: the tangent is fitted to the object's edge at a brightness floor up
+        # the headlit limb's ramp rather than at its foot (see TangentSpec). p itself is found
+        # on the silhouette as segmented for every frame, then carried onto that edge.
+        floor = spec.clean_floor_of_edge_contrast * edge_contrast(rgba, mask)
+        if math.isfinite(floor) and floor > _SEGMENTATION_FLOOR:
+            try:
+                _, c_up = object_silhouette(rgba, spec, floor)
+            except ContourError:
+                c_up = np.zeros((0, 2))
+            if len(c_up) >= 16:
+                c = c_up
+                idx, pt = contour.snap_to_contour(c, pt)
     local_limit = spec.max_local_residual_px + 3.0 * edge_noise
     local = contour.fit_tangent(c, idx, h, at=pt, max_residual_px=local_limit)
     if not local.smooth:
@@ -212,11 +240,14 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
             f"the contour is not smooth around ({fit.point[0]:.1f}, {fit.point[1]:.1f}): "
             f"a conic fits it to {fit.residual_px:.2f} px RMS (limit {limit:.2f})"
         )
+    h_used = spec.conic_half_arc_px
+    if edge_noise == 0.0 and spec.grow_clean_arc:
+        fit, h_used = fit_conic_on_longest_conic_arc(c, fit, spec.conic_half_arc_px, limit)
     # The residuals are not independent from sample to sample: the binary edge's staircase repeats
     # over many pixels. Taken as correlated over 8 smoothing lengths, the uncertainty matches the
     # errors against ground truth over the 20 noise-free robustness and mesh scenarios (RMS of
     # error / sigma 1.13, 18 of 20 within 2 sigma; over 2 smoothing lengths it was 2.25, 14 of 20).
-    sig = tangent_sigma_fit_deg(c, fit, spec.conic_half_arc_px, 8.0 * spec.contour_sigma_px)
+    sig = tangent_sigma_fit_deg(c, fit, h_used, 8.0 * spec.contour_sigma_px)
     return TangentMeasurement(
         fit.point,
         fit.tangent,
@@ -434,6 +465,39 @@ def fit_conic(contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float = 
     resid = float(np.sqrt(np.mean((fr / np.maximum(np.hypot(gx, gy), 1e-12)) ** 2)) * scale)
     angle = float((np.degrees(np.arctan2(t[1], t[0])) + 90.0) % 180.0 - 90.0)
     return ConicFit(np.array([centre[0] + px * scale, centre[1] + py * scale]), t, angle, float(kappa), resid)
+
+
+def fit_conic_on_longest_conic_arc(
+    contour_pts: np.ndarray,
+    fit: ConicFit,
+    half_arc_px: float,
+    limit_px: float,
+    growth: Sequence[float] = (1.5, 2.0),
+    max_residual_rise: float = 1.5,
+) -> tuple[ConicFit, float]:
+    """Step 3 on a noise-free frame: the conic `fit` (over ±half_arc_px at p) refitted over longer
+    arcs, as long as the contour stays a conic there. The binary edge's staircase bends the
+    contour by a fraction of a pixel with a period of tens of pixels, which tilts a short fit by
+    0.1-0.5 deg; a longer arc averages more of it. The arc is taken as still a conic while its
+    RMS residual stays within `max_residual_rise` times the base arc's (the staircase measured on
+    this image; a mesh object's bend or a second rim multiplies it, 3-10x on the bunny and duck),
+    under the smoothness gate `limit_px`, and within 0.3 of the contour. Returns (ConicFit, half
+    arc used)."""
+    c = np.asarray(contour_pts, float)
+    total = float(np.sum(np.linalg.norm(np.diff(c, axis=0, append=c[:1]), axis=1)))
+    best, h_best = fit, half_arc_px
+    for g in growth:
+        h = g * half_arc_px
+        if h > 0.3 * total:
+            break
+        try:
+            longer = fit_conic(c, fit.point, h)
+        except ContourError:
+            break
+        if not (longer.residual_px <= max_residual_rise * fit.residual_px and longer.residual_px <= limit_px):
+            break
+        best, h_best = longer, h
+    return best, h_best
 
 
 def fit_conic_on_bending_arc(
