@@ -7,7 +7,11 @@ noise for the consecutive frames Step 3 reads (the same `frame_seed` as `ImageNo
 uncertainty, the frames used and the error against the image of the true tangent plane
 (`bench_robustness.step3_tangent_error_deg`, ground truth, read here only).
 
-Usage: .venv/bin/python benchmarks/bench_step3.py [--only default noise_8 bunny] [--trials 3]
+With `--along`, also on the clean frame at 11 contour points around p (every 4 px of arc, image_point
+mode): the median, 90th percentile and largest error there, and over all scenarios the RMS of
+error / reported sigma and the share within two sigma (is the uncertainty honest?).
+
+Usage: .venv/bin/python benchmarks/bench_step3.py [--only default noise_8 bunny] [--trials 3] [--along]
 """
 
 from __future__ import annotations
@@ -78,7 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--only", nargs="*", default=DEFAULT)
     ap.add_argument("--trials", type=int, default=3, help="noise draws (start times) per noisy scenario")
+    ap.add_argument("--along", action="store_true", help="also along the contour around p (clean frame)")
     args = ap.parse_args(argv)
+    ratios: list[float] = []
     cols = ("trial", 5), ("angle", 8), ("sigma", 7), ("frames", 6), ("noise", 6), ("error", 7), ("ms", 5)
     print(f"{'scenario':20s} " + " ".join(f"{c:>{w}s}" for c, w in cols))
     for name in args.only:
@@ -112,7 +118,45 @@ def main(argv: list[str] | None = None) -> int:
             )
         if errs:
             print(f"{name:20s}   max error {max(errs):.3f} deg over {len(errs)} draws", flush=True)
+        if args.along:
+            along_contour(name, s, cam, q0, img, spec, ratios)
+    if ratios:
+        r = np.asarray(ratios)
+        rms, within = np.sqrt(np.mean(r * r)), np.mean(r < 2)
+        print(f"error / sigma along the contours: RMS {rms:.2f}, {within:.0%} within 2 sigma")
     return 0
+
+
+def along_contour(name: str, s, cam, q0: np.ndarray, img: np.ndarray, spec, ratios: list[float]) -> None:
+    from dataclasses import replace
+
+    from tanview_drake.vision import contour_point
+
+    try:
+        p = contour_point.measure(img, spec).point
+    except contour_point.ContourError as exc:
+        print(f"{name:20s}   along: refused at p: {exc}")
+        return
+    _, c = contour_point.object_silhouette(img, spec)
+    k = int(np.argmin(np.linalg.norm(c - p, axis=1)))
+    step = max(1, int(round(4.0 / float(np.mean(np.linalg.norm(np.diff(c, axis=0), axis=1))))))
+    errs = []
+    for j in range(-5, 6):
+        sub = replace(spec, mode="image_point", point_px=c[(k + j * step) % len(c)].tolist())
+        try:
+            m = contour_point.measure(img, sub)
+        except contour_point.ContourError:
+            continue
+        e = step3_tangent_error_deg(s, cam, q0, m.as_dict())
+        errs.append(e)
+        ratios.append(e / m.sigma_deg)
+    if errs:
+        e = np.asarray(errs)
+        print(
+            f"{name:20s}   along {len(e):2d} points: median {np.median(e):.3f} p90 {np.percentile(e, 90):.3f} "
+            f"max {e.max():.3f} deg",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -156,3 +156,54 @@ def test_tangent_angle_mode_says_which_candidate_it_took(default_frame):
     assert abs(m.angle_deg - 20.0) < 1.0
     assert "nearest 20 deg" in m.note and "smooth of" in m.note
     assert m.as_dict()["note"] == m.note
+
+
+def _ellipse_mask(a: float, b: float, theta: float, bump: tuple | None = None) -> np.ndarray:
+    """A binary (not anti-aliased) 640x480 ellipse, pixel centres sampled; `bump`: (x, y, r) of a
+    disc added to it."""
+    ys, xs = np.mgrid[0:480, 0:640].astype(float)
+    c, s = np.cos(theta), np.sin(theta)
+    u, v = (xs - 320.3) * c + (ys - 240.7) * s, -(xs - 320.3) * s + (ys - 240.7) * c
+    inside = (u / a) ** 2 + (v / b) ** 2 <= 1
+    if bump is not None:
+        inside |= (xs - bump[0]) ** 2 + (ys - bump[1]) ** 2 <= bump[2] ** 2
+    return inside.astype(np.uint8) * 255
+
+
+def _ellipse_tangent(a: float, b: float, theta: float, pt: np.ndarray) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    x, y = pt[0] - 320.3, pt[1] - 240.7
+    gu, gv = (x * c + y * s) / a**2, (-x * s + y * c) / b**2
+    g = np.array([gu * c - gv * s, gu * s + gv * c])
+    return np.array([g[1], -g[0]]) / np.linalg.norm(g)
+
+
+def test_a_longer_conic_arc_averages_the_staircase_of_a_binary_ellipse():
+    """On binary ellipses at 14 orientations, the conic over the longest arc that still fits as a
+    conic is nearer the true tangent at the top than the ±45 px one (median over orientations)."""
+    base, grown = [], []
+    for theta in np.radians(np.arange(5.0, 180.0, 13.0)):
+        c = contour_point.contour.object_contour(_ellipse_mask(120, 70, theta), sigma=3.0)
+        top = c[int(np.argmin(c[:, 1]))]
+        f0 = contour_point.fit_conic(c, top, 45.0)
+        f1, h = contour_point.fit_conic_on_longest_conic_arc(c, f0, 45.0, 0.6)
+        assert h > 45.0  # an ellipse is a conic all round
+        for fit, out in ((f0, base), (f1, grown)):
+            t = _ellipse_tangent(120, 70, theta, fit.point)
+            out.append(np.degrees(np.arccos(min(1.0, abs(float(t @ fit.tangent))))))
+    assert np.median(grown) < 0.6 * np.median(base)
+
+
+def test_the_arc_stops_growing_where_the_contour_is_no_longer_that_conic():
+    """A disc bulging out of the ellipse 60-80 px along the contour from the top: the ±45 px arc
+    does not reach it, a longer one would bend; the fit keeps the ±45 px arc."""
+    theta = np.radians(10.0)
+    plain = contour_point.contour.object_contour(_ellipse_mask(120, 70, theta), sigma=3.0)
+    top = plain[int(np.argmin(plain[:, 1]))]
+    k = int(np.argmin(plain[:, 1]))
+    idx, off = contour_point.contour.arc_window(plain, k, 75.0)
+    at = plain[idx[np.argmin(np.abs(off - 72.0))]]
+    c = contour_point.contour.object_contour(_ellipse_mask(120, 70, theta, (at[0], at[1], 12.0)), sigma=3.0)
+    f0 = contour_point.fit_conic(c, top, 45.0)
+    _, h = contour_point.fit_conic_on_longest_conic_arc(c, f0, 45.0, 0.6)
+    assert h == 45.0
