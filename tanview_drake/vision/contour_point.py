@@ -9,6 +9,11 @@ black background would otherwise average to a grey that shifts the dim limb) and
 smoothness gates add the edge noise left, and the tangent comes with its standard uncertainty
 (`measure_stack`).
 
+On a noise-free frame the tangent is fitted to the edge a little up the limb's shading ramp
+(`TangentSpec.clean_floor_of_edge_contrast`) over the longest arc that stays a conic
+(`fit_conic_on_longest_conic_arc`): the binary edge's raster staircase otherwise tilts it by
+0.1-0.5 deg (issue 10).
+
 The literal "uppermost point" of a smooth silhouette always has a horizontal tangent, which
 would make T_p(S) project to a row before any motion; the paper's "top of the head" is the top
 along the object's own axis, so `head_top` takes the silhouette point farthest along the
@@ -247,6 +252,8 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
     # over many pixels. Taken as correlated over 8 smoothing lengths, the uncertainty matches the
     # errors against ground truth over the 20 noise-free robustness and mesh scenarios (RMS of
     # error / sigma 1.13, 18 of 20 within 2 sigma; over 2 smoothing lengths it was 2.25, 14 of 20).
+    # With the raised floor and the grown arc it still holds: over 11 points around p on each of
+    # the 8 noise-free family and mesh contours, RMS 1.23 and 94 % within 2 sigma (bench --along).
     sig = tangent_sigma_fit_deg(c, fit, h_used, 8.0 * spec.contour_sigma_px)
     return TangentMeasurement(
         fit.point,
