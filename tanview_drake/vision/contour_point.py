@@ -66,7 +66,8 @@ class TangentSpec:
     # the shading reaches this fraction of the edge contrast (the brightness one pixel inside the
     # limb, `edge_contrast`) lies on the smooth shading ramp instead: median tangent error along
     # the family's contours 0.24 -> 0.10 deg with `grow_clean_arc` (benchmarks/bench_step3.py
-    # --along); 0.3 breaks the bunny's fit, 0.1 keeps most of the staircase.
+    # --along). Floors of 16, 24, 32, 48 grey levels (edge contrast about 120): median 0.18, 0.10,
+    # 0.12, 0.08 deg, but from 0.3 of the contrast on the bunny's fit bends (p90 5 deg).
     clean_floor_of_edge_contrast: float = 0.2
     grow_clean_arc: bool = True  # noise-free frames: `fit_conic_on_longest_conic_arc`
 
