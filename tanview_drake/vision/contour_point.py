@@ -70,10 +70,6 @@ class TangentSpec:
     # 0.12, 0.08 deg, but from 0.3 of the contrast on the bunny's fit bends (p90 5 deg).
     clean_floor_of_edge_contrast: float = 0.2
     grow_clean_arc: bool = True  # noise-free frames: `fit_conic_on_longest_conic_arc`
-    # Noise-free frames: the conic refitted without samples beyond this many robust standard
-    # deviations (`_trimmed_conic`); median error along the contours 0.10 -> 0.06 deg at 2.5
-    # (0.06 at 3.5, but the two worst scenarios stay worse).
-    clean_conic_trim: float = 2.5
 
 
 @dataclass
@@ -243,8 +239,7 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
             f"the contour is not smooth at ({local.point[0]:.1f}, {local.point[1]:.1f}) "
             f"(fit residual {local.residual_px:.2f} px, limit {local_limit:.2f}; curvature {local.curvature:.3f}/px)"
         )
-    trim = spec.clean_conic_trim if edge_noise == 0.0 else 0.0
-    fit = fit_conic(c, np.asarray(local.point, float), spec.conic_half_arc_px, trim)
+    fit = fit_conic(c, np.asarray(local.point, float), spec.conic_half_arc_px)
     limit = spec.max_conic_residual_px + 3.0 * edge_noise
     if fit.residual_px > limit:
         raise ContourError(
@@ -253,14 +248,13 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
         )
     h_used = spec.conic_half_arc_px
     if edge_noise == 0.0 and spec.grow_clean_arc:
-        fit, h_used = fit_conic_on_longest_conic_arc(c, fit, spec.conic_half_arc_px, limit, trim=trim)
+        fit, h_used = fit_conic_on_longest_conic_arc(c, fit, spec.conic_half_arc_px, limit)
     # The residuals are not independent from sample to sample: the binary edge's staircase repeats
     # over many pixels. Taken as correlated over 8 smoothing lengths, the uncertainty matches the
     # errors against ground truth over the 20 noise-free robustness and mesh scenarios (RMS of
     # error / sigma 1.13, 18 of 20 within 2 sigma; over 2 smoothing lengths it was 2.25, 14 of 20).
-    # With the raised floor, the grown and trimmed arc it still holds: over 11 points around p on
-    # each of the 8 noise-free family and mesh contours, RMS 1.31 and 92 % within 2 sigma
-    # (benchmarks/bench_step3.py --along).
+    # With the raised floor and the grown arc it still holds: over 11 points around p on each of
+    # the 8 noise-free family and mesh contours, RMS 1.23 and 94 % within 2 sigma (bench --along).
     sig = tangent_sigma_fit_deg(c, fit, h_used, 8.0 * spec.contour_sigma_px)
     return TangentMeasurement(
         fit.point,
@@ -443,7 +437,7 @@ def conic_coeffs(P: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
     return np.linalg.svd(D, full_matrices=False)[2][-1]
 
 
-def _fit_conic_coeffs(contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float, trim: float = 0.0):
+def _fit_conic_coeffs(contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float):
     c = np.asarray(contour_pts, float)
     k = int(np.argmin(np.linalg.norm(c - centre, axis=1)))
     P = c[contour.arc_window(c, k, half_arc_px)[0]]
@@ -451,35 +445,15 @@ def _fit_conic_coeffs(contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: 
         raise ContourError("too few contour points for a conic fit")
     scale = max(half_arc_px, 1.0)
     x, y = (P[:, 0] - centre[0]) / scale, (P[:, 1] - centre[1]) / scale
-    a = conic_coeffs(P, centre, scale)
-    if trim > 0:
-        a = _trimmed_conic(a, x, y, trim)
-    return a, scale, x, y
+    return conic_coeffs(P, centre, scale), scale, x, y
 
 
-def _trimmed_conic(a: np.ndarray, x: np.ndarray, y: np.ndarray, trim: float, rounds: int = 3) -> np.ndarray:
-    """Refit the conic without the samples farther from it than `trim` robust standard deviations
-    (1.4826 MAD) of the geometric residuals: a local raster spike of the edge (0.3 px over a few
-    pixels on the noise-free renders) otherwise tilts the whole arc's fit."""
-    D = np.column_stack([x * x, x * y, y * y, x, y, np.ones_like(x)])
-    for _ in range(rounds):
-        f, gx, gy = _conic_eval(a, x, y)
-        r = f / np.maximum(np.hypot(gx, gy), 1e-12)
-        spread = 1.4826 * float(np.median(np.abs(r - np.median(r))))
-        keep = np.abs(r) <= trim * max(spread, 1e-12)
-        if np.count_nonzero(keep) < 12:
-            break
-        a = np.linalg.svd(D[keep], full_matrices=False)[2][-1]
-    return a
-
-
-def fit_conic(contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float = 35.0, trim: float = 0.0) -> ConicFit:
+def fit_conic(contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float = 35.0) -> ConicFit:
     """Tangent and curvature of the contour at `centre` from a conic fitted to the contour over
     ±half_arc_px of arc length. The silhouette of an ellipsoid is exactly a conic, so a long
     window averages the staircase of an unsmoothed rendering without bending the fit: far more
-    accurate than a short polynomial window (0.5–0.9° tangent errors at 640×480). `trim` > 0:
-    refitted without the outlying samples (`_trimmed_conic`); the residual is still over all."""
-    a, scale, x, y = _fit_conic_coeffs(contour_pts, centre, half_arc_px, trim)
+    accurate than a short polynomial window (0.5–0.9° tangent errors at 640×480)."""
+    a, scale, x, y = _fit_conic_coeffs(contour_pts, centre, half_arc_px)
     # Foot of the centre on the conic (Newton along the gradient).
     px, py = 0.0, 0.0
     for _ in range(20):
@@ -508,7 +482,6 @@ def fit_conic_on_longest_conic_arc(
     limit_px: float,
     growth: Sequence[float] = (1.5, 2.0),
     max_residual_rise: float = 1.5,
-    trim: float = 0.0,
 ) -> tuple[ConicFit, float]:
     """Step 3 on a noise-free frame: the conic `fit` (over ±half_arc_px at p) refitted over longer
     arcs, as long as the contour stays a conic there. The binary edge's staircase bends the
@@ -526,7 +499,7 @@ def fit_conic_on_longest_conic_arc(
         if h > 0.3 * total:
             break
         try:
-            longer = fit_conic(c, fit.point, h, trim)
+            longer = fit_conic(c, fit.point, h)
         except ContourError:
             break
         if not (longer.residual_px <= max_residual_rise * fit.residual_px and longer.residual_px <= limit_px):
