@@ -1,5 +1,18 @@
 """Step 3's image measurement: the contour point p's projection and the contour tangent [u v]
-there, from the rendered initial image alone (OpenCV segmentation, sub-pixel contour fit).
+there, from the initial images alone (OpenCV segmentation, sub-pixel contour fit).
+
+The arm is at rest at t0 and the camera's noise is independent from frame to frame, so Step 3
+reads consecutive frames (`FrameStack`): the noise is measured on the first two
+(`noise_std_from_pair`), as many frames are averaged as bring it to `target_noise_grey`
+(`frames_needed`), the average is corrected for the sensor's clipping at 0 (`unclipped_mean`: the
+black background would otherwise average to a grey that shifts the dim limb) and measured; the
+smoothness gates add the edge noise left, and the tangent comes with its standard uncertainty
+(`measure_stack`).
+
+On a noise-free frame the tangent is fitted to the edge a little up the limb's shading ramp
+(`TangentSpec.clean_floor_of_edge_contrast`) over the longest arc that stays a conic
+(`fit_conic_on_longest_conic_arc`): the binary edge's raster staircase otherwise tilts it by
+0.1-0.5 deg (issue 10).
 
 The literal "uppermost point" of a smooth silhouette always has a horizontal tangent, which
 would make T_p(S) project to a row before any motion; the paper's "top of the head" is the top
@@ -8,15 +21,20 @@ silhouette's principal axis (upwards end)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 from . import contour
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Callable, Sequence
+
+
+_SEGMENTATION_FLOOR = 8.0  # contour.silhouette_mask's default brightness floor (grey levels)
 
 
 class ContourError(ValueError):
@@ -31,9 +49,27 @@ class TangentSpec:
     half_window_px: float = 15.0  # local smoothness check (polynomial fit)
     conic_half_arc_px: float = 45.0  # tangent and curvature (conic fit)
     contour_sigma_px: float = 3.0
-    max_conic_residual_px: float = 0.6  # a worse conic fit means the contour is not smooth there
+    max_conic_residual_px: float = 0.6  # on a noise-free frame; the image's edge noise is added
+    max_local_residual_px: float = 0.25  # the same for the short smoothness fit
     object_rgb: tuple = (0.45, 0.22, 0.07)
     exclude_rgb: tuple = ()  # other colours in the scene (the rod)
+    # Frames averaged (the arm is at rest at t0): as many as bring the image noise down to
+    # `target_noise_grey`, at most `max_frames` (a second at 30 Hz). 0.5 grey levels: with more,
+    # the dim limb pixels flip across the segmentation's floor from frame to frame and Step 3's
+    # tangent scatters by 0.1-0.5 deg at 2 grey levels of noise (benchmarks/bench_step3.py).
+    target_noise_grey: float = 0.5
+    max_frames: int = 32
+    groups: int = 4  # disjoint frame groups whose spread gives the tangent's noise uncertainty
+    # On a noise-free frame (issue 10) the renders are not anti-aliased and the limb is where the
+    # headlit shading falls to 0: the binary edge at the segmentation's floor (8 grey levels)
+    # follows the mesh's raster staircase and tilts the tangent by 0.1-0.5 deg. The edge where
+    # the shading reaches this fraction of the edge contrast (the brightness one pixel inside the
+    # limb, `edge_contrast`) lies on the smooth shading ramp instead: median tangent error along
+    # the family's contours 0.24 -> 0.10 deg with `grow_clean_arc` (benchmarks/bench_step3.py
+    # --along). Floors of 16, 24, 32, 48 grey levels (edge contrast about 120): median 0.18, 0.10,
+    # 0.12, 0.08 deg, but from 0.3 of the contrast on the bunny's fit bends (p90 5 deg).
+    clean_floor_of_edge_contrast: float = 0.2
+    grow_clean_arc: bool = True  # noise-free frames: `fit_conic_on_longest_conic_arc`
 
 
 @dataclass
@@ -44,6 +80,13 @@ class TangentMeasurement:
     curvature: float  # 1/px, > 0 convex
     residual_px: float
     mode: str
+    sigma_deg: float = float("nan")  # the tangent angle's standard uncertainty (fit and frames)
+    sigma_fit_deg: float = float("nan")  # from the fit residuals alone
+    sigma_frames_deg: float = 0.0  # from the spread between frame groups (image noise)
+    frames: int = 1  # frames averaged
+    noise_std: float = 0.0  # image noise measured on the frames (grey levels, one frame)
+    residual_limit_px: float = float("nan")  # the conic-residual gate applied
+    note: str = ""  # which candidate was taken (tangent_angle mode)
 
     def as_dict(self) -> dict:
         return {
@@ -53,7 +96,18 @@ class TangentMeasurement:
             "curvature_per_px": self.curvature,
             "fit_residual_px": self.residual_px,
             "mode": self.mode,
+            "tangent_sigma_deg": _finite_or_none(self.sigma_deg),
+            "tangent_sigma_fit_deg": _finite_or_none(self.sigma_fit_deg),
+            "tangent_sigma_frames_deg": _finite_or_none(self.sigma_frames_deg),
+            "frames": int(self.frames),
+            "image_noise_std": _finite_or_none(self.noise_std),
+            "fit_residual_limit_px": _finite_or_none(self.residual_limit_px),
+            "note": self.note,
         }
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if x is not None and math.isfinite(x) else None
 
 
 def major_axis(mask: np.ndarray, what: str = "object silhouette") -> np.ndarray:
@@ -73,17 +127,55 @@ def principal_axis_up(mask: np.ndarray) -> np.ndarray:
     return d if d[1] < 0 else -d
 
 
-def object_silhouette(rgba: np.ndarray, spec: TangentSpec) -> tuple[np.ndarray, np.ndarray]:
-    mask = contour.silhouette_mask(rgba, spec.object_rgb, exclude_rgb=spec.exclude_rgb)
+def object_silhouette(
+    rgba: np.ndarray, spec: TangentSpec, min_value: float = _SEGMENTATION_FLOOR
+) -> tuple[np.ndarray, np.ndarray]:
+    """The object's silhouette mask and its sub-pixel outer contour; `min_value`: the brightness
+    floor of the object's pixels (`contour.silhouette_mask`)."""
+    mask = contour.silhouette_mask(rgba, spec.object_rgb, exclude_rgb=spec.exclude_rgb, min_value=min_value)
     if mask is None or int(np.count_nonzero(mask)) < 10:
         raise ContourError("no object silhouette in the image")
     return mask, contour.object_contour(mask, sigma=spec.contour_sigma_px)
 
 
-def measure(rgba: np.ndarray, spec: TangentSpec) -> TangentMeasurement:
+def edge_contrast(rgba: np.ndarray, mask: np.ndarray) -> float:
+    """Grey levels per pixel across the silhouette's edge: the median brightest channel of the
+    object's pixels one pixel inside its boundary (the headlit limb rises from 0 there). Image
+    noise of std s moves the segmented edge by about s / edge_contrast px."""
+    inside = mask > 0
+    k3 = np.ones((3, 3), np.uint8)
+    e1 = cv2.erode(inside.astype(np.uint8), k3) > 0
+    ring = e1 & ~(cv2.erode(e1.astype(np.uint8), k3) > 0)
+    if not ring.any():
+        return float("nan")
+    return float(np.median(np.max(np.asarray(rgba)[..., :3][ring], axis=-1)))
+
+
+def tangent_sigma_fit_deg(c: np.ndarray, fit: ConicFit, half_arc_px: float, correlation_px: float) -> float:
+    """Standard error (deg) of the tangent angle at p from the conic fit's residuals: the residuals'
+    RMS, the samples correlated over `correlation_px` of arc, propagated
+    through a local cubic w(s) in p's tangent frame (the slope at s = 0 is the tangent's angle)."""
+    k = int(np.argmin(np.linalg.norm(c - fit.point, axis=1)))
+    idx, _ = contour.arc_window(c, k, half_arc_px)
+    P = c[idx] - fit.point
+    sv = P @ fit.tangent
+    A = np.column_stack([np.ones_like(sv), sv, sv * sv, sv**3])
+    if len(sv) < 8:
+        return float("nan")
+    spacing = float(np.mean(np.linalg.norm(np.diff(c[idx], axis=0), axis=1)))
+    per_sample = max(1.0, correlation_px / max(spacing, 1e-9))  # samples per independent one
+    cov = np.linalg.pinv(A.T @ A) * fit.residual_px**2 * per_sample
+    return float(np.degrees(np.sqrt(max(cov[1, 1], 0.0))))
+
+
+def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames: int = 1) -> TangentMeasurement:
     """Find p's projection by `spec.mode` and fit the contour tangent there. `image_line` takes
     the plane's image line as given (point `point_px`, angle `tangent_angle_deg`): any plane
-    whose intersection with the image is known (§1), no contour needed."""
+    whose intersection with the image is known (§1), no contour needed.
+
+    `noise_std`: the image's noise (grey levels; of the frame average when `frames` > 1). Both
+    smoothness gates are their noise-free limit plus three times the edge noise it causes
+    (noise_std / edge_contrast px): a noisy but smooth contour is not refused as a corner."""
     if spec.mode == "image_line":
         a = np.deg2rad(spec.tangent_angle_deg)
         t = np.array([np.cos(a), np.sin(a)])
@@ -95,9 +187,17 @@ def measure(rgba: np.ndarray, spec: TangentSpec) -> TangentMeasurement:
             float("nan"),
             0.0,
             spec.mode,
+            sigma_deg=0.0,
+            sigma_fit_deg=0.0,
+            frames=frames,
+            noise_std=noise_std,
         )
     mask, c = object_silhouette(rgba, spec)
+    edge_noise = noise_std / edge_contrast(rgba, mask) if noise_std > 0 else 0.0
+    if not math.isfinite(edge_noise):
+        edge_noise = 0.0
     h = spec.half_window_px
+    note = ""
     if spec.mode == "head_top":
         idx, pt = contour.extreme_point_along(c, principal_axis_up(mask), h)
     elif spec.mode == "uppermost":
@@ -105,25 +205,203 @@ def measure(rgba: np.ndarray, spec: TangentSpec) -> TangentMeasurement:
     elif spec.mode == "image_point":
         idx, pt = contour.snap_to_contour(c, np.asarray(spec.point_px, float))
     elif spec.mode == "tangent_angle":
-        idx = contour.point_with_tangent_angle(c, spec.tangent_angle_deg, h)
+        info: dict = {}
+        idx = contour.point_with_tangent_angle(c, spec.tangent_angle_deg, h, info=info)
         if idx is None:
-            raise ContourError(f"no smooth contour point has tangent angle {spec.tangent_angle_deg} deg")
+            raise ContourError(
+                f"no smooth contour point has tangent angle {spec.tangent_angle_deg} deg "
+                f"({info.get('candidates', 0)} candidates, none smooth)"
+            )
         pt = c[idx]
+        note = (
+            f"the smooth candidate nearest {spec.tangent_angle_deg:g} deg: tangent {info['angle_deg']:.2f} deg "
+            f"at ({pt[0]:.1f}, {pt[1]:.1f}), {info['smooth']} smooth of {info['candidates']} candidates"
+        )
     else:
         raise ContourError(f"unknown contour point mode {spec.mode!r}")
-    local = contour.fit_tangent(c, idx, h, at=pt)
+    if edge_noise == 0.0 and spec.clean_floor_of_edge_contrast > 0:
+        # A noise-free frame: the tangent is fitted to the object's edge at a brightness floor up
+        # the headlit limb's ramp rather than at its foot (see TangentSpec). p itself is found
+        # on the silhouette as segmented for every frame, then carried onto that edge.
+        floor = spec.clean_floor_of_edge_contrast * edge_contrast(rgba, mask)
+        if math.isfinite(floor) and floor > _SEGMENTATION_FLOOR:
+            try:
+                _, c_up = object_silhouette(rgba, spec, floor)
+            except ContourError:
+                c_up = np.zeros((0, 2))
+            if len(c_up) >= 16:
+                c = c_up
+                idx, pt = contour.snap_to_contour(c, pt)
+    local_limit = spec.max_local_residual_px + 3.0 * edge_noise
+    local = contour.fit_tangent(c, idx, h, at=pt, max_residual_px=local_limit)
     if not local.smooth:
         raise ContourError(
             f"the contour is not smooth at ({local.point[0]:.1f}, {local.point[1]:.1f}) "
-            f"(fit residual {local.residual_px:.2f} px, curvature {local.curvature:.3f}/px)"
+            f"(fit residual {local.residual_px:.2f} px, limit {local_limit:.2f}; curvature {local.curvature:.3f}/px)"
         )
     fit = fit_conic(c, np.asarray(local.point, float), spec.conic_half_arc_px)
-    if fit.residual_px > spec.max_conic_residual_px:
+    limit = spec.max_conic_residual_px + 3.0 * edge_noise
+    if fit.residual_px > limit:
         raise ContourError(
             f"the contour is not smooth around ({fit.point[0]:.1f}, {fit.point[1]:.1f}): "
-            f"a conic fits it to {fit.residual_px:.2f} px RMS (limit {spec.max_conic_residual_px:.2f})"
+            f"a conic fits it to {fit.residual_px:.2f} px RMS (limit {limit:.2f})"
         )
-    return TangentMeasurement(fit.point, fit.tangent, fit.angle_deg, fit.curvature, fit.residual_px, spec.mode)
+    h_used = spec.conic_half_arc_px
+    if edge_noise == 0.0 and spec.grow_clean_arc:
+        fit, h_used = fit_conic_on_longest_conic_arc(c, fit, spec.conic_half_arc_px, limit)
+    # The residuals are not independent from sample to sample: the binary edge's staircase repeats
+    # over many pixels. Taken as correlated over 8 smoothing lengths, the uncertainty matches the
+    # errors against ground truth over the 20 noise-free robustness and mesh scenarios (RMS of
+    # error / sigma 1.13, 18 of 20 within 2 sigma; over 2 smoothing lengths it was 2.25, 14 of 20).
+    # With the raised floor and the grown arc it still holds: over 11 points around p on each of
+    # the 8 noise-free family and mesh contours, RMS 1.23 and 94 % within 2 sigma (bench --along).
+    sig = tangent_sigma_fit_deg(c, fit, h_used, 8.0 * spec.contour_sigma_px)
+    return TangentMeasurement(
+        fit.point,
+        fit.tangent,
+        fit.angle_deg,
+        fit.curvature,
+        fit.residual_px,
+        spec.mode,
+        sigma_deg=sig,
+        sigma_fit_deg=sig,
+        frames=frames,
+        noise_std=noise_std,
+        residual_limit_px=limit,
+        note=note,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Several frames at rest (Step 3 at t0): the camera's noise is independent from frame to frame.
+def noise_std_from_pair(f0: np.ndarray, f1: np.ndarray) -> float:
+    """The image noise (grey levels, one frame) from two frames of a still scene: the robust spread
+    (MAD) of their difference over pixels away from the clipping ends (the black background
+    clips the noise at 0, which would shrink it), divided by sqrt(2). 0 for identical frames."""
+    a = np.asarray(f0, np.float32)[..., :3]
+    b = np.asarray(f1, np.float32)[..., :3]
+    mean = 0.5 * (a + b)
+    sel = (mean >= 32.0) & (mean <= 223.0)
+    if np.count_nonzero(sel) < 200:
+        sel = (mean >= 8.0) & (mean <= 247.0)
+    if np.count_nonzero(sel) < 20:
+        return 0.0
+    d = (a - b)[sel]
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(2.0))
+
+
+def frames_needed(noise_std: float, spec: TangentSpec) -> int:
+    """Frames to average so that the noise falls to spec.target_noise_grey (noise / sqrt(N)), at
+    least 1, at most spec.max_frames."""
+    if noise_std <= spec.target_noise_grey:
+        return 1
+    return int(min(spec.max_frames, math.ceil((noise_std / spec.target_noise_grey) ** 2)))
+
+
+@dataclass(frozen=True)
+class FrameStack:
+    """Step 3's frames at t0, summed in `groups` interleaved groups (frame k into group k mod G):
+    the average of all is measured, the groups' spread gives the tangent's noise uncertainty.
+    Immutable: `add` returns a new stack sharing the untouched sums, so a Drake state holding it
+    is cloned for nothing."""
+
+    sums: tuple = ()  # per group: float32 (H, W, 3) sum of its frames
+    counts: tuple = ()
+    first: np.ndarray | None = None  # frame 0, kept to measure the noise against frame 1
+    noise_std: float = float("nan")  # measured once two frames are in
+    needed: int = 2  # frames wanted (2 until the noise is known)
+
+    @property
+    def frames(self) -> int:
+        return int(sum(self.counts))
+
+    @property
+    def complete(self) -> bool:
+        return self.frames >= self.needed
+
+    def add(self, rgba: np.ndarray, spec: TangentSpec) -> FrameStack:
+        f = np.asarray(rgba)[..., :3]
+        g = max(1, int(spec.groups))
+        k = self.frames % g
+        sums = list(self.sums) + [None] * (g - len(self.sums))
+        counts = list(self.counts) + [0] * (g - len(self.counts))
+        sums[k] = f.astype(np.float32) if sums[k] is None else sums[k] + f
+        counts[k] += 1
+        first, noise, needed = self.first, self.noise_std, self.needed
+        if self.frames == 0:
+            first = np.array(f, copy=True)
+        elif self.frames == 1:
+            noise = noise_std_from_pair(first, f)
+            needed = max(2, frames_needed(noise, spec))
+            first = None
+        return FrameStack(tuple(sums), tuple(counts), first, noise, needed)
+
+    def __deepcopy__(self, memo: dict) -> FrameStack:
+        return self
+
+
+def unclipped_mean(mean: np.ndarray, noise_std: float) -> np.ndarray:
+    """The noise-free intensity whose frames, with Gaussian noise of `noise_std` clipped to
+    [0, 255] by the sensor, average to `mean`. Clipping biases the average of dark pixels up (the
+    black background averages to about 0.4 noise_std, not 0, and a dim limb pixel turns grey), which
+    would move the silhouette's boundary; E[clip(x + n)] is monotone in x, so it is inverted by
+    interpolation."""
+    if noise_std <= 0:
+        return mean
+    from scipy.stats import norm
+
+    x = np.linspace(-4.0 * noise_std, 255.0 + 4.0 * noise_std, 2048)
+    lo, hi = (0.0 - x) / noise_std, (255.0 - x) / noise_std
+    # E[clip(x + n, 0, 255)] for n ~ N(0, noise_std^2)
+    e = x * (norm.cdf(hi) - norm.cdf(lo)) + noise_std * (norm.pdf(lo) - norm.pdf(hi)) + 255.0 * norm.sf(hi)
+    return np.interp(mean, e, x).astype(np.float32)
+
+
+def _as_image(sum_rgb: np.ndarray, count: int, noise_std: float = 0.0) -> np.ndarray:
+    mean = sum_rgb / max(count, 1)
+    if count > 1:
+        mean = unclipped_mean(mean, noise_std)
+    rgb = np.clip(np.rint(mean), 0, 255).astype(np.uint8)
+    return np.concatenate([rgb, np.full(rgb.shape[:2] + (1,), 255, np.uint8)], axis=-1)
+
+
+def measure_stack(stack: FrameStack, spec: TangentSpec) -> TangentMeasurement:
+    """Step 3 on the average of the stack's frames (noise / sqrt(N)), with the tangent's standard
+    uncertainty: the fit's (residuals) and, with noise, the spread of the angle measured on each
+    frame group's average (standard error of the mean over the groups), combined in quadrature."""
+    used = [k for k, n in enumerate(stack.counts) if n > 0]
+    if not used:
+        raise ContourError("no camera frame")
+    n = stack.frames
+    noise = stack.noise_std if math.isfinite(stack.noise_std) else 0.0
+    total = sum(stack.sums[k] for k in used)
+    m = measure(_as_image(total, n, noise), spec, noise / math.sqrt(n), n)
+    m.noise_std = noise
+    if noise > 0 and len(used) >= 2 and spec.mode != "image_line":
+        angles = []
+        for k in used:
+            sub = replace(spec, mode="image_point", point_px=list(m.point))
+            try:
+                image = _as_image(stack.sums[k], stack.counts[k], noise)
+                angles.append(measure(image, sub, noise / math.sqrt(stack.counts[k])).angle_deg)
+            except ContourError:
+                continue
+        if len(angles) >= 2:
+            a = np.asarray(angles)
+            d = (a - m.angle_deg + 90.0) % 180.0 - 90.0
+            m.sigma_frames_deg = float(np.std(d, ddof=1) / math.sqrt(len(d)))
+    fit_part = m.sigma_fit_deg if math.isfinite(m.sigma_fit_deg) else 0.0
+    m.sigma_deg = float(math.hypot(fit_part, m.sigma_frames_deg))
+    return m
+
+
+def measure_frames(frame: Callable[[int], np.ndarray], spec: TangentSpec) -> TangentMeasurement:
+    """Step 3 on consecutive frames `frame(0)`, `frame(1)`, ... of a still scene, as many as the
+    noise measured on the first two asks for (`FrameStack`, `measure_stack`)."""
+    stack = FrameStack()
+    while not stack.complete:
+        stack = stack.add(frame(stack.frames), spec)
+    return measure_stack(stack, spec)
 
 
 def line_angle_deg(rgba: np.ndarray, rgb: Sequence[float], tol: float = 0.06) -> float:
@@ -195,6 +473,39 @@ def fit_conic(contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float = 
     resid = float(np.sqrt(np.mean((fr / np.maximum(np.hypot(gx, gy), 1e-12)) ** 2)) * scale)
     angle = float((np.degrees(np.arctan2(t[1], t[0])) + 90.0) % 180.0 - 90.0)
     return ConicFit(np.array([centre[0] + px * scale, centre[1] + py * scale]), t, angle, float(kappa), resid)
+
+
+def fit_conic_on_longest_conic_arc(
+    contour_pts: np.ndarray,
+    fit: ConicFit,
+    half_arc_px: float,
+    limit_px: float,
+    growth: Sequence[float] = (1.5, 2.0),
+    max_residual_rise: float = 1.5,
+) -> tuple[ConicFit, float]:
+    """Step 3 on a noise-free frame: the conic `fit` (over ±half_arc_px at p) refitted over longer
+    arcs, as long as the contour stays a conic there. The binary edge's staircase bends the
+    contour by a fraction of a pixel with a period of tens of pixels, which tilts a short fit by
+    0.1-0.5 deg; a longer arc averages more of it. The arc is taken as still a conic while its
+    RMS residual stays within `max_residual_rise` times the base arc's (the staircase measured on
+    this image; a mesh object's bend or a second rim multiplies it, 3-10x on the bunny and duck),
+    under the smoothness gate `limit_px`, and within 0.3 of the contour. Returns (ConicFit, half
+    arc used)."""
+    c = np.asarray(contour_pts, float)
+    total = float(np.sum(np.linalg.norm(np.diff(c, axis=0, append=c[:1]), axis=1)))
+    best, h_best = fit, half_arc_px
+    for g in growth:
+        h = g * half_arc_px
+        if h > 0.3 * total:
+            break
+        try:
+            longer = fit_conic(c, fit.point, h)
+        except ContourError:
+            break
+        if not (longer.residual_px <= max_residual_rise * fit.residual_px and longer.residual_px <= limit_px):
+            break
+        best, h_best = longer, h
+    return best, h_best
 
 
 def fit_conic_on_bending_arc(
