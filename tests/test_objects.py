@@ -219,6 +219,49 @@ def test_mesh_curvatures_match_the_ellipsoid(x_dir):
     assert K > 0
 
 
+@pytest.mark.parametrize("x_dir", [[0, 0, 1.0], [1.0, 0.3, 0.5], [0.2, -1.0, 0.1]])
+def test_ray_cast_silhouette_of_the_ellipsoid_mesh_has_its_analytic_contour_curvature(x_dir):
+    """The mesh's own silhouette near a rim point, ray-cast, and the conic fitted to it over short
+    and long arcs: an ellipsoid's apparent contour is a conic (also in perspective), so every arc
+    gives Koenderink's K / κ_n at x, the value explore's mesh prediction is checked against."""
+    from tanview_drake.core import ellipsoid
+    from tanview_drake.vision.contour_point import fit_conic
+
+    m = ellipsoid_mesh(HEAD)
+    u = np.asarray(x_dir) / np.linalg.norm(x_dir)
+    x = u / np.linalg.norm(u / HEAD)
+    n = analytic_normal(HEAD, x)
+    side = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    eye = x + 0.5 * side / np.linalg.norm(side)  # 0.5 m off, in the tangent plane: x on the rim
+    kappa = ellipsoid.apparent_curvature(HEAD, x, eye)
+    r = 1.0 / kappa  # the contour's radius of curvature at x (m)
+    px_per_m = 2000.0
+    P = mesh_truth.apparent_contour_points(m, x, n, eye, 0.8 * r, 0.02 * r) * px_per_m
+    assert len(P) > 60 and np.abs(P[np.argmin(np.abs(P[:, 0])), 1]) < 1e-3 * r * px_per_m  # x itself
+    for arc in (0.3 * r, 0.6 * r):
+        fit = fit_conic(P, np.zeros(2), arc * px_per_m)
+        assert abs(fit.curvature) * px_per_m == pytest.approx(kappa, rel=0.03)
+
+
+def test_mesh_curvature_prediction_is_taken_over_the_measured_arc(ellipsoid_scenario):
+    """explore's truth for a mesh carries the ray-cast silhouette and predicts the curvature over
+    the arc Step 3 measured; the ellipsoid's is K / κ_n for any arc. On the ellipsoid mesh the two
+    agree with each other and with K / κ_n at p."""
+    from tanview_drake.evaluation import explore as ev
+
+    analytic, mesh = ellipsoid_scenario
+    cam = camera_model(analytic)
+    p_a, p_m = ground_truth.head_apex(analytic), ground_truth.head_apex(mesh)
+    q = ground_truth.solve_goal(analytic, cam, analytic.initial_q(), p_a)  # p on the rim
+    t_a, t_m = ev.truth_at(analytic, cam, q, p_a, 25.0), ev.truth_at(mesh, cam, q, p_m, 25.0)
+    assert t_a.contour_px is None and t_a.arc_fit_px(10.0) == (t_a.curvature_per_px, 0.0)
+    assert t_m.contour_px is not None and len(t_m.contour_px) > 40
+    for h in (10.0, 25.0):
+        kappa, residual = t_m.arc_fit_px(h)
+        assert kappa == pytest.approx(t_a.curvature_per_px, rel=0.05) and residual < 0.05
+    assert ev.truth_at(mesh, cam, q, p_m).contour_px is None  # no arc asked: no ray casting
+
+
 # ----------------------------------------------------------------------------------------------
 # The doll in the camera: Step 3 on a real silhouette, and the whole strategy end to end
 # ----------------------------------------------------------------------------------------------

@@ -200,3 +200,44 @@ def apparent_curvature(
     v = v - nn * nn.dot(v)
     v /= np.linalg.norm(v)
     return float(k[0] * k[1] / (v @ S @ v))
+
+
+# ----------------------------------------------------------------------------------------------
+# The apparent contour itself near p, at the scale Step 3's conic sees it
+# ----------------------------------------------------------------------------------------------
+# Bisection steps locating the silhouette on each probe line: the bracket halves each step.
+SILHOUETTE_BISECTIONS = 18
+
+
+def apparent_contour_points(
+    mesh: trimesh.Trimesh, p: np.ndarray, n: np.ndarray, eye: np.ndarray, half_width: float, step: float
+) -> np.ndarray:
+    """The mesh's own silhouette near the rim point p seen from eye, by ray casting: (k, 2)
+    points (m) in the plane through p perpendicular to the line of sight, x along the contour
+    tangent (n × line of sight), y along n (outward), for x in [-half_width, half_width].
+
+    This is the central projection of the occluding contour onto that plane, i.e. the image
+    curve of §2 at p's depth (multiply by f / Z for pixels), with no smoothness assumed: on a
+    mesh the contour's curvature changes along the arc, so its fit over an arc differs from
+    K / κ_n at p (`apparent_curvature`), which is its limit for a vanishing arc. Probe lines
+    where the silhouette is not bracketed within ±half_width of p along n are dropped."""
+    p, eye = np.asarray(p, float), np.asarray(eye, float)
+    v = p - eye
+    v /= np.linalg.norm(v)
+    nn = np.asarray(n, float) - v * float(np.dot(n, v))
+    nn /= np.linalg.norm(nn)
+    t = np.cross(nn, v)
+    xs = np.arange(-half_width, half_width + 0.5 * step, step)
+    lo, hi = np.full(len(xs), -half_width), np.full(len(xs), half_width)
+
+    def hits(y: np.ndarray) -> np.ndarray:
+        X = p + xs[:, None] * t + y[:, None] * nn
+        d = X - eye
+        return mesh.ray.intersects_any(np.tile(eye, (len(xs), 1)), d / np.linalg.norm(d, axis=1, keepdims=True))
+
+    ok = hits(lo) & ~hits(hi)
+    for _ in range(SILHOUETTE_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        h = hits(mid)
+        lo, hi = np.where(h, mid, lo), np.where(h, hi, mid)
+    return np.column_stack([xs, 0.5 * (lo + hi)])[ok]
