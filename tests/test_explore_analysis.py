@@ -65,6 +65,57 @@ def test_exclusion_rules_in_order_of_cause():
     assert "3.0 px" in rules[ev.Exclusion.OCCLUDED.label] and "0.30 px" in rules[ev.Exclusion.BAD_FIT.label]
 
 
+def _truth(contour_px=None):
+    return ev.TruthAt(0.0, np.zeros(2), 0.02, 20.0, 1.0, contour_px)
+
+
+def _contour_from_curvature(kappa, step=0.5, half=60.0):
+    """A plane curve through 0 with tangent along x there, from its curvature κ(s) per arc length."""
+    s = np.arange(-half, half + step / 2, step)
+    k = kappa(s)
+    i0 = int(np.argmin(np.abs(s)))
+
+    def integral(f):
+        a = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * step)])
+        return a - a[i0]
+
+    th = integral(k)
+    return np.column_stack([integral(np.cos(th)), integral(np.sin(th))])
+
+
+def test_mesh_prediction_is_the_conic_over_the_measured_arc_and_refused_where_not_smooth():
+    """A mesh's predicted curvature is the conic fitted to its silhouette over the arc the
+    measurement used: where the contour's curvature drops within the arc on one side of p (the
+    bunny's back) that fit is below the curvature at p, to which it tends as the arc shrinks;
+    where the silhouette has a step (another part crossing) there is no prediction."""
+    k0 = 0.03
+    flattening = _contour_from_curvature(lambda s: np.where(s < 0, k0 * (0.4 + 0.6 * np.exp(-((s / 8.0) ** 2))), k0))
+    t = _truth(flattening)
+    near, far = (ev.predicted_curvature(t, h, LIMITS) for h in (4.0, 40.0))
+    assert near == pytest.approx(k0, rel=0.01) and far < 0.9 * k0 and np.isfinite(far)
+    assert ev.predicted_curvature(_truth(), 40.0, LIMITS) == 0.02  # an ellipsoid: K / κ_n over any arc
+    stepped = flattening.copy()
+    stepped[stepped[:, 0] > 10, 1] += 15.0
+    assert np.isnan(ev.predicted_curvature(_truth(stepped), 25.0, LIMITS))
+    assert "mesh" in ev.Exclusion.rules(LIMITS)[ev.Exclusion.MESH_NOT_SMOOTH.label]
+
+
+def test_explore_verdict_holds_a_mesh_object_to_20_percent_and_ellipsoids_to_10():
+    from tanview_drake.experiments import public
+
+    def check(part):
+        data = {
+            "converged": True,
+            "p_object": {"part": part},
+            "summary": {"max_rim_angle_deg": 0.1, "curvature_error": {"max_abs_rel": 0.15, "median_abs_rel": 0.05}},
+        }
+        v = public.explore_verdict(data, 0.0)
+        return next(c for c in v["checks"] if c["name"].startswith("curvature error vs prediction (max)"))
+
+    assert check("mesh")["passed"] is True and "20" in check("mesh")["target"]
+    assert check("head")["passed"] is False and "10" in check("head")["target"]
+
+
 def test_records_mark_their_evaluation_only_fields_once():
     fields = ev.evaluation_only_fields()
     assert {"rim_angle_deg", "predicted_curvature_per_px", "p_true_px", "p_pred_error_px"} <= set(fields)

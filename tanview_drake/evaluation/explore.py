@@ -96,6 +96,11 @@ class Exclusion(enum.Enum):
     AT_BORDER = ("contour arc at the image border", "the arc within {border_px:g} px of the image border")
     BAD_FIT = ("conic fit residual too large", "RMS residual of the conic fit > {residual_px:.2f} px")
     NOT_SMOOTH = ("contour not smooth there", "contour.fit_tangent reports a corner / bad local fit")
+    MESH_NOT_SMOOTH = (
+        "mesh silhouette not smooth over the arc",
+        "evaluation: the conic fitted to the mesh's own ray-cast silhouette over the same arc has an "
+        "RMS residual > {residual_px:.2f} px (another part crosses the arc): no prediction there",
+    )
 
     def __init__(self, label: str, rule: str):
         self.label = label
@@ -172,6 +177,7 @@ class SampleRecord:
     offset_to_tracked_px: float | None = None
     rim_angle_deg: float = dataclasses.field(default=float("nan"), metadata=EVALUATION_ONLY)
     predicted_curvature_per_px: float = dataclasses.field(default=float("nan"), metadata=EVALUATION_ONLY)
+    predicted_curvature_at_p_per_px: float = dataclasses.field(default=float("nan"), metadata=EVALUATION_ONLY)
     p_true_px: np.ndarray | None = dataclasses.field(default=None, metadata=EVALUATION_ONLY)
     p_pred_error_px: float | None = dataclasses.field(default=None, metadata=EVALUATION_ONLY)
     true_p_silhouette_distance_px: float | None = dataclasses.field(default=None, metadata=EVALUATION_ONLY)
@@ -196,14 +202,40 @@ def evaluation_only_fields() -> list[str]:
 class TruthAt:
     rim_angle_deg: float
     uv: np.ndarray  # p's true projection
-    curvature_per_px: float  # predicted apparent-contour curvature at p
+    curvature_per_px: float  # predicted apparent-contour curvature at p: K / κ_n · Z / f
     curvature_per_m: float
     depth_m: float
+    # A mesh's own silhouette around p's true projection (px, relative to it, x along the contour
+    # tangent): its contour curvature changes along the arc, so the prediction Step 3's conic is
+    # compared with is the same conic fitted to this over the same arc (`arc_curvature_px`).
+    contour_px: np.ndarray | None = None
+
+    def arc_fit_px(self, half_arc_px: float) -> tuple[float, float]:
+        """(curvature 1/px, conic RMS residual px) predicted at the scale it is measured: K / κ_n
+        at p for an ellipsoid (its apparent contour is a conic, so a conic over any arc has it),
+        the conic fitted over ±half_arc_px of the mesh's ray-cast silhouette for a mesh."""
+        if self.contour_px is None or not np.isfinite(half_arc_px):
+            return self.curvature_per_px, 0.0
+        P = self.contour_px
+        gaps = np.linalg.norm(np.diff(P[np.abs(P[:, 0]) <= half_arc_px], axis=0), axis=1)
+        # A jump between neighbouring probe lines is another part of the object crossing the arc
+        # (or no silhouette bracketed there): the arc the conic would take stops at it.
+        if len(gaps) < 2 or gaps.max() > 3.0 * np.median(gaps):
+            return float("nan"), float("inf")
+        try:
+            fit = tangent.fit_conic(self.contour_px, np.zeros(2), half_arc_px)
+        except tangent.ContourError:
+            return float("nan"), float("inf")
+        return float(fit.curvature), float(fit.residual_px)
 
 
-def truth_at(s: Scenario, cam: CameraModel, q: np.ndarray, pt: ground_truth.SurfacePoint) -> TruthAt:
+def truth_at(
+    s: Scenario, cam: CameraModel, q: np.ndarray, pt: ground_truth.SurfacePoint, half_arc_px: float | None = None
+) -> TruthAt:
     """Ground truth at joint angles q for the surface point `pt`: rim angle, the true projection,
-    and the predicted contour curvature (1/px) K / κ_n(line of sight) · Z / f (Koenderink)."""
+    and the predicted contour curvature (1/px) K / κ_n(line of sight) · Z / f (Koenderink). For a
+    mesh and a `half_arc_px`, also the mesh's silhouette over twice that arc (room for Step 3's
+    lengthening of a nearly straight arc), ray-cast (`mesh_truth.apparent_contour_points`)."""
     T = ground_truth.object_pose(s, q)
     p_W = T[:3, :3] @ pt.p_O + T[:3, 3]
     n_W = T[:3, :3] @ pt.n_O
@@ -214,12 +246,20 @@ def truth_at(s: Scenario, cam: CameraModel, q: np.ndarray, pt: ground_truth.Surf
     else:
         kappa_m = ellipsoid.apparent_curvature(pt.semi_axes, pt.p_O - pt.centre_O, eye_O - pt.centre_O)
     depth = float((cam.X_WC.inverse().multiply(p_W.reshape(3, 1))).ravel()[2])
+    contour_px = None
+    if pt.part == "mesh" and half_arc_px is not None:
+        px_per_m = cam.fx / depth
+        P = mesh_truth.apparent_contour_points(
+            objects.object_mesh(s), pt.p_O, pt.n_O, eye_O, 2.0 * half_arc_px / px_per_m, 1.0 / px_per_m
+        )
+        contour_px = P * px_per_m
     return TruthAt(
         ground_truth.sight_angle_deg(p_W, n_W, eye_W),
         cam.project(p_W[None])[0],
         ellipsoid.image_curvature_px(kappa_m, depth, cam.fx),
         kappa_m,
         depth,
+        contour_px,
     )
 
 
@@ -427,6 +467,13 @@ def triangulate_p(views: list[ImageSample], params: AnalysisParams, range_deg: f
     return A_p, report
 
 
+def predicted_curvature(truth: TruthAt, half_arc_px: float, limits: ExclusionLimits) -> float:
+    """The contour curvature (1/px) predicted over ±half_arc_px, NaN where the true silhouette is
+    not smooth over that arc (the conic misses it by more than a measurement may)."""
+    kappa, residual = truth.arc_fit_px(half_arc_px)
+    return kappa if residual <= limits.residual_px else float("nan")
+
+
 def evaluate_sample(
     smp: ImageSample, A_p: np.ndarray | None, truth: TruthAt, spec: tangent.TangentSpec, limits: ExclusionLimits
 ) -> SampleRecord:
@@ -440,7 +487,8 @@ def evaluate_sample(
         smp.lights_valid,
         smp.tracked_px,
         rim_angle_deg=truth.rim_angle_deg,
-        predicted_curvature_per_px=truth.curvature_per_px,
+        predicted_curvature_per_px=predicted_curvature(truth, spec.conic_half_arc_px, limits),
+        predicted_curvature_at_p_per_px=truth.curvature_per_px,
         p_true_px=truth.uv,
     )
     if A_p is None or smp.Pi is None:
@@ -458,6 +506,10 @@ def evaluate_sample(
     rec.p_pred_px, rec.p_pred_error_px = pp, float(np.linalg.norm(pp - truth.uv))
     rec.silhouette_distance_px, rec.contour_tangent_deg = ca.distance_px, ca.tangent_deg
     rec.contour_curvature_per_px, rec.conic_residual_px = ca.curvature, ca.conic_residual_px
+    # compared over the arc the measurement used (Step 3 lengthens a nearly straight one)
+    rec.predicted_curvature_per_px = predicted_curvature(truth, ca.half_arc_px, limits)
+    if rec.excluded is None and not np.isfinite(rec.predicted_curvature_per_px):
+        rec.excluded = Exclusion.MESH_NOT_SMOOTH
     rec.polyline_distance_px, rec.occluder_px = ca.polyline_distance_px, ca.occluder_px
     return rec
 
@@ -560,7 +612,12 @@ def analyse(
     p0 = np.asarray(run["tangent_fit"]["point_px"], float)
     pt = ground_truth.rim_point_for_pixel(s, cam_model, s.initial_q(), p0)
     out["p_object"] = {"part": pt.part, "p_O_m": pt.p_O, "n_O": pt.n_O}
-    rows = [evaluate_sample(r, A_p, truth_at(s, cam_model, r.q, pt), spec, limits) for r in samples]
+    # The mesh's silhouette is ray-cast where the curvature is compared: the tangential samples.
+    h = spec.conic_half_arc_px
+    rows = [
+        evaluate_sample(r, A_p, truth_at(s, cam_model, r.q, pt, h if r.phase == "tangential" else None), spec, limits)
+        for r in samples
+    ]
     out["samples"] = rows
     out["evaluation_only_fields"] = evaluation_only_fields()
     out["n_lights"] = n_l
@@ -582,6 +639,7 @@ __all__ = [
     "ImageSample",
     "TruthAt",
     "truth_at",
+    "predicted_curvature",
     "analyse",
     "measure_images",
     "choose_views",

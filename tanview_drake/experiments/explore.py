@@ -277,6 +277,16 @@ def _rel_stats(rel: np.ndarray) -> dict:
     }
 
 
+def _nanmin(v: list) -> float | None:
+    a = np.asarray([np.nan if x is None else x for x in v], float)
+    return float(np.nanmin(a)) if np.isfinite(a).any() else None
+
+
+def _nanmax(v: list) -> float | None:
+    a = np.asarray([np.nan if x is None else x for x in v], float)
+    return float(np.nanmax(a)) if np.isfinite(a).any() else None
+
+
 def curvature_error(tang: list[evaluation.SampleRecord]) -> dict:
     """Relative error of the measured contour curvature at p against the prediction, over the
     tangential samples not excluded, absolute and normalised at turntable 0."""
@@ -349,8 +359,8 @@ def summarize(out: dict) -> dict:
         "curvature_variation": {
             "measured_min_per_px": min(col(used, "contour_curvature_per_px"), default=None),
             "measured_max_per_px": max(col(used, "contour_curvature_per_px"), default=None),
-            "predicted_min_per_px": min(col(tang, "predicted_curvature_per_px"), default=None),
-            "predicted_max_per_px": max(col(tang, "predicted_curvature_per_px"), default=None),
+            "predicted_min_per_px": _nanmin(col(tang, "predicted_curvature_per_px")),
+            "predicted_max_per_px": _nanmax(col(tang, "predicted_curvature_per_px")),
         },
         "comparison_max_rim_angle_deg": max(col(comp, "rim_angle_deg"), default=None),
         "comparison_max_abs_silhouette_distance_px": _nanmax_abs(col(comp, "silhouette_distance_px")),
