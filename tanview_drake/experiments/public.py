@@ -26,6 +26,8 @@ EXPLORE_TARGETS = {
     "max_rim_angle_deg": 0.5,
     "max_abs_silhouette_distance_px": 1.0,
     "curvature_error_percent": 10.0,
+    # issue 12: on a mesh, against the conic fitted to its own silhouette over the measured arc
+    "curvature_error_percent_mesh": 20.0,
     "comparison_max_rim_angle_deg": 5.0,
 }
 FIG4_TARGETS = {"norm_at_initial_over_max": 1e-3}
@@ -365,8 +367,9 @@ def _renamed(row: dict, names: dict[str, str]) -> dict:
 
 
 def explore_verdict(data: dict, comparison_deg: float) -> dict:
-    """Rim stationarity, silhouette distance and curvature (percent) against the README's targets;
-    the comparison only when it ran (`comparison_deg` > 0)."""
+    """Rim stationarity, silhouette distance and curvature (percent) against the README's targets
+    (the curvature's: 10 % on ellipsoids, issue 12's 20 % on a mesh object, where the prediction
+    is a fit to the mesh's silhouette); the comparison only when it ran (`comparison_deg` > 0)."""
     if not data.get("converged"):
         return verdict(
             [Check("re-orientation converged", False, "", "yes", False)],
@@ -376,6 +379,8 @@ def explore_verdict(data: dict, comparison_deg: float) -> dict:
     ce = summ.get("curvature_error") or {}
     pct = None if ce.get("max_abs_rel") is None else 100.0 * ce["max_abs_rel"]
     med = None if ce.get("median_abs_rel") is None else 100.0 * ce["median_abs_rel"]
+    mesh = (data.get("p_object") or {}).get("part") == "mesh"
+    curvature_key = "curvature_error_percent_mesh" if mesh else "curvature_error_percent"
     checks = [
         _le(
             "rim angle, tangential motion (max, ground truth)",
@@ -389,7 +394,7 @@ def explore_verdict(data: dict, comparison_deg: float) -> dict:
             EXPLORE_TARGETS["max_abs_silhouette_distance_px"],
             "px",
         ),
-        _le("curvature error vs prediction (max)", pct, EXPLORE_TARGETS["curvature_error_percent"], "%"),
+        _le("curvature error vs prediction (max)", pct, EXPLORE_TARGETS[curvature_key], "%"),
         Check("curvature error vs prediction (median)", med, "%", "", None),
     ]
     if comparison_deg > 0:
