@@ -1,6 +1,7 @@
 """Ground truth on a mesh object (evaluation only): the rim point seen at a contour pixel, its
-surface normal, and the principal curvatures at p, from the same smoothed triangles the camera
-renders (`sim/objects.py`). `ground_truth` uses it for kind mesh and doll; the
+surface normal, the principal curvatures at p, and the silhouette itself around p (ray-cast: what
+Step 3's conic is fitted to, for the curvature prediction at the measured scale), from the same
+smoothed triangles the camera renders (`sim/objects.py`). `ground_truth` uses it for kind mesh and doll; the
 tangent-plane error and the rim angle then follow from (p, n) as for the ellipsoids.
 
 The surface is the piecewise-linear mesh with smooth vertex normals interpolated barycentrically
