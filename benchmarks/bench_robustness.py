@@ -7,6 +7,9 @@ time in separate processes, and prints one table:
 - converged, and the number of control updates;
 - tangent-plane error at the end (ground truth)        target <= 0.2 deg (<= 0.3 deg at 8 grey
                                                        levels of noise; the default <= 0.15 deg);
+- the same where Steps 4-7 stopped, before Step 8's joint-4 turn (ground truth), and that turn:
+  joint 4 keeps T_p(S) on a row only when its axis is normal to T_p(S), so the difference grows
+  with the turn (camera roll, p off the optical axis);
 - Step 3's tangent error: the measured contour tangent [u v] at t0 against the image of the true
   tangent plane at p (ground truth);
 - worst valid-light error: over every frame of the run, the largest distance of a light the
@@ -96,6 +99,7 @@ def run_one(name: str, path: str | None) -> dict:
     """One scenario through `run_reorientation`, with the tracker's outputs logged for evaluation."""
     from pydrake.systems.primitives import VectorLogSink
 
+    from tanview_drake.evaluation.reorientation import evaluate_run
     from tanview_drake.sim.diagram import run_reorientation
     from tanview_drake.sim.scenario import load_scenario
 
@@ -110,11 +114,12 @@ def run_one(name: str, path: str | None) -> dict:
 
     t0 = time.perf_counter()
     r = run_reorientation(s, keep_images=False, diagram_hook=hook)
+    cam = r["_diagram"].camera
+    evaluate_run(s, r, cam)
     ctx = r["_context"]
     uv = sinks["light_uv"].FindLog(ctx).data().T
     valid = sinks["light_valid"].FindLog(ctx).data().T
     x = r["_logs"]["plant_state"][1].T
-    cam = r["_diagram"].camera
     m = min(len(uv), len(x))
     return {
         "name": name,
@@ -123,6 +128,10 @@ def run_one(name: str, path: str | None) -> dict:
         "reason": r["reason"],
         "updates": r["control_updates"],
         "tp_err_deg": r["tangent_plane_error_deg"],
+        "servo_tp_err_deg": r["servo_tangent_plane_error_deg"],
+        "step8_turn_deg": float(np.degrees(r["step8"]["q4_restored"] - np.radians(r["q0_deg"][3])))
+        if "q4_restored" in r["step8"]
+        else math.nan,
         "step3_err_deg": step3_tangent_error_deg(s, cam, np.radians(r["q0_deg"]), r["tangent_fit"]),
         "light_err_px": worst_valid_light_error_px(s, cam, uv[:m], valid[:m], x[:m]),
         "wall_s": time.perf_counter() - t0,
@@ -131,7 +140,7 @@ def run_one(name: str, path: str | None) -> dict:
 
 def table(rows: list[dict]) -> str:
     head = (
-        f"{'scenario':26s} {'conv':>4s} {'upd':>4s} {'T_p err':>8s} {'target':>6s} "
+        f"{'scenario':26s} {'conv':>4s} {'upd':>4s} {'T_p err':>8s} {'target':>6s} {'servo':>7s} {'Step8 q4':>8s} "
         f"{'Step3 tan':>9s} {'light px':>8s} {'wall s':>6s}"
     )
     out = [head, "-" * len(head)]
@@ -140,7 +149,8 @@ def table(rows: list[dict]) -> str:
         ok = r["converged"] and r["tp_err_deg"] <= tgt and r["light_err_px"] <= MAX_VALID_ERR_PX
         out.append(
             f"{r['name']:26s} {'yes' if r['converged'] else 'NO':>4s} {r['updates']:4d} {r['tp_err_deg']:7.3f}° "
-            f"{tgt:5.2f}° {r['step3_err_deg']:8.3f}° {r['light_err_px']:8.3f} {r['wall_s']:6.0f}"
+            f"{tgt:5.2f}° {r['servo_tp_err_deg']:6.3f}° {r['step8_turn_deg']:7.2f}° "
+            f"{r['step3_err_deg']:8.3f}° {r['light_err_px']:8.3f} {r['wall_s']:6.0f}"
             + ("" if ok else "   <- misses a target" + ("" if r["converged"] else f": {r['reason']}"))
         )
     return "\n".join(out)
@@ -169,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
                         "reason": repr(exc),
                         "updates": 0,
                         "tp_err_deg": math.nan,
+                        "servo_tp_err_deg": math.nan,
+                        "step8_turn_deg": math.nan,
                         "step3_err_deg": math.nan,
                         "light_err_px": math.nan,
                         "wall_s": 0.0,

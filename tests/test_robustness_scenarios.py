@@ -68,3 +68,34 @@ def test_tracker_starts_with_four_at_a_hidden_or_cut_start(name):
     d = np.linalg.norm(r.uv[r.valid][:, None] - truth[None], axis=2)
     assert len(set(np.argmin(d, axis=1))) == 4
     assert d.min(axis=1).max() < 0.2
+
+
+IMAGE_POINT_FILES = [p for p in FILES if load_scenario(p).contour_point.mode == "image_point"]
+# The accuracy experiment validates the strategy from starts within +/-45 deg of the goal on
+# joints 5 and 6 (experiments/accuracy.py): a scenario's goal must lie inside that box's reach.
+VALIDATED_TURN_DEG = 45.0 * np.sqrt(2.0)
+
+
+@pytest.mark.parametrize("path", IMAGE_POINT_FILES, ids=[p.stem for p in IMAGE_POINT_FILES])
+def test_contour_point_goal_is_in_reach(path):
+    """Ground truth only (no rendering): the scenario's image point lies on the rim at the start,
+    and the pose where its T_p(S) projects to a row is reached by joints 5 and 6 within their
+    limits and within the turn the accuracy experiment validates."""
+    from tanview_drake.core import puma
+    from tanview_drake.sim.diagram import supervisor_params
+
+    s = load_scenario(path)
+    cam = ground_truth_camera(s)
+    q0 = s.initial_q()
+    sp = ground_truth.rim_point_for_pixel(s, cam, q0, np.array(s.contour_point.point_px))
+    assert ground_truth.rim_angle_deg(s, cam, q0, sp) < 0.5
+    goal = ground_truth.solve_goal(s, cam, q0, sp)
+    assert np.abs(ground_truth.goal_residual(s, cam, goal, sp)).max() < 1e-9
+    assert puma.within_limits(goal, supervisor_params(s).limit_margin).all(), np.degrees(goal)
+    assert np.degrees(np.linalg.norm(goal[4:6] - q0[4:6])) <= VALIDATED_TURN_DEG
+
+
+def ground_truth_camera(s):
+    from tanview_drake.sim.station import camera_model
+
+    return camera_model(s)

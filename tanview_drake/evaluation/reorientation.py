@@ -22,8 +22,12 @@ def evaluate_run(s: Scenario, result: dict, camera: KinematicCamera | None = Non
     """Add the ground-truth figures to `result` (a `run_reorientation` result) and return it:
     `p_object_m` (the true rim point picked by Step 3's pixel, or the head apex), the final and
     initial `tangent_plane_error_deg`, `rim_angle_deg`, and, from the kept images,
-    `rod_angle_deg` (|angle| at the end) and `rod_angle_initial_deg`. `camera`: the run's camera
-    model (default: its diagram's, else the scenario's)."""
+    `rod_angle_deg` (|angle| at the end) and `rod_angle_initial_deg`;
+    `servo_tangent_plane_error_deg`, the tangent-plane error where Steps 4-7 stopped, before Step
+    8's joint-4 turn (NaN when the run never got there). The two differ because joint 4's axis is
+    normal to T_p(S) only when p's line of sight is the optical axis and the rows are normal to
+    joint 4's image: otherwise Step 8's turn by θ tilts T_p(S) by about θ times that offset.
+    `camera`: the run's camera model (default: its diagram's, else the scenario's)."""
     if camera is None:
         d = result.get("_diagram")
         camera = d.camera if d is not None else camera_model(s)
@@ -38,6 +42,10 @@ def evaluate_run(s: Scenario, result: dict, camera: KinematicCamera | None = Non
     result["tangent_plane_error_deg"] = ground_truth.tangent_plane_error_deg(s, camera, q_final, sp)
     result["rim_angle_deg"] = ground_truth.rim_angle_deg(s, camera, q_final, sp)
     result["initial_tangent_plane_error_deg"] = ground_truth.tangent_plane_error_deg(s, camera, q0, sp)
+    q_servo = servo_end_joints(result)
+    result["servo_tangent_plane_error_deg"] = (
+        float("nan") if q_servo is None else ground_truth.tangent_plane_error_deg(s, camera, q_servo, sp)
+    )
     rod = tuple(s.end_effector.rod_rgba[:3])
     result["rod_angle_deg"] = float("nan")
     img = result.get("_image_final")
@@ -50,4 +58,18 @@ def evaluate_run(s: Scenario, result: dict, camera: KinematicCamera | None = Non
     return result
 
 
-__all__ = ["evaluate_run"]
+def servo_end_joints(result: dict) -> np.ndarray | None:
+    """The measured joint angles (rad) when Steps 4-7 handed over to Step 8 (the start of the
+    `restore_view` phase), from the run's `plant_state` log; None without that log or phase."""
+    logs = result.get("_logs") or {}
+    start = next((p["start"] for p in result.get("phases", ()) if p["name"] == "restore_view"), None)
+    if start is None or "plant_state" not in logs:
+        return None
+    t, x = logs["plant_state"]
+    k = int(np.searchsorted(t, start))
+    if k >= len(t):
+        return None
+    return np.asarray(x[:6, k], float)
+
+
+__all__ = ["evaluate_run", "servo_end_joints"]

@@ -1,0 +1,44 @@
+"""Evaluation of a run at the end of Steps 4-7 (before Step 8's joint-4 turn): which plant sample
+it reads, and that Step 8's turn tilts T_p(S) by the turn times the angle between joint 4's axis
+and T_p(S)'s normal (camera roll), the part of the final error no measurement causes."""
+
+import numpy as np
+
+from tanview_drake.evaluation import ground_truth
+from tanview_drake.evaluation.reorientation import servo_end_joints
+from tanview_drake.sim.scenario import load_scenario
+from tanview_drake.sim.station import camera_model
+
+
+def test_servo_end_joints_reads_the_first_sample_of_restore_view():
+    t = np.arange(10) / 30.0
+    x = np.vstack([np.tile(t, (6, 1)) * np.arange(1, 7)[:, None], np.zeros((6, 10))])
+    phases = [{"name": "servo", "start": 0.0, "end": 0.15}, {"name": "restore_view", "start": 0.15, "end": 0.3}]
+    q = servo_end_joints({"_logs": {"plant_state": (t, x)}, "phases": phases})
+    k = int(np.searchsorted(t, 0.15))
+    np.testing.assert_array_equal(q, x[:6, k])
+    assert servo_end_joints({"_logs": {"plant_state": (t, x)}, "phases": phases[:1]}) is None
+    assert servo_end_joints({"phases": phases}) is None
+
+
+def test_step8_turn_tilts_the_tangent_plane_by_the_camera_roll():
+    """At the goal, turning joint 4 by θ moves T_p(S) off the row plane by about θ·hypot(α, β)
+    (ground truth), α the camera's roll about its ray and β the angle of p's line of sight off the
+    optical axis: joint 4's axis is normal to T_p(S) only when both are zero. That is what
+    camera_roll's final error holds beyond Steps 4-7, and the default's Step 8 part."""
+    theta = np.deg2rad(8.0)
+    for roll in (0.0, 3.0):
+        s = load_scenario(data=f"camera: {{roll_deg: {roll}}}")
+        cam = camera_model(s)
+        sp = ground_truth.head_apex(s)
+        goal = ground_truth.solve_goal(s, cam, s.initial_q(), sp)
+        assert ground_truth.tangent_plane_error_deg(s, cam, goal, sp) < 1e-6
+        p, _ = ground_truth.world_point_and_normal(s, goal, sp)
+        ray = p - cam.X_WC.translation()
+        beta = np.arccos(ray @ cam.X_WC.rotation().matrix()[:, 2] / np.linalg.norm(ray))
+        expected = np.degrees(theta * np.hypot(np.deg2rad(roll), beta))
+        for sign in (-1.0, 1.0):
+            turned = goal.copy()
+            turned[3] += sign * theta
+            err = ground_truth.tangent_plane_error_deg(s, cam, turned, sp)
+            assert 0.7 * expected < err < 1.3 * expected, (roll, err, expected)
