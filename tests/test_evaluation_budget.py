@@ -10,13 +10,14 @@ from tanview_drake.sim.scenario import load_scenario
 from tanview_drake.sim.station import camera_model
 
 
-def test_servo_end_joints_reads_the_first_sample_of_restore_view():
-    t = np.arange(10) / 30.0
-    x = np.vstack([np.tile(t, (6, 1)) * np.arange(1, 7)[:, None], np.zeros((6, 10))])
-    phases = [{"name": "servo", "start": 0.0, "end": 0.15}, {"name": "restore_view", "start": 0.15, "end": 0.3}]
+def test_servo_end_joints_is_where_joint_4_starts_step_8():
+    t = np.arange(12) / 30.0
+    x = np.zeros((12, 12))
+    x[4] = np.minimum(t, 0.2)  # joint 5: the servo's last step, ending after restore_view starts
+    x[3, 8:] = np.deg2rad(0.5) * np.arange(1, 5)  # joint 4: Step 8's turn from sample 8 on
+    phases = [{"name": "servo", "start": 0.0, "end": 0.15}, {"name": "restore_view", "start": 0.15, "end": 0.4}]
     q = servo_end_joints({"_logs": {"plant_state": (t, x)}, "phases": phases})
-    k = int(np.searchsorted(t, 0.15))
-    np.testing.assert_array_equal(q, x[:6, k])
+    np.testing.assert_array_equal(q, x[:6, 7])
     assert servo_end_joints({"_logs": {"plant_state": (t, x)}, "phases": phases[:1]}) is None
     assert servo_end_joints({"phases": phases}) is None
 

@@ -397,7 +397,8 @@ def test_step8_restores_the_view_coarse_then_fine_then_final():
         if _phase(sup, ctx) is not Phase.RESTORE_VIEW:
             break
     assert _phase(sup, ctx) is Phase.DONE, sup.state(ctx).reason
-    assert tags == ["move", "coarse", "move", "up", "down", "final"]
+    # "servo": the step commanded by the converging update ends first (it is kept, not dropped)
+    assert tags == ["servo", "move", "coarse", "move", "up", "down", "final"]
     step8 = sup.state(ctx).step8
     assert step8["coarse_q4"] == pytest.approx(q4_star, abs=np.deg2rad(3.0))
     assert step8["q4"] == pytest.approx(q4_star, abs=np.deg2rad(0.3))

@@ -59,8 +59,10 @@ def evaluate_run(s: Scenario, result: dict, camera: KinematicCamera | None = Non
 
 
 def servo_end_joints(result: dict) -> np.ndarray | None:
-    """The measured joint angles (rad) when Steps 4-7 handed over to Step 8 (the start of the
-    `restore_view` phase), from the run's `plant_state` log; None without that log or phase."""
+    """The measured joint angles (rad) where Steps 4-7 left the arm: the last `plant_state` sample
+    of the `restore_view` phase before Step 8 turns joint 4 (Steps 4-7 move only joints 5 and 6,
+    so their last step, if still under way when the phase starts, has ended by then). None
+    without that log or phase."""
     logs = result.get("_logs") or {}
     start = next((p["start"] for p in result.get("phases", ()) if p["name"] == "restore_view"), None)
     if start is None or "plant_state" not in logs:
@@ -69,7 +71,14 @@ def servo_end_joints(result: dict) -> np.ndarray | None:
     k = int(np.searchsorted(t, start))
     if k >= len(t):
         return None
-    return np.asarray(x[:6, k], float)
+    turned = np.flatnonzero(np.abs(x[3, k:] - x[3, k]) > np.deg2rad(JOINT4_AT_REST_DEG))
+    end = k + (int(turned[0]) - 1 if turned.size else len(t) - 1 - k)
+    return np.asarray(x[:6, max(k, end)], float)
+
+
+# Joint 4 is held during Steps 4-7: it has started Step 8's turn once it is this far from there
+# (far below any Step 8 motion, far above the controller's tracking error at rest).
+JOINT4_AT_REST_DEG = 1e-3
 
 
 __all__ = ["evaluate_run", "servo_end_joints"]

@@ -353,7 +353,9 @@ class ReorientationSupervisor(LeafSystem):
         s.nan_count = s.nan_count + 1 if not np.isfinite(err) else 0
         s.ok_count = s.ok_count + 1 if err < self.p.tolerance else 0
         if s.ok_count >= self.p.consecutive:
-            self._go(s, s.move.position(t), 0.0, t, "hold")  # converged: stay where it is
+            # Converged: the step just commanded from this update's y is kept (Step 8 starts when
+            # it ends). Holding where the arm stood left that y, up to the tolerance (~0.1 deg),
+            # in the result; the step is a Newton step on a Jacobian that has converged too.
             self._start_step8(s, t)
         elif s.limit_count >= self.p.max_limit_updates:
             self._enter(s, Phase.FAILED, t, "the controller keeps commanding past a joint limit of joints 5/6")
