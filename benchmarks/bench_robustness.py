@@ -19,7 +19,12 @@ time in separate processes, and prints one table:
 Ground truth is read here, after each run, never fed back. Whole runs are rendered: several
 minutes per scenario on one core.
 
-Usage: .venv/bin/python benchmarks/bench_robustness.py [--workers 2] [--only noise_8 res_320x240]
+With `--budget`, a second table splits each run's final tangent-plane error into its sources
+(evaluation/error_budget.py: the affine model's perspective error, the affine frame, t0's tracked
+lights, Step 3's tangent, where Steps 4-7 stopped, Step 8's turn), each as the size of its
+increment of the two signed goal conditions (deg).
+
+Usage: .venv/bin/python benchmarks/bench_robustness.py [--workers 2] [--only noise_8 res_320x240] [--budget]
 """
 
 from __future__ import annotations
@@ -95,10 +100,11 @@ def worst_valid_light_error_px(s, cam, uv_log: np.ndarray, valid_log: np.ndarray
     return worst
 
 
-def run_one(name: str, path: str | None) -> dict:
+def run_one(name: str, path: str | None, budget: bool = False) -> dict:
     """One scenario through `run_reorientation`, with the tracker's outputs logged for evaluation."""
     from pydrake.systems.primitives import VectorLogSink
 
+    from tanview_drake.evaluation.error_budget import run_error_budget
     from tanview_drake.evaluation.reorientation import evaluate_run
     from tanview_drake.sim.diagram import run_reorientation
     from tanview_drake.sim.scenario import load_scenario
@@ -134,8 +140,25 @@ def run_one(name: str, path: str | None) -> dict:
         else math.nan,
         "step3_err_deg": step3_tangent_error_deg(s, cam, np.radians(r["q0_deg"]), r["tangent_fit"]),
         "light_err_px": worst_valid_light_error_px(s, cam, uv[:m], valid[:m], x[:m]),
+        "budget": run_error_budget(s, r, cam) if budget else None,
         "wall_s": time.perf_counter() - t0,
     }
+
+
+def budget_table(rows: list[dict]) -> str:
+    from tanview_drake.evaluation.error_budget import STAGES
+
+    head = f"{'scenario':26s} " + " ".join(f"{st:>12s}" for st in STAGES) + f" {'final':>7s}"
+    out = ["Sources of the final tangent-plane error (deg; each stage's increment, then the total):", head]
+    out.append("-" * len(head))
+    for r in rows:
+        b = r.get("budget")
+        if not b:
+            out.append(f"{r['name']:26s} (no budget: the run did not reach Step 8)")
+            continue
+        cells = " ".join(f"{np.linalg.norm(b[st + '_deg']):11.3f}°" for st in STAGES)
+        out.append(f"{r['name']:26s} {cells} {b['step8_tangent_plane_error_deg']:6.3f}°")
+    return "\n".join(out)
 
 
 def table(rows: list[dict]) -> str:
@@ -160,13 +183,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--workers", type=int, default=1, help="scenarios run at once, one process each")
     ap.add_argument("--only", nargs="*", help="scenario names (file stems, or 'default') to run")
+    ap.add_argument("--budget", action="store_true", help="also print each run's error budget (ground truth)")
     args = ap.parse_args(argv)
     jobs = [("default", None)] + [(p.stem, str(p)) for p in sorted(FAMILY.glob("*.yaml"))]
     if args.only:
         jobs = [j for j in jobs if j[0] in set(args.only)]
     rows = []
     with process_pool(max(1, args.workers)) as pool:
-        futures = {pool.submit(run_one, name, path): name for name, path in jobs}
+        futures = {pool.submit(run_one, name, path, args.budget): name for name, path in jobs}
         for f in as_completed(futures):
             try:
                 rows.append(f.result())
@@ -184,11 +208,16 @@ def main(argv: list[str] | None = None) -> int:
                         "step3_err_deg": math.nan,
                         "light_err_px": math.nan,
                         "wall_s": 0.0,
+                        "budget": None,
                     }
                 )
             print(f"done {futures[f]}", file=sys.stderr, flush=True)
     order = {name: i for i, (name, _) in enumerate(jobs)}
-    print(table(sorted(rows, key=lambda r: order[r["name"]])))
+    rows = sorted(rows, key=lambda r: order[r["name"]])
+    print(table(rows))
+    if args.budget:
+        print()
+        print(budget_table(rows))
     return 0
 
 

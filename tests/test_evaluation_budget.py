@@ -3,6 +3,7 @@ it reads, and that Step 8's turn tilts T_p(S) by the turn times the angle betwee
 and T_p(S)'s normal (camera roll), the part of the final error no measurement causes."""
 
 import numpy as np
+import pytest
 
 from tanview_drake.evaluation import ground_truth
 from tanview_drake.evaluation.reorientation import servo_end_joints
@@ -43,3 +44,56 @@ def test_step8_turn_tilts_the_tangent_plane_by_the_camera_roll():
             turned[3] += sign * theta
             err = ground_truth.tangent_plane_error_deg(s, cam, turned, sp)
             assert 0.7 * expected < err < 1.3 * expected, (roll, err, expected)
+
+
+def _exact_run(s, cam):
+    """The strategy's inputs as a perfect tracker and Step 3 would give them (ground truth)."""
+    from tanview_drake.core import affine
+    from tanview_drake.evaluation.error_budget import true_tangent
+
+    q0 = s.initial_q()
+    sweep = np.array([q0 + np.deg2rad(a) * np.eye(6)[3] for a in np.linspace(-20.0, 20.0, 31)])
+    points = affine.factorize(np.array([ground_truth.true_light_projections(s, cam, q) for q in sweep])).points
+    sp = ground_truth.head_apex(s)
+    p, _ = ground_truth.world_point_and_normal(s, q0, sp)
+    return dict(
+        q_t0=q0,
+        point_px=cam.project(p[None])[0],
+        sweep_q=sweep,
+        points=points,
+        uv0=ground_truth.true_light_projections(s, cam, q0),
+        tangent=true_tangent(s, cam, q0, ground_truth.rim_point_for_pixel(s, cam, q0, cam.project(p[None])[0])),
+    )
+
+
+def test_error_budget_of_exact_measurements_is_the_affine_model_alone():
+    from tanview_drake.evaluation.error_budget import error_budget, model_goal
+
+    s = load_scenario()
+    cam = camera_model(s)
+    run = _exact_run(s, cam)
+    goal = model_goal(s, cam, s.initial_q(), run["points"], run["uv0"], run["tangent"])
+    # the tracker's identities need not be the model's numbering
+    perm = np.array([2, 0, 4, 1, 3])
+    run["points"], run["uv0"] = run["points"][perm], run["uv0"][perm]
+    b = error_budget(s, cam, **run, q_servo=goal, q_final=goal)
+    for stage in ("affine_frame", "pi0", "step3", "servo", "step8"):
+        assert np.abs(b[f"{stage}_deg"]).max() < 1e-3, (stage, b[f"{stage}_deg"])
+    # the affine camera fitted to a pinhole camera's lights is off by a fraction of a degree
+    assert 1e-3 < b["perspective_tangent_plane_error_deg"] < 0.3
+    assert b["step8_tangent_plane_error_deg"] == pytest.approx(b["perspective_tangent_plane_error_deg"], abs=1e-6)
+
+
+def test_error_budget_charges_a_tangent_error_to_step3():
+    from tanview_drake.evaluation.error_budget import error_budget, model_goal
+
+    s = load_scenario()
+    cam = camera_model(s)
+    run = _exact_run(s, cam)
+    d = np.deg2rad(0.2)
+    run["tangent"] = np.array([[np.cos(d), -np.sin(d)], [np.sin(d), np.cos(d)]]) @ run["tangent"]
+    goal = model_goal(s, cam, s.initial_q(), run["points"], run["uv0"], run["tangent"])
+    b = error_budget(s, cam, **run, q_servo=goal, q_final=goal)
+    assert abs(b["step3_tangent_error_deg"] - 0.2) < 1e-6
+    assert 0.1 < np.linalg.norm(b["step3_deg"]) < 0.3, b["step3_deg"]
+    assert np.abs(b["servo_deg"]).max() < 1e-3
