@@ -7,6 +7,9 @@ time in separate processes, and prints one table:
 - converged, and the number of control updates;
 - tangent-plane error at the end (ground truth)        target <= 0.2 deg (<= 0.3 deg at 8 grey
                                                        levels of noise; the default <= 0.15 deg);
+- the same where Steps 4-7 stopped, before Step 8's joint-4 turn (ground truth), and that turn:
+  joint 4 keeps T_p(S) on a row only when its axis is normal to T_p(S), so the difference grows
+  with the turn (camera roll, p off the optical axis);
 - Step 3's tangent error: the measured contour tangent [u v] at t0 against the image of the true
   tangent plane at p (ground truth);
 - worst valid-light error: over every frame of the run, the largest distance of a light the
@@ -17,7 +20,12 @@ time in separate processes, and prints one table:
 Ground truth is read here, after each run, never fed back. Whole runs are rendered: several
 minutes per scenario on one core.
 
-Usage: .venv/bin/python benchmarks/bench_robustness.py [--workers 2] [--only noise_8 res_320x240]
+With `--budget`, a second table splits each run's final tangent-plane error into its sources
+(evaluation/error_budget.py: the affine model's perspective error, the affine frame, t0's tracked
+lights, Step 3's tangent, where Steps 4-7 stopped, Step 8's turn), each as the size of its
+increment of the two signed goal conditions (deg).
+
+Usage: .venv/bin/python benchmarks/bench_robustness.py [--workers 2] [--only noise_8 res_320x240] [--budget]
 """
 
 from __future__ import annotations
@@ -101,10 +109,12 @@ def worst_valid_light_error_px(
     return worst, swaps
 
 
-def run_one(name: str, path: str | None) -> dict:
+def run_one(name: str, path: str | None, budget: bool = False) -> dict:
     """One scenario through `run_reorientation`, with the tracker's outputs logged for evaluation."""
     from pydrake.systems.primitives import VectorLogSink
 
+    from tanview_drake.evaluation.error_budget import run_error_budget
+    from tanview_drake.evaluation.reorientation import evaluate_run
     from tanview_drake.sim.diagram import run_reorientation
     from tanview_drake.sim.scenario import load_scenario
 
@@ -119,14 +129,12 @@ def run_one(name: str, path: str | None) -> dict:
 
     t0 = time.perf_counter()
     r = run_reorientation(s, keep_images=False, diagram_hook=hook)
-    from tanview_drake.evaluation.reorientation import evaluate_run
-
-    evaluate_run(s, r)  # the ground-truth figures (tangent-plane error)
+    cam = r["_diagram"].camera
+    evaluate_run(s, r, cam)
     ctx = r["_context"]
     uv = sinks["light_uv"].FindLog(ctx).data().T
     valid = sinks["light_valid"].FindLog(ctx).data().T
     x = r["_logs"]["plant_state"][1].T
-    cam = r["_diagram"].camera
     m = min(len(uv), len(x))
     return {
         "name": name,
@@ -135,17 +143,38 @@ def run_one(name: str, path: str | None) -> dict:
         "reason": r["reason"],
         "updates": r["control_updates"],
         "tp_err_deg": r["tangent_plane_error_deg"],
+        "servo_tp_err_deg": r["servo_tangent_plane_error_deg"],
+        "step8_turn_deg": float(np.degrees(r["step8"]["q4_restored"] - np.radians(r["q0_deg"][3])))
+        if "q4_restored" in r["step8"]
+        else math.nan,
         "step3_err_deg": step3_tangent_error_deg(s, cam, np.radians(r["q0_deg"]), r["tangent_fit"]),
         **dict(
             zip(("light_err_px", "swaps"), worst_valid_light_error_px(s, cam, uv[:m], valid[:m], x[:m]), strict=True)
         ),
+        "budget": run_error_budget(s, r, cam) if budget else None,
         "wall_s": time.perf_counter() - t0,
     }
 
 
+def budget_table(rows: list[dict]) -> str:
+    from tanview_drake.evaluation.error_budget import STAGES
+
+    head = f"{'scenario':26s} " + " ".join(f"{st:>12s}" for st in STAGES) + f" {'final':>7s}"
+    out = ["Sources of the final tangent-plane error (deg; each stage's increment, then the total):", head]
+    out.append("-" * len(head))
+    for r in rows:
+        b = r.get("budget")
+        if not b:
+            out.append(f"{r['name']:26s} (no budget: the run did not reach Step 8)")
+            continue
+        cells = " ".join(f"{np.linalg.norm(b[st + '_deg']):11.3f}°" for st in STAGES)
+        out.append(f"{r['name']:26s} {cells} {b['step8_tangent_plane_error_deg']:6.3f}°")
+    return "\n".join(out)
+
+
 def table(rows: list[dict]) -> str:
     head = (
-        f"{'scenario':26s} {'conv':>4s} {'upd':>4s} {'T_p err':>8s} {'target':>6s} "
+        f"{'scenario':26s} {'conv':>4s} {'upd':>4s} {'T_p err':>8s} {'target':>6s} {'servo':>7s} {'Step8 q4':>8s} "
         f"{'Step3 tan':>9s} {'light px':>8s} {'swaps':>5s} {'wall s':>6s}"
     )
     out = [head, "-" * len(head)]
@@ -154,7 +183,8 @@ def table(rows: list[dict]) -> str:
         ok = r["converged"] and r["tp_err_deg"] <= tgt and r["light_err_px"] <= MAX_VALID_ERR_PX and not r["swaps"]
         out.append(
             f"{r['name']:26s} {'yes' if r['converged'] else 'NO':>4s} {r['updates']:4d} {r['tp_err_deg']:7.3f}° "
-            f"{tgt:5.2f}° {r['step3_err_deg']:8.3f}° {r['light_err_px']:8.3f} {r['swaps']:5d} {r['wall_s']:6.0f}"
+            f"{tgt:5.2f}° {r['servo_tp_err_deg']:6.3f}° {r['step8_turn_deg']:7.2f}° "
+            f"{r['step3_err_deg']:8.3f}° {r['light_err_px']:8.3f} {r['swaps']:5d} {r['wall_s']:6.0f}"
             + ("" if ok else "   <- misses a target" + ("" if r["converged"] else f": {r['reason']}"))
         )
     return "\n".join(out)
@@ -164,13 +194,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--workers", type=int, default=1, help="scenarios run at once, one process each")
     ap.add_argument("--only", nargs="*", help="scenario names (file stems, or 'default') to run")
+    ap.add_argument("--budget", action="store_true", help="also print each run's error budget (ground truth)")
     args = ap.parse_args(argv)
     jobs = [("default", None)] + [(p.stem, str(p)) for p in sorted(FAMILY.glob("*.yaml"))]
     if args.only:
         jobs = [j for j in jobs if j[0] in set(args.only)]
     rows = []
     with process_pool(max(1, args.workers)) as pool:
-        futures = {pool.submit(run_one, name, path): name for name, path in jobs}
+        futures = {pool.submit(run_one, name, path, args.budget): name for name, path in jobs}
         for f in as_completed(futures):
             try:
                 rows.append(f.result())
@@ -183,15 +214,22 @@ def main(argv: list[str] | None = None) -> int:
                         "reason": repr(exc),
                         "updates": 0,
                         "tp_err_deg": math.nan,
+                        "servo_tp_err_deg": math.nan,
+                        "step8_turn_deg": math.nan,
                         "step3_err_deg": math.nan,
                         "light_err_px": math.nan,
                         "swaps": 0,
                         "wall_s": 0.0,
+                        "budget": None,
                     }
                 )
             print(f"done {futures[f]}", file=sys.stderr, flush=True)
     order = {name: i for i, (name, _) in enumerate(jobs)}
-    print(table(sorted(rows, key=lambda r: order[r["name"]])))
+    rows = sorted(rows, key=lambda r: order[r["name"]])
+    print(table(rows))
+    if args.budget:
+        print()
+        print(budget_table(rows))
     return 0
 
 

@@ -407,7 +407,8 @@ def test_step8_restores_the_view_probes_then_final():
         if _phase(sup, ctx) is not Phase.RESTORE_VIEW:
             break
     assert _phase(sup, ctx) is Phase.DONE, sup.state(ctx).reason
-    assert tags == ["probe", "final"]
+    # "servo": the step commanded by the converging update ends first (it is kept, not dropped)
+    assert tags == ["servo", "probe", "final"]
     step8 = sup.state(ctx).step8
     assert 3 <= step8["probes"] <= 6
     assert step8["q4"] == pytest.approx(q4_star, abs=np.deg2rad(0.3))
