@@ -407,8 +407,9 @@ def test_step8_restores_the_view_probes_then_final():
         if _phase(sup, ctx) is not Phase.RESTORE_VIEW:
             break
     assert _phase(sup, ctx) is Phase.DONE, sup.state(ctx).reason
-    # "servo": the step commanded by the converging update ends first (it is kept, not dropped)
-    assert tags == ["servo", "probe", "final"]
+    # The step commanded by the converging update is kept, not dropped: it is the first probe's
+    # move (measured once it has ended), so Step 8 shows probes, then the final move.
+    assert tags == ["probe", "final"]
     step8 = sup.state(ctx).step8
     assert 3 <= step8["probes"] <= 6
     assert step8["q4"] == pytest.approx(q4_star, abs=np.deg2rad(0.3))
