@@ -13,17 +13,20 @@ from tanview_drake.sim.diagram import run_reorientation
 from tanview_drake.sim.scenario import load_scenario
 from tanview_drake.systems.light_tracker import LIGHT_PREDICTED
 
-FAULTS = """
+OCCLUSION = """
 camera: {width: 320, height: 240}
 faults:
   occlusion: {t_start_s: 6.0, duration_s: 2.0, lights: [1]}
-  reflection: {fraction: 0.2, misplace_fraction: 0.05, misplace_radii: 1.5}
 """
+FAULTS = (
+    OCCLUSION
+    + """  reflection: {fraction: 0.2, misplace_fraction: 0.05, misplace_radii: 1.5}
+"""
+)
 
 
-@pytest.fixture(scope="module")
-def faulted_run():
-    s = load_scenario(data=FAULTS)
+def _run(text: str):
+    s = load_scenario(data=text)
     sinks = {}
 
     def hook(builder, d) -> None:
@@ -45,16 +48,31 @@ def faulted_run():
     return s, r, logs, t
 
 
+@pytest.fixture(scope="module")
+def occluded_run():
+    return _run(OCCLUSION)
+
+
+@pytest.fixture(scope="module")
+def faulted_run():
+    return _run(FAULTS)
+
+
 @pytest.mark.slow
 @pytest.mark.xfail(
-    reason="open: with the reflections (20 % of frames, 5 % mis-tracked) the servo does not converge "
-    "within 30 updates (|y| about 0.4) at 320x240; the occluder alone converges (12 updates, 0.27 deg)",
-    strict=False,
+    reason="open (issue 14, fault 4): with the reflections (20 % of frames, 5 % mis-tracked) the servo "
+    "does not converge within 30 updates (|y| about 0.4) at 320x240; the occluder alone converges "
+    "(12 updates, 0.27 deg)",
+    strict=True,
 )
-def test_faulted_run_converges_without_a_swap_and_predicts_the_hidden_light(faulted_run):
+def test_faulted_run_converges(faulted_run):
     s, r, logs, t = faulted_run
     assert r["converged"], r["reason"]
     assert r["tangent_plane_error_deg"] < 0.6  # the end-to-end test's bound at this resolution
+
+
+def _check_identities_and_prediction(run) -> None:
+    s, r, logs, t = run
     # Tracker sample k + 1 holds what it saw in the frame rendered at plant sample k.
     x = r["_logs"]["plant_state"][1].T
     m = min(len(x), len(t)) - 1
@@ -85,5 +103,24 @@ def test_faulted_run_converges_without_a_swap_and_predicts_the_hidden_light(faul
     assert predicted_err and max(predicted_err) < 3.0, max(predicted_err or [np.nan])
     # ... and measured again after it (identity kept: checked above for every valid sample).
     assert valid[t[1 : m + 1] > 8.5, hidden_id].mean() > 0.8
+
+
+@pytest.mark.slow
+def test_occluded_run_converges_keeps_identities_and_predicts_the_hidden_light(occluded_run):
+    """Issue 14, fault 3: a light hidden for 2 s mid-servo is shown as predicted by the affine
+    frame, keeps its identity when it reappears, and the run converges."""
+    s, r, logs, t = occluded_run
+    assert r["converged"], r["reason"]
+    assert r["tangent_plane_error_deg"] < 0.6  # the end-to-end test's bound at this resolution
+    _check_identities_and_prediction(occluded_run)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    reason="open (issue 14, fault 4): with the reflections an identity swaps (t = 0.77 s, 320x240)",
+    strict=True,
+)
+def test_faulted_run_keeps_identities_and_predicts_the_hidden_light(faulted_run):
+    _check_identities_and_prediction(faulted_run)
     # Mis-tracked blobs reached the estimator and were rejected there.
-    assert logs["rejected_lights"].sum() > 0
+    assert faulted_run[2]["rejected_lights"].sum() > 0
