@@ -28,7 +28,10 @@ Identity rules (what :func:`track_frame` does)
 3. **Merged or cut lights**: a detection whose area exceeds ``merge_area_ratio``
    times the median area of the other detections is "merged", one whose
    shape is not that of a whole light is "cut"; a light
-   assigned to either is invalid.  A detection is also treated as shared when a
+   assigned to either is invalid, except a light valid in the previous frame whose blob is
+   within ``max_bias_px`` of it while the scene is still (the lights' median displacement below
+   ``max_bias_px``): a rigid scene at rest cannot start to cut a light, so the flag is the
+   raster's noise at the test's threshold.  A detection is also treated as shared when a
    previously-valid light that got no detection has it inside its gate and is
    nearly as close to it as the light it was assigned to
    (``d_lost <= share_ratio * max(d_owner, 1 px)``): then both lights are
@@ -57,9 +60,12 @@ Identity rules (what :func:`track_frame` does)
    another lost light that got no detection has its last known position
    within ``max(gate_px, share_ratio * d)`` of the same detection (``d``: the
    distance of the winning light), e.g. two lost lights now merged into one
-   blob.
+   blob.  In a still scene, lost lights without the frame's prediction are not bound to their
+   (possibly far-coasted) guesses: when the leftover clean blobs are no more than these lights,
+   the gate is the whole image (a wrong pairing is undone by Property 1 in the LightTracker).
 6. **Extra blobs**: ``extra_blobs = max(0, n_blobs - n_lights)`` is reported.
-   Extra detections are only ever assigned through a gate.
+   Extra detections are only ever assigned through a gate (the image-wide one above only when
+   there is no extra blob to take).
 7. **New lights**: an identity that has never been seen (hidden at the start)
    takes a leftover clean detection that is farther than the gate from every
    tracked light and farther than the re-acquisition gate from every lost
@@ -284,12 +290,23 @@ def track_frame(
     idx = gated_assignment(ahead, dets, gate) if m else -np.ones(n, int)
     valid = idx >= 0
     notes = []
+    # The scene is still when the lights found again moved by less than the bias Step 1 tolerates
+    # (max_bias_px): the object, rod and arm are rigid with the lights, so nothing can start to
+    # cut a light that is not moving, and a whole light's shape verdict flickering at rest is the
+    # raster's noise at the threshold of cut_flags (the doll at 320x240 held two lights lost in
+    # Steps 4-7).
+    assigned_prev = np.flatnonzero((idx >= 0) & np.all(np.isfinite(prev), axis=1))
+    moved_px = np.hypot(*(dets[idx[assigned_prev]] - prev[assigned_prev]).T) if assigned_prev.size else np.zeros(0)
+    still = bool(assigned_prev.size) and float(np.median(moved_px)) <= p.max_bias_px
     # merged / border detections -> invalid light
     for k in np.flatnonzero(valid):
+        # A light whole in the previous frame whose blob is where it was in a still scene: its
+        # centroid is within max_bias_px of one accepted as unbiased, which is all the cut test asks.
+        kept_whole = still and cut[idx[k]] and float(np.hypot(*(dets[idx[k]] - prev[k]))) <= p.max_bias_px
         if merged[idx[k]]:
             valid[k] = False
             notes.append(f"L{k} merged")
-        elif partial[idx[k]] or cut[idx[k]]:
+        elif partial[idx[k]] or (cut[idx[k]] and not kept_whole):
             valid[k] = False
             notes.append(f"L{k} partly hidden")
         elif blobs.touches_border[idx[k]]:
@@ -360,10 +377,19 @@ def track_frame(
         # must not pass for it (issue 14, fault 4).
         lost_all = np.flatnonzero(lost)
         framed, coasts = by_frame[lost_all], (coasting & ~by_frame)[lost_all]
+        # In a still scene a lost light without the affine frame's prediction is where it stopped,
+        # not where its coasted guess went (a guess extrapolated through the end of a servo step
+        # can end far from it, and the others' mean motion no longer moves it back): when the
+        # leftover clean blobs are no more than these lights, none is an extra blob, and each is
+        # one of them, nearest guess first; a wrong pairing is Property 1's to undo once five
+        # lights are valid (LightTracker).
+        unframed = lost_all[~framed]
+        unbounded = still and 0 < len(left) <= unframed.size
+        stale_gate = float(np.hypot(*np.asarray(image).shape[:2])) if unbounded else reacquire_gate
         for group, group_gate in (
             (lost_all[framed], gate),
-            (lost_all[coasts], reacquire_gate),
-            (lost_all[~framed & ~coasts], reacquire_gate),
+            (lost_all[coasts], stale_gate),
+            (lost_all[~framed & ~coasts], stale_gate),
         ):
             free = [j for j in left if j not in set(int(i) for i in idx[idx >= 0])]
             if not group.size or not free:
