@@ -60,9 +60,10 @@ Identity rules (what :func:`track_frame` does)
    another lost light that got no detection has its last known position
    within ``max(gate_px, share_ratio * d)`` of the same detection (``d``: the
    distance of the winning light), e.g. two lost lights now merged into one
-   blob.  In a still scene, lost lights without the frame's prediction are not bound to their
-   (possibly far-coasted) guesses: when the leftover clean blobs are no more than these lights,
-   the gate is the whole image (a wrong pairing is undone by Property 1 in the LightTracker).
+   blob.  In a still scene, lights lost for ``coast_frames`` or more without the frame's
+   prediction are not bound to their (possibly far-coasted) guesses: when the leftover clean
+   blobs are no more than these lights, their gate is the whole image (a wrong pairing is
+   undone by Property 1 in the LightTracker).
 6. **Extra blobs**: ``extra_blobs = max(0, n_blobs - n_lights)`` is reported.
    Extra detections are only ever assigned through a gate (the image-wide one above only when
    there is no extra blob to take).
@@ -377,19 +378,21 @@ def track_frame(
         # must not pass for it (issue 14, fault 4).
         lost_all = np.flatnonzero(lost)
         framed, coasts = by_frame[lost_all], (coasting & ~by_frame)[lost_all]
-        # In a still scene a lost light without the affine frame's prediction is where it stopped,
-        # not where its coasted guess went (a guess extrapolated through the end of a servo step
-        # can end far from it, and the others' mean motion no longer moves it back): when the
-        # leftover clean blobs are no more than these lights, none is an extra blob, and each is
-        # one of them, nearest guess first; a wrong pairing is Property 1's to undo once five
-        # lights are valid (LightTracker).
-        unframed = lost_all[~framed]
-        unbounded = still and 0 < len(left) <= unframed.size
+        # In a still scene a light lost for longer than it coasts, without the affine frame's
+        # prediction, is where it stopped, not where its guess went (a guess extrapolated through
+        # the end of a servo step can end far from it, and the others' mean motion no longer
+        # moves it back): when the leftover clean blobs are no more than these lights, none is an
+        # extra blob, and each is one of them, nearest guess first; a wrong pairing is Property
+        # 1's to undo once five lights are valid (LightTracker). A light lost only just keeps its
+        # gate: a reflection next to a light must not pass for one that has just vanished.
+        stale = ~framed & ~coasts & (lost_for[lost_all] >= p.coast_frames)
+        unbounded = still and 0 < len(left) <= int(stale.sum())
         stale_gate = float(np.hypot(*np.asarray(image).shape[:2])) if unbounded else reacquire_gate
         for group, group_gate in (
             (lost_all[framed], gate),
-            (lost_all[coasts], stale_gate),
-            (lost_all[~framed & ~coasts], stale_gate),
+            (lost_all[coasts], reacquire_gate),
+            (lost_all[~framed & ~coasts & ~stale], reacquire_gate),
+            (lost_all[stale], stale_gate),
         ):
             free = [j for j in left if j not in set(int(i) for i in idx[idx >= 0])]
             if not group.size or not free:
