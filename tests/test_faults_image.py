@@ -59,13 +59,9 @@ def faulted_run():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="open (issue 14, fault 4): with the reflections (20 % of frames, 5 % mis-tracked) the servo "
-    "does not converge within 30 updates (|y| about 0.4) at 320x240; the occluder alone converges "
-    "(12 updates, 0.27 deg)",
-    strict=True,
-)
 def test_faulted_run_converges(faulted_run):
+    """Issue 14, faults 3 and 4 together: the occluder, reflections in a fifth of the frames and a
+    light mis-tracked in one frame in twenty; the run still converges."""
     s, r, logs, t = faulted_run
     assert r["converged"], r["reason"]
     assert r["tangent_plane_error_deg"] < 0.6  # the end-to-end test's bound at this resolution
