@@ -113,7 +113,7 @@ def servo_error_deg(s: object, r: dict) -> float:
     """Tangent-plane error (ground truth) where Steps 4-7 ended: at the start of Step 8, or at
     the end of a run that never got there."""
     from tanview_drake.evaluation import ground_truth
-    from tanview_drake.sim.faults_camera import camera_at
+    from tanview_drake.sim.station import camera_at
 
     t_end = next((p["start"] for p in r["phases"] if p["name"] == "restore_view"), r["sim_time_s"])
     t, x = r["_logs"]["plant_state"]

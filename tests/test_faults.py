@@ -15,6 +15,7 @@ from tanview_drake.core import broyden, puma
 from tanview_drake.sim import faults_camera as fc
 from tanview_drake.sim.scenario import ScenarioError, ZoomFault, load_scenario
 from tanview_drake.sim.scenario_checks import check_scenario
+from tanview_drake.sim.station import camera_at
 from tanview_drake.systems.adaptive_controller import AdaptiveController
 from tanview_drake.systems.phases import Phase
 
@@ -160,12 +161,12 @@ def test_camera_at_moves_and_zooms_the_ground_truth_camera():
     from tanview_drake.sim.station import camera_model
 
     cam = camera_model(s)
-    assert fc.camera_at(s, cam, 0.5) == cam
-    zoomed = fc.camera_at(s, cam, 1.5)
+    assert camera_at(s, cam, 0.5) == cam
+    zoomed = camera_at(s, cam, 1.5)
     p = cam.X_WC.multiply(np.array([0.05, -0.03, 3.0]))
     axis = np.array([cam.cx - 0.5, cam.cy - 0.5])
     assert zoomed.project(p)[0] == pytest.approx(axis + 1.3 * (cam.project(p)[0] - axis))
-    bumped = fc.camera_at(s, cam, 2.0)
+    bumped = camera_at(s, cam, 2.0)
     X_CC = cam.X_WC.inverse().multiply(bumped.X_WC)
     assert X_CC.translation() == pytest.approx([0.02, 0, 0])
     assert np.degrees(X_CC.rotation().ToAngleAxis().angle()) == pytest.approx(3.0)
@@ -197,7 +198,7 @@ def test_station_renders_the_faults_where_the_ground_truth_camera_projects():
         g = img[..., :3].mean(axis=2)
         labels, n = ndimage.label(g > 200)
         blobs = np.array(ndimage.center_of_mass(g, labels, range(1, n + 1)))[:, ::-1]
-        uv = ground_truth.true_light_projections(s, fc.camera_at(s, cam, t), s.initial_q())
+        uv = ground_truth.true_light_projections(s, camera_at(s, cam, t), s.initial_q())
         err = [np.min(np.linalg.norm(blobs - u, axis=1)) for u in uv]
         assert n == 5 and max(err) < 0.3, (t, err)
 

@@ -52,7 +52,7 @@ def _client(address: str):
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from ..experiments import outputs, sweep
+    from ..experiments import accuracy, outputs, sweep
 
     spec = sweep.load_spec(args.spec)
     trials = sweep.expand(spec)
@@ -65,7 +65,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             raise sweep.SpecError(INSTALL_HINT) from None
     client = _client(args.scheduler) if args.scheduler else None
     try:
-        summary = sweep.run_sweep(trials, out, workers=args.workers, client=client, resume=args.resume)
+        summary = sweep.run_sweep(
+            trials, out, trial_fn=accuracy.run_trial, workers=args.workers, client=client, resume=args.resume
+        )
     except KeyboardInterrupt:
         done = len(sweep.read_results(out / sweep.RESULTS_NAME))
         print(f"tanview: {done} trials recorded in {out / sweep.RESULTS_NAME}; continue with --resume", file=sys.stderr)

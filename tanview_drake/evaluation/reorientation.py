@@ -9,9 +9,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..sim.faults_camera import camera_at
 from ..sim.scenario import Scenario
-from ..sim.station import camera_model
+from ..sim.station import camera_at, camera_model
 from ..vision import contour_point
 from . import ground_truth
 

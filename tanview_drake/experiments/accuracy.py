@@ -9,6 +9,7 @@ random start while the tracker follows the lights, and the strategy drives back.
 
 from __future__ import annotations
 
+import copy
 import functools
 import time
 from collections.abc import Callable, Sequence
@@ -290,6 +291,7 @@ __all__ = [
     "run_accuracy",
     "accuracy_experiment",
     "one_run",
+    "run_trial",
     "summarize",
     "public",
 ]
@@ -327,3 +329,35 @@ def accuracy_experiment(
     )
     outputs.write_json(out / "accuracy.json", res)
     return res
+
+
+# ---------------------------------------------------------------------------------------------
+# One accuracy run as a sweep trial (experiments/sweep.py runs them; this module owns what one is)
+RESULT_KEYS = (
+    "joint_error_deg",
+    "joint_errors_deg",
+    "solution",
+    "tangent_plane_error_deg",
+    "rim_angle_deg",
+    "control_updates",
+    "converged",
+    "reason",
+    "sim_time_s",
+    "start_joints_deg",
+    "final_joints_deg",
+    "path_deg",
+)
+
+
+def run_trial(trial: sweep.Trial) -> dict:
+    """One accuracy run (experiments/accuracy.py): the goal pose of the trial's scenario, one start
+    pose drawn from the trial's seed within ±perturbation_deg on joints 5 and 6, the strategy run
+    back. Pure: the result depends on (scenario, experiment settings, seed) only."""
+    s = copy.deepcopy(trial.scenario)
+    s.seed = trial.seed  # the rendered tracker's image noise stream
+    exp = trial.experiment
+    q_goal, (q_start,) = start_poses(s, 1, trial.seed, spread_deg=exp.perturbation_deg)
+    rec = one_run((s, 0, q_goal, q_start, exp.camera_mode, exp.noise_px, trial.seed))
+    out = {k: rec[k] for k in RESULT_KEYS if k in rec}
+    out["goal_joints_deg"] = np.degrees(q_goal).tolist()
+    return outputs._jsonable(out)

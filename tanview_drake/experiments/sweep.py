@@ -313,40 +313,6 @@ def load_spec(name_or_path: str) -> SweepSpec:
     return spec
 
 
-# ---------------------------------------------------------------------------------------------
-# One trial
-RESULT_KEYS = (
-    "joint_error_deg",
-    "joint_errors_deg",
-    "solution",
-    "tangent_plane_error_deg",
-    "rim_angle_deg",
-    "control_updates",
-    "converged",
-    "reason",
-    "sim_time_s",
-    "start_joints_deg",
-    "final_joints_deg",
-    "path_deg",
-)
-
-
-def run_trial(trial: Trial) -> dict:
-    """One accuracy run (experiments/accuracy.py): the goal pose of the trial's scenario, one start
-    pose drawn from the trial's seed within ±perturbation_deg on joints 5 and 6, the strategy run
-    back. Pure: the result depends on (scenario, experiment settings, seed) only."""
-    from . import accuracy
-
-    s = copy.deepcopy(trial.scenario)
-    s.seed = trial.seed  # the rendered tracker's image noise stream
-    exp = trial.experiment
-    q_goal, (q_start,) = accuracy.start_poses(s, 1, trial.seed, spread_deg=exp.perturbation_deg)
-    rec = accuracy.one_run((s, 0, q_goal, q_start, exp.camera_mode, exp.noise_px, trial.seed))
-    out = {k: rec[k] for k in RESULT_KEYS if k in rec}
-    out["goal_joints_deg"] = np.degrees(q_goal).tolist()
-    return outputs._jsonable(out)
-
-
 TrialFn = typing.Callable[[Trial], dict]
 
 
@@ -535,11 +501,12 @@ def check_out_dir(out_dir: str | Path, resume: bool, results_name: str = RESULTS
 def run_trials(
     trials: list[Trial],
     out_dir: str | Path,
+    *,
+    trial_fn: TrialFn,
     results_name: str = RESULTS_NAME,
     workers: int = 1,
     client: "Client | None" = None,
     resume: bool = False,
-    trial_fn: TrialFn = run_trial,
     max_lost: int = 2,
     progress: bool | None = None,
     inline: bool = False,
@@ -612,10 +579,11 @@ def _run_inline(todo: list[Trial], trial_fn: TrialFn, emit: Callable[[dict], Non
 def run_sweep(
     trials: list[Trial],
     out_dir: str | Path,
+    *,
+    trial_fn: TrialFn,
     workers: int = 1,
     client: "Client | None" = None,
     resume: bool = False,
-    trial_fn: TrialFn = run_trial,
     max_lost: int = 2,
     progress: bool | None = None,
 ) -> dict:
@@ -750,7 +718,6 @@ __all__ = [
     "load_spec",
     "read_results",
     "run_sweep",
-    "run_trial",
     "summarize",
     "trial_seed",
 ]

@@ -17,7 +17,7 @@ image and is never told:
   about the optical ray and moved by `shift_m`, in the camera's own frame); from time `t` its
   frames replace the first sensor's. Only the sensor whose frame is read renders.
 
-`camera_at` is the ground-truth camera at a time (evaluation only): the moved pose after the
+`station.camera_at` is the ground-truth camera at a time (evaluation only): the moved pose after the
 bump, the focal length scaled by the zoom.
 """
 
@@ -35,14 +35,12 @@ from pydrake.systems.framework import Context, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 if TYPE_CHECKING:
-    from .scenario import CameraBumpFault, Scenario, ZoomFault
-    from .station import CameraModel
+    from .scenario import CameraBumpFault, ZoomFault
 
 __all__ = [
     "CameraSwitch",
     "ZoomLens",
     "bump_transform",
-    "camera_at",
     "fine_scale",
     "zoom_at",
     "zoom_image",
@@ -74,18 +72,6 @@ def bump_transform(b: CameraBumpFault) -> RigidTransform:
     """X_CC': the knocked camera C' in the camera's frame C before the bump (roll about the
     optical ray z, then the shift, both in C)."""
     return RigidTransform(RotationMatrix.MakeZRotation(np.deg2rad(b.roll_deg)), np.asarray(b.shift_m, float))
-
-
-def camera_at(s: Scenario, cam: CameraModel, t: float) -> CameraModel:
-    """The camera the station renders through at time t (ground truth, for evaluation): `cam`
-    (the camera at the start) moved by the bump once it has happened, its focal length scaled
-    by the zoom about the unchanged principal point."""
-    f = s.faults
-    X_WC = cam.X_WC
-    if f.bumps() and t >= f.camera_bump.t:
-        X_WC = X_WC.multiply(bump_transform(f.camera_bump))
-    k = zoom_at(f.zoom, t)
-    return dataclasses.replace(cam, X_WC=X_WC, fx=cam.fx * k, fy=cam.fy * k)
 
 
 def zoom_image(

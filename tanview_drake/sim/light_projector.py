@@ -16,8 +16,7 @@ from pydrake.systems.framework import Context, DiagramBuilder, DiscreteValues, L
 from ..core import ellipsoid
 from ..vision.image_noise import frame_seed
 from . import objects
-from .faults_camera import camera_at
-from .station import PlantState, joint_angles
+from .station import PlantState, camera_at, joint_angles
 
 if TYPE_CHECKING:
     from collections.abc import Callable

@@ -12,6 +12,7 @@ Exported ports of the station diagram:
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 from dataclasses import dataclass
@@ -199,6 +200,18 @@ def camera_model(s: Scenario) -> CameraModel:
     return CameraModel(
         X_WC, s.camera.width, s.camera.height, info.focal_x(), info.focal_y(), info.center_x(), info.center_y()
     )
+
+
+def camera_at(s: Scenario, cam: CameraModel, t: float) -> CameraModel:
+    """The camera the station renders through at time t (ground truth, for evaluation): `cam`
+    (the camera at the start) moved by the bump once it has happened, its focal length scaled
+    by the zoom about the unchanged principal point."""
+    f = s.faults
+    X_WC = cam.X_WC
+    if f.bumps() and t >= f.camera_bump.t:
+        X_WC = X_WC.multiply(faults_camera.bump_transform(f.camera_bump))
+    k = faults_camera.zoom_at(f.zoom, t)
+    return dataclasses.replace(cam, X_WC=X_WC, fx=cam.fx * k, fy=cam.fy * k)
 
 
 def _add_sensor(
