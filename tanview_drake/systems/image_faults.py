@@ -26,6 +26,7 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from ..vision.detection import Blobs, detect_blobs
 from ..vision.image_noise import frame_seed
+from .image_noise import image_to_pass_on
 
 __all__ = ["ImageFaults", "erase_disc", "paste_disc", "occlude_light", "add_reflections"]
 
@@ -144,13 +145,8 @@ class ImageFaults(LeafSystem):
 
     def _calc(self, context: Context, output: AbstractValue) -> None:
         out = output.get_mutable_value()
-        if not self._input.HasValue(context):
-            out.resize(0, 0)
-            return
-        image = self._input.Eval(context)
-        if out.width() != image.width() or out.height() != image.height():
-            out.resize(image.width(), image.height())
-        if image.width() <= 0 or image.height() <= 0:
+        image = image_to_pass_on(self._input, context, out)
+        if image is None:
             return
         rgba = np.array(image.data, copy=True)
         t = context.get_time()

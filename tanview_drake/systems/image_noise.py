@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import Context, LeafSystem
+from pydrake.systems.framework import Context, InputPort, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from ..vision.image_noise import add_image_noise, frame_seed
 
-__all__ = ["ImageNoise"]
+__all__ = ["ImageNoise", "image_to_pass_on"]
 
 
 class ImageNoise(LeafSystem):
@@ -59,14 +59,24 @@ class ImageNoise(LeafSystem):
 
     def _calc(self, context: Context, output: AbstractValue) -> None:
         out = output.get_mutable_value()
-        if not self._input.HasValue(context):
-            out.resize(0, 0)
-            return
-        image = self._input.Eval(context)
-        if out.width() != image.width() or out.height() != image.height():
-            out.resize(image.width(), image.height())
-        if image.width() <= 0 or image.height() <= 0:
+        image = image_to_pass_on(self._input, context, out)
+        if image is None:
             return
         out.mutable_data[:] = add_image_noise(
             np.asarray(image.data), self._std, frame_seed(self._seed, context.get_time())
         )
+
+
+def image_to_pass_on(port: InputPort, context: Context, out: ImageRgba8U) -> ImageRgba8U | None:
+    """The image on `port` for a system that passes the camera's image on, altered (image noise,
+    image faults): `out` resized to it; None (with `out` empty or left as is) when there is no
+    image or it has no pixels, so the caller has nothing to do."""
+    if not port.HasValue(context):
+        out.resize(0, 0)
+        return None
+    image = port.Eval(context)
+    if out.width() != image.width() or out.height() != image.height():
+        out.resize(image.width(), image.height())
+    if image.width() <= 0 or image.height() <= 0:
+        return None
+    return image
