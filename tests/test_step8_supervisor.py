@@ -11,14 +11,15 @@ from tanview_drake.systems.phases import Phase
 D = np.deg2rad
 
 
-def _restore(sup, sim, ctx, q4_star, lag_s=0.0, seconds=40.0):
+def _restore(sup, sim, ctx, q4_star, lag_s=0.0, seconds=40.0, y_during=(1e-4, 1e-4)):
     """Run Step 8 against lights that deform in proportion to joint 4's distance from q4_star, as
-    seen by an arm that follows the command `lag_s` late; returns the joint-4 commands and the
-    joint-4 positions at which frames were taken while the command was still."""
+    seen by an arm that follows the command `lag_s` late, with the control vector `y_during`
+    while it runs; returns the joint-4 commands."""
     uv0 = ortho_uv(np.eye(3))
     _control_update(sup, sim, ctx, 1, [1e-4, 1e-4])
     _control_update(sup, sim, ctx, 2, [1e-4, 1e-4])
     assert _phase(sup, ctx) is Phase.RESTORE_VIEW
+    sup.GetInputPort("control_vector").FixValue(ctx, np.asarray(y_during, float))
     commands = []
     for _ in range(int(30 * seconds)):
         t = ctx.get_time()
@@ -47,6 +48,35 @@ def test_probes_wait_for_the_arm_so_a_lagging_arm_finds_the_same_minimum():
         assert step8["q4"] == pytest.approx(q4_star, abs=D(0.1))
         assert step8["final_rms_px"] == pytest.approx(0.0, abs=0.5)
     assert results[0]["q4"] == pytest.approx(results[1]["q4"], abs=D(0.05))
+    assert [len(r["rounds"]) for r in results] == [1, 1]  # C within tolerance after Step 8
+
+
+def test_c_out_of_tolerance_after_step8_runs_steps_4_to_8_again_up_to_the_rounds():
+    """A camera whose columns are not along joint 4: Step 8's turn takes C off zero. The servo
+    starts afresh (servo_enable low for a control period first), from the restored joint 4; with
+    C still off after the last round the run ends there, each round recorded."""
+    sup, sim, ctx = _supervisor(restore_rounds=2)
+    _to_servo(sup, sim, ctx)
+    q4_star = sup.p.q_home[3] + D(9.0)
+    y_off = (3.0 * sup.p.restore_tolerance, 0.0)
+    _restore(sup, sim, ctx, q4_star, y_during=y_off)
+    s = sup.state(ctx)
+    assert _phase(sup, ctx) is Phase.SERVO and len(s.rounds) == 1
+    assert s.rounds[0]["residual_after"] == pytest.approx(3.0 * sup.p.restore_tolerance)
+    assert s.rounds[0]["q4_turn_deg"] == pytest.approx(9.0, abs=0.1)
+    enable = []
+    for _ in range(75):
+        enable.append(sup.GetOutputPort("servo_enable").Eval(ctx)[0])
+        _step(sim)
+    # The pause: at least a whole control period (30 frames) with the controller disabled.
+    assert 30 <= enable.index(1.0) <= 45 and enable[-1] == 1.0
+    assert sup.state(ctx).q_servo0[3] == pytest.approx(q4_star, abs=D(0.1))  # from the restored joint 4
+    _restore(sup, sim, ctx, q4_star, y_during=y_off)  # the new run's updates count from 1 again
+    s = sup.state(ctx)
+    assert _phase(sup, ctx) is Phase.DONE, s.reason
+    assert [r["updates"] for r in s.rounds] == [2, 2]
+    assert abs(s.rounds[1]["q4_turn_deg"]) < 0.1
+    assert s.step8["rounds"] == [dict(r) for r in s.rounds]
 
 
 def test_minimum_past_joint_4_limit_fails_with_the_reason_and_never_commands_past_it():

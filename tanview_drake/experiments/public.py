@@ -37,6 +37,7 @@ RENDER_TARGETS = {"rms_px": 0.15}
 # them in the JSON. Its other keys (rms_px, final_rms_px, final_image_rotation_deg) already name
 # their unit and pass through.
 STEP8_RADIANS = {
+    "q4_start": "q4_start_deg",
     "q4_lo": "q4_lo_deg",
     "q4_hi": "q4_hi_deg",
     "coarse_q4": "coarse_q4_deg",

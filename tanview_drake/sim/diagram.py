@@ -84,6 +84,8 @@ def supervisor_params(
         settle=st.settle_s,
         step8_range=np.deg2rad(st.step8_range_deg),
         step8_speed=np.deg2rad(st.step8_speed_deg_s),
+        restore_rounds=st.restore_rounds,
+        restore_tolerance=st.restore_tolerance,
         use_reference_view=use_reference_view,
     )
 

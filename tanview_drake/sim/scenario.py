@@ -471,6 +471,26 @@ class StrategyParams:
         "deg/s",
         POSITIVE,
     )
+    restore_rounds: int = param(
+        3,
+        """Rounds of Steps 4-8 at most. Step 8 turns joint 4, which keeps
+        T_p(S) on a row only while joint 4 projects to an image column (the paper aligned the
+        camera by hand, §5); when C is outside the tolerance after Step 8 (a rolled camera, p's
+        line of sight off the optical axis), Steps 4-8 run again from there. 1: the paper's
+        strategy, Step 8 once.""",
+        "",
+        COUNT,
+    )
+    restore_tolerance: float = param(
+        0.01,
+        """|y| after Step 8 (the convergence test's norm, as
+        controller.tolerance) above which another round of Steps 4-8 runs. Coarser than the
+        servo's tolerance: the affine camera's own error on T_p(S) (about 0.1 deg at 3 m, 0.15 deg
+        at 2 m) is |s| ~ 0.006-0.01, and below it another round changes nothing the ground truth
+        can see (default scenario: 0.090 deg after one round, 0.101 deg after two).""",
+        "",
+        Range(0.0, 1.0, lo_open=True),
+    )
     move_fraction: float = param(
         0.6,
         """Fraction of each control period spent moving smoothly to the

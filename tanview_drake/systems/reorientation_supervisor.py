@@ -107,6 +107,13 @@ class SupervisorParams:
     # Where t0's lights were lost at a probe, the search closes in to this far from it: a light is
     # cut or hidden over degrees of joint 4, not fractions of one.
     step8_barrier_gap: float = np.deg2rad(1.0)
+    # Steps 4-8 again while C is out of tolerance after Step 8: joint 4 keeps T_p(S) on a row
+    # only while it projects to an image column (the paper aligned the camera by hand, §5). Each
+    # round's Step 8 turns joint 4 less than the last, so its tilt shrinks with it.
+    # Coarser than `tolerance`: the affine camera's own error on T_p(S) is |s| ~ 0.006-0.01 at
+    # 2-3 m, and another round below it changes nothing measurable.
+    restore_rounds: int = 3
+    restore_tolerance: float = 0.01
 
     def step8_time_bound(self) -> float:
         """Simulated time Step 8 may take: every probe (and the final move) one longest move and
@@ -135,7 +142,8 @@ class SupervisorState:
     limit_count: int = 0
     nan_count: int = 0
     # Steps 4-7's own moves, while the controller is disabled: "flip" (half a turn of joint 6 to
-    # the other solution), "return" (to the best pose, then failed with `pending_reason`).
+    # the other solution), "return" (to the best pose, then failed with `pending_reason`),
+    # "round" (a pause before another round of Steps 4-8).
     servo_move: str = ""
     servo_move_t0: float = 0.0
     pending_reason: str = ""
@@ -149,6 +157,7 @@ class SupervisorState:
     probe_uv: np.ndarray | None = None  # Step 8: the lights in the probe's previous frame
     step8_lights: tuple = ()  # Step 8: the lights it compares (tracked at t0 and where it starts)
     step8: dict = field(default_factory=dict)
+    rounds: tuple = ()  # per finished round of Steps 4-8: {updates, q4_turn_deg, residual_after}
     reason: str = ""
 
 
@@ -513,7 +522,8 @@ class ReorientationSupervisor(LeafSystem):
         s.servo_move, s.servo_move_t0 = "return", t
 
     def _servo_move(self, context: Context, s: SupervisorState, t: float) -> None:
-        """The flip or the return, with the controller disabled; after it settles (and at least a
+        """The flip, the return or the pause before another round, with the controller disabled;
+        after it settles (and at least a
         control period, so that the controller sees servo_enable fall and starts afresh). A flip
         that loses the lights (fewer than min_lights tracked) turns back and tries the other way;
         with none left, or still without them at the end, the servo gives up."""
@@ -569,7 +579,9 @@ class ReorientationSupervisor(LeafSystem):
         s.samples, s.probe_rms, s.probe_uv, s.step8_lights = (), (), None, ()
         s.tag = "probe"
         q4 = float(s.move.q_to[3])
-        s.step8 = {"q4_lo": q4, "q4_hi": q4, "probes": 0}
+        s.step8 = {"q4_start": q4, "q4_lo": q4, "q4_hi": q4, "probes": 0}
+        if s.rounds:
+            s.step8["rounds"] = [dict(r) for r in s.rounds]
         self._enter(s, Phase.RESTORE_VIEW, t)
 
     def _step8_lights(self, valid: np.ndarray, s: SupervisorState) -> np.ndarray | None:
@@ -625,7 +637,7 @@ class ReorientationSupervisor(LeafSystem):
                 angle, _, _ = affine.image_procrustes(s.uv0, uv, lights)
                 s.step8.update(final_rms_px=float(rms), final_image_rotation_deg=float(np.degrees(angle)))
             s.step8["q4_restored"] = q4
-            self._enter(s, Phase.DONE, t)
+            self._end_round(context, s, t)
             return
         s.samples = s.samples + ((q4, rms),)
         qs = [q for q, _ in s.samples]
@@ -643,6 +655,30 @@ class ReorientationSupervisor(LeafSystem):
             finite = [r for _, r in s.samples if np.isfinite(r)]
             s.step8.update(q4=float(step.q4), rms_px=float(min(finite)))
             s.tag = "final"
+
+    def _end_round(self, context: Context, s: SupervisorState, t: float) -> None:
+        """After Step 8 the view is restored; Theorem 1's goal holds there only if C is still
+        near zero (within `restore_tolerance`, on the still arm). Otherwise Steps 4-8 run again
+        from here (a fresh Broyden run: its Jacobian was for the old joint 4), up to
+        `restore_rounds`."""
+        err = self.error_norm(self._y.Eval(context))
+        total = s.updates_before + s.seen_updates
+        done_before = sum(r["updates"] for r in s.rounds)
+        s.rounds = s.rounds + (
+            {
+                "updates": int(total - done_before),
+                "q4_turn_deg": float(np.degrees(s.step8["q4_restored"] - s.step8["q4_start"])),
+                "residual_after": err,
+            },
+        )
+        s.step8["rounds"] = [dict(r) for r in s.rounds]
+        if not np.isfinite(err) or err < self.p.restore_tolerance or len(s.rounds) >= self.p.restore_rounds:
+            self._enter(s, Phase.DONE, t)
+            return
+        # Through the servo's own moves: the controller must see servo_enable low for a control
+        # period to start afresh, and Step 8 may have taken less.
+        self._enter(s, Phase.SERVO, t)
+        s.servo_move, s.servo_move_t0 = "round", t
 
     def _phase_done(self, context: Context, s: SupervisorState, t: float) -> None:
         pass
