@@ -396,10 +396,12 @@ def camera_vectors(Pi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     Pi = np.asarray(Pi, dtype=float).reshape(2, 3)
     if not np.all(np.isfinite(Pi)):
         raise DegenerateFrameError("projection matrix contains NaN/inf")
-    sv = np.linalg.svd(Pi, compute_uv=False)
+    # One SVD for the rank test and the pseudo-inverse (np.linalg.pinv's own arithmetic on it: the
+    # same P), not two: this runs at every camera frame (Theorem 1, CEvaluator).
+    u, sv, vt = np.linalg.svd(Pi, full_matrices=False)
     if sv[0] <= 0 or sv[1] / sv[0] < 1e-12:
         raise DegenerateFrameError("projection matrix has rank < 2: no viewing direction")
-    P = np.linalg.pinv(Pi)
+    P = vt.T @ ((1.0 / sv)[:, None] * u.T)
     R, C = P[:, 0].copy(), P[:, 1].copy()
     return R, C, np.cross(R, C)
 

@@ -6,6 +6,7 @@ still sees only light positions. Never used for the results reported as the syst
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -13,7 +14,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import Context, DiagramBuilder, DiscreteValues, LeafSystem
 
-from ..core import ellipsoid
+from ..core import ellipsoid, puma
 from ..vision.image_noise import frame_seed
 from . import objects
 from .station import PlantState, camera_at, joint_angles
@@ -48,75 +49,117 @@ def _segment_distances(p0: np.ndarray, P1: np.ndarray, A: np.ndarray, B: np.ndar
     """Smallest distances between the segments p0→P1[i] (P1: n×3, one per light) and A[j]B[j]
     (m×3 each, one per capsule), and the parameters along p0→P1[i] (both n×m): the closest points
     of two segments, over every light and capsule at once (this runs at every camera frame of a
-    projected study)."""
+    projected study). Degenerate segments (a capsule that is a sphere) are guarded by safe
+    denominators rather than `np.errstate`, whose context manager costs more than the arithmetic."""
     d1, d2, r = P1 - p0, B - A, p0 - A
-    a = np.sum(d1 * d1, axis=1)[:, None]
-    e, f = np.sum(d2 * d2, axis=1)[None, :], np.sum(d2 * r, axis=1)[None, :]
+    a = np.einsum("ij,ij->i", d1, d1)[:, None]
+    e, f = np.einsum("ij,ij->i", d2, d2)[None, :], np.einsum("ij,ij->i", d2, r)[None, :]
     c, b = d1 @ r.T, d1 @ d2.T
     den = a * e - b * b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(den > 1e-15, np.clip((b * f - c * e) / den, 0.0, 1.0), 0.0)
-        t = np.where(e > 1e-15, (b * s + f) / e, 0.0)
-        out = (t < 0.0) | (t > 1.0)
-        t = np.clip(t, 0.0, 1.0)
-        s = np.where(out, np.where(a > 1e-15, np.clip((b * t - c) / a, 0.0, 1.0), 0.0), s)
+    ok_den, ok_e, ok_a = den > 1e-15, e > 1e-15, a > 1e-15
+    s = np.where(ok_den, np.clip((b * f - c * e) / np.where(ok_den, den, 1.0), 0.0, 1.0), 0.0)
+    t = np.where(ok_e, (b * s + f) / np.where(ok_e, e, 1.0), 0.0)
+    out = (t < 0.0) | (t > 1.0)
+    t = np.clip(t, 0.0, 1.0)
+    s = np.where(out, np.where(ok_a, np.clip((b * t - c) / np.where(ok_a, a, 1.0), 0.0, 1.0), 0.0), s)
     gap = p0 + s[:, :, None] * d1[:, None, :] - (A[None] + t[:, :, None] * d2[None])
-    return np.linalg.norm(gap, axis=2), s
+    return np.sqrt(np.einsum("ijk,ijk->ij", gap, gap)), s
 
 
-def arm_capsules(q: np.ndarray) -> list:
-    """The arm's visual geometry near the wrist as capsules (a, b, radius) in the world: the
-    elbow, the forearm and the wrist (the parts that can stand between the camera and a light)."""
-    from ..core import puma
+# The arm's visual geometry near the wrist as capsules along the z axis of a link's frame (link L's
+# frame is DH frame L-1 turned by q_L about that axis, core/puma.urdf_text): (link, z0, z1, radius)
+# for the elbow, the forearm and the wrist, the parts that can stand between the camera and a light.
+_ARM_CAPSULES = (
+    (3, 0.0, puma.DH_D[2], 0.06),
+    (4, 0.04, puma.DH_D[3] - 0.04, 0.04),
+    (5, 0.0, 0.0, 0.04),
+)
+_CAPSULE_RADII = np.array([c[3] for c in _ARM_CAPSULES])
 
-    frames = [np.eye(4)]  # DH frames 0..4 along the chain, each computed once
+
+def arm_capsules(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The arm's capsules (`_ARM_CAPSULES`) in the world: end points A, B (m×3 each) and radii (m).
+    A capsule lies along its link's z axis, which the turn by q_L leaves unchanged, so DH frames
+    0..4 are all it needs."""
+    T = np.eye(4)
+    frames = [T]
     for i in range(4):
-        frames.append(frames[-1] @ puma.dh_transform(q[i], puma.DH_D[i], puma.DH_A[i], puma.DH_ALPHA[i]))
-    out = []
-    for link, (z0, z1, r) in (
-        (3, (0.0, puma.DH_D[2], 0.06)),
-        (4, (0.04, puma.DH_D[3] - 0.04, 0.04)),
-        (5, (0.0, 0.0, 0.04)),
-    ):
-        T = frames[link - 1]
-        c, s_ = np.cos(q[link - 1]), np.sin(q[link - 1])
-        R = T[:3, :3] @ np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
-        out.append((T[:3, 3] + R[:, 2] * z0, T[:3, 3] + R[:, 2] * z1, r))
-    return out
+        T = T @ puma.dh_transform(q[i], puma.DH_D[i], puma.DH_A[i], puma.DH_ALPHA[i])
+        frames.append(T)
+    F = np.array([frames[link - 1] for link, *_ in _ARM_CAPSULES])  # m×4×4
+    z = np.array([[c[1], c[2]] for c in _ARM_CAPSULES])  # m×2
+    origin, axis = F[:, :3, 3], F[:, :3, 2]
+    return origin + axis * z[:, :1], origin + axis * z[:, 1:], _CAPSULE_RADII
+
+
+@dataclass(frozen=True)
+class LightGeometry:
+    """What the occlusion tests need of the scenario, gathered once: the lights (n×3, object
+    frame), their radius, and the ellipsoids that can hide them (centres and semi-axes, k×3,
+    already grown by the light radius so that a light partly hidden counts as hidden; none for a
+    mesh object, which is ray cast)."""
+
+    lights: np.ndarray
+    light_radius: float
+    centres: np.ndarray
+    padded_axes: np.ndarray
+    mesh: bool
+
+    @classmethod
+    def of(cls, scenario: Scenario) -> LightGeometry:
+        e = scenario.end_effector
+        mesh = objects.is_mesh_object(scenario)
+        centres = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, e.head_center_z]])
+        axes = np.array([e.body_semi_axes, e.head_semi_axes], float) + e.light_radius
+        if mesh:
+            centres, axes = np.zeros((0, 3)), np.zeros((0, 3))
+        return cls(np.asarray(e.lights, float), float(e.light_radius), centres, axes, mesh)
+
+
+def _hidden_by_ellipsoids(o: np.ndarray, D: np.ndarray, centres: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """Whether each segment o → o + D[i] (object frame) enters one of the ellipsoids (centres,
+    axis-aligned semi-axes: k×3) before its end: `core.ellipsoid.ray_intersection`'s reduced
+    quadratic, over every light and ellipsoid at once. The entry point only: a light on an
+    ellipsoid's far side is hidden, one in front of it is not."""
+    e = (o - centres) / axes  # k×3
+    dd = D[None] / axes[:, None]  # k×n×3
+    A = np.einsum("kij,kij->ki", dd, dd)
+    b = np.einsum("kij,kj->ki", dd, e)
+    disc = b * b - A * (np.einsum("kj,kj->k", e, e)[:, None] - 1.0)
+    pierced = disc > 0
+    t_near = (-b - np.sqrt(np.where(pierced, disc, 0.0))) / A
+    return np.any(pierced & (t_near > 1e-9) & (t_near < 1.0 - 1e-6), axis=0)
 
 
 def visible_light_projections(
-    scenario: Scenario, camera: CameraModel, X_WO: RigidTransform, q: np.ndarray | None = None
+    scenario: Scenario,
+    camera: CameraModel,
+    X_WO: RigidTransform,
+    q: np.ndarray | None = None,
+    geometry: LightGeometry | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """True projections of the lights (n×2) and whether each is seen: inside the image and not
     behind the object's body or head, nor (given the joint angles q) behind the arm. The lights'
-    own radius is added to every blocker, so a light partly hidden counts as hidden."""
-    e = scenario.end_effector
-    blockers = [
-        (np.zeros(3), np.asarray(e.body_semi_axes, float)),
-        (np.array([0.0, 0.0, e.head_center_z]), np.asarray(e.head_semi_axes, float)),
-    ]
+    own radius is added to every blocker, so a light partly hidden counts as hidden. `geometry`:
+    `LightGeometry.of(scenario)`, when the caller keeps it (the projector, at every frame)."""
+    g = LightGeometry.of(scenario) if geometry is None else geometry
     R, p = X_WO.rotation().matrix(), X_WO.translation()
-    L = np.asarray(e.lights, float) @ R.T + p
+    L = g.lights @ R.T + p
     uv = camera.project(L)
     c = camera.X_WC.translation()
-    r = e.light_radius / np.linalg.norm(L - c, axis=1) * camera.fx
+    D = L - c
+    r = g.light_radius / np.sqrt(np.einsum("ij,ij->i", D, D)) * camera.fx
     valid = (
         (uv[:, 0] - r > 0) & (uv[:, 0] + r < camera.width - 1) & (uv[:, 1] - r > 0) & (uv[:, 1] + r < camera.height - 1)
     )
-    capsules = [] if q is None else arm_capsules(np.asarray(q, float))
-    pad = e.light_radius
-    if objects.is_mesh_object(scenario):
-        valid &= ~objects.segments_blocked(scenario, R.T @ (c - p), np.asarray(e.lights, float), pad)
-        blockers = []
-    for ctr, ax in blockers:
-        # The entry point only: a light on the ellipsoid's far side is hidden, one in front is not.
-        hit = ellipsoid.ray_intersection(c, L - c, np.asarray(ax) + pad, R @ ctr + p, R)
-        valid &= ~((hit.discriminant > 0) & (hit.t_near > 1e-9) & (hit.t_near < 1.0 - 1e-6))
-    if capsules:
-        A, B, radius = (np.array(x, float) for x in zip(*capsules, strict=True))
+    if g.mesh:
+        valid &= ~objects.segments_blocked(scenario, R.T @ (c - p), g.lights, g.light_radius)
+    elif len(g.centres):
+        valid &= ~_hidden_by_ellipsoids(R.T @ (c - p), D @ R, g.centres, g.padded_axes)
+    if q is not None:
+        A, B, radius = arm_capsules(np.asarray(q, float))
         dist, s_ = _segment_distances(c, L, A, B)
-        valid &= ~np.any((dist < radius + pad) & (s_ < 1.0 - 1e-6), axis=1)
+        valid &= ~np.any((dist < radius + g.light_radius) & (s_ < 1.0 - 1e-6), axis=1)
     return uv, valid
 
 
@@ -138,8 +181,11 @@ class LightProjector(LeafSystem):
     ):
         super().__init__()
         self._scenario = scenario
+        self._geometry = LightGeometry.of(scenario)
         self._n = len(scenario.end_effector.lights)
         self._cam = camera
+        # Without a camera fault the camera never moves: no need to ask where it is at each frame.
+        self._camera_moves = scenario.faults.bumps() or scenario.faults.zooms()
         self._index = int(object_body_index)
         self._noise = float(noise_px)
         self._seed = int(seed)
@@ -154,8 +200,9 @@ class LightProjector(LeafSystem):
     def _update(self, context: Context, state: DiscreteValues) -> None:
         X_WO = self._poses.Eval(context)[self._index]
         # The camera as it is now: a camera fault (sim/faults_camera.py) moves or zooms it mid-run.
-        cam = camera_at(self._scenario, self._cam, context.get_time())
-        uv, valid = visible_light_projections(self._scenario, cam, X_WO, joint_angles(self._q.Eval(context)))
+        cam = camera_at(self._scenario, self._cam, context.get_time()) if self._camera_moves else self._cam
+        q = joint_angles(self._q.Eval(context))
+        uv, valid = visible_light_projections(self._scenario, cam, X_WO, q, self._geometry)
         rng = np.random.default_rng(frame_seed(self._seed, context.get_time(), PIXEL_NOISE_STREAM))
         uv = uv + self._noise * rng.standard_normal(uv.shape)
         uv[~valid] = np.nan

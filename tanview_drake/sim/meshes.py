@@ -12,7 +12,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
-    from pydrake.geometry import Mesh
+    from pydrake.geometry import InMemoryMesh, Mesh
 
 
 @functools.lru_cache(maxsize=4)
@@ -39,10 +39,18 @@ def unit_sphere_obj(n_theta: int = 240, n_phi: int = 120) -> str:
     return "\n".join(lines) + "\n"
 
 
+@functools.lru_cache(maxsize=1)
+def _unit_sphere_mesh() -> InMemoryMesh:
+    """The unit sphere as an in-memory mesh, made once per process: a MemoryFile hashes its 4 MB
+    of OBJ text when it is made (0.1 s, a tenth of a projected trial); a Mesh copies it."""
+    from pydrake.common import MemoryFile
+    from pydrake.geometry import InMemoryMesh
+
+    return InMemoryMesh(mesh_file=MemoryFile(unit_sphere_obj(), ".obj", "unit_sphere.obj"))
+
+
 def ellipsoid_mesh(semi_axes: ArrayLike) -> Mesh:
     """A Drake Mesh shape: the fine unit sphere scaled to the ellipsoid's semi-axes."""
-    from pydrake.common import MemoryFile
-    from pydrake.geometry import InMemoryMesh, Mesh
+    from pydrake.geometry import Mesh
 
-    mesh = InMemoryMesh(mesh_file=MemoryFile(unit_sphere_obj(), ".obj", "unit_sphere.obj"))
-    return Mesh(mesh, np.asarray(semi_axes, float))
+    return Mesh(_unit_sphere_mesh(), np.asarray(semi_axes, float))

@@ -87,10 +87,9 @@ class CameraModel:
         """Pinhole projection of world points (n×3) to pixel indices (n×2) in the convention the
         rendered images follow: Drake's images sit half a pixel up-left of the pinhole model
         (a point on the optical axis renders at (cx - 0.5, cy - 0.5)), docs/drake-facts.md."""
-        p_C = self.X_WC.inverse().multiply(np.atleast_2d(p_W).T).T
-        u = self.fx * p_C[:, 0] / p_C[:, 2] + self.cx - 0.5
-        v = self.fy * p_C[:, 1] / p_C[:, 2] + self.cy - 0.5
-        return np.column_stack([u, v])
+        # p_C = R_WCᵀ (p_W - p_WC), as rows: plain numpy (it runs at every frame of a projected study).
+        p_C = (np.atleast_2d(p_W) - self.X_WC.translation()) @ self.X_WC.rotation().matrix()
+        return p_C[:, :2] / p_C[:, 2:] * (self.fx, self.fy) + (self.cx - 0.5, self.cy - 0.5)
 
 
 def add_puma(plant: MultibodyPlant) -> ModelInstanceIndex:

@@ -34,11 +34,18 @@ class CEvaluator(LeafSystem):
             {self.all_input_ports_ticket()},
         )
         values = lambda c: self._cache.Eval(c)  # noqa: E731
-        self.DeclareVectorOutputPort("c_functions", 2, lambda c, o: o.SetFromVector(values(c)[0]))
-        self.DeclareVectorOutputPort("signed_residuals", 2, lambda c, o: o.SetFromVector(values(c)[1]))
-        self.DeclareVectorOutputPort("control_vector", 2, lambda c, o: o.SetFromVector(values(c)[2]))
+        # The outputs depend on that cache entry alone, not (Drake's default) on time and every
+        # state: a plant step (every 2 ms) then does not have to mark them out of date.
+        only = {self._cache.ticket()}
+        for name, row in (("c_functions", 0), ("signed_residuals", 1), ("control_vector", 2)):
+            self.DeclareVectorOutputPort(
+                name, 2, lambda c, o, row=row: o.SetFromVector(values(c)[row]), prerequisites_of_calc=only
+            )
         self.DeclareVectorOutputPort(
-            "control_valid", 1, lambda c, o: o.SetAtIndex(0, float(np.all(np.isfinite(values(c)[2]))))
+            "control_valid",
+            1,
+            lambda c, o: o.SetAtIndex(0, float(np.all(np.isfinite(values(c)[2])))),
+            prerequisites_of_calc=only,
         )
 
     def _compute(self, context: Context) -> np.ndarray:

@@ -97,7 +97,18 @@ class JointScript(LeafSystem):
         self._q_from = self.DeclareVectorInputPort("q_from", 12)
         self._state = self.DeclareAbstractState(AbstractValue.Make(ScriptState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("joint_desired_state", 12, self._calc_desired)
+        # The blend depends on time, the script's state and (before it starts) q_from: not on
+        # Drake's default of every source, whose changes at each plant step would all mark it stale.
+        self.DeclareVectorOutputPort(
+            "joint_desired_state",
+            12,
+            self._calc_desired,
+            prerequisites_of_calc={
+                self.time_ticket(),
+                self.abstract_state_ticket(self._state),
+                self.input_port_ticket(self._q_from.get_index()),
+            },
+        )
         self.DeclareVectorOutputPort(
             "phase",
             1,
@@ -177,7 +188,10 @@ class StageSequencer(LeafSystem):
         self._ph = [self.DeclareVectorInputPort(f"phase_{i}", 1) for i in range(n_stages)]
         phases = {self.input_port_ticket(p.get_index()) for p in self._ph}
         self.DeclareVectorOutputPort(
-            "joint_desired_state", 12, lambda c, o: o.SetFromVector(self._q[self.current(c)].Eval(c))
+            "joint_desired_state",
+            12,
+            lambda c, o: o.SetFromVector(self._q[self.current(c)].Eval(c)),
+            prerequisites_of_calc={self.all_input_ports_ticket()},
         )
         self.DeclareVectorOutputPort(
             "phase", 1, lambda c, o: o.SetAtIndex(0, self.run_phase(c).code), prerequisites_of_calc=phases

@@ -39,6 +39,9 @@ class _RecorderState:
     requesting: bool = False
     view: ReferenceView = ReferenceView()
 
+    def __deepcopy__(self, memo: dict) -> _RecorderState:
+        return self  # frozen, and replaced whole when it changes: Drake's clones can share it
+
 
 class ReferenceViewRecorder(LeafSystem):
     """Inputs: `light_uv` (2n), `light_valid` (n), `contour_measurement` (abstract).
