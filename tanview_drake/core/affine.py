@@ -385,6 +385,14 @@ def triangulate_affine(
     return A, res, float(np.sqrt(np.mean(np.sum(res**2, axis=1)))), sv
 
 
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two 3-vectors with np.cross's own products and differences (the same numbers):
+    np.cross spends ~50 µs on its general broadcasting, more than Theorem 1's two SVDs."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def camera_vectors(Pi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Definition 1: ``pinv(Pi) = [R C]`` (3x2 Moore-Penrose), ``Xi = R x C``.
 
@@ -403,7 +411,7 @@ def camera_vectors(Pi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise DegenerateFrameError("projection matrix has rank < 2: no viewing direction")
     P = vt.T @ ((1.0 / sv)[:, None] * u.T)
     R, C = P[:, 0].copy(), P[:, 1].copy()
-    return R, C, np.cross(R, C)
+    return R, C, _cross3(R, C)
 
 
 def tangent_vector(Pi0: np.ndarray, uv_tangent: np.ndarray) -> np.ndarray:

@@ -2,6 +2,7 @@
 joint state follows a quintic (minimum-jerk) blend, so the arm moves, and the tracker sees it
 move, continuously, as on the real system."""
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,12 +21,21 @@ class Move:
         """Joint positions and velocities (12) at time t. Evaluated at every plant step, so
         scalar arithmetic rather than array calls."""
         if self.duration <= 0.0 or t >= self.t0 + self.duration:
-            return np.concatenate([self.q_to, np.zeros_like(self.q_to)])
+            return self._held.copy()
         tau = max(0.0, (t - self.t0) / self.duration)
         s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
         ds = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / self.duration
-        d = self.q_to - self.q_from
+        d = self._delta
         return np.concatenate([self.q_from + s * d, ds * d])
+
+    # Worked out once per Move (it is immutable), not at every plant step.
+    @functools.cached_property
+    def _held(self) -> np.ndarray:
+        return np.concatenate([self.q_to, np.zeros_like(self.q_to)])
+
+    @functools.cached_property
+    def _delta(self) -> np.ndarray:
+        return self.q_to - self.q_from
 
     def __deepcopy__(self, memo: dict) -> "Move":
         # Immutable once made (its arrays are only read): Drake clones the abstract states that

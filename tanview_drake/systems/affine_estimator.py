@@ -117,10 +117,10 @@ def affine_inliers(
 
 def projection_vector(Pi: np.ndarray, o: np.ndarray) -> np.ndarray:
     """Π(t) and o(t) (Property 1: q = Π A + o) laid out as the `projection` port's `Projection`."""
+    # `Projection`'s order is Π row-major, then o: filled as slices (this runs at every frame).
     v = np.empty(PROJECTION_SIZE)
-    p = Projection(v)
-    (p.pi_00, p.pi_01, p.pi_02), (p.pi_10, p.pi_11, p.pi_12) = np.asarray(Pi, float)
-    p.o_u, p.o_v = np.asarray(o, float)
+    v[:6] = np.asarray(Pi, float).ravel()
+    v[6:] = np.asarray(o, float)
     return v
 
 

@@ -9,6 +9,9 @@ from pydrake.systems.framework import Context, LeafSystem, ValueProducer
 from ..core import affine
 from .port_types import TangentPlane
 
+_XI0 = slice(TangentPlane.get_fields().index("xi0_x"), TangentPlane.get_fields().index("xi0_z") + 1)
+_Q = slice(TangentPlane.get_fields().index("q_x"), TangentPlane.get_fields().index("q_z") + 1)
+
 
 class CEvaluator(LeafSystem):
     """Inputs: `projection` (8), `projection_valid` (1), `tangent_plane` (6: Ξ(0), Q),
@@ -53,9 +56,9 @@ class CEvaluator(LeafSystem):
         if self._pi_valid.Eval(context)[0] < 0.5 or self._plane_valid.Eval(context)[0] < 0.5:
             return np.full((3, 2), np.nan)
         Pi, _ = affine.vector_to_pi(self._pi.Eval(context))
-        plane = TangentPlane(self._plane.Eval(context))
-        Xi0 = np.array([plane.xi0_x, plane.xi0_y, plane.xi0_z])
-        Q = np.array([plane.q_x, plane.q_y, plane.q_z])
+        # `TangentPlane`'s order is Ξ(0), then Q: read as slices (this runs at every frame).
+        plane = self._plane.Eval(context)
+        Xi0, Q = plane[_XI0], plane[_Q]
         s = np.array(affine.signed_residuals(Pi, Xi0, Q), float)
         C = s * s  # C_i = s_i² exactly (affine.signed_residuals); one null-space solve serves both
         return np.array([C, s, s if self.residual == "signed" else C])

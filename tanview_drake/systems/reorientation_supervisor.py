@@ -11,6 +11,7 @@ joint commands: no image, no plant state, no camera model, no ground truth.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -150,6 +151,16 @@ class SupervisorState:
     step8_lights: tuple = ()  # Step 8: the lights it compares (tracked at t0 and where it starts)
     step8: dict = field(default_factory=dict)
     reason: str = ""
+
+    def __deepcopy__(self, memo: dict) -> SupervisorState:
+        # Drake clones this state twice per camera frame. Scalars, tuples and the Move are replaced,
+        # never changed in place, so a clone shares them; arrays, lists and dicts (Step 8's record
+        # is updated in place, one level deep) are copied one level deep.
+        out = copy.copy(self)
+        for name, value in vars(self).items():
+            if isinstance(value, np.ndarray | dict | list):
+                setattr(out, name, value.copy())
+        return out
 
 
 class ReorientationSupervisor(LeafSystem):
