@@ -96,7 +96,7 @@ def frame_rate(width: int, height: int, renderer: str, frames: int) -> dict:
     from tanview_drake.experiments import render
 
     s = _scenario(width, height, renderer)
-    diagram, station, _, _ = render.tracked_station(s)
+    diagram, station, tracker, _ = render.tracked_station(s)
     ctx = diagram.CreateDefaultContext()
     plant = station.GetSubsystemByName("plant")
     st_ctx = station.GetMyContextFromRoot(ctx)
@@ -111,6 +111,24 @@ def frame_rate(width: int, height: int, renderer: str, frames: int) -> dict:
         plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), q)
         port.Eval(st_ctx)
     cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+    # Where a tracked frame's CPU time goes: the render (colour only: nothing reads depth or
+    # labels, and RgbdSensor renders an image only when its port is read), the image noise's pass
+    # (a copy of the frame; with noise, the noise too) and the tracker's update on it.
+    noise = diagram.GetSubsystemByName("image_noise")
+    noise_ctx, tracker_ctx = noise.GetMyContextFromRoot(ctx), tracker.GetMyContextFromRoot(ctx)
+    tracker_state = tracker_ctx.get_discrete_state().Clone()
+    parts = {"render": 0.0, "noise pass": 0.0, "tracker": 0.0}
+    for i in range(frames):
+        q = q0.copy()
+        q[3] -= np.deg2rad(0.1 * (i + 1))
+        plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), q)
+        c = time.process_time()
+        port.Eval(st_ctx)
+        c, parts["render"] = time.process_time(), parts["render"] + time.process_time() - c
+        noise.GetOutputPort("color_image").Eval(noise_ctx)
+        c, parts["noise pass"] = time.process_time(), parts["noise pass"] + time.process_time() - c
+        tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
+        parts["tracker"] += time.process_time() - c
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -119,6 +137,7 @@ def frame_rate(width: int, height: int, renderer: str, frames: int) -> dict:
     return {
         "fps_wall": frames / wall,
         "fps_cpu": frames / cpu,
+        "frame_ms": {k: 1e3 * v / frames for k, v in parts.items()},
         "uv": rep["uv"][order].tolist(),
         "rms_px": rep["rms_px"],
     }
@@ -175,6 +194,8 @@ def main() -> None:
             f"  {name}: {f['fps_wall']:.1f} fps wall, {f['fps_cpu']:.1f} fps per CPU second; "
             f"light RMS {f['rms_px']:.3f} px"
         )
+        ms = f["frame_ms"]
+        print(f"     a tracked frame, CPU ms: {', '.join(f'{k} {v:.2f}' for k, v in ms.items())}")
     if "gl" in fr:
         d = np.abs(np.asarray(fr["gl"]["uv"]) - np.asarray(fr["vtk"]["uv"])).max()
         print(
