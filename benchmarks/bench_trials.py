@@ -6,7 +6,8 @@ tests; issue 11's "cheaper trials"):
 - a projected-camera trial (`tanview accuracy --camera projected`) and a rendered one: their
   real-time factors as ratios to the plant's, and their CPU seconds;
 - the frame rate of RenderEngineVtk and, where an X display is available, RenderEngineGl, and
-  whether their figures agree (tracked light centroids; a rendered trial's tangent-plane error).
+  whether their figures agree (tracked light centroids; a rendered trial's tangent-plane error);
+- where a tracked frame's CPU time goes with each: the render, the image-noise pass, the tracker.
 
 Each measurement runs in a fresh spawned process (CPU time is that process's own; two render
 engines in one process with a display would share GL contexts). On a shared machine CPU time is
@@ -103,7 +104,14 @@ def frame_rate(width: int, height: int, renderer: str, frames: int) -> dict:
     port = station.GetOutputPort("color_image")
     q0 = s.initial_q()
     plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), q0)
-    port.Eval(st_ctx)  # the first frame builds the renderer's buffers
+    # Warm-up frames at other poses: the first frame builds the renderer's buffers, and Mesa's
+    # llvmpipe compiles shader variants over the first few frames (tens of ms each with
+    # RenderEngineGl), which a trial's ~600 frames amortise but 60 timed frames would not.
+    for i in range(max(5, frames // 6)):
+        q = q0.copy()
+        q[3] += np.deg2rad(0.05 * (i + 1))
+        plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), q)
+        port.Eval(st_ctx)
     c0, t0 = time.process_time(), time.perf_counter()
     for i in range(frames):
         q = q0.copy()
