@@ -9,6 +9,9 @@ from pydrake.systems.framework import Context, LeafSystem, ValueProducer
 from ..core import affine
 from .port_types import TangentPlane
 
+_XI0 = slice(TangentPlane.get_fields().index("xi0_x"), TangentPlane.get_fields().index("xi0_z") + 1)
+_Q = slice(TangentPlane.get_fields().index("q_x"), TangentPlane.get_fields().index("q_z") + 1)
+
 
 class CEvaluator(LeafSystem):
     """Inputs: `projection` (8), `projection_valid` (1), `tangent_plane` (6: Ξ(0), Q),
@@ -34,11 +37,18 @@ class CEvaluator(LeafSystem):
             {self.all_input_ports_ticket()},
         )
         values = lambda c: self._cache.Eval(c)  # noqa: E731
-        self.DeclareVectorOutputPort("c_functions", 2, lambda c, o: o.SetFromVector(values(c)[0]))
-        self.DeclareVectorOutputPort("signed_residuals", 2, lambda c, o: o.SetFromVector(values(c)[1]))
-        self.DeclareVectorOutputPort("control_vector", 2, lambda c, o: o.SetFromVector(values(c)[2]))
+        # The outputs depend on that cache entry alone, not (Drake's default) on time and every
+        # state: a plant step (every 2 ms) then does not have to mark them out of date.
+        only = {self._cache.ticket()}
+        for name, row in (("c_functions", 0), ("signed_residuals", 1), ("control_vector", 2)):
+            self.DeclareVectorOutputPort(
+                name, 2, lambda c, o, row=row: o.SetFromVector(values(c)[row]), prerequisites_of_calc=only
+            )
         self.DeclareVectorOutputPort(
-            "control_valid", 1, lambda c, o: o.SetAtIndex(0, float(np.all(np.isfinite(values(c)[2]))))
+            "control_valid",
+            1,
+            lambda c, o: o.SetAtIndex(0, float(np.all(np.isfinite(values(c)[2])))),
+            prerequisites_of_calc=only,
         )
 
     def _compute(self, context: Context) -> np.ndarray:
@@ -46,9 +56,9 @@ class CEvaluator(LeafSystem):
         if self._pi_valid.Eval(context)[0] < 0.5 or self._plane_valid.Eval(context)[0] < 0.5:
             return np.full((3, 2), np.nan)
         Pi, _ = affine.vector_to_pi(self._pi.Eval(context))
-        plane = TangentPlane(self._plane.Eval(context))
-        Xi0 = np.array([plane.xi0_x, plane.xi0_y, plane.xi0_z])
-        Q = np.array([plane.q_x, plane.q_y, plane.q_z])
+        # `TangentPlane`'s order is Ξ(0), then Q: read as slices (this runs at every frame).
+        plane = self._plane.Eval(context)
+        Xi0, Q = plane[_XI0], plane[_Q]
         s = np.array(affine.signed_residuals(Pi, Xi0, Q), float)
         C = s * s  # C_i = s_i² exactly (affine.signed_residuals); one null-space solve serves both
         return np.array([C, s, s if self.residual == "signed" else C])
