@@ -83,8 +83,8 @@ def _contour_from_curvature(kappa, step=0.5, half=60.0):
     return np.column_stack([integral(np.cos(th)), integral(np.sin(th))])
 
 
-def test_mesh_prediction_is_the_conic_over_the_measured_arc_and_refused_where_not_smooth():
-    """A mesh's predicted curvature is the conic fitted to its silhouette over the arc the
+def test_mesh_prediction_is_the_arc_curvature_over_the_measured_arc_and_refused_where_not_smooth():
+    """A mesh's predicted curvature is the circle fitted to its silhouette over the arc the
     measurement used: where the contour's curvature drops within the arc on one side of p (the
     bunny's back) that fit is below the curvature at p, to which it tends as the arc shrinks;
     where the silhouette has a step (another part crossing) there is no prediction."""
@@ -92,12 +92,36 @@ def test_mesh_prediction_is_the_conic_over_the_measured_arc_and_refused_where_no
     flattening = _contour_from_curvature(lambda s: np.where(s < 0, k0 * (0.4 + 0.6 * np.exp(-((s / 8.0) ** 2))), k0))
     t = _truth(flattening)
     near, far = (ev.predicted_curvature(t, h, LIMITS) for h in (4.0, 40.0))
-    assert near == pytest.approx(k0, rel=0.01) and far < 0.9 * k0 and np.isfinite(far)
+    assert near == pytest.approx(k0, rel=0.03) and far < 0.9 * k0 and np.isfinite(far)
     assert ev.predicted_curvature(_truth(), 40.0, LIMITS) == 0.02  # an ellipsoid: K / κ_n over any arc
     stepped = flattening.copy()
     stepped[stepped[:, 0] > 10, 1] += 15.0
     assert np.isnan(ev.predicted_curvature(_truth(stepped), 25.0, LIMITS))
     assert "mesh" in ev.Exclusion.rules(LIMITS)[ev.Exclusion.MESH_NOT_SMOOTH.label]
+
+
+def test_arc_curvature_is_robust_to_sub_pixel_wiggles_of_a_contour_that_is_not_a_conic():
+    """On a contour whose curvature changes along the arc (not a conic), an edge wiggle of a
+    third of a pixel (a binary edge's staircase) moves the conic's curvature at p by far more than
+    the circle's mean curvature over the same arc, which stays within a few per cent of the
+    noise-free one: the measurement explore compares with a mesh's prediction."""
+    k0 = 0.03
+    clean = _contour_from_curvature(lambda s: k0 * (1.0 + 0.5 * np.tanh(s / 10.0)), half=40.0)
+    tangent_dir = np.gradient(clean, axis=0)
+    normal = np.column_stack([-tangent_dir[:, 1], tangent_dir[:, 0]]) / np.linalg.norm(tangent_dir, axis=1)[:, None]
+    ref = measures.circle_curvature(measures.arc_around(clean, np.zeros(2), 25.0, closed=False))[0]
+    conic_spread, circle_spread = [], []
+    for phase in np.linspace(0.0, 2.0 * np.pi, 6, endpoint=False):
+        s = np.arange(len(clean)) * 0.5
+        wiggly = clean + (0.33 * np.sin(2.0 * np.pi * s / 14.0 + phase))[:, None] * normal
+        arc = measures.arc_around(wiggly, np.zeros(2), 25.0, closed=False)
+        circle_spread.append(measures.circle_curvature(arc)[0] / ref - 1.0)
+        conic_spread.append(tangent.fit_conic(arc, np.zeros(2), 25.0).curvature / k0 - 1.0)
+    assert max(np.abs(circle_spread)) < 0.05
+    assert max(np.abs(conic_spread)) > 2.0 * max(np.abs(circle_spread))
+    closed = ellipse_contour()
+    k_arc, resid = measures.circle_curvature(measures.arc_around(closed, closed[0], 10.0))
+    assert resid < 0.05 and np.isfinite(k_arc)
 
 
 def test_explore_verdict_holds_a_mesh_object_to_20_percent_and_ellipsoids_to_10():

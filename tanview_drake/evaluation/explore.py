@@ -212,8 +212,10 @@ class TruthAt:
 
     def arc_fit_px(self, half_arc_px: float) -> tuple[float, float]:
         """(curvature 1/px, conic RMS residual px) predicted at the scale it is measured: K / κ_n
-        at p for an ellipsoid (its apparent contour is a conic, so a conic over any arc has it),
-        the conic fitted over ±half_arc_px of the mesh's ray-cast silhouette for a mesh."""
+        at p for an ellipsoid (its apparent contour is a conic, so a conic over any arc has it);
+        for a mesh, the circle fitted over ±half_arc_px of the mesh's ray-cast silhouette
+        (`contour_measures.circle_curvature`, the estimator the measurement uses there), with the
+        residual of a conic over that arc (is the silhouette smooth there?)."""
         if self.contour_px is None or not np.isfinite(half_arc_px):
             return self.curvature_per_px, 0.0
         P = self.contour_px
@@ -226,7 +228,8 @@ class TruthAt:
             fit = tangent.fit_conic(self.contour_px, np.zeros(2), half_arc_px)
         except tangent.ContourError:
             return float("nan"), float("inf")
-        return float(fit.curvature), float(fit.residual_px)
+        kappa, _ = measures.circle_curvature(measures.arc_around(P, np.zeros(2), half_arc_px, closed=False))
+        return float(kappa), float(fit.residual_px)
 
 
 def truth_at(
@@ -505,7 +508,10 @@ def evaluate_sample(
         rec.offset_to_tracked_px = float(np.linalg.norm(pp - smp.tracked_px))
     rec.p_pred_px, rec.p_pred_error_px = pp, float(np.linalg.norm(pp - truth.uv))
     rec.silhouette_distance_px, rec.contour_tangent_deg = ca.distance_px, ca.tangent_deg
-    rec.contour_curvature_per_px, rec.conic_residual_px = ca.curvature, ca.conic_residual_px
+    # A mesh's contour is not a conic: its prediction and measurement are the arc's mean curvature
+    # (`TruthAt.arc_fit_px`); an ellipsoid's are the curvature at p, exact for a conic.
+    measured = ca.arc_curvature if truth.contour_px is not None else ca.curvature
+    rec.contour_curvature_per_px, rec.conic_residual_px = measured, ca.conic_residual_px
     # compared over the arc the measurement used (Step 3 lengthens a nearly straight one)
     rec.predicted_curvature_per_px = predicted_curvature(truth, ca.half_arc_px, limits)
     if rec.excluded is None and not np.isfinite(rec.predicted_curvature_per_px):

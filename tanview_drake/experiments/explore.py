@@ -305,7 +305,9 @@ def curvature_error(tang: list[evaluation.SampleRecord]) -> dict:
     )
     return {
         "definition": "relative error (measured - predicted) / predicted of the contour curvature at p's "
-        "predicted projection, over the tangential samples not excluded (see exclusion_rules)",
+        "predicted projection, over the tangential samples not excluded (see exclusion_rules); for a mesh "
+        "object the mean curvature over the fitted arc (a circle fit) in the image and on the mesh's "
+        "ray-cast silhouette alike, for an ellipsoid the curvature at p (a conic fit, exact there)",
         **_rel_stats(rel),
         "median_rel": float(np.median(rel)) if len(rel) else None,
         "normalised_at_turntable_0": {

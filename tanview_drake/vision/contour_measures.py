@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+from scipy.optimize import least_squares
 
 from . import contour
 from .contour_point import ContourError, TangentSpec, conic_coeffs, fit_conic_on_bending_arc
@@ -24,6 +25,8 @@ if TYPE_CHECKING:
 __all__ = [
     "ContourAt",
     "contour_at",
+    "arc_around",
+    "circle_curvature",
     "conic_point_with_angle",
     "nearest_tangent_point",
     "occluder_mask",
@@ -109,6 +112,45 @@ def occluder_distance(occ: np.ndarray, points: np.ndarray | None = None) -> np.n
     return dist[ij[:, 0], ij[:, 1]]
 
 
+def arc_around(points: np.ndarray, centre: np.ndarray, half_arc_px: float, closed: bool = True) -> np.ndarray:
+    """The samples of a contour within ±half_arc_px of arc length of its sample nearest `centre`:
+    `contour.arc_window` on a closed contour, the cumulative arc length on an open polyline (the
+    mesh's ray-cast silhouette in evaluation)."""
+    P = np.asarray(points, float)
+    if closed:
+        idx, _ = contour.snap_to_contour(P, centre)
+        return P[contour.arc_window(P, idx, half_arc_px)[0]]
+    k = int(np.argmin(np.linalg.norm(P - np.asarray(centre, float), axis=1)))
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
+    return P[np.abs(s - s[k]) <= half_arc_px]
+
+
+def circle_curvature(P: np.ndarray) -> tuple[float, float]:
+    """(curvature 1/px, RMS residual px) of the circle fitted to the points P by geometric least
+    squares (scipy, started from the algebraic Kåsa fit): the mean curvature of the arc they
+    sample (§2's apparent-contour curvature at p, over the arc Step 3 fits).
+
+    Three parameters, against the conic's five: a conic's curvature at p trades against its
+    change along the arc, so on a contour that is not a conic (a mesh's) sub-pixel wiggles of the
+    edge move it by 10-30 % from frame to frame (the bunny's back, ±25 px: the edge within 0.5 px
+    of the ray-cast silhouette, the conic's curvature 0.018-0.029/px against 0.026 on the
+    silhouette); the circle's moves by a few per cent. NaN where fewer than 5 points."""
+    P = np.asarray(P, float)
+    if len(P) < 5:
+        return float("nan"), float("inf")
+    c0 = P.mean(axis=0)
+    x, y = P[:, 0] - c0[0], P[:, 1] - c0[1]
+    a, *_ = np.linalg.lstsq(np.column_stack([x, y, np.ones_like(x)]), x * x + y * y, rcond=None)
+    xc, yc = 0.5 * a[0], 0.5 * a[1]
+    r0 = float(np.sqrt(max(a[2] + xc * xc + yc * yc, 1e-12)))
+
+    def residual(z: np.ndarray) -> np.ndarray:
+        return np.hypot(x - z[0], y - z[1]) - z[2]
+
+    z = least_squares(residual, [xc, yc, r0], x_scale="jac").x
+    return float(1.0 / abs(z[2])), float(np.sqrt(np.mean(residual(z) ** 2)))
+
+
 @dataclass
 class ContourAt:
     """What the image says at a point near the contour."""
@@ -123,6 +165,9 @@ class ContourAt:
     border_px: float  # distance from the fitted arc to the image border
     half_arc_px: float = float("nan")
     polyline_distance_px: float = float("nan")
+    # 1/px, the mean curvature over the same arc (`circle_curvature`): what a mesh's ray-cast
+    # silhouette predicts robustly (`curvature`, the conic's at p, is exact on an ellipsoid's)
+    arc_curvature: float = float("nan")
 
 
 def contour_at(
@@ -161,10 +206,11 @@ def contour_at(
     smooth = contour.fit_tangent(c, idx, spec.half_window_px, at=foot_poly).smooth
     win = contour.arc_window(c, idx, h)[0]
     arc = c[win]
+    arc_kappa = circle_curvature(arc)[0] if np.isfinite(kap) else float("nan")
     occ_px = border = float("inf")
     if occ_at_contour is not None and len(arc):
         occ_px = float(np.min(np.asarray(occ_at_contour)[win]))
     if shape is not None and len(arc):
         hh, ww = shape[:2]
         border = float(np.min(np.concatenate([arc[:, 0], arc[:, 1], ww - 1 - arc[:, 0], hh - 1 - arc[:, 1]])))
-    return ContourAt(d, foot, ang, kap, res, bool(smooth), occ_px, border, h, d_poly)
+    return ContourAt(d, foot, ang, kap, res, bool(smooth), occ_px, border, h, d_poly, arc_kappa)
