@@ -422,3 +422,36 @@ def test_explore_truth_on_a_mesh_object_uses_the_mesh_curvature():
     )
     assert t_mesh.rim_angle_deg == pytest.approx(t_head.rim_angle_deg, abs=0.3)
     assert t_mesh.curvature_per_m == pytest.approx(t_head.curvature_per_m, rel=0.06)
+
+
+# Issue 12's three contour points per object (README, mesh objects): the scenarios' p at 640x480.
+THREE_POINTS = {
+    "doll": ["doll", "doll_head_50", "doll_head_right"],
+    "bunny": ["bunny", "bunny_chest", "bunny_foot"],
+    "duck": ["duck", "duck_head_right", "duck_belly"],
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for names in THREE_POINTS.values() for n in names])
+def test_step3_takes_each_shipped_contour_point_with_the_true_tangent(name):
+    """Step 3 accepts every shipped contour point as smooth at the start pose, and its tangent is
+    the image of the true tangent plane there within 0.25 deg (the tangent-plane target is 0.3
+    deg, and Step 3's error passes into it): the points are ones a conic fits, not a corner, a
+    T-junction or a stretch whose curvature changes along Step 3's arc."""
+    from tanview_drake.evaluation.error_budget import true_tangent
+    from tanview_drake.sim.diagram import tangent_spec
+    from tanview_drake.sim.station import make_station, set_initial_joints
+    from tanview_drake.vision import contour_point
+
+    s = load_scenario(SCENARIOS / f"{name}.yaml")
+    if objects.is_mesh_object(s) and s.end_effector.object.kind != "doll":
+        pytest.importorskip("pybullet_data")
+    station, cam = make_station(s)
+    ctx = station.CreateDefaultContext()
+    set_initial_joints(station, ctx, s.initial_q())
+    rgba = np.array(station.GetOutputPort("color_image").Eval(ctx).data, copy=True)
+    m = contour_point.measure(rgba, tangent_spec(s))
+    q0 = s.initial_q()
+    truth = true_tangent(s, cam, q0, ground_truth.rim_point_for_pixel(s, cam, q0, m.point))
+    assert np.degrees(np.arccos(min(1.0, abs(float(truth @ m.tangent))))) < 0.25
