@@ -123,6 +123,8 @@ def figure_curvature(res: dict) -> Figure:
     used = [r for r in tang if r["excluded"] is None]
     exc = [r for r in tang if r["excluded"] is not None and r["contour_curvature_per_px"] is not None]
     s = res["summary"]
+    # a mesh's prediction and measurement are the arc's mean curvature (evaluation.explore.TruthAt)
+    mesh = (res.get("p_object") or {}).get("part") == "mesh"
     with plots.style():
         fig = Figure(figsize=(12.0, 4.8))
         ax, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
@@ -134,7 +136,9 @@ def figure_curvature(res: dict) -> Figure:
             "-",
             color="k",
             lw=1.2,
-            label="predicted: K / κ_n(line of sight) · Z / f",
+            label="predicted: circle fit on the mesh's ray-cast silhouette, same arc"
+            if mesh
+            else "predicted: K / κ_n(line of sight) · Z / f",
         )
         ax.plot(
             _col(used, "turntable_deg"),
@@ -142,7 +146,9 @@ def figure_curvature(res: dict) -> Figure:
             ".",
             ms=3.5,
             color=(0.84, 0.15, 0.16),
-            label="measured (conic fit at p's predicted projection)",
+            label="measured (circle fit over the arc at p's predicted projection)"
+            if mesh
+            else "measured (conic fit at p's predicted projection)",
         )
         if exc:
             ax.plot(
