@@ -1,8 +1,9 @@
 # The Stanford bunny (bunny.yaml: needs pip install 'tanview_drake[objects]'): the smooth contour
 # point whose tangent is nearest -25 deg (bunny.yaml's back is +35 deg). Step 3 takes it on the
-# upper rim of the ear, near (249, 158) px: a thin, strongly curved part whose shading puts Step 3's
-# tangent over a degree off. Step 8 restores the view at joint 4 = +6.6 deg (the old sweep reported
-# "no Procrustes minimum inside the joint-4 range" here). Mount, colour and lights as bunny.yaml.
+# upper rim of the ear, near (249, 158) px, a thin part whose contour's curvature changes along
+# Step 3's conic arc: the conic tilts the tangent 0.86 deg off the true one (the ray-cast mesh
+# silhouette tilts the same way over that arc), and the run converges 2.3 deg from the true tangent
+# plane (README, mesh objects: a point that misses). Mount, colour and lights as bunny.yaml.
 end_effector:
   object_rgba: [0.38, 0.19, 0.06, 1.0]
   object:

@@ -1,7 +1,9 @@
 # The pybullet duck (duck.yaml: needs pip install 'tanview_drake[objects]'), p on the front of its
 # head, between the top and the beak (tangent about -15 deg), over a 25 px conic arc: the default
-# 45 px reach the beak, where Step 3 finds the contour not smooth. Converges, but 1.1 deg from the
-# true tangent plane (Step 3's tangent on the shaded head). Mount and lights as duck.yaml.
+# 45 px reach the beak, where Step 3 finds the contour not smooth. Converges, but 0.73 deg from the
+# true tangent plane: the contour's curvature changes along Step 3's conic arc here and the conic
+# tilts its tangent 0.81 deg (a quadratic over the ray-cast mesh silhouette there tilts 0.5 deg).
+# Mount and lights as duck.yaml.
 end_effector:
   object:
     kind: mesh
