@@ -294,3 +294,41 @@ def test_phase_intervals_keep_terminal_phases_as_instants():
         ("failed", 0.4, 0.4),
     ]
     assert phase_intervals(t[:2], codes[:2], 0.9)[-1]["end"] == 0.9
+
+
+def test_reference_view_lights_are_averaged_over_step3s_frames():
+    """At 5 grey levels of noise one frame's light projections scatter by ~0.1 px; the goal view
+    averages them over the frames Step 3 averages, and drops a light valid in too few of them."""
+    rec = ReferenceViewRecorder(3, min_lights=2)
+    sim = Simulator(rec)
+    ctx = sim.get_mutable_context()
+    rng = np.random.default_rng(7)
+    truth = np.array([[100.0, 50.0], [200.0, 60.0], [150.0, 120.0]])
+    rec.GetInputPort("contour_measurement").FixValue(ctx, AbstractValue.Make(ContourMeasurement()))
+    rec.GetInputPort("light_valid").FixValue(ctx, [1.0, 1.0, 1.0])
+    rec.GetInputPort("light_uv").FixValue(ctx, truth.ravel())
+    sim.AdvanceTo(0.0)  # the request is raised
+    assert rec.GetOutputPort("measure_request").Eval(ctx)[0] == 1.0
+    seen, frames = [], 24
+    for k in range(frames):
+        uv = truth + rng.normal(0.0, 0.1, truth.shape)
+        rec.GetInputPort("light_uv").FixValue(ctx, uv.ravel())
+        rec.GetInputPort("light_valid").FixValue(ctx, [1.0, 1.0, float(k < frames // 4)])
+        sim.AdvanceTo((k + 1.01) / 30.0)  # the update at (k + 1) / 30 reads this frame
+        seen.append(uv)
+    m = _tangent_measurement_with_frames(frames)
+    rec.GetInputPort("contour_measurement").FixValue(ctx, AbstractValue.Make(m))
+    sim.AdvanceTo((frames + 1.01) / 30.0)
+    view = rec.GetOutputPort("reference_view").Eval(ctx)
+    assert view.recorded
+    assert view.uv[:2] == pytest.approx(np.mean(seen, axis=0)[:2], abs=1e-9)
+    assert np.abs(view.uv[:2] - truth[:2]).max() < 0.1  # one frame's scatter is 0.1 px
+    assert np.isnan(view.uv[2]).all()  # valid in a quarter of the frames
+
+
+def _tangent_measurement_with_frames(frames: int) -> ContourMeasurement:
+    from tanview_drake.vision.contour_point import TangentMeasurement
+
+    return ContourMeasurement(
+        TangentMeasurement(np.array([320.0, 200.0]), np.array([1.0, 0.0]), 0.0, 0.01, 0.1, "head_top", frames=frames)
+    )
