@@ -9,7 +9,7 @@ black background would otherwise average to a grey that shifts the dim limb) and
 smoothness gates add the edge noise left, and the tangent comes with its standard uncertainty
 (`measure_stack`).
 
-On a noise-free frame the tangent is fitted to the edge a little up the limb's shading ramp
+On a clean frame or a frame average the tangent is fitted to the edge a little up the limb's shading ramp
 (`TangentSpec.clean_floor_of_edge_contrast`) over the longest arc that stays a conic
 (`fit_conic_on_longest_conic_arc`): the binary edge's raster staircase otherwise tilts it by
 0.1-0.5 deg (issue 10).
@@ -69,7 +69,7 @@ class TangentSpec:
     # --along). Floors of 16, 24, 32, 48 grey levels (edge contrast about 120): median 0.18, 0.10,
     # 0.12, 0.08 deg, but from 0.3 of the contrast on the bunny's fit bends (p90 5 deg).
     clean_floor_of_edge_contrast: float = 0.2
-    grow_clean_arc: bool = True  # noise-free frames: `fit_conic_on_longest_conic_arc`
+    grow_clean_arc: bool = True  # `fit_conic_on_longest_conic_arc`, clean frames and frame averages
 
 
 @dataclass
@@ -198,10 +198,14 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
         edge_noise = 0.0
     h = spec.half_window_px
     note = ""
+    wanted_angle = None  # p is where the contour's tangent has this angle (deg), refined on the conic
     if spec.mode == "head_top":
-        idx, pt = contour.extreme_point_along(c, principal_axis_up(mask), h)
+        up = principal_axis_up(mask)
+        idx, pt = contour.extreme_point_along(c, up, h)
+        wanted_angle = _line_angle_deg(np.array([up[1], -up[0]]))
     elif spec.mode == "uppermost":
         idx, pt = contour.uppermost_point(c, h)
+        wanted_angle = 0.0
     elif spec.mode == "image_point":
         idx, pt = contour.snap_to_contour(c, np.asarray(spec.point_px, float))
     elif spec.mode == "tangent_angle":
@@ -213,18 +217,22 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
                 f"({info.get('candidates', 0)} candidates, none smooth)"
             )
         pt = c[idx]
+        wanted_angle = float(spec.tangent_angle_deg)
         note = (
             f"the smooth candidate nearest {spec.tangent_angle_deg:g} deg: tangent {info['angle_deg']:.2f} deg "
             f"at ({pt[0]:.1f}, {pt[1]:.1f}), {info['smooth']} smooth of {info['candidates']} candidates"
         )
     else:
         raise ContourError(f"unknown contour point mode {spec.mode!r}")
-    if edge_noise == 0.0 and spec.clean_floor_of_edge_contrast > 0:
-        # A noise-free frame: the tangent is fitted to the object's edge at a brightness floor up
-        # the headlit limb's ramp rather than at its foot (see TangentSpec). p itself is found
-        # on the silhouette as segmented for every frame, then carried onto that edge.
+    if spec.clean_floor_of_edge_contrast > 0:
+        # The tangent is fitted to the object's edge at a brightness floor up the headlit limb's
+        # ramp rather than at its foot (see TangentSpec); p itself is found on the silhouette as
+        # segmented, then carried onto that edge. On a frame average this holds as on a clean
+        # frame as long as the average's noise cannot lift the background to the floor: at the
+        # segmentation's floor of 8 grey levels the edge keeps the raster staircase, which tilted
+        # the noisy tangent by up to 0.18 deg at 5 grey levels (issue 10, bench_step3.py).
         floor = spec.clean_floor_of_edge_contrast * edge_contrast(rgba, mask)
-        if math.isfinite(floor) and floor > _SEGMENTATION_FLOOR:
+        if math.isfinite(floor) and floor > _SEGMENTATION_FLOOR + 3.0 * noise_std:
             try:
                 _, c_up = object_silhouette(rgba, spec, floor)
             except ContourError:
@@ -247,8 +255,14 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
             f"a conic fits it to {fit.residual_px:.2f} px RMS (limit {limit:.2f})"
         )
     h_used = spec.conic_half_arc_px
-    if edge_noise == 0.0 and spec.grow_clean_arc:
+    if wanted_angle is not None:
+        fit = point_with_conic_angle(c, fit, wanted_angle, h_used, h)
+    if spec.grow_clean_arc:
+        # The growth gate is relative to this image's own residual (staircase and edge noise
+        # alike), so it applies to a frame average as to a clean frame.
         fit, h_used = fit_conic_on_longest_conic_arc(c, fit, spec.conic_half_arc_px, limit)
+        if wanted_angle is not None and h_used > spec.conic_half_arc_px:
+            fit = point_with_conic_angle(c, fit, wanted_angle, h_used, h)
     # The residuals are not independent from sample to sample: the binary edge's staircase repeats
     # over many pixels. Taken as correlated over 8 smoothing lengths, the uncertainty matches the
     # errors against ground truth over the 20 noise-free robustness and mesh scenarios (RMS of
@@ -475,6 +489,48 @@ def fit_conic(contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float = 
     return ConicFit(np.array([centre[0] + px * scale, centre[1] + py * scale]), t, angle, float(kappa), resid)
 
 
+def _line_angle_deg(t: np.ndarray) -> float:
+    return float((np.degrees(np.arctan2(t[1], t[0])) + 90.0) % 180.0 - 90.0)
+
+
+def _angle_gap_deg(a: float, b: float) -> float:
+    return float((a - b + 90.0) % 180.0 - 90.0)
+
+
+def point_with_conic_angle(
+    contour_pts: np.ndarray, fit: ConicFit, angle_deg: float, half_arc_px: float, max_shift_px: float, steps: int = 6
+) -> ConicFit:
+    """The conic fit moved along the contour to where its tangent has `angle_deg` (Newton on the
+    fitted conic: a step of (angle gap) / curvature along the tangent, refitted there). Step 3's
+    p defined by a tangent direction (`head_top`, `uppermost`, `tangent_angle`) is found first on
+    the short local fit of the segmented contour, whose slope error moves p along the contour by
+    slope error / curvature: at the head top under 5 grey levels of noise, averaged over 32
+    frames, p wandered by +-1.2 px and the tangent there by +-1.5 deg from one noise draw to the
+    next. The conic over the whole arc holds the slope far better. p moves at most
+    `max_shift_px` from where it was found; where Newton does not reduce the gap, it stops."""
+    c = np.asarray(contour_pts, float)
+    start, best = np.asarray(fit.point, float), fit
+    gap = abs(_angle_gap_deg(fit.angle_deg, angle_deg))
+    for _ in range(steps):
+        if gap < 1e-4 or not (math.isfinite(best.curvature) and best.curvature > 1e-9):
+            break
+        ds = math.radians(_angle_gap_deg(best.angle_deg, angle_deg)) / best.curvature
+        moved = None
+        for sign in (1.0, -1.0):
+            try:
+                trial = fit_conic(c, best.point + sign * ds * best.tangent, half_arc_px)
+            except ContourError:
+                continue
+            g = abs(_angle_gap_deg(trial.angle_deg, angle_deg))
+            if g < gap and np.linalg.norm(trial.point - start) <= max_shift_px:
+                moved, gap = trial, g
+                break
+        if moved is None:
+            break
+        best = moved
+    return best
+
+
 def fit_conic_on_longest_conic_arc(
     contour_pts: np.ndarray,
     fit: ConicFit,
@@ -483,7 +539,7 @@ def fit_conic_on_longest_conic_arc(
     growth: Sequence[float] = (1.5, 2.0),
     max_residual_rise: float = 1.5,
 ) -> tuple[ConicFit, float]:
-    """Step 3 on a noise-free frame: the conic `fit` (over ±half_arc_px at p) refitted over longer
+    """Step 3 on a clean frame or a frame average: the conic `fit` (over ±half_arc_px at p) refitted over longer
     arcs, as long as the contour stays a conic there. The binary edge's staircase bends the
     contour by a fraction of a pixel with a period of tens of pixels, which tilts a short fit by
     0.1-0.5 deg; a longer arc averages more of it. The arc is taken as still a conic while its
