@@ -140,8 +140,14 @@ def one_run(args: tuple, meshcat: Meshcat | None = None) -> dict:
         ),
     )
     qf = np.asarray(r["final_joints_deg"])
-    err = qf[3:6] - np.degrees(q_goal[3:6])
-    err = (err + 180.0) % 360.0 - 180.0
+    err_apex = _joint_errors_deg(qf, q_goal)
+    # The strategy brings back the tangent plane of the contour point Step 3 found in the recorded
+    # view (head_top: where the silhouette's tangent is normal to its principal axis), not the
+    # head apex the goal pose was solved for; the two differ by the silhouette's shape (0.18 deg
+    # of tangent at the default goal), which is no error of the return. The errors are against the
+    # pose where that point's plane projects to a row, joint 4 as recorded (ground truth).
+    q_back = recorded_point_goal(s, q_goal, r.get("tangent_fit") or {})
+    err = _joint_errors_deg(qf, q_back)
     joint_error = float(np.linalg.norm(err))
     rec = {
         "run": k,
@@ -149,6 +155,8 @@ def one_run(args: tuple, meshcat: Meshcat | None = None) -> dict:
         "final_joints_deg": qf.tolist(),
         "joint_errors_deg": err.tolist(),  # joints 4, 5, 6
         "joint_error_deg": joint_error,  # Euclidean over joints 4-6
+        "joint_error_apex_deg": float(np.linalg.norm(err_apex)),  # against the head apex's goal
+        "recorded_point_goal_joints_deg": np.degrees(q_back).tolist(),
         "solution": "goal" if joint_error < 5.0 else "other",
         "tangent_plane_error_deg": r["tangent_plane_error_deg"],
         "rim_angle_deg": r["rim_angle_deg"],
@@ -162,6 +170,22 @@ def one_run(args: tuple, meshcat: Meshcat | None = None) -> dict:
     return rec
 
 
+def _joint_errors_deg(q_final_deg: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
+    err = np.asarray(q_final_deg, float)[3:6] - np.degrees(q_goal[3:6])
+    return (err + 180.0) % 360.0 - 180.0
+
+
+def recorded_point_goal(s: Scenario, q_goal: np.ndarray, tangent_fit: dict) -> np.ndarray:
+    """The pose (joints 5, 6 moved from `q_goal`) where the tangent plane at the rim point under
+    the recorded view's contour point projects to a row: what the strategy is asked to return
+    to (ground truth). `q_goal` itself when the view recorded no point."""
+    if "point_px" not in tangent_fit:
+        return np.asarray(q_goal, float)
+    cam = camera_model(s)
+    sp = ground_truth.rim_point_for_pixel(s, cam, q_goal, np.asarray(tangent_fit["point_px"], float))
+    return ground_truth.solve_goal(s, cam, q_goal, sp)
+
+
 def summarize(records: list, wall: float) -> dict:
     """Errors over every run, converged or not (a run that ran out of its update budget still
     ends somewhere; the paper's residual often does, see the README)."""
@@ -172,6 +196,8 @@ def summarize(records: list, wall: float) -> dict:
         "runs": len(records),
         "median_joint_error_deg": float(np.median(je)),
         "max_joint_error_deg": float(np.max(je)),
+        "median_joint_error_apex_deg": float(np.median([r.get("joint_error_apex_deg", np.nan) for r in records])),
+        "max_joint_error_apex_deg": float(np.max([r.get("joint_error_apex_deg", np.nan) for r in records])),
         "median_tangent_plane_error_deg": float(np.median(te)),
         "max_tangent_plane_error_deg": float(np.max(te)),
         "converged_fraction": len(ok) / max(1, len(records)),
@@ -335,6 +361,7 @@ def accuracy_experiment(
 # One accuracy run as a sweep trial (experiments/sweep.py runs them; this module owns what one is)
 RESULT_KEYS = (
     "joint_error_deg",
+    "joint_error_apex_deg",
     "joint_errors_deg",
     "solution",
     "tangent_plane_error_deg",
