@@ -28,7 +28,7 @@ from ..systems.port_types import ServoRecord
 from ..systems.reference_view import ReferenceViewRecorder
 from ..systems.reorientation_supervisor import ReorientationSupervisor, SupervisorParams
 from ..vision import contour_point as tangent
-from ..vision.image_scale import pixel_scale
+from ..vision.image_scale import REFERENCE_OBJECT_PX, pixel_scale
 from .faults_image import any_image_fault
 from .light_projector import projector_source
 from .scenario import Scenario
@@ -55,6 +55,7 @@ def tangent_spec(s: Scenario) -> tangent.TangentSpec:
         tangent_angle_deg=cp.tangent_angle_deg,
         half_window_px=cp.half_window_px * k,
         conic_half_arc_px=cp.conic_half_arc_px * k,
+        reference_object_px=REFERENCE_OBJECT_PX * k,
         contour_sigma_px=max(1.0, 3.0 * k),
         max_conic_residual_px=max(0.3, 0.6 * k),
         object_rgb=tuple(e.object_rgba[:3]),

@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from . import contour
+from .image_scale import object_scale
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -48,6 +49,9 @@ class TangentSpec:
     tangent_angle_deg: float = 0.0
     half_window_px: float = 15.0  # local smoothness check (polynomial fit)
     conic_half_arc_px: float = 45.0  # tangent and curvature (conic fit)
+    # The object's image size (px, square root of the silhouette's area) the two windows above are
+    # given for: they are scaled by the silhouette measured in the image (`object_scale`); 0: as given.
+    reference_object_px: float = 0.0
     contour_sigma_px: float = 3.0
     max_conic_residual_px: float = 0.6  # on a noise-free frame; the image's edge noise is added
     max_local_residual_px: float = 0.25  # the same for the short smoothness fit
@@ -196,7 +200,11 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
     edge_noise = noise_std / edge_contrast(rgba, mask) if noise_std > 0 else 0.0
     if not math.isfinite(edge_noise):
         edge_noise = 0.0
-    h = spec.half_window_px
+    # The windows follow the object's image size (`image_scale.object_scale`); the smoothing and
+    # the residual gates stay in pixels: they are set by the raster's staircase and the edge noise.
+    k_obj = object_scale(float(np.count_nonzero(mask)), spec.reference_object_px)
+    h = spec.half_window_px * k_obj
+    arc = spec.conic_half_arc_px * k_obj
     note = ""
     wanted_angle = None  # p is where the contour's tangent has this angle (deg), refined on the conic
     if spec.mode == "head_top":
@@ -247,21 +255,21 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
             f"the contour is not smooth at ({local.point[0]:.1f}, {local.point[1]:.1f}) "
             f"(fit residual {local.residual_px:.2f} px, limit {local_limit:.2f}; curvature {local.curvature:.3f}/px)"
         )
-    fit = fit_conic(c, np.asarray(local.point, float), spec.conic_half_arc_px)
+    fit = fit_conic(c, np.asarray(local.point, float), arc)
     limit = spec.max_conic_residual_px + 3.0 * edge_noise
     if fit.residual_px > limit:
         raise ContourError(
             f"the contour is not smooth around ({fit.point[0]:.1f}, {fit.point[1]:.1f}): "
             f"a conic fits it to {fit.residual_px:.2f} px RMS (limit {limit:.2f})"
         )
-    h_used = spec.conic_half_arc_px
+    h_used = arc
     if wanted_angle is not None:
         fit = point_with_conic_angle(c, fit, wanted_angle, h_used, h)
     if spec.grow_clean_arc:
         # The growth gate is relative to this image's own residual (staircase and edge noise
         # alike), so it applies to a frame average as to a clean frame.
-        fit, h_used = fit_conic_on_longest_conic_arc(c, fit, spec.conic_half_arc_px, limit)
-        if wanted_angle is not None and h_used > spec.conic_half_arc_px:
+        fit, h_used = fit_conic_on_longest_conic_arc(c, fit, arc, limit)
+        if wanted_angle is not None and h_used > arc:
             fit = point_with_conic_angle(c, fit, wanted_angle, h_used, h)
     # The residuals are not independent from sample to sample: the binary edge's staircase repeats
     # over many pixels. Taken as correlated over 8 smoothing lengths, the uncertainty matches the
