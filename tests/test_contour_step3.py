@@ -207,3 +207,25 @@ def test_the_arc_stops_growing_where_the_contour_is_no_longer_that_conic():
     f0 = contour_point.fit_conic(c, top, 45.0)
     _, h = contour_point.fit_conic_on_longest_conic_arc(c, f0, 45.0, 0.6)
     assert h == 45.0
+
+
+@pytest.mark.slow
+def test_step3_windows_follow_the_objects_image_size():
+    """Issue 10, item 4: the same view at twice the resolution, measured with the settings made for
+    the lower one, is an object twice as large in the image; the windows follow the silhouette, so
+    the two tangents agree (relative to the truth at each one's p) within their uncertainties."""
+    s1 = load_scenario()
+    s2 = load_scenario(data="camera: {width: 1280, height: 960}\n")
+    spec = tangent_spec(s1)  # lengths for 480 rows, used on both frames
+    out = []
+    for s in (s1, s2):
+        cam, rgba = _render(s)
+        m = contour_point.measure(rgba, spec)
+        out.append((m, m.angle_deg - _line_angle_deg(_true_tangent(s, cam, m))))
+    (m1, e1), (m2, e2) = out
+    assert abs(e1 - e2) < np.hypot(m1.sigma_deg, m2.sigma_deg)
+    # With windows of fixed pixel length the larger silhouette's arc is half as long in the
+    # object's terms and its tangent 0.16 deg off, more than its own sigma (0.14 deg).
+    assert abs(e2) < m2.sigma_deg
+    # p is the same point of the view: twice as far from the image's origin, within a pixel.
+    assert np.linalg.norm(2.0 * (m1.point + 0.5) - (m2.point + 0.5)) < 1.0
