@@ -36,22 +36,6 @@ if TYPE_CHECKING:
 
 
 _SEGMENTATION_FLOOR = 8.0  # contour.silhouette_mask's default brightness floor (grey levels)
-_CHROMA_TOL = 0.06  # and its default chromaticity tolerance
-
-
-def chroma_tolerance(object_rgb: Sequence[float], min_value: float, noise_std: float) -> float:
-    """The chromaticity tolerance that accepts the object's dimmest pixels (largest channel at
-    `min_value`) in spite of the image's noise: each channel's noise (`noise_std`, plus the
-    rounding to whole grey levels, 1/sqrt(12)) moves a pixel's chromaticity by about
-    sqrt(3) * noise / (r + g + b), and three times that is added in quadrature to the fixed
-    tolerance for the colour's own spread. A fixed tolerance rejects dim edge pixels at random
-    where the noise moves their chromaticity: the edge at the raised floor turns ragged and the
-    tangent of a 32-frame average at 5 grey levels scattered by +-0.2 deg over noise draws
-    (issue 10, benchmarks/bench_step3.py)."""
-    rgb = np.asarray(object_rgb, float)[:3]
-    total = float(min_value) * float(rgb.sum()) / max(float(rgb.max()), 1e-9)
-    sigma = math.hypot(float(noise_std), 1.0 / math.sqrt(12.0))
-    return float(math.hypot(_CHROMA_TOL, 3.0 * math.sqrt(3.0) * sigma / max(total, 1e-9)))
 
 
 class ContourError(ValueError):
@@ -148,11 +132,11 @@ def principal_axis_up(mask: np.ndarray) -> np.ndarray:
 
 
 def object_silhouette(
-    rgba: np.ndarray, spec: TangentSpec, min_value: float = _SEGMENTATION_FLOOR, tol: float = _CHROMA_TOL
+    rgba: np.ndarray, spec: TangentSpec, min_value: float = _SEGMENTATION_FLOOR
 ) -> tuple[np.ndarray, np.ndarray]:
     """The object's silhouette mask and its sub-pixel outer contour; `min_value`: the brightness
-    floor of the object's pixels, `tol`: their chromaticity tolerance (`contour.silhouette_mask`)."""
-    mask = contour.silhouette_mask(rgba, spec.object_rgb, tol=tol, exclude_rgb=spec.exclude_rgb, min_value=min_value)
+    floor of the object's pixels (`contour.silhouette_mask`)."""
+    mask = contour.silhouette_mask(rgba, spec.object_rgb, exclude_rgb=spec.exclude_rgb, min_value=min_value)
     if mask is None or int(np.count_nonzero(mask)) < 10:
         raise ContourError("no object silhouette in the image")
     return mask, contour.object_contour(mask, sigma=spec.contour_sigma_px)
@@ -258,8 +242,7 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
         floor = spec.clean_floor_of_edge_contrast * edge_contrast(rgba, mask)
         if math.isfinite(floor) and floor > _SEGMENTATION_FLOOR + 3.0 * noise_std:
             try:
-                tol = chroma_tolerance(spec.object_rgb, floor, noise_std)
-                _, c_up = object_silhouette(rgba, spec, floor, tol)
+                _, c_up = object_silhouette(rgba, spec, floor)
             except ContourError:
                 c_up = np.zeros((0, 2))
             if len(c_up) >= 16:
