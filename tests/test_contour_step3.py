@@ -229,3 +229,20 @@ def test_step3_windows_follow_the_objects_image_size():
     assert abs(e2) < m2.sigma_deg
     # p is the same point of the view: twice as far from the image's origin, within a pixel.
     assert np.linalg.norm(2.0 * (m1.point + 0.5) - (m2.point + 0.5)) < 1.0
+
+
+def test_step3s_head_top_does_not_wander_with_the_noise_draw(default_frame):
+    """p of `head_top` is where the contour's tangent is normal to the silhouette's axis. Found on
+    the short local fit alone, it moved along the contour by about a pixel from one draw of 5 grey
+    levels of noise to the next (32 frames averaged), and the tangent there by up to 1.3 deg; on
+    the conic fitted over the whole arc (`point_with_conic_angle`) it stays put."""
+    s, _, clean = default_frame
+    spec = tangent_spec(s)
+    ms = [
+        contour_point.measure_frames(lambda k, t0=t0: add_image_noise(clean, 5.0, frame_seed(2, t0 + k / 30.0)), spec)
+        for t0 in (10.0, 13.1, 16.2)
+    ]
+    angles = np.array([m.angle_deg for m in ms])
+    points = np.array([m.point for m in ms])
+    assert np.ptp(angles) < 0.2
+    assert np.ptp(points, axis=0).max() < 0.3
