@@ -207,3 +207,42 @@ def test_the_arc_stops_growing_where_the_contour_is_no_longer_that_conic():
     f0 = contour_point.fit_conic(c, top, 45.0)
     _, h = contour_point.fit_conic_on_longest_conic_arc(c, f0, 45.0, 0.6)
     assert h == 45.0
+
+
+@pytest.mark.slow
+def test_step3_windows_follow_the_objects_image_size():
+    """Issue 10, item 4: the same view at twice the resolution, measured with the settings made for
+    the lower one, is an object twice as large in the image; the windows follow the silhouette, so
+    the two tangents agree (relative to the truth at each one's p) within their uncertainties."""
+    s1 = load_scenario()
+    s2 = load_scenario(data="camera: {width: 1280, height: 960}\n")
+    spec = tangent_spec(s1)  # lengths for 480 rows, used on both frames
+    out = []
+    for s in (s1, s2):
+        cam, rgba = _render(s)
+        m = contour_point.measure(rgba, spec)
+        out.append((m, m.angle_deg - _line_angle_deg(_true_tangent(s, cam, m))))
+    (m1, e1), (m2, e2) = out
+    assert abs(e1 - e2) < np.hypot(m1.sigma_deg, m2.sigma_deg)
+    # With windows of fixed pixel length the larger silhouette's arc is half as long in the
+    # object's terms and its tangent 0.16 deg off, more than its own sigma (0.14 deg).
+    assert abs(e2) < m2.sigma_deg
+    # p is the same point of the view: twice as far from the image's origin, within a pixel.
+    assert np.linalg.norm(2.0 * (m1.point + 0.5) - (m2.point + 0.5)) < 1.0
+
+
+def test_step3s_head_top_does_not_wander_with_the_noise_draw(default_frame):
+    """p of `head_top` is where the contour's tangent is normal to the silhouette's axis. Found on
+    the short local fit alone, it moved along the contour by about a pixel from one draw of 5 grey
+    levels of noise to the next (32 frames averaged), and the tangent there by up to 1.3 deg; on
+    the conic fitted over the whole arc (`point_with_conic_angle`) it stays put."""
+    s, _, clean = default_frame
+    spec = tangent_spec(s)
+    ms = [
+        contour_point.measure_frames(lambda k, t0=t0: add_image_noise(clean, 5.0, frame_seed(2, t0 + k / 30.0)), spec)
+        for t0 in (10.0, 13.1, 16.2)
+    ]
+    angles = np.array([m.angle_deg for m in ms])
+    points = np.array([m.point for m in ms])
+    assert np.ptp(angles) < 0.2
+    assert np.ptp(points, axis=0).max() < 0.3
