@@ -120,28 +120,116 @@ def test_ill_conditioned_update_rejected():
     assert servo.n_rejected == 1 and servo.n_updates == 0
 
 
-def test_nan_backs_off_towards_the_last_measured_command():
-    servo = BroydenServo(max_blind_steps=0)
+def test_nan_holds_then_backtracks_to_the_last_measured_command():
+    """Issue 14 fault 3: an undefined y is waited out for hold_periods; then the servo returns to
+    the command where y was last measured and takes half the blocked step from there, with no
+    Broyden update from the undefined data."""
+    servo = BroydenServo(hold_periods=3)
     run(servo, f_mild, 5)
     q_measured = servo.q.copy()  # run() measured here; the next update moves on
     q_moved = servo.update(f_mild(q_measured))
+    assert np.linalg.norm(q_moved - q_measured) > 0
     J0, n0 = servo.jacobian, servo.n_updates
-    expected = q_moved.copy()
-    for _ in range(3):
-        q = servo.update([np.nan, 0.0])
-        expected = expected + 0.5 * (q_measured - expected)
-        np.testing.assert_allclose(q, expected)
+    for _ in range(3):  # an occluder passing: the arm stays put
+        np.testing.assert_array_equal(servo.update([np.nan, 0.0]), q_moved)
+    np.testing.assert_array_equal(servo.update([np.nan, 0.0]), q_measured)  # backtrack
     np.testing.assert_array_equal(servo.jacobian, J0)
-    assert servo.n_updates == n0 and servo.n_held == 3
-    # A finite measurement afterwards resumes servoing from there.
+    assert servo.n_updates == n0 and servo.n_held == 4
+    # Measured again there: half the blocked step, the Jacobian still untouched.
+    q_trial = servo.update(f_mild(q_measured))
+    np.testing.assert_allclose(q_trial, q_measured + 0.5 * (q_moved - q_measured))
+    np.testing.assert_array_equal(servo.jacobian, J0)
     run(servo, f_mild, 15)
-    assert np.linalg.norm(f_mild(servo.q)) < 1e-6
-    # NaN during probing holds too, and probing resumes afterwards.
+    assert np.linalg.norm(f_mild(servo.q)) < 1e-6 and not servo.gave_up
+    # NaN before the first measurement: nothing to return to, it holds; probing resumes.
     s2 = BroydenServo()
-    np.testing.assert_array_equal(s2.update([np.nan, np.nan]), [0, 0])
+    for _ in range(6):
+        np.testing.assert_array_equal(s2.update([np.nan, np.nan]), [0, 0])
     assert s2.phase == "probe"
     run(s2, f_mild, 3 + 15)
     assert np.linalg.norm(f_mild(s2.q)) < 1e-6
+
+
+def test_an_occluder_that_passes_costs_no_move():
+    servo = BroydenServo(hold_periods=3)
+    run(servo, f_mild, 6)
+    q = servo.q.copy()
+    for _ in range(3):
+        np.testing.assert_array_equal(servo.update([np.nan, np.nan]), q)
+    run(servo, f_mild, 15)  # the lights are back, at the pose the servo stepped to
+    assert np.linalg.norm(f_mild(servo.q)) < 1e-6 and servo.n_held == 3
+
+
+def _hidden_patch(center_deg, radius_deg):
+    """f_mild, undefined (NaN) within a disc of joint space: lights merged or hidden there."""
+    c, r = np.deg2rad(center_deg), np.deg2rad(radius_deg)
+
+    def f(q):
+        return np.full(2, np.nan) if np.linalg.norm(q - c) < r else f_mild(q)
+
+    return f
+
+
+def test_backtracking_goes_round_a_patch_where_the_lights_are_hidden():
+    """A patch of joint space with y undefined on the servo's own path to the root (where the
+    unmodified servo steps into it and, without backtracking, would hold there for ever): the
+    servo goes round it and converges, and no undefined y ever reaches the Jacobian."""
+    plain = BroydenServo(hold_periods=3)
+    qs, _ = run(plain, f_mild, 3 + 3)
+    # The patch is centred where the servo's first Newton step lands (cut to max_step: half way).
+    assert np.linalg.norm(f_mild(qs[3])) > 0.05
+    f = _hidden_patch(np.degrees(qs[3]), 1.5)
+    servo = BroydenServo(hold_periods=3)
+    qs, ys = run(servo, f, 60)
+    assert np.isnan(ys).any(), "the servo never met the patch: the test tests nothing"
+    assert np.linalg.norm(f_mild(servo.q)) < 1e-6 and not servo.gave_up
+    assert np.all(np.isfinite(servo.jacobian))
+
+
+def test_retries_spent_the_servo_holds_at_the_last_measured_command_and_says_so():
+    servo = BroydenServo(hold_periods=2, max_retries=3)
+    run(servo, f_mild, 3)  # probed: the next step is the first Newton step, a long one
+    q_ok = servo.q.copy()
+    y = f_mild(q_ok)
+    trials = []
+    for _ in range(40):  # y is defined at q_ok only
+        q = servo.update(y if np.array_equal(servo.q, q_ok) else [np.nan, np.nan])
+        if not np.array_equal(q, q_ok) and (not trials or not np.array_equal(q, trials[-1])):
+            trials.append(q.copy())
+    assert servo.gave_up and "undefined after every one of 3" in servo.warning
+    np.testing.assert_array_equal(servo.q, q_ok)
+    assert len(trials) == 1 + 3  # the blocked Newton step and three retries, all different
+    steps = [t - q_ok for t in trials]
+    np.testing.assert_allclose(np.linalg.norm(steps[1:], axis=1), 0.5 * np.linalg.norm(steps[0]))
+    cosines = [a @ steps[0] / np.linalg.norm(a) / np.linalg.norm(steps[0]) for a in steps[1:]]
+    np.testing.assert_allclose(cosines, [1.0, np.cos(np.pi / 4), np.cos(np.pi / 4)])
+
+    def cross(a, b):
+        return a[0] * b[1] - a[1] * b[0]
+
+    assert cross(steps[0], steps[2]) * cross(steps[0], steps[3]) < 0  # one to each side
+
+
+def test_a_probe_that_meets_nan_probes_the_other_way():
+    """A probe move into a patch: back to where the probe started and probe the other way; the
+    finite difference (a linear map: exact) is that of the reversed move."""
+    A = np.array([[1.0, 0.3], [-0.2, 0.8]])
+
+    def f(q):
+        return np.full(2, np.nan) if q[0] > 1e-9 else A @ q - [0.1, 0.1]
+
+    servo = BroydenServo(hold_periods=1)
+    q = servo.update(f(servo.q))  # probe joint a, +probe_step: into the patch
+    assert q[0] > 0
+    for _ in range(2):
+        q = servo.update(f(q))
+    np.testing.assert_array_equal(q, [0, 0])  # back
+    q = servo.update(f(q))
+    assert q[0] == pytest.approx(-servo.probe_step)
+    for _ in range(2):
+        q = servo.update(f(q))
+    assert servo.phase == "servo"
+    np.testing.assert_allclose(servo.jacobian, A, atol=1e-12)
 
 
 def test_ill_conditioned_probe_retries_larger():
@@ -171,22 +259,6 @@ def test_broyden_update_secant():
     perp = np.array([-dq[1], dq[0]])
     np.testing.assert_allclose(Jn @ perp, J @ perp, atol=1e-12)
     np.testing.assert_array_equal(broyden_update(J, np.zeros(2), dy), J)
-
-
-def test_nan_first_keeps_going_through_a_blind_spot():
-    servo = BroydenServo(max_blind_steps=2)
-    run(servo, f_mild, 5)
-    q_measured = servo.q.copy()
-    q1 = servo.update(f_mild(q_measured))
-    step = q1 - q_measured
-    q2 = servo.update([np.nan, np.nan])
-    q3 = servo.update([np.nan, np.nan])
-    np.testing.assert_allclose(q2 - q1, step)
-    np.testing.assert_allclose(q3 - q2, step)
-    q4 = servo.update([np.nan, np.nan])  # blind budget spent: back off
-    np.testing.assert_allclose(q4, q3 + 0.5 * (q_measured - q3))
-    run(servo, f_mild, 15)
-    assert np.linalg.norm(f_mild(servo.q)) < 1e-6
 
 
 def test_broyden_step_is_pure_and_drives_the_servo():

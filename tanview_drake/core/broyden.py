@@ -11,6 +11,14 @@ The servo only ever sees the measured 2-vector y and its own joint commands q (o
 relative to the servo start): no plant state, no camera model. Plain numpy; the Drake LeafSystem
 that calls ``broyden_step`` once per control period lives elsewhere.
 
+Where y is undefined (fewer than four lights: Π, hence Eq. 3, undefined; issue 14 fault 3) there is
+no measurement and no update. The servo first holds (an occluder passing through the view
+leaves); if y stays undefined it backtracks, as a line search does when a trial step lands where
+the objective cannot be evaluated: back to the last command where y was defined, then a shorter
+step, then the same shorter step turned to either side, the Jacobian kept throughout. Lights that
+merge in the image, or one hidden behind the object or the arm, make a small patch of joint
+space undefined; the goal generally lies beyond it, so the way round matters more than the wait.
+
 The servo is a pure function, ``broyden_step(state, y, params) -> (new_state, q)``, over a frozen
 ``BroydenState`` (its arrays read-only), so that the state can live in a Drake Context and be
 replaced, never changed in place. ``BroydenServo`` wraps it for use outside Drake.
@@ -33,6 +41,10 @@ __all__ = [
     "MAX_STEP_DEG",
     "MIN_UPDATE_STEP_DEG",
     "MAX_CONDITION",
+    "HOLD_PERIODS",
+    "MAX_RETRIES",
+    "RETRY_TURN_DEG",
+    "retry_step",
 ]
 
 # The servo's defaults, in the units a scenario states them in (deg); the scenario, the
@@ -41,6 +53,15 @@ PROBE_STEP_DEG = 2.0
 MAX_STEP_DEG = 8.0
 MIN_UPDATE_STEP_DEG = 0.02
 MAX_CONDITION = 1e4
+# An undefined control vector is waited out for this many control periods (seconds at the paper's
+# 1 Hz: an occluder passing through the view) before the servo backtracks.
+HOLD_PERIODS = 3
+# Trial steps from the last defined command before the servo gives up: the shorter step and the
+# two turned ones (see `retry_step`).
+MAX_RETRIES = 3
+# A turned retry stays a descent direction of the linear model y + J dq (cos 45 deg > 0) while
+# moving sideways by as much as forwards: round a patch the size of the step.
+RETRY_TURN_DEG = 45.0
 
 
 def broyden_update(J: np.ndarray, dq: np.ndarray, dy: np.ndarray) -> np.ndarray:
@@ -73,16 +94,19 @@ class BroydenParams:
     max_condition: float = MAX_CONDITION
     gain: float = 1.0
     max_probe_rounds: int = 3
-    max_blind_steps: int = 2
+    hold_periods: int = HOLD_PERIODS
+    max_retries: int = MAX_RETRIES
 
     def __post_init__(self) -> None:
         if not (0 < self.probe_step <= self.max_step):
             raise ValueError("need 0 < probe_step <= max_step")
         if self.min_update_step < 0 or self.max_condition <= 1 or not (0 < self.gain <= 1.0 + 1e-12):
             raise ValueError("need min_update_step >= 0, max_condition > 1, 0 < gain <= 1")
+        if self.hold_periods < 0 or self.max_retries < 0:
+            raise ValueError("need hold_periods >= 0, max_retries >= 0")
         for name in ("probe_step", "max_step", "min_update_step", "max_condition", "gain"):
             object.__setattr__(self, name, float(getattr(self, name)))
-        for name in ("max_probe_rounds", "max_blind_steps"):
+        for name in ("max_probe_rounds", "hold_periods", "max_retries"):
             object.__setattr__(self, name, int(getattr(self, name)))
 
 
@@ -100,13 +124,19 @@ class BroydenState:
     J: np.ndarray = field(default_factory=lambda: _nan(2, 2))  # current estimate dy/dq
     q: np.ndarray = field(default_factory=lambda: np.zeros(2))  # joint-offset command (rad)
     last_step: np.ndarray = field(default_factory=lambda: np.zeros(2))  # the last update's move
-    servo_step: np.ndarray = field(default_factory=lambda: np.zeros(2))  # repeated through a blind spot
     y_last: np.ndarray = field(default_factory=lambda: _nan(2))
     blind: int = 0  # NaN measurements in a row
     # Last finite measurement and the command it was measured at: the Broyden secant pair spans
-    # from there even if NaN measurements (holds) came in between.
+    # from there even if NaN measurements (holds) came in between, and a backtrack returns there.
     y_ref: np.ndarray | None = None
     q_ref: np.ndarray | None = None
+    # Backtracking: the step from q_ref that met an undefined y, how many trial steps have been
+    # taken from q_ref since, whether the current command is the return to q_ref, and whether
+    # every retry failed (the servo holds at q_ref and says so).
+    blocked_step: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    retries: int = 0
+    returning: bool = False
+    gave_up: bool = False
     probe_joint: int = 0  # which column the pending probe measures
     probe_round: int = 0
     probe_step: float = float(np.deg2rad(PROBE_STEP_DEG))  # the current round's probe move
@@ -169,6 +199,8 @@ class BroydenState:
             "n_rejected": self.n_rejected,
             "n_skipped_small": self.n_skipped_small,
             "n_held": self.n_held,
+            "retries": self.retries,
+            "gave_up": self.gave_up,
             "probe_step": self.probe_step,
             "warning": self.warning,
         }
@@ -178,7 +210,7 @@ _ARRAY_FIELDS = (
     "J",
     "q",
     "last_step",
-    "servo_step",
+    "blocked_step",
     "y_last",
     "y_ref",
     "q_ref",
@@ -201,30 +233,85 @@ def broyden_step(
     return the new state and the next joint-offset command q (2,). `state` is not changed.
     `bounds` (lower, upper offsets, rad): the command never leaves that box (the joint limits,
     issue 14 fault 5); a probe that would leave it probes the other way, a Newton step is cut at
-    the box's face and the new state's `pressed` flags the joints that were cut."""
+    the box's face and the new state's `pressed` flags the joints that were cut. A y with NaN (no
+    measurement) updates nothing: the servo holds, then backtracks (`_undefined`, `_retry`)."""
     y = np.asarray(y, dtype=float).reshape(2)
     s = _replace(state, n_calls=state.n_calls + 1, y_last=y, pressed=np.zeros(2))
     if bounds is not None:
         lo, hi = (np.asarray(b, dtype=float).reshape(2) for b in bounds)
         s = _replace(s, lower=np.where(np.isfinite(lo), lo, -np.inf), upper=np.where(np.isfinite(hi), hi, np.inf))
     if not np.all(np.isfinite(y)):
-        # No measurement here (lights merged or hidden, Eq. 3 undefined): no update. Lights
-        # that merge in the image part again a few degrees on, so first keep going the way
-        # the last step went (up to max_blind_steps); then back off halfway towards the last
-        # command that was measured. Holding still would wait for lights that the pose hides.
-        s = _replace(s, n_held=s.n_held + 1, blind=s.blind + 1)
-        if s.phase == "servo" and s.blind <= params.max_blind_steps and np.any(s.servo_step):
-            return _command(s, s.servo_step)
-        back = np.zeros(2) if s.q_ref is None else 0.5 * (s.q_ref - s.q)
-        return _command(s, back)
+        return _undefined(s, params)
     s = _replace(s, blind=0)
+    if s.gave_up:
+        return _command(s, np.zeros(2))
+    if s.returning:
+        return _retry(s, y, params)
     if s.phase == "probe":
         return _probe(s, y, params)
     return _servo(s, y, params)
 
 
+def retry_step(blocked: np.ndarray, k: int, phase: str) -> np.ndarray:
+    """The k-th trial step (k >= 1) from the last command where y was defined, after `blocked`
+    (the step from there that met an undefined y). Servo: half the step, then half the step turned
+    by +RETRY_TURN_DEG, -RETRY_TURN_DEG, then by twice that each way, ... (another way round what
+    hides the lights). Probe: the probe reversed, then halved each way (a finite difference needs
+    a move along its own joint, in either direction)."""
+    b = np.asarray(blocked, dtype=float).reshape(2)
+    if phase == "probe":
+        return (-1.0 if k % 2 else 1.0) * 0.5 ** (k // 2) * b
+    turn = np.deg2rad(RETRY_TURN_DEG) * ((k // 2) * (1 if k % 2 == 0 else -1))
+    c, s_ = np.cos(turn), np.sin(turn)
+    return 0.5 * np.array([[c, -s_], [s_, c]]) @ b
+
+
+def _undefined(s: BroydenState, p: BroydenParams) -> tuple[BroydenState, np.ndarray]:
+    """No measurement (lights hidden or merged, Eq. 3 undefined): no update. Hold for
+    `hold_periods`; then return to the last command where y was defined (once: if y is undefined
+    there too, or the servo had not moved from there, it is not the step's doing and the servo
+    waits)."""
+    s = _replace(s, n_held=s.n_held + 1, blind=s.blind + 1)
+    if s.q_ref is None or s.gave_up or s.returning or s.blind <= p.hold_periods or np.array_equal(s.q, s.q_ref):
+        return _command(s, np.zeros(2))
+    # The retries are variations of the first step that met an undefined y, not of each other.
+    s = _replace(s, returning=True, blocked_step=s.q - s.q_ref if s.retries == 0 else s.blocked_step)
+    return _command_to(s, s.q_ref.copy())  # exactly there: it is where y was measured
+
+
+def _retry(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenState, np.ndarray]:
+    """y is defined again at the last defined command, q_ref (a backtrack's return): take the next
+    trial step from there, the Jacobian unchanged (nothing was learned from the blocked step), or
+    give up when the retries are spent."""
+    # y is fresh at the same command: the next secant pair starts from it.
+    s = _replace(s, returning=False, y_ref=y, q_ref=s.q)
+    k = s.retries
+    while k < p.max_retries:
+        k += 1
+        dq = retry_step(s.blocked_step, k, s.phase)
+        want = s.q + dq
+        q = want if s.lower is None else np.clip(want, s.lower, s.upper)
+        # A trial cut to nothing at a joint limit measures nothing: the next one.
+        if np.any(q != s.q) and (s.phase != "probe" or q[s.probe_joint] != s.q[s.probe_joint]):
+            return _command(_replace(s, retries=k), dq)
+    s = _replace(
+        s,
+        retries=k,
+        gave_up=True,
+        warning=(
+            f"the control vector was undefined after every one of {k} trial step(s) from the "
+            f"last command where it was defined, q = {np.degrees(s.q[0]):.2f}, "
+            f"{np.degrees(s.q[1]):.2f} deg: lights lost to the pose"
+        ),
+    )
+    return _command(s, np.zeros(2))
+
+
 def _command(s: BroydenState, dq: np.ndarray) -> tuple[BroydenState, np.ndarray]:
-    want = s.q + np.array(dq, dtype=float)
+    return _command_to(s, s.q + np.array(dq, dtype=float))
+
+
+def _command_to(s: BroydenState, want: np.ndarray) -> tuple[BroydenState, np.ndarray]:
     q = want
     if s.lower is not None:
         q = np.clip(want, s.lower, s.upper)
@@ -250,7 +337,7 @@ def _probe(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenSta
         probe_J = probe_J.copy()
         probe_J[:, probe_joint] = (y - s.y_ref) / dq[probe_joint]
         probe_joint += 1
-    s = _replace(s, probe_J=probe_J, probe_joint=probe_joint, y_ref=y, q_ref=s.q)
+    s = _replace(s, probe_J=probe_J, probe_joint=probe_joint, y_ref=y, q_ref=s.q, retries=0)
     if probe_joint < 2:
         return _command(s, _probe_move(s, probe_joint, s.probe_step))
 
@@ -289,7 +376,7 @@ def _servo(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenSta
             s = _replace(s, n_rejected=s.n_rejected + 1)
     else:
         s = _replace(s, n_skipped_small=s.n_skipped_small + 1)
-    s = _replace(s, y_ref=y, q_ref=s.q)
+    s = _replace(s, y_ref=y, q_ref=s.q, retries=0)
     return _newton(s, y, p)
 
 
@@ -301,7 +388,6 @@ def _newton(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenSt
     norm = float(np.linalg.norm(step))
     if norm > p.max_step:
         step *= p.max_step / norm
-    s = _replace(s, servo_step=step)
     return _command(s, step)
 
 
@@ -319,9 +405,10 @@ class BroydenServo:
     used and ``warning`` says so. Phase 'servo': Broyden update with the last move (skipped when
     |dq| < min_update_step, since tiny moves mostly measure noise; rejected, keeping the last good
     J, when the updated J has cond > max_condition), then the Newton step, clipped to max_step.
-    A measurement containing NaN updates nothing; the servo repeats its last Newton step up to
-    ``max_blind_steps`` times (to cross a short blind spot, e.g. two lights merging in the image),
-    then moves the command halfway back towards the last command that had a finite measurement.
+    A measurement containing NaN updates nothing: the servo holds for ``hold_periods`` calls, then
+    backtracks to the last command with a finite measurement and tries up to ``max_retries``
+    trial steps from there (:func:`retry_step`); when all of them meet NaN it holds there and
+    ``gave_up`` is set, with the reason in ``warning``.
     """
 
     def __init__(
@@ -332,10 +419,11 @@ class BroydenServo:
         max_condition: float = BroydenParams.max_condition,
         gain: float = BroydenParams.gain,
         max_probe_rounds: int = BroydenParams.max_probe_rounds,
-        max_blind_steps: int = BroydenParams.max_blind_steps,
-    ):
+        hold_periods: int = BroydenParams.hold_periods,
+        max_retries: int = BroydenParams.max_retries,
+    ) -> None:
         self.params = BroydenParams(
-            probe_step, max_step, min_update_step, max_condition, gain, max_probe_rounds, max_blind_steps
+            probe_step, max_step, min_update_step, max_condition, gain, max_probe_rounds, hold_periods, max_retries
         )
         self.reset()
 
@@ -413,6 +501,11 @@ class BroydenServo:
     @property
     def n_held(self) -> int:
         return self.state.n_held
+
+    @property
+    def gave_up(self) -> bool:
+        """Every trial step from the last command with a finite measurement met NaN."""
+        return self.state.gave_up
 
     def state_dict(self) -> dict:
         """Plain-Python snapshot for logging."""

@@ -19,14 +19,19 @@ class AdaptiveController(LeafSystem):
     Outputs: `joint_offsets` (2, rad, for joints 5 and 6), `controller_updates` (1: control updates
     made in this servo run), `jacobian` (4, row-major), `condition_number` (1), `step` (2, rad),
     `at_limit` (2: 1 where the last update's command was cut at a limit), `held_updates` (1:
-    control periods in a row skipped because the control vector was undefined). The controller
-    knows its own joints' limits, nothing of the camera: it never commands past them (issue 14
-    fault 5).
+    control periods in a row skipped because the control vector was undefined), `gave_up` (1: 1
+    once every trial step from the last command with a defined control vector met an undefined
+    one). The controller knows its own joints' limits, nothing of the camera: it never commands
+    past them (issue 14 fault 5).
 
     An undefined control vector (fewer than four valid lights: Π, hence Eq. 3, undefined) is no
-    measurement: the controller holds its command, makes no Broyden update and does not count the
-    period (issue 14, fault 3: an occluder passing leaves the arm still; it resumes when the lights
-    return). `held_updates` tells the supervisor how long it has been holding.
+    measurement: no Broyden update, and the period is not counted (issue 14, fault 3). The
+    controller holds for `hold_periods` (an occluder passing leaves the arm still; it resumes when
+    the lights return), then backtracks: back to the last command where the control vector was
+    defined and a shorter step from there, or one turned aside (core/broyden.py `retry_step`), the
+    Jacobian kept; its own last step may have hidden or merged the lights. `held_updates` tells
+    the supervisor how long it has been without a measurement; `gave_up` that the retries are
+    spent.
 
     State: the Broyden estimate, a frozen `BroydenState` in abstract state, which each update
     replaces by the one `broyden_step` returns; the update count and the last `enable` in
@@ -41,10 +46,17 @@ class AdaptiveController(LeafSystem):
         max_step: float = BroydenParams.max_step,
         min_update_step: float = BroydenParams.min_update_step,
         max_condition: float = BroydenParams.max_condition,
-    ):
+        hold_periods: int = BroydenParams.hold_periods,
+        max_retries: int = BroydenParams.max_retries,
+    ) -> None:
         super().__init__()
         self._params = BroydenParams(
-            probe_step=probe_step, max_step=max_step, min_update_step=min_update_step, max_condition=max_condition
+            probe_step=probe_step,
+            max_step=max_step,
+            min_update_step=min_update_step,
+            max_condition=max_condition,
+            hold_periods=hold_periods,
+            max_retries=max_retries,
         )
         self._y = self.DeclareVectorInputPort("control_vector", 2)
         self._enable = self.DeclareVectorInputPort("enable", 1)
@@ -73,6 +85,9 @@ class AdaptiveController(LeafSystem):
         self.DeclareVectorOutputPort(
             "at_limit", 2, lambda c, o: o.SetFromVector(servo(c).pressed), prerequisites_of_calc=ticket
         )
+        self.DeclareVectorOutputPort(
+            "gave_up", 1, lambda c, o: o.SetAtIndex(0, float(servo(c).gave_up)), prerequisites_of_calc=ticket
+        )
 
     @property
     def params(self) -> BroydenParams:
@@ -97,8 +112,9 @@ class AdaptiveController(LeafSystem):
             servo, count, held = BroydenState.initial(self._params), 0.0, 0.0
         if enabled:
             y = self._y.Eval(context)
+            # An undefined y goes to the servo too: it decides between holding and backtracking.
+            servo, _ = broyden_step(servo, y, self._params, self._bounds(context))
             if np.all(np.isfinite(y)):
-                servo, _ = broyden_step(servo, y, self._params, self._bounds(context))
                 count, held = count + 1.0, 0.0
             else:
                 held += 1.0

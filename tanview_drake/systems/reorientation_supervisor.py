@@ -67,7 +67,9 @@ class SupervisorParams:
     measure_timeout: float = 1.0
     # Steps 4-7 failure counters. A command clipped at a joint limit on 3 updates in a row is the
     # controller pushing against the limit, not one overshooting step; 5 undefined control vectors
-    # in a row (5 s at 1 Hz) are lights lost, not a tracker hiccup.
+    # in a row (5 s at 1 Hz) are lights lost, not a tracker hiccup: the controller's hold
+    # (core/broyden.py HOLD_PERIODS = 3) and its return to the last defined pose take 4, so the
+    # fifth is a light lost where it was seen before (a lasting occluder), not the pose's doing.
     max_limit_updates: int = 3
     max_undefined_updates: int = 5
     # Steps 4-7 at a joint limit (issue 14 fault 5): "other_solution" turns joint 6 half a turn and
@@ -156,9 +158,10 @@ class ReorientationSupervisor(LeafSystem):
     """Inputs: `start` (1: Step 1 waits for it), `light_uv` (2n), `light_valid` (n),
     `projection` (8), `projection_valid` (1), `frame_status` (1), `affine_frame` (abstract),
     `control_vector` (2), `joint_offsets` (2), `controller_updates` (1), `at_limit` (2: the
-    controller's last command cut at a limit of joint 5, 6), `contour_measurement`
-    (abstract ContourMeasurement), `reference_view` (abstract ReferenceView; read only with
-    `use_reference_view`).
+    controller's last command cut at a limit of joint 5, 6), `controller_held` (1: its periods
+    without a control vector), `controller_gave_up` (1: its backtracking's trial steps spent),
+    `contour_measurement` (abstract ContourMeasurement), `reference_view` (abstract ReferenceView;
+    read only with `use_reference_view`).
     Outputs: `joint_desired_state` (12), `phase` (1, Phase code), `done` (1), `recording` (1),
     `measure_request` (1), `servo_enable` (1), `tangent_plane` (6, TangentPlane),
     `tangent_plane_valid` (1), `servo_record` (6, ServoRecord: the latest control update),
@@ -181,6 +184,8 @@ class ReorientationSupervisor(LeafSystem):
         self._at_limit = self.DeclareVectorInputPort("at_limit", 2)
         # The controller's periods held for want of a control vector (fewer than four lights).
         self._held = self.DeclareVectorInputPort("controller_held", 1)
+        # 1 once the controller's trial steps from its last defined command are spent.
+        self._gave_up = self.DeclareVectorInputPort("controller_gave_up", 1)
         self._affine = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make(AffineFrameValue()))
         self._contour = self.DeclareAbstractInputPort("contour_measurement", AbstractValue.Make(ContourMeasurement()))
         self._reference = self.DeclareAbstractInputPort("reference_view", AbstractValue.Make(ReferenceView()))
@@ -413,7 +418,24 @@ class ReorientationSupervisor(LeafSystem):
                 f"{self.p.min_lights} lights valid (lights lost?)",
             )
             return None
+        if self._gave_up.HasValue(context) and self._gave_up.Eval(context)[0] > 0.5:
+            self._give_up(
+                s,
+                t,
+                f"fewer than {self.p.min_lights} lights valid after every trial step the controller "
+                "made from its last pose with a defined control vector (lights lost to the pose)",
+            )
+            return None
         updates = self._updates.Eval(context)[0]
+        if held > 0 and not s.restarting:
+            # Without a measurement the controller's command moves only to backtrack (back to where
+            # the control vector was defined): follow it, with no record and no judgement.
+            q_new = s.q_servo0.copy()
+            q_new[4:6] += self._offsets.Eval(context)
+            q_new = self._clip(q_new)
+            if not np.array_equal(q_new, s.move.q_to):
+                self._go(s, q_new, self.p.move_fraction * self.p.control_period, t, "servo")
+            return None
         # After the flip the controller starts a new run (the rising edge of servo_enable) whose
         # first update counts 1; until then its count is the old run's, which probing alone takes
         # to 3 before any command can be cut at a limit, so the two cannot be confused.
