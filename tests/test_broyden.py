@@ -303,3 +303,28 @@ def test_one_default_for_the_servo_settings():
         assert np.deg2rad(deg) == pytest.approx(rad)
     assert c.max_condition == servo.max_condition
     assert ctrl.params == servo.params
+
+
+def test_a_repeat_measurement_that_does_not_repeat_stops_the_servo():
+    """Back at the last measured command, y must repeat (up to noise): if it changed by as much as
+    a step would change it, the lights' identities changed while they were lost, and servoing on
+    that y would drive to a false zero. Image noise alone does not stop it."""
+    from tanview_drake.core.broyden import GAVE_UP_NOT_REPEATED
+
+    rng = np.random.default_rng(1)
+    for jump, stops in ((1e-4, False), (0.3, True)):
+        servo = BroydenServo(hold_periods=1)
+        run(servo, f_mild, 3)
+        q_measured = servo.q.copy()
+        q_moved = servo.update(f_mild(q_measured))
+        servo.update([np.nan, np.nan])
+        np.testing.assert_array_equal(servo.update([np.nan, np.nan]), q_measured)
+        y_back = f_mild(q_measured) + jump * rng.normal(size=2) / np.sqrt(2)
+        q = servo.update(y_back)
+        if stops:
+            assert servo.gave_up == GAVE_UP_NOT_REPEATED and "identities" in servo.warning
+            np.testing.assert_array_equal(q, q_measured)
+            np.testing.assert_array_equal(servo.update(f_mild(q)), q_measured)  # and stays
+        else:
+            assert not servo.gave_up
+            np.testing.assert_allclose(q, q_measured + 0.5 * (q_moved - q_measured))

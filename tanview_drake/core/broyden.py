@@ -45,6 +45,8 @@ __all__ = [
     "MAX_RETRIES",
     "RETRY_TURN_DEG",
     "retry_step",
+    "GAVE_UP_RETRIES",
+    "GAVE_UP_NOT_REPEATED",
 ]
 
 # The servo's defaults, in the units a scenario states them in (deg); the scenario, the
@@ -62,6 +64,16 @@ MAX_RETRIES = 3
 # A turned retry stays a descent direction of the linear model y + J dq (cos 45 deg > 0) while
 # moving sideways by as much as forwards: round a patch the size of the step.
 RETRY_TURN_DEG = 45.0
+# Why the servo gave up (`BroydenState.gave_up`; 0: it has not). Every trial step met an undefined
+# y; or y, measured again at the same command after a backtrack, did not repeat: a control vector
+# that changes at a still pose is not the pose's (the lights' identities changed while they were
+# hidden or merged: with four lights the affine fit is exact and cannot tell), and servoing on it
+# would drive to a false zero.
+GAVE_UP_RETRIES = 1
+GAVE_UP_NOT_REPEATED = 2
+# A repeat must agree to within this fraction of the change the blocked step was predicted to make
+# (J dq): image noise moves y by far less than a step does, a swap of identities by as much.
+REPEAT_TOLERANCE = 0.5
 
 
 def broyden_update(J: np.ndarray, dq: np.ndarray, dy: np.ndarray) -> np.ndarray:
@@ -131,12 +143,12 @@ class BroydenState:
     y_ref: np.ndarray | None = None
     q_ref: np.ndarray | None = None
     # Backtracking: the step from q_ref that met an undefined y, how many trial steps have been
-    # taken from q_ref since, whether the current command is the return to q_ref, and whether
-    # every retry failed (the servo holds at q_ref and says so).
+    # taken from q_ref since, whether the current command is the return to q_ref, and why the
+    # servo gave up (GAVE_UP_*; 0: it has not): it then holds at q_ref and says so in `warning`.
     blocked_step: np.ndarray = field(default_factory=lambda: np.zeros(2))
     retries: int = 0
     returning: bool = False
-    gave_up: bool = False
+    gave_up: int = 0
     probe_joint: int = 0  # which column the pending probe measures
     probe_round: int = 0
     probe_step: float = float(np.deg2rad(PROBE_STEP_DEG))  # the current round's probe move
@@ -283,6 +295,20 @@ def _retry(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenSta
     """y is defined again at the last defined command, q_ref (a backtrack's return): take the next
     trial step from there, the Jacobian unchanged (nothing was learned from the blocked step), or
     give up when the retries are spent."""
+    predicted = float(np.linalg.norm(s.J @ s.blocked_step)) if s.phase == "servo" else np.inf
+    changed = float(np.linalg.norm(y - s.y_ref))
+    if changed > REPEAT_TOLERANCE * predicted:
+        s = _replace(
+            s,
+            returning=False,
+            gave_up=GAVE_UP_NOT_REPEATED,
+            warning=(
+                f"the control vector measured again at q = {np.degrees(s.q[0]):.2f}, "
+                f"{np.degrees(s.q[1]):.2f} deg changed by {changed:.3g} (a step there changes it by "
+                f"{predicted:.3g}): the lights' identities changed while they were lost"
+            ),
+        )
+        return _command(s, np.zeros(2))
     # y is fresh at the same command: the next secant pair starts from it.
     s = _replace(s, returning=False, y_ref=y, q_ref=s.q)
     k = s.retries
@@ -297,7 +323,7 @@ def _retry(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenSta
     s = _replace(
         s,
         retries=k,
-        gave_up=True,
+        gave_up=GAVE_UP_RETRIES,
         warning=(
             f"the control vector was undefined after every one of {k} trial step(s) from the "
             f"last command where it was defined, q = {np.degrees(s.q[0]):.2f}, "
@@ -407,8 +433,8 @@ class BroydenServo:
     J, when the updated J has cond > max_condition), then the Newton step, clipped to max_step.
     A measurement containing NaN updates nothing: the servo holds for ``hold_periods`` calls, then
     backtracks to the last command with a finite measurement and tries up to ``max_retries``
-    trial steps from there (:func:`retry_step`); when all of them meet NaN it holds there and
-    ``gave_up`` is set, with the reason in ``warning``.
+    trial steps from there (:func:`retry_step`); when all of them meet NaN, or y measured again at
+    that command does not repeat, it holds there and ``gave_up`` says why (``warning`` in words).
     """
 
     def __init__(
@@ -503,8 +529,9 @@ class BroydenServo:
         return self.state.n_held
 
     @property
-    def gave_up(self) -> bool:
-        """Every trial step from the last command with a finite measurement met NaN."""
+    def gave_up(self) -> int:
+        """Why the servo stopped trying (GAVE_UP_*): every trial step from the last command with a
+        finite measurement met NaN, or y measured again there did not repeat; 0 while it has not."""
         return self.state.gave_up
 
     def state_dict(self) -> dict:

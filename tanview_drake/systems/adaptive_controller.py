@@ -19,10 +19,11 @@ class AdaptiveController(LeafSystem):
     Outputs: `joint_offsets` (2, rad, for joints 5 and 6), `controller_updates` (1: control updates
     made in this servo run), `jacobian` (4, row-major), `condition_number` (1), `step` (2, rad),
     `at_limit` (2: 1 where the last update's command was cut at a limit), `held_updates` (1:
-    control periods in a row skipped because the control vector was undefined), `gave_up` (1: 1
-    once every trial step from the last command with a defined control vector met an undefined
-    one). The controller knows its own joints' limits, nothing of the camera: it never commands
-    past them (issue 14 fault 5).
+    control periods in a row skipped because the control vector was undefined), `gave_up` (1: 0, or
+    why the controller stopped: core/broyden.py GAVE_UP_RETRIES, every trial step from the last
+    command with a defined control vector met an undefined one; GAVE_UP_NOT_REPEATED, measured
+    again at that command it did not repeat). The controller knows its own joints' limits, nothing
+    of the camera: it never commands past them (issue 14 fault 5).
 
     An undefined control vector (fewer than four valid lights: Π, hence Eq. 3, undefined) is no
     measurement: no Broyden update, and the period is not counted (issue 14, fault 3). The

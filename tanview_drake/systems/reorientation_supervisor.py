@@ -18,7 +18,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
-from ..core import affine, motion, restore_view
+from ..core import affine, broyden, motion, restore_view
 from .affine_estimator import FRAME_FAILED, FRAME_READY
 from .contour_point_measurer import ContourMeasurement
 from .phases import Phase
@@ -115,6 +115,15 @@ class SupervisorParams:
         its hold."""
         move = motion.blend_duration(0.0, self.step8_range, self.step8_fast_factor * self.step8_speed)
         return (self.step8_max_probes + 1) * (move + self.step8_hold + 2 * self.period)
+
+
+# The controller's `gave_up` codes (core/broyden.py GAVE_UP_*) in words.
+_GAVE_UP_REASONS = {
+    broyden.GAVE_UP_RETRIES: "fewer than {n} lights valid after every trial step the controller made from its "
+    "last pose with a defined control vector (lights lost to the pose)",
+    broyden.GAVE_UP_NOT_REPEATED: "the control vector measured again at the controller's last defined pose did "
+    "not repeat (the lights' identities changed while fewer than {n} were valid)",
+}
 
 
 @dataclass
@@ -418,13 +427,9 @@ class ReorientationSupervisor(LeafSystem):
                 f"{self.p.min_lights} lights valid (lights lost?)",
             )
             return None
-        if self._gave_up.HasValue(context) and self._gave_up.Eval(context)[0] > 0.5:
-            self._give_up(
-                s,
-                t,
-                f"fewer than {self.p.min_lights} lights valid after every trial step the controller "
-                "made from its last pose with a defined control vector (lights lost to the pose)",
-            )
+        gave_up = int(self._gave_up.Eval(context)[0]) if self._gave_up.HasValue(context) else 0
+        if gave_up:
+            self._give_up(s, t, _GAVE_UP_REASONS.get(gave_up, "the controller gave up").format(n=self.p.min_lights))
             return None
         updates = self._updates.Eval(context)[0]
         if held > 0 and not s.restarting:
