@@ -328,3 +328,20 @@ def test_a_repeat_measurement_that_does_not_repeat_stops_the_servo():
         else:
             assert not servo.gave_up
             np.testing.assert_allclose(q, q_measured + 0.5 * (q_moved - q_measured))
+
+
+def test_lights_lost_where_they_were_seen_end_the_backtracking():
+    """Undefined at the step's pose and still undefined back where y was last defined: not the
+    pose's doing. The servo waits there as long as it waited at the step, then gives up."""
+    from tanview_drake.core.broyden import GAVE_UP_LOST
+
+    servo = BroydenServo(hold_periods=2)
+    run(servo, f_mild, 3)
+    q_measured = servo.q.copy()
+    servo.update(f_mild(q_measured))
+    for blind in range(1, 2 * 2 + 1):
+        q = servo.update([np.nan, np.nan])
+        assert not servo.gave_up, blind
+    np.testing.assert_array_equal(q, q_measured)  # returned, and waited there
+    np.testing.assert_array_equal(servo.update([np.nan, np.nan]), q_measured)
+    assert servo.gave_up == GAVE_UP_LOST and "not to the pose" in servo.warning

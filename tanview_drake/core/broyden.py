@@ -47,6 +47,7 @@ __all__ = [
     "retry_step",
     "GAVE_UP_RETRIES",
     "GAVE_UP_NOT_REPEATED",
+    "GAVE_UP_LOST",
 ]
 
 # The servo's defaults, in the units a scenario states them in (deg); the scenario, the
@@ -71,6 +72,9 @@ RETRY_TURN_DEG = 45.0
 # would drive to a false zero.
 GAVE_UP_RETRIES = 1
 GAVE_UP_NOT_REPEATED = 2
+# Or y stayed undefined for hold_periods more at the last command where it had been defined (after
+# the return, or without a step to undo): lost where the lights were seen, not to the pose.
+GAVE_UP_LOST = 3
 # A repeat must agree to within this fraction of the change the blocked step was predicted to make
 # (J dq): image noise moves y by far less than a step does, a swap of identities by as much.
 REPEAT_TOLERANCE = 0.5
@@ -281,10 +285,23 @@ def retry_step(blocked: np.ndarray, k: int, phase: str) -> np.ndarray:
 def _undefined(s: BroydenState, p: BroydenParams) -> tuple[BroydenState, np.ndarray]:
     """No measurement (lights hidden or merged, Eq. 3 undefined): no update. Hold for
     `hold_periods`; then return to the last command where y was defined (once: if y is undefined
-    there too, or the servo had not moved from there, it is not the step's doing and the servo
-    waits)."""
+    there too, or the servo had not moved from there, it is not the step's doing: the servo waits
+    there as long again, then gives up, GAVE_UP_LOST)."""
     s = _replace(s, n_held=s.n_held + 1, blind=s.blind + 1)
-    if s.q_ref is None or s.gave_up or s.returning or s.blind <= p.hold_periods or np.array_equal(s.q, s.q_ref):
+    at_ref = s.q_ref is not None and (s.returning or np.array_equal(s.q, s.q_ref))
+    if at_ref and not s.gave_up and s.blind > 2 * p.hold_periods:
+        # The wait at the step's pose, the return, and as long a wait where the lights were seen
+        # (a tracker re-acquires lights at rest within a few frames; an occluder has had its time).
+        s = _replace(
+            s,
+            gave_up=GAVE_UP_LOST,
+            warning=(
+                f"the control vector stayed undefined for {s.blind} periods, {p.hold_periods} or more "
+                f"of them at q = {np.degrees(s.q_ref[0]):.2f}, {np.degrees(s.q_ref[1]):.2f} deg where it "
+                "had been defined: lights lost, not to the pose"
+            ),
+        )
+    if s.q_ref is None or s.gave_up or at_ref or s.blind <= p.hold_periods:
         return _command(s, np.zeros(2))
     # The retries are variations of the first step that met an undefined y, not of each other.
     s = _replace(s, returning=True, blocked_step=s.q - s.q_ref if s.retries == 0 else s.blocked_step)

@@ -22,8 +22,9 @@ class AdaptiveController(LeafSystem):
     control periods in a row skipped because the control vector was undefined), `gave_up` (1: 0, or
     why the controller stopped: core/broyden.py GAVE_UP_RETRIES, every trial step from the last
     command with a defined control vector met an undefined one; GAVE_UP_NOT_REPEATED, measured
-    again at that command it did not repeat). The controller knows its own joints' limits, nothing
-    of the camera: it never commands past them (issue 14 fault 5).
+    again at that command it did not repeat; GAVE_UP_LOST, it stayed undefined there too). The
+    controller knows its own joints' limits, nothing of the camera: it never commands past them
+    (issue 14 fault 5).
 
     An undefined control vector (fewer than four valid lights: Π, hence Eq. 3, undefined) is no
     measurement: no Broyden update, and the period is not counted (issue 14, fault 3). The

@@ -66,12 +66,11 @@ class SupervisorParams:
     # means a light is lost, not late.
     measure_timeout: float = 1.0
     # Steps 4-7 failure counters. A command clipped at a joint limit on 3 updates in a row is the
-    # controller pushing against the limit, not one overshooting step; 5 undefined control vectors
-    # in a row (5 s at 1 Hz) are lights lost, not a tracker hiccup: the controller's hold
-    # (core/broyden.py HOLD_PERIODS = 3) and its return to the last defined pose take 4, so the
-    # fifth is a light lost where it was seen before (a lasting occluder), not the pose's doing.
+    # controller pushing against the limit, not one overshooting step. Undefined control vectors
+    # are the controller's to judge (it holds, backtracks, and gives up with a reason after
+    # 2 HOLD_PERIODS + 1 = 7 periods, core/broyden.py); 8 in a row is only the backstop.
     max_limit_updates: int = 3
-    max_undefined_updates: int = 5
+    max_undefined_updates: int = 8
     # Steps 4-7 at a joint limit (issue 14 fault 5): "other_solution" turns joint 6 half a turn and
     # servos again (the zero set's other solution, Figure 3), "fail" ends failed.
     at_joint_limit: str = "other_solution"
@@ -123,6 +122,8 @@ _GAVE_UP_REASONS = {
     "last pose with a defined control vector (lights lost to the pose)",
     broyden.GAVE_UP_NOT_REPEATED: "the control vector measured again at the controller's last defined pose did "
     "not repeat (the lights' identities changed while fewer than {n} were valid)",
+    broyden.GAVE_UP_LOST: "fewer than {n} lights valid, even back at the controller's last pose where they "
+    "had been (lights lost, not to the pose)",
 }
 
 
