@@ -379,6 +379,9 @@ def time_budget(d: ReorientationDiagram) -> float:
     Steps 1 and 3 and the settles."""
     p = d.supervisor.p
     t = p.sweep_duration + 15 + p.max_updates * p.control_period + p.step8_time_bound() + 8
+    # Periods without a control vector are not updates: the controller's hold and return after a
+    # step that hid the lights (core/broyden.py) can follow every update.
+    t += p.max_updates * (d.controller.params.hold_periods + 1) * p.control_period
     # Steps 4-7's own moves: the return to the best pose, and the half turn of joint 6 to the other
     # solution followed by a second servo run with its own budget (issue 14 fault 5).
     t += motion.blend_time(np.pi, p.servo_move_speed) + p.settle + p.control_period
