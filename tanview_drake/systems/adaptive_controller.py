@@ -32,8 +32,7 @@ class AdaptiveController(LeafSystem):
     the lights return), then backtracks: back to the last command where the control vector was
     defined and a shorter step from there, or one turned aside (core/broyden.py `retry_step`), the
     Jacobian kept; its own last step may have hidden or merged the lights. `held_updates` tells
-    the supervisor how long it has been without a measurement; `gave_up` that the retries are
-    spent.
+    the supervisor how long it has been without a measurement; `gave_up` why it stopped trying.
 
     State: the Broyden estimate, a frozen `BroydenState` in abstract state, which each update
     replaces by the one `broyden_step` returns; the update count and the last `enable` in

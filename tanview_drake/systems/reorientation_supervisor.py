@@ -169,7 +169,7 @@ class ReorientationSupervisor(LeafSystem):
     `projection` (8), `projection_valid` (1), `frame_status` (1), `affine_frame` (abstract),
     `control_vector` (2), `joint_offsets` (2), `controller_updates` (1), `at_limit` (2: the
     controller's last command cut at a limit of joint 5, 6), `controller_held` (1: its periods
-    without a control vector), `controller_gave_up` (1: its backtracking's trial steps spent),
+    without a control vector), `controller_gave_up` (1: 0, or why the controller gave up: core/broyden.py GAVE_UP_*),
     `contour_measurement` (abstract ContourMeasurement), `reference_view` (abstract ReferenceView;
     read only with `use_reference_view`).
     Outputs: `joint_desired_state` (12), `phase` (1, Phase code), `done` (1), `recording` (1),
@@ -194,7 +194,7 @@ class ReorientationSupervisor(LeafSystem):
         self._at_limit = self.DeclareVectorInputPort("at_limit", 2)
         # The controller's periods held for want of a control vector (fewer than four lights).
         self._held = self.DeclareVectorInputPort("controller_held", 1)
-        # 1 once the controller's trial steps from its last defined command are spent.
+        # Non-zero once the controller has given up on an undefined control vector (the code says why).
         self._gave_up = self.DeclareVectorInputPort("controller_gave_up", 1)
         self._affine = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make(AffineFrameValue()))
         self._contour = self.DeclareAbstractInputPort("contour_measurement", AbstractValue.Make(ContourMeasurement()))
