@@ -19,7 +19,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
-from ..core import affine, motion, restore_view
+from ..core import affine, broyden, motion, restore_view
 from .affine_estimator import FRAME_FAILED, FRAME_READY
 from .contour_point_measurer import ContourMeasurement
 from .phases import Phase
@@ -67,10 +67,11 @@ class SupervisorParams:
     # means a light is lost, not late.
     measure_timeout: float = 1.0
     # Steps 4-7 failure counters. A command clipped at a joint limit on 3 updates in a row is the
-    # controller pushing against the limit, not one overshooting step; 5 undefined control vectors
-    # in a row (5 s at 1 Hz) are lights lost, not a tracker hiccup.
+    # controller pushing against the limit, not one overshooting step. Undefined control vectors
+    # are the controller's to judge (it holds, backtracks, and gives up with a reason after
+    # 2 HOLD_PERIODS + 1 = 7 periods, core/broyden.py); 8 in a row is only the backstop.
     max_limit_updates: int = 3
-    max_undefined_updates: int = 5
+    max_undefined_updates: int = 8
     # Steps 4-7 at a joint limit (issue 14 fault 5): "other_solution" turns joint 6 half a turn and
     # servos again (the zero set's other solution, Figure 3), "fail" ends failed.
     at_joint_limit: str = "other_solution"
@@ -121,6 +122,17 @@ class SupervisorParams:
         its hold."""
         move = motion.blend_duration(0.0, self.step8_range, self.step8_fast_factor * self.step8_speed)
         return (self.step8_max_probes + 1) * (move + self.step8_hold + 2 * self.period)
+
+
+# The controller's `gave_up` codes (core/broyden.py GAVE_UP_*) in words.
+_GAVE_UP_REASONS = {
+    broyden.GAVE_UP_RETRIES: "fewer than {n} lights valid after every trial step the controller made from its "
+    "last pose with a defined control vector (lights lost to the pose)",
+    broyden.GAVE_UP_NOT_REPEATED: "the control vector measured again at the controller's last defined pose did "
+    "not repeat (the lights' identities changed while fewer than {n} were valid)",
+    broyden.GAVE_UP_LOST: "fewer than {n} lights valid, even back at the controller's last pose where they "
+    "had been (lights lost, not to the pose)",
+}
 
 
 @dataclass
@@ -176,9 +188,10 @@ class ReorientationSupervisor(LeafSystem):
     """Inputs: `start` (1: Step 1 waits for it), `light_uv` (2n), `light_valid` (n),
     `projection` (8), `projection_valid` (1), `frame_status` (1), `affine_frame` (abstract),
     `control_vector` (2), `joint_offsets` (2), `controller_updates` (1), `at_limit` (2: the
-    controller's last command cut at a limit of joint 5, 6), `contour_measurement`
-    (abstract ContourMeasurement), `reference_view` (abstract ReferenceView; read only with
-    `use_reference_view`).
+    controller's last command cut at a limit of joint 5, 6), `controller_held` (1: its periods
+    without a control vector), `controller_gave_up` (1: 0, or why the controller gave up: core/broyden.py GAVE_UP_*),
+    `contour_measurement` (abstract ContourMeasurement), `reference_view` (abstract ReferenceView;
+    read only with `use_reference_view`).
     Outputs: `joint_desired_state` (12), `phase` (1, Phase code), `done` (1), `recording` (1),
     `measure_request` (1), `servo_enable` (1), `tangent_plane` (6, TangentPlane),
     `tangent_plane_valid` (1), `servo_record` (6, ServoRecord: the latest control update),
@@ -201,6 +214,8 @@ class ReorientationSupervisor(LeafSystem):
         self._at_limit = self.DeclareVectorInputPort("at_limit", 2)
         # The controller's periods held for want of a control vector (fewer than four lights).
         self._held = self.DeclareVectorInputPort("controller_held", 1)
+        # Non-zero once the controller has given up on an undefined control vector (the code says why).
+        self._gave_up = self.DeclareVectorInputPort("controller_gave_up", 1)
         self._affine = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make(AffineFrameValue()))
         self._contour = self.DeclareAbstractInputPort("contour_measurement", AbstractValue.Make(ContourMeasurement()))
         self._reference = self.DeclareAbstractInputPort("reference_view", AbstractValue.Make(ReferenceView()))
@@ -433,7 +448,20 @@ class ReorientationSupervisor(LeafSystem):
                 f"{self.p.min_lights} lights valid (lights lost?)",
             )
             return None
+        gave_up = int(self._gave_up.Eval(context)[0]) if self._gave_up.HasValue(context) else 0
+        if gave_up:
+            self._give_up(s, t, _GAVE_UP_REASONS.get(gave_up, "the controller gave up").format(n=self.p.min_lights))
+            return None
         updates = self._updates.Eval(context)[0]
+        if held > 0 and not s.restarting:
+            # Without a measurement the controller's command moves only to backtrack (back to where
+            # the control vector was defined): follow it, with no record and no judgement.
+            q_new = s.q_servo0.copy()
+            q_new[4:6] += self._offsets.Eval(context)
+            q_new = self._clip(q_new)
+            if not np.array_equal(q_new, s.move.q_to):
+                self._go(s, q_new, self.p.move_fraction * self.p.control_period, t, "servo")
+            return None
         # After the flip the controller starts a new run (the rising edge of servo_enable) whose
         # first update counts 1; until then its count is the old run's, which probing alone takes
         # to 3 before any command can be cut at a limit, so the two cannot be confused.
