@@ -273,3 +273,13 @@ def test_explore_without_comparison(tmp_path, capsys):
     assert (out / "explore.png").stat().st_size > 10_000
     assert all("t_s" in r for r in data["samples"])
     assert undocumented(out / "explore.json") == set()
+
+
+def test_accuracy_verdict_takes_issue_10s_targets_with_image_noise():
+    res = {
+        "summary": {"runs": 2, "converged_fraction": 1.0, "median_joint_error_deg": 0.12, "max_joint_error_deg": 0.55}
+    }
+    clean, noisy = public.accuracy_verdict(res), public.accuracy_verdict(res, image_noise_std=5.0)
+    assert [c["passed"] for c in clean["checks"]] == [False, False, True]
+    assert [c["passed"] for c in noisy["checks"]] == [True, True, True]
+    assert "5 grey levels" in noisy["note"]

@@ -401,7 +401,7 @@ def accuracy_and_figure(
             box=box,
         )
     data = public.accuracy_json(res)
-    data["verdict"] = public.accuracy_verdict(res)
+    data["verdict"] = public.accuracy_verdict(res, s.image_noise_std)
     data["provenance"] = provenance or _provenance(s, seed)
     outputs.write_json(out / "accuracy.json", data)
     try:

@@ -10,6 +10,7 @@ random start while the tracker follows the lights, and the strategy drives back.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 import time
 from collections.abc import Callable, Sequence
@@ -129,8 +130,18 @@ def _single_threaded() -> None:
     threadpool_limits(limits=1)
 
 
+def recording_scenario(s: Scenario) -> Scenario:
+    """The scenario an accuracy run records its goal view with (§5): the selected point is the
+    one whose tangent plane is aligned with the rows where the view is recorded. At the goal
+    that is the head apex's image, the silhouette's topmost point (`uppermost`); the scenario's
+    own choice (`head_top`: farthest along the silhouette's axis) lies 0.18 deg of tangent away,
+    which would send the strategy to another pose than the recorded one."""
+    return dataclasses.replace(s, contour_point=dataclasses.replace(s.contour_point, mode="uppermost"))
+
+
 def one_run(args: tuple, meshcat: Meshcat | None = None) -> dict:
     s, k, q_goal, q_start, camera, noise_px, seed = args
+    s = recording_scenario(s)
     light_source = projector_source(s, noise_px, seed * 1000 + k) if camera == "projected" else None
     t0 = time.perf_counter()
     r = evaluate_run(
@@ -140,22 +151,19 @@ def one_run(args: tuple, meshcat: Meshcat | None = None) -> dict:
         ),
     )
     qf = np.asarray(r["final_joints_deg"])
-    err_apex = _joint_errors_deg(qf, q_goal)
-    # The strategy brings back the tangent plane of the contour point Step 3 found in the recorded
-    # view (head_top: where the silhouette's tangent is normal to its principal axis), not the
-    # head apex the goal pose was solved for; the two differ by the silhouette's shape (0.18 deg
-    # of tangent at the default goal), which is no error of the return. The errors are against the
-    # pose where that point's plane projects to a row, joint 4 as recorded (ground truth).
-    q_back = recorded_point_goal(s, q_goal, r.get("tangent_fit") or {})
-    err = _joint_errors_deg(qf, q_back)
+    # The paper's measure (§5): joint error against the recorded position. Beside it, against the
+    # pose where the point Step 3 found in the recorded view has its plane on a row: what
+    # separates Step 3's choice of p from the return itself.
+    err = _joint_errors_deg(qf, q_goal)
     joint_error = float(np.linalg.norm(err))
+    q_back = recorded_point_goal(s, q_goal, r.get("tangent_fit") or {})
     rec = {
         "run": k,
         "start_joints_deg": np.degrees(q_start).tolist(),
         "final_joints_deg": qf.tolist(),
         "joint_errors_deg": err.tolist(),  # joints 4, 5, 6
         "joint_error_deg": joint_error,  # Euclidean over joints 4-6
-        "joint_error_apex_deg": float(np.linalg.norm(err_apex)),  # against the head apex's goal
+        "joint_error_recorded_point_deg": float(np.linalg.norm(_joint_errors_deg(qf, q_back))),
         "recorded_point_goal_joints_deg": np.degrees(q_back).tolist(),
         "solution": "goal" if joint_error < 5.0 else "other",
         "tangent_plane_error_deg": r["tangent_plane_error_deg"],
@@ -196,8 +204,12 @@ def summarize(records: list, wall: float) -> dict:
         "runs": len(records),
         "median_joint_error_deg": float(np.median(je)),
         "max_joint_error_deg": float(np.max(je)),
-        "median_joint_error_apex_deg": float(np.median([r.get("joint_error_apex_deg", np.nan) for r in records])),
-        "max_joint_error_apex_deg": float(np.max([r.get("joint_error_apex_deg", np.nan) for r in records])),
+        "median_joint_error_recorded_point_deg": float(
+            np.median([r.get("joint_error_recorded_point_deg", np.nan) for r in records])
+        ),
+        "max_joint_error_recorded_point_deg": float(
+            np.max([r.get("joint_error_recorded_point_deg", np.nan) for r in records])
+        ),
         "median_tangent_plane_error_deg": float(np.median(te)),
         "max_tangent_plane_error_deg": float(np.max(te)),
         "converged_fraction": len(ok) / max(1, len(records)),
@@ -361,7 +373,7 @@ def accuracy_experiment(
 # One accuracy run as a sweep trial (experiments/sweep.py runs them; this module owns what one is)
 RESULT_KEYS = (
     "joint_error_deg",
-    "joint_error_apex_deg",
+    "joint_error_recorded_point_deg",
     "joint_errors_deg",
     "solution",
     "tangent_plane_error_deg",

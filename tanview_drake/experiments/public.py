@@ -22,6 +22,8 @@ if TYPE_CHECKING:
 # The README's Results targets (the figures there are measured at 640x480).
 REORIENT_TARGETS = {"tangent_plane_error_deg": 0.3, "control_updates": 15, "rod_angle_deg": 0.5}
 ACCURACY_TARGETS = {"median_joint_error_deg": 0.1, "max_joint_error_deg": 0.5}
+# Issue 10: with image noise (up to 5 grey levels) the accuracy targets are 0.15 and 0.6 deg.
+ACCURACY_TARGETS_NOISY = {"median_joint_error_deg": 0.15, "max_joint_error_deg": 0.6}
 EXPLORE_TARGETS = {
     "max_rim_angle_deg": 0.5,
     "max_abs_silhouette_distance_px": 1.0,
@@ -302,24 +304,24 @@ def accuracy_json(res: dict) -> dict:
     return out
 
 
-def accuracy_verdict(res: dict) -> dict:
+def accuracy_verdict(res: dict, image_noise_std: float = 0.0) -> dict:
+    """The accuracy targets: the noise-free ones, or issue 10's with image noise."""
     s = res["summary"]
     n = s["runs"]
     conv = round(s["converged_fraction"] * n)
+    targets = ACCURACY_TARGETS_NOISY if image_noise_std > 0 else ACCURACY_TARGETS
+    note = "targets for the rendered camera and the signed residual"
+    if image_noise_std > 0:
+        note += f", with image noise ({image_noise_std:g} grey levels)"
     return verdict(
         [
             _le(
-                "median joint error (joints 4-6)",
-                s["median_joint_error_deg"],
-                ACCURACY_TARGETS["median_joint_error_deg"],
-                "deg",
+                "median joint error (joints 4-6)", s["median_joint_error_deg"], targets["median_joint_error_deg"], "deg"
             ),
-            _le(
-                "max joint error (joints 4-6)", s["max_joint_error_deg"], ACCURACY_TARGETS["max_joint_error_deg"], "deg"
-            ),
+            _le("max joint error (joints 4-6)", s["max_joint_error_deg"], targets["max_joint_error_deg"], "deg"),
             Check("converged", f"{conv}/{n}", "runs", f"{n}/{n}", conv == n),
         ],
-        note="targets for the rendered camera and the signed residual",
+        note=note,
     )
 
 
