@@ -56,7 +56,7 @@ class _RecorderState:
         )
 
     def __deepcopy__(self, memo: dict) -> _RecorderState:
-        return self  # immutable: `add` makes new arrays
+        return self  # frozen, and `add` makes new arrays: Drake's clones can share it
 
 
 def averaged_light_uv(uv_sum: np.ndarray | None, uv_count: np.ndarray | None, frames: int) -> np.ndarray | None:
@@ -68,9 +68,6 @@ def averaged_light_uv(uv_sum: np.ndarray | None, uv_count: np.ndarray | None, fr
     mean = uv_sum / np.maximum(uv_count, 1)[:, None]
     mean[uv_count < 0.5 * frames] = np.nan
     return mean
-
-    def __deepcopy__(self, memo: dict) -> _RecorderState:
-        return self  # frozen, and replaced whole when it changes: Drake's clones can share it
 
 
 class ReferenceViewRecorder(LeafSystem):
