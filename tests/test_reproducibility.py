@@ -64,7 +64,8 @@ def test_noisy_run_repeats_from_the_same_context_and_from_a_clone(noisy):
 
     # The run did something that depends on the noisy images: lights tracked, servo stepping.
     tracked = np.isfinite(first["light_uv"]).reshape(5, 2, -1).all(axis=1).sum(axis=0)
-    assert tracked.max() == 5 and tracked[-1] >= 4
+    # (at 160x120 with noise a light drops out now and then: four or more on most late frames)
+    assert tracked.max() == 5 and np.median(tracked[-30:]) >= 4
     assert np.abs(first["joint_offsets"][:, -1]).max() > np.deg2rad(2.5)  # past the 2 deg probes
     for other in (again, cloned):
         for name in sinks:
