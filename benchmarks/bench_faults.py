@@ -194,10 +194,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--workers", type=int, default=1, help="runs at once, one process each")
     ap.add_argument("--only", nargs="*", help="fault scenario names (file stems) to run")
+    ap.add_argument(
+        "--renderer", choices=("vtk", "gl"), help="camera render engine for every run (gl: under `xvfb-run -a`)"
+    )
     args = ap.parse_args(argv)
     if args.workers < 1:
         print("bench_faults: error: --workers must be >= 1", file=sys.stderr)
         return 2
+    from bench_robustness import with_renderer
+
     from tanview_drake.sim.scenario import load_scenario
 
     jobs = jobs_for(args.only)
@@ -208,6 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     for name, _, _, path in jobs:
         key, base = baseline_of(path)
         runs[name] = load_scenario(path)
+        if args.renderer:
+            runs[name] = with_renderer(runs[name], args.renderer)
+            base = None if base is None else with_renderer(base, args.renderer)
         if key is not None:
             base_of[name] = key
             runs.setdefault(("baseline", key), base)

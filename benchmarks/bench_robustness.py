@@ -109,7 +109,14 @@ def worst_valid_light_error_px(
     return worst, swaps
 
 
-def run_one(name: str, path: str | None, budget: bool = False) -> dict:
+def with_renderer(s: object, renderer: str) -> object:
+    """The scenario with its camera rendered by `renderer` (the figures agree: bench_trials.py)."""
+    import dataclasses
+
+    return dataclasses.replace(s, camera=dataclasses.replace(s.camera, renderer=renderer))
+
+
+def run_one(name: str, path: str | None, budget: bool = False, renderer: str | None = None) -> dict:
     """One scenario through `run_reorientation`, with the tracker's outputs logged for evaluation."""
     from pydrake.systems.primitives import VectorLogSink
 
@@ -119,6 +126,8 @@ def run_one(name: str, path: str | None, budget: bool = False) -> dict:
     from tanview_drake.sim.scenario import load_scenario
 
     s = load_scenario(path) if path else load_scenario()
+    if renderer:
+        s = with_renderer(s, renderer)
     sinks = {}
 
     def hook(builder, d) -> None:
@@ -195,13 +204,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=1, help="scenarios run at once, one process each")
     ap.add_argument("--only", nargs="*", help="scenario names (file stems, or 'default') to run")
     ap.add_argument("--budget", action="store_true", help="also print each run's error budget (ground truth)")
+    ap.add_argument(
+        "--renderer", choices=("vtk", "gl"), help="camera render engine for every run (gl: under `xvfb-run -a`)"
+    )
     args = ap.parse_args(argv)
     jobs = [("default", None)] + [(p.stem, str(p)) for p in sorted(FAMILY.glob("*.yaml"))]
     if args.only:
         jobs = [j for j in jobs if j[0] in set(args.only)]
     rows = []
     with process_pool(max(1, args.workers)) as pool:
-        futures = {pool.submit(run_one, name, path, args.budget): name for name, path in jobs}
+        futures = {pool.submit(run_one, name, path, args.budget, args.renderer): name for name, path in jobs}
         for f in as_completed(futures):
             try:
                 rows.append(f.result())
