@@ -53,8 +53,11 @@ class LightTracker(LeafSystem):
     re-acquisition; all NaN until the first successful initialisation),
     ``stats`` (:data:`~tanview_drake.systems.port_types.TrackerStats`: n_blobs, extra_blobs,
     frames processed), ``status`` and ``predicted`` (the two display outputs), ``radius`` (px),
-    ``velocity`` (2n, px per frame: each light's constant-velocity prediction, rule 2) and
-    ``lost_for`` (n, frames since each light was valid).
+    ``velocity`` (2n, px per frame: each light's constant-velocity prediction, rule 2),
+    ``velocity_change`` (n, px per frame: how much that velocity last changed, which widens the
+    light's gate), ``profile`` (2n, px per frame: each light's velocity in the last frame the scene
+    moved, which lost lights coast along, rule 5) and ``lost_for`` (n, frames since each light was
+    valid).
 
     Until a frame shows exactly ``n_lights`` clean blobs every light stays
     invalid and each new frame is tried again; then identities are assigned
@@ -108,6 +111,9 @@ class LightTracker(LeafSystem):
         self._radius_index = self.DeclareDiscreteState(np.full(1, np.nan))
         self._velocity_index = self.DeclareDiscreteState(np.zeros(2 * n))  # px per frame (rule 2)
         self._lost_for_index = self.DeclareDiscreteState(np.zeros(n))  # frames since valid
+        # px per frame: each light's last change of velocity, the uncertainty of its prediction
+        self._velocity_change_index = self.DeclareDiscreteState(np.zeros(n))
+        self._profile_index = self.DeclareDiscreteState(np.zeros(2 * n))  # px per frame (rule 5)
 
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         # Lets tests / callers run one tracking step on demand.
@@ -185,6 +191,11 @@ class LightTracker(LeafSystem):
         still[moved] = False
         if res.velocity.shape == (self._n, 2) and still.any():
             res.velocity[moved] = res.velocity[still].mean(axis=0)
+            if res.profile.shape == (self._n, 2):
+                res.profile[moved] = res.profile[still].mean(axis=0)
+            if res.velocity_change.shape == (self._n,):
+                # ... so their next predictions are as uncertain as a gate.
+                res.velocity_change[moved] = self._params.gate(radius)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         n = self._n
@@ -198,6 +209,8 @@ class LightTracker(LeafSystem):
         frame = self._frame_port.Eval(context).frame if self._frame_port.HasValue(context) else None
         prev_velocity = np.asarray(context.get_discrete_state(self._velocity_index).value(), float).reshape(n, 2)
         prev_lost_for = np.asarray(context.get_discrete_state(self._lost_for_index).value(), float)
+        prev_dv = np.asarray(context.get_discrete_state(self._velocity_change_index).value(), float)
+        prev_profile = np.asarray(context.get_discrete_state(self._profile_index).value(), float).reshape(n, 2)
         res = track_frame(
             prev_uv.reshape(n, 2),
             image,
@@ -207,6 +220,8 @@ class LightTracker(LeafSystem):
             None if frame is None else frame.points,
             prev_velocity,
             prev_lost_for,
+            prev_dv,
+            prev_profile,
         )
         self._resolve_identities(context, res)
         discrete_state.get_mutable_vector(self._uv_index).SetFromVector(res.uv.reshape(-1))
@@ -224,6 +239,10 @@ class LightTracker(LeafSystem):
         lost_for = res.lost_frames if res.lost_frames.shape == (n,) else np.where(res.valid, 0.0, prev_lost_for + 1.0)
         discrete_state.get_mutable_vector(self._velocity_index).SetFromVector(velocity.reshape(-1))
         discrete_state.get_mutable_vector(self._lost_for_index).SetFromVector(lost_for)
+        dv = res.velocity_change if res.velocity_change.shape == (n,) else prev_dv
+        discrete_state.get_mutable_vector(self._velocity_change_index).SetFromVector(dv)
+        profile = res.profile if res.profile.shape == (n, 2) else prev_profile
+        discrete_state.get_mutable_vector(self._profile_index).SetFromVector(profile.reshape(-1))
         if np.isfinite(res.radius_px):
             discrete_state.get_mutable_vector(self._radius_index).SetAtIndex(0, res.radius_px)
         stats = TrackerStats(discrete_state.get_mutable_value(self._stats_index))

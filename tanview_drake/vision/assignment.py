@@ -21,13 +21,14 @@ __all__ = [
 ]
 
 
-def gated_assignment(prev: np.ndarray, dets: np.ndarray, gate: float) -> np.ndarray:
+def gated_assignment(prev: np.ndarray, dets: np.ndarray, gate: float | np.ndarray) -> np.ndarray:
     """Optimal one-to-one matching of rows of ``prev`` (k, 2) to ``dets`` (m, 2).
 
-    Minimises the sum of squared distances, where leaving a row unassigned costs ``gate**2``: one
-    dummy column per row carries that cost, so an assignment always exists and a detection outside
-    the gate (infinite cost) is never taken.  Rows with NaN are never assigned.  Returns (k,)
-    detection index or -1.
+    Minimises the sum of squared distances, where leaving a row unassigned costs its ``gate**2``:
+    one dummy column per row carries that cost, so an assignment always exists and a detection
+    outside the gate (infinite cost) is never taken.  ``gate`` is one radius for every row or one
+    per row (k,): a row whose prediction is less certain looks farther.  Rows with NaN are never
+    assigned.  Returns (k,) detection index or -1.
     """
     k = prev.shape[0]
     out = -np.ones(k, int)
@@ -36,8 +37,9 @@ def gated_assignment(prev: np.ndarray, dets: np.ndarray, gate: float) -> np.ndar
     if rows.size == 0 or m == 0:
         return out
     d2 = ((prev[rows, None, :] - dets[None, :, :]) ** 2).sum(axis=2)
-    g2 = float(gate) ** 2
-    cost = np.full((rows.size, m + rows.size), g2)
+    g2 = (np.broadcast_to(np.asarray(gate, float), (k,))[rows] ** 2)[:, None]
+    cost = np.empty((rows.size, m + rows.size))
+    cost[:, m:] = g2
     cost[:, :m] = np.where(d2 <= g2, d2, np.inf)
     r_ind, cols = linear_sum_assignment(cost)
     taken = cols < m

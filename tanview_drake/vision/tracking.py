@@ -23,7 +23,11 @@ Identity rules (what :func:`track_frame` does)
    to a detection by an optimal assignment (:func:`.assignment.gated_assignment`) minimising the sum of
    squared distances, with a gate of ``gate_radii`` light radii around its constant-velocity
    prediction (previous position plus its last image velocity: in Step 8's fast sweep lights
-   move several radii per frame and two that cross move in opposite directions).
+   move several radii per frame and two that cross move in opposite directions).  A light whose
+   velocity changed by ``dv`` px from one frame to the next has a prediction uncertain by as much
+   (a blob mis-tracked for one frame gives a velocity off by twice its displacement): its gate is
+   widened by ``dv``, by at most one gate, so that one bad measurement cannot throw the light out
+   of its gate and leave its blob to another light (issue 14, fault 4).
    A light with no detection inside its gate is invalid (NaN), never guessed.
 3. **Merged or cut lights**: a detection whose area exceeds ``merge_area_ratio``
    times the median area of the other detections is "merged", one whose
@@ -40,10 +44,11 @@ Identity rules (what :func:`track_frame` does)
    ``border_margin`` px) is assigned like any other (so it cannot be handed to
    another light) but its light is reported invalid.
 5. **Re-acquisition**: a lost light keeps a *last known position*, which
-   coasts at the light's own last velocity, scaled as the tracked lights'
-   velocities scale from frame to frame, for ``coast_frames`` frames (two
+   coasts at the light's own velocity in the last frame the scene moved (its *speed profile*),
+   scaled as the tracked lights' velocities scale against theirs, for ``coast_frames`` frames
+   and for as long after as that scaling explains the tracked lights' motion (two
    lights that merge come apart where their own motion takes them, crossing
-   or turning back with the others: the swaps of the robustness family), then
+   or turning back with the others, through a stop: the swaps of the robustness family), then
    is moved every frame by the
    mean image displacement of the lights that were
    valid in both the previous and the current frame or, once Step 2 has built
@@ -52,8 +57,11 @@ Identity rules (what :func:`track_frame` does)
    light that moves unlike the others (its depth differs) is then looked for
    where it is, not where the mean motion puts it.  A leftover detection
    (unassigned, clean, and farther than ``gate_px`` from every light valid in
-   this or the previous frame) may re-acquire a lost light if it lies within
-   ``reacquire_gate_px`` of that light's last known position (again an
+   this or the previous frame, the latter's gate widened as in rule 2) may re-acquire a lost
+   light if it lies within ``reacquire_gate_px`` of that light's last known position; a leftover
+   blob that is not a whole light (cut, merged, at the border) takes part in this assignment
+   too, and the lost light it goes to stays invalid: its own blob is still seen, cut, and it
+   must not take a whole blob farther away (again an
    optimal gated assignment, first among the lights whose position is a fresh
    prediction, by the affine frame or coasting, then among the others on the
    detections left).  The re-acquisition is refused as ambiguous if
@@ -155,6 +163,11 @@ class TrackResult:
     # predicted by the affine frame (how long its prediction has been a guess).
     velocity: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     lost_frames: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # (n,) how much each light's velocity changed in this frame (px per frame): the uncertainty
+    # of its next constant-velocity prediction, which widens its next gate (rule 2).
+    velocity_change: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # (n, 2) each light's velocity in the last frame the scene moved (rule 5's speed profile).
+    profile: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 def _invalid_result(n: int, status: str, last_known: np.ndarray | None, n_blobs: int = 0) -> TrackResult:
@@ -196,18 +209,81 @@ def _affine_prediction(points: np.ndarray | None, uv: np.ndarray, valid: np.ndar
     return A @ Pi.T + o
 
 
-def _speed_ratio(v_now: np.ndarray, v_before: np.ndarray, radius_px: float) -> float:
-    """How the image motion of the tracked lights scales from the previous frame to this one
-    (least squares: v_now ~ k v_before), or NaN when they were at rest (below a hundredth of a
-    light radius per frame: no direction to scale); 1 when no light was tracked in both frames
-    (start_light_hidden_b lost every light for one frame while two crossed: setting the lost
-    ones' velocities to the others' mean motion, zero, froze them and swapped the two)."""
+# Below this many light radii per frame (RMS over the tracked lights) the scene is at rest: its
+# motion has no direction to learn a speed profile from.
+REST_RADII_PER_FRAME = 0.01
+# The tracked lights move along the speed profile when it explains their motion to within this
+# fraction of its size (or REST_RADII_PER_FRAME, whichever is larger).
+PROFILE_FIT = 0.5
+
+
+def _is_moving(v: np.ndarray, radius_px: float) -> bool:
+    """Whether the tracked lights' image velocities v (k, 2) show the scene moving."""
+    if v.shape[0] == 0 or not np.isfinite(radius_px):
+        return v.shape[0] == 0  # nothing tracked in both frames: keep what is known
+    return float(np.sum(v**2)) >= v.shape[0] * (REST_RADII_PER_FRAME * radius_px) ** 2
+
+
+# A tracked light whose motion departs from the others' (along the speed profile) by more than
+# this many light radii was mis-tracked in this frame (a reflection on it, issue 14 fault 4): its
+# blob is not where the rigid scene puts the light.
+MISTRACK_RADII = 0.5
+
+
+def _mistracked(v: np.ndarray, profile: np.ndarray, radius_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Which of the tracked lights (velocities v (k, 2) this frame, speed profiles (k, 2)) moved
+    unlike the others, and the motion (k, 2) the others give each (its profile at their speed
+    ratio). Each light is held against the ratio fitted to the others not yet doubted (leave one
+    out); the worst beyond MISTRACK_RADII light radii and PROFILE_FIT of its own motion is doubted,
+    and so on, while three lights are left to fit. No light is doubted before the scene first
+    moves (no profile), or without a profile given."""
+    k = v.shape[0]
+    out, expected = np.zeros(k, bool), v.copy()
+    if k < 3 or not np.isfinite(radius_px):
+        return out, expected
+
+    def ratio_without(i: int) -> float:
+        o = ~out & (np.arange(k) != i)
+        den = float(np.sum(profile[o] ** 2))
+        if den < o.sum() * (REST_RADII_PER_FRAME * radius_px) ** 2:
+            return float("nan")  # no speed profile yet (or none given): nothing to compare with
+        return float(np.clip(np.sum(v[o] * profile[o]) / den, -3.0, 3.0))
+
+    while (~out).sum() >= 3:
+        dev = np.zeros(k)
+        for i in np.flatnonzero(~out):
+            ratio = ratio_without(i)
+            if np.isfinite(ratio):
+                e = float(np.hypot(*(v[i] - ratio * profile[i])))
+                dev[i] = e / max(MISTRACK_RADII * radius_px, PROFILE_FIT * float(np.hypot(*v[i])))
+        worst = int(np.argmax(dev))
+        if dev[worst] <= 1.0:
+            break
+        out[worst] = True
+    for i in np.flatnonzero(out):
+        expected[i] = np.nan_to_num(ratio_without(i) * profile[i])
+    return out, expected
+
+
+def _profile_ratio(v_now: np.ndarray, profile: np.ndarray, radius_px: float) -> tuple[float, bool]:
+    """How the image motion of the tracked lights scales against their speed profile (their
+    velocities in the last frame the scene moved; least squares: v_now ~ k profile), and whether
+    that explains their motion (see PROFILE_FIT). Every motion of the strategy is one
+    joint-space path (a sweep and its return, a servo step's blend): image velocities follow one
+    speed profile, through stops and reversals (k 0 at rest, negative going back).
+
+    NaN when no profile is known (the scene has not moved yet); 1 when no light was tracked in
+    both frames (start_light_hidden_b lost every light for one frame while two crossed: setting
+    the lost ones' velocities to the others' mean motion, zero, froze them and swapped the two)."""
     if v_now.shape[0] == 0:
-        return 1.0  # no light tracked in both frames (all merged or hidden): keep every velocity
-    den = float(np.sum(v_before**2))
-    if not np.isfinite(radius_px) or den < v_now.shape[0] * (0.01 * radius_px) ** 2:
-        return float("nan")
-    return float(np.clip(np.sum(v_now * v_before) / den, -3.0, 3.0))
+        return 1.0, True  # no light tracked in both frames (all merged or hidden): keep every velocity
+    den = float(np.sum(profile**2))
+    floor2 = v_now.shape[0] * (REST_RADII_PER_FRAME * radius_px) ** 2
+    if not np.isfinite(radius_px) or den < floor2:
+        return float("nan"), False
+    k = float(np.clip(np.sum(v_now * profile) / den, -3.0, 3.0))
+    misfit = float(np.sum((v_now - k * profile) ** 2))
+    return k, misfit <= max(PROFILE_FIT**2 * float(np.sum(v_now**2)), floor2)
 
 
 def track_frame(
@@ -219,6 +295,8 @@ def track_frame(
     points: np.ndarray | None = None,
     velocity: np.ndarray | None = None,
     lost_frames: np.ndarray | None = None,
+    velocity_change: np.ndarray | None = None,
+    profile: np.ndarray | None = None,
 ) -> TrackResult:
     """Detect the lights in ``image`` and carry their identities forward.
 
@@ -231,19 +309,26 @@ def track_frame(
         initialised and the first-frame rule applies.
     points: (n, 3) affine coordinates of the lights from Step 2 (NaN rows for lights without
         any), or None: with them lost lights are predicted by the affine frame (rule 5).
-    velocity, lost_frames: the previous result's (constant-velocity prediction, rule 2), or None
-        (no motion known).
+    velocity, lost_frames, velocity_change: the previous result's (constant-velocity prediction
+        and its uncertainty, rule 2), or None (no motion known); profile: the previous result's
+        speed profile (rule 5), or None (the velocity).
     Never raises for a bad image: returns all-invalid with a status string.
     See the module docstring for the rules.
     """
     p = params or TrackParams()
     n = int(n_lights)
-    prev = np.full((n, 2), np.nan) if previous_uv is None else np.array(previous_uv, float).reshape(n, 2)
-    lk = prev.copy() if last_known is None else np.array(last_known, float).reshape(n, 2)
+    measured = np.full((n, 2), np.nan) if previous_uv is None else np.array(previous_uv, float).reshape(n, 2)
+    lk = measured.copy() if last_known is None else np.array(last_known, float).reshape(n, 2)
+    # Motion is taken from where each light was, which is its measurement except for a light
+    # mis-tracked in the previous frame: there, where the others' motion put it (its last known
+    # position; its measurement went to the estimator, which rejects it by the affine fit).
+    prev = np.where(np.isfinite(measured) & np.isfinite(lk), lk, measured)
     lk = np.where(np.isfinite(prev), prev, lk)
     initialised = bool(np.isfinite(lk).any())
     vel = np.zeros((n, 2)) if velocity is None else np.nan_to_num(np.array(velocity, float).reshape(n, 2))
     lost_for = np.zeros(n) if lost_frames is None else np.array(lost_frames, float).reshape(n)
+    dv = np.zeros(n) if velocity_change is None else np.nan_to_num(np.array(velocity_change, float).reshape(n))
+    prof = vel.copy() if profile is None else np.nan_to_num(np.array(profile, float).reshape(n, 2))
 
     err = _check_image(image, p)
     if err is not None:
@@ -288,7 +373,8 @@ def track_frame(
     # Each light is looked for where its own velocity takes it (rule 2): in Step 8's fast sweep
     # lights move several radii per frame, and two that cross move in opposite directions.
     ahead = prev + vel
-    idx = gated_assignment(ahead, dets, gate) if m else -np.ones(n, int)
+    gates = gate + np.clip(dv, 0.0, gate)
+    idx = gated_assignment(ahead, dets, gates) if m else -np.ones(n, int)
     valid = idx >= 0
     notes = []
     # The scene is still when the lights found again moved by less than the bias Step 1 tolerates
@@ -297,13 +383,13 @@ def track_frame(
     # raster's noise at the threshold of cut_flags (the doll at 320x240 held two lights lost in
     # Steps 4-7).
     assigned_prev = np.flatnonzero((idx >= 0) & np.all(np.isfinite(prev), axis=1))
-    moved_px = np.hypot(*(dets[idx[assigned_prev]] - prev[assigned_prev]).T) if assigned_prev.size else np.zeros(0)
+    moved_px = np.hypot(*(dets[idx[assigned_prev]] - measured[assigned_prev]).T) if assigned_prev.size else np.zeros(0)
     still = bool(assigned_prev.size) and float(np.median(moved_px)) <= p.max_bias_px
     # merged / border detections -> invalid light
     for k in np.flatnonzero(valid):
         # A light whole in the previous frame whose blob is where it was in a still scene: its
         # centroid is within max_bias_px of one accepted as unbiased, which is all the cut test asks.
-        kept_whole = still and cut[idx[k]] and float(np.hypot(*(dets[idx[k]] - prev[k]))) <= p.max_bias_px
+        kept_whole = still and cut[idx[k]] and float(np.hypot(*(dets[idx[k]] - measured[k]))) <= p.max_bias_px
         if merged[idx[k]]:
             valid[k] = False
             notes.append(f"L{k} merged")
@@ -320,7 +406,7 @@ def track_frame(
             D = dets[idx[M]]
             dL = float(np.hypot(*(D - ahead[L])))
             dM = float(np.hypot(*(D - ahead[M])))
-            if dL <= gate and dL <= p.share_ratio * max(dM, 1.0):
+            if dL <= gates[L] and dL <= p.share_ratio * max(dM, 1.0):
                 if valid[M]:
                     notes.append(f"L{L}/L{M} share a blob")
                 valid[M] = False
@@ -332,13 +418,19 @@ def track_frame(
     shift = (uv[both] - prev[both]).mean(axis=0) if both.any() else np.zeros(2)
     new_lk = lk.copy()
     lost = ~prev_ok & np.all(np.isfinite(lk), axis=1)
-    # A light lost for a few frames coasts at its own velocity scaled as the others' velocities
-    # scale from frame to frame: every motion of the strategy is one joint-space path (a sweep, a
-    # servo step's blend), so all image velocities follow one speed profile, and two lights that
-    # merge come apart where their own motion takes them, crossing (Step 8) or turning back with
-    # the others (the end of a sweep). One lost for longer follows the others' mean motion.
-    coasting = (lost_for < p.coast_frames) & (velocity is not None)  # without velocities: mean motion
-    own = np.where(coasting[:, None], _speed_ratio(uv[both] - prev[both], vel[both], radius) * vel, shift)
+    # A lost light coasts along its speed profile, scaled as the others' velocities scale
+    # against theirs: every motion of the strategy is one joint-space path (a sweep, a servo
+    # step's blend), so all image velocities follow one speed profile, and two lights that merge
+    # come apart where their own motion takes them, crossing (Step 8) or turning back with the
+    # others (the end of a sweep, after a stop: start_light_cut_b's two lights met, stopped and
+    # went back while merged). One lost for longer follows the others' mean motion once the
+    # profile no longer explains theirs.
+    k, fits = _profile_ratio(uv[both] - prev[both], prof[both], radius)
+    # (At rest every profile fits, k = 0: a light lost for long is then where it stopped, rule 5's
+    # still scene, not coasting.)
+    moving = _is_moving(uv[both] - prev[both], radius)
+    coasting = ((lost_for < p.coast_frames) | (fits & moving)) & (velocity is not None)  # else: mean motion
+    own = np.where(coasting[:, None], k * prof, shift)
     own[coasting & ~np.isfinite(own).all(axis=1)] = shift
     new_lk[lost] += own[lost]
     # lights that just became invalid go on from their previous position likewise,
@@ -348,7 +440,13 @@ def track_frame(
     for k in np.flatnonzero(just_lost & (idx >= 0)):
         if blobs.touches_border[idx[k]]:
             new_lk[k] = dets[idx[k]]
-    predicted = _affine_prediction(points, uv, valid)
+    # A light mis-tracked in this frame is no ground for the others' predictions: with four lights
+    # valid Eq. 1 fits them exactly and would carry its error to every hidden light.
+    mistracked = np.zeros(n, bool)
+    expected = np.zeros((n, 2))
+    mistracked[both], expected[both] = _mistracked(uv[both] - prev[both], prof[both], radius)
+    consistent = valid & ~mistracked
+    predicted = _affine_prediction(points, uv, consistent)
     by_frame = np.zeros(n, bool)
     if predicted is not None:
         use = ~valid & np.all(np.isfinite(predicted), axis=1)
@@ -359,16 +457,23 @@ def track_frame(
     # --- re-acquisition ------------------------------------------------------
     used = set(int(i) for i in idx[idx >= 0])
     if lost.any() and m:
-        anchors = np.vstack([uv[valid], ahead[prev_ok]]) if (valid.any() or prev_ok.any()) else np.zeros((0, 2))
+        # A blob within the gate of a light tracked in this frame, or of one tracked in the
+        # previous frame (its own, widened gate: the light may have just lost it), is not free.
+        anchors = np.vstack([uv[valid], ahead[prev_ok]])
+        anchor_gates = np.r_[np.full(int(valid.sum()), gate), gates[prev_ok]]
         left = []
         for j in range(m):
-            if j in used or not clean[j]:
+            if j in used:
                 continue
-            if anchors.shape[0]:
-                dmin = float(np.min(np.hypot(*(anchors - dets[j]).T)))
-                if dmin <= gate:
-                    continue
+            if anchors.shape[0] and np.any(np.hypot(*(anchors - dets[j]).T) <= anchor_gates):
+                continue
             left.append(j)
+        # Blobs that are not a whole light (cut, merged, at the border) are candidates too: a
+        # lost light whose own blob is still seen, cut, near its prediction is that blob and stays
+        # invalid; it must not take a clean blob farther away, another light's that has just
+        # slipped out of its gate (issue 14, fault 4: the swap at 0.73 s under reflections).
+        flagged = {j for j in left if not clean[j]}
+        left_clean = [j for j in left if clean[j]]
         # Lights whose prediction is fresh (by the affine frame this frame, or coasting) choose
         # first; those moved only by the others' mean motion for a while take what is left:
         # a stale guess must not take the blob a good prediction puts another light on (the
@@ -386,15 +491,16 @@ def track_frame(
         # 1's to undo once five lights are valid (LightTracker). A light lost only just keeps its
         # gate: a reflection next to a light must not pass for one that has just vanished.
         stale = ~framed & ~coasts & (lost_for[lost_all] >= p.coast_frames)
-        unbounded = still and 0 < len(left) <= int(stale.sum())
+        unbounded = still and 0 < len(left_clean) <= int(stale.sum())
         stale_gate = float(np.hypot(*np.asarray(image).shape[:2])) if unbounded else reacquire_gate
-        for group, group_gate in (
-            (lost_all[framed], gate),
-            (lost_all[coasts], reacquire_gate),
-            (lost_all[~framed & ~coasts & ~stale], reacquire_gate),
-            (lost_all[stale], stale_gate),
+        for group, group_gate, candidates in (
+            (lost_all[framed], gate, left),
+            (lost_all[coasts], reacquire_gate, left),
+            (lost_all[~framed & ~coasts & ~stale], reacquire_gate, left),
+            # An image-wide gate only ever pairs stale lights with whole lights.
+            (lost_all[stale], stale_gate, left_clean if unbounded else left),
         ):
-            free = [j for j in left if j not in set(int(i) for i in idx[idx >= 0])]
+            free = [j for j in candidates if j not in set(int(i) for i in idx[idx >= 0])]
             if not group.size or not free:
                 continue
             ridx = gated_assignment(new_lk[group], dets[free], group_gate)
@@ -402,6 +508,9 @@ def track_frame(
                 if r < 0:
                     continue
                 j = free[r]
+                if j in flagged:
+                    idx[L] = j  # the light's own blob, not whole: it stays invalid
+                    continue
                 # ambiguous if another lost light of the group that found nothing could
                 # equally be this blob (e.g. two lost lights now merged)
                 dL = float(np.hypot(*(dets[j] - new_lk[L])))
@@ -451,7 +560,14 @@ def track_frame(
     motion = by_frame & (lost_for == 0) & np.all(np.isfinite(new_lk - lk), axis=1)
     own = np.where(motion[:, None], new_lk - lk, own)
     new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
+    # ... and a light mis-tracked in this frame moves on as the others say (its measured motion,
+    # off by its error, would be learnt into its prediction and its speed profile).
+    new_vel[mistracked] = expected[mistracked]
+    new_lk[mistracked] = prev[mistracked] + expected[mistracked]
     new_vel = np.nan_to_num(new_vel)
+    new_dv = np.hypot(*(new_vel - vel).T)
+    # The speed profile moves on only while the scene moves (rule 5).
+    new_prof = new_vel if moving else prof
     lost_for = np.where(valid | by_frame, 0.0, lost_for + 1.0)
 
     nv = int(valid.sum())
@@ -462,5 +578,18 @@ def track_frame(
         status += "; " + "; ".join(notes)
     assigned = np.where(valid, idx, -1)
     return TrackResult(
-        uv, valid, m, extra, status, new_lk, assigned, blobs, by_frame & ~valid, radius, new_vel, lost_for
+        uv,
+        valid,
+        m,
+        extra,
+        status,
+        new_lk,
+        assigned,
+        blobs,
+        by_frame & ~valid,
+        radius,
+        new_vel,
+        lost_for,
+        new_dv,
+        new_prof,
     )
