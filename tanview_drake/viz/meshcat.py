@@ -5,7 +5,8 @@ default listens on every interface). `Recorder` adds to a re-orientation diagram
 `hook`, a `diagram_hook` of `build_reorientation_diagram`) a `MeshcatVisualizer` for the arm and a
 `SceneDecorations` system that draws, under "/tanview":
 
-* the camera: a frustum from its pose and intrinsics, its optical ray (dashed), a small body;
+* the camera: a frustum from its pose and intrinsics, its optical ray (dashed), a small body,
+  moved with the camera when a bump knocks it (issue 14, fault 2: `sim.station.camera_at`);
 * the rim point p (a sphere) and its tangent plane T_p(S) (a translucent 0.12 m square) moving with
   the object, and the viewing direction from the camera centre to p. p and its normal come from
   the ground truth (`ground_truth.rim_point_for_pixel` at the start pose with the supervisor's
@@ -59,6 +60,7 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from ..evaluation import ground_truth
+from ..sim.station import camera_at
 from ..systems.phases import Phase
 from .plots import COMPONENT_COLORS, phase_color, phase_label
 
@@ -320,6 +322,7 @@ class SceneDecorations(LeafSystem):
         self._finalized = False
         self._grabbed = None  # (t, downscaled rgb, full width) of the frame to draw next
         self._t_grab = None  # time of the last grab (the initialisation tick repeats t = 0)
+        self._camera_moved = None  # whether the camera is drawn moved by a bump (issue 14, fault 2)
 
     def stats(self) -> dict:
         """Mean and max cost (ms) of each kind of work, and how often each ran: "tick" is a whole
@@ -559,11 +562,23 @@ class SceneDecorations(LeafSystem):
         X_WO = RigidTransform(T)
         m.SetTransform(f"{ROOT}/object", X_WO, rt)
         p_W = X_WO.multiply(self._sp.p_O)
-        c = self.camera.X_WC.translation()
+        c = self._place_camera(t, rt).translation()
         d = p_W - c
         dist = float(np.linalg.norm(d))
         m.SetTransform(f"{ROOT}/view_ray", RigidTransform(RotationMatrix.MakeFromOneVector(d, 2), c), rt)
         m.SetProperty(f"{ROOT}/view_ray/scaled", "scale", [1.0, 1.0, dist], rt)
+
+    def _place_camera(self, t: float, rt: float | None) -> RigidTransform:
+        """The camera's pose at t (a bump moves it, issue 14 fault 2): the camera drawn at the
+        start is moved there as one piece (its parent path's transform, which Meshcat animates,
+        so the replay shows the bump too: its first key frame is the pose at the start). Returns
+        X_WC at t."""
+        X_WC = camera_at(self.scenario, self.camera, t).X_WC
+        moved = not X_WC.IsExactlyEqualTo(self.camera.X_WC)
+        if moved != self._camera_moved:
+            self.meshcat.SetTransform(f"{ROOT}/camera", X_WC.multiply(self.camera.X_WC.inverse()), rt)
+            self._camera_moved = moved
+        return X_WC
 
     def _grab_frame(self, context: Context, t: float, k: int) -> None:
         """On image ticks, keep a downscaled copy of the camera frame that the tracker reads at
