@@ -112,11 +112,11 @@ def test_occluded_run_converges_keeps_identities_and_predicts_the_hidden_light(o
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="open (issue 14, fault 4): with the reflections an identity swaps (t = 0.77 s, 320x240)",
-    strict=True,
-)
 def test_faulted_run_keeps_identities_and_predicts_the_hidden_light(faulted_run):
+    """Issue 14, faults 3 and 4: with reflections and mis-tracked blobs no identity swaps (a
+    blob mis-tracked for a frame once threw a light out of its gate and a lost light, its own
+    blob cut, took that one's blob), the hidden light is predicted, and the estimator rejected
+    the displaced lights."""
     _check_identities_and_prediction(faulted_run)
     # Mis-tracked blobs reached the estimator and were rejected there.
     assert faulted_run[2]["rejected_lights"].sum() > 0
