@@ -11,10 +11,11 @@ from tanview_drake.systems.phases import Phase
 D = np.deg2rad
 
 
-def _restore(sup, sim, ctx, q4_star, lag_s=0.0, seconds=40.0):
+def _restore(sup, sim, ctx, q4_star, lag_s=0.0, seconds=40.0, lost_within=0.0):
     """Run Step 8 against lights that deform in proportion to joint 4's distance from q4_star, as
     seen by an arm that follows the command `lag_s` late; returns the joint-4 commands and the
-    joint-4 positions at which frames were taken while the command was still."""
+    joint-4 positions at which frames were taken while the command was still. `lost_within`:
+    light 2 is not tracked within this far (rad) of q4_star (cut by the pose there)."""
     uv0 = ortho_uv(np.eye(3))
     _control_update(sup, sim, ctx, 1, [1e-4, 1e-4])
     _control_update(sup, sim, ctx, 2, [1e-4, 1e-4])
@@ -27,6 +28,10 @@ def _restore(sup, sim, ctx, q4_star, lag_s=0.0, seconds=40.0):
         uv = uv0.copy()
         uv[:, 0] = 320.0 + (uv0[:, 0] - 320.0) * (1.0 + 0.5 * abs(q4 - q4_star))
         sup.GetInputPort("light_uv").FixValue(ctx, uv.ravel())
+        if lost_within > 0.0:
+            valid = np.ones(len(uv))
+            valid[2] = float(abs(q4 - q4_star) >= lost_within)
+            sup.GetInputPort("light_valid").FixValue(ctx, valid)
         _step(sim)
         if _phase(sup, ctx) is not Phase.RESTORE_VIEW:
             break
@@ -85,15 +90,28 @@ def test_step8_compares_the_lights_tracked_where_it_starts():
     assert sup.state(ctx).step8["q4_restored"] == pytest.approx(q4_star, abs=D(0.1))
 
 
-def test_fewer_than_four_lights_at_every_probe_fail_with_the_reason():
+def test_fewer_than_three_lights_at_every_probe_fail_with_the_reason():
     sup, sim, ctx = _supervisor()
     _to_servo(sup, sim, ctx)
     _control_update(sup, sim, ctx, 1, [1e-4, 1e-4])
     _control_update(sup, sim, ctx, 2, [1e-4, 1e-4])
     valid = np.ones(5)
-    valid[[1, 2]] = 0.0
+    valid[[1, 2, 3]] = 0.0  # Procrustes (3 dof) needs three
     sup.GetInputPort("light_valid").FixValue(ctx, valid)
     for _ in range(30 * 5):
         _step(sim)
     assert _phase(sup, ctx) is Phase.FAILED
     assert "t0's lights are not all tracked" in sup.state(ctx).reason
+
+
+def test_a_light_lost_near_the_minimum_leaves_step8_the_other_four():
+    """start_light_cut_b: a light of the set is cut by the pose near the view to restore. The
+    search goes on with the four it still sees, the probes so far compared again on them, and
+    finds the minimum (it failed at the last pose where all five were tracked)."""
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    q4_star = sup.p.q_home[3] + D(12.0)
+    _restore(sup, sim, ctx, q4_star, lost_within=D(4.0))
+    assert _phase(sup, ctx) is Phase.DONE, sup.state(ctx).reason
+    assert sup.state(ctx).step8_lights == (True, True, False, True, True)
+    assert sup.state(ctx).step8["q4_restored"] == pytest.approx(q4_star, abs=D(0.1))

@@ -52,6 +52,10 @@ class SupervisorParams:
     use_reference_view: bool = False
     # Steps 1 and 3: the affine frame needs four lights, not all of them (issue 10).
     min_lights: int = 4
+    # Step 8 compares views up to an image rotation and translation (3 dof): three lights leave
+    # three equations for the residual. It needs no affine frame, so not the four of min_lights
+    # (start_light_cut_b restores a view where the pose cuts two of the five lights).
+    step8_min_lights: int = 3
     # Step 1. A run composed after a scripted move gets `start` when the move has settled: the
     # accuracy experiment's move to its start takes under 4 s (45 deg at 30 deg/s, blended, and
     # its settle), so 10 s means the script is stuck, not slow.
@@ -148,6 +152,8 @@ class SupervisorState:
     probe_rms: tuple = ()  # Step 8: the current probe's rms, one per frame (NaN: t0's lights not held)
     probe_uv: np.ndarray | None = None  # Step 8: the lights in the probe's previous frame
     step8_lights: tuple = ()  # Step 8: the lights it compares (tracked at t0 and where it starts)
+    step8_views: tuple = ()  # Step 8: the lights (n, 2) at each finished probe, in step with samples
+    step8_view: np.ndarray | None = None  # Step 8: the lights in the frame the probe's rms ended on
     step8: dict = field(default_factory=dict)
     reason: str = ""
 
@@ -567,6 +573,7 @@ class ReorientationSupervisor(LeafSystem):
         of the Procrustes residual (core/restore_view.py), the first probe where the servo
         converged."""
         s.samples, s.probe_rms, s.probe_uv, s.step8_lights = (), (), None, ()
+        s.step8_views, s.step8_view = (), None
         s.tag = "probe"
         q4 = float(s.move.q_to[3])
         s.step8 = {"q4_lo": q4, "q4_hi": q4, "probes": 0}
@@ -574,14 +581,28 @@ class ReorientationSupervisor(LeafSystem):
 
     def _step8_lights(self, valid: np.ndarray, s: SupervisorState) -> np.ndarray | None:
         """The lights Step 8 compares with t0's view, one set for the whole search (rms over other
-        sets would not compare): those tracked at t0 and where the search starts. None when
-        fewer than `min_lights`."""
+        sets would not compare): those tracked at t0 and where the search starts, less any lost at
+        a probe while `step8_min_lights` remain (the probes so far are compared again on those).
+        None when fewer than `step8_min_lights`."""
         if not s.step8_lights:
             both = np.all(np.isfinite(s.uv0), axis=1) & valid
-            if both.sum() < self.p.min_lights:
+            if both.sum() < self.p.step8_min_lights:
                 return None
             s.step8_lights = tuple(bool(b) for b in both)
-        return np.array(s.step8_lights)
+        lights = np.array(s.step8_lights)
+        kept = lights & valid
+        if self.p.step8_min_lights <= kept.sum() < lights.sum():
+            # A light of the set is lost here (cut or hidden by the pose: start_light_cut_b cuts a
+            # light near the start pose, where the view is restored): the search goes on with the
+            # lights it still sees, every probe so far compared again on them (one set for all).
+            s.step8_lights = tuple(bool(b) for b in kept)
+            s.samples = tuple(
+                (q, float(affine.image_procrustes(view, s.uv0, kept)[2]) if np.isfinite(r) else r)
+                for (q, r), view in zip(s.samples, s.step8_views, strict=True)
+            )
+            s.probe_rms = ()
+            return kept
+        return lights
 
     def _probe_rms(self, context: Context, s: SupervisorState, t: float) -> float | None:
         """The current probe's rms once the arm is still (the lights stopped moving), or after
@@ -608,7 +629,7 @@ class ReorientationSupervisor(LeafSystem):
             value = float(np.mean(last[np.isfinite(last)])) if np.isfinite(last).any() else float("inf")
         else:
             return None
-        s.probe_rms, s.probe_uv = (), None
+        s.probe_rms, s.probe_uv, s.step8_view = (), None, uv
         return value
 
     def _phase_restore_view(self, context: Context, s: SupervisorState, t: float) -> None:
@@ -628,6 +649,7 @@ class ReorientationSupervisor(LeafSystem):
             self._enter(s, Phase.DONE, t)
             return
         s.samples = s.samples + ((q4, rms),)
+        s.step8_views = s.step8_views + (s.step8_view,)
         qs = [q for q, _ in s.samples]
         s.step8.update(q4_lo=min(qs), q4_hi=max(qs), probes=len(s.samples))
         lo, hi = self._bounds()
