@@ -80,6 +80,12 @@ Identity rules (what :func:`track_frame` does)
    tracked light and farther than the re-acquisition gate from every lost
    light's last known position (so it cannot be a lost light coming back);
    several at once in reading order.
+8. **Mis-tracked lights** (a reflection on a light, issue 14 fault 4): a tracked light whose
+   motion in this frame departs from the others' by more than ``MISTRACK_RADII`` light radii
+   (each against their speed ratio times its own profile, leave one out) stays valid, its
+   measurement is for the estimator to reject by the affine fit, but it is left out of the
+   hidden lights' Eq. 1 prediction, and its velocity and last known position are what the
+   others' motion gives it, so the next frame looks for it where the light is.
 """
 
 from __future__ import annotations
