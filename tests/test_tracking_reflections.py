@@ -117,3 +117,18 @@ def test_two_lights_merged_through_a_stop_and_return_keep_their_identities():
     assert "x" * 16 in lost, lost  # both lost for longer than they coast at the start of a loss
     assert res[-1].valid.all(), res[-1].status_str
     assert max(identity_errors(res, truths)) < 0.2
+
+
+def test_a_jump_of_the_whole_image_is_not_a_mistracked_light():
+    """A camera bump moves every light at once, unlike their speed profile: at most a minority is
+    doubted in that frame, and from the next frame on every light's motion is measured from its
+    blob again (no belief left off its measurement)."""
+    truths = moving_pattern(12, np.array([2.0, 0.0]))
+    for c in truths[6:]:
+        c += [0.0, 0.9 * R_PX]
+    res = run_tracked([render_discs(c, r=R_PX) for c in truths], 5)
+    assert all(r.valid.all() for r in res), [r.status_str for r in res]
+    assert max(identity_errors(res, truths)) < 0.2
+    for r in res[8:]:
+        np.testing.assert_allclose(r.last_known, r.uv, atol=1e-9)
+        assert np.abs(r.velocity - [2.0, 0.0]).max() < 0.2

@@ -241,8 +241,9 @@ def _mistracked(v: np.ndarray, profile: np.ndarray, radius_px: float) -> tuple[n
     unlike the others, and the motion (k, 2) the others give each (its profile at their speed
     ratio). Each light is held against the ratio fitted to the others not yet doubted (leave one
     out); the worst beyond MISTRACK_RADII light radii and PROFILE_FIT of its own motion is doubted,
-    and so on, while three lights are left to fit. No light is doubted before the scene first
-    moves (no profile), or without a profile given."""
+    and so on, a minority at most (a mis-tracked light is one among the others; all lights moving
+    at once unlike their profile is the scene: a bump of the camera). No light is doubted before
+    the scene first moves (no profile), or without a profile given."""
     k = v.shape[0]
     out, expected = np.zeros(k, bool), v.copy()
     if k < 3 or not np.isfinite(radius_px):
@@ -255,7 +256,7 @@ def _mistracked(v: np.ndarray, profile: np.ndarray, radius_px: float) -> tuple[n
             return float("nan")  # no speed profile yet (or none given): nothing to compare with
         return float(np.clip(np.sum(v[o] * profile[o]) / den, -3.0, 3.0))
 
-    while (~out).sum() >= 3:
+    while out.sum() < (k - 1) // 2:
         dev = np.zeros(k)
         for i in np.flatnonzero(~out):
             ratio = ratio_without(i)
@@ -419,8 +420,21 @@ def track_frame(
     uv = np.full((n, 2), np.nan)
     uv[valid] = dets[idx[valid]]
 
-    # --- predict lost lights by the mean displacement of the tracked ones ----
+    # --- lights mis-tracked in this frame (rule 8) ------------------------------
     both = valid & prev_ok
+    mistracked = np.zeros(n, bool)
+    expected = np.zeros((n, 2))
+    from_belief, expected[both] = _mistracked(uv[both] - prev[both], prof[both], radius)
+    from_measured, _ = _mistracked(uv[both] - measured[both], prof[both], radius)
+    # A light put where the others' motion took it in the previous frame whose measurement has
+    # moved as theirs since: the measurement was right after all (the whole image jumped, a
+    # camera bump), and its motion is taken from it again.
+    believed = np.zeros(n, bool)
+    believed[both] = from_belief & ~from_measured
+    prev[believed] = measured[believed]
+    mistracked[both] = from_belief & from_measured
+
+    # --- predict lost lights by the mean displacement of the tracked ones ----
     shift = (uv[both] - prev[both]).mean(axis=0) if both.any() else np.zeros(2)
     new_lk = lk.copy()
     lost = ~prev_ok & np.all(np.isfinite(lk), axis=1)
@@ -446,11 +460,6 @@ def track_frame(
     for k in np.flatnonzero(just_lost & (idx >= 0)):
         if blobs.touches_border[idx[k]]:
             new_lk[k] = dets[idx[k]]
-    # A light mis-tracked in this frame is no ground for the others' predictions: with four lights
-    # valid Eq. 1 fits them exactly and would carry its error to every hidden light.
-    mistracked = np.zeros(n, bool)
-    expected = np.zeros((n, 2))
-    mistracked[both], expected[both] = _mistracked(uv[both] - prev[both], prof[both], radius)
     consistent = valid & ~mistracked
     predicted = _affine_prediction(points, uv, consistent)
     by_frame = np.zeros(n, bool)
