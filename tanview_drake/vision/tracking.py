@@ -283,7 +283,10 @@ def _profile_ratio(v_now: np.ndarray, profile: np.ndarray, radius_px: float) -> 
     both frames (start_light_hidden_b lost every light for one frame while two crossed: setting
     the lost ones' velocities to the others' mean motion, zero, froze them and swapped the two)."""
     if v_now.shape[0] == 0:
-        return 1.0, True  # no light tracked in both frames (all merged or hidden): keep every velocity
+        # No light tracked in both frames (all merged or hidden): keep every velocity, but nothing
+        # confirms the profile, so no lost light coasts on it past coast_frames (zoom_out lost all
+        # five while they shrank, and coasting on unconfirmed drove their guesses away).
+        return 1.0, False
     den = float(np.sum(profile**2))
     floor2 = v_now.shape[0] * (REST_RADII_PER_FRAME * radius_px) ** 2
     if not np.isfinite(radius_px) or den < floor2:
