@@ -448,6 +448,15 @@ _RASTER_FILL_DEFICIT_PX = 0.1
 # A pixel polygon's hull exceeds it by about one pixel of rim: solidity 1 - ~0.5 / r for a disc.
 _RASTER_SOLIDITY_PX = 0.9
 _MIN_RADIUS_VS_OTHERS = 0.8
+# A blur of the whole image (a lens, or a zoom's resampling: issue 14 fault 1) turns a disc of
+# radius R into one whose coverage has the same mass and centroid but a moment radius r with
+# r**2 = R**2 + 4 s**2 (s the blur's std per axis): its fill falls by (1 - fill) r**2 = 4 s**2,
+# the same for every whole light in the image whatever its size, while a notch or a rod across
+# one light lowers that light's alone. So the fill deficit the other blobs share is the image's
+# blur and is allowed on top of the raster's; capped at a blur of s = 0.7 px (a resample adds
+# at most ~1 px**2, a bilinear one s**2 <= 0.25 per axis) so that a frame of cut lights cannot
+# excuse a cut.
+_MAX_BLUR_PX2 = 2.0
 
 
 def expected_light_radius(blobs: Blobs) -> float:
@@ -467,7 +476,8 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     twice the image's median, at most 0.4 / r), its coverage covariance isotropic (a cut that
     biases the centroid by ``max_bias_px`` raises the anisotropy to ~3.5 ``max_bias_px`` / r),
     its mass that of a disc of its moment radius (a notch or a rod across it lowers the fill
-    below the raster's 1 - ~0.1 / r), its outline convex (a curved occluder lowers the
+    below the raster's 1 - ~0.1 / r and the image's blur, the deficit the other blobs share:
+    a zoom or a soft lens blurs every light alike and biases none), its outline convex (a curved occluder lowers the
     solidity), its rim its own (not ``crowded``) and its radius within 20 % of the other blobs'
     (lights differ in depth by a few percent only). Every allowance is in units of the blob's
     own radius r (px), none is an image-size constant."""
@@ -482,10 +492,12 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
         raster = np.minimum(_RASTER_ASYMMETRY_SPREAD * float(np.median(asym)), raster)
     max_asym = _ASYMMETRY_PER_BIAS * float(max_bias_px) + raster
     small = r < _MIN_RADIUS_VS_OTHERS * _median_of_others(r) if m >= 2 else np.zeros(m, bool)
+    fill = np.asarray(blobs.fill, float)
+    blur = np.clip(_median_of_others((1.0 - fill) * r**2), 0.0, _MAX_BLUR_PX2) if m >= 3 else np.zeros(m)
     return (
         (asym > max_asym)
         | (np.asarray(blobs.anisotropy) > max_aniso)
-        | (np.asarray(blobs.fill) < 1.0 - _RASTER_FILL_DEFICIT_PX / r)
+        | (fill < 1.0 - _RASTER_FILL_DEFICIT_PX / r - blur / r**2)
         | (np.asarray(blobs.solidity) < 1.0 - _RASTER_SOLIDITY_PX / r)
         | np.asarray(blobs.crowded, bool)
         | small
