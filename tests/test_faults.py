@@ -282,11 +282,14 @@ def test_supervisor_at_joint5s_limit_turns_joint6_half_a_turn_and_servos_again()
     _run_until_not(sup, sim, ctx, lambda st: st.servo_move == "flip", 15.0)
     s = sup.state(ctx)
     q = sup.GetOutputPort("joint_desired_state").Eval(ctx)[:6]
-    assert q[5] == pytest.approx(q0[5] + 0.1 - np.pi) and q[4] == pytest.approx(q0[4] + lim[2])
-    assert q[4] <= puma.LIMITS_RAD[4, 1]
+    # Half a turn about the optical ray: joint 6 half a turn, joint 5 mirrored about the pose the
+    # camera was aligned at (from its limit to as far on the other side).
+    at_limit = q0[4] + lim[2]
+    assert q[5] == pytest.approx(q0[5] + 0.1 - np.pi) and q[4] == pytest.approx(2 * sup.p.aligned_joint5 - at_limit)
+    assert puma.LIMITS_RAD[4, 0] <= q[4] < at_limit
     assert sup.GetOutputPort("servo_enable").Eval(ctx)[0] == 1.0
     new_lim = sup.GetOutputPort("offset_limits").Eval(ctx)
-    assert new_lim[2] == pytest.approx(0.0) and new_lim[1] == pytest.approx(lim[1] - (q[5] - q0[5]))
+    assert new_lim[2] == pytest.approx(at_limit - q[4]) and new_lim[1] == pytest.approx(lim[1] - (q[5] - q0[5]))
     # The old run's count is ignored; the new run's first update (1) is taken, counted after the old.
     _update(sup, sim, ctx, 1 + sup.p.max_limit_updates, [0.3, 0.3], [0.5, 0.5])
     assert sup.GetOutputPort("joint_desired_state").Eval(ctx)[5] == pytest.approx(q[5])

@@ -79,6 +79,7 @@ def supervisor_params(
         consecutive=c.consecutive,
         max_updates=c.max_updates,
         at_joint_limit=c.at_joint_limit,
+        aligned_joint5=float(s.nominal_q()[4]),
         move_fraction=st.move_fraction,
         sweep_amplitude=np.deg2rad(st.sweep_amplitude_deg),
         sweep_duration=st.sweep_duration_s,

@@ -79,6 +79,13 @@ class SupervisorParams:
     # Steps 4-7 at a joint limit (issue 14 fault 5): "other_solution" turns joint 6 half a turn and
     # servos again (the zero set's other solution, Figure 3), "fail" ends failed.
     at_joint_limit: str = "other_solution"
+    # Joint 5's angle where the camera was set up with joint 6's axis on its optical ray (§5: the
+    # camera aligned by hand at the nominal pose). Joints 4-6 meet at the wrist, on that ray, so
+    # (q5, q6) -> (2 aligned_joint5 - q5, q6 +- pi) turns the object half a turn about the ray:
+    # the image turns about the principal point, T_p(S) keeps the ray and image rows stay rows,
+    # and the zero of C past the limit maps to the other solution (Figure 3). The set-up's one
+    # number, as joint 6's half turn itself; off it, the servo closes what is left.
+    aligned_joint5: float = np.pi / 2
     # That half turn, and the return to the best pose when the servo gives up: the tracker's gate
     # (3 light radii a frame) follows far faster; at 45 deg/s peak a light 150 px from the centre
     # of the turn moves 4 px a frame.
@@ -165,7 +172,7 @@ class SupervisorState:
     servo_move_t0: float = 0.0
     pending_reason: str = ""
     flipped: bool = False
-    flip_targets: tuple = ()  # joint 6's other half turn, not yet tried
+    flip_targets: tuple = ()  # (q5, q6) of the other solution's ways, not yet tried
     restarting: bool = False  # after the flip, until the controller's first update of its new run
     updates_before: float = 0.0  # control updates of the servo runs before the flip
     best: tuple = ()  # (|y|, joint command where y was measured (6,), t): the lowest |y| so far
@@ -522,8 +529,11 @@ class ReorientationSupervisor(LeafSystem):
 
     def _at_joint_limit(self, s: SupervisorState, t: float, joint: int) -> None:
         """The controller has held `joint` at its limit for max_limit_updates updates: the zero it
-        heads for lies past the limit. Joint 5: turn joint 6 half a turn, towards the other
-        solution of the zero set (Figure 3), once; otherwise give up."""
+        heads for lies past the limit. Joint 5: turn the object half a turn about the optical ray
+        (joint 6 half a turn, joint 5 mirrored about `aligned_joint5`), onto the other solution
+        of the zero set (Figure 3), once; otherwise give up. Joint 6's half turn alone left the
+        servo as far from that solution as joint 5 was from its mirror (23 deg in
+        joint_limit_other_solution), where its probes' Jacobian did not lead it there."""
         lo, hi = self._bounds()
         at = np.degrees(s.move.q_to[joint])
         lim_lo, lim_hi = np.degrees(self.p.joint_limits[joint])
@@ -539,15 +549,16 @@ class ReorientationSupervisor(LeafSystem):
         if not turns:
             self._give_up(s, t, why + "; joint 6 cannot turn half a turn to the other solution within its limits")
             return
-        s.flip_targets, s.flipped = tuple(turns), True
+        q5 = float(np.clip(2.0 * self.p.aligned_joint5 - s.move.q_to[4], lo[4], hi[4]))
+        s.flip_targets, s.flipped = tuple((q5, q6_to) for q6_to in turns), True
         s.pending_reason = why
         self._turn_joint6(s, t)
 
     def _turn_joint6(self, s: SupervisorState, t: float) -> None:
-        """Half a turn of joint 6, the next way not tried yet (the lights' paths differ: one way
-        may pass them across each other or behind the object)."""
+        """Half a turn of joint 6 (and joint 5 to its mirror), the next way not tried yet (the
+        lights' paths differ: one way may pass them across each other or behind the object)."""
         q = s.move.q_to.copy()
-        q[5], s.flip_targets = s.flip_targets[0], s.flip_targets[1:]
+        (q[4], q[5]), s.flip_targets = s.flip_targets[0], s.flip_targets[1:]
         self._go(s, q, motion.blend_duration(s.move.position(t), q, self.p.servo_move_speed), t, "flip")
         s.servo_move, s.servo_move_t0 = "flip", t
 
