@@ -84,6 +84,30 @@ def test_c_out_of_tolerance_after_step8_runs_steps_4_to_8_again_up_to_the_rounds
     assert s.step8["rounds"] == [dict(r) for r in s.rounds]
 
 
+def test_a_later_round_that_fails_ends_done_back_at_the_last_rounds_restored_view():
+    """Round 2's servo loses the lights: the run keeps round 1's result (C converged, view
+    restored), returning there, instead of failing a run whose first round succeeded."""
+    sup, sim, ctx = _supervisor(restore_rounds=3)
+    _to_servo(sup, sim, ctx)
+    q4_star = sup.p.q_home[3] + D(9.0)
+    _restore(sup, sim, ctx, q4_star, y_during=(3.0 * sup.p.restore_tolerance, 0.0))
+    restored = np.array(sup.state(ctx).round_pose)
+    for _ in range(75):
+        _step(sim)
+    assert sup.GetOutputPort("servo_enable").Eval(ctx)[0] == 1.0
+    sup.GetInputPort("joint_offsets").FixValue(ctx, np.array([D(3.0), D(-2.0)]))  # round 2 moved
+    sup.GetInputPort("controller_updates").FixValue(ctx, [1.0])
+    _step(sim)
+    sup.GetInputPort("controller_held").FixValue(ctx, [float(sup.p.max_undefined_updates)])
+    for _ in range(30 * 5):
+        _step(sim)
+    s = sup.state(ctx)
+    assert _phase(sup, ctx) is Phase.DONE, s.reason
+    assert "round 2 of Steps 4-8 abandoned" in s.step8["last_round_abandoned"]
+    assert np.allclose(s.move.q_to, restored)
+    assert len(s.rounds) == 1
+
+
 def test_minimum_past_joint_4_limit_fails_with_the_reason_and_never_commands_past_it():
     sup, sim, ctx = _supervisor()
     _to_servo(sup, sim, ctx)

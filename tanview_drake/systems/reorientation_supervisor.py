@@ -184,6 +184,8 @@ class SupervisorState:
     step8_view: np.ndarray | None = None  # Step 8: the lights in the frame the probe's rms ended on
     step8: dict = field(default_factory=dict)
     rounds: tuple = ()  # per finished round of Steps 4-8: {updates, q4_turn_deg, residual_after}
+    round_pose: tuple = ()  # the joint command where the last finished round's Step 8 ended
+    pending_done: bool = False  # the return ends DONE (a later round given up), not FAILED
     reason: str = ""
 
     def __deepcopy__(self, memo: dict) -> SupervisorState:
@@ -453,9 +455,8 @@ class ReorientationSupervisor(LeafSystem):
             return None
         held = self._held.Eval(context)[0] if self._held.HasValue(context) else 0.0
         if held >= self.p.max_undefined_updates:
-            self._enter(
+            self._fail(
                 s,
-                Phase.FAILED,
                 t,
                 f"the controller held still for {int(held)} control periods: fewer than "
                 f"{self.p.min_lights} lights valid (lights lost?)",
@@ -515,11 +516,8 @@ class ReorientationSupervisor(LeafSystem):
         elif s.limit_count >= self.p.max_limit_updates:
             self._at_joint_limit(s, t, 4 if pressed[0] else 5)
         elif s.nan_count >= self.p.max_undefined_updates:
-            self._enter(
-                s,
-                Phase.FAILED,
-                t,
-                f"the control vector has been undefined for {self.p.max_undefined_updates} updates (lights lost?)",
+            self._fail(
+                s, t, f"the control vector has been undefined for {self.p.max_undefined_updates} updates (lights lost?)"
             )
         elif updates >= self.p.max_updates:
             # The budget is per servo run: the run after the flip starts far from its zero, with no
@@ -562,9 +560,31 @@ class ReorientationSupervisor(LeafSystem):
         self._go(s, q, motion.blend_duration(s.move.position(t), q, self.p.servo_move_speed), t, "flip")
         s.servo_move, s.servo_move_t0 = "flip", t
 
+    def _fail(self, s: SupervisorState, t: float, reason: str) -> None:
+        if not self._back_to_last_round(s, t, reason):
+            self._enter(s, Phase.FAILED, t, reason)
+
+    def _back_to_last_round(self, s: SupervisorState, t: float, reason: str) -> bool:
+        """A later round of Steps 4-8 that fails is abandoned: the arm returns to where the last
+        finished round's Step 8 left it (C within tolerance where that round's servo converged,
+        the view restored: the paper's strategy's own end) and the run ends done. False in the
+        first round."""
+        if not s.round_pose:
+            return False
+        q = np.asarray(s.round_pose, float)
+        k = len(s.rounds)
+        s.pending_reason = f"round {k + 1} of Steps 4-8 abandoned ({reason}); back at round {k}'s restored view"
+        s.pending_done = True
+        self._enter(s, Phase.SERVO, t)
+        self._go(s, q, motion.blend_duration(s.move.position(t), q, self.p.servo_move_speed), t, "return")
+        s.servo_move, s.servo_move_t0 = "return", t
+        return True
+
     def _give_up(self, s: SupervisorState, t: float, reason: str) -> None:
         """Steps 4-7 end failed: back to the best pose reached (lowest |y|), then FAILED with the
-        reason and that pose."""
+        reason and that pose (or, in a later round, back where the last round ended)."""
+        if self._back_to_last_round(s, t, reason):
+            return
         if not s.best:
             self._enter(s, Phase.FAILED, t, reason)
             return
@@ -601,6 +621,10 @@ class ReorientationSupervisor(LeafSystem):
             return
         if s.servo_move == "return":
             s.servo_move = ""
+            if s.pending_done:
+                s.step8["last_round_abandoned"] = s.pending_reason
+                self._enter(s, Phase.DONE, t)
+                return
             self._enter(s, Phase.FAILED, t, s.pending_reason)
             return
         s.servo_move, s.restarting = "", True
@@ -717,7 +741,7 @@ class ReorientationSupervisor(LeafSystem):
         lo, hi = self._bounds()
         step = restore_view.next_probe(s.samples, float(lo[3]), float(hi[3]), self._search_params())
         if step.kind == "failed":
-            self._enter(s, Phase.FAILED, t, step.reason)
+            self._fail(s, t, step.reason)
             return
         q = s.move.q_to.copy()
         q[3] = step.q4
@@ -744,6 +768,7 @@ class ReorientationSupervisor(LeafSystem):
             },
         )
         s.step8["rounds"] = [dict(r) for r in s.rounds]
+        s.round_pose = tuple(s.move.q_to)
         if not np.isfinite(err) or err < self.p.restore_tolerance or len(s.rounds) >= self.p.restore_rounds:
             self._enter(s, Phase.DONE, t)
             return
