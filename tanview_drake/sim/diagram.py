@@ -55,7 +55,11 @@ def tangent_spec(s: Scenario) -> tangent.TangentSpec:
         tangent_angle_deg=cp.tangent_angle_deg,
         half_window_px=cp.half_window_px * k,
         conic_half_arc_px=cp.conic_half_arc_px * k,
-        reference_object_px=REFERENCE_OBJECT_PX * k,
+        # The windows follow the silhouette's size only for the ellipsoids it was measured on: a
+        # mesh's silhouette area (a doll's limbs, a bunny's ears) says nothing of the curvature
+        # around p, and growing the arc there tilted Step 3's conic (doll_head_right 0.03 -> 0.68 deg).
+        reference_object_px=REFERENCE_OBJECT_PX * k if e.object.kind == "ellipsoids" else 0.0,
+        refine_p_on_conic=e.object.kind == "ellipsoids",
         contour_sigma_px=max(1.0, 3.0 * k),
         max_conic_residual_px=max(0.3, 0.6 * k),
         object_rgb=tuple(e.object_rgba[:3]),

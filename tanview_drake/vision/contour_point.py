@@ -52,6 +52,11 @@ class TangentSpec:
     # The object's image size (px, square root of the silhouette's area) the two windows above are
     # given for: they are scaled by the silhouette measured in the image (`object_scale`); 0: as given.
     reference_object_px: float = 0.0
+    # p defined by a tangent direction is moved to where the fitted conic has it: exact on an
+    # ellipsoid's silhouette, but on a mesh's the conic only approximates the arc, and moving p along
+    # it can move p off where the measured contour has that tangent (the bunny's back, rendered by
+    # RenderEngineGl: Step 3's tangent error 0.10 deg with the refinement, 0.05 without).
+    refine_p_on_conic: bool = True
     contour_sigma_px: float = 3.0
     max_conic_residual_px: float = 0.6  # on a noise-free frame; the image's edge noise is added
     max_local_residual_px: float = 0.25  # the same for the short smoothness fit
@@ -263,6 +268,8 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
             f"a conic fits it to {fit.residual_px:.2f} px RMS (limit {limit:.2f})"
         )
     h_used = arc
+    if not spec.refine_p_on_conic:
+        wanted_angle = None
     if wanted_angle is not None:
         fit = point_with_conic_angle(c, fit, wanted_angle, h_used, h)
     if spec.grow_clean_arc:
