@@ -444,9 +444,9 @@ def test_step3_takes_each_shipped_contour_point_with_the_true_tangent(name):
     from tanview_drake.sim.station import make_station, set_initial_joints
     from tanview_drake.vision import contour_point
 
-    s = load_scenario(SCENARIOS / f"{name}.yaml")
-    if objects.is_mesh_object(s) and s.end_effector.object.kind != "doll":
+    if name not in THREE_POINTS["doll"]:  # the scenario itself needs pybullet_data to load
         pytest.importorskip("pybullet_data")
+    s = load_scenario(SCENARIOS / f"{name}.yaml")
     station, cam = make_station(s)
     ctx = station.CreateDefaultContext()
     set_initial_joints(station, ctx, s.initial_q())
