@@ -413,6 +413,23 @@ def test_light_under_the_rod_flagged_at_320x240():
     assert kept >= 0.9 * alone, (kept, alone)
 
 
+def cut_light_frame(rng: np.random.Generator, radius: float, depth: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """Five shaded lights of about `radius` near PATTERN (a float image), light k cut by a straight
+    occluder, dark or grey like the rod, beyond a random chord `depth` inside its rim (none at 0):
+    (image, centres, k)."""
+    yy, xx = np.mgrid[0:H, 0:W]
+    c = PATTERN + rng.uniform(-0.5, 0.5, PATTERN.shape)
+    r = radius * rng.uniform(0.97, 1.03, len(c))
+    img = render_discs(c, r, shaded=True).astype(float)
+    k = int(rng.integers(len(c)))
+    n = np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a)])
+    beyond = (xx - c[k, 0]) * n[0] + (yy - c[k, 1]) * n[1] > r[k] - depth
+    near = np.hypot(xx - c[k, 0], yy - c[k, 1]) < 2.5 * r[k]  # a bar, not over the others
+    if depth > 0:
+        img[beyond & near, :3] = rng.choice([0.0, 70.0])
+    return img, c, k
+
+
 @pytest.mark.parametrize("radius", [4.5, 6.0, 9.0])
 def test_a_cut_never_biases_a_whole_light(radius):
     """Five synthetic lights of 4.5-9 px radius (320 x 240 to 640 x 480), one of them cut by a
@@ -420,20 +437,10 @@ def test_a_cut_never_biases_a_whole_light(radius):
     whole light is within 0.2 px of its light's centre, the cut is flagged at some depth, and
     uncut lights are whole."""
     rng = np.random.default_rng(int(radius * 10))
-    yy, xx = np.mgrid[0:H, 0:W]
     flagged = 0
     for depth in np.linspace(0.0, 0.6, 13) * radius:
         for _ in range(4):
-            c = PATTERN + rng.uniform(-0.5, 0.5, PATTERN.shape)
-            r = radius * rng.uniform(0.97, 1.03, len(c))
-            img = render_discs(c, r, shaded=True).astype(float)
-            k = int(rng.integers(len(c)))
-            # the occluder: beyond a chord `depth` inside light k's rim
-            n = np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a)])
-            beyond = (xx - c[k, 0]) * n[0] + (yy - c[k, 1]) * n[1] > r[k] - depth
-            near = np.hypot(xx - c[k, 0], yy - c[k, 1]) < 2.5 * r[k]  # a bar, not over the others
-            if depth > 0:
-                img[beyond & near, :3] = rng.choice([0.0, 70.0])
+            img, c, k = cut_light_frame(rng, radius, depth)
             b = detect_blobs(np.clip(img, 0, 255).astype(np.uint8))
             d = np.linalg.norm(b.centroids[:, None] - c[None], axis=2)
             err, light = d.min(axis=1), d.argmin(axis=1)

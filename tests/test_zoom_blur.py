@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 import pytest
 from test_blobs import PATTERN, H, W, render_discs
+from test_detection_robust import cut_light_frame
 
 from tanview_drake.sim import faults_camera as fc
 from tanview_drake.vision.detection import cut_flags, detect_blobs
@@ -57,19 +58,10 @@ def test_a_cut_among_blurred_lights_never_biases_a_whole_light(radius, sigma):
     the whole frame; ZoomLens at 0.7 blurs by ~0.43 px): a blob taken for whole is within 0.2 px
     of its light, the cut is flagged at some depth, the uncut lights are whole."""
     rng = np.random.default_rng(int(radius * 10) + 7)
-    yy, xx = np.mgrid[0:H, 0:W]
     flagged = 0
     for depth in np.linspace(0.0, 0.6, 13) * radius:
         for _ in range(3):
-            c = PATTERN + rng.uniform(-0.5, 0.5, PATTERN.shape)
-            r = radius * rng.uniform(0.97, 1.03, len(c))
-            img = render_discs(c, r, shaded=True).astype(float)
-            k = int(rng.integers(len(c)))
-            n = np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a)])
-            beyond = (xx - c[k, 0]) * n[0] + (yy - c[k, 1]) * n[1] > r[k] - depth
-            near = np.hypot(xx - c[k, 0], yy - c[k, 1]) < 2.5 * r[k]
-            if depth > 0:
-                img[beyond & near, :3] = rng.choice([0.0, 70.0])
+            img, c, k = cut_light_frame(rng, radius, depth)
             b = detect_blobs(blurred(img, sigma))
             err, light = nearest(b, c)
             whole = ~cut_flags(b)
