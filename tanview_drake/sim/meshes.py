@@ -1,11 +1,15 @@
-"""A finely tessellated unit sphere for the camera's view of the object's ellipsoids. The renderer
+"""Tessellated unit spheres for the camera's view of the object's ellipsoids. The renderer
 tessellates its Ellipsoid primitive coarsely, and the facets of that polygonal silhouette bent the
-measured contour tangents by up to ~0.9° at 640×480; facets of 1.5° bring that far below the
-tracker's noise."""
+measured contour tangents by up to ~0.9° at 640×480. A facet of angle Δ on an ellipsoid whose
+largest semi-axis images to R px leaves a chord at most R Δ²/8 px inside the true silhouette
+(its sagitta); the facets are made that fine and no finer, for the ellipsoid's size in the image
+(`facet_count`), because every triangle costs the software rasteriser (~0.2 µs each, both engines)
+while a silhouette already finer than the pixel grid changes no pixel that matters."""
 
 from __future__ import annotations
 
 import functools
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -14,43 +18,85 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
     from pydrake.geometry import InMemoryMesh, Mesh
 
+# Largest sagitta of a facet's chord, px. Measured (README, "Trial cost"): at 1280×960 (the body
+# 146 px) Step 3's tangent errors over 77 contour points grow beyond their pixel-quantisation
+# spread at 150 facets a turn (0.018 px) and not at 240 (0.0125 px); at 640×480 not even at 120.
+MAX_SAGITTA_PX = 0.005
+# Bounds of a turn's facet count: a polygon below 24 is no ellipsoid; above 720 (0.5°) a frame
+# would rasterise over a million triangles.
+MIN_FACETS, MAX_FACETS = 24, 720
 
-@functools.lru_cache(maxsize=4)
-def unit_sphere_obj(n_theta: int = 240, n_phi: int = 120) -> str:
-    """OBJ text of a UV sphere of radius 1 with per-vertex normals."""
-    th = np.linspace(0.0, 2.0 * np.pi, n_theta, endpoint=False)
-    ph = np.linspace(0.0, np.pi, n_phi + 1)[1:-1]
-    T, P = np.meshgrid(th, ph)
-    V = np.column_stack([(np.sin(P) * np.cos(T)).ravel(), (np.sin(P) * np.sin(T)).ravel(), np.cos(P).ravel()])
-    V = np.vstack([[0.0, 0.0, 1.0], V, [0.0, 0.0, -1.0]])
-    top, bottom = 1, len(V)  # OBJ indices are 1-based
-    ring = lambda i, j: 2 + i * n_theta + (j % n_theta)  # noqa: E731
-    faces = []
-    for j in range(n_theta):
-        faces.append((top, ring(0, j), ring(0, j + 1)))
-        faces.append((bottom, ring(n_phi - 2, j + 1), ring(n_phi - 2, j)))
-    for i in range(n_phi - 2):
-        for j in range(n_theta):
-            a, b, c, d = ring(i, j), ring(i, j + 1), ring(i + 1, j), ring(i + 1, j + 1)
-            faces += [(a, c, b), (b, c, d)]
+
+def facet_count(radius_px: float, max_sagitta_px: float = MAX_SAGITTA_PX) -> int:
+    """Facets a full turn (even) so that a facet's sagitta R Δ²/8 stays within `max_sagitta_px`
+    on an ellipsoid whose largest semi-axis spans `radius_px` in the image."""
+    if not radius_px > 0:
+        return MIN_FACETS
+    n = math.ceil(2.0 * math.pi / math.sqrt(8.0 * max_sagitta_px / radius_px))
+    return int(min(MAX_FACETS, max(MIN_FACETS, n + n % 2)))
+
+
+def _d2(a: list[float], b: list[float]) -> float:
+    return (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2
+
+
+@functools.lru_cache(maxsize=8)
+def unit_sphere_obj(n_theta: int = 240) -> str:
+    """OBJ text of a sphere of radius 1 with per-vertex normals: n_theta / 2 bands of latitude,
+    and on each circle of latitude as many vertices as keep its edges within 2π / n_theta (a UV
+    sphere's circles near the poles carry n_theta vertices on a shorter circumference, a third of
+    its triangles, and make its silhouette no finer than its edges at the equator)."""
+    n_phi = n_theta // 2
+    ph = np.pi * np.arange(1, n_phi) / n_phi
+    counts = np.maximum(3, np.ceil(n_theta * np.sin(ph) - 1e-9).astype(int))
+    starts = 1 + np.concatenate([[0], np.cumsum(counts)[:-1]])  # index of each circle's first vertex
+    rings = [
+        np.column_stack([np.sin(p) * np.cos(th), np.sin(p) * np.sin(th), np.full(m, np.cos(p))])
+        for p, m in zip(ph, counts, strict=True)
+        for th in [2.0 * np.pi * np.arange(m) / m]
+    ]
+    V = np.vstack([[0.0, 0.0, 1.0], *rings, [0.0, 0.0, -1.0]])
+    bottom = len(V) - 1
+    P = V.tolist()  # plain floats: the zip below runs once a vertex, cheaper than numpy on 3-vectors
+    faces = [(0, starts[0] + j, starts[0] + (j + 1) % counts[0]) for j in range(counts[0])]
+    faces += [(bottom, starts[-1] + (j + 1) % counts[-1], starts[-1] + j) for j in range(counts[-1])]
+    for sa, ma, sb, mb in zip(starts[:-1], counts[:-1], starts[1:], counts[1:], strict=True):
+        # Zip two circles together: each triangle advances along the circle whose next vertex
+        # makes the shorter new edge (the shortest diagonals, the flattest facets).
+        i = j = 0
+        while i < ma or j < mb:
+            shorter_a = _d2(P[sa + (i + 1) % ma], P[sb + j % mb]) <= _d2(P[sb + (j + 1) % mb], P[sa + i % ma])
+            if j >= mb or (i < ma and shorter_a):
+                faces.append((sa + i % ma, sb + j % mb, sa + (i + 1) % ma))
+                i += 1
+            else:
+                faces.append((sa + i % ma, sb + j % mb, sb + (j + 1) % mb))
+                j += 1
+    F = np.asarray(faces)
+    # Outward winding: flip the faces whose normal points into the sphere.
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    inward = np.einsum("ij,ij->i", n, V[F].sum(axis=1)) < 0
+    F[inward] = F[inward][:, ::-1]
+    F += 1  # OBJ indices are 1-based
     lines = ["v {:.7f} {:.7f} {:.7f}".format(*tuple(v)) for v in V]
     lines += ["vn {:.7f} {:.7f} {:.7f}".format(*tuple(v)) for v in V]
-    lines += [f"f {a}//{a} {b}//{b} {c}//{c}" for a, b, c in faces]
+    lines += [f"f {a}//{a} {b}//{b} {c}//{c}" for a, b, c in F.tolist()]
     return "\n".join(lines) + "\n"
 
 
-@functools.lru_cache(maxsize=1)
-def _unit_sphere_mesh() -> InMemoryMesh:
-    """The unit sphere as an in-memory mesh, made once per process: a MemoryFile hashes its 4 MB
-    of OBJ text when it is made (0.1 s, a tenth of a projected trial); a Mesh copies it."""
+@functools.lru_cache(maxsize=8)
+def _unit_sphere_mesh(n_theta: int) -> InMemoryMesh:
+    """The unit sphere as an in-memory mesh, made once per process and size: a MemoryFile hashes
+    its OBJ text when it is made (0.1 s for 57 000 triangles); a Mesh copies it."""
     from pydrake.common import MemoryFile
     from pydrake.geometry import InMemoryMesh
 
-    return InMemoryMesh(mesh_file=MemoryFile(unit_sphere_obj(), ".obj", "unit_sphere.obj"))
+    return InMemoryMesh(mesh_file=MemoryFile(unit_sphere_obj(n_theta), ".obj", f"unit_sphere_{n_theta}.obj"))
 
 
-def ellipsoid_mesh(semi_axes: ArrayLike) -> Mesh:
-    """A Drake Mesh shape: the fine unit sphere scaled to the ellipsoid's semi-axes."""
+def ellipsoid_mesh(semi_axes: ArrayLike, radius_px: float) -> Mesh:
+    """A Drake Mesh shape: the unit sphere, with facets for an ellipsoid whose largest semi-axis
+    spans `radius_px` in the image (`facet_count`), scaled to `semi_axes`."""
     from pydrake.geometry import Mesh
 
-    return Mesh(_unit_sphere_mesh(), np.asarray(semi_axes, float))
+    return Mesh(_unit_sphere_mesh(facet_count(radius_px)), np.asarray(semi_axes, float))

@@ -4,7 +4,7 @@ written to a cache OBJ that the camera, Meshcat and the ground truth all read.
 
 Why smoothing: Step 3 fits the occluding contour's tangent and curvature over tens of pixels; the
 silhouette of a faceted mesh is a polygon whose corners bend those fits (the ellipsoid object
-needed 1.5 deg facets, `meshes.py`). Loop subdivision makes the surface C1 away from extraordinary
+needed facets finer than the pixels, `meshes.py`). Loop subdivision makes the surface C1 away from extraordinary
 vertices and Taubin smoothing removes the ridges of scanned or marched meshes without shrinking
 them. The smoothed mesh is expressed in the object frame O (scale and pose applied), so that the
 renderer's geometry and the evaluation's ray casting are the same triangles.

@@ -129,7 +129,8 @@ def add_object(plant: MultibodyPlant, s: Scenario, instance: ModelInstanceIndex,
         # primitives (illustration role), which are light to send and to replay.
         for name, X, axes in (("body", RigidTransform(), e.body_semi_axes), ("head", head, e.head_semi_axes)):
             _register(plant, body, X, Ellipsoid(*axes), name, col, perception=False)
-            _register(plant, body, X, meshes.ellipsoid_mesh(axes), name + "_fine", col, illustration=False)
+            mesh = meshes.ellipsoid_mesh(axes, image_radius_px(s, X.translation(), axes))
+            _register(plant, body, X, mesh, name + "_fine", col, illustration=False)
         rod_z = e.head_center_z + e.head_semi_axes[2] + e.rod_height
         plant.RegisterVisualGeometry(
             body,
@@ -143,6 +144,18 @@ def add_object(plant: MultibodyPlant, s: Scenario, instance: ModelInstanceIndex,
                 body, RigidTransform(np.asarray(p, float)), Sphere(e.light_radius), f"light{i}", np.ones(4)
             )
     return body
+
+
+def image_radius_px(s: Scenario, centre_O: np.ndarray, semi_axes: Sequence[float]) -> float:
+    """The most pixels an ellipsoid of the object (centre in the object frame O, semi-axes) can
+    span a semi-axis in the camera's finest image: its largest semi-axis at the nearest it can
+    come to the camera (the camera's distance from the wrist less the flange's, the mount's and
+    the centre's offsets), through the focal length of the finest render (a zoom in's)."""
+    c, e = s.camera, s.end_effector
+    reach = puma.DH_D[5] + np.linalg.norm(e.mount_xyz) + np.linalg.norm(centre_O) + max(semi_axes)
+    distance = max(c.distance_m - reach, c.near_m)
+    focal_px = 0.5 * c.height / np.tan(np.deg2rad(c.fov_y_deg) / 2) * faults_camera.fine_scale(s.faults.zoom)
+    return float(max(semi_axes) * focal_px / distance)
 
 
 def _add_mesh_visuals(plant: MultibodyPlant, body: RigidBody, s: Scenario) -> None:
