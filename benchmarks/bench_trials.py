@@ -5,15 +5,18 @@ tests; issue 11's "cheaper trials"):
   real-time factor (simulated seconds per CPU second);
 - a projected-camera trial (`tanview accuracy --camera projected`) and a rendered one: their
   real-time factors as ratios to the plant's, and their CPU seconds;
-- the frame rate of RenderEngineVtk and, where an X display is available, RenderEngineGl, and
-  whether their figures agree (tracked light centroids; a rendered trial's tangent-plane error);
+- the frame cost of RenderEngineVtk and, where an X display is available, RenderEngineGl: warm
+  renderers, each in its own worker process, timed in alternating blocks (vtk, gl, vtk, gl, ...)
+  so that the machine's load falls on both alike; the median frame's CPU time, and the gl/vtk
+  ratio per round; whether their figures agree (tracked light centroids; a rendered trial's
+  tangent-plane error);
 - where a tracked frame's CPU time goes with each: the render, the image-noise pass, the tracker.
 
-Each measurement runs in a fresh spawned process (CPU time is that process's own; two render
+Each trial measurement runs in a fresh spawned process (CPU time is that process's own; two render
 engines in one process with a display would share GL contexts). On a shared machine CPU time is
 the figure to read; wall time is printed beside it.
 
-Usage: .venv/bin/python benchmarks/bench_trials.py [--runs 2] [--frames 60] [--no-rendered]
+Usage: .venv/bin/python benchmarks/bench_trials.py [--runs 2] [--frames 40] [--rounds 5] [--no-rendered]
            [--width 640 --height 480]
        (for gl: `make xvfb`, then `xvfb-run -a .venv/bin/python benchmarks/bench_trials.py`)
 """
@@ -91,64 +94,128 @@ def trials(width: int, height: int, camera: str, runs: int, renderer: str = "vtk
     return {"runs": out}
 
 
-def frame_rate(width: int, height: int, renderer: str, frames: int) -> dict:
-    """Frames per second of the camera alone (a new pose each frame, so nothing is cached), and
-    the tracked lights at the initial pose (in true-light order) for comparing engines."""
+_CAMERAS: dict = {}  # per worker process: the station a renderer's frames are timed on
+
+
+def _camera(width: int, height: int, renderer: str) -> dict:
+    """The tracked station for `renderer`, built once per worker process and kept there, so
+    that alternating blocks of frames time warm renderers only."""
+    key = (width, height, renderer)
+    if key not in _CAMERAS:
+        from tanview_drake.experiments import render
+
+        s = _scenario(width, height, renderer)
+        diagram, station, tracker, _ = render.tracked_station(s)
+        ctx = diagram.CreateDefaultContext()
+        plant = station.GetSubsystemByName("plant")
+        _CAMERAS[key] = {
+            "s": s,
+            "diagram": diagram,
+            "station": station,
+            "tracker": tracker,
+            "ctx": ctx,
+            "plant": plant,
+            "frames": 0,
+        }
+    return _CAMERAS[key]
+
+
+def _pose(c: dict, k: int) -> None:
+    """The arm at its k-th pose of the frame-rate loop: joints 4 and 6 a little further each
+    frame, so that no frame repeats the last (RgbdSensor renders when its port is read)."""
+    q = c["s"].initial_q().copy()
+    q[3] += np.deg2rad(0.05 * (k % 400))
+    q[5] += np.deg2rad(0.1 * (k % 400))
+    c["plant"].SetPositions(c["plant"].GetMyMutableContextFromRoot(c["ctx"]), q)
+
+
+def frame_block(width: int, height: int, renderer: str, frames: int, warmup: int = 0) -> dict:
+    """One block of `frames` renders of the camera alone (after `warmup` untimed ones: the first
+    frame builds the renderer's buffers, and Mesa's llvmpipe compiles shader variants over the
+    first frames, tens of ms each with RenderEngineGl), each frame's CPU and wall time; then the
+    same number of tracked frames split into the render (colour only: nothing reads depth or
+    labels), the image noise's pass (a copy of the frame) and the tracker's update."""
+    c = _camera(width, height, renderer)
+    station, ctx, tracker = c["station"], c["ctx"], c["tracker"]
+    st_ctx = station.GetMyContextFromRoot(ctx)
+    port = station.GetOutputPort("color_image")
+    for _ in range(warmup):
+        _pose(c, c["frames"])
+        c["frames"] += 1
+        port.Eval(st_ctx)
+    cpu, wall = [], []
+    for _ in range(frames):
+        _pose(c, c["frames"])
+        c["frames"] += 1
+        c0, t0 = time.process_time(), time.perf_counter()
+        port.Eval(st_ctx)
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - t0)
+    noise = c["diagram"].GetSubsystemByName("image_noise")
+    noise_ctx, tracker_ctx = noise.GetMyContextFromRoot(ctx), tracker.GetMyContextFromRoot(ctx)
+    tracker_state = tracker_ctx.get_discrete_state().Clone()
+    parts = {"render": [], "noise pass": [], "tracker": []}
+    for _ in range(frames):
+        _pose(c, c["frames"])
+        c["frames"] += 1
+        t = time.process_time()
+        port.Eval(st_ctx)
+        t1 = time.process_time()
+        noise.GetOutputPort("color_image").Eval(noise_ctx)
+        t2 = time.process_time()
+        tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
+        t3 = time.process_time()
+        for k, v in zip(parts, (t1 - t, t2 - t1, t3 - t2), strict=True):
+            parts[k].append(v)
+    return {"cpu_s": cpu, "wall_s": wall, "parts_s": parts}
+
+
+def tracked_lights(width: int, height: int, renderer: str) -> dict:
+    """The tracked lights at the initial pose (in true-light order) and their RMS error against
+    the true projections, for comparing engines."""
+    import tempfile
+
     from tanview_drake.experiments import render
 
     s = _scenario(width, height, renderer)
-    diagram, station, tracker, _ = render.tracked_station(s)
-    ctx = diagram.CreateDefaultContext()
-    plant = station.GetSubsystemByName("plant")
-    st_ctx = station.GetMyContextFromRoot(ctx)
-    port = station.GetOutputPort("color_image")
-    q0 = s.initial_q()
-    plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), q0)
-    # Warm-up frames at other poses: the first frame builds the renderer's buffers, and Mesa's
-    # llvmpipe compiles shader variants over the first few frames (tens of ms each with
-    # RenderEngineGl), which a trial's ~600 frames amortise but 60 timed frames would not.
-    for i in range(max(5, frames // 6)):
-        q = q0.copy()
-        q[3] += np.deg2rad(0.05 * (i + 1))
-        plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), q)
-        port.Eval(st_ctx)
-    c0, t0 = time.process_time(), time.perf_counter()
-    for i in range(frames):
-        q = q0.copy()
-        q[3] += np.deg2rad(0.1 * (i + 1))
-        plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), q)
-        port.Eval(st_ctx)
-    cpu, wall = time.process_time() - c0, time.perf_counter() - t0
-    # Where a tracked frame's CPU time goes: the render (colour only: nothing reads depth or
-    # labels, and RgbdSensor renders an image only when its port is read), the image noise's pass
-    # (a copy of the frame; with noise, the noise too) and the tracker's update on it.
-    noise = diagram.GetSubsystemByName("image_noise")
-    noise_ctx, tracker_ctx = noise.GetMyContextFromRoot(ctx), tracker.GetMyContextFromRoot(ctx)
-    tracker_state = tracker_ctx.get_discrete_state().Clone()
-    parts = {"render": 0.0, "noise pass": 0.0, "tracker": 0.0}
-    for i in range(frames):
-        q = q0.copy()
-        q[3] -= np.deg2rad(0.1 * (i + 1))
-        plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), q)
-        c = time.process_time()
-        port.Eval(st_ctx)
-        c, parts["render"] = time.process_time(), parts["render"] + time.process_time() - c
-        noise.GetOutputPort("color_image").Eval(noise_ctx)
-        c, parts["noise pass"] = time.process_time(), parts["noise pass"] + time.process_time() - c
-        tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
-        parts["tracker"] += time.process_time() - c
-    import tempfile
-
     with tempfile.TemporaryDirectory() as tmp:
         rep = render.render_tracked(s, tmp)
     order = np.argsort(render.match_to_truth(rep["uv"], rep["truth"]))
-    return {
-        "fps_wall": frames / wall,
-        "fps_cpu": frames / cpu,
-        "frame_ms": {k: 1e3 * v / frames for k, v in parts.items()},
-        "uv": rep["uv"][order].tolist(),
-        "rms_px": rep["rms_px"],
-    }
+    return {"uv": rep["uv"][order].tolist(), "rms_px": rep["rms_px"]}
+
+
+def frame_rates(width: int, height: int, engines: list[str], frames: int, rounds: int) -> dict:
+    """Each engine's frame cost in its own long-lived worker process (two engines in one process
+    with a display would share GL contexts), timed in alternating blocks (engine A's block, then
+    B's, `rounds` times), so that a shared machine's load falls on both alike: per engine the
+    median frame CPU time over every block, and per round the ratio of the engines' block
+    medians (whose spread says how far the load moved the figure)."""
+    pools = {e: process_pool(1) for e in engines}
+    try:
+        warm = max(10, frames // 3)
+        for e in engines:  # build and warm up every engine before any timing
+            pools[e].submit(frame_block, width, height, e, 0, warm).result()
+        blocks: dict = {e: [] for e in engines}
+        for _ in range(rounds):
+            for e in engines:
+                blocks[e].append(pools[e].submit(frame_block, width, height, e, frames).result())
+        lights = {e: pools[e].submit(tracked_lights, width, height, e).result() for e in engines}
+    finally:
+        for p in pools.values():
+            p.shutdown()
+    out = {}
+    for e in engines:
+        cpu = np.concatenate([b["cpu_s"] for b in blocks[e]])
+        wall = np.concatenate([b["wall_s"] for b in blocks[e]])
+        parts = {k: np.concatenate([b["parts_s"][k] for b in blocks[e]]) for k in blocks[e][0]["parts_s"]}
+        out[e] = {
+            "frame_cpu_ms": 1e3 * float(np.median(cpu)),
+            "frame_wall_ms": 1e3 * float(np.median(wall)),
+            "block_cpu_ms": [1e3 * float(np.median(b["cpu_s"])) for b in blocks[e]],
+            "parts_ms": {k: 1e3 * float(np.median(v)) for k, v in parts.items()},
+            **lights[e],
+        }
+    return out
 
 
 def _in_fresh_process(fn, *args):
@@ -163,7 +230,8 @@ def _rtf(rows: list[dict]) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=2, help="trials per camera mode (default 2)")
-    ap.add_argument("--frames", type=int, default=60, help="frames for each renderer's frame rate (default 60)")
+    ap.add_argument("--frames", type=int, default=40, help="frames in each timed block of a renderer (default 40)")
+    ap.add_argument("--rounds", type=int, default=5, help="alternating blocks per renderer (default 5)")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--no-rendered", action="store_true", help="skip the rendered trials (minutes each)")
@@ -193,22 +261,24 @@ def main() -> None:
             f"{np.mean([r['wall_s'] for r in res]):7.2f} {np.mean([r['sim_s'] for r in res]):6.1f}  {errs}"
         )
 
-    print(f"\nrenderers at {w}x{h}, {args.frames} frames:")
-    fr = {"vtk": _in_fresh_process(frame_rate, w, h, "vtk", args.frames)}
-    if no_display is None:
-        fr["gl"] = _in_fresh_process(frame_rate, w, h, "gl", args.frames)
+    engines = ["vtk"] + (["gl"] if no_display is None else [])
+    print(f"\nrenderers at {w}x{h}: {args.rounds} alternating blocks of {args.frames} frames each, CPU medians:")
+    fr = frame_rates(w, h, engines, args.frames, args.rounds)
     for name, f in fr.items():
         print(
-            f"  {name}: {f['fps_wall']:.1f} fps wall, {f['fps_cpu']:.1f} fps per CPU second; "
+            f"  {name}: {1e3 / f['frame_cpu_ms']:.1f} frames per CPU second ({f['frame_cpu_ms']:.1f} ms a frame; "
+            f"wall {f['frame_wall_ms']:.1f} ms); blocks {', '.join(f'{b:.1f}' for b in f['block_cpu_ms'])} ms; "
             f"light RMS {f['rms_px']:.3f} px"
         )
-        ms = f["frame_ms"]
-        print(f"     a tracked frame, CPU ms: {', '.join(f'{k} {v:.2f}' for k, v in ms.items())}")
+        print(f"     a tracked frame, CPU ms: {', '.join(f'{k} {v:.2f}' for k, v in f['parts_ms'].items())}")
     if "gl" in fr:
-        d = np.abs(np.asarray(fr["gl"]["uv"]) - np.asarray(fr["vtk"]["uv"])).max()
+        g, v = fr["gl"], fr["vtk"]
+        d = np.abs(np.asarray(g["uv"]) - np.asarray(v["uv"])).max()
+        per_round = np.asarray(v["block_cpu_ms"]) / np.asarray(g["block_cpu_ms"])
         print(
-            f"  gl / vtk frame rate: {fr['gl']['fps_wall'] / fr['vtk']['fps_wall']:.2f}x wall, "
-            f"{fr['gl']['fps_cpu'] / fr['vtk']['fps_cpu']:.2f}x CPU; light centroids differ by at most {d:.3f} px"
+            f"  gl / vtk frame rate (CPU): {v['frame_cpu_ms'] / g['frame_cpu_ms']:.2f}x "
+            f"(per round {', '.join(f'{r:.2f}' for r in per_round)}); "
+            f"wall {v['frame_wall_ms'] / g['frame_wall_ms']:.2f}x; light centroids differ by at most {d:.3f} px"
         )
         a, b = results.get(("rendered", "vtk")), results.get(("rendered", "gl"))
         if a and b:
