@@ -64,6 +64,11 @@ class SupervisorParams:
     # Step 1: the tracker initialises on the first frame that shows every light apart; at rest
     # that takes a few frames, 3 s only passes when a light is really hidden.
     lights_timeout: float = 3.0
+    # Step 2a: an outward leg of the sweep also turns back when two of its lights come within
+    # this many light radii of each other, closing (the tracker's `light_radius_px`): two blobs
+    # touch at about two radii, and the arm runs on a few degrees after the turn is commanded.
+    # The accuracy experiment calls lights "apart" at the same four radii.
+    sweep_apart_radii: float = 4.0
     # Step 2b: the estimator factorises in the update after recording ends (one frame); 1 s is
     # thirty frames.
     frame_timeout: float = 1.0
@@ -186,6 +191,12 @@ class SupervisorState:
     rounds: tuple = ()  # per finished round of Steps 4-8: {updates, q4_turn_deg, residual_after}
     round_pose: tuple = ()  # the joint command where the last finished round's Step 8 ended
     pending_done: bool = False  # the return ends DONE (a later round given up), not FAILED
+    # Step 2a: the lights tracked when the sweep started, those seen on the current outward leg
+    # (a loss among them turns the sweep back), and where each leg turned, (tag, deg from q0).
+    sweep_lights: tuple = ()
+    sweep_watch: tuple = ()
+    sweep_gaps: np.ndarray | None = None  # (n, n) image distances of the lights when the leg was watched first
+    sweep_turns: tuple = ()
     reason: str = ""
 
     def __deepcopy__(self, memo: dict) -> SupervisorState:
@@ -234,6 +245,8 @@ class ReorientationSupervisor(LeafSystem):
         self._affine = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make(AffineFrameValue()))
         self._contour = self.DeclareAbstractInputPort("contour_measurement", AbstractValue.Make(ContourMeasurement()))
         self._reference = self.DeclareAbstractInputPort("reference_view", AbstractValue.Make(ReferenceView()))
+        # Optional (the rendered tracker's): without it the sweep turns back only on a lost light.
+        self._radius = self.DeclareVectorInputPort("light_radius_px", 1)
         init = SupervisorState(move=motion.hold(params.q_home))
         self._state = self.DeclareAbstractState(AbstractValue.Make(init))
         # Histories leave through this port into a VectorLogSink: one row per control update.
@@ -349,7 +362,7 @@ class ReorientationSupervisor(LeafSystem):
                 return
         _, valid = self._tracked(context)
         if valid.sum() >= self.p.min_lights:
-            self._start_sweep(s, t)
+            self._start_sweep(s, t, valid)
         elif t - s.started_at > self.p.lights_timeout:
             self._enter(
                 s,
@@ -359,7 +372,7 @@ class ReorientationSupervisor(LeafSystem):
                 f"(lights {np.flatnonzero(~valid).tolist()} missing; the affine frame needs {self.p.min_lights})",
             )
 
-    def _start_sweep(self, s: SupervisorState, t: float) -> None:
+    def _start_sweep(self, s: SupervisorState, t: float, valid: np.ndarray) -> None:
         q0 = s.move.q_to.copy()
         a, d = self.p.sweep_amplitude, self.p.sweep_duration
         plus, minus = q0.copy(), q0.copy()
@@ -370,13 +383,69 @@ class ReorientationSupervisor(LeafSystem):
                 s, Phase.FAILED, t, f"the joint-4 sweep of +/-{np.degrees(a):.1f} deg would pass joint 4's limits"
             )
             return
-        s.plan = ((plus, d / 4, "sweep"), (minus, d / 2, "sweep"), (q0, d / 4, "sweep"))
+        s.plan = ((plus, d / 4, "sweep+"), (minus, d / 2, "sweep-"), (q0, d / 4, "sweep0"))
+        s.sweep_lights, s.sweep_watch, s.sweep_turns = tuple(bool(v) for v in valid), (), ()
         self._enter(s, Phase.SWEEP, t)
 
     def _phase_sweep(self, context: Context, s: SupervisorState, t: float) -> None:
         # Step 2a: rotate z1 (joint 4) while the estimator records.
+        self._turn_sweep_on_loss(context, s, t)
         if self._queue(s, t):
             self._enter(s, Phase.SETTLE, t)
+
+    def _turn_sweep_on_loss(self, context: Context, s: SupervisorState, t: float) -> None:
+        """Step 2a needs views of the lights, not a given angle: Property 2 asks for >= 2 views
+        of >= 4 non-coplanar lights with 3-D motion between them. So an outward leg of the sweep
+        turns back as soon as a light tracked at its start is lost (cut or hidden by the object or
+        the arm, or merged with another), instead of sweeping on through poses where lights are
+        lost, merge and cross and come back with their identities in doubt (start_light_cut_b
+        under GL, the accuracy experiment's full-box starts). The sweep covers the same joint-4
+        speed; only the angle where lights stay tracked."""
+        if s.tag not in ("sweep+", "sweep-") or not s.sweep_lights:
+            return
+        q0 = s.plan[-1][0] if s.plan else s.move.q_to
+        pos = s.move.position(t)
+        if s.tag == "sweep-" and pos[3] >= q0[3]:
+            s.sweep_watch, s.sweep_gaps = (), None  # the way back from the + side: lights lost there return
+            return
+        uv, valid = self._tracked(context)
+        start = np.array(s.sweep_lights)
+        first = not s.sweep_watch
+        watch = start & valid if first else np.array(s.sweep_watch)
+        gaps = np.linalg.norm(uv[:, None] - uv[None], axis=2)
+        if first or s.sweep_gaps is None:
+            s.sweep_gaps = gaps
+        if not np.any(watch & ~valid) and not self._closing(context, gaps, s.sweep_gaps, watch, valid):
+            s.sweep_watch = tuple(bool(w) for w in watch | (start & valid))
+            s.sweep_gaps = np.fmin(s.sweep_gaps, np.where(np.isfinite(s.sweep_gaps), np.inf, gaps))
+            return
+        a, d = self.p.sweep_amplitude, self.p.sweep_duration
+        s.sweep_turns = s.sweep_turns + ((s.tag, float(np.degrees(pos[3] - q0[3]))),)
+        s.sweep_watch, s.sweep_gaps = (), None
+        target = q0.copy()
+        if s.tag == "sweep+":
+            # On to the other side at the sweep's own speed (d/2 for 2a), then back to q0.
+            target[3] -= a
+            duration, tag, s.plan = d / 2 * abs(target[3] - pos[3]) / (2 * a), "sweep-", ((q0, d / 4, "sweep0"),)
+        else:
+            duration, tag, s.plan = d / 4 * abs(q0[3] - pos[3]) / a, "sweep0", ()
+        self._go(s, target, max(duration, 2 * self.p.period), t, tag)
+
+    def _closing(
+        self, context: Context, gaps: np.ndarray, gaps0: np.ndarray, watch: np.ndarray, valid: np.ndarray
+    ) -> bool:
+        """A watched light and another tracked light (one that shows during the sweep counts) within
+        `sweep_apart_radii` light radii, and closer than when the leg first saw them both, by more
+        than the centroids' jitter (a quarter radius)."""
+        if not self._radius.HasValue(context):
+            return False
+        r = float(self._radius.Eval(context)[0])
+        if not (np.isfinite(r) and r > 0):
+            return False
+        pair = (watch[:, None] | watch[None]) & valid[:, None] & valid[None] & ~np.eye(len(valid), dtype=bool)
+        with np.errstate(invalid="ignore"):
+            near = pair & (gaps < self.p.sweep_apart_radii * r) & (gaps < gaps0 - 0.25 * r)
+        return bool(near.any())
 
     def _phase_settle(self, context: Context, s: SupervisorState, t: float) -> None:
         if t - s.phase_t0 >= self.p.settle:
@@ -388,7 +457,9 @@ class ReorientationSupervisor(LeafSystem):
         if status == FRAME_READY:
             self._enter(s, Phase.MEASURE_TANGENT, t)
         elif status == FRAME_FAILED:
-            self._enter(s, Phase.FAILED, t, f"affine frame: {self._affine.Eval(context).message}")
+            turns = ", ".join(f"{deg:+.1f} deg" for _, deg in s.sweep_turns)
+            where = f" (the sweep turned back at joint 4 {turns} from t0: lights lost beyond)" if turns else ""
+            self._enter(s, Phase.FAILED, t, f"affine frame: {self._affine.Eval(context).message}{where}")
         elif t - s.phase_t0 > self.p.frame_timeout:
             self._enter(s, Phase.FAILED, t, "the affine estimator built no frame")
 
