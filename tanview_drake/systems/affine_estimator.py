@@ -135,6 +135,10 @@ class EstimatorState:
     Pi_valid: float = 0.0
     rejected: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (n,) 1: dropped this frame
     reference: object = None  # JumpReference: the last accepted frame (immutable)
+    # Lights without affine coordinates after Step 2 (hidden during the whole sweep) that have
+    # been seen since: per light, the (Π, o, uv) of each frame that saw it (an immutable tuple).
+    late_views: dict = field(default_factory=dict)
+    primary: np.ndarray | None = None  # (n,) the lights Step 2's factorisation gave coordinates
 
     def __deepcopy__(self, memo: dict) -> EstimatorState:
         # Drake clones abstract state at every update; the recorded frames are never changed
@@ -150,6 +154,8 @@ class EstimatorState:
             self.Pi_valid,
             self.rejected.copy(),
             self.reference,
+            dict(self.late_views),
+            self.primary,
         )
 
 
@@ -239,6 +245,47 @@ class AffineEstimator(LeafSystem):
             cleaned[f][bad] = np.nan
         return affine.factorize(cleaned, **self._thresholds) if dropped else frame
 
+    # A late light's coordinates need views whose stacked Π has rank 3 (Property 2): sigma3 of
+    # the stacked Π at least this fraction of sigma1, about 6 deg of rotation out of the image
+    # plane between the views, against the affine frame's own 3-D spread.
+    LATE_MIN_SIGMA_RATIO = 0.1
+
+    def _add_late_lights(
+        self, s: EstimatorState, Pi: np.ndarray, o: np.ndarray, uv: np.ndarray, valid: np.ndarray, tol: float | None
+    ) -> None:
+        """Property 2 for a light hidden during the whole sweep and seen since (start_light_hidden_b:
+        hidden at t0, it shows during the servo): triangulated from Π(t), o(t) of the others in
+        the frames that see it (`affine.triangulate_affine`), it joins the frame once those views
+        determine it and Eq. 1 explains them to within the rejection tolerance (one light radius
+        without the tracker's radius). The tracker then predicts it by Eq. 1 and checks its
+        identity with the others."""
+        missing = valid & ~np.all(np.isfinite(s.frame.points), axis=1)
+        if not missing.any():
+            return
+        points = None
+        for i in np.flatnonzero(missing):
+            views = s.late_views.get(int(i), ()) + ((Pi, o, uv[i].copy()),)
+            s.late_views[int(i)] = views
+            if len(views) < 2:
+                continue
+            try:
+                A, _, rms, sv = affine.triangulate_affine(*zip(*views, strict=True))
+            except affine.DegenerateFrameError:
+                continue
+            if sv[2] < self.LATE_MIN_SIGMA_RATIO * sv[0] or rms > (tol if tol is not None else 1.0):
+                continue
+            points = s.frame.points.copy() if points is None else points
+            points[i] = A
+            del s.late_views[int(i)]
+        if points is not None:
+            f = s.frame
+            s.frame = affine.AffineFrame(
+                points=points, singular_values=f.singular_values, n_frames_used=f.n_frames_used
+            )
+            s.message += (
+                f"; lights {np.flatnonzero(missing & np.all(np.isfinite(points), axis=1)).tolist()} added later"
+            )
+
     def _update(self, context: Context, state: State) -> None:
         s = state.get_mutable_abstract_state(self._state).get_mutable_value()
         uv = self._uv.Eval(context).reshape(self._n, 2).copy()
@@ -251,8 +298,10 @@ class AffineEstimator(LeafSystem):
                 s.tracks, s.frame, s.status, s.message, s.reference = [], None, FRAME_NONE, "", None
             s.tracks.append(uv)
         elif s.recording:
+            s.late_views, s.primary = {}, None
             try:
                 s.frame = self._factorize(np.array(s.tracks), tol)
+                s.primary = np.all(np.isfinite(s.frame.points), axis=1)
                 s.status, s.message = (
                     FRAME_READY,
                     (f"affine frame from {s.frame.n_frames_used} frames, sigma4/sigma3 = {s.frame.sigma_ratio_43:.3g}"),
@@ -268,8 +317,13 @@ class AffineEstimator(LeafSystem):
                 use, s.reference = affine_inliers(s.frame.points, uv, valid, tol, s.reference)
                 use = use | (valid & ~np.all(np.isfinite(s.frame.points), axis=1))
                 s.rejected = (valid & ~use).astype(float)
+            # Π(t) from Step 2's lights while four of them are seen, as Π(t0) was (a light added
+            # later changes the fit's perspective bias, and Π's jump would reach the Broyden
+            # update); the lights triangulated since keep Π(t) defined when they are not.
+            fit = use & s.primary if s.primary is not None and (use & s.primary).sum() >= 4 else use
             try:
-                Pi, o = affine.projection_matrix(s.frame.points, uv, use)
+                Pi, o = affine.projection_matrix(s.frame.points, uv, fit)
                 s.Pi, s.Pi_valid = projection_vector(Pi, o), 1.0
+                self._add_late_lights(s, Pi, o, uv, valid, tol)
             except affine.DegenerateFrameError:
                 pass
