@@ -42,12 +42,14 @@ def test_the_sweep_turns_back_where_a_light_tracked_at_its_start_is_lost():
 
     q4, phases = _sweep(sup, sim, ctx, lights)
     assert phases[:2] == [Phase.SWEEP, Phase.SETTLE]
-    assert 8.0 < q4.max() < 11.0  # turned within two frames' motion of the loss (1.6 deg each)
+    # Turned within three frames' motion of the loss (1.6 deg each): lost for two frames in a row
+    # (sweep_lost_frames), the second seen a frame late.
+    assert 8.0 < q4.max() < 13.0
     assert q4.min() == pytest.approx(-A, abs=0.1)
     assert q4[-1] == pytest.approx(0.0, abs=1e-9)
     assert np.max(np.abs(np.diff(q4))) < 3.0
     (tag, deg), *rest = sup.state(ctx).sweep_turns
-    assert tag == "sweep+" and 8.0 < deg < 11.0 and not rest
+    assert tag == "sweep+" and 8.0 < deg < 13.0 and not rest
 
 
 def test_a_light_lost_on_one_side_coming_back_does_not_stop_the_other_side():
@@ -66,7 +68,7 @@ def test_a_light_lost_on_one_side_coming_back_does_not_stop_the_other_side():
     turns = sup.state(ctx).sweep_turns
     assert [t for t, _ in turns] == ["sweep+", "sweep-"]
     # Light 2's loss at -1 deg turned it back: it was seen since the leg passed t0.
-    assert -4.5 < turns[1][1] < -1.0 and -4.5 < q4.min() < -1.0
+    assert -6.0 < turns[1][1] < -1.0 and -6.0 < q4.min() < -1.0
 
 
 def test_the_sweep_turns_back_before_two_lights_merge():
@@ -98,6 +100,22 @@ def test_without_the_light_radius_only_a_loss_turns_the_sweep_back():
         uv = uv0.copy()
         uv[1] = uv0[0] + (uv0[1] - uv0[0]) * 0.1  # close together throughout
         return uv, np.ones(5, bool)
+
+    q4, _ = _sweep(sup, sim, ctx, lights)
+    assert q4.max() == pytest.approx(A, abs=0.1) and q4.min() == pytest.approx(-A, abs=0.1)
+    assert sup.state(ctx).sweep_turns == ()
+
+
+def test_a_light_blinking_out_for_one_frame_does_not_turn_the_sweep():
+    """A light at the cut test's threshold drops out for single frames: every tenth frame here."""
+    sup, sim, ctx = _supervisor()
+    frame = [0]
+
+    def lights(d4):
+        frame[0] += 1
+        valid = np.ones(5, bool)
+        valid[3] = frame[0] % 10 != 0
+        return ortho_uv(np.eye(3)), valid
 
     q4, _ = _sweep(sup, sim, ctx, lights)
     assert q4.max() == pytest.approx(A, abs=0.1) and q4.min() == pytest.approx(-A, abs=0.1)

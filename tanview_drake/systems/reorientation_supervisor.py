@@ -69,6 +69,10 @@ class SupervisorParams:
     # touch at about two radii, and the arm runs on a few degrees after the turn is commanded.
     # The accuracy experiment calls lights "apart" at the same four radii.
     sweep_apart_radii: float = 4.0
+    # ... and a light counts as lost there after this many frames in a row: a light at the cut
+    # test's threshold blinks out for single frames, at rest too (start_light_cut_b under VTK:
+    # one blink 3 deg into the sweep cut it to a sixth of its amplitude).
+    sweep_lost_frames: int = 2
     # Step 2b: the estimator factorises in the update after recording ends (one frame); 1 s is
     # thirty frames.
     frame_timeout: float = 1.0
@@ -196,6 +200,7 @@ class SupervisorState:
     sweep_lights: tuple = ()
     sweep_watch: tuple = ()
     sweep_gaps: np.ndarray | None = None  # (n, n) image distances of the lights when the leg was watched first
+    sweep_lost: tuple = ()  # per light, frames in a row it has been lost while watched
     sweep_turns: tuple = ()
     reason: str = ""
 
@@ -396,17 +401,21 @@ class ReorientationSupervisor(LeafSystem):
     def _turn_sweep_on_loss(self, context: Context, s: SupervisorState, t: float) -> None:
         """Step 2a needs views of the lights, not a given angle: Property 2 asks for >= 2 views
         of >= 4 non-coplanar lights with 3-D motion between them. So an outward leg of the sweep
-        turns back as soon as a light tracked at its start is lost (cut or hidden by the object or
-        the arm, or merged with another), instead of sweeping on through poses where lights are
-        lost, merge and cross and come back with their identities in doubt (start_light_cut_b
-        under GL, the accuracy experiment's full-box starts). The sweep covers the same joint-4
-        speed; only the angle where lights stay tracked."""
+        turns back as soon as a light tracked at its start is lost (`sweep_lost_frames` frames:
+        cut or hidden by the object or the arm, or merged with another) or two lights close in
+        on each other (`_closing`), instead of sweeping on through poses where lights are lost,
+        merge and cross and come back with their identities in doubt (start_light_cut_b under
+        GL: two lights merged at +13 deg and came apart swapped; the accuracy experiment's
+        full-box starts, where Step 2 found no four lights seen together). Same joint-4 speed;
+        only the angle changes, to where the lights stay tracked. A leg that turns back goes on
+        to the other side (the + leg) or back to t0's pose (the - leg)."""
         if s.tag not in ("sweep+", "sweep-") or not s.sweep_lights:
             return
         q0 = s.plan[-1][0] if s.plan else s.move.q_to
         pos = s.move.position(t)
         if s.tag == "sweep-" and pos[3] >= q0[3]:
-            s.sweep_watch, s.sweep_gaps = (), None  # the way back from the + side: lights lost there return
+            # The way back from the + side: lights lost there return.
+            s.sweep_watch, s.sweep_gaps, s.sweep_lost = (), None, ()
             return
         uv, valid = self._tracked(context)
         start = np.array(s.sweep_lights)
@@ -415,13 +424,15 @@ class ReorientationSupervisor(LeafSystem):
         gaps = np.linalg.norm(uv[:, None] - uv[None], axis=2)
         if first or s.sweep_gaps is None:
             s.sweep_gaps = gaps
-        if not np.any(watch & ~valid) and not self._closing(context, gaps, s.sweep_gaps, watch, valid):
+        lost = np.where(watch & ~valid, np.asarray(s.sweep_lost or np.zeros(len(valid)), int) + 1, 0)
+        s.sweep_lost = tuple(int(k) for k in lost)
+        if lost.max() < self.p.sweep_lost_frames and not self._closing(context, gaps, s.sweep_gaps, watch, valid):
             s.sweep_watch = tuple(bool(w) for w in watch | (start & valid))
             s.sweep_gaps = np.fmin(s.sweep_gaps, np.where(np.isfinite(s.sweep_gaps), np.inf, gaps))
             return
         a, d = self.p.sweep_amplitude, self.p.sweep_duration
         s.sweep_turns = s.sweep_turns + ((s.tag, float(np.degrees(pos[3] - q0[3]))),)
-        s.sweep_watch, s.sweep_gaps = (), None
+        s.sweep_watch, s.sweep_gaps, s.sweep_lost = (), None, ()
         target = q0.copy()
         if s.tag == "sweep+":
             # On to the other side at the sweep's own speed (d/2 for 2a), then back to q0.
