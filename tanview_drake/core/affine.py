@@ -34,6 +34,8 @@ __all__ = [
     "tangent_vector",
     "c_functions",
     "signed_residuals",
+    "common_lights",
+    "common_signed_residuals",
     "image_procrustes",
     "project_affine",
     "triangulate_affine",
@@ -503,6 +505,44 @@ def c_functions(Pi_t: np.ndarray, Xi0: np.ndarray, Q: np.ndarray) -> tuple[float
     """
     s1, s2 = signed_residuals(Pi_t, Xi0, Q)
     return s1 * s1, s2 * s2
+
+
+def common_lights(
+    points: np.ndarray, uv0: np.ndarray, uv_t: np.ndarray, used_t: np.ndarray | None = None
+) -> np.ndarray:
+    """The lights both views can use: affine coordinates known, seen at t0 (finite `uv0`) and
+    seen now (finite `uv_t`, and `used_t` where given: the lights the estimator kept)."""
+    ok = np.all(np.isfinite(np.asarray(points, float)), axis=1)
+    ok &= np.all(np.isfinite(np.asarray(uv0, float)), axis=1) & np.all(np.isfinite(np.asarray(uv_t, float)), axis=1)
+    if used_t is not None:
+        ok &= np.asarray(used_t, dtype=bool).reshape(-1)
+    return ok
+
+
+def common_signed_residuals(
+    points: np.ndarray, uv0: np.ndarray, uv_tangent: np.ndarray, uv_t: np.ndarray, used_t: np.ndarray | None = None
+) -> tuple[float, float]:
+    """Theorem 1's signed residuals with Π(0) and Π(t) both fitted to the lights seen in both
+    views (`common_lights`); NaN with fewer than 4 of them.
+
+    Under perspective the least-squares Π of a set of lights is the camera linearised near that
+    set's centroid: Ξ is the line of sight through it (Definition 1). A light seen at t0 but not
+    now (hidden by the arm at the goal), or the other way round, moves that point by a quarter of
+    the light's offset, and Ξ(t) with it, a few tenths of a degree at 3 m that C reads as an
+    orientation error. On one set of lights Ξ(0) and Ξ(t) are the lines of sight through the same
+    point of the object, and at a view that is t0's turned in the image Π(t) is Π(0) turned, so
+    C = 0 exactly where the turn takes the tangent [u v] to a row (Step 8's restored view)."""
+    use = common_lights(points, uv0, uv_t, used_t)
+    if use.sum() < 4:
+        return float("nan"), float("nan")
+    try:
+        Pi0, _ = projection_matrix(points, uv0, use)
+        Pi_t, _ = projection_matrix(points, uv_t, use)
+        _, _, Xi0 = camera_vectors(Pi0)
+        Q = tangent_vector(Pi0, uv_tangent)
+    except DegenerateFrameError:
+        return float("nan"), float("nan")
+    return signed_residuals(Pi_t, Xi0, Q)
 
 
 # --------------------------------------------------------------------------------------------

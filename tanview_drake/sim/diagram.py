@@ -180,7 +180,7 @@ def build_reorientation_diagram(
         tracker = light_source(builder, station, cam)
     tracker.set_name("light_tracker")
     estimator = builder.AddSystem(AffineEstimator(n, period=period))
-    evaluator = builder.AddSystem(CEvaluator(s.controller.residual))
+    evaluator = builder.AddSystem(CEvaluator(s.controller.residual, n_lights=n))
     c = s.controller
     controller = builder.AddSystem(
         AdaptiveController(
@@ -220,6 +220,12 @@ def build_reorientation_diagram(
         builder.Connect(estimator.GetOutputPort("affine_frame"), tracker.GetInputPort("affine_frame"))
     for port in ("tangent_plane", "tangent_plane_valid"):
         builder.Connect(supervisor.GetOutputPort(port), evaluator.GetInputPort(port))
+    # Π(0) and Π(t) on the lights both views see (the evaluator's docstring).
+    for port in ("light_uv", "light_valid"):
+        builder.Connect(tracker.GetOutputPort(port), evaluator.GetInputPort(port))
+    for port in ("rejected_lights", "affine_frame"):
+        builder.Connect(estimator.GetOutputPort(port), evaluator.GetInputPort(port))
+    builder.Connect(supervisor.GetOutputPort("initial_view"), evaluator.GetInputPort("initial_view"))
     builder.Connect(evaluator.GetOutputPort("control_vector"), controller.GetInputPort("control_vector"))
     builder.Connect(evaluator.GetOutputPort("control_vector"), supervisor.GetInputPort("control_vector"))
     builder.Connect(supervisor.GetOutputPort("servo_enable"), controller.GetInputPort("enable"))

@@ -21,6 +21,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from ..core import affine, broyden, motion, restore_view
 from .affine_estimator import FRAME_FAILED, FRAME_READY
+from .c_evaluator import InitialView
 from .contour_point_measurer import ContourMeasurement
 from .phases import Phase
 from .port_types import AffineFrameValue, ServoRecord, TangentPlane
@@ -211,7 +212,8 @@ class ReorientationSupervisor(LeafSystem):
     `measure_request` (1), `servo_enable` (1), `tangent_plane` (6, TangentPlane),
     `tangent_plane_valid` (1), `servo_record` (6, ServoRecord: the latest control update),
     `offset_limits` (4: joints 5 and 6's limits as offsets from the servo start, for the controller),
-    `tangent_fit` (abstract dict: Step 3's measurement as used)."""
+    `tangent_fit` (abstract dict: Step 3's measurement as used), `initial_view` (abstract
+    InitialView: t0's lights and tangent, for the evaluator)."""
 
     def __init__(self, params: SupervisorParams):
         super().__init__()
@@ -278,11 +280,25 @@ class ReorientationSupervisor(LeafSystem):
             lambda c, o: o.set_value(self.state(c).tangent_fit),
             prerequisites_of_calc=ticket,
         )
+        # t0's lights and tangent, for the evaluator to fit Π(0) again to the lights it sees now.
+        self.DeclareAbstractOutputPort(
+            "initial_view",
+            lambda: AbstractValue.Make(InitialView()),
+            lambda c, o: o.set_value(self._initial_view(self.state(c))),
+            prerequisites_of_calc=ticket,
+        )
 
     # ----------------------------------------------------------------------------------------
     def state(self, context: Context) -> SupervisorState:
         """The supervisor's state in `context` (for results after a run, and tests)."""
         return context.get_abstract_state(self._state).get_value()
+
+    @staticmethod
+    def _initial_view(s: SupervisorState) -> InitialView:
+        tangent = s.tangent_fit.get("tangent")
+        if s.uv0 is None or tangent is None:
+            return InitialView()
+        return InitialView(np.asarray(s.uv0, float), np.asarray(tangent, float))
 
     def _wants_measurement(self, s: SupervisorState) -> bool:
         return s.phase is Phase.MEASURE_TANGENT and not self.p.use_reference_view
