@@ -169,3 +169,32 @@ def test_a_light_lost_near_the_minimum_leaves_step8_the_other_four():
     assert _phase(sup, ctx) is Phase.DONE, sup.state(ctx).reason
     assert sup.state(ctx).step8_lights == (True, True, False, True, True)
     assert sup.state(ctx).step8["q4_restored"] == pytest.approx(q4_star, abs=D(0.1))
+
+
+def test_a_later_round_offers_the_controller_the_last_rounds_jacobian_for_its_first_update_only():
+    """Round 2 starts from round 1's Jacobian (no probing: two control updates saved per round);
+    once its controller has made its first update the offer is withdrawn (a flip to the other
+    solution later in the round must probe afresh)."""
+    sup, sim, ctx = _supervisor(restore_rounds=2)
+    _to_servo(sup, sim, ctx)
+    assert np.all(np.isnan(sup.GetOutputPort("initial_jacobian").Eval(ctx)))  # round 1: probe
+    J = np.array([0.8, -0.1, 0.2, 1.1])
+    sup.GetInputPort("controller_jacobian").FixValue(ctx, J)
+    _restore(sup, sim, ctx, sup.p.q_home[3] + D(9.0), y_during=(3.0 * sup.p.restore_tolerance, 0.0))
+    assert _phase(sup, ctx) is Phase.SERVO and len(sup.state(ctx).rounds) == 1
+    assert np.allclose(sup.GetOutputPort("initial_jacobian").Eval(ctx), J)
+    for _ in range(75):  # the pause, then servo_enable rises: the controller reads the offer
+        _step(sim)
+    assert sup.GetOutputPort("servo_enable").Eval(ctx)[0] == 1.0
+    assert np.allclose(sup.GetOutputPort("initial_jacobian").Eval(ctx), J)
+    _control_update(sup, sim, ctx, 1, [1e-4, 1e-4])
+    assert np.all(np.isnan(sup.GetOutputPort("initial_jacobian").Eval(ctx)))
+
+
+def test_the_supervisor_gives_the_evaluator_t0s_lights_and_tangent():
+    sup, sim, ctx = _supervisor()
+    assert sup.GetOutputPort("initial_view").Eval(ctx).uv is None  # before Step 3
+    _to_servo(sup, sim, ctx)
+    view = sup.GetOutputPort("initial_view").Eval(ctx)
+    assert np.allclose(view.uv, ortho_uv(np.eye(3)))
+    assert np.allclose(view.tangent, np.array([1.0, 0.5]) / np.hypot(1.0, 0.5))

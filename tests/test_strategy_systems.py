@@ -130,7 +130,7 @@ def test_c_evaluator_invalid_inputs_give_nan_not_zero():
 def test_controller_sees_only_the_control_vector_enable_and_its_own_joint_limits():
     ctrl = AdaptiveController()
     names = sorted(ctrl.get_input_port(i).get_name() for i in range(ctrl.num_input_ports()))
-    assert names == ["control_vector", "enable", "offset_limits"]
+    assert names == ["control_vector", "enable", "initial_jacobian", "offset_limits"]
 
 
 def test_controller_converges_on_a_plant_it_does_not_know():
@@ -465,3 +465,29 @@ def _built_frame(est, ctx):
     value = est.GetOutputPort("affine_frame").Eval(ctx)
     assert value.frame is not None, value.message
     return value
+
+
+def test_controller_given_a_jacobian_servos_at_once_without_it_probes():
+    """`initial_jacobian` (a later round of Steps 4-8): the first update is the Newton step on
+    it; NaN (or ill-conditioned), the first update is an exploratory probe of one joint."""
+    J = np.array([[1.2, 0.5], [-0.4, 0.9]])
+    y = np.array([0.02, -0.01])
+
+    def first_update(given):
+        ctrl = AdaptiveController()
+        sim = Simulator(ctrl)
+        ctx = sim.get_mutable_context()
+        ctrl.GetInputPort("enable").FixValue(ctx, [1.0])
+        ctrl.GetInputPort("control_vector").FixValue(ctx, y)
+        ctrl.GetInputPort("initial_jacobian").FixValue(ctx, np.asarray(given, float))
+        sim.AdvanceTo(0.5)
+        return ctrl, ctx
+
+    ctrl, ctx = first_update(J.ravel())
+    assert ctrl.GetOutputPort("joint_offsets").Eval(ctx) == pytest.approx(-np.linalg.solve(J, y))
+    assert ctrl.GetOutputPort("jacobian").Eval(ctx) == pytest.approx(J.ravel())
+    for given in (np.full(4, np.nan), [1.0, 1.0, 1.0, 1.0 + 1e-9]):
+        ctrl, ctx = first_update(given)
+        q = ctrl.GetOutputPort("joint_offsets").Eval(ctx)
+        assert np.count_nonzero(np.abs(q) > 1e-12) == 1
+        assert np.abs(q).max() == pytest.approx(ctrl.params.probe_step)

@@ -482,12 +482,14 @@ class StrategyParams:
         COUNT,
     )
     restore_tolerance: float = param(
-        0.01,
+        2e-3,
         """|y| after Step 8 (the convergence test's norm, as
-        controller.tolerance) above which another round of Steps 4-8 runs. Coarser than the
-        servo's tolerance: the affine camera's own error on T_p(S) (about 0.1 deg at 3 m, 0.15 deg
-        at 2 m) is |s| ~ 0.006-0.01, and below it another round changes nothing the ground truth
-        can see (default scenario: 0.090 deg after one round, 0.101 deg after two).""",
+        controller.tolerance, whose value it has by default) above which another round of Steps
+        4-8 runs: Theorem 1's goal holds at the restored view only if C still passes the servo's
+        own test there. Each round converges to where the view is t0's turned in the image and C
+        = 0, which is the goal under perspective too (p stays on the rim, its tangent on a row);
+        one round stops |s| ~ 0.006-0.01 short of it at 2-3 m (0.1-0.2 deg). A later round starts
+        from the last round's Jacobian, so it costs about three control updates.""",
         "",
         Range(0.0, 1.0, lo_open=True),
     )

@@ -38,7 +38,8 @@ class AdaptiveController(LeafSystem):
     replaces by the one `broyden_step` returns; the update count and the last `enable` in
     discrete state. Abstract state makes the periodic event the unrestricted kind (a discrete
     update cannot write abstract state). Each rising edge of `enable` starts afresh: no prior
-    Jacobian, the first estimate from exploratory moves."""
+    Jacobian, the first estimate from exploratory moves, unless `initial_jacobian` (4, optional)
+    gives one (a later round of Steps 4-8)."""
 
     def __init__(
         self,
@@ -62,6 +63,9 @@ class AdaptiveController(LeafSystem):
         self._y = self.DeclareVectorInputPort("control_vector", 2)
         self._enable = self.DeclareVectorInputPort("enable", 1)
         self._limits = self.DeclareVectorInputPort("offset_limits", 4)
+        # A later round of Steps 4-8 starts from the last round's Jacobian (row-major; NaN or
+        # unconnected: probe afresh): Step 8 turned joint 4 by degrees, not the object's geometry.
+        self._initial_J = self.DeclareVectorInputPort("initial_jacobian", 4)
         self._servo = self.DeclareAbstractState(AbstractValue.Make(BroydenState.initial(self._params)))
         self._count = self.DeclareDiscreteState(1)
         self._was_enabled = self.DeclareDiscreteState(1)
@@ -103,6 +107,18 @@ class AdaptiveController(LeafSystem):
         v = self._limits.Eval(context)
         return v[:2], v[2:]
 
+    def _fresh(self, context: Context) -> BroydenState:
+        """The state a servo run starts from: probing for a Jacobian, or servoing at once with
+        `initial_jacobian` when it is given (finite and well conditioned)."""
+        if self._initial_J.HasValue(context):
+            J = np.asarray(self._initial_J.Eval(context), float).reshape(2, 2)
+            if np.all(np.isfinite(J)) and np.linalg.cond(J) <= self._params.max_condition:
+                # q_ref = q: the first update measures y there and takes the Newton step, no secant.
+                return BroydenState(
+                    phase="servo", J=J, q_ref=np.zeros(2), y_ref=np.zeros(2), probe_step=self._params.probe_step
+                )
+        return BroydenState.initial(self._params)
+
     def _update(self, context: Context, state: State) -> None:
         enabled = self._enable.Eval(context)[0] > 0.5
         was_enabled = context.get_discrete_state(self._was_enabled).GetAtIndex(0) > 0.5
@@ -110,7 +126,7 @@ class AdaptiveController(LeafSystem):
         count = context.get_discrete_state(self._count).GetAtIndex(0)
         held = context.get_discrete_state(self._held).GetAtIndex(0)
         if enabled and not was_enabled:
-            servo, count, held = BroydenState.initial(self._params), 0.0, 0.0
+            servo, count, held = self._fresh(context), 0.0, 0.0
         if enabled:
             y = self._y.Eval(context)
             # An undefined y goes to the servo too: it decides between holding and backtracking.

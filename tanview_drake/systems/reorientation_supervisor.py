@@ -124,10 +124,10 @@ class SupervisorParams:
     # Steps 4-8 again while C is out of tolerance after Step 8: joint 4 keeps T_p(S) on a row
     # only while it projects to an image column (the paper aligned the camera by hand, §5). Each
     # round's Step 8 turns joint 4 less than the last, so its tilt shrinks with it.
-    # Coarser than `tolerance`: the affine camera's own error on T_p(S) is |s| ~ 0.006-0.01 at
-    # 2-3 m, and another round below it changes nothing measurable.
+    # The servo's own `tolerance`: the rounds converge to where the view is t0's turned in the
+    # image with C = 0, the goal under perspective too (p on the rim, its tangent on a row).
     restore_rounds: int = 3
-    restore_tolerance: float = 0.01
+    restore_tolerance: float = 2e-3
 
     def step8_time_bound(self) -> float:
         """Simulated time Step 8 may take: every probe (and the final move) one longest move and
@@ -187,6 +187,9 @@ class SupervisorState:
     rounds: tuple = ()  # per finished round of Steps 4-8: {updates, q4_turn_deg, residual_after}
     round_pose: tuple = ()  # the joint command where the last finished round's Step 8 ended
     pending_done: bool = False  # the return ends DONE (a later round given up), not FAILED
+    # The controller's Jacobian when the last round ended (4, row-major), offered to the next
+    # round's first update; () once that round's controller has started.
+    warm_jacobian: tuple = ()
     reason: str = ""
 
     def __deepcopy__(self, memo: dict) -> SupervisorState:
@@ -233,6 +236,8 @@ class ReorientationSupervisor(LeafSystem):
         self._held = self.DeclareVectorInputPort("controller_held", 1)
         # Non-zero once the controller has given up on an undefined control vector (the code says why).
         self._gave_up = self.DeclareVectorInputPort("controller_gave_up", 1)
+        # The controller's Jacobian estimate (4, row-major), kept from one round to the next.
+        self._jacobian = self.DeclareVectorInputPort("controller_jacobian", 4)
         self._affine = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make(AffineFrameValue()))
         self._contour = self.DeclareAbstractInputPort("contour_measurement", AbstractValue.Make(ContourMeasurement()))
         self._reference = self.DeclareAbstractInputPort("reference_view", AbstractValue.Make(ReferenceView()))
@@ -278,6 +283,12 @@ class ReorientationSupervisor(LeafSystem):
             "tangent_fit",
             lambda: AbstractValue.Make({}),
             lambda c, o: o.set_value(self.state(c).tangent_fit),
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareVectorOutputPort(
+            "initial_jacobian",
+            4,
+            lambda c, o: o.SetFromVector(np.asarray(self.state(c).warm_jacobian or np.full(4, np.nan), float)),
             prerequisites_of_calc=ticket,
         )
         # t0's lights and tangent, for the evaluator to fit Π(0) again to the lights it sees now.
@@ -497,7 +508,7 @@ class ReorientationSupervisor(LeafSystem):
         # to 3 before any command can be cut at a limit, so the two cannot be confused.
         if updates == s.seen_updates or (s.restarting and updates != 1.0):
             return None
-        s.seen_updates, s.restarting = updates, False
+        s.seen_updates, s.restarting, s.warm_jacobian = updates, False, ()
         total = s.updates_before + updates
         y = self._y.Eval(context)
         err = self.error_norm(y)
@@ -789,7 +800,12 @@ class ReorientationSupervisor(LeafSystem):
             self._enter(s, Phase.DONE, t)
             return
         # Through the servo's own moves: the controller must see servo_enable low for a control
-        # period to start afresh, and Step 8 may have taken less.
+        # period to start afresh, and Step 8 may have taken less. It starts from this round's
+        # Jacobian: Step 8 turned joint 4 by a few degrees, which changes dC/dq5,6 little, and
+        # probing it again would cost two control updates of every round.
+        if self._jacobian.HasValue(context):
+            J = np.asarray(self._jacobian.Eval(context), float)
+            s.warm_jacobian = tuple(J.tolist()) if np.all(np.isfinite(J)) else ()
         self._enter(s, Phase.SERVO, t)
         s.servo_move, s.servo_move_t0 = "round", t
 
