@@ -22,8 +22,8 @@ minutes per scenario on one core.
 
 With `--budget`, a second table splits each run's final tangent-plane error into its sources
 (evaluation/error_budget.py: the affine model's perspective error, the affine frame, t0's tracked
-lights, Step 3's tangent, where Steps 4-7 stopped, Step 8's turn), each as the size of its
-increment of the two signed goal conditions (deg).
+lights, Step 3's tangent, where Steps 4-7 stopped, Step 8's turn, the later rounds of Steps 4-8),
+each as the size of its increment of the two signed goal conditions (deg).
 
 Usage: .venv/bin/python benchmarks/bench_robustness.py [--workers 2] [--only noise_8 res_320x240] [--budget]
 """
@@ -177,7 +177,7 @@ def budget_table(rows: list[dict]) -> str:
             out.append(f"{r['name']:26s} (no budget: the run did not reach Step 8)")
             continue
         cells = " ".join(f"{np.linalg.norm(b[st + '_deg']):11.3f}°" for st in STAGES)
-        out.append(f"{r['name']:26s} {cells} {b['step8_tangent_plane_error_deg']:6.3f}°")
+        out.append(f"{r['name']:26s} {cells} {b[STAGES[-1] + '_tangent_plane_error_deg']:6.3f}°")
     return "\n".join(out)
 
 

@@ -97,3 +97,21 @@ def test_error_budget_charges_a_tangent_error_to_step3():
     assert abs(b["step3_tangent_error_deg"] - 0.2) < 1e-6
     assert 0.1 < np.linalg.norm(b["step3_deg"]) < 0.3, b["step3_deg"]
     assert np.abs(b["servo_deg"]).max() < 1e-3
+
+
+def test_error_budget_charges_later_rounds_apart_from_the_first_step8():
+    """A first Step 8 that left the model's goal (joint 4 turned 5 deg past it) and later rounds
+    that came back: the two increments cancel, and the final figure is the rounds' pose's."""
+    from tanview_drake.evaluation.error_budget import STAGES, error_budget, model_goal
+
+    s = load_scenario()
+    cam = camera_model(s)
+    run = _exact_run(s, cam)
+    goal = model_goal(s, cam, s.initial_q(), run["points"], run["uv0"], run["tangent"])
+    turned = goal.copy()
+    turned[3] += np.deg2rad(5.0)
+    b = error_budget(s, cam, **run, q_servo=goal, q_final=goal, q_step8=turned)
+    assert STAGES[-1] == "rounds"
+    assert np.linalg.norm(b["step8_deg"]) > 0.01  # about the turn times p's angle off the axis
+    assert np.allclose(np.add(b["step8_deg"], b["rounds_deg"]), 0.0, atol=1e-9)
+    assert b["rounds_tangent_plane_error_deg"] == pytest.approx(b["perspective_tangent_plane_error_deg"], abs=1e-6)

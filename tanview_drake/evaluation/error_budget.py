@@ -10,8 +10,11 @@ solving s(q) = 0 on the true light projections gives, in order:
 - `pi0`: the tracked lights at t0 (Π(t0), hence Ξ(0) and Q);
 - `step3`: Step 3's measured tangent: the goal the strategy aims at;
 - `servo`: where Steps 4-7 left the arm, against that goal (stopping rule, Π(t) noise);
-- `step8`: Step 8's joint-4 turn (joint 4's axis is normal to T_p(S) only when p's line of sight
-  is the optical axis and the rows are normal to joint 4's image).
+- `step8`: the first round's Step 8, its joint-4 turn (joint 4's axis is normal to T_p(S) only
+  when p's line of sight is the optical axis and the rows are normal to joint 4's image);
+- `rounds`: the later rounds of Steps 4-8 (zero when there were none): they converge to where the
+  view is t0's turned in the image and C = 0, which is the goal whatever the perspective, so what
+  remains is the measurements' (t0's lights and those at the end, Step 3's tangent).
 
 Each source is reported as its increment of the two signed goal conditions of
 `ground_truth.goal_residual` (p on the rim, T_p(S) holding the row), in degrees, which add to the
@@ -31,7 +34,7 @@ if TYPE_CHECKING:
     from ..sim.scenario import Scenario
     from ..sim.station import CameraModel
 
-STAGES = ("perspective", "affine_frame", "pi0", "step3", "servo", "step8")
+STAGES = ("perspective", "affine_frame", "pi0", "step3", "servo", "step8", "rounds")
 
 
 def true_tangent(s: Scenario, camera: CameraModel, q: np.ndarray, sp: ground_truth.SurfacePoint) -> np.ndarray:
@@ -84,12 +87,14 @@ def error_budget(
     tangent: np.ndarray,
     q_servo: np.ndarray,
     q_final: np.ndarray,
+    q_step8: np.ndarray | None = None,
 ) -> dict:
     """The sources of the final tangent-plane error (module docstring). `q_t0`: the pose at t0;
     `point_px`: Step 3's contour point (p is the rim point it sees); `sweep_q`: F×6 poses of Step
     2's sweep; `points`, `uv0`: the run's affine frame and tracked lights at t0, in the tracker's
     identities (mapped here to the model's lights by their nearest true projection at t0);
-    `tangent`: Step 3's [u v]; `q_servo`, `q_final`: where Steps 4-7 stopped and where Step 8 did.
+    `tangent`: Step 3's [u v]; `q_servo`, `q_final`: where Steps 4-7 first stopped and where the
+    run ended; `q_step8`: where the first round's Step 8 ended (default `q_final`: one round).
     Returns per stage `{stage}_deg` (increment of the two signed conditions, deg) and
     `{stage}_tangent_plane_error_deg`, plus `step3_tangent_error_deg` (signed, image angle)."""
     q_t0 = np.asarray(q_t0, float)
@@ -118,7 +123,8 @@ def error_budget(
         "pi0": model_goal(s, camera, goal, pts, uv0_l, t_true),
         "step3": model_goal(s, camera, goal, pts, uv0_l, t_meas),
         "servo": np.asarray(q_servo, float),
-        "step8": np.asarray(q_final, float),
+        "step8": np.asarray(q_final if q_step8 is None else q_step8, float),
+        "rounds": np.asarray(q_final, float),
     }
     out = {
         "step3_tangent_error_deg": float(
@@ -154,6 +160,9 @@ def run_error_budget(s: Scenario, result: dict, camera: CameraModel | None = Non
     phases = {p["name"]: p for p in result["phases"]}
     sw = phases["sweep"]
     t0 = phases.get("measure_tangent", sw)["end"]
+    # `phases` keeps a phase's last visit: the first round's Step 8 ends where its first visit does.
+    first_restore = next(p for p in result["phases"] if p["name"] == "restore_view")
+    k8 = min(int(np.searchsorted(t, first_restore["end"])), len(t) - 1)
     return error_budget(
         s,
         camera,
@@ -165,6 +174,7 @@ def run_error_budget(s: Scenario, result: dict, camera: CameraModel | None = Non
         tangent=fit["tangent"],
         q_servo=q_servo,
         q_final=np.deg2rad(result["final_joints_deg"]),
+        q_step8=x[:6, k8],
     )
 
 
