@@ -1,0 +1,101 @@
+"""How far the tracked light centroids are from the lights' true projections on one rendered frame,
+and what the rendered pixels hold beyond the centroid (issue 10, res_320x240's worst light).
+
+Renders the scenario's start pose, detects the lights (vision/detection.py, the tracker's
+estimator) and prints per light: the centroid's error against the true projection (ground truth),
+and the error of a least-squares fit of a point-sampled Lambertian sphere lit from the camera,
+v = bg + min(peak - bg, a sqrt(1 - d^2/R^2)) for d < R, to the same pixels. A renderer without
+anti-aliasing samples each pixel's shading at its centre; such a disc's centroid is off by its
+raster (synthetic: about 0.05 px RMS, 0.1 px worst at 4.5 px radius), while the fit of what was
+sampled finds the centre; a real sensor integrates each pixel's area, which removes most of it.
+The fit is an analysis here, not the tracker's estimator.
+
+Usage: xvfb-run -a .venv/bin/python benchmarks/bench_light_centroid.py [--scenario F] [--renderer gl]
+       [--size 320x240]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+
+import numpy as np
+from scipy import optimize
+
+
+def shaded_sphere_fit(gray: np.ndarray, centre: np.ndarray, radius: float) -> tuple[np.ndarray, float]:
+    """Centre (x, y) of a point-sampled Lambertian sphere (lit from the eye) fitted to `gray`
+    around `centre`, and the fit's rms residual (grey levels)."""
+    h = int(np.ceil(radius + 3))
+    x0, y0 = int(round(centre[0])) - h, int(round(centre[1])) - h
+    crop = gray[max(y0, 0) : y0 + 2 * h + 1, max(x0, 0) : x0 + 2 * h + 1].astype(float)
+    Y, X = np.mgrid[0 : crop.shape[0], 0 : crop.shape[1]]
+    X, Y = X + max(x0, 0), Y + max(y0, 0)
+    bg, peak = float(np.median(np.r_[crop[0], crop[-1], crop[:, 0], crop[:, -1]])), float(crop.max())
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        cx, cy, R, a = p
+        u = 1.0 - ((X - cx) ** 2 + (Y - cy) ** 2) / R**2
+        return (bg + np.minimum(peak - bg, a * np.sqrt(np.clip(u, 0.0, None))) - crop).ravel()
+
+    best = None
+    for k in (1.5, 3.0, 6.0):  # the plateau's saturation is unknown: a few starts
+        sol = optimize.least_squares(
+            residual, [centre[0], centre[1], radius, k * (peak - bg)], x_scale=[0.1, 0.1, 0.1, 50]
+        )
+        if best is None or sol.cost < best.cost:
+            best = sol
+    return best.x[:2], float(np.sqrt(2.0 * best.cost / crop.size))
+
+
+def main(argv: list[str] | None = None) -> int:
+    from tanview_drake.evaluation import ground_truth
+    from tanview_drake.experiments.render import tracked_station
+    from tanview_drake.sim.scenario import load_scenario
+    from tanview_drake.vision.detection import brightness_image, detect_blobs
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scenario", help="scenario YAML (default: the packaged default)")
+    ap.add_argument("--renderer", choices=("vtk", "gl"), default="gl")
+    ap.add_argument("--size", default=None, help="WxH, e.g. 320x240 (default: the scenario's)")
+    args = ap.parse_args(argv)
+    s = load_scenario(args.scenario) if args.scenario else load_scenario()
+    cam_kw = {"renderer": args.renderer}
+    if args.size:
+        w, h = (int(v) for v in args.size.lower().split("x"))
+        cam_kw.update(width=w, height=h)
+    s = dataclasses.replace(s, camera=dataclasses.replace(s.camera, **cam_kw))
+    diagram, station, _, cam = tracked_station(s)
+    ctx = diagram.CreateDefaultContext()
+    plant = station.GetSubsystemByName("plant")
+    q = s.initial_q()
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), q)
+    image = np.array(diagram.GetOutputPort("color_image").Eval(ctx).data, copy=True)
+    truth = ground_truth.true_light_projections(s, cam, q)
+    blobs = detect_blobs(image)
+    gray = brightness_image(image)
+    print(
+        f"{s.camera.width}x{s.camera.height}, {args.renderer}: light  radius px  centroid err px  fit err px"
+        "  fit rms (grey)  fit ms"
+    )
+    errs = []
+    for i, t in enumerate(truth):
+        j = int(np.argmin(np.linalg.norm(blobs.centroids - t, axis=1)))
+        t0 = time.perf_counter()
+        c, rms = shaded_sphere_fit(gray, blobs.centroids[j], float(blobs.radii[j]))
+        ms = 1e3 * (time.perf_counter() - t0)
+        e = (float(np.linalg.norm(blobs.centroids[j] - t)), float(np.linalg.norm(c - t)))
+        errs.append(e)
+        print(f"{'':>22s}{i:5d}  {blobs.radii[j]:9.2f}  {e[0]:15.3f}  {e[1]:10.3f}  {rms:14.2f}  {ms:6.1f}")
+    e = np.array(errs)
+    print(
+        f"RMS: centroid {np.sqrt(np.mean(e[:, 0] ** 2)):.3f} px, "
+        f"shaded-sphere fit {np.sqrt(np.mean(e[:, 1] ** 2)):.3f} px"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
