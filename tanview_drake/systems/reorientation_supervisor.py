@@ -21,6 +21,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from ..core import affine, broyden, motion, restore_view
 from .affine_estimator import FRAME_FAILED, FRAME_READY
+from .c_evaluator import InitialView
 from .contour_point_measurer import ContourMeasurement
 from .phases import Phase
 from .port_types import AffineFrameValue, ServoRecord, TangentPlane
@@ -132,10 +133,10 @@ class SupervisorParams:
     # Steps 4-8 again while C is out of tolerance after Step 8: joint 4 keeps T_p(S) on a row
     # only while it projects to an image column (the paper aligned the camera by hand, §5). Each
     # round's Step 8 turns joint 4 less than the last, so its tilt shrinks with it.
-    # Coarser than `tolerance`: the affine camera's own error on T_p(S) is |s| ~ 0.006-0.01 at
-    # 2-3 m, and another round below it changes nothing measurable.
+    # The servo's own `tolerance`: the rounds converge to where the view is t0's turned in the
+    # image with C = 0, the goal under perspective too (p on the rim, its tangent on a row).
     restore_rounds: int = 3
-    restore_tolerance: float = 0.01
+    restore_tolerance: float = 2e-3
 
     def step8_time_bound(self) -> float:
         """Simulated time Step 8 may take: every probe (and the final move) one longest move and
@@ -202,6 +203,9 @@ class SupervisorState:
     sweep_gaps: np.ndarray | None = None  # (n, n) image distances of the lights when the leg was watched first
     sweep_lost: tuple = ()  # per light, frames in a row it has been lost while watched
     sweep_turns: tuple = ()
+    # The controller's Jacobian when the last round ended (4, row-major), offered to the next
+    # round's first update; () once that round's controller has started.
+    warm_jacobian: tuple = ()
     reason: str = ""
 
     def __deepcopy__(self, memo: dict) -> SupervisorState:
@@ -227,7 +231,8 @@ class ReorientationSupervisor(LeafSystem):
     `measure_request` (1), `servo_enable` (1), `tangent_plane` (6, TangentPlane),
     `tangent_plane_valid` (1), `servo_record` (6, ServoRecord: the latest control update),
     `offset_limits` (4: joints 5 and 6's limits as offsets from the servo start, for the controller),
-    `tangent_fit` (abstract dict: Step 3's measurement as used)."""
+    `tangent_fit` (abstract dict: Step 3's measurement as used), `initial_view` (abstract
+    InitialView: t0's lights and tangent, for the evaluator)."""
 
     def __init__(self, params: SupervisorParams):
         super().__init__()
@@ -247,6 +252,8 @@ class ReorientationSupervisor(LeafSystem):
         self._held = self.DeclareVectorInputPort("controller_held", 1)
         # Non-zero once the controller has given up on an undefined control vector (the code says why).
         self._gave_up = self.DeclareVectorInputPort("controller_gave_up", 1)
+        # The controller's Jacobian estimate (4, row-major), kept from one round to the next.
+        self._jacobian = self.DeclareVectorInputPort("controller_jacobian", 4)
         self._affine = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make(AffineFrameValue()))
         self._contour = self.DeclareAbstractInputPort("contour_measurement", AbstractValue.Make(ContourMeasurement()))
         self._reference = self.DeclareAbstractInputPort("reference_view", AbstractValue.Make(ReferenceView()))
@@ -296,11 +303,31 @@ class ReorientationSupervisor(LeafSystem):
             lambda c, o: o.set_value(self.state(c).tangent_fit),
             prerequisites_of_calc=ticket,
         )
+        self.DeclareVectorOutputPort(
+            "initial_jacobian",
+            4,
+            lambda c, o: o.SetFromVector(np.asarray(self.state(c).warm_jacobian or np.full(4, np.nan), float)),
+            prerequisites_of_calc=ticket,
+        )
+        # t0's lights and tangent, for the evaluator to fit Π(0) again to the lights it sees now.
+        self.DeclareAbstractOutputPort(
+            "initial_view",
+            lambda: AbstractValue.Make(InitialView()),
+            lambda c, o: o.set_value(self._initial_view(self.state(c))),
+            prerequisites_of_calc=ticket,
+        )
 
     # ----------------------------------------------------------------------------------------
     def state(self, context: Context) -> SupervisorState:
         """The supervisor's state in `context` (for results after a run, and tests)."""
         return context.get_abstract_state(self._state).get_value()
+
+    @staticmethod
+    def _initial_view(s: SupervisorState) -> InitialView:
+        tangent = s.tangent_fit.get("tangent")
+        if s.uv0 is None or tangent is None:
+            return InitialView()
+        return InitialView(np.asarray(s.uv0, float), np.asarray(tangent, float))
 
     def _wants_measurement(self, s: SupervisorState) -> bool:
         return s.phase is Phase.MEASURE_TANGENT and not self.p.use_reference_view
@@ -563,7 +590,7 @@ class ReorientationSupervisor(LeafSystem):
         # to 3 before any command can be cut at a limit, so the two cannot be confused.
         if updates == s.seen_updates or (s.restarting and updates != 1.0):
             return None
-        s.seen_updates, s.restarting = updates, False
+        s.seen_updates, s.restarting, s.warm_jacobian = updates, False, ()
         total = s.updates_before + updates
         y = self._y.Eval(context)
         err = self.error_norm(y)
@@ -855,7 +882,12 @@ class ReorientationSupervisor(LeafSystem):
             self._enter(s, Phase.DONE, t)
             return
         # Through the servo's own moves: the controller must see servo_enable low for a control
-        # period to start afresh, and Step 8 may have taken less.
+        # period to start afresh, and Step 8 may have taken less. It starts from this round's
+        # Jacobian: Step 8 turned joint 4 by a few degrees, which changes dC/dq5,6 little, and
+        # probing it again would cost two control updates of every round.
+        if self._jacobian.HasValue(context):
+            J = np.asarray(self._jacobian.Eval(context), float)
+            s.warm_jacobian = tuple(J.tolist()) if np.all(np.isfinite(J)) else ()
         self._enter(s, Phase.SERVO, t)
         s.servo_move, s.servo_move_t0 = "round", t
 
