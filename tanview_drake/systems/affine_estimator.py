@@ -9,7 +9,13 @@ light mis-tracked for a few frames): a light whose error against Eq. 1 fitted to
 by more than `outlier_radii` light radii from one frame to the next is dropped
 (:func:`affine_inliers`), in every frame of Step 2's sweep (then the frame is factorised again)
 and in every frame after it. The light radius comes from the
-tracker (`light_radius_px`), so the threshold follows the image."""
+tracker (`light_radius_px`), so the threshold follows the image.
+
+Two lights merged into one blob of two whole lights (the tracker's `light_partner`,
+`light_pair_uv`, `light_pair_weight`) are one more point for Π(t): the blob's centroid is the image
+of the point (1 - t) X_i + t X_j (t = 1/2, the midpoint, for two equal discs), affine coordinates
+(1 - t) A_i + t A_j (Eq. 1 is affine; :func:`~tanview_drake.core.affine.
+projection_matrix_merged`). Three valid lights and one merge give Step 4 its four points."""
 
 from __future__ import annotations
 
@@ -21,7 +27,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
 
 from ..core import affine
-from .port_types import AffineFrameValue, Projection
+from .port_types import AffineFrameValue, Projection, merged_pairs
 
 # frame_status values
 FRAME_NONE, FRAME_READY, FRAME_FAILED = 0.0, 1.0, -1.0
@@ -155,7 +161,8 @@ class EstimatorState:
 
 class AffineEstimator(LeafSystem):
     """Inputs: `light_uv` (2n), `light_valid` (n), `recording` (1), `light_radius_px` (1, optional:
-    without it no measurement is rejected).
+    without it no measurement is rejected), `light_partner` (n), `light_pair_uv` (2n) and
+    `light_pair_weight` (n) (optional: the tracker's merged pairs, see the module docstring).
     Outputs: `projection` (8, `Projection`: Π row-major then o), `projection_valid` (1),
     `frame_status` (1: 0 none, 1 ready, −1 failed), `affine_frame` (abstract `AffineFrameValue`),
     `rejected_lights` (n: 1 for a valid light this frame's fit rejected).
@@ -181,6 +188,9 @@ class AffineEstimator(LeafSystem):
         self._valid = self.DeclareVectorInputPort("light_valid", n_lights)
         self._rec = self.DeclareVectorInputPort("recording", 1)
         self._radius = self.DeclareVectorInputPort("light_radius_px", 1)
+        self._partner = self.DeclareVectorInputPort("light_partner", n_lights)
+        self._pair_uv = self.DeclareVectorInputPort("light_pair_uv", 2 * n_lights)
+        self._pair_weight = self.DeclareVectorInputPort("light_pair_weight", n_lights)
         self._state = self.DeclareAbstractState(AbstractValue.Make(EstimatorState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort(
@@ -223,6 +233,14 @@ class AffineEstimator(LeafSystem):
             return None
         r = float(self._radius.Eval(context)[0])
         return self._outlier_radii * r if np.isfinite(r) and r > 0 else None
+
+    def _pairs(self, context: Context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The tracker's merged pairs (k, 2), their blobs' centroids (k, 2) and fractions t (k,);
+        none when the ports are not connected."""
+        ports = (self._partner, self._pair_uv, self._pair_weight)
+        if not all(p.HasValue(context) for p in ports):
+            return np.zeros((0, 2), int), np.zeros((0, 2)), np.zeros(0)
+        return merged_pairs(*(p.Eval(context) for p in ports))
 
     def _factorize(self, tracks: np.ndarray, tol: float | None) -> affine.AffineFrame:
         """Step 2b, then the sweep's frames cleaned of measurements that frame does not explain
@@ -268,8 +286,9 @@ class AffineEstimator(LeafSystem):
                 use, s.reference = affine_inliers(s.frame.points, uv, valid, tol, s.reference)
                 use = use | (valid & ~np.all(np.isfinite(s.frame.points), axis=1))
                 s.rejected = (valid & ~use).astype(float)
+            pairs, pair_uv, pair_t = self._pairs(context)
             try:
-                Pi, o = affine.projection_matrix(s.frame.points, uv, use)
+                Pi, o = affine.projection_matrix_merged(s.frame.points, uv, use, pairs, pair_uv, pair_t)
                 s.Pi, s.Pi_valid = projection_vector(Pi, o), 1.0
             except affine.DegenerateFrameError:
                 pass

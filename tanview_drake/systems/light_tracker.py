@@ -24,6 +24,13 @@ output ``light_predicted_uv`` vector 2n: the measured position of valid lights, 
                          a measurement (the estimator and the controller read ``light_uv``)
 output ``light_radius_px`` vector 1: the radius of a whole light in the last frame (rule 0), the
                          unit of every gate and residual threshold downstream
+output ``light_partner`` vector n: for a light merged with another into one blob of two whole
+                         lights (rule 9), the other's index, else -1; laid out by
+                         :func:`~tanview_drake.systems.port_types.pair_ports`
+output ``light_pair_uv`` vector 2n: that blob's centroid, for both lights, NaN else: the image of the
+                         point (1 - t) X_i + t X_j (Eq. 1: affine coordinates (1 - t) A_i + t A_j; t = 1/2
+                         for equal discs). Never either light's position: both are invalid in ``light_uv``
+output ``light_pair_weight`` vector n: each merged light's weight in that point (1 - t, t), NaN else
 """
 
 from __future__ import annotations
@@ -37,7 +44,7 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from ..core import affine
 from ..vision.tracking import TrackParams, TrackResult, track_frame
-from .port_types import AffineFrameValue, TrackerStats
+from .port_types import AffineFrameValue, TrackerStats, pair_ports
 
 __all__ = ["LightTracker", "LIGHT_LOST", "LIGHT_VALID", "LIGHT_PREDICTED"]
 
@@ -56,8 +63,9 @@ class LightTracker(LeafSystem):
     ``velocity`` (2n, px per frame: each light's constant-velocity prediction, rule 2),
     ``velocity_change`` (n, px per frame: how much that velocity last changed, which widens the
     light's gate), ``profile`` (2n, px per frame: each light's velocity in the last frame the scene
-    moved, which lost lights coast along, rule 5) and ``lost_for`` (n, frames since each light was
-    valid).
+    moved, which lost lights coast along, rule 5), ``lost_for`` (n, frames since each light was
+    valid), the merged pairs' three outputs and ``light_radii`` (n, px: each light's radius when
+    last whole, rule 9).
 
     Until a frame shows exactly ``n_lights`` clean blobs every light stays
     invalid and each new frame is tried again; then identities are assigned
@@ -114,6 +122,10 @@ class LightTracker(LeafSystem):
         # px per frame: each light's last change of velocity, the uncertainty of its prediction
         self._velocity_change_index = self.DeclareDiscreteState(np.zeros(n))
         self._profile_index = self.DeclareDiscreteState(np.zeros(2 * n))  # px per frame (rule 5)
+        self._partner_index = self.DeclareDiscreteState(np.full(n, -1.0))  # rule 9's pairs
+        self._pair_uv_index = self.DeclareDiscreteState(nan2.copy())
+        self._pair_weight_index = self.DeclareDiscreteState(np.full(n, np.nan))
+        self._light_radii_index = self.DeclareDiscreteState(np.full(n, np.nan))  # px, when last whole
 
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         # Lets tests / callers run one tracking step on demand.
@@ -125,6 +137,9 @@ class LightTracker(LeafSystem):
         self.DeclareStateOutputPort("light_status", self._status_index)
         self.DeclareStateOutputPort("light_predicted_uv", self._predicted_index)
         self.DeclareStateOutputPort("light_radius_px", self._radius_index)
+        self.DeclareStateOutputPort("light_partner", self._partner_index)
+        self.DeclareStateOutputPort("light_pair_uv", self._pair_uv_index)
+        self.DeclareStateOutputPort("light_pair_weight", self._pair_weight_index)
 
     # ------------------------------------------------------------------
     @property
@@ -211,6 +226,7 @@ class LightTracker(LeafSystem):
         prev_lost_for = np.asarray(context.get_discrete_state(self._lost_for_index).value(), float)
         prev_dv = np.asarray(context.get_discrete_state(self._velocity_change_index).value(), float)
         prev_profile = np.asarray(context.get_discrete_state(self._profile_index).value(), float).reshape(n, 2)
+        prev_radii = np.asarray(context.get_discrete_state(self._light_radii_index).value(), float)
         res = track_frame(
             prev_uv.reshape(n, 2),
             image,
@@ -222,6 +238,7 @@ class LightTracker(LeafSystem):
             prev_lost_for,
             prev_dv,
             prev_profile,
+            prev_radii,
         )
         self._resolve_identities(context, res)
         discrete_state.get_mutable_vector(self._uv_index).SetFromVector(res.uv.reshape(-1))
@@ -243,6 +260,12 @@ class LightTracker(LeafSystem):
         discrete_state.get_mutable_vector(self._velocity_change_index).SetFromVector(dv)
         profile = res.profile if res.profile.shape == (n, 2) else prev_profile
         discrete_state.get_mutable_vector(self._profile_index).SetFromVector(profile.reshape(-1))
+        partner, pair_uv, weight = pair_ports(n, res.pairs, res.pair_uv, res.pair_t)
+        discrete_state.get_mutable_vector(self._partner_index).SetFromVector(partner)
+        discrete_state.get_mutable_vector(self._pair_uv_index).SetFromVector(pair_uv)
+        discrete_state.get_mutable_vector(self._pair_weight_index).SetFromVector(weight)
+        if res.light_radii.shape == (n,):
+            discrete_state.get_mutable_vector(self._light_radii_index).SetFromVector(res.light_radii)
         if np.isfinite(res.radius_px):
             discrete_state.get_mutable_vector(self._radius_index).SetAtIndex(0, res.radius_px)
         stats = TrackerStats(discrete_state.get_mutable_value(self._stats_index))

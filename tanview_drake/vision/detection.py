@@ -27,7 +27,9 @@ __all__ = [
     "detect_blobs",
     "expected_light_radius",
     "merged_flags",
+    "merged_pair_fraction",
     "partial_flags",
+    "two_disc_union",
 ]
 
 
@@ -502,3 +504,99 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
         | np.asarray(blobs.crowded, bool)
         | small
     )
+
+
+# --------------------------------------------------------------------------------------------
+# Two lights merged into one blob (issue 14). The union of two discs is symmetric about the line
+# through their centres, so its centroid lies on that line, at a fraction t from the first centre
+# that the two radii and the separation fix (1/2 for equal discs, by central symmetry); Eq. 1 is
+# affine, so the centroid is the image of the 3-D point (1 - t) X_i + t X_j.
+
+
+def two_disc_union(
+    separation_px: np.ndarray | float, r1_px: float, r2_px: float, samples: int = 1201
+) -> dict[str, np.ndarray]:
+    """The union of two discs of radii r1, r2 (px) whose centres are ``separation_px`` apart, by
+    chords across the line of centres (the union's chord at each abscissa is the longer of the
+    two discs'): ``mass`` (px²), ``t`` (the centroid's fraction of the way from the first centre
+    to the second), ``radius`` (moment radius ``sqrt(2 (l1 + l2))``, as :attr:`Blobs.radii`),
+    ``anisotropy`` (``1 - l_min / l_max``) and ``asymmetry`` (``|E[(z - c)^3]| / radius²``, as
+    :attr:`Blobs.asymmetry`); each an array over the separations."""
+    d = np.atleast_1d(np.asarray(separation_px, float))[:, None]
+    r1, r2 = float(r1_px), float(r2_px)
+    lo, hi = -r1 * np.ones_like(d), np.maximum(d + r2, r1)
+    x = lo + (hi - lo) * np.linspace(0.0, 1.0, samples)[None, :]
+    h = np.maximum(np.sqrt(np.clip(r1 * r1 - x * x, 0.0, None)), np.sqrt(np.clip(r2 * r2 - (x - d) ** 2, 0.0, None)))
+    w = 2.0 * h * (x[:, 1:2] - x[:, :1])
+    mass = w.sum(axis=1, keepdims=True)
+    xm = (w * x).sum(axis=1, keepdims=True) / mass
+    X = x - xm
+    sxx = (w * X**2).sum(axis=1, keepdims=True) / mass
+    # E[Y²] over a chord of half-height h is h²/3; E[X Y²] likewise.
+    syy = (w * h**2 / 3.0).sum(axis=1, keepdims=True) / mass
+    third = ((w * X**3).sum(axis=1, keepdims=True) - 3.0 * (w * X * h**2 / 3.0).sum(axis=1, keepdims=True)) / mass
+    l_max, l_min = np.maximum(sxx, syy), np.minimum(sxx, syy)
+    radius = np.sqrt(2.0 * (sxx + syy))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(d > 0, xm / d, 0.5)
+    return {
+        "mass": mass.ravel(),
+        "t": t.ravel(),
+        "radius": radius.ravel(),
+        "anisotropy": (1.0 - l_min / l_max).ravel(),
+        "asymmetry": (np.abs(third) / radius**2).ravel(),
+    }
+
+
+# A merge's third moment reads at least ~0.35 of the bias of its centroid from where the two-disc
+# model puts it (supersampled unions of discs 4.5 px in radius, 2-9.5 px apart, radii 1-10 %
+# apart, read against equal discs): less than a cut's 0.6 (_ASYMMETRY_PER_BIAS).
+_MERGE_ASYMMETRY_PER_BIAS = 0.35
+# The raster's rim: a band this wide (px) along the union's outline, the most by which its
+# coverage mass and moment radius may differ from the two ideal discs' (a whole light's fill
+# deficit is ~0.1 / r of its mass).
+_MERGE_RIM_PX = 0.25
+
+
+def merged_pair_fraction(
+    blobs: Blobs, j: int, r1_px: float, r2_px: float, whole_fill: float = 1.0, max_bias_px: float = 0.1
+) -> tuple[float, float]:
+    """Blob ``j`` as two whole lights of radii r1, r2 (px, each measured while it was whole)
+    merged: the fraction t (its centroid is (1 - t) c1 + t c2, c1, c2 the lights' images) and the
+    separation (px) its shape gives; (NaN, NaN) when it is not that (Step 1 for issue 14: a merge
+    is a measurement of that point, never of one light's position).
+
+    The one rule: the blob is the union of two discs of radii r1, r2 (:func:`two_disc_union`),
+    scaled by the whole lights' coverage ``whole_fill``. Its anisotropy gives the separation; its
+    mass must then be the union's to within a band of _MERGE_RIM_PX along the outline, its moment
+    radius to within _MERGE_RIM_PX, and its third moment the union's to within what a centroid
+    bias of ``max_bias_px`` leaves (as :func:`cut_flags` asks of one light, plus the raster's).
+    So refused are: lights whose size is not known or not what it was (perspective changes it
+    slowly; the two-disc model takes the sizes as they were measured), a merge cut by anything
+    else (mass, symmetry), a merge of three (mass), a blob at the border or crowded by another
+    blob's rim."""
+    none = float("nan"), float("nan")
+    r1, r2 = float(r1_px), float(r2_px)
+    if not (0 <= j < len(blobs) and np.isfinite(r1) and np.isfinite(r2) and min(r1, r2) > 0.5):
+        return none
+    if bool(blobs.touches_border[j]) or bool(np.asarray(blobs.crowded, bool)[j]):
+        return none
+    d = np.linspace(abs(r1 - r2), r1 + r2, 161)
+    u = two_disc_union(d, r1, r2)
+    a = float(np.asarray(blobs.anisotropy, float)[j])
+    k = int(np.argmin(np.abs(u["anisotropy"] - a)))
+    r_b = float(np.asarray(blobs.radii, float)[j])
+    mass = float(np.asarray(blobs.fill, float)[j]) * np.pi * r_b**2
+    m_model = float(u["mass"][k]) * float(whole_fill)
+    outline = 2.0 * np.pi * float(u["radius"][k])
+    asym = float(np.asarray(blobs.asymmetry, float)[j])
+    raster = _RASTER_ASYMMETRY_PX2 / max(r_b, 0.5)
+    if len(blobs) >= 3:
+        raster = min(_RASTER_ASYMMETRY_SPREAD * float(np.median(np.asarray(blobs.asymmetry, float))), raster)
+    if (
+        abs(mass - m_model) > _MERGE_RIM_PX * outline
+        or abs(r_b - float(u["radius"][k])) > _MERGE_RIM_PX
+        or abs(asym - float(u["asymmetry"][k])) > _MERGE_ASYMMETRY_PER_BIAS * float(max_bias_px) + raster
+    ):
+        return none
+    return float(u["t"][k]), float(d[k])

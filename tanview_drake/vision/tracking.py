@@ -86,6 +86,16 @@ Identity rules (what :func:`track_frame` does)
    measurement is for the estimator to reject by the affine fit, but it is left out of the
    hidden lights' Eq. 1 prediction, and its velocity and last known position are what the
    others' motion gives it, so the next frame looks for it where the light is.
+9. **Merged pairs** (issue 14): two untracked lights whose predictions (rule 5) both have one
+   blob as their nearest, within the gate, and no third one, while no tracked light has it, are
+   that blob merged when its shape is the union of two discs of the radii the two lights had
+   when last whole (:func:`.detection.merged_pair_fraction`; each light's radius is kept,
+   ``light_radii``: under perspective a nearer light is larger, and the union's centroid leans
+   to it). The union is symmetric about the line of centres, so its centroid is the image of
+   the point at the fraction t the radii and separation fix (the midpoint for equal discs): it
+   is reported as the pair's measurement (``pairs``, ``pair_uv``, ``pair_t``), never as either
+   light's position; both stay invalid. Eq. 1 fitted to the valid lights and the pairs predicts
+   both lights (rule 5), so they come apart with their own identities.
 """
 
 from __future__ import annotations
@@ -96,7 +106,15 @@ import numpy as np
 
 from ..core import affine
 from .assignment import gated_assignment, initial_identities
-from .detection import Blobs, cut_flags, detect_blobs, expected_light_radius, merged_flags, partial_flags
+from .detection import (
+    Blobs,
+    cut_flags,
+    detect_blobs,
+    expected_light_radius,
+    merged_flags,
+    merged_pair_fraction,
+    partial_flags,
+)
 
 __all__ = ["TrackParams", "TrackResult", "track_frame"]
 
@@ -174,6 +192,14 @@ class TrackResult:
     velocity_change: np.ndarray = field(default_factory=lambda: np.zeros(0))
     # (n, 2) each light's velocity in the last frame the scene moved (rule 5's speed profile).
     profile: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    # (k, 2) light indices of the blobs that are two lights merged (rule 9), and (k, 2) each
+    # blob's centroid: the image of the midpoint of the two, a measurement for Eq. 1 with the
+    # affine coordinates (A_i + A_j) / 2, never the position of either light.
+    pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int))
+    pair_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    pair_t: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (k,) the fraction t of rule 9
+    # (n,) each light's moment radius (px) when it was last tracked whole (NaN: never), rule 9.
+    light_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def _invalid_result(n: int, status: str, last_known: np.ndarray | None, n_blobs: int = 0) -> TrackResult:
@@ -200,19 +226,75 @@ def _check_image(image: np.ndarray | None, params: TrackParams) -> str | None:
     return None
 
 
-def _affine_prediction(points: np.ndarray | None, uv: np.ndarray, valid: np.ndarray) -> np.ndarray | None:
-    """Every light's image position by the affine frame fitted to this frame's valid lights
-    (Eq. 1, as Step 4's Π), or None without a frame or with fewer than four of them."""
+def _affine_prediction(
+    points: np.ndarray | None,
+    uv: np.ndarray,
+    valid: np.ndarray,
+    pairs: np.ndarray | None = None,
+    pair_uv: np.ndarray | None = None,
+    pair_t: np.ndarray | None = None,
+) -> np.ndarray | None:
+    """Every light's image position by the affine frame fitted to this frame's valid lights and
+    merged pairs (Eq. 1, as Step 4's Π), or None without a frame or with fewer than four points."""
     if points is None:
         return None
     A = np.asarray(points, float).reshape(-1, 3)
     if A.shape[0] != uv.shape[0]:
         return None
+    P = np.zeros((0, 2), int) if pairs is None else pairs
+    Q = np.zeros((0, 2)) if pair_uv is None else pair_uv
     try:
-        Pi, o = affine.projection_matrix(A, uv, valid)
+        Pi, o = affine.projection_matrix_merged(A, uv, valid, P, Q, pair_t)
     except (affine.DegenerateFrameError, ValueError):
         return None
     return A @ Pi.T + o
+
+
+def _merged_pairs(
+    blobs: Blobs,
+    clean: np.ndarray,
+    predicted_uv: np.ndarray,
+    candidate: np.ndarray,
+    taken: set[int],
+    gate: float,
+    light_radii: np.ndarray,
+    max_bias_px: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """Rule 9: the blobs that are two untracked lights merged, as (k, 2) light pairs, the blobs'
+    indices (k,) and the fractions t (k,), with a note for each merge refused. `predicted_uv`
+    (n, 2): where each light is looked for in this frame; `candidate` (n,): the lights not
+    tracked in it; `taken`: the blobs tracked lights hold; `light_radii` (n,): each light's
+    radius when last whole."""
+    none = np.zeros((0, 2), int), np.zeros(0, int), np.zeros(0), []
+    m = len(blobs)
+    if m == 0 or not clean.any():
+        return none
+    # The whole lights' coverage over their discs' (the raster's rim), which a merge shares.
+    whole_fill = float(np.median(np.asarray(blobs.fill)[clean]))
+    lights = np.flatnonzero(candidate & np.all(np.isfinite(predicted_uv), axis=1))
+    if lights.size < 2:
+        return none
+    d = np.hypot(*(predicted_uv[lights, None, :] - blobs.centroids[None, :, :]).transpose(2, 0, 1))
+    nearest = np.argmin(d, axis=1)
+    inside = d[np.arange(lights.size), nearest] <= gate
+    pairs, which, ts, notes = [], [], [], []
+    for j in np.unique(nearest[inside]):
+        in_j = lights[inside & (nearest == j)]
+        if int(j) in taken or in_j.size < 2:
+            continue
+        if in_j.size > 2:
+            notes.append(f"L{'/L'.join(map(str, in_j))} merged: more than two, no measurement")
+            continue
+        t, _ = merged_pair_fraction(blobs, int(j), light_radii[in_j[0]], light_radii[in_j[1]], whole_fill, max_bias_px)
+        if not np.isfinite(t):
+            notes.append(f"L{in_j[0]}/L{in_j[1]} merged, not two whole lights: no measurement")
+            continue
+        pairs.append(in_j)
+        which.append(int(j))
+        ts.append(t)
+    if not pairs:
+        return np.zeros((0, 2), int), np.zeros(0, int), np.zeros(0), notes
+    return np.asarray(pairs, int), np.asarray(which, int), np.asarray(ts, float), notes
 
 
 # Below this many light radii per frame (RMS over the tracked lights) the scene is at rest: its
@@ -307,6 +389,7 @@ def track_frame(
     lost_frames: np.ndarray | None = None,
     velocity_change: np.ndarray | None = None,
     profile: np.ndarray | None = None,
+    light_radii: np.ndarray | None = None,
 ) -> TrackResult:
     """Detect the lights in ``image`` and carry their identities forward.
 
@@ -321,7 +404,8 @@ def track_frame(
         any), or None: with them lost lights are predicted by the affine frame (rule 5).
     velocity, lost_frames, velocity_change: the previous result's (constant-velocity prediction
         and its uncertainty, rule 2), or None (no motion known); profile: the previous result's
-        speed profile (rule 5), or None (the velocity).
+        speed profile (rule 5), or None (the velocity); light_radii: the previous result's (rule 9),
+        or None (none known).
     Never raises for a bad image: returns all-invalid with a status string.
     See the module docstring for the rules.
     """
@@ -339,6 +423,9 @@ def track_frame(
     lost_for = np.zeros(n) if lost_frames is None else np.array(lost_frames, float).reshape(n)
     dv = np.zeros(n) if velocity_change is None else np.nan_to_num(np.array(velocity_change, float).reshape(n))
     prof = vel.copy() if profile is None else np.nan_to_num(np.array(profile, float).reshape(n, 2))
+    radii = np.full(n, np.nan)
+    if light_radii is not None and np.size(light_radii) == n:
+        radii = np.array(light_radii, float).reshape(n)
 
     err = _check_image(image, p)
     if err is not None:
@@ -463,8 +550,19 @@ def track_frame(
     for k in np.flatnonzero(just_lost & (idx >= 0)):
         if blobs.touches_border[idx[k]]:
             new_lk[k] = dets[idx[k]]
+    # --- two lights merged into one blob: the midpoint's measurement (rule 9) ----
+    pairs, pair_blobs, pair_t, pair_notes = _merged_pairs(
+        blobs, clean, new_lk, ~valid, {int(i) for i in idx[valid]}, gate, radii, p.max_bias_px
+    )
+    notes += pair_notes
+    pair_uv = dets[pair_blobs]
     consistent = valid & ~mistracked
-    predicted = _affine_prediction(points, uv, consistent)
+    predicted = _affine_prediction(points, uv, consistent, pairs, pair_uv, pair_t)
+    if predicted is None and pairs.size:
+        # Without Eq. 1's prediction each pair's guesses are moved together so that the point
+        # at t between them is the measured one: they separate from where the lights are.
+        for (i, j), c, t in zip(pairs, pair_uv, pair_t, strict=True):
+            new_lk[[i, j]] += c - ((1.0 - t) * new_lk[i] + t * new_lk[j])
     by_frame = np.zeros(n, bool)
     if predicted is not None:
         use = ~valid & np.all(np.isfinite(predicted), axis=1)
@@ -571,6 +669,15 @@ def track_frame(
                 uv[L] = dets[j]
                 notes.append(f"L{L} new")
     new_lk[valid] = uv[valid]
+    # A light found in this frame is no longer part of a merge.
+    kept = ~valid[pairs].any(axis=1) if pairs.size else np.zeros(0, bool)
+    pairs, pair_uv, pair_t = pairs[kept], pair_uv[kept], pair_t[kept]
+    for (i, j), t in zip(pairs, pair_t, strict=True):
+        notes.append(f"L{i}/L{j} merged: measured at t = {t:.3f}")
+    # Each light's size while whole (rule 9); a light seen only merged or cut keeps its last.
+    whole = valid & (idx >= 0)
+    whole[whole] = clean[idx[whole]]
+    radii[whole] = np.asarray(blobs.radii, float)[idx[whole]]
     # Velocities: measured where a light was valid in both frames, else the motion its prediction
     # was given (a light found again after a blank frame keeps its own, not the others' mean).
     # A light the affine frame predicted moves as predicted, and may coast on from there.
@@ -610,4 +717,8 @@ def track_frame(
         lost_for,
         new_dv,
         new_prof,
+        pairs,
+        pair_uv,
+        pair_t,
+        radii,
     )
