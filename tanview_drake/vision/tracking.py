@@ -285,8 +285,14 @@ def _merged_pairs(
         if in_j.size > 2:
             notes.append(f"L{'/L'.join(map(str, in_j))} merged: more than two, no measurement")
             continue
-        t, _ = merged_pair_fraction(blobs, int(j), light_radii[in_j[0]], light_radii[in_j[1]], whole_fill, max_bias_px)
-        if not np.isfinite(t):
+        t, sep = merged_pair_fraction(
+            blobs, int(j), light_radii[in_j[0]], light_radii[in_j[1]], whole_fill, max_bias_px
+        )
+        # Both lights are looked for inside the blob: within half the separation its shape gives
+        # and a light's radius of its centroid (a light lost elsewhere whose guess drifted next to
+        # a whole light is not half of it).
+        reach = 0.5 * sep + float(np.nanmax(light_radii[in_j])) if np.isfinite(t) else np.nan
+        if not np.isfinite(t) or np.any(np.hypot(*(predicted_uv[in_j] - blobs.centroids[j]).T) > reach):
             notes.append(f"L{in_j[0]}/L{in_j[1]} merged, not two whole lights: no measurement")
             continue
         pairs.append(in_j)
