@@ -59,9 +59,12 @@ MAX_CONDITION = 1e4
 # An undefined control vector is waited out for this many control periods (seconds at the paper's
 # 1 Hz: an occluder passing through the view) before the servo backtracks.
 HOLD_PERIODS = 3
-# Trial steps from the last defined command before the servo gives up: the shorter step and the
-# two turned ones (see `retry_step`).
-MAX_RETRIES = 3
+# Trial steps from the last defined command before the servo gives up: the shorter step, the two
+# turned ones and the two turned twice as far, square to the blocked step (see `retry_step`): a
+# patch where two lights merge while a third is cut can be wider than the step (the accuracy
+# experiment's full box, run 7: every step within 45 deg of the Newton step was blocked; at 90 deg
+# the servo went round).
+MAX_RETRIES = 5
 # A turned retry stays a descent direction of the linear model y + J dq (cos 45 deg > 0) while
 # moving sideways by as much as forwards: round a patch the size of the step.
 RETRY_TURN_DEG = 45.0
