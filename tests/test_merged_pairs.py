@@ -202,3 +202,27 @@ def test_tracker_reports_a_merged_pair_and_keeps_identities_through_the_crossing
     assert seen_pair >= 10
     assert refused_cut
     assert res.valid.all()  # apart again at the end, each with its own identity
+
+
+def test_a_pair_needs_both_predictions_inside_the_blob():
+    from tanview_drake.vision.tracking import _merged_pairs
+
+    R, c1 = 4.5, np.array([50.3, 40.2])
+    c2 = c1 + 5.0 * np.array([0.95, 0.31])
+    others = np.array([[120.0, 30.0], [30.0, 90.0], [125.0, 95.0]])
+    b = detect_blobs(disc_image([(*c1, R), (*c2, R), *[(u, v, R) for u, v in others]]))
+    clean = np.ones(len(b), bool)
+    j = _blob_at(b, 0.5 * (c1 + c2))
+    clean[j] = False
+    taken = {_blob_at(b, q) for q in others}
+    radii = np.full(5, R)
+    candidate = np.array([True, True, False, False, False])
+    predicted = np.vstack([c1, c2, others])
+    pairs, blobs_, t, _ = _merged_pairs(b, clean, predicted, candidate, taken, 3 * R, radii, 0.1)
+    assert pairs.tolist() == [[0, 1]] and blobs_.tolist() == [j] and abs(t[0] - 0.5) < 0.01
+    # A light whose guess lies beyond the blob (a radius past its end), though within the gate
+    # and nearer to it than to any other blob, is not half of it.
+    away = 0.5 * (c1 + c2) + (2.5 + R + 2.0) * np.array([0.95, 0.31])
+    predicted[1] = away
+    pairs, _, _, notes = _merged_pairs(b, clean, predicted, candidate, taken, 3 * R, radii, 0.1)
+    assert pairs.size == 0 and notes
