@@ -9,7 +9,13 @@ light mis-tracked for a few frames): a light whose error against Eq. 1 fitted to
 by more than `outlier_radii` light radii from one frame to the next is dropped
 (:func:`affine_inliers`), in every frame of Step 2's sweep (then the frame is factorised again)
 and in every frame after it. The light radius comes from the
-tracker (`light_radius_px`), so the threshold follows the image."""
+tracker (`light_radius_px`), so the threshold follows the image.
+
+Two lights merged into one blob of two whole lights (the tracker's `light_partner`,
+`light_pair_uv`, `light_pair_weight`) are one more point for Π(t): the blob's centroid is the image
+of the point (1 - t) X_i + t X_j (t = 1/2, the midpoint, for two equal discs), affine coordinates
+(1 - t) A_i + t A_j (Eq. 1 is affine; :func:`~tanview_drake.core.affine.
+projection_matrix_merged`). Three valid lights and one merge give Step 4 its four points."""
 
 from __future__ import annotations
 
@@ -21,10 +27,11 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
 
 from ..core import affine
-from .port_types import AffineFrameValue, Projection
+from .port_types import AffineFrameValue, Projection, merged_pairs
 
 # frame_status values
 FRAME_NONE, FRAME_READY, FRAME_FAILED = 0.0, 1.0, -1.0
+_NO_PAIRS = (np.zeros((0, 2), int), np.zeros((0, 2)), np.zeros(0))
 
 PROJECTION_SIZE = len(Projection.get_fields())
 
@@ -161,7 +168,8 @@ class EstimatorState:
 
 class AffineEstimator(LeafSystem):
     """Inputs: `light_uv` (2n), `light_valid` (n), `recording` (1), `light_radius_px` (1, optional:
-    without it no measurement is rejected).
+    without it no measurement is rejected), `light_partner` (n), `light_pair_uv` (2n) and
+    `light_pair_weight` (n) (optional: the tracker's merged pairs, see the module docstring).
     Outputs: `projection` (8, `Projection`: Π row-major then o), `projection_valid` (1),
     `frame_status` (1: 0 none, 1 ready, −1 failed), `affine_frame` (abstract `AffineFrameValue`),
     `rejected_lights` (n: 1 for a valid light this frame's fit rejected).
@@ -187,6 +195,9 @@ class AffineEstimator(LeafSystem):
         self._valid = self.DeclareVectorInputPort("light_valid", n_lights)
         self._rec = self.DeclareVectorInputPort("recording", 1)
         self._radius = self.DeclareVectorInputPort("light_radius_px", 1)
+        self._partner = self.DeclareVectorInputPort("light_partner", n_lights)
+        self._pair_uv = self.DeclareVectorInputPort("light_pair_uv", 2 * n_lights)
+        self._pair_weight = self.DeclareVectorInputPort("light_pair_weight", n_lights)
         self._state = self.DeclareAbstractState(AbstractValue.Make(EstimatorState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort(
@@ -229,6 +240,14 @@ class AffineEstimator(LeafSystem):
             return None
         r = float(self._radius.Eval(context)[0])
         return self._outlier_radii * r if np.isfinite(r) and r > 0 else None
+
+    def _pairs(self, context: Context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The tracker's merged pairs (k, 2), their blobs' centroids (k, 2) and fractions t (k,);
+        none when the ports are not connected."""
+        ports = (self._partner, self._pair_uv, self._pair_weight)
+        if not all(p.HasValue(context) for p in ports):
+            return _NO_PAIRS
+        return merged_pairs(*(p.Eval(context) for p in ports))
 
     def _factorize(self, tracks: np.ndarray, tol: float | None) -> affine.AffineFrame:
         """Step 2b, then the sweep's frames cleaned of measurements that frame does not explain
@@ -321,8 +340,11 @@ class AffineEstimator(LeafSystem):
             # later changes the fit's perspective bias, and Π's jump would reach the Broyden
             # update); the lights triangulated since keep Π(t) defined when they are not.
             fit = use & s.primary if s.primary is not None and (use & s.primary).sum() >= 4 else use
+            # Two merged lights are one more point only when the lights alone cannot define Π(t)
+            # (the same reason: a changed set of points moves the fit's linearisation point).
+            pairs, pair_uv, pair_t = self._pairs(context) if fit.sum() < 4 else _NO_PAIRS
             try:
-                Pi, o = affine.projection_matrix(s.frame.points, uv, fit)
+                Pi, o = affine.projection_matrix_merged(s.frame.points, uv, fit, pairs, pair_uv, pair_t)
                 s.Pi, s.Pi_valid = projection_vector(Pi, o), 1.0
                 self._add_late_lights(s, Pi, o, uv, valid, tol)
             except affine.DegenerateFrameError:
