@@ -7,7 +7,7 @@ import pytest
 
 from tanview_drake.core import affine
 from tanview_drake.systems.c_evaluator import CEvaluator, InitialView
-from tanview_drake.systems.port_types import AffineFrameValue
+from tanview_drake.systems.port_types import AffineFrameValue, pair_ports
 
 F_PX = 2700.0  # a 10-degree field of view on 480 rows
 DISTANCE_M = 3.0
@@ -137,3 +137,48 @@ def test_c_evaluator_fits_both_views_to_the_common_lights(scene):
         ev.GetOutputPort("control_vector").Eval(ctx),
         affine.common_signed_residuals(points, uv0, tangent0, np.where(keep[:, None], uv_t, np.nan)),
     )
+
+
+def test_a_merged_pair_is_one_more_common_point(scene):
+    """Three lights common to both views and two merged into one blob now: the blob's centroid
+    (the image of their midpoint for equal discs) and the same blend of their t0 images are a
+    fourth common point, so C is defined, and zero at the view turned about the optical axis."""
+    X, offset, R0, points = scene
+    rho = np.deg2rad(20.0)
+    Rz = _rot("z", rho)
+    uv0 = _project(X, R0, offset)
+    uv_t = _project(X, Rz @ R0, Rz @ offset)
+    tangent0 = np.array([np.cos(-rho), np.sin(-rho)])
+    valid = np.array([False, True, True, True, False])
+    pairs, t = np.array([[0, 4]]), np.array([0.5])
+    blob = affine.merged_points(uv_t, pairs, t)
+    Pi_t, o_t = affine.projection_matrix_merged(points, uv_t, valid, pairs, blob, t)
+    Pi0, _ = affine.projection_matrix(points, uv0)
+    _, _, Xi0 = affine.camera_vectors(Pi0)
+
+    def evaluate(with_pairs: bool, tangent: np.ndarray = tangent0) -> np.ndarray:
+        ev = CEvaluator("signed", n_lights=5)
+        ctx = ev.CreateDefaultContext()
+        ev.GetInputPort("projection").FixValue(ctx, affine.pi_to_vector(Pi_t, o_t))
+        ev.GetInputPort("projection_valid").FixValue(ctx, [1.0])
+        ev.GetInputPort("tangent_plane").FixValue(ctx, np.r_[Xi0, affine.tangent_vector(Pi0, tangent)])
+        ev.GetInputPort("tangent_plane_valid").FixValue(ctx, [1.0])
+        ev.GetInputPort("light_uv").FixValue(ctx, uv_t.ravel())
+        ev.GetInputPort("light_valid").FixValue(ctx, valid.astype(float))
+        ev.GetInputPort("rejected_lights").FixValue(ctx, np.zeros(5))
+        ev.GetInputPort("affine_frame").FixValue(ctx, AffineFrameValue(affine.AffineFrame(points, np.ones(3), 2)))
+        ev.GetInputPort("initial_view").FixValue(ctx, InitialView(uv0, tangent))
+        if with_pairs:
+            for name, value in zip(
+                ("light_partner", "light_pair_uv", "light_pair_weight"), pair_ports(5, pairs, blob, t), strict=True
+            ):
+                ev.GetInputPort(name).FixValue(ctx, value)
+        return ev.GetOutputPort("control_vector").Eval(ctx)
+
+    assert np.all(np.isnan(evaluate(False)))  # three common lights: undefined
+    assert np.allclose(evaluate(True), 0.0, atol=1e-9)
+    # Off the goal the pair's C is the five lights' C to first order, not zero.
+    tilted = np.array([np.cos(-rho + 0.05), np.sin(-rho + 0.05)])
+    y = evaluate(True, tilted)
+    assert np.all(np.isfinite(y)) and np.hypot(*y) > 1e-3
+    assert np.allclose(y, affine.common_signed_residuals(points, uv0, tilted, uv_t), rtol=0.05, atol=1e-4)

@@ -31,6 +31,8 @@ __all__ = [
     "factorize",
     "projection_matrix",
     "projection_matrix_merged",
+    "merged_points",
+    "merged_rows",
     "camera_vectors",
     "tangent_vector",
     "c_functions",
@@ -366,6 +368,20 @@ def projection_matrix(
     return Pi, o
 
 
+def merged_points(points: np.ndarray, pairs: np.ndarray, pair_t: np.ndarray | None = None) -> np.ndarray:
+    """Affine coordinates (k, 3) of the points merged pairs are images of (Eq. 1 is affine): a
+    blob that is lights i and j merged has its centroid on the line through their images at the
+    fraction t from i's (1/2 for two equal discs, by central symmetry), the image of
+    (1 - t) X_i + t X_j. ``points`` may be any per-light rows (affine coordinates, or a view's
+    images of the lights: the same weights apply)."""
+    A = np.asarray(points, dtype=float)
+    P = np.asarray(pairs, dtype=int).reshape(-1, 2)
+    t = np.full(len(P), 0.5) if pair_t is None else np.asarray(pair_t, dtype=float).reshape(-1)
+    if not P.size:
+        return np.zeros((0, A.shape[1]))
+    return (1.0 - t[:, None]) * A[P[:, 0]] + t[:, None] * A[P[:, 1]]
+
+
 def projection_matrix_merged(
     points: np.ndarray,
     uv: np.ndarray,
@@ -375,28 +391,35 @@ def projection_matrix_merged(
     pair_t: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Π (2x3), o (2,) by :func:`projection_matrix` over the valid lights and the merged pairs
-    (Eq. 1, Step 4): a blob that is lights i and j merged has its centroid on the line through
-    their images, at the fraction t from i's (1/2 for two equal discs, by central symmetry), and
-    under the affine camera that point is the image of the 3-D point (1 - t) X_i + t X_j, affine
-    coordinates (1 - t) A_i + t A_j. ``pairs`` (k, 2) are light indices, ``pair_uv`` (k, 2) the
-    merged blobs' centroids, ``pair_t`` (k,) the fractions (None: 1/2). A pair one of whose
+    (Eq. 1, Step 4; :func:`merged_points`). ``pairs`` (k, 2) are light indices, ``pair_uv`` (k, 2)
+    the merged blobs' centroids, ``pair_t`` (k,) the fractions (None: 1/2). A pair one of whose
     lights is valid, or without coordinates for both, is left out: a light is never counted
     twice, and a merged blob is never one light's position."""
     A = np.asarray(points, dtype=float)
     q = np.asarray(uv, dtype=float)
-    P = np.asarray(pairs, dtype=int).reshape(-1, 2)
-    Q = np.asarray(pair_uv, dtype=float).reshape(-1, 2)
     ok = np.all(np.isfinite(q), axis=1)
     if valid is not None:
         ok &= np.asarray(valid, dtype=bool).reshape(-1)
-    t = np.full(len(P), 0.5) if pair_t is None else np.asarray(pair_t, dtype=float).reshape(-1)
-    use = np.zeros(len(P), bool)
-    A_mid = np.zeros((len(P), 3))
-    if P.size:
-        use = ~ok[P].any(axis=1) & np.all(np.isfinite(A[P]), axis=(1, 2)) & np.all(np.isfinite(Q), axis=1)
-        use &= np.isfinite(t)
-        A_mid = (1.0 - t[:, None]) * A[P[:, 0]] + t[:, None] * A[P[:, 1]]
+    A_mid, Q, use = merged_rows(A, ok, pairs, pair_uv, pair_t)
     return projection_matrix(np.vstack([A, A_mid]), np.vstack([q, Q]), np.r_[ok, use])
+
+
+def merged_rows(
+    points: np.ndarray, used: np.ndarray, pairs: np.ndarray, pair_uv: np.ndarray, pair_t: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The merged pairs as extra measurement rows: their points' affine coordinates (k, 3), the
+    blobs' centroids (k, 2) and which rows to use (k,): neither light already ``used`` (a light is
+    never counted twice), both lights' coordinates and the centroid known."""
+    A = np.asarray(points, dtype=float)
+    P = np.asarray(pairs, dtype=int).reshape(-1, 2)
+    Q = np.asarray(pair_uv, dtype=float).reshape(-1, 2)
+    t = np.full(len(P), 0.5) if pair_t is None else np.asarray(pair_t, dtype=float).reshape(-1)
+    if not P.size:
+        return np.zeros((0, 3)), np.zeros((0, 2)), np.zeros(0, bool)
+    ok = np.asarray(used, dtype=bool).reshape(-1)
+    use = ~ok[P].any(axis=1) & np.all(np.isfinite(A[P]), axis=(1, 2)) & np.all(np.isfinite(Q), axis=1)
+    use &= np.isfinite(t)
+    return merged_points(A, P, t), Q, use
 
 
 def project_affine(Pi: np.ndarray, o: np.ndarray, A: np.ndarray) -> np.ndarray:

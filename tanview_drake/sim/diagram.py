@@ -212,12 +212,9 @@ def build_reorientation_diagram(
     if light_source is None:  # the rendered tracker measures the light radius the residuals are judged in
         builder.Connect(tracker.GetOutputPort("light_radius_px"), estimator.GetInputPort("light_radius_px"))
         builder.Connect(tracker.GetOutputPort("light_radius_px"), supervisor.GetInputPort("light_radius_px"))
-        for port in (
-            "light_partner",
-            "light_pair_uv",
-            "light_pair_weight",
-        ):  # two lights merged: their midpoint (issue 14)
+        for port in ("light_partner", "light_pair_uv", "light_pair_weight"):  # two lights merged (issue 14)
             builder.Connect(tracker.GetOutputPort(port), estimator.GetInputPort(port))
+            builder.Connect(tracker.GetOutputPort(port), evaluator.GetInputPort(port))
     for port in ("projection", "projection_valid"):
         builder.Connect(estimator.GetOutputPort(port), evaluator.GetInputPort(port))
         builder.Connect(estimator.GetOutputPort(port), supervisor.GetInputPort(port))

@@ -5,7 +5,10 @@ outputs the pair that drives the controller (`residual`: "signed" or "paper").
 Built with `n_lights`, it also reads the lights themselves, the affine frame and t0's view, and
 fits Π(0) and Π(t) to the same lights whenever the lights seen now are not those of t0 (a light
 hidden at t0 that appeared since, or one the arm hides near the goal): Π of a set of lights is the
-camera linearised near that set's centroid (core/affine.py `common_signed_residuals`)."""
+camera linearised near that set's centroid (core/affine.py `common_signed_residuals`). When fewer
+than four lights are common to both views, two lights merged into one blob now (the tracker's pair
+ports) are one more common point: the blob's centroid is the image of (1 - t) X_i + t X_j, and its
+image at t0 is the same blend of the two lights' images there (Eq. 1 is affine)."""
 
 from __future__ import annotations
 
@@ -16,7 +19,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, ValueProducer
 
 from ..core import affine
-from .port_types import AffineFrameValue, TangentPlane
+from .port_types import AffineFrameValue, TangentPlane, merged_pairs
 
 _XI0 = slice(TangentPlane.get_fields().index("xi0_x"), TangentPlane.get_fields().index("xi0_z") + 1)
 _Q = slice(TangentPlane.get_fields().index("q_x"), TangentPlane.get_fields().index("q_z") + 1)
@@ -57,6 +60,9 @@ class CEvaluator(LeafSystem):
             self._rejected = self.DeclareVectorInputPort("rejected_lights", n_lights)
             self._frame = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make(AffineFrameValue()))
             self._view0 = self.DeclareAbstractInputPort("initial_view", AbstractValue.Make(InitialView()))
+            self._partner = self.DeclareVectorInputPort("light_partner", n_lights)
+            self._pair_uv = self.DeclareVectorInputPort("light_pair_uv", 2 * n_lights)
+            self._pair_weight = self.DeclareVectorInputPort("light_pair_weight", n_lights)
         # One evaluation per change of the inputs serves all four outputs and every reader.
         self._cache = self.DeclareCacheEntry(
             "c_values",
@@ -97,7 +103,15 @@ class CEvaluator(LeafSystem):
             return None
         uv = self._uv.Eval(context).reshape(self._n, 2).copy()
         uv[~used] = np.nan
-        return frame.points, view0.uv, view0.tangent, uv, used
+        points, uv0 = frame.points, view0.uv
+        pair_ports = (self._partner, self._pair_uv, self._pair_weight)
+        if affine.common_lights(points, uv0, uv, used).sum() < 4 and all(p.HasValue(context) for p in pair_ports):
+            pairs, pair_uv, pair_t = merged_pairs(*(p.Eval(context) for p in pair_ports))
+            A_mid, Q, use = affine.merged_rows(points, used, pairs, pair_uv, pair_t)
+            points = np.vstack([points, A_mid])
+            uv0 = np.vstack([uv0, affine.merged_points(uv0, pairs, pair_t)])
+            uv, used = np.vstack([uv, Q]), np.r_[used, use]
+        return points, uv0, view0.tangent, uv, used
 
     def _compute(self, context: Context) -> np.ndarray:
         """Rows: (C1, C2), (s1, s2), the control vector."""
