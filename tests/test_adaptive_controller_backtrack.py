@@ -55,11 +55,14 @@ def test_controller_returns_to_the_last_defined_command_when_its_step_hides_the_
     np.testing.assert_allclose(q_trial, q_measured + 0.5 * (q - q_measured))
     np.testing.assert_array_equal(ctrl.GetOutputPort("jacobian").Eval(ctx), J)
     assert _out(ctrl, ctx, "held_updates") == 0 and _out(ctrl, ctx, "controller_updates") == updates + 1
+    # That update only measured again where y had been defined: not a Broyden iteration.
+    assert _out(ctrl, ctx, "remeasured_updates") == 1.0
     # It servos on from there to the root.
     q = q_trial
     for _ in range(15):
         q = _period(ctrl, sim, ctx, A @ q - B)
     np.testing.assert_allclose(q, np.deg2rad([12.0, -9.0]), atol=1e-6)
+    assert _out(ctrl, ctx, "remeasured_updates") == 1.0  # the servo's own updates are not counted
 
 
 def test_controller_gives_up_when_every_trial_step_hides_the_lights():

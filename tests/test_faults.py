@@ -338,6 +338,26 @@ def test_supervisor_out_of_updates_returns_to_the_best_pose_and_fails_with_it():
     assert f"{np.degrees(want[4]):.2f}" in s.reason
 
 
+def test_supervisor_budget_does_not_count_a_backtracks_measurements_again():
+    """Updates that only measured again at the last defined command (the controller's
+    `remeasured_updates`) are not Broyden iterations: the budget of 4 is spent at update 6 when 2
+    of them were such measurements, and the reason says so."""
+    sup, sim, ctx = _servo_supervisor(max_updates=4)
+    sup.GetInputPort("controller_remeasured").FixValue(ctx, [0.0])
+    for n in range(1, 5):
+        if n == 3:
+            sup.GetInputPort("controller_remeasured").FixValue(ctx, [2.0])
+        _update(sup, sim, ctx, n, [0.3, 0.1], [0.01 * n, 0.0])
+        assert sup.state(ctx).servo_move != "return"
+    _update(sup, sim, ctx, 5, [0.3, 0.1], [0.05, 0.0])
+    assert sup.state(ctx).servo_move != "return"
+    _update(sup, sim, ctx, 6, [0.3, 0.1], [0.06, 0.0])
+    assert sup.state(ctx).servo_move == "return"
+    _run_until_not(sup, sim, ctx, lambda st: st.phase is Phase.SERVO, 10.0)
+    s = sup.state(ctx)
+    assert s.phase is Phase.FAILED and "within 4 control updates (2 more measured again" in s.reason
+
+
 # --- whole rendered runs, at low resolution --------------------------------------------------
 def _low_res_run(tmp_path, name):
     import json

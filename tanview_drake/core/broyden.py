@@ -172,6 +172,9 @@ class BroydenState:
     n_rejected: int = 0
     n_skipped_small: int = 0
     n_held: int = 0
+    # Measurements taken back at the last defined command to check it repeats (a backtrack's
+    # return): not Broyden iterations, so a budget of updates need not count them.
+    n_remeasured: int = 0
     warning: str = ""
 
     def __post_init__(self) -> None:
@@ -218,6 +221,7 @@ class BroydenState:
             "n_rejected": self.n_rejected,
             "n_skipped_small": self.n_skipped_small,
             "n_held": self.n_held,
+            "n_remeasured": self.n_remeasured,
             "retries": self.retries,
             "gave_up": self.gave_up,
             "probe_step": self.probe_step,
@@ -265,7 +269,7 @@ def broyden_step(
     if s.gave_up:
         return _command(s, np.zeros(2))
     if s.returning:
-        return _retry(s, y, params)
+        return _retry(_replace(s, n_remeasured=s.n_remeasured + 1), y, params)
     if s.phase == "probe":
         return _probe(s, y, params)
     return _servo(s, y, params)

@@ -239,6 +239,7 @@ def build_reorientation_diagram(
     builder.Connect(supervisor.GetOutputPort("offset_limits"), controller.GetInputPort("offset_limits"))
     builder.Connect(controller.GetOutputPort("held_updates"), supervisor.GetInputPort("controller_held"))
     builder.Connect(controller.GetOutputPort("gave_up"), supervisor.GetInputPort("controller_gave_up"))
+    builder.Connect(controller.GetOutputPort("remeasured_updates"), supervisor.GetInputPort("controller_remeasured"))
     builder.Connect(controller.GetOutputPort("jacobian"), supervisor.GetInputPort("controller_jacobian"))
     builder.Connect(supervisor.GetOutputPort("initial_jacobian"), controller.GetInputPort("initial_jacobian"))
     builder.Connect(image, measurer.GetInputPort("color_image"))

@@ -19,7 +19,9 @@ class AdaptiveController(LeafSystem):
     Outputs: `joint_offsets` (2, rad, for joints 5 and 6), `controller_updates` (1: control updates
     made in this servo run), `jacobian` (4, row-major), `condition_number` (1), `step` (2, rad),
     `at_limit` (2: 1 where the last update's command was cut at a limit), `held_updates` (1:
-    control periods in a row skipped because the control vector was undefined), `gave_up` (1: 0, or
+    control periods in a row skipped because the control vector was undefined),
+    `remeasured_updates` (1: updates of this servo run that measured again at the last defined
+    command on a backtrack's return, not Broyden iterations), `gave_up` (1: 0, or
     why the controller stopped: core/broyden.py GAVE_UP_RETRIES, every trial step from the last
     command with a defined control vector met an undefined one; GAVE_UP_NOT_REPEATED, measured
     again at that command it did not repeat; GAVE_UP_LOST, it stayed undefined there too). The
@@ -89,6 +91,12 @@ class AdaptiveController(LeafSystem):
         )
         self.DeclareVectorOutputPort(
             "at_limit", 2, lambda c, o: o.SetFromVector(servo(c).pressed), prerequisites_of_calc=ticket
+        )
+        self.DeclareVectorOutputPort(
+            "remeasured_updates",
+            1,
+            lambda c, o: o.SetAtIndex(0, float(servo(c).n_remeasured)),
+            prerequisites_of_calc=ticket,
         )
         self.DeclareVectorOutputPort(
             "gave_up", 1, lambda c, o: o.SetAtIndex(0, float(servo(c).gave_up)), prerequisites_of_calc=ticket

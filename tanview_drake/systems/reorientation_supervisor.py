@@ -224,7 +224,9 @@ class ReorientationSupervisor(LeafSystem):
     `projection` (8), `projection_valid` (1), `frame_status` (1), `affine_frame` (abstract),
     `control_vector` (2), `joint_offsets` (2), `controller_updates` (1), `at_limit` (2: the
     controller's last command cut at a limit of joint 5, 6), `controller_held` (1: its periods
-    without a control vector), `controller_gave_up` (1: 0, or why the controller gave up: core/broyden.py GAVE_UP_*),
+    without a control vector), `controller_gave_up` (1: 0, or why the controller gave up:
+    core/broyden.py GAVE_UP_*), `controller_remeasured` (1: its updates that measured again on a
+    backtrack, not counted against `max_updates`),
     `contour_measurement` (abstract ContourMeasurement), `reference_view` (abstract ReferenceView;
     read only with `use_reference_view`).
     Outputs: `joint_desired_state` (12), `phase` (1, Phase code), `done` (1), `recording` (1),
@@ -252,6 +254,8 @@ class ReorientationSupervisor(LeafSystem):
         self._held = self.DeclareVectorInputPort("controller_held", 1)
         # Non-zero once the controller has given up on an undefined control vector (the code says why).
         self._gave_up = self.DeclareVectorInputPort("controller_gave_up", 1)
+        # Of its updates, those that only measured again on a backtrack's return (optional).
+        self._remeasured = self.DeclareVectorInputPort("controller_remeasured", 1)
         # The controller's Jacobian estimate (4, row-major), kept from one round to the next.
         self._jacobian = self.DeclareVectorInputPort("controller_jacobian", 4)
         self._affine = self.DeclareAbstractInputPort("affine_frame", AbstractValue.Make(AffineFrameValue()))
@@ -592,6 +596,7 @@ class ReorientationSupervisor(LeafSystem):
             return None
         s.seen_updates, s.restarting, s.warm_jacobian = updates, False, ()
         total = s.updates_before + updates
+        remeasured = self._remeasured.Eval(context)[0] if self._remeasured.HasValue(context) else 0.0
         y = self._y.Eval(context)
         err = self.error_norm(y)
         if np.isfinite(err) and (not s.best or err < s.best[0]):
@@ -628,10 +633,13 @@ class ReorientationSupervisor(LeafSystem):
             self._fail(
                 s, t, f"the control vector has been undefined for {self.p.max_undefined_updates} updates (lights lost?)"
             )
-        elif updates >= self.p.max_updates:
+        elif updates - remeasured >= self.p.max_updates:
             # The budget is per servo run: the run after the flip starts far from its zero, with no
-            # Jacobian, as the first one did.
-            self._give_up(s, t, f"not converged within {self.p.max_updates} control updates (|y| = {err:.3g})")
+            # Jacobian, as the first one did. It counts Broyden iterations: a backtrack's measurement
+            # again at the last defined command (to check it repeats) is not one, and going round a
+            # patch where lights merge or hide would otherwise spend the budget on it.
+            spent = f" ({int(remeasured)} more measured again on backtracking)" if remeasured else ""
+            self._give_up(s, t, f"not converged within {self.p.max_updates} control updates{spent} (|y| = {err:.3g})")
         return row
 
     def _at_joint_limit(self, s: SupervisorState, t: float, joint: int) -> None:
