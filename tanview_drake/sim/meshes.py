@@ -3,7 +3,7 @@ tessellates its Ellipsoid primitive coarsely, and the facets of that polygonal s
 measured contour tangents by up to ~0.9° at 640×480. A facet of angle Δ on an ellipsoid whose
 largest semi-axis images to R px leaves a chord at most R Δ²/8 px inside the true silhouette
 (its sagitta); the facets are made that fine and no finer, for the ellipsoid's size in the image
-(`facet_count`), because every triangle costs the software rasteriser (~0.2 µs each, both engines)
+(`facet_count`), because every triangle costs the software rasteriser (0.1–0.3 µs each)
 while a silhouette already finer than the pixel grid changes no pixel that matters."""
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
     from pydrake.geometry import InMemoryMesh, Mesh
 
-# Largest sagitta of a facet's chord, px. Measured (README, "Trial cost"): at 1280×960 (the body
-# 146 px) Step 3's tangent errors over 77 contour points grow beyond their pixel-quantisation
-# spread at 150 facets a turn (0.018 px) and not at 240 (0.0125 px); at 640×480 not even at 120.
+# Largest sagitta of a facet's chord, px: the bound that flips no more silhouette pixels (against a
+# 720-facet reference, over 9 poses) than the former 240-facet UV sphere did at either 640×480
+# (2.2 vs 2.3 a frame) or 1280×960 (4.4 vs 8.0); 0.008 px flipped 3.3 at 640×480 (README, "Trial cost").
 MAX_SAGITTA_PX = 0.005
 # Bounds of a turn's facet count: a polygon below 24 is no ellipsoid; above 720 (0.5°) a frame
 # would rasterise over a million triangles.
