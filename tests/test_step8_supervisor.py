@@ -189,6 +189,8 @@ def test_a_later_round_offers_the_controller_the_last_rounds_jacobian_for_its_fi
     assert np.allclose(sup.GetOutputPort("initial_jacobian").Eval(ctx), J)
     _control_update(sup, sim, ctx, 1, [1e-4, 1e-4])
     assert np.all(np.isnan(sup.GetOutputPort("initial_jacobian").Eval(ctx)))
+    # On that Jacobian one update within tolerance ends the round (round 1 needed two in a row).
+    assert _phase(sup, ctx) is Phase.RESTORE_VIEW
 
 
 def test_the_supervisor_gives_the_evaluator_t0s_lights_and_tangent():

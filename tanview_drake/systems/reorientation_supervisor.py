@@ -190,6 +190,8 @@ class SupervisorState:
     # The controller's Jacobian when the last round ended (4, row-major), offered to the next
     # round's first update; () once that round's controller has started.
     warm_jacobian: tuple = ()
+    # This servo run started from the last round's Jacobian: one update within tolerance ends it.
+    warm_run: bool = False
     reason: str = ""
 
     def __deepcopy__(self, memo: dict) -> SupervisorState:
@@ -535,7 +537,10 @@ class ReorientationSupervisor(LeafSystem):
         self._go(s, q_clip, self.p.move_fraction * self.p.control_period, t, "servo")
         s.nan_count = s.nan_count + 1 if not np.isfinite(err) else 0
         s.ok_count = s.ok_count + 1 if err < self.p.tolerance else 0
-        if s.ok_count >= self.p.consecutive:
+        # Two in a row guard a Jacobian just probed; a later round's is the last round's converged
+        # one, and the round starts a Newton step from the goal: one update within tolerance (its
+        # step is still taken) ends it.
+        if s.ok_count >= (1 if s.warm_run else self.p.consecutive):
             # Converged: the step just commanded from this update's y is kept (Step 8 starts when
             # it ends). Holding where the arm stood left that y, up to the tolerance (~0.1 deg),
             # in the result; the step is a Newton step on a Jacobian that has converged too.
@@ -583,6 +588,7 @@ class ReorientationSupervisor(LeafSystem):
         """Half a turn of joint 6 (and joint 5 to its mirror), the next way not tried yet (the
         lights' paths differ: one way may pass them across each other or behind the object)."""
         q = s.move.q_to.copy()
+        s.warm_run = False  # the other solution's servo run probes its Jacobian afresh
         (q[4], q[5]), s.flip_targets = s.flip_targets[0], s.flip_targets[1:]
         self._go(s, q, motion.blend_duration(s.move.position(t), q, self.p.servo_move_speed), t, "flip")
         s.servo_move, s.servo_move_t0 = "flip", t
@@ -806,6 +812,7 @@ class ReorientationSupervisor(LeafSystem):
         if self._jacobian.HasValue(context):
             J = np.asarray(self._jacobian.Eval(context), float)
             s.warm_jacobian = tuple(J.tolist()) if np.all(np.isfinite(J)) else ()
+        s.warm_run = bool(s.warm_jacobian)
         self._enter(s, Phase.SERVO, t)
         s.servo_move, s.servo_move_t0 = "round", t
 
