@@ -73,11 +73,13 @@ def test_a_light_lost_on_one_side_coming_back_does_not_stop_the_other_side():
 
 def test_the_sweep_turns_back_before_two_lights_merge():
     """Lights 0 and 1 close in on each other as joint 4 turns up (lights 9 px in radius): the
-    leg turns back once they are within four radii, before their blobs touch (two radii)."""
+    leg turns back while they will still be three radii apart when the turn takes effect,
+    before their blobs touch (two radii)."""
     sup, sim, ctx = _supervisor()
     sup.GetInputPort("light_radius_px").FixValue(ctx, [9.0])
-    uv0 = ortho_uv(np.eye(3))
-    way = (uv0[1] - uv0[0]) / np.linalg.norm(uv0[1] - uv0[0])
+    # Lights far apart but for 0 and 1 (light 1 closes in on light 0 only).
+    uv0 = np.array([[100.0, 100.0], [160.0, 100.0], [500.0, 100.0], [100.0, 400.0], [500.0, 400.0]])
+    way = np.array([1.0, 0.0])
 
     def gap(d4):  # 60 px at t0, closing by 3 px per degree of joint 4 up
         return 60.0 - 3.0 * max(d4, 0.0)
@@ -88,7 +90,8 @@ def test_the_sweep_turns_back_before_two_lights_merge():
         return uv, np.ones(5, bool)
 
     q4, _ = _sweep(sup, sim, ctx, lights)
-    assert 2 * 9.0 < gap(q4.max()) < 4 * 9.0
+    # Judged two frames ahead at their closing speed (about 5 px a frame here).
+    assert 2 * 9.0 < gap(q4.max()) < 3 * 9.0 + 2 * 5.0
     assert q4.min() == pytest.approx(-A, abs=0.1)
 
 
@@ -120,3 +123,20 @@ def test_a_light_blinking_out_for_one_frame_does_not_turn_the_sweep():
     q4, _ = _sweep(sup, sim, ctx, lights)
     assert q4.max() == pytest.approx(A, abs=0.1) and q4.min() == pytest.approx(-A, abs=0.1)
     assert sup.state(ctx).sweep_turns == ()
+
+
+def test_a_light_lost_next_to_another_turns_the_sweep_at_once():
+    """Lost for a single frame, but within four radii of a tracked light: merging, not blinking."""
+    sup, sim, ctx = _supervisor()
+    sup.GetInputPort("light_radius_px").FixValue(ctx, [9.0])
+    uv0 = ortho_uv(np.eye(3))
+    uv0[1] = uv0[0] + np.array([30.0, 0.0])  # 3.3 radii apart, and staying so
+
+    def lights(d4):
+        valid = np.ones(5, bool)
+        valid[1] = not (6.0 <= d4 <= 6.5 + 2.0) or d4 > 7.5
+        return uv0, valid
+
+    q4, _ = _sweep(sup, sim, ctx, lights)
+    (tag, deg), *_ = sup.state(ctx).sweep_turns
+    assert tag == "sweep+" and 6.0 < deg < 9.5

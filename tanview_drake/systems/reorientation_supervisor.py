@@ -64,11 +64,15 @@ class SupervisorParams:
     # Step 1: the tracker initialises on the first frame that shows every light apart; at rest
     # that takes a few frames, 3 s only passes when a light is really hidden.
     lights_timeout: float = 3.0
-    # Step 2a: an outward leg of the sweep also turns back when two of its lights come within
-    # this many light radii of each other, closing (the tracker's `light_radius_px`): two blobs
-    # touch at about two radii, and the arm runs on a few degrees after the turn is commanded.
-    # The accuracy experiment calls lights "apart" at the same four radii.
-    sweep_apart_radii: float = 4.0
+    # Step 2a: an outward leg of the sweep also turns back when two of its lights will be within
+    # this many light radii of each other by the time the turn takes effect, at the speed they
+    # close in at (the tracker's `light_radius_px`): under GL a light is flagged cut at about 3.2
+    # radii from a neighbour closing in head-on (start_light_hidden_b), while two lights passing
+    # side by side at 3.6 radii stay whole (its minus leg).
+    sweep_apart_radii: float = 3.0
+    # A light lost within this many radii of another one (in the frame before) is merging with
+    # it, not blinking: the sweep turns at once, without waiting for `sweep_lost_frames`.
+    sweep_near_radii: float = 4.0
     # ... and a light counts as lost there after this many frames in a row: a light at the cut
     # test's threshold blinks out for single frames, at rest too (start_light_cut_b under VTK:
     # one blink 3 deg into the sweep cut it to a sixth of its amplitude).
@@ -201,6 +205,7 @@ class SupervisorState:
     sweep_watch: tuple = ()
     sweep_gaps: np.ndarray | None = None  # (n, n) image distances of the lights when the leg was watched first
     sweep_lost: tuple = ()  # per light, frames in a row it has been lost while watched
+    sweep_prev_uv: np.ndarray | None = None  # the lights in the sweep's previous frame
     sweep_turns: tuple = ()
     reason: str = ""
 
@@ -415,7 +420,7 @@ class ReorientationSupervisor(LeafSystem):
         pos = s.move.position(t)
         if s.tag == "sweep-" and pos[3] >= q0[3]:
             # The way back from the + side: lights lost there return.
-            s.sweep_watch, s.sweep_gaps, s.sweep_lost = (), None, ()
+            s.sweep_watch, s.sweep_gaps, s.sweep_lost, s.sweep_prev_uv = (), None, (), None
             return
         uv, valid = self._tracked(context)
         start = np.array(s.sweep_lights)
@@ -424,15 +429,21 @@ class ReorientationSupervisor(LeafSystem):
         gaps = np.linalg.norm(uv[:, None] - uv[None], axis=2)
         if first or s.sweep_gaps is None:
             s.sweep_gaps = gaps
+        prev_uv = uv if s.sweep_prev_uv is None else s.sweep_prev_uv
+        prev_gaps = np.linalg.norm(prev_uv[:, None] - prev_uv[None], axis=2)
+        s.sweep_prev_uv = uv
         lost = np.where(watch & ~valid, np.asarray(s.sweep_lost or np.zeros(len(valid)), int) + 1, 0)
         s.sweep_lost = tuple(int(k) for k in lost)
-        if lost.max() < self.p.sweep_lost_frames and not self._closing(context, gaps, s.sweep_gaps, watch, valid):
+        lost_now = lost >= self.p.sweep_lost_frames
+        # A light lost next to another one is merging with it, not blinking: no second frame.
+        lost_now |= (lost == 1) & self._near(context, prev_gaps, valid)
+        if not lost_now.any() and not self._closing(context, gaps, prev_gaps, s.sweep_gaps, watch, valid):
             s.sweep_watch = tuple(bool(w) for w in watch | (start & valid))
             s.sweep_gaps = np.fmin(s.sweep_gaps, np.where(np.isfinite(s.sweep_gaps), np.inf, gaps))
             return
         a, d = self.p.sweep_amplitude, self.p.sweep_duration
         s.sweep_turns = s.sweep_turns + ((s.tag, float(np.degrees(pos[3] - q0[3]))),)
-        s.sweep_watch, s.sweep_gaps, s.sweep_lost = (), None, ()
+        s.sweep_watch, s.sweep_gaps, s.sweep_lost, s.sweep_prev_uv = (), None, (), None
         target = q0.copy()
         if s.tag == "sweep+":
             # On to the other side at the sweep's own speed (d/2 for 2a), then back to q0.
@@ -442,20 +453,48 @@ class ReorientationSupervisor(LeafSystem):
             duration, tag, s.plan = d / 4 * abs(q0[3] - pos[3]) / a, "sweep0", ()
         self._go(s, target, max(duration, 2 * self.p.period), t, tag)
 
-    def _closing(
-        self, context: Context, gaps: np.ndarray, gaps0: np.ndarray, watch: np.ndarray, valid: np.ndarray
-    ) -> bool:
-        """A watched light and another tracked light (one that shows during the sweep counts) within
-        `sweep_apart_radii` light radii, and closer than when the leg first saw them both, by more
-        than the centroids' jitter (a quarter radius)."""
+    def _radius_px(self, context: Context) -> float | None:
         if not self._radius.HasValue(context):
-            return False
+            return None
         r = float(self._radius.Eval(context)[0])
-        if not (np.isfinite(r) and r > 0):
+        return r if np.isfinite(r) and r > 0 else None
+
+    def _near(self, context: Context, prev_gaps: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """Per light: within `sweep_near_radii` light radii of a light tracked now, in the previous
+        frame."""
+        r = self._radius_px(context)
+        if r is None:
+            return np.zeros(len(valid), bool)
+        with np.errstate(invalid="ignore"):
+            near = (prev_gaps < self.p.sweep_near_radii * r) & valid[None, :] & ~np.eye(len(valid), dtype=bool)
+        return near.any(axis=1)
+
+    # The sweep's turn takes effect about this many frames after the frame that calls for it (the
+    # tracker's frame is one old, and the arm runs on while it stops): two closing lights are
+    # judged where they will be then.
+    SWEEP_TURN_LAG_FRAMES = 2.0
+
+    def _closing(
+        self,
+        context: Context,
+        gaps: np.ndarray,
+        prev_gaps: np.ndarray,
+        gaps0: np.ndarray,
+        watch: np.ndarray,
+        valid: np.ndarray,
+    ) -> bool:
+        """A watched light and another tracked light (one that shows during the sweep counts) that
+        will be within `sweep_apart_radii` light radii when the turn takes effect, at the speed
+        they close in at, and closer than when the leg first saw them both by more than the
+        centroids' jitter (a quarter radius: a pair that starts close is not turned back from)."""
+        r = self._radius_px(context)
+        if r is None:
             return False
         pair = (watch[:, None] | watch[None]) & valid[:, None] & valid[None] & ~np.eye(len(valid), dtype=bool)
         with np.errstate(invalid="ignore"):
-            near = pair & (gaps < self.p.sweep_apart_radii * r) & (gaps < gaps0 - 0.25 * r)
+            speed = np.nan_to_num(np.clip(prev_gaps - gaps, 0.0, None))
+            ahead = gaps - self.SWEEP_TURN_LAG_FRAMES * speed
+            near = pair & (ahead < self.p.sweep_apart_radii * r) & (gaps < gaps0 - 0.25 * r)
         return bool(near.any())
 
     def _phase_settle(self, context: Context, s: SupervisorState, t: float) -> None:
