@@ -441,6 +441,10 @@ class ReorientationSupervisor(LeafSystem):
             s.sweep_watch = tuple(bool(w) for w in watch | (start & valid))
             s.sweep_gaps = np.fmin(s.sweep_gaps, np.where(np.isfinite(s.sweep_gaps), np.inf, gaps))
             return
+        # At the very end of a leg the command is stopping anyway: a turn would only break its blend.
+        left = abs(s.move.q_to[3] - pos[3])
+        if left < 2.0 * abs(pos[3] - s.move.position(t - self.p.period)[3]):
+            return
         a, d = self.p.sweep_amplitude, self.p.sweep_duration
         s.sweep_turns = s.sweep_turns + ((s.tag, float(np.degrees(pos[3] - q0[3]))),)
         s.sweep_watch, s.sweep_gaps, s.sweep_lost, s.sweep_prev_uv = (), None, (), None
