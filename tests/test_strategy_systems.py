@@ -166,7 +166,9 @@ def test_controller_restarts_with_no_prior_jacobian_on_enable():
     assert ctrl.GetOutputPort("controller_updates").Eval(ctx)[0] == 3
     ctrl.GetInputPort("enable").FixValue(ctx, [0.0])
     sim.AdvanceTo(4.5)
-    assert ctrl.GetOutputPort("controller_updates").Eval(ctx)[0] == 3  # disabled: no updates
+    # Disabled: no updates, and the count is 0, so a new run's first update is told from the old
+    # run's count (a warm round of Steps 4-8 may end at its first update).
+    assert ctrl.GetOutputPort("controller_updates").Eval(ctx)[0] == 0
     ctrl.GetInputPort("enable").FixValue(ctx, [1.0])
     sim.AdvanceTo(5.5)
     assert ctrl.GetOutputPort("controller_updates").Eval(ctx)[0] == 1

@@ -17,7 +17,7 @@ class AdaptiveController(LeafSystem):
     upper 5, upper 6, the joint limits as offsets from the servo start; optional, NaN or
     unconnected: unbounded).
     Outputs: `joint_offsets` (2, rad, for joints 5 and 6), `controller_updates` (1: control updates
-    made in this servo run), `jacobian` (4, row-major), `condition_number` (1), `step` (2, rad),
+    made in this servo run, 0 while disabled), `jacobian` (4, row-major), `condition_number` (1), `step` (2, rad),
     `at_limit` (2: 1 where the last update's command was cut at a limit), `held_updates` (1:
     control periods in a row skipped because the control vector was undefined),
     `remeasured_updates` (1: updates of this servo run that measured again at the last defined
@@ -144,6 +144,8 @@ class AdaptiveController(LeafSystem):
             else:
                 held += 1.0
         state.get_mutable_abstract_state(self._servo).set_value(servo)
-        state.get_mutable_discrete_state(self._count).SetAtIndex(0, count)
+        # Disabled, the count is 0: a later run's first update (count 1) is then never taken for
+        # the last update of the run before it (a warm round of Steps 4-8 may end at its first).
+        state.get_mutable_discrete_state(self._count).SetAtIndex(0, count if enabled else 0.0)
         state.get_mutable_discrete_state(self._was_enabled).SetAtIndex(0, float(enabled))
         state.get_mutable_discrete_state(self._held).SetAtIndex(0, held if enabled else 0.0)

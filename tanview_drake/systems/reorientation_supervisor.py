@@ -634,9 +634,9 @@ class ReorientationSupervisor(LeafSystem):
             if not np.array_equal(q_new, s.move.q_to):
                 self._go(s, q_new, self.p.move_fraction * self.p.control_period, t, "servo")
             return None
-        # After the flip the controller starts a new run (the rising edge of servo_enable) whose
-        # first update counts 1; until then its count is the old run's, which probing alone takes
-        # to 3 before any command can be cut at a limit, so the two cannot be confused.
+        # After the flip or a round's Step 8 the controller starts a new run (the rising edge of
+        # servo_enable) whose first update counts 1; while disabled its count is 0, so the old
+        # run's count (a warm round may end at 1) cannot pass for the new run's first update.
         if updates == s.seen_updates or (s.restarting and updates != 1.0):
             return None
         s.seen_updates, s.restarting, s.warm_jacobian = updates, False, ()
@@ -795,6 +795,7 @@ class ReorientationSupervisor(LeafSystem):
             return
         s.servo_move, s.restarting = "", True
         s.updates_before += s.seen_updates
+        s.seen_updates = 0.0  # the controller counts its new run from 0 (0 while disabled)
         s.q_servo0 = s.move.q_to.copy()
         s.ok_count = s.limit_count = s.nan_count = 0
 
