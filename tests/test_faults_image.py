@@ -115,10 +115,10 @@ def test_occluded_run_converges_keeps_identities_and_predicts_the_hidden_light(o
 @pytest.mark.xfail(
     strict=True,
     reason=(
-        "known (issue 14, open): in the second round of Steps 4-8 (t = 22.1 s) light 3's track, "
-        "lost for a frame while only three lights were valid (no affine prediction), is "
-        "re-acquired on light 1's reflection 14 px from light 1 for two frames; with four valid "
-        "lights the estimator's fit has no redundancy to reject it"
+        "known (issue 14, open): in the second round of Steps 4-8 (t = 22.07-22.13 s), the arm "
+        "still, light 3's track leaves its light and follows a blob next to light 1 (hidden, shown "
+        "as predicted) for three frames, 7 -> 31 px off its light; with four valid lights the "
+        "estimator's fit has no redundancy to reject it"
     ),
 )
 def test_faulted_run_keeps_identities_and_predicts_the_hidden_light(faulted_run):
