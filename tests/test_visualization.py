@@ -119,7 +119,16 @@ def test_replay_renders_in_headless_browser(small_run, tmp_path):
         f"--screenshot={shot}",
         Path(out / "replay.html").resolve().as_uri(),
     ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)  # shared, loaded CI machines
+    # Headless chromium now and then hangs before its screenshot (seen once in a clean-clone CI
+    # run that passed just before; alone it takes ~20 s): a second, fresh attempt, not a longer
+    # wait. A page that never draws fails both.
+    for attempt in range(2):
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=150)
+            break
+        except subprocess.TimeoutExpired:
+            if attempt == 1:
+                raise
     assert shot.is_file(), f"chromium wrote no screenshot (rc {proc.returncode}): {proc.stderr[-500:]}"
     img = cv2.imread(str(shot))
     assert img is not None and img.shape[:2] == (600, 800)
