@@ -375,6 +375,19 @@ def test_pybullet_scenarios_load_and_pass_the_checks(name):
     assert np.linalg.norm(np.mean(s.end_effector.lights, axis=0) - p[0]) < 0.01
 
 
+def _start_frame(name: str, needs_pybullet: bool) -> tuple:
+    """The shipped scenario `name`, its camera model and its rendered frame at the start pose."""
+    from tanview_drake.sim.station import make_station, set_initial_joints
+
+    if needs_pybullet:
+        pytest.importorskip("pybullet_data")
+    s = load_scenario(SCENARIOS / f"{name}.yaml")
+    station, cam = make_station(s)
+    ctx = station.CreateDefaultContext()
+    set_initial_joints(station, ctx, s.initial_q())
+    return s, cam, np.array(station.GetOutputPort("color_image").Eval(ctx).data, copy=True)
+
+
 @pytest.mark.parametrize("name", ["doll", "bunny", "duck", "mug"])
 def test_step3_segments_the_whole_object(name):
     """The colour segmentation keeps the whole silhouette: a colour that saturates under the
@@ -383,16 +396,9 @@ def test_step3_segments_the_whole_object(name):
     from scipy.ndimage import binary_fill_holes
 
     from tanview_drake.sim.diagram import tangent_spec
-    from tanview_drake.sim.station import make_station, set_initial_joints
     from tanview_drake.vision import contour_point
 
-    if name != "doll":
-        pytest.importorskip("pybullet_data")
-    s = load_scenario(SCENARIOS / f"{name}.yaml")
-    station, cam = make_station(s)
-    ctx = station.CreateDefaultContext()
-    set_initial_joints(station, ctx, s.initial_q())
-    rgba = np.array(station.GetOutputPort("color_image").Eval(ctx).data, copy=True)
+    s, cam, rgba = _start_frame(name, needs_pybullet=name != "doll")
     mask, _ = contour_point.object_silhouette(rgba, tangent_spec(s))
     # the mesh's own projection, triangle by triangle
     T = ground_truth.object_pose(s, s.initial_q())
@@ -441,16 +447,10 @@ def test_step3_takes_each_shipped_contour_point_with_the_true_tangent(name):
     T-junction or a stretch whose curvature changes along Step 3's arc."""
     from tanview_drake.evaluation.error_budget import true_tangent
     from tanview_drake.sim.diagram import tangent_spec
-    from tanview_drake.sim.station import make_station, set_initial_joints
     from tanview_drake.vision import contour_point
 
-    if name not in THREE_POINTS["doll"]:  # the scenario itself needs pybullet_data to load
-        pytest.importorskip("pybullet_data")
-    s = load_scenario(SCENARIOS / f"{name}.yaml")
-    station, cam = make_station(s)
-    ctx = station.CreateDefaultContext()
-    set_initial_joints(station, ctx, s.initial_q())
-    rgba = np.array(station.GetOutputPort("color_image").Eval(ctx).data, copy=True)
+    # the scenario itself needs pybullet_data to load
+    s, cam, rgba = _start_frame(name, needs_pybullet=name not in THREE_POINTS["doll"])
     m = contour_point.measure(rgba, tangent_spec(s))
     q0 = s.initial_q()
     truth = true_tangent(s, cam, q0, ground_truth.rim_point_for_pixel(s, cam, q0, m.point))

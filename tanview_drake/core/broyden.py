@@ -322,17 +322,13 @@ def _retry(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenSta
     predicted = float(np.linalg.norm(s.J @ s.blocked_step)) if s.phase == "servo" else np.inf
     changed = float(np.linalg.norm(y - s.y_ref))
     if changed > REPEAT_TOLERANCE * predicted:
-        s = _replace(
-            s,
-            returning=False,
-            gave_up=GAVE_UP_NOT_REPEATED,
-            warning=(
-                f"the control vector measured again at q = {np.degrees(s.q[0]):.2f}, "
-                f"{np.degrees(s.q[1]):.2f} deg changed by {changed:.3g} (a step there changes it by "
-                f"{predicted:.3g}): the lights' identities changed while they were lost"
-            ),
+        return _give_up(
+            _replace(s, returning=False),
+            GAVE_UP_NOT_REPEATED,
+            f"the control vector measured again at q = {np.degrees(s.q[0]):.2f}, "
+            f"{np.degrees(s.q[1]):.2f} deg changed by {changed:.3g} (a step there changes it by "
+            f"{predicted:.3g}): the lights' identities changed while they were lost",
         )
-        return _command(s, np.zeros(2))
     # y is fresh at the same command: the next secant pair starts from it.
     s = _replace(s, returning=False, y_ref=y, q_ref=s.q)
     k = s.retries
@@ -344,17 +340,18 @@ def _retry(s: BroydenState, y: np.ndarray, p: BroydenParams) -> tuple[BroydenSta
         # A trial cut to nothing at a joint limit measures nothing: the next one.
         if np.any(q != s.q) and (s.phase != "probe" or q[s.probe_joint] != s.q[s.probe_joint]):
             return _command(_replace(s, retries=k), dq)
-    s = _replace(
-        s,
-        retries=k,
-        gave_up=GAVE_UP_RETRIES,
-        warning=(
-            f"the control vector was undefined after every one of {k} trial step(s) from the "
-            f"last command where it was defined, q = {np.degrees(s.q[0]):.2f}, "
-            f"{np.degrees(s.q[1]):.2f} deg: lights lost to the pose"
-        ),
+    return _give_up(
+        _replace(s, retries=k),
+        GAVE_UP_RETRIES,
+        f"the control vector was undefined after every one of {k} trial step(s) from the "
+        f"last command where it was defined, q = {np.degrees(s.q[0]):.2f}, "
+        f"{np.degrees(s.q[1]):.2f} deg: lights lost to the pose",
     )
-    return _command(s, np.zeros(2))
+
+
+def _give_up(s: BroydenState, code: int, warning: str) -> tuple[BroydenState, np.ndarray]:
+    """Stop trying (GAVE_UP_* `code`, `warning` says why) and hold at the current command."""
+    return _command(_replace(s, gave_up=code, warning=warning), np.zeros(2))
 
 
 def _command(s: BroydenState, dq: np.ndarray) -> tuple[BroydenState, np.ndarray]:
