@@ -8,14 +8,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from .commands import whole_number
+
 INSTALL_HINT = "--scheduler needs Dask's distributed: pip install 'tanview_drake[cluster]'"
-
-
-def _positive_int(text: str) -> int:
-    v = int(text)
-    if v < 1:
-        raise ValueError(text)
-    return v
 
 
 def add_command(subparsers: argparse._SubParsersAction) -> None:
@@ -23,7 +18,11 @@ def add_command(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("spec", help="sweep spec YAML, or the name of a shipped study (noise_and_perspective)")
     where = p.add_mutually_exclusive_group()
     where.add_argument(
-        "--workers", type=_positive_int, default=1, metavar="K", help="local worker processes (default 1)"
+        "--workers",
+        type=whole_number("--workers", 1),
+        default=1,
+        metavar="K",
+        help="local worker processes (default 1)",
     )
     where.add_argument(
         "--scheduler",

@@ -62,7 +62,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..sim.scenario import Scenario, ScenarioError, check_yaml_types, load_scenario, validate
+from ..sim.scenario import Scenario, ScenarioError, check_yaml_types, load_scenario, read_yaml, validate
+from ..sim.scenario_checks import check_scenario
 from . import outputs
 from .workers import process_pool
 
@@ -79,6 +80,13 @@ EXPERIMENT_FIELDS = ("camera_mode", "noise_px", "perturbation_deg")
 # `residual` is the paper's name for the choice; it lives in the scenario's controller section.
 ALIASES = {"residual": "controller.residual"}
 CAMERA_MODES = ("projected", "rendered")
+
+
+# The scenario's seed range (numpy's SeedSequence takes no negative entropy).
+MAX_SEED = 2**32 - 1
+# A million trials of a few seconds each (benchmarks/bench_trials.py) is weeks of one core, and each
+# holds its scenario: a spec beyond it is a typo (runs_per_cell, a range's num), not a study.
+MAX_TRIALS = 1_000_000
 
 
 class SpecError(ScenarioError):
@@ -223,7 +231,8 @@ def cell_setup(spec: SweepSpec, settings: dict) -> tuple[Scenario, ExperimentPar
     if not 0 < exp.perturbation_deg <= 180:
         raise SpecError(f"cell {where}: perturbation_deg must be in (0, 180], got {exp.perturbation_deg}")
     try:
-        validate(s)
+        # As `tanview accuracy` checks its scenario: a cell that cannot run is refused before any runs.
+        check_scenario(s)
     except ScenarioError as exc:
         raise SpecError(f"cell {where}: {exc}") from None
     return s, exp
@@ -246,8 +255,16 @@ def expand(spec: SweepSpec) -> list[Trial]:
     """Every trial of the spec, cell by cell (cells numbered across grids in spec order)."""
     if spec.runs_per_cell < 1:
         raise SpecError(f"runs_per_cell must be >= 1, got {spec.runs_per_cell}")
+    if not 0 <= spec.seed <= MAX_SEED:
+        raise SpecError(f"seed must be in [0, {MAX_SEED}], got {spec.seed}")
     if not spec.grids:
         raise SpecError("the spec has no grids: nothing to sweep")
+    total = spec.runs_per_cell * sum(math.prod(len(axis_values(a)) for a in g.axes) for g in spec.grids)
+    if total > MAX_TRIALS:
+        raise SpecError(
+            f"the spec asks for {total} trials (runs_per_cell x the cells of every grid), more than {MAX_TRIALS}: "
+            "each is a whole accuracy run (seconds), and the list of them alone would not fit in memory"
+        )
     trials, names, cell = [], set(), 0
     for g, grid in enumerate(spec.grids):
         name = grid.name or f"grid{g}"
@@ -289,14 +306,15 @@ def load_spec(name_or_path: str) -> SweepSpec:
     path = find_spec(name_or_path)
     try:
         text = path.read_text()
-        raw = yaml.safe_load(text)
+        raw = read_yaml(text)
     except (OSError, UnicodeDecodeError) as exc:
         raise SpecError(f"cannot read sweep spec {path}: {exc}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         raise SpecError(f"bad sweep spec {path}: not valid YAML{where}") from None
-    raw = {} if raw is None else raw
+    if raw is None:  # empty, or only comments: yaml_load_typed wants a mapping
+        raw, text = {}, "{}"
     check_yaml_types(raw, SweepSpec, error=SpecError, root="spec")
     base_file = raw.get("scenario_file") or None
     if base_file is not None and not Path(base_file).is_absolute():
@@ -498,6 +516,33 @@ def check_out_dir(out_dir: str | Path, resume: bool, results_name: str = RESULTS
         raise SpecError(f"{path} exists: pass --resume to continue that sweep, or another --out")
 
 
+def check_resume(path: Path, trials: list[Trial]) -> None:
+    """--resume continues the sweep whose results `path` holds: refuse a file that is not a results
+    file (a line that is no record; only the last may be cut, by a crash) or that holds none of
+    these trials (another spec's or another experiment's)."""
+    if not path.exists():
+        return
+    keys = set()
+    lines = path.read_text(errors="replace").splitlines(keepends=True)
+    for n, line in enumerate(lines, 1):
+        if not line.endswith("\n") or not line.strip():
+            continue  # the partial last line of a crash; blank lines
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            rec = None
+        if not (isinstance(rec, dict) and isinstance(rec.get("key"), str) and "status" in rec):
+            raise SpecError(
+                f"--resume: {path} line {n} is not a trial record ({line.strip()[:40]!r}): not a results file"
+            )
+        keys.add(rec["key"])
+    if keys and not keys & {t.key for t in trials}:
+        raise SpecError(
+            f"--resume: none of the {len(keys)} records in {path} is a trial of this run (another spec, "
+            "seed or scenario wrote them): pass another --out"
+        )
+
+
 def run_trials(
     trials: list[Trial],
     out_dir: str | Path,
@@ -524,6 +569,8 @@ def run_trials(
     from tqdm import tqdm
 
     check_out_dir(out_dir, resume, results_name)
+    if resume:
+        check_resume(Path(out_dir) / results_name, trials)
     out = outputs.prepare_dir(out_dir)
     path = out / results_name
     previous = read_results(path) if resume else {}

@@ -161,16 +161,28 @@ def load_raw_mesh(path: Path) -> trimesh.Trimesh:
     smoothing see a connected surface (OBJ files split vertices at texture seams)."""
     import trimesh
 
+    if path.suffix.lower() == ".obj" and b"\0" in path.read_bytes():
+        # trimesh would try to guess a text encoding for it (and fail on a missing module).
+        raise MeshSourceError(f"cannot read mesh {path}: binary data in an OBJ file, which is text")
     try:
         loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # noqa: BLE001 -- trimesh raises many kinds on a bad file
         raise MeshSourceError(f"cannot read mesh {path}: {' '.join(str(exc).split())}") from None
-    if len(loaded.faces) == 0:
+    if len(getattr(loaded, "faces", ())) == 0:
         raise MeshSourceError(f"mesh {path} has no triangles")
-    mesh = trimesh.Trimesh(np.asarray(loaded.vertices, float), np.asarray(loaded.faces), process=True)
+    vertices = np.asarray(loaded.vertices, float)
+    if not np.isfinite(vertices).all():
+        raise MeshSourceError(f"mesh {path} has vertices that are not finite numbers (NaN or infinity)")
+    mesh = trimesh.Trimesh(vertices, np.asarray(loaded.faces), process=True)
     mesh.update_faces(mesh.nondegenerate_faces())
     mesh.update_faces(mesh.unique_faces())
     mesh.remove_unreferenced_vertices()
+    if len(mesh.faces) == 0:
+        raise MeshSourceError(f"mesh {path} has no triangles of non-zero area")
+    extent = mesh.extents
+    # Exactly flat up to float rounding: a sheet has no occluding contour to re-orient to.
+    if extent.min() <= 1e-9 * extent.max():
+        raise MeshSourceError(f"mesh {path} is flat (its extents are {np.round(extent, 6).tolist()}): no solid to view")
     trimesh.repair.fix_normals(mesh)
     return mesh
 

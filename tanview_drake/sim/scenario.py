@@ -9,6 +9,7 @@ station's geometry (lights hidden at the start pose, the clipping range) are in 
 
 import dataclasses
 import math
+import re
 import textwrap
 import types
 import typing
@@ -29,6 +30,9 @@ DEFAULT_SCENARIO = Path(__file__).parent / "scenarios" / "default.yaml"
 # all): 8192 x 8192 is already a few GB, and 8192 is a common maximum of OpenGL render buffers.
 # A 100000 x 100000 camera would need 40 GB for one RGBA frame and runs until it is killed.
 MAX_IMAGE_SIDE = 8192
+# Drake's CameraInfo puts the principal point at the image centre and wants it strictly inside the
+# image; a 1-pixel side has none. (Lights too small to track are refused by scenario_checks.)
+MIN_IMAGE_SIDE = 2
 
 _LIMITS = ", ".join(f"q{i + 1} [{lo:g}, {hi:g}]" for i, (lo, hi) in enumerate(puma.LIMITS_DEG))
 CONTOUR_POINT_MODES = ("head_top", "uppermost", "image_point", "tangent_angle", "image_line")
@@ -62,14 +66,14 @@ class CameraParams:
         f"""Image width. At most {MAX_IMAGE_SIDE} pixels: above that one frame's
         colour, depth and tracker copies take several GB.""",
         "px",
-        Range(1, MAX_IMAGE_SIDE),
+        Range(MIN_IMAGE_SIDE, MAX_IMAGE_SIDE),
     )
     height: int = param(
         480,
         f"""Image height. Pixel lengths in contour_point are given for 480
         rows and scale with it. At most {MAX_IMAGE_SIDE} pixels, as width.""",
         "px",
-        Range(1, MAX_IMAGE_SIDE),
+        Range(MIN_IMAGE_SIDE, MAX_IMAGE_SIDE),
     )
     fov_y_deg: float = param(
         10.0,
@@ -721,10 +725,10 @@ def validate(s: Scenario) -> Scenario:
     NaN or infinity, a vector of the wrong length, and relations between fields that cannot hold.
     Needs no geometry; `scenario_checks.check_scenario` adds the checks that do."""
     c = s.camera
-    if not (1 <= c.width <= MAX_IMAGE_SIDE and 1 <= c.height <= MAX_IMAGE_SIDE):
+    if not all(_number(v) and MIN_IMAGE_SIDE <= v <= MAX_IMAGE_SIDE for v in (c.width, c.height)):
         raise ScenarioError(
-            f"camera resolution (camera.width x camera.height) must be positive and at most "
-            f"{MAX_IMAGE_SIDE} per side, got {c.width}x{c.height}"
+            f"camera resolution (camera.width x camera.height) must be positive, {MIN_IMAGE_SIDE} to "
+            f"{MAX_IMAGE_SIDE} px per side, got {c.width}x{c.height}"
         )
     lights = s.end_effector.lights
     if len(lights) < 4:
@@ -746,6 +750,16 @@ def validate(s: Scenario) -> Scenario:
             f"plant_time_step ({s.plant_time_step:g} s) must not exceed one camera frame "
             f"(1 / camera.fps = {1.0 / c.fps:g} s)"
         )
+    h = s.plant_time_step
+    # The joint servo's torque is computed from the state at the start of each plant step and held
+    # over it, v+ = v + h (-kp e - kd v), e+ = e + h v+ (unit inertia after M(q)): Jury's test
+    # gives the stable gains, kd h < 2 and kp h^2 + 2 kd h < 4. Beyond them the arm diverges.
+    if not (s.kd * h < 2.0 and s.kp * h * h + 2.0 * s.kd * h < 4.0):
+        raise ScenarioError(
+            f"kp ({s.kp:g} 1/s^2) and kd ({s.kd:g} 1/s) at plant_time_step {h:g} s make the arm's joint servo "
+            f"unstable: need kd * plant_time_step < 2 and kp * plant_time_step^2 + 2 kd * plant_time_step < 4 "
+            f"(got {s.kd * h:.3g} and {s.kp * h * h + 2.0 * s.kd * h:.3g})"
+        )
     for name in ("nominal_joints_deg", "initial_joints_deg"):
         q = getattr(s, name)
         if not q:
@@ -756,6 +770,11 @@ def validate(s: Scenario) -> Scenario:
             lo, hi = puma.LIMITS_DEG[j]
             raise ScenarioError(f"{name}: joint {j + 1} = {q[j]} deg is outside its limits [{lo:g}, {hi:g}] deg")
     ctl = s.controller
+    if ctl.consecutive > ctl.max_updates:
+        raise ScenarioError(
+            f"controller.consecutive ({ctl.consecutive}) must not exceed controller.max_updates "
+            f"({ctl.max_updates}): the run could never count that many updates below tolerance"
+        )
     if ctl.probe_deg > ctl.max_step_deg:
         raise ScenarioError(
             f"controller.probe_deg ({ctl.probe_deg:g} deg) must not exceed controller.max_step_deg "
@@ -777,8 +796,27 @@ def validate(s: Scenario) -> Scenario:
             f"faults.zoom.factor {z.factor:g}: a zoom in renders at {math.ceil(z.factor)}x the "
             f"{c.width}x{c.height} image, more than {MAX_IMAGE_SIDE} px a side"
         )
+    _check_occlusion(s)
     _check_object(s.end_effector.object)
     return s
+
+
+def _check_occlusion(s: Scenario) -> None:
+    """The occluder hides lights that exist, each named once, at least one (issue 14, fault 3)."""
+    o, n = s.faults.occlusion, len(s.end_effector.lights)
+    if not o.active():
+        return
+    if not o.lights:
+        raise ScenarioError(
+            f"faults.occlusion.lights is empty but faults.occlusion.duration_s is {o.duration_s:g} s: "
+            "name the lights to hide, or set duration_s to 0 (no occlusion)"
+        )
+    bad = [k for k in o.lights if not 0 <= k < n]
+    if bad:
+        raise ScenarioError(f"faults.occlusion.lights must name lights 0..{n - 1} (end_effector.lights), got {bad}")
+    twice = sorted({k for k in o.lights if o.lights.count(k) > 1})
+    if twice:
+        raise ScenarioError(f"faults.occlusion.lights names light {twice[0]} more than once: {o.lights}")
 
 
 def _check_object(o: ObjectParams) -> None:
@@ -850,6 +888,59 @@ def check_yaml_types(
         raise error(f"{path} must be {schema.__name__}, got {_fmt(value)}")
 
 
+# YAML 1.2's floats (the core schema, which Drake's yaml_load_typed reads): PyYAML's YAML 1.1
+# resolver wants a dot in a float, so `1e-3`, `1E6` and `-2e+1` would reach check_yaml_types as
+# strings and be refused although yaml_load_typed reads them (and yaml_dump_typed writes them).
+_YAML12_FLOAT = re.compile(
+    r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"
+)
+_YAML_INT = re.compile(r"^[-+]?[0-9]+$")
+
+
+def _strict_loader() -> type:
+    """A PyYAML SafeLoader with YAML 1.2's float syntax that refuses a key given twice in one
+    mapping: PyYAML keeps the last silently, so `seed: 1` then `seed: 2` would run with 2 while
+    the file also says 1."""
+    import yaml
+
+    class StrictLoader(yaml.SafeLoader):
+        pass
+
+    StrictLoader.yaml_implicit_resolvers = {
+        k: [(tag, rx) for tag, rx in v if tag != "tag:yaml.org,2002:float"]
+        for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()
+    }
+    StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", _YAML12_FLOAT, list("-+0123456789."))
+
+    def construct_float(loader: yaml.SafeLoader, node: yaml.Node) -> float | int:
+        text = loader.construct_scalar(node)
+        return int(text) if _YAML_INT.match(text) else float(text.lower().replace(".inf", "inf").replace(".nan", "nan"))
+
+    def construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode) -> dict:
+        seen: dict = {}
+        for key_node, _ in node.value:
+            key = loader.construct_object(key_node)
+            if key in seen:
+                mark = key_node.start_mark
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key!r} given twice (line {seen[key]} and line {mark.line + 1})", mark
+                )
+            seen[key] = key_node.start_mark.line + 1
+        return yaml.SafeLoader.construct_mapping(loader, node)
+
+    StrictLoader.add_constructor("tag:yaml.org,2002:float", construct_float)
+    StrictLoader.add_constructor("tag:yaml.org,2002:map", construct_mapping)
+    return StrictLoader
+
+
+def read_yaml(text: str) -> Any:
+    """Parse YAML text as yaml_load_typed will read it (YAML 1.2 floats), refusing duplicate keys
+    (yaml.YAMLError). For scenarios and sweep specs, before their types are checked."""
+    import yaml
+
+    return yaml.load(text, Loader=_strict_loader())  # noqa: S506 -- a SafeLoader subclass
+
+
 def load_scenario(filename: str | Path | None = None, data: str | None = None) -> Scenario:
     """Load and validate a scenario: the packaged default (`default.yaml`) overridden by the keys
     of `filename` or of the YAML text `data`. A file or text with no keys at all (empty, or only
@@ -865,7 +956,7 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
     where = filename or "<data>"
     try:
         text = data if data is not None else Path(filename).read_text()
-        raw = yaml.safe_load(text)
+        raw = read_yaml(text)
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"cannot read scenario {filename}: {exc}") from None
     except yaml.YAMLError as exc:

@@ -13,6 +13,7 @@ from pydrake.math import RigidTransform
 from ..core import puma
 from . import objects
 from .light_projector import visible_light_projections
+from .mesh_source import MeshSourceError
 from .scenario import Scenario, ScenarioError, validate
 from .station import CameraModel, camera_model, mount_transform
 
@@ -22,6 +23,14 @@ MIN_OUT_OF_PLANE_RATIO = 1e-2
 # The supervisor keeps its commands this far inside the joint limits (SupervisorParams.limit_margin).
 LIMIT_MARGIN_DEG = 0.5
 MIN_VISIBLE_LIGHTS = 4
+# Smallest light the tracker finds, radius in px (a pixel-level fact of detection, not of a scene):
+# measured with the default scene shrunk, lights of 2.25 px radius (160x120) are all tracked and
+# those of 1.7 px (120x90) none; below about 2 px a light's blob fails the whole-light tests
+# (vision/detection.py), which were measured on discs of 3 px and more.
+MIN_LIGHT_RADIUS_PX = 2.0
+# Step 3 fits a local polynomial (3 coefficients) to the contour over +-half_window_px about p: with
+# fewer than 2 x 3 + 1 = 7 contour pixels it is fitted to noise.
+MIN_HALF_WINDOW_PX = 3.0
 
 
 def check_scenario(s: Scenario) -> Scenario:
@@ -29,13 +38,42 @@ def check_scenario(s: Scenario) -> Scenario:
     check of `validate`, then the lights' geometry, the Step-2 sweep against joint 4's limits,
     the clipping range and the lights seen at the start pose. Returns `s` unchanged."""
     validate(s)
+    check_object_mesh(s)
     check_lights(s)
     check_sweep_limits(s)
     cam = _camera(s)
     X_WO = object_pose(s, s.initial_q())
+    check_object_scale(s, cam)
     check_clipping_range(s, cam, X_WO)
     check_start_view(s, cam, X_WO)
+    check_object_image(s, cam, X_WO)
     return s
+
+
+def check_object_mesh(s: Scenario) -> None:
+    """A mesh object's file must load into a solid (objects.load_raw_mesh says why not); loading
+    it here also fills the cache the station reads."""
+    if not objects.is_mesh_object(s):
+        return
+    try:
+        objects.object_mesh(s)
+    except MeshSourceError as exc:
+        raise ScenarioError(f"end_effector.object.mesh: {exc}") from None
+
+
+def check_object_scale(s: Scenario, cam: CameraModel) -> None:
+    """An object larger than the camera's distance from it holds the camera or fills the view: a
+    mesh in millimetres read as metres (end_effector.object.scale 1 instead of 0.001)."""
+    if not objects.is_mesh_object(s):
+        return
+    size = float(2.0 * np.linalg.norm(objects.bounding_box(s)[1]))
+    if size >= s.camera.distance_m:
+        o = s.end_effector.object
+        raise ScenarioError(
+            f"end_effector.object is {size:.4g} m across (mesh {o.mesh} at end_effector.object.scale {o.scale:g}), "
+            f"not less than camera.distance_m ({s.camera.distance_m:g} m): are the mesh's units millimetres "
+            f"(scale {o.scale * 1e-3:g}) or centimetres (scale {o.scale * 1e-2:g})?"
+        )
 
 
 def _camera(s: Scenario) -> CameraModel:
@@ -169,6 +207,17 @@ def check_start_view(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> Non
             f"pose (initial_joints_deg), need {MIN_VISIBLE_LIGHTS}: {'; '.join(why)}"
         )
     seen = np.flatnonzero(valid)
+    # A zoom out (faults.zoom.factor < 1) shrinks every light by its factor during the run.
+    zoom = min(1.0, s.faults.zoom.factor) if s.faults.zooms() else 1.0
+    k = seen[int(np.argmin(r_px[seen]))]
+    if r_px[k] * zoom < MIN_LIGHT_RADIUS_PX:
+        during = f" after the zoom out by faults.zoom.factor {zoom:g}" if zoom < 1.0 else ""
+        raise ScenarioError(
+            f"end_effector.lights[{k}] is {r_px[k] * zoom:.2g} px in radius in the {cam.width}x{cam.height} "
+            f"image{during} (end_effector.light_radius {s.end_effector.light_radius:g} m at the start pose), "
+            f"less than the {MIN_LIGHT_RADIUS_PX:g} px the tracker needs: raise camera.width and camera.height "
+            "or end_effector.light_radius, or narrow camera.fov_y_deg"
+        )
     for a in range(len(seen)):
         for b in range(a + 1, len(seen)):
             i, j = seen[a], seen[b]
@@ -177,3 +226,83 @@ def check_start_view(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> Non
                     f"end_effector.lights[{i}] and lights[{j}] overlap in the image at the start pose "
                     f"({np.linalg.norm(uv[i] - uv[j]):.1f} px apart): the tracker sees one blob"
                 )
+
+
+def silhouette_mask(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> np.ndarray:
+    """The object's silhouette (body and head, or the mesh; no rod, lights or arm) in the image at
+    object pose X_WO, rasterised from its triangles: a bool height x width mask."""
+    import cv2
+    import trimesh
+
+    if objects.is_mesh_object(s):
+        m = objects.object_mesh(s)
+        parts = [(np.asarray(m.vertices, float), np.asarray(m.faces))]
+    else:
+        sphere = trimesh.creation.icosphere(subdivisions=4)
+        parts = [(sphere.vertices * axes + centre, sphere.faces) for _, centre, axes in _ellipsoids(s)]
+    mask = np.zeros((cam.height, cam.width), np.uint8)
+    R, p = X_WO.rotation().matrix(), X_WO.translation()
+    z_W = cam.X_WC.rotation().matrix()[:, 2]
+    for V, F in parts:
+        P = V @ R.T + p
+        if ((P - cam.X_WC.translation()) @ z_W <= 0).any():
+            continue  # behind the camera: check_clipping_range refuses it
+        uv = cam.project(P)
+        # 1/8-pixel fixed point (shift 3): the rasterised outline is within a pixel of the true one.
+        tris = np.round(uv[F] * 8).astype(np.int32)
+        cv2.fillPoly(mask, list(tris), 1, lineType=cv2.LINE_8, shift=3)
+    return mask.astype(bool)
+
+
+def check_object_image(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> None:
+    """Step 3 needs the object's occluding contour in the image at the start pose, longer than the
+    arc its conic is fitted on, and (contour_point.mode image_point) p near that contour: Step 3
+    snaps point_px to the nearest silhouette point, and one far from it is a click that missed."""
+    from ..vision.image_scale import REFERENCE_OBJECT_PX, object_scale, pixel_scale
+
+    mask = silhouette_mask(s, cam, X_WO)
+    if not mask.any():
+        raise ScenarioError(
+            "end_effector.object is not in the image at the start pose (initial_joints_deg): "
+            "the camera does not see it (check end_effector.mount_xyz, end_effector.object.xyz, camera.*)"
+        )
+    cp, k = s.contour_point, pixel_scale(cam.height)
+    # As diagram.tangent_spec: the ellipsoids' windows follow their silhouette's size, a mesh's do not.
+    if not objects.is_mesh_object(s):
+        k *= object_scale(float(mask.sum()), REFERENCE_OBJECT_PX * pixel_scale(cam.height))
+    half = cp.half_window_px * k
+    if cp.mode != "image_line" and half < MIN_HALF_WINDOW_PX:
+        raise ScenarioError(
+            f"Step 3's contour window at p is {half:.2g} px (contour_point.half_window_px {cp.half_window_px:g} "
+            f"scaled to a {np.sqrt(mask.sum()):.3g} px object in {cam.height} rows), "
+            f"less than {MIN_HALF_WINDOW_PX:g} px: "
+            "enlarge the object or the image"
+        )
+    rows, cols = np.nonzero(mask)
+    extent = max(np.ptp(rows), np.ptp(cols)) + 1
+    arc = 2.0 * cp.conic_half_arc_px * k
+    if cp.mode != "image_line" and extent < arc:
+        raise ScenarioError(
+            f"end_effector.object is {extent} px across in the {cam.width}x{cam.height} image at the start "
+            f"pose, shorter than Step 3's conic arc (2 contour_point.conic_half_arc_px = {arc:.3g} px at "
+            f"{cam.height} rows): enlarge the object (end_effector.object.scale) or the image, or shorten the arc"
+        )
+    if cp.mode == "image_point":
+        edge = mask & ~_eroded(mask)
+        er, ec = np.nonzero(edge)
+        x, y = cp.point_px
+        gap = float(np.min(np.hypot(ec - x, er - y)))
+        limit = half
+        if gap > limit:
+            i = int(np.argmin(np.hypot(ec - x, er - y)))
+            raise ScenarioError(
+                f"contour_point.point_px ({x:g}, {y:g}) is {gap:.0f} px from the object's contour at the "
+                f"start pose (the nearest contour point is near ({ec[i]}, {er[i]})), farther than "
+                f"contour_point.half_window_px ({limit:.3g} px at {cam.height} rows): p must be a point on the contour"
+            )
+
+
+def _eroded(mask: np.ndarray) -> np.ndarray:
+    from scipy import ndimage
+
+    return ndimage.binary_erosion(mask, border_value=0)

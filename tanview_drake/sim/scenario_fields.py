@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Range", "param", "FINITE", "POSITIVE", "NON_NEGATIVE", "COLOUR", "COUNT"]
+__all__ = ["Range", "param", "FINITE", "POSITIVE", "NON_NEGATIVE", "COLOUR", "COUNT", "INT32_MAX"]
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,10 @@ FINITE = Range()
 POSITIVE = Range(0.0, None, lo_open=True)
 NON_NEGATIVE = Range(0.0)
 COLOUR = Range(0.0, 1.0)
-COUNT = Range(1)
+# Counts fit a 32-bit signed integer: numpy and Drake hold them as such (a budget of 1e20 updates
+# would overflow there), and no run counts further.
+INT32_MAX = 2**31 - 1
+COUNT = Range(1, INT32_MAX)
 
 
 def param(
