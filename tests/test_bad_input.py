@@ -78,6 +78,42 @@ BAD = [
     ("unknown_joint_limit_policy", "controller: {at_joint_limit: widen}", ["controller.at_joint_limit"]),
     ("scalar_root", "5", ["scenario", "mapping"]),
     ("list_root", "[1, 2]", ["scenario", "mapping"]),
+    # Found trying the CLI as a new user (each ran on, or ended in a traceback, before):
+    ("duplicate_key", "seed: 1\nseed: 2", ["seed", "given twice", "line 1 and line 2"]),
+    ("one_pixel_image", "camera: {width: 1, height: 1}", ["camera.width", "2 to 8192"]),
+    ("lights_too_small_to_track", "camera: {width: 120, height: 90}", ["px in radius", "120x90", "2 px"]),
+    (
+        "zoom_out_shrinks_lights_below_tracking",
+        "camera: {width: 200, height: 150}\nfaults: {zoom: {t: 8, factor: 0.5}}",
+        ["faults.zoom.factor 0.5", "2 px"],
+    ),
+    ("unstable_joint_servo", "kp: 1.0e6", ["kp", "kd", "plant_time_step", "unstable"]),
+    ("kd_unstable", "kd: 1000", ["kd * plant_time_step < 2"]),
+    ("consecutive_above_budget", "controller: {consecutive: 40}", ["controller.consecutive", "max_updates"]),
+    ("budget_beyond_int32", "controller: {max_updates: 99999999999999999999}", ["max_updates", "2147483647"]),
+    (
+        "occlusion_of_a_light_that_is_not_there",
+        "faults: {occlusion: {t_start_s: 8, duration_s: 2, lights: [7]}}",
+        ["faults.occlusion.lights", "0..4", "[7]"],
+    ),
+    ("occlusion_of_no_light", "faults: {occlusion: {t_start_s: 8, duration_s: 2, lights: []}}", ["empty"]),
+    ("occlusion_light_twice", "faults: {occlusion: {t_start_s: 8, duration_s: 2, lights: [1, 1]}}", ["more than once"]),
+    (
+        "point_off_the_contour",
+        "contour_point: {mode: image_point, point_px: [5, 5]}",
+        ["contour_point.point_px", "from the object's contour", "half_window_px"],
+    ),
+    (
+        "object_too_small_for_step3",
+        "end_effector: {body_semi_axes: [0.01, 0.01, 0.01], head_semi_axes: [0.01, 0.01, 0.01], head_center_z: 0.015}",
+        ["Step 3", "contour_point.half_window_px", "3 px"],
+    ),
+    ("object_out_of_view", "end_effector: {object: {kind: doll, xyz: [0.6, 0, 0]}}", ["not in the image"]),
+    (
+        "object_smaller_than_the_conic_arc",
+        "end_effector: {object: {kind: doll, xyz: [0, 0, 0.6]}}",
+        ["px across", "contour_point.conic_half_arc_px"],
+    ),
 ]
 IDS = [b[0] for b in BAD]
 CASES = {b[0]: b[1:] for b in BAD}
@@ -253,3 +289,100 @@ def test_bad_argument_leaves_an_earlier_run_untouched(tmp_path, capsys):
     assert cli.main(["accuracy", "--runs", "0", "--force", "--out", str(out)]) == 2
     _assert_one_error_line(capsys.readouterr().err, ["--runs"])
     assert _snapshot(out) == before
+
+
+@pytest.mark.parametrize("text,key,value", [("plant_time_step: 1e-3", "plant_time_step", 1e-3), ("kp: 4E2", "kp", 4e2)])
+def test_yaml_12_floats_are_numbers(text, key, value):
+    """`1e-3` is a float in YAML 1.2, which yaml_load_typed reads; PyYAML's YAML 1.1 made it a
+    string, and the type check refused a valid scenario."""
+    assert getattr(load_scenario(data=text), key) == value
+
+
+# Own objects ("Mounting your own object"): a mesh that cannot be an object is refused in one line.
+def _mesh_files(d):
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=1, radius=100.0)  # a 0.2 m sphere, in millimetres
+    (d / "millimetres.obj").write_text(sphere.export(file_type="obj"))
+    (d / "no_faces.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
+    (d / "empty.obj").write_text("")
+    (d / "garbage.obj").write_bytes(bytes(range(256)) * 8)
+    (d / "flat.obj").write_text("v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0.1 0.1 0\nf 1 2 3\nf 2 4 3\n")
+    (d / "nan.obj").write_text("v 0 0 0\nv nan 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 3 4\nf 1 2 4\nf 2 3 4\n")
+    (d / "degenerate_only.obj").write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n")
+
+
+BAD_MESHES = [
+    ("millimetres.obj", ["end_effector.object", "millimetres", "scale 0.001"]),
+    ("no_faces.obj", ["end_effector.object.mesh", "no triangles"]),
+    ("empty.obj", ["end_effector.object.mesh", "no triangles"]),
+    ("garbage.obj", ["end_effector.object.mesh", "binary data"]),
+    ("flat.obj", ["end_effector.object.mesh", "flat"]),
+    ("nan.obj", ["end_effector.object.mesh", "not finite"]),
+    ("degenerate_only.obj", ["end_effector.object.mesh", "no triangles"]),
+]
+
+
+@pytest.mark.parametrize("name,words", BAD_MESHES, ids=[m for m, _ in BAD_MESHES])
+def test_bad_mesh_refused_in_one_line(tmp_path, capsys, monkeypatch, name, words):
+    monkeypatch.setenv("TANVIEW_CACHE", str(tmp_path / "cache"))
+    _mesh_files(tmp_path)
+    path = tmp_path / "s.yaml"
+    path.write_text(f"end_effector: {{object: {{kind: mesh, mesh: {tmp_path / name}, xyz: [0, 0, 0.055]}}}}\n")
+    out = tmp_path / "out"
+    assert cli.main(["render", "--scenario", str(path), "--out", str(out)]) == 2
+    _assert_one_error_line(capsys.readouterr().err, words)
+    assert not out.exists()
+
+
+# Sweep specs (tanview sweep): refused before any trial runs, nothing written.
+GRID = "grids: [{name: g, axes: [{field: image_noise_std, values: [0.0]}]}]\n"
+BAD_SPECS = [
+    ("seed_negative", "seed: -1\n" + GRID, ["seed", "-1"]),
+    ("runs_per_cell_huge", "runs_per_cell: 1000000000\n" + GRID, ["1000000000 trials", "more than"]),
+    (
+        "range_num_huge",
+        "grids: [{name: g, axes: [{field: image_noise_std, range: {start: 0, stop: 1, num: 100000000}}]}]\n",
+        ["100000000 trials"],
+    ),
+    ("empty_spec", "", ["no grids"]),
+    ("cell_cannot_run", "grids: [{name: g, axes: [{field: camera.far_m, values: [3.02]}]}]\n", ["cell", "far_m"]),
+]
+
+
+@pytest.mark.parametrize("name,text,words", BAD_SPECS, ids=[b[0] for b in BAD_SPECS])
+def test_bad_sweep_spec(tmp_path, capsys, name, text, words):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(text)
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out)]) == 2
+    _assert_one_error_line(capsys.readouterr().err, words)
+    assert not out.exists()
+
+
+RESUME_FILES = [
+    ("corrupt", "garbage{{{\nnot json\n", ["--resume", "line 1", "not a results file"]),
+    (
+        "another_spec",
+        '{"key": "0123456789abcdef", "grid": "other", "cell": 0, "run": 0, "status": "ok"}\n',
+        ["--resume", "none of the 1 records", "another --out"],
+    ),
+]
+
+
+@pytest.mark.parametrize("name,text,words", RESUME_FILES, ids=[r[0] for r in RESUME_FILES])
+def test_resume_refuses_a_results_file_that_is_not_this_sweeps(tmp_path, capsys, name, text, words):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text("runs_per_cell: 1\n" + GRID)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "results.jsonl").write_text(text)
+    before = _snapshot(out)
+    assert cli.main(["sweep", str(spec), "--resume", "--out", str(out)]) == 2
+    _assert_one_error_line(capsys.readouterr().err, words)
+    assert _snapshot(out) == before
+
+
+def test_sweep_workers_zero_in_the_users_terms(tmp_path, capsys):
+    assert cli.main(["sweep", "noise_and_perspective", "--workers", "0", "--out", str(tmp_path / "out")]) == 2
+    _assert_one_error_line(capsys.readouterr().err, ["--workers must be a whole number >= 1, got 0"])

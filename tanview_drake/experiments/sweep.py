@@ -259,7 +259,10 @@ def expand(spec: SweepSpec) -> list[Trial]:
         raise SpecError(f"seed must be in [0, {MAX_SEED}], got {spec.seed}")
     if not spec.grids:
         raise SpecError("the spec has no grids: nothing to sweep")
-    total = spec.runs_per_cell * sum(math.prod(len(axis_values(a)) for a in g.axes) for g in spec.grids)
+    # Counted before any value is made: a range of 10^8 values takes minutes to make.
+    total = spec.runs_per_cell * sum(
+        math.prod(a.range.num if a.range is not None else len(a.values) for a in g.axes) for g in spec.grids
+    )
     if total > MAX_TRIALS:
         raise SpecError(
             f"the spec asks for {total} trials (runs_per_cell x the cells of every grid), more than {MAX_TRIALS}: "

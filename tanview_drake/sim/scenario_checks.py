@@ -39,11 +39,11 @@ def check_scenario(s: Scenario) -> Scenario:
     the clipping range and the lights seen at the start pose. Returns `s` unchanged."""
     validate(s)
     check_object_mesh(s)
+    check_object_scale(s)
     check_lights(s)
     check_sweep_limits(s)
     cam = _camera(s)
     X_WO = object_pose(s, s.initial_q())
-    check_object_scale(s, cam)
     check_clipping_range(s, cam, X_WO)
     check_start_view(s, cam, X_WO)
     check_object_image(s, cam, X_WO)
@@ -61,7 +61,7 @@ def check_object_mesh(s: Scenario) -> None:
         raise ScenarioError(f"end_effector.object.mesh: {exc}") from None
 
 
-def check_object_scale(s: Scenario, cam: CameraModel) -> None:
+def check_object_scale(s: Scenario) -> None:
     """An object larger than the camera's distance from it holds the camera or fills the view: a
     mesh in millimetres read as metres (end_effector.object.scale 1 instead of 0.001)."""
     if not objects.is_mesh_object(s):
