@@ -108,6 +108,25 @@ BAD = [
         "end_effector: {body_semi_axes: [0.01, 0.01, 0.01], head_semi_axes: [0.01, 0.01, 0.01], head_center_z: 0.015}",
         ["Step 3", "contour_point.half_window_px", "3 px"],
     ),
+    ("plant_steps_per_frame", "plant_time_step: 1.0e-12", ["plant_time_step", "plant steps per camera frame"]),
+    ("no_frame_per_control_period", "camera: {fps: 1.0e-6}", ["camera.fps", "controller.period_s"]),
+    ("control_period_below_a_frame", "controller: {period_s: 1.0e-9}", ["controller.period_s", "same image"]),
+    ("contour_window_beyond_the_object", "contour_point: {half_window_px: 1.0e6}", ["half_window_px", "px across"]),
+    ("conic_arc_of_no_pixels", "contour_point: {conic_half_arc_px: 1.0e-6}", ["conic_half_arc_px", "5 px"]),
+    ("run_of_a_billion_seconds", "strategy: {sweep_duration_s: 1.0e9}", ["simulated time", "frames"]),
+    ("step8_at_a_crawl", "strategy: {step8_speed_deg_s: 1.0e-9}", ["step8_speed_deg_s", "frames"]),
+    ("zoom_after_the_run", "faults: {zoom: {t: 1.0e9, factor: 1.3}}", ["faults.zoom.t", "after the run's end"]),
+    ("bump_after_the_run", "faults: {camera_bump: {t: 1.0e9, roll_deg: 2}}", ["faults.camera_bump.t", "never happen"]),
+    (
+        "occlusion_after_the_run",
+        "faults: {occlusion: {t_start_s: 1.0e9, duration_s: 2}}",
+        ["faults.occlusion.t_start_s", "after the run's end"],
+    ),
+    (
+        "reflections_after_the_run",
+        "faults: {reflection: {fraction: 0.2, t_start_s: 1.0e9}}",
+        ["faults.reflection.t_start_s", "after the run's end"],
+    ),
     ("object_out_of_view", "end_effector: {object: {kind: doll, xyz: [0.6, 0, 0]}}", ["not in the image"]),
     (
         "object_smaller_than_the_conic_arc",
@@ -262,11 +281,13 @@ BAD_ARGS = [
     (["explore", "--range", "-5"], "--range must be a number of degrees in (0, 180], got -5"),
     (["explore", "--comparison", "60"], "--comparison must be a number of degrees in [0, 45], got 60"),
     (["explore", "--sample-every", "0"], "--sample-every must be a whole number >= 1, got 0"),
-    (["explore", "--tangent-angle", "nan"], "--tangent-angle must be a finite number of degrees, got nan"),
+    (["explore", "--tangent-angle", "nan"], "--tangent-angle must be a number of degrees in [-180, 180], got nan"),
     (["explore", "--point", "5000,5000"], "--point 5000,5000 is outside the 640x480 image"),
     (["explore", "--point=-1,10"], "--point -1,10 is outside the 640x480 image"),
     (["explore", "--line", "10,900,0"], "--line 10,900 is outside the 640x480 image"),
     (["explore", "--point", "nan,3"], "--point takes 2 comma-separated numbers"),
+    (["explore", "--tangent-angle", "1e9"], "--tangent-angle must be a number of degrees in [-180, 180], got 1e9"),
+    (["explore", "--line", "300,200,1e9"], "--line's angle must be a number of degrees in [-180, 180]"),
 ]
 
 

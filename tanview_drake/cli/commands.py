@@ -546,6 +546,8 @@ def explore_scenario(args: argparse.Namespace) -> Scenario:
                 f"{option} {vals[0]:g},{vals[1]:g} is outside the {w}x{h} image "
                 f"(x in [0, {w - 1}], y in [0, {h - 1}] pixels)"
             )
+        if option == "--line" and not -180.0 <= vals[2] <= 180.0:
+            raise UsageError(f"--line's angle must be a number of degrees in [-180, 180], got {vals[2]:g}")
         if option == "--point":
             cp.mode, cp.point_px = "image_point", vals
         else:
@@ -703,7 +705,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--tangent-angle",
         metavar="DEG",
-        type=real_number("--tangent-angle", unit="degrees"),
+        type=real_number("--tangent-angle", -180.0, 180.0, unit="degrees"),
         default=None,
         help="p: the smooth contour point whose tangent has this angle (degrees, 0 = image row, "
         "+ down-right) (default: the scenario's contour_point)",

@@ -21,7 +21,13 @@ class OcclusionFault:
     """Issue 14, fault 3: an occluder passes in front of one light for a while (its blob is
     masked in the image). Off while `duration_s` is 0."""
 
-    t_start_s: float = param(0.0, "Simulated time at which the occluder starts hiding the light.", "s", NON_NEGATIVE)
+    t_start_s: float = param(
+        0.0,
+        "Simulated time at which the occluder starts hiding the light.",
+        "s",
+        NON_NEGATIVE,
+        also="before the run's end (its time budget)",
+    )
     duration_s: float = param(0.0, "How long the light stays hidden; 0: no occlusion.", "s", Range(0.0, 600.0))
     lights: list[int] = param(
         [0],
@@ -30,6 +36,7 @@ class OcclusionFault:
         (the controller then holds still).""",
         "",
         Range(0.0, 63.0),
+        also="at least one, each once, each < the number of end_effector.lights, when duration_s > 0",
     )
     radius_radii: float = param(
         2.5,
@@ -74,7 +81,13 @@ class ReflectionFault:
     misplace_radii: float = param(
         1.5, "How far a mis-tracked light's blob is moved, in light radii.", "light radii", Range(0.0, 3.0)
     )
-    t_start_s: float = param(0.0, "Reflections start at this simulated time.", "s", NON_NEGATIVE)
+    t_start_s: float = param(
+        0.0,
+        "Reflections start at this simulated time.",
+        "s",
+        NON_NEGATIVE,
+        also="before the run's end (its time budget)",
+    )
 
     def active(self) -> bool:
         return self.fraction > 0.0 or self.misplace_fraction > 0.0

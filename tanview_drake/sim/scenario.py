@@ -30,6 +30,9 @@ DEFAULT_SCENARIO = Path(__file__).parent / "scenarios" / "default.yaml"
 # all): 8192 x 8192 is already a few GB, and 8192 is a common maximum of OpenGL render buffers.
 # A 100000 x 100000 camera would need 40 GB for one RGBA frame and runs until it is killed.
 MAX_IMAGE_SIDE = 8192
+# Plant steps per camera frame, at most: the default takes 17; a step of the arm costs tens of
+# microseconds, so 1000 a frame makes a 30 s run at 30 Hz about half an hour of stepping alone.
+MAX_STEPS_PER_FRAME = 1000
 # Drake's CameraInfo puts the principal point at the image centre and wants it strictly inside the
 # image; a 1-pixel side has none. (Lights too small to track are refused by scenario_checks.)
 MIN_IMAGE_SIDE = 2
@@ -89,6 +92,7 @@ class CameraParams:
         (the paper tracked its lights at 30 Hz).""",
         "Hz",
         POSITIVE,
+        also="1 / fps <= controller.period_s; the run at most 2592000 frames",
     )
     near_m: float = param(
         1.0,
@@ -264,7 +268,7 @@ class EndEffectorParams:
         radius in the image at 3 m, 10 deg, 640x480). Lights closer than two radii merge into one blob.""",
         "m",
         POSITIVE,
-        also="lights at least 2 light_radius apart",
+        also="lights at least 2 light_radius apart; at least 2 px in radius in the image",
     )
     lights: list[list[float]] = param(
         [[0.11, -0.02, 0.155], [-0.11, 0.06, 0.175], [0.04, -0.14, 0.225], [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]],
@@ -343,6 +347,7 @@ class ContourPointParams:
         height / 480.""",
         "px",
         POSITIVE,
+        also="at least 3 px in the image; 2 x it within the object's image; point_px within it of the contour",
     )
     conic_half_arc_px: float = param(
         45.0,
@@ -351,6 +356,7 @@ class ContourPointParams:
         height / 480.""",
         "px",
         POSITIVE,
+        also="at least 5 px in the image; 2 x it within the object's image",
     )
 
 
@@ -365,6 +371,7 @@ class ControllerParams:
         joints 5 and 6 per period (the paper's adaptive loop ran at about 1 Hz).""",
         "s",
         POSITIVE,
+        also=">= 1 / camera.fps",
     )
     residual: str = param(
         "signed",
@@ -414,7 +421,9 @@ class ControllerParams:
         "",
         Range(0.0, 1.0, lo_open=True),
     )
-    consecutive: int = param(2, "Consecutive control updates below tolerance that count as converged.", "", COUNT)
+    consecutive: int = param(
+        2, "Consecutive control updates below tolerance that count as converged.", "", COUNT, also="<= max_updates"
+    )
     max_updates: int = param(
         30,
         """Budget of control updates, probes included, of each servo run (the
@@ -519,6 +528,7 @@ class ZoomFault:
         run (the default scenario servos from about 5 s to 20 s).""",
         "s",
         NON_NEGATIVE,
+        also="before the run's end (its time budget)",
     )
     factor: float = param(
         1.0,
@@ -552,6 +562,7 @@ class CameraBumpFault:
         while roll_deg and shift_m are zero.""",
         "s",
         NON_NEGATIVE,
+        also="before the run's end (its time budget)",
     )
     roll_deg: float = param(
         0.0,
@@ -643,7 +654,7 @@ class Scenario:
         one camera frame (1 / camera.fps).""",
         "s",
         POSITIVE,
-        also="<= 1 / camera.fps",
+        also="<= 1 / camera.fps; >= 1 / (1000 camera.fps); kd h < 2 and kp h^2 + 2 kd h < 4 (h = it)",
     )
     kp: float = param(
         400.0,
@@ -652,6 +663,7 @@ class Scenario:
         commands (the paper's RCCL), not the visual servo.""",
         "1/s^2",
         POSITIVE,
+        also="kp h^2 + 2 kd h < 4, h = plant_time_step (a stable joint servo)",
     )
     kd: float = param(
         40.0,
@@ -659,6 +671,7 @@ class Scenario:
         damping.""",
         "1/s",
         POSITIVE,
+        also="kd h < 2 and kp h^2 + 2 kd h < 4, h = plant_time_step",
     )
     faults: Faults = field(default_factory=Faults)
 
@@ -749,6 +762,16 @@ def validate(s: Scenario) -> Scenario:
         raise ScenarioError(
             f"plant_time_step ({s.plant_time_step:g} s) must not exceed one camera frame "
             f"(1 / camera.fps = {1.0 / c.fps:g} s)"
+        )
+    if 1.0 / c.fps > s.controller.period_s:
+        raise ScenarioError(
+            f"camera.fps ({c.fps:g} Hz) gives no frame within a control period (controller.period_s "
+            f"{s.controller.period_s:g} s): the controller would measure the same image twice"
+        )
+    if 1.0 / c.fps / s.plant_time_step > MAX_STEPS_PER_FRAME:
+        raise ScenarioError(
+            f"plant_time_step ({s.plant_time_step:g} s) takes {1.0 / c.fps / s.plant_time_step:.3g} plant steps per "
+            f"camera frame (1 / camera.fps), more than {MAX_STEPS_PER_FRAME}: a run would take days"
         )
     h = s.plant_time_step
     # The joint servo's torque is computed from the state at the start of each plant step and held

@@ -31,6 +31,10 @@ MIN_LIGHT_RADIUS_PX = 2.0
 # Step 3 fits a local polynomial (3 coefficients) to the contour over +-half_window_px about p: with
 # fewer than 2 x 3 + 1 = 7 contour pixels it is fitted to noise.
 MIN_HALF_WINDOW_PX = 3.0
+# Step 3's conic has 5 coefficients: its arc needs more than 2 x 5 + 1 contour pixels.
+MIN_CONIC_HALF_ARC_PX = 5.0
+# The most camera frames a run may take: a simulated day at 30 Hz (rendered, about a day of computing).
+MAX_RUN_FRAMES = 86400 * 30
 
 
 def check_scenario(s: Scenario) -> Scenario:
@@ -47,7 +51,53 @@ def check_scenario(s: Scenario) -> Scenario:
     check_clipping_range(s, cam, X_WO)
     check_start_view(s, cam, X_WO)
     check_object_image(s, cam, X_WO)
+    check_run_time(s)
     return s
+
+
+def run_time_budget(s: Scenario) -> float:
+    """The simulated time a re-orientation run of `s` is given (sim.diagram.time_budget, for the
+    diagram `tanview reorient` builds, without building it)."""
+    from types import SimpleNamespace
+
+    from ..core.broyden import BroydenParams
+    from .diagram import supervisor_params, time_budget
+
+    d = SimpleNamespace(
+        supervisor=SimpleNamespace(p=supervisor_params(s)),
+        controller=SimpleNamespace(params=SimpleNamespace(hold_periods=BroydenParams.hold_periods)),
+        before=None,
+        after=None,
+        q0=s.initial_q(),
+    )
+    return float(time_budget(d))
+
+
+def check_run_time(s: Scenario) -> None:
+    """A run that cannot end in hours of computing (more frames than a simulated day at 30 Hz),
+    and a fault timed after the run has ended (it would never happen, and the run would look
+    like one that coped with it)."""
+    t = run_time_budget(s)
+    frames = t * s.camera.fps
+    if frames > MAX_RUN_FRAMES:
+        raise ScenarioError(
+            f"a run may take {t:.3g} s of simulated time ({frames:.3g} camera frames at camera.fps), more than "
+            f"{MAX_RUN_FRAMES} frames: shorten strategy.sweep_duration_s, strategy.settle_s, "
+            "controller.max_updates x controller.period_s or strategy.step8_range_deg / step8_speed_deg_s"
+        )
+    f = s.faults
+    timed = [
+        ("faults.zoom.t", f.zoom.t, f.zooms()),
+        ("faults.camera_bump.t", f.camera_bump.t, f.bumps()),
+        ("faults.occlusion.t_start_s", f.occlusion.t_start_s, f.occlusion.active()),
+        ("faults.reflection.t_start_s", f.reflection.t_start_s, f.reflection.active()),
+    ]
+    for key, when, on in timed:
+        if on and when >= t:
+            raise ScenarioError(
+                f"{key} ({when:g} s) is after the run's end: a run is given at most {t:.4g} s of simulated "
+                "time (Step 2's sweep, the update budget, Step 8), so the fault would never happen"
+            )
 
 
 def check_object_mesh(s: Scenario) -> None:
@@ -278,14 +328,27 @@ def check_object_image(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> N
             f"less than {MIN_HALF_WINDOW_PX:g} px: "
             "enlarge the object or the image"
         )
+    conic = cp.conic_half_arc_px * k
+    if cp.mode != "image_line" and conic < MIN_CONIC_HALF_ARC_PX:
+        raise ScenarioError(
+            f"Step 3's conic arc at p is +-{conic:.2g} px (contour_point.conic_half_arc_px {cp.conic_half_arc_px:g} "
+            f"at {cam.height} rows), less than {MIN_CONIC_HALF_ARC_PX:g} px: a conic fitted to so few contour "
+            "pixels is fitted to their noise"
+        )
     rows, cols = np.nonzero(mask)
     extent = max(np.ptp(rows), np.ptp(cols)) + 1
-    arc = 2.0 * cp.conic_half_arc_px * k
+    arc = 2.0 * conic
     if cp.mode != "image_line" and extent < arc:
         raise ScenarioError(
             f"end_effector.object is {extent} px across in the {cam.width}x{cam.height} image at the start "
             f"pose, shorter than Step 3's conic arc (2 contour_point.conic_half_arc_px = {arc:.3g} px at "
             f"{cam.height} rows): enlarge the object (end_effector.object.scale) or the image, or shorten the arc"
+        )
+    if cp.mode != "image_line" and extent < 2.0 * half:
+        raise ScenarioError(
+            f"end_effector.object is {extent} px across in the {cam.width}x{cam.height} image at the start "
+            f"pose, shorter than Step 3's window (2 contour_point.half_window_px = {2.0 * half:.3g} px at "
+            f"{cam.height} rows): shorten contour_point.half_window_px or enlarge the object or the image"
         )
     if cp.mode == "image_point":
         edge = mask & ~_eroded(mask)
