@@ -42,6 +42,7 @@ def check_scenario(s: Scenario) -> Scenario:
     check of `validate`, then the lights' geometry, the Step-2 sweep against joint 4's limits,
     the clipping range and the lights seen at the start pose. Returns `s` unchanged."""
     validate(s)
+    check_colours(s)
     check_object_mesh(s)
     check_object_scale(s)
     check_lights(s)
@@ -98,6 +99,35 @@ def check_run_time(s: Scenario) -> None:
                 f"{key} ({when:g} s) is after the run's end: a run is given at most {t:.4g} s of simulated "
                 "time (Step 2's sweep, the update budget, Step 8), so the fault would never happen"
             )
+
+
+def check_colours(s: Scenario) -> None:
+    """Step 3 segments the silhouette by its chromaticity rgb / (r + g + b) against a black
+    background, and drops pixels closer in chromaticity to the rod's colour than to the object's
+    (vision.contour.silhouette_mask): a black or invisible object has no silhouette, and a rod of
+    the object's chromaticity takes the whole silhouette with it."""
+    import inspect
+
+    from ..vision.contour import silhouette_mask
+
+    e = s.end_effector
+    rgb, alpha = np.asarray(e.object_rgba[:3], float), e.object_rgba[3]
+    if alpha == 0.0:
+        raise ScenarioError("end_effector.object_rgba has alpha 0: the object is invisible and has no silhouette")
+    if rgb.max() * 255.0 < 1.0:
+        raise ScenarioError(
+            f"end_effector.object_rgba {list(e.object_rgba)} is black: the silhouette is segmented by its colour "
+            "against the black background, and black has none"
+        )
+    if e.object.kind != "ellipsoids":
+        return  # no rod
+    tol = inspect.signature(silhouette_mask).parameters["tol"].default
+    rod = np.asarray(e.rod_rgba[:3], float)
+    if rod.sum() > 0 and np.linalg.norm(rgb / rgb.sum() - rod / rod.sum()) <= tol:
+        raise ScenarioError(
+            f"end_effector.rod_rgba {list(e.rod_rgba)} has the chromaticity of end_effector.object_rgba "
+            f"{list(e.object_rgba)} (within {tol:g}): Step 3 tells the rod from the object by colour"
+        )
 
 
 def check_object_mesh(s: Scenario) -> None:
