@@ -266,9 +266,10 @@ def test_every_number_refuses_nan_and_infinity(key):
 
 # Bad command-line arguments (issue 14): one line in the user's terms, exit 2, nothing written.
 BAD_ARGS = [
-    (["accuracy", "--runs", "0"], "--runs must be a whole number >= 1, got 0"),
-    (["accuracy", "--runs", "-3"], "--runs must be a whole number >= 1, got -3"),
-    (["accuracy", "--runs", "2.5"], "--runs must be a whole number >= 1, got 2.5"),
+    (["accuracy", "--runs", "0"], "--runs must be a whole number >= 1 and <= 1000000, got 0"),
+    (["accuracy", "--runs", "-3"], "--runs must be a whole number >= 1 and <= 1000000, got -3"),
+    (["accuracy", "--runs", "2.5"], "--runs must be a whole number >= 1 and <= 1000000, got 2.5"),
+    (["accuracy", "--runs", "99999999999999999999"], "--runs must be a whole number >= 1 and <= 1000000"),
     (["accuracy", "--workers", "0"], "--workers must be a whole number >= 1, got 0"),
     (["accuracy", "--camera", "pinhole"], "--camera must be one of rendered, projected, got 'pinhole'"),
     (["accuracy", "--noise-px", "nan"], "--noise-px must be a finite number of pixels >= 0, got nan"),

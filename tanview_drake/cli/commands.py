@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..experiments import outputs, public
+from ..experiments.sweep import MAX_TRIALS
 from ..sim.scenario import Scenario
 from .errors import UsageError
 
@@ -642,7 +643,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     add_common(p, "out/accuracy")
     p.add_argument(
         "--runs",
-        type=whole_number("--runs", 1),
+        type=whole_number("--runs", 1, MAX_TRIALS),
         default=20,
         metavar="N",
         help="number of runs from random starts (default: 20)",

@@ -63,7 +63,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..sim.scenario import Scenario, ScenarioError, check_yaml_types, load_scenario, read_yaml, validate
-from ..sim.scenario_checks import check_scenario
 from . import outputs
 from .workers import process_pool
 
@@ -230,6 +229,8 @@ def cell_setup(spec: SweepSpec, settings: dict) -> tuple[Scenario, ExperimentPar
         raise SpecError(f"cell {where}: noise_px must be >= 0, got {exp.noise_px}")
     if not 0 < exp.perturbation_deg <= 180:
         raise SpecError(f"cell {where}: perturbation_deg must be in (0, 180], got {exp.perturbation_deg}")
+    from ..sim.scenario_checks import check_scenario  # Drake's geometry: not on `import sweep`
+
     try:
         # As `tanview accuracy` checks its scenario: a cell that cannot run is refused before any runs.
         check_scenario(s)
