@@ -411,3 +411,35 @@ def test_resume_refuses_a_results_file_that_is_not_this_sweeps(tmp_path, capsys,
 def test_sweep_workers_zero_in_the_users_terms(tmp_path, capsys):
     assert cli.main(["sweep", "noise_and_perspective", "--workers", "0", "--out", str(tmp_path / "out")]) == 2
     _assert_one_error_line(capsys.readouterr().err, ["--workers must be a whole number >= 1, got 0"])
+
+
+@pytest.mark.parametrize("argv", [["render"], ["accuracy"], ["sweep", "noise_and_perspective"]])
+def test_empty_out_is_refused(tmp_path, capsys, monkeypatch, argv):
+    """`--out ""` wrote the run into the working directory."""
+    monkeypatch.chdir(tmp_path)
+    assert cli.main([*argv, "--out", ""]) == 2
+    _assert_one_error_line(capsys.readouterr().err, ["--out must name a directory"])
+    assert list(tmp_path.iterdir()) == []
+
+
+ACCURACY_RESUME = [
+    ("corrupt_runs_file", {"accuracy_runs.jsonl": "garbage\n"}, ["--resume", "line 1", "not a results file"]),
+    (
+        "another_scenario",
+        {"scenario.yaml": "seed: 7\n", "accuracy_runs.jsonl": ""},
+        ["--resume", "another scenario", "another --out"],
+    ),
+]
+
+
+@pytest.mark.parametrize("name,files,words", ACCURACY_RESUME, ids=[a[0] for a in ACCURACY_RESUME])
+def test_accuracy_resume_of_another_run_leaves_it_untouched(tmp_path, capsys, name, files, words):
+    out = tmp_path / "out"
+    out.mkdir()
+    for f, text in files.items():
+        (out / f).write_text(text)
+    before = _snapshot(out)
+    argv = ["accuracy", "--resume", "--runs", "1", "--camera", "projected", "--out", str(out)]
+    assert cli.main(argv) == 2
+    _assert_one_error_line(capsys.readouterr().err, words)
+    assert _snapshot(out) == before

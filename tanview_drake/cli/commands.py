@@ -161,6 +161,18 @@ def real_number(
     return parse
 
 
+def directory(option: str) -> Callable[[str], str]:
+    """An argparse `type`: a directory path, not empty (an empty --out would write into the
+    working directory, wherever that is)."""
+
+    def parse(text: str) -> str:
+        if not text.strip():
+            raise argparse.ArgumentTypeError(f"{option} must name a directory, got {text!r}")
+        return text
+
+    return parse
+
+
 def _numbers(text: str, n: int, option: str) -> list[float]:
     parts = [v.strip() for v in str(text).split(",")]
     try:
@@ -191,6 +203,7 @@ def add_common(p: argparse.ArgumentParser, out_default: str) -> None:
     p.add_argument(
         "--out",
         default=out_default,
+        type=directory("--out"),
         metavar="D",
         help=f"output directory, created if missing (default: {out_default}); the resolved scenario "
         "is written there as scenario.yaml",
@@ -249,12 +262,30 @@ def begin_run(args: argparse.Namespace, s: Scenario, seed: int | None = None) ->
     if getattr(args, "resume", False):
         if getattr(args, "force", False):
             raise UsageError("--resume keeps the runs in --out and --force deletes them: pass one of them")
+        check_resumable(Path(args.out), s)
         out = outputs.prepare_dir(args.out)  # the earlier run's files are what it resumes
     else:
         out = outputs.prepare_run_dir(args.out, force=getattr(args, "force", False))
     started = time.time()
     outputs.write_scenario(out, s)
     return out, outputs.provenance(getattr(args, "argv", None), s.seed if seed is None else seed, started)
+
+
+def check_resumable(out: Path, s: Scenario) -> None:
+    """--resume continues the run in `out` before anything there is rewritten: its runs file must be
+    one (experiments.sweep.resume_keys) and its scenario.yaml, if any, the scenario resolved now."""
+    from ..experiments import accuracy, sweep
+    from ..sim.scenario import load_scenario
+
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"output path exists and is not a directory: {out}")
+    sweep.resume_keys(out / accuracy.RUNS_NAME)
+    earlier = out / "scenario.yaml"
+    if earlier.is_file() and load_scenario(earlier) != s:
+        raise UsageError(
+            f"--resume: {earlier} is another scenario than the one given now (--scenario, --seed, --residual): "
+            "resume with the same, or pass another --out"
+        )
 
 
 def _provenance(s: Scenario, seed: int | None = None) -> dict:

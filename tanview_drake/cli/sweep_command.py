@@ -8,7 +8,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .commands import whole_number
+from .commands import directory, whole_number
 
 INSTALL_HINT = "--scheduler needs Dask's distributed: pip install 'tanview_drake[cluster]'"
 
@@ -31,7 +31,13 @@ def add_command(subparsers: argparse._SubParsersAction) -> None:
         help="a Dask scheduler, e.g. tcp://HOST:8786 (needs tanview_drake[cluster])",
     )
     p.add_argument("--resume", action="store_true", help="skip the trials already in DIR/results.jsonl")
-    p.add_argument("--out", default=None, metavar="DIR", help="output directory (default out/sweep/<spec name>)")
+    p.add_argument(
+        "--out",
+        default=None,
+        type=directory("--out"),
+        metavar="DIR",
+        help="output directory (default out/sweep/<spec name>)",
+    )
     p.set_defaults(func=cmd_sweep)
 
 

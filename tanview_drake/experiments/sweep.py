@@ -520,13 +520,13 @@ def check_out_dir(out_dir: str | Path, resume: bool, results_name: str = RESULTS
         raise SpecError(f"{path} exists: pass --resume to continue that sweep, or another --out")
 
 
-def check_resume(path: Path, trials: list[Trial]) -> None:
-    """--resume continues the sweep whose results `path` holds: refuse a file that is not a results
-    file (a line that is no record; only the last may be cut, by a crash) or that holds none of
-    these trials (another spec's or another experiment's)."""
+def resume_keys(path: Path) -> set[str]:
+    """The trial keys in the results file `path` that --resume continues (empty if there is none);
+    SpecError for a file that is not a results file: a line that is no record (only the last may be
+    cut, by a crash)."""
+    keys: set[str] = set()
     if not path.exists():
-        return
-    keys = set()
+        return keys
     lines = path.read_text(errors="replace").splitlines(keepends=True)
     for n, line in enumerate(lines, 1):
         if not line.endswith("\n") or not line.strip():
@@ -540,6 +540,13 @@ def check_resume(path: Path, trials: list[Trial]) -> None:
                 f"--resume: {path} line {n} is not a trial record ({line.strip()[:40]!r}): not a results file"
             )
         keys.add(rec["key"])
+    return keys
+
+
+def check_resume(path: Path, trials: list[Trial]) -> None:
+    """--resume continues the sweep whose results `path` holds: refuse a file that is not a results
+    file, or that holds none of these trials (another spec's or another experiment's)."""
+    keys = resume_keys(path)
     if keys and not keys & {t.key for t in trials}:
         raise SpecError(
             f"--resume: none of the {len(keys)} records in {path} is a trial of this run (another spec, "
