@@ -30,8 +30,9 @@ DEFAULT_SCENARIO = Path(__file__).parent / "scenarios" / "default.yaml"
 # all): 8192 x 8192 is already a few GB, and 8192 is a common maximum of OpenGL render buffers.
 # A 100000 x 100000 camera would need 40 GB for one RGBA frame and runs until it is killed.
 MAX_IMAGE_SIDE = 8192
-# Plant steps per camera frame, at most: the default takes 17; a step of the arm costs tens of
-# microseconds, so 1000 a frame makes a 30 s run at 30 Hz about half an hour of stepping alone.
+# Plant steps per camera frame, at most: the default takes 17. A step of the arm costs about 40 us
+# (measured, 0.5 s at h = 1e-4), so 1000 a frame at 30 Hz is 1.2 s of stepping per simulated
+# second, five minutes for a run's time budget (about 250 s); 1e-12 s steps never end.
 MAX_STEPS_PER_FRAME = 1000
 # Drake's CameraInfo puts the principal point at the image centre and wants it strictly inside the
 # image; a 1-pixel side has none. (Lights too small to track are refused by scenario_checks.)
@@ -771,7 +772,7 @@ def validate(s: Scenario) -> Scenario:
     if 1.0 / c.fps / s.plant_time_step > MAX_STEPS_PER_FRAME:
         raise ScenarioError(
             f"plant_time_step ({s.plant_time_step:g} s) takes {1.0 / c.fps / s.plant_time_step:.3g} plant steps per "
-            f"camera frame (1 / camera.fps), more than {MAX_STEPS_PER_FRAME}: a run would take days"
+            f"camera frame (1 / camera.fps), more than {MAX_STEPS_PER_FRAME} (each about 40 us of computing)"
         )
     h = s.plant_time_step
     # The joint servo's torque is computed from the state at the start of each plant step and held

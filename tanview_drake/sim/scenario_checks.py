@@ -33,7 +33,8 @@ MIN_LIGHT_RADIUS_PX = 2.0
 MIN_HALF_WINDOW_PX = 3.0
 # Step 3's conic has 5 coefficients: its arc needs more than 2 x 5 + 1 contour pixels.
 MIN_CONIC_HALF_ARC_PX = 5.0
-# The most camera frames a run may take: a simulated day at 30 Hz (rendered, about a day of computing).
+# The most camera frames a run may take: a simulated day at 30 Hz. A rendered frame and its tracking
+# cost about 0.1 s (a 30 s run, 900 frames, takes 1-2 min), so this is already days of computing.
 MAX_RUN_FRAMES = 86400 * 30
 
 
