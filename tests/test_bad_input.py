@@ -130,6 +130,11 @@ BAD = [
     ("black_object", "end_effector: {object_rgba: [0, 0, 0, 1]}", ["end_effector.object_rgba", "black"]),
     ("invisible_object", "end_effector: {object_rgba: [0.45, 0.22, 0.07, 0]}", ["object_rgba", "alpha 0"]),
     ("rod_of_the_object_colour", "end_effector: {rod_rgba: [0.9, 0.44, 0.14, 1]}", ["rod_rgba", "chromaticity"]),
+    (
+        "mesh_path_relative_to_elsewhere",
+        "end_effector: {object: {kind: mesh, mesh: not_here/my.obj}}",
+        ["end_effector.object.mesh", "not found", "from the working directory"],
+    ),
     ("object_out_of_view", "end_effector: {object: {kind: doll, xyz: [0.6, 0, 0]}}", ["not in the image"]),
     (
         "object_smaller_than_the_conic_arc",
