@@ -395,23 +395,33 @@ def plant_positions(d: ReorientationDiagram, context: Context) -> np.ndarray:
 
 
 def time_budget(d: ReorientationDiagram) -> float:
+    """Simulated time the run of `d` may take (strategy_time_budget of its parts)."""
+    return strategy_time_budget(d.supervisor.p, d.controller.params.hold_periods, d.q0, d.before, d.after)
+
+
+def strategy_time_budget(
+    p: SupervisorParams,
+    hold_periods: int,
+    q0: np.ndarray,
+    before: JointScript | None = None,
+    after: JointScript | None = None,
+) -> float:
     """Simulated time a run may take: Step 2's sweep, Steps 4-7's update budget, Step 8's probes
     (each at most one step8_range move), the stages composed around the strategy, and slack for
-    Steps 1 and 3 and the settles."""
-    p = d.supervisor.p
+    Steps 1 and 3 and the settles. Needs no diagram, so a scenario's check can ask it first."""
     t = p.sweep_duration + 15 + p.max_updates * p.control_period + p.step8_time_bound() + 8
     # Periods without a control vector are not updates: the controller's hold and return after a
     # step that hid the lights (core/broyden.py) can follow every update.
-    t += p.max_updates * (d.controller.params.hold_periods + 1) * p.control_period
+    t += p.max_updates * (hold_periods + 1) * p.control_period
     # Steps 4-7's own moves: the return to the best pose, and the half turn of joint 6 to the other
     # solution followed by a second servo run with its own budget (issue 14 fault 5).
     t += motion.blend_time(np.pi, p.servo_move_speed) + p.settle + p.control_period
     if p.at_joint_limit == "other_solution":
         t += motion.blend_time(np.pi, p.servo_move_speed) + p.settle + p.control_period
         t += p.max_updates * p.control_period
-    for script in (d.before, d.after):
+    for script in (before, after):
         if script is not None:
-            t += script.duration_bound(d.q0 if script is d.before else p.q_home)
+            t += script.duration_bound(q0 if script is before else p.q_home)
     return t
 
 
@@ -547,5 +557,6 @@ __all__ = [
     "supervisor_params",
     "tangent_spec",
     "after_strategy_moves",
+    "strategy_time_budget",
     "time_budget",
 ]

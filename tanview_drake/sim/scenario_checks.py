@@ -60,19 +60,10 @@ def check_scenario(s: Scenario) -> Scenario:
 def run_time_budget(s: Scenario) -> float:
     """The simulated time a re-orientation run of `s` is given (sim.diagram.time_budget, for the
     diagram `tanview reorient` builds, without building it)."""
-    from types import SimpleNamespace
-
     from ..core.broyden import BroydenParams
-    from .diagram import supervisor_params, time_budget
+    from .diagram import strategy_time_budget, supervisor_params
 
-    d = SimpleNamespace(
-        supervisor=SimpleNamespace(p=supervisor_params(s)),
-        controller=SimpleNamespace(params=SimpleNamespace(hold_periods=BroydenParams.hold_periods)),
-        before=None,
-        after=None,
-        q0=s.initial_q(),
-    )
-    return float(time_budget(d))
+    return float(strategy_time_budget(supervisor_params(s), BroydenParams.hold_periods, s.initial_q()))
 
 
 def check_run_time(s: Scenario) -> None:
