@@ -64,8 +64,9 @@ class LightTracker(LeafSystem):
     ``velocity_change`` (n, px per frame: how much that velocity last changed, which widens the
     light's gate), ``profile`` (2n, px per frame: each light's velocity in the last frame the scene
     moved, which lost lights coast along, rule 5), ``lost_for`` (n, frames since each light was
-    valid), the merged pairs' three outputs and ``light_radii`` (n, px: each light's radius when
-    last whole, rule 9).
+    valid), the merged pairs' three outputs, ``light_radii`` (n, px: each light's radius when
+    last whole, rule 9), and ``rest_at`` (2n², px: for each light, every light's position in the
+    last frame at rest it was tracked in, rule 10).
 
     Until a frame shows exactly ``n_lights`` clean blobs every light stays
     invalid and each new frame is tried again; then identities are assigned
@@ -126,6 +127,8 @@ class LightTracker(LeafSystem):
         self._pair_uv_index = self.DeclareDiscreteState(nan2.copy())
         self._pair_weight_index = self.DeclareDiscreteState(np.full(n, np.nan))
         self._light_radii_index = self.DeclareDiscreteState(np.full(n, np.nan))  # px, when last whole
+        # rule 10: for each light, every light's position when it was last seen at rest
+        self._rest_at_index = self.DeclareDiscreteState(np.full(2 * n * n, np.nan))
 
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         # Lets tests / callers run one tracking step on demand.
@@ -200,6 +203,8 @@ class LightTracker(LeafSystem):
             return
         res.uv[uncertain] = res.uv[perm]
         res.last_known[uncertain] = res.last_known[perm]
+        # Rule 10's snapshots were taken under the identities now undone: none is kept.
+        res.rest_at[...] = np.nan
         moved = uncertain[np.asarray(perm) != uncertain]
         # Their velocities were measured against the wrong previous positions: take the others'.
         still = res.valid.copy()
@@ -227,6 +232,7 @@ class LightTracker(LeafSystem):
         prev_dv = np.asarray(context.get_discrete_state(self._velocity_change_index).value(), float)
         prev_profile = np.asarray(context.get_discrete_state(self._profile_index).value(), float).reshape(n, 2)
         prev_radii = np.asarray(context.get_discrete_state(self._light_radii_index).value(), float)
+        prev_rest = np.asarray(context.get_discrete_state(self._rest_at_index).value(), float)
         res = track_frame(
             prev_uv.reshape(n, 2),
             image,
@@ -239,6 +245,7 @@ class LightTracker(LeafSystem):
             prev_dv,
             prev_profile,
             prev_radii,
+            prev_rest,
         )
         self._resolve_identities(context, res)
         discrete_state.get_mutable_vector(self._uv_index).SetFromVector(res.uv.reshape(-1))
@@ -266,6 +273,8 @@ class LightTracker(LeafSystem):
         discrete_state.get_mutable_vector(self._pair_weight_index).SetFromVector(weight)
         if res.light_radii.shape == (n,):
             discrete_state.get_mutable_vector(self._light_radii_index).SetFromVector(res.light_radii)
+        if res.rest_at.shape == (n, n, 2):
+            discrete_state.get_mutable_vector(self._rest_at_index).SetFromVector(res.rest_at.reshape(-1))
         if np.isfinite(res.radius_px):
             discrete_state.get_mutable_vector(self._radius_index).SetAtIndex(0, res.radius_px)
         stats = TrackerStats(discrete_state.get_mutable_value(self._stats_index))

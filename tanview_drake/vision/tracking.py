@@ -85,7 +85,13 @@ Identity rules (what :func:`track_frame` does)
    (each against their speed ratio times its own profile, leave one out) stays valid, its
    measurement is for the estimator to reject by the affine fit, but it is left out of the
    hidden lights' Eq. 1 prediction, and its velocity and last known position are what the
-   others' motion gives it, so the next frame looks for it where the light is.
+   others' motion gives it, so the next frame looks for it where the light is. Without a speed
+   profile (the scene has not moved yet, or a jump in a still scene was all that moved) and with
+   the others still, their median motion is what a light may do: at rest a light cannot jump
+   while the others stay, with any number of lights tracked (the faulted 320x240 run: a mis-track
+   taught a light a 7 px velocity with four lights valid, and it followed reflections next to a
+   hidden light for three frames). Its jump is not the scene moving: it teaches no light a speed
+   profile.
 9. **Merged pairs** (issue 14): two untracked lights whose predictions (rule 5) both have one
    blob as their nearest, within the gate, and no third one, while no tracked light has it, are
    that blob merged when its shape is the union of two discs of the radii the two lights had
@@ -96,6 +102,17 @@ Identity rules (what :func:`track_frame` does)
    is reported as the pair's measurement (``pairs``, ``pair_uv``, ``pair_t``), never as either
    light's position; both stay invalid. Eq. 1 fitted to the valid lights and the pairs predicts
    both lights (rule 5), so they come apart with their own identities.
+10. **Return to a pose seen at rest**: every frame at rest (rule 5's sense), each tracked light
+   keeps a snapshot of where all the tracked lights are (``rest_at``). A lost light without Eq.
+   1's prediction whose snapshot shares at least three lights tracked now is predicted once they
+   are back near where they were in it (RMS within ``RETURN_RADII`` light radii, over its speed
+   ratio to them): its position then, moved by the :func:`displacement_field` of those lights
+   since. The scene is rigid, so the same image of the others is the same pose: this follows any
+   path out and back (Step 2's sweep and its reversals, which rule 5's speed profile does not:
+   the full-box accuracy run 3 lost a light in the sweep, and its coasted guess was 81 px off when
+   the sweep came back to its start). The light is then looked for first, like a light Eq. 1
+   predicts, but only within a light radius and that bound of the prediction: a reflection two
+   radii from where the light was is not it, and an ambiguous blob stays unassigned.
 """
 
 from __future__ import annotations
@@ -116,7 +133,7 @@ from .detection import (
     partial_flags,
 )
 
-__all__ = ["TrackParams", "TrackResult", "track_frame"]
+__all__ = ["TrackParams", "TrackResult", "displacement_field", "track_frame"]
 
 
 @dataclass
@@ -200,6 +217,9 @@ class TrackResult:
     pair_t: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (k,) the fraction t of rule 9
     # (n,) each light's moment radius (px) when it was last tracked whole (NaN: never), rule 9.
     light_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # (n, n, 2) rule 10's snapshots: row L holds every light's position (NaN: not tracked) in the
+    # last frame at rest in which light L was tracked.
+    rest_at: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
 
 
 def _invalid_result(n: int, status: str, last_known: np.ndarray | None, n_blobs: int = 0) -> TrackResult:
@@ -322,16 +342,52 @@ def _is_moving(v: np.ndarray, radius_px: float) -> bool:
 # this many light radii was mis-tracked in this frame (a reflection on it, issue 14 fault 4): its
 # blob is not where the rigid scene puts the light.
 MISTRACK_RADII = 0.5
+# Lights whose median motion in a frame is below this many light radii (or max_bias_px) are still:
+# at rest the centroids of whole lights jitter by hundredths of a radius.
+STILL_RADII = 0.05
 
 
-def _mistracked(v: np.ndarray, profile: np.ndarray, radius_px: float) -> tuple[np.ndarray, np.ndarray]:
+def displacement_field(before: np.ndarray, after: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Where the image points ``at`` (k, 2) go under the 2-D motion that takes the tracked lights
+    from ``before`` to ``after`` (m, 2 each; rows with NaN are left out): an affine map for three
+    or more lights not on one line (least squares), a similarity for two, a translation for one;
+    NaN for none. The lights are rigid with one another, so a light not tracked moves as the
+    image of the scene does around it (rule 10): this follows stops and reversals of any motion,
+    needs no speed profile and no affine frame, and is exact where the others are back where they
+    were."""
+    at = np.asarray(at, float).reshape(-1, 2)
+    b, a = np.asarray(before, float).reshape(-1, 2), np.asarray(after, float).reshape(-1, 2)
+    ok = np.all(np.isfinite(b) & np.isfinite(a), axis=1)
+    b, a = b[ok], a[ok]
+    if b.shape[0] == 0:
+        return np.full(at.shape, np.nan)
+    cb, ca = b.mean(axis=0), a.mean(axis=0)
+    B, Ab = b - cb, a - ca
+    if b.shape[0] >= 3 and np.linalg.matrix_rank(B, tol=1e-6 * max(1.0, float(np.abs(B).max()))) == 2:
+        M, *_ = np.linalg.lstsq(B, Ab, rcond=None)  # (2, 2): rows of the linear part, transposed
+        return ca + (at - cb) @ M
+    zb, za = B[:, 0] + 1j * B[:, 1], Ab[:, 0] + 1j * Ab[:, 1]
+    den = float(np.vdot(zb, zb).real)
+    s = np.vdot(zb, za) / den if den > 1e-12 else 1.0  # rotation and scale (1 for one light)
+    z = ((at - cb) @ np.array([1.0, 1j])) * s
+    return ca + np.c_[z.real, z.imag]
+
+
+def _mistracked(
+    v: np.ndarray, profile: np.ndarray, radius_px: float, still_px: float = -1.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Which of the tracked lights (velocities v (k, 2) this frame, speed profiles (k, 2)) moved
     unlike the others, and the motion (k, 2) the others give each (its profile at their speed
     ratio). Each light is held against the ratio fitted to the others not yet doubted (leave one
     out); the worst beyond MISTRACK_RADII light radii and PROFILE_FIT of its own motion is doubted,
     and so on, a minority at most (a mis-tracked light is one among the others; all lights moving
-    at once unlike their profile is the scene: a bump of the camera). No light is doubted before
-    the scene first moves (no profile), or without a profile given."""
+    at once unlike their profile is the scene: a bump of the camera). Where no speed profile is
+    known (the scene has not moved yet, or only a light's jump in a still scene moved it) and the
+    others are still (their median motion within ``still_px``), the motion they give it is their
+    median: at rest a light cannot jump while the others stay, whatever the number of lights (a
+    median, not a fitted field: another light's jump must not move the others' prediction). While
+    they move, without a profile, nothing says how far a light's own motion may differ from
+    theirs (parallax)."""
     k = v.shape[0]
     out, expected = np.zeros(k, bool), v.copy()
     if k < 3 or not np.isfinite(radius_px):
@@ -344,19 +400,28 @@ def _mistracked(v: np.ndarray, profile: np.ndarray, radius_px: float) -> tuple[n
             return float("nan")  # no speed profile yet (or none given): nothing to compare with
         return float(np.clip(np.sum(v[o] * profile[o]) / den, -3.0, 3.0))
 
+    def motion_without(i: int) -> np.ndarray:
+        ratio = ratio_without(i)
+        if np.isfinite(ratio):
+            return ratio * profile[i]
+        o = ~out & (np.arange(k) != i)
+        if float(np.median(np.hypot(*v[o].T))) > still_px:
+            return np.full(2, np.nan)
+        return np.median(v[o], axis=0)
+
     while out.sum() < (k - 1) // 2:
         dev = np.zeros(k)
         for i in np.flatnonzero(~out):
-            ratio = ratio_without(i)
-            if np.isfinite(ratio):
-                e = float(np.hypot(*(v[i] - ratio * profile[i])))
+            e_i = motion_without(i)
+            if np.all(np.isfinite(e_i)):
+                e = float(np.hypot(*(v[i] - e_i)))
                 dev[i] = e / max(MISTRACK_RADII * radius_px, PROFILE_FIT * float(np.hypot(*v[i])))
         worst = int(np.argmax(dev))
         if dev[worst] <= 1.0:
             break
         out[worst] = True
     for i in np.flatnonzero(out):
-        expected[i] = np.nan_to_num(ratio_without(i) * profile[i])
+        expected[i] = np.nan_to_num(motion_without(i))
     return out, expected
 
 
@@ -384,6 +449,45 @@ def _profile_ratio(v_now: np.ndarray, profile: np.ndarray, radius_px: float) -> 
     return k, misfit <= max(PROFILE_FIT**2 * float(np.sum(v_now**2)), floor2)
 
 
+# A lost light's snapshot (rule 10) predicts it once the lights tracked in both have come back to
+# within this many light radii (RMS) of where they were in it: the field's correction is then a
+# fraction of a radius, and the light is looked for within the tracking gate.
+RETURN_RADII = 1.0
+
+
+def _snapshots(x: np.ndarray | None, n: int) -> np.ndarray:
+    """Rule 10's (n, n, 2) snapshots from the previous result's, or all NaN."""
+    if x is None or np.size(x) != n * n * 2:
+        return np.full((n, n, 2), np.nan)
+    return np.array(x, float).reshape(n, n, 2)
+
+
+def _return_prediction(
+    L: int, uv: np.ndarray, tracked: np.ndarray, snapshot: np.ndarray, profile: np.ndarray, radius_px: float
+) -> tuple[np.ndarray, float] | None:
+    """Rule 10: where lost light L is once the lights ``tracked`` now ((n,) bool, at ``uv``
+    (n, 2)) are back where they were in its snapshot (n, 2), at least three of them: its position
+    then, moved by their :func:`displacement_field` since. The field does not know that a light
+    may move faster than the others (nearer the camera, farther from the axis: two lights that
+    cross in Step 8 move eight times as fast as the rest), so the others must be back to within
+    RETURN_RADII light radii (RMS) divided by that speed ratio (L's speed profile (n, 2) over
+    theirs, at least 1). Returns the prediction and how far from it the light is looked for: a
+    light radius (a whole light on the prediction) and that bound; None while they are not back."""
+    if not np.all(np.isfinite(snapshot[L])):
+        return None
+    common = tracked & np.all(np.isfinite(snapshot), axis=1)
+    common[L] = False
+    if common.sum() < 3:
+        return None
+    moved = float(np.sqrt(np.mean(np.sum((uv[common] - snapshot[common]) ** 2, axis=1))))
+    speed = float(np.hypot(*np.nan_to_num(profile[L])))
+    theirs = float(np.sqrt(np.mean(np.sum(np.nan_to_num(profile[common]) ** 2, axis=1))))
+    ratio = max(1.0, speed / theirs) if theirs > 0 else 1.0
+    if ratio * moved > RETURN_RADII * radius_px:
+        return None
+    return displacement_field(snapshot[common], uv[common], snapshot[L])[0], radius_px + ratio * moved
+
+
 def track_frame(
     previous_uv: np.ndarray | None,
     image: np.ndarray | None,
@@ -396,6 +500,7 @@ def track_frame(
     velocity_change: np.ndarray | None = None,
     profile: np.ndarray | None = None,
     light_radii: np.ndarray | None = None,
+    rest_at: np.ndarray | None = None,
 ) -> TrackResult:
     """Detect the lights in ``image`` and carry their identities forward.
 
@@ -411,7 +516,7 @@ def track_frame(
     velocity, lost_frames, velocity_change: the previous result's (constant-velocity prediction
         and its uncertainty, rule 2), or None (no motion known); profile: the previous result's
         speed profile (rule 5), or None (the velocity); light_radii: the previous result's (rule 9),
-        or None (none known).
+        or None (none known); rest_at: the previous result's snapshots (rule 10), or None.
     Never raises for a bad image: returns all-invalid with a status string.
     See the module docstring for the rules.
     """
@@ -432,6 +537,7 @@ def track_frame(
     radii = np.full(n, np.nan)
     if light_radii is not None and np.size(light_radii) == n:
         radii = np.array(light_radii, float).reshape(n)
+    rest = _snapshots(rest_at, n)
 
     err = _check_image(image, p)
     if err is not None:
@@ -520,8 +626,10 @@ def track_frame(
     both = valid & prev_ok
     mistracked = np.zeros(n, bool)
     expected = np.zeros((n, 2))
-    from_belief, expected[both] = _mistracked(uv[both] - prev[both], prof[both], radius)
-    from_measured, _ = _mistracked(uv[both] - measured[both], prof[both], radius)
+    # (Still: within the bias Step 1 tolerates or the centroids' jitter at rest, STILL_RADII.)
+    still_px = max(p.max_bias_px, STILL_RADII * radius)
+    from_belief, expected[both] = _mistracked(uv[both] - prev[both], prof[both], radius, still_px)
+    from_measured, _ = _mistracked(uv[both] - measured[both], prof[both], radius, still_px)
     # A light put where the others' motion took it in the previous frame whose measurement has
     # moved as theirs since: the measurement was right after all (the whole image jumped, a
     # camera bump), and its motion is taken from it again.
@@ -529,9 +637,13 @@ def track_frame(
     believed[both] = from_belief & ~from_measured
     prev[believed] = measured[believed]
     mistracked[both] = from_belief & from_measured
+    # The scene's motion is the lights that moved as one: a mis-tracked light's jump is not the
+    # scene moving (it would teach every light a speed profile of that jump, and at rest leave
+    # none to hold the next jump against).
+    steady = both & ~mistracked
 
     # --- predict lost lights by the mean displacement of the tracked ones ----
-    shift = (uv[both] - prev[both]).mean(axis=0) if both.any() else np.zeros(2)
+    shift = (uv[steady] - prev[steady]).mean(axis=0) if steady.any() else np.zeros(2)
     new_lk = lk.copy()
     lost = ~prev_ok & np.all(np.isfinite(lk), axis=1)
     # A lost light coasts along its speed profile, scaled as the others' velocities scale
@@ -541,10 +653,10 @@ def track_frame(
     # others (the end of a sweep, after a stop: start_light_cut_b's two lights met, stopped and
     # went back while merged). One lost for longer follows the others' mean motion once the
     # profile no longer explains theirs.
-    k, fits = _profile_ratio(uv[both] - prev[both], prof[both], radius)
+    k, fits = _profile_ratio(uv[steady] - prev[steady], prof[steady], radius)
     # (At rest every profile fits, k = 0: a light lost for long is then where it stopped, rule 5's
     # still scene, not coasting.)
-    moving = _is_moving(uv[both] - prev[both], radius)
+    moving = _is_moving(uv[steady] - prev[steady], radius)
     coasting = ((lost_for < p.coast_frames) | (fits & moving)) & (velocity is not None)  # else: mean motion
     own = np.where(coasting[:, None], k * prof, shift)
     own[coasting & ~np.isfinite(own).all(axis=1)] = shift
@@ -575,6 +687,14 @@ def track_frame(
         new_lk[use] = predicted[use]
         lost = lost | (use & ~prev_ok)
         by_frame = use
+    # --- lost lights where the scene was when they were last seen (rule 10) ----
+    by_return = np.zeros(n, bool)
+    look = np.full(n, np.inf)  # a bound on the gate a lost light is looked for within
+    for L in np.flatnonzero(lost & ~by_frame):
+        back = _return_prediction(int(L), uv, consistent, rest[L], prof, radius)
+        if back is not None:
+            new_lk[L], look[L] = back
+            by_return[L] = True
 
     # --- re-acquisition ------------------------------------------------------
     used = set(int(i) for i in idx[idx >= 0])
@@ -604,7 +724,8 @@ def track_frame(
         # prediction is good to a pixel or two, and a reflection a few radii from another light
         # must not pass for it (issue 14, fault 4).
         lost_all = np.flatnonzero(lost)
-        framed, coasts = by_frame[lost_all], (coasting & ~by_frame)[lost_all]
+        framed = (by_frame | by_return)[lost_all]
+        coasts = (coasting & ~by_frame & ~by_return)[lost_all]
         # In a still scene a light lost for longer than it coasts, without the affine frame's
         # prediction, is where it stopped, not where its guess went (a guess extrapolated through
         # the end of a servo step can end far from it, and the others' mean motion no longer
@@ -625,7 +746,7 @@ def track_frame(
             free = [j for j in candidates if j not in set(int(i) for i in idx[idx >= 0])]
             if not group.size or not free:
                 continue
-            ridx = gated_assignment(new_lk[group], dets[free], group_gate)
+            ridx = gated_assignment(new_lk[group], dets[free], np.minimum(look[group], group_gate))
             for a, (L, r) in enumerate(zip(group, ridx, strict=True)):
                 if r < 0:
                     continue
@@ -700,6 +821,10 @@ def track_frame(
     # The speed profile moves on only while the scene moves (rule 5).
     new_prof = new_vel if moving else prof
     lost_for = np.where(valid | by_frame, 0.0, lost_for + 1.0)
+    # Rule 10's snapshots: at rest, every consistent light's position, for each of them.
+    if not moving:
+        fresh = valid & ~mistracked
+        rest[fresh] = np.where(fresh[:, None], uv, np.nan)
 
     nv = int(valid.sum())
     status = f"tracking {nv}/{n} valid, {m} blobs"
@@ -727,4 +852,5 @@ def track_frame(
         pair_uv,
         pair_t,
         radii,
+        rest,
     )

@@ -1,0 +1,159 @@
+"""Step 1's tracker against the motion of the other lights (issue 14, faults 3 and 4): a lost light
+is found again where the scene puts it once the others are back where they were when it was last
+seen at rest (rule 10), and at rest a light cannot jump while the others stay (rule 8), with any
+number of lights tracked and no speed profile. Synthetic frames through `track_frame`."""
+
+import numpy as np
+import pytest
+from test_light_tracker import PATTERN, render_discs
+
+from tanview_drake.vision import tracking
+from tanview_drake.vision.tracking import TrackParams, TrackResult, displacement_field, track_frame
+
+R_PX = 7.0
+
+
+def _next(res: TrackResult, centres: np.ndarray) -> TrackResult:
+    """The tracker's next frame of discs at `centres`, carrying every state it carries (the first
+    frame's result carries none but the positions, as in the LightTracker)."""
+
+    def state(x: np.ndarray) -> np.ndarray | None:
+        return x if x.size else None
+
+    return track_frame(
+        res.uv,
+        render_discs(centres, r=R_PX),
+        5,
+        TrackParams(),
+        res.last_known,
+        None,
+        state(res.velocity),
+        state(res.lost_frames),
+        state(res.velocity_change),
+        state(res.profile),
+        state(res.light_radii),
+        state(res.rest_at),
+    )
+
+
+def _start() -> TrackResult:
+    """Five lights tracked for a few frames at rest (rule 10's snapshots taken)."""
+    res = track_frame(None, render_discs(PATTERN, r=R_PX), 5, TrackParams())
+    for _ in range(3):
+        res = _next(res, PATTERN)
+    assert res.valid.all()
+    return res
+
+
+def test_the_displacement_field_is_exact_for_an_affine_motion_and_follows_fewer_lights():
+    M, b = np.array([[0.9, -0.2], [0.3, 1.1]]), np.array([12.0, -5.0])
+    after = PATTERN @ M.T + b
+    np.testing.assert_allclose(displacement_field(PATTERN[:4], after[:4], PATTERN[4]), after[4:], atol=1e-9)
+    # two lights: a similarity (a rotation by 90 degrees about the first); one: a translation
+    rot = np.array([[0.0, -1.0], [1.0, 0.0]])
+    two = (PATTERN[:2] - PATTERN[0]) @ rot.T + PATTERN[0]
+    expected = (PATTERN[2] - PATTERN[0]) @ rot.T + PATTERN[0]
+    np.testing.assert_allclose(displacement_field(PATTERN[:2], two, PATTERN[2]), [expected], atol=1e-9)
+    np.testing.assert_allclose(displacement_field(PATTERN[:1], PATTERN[:1] + 3.0, PATTERN[2]), [PATTERN[2] + 3.0])
+    assert np.isnan(displacement_field(np.zeros((0, 2)), np.zeros((0, 2)), PATTERN[2])).all()
+
+
+def _lost_out_and_back(monkeypatch: pytest.MonkeyPatch, rule_10: bool) -> tuple[TrackResult, list]:
+    """Light 2 is hidden while the others go out (a turn with a shear) and come back by another
+    path, 60 frames. Its guess is then put 12 radii off, as far as coasting took it in the
+    full-box accuracy run 3 (81 px at 9 px radii): rule 10 must not need it. Back at rest light 2
+    shows again beside a reflection (an extra blob: no light may take a blob image-wide). Returns
+    the last result and every frame's (uv, valid, truth)."""
+    if not rule_10:
+        monkeypatch.setattr(tracking, "RETURN_RADII", -1.0)
+    res = _start()
+    c = PATTERN.mean(axis=0)
+    frames = []
+    for k in range(1, 61):
+        s = np.sin(np.pi * k / 60.0)
+        a, shear = 0.35 * s, 0.3 * s * (1.0 if k <= 30 else -0.2)
+        M = np.array([[np.cos(a), -np.sin(a) + shear], [np.sin(a), np.cos(a)]])
+        shown = (PATTERN - c) @ M.T + c + [40.0 * s, 0.0]
+        res = _next(res, np.delete(shown, 2, axis=0))
+        frames.append((res.uv.copy(), res.valid.copy(), shown))
+    assert not res.valid[2]
+    res.last_known[2] += [12.0 * R_PX, 0.0]
+    reflection = PATTERN[2] + [0.0, 9.0 * R_PX]
+    for _ in range(3):
+        res = _next(res, np.vstack([PATTERN, reflection]))
+        frames.append((res.uv.copy(), res.valid.copy(), PATTERN))
+    return res, frames
+
+
+def test_a_lost_light_is_found_again_when_the_others_are_back_where_they_were(monkeypatch):
+    res, frames = _lost_out_and_back(monkeypatch, rule_10=True)
+    assert res.valid.all()
+    np.testing.assert_allclose(res.uv, PATTERN, atol=0.3)  # light 2 on its own disc
+    for uv, valid, truth in frames:  # never on another light's or the reflection's position
+        assert np.all(np.linalg.norm(uv[valid] - truth[valid], axis=1) < 1.0)
+
+
+def test_without_rule_10_a_guess_far_off_finds_nothing(monkeypatch):
+    """What rule 10 adds: from a guess that far off, the light was not found again."""
+    res, _ = _lost_out_and_back(monkeypatch, rule_10=False)
+    assert not res.valid[2]
+
+
+def test_a_reflection_near_a_lost_light_is_not_taken_for_it_when_the_others_are_back():
+    res = _start()
+    res = _next(res, np.delete(PATTERN, 2, axis=0))  # light 2 hidden, the others still
+    assert not res.valid[2] and res.valid[[0, 1, 3, 4]].all()
+    # a blob 2 radii from where light 2 was: a whole light there would overlap its old disc by
+    # little; the others are exactly back, so light 2 is where it was, and that blob is not it
+    res = _next(res, np.vstack([np.delete(PATTERN, 2, axis=0), PATTERN[2] + [2.2 * R_PX, 0.0]]))
+    assert not res.valid[2]
+    res = _next(res, PATTERN)
+    assert res.valid.all()
+    np.testing.assert_allclose(res.uv, PATTERN, atol=0.3)
+
+
+def test_two_lost_lights_come_back_each_to_its_own_disc():
+    res = _start()
+    for _ in range(20):
+        res = _next(res, PATTERN[[0, 3, 4]] + [5.0, 0.0])  # 1 and 2 hidden, the others moved
+    res = _next(res, PATTERN[[0, 2, 3, 4]])  # back: only light 2 shows
+    assert res.valid[2] and not res.valid[1]
+    np.testing.assert_allclose(res.uv[2], PATTERN[2], atol=0.3)
+    res = _next(res, PATTERN)
+    assert res.valid.all()
+    np.testing.assert_allclose(res.uv, PATTERN, atol=0.3)
+
+
+def test_at_rest_a_light_that_jumps_while_the_others_stay_is_mis_tracked_with_four_lights():
+    """The faulted 320x240 run at 22.03 s (issue 14 fault 4): four lights tracked at rest, one
+    hidden, no speed profile; light 4's blob is moved 1.5 radii for a frame (a mis-track), and in
+    the next frame a reflection lies where its false velocity would take it. It must stay on its
+    own disc: the jump is not learnt as its motion."""
+    res = _start()
+    res = _next(res, np.delete(PATTERN, 1, axis=0))  # light 1 hidden
+    res.profile[:] = 0.0  # the scene has not moved: no speed profile to hold a jump against
+    jump = np.array([0.0, -1.5 * R_PX])
+    shown = np.delete(PATTERN, 1, axis=0)
+    shown[3] = PATTERN[4] + jump
+    res = _next(res, shown)
+    assert res.valid[4]  # a measurement for the estimator to judge...
+    np.testing.assert_allclose(res.last_known[4], PATTERN[4], atol=0.3)  # ...not where it is
+    np.testing.assert_allclose(res.velocity[4], 0.0, atol=0.3)
+    reflection = PATTERN[4] + 2.0 * jump + [-1.0, 0.0]
+    res = _next(res, np.vstack([np.delete(PATTERN, 1, axis=0), reflection]))
+    assert res.valid[4]
+    np.testing.assert_allclose(res.uv[4], PATTERN[4], atol=0.3)
+    assert not res.valid[1]  # the reflection is nobody's
+
+
+def test_a_light_that_jumps_while_the_others_move_is_judged_by_its_speed_profile_only():
+    """Without a profile, nothing bounds a light's motion against the others' while they move
+    (parallax): two lights moving eight times as fast as the others from the first frame are
+    not mis-tracked."""
+    res = _start()
+    res.profile[:] = 0.0
+    moved = PATTERN + [1.0, 0.5]
+    moved[[3, 4]] = PATTERN[[3, 4]] + [[8.0, 0.0], [-8.0, 0.0]]
+    res = _next(res, moved)
+    assert res.valid.all()
+    np.testing.assert_allclose(res.last_known, moved, atol=0.3)
