@@ -112,15 +112,6 @@ def test_occluded_run_converges_keeps_identities_and_predicts_the_hidden_light(o
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "known (issue 14, open): in the second round of Steps 4-8 (t = 22.07-22.13 s), the arm "
-        "still, light 3's track leaves its light and follows a blob next to light 1 (hidden, shown "
-        "as predicted) for three frames, 7 -> 31 px off its light; with four valid lights the "
-        "estimator's fit has no redundancy to reject it"
-    ),
-)
 def test_faulted_run_keeps_identities_and_predicts_the_hidden_light(faulted_run):
     """Issue 14, faults 3 and 4: with reflections and mis-tracked blobs no identity swaps (a
     blob mis-tracked for a frame once threw a light out of its gate and a lost light, its own
