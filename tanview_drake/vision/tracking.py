@@ -450,8 +450,9 @@ def _profile_ratio(v_now: np.ndarray, profile: np.ndarray, radius_px: float) -> 
 
 
 # A lost light's snapshot (rule 10) predicts it once the lights tracked in both have come back to
-# within this many light radii (RMS) of where they were in it: the field's correction is then a
-# fraction of a radius, and the light is looked for within the tracking gate.
+# within this many light radii (RMS, over the light's speed ratio to them) of where they were in
+# it: the field's correction is then at most about a radius, and the light is looked for within a
+# radius plus that bound (less than the tracking gate: a reflection beside it is not it).
 RETURN_RADII = 1.0
 
 
