@@ -71,8 +71,11 @@ def test_gl_and_vtk_see_the_same_lights_and_contour(tmp_path):
             seen[engine] = pool.submit(_lights_and_contour, engine, str(tmp_path / engine)).result(timeout=300)
     (uv_v, ok_v, _, p_v, a_v), (uv_g, ok_g, rms_g, p_g, a_g) = seen["vtk"], seen["gl"]
     assert ok_v and ok_g
-    assert np.abs(uv_v - uv_g).max() < 0.1  # the same lights within a tenth of a pixel
-    assert rms_g < 0.15
+    # The same lights within Step 1's 0.2 px target of each other: GL's point-sampled rims are fitted
+    # to the shaded sphere (detection.shaded_sphere_centres) to a few thousandths of a pixel, while
+    # VTK's anti-aliased ones keep their coverage centroid, up to ~0.18 px off at 320x240.
+    assert np.abs(uv_v - uv_g).max() < 0.2
+    assert rms_g < 0.05
     # Step 3 measures the same contour point and tangent.
     assert np.linalg.norm(np.asarray(p_v) - np.asarray(p_g)) < 0.5
     assert abs(a_v - a_g) < 0.5

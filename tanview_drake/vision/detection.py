@@ -29,6 +29,7 @@ __all__ = [
     "merged_flags",
     "merged_pair_fraction",
     "partial_flags",
+    "shaded_sphere_centres",
     "two_disc_union",
 ]
 
@@ -56,6 +57,8 @@ class Blobs:
     asymmetry: (m,) float, ``|E[(z - c)^3]| / radii**2`` of the coverage weights (z = x + i y,
         c the centroid): 0 for any centrally symmetric blob, about the centroid shift (px) that
         a cut has left (see :func:`cut_flags`).
+    shaded_fit: (m,) bool, the centroid is the centre of the point-sampled shaded sphere fitted to
+        the blob's rim (:func:`shaded_sphere_centres`), not the coverage-weighted mean.
     """
 
     centroids: np.ndarray
@@ -69,6 +72,7 @@ class Blobs:
     crowded: np.ndarray | None = None
     noise: np.ndarray | None = None
     asymmetry: np.ndarray | None = None
+    shaded_fit: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         # Blobs built by hand (tests, other callers) without shape measurements count as discs.
@@ -80,6 +84,7 @@ class Blobs:
         self.crowded = np.zeros(m, bool) if self.crowded is None else self.crowded
         self.noise = np.zeros(m) if self.noise is None else self.noise
         self.asymmetry = np.zeros(m) if self.asymmetry is None else self.asymmetry
+        self.shaded_fit = np.zeros(m, bool) if self.shaded_fit is None else self.shaded_fit
 
     def __len__(self) -> int:
         return int(np.asarray(self.centroids).shape[0])
@@ -160,6 +165,7 @@ def detect_blobs(
     kernel2 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (4 * dil + 1, 4 * dil + 1)) if dil > 0 else None
     m_border = int(border_margin)
     rows = []
+    rims = []
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
         if w * h < min_area:  # cheap check first: the box bounds the area
@@ -181,7 +187,8 @@ def detect_blobs(
         meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background)
         if meas is None:
             continue
-        cx, cy, radius, aniso, fill, crowded, noise, asym = meas
+        cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise) = meas
+        rims.append((rim_x + x0, rim_y + y0, rim_v, rim_noise))
         hull = cv2.contourArea(cv2.convexHull(c))
         solidity = min(1.0, cv2.contourArea(c) / hull) if hull > 0 else 1.0
         rows.append(
@@ -204,6 +211,16 @@ def detect_blobs(
         return Blobs.empty()
     cols = list(zip(*rows, strict=True))
     cents = np.column_stack([cols[0], cols[1]]).astype(float)
+    rim_x, rim_y, rim_v, rim_noise = zip(*rims, strict=True)
+    cents, fitted = shaded_sphere_centres(
+        np.concatenate(rim_x),
+        np.concatenate(rim_y),
+        np.concatenate(rim_v),
+        np.repeat(np.arange(len(rims)), [r.size for r in rim_x]),
+        cents,
+        np.asarray(cols[5], float),
+        np.asarray(rim_noise, float),
+    )
     # Deterministic order independent of OpenCV's contour order.
     order = np.lexsort((cents[:, 0], cents[:, 1]))
 
@@ -222,6 +239,7 @@ def detect_blobs(
         crowded=arr(9, bool),
         noise=arr(10, float),
         asymmetry=arr(11, float),
+        shaded_fit=fitted[order],
     )
 
 
@@ -234,10 +252,11 @@ def _measure(
     kernel2: np.ndarray | None,
     thr: int,
     subtract_background: bool,
-) -> tuple[float, float, float, float, float, bool, float, float] | None:
+) -> tuple[float, float, float, float, float, bool, float, float, tuple] | None:
     """One blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill,
-    crowding and background noise, from its crop ``g`` (see :func:`detect_blobs`); None if no
-    pixel weighs anything."""
+    crowding, background noise, asymmetry and rim pixels (rows, columns, values above the
+    background, the plateau's noise: :func:`_rim_pixels`), from its crop ``g`` (see
+    :func:`detect_blobs`); None if no pixel weighs anything."""
     if kernel is not None:
         own8 = own.view(np.uint8)
         foot = cv2.dilate(own8, kernel).view(bool)
@@ -295,8 +314,194 @@ def _measure(
     u21 = float(M[1, 2]) - my * float(M[0, 2]) - 2.0 * mx * float(M[1, 1]) + 2.0 * mx * mx * my
     u12 = float(M[2, 1]) - mx * float(M[2, 0]) - 2.0 * my * float(M[1, 1]) + 2.0 * mx * my * my
     asym = float(np.hypot(u30 - 3.0 * u12, 3.0 * u21 - u03)) / radius**2
+    out = ~foot if others is None else ~(foot | others)
+    bg_max = float(np.max(g[out] - (bg[out] if isinstance(bg, np.ndarray) else bg))) if out.any() else 0.0
+    rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise)
     cx, cy = mx + 0.5 * w, my + 0.5 * h
-    return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym
+    return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym, rim
+
+
+# The point-sampled shaded sphere: a renderer without anti-aliasing (RenderEngineGl) writes each
+# pixel's shading at its centre, so a light, a Lambertian sphere lit from the camera, is
+# v = bg + min(saturation, a sqrt(1 - d^2 / R^2)) for d < R, and each rim pixel between the
+# background and saturation tells its own distance d from the centre. GL's rendered rims follow
+# that model to 0.003-0.006 px of rim distance (the sphere is a mesh); VTK's anti-aliased rims miss
+# it by 0.13-0.17 px (default scene, lights of 4.5 and 9 px). A fit is kept where the rim follows
+# the model to _SHADED_RIM_PX on top of what the image noise moves a rim pixel by.
+_SHADED_RIM_PX = 0.02
+# Four unknowns (c_x, c_y, K, beta) and two degrees of freedom left for the residual test.
+_SHADED_MIN_PIXELS = 6
+# A rim pixel is brighter than every background pixel around the blob and this many noise stds
+# of the plateau below saturation (a Gaussian tail of 3e-5), and within two pixels of the
+# background: the rim of a saturated light is under a pixel wide, and a noise dip deep in its
+# plateau would read as rim. A pixel off the fit by more than three of its tolerances is an
+# outlier; at most a quarter of them are dropped, and a blob whose median pixel is one is not
+# the model.
+_SHADED_NOISE_STDS = 4.0
+_SHADED_RIM_REACH = np.ones((5, 5), np.uint8)
+_SHADED_OUTLIER = 3.0
+# Point sampling moves a whole disc's coverage centroid by a fraction of a pixel (0.25 px at
+# 4.5 px of radius): a fit farther off, or whose radius is not the blob's, fits something else.
+_SHADED_MAX_SHIFT_PX = 0.5
+_SHADED_RADIUS_TOL = 0.2
+# The most standard error the fit's centre may have with every rim pixel off by its tolerance:
+# half of the 0.1 px bias Step 1 tolerates in a whole light (TrackParams.max_bias_px), below the
+# coverage centroid's raster error where a fit is needed at all.
+_SHADED_MAX_SE_PX = 0.05
+
+
+def _rim_pixels(
+    g: np.ndarray, bg: np.ndarray | float, foot: np.ndarray, background_max: float, plateau_noise: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """A light's rim pixels for :func:`shaded_sphere_centres`: rows, columns and values above the
+    background ``bg`` of the pixels of ``foot`` brighter than every background pixel around the
+    blob (``background_max`` above ``bg``, grey levels) and than _SHADED_NOISE_STDS of the
+    plateau's noise, as far below saturation, and within two pixels of the background; and the
+    plateau's noise ``plateau_noise`` (grey levels) their tolerances follow."""
+    noise = float(plateau_noise)
+    lo = max(float(background_max), _SHADED_NOISE_STDS * noise, 0.5)
+    v = g - bg
+    near_background = cv2.dilate((v <= lo).view(np.uint8), _SHADED_RIM_REACH).view(bool)
+    rim = foot & near_background & (v > lo) & (g < 255.0 - max(_SHADED_NOISE_STDS * noise, 0.5))
+    ys, xs = np.nonzero(rim)
+    return ys, xs, v[rim].astype(float), noise
+
+
+def shaded_sphere_centres(
+    x: np.ndarray,
+    y: np.ndarray,
+    v: np.ndarray,
+    blob: np.ndarray,
+    centroids: np.ndarray,
+    radii: np.ndarray,
+    noise: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each light's centre from its rim, where the rim is that of a point-sampled shaded sphere
+    (Step 1's centroid at the image's own accuracy, issue 10): the centres (m, 2) (the given
+    coverage ``centroids`` where not fitted) and which were fitted (m,) bool.
+
+    A point-sampled Lambertian sphere lit from the camera has ``v^2 = a^2 (1 - d^2 / R^2)`` at
+    every pixel between the background and saturation (``v`` its value above the background, d
+    its distance from the centre c), so ``x^2 + y^2 = 2 c_x x + 2 c_y y + K - beta v^2`` with
+    ``K = R^2 - |c|^2``, ``beta = R^2 / a^2``: a linear least squares in (c_x, c_y, K, beta) per
+    light, all lights' normal equations formed and solved at once. Input: the rim pixels' columns
+    ``x``, rows ``y``, values ``v`` (grey levels above the background) and blob index ``blob``
+    (non-decreasing), and per blob its coverage centroid (the coordinates are taken about it), its
+    moment radius ``radii`` and its plateau's ``noise`` (grey levels). Each equation is weighted
+    by its pixel's tolerance in rim distance, the model's _SHADED_RIM_PX with the noise's
+    ``beta v noise / d`` on top; gross outliers of an unweighted first solve go, then the worst
+    pixel beyond three tolerances, one at a time, at most a quarter of them (a noise spike read
+    as rim). A fit is kept only when the rim follows the model to its tolerances (rms, and the
+    median pixel within three), the centre's standard error is below _SHADED_MAX_SE_PX (enough
+    rim, around the centre), the radius is the moment radius within 20 % and the centre within
+    half a pixel of the centroid: a smoothed or anti-aliased rim (VTK), a merge of two lights or
+    a blob with too little rim keeps its coverage centroid."""
+    centroids = np.asarray(centroids, float).reshape(-1, 2)
+    m = centroids.shape[0]
+    centres, fitted = centroids.copy(), np.zeros(m, bool)
+    blob = np.asarray(blob, int)
+    counts = np.bincount(blob, minlength=m)
+    sel = (counts >= _SHADED_MIN_PIXELS)[blob]
+    if not sel.any():
+        return centres, fitted
+    blob = blob[sel]
+    groups = np.flatnonzero(counts >= _SHADED_MIN_PIXELS)
+    gi = np.searchsorted(groups, blob)  # each pixel's group
+    starts = np.searchsorted(gi, np.arange(groups.size))
+    c0 = centroids[groups]
+    X, Y = np.asarray(x, float)[sel] - c0[gi, 0], np.asarray(y, float)[sel] - c0[gi, 1]
+    u = np.asarray(v, float)[sel] / 255.0  # v in units of the full scale balances the equations
+    sig = np.asarray(noise, float)[groups][gi] / 255.0
+    A = np.empty((X.size, 4))
+    A[:, 0], A[:, 1], A[:, 2], A[:, 3] = 2.0 * X, 2.0 * Y, 1.0, -u * u
+    b = X * X + Y * Y
+    eye = np.eye(4)
+
+    def normal(wk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        Aw = A * wk[:, None]
+        N = np.add.reduceat(Aw[:, :, None] * Aw[:, None, :], starts)
+        # A vanishing regulariser keeps a degenerate group (a rim on a line) from failing the
+        # batch; its standard error then refuses it.
+        N += 1e-12 * (np.trace(N, axis1=1, axis2=2)[:, None, None] + 1.0) * eye
+        return N, np.add.reduceat(Aw * (b * wk)[:, None], starts)
+
+    def solve(wk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        N, rhs = normal(wk)
+        p = np.linalg.solve(N, rhs[..., None])[..., 0]
+        P = p[gi]
+        d = np.maximum(np.hypot(X - P[:, 0], Y - P[:, 1]), 1e-6)
+        wt = 1.0 / (2.0 * d * np.hypot(_SHADED_RIM_PX, np.abs(P[:, 3]) * u * sig / d))
+        return p, wt, np.abs(b - np.einsum("ij,ij->i", A, P)) * wt
+
+    def stats(z: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per group: kept count, median and largest kept z, and the pixel of the largest."""
+        zz = np.where(keep, z, np.inf)
+        order = np.lexsort((zz, gi))
+        k = np.add.reduceat(keep.astype(int), starts)
+        kk = np.maximum(k, 1)
+        zs = zz[order]
+        med = 0.5 * (zs[starts + (kk - 1) // 2] + zs[starts + kk // 2])
+        worst = order[starts + kk - 1]
+        return k, med, z[worst], worst
+
+    n_g = counts[groups]
+    budget = n_g // 4
+    keep = np.ones(X.size, bool)
+    alive = np.ones(groups.size, bool)
+    p, w, z = solve(np.ones(X.size))
+    # Without noise every tolerance is the model's and the rim's distances are alike: the
+    # unweighted solve is the weighted one to within a few percent of its weights, and a rim
+    # within three tolerances everywhere is judged on it. Otherwise the gross outliers it shows
+    # go before the rim is judged on weighted solves.
+    noisy = np.asarray(noise, float)[groups] > 0.0
+    looping = noisy | (np.maximum.reduceat(z, starts) > _SHADED_OUTLIER)
+    if looping.any():
+        _, med, _, _ = stats(z, keep)
+        # Without noise there are no spikes to drop: a median pixel off the model is the rim's.
+        alive &= noisy | (med <= _SHADED_OUTLIER)
+        if not alive.any():
+            return centres, fitted
+        looping &= alive
+    if looping.any():
+        keep = ~looping[gi] | (z <= _SHADED_OUTLIER * np.maximum(med, 1.0)[gi])
+        done = ~looping
+        for it in range(int(budget[looping].max()) + 1):
+            k = np.add.reduceat(keep.astype(int), starts)
+            alive &= done | ((n_g - k <= budget) & (k >= _SHADED_MIN_PIXELS))
+            going = alive & ~done
+            if not going.any():
+                break
+            p, w, z = solve(w * keep)
+            k, med, zmax, worst = stats(z, keep)
+            if it == 0:
+                alive &= ~(going & (med > _SHADED_OUTLIER))
+            going &= alive
+            done |= going & (zmax <= _SHADED_OUTLIER)
+            keep[worst[going & (zmax > _SHADED_OUTLIER)]] = False
+        alive &= done
+        if not alive.any():
+            return centres, fitted
+        p, w, z = solve(w * keep)  # the kept pixels' last solve, for every group alike
+        alive &= stats(z, keep)[1] <= _SHADED_OUTLIER
+    k = np.add.reduceat(keep.astype(int), starts)
+    N, _ = normal(w * keep)
+    cov = np.linalg.inv(N)
+    R2 = p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2
+    ok = (
+        alive
+        & (np.add.reduceat(np.where(keep, z * z, 0.0), starts) <= k)  # rms within one tolerance
+        & (p[:, 3] > 0.0)
+        & (R2 > 0.0)
+        & (
+            np.abs(np.sqrt(np.maximum(R2, 0.0)) / np.maximum(np.asarray(radii, float)[groups], 1e-6) - 1.0)
+            <= _SHADED_RADIUS_TOL
+        )
+        & (np.hypot(p[:, 0], p[:, 1]) <= _SHADED_MAX_SHIFT_PX)
+        & (np.sqrt(np.maximum(cov[:, 0, 0] + cov[:, 1, 1], 0.0)) <= _SHADED_MAX_SE_PX)
+    )
+    centres[groups[ok]] = c0[ok] + p[ok, :2]
+    fitted[groups[ok]] = True
+    return centres, fitted
 
 
 def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
