@@ -1,14 +1,16 @@
 """How far the tracked light centroids are from the lights' true projections on one rendered frame,
 and what the rendered pixels hold beyond the centroid (issue 10, res_320x240's worst light).
 
-Renders the scenario's start pose, detects the lights (vision/detection.py, the tracker's
-estimator) and prints per light: the centroid's error against the true projection (ground truth),
-and the error of a least-squares fit of a point-sampled Lambertian sphere lit from the camera,
-v = bg + min(peak - bg, a sqrt(1 - d^2/R^2)) for d < R, to the same pixels. A renderer without
-anti-aliasing samples each pixel's shading at its centre; such a disc's centroid is off by its
-raster (synthetic: about 0.05 px RMS, 0.1 px worst at 4.5 px radius), while the fit of what was
-sampled finds the centre; a real sensor integrates each pixel's area, which removes most of it.
-The fit is an analysis here, not the tracker's estimator.
+Renders the scenario's start pose, detects the lights (vision/detection.py) and prints per light,
+against the true projection (ground truth): the error of the coverage-weighted centroid; of the
+detector's estimate (the tracker's: the linear rim fit of detection.shaded_sphere_centres where
+the rim is a point-sampled shaded sphere, `fit` = 1, else the coverage centroid); and of a
+nonlinear least-squares fit of the whole model, v = bg + min(peak - bg, a sqrt(1 - d^2/R^2)) for
+d < R, to every pixel around the light (an analysis here, too slow for the tracker: ~10 ms a
+light). A renderer without anti-aliasing (GL) samples each pixel's shading at its centre; such a
+disc's centroid is off by its raster (synthetic: about 0.05 px RMS, 0.1 px worst at 4.5 px
+radius), while a fit of what was sampled finds the centre; VTK's anti-aliased rims are not that
+model, and the detector keeps their centroid. Also the detector's median time on the frame.
 
 Usage: xvfb-run -a .venv/bin/python benchmarks/bench_light_centroid.py [--scenario F] [--renderer gl]
        [--size 320x240]
@@ -76,23 +78,37 @@ def main(argv: list[str] | None = None) -> int:
     truth = ground_truth.true_light_projections(s, cam, q)
     blobs = detect_blobs(image)
     gray = brightness_image(image)
+    ts = []
+    for _ in range(50):
+        t0 = time.perf_counter()
+        detect_blobs(image)
+        ts.append(time.perf_counter() - t0)
     print(
-        f"{s.camera.width}x{s.camera.height}, {args.renderer}: light  radius px  centroid err px  fit err px"
-        "  fit rms (grey)  fit ms"
+        f"{s.camera.width}x{s.camera.height}, {args.renderer}: light  radius px  centroid err px  detector err px"
+        "  fit  nonlinear fit err px  its rms (grey)  its ms"
     )
     errs = []
     for i, t in enumerate(truth):
-        j = int(np.argmin(np.linalg.norm(blobs.centroids - t, axis=1)))
+        j = int(np.argmin(np.linalg.norm(blobs.coverage_centroids - t, axis=1)))
         t0 = time.perf_counter()
-        c, rms = shaded_sphere_fit(gray, blobs.centroids[j], float(blobs.radii[j]))
+        c, rms = shaded_sphere_fit(gray, blobs.coverage_centroids[j], float(blobs.radii[j]))
         ms = 1e3 * (time.perf_counter() - t0)
-        e = (float(np.linalg.norm(blobs.centroids[j] - t)), float(np.linalg.norm(c - t)))
+        e = (
+            float(np.linalg.norm(blobs.coverage_centroids[j] - t)),
+            float(np.linalg.norm(blobs.centroids[j] - t)),
+            float(np.linalg.norm(c - t)),
+        )
         errs.append(e)
-        print(f"{'':>22s}{i:5d}  {blobs.radii[j]:9.2f}  {e[0]:15.3f}  {e[1]:10.3f}  {rms:14.2f}  {ms:6.1f}")
+        print(
+            f"{'':>22s}{i:5d}  {blobs.radii[j]:9.2f}  {e[0]:15.3f}  {e[1]:15.3f}  {int(blobs.shaded_fit[j]):3d}"
+            f"  {e[2]:20.3f}  {rms:14.2f}  {ms:6.1f}"
+        )
     e = np.array(errs)
+    rms_of = np.sqrt(np.mean(e**2, axis=0))
     print(
-        f"RMS: centroid {np.sqrt(np.mean(e[:, 0] ** 2)):.3f} px, "
-        f"shaded-sphere fit {np.sqrt(np.mean(e[:, 1] ** 2)):.3f} px"
+        f"RMS (worst): centroid {rms_of[0]:.3f} ({e[:, 0].max():.3f}) px, detector {rms_of[1]:.3f} "
+        f"({e[:, 1].max():.3f}) px, nonlinear fit {rms_of[2]:.3f} ({e[:, 2].max():.3f}) px; "
+        f"detect_blobs {1e3 * float(np.median(ts)):.2f} ms median"
     )
     return 0
 

@@ -59,6 +59,8 @@ class Blobs:
         a cut has left (see :func:`cut_flags`).
     shaded_fit: (m,) bool, the centroid is the centre of the point-sampled shaded sphere fitted to
         the blob's rim (:func:`shaded_sphere_centres`), not the coverage-weighted mean.
+    coverage_centroids: (m, 2) float, the coverage-weighted mean (the centroid wherever
+        ``shaded_fit`` is False; the point the shape measures above are taken about).
     """
 
     centroids: np.ndarray
@@ -73,6 +75,7 @@ class Blobs:
     noise: np.ndarray | None = None
     asymmetry: np.ndarray | None = None
     shaded_fit: np.ndarray | None = None
+    coverage_centroids: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         # Blobs built by hand (tests, other callers) without shape measurements count as discs.
@@ -85,6 +88,8 @@ class Blobs:
         self.noise = np.zeros(m) if self.noise is None else self.noise
         self.asymmetry = np.zeros(m) if self.asymmetry is None else self.asymmetry
         self.shaded_fit = np.zeros(m, bool) if self.shaded_fit is None else self.shaded_fit
+        if self.coverage_centroids is None:
+            self.coverage_centroids = np.array(self.centroids, float).reshape(m, 2)
 
     def __len__(self) -> int:
         return int(np.asarray(self.centroids).shape[0])
@@ -135,8 +140,13 @@ def detect_blobs(
     renderer's anti-aliased rim), not scale lengths.  The same weights give
     each blob's moment radius, anisotropy and fill, the thresholded pixels
     its solidity (:class:`Blobs`), from which :func:`cut_flags` tells a whole
-    light from a cut one.  All per-blob work is done on a small crop around
-    its bounding box.
+    light from a cut one.  Where the image is a point-sampled render (each
+    pixel the shading at its centre, as RenderEngineGl's), that centroid is
+    off by the raster (0.1-0.25 px at 4.5 px of radius); each light's rim then
+    gives its centre to a few thousandths of a pixel, and where the rim follows
+    that model the centroid is the rim's (:func:`shaded_sphere_centres`,
+    ``Blobs.shaded_fit``; the shape measures stay the coverage weights').
+    All per-blob work is done on a small crop around its bounding box.
     """
     a = np.asarray(rgba_or_gray)
     if a.dtype != np.uint8:
@@ -210,14 +220,14 @@ def detect_blobs(
     if not rows:
         return Blobs.empty()
     cols = list(zip(*rows, strict=True))
-    cents = np.column_stack([cols[0], cols[1]]).astype(float)
+    coverage = np.column_stack([cols[0], cols[1]]).astype(float)
     rim_x, rim_y, rim_v, rim_noise = zip(*rims, strict=True)
     cents, fitted = shaded_sphere_centres(
         np.concatenate(rim_x),
         np.concatenate(rim_y),
         np.concatenate(rim_v),
         np.repeat(np.arange(len(rims)), [r.size for r in rim_x]),
-        cents,
+        coverage,
         np.asarray(cols[5], float),
         np.asarray(rim_noise, float),
     )
@@ -240,6 +250,7 @@ def detect_blobs(
         noise=arr(10, float),
         asymmetry=arr(11, float),
         shaded_fit=fitted[order],
+        coverage_centroids=coverage[order],
     )
 
 
