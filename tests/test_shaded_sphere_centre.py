@@ -14,15 +14,14 @@ H, W = 240, 320
 
 
 def point_sampled(centres, radii, gains, shape=(H, W), background=None) -> np.ndarray:
-    """RGBA lights as a renderer without anti-aliasing draws a Lambertian sphere lit from the
-    camera: each pixel is bg + min(255 - bg, gain * 255 * sqrt(1 - d^2 / R^2)) at its centre."""
+    """RGBA lights as a renderer without anti-aliasing draws an opaque Lambertian sphere lit from
+    the camera: each pixel within it is min(255, gain * 255 * sqrt(1 - d^2 / R^2)) at its centre,
+    the background elsewhere."""
     img = np.zeros(shape) if background is None else background.astype(float)
     yy, xx = np.mgrid[0 : shape[0], 0 : shape[1]]
     for (cx, cy), r, a in zip(centres, radii, gains, strict=True):
         rho2 = ((xx - cx) ** 2 + (yy - cy) ** 2) / r**2
-        lit = rho2 < 1.0
-        shade = np.minimum(255.0, img + a * 255.0 * np.sqrt(np.clip(1.0 - rho2, 0.0, 1.0)))
-        img = np.where(lit, np.maximum(img, shade), img)
+        img = np.where(rho2 < 1.0, np.minimum(255.0, a * 255.0 * np.sqrt(np.clip(1.0 - rho2, 0.0, 1.0))), img)
     g = np.clip(np.rint(img), 0, 255).astype(np.uint8)
     return np.dstack([g, g, g, np.full(shape, 255, np.uint8)])
 

@@ -194,7 +194,11 @@ def detect_blobs(
         if area < min_area:
             continue
         g = (brightness_image(a[y0:y1, x0:x1]) if gray is None else gray[y0:y1, x0:x1]).astype(np.float32)
-        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background)
+        chroma = None
+        if gray is None:  # a colour frame: the rim of a white light is grey, an occluder's edge may not be
+            rgb = a[y0:y1, x0:x1, :3]
+            chroma = rgb.max(axis=2).astype(np.float32) - g
+        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, chroma)
         if meas is None:
             continue
         cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise) = meas
@@ -263,6 +267,7 @@ def _measure(
     kernel2: np.ndarray | None,
     thr: int,
     subtract_background: bool,
+    chroma: np.ndarray | None = None,
 ) -> tuple[float, float, float, float, float, bool, float, float, tuple] | None:
     """One blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill,
     crowding, background noise, asymmetry and rim pixels (rows, columns, values above the
@@ -327,21 +332,26 @@ def _measure(
     asym = float(np.hypot(u30 - 3.0 * u12, 3.0 * u21 - u03)) / radius**2
     out = ~foot if others is None else ~(foot | others)
     bg_max = float(np.max(g[out] - (bg[out] if isinstance(bg, np.ndarray) else bg))) if out.any() else 0.0
-    rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise)
+    rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise, chroma)
     cx, cy = mx + 0.5 * w, my + 0.5 * h
     return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym, rim
 
 
 # The point-sampled shaded sphere: a renderer without anti-aliasing (RenderEngineGl) writes each
-# pixel's shading at its centre, so a light, a Lambertian sphere lit from the camera, is
-# v = bg + min(saturation, a sqrt(1 - d^2 / R^2)) for d < R, and each rim pixel between the
-# background and saturation tells its own distance d from the centre. GL's rendered rims follow
+# pixel's shading at its centre, so a light, an opaque Lambertian sphere lit from the camera, is
+# v = min(saturation, a sqrt(1 - d^2 / R^2)) for d < R (the background beyond), and each rim pixel
+# between the background and saturation tells its own distance d from the centre. GL's rendered rims follow
 # that model to 0.003-0.006 px of rim distance (the sphere is a mesh); VTK's anti-aliased rims miss
 # it by 0.13-0.17 px (default scene, lights of 4.5 and 9 px). A fit is kept where the rim follows
 # the model to _SHADED_RIM_PX on top of what the image noise moves a rim pixel by.
 _SHADED_RIM_PX = 0.02
-# Four unknowns (c_x, c_y, K, beta) and two degrees of freedom left for the residual test.
+# Four unknowns (c_x, c_y, K, beta) and two degrees of freedom left for the residual test; with
+# beta from the frame's other lights, three unknowns and one.
 _SHADED_MIN_PIXELS = 6
+_SHADED_MIN_PIXELS_SHARED = 4
+# Shared only when every fitted light's 1 / a^2 is within this of their median (GL's lights: 1 %):
+# a 5 % error in beta moves a rim distance by about 0.01 px at 4.5 px of radius.
+_SHADED_SHARED_SPREAD = 0.05
 # A rim pixel is brighter than every background pixel around the blob and this many noise stds
 # of the plateau below saturation (a Gaussian tail of 3e-5), and within two pixels of the
 # background: the rim of a saturated light is under a pixel wide, and a noise dip deep in its
@@ -362,20 +372,31 @@ _SHADED_MAX_SE_PX = 0.05
 
 
 def _rim_pixels(
-    g: np.ndarray, bg: np.ndarray | float, foot: np.ndarray, background_max: float, plateau_noise: float
+    g: np.ndarray,
+    bg: np.ndarray | float,
+    foot: np.ndarray,
+    background_max: float,
+    plateau_noise: float,
+    chroma: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """A light's rim pixels for :func:`shaded_sphere_centres`: rows, columns and values above the
-    background ``bg`` of the pixels of ``foot`` brighter than every background pixel around the
-    blob (``background_max`` above ``bg``, grey levels) and than _SHADED_NOISE_STDS of the
-    plateau's noise, as far below saturation, and within two pixels of the background; and the
-    plateau's noise ``plateau_noise`` (grey levels) their tolerances follow."""
+    """A light's rim pixels for :func:`shaded_sphere_centres`: rows, columns and brightness of the
+    pixels of ``foot`` brighter than every background pixel around the blob (``background_max``
+    above the background ``bg``, grey levels) and than _SHADED_NOISE_STDS of the plateau's noise,
+    as far below saturation, within two pixels of the background and, in a colour frame, grey
+    (``chroma``, max - min over R, G, B, within as many noise stds or two levels of rounding): a
+    point-sampled pixel is the light's or an occluder's, and the rod's green edge across a rim
+    is not the light's. Also the plateau's noise ``plateau_noise`` (grey levels) their
+    tolerances follow. The value is the brightness itself, not its excess over ``bg``: the light
+    is opaque, its shading replaces the background rather than adds to it."""
     noise = float(plateau_noise)
     lo = max(float(background_max), _SHADED_NOISE_STDS * noise, 0.5)
-    v = g - bg
-    near_background = cv2.dilate((v <= lo).view(np.uint8), _SHADED_RIM_REACH).view(bool)
-    rim = foot & near_background & (v > lo) & (g < 255.0 - max(_SHADED_NOISE_STDS * noise, 0.5))
+    above = g - bg
+    near_background = cv2.dilate((above <= lo).view(np.uint8), _SHADED_RIM_REACH).view(bool)
+    rim = foot & near_background & (above > lo) & (g < 255.0 - max(_SHADED_NOISE_STDS * noise, 0.5))
+    if chroma is not None:
+        rim &= chroma <= max(_SHADED_NOISE_STDS * noise, 2.0)
     ys, xs = np.nonzero(rim)
-    return ys, xs, v[rim].astype(float), noise
+    return ys, xs, g[rim].astype(float), noise
 
 
 def shaded_sphere_centres(
@@ -392,11 +413,11 @@ def shaded_sphere_centres(
     coverage ``centroids`` where not fitted) and which were fitted (m,) bool.
 
     A point-sampled Lambertian sphere lit from the camera has ``v^2 = a^2 (1 - d^2 / R^2)`` at
-    every pixel between the background and saturation (``v`` its value above the background, d
-    its distance from the centre c), so ``x^2 + y^2 = 2 c_x x + 2 c_y y + K - beta v^2`` with
+    every pixel between the background and saturation (``v`` its brightness, d its distance from
+    the centre c), so ``x^2 + y^2 = 2 c_x x + 2 c_y y + K - beta v^2`` with
     ``K = R^2 - |c|^2``, ``beta = R^2 / a^2``: a linear least squares in (c_x, c_y, K, beta) per
     light, all lights' normal equations formed and solved at once. Input: the rim pixels' columns
-    ``x``, rows ``y``, values ``v`` (grey levels above the background) and blob index ``blob``
+    ``x``, rows ``y``, brightness ``v`` (grey levels) and blob index ``blob``
     (non-decreasing), and per blob its coverage centroid (the coordinates are taken about it), its
     moment radius ``radii`` and its plateau's ``noise`` (grey levels). Each equation is weighted
     by its pixel's tolerance in rim distance, the model's _SHADED_RIM_PX with the noise's
@@ -406,11 +427,13 @@ def shaded_sphere_centres(
     median pixel within three), the centre's standard error is below _SHADED_MAX_SE_PX (enough
     rim, around the centre), the radius is the moment radius within 20 % and the centre within
     half a pixel of the centroid: a smoothed or anti-aliased rim (VTK), a merge of two lights or
-    a blob with too little rim keeps its coverage centroid."""
+    a blob with too little rim keeps its coverage centroid. A rim of four or five pixels (a
+    small light, or one an occluder hides in part) is fitted with beta from the frame's fitted
+    lights (:func:`_shared_amplitude_centre`)."""
     centroids = np.asarray(centroids, float).reshape(-1, 2)
     m = centroids.shape[0]
     centres, fitted = centroids.copy(), np.zeros(m, bool)
-    blob = np.asarray(blob, int)
+    blob = blob_all = np.asarray(blob, int)
     counts = np.bincount(blob, minlength=m)
     sel = (counts >= _SHADED_MIN_PIXELS)[blob]
     if not sel.any():
@@ -512,7 +535,74 @@ def shaded_sphere_centres(
     )
     centres[groups[ok]] = c0[ok] + p[ok, :2]
     fitted[groups[ok]] = True
+    alphas = p[ok, 3] / R2[ok]
+    alpha = float(np.median(alphas)) if alphas.size >= 3 else 0.0
+    if alpha > 0.0 and np.all(np.abs(alphas / alpha - 1.0) <= _SHADED_SHARED_SPREAD) and not fitted.all():
+        # The lights of a frame are alike (one material, one lamp at the camera), as three or more
+        # fitted ones show: their 1 / a^2 and their radius over the moment radius, for the rims
+        # too small for four unknowns.
+        ratio = float(np.median(np.sqrt(R2[ok]) / np.asarray(radii, float)[groups[ok]]))
+        for j in np.flatnonzero(~fitted & (counts >= _SHADED_MIN_PIXELS_SHARED)):
+            c = _shared_amplitude_centre(
+                x, y, v, blob_all == j, centroids[j], float(radii[j]), float(noise[j]), alpha, ratio
+            )
+            if c is not None:
+                centres[j], fitted[j] = c, True
     return centres, fitted
+
+
+def _shared_amplitude_centre(
+    x: np.ndarray,
+    y: np.ndarray,
+    v: np.ndarray,
+    sel: np.ndarray,
+    centroid: np.ndarray,
+    radius_px: float,
+    noise: float,
+    alpha: float,
+    ratio: float,
+) -> np.ndarray | None:
+    """One light's centre from a rim of too few pixels for the four unknowns of
+    :func:`shaded_sphere_centres` (a small light, or one whose rim an occluder hides in part),
+    with the frame's other lights' ``alpha`` = 1 / a^2 (per full-scale brightness squared):
+    ``beta = alpha R^2`` leaves (c_x, c_y, K) linear, R^2 = K + |c|^2 taken from the last solve
+    (from ``ratio`` times the moment radius first; a 1 % error in beta moves a rim distance by
+    ~0.002 px). Kept on the same tests, every pixel within three tolerances; else None."""
+    X = np.asarray(x, float)[sel] - float(centroid[0])
+    Y = np.asarray(y, float)[sel] - float(centroid[1])
+    u = np.asarray(v, float)[sel] / 255.0
+    A = np.column_stack((2.0 * X, 2.0 * Y, np.ones(X.size)))
+    R2 = (ratio * radius_px) ** 2
+    w = np.ones(X.size)
+    for _ in range(3):
+        beta = alpha * R2
+        b = X * X + Y * Y + beta * u * u
+        Aw = A * w[:, None]
+        try:
+            N_inv = np.linalg.inv(Aw.T @ Aw)
+        except np.linalg.LinAlgError:
+            return None
+        cx, cy, K = N_inv @ (Aw.T @ (b * w))
+        R2 = K + cx * cx + cy * cy
+        if not R2 > 0.0:
+            return None
+        d = np.maximum(np.hypot(X - cx, Y - cy), 1e-6)
+        w = 1.0 / (2.0 * d * np.hypot(_SHADED_RIM_PX, beta * u * (noise / 255.0) / d))
+    z = np.abs(b - A @ np.array([cx, cy, K])) * w
+    Aw = A * w[:, None]
+    try:
+        cov = np.linalg.inv(Aw.T @ Aw)
+    except np.linalg.LinAlgError:
+        return None
+    if (
+        float(z.max()) > _SHADED_OUTLIER
+        or float(z @ z) > z.size
+        or abs(np.sqrt(R2) / max(radius_px, 1e-6) - 1.0) > _SHADED_RADIUS_TOL
+        or np.hypot(cx, cy) > _SHADED_MAX_SHIFT_PX
+        or np.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)) > _SHADED_MAX_SE_PX
+    ):
+        return None
+    return np.array([cx + float(centroid[0]), cy + float(centroid[1])])
 
 
 def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
