@@ -139,3 +139,30 @@ def test_a_rim_seen_on_one_side_only_is_not_fitted():
     v = a * np.sqrt(1.0 - ((x - c[0]) ** 2 + (y - c[1]) ** 2) / R**2)
     centres, fitted = shaded_sphere_centres(x, y, v, np.zeros(8, int), np.zeros((1, 2)), np.array([R]), np.zeros(1))
     assert fitted[0] and np.linalg.norm(centres[0] - c) < 1e-6
+
+
+@pytest.mark.parametrize("bite_px", [0.8, 1.2, 1.6, 2.0])
+def test_a_light_the_rod_bites_into_is_cut_or_fitted(bite_px):
+    """A green occluder in front of a point-sampled light, over its edge at full brightness (the
+    rod across light 2 in Step 2's sweep at 320x240): the coverage centroid is biased by the bite,
+    so the light is either fitted from the rim it still shows (then within a few hundredths of a
+    pixel) or flagged cut; no other light has an occluder's edge."""
+    from tanview_drake.vision.detection import cut_flags
+
+    rng = np.random.default_rng(int(10 * bite_px))
+    for _ in range(8):
+        radii = rng.uniform(4.2, 5.0, 5)
+        truth = scatter(rng, 5, radii.max())
+        img = point_sampled(truth, radii, np.full(5, 3.0))
+        yy, xx = np.mgrid[0:H, 0:W]
+        cx, cy = truth[2]
+        # a tilted band over the light's left edge, wide enough to leave no sliver beyond it
+        s = (xx - (cx - radii[2] + bite_px)) + 0.4 * (yy - cy)
+        band = (s < 0.0) & (s > -radii[2]) & (np.abs(yy - cy) < 2.0 * radii[2])
+        img[band] = (20, 200, 20, 255)
+        b = detect_blobs(img)
+        e_new, e_old, f = errors(b, truth)
+        near = np.linalg.norm(b.coverage_centroids[:, None] - truth[None], axis=2).argmin(axis=0)
+        cut = cut_flags(b)
+        assert cut[near[2]] or (f[2] and e_new[2] < 0.03), (cut, f, e_new, e_old)
+        assert not b.occluder_edge[near[[0, 1, 3, 4]]].any()  # the others' edges are their own

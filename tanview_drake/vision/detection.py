@@ -61,6 +61,9 @@ class Blobs:
         the blob's rim (:func:`shaded_sphere_centres`), not the coverage-weighted mean.
     coverage_centroids: (m, 2) float, the coverage-weighted mean (the centroid wherever
         ``shaded_fit`` is False; the point the shape measures above are taken about).
+    occluder_edge: (m,) bool, a coloured occluder's edge (the rod's) touches the light's
+        saturated pixels, where a whole point-sampled light's rim would fall off: in front of it
+        (see :func:`cut_flags`). Colour frames only.
     """
 
     centroids: np.ndarray
@@ -76,6 +79,7 @@ class Blobs:
     asymmetry: np.ndarray | None = None
     shaded_fit: np.ndarray | None = None
     coverage_centroids: np.ndarray | None = None
+    occluder_edge: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         # Blobs built by hand (tests, other callers) without shape measurements count as discs.
@@ -88,6 +92,7 @@ class Blobs:
         self.noise = np.zeros(m) if self.noise is None else self.noise
         self.asymmetry = np.zeros(m) if self.asymmetry is None else self.asymmetry
         self.shaded_fit = np.zeros(m, bool) if self.shaded_fit is None else self.shaded_fit
+        self.occluder_edge = np.zeros(m, bool) if self.occluder_edge is None else self.occluder_edge
         if self.coverage_centroids is None:
             self.coverage_centroids = np.array(self.centroids, float).reshape(m, 2)
 
@@ -201,8 +206,8 @@ def detect_blobs(
         meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, chroma)
         if meas is None:
             continue
-        cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise) = meas
-        rims.append((rim_x + x0, rim_y + y0, rim_v, rim_noise))
+        cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise, rim_occluded) = meas
+        rims.append((rim_x + x0, rim_y + y0, rim_v, rim_noise, rim_occluded))
         hull = cv2.contourArea(cv2.convexHull(c))
         solidity = min(1.0, cv2.contourArea(c) / hull) if hull > 0 else 1.0
         rows.append(
@@ -225,7 +230,7 @@ def detect_blobs(
         return Blobs.empty()
     cols = list(zip(*rows, strict=True))
     coverage = np.column_stack([cols[0], cols[1]]).astype(float)
-    rim_x, rim_y, rim_v, rim_noise = zip(*rims, strict=True)
+    rim_x, rim_y, rim_v, rim_noise, occluded = zip(*rims, strict=True)
     cents, fitted = shaded_sphere_centres(
         np.concatenate(rim_x),
         np.concatenate(rim_y),
@@ -254,6 +259,7 @@ def detect_blobs(
         noise=arr(10, float),
         asymmetry=arr(11, float),
         shaded_fit=fitted[order],
+        occluder_edge=np.asarray(occluded, bool)[order],
         coverage_centroids=coverage[order],
     )
 
@@ -332,7 +338,7 @@ def _measure(
     asym = float(np.hypot(u30 - 3.0 * u12, 3.0 * u21 - u03)) / radius**2
     out = ~foot if others is None else ~(foot | others)
     bg_max = float(np.max(g[out] - (bg[out] if isinstance(bg, np.ndarray) else bg))) if out.any() else 0.0
-    rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise, chroma)
+    rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise, chroma, own)
     cx, cy = mx + 0.5 * w, my + 0.5 * h
     return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym, rim
 
@@ -378,7 +384,8 @@ def _rim_pixels(
     background_max: float,
     plateau_noise: float,
     chroma: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    own: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, bool]:
     """A light's rim pixels for :func:`shaded_sphere_centres`: rows, columns and brightness of the
     pixels of ``foot`` brighter than every background pixel around the blob (``background_max``
     above the background ``bg``, grey levels) and than _SHADED_NOISE_STDS of the plateau's noise,
@@ -387,16 +394,26 @@ def _rim_pixels(
     point-sampled pixel is the light's or an occluder's, and the rod's green edge across a rim
     is not the light's. Also the plateau's noise ``plateau_noise`` (grey levels) their
     tolerances follow. The value is the brightness itself, not its excess over ``bg``: the light
-    is opaque, its shading replaces the background rather than adds to it."""
+    is opaque, its shading replaces the background rather than adds to it. Last, whether a
+    coloured occluder's edge touches the light's saturated pixels (``own``, the blob's
+    thresholded pixels): in front of the light, where a whole light's rim would fall off
+    (:attr:`Blobs.occluder_edge`)."""
     noise = float(plateau_noise)
     lo = max(float(background_max), _SHADED_NOISE_STDS * noise, 0.5)
     above = g - bg
     near_background = cv2.dilate((above <= lo).view(np.uint8), _SHADED_RIM_REACH).view(bool)
     rim = foot & near_background & (above > lo) & (g < 255.0 - max(_SHADED_NOISE_STDS * noise, 0.5))
+    occluder_edge = False
     if chroma is not None:
-        rim &= chroma <= max(_SHADED_NOISE_STDS * noise, 2.0)
+        grey_max = max(_SHADED_NOISE_STDS * noise, 2.0)
+        rim &= chroma <= grey_max
+        if own is not None:
+            saturated = (own & (g >= 255.0 - max(_SHADED_NOISE_STDS * noise, 0.5))).view(np.uint8)
+            touch = cv2.dilate(saturated, np.ones((3, 3), np.uint8)).view(bool) & ~own
+            # Colour, not noise: twice the grey tolerance (eight noise stds), at two pixels or more.
+            occluder_edge = np.count_nonzero(touch & (chroma > 2.0 * grey_max)) >= 2
     ys, xs = np.nonzero(rim)
-    return ys, xs, g[rim].astype(float), noise
+    return ys, xs, g[rim].astype(float), noise, occluder_edge
 
 
 def shaded_sphere_centres(
@@ -767,6 +784,14 @@ _MIN_RADIUS_VS_OTHERS = 0.8
 _MAX_BLUR_PX2 = 2.0
 
 
+# A frame whose lights are point-sampled, as two or more rim fits show (shaded_sphere_centres):
+# there a light an occluder's edge crosses at full brightness is cut unless its own rim was fitted
+# (the coverage centroid of a light the rod bites into by a pixel is off by ~0.25 px at 4.5 px of
+# radius, under every other cut test's threshold). An anti-aliased frame fits no light, and its
+# blended edges are left to the other tests.
+_POINT_SAMPLED_LIGHTS = 2
+
+
 def expected_light_radius(blobs: Blobs) -> float:
     """The radius (px) of a whole light in this image: the median moment radius of the blobs
     (most lights are whole in any frame the tracker can use), NaN without blobs. This, not an
@@ -786,8 +811,10 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     its mass that of a disc of its moment radius (a notch or a rod across it lowers the fill
     below the raster's 1 - ~0.1 / r and the image's blur, the deficit the other blobs share:
     a zoom or a soft lens blurs every light alike and biases none), its outline convex (a curved occluder lowers the
-    solidity), its rim its own (not ``crowded``) and its radius within 20 % of the other blobs'
-    (lights differ in depth by a few percent only). Every allowance is in units of the blob's
+    solidity), its rim its own (not ``crowded``), its radius within 20 % of the other blobs'
+    (lights differ in depth by a few percent only) and, in a point-sampled frame, no coloured
+    occluder's edge at its saturated pixels unless its own rim gave its centre
+    (:attr:`Blobs.occluder_edge`, :attr:`Blobs.shaded_fit`). Every allowance is in units of the blob's
     own radius r (px), none is an image-size constant."""
     m = len(blobs)
     if m == 0:
@@ -801,6 +828,7 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     max_asym = _ASYMMETRY_PER_BIAS * float(max_bias_px) + raster
     small = r < _MIN_RADIUS_VS_OTHERS * _median_of_others(r) if m >= 2 else np.zeros(m, bool)
     fill = np.asarray(blobs.fill, float)
+    fitted = np.asarray(blobs.shaded_fit, bool)
     blur = np.clip(_median_of_others((1.0 - fill) * r**2), 0.0, _MAX_BLUR_PX2) if m >= 3 else np.zeros(m)
     return (
         (asym > max_asym)
@@ -809,6 +837,7 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
         | (np.asarray(blobs.solidity) < 1.0 - _RASTER_SOLIDITY_PX / r)
         | np.asarray(blobs.crowded, bool)
         | small
+        | (np.asarray(blobs.occluder_edge, bool) & ~fitted & (np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS))
     )
 
 
