@@ -63,7 +63,8 @@ class Blobs:
         ``shaded_fit`` is False; the point the shape measures above are taken about).
     occluder_edge: (m,) bool, a coloured occluder's edge (the rod's) touches the light's
         saturated pixels, where a whole point-sampled light's rim would fall off: in front of it
-        (see :func:`cut_flags`). Colour frames only.
+        (see :func:`cut_flags`). Evaluated where cut_flags reads it only: colour frames with two
+        or more ``shaded_fit`` lights, on the others (False elsewhere).
     """
 
     centroids: np.ndarray
@@ -199,15 +200,13 @@ def detect_blobs(
         if area < min_area:
             continue
         g = (brightness_image(a[y0:y1, x0:x1]) if gray is None else gray[y0:y1, x0:x1]).astype(np.float32)
-        chroma = None
-        if gray is None:  # a colour frame: the rim of a white light is grey, an occluder's edge may not be
-            rgb = a[y0:y1, x0:x1, :3]
-            chroma = rgb.max(axis=2).astype(np.float32) - g
-        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, chroma)
+        # A colour frame: the rim of a white light is grey, an occluder's edge may not be.
+        rgb = a[y0:y1, x0:x1, :3] if gray is None else None
+        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb)
         if meas is None:
             continue
-        cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise, rim_occluded) = meas
-        rims.append((rim_x + x0, rim_y + y0, rim_v, rim_noise, rim_occluded))
+        cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise) = meas
+        rims.append((rim_x + x0, rim_y + y0, rim_v, rim_noise, (g, own, rgb, rim_noise)))
         hull = cv2.contourArea(cv2.convexHull(c))
         solidity = min(1.0, cv2.contourArea(c) / hull) if hull > 0 else 1.0
         rows.append(
@@ -230,7 +229,7 @@ def detect_blobs(
         return Blobs.empty()
     cols = list(zip(*rows, strict=True))
     coverage = np.column_stack([cols[0], cols[1]]).astype(float)
-    rim_x, rim_y, rim_v, rim_noise, occluded = zip(*rims, strict=True)
+    rim_x, rim_y, rim_v, rim_noise, crops = zip(*rims, strict=True)
     cents, fitted = shaded_sphere_centres(
         np.concatenate(rim_x),
         np.concatenate(rim_y),
@@ -240,6 +239,10 @@ def detect_blobs(
         np.asarray(cols[5], float),
         np.asarray(rim_noise, float),
     )
+    occluded = np.zeros(len(rows), bool)
+    if np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS:  # only where cut_flags asks
+        for j in np.flatnonzero(~fitted):
+            occluded[j] = _occluder_edge(*crops[j])
     # Deterministic order independent of OpenCV's contour order.
     order = np.lexsort((cents[:, 0], cents[:, 1]))
 
@@ -259,7 +262,7 @@ def detect_blobs(
         noise=arr(10, float),
         asymmetry=arr(11, float),
         shaded_fit=fitted[order],
-        occluder_edge=np.asarray(occluded, bool)[order],
+        occluder_edge=occluded[order],
         coverage_centroids=coverage[order],
     )
 
@@ -273,7 +276,7 @@ def _measure(
     kernel2: np.ndarray | None,
     thr: int,
     subtract_background: bool,
-    chroma: np.ndarray | None = None,
+    rgb: np.ndarray | None = None,
 ) -> tuple[float, float, float, float, float, bool, float, float, tuple] | None:
     """One blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill,
     crowding, background noise, asymmetry and rim pixels (rows, columns, values above the
@@ -337,8 +340,11 @@ def _measure(
     u12 = float(M[2, 1]) - mx * float(M[2, 0]) - 2.0 * my * float(M[1, 1]) + 2.0 * mx * my * my
     asym = float(np.hypot(u30 - 3.0 * u12, 3.0 * u21 - u03)) / radius**2
     out = ~foot if others is None else ~(foot | others)
-    bg_max = float(np.max(g[out] - (bg[out] if isinstance(bg, np.ndarray) else bg))) if out.any() else 0.0
-    rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise, chroma, own)
+    if isinstance(bg, np.ndarray):
+        bg_max = float(np.max(g[out] - bg[out])) if out.any() else 0.0
+    else:
+        bg_max = cv2.minMaxLoc(g, out.view(np.uint8))[1] - bg if out.any() else 0.0
+    rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise, rgb)
     cx, cy = mx + 0.5 * w, my + 0.5 * h
     return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym, rim
 
@@ -366,6 +372,7 @@ _SHADED_SHARED_SPREAD = 0.05
 # the model.
 _SHADED_NOISE_STDS = 4.0
 _SHADED_RIM_REACH = np.ones((5, 5), np.uint8)
+_TOUCH = np.ones((3, 3), np.uint8)
 _SHADED_OUTLIER = 3.0
 # Point sampling moves a whole disc's coverage centroid by a fraction of a pixel (0.25 px at
 # 4.5 px of radius): a fit farther off, or whose radius is not the blob's, fits something else.
@@ -383,37 +390,43 @@ def _rim_pixels(
     foot: np.ndarray,
     background_max: float,
     plateau_noise: float,
-    chroma: np.ndarray | None = None,
-    own: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, bool]:
+    rgb: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """A light's rim pixels for :func:`shaded_sphere_centres`: rows, columns and brightness of the
     pixels of ``foot`` brighter than every background pixel around the blob (``background_max``
     above the background ``bg``, grey levels) and than _SHADED_NOISE_STDS of the plateau's noise,
-    as far below saturation, within two pixels of the background and, in a colour frame, grey
-    (``chroma``, max - min over R, G, B, within as many noise stds or two levels of rounding): a
+    as far below saturation, within two pixels of the background and, in a colour frame (``rgb``,
+    the crop's R, G, B), grey (max - min over R, G, B within as many noise stds or two levels of
+    rounding): a
     point-sampled pixel is the light's or an occluder's, and the rod's green edge across a rim
     is not the light's. Also the plateau's noise ``plateau_noise`` (grey levels) their
     tolerances follow. The value is the brightness itself, not its excess over ``bg``: the light
-    is opaque, its shading replaces the background rather than adds to it. Last, whether a
-    coloured occluder's edge touches the light's saturated pixels (``own``, the blob's
-    thresholded pixels): in front of the light, where a whole light's rim would fall off
-    (:attr:`Blobs.occluder_edge`)."""
+    is opaque, its shading replaces the background rather than adds to it."""
     noise = float(plateau_noise)
     lo = max(float(background_max), _SHADED_NOISE_STDS * noise, 0.5)
     above = g - bg
     near_background = cv2.dilate((above <= lo).view(np.uint8), _SHADED_RIM_REACH).view(bool)
     rim = foot & near_background & (above > lo) & (g < 255.0 - max(_SHADED_NOISE_STDS * noise, 0.5))
-    occluder_edge = False
-    if chroma is not None:
-        grey_max = max(_SHADED_NOISE_STDS * noise, 2.0)
-        rim &= chroma <= grey_max
-        if own is not None:
-            saturated = (own & (g >= 255.0 - max(_SHADED_NOISE_STDS * noise, 0.5))).view(np.uint8)
-            touch = cv2.dilate(saturated, np.ones((3, 3), np.uint8)).view(bool) & ~own
-            # Colour, not noise: twice the grey tolerance (eight noise stds), at two pixels or more.
-            occluder_edge = np.count_nonzero(touch & (chroma > 2.0 * grey_max)) >= 2
     ys, xs = np.nonzero(rim)
-    return ys, xs, g[rim].astype(float), noise, occluder_edge
+    if rgb is not None:
+        px = rgb[ys, xs].astype(np.int16)
+        grey = px.max(axis=1) - px.min(axis=1) <= max(_SHADED_NOISE_STDS * noise, 2.0)
+        ys, xs = ys[grey], xs[grey]
+    return ys, xs, g[ys, xs].astype(float), noise
+
+
+def _occluder_edge(g: np.ndarray, own: np.ndarray, rgb: np.ndarray | None, plateau_noise: float) -> bool:
+    """Whether a coloured occluder's edge touches a light's saturated pixels (``own``, its
+    thresholded pixels in the crop ``g``, ``rgb`` the crop's colours): in front of the light,
+    where a whole light's rim would fall off (:attr:`Blobs.occluder_edge`). Colour, not noise:
+    max - min over R, G, B above eight noise stds (or four levels), at two pixels or more."""
+    if rgb is None:
+        return False
+    noise = float(plateau_noise)
+    saturated = (own & (g >= 255.0 - max(_SHADED_NOISE_STDS * noise, 0.5))).view(np.uint8)
+    ty, tx = np.nonzero(cv2.dilate(saturated, _TOUCH).view(bool) & ~own)
+    tp = rgb[ty, tx].astype(np.int16)
+    return np.count_nonzero(tp.max(axis=1) - tp.min(axis=1) > 2.0 * max(_SHADED_NOISE_STDS * noise, 2.0)) >= 2
 
 
 def shaded_sphere_centres(
@@ -507,13 +520,13 @@ def shaded_sphere_centres(
     noisy = np.asarray(noise, float)[groups] > 0.0
     looping = noisy | (np.maximum.reduceat(z, starts) > _SHADED_OUTLIER)
     if looping.any():
-        _, med, _, _ = stats(z, keep)
-        # Without noise there are no spikes to drop: a median pixel off the model is the rim's.
-        alive &= noisy | (med <= _SHADED_OUTLIER)
+        # Without noise there are no spikes to drop: half the rim off the model is the rim's.
+        alive &= noisy | (2 * np.add.reduceat((z > _SHADED_OUTLIER).astype(np.int32), starts) <= n_g)
         if not alive.any():
             return centres, fitted
         looping &= alive
     if looping.any():
+        _, med, _, _ = stats(z, keep)
         keep = ~looping[gi] | (z <= _SHADED_OUTLIER * np.maximum(med, 1.0)[gi])
         done = ~looping
         for it in range(int(budget[looping].max()) + 1):
