@@ -230,14 +230,18 @@ def detect_blobs(
     cols = list(zip(*rows, strict=True))
     coverage = np.column_stack([cols[0], cols[1]]).astype(float)
     rim_x, rim_y, rim_v, rim_noise, crops = zip(*rims, strict=True)
+    rim_blob = np.repeat(np.arange(len(rims)), [r.size for r in rim_x])
+    rim_x, rim_y, rim_v = np.concatenate(rim_x), np.concatenate(rim_y), np.concatenate(rim_v)
+    rim_noise = np.asarray(rim_noise, float)
+    if gray is None:
+        # A point-sampled pixel is the light's or an occluder's: the rim of a white light is grey
+        # (max - min over R, G, B within four noise stds or two levels of rounding), the rod's
+        # green edge across it is not.
+        px = a[rim_y, rim_x, :3].astype(np.int16)
+        grey = px.max(axis=1) - px.min(axis=1) <= np.maximum(_SHADED_NOISE_STDS * rim_noise, 2.0)[rim_blob]
+        rim_x, rim_y, rim_v, rim_blob = rim_x[grey], rim_y[grey], rim_v[grey], rim_blob[grey]
     cents, fitted = shaded_sphere_centres(
-        np.concatenate(rim_x),
-        np.concatenate(rim_y),
-        np.concatenate(rim_v),
-        np.repeat(np.arange(len(rims)), [r.size for r in rim_x]),
-        coverage,
-        np.asarray(cols[5], float),
-        np.asarray(rim_noise, float),
+        rim_x, rim_y, rim_v, rim_blob, coverage, np.asarray(cols[5], float), rim_noise
     )
     occluded = np.zeros(len(rows), bool)
     if np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS:  # only where cut_flags asks
@@ -344,7 +348,7 @@ def _measure(
         bg_max = float(np.max(g[out] - bg[out])) if out.any() else 0.0
     else:
         bg_max = cv2.minMaxLoc(g, out.view(np.uint8))[1] - bg if out.any() else 0.0
-    rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise, rgb)
+    rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise)
     cx, cy = mx + 0.5 * w, my + 0.5 * h
     return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym, rim
 
@@ -390,17 +394,13 @@ def _rim_pixels(
     foot: np.ndarray,
     background_max: float,
     plateau_noise: float,
-    rgb: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """A light's rim pixels for :func:`shaded_sphere_centres`: rows, columns and brightness of the
     pixels of ``foot`` brighter than every background pixel around the blob (``background_max``
     above the background ``bg``, grey levels) and than _SHADED_NOISE_STDS of the plateau's noise,
-    as far below saturation, within two pixels of the background and, in a colour frame (``rgb``,
-    the crop's R, G, B), grey (max - min over R, G, B within as many noise stds or two levels of
-    rounding): a
-    point-sampled pixel is the light's or an occluder's, and the rod's green edge across a rim
-    is not the light's. Also the plateau's noise ``plateau_noise`` (grey levels) their
-    tolerances follow. The value is the brightness itself, not its excess over ``bg``: the light
+    as far below saturation and within two pixels of the background (in a colour frame
+    :func:`detect_blobs` keeps the grey ones); also the plateau's noise ``plateau_noise`` (grey
+    levels) their tolerances follow. The value is the brightness itself, not its excess over ``bg``: the light
     is opaque, its shading replaces the background rather than adds to it."""
     noise = float(plateau_noise)
     lo = max(float(background_max), _SHADED_NOISE_STDS * noise, 0.5)
@@ -408,10 +408,6 @@ def _rim_pixels(
     near_background = cv2.dilate((above <= lo).view(np.uint8), _SHADED_RIM_REACH).view(bool)
     rim = foot & near_background & (above > lo) & (g < 255.0 - max(_SHADED_NOISE_STDS * noise, 0.5))
     ys, xs = np.nonzero(rim)
-    if rgb is not None:
-        px = rgb[ys, xs].astype(np.int16)
-        grey = px.max(axis=1) - px.min(axis=1) <= max(_SHADED_NOISE_STDS * noise, 2.0)
-        ys, xs = ys[grey], xs[grey]
     return ys, xs, g[ys, xs].astype(float), noise
 
 
