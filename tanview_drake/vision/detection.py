@@ -29,6 +29,7 @@ __all__ = [
     "merged_flags",
     "merged_pair_fraction",
     "partial_flags",
+    "shaded_sphere_centres",
     "two_disc_union",
 ]
 
@@ -56,6 +57,14 @@ class Blobs:
     asymmetry: (m,) float, ``|E[(z - c)^3]| / radii**2`` of the coverage weights (z = x + i y,
         c the centroid): 0 for any centrally symmetric blob, about the centroid shift (px) that
         a cut has left (see :func:`cut_flags`).
+    shaded_fit: (m,) bool, the centroid is the centre of the point-sampled shaded sphere fitted to
+        the blob's rim (:func:`shaded_sphere_centres`), not the coverage-weighted mean.
+    coverage_centroids: (m, 2) float, the coverage-weighted mean (the centroid wherever
+        ``shaded_fit`` is False; the point the shape measures above are taken about).
+    occluder_edge: (m,) bool, a coloured occluder's edge (the rod's) touches the light's
+        saturated pixels, where a whole point-sampled light's rim would fall off: in front of it
+        (see :func:`cut_flags`). Evaluated where cut_flags reads it only: colour frames with two
+        or more ``shaded_fit`` lights, on the others (False elsewhere).
     """
 
     centroids: np.ndarray
@@ -69,6 +78,9 @@ class Blobs:
     crowded: np.ndarray | None = None
     noise: np.ndarray | None = None
     asymmetry: np.ndarray | None = None
+    shaded_fit: np.ndarray | None = None
+    coverage_centroids: np.ndarray | None = None
+    occluder_edge: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         # Blobs built by hand (tests, other callers) without shape measurements count as discs.
@@ -80,6 +92,10 @@ class Blobs:
         self.crowded = np.zeros(m, bool) if self.crowded is None else self.crowded
         self.noise = np.zeros(m) if self.noise is None else self.noise
         self.asymmetry = np.zeros(m) if self.asymmetry is None else self.asymmetry
+        self.shaded_fit = np.zeros(m, bool) if self.shaded_fit is None else self.shaded_fit
+        self.occluder_edge = np.zeros(m, bool) if self.occluder_edge is None else self.occluder_edge
+        if self.coverage_centroids is None:
+            self.coverage_centroids = np.array(self.centroids, float).reshape(m, 2)
 
     def __len__(self) -> int:
         return int(np.asarray(self.centroids).shape[0])
@@ -130,8 +146,13 @@ def detect_blobs(
     renderer's anti-aliased rim), not scale lengths.  The same weights give
     each blob's moment radius, anisotropy and fill, the thresholded pixels
     its solidity (:class:`Blobs`), from which :func:`cut_flags` tells a whole
-    light from a cut one.  All per-blob work is done on a small crop around
-    its bounding box.
+    light from a cut one.  Where the image is a point-sampled render (each
+    pixel the shading at its centre, as RenderEngineGl's), that centroid is
+    off by the raster (0.1-0.25 px at 4.5 px of radius); each light's rim then
+    gives its centre to a few thousandths of a pixel, and where the rim follows
+    that model the centroid is the rim's (:func:`shaded_sphere_centres`,
+    ``Blobs.shaded_fit``; the shape measures stay the coverage weights').
+    All per-blob work is done on a small crop around its bounding box.
     """
     a = np.asarray(rgba_or_gray)
     if a.dtype != np.uint8:
@@ -160,6 +181,7 @@ def detect_blobs(
     kernel2 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (4 * dil + 1, 4 * dil + 1)) if dil > 0 else None
     m_border = int(border_margin)
     rows = []
+    rims = []
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
         if w * h < min_area:  # cheap check first: the box bounds the area
@@ -178,10 +200,13 @@ def detect_blobs(
         if area < min_area:
             continue
         g = (brightness_image(a[y0:y1, x0:x1]) if gray is None else gray[y0:y1, x0:x1]).astype(np.float32)
-        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background)
+        # A colour frame: the rim of a white light is grey, an occluder's edge may not be.
+        rgb = a[y0:y1, x0:x1, :3] if gray is None else None
+        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb)
         if meas is None:
             continue
-        cx, cy, radius, aniso, fill, crowded, noise, asym = meas
+        cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise) = meas
+        rims.append((rim_x + x0, rim_y + y0, rim_v, rim_noise, (g, own, rgb, rim_noise)))
         hull = cv2.contourArea(cv2.convexHull(c))
         solidity = min(1.0, cv2.contourArea(c) / hull) if hull > 0 else 1.0
         rows.append(
@@ -203,7 +228,25 @@ def detect_blobs(
     if not rows:
         return Blobs.empty()
     cols = list(zip(*rows, strict=True))
-    cents = np.column_stack([cols[0], cols[1]]).astype(float)
+    coverage = np.column_stack([cols[0], cols[1]]).astype(float)
+    rim_x, rim_y, rim_v, rim_noise, crops = zip(*rims, strict=True)
+    rim_blob = np.repeat(np.arange(len(rims)), [r.size for r in rim_x])
+    rim_x, rim_y, rim_v = np.concatenate(rim_x), np.concatenate(rim_y), np.concatenate(rim_v)
+    rim_noise = np.asarray(rim_noise, float)
+    if gray is None:
+        # A point-sampled pixel is the light's or an occluder's: the rim of a white light is grey
+        # (max - min over R, G, B within four noise stds or two levels of rounding), the rod's
+        # green edge across it is not.
+        px = a[rim_y, rim_x, :3].astype(np.int16)
+        grey = px.max(axis=1) - px.min(axis=1) <= np.maximum(_SHADED_NOISE_STDS * rim_noise, 2.0)[rim_blob]
+        rim_x, rim_y, rim_v, rim_blob = rim_x[grey], rim_y[grey], rim_v[grey], rim_blob[grey]
+    cents, fitted = shaded_sphere_centres(
+        rim_x, rim_y, rim_v, rim_blob, coverage, np.asarray(cols[5], float), rim_noise
+    )
+    occluded = np.zeros(len(rows), bool)
+    if np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS:  # only where cut_flags asks
+        for j in np.flatnonzero(~fitted):
+            occluded[j] = _occluder_edge(*crops[j])
     # Deterministic order independent of OpenCV's contour order.
     order = np.lexsort((cents[:, 0], cents[:, 1]))
 
@@ -222,6 +265,9 @@ def detect_blobs(
         crowded=arr(9, bool),
         noise=arr(10, float),
         asymmetry=arr(11, float),
+        shaded_fit=fitted[order],
+        occluder_edge=occluded[order],
+        coverage_centroids=coverage[order],
     )
 
 
@@ -234,10 +280,12 @@ def _measure(
     kernel2: np.ndarray | None,
     thr: int,
     subtract_background: bool,
-) -> tuple[float, float, float, float, float, bool, float, float] | None:
+    rgb: np.ndarray | None = None,
+) -> tuple[float, float, float, float, float, bool, float, float, tuple] | None:
     """One blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill,
-    crowding and background noise, from its crop ``g`` (see :func:`detect_blobs`); None if no
-    pixel weighs anything."""
+    crowding, background noise, asymmetry and rim pixels (rows, columns, values above the
+    background, the plateau's noise: :func:`_rim_pixels`), from its crop ``g`` (see
+    :func:`detect_blobs`); None if no pixel weighs anything."""
     if kernel is not None:
         own8 = own.view(np.uint8)
         foot = cv2.dilate(own8, kernel).view(bool)
@@ -295,8 +343,292 @@ def _measure(
     u21 = float(M[1, 2]) - my * float(M[0, 2]) - 2.0 * mx * float(M[1, 1]) + 2.0 * mx * mx * my
     u12 = float(M[2, 1]) - mx * float(M[2, 0]) - 2.0 * my * float(M[1, 1]) + 2.0 * mx * my * my
     asym = float(np.hypot(u30 - 3.0 * u12, 3.0 * u21 - u03)) / radius**2
+    out = ~foot if others is None else ~(foot | others)
+    if isinstance(bg, np.ndarray):
+        bg_max = float(np.max(g[out] - bg[out])) if out.any() else 0.0
+    else:
+        bg_max = cv2.minMaxLoc(g, out.view(np.uint8))[1] - bg if out.any() else 0.0
+    rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise)
     cx, cy = mx + 0.5 * w, my + 0.5 * h
-    return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym
+    return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym, rim
+
+
+# The point-sampled shaded sphere: a renderer without anti-aliasing (RenderEngineGl) writes each
+# pixel's shading at its centre, so a light, an opaque Lambertian sphere lit from the camera, is
+# v = min(saturation, a sqrt(1 - d^2 / R^2)) for d < R (the background beyond), and each rim pixel
+# between the background and saturation tells its own distance d from the centre. GL's rendered rims follow
+# that model to 0.003-0.006 px of rim distance (the sphere is a mesh); VTK's anti-aliased rims miss
+# it by 0.13-0.17 px (default scene, lights of 4.5 and 9 px). A fit is kept where the rim follows
+# the model to _SHADED_RIM_PX on top of what the image noise moves a rim pixel by.
+_SHADED_RIM_PX = 0.02
+# Four unknowns (c_x, c_y, K, beta) and two degrees of freedom left for the residual test; with
+# beta from the frame's other lights, three unknowns and one.
+_SHADED_MIN_PIXELS = 6
+_SHADED_MIN_PIXELS_SHARED = 4
+# Shared only when every fitted light's 1 / a^2 is within this of their median (GL's lights: 1 %):
+# a 5 % error in beta moves a rim distance by about 0.01 px at 4.5 px of radius.
+_SHADED_SHARED_SPREAD = 0.05
+# A rim pixel is brighter than every background pixel around the blob and this many noise stds
+# of the plateau below saturation (a Gaussian tail of 3e-5), and within two pixels of the
+# background: the rim of a saturated light is under a pixel wide, and a noise dip deep in its
+# plateau would read as rim. A pixel off the fit by more than three of its tolerances is an
+# outlier; at most a quarter of them are dropped, and a blob whose median pixel is one is not
+# the model.
+_SHADED_NOISE_STDS = 4.0
+_SHADED_RIM_REACH = np.ones((5, 5), np.uint8)
+_TOUCH = np.ones((3, 3), np.uint8)
+_SHADED_OUTLIER = 3.0
+# Point sampling moves a whole disc's coverage centroid by a fraction of a pixel (0.25 px at
+# 4.5 px of radius): a fit farther off, or whose radius is not the blob's, fits something else.
+_SHADED_MAX_SHIFT_PX = 0.5
+_SHADED_RADIUS_TOL = 0.2
+# The most standard error the fit's centre may have with every rim pixel off by its tolerance:
+# half of the 0.1 px bias Step 1 tolerates in a whole light (TrackParams.max_bias_px), below the
+# coverage centroid's raster error where a fit is needed at all.
+_SHADED_MAX_SE_PX = 0.05
+
+
+def _rim_pixels(
+    g: np.ndarray,
+    bg: np.ndarray | float,
+    foot: np.ndarray,
+    background_max: float,
+    plateau_noise: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """A light's rim pixels for :func:`shaded_sphere_centres`: rows, columns and brightness of the
+    pixels of ``foot`` brighter than every background pixel around the blob (``background_max``
+    above the background ``bg``, grey levels) and than _SHADED_NOISE_STDS of the plateau's noise,
+    as far below saturation and within two pixels of the background (in a colour frame
+    :func:`detect_blobs` keeps the grey ones); also the plateau's noise ``plateau_noise`` (grey
+    levels) their tolerances follow. The value is the brightness itself, not its excess over ``bg``: the light
+    is opaque, its shading replaces the background rather than adds to it."""
+    noise = float(plateau_noise)
+    lo = max(float(background_max), _SHADED_NOISE_STDS * noise, 0.5)
+    above = g - bg
+    near_background = cv2.dilate((above <= lo).view(np.uint8), _SHADED_RIM_REACH).view(bool)
+    rim = foot & near_background & (above > lo) & (g < 255.0 - max(_SHADED_NOISE_STDS * noise, 0.5))
+    ys, xs = np.nonzero(rim)
+    return ys, xs, g[ys, xs].astype(float), noise
+
+
+def _occluder_edge(g: np.ndarray, own: np.ndarray, rgb: np.ndarray | None, plateau_noise: float) -> bool:
+    """Whether a coloured occluder's edge touches a light's saturated pixels (``own``, its
+    thresholded pixels in the crop ``g``, ``rgb`` the crop's colours): in front of the light,
+    where a whole light's rim would fall off (:attr:`Blobs.occluder_edge`). Colour, not noise:
+    max - min over R, G, B above eight noise stds (or four levels), at two pixels or more."""
+    if rgb is None:
+        return False
+    noise = float(plateau_noise)
+    saturated = (own & (g >= 255.0 - max(_SHADED_NOISE_STDS * noise, 0.5))).view(np.uint8)
+    ty, tx = np.nonzero(cv2.dilate(saturated, _TOUCH).view(bool) & ~own)
+    tp = rgb[ty, tx].astype(np.int16)
+    return np.count_nonzero(tp.max(axis=1) - tp.min(axis=1) > 2.0 * max(_SHADED_NOISE_STDS * noise, 2.0)) >= 2
+
+
+def shaded_sphere_centres(
+    x: np.ndarray,
+    y: np.ndarray,
+    v: np.ndarray,
+    blob: np.ndarray,
+    centroids: np.ndarray,
+    radii: np.ndarray,
+    noise: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each light's centre from its rim, where the rim is that of a point-sampled shaded sphere
+    (Step 1's centroid at the image's own accuracy, issue 10): the centres (m, 2) (the given
+    coverage ``centroids`` where not fitted) and which were fitted (m,) bool.
+
+    A point-sampled Lambertian sphere lit from the camera has ``v^2 = a^2 (1 - d^2 / R^2)`` at
+    every pixel between the background and saturation (``v`` its brightness, d its distance from
+    the centre c), so ``x^2 + y^2 = 2 c_x x + 2 c_y y + K - beta v^2`` with
+    ``K = R^2 - |c|^2``, ``beta = R^2 / a^2``: a linear least squares in (c_x, c_y, K, beta) per
+    light, all lights' normal equations formed and solved at once. Input: the rim pixels' columns
+    ``x``, rows ``y``, brightness ``v`` (grey levels) and blob index ``blob``
+    (non-decreasing), and per blob its coverage centroid (the coordinates are taken about it), its
+    moment radius ``radii`` and its plateau's ``noise`` (grey levels). Each equation is weighted
+    by its pixel's tolerance in rim distance, the model's _SHADED_RIM_PX with the noise's
+    ``beta v noise / d`` on top; gross outliers of an unweighted first solve go, then the worst
+    pixel beyond three tolerances, one at a time, at most a quarter of them (a noise spike read
+    as rim). A fit is kept only when the rim follows the model to its tolerances (rms, and the
+    median pixel within three), the centre's standard error is below _SHADED_MAX_SE_PX (enough
+    rim, around the centre), the radius is the moment radius within 20 % and the centre within
+    half a pixel of the centroid: a smoothed or anti-aliased rim (VTK), a merge of two lights or
+    a blob with too little rim keeps its coverage centroid. A rim of four or five pixels (a
+    small light, or one an occluder hides in part) is fitted with beta from the frame's fitted
+    lights (:func:`_shared_amplitude_centre`)."""
+    centroids = np.asarray(centroids, float).reshape(-1, 2)
+    m = centroids.shape[0]
+    centres, fitted = centroids.copy(), np.zeros(m, bool)
+    blob = blob_all = np.asarray(blob, int)
+    counts = np.bincount(blob, minlength=m)
+    sel = (counts >= _SHADED_MIN_PIXELS)[blob]
+    if not sel.any():
+        return centres, fitted
+    blob = blob[sel]
+    groups = np.flatnonzero(counts >= _SHADED_MIN_PIXELS)
+    gi = np.searchsorted(groups, blob)  # each pixel's group
+    starts = np.searchsorted(gi, np.arange(groups.size))
+    c0 = centroids[groups]
+    X, Y = np.asarray(x, float)[sel] - c0[gi, 0], np.asarray(y, float)[sel] - c0[gi, 1]
+    u = np.asarray(v, float)[sel] / 255.0  # v in units of the full scale balances the equations
+    sig = np.asarray(noise, float)[groups][gi] / 255.0
+    A = np.empty((X.size, 4))
+    A[:, 0], A[:, 1], A[:, 2], A[:, 3] = 2.0 * X, 2.0 * Y, 1.0, -u * u
+    b = X * X + Y * Y
+    eye = np.eye(4)
+
+    def normal(wk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        Aw = A * wk[:, None]
+        N = np.add.reduceat(Aw[:, :, None] * Aw[:, None, :], starts)
+        # A vanishing regulariser keeps a degenerate group (a rim on a line) from failing the
+        # batch; its standard error then refuses it.
+        N += 1e-12 * (np.trace(N, axis1=1, axis2=2)[:, None, None] + 1.0) * eye
+        return N, np.add.reduceat(Aw * (b * wk)[:, None], starts)
+
+    def solve(wk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        N, rhs = normal(wk)
+        p = np.linalg.solve(N, rhs[..., None])[..., 0]
+        P = p[gi]
+        d = np.maximum(np.hypot(X - P[:, 0], Y - P[:, 1]), 1e-6)
+        wt = 1.0 / (2.0 * d * np.hypot(_SHADED_RIM_PX, np.abs(P[:, 3]) * u * sig / d))
+        return p, wt, np.abs(b - np.einsum("ij,ij->i", A, P)) * wt
+
+    def stats(z: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per group: kept count, median and largest kept z, and the pixel of the largest."""
+        zz = np.where(keep, z, np.inf)
+        order = np.lexsort((zz, gi))
+        k = np.add.reduceat(keep.astype(int), starts)
+        kk = np.maximum(k, 1)
+        zs = zz[order]
+        med = 0.5 * (zs[starts + (kk - 1) // 2] + zs[starts + kk // 2])
+        worst = order[starts + kk - 1]
+        return k, med, z[worst], worst
+
+    n_g = counts[groups]
+    budget = n_g // 4
+    keep = np.ones(X.size, bool)
+    alive = np.ones(groups.size, bool)
+    p, w, z = solve(np.ones(X.size))
+    # Without noise every tolerance is the model's and the rim's distances are alike: the
+    # unweighted solve is the weighted one to within a few percent of its weights, and a rim
+    # within three tolerances everywhere is judged on it. Otherwise the gross outliers it shows
+    # go before the rim is judged on weighted solves.
+    noisy = np.asarray(noise, float)[groups] > 0.0
+    looping = noisy | (np.maximum.reduceat(z, starts) > _SHADED_OUTLIER)
+    if looping.any():
+        # Without noise there are no spikes to drop: half the rim off the model is the rim's.
+        alive &= noisy | (2 * np.add.reduceat((z > _SHADED_OUTLIER).astype(np.int32), starts) <= n_g)
+        if not alive.any():
+            return centres, fitted
+        looping &= alive
+    if looping.any():
+        _, med, _, _ = stats(z, keep)
+        keep = ~looping[gi] | (z <= _SHADED_OUTLIER * np.maximum(med, 1.0)[gi])
+        done = ~looping
+        for it in range(int(budget[looping].max()) + 1):
+            k = np.add.reduceat(keep.astype(int), starts)
+            alive &= done | ((n_g - k <= budget) & (k >= _SHADED_MIN_PIXELS))
+            going = alive & ~done
+            if not going.any():
+                break
+            p, w, z = solve(w * keep)
+            k, med, zmax, worst = stats(z, keep)
+            if it == 0:
+                alive &= ~(going & (med > _SHADED_OUTLIER))
+            going &= alive
+            done |= going & (zmax <= _SHADED_OUTLIER)
+            keep[worst[going & (zmax > _SHADED_OUTLIER)]] = False
+        alive &= done
+        if not alive.any():
+            return centres, fitted
+        p, w, z = solve(w * keep)  # the kept pixels' last solve, for every group alike
+        alive &= stats(z, keep)[1] <= _SHADED_OUTLIER
+    k = np.add.reduceat(keep.astype(int), starts)
+    N, _ = normal(w * keep)
+    cov = np.linalg.inv(N)
+    R2 = p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2
+    ok = (
+        alive
+        & (np.add.reduceat(np.where(keep, z * z, 0.0), starts) <= k)  # rms within one tolerance
+        & (p[:, 3] > 0.0)
+        & (R2 > 0.0)
+        & (
+            np.abs(np.sqrt(np.maximum(R2, 0.0)) / np.maximum(np.asarray(radii, float)[groups], 1e-6) - 1.0)
+            <= _SHADED_RADIUS_TOL
+        )
+        & (np.hypot(p[:, 0], p[:, 1]) <= _SHADED_MAX_SHIFT_PX)
+        & (np.sqrt(np.maximum(cov[:, 0, 0] + cov[:, 1, 1], 0.0)) <= _SHADED_MAX_SE_PX)
+    )
+    centres[groups[ok]] = c0[ok] + p[ok, :2]
+    fitted[groups[ok]] = True
+    alphas = p[ok, 3] / R2[ok]
+    alpha = float(np.median(alphas)) if alphas.size >= 3 else 0.0
+    if alpha > 0.0 and np.all(np.abs(alphas / alpha - 1.0) <= _SHADED_SHARED_SPREAD) and not fitted.all():
+        # The lights of a frame are alike (one material, one lamp at the camera), as three or more
+        # fitted ones show: their 1 / a^2 and their radius over the moment radius, for the rims
+        # too small for four unknowns.
+        ratio = float(np.median(np.sqrt(R2[ok]) / np.asarray(radii, float)[groups[ok]]))
+        for j in np.flatnonzero(~fitted & (counts >= _SHADED_MIN_PIXELS_SHARED)):
+            c = _shared_amplitude_centre(
+                x, y, v, blob_all == j, centroids[j], float(radii[j]), float(noise[j]), alpha, ratio
+            )
+            if c is not None:
+                centres[j], fitted[j] = c, True
+    return centres, fitted
+
+
+def _shared_amplitude_centre(
+    x: np.ndarray,
+    y: np.ndarray,
+    v: np.ndarray,
+    sel: np.ndarray,
+    centroid: np.ndarray,
+    radius_px: float,
+    noise: float,
+    alpha: float,
+    ratio: float,
+) -> np.ndarray | None:
+    """One light's centre from a rim of too few pixels for the four unknowns of
+    :func:`shaded_sphere_centres` (a small light, or one whose rim an occluder hides in part),
+    with the frame's other lights' ``alpha`` = 1 / a^2 (per full-scale brightness squared):
+    ``beta = alpha R^2`` leaves (c_x, c_y, K) linear, R^2 = K + |c|^2 taken from the last solve
+    (from ``ratio`` times the moment radius first; a 1 % error in beta moves a rim distance by
+    ~0.002 px). Kept on the same tests, every pixel within three tolerances; else None."""
+    X = np.asarray(x, float)[sel] - float(centroid[0])
+    Y = np.asarray(y, float)[sel] - float(centroid[1])
+    u = np.asarray(v, float)[sel] / 255.0
+    A = np.column_stack((2.0 * X, 2.0 * Y, np.ones(X.size)))
+    R2 = (ratio * radius_px) ** 2
+    w = np.ones(X.size)
+    for _ in range(3):
+        beta = alpha * R2
+        b = X * X + Y * Y + beta * u * u
+        Aw = A * w[:, None]
+        try:
+            N_inv = np.linalg.inv(Aw.T @ Aw)
+        except np.linalg.LinAlgError:
+            return None
+        cx, cy, K = N_inv @ (Aw.T @ (b * w))
+        R2 = K + cx * cx + cy * cy
+        if not R2 > 0.0:
+            return None
+        d = np.maximum(np.hypot(X - cx, Y - cy), 1e-6)
+        w = 1.0 / (2.0 * d * np.hypot(_SHADED_RIM_PX, beta * u * (noise / 255.0) / d))
+    z = np.abs(b - A @ np.array([cx, cy, K])) * w
+    Aw = A * w[:, None]
+    try:
+        cov = np.linalg.inv(Aw.T @ Aw)
+    except np.linalg.LinAlgError:
+        return None
+    if (
+        float(z.max()) > _SHADED_OUTLIER
+        or float(z @ z) > z.size
+        or abs(np.sqrt(R2) / max(radius_px, 1e-6) - 1.0) > _SHADED_RADIUS_TOL
+        or np.hypot(cx, cy) > _SHADED_MAX_SHIFT_PX
+        or np.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)) > _SHADED_MAX_SE_PX
+    ):
+        return None
+    return np.array([cx + float(centroid[0]), cy + float(centroid[1])])
 
 
 def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
@@ -461,6 +793,14 @@ _MIN_RADIUS_VS_OTHERS = 0.8
 _MAX_BLUR_PX2 = 2.0
 
 
+# A frame whose lights are point-sampled, as two or more rim fits show (shaded_sphere_centres):
+# there a light an occluder's edge crosses at full brightness is cut unless its own rim was fitted
+# (the coverage centroid of a light the rod bites into by a pixel is off by ~0.25 px at 4.5 px of
+# radius, under every other cut test's threshold). An anti-aliased frame fits no light, and its
+# blended edges are left to the other tests.
+_POINT_SAMPLED_LIGHTS = 2
+
+
 def expected_light_radius(blobs: Blobs) -> float:
     """The radius (px) of a whole light in this image: the median moment radius of the blobs
     (most lights are whole in any frame the tracker can use), NaN without blobs. This, not an
@@ -480,8 +820,10 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     its mass that of a disc of its moment radius (a notch or a rod across it lowers the fill
     below the raster's 1 - ~0.1 / r and the image's blur, the deficit the other blobs share:
     a zoom or a soft lens blurs every light alike and biases none), its outline convex (a curved occluder lowers the
-    solidity), its rim its own (not ``crowded``) and its radius within 20 % of the other blobs'
-    (lights differ in depth by a few percent only). Every allowance is in units of the blob's
+    solidity), its rim its own (not ``crowded``), its radius within 20 % of the other blobs'
+    (lights differ in depth by a few percent only) and, in a point-sampled frame, no coloured
+    occluder's edge at its saturated pixels unless its own rim gave its centre
+    (:attr:`Blobs.occluder_edge`, :attr:`Blobs.shaded_fit`). Every allowance is in units of the blob's
     own radius r (px), none is an image-size constant."""
     m = len(blobs)
     if m == 0:
@@ -495,6 +837,7 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     max_asym = _ASYMMETRY_PER_BIAS * float(max_bias_px) + raster
     small = r < _MIN_RADIUS_VS_OTHERS * _median_of_others(r) if m >= 2 else np.zeros(m, bool)
     fill = np.asarray(blobs.fill, float)
+    fitted = np.asarray(blobs.shaded_fit, bool)
     blur = np.clip(_median_of_others((1.0 - fill) * r**2), 0.0, _MAX_BLUR_PX2) if m >= 3 else np.zeros(m)
     return (
         (asym > max_asym)
@@ -503,6 +846,7 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
         | (np.asarray(blobs.solidity) < 1.0 - _RASTER_SOLIDITY_PX / r)
         | np.asarray(blobs.crowded, bool)
         | small
+        | (np.asarray(blobs.occluder_edge, bool) & ~fitted & (np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS))
     )
 
 
