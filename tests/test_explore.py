@@ -321,7 +321,7 @@ def test_explore_refuses_a_point_far_from_the_silhouette(tmp_path, capsys, low_r
     scen.write_text(LOW)
     out = tmp_path / "out"
     assert cli.main(["explore", "--scenario", str(scen), "--point", "20,20", "--out", str(out)]) == 2
-    _one_error_line(capsys.readouterr().err, "from the object's silhouette")
+    _one_error_line(capsys.readouterr().err, "(20, 20)", "from the object's contour")
     assert not out.exists()
 
 
