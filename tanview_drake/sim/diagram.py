@@ -96,8 +96,13 @@ def supervisor_params(
     )
 
 
-# The accuracy experiment's move from the goal to a run's start: brisk, the tracker follows it.
-START_MOVE_SPEED = np.deg2rad(30.0)
+# The accuracy experiment's move from the goal to a run's start: as fast as Step 8's moves between
+# probes (`step8_fast_factor` x `step8_speed`), which the tracker follows, and well within the
+# PUMA's joint speeds (3 rad/s in models/puma); it holds `step8_hold` afterwards, the arm's
+# measured time to come to rest after a blend at that speed. At 30 deg/s with Step 2's 0.5 s
+# settle it took 1.5 s more of a 20 s trial on average, and the servo's 1 Hz updates then
+# started a period later in about half the runs.
+START_MOVE_SPEED = np.deg2rad(60.0)
 # Tangential viewpoint control after Step 8 (and its comparison sweep): slow enough that the
 # views along it can be sampled densely at the camera's rate.
 TANGENTIAL_SPEED = np.deg2rad(10.0)
@@ -270,7 +275,7 @@ def build_reorientation_diagram(
                         Phase.MOVE_TO_START,
                         START_MOVE_SPEED,
                         target=tuple(np.asarray(run_start, float)),
-                        settle=params.settle,
+                        settle=params.step8_hold,
                     )
                 ],
                 params.joint_limits,
@@ -374,7 +379,9 @@ def simulate(
     t = 0.0
     while t < max_time:
         t = min(t + check_every, max_time)
-        sim.AdvanceTo(t)
+        # Not `interruptible`: that checks Python's signals at every 2 ms plant step (taking the
+        # GIL each time). Ctrl-C is still seen here, between the `check_every` chunks.
+        sim.AdvanceTo(t, interruptible=False)
         phase = Phase.from_code(phase_port.Eval(seq_ctx)[0])
         if on_progress is not None:
             on_progress(t, phase.key)

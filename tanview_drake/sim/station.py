@@ -355,6 +355,15 @@ def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, 
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=s.plant_time_step)
     plant.set_name("plant")
+    # Live output ports: the plant's step is then a discrete update of [q, v] alone instead of an
+    # unrestricted one that also samples accelerations, reaction and contact forces, which nothing
+    # here reads; and the Simulator collects witness functions from every leaf system after each
+    # unrestricted update, i.e. at every 2 ms step. A projected trial costs ~25 % less CPU. The
+    # arm's dynamics are the same (a constant command gives identical trajectories); what moves
+    # is when a command takes effect: discrete updates follow the unrestricted ones at the same
+    # tick, so a stage's new command (unrestricted, at a camera frame) drives that frame's plant
+    # step, not the next one, 2 ms sooner (README, "Trial cost").
+    plant.SetUseSampledOutputPorts(False)
     inst = add_puma(plant)
     add_object(plant, s, inst)
     plant.Finalize()

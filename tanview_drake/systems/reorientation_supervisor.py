@@ -59,7 +59,7 @@ class SupervisorParams:
     # (start_light_cut_b restores a view where the pose cuts two of the five lights).
     step8_min_lights: int = 3
     # Step 1. A run composed after a scripted move gets `start` when the move has settled: the
-    # accuracy experiment's move to its start takes under 4 s (45 deg at 30 deg/s, blended, and
+    # accuracy experiment's move to its start takes under 3 s (45 deg at 60 deg/s, blended, and
     # its settle), so 10 s means the script is stuck, not slow.
     start_timeout: float = 10.0
     # Step 1: the tracker initialises on the first frame that shows every light apart; at rest
