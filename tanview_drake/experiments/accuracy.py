@@ -24,7 +24,7 @@ from pydrake.math import RigidTransform
 from ..core import puma
 from ..evaluation import ground_truth
 from ..evaluation.reorientation import evaluate_run
-from ..sim.diagram import public, run_reorientation
+from ..sim.diagram import RUN_LOGS, public, run_reorientation
 from ..sim.light_projector import projector_source, visible_light_projections
 from ..sim.station import camera_model
 from ..vision import detection
@@ -147,7 +147,13 @@ def one_run(args: tuple, meshcat: Meshcat | None = None) -> dict:
     r = evaluate_run(
         s,
         run_reorientation(
-            s, meshcat=meshcat, q0=q_goal, run_start=q_start, light_source=light_source, keep_images=False
+            s,
+            meshcat=meshcat,
+            q0=q_goal,
+            run_start=q_start,
+            light_source=light_source,
+            keep_images=False,
+            log_names=RUN_LOGS,  # no plots of a trial: C1, C2 are not logged at every frame
         ),
     )
     qf = np.asarray(r["final_joints_deg"])

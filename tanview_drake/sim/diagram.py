@@ -36,7 +36,7 @@ from .station import PlantState, make_station
 from .tracking import add_light_tracking, image_output
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
+    from collections.abc import Callable, Sequence
 
     from pydrake.geometry import Meshcat
     from pydrake.systems.framework import Context, Diagram, LeafSystem
@@ -103,6 +103,12 @@ def supervisor_params(
 # settle it took 1.5 s more of a 20 s trial on average, and the servo's 1 Hz updates then
 # started a period later in about half the runs.
 START_MOVE_SPEED = np.deg2rad(60.0)
+# The 30 Hz logs a run keeps (`ReorientationDiagram.logs`). A log costs its port's evaluation at every
+# frame: C1, C2 (Theorem 1) are computed for the logs alone at the frames the controller does not
+# read them (29 of 30), so a run that draws no plots of them (an accuracy trial) keeps only what
+# its evaluation reads: `RUN_LOGS`.
+LOG_NAMES = ("phase", "c_functions", "signed_residuals", "command", "plant_state", "servo_record")
+RUN_LOGS = ("phase", "plant_state", "servo_record")
 # Tangential viewpoint control after Step 8 (and its comparison sweep): slow enough that the
 # views along it can be sampled densely at the camera's rate.
 TANGENTIAL_SPEED = np.deg2rad(10.0)
@@ -152,6 +158,7 @@ def build_reorientation_diagram(
     supervisor_overrides: dict | None = None,
     comparison_range_deg: float = 0.0,
     comparison_joint: int = 4,
+    log_names: Sequence[str] = LOG_NAMES,
 ) -> ReorientationDiagram:
     """Wire the strategy, and the stages composed around it. `q_home`: the pose the run starts
     in. `run_start` (accuracy runs): record the view at `q_home` first (lights and contour
@@ -161,7 +168,11 @@ def build_reorientation_diagram(
     `light_uv` and `light_valid` that replaces the rendered tracker (the `--camera projected`
     studies); Step 3 still measures the rendered image. `diagram_hook(builder, d)`, if given, is
     called with the ReorientationDiagram (diagram still None) before the diagram is built, to add
-    visualisation systems."""
+    visualisation systems. `log_names`: the 30 Hz logs to keep, of `LOG_NAMES` ("phase" and
+    "servo_record" are always kept: the run's record is read from them)."""
+    unknown = set(log_names) - set(LOG_NAMES)
+    if unknown:
+        raise ValueError(f"unknown logs {sorted(unknown)}; choose from {', '.join(LOG_NAMES)}")
     builder = DiagramBuilder()
     station, cam = make_station(s, meshcat=meshcat)
     builder.AddSystem(station)
@@ -314,6 +325,7 @@ def build_reorientation_diagram(
     # angle at every sample.
     assert station.GetOutputPort("plant_state").size() == len(PlantState.get_fields())
     logs = {}
+    keep = {"phase", "servo_record", *log_names}
     for name, port in (
         ("phase", sequencer.GetOutputPort("phase")),
         ("c_functions", evaluator.GetOutputPort("c_functions")),
@@ -322,6 +334,8 @@ def build_reorientation_diagram(
         ("plant_state", station.GetOutputPort("plant_state")),
         ("servo_record", supervisor.GetOutputPort("servo_record")),
     ):
+        if name not in keep:
+            continue
         sink = builder.AddSystem(VectorLogSink(port.size(), period))
         sink.set_name(f"log_{name}")
         builder.Connect(port, sink.get_input_port())
@@ -461,12 +475,14 @@ def run_reorientation(
     supervisor_overrides: dict | None = None,
     comparison_range_deg: float = 0.0,
     comparison_joint: int = 4,
+    log_names: Sequence[str] = LOG_NAMES,
 ) -> dict:
     """Run Steps 1–8 on scenario `s` (and the stages composed around them, see
     `build_reorientation_diagram`) and return what happened: the supervisor's record and the logs.
     Ground-truth figures are not computed here: `evaluation.reorientation.evaluate_run(s, result)`
     adds them afterwards. `before_run(d)` is called just before the simulation starts (e.g. to
-    start a recording); `realtime_rate` is passed to `simulate`."""
+    start a recording); `realtime_rate` is passed to `simulate`; `log_names` to
+    `build_reorientation_diagram`."""
     q0 = s.initial_q() if q0 is None else np.asarray(q0, float)
     d = build_reorientation_diagram(
         s,
@@ -479,6 +495,7 @@ def run_reorientation(
         supervisor_overrides=supervisor_overrides,
         comparison_range_deg=comparison_range_deg,
         comparison_joint=comparison_joint,
+        log_names=log_names,
     )
     if max_time is None:
         max_time = time_budget(d)
@@ -528,10 +545,13 @@ def run_reorientation(
         "q0_deg": np.degrees(q0).tolist(),
         "best_servo": best_servo(sup),
     }
-    C = logs["c_functions"][1]
-    S = logs["signed_residuals"][1]
-    result["final_C"] = C[:, -1].tolist() if C.size else [float("nan")] * 2
-    result["final_s"] = S[:, -1].tolist() if S.size else [float("nan")] * 2
+    ev_ctx = d.evaluator.GetMyContextFromRoot(ctx)
+    for key, name in (("final_C", "c_functions"), ("final_s", "signed_residuals")):
+        if name in logs:  # the last frame's value, as logged
+            v = logs[name][1]
+            result[key] = v[:, -1].tolist() if v.size else [float("nan")] * 2
+        else:
+            result[key] = np.asarray(d.evaluator.GetOutputPort(name).Eval(ev_ctx), float).tolist()
     result["_logs"] = logs
     result["_diagram"] = d
     result["_context"] = ctx
@@ -555,4 +575,6 @@ __all__ = [
     "tangent_spec",
     "after_strategy_moves",
     "time_budget",
+    "LOG_NAMES",
+    "RUN_LOGS",
 ]
