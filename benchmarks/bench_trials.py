@@ -4,7 +4,9 @@ tests; issue 11's "cheaper trials"):
 - the plant alone: the station (arm, object, camera never read) under a constant command, its
   real-time factor (simulated seconds per CPU second);
 - a projected-camera trial (`tanview accuracy --camera projected`) and a rendered one: their
-  real-time factors as ratios to the plant's, and their CPU seconds;
+  real-time factors as ratios to the plant's, and their CPU seconds; and where a trial's simulated
+  seconds go, by phase (each simulated second costs the plant, the dispatch and the camera-rate
+  Python alike);
 - the frame cost of RenderEngineVtk and, where an X display is available, RenderEngineGl: warm
   renderers, each in its own worker process, timed in alternating blocks (vtk, gl, vtk, gl, ...)
   so that the machine's load falls on both alike; the median frame's CPU time, and the gl/vtk
@@ -75,10 +77,23 @@ def trials(width: int, height: int, camera: str, runs: int, renderer: str = "vtk
     q_goal, starts = accuracy.start_poses(s, runs, 0)
     with tempfile.TemporaryDirectory() as tmp:
         render.render_tracked(s, tmp)  # the warm-up: imports, the first render
+    # The trial's phases are in the run's result, which `one_run` reduces to its record: kept
+    # here on the way through (a benchmark's look inside, not the experiment's API).
+    results = []
+    run = accuracy.run_reorientation
+
+    def keep(*args, **kwargs):
+        results.append(run(*args, **kwargs))
+        return results[-1]
+
+    accuracy.run_reorientation = keep
     out = []
     for k, q in enumerate(starts):
         c0, t0 = time.process_time(), time.perf_counter()
         rec = accuracy.one_run((s, k, q_goal, q, camera, 0.05, 0))
+        phases: dict = {}
+        for ph in results[-1]["phases"]:
+            phases[ph["name"]] = phases.get(ph["name"], 0.0) + ph["end"] - ph["start"]
         out.append(
             {
                 "run": k,
@@ -89,8 +104,10 @@ def trials(width: int, height: int, camera: str, runs: int, renderer: str = "vtk
                 "joint_error_deg": rec["joint_error_deg"],
                 "tangent_plane_error_deg": rec["tangent_plane_error_deg"],
                 "converged": rec["converged"],
+                "phases_s": phases,
             }
         )
+    accuracy.run_reorientation = run
     return {"runs": out}
 
 
@@ -260,6 +277,9 @@ def main() -> None:
             f"{name:18s} {rtf:6.2f} {rtf / plant_rtf:7.3f} {cpu:12.2f} "
             f"{np.mean([r['wall_s'] for r in res]):7.2f} {np.mean([r['sim_s'] for r in res]):6.1f}  {errs}"
         )
+        names = list(dict.fromkeys(k for r in res for k in r["phases_s"]))
+        mean = {k: np.mean([r["phases_s"].get(k, 0.0) for r in res]) for k in names}
+        print(f"{'':18s} simulated s by phase (mean): " + ", ".join(f"{k} {v:.2f}" for k, v in mean.items() if v > 0))
 
     engines = ["vtk"] + (["gl"] if no_display is None else [])
     print(f"\nrenderers at {w}x{h}: {args.rounds} alternating blocks of {args.frames} frames each, CPU medians:")
