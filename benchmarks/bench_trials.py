@@ -18,15 +18,25 @@ Each trial measurement runs in a fresh spawned process (CPU time is that process
 engines in one process with a display would share GL contexts). On a shared machine CPU time is
 the figure to read; wall time is printed beside it.
 
+With `--baseline REV`, only the projected trials instead, of this tree and of git revision REV in
+alternating fresh processes (REV's, this tree's, REV's, ... `--ab-rounds` times): each round's CPU
+seconds a trial, their ratio, and each run's results side by side (whether the change moved them).
+
 Usage: .venv/bin/python benchmarks/bench_trials.py [--runs 2] [--frames 40] [--rounds 5] [--no-rendered]
-           [--width 640 --height 480]
+           [--width 640 --height 480] [--baseline REV [--ab-rounds 4]]
        (for gl: `make xvfb`, then `xvfb-run -a .venv/bin/python benchmarks/bench_trials.py`)
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -69,7 +79,6 @@ def plant_alone(width: int, height: int, seconds: float) -> dict:
 def trials(width: int, height: int, camera: str, runs: int, renderer: str = "vtk") -> dict:
     """`runs` accuracy runs (seed 0, runs 0..runs-1) in this process, after one untimed warm-up
     build (imports, first render), so that only the trials are counted."""
-    import tempfile
 
     from tanview_drake.experiments import accuracy, render
 
@@ -190,7 +199,6 @@ def frame_block(width: int, height: int, renderer: str, frames: int, warmup: int
 def tracked_lights(width: int, height: int, renderer: str) -> dict:
     """The tracked lights at the initial pose (in true-light order) and their RMS error against
     the true projections, for comparing engines."""
-    import tempfile
 
     from tanview_drake.experiments import render
 
@@ -240,6 +248,49 @@ def _in_fresh_process(fn, *args):
         return pool.submit(fn, *args).result()
 
 
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _trials_in(tree: Path, width: int, height: int, runs: int) -> list[dict]:
+    """The projected trials of `trials`, in a fresh interpreter that imports the package from `tree`."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    cmd = [sys.executable, __file__, "--_projected-json", "--runs", str(runs), "--width", str(width)]
+    out = subprocess.run([*cmd, "--height", str(height)], env=env, capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        sys.exit(f"bench: error: the trials under {tree} failed: {out.stderr.strip().splitlines()[-1:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])["runs"]
+
+
+def compare_with(rev: str, width: int, height: int, runs: int, rounds: int) -> None:
+    """Projected trials of revision `rev` and of this tree in alternating fresh processes."""
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = subprocess.run(["git", "archive", rev], cwd=REPO, capture_output=True, check=False)
+        if archive.returncode != 0:
+            sys.exit(f"bench: error: no git revision {rev!r}: {archive.stderr.decode().strip()}")
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive.stdout, check=True)
+        trees = {rev: Path(tmp), "now": REPO}
+        cpu: dict = {k: [] for k in trees}
+        last: dict = {}
+        for k in range(rounds):
+            for name, tree in trees.items():
+                last[name] = _trials_in(tree, width, height, runs)
+                cpu[name].append(float(np.mean([r["cpu_s"] for r in last[name]])))
+            print(f"round {k + 1}: CPU s a trial {rev} {cpu[rev][-1]:.3f}, now {cpu['now'][-1]:.3f}", flush=True)
+    a, b = np.asarray(cpu[rev]), np.asarray(cpu["now"])
+    print(
+        f"projected trial, CPU s (median of {rounds} rounds): {rev} {np.median(a):.3f} ({a.min():.3f}-{a.max():.3f}), "
+        f"now {np.median(b):.3f} ({b.min():.3f}-{b.max():.3f}); now / {rev} per round "
+        + ", ".join(f"{r:.3f}" for r in b / a)
+        + f" (median {np.median(b / a):.3f})"
+    )
+    for x, y in zip(last[rev], last["now"], strict=True):
+        print(
+            f"  run {x['run']}: simulated s {x['sim_s']:.2f} -> {y['sim_s']:.2f}, updates {x['updates']} -> "
+            f"{y['updates']}, joint error {x['joint_error_deg']:.5f} -> {y['joint_error_deg']:.5f} deg, "
+            f"T_p(S) {x['tangent_plane_error_deg']:.5f} -> {y['tangent_plane_error_deg']:.5f} deg"
+        )
+
+
 def _rtf(rows: list[dict]) -> float:
     return sum(r["sim_s"] for r in rows) / sum(r["cpu_s"] for r in rows)
 
@@ -252,8 +303,17 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--no-rendered", action="store_true", help="skip the rendered trials (minutes each)")
+    ap.add_argument("--baseline", help="git revision whose projected trials to time against this tree's, alternating")
+    ap.add_argument("--ab-rounds", type=int, default=4, help="alternating rounds with --baseline (default 4)")
+    ap.add_argument("--_projected-json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     w, h = args.width, args.height
+    if args._projected_json:  # one side of --baseline, in its own interpreter
+        print(json.dumps(trials(w, h, "projected", args.runs)))
+        return
+    if args.baseline:
+        compare_with(args.baseline, w, h, args.runs, args.ab_rounds)
+        return
 
     plant = _in_fresh_process(plant_alone, w, h, 25.0)
     plant_rtf = plant["sim_s"] / plant["cpu_s"]
