@@ -100,8 +100,8 @@ def supervisor_params(
 # probes (`step8_fast_factor` x `step8_speed`), which the tracker follows, and well within the
 # PUMA's joint speeds (3 rad/s in models/puma); it holds `step8_hold` afterwards, the arm's
 # measured time to come to rest after a blend at that speed. At 30 deg/s with Step 2's 0.5 s
-# settle it took 1.5 s more of a 20 s trial on average, and the servo's 1 Hz updates then
-# started a period later in about half the runs.
+# settle the move and its hold took 0.8 s longer, and as the controller's 1 Hz updates come at
+# whole seconds, a run 0.9 s longer on average over the accuracy experiment's 20 starts.
 START_MOVE_SPEED = np.deg2rad(60.0)
 # The 30 Hz logs a run keeps (`ReorientationDiagram.logs`). A log costs its port's evaluation at every
 # frame: C1, C2 (Theorem 1) are computed for the logs alone at the frames the controller does not
@@ -394,7 +394,8 @@ def simulate(
     while t < max_time:
         t = min(t + check_every, max_time)
         # Not `interruptible`: that checks Python's signals at every 2 ms plant step (taking the
-        # GIL each time). Ctrl-C is still seen here, between the `check_every` chunks.
+        # GIL each time). Ctrl-C is still seen in the Python systems' callbacks and here, between
+        # the `check_every` chunks.
         sim.AdvanceTo(t, interruptible=False)
         phase = Phase.from_code(phase_port.Eval(seq_ctx)[0])
         if on_progress is not None:
