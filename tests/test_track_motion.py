@@ -13,9 +13,10 @@ from tanview_drake.vision.tracking import TrackParams, TrackResult, displacement
 R_PX = 7.0
 
 
-def _next(res: TrackResult, centres: np.ndarray) -> TrackResult:
+def _next(res: TrackResult, centres: np.ndarray, points: np.ndarray | None = None) -> TrackResult:
     """The tracker's next frame of discs at `centres`, carrying every state it carries (the first
-    frame's result carries none but the positions, as in the LightTracker)."""
+    frame's result carries none but the positions, as in the LightTracker); `points`: Step 2's
+    affine coordinates, or None (no frame yet)."""
 
     def state(x: np.ndarray) -> np.ndarray | None:
         return x if x.size else None
@@ -26,13 +27,14 @@ def _next(res: TrackResult, centres: np.ndarray) -> TrackResult:
         5,
         TrackParams(),
         res.last_known,
-        None,
+        points,
         state(res.velocity),
         state(res.lost_frames),
         state(res.velocity_change),
         state(res.profile),
         state(res.light_radii),
         state(res.rest_at),
+        state(res.mistracked_uv),
     )
 
 
@@ -128,7 +130,8 @@ def test_at_rest_a_light_that_jumps_while_the_others_stay_is_mis_tracked_with_fo
     """The faulted 320x240 run at 22.03 s (issue 14 fault 4): four lights tracked at rest, one
     hidden, no speed profile; light 4's blob is moved 1.5 radii for a frame (a mis-track), and in
     the next frame a reflection lies where its false velocity would take it. It must stay on its
-    own disc: the jump is not learnt as its motion."""
+    own disc: the jump is not learnt as its motion. With four lights the estimator cannot reject
+    it (four fit any Π): it is reported invalid for that frame, and tracked on."""
     res = _start()
     res = _next(res, np.delete(PATTERN, 1, axis=0))  # light 1 hidden
     res.profile[:] = 0.0  # the scene has not moved: no speed profile to hold a jump against
@@ -136,8 +139,11 @@ def test_at_rest_a_light_that_jumps_while_the_others_stay_is_mis_tracked_with_fo
     shown = np.delete(PATTERN, 1, axis=0)
     shown[3] = PATTERN[4] + jump
     res = _next(res, shown)
-    assert res.valid[4]  # a measurement for the estimator to judge...
-    np.testing.assert_allclose(res.last_known[4], PATTERN[4], atol=0.3)  # ...not where it is
+    assert not res.valid[4] and np.isnan(res.uv[4]).all()  # withheld: no measurement for Π...
+    assert res.valid[[0, 2, 3]].all()
+    np.testing.assert_allclose(res.mistracked_uv[4], shown[3], atol=0.3)  # ...but kept for the next frame
+    assert np.isnan(np.delete(res.mistracked_uv, 4, axis=0)).all()
+    np.testing.assert_allclose(res.last_known[4], PATTERN[4], atol=0.3)  # where the light is
     np.testing.assert_allclose(res.velocity[4], 0.0, atol=0.3)
     reflection = PATTERN[4] + 2.0 * jump + [-1.0, 0.0]
     res = _next(res, np.vstack([np.delete(PATTERN, 1, axis=0), reflection]))
@@ -157,3 +163,107 @@ def test_a_light_that_jumps_while_the_others_move_is_judged_by_its_speed_profile
     res = _next(res, moved)
     assert res.valid.all()
     np.testing.assert_allclose(res.last_known, moved, atol=0.3)
+
+
+def test_at_rest_a_light_that_jumps_with_five_lights_stays_valid_for_the_estimator():
+    """Five lights valid: the estimator rejects one mis-tracked light by Eq. 1 fitted to the other
+    four, so the tracker reports its measurement (valid), but tracks it on where the others' motion
+    puts it, and the next frame finds it on its own disc."""
+    res = _start()
+    res.profile[:] = 0.0
+    shown = PATTERN.copy()
+    shown[4] += [0.0, -1.5 * R_PX]
+    res = _next(res, shown)
+    assert res.valid.all()
+    np.testing.assert_allclose(res.uv[4], shown[4], atol=0.3)
+    assert np.isnan(res.mistracked_uv).all()
+    np.testing.assert_allclose(res.last_known[4], PATTERN[4], atol=0.3)
+    res = _next(res, PATTERN)
+    assert res.valid.all()
+    np.testing.assert_allclose(res.uv, PATTERN, atol=0.3)
+
+
+def test_five_lights_of_which_one_has_no_affine_coordinates_do_not_let_the_estimator_reject_one():
+    """The estimator checks a light only against lights with affine coordinates (Step 2's frame):
+    five valid lights, one of them without, are four it can fit, and the mis-tracked light is
+    withheld."""
+    res = _start()
+    res.profile[:] = 0.0
+    points = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [np.nan] * 3])
+    shown = PATTERN.copy()
+    shown[2] += [1.5 * R_PX, 0.0]
+    res = _next(res, shown, points)
+    assert not res.valid[2] and res.valid[[0, 1, 3, 4]].all()
+    res = _next(res, PATTERN, points)
+    assert res.valid.all()
+    np.testing.assert_allclose(res.uv, PATTERN, atol=0.3)
+
+
+def test_two_lights_that_start_to_cross_while_the_others_stay_are_followed_and_valid():
+    """Not a rigid scene (the crossing tests' synthetic motion): two lights start to move towards
+    each other at 0.6 radii a frame while three stay. The first frame doubts them (a light cannot
+    move while the others stay, rule 8); their next frames move again by as much, a constant
+    velocity no jump has: they are followed, valid in every frame (five lights)."""
+    res = _start()
+    centres = PATTERN.copy()
+    for _ in range(8):
+        centres[3] += [0.6 * R_PX, 0.0]
+        centres[4] -= [0.6 * R_PX, 0.0]
+        res = _next(res, centres)
+        assert res.valid.all(), res.status_str
+        np.testing.assert_allclose(res.uv, centres, atol=0.3)
+    np.testing.assert_allclose(res.last_known, centres, atol=0.3)
+
+
+def test_in_a_fast_sweep_only_the_light_that_jumps_is_withheld_not_the_fastest():
+    """The faulted 320x240 run's sweep at 0.43 s: the lights move along their speed profile, one at
+    four times the others' speed; with one light hidden, another's blob jumps 1.5 radii along its
+    own motion. Fitted with that light in it, the others' speed ratio makes the fast light look
+    off: only the light that jumped is mis-tracked (withheld: four lights), the fast one stays
+    valid, and the next frame tracks both on."""
+    res = _start()
+    profile = np.array([[-0.5, 0.0], [1.2, 0.0], [4.5, 0.0], [1.8, 0.0], [-0.2, 0.0]])
+    centres = PATTERN.copy()
+    for _ in range(4):  # the sweep: every light at its own speed, light 0 hidden
+        centres = centres + profile
+        res = _next(res, np.delete(centres, 0, axis=0))
+    assert res.valid[1:].all() and not res.valid[0]
+    centres = centres + profile
+    shown = centres.copy()
+    shown[3] += [1.5 * R_PX, 0.0]
+    res = _next(res, np.delete(shown, 0, axis=0))
+    assert res.valid[[1, 2, 4]].all() and not res.valid[3]
+    np.testing.assert_allclose(res.uv[2], centres[2], atol=0.3)
+    np.testing.assert_allclose(res.last_known[3], centres[3], atol=0.5)
+    centres = centres + profile
+    res = _next(res, np.delete(centres, 0, axis=0))
+    assert res.valid[1:].all()
+    np.testing.assert_allclose(res.uv[1:], centres[1:], atol=0.3)
+
+
+def test_the_light_tracker_reports_a_withheld_light_as_mis_tracked_then_valid_again():
+    """The LightTracker's ports: the withheld light is invalid in `light_valid` and NaN in
+    `light_uv`, its `light_status` LIGHT_MISTRACKED and `light_predicted_uv` where the light is;
+    the next frame measures it again."""
+    from test_light_tracker import step
+
+    from tanview_drake.systems.light_tracker import LIGHT_MISTRACKED, LIGHT_VALID, LightTracker
+
+    tracker = LightTracker(5)
+    ctx = tracker.CreateDefaultContext()
+    hidden = np.delete(PATTERN, 1, axis=0)
+    step(tracker, ctx, render_discs(PATTERN, r=R_PX))
+    for _ in range(3):
+        step(tracker, ctx, render_discs(hidden, r=R_PX))
+    shown = hidden.copy()
+    shown[3] = PATTERN[4] + [0.0, -1.5 * R_PX]
+    step(tracker, ctx, render_discs(shown, r=R_PX))
+    valid = tracker.GetOutputPort("light_valid").Eval(ctx)
+    status = tracker.GetOutputPort("light_status").Eval(ctx)
+    assert valid[4] == 0.0 and np.isnan(tracker.GetOutputPort("light_uv").Eval(ctx)[8:]).all()
+    assert status[4] == LIGHT_MISTRACKED and valid[[0, 2, 3]].all()
+    shown_uv = tracker.GetOutputPort("light_predicted_uv").Eval(ctx).reshape(5, 2)
+    np.testing.assert_allclose(shown_uv[4], PATTERN[4], atol=0.3)
+    step(tracker, ctx, render_discs(hidden, r=R_PX))
+    assert tracker.GetOutputPort("light_status").Eval(ctx)[4] == LIGHT_VALID
+    np.testing.assert_allclose(tracker.GetOutputPort("light_uv").Eval(ctx)[8:], PATTERN[4], atol=0.3)

@@ -22,7 +22,16 @@ def run_tracked(frames: list[np.ndarray], n: int, points: np.ndarray | None = No
         if r is None:
             r = track_frame(None, img, n, TrackParams(), None, points)
         else:
-            state = [a if a.size else None for a in (r.velocity, r.lost_frames, r.velocity_change, r.profile)]
+            carried = (
+                r.velocity,
+                r.lost_frames,
+                r.velocity_change,
+                r.profile,
+                r.light_radii,
+                r.rest_at,
+                r.mistracked_uv,
+            )
+            state = [a if a.size else None for a in carried]
             r = track_frame(r.uv, img, n, TrackParams(), r.last_known, points, *state)
         out.append(r)
     return out
@@ -63,7 +72,9 @@ def test_a_blob_mistracked_for_one_frame_keeps_its_light():
 
 def test_a_mistracked_light_does_not_move_the_hidden_lights_prediction():
     """With one light hidden, four valid lights fit Eq. 1 exactly: a blob mis-tracked among them
-    would carry its error to the hidden light's prediction. It is left out of that fit."""
+    would carry its error to the hidden light's prediction. It is left out of that fit, and
+    reported invalid for that frame (withheld, rule 8: the estimator cannot reject it by the fit
+    of the other three), then measured again."""
     X = np.array([[-0.08, -0.06, 0.0], [0.08, -0.06, 0.03], [-0.07, 0.07, -0.02], [0.07, 0.07, 0.04], [0.0, 0.0, 0.09]])
 
     def view(a: float) -> np.ndarray:
@@ -81,7 +92,9 @@ def test_a_mistracked_light_does_not_move_the_hidden_lights_prediction():
     drawn[k][mistracked] += [1.5 * R_PX, 0.0]
     res = run_tracked([render_discs(c, r=R_PX) for c in drawn], 5, points)
     slot = int(np.flatnonzero(ident == hidden)[0])
-    assert res[k].valid.sum() == 4
+    light = int(np.flatnonzero(ident == mistracked)[0])
+    assert res[k].valid.sum() == 3 and not res[k].valid[light]
+    assert res[k + 1].valid[light]
     assert sum(r.predicted[slot] for r in res[6:]) >= 4
     for j in range(6, 12):
         if res[j].predicted[slot]:

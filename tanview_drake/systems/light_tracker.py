@@ -17,7 +17,10 @@ output ``light_uv``      vector 2n, [x0, y0, x1, y1, ...] (OpenCV pixel-index
 output ``light_valid``   vector n, 1.0 / 0.0
 output ``tracker_stats`` vector 3, laid out as :data:`~tanview_drake.systems.port_types.TrackerStats`
 output ``light_status``  vector n: :data:`LIGHT_VALID` (measured), :data:`LIGHT_PREDICTED` (hidden,
-                         its image predicted by the affine frame from the valid lights, Eq. 1) or
+                         its image predicted by the affine frame from the valid lights, Eq. 1),
+                         :data:`LIGHT_MISTRACKED` (its blob moved unlike the rigid scene with too few
+                         lights for the estimator to reject it: withheld, invalid in ``light_uv``,
+                         shown where Eq. 1 or the others' motion puts it; tracking rule 8) or
                          :data:`LIGHT_LOST`
 output ``light_predicted_uv`` vector 2n: the measured position of valid lights, the predicted one of
                          predicted lights, NaN for lost ones. For display only: a prediction is never
@@ -46,10 +49,10 @@ from ..core import affine
 from ..vision.tracking import TrackParams, TrackResult, track_frame
 from .port_types import AffineFrameValue, TrackerStats, pair_ports
 
-__all__ = ["LightTracker", "LIGHT_LOST", "LIGHT_VALID", "LIGHT_PREDICTED"]
+__all__ = ["LightTracker", "LIGHT_LOST", "LIGHT_VALID", "LIGHT_PREDICTED", "LIGHT_MISTRACKED"]
 
 # `light_status` values.
-LIGHT_LOST, LIGHT_VALID, LIGHT_PREDICTED = 0.0, 1.0, 2.0
+LIGHT_LOST, LIGHT_VALID, LIGHT_PREDICTED, LIGHT_MISTRACKED = 0.0, 1.0, 2.0, 3.0
 
 
 class LightTracker(LeafSystem):
@@ -65,8 +68,9 @@ class LightTracker(LeafSystem):
     light's gate), ``profile`` (2n, px per frame: each light's velocity in the last frame the scene
     moved, which lost lights coast along, rule 5), ``lost_for`` (n, frames since each light was
     valid), the merged pairs' three outputs, ``light_radii`` (n, px: each light's radius when
-    last whole, rule 9), and ``rest_at`` (2n², px: for each light, every light's position in the
-    last frame at rest it was tracked in, rule 10).
+    last whole, rule 9), ``rest_at`` (2n², px: for each light, every light's position in the
+    last frame at rest it was tracked in, rule 10), and ``mistracked_uv`` (2n, px: the measurement
+    of a light withheld as mis-tracked, NaN else, rule 8: tracked on in the next frame).
 
     Until a frame shows exactly ``n_lights`` clean blobs every light stays
     invalid and each new frame is tried again; then identities are assigned
@@ -129,6 +133,8 @@ class LightTracker(LeafSystem):
         self._light_radii_index = self.DeclareDiscreteState(np.full(n, np.nan))  # px, when last whole
         # rule 10: for each light, every light's position when it was last seen at rest
         self._rest_at_index = self.DeclareDiscreteState(np.full(2 * n * n, np.nan))
+        # rule 8: a withheld light's measurement, which the next frame tracks it on from
+        self._mistracked_uv_index = self.DeclareDiscreteState(nan2.copy())
 
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         # Lets tests / callers run one tracking step on demand.
@@ -233,6 +239,7 @@ class LightTracker(LeafSystem):
         prev_profile = np.asarray(context.get_discrete_state(self._profile_index).value(), float).reshape(n, 2)
         prev_radii = np.asarray(context.get_discrete_state(self._light_radii_index).value(), float)
         prev_rest = np.asarray(context.get_discrete_state(self._rest_at_index).value(), float)
+        prev_withheld = np.asarray(context.get_discrete_state(self._mistracked_uv_index).value(), float)
         res = track_frame(
             prev_uv.reshape(n, 2),
             image,
@@ -246,6 +253,7 @@ class LightTracker(LeafSystem):
             prev_profile,
             prev_radii,
             prev_rest,
+            prev_withheld,
         )
         self._resolve_identities(context, res)
         discrete_state.get_mutable_vector(self._uv_index).SetFromVector(res.uv.reshape(-1))
@@ -253,8 +261,12 @@ class LightTracker(LeafSystem):
         discrete_state.get_mutable_vector(self._last_known_index).SetFromVector(res.last_known.reshape(-1))
         predicted = res.predicted if res.predicted.shape == (n,) else np.zeros(n, bool)
         predicted = predicted & ~res.valid
-        shown = np.where(res.valid[:, None], res.uv, np.where(predicted[:, None], res.last_known, np.nan))
+        withheld = np.zeros(n, bool)
+        if res.mistracked_uv.shape == (n, 2):
+            withheld = np.all(np.isfinite(res.mistracked_uv), axis=1) & ~res.valid
+        shown = np.where(res.valid[:, None], res.uv, np.where((predicted | withheld)[:, None], res.last_known, np.nan))
         status = np.where(res.valid, LIGHT_VALID, np.where(predicted, LIGHT_PREDICTED, LIGHT_LOST))
+        status[withheld] = LIGHT_MISTRACKED
         discrete_state.get_mutable_vector(self._status_index).SetFromVector(status)
         discrete_state.get_mutable_vector(self._predicted_index).SetFromVector(shown.reshape(-1))
         # A frame that could not be tracked at all (no image, nothing detected) changes no velocity:
@@ -273,6 +285,8 @@ class LightTracker(LeafSystem):
         discrete_state.get_mutable_vector(self._pair_weight_index).SetFromVector(weight)
         if res.light_radii.shape == (n,):
             discrete_state.get_mutable_vector(self._light_radii_index).SetFromVector(res.light_radii)
+        held_uv = res.mistracked_uv if res.mistracked_uv.shape == (n, 2) else np.full((n, 2), np.nan)
+        discrete_state.get_mutable_vector(self._mistracked_uv_index).SetFromVector(held_uv.reshape(-1))
         if res.rest_at.shape == (n, n, 2):
             discrete_state.get_mutable_vector(self._rest_at_index).SetFromVector(res.rest_at.reshape(-1))
         if np.isfinite(res.radius_px):

@@ -91,7 +91,15 @@ Identity rules (what :func:`track_frame` does)
    while the others stay, with any number of lights tracked (the faulted 320x240 run: a mis-track
    taught a light a 7 px velocity with four lights valid, and it followed reflections next to a
    hidden light for three frames). Its jump is not the scene moving: it teaches no light a speed
-   profile.
+   profile. The estimator can reject one such light a frame, by Eq. 1 fitted to the others, and
+   only with ``REJECT_MIN_LIGHTS`` (5) valid lights with affine coordinates counting it (four fit
+   any Π exactly): with fewer, the mis-tracked lights are reported invalid for the frame
+   (*withheld*: ``mistracked_uv`` keeps the measurement, and the next frame tracks the light on
+   as if valid). Π, hence C, is then defined by the others only (three lights and a merged pair)
+   or undefined, and the controller holds instead of taking a corrupt sample into its Broyden
+   update. A light whose measurement moves again by as much as it was doubted for is moving at
+   its own constant velocity, not jumping: it is followed (not a rigid scene's motion, but the
+   crossing tests' synthetic one).
 9. **Merged pairs** (issue 14): two untracked lights whose predictions (rule 5) both have one
    blob as their nearest, within the gate, and no third one, while no tracked light has it, are
    that blob merged when its shape is the union of two discs of the radii the two lights had
@@ -220,6 +228,11 @@ class TrackResult:
     # (n, n, 2) rule 10's snapshots: row L holds every light's position (NaN: not tracked) in the
     # last frame at rest in which light L was tracked.
     rest_at: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
+    # (n, 2) the blob a withheld light (rule 8: mis-tracked, with no redundancy left for the
+    # estimator to reject it) was measured at, NaN for every other light: invalid in `uv`, it is
+    # tracked on from `last_known` in the next frame, and its measurement is what a camera bump is
+    # told by there (pass it back as `mistracked_uv`).
+    mistracked_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 def _invalid_result(n: int, status: str, last_known: np.ndarray | None, n_blobs: int = 0) -> TrackResult:
@@ -409,20 +422,53 @@ def _mistracked(
             return np.full(2, np.nan)
         return np.median(v[o], axis=0)
 
+    def deviation(i: int) -> float:
+        e_i = motion_without(i)
+        if not np.all(np.isfinite(e_i)):
+            return 0.0
+        e = float(np.hypot(*(v[i] - e_i)))
+        return e / max(MISTRACK_RADII * radius_px, PROFILE_FIT * float(np.hypot(*v[i])))
+
     while out.sum() < (k - 1) // 2:
-        dev = np.zeros(k)
-        for i in np.flatnonzero(~out):
-            e_i = motion_without(i)
-            if np.all(np.isfinite(e_i)):
-                e = float(np.hypot(*(v[i] - e_i)))
-                dev[i] = e / max(MISTRACK_RADII * radius_px, PROFILE_FIT * float(np.hypot(*v[i])))
-        worst = int(np.argmax(dev))
-        if dev[worst] <= 1.0:
+        dev = np.array([deviation(i) if not out[i] else 0.0 for i in range(k)])
+        beyond = np.flatnonzero(dev > 1.0)
+        if not beyond.size:
             break
-        out[worst] = True
+        # Of the lights beyond the bound, the one whose doubt leaves the others agreeing best: a
+        # mis-tracked light's jump along its profile inflates the ratio fitted with it, and the
+        # fastest light, correctly tracked, then looks the worst (the 320x240 faulted run's sweep
+        # at 0.43 s doubted both).
+        spread = np.zeros(beyond.size)
+        for a, i in enumerate(beyond):
+            out[i] = True
+            spread[a] = max((deviation(j) for j in np.flatnonzero(~out)), default=0.0)
+            out[i] = False
+        out[beyond[int(np.argmin(spread))]] = True
     for i in np.flatnonzero(out):
         expected[i] = np.nan_to_num(motion_without(i))
     return out, expected
+
+
+# The estimator rejects a mis-tracked light by Eq. 1 fitted to the others (systems/affine_estimator.py
+# `affine_inliers`): four lights fit any Π exactly, so it needs this many valid lights with affine
+# coordinates, and it drops one light a frame. A merged pair is no such light: the estimator fits
+# it only when fewer than four lights define Π, and never checks it.
+REJECT_MIN_LIGHTS = 5
+
+
+def _withheld(mistracked: np.ndarray, valid: np.ndarray, points: np.ndarray | None) -> np.ndarray:
+    """Rule 8: which mis-tracked lights ((n,) bool) the estimator could not reject, and are reported
+    invalid: all of them, unless REJECT_MIN_LIGHTS valid lights with affine coordinates (``points``
+    (n, 3), NaN rows for lights without; None before Step 2: every light counts, the sweep's frames
+    are checked as they are factorised) counting them, and each of them with coordinates. (Two
+    mis-tracked among five are more than the estimator drops in a frame; they are left to it as
+    before: a false doubt would withhold a good light.)"""
+    judged = valid.copy()
+    if points is not None and np.shape(points) == (valid.size, 3):
+        judged &= np.all(np.isfinite(np.asarray(points, float)), axis=1)
+    if judged[mistracked].all() and int(judged.sum()) >= REJECT_MIN_LIGHTS:
+        return np.zeros(valid.size, bool)
+    return mistracked & valid
 
 
 def _profile_ratio(v_now: np.ndarray, profile: np.ndarray, radius_px: float) -> tuple[float, bool]:
@@ -502,6 +548,7 @@ def track_frame(
     profile: np.ndarray | None = None,
     light_radii: np.ndarray | None = None,
     rest_at: np.ndarray | None = None,
+    mistracked_uv: np.ndarray | None = None,
 ) -> TrackResult:
     """Detect the lights in ``image`` and carry their identities forward.
 
@@ -517,13 +564,18 @@ def track_frame(
     velocity, lost_frames, velocity_change: the previous result's (constant-velocity prediction
         and its uncertainty, rule 2), or None (no motion known); profile: the previous result's
         speed profile (rule 5), or None (the velocity); light_radii: the previous result's (rule 9),
-        or None (none known); rest_at: the previous result's snapshots (rule 10), or None.
+        or None (none known); rest_at: the previous result's snapshots (rule 10), or None;
+        mistracked_uv: the previous result's withheld measurements (rule 8), or None.
     Never raises for a bad image: returns all-invalid with a status string.
     See the module docstring for the rules.
     """
     p = params or TrackParams()
     n = int(n_lights)
     measured = np.full((n, 2), np.nan) if previous_uv is None else np.array(previous_uv, float).reshape(n, 2)
+    if mistracked_uv is not None and np.size(mistracked_uv) == 2 * n:
+        # A light withheld in the previous frame (rule 8) was tracked there all the same.
+        held = np.array(mistracked_uv, float).reshape(n, 2)
+        measured = np.where(np.isfinite(held), held, measured)
     lk = measured.copy() if last_known is None else np.array(last_known, float).reshape(n, 2)
     # Motion is taken from where each light was, which is its measurement except for a light
     # mis-tracked in the previous frame: there, where the others' motion put it (its last known
@@ -634,10 +686,17 @@ def track_frame(
     # A light put where the others' motion took it in the previous frame whose measurement has
     # moved as theirs since: the measurement was right after all (the whole image jumped, a
     # camera bump), and its motion is taken from it again.
+    # And one whose measurement has moved again by as much as it was off its belief then is
+    # moving at its own constant velocity, not jumping: a jump does not repeat itself frame after
+    # frame (two lights that start to cross while the others stay, the synthetic scenes of the
+    # tests, which no rigid scene makes).
+    off_then = measured[both] - prev[both]
+    again = np.hypot(*(uv[both] - measured[both] - off_then).T) <= MISTRACK_RADII * radius
+    repeated = again & (np.hypot(*off_then.T) > MISTRACK_RADII * radius)
     believed = np.zeros(n, bool)
-    believed[both] = from_belief & ~from_measured
+    believed[both] = from_belief & (~from_measured | repeated)
     prev[believed] = measured[believed]
-    mistracked[both] = from_belief & from_measured
+    mistracked[both] = from_belief & from_measured & ~repeated
     # The scene's motion is the lights that moved as one: a mis-tracked light's jump is not the
     # scene moving (it would teach every light a speed profile of that jump, and at rest leave
     # none to hold the next jump against).
@@ -827,6 +886,22 @@ def track_frame(
         fresh = valid & ~mistracked
         rest[fresh] = np.where(fresh[:, None], uv, np.nan)
 
+    # A mis-tracked light the estimator could not reject is withheld (rule 8): reported invalid,
+    # where Eq. 1 fitted to the others puts it when they determine it (else the others' motion),
+    # tracked on in the next frame from there.
+    withheld = _withheld(mistracked, valid, points)
+    shown_predicted = by_frame & ~valid
+    held_uv = np.full((n, 2), np.nan)
+    if withheld.any():
+        held_uv[withheld] = uv[withheld]
+        if predicted is not None:
+            by_eq1 = withheld & np.all(np.isfinite(predicted), axis=1)
+            new_lk[by_eq1] = predicted[by_eq1]
+            shown_predicted |= by_eq1
+        valid = valid & ~withheld
+        uv[withheld] = np.nan
+        notes.append(f"L{'/L'.join(map(str, np.flatnonzero(withheld)))} mis-tracked, withheld")
+
     nv = int(valid.sum())
     status = f"tracking {nv}/{n} valid, {m} blobs"
     if extra:
@@ -843,7 +918,7 @@ def track_frame(
         new_lk,
         assigned,
         blobs,
-        by_frame & ~valid,
+        shown_predicted,
         radius,
         new_vel,
         lost_for,
@@ -854,4 +929,5 @@ def track_frame(
         pair_t,
         radii,
         rest,
+        held_uv,
     )
