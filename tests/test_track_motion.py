@@ -177,6 +177,8 @@ def test_at_rest_a_light_that_jumps_with_five_lights_stays_valid_for_the_estimat
     assert res.valid.all()
     np.testing.assert_allclose(res.uv[4], shown[4], atol=0.3)
     assert np.isnan(res.mistracked_uv).all()
+    # doubted all the same: the LightTracker's Property 1 takes the fit's residual for its error
+    assert res.mistracked.tolist() == [False, False, False, False, True]
     np.testing.assert_allclose(res.last_known[4], PATTERN[4], atol=0.3)
     res = _next(res, PATTERN)
     assert res.valid.all()

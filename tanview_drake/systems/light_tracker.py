@@ -193,6 +193,11 @@ class LightTracker(LeafSystem):
         frame = self._frame_port.Eval(context).frame
         if frame is None or res.valid.sum() < 5 or not np.isfinite(res.radius_px):
             return
+        if res.mistracked.shape == (self._n,) and res.mistracked.any():
+            # A light whose blob moved unlike the rigid scene (rule 8) leaves the fit a residual of
+            # its error, which some order of the others may fit better by chance (the faulted
+            # 320x240 run at 30.40 s, at rest: four identities permuted for seconds).
+            return
         radius = float(res.radius_px)
         residual = affine.affine_residual(frame.points, res.uv)
         # Identities one Π explains are kept, even just after a re-acquisition: with five lights

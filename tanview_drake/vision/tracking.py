@@ -233,6 +233,9 @@ class TrackResult:
     # tracked on from `last_known` in the next frame, and its measurement is what a camera bump is
     # told by there (pass it back as `mistracked_uv`).
     mistracked_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    # (n,) the lights rule 8 doubted in this frame, valid (for the estimator to reject) or withheld:
+    # a fit of Eq. 1 to this frame's lights is off by their error, not by a swap of identities.
+    mistracked: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
 
 
 def _invalid_result(n: int, status: str, last_known: np.ndarray | None, n_blobs: int = 0) -> TrackResult:
@@ -930,4 +933,5 @@ def track_frame(
         radii,
         rest,
         held_uv,
+        mistracked,
     )
