@@ -35,6 +35,7 @@ def _next(res: TrackResult, centres: np.ndarray, points: np.ndarray | None = Non
         state(res.light_radii),
         state(res.rest_at),
         state(res.mistracked_uv),
+        state(res.tracked_frames),
     )
 
 
@@ -269,3 +270,24 @@ def test_the_light_tracker_reports_a_withheld_light_as_mis_tracked_then_valid_ag
     step(tracker, ctx, render_discs(hidden, r=R_PX))
     assert tracker.GetOutputPort("light_status").Eval(ctx)[4] == LIGHT_VALID
     np.testing.assert_allclose(tracker.GetOutputPort("light_uv").Eval(ctx)[8:], PATTERN[4], atol=0.3)
+
+
+def test_a_light_found_again_in_the_previous_frame_is_not_withheld():
+    """Its own motion is not measured yet (Step 2's sweep in the full-box accuracy run 3: two lights
+    coming apart after a merge, one moving eight pixels a frame against the others' one or two):
+    with four lights, a doubt of it does not withhold it; one tracked for two frames more is."""
+    res = _start()
+    for _ in range(2):
+        res = _next(res, np.delete(PATTERN, [1, 2], axis=0))  # lights 1 and 2 hidden
+    res = _next(res, np.delete(PATTERN, 1, axis=0))  # light 2 back
+    assert res.valid[2] and res.tracked_frames[2] == 1
+    res.profile[:] = 0.0
+    shown = np.delete(PATTERN, 1, axis=0)
+    shown[1] = PATTERN[2] + [1.5 * R_PX, 0.0]
+    first = _next(res, shown)
+    assert first.mistracked[2] and first.valid[2]  # doubted, but its motion is its first measured
+    res = _next(res, np.delete(PATTERN, 1, axis=0))
+    assert res.tracked_frames[2] == 2
+    res.profile[:] = 0.0
+    again = _next(res, shown)
+    assert again.mistracked[2] and not again.valid[2]

@@ -30,6 +30,7 @@ def run_tracked(frames: list[np.ndarray], n: int, points: np.ndarray | None = No
                 r.light_radii,
                 r.rest_at,
                 r.mistracked_uv,
+                r.tracked_frames,
             )
             state = [a if a.size else None for a in carried]
             r = track_frame(r.uv, img, n, TrackParams(), r.last_known, points, *state)

@@ -69,8 +69,9 @@ class LightTracker(LeafSystem):
     moved, which lost lights coast along, rule 5), ``lost_for`` (n, frames since each light was
     valid), the merged pairs' three outputs, ``light_radii`` (n, px: each light's radius when
     last whole, rule 9), ``rest_at`` (2n², px: for each light, every light's position in the
-    last frame at rest it was tracked in, rule 10), and ``mistracked_uv`` (2n, px: the measurement
-    of a light withheld as mis-tracked, NaN else, rule 8: tracked on in the next frame).
+    last frame at rest it was tracked in, rule 10), ``mistracked_uv`` (2n, px: the measurement
+    of a light withheld as mis-tracked, NaN else, rule 8: tracked on in the next frame) and
+    ``tracked_frames`` (n: frames in a row each light has been tracked, rule 8).
 
     Until a frame shows exactly ``n_lights`` clean blobs every light stays
     invalid and each new frame is tried again; then identities are assigned
@@ -135,6 +136,7 @@ class LightTracker(LeafSystem):
         self._rest_at_index = self.DeclareDiscreteState(np.full(2 * n * n, np.nan))
         # rule 8: a withheld light's measurement, which the next frame tracks it on from
         self._mistracked_uv_index = self.DeclareDiscreteState(nan2.copy())
+        self._tracked_frames_index = self.DeclareDiscreteState(np.zeros(n))  # frames in a row tracked
 
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         # Lets tests / callers run one tracking step on demand.
@@ -245,6 +247,7 @@ class LightTracker(LeafSystem):
         prev_radii = np.asarray(context.get_discrete_state(self._light_radii_index).value(), float)
         prev_rest = np.asarray(context.get_discrete_state(self._rest_at_index).value(), float)
         prev_withheld = np.asarray(context.get_discrete_state(self._mistracked_uv_index).value(), float)
+        prev_runs = np.asarray(context.get_discrete_state(self._tracked_frames_index).value(), float)
         res = track_frame(
             prev_uv.reshape(n, 2),
             image,
@@ -259,6 +262,7 @@ class LightTracker(LeafSystem):
             prev_radii,
             prev_rest,
             prev_withheld,
+            prev_runs,
         )
         self._resolve_identities(context, res)
         discrete_state.get_mutable_vector(self._uv_index).SetFromVector(res.uv.reshape(-1))
@@ -292,6 +296,8 @@ class LightTracker(LeafSystem):
             discrete_state.get_mutable_vector(self._light_radii_index).SetFromVector(res.light_radii)
         held_uv = res.mistracked_uv if res.mistracked_uv.shape == (n, 2) else np.full((n, 2), np.nan)
         discrete_state.get_mutable_vector(self._mistracked_uv_index).SetFromVector(held_uv.reshape(-1))
+        runs = res.tracked_frames if res.tracked_frames.shape == (n,) else np.zeros(n)
+        discrete_state.get_mutable_vector(self._tracked_frames_index).SetFromVector(runs)
         if res.rest_at.shape == (n, n, 2):
             discrete_state.get_mutable_vector(self._rest_at_index).SetFromVector(res.rest_at.reshape(-1))
         if np.isfinite(res.radius_px):

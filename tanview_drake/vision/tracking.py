@@ -236,6 +236,8 @@ class TrackResult:
     # (n,) the lights rule 8 doubted in this frame, valid (for the estimator to reject) or withheld:
     # a fit of Eq. 1 to this frame's lights is off by their error, not by a swap of identities.
     mistracked: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    # (n,) frames in a row each light has been tracked (withheld ones too; 0: not tracked now).
+    tracked_frames: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def _invalid_result(n: int, status: str, last_known: np.ndarray | None, n_blobs: int = 0) -> TrackResult:
@@ -459,19 +461,25 @@ def _mistracked(
 REJECT_MIN_LIGHTS = 5
 
 
-def _withheld(mistracked: np.ndarray, valid: np.ndarray, points: np.ndarray | None) -> np.ndarray:
+def _withheld(
+    mistracked: np.ndarray, valid: np.ndarray, points: np.ndarray | None, own_motion: np.ndarray
+) -> np.ndarray:
     """Rule 8: which mis-tracked lights ((n,) bool) the estimator could not reject, and are reported
     invalid: all of them, unless REJECT_MIN_LIGHTS valid lights with affine coordinates (``points``
     (n, 3), NaN rows for lights without; None before Step 2: every light counts, the sweep's frames
-    are checked as they are factorised) counting them, and each of them with coordinates. (Two
-    mis-tracked among five are more than the estimator drops in a frame; they are left to it as
-    before: a false doubt would withhold a good light.)"""
+    are checked as they are factorised) counting them, and each of them with coordinates. Only a
+    light whose own motion is known (``own_motion``: tracked in the two frames before, so that its
+    velocity and profile are its measurements, not a coasted guess) is withheld: one re-acquired in
+    the previous frame, two lights coming apart after a merge in Step 2's sweep, moves at a speed
+    nothing has measured yet (the full-box accuracy run 3 at 2.5 s). (Two mis-tracked among five
+    are more than the estimator drops in a frame; they are left to it as before: a false doubt
+    would withhold a good light.)"""
     judged = valid.copy()
     if points is not None and np.shape(points) == (valid.size, 3):
         judged &= np.all(np.isfinite(np.asarray(points, float)), axis=1)
     if judged[mistracked].all() and int(judged.sum()) >= REJECT_MIN_LIGHTS:
         return np.zeros(valid.size, bool)
-    return mistracked & valid
+    return mistracked & valid & own_motion
 
 
 def _profile_ratio(v_now: np.ndarray, profile: np.ndarray, radius_px: float) -> tuple[float, bool]:
@@ -552,6 +560,7 @@ def track_frame(
     light_radii: np.ndarray | None = None,
     rest_at: np.ndarray | None = None,
     mistracked_uv: np.ndarray | None = None,
+    tracked_frames: np.ndarray | None = None,
 ) -> TrackResult:
     """Detect the lights in ``image`` and carry their identities forward.
 
@@ -568,7 +577,8 @@ def track_frame(
         and its uncertainty, rule 2), or None (no motion known); profile: the previous result's
         speed profile (rule 5), or None (the velocity); light_radii: the previous result's (rule 9),
         or None (none known); rest_at: the previous result's snapshots (rule 10), or None;
-        mistracked_uv: the previous result's withheld measurements (rule 8), or None.
+        mistracked_uv: the previous result's withheld measurements (rule 8), or None;
+        tracked_frames: the previous result's (rule 8), or None (no light's own motion known).
     Never raises for a bad image: returns all-invalid with a status string.
     See the module docstring for the rules.
     """
@@ -892,7 +902,9 @@ def track_frame(
     # A mis-tracked light the estimator could not reject is withheld (rule 8): reported invalid,
     # where Eq. 1 fitted to the others puts it when they determine it (else the others' motion),
     # tracked on in the next frame from there.
-    withheld = _withheld(mistracked, valid, points)
+    runs = np.zeros(n) if tracked_frames is None or np.size(tracked_frames) != n else np.asarray(tracked_frames, float)
+    withheld = _withheld(mistracked, valid, points, runs.reshape(n) >= 2)
+    new_runs = np.where(valid, runs.reshape(n) + 1.0, 0.0)
     shown_predicted = by_frame & ~valid
     held_uv = np.full((n, 2), np.nan)
     if withheld.any():
@@ -934,4 +946,5 @@ def track_frame(
         rest,
         held_uv,
         mistracked,
+        new_runs,
     )
