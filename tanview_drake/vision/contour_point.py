@@ -275,7 +275,10 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
     if spec.grow_clean_arc:
         # The growth gate is relative to this image's own residual (staircase and edge noise
         # alike), so it applies to a frame average as to a clean frame.
-        fit, h_used = fit_conic_on_longest_conic_arc(c, fit, arc, limit)
+        # A longer arc must give the base arc's tangent to twice the base fit's uncertainty.
+        turn = 2.0 * tangent_sigma_fit_deg(c, fit, arc, 8.0 * spec.contour_sigma_px)
+        turn = turn if math.isfinite(turn) else math.inf
+        fit, h_used = fit_conic_on_longest_conic_arc(c, fit, arc, limit, max_turn_deg=turn)
         if wanted_angle is not None and h_used > arc:
             fit = point_with_conic_angle(c, fit, wanted_angle, h_used, h)
     # The residuals are not independent from sample to sample: the binary edge's staircase repeats
@@ -553,6 +556,7 @@ def fit_conic_on_longest_conic_arc(
     limit_px: float,
     growth: Sequence[float] = (1.5, 2.0),
     max_residual_rise: float = 1.5,
+    max_turn_deg: float = math.inf,
 ) -> tuple[ConicFit, float]:
     """Step 3 on a clean frame or a frame average: the conic `fit` (over ±half_arc_px at p) refitted over longer
     arcs, as long as the contour stays a conic there. The binary edge's staircase bends the
@@ -560,8 +564,10 @@ def fit_conic_on_longest_conic_arc(
     0.1-0.5 deg; a longer arc averages more of it. The arc is taken as still a conic while its
     RMS residual stays within `max_residual_rise` times the base arc's (the staircase measured on
     this image; a mesh object's bend or a second rim multiplies it, 3-10x on the bunny and duck),
-    under the smoothness gate `limit_px`, and within 0.3 of the contour. Returns (ConicFit, half
-    arc used)."""
+    under the smoothness gate `limit_px`, within 0.3 of the contour, and while its tangent at p
+    stays within `max_turn_deg` of the base arc's (the same conic gives the same tangent, to the
+    base fit's uncertainty: on a mesh the staircase can hide a bend from the residual, as on the
+    duck's belly, residual x1.35 but tangent 0.61 deg away). Returns (ConicFit, half arc used)."""
     c = np.asarray(contour_pts, float)
     total = float(np.sum(np.linalg.norm(np.diff(c, axis=0, append=c[:1]), axis=1)))
     best, h_best = fit, half_arc_px
@@ -574,6 +580,8 @@ def fit_conic_on_longest_conic_arc(
         except ContourError:
             break
         if not (longer.residual_px <= max_residual_rise * fit.residual_px and longer.residual_px <= limit_px):
+            break
+        if abs(_angle_gap_deg(longer.angle_deg, fit.angle_deg)) > max_turn_deg:
             break
         best, h_best = longer, h
     return best, h_best
