@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import cv2
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, DiscreteValues, EventStatus, LeafSystem
@@ -97,6 +98,11 @@ class LightTracker(LeafSystem):
         params: TrackParams | None = None,
     ):
         super().__init__()
+        # OpenCV's thread pool costs more than it gives on the tracker's crops of a few hundred
+        # pixels (the process's OpenCV calls run on one thread from here on): 2.05 -> 1.90 ms an
+        # update on an idle machine, and under load its threaded calls stall for milliseconds
+        # (p90 10 ms with 2 threads against 0.7 ms with 1: README, "Tracking and speed").
+        cv2.setNumThreads(1)
         n = int(n_lights)
         if n < 1:
             raise ValueError("n_lights must be >= 1")
