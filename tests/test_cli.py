@@ -191,3 +191,12 @@ def test_run_commands_say_what_force_clears(capsys):
         text = " ".join(capsys.readouterr().out.split())
         assert "--force" in text and "refused" in text and "nothing else" in text
         assert all(f in text for f in outputs.RUN_FILES)
+
+
+def test_accuracy_draws_from_the_papers_whole_box_by_default():
+    """Issue 14 fault 3: with occlusion handled, `tanview accuracy` draws its starts from the
+    paper's whole +-45 deg box (refusing only poses beyond the joint limits); 'visible' is asked for."""
+    from tanview_drake.cli.main import build_parser
+
+    assert build_parser().parse_args(["accuracy"]).box == "full"
+    assert build_parser().parse_args(["accuracy", "--box", "visible"]).box == "visible"

@@ -402,7 +402,7 @@ def accuracy_and_figure(
     meshcat: Meshcat | None = None,
     provenance: dict | None = None,
     resume: bool = False,
-    box: str = "visible",
+    box: str = "full",
 ) -> dict:
     """`tanview accuracy`: the runs (accuracy_runs.jsonl as they finish; accuracy.json, rewritten
     in its public form with the verdict and provenance), then Figure 4(j) for run 0 (fig4j.png).
@@ -705,10 +705,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--box",
         choices=("visible", "full"),
-        default="visible",
-        help="where the starts are drawn (joints 5, 6 within +-45 deg of the goal): 'visible' redraws "
-        "those that would hide a light during Step 2's sweep; 'full' is the paper's whole box, refusing "
-        "only poses beyond the joint limits (default: visible)",
+        default="full",
+        help="where the starts are drawn (joints 5, 6 within +-45 deg of the goal): 'full' is the paper's "
+        "whole box, refusing only poses beyond the joint limits; 'visible' redraws those that would hide "
+        "a light during Step 2's sweep, as before the tracker handled occlusion (default: full)",
     )
     p.add_argument(
         "--resume",
