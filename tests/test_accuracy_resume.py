@@ -2,6 +2,7 @@
 already recorded are kept, the rest run, and the final table is the uninterrupted one's."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -80,7 +81,7 @@ def test_trial_keys_depend_on_the_box_and_the_run(tmp_path):
     assert [t.key for t in visible] == [t.key for t in accuracy.accuracy_trials(s, 2, "projected", 0.05, 0)]
 
 
-def test_full_box_refuses_only_poses_beyond_the_joint_limits():
+def test_full_box_refuses_only_poses_beyond_the_joint_limits_or_without_four_lights():
     import numpy as np
 
     from tanview_drake.core import puma
@@ -98,6 +99,36 @@ def test_full_box_refuses_only_poses_beyond_the_joint_limits():
     assert redrawn > 0  # some draws hid a light during the sweep: only the visible box redrew them
     with pytest.raises(ValueError, match="box must be one of"):
         accuracy.start_poses(s, 1, 0, box="half")
+
+
+def test_full_box_redraws_a_start_that_shows_fewer_than_four_lights():
+    """robustness/noise_5 at its seed 2: the first draws of runs 3 and 7 show fewer than four
+    separate lights at the start pose itself (the run could only fail: "the tracker sees 3 of the 5 lights at the
+    start"); the full box draws them again, and every start it gives shows four lights apart."""
+    import numpy as np
+    from pydrake.math import RigidTransform
+
+    from tanview_drake.core import puma
+    from tanview_drake.evaluation import ground_truth
+    from tanview_drake.sim.light_projector import visible_light_projections
+    from tanview_drake.sim.scenario import load_scenario
+    from tanview_drake.sim.station import camera_model
+
+    s = load_scenario(str(Path(accuracy.__file__).parents[1] / "sim/scenarios/robustness/noise_5.yaml"))
+    cam = camera_model(s)
+    q_goal, starts = accuracy.start_poses(s, 8, s.seed, box="full")
+
+    def seen(q: np.ndarray) -> int:
+        return int(visible_light_projections(s, cam, RigidTransform(ground_truth.object_pose(s, q)), q)[1].sum())
+
+    for k, q in enumerate(starts):
+        first = np.array(q_goal, float)
+        first[4:6] += np.deg2rad(np.random.default_rng([s.seed, k]).uniform(-45.0, 45.0, 2))
+        assert seen(q) >= 4
+        if k in (3, 7):
+            # The first draw is within the limits and (run 3) shows five lights, two of them touching.
+            assert puma.within_limits(first).all() and not accuracy._start_ok(s, cam, first, box="full")
+            assert not np.allclose(first, q)
 
 
 @pytest.mark.slow

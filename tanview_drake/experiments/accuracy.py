@@ -26,6 +26,7 @@ from ..evaluation import ground_truth
 from ..evaluation.reorientation import evaluate_run
 from ..sim.diagram import RUN_LOGS, public, run_reorientation
 from ..sim.light_projector import projector_source, visible_light_projections
+from ..sim.scenario_checks import MIN_VISIBLE_LIGHTS
 from ..sim.station import camera_model
 from ..vision import detection
 from . import outputs, sweep
@@ -36,8 +37,9 @@ if TYPE_CHECKING:
 
 START_MARGIN_DEG = 2.0
 # Where the starts are drawn from: "visible", the ±45° box less the draws that would hide a light
-# during Step 2's sweep (today's default, about −25…+15° on joint 5); "full", the paper's whole box
-# less the poses beyond the joint limits (for a tracker that handles occlusion).
+# during Step 2's sweep (about −25…+15° on joint 5); "full" (`tanview accuracy`'s default), the
+# paper's whole box less the poses beyond the joint limits and those that show fewer than four
+# separate lights at the start itself (where the strategy cannot start).
 BOXES = ("visible", "full")
 RUNS_NAME = "accuracy_runs.jsonl"
 
@@ -59,11 +61,19 @@ def _start_ok(
     """Experiment design (not control): the start pose is within the joint limits, and (box
     "visible") over the joint-4 sweep made there every light is seen, apart from the others and
     hidden neither by the object nor by the arm (true geometry; with `render`, also checked on
-    rendered images). Box "full" (the paper's whole ±45° box) asks only for the limits."""
+    rendered images). Box "full" (the paper's whole ±45° box) asks only for the limits and four
+    lights seen apart at the start pose itself."""
     if not np.all(puma.within_limits(q, np.deg2rad(START_MARGIN_DEG))):
         return False
     if box == "full":
-        return True
+        # The strategy starts with four lights in view (Step 1), and the scenario check refuses a
+        # start pose with fewer (sim.scenario_checks): a draw that shows fewer, or lets two of them
+        # touch, is not a run of the method but a bad start.
+        uv, valid = visible_light_projections(s, cam, RigidTransform(ground_truth.object_pose(s, q)), q)
+        uv = uv[valid]
+        r_px = s.end_effector.light_radius * cam.fx / s.camera.distance_m
+        apart = (np.linalg.norm(uv[:, None] - uv[None], axis=2) + np.eye(len(uv)) * 1e9).min(axis=1) >= 2.0 * r_px
+        return int(apart.sum()) >= MIN_VISIBLE_LIGHTS
     e = s.end_effector
     amp = np.deg2rad(s.strategy.sweep_amplitude_deg)
     r_px = e.light_radius * cam.fx / s.camera.distance_m
