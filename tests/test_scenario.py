@@ -86,9 +86,31 @@ def test_missing_file(tmp_path):
 
 
 def test_directory_is_not_a_scenario(tmp_path):
+    """It was refused as "not found", which sends a user looking for a file that is there."""
     with pytest.raises(ScenarioError) as info:
         load_scenario(tmp_path)
-    _assert_one_line(info.value, ["not found"])
+    _assert_one_line(info.value, ["is a directory", str(tmp_path)])
+
+
+def test_mesh_beside_the_scenario_file_is_found_from_another_working_directory(tmp_path, monkeypatch):
+    """A researcher keeps my.yaml and my.obj in one folder and runs from elsewhere: the relative
+    mesh path was refused as not found from the working directory."""
+    import trimesh
+
+    folder = tmp_path / "setup"
+    folder.mkdir()
+    trimesh.creation.icosphere(subdivisions=2, radius=0.08).export(folder / "my.obj")
+    path = folder / "my.yaml"
+    path.write_text("end_effector:\n  object: {kind: mesh, mesh: my.obj}\n")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    s = load_scenario(path)
+    assert Path(s.end_effector.object.mesh) == folder.resolve() / "my.obj"
+    assert load_scenario(data=dump_scenario(s)) == s  # the resolved scenario runs from anywhere
+    # The working directory still comes first: a file of that name there is the one meant.
+    (elsewhere / "my.obj").write_bytes((folder / "my.obj").read_bytes())
+    assert load_scenario(path).end_effector.object.mesh == "my.obj"
 
 
 def test_malformed_yaml(tmp_path):

@@ -46,6 +46,10 @@ def resolve_mesh(uri: str) -> Path:
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise MeshSourceError(f"{uri} is not a mesh file ({', '.join(MESH_SUFFIXES)})")
     if not path.is_file():
-        where = "" if path.is_absolute() else f" (a relative path is from the working directory, {Path.cwd()})"
+        where = (
+            ""
+            if path.is_absolute()
+            else f" (a relative path is from the working directory, {Path.cwd()}, or the scenario file's folder)"
+        )
         raise MeshSourceError(f"mesh file not found: {path}{where}")
     return path

@@ -165,7 +165,7 @@ class ObjectParams:
     mesh: str = param(
         "",
         """The mesh file when kind is mesh: a path (.obj, .stl or .ply; relative
-        to the working directory), a package:// URI (Drake's package map) or
+        to the working directory, or else to the scenario file's folder), a package:// URI (Drake's package map) or
         pybullet_data://NAME (a mesh shipped in the pybullet package: pip install
         'tanview_drake[objects]'). Ignored for the other kinds.""",
         "path",
@@ -975,6 +975,8 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
 
     if filename is None and data is None:
         filename = DEFAULT_SCENARIO
+    if filename is not None and Path(filename).is_dir():
+        raise ScenarioError(f"scenario {filename} is a directory, not a YAML file")
     if filename is not None and not Path(filename).is_file():
         raise ScenarioError(f"scenario file not found: {filename}")
     where = filename or "<data>"
@@ -1003,7 +1005,25 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
     except Exception as exc:  # noqa: BLE001 -- yaml_load_typed raises RuntimeError, TypeError... with long text
         msg = " ".join(str(exc).split())
         raise ScenarioError(f"bad scenario {where}: {msg}") from None
+    if filename is not None:
+        s = _mesh_beside_scenario(s, Path(filename))
     return validate(s)
+
+
+def _mesh_beside_scenario(s: Scenario, filename: Path) -> Scenario:
+    """A relative `end_effector.object.mesh` that is not found from the working directory but is
+    found beside the scenario file means that file (a researcher keeps my.yaml and my.obj together
+    and runs from elsewhere): it becomes an absolute path, so the resolved scenario written with a
+    run (OUT/scenario.yaml) runs again from anywhere."""
+    o = s.end_effector.object
+    if o.kind != "mesh" or not o.mesh or "://" in o.mesh:
+        return s
+    mesh = Path(o.mesh).expanduser()
+    beside = filename.resolve().parent / mesh
+    if mesh.is_absolute() or mesh.is_file() or not beside.is_file():
+        return s
+    obj = dataclasses.replace(o, mesh=str(beside))
+    return dataclasses.replace(s, end_effector=dataclasses.replace(s.end_effector, object=obj))
 
 
 def with_overrides(s: Scenario, **changes: Any) -> Scenario:
