@@ -92,6 +92,13 @@ def test_directory_is_not_a_scenario(tmp_path):
     _assert_one_line(info.value, ["is a directory", str(tmp_path)])
 
 
+def test_empty_scenario_name_is_refused_as_empty():
+    """`--scenario ''` is the working directory to pathlib, which is no scenario either."""
+    with pytest.raises(ScenarioError) as info:
+        load_scenario("")
+    _assert_one_line(info.value, ["scenario file name is empty"])
+
+
 def test_mesh_beside_the_scenario_file_is_found_from_another_working_directory(tmp_path, monkeypatch):
     """A researcher keeps my.yaml and my.obj in one folder and runs from elsewhere: the relative
     mesh path was refused as not found from the working directory."""

@@ -975,6 +975,8 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
 
     if filename is None and data is None:
         filename = DEFAULT_SCENARIO
+    if isinstance(filename, str) and not filename.strip():
+        raise ScenarioError("the scenario file name is empty")
     if filename is not None and Path(filename).is_dir():
         raise ScenarioError(f"scenario {filename} is a directory, not a YAML file")
     if filename is not None and not Path(filename).is_file():
