@@ -15,6 +15,9 @@ from tanview_drake.sim.scenario import Scenario, ScenarioError, load_scenario
 FLAT = "[[0.1, 0.0, 0.3], [-0.1, 0.0, 0.3], [0.0, 0.1, 0.3], [0.05, -0.1, 0.3], [0.02, 0.03, 0.3]]"
 TWINS = "[[0.11, -0.02, 0.155], [0.11, -0.02, 0.155], [0.04, -0.14, 0.225], [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]]"
 BURIED = "[[0.0, 0.0, 0.0], [-0.11, 0.06, 0.175], [0.04, -0.14, 0.225], [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]]"
+# Five separate blobs at the start, three of them crowded or cut: passed the overlap test, then the
+# tracker found two clean lights and the run ended "the tracker sees 0 of the 5 lights".
+CROWDED = "[[0.11, -0.02, 0.16], [-0.11, 0.06, 0.163], [0.04, -0.14, 0.157], [-0.05, -0.1, 0.165], [0.08, 0.2, 0.158]]"
 NAN_LIGHT = (
     "[[0.11, -0.02, 0.155], [-0.11, 0.06, 0.175], [0.04, .nan, 0.225], [-0.12, -0.10, 0.095], [0.08, 0.20, 0.125]]"
 )
@@ -37,6 +40,11 @@ BAD = [
     ("light_nan", f"end_effector: {{lights: {NAN_LIGHT}}}", ["end_effector.lights[2][1]", "finite"]),
     ("coplanar_lights", f"end_effector: {{lights: {FLAT}}}", ["end_effector.lights", "coplanar"]),
     ("duplicate_lights", f"end_effector: {{lights: {TWINS}}}", ["lights[0]", "lights[1]", "overlap"]),
+    (
+        "lights_crowded_at_start",
+        f"end_effector: {{lights: {CROWDED}}}",
+        ["only 3 of the 5", "clear of the others", "lights[0] and lights[4]", "px the tracker needs"],
+    ),
     ("light_inside_body", f"end_effector: {{lights: {BURIED}}}", ["end_effector.lights[0]", "inside", "body"]),
     (
         "lights_hidden_at_start",

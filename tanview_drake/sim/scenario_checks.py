@@ -298,6 +298,37 @@ def check_start_view(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> Non
                     f"end_effector.lights[{i}] and lights[{j}] overlap in the image at the start pose "
                     f"({np.linalg.norm(uv[i] - uv[j]):.1f} px apart): the tracker sees one blob"
                 )
+    check_start_lights_apart(uv, r_px, seen)
+
+
+def check_start_lights_apart(uv: np.ndarray, r_px: np.ndarray, seen: np.ndarray) -> None:
+    """Step 1 starts with four lights it can measure whole: a light whose rim comes within the
+    detector's footprint margin of another light's is `crowded` (vision.detection: its
+    anti-aliased rim is shared, so its centroid would be biased) and is not used. Separate blobs
+    that are all crowded but two or three passed the overlap test and then failed at run time,
+    "the tracker sees 0 of the 5 lights at the start", after the rendering was built."""
+    from ..vision.tracking import TrackParams
+
+    # The detector calls a light crowded when another's thresholded pixels lie within twice its
+    # footprint dilation of its own (detection._measure's second kernel).
+    margin = 2.0 * TrackParams().dilate_px
+    gap = np.linalg.norm(uv[seen, None] - uv[None, seen], axis=2) - (r_px[seen, None] + r_px[None, seen])
+    np.fill_diagonal(gap, np.inf)
+    crowded = (gap < margin).any(axis=1)
+    if len(seen) - int(crowded.sum()) >= MIN_VISIBLE_LIGHTS:
+        return
+    pairs = [
+        f"lights[{seen[a]}] and lights[{seen[b]}] ({gap[a, b]:.1f} px)"
+        for a in range(len(seen))
+        for b in range(a + 1, len(seen))
+        if gap[a, b] < margin
+    ]
+    raise ScenarioError(
+        f"only {len(seen) - int(crowded.sum())} of the {len(seen)} end_effector.lights visible at the start pose "
+        f"(initial_joints_deg) are clear of the others, need {MIN_VISIBLE_LIGHTS}: the gap between the rims of "
+        f"{', '.join(pairs)} is under the {margin:g} px the tracker needs to measure each light whole; "
+        "spread the lights out or change the start pose"
+    )
 
 
 def silhouette_mask(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> np.ndarray:
