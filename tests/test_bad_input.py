@@ -136,6 +136,12 @@ BAD = [
         ["faults.reflection.t_start_s", "after the run's end"],
     ),
     ("black_object", "end_effector: {object_rgba: [0, 0, 0, 1]}", ["end_effector.object_rgba", "black"]),
+    (
+        "white_object",
+        "end_effector: {object_rgba: [0.95, 0.95, 0.95, 1]}",
+        ["end_effector.object_rgba", "renders white", "camera.light_intensity", "lights"],
+    ),
+    ("grey_object_too_bright", "end_effector: {object_rgba: [0.6, 0.55, 0.5, 1]}", ["object_rgba", "renders white"]),
     ("invisible_object", "end_effector: {object_rgba: [0.45, 0.22, 0.07, 0]}", ["object_rgba", "alpha 0"]),
     ("rod_of_the_object_colour", "end_effector: {rod_rgba: [0.9, 0.44, 0.14, 1]}", ["rod_rgba", "chromaticity"]),
     (

@@ -111,6 +111,7 @@ def check_colours(s: Scenario) -> None:
             f"end_effector.object_rgba {list(e.object_rgba)} is black: the silhouette is segmented by its colour "
             "against the black background, and black has none"
         )
+    check_object_not_white(s)
     if e.object.kind != "ellipsoids":
         return  # no rod
     tol = inspect.signature(silhouette_mask).parameters["tol"].default
@@ -119,6 +120,30 @@ def check_colours(s: Scenario) -> None:
         raise ScenarioError(
             f"end_effector.rod_rgba {list(e.rod_rgba)} has the chromaticity of end_effector.object_rgba "
             f"{list(e.object_rgba)} (within {tol:g}): Step 3 tells the rod from the object by colour"
+        )
+
+
+def check_object_not_white(s: Scenario) -> None:
+    """The lights are found as pixels whose every channel reaches the tracker's threshold (Step
+    1), and Step 3 drops such pixels from the silhouette as lights. The renderer's headlight
+    makes the object's most lit pixel 255 x rgb x camera.light_intensity (measured on the default
+    object: 255, 168, 53 for 0.45, 0.22, 0.07 at 3): where its smallest channel reaches the
+    threshold there, the object shows a white patch that the tracker takes for lights and Step 3
+    cuts out of its silhouette (a white object was refused only at Step 3, "the contour is not
+    smooth")."""
+    from ..vision.tracking import TrackParams
+
+    e, c = s.end_effector, s.camera
+    peak = 255.0 * float(min(e.object_rgba[:3])) * c.light_intensity
+    threshold = TrackParams().threshold
+    if peak >= threshold:
+        top = threshold / (255.0 * c.light_intensity)
+        raise ScenarioError(
+            f"end_effector.object_rgba {list(e.object_rgba)} renders white where it faces the camera "
+            f"(its darkest channel reaches {min(peak, 255.0):.0f} of 255 under camera.light_intensity "
+            f"{c.light_intensity:g}; lights are pixels of {threshold} and more): the tracker and Step 3 "
+            f"cannot tell it from the lights; keep one colour channel below {top:.2g} or lower "
+            "camera.light_intensity"
         )
 
 
