@@ -283,3 +283,24 @@ def test_accuracy_verdict_takes_issue_10s_targets_with_image_noise():
     assert [c["passed"] for c in clean["checks"]] == [False, False, True]
     assert [c["passed"] for c in noisy["checks"]] == [True, True, True]
     assert "5 grey levels" in noisy["note"]
+
+
+def test_reorient_table_says_when_the_last_round_was_abandoned():
+    summary = {
+        "converged": True,
+        "reason_short": "",
+        "phases": [{"name": "done", "start_s": 0.0, "end_s": 0.0}],
+        "control_updates": 53,
+        "residual": "signed",
+        "final_joints_deg": [0.0] * 6,
+        "final_C": [1e-3, 7e-3],
+        "tangent_plane_error_deg": 1.44,
+        "sim_time_s": 65.5,
+        "wall_time_s": 1.0,
+        "verdict": public.verdict([public._le("tangent-plane error", 1.44, 0.3, "deg")]),
+        "step8": {"last_round_abandoned": "round 2 of Steps 4-8 abandoned (not converged); back at round 1's view"},
+    }
+    table = public.reorient_table(summary, "out")
+    assert "note                    round 2 of Steps 4-8 abandoned" in table
+    summary["step8"] = {"rounds": []}
+    assert "abandoned" not in public.reorient_table(summary, "out")

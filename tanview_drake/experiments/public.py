@@ -235,6 +235,13 @@ def reorient_table(summary: dict, out: str | Path) -> str:
         + ("" if summary["converged"] else f"  ({summary['reason_short']})"),
         f"phases                  {phases}",
         f"control updates         {summary['control_updates']}",
+    ]
+    abandoned = (summary.get("step8") or {}).get("last_round_abandoned")
+    if abandoned:
+        # The run still counts as converged (an earlier round's servo reached C = 0), but the
+        # view it ends at failed the servo's tolerance after Step 8: say so next to the flag.
+        rows.append(f"note                    {abandoned}")
+    rows += [
         f"residual                {summary['residual']}",
         "final joints 4-6 (deg)  " + "  ".join(f"{q:8.3f}" for q in fj[3:]),
         f"final C1, C2            {fc[0]:.3e}  {fc[1]:.3e}",
