@@ -4,13 +4,19 @@ and what the rendered pixels hold beyond the centroid (issue 10, res_320x240's w
 Renders the scenario's start pose, detects the lights (vision/detection.py) and prints per light,
 against the true projection (ground truth): the error of the coverage-weighted centroid; of the
 detector's estimate (the tracker's: the linear rim fit of detection.shaded_sphere_centres where
-the rim is a point-sampled shaded sphere, `fit` = 1, else the coverage centroid); and of a
+the rim is a point-sampled shaded sphere, `fit` = rim; in an anti-aliased frame, VTK's, the
+robust circle through the half-coverage outline of detection.edge_circle_centres, `fit` = edge,
+with the distance its robust fit moved from the plain one, `shift`, which cut_flags reads; else
+the coverage centroid, `fit` = -); and of a
 nonlinear least-squares fit of the whole model, v = bg + min(peak - bg, a sqrt(1 - d^2/R^2)) for
 d < R, to every pixel around the light (an analysis here, too slow for the tracker: ~10 ms a
 light). A renderer without anti-aliasing (GL) samples each pixel's shading at its centre; such a
 disc's centroid is off by its raster (synthetic: about 0.05 px RMS, 0.1 px worst at 4.5 px
 radius), while a fit of what was sampled finds the centre; VTK's anti-aliased rims are not that
-model, and the detector keeps their centroid. Also the detector's median time on the frame.
+model: FXAA blends each rim across its edge, and the half-coverage outline keeps the least of the
+raster's error of the estimators tried (VTK, 640x480 and 320x240 runs of the robustness family:
+0.05 and 0.09 px RMS, against the coverage centroid's 0.053 and 0.10 px). Also the detector's
+median time on the frame.
 
 Usage: xvfb-run -a .venv/bin/python benchmarks/bench_light_centroid.py [--scenario F] [--renderer gl]
        [--size 320x240]
@@ -85,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         ts.append(time.perf_counter() - t0)
     print(
         f"{s.camera.width}x{s.camera.height}, {args.renderer}: light  radius px  centroid err px  detector err px"
-        "  fit  nonlinear fit err px  its rms (grey)  its ms"
+        "   fit  shift px  nonlinear fit err px  its rms (grey)  its ms"
     )
     errs = []
     for i, t in enumerate(truth):
@@ -99,8 +105,9 @@ def main(argv: list[str] | None = None) -> int:
             float(np.linalg.norm(c - t)),
         )
         errs.append(e)
+        fit = "rim" if blobs.shaded_fit[j] else "edge" if blobs.edge_fit[j] else "-"
         print(
-            f"{'':>22s}{i:5d}  {blobs.radii[j]:9.2f}  {e[0]:15.3f}  {e[1]:15.3f}  {int(blobs.shaded_fit[j]):3d}"
+            f"{'':>22s}{i:5d}  {blobs.radii[j]:9.2f}  {e[0]:15.3f}  {e[1]:15.3f}  {fit:>4s}  {blobs.edge_shift[j]:8.3f}"
             f"  {e[2]:20.3f}  {rms:14.2f}  {ms:6.1f}"
         )
     e = np.array(errs)

@@ -55,7 +55,7 @@ def test_point_sampled_lights_are_found_at_the_rim_centre(noise):
     fraction of the coverage centroid's raster error; a small light
     whose rim falls between too few pixels keeps its centroid, so no light does worse."""
     rng = np.random.default_rng(int(noise) + 11)
-    new, old, fitted, radius = [], [], [], []
+    new, old, fitted, radius, edge = [], [], [], [], []
     for _ in range(16):
         radii = rng.uniform(3.0, 10.0) * rng.uniform(0.95, 1.05, 5)
         truth = scatter(rng, 5, radii.max())
@@ -67,10 +67,15 @@ def test_point_sampled_lights_are_found_at_the_rim_centre(noise):
         old += list(e_old)
         fitted += list(f)
         radius += list(radii)
+        edge += list(b.edge_fit[np.linalg.norm(b.coverage_centroids[:, None] - truth[None], axis=2).argmin(axis=0)])
     new, old, fitted, radius = map(np.asarray, (new, old, fitted, radius))
     bound = 0.01 if noise == 0 else 0.05
     assert fitted.any() and new[fitted].max() < bound, new[fitted].max()
-    assert np.all(new[~fitted] == old[~fitted])  # not fitted: the coverage centroid itself
+    # Not fitted: the coverage centroid itself, or in a frame with fewer than two rim fits (taken
+    # for anti-aliased) the centre of the blob's half-coverage circle, never far off.
+    edge = np.asarray(edge)
+    assert np.all(new[~fitted & ~edge] == old[~fitted & ~edge])
+    assert not (edge & fitted).any() and (new[edge].max() if edge.any() else 0.0) < 0.2
     large = radius >= 6.0
     assert large.sum() >= 20 and fitted[large].mean() >= (0.9 if noise == 0 else 0.8), fitted[large].mean()
     assert np.sqrt(np.mean(new[large] ** 2)) < (0.3 if noise == 0 else 0.6) * np.sqrt(np.mean(old[large] ** 2))
@@ -102,15 +107,19 @@ def supersampled(centres, radii, shaded: bool, ss: int = 8) -> np.ndarray:
 
 
 @pytest.mark.parametrize("shaded", [True, False])
-def test_anti_aliased_lights_keep_their_coverage_centroid(shaded):
-    """Not the model (each pixel's value is its covered area, not its centre's shading): no fit,
-    the centroid is the coverage-weighted one, which is the right estimator there."""
+def test_anti_aliased_lights_are_found_at_their_outline_centre(shaded):
+    """Not the model (each pixel's value is its covered area, not its centre's shading): no rim
+    fit; the frame is anti-aliased, and the centre is that of the circle through the half-coverage
+    contour, as exact there as the coverage centroid (both within 0.02 px), one circle."""
     rng = np.random.default_rng(7 + shaded)
     truth = scatter(rng, 5, 9.0)
     b = detect_blobs(supersampled(truth, rng.uniform(4.0, 9.0, 5), shaded))
     assert len(b) == 5
-    assert not b.shaded_fit.any()
-    assert np.array_equal(b.centroids, b.coverage_centroids)
+    assert not b.shaded_fit.any() and b.edge_fit.all()
+    new, old, _ = errors(b, truth)
+    assert new.max() < 0.02 and old.max() < 0.02, (new, old)
+    # A whole outline is one circle: the robust fit does not move off the plain one (the cut test).
+    assert np.all(b.edge_shift <= np.maximum(0.02, b.edge_spread)), (b.edge_shift, b.edge_spread)
 
 
 def test_two_merged_lights_are_not_fitted_as_one():

@@ -25,7 +25,9 @@ __all__ = [
     "brightness_image",
     "cut_flags",
     "detect_blobs",
+    "edge_circle_centres",
     "expected_light_radius",
+    "half_coverage_points",
     "merged_flags",
     "merged_pair_fraction",
     "partial_flags",
@@ -65,6 +67,13 @@ class Blobs:
         saturated pixels, where a whole point-sampled light's rim would fall off: in front of it
         (see :func:`cut_flags`). Evaluated where cut_flags reads it only: colour frames with two
         or more ``shaded_fit`` lights, on the others (False elsewhere).
+    edge_fit: (m,) bool, the centroid is the centre of the circle fitted robustly to the blob's
+        half-coverage contour (:func:`edge_circle_centres`): in a frame with fewer than two
+        ``shaded_fit`` lights (anti-aliased), where that contour is one circle.
+    edge_shift: (m,) float, how far (px) the robust circle's centre is from the plain least-squares
+        one (0 where not fitted): a part of the outline off the circle (a cut), see :func:`cut_flags`.
+    edge_spread: (m,) float, how far (px) a whole light's own roughness moves that centre (0 where
+        not fitted).
     """
 
     centroids: np.ndarray
@@ -81,6 +90,9 @@ class Blobs:
     shaded_fit: np.ndarray | None = None
     coverage_centroids: np.ndarray | None = None
     occluder_edge: np.ndarray | None = None
+    edge_fit: np.ndarray | None = None
+    edge_shift: np.ndarray | None = None
+    edge_spread: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         # Blobs built by hand (tests, other callers) without shape measurements count as discs.
@@ -94,6 +106,9 @@ class Blobs:
         self.asymmetry = np.zeros(m) if self.asymmetry is None else self.asymmetry
         self.shaded_fit = np.zeros(m, bool) if self.shaded_fit is None else self.shaded_fit
         self.occluder_edge = np.zeros(m, bool) if self.occluder_edge is None else self.occluder_edge
+        self.edge_fit = np.zeros(m, bool) if self.edge_fit is None else self.edge_fit
+        self.edge_shift = np.zeros(m) if self.edge_shift is None else self.edge_shift
+        self.edge_spread = np.zeros(m) if self.edge_spread is None else self.edge_spread
         if self.coverage_centroids is None:
             self.coverage_centroids = np.array(self.centroids, float).reshape(m, 2)
 
@@ -152,6 +167,10 @@ def detect_blobs(
     gives its centre to a few thousandths of a pixel, and where the rim follows
     that model the centroid is the rim's (:func:`shaded_sphere_centres`,
     ``Blobs.shaded_fit``; the shape measures stay the coverage weights').
+    In a frame where fewer than two rims follow it (anti-aliased: RenderEngineVtk's FXAA pass, a
+    real sensor), each light's centre is that of the robust circle through its half-coverage
+    outline (:func:`edge_circle_centres`, ``Blobs.edge_fit``), less biased than the coverage
+    centroid and by a cut, which moves it off the plain fit's (``Blobs.edge_shift``).
     All per-blob work is done on a small crop around its bounding box.
     """
     a = np.asarray(rgba_or_gray)
@@ -205,8 +224,8 @@ def detect_blobs(
         meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb)
         if meas is None:
             continue
-        cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise) = meas
-        rims.append((rim_x + x0, rim_y + y0, rim_v, rim_noise, (g, own, rgb, rim_noise)))
+        cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise), wgt = meas
+        rims.append((rim_x + x0, rim_y + y0, rim_v, rim_noise, (g, own, rgb, rim_noise), (*wgt, x0, y0)))
         hull = cv2.contourArea(cv2.convexHull(c))
         solidity = min(1.0, cv2.contourArea(c) / hull) if hull > 0 else 1.0
         rows.append(
@@ -229,7 +248,7 @@ def detect_blobs(
         return Blobs.empty()
     cols = list(zip(*rows, strict=True))
     coverage = np.column_stack([cols[0], cols[1]]).astype(float)
-    rim_x, rim_y, rim_v, rim_noise, crops = zip(*rims, strict=True)
+    rim_x, rim_y, rim_v, rim_noise, crops, weights = zip(*rims, strict=True)
     rim_blob = np.repeat(np.arange(len(rims)), [r.size for r in rim_x])
     rim_x, rim_y, rim_v = np.concatenate(rim_x), np.concatenate(rim_y), np.concatenate(rim_v)
     rim_noise = np.asarray(rim_noise, float)
@@ -244,9 +263,22 @@ def detect_blobs(
         rim_x, rim_y, rim_v, rim_blob, coverage, np.asarray(cols[5], float), rim_noise
     )
     occluded = np.zeros(len(rows), bool)
+    edge_fit, edge_shift, edge_spread = np.zeros(len(rows), bool), np.zeros(len(rows)), np.zeros(len(rows))
     if np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS:  # only where cut_flags asks
         for j in np.flatnonzero(~fitted):
             occluded[j] = _occluder_edge(*crops[j])
+    else:
+        # An anti-aliased frame (RenderEngineVtk's FXAA, a real sensor): the rim is a blend, and
+        # its half-coverage contour is the light's outline (edge_circle_centres).
+        wgts, w_noise, ox, oy = (np.asarray(v) if k else list(v) for k, v in enumerate(zip(*weights, strict=True)))
+        ex, ey, eb = half_coverage_points(wgts)
+        ex, ey = ex + ox[eb], ey + oy[eb]
+        e_cents, edge_fit, edge_shift, edge_spread = edge_circle_centres(
+            ex, ey, eb, coverage, np.asarray(cols[5], float), np.asarray(w_noise, float)
+        )
+        edge_fit &= ~fitted  # a light whose own rim was fitted keeps that centre
+        edge_shift[fitted], edge_spread[fitted] = 0.0, 0.0
+        cents = np.where(edge_fit[:, None], e_cents, cents)
     # Deterministic order independent of OpenCV's contour order.
     order = np.lexsort((cents[:, 0], cents[:, 1]))
 
@@ -268,6 +300,9 @@ def detect_blobs(
         shaded_fit=fitted[order],
         occluder_edge=occluded[order],
         coverage_centroids=coverage[order],
+        edge_fit=edge_fit[order],
+        edge_shift=edge_shift[order],
+        edge_spread=edge_spread[order],
     )
 
 
@@ -281,10 +316,11 @@ def _measure(
     thr: int,
     subtract_background: bool,
     rgb: np.ndarray | None = None,
-) -> tuple[float, float, float, float, float, bool, float, float, tuple] | None:
+) -> tuple[float, float, float, float, float, bool, float, float, tuple, tuple] | None:
     """One blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill,
-    crowding, background noise, asymmetry and rim pixels (rows, columns, values above the
-    background, the plateau's noise: :func:`_rim_pixels`), from its crop ``g`` (see
+    crowding, background noise, asymmetry, rim pixels (rows, columns, values above the
+    background, the plateau's noise: :func:`_rim_pixels`) and coverage weights (the crop's, with
+    their noise per unit of coverage: :func:`half_coverage_points`), from its crop ``g`` (see
     :func:`detect_blobs`); None if no pixel weighs anything."""
     if kernel is not None:
         own8 = own.view(np.uint8)
@@ -350,7 +386,9 @@ def _measure(
         bg_max = cv2.minMaxLoc(g, out.view(np.uint8))[1] - bg if out.any() else 0.0
     rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise)
     cx, cy = mx + 0.5 * w, my + 0.5 * h
-    return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym, rim
+    # The weights' own noise (per unit of coverage) sets how far noise moves a half-level crossing.
+    w_noise = noise / max(peak - float(np.mean(bg)) - hi_cut, 1.0)
+    return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym, rim, (wgt, w_noise)
 
 
 # The point-sampled shaded sphere: a renderer without anti-aliasing (RenderEngineGl) writes each
@@ -631,6 +669,164 @@ def _shared_amplitude_centre(
     return np.array([cx + float(centroid[0]), cy + float(centroid[1])])
 
 
+# An anti-aliased light (RenderEngineVtk: each pixel point-sampled, then FXAA's blend across every
+# high-contrast edge) has no point-sampled rim to fit, and its coverage centroid keeps part of the
+# raster's error (0.053 px RMS at 9 px of radius, 0.10 px at 4.5 px, over the lights of rendered
+# runs of the robustness family). Its half-coverage outline (half_coverage_points) is the edge
+# itself where the blend is the pixels' coverage (exactly for an area-sampled edge), and FXAA
+# leaves it rough by ~0.1 px RMS (median over those lights; the most 0.16 px): a pixel-level fact,
+# the tolerance _EDGE_RIM_PX of a circle fitted to it (its centre: 0.050 and 0.089 px RMS there;
+# bench_light_centroid.py). A cut (the object, the arm, the rod) replaces an arc of the outline by
+# its own edge, up to a pixel or more inside the circle; the robust fit gives it no weight beyond
+# _EDGE_OUTLIER tolerances (Tukey's biweight, 95 % efficient on Gaussian residuals), so it keeps
+# the centre of the arc that is the light's, and the distance between the plain and the robust
+# fits' centres reads the cut (Blobs.edge_shift). A tolerance of 0.1 px flags ~2 % of whole lights
+# at 640 x 480 (their roughness reaches 0.45 px); 0.15 px lets a cut that biases the centre by
+# 0.21 px through (lights_offset's light 3): 0.12 px flags neither.
+_EDGE_RIM_PX = 0.12
+_EDGE_OUTLIER = 4.685
+_EDGE_ITERATIONS = 3
+# Three unknowns (c_x, c_y, K); a fit whose inliers are fewer than three quarters of its points is
+# not of one circle (two lights merged, a light half hidden): the coverage centroid is kept.
+_EDGE_MIN_POINTS = 8
+_EDGE_MIN_INLIERS = 0.75
+# The robust fit moves the centre by ~0.1-0.3 of the bias the cut left in the plain fit (VTK
+# frames of lights_offset's light 3, which the object cuts, and of the rod's sweep over a light at
+# 320 x 240 and at 6 m); whole lights' roughness moves it by up to ~0.7 tolerances over the root
+# of their number of points (Blobs.edge_spread; 0.02 px at 9 px of radius, 0.025 px at 4.5 px).
+# cut_flags allows _EDGE_SHIFT_PER_BIAS of the bias Step 1 tolerates, or that spread if more.
+_EDGE_SHIFT_PER_BIAS = 0.2
+
+
+def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-pixel points of each blob's outline from its coverage weights (:func:`detect_blobs`,
+    one crop per blob): columns and rows (each in its own crop's coordinates) and the blob's index,
+    one point between each pair of 4-neighbours on either side of 1/2 (the light's outline in an
+    anti-aliased frame, :func:`edge_circle_centres`). Where an edge crosses a row between an
+    inside pixel ``j`` (weight ``a``) and an outside one ``j + 1`` (``b``), the edge is at
+    ``j - 1/2 + a + b``: exact for an area-sampled edge across the row (one of the two pixels is
+    partly covered, the other whole or empty), where interpolating to the level 1/2 between the
+    pixel centres is off by up to 1/8 px. All crops are stacked into one array (a row and a column
+    of zeros between them, so that no pair spans two), two passes for every blob at once."""
+    heights = np.array([w.shape[0] for w in weights]) + 1
+    row0 = np.r_[0, np.cumsum(heights)[:-1]]
+    stack = np.zeros((int(heights.sum()), max(w.shape[1] for w in weights) + 1), np.float32)
+    for w, r in zip(weights, row0, strict=True):
+        stack[r : r + w.shape[0], : w.shape[1]] = w
+    inside = stack > 0.5
+    xs, ys, rows = [], [], []
+    for horizontal in (True, False):
+        lo, hi = (
+            ((slice(None), slice(None, -1)), (slice(None), slice(1, None)))
+            if horizontal
+            else (
+                (slice(None, -1),),
+                (slice(1, None),),
+            )
+        )
+        r, c = np.nonzero(inside[lo] != inside[hi])
+        ab = stack[lo][r, c] + stack[hi][r, c]
+        # Falling from inside to outside, the edge is as far past the inside pixel's far side as
+        # the two weights' excess over one; rising, as far before the inside pixel.
+        e = np.where(inside[lo][r, c], ab - 0.5, 1.5 - ab)
+        xs.append(c + e if horizontal else c.astype(float))
+        ys.append(r.astype(float) if horizontal else r + e)
+        rows.append(r)
+    x, y = np.concatenate(xs), np.concatenate(ys)
+    blob = np.searchsorted(row0, np.concatenate(rows), side="right") - 1
+    order = np.argsort(blob, kind="stable")
+    return x[order], (y - row0[blob])[order], blob[order]
+
+
+def edge_circle_centres(
+    x: np.ndarray,
+    y: np.ndarray,
+    blob: np.ndarray,
+    centroids: np.ndarray,
+    radii: np.ndarray,
+    weight_noise: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each light's centre from its half-coverage contour (Step 1 in an anti-aliased frame, issue
+    10): the centres (m, 2) (the given coverage ``centroids`` where not fitted), which were fitted
+    (m,) bool, how far the robust fit's centre is from the plain one's (m,) px and how far a whole
+    light's roughness moves it (m,) px, the tolerance over the root of the number of points (both
+    0 where not fitted; :attr:`Blobs.edge_shift`, :attr:`Blobs.edge_spread`).
+
+    The contour points ``x``, ``y`` (:func:`half_coverage_points`, image coordinates) of blob
+    ``blob`` are fitted with a circle ``x^2 + y^2 = 2 c_x x + 2 c_y y + K`` (a
+    linear least squares per light, every light's normal equations solved at once), then by
+    iteratively reweighted least squares with Tukey's biweight of the distance to the circle at a
+    tolerance of _EDGE_RIM_PX px (with the noise's ``weight_noise`` per unit of coverage, over a
+    rim about a pixel wide, on top). Kept where at least three quarters of the points are inliers,
+    the radius is the moment radius ``radii`` within 20 % and the centre within half a pixel of the
+    coverage centroid (as :func:`shaded_sphere_centres` asks)."""
+    centroids = np.asarray(centroids, float).reshape(-1, 2)
+    m = centroids.shape[0]
+    centres, fitted, shift, spread = centroids.copy(), np.zeros(m, bool), np.zeros(m), np.zeros(m)
+    blob = np.asarray(blob, int)
+    counts = np.bincount(blob, minlength=m)
+    groups = np.flatnonzero(counts >= _EDGE_MIN_POINTS)
+    if groups.size == 0:
+        return centres, fitted, shift, spread
+    sel = (counts >= _EDGE_MIN_POINTS)[blob]
+    gi = np.searchsorted(groups, blob[sel])
+    n_g = counts[groups]
+    # One row per light, padded: every sum below is one reduction over the rows.
+    col = np.arange(gi.size) - np.searchsorted(gi, np.arange(groups.size))[gi]
+    c0 = centroids[groups]
+    X = np.zeros((groups.size, int(n_g.max())))
+    Y, real = np.zeros_like(X), np.zeros_like(X)
+    X[gi, col] = np.asarray(x, float)[sel] - c0[gi, 0]
+    Y[gi, col] = np.asarray(y, float)[sel] - c0[gi, 1]
+    real[gi, col] = 1.0
+    b = X * X + Y * Y
+    # The normal equations of [2x 2y 1] p = x^2 + y^2 need nine weighted sums per light.
+    prods = np.stack((X * X, X * Y, X, Y * Y, Y, real, X * b, Y * b, b), axis=-1)
+    entry = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
+    coef = np.array([4.0, 4.0, 2.0, 4.0, 4.0, 2.0, 2.0, 2.0, 1.0])
+    # A vanishing regulariser keeps a degenerate light (points on a line) from failing the batch.
+    reg = 1e-12 * np.eye(3).ravel()
+
+    def solve(wk: np.ndarray) -> np.ndarray:
+        S = np.matmul(wk[:, None, :], prods)[:, 0]
+        N = S[:, entry] * coef
+        N += reg * (N[:, 0] + N[:, 4] + N[:, 8] + 1.0)[:, None]
+        return np.linalg.solve(N.reshape(-1, 3, 3), (S[:, 6:9] * coef[6:9])[..., None])[..., 0]
+
+    def distance(p: np.ndarray) -> np.ndarray:
+        R = np.sqrt(np.maximum(p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2, 0.0))
+        dx, dy = X - p[:, :1], Y - p[:, 1:2]
+        return np.sqrt(dx * dx + dy * dy) - R[:, None]
+
+    plain = p = solve(real)
+    tol = np.hypot(_EDGE_RIM_PX, np.asarray(weight_noise, float)[groups])
+    scale = (1.0 / (_EDGE_OUTLIER * tol))[:, None]
+    z = distance(p) * scale
+    for _ in range(_EDGE_ITERATIONS):
+        # The algebraic residual is 2 R times the distance (to first order), alike within a light:
+        # the biweight of the distance weighs it as it would the geometric fit.
+        wk = np.maximum(1.0 - z * z, 0.0) ** 2 * real
+        if np.any(wk.sum(axis=1) <= 0.0):
+            break
+        p = solve(wk)
+        z = distance(p) * scale
+    R2 = p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2
+    ok = (
+        (((np.abs(z) < 1.0) * real).sum(axis=1) >= _EDGE_MIN_INLIERS * n_g)
+        & (R2 > 0.0)
+        & (np.abs(np.sqrt(np.maximum(R2, 0.0)) / np.maximum(np.asarray(radii, float)[groups], 1e-6) - 1.0) <= 0.2)
+        & (np.hypot(p[:, 0], p[:, 1]) <= _SHADED_MAX_SHIFT_PX)
+        & np.all(np.isfinite(p), axis=1)
+    )
+    centres[groups[ok]] = c0[ok] + p[ok, :2]
+    fitted[groups[ok]] = True
+    shift[groups[ok]] = np.hypot(p[ok, 0] - plain[ok, 0], p[ok, 1] - plain[ok, 1])
+    # A whole light's roughness moves the robust centre by up to about one tolerance over the root
+    # of the number of points (0.6-0.8 of it, rendered lights of 4.5-10 px).
+    spread[groups[ok]] = (tol / np.sqrt(n_g))[ok]
+    return centres, fitted, shift, spread
+
+
 def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
     """A light's plateau level and the noise on it, from its core (its thresholded pixels less a
     one-pixel rim): the level is a high percentile (not the noisy maximum), the noise the robust
@@ -823,7 +1019,10 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     solidity), its rim its own (not ``crowded``), its radius within 20 % of the other blobs'
     (lights differ in depth by a few percent only) and, in a point-sampled frame, no coloured
     occluder's edge at its saturated pixels unless its own rim gave its centre
-    (:attr:`Blobs.occluder_edge`, :attr:`Blobs.shaded_fit`). Every allowance is in units of the blob's
+    (:attr:`Blobs.occluder_edge`, :attr:`Blobs.shaded_fit`), and, in an anti-aliased frame, its
+    half-coverage outline one circle: the robust circle's centre within _EDGE_SHIFT_PER_BIAS
+    ``max_bias_px`` of the plain fit's, or of what its own roughness moves it by
+    (:attr:`Blobs.edge_shift`, :attr:`Blobs.edge_spread`). Every allowance is in units of the blob's
     own radius r (px), none is an image-size constant."""
     m = len(blobs)
     if m == 0:
@@ -847,6 +1046,10 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
         | np.asarray(blobs.crowded, bool)
         | small
         | (np.asarray(blobs.occluder_edge, bool) & ~fitted & (np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS))
+        | (
+            np.asarray(blobs.edge_shift, float)
+            > np.maximum(_EDGE_SHIFT_PER_BIAS * float(max_bias_px), np.asarray(blobs.edge_spread, float))
+        )
     )
 
 
