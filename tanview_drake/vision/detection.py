@@ -387,7 +387,7 @@ def _measure(
     rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise)
     cx, cy = mx + 0.5 * w, my + 0.5 * h
     # The weights' own noise (per unit of coverage) sets how far noise moves a half-level crossing.
-    w_noise = noise / max(peak - float(np.mean(bg)) - hi_cut, 1.0)
+    w_noise = noise / max(peak - float(np.mean(bg)) - hi_cut, 1.0) if noise > 0.0 else 0.0
     return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym, rim, (wgt, w_noise)
 
 
@@ -788,7 +788,7 @@ def edge_circle_centres(
     reg = 1e-12 * np.eye(3).ravel()
 
     def solve(wk: np.ndarray) -> np.ndarray:
-        S = np.matmul(wk[:, None, :], prods)[:, 0]
+        S = np.einsum("gn,gnk->gk", wk, prods)  # (not matmul: BLAS threads stall on a busy machine)
         N = S[:, entry] * coef
         N += reg * (N[:, 0] + N[:, 4] + N[:, 8] + 1.0)[:, None]
         return np.linalg.solve(N.reshape(-1, 3, 3), (S[:, 6:9] * coef[6:9])[..., None])[..., 0]
@@ -805,10 +805,8 @@ def edge_circle_centres(
     for _ in range(_EDGE_ITERATIONS):
         # The algebraic residual is 2 R times the distance (to first order), alike within a light:
         # the biweight of the distance weighs it as it would the geometric fit.
-        wk = np.maximum(1.0 - z * z, 0.0) ** 2 * real
-        if np.any(wk.sum(axis=1) <= 0.0):
-            break
-        p = solve(wk)
+        # (A light with no point left in reach gets a singular, regularised solve: refused below.)
+        p = solve(np.maximum(1.0 - z * z, 0.0) ** 2 * real)
         z = distance(p) * scale
     R2 = p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2
     ok = (
