@@ -402,9 +402,7 @@ def test_light_under_the_rod_flagged_at_320x240():
     rod biases by more than 0.25 px is flagged (the centre of its outline's robust circle, which
     the tracker reports, is less biased: edge_circle_centres), and the lights the rod leaves alone
     mostly stay whole (at this size the renderer's own raster makes a whole light look cut now and
-    then: FXAA's rough outline moves a robust circle by up to ~0.04 px at 4.5 px of radius, where
-    cut_flags allows 0.02 px; 25 of the 35 stay whole, 34 with the coverage centroid's tests
-    alone)."""
+    then)."""
     seen, kept, alone = 0, 0, 0
     for b, truth in rod_cut_sweep("res_320x240"):
         whole = whole_lights(b)
@@ -414,7 +412,7 @@ def test_light_under_the_rod_flagged_at_320x240():
         assert not (whole & biased).any(), (d, b.fill, b.asymmetry, b.edge_shift)
         kept, alone = kept + int((whole & (d < 0.1)).sum()), alone + int((d < 0.1).sum())
     assert seen > 0, "no light was biased by the rod: nothing tested"
-    assert kept >= 0.65 * alone, (kept, alone)
+    assert kept >= 0.9 * alone, (kept, alone)
 
 
 def cut_light_frame(rng: np.random.Generator, radius: float, depth: float) -> tuple[np.ndarray, np.ndarray, int]:

@@ -692,9 +692,13 @@ _EDGE_MIN_POINTS = 8
 _EDGE_MIN_INLIERS = 0.75
 # The robust fit moves the centre by ~0.1-0.3 of the bias the cut left in the plain fit (VTK
 # frames of lights_offset's light 3, which the object cuts, and of the rod's sweep over a light at
-# 320 x 240 and at 6 m); whole lights' roughness moves it by up to ~0.7 tolerances over the root
-# of their number of points (Blobs.edge_spread; 0.02 px at 9 px of radius, 0.025 px at 4.5 px).
-# cut_flags allows _EDGE_SHIFT_PER_BIAS of the bias Step 1 tolerates, or that spread if more.
+# 320 x 240 and at 6 m). Whole lights' roughness moves it by up to ~1.3 tolerances over the root of
+# their number of points at 9 px of radius, ~2.3 at 4.5 px (the 99th percentiles over rendered
+# runs): FXAA's endpoint search spans up to 12 px along an edge, so its pattern along the outline
+# of a smaller light is correlated over a growing share of it, and the allowance (Blobs.
+# edge_spread) grows as _FXAA_SPAN_PX / r below that radius. cut_flags allows
+# _EDGE_SHIFT_PER_BIAS of the bias Step 1 tolerates, or that spread if more.
+_FXAA_SPAN_PX = 12.0
 _EDGE_SHIFT_PER_BIAS = 0.2
 
 
@@ -820,8 +824,9 @@ def edge_circle_centres(
     fitted[groups[ok]] = True
     shift[groups[ok]] = np.hypot(p[ok, 0] - plain[ok, 0], p[ok, 1] - plain[ok, 1])
     # A whole light's roughness moves the robust centre by up to about one tolerance over the root
-    # of the number of points (0.6-0.8 of it, rendered lights of 4.5-10 px).
-    spread[groups[ok]] = (tol / np.sqrt(n_g))[ok]
+    # of the number of points, more on a light smaller than FXAA's blend spans (_FXAA_SPAN_PX).
+    R = np.sqrt(np.maximum(R2, 1e-12))
+    spread[groups[ok]] = (tol / np.sqrt(n_g) * np.maximum(1.0, _FXAA_SPAN_PX / R))[ok]
     return centres, fitted, shift, spread
 
 
