@@ -46,9 +46,10 @@ def test_blurred_whole_lights_are_whole(radius, sigma):
     [
         (4.5, 0.3),
         # A grey occluder (the rod's 70) cutting 0.15 r into a 4.5 px light: the blur spreads it
-        # into the rim, the centroid moves 0.21 px and the third moment reads too little of it
-        # (so before the blur allowance too: the fill test never flagged this cut).
-        pytest.param(4.5, 0.45, marks=pytest.mark.xfail(strict=True, reason="grey cut, 0.21 px, asymmetry")),
+        # into the rim, the coverage centroid moves 0.21 px and the third moment reads too little
+        # of it; the robust circle through the outline (an anti-aliased frame) keeps the arc's
+        # centre or is moved off the plain fit by the cut (detection.edge_circle_centres).
+        (4.5, 0.45),
         (6.0, 0.45),
         (9.0, 0.45),
     ],
