@@ -83,3 +83,21 @@ def test_a_light_the_object_cuts_is_flagged_or_unbiased():
         assert np.all(e_new[biased] < MAX_VALID_ERR_PX), (e_new, e_old)
         cut_seen += int(biased.sum())
     assert cut_seen >= 2, "the object never biased a light's coverage centroid: nothing tested"
+
+
+@pytest.mark.slow
+def test_a_lone_rim_fit_in_a_vtk_frame_is_not_taken():
+    """A pose of a res_320x240 run (Step 8's turn back) where one VTK light over the object's edge
+    passed the point-sampled rim fit, 0.29 px off, while the other four did not: the frame is
+    anti-aliased, so that light's centre is its outline's circle too, and every light is within
+    0.2 px."""
+    s = load_scenario(FAMILY / "res_320x240.yaml")
+    s = dataclasses.replace(s, camera=dataclasses.replace(s.camera, renderer="vtk"))
+    station, cam = make_station(s)
+    ctx = station.CreateDefaultContext()
+    q = np.deg2rad([-0.0015, 89.9999, -90.0, 5.6652, 77.5688, 35.4531])
+    set_initial_joints(station, ctx, q)
+    b = detect_blobs(np.array(station.GetOutputPort("color_image").Eval(ctx).data, copy=True))
+    e_new, e_old, _, edge = per_light(b, ground_truth.true_light_projections(s, cam, q))
+    assert not b.shaded_fit.any() and edge.all(), (b.shaded_fit, b.edge_fit)
+    assert e_new.max() < MAX_VALID_ERR_PX, e_new

@@ -60,7 +60,8 @@ class Blobs:
         c the centroid): 0 for any centrally symmetric blob, about the centroid shift (px) that
         a cut has left (see :func:`cut_flags`).
     shaded_fit: (m,) bool, the centroid is the centre of the point-sampled shaded sphere fitted to
-        the blob's rim (:func:`shaded_sphere_centres`), not the coverage-weighted mean.
+        the blob's rim (:func:`shaded_sphere_centres`), not the coverage-weighted mean (never a
+        lone fit among two or more ``edge_fit`` lights: that frame is anti-aliased).
     coverage_centroids: (m, 2) float, the coverage-weighted mean (the centroid wherever
         ``shaded_fit`` is False; the point the shape measures above are taken about).
     occluder_edge: (m,) bool, a coloured occluder's edge (the rod's) touches the light's
@@ -276,7 +277,14 @@ def detect_blobs(
         e_cents, edge_fit, edge_shift, edge_spread = edge_circle_centres(
             ex, ey, eb, coverage, np.asarray(cols[5], float), np.asarray(w_noise, float)
         )
-        edge_fit &= ~fitted  # a light whose own rim was fitted keeps that centre
+        # A lone rim fit where two or more whole outlines show rims that are not the model is an
+        # anti-aliased rim that happened to pass (a VTK light over the object's edge at 320 x 240
+        # was put 0.29 px off): the outline's circle is its centre too. Without such outlines (a
+        # point-sampled frame whose other lights are merged or cut) the rim fit stands.
+        if np.count_nonzero(edge_fit & ~fitted) >= _POINT_SAMPLED_LIGHTS:
+            fitted &= ~edge_fit
+        else:
+            edge_fit &= ~fitted
         edge_shift[fitted], edge_spread[fitted] = 0.0, 0.0
         cents = np.where(edge_fit[:, None], e_cents, cents)
     # Deterministic order independent of OpenCV's contour order.
