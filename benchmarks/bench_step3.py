@@ -11,7 +11,8 @@ With `--along`, also on the clean frame at 11 contour points around p (every 4 p
 mode): the median, 90th percentile and largest error there, and over all scenarios the RMS of
 error / reported sigma and the share within two sigma (is the uncertainty honest?).
 
-Usage: .venv/bin/python benchmarks/bench_step3.py [--only default noise_8 bunny] [--trials 3] [--along]
+Usage: .venv/bin/python benchmarks/bench_step3.py [--only default noise_8 bunny my.yaml] [--trials 3] [--along]
+       [--renderer vtk|gl]
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import numpy as np
 import tanview_drake.sim.scenario as scenario_module
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_robustness import step3_tangent_error_deg  # noqa: E402
+from bench_robustness import step3_tangent_error_deg, with_renderer  # noqa: E402
 
 SCEN = Path(scenario_module.__file__).parent / "scenarios"
 DEFAULT = [
@@ -45,8 +46,12 @@ DEFAULT = [
 
 
 def scenario_path(name: str) -> str | None:
+    """A shipped scenario's file by name (robustness family or mesh objects), or a YAML path as given
+    (a researcher's own object)."""
     if name == "default":
         return None
+    if name.endswith((".yaml", ".yml")) and Path(name).exists():
+        return name
     for p in (SCEN / f"{name}.yaml", SCEN / "robustness" / f"{name}.yaml"):
         if p.exists():
             return str(p)
@@ -83,6 +88,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", nargs="*", default=DEFAULT)
     ap.add_argument("--trials", type=int, default=3, help="noise draws (start times) per noisy scenario")
     ap.add_argument("--along", action="store_true", help="also along the contour around p (clean frame)")
+    ap.add_argument(
+        "--renderer", choices=("vtk", "gl"), help="camera render engine (default: the scenario's; gl: xvfb-run -a)"
+    )
     args = ap.parse_args(argv)
     ratios: list[float] = []
     cols = ("trial", 5), ("angle", 8), ("sigma", 7), ("frames", 6), ("noise", 6), ("error", 7), ("ms", 5)
@@ -90,6 +98,9 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.only:
         path = scenario_path(name)
         s = load_scenario(path) if path else load_scenario()
+        if args.renderer:
+            s = with_renderer(s, args.renderer)
+        name = Path(name).stem
         img, cam, q0 = clean_frame(s)
         spec = tangent_spec(s)
         period = 1.0 / s.camera.fps
