@@ -78,6 +78,18 @@ class TangentSpec:
     # --along). Floors of 16, 24, 32, 48 grey levels (edge contrast about 120): median 0.18, 0.10,
     # 0.12, 0.08 deg, but from 0.3 of the contrast on the bunny's fit bends (p90 5 deg).
     clean_floor_of_edge_contrast: float = 0.2
+    # ... and not at that one level alone: at each of `clean_floor_levels` levels evenly within
+    # +-`clean_floor_spread` of it, the median fit kept (`_median_over_floors`). Which pixels pass a
+    # single level is decided by the few dim pixels on the limb, and RenderEngineVtk's FXAA pass
+    # brightens those by blending each with its brighter inner neighbour, more along the long
+    # raster steps of a near-row or near-column edge: on contour_head_right ten limb pixels of
+    # 12-24 grey levels (GL) read 27-37 under VTK and crossed the 25-level floor along the arc's
+    # near-row half, so that half's edge stood 0.12 px further out and the tangent tilted 0.17 deg
+    # (GL 0.05 deg; the arm's grey behind that stretch plays no part: unmixing it changes 0.001
+    # deg). From level to level the pixels that cross change, and the median fit does not follow
+    # any one of them: contour_head_right 0.173 -> 0.103 deg (benchmarks/bench_step3.py).
+    clean_floor_spread: float = 0.1
+    clean_floor_levels: int = 7
     grow_clean_arc: bool = True  # `fit_conic_on_longest_conic_arc`, clean frames and frame averages
 
 
@@ -202,7 +214,8 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
             noise_std=noise_std,
         )
     mask, c = object_silhouette(rgba, spec)
-    edge_noise = noise_std / edge_contrast(rgba, mask) if noise_std > 0 else 0.0
+    contrast = edge_contrast(rgba, mask)
+    edge_noise = noise_std / contrast if noise_std > 0 else 0.0
     if not math.isfinite(edge_noise):
         edge_noise = 0.0
     # The windows follow the object's image size (`image_scale.object_scale`); the smoothing and
@@ -237,14 +250,33 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
         )
     else:
         raise ContourError(f"unknown contour point mode {spec.mode!r}")
-    if spec.clean_floor_of_edge_contrast > 0:
+    base = (c, idx, pt, contrast, edge_noise, h, arc, wanted_angle, note)
+    fractions = clean_floor_fractions(spec)
+    if len(fractions) == 1:
+        return _measure_at_floor(rgba, spec, fractions[0], base, noise_std, frames)
+    return _median_over_floors(rgba, spec, fractions, base, noise_std, frames)
+
+
+def _measure_at_floor(
+    rgba: np.ndarray,
+    spec: TangentSpec,
+    fraction: float,
+    base: tuple,
+    noise_std: float,
+    frames: int,
+) -> TangentMeasurement:
+    """Step 3's fit on the object's edge at `fraction` of the edge contrast, from p as found on
+    the segmented silhouette (`base`: contour, p's index and point, edge contrast, edge
+    noise, windows, the angle p is refined to and the note)."""
+    c, idx, pt, contrast, edge_noise, h, arc, wanted_angle, note = base
+    if fraction > 0:
         # The tangent is fitted to the object's edge at a brightness floor up the headlit limb's
         # ramp rather than at its foot (see TangentSpec); p itself is found on the silhouette as
         # segmented, then carried onto that edge. On a frame average this holds as on a clean
         # frame as long as the average's noise cannot lift the background to the floor: at the
         # segmentation's floor of 8 grey levels the edge keeps the raster staircase, which tilted
         # the noisy tangent by up to 0.18 deg at 5 grey levels (issue 10, bench_step3.py).
-        floor = spec.clean_floor_of_edge_contrast * edge_contrast(rgba, mask)
+        floor = fraction * contrast
         if math.isfinite(floor) and floor > _SEGMENTATION_FLOOR + 3.0 * noise_std:
             try:
                 _, c_up = object_silhouette(rgba, spec, floor)
@@ -302,6 +334,45 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
         residual_limit_px=limit,
         note=note,
     )
+
+
+def clean_floor_fractions(spec: TangentSpec) -> list[float]:
+    """The edge levels Step 3 fits on, as fractions of the edge contrast: `clean_floor_levels`
+    evenly over `clean_floor_of_edge_contrast` +- `clean_floor_spread` (one level: the centre)."""
+    f, s, n = spec.clean_floor_of_edge_contrast, spec.clean_floor_spread, int(spec.clean_floor_levels)
+    if f <= 0 or s <= 0 or n <= 1:
+        return [f]
+    return [float(x) for x in np.linspace(max(f - s, 0.0), f + s, n)]
+
+
+def _median_over_floors(
+    rgba: np.ndarray, spec: TangentSpec, fractions: list[float], base: tuple, noise_std: float, frames: int
+) -> TangentMeasurement:
+    """Step 3 at each edge level, the median one kept (TangentSpec.clean_floor_spread): by its
+    angle where p is an image point, by p's place along the contour where p is defined by its
+    tangent (there the angle is given and p moves). The levels' spread joins the fit's uncertainty.
+    Refused where half the levels or more refuse (the middle level's reason)."""
+    results, errors = [], {}
+    for f in fractions:
+        try:
+            results.append(_measure_at_floor(rgba, spec, f, base, noise_std, frames))
+        except ContourError as exc:
+            errors[f] = exc
+    if 2 * len(results) <= len(fractions):
+        middle = min(errors, key=lambda f: abs(f - spec.clean_floor_of_edge_contrast))
+        raise errors[middle]
+    if spec.mode == "image_point":
+        key = np.array([m.angle_deg for m in results])
+        spread_deg = float(np.std(key, ddof=1))
+    else:
+        t = np.mean([m.tangent for m in results], axis=0)
+        key = np.array([float(m.point @ t) for m in results])
+        # p's move along the contour turns the true tangent there by curvature x distance
+        kappa = float(np.median([m.curvature for m in results]))
+        spread_deg = float(np.degrees(np.std(key, ddof=1) * kappa)) if math.isfinite(kappa) else 0.0
+    m = results[int(np.argsort(key, kind="stable")[len(key) // 2])]
+    sig = math.hypot(m.sigma_fit_deg, spread_deg) if math.isfinite(m.sigma_fit_deg) else spread_deg
+    return replace(m, sigma_deg=sig, sigma_fit_deg=sig)
 
 
 # --------------------------------------------------------------------------------------------
