@@ -85,9 +85,10 @@ class TangentSpec:
     # raster steps of a near-row or near-column edge: on contour_head_right ten limb pixels of
     # 12-24 grey levels (GL) read 27-37 under VTK and crossed the 25-level floor along the arc's
     # near-row half, so that half's edge stood 0.12 px further out and the tangent tilted 0.17 deg
-    # (GL 0.05 deg; the arm's grey behind that stretch plays no part: unmixing it changes 0.001
-    # deg). From level to level the pixels that cross change, and the median fit does not follow
-    # any one of them: contour_head_right 0.173 -> 0.103 deg (benchmarks/bench_step3.py).
+    # (GL 0.05 deg; the arm's grey behind that stretch plays no part: unmixing the outline against
+    # it, as the wt-objects branch does, leaves 0.175 deg). From level to level the pixels that
+    # cross change, and the median fit does not follow any one of them: contour_head_right 0.173
+    # -> 0.046 deg, its run 0.282 -> 0.121 deg (benchmarks/bench_step3.py, bench_robustness.py).
     clean_floor_spread: float = 0.1
     clean_floor_levels: int = 7
     grow_clean_arc: bool = True  # `fit_conic_on_longest_conic_arc`, clean frames and frame averages
@@ -483,7 +484,9 @@ def measure_stack(stack: FrameStack, spec: TangentSpec) -> TangentMeasurement:
     if noise > 0 and len(used) >= 2 and spec.mode != "image_line":
         angles = []
         for k in used:
-            sub = replace(spec, mode="image_point", point_px=list(m.point))
+            # One edge level is enough for the groups' spread: it measures the noise's scatter, which
+            # the level median is not there to remove, at a seventh of the cost.
+            sub = replace(spec, mode="image_point", point_px=list(m.point), clean_floor_levels=1)
             try:
                 image = _as_image(stack.sums[k], stack.counts[k], noise)
                 angles.append(measure(image, sub, noise / math.sqrt(stack.counts[k])).angle_deg)
