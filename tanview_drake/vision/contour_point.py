@@ -352,16 +352,20 @@ def _median_over_floors(
     """Step 3 at each edge level, the median one kept (TangentSpec.clean_floor_spread): by its
     angle where p is an image point, by p's place along the contour where p is defined by its
     tangent (there the angle is given and p moves). The levels' spread joins the fit's uncertainty.
-    Refused where half the levels or more refuse (the middle level's reason)."""
-    results, errors = [], {}
+    Refused where the middle level refuses (with its reason: a point the single level refused is
+    refused as before, such as the bunny's chest off its shipped p) or half the levels or more do."""
+    middle = min(fractions, key=lambda f: abs(f - spec.clean_floor_of_edge_contrast))
+    results = [_measure_at_floor(rgba, spec, middle, base, noise_std, frames)]
+    error = None
     for f in fractions:
+        if f == middle:
+            continue
         try:
             results.append(_measure_at_floor(rgba, spec, f, base, noise_std, frames))
         except ContourError as exc:
-            errors[f] = exc
+            error = exc
     if 2 * len(results) <= len(fractions):
-        middle = min(errors, key=lambda f: abs(f - spec.clean_floor_of_edge_contrast))
-        raise errors[middle]
+        raise error
     if spec.mode == "image_point":
         key = np.array([m.angle_deg for m in results])
         spread_deg = float(np.std(key, ddof=1))
