@@ -73,3 +73,11 @@ def test_refused_where_most_levels_refuse(head_right_vtk):
     spec = replace(tangent_spec(s), max_conic_residual_px=1e-4)
     with pytest.raises(contour_point.ContourError, match="not smooth"):
         contour_point.measure(rgba, spec)
+
+
+def test_the_level_median_is_for_vtk_only():
+    s = load_scenario(ROBUSTNESS.parent / "default.yaml")
+    vtk = tangent_spec(s)
+    gl = tangent_spec(replace(s, camera=replace(s.camera, renderer="gl")))
+    assert len(contour_point.clean_floor_fractions(vtk)) > 1
+    assert contour_point.clean_floor_fractions(gl) == [vtk.clean_floor_of_edge_contrast]

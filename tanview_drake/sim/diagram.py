@@ -64,6 +64,11 @@ def tangent_spec(s: Scenario) -> tangent.TangentSpec:
         max_conic_residual_px=max(0.3, 0.6 * k),
         object_rgb=tuple(e.object_rgba[:3]),
         exclude_rgb=(tuple(e.rod_rgba[:3]),),
+        # The median over edge levels undoes RenderEngineVtk's FXAA blend of the limb's dim pixels
+        # (TangentSpec.clean_floor_spread). RenderEngineGl point-samples, so its edge at the one
+        # level is not biased and the median only adds the other levels' raster noise (GL: the
+        # default's Step 3 tangent 0.094 -> 0.121 deg, camera_roll's run 0.038 -> 0.109 deg).
+        clean_floor_levels=1 if s.camera.renderer == "gl" else tangent.TangentSpec.clean_floor_levels,
     )
 
 
