@@ -62,3 +62,16 @@ def test_facets_follow_the_image_size_of_each_ellipsoid() -> None:
     assert meshes.facet_count(body(large)) > meshes.facet_count(body(small)) > meshes.facet_count(head)
     near = load_scenario(data="camera: {distance_m: 2.0}")
     assert body(near) > body(small)
+
+
+def test_lights_take_fewer_triangles_than_the_renderers_sphere_at_their_image_size() -> None:
+    """Each light's sphere is as fine as its image size asks with the lights' own bound: at the
+    default scenario fewer triangles than the renderers' 50-band sphere (~4 900), finer with the
+    image, and its sagitta within the bound."""
+    small, large = load_scenario(), load_scenario(data="camera: {width: 1280, height: 960}")
+    r = lambda s, p: image_radius_px(s, np.asarray(p), [s.end_effector.light_radius] * 3)  # noqa: E731
+    for p in small.end_effector.lights:
+        n = meshes.facet_count(r(small, p), meshes.LIGHT_MAX_SAGITTA_PX)
+        assert r(small, p) * (2 * math.pi / n) ** 2 / 8 <= meshes.LIGHT_MAX_SAGITTA_PX
+        assert len(_sphere(n).faces) < 4000
+        assert meshes.facet_count(r(large, p), meshes.LIGHT_MAX_SAGITTA_PX) > n

@@ -10,7 +10,14 @@ from tanview_drake.core import puma
 from tanview_drake.evaluation import ground_truth
 from tanview_drake.experiments import render
 from tanview_drake.sim.scenario import load_scenario
-from tanview_drake.sim.station import PlantState, camera_model, joint_angles, make_station, set_initial_joints
+from tanview_drake.sim.station import (
+    PlantState,
+    camera_model,
+    joint_angles,
+    keep_heap_between_frames,
+    make_station,
+    set_initial_joints,
+)
 from tanview_drake.vision import detection
 
 LOW_RES = "camera: {width: 160, height: 120}"
@@ -143,6 +150,37 @@ def test_color_image_shows_five_saturated_lights(scenario, built):
     truth = ground_truth.true_light_projections(scenario, cam, scenario.initial_q())
     d = np.linalg.norm(found.centroids[:, None] - truth[None], axis=2)
     assert np.all(d.min(axis=1) < 0.5)
+
+
+def test_the_camera_sees_meshes_of_the_lights_and_meshcat_their_spheres(built):
+    """Each light: a Mesh for the camera (facets for its image size, sim/meshes.py), Drake's Sphere
+    for Meshcat, and nothing the camera sees twice."""
+    from pydrake.geometry import Mesh, Sphere
+
+    station, _ = built
+    plant = station.GetSubsystemByName("plant")
+    scene_graph = station.GetSubsystemByName("scene_graph")
+    inspector = scene_graph.model_inspector()
+    lights = {}
+    for g in plant.GetVisualGeometriesForBody(plant.GetBodyByName("object")):
+        name = inspector.GetName(g).split("::")[-1]
+        if name.startswith("light"):
+            perception = inspector.GetPerceptionProperties(g) is not None
+            illustration = inspector.GetIllustrationProperties(g) is not None
+            lights[name] = (type(inspector.GetShape(g)), (perception, illustration))
+    for i in range(5):
+        assert lights[f"light{i}"] == (Sphere, (False, True))
+        assert lights[f"light{i}_fine"] == (Mesh, (True, False))
+
+
+def test_the_heap_is_kept_between_frames_on_glibc():
+    """The renderers' per-frame memory stays in the process (no page faults every frame): the
+    setting takes on Linux with glibc, the machines this runs on."""
+    import platform
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("not glibc")
+    assert keep_heap_between_frames()
 
 
 def test_camera_model_alignment():

@@ -22,6 +22,14 @@ if TYPE_CHECKING:
 # 720-facet reference, over 9 poses) than the former 240-facet UV sphere did at either 640×480
 # (2.2 vs 2.3 a frame) or 1280×960 (4.4 vs 8.0); 0.008 px flipped 3.3 at 640×480 (README, "Trial cost").
 MAX_SAGITTA_PX = 0.005
+# The same bound for a light's sphere, px. The renderers' own sphere has 50 bands of longitude
+# and 50 of latitude whatever its size: ~4 900 triangles for a light 10.7 px in radius at 640×480
+# (default scenario), each ~0.1 px² and each costing the rasteriser about as much as a large one.
+# As the equal-edge sphere, 0.01 px (74 facets a turn, 3 524 triangles) moves the tracked
+# centroids and flips pixels against a 325-facet reference no more than that sphere did (VTK:
+# 0.0051 vs 0.0054 px median, 24.8 vs 23.1 pixels a frame; GL: 0.0012 vs 0.0020 px, 16.1 vs
+# 16.6; 12 poses); 0.02 px (1 744 triangles) flipped 2.6-3.5x as many (README, "Trial cost").
+LIGHT_MAX_SAGITTA_PX = 0.01
 # Bounds of a turn's facet count: a polygon below 24 is no ellipsoid; above 720 (0.5°) a frame
 # would rasterise over a million triangles.
 MIN_FACETS, MAX_FACETS = 24, 720
@@ -98,9 +106,9 @@ def _unit_sphere_mesh(n_theta: int) -> InMemoryMesh:
     return InMemoryMesh(mesh_file=MemoryFile(unit_sphere_obj(n_theta), ".obj", f"unit_sphere_{n_theta}.obj"))
 
 
-def ellipsoid_mesh(semi_axes: ArrayLike, radius_px: float) -> Mesh:
+def ellipsoid_mesh(semi_axes: ArrayLike, radius_px: float, max_sagitta_px: float = MAX_SAGITTA_PX) -> Mesh:
     """A Drake Mesh shape: the unit sphere, with facets for an ellipsoid whose largest semi-axis
     spans `radius_px` in the image (`facet_count`), scaled to `semi_axes`."""
     from pydrake.geometry import Mesh
 
-    return Mesh(_unit_sphere_mesh(facet_count(radius_px)), np.asarray(semi_axes, float))
+    return Mesh(_unit_sphere_mesh(facet_count(radius_px, max_sagitta_px)), np.asarray(semi_axes, float))

@@ -12,9 +12,12 @@ Exported ports of the station diagram:
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
+import functools
 import os
 import re
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -139,11 +142,23 @@ def add_object(plant: MultibodyPlant, s: Scenario, instance: ModelInstanceIndex,
             "rod",
             np.asarray(e.rod_rgba, float),
         )
-        for i, p in enumerate(e.lights):
-            plant.RegisterVisualGeometry(
-                body, RigidTransform(np.asarray(p, float)), Sphere(e.light_radius), f"light{i}", np.ones(4)
-            )
+        _add_lights(plant, body, s)
     return body
+
+
+def _add_lights(plant: MultibodyPlant, body: RigidBody, s: Scenario) -> None:
+    """The five white light spheres. The camera sees each as an equal-edge sphere mesh as fine as
+    its image size needs (`meshes.LIGHT_MAX_SAGITTA_PX`); Meshcat draws Drake's primitive. The
+    renderers' own spheres have 50 bands whatever their size: ~4 900 triangles for a light ~10 px
+    across at 640×480, a quarter of a frame's triangles with the object's meshes."""
+    e = s.end_effector
+    white = np.ones(4)
+    for i, p in enumerate(e.lights):
+        X = RigidTransform(np.asarray(p, float))
+        axes = [e.light_radius] * 3
+        _register(plant, body, X, Sphere(e.light_radius), f"light{i}", white, perception=False)
+        mesh = meshes.ellipsoid_mesh(axes, image_radius_px(s, p, axes), meshes.LIGHT_MAX_SAGITTA_PX)
+        _register(plant, body, X, mesh, f"light{i}_fine", white, illustration=False)
 
 
 def image_radius_px(s: Scenario, centre_O: np.ndarray, semi_axes: Sequence[float]) -> float:
@@ -163,10 +178,7 @@ def _add_mesh_visuals(plant: MultibodyPlant, body: RigidBody, s: Scenario) -> No
     roles, so that the camera and Meshcat show the same triangles."""
     e = s.end_effector
     _register(plant, body, RigidTransform(), objects.drake_shape(s), "object_mesh", np.asarray(e.object_rgba, float))
-    for i, p in enumerate(e.lights):
-        plant.RegisterVisualGeometry(
-            body, RigidTransform(np.asarray(p, float)), Sphere(e.light_radius), f"light{i}", np.ones(4)
-        )
+    _add_lights(plant, body, s)
 
 
 def _register(
@@ -340,9 +352,33 @@ def check_renderer(s: Scenario) -> None:
             )
 
 
+# glibc's mallopt parameters (malloc.h).
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+@functools.cache
+def keep_heap_between_frames() -> bool:
+    """Let this process keep freed heap memory instead of handing it back to the kernel after
+    every frame. Mesa's software rasteriser (both engines run on it without a GPU) frees its
+    binned scene at the end of each frame; with glibc's default thresholds the top of the heap is
+    then trimmed and the next frame faults every page in again: ~4 ms of kernel time in a
+    RenderEngineGl frame of ~25 ms at 640×480, ~1.5 ms of RenderEngineVtk's ~42 ms. A fixed
+    trim threshold keeps up to 64 MB; the mmap threshold, whose growth glibc stops once either is
+    set, is fixed at the 32 MB glibc's own growth reaches, so that image-sized buffers still come
+    from the heap. Images are unchanged (only where memory comes from). Returns whether it took."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # not glibc
+        return False
+    return bool(mallopt(_M_TRIM_THRESHOLD, 64 << 20)) and bool(mallopt(_M_MMAP_THRESHOLD, 32 << 20))
+
+
 def make_render_engine(s: Scenario) -> RenderEngine:
     """The scenario's render engine, lit by one point light at the camera (white light spheres:
     bright, even blobs on the black background). "vtk" needs nothing; "gl" an X display."""
+    keep_heap_between_frames()
     light = LightParameter(type="point", frame="camera", intensity=s.camera.light_intensity)
     if s.camera.renderer == "gl":
         check_renderer(s)
