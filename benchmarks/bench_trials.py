@@ -18,12 +18,15 @@ Each trial measurement runs in a fresh spawned process (CPU time is that process
 engines in one process with a display would share GL contexts). On a shared machine CPU time is
 the figure to read; wall time is printed beside it.
 
-With `--baseline REV`, only the projected trials instead, of this tree and of git revision REV in
+With `--baseline REV`, only the trials instead, of this tree and of git revision REV in
 alternating fresh processes (REV's, this tree's, REV's, ... `--ab-rounds` times): each round's CPU
-seconds a trial, their ratio, and each run's results side by side (whether the change moved them).
+seconds a trial, their ratio, and each run's results side by side (whether the change moved them);
+projected trials unless `--ab-trials` names others (rendered-vtk, rendered-gl). `--ab-frames` adds,
+first, both trees' frame costs with each engine: a warm long-lived worker per (tree, engine), timed
+in alternating blocks (`--frames`, `--rounds`; with `--ab-rounds 0`, frames only).
 
 Usage: .venv/bin/python benchmarks/bench_trials.py [--runs 2] [--frames 40] [--rounds 5] [--no-rendered]
-           [--width 640 --height 480] [--baseline REV [--ab-rounds 4]]
+           [--width 640 --height 480] [--baseline REV [--ab-rounds 4] [--ab-trials KINDS] [--ab-frames]]
        (for gl: `make xvfb`, then `xvfb-run -a .venv/bin/python benchmarks/bench_trials.py`)
 """
 
@@ -36,6 +39,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -155,7 +159,7 @@ def _pose(c: dict, k: int) -> None:
     c["plant"].SetPositions(c["plant"].GetMyMutableContextFromRoot(c["ctx"]), q)
 
 
-def frame_block(width: int, height: int, renderer: str, frames: int, warmup: int = 0) -> dict:
+def frame_block(width: int, height: int, renderer: str, frames: int, warmup: int = 0, parts: bool = True) -> dict:
     """One block of `frames` renders of the camera alone (after `warmup` untimed ones: the first
     frame builds the renderer's buffers, and Mesa's llvmpipe compiles shader variants over the
     first frames, tens of ms each with RenderEngineGl), each frame's CPU and wall time; then the
@@ -177,6 +181,8 @@ def frame_block(width: int, height: int, renderer: str, frames: int, warmup: int
         port.Eval(st_ctx)
         cpu.append(time.process_time() - c0)
         wall.append(time.perf_counter() - t0)
+    if not parts:
+        return {"cpu_s": cpu, "wall_s": wall}
     noise = c["diagram"].GetSubsystemByName("image_noise")
     noise_ctx, tracker_ctx = noise.GetMyContextFromRoot(ctx), tracker.GetMyContextFromRoot(ctx)
     tracker_state = tracker_ctx.get_discrete_state().Clone()
@@ -251,44 +257,120 @@ def _in_fresh_process(fn, *args):
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _trials_in(tree: Path, width: int, height: int, runs: int) -> list[dict]:
-    """The projected trials of `trials`, in a fresh interpreter that imports the package from `tree`."""
+def _trials_in(tree: Path, width: int, height: int, runs: int, kind: str = "projected") -> list[dict]:
+    """The trials of `trials` (`kind`: projected, rendered-vtk or rendered-gl), in a fresh
+    interpreter that imports the package from `tree`."""
     env = {**os.environ, "PYTHONPATH": str(tree)}
-    cmd = [sys.executable, __file__, "--_projected-json", "--runs", str(runs), "--width", str(width)]
+    cmd = [sys.executable, __file__, "--_trials-json", kind, "--runs", str(runs), "--width", str(width)]
     out = subprocess.run([*cmd, "--height", str(height)], env=env, capture_output=True, text=True, check=False)
     if out.returncode != 0:
         sys.exit(f"bench: error: the trials under {tree} failed: {out.stderr.strip().splitlines()[-1:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])["runs"]
 
 
-def compare_with(rev: str, width: int, height: int, runs: int, rounds: int) -> None:
-    """Projected trials of revision `rev` and of this tree in alternating fresh processes."""
+def compare_with(
+    rev: str,
+    width: int,
+    height: int,
+    runs: int,
+    rounds: int,
+    frames: tuple[int, int] | None = None,
+    kinds: Sequence[str] = ("projected",),
+) -> None:
+    """Trials of revision `rev` and of this tree in alternating fresh processes, for each of
+    `kinds` (projected, rendered-vtk, rendered-gl); first, with `frames` (frames a block,
+    rounds), their frame costs (`compare_frames`)."""
     with tempfile.TemporaryDirectory() as tmp:
         archive = subprocess.run(["git", "archive", rev], cwd=REPO, capture_output=True, check=False)
         if archive.returncode != 0:
             sys.exit(f"bench: error: no git revision {rev!r}: {archive.stderr.decode().strip()}")
         subprocess.run(["tar", "-x", "-C", tmp], input=archive.stdout, check=True)
         trees = {rev: Path(tmp), "now": REPO}
-        cpu: dict = {k: [] for k in trees}
-        last: dict = {}
-        for k in range(rounds):
-            for name, tree in trees.items():
-                last[name] = _trials_in(tree, width, height, runs)
-                cpu[name].append(float(np.mean([r["cpu_s"] for r in last[name]])))
-            print(f"round {k + 1}: CPU s a trial {rev} {cpu[rev][-1]:.3f}, now {cpu['now'][-1]:.3f}", flush=True)
+        if frames:
+            engines = ["vtk"] + (["gl"] if gl_display_problem() is None else [])
+            compare_frames(trees, width, height, engines, *frames)
+        for kind in kinds if rounds else ():
+            cpu: dict = {k: [] for k in trees}
+            last: dict = {}
+            for k in range(rounds):
+                for name, tree in trees.items():
+                    last[name] = _trials_in(tree, width, height, runs, kind)
+                    cpu[name].append(float(np.mean([r["cpu_s"] for r in last[name]])))
+                print(f"round {k + 1}: {kind}, CPU s a trial {rev} {cpu[rev][-1]:.3f}, now {cpu['now'][-1]:.3f}")
+            _print_ab(kind, rev, rounds, cpu, last)
+
+
+def _print_ab(kind: str, rev: str, rounds: int, cpu: dict, last: dict) -> None:
     a, b = np.asarray(cpu[rev]), np.asarray(cpu["now"])
     print(
-        f"projected trial, CPU s (median of {rounds} rounds): {rev} {np.median(a):.3f} ({a.min():.3f}-{a.max():.3f}), "
+        f"{kind} trial, CPU s (median of {rounds} rounds): {rev} {np.median(a):.3f} ({a.min():.3f}-{a.max():.3f}), "
         f"now {np.median(b):.3f} ({b.min():.3f}-{b.max():.3f}); now / {rev} per round "
         + ", ".join(f"{r:.3f}" for r in b / a)
-        + f" (median {np.median(b / a):.3f})"
+        + f" (median {np.median(b / a):.3f})",
+        flush=True,
     )
     for x, y in zip(last[rev], last["now"], strict=True):
         print(
             f"  run {x['run']}: simulated s {x['sim_s']:.2f} -> {y['sim_s']:.2f}, updates {x['updates']} -> "
             f"{y['updates']}, joint error {x['joint_error_deg']:.5f} -> {y['joint_error_deg']:.5f} deg, "
-            f"T_p(S) {x['tangent_plane_error_deg']:.5f} -> {y['tangent_plane_error_deg']:.5f} deg"
+            f"T_p(S) {x['tangent_plane_error_deg']:.5f} -> {y['tangent_plane_error_deg']:.5f} deg",
+            flush=True,
         )
+
+
+def _frame_worker(width: int, height: int, renderer: str) -> None:
+    """One side of `compare_frames`: a warm camera in this interpreter; each line on stdin is a
+    block's frame count, answered with the block's median frame CPU time (ms) on stdout."""
+    frame_block(width, height, renderer, 0, warmup=30, parts=False)
+    print("ready", flush=True)
+    for line in sys.stdin:
+        block = frame_block(width, height, renderer, int(line), parts=False)
+        print(f"{1e3 * float(np.median(block['cpu_s'])):.4f}", flush=True)
+
+
+def compare_frames(trees: dict, width: int, height: int, engines: list[str], frames: int, rounds: int) -> None:
+    """A frame's CPU time with each tree's package and each engine: one long-lived worker per
+    (tree, engine), all warm before any timing, timed in alternating blocks (every worker's block
+    in turn, `rounds` times) so that a shared machine's load falls on all of them alike; per
+    engine each round's ratio of the trees, and per tree each round's gl/vtk frame rate."""
+    workers = {}
+    for name, tree in trees.items():
+        for e in engines:
+            cmd = [sys.executable, __file__, "--_frame-worker", e, "--width", str(width), "--height", str(height)]
+            workers[name, e] = subprocess.Popen(
+                cmd,
+                env={**os.environ, "PYTHONPATH": str(tree)},
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                text=True,
+            )
+    try:
+        for key, w in workers.items():
+            if w.stdout.readline().strip() != "ready":
+                sys.exit(f"bench: error: the frame worker for {key} did not start")
+        ms: dict = {k: [] for k in workers}
+        for _ in range(rounds):
+            for key, w in workers.items():
+                w.stdin.write(f"{frames}\n")
+                w.stdin.flush()
+                ms[key].append(float(w.stdout.readline()))
+    finally:
+        for w in workers.values():
+            w.stdin.close()
+            w.wait()
+    (base, now), f2 = list(trees), lambda v: ", ".join(f"{x:.2f}" for x in v)
+    print(f"\nframes at {width}x{height}, {rounds} alternating blocks of {frames} each (block medians, CPU ms):")
+    for e in engines:
+        a, b = np.asarray(ms[base, e]), np.asarray(ms[now, e])
+        print(
+            f"  {e}: {base} {np.median(a):.2f} ({a.min():.2f}-{a.max():.2f}), now {np.median(b):.2f} "
+            f"({b.min():.2f}-{b.max():.2f}); now / {base} per round {f2(b / a)} (median {np.median(b / a):.3f})"
+        )
+    if "gl" in engines and "vtk" in engines:
+        for name in trees:
+            r = np.asarray(ms[name, "vtk"]) / np.asarray(ms[name, "gl"])
+            print(f"  gl / vtk frame rate, {name}: median {np.median(r):.2f}x (per round {f2(r)})")
 
 
 def _rtf(rows: list[dict]) -> float:
@@ -305,14 +387,35 @@ def main() -> None:
     ap.add_argument("--no-rendered", action="store_true", help="skip the rendered trials (minutes each)")
     ap.add_argument("--baseline", help="git revision whose projected trials to time against this tree's, alternating")
     ap.add_argument("--ab-rounds", type=int, default=4, help="alternating rounds with --baseline (default 4)")
-    ap.add_argument("--_projected-json", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--ab-frames",
+        action="store_true",
+        help="with --baseline, also time both trees' frames (vtk, and gl where a display is), alternating blocks",
+    )
+    ap.add_argument(
+        "--ab-trials",
+        default="projected",
+        help="with --baseline, the trials to compare, comma-separated: projected, rendered-vtk, rendered-gl "
+        "(default projected)",
+    )
+    ap.add_argument("--_trials-json", help=argparse.SUPPRESS)
+    ap.add_argument("--_frame-worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
     w, h = args.width, args.height
-    if args._projected_json:  # one side of --baseline, in its own interpreter
-        print(json.dumps(trials(w, h, "projected", args.runs)))
+    if args._trials_json:  # one side of --baseline, in its own interpreter
+        camera, _, renderer = args._trials_json.partition("-")
+        print(json.dumps(trials(w, h, camera, args.runs, renderer or "vtk")))
+        return
+    if args._frame_worker:  # one side of --ab-frames, in its own interpreter
+        _frame_worker(w, h, args._frame_worker)
         return
     if args.baseline:
-        compare_with(args.baseline, w, h, args.runs, args.ab_rounds)
+        frames = (args.frames, args.rounds) if args.ab_frames else None
+        kinds = [k.strip() for k in args.ab_trials.split(",") if k.strip()]
+        bad = [k for k in kinds if k not in ("projected", "rendered-vtk", "rendered-gl")]
+        if bad:
+            sys.exit(f"bench: error: --ab-trials: unknown trial kind {bad[0]!r} (projected, rendered-vtk, rendered-gl)")
+        compare_with(args.baseline, w, h, args.runs, args.ab_rounds, frames, kinds)
         return
 
     plant = _in_fresh_process(plant_alone, w, h, 25.0)
