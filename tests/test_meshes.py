@@ -75,17 +75,3 @@ def test_lights_take_fewer_triangles_than_the_renderers_sphere_at_their_image_si
         assert r(small, p) * (2 * math.pi / n) ** 2 / 8 <= meshes.LIGHT_MAX_SAGITTA_PX
         assert len(_sphere(n).faces) < 4000
         assert meshes.facet_count(r(large, p), meshes.LIGHT_MAX_SAGITTA_PX) > n
-
-
-@pytest.mark.parametrize("n", [24, 28, 50])
-def test_unit_cylinder_is_closed_outward_and_as_drakes(n: int) -> None:
-    """Radius 1 and length 1 along z about the origin (Drake's Cylinder frame), closed, outward."""
-    m = trimesh.load(io.StringIO(meshes.unit_cylinder_obj(n)), file_type="obj", process=True)
-    m.merge_vertices(merge_tex=True, merge_norm=True)  # the caps' own vertices carry axial normals
-    assert m.is_watertight
-    assert m.is_winding_consistent
-    assert np.allclose(m.bounds[:, [0, 2]], [[-1, -0.5], [1, 0.5]], atol=1e-6)
-    assert np.allclose(np.linalg.norm(m.vertices[:, :2], axis=1)[np.abs(m.vertices[:, :2]).sum(1) > 0], 1.0)
-    # An inscribed n-gon prism: its volume, and positive (outward faces).
-    assert m.volume == pytest.approx(0.5 * n * math.sin(2 * math.pi / n), rel=1e-6)
-    assert np.all(np.einsum("ij,ij->i", m.face_normals, m.triangles_center) > 0)

@@ -173,23 +173,6 @@ def test_the_camera_sees_meshes_of_the_lights_and_meshcat_their_spheres(built):
         assert lights[f"light{i}_fine"] == (Mesh, (True, False))
 
 
-def test_the_camera_sees_the_arm_as_meshes_of_its_camera_visuals(built):
-    """The arm's spheres and cylinders reach the camera as meshes (as coarse as a background
-    allows), one for each of its `camera` visuals, where the original keeps its other roles."""
-    from pydrake.geometry import Box, Mesh, Role
-
-    station, _ = built
-    plant = station.GetSubsystemByName("plant")
-    inspector = station.GetSubsystemByName("scene_graph").model_inspector()
-    arm = {}
-    for g in inspector.GetAllGeometryIds(Role.kPerception):
-        name = inspector.GetName(g).split("::")[-1]
-        if plant.GetBodyFromFrameId(inspector.GetFrameId(g)).name() != "object":
-            arm[name] = type(inspector.GetShape(g))
-    links = ["base"] + [f"link{i}" for i in range(1, 7)]
-    assert arm == {f"{k}_camera_mesh" if k != "link2" else "link2_camera": Mesh if k != "link2" else Box for k in links}
-
-
 def test_the_heap_is_kept_between_frames_on_glibc():
     """The renderers' per-frame memory stays in the process (no page faults every frame): the
     setting takes on Linux with glibc, the machines this runs on."""

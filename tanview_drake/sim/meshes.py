@@ -30,11 +30,6 @@ MAX_SAGITTA_PX = 0.005
 # 0.0051 vs 0.0054 px median, 24.8 vs 23.1 pixels a frame; GL: 0.0012 vs 0.0020 px, 16.1 vs
 # 16.6; 12 poses); 0.02 px (1 744 triangles) flipped 2.6-3.5x as many (README, "Trial cost").
 LIGHT_MAX_SAGITTA_PX = 0.01
-# The same bound for the arm, px. The camera sees the arm only as a dark background behind the
-# object and the lights (rgba 0.03: ~20 of 255), which no measurement segments: its outline
-# matters to within a fraction of a pixel, and the renderers' 50-facet cylinders and spheres cost
-# GL ~4 ms of a ~22 ms frame (the forearm's 50 long slivers 1.4 ms more than a box of its size).
-ARM_MAX_SAGITTA_PX = 0.25
 # Bounds of a turn's facet count: a polygon below 24 is no ellipsoid; above 720 (0.5°) a frame
 # would rasterise over a million triangles.
 MIN_FACETS, MAX_FACETS = 24, 720
@@ -117,43 +112,3 @@ def ellipsoid_mesh(semi_axes: ArrayLike, radius_px: float, max_sagitta_px: float
     from pydrake.geometry import Mesh
 
     return Mesh(_unit_sphere_mesh(facet_count(radius_px, max_sagitta_px)), np.asarray(semi_axes, float))
-
-
-@functools.lru_cache(maxsize=8)
-def unit_cylinder_obj(n_theta: int) -> str:
-    """OBJ text of a cylinder of radius 1 and length 1 along z, centred on the origin (Drake's
-    Cylinder frame): n_theta sides with radial per-vertex normals, and two flat caps."""
-    th = 2.0 * np.pi * np.arange(n_theta) / n_theta
-    ring = np.column_stack([np.cos(th), np.sin(th), np.zeros(n_theta)])
-    lo, hi = ring + (0, 0, -0.5), ring + (0, 0, 0.5)
-    # Side vertices (radial normals), then each cap's own (axial normals) with its centre.
-    V = np.vstack([lo, hi, lo, [[0, 0, -0.5]], hi, [[0, 0, 0.5]]])
-    N = np.vstack([ring, ring, np.tile([0, 0, -1.0], (n_theta + 1, 1)), np.tile([0, 0, 1.0], (n_theta + 1, 1))])
-    j = np.arange(n_theta)
-    k = (j + 1) % n_theta
-    a, b = 2 * n_theta, 3 * n_theta + 1  # first vertex of the bottom and the top cap
-    F = np.vstack(
-        [
-            np.column_stack([j, k, n_theta + k]),
-            np.column_stack([j, n_theta + k, n_theta + j]),
-            np.column_stack([np.full(n_theta, a + n_theta), a + k, a + j]),
-            np.column_stack([np.full(n_theta, b + n_theta), b + j, b + k]),
-        ]
-    )
-    F += 1  # OBJ indices are 1-based
-    return (
-        ("v %.7f %.7f %.7f\n" * len(V)) % tuple(V.ravel().tolist())
-        + ("vn %.7f %.7f %.7f\n" * len(N)) % tuple(N.ravel().tolist())
-        + ("f %d//%d %d//%d %d//%d\n" * len(F)) % tuple(np.repeat(F, 2, axis=1).ravel().tolist())
-    )
-
-
-def cylinder_mesh(radius: float, length: float, radius_px: float, max_sagitta_px: float) -> Mesh:
-    """A Drake Mesh shape: a cylinder (Drake's Cylinder frame) with as many sides as keep a side's
-    sagitta within `max_sagitta_px` where its radius spans `radius_px` in the image."""
-    from pydrake.common import MemoryFile
-    from pydrake.geometry import InMemoryMesh, Mesh
-
-    n = facet_count(radius_px, max_sagitta_px)
-    obj = MemoryFile(unit_cylinder_obj(n), ".obj", f"unit_cylinder_{n}.obj")
-    return Mesh(InMemoryMesh(mesh_file=obj), np.array([radius, radius, length], float))

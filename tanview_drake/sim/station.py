@@ -161,37 +161,6 @@ def _add_lights(plant: MultibodyPlant, body: RigidBody, s: Scenario) -> None:
         _register(plant, body, X, mesh, f"light{i}_fine", white, illustration=False)
 
 
-def _arm_for_camera(plant: MultibodyPlant, scene_graph: SceneGraph, s: Scenario, instance: ModelInstanceIndex) -> None:
-    """The camera sees the arm's spheres and cylinders (its dark `camera` visuals, models/puma)
-    as meshes with as many facets as a background needs (`meshes.ARM_MAX_SAGITTA_PX`), instead
-    of the renderers' 50-facet primitives; Meshcat's illustration visuals are not touched."""
-    from pydrake.geometry import GeometryInstance, PerceptionProperties, Role
-
-    inspector = scene_graph.model_inspector()
-    c = s.camera
-    focal_px = 0.5 * c.height / np.tan(np.deg2rad(c.fov_y_deg) / 2) * faults_camera.fine_scale(s.faults.zoom)
-    # The ids from the inspector's own list: pydrake's from a body's visuals refer into a list
-    # that registering a geometry reallocates.
-    arm = []
-    for g in inspector.GetAllGeometryIds(Role.kPerception):
-        body = plant.GetBodyFromFrameId(inspector.GetFrameId(g))
-        primitive = isinstance(inspector.GetShape(g), Sphere | Cylinder)
-        if primitive and body is not None and body.model_instance() == instance:
-            arm.append((body, g))
-    for body, g in arm:
-        props, shape = inspector.GetPerceptionProperties(g), inspector.GetShape(g)
-        # No arm part comes nearer the camera than the wrist it looks at.
-        radius_px = shape.radius() * focal_px / max(c.distance_m - shape.radius(), c.near_m)
-        if isinstance(shape, Sphere):
-            mesh = meshes.ellipsoid_mesh([shape.radius()] * 3, radius_px, meshes.ARM_MAX_SAGITTA_PX)
-        else:
-            mesh = meshes.cylinder_mesh(shape.radius(), shape.length(), radius_px, meshes.ARM_MAX_SAGITTA_PX)
-        inst = GeometryInstance(inspector.GetPoseInFrame(g), mesh, inspector.GetName(g).split("::")[-1] + "_mesh")
-        inst.set_perception_properties(PerceptionProperties(props))
-        scene_graph.RemoveRole(plant.get_source_id(), g, Role.kPerception)
-        plant.RegisterVisualGeometry(body, inst)
-
-
 def image_radius_px(s: Scenario, centre_O: np.ndarray, semi_axes: Sequence[float]) -> float:
     """The most pixels an ellipsoid of the object (centre in the object frame O, semi-axes) can
     span a semi-axis in the camera's finest image: its largest semi-axis at the nearest it can
@@ -432,7 +401,6 @@ def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, 
     # step, not the next one, 2 ms sooner (README, "Trial cost").
     plant.SetUseSampledOutputPorts(False)
     inst = add_puma(plant)
-    _arm_for_camera(plant, scene_graph, s, inst)
     add_object(plant, s, inst)
     plant.Finalize()
 
