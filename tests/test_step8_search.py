@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from tanview_drake.core.restore_view import SearchParams, next_probe, parabola_vertex
+from tanview_drake.core.restore_view import SearchParams, next_probe, parabola_vertex, rms_spread
 
 D = np.deg2rad
 LO, HI = D(-109.5), D(169.5)  # the PUMA's joint-4 limits less the supervisor's margin
@@ -117,3 +117,54 @@ def test_parabola_vertex():
     assert v == pytest.approx((2.5, 0.7))
     assert parabola_vertex(q, -((q - 2.5) ** 2)) is None  # a maximum says nothing
     assert parabola_vertex(q, 2 * q) is None  # nor does a line
+
+
+# x02_small_lights (lights of 2.7 px radius, VTK): the probes as measured, (q4 deg, rms px); at
+# -8.748 deg two of the lights were flagged at rest, though tracked 0.2 deg either side of it.
+X02_PROBES = [(0.0, 11.8548), (5.0, 18.0877), (-8.9600, 0.3253), (-10.0800, 2.0327), (-8.5797, 0.2749)]
+X02_LOST = -8.7482
+
+
+def test_a_pose_lost_between_two_tracked_probes_bounds_nothing():
+    """x02_small_lights failed here: the lost pose between the two best probes was taken for the
+    edge of a region where the lights are lost, the best probe next to it for a residual still
+    falling there. Lights tracked on both sides of it: the search goes on, and never probes the
+    lost pose again."""
+    probes = [(D(q), r) for q, r in X02_PROBES] + [(D(X02_LOST), float("inf"))]
+    step = next_probe(probes, LO, HI, P, n_lights=5)
+    assert step.kind != "failed", step.reason
+    assert abs(step.q4 - D(X02_LOST)) > D(0.05)  # not the pose where the lights were lost
+    assert D(-8.96) < step.q4 < D(-8.5)  # inside the bracket of the tracked probes
+
+
+def test_the_stopping_rule_follows_the_residuals_floor():
+    """Small lights leave a higher floor, with raster error that changes from pose to pose: the
+    search stops where a probe can no longer tell the rms apart from its own spread, within
+    that spread of the minimum's rms, and in no more probes than on a clean floor."""
+    q_star = D(-8.7)
+    for floor in (0.05, 0.3, 1.0):
+        base = hyperbola(q_star, floor_px=floor)
+        ripple = 0.15 * floor  # raster error, a fraction of the floor it makes, 0.15 deg across
+
+        def rms(q, base=base, ripple=ripple):
+            return base(q) + ripple * np.sin(np.degrees(q) / 0.05)
+
+        probes = [(0.0, rms(0.0))]
+        for _ in range(P.max_probes + 1):
+            step = next_probe(probes, LO, HI, P, n_lights=5)
+            if step.kind != "probe":
+                break
+            probes.append((step.q4, rms(step.q4)))
+        assert step.kind == "done", step.reason
+        assert base(step.q4) - floor <= rms_spread(floor, 5) + ripple
+        assert len(probes) <= 7
+
+
+def test_rms_spread_of_the_procrustes_residual():
+    rng = np.random.default_rng(0)
+    n, sigma = 5, 0.2
+    from tanview_drake.core.affine import image_procrustes
+
+    uv = rng.uniform(0, 300, (n, 2))
+    rms = np.array([image_procrustes(uv + rng.normal(0, sigma, (n, 2)), uv)[2] for _ in range(4000)])
+    assert np.std(rms) == pytest.approx(rms_spread(np.mean(rms), n), rel=0.15)

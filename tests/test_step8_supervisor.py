@@ -200,3 +200,42 @@ def test_the_supervisor_gives_the_evaluator_t0s_lights_and_tangent():
     view = sup.GetOutputPort("initial_view").Eval(ctx)
     assert np.allclose(view.uv, ortho_uv(np.eye(3)))
     assert np.allclose(view.tangent, np.array([1.0, 0.5]) / np.hypot(1.0, 0.5))
+
+
+def test_lights_dropped_for_a_frame_as_the_arm_stops_leave_step8_its_lights():
+    """x02_small_lights (lights of 2.7 px): the tracker drops two lights for single frames as
+    the arm comes to rest. Judged frame by frame, one such frame cut Step 8's set to the three
+    lights it still showed, and a fourth light lost near the minimum then left too few: the
+    search took that pose for the edge of lost lights and failed beside it. Judged on the
+    probe's frames together, the blink changes nothing, and the light really lost near the
+    minimum leaves the other four."""
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    uv0 = ortho_uv(np.eye(3))
+    q4_star = sup.p.q_home[3] + D(-8.7)
+    _control_update(sup, sim, ctx, 1, [1e-4, 1e-4])
+    _control_update(sup, sim, ctx, 2, [1e-4, 1e-4])
+    assert _phase(sup, ctx) is Phase.RESTORE_VIEW
+    was_moving = True
+    for _ in range(30 * 40):
+        s = sup.state(ctx)
+        t = ctx.get_time()
+        q4 = s.move.position(t)[3]
+        uv = uv0.copy()
+        uv[:, 0] = 320.0 + (uv0[:, 0] - 320.0) * (1.0 + 0.5 * abs(q4 - q4_star))
+        valid = np.ones(len(uv))
+        moving = not s.move.done(t)
+        if was_moving and not moving:
+            valid[[1, 2]] = 0.0  # the frame the arm stops in
+        if abs(q4 - q4_star) < D(0.3):
+            valid[4] = 0.0  # cut by the pose near the view to restore
+        was_moving = moving
+        sup.GetInputPort("light_uv").FixValue(ctx, uv.ravel())
+        sup.GetInputPort("light_valid").FixValue(ctx, valid)
+        _step(sim)
+        if _phase(sup, ctx) is not Phase.RESTORE_VIEW:
+            break
+    s = sup.state(ctx)
+    assert _phase(sup, ctx) is Phase.DONE, s.reason
+    assert s.step8_lights == (True, True, True, True, False)
+    assert s.step8["q4_restored"] == pytest.approx(q4_star, abs=D(0.1))

@@ -14,8 +14,15 @@ away from the minimum, about A|q - q*|. The search probes joint 4 at a few still
   steps outwards, towards the parabola's vertex, by at most `growth` times its last step and
   `max_step`, never past the joint-4 limits;
 * it stops, inside a bracket, when the step to the parabola's vertex would move the rms by less
-  than `rms_tolerance` px (at the parabola's steepest slope), and fails only when the residual
-  still falls at a joint-4 limit (or where t0's lights stop being tracked).
+  than the rms's own spread (at the parabola's steepest slope): the residual's floor at the best
+  probe is the lights' own error (their noise and raster bias, and the affine model's), and an rms
+  over 2n - 3 degrees of freedom spreads by floor / sqrt(2 (2n - 3)); with small lights that
+  floor is higher, and so is what a probe can still tell apart;
+* a pose where t0's lights were not all tracked is never probed again: past the last probe where
+  they were, it bounds the search like a limit; between two probes where they were (a light
+  flagged at one pose only), the search stays off it, on the best probe's side;
+* it fails only when the residual still falls at a joint-4 limit (or where t0's lights stop
+  being tracked).
 
 Plain numpy, no Drake: the supervisor keeps the probes in its Context and calls `next_probe`.
 """
@@ -27,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SearchParams", "Decision", "next_probe", "parabola_vertex"]
+__all__ = ["SearchParams", "Decision", "next_probe", "parabola_vertex", "rms_spread"]
 
 
 @dataclass(frozen=True)
@@ -37,7 +44,11 @@ class SearchParams:
     first_step: float
     max_step: float
     growth: float = 3.0
+    # The stopping rule's rms change (px) when the number of lights compared is not given;
+    # with it, the rms's own spread at the best probe (`rms_spread`), but at least
+    # `least_tolerance` (what the probes resolve at all: the supervisor's still test).
     rms_tolerance: float = 0.05
+    least_tolerance: float = 0.0
     max_probes: int = 12
     # How close the search closes in on a probe where t0's lights were lost (rad).
     barrier_gap: float = float(np.deg2rad(1.0))
@@ -67,6 +78,16 @@ def parabola_vertex(q: Sequence[float], r2: Sequence[float]) -> tuple[float, flo
     return float(v + q[1]), float(c - b * b / (4 * a))
 
 
+def rms_spread(rms: float, n_lights: int) -> float:
+    """The spread (std, px) of a Procrustes rms over `n_lights` lights whose own errors leave the
+    residual `rms` at the best pose: rms² is a chi-square over 2n - 3 degrees of freedom (2n
+    coordinates less the image rotation and translation), whose relative std is sqrt(2 / dof),
+    so the rms's is 1 / sqrt(2 dof). A step that would change the rms by less is within what the
+    lights can tell apart."""
+    dof = max(2 * int(n_lights) - 3, 1)
+    return float(rms) / np.sqrt(2.0 * dof)
+
+
 def _limit_failure(q_edge: float, r_edge: float, why: str) -> Decision:
     return Decision(
         "failed",
@@ -77,14 +98,21 @@ def _limit_failure(q_edge: float, r_edge: float, why: str) -> Decision:
 
 
 def next_probe(
-    probes: Sequence[tuple[float, float]], lo: float, hi: float, p: SearchParams, direction: float = 1.0
+    probes: Sequence[tuple[float, float]],
+    lo: float,
+    hi: float,
+    p: SearchParams,
+    direction: float = 1.0,
+    n_lights: int | None = None,
 ) -> Decision:
     """Step 8's next joint-4 probe, or the minimum, from the probes so far.
 
     `probes`: (q4 command, rms px) in the order measured, probe 0 where the search started; an
     rms of +inf marks a pose where t0's lights were not all tracked (the search stays on the near
     side of it). `lo`, `hi`: joint 4's limits (with the margin). `direction` (+1/-1): where probe 1
-    goes when both sides are free.
+    goes when both sides are free. `n_lights`: how many lights the rms compares; with it the
+    stopping rule is the rms's own spread at the best probe (`rms_spread`), else
+    `p.rms_tolerance`.
     """
     if not probes:
         raise ValueError("next_probe needs the residual where the search starts")
@@ -93,14 +121,19 @@ def next_probe(
     finite = np.isfinite(r)
     if not finite.any():
         return Decision("failed", float(q[0]), "Step 8: t0's lights are not all tracked at any joint-4 probe")
-    k = int(np.flatnonzero(finite)[np.argmin(r[finite])])
-    # Lights lost beyond a probe bound the search like a limit does, on the near side of it.
-    lo_eff = max([lo] + [float(x) for x in q[:k][~finite[:k]]])
-    hi_eff = min([hi] + [float(x) for x in q[k + 1 :][~finite[k + 1 :]]])
-    inside = finite & (q >= lo_eff) & (q <= hi_eff)
-    q, r = q[inside], r[inside]
+    # Lights lost past the outermost probe where they were tracked bound the search like a limit
+    # does, on the near side; a lost pose between two tracked ones (a light flagged at that pose
+    # alone: x02_small_lights' 2.7 px lights at one still pose) bounds nothing, the search only
+    # stays off it.
+    q_fin = q[finite]
+    lost = q[~finite]
+    lo_eff = max([lo] + [float(x) for x in lost[lost < q_fin.min()]])
+    hi_eff = min([hi] + [float(x) for x in lost[lost > q_fin.max()]])
+    gaps = lost[(lost > q_fin.min()) & (lost < q_fin.max())]
+    q, r = q[finite], r[finite]
     k = int(np.argmin(r))
     eps = 1e-9
+    tolerance = p.rms_tolerance if n_lights is None else max(rms_spread(float(r[k]), n_lights), p.least_tolerance)
 
     def bounded(x: float) -> float:
         # Never past a limit; a probe where lights were lost is approached half-way, not reached.
@@ -125,13 +158,14 @@ def next_probe(
 
     if len(q) == 2:
         # Secant on rms ~ A|q - q*| from the worse probe through the better one, at most `growth`
-        # times their distance beyond the better one.
+        # times their distance beyond the better one, at least an eighth of it (the better probe
+        # at the minimum itself, as a later round starts, still needs a probe past it to bracket).
         (qa, ra), (qb, rb) = (q[0], r[0]), (q[1], r[1])
         if ra < rb:
             (qa, ra), (qb, rb) = (qb, rb), (qa, ra)  # b is the better one
         d = qb - qa
         cap = p.growth * abs(d)
-        reach = rb * abs(d) / (ra - rb) if ra > rb else cap
+        reach = max(rb * abs(d) / (ra - rb), abs(d) / 8) if ra > rb else cap
         x = qb + np.sign(d) * min(reach, cap, p.max_step)
         return _expand_or_fail(qb, rb, x, bounded, lo_eff, hi_eff, lo, hi, p.barrier_gap)
 
@@ -146,8 +180,18 @@ def next_probe(
             return Decision("done", float(q[k]), predicted_rms=float(r[k]))
         x = float(np.clip(vertex[0], q[k - 1], q[k + 1]))
         rms_x = float(np.sqrt(max(vertex[1], 0.0)))
+        # The vertex nearer a lost pose on its side of the best probe than the best probe itself
+        # (or past it): half-way to that pose instead; the lights were tracked at the best probe,
+        # and lost once at that pose.
+        side = gaps[(gaps - q[k]) * (x - q[k]) > 0]
+        side = side[(np.abs(side - x) < abs(x - q[k])) | (np.abs(side - q[k]) <= abs(x - q[k]))]
+        held_off = side.size > 0
+        if held_off:
+            x = 0.5 * (q[k] + float(side[np.argmin(np.abs(side - q[k]))]))
         slope = _asymptotic_slope(q[trio], r[trio] ** 2)
-        if slope * abs(x - q[k]) <= p.rms_tolerance or np.min(np.abs(q - x)) < 1e-9:
+        if slope * abs(x - q[k]) <= tolerance or np.min(np.abs(q - x)) < 1e-9:
+            if held_off:  # the result is a pose where the lights were measured
+                return Decision("done", float(q[k]), predicted_rms=float(r[k]))
             return Decision("done", x, predicted_rms=rms_x)
         return Decision("probe", x, predicted_rms=rms_x)
     # The best probe is at an edge: the minimum lies beyond it. Step out a little past the

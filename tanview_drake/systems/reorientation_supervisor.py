@@ -126,9 +126,11 @@ class SupervisorParams:
     step8_still_px: float = 0.02
     step8_hold: float = 0.3
     step8_probe_frames: int = 3
-    # Stop, inside a bracket, when the step to the parabola's vertex would move the rms by less
-    # than this: the tracked centroids' own error (0.05 px RMS), too little to measure.
-    step8_rms_tolerance: float = 0.05
+    # Inside a bracket the search stops when the step to the parabola's vertex would move the rms
+    # by less than the rms's own spread at the best probe (restore_view.rms_spread: the floor /
+    # sqrt(2 (2n - 3)), 0.047 px on the default's 0.175 px floor with five lights), not a fixed
+    # 0.05 px: with lights of 2.7 px the floor is 0.27 px and its raster part changes from pose
+    # to pose.
     # A parabola's interpolation converges superlinearly; 12 probes are a stuck search.
     step8_max_probes: int = 12
     # Where t0's lights were lost at a probe, the search closes in to this far from it: a light is
@@ -191,11 +193,11 @@ class SupervisorState:
     updates_before: float = 0.0  # control updates of the servo runs before the flip
     best: tuple = ()  # (|y|, joint command where y was measured (6,), t): the lowest |y| so far
     samples: tuple = ()  # Step 8: the finished probes, (q4 command, rms px)
-    probe_rms: tuple = ()  # Step 8: the current probe's rms, one per frame (NaN: t0's lights not held)
+    probe_frames: tuple = ()  # Step 8: the lights (n, 2; NaN where not tracked) in the probe's last frames at rest
     probe_uv: np.ndarray | None = None  # Step 8: the lights in the probe's previous frame
     step8_lights: tuple = ()  # Step 8: the lights it compares (tracked at t0 and where it starts)
     step8_views: tuple = ()  # Step 8: the lights (n, 2) at each finished probe, in step with samples
-    step8_view: np.ndarray | None = None  # Step 8: the lights in the frame the probe's rms ended on
+    step8_view: np.ndarray | None = None  # Step 8: the lights the probe measured (its frames' mean)
     step8: dict = field(default_factory=dict)
     rounds: tuple = ()  # per finished round of Steps 4-8: {updates, q4_turn_deg, residual_after}
     round_pose: tuple = ()  # the joint command where the last finished round's Step 8 ended
@@ -813,8 +815,10 @@ class ReorientationSupervisor(LeafSystem):
             first_step=p.step8_first_step,
             max_step=p.step8_range,
             growth=p.step8_growth,
-            rms_tolerance=p.step8_rms_tolerance,
             max_probes=p.step8_max_probes,
+            # A probe is measured once no light moves more than step8_still_px a frame: a smaller
+            # change of the rms is not resolved (a floor of zero, exact lights, would ask for more).
+            least_tolerance=p.step8_still_px,
             barrier_gap=p.step8_barrier_gap,
         )
 
@@ -823,7 +827,7 @@ class ReorientationSupervisor(LeafSystem):
         to an image rotation and translation: a search over still joint-4 probes for the minimum
         of the Procrustes residual (core/restore_view.py), the first probe where the servo
         converged."""
-        s.samples, s.probe_rms, s.probe_uv, s.step8_lights = (), (), None, ()
+        s.samples, s.probe_frames, s.probe_uv, s.step8_lights = (), (), None, ()
         s.step8_views, s.step8_view = (), None
         s.tag = "probe"
         q4 = float(s.move.q_to[3])
@@ -834,9 +838,10 @@ class ReorientationSupervisor(LeafSystem):
 
     def _step8_lights(self, valid: np.ndarray, s: SupervisorState) -> np.ndarray | None:
         """The lights Step 8 compares with t0's view, one set for the whole search (rms over other
-        sets would not compare): those tracked at t0 and where the search starts, less any lost at
-        a probe while `step8_min_lights` remain (the probes so far are compared again on those).
-        None when fewer than `step8_min_lights`."""
+        sets would not compare): those tracked at t0 and where the search starts, less any lost
+        at a probe (`valid`: tracked in the probe's measurement, not in a single frame) while
+        `step8_min_lights` remain (the probes so far are compared again on those). None when
+        fewer than `step8_min_lights`."""
         if not s.step8_lights:
             both = np.all(np.isfinite(s.uv0), axis=1) & valid
             if both.sum() < self.p.step8_min_lights:
@@ -845,45 +850,50 @@ class ReorientationSupervisor(LeafSystem):
         lights = np.array(s.step8_lights)
         kept = lights & valid
         if self.p.step8_min_lights <= kept.sum() < lights.sum():
-            # A light of the set is lost here (cut or hidden by the pose: start_light_cut_b cuts a
-            # light near the start pose, where the view is restored): the search goes on with the
-            # lights it still sees, every probe so far compared again on them (one set for all).
+            # A light of the set is lost at this probe (cut or hidden by the pose: start_light_cut_b
+            # cuts a light near the start pose, where the view is restored): the search goes on with
+            # the lights it still sees, every probe so far compared again on them (one set for all).
             s.step8_lights = tuple(bool(b) for b in kept)
             s.samples = tuple(
                 (q, float(affine.image_procrustes(view, s.uv0, kept)[2]) if np.isfinite(r) else r)
                 for (q, r), view in zip(s.samples, s.step8_views, strict=True)
             )
-            s.probe_rms = ()
             return kept
         return lights
 
     def _probe_rms(self, context: Context, s: SupervisorState, t: float) -> float | None:
-        """The current probe's rms once the arm is still (the lights stopped moving), or after
-        `step8_hold` the mean over the last frames (+inf when t0's lights were never all tracked
-        there); None while the arm moves or settles."""
+        """The current probe's rms once the arm is still (the tracked lights stopped moving), or
+        after `step8_hold`: the Procrustes rms of the lights' mean over the probe's last frames
+        (+inf when fewer than `step8_min_lights` of Step 8's set were tracked there); None while
+        the arm moves or settles. Which lights a probe lost is judged on those frames together:
+        a light the tracker drops for a frame as the arm comes to rest (x02_small_lights' lights
+        of 2.7 px, flagged at single frames) is not lost there, and would otherwise have left the
+        whole search with the few lights still tracked in that frame."""
         if not s.move.done(t):
-            s.probe_rms, s.probe_uv = (), None
+            s.probe_frames, s.probe_uv = (), None
             return None
-        uv, valid = self._tracked(context)
-        rms = np.nan
-        lights = self._step8_lights(valid, s)
-        if lights is not None and valid[lights].all():
-            rms = affine.image_procrustes(uv, s.uv0, lights)[2]
+        uv, _ = self._tracked(context)
         moved = np.inf
         if s.probe_uv is not None:
             d = np.abs(uv - s.probe_uv)
             d = d[np.all(np.isfinite(d), axis=1)]
             moved = float(d.max()) if d.size else np.inf
-        s.probe_rms, s.probe_uv = s.probe_rms + (float(rms),), uv
-        last = np.array(s.probe_rms[-self.p.step8_probe_frames :])
-        if moved <= self.p.step8_still_px and np.all(np.isfinite(last[-2:])):
-            value = float(np.mean(last[-2:]))
+        s.probe_frames, s.probe_uv = (s.probe_frames + (uv,))[-self.p.step8_probe_frames :], uv
+        if moved <= self.p.step8_still_px:
+            frames = s.probe_frames[-2:]
         elif t - (s.move.t0 + s.move.duration) >= self.p.step8_hold - 1e-9:
-            value = float(np.mean(last[np.isfinite(last)])) if np.isfinite(last).any() else float("inf")
+            frames = s.probe_frames
         else:
             return None
-        s.probe_rms, s.probe_uv, s.step8_view = (), None, uv
-        return value
+        stack = np.array(frames)
+        seen = np.any(np.isfinite(stack[..., 0]), axis=0)
+        view = np.full_like(uv, np.nan)
+        view[seen] = np.nanmean(stack[:, seen], axis=0)
+        s.probe_frames, s.probe_uv, s.step8_view = (), None, view
+        lights = self._step8_lights(seen, s)
+        if lights is None or not seen[lights].all():
+            return float("inf")
+        return float(affine.image_procrustes(view, s.uv0, lights)[2])
 
     def _phase_restore_view(self, context: Context, s: SupervisorState, t: float) -> None:
         rms = self._probe_rms(context, s, t)
@@ -893,10 +903,9 @@ class ReorientationSupervisor(LeafSystem):
         if s.tag == "final":
             # Step 8's result: the restored view against the initial one, up to a rotation and a
             # translation in the image.
-            uv, valid = self._tracked(context)
             lights = np.array(s.step8_lights)
-            if valid[lights].all():
-                angle, _, _ = affine.image_procrustes(s.uv0, uv, lights)
+            if np.isfinite(rms):
+                angle, _, _ = affine.image_procrustes(s.uv0, s.step8_view, lights)
                 s.step8.update(final_rms_px=float(rms), final_image_rotation_deg=float(np.degrees(angle)))
             s.step8["q4_restored"] = q4
             self._end_round(context, s, t)
@@ -905,8 +914,13 @@ class ReorientationSupervisor(LeafSystem):
         s.step8_views = s.step8_views + (s.step8_view,)
         qs = [q for q, _ in s.samples]
         s.step8.update(q4_lo=min(qs), q4_hi=max(qs), probes=len(s.samples))
+        # The probes as measured (deg, px; rms null where t0's lights were not all tracked): what
+        # a failed search is judged by.
+        s.step8["probes_deg_px"] = [[float(np.degrees(q)), float(r) if np.isfinite(r) else None] for q, r in s.samples]
         lo, hi = self._bounds()
-        step = restore_view.next_probe(s.samples, float(lo[3]), float(hi[3]), self._search_params())
+        step = restore_view.next_probe(
+            s.samples, float(lo[3]), float(hi[3]), self._search_params(), n_lights=int(sum(s.step8_lights))
+        )
         if step.kind == "failed":
             self._fail(s, t, step.reason)
             return
