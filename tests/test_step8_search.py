@@ -168,3 +168,20 @@ def test_rms_spread_of_the_procrustes_residual():
     uv = rng.uniform(0, 300, (n, 2))
     rms = np.array([image_procrustes(uv + rng.normal(0, sigma, (n, 2)), uv)[2] for _ in range(4000)])
     assert np.std(rms) == pytest.approx(rms_spread(np.mean(rms), n), rel=0.15)
+
+
+def test_a_floor_flatter_than_the_lights_can_tell_ends_the_search():
+    """s21_lights_facing_plane (six lights nearly in a plane facing the camera, turned by joint 4
+    nearly as an image rotation): the rms falls from 0.51 px to 0.11 px over 5.7 deg, then by
+    thousandths. From its probes as measured, the search ends at the best one, where the last
+    step gained less than the rms's spread, instead of creeping on by hundredths of a degree
+    until its probe budget failed (12 probes, "no Procrustes minimum bracketed")."""
+    s21 = [(0.0, 0.5127), (5.0, 1.5147), (-2.5585, 0.2445), (-2.8783, 0.2183), (-3.8377, 0.1646)]
+    s21 += [(-4.2667, 0.1394), (-5.5537, 0.1105), (-5.7145, 0.1102)]
+    probes = [(D(q), r) for q, r in s21]
+    step = next_probe(probes, LO, HI, P, n_lights=6)
+    assert step.kind == "done", step.reason
+    assert step.q4 == pytest.approx(D(-5.7145))
+    # Still falling by more than the spread: the search steps on.
+    step = next_probe(probes[:6], LO, HI, P, n_lights=6)
+    assert step.kind == "probe" and step.q4 < D(-4.2667)

@@ -104,6 +104,7 @@ def test_a_later_round_that_fails_ends_done_back_at_the_last_rounds_restored_vie
     s = sup.state(ctx)
     assert _phase(sup, ctx) is Phase.DONE, s.reason
     assert "round 2 of Steps 4-8 abandoned" in s.step8["last_round_abandoned"]
+    assert "C is not within tolerance at the end" in s.reason  # done, and it says what holds
     assert np.allclose(s.move.q_to, restored)
     assert len(s.rounds) == 1
 

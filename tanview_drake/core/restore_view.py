@@ -18,6 +18,8 @@ away from the minimum, about A|q - q*|. The search probes joint 4 at a few still
   probe is the lights' own error (their noise and raster bias, and the affine model's), and an rms
   over 2n - 3 degrees of freedom spreads by floor / sqrt(2 (2n - 3)); with small lights that
   floor is higher, and so is what a probe can still tell apart;
+* at an edge, a step outward that gained less than that spread, with no more promised beyond,
+  ends the search at the best probe: the floor is flatter there than the lights can tell;
 * a pose where t0's lights were not all tracked is never probed again: past the last probe where
   they were, it bounds the search like a limit; between two probes where they were (a light
   flagged at one pose only), the search stays off it, on the best probe's side;
@@ -201,6 +203,15 @@ def next_probe(
     outward = -1.0 if k == 0 else 1.0
     neighbour = q[1] if k == 0 else q[-2]
     last = abs(q[k] - neighbour)
+    # A floor flatter than the lights can tell: the last step outward gained less than the rms's
+    # own spread, and the parabola promises no more beyond. The view is restored as well as the
+    # lights measure it; stepping on only creeps (s21_lights_facing_plane: lights nearly in a
+    # plane facing the camera, whose turn about joint 4 is nearly an image rotation, crept
+    # 0.02 deg at a time through 12 probes).
+    gained = float((r[1] if k == 0 else r[-2]) - r[k])
+    promised = float(r[k] - np.sqrt(max(vertex[1], 0.0))) if vertex is not None else 0.0
+    if n_lights is not None and gained <= tolerance and promised <= tolerance:
+        return Decision("done", float(q[k]), predicted_rms=float(r[k]))
     cap = min(p.growth * last, p.max_step)
     reach = (vertex[0] - q[k]) * outward if vertex is not None else cap
     step = float(np.clip(1.2 * reach, last / 8, cap))

@@ -741,7 +741,14 @@ class ReorientationSupervisor(LeafSystem):
             return False
         q = np.asarray(s.round_pose, float)
         k = len(s.rounds)
-        s.pending_reason = f"round {k + 1} of Steps 4-8 abandoned ({reason}); back at round {k}'s restored view"
+        # Said plainly: the view is restored there, but C was off its tolerance after that Step 8
+        # (why the round ran), so Theorem 1's goal holds there only to that |C|.
+        after = s.rounds[-1]["residual_after"]
+        s.pending_reason = (
+            f"round {k + 1} of Steps 4-8 abandoned ({reason}); back at round {k}'s restored view, where "
+            f"|y| = {after:.3g} after Step 8, {after / self.p.restore_tolerance:.0f} x the tolerance "
+            f"{self.p.restore_tolerance:g}: C is not within tolerance at the end"
+        )
         s.pending_done = True
         self._enter(s, Phase.SERVO, t)
         self._go(s, q, motion.blend_duration(s.move.position(t), q, self.p.servo_move_speed), t, "return")
@@ -791,7 +798,9 @@ class ReorientationSupervisor(LeafSystem):
             s.servo_move = ""
             if s.pending_done:
                 s.step8["last_round_abandoned"] = s.pending_reason
-                self._enter(s, Phase.DONE, t)
+                # Done (round k's result stands: its servo converged, its view restored), with the
+                # reason on record: a converged run whose C is off its tolerance says so.
+                self._enter(s, Phase.DONE, t, s.pending_reason)
                 return
             self._enter(s, Phase.FAILED, t, s.pending_reason)
             return
