@@ -54,6 +54,7 @@ def test_probes_wait_for_the_arm_so_a_lagging_arm_finds_the_same_minimum():
         assert step8["final_rms_px"] == pytest.approx(0.0, abs=0.5)
     assert results[0]["q4"] == pytest.approx(results[1]["q4"], abs=D(0.05))
     assert [len(r["rounds"]) for r in results] == [1, 1]  # C within tolerance after Step 8
+    assert sup.state(ctx).reason == ""  # nothing to say
 
 
 def test_c_out_of_tolerance_after_step8_runs_steps_4_to_8_again_up_to_the_rounds():
@@ -81,6 +82,7 @@ def test_c_out_of_tolerance_after_step8_runs_steps_4_to_8_again_up_to_the_rounds
     assert _phase(sup, ctx) is Phase.DONE, s.reason
     assert [r["updates"] for r in s.rounds] == [2, 2]
     assert abs(s.rounds[1]["q4_turn_deg"]) < 0.1
+    assert "C is not within tolerance at the end" in s.reason  # done, saying C is still off
     assert s.step8["rounds"] == [dict(r) for r in s.rounds]
 
 

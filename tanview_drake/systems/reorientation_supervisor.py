@@ -959,8 +959,20 @@ class ReorientationSupervisor(LeafSystem):
         )
         s.step8["rounds"] = [dict(r) for r in s.rounds]
         s.round_pose = tuple(s.move.q_to)
-        if not np.isfinite(err) or err < self.p.restore_tolerance or len(s.rounds) >= self.p.restore_rounds:
+        if not np.isfinite(err) or err < self.p.restore_tolerance:
             self._enter(s, Phase.DONE, t)
+            return
+        if len(s.rounds) >= self.p.restore_rounds:
+            # The rounds are spent with C still off its tolerance after the last Step 8: done (the
+            # view restored, the last servo converged), saying how far C is from its goal there.
+            self._enter(
+                s,
+                Phase.DONE,
+                t,
+                f"{len(s.rounds)} rounds of Steps 4-8 run: |y| = {err:.3g} after the last Step 8, "
+                f"{err / self.p.restore_tolerance:.1f} x the tolerance {self.p.restore_tolerance:g}: "
+                "C is not within tolerance at the end",
+            )
             return
         # Through the servo's own moves: the controller must see servo_enable low for a control
         # period to start afresh, and Step 8 may have taken less. It starts from this round's
