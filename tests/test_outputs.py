@@ -285,7 +285,7 @@ def test_accuracy_verdict_takes_issue_10s_targets_with_image_noise():
     assert "5 grey levels" in noisy["note"]
 
 
-def test_reorient_table_says_when_the_last_round_was_abandoned():
+def test_reorient_table_says_why_a_converged_run_is_off_its_tolerance():
     summary = {
         "converged": True,
         "reason_short": "",
@@ -298,9 +298,9 @@ def test_reorient_table_says_when_the_last_round_was_abandoned():
         "sim_time_s": 65.5,
         "wall_time_s": 1.0,
         "verdict": public.verdict([public._le("tangent-plane error", 1.44, 0.3, "deg")]),
-        "step8": {"last_round_abandoned": "round 2 of Steps 4-8 abandoned (not converged); back at round 1's view"},
+        "reason": "round 2 of Steps 4-8 abandoned (not converged); back at round 1's view",
     }
     table = public.reorient_table(summary, "out")
     assert "note                    round 2 of Steps 4-8 abandoned" in table
-    summary["step8"] = {"rounds": []}
+    summary["reason"] = ""
     assert "abandoned" not in public.reorient_table(summary, "out")

@@ -236,11 +236,10 @@ def reorient_table(summary: dict, out: str | Path) -> str:
         f"phases                  {phases}",
         f"control updates         {summary['control_updates']}",
     ]
-    abandoned = (summary.get("step8") or {}).get("last_round_abandoned")
-    if abandoned:
-        # The run still counts as converged (an earlier round's servo reached C = 0), but the
-        # view it ends at failed the servo's tolerance after Step 8: say so next to the flag.
-        rows.append(f"note                    {abandoned}")
+    if summary["converged"] and summary.get("reason"):
+        # A converged run has a reason only when the view it ends at leaves C off the servo's
+        # tolerance after Step 8 (a later round abandoned, or the rounds spent): say so by the flag.
+        rows.append(f"note                    {summary['reason']}")
     rows += [
         f"residual                {summary['residual']}",
         "final joints 4-6 (deg)  " + "  ".join(f"{q:8.3f}" for q in fj[3:]),
