@@ -127,6 +127,40 @@ def test_two_lost_lights_come_back_each_to_its_own_disc():
     np.testing.assert_allclose(res.uv, PATTERN, atol=0.3)
 
 
+def test_three_lights_back_where_they_were_do_not_place_the_lost_ones():
+    """doll_head_right after Step 8's turn: lights 1 and 2 were lost while the scene moved, and the
+    three others came back to where they were in a snapshot taken at rest before; rule 10 put
+    light 1 where it was then, on light 2's blob, and the identities stayed swapped for 7 s.
+    Three lights fix Eq. 1's Π on their plane only: here the object turns about the plane of
+    lights 0, 3 and 4 (Π gains s u e_z^T) while the image shifts out and back, and lights 1 and 2
+    (z = 40) end where light 1 and a free spot were. Lights 1 and 2 hide for the last frames of
+    the motion and show again at rest: each must come back on its own disc, never on the other's."""
+    z = np.array([0.0, 40.0, 40.0, 0.0, 0.0])
+    u = (PATTERN[1] - PATTERN[2]) / z[2]  # light 2 ends where light 1 was at the start
+    res = _start()
+    frames, N = [], 60
+
+    def shown_at(s: float) -> np.ndarray:
+        b = 40.0 * np.array([np.sin(np.pi * s), 0.5 * np.sin(2.0 * np.pi * s)])  # never still
+        return PATTERN + s * np.outer(z, u) + b
+
+    for k in range(1, N + 1):
+        truth = shown_at(k / N)
+        hide = [1, 2] if k >= 0.9 * N else []
+        res = _next(res, np.delete(truth, hide, axis=0))
+        frames.append((res.uv.copy(), res.valid.copy(), truth))
+    truth = shown_at(1.0)
+    np.testing.assert_allclose(truth[[0, 3, 4]], PATTERN[[0, 3, 4]], atol=1e-9)  # the three are back
+    np.testing.assert_allclose(truth[2], PATTERN[1], atol=1e-9)
+    res = _next(res, np.delete(truth, [1, 2], axis=0))  # at rest, still hidden
+    for _ in range(3):
+        res = _next(res, truth)
+        frames.append((res.uv.copy(), res.valid.copy(), truth))
+    for uv, valid, t in frames:
+        assert np.all(np.linalg.norm(uv[valid] - t[valid], axis=1) < 1.0)
+    assert res.valid.all()
+
+
 def test_at_rest_a_light_that_jumps_while_the_others_stay_is_mis_tracked_with_four_lights():
     """The faulted 320x240 run at 22.03 s (issue 14 fault 4): four lights tracked at rest, one
     hidden, no speed profile; light 4's blob is moved 1.5 radii for a frame (a mis-track), and in

@@ -112,10 +112,15 @@ Identity rules (what :func:`track_frame` does)
    both lights (rule 5), so they come apart with their own identities.
 10. **Return to a pose seen at rest**: every frame at rest (rule 5's sense), each tracked light
    keeps a snapshot of where all the tracked lights are (``rest_at``). A lost light without Eq.
-   1's prediction whose snapshot shares at least three lights tracked now is predicted once they
-   are back near where they were in it (RMS within ``RETURN_RADII`` light radii, over its speed
-   ratio to them): its position then, moved by the :func:`displacement_field` of those lights
-   since. The scene is rigid, so the same image of the others is the same pose: this follows any
+   1's prediction whose snapshot shares at least ``RETURN_MIN_LIGHTS`` (four) lights tracked now
+   is predicted once they are back near where they were in it (RMS within ``RETURN_RADII`` light
+   radii, over its speed ratio to them): its position then, moved by the :func:`displacement_field`
+   of those lights since. The scene is rigid, so the same image of four lights not on one plane
+   is the same Π of Eq. 1 (eight unknowns), hence the same image of every light; three fix Π on
+   their plane only, and a pose that turns about it puts the others anywhere (doll_head_right:
+   after Step 8's turn two lights merged and three came back to within a radius of a snapshot
+   taken before it, the lost light was put 36 px off, onto its neighbour's blob, and the
+   identities stayed swapped for 7 s). This follows any
    path out and back (Step 2's sweep and its reversals, which rule 5's speed profile does not:
    the full-box accuracy run 3 lost a light in the sweep, and its coasted guess was 81 px off when
    the sweep came back to its start). The light is then looked for first, like a light Eq. 1
@@ -511,6 +516,9 @@ def _profile_ratio(v_now: np.ndarray, profile: np.ndarray, radius_px: float) -> 
 # it: the field's correction is then at most about a radius, and the light is looked for within a
 # radius plus that bound (less than the tracking gate: a reflection beside it is not it).
 RETURN_RADII = 1.0
+# Rule 10 needs this many lights back where they were: four not on one plane fix Eq. 1's Π (eight
+# unknowns), three leave it free off their plane.
+RETURN_MIN_LIGHTS = 4
 
 
 def _snapshots(x: np.ndarray | None, n: int) -> np.ndarray:
@@ -521,10 +529,17 @@ def _snapshots(x: np.ndarray | None, n: int) -> np.ndarray:
 
 
 def _return_prediction(
-    L: int, uv: np.ndarray, tracked: np.ndarray, snapshot: np.ndarray, profile: np.ndarray, radius_px: float
+    L: int,
+    uv: np.ndarray,
+    tracked: np.ndarray,
+    snapshot: np.ndarray,
+    profile: np.ndarray,
+    radius_px: float,
+    points: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float] | None:
     """Rule 10: where lost light L is once the lights ``tracked`` now ((n,) bool, at ``uv``
-    (n, 2)) are back where they were in its snapshot (n, 2), at least three of them: its position
+    (n, 2)) are back where they were in its snapshot (n, 2), at least RETURN_MIN_LIGHTS of them,
+    not on one plane where Step 2's affine coordinates ``points`` (n, 3) say so: its position
     then, moved by their :func:`displacement_field` since. The field does not know that a light
     may move faster than the others (nearer the camera, farther from the axis: two lights that
     cross in Step 8 move eight times as fast as the rest), so the others must be back to within
@@ -535,8 +550,13 @@ def _return_prediction(
         return None
     common = tracked & np.all(np.isfinite(snapshot), axis=1)
     common[L] = False
-    if common.sum() < 3:
+    if common.sum() < RETURN_MIN_LIGHTS:
         return None
+    if points is not None and np.shape(points) == (uv.shape[0], 3):
+        A = np.asarray(points, float)[common]
+        A = A[np.all(np.isfinite(A), axis=1)]
+        if A.shape[0] >= RETURN_MIN_LIGHTS and np.linalg.matrix_rank(A - A.mean(axis=0)) < 3:
+            return None  # on one plane: the same image of them is not one pose
     moved = float(np.sqrt(np.mean(np.sum((uv[common] - snapshot[common]) ** 2, axis=1))))
     speed = float(np.hypot(*np.nan_to_num(profile[L])))
     theirs = float(np.sqrt(np.mean(np.sum(np.nan_to_num(profile[common]) ** 2, axis=1))))
@@ -764,7 +784,7 @@ def track_frame(
     by_return = np.zeros(n, bool)
     look = np.full(n, np.inf)  # a bound on the gate a lost light is looked for within
     for L in np.flatnonzero(lost & ~by_frame):
-        back = _return_prediction(int(L), uv, consistent, rest[L], prof, radius)
+        back = _return_prediction(int(L), uv, consistent, rest[L], prof, radius, points)
         if back is not None:
             new_lk[L], look[L] = back
             by_return[L] = True
