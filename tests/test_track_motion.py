@@ -161,6 +161,21 @@ def test_three_lights_back_where_they_were_do_not_place_the_lost_ones():
     assert res.valid.all()
 
 
+def test_a_field_that_extrapolates_far_past_the_lights_predicts_nothing():
+    """Rule 10's field from four lights nearly on one line, each back to within a radius but
+    sheared across it, throws a light far off that line by many radii: that is no return to
+    the snapshot, and the light is not predicted; the same lights back exactly predict it."""
+    snap = np.array([[100.0, 200.0], [140.0, 201.0], [180.0, 199.0], [220.0, 200.5], [160.0, 320.0]])
+    tracked = np.array([True, True, True, True, False])
+    profile = np.ones((5, 2))
+    uv = snap.copy()
+    uv[:4, 1] += np.array([-1.0, 1.0, 1.0, -1.0]) * 0.8 * R_PX  # within a radius RMS, not one motion
+    assert tracking._return_prediction(4, uv, tracked, snap, profile, R_PX) is None
+    back = tracking._return_prediction(4, snap, tracked, snap, profile, R_PX)
+    assert back is not None
+    np.testing.assert_allclose(back[0], snap[4], atol=1e-6)
+
+
 def test_at_rest_a_light_that_jumps_while_the_others_stay_is_mis_tracked_with_four_lights():
     """The faulted 320x240 run at 22.03 s (issue 14 fault 4): four lights tracked at rest, one
     hidden, no speed profile; light 4's blob is moved 1.5 radii for a frame (a mis-track), and in

@@ -120,7 +120,8 @@ Identity rules (what :func:`track_frame` does)
    their plane only, and a pose that turns about it puts the others anywhere (doll_head_right:
    after Step 8's turn two lights merged and three came back to within a radius of a snapshot
    taken before it, the lost light was put 36 px off, onto its neighbour's blob, and the
-   identities stayed swapped for 7 s). This follows any
+   identities stayed swapped for 7 s). A field that moves the light by more than a radius past
+   that bound extrapolates (lights near one line) and predicts nothing. This follows any
    path out and back (Step 2's sweep and its reversals, which rule 5's speed profile does not:
    the full-box accuracy run 3 lost a light in the sweep, and its coasted guess was 81 px off when
    the sweep came back to its start). The light is then looked for first, like a light Eq. 1
@@ -563,7 +564,13 @@ def _return_prediction(
     ratio = max(1.0, speed / theirs) if theirs > 0 else 1.0
     if ratio * moved > RETURN_RADII * radius_px:
         return None
-    return displacement_field(snapshot[common], uv[common], snapshot[L])[0], radius_px + ratio * moved
+    at = displacement_field(snapshot[common], uv[common], snapshot[L])[0]
+    # Lights back to within a radius move L by about as much; a field that moves it farther is
+    # extrapolating (L far outside lights near one line), not returning it (doll_head_right: an
+    # exact affine map of three lights 8.5 px RMS off their snapshot moved a light 36 px).
+    if float(np.hypot(*(at - snapshot[L]))) > RETURN_RADII * radius_px + ratio * moved:
+        return None
+    return at, radius_px + ratio * moved
 
 
 def track_frame(
