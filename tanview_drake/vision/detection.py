@@ -140,6 +140,7 @@ def detect_blobs(
     dilate_px: int = 2,
     border_margin: int = 1,
     subtract_background: bool = True,
+    rim_fit: bool = True,
 ) -> Blobs:
     """Find bright blobs, their intensity-weighted sub-pixel centroids and their shape (Step 1).
 
@@ -172,6 +173,9 @@ def detect_blobs(
     real sensor), each light's centre is that of the robust circle through its half-coverage
     outline (:func:`edge_circle_centres`, ``Blobs.edge_fit``), less biased than the coverage
     centroid and by a cut, which moves it off the plain fit's (``Blobs.edge_shift``).
+    ``rim_fit=False`` skips the rim fit (every ``shaded_fit`` False, as in an anti-aliased frame,
+    where it fails): for a caller that knows its frames are anti-aliased (the LightTracker, from the
+    frames before: :func:`tanview_drake.vision.tracking.rim_fit_due`).
     All per-blob work is done on a small crop around its bounding box.
     """
     a = np.asarray(rgba_or_gray)
@@ -222,7 +226,7 @@ def detect_blobs(
         g = (brightness_image(a[y0:y1, x0:x1]) if gray is None else gray[y0:y1, x0:x1]).astype(np.float32)
         # A colour frame: the rim of a white light is grey, an occluder's edge may not be.
         rgb = a[y0:y1, x0:x1, :3] if gray is None else None
-        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb)
+        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit)
         if meas is None:
             continue
         cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise), wgt = meas
@@ -250,19 +254,22 @@ def detect_blobs(
     cols = list(zip(*rows, strict=True))
     coverage = np.column_stack([cols[0], cols[1]]).astype(float)
     rim_x, rim_y, rim_v, rim_noise, crops, weights = zip(*rims, strict=True)
-    rim_blob = np.repeat(np.arange(len(rims)), [r.size for r in rim_x])
-    rim_x, rim_y, rim_v = np.concatenate(rim_x), np.concatenate(rim_y), np.concatenate(rim_v)
-    rim_noise = np.asarray(rim_noise, float)
-    if gray is None:
-        # A point-sampled pixel is the light's or an occluder's: the rim of a white light is grey
-        # (max - min over R, G, B within four noise stds or two levels of rounding), the rod's
-        # green edge across it is not.
-        px = a[rim_y, rim_x, :3].astype(np.int16)
-        grey = px.max(axis=1) - px.min(axis=1) <= np.maximum(_SHADED_NOISE_STDS * rim_noise, 2.0)[rim_blob]
-        rim_x, rim_y, rim_v, rim_blob = rim_x[grey], rim_y[grey], rim_v[grey], rim_blob[grey]
-    cents, fitted = shaded_sphere_centres(
-        rim_x, rim_y, rim_v, rim_blob, coverage, np.asarray(cols[5], float), rim_noise
-    )
+    if rim_fit:
+        rim_blob = np.repeat(np.arange(len(rims)), [r.size for r in rim_x])
+        rim_x, rim_y, rim_v = np.concatenate(rim_x), np.concatenate(rim_y), np.concatenate(rim_v)
+        rim_noise = np.asarray(rim_noise, float)
+        if gray is None:
+            # A point-sampled pixel is the light's or an occluder's: the rim of a white light is grey
+            # (max - min over R, G, B within four noise stds or two levels of rounding), the rod's
+            # green edge across it is not.
+            px = a[rim_y, rim_x, :3].astype(np.int16)
+            grey = px.max(axis=1) - px.min(axis=1) <= np.maximum(_SHADED_NOISE_STDS * rim_noise, 2.0)[rim_blob]
+            rim_x, rim_y, rim_v, rim_blob = rim_x[grey], rim_y[grey], rim_v[grey], rim_blob[grey]
+        cents, fitted = shaded_sphere_centres(
+            rim_x, rim_y, rim_v, rim_blob, coverage, np.asarray(cols[5], float), rim_noise
+        )
+    else:
+        cents, fitted = coverage.copy(), np.zeros(len(rows), bool)
     occluded = np.zeros(len(rows), bool)
     edge_fit, edge_shift, edge_spread = np.zeros(len(rows), bool), np.zeros(len(rows)), np.zeros(len(rows))
     if np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS:  # only where cut_flags asks
@@ -324,12 +331,13 @@ def _measure(
     thr: int,
     subtract_background: bool,
     rgb: np.ndarray | None = None,
+    rim_fit: bool = True,
 ) -> tuple[float, float, float, float, float, bool, float, float, tuple, tuple] | None:
     """One blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill,
     crowding, background noise, asymmetry, rim pixels (rows, columns, values above the
     background, the plateau's noise: :func:`_rim_pixels`) and coverage weights (the crop's, with
     their noise per unit of coverage: :func:`half_coverage_points`), from its crop ``g`` (see
-    :func:`detect_blobs`); None if no pixel weighs anything."""
+    :func:`detect_blobs`; empty without ``rim_fit``); None if no pixel weighs anything."""
     if kernel is not None:
         own8 = own.view(np.uint8)
         foot = cv2.dilate(own8, kernel).view(bool)
@@ -387,17 +395,22 @@ def _measure(
     u21 = float(M[1, 2]) - my * float(M[0, 2]) - 2.0 * mx * float(M[1, 1]) + 2.0 * mx * mx * my
     u12 = float(M[2, 1]) - mx * float(M[2, 0]) - 2.0 * my * float(M[1, 1]) + 2.0 * mx * my * my
     asym = float(np.hypot(u30 - 3.0 * u12, 3.0 * u21 - u03)) / radius**2
-    out = ~foot if others is None else ~(foot | others)
-    if isinstance(bg, np.ndarray):
-        bg_max = float(np.max(g[out] - bg[out])) if out.any() else 0.0
+    if rim_fit:
+        out = ~foot if others is None else ~(foot | others)
+        if isinstance(bg, np.ndarray):
+            bg_max = float(np.max(g[out] - bg[out])) if out.any() else 0.0
+        else:
+            bg_max = cv2.minMaxLoc(g, out.view(np.uint8))[1] - bg if out.any() else 0.0
+        rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise)
     else:
-        bg_max = cv2.minMaxLoc(g, out.view(np.uint8))[1] - bg if out.any() else 0.0
-    rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise)
+        rim = (_NO_PIXELS, _NO_PIXELS, _NO_PIXELS.astype(float), plateau_noise)
     cx, cy = mx + 0.5 * w, my + 0.5 * h
     # The weights' own noise (per unit of coverage) sets how far noise moves a half-level crossing.
     w_noise = noise / max(peak - float(np.mean(bg)) - hi_cut, 1.0) if noise > 0.0 else 0.0
     return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym, rim, (wgt, w_noise)
 
+
+_NO_PIXELS = np.zeros(0, np.intp)
 
 # The point-sampled shaded sphere: a renderer without anti-aliasing (RenderEngineGl) writes each
 # pixel's shading at its centre, so a light, an opaque Lambertian sphere lit from the camera, is
@@ -786,40 +799,52 @@ def edge_circle_centres(
     # One row per light, padded: every sum below is one reduction over the rows.
     col = np.arange(gi.size) - np.searchsorted(gi, np.arange(groups.size))[gi]
     c0 = centroids[groups]
-    X = np.zeros((groups.size, int(n_g.max())))
-    Y, real = np.zeros_like(X), np.zeros_like(X)
+    # The normal equations of [2x 2y 1] p = x^2 + y^2 and their right-hand side are twelve weighted
+    # sums per light (the symmetric ones twice: the matrix then needs no gather), their powers of two
+    # folded in (exactly: a product by 2 or 4 is not rounded).
+    X, Y, real = np.zeros((3, groups.size, int(n_g.max())))
     X[gi, col] = np.asarray(x, float)[sel] - c0[gi, 0]
     Y[gi, col] = np.asarray(y, float)[sel] - c0[gi, 1]
     real[gi, col] = 1.0
     b = X * X + Y * Y
-    # The normal equations of [2x 2y 1] p = x^2 + y^2 need nine weighted sums per light.
-    prods = np.stack((X * X, X * Y, X, Y * Y, Y, real, X * b, Y * b, b), axis=-1)
-    entry = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
-    coef = np.array([4.0, 4.0, 2.0, 4.0, 4.0, 2.0, 2.0, 2.0, 1.0])
-    # A vanishing regulariser keeps a degenerate light (points on a line) from failing the batch.
-    reg = 1e-12 * np.eye(3).ravel()
+    xx, xy, yy = 4.0 * X * X, 4.0 * X * Y, 4.0 * Y * Y
+    x2, y2 = 2.0 * X, 2.0 * Y
+    prods = np.stack((xx, xy, x2, xy, yy, y2, x2, y2, real, x2 * b, y2 * b, b))
+    diagonal = [0, 4, 8]
 
     def solve(wk: np.ndarray) -> np.ndarray:
-        S = np.einsum("gn,gnk->gk", wk, prods)  # (not matmul: BLAS threads stall on a busy machine)
-        N = S[:, entry] * coef
-        N += reg * (N[:, 0] + N[:, 4] + N[:, 8] + 1.0)[:, None]
-        return np.linalg.solve(N.reshape(-1, 3, 3), (S[:, 6:9] * coef[6:9])[..., None])[..., 0]
+        S = np.einsum("gn,kgn->gk", wk, prods)  # (not matmul: BLAS threads stall on a busy machine)
+        N = S[:, :9]
+        # A vanishing regulariser keeps a degenerate light (points on a line) from failing the batch.
+        N[:, diagonal] += 1e-12 * (N[:, diagonal].sum(axis=1, keepdims=True) + 1.0)
+        return np.linalg.solve(N.reshape(-1, 3, 3), S[:, 9:, None])[..., 0]
 
     def distance(p: np.ndarray) -> np.ndarray:
         R = np.sqrt(np.maximum(p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2, 0.0))
         dx, dy = X - p[:, :1], Y - p[:, 1:2]
-        return np.sqrt(dx * dx + dy * dy) - R[:, None]
+        d = dx * dx
+        d += dy * dy
+        np.sqrt(d, out=d)
+        d -= R[:, None]
+        return d
 
     plain = p = solve(real)
     tol = np.hypot(_EDGE_RIM_PX, np.asarray(weight_noise, float)[groups])
     scale = (1.0 / (_EDGE_OUTLIER * tol))[:, None]
-    z = distance(p) * scale
+    z = distance(p)
+    z *= scale
     for _ in range(_EDGE_ITERATIONS):
         # The algebraic residual is 2 R times the distance (to first order), alike within a light:
         # the biweight of the distance weighs it as it would the geometric fit.
         # (A light with no point left in reach gets a singular, regularised solve: refused below.)
-        p = solve(np.maximum(1.0 - z * z, 0.0) ** 2 * real)
-        z = distance(p) * scale
+        wk = z * z
+        np.subtract(1.0, wk, out=wk)
+        np.maximum(wk, 0.0, out=wk)
+        wk *= wk
+        wk *= real
+        p = solve(wk)
+        z = distance(p)
+        z *= scale
     R2 = p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2
     ok = (
         (((np.abs(z) < 1.0) * real).sum(axis=1) >= _EDGE_MIN_INLIERS * n_g)
