@@ -5,6 +5,7 @@ figures from separate runs incomparable; their ratio in one run is not)."""
 from __future__ import annotations
 
 import contextlib
+import inspect
 import subprocess
 import sys
 import types
@@ -39,6 +40,10 @@ def tracking_with(detection: types.ModuleType) -> Iterator[None]:
     try:
         for k in _SWAPPED:
             setattr(tracking, k, getattr(detection, k))
+        if "rim_fit" not in inspect.signature(detection.detect_blobs).parameters:
+            # An earlier detector always tries the rim fit: that is its cost.
+            old = detection.detect_blobs
+            tracking.detect_blobs = lambda *a, rim_fit=True, **kw: old(*a, **kw)
         yield
     finally:
         for k, v in saved.items():

@@ -1,6 +1,7 @@
 """Speed of the pipeline, measured in one run and printed side by side (ratios, not timed tests):
 
-- median render time of one 640×480 colour frame, and of the LightTracker's update on it;
+- median render time of one 640×480 colour frame, and of the LightTracker's update on it (a
+  running tracker's: initialised on that frame, past the frames that tell it the renderer);
 - real-time factor of the station with the 30 Hz tracker, against the render-only bound
   1 / (30 × render time);
 - cost of one AdaptiveController update and of one CEvaluator evaluation.
@@ -66,6 +67,7 @@ def main():
     from pydrake.systems.sensors import ImageRgba8U
 
     from tanview_drake.sim.tracking import make_light_tracker
+    from tanview_drake.vision.tracking import RIM_FIT_EVIDENCE_FRAMES
 
     tracker = make_light_tracker(s)
     tracker_ctx = tracker.CreateDefaultContext()
@@ -73,6 +75,12 @@ def main():
     frame.mutable_data[:] = cam.render(q0)
     tracker.GetInputPort("color_image").FixValue(tracker_ctx, frame)
     tracker_state = tracker_ctx.get_discrete_state().Clone()
+    # The update of a running tracker: initialised on the frame, and past the frames in which it
+    # learns whether the renderer anti-aliases (vision.tracking.rim_fit_due; an anti-aliased run
+    # then tries the rim fit on one frame in RIM_FIT_RETRY_FRAMES, a point-sampled run on each).
+    for _ in range(RIM_FIT_EVIDENCE_FRAMES + 1):
+        tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
+        tracker_ctx.SetDiscreteState(tracker_state)
 
     def track():
         tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)

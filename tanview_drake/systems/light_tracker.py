@@ -47,7 +47,14 @@ from pydrake.systems.framework import Context, DiscreteValues, EventStatus, Leaf
 from pydrake.systems.sensors import ImageRgba8U
 
 from ..core import affine
-from ..vision.tracking import TrackParams, TrackResult, track_frame
+from ..vision.tracking import (
+    RIM_FIT_STATE0,
+    TrackParams,
+    TrackResult,
+    next_rim_fit_state,
+    rim_fit_due,
+    track_frame,
+)
 from .port_types import AffineFrameValue, TrackerStats, pair_ports
 
 __all__ = ["LightTracker", "LIGHT_LOST", "LIGHT_VALID", "LIGHT_PREDICTED", "LIGHT_MISTRACKED"]
@@ -72,7 +79,9 @@ class LightTracker(LeafSystem):
     last whole, rule 9), ``rest_at`` (2n², px: for each light, every light's position in the
     last frame at rest it was tracked in, rule 10), ``mistracked_uv`` (2n, px: the measurement
     of a light withheld as mis-tracked, NaN else, rule 8: tracked on in the next frame) and
-    ``tracked_frames`` (n: frames in a row each light has been tracked, rule 8).
+    ``tracked_frames`` (n: frames in a row each light has been tracked, rule 8) and ``rim_fit``
+    (whether the frames are anti-aliased, so that Step 1's point-sampled rim fit is not tried on
+    each: :func:`~tanview_drake.vision.tracking.rim_fit_due`).
 
     Until a frame shows exactly ``n_lights`` clean blobs every light stays
     invalid and each new frame is tried again; then identities are assigned
@@ -143,6 +152,8 @@ class LightTracker(LeafSystem):
         # rule 8: a withheld light's measurement, which the next frame tracks it on from
         self._mistracked_uv_index = self.DeclareDiscreteState(nan2.copy())
         self._tracked_frames_index = self.DeclareDiscreteState(np.zeros(n))  # frames in a row tracked
+        # The renderer does not change within a run: what the frames before showed of it.
+        self._rim_fit_index = self.DeclareDiscreteState(np.array(RIM_FIT_STATE0))
 
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         # Lets tests / callers run one tracking step on demand.
@@ -254,6 +265,8 @@ class LightTracker(LeafSystem):
         prev_rest = np.asarray(context.get_discrete_state(self._rest_at_index).value(), float)
         prev_withheld = np.asarray(context.get_discrete_state(self._mistracked_uv_index).value(), float)
         prev_runs = np.asarray(context.get_discrete_state(self._tracked_frames_index).value(), float)
+        rim_state = np.asarray(context.get_discrete_state(self._rim_fit_index).value(), float)
+        rim_fit = rim_fit_due(rim_state, TrackerStats(context.get_discrete_state(self._stats_index).value()).n_blobs)
         res = track_frame(
             prev_uv.reshape(n, 2),
             image,
@@ -269,6 +282,7 @@ class LightTracker(LeafSystem):
             prev_rest,
             prev_withheld,
             prev_runs,
+            rim_fit,
         )
         self._resolve_identities(context, res)
         discrete_state.get_mutable_vector(self._uv_index).SetFromVector(res.uv.reshape(-1))
@@ -308,6 +322,9 @@ class LightTracker(LeafSystem):
             discrete_state.get_mutable_vector(self._rest_at_index).SetFromVector(res.rest_at.reshape(-1))
         if np.isfinite(res.radius_px):
             discrete_state.get_mutable_vector(self._radius_index).SetAtIndex(0, res.radius_px)
+        discrete_state.get_mutable_vector(self._rim_fit_index).SetFromVector(
+            next_rim_fit_state(rim_state, rim_fit, res.blobs)
+        )
         stats = TrackerStats(discrete_state.get_mutable_value(self._stats_index))
         stats.n_blobs, stats.extra_blobs, stats.frames = res.n_blobs, res.extra_blobs, frames + 1.0
         return EventStatus.Succeeded()

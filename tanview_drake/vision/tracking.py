@@ -141,7 +141,15 @@ from .detection import (
     partial_flags,
 )
 
-__all__ = ["TrackParams", "TrackResult", "displacement_field", "track_frame"]
+__all__ = [
+    "RIM_FIT_STATE0",
+    "TrackParams",
+    "TrackResult",
+    "displacement_field",
+    "next_rim_fit_state",
+    "rim_fit_due",
+    "track_frame",
+]
 
 
 @dataclass
@@ -513,6 +521,46 @@ def _profile_ratio(v_now: np.ndarray, profile: np.ndarray, radius_px: float) -> 
 RETURN_RADII = 1.0
 
 
+# Step 1's rim fit (detection.shaded_sphere_centres) gives a point-sampled frame's (RenderEngineGl's)
+# light centres to a few thousandths of a pixel and fails on every anti-aliased one (VTK's FXAA, a
+# real sensor), where it costs ~0.2 ms of the tracker's 2 ms. The renderer does not change within a
+# run, so the frames before tell which one this is: after this many tried frames in a row with no rim
+# fit and two or more lights fitted by their outline (detection.edge_circle_centres: an anti-aliased
+# frame by the detector's own rule) the fit is skipped, tried again every RIM_FIT_RETRY_FRAMES
+# frames and whenever the number of blobs changes. A frame with any rim fit kept starts the count
+# again, so a point-sampled run, whose frames with four or more whole lights fit their rims, tries
+# every frame; a frame showing neither (too few whole lights) tells nothing.
+RIM_FIT_EVIDENCE_FRAMES = 3
+RIM_FIT_RETRY_FRAMES = 30
+# The state: anti-aliased frames in a row (while tried), frames since the fit was last tried, the
+# number of blobs then (-1: never tried).
+RIM_FIT_STATE0 = (0.0, 0.0, -1.0)
+
+
+def rim_fit_due(state: np.ndarray, n_blobs_before: float) -> bool:
+    """Whether this frame's detection tries the rim fit, from the tracker's ``state`` (laid out
+    as :data:`RIM_FIT_STATE0`) and the previous frame's number of blobs."""
+    streak, since, blobs_then = (float(v) for v in state)
+    return (
+        streak < RIM_FIT_EVIDENCE_FRAMES or since + 1.0 >= RIM_FIT_RETRY_FRAMES or float(n_blobs_before) != blobs_then
+    )
+
+
+def next_rim_fit_state(state: np.ndarray, tried: bool, blobs: Blobs | None) -> np.ndarray:
+    """The state after a frame in which the rim fit was ``tried`` (or not) and detection gave
+    ``blobs`` (None: no frame was detected, nothing learned)."""
+    streak, since, blobs_then = (float(v) for v in state)
+    if blobs is None:
+        return np.array([streak, since, blobs_then])
+    if not tried:
+        return np.array([streak, since + 1.0, blobs_then])
+    if np.count_nonzero(blobs.shaded_fit):
+        streak = 0.0
+    elif np.count_nonzero(blobs.edge_fit) >= 2:
+        streak += 1.0
+    return np.array([streak, 0.0, float(len(blobs))])
+
+
 def _snapshots(x: np.ndarray | None, n: int) -> np.ndarray:
     """Rule 10's (n, n, 2) snapshots from the previous result's, or all NaN."""
     if x is None or np.size(x) != n * n * 2:
@@ -561,6 +609,7 @@ def track_frame(
     rest_at: np.ndarray | None = None,
     mistracked_uv: np.ndarray | None = None,
     tracked_frames: np.ndarray | None = None,
+    rim_fit: bool = True,
 ) -> TrackResult:
     """Detect the lights in ``image`` and carry their identities forward.
 
@@ -578,7 +627,8 @@ def track_frame(
         speed profile (rule 5), or None (the velocity); light_radii: the previous result's (rule 9),
         or None (none known); rest_at: the previous result's snapshots (rule 10), or None;
         mistracked_uv: the previous result's withheld measurements (rule 8), or None;
-        tracked_frames: the previous result's (rule 8), or None (no light's own motion known).
+        tracked_frames: the previous result's (rule 8), or None (no light's own motion known);
+        rim_fit: whether detection tries the point-sampled rim fit (:func:`rim_fit_due`).
     Never raises for a bad image: returns all-invalid with a status string.
     See the module docstring for the rules.
     """
@@ -609,7 +659,9 @@ def track_frame(
     if err is not None:
         return _invalid_result(n, err, lk if initialised else None)
     try:
-        blobs = detect_blobs(np.asarray(image), p.threshold, p.min_area, p.dilate_px, p.border_margin)
+        blobs = detect_blobs(
+            np.asarray(image), p.threshold, p.min_area, p.dilate_px, p.border_margin, rim_fit=bool(rim_fit)
+        )
     except Exception as e:  # defensive: never take the simulation down
         return _invalid_result(n, f"detection failed: {e}", lk if initialised else None)
     m = len(blobs)
