@@ -184,14 +184,15 @@ class LightTracker(LeafSystem):
 
     # ------------------------------------------------------------------
     def _read_image(self, context: Context) -> np.ndarray | None:
-        """Copy of the input image as (H, W, 4) uint8, or None."""
+        """The input image as (H, W, 4) uint8 (read-only), or None."""
         if not self._image_port.HasValue(context):
             return None
         img = self._image_port.Eval(context)
         if img is None or img.width() <= 0 or img.height() <= 0:
             return None
-        # img.data is a read-only view into a cache entry: copy it.
-        return np.array(img.data, dtype=np.uint8, copy=True)
+        # img.data is a read-only view into a cache entry, valid through this update, which only
+        # reads it (a copy of a 640 x 480 frame is 3 % of the update).
+        return np.asarray(img.data, dtype=np.uint8)
 
     # An affine fit of 5+ correctly identified lights leaves sub-pixel residuals (weak perspective)
     # and a swap residuals of the order of the lights' spacing, many light radii: above this many
