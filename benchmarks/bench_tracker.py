@@ -1,7 +1,7 @@
 """Timing check (not a test): median tanview_drake.vision.tracking.track_frame time on a
 synthetic 640x480 RGBA frame with 5 white lights (7-9 px radius) over a dim
 coloured ellipse, the lights drifting a few pixels per frame, and on the default scenario's
-rendered first frame; of which detect_blobs. With --baseline REV the detector of git revision
+rendered first frame; of which detect_blobs (the rim fit tried). With --baseline REV the detector of git revision
 REV is timed in the same run, frame by frame alternately, and the ratio printed (the machine's
 load changes from run to run, not within one).
 
@@ -9,6 +9,7 @@ load changes from run to run, not within one).
 """
 
 import argparse
+import inspect
 import sys
 import time
 from pathlib import Path
@@ -20,7 +21,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from baseline import load_detection, tracking_with  # noqa: E402
 
 from tanview_drake.vision import detection  # noqa: E402
-from tanview_drake.vision.tracking import TrackParams, track_frame  # noqa: E402
+from tanview_drake.vision.tracking import (  # noqa: E402
+    RIM_FIT_STATE0,
+    TrackParams,
+    next_rim_fit_state,
+    rim_fit_due,
+    track_frame,
+)
 
 H, W = 480, 640
 PATTERN = np.array([[250.3, 180.7], [330.1, 190.2], [290.6, 250.4], [230.9, 300.8], [350.2, 310.5]])
@@ -69,15 +76,20 @@ def timed(fns, frames):
 
 
 def tracker(det):
-    """A track_frame loop over consecutive frames, detecting with module `det`."""
+    """A track_frame loop over consecutive frames, detecting with module `det`, the rim fit tried
+    where the LightTracker would (vision.tracking.rim_fit_due; an earlier detector always tries it)."""
     params = TrackParams(expected_size=(W, H))
-    state = {"uv": None, "lk": None, "valid": 0}
+    state = {"uv": None, "lk": None, "valid": 0, "rim": np.array(RIM_FIT_STATE0), "blobs": 0}
+    adaptive = "rim_fit" in inspect.signature(det.detect_blobs).parameters
 
     def step(img):
+        rim_fit = not adaptive or rim_fit_due(state["rim"], state["blobs"])
         with tracking_with(det):
-            r = track_frame(state["uv"], img, 5, params, state["lk"])
+            r = track_frame(state["uv"], img, 5, params, state["lk"], rim_fit=rim_fit)
         state["uv"], state["lk"] = r.uv, r.last_known
         state["valid"] += int(r.valid.sum())
+        if adaptive:
+            state["rim"], state["blobs"] = next_rim_fit_state(state["rim"], rim_fit, r.blobs), r.n_blobs
 
     return step, state
 
@@ -138,7 +150,7 @@ def main():
             ctx.SetDiscreteState(st)
 
         ((lmed, lp95),) = timed([leaf], imgs)
-        print(f"LightTracker forced update (incl. FixValue + copy): median {lmed:.3f} ms, p95 {lp95:.3f} ms")
+        print(f"LightTracker forced update (incl. FixValue): median {lmed:.3f} ms, p95 {lp95:.3f} ms")
     except ImportError:
         pass
 

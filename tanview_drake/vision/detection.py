@@ -353,8 +353,11 @@ def _measure(
         outside = g[~inside]
         # Cheap check first: most lights sit on a flat (black) background, which every pixel
         # outside the footprint shows to within a grey level; then that level is the background.
-        if outside.size >= 8 and float(outside.max()) - float(outside.min()) < 1.0:
-            bg = min(float(outside.mean()), 0.9 * thr)
+        # (minMaxLoc and sum / size: the values of max, min and mean for a fraction of their calls'
+        # overhead, five blobs a frame.)
+        lo_v, hi_v = cv2.minMaxLoc(outside)[:2] if outside.size >= 8 else (0.0, 255.0)
+        if hi_v - lo_v < 1.0:
+            bg = min(float(outside.sum() / outside.size), 0.9 * thr)
         else:
             plane, noise = _background_plane(g, components, thr)
             bg = _local_background(g, plane, inside, noise, 0.9 * thr)
@@ -791,21 +794,26 @@ def edge_circle_centres(
     centres, fitted, shift, spread = centroids.copy(), np.zeros(m, bool), np.zeros(m), np.zeros(m)
     blob = np.asarray(blob, int)
     counts = np.bincount(blob, minlength=m)
-    groups = np.flatnonzero(counts >= _EDGE_MIN_POINTS)
-    if groups.size == 0:
-        return centres, fitted, shift, spread
-    sel = (counts >= _EDGE_MIN_POINTS)[blob]
-    gi = np.searchsorted(groups, blob[sel])
+    enough = counts >= _EDGE_MIN_POINTS
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if enough.all():  # the usual frame: no light to leave out
+        groups, gi = np.arange(m), blob
+    else:
+        groups = np.flatnonzero(enough)
+        if groups.size == 0:
+            return centres, fitted, shift, spread
+        sel = enough[blob]
+        gi, x, y = np.searchsorted(groups, blob[sel]), x[sel], y[sel]
     n_g = counts[groups]
     # One row per light, padded: every sum below is one reduction over the rows.
-    col = np.arange(gi.size) - np.searchsorted(gi, np.arange(groups.size))[gi]
+    col = np.arange(gi.size) - (np.cumsum(n_g) - n_g)[gi]
     c0 = centroids[groups]
     # The normal equations of [2x 2y 1] p = x^2 + y^2 and their right-hand side are twelve weighted
     # sums per light (the symmetric ones twice: the matrix then needs no gather), their powers of two
     # folded in (exactly: a product by 2 or 4 is not rounded).
     X, Y, real = np.zeros((3, groups.size, int(n_g.max())))
-    X[gi, col] = np.asarray(x, float)[sel] - c0[gi, 0]
-    Y[gi, col] = np.asarray(y, float)[sel] - c0[gi, 1]
+    X[gi, col] = x - c0[gi, 0]
+    Y[gi, col] = y - c0[gi, 1]
     real[gi, col] = 1.0
     b = X * X + Y * Y
     xx, xy, yy = 4.0 * X * X, 4.0 * X * Y, 4.0 * Y * Y
