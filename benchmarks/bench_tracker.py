@@ -102,6 +102,8 @@ def main():
     n = args.frames
     if n < 1:
         sys.exit(f"bench: error: --frames must be >= 1, got {n}")
+    # As in a run: the LightTracker puts OpenCV on one thread (its thread pool stalls under load).
+    cv2.setNumThreads(1)
     dets = [("now", detection)] + ([(args.baseline, load_detection(args.baseline))] if args.baseline else [])
     offs = [np.array([3.0 * np.sin(0.1 * k), 2.0 * np.cos(0.13 * k)]) for k in range(n)]
     frames = [frame(o) for o in offs]
