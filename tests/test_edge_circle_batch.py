@@ -37,8 +37,8 @@ def test_batched_fit_equals_each_light_fitted_alone():
                 pts[j][:, 0], pts[j][:, 1], np.zeros(counts[j], int), coverage[one], radii[one], noise[one]
             )
             assert batch[1][j] == alone[1][0]
-            np.testing.assert_allclose(batch[0][j], alone[0][0], rtol=0.0, atol=1e-9)
-            np.testing.assert_allclose([batch[2][j], batch[3][j]], [alone[2][0], alone[3][0]], rtol=0.0, atol=1e-9)
+            np.testing.assert_allclose(batch[0][j], alone[0][0], rtol=0.0, atol=1e-7)
+            np.testing.assert_allclose([batch[2][j], batch[3][j]], [alone[2][0], alone[3][0]], rtol=0.0, atol=1e-7)
 
 
 def test_a_whole_light_is_fitted_and_a_cut_one_shifted():

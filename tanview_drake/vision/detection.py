@@ -819,44 +819,44 @@ def edge_circle_centres(
     xx, xy, yy = 4.0 * X * X, 4.0 * X * Y, 4.0 * Y * Y
     x2, y2 = 2.0 * X, 2.0 * Y
     prods = np.stack((xx, xy, x2, xy, yy, y2, x2, y2, real, x2 * b, y2 * b, b))
-    diagonal = [0, 4, 8]
+    # The padding is put far off every circle: the biweight gives it no weight and no inlier.
+    Z = np.where(real > 0.0, X + 1j * Y, 1e6)
 
     def solve(wk: np.ndarray) -> np.ndarray:
         S = np.einsum("gn,kgn->gk", wk, prods)  # (not matmul: BLAS threads stall on a busy machine)
-        N = S[:, :9]
-        # A vanishing regulariser keeps a degenerate light (points on a line) from failing the batch.
-        N[:, diagonal] += 1e-12 * (N[:, diagonal].sum(axis=1, keepdims=True) + 1.0)
-        return np.linalg.solve(N.reshape(-1, 3, 3), S[:, 9:, None])[..., 0]
+        N, rhs = S[:, :9].reshape(-1, 3, 3), S[:, 9:, None]
+        try:
+            return np.linalg.solve(N, rhs)[..., 0]
+        except np.linalg.LinAlgError:
+            # A vanishing regulariser keeps a degenerate light (points on a line, or none left in
+            # reach) from failing the batch; its fit is refused below.
+            N = N + 1e-12 * (np.trace(N, axis1=1, axis2=2)[:, None, None] + 1.0) * np.eye(3)
+            return np.linalg.solve(N, rhs)[..., 0]
 
     def distance(p: np.ndarray) -> np.ndarray:
-        R = np.sqrt(np.maximum(p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2, 0.0))
-        dx, dy = X - p[:, :1], Y - p[:, 1:2]
-        d = dx * dx
-        d += dy * dy
-        np.sqrt(d, out=d)
+        """Each point's distance (px) to its light's circle, in units of the biweight's reach."""
+        R = np.sqrt(np.maximum(p[:, 2] + np.einsum("gi,gi->g", p[:, :2], p[:, :2]), 0.0))
+        d = np.abs(Z - (p[:, 0] + 1j * p[:, 1])[:, None])
         d -= R[:, None]
+        d *= scale
         return d
 
     plain = p = solve(real)
     tol = np.hypot(_EDGE_RIM_PX, np.asarray(weight_noise, float)[groups])
     scale = (1.0 / (_EDGE_OUTLIER * tol))[:, None]
     z = distance(p)
-    z *= scale
     for _ in range(_EDGE_ITERATIONS):
         # The algebraic residual is 2 R times the distance (to first order), alike within a light:
         # the biweight of the distance weighs it as it would the geometric fit.
-        # (A light with no point left in reach gets a singular, regularised solve: refused below.)
         wk = z * z
         np.subtract(1.0, wk, out=wk)
         np.maximum(wk, 0.0, out=wk)
         wk *= wk
-        wk *= real
         p = solve(wk)
         z = distance(p)
-        z *= scale
     R2 = p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2
     ok = (
-        (((np.abs(z) < 1.0) * real).sum(axis=1) >= _EDGE_MIN_INLIERS * n_g)
+        (np.count_nonzero(np.abs(z) < 1.0, axis=1) >= _EDGE_MIN_INLIERS * n_g)
         & (R2 > 0.0)
         & (np.abs(np.sqrt(np.maximum(R2, 0.0)) / np.maximum(np.asarray(radii, float)[groups], 1e-6) - 1.0) <= 0.2)
         & (np.hypot(p[:, 0], p[:, 1]) <= _SHADED_MAX_SHIFT_PX)
