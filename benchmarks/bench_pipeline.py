@@ -82,20 +82,29 @@ def main():
         tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
         tracker_ctx.SetDiscreteState(tracker_state)
 
+    # The first frame's update (uninitialised, the rim fit tried), as this benchmark timed it before.
+    first_ctx = tracker.CreateDefaultContext()
+    tracker.GetInputPort("color_image").FixValue(first_ctx, frame)
+
     def track():
         tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
+
+    def track_first():
+        tracker.CalcForcedDiscreteVariableUpdate(first_ctx, tracker_state)
 
     def track_baseline():
         with tracking_with(baseline):
             tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
 
-    t_track, t_track_base = [], []
+    t_track, t_track_base, t_first = [], [], []
     for _ in range(200):
-        for fn, ts in ((track, t_track), (track_baseline, t_track_base)) if baseline else ((track, t_track),):
+        for fn, ts in ((track, t_track), (track_first, t_first)) + (
+            ((track_baseline, t_track_base),) if baseline else ()
+        ):
             t0 = time.perf_counter()
             fn()
             ts.append(time.perf_counter() - t0)
-    t_track = float(np.median(t_track))
+    t_track, t_first = float(np.median(t_track)), float(np.median(t_first))
     t_render_again = median_time(render, 30)  # the load may have changed while tracking
 
     # Station + 30 Hz tracker, arm moving (joint 4 sinusoid) so frames differ.
@@ -148,6 +157,7 @@ def main():
     print(f"resolution                         {args.width}x{args.height}")
     print(f"render per frame (median)          {1e3 * t_render:7.2f} ms")
     print(f"tracker update per frame (median)  {1e3 * t_track:7.2f} ms   (goal <= 2 ms at 640x480)")
+    print(f"tracker first-frame update (median) {1e3 * t_first:6.2f} ms   (uninitialised, the rim fit tried)")
     print(
         f"tracker update / render              {100 * t_track / np.mean([t_render, t_render_again]):5.1f} %"
         "   (the same run's render, before and after: a figure the machine's load cancels from)"

@@ -399,6 +399,18 @@ def displacement_field(before: np.ndarray, after: np.ndarray, at: np.ndarray) ->
     return ca + np.c_[z.real, z.imag]
 
 
+def _median0(a: np.ndarray) -> np.ndarray:
+    """np.median(a, axis=0), the same values by one sort: np.median's own overhead was a quarter of
+    the tracker's update at rest (rule 8 takes two medians per light, every frame)."""
+    a = np.asarray(a, float)
+    n = a.shape[0]
+    if n == 0 or not np.isfinite(a).all():
+        return np.median(a, axis=0)
+    srt = np.sort(a, axis=0)
+    h = n // 2
+    return srt[h] if n % 2 else 0.5 * (srt[h - 1] + srt[h])
+
+
 def _mistracked(
     v: np.ndarray, profile: np.ndarray, radius_px: float, still_px: float = -1.0
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -431,9 +443,9 @@ def _mistracked(
         if np.isfinite(ratio):
             return ratio * profile[i]
         o = ~out & (np.arange(k) != i)
-        if float(np.median(np.hypot(*v[o].T))) > still_px:
+        if float(_median0(np.hypot(*v[o].T))) > still_px:
             return np.full(2, np.nan)
-        return np.median(v[o], axis=0)
+        return _median0(v[o])
 
     def deviation(i: int) -> float:
         e_i = motion_without(i)
@@ -711,7 +723,7 @@ def track_frame(
     # Steps 4-7).
     assigned_prev = np.flatnonzero((idx >= 0) & np.all(np.isfinite(prev), axis=1))
     moved_px = np.hypot(*(dets[idx[assigned_prev]] - measured[assigned_prev]).T) if assigned_prev.size else np.zeros(0)
-    still = bool(assigned_prev.size) and float(np.median(moved_px)) <= p.max_bias_px
+    still = bool(assigned_prev.size) and float(_median0(moved_px)) <= p.max_bias_px
     # merged / border detections -> invalid light
     for k in np.flatnonzero(valid):
         # A light whole in the previous frame whose blob is where it was in a still scene: its
