@@ -928,6 +928,12 @@ def _median(v: np.ndarray) -> float:
     return 0.5 * float(p[k - 1] + p[k])
 
 
+def _finite_median(v: np.ndarray) -> float:
+    """np.median of a 1-d array, by partition where every entry is finite (the tracker takes a
+    few a frame: np.median's overhead is most of their cost)."""
+    return _median(v) if np.isfinite(v).all() else float(np.median(v))
+
+
 def _background_plane(g: np.ndarray, components: np.ndarray, thr: int) -> tuple[np.ndarray | float, float]:
     """Background under a blob and its noise: a plane a + b x + c y fitted to the crop's outer
     ring of pixels (those not in any component), with one outlier-rejection pass (an edge of the
@@ -1046,7 +1052,7 @@ def expected_light_radius(blobs: Blobs) -> float:
     """The radius (px) of a whole light in this image: the median moment radius of the blobs
     (most lights are whole in any frame the tracker can use), NaN without blobs. This, not an
     image-size constant, is the scale every window and gate of Step 1 follows."""
-    return float(np.median(blobs.radii)) if len(blobs) else float("nan")
+    return _finite_median(np.asarray(blobs.radii, float)) if len(blobs) else float("nan")
 
 
 def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
@@ -1077,7 +1083,7 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     asym = np.asarray(blobs.asymmetry, float)
     raster = _RASTER_ASYMMETRY_PX2 / r
     if m >= 3:
-        raster = np.minimum(_RASTER_ASYMMETRY_SPREAD * float(np.median(asym)), raster)
+        raster = np.minimum(_RASTER_ASYMMETRY_SPREAD * _finite_median(asym), raster)
     max_asym = _ASYMMETRY_PER_BIAS * float(max_bias_px) + raster
     small = r < _MIN_RADIUS_VS_OTHERS * _median_of_others(r) if m >= 2 else np.zeros(m, bool)
     fill = np.asarray(blobs.fill, float)

@@ -316,7 +316,7 @@ def _merged_pairs(
     if m == 0 or not clean.any():
         return none
     # The whole lights' coverage over their discs' (the raster's rim), which a merge shares.
-    whole_fill = float(np.median(np.asarray(blobs.fill)[clean]))
+    whole_fill = float(_median0(np.asarray(blobs.fill)[clean]))
     lights = np.flatnonzero(candidate & np.all(np.isfinite(predicted_uv), axis=1))
     if lights.size < 2:
         return none
