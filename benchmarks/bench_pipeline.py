@@ -1,6 +1,7 @@
 """Speed of the pipeline, measured in one run and printed side by side (ratios, not timed tests):
 
-- median render time of one 640×480 colour frame, and of the LightTracker's update on it;
+- median render time of one 640×480 colour frame, and of the LightTracker's update on it (a
+  running tracker's: initialised on that frame, past the frames that tell it the renderer);
 - real-time factor of the station with the 30 Hz tracker, against the render-only bound
   1 / (30 × render time);
 - cost of one AdaptiveController update and of one CEvaluator evaluation.
@@ -66,6 +67,7 @@ def main():
     from pydrake.systems.sensors import ImageRgba8U
 
     from tanview_drake.sim.tracking import make_light_tracker
+    from tanview_drake.vision.tracking import RIM_FIT_EVIDENCE_FRAMES
 
     tracker = make_light_tracker(s)
     tracker_ctx = tracker.CreateDefaultContext()
@@ -73,21 +75,36 @@ def main():
     frame.mutable_data[:] = cam.render(q0)
     tracker.GetInputPort("color_image").FixValue(tracker_ctx, frame)
     tracker_state = tracker_ctx.get_discrete_state().Clone()
+    # The update of a running tracker: initialised on the frame, and past the frames in which it
+    # learns whether the renderer anti-aliases (vision.tracking.rim_fit_due; an anti-aliased run
+    # then tries the rim fit on one frame in RIM_FIT_RETRY_FRAMES, a point-sampled run on each).
+    for _ in range(RIM_FIT_EVIDENCE_FRAMES + 1):
+        tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
+        tracker_ctx.SetDiscreteState(tracker_state)
+
+    # The first frame's update (uninitialised, the rim fit tried), as this benchmark timed it before.
+    first_ctx = tracker.CreateDefaultContext()
+    tracker.GetInputPort("color_image").FixValue(first_ctx, frame)
 
     def track():
         tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
+
+    def track_first():
+        tracker.CalcForcedDiscreteVariableUpdate(first_ctx, tracker_state)
 
     def track_baseline():
         with tracking_with(baseline):
             tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
 
-    t_track, t_track_base = [], []
+    t_track, t_track_base, t_first = [], [], []
     for _ in range(200):
-        for fn, ts in ((track, t_track), (track_baseline, t_track_base)) if baseline else ((track, t_track),):
+        for fn, ts in ((track, t_track), (track_first, t_first)) + (
+            ((track_baseline, t_track_base),) if baseline else ()
+        ):
             t0 = time.perf_counter()
             fn()
             ts.append(time.perf_counter() - t0)
-    t_track = float(np.median(t_track))
+    t_track, t_first = float(np.median(t_track)), float(np.median(t_first))
     t_render_again = median_time(render, 30)  # the load may have changed while tracking
 
     # Station + 30 Hz tracker, arm moving (joint 4 sinusoid) so frames differ.
@@ -140,6 +157,7 @@ def main():
     print(f"resolution                         {args.width}x{args.height}")
     print(f"render per frame (median)          {1e3 * t_render:7.2f} ms")
     print(f"tracker update per frame (median)  {1e3 * t_track:7.2f} ms   (goal <= 2 ms at 640x480)")
+    print(f"tracker first-frame update (median) {1e3 * t_first:6.2f} ms   (uninitialised, the rim fit tried)")
     print(
         f"tracker update / render              {100 * t_track / np.mean([t_render, t_render_again]):5.1f} %"
         "   (the same run's render, before and after: a figure the machine's load cancels from)"
