@@ -137,6 +137,7 @@ def test_three_lights_back_where_they_were_do_not_place_the_lost_ones():
     the motion and show again at rest: each must come back on its own disc, never on the other's."""
     z = np.array([0.0, 40.0, 40.0, 0.0, 0.0])
     u = (PATTERN[1] - PATTERN[2]) / z[2]  # light 2 ends where light 1 was at the start
+    points = np.column_stack([PATTERN, z])  # Step 2's affine coordinates (after Step 8, they exist)
     res = _start()
     frames, N = [], 60
 
@@ -147,14 +148,14 @@ def test_three_lights_back_where_they_were_do_not_place_the_lost_ones():
     for k in range(1, N + 1):
         truth = shown_at(k / N)
         hide = [1, 2] if k >= 0.9 * N else []
-        res = _next(res, np.delete(truth, hide, axis=0))
+        res = _next(res, np.delete(truth, hide, axis=0), points)
         frames.append((res.uv.copy(), res.valid.copy(), truth))
     truth = shown_at(1.0)
     np.testing.assert_allclose(truth[[0, 3, 4]], PATTERN[[0, 3, 4]], atol=1e-9)  # the three are back
     np.testing.assert_allclose(truth[2], PATTERN[1], atol=1e-9)
-    res = _next(res, np.delete(truth, [1, 2], axis=0))  # at rest, still hidden
+    res = _next(res, np.delete(truth, [1, 2], axis=0), points)  # at rest, still hidden
     for _ in range(3):
-        res = _next(res, truth)
+        res = _next(res, truth, points)
         frames.append((res.uv.copy(), res.valid.copy(), truth))
     for uv, valid, t in frames:
         assert np.all(np.linalg.norm(uv[valid] - t[valid], axis=1) < 1.0)

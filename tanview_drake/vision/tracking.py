@@ -112,7 +112,7 @@ Identity rules (what :func:`track_frame` does)
    both lights (rule 5), so they come apart with their own identities.
 10. **Return to a pose seen at rest**: every frame at rest (rule 5's sense), each tracked light
    keeps a snapshot of where all the tracked lights are (``rest_at``). A lost light without Eq.
-   1's prediction whose snapshot shares at least ``RETURN_MIN_LIGHTS`` (four) lights tracked now
+   1's prediction whose snapshot shares at least ``RETURN_MIN_LIGHTS`` (three) lights tracked now
    is predicted once they are back near where they were in it (RMS within ``RETURN_RADII`` light
    radii, over its speed ratio to them): its position then, moved by the :func:`displacement_field`
    of those lights since. The scene is rigid, so the same image of four lights not on one plane
@@ -120,7 +120,9 @@ Identity rules (what :func:`track_frame` does)
    their plane only, and a pose that turns about it puts the others anywhere (doll_head_right:
    after Step 8's turn two lights merged and three came back to within a radius of a snapshot
    taken before it, the lost light was put 36 px off, onto its neighbour's blob, and the
-   identities stayed swapped for 7 s). A field that moves the light by more than a radius past
+   identities stayed swapped for 7 s), so once Step 2's affine coordinates exist the lights must
+   not lie on one plane in them, which refuses three; before them (Step 2's sweep, one joint out
+   and back) three are taken. A field that moves the light by more than a radius past
    that bound extrapolates (lights near one line) and predicts nothing. This follows any
    path out and back (Step 2's sweep and its reversals, which rule 5's speed profile does not:
    the full-box accuracy run 3 lost a light in the sweep, and its coasted guess was 81 px off when
@@ -537,9 +539,12 @@ def _profile_ratio(v_now: np.ndarray, profile: np.ndarray, radius_px: float) -> 
 # it: the field's correction is then at most about a radius, and the light is looked for within a
 # radius plus that bound (less than the tracking gate: a reflection beside it is not it).
 RETURN_RADII = 1.0
-# Rule 10 needs this many lights back where they were: four not on one plane fix Eq. 1's Π (eight
-# unknowns), three leave it free off their plane.
-RETURN_MIN_LIGHTS = 4
+# Rule 10 needs this many lights back where they were. Four not on one plane fix Eq. 1's Π (eight
+# unknowns); three leave it free off their plane, so once Step 2's coordinates exist three are
+# refused as coplanar (doll_head_right after Step 8's turn). Before them three are taken: the
+# motion is then Step 2's joint-4 sweep, one joint out and back, where the same image of three
+# lights is the same pose (the full-box accuracy run 3 needs it: with four it never converges).
+RETURN_MIN_LIGHTS = 3
 
 
 # Step 1's rim fit (detection.shaded_sphere_centres) gives a point-sampled frame's (RenderEngineGl's)
