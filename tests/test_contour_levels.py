@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tanview_drake.evaluation import ground_truth
+from tanview_drake.evaluation import error_budget, ground_truth
 from tanview_drake.sim.diagram import tangent_spec
 from tanview_drake.sim.scenario import load_scenario
 from tanview_drake.sim.station import make_station, set_initial_joints
@@ -22,12 +22,7 @@ def _true_tangent_error_deg(s, cam, m: contour_point.TangentMeasurement) -> floa
     """Angle between the measured tangent and the image of the true tangent plane at the rim point
     under the measured point (ground truth, as benchmarks/bench_robustness.py)."""
     q0 = s.initial_q()
-    sp = ground_truth.rim_point_for_pixel(s, cam, q0, m.point)
-    p, n = ground_truth.world_point_and_normal(s, q0, sp)
-    d = np.cross(n, p - cam.X_WC.translation())
-    d *= 1e-3 / np.linalg.norm(d)
-    a, b = cam.project(np.array([p - d, p + d]))
-    true = (b - a) / np.linalg.norm(b - a)
+    true = error_budget.true_tangent(s, cam, q0, ground_truth.rim_point_for_pixel(s, cam, q0, m.point))
     return float(np.degrees(np.arccos(min(1.0, abs(float(true @ m.tangent))))))
 
 
