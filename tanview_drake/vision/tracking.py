@@ -408,8 +408,8 @@ def displacement_field(before: np.ndarray, after: np.ndarray, at: np.ndarray) ->
 
 
 def _median0(a: np.ndarray) -> np.ndarray:
-    """np.median(a, axis=0), the same values by one sort: np.median's own overhead was a quarter of
-    the tracker's update at rest (rule 8 takes two medians per light, every frame)."""
+    """np.median(a, axis=0), the same values by one sort (np.median's own overhead is most of the
+    cost of a median of a few lights)."""
     a = np.asarray(a, float)
     n = a.shape[0]
     if n == 0 or not np.isfinite(a).all():
@@ -417,6 +417,55 @@ def _median0(a: np.ndarray) -> np.ndarray:
     srt = np.sort(a, axis=0)
     h = n // 2
     return srt[h] if n % 2 else 0.5 * (srt[h - 1] + srt[h])
+
+
+def _others_medians(values: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """Row i: np.median(values[others[i]], axis=0) for finite ``values`` (k, ...) and a mask
+    ``others`` (k, k) (NaN for an empty row): every light's leave-one-out median from one sort of a
+    (k, k, ...) array in which the entries left out are +inf (rule 8 takes two per light, every
+    frame), the same values as :func:`_median0` of each row."""
+    k = values.shape[0]
+    masked = np.where(others.reshape((k, k) + (1,) * (values.ndim - 1)), values[None], np.inf)
+    srt = np.sort(masked, axis=1)
+    count = np.count_nonzero(others, axis=1)
+    rows = np.arange(k)
+    hi = count // 2
+    lo = np.maximum(hi - 1 + count % 2, 0)
+    # The middle entry twice for an odd count: 0.5 * (x + x) is x exactly.
+    med = 0.5 * (srt[rows, lo] + srt[rows, np.minimum(hi, k - 1)])
+    med[count == 0] = np.nan
+    return med
+
+
+def _motions_without(
+    v: np.ndarray, profile: np.ndarray, out: np.ndarray, radius_px: float, still_px: float
+) -> np.ndarray:
+    """Rule 8: the motion (k, 2) the tracked lights not yet doubted (``~out``), less the light
+    itself, give each light (velocities v (k, 2), speed profiles (k, 2)): its profile at their speed
+    ratio (least squares), or without a profile among them, while they are still (median motion
+    within ``still_px``), their median motion; NaN where they move without a profile."""
+    k = v.shape[0]
+    others = ~out[None, :] & ~np.eye(k, dtype=bool)
+    w = others.astype(float)
+    den = w @ np.einsum("ij,ij->i", profile, profile)
+    num = w @ np.einsum("ij,ij->i", v, profile)
+    # No speed profile yet (or none given) among the others: nothing to compare with.
+    known = den >= np.count_nonzero(others, axis=1) * (REST_RADII_PER_FRAME * radius_px) ** 2
+    ratio = np.clip(num / np.where(known, den, 1.0), -3.0, 3.0)
+    still = _others_medians(np.hypot(v[:, 0], v[:, 1]), others) <= still_px
+    at_rest = np.where(still[:, None], _others_medians(v, others), np.nan)
+    return np.where(known[:, None], ratio[:, None] * profile, at_rest)
+
+
+def _deviations(v: np.ndarray, profile: np.ndarray, out: np.ndarray, radius_px: float, still_px: float) -> np.ndarray:
+    """Rule 8: how far (k,) each light not yet doubted moves from the motion the others give it
+    (:func:`_motions_without`), in units of MISTRACK_RADII light radii or PROFILE_FIT of its own
+    motion, whichever is larger; 0 for the doubted lights and where the others give no motion."""
+    e = _motions_without(v, profile, out, radius_px, still_px)
+    given = ~out & np.isfinite(e).all(axis=1)
+    off = np.hypot(v[:, 0] - e[:, 0], v[:, 1] - e[:, 1])
+    bound = np.maximum(MISTRACK_RADII * radius_px, PROFILE_FIT * np.hypot(v[:, 0], v[:, 1]))
+    return np.where(given, off / bound, 0.0)
 
 
 def _mistracked(
@@ -433,38 +482,14 @@ def _mistracked(
     median: at rest a light cannot jump while the others stay, whatever the number of lights (a
     median, not a fitted field: another light's jump must not move the others' prediction). While
     they move, without a profile, nothing says how far a light's own motion may differ from
-    theirs (parallax)."""
+    theirs (parallax). Every light's leave-one-out motion is computed at once
+    (:func:`_motions_without`)."""
     k = v.shape[0]
     out, expected = np.zeros(k, bool), v.copy()
     if k < 3 or not np.isfinite(radius_px):
         return out, expected
-
-    def ratio_without(i: int) -> float:
-        o = ~out & (np.arange(k) != i)
-        den = float(np.sum(profile[o] ** 2))
-        if den < o.sum() * (REST_RADII_PER_FRAME * radius_px) ** 2:
-            return float("nan")  # no speed profile yet (or none given): nothing to compare with
-        return float(np.clip(np.sum(v[o] * profile[o]) / den, -3.0, 3.0))
-
-    def motion_without(i: int) -> np.ndarray:
-        ratio = ratio_without(i)
-        if np.isfinite(ratio):
-            return ratio * profile[i]
-        o = ~out & (np.arange(k) != i)
-        if float(_median0(np.hypot(*v[o].T))) > still_px:
-            return np.full(2, np.nan)
-        return _median0(v[o])
-
-    def deviation(i: int) -> float:
-        e_i = motion_without(i)
-        if not np.all(np.isfinite(e_i)):
-            return 0.0
-        e = float(np.hypot(*(v[i] - e_i)))
-        return e / max(MISTRACK_RADII * radius_px, PROFILE_FIT * float(np.hypot(*v[i])))
-
     while out.sum() < (k - 1) // 2:
-        dev = np.array([deviation(i) if not out[i] else 0.0 for i in range(k)])
-        beyond = np.flatnonzero(dev > 1.0)
+        beyond = np.flatnonzero(_deviations(v, profile, out, radius_px, still_px) > 1.0)
         if not beyond.size:
             break
         # Of the lights beyond the bound, the one whose doubt leaves the others agreeing best: a
@@ -474,11 +499,11 @@ def _mistracked(
         spread = np.zeros(beyond.size)
         for a, i in enumerate(beyond):
             out[i] = True
-            spread[a] = max((deviation(j) for j in np.flatnonzero(~out)), default=0.0)
+            spread[a] = float(np.max(_deviations(v, profile, out, radius_px, still_px), initial=0.0))
             out[i] = False
         out[beyond[int(np.argmin(spread))]] = True
-    for i in np.flatnonzero(out):
-        expected[i] = np.nan_to_num(motion_without(i))
+    if out.any():
+        expected[out] = np.nan_to_num(_motions_without(v, profile, out, radius_px, still_px)[out])
     return out, expected
 
 
