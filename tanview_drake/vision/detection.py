@@ -182,25 +182,22 @@ def detect_blobs(
     if a.dtype != np.uint8:
         raise TypeError("detect_blobs expects a uint8 image")
     thr = int(np.clip(threshold, 1, 255))
+    dil = max(int(dilate_px), 0)
+    pad = 2 * dil + 2
     if a.ndim == 3 and a.shape[2] in (3, 4):
         if not a.flags.c_contiguous:
             a = np.ascontiguousarray(a)
-        # min(R, G, B) of every pixel is a 1 x 3 erosion of each row's interleaved bytes, read at G:
-        # one pass over the frame and one over its green plane (0.20 ms at 640 x 480 against
-        # inRange's 0.29 on four channels), and the brightness every crop reads.
-        bright = cv2.extractChannel(cv2.erode(a.reshape(a.shape[0], -1), _RGB_MIN).reshape(a.shape), 1)
+        bright, binary, contours = _colour_blobs(a, thr, pad)
         gray = None
     else:
         gray = bright = brightness_image(a)
-    _, binary = cv2.threshold(bright, thr - 1, 255, cv2.THRESH_BINARY)
+        _, binary = cv2.threshold(bright, thr - 1, 255, cv2.THRESH_BINARY)
+        # One outer contour per 8-connected component gives every blob's box for a fraction of a
+        # full-frame labelling; the components are labelled inside each box only.
+        contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     H, W = binary.shape
-    # One outer contour per 8-connected component gives every blob's box for a fraction of a
-    # full-frame labelling; the components are labelled inside each box only.
-    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         return Blobs.empty()
-    dil = max(int(dilate_px), 0)
-    pad = 2 * dil + 2
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dil + 1, 2 * dil + 1)) if dil > 0 else None
     kernel2 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (4 * dil + 1, 4 * dil + 1)) if dil > 0 else None
     m_border = int(border_margin)
@@ -321,6 +318,37 @@ def detect_blobs(
     )
 
 
+def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.ndarray, tuple]:
+    """A colour frame's brightness (min over R, G, B), its threshold at ``thr`` (0 / 255) and the
+    outer contours of that binary image, as :func:`detect_blobs` reads them. A pixel whose
+    minimum reaches the threshold has its green there: the green plane's bright regions hold every
+    blob, and the minimum is taken in their boxes only, padded by ``pad`` px as every blob's crop
+    is (elsewhere the brightness array is not written: nothing reads it). Where the minimum
+    leaves a region's binary as the green's (white lights: their rims are grey), its contours are
+    the blobs'; else the corrected binary image is traced again. One pass over the frame's green
+    plane instead of a 1 x 3 erosion of all its bytes (a third of the cost at 640 x 480)."""
+    H, W = a.shape[:2]
+    _, binary = cv2.threshold(cv2.extractChannel(a, 1), thr - 1, 255, cv2.THRESH_BINARY)
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    bright = np.empty((H, W), np.uint8)
+    changed = False
+    for c in contours:
+        x, y, w, h = cv2.boundingRect(c)
+        x0, y0 = max(x - pad, 0), max(y - pad, 0)
+        x1, y1 = min(x + w + pad, W), min(y + h + pad, H)
+        block = a[y0:y1, x0:x1]
+        b = bright[y0:y1, x0:x1]
+        np.minimum(block[:, :, 0], block[:, :, 1], out=b)
+        np.minimum(b, block[:, :, 2], out=b)
+        exact = cv2.threshold(b, thr - 1, 255, cv2.THRESH_BINARY)[1]
+        if not np.array_equal(exact, binary[y0:y1, x0:x1]):
+            binary[y0:y1, x0:x1] = exact
+            changed = True
+    if changed:
+        contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    return bright, binary, contours
+
+
 def _measure(
     g: np.ndarray,
     own: np.ndarray,
@@ -414,7 +442,6 @@ def _measure(
 
 
 _NO_PIXELS = np.zeros(0, np.intp)
-_RGB_MIN = np.ones((1, 3), np.uint8)
 
 # The point-sampled shaded sphere: a renderer without anti-aliasing (RenderEngineGl) writes each
 # pixel's shading at its centre, so a light, an opaque Lambertian sphere lit from the camera, is
