@@ -320,15 +320,17 @@ def detect_blobs(
 
 def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.ndarray, tuple]:
     """A colour frame's brightness (min over R, G, B), its threshold at ``thr`` (0 / 255) and the
-    outer contours of that binary image, as :func:`detect_blobs` reads them. A pixel whose
-    minimum reaches the threshold has its green there: the green plane's bright regions hold every
-    blob, and the minimum is taken in their boxes only, padded by ``pad`` px as every blob's crop
-    is (elsewhere the brightness array is not written: nothing reads it). Where the minimum
-    leaves a region's binary as the green's (white lights: their rims are grey), its contours are
-    the blobs'; else the corrected binary image is traced again. One pass over the frame's green
-    plane instead of a 1 x 3 erosion of all its bytes (a third of the cost at 640 x 480)."""
+    outer contours of that binary image, as :func:`detect_blobs` reads them. OpenCV's grey level
+    (a weighted mean of R, G, B, rounded: never below their minimum, test_colour_blobs checks every
+    colour) reaches the threshold wherever the minimum does: its bright regions hold every blob,
+    and the minimum is taken in their boxes only, padded by ``pad`` px as every blob's crop is
+    (elsewhere the brightness array is not written: nothing reads it). Where the minimum leaves a
+    region's binary as the grey level's (white lights; a saturated colour, the rod's green or the
+    object's orange, is dark in both), its contours are the blobs'; else the corrected binary
+    image is traced again. One SIMD pass over the frame instead of a 1 x 3 erosion of its bytes."""
     H, W = a.shape[:2]
-    _, binary = cv2.threshold(cv2.extractChannel(a, 1), thr - 1, 255, cv2.THRESH_BINARY)
+    grey = cv2.cvtColor(a, cv2.COLOR_RGBA2GRAY if a.shape[2] == 4 else cv2.COLOR_RGB2GRAY)
+    _, binary = cv2.threshold(grey, thr - 1, 255, cv2.THRESH_BINARY, dst=grey)
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     bright = np.empty((H, W), np.uint8)
     changed = False
@@ -347,6 +349,18 @@ def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.nda
     if changed:
         contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     return bright, binary, contours
+
+
+def _powers(n: int) -> np.ndarray:
+    """(n, 4) the powers 0..3 of the pixel coordinates of an n-pixel side about its centre (the
+    values and layout of np.vander(..., 4, increasing=True), for a fraction of its cost)."""
+    x = np.arange(n) - 0.5 * n
+    V = np.empty((n, 4))
+    V[:, 0] = 1.0
+    V[:, 1] = x
+    np.multiply(x, x, out=V[:, 2])
+    np.multiply(V[:, 2], x, out=V[:, 3])
+    return V
 
 
 def _measure(
@@ -400,20 +414,16 @@ def _measure(
     # Every raw moment up to the third, sum w x^p y^q (p, q <= 3), in one product; coordinates
     # about the crop's centre keep the central moments below clear of cancellation.
     h, w = g.shape
-    M = (
-        np.vander(np.arange(h) - 0.5 * h, 4, increasing=True).T
-        @ wgt
-        @ np.vander(np.arange(w) - 0.5 * w, 4, increasing=True)
-    )
+    M = _powers(h).T @ wgt @ _powers(w)
     s = float(M[0, 0])
     if s <= 0.0:
         return None
-    M = M / s
-    mx, my = float(M[0, 1]), float(M[1, 0])
+    # M[q, p] / s = E[y^q x^p], as Python floats in one conversion.
+    (_, mx, m02, m03), (my, m11, m12, _), (m20, m21, _, _), (m30, _, _, _) = (M / s).tolist()
     # Each pixel is a unit box: its own variance, 1/12 per axis, is not the light's.
-    sxx = float(M[0, 2]) - mx * mx - 1.0 / 12.0
-    syy = float(M[2, 0]) - my * my - 1.0 / 12.0
-    sxy = float(M[1, 1]) - mx * my
+    sxx = m02 - mx * mx - 1.0 / 12.0
+    syy = m20 - my * my - 1.0 / 12.0
+    sxy = m11 - mx * my
     half_tr, half_diff = 0.5 * (sxx + syy), float(np.hypot(0.5 * (sxx - syy), sxy))
     l_max, l_min = half_tr + half_diff, max(half_tr - half_diff, 0.0)
     radius = float(np.sqrt(max(2.0 * (l_max + l_min), 1e-12)))
@@ -421,10 +431,10 @@ def _measure(
     # The third complex moment E[(z - c)^3], z = x + i y, vanishes for any centrally symmetric
     # blob; a cut that removes mass e at the rim leaves -e r^3 e^{3 i theta} while it moves the
     # centroid by e r, so |E[(z - c)^3]| / r^2 reads the bias itself.
-    u30 = float(M[0, 3]) - 3.0 * mx * float(M[0, 2]) + 2.0 * mx**3
-    u03 = float(M[3, 0]) - 3.0 * my * float(M[2, 0]) + 2.0 * my**3
-    u21 = float(M[1, 2]) - my * float(M[0, 2]) - 2.0 * mx * float(M[1, 1]) + 2.0 * mx * mx * my
-    u12 = float(M[2, 1]) - mx * float(M[2, 0]) - 2.0 * my * float(M[1, 1]) + 2.0 * mx * my * my
+    u30 = m03 - 3.0 * mx * m02 + 2.0 * mx**3
+    u03 = m30 - 3.0 * my * m20 + 2.0 * my**3
+    u21 = m12 - my * m02 - 2.0 * mx * m11 + 2.0 * mx * mx * my
+    u12 = m21 - mx * m20 - 2.0 * my * m11 + 2.0 * mx * my * my
     asym = float(np.hypot(u30 - 3.0 * u12, 3.0 * u21 - u03)) / radius**2
     if rim_fit:
         out = ~foot if others is None else ~(foot | others)

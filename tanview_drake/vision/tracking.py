@@ -448,13 +448,19 @@ def _motions_without(
     others = ~out[None, :] & ~np.eye(k, dtype=bool)
     w = others.astype(float)
     den = w @ np.einsum("ij,ij->i", profile, profile)
-    num = w @ np.einsum("ij,ij->i", v, profile)
     # No speed profile yet (or none given) among the others: nothing to compare with.
     known = den >= np.count_nonzero(others, axis=1) * (REST_RADII_PER_FRAME * radius_px) ** 2
-    ratio = np.clip(num / np.where(known, den, 1.0), -3.0, 3.0)
-    still = _others_medians(np.hypot(v[:, 0], v[:, 1]), others) <= still_px
-    at_rest = np.where(still[:, None], _others_medians(v, others), np.nan)
-    return np.where(known[:, None], ratio[:, None] * profile, at_rest)
+    e = np.empty((k, 2))
+    if known.any():
+        num = w @ np.einsum("ij,ij->i", v, profile)
+        ratio = np.clip(num / np.where(known, den, 1.0), -3.0, 3.0)
+        e[:] = ratio[:, None] * profile
+    if not known.all():
+        # The others' median speed and median motion, from one sort.
+        med = _others_medians(np.column_stack((np.hypot(v[:, 0], v[:, 1]), v)), others)
+        rest = ~known
+        e[rest] = np.where((med[:, 0] <= still_px)[:, None], med[:, 1:], np.nan)[rest]
+    return e
 
 
 def _deviations(v: np.ndarray, profile: np.ndarray, out: np.ndarray, radius_px: float, still_px: float) -> np.ndarray:
@@ -816,7 +822,11 @@ def track_frame(
     # (Still: within the bias Step 1 tolerates or the centroids' jitter at rest, STILL_RADII.)
     still_px = max(p.max_bias_px, STILL_RADII * radius)
     from_belief, expected[both] = _mistracked(uv[both] - prev[both], prof[both], radius, still_px)
-    from_measured, _ = _mistracked(uv[both] - measured[both], prof[both], radius, still_px)
+    # (Only a light doubted from its belief is asked about its measurement: every use below is
+    # with from_belief.)
+    from_measured = from_belief.copy()
+    if from_belief.any():
+        from_measured, _ = _mistracked(uv[both] - measured[both], prof[both], radius, still_px)
     # A light put where the others' motion took it in the previous frame whose measurement has
     # moved as theirs since: the measurement was right after all (the whole image jumped, a
     # camera bump), and its motion is taken from it again.
