@@ -250,24 +250,25 @@ class LightTracker(LeafSystem):
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         n = self._n
-        prev_uv = np.asarray(context.get_discrete_state(self._uv_index).value(), float)
-        last_known = np.asarray(context.get_discrete_state(self._last_known_index).value(), float)
-        frames = TrackerStats(context.get_discrete_state(self._stats_index).value()).frames
+        state = context.get_discrete_state()
+        prev_uv = np.asarray(state.value(self._uv_index), float)
+        last_known = np.asarray(state.value(self._last_known_index), float)
+        frames = TrackerStats(state.value(self._stats_index)).frames
         try:
             image = self._read_image(context)
         except Exception:  # e.g. a render failure: report all invalid
             image = None
         frame = self._frame_port.Eval(context).frame if self._frame_port.HasValue(context) else None
-        prev_velocity = np.asarray(context.get_discrete_state(self._velocity_index).value(), float).reshape(n, 2)
-        prev_lost_for = np.asarray(context.get_discrete_state(self._lost_for_index).value(), float)
-        prev_dv = np.asarray(context.get_discrete_state(self._velocity_change_index).value(), float)
-        prev_profile = np.asarray(context.get_discrete_state(self._profile_index).value(), float).reshape(n, 2)
-        prev_radii = np.asarray(context.get_discrete_state(self._light_radii_index).value(), float)
-        prev_rest = np.asarray(context.get_discrete_state(self._rest_at_index).value(), float)
-        prev_withheld = np.asarray(context.get_discrete_state(self._mistracked_uv_index).value(), float)
-        prev_runs = np.asarray(context.get_discrete_state(self._tracked_frames_index).value(), float)
-        rim_state = np.asarray(context.get_discrete_state(self._rim_fit_index).value(), float)
-        rim_fit = rim_fit_due(rim_state, TrackerStats(context.get_discrete_state(self._stats_index).value()).n_blobs)
+        prev_velocity = np.asarray(state.value(self._velocity_index), float).reshape(n, 2)
+        prev_lost_for = np.asarray(state.value(self._lost_for_index), float)
+        prev_dv = np.asarray(state.value(self._velocity_change_index), float)
+        prev_profile = np.asarray(state.value(self._profile_index), float).reshape(n, 2)
+        prev_radii = np.asarray(state.value(self._light_radii_index), float)
+        prev_rest = np.asarray(state.value(self._rest_at_index), float)
+        prev_withheld = np.asarray(state.value(self._mistracked_uv_index), float)
+        prev_runs = np.asarray(state.value(self._tracked_frames_index), float)
+        rim_state = np.asarray(state.value(self._rim_fit_index), float)
+        rim_fit = rim_fit_due(rim_state, TrackerStats(state.value(self._stats_index)).n_blobs)
         res = track_frame(
             prev_uv.reshape(n, 2),
             image,
@@ -286,9 +287,9 @@ class LightTracker(LeafSystem):
             rim_fit,
         )
         self._resolve_identities(context, res)
-        discrete_state.get_mutable_vector(self._uv_index).SetFromVector(res.uv.reshape(-1))
-        discrete_state.get_mutable_vector(self._valid_index).SetFromVector(res.valid.astype(float))
-        discrete_state.get_mutable_vector(self._last_known_index).SetFromVector(res.last_known.reshape(-1))
+        discrete_state.set_value(self._uv_index, res.uv.reshape(-1))
+        discrete_state.set_value(self._valid_index, res.valid.astype(float))
+        discrete_state.set_value(self._last_known_index, res.last_known.reshape(-1))
         predicted = res.predicted if res.predicted.shape == (n,) else np.zeros(n, bool)
         predicted = predicted & ~res.valid
         withheld = np.zeros(n, bool)
@@ -297,35 +298,33 @@ class LightTracker(LeafSystem):
         shown = np.where(res.valid[:, None], res.uv, np.where((predicted | withheld)[:, None], res.last_known, np.nan))
         status = np.where(res.valid, LIGHT_VALID, np.where(predicted, LIGHT_PREDICTED, LIGHT_LOST))
         status[withheld] = LIGHT_MISTRACKED
-        discrete_state.get_mutable_vector(self._status_index).SetFromVector(status)
-        discrete_state.get_mutable_vector(self._predicted_index).SetFromVector(shown.reshape(-1))
+        discrete_state.set_value(self._status_index, status)
+        discrete_state.set_value(self._predicted_index, shown.reshape(-1))
         # A frame that could not be tracked at all (no image, nothing detected) changes no velocity:
         # the lights go on moving while the image is missing.
         velocity = res.velocity if res.velocity.shape == (n, 2) else prev_velocity
         lost_for = res.lost_frames if res.lost_frames.shape == (n,) else np.where(res.valid, 0.0, prev_lost_for + 1.0)
-        discrete_state.get_mutable_vector(self._velocity_index).SetFromVector(velocity.reshape(-1))
-        discrete_state.get_mutable_vector(self._lost_for_index).SetFromVector(lost_for)
+        discrete_state.set_value(self._velocity_index, velocity.reshape(-1))
+        discrete_state.set_value(self._lost_for_index, lost_for)
         dv = res.velocity_change if res.velocity_change.shape == (n,) else prev_dv
-        discrete_state.get_mutable_vector(self._velocity_change_index).SetFromVector(dv)
+        discrete_state.set_value(self._velocity_change_index, dv)
         profile = res.profile if res.profile.shape == (n, 2) else prev_profile
-        discrete_state.get_mutable_vector(self._profile_index).SetFromVector(profile.reshape(-1))
+        discrete_state.set_value(self._profile_index, profile.reshape(-1))
         partner, pair_uv, weight = pair_ports(n, res.pairs, res.pair_uv, res.pair_t)
-        discrete_state.get_mutable_vector(self._partner_index).SetFromVector(partner)
-        discrete_state.get_mutable_vector(self._pair_uv_index).SetFromVector(pair_uv)
-        discrete_state.get_mutable_vector(self._pair_weight_index).SetFromVector(weight)
+        discrete_state.set_value(self._partner_index, partner)
+        discrete_state.set_value(self._pair_uv_index, pair_uv)
+        discrete_state.set_value(self._pair_weight_index, weight)
         if res.light_radii.shape == (n,):
-            discrete_state.get_mutable_vector(self._light_radii_index).SetFromVector(res.light_radii)
+            discrete_state.set_value(self._light_radii_index, res.light_radii)
         held_uv = res.mistracked_uv if res.mistracked_uv.shape == (n, 2) else np.full((n, 2), np.nan)
-        discrete_state.get_mutable_vector(self._mistracked_uv_index).SetFromVector(held_uv.reshape(-1))
+        discrete_state.set_value(self._mistracked_uv_index, held_uv.reshape(-1))
         runs = res.tracked_frames if res.tracked_frames.shape == (n,) else np.zeros(n)
-        discrete_state.get_mutable_vector(self._tracked_frames_index).SetFromVector(runs)
+        discrete_state.set_value(self._tracked_frames_index, runs)
         if res.rest_at.shape == (n, n, 2):
-            discrete_state.get_mutable_vector(self._rest_at_index).SetFromVector(res.rest_at.reshape(-1))
+            discrete_state.set_value(self._rest_at_index, res.rest_at.reshape(-1))
         if np.isfinite(res.radius_px):
             discrete_state.get_mutable_vector(self._radius_index).SetAtIndex(0, res.radius_px)
-        discrete_state.get_mutable_vector(self._rim_fit_index).SetFromVector(
-            next_rim_fit_state(rim_state, rim_fit, res.blobs)
-        )
+        discrete_state.set_value(self._rim_fit_index, next_rim_fit_state(rim_state, rim_fit, res.blobs))
         stats = TrackerStats(discrete_state.get_mutable_value(self._stats_index))
         stats.n_blobs, stats.extra_blobs, stats.frames = res.n_blobs, res.extra_blobs, frames + 1.0
         return EventStatus.Succeeded()

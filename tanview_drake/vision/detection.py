@@ -343,8 +343,10 @@ def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.nda
         np.minimum(block[:, :, 0], block[:, :, 1], out=b)
         np.minimum(b, block[:, :, 2], out=b)
         exact = cv2.threshold(b, thr - 1, 255, cv2.THRESH_BINARY)[1]
-        if not np.array_equal(exact, binary[y0:y1, x0:x1]):
-            binary[y0:y1, x0:x1] = exact
+        # Every pixel of the minimum's binary is one of the grey level's: the same count, the same.
+        region = binary[y0:y1, x0:x1]
+        if cv2.countNonZero(exact) != cv2.countNonZero(region):
+            region[...] = exact
             changed = True
     if changed:
         contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
@@ -410,7 +412,10 @@ def _measure(
     v = g - bg
     wgt = v / np.maximum(peak - bg - hi_cut, 1.0)
     np.clip(wgt, 0.0, 1.0, out=wgt)
-    wgt[~foot | (v <= lo_cut)] = 0.0
+    if lo_cut > 0.0:
+        wgt[~foot | (v <= lo_cut)] = 0.0
+    else:  # v <= 0 weighs 0 already (clipped)
+        np.multiply(wgt, foot, out=wgt)
     # Every raw moment up to the third, sum w x^p y^q (p, q <= 3), in one product; coordinates
     # about the crop's centre keep the central moments below clear of cancellation.
     h, w = g.shape
@@ -444,7 +449,7 @@ def _measure(
             bg_max = cv2.minMaxLoc(g, out.view(np.uint8))[1] - bg if out.any() else 0.0
         rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise)
     else:
-        rim = (_NO_PIXELS, _NO_PIXELS, _NO_PIXELS.astype(float), plateau_noise)
+        rim = (_NO_PIXELS, _NO_PIXELS, _NO_VALUES, plateau_noise)
     cx, cy = mx + 0.5 * w, my + 0.5 * h
     # The weights' own noise (per unit of coverage) sets how far noise moves a half-level crossing.
     w_noise = noise / max(peak - float(np.mean(bg)) - hi_cut, 1.0) if noise > 0.0 else 0.0
@@ -452,6 +457,7 @@ def _measure(
 
 
 _NO_PIXELS = np.zeros(0, np.intp)
+_NO_VALUES = np.zeros(0)
 
 # The point-sampled shaded sphere: a renderer without anti-aliasing (RenderEngineGl) writes each
 # pixel's shading at its centre, so a light, an opaque Lambertian sphere lit from the camera, is
@@ -915,7 +921,8 @@ def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
     spread below it. Saturated and noise-free: (255, 0)."""
     core = cv2.erode(own.view(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     v = g[core] if np.count_nonzero(core) >= 5 else g[own]
-    if v.min() == v.max():  # a saturated light without noise: nothing to estimate
+    lo, hi = cv2.minMaxLoc(v)[:2]
+    if lo == hi:  # a saturated light without noise: nothing to estimate
         return float(v[0]), 0.0
     k = int(0.9 * (v.size - 1))
     level = float(np.partition(v, k)[k])

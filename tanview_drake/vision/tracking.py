@@ -323,11 +323,11 @@ def _merged_pairs(
     m = len(blobs)
     if m == 0 or not clean.any():
         return none
-    # The whole lights' coverage over their discs' (the raster's rim), which a merge shares.
-    whole_fill = float(_median0(np.asarray(blobs.fill)[clean]))
     lights = np.flatnonzero(candidate & np.all(np.isfinite(predicted_uv), axis=1))
     if lights.size < 2:
         return none
+    # The whole lights' coverage over their discs' (the raster's rim), which a merge shares.
+    whole_fill = float(_median0(np.asarray(blobs.fill)[clean]))
     d = np.hypot(*(predicted_uv[lights, None, :] - blobs.centroids[None, :, :]).transpose(2, 0, 1))
     nearest = np.argmin(d, axis=1)
     inside = d[np.arange(lights.size), nearest] <= gate
@@ -405,6 +405,12 @@ def displacement_field(before: np.ndarray, after: np.ndarray, at: np.ndarray) ->
     s = np.vdot(zb, za) / den if den > 1e-12 else 1.0  # rotation and scale (1 for one light)
     z = ((at - cb) @ np.array([1.0, 1j])) * s
     return ca + np.c_[z.real, z.imag]
+
+
+def _finite(a: np.ndarray) -> np.ndarray:
+    """np.nan_to_num(a) (a itself when every entry is finite, as nearly always: the check is a
+    fraction of nan_to_num's cost)."""
+    return a if np.isfinite(a).all() else np.nan_to_num(a)
 
 
 def _median0(a: np.ndarray) -> np.ndarray:
@@ -509,7 +515,7 @@ def _mistracked(
             out[i] = False
         out[beyond[int(np.argmin(spread))]] = True
     if out.any():
-        expected[out] = np.nan_to_num(_motions_without(v, profile, out, radius_px, still_px)[out])
+        expected[out] = _finite(_motions_without(v, profile, out, radius_px, still_px)[out])
     return out, expected
 
 
@@ -721,10 +727,10 @@ def track_frame(
     prev = np.where(np.isfinite(measured) & np.isfinite(lk), lk, measured)
     lk = np.where(np.isfinite(prev), prev, lk)
     initialised = bool(np.isfinite(lk).any())
-    vel = np.zeros((n, 2)) if velocity is None else np.nan_to_num(np.array(velocity, float).reshape(n, 2))
+    vel = np.zeros((n, 2)) if velocity is None else _finite(np.array(velocity, float).reshape(n, 2))
     lost_for = np.zeros(n) if lost_frames is None else np.array(lost_frames, float).reshape(n)
-    dv = np.zeros(n) if velocity_change is None else np.nan_to_num(np.array(velocity_change, float).reshape(n))
-    prof = vel.copy() if profile is None else np.nan_to_num(np.array(profile, float).reshape(n, 2))
+    dv = np.zeros(n) if velocity_change is None else _finite(np.array(velocity_change, float).reshape(n))
+    prof = vel.copy() if profile is None else _finite(np.array(profile, float).reshape(n, 2))
     radii = np.full(n, np.nan)
     if light_radii is not None and np.size(light_radii) == n:
         radii = np.array(light_radii, float).reshape(n)
@@ -1020,7 +1026,7 @@ def track_frame(
     # off by its error, would be learnt into its prediction and its speed profile).
     new_vel[mistracked] = expected[mistracked]
     new_lk[mistracked] = prev[mistracked] + expected[mistracked]
-    new_vel = np.nan_to_num(new_vel)
+    new_vel = _finite(new_vel)
     new_dv = np.hypot(*(new_vel - vel).T)
     # The speed profile moves on only while the scene moves (rule 5).
     new_prof = new_vel if moving else prof
