@@ -10,6 +10,7 @@ from tanview_drake.vision.tracking import (
     PROFILE_FIT,
     REST_RADII_PER_FRAME,
     _mistracked,
+    _none_beyond,
     _others_medians,
 )
 
@@ -73,6 +74,11 @@ def scenes() -> list[tuple[str, np.ndarray, np.ndarray]]:
         out.append((f"profile_{k}", moving, prof))
         bump = jitter + (6.0, -4.0)
         out.append((f"bump_{k}", bump, np.zeros((k, 2))))
+        # At rest after a motion (a profile known, the lights still), with and without a jump.
+        out.append((f"still_{k}", jitter.copy(), prof))
+        jump = jitter.copy()
+        jump[1] += (2.5, 1.5)
+        out.append((f"still_jump_{k}", jump, prof))
     two = rng.normal(scale=0.02, size=(7, 2))
     two[[1, 5]] += [(3.0, 0.0), (0.0, -4.0)]
     out.append(("two_of_7", two, np.zeros((7, 2))))
@@ -99,6 +105,9 @@ def test_reflection_doubted() -> None:
     assert np.flatnonzero(out).tolist() == [1, 5]
     out, _ = _mistracked(*s["bump_5"], 4.5, 0.05 * 4.5)
     assert not out.any()
+    out, _ = _mistracked(*s["still_jump_5"], 4.5, 0.05 * 4.5)
+    assert np.flatnonzero(out).tolist() == [1]
+    assert not _mistracked(*s["still_5"], 4.5, 0.05 * 4.5)[0].any()
 
 
 def test_others_medians_equal_np_median() -> None:
@@ -112,3 +121,19 @@ def test_others_medians_equal_np_median() -> None:
                 np.testing.assert_array_equal(med[i], np.median(a[mask[i]], axis=0))
             else:
                 assert np.isnan(med[i]).all()
+
+
+def test_shortcut_only_where_nothing_is_doubted() -> None:
+    """The bound that skips the leave-one-out fits (_none_beyond) holds only where the per-light
+    rule doubts no light, over random scenes of every scale from rest to fast motion."""
+    rng = np.random.default_rng(7)
+    skipped = 0
+    for _ in range(600):
+        k = int(rng.integers(3, 8))
+        radius = float(rng.uniform(2.0, 12.0))
+        prof = rng.normal(scale=10 ** rng.uniform(-3, 1), size=(k, 2)) * (rng.random() < 0.7)
+        v = rng.uniform(-0.5, 1.0) * prof + rng.normal(scale=10 ** rng.uniform(-3, 0.5), size=(k, 2))
+        if _none_beyond(v, prof, radius):
+            skipped += 1
+            assert not mistracked_per_light(v, prof, radius, 0.05 * radius)[0].any()
+    assert skipped > 50

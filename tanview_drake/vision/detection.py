@@ -919,7 +919,7 @@ def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
     """A light's plateau level and the noise on it, from its core (its thresholded pixels less a
     one-pixel rim): the level is a high percentile (not the noisy maximum), the noise the robust
     spread below it. Saturated and noise-free: (255, 0)."""
-    core = cv2.erode(own.view(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    core = cv2.erode(own.view(np.uint8), _TOUCH).view(bool)  # 0 / 1 in, 0 / 1 out
     v = g[core] if np.count_nonzero(core) >= 5 else g[own]
     lo, hi = cv2.minMaxLoc(v)[:2]
     if lo == hi:  # a saturated light without noise: nothing to estimate

@@ -480,6 +480,26 @@ def _deviations(v: np.ndarray, profile: np.ndarray, out: np.ndarray, radius_px: 
     return np.where(given, off / bound, 0.0)
 
 
+def _none_beyond(v: np.ndarray, profile: np.ndarray, radius_px: float) -> bool:
+    """Whether no light can depart from the motion the others give it by MISTRACK_RADII light
+    radii (rule 8, nothing doubted yet), from bounds on that motion alone: the others' median
+    motion is within the range of the lights' motions, and a speed ratio fitted to k - 1 lights
+    with a known profile is at most 3 and at most ``|v| / (sqrt(k - 1) floor)`` (Cauchy-Schwarz,
+    their profiles' squared sum being at least (k - 1) floor**2). At rest every light's bound is a
+    fraction of a radius, and the leave-one-out fits need not be made."""
+    k = v.shape[0]
+    floor = REST_RADII_PER_FRAME * radius_px
+    v_norm = float(np.sqrt(np.sum(v * v)))
+    ratio = min(3.0, v_norm / (np.sqrt(k - 1) * floor)) if floor > 0.0 else 3.0
+    spread = np.ptp(v, axis=0)
+    reach = np.maximum(
+        np.hypot(spread[0], spread[1]),
+        np.hypot(v[:, 0], v[:, 1]) + ratio * np.hypot(profile[:, 0], profile[:, 1]),
+    )
+    # (A margin far above the rounding of the fits' sums.)
+    return bool(float(reach.max()) * (1.0 + 1e-9) < MISTRACK_RADII * radius_px)
+
+
 def _mistracked(
     v: np.ndarray, profile: np.ndarray, radius_px: float, still_px: float = -1.0
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -498,7 +518,7 @@ def _mistracked(
     (:func:`_motions_without`)."""
     k = v.shape[0]
     out, expected = np.zeros(k, bool), v.copy()
-    if k < 3 or not np.isfinite(radius_px):
+    if k < 3 or not np.isfinite(radius_px) or _none_beyond(v, profile, radius_px):
         return out, expected
     while out.sum() < (k - 1) // 2:
         beyond = np.flatnonzero(_deviations(v, profile, out, radius_px, still_px) > 1.0)
