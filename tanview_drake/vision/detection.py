@@ -181,7 +181,7 @@ def detect_blobs(
     a = np.asarray(rgba_or_gray)
     if a.dtype != np.uint8:
         raise TypeError("detect_blobs expects a uint8 image")
-    thr = int(np.clip(threshold, 1, 255))
+    thr = int(min(max(threshold, 1), 255))  # np.clip's value, without its overhead on a scalar
     dil = max(int(dilate_px), 0)
     pad = 2 * dil + 2
     if a.ndim == 3 and a.shape[2] in (3, 4):
