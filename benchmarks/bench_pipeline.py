@@ -96,14 +96,19 @@ def main():
         with tracking_with(baseline):
             tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
 
+    # Wall time, and the process's own CPU time (thread_time: OpenCV runs on one thread here),
+    # which a loaded machine inflates far less than the wall time its waits add to.
     t_track, t_track_base, t_first = [], [], []
+    c_track, c_track_base = [], []
     for _ in range(200):
-        for fn, ts in ((track, t_track), (track_first, t_first)) + (
-            ((track_baseline, t_track_base),) if baseline else ()
+        for fn, ts, cs in ((track, t_track, c_track), (track_first, t_first, [])) + (
+            ((track_baseline, t_track_base, c_track_base),) if baseline else ()
         ):
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             fn()
             ts.append(time.perf_counter() - t0)
+            cs.append(time.thread_time() - c0)
     t_track, t_first = float(np.median(t_track)), float(np.median(t_first))
     t_render_again = median_time(render, 30)  # the load may have changed while tracking
 
@@ -157,6 +162,7 @@ def main():
     print(f"resolution                         {args.width}x{args.height}")
     print(f"render per frame (median)          {1e3 * t_render:7.2f} ms")
     print(f"tracker update per frame (median)  {1e3 * t_track:7.2f} ms   (goal <= 2 ms at 640x480)")
+    print(f"tracker update CPU time (median)   {1e3 * float(np.median(c_track)):7.2f} ms   (its own thread's)")
     print(f"tracker first-frame update (median) {1e3 * t_first:6.2f} ms   (uninitialised, the rim fit tried)")
     print(
         f"tracker update / render              {100 * t_track / np.mean([t_render, t_render_again]):5.1f} %"
@@ -167,6 +173,11 @@ def main():
         print(
             f"tracker update with {args.baseline} detection {1e3 * t_base:7.2f} ms   "
             f"({t_base / t_track:.2f}x today's, timed in turns)"
+        )
+        c_base = float(np.median(c_track_base))
+        print(
+            f"  ... its CPU time                 {1e3 * c_base:7.2f} ms   "
+            f"({c_base / float(np.median(c_track)):.2f}x today's)"
         )
     print(f"render-only real-time bound        {bound:7.2f} x   (1 / (30 x render))")
     print(

@@ -6,11 +6,22 @@ REV is timed in the same run, frame by frame alternately, and the ratio printed 
 load changes from run to run, not within one).
 
     .venv/bin/python benchmarks/bench_tracker.py [--frames 300] [--baseline 2d6eb9c]
+
+With --tree REV, instead: the running LightTracker update of git revision REV (its whole package:
+detection, tracking and the system, exported from git) and today's, timed in turns on the default
+scenario's rendered 640x480 frame as bench_pipeline times it, wall and CPU time (a loaded machine
+inflates the first far more), and whether the two updates left the same state.
+
+    .venv/bin/python benchmarks/bench_tracker.py --tree 388e3c4 [--frames 300]
 """
 
 import argparse
+import importlib
 import inspect
+import re
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -94,16 +105,81 @@ def tracker(det):
     return step, state
 
 
+def load_tree(rev: str):
+    """sim.tracking of the tanview_drake package at git revision `rev`, exported to a temporary
+    directory under a name of its own (its imports of tanview_drake rewritten to that name)."""
+    repo = Path(__file__).resolve().parents[1]
+    archive = subprocess.run(["git", "archive", rev, "tanview_drake"], cwd=repo, capture_output=True, check=False)
+    if archive.returncode != 0:
+        sys.exit(f"bench: error: no tanview_drake at revision {rev!r}: {archive.stderr.decode().strip()}")
+    tmp = Path(tempfile.mkdtemp(prefix="bench_tree_"))
+    subprocess.run(["tar", "-x", "-C", str(tmp)], input=archive.stdout, check=True)
+    name = "tanview_drake_" + re.sub(r"\W", "_", rev)
+    (tmp / "tanview_drake").rename(tmp / name)
+    for f in (tmp / name).rglob("*.py"):
+        f.write_text(f.read_text().replace("tanview_drake", name))
+    sys.path.insert(0, str(tmp))
+    return importlib.import_module(f"{name}.sim.tracking")
+
+
+def compare_trees(rev: str, n: int) -> None:
+    """--tree: REV's running LightTracker update against today's, in turns (see the docstring)."""
+    from pydrake.systems.sensors import ImageRgba8U
+
+    from tanview_drake.sim import tracking as today
+    from tanview_drake.sim.kinematic_camera import KinematicCamera
+    from tanview_drake.sim.scenario import load_scenario
+    from tanview_drake.vision.tracking import RIM_FIT_EVIDENCE_FRAMES
+
+    then = load_tree(rev)
+    s = load_scenario(data=f"camera: {{width: {W}, height: {H}}}")
+    image = ImageRgba8U(W, H)
+    image.mutable_data[:] = KinematicCamera(s).render(s.initial_q())
+
+    def running(module):
+        tracker = module.make_light_tracker(s)
+        ctx = tracker.CreateDefaultContext()
+        tracker.GetInputPort("color_image").FixValue(ctx, image)
+        state = ctx.get_discrete_state().Clone()
+        for _ in range(RIM_FIT_EVIDENCE_FRAMES + 1):
+            tracker.CalcForcedDiscreteVariableUpdate(ctx, state)
+            ctx.SetDiscreteState(state)
+        return (lambda: tracker.CalcForcedDiscreteVariableUpdate(ctx, state)), state
+
+    runs = [running(today), running(then)]
+    wall, cpu = [[], []], [[], []]
+    for k in range(n):
+        for i in (0, 1) if k % 2 == 0 else (1, 0):
+            c0, t0 = time.thread_time(), time.perf_counter()
+            runs[i][0]()
+            wall[i].append(time.perf_counter() - t0)
+            cpu[i].append(time.thread_time() - c0)
+    a, b = (r[1] for r in runs)
+    same = all(
+        np.array_equal(np.asarray(a.get_vector(g).value()), np.asarray(b.get_vector(g).value()), equal_nan=True)
+        for g in range(a.num_groups())
+    )
+    med = [[1e3 * float(np.median(t)) for t in x] for x in (wall, cpu)]
+    print(f"running LightTracker update, {W}x{H} rendered frame, {n} in turns; median ms")
+    print(f"wall  now {med[0][0]:.3f}   {rev} {med[0][1]:.3f}   now / {rev} {med[0][0] / med[0][1]:.3f}")
+    print(f"CPU   now {med[1][0]:.3f}   {rev} {med[1][1]:.3f}   now / {rev} {med[1][0] / med[1][1]:.3f}")
+    print(f"same state after the last update: {same}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--baseline", help="git revision whose vision/detection.py to time alongside")
+    ap.add_argument("--tree", help="git revision whose whole LightTracker to time against today's (only that)")
     args = ap.parse_args()
     n = args.frames
     if n < 1:
         sys.exit(f"bench: error: --frames must be >= 1, got {n}")
     # As in a run: the LightTracker puts OpenCV on one thread (its thread pool stalls under load).
     cv2.setNumThreads(1)
+    if args.tree:
+        compare_trees(args.tree, n)
+        return
     dets = [("now", detection)] + ([(args.baseline, load_detection(args.baseline))] if args.baseline else [])
     offs = [np.array([3.0 * np.sin(0.1 * k), 2.0 * np.cos(0.13 * k)]) for k in range(n)]
     frames = [frame(o) for o in offs]
