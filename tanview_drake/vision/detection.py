@@ -201,6 +201,7 @@ def detect_blobs(
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dil + 1, 2 * dil + 1)) if dil > 0 else None
     kernel2 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (4 * dil + 1, 4 * dil + 1)) if dil > 0 else None
     m_border = int(border_margin)
+    powers = {}
     rows = []
     rims = []
     for c in contours:
@@ -223,7 +224,7 @@ def detect_blobs(
         g = bright[y0:y1, x0:x1].astype(np.float32)
         # A colour frame: the rim of a white light is grey, an occluder's edge may not be.
         rgb = a[y0:y1, x0:x1, :3] if gray is None else None
-        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit)
+        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit, powers)
         if meas is None:
             continue
         cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise), wgt = meas
@@ -376,12 +377,15 @@ def _measure(
     subtract_background: bool,
     rgb: np.ndarray | None = None,
     rim_fit: bool = True,
+    powers: dict[int, np.ndarray] | None = None,
 ) -> tuple[float, float, float, float, float, bool, float, float, tuple, tuple] | None:
     """One blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill,
     crowding, background noise, asymmetry, rim pixels (rows, columns, values above the
     background, the plateau's noise: :func:`_rim_pixels`) and coverage weights (the crop's, with
     their noise per unit of coverage: :func:`half_coverage_points`), from its crop ``g`` (see
-    :func:`detect_blobs`; empty without ``rim_fit``); None if no pixel weighs anything."""
+    :func:`detect_blobs`; empty without ``rim_fit``); None if no pixel weighs anything.
+    ``powers``: the caller's :func:`_powers` by side length, filled as needed (one frame's crops
+    share a few sizes)."""
     if kernel is not None:
         own8 = own.view(np.uint8)
         foot = cv2.dilate(own8, kernel).view(bool)
@@ -419,7 +423,11 @@ def _measure(
     # Every raw moment up to the third, sum w x^p y^q (p, q <= 3), in one product; coordinates
     # about the crop's centre keep the central moments below clear of cancellation.
     h, w = g.shape
-    M = _powers(h).T @ wgt @ _powers(w)
+    powers = {} if powers is None else powers
+    for n in (h, w):
+        if n not in powers:
+            powers[n] = _powers(n)
+    M = powers[h].T @ wgt @ powers[w]
     s = float(M[0, 0])
     if s <= 0.0:
         return None
