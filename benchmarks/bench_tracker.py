@@ -16,9 +16,11 @@ inflates the first far more), and whether the two updates left the same state.
 """
 
 import argparse
+import atexit
 import importlib
 import inspect
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -111,8 +113,10 @@ def load_tree(rev: str):
     repo = Path(__file__).resolve().parents[1]
     archive = subprocess.run(["git", "archive", rev, "tanview_drake"], cwd=repo, capture_output=True, check=False)
     if archive.returncode != 0:
-        sys.exit(f"bench: error: no tanview_drake at revision {rev!r}: {archive.stderr.decode().strip()}")
+        print(f"bench: error: no tanview_drake at revision {rev!r}: {archive.stderr.decode().strip()}", file=sys.stderr)
+        sys.exit(2)
     tmp = Path(tempfile.mkdtemp(prefix="bench_tree_"))
+    atexit.register(shutil.rmtree, tmp, ignore_errors=True)
     subprocess.run(["tar", "-x", "-C", str(tmp)], input=archive.stdout, check=True)
     name = "tanview_drake_" + re.sub(r"\W", "_", rev)
     (tmp / "tanview_drake").rename(tmp / name)
