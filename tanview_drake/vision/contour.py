@@ -70,6 +70,7 @@ def silhouette_mask(
     open_px: int = 1,
     fill_holes: bool = True,
     soft: bool = False,
+    unmix_edge: bool = False,
 ) -> np.ndarray:
     """Binary mask (uint8 0/255) of the object's silhouette.
 
@@ -94,6 +95,14 @@ def silhouette_mask(
     filling it does not change the outer contour).  A light that overlaps the
     object's *outline* dents the silhouette; that cannot be repaired here, but
     :func:`fit_tangent` will normally report such a point as not smooth.
+
+    ``unmix_edge``: a pixel on the object's outline that covers both the object and a background
+    that is not black (the arm, the rod behind the limb) has neither's chromaticity, and the
+    chromaticity test above drops it: there the silhouette shrinks by up to a pixel and bends
+    Step 3's tangent (a sphere with the arm behind p: 0.2-0.5 deg, `_mixed_edge_pixels`). Such a
+    pixel is unmixed into its local background's colour plus a share of the object's colour,
+    and the object's share is what the brightness floor is applied to: against a black
+    background that is the pixel itself, so the edge is where it would be against black.
 
     ``soft=False`` returns 0/255.  A binary mask throws away the sub-pixel
     position of the edge; its staircase limits contour tangents to about 1-3
@@ -122,9 +131,17 @@ def silhouette_mask(
         return d
 
     d_obj = dist2(object_rgb)
-    keep = (d_obj <= tol * tol) & (vmax >= min_value) & (vmin < white_level)
+    chroma_ok = d_obj <= tol * tol
+    keep = chroma_ok & (vmax >= min_value) & (vmin < white_level)
     for ex in exclude_rgb:
         keep &= d_obj < dist2(ex)
+    value = vmax.astype(np.float32)
+    if unmix_edge:
+        extra, share = _mixed_edge_pixels(
+            a, keep, chroma_ok, object_rgb, tol, min_value, white_level, _MAX_BACKGROUND_SHARE
+        )
+        keep |= extra
+        value[extra] = share[extra]
     mask = keep.astype(np.uint8) * 255
     if open_px > 0:
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * open_px + 1, 2 * open_px + 1))
@@ -145,7 +162,7 @@ def silhouette_mask(
     inside = mask > 0
     band = cv2.dilate(mask, k3) > 0
     core = cv2.erode(mask, k3) > 0
-    ramp = np.clip(vmax.astype(np.float32) / (2.0 * max(min_value, 1e-3)), 0.0, 1.0)
+    ramp = np.clip(value / (2.0 * max(min_value, 1e-3)), 0.0, 1.0)
     out = np.where(band, ramp, 0.0)
     out[core] = 1.0
     hi, lo = 0.5 + 1.0 / 255.0, 0.5 - 1.0 / 255.0
@@ -153,6 +170,92 @@ def silhouette_mask(
     outside_band = band & ~inside
     out[outside_band] = np.minimum(out[outside_band], lo)
     return np.round(out * 255.0).astype(np.uint8)
+
+
+# A mixed edge pixel's background is sampled this far (px) beyond the object's outline: the
+# outline pixel itself is mixed, the next ones out are background (rendered edges blend over one
+# pixel). The lights' own blended rims are kept out of the sample by as much.
+_BACKGROUND_RING_PX = 4
+# Below this brightness (grey levels) a pixel's chromaticity is quantisation noise (the default
+# brightness floor of `silhouette_mask`).
+_CHROMA_FLOOR = 8.0
+# An outline pixel is the object's when the local background is at most this share of it
+# (`_mixed_edge_pixels`).
+_MAX_BACKGROUND_SHARE = 0.5
+
+
+def _mixed_edge_pixels(
+    rgba: np.ndarray,
+    keep: np.ndarray,
+    chroma_ok: np.ndarray,
+    object_rgb: Sequence[float],
+    tol: float,
+    min_value: float,
+    white_level: int,
+    max_background_share: float = 0.5,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(mask, object share): the pixels next to the object's pixels `keep` and without the
+    object's chromaticity (`chroma_ok` false; those with it are judged by their brightness
+    already) that are a mixture u B + b o of their local background colour B and the object's
+    colour o (unit sum): residual within `tol` of the pixel's sum (the chromaticity test's
+    tolerance), 0 <= u <= `max_background_share` (the pixel is mostly the object's: it was an
+    object pixel before the render blended it), and an object share b max(o) of at least
+    `min_value`. Returns the mask and the share (grey levels) of every pixel.
+
+    B is the mean colour of the background pixels within `_BACKGROUND_RING_PX` (not of the
+    object's chromaticity at any brightness the segmentation can tell, not next to the object,
+    not near a light), 0 where there are none: against black the mixture is b o alone, the
+    pixel's own colour, and nothing changes. Pixels near a light are never added."""
+    a = np.asarray(rgba)
+    planes8 = [np.ascontiguousarray(a[..., k]) for k in range(3)]
+    vmax = cv2.max(cv2.max(planes8[0], planes8[1]), planes8[2])
+    vmin = cv2.min(cv2.min(planes8[0], planes8[1]), planes8[2])
+    k3 = np.ones((3, 3), np.uint8)
+    near = (cv2.dilate(keep.astype(np.uint8), k3) > 0) & ~keep & ~chroma_ok & (vmin < white_level)
+    r = _BACKGROUND_RING_PX
+    box = (2 * r + 1, 2 * r + 1)
+    # The object's own pixels below a raised floor (Step 3's edge up the limb's ramp) are not
+    # background: only the segmentation's own floor tells dark pixels' colour from noise.
+    tinted = chroma_ok & (vmax >= min(min_value, _CHROMA_FLOOR))
+    near_light = cv2.dilate((vmin >= white_level).astype(np.uint8), np.ones(box, np.uint8)) > 0
+    k5 = np.ones((5, 5), np.uint8)  # the outline's outer neighbours may still hold a trace of the object
+    bg = (~(cv2.dilate((keep | tinted).astype(np.uint8), k5) > 0) & ~near_light).astype(np.float32)
+    # A light in front of the limb is an occluder, not background: the outline there is the
+    # light's, and the silhouette keeps its dent (which Step 3's smoothness test refuses).
+    near &= ~near_light
+    mixed = np.zeros(keep.shape, bool)
+    share = np.zeros(keep.shape, np.float32)
+    ys, xs = np.nonzero(near)
+    if not len(ys):
+        return mixed, share
+    # Only the outline's pixels are unmixed: the local background's sums (box filters) are read there.
+    w = cv2.boxFilter(bg, -1, box, normalize=False)[ys, xs]
+    B = np.column_stack([cv2.boxFilter(p.astype(np.float32) * bg, -1, box, normalize=False)[ys, xs] for p in planes8])
+    B /= np.maximum(w, 1.0)[:, None]
+    x = a[ys, xs, :3].astype(np.float32)
+    o = np.asarray(object_rgb, np.float32)[:3]
+    o = o / max(float(o.sum()), 1e-6)
+    # Least squares of x ~ u B + b o per pixel (2x2 normal equations); b alone where B is black
+    # or the object's colour.
+    bb, bo, oo = np.sum(B * B, -1), B @ o, float(o @ o)
+    bx, ox = np.sum(B * x, -1), x @ o
+    det = bb * oo - bo * bo
+    ok2 = det > 1e-6 * np.maximum(bb * oo, 1e-12)
+    safe = np.where(ok2, det, 1.0)
+    u = np.where(ok2, (oo * bx - bo * ox) / safe, 0.0)
+    b = np.where(ok2, (bb * ox - bo * bx) / safe, ox / oo)
+    res = np.linalg.norm(x - u[:, None] * B - b[:, None] * o, axis=-1)
+    sh = b * float(o.max())
+    # The background's share u is how much of the pixel is the arm: one the renderer blended
+    # from an object pixel keeps most of itself (a point-sampled pixel whose centre is on the
+    # object; area anti-aliasing's coverage over one half; FXAA's blend with the neighbour across
+    # a luminance edge), and an arm pixel the blend tinted with the object is mostly arm. Under
+    # RenderEngineVtk's FXAA the arm pixels beside the limb read u 0.8-1.2, the object's greyed
+    # limb pixels 0.1-0.4 (RenderEngineGl renders those as pure object).
+    ok = (u >= 0.0) & (u <= max_background_share) & (sh >= min_value) & (res <= tol * np.maximum(x.sum(-1), 1e-6))
+    mixed[ys[ok], xs[ok]] = True
+    share[ys, xs] = sh
+    return mixed, share
 
 
 # --------------------------------------------------------------------------

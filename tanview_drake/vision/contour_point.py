@@ -92,6 +92,15 @@ class TangentSpec:
     clean_floor_spread: float = 0.1
     clean_floor_levels: int = 7
     grow_clean_arc: bool = True  # `fit_conic_on_longest_conic_arc`, clean frames and frame averages
+    # Keep the outline pixels that blend the object with a lit background (the arm behind the
+    # limb), unmixed (`contour.silhouette_mask(unmix_edge=True)`), on clean frames and frame
+    # averages. Off by default: under RenderEngineVtk's FXAA it halves Step 3's error where the
+    # arm is behind a researcher's sphere or ellipsoid (median over contour points 0.33 -> 0.17
+    # and 0.18 -> 0.09 deg) but the unmixed limb pixels carry FXAA's blend with their brighter
+    # inner neighbours (a share of 29 grey levels where RenderEngineGl renders 11), and the edge
+    # moves out: shipped points the dropped pixels had kept right get worse (the duck's head top
+    # 0.135 -> 0.357 deg, the bunny's back 0.099 -> 0.207, doll_head_right 0.046 -> 0.169).
+    unmix_outline: bool = False
 
 
 @dataclass
@@ -109,6 +118,22 @@ class TangentMeasurement:
     noise_std: float = 0.0  # image noise measured on the frames (grey levels, one frame)
     residual_limit_px: float = float("nan")  # the conic-residual gate applied
     note: str = ""  # which candidate was taken (tangent_angle mode)
+    # The conic's model error where the contour's curvature changes along its arc
+    # (`arc_dependence_deg`): the tangent moved this much between the arc used and half of it;
+    # joins `sigma_deg`. `curvature_change` when that exceeds the fits' own uncertainty.
+    sigma_model_deg: float = 0.0
+    curvature_change: bool = False
+
+    @property
+    def warning(self) -> str:
+        """A researcher's warning on this measurement ("" when there is none)."""
+        if not self.curvature_change:
+            return ""
+        return (
+            f"Step 3: the contour's curvature changes along the conic's arc at ({self.point[0]:.1f}, "
+            f"{self.point[1]:.1f}); the tangent depends on the arc length by {self.sigma_model_deg:.2f} deg "
+            "(counted in its sigma): choose p in the middle of an evenly curved stretch"
+        )
 
     def as_dict(self) -> dict:
         return {
@@ -125,6 +150,9 @@ class TangentMeasurement:
             "image_noise_std": _finite_or_none(self.noise_std),
             "fit_residual_limit_px": _finite_or_none(self.residual_limit_px),
             "note": self.note,
+            "tangent_sigma_model_deg": _finite_or_none(self.sigma_model_deg),
+            "curvature_change": bool(self.curvature_change),
+            "warning": self.warning,
         }
 
 
@@ -150,11 +178,14 @@ def principal_axis_up(mask: np.ndarray) -> np.ndarray:
 
 
 def object_silhouette(
-    rgba: np.ndarray, spec: TangentSpec, min_value: float = _SEGMENTATION_FLOOR
+    rgba: np.ndarray, spec: TangentSpec, min_value: float = _SEGMENTATION_FLOOR, unmix_edge: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """The object's silhouette mask and its sub-pixel outer contour; `min_value`: the brightness
-    floor of the object's pixels (`contour.silhouette_mask`)."""
-    mask = contour.silhouette_mask(rgba, spec.object_rgb, exclude_rgb=spec.exclude_rgb, min_value=min_value)
+    floor of the object's pixels, `unmix_edge`: keep the outline pixels blended with a lit
+    background (`contour.silhouette_mask`)."""
+    mask = contour.silhouette_mask(
+        rgba, spec.object_rgb, exclude_rgb=spec.exclude_rgb, min_value=min_value, unmix_edge=unmix_edge
+    )
     if mask is None or int(np.count_nonzero(mask)) < 10:
         raise ContourError("no object silhouette in the image")
     return mask, contour.object_contour(mask, sigma=spec.contour_sigma_px)
@@ -214,8 +245,16 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
             frames=frames,
             noise_std=noise_std,
         )
-    mask, c = object_silhouette(rgba, spec)
-    contrast = edge_contrast(rgba, mask)
+    # Unmixing the outline against the arm (`contour.silhouette_mask`) needs the pixel's colour to
+    # a grey level: with noise left in the frame average the object's share is noise near the
+    # floor, and the edge's own scatter exceeds the fraction of a pixel it restores (noise_8,
+    # averaged to 1.4 grey levels: tangent-plane error 0.079 deg without it, 0.242 deg with it).
+    unmix = spec.unmix_outline and 3.0 * noise_std < 1.0
+    mask, c = object_silhouette(rgba, spec, unmix_edge=unmix)
+    # The contrast is read without the unmixed outline pixels: they are the outline, not one pixel
+    # inside it, and counting them lowered the raised floor and reshuffled the edge's staircase.
+    plain = mask if not unmix else object_silhouette(rgba, spec)[0]
+    contrast = edge_contrast(rgba, plain)
     edge_noise = noise_std / contrast if noise_std > 0 else 0.0
     if not math.isfinite(edge_noise):
         edge_noise = 0.0
@@ -251,7 +290,7 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
         )
     else:
         raise ContourError(f"unknown contour point mode {spec.mode!r}")
-    base = (c, idx, pt, contrast, edge_noise, h, arc, wanted_angle, note)
+    base = (c, idx, pt, contrast, edge_noise, h, arc, wanted_angle, note, unmix)
     fractions = clean_floor_fractions(spec)
     if len(fractions) == 1:
         return _measure_at_floor(rgba, spec, fractions[0], base, noise_std, frames)
@@ -268,8 +307,8 @@ def _measure_at_floor(
 ) -> TangentMeasurement:
     """Step 3's fit on the object's edge at `fraction` of the edge contrast, from p as found on
     the segmented silhouette (`base`: contour, p's index and point, edge contrast, edge
-    noise, windows, the angle p is refined to and the note)."""
-    c, idx, pt, contrast, edge_noise, h, arc, wanted_angle, note = base
+    noise, windows, the angle p is refined to, the note and whether the outline is unmixed)."""
+    c, idx, pt, contrast, edge_noise, h, arc, wanted_angle, note, unmix = base
     if fraction > 0:
         # The tangent is fitted to the object's edge at a brightness floor up the headlit limb's
         # ramp rather than at its foot (see TangentSpec); p itself is found on the silhouette as
@@ -280,7 +319,7 @@ def _measure_at_floor(
         floor = fraction * contrast
         if math.isfinite(floor) and floor > _SEGMENTATION_FLOOR + 3.0 * noise_std:
             try:
-                _, c_up = object_silhouette(rgba, spec, floor)
+                _, c_up = object_silhouette(rgba, spec, floor, unmix_edge=unmix)
             except ContourError:
                 c_up = np.zeros((0, 2))
             if len(c_up) >= 16:
@@ -321,6 +360,8 @@ def _measure_at_floor(
     # With the raised floor and the grown arc it still holds: over 11 points around p on each of
     # the 8 noise-free family and mesh contours, RMS 1.23 and 94 % within 2 sigma (bench --along).
     sig = tangent_sigma_fit_deg(c, fit, h_used, 8.0 * spec.contour_sigma_px)
+    model, change = arc_dependence_deg(c, fit, h_used, sig, 8.0 * spec.contour_sigma_px)
+    sig_all = math.hypot(sig, model) if math.isfinite(sig) else sig
     return TangentMeasurement(
         fit.point,
         fit.tangent,
@@ -328,13 +369,45 @@ def _measure_at_floor(
         fit.curvature,
         fit.residual_px,
         spec.mode,
-        sigma_deg=sig,
-        sigma_fit_deg=sig,
+        sigma_deg=sig_all,
+        sigma_fit_deg=sig_all,
         frames=frames,
         noise_std=noise_std,
         residual_limit_px=limit,
         note=note,
+        sigma_model_deg=model,
+        curvature_change=change,
     )
+
+
+# A tangent that moves by more than this many of its standard uncertainties between the conic's
+# arc and half of it is not that of a conic (Step 3's model): the contour's curvature changes there.
+_ARC_DEPENDENCE_SIGMAS = 3.0
+
+
+def arc_dependence_deg(
+    c: np.ndarray, fit: ConicFit, half_arc_px: float, sigma_deg: float, correlation_px: float
+) -> tuple[float, bool]:
+    """Step 3's model check: (model error, curvature change?) of the conic `fit` over
+    ±half_arc_px at p. On a conic contour the tangent at p does not depend on how much of the
+    contour the conic is fitted to; where the curvature changes along the arc (a capsule's cap
+    meeting its side, a rounded box's edge meeting a face) the conic is a compromise whose tangent
+    tilts with the arc's length (a rounded box's edge: 1.9 deg at half the arc, 7.2 deg at the
+    arc) while its residual stays at the staircase's (0.25 px against the 0.6 px gate). The
+    tangent is refitted on half the arc; a move beyond `_ARC_DEPENDENCE_SIGMAS` times the two
+    fits' uncertainties (residuals, `tangent_sigma_fit_deg`) is a curvature change, and the move
+    is taken as the conic's model error (on the rounded box's edges it was 0.5-0.9 of the error).
+    Returns (0, False) where the half arc cannot be fitted."""
+    try:
+        half = fit_conic(c, fit.point, 0.5 * half_arc_px)
+    except ContourError:
+        return 0.0, False
+    s_half = tangent_sigma_fit_deg(c, half, 0.5 * half_arc_px, correlation_px)
+    move = abs(_angle_gap_deg(half.angle_deg, fit.angle_deg))
+    noise = math.hypot(sigma_deg, s_half) if math.isfinite(sigma_deg) else s_half
+    if not (math.isfinite(move) and math.isfinite(noise)) or move <= _ARC_DEPENDENCE_SIGMAS * noise:
+        return 0.0, False
+    return move, True
 
 
 def clean_floor_fractions(spec: TangentSpec) -> list[float]:
