@@ -470,3 +470,39 @@ def test_step3_takes_each_shipped_contour_point_with_the_true_tangent(name):
     q0 = s.initial_q()
     truth = true_tangent(s, cam, q0, ground_truth.rim_point_for_pixel(s, cam, q0, m.point))
     assert np.degrees(np.arccos(min(1.0, abs(float(truth @ m.tangent))))) < 0.25
+
+
+@pytest.mark.slow
+def test_own_icosphere_with_the_arm_behind_p_is_measured_with_the_outline_unmixed(tmp_path):
+    """A researcher's trimesh icosphere (subdivision 4, r 0.1 m, its top at O's (0, 0, 0.155), p
+    picked at (319, 214.5) as *Mounting your own object* says) with the arm's grey behind its
+    outline from p on. Under RenderEngineVtk's FXAA the outline pixels there blend the limb
+    with the arm, the chromaticity test drops them and the edge steps in along Step 3's arc
+    (0.43 deg off); kept and unmixed (`TangentSpec.unmix_outline`) they restore the tangent."""
+    from dataclasses import replace
+
+    from tanview_drake.evaluation.error_budget import true_tangent
+    from tanview_drake.sim.diagram import tangent_spec
+    from tanview_drake.sim.station import make_station, set_initial_joints
+    from tanview_drake.vision import contour_point
+
+    path = tmp_path / "ico4.obj"
+    trimesh.creation.icosphere(subdivisions=4, radius=0.1).export(str(path))
+    s = load_scenario(
+        data=f"end_effector:\n  object: {{kind: mesh, mesh: '{path}', xyz: [0, 0, 0.055]}}\n"
+        "contour_point: {mode: image_point, point_px: [319, 214.5]}\n"
+    )
+    assert s.camera.renderer == "vtk"
+    station, cam = make_station(s)
+    ctx = station.CreateDefaultContext()
+    q0 = s.initial_q()
+    set_initial_joints(station, ctx, q0)
+    rgba = np.array(station.GetOutputPort("color_image").Eval(ctx).data, copy=True)
+
+    def error_deg(spec: contour_point.TangentSpec) -> float:
+        m = contour_point.measure(rgba, spec)
+        truth = true_tangent(s, cam, q0, ground_truth.rim_point_for_pixel(s, cam, q0, m.point))
+        return float(np.degrees(np.arccos(min(1.0, abs(float(truth @ m.tangent))))))
+
+    plain, unmixed = error_deg(tangent_spec(s)), error_deg(replace(tangent_spec(s), unmix_outline=True))
+    assert unmixed < 0.2 and unmixed < 0.5 * plain
