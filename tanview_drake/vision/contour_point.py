@@ -94,12 +94,13 @@ class TangentSpec:
     grow_clean_arc: bool = True  # `fit_conic_on_longest_conic_arc`, clean frames and frame averages
     # Keep the outline pixels that blend the object with a lit background (the arm behind the
     # limb), unmixed (`contour.silhouette_mask(unmix_edge=True)`), on clean frames and frame
-    # averages. Off by default: under RenderEngineVtk's FXAA it halves Step 3's error where the
-    # arm is behind a researcher's sphere or ellipsoid (median over contour points 0.33 -> 0.17
-    # and 0.18 -> 0.09 deg) but the unmixed limb pixels carry FXAA's blend with their brighter
-    # inner neighbours (a share of 29 grey levels where RenderEngineGl renders 11), and the edge
-    # moves out: shipped points the dropped pixels had kept right get worse (the duck's head top
-    # 0.135 -> 0.357 deg, the bunny's back 0.099 -> 0.207, doll_head_right 0.046 -> 0.169).
+    # averages. Off by default: under RenderEngineVtk's FXAA it brings Step 3 near RenderEngineGl's
+    # where the arm is behind a researcher's sphere or ellipsoid (median over contour points
+    # 0.33 -> 0.04 and 0.18 -> 0.08 deg; GL 0.03, 0.05), but the unmixed limb pixels carry FXAA's
+    # blend with their brighter inner neighbours (a share of 29 grey levels where GL renders 11)
+    # and the edge moves out where the dropped pixels had offset FXAA's brightened limb: shipped
+    # points get worse (the default 0.060 -> 0.139 deg, its run 0.083 -> 0.168; the duck's head
+    # top 0.135 -> 0.420, the bunny's back 0.099 -> 0.207, doll_head_right 0.046 -> 0.149).
     unmix_outline: bool = False
 
 
