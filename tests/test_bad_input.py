@@ -289,7 +289,7 @@ BAD_ARGS = [
     (["accuracy", "--runs", "-3"], "--runs must be a whole number >= 1 and <= 1000000, got -3"),
     (["accuracy", "--runs", "2.5"], "--runs must be a whole number >= 1 and <= 1000000, got 2.5"),
     (["accuracy", "--runs", "99999999999999999999"], "--runs must be a whole number >= 1 and <= 1000000"),
-    (["accuracy", "--workers", "0"], "--workers must be a whole number >= 1, got 0"),
+    (["accuracy", "--workers", "0"], "--workers must be a whole number >= 1 and <= "),
     (["accuracy", "--camera", "pinhole"], "--camera must be one of rendered, projected, got 'pinhole'"),
     (["accuracy", "--noise-px", "nan"], "--noise-px must be a finite number of pixels >= 0, got nan"),
     (["accuracy", "--noise-px", "-0.1"], "--noise-px must be a finite number of pixels >= 0, got -0.1"),
@@ -429,7 +429,7 @@ def test_resume_refuses_a_results_file_that_is_not_this_sweeps(tmp_path, capsys,
 
 def test_sweep_workers_zero_in_the_users_terms(tmp_path, capsys):
     assert cli.main(["sweep", "noise_and_perspective", "--workers", "0", "--out", str(tmp_path / "out")]) == 2
-    _assert_one_error_line(capsys.readouterr().err, ["--workers must be a whole number >= 1, got 0"])
+    _assert_one_error_line(capsys.readouterr().err, ["--workers must be a whole number >= 1 and <= ", "got 0"])
 
 
 @pytest.mark.parametrize("argv", [["render"], ["accuracy"], ["sweep", "noise_and_perspective"]])

@@ -11,6 +11,7 @@ import argparse
 import contextlib
 import logging
 import math
+import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -47,7 +48,17 @@ def scenario_from(args: argparse.Namespace) -> Scenario:
     if getattr(args, "renderer", None):
         s.camera.renderer = args.renderer
     check_renderer(s)
-    return check_scenario(s)
+    return warn_scenario(check_scenario(s))
+
+
+def warn_scenario(s: Scenario) -> Scenario:
+    """Print, one line each on stderr, what the checked scenario can run but should not be trusted
+    for (sim.scenario_checks.scenario_warnings, against the reorient verdict's target)."""
+    from ..sim.scenario_checks import scenario_warnings
+
+    for line in scenario_warnings(s, public.REORIENT_TARGETS["tangent_plane_error_deg"]):
+        print(f"tanview: warning: {line}", file=sys.stderr)
+    return s
 
 
 def meshcat_from(args: argparse.Namespace) -> Meshcat | None:
@@ -234,6 +245,31 @@ def add_meshcat(p: argparse.ArgumentParser) -> None:
         metavar="PORT",
         help="TCP port of the live Meshcat (default: Drake's choice, the first free from 7000)",
     )
+
+
+def workers_option() -> Callable[[str], int]:
+    """The argparse `type` of --workers: 1 to experiments.workers.max_workers(), saying why."""
+    from ..experiments.workers import MAX_WORKERS_PER_CORE, cpu_cores, max_workers
+
+    why = (
+        f" ({MAX_WORKERS_PER_CORE} per core on this machine's {cpu_cores()}: each worker is a CPU-bound process "
+        "with its own Drake, and more than the cores only take turns)"
+    )
+    return whole_number("--workers", 1, max_workers(), why=why)
+
+
+def add_workers(p: argparse.ArgumentParser, help: str) -> argparse.Action:
+    """--workers K, bounded by the machine's cores (experiments.workers)."""
+    return p.add_argument("--workers", type=workers_option(), default=1, metavar="K", help=help)
+
+
+def note_workers(workers: int, tasks: int | None = None) -> None:
+    """One line on stderr when not every worker can be busy (more than the cores or the tasks)."""
+    from ..experiments.workers import workers_note
+
+    note = workers_note(workers, tasks)
+    if note:
+        print(f"tanview: note: {note}", file=sys.stderr)
 
 
 def add_seed(p: argparse.ArgumentParser) -> None:
@@ -535,6 +571,8 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
     s = scenario_from(args)
     seed = s.seed if args.seed is None else args.seed
     out, prov = begin_run(args, s, seed=seed)
+    if args.workers > 1:
+        note_workers(args.workers, args.runs)
     res = accuracy_and_figure(
         s,
         out,
@@ -679,13 +717,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="number of runs from random starts (default: 20)",
     )
-    p.add_argument(
-        "--workers",
-        type=whole_number("--workers", 1),
-        default=1,
-        metavar="K",
-        help="worker processes; results do not depend on it (default: 1)",
-    )
+    add_workers(p, "worker processes; results do not depend on it (default: 1)")
     add_residual(p)
     p.add_argument(
         "--camera",

@@ -48,7 +48,9 @@ def cmd_scenario(args: argparse.Namespace) -> int:
     if args.describe:
         print(describe_scenario(markdown=args.markdown), end="")
         return 0
-    s = check_scenario(load_scenario(args.show or None))
+    from .commands import warn_scenario
+
+    s = warn_scenario(check_scenario(load_scenario(args.show or None)))
     if args.show:
         print(f"# The scenario {args.show} resolves to (the packaged default merged with it), every key.")
     else:

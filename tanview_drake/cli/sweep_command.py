@@ -8,7 +8,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .commands import directory, whole_number
+from .commands import add_workers, directory, note_workers
 
 INSTALL_HINT = "--scheduler needs Dask's distributed: pip install 'tanview_drake[cluster]'"
 
@@ -17,13 +17,7 @@ def add_command(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("sweep", help="parameter sweep of the accuracy experiment (local pool or Dask cluster)")
     p.add_argument("spec", help="sweep spec YAML, or the name of a shipped study (noise_and_perspective)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument(
-        "--workers",
-        type=whole_number("--workers", 1),
-        default=1,
-        metavar="K",
-        help="local worker processes (default 1)",
-    )
+    add_workers(where, "local worker processes (default 1)")
     where.add_argument(
         "--scheduler",
         default=None,
@@ -69,6 +63,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         except ImportError:
             raise sweep.SpecError(INSTALL_HINT) from None
     client = _client(args.scheduler) if args.scheduler else None
+    if client is None and args.workers > 1:
+        note_workers(args.workers, len(trials))
     try:
         summary = sweep.run_sweep(
             trials, out, trial_fn=accuracy.run_trial, workers=args.workers, client=client, resume=args.resume

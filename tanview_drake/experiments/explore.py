@@ -24,9 +24,7 @@ import numpy as np
 
 from ..evaluation import explore as evaluation
 from ..systems.phases import Phase
-from ..vision import contour
 from ..vision import contour_point as tangent
-from ..vision.image_scale import pixel_scale
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -42,18 +40,16 @@ if TYPE_CHECKING:
 # ---------------------------------------------------------------------------------------------
 
 
-def max_snap_px(s: Scenario) -> float:
-    """How far an --point may be from the silhouette: the smoothness window (15 px at 480 rows)."""
-    return float(s.contour_point.half_window_px) * pixel_scale(s.camera.height)
-
-
 def check_contour_point(
     s: Scenario, image: np.ndarray | None = None, camera: KinematicCamera | None = None
 ) -> tangent.TangentMeasurement:
     """Measure the contour point in the initial image as Step 3 will, and refuse (ContourError,
     one line) a point the strategy cannot use: no silhouette, a contour that is not smooth there,
-    an --point farther than `max_snap_px` from the silhouette, a line point outside the image."""
+    an --point farther from the silhouette than sim.scenario_checks.max_snap_px (the same rule as
+    before a run, here on the rendered contour), a line point outside the image."""
     from ..sim.diagram import tangent_spec
+    from ..sim.scenario import ScenarioError
+    from ..sim.scenario_checks import check_point_near_contour
 
     if image is None:
         if camera is None:
@@ -69,13 +65,10 @@ def check_contour_point(
             raise tangent.ContourError(f"point ({x:g}, {y:g}) is outside the {s.camera.width}x{s.camera.height} image")
     if cp.mode == "image_point":
         _, c = tangent.object_silhouette(image, spec)
-        d, foot, _ = contour.signed_distance(c, cp.point_px)
-        lim = max_snap_px(s)
-        if abs(d) > lim:
-            raise tangent.ContourError(
-                f"point ({cp.point_px[0]:g}, {cp.point_px[1]:g}) is {abs(d):.1f} px from the object's silhouette "
-                f"(nearest contour point ({foot[0]:.1f}, {foot[1]:.1f})); give one within {lim:.0f} px"
-            )
+        try:
+            check_point_near_contour(s, c, where="in the initial image")
+        except ScenarioError as exc:
+            raise tangent.ContourError(str(exc)) from None
     # tangent.measure refuses points where the contour is not smooth, on its short window and on
     # the long conic arc that gives the tangent (near a corner such as the neck it is off by degrees).
     m = tangent.measure(image, spec)
@@ -407,7 +400,6 @@ __all__ = [
     "write_outputs",
     "public_result",
     "check_contour_point",
-    "max_snap_px",
     "ExploreParams",
     "TARGETS",
 ]

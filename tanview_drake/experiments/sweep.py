@@ -50,6 +50,7 @@ import itertools
 import json
 import math
 import os
+import re
 import socket
 import sys
 import time
@@ -86,6 +87,9 @@ MAX_SEED = 2**32 - 1
 # A million trials of a few seconds each (benchmarks/bench_trials.py) is weeks of one core, and each
 # holds its scenario: a spec beyond it is a typo (runs_per_cell, a range's num), not a study.
 MAX_TRIALS = 1_000_000
+
+
+GRID_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
 
 
 class SpecError(ScenarioError):
@@ -179,8 +183,11 @@ def _coerce(field: str, kind: type, value: Any):
 
 def axis_values(axis: Axis) -> list:
     kind = _field_type(axis.field)
-    if bool(axis.values) == (axis.range is not None):
-        raise SpecError(f"axis {axis.field!r} needs either values or a range (one of them)")
+    if axis.values and axis.range is not None:
+        raise SpecError(f"axis {axis.field!r} gives both values and a range: give one of them")
+    if not axis.values and axis.range is None:
+        # An empty list made a grid of no cells: the sweep "finished" with nothing run.
+        raise SpecError(f"axis {axis.field!r} has no values (an empty list and no range): give at least one value")
     if axis.range is not None:
         r = axis.range
         if r.num < 1 or not (math.isfinite(r.start) and math.isfinite(r.stop)):
@@ -272,6 +279,13 @@ def expand(spec: SweepSpec) -> list[Trial]:
     trials, names, cell = [], set(), 0
     for g, grid in enumerate(spec.grids):
         name = grid.name or f"grid{g}"
+        if not GRID_NAME.fullmatch(name):
+            # The name is part of a file name (sweep_<name>.png): "a/b" wrote the results, then
+            # failed to save the figure into a directory that does not exist.
+            raise SpecError(
+                f"grids[{g}].name {name!r} must be letters, digits, '_', '-' or '.' (not starting with '.'): "
+                f"it names the figure sweep_<name>.png"
+            )
         if name in names:
             raise SpecError(f"two grids are named {name!r}")
         names.add(name)
@@ -616,7 +630,8 @@ def run_trials(
             elif inline:
                 _run_inline(todo, trial_fn, emit)
             else:
-                _run_local(todo, max(1, int(workers)), trial_fn, max_lost, emit, initializer)
+                # No more processes than trials: each spawned worker imports the package and Drake.
+                _run_local(todo, max(1, min(int(workers), len(todo))), trial_fn, max_lost, emit, initializer)
     finally:
         bar.close()
         results.close()

@@ -36,6 +36,12 @@ MIN_CONIC_HALF_ARC_PX = 5.0
 # The most camera frames a run may take: a simulated day at 30 Hz. A rendered frame and its tracking
 # cost about 0.1 s (a 30 s run, 900 frames, takes 1-2 min), so this is already days of computing.
 MAX_RUN_FRAMES = 86400 * 30
+# The tracker's centroid error on a whole, noise-free rendered light: `tanview render` measures
+# 0.053 px RMS over the default's five lights (README, Results), and `tanview accuracy --camera
+# projected` draws its noise at this level. A pixel-level fact of Step 1, not of a scene.
+TRACKER_CENTROID_ERROR_PX = 0.05
+# Poses of the Step-2 sweep at which the light layout's conditioning is judged (evenly over +-a).
+LAYOUT_SWEEP_POSES = 21
 
 
 def check_scenario(s: Scenario) -> Scenario:
@@ -47,6 +53,7 @@ def check_scenario(s: Scenario) -> Scenario:
     check_object_mesh(s)
     check_object_scale(s)
     check_lights(s)
+    check_start_limits(s)
     check_sweep_limits(s)
     cam = _camera(s)
     X_WO = object_pose(s, s.initial_q())
@@ -228,6 +235,23 @@ def check_lights(s: Scenario) -> None:
                 raise ScenarioError(f"end_effector.lights[{k}] {p.tolist()} is inside the object's {name}")
 
 
+def check_start_limits(s: Scenario) -> None:
+    """The supervisor keeps every command LIMIT_MARGIN_DEG inside the joint limits, the start pose
+    included: a start in that band (joint 5 at 99.6 deg, limit 100) passed `validate` and then
+    failed at t = 0 with "the joint-4 sweep ... would pass joint 4's limits", blaming joint 4."""
+    q = np.degrees(s.initial_q())
+    lo, hi = puma.LIMITS_DEG[:, 0], puma.LIMITS_DEG[:, 1]
+    near = (q < lo + LIMIT_MARGIN_DEG) | (q > hi - LIMIT_MARGIN_DEG)
+    if near.any():
+        j = int(np.argmax(near))
+        limit = lo[j] if q[j] < lo[j] + LIMIT_MARGIN_DEG else hi[j]
+        raise ScenarioError(
+            f"initial_joints_deg: joint {j + 1} = {q[j]:g} deg is within {LIMIT_MARGIN_DEG:g} deg of its limit "
+            f"{limit:g} deg; the strategy keeps every command {LIMIT_MARGIN_DEG:g} deg inside the limits, so it "
+            "cannot start there: start farther inside"
+        )
+
+
 def check_sweep_limits(s: Scenario) -> None:
     """Step 2's joint-4 sweep from the start pose must stay inside joint 4's limits."""
     q4 = float(np.degrees(s.initial_q()[3]))
@@ -238,6 +262,72 @@ def check_sweep_limits(s: Scenario) -> None:
             f"strategy.sweep_amplitude_deg: the Step-2 sweep of joint 4 over {q4:g} +/- {a:g} deg "
             f"passes joint 4's limits [{puma.LIMITS_DEG[3][0]:g}, {puma.LIMITS_DEG[3][1]:g}] deg"
         )
+
+
+def sweep_light_tracks(s: Scenario, cam: CameraModel) -> np.ndarray:
+    """The lights' true image positions over Step 2's joint-4 sweep (q4 +- strategy.sweep_amplitude_deg
+    from the start pose, LAYOUT_SWEEP_POSES poses): the measurement matrix W, 2F x n (u rows, then v
+    rows, frame by frame), that Step 2 factorises, without noise, hiding or tracking."""
+    q0, a = s.initial_q(), np.radians(s.strategy.sweep_amplitude_deg)
+    L = np.asarray(s.end_effector.lights, float)
+    rows = []
+    for d in np.linspace(-a, a, LAYOUT_SWEEP_POSES):
+        q = q0.copy()
+        q[3] += d
+        X = object_pose(s, q)
+        rows.extend(cam.project(L @ X.rotation().matrix().T + X.translation()).T)
+    return np.asarray(rows)
+
+
+def centroid_error_px(s: Scenario) -> float:
+    """The tracker's expected centroid error per light: its noise-free floor
+    (TRACKER_CENTROID_ERROR_PX) with the image noise's share. A light's centroid over a disc of
+    contrast D under pixel noise of std n moves by n / (2 sqrt(pi) D) px whatever its radius (the
+    intensity-weighted mean's variance n^2 sum (x - xbar)^2 / (sum I)^2); D is at least the
+    tracker's threshold."""
+    from ..vision.tracking import TrackParams
+
+    noise = s.image_noise_std / (2.0 * np.sqrt(np.pi) * TrackParams().threshold)
+    return float(np.hypot(TRACKER_CENTROID_ERROR_PX, noise))
+
+
+def light_layout_conditioning(s: Scenario, cam: CameraModel | None = None) -> tuple[float, float]:
+    """How well Step 2's affine frame is determined by the light layout, as the camera sees it:
+    (sigma3_px, error_deg). sigma3_px is the third singular value of the centred sweep matrix W
+    (`sweep_light_tracks`) per image row of it, the rms image extent of the frame's third axis
+    (Property 2 needs it: four coplanar lights leave it zero). A least-squares fit of Pi from n
+    lights of centroid error e (`centroid_error_px`) determines that axis to about
+    e / (sigma3_px sqrt(n)) rad, and T_p(S) = span(Xi(0), Q) inherits it (Step 3c), so error_deg
+    is that angle in degrees. On a new user's six lights 2.3 mm out of a plane facing the camera
+    it predicts 1.0 deg (the run: 1.1-1.4 deg); on the default 0.04 deg (the run: 0.09 deg)."""
+    cam = _camera(s) if cam is None else cam
+    W = sweep_light_tracks(s, cam)
+    W = W - W.mean(axis=1, keepdims=True)
+    sigma = np.linalg.svd(W, compute_uv=False)
+    sigma3_px = float(sigma[2] / np.sqrt(W.shape[0])) if len(sigma) > 2 else 0.0
+    n = W.shape[1]
+    if sigma3_px <= 0.0:
+        return 0.0, 90.0
+    return sigma3_px, float(np.degrees(np.arctan(centroid_error_px(s) / (sigma3_px * np.sqrt(n)))))
+
+
+def scenario_warnings(s: Scenario, tangent_target_deg: float) -> list[str]:
+    """What a checked scenario can run but should not be trusted for, one line each: a light
+    layout whose conditioning (`light_layout_conditioning`) alone would put T_p(S) more than
+    `tangent_target_deg` off (the reorient verdict's target, given by the caller: sim does not
+    know experiments' targets)."""
+    sigma3_px, err = light_layout_conditioning(s)
+    if err <= tangent_target_deg:
+        return []
+    L = np.asarray(s.end_effector.lights, float)
+    out_of_plane = np.linalg.svd(L - L.mean(axis=0), compute_uv=False)[2] / np.sqrt(len(L))
+    return [
+        f"end_effector.lights are nearly coplanar as the camera sees them in Step 2's sweep: the affine frame's "
+        f"third axis spans {sigma3_px:.2g} px rms against the tracker's {centroid_error_px(s):.2g} px centroid "
+        f"error, which alone may put T_p(S) {err:.2g} deg off (target {tangent_target_deg:g} deg); spread the "
+        f"lights out of their plane ({out_of_plane * 1e3:.2g} mm rms now), add lights, or widen "
+        "strategy.sweep_amplitude_deg"
+    ]
 
 
 def object_depths(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> tuple[float, float]:
@@ -431,16 +521,44 @@ def check_object_image(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> N
     if cp.mode == "image_point":
         edge = mask & ~_eroded(mask)
         er, ec = np.nonzero(edge)
-        x, y = cp.point_px
-        gap = float(np.min(np.hypot(ec - x, er - y)))
-        limit = half
-        if gap > limit:
-            i = int(np.argmin(np.hypot(ec - x, er - y)))
-            raise ScenarioError(
-                f"contour_point.point_px ({x:g}, {y:g}) is {gap:.0f} px from the object's contour at the "
-                f"start pose (the nearest contour point is near ({ec[i]}, {er[i]})), farther than "
-                f"contour_point.half_window_px ({limit:.3g} px at {cam.height} rows): p must be a point on the contour"
-            )
+        check_point_near_contour(s, np.column_stack([ec, er]).astype(float), float(mask.sum()))
+
+
+def max_snap_px(s: Scenario, object_area_px: float | None = None) -> float:
+    """How far contour_point.point_px may lie from the object's contour: Step 3's smoothness
+    half-window at p, as Step 3 scales it (diagram.tangent_spec: with the image's rows, and for
+    the ellipsoids with their silhouette's size, `object_area_px` pixels of the silhouette at the
+    start pose; None: rasterised here). Step 3 snaps the point to the nearest contour point; one
+    farther than its own window is a click that missed."""
+    from ..vision.image_scale import REFERENCE_OBJECT_PX, object_scale, pixel_scale
+
+    k = pixel_scale(s.camera.height)
+    if not objects.is_mesh_object(s):
+        if object_area_px is None:
+            cam = _camera(s)
+            object_area_px = float(silhouette_mask(s, cam, object_pose(s, s.initial_q())).sum())
+        k *= object_scale(object_area_px, REFERENCE_OBJECT_PX * pixel_scale(s.camera.height))
+    return float(s.contour_point.half_window_px) * k
+
+
+def check_point_near_contour(
+    s: Scenario, contour_xy: np.ndarray, object_area_px: float | None = None, where: str = "at the start pose"
+) -> None:
+    """contour_point.point_px (image_point mode) within `max_snap_px` of the object's contour,
+    given as points (k x 2, x then y: the rasterised silhouette's edge pixels before a run, the
+    rendered image's sub-pixel contour in `tanview explore`); ScenarioError naming the nearest
+    contour point otherwise. The one far-point rule for every caller: the limit is the scenario's
+    (its silhouette at the start pose), whichever contour the distance is measured to."""
+    x, y = (float(v) for v in s.contour_point.point_px)
+    d = np.hypot(contour_xy[:, 0] - x, contour_xy[:, 1] - y)
+    i = int(np.argmin(d))
+    limit = max_snap_px(s, object_area_px)
+    if d[i] > limit:
+        raise ScenarioError(
+            f"contour_point.point_px ({x:g}, {y:g}) is {d[i]:.0f} px from the object's contour {where} (the "
+            f"nearest contour point is near ({contour_xy[i, 0]:.0f}, {contour_xy[i, 1]:.0f})), farther than "
+            f"contour_point.half_window_px ({limit:.3g} px at {s.camera.height} rows): p must be a point on the contour"
+        )
 
 
 def _eroded(mask: np.ndarray) -> np.ndarray:

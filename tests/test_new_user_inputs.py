@@ -1,0 +1,180 @@
+"""A new user's set-ups and bad inputs, round 2 (issue 10): what each one showed before it was
+fixed, as a test that fails if it comes back. The cheap ones run in-process through `cli.main`;
+nothing here renders a run."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from tanview_drake.cli import main as cli
+from tanview_drake.experiments import workers
+from tanview_drake.sim import scenario_checks
+from tanview_drake.sim.scenario import ScenarioError, load_scenario
+
+# Six lights within +-4 mm of a plane that faces the camera at the start (a new user's layout of
+# the first round): it converged 1.1-1.4 deg off with nothing said.
+FACING_PLANE = (
+    "end_effector: {lights: [[0.10, -0.120, 0.22], [-0.10, -0.116, 0.20], [0.09, -0.124, 0.06], "
+    "[-0.09, -0.118, 0.05], [0.0, -0.123, 0.27], [0.02, -0.117, 0.13]]}"
+)
+
+
+def _one_line(stderr: str, kind: str, *words: str) -> str:
+    lines = stderr.splitlines()
+    assert "Traceback" not in stderr
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith(f"tanview: {kind}: "), stderr
+    for w in words:
+        assert w in lines[0], f"{w!r} not in {lines[0]!r}"
+    return lines[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# Start poses in the supervisor's margin inside the joint limits
+
+
+@pytest.mark.parametrize("q5,limit", [(99.6, "100"), (-99.8, "-100")])
+def test_a_start_inside_the_limit_margin_is_refused_naming_the_joint(tmp_path, capsys, q5, limit):
+    """Joint 5 at 99.6 deg passed the limit check and failed at t = 0 with "the joint-4 sweep of
+    +/-20.0 deg would pass joint 4's limits" (exit 1, joint 4 at 0 deg, far from its limits)."""
+    path = tmp_path / "s.yaml"
+    path.write_text(f"initial_joints_deg: [0, 90, -90, 0, {q5}, 0]\n")
+    out = tmp_path / "out"
+    assert cli.main(["reorient", "--scenario", str(path), "--out", str(out)]) == 2
+    _one_line(capsys.readouterr().err, "error", "initial_joints_deg", "joint 5", f"its limit {limit} deg", "0.5 deg")
+    assert not out.exists()
+
+
+def test_a_start_just_outside_the_margin_passes():
+    s = load_scenario(data="initial_joints_deg: [0, 90, -90, 0, 99.4, 0]")
+    scenario_checks.check_start_limits(s)
+
+
+# ---------------------------------------------------------------------------------------------
+# Near-planar light layouts: conditioning of the affine frame
+
+
+def test_layout_conditioning_predicts_a_worse_frame_for_flatter_layouts():
+    """The predicted error grows as the layout flattens (the third axis' image extent shrinks)
+    and falls with the image's resolution (the same centroid error on a larger image)."""
+    default = load_scenario()
+    flat = load_scenario(data=FACING_PLANE)
+    L = np.asarray(flat.end_effector.lights, float)
+    centre, normal = L.mean(axis=0), np.array([0.0, 1.0, 0.0])
+    errors = []
+    for gain in (1.0, 2.0, 4.0):  # the lights' offsets from the plane scaled up
+        lights = L + np.outer((L - centre) @ normal, normal) * (gain - 1)
+        thick = dataclasses.replace(flat.end_effector, lights=lights.tolist())
+        errors.append(scenario_checks.light_layout_conditioning(dataclasses.replace(flat, end_effector=thick))[1])
+    assert errors[0] > errors[1] > errors[2]
+    s3_default, err_default = scenario_checks.light_layout_conditioning(default)
+    assert err_default < errors[-1]
+    big = load_scenario(data="camera: {width: 1280, height: 960}")
+    s3_big, err_big = scenario_checks.light_layout_conditioning(big)
+    assert s3_big == pytest.approx(2 * s3_default, rel=0.02) and err_big < err_default
+
+
+def test_image_noise_raises_the_centroid_error_the_prediction_uses():
+    clean, noisy = load_scenario(), load_scenario(data="image_noise_std: 40")
+    assert scenario_checks.centroid_error_px(noisy) > scenario_checks.centroid_error_px(clean)
+    assert scenario_checks.centroid_error_px(clean) == scenario_checks.TRACKER_CENTROID_ERROR_PX
+
+
+def test_a_near_planar_layout_is_warned_of_in_one_line(tmp_path, capsys):
+    path = tmp_path / "flat.yaml"
+    path.write_text(FACING_PLANE + "\n")
+    assert cli.main(["scenario", "--show", str(path)]) == 0
+    line = _one_line(capsys.readouterr().err, "warning", "end_effector.lights", "nearly coplanar", "deg off")
+    predicted = scenario_checks.light_layout_conditioning(load_scenario(path))[1]
+    assert f"{predicted:.2g} deg off" in line
+
+
+@pytest.mark.parametrize("text", ["", "camera: {width: 1024, height: 576}", "end_effector: {light_radius: 0.006}"])
+def test_an_ordinary_layout_is_not_warned_of(tmp_path, capsys, text):
+    path = tmp_path / "s.yaml"
+    path.write_text(text + "\n")
+    assert cli.main(["scenario", "--show", str(path)]) == 0
+    assert capsys.readouterr().err == ""
+
+
+# ---------------------------------------------------------------------------------------------
+# One far-point rule (sim.scenario_checks) before a run and in `tanview explore`
+
+
+def test_the_far_point_rule_is_one_limit_for_both_checks():
+    """Before, the scenario check allowed half_window_px scaled by the image rows and the object's
+    size, `tanview explore` by the rows alone: a point could pass one and fail the other."""
+    from tanview_drake.experiments import explore
+    from tanview_drake.sim.kinematic_camera import KinematicCamera
+
+    s = load_scenario()
+    cam = scenario_checks._camera(s)
+    mask = scenario_checks.silhouette_mask(s, cam, scenario_checks.object_pose(s, s.initial_q()))
+    limit = scenario_checks.max_snap_px(s, float(mask.sum()))
+    rows, cols = np.nonzero(mask)
+    top = int(np.argmin(rows))
+    x, y = float(cols[top]), float(rows[top])
+    image = KinematicCamera(s).render(s.initial_q())
+    point = dataclasses.replace(s.contour_point, mode="image_point", point_px=[x, y - 3.0 * limit])
+    far = dataclasses.replace(s, contour_point=point)
+    with pytest.raises(ScenarioError, match="farther than contour_point.half_window_px") as before_run:
+        scenario_checks.check_scenario(far)
+    with pytest.raises(Exception, match="farther than contour_point.half_window_px") as in_explore:
+        explore.check_contour_point(far, image)
+    word = f"({limit:.3g} px at 480 rows)"
+    assert word in str(before_run.value) and word in str(in_explore.value)
+    assert not hasattr(explore, "max_snap_px")
+
+
+# ---------------------------------------------------------------------------------------------
+# --workers
+
+
+def test_workers_beyond_the_bound_are_refused_saying_why(tmp_path, capsys):
+    """`--workers 100000` was accepted (a pool of that many spawned interpreters)."""
+    k = workers.max_workers() + 1
+    for argv in (["accuracy", "--camera", "projected"], ["sweep", "noise_and_perspective"]):
+        out = tmp_path / "out"
+        assert cli.main([*argv, "--workers", str(k), "--out", str(out)]) == 2
+        _one_line(capsys.readouterr().err, "error", f"<= {workers.max_workers()}", "per core", f"got {k}")
+        assert not out.exists()
+
+
+def test_workers_note_says_when_workers_cannot_all_be_busy():
+    cores = workers.cpu_cores()
+    assert workers.workers_note(1, 10) == ""
+    assert "only 3 to run" in workers.workers_note(5, 3)
+    assert f"on {cores} cores" in workers.workers_note(cores + 1)
+    assert workers.workers_note(cores) == ""
+
+
+# ---------------------------------------------------------------------------------------------
+# Sweep specs
+
+
+GOOD_AXIS = "{field: image_noise_std, values: [0.0]}"
+
+
+@pytest.mark.parametrize(
+    "text,words",
+    [
+        ("grids: [{name: g, axes: [{field: image_noise_std, values: []}]}]", ["image_noise_std", "no values"]),
+        (
+            "grids: [{name: g, axes: [{field: image_noise_std, values: [1], range: {start: 0, stop: 1, num: 2}}]}]",
+            ["both values and a range"],
+        ),
+        (f"grids: [{{name: a/b, axes: [{GOOD_AXIS}]}}]", ["grids[0].name", "'a/b'", "sweep_<name>.png"]),
+        (f"grids: [{{name: .hidden, axes: [{GOOD_AXIS}]}}]", ["grids[0].name", "'.hidden'"]),
+    ],
+    ids=["empty_values", "values_and_range", "name_with_slash", "name_with_leading_dot"],
+)
+def test_bad_sweep_spec_round_2(tmp_path, capsys, text, words):
+    """The empty list and both-given were "needs either values or a range"; the slash ran every
+    trial, then failed to save the figure."""
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(text + "\n")
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out)]) == 2
+    _one_line(capsys.readouterr().err, "error", *words)
+    assert not out.exists()
