@@ -178,3 +178,31 @@ def test_bad_sweep_spec_round_2(tmp_path, capsys, text, words):
     assert cli.main(["sweep", str(spec), "--out", str(out)]) == 2
     _one_line(capsys.readouterr().err, "error", *words)
     assert not out.exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# What `tanview explore` says when its image measures are n/a
+
+
+def test_explore_verdict_says_why_its_image_measures_are_na():
+    """`tanview explore --tangent-angle -60 --range 30` converged, then printed four n/a rows and
+    nothing else: p's affine coordinates need two clean views at turntable 0, +-20 deg."""
+    from tanview_drake.experiments import public
+
+    error = "p's image was found in 1 clean view(s) near turntable 0, -20, +20 deg; need 2"
+    data = {
+        "converged": True,
+        "affine_p": {"views": [], "error": error},
+        "reorientation": {"tangent_plane_error_deg": 0.725},
+        "summary": {
+            "max_rim_angle_deg": 0.2,
+            "curvature_error": {"samples_used": 0, "excluded_by_reason": {"no affine prediction of p": 226}},
+        },
+    }
+    v = public.explore_verdict(data, 0.0)
+    assert "need 2" in v["note"] and "226 no affine prediction of p" in v["note"]
+    info = [c for c in v["checks"] if c["name"].startswith("re-orientation tangent-plane error")]
+    assert info and info[0]["value"] == 0.725 and info[0]["passed"] is None
+    data["affine_p"] = {"views": []}
+    data["summary"]["curvature_error"] = {"samples_used": 10, "excluded_by_reason": {}}
+    assert public.explore_verdict(data, 0.0)["note"] == "targets measured at 640x480, turntable ±60°"

@@ -416,7 +416,28 @@ def explore_verdict(data: dict, comparison_deg: float) -> dict:
                 "deg",
             )
         )
-    return verdict(checks, note="targets measured at 640x480, turntable ±60°")
+    reo = (data.get("reorientation") or {}).get("tangent_plane_error_deg")
+    if reo is not None:
+        # For information: how far the T_p(S) that the tangential motion moves on is from the true one.
+        limit = REORIENT_TARGETS["tangent_plane_error_deg"]
+        target = f"<= {_fmt(limit, 'deg')} (reorient's)"
+        checks.append(Check("re-orientation tangent-plane error (ground truth)", reo, "deg", target, None))
+    return verdict(checks, note="; ".join(["targets measured at 640x480, turntable ±60°", *explore_why_na(data)]))
+
+
+def explore_why_na(data: dict) -> list[str]:
+    """Why explore's image measures are n/a, in the user's terms: p's affine coordinates were not
+    found (`affine_p.error`), or every tangential sample was excluded (by which rules). A run of
+    `--tangent-angle -60 --range 30` printed four n/a rows and nothing else."""
+    why = []
+    err = (data.get("affine_p") or {}).get("error") if isinstance(data.get("affine_p"), dict) else None
+    if err:
+        why.append(f"p's image measures n/a: {short_reason(err, 160)}")
+    ce = (data.get("summary") or {}).get("curvature_error") or {}
+    if ce.get("samples_used") == 0 and ce.get("excluded_by_reason"):
+        reasons = ", ".join(f"{n} {r}" for r, n in ce["excluded_by_reason"].items())
+        why.append(f"no tangential sample analysed ({reasons})")
+    return why
 
 
 # ---------------------------------------------------------------------------------------------

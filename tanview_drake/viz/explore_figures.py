@@ -184,7 +184,8 @@ def figure_curvature(res: dict) -> Figure:
         ax2.set_xlabel("turntable (joint 4) angle from q4r (deg)")
         ax2.set_ylabel("curvature / curvature at turntable 0")
         ax2.set_title("normalised (weak perspective: free of the image scale)")
-        ax2.legend(loc="best", fontsize=7)
+        if ax2.get_legend_handles_labels()[0]:  # no samples used: no curves, and matplotlib warns
+            ax2.legend(loc="best", fontsize=7)
         fig.suptitle(
             "The special viewpoint (Figure 1(b),(c)): contour curvature at p along the tangential motion", fontsize=10.5
         )
