@@ -206,3 +206,32 @@ def test_explore_verdict_says_why_its_image_measures_are_na():
     data["affine_p"] = {"views": []}
     data["summary"]["curvature_error"] = {"samples_used": 10, "excluded_by_reason": {}}
     assert public.explore_verdict(data, 0.0)["note"] == "targets measured at 640x480, turntable ±60°"
+
+
+# ---------------------------------------------------------------------------------------------
+# How the lights render: the start frame must give Step 1 four whole lights
+
+
+@pytest.mark.parametrize(
+    "intensity,words",
+    [
+        (0.3, ["no pixel reaches the tracker's threshold", "raise camera.light_intensity"]),
+        (1.0, ["not saturated discs"]),
+    ],
+)
+def test_lights_that_do_not_render_whole_are_refused_before_the_run(tmp_path, capsys, intensity, words):
+    """camera.light_intensity 1 (its documented "nominal") passed every check and the run ended
+    "the tracker sees 0 of the 5 lights at the start" (exit 1) after building the diagram."""
+    path = tmp_path / "s.yaml"
+    path.write_text(f"camera: {{light_intensity: {intensity}}}\n")
+    out = tmp_path / "out"
+    assert cli.main(["reorient", "--scenario", str(path), "--out", str(out)]) == 2
+    _one_line(capsys.readouterr().err, "error", "Step 1 measures 0 whole lights", "start frame", *words)
+    assert not out.exists()
+
+
+def test_the_default_start_frame_passes():
+    from tanview_drake.sim.kinematic_camera import KinematicCamera
+
+    s = load_scenario()
+    scenario_checks.check_start_frame(s, KinematicCamera(s).render(s.initial_q()))

@@ -61,6 +61,18 @@ def warn_scenario(s: Scenario) -> Scenario:
     return s
 
 
+def start_frame_checked(s: Scenario, camera: KinematicCamera | None = None) -> KinematicCamera:
+    """Refuse (exit 2, one line) a scenario whose rendered start frame does not give Step 1 four
+    whole lights (sim.scenario_checks.check_start_frame), before --out is touched; returns the
+    camera that rendered it (for the commands that render the start frame again)."""
+    from ..sim.kinematic_camera import KinematicCamera
+    from ..sim.scenario_checks import check_start_frame
+
+    cam = KinematicCamera(s) if camera is None else camera
+    check_start_frame(s, cam.render(s.initial_q()))
+    return cam
+
+
 def meshcat_from(args: argparse.Namespace) -> Meshcat | None:
     """A live Meshcat server if --meshcat was given (its URL printed), else None."""
     if not getattr(args, "meshcat", False):
@@ -546,6 +558,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 def cmd_reorient(args: argparse.Namespace) -> int:
     s = scenario_from(args)
+    start_frame_checked(s)
     out, prov = begin_run(args, s)
     summary = reorient_and_report(s, out, meshcat=meshcat_from(args), replay=not args.no_replay, provenance=prov)
     print(summary["table"])
@@ -554,6 +567,7 @@ def cmd_reorient(args: argparse.Namespace) -> int:
 
 def cmd_fig4(args: argparse.Namespace) -> int:
     s = scenario_from(args)
+    start_frame_checked(s)
     out, prov = begin_run(args, s)
     key = fig4_and_figures(s, out, n=args.grid, span_deg=args.span, meshcat=meshcat_from(args), provenance=prov)
     print(
@@ -633,8 +647,8 @@ def cmd_explore(args: argparse.Namespace) -> int:
     from ..vision import contour_point
 
     s = explore_scenario(args)
-    # Check the initial image before anything runs: the point must be usable by Step 3.
-    cam = KinematicCamera(s)
+    # Check the initial image before anything runs: four whole lights, a point Step 3 can use.
+    cam = start_frame_checked(s, KinematicCamera(s))
     try:
         explore.check_contour_point(s, camera=cam)
     except contour_point.ContourError as exc:

@@ -446,6 +446,55 @@ def check_start_lights_apart(uv: np.ndarray, r_px: np.ndarray, seen: np.ndarray)
     )
 
 
+def check_start_frame(s: Scenario, image: np.ndarray) -> None:
+    """Step 1 must measure at least four whole lights in the rendered start frame (with the
+    scenario's noise of frame 0), by the tracker's own first-frame rule (vision.tracking.track_frame).
+    The geometric checks cannot see how the lights render: at camera.light_intensity 1 the light
+    spheres shade off towards their rims (no saturated disc: every light "cut"), at 4 the object
+    lit behind them bends their outlines, and the run ended "the tracker sees 0 of the 5 lights
+    at the start", after its diagram was built. Needs a rendered image, so the CLI calls it for
+    the commands that render (not part of `check_scenario`)."""
+    from ..vision import detection
+    from ..vision.image_noise import add_image_noise, frame_seed
+    from ..vision.tracking import TrackParams, track_frame
+
+    n = len(s.end_effector.lights)
+    frame = add_image_noise(image, s.image_noise_std, frame_seed(s.seed, 0.0)) if s.image_noise_std > 0 else image
+    valid = int(np.count_nonzero(track_frame(None, frame, n).valid))
+    if valid >= MIN_VISIBLE_LIGHTS:
+        return
+    thr = TrackParams().threshold
+    blobs = detection.detect_blobs(frame, threshold=thr)
+    head = (
+        f"Step 1 measures {valid} whole lights in the rendered start frame (initial_joints_deg), needs "
+        f"{MIN_VISIBLE_LIGHTS}"
+    )
+    if len(blobs) == 0:
+        peak = int(np.asarray(frame)[..., :3].min(axis=-1).max())
+        raise ScenarioError(
+            f"{head}: no pixel reaches the tracker's threshold {thr} in every channel (the brightest reaches "
+            f"{peak}): raise camera.light_intensity ({s.camera.light_intensity:g})"
+        )
+    r = np.maximum(np.asarray(blobs.radii, float), 0.5)
+    # A light sphere renders as a saturated disc only when its rim is lit past the threshold too;
+    # a shaded one weighs less than a disc of its radius (detection.cut_flags' fill test).
+    shaded = np.asarray(blobs.fill, float) < 1.0 - detection._RASTER_FILL_DEFICIT_PX / r
+    if np.count_nonzero(shaded) > len(blobs) - MIN_VISIBLE_LIGHTS:
+        raise ScenarioError(
+            f"{head}: {np.count_nonzero(shaded)} of the {len(blobs)} lights are not saturated discs (their "
+            f"brightness falls off towards the rim, median fill {np.median(blobs.fill):.2f} of a disc) under "
+            f"camera.light_intensity {s.camera.light_intensity:g}: raise it"
+        )
+    cut = detection.cut_flags(blobs)
+    default = type(s.camera)().light_intensity
+    raise ScenarioError(
+        f"{head}: Step 1's whole-light tests refuse {np.count_nonzero(cut)} of the {len(blobs)} blobs (outline "
+        f"asymmetric or cut, median asymmetry {np.median(blobs.asymmetry):.2g}) under camera.light_intensity "
+        f"{s.camera.light_intensity:g}: change it (the default {default:g} renders whole discs) or the start pose; "
+        "`tanview render --scenario F` shows the frame"
+    )
+
+
 def silhouette_mask(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> np.ndarray:
     """The object's silhouette (body and head, or the mesh; no rod, lights or arm) in the image at
     object pose X_WO, rasterised from its triangles: a bool height x width mask."""
