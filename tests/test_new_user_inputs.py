@@ -235,3 +235,15 @@ def test_the_default_start_frame_passes():
 
     s = load_scenario()
     scenario_checks.check_start_frame(s, KinematicCamera(s).render(s.initial_q()))
+
+
+def test_an_interrupted_accuracy_run_is_pointed_to_resume(tmp_path, capsys):
+    """After Ctrl-C, `tanview accuracy` again on the same --out said only "add --force to delete
+    them", which would throw the recorded runs away."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "accuracy_runs.jsonl").write_text("")
+    (out / "scenario.yaml").write_text("seed: 0\n")
+    assert cli.main(["accuracy", "--camera", "projected", "--runs", "1", "--out", str(out)]) == 2
+    _one_line(capsys.readouterr().err, "error", "--force", "or --resume to continue its runs")
+    assert sorted(p.name for p in out.iterdir()) == ["accuracy_runs.jsonl", "scenario.yaml"]

@@ -313,7 +313,14 @@ def begin_run(args: argparse.Namespace, s: Scenario, seed: int | None = None) ->
         check_resumable(Path(args.out), s)
         out = outputs.prepare_dir(args.out)  # the earlier run's files are what it resumes
     else:
-        out = outputs.prepare_run_dir(args.out, force=getattr(args, "force", False))
+        try:
+            out = outputs.prepare_run_dir(args.out, force=getattr(args, "force", False))
+        except outputs.OutputError as exc:
+            runs = Path(args.out) / "accuracy_runs.jsonl"
+            if hasattr(args, "resume") and runs.is_file():
+                # An interrupted accuracy run left its runs file: --resume continues it.
+                raise outputs.OutputError(f"{exc}, or --resume to continue its runs ({runs.name})") from None
+            raise
     started = time.time()
     outputs.write_scenario(out, s)
     return out, outputs.provenance(getattr(args, "argv", None), s.seed if seed is None else seed, started)
@@ -587,19 +594,29 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
     out, prov = begin_run(args, s, seed=seed)
     if args.workers > 1:
         note_workers(args.workers, args.runs)
-    res = accuracy_and_figure(
-        s,
-        out,
-        args.runs,
-        args.workers,
-        args.camera,
-        args.noise_px,
-        seed,
-        meshcat=meshcat_from(args),
-        provenance=prov,
-        resume=args.resume,
-        box=args.box,
-    )
+    try:
+        res = accuracy_and_figure(
+            s,
+            out,
+            args.runs,
+            args.workers,
+            args.camera,
+            args.noise_px,
+            seed,
+            meshcat=meshcat_from(args),
+            provenance=prov,
+            resume=args.resume,
+            box=args.box,
+        )
+    except KeyboardInterrupt:
+        from ..experiments import accuracy, sweep
+
+        done = len(sweep.read_results(out / accuracy.RUNS_NAME))
+        print(
+            f"tanview: {done} runs recorded in {out / accuracy.RUNS_NAME}; continue with --resume (the same options)",
+            file=sys.stderr,
+        )
+        raise
     summ = res["summary"]
     print(
         f"{summ['runs']} runs ({args.camera}, residual {res['residual']}): joint error median "
