@@ -247,3 +247,26 @@ def test_an_interrupted_accuracy_run_is_pointed_to_resume(tmp_path, capsys):
     assert cli.main(["accuracy", "--camera", "projected", "--runs", "1", "--out", str(out)]) == 2
     _one_line(capsys.readouterr().err, "error", "--force", "or --resume to continue its runs")
     assert sorted(p.name for p in out.iterdir()) == ["accuracy_runs.jsonl", "scenario.yaml"]
+
+
+# ---------------------------------------------------------------------------------------------
+# --scenario given something other than a regular file
+
+
+def test_a_scenario_from_a_pipe_is_read(tmp_path):
+    """`--scenario <(sed ... base.yaml)` was "scenario file not found: /dev/fd/63"."""
+    import os
+    import threading
+
+    fifo = tmp_path / "scenario.fifo"
+    os.mkfifo(fifo)
+    writer = threading.Thread(target=lambda: fifo.write_text("seed: 3\ncamera: {width: 800, height: 600}\n"))
+    writer.start()
+    s = load_scenario(fifo)
+    writer.join()
+    assert (s.seed, s.camera.width, s.camera.height) == (3, 800, 600)
+
+
+def test_an_endless_scenario_device_is_refused_in_one_line(capsys):
+    assert cli.main(["scenario", "--show", "/dev/zero"]) == 2
+    _one_line(capsys.readouterr().err, "error", "/dev/zero", "larger than 1 MB")

@@ -272,7 +272,13 @@ def workers_option() -> Callable[[str], int]:
 
 def add_workers(p: argparse.ArgumentParser, help: str) -> argparse.Action:
     """--workers K, bounded by the machine's cores (experiments.workers)."""
-    return p.add_argument("--workers", type=workers_option(), default=1, metavar="K", help=help)
+    from ..experiments.workers import MAX_WORKERS_PER_CORE, cpu_cores
+
+    bound = (
+        f"; at most {MAX_WORKERS_PER_CORE} per core ({MAX_WORKERS_PER_CORE * cpu_cores()} here): each is a CPU-bound "
+        "process, so more than the cores only take turns (a note says so), and no more start than there are tasks"
+    )
+    return p.add_argument("--workers", type=workers_option(), default=1, metavar="K", help=help + bound)
 
 
 def note_workers(workers: int, tasks: int | None = None) -> None:

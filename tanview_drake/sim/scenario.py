@@ -965,6 +965,19 @@ def read_yaml(text: str) -> Any:
     return yaml.load(text, Loader=_strict_loader())  # noqa: S506 -- a SafeLoader subclass
 
 
+# A scenario is a page of YAML (the packaged default is 2 kB); a file of more is not one.
+MAX_SCENARIO_BYTES = 1 << 20
+
+
+def _read_bounded(path: Path) -> str:
+    """The text of `path` (a file, a pipe or a device), refused past MAX_SCENARIO_BYTES."""
+    with open(path, "rb") as f:
+        raw = f.read(MAX_SCENARIO_BYTES + 1)
+    if len(raw) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"scenario {path} is larger than {MAX_SCENARIO_BYTES >> 20} MB: not a scenario file")
+    return raw.decode("utf-8")
+
+
 def load_scenario(filename: str | Path | None = None, data: str | None = None) -> Scenario:
     """Load and validate a scenario: the packaged default (`default.yaml`) overridden by the keys
     of `filename` or of the YAML text `data`. A file or text with no keys at all (empty, or only
@@ -979,11 +992,13 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
         raise ScenarioError("the scenario file name is empty")
     if filename is not None and Path(filename).is_dir():
         raise ScenarioError(f"scenario {filename} is a directory, not a YAML file")
-    if filename is not None and not Path(filename).is_file():
+    if filename is not None and not Path(filename).exists():
         raise ScenarioError(f"scenario file not found: {filename}")
     where = filename or "<data>"
     try:
-        text = data if data is not None else Path(filename).read_text()
+        # Not only regular files: `--scenario <(sed ... base.yaml)` is a pipe. Read to a bound, so
+        # that /dev/zero is refused instead of filling the memory.
+        text = data if data is not None else _read_bounded(Path(filename))
         raw = read_yaml(text)
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"cannot read scenario {filename}: {exc}") from None
@@ -1000,10 +1015,9 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
         base = yaml_load_typed(schema=Scenario, filename=str(DEFAULT_SCENARIO), defaults=Scenario())
         if raw is None or (filename is not None and Path(filename).resolve() == DEFAULT_SCENARIO.resolve()):
             s = base
-        elif data is not None:
-            s = yaml_load_typed(schema=Scenario, data=data, defaults=base)
         else:
-            s = yaml_load_typed(schema=Scenario, filename=str(filename), defaults=base)
+            # The text already read, not the file again: a pipe (`<(...)`) reads only once.
+            s = yaml_load_typed(schema=Scenario, data=text, defaults=base)
     except Exception as exc:  # noqa: BLE001 -- yaml_load_typed raises RuntimeError, TypeError... with long text
         msg = " ".join(str(exc).split())
         raise ScenarioError(f"bad scenario {where}: {msg}") from None
