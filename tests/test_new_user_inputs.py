@@ -270,3 +270,20 @@ def test_a_scenario_from_a_pipe_is_read(tmp_path):
 def test_an_endless_scenario_device_is_refused_in_one_line(capsys):
     assert cli.main(["scenario", "--show", "/dev/zero"]) == 2
     _one_line(capsys.readouterr().err, "error", "/dev/zero", "larger than 1 MB")
+
+
+def test_the_sweep_table_tells_every_cell_apart():
+    """A grid over camera.roll_deg and end_effector.light_radius printed both light radii as
+    "end_effector.light_radius=" (settings cut at 44 characters, the grid name at 12)."""
+    from tanview_drake.experiments import sweep
+
+    cell = dict(n=2, failed=0, converged=2, median_joint_error_deg=0.02, p90_joint_error_deg=0.03)
+    cell |= dict(median_tangent_plane_error_deg=0.02, p90_tangent_plane_error_deg=0.03, median_control_updates=10)
+    cells = [
+        dict(cell, grid="roll_and_size", settings={"camera.roll_deg": 0.0, "end_effector.light_radius": r})
+        for r in (0.006, 0.012)
+    ]
+    table = sweep.format_table(dict(cells=cells, finished=4, trials=4, failed=0, missing=0))
+    rows = table.splitlines()[2:4]
+    assert rows[0] != rows[1]
+    assert "roll_and_size" in rows[0] and "light_radius=0.006" in rows[0] and "light_radius=0.012" in rows[1]

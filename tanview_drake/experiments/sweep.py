@@ -749,21 +749,29 @@ def summarize(trials: list[Trial], records: dict[str, dict]) -> dict:
     }
 
 
+def _settings_text(settings: dict) -> str:
+    return " ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in settings.items())
+
+
 def format_table(summary: dict) -> str:
-    """The summary as a fixed-width table, one row per cell."""
+    """The summary as a fixed-width table, one row per cell. The grid and settings columns are as
+    wide as their longest entry: cut at 12 and 44 characters, two cells of a grid over
+    end_effector.light_radius printed the same row text."""
 
     def num(v: float | None, fmt: str = "{:.3f}"):
         return "-" if v is None else fmt.format(v)
 
+    cells = summary["cells"]
+    wg = max([len("grid"), *(len(c["grid"]) for c in cells)])
+    ws = max([len("settings"), *(len(_settings_text(c["settings"])) for c in cells)])
     head = (
-        f"{'grid':<12} {'settings':<44} {'n':>3} {'fail':>4} {'conv':>4} {'joint med':>9} {'joint p90':>9} "
+        f"{'grid':<{wg}} {'settings':<{ws}} {'n':>3} {'fail':>4} {'conv':>4} {'joint med':>9} {'joint p90':>9} "
         f"{'tan med':>8} {'tan p90':>8} {'upd':>5}"
     )
     lines = [head, "-" * len(head)]
-    for c in summary["cells"]:
-        settings = " ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in c["settings"].items())
+    for c in cells:
         lines.append(
-            f"{c['grid'][:12]:<12} {settings[:44]:<44} {c['n']:>3} {c['failed']:>4} {c['converged']:>4} "
+            f"{c['grid']:<{wg}} {_settings_text(c['settings']):<{ws}} {c['n']:>3} {c['failed']:>4} {c['converged']:>4} "
             f"{num(c['median_joint_error_deg']):>9} {num(c['p90_joint_error_deg']):>9} "
             f"{num(c['median_tangent_plane_error_deg']):>8} {num(c['p90_tangent_plane_error_deg']):>8} "
             f"{num(c['median_control_updates'], '{:.0f}'):>5}"
