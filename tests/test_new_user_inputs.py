@@ -287,3 +287,19 @@ def test_the_sweep_table_tells_every_cell_apart():
     rows = table.splitlines()[2:4]
     assert rows[0] != rows[1]
     assert "roll_and_size" in rows[0] and "light_radius=0.006" in rows[0] and "light_radius=0.012" in rows[1]
+
+
+def test_explore_options_replace_the_scenario_point_before_it_is_judged(tmp_path):
+    """A scenario file whose image_point misses the contour was refused by `tanview explore
+    --tangent-angle 20`, which replaces that point: the scenario was checked before the option."""
+    import argparse
+
+    from tanview_drake.cli import commands
+
+    path = tmp_path / "s.yaml"
+    path.write_text("contour_point: {mode: image_point, point_px: [20, 20]}\n")
+    with pytest.raises(ScenarioError, match="from the object's contour"):
+        scenario_checks.check_scenario(load_scenario(path))
+    args = argparse.Namespace(scenario=str(path), point=None, line=None, tangent_angle=20.0)
+    s = commands.explore_scenario(args)
+    assert (s.contour_point.mode, s.contour_point.tangent_angle_deg) == ("tangent_angle", 20.0)

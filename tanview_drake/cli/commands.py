@@ -33,9 +33,10 @@ if TYPE_CHECKING:
 
 # ---------------------------------------------------------------------------------------------
 # Shared by the commands
-def scenario_from(args: argparse.Namespace) -> Scenario:
-    """The --scenario file (or the packaged default) with --seed and --residual applied, checked
-    (values, and what can be known before simulating) before anything is built."""
+def scenario_from(args: argparse.Namespace, adjust: Callable[[Scenario], None] | None = None) -> Scenario:
+    """The --scenario file (or the packaged default) with --seed and --residual applied, and
+    `adjust` (a command's own options, e.g. explore's --point), checked (values, and what can be
+    known before simulating) before anything is built."""
     from ..sim.scenario import load_scenario
     from ..sim.scenario_checks import check_scenario
     from ..sim.station import check_renderer
@@ -47,6 +48,8 @@ def scenario_from(args: argparse.Namespace) -> Scenario:
         s.controller.residual = args.residual
     if getattr(args, "renderer", None):
         s.camera.renderer = args.renderer
+    if adjust is not None:
+        adjust(s)
     check_renderer(s)
     return warn_scenario(check_scenario(s))
 
@@ -638,30 +641,31 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
 
 
 def explore_scenario(args: argparse.Namespace) -> Scenario:
-    """The scenario with --point / --tangent-angle / --line applied (they override contour_point)."""
-    from ..sim.scenario_checks import check_scenario
+    """The scenario with --point / --tangent-angle / --line applied (they override contour_point),
+    checked once, after them: a scenario file's own point, which they replace, is not judged."""
 
-    s = scenario_from(args)
-    cp = s.contour_point
-    w, h = s.camera.width, s.camera.height
-    for option, text in (("--point", args.point), ("--line", args.line)):
-        if text is None:
-            continue
-        vals = _numbers(text, 2 if option == "--point" else 3, option)
-        if not (0 <= vals[0] <= w - 1 and 0 <= vals[1] <= h - 1):
-            raise UsageError(
-                f"{option} {vals[0]:g},{vals[1]:g} is outside the {w}x{h} image "
-                f"(x in [0, {w - 1}], y in [0, {h - 1}] pixels)"
-            )
-        if option == "--line" and not -180.0 <= vals[2] <= 180.0:
-            raise UsageError(f"--line's angle must be a number of degrees in [-180, 180], got {vals[2]:g}")
-        if option == "--point":
-            cp.mode, cp.point_px = "image_point", vals
-        else:
-            cp.mode, cp.point_px, cp.tangent_angle_deg = "image_line", vals[:2], vals[2]
-    if args.tangent_angle is not None:
-        cp.mode, cp.tangent_angle_deg = "tangent_angle", float(args.tangent_angle)
-    return check_scenario(s)
+    def adjust(s: Scenario) -> None:
+        cp = s.contour_point
+        w, h = s.camera.width, s.camera.height
+        for option, text in (("--point", args.point), ("--line", args.line)):
+            if text is None:
+                continue
+            vals = _numbers(text, 2 if option == "--point" else 3, option)
+            if not (0 <= vals[0] <= w - 1 and 0 <= vals[1] <= h - 1):
+                raise UsageError(
+                    f"{option} {vals[0]:g},{vals[1]:g} is outside the {w}x{h} image "
+                    f"(x in [0, {w - 1}], y in [0, {h - 1}] pixels)"
+                )
+            if option == "--line" and not -180.0 <= vals[2] <= 180.0:
+                raise UsageError(f"--line's angle must be a number of degrees in [-180, 180], got {vals[2]:g}")
+            if option == "--point":
+                cp.mode, cp.point_px = "image_point", vals
+            else:
+                cp.mode, cp.point_px, cp.tangent_angle_deg = "image_line", vals[:2], vals[2]
+        if args.tangent_angle is not None:
+            cp.mode, cp.tangent_angle_deg = "tangent_angle", float(args.tangent_angle)
+
+    return scenario_from(args, adjust)
 
 
 def cmd_explore(args: argparse.Namespace) -> int:
