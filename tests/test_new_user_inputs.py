@@ -230,6 +230,16 @@ def test_lights_that_do_not_render_whole_are_refused_before_the_run(tmp_path, ca
     assert not out.exists()
 
 
+def test_noise_that_breaks_step_1_is_named_as_the_cause():
+    """image_noise_std 40 was blamed on camera.light_intensity."""
+    from tanview_drake.sim.kinematic_camera import KinematicCamera
+
+    s = load_scenario(data="image_noise_std: 40")
+    with pytest.raises(ScenarioError, match="image_noise_std 40 grey levels breaks Step 1") as info:
+        scenario_checks.check_start_frame(s, KinematicCamera(s).render(s.initial_q()))
+    assert "light_intensity" not in str(info.value)
+
+
 def test_the_default_start_frame_passes():
     from tanview_drake.sim.kinematic_camera import KinematicCamera
 

@@ -469,6 +469,13 @@ def check_start_frame(s: Scenario, image: np.ndarray) -> None:
         f"Step 1 measures {valid} whole lights in the rendered start frame (initial_joints_deg), needs "
         f"{MIN_VISIBLE_LIGHTS}"
     )
+    if s.image_noise_std > 0:
+        clean = int(np.count_nonzero(track_frame(None, image, n).valid))
+        if clean >= MIN_VISIBLE_LIGHTS:
+            raise ScenarioError(
+                f"{head}: image_noise_std {s.image_noise_std:g} grey levels breaks Step 1's whole-light tests "
+                f"(the noise-free frame gives {clean}): lower it"
+            )
     if len(blobs) == 0:
         peak = int(np.asarray(frame)[..., :3].min(axis=-1).max())
         raise ScenarioError(
