@@ -3,6 +3,7 @@ fixed, as a test that fails if it comes back. The cheap ones run in-process thro
 nothing here renders a run."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -313,3 +314,25 @@ def test_explore_options_replace_the_scenario_point_before_it_is_judged(tmp_path
     args = argparse.Namespace(scenario=str(path), point=None, line=None, tangent_angle=20.0)
     s = commands.explore_scenario(args)
     assert (s.contour_point.mode, s.contour_point.tangent_angle_deg) == ("tangent_angle", 20.0)
+
+
+@pytest.mark.parametrize("argv", [["accuracy", "--camera", "projected", "--runs", "1"], ["render"]])
+def test_an_output_directory_that_takes_no_file_is_refused_in_one_line(tmp_path, capsys, monkeypatch, argv):
+    """`--out /sys/kernel` (a directory whose permission bits root passes, but which takes no file)
+    ended in a PermissionError traceback from the first temporary file. Here the directory refuses
+    files as such a one does, whoever runs the test."""
+    import tempfile
+
+    out = tmp_path / "out"
+    out.mkdir()
+
+    def refuse(*args, dir=None, **kwargs):  # noqa: A002 -- tempfile's own keyword
+        if dir is not None and Path(dir) == out:
+            raise PermissionError(13, "Permission denied")
+        return real(*args, dir=dir, **kwargs)
+
+    real = tempfile.TemporaryFile
+    monkeypatch.setattr(tempfile, "TemporaryFile", refuse)
+    assert cli.main([*argv, "--out", str(out)]) == 2
+    _one_line(capsys.readouterr().err, "error", f"--out {out}", "cannot write in", "Permission denied")
+    assert list(out.iterdir()) == []

@@ -313,9 +313,29 @@ def add_residual(p: argparse.ArgumentParser) -> None:
     )
 
 
+def check_writable(path: str | Path, option: str = "--out") -> None:
+    """Refuse (UsageError) an output directory that cannot be written: the directory, or its
+    nearest existing parent, must take a file. Permission bits do not tell (root passes them, and
+    /sys/kernel refused the first file with a traceback): a temporary file is made there and
+    removed at once."""
+    import tempfile
+
+    p = Path(path).absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    if not p.is_dir():
+        return  # "exists and is not a directory" is said where the directory is prepared
+    try:
+        with tempfile.TemporaryFile(dir=p):
+            pass
+    except OSError as exc:
+        raise UsageError(f"{option} {path}: cannot write in {p}: {exc.strerror or exc}") from None
+
+
 def begin_run(args: argparse.Namespace, s: Scenario, seed: int | None = None) -> tuple[Path, dict]:
-    """The run's output directory (refused if it holds another run's files, cleared with --force)
-    with scenario.yaml written in it, and the provenance block for its JSON."""
+    """The run's output directory (refused if it holds another run's files, cleared with --force,
+    or cannot be written) with scenario.yaml written in it, and the provenance block for its JSON."""
+    check_writable(args.out)
     if getattr(args, "resume", False):
         if getattr(args, "force", False):
             raise UsageError("--resume keeps the runs in --out and --force deletes them: pass one of them")

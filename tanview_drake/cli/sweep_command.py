@@ -8,7 +8,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .commands import add_workers, directory, note_workers
+from .commands import add_workers, check_writable, directory, note_workers
 
 INSTALL_HINT = "--scheduler needs Dask's distributed: pip install 'tanview_drake[cluster]'"
 
@@ -57,6 +57,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     trials = sweep.expand(spec)
     out = Path(args.out) if args.out else Path("out/sweep") / sweep.find_spec(args.spec).stem
     sweep.check_out_dir(out, args.resume)
+    check_writable(out)
     if args.scheduler is not None:
         try:
             import distributed  # noqa: F401
