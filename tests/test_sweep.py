@@ -219,7 +219,7 @@ BAD_SPECS = {
     "unknown_key": ("bogus: 1\n", "bogus"),
     "unknown_axis": ("grids: [{axes: [{field: camera.zoom, values: [1]}]}]\n", "camera.zoom"),
     "wrong_type": ("runs_per_cell: two\n", "runs_per_cell"),
-    "no_values": ("grids: [{axes: [{field: noise_px}]}]\n", "values or a range"),
+    "no_values": ("grids: [{axes: [{field: noise_px}]}]\n", "no values"),
     "impossible_cell": ("grids: [{axes: [{field: camera.width, values: [0]}]}]\n", "camera.width=0"),
     "bad_camera_mode": ("grids: [{axes: [{field: camera_mode, values: [stereo]}]}]\n", "camera_mode"),
     "no_grids": ("seed: 1\n", "no grids"),
