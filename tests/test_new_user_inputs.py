@@ -226,9 +226,10 @@ def test_lights_that_do_not_render_whole_are_refused_before_the_run(tmp_path, ca
     path = tmp_path / "s.yaml"
     path.write_text(f"camera: {{light_intensity: {intensity}}}\n")
     out = tmp_path / "out"
-    assert cli.main(["reorient", "--scenario", str(path), "--out", str(out)]) == 2
-    _one_line(capsys.readouterr().err, "error", "Step 1 measures 0 whole lights", "start frame", *words)
-    assert not out.exists()
+    for command in ("reorient", "accuracy"):
+        assert cli.main([command, "--scenario", str(path), "--out", str(out)]) == 2
+        _one_line(capsys.readouterr().err, "error", "Step 1 measures 0 whole lights", "start frame", *words)
+        assert not out.exists()
 
 
 def test_noise_that_breaks_step_1_is_named_as_the_cause():

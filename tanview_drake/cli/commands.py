@@ -619,6 +619,9 @@ def cmd_fig4(args: argparse.Namespace) -> int:
 
 def cmd_accuracy(args: argparse.Namespace) -> int:
     s = scenario_from(args)
+    if args.camera == "rendered":
+        # The runs start elsewhere, but how the lights render (intensity, noise) is the scenario's.
+        start_frame_checked(s)
     seed = s.seed if args.seed is None else args.seed
     out, prov = begin_run(args, s, seed=seed)
     if args.workers > 1:
