@@ -337,3 +337,16 @@ def test_an_output_directory_that_takes_no_file_is_refused_in_one_line(tmp_path,
     assert cli.main([*argv, "--out", str(out)]) == 2
     _one_line(capsys.readouterr().err, "error", f"--out {out}", "cannot write in", "Permission denied")
     assert list(out.iterdir()) == []
+
+
+def test_a_rod_across_the_contour_at_p_is_warned_of(tmp_path, capsys):
+    """Joint 4 at -89 deg puts the rod, seen lengthwise, on the head top: Step 3's tangent was
+    17.7 deg off and the run "converged" with nothing said."""
+    path = tmp_path / "s.yaml"
+    path.write_text("initial_joints_deg: [0, 90, -90, -89, 75, 0]\n")
+    gap, needed = scenario_checks.rod_gap_at_p_px(load_scenario(path))
+    assert gap < needed
+    assert cli.main(["scenario", "--show", str(path)]) == 0
+    _one_line(capsys.readouterr().err, "warning", "reference rod", "near p", "initial_joints_deg")
+    gap, needed = scenario_checks.rod_gap_at_p_px(load_scenario())
+    assert gap > needed

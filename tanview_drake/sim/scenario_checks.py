@@ -312,22 +312,82 @@ def light_layout_conditioning(s: Scenario, cam: CameraModel | None = None) -> tu
 
 
 def scenario_warnings(s: Scenario, tangent_target_deg: float) -> list[str]:
-    """What a checked scenario can run but should not be trusted for, one line each: a light
-    layout whose conditioning (`light_layout_conditioning`) alone would put T_p(S) more than
+    """What a checked scenario can run but should not be trusted for, one line each: the rod on
+    the contour near p (`rod_gap_at_p_px`), a light layout whose conditioning (`light_layout_conditioning`) alone would put T_p(S) more than
     `tangent_target_deg` off (the reorient verdict's target, given by the caller: sim does not
     know experiments' targets)."""
+    warnings = []
+    rod = rod_gap_at_p_px(s)
+    if rod is not None and rod[0] < rod[1]:
+        warnings.append(
+            f"the reference rod's image comes within {rod[0]:.1f} px of the object's contour near p at the start "
+            f"pose (Step 3 needs {rod[1]:.1f} px: it drops the rod's pixels, and the notch tilts its tangent, "
+            "17.7 deg once); change initial_joints_deg or contour_point, or move the rod "
+            "(end_effector.rod_height, rod_length)"
+        )
     sigma3_px, err = light_layout_conditioning(s)
     if err <= tangent_target_deg:
-        return []
+        return warnings
     L = np.asarray(s.end_effector.lights, float)
     out_of_plane = np.linalg.svd(L - L.mean(axis=0), compute_uv=False)[2] / np.sqrt(len(L))
-    return [
+    return warnings + [
         f"end_effector.lights are nearly coplanar as the camera sees them in Step 2's sweep: the affine frame's "
         f"third axis spans {sigma3_px:.2g} px rms against the tracker's {centroid_error_px(s):.2g} px centroid "
         f"error, which alone may put T_p(S) {err:.2g} deg off (target {tangent_target_deg:g} deg); spread the "
         f"lights out of their plane ({out_of_plane * 1e3:.2g} mm rms now), add lights, or widen "
         "strategy.sweep_amplitude_deg"
     ]
+
+
+def rod_gap_at_p_px(s: Scenario) -> tuple[float, float] | None:
+    """How close the reference rod's image comes to the object's contour within Step 3's conic arc
+    of p at the start pose, and the gap Step 3 needs: (gap_px, needed_px), or None where there is
+    no rod (mesh objects) or p is not known before Step 3 (tangent_angle, image_line). Step 3
+    drops the rod's pixels from the silhouette (vision.contour.silhouette_mask), so a rod across
+    the contour near p notches it: a start with joint 4 at -89 deg put the rod, seen lengthwise,
+    on the head top, and Step 3's tangent was 17.7 deg off (the run "converged", 17.7 deg off). p
+    is estimated as Step 3 picks it: head_top the silhouette point farthest up its principal axis,
+    uppermost its top row, image_point the given point. needed_px: the rod's radius and two
+    widths of Step 3's contour smoothing (diagram.tangent_spec's contour_sigma_px)."""
+    from ..vision.image_scale import REFERENCE_OBJECT_PX, object_scale, pixel_scale
+
+    e, cp = s.end_effector, s.contour_point
+    if objects.is_mesh_object(s) or cp.mode not in ("head_top", "uppermost", "image_point"):
+        return None
+    cam = _camera(s)
+    X_WO = object_pose(s, s.initial_q())
+    mask = silhouette_mask(s, cam, X_WO)
+    rows, cols = np.nonzero(mask)
+    if len(rows) < 3:
+        return None
+    xy = np.column_stack([cols, rows]).astype(float)
+    if cp.mode == "image_point":
+        p = np.asarray(cp.point_px, float)
+    elif cp.mode == "uppermost":
+        p = xy[int(np.argmin(rows))]
+    else:
+        c = xy - xy.mean(axis=0)
+        axis = np.linalg.eigh(c.T @ c)[1][:, -1]
+        axis = axis if axis[1] < 0 else -axis  # up the image
+        p = xy[int(np.argmax(c @ axis))]
+    k = pixel_scale(cam.height)
+    arc = cp.conic_half_arc_px * k * object_scale(float(mask.sum()), REFERENCE_OBJECT_PX * k)
+    edge = mask & ~_eroded(mask)
+    er, ec = np.nonzero(edge)
+    exy = np.column_stack([ec, er]).astype(float)
+    near = exy[np.hypot(*(exy - p).T) <= arc]
+    if len(near) == 0:
+        return None
+    rod_z = e.head_center_z + e.head_semi_axes[2] + e.rod_height
+    ends_O = np.array([[-e.rod_length / 2, 0.0, rod_z], [e.rod_length / 2, 0.0, rod_z]])
+    ends_W = ends_O @ X_WO.rotation().matrix().T + X_WO.translation()
+    a, b = cam.project(ends_W)
+    depth = float(np.mean((ends_W - cam.X_WC.translation()) @ cam.X_WC.rotation().matrix()[:, 2]))
+    ab = b - a
+    u = np.clip(((near - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+    gap = float(np.min(np.hypot(*(near - (a + u[:, None] * ab)).T)))
+    sigma = max(1.0, 3.0 * k)  # diagram.tangent_spec's contour_sigma_px
+    return gap, e.rod_radius * cam.fx / depth + 2.0 * sigma
 
 
 def object_depths(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> tuple[float, float]:
