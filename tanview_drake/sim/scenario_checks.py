@@ -313,9 +313,9 @@ def light_layout_conditioning(s: Scenario, cam: CameraModel | None = None) -> tu
 
 def scenario_warnings(s: Scenario, tangent_target_deg: float) -> list[str]:
     """What a checked scenario can run but should not be trusted for, one line each: the rod on
-    the contour near p (`rod_gap_at_p_px`), a light layout whose conditioning (`light_layout_conditioning`) alone would put T_p(S) more than
-    `tangent_target_deg` off (the reorient verdict's target, given by the caller: sim does not
-    know experiments' targets)."""
+    the contour near p (`rod_gap_at_p_px`), a light layout whose conditioning
+    (`light_layout_conditioning`) alone would put T_p(S) more than `tangent_target_deg` off (the
+    reorient verdict's target, given by the caller: sim does not know experiments' targets)."""
     warnings = []
     rod = rod_gap_at_p_px(s)
     if rod is not None and rod[0] < rod[1]:
