@@ -11,6 +11,7 @@ import argparse
 import contextlib
 import logging
 import math
+import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -32,9 +33,10 @@ if TYPE_CHECKING:
 
 # ---------------------------------------------------------------------------------------------
 # Shared by the commands
-def scenario_from(args: argparse.Namespace) -> Scenario:
-    """The --scenario file (or the packaged default) with --seed and --residual applied, checked
-    (values, and what can be known before simulating) before anything is built."""
+def scenario_from(args: argparse.Namespace, adjust: Callable[[Scenario], None] | None = None) -> Scenario:
+    """The --scenario file (or the packaged default) with --seed and --residual applied, and
+    `adjust` (a command's own options, e.g. explore's --point), checked (values, and what can be
+    known before simulating) before anything is built."""
     from ..sim.scenario import load_scenario
     from ..sim.scenario_checks import check_scenario
     from ..sim.station import check_renderer
@@ -46,8 +48,32 @@ def scenario_from(args: argparse.Namespace) -> Scenario:
         s.controller.residual = args.residual
     if getattr(args, "renderer", None):
         s.camera.renderer = args.renderer
+    if adjust is not None:
+        adjust(s)
     check_renderer(s)
-    return check_scenario(s)
+    return warn_scenario(check_scenario(s))
+
+
+def warn_scenario(s: Scenario) -> Scenario:
+    """Print, one line each on stderr, what the checked scenario can run but should not be trusted
+    for (sim.scenario_checks.scenario_warnings, against the reorient verdict's target)."""
+    from ..sim.scenario_checks import scenario_warnings
+
+    for line in scenario_warnings(s, public.REORIENT_TARGETS["tangent_plane_error_deg"]):
+        print(f"tanview: warning: {line}", file=sys.stderr)
+    return s
+
+
+def start_frame_checked(s: Scenario, camera: KinematicCamera | None = None) -> KinematicCamera:
+    """Refuse (exit 2, one line) a scenario whose rendered start frame does not give Step 1 four
+    whole lights (sim.scenario_checks.check_start_frame), before --out is touched; returns the
+    camera that rendered it (for the commands that render the start frame again)."""
+    from ..sim.kinematic_camera import KinematicCamera
+    from ..sim.scenario_checks import check_start_frame
+
+    cam = KinematicCamera(s) if camera is None else camera
+    check_start_frame(s, cam.render(s.initial_q()))
+    return cam
 
 
 def meshcat_from(args: argparse.Namespace) -> Meshcat | None:
@@ -236,6 +262,37 @@ def add_meshcat(p: argparse.ArgumentParser) -> None:
     )
 
 
+def workers_option() -> Callable[[str], int]:
+    """The argparse `type` of --workers: 1 to experiments.workers.max_workers(), saying why."""
+    from ..experiments.workers import MAX_WORKERS_PER_CORE, cpu_cores, max_workers
+
+    why = (
+        f" ({MAX_WORKERS_PER_CORE} per core on this machine's {cpu_cores()}: each worker is a CPU-bound process "
+        "with its own Drake, and more than the cores only take turns)"
+    )
+    return whole_number("--workers", 1, max_workers(), why=why)
+
+
+def add_workers(p: argparse.ArgumentParser, help: str) -> argparse.Action:
+    """--workers K, bounded by the machine's cores (experiments.workers)."""
+    from ..experiments.workers import MAX_WORKERS_PER_CORE, cpu_cores
+
+    bound = (
+        f"; at most {MAX_WORKERS_PER_CORE} per core ({MAX_WORKERS_PER_CORE * cpu_cores()} here): each is a CPU-bound "
+        "process, so more than the cores only take turns (a note says so), and no more start than there are tasks"
+    )
+    return p.add_argument("--workers", type=workers_option(), default=1, metavar="K", help=help + bound)
+
+
+def note_workers(workers: int, tasks: int | None = None) -> None:
+    """One line on stderr when not every worker can be busy (more than the cores or the tasks)."""
+    from ..experiments.workers import workers_note
+
+    note = workers_note(workers, tasks)
+    if note:
+        print(f"tanview: note: {note}", file=sys.stderr)
+
+
 def add_seed(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--seed",
@@ -256,16 +313,43 @@ def add_residual(p: argparse.ArgumentParser) -> None:
     )
 
 
+def check_writable(path: str | Path, option: str = "--out") -> None:
+    """Refuse (UsageError) an output directory that cannot be written: the directory, or its
+    nearest existing parent, must take a file. Permission bits do not tell (root passes them, and
+    /sys/kernel refused the first file with a traceback): a temporary file is made there and
+    removed at once."""
+    import tempfile
+
+    p = Path(path).absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    if not p.is_dir():
+        return  # "exists and is not a directory" is said where the directory is prepared
+    try:
+        with tempfile.TemporaryFile(dir=p):
+            pass
+    except OSError as exc:
+        raise UsageError(f"{option} {path}: cannot write in {p}: {exc.strerror or exc}") from None
+
+
 def begin_run(args: argparse.Namespace, s: Scenario, seed: int | None = None) -> tuple[Path, dict]:
-    """The run's output directory (refused if it holds another run's files, cleared with --force)
-    with scenario.yaml written in it, and the provenance block for its JSON."""
+    """The run's output directory (refused if it holds another run's files, cleared with --force,
+    or cannot be written) with scenario.yaml written in it, and the provenance block for its JSON."""
+    check_writable(args.out)
     if getattr(args, "resume", False):
         if getattr(args, "force", False):
             raise UsageError("--resume keeps the runs in --out and --force deletes them: pass one of them")
         check_resumable(Path(args.out), s)
         out = outputs.prepare_dir(args.out)  # the earlier run's files are what it resumes
     else:
-        out = outputs.prepare_run_dir(args.out, force=getattr(args, "force", False))
+        try:
+            out = outputs.prepare_run_dir(args.out, force=getattr(args, "force", False))
+        except outputs.OutputError as exc:
+            runs = Path(args.out) / "accuracy_runs.jsonl"
+            if hasattr(args, "resume") and runs.is_file():
+                # An interrupted accuracy run left its runs file: --resume continues it.
+                raise outputs.OutputError(f"{exc}, or --resume to continue its runs ({runs.name})") from None
+            raise
     started = time.time()
     outputs.write_scenario(out, s)
     return out, outputs.provenance(getattr(args, "argv", None), s.seed if seed is None else seed, started)
@@ -510,6 +594,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 def cmd_reorient(args: argparse.Namespace) -> int:
     s = scenario_from(args)
+    start_frame_checked(s)
     out, prov = begin_run(args, s)
     summary = reorient_and_report(s, out, meshcat=meshcat_from(args), replay=not args.no_replay, provenance=prov)
     print(summary["table"])
@@ -518,6 +603,7 @@ def cmd_reorient(args: argparse.Namespace) -> int:
 
 def cmd_fig4(args: argparse.Namespace) -> int:
     s = scenario_from(args)
+    start_frame_checked(s)
     out, prov = begin_run(args, s)
     key = fig4_and_figures(s, out, n=args.grid, span_deg=args.span, meshcat=meshcat_from(args), provenance=prov)
     print(
@@ -533,21 +619,36 @@ def cmd_fig4(args: argparse.Namespace) -> int:
 
 def cmd_accuracy(args: argparse.Namespace) -> int:
     s = scenario_from(args)
+    if args.camera == "rendered":
+        # The runs start elsewhere, but how the lights render (intensity, noise) is the scenario's.
+        start_frame_checked(s)
     seed = s.seed if args.seed is None else args.seed
     out, prov = begin_run(args, s, seed=seed)
-    res = accuracy_and_figure(
-        s,
-        out,
-        args.runs,
-        args.workers,
-        args.camera,
-        args.noise_px,
-        seed,
-        meshcat=meshcat_from(args),
-        provenance=prov,
-        resume=args.resume,
-        box=args.box,
-    )
+    if args.workers > 1:
+        note_workers(args.workers, args.runs)
+    try:
+        res = accuracy_and_figure(
+            s,
+            out,
+            args.runs,
+            args.workers,
+            args.camera,
+            args.noise_px,
+            seed,
+            meshcat=meshcat_from(args),
+            provenance=prov,
+            resume=args.resume,
+            box=args.box,
+        )
+    except KeyboardInterrupt:
+        from ..experiments import accuracy, sweep
+
+        done = len(sweep.read_results(out / accuracy.RUNS_NAME))
+        print(
+            f"tanview: {done} runs recorded in {out / accuracy.RUNS_NAME}; continue with --resume (the same options)",
+            file=sys.stderr,
+        )
+        raise
     summ = res["summary"]
     print(
         f"{summ['runs']} runs ({args.camera}, residual {res['residual']}): joint error median "
@@ -563,30 +664,31 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
 
 
 def explore_scenario(args: argparse.Namespace) -> Scenario:
-    """The scenario with --point / --tangent-angle / --line applied (they override contour_point)."""
-    from ..sim.scenario_checks import check_scenario
+    """The scenario with --point / --tangent-angle / --line applied (they override contour_point),
+    checked once, after them: a scenario file's own point, which they replace, is not judged."""
 
-    s = scenario_from(args)
-    cp = s.contour_point
-    w, h = s.camera.width, s.camera.height
-    for option, text in (("--point", args.point), ("--line", args.line)):
-        if text is None:
-            continue
-        vals = _numbers(text, 2 if option == "--point" else 3, option)
-        if not (0 <= vals[0] <= w - 1 and 0 <= vals[1] <= h - 1):
-            raise UsageError(
-                f"{option} {vals[0]:g},{vals[1]:g} is outside the {w}x{h} image "
-                f"(x in [0, {w - 1}], y in [0, {h - 1}] pixels)"
-            )
-        if option == "--line" and not -180.0 <= vals[2] <= 180.0:
-            raise UsageError(f"--line's angle must be a number of degrees in [-180, 180], got {vals[2]:g}")
-        if option == "--point":
-            cp.mode, cp.point_px = "image_point", vals
-        else:
-            cp.mode, cp.point_px, cp.tangent_angle_deg = "image_line", vals[:2], vals[2]
-    if args.tangent_angle is not None:
-        cp.mode, cp.tangent_angle_deg = "tangent_angle", float(args.tangent_angle)
-    return check_scenario(s)
+    def adjust(s: Scenario) -> None:
+        cp = s.contour_point
+        w, h = s.camera.width, s.camera.height
+        for option, text in (("--point", args.point), ("--line", args.line)):
+            if text is None:
+                continue
+            vals = _numbers(text, 2 if option == "--point" else 3, option)
+            if not (0 <= vals[0] <= w - 1 and 0 <= vals[1] <= h - 1):
+                raise UsageError(
+                    f"{option} {vals[0]:g},{vals[1]:g} is outside the {w}x{h} image "
+                    f"(x in [0, {w - 1}], y in [0, {h - 1}] pixels)"
+                )
+            if option == "--line" and not -180.0 <= vals[2] <= 180.0:
+                raise UsageError(f"--line's angle must be a number of degrees in [-180, 180], got {vals[2]:g}")
+            if option == "--point":
+                cp.mode, cp.point_px = "image_point", vals
+            else:
+                cp.mode, cp.point_px, cp.tangent_angle_deg = "image_line", vals[:2], vals[2]
+        if args.tangent_angle is not None:
+            cp.mode, cp.tangent_angle_deg = "tangent_angle", float(args.tangent_angle)
+
+    return scenario_from(args, adjust)
 
 
 def cmd_explore(args: argparse.Namespace) -> int:
@@ -595,8 +697,8 @@ def cmd_explore(args: argparse.Namespace) -> int:
     from ..vision import contour_point
 
     s = explore_scenario(args)
-    # Check the initial image before anything runs: the point must be usable by Step 3.
-    cam = KinematicCamera(s)
+    # Check the initial image before anything runs: four whole lights, a point Step 3 can use.
+    cam = start_frame_checked(s, KinematicCamera(s))
     try:
         explore.check_contour_point(s, camera=cam)
     except contour_point.ContourError as exc:
@@ -679,13 +781,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="number of runs from random starts (default: 20)",
     )
-    p.add_argument(
-        "--workers",
-        type=whole_number("--workers", 1),
-        default=1,
-        metavar="K",
-        help="worker processes; results do not depend on it (default: 1)",
-    )
+    add_workers(p, "worker processes; results do not depend on it (default: 1)")
     add_residual(p)
     p.add_argument(
         "--camera",

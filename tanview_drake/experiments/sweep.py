@@ -50,6 +50,7 @@ import itertools
 import json
 import math
 import os
+import re
 import socket
 import sys
 import time
@@ -86,6 +87,9 @@ MAX_SEED = 2**32 - 1
 # A million trials of a few seconds each (benchmarks/bench_trials.py) is weeks of one core, and each
 # holds its scenario: a spec beyond it is a typo (runs_per_cell, a range's num), not a study.
 MAX_TRIALS = 1_000_000
+
+
+GRID_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
 
 
 class SpecError(ScenarioError):
@@ -179,8 +183,11 @@ def _coerce(field: str, kind: type, value: Any):
 
 def axis_values(axis: Axis) -> list:
     kind = _field_type(axis.field)
-    if bool(axis.values) == (axis.range is not None):
-        raise SpecError(f"axis {axis.field!r} needs either values or a range (one of them)")
+    if axis.values and axis.range is not None:
+        raise SpecError(f"axis {axis.field!r} gives both values and a range: give one of them")
+    if not axis.values and axis.range is None:
+        # An empty list made a grid of no cells: the sweep "finished" with nothing run.
+        raise SpecError(f"axis {axis.field!r} has no values (an empty list and no range): give at least one value")
     if axis.range is not None:
         r = axis.range
         if r.num < 1 or not (math.isfinite(r.start) and math.isfinite(r.stop)):
@@ -272,6 +279,13 @@ def expand(spec: SweepSpec) -> list[Trial]:
     trials, names, cell = [], set(), 0
     for g, grid in enumerate(spec.grids):
         name = grid.name or f"grid{g}"
+        if not GRID_NAME.fullmatch(name):
+            # The name is part of a file name (sweep_<name>.png): "a/b" wrote the results, then
+            # failed to save the figure into a directory that does not exist.
+            raise SpecError(
+                f"grids[{g}].name {name!r} must be letters, digits, '_', '-' or '.' (not starting with '.'): "
+                f"it names the figure sweep_<name>.png"
+            )
         if name in names:
             raise SpecError(f"two grids are named {name!r}")
         names.add(name)
@@ -616,7 +630,8 @@ def run_trials(
             elif inline:
                 _run_inline(todo, trial_fn, emit)
             else:
-                _run_local(todo, max(1, int(workers)), trial_fn, max_lost, emit, initializer)
+                # No more processes than trials: each spawned worker imports the package and Drake.
+                _run_local(todo, max(1, min(int(workers), len(todo))), trial_fn, max_lost, emit, initializer)
     finally:
         bar.close()
         results.close()
@@ -734,21 +749,29 @@ def summarize(trials: list[Trial], records: dict[str, dict]) -> dict:
     }
 
 
+def _settings_text(settings: dict) -> str:
+    return " ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in settings.items())
+
+
 def format_table(summary: dict) -> str:
-    """The summary as a fixed-width table, one row per cell."""
+    """The summary as a fixed-width table, one row per cell. The grid and settings columns are as
+    wide as their longest entry: cut at 12 and 44 characters, two cells of a grid over
+    end_effector.light_radius printed the same row text."""
 
     def num(v: float | None, fmt: str = "{:.3f}"):
         return "-" if v is None else fmt.format(v)
 
+    cells = summary["cells"]
+    wg = max([len("grid"), *(len(c["grid"]) for c in cells)])
+    ws = max([len("settings"), *(len(_settings_text(c["settings"])) for c in cells)])
     head = (
-        f"{'grid':<12} {'settings':<44} {'n':>3} {'fail':>4} {'conv':>4} {'joint med':>9} {'joint p90':>9} "
+        f"{'grid':<{wg}} {'settings':<{ws}} {'n':>3} {'fail':>4} {'conv':>4} {'joint med':>9} {'joint p90':>9} "
         f"{'tan med':>8} {'tan p90':>8} {'upd':>5}"
     )
     lines = [head, "-" * len(head)]
-    for c in summary["cells"]:
-        settings = " ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in c["settings"].items())
+    for c in cells:
         lines.append(
-            f"{c['grid'][:12]:<12} {settings[:44]:<44} {c['n']:>3} {c['failed']:>4} {c['converged']:>4} "
+            f"{c['grid']:<{wg}} {_settings_text(c['settings']):<{ws}} {c['n']:>3} {c['failed']:>4} {c['converged']:>4} "
             f"{num(c['median_joint_error_deg']):>9} {num(c['p90_joint_error_deg']):>9} "
             f"{num(c['median_tangent_plane_error_deg']):>8} {num(c['p90_tangent_plane_error_deg']):>8} "
             f"{num(c['median_control_updates'], '{:.0f}'):>5}"
