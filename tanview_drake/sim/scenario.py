@@ -116,8 +116,11 @@ class CameraParams:
     light_intensity: float = param(
         3.0,
         """Intensity of the renderer's point light at the camera
-        (RenderEngineVtk's LightParameter.intensity, 1 = nominal): it makes the white light spheres
-        bright, even blobs on the black background.""",
+        (the render engine's LightParameter.intensity; Drake's own default is 1): it makes the white
+        light spheres saturate into bright, even discs on the black background, which the tracker
+        needs. At 1 the spheres are shaded, not saturated, and no light is whole; 2-3 suit the
+        default white spheres. The start-frame check refuses a value whose lights do not render as
+        whole discs.""",
         "",
         POSITIVE,
     )
