@@ -20,6 +20,9 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
+from .fxaa import _RESIDUAL_FLOOR as _FXAA_RESIDUAL_FLOOR
+from .fxaa import LUMA, fxaa_sphere_centres
+
 __all__ = [
     "Blobs",
     "brightness_image",
@@ -294,6 +297,10 @@ def detect_blobs(
             edge_fit &= ~fitted
         edge_shift[fitted], edge_spread[fitted] = 0.0, 0.0
         cents = np.where(edge_fit[:, None], e_cents, cents)
+        if edge_fit.any():
+            # Under RenderEngineVtk the blended outline is FXAA's: the sphere seen through the
+            # pass gives the centre its point-sampled rim holds (fxaa.fxaa_sphere_centres).
+            cents = fxaa_centres(cents, edge_fit, crops, ox, oy, ex, ey, eb, np.asarray(cols[10], float))
     # Deterministic order independent of OpenCV's contour order.
     order = np.lexsort((cents[:, 0], cents[:, 1]))
 
@@ -870,6 +877,59 @@ def edge_circle_centres(
     R = np.sqrt(np.maximum(R2, 1e-12))
     spread[groups[ok]] = (tol / np.sqrt(n_g) * np.maximum(1.0, _FXAA_SPAN_PX / R))[ok]
     return centres, fitted, shift, spread
+
+
+# The FXAA fit's start: the shading's amplitude over saturation (the fit finds it: 2-4 for the
+# lights of the shipped scenes) and the sphere's radius from the half-coverage outline's, the
+# radius of the half level of that shading, sqrt(1 - 1 / (4 a^2)) of the sphere's.
+_FXAA_START_AMPLITUDE = 3.0
+# A fit is kept where its residual is that of a light seen through FXAA: within this many times
+# the floor of fxaa._RESIDUAL_FLOOR plus the image's noise (VTK's whole lights: 1-3 grey levels
+# RMS over their band, 99 % below 3.1 at 4.5 px of radius; a light the object's edge or the rod
+# reaches into 10-15, its fit still nearer than the outline's where the object is the background;
+# an area-sampled disc, a sensor's, 5-18, its fit's centre within 0.01 px); its radius must be the
+# outline's within _SHADED_RADIUS_TOL and its centre within _SHADED_MAX_SHIFT_PX of the outline
+# circle's. Else the outline's circle stands.
+_FXAA_MAX_RESIDUAL = 2.0
+
+
+def fxaa_centres(
+    centres: np.ndarray,
+    fit: np.ndarray,
+    crops: list[tuple],
+    ox: np.ndarray,
+    oy: np.ndarray,
+    ex: np.ndarray,
+    ey: np.ndarray,
+    eb: np.ndarray,
+    noise: np.ndarray,
+) -> np.ndarray:
+    """The centres (m, 2) with those of the ``fit`` lights (their half-coverage outline one
+    circle, :func:`edge_circle_centres`) refined by the FXAA fit
+    (:func:`tanview_drake.vision.fxaa.fxaa_sphere_centres`) where it is kept (_FXAA_MAX_RESIDUAL).
+    ``crops`` are :func:`detect_blobs`' per blob (brightness, own pixels, colour, noise), ``ox``,
+    ``oy`` their origins, ``ex``, ``ey``, ``eb`` the outline points (image coordinates) and their
+    blob (:func:`half_coverage_points`), ``noise`` each blob's background noise (grey levels)."""
+    j = np.flatnonzero(fit)
+    lumas = []
+    for k in j:
+        g, _, rgb, _ = crops[k]
+        lumas.append((rgb @ LUMA if rgb is not None else g) / 255.0)
+    origin = np.column_stack((ox[j], oy[j])).astype(float)
+    a0 = _FXAA_START_AMPLITUDE
+    r_half = np.array([_finite_median(np.hypot(ex[eb == k] - centres[k, 0], ey[eb == k] - centres[k, 1])) for k in j])
+    c, R, rms, _, _ = fxaa_sphere_centres(
+        lumas, centres[j] - origin, r_half / np.sqrt(1.0 - 0.25 / a0**2), a0, noise[j]
+    )
+    ok = (
+        np.all(np.isfinite(c), axis=1)
+        & (rms <= _FXAA_MAX_RESIDUAL * (_FXAA_RESIDUAL_FLOOR + noise[j]))
+        & (np.abs(R / np.maximum(r_half, 1e-6) - 1.0) <= _SHADED_RADIUS_TOL)
+        & (np.hypot(*(c + origin - centres[j]).T) <= _SHADED_MAX_SHIFT_PX)
+    )
+    out = centres.copy()
+    out[j[ok]] = c[ok] + origin[ok]
+    return out
 
 
 def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
