@@ -59,20 +59,23 @@ def test_the_pass_leaves_flat_regions_and_blends_only_edges():
 
 
 def test_fit_recovers_a_synthetic_sphere_seen_through_the_pass():
-    """Spheres of 4.5 and 9 px at random sub-pixel positions, through the modelled pass: the
-    coverage centroid is off by the pass's roughness; the fit's centre is within a hundredth of a
-    pixel at 9 px, where the rim's shading holds the information. At 4.5 px few pixel centres
-    fall on the shaded rim, and at some phases the image holds the centre to ~0.1 px only."""
+    """Frames of three spheres of 4.5 or 9 px at random sub-pixel positions, through the modelled
+    pass: the coverage centroid is off by the pass's roughness; the fit's centre is within a
+    hundredth of a pixel at 9 px, where the rim's shading holds the information. At 4.5 px few
+    pixel centres fall on the shaded rim, and at some phases the image holds the centre to
+    ~0.1 px only."""
     rng = np.random.default_rng(3)
     for radius, tol, ratio in ((9.0, 0.01, 1.0 / 3.0), (4.5, 0.06, 0.6)):
         old, new = [], []
-        for _ in range(12):
-            c = np.array([20.0, 20.0]) + rng.uniform(-0.5, 0.5, 2)
-            image = np.round(whole_pass(shaded_sphere(c, radius)) * 255.0).astype(np.uint8)
+        for _ in range(5):
+            cs = np.array([[20.0, 20.0], [60.0, 20.0], [100.0, 20.0]]) + rng.uniform(-0.5, 0.5, (3, 2))
+            luma = np.maximum.reduce([shaded_sphere(c, radius, size=120)[:40] for c in cs])
+            image = np.round(whole_pass(luma) * 255.0).astype(np.uint8)
             b = detect_blobs(np.repeat(image[..., None], 3, axis=2), rim_fit=False)
-            assert len(b) == 1 and b.edge_fit[0]
-            new.append(np.linalg.norm(b.centroids[0] - c))
-            old.append(np.linalg.norm(b.coverage_centroids[0] - c))
+            assert len(b) == 3 and b.fxaa_fit.all(), b.fxaa_fit
+            j = np.linalg.norm(b.centroids[:, None] - cs[None], axis=2).argmin(axis=0)
+            new += list(np.linalg.norm(b.centroids[j] - cs, axis=1))
+            old += list(np.linalg.norm(b.coverage_centroids[j] - cs, axis=1))
         new, old = np.asarray(new), np.asarray(old)
         assert np.sqrt(np.mean(new**2)) < ratio * np.sqrt(np.mean(old**2)), (radius, new, old)
         assert np.sqrt(np.mean(new**2)) < tol, (radius, new)
@@ -80,7 +83,7 @@ def test_fit_recovers_a_synthetic_sphere_seen_through_the_pass():
 
 def test_an_area_sampled_disc_keeps_its_centre():
     """A disc whose rim is its pixels' coverage (a sensor, not FXAA) is not the model: its
-    centre stays within 0.02 px whether the fit is kept or refused."""
+    centre is the outline's, within 0.02 px."""
     rng = np.random.default_rng(5)
     ss = 8
     for _ in range(6):

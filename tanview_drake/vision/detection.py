@@ -78,6 +78,9 @@ class Blobs:
         one (0 where not fitted): a part of the outline off the circle (a cut), see :func:`cut_flags`.
     edge_spread: (m,) float, how far (px) a whole light's own roughness moves that centre (0 where
         not fitted).
+    fxaa_fit: (m,) bool, the centroid is the centre of the shaded sphere seen through VTK's FXAA
+        pass (:func:`fxaa_centres`), in a frame where two or more lights are that (``edge_fit``
+        stays True: the shape measures and the outline's circle are the blob's).
     """
 
     centroids: np.ndarray
@@ -97,6 +100,7 @@ class Blobs:
     edge_fit: np.ndarray | None = None
     edge_shift: np.ndarray | None = None
     edge_spread: np.ndarray | None = None
+    fxaa_fit: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         # Blobs built by hand (tests, other callers) without shape measurements count as discs.
@@ -113,6 +117,7 @@ class Blobs:
         self.edge_fit = np.zeros(m, bool) if self.edge_fit is None else self.edge_fit
         self.edge_shift = np.zeros(m) if self.edge_shift is None else self.edge_shift
         self.edge_spread = np.zeros(m) if self.edge_spread is None else self.edge_spread
+        self.fxaa_fit = np.zeros(m, bool) if self.fxaa_fit is None else self.fxaa_fit
         if self.coverage_centroids is None:
             self.coverage_centroids = np.array(self.centroids, float).reshape(m, 2)
 
@@ -274,6 +279,7 @@ def detect_blobs(
     else:
         cents, fitted = coverage.copy(), np.zeros(len(rows), bool)
     occluded = np.zeros(len(rows), bool)
+    fxaa_fit = np.zeros(len(rows), bool)
     edge_fit, edge_shift, edge_spread = np.zeros(len(rows), bool), np.zeros(len(rows)), np.zeros(len(rows))
     if np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS:  # only where cut_flags asks
         for j in np.flatnonzero(~fitted):
@@ -300,7 +306,7 @@ def detect_blobs(
         if edge_fit.any():
             # Under RenderEngineVtk the blended outline is FXAA's: the sphere seen through the
             # pass gives the centre its point-sampled rim holds (fxaa.fxaa_sphere_centres).
-            cents = fxaa_centres(cents, edge_fit, crops, ox, oy, ex, ey, eb, np.asarray(cols[10], float))
+            cents, fxaa_fit = fxaa_centres(cents, edge_fit, crops, ox, oy, ex, ey, eb, np.asarray(cols[10], float))
     # Deterministic order independent of OpenCV's contour order.
     order = np.lexsort((cents[:, 0], cents[:, 1]))
 
@@ -325,6 +331,7 @@ def detect_blobs(
         edge_fit=edge_fit[order],
         edge_shift=edge_shift[order],
         edge_spread=edge_spread[order],
+        fxaa_fit=fxaa_fit[order],
     )
 
 
@@ -883,13 +890,12 @@ def edge_circle_centres(
 # lights of the shipped scenes) and the sphere's radius from the half-coverage outline's, the
 # radius of the half level of that shading, sqrt(1 - 1 / (4 a^2)) of the sphere's.
 _FXAA_START_AMPLITUDE = 3.0
-# A fit is kept where its residual is that of a light seen through FXAA: within this many times
+# A fit explains its light as one seen through FXAA where its residual is within this many times
 # the floor of fxaa._RESIDUAL_FLOOR plus the image's noise (VTK's whole lights: 1-3 grey levels
-# RMS over their band, 99 % below 3.1 at 4.5 px of radius; a light the object's edge or the rod
-# reaches into 10-15, its fit still nearer than the outline's where the object is the background;
-# an area-sampled disc, a sensor's, 5-18, its fit's centre within 0.01 px); its radius must be the
-# outline's within _SHADED_RADIUS_TOL and its centre within _SHADED_MAX_SHIFT_PX of the outline
-# circle's. Else the outline's circle stands.
+# RMS over their band, 99 % below 3.1 at 4.5 px of radius; an area-sampled disc, a sensor's or a
+# synthetic one, 5-18; a light the object's edge or the rod reaches into, 10-15). A plausible fit
+# has the outline's radius within _SHADED_RADIUS_TOL and its centre within _SHADED_MAX_SHIFT_PX
+# of the outline circle's.
 _FXAA_MAX_RESIDUAL = 2.0
 
 
@@ -903,14 +909,24 @@ def fxaa_centres(
     ey: np.ndarray,
     eb: np.ndarray,
     noise: np.ndarray,
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """The centres (m, 2) with those of the ``fit`` lights (their half-coverage outline one
     circle, :func:`edge_circle_centres`) refined by the FXAA fit
     (:func:`tanview_drake.vision.fxaa.fxaa_sphere_centres`) where it is kept (_FXAA_MAX_RESIDUAL).
     ``crops`` are :func:`detect_blobs`' per blob (brightness, own pixels, colour, noise), ``ox``,
     ``oy`` their origins, ``ex``, ``ey``, ``eb`` the outline points (image coordinates) and their
-    blob (:func:`half_coverage_points`), ``noise`` each blob's background noise (grey levels)."""
+    blob (:func:`half_coverage_points`), ``noise`` each blob's background noise (grey levels).
+    Also which were refined (:attr:`Blobs.fxaa_fit`). The frame is one of FXAA'd lights where two
+    or more fits explain their lights to within _FXAA_MAX_RESIDUAL; then every fit whose radius
+    and centre are plausible is kept, whatever its residual (another surface's edge blended with
+    the rim, which the robust steps leave out: its fit is still nearer than the outline's circle,
+    0.03-0.06 px against 0.13 px for the lights by the object's silhouette at 320 x 240); else
+    none is (a sensor's frame, a synthetic one: the outline's circle is exact there)."""
     j = np.flatnonzero(fit)
+    # The image's noise is one for every light (a sensor's, ImageNoise's): the median over the
+    # blobs, where a light's own ring may hold another surface's edge that its robust plane fit
+    # leaves as spread (the rod across it read as 10 grey levels of noise).
+    noise = np.full(len(noise), _finite_median(np.asarray(noise, float))) if len(noise) >= 3 else noise
     lumas = []
     for k in j:
         g, _, rgb, _ = crops[k]
@@ -921,15 +937,19 @@ def fxaa_centres(
     c, R, rms, _, _ = fxaa_sphere_centres(
         lumas, centres[j] - origin, r_half / np.sqrt(1.0 - 0.25 / a0**2), a0, noise[j]
     )
-    ok = (
+    plausible = (
         np.all(np.isfinite(c), axis=1)
-        & (rms <= _FXAA_MAX_RESIDUAL * (_FXAA_RESIDUAL_FLOOR + noise[j]))
         & (np.abs(R / np.maximum(r_half, 1e-6) - 1.0) <= _SHADED_RADIUS_TOL)
         & (np.hypot(*(c + origin - centres[j]).T) <= _SHADED_MAX_SHIFT_PX)
     )
-    out = centres.copy()
-    out[j[ok]] = c[ok] + origin[ok]
-    return out
+    out, kept = centres.copy(), np.zeros(len(centres), bool)
+    if np.count_nonzero(plausible & (rms <= _FXAA_MAX_RESIDUAL * (_FXAA_RESIDUAL_FLOOR + noise[j]))) < (
+        _POINT_SAMPLED_LIGHTS
+    ):
+        return out, kept
+    out[j[plausible]] = c[plausible] + origin[plausible]
+    kept[j[plausible]] = True
+    return out, kept
 
 
 def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
