@@ -149,6 +149,7 @@ def detect_blobs(
     border_margin: int = 1,
     subtract_background: bool = True,
     rim_fit: bool = True,
+    fxaa_fit: bool = True,
 ) -> Blobs:
     """Find bright blobs, their intensity-weighted sub-pixel centroids and their shape (Step 1).
 
@@ -183,7 +184,11 @@ def detect_blobs(
     centroid and by a cut, which moves it off the plain fit's (``Blobs.edge_shift``).
     ``rim_fit=False`` skips the rim fit (every ``shaded_fit`` False, as in an anti-aliased frame,
     where it fails): for a caller that knows its frames are anti-aliased (the LightTracker, from the
-    frames before: :func:`tanview_drake.vision.tracking.rim_fit_due`).
+    frames before: :func:`tanview_drake.vision.tracking.rim_fit_due`). In an anti-aliased frame
+    whose lights are VTK's FXAA'd spheres, each outline's centre is refined to the sphere's seen
+    through the pass (:func:`fxaa_centres`, ``Blobs.fxaa_fit``; 0.05 -> 0.005 px RMS at 9 px of
+    radius, 0.09 -> 0.03 px at 4.5 px); ``fxaa_fit=False`` skips it (its cost is a few times the
+    rest of the detector's: a caller that needs the centres only at rest may skip it in motion).
     All per-blob work is done on a small crop around its bounding box.
     """
     a = np.asarray(rgba_or_gray)
@@ -303,7 +308,7 @@ def detect_blobs(
             edge_fit &= ~fitted
         edge_shift[fitted], edge_spread[fitted] = 0.0, 0.0
         cents = np.where(edge_fit[:, None], e_cents, cents)
-        if edge_fit.any():
+        if fxaa_fit and edge_fit.any():
             # Under RenderEngineVtk the blended outline is FXAA's: the sphere seen through the
             # pass gives the centre its point-sampled rim holds (fxaa.fxaa_sphere_centres).
             cents, fxaa_fit = fxaa_centres(cents, edge_fit, crops, ox, oy, ex, ey, eb, np.asarray(cols[10], float))

@@ -155,15 +155,15 @@ _SECANT_PX = 0.25
 
 def _group_median(v: np.ndarray, counts: np.ndarray, keep: np.ndarray) -> np.ndarray:
     """Median of the kept entries of ``v`` per consecutive group of ``counts`` entries (0 where
-    none is kept)."""
-    out = np.zeros(counts.size)
-    start = 0
-    for k, n in enumerate(counts):
-        vk = v[start : start + n][keep[start : start + n]]
-        if vk.size:
-            out[k] = float(np.median(vk))
-        start += n
-    return out
+    none is kept), every group at once."""
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    group = np.repeat(np.arange(counts.size), counts)
+    vv = np.where(keep, v, np.inf)
+    srt = vv[np.lexsort((vv, group))]
+    k = np.bincount(group[keep], minlength=counts.size)
+    lo, hi = starts + np.maximum(k - 1, 0) // 2, starts + np.maximum(k, 1) // 2 - (k == 0)
+    med = 0.5 * (srt[np.minimum(lo, v.size - 1)] + srt[np.minimum(np.maximum(hi, lo), v.size - 1)])
+    return np.where(k > 0, med, 0.0)
 
 
 def _radial(d: np.ndarray, R: np.ndarray, a: np.ndarray, bg: np.ndarray) -> np.ndarray:
