@@ -284,7 +284,7 @@ def detect_blobs(
     else:
         cents, fitted = coverage.copy(), np.zeros(len(rows), bool)
     occluded = np.zeros(len(rows), bool)
-    fxaa_fit = np.zeros(len(rows), bool)
+    fxaa_kept = np.zeros(len(rows), bool)
     edge_fit, edge_shift, edge_spread = np.zeros(len(rows), bool), np.zeros(len(rows)), np.zeros(len(rows))
     if np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS:  # only where cut_flags asks
         for j in np.flatnonzero(~fitted):
@@ -311,7 +311,7 @@ def detect_blobs(
         if fxaa_fit and edge_fit.any():
             # Under RenderEngineVtk the blended outline is FXAA's: the sphere seen through the
             # pass gives the centre its point-sampled rim holds (fxaa.fxaa_sphere_centres).
-            cents, fxaa_fit = fxaa_centres(cents, edge_fit, crops, ox, oy, ex, ey, eb, np.asarray(cols[10], float))
+            cents, fxaa_kept = fxaa_centres(cents, edge_fit, crops, ox, oy, ex, ey, eb, np.asarray(cols[10], float))
     # Deterministic order independent of OpenCV's contour order.
     order = np.lexsort((cents[:, 0], cents[:, 1]))
 
@@ -336,7 +336,7 @@ def detect_blobs(
         edge_fit=edge_fit[order],
         edge_shift=edge_shift[order],
         edge_spread=edge_spread[order],
-        fxaa_fit=fxaa_fit[order],
+        fxaa_fit=fxaa_kept[order],
     )
 
 
