@@ -132,8 +132,8 @@ def apply_fxaa(dec: FxaaDecisions, values: np.ndarray) -> np.ndarray:
 # Gauss-Newton steps; each re-takes the pass's decisions at the last estimate. The outline's
 # circle the fit starts from is within ~0.1-0.2 px. The first steps are plain least squares, the
 # rest robust: at 9 px of radius (VTK's lights at 640 x 480) 3 + 3 steps put the centre within
-# 0.005 px RMS (0.013 px with 2 + 2; at 4.5 px 0.030 and 0.037 px, the image's own limit there
-# being ~0.1 px at some phases).
+# 0.0045 px RMS of the true projection (0.0072 px with 2 + 2, for two thirds of the cost; at
+# 4.5 px 0.033 and 0.038 px, the image's own limit there being ~0.1 px at some phases).
 _FIT_STEPS = 6
 _PLAIN_STEPS = 3
 # The rim's pixels the fit reads: within this of the starting circle (px), which covers the
