@@ -173,6 +173,33 @@ def test_the_camera_sees_meshes_of_the_lights_and_meshcat_their_spheres(built):
         assert lights[f"light{i}_fine"] == (Mesh, (True, False))
 
 
+def test_the_arm_is_drawn_after_the_object_with_the_same_geometry(built):
+    """The arm's camera geometry is registered again after the object's (the engines draw in
+    registration order, so the depth test rejects the arm behind the object before it is shaded):
+    the same shapes, poses and materials as the URDF's, each seen by the camera once."""
+    from pydrake.geometry import Role
+
+    station, _ = built
+    plant = station.GetSubsystemByName("plant")
+    inspector = station.GetSubsystemByName("scene_graph").model_inspector()
+    object_ids = [g.get_value() for g in plant.GetVisualGeometriesForBody(plant.GetBodyByName("object"))]
+    seen = {}
+    for link in ["base"] + [f"link{i}" for i in range(1, 7)]:
+        for g in plant.GetVisualGeometriesForBody(plant.GetBodyByName(link)):
+            name = inspector.GetName(g).split("::")[-1]
+            if name.endswith("_camera"):
+                roles = inspector.GetPerceptionProperties(g) is not None, inspector.GetIllustrationProperties(g)
+                assert roles[1] is None
+                if roles[0]:
+                    assert name not in seen
+                    seen[name] = g
+                    assert g.get_value() > max(object_ids)
+                    rgba = inspector.GetPerceptionProperties(g).GetProperty("phong", "diffuse")
+                    assert rgba.r() == pytest.approx(0.03) or link == "base"
+    assert sorted(seen) == sorted(["base_camera"] + [f"link{i}_camera" for i in range(1, 7)])
+    assert inspector.NumGeometriesWithRole(Role.kPerception) == len(seen) + 2 + 1 + 5  # body, head, rod, lights
+
+
 def test_the_heap_is_kept_between_frames_on_glibc():
     """The renderers' per-frame memory stays in the process (no page faults every frame): the
     setting takes on Linux with glibc, the machines this runs on."""

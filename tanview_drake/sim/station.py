@@ -31,13 +31,16 @@ from pydrake.geometry import (
     DepthRange,
     DepthRenderCamera,
     Ellipsoid,
+    GeometryInstance,
     LightParameter,
     MakeRenderEngineGl,
     MakeRenderEngineVtk,
+    PerceptionProperties,
     RenderCameraCore,
     RenderEngineGlParams,
     RenderEngineVtkParams,
     Rgba,
+    Role,
     Sphere,
 )
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
@@ -107,6 +110,34 @@ def add_puma(plant: MultibodyPlant) -> ModelInstanceIndex:
         (instance,) = parser.AddModelsFromString(puma.urdf_text(), "urdf")
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base", instance))
     return instance
+
+
+def draw_arm_last(
+    plant: MultibodyPlant, scene_graph: SceneGraph, arm: ModelInstanceIndex, end_effector: RigidBody
+) -> None:
+    """Register the arm's camera geometry again after the object's and the lights', with the same
+    shape, pose and material, and take the perception role from the parsed originals. The software
+    rasteriser shades every fragment that passes the depth test when it is drawn, and the render
+    engines draw in registration order: drawn first, the arm's wrist sphere and forearm behind the
+    object were shaded and then painted over. Drawn last, the depth test rejects them unshaded.
+    The image is the same (the depth test decides what is seen, not the order)."""
+    inspector = scene_graph.model_inspector()
+    camera_geometry = []
+    # Everything read before anything is registered: the ids the plant returns refer into its own
+    # lists, which a registration may reallocate.
+    for body_index in plant.GetBodyIndices(arm):
+        body = plant.get_body(body_index)
+        if body.index() == end_effector.index():
+            continue
+        for gid in plant.GetVisualGeometriesForBody(body):
+            props = inspector.GetPerceptionProperties(gid)
+            if props is not None:
+                inst = GeometryInstance(inspector.GetPoseInFrame(gid), inspector.GetShape(gid), inspector.GetName(gid))
+                inst.set_perception_properties(PerceptionProperties(props))
+                scene_graph.RemoveRole(plant.get_source_id(), gid, Role.kPerception)
+                camera_geometry.append((body, inst))
+    for body, inst in camera_geometry:
+        plant.RegisterVisualGeometry(body, inst)
 
 
 def mount_transform(s: Scenario) -> RigidTransform:
@@ -401,7 +432,8 @@ def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, 
     # step, not the next one, 2 ms sooner (README, "Trial cost").
     plant.SetUseSampledOutputPorts(False)
     inst = add_puma(plant)
-    add_object(plant, s, inst)
+    end_effector = add_object(plant, s, inst)
+    draw_arm_last(plant, scene_graph, inst, end_effector)
     plant.Finalize()
 
     scene_graph.AddRenderer(RENDERER, make_render_engine(s))
