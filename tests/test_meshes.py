@@ -17,8 +17,8 @@ from tanview_drake.sim.station import image_radius_px
 trimesh = pytest.importorskip("trimesh")
 
 
-def _sphere(n: int, semi_axes: tuple | None = None) -> trimesh.Trimesh:
-    return trimesh.load(io.StringIO(meshes.unit_sphere_obj(n, semi_axes)), file_type="obj", process=True)
+def _sphere(n: int) -> trimesh.Trimesh:
+    return trimesh.load(io.StringIO(meshes.unit_sphere_obj(n)), file_type="obj", process=True)
 
 
 @pytest.mark.parametrize("n", [24, 90, 136, 214])
@@ -75,30 +75,3 @@ def test_lights_take_fewer_triangles_than_the_renderers_sphere_at_their_image_si
         assert r(small, p) * (2 * math.pi / n) ** 2 / 8 <= meshes.LIGHT_MAX_SAGITTA_PX
         assert len(_sphere(n).faces) < 4000
         assert meshes.facet_count(r(large, p), meshes.LIGHT_MAX_SAGITTA_PX) > n
-
-
-BODY, HEAD = (0.625, 0.5, 1.0), (1.0, 0.35 / 0.45, 0.4 / 0.45)  # the default scenario's proportions
-
-
-@pytest.mark.parametrize(("n", "axes"), [(282, BODY), (214, HEAD), (90, (0.3, 1.0, 0.6))])
-def test_an_ellipsoids_facets_keep_the_bound_of_its_largest_semi_axis_everywhere(n: int, axes: tuple) -> None:
-    """Scaled to its ellipsoid, the sphere's gap to the true surface (along the normal, in units of
-    the largest semi-axis) is nowhere larger than the uniform sphere's, and it takes fewer
-    triangles the more the semi-axes differ."""
-    A = np.asarray(axes)
-
-    def gaps(m: trimesh.Trimesh) -> np.ndarray:
-        x = np.vstack([(m.vertices * A)[m.edges_unique].mean(axis=1), (m.vertices * A)[m.faces].mean(axis=1)])
-        rho = np.linalg.norm(x / A, axis=1)
-        return (1.0 - rho) * meshes.relative_support(x / A / rho[:, None], A)
-
-    uniform, fitted = _sphere(n), _sphere(n, axes)
-    assert fitted.is_watertight and fitted.is_winding_consistent
-    assert np.all(np.einsum("ij,ij->i", fitted.face_normals, fitted.triangles_center) > 0)
-    assert np.allclose(np.linalg.norm(fitted.vertices, axis=1), 1.0, atol=1e-6)
-    assert gaps(fitted).max() <= 1.01 * gaps(uniform).max()
-    assert len(fitted.faces) < (0.8 if max(A) / min(A) >= 1.6 else 0.95) * len(uniform.faces)
-
-
-def test_a_spheres_mesh_is_the_same_with_or_without_its_semi_axes() -> None:
-    assert meshes.unit_sphere_obj(74, (1.0, 1.0, 1.0)) == meshes.unit_sphere_obj(74)

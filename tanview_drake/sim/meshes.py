@@ -13,11 +13,8 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import integrate, ndimage
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
-
     from numpy.typing import ArrayLike
     from pydrake.geometry import InMemoryMesh, Mesh
 
@@ -51,54 +48,15 @@ def _d2(a: list[float], b: list[float]) -> float:
     return (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2
 
 
-def relative_support(u: np.ndarray, semi_axes: Sequence[float]) -> np.ndarray:
-    """h(u) / max(semi_axes) at unit directions u (n×3): h is the distance from the centre to the
-    tangent plane of the ellipsoid at the image A u of u (A = diag(semi_axes)). A chord of the
-    unit sphere whose sagitta is s maps to one whose gap to the ellipsoid, along its normal, is
-    s h(u): where h is smaller than the largest semi-axis the facets may be coarser."""
-    axes = np.asarray(semi_axes, float)
-    return 1.0 / np.linalg.norm(np.atleast_2d(u) / axes, axis=1) / axes.max()
-
-
-def _ring_latitudes(n_theta: int, c: float, r: float) -> tuple[np.ndarray, np.ndarray]:
-    """Latitudes of the circles (about the axis of semi-axis c, the longest; r the larger of the
-    other two) and each circle's largest relative support, so that every band and every circle's
-    edge spans at most 2π / n_theta / sqrt(w): the sagitta bound where the support is w of the
-    largest. w is taken as its largest within one facet of each latitude (a band never spans
-    more), and the bands are spaced evenly in ∫ sqrt(w) dφ."""
-    w = lambda ph: 1.0 / np.sqrt((np.sin(ph) / r) ** 2 + (np.cos(ph) / c) ** 2) / max(c, r)  # noqa: E731
-    step = 2.0 * np.pi / n_theta
-    grid = np.linspace(0.0, np.pi, 8193)
-    half = int(np.ceil(step / (grid[1] - grid[0])))
-    s = np.sqrt(ndimage.maximum_filter1d(w(grid), 2 * half + 1, mode="nearest"))
-    bands = integrate.cumulative_trapezoid(s, grid, initial=0.0) / step
-    n_bands = max(2, int(np.ceil(bands[-1] - 1e-9)))
-    ph = np.interp(np.arange(1, n_bands) * bands[-1] / n_bands, bands, grid)
-    return ph, np.interp(ph, grid, s**2)
-
-
-@functools.lru_cache(maxsize=16)
-def unit_sphere_obj(n_theta: int = 240, semi_axes: tuple[float, float, float] | None = None) -> str:
+@functools.lru_cache(maxsize=8)
+def unit_sphere_obj(n_theta: int = 240) -> str:
     """OBJ text of a sphere of radius 1 with per-vertex normals: n_theta / 2 bands of latitude,
     and on each circle of latitude as many vertices as keep its edges within 2π / n_theta (a UV
     sphere's circles near the poles carry n_theta vertices on a shorter circumference, a third of
-    its triangles, and make its silhouette no finer than its edges at the equator).
-
-    With `semi_axes` (an ellipsoid's, which the sphere is to be scaled to), the facets keep the
-    sagitta bound of the largest semi-axis everywhere, not finer: the circles go about the longest
-    axis, and bands and edges are longer by 1 / sqrt(w) where the relative support w
-    (`relative_support`) is below 1. An ellipsoid twice as long as wide takes about a third fewer
-    triangles; a sphere's mesh is unchanged."""
-    axes = None if semi_axes is None or max(semi_axes) == min(semi_axes) else np.asarray(semi_axes, float)
-    if axes is None:
-        n_phi = n_theta // 2
-        ph = np.pi * np.arange(1, n_phi) / n_phi
-        counts = np.maximum(3, np.ceil(n_theta * np.sin(ph) - 1e-9).astype(int))
-    else:
-        k = int(np.argmax(axes))
-        others = np.delete(axes, k)
-        ph, w = _ring_latitudes(n_theta, axes[k], others.max())
-        counts = np.maximum(3, np.ceil(n_theta * np.sin(ph) * np.sqrt(w) - 1e-9).astype(int))
+    its triangles, and make its silhouette no finer than its edges at the equator)."""
+    n_phi = n_theta // 2
+    ph = np.pi * np.arange(1, n_phi) / n_phi
+    counts = np.maximum(3, np.ceil(n_theta * np.sin(ph) - 1e-9).astype(int))
     starts = 1 + np.concatenate([[0], np.cumsum(counts)[:-1]])  # index of each circle's first vertex
     rings = [
         np.column_stack([np.sin(p) * np.cos(th), np.sin(p) * np.sin(th), np.full(m, np.cos(p))])
@@ -106,8 +64,6 @@ def unit_sphere_obj(n_theta: int = 240, semi_axes: tuple[float, float, float] | 
         for th in [2.0 * np.pi * np.arange(m) / m]
     ]
     V = np.vstack([[0.0, 0.0, 1.0], *rings, [0.0, 0.0, -1.0]])
-    if axes is not None:  # the circles' axis (z above) onto the longest semi-axis k
-        V = V[:, {0: [2, 0, 1], 1: [0, 2, 1], 2: [0, 1, 2]}[k]]
     bottom = len(V) - 1
     P = V.tolist()  # plain floats: the zip below runs once a vertex, cheaper than numpy on 3-vectors
     faces = [(0, starts[0] + j, starts[0] + (j + 1) % counts[0]) for j in range(counts[0])]
@@ -140,15 +96,14 @@ def unit_sphere_obj(n_theta: int = 240, semi_axes: tuple[float, float, float] | 
     )
 
 
-@functools.lru_cache(maxsize=16)
-def _unit_sphere_mesh(n_theta: int, semi_axes: tuple[float, float, float] | None = None) -> InMemoryMesh:
+@functools.lru_cache(maxsize=8)
+def _unit_sphere_mesh(n_theta: int) -> InMemoryMesh:
     """The unit sphere as an in-memory mesh, made once per process and size: a MemoryFile hashes
     its OBJ text when it is made (0.1 s for 57 000 triangles); a Mesh copies it."""
     from pydrake.common import MemoryFile
     from pydrake.geometry import InMemoryMesh
 
-    name = f"unit_sphere_{n_theta}" + ("" if semi_axes is None else "_" + "_".join(f"{a:.6g}" for a in semi_axes))
-    return InMemoryMesh(mesh_file=MemoryFile(unit_sphere_obj(n_theta, semi_axes), ".obj", name + ".obj"))
+    return InMemoryMesh(mesh_file=MemoryFile(unit_sphere_obj(n_theta), ".obj", f"unit_sphere_{n_theta}.obj"))
 
 
 def ellipsoid_mesh(semi_axes: ArrayLike, radius_px: float, max_sagitta_px: float = MAX_SAGITTA_PX) -> Mesh:
@@ -156,6 +111,4 @@ def ellipsoid_mesh(semi_axes: ArrayLike, radius_px: float, max_sagitta_px: float
     spans `radius_px` in the image (`facet_count`), scaled to `semi_axes`."""
     from pydrake.geometry import Mesh
 
-    axes = np.asarray(semi_axes, float)
-    shape = tuple(float(a) for a in np.round(axes / axes.max(), 9))  # the proportions only: a cache key
-    return Mesh(_unit_sphere_mesh(facet_count(radius_px, max_sagitta_px), shape), axes)
+    return Mesh(_unit_sphere_mesh(facet_count(radius_px, max_sagitta_px)), np.asarray(semi_axes, float))
