@@ -200,6 +200,21 @@ def test_the_arm_is_drawn_after_the_object_with_the_same_geometry(built):
     assert inspector.NumGeometriesWithRole(Role.kPerception) == len(seen) + 2 + 1 + 5  # body, head, rod, lights
 
 
+def test_drawing_the_arm_last_leaves_the_image_as_it_was(scenario, monkeypatch):
+    """The order of registration changes what the rasteriser shades, not what it shows."""
+    import tanview_drake.sim.station as station_module
+
+    def image(station):
+        ctx = _fresh(station, scenario.initial_q())
+        return np.array(station.GetOutputPort("color_image").Eval(ctx).data, copy=True)
+
+    reordered = image(make_station(scenario)[0])
+    monkeypatch.setattr(station_module, "draw_arm_last", lambda *args: None)
+    as_parsed = image(make_station(scenario)[0])
+    assert np.count_nonzero(as_parsed[:, :, :3].max(axis=2) > 0) > 0.01 * as_parsed.shape[0] * as_parsed.shape[1]
+    assert np.array_equal(reordered, as_parsed)
+
+
 def test_the_heap_is_kept_between_frames_on_glibc():
     """The renderers' per-frame memory stays in the process (no page faults every frame): the
     setting takes on Linux with glibc, the machines this runs on."""
