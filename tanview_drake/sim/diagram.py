@@ -385,8 +385,9 @@ def simulate(
     on_progress: Callable[[float, str], None] | None = None,
     realtime_rate: float | None = None,
 ) -> tuple[Simulator, Context]:
-    """Advance until the run is done or failed (its `phase`; or max_time). Returns (simulator,
-    context). `on_progress(t, phase name)`. `realtime_rate` (e.g. 1.0 when someone watches in
+    """Advance until the run is done or failed (its `phase`, looked at every camera frame; or
+    max_time). Returns (simulator, context). `on_progress(t, phase name)` every `check_every`
+    simulated seconds and at the end. `realtime_rate` (e.g. 1.0 when someone watches in
     Meshcat) paces the simulation; None = as fast as possible."""
     sim = Simulator(d.diagram, initial_context(d, q0))
     if realtime_rate is not None:
@@ -395,17 +396,25 @@ def simulate(
     ctx = sim.get_mutable_context()
     phase_port = d.sequencer.GetOutputPort("phase")
     seq_ctx = d.sequencer.GetMyContextFromRoot(ctx)
-    t = 0.0
+    # Frame by frame, at the camera's own event times (k periods, as Drake's periodic events):
+    # the run stops at the frame after the strategy's last. 0.5 s chunks ran on past it by up to
+    # 0.5 s of frames nobody used (rendered and tracked in a rendered run): 0.07 s on the default
+    # runs, whose Step 8 ended at x.43 s, 0.47 s once it ends at x.03 s (README, "Trial cost").
+    period = d.supervisor.p.period
+    terminal = {p.code for p in Phase if p.terminal}
+    t, k, reported = 0.0, 0, 0.0
     while t < max_time:
-        t = min(t + check_every, max_time)
+        k += 1
+        t = min(k * period, max_time)
         # Not `interruptible`: that checks Python's signals at every 2 ms plant step (taking the
         # GIL each time). Ctrl-C is still seen in the Python systems' callbacks and here, between
-        # the `check_every` chunks.
+        # frames.
         sim.AdvanceTo(t, interruptible=False)
-        phase = Phase.from_code(phase_port.Eval(seq_ctx)[0])
-        if on_progress is not None:
-            on_progress(t, phase.key)
-        if phase.terminal:
+        code = round(phase_port.Eval(seq_ctx)[0])
+        if on_progress is not None and (code in terminal or t >= max_time or t - reported >= check_every - 1e-9):
+            reported = t
+            on_progress(t, Phase.from_code(code).key)
+        if code in terminal:
             break
     return sim, ctx
 

@@ -666,13 +666,21 @@ class ReorientationSupervisor(LeafSystem):
         if self._at_limit.HasValue(context):
             pressed |= self._at_limit.Eval(context) > 0.5
         s.limit_count = s.limit_count + 1 if pressed.any() else 0
-        self._go(s, q_clip, self.p.move_fraction * self.p.control_period, t, "servo")
         s.nan_count = s.nan_count + 1 if not np.isfinite(err) else 0
         s.ok_count = s.ok_count + 1 if err < self.p.tolerance else 0
         # Two in a row guard a Jacobian just probed; a later round's is the last round's converged
         # one, and the round starts a Newton step from the goal: one update within tolerance (its
         # step is still taken) ends it.
-        if s.ok_count >= (1 if s.warm_run else self.p.consecutive):
+        converged = s.ok_count >= (1 if s.warm_run else self.p.consecutive)
+        duration = self.p.move_fraction * self.p.control_period
+        if converged:
+            # The last step is of the order of the tolerance: blended at Step 8's speed between
+            # probes (at least motion.blend_duration's 0.2 s) instead of over the servo's share
+            # of a control period, as no update waits for it; Step 8's first probe waits for the
+            # arm to be still after it either way. 0.4 s less of every run (README, "Trial cost").
+            duration = motion.blend_duration(s.move.q_to, q_clip, self.p.step8_fast_factor * self.p.step8_speed)
+        self._go(s, q_clip, duration, t, "servo")
+        if converged:
             # Converged: the step just commanded from this update's y is kept (Step 8 starts when
             # it ends). Holding where the arm stood left that y, up to the tolerance (~0.1 deg),
             # in the result; the step is a Newton step on a Jacobian that has converged too.
