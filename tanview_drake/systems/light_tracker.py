@@ -81,7 +81,9 @@ class LightTracker(LeafSystem):
     of a light withheld as mis-tracked, NaN else, rule 8: tracked on in the next frame) and
     ``tracked_frames`` (n: frames in a row each light has been tracked, rule 8) and ``rim_fit``
     (whether the frames are anti-aliased, so that Step 1's point-sampled rim fit is not tried on
-    each: :func:`~tanview_drake.vision.tracking.rim_fit_due`).
+    each: :func:`~tanview_drake.vision.tracking.rim_fit_due`), ``outline_uv``, ``fxaa_at`` and
+    ``fxaa_correction`` (2n each: Step 1's FXAA fit run at rest only, its correction reused while
+    the lights stay where it was fitted: :func:`~tanview_drake.vision.tracking.fxaa_at_rest`).
 
     Until a frame shows exactly ``n_lights`` clean blobs every light stays
     invalid and each new frame is tried again; then identities are assigned
@@ -154,6 +156,12 @@ class LightTracker(LeafSystem):
         self._tracked_frames_index = self.DeclareDiscreteState(np.zeros(n))  # frames in a row tracked
         # The renderer does not change within a run: what the frames before showed of it.
         self._rim_fit_index = self.DeclareDiscreteState(np.array(RIM_FIT_STATE0))
+        # Step 1's FXAA fit at rest only (vision.tracking.fxaa_at_rest): the valid lights' outline
+        # centres in the last frame, where each one's correction was fitted in this rest period
+        # and the correction (px), which the frames at rest after it reuse.
+        self._outline_uv_index = self.DeclareDiscreteState(nan2.copy())
+        self._fxaa_at_index = self.DeclareDiscreteState(nan2.copy())
+        self._fxaa_correction_index = self.DeclareDiscreteState(np.zeros(2 * n))
 
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         # Lets tests / callers run one tracking step on demand.
@@ -285,6 +293,9 @@ class LightTracker(LeafSystem):
             prev_withheld,
             prev_runs,
             rim_fit,
+            np.asarray(state.value(self._outline_uv_index), float).reshape(n, 2),
+            np.asarray(state.value(self._fxaa_at_index), float).reshape(n, 2),
+            np.asarray(state.value(self._fxaa_correction_index), float).reshape(n, 2),
         )
         self._resolve_identities(context, res)
         discrete_state.set_value(self._uv_index, res.uv.reshape(-1))
@@ -325,6 +336,13 @@ class LightTracker(LeafSystem):
         if np.isfinite(res.radius_px):
             discrete_state.get_mutable_vector(self._radius_index).SetAtIndex(0, res.radius_px)
         discrete_state.set_value(self._rim_fit_index, next_rim_fit_state(rim_state, rim_fit, res.blobs))
+        # (A frame without them, nothing tracked, ends the rest period: the next one fits again.)
+        kept = res.outline_uv.shape == (n, 2)
+        none = np.full(2 * n, np.nan)
+        discrete_state.set_value(self._outline_uv_index, res.outline_uv.reshape(-1) if kept else none)
+        discrete_state.set_value(self._fxaa_at_index, res.fxaa_at.reshape(-1) if kept else none)
+        correction = res.fxaa_correction.reshape(-1) if kept else np.zeros(2 * n)
+        discrete_state.set_value(self._fxaa_correction_index, correction)
         stats = TrackerStats(discrete_state.get_mutable_value(self._stats_index))
         stats.n_blobs, stats.extra_blobs, stats.frames = res.n_blobs, res.extra_blobs, frames + 1.0
         return EventStatus.Succeeded()

@@ -14,7 +14,7 @@ Conventions
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -81,6 +81,11 @@ class Blobs:
     fxaa_fit: (m,) bool, the centroid is the centre of the shaded sphere seen through VTK's FXAA
         pass (:func:`fxaa_centres`), in a frame where two or more lights are that (``edge_fit``
         stays True: the shape measures and the outline's circle are the blob's).
+    edge_jitter: (m,) float, the image noise's std (px, per axis) of the outline circle's centre
+        (its weights' noise per unit of coverage over the root of half its points; 0 where not
+        ``edge_fit``): how far a still light's outline centre moves from frame to frame.
+    fxaa_inputs: what :func:`refine_fxaa` needs to run the FXAA fit after a detection that skipped
+        it (``fxaa_fit=False``; None else): views of the frame, valid while it is unchanged.
     """
 
     centroids: np.ndarray
@@ -101,6 +106,8 @@ class Blobs:
     edge_shift: np.ndarray | None = None
     edge_spread: np.ndarray | None = None
     fxaa_fit: np.ndarray | None = None
+    edge_jitter: np.ndarray | None = None
+    fxaa_inputs: tuple | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         # Blobs built by hand (tests, other callers) without shape measurements count as discs.
@@ -118,6 +125,7 @@ class Blobs:
         self.edge_shift = np.zeros(m) if self.edge_shift is None else self.edge_shift
         self.edge_spread = np.zeros(m) if self.edge_spread is None else self.edge_spread
         self.fxaa_fit = np.zeros(m, bool) if self.fxaa_fit is None else self.fxaa_fit
+        self.edge_jitter = np.zeros(m) if self.edge_jitter is None else self.edge_jitter
         if self.coverage_centroids is None:
             self.coverage_centroids = np.array(self.centroids, float).reshape(m, 2)
 
@@ -283,6 +291,8 @@ def detect_blobs(
         cents, fitted = coverage.copy(), np.zeros(len(rows), bool)
     occluded = np.zeros(len(rows), bool)
     fxaa_kept = np.zeros(len(rows), bool)
+    fxaa_inputs = None
+    jitter = np.zeros(len(rows))
     edge_fit, edge_shift, edge_spread = np.zeros(len(rows), bool), np.zeros(len(rows)), np.zeros(len(rows))
     if np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS:  # only where cut_flags asks
         for j in np.flatnonzero(~fitted):
@@ -306,12 +316,22 @@ def detect_blobs(
             edge_fit &= ~fitted
         edge_shift[fitted], edge_spread[fitted] = 0.0, 0.0
         cents = np.where(edge_fit[:, None], e_cents, cents)
-        if fxaa_fit and edge_fit.any():
-            # Under RenderEngineVtk the blended outline is FXAA's: the sphere seen through the
-            # pass gives the centre its point-sampled rim holds (fxaa.fxaa_sphere_centres).
-            cents, fxaa_kept = fxaa_centres(cents, edge_fit, crops, ox, oy, ex, ey, eb, np.asarray(cols[10], float))
+        # Each outline point's noise is its weights' over the coverage's slope (about 1 per px);
+        # the circle's centre averages half of them per axis.
+        n_points = np.bincount(eb, minlength=len(rows)).astype(float)
+        jitter = np.where(edge_fit, np.asarray(w_noise, float) * np.sqrt(2.0 / np.maximum(n_points, 1.0)), 0.0)
+        if edge_fit.any():
+            fit_args = (cents, edge_fit, crops, ox, oy, ex, ey, eb, np.asarray(cols[10], float))
+            if fxaa_fit:
+                # Under RenderEngineVtk the blended outline is FXAA's: the sphere seen through the
+                # pass gives the centre its point-sampled rim holds (fxaa.fxaa_sphere_centres).
+                cents, fxaa_kept = fxaa_centres(*fit_args)
+            else:
+                fxaa_inputs = fit_args
     # Deterministic order independent of OpenCV's contour order.
     order = np.lexsort((cents[:, 0], cents[:, 1]))
+    if fxaa_inputs is not None:
+        fxaa_inputs = (*fxaa_inputs, order)
 
     def arr(k: int, dtype: type) -> np.ndarray:
         return np.asarray(cols[k], dtype)[order]
@@ -335,7 +355,21 @@ def detect_blobs(
         edge_shift=edge_shift[order],
         edge_spread=edge_spread[order],
         fxaa_fit=fxaa_kept[order],
+        edge_jitter=jitter[order],
+        fxaa_inputs=fxaa_inputs,
     )
+
+
+def refine_fxaa(blobs: Blobs) -> Blobs:
+    """``blobs`` as :func:`detect_blobs` (``fxaa_fit=True``) would have given them: the FXAA fit
+    (:func:`fxaa_centres`) run on a detection that skipped it, from its ``fxaa_inputs`` (the same
+    frame, unchanged since). Blobs without them (nothing to fit, or fitted already) are returned
+    as they are."""
+    if blobs.fxaa_inputs is None:
+        return blobs
+    *args, order = blobs.fxaa_inputs
+    cents, kept = fxaa_centres(*args)
+    return replace(blobs, centroids=cents[order], fxaa_fit=kept[order], fxaa_inputs=None)
 
 
 def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.ndarray, tuple]:

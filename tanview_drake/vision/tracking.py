@@ -133,7 +133,7 @@ Identity rules (what :func:`track_frame` does)
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -147,6 +147,7 @@ from .detection import (
     merged_flags,
     merged_pair_fraction,
     partial_flags,
+    refine_fxaa,
 )
 
 __all__ = [
@@ -154,6 +155,8 @@ __all__ = [
     "TrackParams",
     "TrackResult",
     "displacement_field",
+    "fxaa_at_rest",
+    "rest_bound_px",
     "next_rim_fit_state",
     "rim_fit_due",
     "track_frame",
@@ -254,6 +257,13 @@ class TrackResult:
     mistracked: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     # (n,) frames in a row each light has been tracked (withheld ones too; 0: not tracked now).
     tracked_frames: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # (n, 2) each valid light's outline centre in this frame (NaN else; the FXAA fit's rest test,
+    # :func:`fxaa_at_rest`), where its FXAA correction was fitted in this rest period (NaN: none)
+    # and that correction (px: the fit's centre less the outline's, 0 where the fit is not kept).
+    outline_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    fxaa_at: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    fxaa_correction: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    fxaa_fitted: bool = False  # whether this frame ran the FXAA fit
 
 
 def _invalid_result(n: int, status: str, last_known: np.ndarray | None, n_blobs: int = 0) -> TrackResult:
@@ -644,6 +654,88 @@ def next_rim_fit_state(state: np.ndarray, tried: bool, blobs: Blobs | None) -> n
     return np.array([streak, 0.0, float(len(blobs))])
 
 
+# The FXAA fit (detection.fxaa_centres: Step 1's light centres under VTK) costs several times the
+# rest of the tracker, and matters where the lights are used at rest (t0, after each servo move,
+# Step 8's probes); in motion (Step 2's sweep) the outline's roughness averages out. Its
+# correction (the fit's centre less the outline circle's) is a function of the light's sub-pixel
+# phase: on the modelled pass its slope is at most about (FXAA_SLOPE_RADIUS_PX / R)^2 px per px
+# (90th percentile 0.75 at R = 9 px, 2.6 at 4.5 px; peak 0.06 px at 9 px), so an outline within
+# FXAA_REUSE_ERROR_PX / slope of where the correction was fitted keeps it to FXAA_REUSE_ERROR_PX
+# (a twentieth of the 0.2 px a valid light may be off). Above the noise's jitter: REST_JITTER_STDS
+# stds of the difference of two frames' outline centres (Blobs.edge_jitter; 0.007 px at 8 grey
+# levels and 9 px), which a still light's fresh fit shares anyway.
+FXAA_SLOPE_RADIUS_PX = 8.0
+FXAA_REUSE_ERROR_PX = 0.01
+REST_JITTER_STDS = 3.0
+
+
+def rest_bound_px(blobs: Blobs) -> np.ndarray:
+    """Per blob, how far (px) its outline centre may be from a previous one for the light to be
+    at rest there and the FXAA correction fitted there to hold (:func:`fxaa_at_rest`)."""
+    R = np.maximum(np.asarray(blobs.radii, float), 1.0)
+    phase = FXAA_REUSE_ERROR_PX * (R / FXAA_SLOPE_RADIUS_PX) ** 2
+    return np.maximum(phase, REST_JITTER_STDS * np.sqrt(2.0) * np.asarray(blobs.edge_jitter, float))
+
+
+def _nearest(points: np.ndarray, to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each row of ``to`` (k, 2), the nearest finite row of ``points`` (m, 2) and its distance
+    (-1 and inf where none)."""
+    ok = np.all(np.isfinite(points), axis=1)
+    if not ok.any() or not len(to):
+        return np.full(len(to), -1), np.full(len(to), np.inf)
+    d = np.hypot(*(to[:, None, :] - points[None, ok, :]).transpose(2, 0, 1))
+    j = d.argmin(axis=1)
+    return np.flatnonzero(ok)[j], d[np.arange(len(to)), j]
+
+
+def fxaa_at_rest(
+    blobs: Blobs, outline_uv: np.ndarray | None, fxaa_at: np.ndarray | None, fxaa_correction: np.ndarray | None
+) -> tuple[Blobs, np.ndarray, np.ndarray, bool]:
+    """Step 1's FXAA fit only where the lights are at rest, from a detection that skipped it
+    (``detect_blobs(..., fxaa_fit=False)``). The previous frame's valid lights' outline centres
+    ``outline_uv`` (k, 2), the points their correction was fitted at ``fxaa_at`` (k, 2) and the
+    corrections ``fxaa_correction`` (k, 2) are a set of points (NaN rows: none), matched to the
+    blobs by position, not by identity. The frame is at rest when every previous light has a blob
+    within :func:`rest_bound_px` of it (no previous lights: unknown, taken as at rest); then each
+    ``edge_fit`` blob within that bound of a fitted point takes its correction, and if one of the
+    previous lights' blobs has none the fit runs on the frame (:func:`detection.refine_fxaa`). In
+    motion the outline circles stand. Returns the blobs (centroids corrected), each blob's fitted
+    point and correction (m, 2; NaN and 0 where none) and whether the fit ran."""
+    m = len(blobs)
+    at, corr = np.full((m, 2), np.nan), np.zeros((m, 2))
+    if not m or blobs.fxaa_inputs is None:
+        return blobs, at, corr, False
+    outline = np.asarray(blobs.centroids, float)
+    bound = rest_bound_px(blobs)
+    prev = np.zeros((0, 2)) if outline_uv is None else np.asarray(outline_uv, float).reshape(-1, 2)
+    prev = prev[np.all(np.isfinite(prev), axis=1)]
+    if prev.size:
+        j, d = _nearest(outline, prev)
+        if np.any((j < 0) | (d > bound[np.maximum(j, 0)])):
+            return blobs, at, corr, False  # in motion
+        tracked = np.zeros(m, bool)
+        tracked[j] = True
+    else:
+        tracked = np.ones(m, bool)
+    edge = np.asarray(blobs.edge_fit, bool)
+    if fxaa_at is not None and fxaa_correction is not None:
+        fa = np.asarray(fxaa_at, float).reshape(-1, 2)
+        fc = np.asarray(fxaa_correction, float).reshape(-1, 2)
+        k, d = _nearest(fa, outline)
+        reuse = edge & (k >= 0) & (d <= bound)
+        at[reuse], corr[reuse] = fa[k[reuse]], fc[k[reuse]]
+    else:
+        reuse = np.zeros(m, bool)
+    if not np.any(edge & tracked & ~reuse):
+        if reuse.any():
+            blobs = replace(blobs, centroids=outline + corr, fxaa_inputs=None)
+        return blobs, at, corr, False
+    fitted = refine_fxaa(blobs)
+    at = np.where(edge[:, None], outline, np.nan)
+    corr = np.where(edge[:, None], np.asarray(fitted.centroids, float) - outline, 0.0)
+    return fitted, at, corr, True
+
+
 def _snapshots(x: np.ndarray | None, n: int) -> np.ndarray:
     """Rule 10's (n, n, 2) snapshots from the previous result's, or all NaN."""
     if x is None or np.size(x) != n * n * 2:
@@ -711,6 +803,9 @@ def track_frame(
     mistracked_uv: np.ndarray | None = None,
     tracked_frames: np.ndarray | None = None,
     rim_fit: bool = True,
+    outline_uv: np.ndarray | None = None,
+    fxaa_at: np.ndarray | None = None,
+    fxaa_correction: np.ndarray | None = None,
 ) -> TrackResult:
     """Detect the lights in ``image`` and carry their identities forward.
 
@@ -729,7 +824,9 @@ def track_frame(
         or None (none known); rest_at: the previous result's snapshots (rule 10), or None;
         mistracked_uv: the previous result's withheld measurements (rule 8), or None;
         tracked_frames: the previous result's (rule 8), or None (no light's own motion known);
-        rim_fit: whether detection tries the point-sampled rim fit (:func:`rim_fit_due`).
+        rim_fit: whether detection tries the point-sampled rim fit (:func:`rim_fit_due`);
+        outline_uv, fxaa_at, fxaa_correction: the previous result's (:func:`fxaa_at_rest`: the
+        FXAA fit runs at rest only and its correction is kept), or None (the fit on every frame).
     Never raises for a bad image: returns all-invalid with a status string.
     See the module docstring for the rules.
     """
@@ -761,8 +858,16 @@ def track_frame(
         return _invalid_result(n, err, lk if initialised else None)
     try:
         blobs = detect_blobs(
-            np.asarray(image), p.threshold, p.min_area, p.dilate_px, p.border_margin, rim_fit=bool(rim_fit)
+            np.asarray(image),
+            p.threshold,
+            p.min_area,
+            p.dilate_px,
+            p.border_margin,
+            rim_fit=bool(rim_fit),
+            fxaa_fit=False,
         )
+        outline = np.asarray(blobs.centroids, float).copy()
+        blobs, blob_at, blob_corr, fxaa_fitted = fxaa_at_rest(blobs, outline_uv, fxaa_at, fxaa_correction)
     except Exception as e:  # defensive: never take the simulation down
         return _invalid_result(n, f"detection failed: {e}", lk if initialised else None)
     m = len(blobs)
@@ -785,7 +890,9 @@ def track_frame(
             uv[:k] = dets[order]
             valid = np.arange(n) < k
             assigned = np.r_[order, -np.ones(n - k, int)]
-            return TrackResult(uv, valid, m, extra, f"initialised with {k}/{n}", uv.copy(), assigned, blobs)
+            res = TrackResult(uv, valid, m, extra, f"initialised with {k}/{n}", uv.copy(), assigned, blobs)
+            _keep_fxaa(res, assigned, outline, blob_at, blob_corr, fxaa_fitted)
+            return res
         res = _invalid_result(
             n,
             f"waiting for {min(p.min_lights, n)}..{n} clean blobs (found {k} clean of {m}"
@@ -1081,7 +1188,7 @@ def track_frame(
     if notes:
         status += "; " + "; ".join(notes)
     assigned = np.where(valid, idx, -1)
-    return TrackResult(
+    res = TrackResult(
         uv,
         valid,
         m,
@@ -1105,3 +1212,19 @@ def track_frame(
         mistracked,
         new_runs,
     )
+    _keep_fxaa(res, assigned, outline, blob_at, blob_corr, fxaa_fitted)
+    return res
+
+
+def _keep_fxaa(
+    res: TrackResult, assigned: np.ndarray, outline: np.ndarray, at: np.ndarray, corr: np.ndarray, fitted: bool
+) -> None:
+    """Puts each valid light's blob's outline centre, fitted point and correction (per blob,
+    :func:`fxaa_at_rest`) in ``res`` (per light, NaN where not valid)."""
+    n = len(assigned)
+    ok = (assigned >= 0) & res.valid[:n].astype(bool)
+    j = assigned[ok]
+    res.outline_uv, res.fxaa_at = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
+    res.fxaa_correction = np.zeros((n, 2))
+    res.outline_uv[ok], res.fxaa_at[ok], res.fxaa_correction[ok] = outline[j], at[j], corr[j]
+    res.fxaa_fitted = fitted
