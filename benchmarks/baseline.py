@@ -44,6 +44,16 @@ def tracking_with(detection: types.ModuleType) -> Iterator[None]:
             # An earlier detector always tries the rim fit: that is its cost.
             old = detection.detect_blobs
             tracking.detect_blobs = lambda *a, rim_fit=True, **kw: old(*a, **kw)
+        if "fxaa_fit" not in inspect.signature(detection.detect_blobs).parameters:
+            # An earlier detector without the FXAA fit: the tracker's at-rest refit has nothing to run.
+            inner = tracking.detect_blobs
+
+            def without_fit(*a: object, fxaa_fit: bool = True, **kw: object) -> object:
+                blobs = inner(*a, **kw)
+                blobs.fxaa_inputs = None
+                return blobs
+
+            tracking.detect_blobs = without_fit
         yield
     finally:
         for k, v in saved.items():

@@ -159,15 +159,17 @@ def compare_trees(rev: str, n: int) -> None:
             wall[i].append(time.perf_counter() - t0)
             cpu[i].append(time.thread_time() - c0)
     a, b = (r[1] for r in runs)
+    # (State groups one tree declares and the other does not are left out: their first common ones.)
+    common = min(a.num_groups(), b.num_groups())
     same = all(
         np.array_equal(np.asarray(a.get_vector(g).value()), np.asarray(b.get_vector(g).value()), equal_nan=True)
-        for g in range(a.num_groups())
+        for g in range(common)
     )
     med = [[1e3 * float(np.median(t)) for t in x] for x in (wall, cpu)]
     print(f"running LightTracker update, {W}x{H} rendered frame, {n} in turns; median ms")
     print(f"wall  now {med[0][0]:.3f}   {rev} {med[0][1]:.3f}   now / {rev} {med[0][0] / med[0][1]:.3f}")
     print(f"CPU   now {med[1][0]:.3f}   {rev} {med[1][1]:.3f}   now / {rev} {med[1][0] / med[1][1]:.3f}")
-    print(f"same state after the last update: {same}")
+    print(f"same state after the last update: {same} ({common} state groups compared of {a.num_groups()})")
 
 
 def main():
