@@ -18,14 +18,14 @@ CENTRES = np.array([[30.3, 30.1], [80.6, 28.7], [130.2, 31.4], [55.8, 80.45], [1
 SIZE = (120, 160)
 
 
-def fxaa_frame(shift: np.ndarray) -> np.ndarray:
+def fxaa_frame(shift: np.ndarray, radius: float = RADIUS) -> np.ndarray:
     """Five point-sampled shaded spheres on black moved by ``shift`` (px), through the modelled
     pass, as an (H, W, 4) uint8 frame."""
     yy, xx = np.mgrid[0 : SIZE[0], 0 : SIZE[1]]
     luma = np.zeros(SIZE)
     for c in CENTRES + shift:
         d2 = (xx - c[0]) ** 2 + (yy - c[1]) ** 2
-        luma = np.maximum(luma, np.minimum(1.0, 3.0 * np.sqrt(np.clip(1.0 - d2 / RADIUS**2, 0.0, None))))
+        luma = np.maximum(luma, np.minimum(1.0, 3.0 * np.sqrt(np.clip(1.0 - d2 / radius**2, 0.0, None))))
     m = fxaa._MARGIN + fxaa._SEARCH_STEPS
     canvas = np.pad(luma, m, mode="edge")
     ry, rx = np.mgrid[m : m + SIZE[0], m : m + SIZE[1]]
@@ -155,3 +155,17 @@ def test_rest_bound_grows_with_the_noise_and_the_light():
     assert np.all(b_noisy >= 3.0 * np.sqrt(2.0) * noisy.edge_jitter - 1e-12)
     small = detection.Blobs(clean.centroids, clean.areas, clean.touches_border, radii=clean.radii / 2)
     assert np.all(rest_bound_px(small) < b_clean) and np.all(b_noisy < 1.0)
+
+
+def test_lights_too_small_for_their_outline_are_fitted_in_motion_too(fit_calls: list):
+    """At 4.5 px of radius (320 x 240) the outline's roughness is near the 0.2 px a valid light
+    may be off: a frame in motion runs the fit and reports its centres; at 9 px it does not."""
+    run = Run()
+    run.step(fxaa_frame(np.zeros(2), 4.5))
+    frame = fxaa_frame(np.array([0.06, -0.04]), 4.5)
+    fresh = detect_blobs(frame[..., :3], rim_fit=False)
+    assert fresh.fxaa_fit.all()
+    calls = len(fit_calls)
+    uv = run.step(frame)
+    assert len(fit_calls) == calls + 1
+    assert np.max(np.linalg.norm(uv - matched(uv, fresh.centroids), axis=1)) < 1e-3

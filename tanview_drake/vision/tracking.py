@@ -667,6 +667,13 @@ def next_rim_fit_state(state: np.ndarray, tried: bool, blobs: Blobs | None) -> n
 FXAA_SLOPE_RADIUS_PX = 8.0
 FXAA_REUSE_ERROR_PX = 0.01
 REST_JITTER_STDS = 3.0
+# In motion the outline circle stands where it is accurate enough: its worst error under VTK goes
+# as the inverse of the light's radius, OUTLINE_ROUGHNESS_PX2 / R (0.10 px at R = 9 px, 0.21 px at
+# 4.5 px over whole runs: FXAA's blend spans more of a small light's rim), and where that exceeds
+# MOTION_OUTLINE_ERROR_PX (three quarters of the 0.2 px a valid light may be off, the rest left to
+# the noise) the fit runs on every frame, at rest or not: lights under 6 px of radius (320 x 240).
+OUTLINE_ROUGHNESS_PX2 = 0.9
+MOTION_OUTLINE_ERROR_PX = 0.15
 
 
 def rest_bound_px(blobs: Blobs) -> np.ndarray:
@@ -699,7 +706,8 @@ def fxaa_at_rest(
     within :func:`rest_bound_px` of it (no previous lights: unknown, taken as at rest); then each
     ``edge_fit`` blob within that bound of a fitted point takes its correction, and if one of the
     previous lights' blobs has none the fit runs on the frame (:func:`detection.refine_fxaa`). In
-    motion the outline circles stand. Returns the blobs (centroids corrected), each blob's fitted
+    motion the outline circles stand, but for lights too small for them (MOTION_OUTLINE_ERROR_PX),
+    which are fitted on every frame. Returns the blobs (centroids corrected), each blob's fitted
     point and correction (m, 2; NaN and 0 where none) and whether the fit ran."""
     m = len(blobs)
     at, corr = np.full((m, 2), np.nan), np.zeros((m, 2))
@@ -709,15 +717,18 @@ def fxaa_at_rest(
     bound = rest_bound_px(blobs)
     prev = np.zeros((0, 2)) if outline_uv is None else np.asarray(outline_uv, float).reshape(-1, 2)
     prev = prev[np.all(np.isfinite(prev), axis=1)]
+    edge = np.asarray(blobs.edge_fit, bool)
     if prev.size:
         j, d = _nearest(outline, prev)
-        if np.any((j < 0) | (d > bound[np.maximum(j, 0)])):
-            return blobs, at, corr, False  # in motion
+        if np.any((j < 0) | (d > bound[np.maximum(j, 0)])):  # in motion
+            radius = float(np.median(np.asarray(blobs.radii, float)[edge])) if edge.any() else np.inf
+            if OUTLINE_ROUGHNESS_PX2 / radius <= MOTION_OUTLINE_ERROR_PX:
+                return blobs, at, corr, False
+            return _fit(blobs, outline, edge)
         tracked = np.zeros(m, bool)
         tracked[j] = True
     else:
         tracked = np.ones(m, bool)
-    edge = np.asarray(blobs.edge_fit, bool)
     if fxaa_at is not None and fxaa_correction is not None:
         fa = np.asarray(fxaa_at, float).reshape(-1, 2)
         fc = np.asarray(fxaa_correction, float).reshape(-1, 2)
@@ -730,6 +741,12 @@ def fxaa_at_rest(
         if reuse.any():
             blobs = replace(blobs, centroids=outline + corr, fxaa_inputs=None)
         return blobs, at, corr, False
+    return _fit(blobs, outline, edge)
+
+
+def _fit(blobs: Blobs, outline: np.ndarray, edge: np.ndarray) -> tuple[Blobs, np.ndarray, np.ndarray, bool]:
+    """:func:`fxaa_at_rest`'s return after the fit on the frame: its correction held at every
+    ``edge`` blob's outline centre ``outline``, where a frame at rest may reuse it."""
     fitted = refine_fxaa(blobs)
     at = np.where(edge[:, None], outline, np.nan)
     corr = np.where(edge[:, None], np.asarray(fitted.centroids, float) - outline, 0.0)
