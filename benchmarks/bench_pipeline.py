@@ -86,8 +86,27 @@ def main():
     first_ctx = tracker.CreateDefaultContext()
     tracker.GetInputPort("color_image").FixValue(first_ctx, frame)
 
+    # Step 1's FXAA fit runs on the first frame at rest only (vision.tracking.fxaa_at_rest): the
+    # running update above reuses its correction. Also timed: a frame in motion (the lights moved
+    # beyond the rest bound: the outline circles) and the first frame of a rest period (the fit).
+    moved_q = q0.copy()
+    moved_q[3] += 2e-3
+    moved = ImageRgba8U(args.width, args.height)
+    moved.mutable_data[:] = cam.render(moved_q)
+    motion_ctx = tracker_ctx.Clone()
+    tracker.GetInputPort("color_image").FixValue(motion_ctx, moved)
+    rest_ctx = motion_ctx.Clone()
+    tracker.CalcForcedDiscreteVariableUpdate(rest_ctx, tracker_state)
+    rest_ctx.SetDiscreteState(tracker_state)
+
     def track():
         tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
+
+    def track_motion():
+        tracker.CalcForcedDiscreteVariableUpdate(motion_ctx, tracker_state)
+
+    def track_rest_start():
+        tracker.CalcForcedDiscreteVariableUpdate(rest_ctx, tracker_state)
 
     def track_first():
         tracker.CalcForcedDiscreteVariableUpdate(first_ctx, tracker_state)
@@ -98,12 +117,15 @@ def main():
 
     # Wall time, and the process's own CPU time (thread_time: OpenCV runs on one thread here),
     # which a loaded machine inflates far less than the wall time its waits add to.
-    t_track, t_track_base, t_first = [], [], []
+    t_track, t_track_base, t_first, t_motion, t_rest = [], [], [], [], []
     c_track, c_track_base = [], []
     for _ in range(200):
-        for fn, ts, cs in ((track, t_track, c_track), (track_first, t_first, [])) + (
-            ((track_baseline, t_track_base, c_track_base),) if baseline else ()
-        ):
+        for fn, ts, cs in (
+            (track, t_track, c_track),
+            (track_first, t_first, []),
+            (track_motion, t_motion, []),
+            (track_rest_start, t_rest, []),
+        ) + (((track_baseline, t_track_base, c_track_base),) if baseline else ()):
             c0 = time.thread_time()
             t0 = time.perf_counter()
             fn()
@@ -164,6 +186,8 @@ def main():
     print(f"tracker update per frame (median)  {1e3 * t_track:7.2f} ms   (goal <= 2 ms at 640x480)")
     print(f"tracker update CPU time (median)   {1e3 * float(np.median(c_track)):7.2f} ms   (its own thread's)")
     print(f"tracker first-frame update (median) {1e3 * t_first:6.2f} ms   (uninitialised, the rim fit tried)")
+    print(f"tracker update, a frame in motion   {1e3 * float(np.median(t_motion)):6.2f} ms   (the outline circles)")
+    print(f"tracker update, a rest period's first {1e3 * float(np.median(t_rest)):4.2f} ms   (Step 1's FXAA fit)")
     print(
         f"tracker update / render              {100 * t_track / np.mean([t_render, t_render_again]):5.1f} %"
         "   (the same run's render, before and after: a figure the machine's load cancels from)"
