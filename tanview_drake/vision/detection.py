@@ -196,7 +196,8 @@ def detect_blobs(
     whose lights are VTK's FXAA'd spheres, each outline's centre is refined to the sphere's seen
     through the pass (:func:`fxaa_centres`, ``Blobs.fxaa_fit``; 0.05 -> 0.005 px RMS at 9 px of
     radius, 0.09 -> 0.03 px at 4.5 px); ``fxaa_fit=False`` skips it (its cost is a few times the
-    rest of the detector's: a caller that needs the centres only at rest may skip it in motion).
+    rest of the detector's: a caller that needs the centres only at rest may skip it in motion), and
+    keeps what :func:`refine_fxaa` needs to run it later on the same frame (``Blobs.fxaa_inputs``).
     All per-blob work is done on a small crop around its bounding box.
     """
     a = np.asarray(rgba_or_gray)
