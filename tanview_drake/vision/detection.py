@@ -1226,6 +1226,11 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     fill = np.asarray(blobs.fill, float)
     fitted = np.asarray(blobs.shaded_fit, bool)
     blur = np.clip(_median_of_others((1.0 - fill) * r**2), 0.0, _MAX_BLUR_PX2) if m >= 3 else np.zeros(m)
+    # A light whose pixels a whole sphere seen through FXAA explains (Blobs.fxaa_fit, to within the
+    # noise) has its outline's departure from one circle from the pass: the edge-shift test would
+    # refuse it for FXAA's own blend (brighter lights have sharper rims, which the pass bends more:
+    # 2 of 5 at camera.light_intensity 4). The moment tests still judge it.
+    fxaa = np.asarray(blobs.fxaa_fit, bool)
     return (
         (asym > max_asym)
         | (np.asarray(blobs.anisotropy) > max_aniso)
@@ -1235,8 +1240,11 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
         | small
         | (np.asarray(blobs.occluder_edge, bool) & ~fitted & (np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS))
         | (
-            np.asarray(blobs.edge_shift, float)
-            > np.maximum(_EDGE_SHIFT_PER_BIAS * float(max_bias_px), np.asarray(blobs.edge_spread, float))
+            (
+                np.asarray(blobs.edge_shift, float)
+                > np.maximum(_EDGE_SHIFT_PER_BIAS * float(max_bias_px), np.asarray(blobs.edge_spread, float))
+            )
+            & ~fxaa
         )
     )
 
