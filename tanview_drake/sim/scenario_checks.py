@@ -510,10 +510,9 @@ def check_start_frame(s: Scenario, image: np.ndarray) -> None:
     """Step 1 must measure at least four whole lights in the rendered start frame (with the
     scenario's noise of frame 0), by the tracker's own first-frame rule (vision.tracking.track_frame).
     The geometric checks cannot see how the lights render: at camera.light_intensity 1 the light
-    spheres shade off towards their rims (no saturated disc: every light "cut"), at 4 two lights'
-    outlines fail the whole-light tests (a dark object alike: not the object's colour), and the
-    run could only end "the tracker sees 0 of the 5 lights at the start", after its diagram was
-    built. Needs a rendered image, so the CLI calls it for
+    spheres shade off towards their rims (no saturated disc: every light "cut"), heavy noise breaks
+    the whole-light tests, and the run could only end "the tracker sees 0 of the 5 lights at the
+    start", after its diagram was built. Needs a rendered image, so the CLI calls it for
     the commands that render (not part of `check_scenario`)."""
     from ..vision import detection
     from ..vision.image_noise import add_image_noise, frame_seed
