@@ -27,6 +27,7 @@ __all__ = [
     "Blobs",
     "brightness_image",
     "cut_flags",
+    "edge_shift_flags",
     "detect_blobs",
     "edge_circle_centres",
     "expected_light_radius",
@@ -1264,7 +1265,8 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     # A light whose pixels a whole sphere seen through FXAA explains (Blobs.fxaa_fit, to within the
     # noise) has its outline's departure from one circle from the pass: the edge-shift test would
     # refuse it for FXAA's own blend (brighter lights have sharper rims, which the pass bends more:
-    # 2 of 5 at camera.light_intensity 4). The moment tests still judge it.
+    # 2 of 5 at camera.light_intensity 4). The moment tests still judge it: a sliver of a light
+    # hidden by the object's edge can leave the fit's residual within the noise (lights_offset).
     fxaa = np.asarray(blobs.fxaa_fit, bool)
     return (
         (asym > max_asym)
@@ -1274,14 +1276,16 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
         | np.asarray(blobs.crowded, bool)
         | small
         | (np.asarray(blobs.occluder_edge, bool) & ~fitted & (np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS))
-        | (
-            (
-                np.asarray(blobs.edge_shift, float)
-                > np.maximum(_EDGE_SHIFT_PER_BIAS * float(max_bias_px), np.asarray(blobs.edge_spread, float))
-            )
-            & ~fxaa
-        )
+        | (edge_shift_flags(blobs, max_bias_px) & ~fxaa)
     )
+
+
+def edge_shift_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
+    """:func:`cut_flags`' anti-aliased outline test: True where the robust circle through a blob's
+    half-coverage outline is more than _EDGE_SHIFT_PER_BIAS ``max_bias_px`` from the plain fit's,
+    and more than its own roughness moves it (:attr:`Blobs.edge_shift`, :attr:`Blobs.edge_spread`)."""
+    spread = np.asarray(blobs.edge_spread, float)
+    return np.asarray(blobs.edge_shift, float) > np.maximum(_EDGE_SHIFT_PER_BIAS * float(max_bias_px), spread)
 
 
 # --------------------------------------------------------------------------------------------

@@ -696,7 +696,11 @@ def _nearest(points: np.ndarray, to: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 def fxaa_at_rest(
-    blobs: Blobs, outline_uv: np.ndarray | None, fxaa_at: np.ndarray | None, fxaa_correction: np.ndarray | None
+    blobs: Blobs,
+    outline_uv: np.ndarray | None,
+    fxaa_at: np.ndarray | None,
+    fxaa_correction: np.ndarray | None,
+    max_bias_px: float = 0.1,
 ) -> tuple[Blobs, np.ndarray, np.ndarray, bool]:
     """Step 1's FXAA fit only where the lights are at rest, from a detection that skipped it
     (``detect_blobs(..., fxaa_fit=False)``). The previous frame's valid lights' outline centres
@@ -707,8 +711,10 @@ def fxaa_at_rest(
     ``edge_fit`` blob within that bound of a fitted point takes its correction, and if one of the
     previous lights' blobs has none the fit runs on the frame (:func:`detection.refine_fxaa`). In
     motion the outline circles stand, but for lights too small for them (MOTION_OUTLINE_ERROR_PX),
-    which are fitted on every frame. Returns the blobs (centroids corrected), each blob's fitted
-    point and correction (m, 2; NaN and 0 where none) and whether the fit ran."""
+    which are fitted on every frame, and for a frame where a test the fit may overrule refuses a
+    light (:func:`_outline_doubted`). ``max_bias_px`` is the tracker's (cut_flags).
+    Returns the blobs (centroids corrected), each blob's fitted point and correction (m, 2; NaN
+    and 0 where none) and whether the fit ran."""
     m = len(blobs)
     at, corr = np.full((m, 2), np.nan), np.zeros((m, 2))
     if not m or blobs.fxaa_inputs is None:
@@ -722,7 +728,7 @@ def fxaa_at_rest(
         j, d = _nearest(outline, prev)
         if np.any((j < 0) | (d > bound[np.maximum(j, 0)])):  # in motion
             radius = float(np.median(np.asarray(blobs.radii, float)[edge])) if edge.any() else np.inf
-            if OUTLINE_ROUGHNESS_PX2 / radius <= MOTION_OUTLINE_ERROR_PX:
+            if OUTLINE_ROUGHNESS_PX2 / radius <= MOTION_OUTLINE_ERROR_PX and not _outline_doubted(blobs, max_bias_px):
                 return blobs, at, corr, False
             return _fit(blobs, outline, edge)
         tracked = np.zeros(m, bool)
@@ -742,6 +748,18 @@ def fxaa_at_rest(
             blobs = replace(blobs, centroids=outline + corr, fxaa_inputs=None)
         return blobs, at, corr, False
     return _fit(blobs, outline, edge)
+
+
+def _outline_doubted(blobs: Blobs, max_bias_px: float) -> bool:
+    """Whether a blob is refused by a test that the FXAA fit may overrule (:func:`cut_flags`: the
+    outline's edge shift, for a whole sphere seen through the pass; brighter lights' sharper rims,
+    which FXAA bends more). Such a frame in motion is fitted too, or those lights would be lost for
+    as long as the arm moves."""
+    edge = np.asarray(blobs.edge_fit, bool)
+    cut = cut_flags(blobs, max_bias_px) & edge
+    if not cut.any():
+        return False
+    return bool(np.any(cut & ~cut_flags(replace(blobs, fxaa_fit=edge), max_bias_px)))
 
 
 def _fit(blobs: Blobs, outline: np.ndarray, edge: np.ndarray) -> tuple[Blobs, np.ndarray, np.ndarray, bool]:
@@ -884,7 +902,9 @@ def track_frame(
             fxaa_fit=False,
         )
         outline = np.asarray(blobs.centroids, float).copy()
-        blobs, blob_at, blob_corr, fxaa_fitted = fxaa_at_rest(blobs, outline_uv, fxaa_at, fxaa_correction)
+        blobs, blob_at, blob_corr, fxaa_fitted = fxaa_at_rest(
+            blobs, outline_uv, fxaa_at, fxaa_correction, p.max_bias_px
+        )
     except Exception as e:  # defensive: never take the simulation down
         return _invalid_result(n, f"detection failed: {e}", lk if initialised else None)
     m = len(blobs)
