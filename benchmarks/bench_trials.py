@@ -197,6 +197,9 @@ def frame_block(width: int, height: int, renderer: str, frames: int, warmup: int
         t2 = time.process_time()
         tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
         t3 = time.process_time()
+        # A running tracker's update (its state carried from frame to frame, as in a trial): with
+        # its state left at the default, every update would be a first frame's (the FXAA fit run).
+        tracker_ctx.SetDiscreteState(tracker_state)
         for k, v in zip(parts, (t1 - t, t2 - t1, t3 - t2), strict=True):
             parts[k].append(v)
     return {"cpu_s": cpu, "wall_s": wall, "parts_s": parts}
