@@ -116,21 +116,27 @@ def main():
             tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
 
     # Wall time, and the process's own CPU time (thread_time: OpenCV runs on one thread here),
-    # which a loaded machine inflates far less than the wall time its waits add to.
+    # which a loaded machine inflates far less than the wall time its waits add to. In alternating
+    # blocks of BLOCK updates of each kind (the load falls on every kind alike): one at a time, a
+    # running update timed right after a 13 ms FXAA fit ran on caches that fit had filled
+    # (2.85 ms against 1.9 ms in blocks, the same code); in a trial a tracker update follows a
+    # render, whose cost the render figure above carries.
+    BLOCK = 10
     t_track, t_track_base, t_first, t_motion, t_rest = [], [], [], [], []
     c_track, c_track_base = [], []
-    for _ in range(200):
+    for _ in range(20):
         for fn, ts, cs in (
             (track, t_track, c_track),
             (track_first, t_first, []),
             (track_motion, t_motion, []),
             (track_rest_start, t_rest, []),
         ) + (((track_baseline, t_track_base, c_track_base),) if baseline else ()):
-            c0 = time.thread_time()
-            t0 = time.perf_counter()
-            fn()
-            ts.append(time.perf_counter() - t0)
-            cs.append(time.thread_time() - c0)
+            for _ in range(BLOCK):
+                c0 = time.thread_time()
+                t0 = time.perf_counter()
+                fn()
+                ts.append(time.perf_counter() - t0)
+                cs.append(time.thread_time() - c0)
     t_track, t_first = float(np.median(t_track)), float(np.median(t_first))
     t_render_again = median_time(render, 30)  # the load may have changed while tracking
 
