@@ -134,3 +134,16 @@ def test_arm_pixels_an_edge_blend_tinted_with_the_object_are_not_kept(f):
     assert np.mean(kept[limb]) > 0.95
     plain = silhouette_mask(blended, OBJ) > 0
     assert np.mean(plain[limb]) < np.mean(kept[limb])
+
+
+def test_the_scenario_switch_reaches_step_3() -> None:
+    """contour_point.unmix_outline (off by default) is the TangentSpec's, so a researcher can turn
+    the unmixing on from a scenario file; a non-boolean is refused in one line."""
+    from tanview_drake import load_scenario
+    from tanview_drake.sim.diagram import tangent_spec
+    from tanview_drake.sim.scenario import ScenarioError
+
+    assert tangent_spec(load_scenario()).unmix_outline is False
+    assert tangent_spec(load_scenario(data="contour_point: {unmix_outline: true}")).unmix_outline is True
+    with pytest.raises(ScenarioError, match="unmix_outline"):
+        load_scenario(data="contour_point: {unmix_outline: 3}")

@@ -207,6 +207,8 @@ def test_every_field_is_documented(key, type_, f):
     numeric = type_ in (int, float) or type_ in (list[int], list[float], list[list[float]])
     if numeric:
         assert isinstance(m.get("range"), Range), f"{key} states no range"
+    elif type_ is bool:
+        assert m.get("switch") and m.get("unit") == "", f"{key} (true/false) is not a param switch"
     else:
         # text is a choice among words, or a file (unit "path": checked where it is read)
         assert m.get("choices") or m.get("unit") == "path", f"{key} (text) lists no choices"

@@ -69,6 +69,7 @@ def tangent_spec(s: Scenario) -> tangent.TangentSpec:
         # level is not biased and the median only adds the other levels' raster noise (GL: the
         # default's Step 3 tangent 0.094 -> 0.121 deg, camera_roll's run 0.038 -> 0.109 deg).
         clean_floor_levels=1 if s.camera.renderer == "gl" else tangent.TangentSpec.clean_floor_levels,
+        unmix_outline=cp.unmix_outline,
     )
 
 

@@ -362,6 +362,17 @@ class ContourPointParams:
         POSITIVE,
         also="at least 5 px in the image; 2 x it within the object's image",
     )
+    unmix_outline: bool = param(
+        False,
+        """Step 3 keeps the outline pixels that blend the object with a
+        lit background (the arm behind the limb), unmixed into the local background's colour plus
+        a share of the object's, where the plain segmentation drops them and the edge steps in.
+        It helps an object whose limb passes in front of the arm (a researcher's icosphere under
+        VTK: 0.512 -> 0.094 deg) but harms where FXAA brightens the limb (the default object
+        0.083 -> 0.168 deg), so it is off; clean frames only; RenderEngineGl unmixes nothing.""",
+        "",
+        None,
+    )
 
 
 @dataclass
@@ -719,8 +730,8 @@ def _check_fields(obj: Any, prefix: str = "") -> None:
         elif m.get("choices"):
             if v not in m["choices"]:
                 raise ScenarioError(f"{key} must be one of {', '.join(m['choices'])}, got {v!r}")
-        elif isinstance(v, str):
-            continue  # free text (a file name): checked where it is used
+        elif isinstance(v, str) or m.get("switch"):
+            continue  # free text (a file name): checked where it is used; a switch: typed on load
         elif isinstance(v, list):
             if m.get("lengths") and len(v) not in m["lengths"]:
                 want = " or ".join(str(n) for n in m["lengths"])
@@ -1086,6 +1097,8 @@ def _shape_and_range(m: dict) -> str:
         return " | ".join(m["choices"])
     if m.get("unit") == "path":
         return "file path or URI"
+    if m.get("switch"):
+        return "true | false"
     rng = "" if m.get("range") in (None, FINITE) else str(m["range"])
     if m.get("row_length"):
         shape = f"n x {m['row_length']}, n >= {m['min_rows']}"

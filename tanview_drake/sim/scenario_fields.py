@@ -79,6 +79,7 @@ def param(
         "row_length": int(row_length),
         "min_rows": int(min_rows),
         "also": also,
+        "switch": isinstance(default, bool),  # true or false: no unit, range or length
     }
     if isinstance(default, list):
         return field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
