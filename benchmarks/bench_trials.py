@@ -21,7 +21,10 @@ the figure to read; wall time is printed beside it.
 With `--baseline REV`, only the trials instead, of this tree and of git revision REV in
 alternating fresh processes (REV's, this tree's, REV's, ... `--ab-rounds` times): each round's CPU
 seconds a trial, their ratio, and each run's results side by side (whether the change moved them);
-projected trials unless `--ab-trials` names others (rendered-vtk, rendered-gl). `--ab-frames` adds,
+projected trials unless `--ab-trials` names others (rendered-vtk, rendered-gl). REV may be as old
+as 2d6eb9c (issue 11's "today"): the trial side imports only the experiment's public trial, which
+every tree since has, so both trees run the same trials (seed 0, default scenario, camera mode),
+their start poses compared and their simulated seconds and errors printed side by side. `--ab-frames` adds,
 first, both trees' frame costs with each engine: a warm long-lived worker per (tree, engine), timed
 in alternating blocks (`--frames`, `--rounds`; with `--ab-rounds 0`, frames only).
 
@@ -45,13 +48,27 @@ from pathlib import Path
 import numpy as np
 
 from tanview_drake.experiments.workers import process_pool
-from tanview_drake.sim.station import gl_display_problem
+
+# What the trial side (`trials`, run under another tree's package with --baseline) imports is
+# imported inside the functions that need it, and only names every tree since 2d6eb9c (issue 11's
+# "today") has: a baseline tree must run the SAME trial as this one, through its own experiment.
+
+
+def _gl_display_problem() -> str | None:
+    """Why RenderEngineGl cannot open a display here (sim.station's check), or None."""
+    from tanview_drake.sim import station
+
+    check = getattr(station, "gl_display_problem", None)
+    return "this tree has no RenderEngineGl option" if check is None else check()
 
 
 def _scenario(width: int, height: int, renderer: str = "vtk"):
+    """The packaged default scenario at `width` x `height`. The renderer key only when it is not
+    the default, so that trees from before `camera.renderer` load the same scenario."""
     from tanview_drake.sim.scenario import load_scenario
 
-    return load_scenario(data=f"camera: {{width: {width}, height: {height}, renderer: {renderer}}}")
+    extra = "" if renderer == "vtk" else f", renderer: {renderer}"
+    return load_scenario(data=f"camera: {{width: {width}, height: {height}{extra}}}")
 
 
 def plant_alone(width: int, height: int, seconds: float) -> dict:
@@ -82,7 +99,10 @@ def plant_alone(width: int, height: int, seconds: float) -> dict:
 
 def trials(width: int, height: int, camera: str, runs: int, renderer: str = "vtk") -> dict:
     """`runs` accuracy runs (seed 0, runs 0..runs-1) in this process, after one untimed warm-up
-    build (imports, first render), so that only the trials are counted."""
+    build (imports, first render), so that only the trials are counted. Only the experiment's
+    public trial (`start_poses`, `one_run`), which every tree since 2d6eb9c has with the same
+    arguments: under --baseline both trees run the same trials (seed, scenario, camera mode,
+    noise), each with its own code; the start poses are returned so that a reader can check."""
 
     from tanview_drake.experiments import accuracy, render
 
@@ -105,7 +125,7 @@ def trials(width: int, height: int, camera: str, runs: int, renderer: str = "vtk
         c0, t0 = time.process_time(), time.perf_counter()
         rec = accuracy.one_run((s, k, q_goal, q, camera, 0.05, 0))
         phases: dict = {}
-        for ph in results[-1]["phases"]:
+        for ph in results[-1].get("phases", []):
             phases[ph["name"]] = phases.get(ph["name"], 0.0) + ph["end"] - ph["start"]
         out.append(
             {
@@ -117,6 +137,8 @@ def trials(width: int, height: int, camera: str, runs: int, renderer: str = "vtk
                 "joint_error_deg": rec["joint_error_deg"],
                 "tangent_plane_error_deg": rec["tangent_plane_error_deg"],
                 "converged": rec["converged"],
+                "start_joints_deg": np.degrees(q).tolist(),
+                "final_joints_deg": list(rec["final_joints_deg"]),
                 "phases_s": phases,
             }
         )
@@ -290,7 +312,7 @@ def compare_with(
         subprocess.run(["tar", "-x", "-C", tmp], input=archive.stdout, check=True)
         trees = {rev: Path(tmp), "now": REPO}
         if frames:
-            engines = ["vtk"] + (["gl"] if gl_display_problem() is None else [])
+            engines = ["vtk"] + (["gl"] if _gl_display_problem() is None else [])
             compare_frames(trees, width, height, engines, *frames)
         for kind in kinds if rounds else ():
             cpu: dict = {k: [] for k in trees}
@@ -312,6 +334,18 @@ def _print_ab(kind: str, rev: str, rounds: int, cpu: dict, last: dict) -> None:
         + f" (median {np.median(b / a):.3f})",
         flush=True,
     )
+    # The same trials on both trees: the start poses are drawn by each tree's own experiment from
+    # the same (scenario, seed, run), so they must agree (a tree whose draw differs is not timed
+    # on the same work, and the ratio above would not say what it seems to).
+    d = max(
+        (
+            float(np.max(np.abs(np.subtract(x["start_joints_deg"], y["start_joints_deg"]))))
+            for x, y in zip(last[rev], last["now"], strict=True)
+            if "start_joints_deg" in x
+        ),
+        default=float("nan"),
+    )
+    print(f"  the same trials on both trees (seed 0, default scenario, {kind}): start poses within {d:.2g} deg")
     for x, y in zip(last[rev], last["now"], strict=True):
         print(
             f"  run {x['run']}: simulated s {x['sim_s']:.2f} -> {y['sim_s']:.2f}, updates {x['updates']} -> "
@@ -426,7 +460,7 @@ def main() -> None:
     print(f"plant alone: real-time factor {plant_rtf:.1f} (25 s simulated in {plant['cpu_s']:.2f} s CPU)")
 
     rows = [("projected", "vtk")] + ([] if args.no_rendered else [("rendered", "vtk")])
-    no_display = gl_display_problem()
+    no_display = _gl_display_problem()
     if not args.no_rendered and no_display is None:
         rows.append(("rendered", "gl"))
     results = {}
