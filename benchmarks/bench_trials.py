@@ -346,6 +346,15 @@ def _print_ab(kind: str, rev: str, rounds: int, cpu: dict, last: dict) -> None:
         default=float("nan"),
     )
     print(f"  the same trials on both trees (seed 0, default scenario, {kind}): start poses within {d:.2g} deg")
+    moved = max(
+        (
+            float(np.max(np.abs(np.subtract(x["final_joints_deg"], y["final_joints_deg"]))))
+            for x, y in zip(last[rev], last["now"], strict=True)
+            if "final_joints_deg" in x
+        ),
+        default=float("nan"),
+    )
+    print(f"  final joints of the two trees' runs differ by at most {moved:.3g} deg (whether the change moved them)")
     for x, y in zip(last[rev], last["now"], strict=True):
         print(
             f"  run {x['run']}: simulated s {x['sim_s']:.2f} -> {y['sim_s']:.2f}, updates {x['updates']} -> "

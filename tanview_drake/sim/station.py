@@ -12,6 +12,7 @@ Exported ports of the station diagram:
 
 from __future__ import annotations
 
+import copy
 import ctypes
 import dataclasses
 import functools
@@ -45,7 +46,7 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
@@ -54,7 +55,7 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from ..core import puma
 from . import faults_camera, meshes, objects
-from .scenario import Scenario, ScenarioError
+from .scenario import Faults, Scenario, ScenarioError
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -419,10 +420,49 @@ def make_render_engine(s: Scenario) -> RenderEngine:
     return MakeRenderEngineVtk(RenderEngineVtkParams(default_clear_color=[0.0, 0.0, 0.0], lights=[light]))
 
 
-def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, CameraModel]:
-    """Build the station Diagram for scenario `s`. Returns (diagram, camera_model)."""
-    builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=s.plant_time_step)
+def _scene_scenario(s: Scenario) -> Scenario:
+    """The part of `s` the arm, the object and the renderer are built from (`_build_scene`),
+    every other field at its default: a scene cached on it depends on nothing else."""
+    return Scenario(
+        camera=copy.deepcopy(s.camera),
+        end_effector=copy.deepcopy(s.end_effector),
+        plant_time_step=s.plant_time_step,
+        faults=Faults(zoom=copy.deepcopy(s.faults.zoom)),
+    )
+
+
+# The scenes built in this process (`_scene`), by `_scene_key`; the oldest dropped past this many.
+_SCENES: dict[str, tuple[MultibodyPlant, SceneGraph]] = {}
+_MAX_SCENES = 2
+
+
+def _scene(s: Scenario) -> tuple[MultibodyPlant, SceneGraph]:
+    """The arm, the object and the renderer for `s` (`_build_scene`), built once per process and
+    scene: its key is the scene's fields (`_scene_scenario`) and, for a mesh object, the cache
+    file named by its source's content hash (objects.object_obj_path), so that an edited mesh file
+    makes a new scene. Never simulated nor changed: `make_station` adds clones of it."""
+    scene = _scene_scenario(s)
+    key = repr(scene) + (str(objects.object_obj_path(scene)) if objects.is_mesh_object(scene) else "")
+    if key not in _SCENES:
+        while len(_SCENES) >= _MAX_SCENES:
+            _SCENES.pop(next(iter(_SCENES)))
+        _SCENES[key] = _build_scene(scene)
+    return _SCENES[key]
+
+
+def _build_scene(s: Scenario) -> tuple[MultibodyPlant, SceneGraph]:
+    """The arm (its live output ports), the object and the renderer, every geometry registered.
+    Registering geometry with a render engine parses every mesh (the two fine ellipsoids: ~0.12
+    s of a ~1.2 s projected trial at 640×480); a clone shares the parsed meshes (both engines'
+    clones share their geometry, as every Context's copy of SceneGraph's state already does) and
+    keeps the geometry ids, the registration order and the plant's settings: a station of clones
+    renders the same images, bit for bit, and moves the same as one built afresh (README, "Trial
+    cost")."""
+    from pydrake.geometry import SceneGraph
+
+    scene_graph = SceneGraph()
+    plant = MultibodyPlant(time_step=s.plant_time_step)
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
     plant.set_name("plant")
     # Live output ports: the plant's step is then a discrete update of [q, v] alone instead of an
     # unrestricted one that also samples accelerations, reaction and contact forces, which nothing
@@ -437,8 +477,17 @@ def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, 
     end_effector = add_object(plant, s, inst)
     draw_arm_last(plant, scene_graph, inst, end_effector)
     plant.Finalize()
-
     scene_graph.AddRenderer(RENDERER, make_render_engine(s))
+    return plant, scene_graph
+
+
+def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, CameraModel]:
+    """Build the station Diagram for scenario `s`. Returns (diagram, camera_model)."""
+    builder = DiagramBuilder()
+    plant, scene_graph = (builder.AddSystem(x.Clone()) for x in _scene(s))
+    scene_graph.set_name("scene_graph")
+    builder.Connect(plant.get_geometry_pose_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
+    builder.Connect(scene_graph.get_query_output_port(), plant.get_geometry_query_input_port())
     cam = camera_model(s)
     image_port = _add_cameras(builder, scene_graph, s, cam)
 
