@@ -99,15 +99,25 @@ def plant_alone(width: int, height: int, seconds: float) -> dict:
 
 def trials(width: int, height: int, camera: str, runs: int, renderer: str = "vtk") -> dict:
     """`runs` accuracy runs (seed 0, runs 0..runs-1) in this process, after one untimed warm-up
-    build (imports, first render), so that only the trials are counted. Only the experiment's
+    build (imports, first render; the station's scene, which a worker builds once for all its
+    trials), so that only the trials are counted. Only the experiment's
     public trial (`start_poses`, `one_run`), which every tree since 2d6eb9c has with the same
     arguments: under --baseline both trees run the same trials (seed, scenario, camera mode,
     noise), each with its own code; the start poses are returned so that a reader can check."""
 
     from tanview_drake.experiments import accuracy, render
+    from tanview_drake.sim.station import make_station
 
     s = _scenario(width, height, renderer)
     q_goal, starts = accuracy.start_poses(s, runs, 0)
+    # A station built twice (untimed for the trials): the first in a process, and one more, as
+    # each trial of a worker after its first builds it (trees since the station's scene is
+    # cached: its meshes parsed once per process).
+    builds = []
+    for _ in range(2):
+        c0 = time.process_time()
+        make_station(s)
+        builds.append(time.process_time() - c0)
     with tempfile.TemporaryDirectory() as tmp:
         render.render_tracked(s, tmp)  # the warm-up: imports, the first render
     # The trial's phases are in the run's result, which `one_run` reduces to its record: kept
@@ -143,7 +153,7 @@ def trials(width: int, height: int, camera: str, runs: int, renderer: str = "vtk
             }
         )
     accuracy.run_reorientation = run
-    return {"runs": out}
+    return {"runs": out, "station_build_s": builds}
 
 
 _CAMERAS: dict = {}  # per worker process: the station a renderer's frames are timed on
@@ -290,7 +300,10 @@ def _trials_in(tree: Path, width: int, height: int, runs: int, kind: str = "proj
     out = subprocess.run([*cmd, "--height", str(height)], env=env, capture_output=True, text=True, check=False)
     if out.returncode != 0:
         sys.exit(f"bench: error: the trials under {tree} failed: {out.stderr.strip().splitlines()[-1:]}")
-    return json.loads(out.stdout.strip().splitlines()[-1])["runs"]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    for r in res["runs"]:
+        r["station_build_s"] = res["station_build_s"]
+    return res["runs"]
 
 
 def compare_with(
@@ -355,6 +368,12 @@ def _print_ab(kind: str, rev: str, rounds: int, cpu: dict, last: dict) -> None:
         default=float("nan"),
     )
     print(f"  final joints of the two trees' runs differ by at most {moved:.3g} deg (whether the change moved them)")
+    builds = {k: v[0]["station_build_s"] for k, v in last.items() if v and "station_build_s" in v[0]}
+    if builds:
+        print(
+            "  a station's build, CPU s (first in a process / the next, last round): "
+            + ", ".join(f"{k} {a:.3f} / {b:.3f}" for k, (a, b) in builds.items())
+        )
     for x, y in zip(last[rev], last["now"], strict=True):
         print(
             f"  run {x['run']}: simulated s {x['sim_s']:.2f} -> {y['sim_s']:.2f}, updates {x['updates']} -> "
