@@ -210,7 +210,7 @@ def test_drawing_the_arm_last_leaves_the_image_as_it_was(scenario, monkeypatch):
 
     reordered = image(make_station(scenario)[0])
     monkeypatch.setattr(station_module, "draw_arm_last", lambda *args: None)
-    monkeypatch.setattr(station_module, "_SCENES", {})  # a scene built without it, not the cached one
+    monkeypatch.setattr(station_module, "_scenes", dict)  # a scene built without it, not the cached one
     as_parsed = image(make_station(scenario)[0])
     assert np.count_nonzero(as_parsed[:, :, :3].max(axis=2) > 0) > 0.01 * as_parsed.shape[0] * as_parsed.shape[1]
     assert np.array_equal(reordered, as_parsed)

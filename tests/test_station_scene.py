@@ -23,8 +23,9 @@ def scenario():
 @pytest.fixture
 def no_scenes(monkeypatch):
     """An empty scene cache, so that the first station of a test builds its scene."""
-    monkeypatch.setattr(station_module, "_SCENES", {})
-    return station_module._SCENES
+    scenes: dict = {}
+    monkeypatch.setattr(station_module, "_scenes", lambda: scenes)
+    return scenes
 
 
 def _images_and_motion(station, q0: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
@@ -81,3 +82,17 @@ def test_the_scene_is_keyed_on_the_fields_it_is_built_from(scenario, no_scenes):
         other.camera = dataclasses.replace(other.camera, width=160, height=120)
         assert station_module._scene(other) is not scene, data
     assert len(no_scenes) <= station_module._MAX_SCENES
+
+
+def test_each_thread_builds_its_own_scene(scenario):
+    """Clones of one scene share its parsed meshes (and a GL engine's context), which two threads
+    must not render through at once: a station built in another thread gets a scene of its own."""
+    import threading
+
+    mine = station_module._scene(scenario)
+    assert station_module._scene(scenario) is mine
+    theirs = []
+    worker = threading.Thread(target=lambda: theirs.append(station_module._scene(scenario)))
+    worker.start()
+    worker.join()
+    assert theirs and theirs[0] is not mine

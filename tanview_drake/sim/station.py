@@ -19,6 +19,7 @@ import functools
 import os
 import re
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -431,23 +432,33 @@ def _scene_scenario(s: Scenario) -> Scenario:
     )
 
 
-# The scenes built in this process (`_scene`), by `_scene_key`; the oldest dropped past this many.
-_SCENES: dict[str, tuple[MultibodyPlant, SceneGraph]] = {}
+# The scenes built in this process (`_scene`), per thread: the clones of one scene share its
+# parsed meshes (and RenderEngineGl's its OpenGL context), which two threads must not render
+# through at once (a Dask worker may run trials in threads). The oldest dropped past _MAX_SCENES.
+_SCENES = threading.local()
 _MAX_SCENES = 2
+
+
+def _scenes() -> dict[str, tuple[MultibodyPlant, SceneGraph]]:
+    """This thread's scenes, by key (`_scene`)."""
+    if not hasattr(_SCENES, "by_key"):
+        _SCENES.by_key = {}
+    return _SCENES.by_key
 
 
 def _scene(s: Scenario) -> tuple[MultibodyPlant, SceneGraph]:
     """The arm, the object and the renderer for `s` (`_build_scene`), built once per process and
-    scene: its key is the scene's fields (`_scene_scenario`) and, for a mesh object, the cache
-    file named by its source's content hash (objects.object_obj_path), so that an edited mesh file
-    makes a new scene. Never simulated nor changed: `make_station` adds clones of it."""
+    scene (and thread): its key is the scene's fields (`_scene_scenario`) and, for a mesh object,
+    the cache file named by its source's content hash (objects.object_obj_path), so that an edited
+    mesh file makes a new scene. Never simulated nor changed: `make_station` adds clones of it."""
     scene = _scene_scenario(s)
     key = repr(scene) + (str(objects.object_obj_path(scene)) if objects.is_mesh_object(scene) else "")
-    if key not in _SCENES:
-        while len(_SCENES) >= _MAX_SCENES:
-            _SCENES.pop(next(iter(_SCENES)))
-        _SCENES[key] = _build_scene(scene)
-    return _SCENES[key]
+    scenes = _scenes()
+    if key not in scenes:
+        while len(scenes) >= _MAX_SCENES:
+            scenes.pop(next(iter(scenes)))
+        scenes[key] = _build_scene(scene)
+    return scenes[key]
 
 
 def _build_scene(s: Scenario) -> tuple[MultibodyPlant, SceneGraph]:
