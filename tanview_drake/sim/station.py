@@ -493,7 +493,9 @@ def _build_scene(s: Scenario) -> tuple[MultibodyPlant, SceneGraph]:
 
 
 def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, CameraModel]:
-    """Build the station Diagram for scenario `s`. Returns (diagram, camera_model)."""
+    """Build the station Diagram for scenario `s`: clones of its scene (`_scene`: the arm, the
+    object and the renderer, made once per process), the camera and the joint controller.
+    Returns (diagram, camera_model)."""
     builder = DiagramBuilder()
     plant, scene_graph = (builder.AddSystem(x.Clone()) for x in _scene(s))
     scene_graph.set_name("scene_graph")
