@@ -50,6 +50,21 @@ def _client(address: str):
         raise SpecError(f"cannot reach the Dask scheduler at {address}: {' '.join(str(exc).split())}") from None
 
 
+def note_invalid_cells(trials: list) -> None:
+    """One line on stderr for each cell that cannot run (at most three, then how many more): their
+    trials are recorded as failed with the reason, and the sweep runs the others."""
+    from ..experiments import sweep
+
+    reasons = sweep.invalid_cells(trials)
+    cells = len({t.cell for t in trials})
+    for r in reasons[:3]:
+        print(f"tanview: note: {r} (recorded as failed, not run)", file=sys.stderr)
+    if len(reasons) > 3:
+        print(f"tanview: note: and {len(reasons) - 3} more cells that cannot run", file=sys.stderr)
+    if reasons:
+        print(f"tanview: note: {cells - len(reasons)} of {cells} cells run", file=sys.stderr)
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from ..experiments import accuracy, outputs, sweep
 
@@ -58,6 +73,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out/sweep") / sweep.find_spec(args.spec).stem
     sweep.check_out_dir(out, args.resume)
     check_writable(out)
+    if args.resume:
+        # Before a scheduler is reached or a worker started: a changed spec is bad input.
+        sweep.check_same_spec(out, sweep.spec_record(spec))
+        sweep.check_resume(out / sweep.RESULTS_NAME, trials)
+    note_invalid_cells(trials)
     if args.scheduler is not None:
         try:
             import distributed  # noqa: F401
@@ -68,11 +88,21 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         note_workers(args.workers, len(trials))
     try:
         summary = sweep.run_sweep(
-            trials, out, trial_fn=accuracy.run_trial, workers=args.workers, client=client, resume=args.resume
+            trials,
+            out,
+            trial_fn=accuracy.run_trial,
+            workers=args.workers,
+            client=client,
+            resume=args.resume,
+            spec=spec,
         )
     except KeyboardInterrupt:
-        done = len(sweep.read_results(out / sweep.RESULTS_NAME))
-        print(f"tanview: {done} trials recorded in {out / sweep.RESULTS_NAME}; continue with --resume", file=sys.stderr)
+        keys = {t.key for t in trials}
+        done = sum(k in keys for k in sweep.read_results(out / sweep.RESULTS_NAME))
+        print(
+            f"tanview: {done} of {len(trials)} trials recorded in {out / sweep.RESULTS_NAME}; continue with --resume",
+            file=sys.stderr,
+        )
         raise
     finally:
         if client is not None:

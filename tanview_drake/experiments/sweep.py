@@ -30,7 +30,10 @@ Spec format::
 An axis `field` is a dotted scalar field of the Scenario (`image_noise_std`, `camera.distance_m`,
 `end_effector.light_radius`, `controller.max_updates`, ...) or an experiment field: `residual`
 (= controller.residual), `camera_mode`, `noise_px`, `perturbation_deg`. Its values are a list
-(`values`) or a range (`range: {start, stop, num}`).
+(`values`) or a range: `range: {start, stop, num}` (num values, evenly) or `range: {start, stop,
+step}` (every step from start, stop included when on the grid). A cell whose values make a
+scenario that cannot run (a resolution the camera refuses) is recorded as failed with the reason,
+and the other cells run; a word-valued axis with a value that is no choice is refused.
 
 Derived-axis rule `fixed_image_size: true`: where a cell sets `camera.distance_m` to d, the camera
 keeps the base scenario's image of the object (focal length over distance constant), i.e.
@@ -40,7 +43,10 @@ camera the strategy fits is from the true projection. A cell may not set camera.
 
 Outputs in DIR: `results.jsonl`, one record a line appended as each trial finishes (key, grid,
 cell, run, seed, settings, status ok|failed, reason, result = the accuracy run's figures,
-attempts, wall_time_s, cpu_time_s, worker); `summary.json`, the per-cell table (format_table prints it).
+attempts, wall_time_s, cpu_time_s, worker); `summary.json`, the per-cell table (format_table prints it);
+`sweep_spec.json`, the resolved spec the sweep was started with (`--resume` refuses another one,
+naming what changed). While a sweep runs it holds a lock on `results.jsonl`: a second sweep into
+the same directory is refused.
 """
 
 import copy
@@ -76,6 +82,8 @@ if typing.TYPE_CHECKING:
 STUDIES_DIR = Path(__file__).parent / "studies"
 RESULTS_NAME = "results.jsonl"
 SUMMARY_NAME = "summary.json"
+# The resolved spec a sweep was started with: --resume refuses to continue it with another one.
+SPEC_NAME = "sweep_spec.json"
 EXPERIMENT_FIELDS = ("camera_mode", "noise_px", "perturbation_deg")
 # `residual` is the paper's name for the choice; it lives in the scenario's controller section.
 ALIASES = {"residual": "controller.residual"}
@@ -97,11 +105,25 @@ class SpecError(ScenarioError):
     problem. A ScenarioError, so that `tanview` exits 2 with it."""
 
 
+class CellError(SpecError):
+    """One cell's settings make a scenario that cannot run (a resolution the camera refuses, a
+    light too small in the image): its trials are recorded as failed with this reason and the
+    other cells run. Only when no cell can run is it the spec's error."""
+
+    def __init__(self, where: str, reason: str) -> None:
+        super().__init__(f"cell {where}: {reason}")
+        self.reason = reason
+
+
 @dataclass
 class ValueRange:
+    """Values from start to stop: `num` of them evenly (numpy.linspace), or every `step` (stop
+    included when it falls on the grid). Neither given: num = 2, start and stop."""
+
     start: float = 0.0
     stop: float = 1.0
-    num: int = 2
+    num: int | None = None
+    step: float | None = None
 
 
 @dataclass
@@ -148,6 +170,8 @@ class Trial:
     settings: tuple  # ((axis field, value), ...) in the grid's axis order
     scenario: Scenario
     experiment: ExperimentParams
+    # Why the cell cannot run (CellError), "" when it can: recorded as failed without running.
+    invalid: str = ""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -157,16 +181,33 @@ def _field_type(field: str) -> type:
     if field in EXPERIMENT_FIELDS:
         return typing.get_type_hints(ExperimentParams)[field]
     schema = Scenario
+    done: list[str] = []
     for part in ALIASES.get(field, field).split("."):
         hints = typing.get_type_hints(schema) if dataclasses.is_dataclass(schema) else {}
         if part not in hints:
-            raise SpecError(
-                f"axis field {field!r} is neither a scenario field nor one of residual, {', '.join(EXPERIMENT_FIELDS)}"
-            )
+            raise SpecError(f"axis field {field!r}: {_unknown_part(done, part, list(hints))}")
         schema = hints[part]
+        done.append(part)
     if schema not in (int, float, str, bool):
         raise SpecError(f"axis field {field!r} is not a scalar (int, float, str or bool) field")
     return schema
+
+
+def _unknown_part(done: list[str], part: str, keys: list[str]) -> str:
+    """Which part of a dotted axis field is wrong, and the nearest names there (a typo in a
+    nested key, `camera.distnace_m`, was reported only as "neither a scenario field nor ...")."""
+    import difflib
+
+    where = ".".join(done)
+    if not done:
+        keys = keys + ["residual", *EXPERIMENT_FIELDS]
+    if not keys:
+        return f"{where} is a value, not a section: it has no key {part!r}"
+    near = difflib.get_close_matches(part, keys, n=1, cutoff=0.6)
+    hint = f"did you mean {'.'.join([*done, near[0]])!r}?" if near else f"its keys are {', '.join(sorted(keys))}"
+    if not done:
+        return f"{part!r} is neither a scenario key nor an experiment field: {hint}"
+    return f"{where} has no key {part!r}: {hint}"
 
 
 def _coerce(field: str, kind: type, value: Any):
@@ -181,6 +222,35 @@ def _coerce(field: str, kind: type, value: Any):
     raise SpecError(f"axis {field!r} takes {kind.__name__} values, got {value!r}")
 
 
+def range_count(field: str, r: ValueRange) -> int:
+    """How many values the range gives, without making them (a spec is counted before it is
+    expanded); SpecError for a range that gives none or never ends."""
+    if not (math.isfinite(r.start) and math.isfinite(r.stop)):
+        raise SpecError(f"axis {field!r}: range start and stop must be finite, got {r.start} and {r.stop}")
+    if r.num is not None and r.step is not None:
+        raise SpecError(f"axis {field!r}: range gives both num and step: give one of them")
+    if r.step is None:
+        num = 2 if r.num is None else r.num
+        if num < 1:
+            raise SpecError(f"axis {field!r}: range num must be >= 1 (how many values from start to stop), got {num}")
+        return num
+    if not (math.isfinite(r.step) and r.step != 0):
+        raise SpecError(f"axis {field!r}: range step must be a finite non-zero number, got {r.step}")
+    if r.stop != r.start and (r.stop - r.start) * r.step < 0:
+        raise SpecError(
+            f"axis {field!r}: range step {r.step:g} goes from start {r.start:g} away from stop {r.stop:g}: "
+            f"use step {-r.step:g}"
+        )
+    # The relative slack keeps a stop that is on the grid up to rounding (0 to 0.3 by 0.1).
+    n = (r.stop - r.start) / r.step
+    return int(math.floor(n + 1e-9 * max(1.0, abs(n)))) + 1 if n < 1e15 else MAX_TRIALS + 1
+
+
+def axis_count(axis: Axis) -> int:
+    """The number of values of an axis (its list, or its range counted)."""
+    return range_count(axis.field, axis.range) if axis.range is not None else len(axis.values)
+
+
 def axis_values(axis: Axis) -> list:
     kind = _field_type(axis.field)
     if axis.values and axis.range is not None:
@@ -190,10 +260,13 @@ def axis_values(axis: Axis) -> list:
         raise SpecError(f"axis {axis.field!r} has no values (an empty list and no range): give at least one value")
     if axis.range is not None:
         r = axis.range
-        if r.num < 1 or not (math.isfinite(r.start) and math.isfinite(r.stop)):
-            raise SpecError(f"axis {axis.field!r}: range needs finite start, stop and num >= 1")
+        n = range_count(axis.field, r)
+        if r.step is not None:
+            raw = r.start + r.step * np.arange(n)
+        else:
+            raw = np.linspace(r.start, r.stop, n) if n > 1 else np.array([r.start])
         # 12 digits: 0.3, not linspace's 0.30000000000000004, in keys, tables and legends.
-        vals = [float(f"{v:.12g}") for v in np.linspace(r.start, r.stop, r.num)] if r.num > 1 else [r.start]
+        vals = [float(f"{v:.12g}") for v in raw]
     else:
         vals = list(axis.values)
     return [_coerce(axis.field, kind, v) for v in vals]
@@ -233,17 +306,47 @@ def cell_setup(spec: SweepSpec, settings: dict) -> tuple[Scenario, ExperimentPar
     if exp.camera_mode not in CAMERA_MODES:
         raise SpecError(f"cell {where}: camera_mode must be one of {', '.join(CAMERA_MODES)}, got {exp.camera_mode!r}")
     if not (exp.noise_px >= 0 and math.isfinite(exp.noise_px)):
-        raise SpecError(f"cell {where}: noise_px must be >= 0, got {exp.noise_px}")
+        raise CellError(where, f"noise_px must be >= 0, got {exp.noise_px}")
     if not 0 < exp.perturbation_deg <= 180:
-        raise SpecError(f"cell {where}: perturbation_deg must be in (0, 180], got {exp.perturbation_deg}")
+        raise CellError(where, f"perturbation_deg must be in (0, 180], got {exp.perturbation_deg}")
     from ..sim.scenario_checks import check_scenario  # Drake's geometry: not on `import sweep`
 
     try:
-        # As `tanview accuracy` checks its scenario: a cell that cannot run is refused before any runs.
+        # As `tanview accuracy` checks its scenario, before any trial runs.
         check_scenario(s)
     except ScenarioError as exc:
-        raise SpecError(f"cell {where}: {exc}") from None
+        raise CellError(where, str(exc)) from None
     return s, exp
+
+
+def _cell_scenario(spec: SweepSpec, settings: dict) -> tuple[Scenario, ExperimentParams]:
+    """The cell's scenario and settings as given, unchecked (the key of a cell that cannot run)."""
+    s = copy.deepcopy(spec.scenario)
+    exp = dataclasses.replace(spec.experiment)
+    for field, value in settings.items():
+        if field in EXPERIMENT_FIELDS:
+            setattr(exp, field, value)
+        else:
+            _set_field(s, field, value)
+    return s, exp
+
+
+def _check_choices(spec: SweepSpec, axis: Axis, values: list) -> None:
+    """A word-valued axis (residual, camera_mode, contour_point.mode, ...) with a value that is
+    no choice is a typo in the spec, refused before anything runs, not a cell that cannot run."""
+    if not values or not isinstance(values[0], str):
+        return
+    for v in values:
+        if axis.field == "camera_mode":
+            if v not in CAMERA_MODES:
+                raise SpecError(f"axis 'camera_mode': {v!r} is not one of {', '.join(CAMERA_MODES)}")
+            continue
+        s = copy.deepcopy(spec.scenario)
+        _set_field(s, axis.field, v)
+        try:
+            validate(s)
+        except ScenarioError as exc:
+            raise SpecError(f"axis {axis.field!r} value {v!r}: {exc}") from None
 
 
 def trial_seed(spec_seed: int, cell: int, run: int) -> int:
@@ -268,9 +371,7 @@ def expand(spec: SweepSpec) -> list[Trial]:
     if not spec.grids:
         raise SpecError("the spec has no grids: nothing to sweep")
     # Counted before any value is made: a range of 10^8 values takes minutes to make.
-    total = spec.runs_per_cell * sum(
-        math.prod(a.range.num if a.range is not None else len(a.values) for a in g.axes) for g in spec.grids
-    )
+    total = spec.runs_per_cell * sum(math.prod(axis_count(a) for a in g.axes) for g in spec.grids)
     if total > MAX_TRIALS:
         raise SpecError(
             f"the spec asks for {total} trials (runs_per_cell x the cells of every grid), more than {MAX_TRIALS}: "
@@ -292,16 +393,36 @@ def expand(spec: SweepSpec) -> list[Trial]:
         fields = [a.field for a in grid.axes]
         if len(set(fields)) != len(fields):
             raise SpecError(f"grid {name!r} has an axis twice")
-        for combo in itertools.product(*(axis_values(a) for a in grid.axes)):
+        values = [axis_values(a) for a in grid.axes]
+        for a, v in zip(grid.axes, values, strict=True):
+            _check_choices(spec, a, v)
+        for combo in itertools.product(*values):
             settings = dict(zip(fields, combo, strict=False))
-            s, exp = cell_setup(spec, settings)
+            try:
+                s, exp = cell_setup(spec, settings)
+                invalid = ""
+            except CellError as exc:
+                # Recorded as failed with the reason when the sweep runs; the other cells run.
+                s, exp = _cell_scenario(spec, settings)
+                invalid = exc.reason
             for run in range(spec.runs_per_cell):
                 seed = trial_seed(spec.seed, cell, run)
-                trials.append(
-                    Trial(_trial_key(s, exp, run, seed), name, cell, run, seed, tuple(settings.items()), s, exp)
-                )
+                key = _trial_key(s, exp, run, seed)
+                trials.append(Trial(key, name, cell, run, seed, tuple(settings.items()), s, exp, invalid))
             cell += 1
+    if trials and all(t.invalid for t in trials):
+        first = trials[0]
+        raise SpecError(f"no cell of the spec can run: cell {_settings_text(dict(first.settings))}: {first.invalid}")
     return trials
+
+
+def invalid_cells(trials: list[Trial]) -> list[str]:
+    """The cells that cannot run, "cell SETTINGS: reason", one per cell, in cell order."""
+    seen: dict[int, str] = {}
+    for t in trials:
+        if t.invalid:
+            seen.setdefault(t.cell, f"cell {_settings_text(dict(t.settings))}: {t.invalid}")
+    return [seen[c] for c in sorted(seen)]
 
 
 def find_spec(name_or_path: str) -> Path:
@@ -392,14 +513,19 @@ class ResultsFile:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        # Cut a partial last line, so the next record starts on a line of its own.
-        if self.path.exists():
+        self._f = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 (open for the whole sweep)
+        try:
+            # Two sweeps appending to one file would interleave their records and each --resume
+            # the other's trials: the second is refused while the first holds the lock.
+            _lock(self._f, self.path)
+            # Cut a partial last line, so the next record starts on a line of its own.
             data = self.path.read_bytes()
             keep = data.rfind(b"\n") + 1
             if keep < len(data):
-                with open(self.path, "r+b") as f:
-                    f.truncate(keep)
-        self._f = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 (open for the whole sweep)
+                os.truncate(self.path, keep)
+        except BaseException:
+            self._f.close()
+            raise
 
     def append(self, record: dict) -> None:
         self._f.write(json.dumps(outputs._jsonable(record), allow_nan=False) + "\n")
@@ -408,6 +534,24 @@ class ResultsFile:
 
     def close(self) -> None:
         self._f.close()
+
+
+def _lock(f: typing.IO, path: Path) -> None:
+    """An exclusive advisory lock on the open results file, released when it is closed (or its
+    process dies); SpecError if another process holds it."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock, as before
+        return
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise SpecError(
+            f"{path} is being written by another run (it holds the file's lock): wait for that one to finish, "
+            "or pass another --out"
+        ) from None
+    except OSError:
+        return  # a file system without locks (some network mounts): no lock, as before
 
 
 def _record(trial: Trial, status: str, reason: str = "", done: dict | None = None, attempts: int = 1) -> dict:
@@ -534,6 +678,53 @@ def check_out_dir(out_dir: str | Path, resume: bool, results_name: str = RESULTS
         raise SpecError(f"{path} exists: pass --resume to continue that sweep, or another --out")
 
 
+def spec_record(spec: SweepSpec) -> dict:
+    """The resolved spec as JSON data (its base scenario with every key): what `SPEC_NAME` holds."""
+    return {"spec": outputs._jsonable(dataclasses.asdict(spec))}
+
+
+def _flatten(x: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(x, dict):
+        out: dict[str, Any] = {}
+        for k, v in x.items():
+            out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out or {prefix: {}}
+    if isinstance(x, list) and any(isinstance(v, (dict, list)) for v in x):
+        out = {f"{prefix}.length": len(x)}
+        for i, v in enumerate(x):
+            out.update(_flatten(v, f"{prefix}[{i}]"))
+        return out
+    return {prefix: x}
+
+
+def spec_changes(old: dict, new: dict, most: int = 3) -> list[str]:
+    """The dotted keys whose values differ between two spec records, as "key old -> new"."""
+    a, b = _flatten(old.get("spec", {})), _flatten(new.get("spec", {}))
+    changed = [k for k in sorted(set(a) | set(b)) if a.get(k, "(none)") != b.get(k, "(none)")]
+    return [f"{k} {json.dumps(a.get(k, '(none)'))} -> {json.dumps(b.get(k, '(none)'))}" for k in changed[:most]] + (
+        [f"and {len(changed) - most} more"] if len(changed) > most else []
+    )
+
+
+def check_same_spec(out_dir: Path, record: dict) -> None:
+    """--resume continues the sweep `out_dir` holds only with the spec it was started with: with
+    another, its finished trials would be mixed with trials of other settings (the overlap of
+    two specs' keys is no guard: a changed runs_per_cell or one changed range keeps most)."""
+    path = out_dir / SPEC_NAME
+    if not path.is_file():
+        return  # a sweep of an earlier version, or none yet: check_resume judges its records
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SpecError(f"--resume: cannot read {path}: {exc}") from None
+    changes = spec_changes(old if isinstance(old, dict) else {}, record)
+    if changes:
+        raise SpecError(
+            f"--resume: the spec differs from the one that started the sweep in {out_dir} ({'; '.join(changes)}): "
+            "resume with that spec, or pass another --out"
+        )
+
+
 def resume_keys(path: Path) -> set[str]:
     """The trial keys in the results file `path` that --resume continues (empty if there is none);
     SpecError for a file that is not a results file: a line that is no record (only the last may be
@@ -583,13 +774,16 @@ def run_trials(
     on_record: Callable[[dict], None] | None = None,
     desc: str = "sweep",
     initializer: Callable[[], None] | None = None,
+    spec_record: dict | None = None,
 ) -> tuple[dict[str, dict], list[Trial]]:
     """Resumable execution, shared by `tanview sweep` and `tanview accuracy --resume`: run the
     trials not yet in `out_dir/results_name` (all of them unless `resume`), appending each record
     (`_record`) as it finishes. `client`: a Dask distributed Client, else a local pool of `workers`
     processes; `inline`: in this process instead (one worker, no pool: a trial that raises is
     recorded, one that kills the process is not). `on_record(record)` is called as each finishes;
-    `initializer` runs once in each worker of the local pool. Returns (records by key, finished
+    `initializer` runs once in each worker of the local pool; `spec_record` is written to
+    `out_dir/SPEC_NAME` once the results file is locked. Trials of a cell that cannot run
+    (`Trial.invalid`) are recorded as failed without running. Returns (records by key, finished
     now or before; the trials run now)."""
     from tqdm import tqdm
 
@@ -602,6 +796,13 @@ def run_trials(
     todo = [t for t in trials if t.key not in previous]
     records = {k: r for k, r in previous.items()}
     results = ResultsFile(path)
+    if spec_record is not None:
+        try:
+            # After the lock: a second sweep refused above must not overwrite the first one's.
+            outputs.write_json(out / SPEC_NAME, spec_record)
+        except BaseException:
+            results.close()
+            raise
     wanted = {t.key for t in trials}
     failed = [sum(1 for k, r in previous.items() if k in wanted and r["status"] != "ok")]
     bar = tqdm(
@@ -624,6 +825,10 @@ def run_trials(
             on_record(rec)
 
     try:
+        for t in todo:
+            if t.invalid:
+                emit(_record(t, "failed", f"not run: {t.invalid}", attempts=0))
+        todo = [t for t in todo if not t.invalid]
         if todo:
             if client is not None:
                 _run_dask(todo, client, trial_fn, emit)
@@ -659,11 +864,18 @@ def run_sweep(
     resume: bool = False,
     max_lost: int = 2,
     progress: bool | None = None,
+    spec: SweepSpec | None = None,
 ) -> dict:
     """Run the trials not yet in `out_dir/results.jsonl` (all of them unless `resume`), appending
     each record as it finishes; then the summary of every trial in the spec (also summary.json).
-    `client`: a Dask distributed Client, else a local pool of `workers` processes."""
+    `client`: a Dask distributed Client, else a local pool of `workers` processes. With `spec`,
+    --resume refuses a spec other than the one the sweep was started with (`check_same_spec`)."""
     t0 = time.perf_counter()
+    record = None
+    if spec is not None:
+        record = spec_record(spec)
+        if resume:
+            check_same_spec(Path(out_dir), record)
     records, todo = run_trials(
         trials,
         out_dir,
@@ -673,6 +885,7 @@ def run_sweep(
         trial_fn=trial_fn,
         max_lost=max_lost,
         progress=progress,
+        spec_record=record,
     )
     summary = summarize(trials, records)
     cpu = sum(records[t.key].get("cpu_time_s") or 0.0 for t in todo if t.key in records)
@@ -702,7 +915,16 @@ def summarize(trials: list[Trial], records: dict[str, dict]) -> dict:
     cells, grids = {}, {}
     for t in trials:
         c = cells.setdefault(
-            t.cell, {"grid": t.grid, "cell": t.cell, "settings": dict(t.settings), "planned": 0, "_ok": [], "failed": 0}
+            t.cell,
+            {
+                "grid": t.grid,
+                "cell": t.cell,
+                "settings": dict(t.settings),
+                "planned": 0,
+                "_ok": [],
+                "failed": 0,
+                "failure_reasons": [],
+            },
         )
         c["planned"] += 1
         g = grids.setdefault(t.grid, {"name": t.grid, "axes": {}})
@@ -717,6 +939,8 @@ def summarize(trials: list[Trial], records: dict[str, dict]) -> dict:
             c["_ok"].append(r["result"])
         else:
             c["failed"] += 1
+            if r.get("reason") and r["reason"] not in c["failure_reasons"]:
+                c["failure_reasons"].append(r["reason"])
     rows = []
     for c in sorted(cells.values(), key=lambda c: c["cell"]):
         ok = c.pop("_ok")
@@ -780,6 +1004,10 @@ def format_table(summary: dict) -> str:
         f"{summary['finished']} of {summary['trials']} trials finished, {summary['failed']} failed"
         + (f", {summary['missing']} missing" if summary["missing"] else "")
     )
+    # Why, once per cell and reason: a failed count alone sent the user to results.jsonl.
+    for c in cells:
+        for reason in c.get("failure_reasons", [])[:2]:
+            lines.append(f"failed: {c['grid']} {_settings_text(c['settings'])}: {reason}")
     return "\n".join(lines)
 
 

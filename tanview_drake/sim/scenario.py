@@ -874,6 +874,29 @@ def _check_object(o: ObjectParams) -> None:
 # ----------------------------------------------------------------------------------------------
 # Loading and writing
 # ----------------------------------------------------------------------------------------------
+# Keys of earlier versions' scenarios and where they went: a scenario from an older version names
+# them, and "unknown key" alone sent its user to the reference to guess the new name.
+RENAMED_KEYS = {
+    "occlusion": "faults.occlusion (the image faults moved under faults:)",
+    "reflection": "faults.reflection (the image faults moved under faults:)",
+    "faults.occlusion.light": "faults.occlusion.lights, a list of indices (light: 2 is now lights: [2])",
+}
+
+
+def unknown_key_hint(where: str, key: str, keys: list[str], root_name: str = "the root") -> str:
+    """The rest of an "unknown key" message: the key's new name if it was renamed, else the
+    nearest key of that section (a typo), else nothing."""
+    import difflib
+
+    if where in RENAMED_KEYS:
+        return f": renamed to {RENAMED_KEYS[where]}"
+    parent = where[: -len(key)]  # "camera." of "camera.distnace_m"; "" at the root
+    near = difflib.get_close_matches(key, keys, n=1, cutoff=0.6)
+    if near:
+        return f": did you mean {parent + near[0]!r}?"
+    return f" ({parent.rstrip('.') or root_name}'s keys: {', '.join(keys)})" if keys else ""
+
+
 def check_yaml_types(
     value: Any,
     schema: Any,
@@ -890,6 +913,12 @@ def check_yaml_types(
         options = [a for a in typing.get_args(schema) if a is not type(None)]
         if value is None and len(options) < len(typing.get_args(schema)):
             return
+        sections = [o for o in options if dataclasses.is_dataclass(o)]
+        if isinstance(value, dict) and len(sections) == 1:
+            # A mapping can only be that section: its own error names the key ("range must be
+            # ValueRange, got {...}" hid an unknown key inside it).
+            check_yaml_types(value, sections[0], path, error, root)
+            return
         for option in options:
             try:
                 check_yaml_types(value, option, path, error, root)
@@ -905,7 +934,7 @@ def check_yaml_types(
         for key, v in value.items():
             where = f"{path}.{key}" if path else str(key)
             if key not in hints:
-                raise error(f"unknown key {where!r}")
+                raise error(f"unknown key {where!r}{unknown_key_hint(where, str(key), list(hints))}")
             check_yaml_types(v, hints[key], where, error, root)
         return
     if origin is list:
