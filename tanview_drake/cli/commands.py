@@ -735,17 +735,47 @@ def cmd_explore(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------------------------
+# What `tanview CMD --help` says above the options: what the command does, what it writes and
+# how long it takes (a researcher's first question before a 2-minute run), and its exit codes.
+EXIT_CODES = (
+    "Exit 0 done, 1 the strategy failed (the outputs say why), 2 bad input (one line, nothing written), 130 Ctrl-C."
+)
+DESCRIPTIONS = {
+    "render": "Render the camera's image at the scenario's start pose (initial_joints_deg), track the lights "
+    "in it (Step 1) and compare them with their true projections. A few seconds. Writes render.json, "
+    "render.png and scenario.yaml in --out. " + EXIT_CODES,
+    "reorient": "Run the paper's Object Re-Orientation Strategy (Steps 1-8) in the rendered camera: "
+    "Step 2's joint-4 sweep, Step 3's contour tangent at p, the Broyden servo of joints 5 and 6 to C = 0, "
+    "Step 8's view restoration. About 25 s of simulated time, 1-2 min on one core. Writes summary.json "
+    "(the figures, a verdict against the README's targets), initial.png, final.png, report.png, replay.html "
+    "and scenario.yaml in --out. " + EXIT_CODES,
+    "fig4": "Figure 4(a)-(f): C1 and C2 over a grid of joints 5 and 6 about the start pose (projected "
+    "lights, no rendering), then one rendered re-orientation over them. Minutes. Writes fig4.json, "
+    "fig4_*.npz, fig4_*.png and scenario.yaml in --out. " + EXIT_CODES,
+    "accuracy": "Figure 4(g)-(j): --runs re-orientations from random starts about the goal (joints 5, 6 within "
+    "+-45 deg), each error measured against ground truth. Rendered: 1-2 min a run on one core; "
+    "projected: seconds. Writes accuracy.json, accuracy_runs.jsonl (one record a run as it finishes; "
+    "--resume continues after Ctrl-C), fig4j.png and scenario.yaml in --out. " + EXIT_CODES,
+    "explore": "Re-orient (Steps 1-8), then turn the turntable (joint 4) about T_p(S) and compare with a "
+    "turn of joint 5: how stationary the rim stays and how the contour curvature changes. A few minutes. "
+    "Writes explore.json, explore.png, curvature.png, replay.html and scenario.yaml in --out. " + EXIT_CODES,
+}
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register render, reorient, fig4, accuracy and explore with their options."""
     p = sub.add_parser(
         "render",
         help="render the initial image (the scenario's initial pose) with the tracked "
         "lights and their error against the true projections",
+        description=DESCRIPTIONS["render"],
     )
     add_common(p, "out/render")
     p.set_defaults(func=cmd_render)
 
-    p = sub.add_parser("reorient", help="run the Object Re-Orientation Strategy (Steps 1-8)")
+    p = sub.add_parser(
+        "reorient", help="run the Object Re-Orientation Strategy (Steps 1-8)", description=DESCRIPTIONS["reorient"]
+    )
     add_common(p, "out/reorient")
     add_seed(p)
     add_residual(p)
@@ -753,7 +783,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     add_meshcat(p)
     p.set_defaults(func=cmd_reorient)
 
-    p = sub.add_parser("fig4", help="Figure 4(a)-(f): C1, C2 over joints 5 and 6, and one run over them")
+    p = sub.add_parser(
+        "fig4",
+        help="Figure 4(a)-(f): C1, C2 over joints 5 and 6, and one run over them",
+        description=DESCRIPTIONS["fig4"],
+    )
     add_common(p, "out/fig4")
     p.add_argument(
         "--grid",
@@ -772,7 +806,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     add_meshcat(p)
     p.set_defaults(func=cmd_fig4)
 
-    p = sub.add_parser("accuracy", help="re-orientation accuracy from random starts (Figure 4(g)-(j))")
+    p = sub.add_parser(
+        "accuracy",
+        help="re-orientation accuracy from random starts (Figure 4(g)-(j))",
+        description=DESCRIPTIONS["accuracy"],
+    )
     add_common(p, "out/accuracy")
     p.add_argument(
         "--runs",
@@ -820,6 +858,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "explore",
         help="re-orientation, then tangential viewpoint control by the turntable "
         "(joint 4) and a comparison on joint 5: rim stationarity and contour curvature",
+        description=DESCRIPTIONS["explore"],
     )
     add_common(p, "out/explore")
     g = p.add_mutually_exclusive_group()

@@ -34,7 +34,13 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="tanview", description=__doc__)
+    parser = _Parser(
+        prog="tanview",
+        description=__doc__,
+        epilog="Start with `tanview reorient` (the packaged default scenario, 1-2 min) and its --out; "
+        "`tanview scenario --describe` lists every key a scenario file may set, with units and defaults; "
+        "`tanview CMD --help` says what CMD does, writes and takes.",
+    )
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     commands.add_commands(sub)
     scenario_command.add_command(sub)

@@ -10,11 +10,40 @@ from pathlib import Path
 
 from .commands import add_workers, check_writable, directory, note_workers
 
+DESCRIPTION = """Run the accuracy experiment (one trial: a start drawn about the goal, the strategy driven back,
+its error against ground truth) over every cell of the spec's grids, runs_per_cell times each. The
+projected camera takes seconds a trial, the rendered 1-2 min; the shipped study (240 projected
+trials) about 6 min on 2 cores. Each finished trial is appended to DIR/results.jsonl at once; at
+the end DIR holds summary.json, the table printed here and sweep_<grid>.png. A cell that cannot
+run (a resolution the camera refuses) is recorded as failed with the reason; the others run.
+Exit 0 every trial finished, 1 some failed, 2 bad input (one line, nothing written), 130 Ctrl-C
+(the results file intact: run again with --resume)."""
+EPILOG = """spec format (full reference: tanview_drake/experiments/sweep.py):
+  scenario_file: my.yaml        # base scenario, relative to the spec ("" = the packaged default)
+  scenario: {controller: {max_updates: 30}}   # overrides of it (optional)
+  experiment: {camera_mode: projected, noise_px: 0.05, perturbation_deg: 45.0}
+  fixed_image_size: false       # true: camera.distance_m axes keep the object's image size
+  runs_per_cell: 8
+  seed: 0
+  grids:
+    - name: noise
+      axes:
+        - {field: noise_px, range: {start: 0.0, stop: 0.5, num: 6}}   # or {start, stop, step}
+        - {field: residual, values: [signed, paper]}
+an axis field is any dotted scalar scenario key (camera.distance_m, image_noise_std, ...; see
+`tanview scenario --describe`) or residual, camera_mode (projected | rendered), noise_px (px),
+perturbation_deg (deg)."""
 INSTALL_HINT = "--scheduler needs Dask's distributed: pip install 'tanview_drake[cluster]'"
 
 
 def add_command(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("sweep", help="parameter sweep of the accuracy experiment (local pool or Dask cluster)")
+    p = subparsers.add_parser(
+        "sweep",
+        help="parameter sweep of the accuracy experiment (local pool or Dask cluster)",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("spec", help="sweep spec YAML, or the name of a shipped study (noise_and_perspective)")
     where = p.add_mutually_exclusive_group()
     add_workers(where, "local worker processes (default 1)")
@@ -24,7 +53,12 @@ def add_command(subparsers: argparse._SubParsersAction) -> None:
         metavar="ADDRESS",
         help="a Dask scheduler, e.g. tcp://HOST:8786 (needs tanview_drake[cluster])",
     )
-    p.add_argument("--resume", action="store_true", help="skip the trials already in DIR/results.jsonl")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the sweep in DIR: skip the trials already in DIR/results.jsonl (refused if the spec "
+        "differs from the one that started it)",
+    )
     p.add_argument(
         "--out",
         default=None,

@@ -40,6 +40,9 @@ CACHE_VERSION = "3"
 MAX_SUBDIVISIONS = 3
 # Loop subdivision quadruples the faces; beyond this the renderer and ray casting get slow.
 MAX_FACES = 400_000
+# Subdivision never goes past MAX_FACES: a smoothed mesh above it came so from its file, and the
+# user is told that the run will be slow (scenario_checks.mesh_warnings).
+SLOW_FACES = MAX_FACES
 
 
 def cache_dir() -> Path:

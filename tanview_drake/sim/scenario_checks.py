@@ -325,6 +325,7 @@ def scenario_warnings(s: Scenario, tangent_target_deg: float) -> list[str]:
             "17.7 deg once); change initial_joints_deg or contour_point, or move the rod "
             "(end_effector.rod_height, rod_length)"
         )
+    warnings += mesh_warnings(s)
     sigma3_px, err = light_layout_conditioning(s)
     if err <= tangent_target_deg:
         return warnings
@@ -337,6 +338,35 @@ def scenario_warnings(s: Scenario, tangent_target_deg: float) -> list[str]:
         f"lights out of their plane ({out_of_plane * 1e3:.2g} mm rms now), add lights, or widen "
         "strategy.sweep_amplitude_deg"
     ]
+
+
+def mesh_warnings(s: Scenario) -> list[str]:
+    """What a researcher's own mesh file holds that the run does not use, or that makes it slow:
+    its materials and textures (the renderer draws the smoothed mesh in object_rgba, the colour
+    Step 3 segments the silhouette by), and more triangles than the renderer draws quickly."""
+    if s.end_effector.object.kind != "mesh":
+        return []
+    from .mesh_source import resolve_mesh
+
+    out = []
+    path = resolve_mesh(s.end_effector.object.mesh)
+    if path.suffix.lower() == ".obj":
+        with open(path, "rb") as f:
+            head = f.read(1 << 20)
+        if b"mtllib" in head or b"usemtl" in head:
+            out.append(
+                f"{path.name}'s materials and textures (its mtllib) are not used: the object is drawn in "
+                "end_effector.object_rgba, the colour Step 3 segments its silhouette by"
+            )
+    faces = len(objects.object_mesh(s).faces)
+    if faces > objects.SLOW_FACES:
+        out.append(
+            f"the object mesh has {faces} triangles, more than the {objects.SLOW_FACES} its smoothing stops at: every "
+            "camera frame rasterises them all and the evaluation ray-casts them (a 960 000-triangle sphere took "
+            "5 min a run, the same sphere in 80 000 triangles 1.3 min); decimate the mesh below that (e.g. "
+            "MeshLab's quadric edge collapse): it is smoothed and subdivided again here"
+        )
+    return out
 
 
 def rod_gap_at_p_px(s: Scenario) -> tuple[float, float] | None:
@@ -419,10 +449,11 @@ def check_clipping_range(s: Scenario, cam: CameraModel, X_WO: RigidTransform) ->
     near, far = object_depths(s, cam, X_WO)
     if near <= c.near_m or far >= c.far_m:
         key, value = ("camera.near_m", c.near_m) if near <= c.near_m else ("camera.far_m", c.far_m)
+        far_mesh = _far_mesh_hint(s)
         raise ScenarioError(
             f"{key} ({value:g} m) cuts the object, which spans depths {near:.3g} to {far:.3g} m from "
             "the camera at the start pose: the clipping range camera.near_m .. camera.far_m must "
-            "contain it (or change camera.distance_m)"
+            "contain it (or change camera.distance_m)" + (f"; but {far_mesh}" if far_mesh else "")
         )
 
 
@@ -598,7 +629,9 @@ def check_object_image(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> N
     if not mask.any():
         raise ScenarioError(
             "end_effector.object is not in the image at the start pose (initial_joints_deg): "
-            "the camera does not see it (check end_effector.mount_xyz, end_effector.object.xyz, camera.*)"
+            "the camera does not see it ("
+            + (_far_mesh_hint(s) or "check end_effector.mount_xyz, end_effector.object.xyz, camera.*")
+            + ")"
         )
     cp, k = s.contour_point, pixel_scale(cam.height)
     # As diagram.tangent_spec: the ellipsoids' windows follow their silhouette's size, a mesh's do not.
@@ -638,6 +671,22 @@ def check_object_image(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> N
         edge = mask & ~_eroded(mask)
         er, ec = np.nonzero(edge)
         check_point_near_contour(s, np.column_stack([ec, er]).astype(float), float(mask.sum()))
+
+
+def _far_mesh_hint(s: Scenario) -> str:
+    """For a mesh whose own origin is far from its vertices (a CAD part placed in its assembly's
+    frame), the object.xyz that brings its bounding box's centre to O's origin; "" otherwise."""
+    if not objects.is_mesh_object(s):
+        return ""
+    centre, half = objects.bounding_box(s)
+    if np.linalg.norm(centre) <= 2.0 * np.linalg.norm(half):
+        return ""
+    xyz = np.asarray(s.end_effector.object.xyz, float) - centre
+    return (
+        f"the mesh's bounding box is centred {np.linalg.norm(centre):.3g} m from O's origin, at "
+        f"{np.round(centre, 4).tolist()} m in O, {2 * half.max():.3g} m across: its file's origin is far "
+        f"from its vertices; end_effector.object.xyz {np.round(xyz, 4).tolist()} puts that centre at O's origin"
+    )
 
 
 def max_snap_px(s: Scenario, object_area_px: float | None = None) -> float:
