@@ -182,3 +182,28 @@ def test_sweep_help_shows_the_spec_format(capsys):
     text = capsys.readouterr().out
     for word in ("runs_per_cell", "grids:", "range: {start", "step", "tanview scenario --describe"):
         assert word in text
+
+
+# ---------------------------------------------------------------------------------------------
+# A truncated STL; a mesh given as the scenario
+
+
+def test_a_binary_stl_cut_short_says_so(tmp_path, capsys):
+    """Before: "cannot read mesh ...: No module named 'charset_normalizer'" (trimesh's ASCII reader)."""
+    _sphere().export(tmp_path / "whole.stl")
+    data = (tmp_path / "whole.stl").read_bytes()
+    (tmp_path / "cut.stl").write_bytes(data[:3000])
+    assert cli.main(["scenario", "--show", _scenario(tmp_path, str(tmp_path / "cut.stl"))]) == 2
+    _one_line(capsys.readouterr().err, "error", "binary STL cut short", f"{len(data)} bytes", "has 3000")
+    assert len(objects.load_raw_mesh(tmp_path / "whole.stl").faces) == len(_sphere().faces)
+
+
+@pytest.mark.parametrize("name", ["my object.stl", "my object.obj"])
+def test_a_mesh_given_as_the_scenario_says_where_it_goes(tmp_path, capsys, name):
+    """Before: "'utf-8' codec can't decode byte 0xd2 ..." (STL), "the scenario (its YAML root) must be
+    a mapping of keys, got 'v -0.047 ...'" (OBJ)."""
+    _sphere().export(tmp_path / name)
+    out = tmp_path / "out"
+    assert cli.main(["reorient", "--scenario", str(tmp_path / name), "--out", str(out)]) == 2
+    _one_line(capsys.readouterr().err, "error", "is a mesh, not a scenario", "end_effector", f"mesh: {name}")
+    assert not out.exists()

@@ -201,3 +201,17 @@ def test_a_second_sweep_into_an_out_being_written_is_refused(finished, capsys):
         assert (out / sweep.RESULTS_NAME).read_bytes() == before
     finally:
         held.close()
+
+
+def test_accuracy_resume_with_other_options_names_them(tmp_path):
+    """Before: "(another spec, seed or scenario wrote them)" for `tanview accuracy --resume
+    --noise-px 0.1`, which has no spec and whose scenario was the same."""
+    runs = tmp_path / "accuracy_runs.jsonl"
+    runs.write_text(json.dumps({"key": "0123456789abcdef", "status": "ok"}) + "\n")
+    trial = sweep.Trial("fedcba9876543210", "accuracy", 0, 0, 1, (), None, sweep.ExperimentParams())
+    with pytest.raises(sweep.SpecError, match="--camera, --noise-px or --box"):
+        sweep.check_resume(runs, [trial])
+    results = tmp_path / sweep.RESULTS_NAME
+    results.write_text(runs.read_text())
+    with pytest.raises(sweep.SpecError, match="another spec, seed or scenario"):
+        sweep.check_resume(results, [trial])

@@ -753,9 +753,15 @@ def check_resume(path: Path, trials: list[Trial]) -> None:
     file, or that holds none of these trials (another spec's or another experiment's)."""
     keys = resume_keys(path)
     if keys and not keys & {t.key for t in trials}:
+        # tanview accuracy's runs file: its scenario is checked apart, so its options differ.
+        who = (
+            "another spec, seed or scenario wrote them"
+            if path.name == RESULTS_NAME
+            else "they were run with other options: --camera, --noise-px or --box"
+        )
         raise SpecError(
-            f"--resume: none of the {len(keys)} records in {path} is a trial of this run (another spec, "
-            "seed or scenario wrote them): pass another --out"
+            f"--resume: none of the {len(keys)} records in {path} is a trial of this run ({who}): "
+            "resume with those, or pass another --out"
         )
 
 

@@ -167,6 +167,8 @@ def load_raw_mesh(path: Path) -> trimesh.Trimesh:
     if path.suffix.lower() == ".obj" and b"\0" in path.read_bytes():
         # trimesh would try to guess a text encoding for it (and fail on a missing module).
         raise MeshSourceError(f"cannot read mesh {path}: binary data in an OBJ file, which is text")
+    if path.suffix.lower() == ".stl":
+        _check_binary_stl(path)
     try:
         loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # noqa: BLE001 -- trimesh raises many kinds on a bad file
@@ -188,6 +190,21 @@ def load_raw_mesh(path: Path) -> trimesh.Trimesh:
         raise MeshSourceError(f"mesh {path} is flat (its extents are {np.round(extent, 6).tolist()}): no solid to view")
     trimesh.repair.fix_normals(mesh)
     return mesh
+
+
+def _check_binary_stl(path: Path) -> None:
+    """A binary STL is an 80-byte header, a triangle count n and 50 bytes a triangle: one cut short
+    (a copy or a download that stopped) was handed to trimesh's ASCII reader, which failed with
+    "No module named 'charset_normalizer'"."""
+    data = path.read_bytes()
+    if len(data) < 84 or data[:5].lower() == b"solid" and b"\0" not in data[:84]:
+        return  # ASCII STL (or too short to be binary: trimesh says what it finds)
+    n = int.from_bytes(data[80:84], "little")
+    if len(data) < 84 + 50 * n:
+        raise MeshSourceError(
+            f"cannot read mesh {path}: a binary STL cut short (its header counts {n} triangles, "
+            f"{84 + 50 * n} bytes; the file has {len(data)})"
+        )
 
 
 def pose_matrix(scale: float, xyz: ArrayLike, rpy_deg: ArrayLike) -> np.ndarray:

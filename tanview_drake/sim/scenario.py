@@ -1037,6 +1037,13 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
         raise ScenarioError(f"scenario {filename} is a directory, not a YAML file")
     if filename is not None and not Path(filename).exists():
         raise ScenarioError(f"scenario file not found: {filename}")
+    if filename is not None and Path(filename).suffix.lower() in (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae"):
+        # A researcher's first try with their own object: the mesh given where its scenario goes
+        # (before: "'utf-8' codec can't decode byte 0xd2", or "must be a mapping, got 'v -0.047 ...'").
+        raise ScenarioError(
+            f"{filename} is a mesh, not a scenario: --scenario takes a YAML file, and a mesh goes in its "
+            f"end_effector.object, e.g. `end_effector: {{object: {{kind: mesh, mesh: {Path(filename).name}}}}}`"
+        )
     where = filename or "<data>"
     try:
         # Not only regular files: `--scenario <(sed ... base.yaml)` is a pipe. Read to a bound, so
