@@ -207,3 +207,26 @@ def test_a_mesh_given_as_the_scenario_says_where_it_goes(tmp_path, capsys, name)
     assert cli.main(["reorient", "--scenario", str(tmp_path / name), "--out", str(out)]) == 2
     _one_line(capsys.readouterr().err, "error", "is a mesh, not a scenario", "end_effector", f"mesh: {name}")
     assert not out.exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# Ctrl-C in a single run
+
+
+def test_ctrl_c_in_a_run_says_what_it_left_and_how_to_start_again(tmp_path, capsys, monkeypatch):
+    """Before: "tanview: interrupted", then the same command was refused for "another run's files
+    (scenario.yaml)" with no word that they were the interrupted run's."""
+    from tanview_drake.cli import commands
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(commands, "start_frame_checked", lambda s, camera=None: None)
+    monkeypatch.setattr(commands, "reorient_and_report", interrupted)
+    out = tmp_path / "out"
+    assert cli.main(["reorient", "--out", str(out), "--no-replay"]) == 130
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("tanview: interrupted; ") and str(out) in line
+    assert "scenario.yaml" in line and "--force" in line
+    # --force then replaces them, as the note says.
+    assert cli.main(["reorient", "--out", str(out), "--no-replay", "--force"]) == 130

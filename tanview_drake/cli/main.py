@@ -48,8 +48,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def interrupted_note(args: argparse.Namespace | None) -> str:
+    """What an interrupted single run left in --out, and how to start it again: without it, the
+    next run into the same --out was refused for "another run's files (scenario.yaml)" with no word
+    that they were the interrupted run's. accuracy and sweep say how to --resume instead."""
+    from pathlib import Path
+
+    from ..experiments.outputs import RUN_FILES
+
+    out = getattr(args, "out", None)
+    if args is None or args.command in ("accuracy", "sweep", "scenario", None) or not out or not Path(out).is_dir():
+        return ""
+    left = sorted(p.name for p in Path(out).iterdir() if any(p.match(pattern) for pattern in RUN_FILES))
+    if not left:
+        return ""
+    return f"; {out} holds the unfinished run's {', '.join(left)}: run again with --force to replace them"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    args = None
     try:
         args = parser.parse_args(argv)
         args.argv = list(sys.argv[1:] if argv is None else argv)  # for the outputs' provenance
@@ -61,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tanview: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("tanview: interrupted", file=sys.stderr)
+        print(f"tanview: interrupted{interrupted_note(args)}", file=sys.stderr)
         return 130
 
 
