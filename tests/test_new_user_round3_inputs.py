@@ -230,3 +230,25 @@ def test_ctrl_c_in_a_run_says_what_it_left_and_how_to_start_again(tmp_path, caps
     assert "scenario.yaml" in line and "--force" in line
     # --force then replaces them, as the note says.
     assert cli.main(["reorient", "--out", str(out), "--no-replay", "--force"]) == 130
+
+
+# ---------------------------------------------------------------------------------------------
+# Numbers written as a researcher types them
+
+
+@pytest.mark.parametrize(
+    "text,words",
+    [
+        ("camera: {distance_m: 3000 mm}\n", ["camera.distance_m", "'3000 mm'", "write the number alone, in m"]),
+        ("camera: {fov_y_deg: 10°}\n", ["'10°'", "in deg (the key's unit)"]),
+        ('camera: {distance_m: "3"}\n', ["write it without quotes (3)"]),
+        ("camera:\n\twidth: 320\n", ["line 2, column 1", "never tabs"]),
+    ],
+)
+def test_a_number_with_its_unit_quotes_or_tabs_says_how_to_write_it(tmp_path, capsys, text, words):
+    """Before: "must be float, got '3000 mm'" (a hint to write 3000 would have meant 3 km) and
+    "found character '\\t' that cannot start any token"."""
+    path = tmp_path / "s.yaml"
+    path.write_text(text)
+    assert cli.main(["scenario", "--show", str(path)]) == 2
+    _one_line(capsys.readouterr().err, "error", *words)

@@ -707,6 +707,21 @@ def _number(v: Any) -> bool:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
 
 
+_NUMBER_WITH_UNIT = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*[^\d\s.].*$")
+
+
+def _number_hint(value: Any, schema: Any) -> str:
+    """For a number written with its unit or in quotes ("3 m", "10°", "3"): how to write it."""
+    if schema not in (int, float) or not isinstance(value, str):
+        return ""
+    m = _NUMBER_WITH_UNIT.match(value)
+    if m:
+        return ": write the number alone, in the key's unit"
+    if _YAML12_FLOAT.match(value.strip()) or _YAML_INT.match(value.strip()):
+        return f": write it without quotes ({value.strip()})"
+    return ""
+
+
 def _fmt(v: Any, limit: int = 60) -> str:
     text = repr(v)
     return text if len(text) <= limit else text[: limit - 3] + "..."
@@ -931,11 +946,20 @@ def check_yaml_types(
         if not isinstance(value, dict):
             raise error(f"{path or root} must be a mapping of keys, got {_fmt(value)}")
         hints = typing.get_type_hints(schema)
+        units = {f.name: f.metadata.get("unit", "") for f in dataclasses.fields(schema)}
         for key, v in value.items():
             where = f"{path}.{key}" if path else str(key)
             if key not in hints:
                 raise error(f"unknown key {where!r}{unknown_key_hint(where, str(key), list(hints))}")
-            check_yaml_types(v, hints[key], where, error, root)
+            try:
+                check_yaml_types(v, hints[key], where, error, root)
+            except ScenarioError as exc:
+                # "3 m" for a number: the hint names the key's own unit, so that "10 mm" is not
+                # taken for 10 m.
+                tail = "the key's unit"
+                if units.get(key) and str(exc).endswith(tail):
+                    raise error(f"{str(exc)[: -len(tail)]}{units[key]} (the key's unit)") from None
+                raise
         return
     if origin is list:
         if not isinstance(value, list):
@@ -952,7 +976,7 @@ def check_yaml_types(
         bool: lambda v: isinstance(v, bool),
     }.get(schema)
     if ok is not None and not ok(value):
-        raise error(f"{path} must be {schema.__name__}, got {_fmt(value)}")
+        raise error(f"{path} must be {schema.__name__}, got {_fmt(value)}{_number_hint(value, schema)}")
 
 
 # YAML 1.2's floats (the core schema, which Drake's yaml_load_typed reads): PyYAML's YAML 1.1
@@ -1055,9 +1079,10 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ScenarioError(
-            f"bad scenario {where}: not valid YAML{at}: {getattr(exc, 'problem', None) or 'parse error'}"
-        ) from None
+        problem = getattr(exc, "problem", None) or "parse error"
+        if "'\\t'" in problem:
+            problem += " (YAML indents with spaces, never tabs)"
+        raise ScenarioError(f"bad scenario {where}: not valid YAML{at}: {problem}") from None
     if raw is not None:
         check_yaml_types(raw, Scenario)
     try:
