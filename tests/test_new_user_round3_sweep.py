@@ -215,3 +215,16 @@ def test_accuracy_resume_with_other_options_names_them(tmp_path):
     results.write_text(runs.read_text())
     with pytest.raises(sweep.SpecError, match="another spec, seed or scenario"):
         sweep.check_resume(results, [trial])
+
+
+def test_resume_with_another_spec_where_no_trial_finished_starts_it(finished, monkeypatch, capsys):
+    from tanview_drake.experiments import accuracy
+
+    spec, out = finished
+    (out / sweep.RESULTS_NAME).write_text("")  # the first sweep stopped before its first trial
+    changed = spec.with_name("changed.yaml")
+    changed.write_text(spec.read_text().replace("runs_per_cell: 2", "runs_per_cell: 3"))
+    monkeypatch.setattr(accuracy, "run_trial", _fake_result)
+    assert cli.main(["sweep", str(changed), "--out", str(out), "--resume"]) == 0
+    assert len(sweep.read_results(out / sweep.RESULTS_NAME)) == 3
+    assert json.loads((out / sweep.SPEC_NAME).read_text()) == sweep.spec_record(sweep.load_spec(str(changed)))

@@ -713,6 +713,8 @@ def check_same_spec(out_dir: Path, record: dict) -> None:
     path = out_dir / SPEC_NAME
     if not path.is_file():
         return  # a sweep of an earlier version, or none yet: check_resume judges its records
+    if not resume_keys(out_dir / RESULTS_NAME):
+        return  # no trial finished: nothing would be mixed, the new spec replaces the old
     try:
         old = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
