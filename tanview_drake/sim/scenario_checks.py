@@ -170,13 +170,15 @@ def check_object_scale(s: Scenario) -> None:
     mesh in millimetres read as metres (end_effector.object.scale 1 instead of 0.001)."""
     if not objects.is_mesh_object(s):
         return
-    size = float(2.0 * np.linalg.norm(objects.bounding_box(s)[1]))
+    half = objects.bounding_box(s)[1]
+    size = float(2.0 * np.linalg.norm(half))
     if size >= s.camera.distance_m:
         o = s.end_effector.object
         raise ScenarioError(
-            f"end_effector.object is {size:.4g} m across (mesh {o.mesh} at end_effector.object.scale {o.scale:g}), "
-            f"not less than camera.distance_m ({s.camera.distance_m:g} m): are the mesh's units millimetres "
-            f"(scale {o.scale * 1e-3:g}) or centimetres (scale {o.scale * 1e-2:g})?"
+            f"end_effector.object is {2.0 * half.max():.4g} m across ({size:.4g} m on its bounding box's diagonal; "
+            f"mesh {o.mesh} at end_effector.object.scale {o.scale:g}), not less than camera.distance_m "
+            f"({s.camera.distance_m:g} m): are the mesh's units millimetres (scale {o.scale * 1e-3:g}), "
+            f"centimetres (scale {o.scale * 1e-2:g}) or inches (scale {o.scale * 0.0254:g})?"
         )
 
 
