@@ -256,9 +256,9 @@ def test_a_number_with_its_unit_quotes_or_tabs_says_how_to_write_it(tmp_path, ca
 
 def test_a_mesh_in_inches_suggests_the_inch_scale_and_says_its_size(tmp_path, capsys):
     """Before: "is 12.3 m across" (its box's diagonal) and only millimetres or centimetres."""
-    m = trimesh.creation.icosphere(subdivisions=1, radius=3.54)  # a 0.18 m sphere, in inches
+    m = trimesh.creation.icosphere(subdivisions=3, radius=3.54)  # a 0.18 m sphere, in inches
     m.export(tmp_path / "inches.stl")
     assert cli.main(["scenario", "--show", _scenario(tmp_path, str(tmp_path / "inches.stl"))]) == 2
     line = _one_line(capsys.readouterr().err, "error", "inches (scale 0.0254)", "diagonal")
     across = float(line.split("end_effector.object is ")[1].split(" m across")[0])
-    assert across == pytest.approx(2 * 3.54, rel=0.02)
+    assert across == pytest.approx(2 * 3.54, rel=0.05)  # Loop subdivision shrinks a coarse mesh a little
