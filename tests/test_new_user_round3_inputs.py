@@ -262,3 +262,16 @@ def test_a_mesh_in_inches_suggests_the_inch_scale_and_says_its_size(tmp_path, ca
     line = _one_line(capsys.readouterr().err, "error", "inches (scale 0.0254)", "diagonal")
     across = float(line.split("end_effector.object is ")[1].split(" m across")[0])
     assert across == pytest.approx(2 * 3.54, rel=0.05)  # Loop subdivision shrinks a coarse mesh a little
+
+
+def test_a_large_mesh_says_before_its_first_smoothing_that_it_takes_a_while(tmp_path, capsys, monkeypatch):
+    """Before: a 48 MB STL (960 000 triangles) kept `tanview scenario --show` silent for 52 s."""
+    _sphere().export(tmp_path / "big.stl")
+    monkeypatch.setattr(objects, "SLOW_SOURCE_BYTES", (tmp_path / "big.stl").stat().st_size - 1)
+    path = _scenario(tmp_path, str(tmp_path / "big.stl"))
+    assert cli.main(["scenario", "--show", path]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("tanview: note: smoothing big.stl")
+    assert "for the first time" in err[0]
+    assert cli.main(["scenario", "--show", path]) == 0  # now cached: nothing to say
+    assert capsys.readouterr().err == ""

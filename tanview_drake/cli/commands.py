@@ -51,7 +51,18 @@ def scenario_from(args: argparse.Namespace, adjust: Callable[[Scenario], None] |
     if adjust is not None:
         adjust(s)
     check_renderer(s)
+    note_first_smoothing(s)
     return warn_scenario(check_scenario(s))
+
+
+def note_first_smoothing(s: Scenario) -> None:
+    """One line before a large mesh's first smoothing, which the checks start (52 s in silence
+    for a 48 MB STL)."""
+    from ..sim.objects import first_smoothing_note
+
+    note = first_smoothing_note(s)
+    if note:
+        print(f"tanview: note: {note}", file=sys.stderr, flush=True)
 
 
 def warn_scenario(s: Scenario) -> Scenario:

@@ -48,9 +48,11 @@ def cmd_scenario(args: argparse.Namespace) -> int:
     if args.describe:
         print(describe_scenario(markdown=args.markdown), end="")
         return 0
-    from .commands import warn_scenario
+    from .commands import note_first_smoothing, warn_scenario
 
-    s = warn_scenario(check_scenario(load_scenario(args.show or None)))
+    s = load_scenario(args.show or None)
+    note_first_smoothing(s)
+    s = warn_scenario(check_scenario(s))
     if args.show:
         print(f"# The scenario {args.show} resolves to (the packaged default merged with it), every key.")
     else:

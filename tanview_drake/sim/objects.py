@@ -264,12 +264,38 @@ def is_mesh_object(s: Scenario) -> bool:
     return s.end_effector.object.kind != "ellipsoids"
 
 
+def _cache_file(s: Scenario) -> Path:
+    spec, data = _source(s)
+    key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode() + data).hexdigest()[:20]
+    return cache_dir() / f"{s.end_effector.object.kind}-{key}.obj"
+
+
+# A mesh file larger than this takes tens of seconds to smooth the first time (a 48 MB STL of
+# 960 000 triangles: 52 s; a 1 MB one: 3 s), which the user is told of before the wait.
+SLOW_SOURCE_BYTES = 10 << 20
+
+
+def first_smoothing_note(s: Scenario) -> str:
+    """One line for a large mesh file not yet in the cache ("" otherwise): its first smoothing
+    takes a while, and later runs read the cache."""
+    if s.end_effector.object.kind != "mesh":
+        return ""
+    try:
+        path = resolve_mesh(s.end_effector.object.mesh)
+        if path.stat().st_size <= SLOW_SOURCE_BYTES or _cache_file(s).is_file():
+            return ""
+    except (MeshSourceError, OSError):
+        return ""  # the checks say what is wrong with it
+    return (
+        f"smoothing {path.name} ({path.stat().st_size >> 20} MB) for the first time, about a second a MB; "
+        f"later runs read it from {cache_dir()}"
+    )
+
+
 def object_obj_path(s: Scenario) -> Path:
     """The cache OBJ of the scenario's smoothed object mesh, in O, with vertex normals: written
     once per content hash (atomically, so parallel runs can share the cache)."""
-    spec, data = _source(s)
-    key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode() + data).hexdigest()[:20]
-    out = cache_dir() / f"{s.end_effector.object.kind}-{key}.obj"
+    out = _cache_file(s)
     if out.is_file():
         return out
     o, e = s.end_effector.object, s.end_effector
