@@ -228,3 +228,18 @@ def test_resume_with_another_spec_where_no_trial_finished_starts_it(finished, mo
     assert cli.main(["sweep", str(changed), "--out", str(out), "--resume"]) == 0
     assert len(sweep.read_results(out / sweep.RESULTS_NAME)) == 3
     assert json.loads((out / sweep.SPEC_NAME).read_text()) == sweep.spec_record(sweep.load_spec(str(changed)))
+
+
+def test_a_sweep_into_another_commands_run_is_refused(tmp_path, capsys):
+    """Before: `tanview sweep SPEC --out out/reorient` overwrote that run's summary.json with the
+    sweep's table and left its images beside it."""
+    spec = _spec(tmp_path, "  - axes: [{field: noise_px, values: [0.05]}]\n")
+    out = tmp_path / "reorient"
+    out.mkdir()
+    (out / "summary.json").write_text('{"converged": true}')
+    (out / "scenario.yaml").write_text("seed: 0\n")
+    for resume in ([], ["--resume"]):
+        assert cli.main(["sweep", str(spec), "--out", str(out), *resume]) == 2
+        _one_error(capsys.readouterr().err, "holds another command's run", "scenario.yaml, summary.json")
+    assert (out / "summary.json").read_text() == '{"converged": true}'
+    assert sorted(p.name for p in out.iterdir()) == ["scenario.yaml", "summary.json"]

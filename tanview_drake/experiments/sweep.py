@@ -676,6 +676,28 @@ def check_out_dir(out_dir: str | Path, resume: bool, results_name: str = RESULTS
         raise SpecError(f"output path exists and is not a directory: {out_dir}")
     if not resume and path.exists() and path.stat().st_size > 0:
         raise SpecError(f"{path} exists: pass --resume to continue that sweep, or another --out")
+    if results_name == RESULTS_NAME and Path(out_dir).is_dir():
+        check_no_other_run(Path(out_dir))
+
+
+def check_no_other_run(out_dir: Path) -> None:
+    """A sweep writes summary.json, as `tanview reorient` does: pointed at a reorient, render or
+    accuracy run's directory it overwrote that run's summary (and left its other files beside the
+    sweep's). Refused, naming what is there."""
+    own = {RESULTS_NAME, SUMMARY_NAME, SPEC_NAME}
+    is_sweep = (out_dir / RESULTS_NAME).exists() or (out_dir / SPEC_NAME).exists()
+    names = sorted(
+        p.name
+        for p in out_dir.iterdir()
+        if any(p.match(pattern) for pattern in outputs.RUN_FILES)
+        and (p.name not in own or not is_sweep)
+        and not p.match("sweep_*.png")
+    )
+    if names:
+        raise SpecError(
+            f"--out {out_dir} holds another command's run ({', '.join(names)}): a sweep would overwrite its "
+            "summary.json; pass another --out"
+        )
 
 
 def spec_record(spec: SweepSpec) -> dict:
