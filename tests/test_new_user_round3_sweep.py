@@ -243,3 +243,21 @@ def test_a_sweep_into_another_commands_run_is_refused(tmp_path, capsys):
         _one_error(capsys.readouterr().err, "holds another command's run", "scenario.yaml, summary.json")
     assert (out / "summary.json").read_text() == '{"converged": true}'
     assert sorted(p.name for p in out.iterdir()) == ["scenario.yaml", "summary.json"]
+
+
+def test_force_does_not_delete_the_runs_of_an_accuracy_run_still_writing_them(tmp_path, capsys):
+    """Before: a second `tanview accuracy --force` into the --out of one still running deleted its
+    accuracy_runs.jsonl from under it, and both went on."""
+    out = tmp_path / "acc"
+    out.mkdir()
+    runs = out / "accuracy_runs.jsonl"
+    runs.write_text(json.dumps({"key": "0123456789abcdef", "status": "ok"}) + "\n")
+    (out / "scenario.yaml").write_text("seed: 0\n")
+    held = sweep.ResultsFile(runs)  # the first run, still appending
+    try:
+        argv = ["accuracy", "--camera", "projected", "--runs", "1", "--out", str(out), "--force"]
+        assert cli.main(argv) == 2
+        _one_error(capsys.readouterr().err, "being written by another run")
+        assert runs.is_file() and (out / "scenario.yaml").is_file()
+    finally:
+        held.close()

@@ -347,6 +347,10 @@ def begin_run(args: argparse.Namespace, s: Scenario, seed: int | None = None) ->
     """The run's output directory (refused if it holds another run's files, cleared with --force,
     or cannot be written) with scenario.yaml written in it, and the provenance block for its JSON."""
     check_writable(args.out)
+    from ..experiments import accuracy, sweep
+
+    # An accuracy run still appending to its runs file: --force would delete it from under it.
+    sweep.check_unlocked(Path(args.out) / accuracy.RUNS_NAME)
     if getattr(args, "resume", False):
         if getattr(args, "force", False):
             raise UsageError("--resume keeps the runs in --out and --force deletes them: pass one of them")

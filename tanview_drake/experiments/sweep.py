@@ -554,6 +554,16 @@ def _lock(f: typing.IO, path: Path) -> None:
         return  # a file system without locks (some network mounts): no lock, as before
 
 
+def check_unlocked(path: str | Path) -> None:
+    """SpecError if a run is appending to the results file `path` now (it holds the lock): before
+    `--force` deletes it from under that run, or another run starts beside it."""
+    path = Path(path)
+    if not path.is_file():
+        return
+    with open(path, "a", encoding="utf-8") as f:
+        _lock(f, path)  # released as the file closes
+
+
 def _record(trial: Trial, status: str, reason: str = "", done: dict | None = None, attempts: int = 1) -> dict:
     done = done or {}
     return {
