@@ -137,7 +137,12 @@ def test_a_mesh_beyond_the_subdivision_bound_is_said_to_be_slow(tmp_path, monkey
         ("faults: {occlusion: {light: 2}}\n", ["'faults.occlusion.light'", "faults.occlusion.lights", "[2]"]),
         ("camera: {distnace_m: 3.0}\n", ["unknown key 'camera.distnace_m'", "did you mean 'camera.distance_m'"]),
         ("camra: {width: 320}\n", ["did you mean 'camera'"]),
-        ("camera: {zoom: 2}\n", ["unknown key 'camera.zoom'", "camera's keys:", "fov_y_deg"]),
+        ("camera: {zoom: 2}\n", ["unknown key 'camera.zoom'", "(camera keys:", "fov_y_deg"]),
+        ("end_effector: {mesh: my.obj}\n", ["unknown key 'end_effector.mesh'", "it is 'end_effector.object.mesh'"]),
+        ("camera: {tolerance: 0.001}\n", ["it is 'controller.tolerance'"]),
+        ("renderer: gl\n", ["it is 'camera.renderer'"]),
+        ("end_effector: {object: my.stl}\n", ["must be a mapping of keys (kind, mesh,", "{kind: mesh, mesh: my.stl}"]),
+        ("end_effector: {object: {mesh: my.stl}}\n", ["kind is ellipsoids, which ignores it", "add `kind: mesh`"]),
     ],
 )
 def test_an_old_or_misspelt_key_names_its_new_or_nearest_name(tmp_path, capsys, text, words):

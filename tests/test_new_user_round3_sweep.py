@@ -94,6 +94,20 @@ def test_a_range_that_gives_no_values_or_never_ends_is_refused(tmp_path, capsys,
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    "head,words",
+    [
+        ("width: 320\n", ["unknown key 'width'", "it is 'scenario.camera.width'"]),
+        ("scenario: {camera: {tolerance: 1}}\n", ["it is 'scenario.controller.tolerance'"]),
+        ("runs_per_cel: 2\n", ["did you mean 'runs_per_cell'"]),
+    ],
+)
+def test_a_spec_key_at_the_wrong_level_says_where_it_goes(tmp_path, capsys, head, words):
+    spec = _spec(tmp_path, "  - axes: [{field: noise_px, values: [0.1]}]\n", head=head)
+    assert cli.main(["sweep", str(spec), "--out", str(tmp_path / "out")]) == 2
+    _one_error(capsys.readouterr().err, *words)
+
+
 def test_a_word_axis_with_a_value_that_is_no_choice_is_refused_not_recorded(tmp_path, capsys):
     spec = _spec(tmp_path, "  - axes: [{field: residual, values: [signed, papr]}]\n")
     assert cli.main(["sweep", str(spec), "--out", str(tmp_path / "out")]) == 2

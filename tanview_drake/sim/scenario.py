@@ -873,8 +873,14 @@ def _check_occlusion(s: Scenario) -> None:
 
 
 def _check_object(o: ObjectParams) -> None:
-    """A mesh object needs a mesh file that exists (or whose package is installed)."""
+    """A mesh object needs a mesh file that exists (or whose package is installed); a mesh file
+    given to another kind is a forgotten `kind: mesh` (the run went on with the ellipsoids)."""
     if o.kind != "mesh":
+        if o.mesh:
+            raise ScenarioError(
+                f"end_effector.object.mesh names {o.mesh}, but end_effector.object.kind is {o.kind}, which "
+                "ignores it: add `kind: mesh` to end_effector.object (or remove mesh)"
+            )
         return
     from .mesh_source import MeshSourceError, resolve_mesh
 
@@ -898,18 +904,43 @@ RENAMED_KEYS = {
 }
 
 
-def unknown_key_hint(where: str, key: str, keys: list[str], root_name: str = "the root") -> str:
-    """The rest of an "unknown key" message: the key's new name if it was renamed, else the
-    nearest key of that section (a typo), else nothing."""
+def _leaf_keys(schema: Any, prefix: str = "") -> list[str]:
+    """Every dotted leaf key of a dataclass schema (camera.width, ...; not the sections)."""
+    out = []
+    for name, hint in typing.get_type_hints(schema).items():
+        if dataclasses.is_dataclass(hint):
+            out += _leaf_keys(hint, f"{prefix}{name}.")
+        else:
+            out.append(prefix + name)
+    return out
+
+
+def unknown_key_hint(where: str, key: str, keys: list[str], in_spec: bool = False) -> str:
+    """The rest of an "unknown key" message: the key's new name if it was renamed, else where a
+    key of that name is in the scenario (one level off: `end_effector.mesh`), else the nearest
+    key of that section (a typo), else nothing."""
     import difflib
 
     if where in RENAMED_KEYS:
         return f": renamed to {RENAMED_KEYS[where]}"
     parent = where[: -len(key)]  # "camera." of "camera.distnace_m"; "" at the root
+    # A sweep spec holds a scenario under `scenario:`; its own keys are not the scenario's.
+    base = "scenario." if in_spec else ""
+    if (
+        (not in_spec and where.split(".")[0] in (*_SECTIONS, key))
+        or where.startswith("scenario.")
+        or (in_spec and "." not in where)
+    ):
+        elsewhere = [k for k in _leaf_keys(Scenario) if k.rsplit(".", 1)[-1] == key and base + k != where]
+        if len(elsewhere) == 1:
+            return f": it is {base + elsewhere[0]!r}"
     near = difflib.get_close_matches(key, keys, n=1, cutoff=0.6)
     if near:
         return f": did you mean {parent + near[0]!r}?"
-    return f" ({parent.rstrip('.') or root_name}'s keys: {', '.join(keys)})" if keys else ""
+    return f" ({parent.rstrip('.') or 'top-level'} keys: {', '.join(keys)})" if keys else ""
+
+
+_SECTIONS = ("camera", "end_effector", "contour_point", "controller", "strategy", "faults")
 
 
 def check_yaml_types(
@@ -944,13 +975,18 @@ def check_yaml_types(
         raise error(f"{path} must be {names}, got {_fmt(value)}")
     if dataclasses.is_dataclass(schema):
         if not isinstance(value, dict):
-            raise error(f"{path or root} must be a mapping of keys, got {_fmt(value)}")
+            keys = ", ".join(typing.get_type_hints(schema))
+            hint = ""
+            if isinstance(value, str) and Path(value).suffix.lower() in (".obj", ".stl", ".ply"):
+                hint = f"; a mesh file: {path}: {{kind: mesh, mesh: {value}}}"
+            raise error(f"{path or root} must be a mapping of keys ({keys}), got {_fmt(value)}{hint}")
         hints = typing.get_type_hints(schema)
         units = {f.name: f.metadata.get("unit", "") for f in dataclasses.fields(schema)}
         for key, v in value.items():
             where = f"{path}.{key}" if path else str(key)
             if key not in hints:
-                raise error(f"unknown key {where!r}{unknown_key_hint(where, str(key), list(hints))}")
+                hint = unknown_key_hint(where, str(key), list(hints), in_spec=root == "spec")
+                raise error(f"unknown key {where!r}{hint}")
             try:
                 check_yaml_types(v, hints[key], where, error, root)
             except ScenarioError as exc:

@@ -678,7 +678,7 @@ def check_object_image(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> N
 def _far_mesh_hint(s: Scenario) -> str:
     """For a mesh whose own origin is far from its vertices (a CAD part placed in its assembly's
     frame), the object.xyz that brings its bounding box's centre to O's origin; "" otherwise."""
-    if not objects.is_mesh_object(s):
+    if s.end_effector.object.kind != "mesh":
         return ""
     centre, half = objects.bounding_box(s)
     if np.linalg.norm(centre) <= 2.0 * np.linalg.norm(half):
