@@ -560,7 +560,11 @@ def check_unlocked(path: str | Path) -> None:
     path = Path(path)
     if not path.is_file():
         return
-    with open(path, "a", encoding="utf-8") as f:
+    try:
+        f = open(path, "a", encoding="utf-8")  # noqa: SIM115 (closed below, after the lock test)
+    except OSError:
+        return  # not writable: the run that would write it says so
+    with f:
         _lock(f, path)  # released as the file closes
 
 
