@@ -40,6 +40,9 @@ CACHE_VERSION = "3"
 MAX_SUBDIVISIONS = 3
 # Loop subdivision quadruples the faces; beyond this the renderer and ray casting get slow.
 MAX_FACES = 400_000
+# Subdivision never goes past MAX_FACES: a smoothed mesh above it came so from its file, and the
+# user is told that the run will be slow (scenario_checks.mesh_warnings).
+SLOW_FACES = MAX_FACES
 
 
 def cache_dir() -> Path:
@@ -164,6 +167,8 @@ def load_raw_mesh(path: Path) -> trimesh.Trimesh:
     if path.suffix.lower() == ".obj" and b"\0" in path.read_bytes():
         # trimesh would try to guess a text encoding for it (and fail on a missing module).
         raise MeshSourceError(f"cannot read mesh {path}: binary data in an OBJ file, which is text")
+    if path.suffix.lower() == ".stl":
+        _check_binary_stl(path)
     try:
         loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # noqa: BLE001 -- trimesh raises many kinds on a bad file
@@ -185,6 +190,21 @@ def load_raw_mesh(path: Path) -> trimesh.Trimesh:
         raise MeshSourceError(f"mesh {path} is flat (its extents are {np.round(extent, 6).tolist()}): no solid to view")
     trimesh.repair.fix_normals(mesh)
     return mesh
+
+
+def _check_binary_stl(path: Path) -> None:
+    """A binary STL is an 80-byte header, a triangle count n and 50 bytes a triangle: one cut short
+    (a copy or a download that stopped) was handed to trimesh's ASCII reader, which failed with
+    "No module named 'charset_normalizer'"."""
+    data = path.read_bytes()
+    if len(data) < 84 or data[:5].lower() == b"solid" and b"\0" not in data[:84]:
+        return  # ASCII STL (or too short to be binary: trimesh says what it finds)
+    n = int.from_bytes(data[80:84], "little")
+    if len(data) < 84 + 50 * n:
+        raise MeshSourceError(
+            f"cannot read mesh {path}: a binary STL cut short (its header counts {n} triangles, "
+            f"{84 + 50 * n} bytes; the file has {len(data)})"
+        )
 
 
 def pose_matrix(scale: float, xyz: ArrayLike, rpy_deg: ArrayLike) -> np.ndarray:
@@ -244,12 +264,38 @@ def is_mesh_object(s: Scenario) -> bool:
     return s.end_effector.object.kind != "ellipsoids"
 
 
+def _cache_file(s: Scenario) -> Path:
+    spec, data = _source(s)
+    key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode() + data).hexdigest()[:20]
+    return cache_dir() / f"{s.end_effector.object.kind}-{key}.obj"
+
+
+# A mesh file larger than this takes tens of seconds to smooth the first time (a 48 MB STL of
+# 960 000 triangles: 52 s; a 1 MB one: 3 s), which the user is told of before the wait.
+SLOW_SOURCE_BYTES = 10 << 20
+
+
+def first_smoothing_note(s: Scenario) -> str:
+    """One line for a large mesh file not yet in the cache ("" otherwise): its first smoothing
+    takes a while, and later runs read the cache."""
+    if s.end_effector.object.kind != "mesh":
+        return ""
+    try:
+        path = resolve_mesh(s.end_effector.object.mesh)
+        if path.stat().st_size <= SLOW_SOURCE_BYTES or _cache_file(s).is_file():
+            return ""
+    except (MeshSourceError, OSError):
+        return ""  # the checks say what is wrong with it
+    return (
+        f"smoothing {path.name} ({path.stat().st_size >> 20} MB) for the first time, about a second a MB; "
+        f"later runs read it from {cache_dir()}"
+    )
+
+
 def object_obj_path(s: Scenario) -> Path:
     """The cache OBJ of the scenario's smoothed object mesh, in O, with vertex normals: written
     once per content hash (atomically, so parallel runs can share the cache)."""
-    spec, data = _source(s)
-    key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode() + data).hexdigest()[:20]
-    out = cache_dir() / f"{s.end_effector.object.kind}-{key}.obj"
+    out = _cache_file(s)
     if out.is_file():
         return out
     o, e = s.end_effector.object, s.end_effector

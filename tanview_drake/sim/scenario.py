@@ -707,6 +707,21 @@ def _number(v: Any) -> bool:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
 
 
+_NUMBER_WITH_UNIT = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*[^\d\s.].*$")
+
+
+def _number_hint(value: Any, schema: Any) -> str:
+    """For a number written with its unit or in quotes ("3 m", "10°", "3"): how to write it."""
+    if schema not in (int, float) or not isinstance(value, str):
+        return ""
+    m = _NUMBER_WITH_UNIT.match(value)
+    if m:
+        return ": write the number alone, in the key's unit"
+    if _YAML12_FLOAT.match(value.strip()) or _YAML_INT.match(value.strip()):
+        return f": write it without quotes ({value.strip()})"
+    return ""
+
+
 def _fmt(v: Any, limit: int = 60) -> str:
     text = repr(v)
     return text if len(text) <= limit else text[: limit - 3] + "..."
@@ -858,8 +873,14 @@ def _check_occlusion(s: Scenario) -> None:
 
 
 def _check_object(o: ObjectParams) -> None:
-    """A mesh object needs a mesh file that exists (or whose package is installed)."""
+    """A mesh object needs a mesh file that exists (or whose package is installed); a mesh file
+    given to another kind is a forgotten `kind: mesh` (the run went on with the ellipsoids)."""
     if o.kind != "mesh":
+        if o.mesh:
+            raise ScenarioError(
+                f"end_effector.object.mesh names {o.mesh}, but end_effector.object.kind is {o.kind}, which "
+                "ignores it: add `kind: mesh` to end_effector.object (or remove mesh)"
+            )
         return
     from .mesh_source import MeshSourceError, resolve_mesh
 
@@ -874,6 +895,54 @@ def _check_object(o: ObjectParams) -> None:
 # ----------------------------------------------------------------------------------------------
 # Loading and writing
 # ----------------------------------------------------------------------------------------------
+# Keys of earlier versions' scenarios and where they went: a scenario from an older version names
+# them, and "unknown key" alone sent its user to the reference to guess the new name.
+RENAMED_KEYS = {
+    "occlusion": "faults.occlusion (the image faults moved under faults:)",
+    "reflection": "faults.reflection (the image faults moved under faults:)",
+    "faults.occlusion.light": "faults.occlusion.lights, a list of indices (light: 2 is now lights: [2])",
+}
+
+
+def _leaf_keys(schema: Any, prefix: str = "") -> list[str]:
+    """Every dotted leaf key of a dataclass schema (camera.width, ...; not the sections)."""
+    out = []
+    for name, hint in typing.get_type_hints(schema).items():
+        if dataclasses.is_dataclass(hint):
+            out += _leaf_keys(hint, f"{prefix}{name}.")
+        else:
+            out.append(prefix + name)
+    return out
+
+
+def unknown_key_hint(where: str, key: str, keys: list[str], in_spec: bool = False) -> str:
+    """The rest of an "unknown key" message: the key's new name if it was renamed, else where a
+    key of that name is in the scenario (one level off: `end_effector.mesh`), else the nearest
+    key of that section (a typo), else nothing."""
+    import difflib
+
+    if where in RENAMED_KEYS:
+        return f": renamed to {RENAMED_KEYS[where]}"
+    parent = where[: -len(key)]  # "camera." of "camera.distnace_m"; "" at the root
+    # A sweep spec holds a scenario under `scenario:`; its own keys are not the scenario's.
+    base = "scenario." if in_spec else ""
+    if (
+        (not in_spec and where.split(".")[0] in (*_SECTIONS, key))
+        or where.startswith("scenario.")
+        or (in_spec and "." not in where)
+    ):
+        elsewhere = [k for k in _leaf_keys(Scenario) if k.rsplit(".", 1)[-1] == key and base + k != where]
+        if len(elsewhere) == 1:
+            return f": it is {base + elsewhere[0]!r}"
+    near = difflib.get_close_matches(key, keys, n=1, cutoff=0.6)
+    if near:
+        return f": did you mean {parent + near[0]!r}?"
+    return f" ({parent.rstrip('.') or 'top-level'} keys: {', '.join(keys)})" if keys else ""
+
+
+_SECTIONS = ("camera", "end_effector", "contour_point", "controller", "strategy", "faults")
+
+
 def check_yaml_types(
     value: Any,
     schema: Any,
@@ -890,6 +959,12 @@ def check_yaml_types(
         options = [a for a in typing.get_args(schema) if a is not type(None)]
         if value is None and len(options) < len(typing.get_args(schema)):
             return
+        sections = [o for o in options if dataclasses.is_dataclass(o)]
+        if isinstance(value, dict) and len(sections) == 1:
+            # A mapping can only be that section: its own error names the key ("range must be
+            # ValueRange, got {...}" hid an unknown key inside it).
+            check_yaml_types(value, sections[0], path, error, root)
+            return
         for option in options:
             try:
                 check_yaml_types(value, option, path, error, root)
@@ -900,13 +975,27 @@ def check_yaml_types(
         raise error(f"{path} must be {names}, got {_fmt(value)}")
     if dataclasses.is_dataclass(schema):
         if not isinstance(value, dict):
-            raise error(f"{path or root} must be a mapping of keys, got {_fmt(value)}")
+            keys = ", ".join(typing.get_type_hints(schema))
+            hint = ""
+            if isinstance(value, str) and Path(value).suffix.lower() in (".obj", ".stl", ".ply"):
+                hint = f"; a mesh file: {path}: {{kind: mesh, mesh: {value}}}"
+            raise error(f"{path or root} must be a mapping of keys ({keys}), got {_fmt(value)}{hint}")
         hints = typing.get_type_hints(schema)
+        units = {f.name: f.metadata.get("unit", "") for f in dataclasses.fields(schema)}
         for key, v in value.items():
             where = f"{path}.{key}" if path else str(key)
             if key not in hints:
-                raise error(f"unknown key {where!r}")
-            check_yaml_types(v, hints[key], where, error, root)
+                hint = unknown_key_hint(where, str(key), list(hints), in_spec=root == "spec")
+                raise error(f"unknown key {where!r}{hint}")
+            try:
+                check_yaml_types(v, hints[key], where, error, root)
+            except ScenarioError as exc:
+                # "3 m" for a number: the hint names the key's own unit, so that "10 mm" is not
+                # taken for 10 m.
+                tail = "the key's unit"
+                if units.get(key) and str(exc).endswith(tail):
+                    raise error(f"{str(exc)[: -len(tail)]}{units[key]} (the key's unit)") from None
+                raise
         return
     if origin is list:
         if not isinstance(value, list):
@@ -923,7 +1012,7 @@ def check_yaml_types(
         bool: lambda v: isinstance(v, bool),
     }.get(schema)
     if ok is not None and not ok(value):
-        raise error(f"{path} must be {schema.__name__}, got {_fmt(value)}")
+        raise error(f"{path} must be {schema.__name__}, got {_fmt(value)}{_number_hint(value, schema)}")
 
 
 # YAML 1.2's floats (the core schema, which Drake's yaml_load_typed reads): PyYAML's YAML 1.1
@@ -1008,6 +1097,13 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
         raise ScenarioError(f"scenario {filename} is a directory, not a YAML file")
     if filename is not None and not Path(filename).exists():
         raise ScenarioError(f"scenario file not found: {filename}")
+    if filename is not None and Path(filename).suffix.lower() in (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae"):
+        # A researcher's first try with their own object: the mesh given where its scenario goes
+        # (before: "'utf-8' codec can't decode byte 0xd2", or "must be a mapping, got 'v -0.047 ...'").
+        raise ScenarioError(
+            f"{filename} is a mesh, not a scenario: --scenario takes a YAML file, and a mesh goes in its "
+            f"end_effector.object, e.g. `end_effector: {{object: {{kind: mesh, mesh: {Path(filename).name}}}}}`"
+        )
     where = filename or "<data>"
     try:
         # Not only regular files: `--scenario <(sed ... base.yaml)` is a pipe. Read to a bound, so
@@ -1019,9 +1115,10 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ScenarioError(
-            f"bad scenario {where}: not valid YAML{at}: {getattr(exc, 'problem', None) or 'parse error'}"
-        ) from None
+        problem = getattr(exc, "problem", None) or "parse error"
+        if "'\\t'" in problem:
+            problem += " (YAML indents with spaces, never tabs)"
+        raise ScenarioError(f"bad scenario {where}: not valid YAML{at}: {problem}") from None
     if raw is not None:
         check_yaml_types(raw, Scenario)
     try:
