@@ -275,3 +275,21 @@ def test_force_does_not_delete_the_runs_of_an_accuracy_run_still_writing_them(tm
         assert runs.is_file() and (out / "scenario.yaml").is_file()
     finally:
         held.close()
+
+
+def test_a_sweep_logged_to_a_file_prints_plain_progress_lines(tmp_path, capsys, monkeypatch):
+    """Before: with stderr piped to a file or `tee`, tqdm's bar turned itself off and a long
+    sweep printed nothing until its table."""
+    spec = _spec(tmp_path, "  - name: res\n    axes: [{field: camera.width, values: [640, 1]}]\n")
+    trials = sweep.expand(sweep.load_spec(str(spec)))
+    monkeypatch.setattr(sweep, "PROGRESS_LINE_S", 0.0)  # a line for every trial
+    sweep.run_sweep(trials, tmp_path / "out", workers=1, trial_fn=_fake_result)
+    lines = [x for x in capsys.readouterr().err.splitlines() if x.startswith("sweep: ")]
+    assert lines[-1].startswith("sweep: 4/4 trials, 2 failed") and lines[-1].endswith("done")
+    # The cells that cannot run are recorded first, instantly: no rate until a trial has run.
+    assert len(lines) == 4 and "time left unknown" in lines[0] and "min left" in lines[2]
+
+
+def test_progress_line_counts_only_the_trials_run_now():
+    line = sweep.progress_line(done=30, total=40, failed=1, run_now=10, elapsed_s=60.0)
+    assert line == "sweep: 30/40 trials, 1 failed, 10.0 trials/min, 1.0 min left"

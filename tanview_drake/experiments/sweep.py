@@ -95,6 +95,8 @@ MAX_SEED = 2**32 - 1
 # A million trials of a few seconds each (benchmarks/bench_trials.py) is weeks of one core, and each
 # holds its scenario: a spec beyond it is a typo (runs_per_cell, a range's num), not a study.
 MAX_TRIALS = 1_000_000
+# Seconds between the plain progress lines of a sweep whose stderr is not a terminal.
+PROGRESS_LINE_S = 30.0
 
 
 GRID_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
@@ -858,6 +860,11 @@ def run_trials(
         dynamic_ncols=True,
     )
     bar.set_postfix(failed=failed[0])
+    # Piped to a file or `tee`, tqdm's bar is off: a plain line now and then tells a researcher
+    # reading the log how far a long sweep is.
+    log_lines = bar.disable and progress is None
+    started, last_line, emitted, ran = time.monotonic(), [time.monotonic()], [0], [0]
+    found = len(trials) - len(todo)
 
     def emit(rec: dict) -> None:
         results.append(rec)
@@ -865,6 +872,14 @@ def run_trials(
         failed[0] += rec["status"] != "ok"
         bar.set_postfix(failed=failed[0], refresh=False)
         bar.update(1)
+        emitted[0] += 1
+        ran[0] += rec.get("attempts", 1) > 0  # a cell that cannot run is recorded, not run
+        now = time.monotonic()
+        done = found + emitted[0]
+        if log_lines and (now - last_line[0] >= PROGRESS_LINE_S or done == len(trials)):
+            last_line[0] = now
+            line = progress_line(done, len(trials), failed[0], ran[0], now - started)
+            print(line, file=sys.stderr, flush=True)
         if on_record is not None:
             on_record(rec)
 
@@ -885,6 +900,19 @@ def run_trials(
         bar.close()
         results.close()
     return records, todo
+
+
+def progress_line(done: int, total: int, failed: int, run_now: int, elapsed_s: float) -> str:
+    """One plain progress line (done, failed, rate, time left) for a log without a terminal;
+    the rate counts only the trials run in this process, not those a --resume found."""
+    rate = run_now / elapsed_s if elapsed_s > 0 else 0.0
+    if done >= total:
+        left = "done"
+    elif rate > 0:
+        left = f"{(total - done) / rate / 60.0:.1f} min left"
+    else:
+        left = "time left unknown"
+    return f"sweep: {done}/{total} trials, {failed} failed, {rate * 60.0:.1f} trials/min, {left}"
 
 
 def _run_inline(todo: list[Trial], trial_fn: TrialFn, emit: Callable[[dict], None]) -> None:

@@ -170,7 +170,7 @@ class ObjectParams:
         """The mesh file when kind is mesh: a path (.obj, .stl or .ply; relative
         to the working directory, or else to the scenario file's folder), a package:// URI (Drake's package map) or
         pybullet_data://NAME (a mesh shipped in the pybullet package: pip install
-        'tanview_drake[objects]'). Ignored for the other kinds.""",
+        'tanview_drake[objects]'). Refused with the other kinds (the run would use their own shape).""",
         "path",
         None,
         also="required, an existing .obj/.stl/.ply, when kind is mesh",
