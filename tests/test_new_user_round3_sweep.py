@@ -293,3 +293,20 @@ def test_a_sweep_logged_to_a_file_prints_plain_progress_lines(tmp_path, capsys, 
 def test_progress_line_counts_only_the_trials_run_now():
     line = sweep.progress_line(done=30, total=40, failed=1, run_now=10, elapsed_s=60.0)
     assert line == "sweep: 30/40 trials, 1 failed, 10.0 trials/min, 1.0 min left"
+
+
+def test_a_run_pointed_at_a_sweeps_folder_is_refused_and_force_clears_the_whole_sweep(tmp_path, capsys):
+    """Before: `tanview render --out SWEEP --force` deleted the sweep's summary.json and left its
+    results.jsonl and spec, a half sweep that --resume would then take for its own."""
+    spec = _spec(tmp_path, "  - name: res\n    axes: [{field: camera.width, values: [640, 1]}]\n")
+    out = tmp_path / "out"
+    sweep.run_sweep(sweep.expand(sweep.load_spec(str(spec))), out, workers=1, trial_fn=_fake_result)
+    assert (out / sweep.RESULTS_NAME).exists()
+    capsys.readouterr()  # the sweep's own progress lines
+    assert cli.main(["render", "--out", str(out)]) == 2
+    _one_error(capsys.readouterr().err, "results.jsonl", "--force")
+    assert (out / sweep.RESULTS_NAME).exists()
+    from tanview_drake.experiments import outputs
+
+    outputs.prepare_run_dir(out, force=True)  # what --force does before the run writes
+    assert not (out / sweep.RESULTS_NAME).exists() and not (out / sweep.SUMMARY_NAME).exists()

@@ -349,8 +349,10 @@ def begin_run(args: argparse.Namespace, s: Scenario, seed: int | None = None) ->
     check_writable(args.out)
     from ..experiments import accuracy, sweep
 
-    # An accuracy run still appending to its runs file: --force would delete it from under it.
+    # An accuracy run or a sweep still appending to its runs file: --force would delete it from
+    # under it.
     sweep.check_unlocked(Path(args.out) / accuracy.RUNS_NAME)
+    sweep.check_unlocked(Path(args.out) / sweep.RESULTS_NAME)
     if getattr(args, "resume", False):
         if getattr(args, "force", False):
             raise UsageError("--resume keeps the runs in --out and --force deletes them: pass one of them")

@@ -125,6 +125,11 @@ RUN_FILES = (
     "explore.json",
     "explore.png",
     "curvature.png",
+    # `tanview sweep`'s own (experiments/sweep.py): a run pointed at a sweep's folder is refused
+    # like any other, and its --force clears the whole sweep, not its summary alone.
+    "results.jsonl",
+    "sweep_spec.json",
+    "sweep_*.png",
 )
 
 
