@@ -159,7 +159,9 @@ def test_controller_and_supervisor_see_the_plant_only_through_the_camera(diagram
     system = getattr(diagram, name)
     sources = _upstream(diagram, system)
     from_station = {port for sys_name, port in sources if sys_name == diagram.station.get_name()}
-    assert from_station == {"color_image"}, f"{name} reads the station's {from_station - {'color_image'}}"
+    # The camera's frames: the tracker's, and Step 3's of the same camera with the object finer.
+    images = {"color_image", "contour_image"}
+    assert "color_image" in from_station <= images, f"{name} reads the station's {from_station - images}"
     # Every input is wired, so none is silently open to a later FixValue of true state; only the
     # recorded reference view of accuracy runs is absent from a plain re-orientation.
     connected = {

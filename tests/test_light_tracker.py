@@ -171,10 +171,13 @@ def test_one_factory_gives_every_tracker_the_scenarios_rate_size_and_noise():
         assert tracker.params.expected_size == (160, 120)
         noise = diagram.GetSubsystemByName("image_noise")
         assert (noise.std, noise.seed) == (2.5, 9)
-    # Step 3 reads the same noisy frame as the tracker.
+    # Step 3 reads the same camera's frame with the same noise as the tracker (its own render of
+    # the object, finer: the station's `contour_image`).
     sup_image = d.measurer.GetInputPort("color_image")
     trk_image = d.tracker.GetInputPort("color_image")
     conn = d.diagram.connection_map()
     key = lambda port: (port.get_system(), port.get_index())  # noqa: E731
-    assert conn[key(sup_image)] == conn[key(trk_image)]
     assert conn[key(trk_image)][0] is d.image_noise
+    step3_noise = conn[key(sup_image)][0]
+    assert (step3_noise.std, step3_noise.seed) == (d.image_noise.std, d.image_noise.seed)
+    assert conn[key(step3_noise.get_input_port())] == (d.station, d.station.GetOutputPort("contour_image").get_index())

@@ -56,7 +56,8 @@ def render_image(s) -> np.ndarray:
     ctx = diagram.CreateDefaultContext()
     plant = station.GetSubsystemByName("plant")
     plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), s.initial_q())
-    return np.array(station.GetOutputPort("color_image").Eval(station.GetMyContextFromRoot(ctx)).data, copy=True)
+    # Step 3's image: the same camera with the object as fine as its contour needs.
+    return np.array(station.GetOutputPort("contour_image").Eval(station.GetMyContextFromRoot(ctx)).data, copy=True)
 
 
 @pytest.mark.skipif(

@@ -28,9 +28,10 @@ if TYPE_CHECKING:
 
 def tracked_station(s: Scenario) -> tuple[Diagram, Diagram, LightTracker, CameraModel]:
     """Station + image noise + LightTracker, the arm held at the initial pose. The exported
-    `color_image` is the noisy frame the tracker sees."""
+    `color_image` is the noisy frame the tracker sees (the station's tracker view: the object as
+    coarse as the tracker allows; its `contour_image` is Step 3's, `sim.station.make_station`)."""
     builder = DiagramBuilder()
-    station, cam = make_station(s)
+    station, cam = make_station(s, tracker_view=True)
     builder.AddSystem(station)
     noise, tracker = add_light_tracking(builder, s, station.GetOutputPort("color_image"))
     builder.ExportInput(station.GetInputPort("joint_desired_state"), "joint_desired_state")

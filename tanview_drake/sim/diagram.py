@@ -32,14 +32,14 @@ from ..vision.image_scale import REFERENCE_OBJECT_PX, pixel_scale
 from .faults_image import any_image_fault
 from .light_projector import projector_source
 from .scenario import Scenario
-from .station import PlantState, make_station
-from .tracking import add_light_tracking, image_output
+from .station import PlantState, has_tracker_view, make_station
+from .tracking import add_light_tracking, image_output, make_image_faults, make_image_noise
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
 
     from pydrake.geometry import Meshcat
-    from pydrake.systems.framework import Context, Diagram, LeafSystem
+    from pydrake.systems.framework import Context, Diagram, LeafSystem, OutputPort
 
     from .station import CameraModel
 
@@ -153,6 +153,27 @@ def after_strategy_moves(
     return moves
 
 
+def _contour_image_path(
+    builder: DiagramBuilder, s: Scenario, station: Diagram, light_uv_true: OutputPort | None
+) -> OutputPort:
+    """Step 3's image when the station has a tracker view: its `contour_image` through the same
+    noise and image faults as the tracker's frame. Both are pure functions of (seed, frame time),
+    so at a frame both readers see the same draw; the pass runs only when Step 3 reads."""
+    noise = builder.AddSystem(make_image_noise(s))
+    noise.set_name("contour_image_noise")
+    builder.Connect(station.GetOutputPort("contour_image"), noise.GetInputPort("color_image"))
+    image = noise.GetOutputPort("color_image")
+    faults = make_image_faults(s)
+    if faults is not None:
+        builder.AddSystem(faults)
+        faults.set_name("contour_image_faults")
+        builder.Connect(image, faults.GetInputPort("color_image"))
+        if light_uv_true is not None:
+            builder.Connect(light_uv_true, faults.GetInputPort("light_uv_true"))
+        image = faults.GetOutputPort("color_image")
+    return image
+
+
 def build_reorientation_diagram(
     s: Scenario,
     meshcat: Meshcat | None = None,
@@ -180,7 +201,9 @@ def build_reorientation_diagram(
     if unknown:
         raise ValueError(f"unknown logs {sorted(unknown)}; choose from {', '.join(LOG_NAMES)}")
     builder = DiagramBuilder()
-    station, cam = make_station(s, meshcat=meshcat)
+    # The rendered tracker's frames show the object coarser than Step 3's (`make_station`).
+    tracker_view = light_source is None
+    station, cam = make_station(s, meshcat=meshcat, tracker_view=tracker_view)
     builder.AddSystem(station)
     q0 = np.asarray(s.initial_q() if q_home is None else q_home, float)
     n = len(s.end_effector.lights)
@@ -198,6 +221,9 @@ def build_reorientation_diagram(
         builder, s, station.GetOutputPort("color_image"), tracker=light_source is None, light_uv_true=truth
     )
     image = image_output(builder, image_noise)
+    contour_image = image
+    if has_tracker_view(s, tracker_view):
+        contour_image = _contour_image_path(builder, s, station, truth)
     if light_source is not None:
         tracker = light_source(builder, station, cam)
     tracker.set_name("light_tracker")
@@ -264,7 +290,7 @@ def build_reorientation_diagram(
     builder.Connect(controller.GetOutputPort("remeasured_updates"), supervisor.GetInputPort("controller_remeasured"))
     builder.Connect(controller.GetOutputPort("jacobian"), supervisor.GetInputPort("controller_jacobian"))
     builder.Connect(supervisor.GetOutputPort("initial_jacobian"), controller.GetInputPort("initial_jacobian"))
-    builder.Connect(image, measurer.GetInputPort("color_image"))
+    builder.Connect(contour_image, measurer.GetInputPort("color_image"))
     builder.Connect(measurer.GetOutputPort("contour_measurement"), supervisor.GetInputPort("contour_measurement"))
 
     # The stages of the run, in order: [record the reference and move to the start], the strategy,
@@ -421,9 +447,10 @@ def simulate(
 
 
 def image_of(d: ReorientationDiagram, context: Context) -> np.ndarray:
-    """The camera image at the context's state (rendered now; for reports and evaluation)."""
+    """The camera image at the context's state (rendered now; for reports and evaluation), with
+    the object as Step 3 sees it."""
     st_ctx = d.station.GetMyContextFromRoot(context)
-    return np.array(d.station.GetOutputPort("color_image").Eval(st_ctx).data, copy=True)
+    return np.array(d.station.GetOutputPort("contour_image").Eval(st_ctx).data, copy=True)
 
 
 def plant_positions(d: ReorientationDiagram, context: Context) -> np.ndarray:

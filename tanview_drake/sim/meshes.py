@@ -13,6 +13,7 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.optimize import brentq
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -30,6 +31,10 @@ MAX_SAGITTA_PX = 0.005
 # 0.0051 vs 0.0054 px median, 24.8 vs 23.1 pixels a frame; GL: 0.0012 vs 0.0020 px, 16.1 vs
 # 16.6; 12 poses); 0.02 px (1 744 triangles) flipped 2.6-3.5x as many (README, "Trial cost").
 LIGHT_MAX_SAGITTA_PX = 0.01
+# What the object's silhouette in the 30 Hz camera's frames may add to the bias of a cut light's
+# centre, as a fraction of the bias the LightTracker accepts from the cut itself (its
+# `max_bias_px`, beyond which it flags the light): `tracker_sagitta_px`.
+TRACKER_BIAS_FRACTION = 0.1
 # Bounds of a turn's facet count: a polygon below 24 is no ellipsoid; above 720 (0.5°) a frame
 # would rasterise over a million triangles.
 MIN_FACETS, MAX_FACETS = 24, 720
@@ -42,6 +47,30 @@ def facet_count(radius_px: float, max_sagitta_px: float = MAX_SAGITTA_PX) -> int
         return MIN_FACETS
     n = math.ceil(2.0 * math.pi / math.sqrt(8.0 * max_sagitta_px / radius_px))
     return int(min(MAX_FACETS, max(MIN_FACETS, n + n % 2)))
+
+
+def cut_bias_px(radius_px: float, depth_px: float) -> float:
+    """How far a straight edge that hides a segment `depth_px` deep of a disc `radius_px` across
+    moves the centroid of what is left: the segment's area A and half-chord a give it as
+    (2/3) a³ / (π r² - A)."""
+    r, h = float(radius_px), float(depth_px)
+    a2 = max(2.0 * r * h - h * h, 0.0)
+    area = r * r * math.acos(1.0 - h / r) - (r - h) * math.sqrt(a2)
+    return (2.0 / 3.0) * a2**1.5 / (math.pi * r * r - area)
+
+
+def tracker_sagitta_px(light_radius_px: float, max_bias_px: float, fraction: float = TRACKER_BIAS_FRACTION) -> float:
+    """The coarsest facets (their sagitta, px) the 30 Hz camera may see the object with. Its
+    chords lie inside the true silhouette, so a coarse polygon hides no more of a light than the
+    ellipsoid does: of a light the silhouette cuts, a sliver up to the sagitta deep shows besides.
+    The light the tracker still reports whole is cut at most as deep as biases its centre by
+    `max_bias_px` (`cut_bias_px`); there the centre moves by d(bias)/d(depth) per pixel of depth.
+    The sagitta is the depth that moves it by `fraction` of `max_bias_px`."""
+    r = float(light_radius_px)
+    depth = brentq(lambda h: cut_bias_px(r, h) - max_bias_px, 1e-9, r)
+    dh = 1e-4 * max(depth, 1e-3)
+    per_px = (cut_bias_px(r, depth + dh) - cut_bias_px(r, depth - dh)) / (2.0 * dh)
+    return fraction * max_bias_px / per_px
 
 
 def _d2(a: list[float], b: list[float]) -> float:

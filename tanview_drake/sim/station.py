@@ -5,7 +5,11 @@ lights, SceneGraph with RenderEngineVtk, the RgbdSensor camera, and the arm's jo
 Exported ports of the station diagram:
   input  `joint_desired_state` (12: q, v)  position control of the six joints
   output `color_image` (ImageRgba8U)        rendered only when evaluated; through the scenario's
-                                            camera faults, zoom and bump (sim/faults_camera.py)
+                                            camera faults, zoom and bump (sim/faults_camera.py);
+                                            the 30 Hz tracker's frame
+  output `contour_image` (ImageRgba8U)      the same camera with the object as fine as Step 3's
+                                            contour needs (`color_image`'s own camera unless the
+                                            station has a tracker view, `make_station`)
   output `plant_state` (12, `PlantState`: q then v) for evaluation and logging only
   output `body_poses`, `query_object`       for ground truth and visualisation
 """
@@ -64,7 +68,12 @@ if TYPE_CHECKING:
     from pydrake.systems.framework import Context, Diagram, InputPort, OutputPort
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+# The renderer of every camera that sees the object as finely as Step 3's contour needs (all of
+# them in a station without a tracker view); its engine is the scenario's (vtk or gl).
 RENDERER = "vtk"
+# The renderer of the 30 Hz camera in a station with a tracker view (`make_station`): the same
+# scene with the object's ellipsoids at `meshes.TRACKER_MAX_SAGITTA_PX`.
+TRACKER_RENDERER = "tracker"
 
 # The `plant_state` port: the six joint angles (rad), then their rates, in the arm's joint order.
 PlantState = namedview("PlantState", [f"q{j}" for j in range(1, 7)] + [f"v{j}" for j in range(1, 7)])
@@ -147,8 +156,16 @@ def mount_transform(s: Scenario) -> RigidTransform:
     return RigidTransform(RollPitchYaw(np.deg2rad(e.mount_rpy_deg)), np.asarray(e.mount_xyz, float))
 
 
-def add_object(plant: MultibodyPlant, s: Scenario, instance: ModelInstanceIndex, visual: bool = True) -> RigidBody:
-    """The end-effector: body, head, rod and lights, one rigid body welded to the flange."""
+def add_object(
+    plant: MultibodyPlant,
+    s: Scenario,
+    instance: ModelInstanceIndex,
+    visual: bool = True,
+    tracker_view: bool = False,
+) -> RigidBody:
+    """The end-effector: body, head, rod and lights, one rigid body welded to the flange.
+    `tracker_view`: the ellipsoids also as coarser meshes that only `TRACKER_RENDERER` draws,
+    and the fine ones only `RENDERER` (a mesh object is the same mesh in both)."""
     e = s.end_effector
     if objects.is_mesh_object(s):
         M = objects.spatial_inertia(s)
@@ -165,8 +182,13 @@ def add_object(plant: MultibodyPlant, s: Scenario, instance: ModelInstanceIndex,
         # primitives (illustration role), which are light to send and to replay.
         for name, X, axes in (("body", RigidTransform(), e.body_semi_axes), ("head", head, e.head_semi_axes)):
             _register(plant, body, X, Ellipsoid(*axes), name, col, perception=False)
-            mesh = meshes.ellipsoid_mesh(axes, image_radius_px(s, X.translation(), axes))
-            _register(plant, body, X, mesh, name + "_fine", col, illustration=False)
+            radius = image_radius_px(s, X.translation(), axes)
+            mesh = meshes.ellipsoid_mesh(axes, radius)
+            only = RENDERER if tracker_view else None
+            _register(plant, body, X, mesh, name + "_fine", col, illustration=False, renderer=only)
+            if tracker_view:
+                coarse = meshes.ellipsoid_mesh(axes, radius, tracker_sagitta_px(s))
+                _register(plant, body, X, coarse, name + "_tracker", col, illustration=False, renderer=TRACKER_RENDERER)
         rod_z = e.head_center_z + e.head_semi_axes[2] + e.rod_height
         plant.RegisterVisualGeometry(
             body,
@@ -223,8 +245,10 @@ def _register(
     rgba: Sequence[float],
     illustration: bool = True,
     perception: bool = True,
-):
-    from pydrake.geometry import GeometryInstance, IllustrationProperties, PerceptionProperties
+    renderer: str | None = None,
+) -> None:
+    """Register `shape` on `body`; `renderer`: the only renderer that draws it (None: every one)."""
+    from pydrake.geometry import GeometryInstance, IllustrationProperties
 
     inst = GeometryInstance(X, shape, name)
     if illustration:
@@ -232,10 +256,51 @@ def _register(
         props.AddProperty("phong", "diffuse", Rgba(*rgba))
         inst.set_illustration_properties(props)
     if perception:
-        props = PerceptionProperties()
+        props = PerceptionProperties() if renderer is None else accepted_by(renderer)
         props.AddProperty("phong", "diffuse", Rgba(*rgba))
         inst.set_perception_properties(props)
     plant.RegisterVisualGeometry(body, inst)
+
+
+@functools.cache
+def _accepting_properties(renderer: str) -> PerceptionProperties:
+    # pydrake binds no std::set<std::string>, the type of ("renderer", "accepting"); the parser
+    # makes one from a visual's <drake:accepting_renderer>, and a copy of its properties keeps it.
+    scratch, scene_graph = AddMultibodyPlantSceneGraph(DiagramBuilder(), time_step=0.0)
+    urdf = (
+        '<robot name="r"><link name="l"><visual><geometry><box size="1 1 1"/></geometry>'
+        f'<drake:accepting_renderer name="{renderer}"/></visual></link></robot>'
+    )
+    Parser(scratch).AddModelsFromString(urdf, "urdf")
+    (gid,) = scratch.GetVisualGeometriesForBody(scratch.GetBodyByName("l"))
+    props = PerceptionProperties(scene_graph.model_inspector().GetPerceptionProperties(gid))
+    props.RemoveProperty("label", "id")  # the scratch body's; the station's plant labels its own
+    return props
+
+
+def accepted_by(renderer: str) -> PerceptionProperties:
+    """Perception properties (a fresh copy) that only the renderer named `renderer` accepts."""
+    return PerceptionProperties(_accepting_properties(renderer))
+
+
+def tracker_sagitta_px(s: Scenario) -> float:
+    """The sagitta bound of the 30 Hz camera's ellipsoids (px): `meshes.tracker_sagitta_px` for
+    the smallest a light can image (its radius at the farthest it can be from the camera, through
+    the ordinary frame's focal length, or a zoom out's) and the tracker's `max_bias_px`."""
+    from ..vision.tracking import TrackParams
+
+    c, e = s.camera, s.end_effector
+    farthest = max(np.linalg.norm(np.asarray(p, float)) for p in e.lights) + e.light_radius
+    distance = c.distance_m + puma.DH_D[5] + np.linalg.norm(e.mount_xyz) + farthest
+    focal_px = 0.5 * c.height / np.tan(np.deg2rad(c.fov_y_deg) / 2) * min(1.0, s.faults.zoom.factor)
+    return meshes.tracker_sagitta_px(e.light_radius * focal_px / distance, TrackParams().max_bias_px)
+
+
+def has_tracker_view(s: Scenario, tracker_view: bool = True) -> bool:
+    """Whether `make_station(s, tracker_view=...)` renders the 30 Hz camera on its own renderer
+    (the object's ellipsoids coarser there): asked for, and the object is ellipsoids (a mesh
+    object is the same mesh for every camera, so one renderer does)."""
+    return bool(tracker_view) and not objects.is_mesh_object(s)
 
 
 def camera_model(s: Scenario) -> CameraModel:
@@ -272,12 +337,19 @@ def camera_at(s: Scenario, cam: CameraModel, t: float) -> CameraModel:
 
 
 def _add_sensor(
-    builder: DiagramBuilder, scene_graph: SceneGraph, s: Scenario, X_WC: RigidTransform, scale: int, name: str
+    builder: DiagramBuilder,
+    scene_graph: SceneGraph,
+    s: Scenario,
+    X_WC: RigidTransform,
+    scale: int,
+    name: str,
+    renderer: str = RENDERER,
 ) -> RgbdSensor:
-    """One RgbdSensor at X_WC with the scenario's field of view, at `scale` x its resolution."""
+    """One RgbdSensor at X_WC with the scenario's field of view, at `scale` x its resolution,
+    rendering with `renderer`."""
     c = s.camera
     core = RenderCameraCore(
-        RENDERER,
+        renderer,
         CameraInfo(scale * c.width, scale * c.height, np.deg2rad(c.fov_y_deg)),
         ClippingRange(c.near_m, c.far_m),
         RigidTransform(),
@@ -295,30 +367,40 @@ def _add_sensor(
     return sensor
 
 
-def _add_cameras(builder: DiagramBuilder, scene_graph: SceneGraph, s: Scenario, cam: CameraModel) -> OutputPort:
+def _add_cameras(
+    builder: DiagramBuilder,
+    scene_graph: SceneGraph,
+    s: Scenario,
+    cam: CameraModel,
+    renderer: str = RENDERER,
+    prefix: str = "",
+) -> OutputPort:
     """The camera, and the faults of the camera during the run (sim/faults_camera.py): a second
     sensor at the knocked pose switched in at the bump, a sensor at a finer resolution for a zoom
-    in, the zoom lens. Returns the port of the image the camera delivers."""
+    in, the zoom lens; all rendering with `renderer`, their systems' names after `prefix`.
+    Returns the port of the image the camera delivers."""
     f = s.faults
-    sensor = _add_sensor(builder, scene_graph, s, cam.X_WC, 1, "camera")
+    sensor = _add_sensor(builder, scene_graph, s, cam.X_WC, 1, prefix + "camera", renderer)
     if not (f.zooms() or f.bumps()):
         return sensor.color_image_output_port()
-    poses = [("camera", cam.X_WC)]
+    poses = [(prefix + "camera", cam.X_WC)]
     if f.bumps():
-        poses.append(("camera_bumped", cam.X_WC.multiply(faults_camera.bump_transform(f.camera_bump))))
+        poses.append((prefix + "camera_bumped", cam.X_WC.multiply(faults_camera.bump_transform(f.camera_bump))))
     k = faults_camera.fine_scale(f.zoom)
     images = {}
     for scale in sorted({1, k}):
         ports = []
         for name, X_WC in poses:
-            if scale == 1 and name == "camera":
+            if scale == 1 and name == prefix + "camera":
                 one = sensor
             else:
-                one = _add_sensor(builder, scene_graph, s, X_WC, scale, name if scale == 1 else f"{name}_x{scale}")
+                one = _add_sensor(
+                    builder, scene_graph, s, X_WC, scale, name if scale == 1 else f"{name}_x{scale}", renderer
+                )
             ports.append(one.color_image_output_port())
         if len(ports) > 1:
             switch = builder.AddSystem(faults_camera.CameraSwitch([f.camera_bump.t]))
-            switch.set_name("camera_bump" if scale == 1 else f"camera_bump_x{scale}")
+            switch.set_name(prefix + ("camera_bump" if scale == 1 else f"camera_bump_x{scale}"))
             for i, port in enumerate(ports):
                 builder.Connect(port, switch.GetInputPort(f"color_image_{i}"))
             ports = [switch.GetOutputPort("color_image")]
@@ -326,7 +408,7 @@ def _add_cameras(builder: DiagramBuilder, scene_graph: SceneGraph, s: Scenario, 
     if not f.zooms():
         return images[1]
     lens = builder.AddSystem(faults_camera.ZoomLens(f.zoom, cam.width, cam.height, cam.cx, cam.cy, fine=k))
-    lens.set_name("zoom_lens")
+    lens.set_name(prefix + "zoom_lens")
     builder.Connect(images[1], lens.GetInputPort("color_image"))
     if k > 1:
         builder.Connect(images[k], lens.GetInputPort("color_image_fine"))
@@ -419,8 +501,18 @@ def make_render_engine(s: Scenario) -> RenderEngine:
     return MakeRenderEngineVtk(RenderEngineVtkParams(default_clear_color=[0.0, 0.0, 0.0], lights=[light]))
 
 
-def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, CameraModel]:
-    """Build the station Diagram for scenario `s`. Returns (diagram, camera_model)."""
+def make_station(
+    s: Scenario, meshcat: Meshcat | None = None, tracker_view: bool = False
+) -> tuple[Diagram, CameraModel]:
+    """Build the station Diagram for scenario `s`. Returns (diagram, camera_model).
+
+    A level of detail for the rendered tracker (`tracker_view`, where `has_tracker_view`): only
+    Step 3 reads the object's silhouette, on a couple of frames a run, while the LightTracker
+    reads every 30 Hz frame. Then `color_image` (the tracker's) renders on `TRACKER_RENDERER`
+    with the ellipsoids at `tracker_sagitta_px`, and `contour_image` is the same camera (pose,
+    intrinsics, faults) on `RENDERER` with the fine ellipsoids; RgbdSensor renders only when its
+    port is read, so the fine scene costs only the frames Step 3 reads. Otherwise there is one
+    renderer, with the fine ellipsoids, and `contour_image` is `color_image`'s camera."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=s.plant_time_step)
     plant.set_name("plant")
@@ -434,18 +526,24 @@ def make_station(s: Scenario, meshcat: Meshcat | None = None) -> tuple[Diagram, 
     # step, not the next one, 2 ms sooner (README, "Trial cost").
     plant.SetUseSampledOutputPorts(False)
     inst = add_puma(plant)
-    end_effector = add_object(plant, s, inst)
+    lod = has_tracker_view(s, tracker_view)
+    end_effector = add_object(plant, s, inst, tracker_view=lod)
     draw_arm_last(plant, scene_graph, inst, end_effector)
     plant.Finalize()
 
     scene_graph.AddRenderer(RENDERER, make_render_engine(s))
     cam = camera_model(s)
-    image_port = _add_cameras(builder, scene_graph, s, cam)
+    contour_port = _add_cameras(builder, scene_graph, s, cam, RENDERER, "contour_" if lod else "")
+    image_port = contour_port
+    if lod:
+        scene_graph.AddRenderer(TRACKER_RENDERER, make_render_engine(s))
+        image_port = _add_cameras(builder, scene_graph, s, cam, TRACKER_RENDERER)
 
     desired = add_joint_controller(builder, plant, s.kp, s.kd)
 
     builder.ExportInput(desired, "joint_desired_state")
     builder.ExportOutput(image_port, "color_image")
+    builder.ExportOutput(contour_port, "contour_image")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
