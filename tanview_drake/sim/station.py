@@ -72,7 +72,7 @@ MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 # them in a station without a tracker view); its engine is the scenario's (vtk or gl).
 RENDERER = "vtk"
 # The renderer of the 30 Hz camera in a station with a tracker view (`make_station`): the same
-# scene with the object's ellipsoids at `meshes.TRACKER_MAX_SAGITTA_PX`.
+# scene with the object's ellipsoids at `tracker_sagitta_px`.
 TRACKER_RENDERER = "tracker"
 
 # The `plant_state` port: the six joint angles (rad), then their rates, in the arm's joint order.
@@ -165,7 +165,7 @@ def add_object(
 ) -> RigidBody:
     """The end-effector: body, head, rod and lights, one rigid body welded to the flange.
     `tracker_view`: the ellipsoids also as coarser meshes that only `TRACKER_RENDERER` draws,
-    and the fine ones only `RENDERER` (a mesh object is the same mesh in both)."""
+    and the fine ones only `RENDERER` (ignored for a mesh object: `has_tracker_view`)."""
     e = s.end_effector
     if objects.is_mesh_object(s):
         M = objects.spatial_inertia(s)
