@@ -7,8 +7,10 @@ tests; issue 11's "cheaper trials"):
   real-time factors as ratios to the plant's, and their CPU seconds; and where a trial's simulated
   seconds go, by phase (each simulated second costs the plant, the dispatch and the camera-rate
   Python alike);
-- the frame cost of RenderEngineVtk and, where an X display is available, RenderEngineGl: warm
-  renderers, each in its own worker process, timed in alternating blocks (vtk, gl, vtk, gl, ...)
+- the frame cost of RenderEngineVtk and, where an X display is available, RenderEngineGl (the
+  30 Hz camera's frames, `render.tracked_station`: the station's tracker view, the object at the
+  tracker's level of detail; Step 3's fine frames are two a trial): warm renderers, each in its
+  own worker process, timed in alternating blocks (vtk, gl, vtk, gl, ...)
   so that the machine's load falls on both alike; the median frame's CPU time, and the gl/vtk
   ratio per round; whether their figures agree (tracked light centroids; a rendered trial's
   tangent-plane error);
