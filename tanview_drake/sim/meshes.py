@@ -4,7 +4,9 @@ measured contour tangents by up to ~0.9° at 640×480. A facet of angle Δ on an
 largest semi-axis images to R px leaves a chord at most R Δ²/8 px inside the true silhouette
 (its sagitta); the facets are made that fine and no finer, for the ellipsoid's size in the image
 (`facet_count`), because every triangle costs the software rasteriser (0.1–0.3 µs each)
-while a silhouette already finer than the pixel grid changes no pixel that matters."""
+while a silhouette already finer than the pixel grid changes no pixel that matters. The 30 Hz
+camera, whose frames only the light tracker reads, sees the ellipsoids coarser
+(`tracker_sagitta_px`); Step 3's camera at `MAX_SAGITTA_PX` (sim/station.py, `make_station`)."""
 
 from __future__ import annotations
 
