@@ -507,8 +507,8 @@ def make_station(
     """Build the station Diagram for scenario `s`. Returns (diagram, camera_model).
 
     A level of detail for the rendered tracker (`tracker_view`, where `has_tracker_view`): only
-    Step 3 reads the object's silhouette, on a couple of frames a run, while the LightTracker
-    reads every 30 Hz frame. Then `color_image` (the tracker's) renders on `TRACKER_RENDERER`
+    Step 3 reads the object's silhouette, on the few frames of each of its requests, while the
+    LightTracker reads every 30 Hz frame. Then `color_image` (the tracker's) renders on `TRACKER_RENDERER`
     with the ellipsoids at `tracker_sagitta_px`, and `contour_image` is the same camera (pose,
     intrinsics, faults) on `RENDERER` with the fine ellipsoids; RgbdSensor renders only when its
     port is read, so the fine scene costs only the frames Step 3 reads. Otherwise there is one
