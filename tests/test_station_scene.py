@@ -82,6 +82,8 @@ def test_the_scene_is_keyed_on_the_fields_it_is_built_from(scenario, no_scenes):
         other.camera = dataclasses.replace(other.camera, width=160, height=120)
         assert station_module._scene(other) is not scene, data
     assert len(no_scenes) <= station_module._MAX_SCENES
+    # The tracker's level of detail (a second renderer, coarser ellipsoids) is another scene.
+    assert station_module._scene(scenario, lod=True) is not station_module._scene(scenario)
 
 
 def test_each_thread_builds_its_own_scene(scenario):

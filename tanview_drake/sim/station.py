@@ -528,7 +528,7 @@ def _scenes() -> dict[str, tuple[MultibodyPlant, SceneGraph]]:
     return _SCENES.by_key
 
 
-def _scene(s: Scenario, lod: bool) -> tuple[MultibodyPlant, SceneGraph]:
+def _scene(s: Scenario, lod: bool = False) -> tuple[MultibodyPlant, SceneGraph]:
     """The arm, the object and the renderers for `s` (`_build_scene`; `lod`: with the tracker's
     level of detail), built once per process and scene (and thread): its key is `lod`, the scene's
     fields (`_scene_scenario`) and, for a mesh object,
