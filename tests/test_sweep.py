@@ -110,15 +110,17 @@ def test_resume_after_ctrl_c_gives_the_uninterrupted_table(reference, small_spec
     results = tmp_path / sweep.RESULTS_NAME
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
-        if results.exists() and results.read_text().count("\n") >= 2:
+        # At the first record: a worker's trials after its first reuse the built scene
+        # (sim/station.py), a fraction of a second each, so waiting for more races the end.
+        if results.exists() and results.read_text().count("\n") >= 1:
             break
-        time.sleep(0.2)
+        time.sleep(0.02)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     text = results.read_text()
     k = text.count("\n")
-    assert 2 <= k < 8 and text.endswith("\n")
+    assert 1 <= k < 8 and text.endswith("\n")
     assert all(json.loads(line)["status"] == "ok" for line in text.splitlines())
     # A crash in the middle of writing a record leaves a partial last line: ignored on resume.
     with open(results, "a") as f:
