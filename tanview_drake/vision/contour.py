@@ -49,6 +49,8 @@ __all__ = [
     "point_with_tangent_angle",
     "chord_angle_error",
     "tangent_angle_crossings",
+    "bend_deg",
+    "convex_half_arc",
 ]
 
 
@@ -515,6 +517,60 @@ def fit_tangent(
         direction=direction,
         index=index,
     )
+
+
+def bend_deg(contour: np.ndarray, chord_px: float) -> np.ndarray:
+    """Signed turn (deg) of the contour at every sample: the angle from the chord that arrives
+    there over ``chord_px`` of arc to the chord that leaves it, positive where the contour is
+    convex (positive orientation, module doc)."""
+    c = np.asarray(contour, float)
+    N = c.shape[0]
+    seg = float(np.mean(np.hypot(*np.diff(np.vstack([c, c[:1]]), axis=0).T)))
+    k = max(1, min(N // 8, int(round(chord_px / max(seg, 1e-9)))))
+    b = c - np.roll(c, k, axis=0)
+    a = np.roll(c, -k, axis=0) - c
+    cross = b[:, 0] * a[:, 1] - b[:, 1] * a[:, 0]
+    return np.degrees(np.arctan2(cross, np.sum(a * b, axis=1)))
+
+
+def convex_half_arc(
+    contour: np.ndarray, index: int, max_half_px: float, chord_px: float, max_bump_px: float
+) -> tuple[float, np.ndarray | None]:
+    """The longest half arc (px, at most ``max_half_px``) around ``contour[index]`` that holds no
+    concave bend, and the bend's sample (None when there is none within ``max_half_px``).
+
+    A conic arc turns one way only, so a contour that turns back (a neck where a head meets a body,
+    a dent) is no longer one conic there: Step 3's conic must end before it. A bend is concave
+    where the contour turns back (:func:`bend_deg` over ``chord_px``) by more than a bump of
+    ``max_bump_px`` at the middle of two such chords would turn it, 2 atan(bump / chord): the
+    raster's staircase and the edge noise left after smoothing stay under the bump the local
+    smoothness gate allows. The arc stops where the concave stretch holding that bend starts
+    (where the contour first turns back at all)."""
+    c = np.asarray(contour, float)
+    N = c.shape[0]
+    if N < 16:
+        return float(max_half_px), None
+    turn = bend_deg(c, chord_px)
+    limit = float(np.degrees(2.0 * np.arctan2(max_bump_px, chord_px)))
+    idx, off = arc_window(c, index, max_half_px + chord_px)
+    concave = turn[idx] < -limit
+    if not concave.any():
+        return float(max_half_px), None
+    back = turn[idx] < 0.0
+    centre = int(np.flatnonzero(idx == int(index) % N)[0])
+    best, where = float(max_half_px), None
+    for side in (1, -1):
+        steps = range(centre, len(idx)) if side > 0 else range(centre, -1, -1)
+        first = next((j for j in steps if concave[j]), None)
+        if first is None:
+            continue
+        start = first
+        while 0 <= start - side < len(idx) and back[start - side] and (start - side) != centre:
+            start -= side
+        half = abs(float(off[start]))
+        if half < best:
+            best, where = max(half, 0.0), c[idx[first]]
+    return best, where
 
 
 def snap_to_contour(contour: np.ndarray, point: np.ndarray) -> tuple[int, np.ndarray]:

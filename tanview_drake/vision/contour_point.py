@@ -333,7 +333,9 @@ def _measure_at_floor(
             f"the contour is not smooth at ({local.point[0]:.1f}, {local.point[1]:.1f}) "
             f"(fit residual {local.residual_px:.2f} px, limit {local_limit:.2f}; curvature {local.curvature:.3f}/px)"
         )
-    fit = fit_conic(c, np.asarray(local.point, float), arc)
+    # The bend is read over the contour smoothing's reach (two of its sigmas).
+    fit, convex = _conic_short_of_bend(c, local, arc, h, 2.0 * spec.contour_sigma_px, local_limit)
+    arc = min(arc, convex)
     limit = spec.max_conic_residual_px + 3.0 * edge_noise
     if fit.residual_px > limit:
         raise ContourError(
@@ -351,7 +353,7 @@ def _measure_at_floor(
         # A longer arc must give the base arc's tangent to twice the base fit's uncertainty.
         turn = 2.0 * tangent_sigma_fit_deg(c, fit, arc, 8.0 * spec.contour_sigma_px)
         turn = turn if math.isfinite(turn) else math.inf
-        fit, h_used = fit_conic_on_longest_conic_arc(c, fit, arc, limit, max_turn_deg=turn)
+        fit, h_used = fit_conic_on_longest_conic_arc(c, fit, arc, limit, max_turn_deg=turn, max_half_px=convex)
         if wanted_angle is not None and h_used > arc:
             fit = point_with_conic_angle(c, fit, wanted_angle, h_used, h)
     # The residuals are not independent from sample to sample: the binary edge's staircase repeats
@@ -380,6 +382,38 @@ def _measure_at_floor(
         curvature_change=change,
     )
 
+
+def _conic_short_of_bend(
+    c: np.ndarray, local: contour.TangentFit, arc: float, min_arc: float, chord_px: float, bump_px: float
+) -> tuple[ConicFit, float]:
+    """Step 3's conic at p over ±arc, or over the convex stretch short of a concave bend within it
+    (`contour.convex_half_arc`: a bend deeper than the local fit's `bump_px` gate over `chord_px`), when the contour
+    past the bend is not the same conic: the full arc's residual above
+    `fit_conic_on_longest_conic_arc`'s growth rule (1.5 times the convex arc's). A neck where a head
+    meets a body is such a bend: an arc that reaches it passes the residual gate while tilting the
+    tangent (the default head at a -60 deg tangent, 40 px of arc from the neck: residual 0.33 px,
+    tangent 0.68 deg off at the 45 px arc; 0.07 px, 0.09 deg at the 36 px convex one). A shallow
+    notch the conic spans (a mesh's facets, 1.0-1.3 times the residual) keeps the full arc, as does a
+    bend nearer p than `min_arc` (no conic fits the stretch short of it). Returns (fit, the half arc
+    the conic may use, growth included: inf where nothing bounds it)."""
+    p = np.asarray(local.point, float)
+    fit = fit_conic(c, p, arc)
+    convex, _ = contour.convex_half_arc(c, int(local.index), arc, chord_px, bump_px)
+    if convex >= arc or convex < min_arc:
+        return fit, math.inf
+    try:
+        short = fit_conic(c, p, convex)
+    except ContourError:
+        return fit, math.inf
+    if fit.residual_px <= _MAX_RESIDUAL_RISE * short.residual_px:
+        return fit, math.inf
+    return short, convex
+
+
+# The longer arcs `fit_conic_on_longest_conic_arc` tries, as multiples of the conic's arc.
+_GROWTH = (1.5, 2.0)
+# ... each as long as its residual stays within this factor of the shorter arc's.
+_MAX_RESIDUAL_RISE = 1.5
 
 # A tangent that moves by more than this many of its standard uncertainties between the conic's
 # arc and half of it is not that of a conic (Step 3's model): the contour's curvature changes there.
@@ -706,9 +740,10 @@ def fit_conic_on_longest_conic_arc(
     fit: ConicFit,
     half_arc_px: float,
     limit_px: float,
-    growth: Sequence[float] = (1.5, 2.0),
-    max_residual_rise: float = 1.5,
+    growth: Sequence[float] = _GROWTH,
+    max_residual_rise: float = _MAX_RESIDUAL_RISE,
     max_turn_deg: float = math.inf,
+    max_half_px: float = math.inf,
 ) -> tuple[ConicFit, float]:
     """Step 3 on a clean frame or a frame average: the conic `fit` (over ±half_arc_px at p) refitted over longer
     arcs, as long as the contour stays a conic there. The binary edge's staircase bends the
@@ -719,12 +754,15 @@ def fit_conic_on_longest_conic_arc(
     under the smoothness gate `limit_px`, within 0.3 of the contour, and while its tangent at p
     stays within `max_turn_deg` of the base arc's (the same conic gives the same tangent, to the
     base fit's uncertainty: on a mesh the staircase can hide a bend from the residual, as on the
-    duck's belly, residual x1.35 but tangent 0.61 deg away). Returns (ConicFit, half arc used)."""
+    duck's belly, residual x1.35 but tangent 0.61 deg away), and never past `max_half_px` (the
+    convex stretch around p, `contour.convex_half_arc`). Returns (ConicFit, half arc used)."""
     c = np.asarray(contour_pts, float)
     total = float(np.sum(np.linalg.norm(np.diff(c, axis=0, append=c[:1]), axis=1)))
     best, h_best = fit, half_arc_px
     for g in growth:
-        h = g * half_arc_px
+        h = min(g * half_arc_px, max_half_px)
+        if h <= h_best:
+            break
         if h > 0.3 * total:
             break
         try:
