@@ -12,7 +12,7 @@ import pytest
 
 from tanview_drake.sim.diagram import tangent_spec
 from tanview_drake.sim.scenario import load_scenario
-from tanview_drake.vision import contour, contour_point
+from tanview_drake.vision import contour, contour_measures, contour_point
 from tests.test_contour_step3 import _render, _true_tangent_error_deg
 
 
@@ -63,3 +63,16 @@ def test_step3_near_the_neck_keeps_its_conic_on_the_head(default_frame):
     _, c = contour_point.object_silhouette(rgba, spec, 0.2 * contour_point.edge_contrast(rgba, mask))
     full = contour_point.fit_conic(c, m.point, spec.conic_half_arc_px)
     assert _true_tangent_error_deg(s, cam, dataclasses.replace(m, tangent=full.tangent)) > 3.0 * err
+
+
+def test_explore_conic_point_stays_on_the_head_near_the_neck():
+    """The tangential exploration follows p's image as the contour point with a given tangent
+    (`contour_measures.conic_point_with_angle`); with Step 3's spec its conic stops short of the
+    neck too: the head's leftmost point (vertical tangent, 40 px of arc above the neck) is found at
+    the head's centre row, where the conic over the full arc, bent by the body, puts it 0.6 px off."""
+    c = contour.object_contour(_two_ellipses(), sigma=3.0)
+    near = np.array([155.0, 121.0])
+    with_spec, ok = contour_measures.conic_point_with_angle(c, near, 90.0, 45.0, contour_point.TangentSpec())
+    assert ok and abs(with_spec[1] - 120.0) < 0.2
+    plain, _ = contour_measures.conic_point_with_angle(c, near, 90.0, 45.0)
+    assert abs(plain[1] - 120.0) > 0.4

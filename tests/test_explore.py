@@ -370,9 +370,11 @@ def test_contour_point_modes_from_the_initial_image(low_res_contour):
 
     m = explore.check_contour_point(with_point(mode="tangent_angle", tangent_angle_deg=20.0), img)
     assert abs(m.angle_deg - 20.0) < 1.0 and m.residual_px < 0.3 and m.curvature > 0
-    # -30 deg is found on the body next to the neck, where the conic window reaches the corner
-    with pytest.raises(tangent.ContourError, match="not smooth around"):
-        explore.check_contour_point(with_point(mode="tangent_angle", tangent_angle_deg=-30.0), img)
+    # -30 deg is found on the body next to the neck, where the conic window reaches the corner: the
+    # conic stops short of it (12 of its 23 px of arc) and says how little that pins the tangent
+    # (it was refused as "not smooth around"; its error against the truth is 0.22 deg)
+    m = explore.check_contour_point(with_point(mode="tangent_angle", tangent_angle_deg=-30.0), img)
+    assert abs(m.angle_deg + 30.0) < 1.0 and m.residual_px < 0.3 and m.sigma_deg > 1.0
     # --point snaps to the silhouette: a smooth place is measured there, the neck is refused.
     fits = [contour.fit_tangent(c, i, spec.half_window_px) for i in range(len(c))]
     smooth = [

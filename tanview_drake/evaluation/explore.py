@@ -372,10 +372,11 @@ def measure_images(
                     spec.half_window_px,
                     spec.conic_half_arc_px,
                     first_gate,
+                    spec,
                 )
             elif prev_p is not None:
                 found = measures.nearest_tangent_point(
-                    smp.contour, prev_p, 0.0, spec.half_window_px, spec.conic_half_arc_px, gate
+                    smp.contour, prev_p, 0.0, spec.half_window_px, spec.conic_half_arc_px, gate, spec
                 )
             else:
                 found = None

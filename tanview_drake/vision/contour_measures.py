@@ -17,7 +17,13 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from . import contour
-from .contour_point import ContourError, TangentSpec, conic_coeffs, fit_conic_on_bending_arc
+from .contour_point import (
+    ContourError,
+    TangentSpec,
+    conic_coeffs,
+    fit_conic_on_bending_arc,
+    half_arc_short_of_bend,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -35,16 +41,21 @@ __all__ = [
 
 
 def conic_point_with_angle(
-    c: np.ndarray, near: np.ndarray, angle_deg: float, half_arc: float
+    c: np.ndarray, near: np.ndarray, angle_deg: float, half_arc: float, spec: TangentSpec | None = None
 ) -> tuple[np.ndarray, bool]:
     """The point near `near` where a conic fitted to the contour over ±half_arc around the
-    contour sample nearest `near` has tangent angle `angle_deg`. Returns (point, found).
+    contour sample nearest `near` has tangent angle `angle_deg`. Returns (point, found). With
+    `spec`, the arc stops short of a concave bend as Step 3's does (`half_arc_short_of_bend`: a
+    neck 40 px of arc from p pulled p's image 3 px along the contour in `tanview explore
+    --tangent-angle -60`, and the row-parallel point was lost).
 
     On the conic f(x) = xᵀ M x / 2 + gᵀ x + F = 0 the tangent is t where ∇f · t = 0, a line
     (M t) · x = -g · t (∇f is linear in x); the line meets the conic in at most two points, and
     the one nearest the foot of `near` is taken (found: within the fitted arc)."""
     c = np.asarray(c, float)
     idx, foot = contour.snap_to_contour(c, near)
+    if spec is not None:
+        half_arc = min(half_arc, half_arc_short_of_bend(c, foot, half_arc, spec))
     P = c[contour.arc_window(c, idx, half_arc)[0]]
     if len(P) < 12:
         return foot, False
@@ -70,10 +81,17 @@ def conic_point_with_angle(
 
 
 def nearest_tangent_point(
-    c: np.ndarray, near: np.ndarray, angle_deg: float, half_window_px: float, half_arc: float, gate_px: float
+    c: np.ndarray,
+    near: np.ndarray,
+    angle_deg: float,
+    half_window_px: float,
+    half_arc: float,
+    gate_px: float,
+    spec: TangentSpec | None = None,
 ) -> np.ndarray | None:
     """The contour point with tangent angle `angle_deg` nearest `near` (within gate_px), refined
-    on a fitted conic; None if there is none."""
+    on a fitted conic (short of a concave bend with `spec`, `conic_point_with_angle`); None if
+    there is none."""
     cands = contour.tangent_angle_crossings(c, angle_deg, half_window_px)
     if not cands:
         return None
@@ -81,7 +99,7 @@ def nearest_tangent_point(
     best = min(cands, key=lambda q: np.linalg.norm(q - near))
     if np.linalg.norm(best - near) > gate_px:
         return None
-    p, ok = conic_point_with_angle(c, best, angle_deg, half_arc)
+    p, ok = conic_point_with_angle(c, best, angle_deg, half_arc, spec)
     # The conic refines the crossing; a refined point far along the arc is a different stretch.
     if not ok or np.linalg.norm(p - best) > 0.25 * half_arc:
         p = best
@@ -191,7 +209,7 @@ def contour_at(
     h = spec.conic_half_arc_px
     d, foot = d_poly, foot_poly
     try:
-        fit, h = fit_conic_on_bending_arc(c, point, spec.conic_half_arc_px)
+        fit, h = fit_conic_on_bending_arc(c, point, spec.conic_half_arc_px, spec=spec)
         ang, kap, res = fit.angle_deg, fit.curvature, fit.residual_px
         if np.all(np.isfinite(fit.point)) and np.linalg.norm(fit.point - foot_poly) < 2.0 + abs(d_poly):
             N = len(c)

@@ -334,7 +334,7 @@ def _measure_at_floor(
             f"(fit residual {local.residual_px:.2f} px, limit {local_limit:.2f}; curvature {local.curvature:.3f}/px)"
         )
     # The bend is read over the contour smoothing's reach (two of its sigmas).
-    fit, convex = _conic_short_of_bend(c, local, arc, h, 2.0 * spec.contour_sigma_px, local_limit)
+    fit, convex = _conic_short_of_bend(c, local, arc, _min_conic_arc(h, arc), 2.0 * spec.contour_sigma_px, local_limit)
     arc = min(arc, convex)
     limit = spec.max_conic_residual_px + 3.0 * edge_noise
     if fit.residual_px > limit:
@@ -387,14 +387,15 @@ def _conic_short_of_bend(
     c: np.ndarray, local: contour.TangentFit, arc: float, min_arc: float, chord_px: float, bump_px: float
 ) -> tuple[ConicFit, float]:
     """Step 3's conic at p over ±arc, or over the convex stretch short of a concave bend within it
-    (`contour.convex_half_arc`: a bend deeper than the local fit's `bump_px` gate over `chord_px`), when the contour
-    past the bend is not the same conic: the full arc's residual above
+    (`contour.convex_half_arc`: a bend deeper than the local fit's `bump_px` gate over `chord_px`), when
+    the contour past the bend is not the same conic: the full arc's residual above
     `fit_conic_on_longest_conic_arc`'s growth rule (1.5 times the convex arc's). A neck where a head
     meets a body is such a bend: an arc that reaches it passes the residual gate while tilting the
     tangent (the default head at a -60 deg tangent, 40 px of arc from the neck: residual 0.33 px,
     tangent 0.68 deg off at the 45 px arc; 0.07 px, 0.09 deg at the 36 px convex one). A shallow
     notch the conic spans (a mesh's facets, 1.0-1.3 times the residual) keeps the full arc, as does a
-    bend nearer p than `min_arc` (no conic fits the stretch short of it). Returns (fit, the half arc
+    bend nearer p than `min_arc` (`_min_conic_arc`: the stretch short of it is too short for a conic,
+    and the full arc's residual gate judges the point as before). Returns (fit, the half arc
     the conic may use, growth included: inf where nothing bounds it)."""
     p = np.asarray(local.point, float)
     fit = fit_conic(c, p, arc)
@@ -408,6 +409,35 @@ def _conic_short_of_bend(
     if fit.residual_px <= _MAX_RESIDUAL_RISE * short.residual_px:
         return fit, math.inf
     return short, convex
+
+
+def _min_conic_arc(half_window_px: float, conic_half_arc_px: float) -> float:
+    """The shortest half arc Step 3's conic is cut to before a concave bend: the local smoothness
+    window, and half the conic's own arc (shorter, the staircase tilts it by degrees: the body
+    next to the neck at 320x240, 10 of 22 px, sigma 1.8 deg)."""
+    return max(half_window_px, 0.5 * conic_half_arc_px)
+
+
+def half_arc_short_of_bend(c: np.ndarray, point: np.ndarray, half_arc_px: float, spec: TangentSpec) -> float:
+    """The half arc (px) a conic at the contour point nearest `point` may use, at most
+    `half_arc_px`: Step 3's rule (`_conic_short_of_bend`, with `spec`'s smoothing and local gate)
+    for the other conic fits on a contour (the tangential exploration's p and curvature). inf where
+    no bend bounds it within `half_arc_px`."""
+    c = np.asarray(c, float)
+    try:
+        k, foot = contour.snap_to_contour(c, np.asarray(point, float))
+        local = contour.fit_tangent(c, k, spec.half_window_px, at=foot)
+        _, convex = _conic_short_of_bend(
+            c,
+            local,
+            half_arc_px,
+            _min_conic_arc(spec.half_window_px, spec.conic_half_arc_px),
+            2.0 * spec.contour_sigma_px,
+            spec.max_local_residual_px,
+        )
+    except ContourError:
+        return math.inf
+    return convex
 
 
 # The longer arcs `fit_conic_on_longest_conic_arc` tries, as multiples of the conic's arc.
@@ -778,21 +808,32 @@ def fit_conic_on_longest_conic_arc(
 
 
 def fit_conic_on_bending_arc(
-    contour_pts: np.ndarray, centre: np.ndarray, half_arc_px: float, min_turn_rad: float = 1.2, max_grow: float = 4.0
+    contour_pts: np.ndarray,
+    centre: np.ndarray,
+    half_arc_px: float,
+    min_turn_rad: float = 1.2,
+    max_grow: float = 4.0,
+    spec: TangentSpec | None = None,
 ) -> tuple[ConicFit, float]:
     """`fit_conic` at `centre` on an arc long enough to bend: an algebraic conic fitted to a
     nearly straight arc is ill-conditioned (a 120 x 70 px ellipse's flank, ±45 px: 47 % error in
     curvature), so while the arc turns by less than `min_turn_rad` (κ · 2 · half_arc) it is
     lengthened (up to `max_grow` times, and at most 0.3 of the contour). The apparent-contour
-    curvature at p of Figure 1(b),(c) is measured this way. Returns (ConicFit, half arc used)."""
+    curvature at p of Figure 1(b),(c) is measured this way. With `spec`, never past a concave bend
+    where the contour stops being the same conic (`half_arc_short_of_bend`). Returns (ConicFit,
+    half arc used)."""
     c = np.asarray(contour_pts, float)
+    bound = math.inf
+    if spec is not None:
+        bound = half_arc_short_of_bend(c, centre, max_grow * half_arc_px, spec)
+        half_arc_px = min(half_arc_px, bound)
     fit = fit_conic(c, centre, half_arc_px)
     h = half_arc_px
     total = float(np.sum(np.linalg.norm(np.diff(c, axis=0, append=c[:1]), axis=1)))
     for _ in range(3):
         if not np.isfinite(fit.curvature) or fit.curvature * 2 * h >= min_turn_rad:
             break
-        h_new = min(max_grow * half_arc_px, 0.5 * min_turn_rad / max(fit.curvature, 1e-9), 0.3 * total)
+        h_new = min(max_grow * half_arc_px, 0.5 * min_turn_rad / max(fit.curvature, 1e-9), 0.3 * total, bound)
         if h_new <= 1.05 * h:
             break
         h = h_new
