@@ -143,6 +143,11 @@ BAD = [
     ),
     ("grey_object_too_bright", "end_effector: {object_rgba: [0.6, 0.55, 0.5, 1]}", ["object_rgba", "renders white"]),
     ("invisible_object", "end_effector: {object_rgba: [0.45, 0.22, 0.07, 0]}", ["object_rgba", "alpha 0"]),
+    (
+        "object_of_the_arms_grey",
+        "end_effector: {object_rgba: [0.1, 0.1, 0.1, 1]}",
+        ["end_effector.object_rgba", "chromaticity of the arm", "hue"],
+    ),
     ("rod_of_the_object_colour", "end_effector: {rod_rgba: [0.9, 0.44, 0.14, 1]}", ["rod_rgba", "chromaticity"]),
     (
         "mesh_path_relative_to_elsewhere",

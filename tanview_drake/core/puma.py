@@ -76,6 +76,10 @@ HOUSING_M = {
 LINK_RGBA = (0.80, 0.78, 0.72, 1.0)  # the 560's ivory
 HOUSING_RGBA = (0.25, 0.36, 0.55, 1.0)  # joints in slate blue
 PEDESTAL_RGBA = (0.40, 0.40, 0.43, 1.0)
+# What the camera sees of the arm and of its pedestal (the `camera` visuals): near black, so that
+# the arm behind the object borders its silhouette darkly (Step 3 segments by colour).
+ARM_CAMERA_RGBA = (0.03, 0.03, 0.035, 1.0)
+PEDESTAL_CAMERA_RGBA = (0.03, 0.03, 0.03, 1.0)
 
 
 def link_segments(i: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -151,8 +155,8 @@ def urdf_text() -> str:
         "     Visuals: 'camera' geometry is what the camera renders (perception only); the rest is",
         "     illustration only (Meshcat): links along their DH offsets that join at the joints. -->",
         '<robot name="puma560" xmlns:drake="http://drake.mit.edu">',
-        '  <material name="puma_grey"><color rgba="0.03 0.03 0.035 1"/></material>',
-        '  <material name="pedestal_grey"><color rgba="0.03 0.03 0.03 1"/></material>',
+        f'  <material name="puma_grey"><color rgba="{_rgba(ARM_CAMERA_RGBA)}"/></material>',
+        f'  <material name="pedestal_grey"><color rgba="{_rgba(PEDESTAL_CAMERA_RGBA)}"/></material>',
         f'  <material name="link"><color rgba="{_rgba(LINK_RGBA)}"/></material>',
         f'  <material name="housing"><color rgba="{_rgba(HOUSING_RGBA)}"/></material>',
         f'  <material name="pedestal"><color rgba="{_rgba(PEDESTAL_RGBA)}"/></material>',

@@ -119,9 +119,18 @@ def check_colours(s: Scenario) -> None:
             "against the black background, and black has none"
         )
     check_object_not_white(s)
+    tol = inspect.signature(silhouette_mask).parameters["tol"].default
+    for name, rgba in (("arm", puma.ARM_CAMERA_RGBA), ("pedestal", puma.PEDESTAL_CAMERA_RGBA)):
+        # The arm is behind the object in the camera's view: of its chromaticity, the silhouette
+        # takes it in (a neutral grey object: 30 235 silhouette pixels against 16 225).
+        other = np.asarray(rgba[:3], float)
+        if np.linalg.norm(rgb / rgb.sum() - other / other.sum()) <= tol:
+            raise ScenarioError(
+                f"end_effector.object_rgba {list(e.object_rgba)} has the chromaticity of the {name} behind it "
+                f"{list(rgba)} (within {tol:g}): Step 3 tells the object from it by colour; give the object a hue"
+            )
     if e.object.kind != "ellipsoids":
         return  # no rod
-    tol = inspect.signature(silhouette_mask).parameters["tol"].default
     rod = np.asarray(e.rod_rgba[:3], float)
     if rod.sum() > 0 and np.linalg.norm(rgb / rgb.sum() - rod / rod.sum()) <= tol:
         raise ScenarioError(
