@@ -14,6 +14,9 @@ Conventions
 
 from __future__ import annotations
 
+import bisect
+import functools
+import math
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -221,10 +224,9 @@ def detect_blobs(
     H, W = binary.shape
     if not contours:
         return Blobs.empty()
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dil + 1, 2 * dil + 1)) if dil > 0 else None
-    kernel2 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (4 * dil + 1, 4 * dil + 1)) if dil > 0 else None
+    kernel = _ellipse(2 * dil + 1) if dil > 0 else None
+    kernel2 = _ellipse(4 * dil + 1) if dil > 0 else None
     m_border = int(border_margin)
-    powers = {}
     rows = []
     rims = []
     for c in contours:
@@ -247,11 +249,13 @@ def detect_blobs(
         g = bright[y0:y1, x0:x1].astype(np.float32)
         # A colour frame: the rim of a white light is grey, an occluder's edge may not be.
         rgb = a[y0:y1, x0:x1, :3] if gray is None else None
-        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit, powers)
+        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit)
         if meas is None:
             continue
         cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise), wgt = meas
-        rims.append((rim_x + x0, rim_y + y0, rim_v, rim_noise, (g, own, rgb, rim_noise), (*wgt, x0, y0)))
+        if rim_fit:
+            rim_x, rim_y = rim_x + x0, rim_y + y0
+        rims.append((rim_x, rim_y, rim_v, rim_noise, (g, own, rgb, rim_noise), (*wgt, x0, y0)))
         hull = cv2.contourArea(cv2.convexHull(c))
         solidity = min(1.0, cv2.contourArea(c) / hull) if hull > 0 else 1.0
         rows.append(
@@ -409,15 +413,27 @@ def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.nda
     return bright, binary, contours
 
 
+@functools.lru_cache(maxsize=16)
+def _ellipse(size: int) -> np.ndarray:
+    """OpenCV's elliptic structuring element of a side (read-only, kept by size)."""
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    k.flags.writeable = False
+    return k
+
+
+@functools.lru_cache(maxsize=256)
 def _powers(n: int) -> np.ndarray:
     """(n, 4) the powers 0..3 of the pixel coordinates of an n-pixel side about its centre (the
-    values and layout of np.vander(..., 4, increasing=True), for a fraction of its cost)."""
+    values and layout of np.vander(..., 4, increasing=True), for a fraction of its cost), and its
+    transpose: read-only, kept by side length (a pure function of it: the crops of a run have a few
+    sizes)."""
     x = np.arange(n) - 0.5 * n
     V = np.empty((n, 4))
     V[:, 0] = 1.0
     V[:, 1] = x
     np.multiply(x, x, out=V[:, 2])
     np.multiply(V[:, 2], x, out=V[:, 3])
+    V.flags.writeable = False
     return V
 
 
@@ -432,15 +448,12 @@ def _measure(
     subtract_background: bool,
     rgb: np.ndarray | None = None,
     rim_fit: bool = True,
-    powers: dict[int, np.ndarray] | None = None,
 ) -> tuple[float, float, float, float, float, bool, float, float, tuple, tuple] | None:
     """One blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill,
     crowding, background noise, asymmetry, rim pixels (rows, columns, values above the
     background, the plateau's noise: :func:`_rim_pixels`) and coverage weights (the crop's, with
     their noise per unit of coverage: :func:`half_coverage_points`), from its crop ``g`` (see
-    :func:`detect_blobs`; empty without ``rim_fit``); None if no pixel weighs anything.
-    ``powers``: the caller's :func:`_powers` by side length, filled as needed (one frame's crops
-    share a few sizes)."""
+    :func:`detect_blobs`; empty without ``rim_fit``); None if no pixel weighs anything."""
     if kernel is not None:
         own8 = own.view(np.uint8)
         foot = cv2.dilate(own8, kernel).view(bool)
@@ -469,8 +482,13 @@ def _measure(
     # noise (a saturated light's pixels pulled below 255) does not dent the light.
     lo_cut, hi_cut = 2.0 * noise, 2.0 * plateau_noise
     v = g - bg
-    wgt = v / np.maximum(peak - bg - hi_cut, 1.0)
-    np.clip(wgt, 0.0, 1.0, out=wgt)
+    if isinstance(bg, np.ndarray):
+        wgt = v / np.maximum(peak - bg - hi_cut, 1.0)
+    else:  # (a float64 divisor, as np.maximum's: the weights are float64 either way)
+        wgt = v / np.float64(max(peak - bg - hi_cut, 1.0))
+    # np.clip's values, without its wrapper's overhead
+    np.maximum(wgt, 0.0, out=wgt)
+    np.minimum(wgt, 1.0, out=wgt)
     if lo_cut > 0.0:
         wgt[~foot | (v <= lo_cut)] = 0.0
     else:  # v <= 0 weighs 0 already (clipped)
@@ -478,11 +496,7 @@ def _measure(
     # Every raw moment up to the third, sum w x^p y^q (p, q <= 3), in one product; coordinates
     # about the crop's centre keep the central moments below clear of cancellation.
     h, w = g.shape
-    powers = {} if powers is None else powers
-    for n in (h, w):
-        if n not in powers:
-            powers[n] = _powers(n)
-    M = powers[h].T @ wgt @ powers[w]
+    M = _powers(h).T @ wgt @ _powers(w)
     s = float(M[0, 0])
     if s <= 0.0:
         return None
@@ -494,7 +508,7 @@ def _measure(
     sxy = m11 - mx * my
     half_tr, half_diff = 0.5 * (sxx + syy), float(np.hypot(0.5 * (sxx - syy), sxy))
     l_max, l_min = half_tr + half_diff, max(half_tr - half_diff, 0.0)
-    radius = float(np.sqrt(max(2.0 * (l_max + l_min), 1e-12)))
+    radius = math.sqrt(max(2.0 * (l_max + l_min), 1e-12))
     aniso = 1.0 - l_min / l_max if l_max > 0 else 0.0
     # The third complex moment E[(z - c)^3], z = x + i y, vanishes for any centrally symmetric
     # blob; a cut that removes mass e at the rim leaves -e r^3 e^{3 i theta} while it moves the
@@ -833,6 +847,25 @@ _FXAA_SPAN_PX = 12.0
 _EDGE_SHIFT_PER_BIAS = 0.2
 
 
+# A normal matrix whose determinant is below this fraction of its diagonal's product is solved by
+# LU, regularised if singular (points on a line, or none left in the biweight's reach).
+_EDGE_REGULAR = 1e-9
+
+
+def _solve_normal(S: np.ndarray) -> list[tuple[float, float, float]]:
+    """:func:`edge_circle_centres`' systems from their nine sums per light (``S`` (g, 9): the six
+    distinct entries of the symmetric matrix, then the right-hand side) by LU, with a vanishing
+    regulariser when one is singular: it keeps a degenerate light from failing the batch, and its
+    fit is refused afterwards."""
+    N, rhs = S[:, [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(-1, 3, 3), S[:, 6:, None]
+    try:
+        p = np.linalg.solve(N, rhs)[..., 0]
+    except np.linalg.LinAlgError:
+        N = N + 1e-12 * (np.trace(N, axis1=1, axis2=2)[:, None, None] + 1.0) * np.eye(3)
+        p = np.linalg.solve(N, rhs)[..., 0]
+    return [tuple(v) for v in p.tolist()]
+
+
 def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sub-pixel points of each blob's outline from its coverage weights (:func:`detect_blobs`,
     one crop per blob): columns and rows (each in its own crop's coordinates) and the blob's index,
@@ -843,22 +876,14 @@ def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndar
     partly covered, the other whole or empty), where interpolating to the level 1/2 between the
     pixel centres is off by up to 1/8 px. All crops are stacked into one array (a row and a column
     of zeros between them, so that no pair spans two), two passes for every blob at once."""
-    heights = np.array([w.shape[0] for w in weights]) + 1
-    row0 = np.r_[0, np.cumsum(heights)[:-1]]
-    stack = np.zeros((int(heights.sum()), max(w.shape[1] for w in weights) + 1), np.float32)
-    for w, r in zip(weights, row0, strict=True):
+    heights = [w.shape[0] + 1 for w in weights]
+    row0 = np.cumsum([0, *heights[:-1]])
+    stack = np.zeros((sum(heights), max(w.shape[1] for w in weights) + 1), np.float32)
+    for w, r in zip(weights, row0.tolist(), strict=True):
         stack[r : r + w.shape[0], : w.shape[1]] = w
     inside = stack > 0.5
     xs, ys, rows = [], [], []
-    for horizontal in (True, False):
-        lo, hi = (
-            ((slice(None), slice(None, -1)), (slice(None), slice(1, None)))
-            if horizontal
-            else (
-                (slice(None, -1),),
-                (slice(1, None),),
-            )
-        )
+    for horizontal, lo, hi in _NEIGHBOUR_PAIRS:
         r, c = np.nonzero(inside[lo] != inside[hi])
         ab = stack[lo][r, c] + stack[hi][r, c]
         # Falling from inside to outside, the edge is as far past the inside pixel's far side as
@@ -868,9 +893,17 @@ def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndar
         ys.append(r.astype(float) if horizontal else r + e)
         rows.append(r)
     x, y = np.concatenate(xs), np.concatenate(ys)
-    blob = np.searchsorted(row0, np.concatenate(rows), side="right") - 1
+    # Each stacked row's blob, looked up (the rows of a blob are consecutive).
+    blob = np.repeat(np.arange(len(heights)), heights)[np.concatenate(rows)]
     order = np.argsort(blob, kind="stable")
     return x[order], (y - row0[blob])[order], blob[order]
+
+
+# half_coverage_points' two passes: 4-neighbours along the rows, then along the columns.
+_NEIGHBOUR_PAIRS = (
+    (True, (slice(None), slice(None, -1)), (slice(None), slice(1, None))),
+    (False, (slice(None, -1),), (slice(1, None),)),
+)
 
 
 def edge_circle_centres(
@@ -911,39 +944,53 @@ def edge_circle_centres(
         sel = enough[blob]
         gi, x, y = np.searchsorted(groups, blob[sel]), x[sel], y[sel]
     n_g = counts[groups]
+    g = groups.size
     # One row per light, padded: every sum below is one reduction over the rows.
     col = np.arange(gi.size) - (np.cumsum(n_g) - n_g)[gi]
     c0 = centroids[groups]
-    # The normal equations of [2x 2y 1] p = x^2 + y^2 and their right-hand side are twelve weighted
-    # sums per light (the symmetric ones twice: the matrix then needs no gather), their powers of two
-    # folded in (exactly: a product by 2 or 4 is not rounded).
-    X, Y, real = np.zeros((3, groups.size, int(n_g.max())))
-    X[gi, col] = x - c0[gi, 0]
-    Y[gi, col] = y - c0[gi, 1]
+    # The normal equations of [2x 2y 1] p = x^2 + y^2 (a symmetric matrix: six distinct sums) and
+    # their right-hand side are nine weighted sums per light, their powers of two folded in
+    # (exactly: a product by 2 or 4 is not rounded, nor is (4a + 4b) / 4 against a + b).
+    prods = np.zeros((9, g, int(n_g.max())))
+    x2, y2, real, b = prods[2], prods[4], prods[5], prods[8]
+    x2[gi, col] = 2.0 * (x - c0[gi, 0])
+    y2[gi, col] = 2.0 * (y - c0[gi, 1])
     real[gi, col] = 1.0
-    b = X * X + Y * Y
-    xx, xy, yy = 4.0 * X * X, 4.0 * X * Y, 4.0 * Y * Y
-    x2, y2 = 2.0 * X, 2.0 * Y
-    prods = np.stack((xx, xy, x2, xy, yy, y2, x2, y2, real, x2 * b, y2 * b, b))
+    np.multiply(x2, x2, out=prods[0])
+    np.multiply(x2, y2, out=prods[1])
+    np.multiply(y2, y2, out=prods[3])
+    np.add(prods[0], prods[3], out=b)
+    b *= 0.25
+    np.multiply(x2, b, out=prods[6])
+    np.multiply(y2, b, out=prods[7])
     # The padding is put far off every circle: the biweight gives it no weight and no inlier.
-    Z = np.where(real > 0.0, X + 1j * Y, 1e6)
+    Z = np.where(real > 0.0, 0.5 * x2 + 0.5j * y2, 1e6)
 
-    def solve(wk: np.ndarray) -> np.ndarray:
+    def solve(wk: np.ndarray) -> list[tuple[float, float, float]]:
+        """Each light's (c_x, c_y, K): a few lights' 3 x 3 systems by their cofactors in Python
+        floats, a fraction of a batched LAPACK call's overhead; a system that is not clearly
+        regular goes to LU (:func:`_solve_normal`), as the batch did."""
         S = np.einsum("gn,kgn->gk", wk, prods)  # (not matmul: BLAS threads stall on a busy machine)
-        N, rhs = S[:, :9].reshape(-1, 3, 3), S[:, 9:, None]
-        try:
-            return np.linalg.solve(N, rhs)[..., 0]
-        except np.linalg.LinAlgError:
-            # A vanishing regulariser keeps a degenerate light (points on a line, or none left in
-            # reach) from failing the batch; its fit is refused below.
-            N = N + 1e-12 * (np.trace(N, axis1=1, axis2=2)[:, None, None] + 1.0) * np.eye(3)
-            return np.linalg.solve(N, rhs)[..., 0]
+        out = []
+        for a, b_, c, d, e, f, r0, r1, r2 in S.tolist():
+            c00, c01, c02 = d * f - e * e, c * e - b_ * f, b_ * e - c * d
+            det = a * c00 + b_ * c01 + c * c02
+            if not abs(det) > _EDGE_REGULAR * abs(a * d * f):  # (NaN too)
+                return _solve_normal(S)
+            c11, c12, c22 = a * f - c * c, b_ * c - a * e, a * d - b_ * b_
+            out.append(
+                (
+                    (c00 * r0 + c01 * r1 + c02 * r2) / det,
+                    (c01 * r0 + c11 * r1 + c12 * r2) / det,
+                    (c02 * r0 + c12 * r1 + c22 * r2) / det,
+                )
+            )
+        return out
 
-    def distance(p: np.ndarray) -> np.ndarray:
+    def distance(p: list[tuple[float, float, float]]) -> np.ndarray:
         """Each point's distance (px) to its light's circle, in units of the biweight's reach."""
-        R = np.sqrt(np.maximum(p[:, 2] + np.einsum("gi,gi->g", p[:, :2], p[:, :2]), 0.0))
-        d = np.abs(Z - (p[:, 0] + 1j * p[:, 1])[:, None])
-        d -= R[:, None]
+        d = np.abs(Z - np.array([complex(px, py) for px, py, _ in p])[:, None])
+        d -= np.array([math.sqrt(max(K + (px * px + py * py), 0.0)) for px, py, K in p])[:, None]
         d *= scale
         return d
 
@@ -960,6 +1007,7 @@ def edge_circle_centres(
         wk *= wk
         p = solve(wk)
         z = distance(p)
+    p, plain = np.array(p, float).reshape(g, 3), np.array(plain, float).reshape(g, 3)
     R2 = p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2
     ok = (
         (np.count_nonzero(np.abs(z) < 1.0, axis=1) >= _EDGE_MIN_INLIERS * n_g)
@@ -1048,10 +1096,14 @@ def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
     """A light's plateau level and the noise on it, from its core (its thresholded pixels less a
     one-pixel rim): the level is a high percentile (not the noisy maximum), the noise the robust
     spread below it. Saturated and noise-free: (255, 0)."""
-    core = cv2.erode(own.view(np.uint8), _TOUCH).view(bool)  # 0 / 1 in, 0 / 1 out
+    own8 = own.view(np.uint8)
+    lo, hi = cv2.minMaxLoc(g, own8)[:2]
+    if lo == hi:  # a saturated light without noise (its core alike): nothing to estimate
+        return float(lo), 0.0
+    core = cv2.erode(own8, _TOUCH).view(bool)  # 0 / 1 in, 0 / 1 out
     v = g[core] if np.count_nonzero(core) >= 5 else g[own]
     lo, hi = cv2.minMaxLoc(v)[:2]
-    if lo == hi:  # a saturated light without noise: nothing to estimate
+    if lo == hi:
         return float(v[0]), 0.0
     k = int(0.9 * (v.size - 1))
     level = float(np.partition(v, k)[k])
@@ -1142,6 +1194,28 @@ def _background_plane(g: np.ndarray, components: np.ndarray, thr: int) -> tuple[
     return np.minimum(plane, cap), noise
 
 
+# Up to this many blobs, the leave-one-out medians are taken in Python floats (numpy's overhead on
+# a few values is most of their cost; the same values).
+_FEW_BLOBS = 32
+
+
+def _medians_of_others_few(vals: list[float]) -> list[float]:
+    """:func:`_median_of_others` of a few finite values: one sort, each value's rank by bisection
+    (a tie's rank does not matter: dropping either of two equal values leaves the same rest)."""
+    srt = sorted(vals)
+    m = len(srt)
+    n = m - 1
+    out = []
+    for v in vals:
+        pos = bisect.bisect_left(srt, v)
+
+        def kth(j: int, pos: int = pos) -> float:
+            return srt[j] if j < pos else srt[min(j + 1, m - 1)]
+
+        out.append(kth(n // 2) if n % 2 else 0.5 * (kth(n // 2 - 1) + kth(n // 2)))
+    return out
+
+
 def _median_of_others(a: np.ndarray) -> np.ndarray:
     """For each entry, the median of all the other entries (the entry itself when alone), from
     one sort: dropping the entry at sorted position i shifts every later one down by one."""
@@ -1149,6 +1223,10 @@ def _median_of_others(a: np.ndarray) -> np.ndarray:
     m = a.size
     if m < 2:
         return a.copy()
+    if m <= _FEW_BLOBS:
+        vals = a.tolist()
+        if all(map(math.isfinite, vals)):
+            return np.array(_medians_of_others_few(vals))
     order = np.argsort(a, kind="stable")
     srt = a[order]
     pos = np.empty(m, int)
