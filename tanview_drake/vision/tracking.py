@@ -133,6 +133,7 @@ Identity rules (what :func:`track_frame` does)
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -680,19 +681,22 @@ def rest_bound_px(blobs: Blobs) -> np.ndarray:
     """Per blob, how far (px) its outline centre may be from a previous one for the light to be
     at rest there and the FXAA correction fitted there to hold (:func:`fxaa_at_rest`)."""
     R = np.maximum(np.asarray(blobs.radii, float), 1.0)
-    phase = FXAA_REUSE_ERROR_PX * (R / FXAA_SLOPE_RADIUS_PX) ** 2
+    R /= FXAA_SLOPE_RADIUS_PX
+    phase = FXAA_REUSE_ERROR_PX * (R * R)
     return np.maximum(phase, REST_JITTER_STDS * np.sqrt(2.0) * np.asarray(blobs.edge_jitter, float))
 
 
 def _nearest(points: np.ndarray, to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For each row of ``to`` (k, 2), the nearest finite row of ``points`` (m, 2) and its distance
     (-1 and inf where none)."""
-    ok = np.all(np.isfinite(points), axis=1)
-    if not ok.any() or not len(to):
+    ok = np.isfinite(points).all(axis=1)
+    if not len(to) or not ok.any():
         return np.full(len(to), -1), np.full(len(to), np.inf)
-    d = np.hypot(*(to[:, None, :] - points[None, ok, :]).transpose(2, 0, 1))
+    every = ok.all()
+    diff = to[:, None, :] - (points if every else points[ok])[None, :, :]
+    d = np.hypot(diff[..., 0], diff[..., 1])
     j = d.argmin(axis=1)
-    return np.flatnonzero(ok)[j], d[np.arange(len(to)), j]
+    return (j if every else np.flatnonzero(ok)[j]), d.min(axis=1)
 
 
 def fxaa_at_rest(
@@ -721,12 +725,14 @@ def fxaa_at_rest(
         return blobs, at, corr, False
     outline = np.asarray(blobs.centroids, float)
     bound = rest_bound_px(blobs)
-    prev = np.zeros((0, 2)) if outline_uv is None else np.asarray(outline_uv, float).reshape(-1, 2)
-    prev = prev[np.all(np.isfinite(prev), axis=1)]
     edge = np.asarray(blobs.edge_fit, bool)
+    prev = np.zeros((0, 2)) if outline_uv is None else np.asarray(outline_uv, float).reshape(-1, 2)
+    finite = np.isfinite(prev).all(axis=1)
+    if not finite.all():
+        prev = prev[finite]
     if prev.size:
         j, d = _nearest(outline, prev)
-        if np.any((j < 0) | (d > bound[np.maximum(j, 0)])):  # in motion
+        if (j < 0).any() or (d > bound[np.maximum(j, 0)]).any():  # in motion
             radius = float(np.median(np.asarray(blobs.radii, float)[edge])) if edge.any() else np.inf
             if OUTLINE_ROUGHNESS_PX2 / radius <= MOTION_OUTLINE_ERROR_PX and not _outline_doubted(blobs, max_bias_px):
                 return blobs, at, corr, False
@@ -743,9 +749,12 @@ def fxaa_at_rest(
         at[reuse], corr[reuse] = fa[k[reuse]], fc[k[reuse]]
     else:
         reuse = np.zeros(m, bool)
-    if not np.any(edge & tracked & ~reuse):
+    if not (edge & tracked & ~reuse).any():
         if reuse.any():
-            blobs = replace(blobs, centroids=outline + corr, fxaa_inputs=None)
+            # (a shallow copy with the two fields set: dataclasses.replace's values, without its
+            # re-initialisation)
+            blobs = copy.copy(blobs)
+            blobs.centroids, blobs.fxaa_inputs = outline + corr, None
         return blobs, at, corr, False
     return _fit(blobs, outline, edge)
 
