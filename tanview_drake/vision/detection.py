@@ -15,7 +15,9 @@ Conventions
 from __future__ import annotations
 
 import bisect
+import collections.abc
 import functools
+import itertools
 import math
 from dataclasses import dataclass, field, replace
 
@@ -229,16 +231,27 @@ def detect_blobs(
     m_border = int(border_margin)
     rows = []
     rims = []
+    boxes = []
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
         if w * h < min_area:  # cheap check first: the box bounds the area
             continue
         x0, y0 = max(x - pad, 0), max(y - pad, 0)
-        x1, y1 = min(x + w + pad, W), min(y + h + pad, H)
-        bin_crop = binary[y0:y1, x0:x1]
-        n_lab, lab_crop = cv2.connectedComponents(bin_crop, connectivity=8, ltype=cv2.CV_32S)
+        boxes.append((c, x, y, w, h, x0, y0, min(x + w + pad, W), min(y + h + pad, H)))
+    # Every crop's components are labelled in one call, on the crops stacked (_stacked: each
+    # crop's labelling there is its own), and each blob's footprint and core likewise below.
+    labels = _stacked_apply(
+        [binary[y0:y1, x0:x1] for _, _, _, _, _, x0, y0, x1, y1 in boxes],
+        1,
+        0,
+        lambda im: cv2.connectedComponents(im, connectivity=8, ltype=cv2.CV_32S)[1],
+    )
+    blobs_in = []
+    for (c, x, y, w, h, x0, y0, x1, y1), lab_crop in zip(boxes, labels, strict=True):
         components = lab_crop != 0
-        if n_lab == 2:
+        # (One label in the crop, one component: the labels a crop holds are its components'.)
+        lo_lab, hi_lab = cv2.minMaxLoc(lab_crop, binary[y0:y1, x0:x1])[:2]
+        if lo_lab == hi_lab:
             own, others = components, None
         else:
             own = lab_crop == lab_crop[int(c[0, 0, 1]) - y0, int(c[0, 0, 0]) - x0]
@@ -246,10 +259,32 @@ def detect_blobs(
         area = int(np.count_nonzero(own))
         if area < min_area:
             continue
+        blobs_in.append((c, x, y, w, h, x0, y0, x1, y1, components, own, others, area))
+    owns = [b[10].view(np.uint8) for b in blobs_in]
+    # A footprint reaches dil px past its blob: crops dil rows apart are dilated as if alone, an
+    # erosion's border (pixels outside count as set) is a fill of ones.
+    feet = _stacked_apply(owns, dil, 0, lambda im: cv2.dilate(im, kernel)) if kernel is not None else owns
+    cores = _stacked_apply(owns, 1, 1, lambda im: cv2.erode(im, _TOUCH))
+    for (c, x, y, w, h, x0, y0, x1, y1, components, own, others, area), foot, core in zip(
+        blobs_in, feet, cores, strict=True
+    ):
         g = bright[y0:y1, x0:x1].astype(np.float32)
         # A colour frame: the rim of a white light is grey, an occluder's edge may not be.
         rgb = a[y0:y1, x0:x1, :3] if gray is None else None
-        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit)
+        meas = _measure(
+            g,
+            own,
+            others,
+            components,
+            kernel,
+            kernel2,
+            thr,
+            subtract_background,
+            rgb,
+            rim_fit,
+            foot.view(bool),
+            core.view(bool),
+        )
         if meas is None:
             continue
         cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise), wgt = meas
@@ -277,7 +312,7 @@ def detect_blobs(
     if not rows:
         return Blobs.empty()
     cols = list(zip(*rows, strict=True))
-    coverage = np.column_stack([cols[0], cols[1]]).astype(float)
+    coverage = np.array([cols[0], cols[1]], float).T.copy()
     rim_x, rim_y, rim_v, rim_noise, crops, weights = zip(*rims, strict=True)
     if rim_fit:
         rim_blob = np.repeat(np.arange(len(rims)), [r.size for r in rim_x])
@@ -413,6 +448,30 @@ def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.nda
     return bright, binary, contours
 
 
+def _stacked_apply(
+    crops: list[np.ndarray], gap: int, fill: int, op: collections.abc.Callable[[np.ndarray], np.ndarray]
+) -> list[np.ndarray]:
+    """``op`` (an image-to-image OpenCV call: a labelling, a dilation, an erosion) of each 2-D uint8
+    or int crop as if applied to it alone, by one call on the crops stacked: each at the left of its
+    own rows, ``gap`` rows of ``fill`` below it and ``fill`` to its right (at least ``gap``
+    columns). Valid where ``op`` reaches no farther than ``gap`` px and treats pixels outside an
+    image as ``fill`` (a dilation or a labelling: 0, an erosion: 1). Views into the result."""
+    if not crops:
+        return []
+    if len(crops) == 1:
+        return [op(crops[0])]
+    width = max(c.shape[1] for c in crops) + gap
+    canvas = np.full((sum(c.shape[0] for c in crops) + gap * len(crops), width), fill, crops[0].dtype)
+    at = []
+    r = 0
+    for c in crops:
+        canvas[r : r + c.shape[0], : c.shape[1]] = c
+        at.append(r)
+        r += c.shape[0] + gap
+    out = op(canvas)
+    return [out[r : r + c.shape[0], : c.shape[1]] for r, c in zip(at, crops, strict=True)]
+
+
 @functools.lru_cache(maxsize=16)
 def _ellipse(size: int) -> np.ndarray:
     """OpenCV's elliptic structuring element of a side (read-only, kept by size)."""
@@ -448,15 +507,19 @@ def _measure(
     subtract_background: bool,
     rgb: np.ndarray | None = None,
     rim_fit: bool = True,
+    dilated: np.ndarray | None = None,
+    core: np.ndarray | None = None,
 ) -> tuple[float, float, float, float, float, bool, float, float, tuple, tuple] | None:
     """One blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill,
     crowding, background noise, asymmetry, rim pixels (rows, columns, values above the
     background, the plateau's noise: :func:`_rim_pixels`) and coverage weights (the crop's, with
     their noise per unit of coverage: :func:`half_coverage_points`), from its crop ``g`` (see
-    :func:`detect_blobs`; empty without ``rim_fit``); None if no pixel weighs anything."""
+    :func:`detect_blobs`; empty without ``rim_fit``); None if no pixel weighs anything.
+    ``dilated``, ``core``: ``own`` dilated by ``kernel`` and eroded by :func:`_plateau`'s 3 x 3,
+    when the caller has them (detect_blobs: every blob's at once)."""
     if kernel is not None:
         own8 = own.view(np.uint8)
-        foot = cv2.dilate(own8, kernel).view(bool)
+        foot = cv2.dilate(own8, kernel).view(bool) if dilated is None else dilated
         crowded = False
         if others is not None:
             crowded = bool((cv2.dilate(own8, kernel2).view(bool) & others).any())
@@ -473,11 +536,12 @@ def _measure(
         # overhead, five blobs a frame.)
         lo_v, hi_v = cv2.minMaxLoc(outside)[:2] if outside.size >= 8 else (0.0, 255.0)
         if hi_v - lo_v < 1.0:
-            bg = min(float(outside.sum() / outside.size), 0.9 * thr)
+            # (Grey levels are integers: within one level every pixel is at lo_v, their mean.)
+            bg = min(float(lo_v), 0.9 * thr)
         else:
             plane, noise = _background_plane(g, components, thr)
             bg = _local_background(g, plane, inside, noise, 0.9 * thr)
-    peak, plateau_noise = _plateau(g, own)
+    peak, plateau_noise = _plateau(g, own, core)
     # Dead zones of two noise stds at both ends: background noise weighs nothing, plateau
     # noise (a saturated light's pixels pulled below 255) does not dent the light.
     lo_cut, hi_cut = 2.0 * noise, 2.0 * plateau_noise
@@ -877,14 +941,14 @@ def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndar
     pixel centres is off by up to 1/8 px. All crops are stacked into one array (a row and a column
     of zeros between them, so that no pair spans two), two passes for every blob at once."""
     heights = [w.shape[0] + 1 for w in weights]
-    row0 = np.cumsum([0, *heights[:-1]])
+    row0 = np.array([0, *itertools.accumulate(heights[:-1])])
     stack = np.zeros((sum(heights), max(w.shape[1] for w in weights) + 1), np.float32)
     for w, r in zip(weights, row0.tolist(), strict=True):
         stack[r : r + w.shape[0], : w.shape[1]] = w
     inside = stack > 0.5
     xs, ys, rows = [], [], []
     for horizontal, lo, hi in _NEIGHBOUR_PAIRS:
-        r, c = np.nonzero(inside[lo] != inside[hi])
+        r, c = (inside[lo] != inside[hi]).nonzero()
         ab = stack[lo][r, c] + stack[hi][r, c]
         # Falling from inside to outside, the edge is as far past the inside pixel's far side as
         # the two weights' excess over one; rising, as far before the inside pixel.
@@ -1010,11 +1074,11 @@ def edge_circle_centres(
     p, plain = np.array(p, float).reshape(g, 3), np.array(plain, float).reshape(g, 3)
     R2 = p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2
     ok = (
-        (np.count_nonzero(np.abs(z) < 1.0, axis=1) >= _EDGE_MIN_INLIERS * n_g)
+        ((np.abs(z) < 1.0).sum(axis=1) >= _EDGE_MIN_INLIERS * n_g)
         & (R2 > 0.0)
         & (np.abs(np.sqrt(np.maximum(R2, 0.0)) / np.maximum(np.asarray(radii, float)[groups], 1e-6) - 1.0) <= 0.2)
         & (np.hypot(p[:, 0], p[:, 1]) <= _SHADED_MAX_SHIFT_PX)
-        & np.all(np.isfinite(p), axis=1)
+        & np.isfinite(p).all(axis=1)
     )
     centres[groups[ok]] = c0[ok] + p[ok, :2]
     fitted[groups[ok]] = True
@@ -1092,18 +1156,15 @@ def fxaa_centres(
     return out, kept
 
 
-def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
+def _plateau(g: np.ndarray, own: np.ndarray, core: np.ndarray | None = None) -> tuple[float, float]:
     """A light's plateau level and the noise on it, from its core (its thresholded pixels less a
-    one-pixel rim): the level is a high percentile (not the noisy maximum), the noise the robust
-    spread below it. Saturated and noise-free: (255, 0)."""
-    own8 = own.view(np.uint8)
-    lo, hi = cv2.minMaxLoc(g, own8)[:2]
-    if lo == hi:  # a saturated light without noise (its core alike): nothing to estimate
-        return float(lo), 0.0
-    core = cv2.erode(own8, _TOUCH).view(bool)  # 0 / 1 in, 0 / 1 out
+    one-pixel rim: ``core``, or eroded here): the level is a high percentile (not the noisy
+    maximum), the noise the robust spread below it. Saturated and noise-free: (255, 0)."""
+    if core is None:
+        core = cv2.erode(own.view(np.uint8), _TOUCH).view(bool)  # 0 / 1 in, 0 / 1 out
     v = g[core] if np.count_nonzero(core) >= 5 else g[own]
     lo, hi = cv2.minMaxLoc(v)[:2]
-    if lo == hi:
+    if lo == hi:  # a saturated light without noise: nothing to estimate
         return float(v[0]), 0.0
     k = int(0.9 * (v.size - 1))
     level = float(np.partition(v, k)[k])
