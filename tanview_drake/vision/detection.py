@@ -1009,17 +1009,19 @@ def edge_circle_centres(
         gi, x, y = np.searchsorted(groups, blob[sel]), x[sel], y[sel]
     n_g = counts[groups]
     g = groups.size
-    # One row per light, padded: every sum below is one reduction over the rows.
-    col = np.arange(gi.size) - (np.cumsum(n_g) - n_g)[gi]
+    # One row per light, padded: every sum below is one reduction over the rows (the points come
+    # by blob, so the row-major cells of the mask are theirs in order).
+    nmax = int(n_g.max())
+    cells = np.arange(nmax) < n_g[:, None]
     c0 = centroids[groups]
     # The normal equations of [2x 2y 1] p = x^2 + y^2 (a symmetric matrix: six distinct sums) and
     # their right-hand side are nine weighted sums per light, their powers of two folded in
     # (exactly: a product by 2 or 4 is not rounded, nor is (4a + 4b) / 4 against a + b).
-    prods = np.zeros((9, g, int(n_g.max())))
+    prods = np.zeros((9, g, nmax))
     x2, y2, real, b = prods[2], prods[4], prods[5], prods[8]
-    x2[gi, col] = 2.0 * (x - c0[gi, 0])
-    y2[gi, col] = 2.0 * (y - c0[gi, 1])
-    real[gi, col] = 1.0
+    x2[cells] = 2.0 * (x - c0[gi, 0])
+    y2[cells] = 2.0 * (y - c0[gi, 1])
+    real[cells] = 1.0
     np.multiply(x2, x2, out=prods[0])
     np.multiply(x2, y2, out=prods[1])
     np.multiply(y2, y2, out=prods[3])
@@ -1028,7 +1030,7 @@ def edge_circle_centres(
     np.multiply(x2, b, out=prods[6])
     np.multiply(y2, b, out=prods[7])
     # The padding is put far off every circle: the biweight gives it no weight and no inlier.
-    Z = np.where(real > 0.0, 0.5 * x2 + 0.5j * y2, 1e6)
+    Z = np.where(cells, 0.5 * x2 + 0.5j * y2, 1e6)
 
     def solve(wk: np.ndarray) -> list[tuple[float, float, float]]:
         """Each light's (c_x, c_y, K): a few lights' 3 x 3 systems by their cofactors in Python
@@ -1080,12 +1082,15 @@ def edge_circle_centres(
         & (np.hypot(p[:, 0], p[:, 1]) <= _SHADED_MAX_SHIFT_PX)
         & np.isfinite(p).all(axis=1)
     )
-    centres[groups[ok]] = c0[ok] + p[ok, :2]
-    fitted[groups[ok]] = True
-    shift[groups[ok]] = np.hypot(p[ok, 0] - plain[ok, 0], p[ok, 1] - plain[ok, 1])
     # A whole light's roughness moves the robust centre by up to about one tolerance over the root
     # of the number of points, more on a light smaller than FXAA's blend spans (_FXAA_SPAN_PX).
     R = np.sqrt(np.maximum(R2, 1e-12))
+    if g == m and ok.all():  # the usual frame: every light fitted, nothing to select
+        shift = np.hypot(p[:, 0] - plain[:, 0], p[:, 1] - plain[:, 1])
+        return c0 + p[:, :2], ok, shift, tol / np.sqrt(n_g) * np.maximum(1.0, _FXAA_SPAN_PX / R)
+    centres[groups[ok]] = c0[ok] + p[ok, :2]
+    fitted[groups[ok]] = True
+    shift[groups[ok]] = np.hypot(p[ok, 0] - plain[ok, 0], p[ok, 1] - plain[ok, 1])
     spread[groups[ok]] = (tol / np.sqrt(n_g) * np.maximum(1.0, _FXAA_SPAN_PX / R))[ok]
     return centres, fitted, shift, spread
 
