@@ -911,9 +911,12 @@ _FXAA_SPAN_PX = 12.0
 _EDGE_SHIFT_PER_BIAS = 0.2
 
 
-# A normal matrix whose determinant is below this fraction of its diagonal's product is solved by
-# LU, regularised if singular (points on a line, or none left in the biweight's reach).
-_EDGE_REGULAR = 1e-9
+# edge_circle_centres' normal matrix from its six distinct sums.
+_NORMAL_AT = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
+try:  # np.linalg.solve's own gufunc (the same LU, the same values), if this numpy has it
+    from numpy.linalg._umath_linalg import solve as _lu_solve
+except ImportError:  # pragma: no cover
+    _lu_solve = None
 
 
 def _solve_normal(S: np.ndarray) -> list[tuple[float, float, float]]:
@@ -921,7 +924,7 @@ def _solve_normal(S: np.ndarray) -> list[tuple[float, float, float]]:
     distinct entries of the symmetric matrix, then the right-hand side) by LU, with a vanishing
     regulariser when one is singular: it keeps a degenerate light from failing the batch, and its
     fit is refused afterwards."""
-    N, rhs = S[:, [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(-1, 3, 3), S[:, 6:, None]
+    N, rhs = S[:, _NORMAL_AT].reshape(-1, 3, 3), S[:, 6:, None]
     try:
         p = np.linalg.solve(N, rhs)[..., 0]
     except np.linalg.LinAlgError:
@@ -1033,25 +1036,16 @@ def edge_circle_centres(
     Z = np.where(cells, 0.5 * x2 + 0.5j * y2, 1e6)
 
     def solve(wk: np.ndarray) -> list[tuple[float, float, float]]:
-        """Each light's (c_x, c_y, K): a few lights' 3 x 3 systems by their cofactors in Python
-        floats, a fraction of a batched LAPACK call's overhead; a system that is not clearly
-        regular goes to LU (:func:`_solve_normal`), as the batch did."""
+        """Each light's (c_x, c_y, K), by LAPACK's LU as np.linalg.solve (its gufunc called
+        directly: the wrapper's checks are most of the cost on a few 3 x 3 systems)."""
         S = np.einsum("gn,kgn->gk", wk, prods)  # (not matmul: BLAS threads stall on a busy machine)
-        out = []
-        for a, b_, c, d, e, f, r0, r1, r2 in S.tolist():
-            c00, c01, c02 = d * f - e * e, c * e - b_ * f, b_ * e - c * d
-            det = a * c00 + b_ * c01 + c * c02
-            if not abs(det) > _EDGE_REGULAR * abs(a * d * f):  # (NaN too)
-                return _solve_normal(S)
-            c11, c12, c22 = a * f - c * c, b_ * c - a * e, a * d - b_ * b_
-            out.append(
-                (
-                    (c00 * r0 + c01 * r1 + c02 * r2) / det,
-                    (c01 * r0 + c11 * r1 + c12 * r2) / det,
-                    (c02 * r0 + c12 * r1 + c22 * r2) / det,
-                )
-            )
-        return out
+        N, rhs = S[:, _NORMAL_AT].reshape(-1, 3, 3), S[:, 6:, None]
+        if _lu_solve is not None:
+            p = _lu_solve(N, rhs, signature="dd->d")[..., 0]
+            if np.isfinite(p).all():
+                return p.tolist()
+        # A singular system (its gufunc gives NaN) goes through np.linalg.solve, which raises.
+        return _solve_normal(S)
 
     def distance(p: list[tuple[float, float, float]]) -> np.ndarray:
         """Each point's distance (px) to its light's circle, in units of the biweight's reach."""
@@ -1060,19 +1054,20 @@ def edge_circle_centres(
         d *= scale
         return d
 
-    plain = p = solve(real)
     tol = np.hypot(_EDGE_RIM_PX, np.asarray(weight_noise, float)[groups])
     scale = (1.0 / (_EDGE_OUTLIER * tol))[:, None]
-    z = distance(p)
-    for _ in range(_EDGE_ITERATIONS):
-        # The algebraic residual is 2 R times the distance (to first order), alike within a light:
-        # the biweight of the distance weighs it as it would the geometric fit.
-        wk = z * z
-        np.subtract(1.0, wk, out=wk)
-        np.maximum(wk, 0.0, out=wk)
-        wk *= wk
-        p = solve(wk)
+    with np.errstate(invalid="ignore"):  # (a singular system's NaN is caught in solve)
+        plain = p = solve(real)
         z = distance(p)
+        for _ in range(_EDGE_ITERATIONS):
+            # The algebraic residual is 2 R times the distance (to first order), alike within a
+            # light: the biweight of the distance weighs it as it would the geometric fit.
+            wk = z * z
+            np.subtract(1.0, wk, out=wk)
+            np.maximum(wk, 0.0, out=wk)
+            wk *= wk
+            p = solve(wk)
+            z = distance(p)
     p, plain = np.array(p, float).reshape(g, 3), np.array(plain, float).reshape(g, 3)
     R2 = p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2
     ok = (
