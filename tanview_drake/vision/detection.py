@@ -15,7 +15,6 @@ Conventions
 from __future__ import annotations
 
 import bisect
-import collections.abc
 import functools
 import itertools
 import math
@@ -231,27 +230,16 @@ def detect_blobs(
     m_border = int(border_margin)
     rows = []
     rims = []
-    boxes = []
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
         if w * h < min_area:  # cheap check first: the box bounds the area
             continue
         x0, y0 = max(x - pad, 0), max(y - pad, 0)
-        boxes.append((c, x, y, w, h, x0, y0, min(x + w + pad, W), min(y + h + pad, H)))
-    # Every crop's components are labelled in one call, on the crops stacked (_stacked: each
-    # crop's labelling there is its own), and each blob's footprint and core likewise below.
-    labels = _stacked_apply(
-        [binary[y0:y1, x0:x1] for _, _, _, _, _, x0, y0, x1, y1 in boxes],
-        1,
-        0,
-        lambda im: cv2.connectedComponents(im, connectivity=8, ltype=cv2.CV_32S)[1],
-    )
-    blobs_in = []
-    for (c, x, y, w, h, x0, y0, x1, y1), lab_crop in zip(boxes, labels, strict=True):
+        x1, y1 = min(x + w + pad, W), min(y + h + pad, H)
+        bin_crop = binary[y0:y1, x0:x1]
+        n_lab, lab_crop = cv2.connectedComponents(bin_crop, connectivity=8, ltype=cv2.CV_32S)
         components = lab_crop != 0
-        # (One label in the crop, one component: the labels a crop holds are its components'.)
-        lo_lab, hi_lab = cv2.minMaxLoc(lab_crop, binary[y0:y1, x0:x1])[:2]
-        if lo_lab == hi_lab:
+        if n_lab == 2:
             own, others = components, None
         else:
             own = lab_crop == lab_crop[int(c[0, 0, 1]) - y0, int(c[0, 0, 0]) - x0]
@@ -259,32 +247,10 @@ def detect_blobs(
         area = int(np.count_nonzero(own))
         if area < min_area:
             continue
-        blobs_in.append((c, x, y, w, h, x0, y0, x1, y1, components, own, others, area))
-    owns = [b[10].view(np.uint8) for b in blobs_in]
-    # A footprint reaches dil px past its blob: crops dil rows apart are dilated as if alone, an
-    # erosion's border (pixels outside count as set) is a fill of ones.
-    feet = _stacked_apply(owns, dil, 0, lambda im: cv2.dilate(im, kernel)) if kernel is not None else owns
-    cores = _stacked_apply(owns, 1, 1, lambda im: cv2.erode(im, _TOUCH))
-    for (c, x, y, w, h, x0, y0, x1, y1, components, own, others, area), foot, core in zip(
-        blobs_in, feet, cores, strict=True
-    ):
         g = bright[y0:y1, x0:x1].astype(np.float32)
         # A colour frame: the rim of a white light is grey, an occluder's edge may not be.
         rgb = a[y0:y1, x0:x1, :3] if gray is None else None
-        meas = _measure(
-            g,
-            own,
-            others,
-            components,
-            kernel,
-            kernel2,
-            thr,
-            subtract_background,
-            rgb,
-            rim_fit,
-            foot.view(bool),
-            core.view(bool),
-        )
+        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit)
         if meas is None:
             continue
         cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise), wgt = meas
@@ -448,30 +414,6 @@ def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.nda
     return bright, binary, contours
 
 
-def _stacked_apply(
-    crops: list[np.ndarray], gap: int, fill: int, op: collections.abc.Callable[[np.ndarray], np.ndarray]
-) -> list[np.ndarray]:
-    """``op`` (an image-to-image OpenCV call: a labelling, a dilation, an erosion) of each 2-D uint8
-    or int crop as if applied to it alone, by one call on the crops stacked: each at the left of its
-    own rows, ``gap`` rows of ``fill`` below it and ``fill`` to its right (at least ``gap``
-    columns). Valid where ``op`` reaches no farther than ``gap`` px and treats pixels outside an
-    image as ``fill`` (a dilation or a labelling: 0, an erosion: 1). Views into the result."""
-    if not crops:
-        return []
-    if len(crops) == 1:
-        return [op(crops[0])]
-    width = max(c.shape[1] for c in crops) + gap
-    canvas = np.full((sum(c.shape[0] for c in crops) + gap * len(crops), width), fill, crops[0].dtype)
-    at = []
-    r = 0
-    for c in crops:
-        canvas[r : r + c.shape[0], : c.shape[1]] = c
-        at.append(r)
-        r += c.shape[0] + gap
-    out = op(canvas)
-    return [out[r : r + c.shape[0], : c.shape[1]] for r, c in zip(at, crops, strict=True)]
-
-
 @functools.lru_cache(maxsize=16)
 def _ellipse(size: int) -> np.ndarray:
     """OpenCV's elliptic structuring element of a side (read-only, kept by size)."""
@@ -507,19 +449,15 @@ def _measure(
     subtract_background: bool,
     rgb: np.ndarray | None = None,
     rim_fit: bool = True,
-    dilated: np.ndarray | None = None,
-    core: np.ndarray | None = None,
 ) -> tuple[float, float, float, float, float, bool, float, float, tuple, tuple] | None:
     """One blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill,
     crowding, background noise, asymmetry, rim pixels (rows, columns, values above the
     background, the plateau's noise: :func:`_rim_pixels`) and coverage weights (the crop's, with
     their noise per unit of coverage: :func:`half_coverage_points`), from its crop ``g`` (see
-    :func:`detect_blobs`; empty without ``rim_fit``); None if no pixel weighs anything.
-    ``dilated``, ``core``: ``own`` dilated by ``kernel`` and eroded by :func:`_plateau`'s 3 x 3,
-    when the caller has them (detect_blobs: every blob's at once)."""
+    :func:`detect_blobs`; empty without ``rim_fit``); None if no pixel weighs anything."""
     if kernel is not None:
         own8 = own.view(np.uint8)
-        foot = cv2.dilate(own8, kernel).view(bool) if dilated is None else dilated
+        foot = cv2.dilate(own8, kernel).view(bool)
         crowded = False
         if others is not None:
             crowded = bool((cv2.dilate(own8, kernel2).view(bool) & others).any())
@@ -541,7 +479,7 @@ def _measure(
         else:
             plane, noise = _background_plane(g, components, thr)
             bg = _local_background(g, plane, inside, noise, 0.9 * thr)
-    peak, plateau_noise = _plateau(g, own, core)
+    peak, plateau_noise = _plateau(g, own)
     # Dead zones of two noise stds at both ends: background noise weighs nothing, plateau
     # noise (a saturated light's pixels pulled below 255) does not dent the light.
     lo_cut, hi_cut = 2.0 * noise, 2.0 * plateau_noise
@@ -1156,12 +1094,11 @@ def fxaa_centres(
     return out, kept
 
 
-def _plateau(g: np.ndarray, own: np.ndarray, core: np.ndarray | None = None) -> tuple[float, float]:
+def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
     """A light's plateau level and the noise on it, from its core (its thresholded pixels less a
-    one-pixel rim: ``core``, or eroded here): the level is a high percentile (not the noisy
-    maximum), the noise the robust spread below it. Saturated and noise-free: (255, 0)."""
-    if core is None:
-        core = cv2.erode(own.view(np.uint8), _TOUCH).view(bool)  # 0 / 1 in, 0 / 1 out
+    one-pixel rim): the level is a high percentile (not the noisy maximum), the noise the robust
+    spread below it. Saturated and noise-free: (255, 0)."""
+    core = cv2.erode(own.view(np.uint8), _TOUCH).view(bool)  # 0 / 1 in, 0 / 1 out
     v = g[core] if np.count_nonzero(core) >= 5 else g[own]
     lo, hi = cv2.minMaxLoc(v)[:2]
     if lo == hi:  # a saturated light without noise: nothing to estimate
