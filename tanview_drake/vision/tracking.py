@@ -133,7 +133,6 @@ Identity rules (what :func:`track_frame` does)
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -334,7 +333,7 @@ def _merged_pairs(
     m = len(blobs)
     if m == 0 or not clean.any():
         return none
-    lights = np.flatnonzero(candidate & np.all(np.isfinite(predicted_uv), axis=1))
+    lights = np.flatnonzero(candidate & _all(np.isfinite(predicted_uv), axis=1))
     if lights.size < 2:
         return none
     # The whole lights' coverage over their discs' (the raster's rim), which a merge shares.
@@ -357,7 +356,7 @@ def _merged_pairs(
         # and a light's radius of its centroid (a light lost elsewhere whose guess drifted next to
         # a whole light is not half of it).
         reach = 0.5 * sep + float(np.nanmax(light_radii[in_j])) if np.isfinite(t) else np.nan
-        if not np.isfinite(t) or np.any(np.hypot(*(predicted_uv[in_j] - blobs.centroids[j]).T) > reach):
+        if not np.isfinite(t) or _any(np.hypot(*(predicted_uv[in_j] - blobs.centroids[j]).T) > reach):
             notes.append(f"L{in_j[0]}/L{in_j[1]} merged, not two whole lights: no measurement")
             continue
         pairs.append(in_j)
@@ -402,7 +401,7 @@ def displacement_field(before: np.ndarray, after: np.ndarray, at: np.ndarray) ->
     were."""
     at = np.asarray(at, float).reshape(-1, 2)
     b, a = np.asarray(before, float).reshape(-1, 2), np.asarray(after, float).reshape(-1, 2)
-    ok = np.all(np.isfinite(b) & np.isfinite(a), axis=1)
+    ok = _all(np.isfinite(b) & np.isfinite(a), axis=1)
     b, a = b[ok], a[ok]
     if b.shape[0] == 0:
         return np.full(at.shape, np.nan)
@@ -572,7 +571,7 @@ def _withheld(
     would withhold a good light.)"""
     judged = valid.copy()
     if points is not None and np.shape(points) == (valid.size, 3):
-        judged &= np.all(np.isfinite(np.asarray(points, float)), axis=1)
+        judged &= _all(np.isfinite(np.asarray(points, float)), axis=1)
     if judged[mistracked].all() and int(judged.sum()) >= REJECT_MIN_LIGHTS:
         return np.zeros(valid.size, bool)
     return mistracked & valid & own_motion
@@ -686,17 +685,22 @@ def rest_bound_px(blobs: Blobs) -> np.ndarray:
     return np.maximum(phase, REST_JITTER_STDS * np.sqrt(2.0) * np.asarray(blobs.edge_jitter, float))
 
 
+# any / all of a 1-d array (or along an axis given) by the ufuncs' reductions: the array methods'
+# Python wrappers cost more than the work on a few lights.
+_any, _all = np.logical_or.reduce, np.logical_and.reduce
+
+
 def _nearest(points: np.ndarray, to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For each row of ``to`` (k, 2), the nearest finite row of ``points`` (m, 2) and its distance
     (-1 and inf where none)."""
-    ok = np.isfinite(points).all(axis=1)
-    if not len(to) or not ok.any():
+    ok = _all(np.isfinite(points), axis=1)
+    if not len(to) or not _any(ok):
         return np.full(len(to), -1), np.full(len(to), np.inf)
-    every = ok.all()
+    every = _all(ok)
     diff = to[:, None, :] - (points if every else points[ok])[None, :, :]
     d = np.hypot(diff[..., 0], diff[..., 1])
     j = d.argmin(axis=1)
-    return (j if every else np.flatnonzero(ok)[j]), d.min(axis=1)
+    return (j if every else np.flatnonzero(ok)[j]), np.minimum.reduce(d, axis=1)
 
 
 def fxaa_at_rest(
@@ -727,12 +731,12 @@ def fxaa_at_rest(
     bound = rest_bound_px(blobs)
     edge = np.asarray(blobs.edge_fit, bool)
     prev = np.zeros((0, 2)) if outline_uv is None else np.asarray(outline_uv, float).reshape(-1, 2)
-    finite = np.isfinite(prev).all(axis=1)
-    if not finite.all():
+    finite = _all(np.isfinite(prev), axis=1)
+    if not _all(finite):
         prev = prev[finite]
     if prev.size:
         j, d = _nearest(outline, prev)
-        if (j < 0).any() or (d > bound[np.maximum(j, 0)]).any():  # in motion
+        if _any(j < 0) or _any(d > bound[np.maximum(j, 0)]):  # in motion
             radius = float(np.median(np.asarray(blobs.radii, float)[edge])) if edge.any() else np.inf
             if OUTLINE_ROUGHNESS_PX2 / radius <= MOTION_OUTLINE_ERROR_PX and not _outline_doubted(blobs, max_bias_px):
                 return blobs, at, corr, False
@@ -749,12 +753,14 @@ def fxaa_at_rest(
         at[reuse], corr[reuse] = fa[k[reuse]], fc[k[reuse]]
     else:
         reuse = np.zeros(m, bool)
-    if not (edge & tracked & ~reuse).any():
-        if reuse.any():
+    if not _any(edge & tracked & ~reuse):
+        if _any(reuse):
             # (a shallow copy with the two fields set: dataclasses.replace's values, without its
-            # re-initialisation)
-            blobs = copy.copy(blobs)
-            blobs.centroids, blobs.fxaa_inputs = outline + corr, None
+            # re-initialisation or copy.copy's reduction protocol)
+            shallow = object.__new__(type(blobs))
+            shallow.__dict__.update(blobs.__dict__)
+            shallow.centroids, shallow.fxaa_inputs = outline + corr, None
+            blobs = shallow
         return blobs, at, corr, False
     return _fit(blobs, outline, edge)
 
@@ -768,7 +774,7 @@ def _outline_doubted(blobs: Blobs, max_bias_px: float) -> bool:
     cut = cut_flags(blobs, max_bias_px) & edge
     if not cut.any():
         return False
-    return bool(np.any(cut & ~cut_flags(replace(blobs, fxaa_fit=edge), max_bias_px)))
+    return bool(_any(cut & ~cut_flags(replace(blobs, fxaa_fit=edge), max_bias_px)))
 
 
 def _fit(blobs: Blobs, outline: np.ndarray, edge: np.ndarray) -> tuple[Blobs, np.ndarray, np.ndarray, bool]:
@@ -805,15 +811,15 @@ def _return_prediction(
     RETURN_RADII light radii (RMS) divided by that speed ratio (L's speed profile (n, 2) over
     theirs, at least 1). Returns the prediction and how far from it the light is looked for: a
     light radius (a whole light on the prediction) and that bound; None while they are not back."""
-    if not np.all(np.isfinite(snapshot[L])):
+    if not _all(np.isfinite(snapshot[L])):
         return None
-    common = tracked & np.all(np.isfinite(snapshot), axis=1)
+    common = tracked & _all(np.isfinite(snapshot), axis=1)
     common[L] = False
     if common.sum() < RETURN_MIN_LIGHTS:
         return None
     if points is not None and np.shape(points) == (uv.shape[0], 3):
         A = np.asarray(points, float)[common]
-        A = A[np.all(np.isfinite(A), axis=1)]
+        A = A[_all(np.isfinite(A), axis=1)]
         if A.shape[0] >= RETURN_MIN_LIGHTS and np.linalg.matrix_rank(A - A.mean(axis=0)) < 3:
             return None  # on one plane: the same image of them is not one pose
     moved = float(np.sqrt(np.mean(np.sum((uv[common] - snapshot[common]) ** 2, axis=1))))
@@ -963,7 +969,7 @@ def track_frame(
     # cut a light that is not moving, and a whole light's shape verdict flickering at rest is the
     # raster's noise at the threshold of cut_flags (the doll at 320x240 held two lights lost in
     # Steps 4-7).
-    assigned_prev = np.flatnonzero((idx >= 0) & np.all(np.isfinite(prev), axis=1))
+    assigned_prev = np.flatnonzero((idx >= 0) & _all(np.isfinite(prev), axis=1))
     moved_px = np.hypot(*(dets[idx[assigned_prev]] - measured[assigned_prev]).T) if assigned_prev.size else np.zeros(0)
     still = bool(assigned_prev.size) and float(_median0(moved_px)) <= p.max_bias_px
     # merged / border detections -> invalid light
@@ -981,7 +987,7 @@ def track_frame(
             valid[k] = False
             notes.append(f"L{k} at border")
     # shared detection: a lost light whose gate holds another light's blob
-    prev_ok = np.all(np.isfinite(prev), axis=1)
+    prev_ok = _all(np.isfinite(prev), axis=1)
     for L in np.flatnonzero(prev_ok & (idx < 0)):
         for M in np.flatnonzero(idx >= 0):
             D = dets[idx[M]]
@@ -1028,7 +1034,7 @@ def track_frame(
     # --- predict lost lights by the mean displacement of the tracked ones ----
     shift = (uv[steady] - prev[steady]).mean(axis=0) if steady.any() else np.zeros(2)
     new_lk = lk.copy()
-    lost = ~prev_ok & np.all(np.isfinite(lk), axis=1)
+    lost = ~prev_ok & _all(np.isfinite(lk), axis=1)
     # A lost light coasts along its speed profile, scaled as the others' velocities scale
     # against theirs: every motion of the strategy is one joint-space path (a sweep, a servo
     # step's blend), so all image velocities follow one speed profile, and two lights that merge
@@ -1066,7 +1072,7 @@ def track_frame(
             new_lk[[i, j]] += c - ((1.0 - t) * new_lk[i] + t * new_lk[j])
     by_frame = np.zeros(n, bool)
     if predicted is not None:
-        use = ~valid & np.all(np.isfinite(predicted), axis=1)
+        use = ~valid & _all(np.isfinite(predicted), axis=1)
         new_lk[use] = predicted[use]
         lost = lost | (use & ~prev_ok)
         by_frame = use
@@ -1090,7 +1096,7 @@ def track_frame(
         for j in range(m):
             if j in used:
                 continue
-            if anchors.shape[0] and np.any(np.hypot(*(anchors - dets[j]).T) <= anchor_gates):
+            if anchors.shape[0] and _any(np.hypot(*(anchors - dets[j]).T) <= anchor_gates):
                 continue
             left.append(j)
         # Blobs that are not a whole light (cut, merged, at the border) are candidates too: a
@@ -1157,11 +1163,11 @@ def track_frame(
                 notes.append(f"L{L} re-acquired")
 
     # --- new lights: identities hidden since the start ----------------------
-    never = ~np.all(np.isfinite(lk), axis=1) & ~valid
+    never = ~_all(np.isfinite(lk), axis=1) & ~valid
     if never.any() and m:
         used = set(int(i) for i in idx[idx >= 0])
         anchors = np.vstack([uv[valid], ahead[prev_ok]])
-        known_lost = new_lk[~valid & np.all(np.isfinite(new_lk), axis=1)]
+        known_lost = new_lk[~valid & _all(np.isfinite(new_lk), axis=1)]
         fresh = []
         for j in range(m):
             if j in used or not clean[j]:
@@ -1192,7 +1198,7 @@ def track_frame(
     # was given (a light found again after a blank frame keeps its own, not the others' mean).
     # A light the affine frame predicted moves as predicted, and may coast on from there.
     # (Only after a frame it was seen or predicted in: the first prediction corrects a guess.)
-    motion = by_frame & (lost_for == 0) & np.all(np.isfinite(new_lk - lk), axis=1)
+    motion = by_frame & (lost_for == 0) & _all(np.isfinite(new_lk - lk), axis=1)
     own = np.where(motion[:, None], new_lk - lk, own)
     new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
     # ... and a light mis-tracked in this frame moves on as the others say (its measured motion,
@@ -1220,7 +1226,7 @@ def track_frame(
     if withheld.any():
         held_uv[withheld] = uv[withheld]
         if predicted is not None:
-            by_eq1 = withheld & np.all(np.isfinite(predicted), axis=1)
+            by_eq1 = withheld & _all(np.isfinite(predicted), axis=1)
             new_lk[by_eq1] = predicted[by_eq1]
             shown_predicted |= by_eq1
         valid = valid & ~withheld
