@@ -331,7 +331,7 @@ def _merged_pairs(
     radius when last whole."""
     none = np.zeros((0, 2), int), np.zeros(0, int), np.zeros(0), []
     m = len(blobs)
-    if m == 0 or not clean.any():
+    if m == 0 or not _any(clean):
         return none
     lights = np.flatnonzero(candidate & _all(np.isfinite(predicted_uv), axis=1))
     if lights.size < 2:
@@ -420,7 +420,7 @@ def displacement_field(before: np.ndarray, after: np.ndarray, at: np.ndarray) ->
 def _finite(a: np.ndarray) -> np.ndarray:
     """np.nan_to_num(a) (a itself when every entry is finite, as nearly always: the check is a
     fraction of nan_to_num's cost)."""
-    return a if np.isfinite(a).all() else np.nan_to_num(a)
+    return a if _all(np.isfinite(a), axis=None) else np.nan_to_num(a)
 
 
 def _median0(a: np.ndarray) -> np.ndarray:
@@ -428,7 +428,7 @@ def _median0(a: np.ndarray) -> np.ndarray:
     cost of a median of a few lights)."""
     a = np.asarray(a, float)
     n = a.shape[0]
-    if n == 0 or not np.isfinite(a).all():
+    if n == 0 or not _all(np.isfinite(a), axis=None):
         return np.median(a, axis=0)
     srt = np.sort(a, axis=0)
     h = n // 2
@@ -499,15 +499,15 @@ def _none_beyond(v: np.ndarray, profile: np.ndarray, radius_px: float) -> bool:
     fraction of a radius, and the leave-one-out fits need not be made."""
     k = v.shape[0]
     floor = REST_RADII_PER_FRAME * radius_px
-    v_norm = float(np.sqrt(np.sum(v * v)))
+    v_norm = float(np.sqrt(np.add.reduce(v * v, axis=None)))
     ratio = min(3.0, v_norm / (np.sqrt(k - 1) * floor)) if floor > 0.0 else 3.0
-    spread = np.ptp(v, axis=0)
+    spread = np.maximum.reduce(v, axis=0) - np.minimum.reduce(v, axis=0)  # np.ptp's values
     reach = np.maximum(
         np.hypot(spread[0], spread[1]),
         np.hypot(v[:, 0], v[:, 1]) + ratio * np.hypot(profile[:, 0], profile[:, 1]),
     )
     # (A margin far above the rounding of the fits' sums.)
-    return bool(float(reach.max()) * (1.0 + 1e-9) < MISTRACK_RADII * radius_px)
+    return bool(float(np.maximum.reduce(reach)) * (1.0 + 1e-9) < MISTRACK_RADII * radius_px)
 
 
 def _mistracked(
@@ -544,7 +544,7 @@ def _mistracked(
             spread[a] = float(np.max(_deviations(v, profile, out, radius_px, still_px), initial=0.0))
             out[i] = False
         out[beyond[int(np.argmin(spread))]] = True
-    if out.any():
+    if _any(out):
         expected[out] = _finite(_motions_without(v, profile, out, radius_px, still_px)[out])
     return out, expected
 
@@ -572,7 +572,7 @@ def _withheld(
     judged = valid.copy()
     if points is not None and np.shape(points) == (valid.size, 3):
         judged &= _all(np.isfinite(np.asarray(points, float)), axis=1)
-    if judged[mistracked].all() and int(judged.sum()) >= REJECT_MIN_LIGHTS:
+    if _all(judged[mistracked]) and int(np.count_nonzero(judged)) >= REJECT_MIN_LIGHTS:
         return np.zeros(valid.size, bool)
     return mistracked & valid & own_motion
 
@@ -893,7 +893,7 @@ def track_frame(
     # position; its measurement went to the estimator, which rejects it by the affine fit).
     prev = np.where(np.isfinite(measured) & np.isfinite(lk), lk, measured)
     lk = np.where(np.isfinite(prev), prev, lk)
-    initialised = bool(np.isfinite(lk).any())
+    initialised = bool(_any(np.isfinite(lk), axis=None))
     vel = np.zeros((n, 2)) if velocity is None else _finite(np.array(velocity, float).reshape(n, 2))
     lost_for = np.zeros(n) if lost_frames is None else np.array(lost_frames, float).reshape(n)
     dv = np.zeros(n) if velocity_change is None else _finite(np.array(velocity_change, float).reshape(n))
@@ -1010,7 +1010,7 @@ def track_frame(
     # (Only a light doubted from its belief is asked about its measurement: every use below is
     # with from_belief.)
     from_measured = from_belief.copy()
-    if from_belief.any():
+    if _any(from_belief):
         from_measured, _ = _mistracked(uv[both] - measured[both], prof[both], radius, still_px)
     # A light put where the others' motion took it in the previous frame whose measurement has
     # moved as theirs since: the measurement was right after all (the whole image jumped, a
@@ -1032,7 +1032,7 @@ def track_frame(
     steady = both & ~mistracked
 
     # --- predict lost lights by the mean displacement of the tracked ones ----
-    shift = (uv[steady] - prev[steady]).mean(axis=0) if steady.any() else np.zeros(2)
+    shift = (uv[steady] - prev[steady]).mean(axis=0) if _any(steady) else np.zeros(2)
     new_lk = lk.copy()
     lost = ~prev_ok & _all(np.isfinite(lk), axis=1)
     # A lost light coasts along its speed profile, scaled as the others' velocities scale
@@ -1087,7 +1087,7 @@ def track_frame(
 
     # --- re-acquisition ------------------------------------------------------
     used = set(int(i) for i in idx[idx >= 0])
-    if lost.any() and m:
+    if _any(lost) and m:
         # A blob within the gate of a light tracked in this frame, or of one tracked in the
         # previous frame (its own, widened gate: the light may have just lost it), is not free.
         anchors = np.vstack([uv[valid], ahead[prev_ok]])
@@ -1164,7 +1164,7 @@ def track_frame(
 
     # --- new lights: identities hidden since the start ----------------------
     never = ~_all(np.isfinite(lk), axis=1) & ~valid
-    if never.any() and m:
+    if _any(never) and m:
         used = set(int(i) for i in idx[idx >= 0])
         anchors = np.vstack([uv[valid], ahead[prev_ok]])
         known_lost = new_lk[~valid & _all(np.isfinite(new_lk), axis=1)]
@@ -1223,7 +1223,7 @@ def track_frame(
     new_runs = np.where(valid, runs.reshape(n) + 1.0, 0.0)
     shown_predicted = by_frame & ~valid
     held_uv = np.full((n, 2), np.nan)
-    if withheld.any():
+    if _any(withheld):
         held_uv[withheld] = uv[withheld]
         if predicted is not None:
             by_eq1 = withheld & _all(np.isfinite(predicted), axis=1)
