@@ -889,7 +889,9 @@ def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndar
     inside = stack > 0.5
     xs, ys, rows = [], [], []
     for horizontal, lo, hi in _NEIGHBOUR_PAIRS:
-        r, c = (inside[lo] != inside[hi]).nonzero()
+        crossing = inside[lo] != inside[hi]
+        # (A 1-d nonzero and divmod: the same indices, a fraction of a 2-d nonzero's cost.)
+        r, c = np.divmod(crossing.ravel().nonzero()[0], crossing.shape[1])
         ab = stack[lo][r, c] + stack[hi][r, c]
         # Falling from inside to outside, the edge is as far past the inside pixel's far side as
         # the two weights' excess over one; rising, as far before the inside pixel.
