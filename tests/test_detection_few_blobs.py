@@ -1,0 +1,96 @@
+"""Step 1's per-frame tests of a few blobs (vision/detection.py) are taken in Python floats where
+numpy's overhead on five values was most of their cost (the tracker's update, issue 10): the
+leave-one-out medians and cut_flags must give exactly what their array paths give, on ties, on
+measures at their thresholds' edges and with one or two blobs, and fall back to the arrays on NaN."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from tanview_drake.vision import detection
+from tanview_drake.vision.detection import Blobs, cut_flags
+
+
+def array_path(monkeypatch: pytest.MonkeyPatch, fn: object, *args: object) -> np.ndarray:
+    """``fn(*args)`` with the few-blob paths turned off (every size takes the arrays)."""
+    with monkeypatch.context() as m:
+        m.setattr(detection, "_FEW_BLOBS", 0)
+        return fn(*args)
+
+
+def random_blobs(rng: np.random.Generator, m: int) -> Blobs:
+    """m blobs whose measures straddle cut_flags' thresholds (radii 3-12 px, some equal)."""
+    r = rng.choice([4.5, 9.0, rng.uniform(3.0, 12.0)], m)
+    return Blobs(
+        rng.uniform(0.0, 600.0, (m, 2)),
+        rng.integers(20, 400, m),
+        rng.random(m) < 0.1,
+        radii=r,
+        anisotropy=rng.uniform(0.0, 1.2, m) * (3.2 * 0.1 / r + 3.0 / r**2),
+        fill=1.0 - rng.uniform(0.0, 2.0, m) * 0.1 / r,
+        solidity=1.0 - rng.uniform(0.0, 2.0, m) * 0.9 / r,
+        crowded=rng.random(m) < 0.1,
+        asymmetry=rng.uniform(0.0, 0.2, m),
+        shaded_fit=rng.random(m) < 0.3,
+        occluder_edge=rng.random(m) < 0.3,
+        edge_fit=np.ones(m, bool),
+        edge_shift=rng.uniform(0.0, 0.05, m),
+        edge_spread=rng.uniform(0.0, 0.03, m),
+        fxaa_fit=rng.random(m) < 0.5,
+    )
+
+
+def test_median_of_others_matches_the_array_path(monkeypatch: pytest.MonkeyPatch):
+    rng = np.random.default_rng(1)
+    for _ in range(500):
+        m = int(rng.integers(1, 12))
+        # Ties (small integers) as often as distinct values.
+        a = rng.integers(0, 4, m).astype(float) if rng.random() < 0.5 else rng.normal(size=m)
+        few = detection._median_of_others(a)
+        assert np.array_equal(few, array_path(monkeypatch, detection._median_of_others, a))
+
+
+def test_cut_flags_few_matches_the_array_path(monkeypatch: pytest.MonkeyPatch):
+    rng = np.random.default_rng(2)
+    flagged = 0
+    for _ in range(400):
+        b = random_blobs(rng, int(rng.integers(1, 9)))
+        for bias in (0.05, 0.1, 0.2):
+            few = cut_flags(b, bias)
+            assert np.array_equal(few, array_path(monkeypatch, cut_flags, b, bias))
+            flagged += int(few.sum())
+    assert flagged > 0  # (the blobs straddle the thresholds: some are flagged, not all)
+
+
+def test_cut_flags_with_a_nan_measure_takes_the_array_path(monkeypatch: pytest.MonkeyPatch):
+    b = random_blobs(np.random.default_rng(3), 5)
+    b = dataclasses.replace(b, asymmetry=np.r_[np.nan, b.asymmetry[1:]])
+    assert detection._cut_flags_few(b, 0.1) is None
+    assert np.array_equal(cut_flags(b, 0.1), array_path(monkeypatch, cut_flags, b, 0.1))
+
+
+def test_outline_circle_by_the_lu_gufunc_is_np_linalg_solve_bit_for_bit(monkeypatch: pytest.MonkeyPatch):
+    """edge_circle_centres calls np.linalg.solve's own gufunc: the FXAA fit started from the outline
+    circle turns a rounding-level change of it into up to 1e-6 px, so its values must be the
+    wrapper's exactly; a singular system (points on a line) still goes through the regulariser."""
+    rng = np.random.default_rng(4)
+    t = np.sort(rng.uniform(0.0, 2.0 * np.pi, 70))
+    ring = np.column_stack([40.3 + 8.0 * np.cos(t), 30.7 + 8.0 * np.sin(t)]) + rng.normal(0.0, 0.1, (70, 2))
+    line = np.column_stack([np.linspace(70.0, 80.0, 12), np.full(12, 50.0)])
+    xy = np.concatenate([ring, line])
+    args = (
+        xy[:, 0],
+        xy[:, 1],
+        np.r_[np.zeros(70, int), np.ones(12, int)],
+        [[40.3, 30.7], [75.0, 50.0]],
+        [8.0, 5.0],
+        [0.0, 0.0],
+    )
+    with np.errstate(all="raise"):  # (no warning escapes either path)
+        fast = detection.edge_circle_centres(*args)
+    monkeypatch.setattr(detection, "_lu_solve", None)
+    wrapped = detection.edge_circle_centres(*args)
+    for a, b in zip(fast, wrapped, strict=True):
+        assert np.array_equal(a, b)
+    assert fast[1].tolist() == [True, False]
