@@ -340,29 +340,31 @@ def detect_blobs(
     if fxaa_inputs is not None:
         fxaa_inputs = (*fxaa_inputs, order)
 
-    def arr(k: int, dtype: type) -> np.ndarray:
-        return np.asarray(cols[k], dtype)[order]
-
+    # Each kind of measure ordered in one conversion and one selection (rows of one array each).
+    floats = np.array([cols[5], cols[6], cols[7], cols[8], cols[10], cols[11], edge_shift, edge_spread, jitter], float)[
+        :, order
+    ]
+    flags = np.array([cols[3], cols[9], fitted, occluded, edge_fit, fxaa_kept], bool)[:, order]
     return Blobs(
         cents[order],
-        arr(2, int),
-        arr(3, bool),
+        np.asarray(cols[2], int)[order],
+        flags[0],
         np.asarray(cols[4], int).reshape(-1, 4)[order],
-        radii=arr(5, float),
-        anisotropy=arr(6, float),
-        fill=arr(7, float),
-        solidity=arr(8, float),
-        crowded=arr(9, bool),
-        noise=arr(10, float),
-        asymmetry=arr(11, float),
-        shaded_fit=fitted[order],
-        occluder_edge=occluded[order],
+        radii=floats[0],
+        anisotropy=floats[1],
+        fill=floats[2],
+        solidity=floats[3],
+        crowded=flags[1],
+        noise=floats[4],
+        asymmetry=floats[5],
+        shaded_fit=flags[2],
+        occluder_edge=flags[3],
         coverage_centroids=coverage[order],
-        edge_fit=edge_fit[order],
-        edge_shift=edge_shift[order],
-        edge_spread=edge_spread[order],
-        fxaa_fit=fxaa_kept[order],
-        edge_jitter=jitter[order],
+        edge_fit=flags[4],
+        edge_shift=floats[6],
+        edge_spread=floats[7],
+        fxaa_fit=flags[5],
+        edge_jitter=floats[8],
         fxaa_inputs=fxaa_inputs,
     )
 
