@@ -984,7 +984,7 @@ def edge_circle_centres(
         N, rhs = S[:, _NORMAL_AT].reshape(-1, 3, 3), S[:, 6:, None]
         if _lu_solve is not None:
             p = _lu_solve(N, rhs, signature="dd->d")[..., 0]
-            if np.isfinite(p).all():
+            if np.logical_and.reduce(np.isfinite(p), axis=None):
                 return p.tolist()
         # A singular system (its gufunc gives NaN) goes through np.linalg.solve, which raises.
         return _solve_normal(S)
