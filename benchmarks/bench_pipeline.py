@@ -202,7 +202,7 @@ def main():
         t_base = float(np.median(t_track_base))
         print(
             f"tracker update with {args.baseline} detection {1e3 * t_base:7.2f} ms   "
-            f"({t_base / t_track:.2f}x today's, timed in turns)"
+            f"({t_base / t_track:.2f}x today's, timed in turns; today / {args.baseline} {t_track / t_base:.2f})"
         )
         c_base = float(np.median(c_track_base))
         print(
