@@ -305,7 +305,7 @@ class LightTracker(LeafSystem):
         predicted = predicted & ~res.valid
         withheld = np.zeros(n, bool)
         if res.mistracked_uv.shape == (n, 2):
-            withheld = np.all(np.isfinite(res.mistracked_uv), axis=1) & ~res.valid
+            withheld = np.logical_and.reduce(np.isfinite(res.mistracked_uv), axis=1) & ~res.valid
         shown = np.where(res.valid[:, None], res.uv, np.where((predicted | withheld)[:, None], res.last_known, np.nan))
         status = np.where(res.valid, LIGHT_VALID, np.where(predicted, LIGHT_PREDICTED, LIGHT_LOST))
         status[withheld] = LIGHT_MISTRACKED

@@ -633,7 +633,7 @@ RIM_FIT_STATE0 = (0.0, 0.0, -1.0)
 def rim_fit_due(state: np.ndarray, n_blobs_before: float) -> bool:
     """Whether this frame's detection tries the rim fit, from the tracker's ``state`` (laid out
     as :data:`RIM_FIT_STATE0`) and the previous frame's number of blobs."""
-    streak, since, blobs_then = (float(v) for v in state)
+    streak, since, blobs_then = np.asarray(state, float).tolist()
     return (
         streak < RIM_FIT_EVIDENCE_FRAMES or since + 1.0 >= RIM_FIT_RETRY_FRAMES or float(n_blobs_before) != blobs_then
     )
@@ -642,7 +642,7 @@ def rim_fit_due(state: np.ndarray, n_blobs_before: float) -> bool:
 def next_rim_fit_state(state: np.ndarray, tried: bool, blobs: Blobs | None) -> np.ndarray:
     """The state after a frame in which the rim fit was ``tried`` (or not) and detection gave
     ``blobs`` (None: no frame was detected, nothing learned)."""
-    streak, since, blobs_then = (float(v) for v in state)
+    streak, since, blobs_then = np.asarray(state, float).tolist()
     if blobs is None:
         return np.array([streak, since, blobs_then])
     if not tried:
