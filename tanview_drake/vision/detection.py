@@ -427,9 +427,8 @@ def _ellipse(size: int) -> np.ndarray:
 @functools.lru_cache(maxsize=256)
 def _powers(n: int) -> np.ndarray:
     """(n, 4) the powers 0..3 of the pixel coordinates of an n-pixel side about its centre (the
-    values and layout of np.vander(..., 4, increasing=True), for a fraction of its cost), and its
-    transpose: read-only, kept by side length (a pure function of it: the crops of a run have a few
-    sizes)."""
+    values and layout of np.vander(..., 4, increasing=True), for a fraction of its cost):
+    read-only, kept by side length (a pure function of it; the crops of a run have a few sizes)."""
     x = np.arange(n) - 0.5 * n
     V = np.empty((n, 4))
     V[:, 0] = 1.0
