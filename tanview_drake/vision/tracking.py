@@ -379,7 +379,7 @@ def _is_moving(v: np.ndarray, radius_px: float) -> bool:
     """Whether the tracked lights' image velocities v (k, 2) show the scene moving."""
     if v.shape[0] == 0 or not np.isfinite(radius_px):
         return v.shape[0] == 0  # nothing tracked in both frames: keep what is known
-    return float(np.sum(v**2)) >= v.shape[0] * (REST_RADII_PER_FRAME * radius_px) ** 2
+    return float(_sum(v**2)) >= v.shape[0] * (REST_RADII_PER_FRAME * radius_px) ** 2
 
 
 # A tracked light whose motion departs from the others' (along the speed profile) by more than
@@ -592,13 +592,13 @@ def _profile_ratio(v_now: np.ndarray, profile: np.ndarray, radius_px: float) -> 
         # confirms the profile, so no lost light coasts on it past coast_frames (zoom_out lost all
         # five while they shrank, and coasting on unconfirmed drove their guesses away).
         return 1.0, False
-    den = float(np.sum(profile**2))
+    den = float(_sum(profile**2))
     floor2 = v_now.shape[0] * (REST_RADII_PER_FRAME * radius_px) ** 2
     if not np.isfinite(radius_px) or den < floor2:
         return float("nan"), False
-    k = float(np.clip(np.sum(v_now * profile) / den, -3.0, 3.0))
-    misfit = float(np.sum((v_now - k * profile) ** 2))
-    return k, misfit <= max(PROFILE_FIT**2 * float(np.sum(v_now**2)), floor2)
+    k = min(max(float(_sum(v_now * profile) / den), -3.0), 3.0)  # (np.clip's value)
+    misfit = float(_sum((v_now - k * profile) ** 2))
+    return k, misfit <= max(PROFILE_FIT**2 * float(_sum(v_now**2)), floor2)
 
 
 # A lost light's snapshot (rule 10) predicts it once the lights tracked in both have come back to
@@ -688,6 +688,11 @@ def rest_bound_px(blobs: Blobs) -> np.ndarray:
 # any / all of a 1-d array (or along an axis given) by the ufuncs' reductions: the array methods'
 # Python wrappers cost more than the work on a few lights.
 _any, _all = np.logical_or.reduce, np.logical_and.reduce
+
+
+def _sum(a: np.ndarray) -> float:
+    """np.sum(a) of every entry (its reduction, without the wrapper)."""
+    return np.add.reduce(a, axis=None)
 
 
 def _nearest(points: np.ndarray, to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -960,7 +965,7 @@ def track_frame(
     # Each light is looked for where its own velocity takes it (rule 2): in Step 8's fast sweep
     # lights move several radii per frame, and two that cross move in opposite directions.
     ahead = prev + vel
-    gates = gate + np.clip(dv, 0.0, gate)
+    gates = gate + np.minimum(np.maximum(dv, 0.0), gate)  # (np.clip's values)
     idx = gated_assignment(ahead, dets, gates) if m else -np.ones(n, int)
     valid = idx >= 0
     notes = []
