@@ -1,7 +1,9 @@
 """Timing check (not a test): median tanview_drake.vision.tracking.track_frame time on a
 synthetic 640x480 RGBA frame with 5 white lights (7-9 px radius) over a dim
 coloured ellipse, the lights drifting a few pixels per frame, and on the default scenario's
-rendered first frame; of which detect_blobs (the rim fit tried). With --baseline REV the detector of git revision
+rendered first frame (its FXAA state carried from frame to frame, as the LightTracker's: the FXAA
+fit on a rest period's first frame only); of which detect_blobs (the rim fit tried, the FXAA fit
+not: the tracker's call). With --baseline REV the detector of git revision
 REV is timed in the same run, frame by frame alternately, and the ratio printed (the machine's
 load changes from run to run, not within one).
 
@@ -101,19 +103,29 @@ def tracker(det):
     """A track_frame loop over consecutive frames, detecting with module `det`, the rim fit tried
     where the LightTracker would (vision.tracking.rim_fit_due; an earlier detector always tries it)."""
     params = TrackParams(expected_size=(W, H))
-    state = {"uv": None, "lk": None, "valid": 0, "rim": np.array(RIM_FIT_STATE0), "blobs": 0}
+    state = {"uv": None, "lk": None, "valid": 0, "rim": np.array(RIM_FIT_STATE0), "blobs": 0, "fxaa": {}}
     adaptive = "rim_fit" in inspect.signature(det.detect_blobs).parameters
 
     def step(img):
         rim_fit = not adaptive or rim_fit_due(state["rim"], state["blobs"])
         with tracking_with(det):
-            r = track_frame(state["uv"], img, 5, params, state["lk"], rim_fit=rim_fit)
+            # (The previous result's FXAA state, as the LightTracker passes it: the fit at rest only.)
+            r = track_frame(state["uv"], img, 5, params, state["lk"], rim_fit=rim_fit, **state["fxaa"])
         state["uv"], state["lk"] = r.uv, r.last_known
+        state["fxaa"] = {"outline_uv": r.outline_uv, "fxaa_at": r.fxaa_at, "fxaa_correction": r.fxaa_correction}
         state["valid"] += int(r.valid.sum())
         if adaptive:
             state["rim"], state["blobs"] = next_rim_fit_state(state["rim"], rim_fit, r.blobs), r.n_blobs
 
     return step, state
+
+
+def detect_as_tracked(det):
+    """`det`'s detect_blobs as the tracker calls it on a frame: without the FXAA fit, which runs at
+    rest only (an earlier detector without it: as it is)."""
+    if "fxaa_fit" in inspect.signature(det.detect_blobs).parameters:
+        return lambda f: det.detect_blobs(f, fxaa_fit=False)
+    return det.detect_blobs
 
 
 def load_tree(rev: str):
@@ -311,14 +323,14 @@ def main():
     steps = [tracker(d) for _, d in dets]
     for (step, state), (_, d) in zip(steps, dets, strict=True):
         step(frames[0])  # warm-up
-        d.detect_blobs(frames[0])
+        detect_as_tracked(d)(frames[0])
         state["valid"] = 0
     t_track = timed([s for s, _ in steps], frames)
-    t_det = timed([lambda f, d=d: d.detect_blobs(f) for _, d in dets], frames)
+    t_det = timed([detect_as_tracked(d) for _, d in dets], frames)
     rendered = rendered_frame()
     t_rend = None
     if rendered is not None:
-        t_rend = timed([lambda f, d=d: d.detect_blobs(f) for _, d in dets], [rendered] * n)
+        t_rend = timed([detect_as_tracked(d) for _, d in dets], [rendered] * n)
     print(f"640x480, 5 lights, {n} frames; median / p95 ms")
     for i, (name, _) in enumerate(dets):
         valid = steps[i][1]["valid"]
