@@ -14,6 +14,10 @@ Conventions
 
 from __future__ import annotations
 
+import bisect
+import functools
+import itertools
+import math
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -221,10 +225,9 @@ def detect_blobs(
     H, W = binary.shape
     if not contours:
         return Blobs.empty()
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dil + 1, 2 * dil + 1)) if dil > 0 else None
-    kernel2 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (4 * dil + 1, 4 * dil + 1)) if dil > 0 else None
+    kernel = _ellipse(2 * dil + 1) if dil > 0 else None
+    kernel2 = _ellipse(4 * dil + 1) if dil > 0 else None
     m_border = int(border_margin)
-    powers = {}
     rows = []
     rims = []
     for c in contours:
@@ -247,11 +250,13 @@ def detect_blobs(
         g = bright[y0:y1, x0:x1].astype(np.float32)
         # A colour frame: the rim of a white light is grey, an occluder's edge may not be.
         rgb = a[y0:y1, x0:x1, :3] if gray is None else None
-        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit, powers)
+        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit)
         if meas is None:
             continue
         cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise), wgt = meas
-        rims.append((rim_x + x0, rim_y + y0, rim_v, rim_noise, (g, own, rgb, rim_noise), (*wgt, x0, y0)))
+        if rim_fit:
+            rim_x, rim_y = rim_x + x0, rim_y + y0
+        rims.append((rim_x, rim_y, rim_v, rim_noise, (g, own, rgb, rim_noise), (*wgt, x0, y0)))
         hull = cv2.contourArea(cv2.convexHull(c))
         solidity = min(1.0, cv2.contourArea(c) / hull) if hull > 0 else 1.0
         rows.append(
@@ -273,7 +278,7 @@ def detect_blobs(
     if not rows:
         return Blobs.empty()
     cols = list(zip(*rows, strict=True))
-    coverage = np.column_stack([cols[0], cols[1]]).astype(float)
+    coverage = np.array([cols[0], cols[1]], float).T.copy()
     rim_x, rim_y, rim_v, rim_noise, crops, weights = zip(*rims, strict=True)
     if rim_fit:
         rim_blob = np.repeat(np.arange(len(rims)), [r.size for r in rim_x])
@@ -335,29 +340,31 @@ def detect_blobs(
     if fxaa_inputs is not None:
         fxaa_inputs = (*fxaa_inputs, order)
 
-    def arr(k: int, dtype: type) -> np.ndarray:
-        return np.asarray(cols[k], dtype)[order]
-
+    # Each kind of measure ordered in one conversion and one selection (rows of one array each).
+    floats = np.array([cols[5], cols[6], cols[7], cols[8], cols[10], cols[11], edge_shift, edge_spread, jitter], float)[
+        :, order
+    ]
+    flags = np.array([cols[3], cols[9], fitted, occluded, edge_fit, fxaa_kept], bool)[:, order]
     return Blobs(
         cents[order],
-        arr(2, int),
-        arr(3, bool),
+        np.asarray(cols[2], int)[order],
+        flags[0],
         np.asarray(cols[4], int).reshape(-1, 4)[order],
-        radii=arr(5, float),
-        anisotropy=arr(6, float),
-        fill=arr(7, float),
-        solidity=arr(8, float),
-        crowded=arr(9, bool),
-        noise=arr(10, float),
-        asymmetry=arr(11, float),
-        shaded_fit=fitted[order],
-        occluder_edge=occluded[order],
+        radii=floats[0],
+        anisotropy=floats[1],
+        fill=floats[2],
+        solidity=floats[3],
+        crowded=flags[1],
+        noise=floats[4],
+        asymmetry=floats[5],
+        shaded_fit=flags[2],
+        occluder_edge=flags[3],
         coverage_centroids=coverage[order],
-        edge_fit=edge_fit[order],
-        edge_shift=edge_shift[order],
-        edge_spread=edge_spread[order],
-        fxaa_fit=fxaa_kept[order],
-        edge_jitter=jitter[order],
+        edge_fit=flags[4],
+        edge_shift=floats[6],
+        edge_spread=floats[7],
+        fxaa_fit=flags[5],
+        edge_jitter=floats[8],
         fxaa_inputs=fxaa_inputs,
     )
 
@@ -409,15 +416,26 @@ def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.nda
     return bright, binary, contours
 
 
+@functools.lru_cache(maxsize=16)
+def _ellipse(size: int) -> np.ndarray:
+    """OpenCV's elliptic structuring element of a side (read-only, kept by size)."""
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    k.flags.writeable = False
+    return k
+
+
+@functools.lru_cache(maxsize=256)
 def _powers(n: int) -> np.ndarray:
     """(n, 4) the powers 0..3 of the pixel coordinates of an n-pixel side about its centre (the
-    values and layout of np.vander(..., 4, increasing=True), for a fraction of its cost)."""
+    values and layout of np.vander(..., 4, increasing=True), for a fraction of its cost):
+    read-only, kept by side length (a pure function of it; the crops of a run have a few sizes)."""
     x = np.arange(n) - 0.5 * n
     V = np.empty((n, 4))
     V[:, 0] = 1.0
     V[:, 1] = x
     np.multiply(x, x, out=V[:, 2])
     np.multiply(V[:, 2], x, out=V[:, 3])
+    V.flags.writeable = False
     return V
 
 
@@ -432,15 +450,12 @@ def _measure(
     subtract_background: bool,
     rgb: np.ndarray | None = None,
     rim_fit: bool = True,
-    powers: dict[int, np.ndarray] | None = None,
 ) -> tuple[float, float, float, float, float, bool, float, float, tuple, tuple] | None:
     """One blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill,
     crowding, background noise, asymmetry, rim pixels (rows, columns, values above the
     background, the plateau's noise: :func:`_rim_pixels`) and coverage weights (the crop's, with
     their noise per unit of coverage: :func:`half_coverage_points`), from its crop ``g`` (see
-    :func:`detect_blobs`; empty without ``rim_fit``); None if no pixel weighs anything.
-    ``powers``: the caller's :func:`_powers` by side length, filled as needed (one frame's crops
-    share a few sizes)."""
+    :func:`detect_blobs`; empty without ``rim_fit``); None if no pixel weighs anything."""
     if kernel is not None:
         own8 = own.view(np.uint8)
         foot = cv2.dilate(own8, kernel).view(bool)
@@ -460,7 +475,8 @@ def _measure(
         # overhead, five blobs a frame.)
         lo_v, hi_v = cv2.minMaxLoc(outside)[:2] if outside.size >= 8 else (0.0, 255.0)
         if hi_v - lo_v < 1.0:
-            bg = min(float(outside.sum() / outside.size), 0.9 * thr)
+            # (Grey levels are integers: within one level every pixel is at lo_v, their mean.)
+            bg = min(float(lo_v), 0.9 * thr)
         else:
             plane, noise = _background_plane(g, components, thr)
             bg = _local_background(g, plane, inside, noise, 0.9 * thr)
@@ -469,8 +485,13 @@ def _measure(
     # noise (a saturated light's pixels pulled below 255) does not dent the light.
     lo_cut, hi_cut = 2.0 * noise, 2.0 * plateau_noise
     v = g - bg
-    wgt = v / np.maximum(peak - bg - hi_cut, 1.0)
-    np.clip(wgt, 0.0, 1.0, out=wgt)
+    if isinstance(bg, np.ndarray):
+        wgt = v / np.maximum(peak - bg - hi_cut, 1.0)
+    else:  # (a float64 divisor, as np.maximum's: the weights are float64 either way)
+        wgt = v / np.float64(max(peak - bg - hi_cut, 1.0))
+    # np.clip's values, without its wrapper's overhead
+    np.maximum(wgt, 0.0, out=wgt)
+    np.minimum(wgt, 1.0, out=wgt)
     if lo_cut > 0.0:
         wgt[~foot | (v <= lo_cut)] = 0.0
     else:  # v <= 0 weighs 0 already (clipped)
@@ -478,11 +499,7 @@ def _measure(
     # Every raw moment up to the third, sum w x^p y^q (p, q <= 3), in one product; coordinates
     # about the crop's centre keep the central moments below clear of cancellation.
     h, w = g.shape
-    powers = {} if powers is None else powers
-    for n in (h, w):
-        if n not in powers:
-            powers[n] = _powers(n)
-    M = powers[h].T @ wgt @ powers[w]
+    M = _powers(h).T @ wgt @ _powers(w)
     s = float(M[0, 0])
     if s <= 0.0:
         return None
@@ -494,7 +511,7 @@ def _measure(
     sxy = m11 - mx * my
     half_tr, half_diff = 0.5 * (sxx + syy), float(np.hypot(0.5 * (sxx - syy), sxy))
     l_max, l_min = half_tr + half_diff, max(half_tr - half_diff, 0.0)
-    radius = float(np.sqrt(max(2.0 * (l_max + l_min), 1e-12)))
+    radius = math.sqrt(max(2.0 * (l_max + l_min), 1e-12))
     aniso = 1.0 - l_min / l_max if l_max > 0 else 0.0
     # The third complex moment E[(z - c)^3], z = x + i y, vanishes for any centrally symmetric
     # blob; a cut that removes mass e at the rim leaves -e r^3 e^{3 i theta} while it moves the
@@ -833,6 +850,28 @@ _FXAA_SPAN_PX = 12.0
 _EDGE_SHIFT_PER_BIAS = 0.2
 
 
+# edge_circle_centres' normal matrix from its six distinct sums.
+_NORMAL_AT = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
+try:  # np.linalg.solve's own gufunc (the same LU, the same values), if this numpy has it
+    from numpy.linalg._umath_linalg import solve as _lu_solve
+except ImportError:  # pragma: no cover
+    _lu_solve = None
+
+
+def _solve_normal(S: np.ndarray) -> list[tuple[float, float, float]]:
+    """:func:`edge_circle_centres`' systems from their nine sums per light (``S`` (g, 9): the six
+    distinct entries of the symmetric matrix, then the right-hand side) by LU, with a vanishing
+    regulariser when one is singular: it keeps a degenerate light from failing the batch, and its
+    fit is refused afterwards."""
+    N, rhs = S[:, _NORMAL_AT].reshape(-1, 3, 3), S[:, 6:, None]
+    try:
+        p = np.linalg.solve(N, rhs)[..., 0]
+    except np.linalg.LinAlgError:
+        N = N + 1e-12 * (np.trace(N, axis1=1, axis2=2)[:, None, None] + 1.0) * np.eye(3)
+        p = np.linalg.solve(N, rhs)[..., 0]
+    return [tuple(v) for v in p.tolist()]
+
+
 def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sub-pixel points of each blob's outline from its coverage weights (:func:`detect_blobs`,
     one crop per blob): columns and rows (each in its own crop's coordinates) and the blob's index,
@@ -843,23 +882,17 @@ def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndar
     partly covered, the other whole or empty), where interpolating to the level 1/2 between the
     pixel centres is off by up to 1/8 px. All crops are stacked into one array (a row and a column
     of zeros between them, so that no pair spans two), two passes for every blob at once."""
-    heights = np.array([w.shape[0] for w in weights]) + 1
-    row0 = np.r_[0, np.cumsum(heights)[:-1]]
-    stack = np.zeros((int(heights.sum()), max(w.shape[1] for w in weights) + 1), np.float32)
-    for w, r in zip(weights, row0, strict=True):
+    heights = [w.shape[0] + 1 for w in weights]
+    row0 = np.array([0, *itertools.accumulate(heights[:-1])])
+    stack = np.zeros((sum(heights), max(w.shape[1] for w in weights) + 1), np.float32)
+    for w, r in zip(weights, row0.tolist(), strict=True):
         stack[r : r + w.shape[0], : w.shape[1]] = w
     inside = stack > 0.5
     xs, ys, rows = [], [], []
-    for horizontal in (True, False):
-        lo, hi = (
-            ((slice(None), slice(None, -1)), (slice(None), slice(1, None)))
-            if horizontal
-            else (
-                (slice(None, -1),),
-                (slice(1, None),),
-            )
-        )
-        r, c = np.nonzero(inside[lo] != inside[hi])
+    for horizontal, lo, hi in _NEIGHBOUR_PAIRS:
+        crossing = inside[lo] != inside[hi]
+        # (A 1-d nonzero and divmod: the same indices, a fraction of a 2-d nonzero's cost.)
+        r, c = np.divmod(crossing.ravel().nonzero()[0], crossing.shape[1])
         ab = stack[lo][r, c] + stack[hi][r, c]
         # Falling from inside to outside, the edge is as far past the inside pixel's far side as
         # the two weights' excess over one; rising, as far before the inside pixel.
@@ -868,9 +901,17 @@ def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndar
         ys.append(r.astype(float) if horizontal else r + e)
         rows.append(r)
     x, y = np.concatenate(xs), np.concatenate(ys)
-    blob = np.searchsorted(row0, np.concatenate(rows), side="right") - 1
+    # Each stacked row's blob, looked up (the rows of a blob are consecutive).
+    blob = np.repeat(np.arange(len(heights)), heights)[np.concatenate(rows)]
     order = np.argsort(blob, kind="stable")
     return x[order], (y - row0[blob])[order], blob[order]
+
+
+# half_coverage_points' two passes: 4-neighbours along the rows, then along the columns.
+_NEIGHBOUR_PAIRS = (
+    (True, (slice(None), slice(None, -1)), (slice(None), slice(1, None))),
+    (False, (slice(None, -1),), (slice(1, None),)),
+)
 
 
 def edge_circle_centres(
@@ -911,69 +952,81 @@ def edge_circle_centres(
         sel = enough[blob]
         gi, x, y = np.searchsorted(groups, blob[sel]), x[sel], y[sel]
     n_g = counts[groups]
-    # One row per light, padded: every sum below is one reduction over the rows.
-    col = np.arange(gi.size) - (np.cumsum(n_g) - n_g)[gi]
+    g = groups.size
+    # One row per light, padded: every sum below is one reduction over the rows (the points come
+    # by blob, so the row-major cells of the mask are theirs in order).
+    nmax = int(n_g.max())
+    cells = np.arange(nmax) < n_g[:, None]
     c0 = centroids[groups]
-    # The normal equations of [2x 2y 1] p = x^2 + y^2 and their right-hand side are twelve weighted
-    # sums per light (the symmetric ones twice: the matrix then needs no gather), their powers of two
-    # folded in (exactly: a product by 2 or 4 is not rounded).
-    X, Y, real = np.zeros((3, groups.size, int(n_g.max())))
-    X[gi, col] = x - c0[gi, 0]
-    Y[gi, col] = y - c0[gi, 1]
-    real[gi, col] = 1.0
-    b = X * X + Y * Y
-    xx, xy, yy = 4.0 * X * X, 4.0 * X * Y, 4.0 * Y * Y
-    x2, y2 = 2.0 * X, 2.0 * Y
-    prods = np.stack((xx, xy, x2, xy, yy, y2, x2, y2, real, x2 * b, y2 * b, b))
+    # The normal equations of [2x 2y 1] p = x^2 + y^2 (a symmetric matrix: six distinct sums) and
+    # their right-hand side are nine weighted sums per light, their powers of two folded in
+    # (exactly: a product by 2 or 4 is not rounded, nor is (4a + 4b) / 4 against a + b).
+    prods = np.zeros((9, g, nmax))
+    x2, y2, real, b = prods[2], prods[4], prods[5], prods[8]
+    x2[cells] = 2.0 * (x - c0[gi, 0])
+    y2[cells] = 2.0 * (y - c0[gi, 1])
+    real[cells] = 1.0
+    np.multiply(x2, x2, out=prods[0])
+    np.multiply(x2, y2, out=prods[1])
+    np.multiply(y2, y2, out=prods[3])
+    np.add(prods[0], prods[3], out=b)
+    b *= 0.25
+    np.multiply(x2, b, out=prods[6])
+    np.multiply(y2, b, out=prods[7])
     # The padding is put far off every circle: the biweight gives it no weight and no inlier.
-    Z = np.where(real > 0.0, X + 1j * Y, 1e6)
+    Z = np.where(cells, 0.5 * x2 + 0.5j * y2, 1e6)
 
-    def solve(wk: np.ndarray) -> np.ndarray:
+    def solve(wk: np.ndarray) -> list[tuple[float, float, float]]:
+        """Each light's (c_x, c_y, K), by LAPACK's LU as np.linalg.solve (its gufunc called
+        directly: the wrapper's checks are most of the cost on a few 3 x 3 systems)."""
         S = np.einsum("gn,kgn->gk", wk, prods)  # (not matmul: BLAS threads stall on a busy machine)
-        N, rhs = S[:, :9].reshape(-1, 3, 3), S[:, 9:, None]
-        try:
-            return np.linalg.solve(N, rhs)[..., 0]
-        except np.linalg.LinAlgError:
-            # A vanishing regulariser keeps a degenerate light (points on a line, or none left in
-            # reach) from failing the batch; its fit is refused below.
-            N = N + 1e-12 * (np.trace(N, axis1=1, axis2=2)[:, None, None] + 1.0) * np.eye(3)
-            return np.linalg.solve(N, rhs)[..., 0]
+        N, rhs = S[:, _NORMAL_AT].reshape(-1, 3, 3), S[:, 6:, None]
+        if _lu_solve is not None:
+            p = _lu_solve(N, rhs, signature="dd->d")[..., 0]
+            if np.logical_and.reduce(np.isfinite(p), axis=None):
+                return p.tolist()
+        # A singular system (its gufunc gives NaN) goes through np.linalg.solve, which raises.
+        return _solve_normal(S)
 
-    def distance(p: np.ndarray) -> np.ndarray:
+    def distance(p: list[tuple[float, float, float]]) -> np.ndarray:
         """Each point's distance (px) to its light's circle, in units of the biweight's reach."""
-        R = np.sqrt(np.maximum(p[:, 2] + np.einsum("gi,gi->g", p[:, :2], p[:, :2]), 0.0))
-        d = np.abs(Z - (p[:, 0] + 1j * p[:, 1])[:, None])
-        d -= R[:, None]
+        d = np.abs(Z - np.array([complex(px, py) for px, py, _ in p])[:, None])
+        d -= np.array([math.sqrt(max(K + (px * px + py * py), 0.0)) for px, py, K in p])[:, None]
         d *= scale
         return d
 
-    plain = p = solve(real)
     tol = np.hypot(_EDGE_RIM_PX, np.asarray(weight_noise, float)[groups])
     scale = (1.0 / (_EDGE_OUTLIER * tol))[:, None]
-    z = distance(p)
-    for _ in range(_EDGE_ITERATIONS):
-        # The algebraic residual is 2 R times the distance (to first order), alike within a light:
-        # the biweight of the distance weighs it as it would the geometric fit.
-        wk = z * z
-        np.subtract(1.0, wk, out=wk)
-        np.maximum(wk, 0.0, out=wk)
-        wk *= wk
-        p = solve(wk)
+    with np.errstate(invalid="ignore"):  # (a singular system's NaN is caught in solve)
+        plain = p = solve(real)
         z = distance(p)
+        for _ in range(_EDGE_ITERATIONS):
+            # The algebraic residual is 2 R times the distance (to first order), alike within a
+            # light: the biweight of the distance weighs it as it would the geometric fit.
+            wk = z * z
+            np.subtract(1.0, wk, out=wk)
+            np.maximum(wk, 0.0, out=wk)
+            wk *= wk
+            p = solve(wk)
+            z = distance(p)
+    p, plain = np.array(p, float).reshape(g, 3), np.array(plain, float).reshape(g, 3)
     R2 = p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2
     ok = (
-        (np.count_nonzero(np.abs(z) < 1.0, axis=1) >= _EDGE_MIN_INLIERS * n_g)
+        ((np.abs(z) < 1.0).sum(axis=1) >= _EDGE_MIN_INLIERS * n_g)
         & (R2 > 0.0)
         & (np.abs(np.sqrt(np.maximum(R2, 0.0)) / np.maximum(np.asarray(radii, float)[groups], 1e-6) - 1.0) <= 0.2)
         & (np.hypot(p[:, 0], p[:, 1]) <= _SHADED_MAX_SHIFT_PX)
-        & np.all(np.isfinite(p), axis=1)
+        & np.isfinite(p).all(axis=1)
     )
-    centres[groups[ok]] = c0[ok] + p[ok, :2]
-    fitted[groups[ok]] = True
-    shift[groups[ok]] = np.hypot(p[ok, 0] - plain[ok, 0], p[ok, 1] - plain[ok, 1])
     # A whole light's roughness moves the robust centre by up to about one tolerance over the root
     # of the number of points, more on a light smaller than FXAA's blend spans (_FXAA_SPAN_PX).
     R = np.sqrt(np.maximum(R2, 1e-12))
+    if g == m and ok.all():  # the usual frame: every light fitted, nothing to select
+        shift = np.hypot(p[:, 0] - plain[:, 0], p[:, 1] - plain[:, 1])
+        return c0 + p[:, :2], ok, shift, tol / np.sqrt(n_g) * np.maximum(1.0, _FXAA_SPAN_PX / R)
+    centres[groups[ok]] = c0[ok] + p[ok, :2]
+    fitted[groups[ok]] = True
+    shift[groups[ok]] = np.hypot(p[ok, 0] - plain[ok, 0], p[ok, 1] - plain[ok, 1])
     spread[groups[ok]] = (tol / np.sqrt(n_g) * np.maximum(1.0, _FXAA_SPAN_PX / R))[ok]
     return centres, fitted, shift, spread
 
@@ -1142,6 +1195,28 @@ def _background_plane(g: np.ndarray, components: np.ndarray, thr: int) -> tuple[
     return np.minimum(plane, cap), noise
 
 
+# Up to this many blobs, the leave-one-out medians are taken in Python floats (numpy's overhead on
+# a few values is most of their cost; the same values).
+_FEW_BLOBS = 32
+
+
+def _medians_of_others_few(vals: list[float]) -> list[float]:
+    """:func:`_median_of_others` of a few finite values: one sort, each value's rank by bisection
+    (a tie's rank does not matter: dropping either of two equal values leaves the same rest)."""
+    srt = sorted(vals)
+    m = len(srt)
+    n = m - 1
+    out = []
+    for v in vals:
+        pos = bisect.bisect_left(srt, v)
+
+        def kth(j: int, pos: int = pos) -> float:
+            return srt[j] if j < pos else srt[min(j + 1, m - 1)]
+
+        out.append(kth(n // 2) if n % 2 else 0.5 * (kth(n // 2 - 1) + kth(n // 2)))
+    return out
+
+
 def _median_of_others(a: np.ndarray) -> np.ndarray:
     """For each entry, the median of all the other entries (the entry itself when alone), from
     one sort: dropping the entry at sorted position i shifts every later one down by one."""
@@ -1149,6 +1224,10 @@ def _median_of_others(a: np.ndarray) -> np.ndarray:
     m = a.size
     if m < 2:
         return a.copy()
+    if m <= _FEW_BLOBS:
+        vals = a.tolist()
+        if all(map(math.isfinite, vals)):
+            return np.array(_medians_of_others_few(vals))
     order = np.argsort(a, kind="stable")
     srt = a[order]
     pos = np.empty(m, int)
@@ -1251,6 +1330,10 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     m = len(blobs)
     if m == 0:
         return np.zeros(0, bool)
+    if m <= _FEW_BLOBS:
+        few = _cut_flags_few(blobs, float(max_bias_px))
+        if few is not None:
+            return few
     r = np.maximum(np.asarray(blobs.radii, float), 0.5)
     max_aniso = _ANISOTROPY_PER_BIAS * float(max_bias_px) / r + _RASTER_ANISOTROPY_PX2 / r**2
     asym = np.asarray(blobs.asymmetry, float)
@@ -1278,6 +1361,67 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
         | (np.asarray(blobs.occluder_edge, bool) & ~fitted & (np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS))
         | (edge_shift_flags(blobs, max_bias_px) & ~fxaa)
     )
+
+
+def _cut_flags_few(blobs: Blobs, bias: float) -> np.ndarray | None:
+    """:func:`cut_flags` of a few blobs in Python floats, the same tests in the same order of
+    operations (numpy's overhead on a few values is most of their cost); None where a measure is
+    not finite (the arrays' NaN rules then apply)."""
+    m = len(blobs)
+    cols = [
+        np.asarray(v, float).tolist()
+        for v in (
+            blobs.radii,
+            blobs.asymmetry,
+            blobs.anisotropy,
+            blobs.fill,
+            blobs.solidity,
+            blobs.edge_shift,
+            blobs.edge_spread,
+        )
+    ]
+    if not all(math.isfinite(v) for col in cols for v in col):
+        return None
+    radii, asym, aniso, fill, solidity, shift, spread = cols
+    flags = [
+        np.asarray(v, bool).tolist() for v in (blobs.crowded, blobs.occluder_edge, blobs.shaded_fit, blobs.fxaa_fit)
+    ]
+    crowded, occluder, fitted, fxaa = flags
+    r = [max(v, 0.5) for v in radii]
+    r2 = [v * v for v in r]
+    small = _medians_of_others_few(r) if m >= 2 else None
+    if m >= 3:
+        asym_median = _medians_few(asym)
+        blur = [
+            min(max(v, 0.0), _MAX_BLUR_PX2)
+            for v in _medians_of_others_few([(1.0 - f) * q for f, q in zip(fill, r2, strict=True)])
+        ]
+    point_sampled = sum(fitted) >= _POINT_SAMPLED_LIGHTS
+    max_shift = _EDGE_SHIFT_PER_BIAS * bias
+    out = []
+    for i in range(m):
+        ri, ri2 = r[i], r2[i]
+        raster = _RASTER_ASYMMETRY_PX2 / ri
+        if m >= 3:
+            raster = min(_RASTER_ASYMMETRY_SPREAD * asym_median, raster)
+        out.append(
+            asym[i] > _ASYMMETRY_PER_BIAS * bias + raster
+            or aniso[i] > _ANISOTROPY_PER_BIAS * bias / ri + _RASTER_ANISOTROPY_PX2 / ri2
+            or fill[i] < 1.0 - _RASTER_FILL_DEFICIT_PX / ri - (blur[i] if m >= 3 else 0.0) / ri2
+            or solidity[i] < 1.0 - _RASTER_SOLIDITY_PX / ri
+            or crowded[i]
+            or (small is not None and ri < _MIN_RADIUS_VS_OTHERS * small[i])
+            or (occluder[i] and not fitted[i] and point_sampled)
+            or (shift[i] > max(max_shift, spread[i]) and not fxaa[i])
+        )
+    return np.array(out, bool)
+
+
+def _medians_few(vals: list[float]) -> float:
+    """The median of a few finite values (np.median's value)."""
+    srt = sorted(vals)
+    n = len(srt)
+    return srt[n // 2] if n % 2 else 0.5 * (srt[n // 2 - 1] + srt[n // 2])
 
 
 def edge_shift_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:

@@ -331,9 +331,9 @@ def _merged_pairs(
     radius when last whole."""
     none = np.zeros((0, 2), int), np.zeros(0, int), np.zeros(0), []
     m = len(blobs)
-    if m == 0 or not clean.any():
+    if m == 0 or not _any(clean):
         return none
-    lights = np.flatnonzero(candidate & np.all(np.isfinite(predicted_uv), axis=1))
+    lights = np.flatnonzero(candidate & _all(np.isfinite(predicted_uv), axis=1))
     if lights.size < 2:
         return none
     # The whole lights' coverage over their discs' (the raster's rim), which a merge shares.
@@ -356,7 +356,7 @@ def _merged_pairs(
         # and a light's radius of its centroid (a light lost elsewhere whose guess drifted next to
         # a whole light is not half of it).
         reach = 0.5 * sep + float(np.nanmax(light_radii[in_j])) if np.isfinite(t) else np.nan
-        if not np.isfinite(t) or np.any(np.hypot(*(predicted_uv[in_j] - blobs.centroids[j]).T) > reach):
+        if not np.isfinite(t) or _any(np.hypot(*(predicted_uv[in_j] - blobs.centroids[j]).T) > reach):
             notes.append(f"L{in_j[0]}/L{in_j[1]} merged, not two whole lights: no measurement")
             continue
         pairs.append(in_j)
@@ -379,7 +379,7 @@ def _is_moving(v: np.ndarray, radius_px: float) -> bool:
     """Whether the tracked lights' image velocities v (k, 2) show the scene moving."""
     if v.shape[0] == 0 or not np.isfinite(radius_px):
         return v.shape[0] == 0  # nothing tracked in both frames: keep what is known
-    return float(np.sum(v**2)) >= v.shape[0] * (REST_RADII_PER_FRAME * radius_px) ** 2
+    return float(_sum(v**2)) >= v.shape[0] * (REST_RADII_PER_FRAME * radius_px) ** 2
 
 
 # A tracked light whose motion departs from the others' (along the speed profile) by more than
@@ -401,7 +401,7 @@ def displacement_field(before: np.ndarray, after: np.ndarray, at: np.ndarray) ->
     were."""
     at = np.asarray(at, float).reshape(-1, 2)
     b, a = np.asarray(before, float).reshape(-1, 2), np.asarray(after, float).reshape(-1, 2)
-    ok = np.all(np.isfinite(b) & np.isfinite(a), axis=1)
+    ok = _all(np.isfinite(b) & np.isfinite(a), axis=1)
     b, a = b[ok], a[ok]
     if b.shape[0] == 0:
         return np.full(at.shape, np.nan)
@@ -420,7 +420,7 @@ def displacement_field(before: np.ndarray, after: np.ndarray, at: np.ndarray) ->
 def _finite(a: np.ndarray) -> np.ndarray:
     """np.nan_to_num(a) (a itself when every entry is finite, as nearly always: the check is a
     fraction of nan_to_num's cost)."""
-    return a if np.isfinite(a).all() else np.nan_to_num(a)
+    return a if _all(np.isfinite(a), axis=None) else np.nan_to_num(a)
 
 
 def _median0(a: np.ndarray) -> np.ndarray:
@@ -428,7 +428,7 @@ def _median0(a: np.ndarray) -> np.ndarray:
     cost of a median of a few lights)."""
     a = np.asarray(a, float)
     n = a.shape[0]
-    if n == 0 or not np.isfinite(a).all():
+    if n == 0 or not _all(np.isfinite(a), axis=None):
         return np.median(a, axis=0)
     srt = np.sort(a, axis=0)
     h = n // 2
@@ -499,15 +499,15 @@ def _none_beyond(v: np.ndarray, profile: np.ndarray, radius_px: float) -> bool:
     fraction of a radius, and the leave-one-out fits need not be made."""
     k = v.shape[0]
     floor = REST_RADII_PER_FRAME * radius_px
-    v_norm = float(np.sqrt(np.sum(v * v)))
+    v_norm = float(np.sqrt(np.add.reduce(v * v, axis=None)))
     ratio = min(3.0, v_norm / (np.sqrt(k - 1) * floor)) if floor > 0.0 else 3.0
-    spread = np.ptp(v, axis=0)
+    spread = np.maximum.reduce(v, axis=0) - np.minimum.reduce(v, axis=0)  # np.ptp's values
     reach = np.maximum(
         np.hypot(spread[0], spread[1]),
         np.hypot(v[:, 0], v[:, 1]) + ratio * np.hypot(profile[:, 0], profile[:, 1]),
     )
     # (A margin far above the rounding of the fits' sums.)
-    return bool(float(reach.max()) * (1.0 + 1e-9) < MISTRACK_RADII * radius_px)
+    return bool(float(np.maximum.reduce(reach)) * (1.0 + 1e-9) < MISTRACK_RADII * radius_px)
 
 
 def _mistracked(
@@ -544,7 +544,7 @@ def _mistracked(
             spread[a] = float(np.max(_deviations(v, profile, out, radius_px, still_px), initial=0.0))
             out[i] = False
         out[beyond[int(np.argmin(spread))]] = True
-    if out.any():
+    if _any(out):
         expected[out] = _finite(_motions_without(v, profile, out, radius_px, still_px)[out])
     return out, expected
 
@@ -571,8 +571,8 @@ def _withheld(
     would withhold a good light.)"""
     judged = valid.copy()
     if points is not None and np.shape(points) == (valid.size, 3):
-        judged &= np.all(np.isfinite(np.asarray(points, float)), axis=1)
-    if judged[mistracked].all() and int(judged.sum()) >= REJECT_MIN_LIGHTS:
+        judged &= _all(np.isfinite(np.asarray(points, float)), axis=1)
+    if _all(judged[mistracked]) and int(np.count_nonzero(judged)) >= REJECT_MIN_LIGHTS:
         return np.zeros(valid.size, bool)
     return mistracked & valid & own_motion
 
@@ -592,13 +592,13 @@ def _profile_ratio(v_now: np.ndarray, profile: np.ndarray, radius_px: float) -> 
         # confirms the profile, so no lost light coasts on it past coast_frames (zoom_out lost all
         # five while they shrank, and coasting on unconfirmed drove their guesses away).
         return 1.0, False
-    den = float(np.sum(profile**2))
+    den = float(_sum(profile**2))
     floor2 = v_now.shape[0] * (REST_RADII_PER_FRAME * radius_px) ** 2
     if not np.isfinite(radius_px) or den < floor2:
         return float("nan"), False
-    k = float(np.clip(np.sum(v_now * profile) / den, -3.0, 3.0))
-    misfit = float(np.sum((v_now - k * profile) ** 2))
-    return k, misfit <= max(PROFILE_FIT**2 * float(np.sum(v_now**2)), floor2)
+    k = min(max(float(_sum(v_now * profile) / den), -3.0), 3.0)  # (np.clip's value)
+    misfit = float(_sum((v_now - k * profile) ** 2))
+    return k, misfit <= max(PROFILE_FIT**2 * float(_sum(v_now**2)), floor2)
 
 
 # A lost light's snapshot (rule 10) predicts it once the lights tracked in both have come back to
@@ -633,7 +633,7 @@ RIM_FIT_STATE0 = (0.0, 0.0, -1.0)
 def rim_fit_due(state: np.ndarray, n_blobs_before: float) -> bool:
     """Whether this frame's detection tries the rim fit, from the tracker's ``state`` (laid out
     as :data:`RIM_FIT_STATE0`) and the previous frame's number of blobs."""
-    streak, since, blobs_then = (float(v) for v in state)
+    streak, since, blobs_then = np.asarray(state, float).tolist()
     return (
         streak < RIM_FIT_EVIDENCE_FRAMES or since + 1.0 >= RIM_FIT_RETRY_FRAMES or float(n_blobs_before) != blobs_then
     )
@@ -642,7 +642,7 @@ def rim_fit_due(state: np.ndarray, n_blobs_before: float) -> bool:
 def next_rim_fit_state(state: np.ndarray, tried: bool, blobs: Blobs | None) -> np.ndarray:
     """The state after a frame in which the rim fit was ``tried`` (or not) and detection gave
     ``blobs`` (None: no frame was detected, nothing learned)."""
-    streak, since, blobs_then = (float(v) for v in state)
+    streak, since, blobs_then = np.asarray(state, float).tolist()
     if blobs is None:
         return np.array([streak, since, blobs_then])
     if not tried:
@@ -680,19 +680,32 @@ def rest_bound_px(blobs: Blobs) -> np.ndarray:
     """Per blob, how far (px) its outline centre may be from a previous one for the light to be
     at rest there and the FXAA correction fitted there to hold (:func:`fxaa_at_rest`)."""
     R = np.maximum(np.asarray(blobs.radii, float), 1.0)
-    phase = FXAA_REUSE_ERROR_PX * (R / FXAA_SLOPE_RADIUS_PX) ** 2
+    R /= FXAA_SLOPE_RADIUS_PX
+    phase = FXAA_REUSE_ERROR_PX * (R * R)
     return np.maximum(phase, REST_JITTER_STDS * np.sqrt(2.0) * np.asarray(blobs.edge_jitter, float))
+
+
+# any / all of a 1-d array (or along an axis given) by the ufuncs' reductions: the array methods'
+# Python wrappers cost more than the work on a few lights.
+_any, _all = np.logical_or.reduce, np.logical_and.reduce
+
+
+def _sum(a: np.ndarray) -> float:
+    """np.sum(a) of every entry (its reduction, without the wrapper)."""
+    return np.add.reduce(a, axis=None)
 
 
 def _nearest(points: np.ndarray, to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For each row of ``to`` (k, 2), the nearest finite row of ``points`` (m, 2) and its distance
     (-1 and inf where none)."""
-    ok = np.all(np.isfinite(points), axis=1)
-    if not ok.any() or not len(to):
+    ok = _all(np.isfinite(points), axis=1)
+    if not len(to) or not _any(ok):
         return np.full(len(to), -1), np.full(len(to), np.inf)
-    d = np.hypot(*(to[:, None, :] - points[None, ok, :]).transpose(2, 0, 1))
+    every = _all(ok)
+    diff = to[:, None, :] - (points if every else points[ok])[None, :, :]
+    d = np.hypot(diff[..., 0], diff[..., 1])
     j = d.argmin(axis=1)
-    return np.flatnonzero(ok)[j], d[np.arange(len(to)), j]
+    return (j if every else np.flatnonzero(ok)[j]), np.minimum.reduce(d, axis=1)
 
 
 def fxaa_at_rest(
@@ -721,12 +734,14 @@ def fxaa_at_rest(
         return blobs, at, corr, False
     outline = np.asarray(blobs.centroids, float)
     bound = rest_bound_px(blobs)
-    prev = np.zeros((0, 2)) if outline_uv is None else np.asarray(outline_uv, float).reshape(-1, 2)
-    prev = prev[np.all(np.isfinite(prev), axis=1)]
     edge = np.asarray(blobs.edge_fit, bool)
+    prev = np.zeros((0, 2)) if outline_uv is None else np.asarray(outline_uv, float).reshape(-1, 2)
+    finite = _all(np.isfinite(prev), axis=1)
+    if not _all(finite):
+        prev = prev[finite]
     if prev.size:
         j, d = _nearest(outline, prev)
-        if np.any((j < 0) | (d > bound[np.maximum(j, 0)])):  # in motion
+        if _any(j < 0) or _any(d > bound[np.maximum(j, 0)]):  # in motion
             radius = float(np.median(np.asarray(blobs.radii, float)[edge])) if edge.any() else np.inf
             if OUTLINE_ROUGHNESS_PX2 / radius <= MOTION_OUTLINE_ERROR_PX and not _outline_doubted(blobs, max_bias_px):
                 return blobs, at, corr, False
@@ -743,9 +758,14 @@ def fxaa_at_rest(
         at[reuse], corr[reuse] = fa[k[reuse]], fc[k[reuse]]
     else:
         reuse = np.zeros(m, bool)
-    if not np.any(edge & tracked & ~reuse):
-        if reuse.any():
-            blobs = replace(blobs, centroids=outline + corr, fxaa_inputs=None)
+    if not _any(edge & tracked & ~reuse):
+        if _any(reuse):
+            # (a shallow copy with the two fields set: dataclasses.replace's values, without its
+            # re-initialisation or copy.copy's reduction protocol)
+            shallow = object.__new__(type(blobs))
+            shallow.__dict__.update(blobs.__dict__)
+            shallow.centroids, shallow.fxaa_inputs = outline + corr, None
+            blobs = shallow
         return blobs, at, corr, False
     return _fit(blobs, outline, edge)
 
@@ -759,7 +779,7 @@ def _outline_doubted(blobs: Blobs, max_bias_px: float) -> bool:
     cut = cut_flags(blobs, max_bias_px) & edge
     if not cut.any():
         return False
-    return bool(np.any(cut & ~cut_flags(replace(blobs, fxaa_fit=edge), max_bias_px)))
+    return bool(_any(cut & ~cut_flags(replace(blobs, fxaa_fit=edge), max_bias_px)))
 
 
 def _fit(blobs: Blobs, outline: np.ndarray, edge: np.ndarray) -> tuple[Blobs, np.ndarray, np.ndarray, bool]:
@@ -796,15 +816,15 @@ def _return_prediction(
     RETURN_RADII light radii (RMS) divided by that speed ratio (L's speed profile (n, 2) over
     theirs, at least 1). Returns the prediction and how far from it the light is looked for: a
     light radius (a whole light on the prediction) and that bound; None while they are not back."""
-    if not np.all(np.isfinite(snapshot[L])):
+    if not _all(np.isfinite(snapshot[L])):
         return None
-    common = tracked & np.all(np.isfinite(snapshot), axis=1)
+    common = tracked & _all(np.isfinite(snapshot), axis=1)
     common[L] = False
     if common.sum() < RETURN_MIN_LIGHTS:
         return None
     if points is not None and np.shape(points) == (uv.shape[0], 3):
         A = np.asarray(points, float)[common]
-        A = A[np.all(np.isfinite(A), axis=1)]
+        A = A[_all(np.isfinite(A), axis=1)]
         if A.shape[0] >= RETURN_MIN_LIGHTS and np.linalg.matrix_rank(A - A.mean(axis=0)) < 3:
             return None  # on one plane: the same image of them is not one pose
     moved = float(np.sqrt(np.mean(np.sum((uv[common] - snapshot[common]) ** 2, axis=1))))
@@ -878,7 +898,7 @@ def track_frame(
     # position; its measurement went to the estimator, which rejects it by the affine fit).
     prev = np.where(np.isfinite(measured) & np.isfinite(lk), lk, measured)
     lk = np.where(np.isfinite(prev), prev, lk)
-    initialised = bool(np.isfinite(lk).any())
+    initialised = bool(_any(np.isfinite(lk), axis=None))
     vel = np.zeros((n, 2)) if velocity is None else _finite(np.array(velocity, float).reshape(n, 2))
     lost_for = np.zeros(n) if lost_frames is None else np.array(lost_frames, float).reshape(n)
     dv = np.zeros(n) if velocity_change is None else _finite(np.array(velocity_change, float).reshape(n))
@@ -945,7 +965,7 @@ def track_frame(
     # Each light is looked for where its own velocity takes it (rule 2): in Step 8's fast sweep
     # lights move several radii per frame, and two that cross move in opposite directions.
     ahead = prev + vel
-    gates = gate + np.clip(dv, 0.0, gate)
+    gates = gate + np.minimum(np.maximum(dv, 0.0), gate)  # (np.clip's values)
     idx = gated_assignment(ahead, dets, gates) if m else -np.ones(n, int)
     valid = idx >= 0
     notes = []
@@ -954,7 +974,7 @@ def track_frame(
     # cut a light that is not moving, and a whole light's shape verdict flickering at rest is the
     # raster's noise at the threshold of cut_flags (the doll at 320x240 held two lights lost in
     # Steps 4-7).
-    assigned_prev = np.flatnonzero((idx >= 0) & np.all(np.isfinite(prev), axis=1))
+    assigned_prev = np.flatnonzero((idx >= 0) & _all(np.isfinite(prev), axis=1))
     moved_px = np.hypot(*(dets[idx[assigned_prev]] - measured[assigned_prev]).T) if assigned_prev.size else np.zeros(0)
     still = bool(assigned_prev.size) and float(_median0(moved_px)) <= p.max_bias_px
     # merged / border detections -> invalid light
@@ -972,7 +992,7 @@ def track_frame(
             valid[k] = False
             notes.append(f"L{k} at border")
     # shared detection: a lost light whose gate holds another light's blob
-    prev_ok = np.all(np.isfinite(prev), axis=1)
+    prev_ok = _all(np.isfinite(prev), axis=1)
     for L in np.flatnonzero(prev_ok & (idx < 0)):
         for M in np.flatnonzero(idx >= 0):
             D = dets[idx[M]]
@@ -995,7 +1015,7 @@ def track_frame(
     # (Only a light doubted from its belief is asked about its measurement: every use below is
     # with from_belief.)
     from_measured = from_belief.copy()
-    if from_belief.any():
+    if _any(from_belief):
         from_measured, _ = _mistracked(uv[both] - measured[both], prof[both], radius, still_px)
     # A light put where the others' motion took it in the previous frame whose measurement has
     # moved as theirs since: the measurement was right after all (the whole image jumped, a
@@ -1017,9 +1037,9 @@ def track_frame(
     steady = both & ~mistracked
 
     # --- predict lost lights by the mean displacement of the tracked ones ----
-    shift = (uv[steady] - prev[steady]).mean(axis=0) if steady.any() else np.zeros(2)
+    shift = (uv[steady] - prev[steady]).mean(axis=0) if _any(steady) else np.zeros(2)
     new_lk = lk.copy()
-    lost = ~prev_ok & np.all(np.isfinite(lk), axis=1)
+    lost = ~prev_ok & _all(np.isfinite(lk), axis=1)
     # A lost light coasts along its speed profile, scaled as the others' velocities scale
     # against theirs: every motion of the strategy is one joint-space path (a sweep, a servo
     # step's blend), so all image velocities follow one speed profile, and two lights that merge
@@ -1057,7 +1077,7 @@ def track_frame(
             new_lk[[i, j]] += c - ((1.0 - t) * new_lk[i] + t * new_lk[j])
     by_frame = np.zeros(n, bool)
     if predicted is not None:
-        use = ~valid & np.all(np.isfinite(predicted), axis=1)
+        use = ~valid & _all(np.isfinite(predicted), axis=1)
         new_lk[use] = predicted[use]
         lost = lost | (use & ~prev_ok)
         by_frame = use
@@ -1072,7 +1092,7 @@ def track_frame(
 
     # --- re-acquisition ------------------------------------------------------
     used = set(int(i) for i in idx[idx >= 0])
-    if lost.any() and m:
+    if _any(lost) and m:
         # A blob within the gate of a light tracked in this frame, or of one tracked in the
         # previous frame (its own, widened gate: the light may have just lost it), is not free.
         anchors = np.vstack([uv[valid], ahead[prev_ok]])
@@ -1081,7 +1101,7 @@ def track_frame(
         for j in range(m):
             if j in used:
                 continue
-            if anchors.shape[0] and np.any(np.hypot(*(anchors - dets[j]).T) <= anchor_gates):
+            if anchors.shape[0] and _any(np.hypot(*(anchors - dets[j]).T) <= anchor_gates):
                 continue
             left.append(j)
         # Blobs that are not a whole light (cut, merged, at the border) are candidates too: a
@@ -1148,11 +1168,11 @@ def track_frame(
                 notes.append(f"L{L} re-acquired")
 
     # --- new lights: identities hidden since the start ----------------------
-    never = ~np.all(np.isfinite(lk), axis=1) & ~valid
-    if never.any() and m:
+    never = ~_all(np.isfinite(lk), axis=1) & ~valid
+    if _any(never) and m:
         used = set(int(i) for i in idx[idx >= 0])
         anchors = np.vstack([uv[valid], ahead[prev_ok]])
-        known_lost = new_lk[~valid & np.all(np.isfinite(new_lk), axis=1)]
+        known_lost = new_lk[~valid & _all(np.isfinite(new_lk), axis=1)]
         fresh = []
         for j in range(m):
             if j in used or not clean[j]:
@@ -1183,7 +1203,7 @@ def track_frame(
     # was given (a light found again after a blank frame keeps its own, not the others' mean).
     # A light the affine frame predicted moves as predicted, and may coast on from there.
     # (Only after a frame it was seen or predicted in: the first prediction corrects a guess.)
-    motion = by_frame & (lost_for == 0) & np.all(np.isfinite(new_lk - lk), axis=1)
+    motion = by_frame & (lost_for == 0) & _all(np.isfinite(new_lk - lk), axis=1)
     own = np.where(motion[:, None], new_lk - lk, own)
     new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
     # ... and a light mis-tracked in this frame moves on as the others say (its measured motion,
@@ -1208,10 +1228,10 @@ def track_frame(
     new_runs = np.where(valid, runs.reshape(n) + 1.0, 0.0)
     shown_predicted = by_frame & ~valid
     held_uv = np.full((n, 2), np.nan)
-    if withheld.any():
+    if _any(withheld):
         held_uv[withheld] = uv[withheld]
         if predicted is not None:
-            by_eq1 = withheld & np.all(np.isfinite(predicted), axis=1)
+            by_eq1 = withheld & _all(np.isfinite(predicted), axis=1)
             new_lk[by_eq1] = predicted[by_eq1]
             shown_predicted |= by_eq1
         valid = valid & ~withheld
