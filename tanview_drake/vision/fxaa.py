@@ -216,7 +216,10 @@ def fxaa_sphere_centres(
     # residual the fit reads (the band).
     disc = np.flatnonzero(d0 <= R[G] + _BAND_PX)
     Gd, Xd, Yd, bgd = G[disc], X[disc], Y[disc], bg[disc]
-    idx = np.flatnonzero(np.abs(d0 - R[G]) <= _BAND_PX)
+    # Only pixels of the crop itself: where a light runs off the image its crop is cut there, and
+    # the band beyond lies in the margin, whose neighbours the pass would read off the canvas.
+    inside = (X >= 0) & (X < ws[G]) & (Y >= 0) & (Y < hs[G] - 2 * M)
+    idx = np.flatnonzero((np.abs(d0 - R[G]) <= _BAND_PX) & inside)
     counts = np.bincount(G[idx], minlength=m)
     starts = np.r_[0, np.cumsum(counts)[:-1]]
     obs_b = obs[idx]
