@@ -122,3 +122,18 @@ def test_vtk_lights_of_contour_body_are_within_hundredths_of_a_pixel():
     assert new.size >= 30, new.size
     assert new.max() < 0.03, new
     assert np.sqrt(np.mean(new**2)) < np.sqrt(np.mean(old**2)) / 3.0, (new, old)
+
+
+def test_a_light_running_off_the_image_edge_does_not_fail_the_frame():
+    """A 147 x 53 frame (tests/data, a frame of the tracker's randomised replay check) whose
+    leftmost light runs off the image: the band of its fit reached into the canvas's margin and
+    the modelled pass read beyond the canvas (IndexError), which failed the whole frame's
+    detection. The cut light is now only one of the frame's lights, touching the border."""
+    import cv2
+
+    path = Path(__file__).parent / "data" / "fxaa_light_off_edge.png"
+    frame = cv2.cvtColor(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), cv2.COLOR_BGRA2RGBA)
+    b = detect_blobs(frame, dilate_px=2)
+    assert len(b) == 4
+    left = int(np.argmin(b.centroids[:, 0]))
+    assert b.centroids[left, 0] < 2.0 and b.touches_border[left] and not b.fxaa_fit[left]
