@@ -92,8 +92,15 @@ def test_dask_cluster_gives_the_same_per_trial_results(reference, small_spec, tm
     }
 
 
-def test_resume_after_ctrl_c_gives_the_uninterrupted_table(reference, small_spec, tmp_path):
-    _, ref_summary = reference
+def test_resume_after_ctrl_c_gives_the_uninterrupted_table(tmp_path):
+    # 24 trials: a worker's trials after its first reuse the scene it built (sim/station.py) and
+    # take a fraction of a second, so 8 could all finish before the interrupt lands.
+    n = 24
+    small_spec = tmp_path / "spec.yaml"
+    small_spec.write_text(SMALL.replace("runs_per_cell: 2", f"runs_per_cell: {n // 4}"))
+    assert cli.main(["sweep", str(small_spec), "--workers", "2", "--out", str(tmp_path / "ref")]) == 0
+    ref_summary = json.loads((tmp_path / "ref" / sweep.SUMMARY_NAME).read_text())
+    tmp_path = tmp_path / "run"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     cmd = [
         sys.executable,
@@ -110,9 +117,7 @@ def test_resume_after_ctrl_c_gives_the_uninterrupted_table(reference, small_spec
     results = tmp_path / sweep.RESULTS_NAME
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
-        # At the first record: a worker's trials after its first reuse the built scene
-        # (sim/station.py), a fraction of a second each, so waiting for more races the end.
-        if results.exists() and results.read_text().count("\n") >= 1:
+        if results.exists() and results.read_text().count("\n") >= 2:
             break
         time.sleep(0.02)
     proc.send_signal(signal.SIGINT)
@@ -120,17 +125,17 @@ def test_resume_after_ctrl_c_gives_the_uninterrupted_table(reference, small_spec
     assert proc.returncode == 130, err
     text = results.read_text()
     k = text.count("\n")
-    assert 1 <= k < 8 and text.endswith("\n")
+    assert 2 <= k < n and text.endswith("\n")
     assert all(json.loads(line)["status"] == "ok" for line in text.splitlines())
     # A crash in the middle of writing a record leaves a partial last line: ignored on resume.
     with open(results, "a") as f:
         f.write('{"key": "0123456789abcdef", "status": "o')
     assert cli.main(["sweep", str(small_spec), "--resume", "--workers", "2", "--out", str(tmp_path)]) == 0
     summary = json.loads((tmp_path / sweep.SUMMARY_NAME).read_text())
-    assert summary["sweep"]["trials_run_now"] == 8 - k
+    assert summary["sweep"]["trials_run_now"] == n - k
     assert _cells(summary) == _cells(ref_summary)
     lines = results.read_text().splitlines()
-    assert len(lines) == 8 and len({json.loads(line)["key"] for line in lines}) == 8
+    assert len(lines) == n and len({json.loads(line)["key"] for line in lines}) == n
 
 
 # ---------------------------------------------------------------------------------------------
