@@ -147,3 +147,36 @@ def test_the_scenario_switch_reaches_step_3() -> None:
     assert tangent_spec(load_scenario(data="contour_point: {unmix_outline: true}")).unmix_outline is True
     with pytest.raises(ScenarioError, match="unmix_outline"):
         load_scenario(data="contour_point: {unmix_outline: 3}")
+
+
+def _spec_at(deg: float, unmix: bool = False) -> contour_point.TangentSpec:
+    p = CENTRE + RADIUS * np.array([np.cos(np.radians(deg)), np.sin(np.radians(deg))])
+    return contour_point.TangentSpec(mode="image_point", point_px=p.tolist(), object_rgb=OBJ, unmix_outline=unmix)
+
+
+def test_a_blended_outline_at_p_widens_the_tangents_uncertainty_not_its_angle(monkeypatch):
+    """Where the arm begins behind the limb within the conic's arc, the two readings of the outline
+    (unmixed and not) give different tangents: their gap joins the reported uncertainty and
+    warns the researcher; the tangent is still the scenario's reading (issue 10: a researcher's
+    sphere under VTK measured 0.32 deg off with a reported sigma of 0.19 deg)."""
+    img = _render(arm_from_deg=-105.0)
+    m = contour_point.measure(img, _spec_at(-105.0))
+    unmixed = contour_point.measure(img, _spec_at(-105.0, unmix=True))
+    gap = abs((unmixed.angle_deg - m.angle_deg + 90.0) % 180.0 - 90.0)
+    assert gap > 0.1  # the plain reading tilts where the arm's half of the arc dents in
+    assert m.sigma_outline_deg == pytest.approx(gap, abs=1e-9)
+    assert unmixed.sigma_outline_deg == pytest.approx(gap, abs=1e-9)  # the same gap, read the other way
+    assert m.sigma_deg >= gap
+    assert m.outline_blended and "lit background" in m.warning
+    assert m.as_dict()["tangent_sigma_outline_deg"] == pytest.approx(gap)
+    # the angle is the one measured without this check
+    monkeypatch.setattr(contour_point, "_outline_reading", lambda rgba, spec, m, *a: m)
+    alone = contour_point.measure(img, _spec_at(-105.0))
+    assert alone.angle_deg == m.angle_deg
+    assert alone.sigma_deg < m.sigma_deg
+
+
+def test_an_outline_against_black_has_no_segmentation_uncertainty():
+    m = contour_point.measure(_render(arm_from_deg=None), _spec_at(-105.0))
+    assert m.sigma_outline_deg == 0.0
+    assert not m.outline_blended and m.warning == ""

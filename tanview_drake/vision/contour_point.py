@@ -124,17 +124,31 @@ class TangentMeasurement:
     # joins `sigma_deg`. `curvature_change` when that exceeds the fits' own uncertainty.
     sigma_model_deg: float = 0.0
     curvature_change: bool = False
+    # The segmentation's part where the outline near p is blended with a lit background
+    # (`_outline_reading`): the tangent's move between the outline unmixed and not; joins
+    # `sigma_deg`. `outline_blended` when that move exceeds the tangent's other uncertainty.
+    sigma_outline_deg: float = 0.0
+    outline_blended: bool = False
 
     @property
     def warning(self) -> str:
         """A researcher's warning on this measurement ("" when there is none)."""
-        if not self.curvature_change:
-            return ""
-        return (
-            f"Step 3: the contour's curvature changes along the conic's arc at ({self.point[0]:.1f}, "
-            f"{self.point[1]:.1f}); the tangent depends on the arc length by {self.sigma_model_deg:.2f} deg "
-            "(counted in its sigma): choose p in the middle of an evenly curved stretch"
-        )
+        parts = []
+        if self.curvature_change:
+            parts.append(
+                f"Step 3: the contour's curvature changes along the conic's arc at ({self.point[0]:.1f}, "
+                f"{self.point[1]:.1f}); the tangent depends on the arc length by {self.sigma_model_deg:.2f} deg "
+                "(counted in its sigma): choose p in the middle of an evenly curved stretch"
+            )
+        if self.outline_blended:
+            parts.append(
+                f"Step 3: the object's outline near ({self.point[0]:.1f}, {self.point[1]:.1f}) is blended with a "
+                f"lit background (the arm behind the limb); the tangent moves by {self.sigma_outline_deg:.2f} deg "
+                "between the outline unmixed and not (counted in its sigma): choose p where the background "
+                "behind the contour is black, or, on an evenly curved contour (a sphere), try "
+                "contour_point.unmix_outline: true"
+            )
+        return "; ".join(parts)
 
     def as_dict(self) -> dict:
         return {
@@ -153,6 +167,8 @@ class TangentMeasurement:
             "note": self.note,
             "tangent_sigma_model_deg": _finite_or_none(self.sigma_model_deg),
             "curvature_change": bool(self.curvature_change),
+            "tangent_sigma_outline_deg": _finite_or_none(self.sigma_outline_deg),
+            "outline_blended": bool(self.outline_blended),
             "warning": self.warning,
         }
 
@@ -223,13 +239,26 @@ def tangent_sigma_fit_deg(c: np.ndarray, fit: ConicFit, half_arc_px: float, corr
 
 
 def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames: int = 1) -> TangentMeasurement:
-    """Find p's projection by `spec.mode` and fit the contour tangent there. `image_line` takes
-    the plane's image line as given (point `point_px`, angle `tangent_angle_deg`): any plane
+    """Find p's projection by `spec.mode` and fit the contour tangent there (Step 3). `image_line`
+    takes the plane's image line as given (point `point_px`, angle `tangent_angle_deg`): any plane
     whose intersection with the image is known (§1), no contour needed.
 
     `noise_std`: the image's noise (grey levels; of the frame average when `frames` > 1). Both
     smoothness gates are their noise-free limit plus three times the edge noise it causes
-    (noise_std / edge_contrast px): a noisy but smooth contour is not refused as a corner."""
+    (noise_std / edge_contrast px): a noisy but smooth contour is not refused as a corner.
+
+    Where the outline near p is blended with a lit background (`_outline_reading`), the tangent
+    is also read the other way (outline unmixed or not, `TangentSpec.unmix_outline`) and the move
+    joins its uncertainty; the tangent itself is the scenario's reading."""
+    m, other = _measure_reading(rgba, spec, noise_std, frames)
+    return m if other is None else _outline_reading(rgba, spec, m, other, noise_std, frames)
+
+
+def _measure_reading(
+    rgba: np.ndarray, spec: TangentSpec, noise_std: float, frames: int
+) -> tuple[TangentMeasurement, tuple | None]:
+    """`measure` with the outline read as `spec.unmix_outline` says; also (where the other reading
+    of the outline is possible) p, the conic's half arc and the two readings' silhouettes."""
     if spec.mode == "image_line":
         a = np.deg2rad(spec.tangent_angle_deg)
         t = np.array([np.cos(a), np.sin(a)])
@@ -245,7 +274,7 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
             sigma_fit_deg=0.0,
             frames=frames,
             noise_std=noise_std,
-        )
+        ), None
     # Unmixing the outline against the arm (`contour.silhouette_mask`) needs the pixel's colour to
     # a grey level: with noise left in the frame average the object's share is noise near the
     # floor, and the edge's own scatter exceeds the fraction of a pixel it restores (noise_8,
@@ -294,8 +323,60 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
     base = (c, idx, pt, contrast, edge_noise, h, arc, wanted_angle, note, unmix)
     fractions = clean_floor_fractions(spec)
     if len(fractions) == 1:
-        return _measure_at_floor(rgba, spec, fractions[0], base, noise_std, frames)
-    return _median_over_floors(rgba, spec, fractions, base, noise_std, frames)
+        m = _measure_at_floor(rgba, spec, fractions[0], base, noise_std, frames)
+    else:
+        m = _median_over_floors(rgba, spec, fractions, base, noise_std, frames)
+    # The other reading of the outline needs its pixels' colour to a grey level, as the unmixing does.
+    other = (pt, arc, mask, plain) if 3.0 * noise_std < 1.0 else None
+    return m, other
+
+
+# Above this many of the tangent's other uncertainties, the move between the two readings of a
+# blended outline is reported to the researcher (`TangentMeasurement.warning`).
+_OUTLINE_WARNING_SIGMAS = 1.0
+
+
+def _outline_reading(
+    rgba: np.ndarray, spec: TangentSpec, m: TangentMeasurement, other: tuple, noise_std: float, frames: int
+) -> TangentMeasurement:
+    """Step 3's tangent where a lit background (the arm) lies behind the limb near p, read with the
+    outline unmixed and without (`contour.silhouette_mask(unmix_edge=...)`): their gap, the
+    segmentation's part of the tangent's uncertainty, joins `sigma_fit_deg`
+    (`sigma_outline_deg`). Neither reading is right everywhere under RenderEngineVtk's FXAA
+    (issue 10): without unmixing, the limb pixels FXAA blends with the arm lose the object's
+    chromaticity and are dropped at every edge level, so the edge there steps inside while
+    against black FXAA's brightened limb keeps it out (a researcher's sphere of r 0.09 m, p at
+    (319, 214.5): the arm's half of the arc 0.27 px inside the true silhouette at all seven
+    levels, the black half 0.00-0.14 px, tangent 0.32 deg off; unmixed 0.01 deg, RenderEngineGl
+    0.02 deg); with it the edge is RenderEngineGl's, and where the level edge itself is off the
+    silhouette's conic the drop had offset that (the default's head 0.06 -> 0.14 deg, GL 0.12;
+    the duck's head top 0.14 -> 0.42, GL 0.40). So the gap is an uncertainty, not a correction.
+    Nothing changes where the two readings' silhouettes agree within the conic's arc of p."""
+    pt, arc, mask, plain = other
+    unmixed = mask if spec.unmix_outline else object_silhouette(rgba, spec, unmix_edge=True)[0]
+    ys, xs = np.nonzero((unmixed > 0) != (plain > 0))
+    if not np.any(np.hypot(xs - pt[0], ys - pt[1]) <= arc):
+        return m
+    try:
+        alt, _ = _measure_reading(rgba, replace(spec, unmix_outline=not spec.unmix_outline), noise_std, frames)
+    except ContourError:
+        return m
+    if spec.mode == "image_point":
+        gap = abs(_angle_gap_deg(alt.angle_deg, m.angle_deg))
+    else:
+        # p is defined by its tangent there: the reading moves p along the contour, which turns
+        # the true tangent at p by curvature x distance (as the edge levels' spread does).
+        kappa = m.curvature if math.isfinite(m.curvature) else 0.0
+        gap = float(np.degrees(abs(float((alt.point - m.point) @ m.tangent)) * abs(kappa)))
+    fit_part = m.sigma_fit_deg if math.isfinite(m.sigma_fit_deg) else 0.0
+    sig = math.hypot(fit_part, gap)
+    return replace(
+        m,
+        sigma_deg=sig,
+        sigma_fit_deg=sig,
+        sigma_outline_deg=gap,
+        outline_blended=bool(gap > _OUTLINE_WARNING_SIGMAS * fit_part),
+    )
 
 
 def _measure_at_floor(
@@ -631,7 +712,8 @@ def measure_stack(stack: FrameStack, spec: TangentSpec) -> TangentMeasurement:
             sub = replace(spec, mode="image_point", point_px=list(m.point), clean_floor_levels=1)
             try:
                 image = _as_image(stack.sums[k], stack.counts[k], noise)
-                angles.append(measure(image, sub, noise / math.sqrt(stack.counts[k])).angle_deg)
+                # the groups' spread is the noise's: the outline's other reading is not re-taken
+                angles.append(_measure_reading(image, sub, noise / math.sqrt(stack.counts[k]), 1)[0].angle_deg)
             except ContourError:
                 continue
         if len(angles) >= 2:
