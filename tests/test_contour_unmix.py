@@ -180,3 +180,15 @@ def test_an_outline_against_black_has_no_segmentation_uncertainty():
     m = contour_point.measure(_render(arm_from_deg=None), _spec_at(-105.0))
     assert m.sigma_outline_deg == 0.0
     assert not m.outline_blended and m.warning == ""
+
+
+def test_a_trial_that_reads_no_step3_uncertainty_skips_the_outline_reading():
+    """`TangentSpec.outline_sigma` off (the accuracy experiment's trials, whose records have no
+    Step 3 sigma): the outline is read once, the angle the same, no outline uncertainty."""
+    from dataclasses import replace
+
+    img = _render(arm_from_deg=-105.0)
+    full = contour_point.measure(img, _spec_at(-105.0))
+    once = contour_point.measure(img, replace(_spec_at(-105.0), outline_sigma=False))
+    assert full.sigma_outline_deg > 0.1 and once.sigma_outline_deg == 0.0 and not once.outline_blended
+    assert once.angle_deg == full.angle_deg and once.sigma_deg < full.sigma_deg

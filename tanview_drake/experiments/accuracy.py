@@ -164,6 +164,7 @@ def one_run(args: tuple, meshcat: Meshcat | None = None) -> dict:
             light_source=light_source,
             keep_images=False,
             log_names=RUN_LOGS,  # no plots of a trial: C1, C2 are not logged at every frame
+            step3_outline_sigma=False,  # a trial's record has no Step 3 uncertainty (2-3x Step 3's cost)
         ),
     )
     qf = np.asarray(r["final_joints_deg"])

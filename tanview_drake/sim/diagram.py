@@ -44,9 +44,9 @@ if TYPE_CHECKING:
     from .station import CameraModel
 
 
-def tangent_spec(s: Scenario) -> tangent.TangentSpec:
+def tangent_spec(s: Scenario, outline_sigma: bool = True) -> tangent.TangentSpec:
     """Image-measurement settings; pixel lengths are given for 480 rows and scale with the image
-    (`vision.image_scale`)."""
+    (`vision.image_scale`). `outline_sigma`: `TangentSpec.outline_sigma`."""
     cp, e = s.contour_point, s.end_effector
     k = pixel_scale(s.camera.height)
     return tangent.TangentSpec(
@@ -70,6 +70,7 @@ def tangent_spec(s: Scenario) -> tangent.TangentSpec:
         # default's Step 3 tangent 0.094 -> 0.121 deg, camera_roll's run 0.038 -> 0.109 deg).
         clean_floor_levels=1 if s.camera.renderer == "gl" else tangent.TangentSpec.clean_floor_levels,
         unmix_outline=cp.unmix_outline,
+        outline_sigma=outline_sigma,
     )
 
 
@@ -186,6 +187,7 @@ def build_reorientation_diagram(
     comparison_range_deg: float = 0.0,
     comparison_joint: int = 4,
     log_names: Sequence[str] = LOG_NAMES,
+    step3_outline_sigma: bool = True,
 ) -> ReorientationDiagram:
     """Wire the strategy, and the stages composed around it. `q_home`: the pose the run starts
     in. `run_start` (accuracy runs): record the view at `q_home` first (lights and contour
@@ -196,7 +198,8 @@ def build_reorientation_diagram(
     studies); Step 3 still measures the rendered image. `diagram_hook(builder, d)`, if given, is
     called with the ReorientationDiagram (diagram still None) before the diagram is built, to add
     visualisation systems. `log_names`: the 30 Hz logs to keep, of `LOG_NAMES` ("phase" and
-    "servo_record" are always kept: the run's record is read from them)."""
+    "servo_record" are always kept: the run's record is read from them). `step3_outline_sigma`:
+    `TangentSpec.outline_sigma` (a trial whose record reads no Step 3 uncertainty skips it)."""
     unknown = set(log_names) - set(LOG_NAMES)
     if unknown:
         raise ValueError(f"unknown logs {sorted(unknown)}; choose from {', '.join(LOG_NAMES)}")
@@ -243,7 +246,7 @@ def build_reorientation_diagram(
     if supervisor_overrides:
         params = dataclasses.replace(params, **supervisor_overrides)
     supervisor = builder.AddSystem(ReorientationSupervisor(params))
-    measurer = builder.AddSystem(ContourPointMeasurer(tangent_spec(s), period=period))
+    measurer = builder.AddSystem(ContourPointMeasurer(tangent_spec(s, step3_outline_sigma), period=period))
     for sys_, name in (
         (estimator, "affine_estimator"),
         (evaluator, "c_evaluator"),
@@ -529,13 +532,14 @@ def run_reorientation(
     comparison_range_deg: float = 0.0,
     comparison_joint: int = 4,
     log_names: Sequence[str] = LOG_NAMES,
+    step3_outline_sigma: bool = True,
 ) -> dict:
     """Run Steps 1–8 on scenario `s` (and the stages composed around them, see
     `build_reorientation_diagram`) and return what happened: the supervisor's record and the logs.
     Ground-truth figures are not computed here: `evaluation.reorientation.evaluate_run(s, result)`
     adds them afterwards. `before_run(d)` is called just before the simulation starts (e.g. to
-    start a recording); `realtime_rate` is passed to `simulate`; `log_names` to
-    `build_reorientation_diagram`."""
+    start a recording); `realtime_rate` is passed to `simulate`; `log_names` and
+    `step3_outline_sigma` to `build_reorientation_diagram`."""
     q0 = s.initial_q() if q0 is None else np.asarray(q0, float)
     d = build_reorientation_diagram(
         s,
@@ -549,6 +553,7 @@ def run_reorientation(
         comparison_range_deg=comparison_range_deg,
         comparison_joint=comparison_joint,
         log_names=log_names,
+        step3_outline_sigma=step3_outline_sigma,
     )
     if max_time is None:
         max_time = time_budget(d)

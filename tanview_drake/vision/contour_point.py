@@ -102,6 +102,10 @@ class TangentSpec:
     # points get worse (the default 0.060 -> 0.139 deg, its run 0.083 -> 0.168; the duck's head
     # top 0.135 -> 0.420, the bunny's back 0.099 -> 0.207, doll_head_right 0.046 -> 0.149).
     unmix_outline: bool = False
+    # Where the outline near p is blended with a lit background, read it the other way too and
+    # count the tangent's move in its uncertainty (`_outline_reading`: ~2-3x one Step 3). Off only
+    # where nothing reads that uncertainty (an accuracy or sweep trial's record has no Step 3 sigma).
+    outline_sigma: bool = True
 
 
 @dataclass
@@ -251,7 +255,9 @@ def measure(rgba: np.ndarray, spec: TangentSpec, noise_std: float = 0.0, frames:
     is also read the other way (outline unmixed or not, `TangentSpec.unmix_outline`) and the move
     joins its uncertainty; the tangent itself is the scenario's reading."""
     m, other = _measure_reading(rgba, spec, noise_std, frames)
-    return m if other is None else _outline_reading(rgba, spec, m, other, noise_std, frames)
+    if other is None or not spec.outline_sigma:
+        return m
+    return _outline_reading(rgba, spec, m, other, noise_std, frames)
 
 
 def _measure_reading(

@@ -218,7 +218,7 @@ def fxaa_sphere_centres(
     Gd, Xd, Yd, bgd = G[disc], X[disc], Y[disc], bg[disc]
     # Only pixels of the crop itself: where a light runs off the image its crop is cut there, and
     # the band beyond lies in the margin, whose neighbours the pass would read off the canvas.
-    inside = (X >= 0) & (X < ws[G]) & (Y >= 0) & (Y < hs[G] - 2 * M)
+    inside = (X >= 0) & (ws[G] > X) & (Y >= 0) & (hs[G] - 2 * M > Y)
     idx = np.flatnonzero((np.abs(d0 - R[G]) <= _BAND_PX) & inside)
     counts = np.bincount(G[idx], minlength=m)
     starts = np.r_[0, np.cumsum(counts)[:-1]]
