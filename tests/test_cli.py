@@ -200,3 +200,14 @@ def test_accuracy_draws_from_the_papers_whole_box_by_default():
 
     assert build_parser().parse_args(["accuracy"]).box == "full"
     assert build_parser().parse_args(["accuracy", "--box", "visible"]).box == "visible"
+
+
+def test_step3_warnings_reach_the_terminal(capsys):
+    """Step 3's warnings were only in summary.json's tangent_fit.warning: each is now a line on
+    stderr after the table (a researcher reads the terminal first)."""
+    from tanview_drake.cli import commands
+
+    commands.print_step3_warnings({"tangent_fit": {"warning": "Step 3: one; Step 3: two"}})
+    commands.print_step3_warnings({"tangent_fit": {"warning": ""}})
+    commands.print_step3_warnings({})
+    assert capsys.readouterr().err.splitlines() == ["tanview: warning: Step 3: one", "tanview: warning: Step 3: two"]

@@ -615,7 +615,16 @@ def cmd_reorient(args: argparse.Namespace) -> int:
     out, prov = begin_run(args, s)
     summary = reorient_and_report(s, out, meshcat=meshcat_from(args), replay=not args.no_replay, provenance=prov)
     print(summary["table"])
+    print_step3_warnings(summary)
     return 0 if summary["converged"] else 1
+
+
+def print_step3_warnings(summary: dict) -> None:
+    """Step 3's warnings on its tangent (`tangent_fit.warning` in summary.json: a curvature change
+    along the arc, an outline blended with the arm), one line each on stderr."""
+    warning = (summary.get("tangent_fit") or {}).get("warning") or ""
+    for line in filter(None, warning.split("; ")):
+        print(f"tanview: warning: {line}", file=sys.stderr)
 
 
 def cmd_fig4(args: argparse.Namespace) -> int:
