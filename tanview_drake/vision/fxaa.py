@@ -148,6 +148,11 @@ _BACKGROUND_PX = 2.0
 # band of VTK's lights) plus the image's noise (grey levels); Tukey's constant (95 % efficient).
 _RESIDUAL_FLOOR = 2.0
 _TUKEY = 4.685
+# A light's fit fits the background of its band's pixels where the image beyond cannot give it
+# only while this share of the band keeps the carried-in one (an arc of 120 deg, which still holds
+# the centre and radius apart); a light ringed by other surfaces keeps the carried-in background
+# everywhere, as before.
+_MIN_KEPT = 1.0 / 3.0
 # Half the base (px) of the secant the model's radial slope is taken over: a quarter pixel,
 # finer than the raster, coarser than the start's error.
 _SECANT_PX = 0.25
@@ -164,6 +169,23 @@ def _group_median(v: np.ndarray, counts: np.ndarray, keep: np.ndarray) -> np.nda
     lo, hi = starts + np.maximum(k - 1, 0) // 2, starts + np.maximum(k, 1) // 2 - (k == 0)
     med = 0.5 * (srt[np.minimum(lo, v.size - 1)] + srt[np.minimum(np.maximum(hi, lo), v.size - 1)])
     return np.where(k > 0, med, 0.0)
+
+
+def _single_background(
+    image: np.ndarray, far: np.ndarray, iy: np.ndarray, ix: np.ndarray, floor: np.ndarray
+) -> np.ndarray:
+    """Where the background :func:`fxaa_sphere_centres` carries inwards is one level: the canvas
+    pixels (2-d) whose nearest pixel of the image beyond (``far``; ``iy``, ``ix`` its index) and
+    that pixel's 3 x 3 neighbours beyond span no more than Tukey's constant times the fit's floor
+    (``floor``, per pixel, luma: what the robust steps would refuse anyway), and whose own 3 x 3
+    neighbours (the pass's reach) are such too. Elsewhere (the rod or the object's edge between
+    the rim and the ring beyond) the carried-in background is a guess, which the pass blends into
+    the rim: a fit reading it is pulled off the light's centre (0.2 px at 4.9 px of radius, a VTK
+    light a pixel from the rod at 320 x 240, the rod's level carried across the dark gap)."""
+    hi = ndimage.maximum_filter(np.where(far, image, -np.inf), size=3, mode="nearest")
+    lo = ndimage.minimum_filter(np.where(far, image, np.inf), size=3, mode="nearest")
+    unsure = (hi - lo)[iy, ix] > _TUKEY * floor
+    return ~ndimage.binary_dilation(unsure, structure=np.ones((3, 3), bool))
 
 
 def _radial(d: np.ndarray, R: np.ndarray, a: np.ndarray, bg: np.ndarray) -> np.ndarray:
@@ -188,7 +210,9 @@ def fxaa_sphere_centres(
     the robust steps' floor). Parameters (c_x, c_y,
     R, a) per light; ``amplitude`` starts a (a saturated light's shading over its plateau: it only
     shapes the rim's last half pixel). The background is the image beyond _BACKGROUND_PX of the
-    starting circle, carried inwards from its nearest pixel. All lights are solved at once: the
+    starting circle, carried inwards from its nearest pixel; where that is not one level (another
+    surface's edge between the rim and the ring beyond, :func:`_single_background`) the background
+    of the band's pixels beyond the rim is fitted to them instead. All lights are solved at once: the
     crops stacked on one canvas, each in a margin of _MARGIN edge pixels."""
     m = len(lumas)
     c = np.asarray(centres, float).reshape(m, 2).copy()
@@ -224,9 +248,14 @@ def fxaa_sphere_centres(
     J = np.zeros((4, N))
     rms = np.zeros(m)
     Gi = G[idx]
-    w = np.ones(idx.size)
     noise = np.zeros(m) if noise is None else np.asarray(noise, float).reshape(m)
     floor = (_RESIDUAL_FLOOR + noise) / 255.0
+    # The band's pixels whose carried-in background is a guess (another surface's edge between the
+    # rim and the image beyond: _single_background), while a third of the band keeps its own.
+    guess = ~_single_background(obs.reshape(-1, Wc), far, iy, ix, floor[G].reshape(-1, Wc)).ravel()[idx]
+    guess &= (np.bincount(Gi, weights=~guess, minlength=m) >= _MIN_KEPT * counts)[Gi]
+    unsure = idx[guess]
+    keep = np.ones(idx.size, bool)
     inliers = np.ones(m)
     for it in range(_FIT_STEPS):
         dx, dy = Xd - c[Gd, 0], Yd - c[Gd, 1]
@@ -236,6 +265,20 @@ def fxaa_sphere_centres(
         model[disc] = np.where(d < Rg, np.minimum(1.0, ag * s), bgd)
         dec = fxaa_decisions(model, Wc, idx)
         resid = apply_fxaa(dec, model) - obs_b
+        if unsure.size:
+            # Where the image beyond cannot give the background, it is fitted: each such pixel
+            # beyond the rim takes the background that makes its own output the observed one, its
+            # neighbours held (the pass's weight of a pixel on itself); its residual is then spent
+            # on it and leaves the light's fit, while the rim pixels it blends into stay in.
+            self_w = np.where(
+                dec.active[guess], (1.0 - dec.blend[guess]) * (1.0 - dec.offset[guess]) + dec.blend[guess] / 9.0, 1.0
+            )
+            gu = G[unsure]
+            outside = np.hypot(X[unsure] - c[gu, 0], Y[unsure] - c[gu, 1]) > R[gu]
+            bg[unsure] = np.where(outside, np.clip(bg[unsure] - resid[guess] / self_w, 0.0, 1.0), bg[unsure])
+            bgd = bg[disc]
+            keep = np.ones(idx.size, bool)
+            keep[np.flatnonzero(guess)[outside]] = False
         # The model is continuous but not smooth at the rim (sqrt's infinite slope there, the step
         # to the background beyond): its slope along d is the secant over +-_SECANT_PX, which sees
         # the pixels the rim is about to reach; the fit's fixed point is where the residual
@@ -245,15 +288,16 @@ def fxaa_sphere_centres(
         J[0, disc], J[1, disc], J[2, disc] = -u * dx, -u * dy, -slope * d / Rg
         J[3, disc] = np.where((d < Rg) & (ag * s < 1.0), s, 0.0)
         Jb = apply_fxaa(dec, J)  # (4, n): d output / d (c_x, c_y, R, a)
+        w = keep.astype(float)
         if it >= _PLAIN_STEPS:
             # Tukey's biweight after the plain steps (the start's own error is the rim's residual
             # then): another surface's edge within the band, whose pixels the pass has blended in
             # the image but the model holds as the background, weighs nothing. The scale is that
             # of the pixels the model moves (the rest of the band is the background's own).
             r_abs = np.abs(resid)
-            moved = np.any(Jb != 0.0, axis=0)
+            moved = np.any(Jb != 0.0, axis=0) & keep
             scale = np.maximum(1.4826 * _group_median(r_abs, counts, moved), floor)[Gi]
-            w = np.clip(1.0 - (r_abs / (_TUKEY * scale)) ** 2, 0.0, None) ** 2
+            w = np.clip(1.0 - (r_abs / (_TUKEY * scale)) ** 2, 0.0, None) ** 2 * keep
         Jw = Jb * w
         A = np.add.reduceat(Jw[:, None, :] * Jb[None, :, :], starts, axis=2).transpose(2, 0, 1)
         rhs = np.add.reduceat(Jw * resid, starts, axis=1).T

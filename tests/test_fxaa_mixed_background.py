@@ -1,0 +1,146 @@
+"""The FXAA fit beside another surface (issue 10's 0.2 px target at 320 x 240): a light whose rim
+has the rod or the object's edge between it and the image beyond is fitted from the rim pixels
+whose background is one level (`vision/fxaa.py` `_single_background`). The fit carries the
+background inwards from the nearest pixel beyond the rim; across a thin bright surface with a dark
+gap before the rim that guess is the surface, which the pass blends into the rim's model, and the
+centre is pulled away from it (0.2 px on a VTK light beside the rod at 320 x 240)."""
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+import tanview_drake.sim.scenario as scenario_module
+from tanview_drake.evaluation import ground_truth
+from tanview_drake.sim.scenario import load_scenario
+from tanview_drake.sim.station import make_station, set_initial_joints
+from tanview_drake.vision import fxaa
+from tanview_drake.vision.detection import cut_flags, detect_blobs
+
+FAMILY = Path(scenario_module.__file__).parent / "scenarios" / "robustness"
+
+
+def point_sampled(c: np.ndarray, radius: float, rod_from: float | None, size: int = 40) -> np.ndarray:
+    """A saturated Lambertian sphere of ``radius`` px at ``c`` on black, point-sampled, and a bright
+    band (the rod, luma 0.6, 3 px wide) along the tangent at 45 deg up-right, ``rod_from`` px
+    beyond the rim (None: no rod)."""
+    yy, xx = np.mgrid[0:size, 0:size].astype(float)
+    d2 = (xx - c[0]) ** 2 + (yy - c[1]) ** 2
+    img = np.zeros((size, size))
+    if rod_from is not None:
+        n = np.array([1.0, -1.0]) / np.sqrt(2.0)  # up-right in image coordinates
+        s = (xx - c[0]) * n[0] + (yy - c[1]) * n[1]
+        img[(s >= radius + rod_from) & (s < radius + rod_from + 3.0)] = 0.6
+    return np.where(d2 < radius**2, np.minimum(1.0, 3.0 * np.sqrt(np.clip(1.0 - d2 / radius**2, 0.0, None))), img)
+
+
+def through_pass(luma: np.ndarray) -> np.ndarray:
+    """The modelled pass over the whole image (edge pixels beyond its border), rounded to 8 bits."""
+    m = fxaa._MARGIN + fxaa._SEARCH_STEPS
+    canvas = np.pad(luma, m, mode="edge")
+    h, w = luma.shape
+    yy, xx = np.mgrid[m : m + h, m : m + w]
+    index = (yy * canvas.shape[1] + xx).ravel()
+    out = fxaa.apply_fxaa(fxaa.fxaa_decisions(canvas.ravel(), canvas.shape[1], index), canvas.ravel())
+    return np.round(out.reshape(h, w) * 255.0) / 255.0
+
+
+def surface_behind(c: np.ndarray, radius: float, edge_from: float, size: int = 40) -> np.ndarray:
+    """The sphere in front of a shaded surface (luma 0.3 at its edge, brightening by 0.06 per px)
+    whose straight edge is ``edge_from`` px right of the rim (negative: behind the light)."""
+    yy, xx = np.mgrid[0:size, 0:size].astype(float)
+    d2 = (xx - c[0]) ** 2 + (yy - c[1]) ** 2
+    s = xx - c[0] - radius - edge_from
+    img = np.where(s >= 0.0, np.clip(0.3 + 0.06 * s, 0.0, 0.7), 0.0)
+    return np.where(d2 < radius**2, np.minimum(1.0, 3.0 * np.sqrt(np.clip(1.0 - d2 / radius**2, 0.0, None))), img)
+
+
+def fit_errors(make: Callable[[np.ndarray], np.ndarray], radius: float, n: int = 24) -> np.ndarray:
+    """The fit's centre error (px) on ``n`` sub-pixel phases of the light ``make(c)``, through the
+    modelled pass, from a start 0.15 px off."""
+    rng = np.random.default_rng(11)
+    errs = []
+    for _ in range(n):
+        c = np.array([20.0, 20.0]) + rng.uniform(-0.5, 0.5, 2)
+        obs = through_pass(make(c))
+        got, *_ = fxaa.fxaa_sphere_centres([obs], (c + [0.1, -0.11])[None], np.array([radius]), 3.0)
+        errs.append(float(np.linalg.norm(got[0] - c)))
+    return np.asarray(errs)
+
+
+def rms(e: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(e**2)))
+
+
+def without_the_guess(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The fit as before: no share of the band is enough to fit any pixel's background."""
+    monkeypatch.setattr(fxaa, "_MIN_KEPT", 2.0)
+
+
+def test_a_light_on_one_background_is_fitted_as_before(monkeypatch):
+    """On black the image beyond is one level all round: no background is guessed, and the fit
+    is the one it was, to the bit."""
+    c, radius = np.array([20.2, 19.7]), 4.9
+    obs = through_pass(point_sampled(c, radius, None))
+    yy, xx = np.mgrid[0:40, 0:40]
+    far = np.hypot(xx - c[0], yy - c[1]) > radius + fxaa._BACKGROUND_PX
+    iy, ix = ndimage.distance_transform_edt(~far, return_distances=False, return_indices=True)
+    assert fxaa._single_background(obs, far, iy, ix, np.full(obs.shape, fxaa._RESIDUAL_FLOOR / 255.0)).all()
+    new = fit_errors(lambda c: point_sampled(c, radius, None), radius)
+    without_the_guess(monkeypatch)
+    assert np.array_equal(new, fit_errors(lambda c: point_sampled(c, radius, None), radius))
+
+
+@pytest.mark.parametrize("radius", [4.9, 9.0])
+@pytest.mark.parametrize("rod_from", [0.6, 1.3])
+def test_a_light_beside_the_rod_is_not_pulled_off_it(radius, rod_from, monkeypatch):
+    """The rod a pixel or so beyond the rim, a dark gap between: with the gap's background fitted
+    the centre's RMS error is at most 0.7 of the fit's that carries the rod in (0.09 -> 0.05 px
+    at 4.9 px of radius, 0.025 -> 0.01 px at 9 px), and at 9 px within 0.05 px at every phase."""
+    new = fit_errors(lambda c: point_sampled(c, radius, rod_from), radius)
+    without_the_guess(monkeypatch)
+    old = fit_errors(lambda c: point_sampled(c, radius, rod_from), radius)
+    assert rms(new) < 0.7 * rms(old), (new, old)
+    if radius > 5.0:
+        assert new.max() < 0.05, new
+
+
+@pytest.mark.parametrize("radius", [4.9, 9.0])
+@pytest.mark.parametrize("edge_from", [-1.0, 0.5])
+def test_a_light_over_a_shaded_edge_is_no_worse(radius, edge_from, monkeypatch):
+    """A light in front of (or just beside) a shaded surface's edge, the surface's shading varying
+    under the band: the fitted background leaves the centre no worse than the carried-in one."""
+    new = fit_errors(lambda c: surface_behind(c, radius, edge_from), radius)
+    without_the_guess(monkeypatch)
+    old = fit_errors(lambda c: surface_behind(c, radius, edge_from), radius)
+    assert rms(new) <= rms(old), (new, old)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("q_deg", "light", "before_px"),
+    [
+        # res_320x240 under VTK during Step 2's sweep: light 4's rim 1 px from the rod.
+        ((-0.0014, 89.9999, -90.0018, 20.6873, 75.1970, -0.2237), 4, 0.195),
+        # The same after Step 8, at rest: light 4 in front of the object's silhouette.
+        ((0.0, 90.0, -90.0, -0.0013, 77.6041, 35.4653), 4, 0.07),
+    ],
+)
+def test_rendered_light_beside_another_surface_at_320x240(q_deg, light, before_px):
+    """Rendered frames of res_320x240 (VTK, the tracker's view) where a light's rim meets the rod
+    or the object's edge: the light is whole (not flagged) and its centre within 0.1 px of its
+    true projection (0.195 px beside the rod before its gap's background was fitted)."""
+    s = load_scenario(FAMILY / "res_320x240.yaml")
+    s = dataclasses.replace(s, camera=dataclasses.replace(s.camera, renderer="vtk"))
+    station, cam = make_station(s, tracker_view=True)
+    ctx = station.CreateDefaultContext()
+    q = np.radians(np.asarray(q_deg))
+    set_initial_joints(station, ctx, q)
+    b = detect_blobs(np.array(station.GetOutputPort("color_image").Eval(ctx).data, copy=True))
+    truth = ground_truth.true_light_projections(s, cam, q)[light]
+    j = int(np.argmin(np.linalg.norm(b.centroids - truth, axis=1)))
+    assert not cut_flags(b)[j] and b.fxaa_fit[j]
+    assert np.linalg.norm(b.centroids[j] - truth) < 0.1, (b.centroids[j], truth, before_px)
