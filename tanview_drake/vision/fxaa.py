@@ -171,21 +171,19 @@ def _group_median(v: np.ndarray, counts: np.ndarray, keep: np.ndarray) -> np.nda
     return np.where(k > 0, med, 0.0)
 
 
-def _single_background(
-    image: np.ndarray, far: np.ndarray, iy: np.ndarray, ix: np.ndarray, floor: np.ndarray
-) -> np.ndarray:
-    """Where the background :func:`fxaa_sphere_centres` carries inwards is one level: the canvas
-    pixels (2-d) whose nearest pixel of the image beyond (``far``; ``iy``, ``ix`` its index) and
-    that pixel's 3 x 3 neighbours beyond span no more than Tukey's constant times the fit's floor
-    (``floor``, per pixel, luma: what the robust steps would refuse anyway), and whose own 3 x 3
-    neighbours (the pass's reach) are such too. Elsewhere (the rod or the object's edge between
-    the rim and the ring beyond) the carried-in background is a guess, which the pass blends into
-    the rim: a fit reading it is pulled off the light's centre (0.2 px at 4.9 px of radius, a VTK
-    light a pixel from the rod at 320 x 240, the rod's level carried across the dark gap)."""
+def _background_range(
+    image: np.ndarray, far: np.ndarray, iy: np.ndarray, ix: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The range (lowest, highest luma) of the background :func:`fxaa_sphere_centres` carries
+    inwards, at every canvas pixel (2-d): over the nearest pixel of the image beyond (``far``;
+    ``iy``, ``ix`` its index) and that pixel's 3 x 3 neighbours beyond. Where it is wide (the rod
+    or the object's edge between the rim and the ring beyond) the carried-in background is a
+    guess, which the pass blends into the rim: a fit reading it is pulled off the light's centre
+    (0.2 px at 4.9 px of radius, a VTK light a pixel from the rod at 320 x 240, the rod's level
+    carried across the dark gap)."""
     hi = ndimage.maximum_filter(np.where(far, image, -np.inf), size=3, mode="nearest")
     lo = ndimage.minimum_filter(np.where(far, image, np.inf), size=3, mode="nearest")
-    unsure = (hi - lo)[iy, ix] > _TUKEY * floor
-    return ~ndimage.binary_dilation(unsure, structure=np.ones((3, 3), bool))
+    return lo[iy, ix], hi[iy, ix]
 
 
 def _radial(d: np.ndarray, R: np.ndarray, a: np.ndarray, bg: np.ndarray) -> np.ndarray:
@@ -211,7 +209,7 @@ def fxaa_sphere_centres(
     R, a) per light; ``amplitude`` starts a (a saturated light's shading over its plateau: it only
     shapes the rim's last half pixel). The background is the image beyond _BACKGROUND_PX of the
     starting circle, carried inwards from its nearest pixel; where that is not one level (another
-    surface's edge between the rim and the ring beyond, :func:`_single_background`) the background
+    surface's edge between the rim and the ring beyond, :func:`_background_range`) the background
     of the band's pixels beyond the rim is fitted to them instead. All lights are solved at once: the
     crops stacked on one canvas, each in a margin of _MARGIN edge pixels."""
     m = len(lumas)
@@ -250,12 +248,16 @@ def fxaa_sphere_centres(
     Gi = G[idx]
     noise = np.zeros(m) if noise is None else np.asarray(noise, float).reshape(m)
     floor = (_RESIDUAL_FLOOR + noise) / 255.0
-    # The band's pixels whose carried-in background is a guess (another surface's edge between the
-    # rim and the image beyond: _single_background), while a third of the band keeps its own.
-    guess = ~_single_background(obs.reshape(-1, Wc), far, iy, ix, floor[G].reshape(-1, Wc)).ravel()[idx]
+    # The band's pixels whose carried-in background is a guess: its range (_background_range) wider
+    # than the robust steps would refuse (Tukey's constant times the floor: one level to within
+    # the noise) at the pixel or within the pass's reach of it; while a third of the band keeps
+    # the carried-in one (_MIN_KEPT).
+    bg_lo, bg_hi = (v.ravel() for v in _background_range(obs.reshape(-1, Wc), far, iy, ix))
+    wide = (bg_hi - bg_lo > _TUKEY * floor[G]).reshape(-1, Wc)
+    guess = ndimage.binary_dilation(wide, structure=np.ones((3, 3), bool)).ravel()[idx]
     guess &= (np.bincount(Gi, weights=~guess, minlength=m) >= _MIN_KEPT * counts)[Gi]
     unsure = idx[guess]
-    keep = np.ones(idx.size, bool)
+    lo_u, hi_u = bg_lo[unsure], bg_hi[unsure]
     inliers = np.ones(m)
     for it in range(_FIT_STEPS):
         dx, dy = Xd - c[Gd, 0], Yd - c[Gd, 1]
@@ -268,17 +270,17 @@ def fxaa_sphere_centres(
         if unsure.size:
             # Where the image beyond cannot give the background, it is fitted: each such pixel
             # beyond the rim takes the background that makes its own output the observed one, its
-            # neighbours held (the pass's weight of a pixel on itself); its residual is then spent
-            # on it and leaves the light's fit, while the rim pixels it blends into stay in.
+            # neighbours held (the pass's weight of a pixel on itself), within the levels the image
+            # beyond shows there (no brighter than the surfaces around: a rim the fit has not
+            # reached yet is the light's, not a background to absorb it).
             self_w = np.where(
                 dec.active[guess], (1.0 - dec.blend[guess]) * (1.0 - dec.offset[guess]) + dec.blend[guess] / 9.0, 1.0
             )
             gu = G[unsure]
             outside = np.hypot(X[unsure] - c[gu, 0], Y[unsure] - c[gu, 1]) > R[gu]
-            bg[unsure] = np.where(outside, np.clip(bg[unsure] - resid[guess] / self_w, 0.0, 1.0), bg[unsure])
+            fitted = np.clip(bg[unsure] - resid[guess] / self_w, lo_u, hi_u)
+            bg[unsure] = np.where(outside, fitted, bg[unsure])
             bgd = bg[disc]
-            keep = np.ones(idx.size, bool)
-            keep[np.flatnonzero(guess)[outside]] = False
         # The model is continuous but not smooth at the rim (sqrt's infinite slope there, the step
         # to the background beyond): its slope along d is the secant over +-_SECANT_PX, which sees
         # the pixels the rim is about to reach; the fit's fixed point is where the residual
@@ -288,16 +290,16 @@ def fxaa_sphere_centres(
         J[0, disc], J[1, disc], J[2, disc] = -u * dx, -u * dy, -slope * d / Rg
         J[3, disc] = np.where((d < Rg) & (ag * s < 1.0), s, 0.0)
         Jb = apply_fxaa(dec, J)  # (4, n): d output / d (c_x, c_y, R, a)
-        w = keep.astype(float)
+        w = np.ones(idx.size)
         if it >= _PLAIN_STEPS:
             # Tukey's biweight after the plain steps (the start's own error is the rim's residual
             # then): another surface's edge within the band, whose pixels the pass has blended in
             # the image but the model holds as the background, weighs nothing. The scale is that
             # of the pixels the model moves (the rest of the band is the background's own).
             r_abs = np.abs(resid)
-            moved = np.any(Jb != 0.0, axis=0) & keep
+            moved = np.any(Jb != 0.0, axis=0)
             scale = np.maximum(1.4826 * _group_median(r_abs, counts, moved), floor)[Gi]
-            w = np.clip(1.0 - (r_abs / (_TUKEY * scale)) ** 2, 0.0, None) ** 2 * keep
+            w = np.clip(1.0 - (r_abs / (_TUKEY * scale)) ** 2, 0.0, None) ** 2
         Jw = Jb * w
         A = np.add.reduceat(Jw[:, None, :] * Jb[None, :, :], starts, axis=2).transpose(2, 0, 1)
         rhs = np.add.reduceat(Jw * resid, starts, axis=1).T
