@@ -1,15 +1,12 @@
-"""Step 1's per-frame tests of a few blobs (vision/detection.py) are taken in Python floats where
-numpy's overhead on five values was most of their cost (the tracker's update, issue 10): the
-leave-one-out medians and cut_flags must give exactly what their array paths give, on ties, on
-measures at their thresholds' edges and with one or two blobs, and fall back to the arrays on NaN."""
-
-import dataclasses
+"""Step 1's leave-one-out medians of a few blobs (vision/detection.py) are taken in Python floats
+where numpy's overhead on five values was most of their cost (the tracker's update, issue 10):
+they must give exactly what the array path gives, on ties and with one or two blobs; the outline
+circle's solver must be np.linalg.solve's bit for bit."""
 
 import numpy as np
 import pytest
 
 from tanview_drake.vision import detection
-from tanview_drake.vision.detection import Blobs, cut_flags
 
 
 def array_path(monkeypatch: pytest.MonkeyPatch, fn: object, *args: object) -> np.ndarray:
@@ -17,28 +14,6 @@ def array_path(monkeypatch: pytest.MonkeyPatch, fn: object, *args: object) -> np
     with monkeypatch.context() as m:
         m.setattr(detection, "_FEW_BLOBS", 0)
         return fn(*args)
-
-
-def random_blobs(rng: np.random.Generator, m: int) -> Blobs:
-    """m blobs whose measures straddle cut_flags' thresholds (radii 3-12 px, some equal)."""
-    r = rng.choice([4.5, 9.0, rng.uniform(3.0, 12.0)], m)
-    return Blobs(
-        rng.uniform(0.0, 600.0, (m, 2)),
-        rng.integers(20, 400, m),
-        rng.random(m) < 0.1,
-        radii=r,
-        anisotropy=rng.uniform(0.0, 1.2, m) * (3.2 * 0.1 / r + 3.0 / r**2),
-        fill=1.0 - rng.uniform(0.0, 2.0, m) * 0.1 / r,
-        solidity=1.0 - rng.uniform(0.0, 2.0, m) * 0.9 / r,
-        crowded=rng.random(m) < 0.1,
-        asymmetry=rng.uniform(0.0, 0.2, m),
-        shaded_fit=rng.random(m) < 0.3,
-        occluder_edge=rng.random(m) < 0.3,
-        edge_fit=np.ones(m, bool),
-        edge_shift=rng.uniform(0.0, 0.05, m),
-        edge_spread=rng.uniform(0.0, 0.03, m),
-        fxaa_fit=rng.random(m) < 0.5,
-    )
 
 
 def test_median_of_others_matches_the_array_path(monkeypatch: pytest.MonkeyPatch):
@@ -49,25 +24,6 @@ def test_median_of_others_matches_the_array_path(monkeypatch: pytest.MonkeyPatch
         a = rng.integers(0, 4, m).astype(float) if rng.random() < 0.5 else rng.normal(size=m)
         few = detection._median_of_others(a)
         assert np.array_equal(few, array_path(monkeypatch, detection._median_of_others, a))
-
-
-def test_cut_flags_few_matches_the_array_path(monkeypatch: pytest.MonkeyPatch):
-    rng = np.random.default_rng(2)
-    flagged = 0
-    for _ in range(400):
-        b = random_blobs(rng, int(rng.integers(1, 9)))
-        for bias in (0.05, 0.1, 0.2):
-            few = cut_flags(b, bias)
-            assert np.array_equal(few, array_path(monkeypatch, cut_flags, b, bias))
-            flagged += int(few.sum())
-    assert flagged > 0  # (the blobs straddle the thresholds: some are flagged, not all)
-
-
-def test_cut_flags_with_a_nan_measure_takes_the_array_path(monkeypatch: pytest.MonkeyPatch):
-    b = random_blobs(np.random.default_rng(3), 5)
-    b = dataclasses.replace(b, asymmetry=np.r_[np.nan, b.asymmetry[1:]])
-    assert detection._cut_flags_few(b, 0.1) is None
-    assert np.array_equal(cut_flags(b, 0.1), array_path(monkeypatch, cut_flags, b, 0.1))
 
 
 def test_outline_circle_by_the_lu_gufunc_is_np_linalg_solve_bit_for_bit(monkeypatch: pytest.MonkeyPatch):

@@ -1330,10 +1330,6 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     m = len(blobs)
     if m == 0:
         return np.zeros(0, bool)
-    if m <= _FEW_BLOBS:
-        few = _cut_flags_few(blobs, float(max_bias_px))
-        if few is not None:
-            return few
     r = np.maximum(np.asarray(blobs.radii, float), 0.5)
     max_aniso = _ANISOTROPY_PER_BIAS * float(max_bias_px) / r + _RASTER_ANISOTROPY_PX2 / r**2
     asym = np.asarray(blobs.asymmetry, float)
@@ -1361,67 +1357,6 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
         | (np.asarray(blobs.occluder_edge, bool) & ~fitted & (np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS))
         | (edge_shift_flags(blobs, max_bias_px) & ~fxaa)
     )
-
-
-def _cut_flags_few(blobs: Blobs, bias: float) -> np.ndarray | None:
-    """:func:`cut_flags` of a few blobs in Python floats, the same tests in the same order of
-    operations (numpy's overhead on a few values is most of their cost); None where a measure is
-    not finite (the arrays' NaN rules then apply)."""
-    m = len(blobs)
-    cols = [
-        np.asarray(v, float).tolist()
-        for v in (
-            blobs.radii,
-            blobs.asymmetry,
-            blobs.anisotropy,
-            blobs.fill,
-            blobs.solidity,
-            blobs.edge_shift,
-            blobs.edge_spread,
-        )
-    ]
-    if not all(math.isfinite(v) for col in cols for v in col):
-        return None
-    radii, asym, aniso, fill, solidity, shift, spread = cols
-    flags = [
-        np.asarray(v, bool).tolist() for v in (blobs.crowded, blobs.occluder_edge, blobs.shaded_fit, blobs.fxaa_fit)
-    ]
-    crowded, occluder, fitted, fxaa = flags
-    r = [max(v, 0.5) for v in radii]
-    r2 = [v * v for v in r]
-    small = _medians_of_others_few(r) if m >= 2 else None
-    if m >= 3:
-        asym_median = _medians_few(asym)
-        blur = [
-            min(max(v, 0.0), _MAX_BLUR_PX2)
-            for v in _medians_of_others_few([(1.0 - f) * q for f, q in zip(fill, r2, strict=True)])
-        ]
-    point_sampled = sum(fitted) >= _POINT_SAMPLED_LIGHTS
-    max_shift = _EDGE_SHIFT_PER_BIAS * bias
-    out = []
-    for i in range(m):
-        ri, ri2 = r[i], r2[i]
-        raster = _RASTER_ASYMMETRY_PX2 / ri
-        if m >= 3:
-            raster = min(_RASTER_ASYMMETRY_SPREAD * asym_median, raster)
-        out.append(
-            asym[i] > _ASYMMETRY_PER_BIAS * bias + raster
-            or aniso[i] > _ANISOTROPY_PER_BIAS * bias / ri + _RASTER_ANISOTROPY_PX2 / ri2
-            or fill[i] < 1.0 - _RASTER_FILL_DEFICIT_PX / ri - (blur[i] if m >= 3 else 0.0) / ri2
-            or solidity[i] < 1.0 - _RASTER_SOLIDITY_PX / ri
-            or crowded[i]
-            or (small is not None and ri < _MIN_RADIUS_VS_OTHERS * small[i])
-            or (occluder[i] and not fitted[i] and point_sampled)
-            or (shift[i] > max(max_shift, spread[i]) and not fxaa[i])
-        )
-    return np.array(out, bool)
-
-
-def _medians_few(vals: list[float]) -> float:
-    """The median of a few finite values (np.median's value)."""
-    srt = sorted(vals)
-    n = len(srt)
-    return srt[n // 2] if n % 2 else 0.5 * (srt[n // 2 - 1] + srt[n // 2])
 
 
 def edge_shift_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
