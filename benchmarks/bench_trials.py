@@ -349,26 +349,17 @@ def _print_ab(kind: str, rev: str, rounds: int, cpu: dict, last: dict) -> None:
         + f" (median {np.median(b / a):.3f})",
         flush=True,
     )
+
     # The same trials on both trees: the start poses are drawn by each tree's own experiment from
     # the same (scenario, seed, run), so they must agree (a tree whose draw differs is not timed
     # on the same work, and the ratio above would not say what it seems to).
-    d = max(
-        (
-            float(np.max(np.abs(np.subtract(x["start_joints_deg"], y["start_joints_deg"]))))
-            for x, y in zip(last[rev], last["now"], strict=True)
-            if "start_joints_deg" in x
-        ),
-        default=float("nan"),
-    )
+    def largest_gap(key: str) -> float:
+        pairs = [(x[key], y[key]) for x, y in zip(last[rev], last["now"], strict=True) if key in x]
+        return max((float(np.max(np.abs(np.subtract(a, b)))) for a, b in pairs), default=float("nan"))
+
+    d = largest_gap("start_joints_deg")
     print(f"  the same trials on both trees (seed 0, default scenario, {kind}): start poses within {d:.2g} deg")
-    moved = max(
-        (
-            float(np.max(np.abs(np.subtract(x["final_joints_deg"], y["final_joints_deg"]))))
-            for x, y in zip(last[rev], last["now"], strict=True)
-            if "final_joints_deg" in x
-        ),
-        default=float("nan"),
-    )
+    moved = largest_gap("final_joints_deg")
     print(f"  final joints of the two trees' runs differ by at most {moved:.3g} deg (whether the change moved them)")
     builds = {k: v[0]["station_build_s"] for k, v in last.items() if v and "station_build_s" in v[0]}
     if builds:

@@ -92,15 +92,8 @@ def test_dask_cluster_gives_the_same_per_trial_results(reference, small_spec, tm
     }
 
 
-def test_resume_after_ctrl_c_gives_the_uninterrupted_table(tmp_path):
-    # 24 trials: a worker's trials after its first reuse the scene it built (sim/station.py) and
-    # take a fraction of a second, so 8 could all finish before the interrupt lands.
-    n = 24
-    small_spec = tmp_path / "spec.yaml"
-    small_spec.write_text(SMALL.replace("runs_per_cell: 2", f"runs_per_cell: {n // 4}"))
-    assert cli.main(["sweep", str(small_spec), "--workers", "2", "--out", str(tmp_path / "ref")]) == 0
-    ref_summary = json.loads((tmp_path / "ref" / sweep.SUMMARY_NAME).read_text())
-    tmp_path = tmp_path / "run"
+def test_resume_after_ctrl_c_gives_the_uninterrupted_table(reference, small_spec, tmp_path):
+    _, ref_summary = reference
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     cmd = [
         sys.executable,
@@ -113,29 +106,39 @@ def test_resume_after_ctrl_c_gives_the_uninterrupted_table(tmp_path):
         "--out",
         str(tmp_path),
     ]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # As a terminal's Ctrl-C reaches it: a job started in the background by a non-interactive shell
+    # (`make test &`, CI runners) inherits SIGINT ignored, and Python then never raises
+    # KeyboardInterrupt, so the sweep would run to its end.
+    proc = subprocess.Popen(
+        cmd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     results = tmp_path / sweep.RESULTS_NAME
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
         if results.exists() and results.read_text().count("\n") >= 2:
             break
-        time.sleep(0.02)
+        time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     text = results.read_text()
     k = text.count("\n")
-    assert 2 <= k < n and text.endswith("\n")
+    assert 2 <= k < 8 and text.endswith("\n")
     assert all(json.loads(line)["status"] == "ok" for line in text.splitlines())
     # A crash in the middle of writing a record leaves a partial last line: ignored on resume.
     with open(results, "a") as f:
         f.write('{"key": "0123456789abcdef", "status": "o')
     assert cli.main(["sweep", str(small_spec), "--resume", "--workers", "2", "--out", str(tmp_path)]) == 0
     summary = json.loads((tmp_path / sweep.SUMMARY_NAME).read_text())
-    assert summary["sweep"]["trials_run_now"] == n - k
+    assert summary["sweep"]["trials_run_now"] == 8 - k
     assert _cells(summary) == _cells(ref_summary)
     lines = results.read_text().splitlines()
-    assert len(lines) == n and len({json.loads(line)["key"] for line in lines}) == n
+    assert len(lines) == 8 and len({json.loads(line)["key"] for line in lines}) == 8
 
 
 # ---------------------------------------------------------------------------------------------

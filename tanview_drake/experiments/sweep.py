@@ -293,13 +293,7 @@ def fixed_image_size_camera(base: Scenario, s: Scenario) -> None:
 
 def cell_setup(spec: SweepSpec, settings: dict) -> tuple[Scenario, ExperimentParams]:
     """The scenario and experiment settings of one cell (validated; SpecError if impossible)."""
-    s = copy.deepcopy(spec.scenario)
-    exp = dataclasses.replace(spec.experiment)
-    for field, value in settings.items():
-        if field in EXPERIMENT_FIELDS:
-            setattr(exp, field, value)
-        else:
-            _set_field(s, field, value)
+    s, exp = _cell_scenario(spec, settings)
     where = ", ".join(f"{k}={v}" for k, v in settings.items()) or "base"
     if spec.fixed_image_size and "camera.distance_m" in settings:
         if "camera.fov_y_deg" in settings:
