@@ -46,7 +46,14 @@ def timed_sweep(spec: sweep.SweepSpec, workers: int) -> tuple[float, dict]:
     trials = sweep.expand(spec)
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
-        sweep.run_sweep(trials, out, trial_fn=accuracy.run_trial, workers=workers, progress=False)
+        sweep.run_sweep(
+            trials,
+            out,
+            trial_fn=accuracy.run_trial,
+            workers=workers,
+            progress=False,
+            initializer=accuracy.single_threaded,
+        )
         wall = time.perf_counter() - t0
         records = sweep.read_results(Path(out) / sweep.RESULTS_NAME)
     return len(trials) / wall, {k: r.get("result") for k, r in records.items()}
@@ -83,7 +90,14 @@ def main(argv: list[str] | None = None) -> int:
         trials = sweep.expand(full)
         with tempfile.TemporaryDirectory() as out:
             t0 = time.perf_counter()
-            sweep.run_sweep(trials, out, trial_fn=accuracy.run_trial, workers=2, progress=False)
+            sweep.run_sweep(
+                trials,
+                out,
+                trial_fn=accuracy.run_trial,
+                workers=2,
+                progress=False,
+                initializer=accuracy.single_threaded,
+            )
             wall = time.perf_counter() - t0
         print(f"the shipped study ({len(trials)} trials, 2 workers): {wall / 60:.1f} min wall (target <= 15 min)")
     return 0

@@ -129,6 +129,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             client=client,
             resume=args.resume,
             spec=spec,
+            # As `tanview accuracy`'s pool: K workers on K cores, each numpy's BLAS on one thread.
+            initializer=accuracy.single_threaded,
         )
     except KeyboardInterrupt:
         keys = {t.key for t in trials}

@@ -130,7 +130,7 @@ def start_poses(
     return qg, [start_pose(s, cam, qg, k, seed, spread_deg, box) for k in range(n_runs)]
 
 
-def _single_threaded() -> None:
+def single_threaded() -> None:
     """A worker's initializer: BLAS and OpenMP pools on one thread (set at run time, so it holds
     whether the worker was forked or spawned; environment variables would not reach a forked
     worker's already loaded libraries). OpenCV's pool is left alone: resizing it in a forked
@@ -310,7 +310,7 @@ def run_accuracy(
             inline=workers <= 1,
             trial_fn=functools.partial(_trial, q_goal=q_goal, starts=starts),
             # Each worker builds its own diagrams; one thread each keeps 2 workers on 2 cores.
-            initializer=_single_threaded,
+            initializer=single_threaded,
             **common,
         )
         records.update(sweep.read_results(out / RUNS_NAME))

@@ -931,11 +931,13 @@ def run_sweep(
     max_lost: int = 2,
     progress: bool | None = None,
     spec: SweepSpec | None = None,
+    initializer: Callable[[], None] | None = None,
 ) -> dict:
     """Run the trials not yet in `out_dir/results.jsonl` (all of them unless `resume`), appending
     each record as it finishes; then the summary of every trial in the spec (also summary.json).
     `client`: a Dask distributed Client, else a local pool of `workers` processes. With `spec`,
-    --resume refuses a spec other than the one the sweep was started with (`check_same_spec`)."""
+    --resume refuses a spec other than the one the sweep was started with (`check_same_spec`).
+    `initializer` runs once in each worker of the local pool (`run_trials`)."""
     t0 = time.perf_counter()
     record = None
     if spec is not None:
@@ -952,6 +954,7 @@ def run_sweep(
         max_lost=max_lost,
         progress=progress,
         spec_record=record,
+        initializer=initializer,
     )
     summary = summarize(trials, records)
     cpu = sum(records[t.key].get("cpu_time_s") or 0.0 for t in todo if t.key in records)
