@@ -43,6 +43,7 @@ def small_spec(runs: int, cells: int) -> sweep.SweepSpec:
 
 
 def timed_sweep(spec: sweep.SweepSpec, workers: int) -> tuple[float, dict]:
+    """(trials per wall second of the whole sweep on `workers` local workers, each trial's result)."""
     trials = sweep.expand(spec)
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
@@ -87,19 +88,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     if args.study:
         full = sweep.load_spec(STUDY)
-        trials = sweep.expand(full)
-        with tempfile.TemporaryDirectory() as out:
-            t0 = time.perf_counter()
-            sweep.run_sweep(
-                trials,
-                out,
-                trial_fn=accuracy.run_trial,
-                workers=2,
-                progress=False,
-                initializer=accuracy.single_threaded,
-            )
-            wall = time.perf_counter() - t0
-        print(f"the shipped study ({len(trials)} trials, 2 workers): {wall / 60:.1f} min wall (target <= 15 min)")
+        n = len(sweep.expand(full))
+        r, _ = timed_sweep(full, 2)
+        print(f"the shipped study ({n} trials, 2 workers): {n / r / 60:.1f} min wall (target <= 15 min)")
     return 0
 
 
