@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy import ndimage
+from test_fxaa_centres import whole_pass
 
 import tanview_drake.sim.scenario as scenario_module
 from tanview_drake.evaluation import ground_truth
@@ -39,14 +40,8 @@ def point_sampled(c: np.ndarray, radius: float, rod_from: float | None, size: in
 
 
 def through_pass(luma: np.ndarray) -> np.ndarray:
-    """The modelled pass over the whole image (edge pixels beyond its border), rounded to 8 bits."""
-    m = fxaa._MARGIN + fxaa._SEARCH_STEPS
-    canvas = np.pad(luma, m, mode="edge")
-    h, w = luma.shape
-    yy, xx = np.mgrid[m : m + h, m : m + w]
-    index = (yy * canvas.shape[1] + xx).ravel()
-    out = fxaa.apply_fxaa(fxaa.fxaa_decisions(canvas.ravel(), canvas.shape[1], index), canvas.ravel())
-    return np.round(out.reshape(h, w) * 255.0) / 255.0
+    """The modelled pass over the whole image (test_fxaa_centres.whole_pass), rounded to 8 bits."""
+    return np.round(whole_pass(luma) * 255.0) / 255.0
 
 
 def surface_behind(c: np.ndarray, radius: float, edge_from: float, size: int = 40) -> np.ndarray:
