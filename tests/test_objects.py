@@ -170,8 +170,11 @@ def test_mesh_rim_point_and_normal_match_the_analytic_ellipsoid(ellipsoid_scenar
         assert np.linalg.norm(a.p_O - x) < 1e-6
         assert np.linalg.norm(b.p_O - a.p_O) < 3e-4  # 0.3 mm (edges are 1.2 mm long)
         assert angle_deg(a.n_O, b.n_O) < 0.3
-        # the mesh rim point is on the rim of its own normal field: rim angle ~ 0
-        assert ground_truth.rim_angle_deg(mesh, cam, q, b) < 1e-3
+        # the true normal (a jet of the vertices) is the ellipsoid's at that point of the mesh
+        # (0.003 deg; the interpolated vertex normals: up to 0.017), and the point is on the rim of
+        # the interpolated normals: its rim angle is at most their difference, n_sigma_deg
+        assert angle_deg(b.n_O, analytic_normal(HEAD, b.p_O)) < 0.01
+        assert ground_truth.rim_angle_deg(mesh, cam, q, b) < b.n_sigma_deg + 1e-6
         # and the evaluation's figures agree
         e_a = ground_truth.tangent_plane_error_deg(analytic, cam, q, a)
         e_b = ground_truth.tangent_plane_error_deg(mesh, cam, q, b)

@@ -244,13 +244,16 @@ def truth_at(
     n_W = T[:3, :3] @ pt.n_O
     eye_W = cam.X_WC.translation()
     eye_O = T[:3, :3].T @ (eye_W - T[:3, 3])
-    if pt.part == "mesh":  # a mesh object: the curvature from a local fit to the mesh at p
+    defined = bool(np.all(np.isfinite(pt.n_O)))  # a mesh can have no tangent plane at p (pt.note)
+    if not defined:
+        kappa_m = float("nan")
+    elif pt.part == "mesh":  # a mesh object: the curvature from a local fit to the mesh at p
         kappa_m = mesh_truth.apparent_curvature(objects.object_mesh(s), pt.p_O, eye_O, pt.n_O)
     else:
         kappa_m = ellipsoid.apparent_curvature(pt.semi_axes, pt.p_O - pt.centre_O, eye_O - pt.centre_O)
     depth = float((cam.X_WC.inverse().multiply(p_W.reshape(3, 1))).ravel()[2])
     contour_px = None
-    if pt.part == "mesh" and half_arc_px is not None:
+    if pt.part == "mesh" and half_arc_px is not None and defined:
         px_per_m = cam.fx / depth
         P = mesh_truth.apparent_contour_points(
             objects.object_mesh(s), pt.p_O, pt.n_O, eye_O, 2.0 * half_arc_px / px_per_m, 1.0 / px_per_m
@@ -618,7 +621,13 @@ def analyse(
     cam_model = camera_model(s)
     p0 = np.asarray(run["tangent_fit"]["point_px"], float)
     pt = ground_truth.rim_point_for_pixel(s, cam_model, s.initial_q(), p0)
-    out["p_object"] = {"part": pt.part, "p_O_m": pt.p_O, "n_O": pt.n_O}
+    out["p_object"] = {
+        "part": pt.part,
+        "p_O_m": pt.p_O,
+        "n_O": pt.n_O,
+        "normal_sigma_deg": pt.n_sigma_deg,
+        "normal_note": pt.note,
+    }
     # The mesh's silhouette is ray-cast where the curvature is compared: the tangential samples.
     h = spec.conic_half_arc_px
     rows = [

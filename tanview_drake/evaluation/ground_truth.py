@@ -20,6 +20,8 @@ from . import mesh_truth
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
+    import trimesh
+
     from ..sim.scenario import Scenario
     from ..sim.station import CameraModel
 
@@ -49,13 +51,17 @@ def true_light_projections(scenario: Scenario, camera: CameraModel, q: np.ndarra
 @dataclass(frozen=True)
 class SurfacePoint:
     """A point of the object's surface in the object frame, with its outward unit normal and the
-    ellipsoid it lies on (part name, centre in O, semi-axes)."""
+    ellipsoid it lies on (part name, centre in O, semi-axes). On a mesh with no tangent plane at
+    p (a hole, a crease: `mesh_truth.UndefinedNormal`) n_O is NaN and `note` says why, so the
+    angles that need it are NaN rather than a number the mesh does not define."""
 
     p_O: np.ndarray
     n_O: np.ndarray
     part: str = "head"
     centre_O: np.ndarray = None
     semi_axes: np.ndarray = None
+    note: str = ""
+    n_sigma_deg: float = 0.0
 
 
 def object_ellipsoids(scenario: Scenario) -> tuple[tuple[str, np.ndarray, np.ndarray], ...]:
@@ -72,14 +78,32 @@ def _is_mesh(scenario: Scenario) -> bool:
     return scenario.end_effector.object.kind != "ellipsoids"
 
 
+def mesh_point(mesh: trimesh.Trimesh, p_O: np.ndarray, n_interpolated: np.ndarray) -> SurfacePoint:
+    """The mesh's point p with the normal of the surface its vertices lie on
+    (`mesh_truth.surface_normal`), NaN and a note where the mesh defines none. `n_sigma_deg` is
+    its angle to the renderer's interpolated vertex normal there: two estimates of one normal from
+    the same mesh (vertex positions, face corner angles), within 0.11 deg of each other on
+    icospheres of 5 120 triangles and more; where they differ by more the mesh does not fix T_p(S)
+    any better than that (a bumpy scan, facets as large as its features), nor any figure built on
+    it."""
+    try:
+        n = mesh_truth.surface_normal(mesh, p_O, n_interpolated)
+    except mesh_truth.UndefinedNormal as exc:
+        return SurfacePoint(p_O, np.full(3, np.nan), "mesh", note=f"no true normal at p: {exc}", n_sigma_deg=np.nan)
+    m = np.asarray(n_interpolated, float)
+    sigma = float(np.degrees(np.arccos(np.clip(n @ m / np.linalg.norm(m), -1.0, 1.0))))
+    return SurfacePoint(p_O, n, "mesh", n_sigma_deg=sigma)
+
+
 def head_apex(scenario: Scenario) -> SurfacePoint:
     if _is_mesh(scenario):
         # The mesh's default p: the surface point nearest the lights' centroid. Lights are placed
         # around p (their centroid at p makes the affine camera the perspective one linearised at
         # p), so this is the doll's top of the head and the point the mesh scenarios are built around.
         centroid = np.mean(np.asarray(scenario.end_effector.lights, float), axis=0)
-        p, n = mesh_truth.interpolated_normals(objects.object_mesh(scenario), centroid[None])
-        return SurfacePoint(p[0], n[0], "mesh")
+        mesh = objects.object_mesh(scenario)
+        p, n = mesh_truth.interpolated_normals(mesh, centroid[None])
+        return mesh_point(mesh, p[0], n[0])
     e = scenario.end_effector
     return SurfacePoint(
         np.array([0.0, 0.0, e.head_center_z + e.head_semi_axes[2]]),
@@ -101,8 +125,9 @@ def rim_point_for_pixel(scenario: Scenario, camera: CameraModel, q: np.ndarray, 
     eye_O = R_OW @ (camera.X_WC.translation() - T[:3, 3])
     d_O = R_OW @ (camera.X_WC.rotation().matrix() @ ray)
     if _is_mesh(scenario):
-        p, n = mesh_truth.rim_point_on_ray(objects.object_mesh(scenario), eye_O, d_O)
-        return SurfacePoint(p, n, "mesh")
+        mesh = objects.object_mesh(scenario)
+        p, n = mesh_truth.rim_point_on_ray(mesh, eye_O, d_O)
+        return mesh_point(mesh, p, n)
     best = None
     ells = object_ellipsoids(scenario)
     for name, ctr, abc in ells:
@@ -125,7 +150,8 @@ def sight_angle_deg(p: np.ndarray, n: np.ndarray, eye: np.ndarray) -> float:
     """Angle between the line of sight eye -> p and the plane with normal n at p."""
     ray = np.asarray(p, float) - np.asarray(eye, float)
     n = np.asarray(n, float)
-    return float(np.degrees(np.arcsin(min(1.0, abs(n.dot(ray)) / (np.linalg.norm(ray) * np.linalg.norm(n))))))
+    # np.minimum keeps an undefined normal's NaN (min(1.0, nan) is 1.0: 90 deg)
+    return float(np.degrees(np.arcsin(np.minimum(1.0, abs(n.dot(ray)) / (np.linalg.norm(ray) * np.linalg.norm(n))))))
 
 
 def rim_angle_deg(scenario: Scenario, camera: CameraModel, q: np.ndarray, sp: SurfacePoint) -> float:

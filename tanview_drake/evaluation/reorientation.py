@@ -20,7 +20,9 @@ if TYPE_CHECKING:
 
 def evaluate_run(s: Scenario, result: dict, camera: KinematicCamera | None = None) -> dict:
     """Add the ground-truth figures to `result` (a `run_reorientation` result) and return it:
-    `p_object_m` (the true rim point picked by Step 3's pixel, or the head apex), the final and
+    `p_object_m` (the true rim point picked by Step 3's pixel, or the head apex),
+    `p_normal_sigma_deg` and `p_normal_note` (how far a mesh fixes the normal there, and why it
+    has none: `ground_truth.mesh_point`; 0 and "" on the ellipsoids), the final and
     initial `tangent_plane_error_deg`, `rim_angle_deg`, and, from the kept images,
     `rod_angle_deg` (|angle| at the end) and `rod_angle_initial_deg`;
     `servo_tangent_plane_error_deg`, the tangent-plane error where Steps 4-7 stopped, before Step
@@ -41,6 +43,7 @@ def evaluate_run(s: Scenario, result: dict, camera: KinematicCamera | None = Non
     else:
         sp = ground_truth.head_apex(s)
     result["p_object_m"] = sp.p_O.tolist()
+    result["p_normal_sigma_deg"], result["p_normal_note"] = sp.n_sigma_deg, sp.note
     final_camera = camera_at(s, camera, result.get("sim_time_s", 0.0))
     result["tangent_plane_error_deg"] = ground_truth.tangent_plane_error_deg(s, final_camera, q_final, sp)
     result["rim_angle_deg"] = ground_truth.rim_angle_deg(s, final_camera, q_final, sp)
