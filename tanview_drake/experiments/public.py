@@ -146,6 +146,8 @@ SUMMARY_KEYS = (
     "q0_deg",
     "best_servo",
     "p_object_m",
+    "p_normal_sigma_deg",
+    "p_normal_note",
     "history",
 )
 
@@ -201,14 +203,17 @@ def reorient_json(r: dict, files: dict[str, str] | None = None) -> dict:
 
 
 def reorient_verdict(summary: dict) -> dict:
+    tpe = _le(
+        "tangent-plane error (ground truth)",
+        summary.get("tangent_plane_error_deg"),
+        REORIENT_TARGETS["tangent_plane_error_deg"],
+        "deg",
+    )
+    if summary.get("p_normal_note"):  # a mesh with no tangent plane at p: nothing to judge the run by
+        tpe = Check(tpe.name, tpe.value, tpe.unit, "undefined on this mesh (p_normal_note): not counted", None)
     checks = [
         Check("converged", bool(summary.get("converged")), "", "yes", bool(summary.get("converged"))),
-        _le(
-            "tangent-plane error (ground truth)",
-            summary.get("tangent_plane_error_deg"),
-            REORIENT_TARGETS["tangent_plane_error_deg"],
-            "deg",
-        ),
+        tpe,
         _le("control updates", summary.get("control_updates"), REORIENT_TARGETS["control_updates"], "updates"),
     ]
     if summary.get("rod_angle_deg") is not None:
@@ -246,6 +251,10 @@ def reorient_table(summary: dict, out: str | Path) -> str:
         f"final C1, C2            {fc[0]:.3e}  {fc[1]:.3e}",
         f"tangent-plane error     {summary['tangent_plane_error_deg']:.3f} deg (ground truth, evaluation only)",
     ]
+    if summary.get("p_normal_note"):
+        rows.append(f"                        {summary['p_normal_note']}")
+    elif (summary.get("p_normal_sigma_deg") or 0.0) > 0.0:
+        rows[-1] += f", the mesh fixes the normal at p to {summary['p_normal_sigma_deg']:.2f} deg"
     if summary.get("rod_angle_deg") is not None:
         rows.append(
             f"rod angle               {summary['rod_angle_deg']:.3f} deg "
