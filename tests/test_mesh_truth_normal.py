@@ -74,18 +74,20 @@ def test_icosphere_normal_is_the_sphere_normal(subdivisions):
         assert angle_deg(mesh_truth.surface_normal(mesh, p), p) < TOL_DEG, p
 
 
-def test_torus_normal_where_the_tube_is_four_edges_across():
-    """Curvature at the scale of the triangles (the tube's radius is four edge lengths): the fit
-    stays on the tube and within a tenth of a degree and a half of the analytic normal."""
+def test_torus_normal_where_the_tube_is_seven_edges_across():
+    """Curvature near the scale of the triangles (the tube's radius is seven edge lengths, its
+    facets 7.5 deg): the rings stay on the tube and the normal within 0.1 deg of the analytic one
+    (on this regular grid the interpolated vertex normals are nearer still, 0.04 deg: its vertex
+    rings are symmetric, which the jets do not need)."""
     major, minor = 0.05, 0.006
-    mesh = trimesh.creation.torus(major_radius=major, minor_radius=minor, major_sections=200, minor_sections=24)
+    mesh = trimesh.creation.torus(major_radius=major, minor_radius=minor, major_sections=400, minor_sections=48)
     rng = np.random.default_rng(0)
     tri = rng.choice(len(mesh.faces), 30, replace=False)
     P = np.einsum("ij,ijk->ik", rng.dirichlet([2.0, 2.0, 2.0], 30), mesh.triangles[tri])
     for p in P:
         axis = np.array([p[0], p[1], 0.0])
         centre = major * axis / np.linalg.norm(axis)
-        assert angle_deg(mesh_truth.surface_normal(mesh, p), p - centre) < 0.15
+        assert angle_deg(mesh_truth.surface_normal(mesh, p), p - centre) < 0.1
 
 
 def test_normal_is_oriented_by_n0_and_outward_by_default():
@@ -105,6 +107,17 @@ def test_box_edge_and_corner_have_no_normal(point):
     # a face of the same box has its plane's normal where the fit's patch (two of its 9 mm
     # diagonals from p's triangle's corners) does not reach the edge: 20 mm from it
     assert angle_deg(mesh_truth.surface_normal(box, np.array([0.05, 0.03, 0.0])), np.array([1.0, 0, 0])) < 1e-6
+
+
+def test_a_ridge_of_45_deg_is_a_crease():
+    """A closed prism whose roof is a ridge: its faces meet at 45 deg there, no normal on the ridge."""
+    a, t = 0.05, np.radians(45.0)
+    outline = [(-a, 0.0), (a, 0.0), (a, a), (0.0, a + a * np.tan(t / 2)), (-a, a)]
+    prism = trimesh.convex.convex_hull(np.array([(x, y, z) for x, y in outline for z in (0.0, 0.1)]))
+    for _ in range(5):
+        prism = prism.subdivide()
+    with pytest.raises(mesh_truth.UndefinedNormal, match="not smooth"):
+        mesh_truth.surface_normal(prism, np.array([0.0, a + a * np.tan(t / 2), 0.05]))
 
 
 def test_the_rim_of_a_hole_has_no_normal_and_the_rest_of_the_sphere_has():

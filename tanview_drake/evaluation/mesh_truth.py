@@ -44,22 +44,22 @@ def interpolated_normals(mesh: trimesh.Trimesh, points: np.ndarray) -> tuple[np.
 # ----------------------------------------------------------------------------------------------
 # The surface normal at p, independent of how the surface was cut into triangles
 # ----------------------------------------------------------------------------------------------
-# Each corner's jet is fitted to the vertices within this many lengths of the longest edge around
-# p's triangle: its first ring and most of its second, however long and thin the triangles. Wider
-# patches bend with the surface: at 3 edge lengths a torus tube of 4 edges' radius has normals off
-# by up to 0.38 deg, at 2 by 0.11 (interpolated vertex normals: 0.16).
-JET_RADIUS_EDGES = 2.0
+# Each corner's jet is fitted to its vertex rings up to this one: the first ring and the second,
+# a neighbourhood that follows the triangles' own size in each direction (long thin triangles along
+# a cylinder, a pole's fan of slivers) where a ball wide enough for the longest edge wraps round
+# the short way.
+JET_RINGS = 2
 # A height function is fitted to at least this many vertices (a quadric has 6 coefficients, a
 # cubic 10: twice as many points as unknowns keeps the fit determined on an irregular ring).
 JET_MIN_VERTICES = 12
 JET_CUBIC_VERTICES = 20
-# A smooth surface's jet misses the vertices it is fitted to by terms of higher order in the
-# radius, a crease by a fixed fraction of it, about 7e-4 a degree of the crease (a jet cannot bend
-# as sharply): the RMS miss over the radius is at most 2.5e-3 on spheres from a 320-triangle
-# icosphere (facets of 14 deg) to a 960 000-triangle UV sphere, 1.6e-1 or more at box edges and
-# corners (tests/test_mesh_truth_normal.py). So a patch missed by more than this fraction is not
-# one smooth sheet: a crease of about 28 deg or sharper. (The smoothed pybullet bunny and duck:
-# median 1.4e-3, one point in ten above it; the doll, 99 % below 2.8e-3.)
+# A smooth surface's jet misses the vertices it is fitted to by terms of higher order in their
+# distance, a crease by a fixed fraction of it, about 1.3e-3 a degree of the crease's angle (a jet
+# cannot bend as sharply). Over the first ring's median distance from the corner, the RMS miss is
+# at most 5e-3 on spheres from a 320-triangle icosphere (facets of 14 deg) to a 960 000-triangle UV
+# sphere and 0.2 or more at a box's edges and corners (tests/test_mesh_truth_normal.py); on the
+# smoothed pybullet bunny and duck it is 5e-3 and 3e-3 at the median point, 3e-2 at the 99th
+# percentile. Above this fraction the rings are not one smooth sheet: a crease of 15 deg or more.
 JET_CREASE_RESIDUAL = 2e-2
 
 
@@ -72,18 +72,17 @@ def surface_normal(mesh: trimesh.Trimesh, p: ArrayLike, n0: ArrayLike | None = N
     """The unit outward normal at the mesh's point p of the surface its vertices lie on (T_p(S) of
     Theorem 1 on a mesh object): at each corner of p's triangle the normal of a weighted
     least-squares osculating jet (a quadric, or a cubic where the vertices determine one; Cazals
-    and Pouget 2005) fitted to the vertex positions within `JET_RADIUS_EDGES` lengths of the
-    longest edge around the triangle, on the faces connected to it (not another part that comes
-    near), interpolated barycentrically to p as the renderer's normals are.
+    and Pouget 2005) fitted to the positions of its `JET_RINGS` rings of vertices, interpolated
+    barycentrically to p as the renderer's normals are.
 
     A corner's jet is centred on it, so its neighbours surround it and the fit's odd-order errors
     cancel; it reads vertex positions only, where vertex normals weighted by face area or by
     corner angle (Thuermer and Wuethrich 1998, trimesh's) follow how the triangles cut the surface
     around an irregular vertex. `n0` orients the result (default: the mesh's vertex normals).
 
-    Raises UndefinedNormal where there is no tangent plane: a boundary edge within the fits'
-    radius (a hole, e.g. the caps trimesh.creation.uv_sphere drops at fine counts) or a patch a
-    jet cannot follow (JET_CREASE_RESIDUAL: a crease, a corner)."""
+    Raises UndefinedNormal where there is no tangent plane: a boundary edge in the rings (a hole,
+    e.g. the caps trimesh.creation.uv_sphere drops at fine counts) or rings a jet cannot follow
+    (JET_CREASE_RESIDUAL: a crease, a corner)."""
     import trimesh
 
     p = np.asarray(p, float).reshape(3)
@@ -92,25 +91,27 @@ def surface_normal(mesh: trimesh.Trimesh, p: ArrayLike, n0: ArrayLike | None = N
     V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.faces)
     corners = F[tri]
     bary = trimesh.triangles.points_to_barycentric(mesh.triangles[[tri]], closest)[0]
-    ring = F[np.isin(F, corners).any(axis=1)]
-    h = float(np.max(np.linalg.norm(V[ring] - V[np.roll(ring, 1, axis=1)], axis=2)))
-    radius = JET_RADIUS_EDGES * h
-    patch = _connected_patch(mesh, tri, V[corners], radius)
-    _check_closed(mesh, patch, p, radius)
-    ids = np.unique(F[patch])
     orient = np.asarray(mesh.vertex_normals, float)[corners]
     normals = []
     for c, n in zip(corners, orient, strict=True):
+        ids, faces, rings = np.array([c]), np.zeros(0, int), []
+        for _ in range(JET_RINGS):
+            faces = np.flatnonzero(np.isin(F, ids).any(axis=1))
+            ids = np.unique(F[faces])
+            rings.append(ids)
+        _check_closed(mesh, faces, p)
         L = V[ids] - V[c]
-        L = L[np.linalg.norm(L, axis=1) < radius]
         if len(L) < JET_MIN_VERTICES:
-            raise UndefinedNormal(f"too few vertices ({len(L)}) within {radius * 1e3:.2g} mm of p for a tangent plane")
+            raise UndefinedNormal(f"too few vertices ({len(L)}) around p for a tangent plane")
+        # the first ring's size: it carries the fit, the second keeps it determined
+        first = np.linalg.norm(V[rings[0]] - V[c], axis=1)
+        scale = float(np.median(first[first > 0]))
         for _ in range(2):  # the second fit in the frame of the first one's normal
-            n, residual = _jet_normal(L, n, radius)
-        if residual > JET_CREASE_RESIDUAL * radius:
+            n, residual = _jet_normal(L, n, scale)
+        if residual > JET_CREASE_RESIDUAL * scale:
             raise UndefinedNormal(
-                f"the surface is not smooth at p: a jet over {radius * 1e3:.2g} mm misses it by "
-                f"{residual / radius:.1e} of that radius (a crease or a corner)"
+                f"the surface is not smooth at p: a jet over {scale * 1e3:.2g} mm around it misses it by "
+                f"{residual / scale:.1e} of that (a crease or a corner)"
             )
         normals.append(n)
     n = bary @ np.array(normals)
@@ -120,30 +121,12 @@ def surface_normal(mesh: trimesh.Trimesh, p: ArrayLike, n0: ArrayLike | None = N
     return n
 
 
-def _connected_patch(mesh: trimesh.Trimesh, tri: int, centres: np.ndarray, radius: float) -> np.ndarray:
-    """The faces with a vertex within `radius` of one of `centres` that connect to face `tri`
-    across shared edges without leaving that neighbourhood."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.faces)
-    inside = np.min(np.linalg.norm(V[:, None, :] - centres[None], axis=2), axis=1) < radius
-    faces = np.flatnonzero(inside[F].any(axis=1))
-    local = np.full(len(F), -1)
-    local[faces] = np.arange(len(faces))
-    adj = mesh.face_adjacency
-    both = (local[adj[:, 0]] >= 0) & (local[adj[:, 1]] >= 0)
-    a, b = local[adj[both, 0]], local[adj[both, 1]]
-    _, label = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(len(faces),) * 2), directed=False)
-    return faces[label == label[local[tri]]]
-
-
-def _check_closed(mesh: trimesh.Trimesh, patch: np.ndarray, p: np.ndarray, radius: float) -> None:
-    """Raise UndefinedNormal when an edge of the patch is a boundary edge of the mesh."""
+def _check_closed(mesh: trimesh.Trimesh, faces: np.ndarray, p: np.ndarray) -> None:
+    """Raise UndefinedNormal when an edge of these faces is a boundary edge of the mesh."""
     open_edges = _boundary_edges(mesh)
     if not len(open_edges):
         return
-    F = np.asarray(mesh.faces)[patch]
+    F = np.asarray(mesh.faces)[faces]
     edges = np.sort(np.column_stack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]).reshape(-1, 2), axis=1)
     pairs = np.ascontiguousarray(edges).view([("", edges.dtype)] * 2).ravel()
     opens = np.ascontiguousarray(open_edges).view([("", open_edges.dtype)] * 2).ravel()
@@ -153,14 +136,14 @@ def _check_closed(mesh: trimesh.Trimesh, patch: np.ndarray, p: np.ndarray, radiu
         nearest = float(np.min(np.linalg.norm(mid - p, axis=1)))
         raise UndefinedNormal(
             f"the mesh is open {nearest * 1e3:.2g} mm from p (a hole or a sheet's edge within "
-            f"{radius * 1e3:.2g} mm, {JET_RADIUS_EDGES:g} edge lengths): no tangent plane there"
+            f"{JET_RINGS} rings of vertices): no tangent plane there"
         )
 
 
 def _jet_normal(L: np.ndarray, n: np.ndarray, radius: float) -> tuple[np.ndarray, float]:
     """(normal at the origin, weighted RMS residual) of the height function z(x, y) over the
-    plane normal to n fitted to the points L (p at the origin), Gaussian weights of sigma
-    radius / 2."""
+    plane normal to n fitted to the points L (the corner at the origin), Gaussian weights of sigma
+    `radius`."""
     e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)
@@ -169,7 +152,7 @@ def _jet_normal(L: np.ndarray, n: np.ndarray, radius: float) -> tuple[np.ndarray
     if len(L) >= JET_CUBIC_VERTICES:
         cols += [x**3, x * x * y, x * y * y, y**3]
     M = np.column_stack(cols)
-    w = np.exp(-0.5 * (np.hypot(x, y) / (0.5 * radius)) ** 2)
+    w = np.exp(-0.5 * (np.hypot(x, y) / radius) ** 2)
     sw = np.sqrt(w)
     c = np.linalg.lstsq(M * sw[:, None], z * sw, rcond=None)[0]
     residual = float(np.sqrt(np.sum(w * (M @ c - z) ** 2) / np.sum(w)))
