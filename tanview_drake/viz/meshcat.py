@@ -555,8 +555,9 @@ class SceneDecorations(LeafSystem):
                 self._sp_from_fit = True
             else:
                 self._sp = ground_truth.head_apex(self.scenario)
-            R = RotationMatrix.MakeFromOneVector(self._sp.n_O, 2)
-            m.SetTransform(f"{ROOT}/object/p", RigidTransform(R, self._sp.p_O), rt)
+            # a mesh with no normal at p (ground_truth.SurfacePoint.note): p drawn, the patch untilted
+            n = self._sp.n_O if np.all(np.isfinite(self._sp.n_O)) else np.array([0.0, 0.0, 1.0])
+            m.SetTransform(f"{ROOT}/object/p", RigidTransform(RotationMatrix.MakeFromOneVector(n, 2), self._sp.p_O), rt)
         q = self._q.Eval(context)[:6]
         T = ground_truth.object_pose(self.scenario, q)
         X_WO = RigidTransform(T)
