@@ -9,14 +9,58 @@ re-orientation, the turntable (joint 4) over ±60 deg and the joint-5 comparison
 Writes explore.json to --out (default out/bench_explore); `tanview explore` draws the figures.
 Takes a few minutes (the simulation runs at about real time at 640x480).
 
+Then where the curvature error comes from (ground truth, evaluation only): the truth itself against
+the exact image of the ellipsoid (its outline is the conic dual to P Q* P^T), and the error of the
+image contour's curvature at p's true projection, which leaves out the affine prediction's error
+along the contour.
+
 Usage: .venv/bin/python benchmarks/bench_explore.py [--width 640 --height 480 --range 60 --comparison 10]
+       [--tangent-angle DEG]  (p where the contour's tangent is at DEG to the rows; default the head top)
 """
 
 import argparse
 import time
 
+import numpy as np
+
 from tanview_drake import load_scenario
+from tanview_drake.evaluation import explore as truth
+from tanview_drake.evaluation import ground_truth
 from tanview_drake.experiments import explore
+from tanview_drake.sim.station import camera_model
+
+
+def curvature_sources(s, res: dict, data: dict) -> None:
+    """Print the truth's agreement with the exact image curvature (ellipsoids) and the curvature
+    error at p's true projection, over the samples the summary's curvature error uses."""
+    used = [
+        r
+        for r in res["samples"]
+        if r.phase == "tangential" and r.excluded is None and r.contour_curvature_per_px is not None
+    ]
+    if not used:
+        return
+    pred = np.array([r.predicted_curvature_per_px for r in used])
+    at_true = np.array([r.true_p_contour_curvature_per_px or np.nan for r in used])
+    err_true = np.abs(at_true / pred - 1)
+    print(
+        f"  curvature error at p's true projection        median {100 * np.nanmedian(err_true):.2f} % / "
+        f"max {100 * np.nanmax(err_true):.2f} %  (p's prediction {np.median([r.p_pred_error_px for r in used]):.2f} px "
+        "off it, median)"
+    )
+    po = data["p_object"]
+    if po["part"] == "mesh":
+        return
+    (name, centre, axes), *_ = [e for e in ground_truth.object_ellipsoids(s) if e[0] == po["part"]]
+    pt = ground_truth.SurfacePoint(np.asarray(po["p_O_m"]), np.asarray(po["n_O"]), name, centre, axes)
+    t, x = res["_run"]["_logs"]["plant_state"]
+    cam = camera_model(s)
+    exact = np.array([truth.ellipsoid_image_curvature_px(s, cam, x[:6, np.searchsorted(t, r.t)], pt) for r in used])
+    at_p = np.array([r.predicted_curvature_at_p_per_px for r in used])
+    print(
+        f"  truth K/kn*Z/f against the exact image conic  max {100 * np.max(np.abs(at_p / exact - 1)):.3f} % "
+        f"({len(used)} samples)"
+    )
 
 
 def main():
@@ -25,9 +69,13 @@ def main():
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--range", type=float, default=60.0)
     ap.add_argument("--comparison", type=float, default=10.0)
+    ap.add_argument("--tangent-angle", type=float, default=None)
     ap.add_argument("--out", default="out/bench_explore")
     args = ap.parse_args()
-    s = load_scenario(data=f"camera: {{width: {args.width}, height: {args.height}}}")
+    data = f"camera: {{width: {args.width}, height: {args.height}}}"
+    if args.tangent_angle is not None:
+        data += f"\ncontour_point: {{mode: tangent_angle, tangent_angle_deg: {args.tangent_angle}}}"
+    s = load_scenario(data=data)
     t0 = time.perf_counter()
     res = explore.run_explore(s, range_deg=args.range, comparison_deg=args.comparison)
     data = explore.write_outputs(res, args.out)
@@ -97,6 +145,7 @@ def main():
     print(f"  p's affine triangulation residual             {sm['triangulation_rms_px']:.3f} px rms")
     print(f"  max |contour tangent angle at p| (unoccluded) {sm['max_abs_contour_tangent_deg_unoccluded']:.2f} deg")
     print(f"  range clipped by joint limits                 {sm['range_clipped']}")
+    curvature_sources(s, res, data)
     print(f"outputs in {args.out}")
     return 0 if all(r[3] for r in rows) else 1
 

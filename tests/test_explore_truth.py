@@ -75,6 +75,8 @@ def test_curvature_truth_is_the_exact_image_curvature_of_the_ellipsoid(camera, o
             off = np.degrees(np.arctan(np.linalg.norm(u - (cam.cx - 0.5, cam.cy - 0.5)) / cam.fx))
             assert off < off_axis_limit_deg
             assert truth.curvature_per_px == pytest.approx(conic_curvature(C, u), rel=rel_tol)
+            # the evaluation's own exact image curvature, for the benchmark's check of the truth
+            assert explore.ellipsoid_image_curvature_px(s, cam, q, pt) == pytest.approx(conic_curvature(C, u), rel=1e-6)
             checked += 1
     assert checked >= 12
 

@@ -182,6 +182,9 @@ class SampleRecord:
     p_pred_error_px: float | None = dataclasses.field(default=None, metadata=EVALUATION_ONLY)
     true_p_silhouette_distance_px: float | None = dataclasses.field(default=None, metadata=EVALUATION_ONLY)
     true_p_contour_tangent_deg: float | None = dataclasses.field(default=None, metadata=EVALUATION_ONLY)
+    # the image contour's curvature (as contour_curvature_per_px) at p's true projection: the
+    # measurement without the affine prediction's error along the contour
+    true_p_contour_curvature_per_px: float | None = dataclasses.field(default=None, metadata=EVALUATION_ONLY)
 
     def as_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -267,6 +270,28 @@ def truth_at(
         depth,
         contour_px,
     )
+
+
+def ellipsoid_image_curvature_px(s: Scenario, cam: CameraModel, q: np.ndarray, pt: ground_truth.SurfacePoint) -> float:
+    """The curvature (1/px) at p's projection of the exact image of p's ellipsoid: the pinhole
+    image of a quadric is the conic dual to P Q* Pᵀ (Q* the quadric's dual), so this is the
+    image curvature itself, no formula of the surface's curvatures in between. `truth_at`'s
+    K / κ_n · Z / f (Koenderink's, on the view sphere) agrees with it to 0.01 % 1 deg off the
+    optical axis and 1.6 % 10 deg off (tests/test_explore_truth.py). Ellipsoid parts only."""
+    R_WC, c_W = cam.X_WC.rotation().matrix(), cam.X_WC.translation()
+    K = np.array([[cam.fx, 0.0, cam.cx - 0.5], [0.0, cam.fy, cam.cy - 0.5], [0.0, 0.0, 1.0]])
+    P = K @ np.hstack([R_WC.T, (-R_WC.T @ c_W)[:, None]])
+    Tc = np.eye(4)
+    Tc[:3, 3] = pt.centre_O
+    Q = np.linalg.inv(Tc).T @ np.diag(np.r_[1.0 / np.square(pt.semi_axes), -1.0]) @ np.linalg.inv(Tc)
+    T_inv = np.linalg.inv(ground_truth.object_pose(s, q))
+    C = np.linalg.inv(P @ np.linalg.inv(T_inv.T @ Q @ T_inv) @ P.T)
+    T = ground_truth.object_pose(s, q)
+    u = cam.project((T[:3, :3] @ pt.p_O + T[:3, 3])[None])[0]
+    g = 2.0 * C @ np.r_[u, 1.0]
+    H = 2.0 * C[:2, :2]
+    fu, fv = g[0], g[1]
+    return float(abs(H[0, 0] * fv**2 - 2 * H[0, 1] * fu * fv + H[1, 1] * fu**2) / (fu**2 + fv**2) ** 1.5)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -516,6 +541,7 @@ def evaluate_sample(
     # (`TruthAt.arc_fit_px`); an ellipsoid's are the curvature at p, exact for a conic.
     measured = ca.arc_curvature if truth.contour_px is not None else ca.curvature
     rec.contour_curvature_per_px, rec.conic_residual_px = measured, ca.conic_residual_px
+    rec.true_p_contour_curvature_per_px = ct.arc_curvature if truth.contour_px is not None else ct.curvature
     # compared over the arc the measurement used (Step 3 lengthens a nearly straight one)
     rec.predicted_curvature_per_px = predicted_curvature(truth, ca.half_arc_px, limits)
     if rec.excluded is None and not np.isfinite(rec.predicted_curvature_per_px):
@@ -655,6 +681,7 @@ __all__ = [
     "ImageSample",
     "TruthAt",
     "truth_at",
+    "ellipsoid_image_curvature_px",
     "predicted_curvature",
     "analyse",
     "measure_images",
