@@ -149,3 +149,17 @@ def test_an_undefined_normal_gives_nan_angles_and_a_note():
     sp = ground_truth.mesh_point(fine, p, n_interp[0])
     assert sp.note == "" and angle_deg(sp.n_O, p) < TOL_DEG
     assert sp.n_sigma_deg == pytest.approx(angle_deg(sp.n_O, n_interp[0]))
+
+
+def test_a_run_on_such_a_point_is_not_judged_by_an_undefined_error():
+    """The reorient verdict shows the NaN tangent-plane error with why, and does not count it."""
+    from tanview_drake.experiments import public
+
+    note = "no true normal at p: the mesh is open 0.007 mm from p"
+    v = public.reorient_verdict(
+        {"converged": True, "tangent_plane_error_deg": float("nan"), "control_updates": 12, "p_normal_note": note}
+    )
+    (check,) = [c for c in v["checks"] if c["name"].startswith("tangent-plane error")]
+    assert check["passed"] is None and "undefined" in check["target"] and v["passed"]
+    v = public.reorient_verdict({"converged": True, "tangent_plane_error_deg": float("nan"), "control_updates": 12})
+    assert not v["passed"]  # NaN without a reason still fails
