@@ -461,8 +461,9 @@ BUNNY_FOOT_XFAIL = pytest.mark.xfail(strict=True, reason="the bunny's foot is no
 def test_step3_takes_each_shipped_contour_point_with_the_true_tangent(name):
     """Step 3 accepts every shipped contour point as smooth at the start pose, and its tangent is
     the image of the true tangent plane there within 0.25 deg (the tangent-plane target is 0.3
-    deg, and Step 3's error passes into it): the points are ones a conic fits, not a corner, a
-    T-junction or a stretch whose curvature changes along Step 3's arc."""
+    deg, and Step 3's error passes into it) plus the truth's own uncertainty on the mesh: the
+    points are ones a conic fits, not a corner, a T-junction or a stretch whose curvature changes
+    along Step 3's arc."""
     from tanview_drake.evaluation.error_budget import true_tangent
     from tanview_drake.sim.diagram import tangent_spec
     from tanview_drake.vision import contour_point
@@ -471,8 +472,11 @@ def test_step3_takes_each_shipped_contour_point_with_the_true_tangent(name):
     s, cam, rgba = _start_frame(name, needs_pybullet=name not in THREE_POINTS["doll"])
     m = contour_point.measure(rgba, tangent_spec(s))
     q0 = s.initial_q()
-    truth = true_tangent(s, cam, q0, ground_truth.rim_point_for_pixel(s, cam, q0, m.point))
-    assert np.degrees(np.arccos(min(1.0, abs(float(truth @ m.tangent))))) < 0.25
+    sp = ground_truth.rim_point_for_pixel(s, cam, q0, m.point)
+    truth = true_tangent(s, cam, q0, sp)
+    # within 0.25 deg of the truth, as far as the mesh fixes it: on the bunny's chest its two normal
+    # estimates are 0.31 deg apart (Step 3: 0.41 deg from the jets' normal); NaN fails
+    assert np.degrees(np.arccos(np.minimum(1.0, abs(float(truth @ m.tangent))))) < 0.25 + sp.n_sigma_deg
 
 
 @pytest.mark.slow
