@@ -461,7 +461,7 @@ BUNNY_FOOT_XFAIL = pytest.mark.xfail(strict=True, reason="the bunny's foot is no
 def test_step3_takes_each_shipped_contour_point_with_the_true_tangent(name):
     """Step 3 accepts every shipped contour point as smooth at the start pose, and its tangent is
     the image of the true tangent plane there within 0.25 deg (the tangent-plane target is 0.3
-    deg, and Step 3's error passes into it) plus the truth's own uncertainty on the mesh: the
+    deg, and Step 3's error passes into it) by one of the mesh's two estimates of the truth: the
     points are ones a conic fits, not a corner, a T-junction or a stretch whose curvature changes
     along Step 3's arc."""
     from tanview_drake.evaluation.error_budget import true_tangent
@@ -473,10 +473,15 @@ def test_step3_takes_each_shipped_contour_point_with_the_true_tangent(name):
     m = contour_point.measure(rgba, tangent_spec(s))
     q0 = s.initial_q()
     sp = ground_truth.rim_point_for_pixel(s, cam, q0, m.point)
-    truth = true_tangent(s, cam, q0, sp)
-    # within 0.25 deg of the truth, as far as the mesh fixes it: on the bunny's chest its two normal
-    # estimates are 0.31 deg apart (Step 3: 0.41 deg from the jets' normal); NaN fails
-    assert np.degrees(np.arccos(np.minimum(1.0, abs(float(truth @ m.tangent))))) < 0.25 + sp.n_sigma_deg
+    # The truth as far as the mesh fixes it: its normal from the vertices' jets (sp) and the
+    # interpolated vertex normal, 0.31 deg apart on the bunny's chest (Step 3 is 0.41 and 0.10 deg
+    # from them) and 0.19 deg on its foot (0.37 and 0.26: off by both); NaN fails.
+    _, n_interpolated = mesh_truth.interpolated_normals(objects.object_mesh(s), sp.p_O[None])
+    errors = [
+        np.degrees(np.arccos(np.minimum(1.0, abs(float(true_tangent(s, cam, q0, p) @ m.tangent)))))
+        for p in (sp, ground_truth.SurfacePoint(sp.p_O, n_interpolated[0], "mesh"))
+    ]
+    assert min(errors) < 0.25
 
 
 @pytest.mark.slow
