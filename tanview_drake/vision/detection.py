@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
-from scipy import ndimage
+from scipy import ndimage, optimize, special, stats
 
 from .fxaa import _RESIDUAL_FLOOR as _FXAA_RESIDUAL_FLOOR
 from .fxaa import LUMA, fxaa_sphere_centres
@@ -30,6 +30,7 @@ from .fxaa import LUMA, fxaa_sphere_centres
 __all__ = [
     "Blobs",
     "brightness_image",
+    "censored_noise_std",
     "cut_flags",
     "edge_shift_flags",
     "detect_blobs",
@@ -479,6 +480,7 @@ def _measure(
             bg = min(float(lo_v), 0.9 * thr)
         else:
             plane, noise = _background_plane(g, components, thr)
+            noise = _unclipped_noise(g, rgb, components, noise)
             bg = _local_background(g, plane, inside, noise, 0.9 * thr)
     peak, plateau_noise = _plateau(g, own)
     # Dead zones of two noise stds at both ends: background noise weighs nothing, plateau
@@ -1193,6 +1195,99 @@ def _background_plane(g: np.ndarray, components: np.ndarray, thr: int) -> tuple[
     noise = noise if noise >= 1.0 else 0.0
     plane = coef[0] + coef[1] * cols[0][None, :] + coef[2] * rows[:, :1]
     return np.minimum(plane, cap), noise
+
+
+# A ring is clipped at black where this share of its brightness (min over R, G, B) is 0: the MAD
+# reads the quartiles about the median, so once a quarter of the ring sits at the clip it no longer
+# measures the noise (on black, max(0, N(0, s)) per channel, the minimum is 0 with probability 7/8).
+_CLIPPED_SHARE = 0.25
+# The censored fit reads the empirical CDF where it is neither the clip's nor the tail's: its
+# levels whose share is within these bounds (above the upper one a surface crossing the ring, or a
+# few pixels of the light's own blend, would bend the tail).
+_CDF_LO, _CDF_HI = 0.02, 0.9
+# One background's noise: no more than this share of a ring's pixels beyond this many stds in its
+# brightest channel (1e-4 of them for three channels of Gaussian noise; the fit's own error of up
+# to ~20 % leaves 2e-3).
+_TAIL_STDS = 4.0
+_TAIL_SHARE = 0.02
+
+
+def _min3_mad_std() -> float:
+    """1.4826 MAD of the minimum of three standard normals (0.7406): what :func:`_background_plane`
+    reads on an unclipped ring of the brightness image (min over R, G, B) for channel noise of
+    std 1."""
+    cdf = lambda x: 1.0 - stats.norm.sf(x) ** 3  # noqa: E731
+    med = optimize.brentq(lambda x: cdf(x) - 0.5, -5.0, 5.0)
+    return 1.4826 * optimize.brentq(lambda d: cdf(med + d) - cdf(med - d) - 0.5, 1e-9, 5.0)
+
+
+_MIN3_MAD_STD = _min3_mad_std()
+
+
+def censored_noise_std(values: np.ndarray) -> float:
+    """The std (grey levels) of Gaussian noise on integer levels rounded and clipped to [0, 255]
+    (a sensor's output, ImageNoise's), from samples ``values`` (n,) or (n, c): c channels of one
+    background, each its own level, one std. For a channel at level b, the share of samples at or
+    below level k is Phi((k + 1/2 - b) / s) at every k the clip leaves (the clip at 0 holds the
+    share below 1/2, not its values): the censored normal's quantiles above the clipped share are
+    the normal's. So the probits of the empirical CDF are a line in k of slope 1 / s, fitted by
+    weighted least squares (each level's weight its probit's binomial precision) over the levels
+    whose share is within _CDF_LO and _CDF_HI, one intercept per channel. 0 where no two levels of
+    a channel are (noise-free, or under a grey level)."""
+    v = np.asarray(values)
+    v = v.reshape(v.shape[0], -1) if v.ndim else v.reshape(1, 1)
+    n, c = v.shape
+    if n == 0:
+        return 0.0
+    # One histogram for every channel (channel ch's levels at 256 ch + level).
+    counts = np.bincount((v.astype(np.intp) + 256 * np.arange(c)).ravel(), minlength=256 * c).reshape(c, -1)
+    F = np.cumsum(counts, axis=1)[:, :255] / n
+    # Only the levels up to the first empty one above the lowest: one background's noise fills
+    # every level it spans, another surface's levels lie beyond a gap.
+    filled = (counts[:, :255] > 0) | (F == 0.0)
+    use = (F >= _CDF_LO) & (F <= _CDF_HI) & np.logical_and.accumulate(filled, axis=1)
+    use &= (use.sum(axis=1) >= 2)[:, None]
+    if not use.any():
+        return 0.0
+    ch, k = np.nonzero(use)
+    Fk = F[ch, k]
+    z = special.ndtri(Fk)
+    w = np.exp(-z * z) / (Fk * (1.0 - Fk))  # n phi(z)^2 / (F (1 - F)), constants dropped
+    # The shared slope about each channel's weighted means (its own intercept).
+    x = k + 0.5
+    sw = np.bincount(ch, w, c)
+    ok = sw > 0
+    xm = np.bincount(ch, w * x, c)[ok] / sw[ok]
+    zm = np.bincount(ch, w * z, c)[ok] / sw[ok]
+    at = np.cumsum(ok) - 1
+    dx, dz = x - xm[at[ch]], z - zm[at[ch]]
+    slope = float(np.sum(w * dx * dz) / max(float(np.sum(w * dx * dx)), 1e-12))
+    return 1.0 / slope if slope > 0.0 else 0.0
+
+
+def _unclipped_noise(g: np.ndarray, rgb: np.ndarray | None, components: np.ndarray, noise: float) -> float:
+    """The ring's noise (grey levels, on the brightness image) where :func:`_background_plane`'s
+    MAD cannot read it: a ring clipped at black (_CLIPPED_SHARE) reads ~0 there, every noise-scaled
+    gate then is the noise-free one (the FXAA fit refused under noise: small lights on black fell
+    back to their outline's circle). There the channels' std comes from the censored normal
+    (:func:`censored_noise_std`, on every channel's ring: half of a black channel's samples are
+    unclipped, against an eighth of the minimum's), given as the MAD would read it unclipped (the
+    minimum of three channels: _MIN3_MAD_STD of theirs). Elsewhere ``noise``, the MAD's, as it is."""
+    keep = ~_ring(components)
+    ring = _ring(g)[keep]
+    if ring.size < 8 or np.count_nonzero(ring == 0) < _CLIPPED_SHARE * ring.size:
+        return noise
+    channels = ring if rgb is None else _ring(rgb)[keep]
+    s = censored_noise_std(channels)
+    # One dark background's noise reaches _TAIL_STDS stds on a few pixels only; a ring that another
+    # surface crosses (the object's edge, the rod) is not one, and the censored fit would read that
+    # surface's levels as noise (hundreds of grey levels): there the MAD's reading stands.
+    brightest = channels if rgb is None else channels.max(axis=1)
+    if s <= 0.0 or np.count_nonzero(brightest > _TAIL_STDS * s + 0.5) > _TAIL_SHARE * ring.size:
+        return noise
+    s = s if rgb is None else _MIN3_MAD_STD * s
+    # (As the MAD's: below one grey level there is no noise to match.)
+    return max(noise, s) if s >= 1.0 else noise
 
 
 # Up to this many blobs, the leave-one-out medians are taken in Python floats (numpy's overhead on
