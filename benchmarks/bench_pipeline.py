@@ -7,10 +7,12 @@
 - cost of one AdaptiveController update and of one CEvaluator evaluation.
 
 - with --baseline REV, the tracker's update with the detector of git revision REV, timed in
-  turns with today's on the same frame (the machine's load changes between runs, not within one).
+  turns with today's on the same frame (the machine's load changes between runs, not within one);
+- with --noise S, the tracker's frames carry the camera's intensity noise of S grey levels
+  (ImageNoise's, one fixed draw): its rings are read through the censored normal on black.
 
 Usage: .venv/bin/python benchmarks/bench_pipeline.py [--width 640 --height 480 --seconds 5]
-       [--baseline 2d6eb9c]
+       [--baseline 2d6eb9c] [--noise 8]
 """
 
 import argparse
@@ -45,7 +47,10 @@ def main():
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds for the real-time factor")
     ap.add_argument("--baseline", help="git revision whose vision/detection.py the tracker is also timed with")
+    ap.add_argument("--noise", type=float, default=0.0, help="intensity noise (grey levels) on the tracker's frames")
     args = ap.parse_args()
+    if args.noise < 0.0:
+        sys.exit(f"bench: error: --noise must be >= 0 grey levels, got {args.noise}")
     baseline = load_detection(args.baseline) if args.baseline else None
     s = load_scenario(data=f"camera: {{width: {args.width}, height: {args.height}}}")
 
@@ -67,12 +72,16 @@ def main():
     from pydrake.systems.sensors import ImageRgba8U
 
     from tanview_drake.sim.tracking import make_light_tracker
+    from tanview_drake.vision.image_noise import add_image_noise
     from tanview_drake.vision.tracking import RIM_FIT_EVIDENCE_FRAMES
+
+    def noisy(rgba: np.ndarray, draw: int) -> np.ndarray:
+        return add_image_noise(rgba, args.noise, draw)
 
     tracker = make_light_tracker(s)
     tracker_ctx = tracker.CreateDefaultContext()
     frame = ImageRgba8U(args.width, args.height)
-    frame.mutable_data[:] = cam.render(q0)
+    frame.mutable_data[:] = noisy(cam.render(q0), 0)
     tracker.GetInputPort("color_image").FixValue(tracker_ctx, frame)
     tracker_state = tracker_ctx.get_discrete_state().Clone()
     # The update of a running tracker: initialised on the frame, and past the frames in which it
@@ -92,7 +101,7 @@ def main():
     moved_q = q0.copy()
     moved_q[3] += 2e-3
     moved = ImageRgba8U(args.width, args.height)
-    moved.mutable_data[:] = cam.render(moved_q)
+    moved.mutable_data[:] = noisy(cam.render(moved_q), 1)
     motion_ctx = tracker_ctx.Clone()
     tracker.GetInputPort("color_image").FixValue(motion_ctx, moved)
     rest_ctx = motion_ctx.Clone()
@@ -188,6 +197,7 @@ def main():
     t_eval = median_time(evaluate, 500)
 
     print(f"resolution                         {args.width}x{args.height}")
+    print(f"intensity noise on tracker frames  {args.noise:7.2f} grey levels")
     print(f"render per frame (median)          {1e3 * t_render:7.2f} ms")
     print(f"tracker update per frame (median)  {1e3 * t_track:7.2f} ms   (goal <= 2 ms at 640x480)")
     print(f"tracker update CPU time (median)   {1e3 * float(np.median(c_track)):7.2f} ms   (its own thread's)")

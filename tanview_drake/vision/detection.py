@@ -18,11 +18,12 @@ import bisect
 import functools
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
-from scipy import ndimage, optimize, special, stats
+from scipy import ndimage, special
 
 from .fxaa import _RESIDUAL_FLOOR as _FXAA_RESIDUAL_FLOOR
 from .fxaa import LUMA, fxaa_sphere_centres
@@ -1215,10 +1216,19 @@ _TAIL_SHARE = 0.02
 def _min3_mad_std() -> float:
     """1.4826 MAD of the minimum of three standard normals (0.7406): what :func:`_background_plane`
     reads on an unclipped ring of the brightness image (min over R, G, B) for channel noise of
-    std 1."""
-    cdf = lambda x: 1.0 - stats.norm.sf(x) ** 3  # noqa: E731
-    med = optimize.brentq(lambda x: cdf(x) - 0.5, -5.0, 5.0)
-    return 1.4826 * optimize.brentq(lambda d: cdf(med + d) - cdf(med - d) - 0.5, 1e-9, 5.0)
+    std 1. (Bisection on the minimum's CDF, 1 - Phi(-x)^3, to a millionth.)"""
+
+    def cdf(x: float) -> float:
+        return 1.0 - float(special.ndtr(-x)) ** 3
+
+    def root(f: Callable[[float], float], lo: float, hi: float) -> float:
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if f(mid) < 0.0 else (lo, mid)
+        return 0.5 * (lo + hi)
+
+    med = root(lambda x: cdf(x) - 0.5, -5.0, 5.0)
+    return 1.4826 * root(lambda d: cdf(med + d) - cdf(med - d) - 0.5, 0.0, 5.0)
 
 
 _MIN3_MAD_STD = _min3_mad_std()
