@@ -1082,7 +1082,7 @@ def fxaa_centres(
     origin = np.column_stack((ox[j], oy[j])).astype(float)
     a0 = _FXAA_START_AMPLITUDE
     r_half = np.array([_finite_median(np.hypot(ex[eb == k] - centres[k, 0], ey[eb == k] - centres[k, 1])) for k in j])
-    c, R, rms, _, _ = fxaa_sphere_centres(
+    c, R, rms, _, _, beside = fxaa_sphere_centres(
         lumas, centres[j] - origin, r_half / np.sqrt(1.0 - 0.25 / a0**2), a0, noise[j]
     )
     plausible = (
@@ -1095,8 +1095,15 @@ def fxaa_centres(
         _POINT_SAMPLED_LIGHTS
     ):
         return out, kept
-    out[j[plausible]] = c[plausible] + origin[plausible]
-    kept[j[plausible]] = True
+    # Under noise the robust steps' scale is the noise's, and another surface's edge blended with
+    # the rim (the rod across it, the object's silhouette behind it) is no longer left out, nor is
+    # the background fitted beside it the surface's rather than the noise's: such a fit was 0.19-0.25
+    # px off at 8 grey levels and 320 x 240 (0.11-0.13 px without noise), the outline's circle
+    # 0.03-0.09 px. A light beside another surface keeps its outline's circle there, and is judged
+    # by it (cut_flags' edge-shift test, as in a frame without the fit); without noise, as before.
+    use = plausible & ((noise[j] <= 0.0) | (beside <= 0.0))
+    out[j[use]] = c[use] + origin[use]
+    kept[j[use]] = True
     return out, kept
 
 

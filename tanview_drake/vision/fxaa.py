@@ -198,16 +198,17 @@ def fxaa_sphere_centres(
     radii: np.ndarray,
     amplitude: float = 3.0,
     noise: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Each light's centre as the point-sampled shaded sphere whose image after the FXAA pass is
     the observed one (module docstring): for the luma crops ``lumas`` (values in [0, 1], one per
     light, each in its own coordinates), starting centres (m, 2, crop coordinates) and radii (m,)
     of the sphere, the fitted centres (m, 2), radii (m,), each fit's RMS residual over the inliers
-    of its rim band (grey levels of 255, at the last step's start), amplitudes (m,) and the share
-    of the band that is inliers (m,); ``noise`` is each light's image noise (grey levels, raising
-    the robust steps' floor). Parameters (c_x, c_y,
-    R, a) per light; ``amplitude`` starts a (a saturated light's shading over its plateau: it only
-    shapes the rim's last half pixel). The background is the image beyond _BACKGROUND_PX of the
+    of its rim band (grey levels of 255, at the last step's start), amplitudes (m,), the share
+    of the band that is inliers (m,) and the share of the band beside another surface (m,: where
+    the image beyond is not one level, :func:`_background_range`); ``noise`` is each light's image
+    noise (grey levels, raising the robust steps' floor). Parameters (c_x, c_y, R, a) per light;
+    ``amplitude`` starts a (a saturated light's shading over its plateau: it only shapes the rim's
+    last half pixel). The background is the image beyond _BACKGROUND_PX of the
     starting circle, carried inwards from its nearest pixel; where that is not one level (another
     surface's edge between the rim and the ring beyond, :func:`_background_range`) the background
     of the band's pixels beyond the rim is fitted to them instead. All lights are solved at once: the
@@ -217,7 +218,7 @@ def fxaa_sphere_centres(
     R = np.asarray(radii, float).reshape(m).copy()
     a = np.full(m, float(amplitude))
     if m == 0:
-        return c, R, np.zeros(0), a, np.zeros(0)
+        return c, R, np.zeros(0), a, np.zeros(0), np.zeros(0)
     M = _MARGIN
     hs = np.array([lu.shape[0] for lu in lumas]) + 2 * M
     ws = np.array([lu.shape[1] for lu in lumas])
@@ -258,6 +259,7 @@ def fxaa_sphere_centres(
     bg_lo, bg_hi = (v.ravel() for v in _background_range(obs.reshape(-1, Wc), far, iy, ix))
     wide = (bg_hi - bg_lo > _TUKEY * floor[G]).reshape(-1, Wc)
     guess = ndimage.binary_dilation(wide, structure=np.ones((3, 3), bool)).ravel()[idx]
+    beside = np.bincount(Gi, weights=guess, minlength=m) / np.maximum(counts, 1)
     guess &= (np.bincount(Gi, weights=~guess, minlength=m) >= _MIN_KEPT * counts)[Gi]
     unsure = idx[guess]
     lo_u, hi_u = bg_lo[unsure], bg_hi[unsure]
@@ -318,4 +320,4 @@ def fxaa_sphere_centres(
         c += step[:, :2]
         R += step[:, 2]
         a = np.maximum(a + step[:, 3], 1.0)
-    return c, R, rms, a, inliers
+    return c, R, rms, a, inliers, beside
