@@ -130,3 +130,35 @@ def test_an_emerging_light_is_still_flagged_under_noise(radius):
             flags, light = cut_flags(b), d.argmin(axis=1)
             assert flags[light == 2].all(), (radius, hidden, d.min(axis=1), b.fxaa_fit)
             assert not flags[light != 2].any(), (radius, hidden)
+
+
+def light_beside_a_surface(rng: np.random.Generator, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Five FXAA'd lights on black, the middle one in front of a grey surface's edge (the object's
+    silhouette behind it) a pixel beyond its centre, half its ring the surface's: RGBA, centres."""
+    n = 5
+    cs = np.array([[20.0 + 40 * k, 20.0] for k in range(n)]) + rng.uniform(-0.5, 0.5, (n, 2))
+    yy, xx = np.mgrid[0:40, 0 : 40 * n]
+    a = rng.uniform(0, 2 * np.pi)
+    behind = ((xx - cs[2, 0]) * np.cos(a) + (yy - cs[2, 1]) * np.sin(a) > 1.0) & (np.abs(xx - cs[2, 0]) < 18)
+    luma = np.where(behind, 0.45, 0.0)
+    luma = np.maximum.reduce([luma, *(shaded_sphere(c, radius, size=40 * n)[:40] for c in cs)])
+    img = np.round(whole_pass(luma) * 255.0).astype(np.uint8)
+    return np.dstack([img, img, img, np.full_like(img, 255)]), cs
+
+
+def test_under_noise_a_light_beside_another_surface_keeps_its_outline():
+    """Under noise the FXAA fit's robust scale is the noise's, and a light in front of another
+    surface's edge is not fitted (its outline's circle stands, judged by its outline): whole and
+    within 0.2 px; the lights on black keep their fits. Without noise the fit is kept, as before."""
+    rng = np.random.default_rng(21)
+    errs = []
+    for t in range(6):
+        rgba, cs = light_beside_a_surface(rng, 4.5)
+        assert detect_blobs(rgba, rim_fit=False).fxaa_fit.all()
+        b = detect_blobs(add_image_noise(rgba, 8.0, t), rim_fit=False)
+        d = np.linalg.norm(b.centroids[:, None] - cs[None], axis=2)
+        k = d[:, 2].argmin()
+        assert not b.fxaa_fit[k] and np.delete(b.fxaa_fit, k).all(), b.fxaa_fit
+        assert not cut_flags(b).any()
+        errs += list(d.min(axis=1))
+    assert max(errs) <= MAX_VALID_ERR_PX, max(errs)
