@@ -1100,7 +1100,10 @@ def fxaa_centres(
     # the background fitted beside it the surface's rather than the noise's: such a fit was 0.19-0.25
     # px off at 8 grey levels and 320 x 240 (0.11-0.13 px without noise), the outline's circle
     # 0.03-0.09 px. A light beside another surface keeps its outline's circle there, and is judged
-    # by it (cut_flags' edge-shift test, as in a frame without the fit); without noise, as before.
+    # by it (cut_flags' edge-shift test, as in a frame without the fit). Where the frame's noise
+    # reads 0 (the rings' median), as before; a noise-free frame whose rings mostly hold other
+    # surfaces' edges reads some spread there, and its fits beside them go too (res_320x240 0.195
+    # -> 0.179 px, the worst valid light over the run).
     use = plausible & ((noise[j] <= 0.0) | (beside <= 0.0))
     out[j[use]] = c[use] + origin[use]
     kept[j[use]] = True
