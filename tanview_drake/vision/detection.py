@@ -1221,6 +1221,9 @@ _CDF_LO, _CDF_HI = 0.02, 0.9
 # to ~20 % leaves 2e-3).
 _TAIL_STDS = 4.0
 _TAIL_SHARE = 0.02
+# censored_noise_std's histogram offsets per channel and level centres (k + 1/2 for level k).
+_CHANNEL_OFFSETS = 256 * np.arange(4)
+_LEVELS = np.arange(255) + 0.5
 
 
 def _min3_mad_std() -> float:
@@ -1259,29 +1262,29 @@ def censored_noise_std(values: np.ndarray) -> float:
     n, c = v.shape
     if n == 0:
         return 0.0
-    # One histogram for every channel (channel ch's levels at 256 ch + level).
-    counts = np.bincount((v.astype(np.intp) + 256 * np.arange(c)).ravel(), minlength=256 * c).reshape(c, -1)
-    F = np.cumsum(counts, axis=1)[:, :255] / n
+    # One histogram for every channel (channel ch's levels at 256 ch + level), read up to the
+    # highest level whose share is within _CDF_HI in some channel (the others are never used).
+    counts = np.bincount((v.astype(np.intp) + _CHANNEL_OFFSETS[:c]).ravel(), minlength=256 * c).reshape(c, 256)
+    F = np.cumsum(counts[:, :255], axis=1) * (1.0 / n)
+    top = int(np.count_nonzero(F <= _CDF_HI, axis=1).max())  # (F rises: its levels below are those)
+    F, counts = F[:, :top], counts[:, :top]
     # Only the levels up to the first empty one above the lowest: one background's noise fills
     # every level it spans, another surface's levels lie beyond a gap.
-    filled = (counts[:, :255] > 0) | (F == 0.0)
-    use = (F >= _CDF_LO) & (F <= _CDF_HI) & np.logical_and.accumulate(filled, axis=1)
-    use &= (use.sum(axis=1) >= 2)[:, None]
+    use = (F >= _CDF_LO) & (F <= _CDF_HI) & np.logical_and.accumulate((counts > 0) | (F == 0.0), axis=1)
+    use &= np.count_nonzero(use, axis=1)[:, None] >= 2
     if not use.any():
         return 0.0
-    ch, k = np.nonzero(use)
-    Fk = F[ch, k]
-    z = special.ndtri(Fk)
-    w = np.exp(-z * z) / (Fk * (1.0 - Fk))  # n phi(z)^2 / (F (1 - F)), constants dropped
-    # The shared slope about each channel's weighted means (its own intercept).
-    x = k + 0.5
-    sw = np.bincount(ch, w, c)
-    ok = sw > 0
-    xm = np.bincount(ch, w * x, c)[ok] / sw[ok]
-    zm = np.bincount(ch, w * z, c)[ok] / sw[ok]
-    at = np.cumsum(ok) - 1
-    dx, dz = x - xm[at[ch]], z - zm[at[ch]]
-    slope = float(np.sum(w * dx * dz) / max(float(np.sum(w * dx * dx)), 1e-12))
+    Fu = np.where(use, F, 0.5)
+    z = special.ndtri(Fu)
+    # Each level's weight: its probit's binomial precision, n phi(z)^2 / (F (1 - F)), constants
+    # dropped; the shared slope about each channel's weighted means (its own intercept).
+    w = np.where(use, np.exp(-z * z) / (Fu * (1.0 - Fu)), 0.0)
+    sw = np.maximum(w.sum(axis=1, keepdims=True), 1e-300)
+    levels = _LEVELS[:top]
+    dx = levels - (w @ levels)[:, None] / sw
+    dz = z - (w * z).sum(axis=1, keepdims=True) / sw
+    wdx = w * dx
+    slope = float(np.vdot(wdx, dz)) / max(float(np.vdot(wdx, dx)), 1e-12)
     return 1.0 / slope if slope > 0.0 else 0.0
 
 
