@@ -179,7 +179,8 @@ def detect_blobs(
     crop (so a light in front of a shaded object is not pulled towards the
     brighter side; inside a saturated light the background is hidden and every
     pixel weighs 1).  Under intensity noise of std ``s`` (measured on that same
-    ring, never assumed) the weights are matched to it: a pixel less than
+    ring, never assumed; on a ring clipped at black, from the censored normal of
+    its channels, :func:`censored_noise_std`) the weights are matched to it: a pixel less than
     ``2 s`` above the background weighs 0 and one within ``2 s`` of the
     light's plateau weighs 1, so the noise of the many background and plateau
     pixels does not enter the centroid, only that of the thin anti-aliased rim.
