@@ -18,11 +18,12 @@ import bisect
 import functools
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
-from scipy import ndimage
+from scipy import ndimage, special
 
 from .fxaa import _RESIDUAL_FLOOR as _FXAA_RESIDUAL_FLOOR
 from .fxaa import LUMA, fxaa_sphere_centres
@@ -30,6 +31,7 @@ from .fxaa import LUMA, fxaa_sphere_centres
 __all__ = [
     "Blobs",
     "brightness_image",
+    "censored_noise_std",
     "cut_flags",
     "edge_shift_flags",
     "detect_blobs",
@@ -177,7 +179,8 @@ def detect_blobs(
     crop (so a light in front of a shaded object is not pulled towards the
     brighter side; inside a saturated light the background is hidden and every
     pixel weighs 1).  Under intensity noise of std ``s`` (measured on that same
-    ring, never assumed) the weights are matched to it: a pixel less than
+    ring, never assumed; on a ring clipped at black, from the censored normal of
+    its channels, :func:`censored_noise_std`) the weights are matched to it: a pixel less than
     ``2 s`` above the background weighs 0 and one within ``2 s`` of the
     light's plateau weighs 1, so the noise of the many background and plateau
     pixels does not enter the centroid, only that of the thin anti-aliased rim.
@@ -479,6 +482,7 @@ def _measure(
             bg = min(float(lo_v), 0.9 * thr)
         else:
             plane, noise = _background_plane(g, components, thr)
+            noise = _unclipped_noise(g, rgb, components, noise)
             bg = _local_background(g, plane, inside, noise, 0.9 * thr)
     peak, plateau_noise = _plateau(g, own)
     # Dead zones of two noise stds at both ends: background noise weighs nothing, plateau
@@ -1079,7 +1083,7 @@ def fxaa_centres(
     origin = np.column_stack((ox[j], oy[j])).astype(float)
     a0 = _FXAA_START_AMPLITUDE
     r_half = np.array([_finite_median(np.hypot(ex[eb == k] - centres[k, 0], ey[eb == k] - centres[k, 1])) for k in j])
-    c, R, rms, _, _ = fxaa_sphere_centres(
+    c, R, rms, _, _, beside = fxaa_sphere_centres(
         lumas, centres[j] - origin, r_half / np.sqrt(1.0 - 0.25 / a0**2), a0, noise[j]
     )
     plausible = (
@@ -1092,8 +1096,18 @@ def fxaa_centres(
         _POINT_SAMPLED_LIGHTS
     ):
         return out, kept
-    out[j[plausible]] = c[plausible] + origin[plausible]
-    kept[j[plausible]] = True
+    # Under noise the robust steps' scale is the noise's, and another surface's edge blended with
+    # the rim (the rod across it, the object's silhouette behind it) is no longer left out, nor is
+    # the background fitted beside it the surface's rather than the noise's: such a fit was 0.19-0.25
+    # px off at 8 grey levels and 320 x 240 (0.11-0.13 px without noise), the outline's circle
+    # 0.03-0.09 px. A light beside another surface keeps its outline's circle there, and is judged
+    # by it (cut_flags' edge-shift test, as in a frame without the fit). Where the frame's noise
+    # reads 0 (the rings' median), as before; a noise-free frame whose rings mostly hold other
+    # surfaces' edges reads some spread there, and its fits beside them go too (res_320x240 0.195
+    # -> 0.179 px, the worst valid light over the run).
+    use = plausible & ((noise[j] <= 0.0) | (beside <= 0.0))
+    out[j[use]] = c[use] + origin[use]
+    kept[j[use]] = True
     return out, kept
 
 
@@ -1193,6 +1207,111 @@ def _background_plane(g: np.ndarray, components: np.ndarray, thr: int) -> tuple[
     noise = noise if noise >= 1.0 else 0.0
     plane = coef[0] + coef[1] * cols[0][None, :] + coef[2] * rows[:, :1]
     return np.minimum(plane, cap), noise
+
+
+# A ring is clipped at black where this share of its brightness (min over R, G, B) is 0: the MAD
+# reads the quartiles about the median, so once a quarter of the ring sits at the clip it no longer
+# measures the noise (on black, max(0, N(0, s)) per channel, the minimum is 0 with probability 7/8).
+_CLIPPED_SHARE = 0.25
+# The censored fit reads the empirical CDF where it is neither the clip's nor the tail's: its
+# levels whose share is within these bounds (above the upper one a surface crossing the ring, or a
+# few pixels of the light's own blend, would bend the tail).
+_CDF_LO, _CDF_HI = 0.02, 0.9
+# One background's noise: no more than this share of a ring's pixels beyond this many stds in its
+# brightest channel (1e-4 of them for three channels of Gaussian noise; the fit's own error of up
+# to ~20 % leaves 2e-3).
+_TAIL_STDS = 4.0
+_TAIL_SHARE = 0.02
+# censored_noise_std's histogram offsets per channel and level centres (k + 1/2 for level k).
+_CHANNEL_OFFSETS = 256 * np.arange(4)
+_LEVELS = np.arange(255) + 0.5
+
+
+def _min3_mad_std() -> float:
+    """1.4826 MAD of the minimum of three standard normals (0.7406): what :func:`_background_plane`
+    reads on an unclipped ring of the brightness image (min over R, G, B) for channel noise of
+    std 1. (Bisection on the minimum's CDF, 1 - Phi(-x)^3, to a millionth.)"""
+
+    def cdf(x: float) -> float:
+        return 1.0 - float(special.ndtr(-x)) ** 3
+
+    def root(f: Callable[[float], float], lo: float, hi: float) -> float:
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if f(mid) < 0.0 else (lo, mid)
+        return 0.5 * (lo + hi)
+
+    med = root(lambda x: cdf(x) - 0.5, -5.0, 5.0)
+    return 1.4826 * root(lambda d: cdf(med + d) - cdf(med - d) - 0.5, 0.0, 5.0)
+
+
+_MIN3_MAD_STD = _min3_mad_std()
+
+
+def censored_noise_std(values: np.ndarray) -> float:
+    """The std (grey levels) of Gaussian noise on integer levels rounded and clipped to [0, 255]
+    (a sensor's output, ImageNoise's), from samples ``values`` (n,) or (n, c): c channels of one
+    background, each its own level, one std. For a channel at level b, the share of samples at or
+    below level k is Phi((k + 1/2 - b) / s) at every k the clip leaves (the clip at 0 holds the
+    share below 1/2, not its values): the censored normal's quantiles above the clipped share are
+    the normal's. So the probits of the empirical CDF are a line in k of slope 1 / s, fitted by
+    weighted least squares (each level's weight its probit's binomial precision) over the levels
+    whose share is within _CDF_LO and _CDF_HI, one intercept per channel. 0 where no two levels of
+    a channel are (noise-free, or under a grey level)."""
+    v = np.asarray(values)
+    v = v.reshape(v.shape[0], -1) if v.ndim else v.reshape(1, 1)
+    n, c = v.shape
+    if n == 0:
+        return 0.0
+    # One histogram for every channel (channel ch's levels at 256 ch + level), read up to the
+    # highest level whose share is within _CDF_HI in some channel (the others are never used).
+    counts = np.bincount((v.astype(np.intp) + _CHANNEL_OFFSETS[:c]).ravel(), minlength=256 * c).reshape(c, 256)
+    F = np.cumsum(counts[:, :255], axis=1) * (1.0 / n)
+    top = int(np.count_nonzero(F <= _CDF_HI, axis=1).max())  # (F rises: its levels below are those)
+    F, counts = F[:, :top], counts[:, :top]
+    # Only the levels up to the first empty one above the lowest: one background's noise fills
+    # every level it spans, another surface's levels lie beyond a gap.
+    use = (F >= _CDF_LO) & (F <= _CDF_HI) & np.logical_and.accumulate((counts > 0) | (F == 0.0), axis=1)
+    use &= np.count_nonzero(use, axis=1)[:, None] >= 2
+    if not use.any():
+        return 0.0
+    Fu = np.where(use, F, 0.5)
+    z = special.ndtri(Fu)
+    # Each level's weight: its probit's binomial precision, n phi(z)^2 / (F (1 - F)), constants
+    # dropped; the shared slope about each channel's weighted means (its own intercept).
+    w = np.where(use, np.exp(-z * z) / (Fu * (1.0 - Fu)), 0.0)
+    sw = np.maximum(w.sum(axis=1, keepdims=True), 1e-300)
+    levels = _LEVELS[:top]
+    dx = levels - (w @ levels)[:, None] / sw
+    dz = z - (w * z).sum(axis=1, keepdims=True) / sw
+    wdx = w * dx
+    slope = float(np.vdot(wdx, dz)) / max(float(np.vdot(wdx, dx)), 1e-12)
+    return 1.0 / slope if slope > 0.0 else 0.0
+
+
+def _unclipped_noise(g: np.ndarray, rgb: np.ndarray | None, components: np.ndarray, noise: float) -> float:
+    """The ring's noise (grey levels, on the brightness image) where :func:`_background_plane`'s
+    MAD cannot read it: a ring clipped at black (_CLIPPED_SHARE) reads ~0 there, every noise-scaled
+    gate then is the noise-free one (the FXAA fit refused under noise: small lights on black fell
+    back to their outline's circle). There the channels' std comes from the censored normal
+    (:func:`censored_noise_std`, on every channel's ring: half of a black channel's samples are
+    unclipped, against an eighth of the minimum's), given as the MAD would read it unclipped (the
+    minimum of three channels: _MIN3_MAD_STD of theirs). Elsewhere ``noise``, the MAD's, as it is."""
+    keep = ~_ring(components)
+    ring = _ring(g)[keep]
+    if ring.size < 8 or np.count_nonzero(ring == 0) < _CLIPPED_SHARE * ring.size:
+        return noise
+    channels = ring if rgb is None else _ring(rgb)[keep]
+    s = censored_noise_std(channels)
+    # One dark background's noise reaches _TAIL_STDS stds on a few pixels only; a ring that another
+    # surface crosses (the object's edge, the rod) is not one, and the censored fit would read that
+    # surface's levels as noise (hundreds of grey levels): there the MAD's reading stands.
+    brightest = channels if rgb is None else channels.max(axis=1)
+    if s <= 0.0 or np.count_nonzero(brightest > _TAIL_STDS * s + 0.5) > _TAIL_SHARE * ring.size:
+        return noise
+    s = s if rgb is None else _MIN3_MAD_STD * s
+    # (As the MAD's: below one grey level there is no noise to match.)
+    return max(noise, s) if s >= 1.0 else noise
 
 
 # Up to this many blobs, the leave-one-out medians are taken in Python floats (numpy's overhead on
