@@ -7,17 +7,23 @@ noise for the consecutive frames Step 3 reads (the same `frame_seed` as `ImageNo
 uncertainty, the frames used and the error against the image of the true tangent plane
 (`bench_robustness.step3_tangent_error_deg`, ground truth, read here only).
 
+`--noise STD` puts that much camera noise on a noise-free scenario too (the robustness family's
+contour points, resolutions and distances under noise), and `--vary-seed` draws each trial from its
+own seed (the scenario's + trial) rather than from the scenario's at other start times; the
+summary line gives the mean and the largest error over the draws.
+
 With `--along`, also on the clean frame at 11 contour points around p (every 4 px of arc, image_point
 mode): the median, 90th percentile and largest error there, and over all scenarios the RMS of
 error / reported sigma and the share within two sigma (is the uncertainty honest?).
 
 Usage: .venv/bin/python benchmarks/bench_step3.py [--only default noise_8 bunny my.yaml] [--trials 3] [--along]
-       [--renderer vtk|gl]
+       [--renderer vtk|gl] [--noise 5] [--vary-seed]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -91,7 +97,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--renderer", choices=("vtk", "gl"), help="camera render engine (default: the scenario's; gl: xvfb-run -a)"
     )
+    ap.add_argument("--noise", type=float, help="camera noise (grey levels) instead of the scenario's")
+    ap.add_argument("--vary-seed", action="store_true", help="each trial from its own seed (scenario seed + trial)")
     args = ap.parse_args(argv)
+    if args.noise is not None and not (0.0 <= args.noise <= 64.0):
+        ap.error(f"--noise must be within [0, 64] grey levels, got {args.noise}")
+    if args.trials < 1:
+        ap.error(f"--trials must be a whole number >= 1, got {args.trials}")
     ratios: list[float] = []
     cols = ("trial", 5), ("angle", 8), ("sigma", 7), ("frames", 6), ("noise", 6), ("error", 7), ("ms", 5)
     print(f"{'scenario':20s} " + " ".join(f"{c:>{w}s}" for c, w in cols))
@@ -100,6 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         s = load_scenario(path) if path else load_scenario()
         if args.renderer:
             s = with_renderer(s, args.renderer)
+        if args.noise is not None:
+            s = dataclasses.replace(s, image_noise_std=float(args.noise))
         name = Path(name).stem
         img, cam, q0 = clean_frame(s)
         spec = tangent_spec(s)
@@ -108,9 +122,12 @@ def main(argv: list[str] | None = None) -> int:
         errs = []
         for trial in range(trials):
             t0 = 10.0 + 3.1 * trial
+            seed = s.seed + trial if args.vary_seed else s.seed
 
-            def frame(k: int, t0: float = t0, img: np.ndarray = img, s=s, period: float = period) -> np.ndarray:
-                return add_image_noise(img, s.image_noise_std, frame_seed(s.seed, t0 + k * period))
+            def frame(
+                k: int, t0: float = t0, img: np.ndarray = img, seed: int = seed, s=s, period: float = period
+            ) -> np.ndarray:
+                return add_image_noise(img, s.image_noise_std, frame_seed(seed, t0 + k * period))
 
             tic = time.perf_counter()
             try:
@@ -128,7 +145,10 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
         if errs:
-            print(f"{name:20s}   max error {max(errs):.3f} deg over {len(errs)} draws", flush=True)
+            print(
+                f"{name:20s}   mean error {np.mean(errs):.3f}, max {max(errs):.3f} deg over {len(errs)} draws",
+                flush=True,
+            )
         if args.along:
             along_contour(name, s, cam, q0, img, spec, ratios)
     if ratios:

@@ -25,6 +25,7 @@ Conventions
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -73,6 +74,7 @@ def silhouette_mask(
     fill_holes: bool = True,
     soft: bool = False,
     unmix_edge: bool = False,
+    noise_std: float = 0.0,
 ) -> np.ndarray:
     """Binary mask (uint8 0/255) of the object's silhouette.
 
@@ -116,6 +118,11 @@ def silhouette_mask(
     the 0.5 level never crosses the binary decision (in-mask pixels are kept
     above, out-of-mask ones below).  Feed the soft mask to
     :func:`object_contour`; use ``mask >= 128`` for a binary view of it.
+
+    ``noise_std`` (grey levels, of this image: a frame average's): with noise, the chromaticity
+    test reads each pixel against its two-colour model (:func:`_chroma_ok_under_noise`) instead
+    of the plain distance, which noise inflates for every dim pixel. 0 (a clean frame): the
+    plain test, unchanged.
     """
     a = np.asarray(rgba)
     planes8 = [np.ascontiguousarray(a[..., k]) for k in range(3)]
@@ -134,6 +141,10 @@ def silhouette_mask(
 
     d_obj = dist2(object_rgb)
     chroma_ok = d_obj <= tol * tol
+    if noise_std > 0:
+        chroma_ok = _chroma_ok_under_noise(
+            planes, chroma, d_obj, chroma_ok, vmax, vmin, object_rgb, tol, noise_std, white_level
+        )
     keep = chroma_ok & (vmax >= min_value) & (vmin < white_level)
     for ex in exclude_rgb:
         keep &= d_obj < dist2(ex)
@@ -184,6 +195,57 @@ _CHROMA_FLOOR = 8.0
 # An outline pixel is the object's when the local background is at most this share of it
 # (`_mixed_edge_pixels`).
 _MAX_BACKGROUND_SHARE = 0.5
+
+
+def _chroma_ok_under_noise(
+    planes: list[np.ndarray],
+    chroma: list[np.ndarray],
+    d_obj: np.ndarray,
+    chroma_ok: np.ndarray,
+    vmax: np.ndarray,
+    vmin: np.ndarray,
+    object_rgb: Sequence[float],
+    tol: float,
+    noise_std: float,
+    white_level: int = 200,
+) -> np.ndarray:
+    """The chromaticity test of `silhouette_mask` on a noisy image (issue 10: Step 3 on a frame
+    average). A pixel on the outline is a mixture of the object's colour o and its local exterior
+    colour B (black, or the arm's grey behind the limb), so its noise-free chromaticity lies on
+    the segment from o's to B's, and the plain test (distance to o's <= `tol`) is a test of how
+    far along that segment it lies. Noise adds a component off the segment too: the distance,
+    the norm of both, is biased up by it, by as much as the tolerance on a dim limb pixel (a
+    pixel of 25 grey levels under 0.9 grey levels of noise: 0.05 chromaticity units), so the
+    dim pixels that pass on the clean frame fail at random, most against black (where every
+    direction is off the segment), and the silhouette's edge steps in.
+
+    Here the distance along the segment is held to `tol`, as before, and the distance off it
+    to `tol` plus three of its noise sigmas (the chromaticity noise of x / sum(x) is
+    noise_std sqrt(1 + 3 |c|^2 / 2) / sum(x) per direction). B is the mean colour of the
+    exterior pixels within `_BACKGROUND_RING_PX` (not of the object's chromaticity, not next to
+    it, not near a light); where it is black to the noise of that mean, there is no segment and
+    the whole distance is off it. On a noise-free image the two tests agree (the off-segment
+    part is quantisation), which is why a clean frame keeps the plain test."""
+    s_eff = float(np.hypot(noise_std, 1.0 / math.sqrt(12.0)))  # and the average's rounding to uint8
+    S = np.maximum(planes[0] + planes[1] + planes[2], 1e-6)
+    c = _chroma(np.asarray(object_rgb, np.float32)[None, :3])[0]
+    r = _BACKGROUND_RING_PX
+    box = (2 * r + 1, 2 * r + 1)
+    tinted = chroma_ok & (vmax >= _CHROMA_FLOOR)
+    near_light = cv2.dilate((vmin >= white_level).astype(np.uint8), np.ones(box, np.uint8)) > 0
+    bg = (~(cv2.dilate(tinted.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0) & ~near_light).astype(np.float32)
+    n_bg = cv2.boxFilter(bg, -1, box, normalize=False)
+    B = [cv2.boxFilter(p * bg, -1, box, normalize=False) / np.maximum(n_bg, 1.0) for p in planes]
+    SB = B[0] + B[1] + B[2]
+    lit = 3.0 * s_eff * np.sqrt(3.0 / np.maximum(n_bg, 1.0)) < SB
+    e = [np.where(lit, B[k] / np.maximum(SB, 1e-6) - float(c[k]), 0.0) for k in range(3)]
+    e_norm = np.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
+    lit &= e_norm > 1e-6
+    along = sum((chroma[k] - float(c[k])) * e[k] for k in range(3)) / np.maximum(e_norm, 1e-9)
+    along = np.where(lit, along, 0.0)
+    off = np.sqrt(np.maximum(d_obj - along * along, 0.0))
+    sigma = s_eff * math.sqrt(0.5 * (1.0 + 3.0 * float(c @ c))) / S
+    return (along <= tol) & (off <= tol + 3.0 * sigma)
 
 
 def _mixed_edge_pixels(

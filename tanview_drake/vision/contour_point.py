@@ -199,13 +199,23 @@ def principal_axis_up(mask: np.ndarray) -> np.ndarray:
 
 
 def object_silhouette(
-    rgba: np.ndarray, spec: TangentSpec, min_value: float = _SEGMENTATION_FLOOR, unmix_edge: bool = False
+    rgba: np.ndarray,
+    spec: TangentSpec,
+    min_value: float = _SEGMENTATION_FLOOR,
+    unmix_edge: bool = False,
+    noise_std: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The object's silhouette mask and its sub-pixel outer contour; `min_value`: the brightness
     floor of the object's pixels, `unmix_edge`: keep the outline pixels blended with a lit
-    background (`contour.silhouette_mask`)."""
+    background, `noise_std`: the image's noise (grey levels; a frame average's), for the
+    chromaticity test (`contour.silhouette_mask`)."""
     mask = contour.silhouette_mask(
-        rgba, spec.object_rgb, exclude_rgb=spec.exclude_rgb, min_value=min_value, unmix_edge=unmix_edge
+        rgba,
+        spec.object_rgb,
+        exclude_rgb=spec.exclude_rgb,
+        min_value=min_value,
+        unmix_edge=unmix_edge,
+        noise_std=noise_std,
     )
     if mask is None or int(np.count_nonzero(mask)) < 10:
         raise ContourError("no object silhouette in the image")
@@ -286,10 +296,10 @@ def _measure_reading(
     # floor, and the edge's own scatter exceeds the fraction of a pixel it restores (noise_8,
     # averaged to 1.4 grey levels: tangent-plane error 0.079 deg without it, 0.242 deg with it).
     unmix = spec.unmix_outline and 3.0 * noise_std < 1.0
-    mask, c = object_silhouette(rgba, spec, unmix_edge=unmix)
+    mask, c = object_silhouette(rgba, spec, unmix_edge=unmix, noise_std=noise_std)
     # The contrast is read without the unmixed outline pixels: they are the outline, not one pixel
     # inside it, and counting them lowered the raised floor and reshuffled the edge's staircase.
-    plain = mask if not unmix else object_silhouette(rgba, spec)[0]
+    plain = mask if not unmix else object_silhouette(rgba, spec, noise_std=noise_std)[0]
     contrast = edge_contrast(rgba, plain)
     edge_noise = noise_std / contrast if noise_std > 0 else 0.0
     if not math.isfinite(edge_noise):
@@ -359,7 +369,7 @@ def _outline_reading(
     the duck's head top 0.14 -> 0.42, GL 0.40). So the gap is an uncertainty, not a correction.
     Nothing changes where the two readings' silhouettes agree within the conic's arc of p."""
     pt, arc, mask, plain = other
-    unmixed = mask if spec.unmix_outline else object_silhouette(rgba, spec, unmix_edge=True)[0]
+    unmixed = mask if spec.unmix_outline else object_silhouette(rgba, spec, unmix_edge=True, noise_std=noise_std)[0]
     ys, xs = np.nonzero((unmixed > 0) != (plain > 0))
     if not np.any(np.hypot(xs - pt[0], ys - pt[1]) <= arc):
         return m
@@ -407,7 +417,7 @@ def _measure_at_floor(
         floor = fraction * contrast
         if math.isfinite(floor) and floor > _SEGMENTATION_FLOOR + 3.0 * noise_std:
             try:
-                _, c_up = object_silhouette(rgba, spec, floor, unmix_edge=unmix)
+                _, c_up = object_silhouette(rgba, spec, floor, unmix_edge=unmix, noise_std=noise_std)
             except ContourError:
                 c_up = np.zeros((0, 2))
             if len(c_up) >= 16:
