@@ -121,8 +121,9 @@ def silhouette_mask(
 
     ``noise_std`` (grey levels, of this image: a frame average's): with noise, the chromaticity
     test reads each pixel against its two-colour model (:func:`_chroma_ok_under_noise`) instead
-    of the plain distance, which noise inflates for every dim pixel. 0 (a clean frame): the
-    plain test, unchanged.
+    of the plain distance, which noise inflates for every dim pixel, and the opening's support
+    is the tests relaxed by the noise (a pixel the noise dropped does not take its neighbours
+    with it). 0 (a clean frame): the plain tests and opening, unchanged.
     """
     a = np.asarray(rgba)
     planes8 = [np.ascontiguousarray(a[..., k]) for k in range(3)]
@@ -156,9 +157,27 @@ def silhouette_mask(
         keep |= extra
         value[extra] = share[extra]
     mask = keep.astype(np.uint8) * 255
+    support = mask
+    if noise_std > 0 and open_px > 0:
+        # The opening removes a pixel none of whose 4-neighbours' crosses fits the mask: under noise
+        # one outline pixel dropped at random takes its staircase neighbours with it, while a pixel
+        # added at random outside is a speck the opening removes, so the noise's flips, even, step
+        # the edge in. The opening's support is read with the tests relaxed by
+        # `_OPENING_SLACK_SIGMAS` of the noise: a pixel the noise may have dropped still holds its
+        # neighbours, and what the opening keeps must pass the tests themselves. On a clean frame
+        # the relaxed tests are the tests.
+        slack = _OPENING_SLACK_SIGMAS
+        s_eff = float(np.hypot(noise_std, 1.0 / math.sqrt(12.0)))
+        near_ok = _chroma_ok_under_noise(
+            planes, chroma, d_obj, d_obj <= tol * tol, vmax, vmin, object_rgb, tol, noise_std, white_level, slack
+        )
+        lenient = near_ok & (vmax >= min_value - slack * s_eff) & (vmin < white_level)
+        for ex in exclude_rgb:
+            lenient &= d_obj < dist2(ex)
+        support = (lenient | keep).astype(np.uint8) * 255
     if open_px > 0:
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * open_px + 1, 2 * open_px + 1))
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
+        mask = cv2.morphologyEx(support, cv2.MORPH_OPEN, k) & mask
     n, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
         return np.zeros(mask.shape, np.uint8)
@@ -185,6 +204,9 @@ def silhouette_mask(
     return np.round(out * 255.0).astype(np.uint8)
 
 
+# How far (noise sigmas) the tests are relaxed for the opening's support on a noisy image
+# (`silhouette_mask`): a pixel within two sigmas of passing is one the noise may have dropped.
+_OPENING_SLACK_SIGMAS = 2.0
 # A mixed edge pixel's background is sampled this far (px) beyond the object's outline: the
 # outline pixel itself is mixed, the next ones out are background (rendered edges blend over one
 # pixel). The lights' own blended rims are kept out of the sample by as much.
@@ -208,6 +230,7 @@ def _chroma_ok_under_noise(
     tol: float,
     noise_std: float,
     white_level: int = 200,
+    slack: float = 0.0,
 ) -> np.ndarray:
     """The chromaticity test of `silhouette_mask` on a noisy image (issue 10: Step 3 on a frame
     average). A pixel on the outline is a mixture of the object's colour o and its local exterior
@@ -225,7 +248,8 @@ def _chroma_ok_under_noise(
     exterior pixels within `_BACKGROUND_RING_PX` (not of the object's chromaticity, not next to
     it, not near a light); where it is black to the noise of that mean, there is no segment and
     the whole distance is off it. On a noise-free image the two tests agree (the off-segment
-    part is quantisation), which is why a clean frame keeps the plain test."""
+    part is quantisation), which is why a clean frame keeps the plain test. `slack`: the distance
+    along the segment may exceed `tol` by that many of its noise sigmas (the opening's support)."""
     s_eff = float(np.hypot(noise_std, 1.0 / math.sqrt(12.0)))  # and the average's rounding to uint8
     S = np.maximum(planes[0] + planes[1] + planes[2], 1e-6)
     c = _chroma(np.asarray(object_rgb, np.float32)[None, :3])[0]
@@ -245,7 +269,7 @@ def _chroma_ok_under_noise(
     along = np.where(lit, along, 0.0)
     off = np.sqrt(np.maximum(d_obj - along * along, 0.0))
     sigma = s_eff * math.sqrt(0.5 * (1.0 + 3.0 * float(c @ c))) / S
-    return (along <= tol) & (off <= tol + 3.0 * sigma)
+    return (along <= tol + slack * sigma) & (off <= tol + 3.0 * sigma)
 
 
 def _mixed_edge_pixels(
