@@ -142,9 +142,10 @@ def silhouette_mask(
 
     d_obj = dist2(object_rgb)
     chroma_ok = d_obj <= tol * tol
+    near_ok = None
     if noise_std > 0:
-        chroma_ok = _chroma_ok_under_noise(
-            planes, chroma, d_obj, chroma_ok, vmax, vmin, object_rgb, tol, noise_std, white_level
+        chroma_ok, near_ok = _chroma_ok_under_noise(
+            planes, chroma, d_obj, chroma_ok, vmax, vmin, object_rgb, tol, noise_std, white_level, _OPENING_SLACK_SIGMAS
         )
     keep = chroma_ok & (vmax >= min_value) & (vmin < white_level)
     for ex in exclude_rgb:
@@ -158,7 +159,7 @@ def silhouette_mask(
         value[extra] = share[extra]
     mask = keep.astype(np.uint8) * 255
     support = mask
-    if noise_std > 0 and open_px > 0:
+    if near_ok is not None and open_px > 0:
         # The opening removes a pixel none of whose 4-neighbours' crosses fits the mask: under noise
         # one outline pixel dropped at random takes its staircase neighbours with it, while a pixel
         # added at random outside is a speck the opening removes, so the noise's flips, even, step
@@ -168,9 +169,6 @@ def silhouette_mask(
         # the relaxed tests are the tests.
         slack = _OPENING_SLACK_SIGMAS
         s_eff = float(np.hypot(noise_std, 1.0 / math.sqrt(12.0)))
-        near_ok = _chroma_ok_under_noise(
-            planes, chroma, d_obj, d_obj <= tol * tol, vmax, vmin, object_rgb, tol, noise_std, white_level, slack
-        )
         lenient = near_ok & (vmax >= min_value - slack * s_eff) & (vmin < white_level)
         for ex in exclude_rgb:
             lenient &= d_obj < dist2(ex)
@@ -231,7 +229,7 @@ def _chroma_ok_under_noise(
     noise_std: float,
     white_level: int = 200,
     slack: float = 0.0,
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """The chromaticity test of `silhouette_mask` on a noisy image (issue 10: Step 3 on a frame
     average). A pixel on the outline is a mixture of the object's colour o and its local exterior
     colour B (black, or the arm's grey behind the limb), so its noise-free chromaticity lies on
@@ -248,8 +246,8 @@ def _chroma_ok_under_noise(
     exterior pixels within `_BACKGROUND_RING_PX` (not of the object's chromaticity, not next to
     it, not near a light); where it is black to the noise of that mean, there is no segment and
     the whole distance is off it. On a noise-free image the two tests agree (the off-segment
-    part is quantisation), which is why a clean frame keeps the plain test. `slack`: the distance
-    along the segment may exceed `tol` by that many of its noise sigmas (the opening's support)."""
+    part is quantisation), which is why a clean frame keeps the plain test. Returns the test and
+    the test relaxed by `slack` of the noise sigmas along the segment (the opening's support)."""
     s_eff = float(np.hypot(noise_std, 1.0 / math.sqrt(12.0)))  # and the average's rounding to uint8
     S = np.maximum(planes[0] + planes[1] + planes[2], 1e-6)
     c = _chroma(np.asarray(object_rgb, np.float32)[None, :3])[0]
@@ -269,7 +267,8 @@ def _chroma_ok_under_noise(
     along = np.where(lit, along, 0.0)
     off = np.sqrt(np.maximum(d_obj - along * along, 0.0))
     sigma = s_eff * math.sqrt(0.5 * (1.0 + 3.0 * float(c @ c))) / S
-    return (along <= tol + slack * sigma) & (off <= tol + 3.0 * sigma)
+    off_ok = off <= tol + 3.0 * sigma
+    return (along <= tol) & off_ok, (along <= tol + slack * sigma) & off_ok
 
 
 def _mixed_edge_pixels(
