@@ -1,8 +1,10 @@
 """Step 3's chromaticity test on a noisy frame average (issue 10): the noise left in the average
 (about 0.9 grey levels after 32 frames of 5) inflates every dim limb pixel's distance to the
 object's chromaticity, so the plain test drops the dim pixels the clean frame keeps, and the
-silhouette's edge steps in. The test read along the two-colour model of the outline (object and
-local exterior: black or the arm's grey) keeps them; on a clean frame the two tests agree."""
+silhouette's edge steps in, and the opening makes the flips' net step inward (a dropped outline
+pixel takes its staircase neighbours with it). The test read along the two-colour model of the
+outline (object and local exterior: black or the arm's grey), with the opening supported by it
+relaxed by the noise, keeps them; on a clean frame the two tests agree."""
 
 from __future__ import annotations
 
