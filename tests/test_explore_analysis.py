@@ -4,6 +4,7 @@ the figures (drawn from JSON-ready data, never through pyplot)."""
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -272,3 +273,130 @@ def test_stationarity_figure_without_a_comparison_has_no_empty_column(tmp_path):
     columns = {ax.get_subplotspec().get_geometry()[1] for ax in fig.axes if ax.get_subplotspec() is not None}
     assert columns == {1} and len(fig.axes) < len(full.axes)
     assert "joint 5" not in fig._suptitle.get_text() and "joint 5" in full._suptitle.get_text()
+
+
+# ---------------------------------------------------------------------------------------------
+# Π(t) when a light is missing for a sample
+# ---------------------------------------------------------------------------------------------
+
+FIXTURE = Path(__file__).resolve().parent / "data" / "explore_light_drop.json"
+
+
+def _rot(axis, deg):
+    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R = np.eye(3)
+    R[i, i] = R[j, j] = c
+    R[i, j], R[j, i] = -s, s
+    return R
+
+
+def _perspective_views(thetas_deg, seed=3, f=800.0, distance=1.2):
+    """Five non-coplanar lights and a point p on a turntable (about the y axis) seen by a pinhole
+    camera: images (k, 5, 2), p's images (k, 2) and the lights' affine coordinates from a Step-2
+    sweep of small rotations (Property 2 under perspective, as a run has them)."""
+    rng = np.random.default_rng(seed)
+    X = np.vstack([rng.uniform(-0.12, 0.12, (5, 3)), [0.02, 0.1, 0.05]])
+
+    def image(R):
+        P = X @ R.T + [0.0, 0.0, distance]
+        return f * P[:, :2] / P[:, 2:] + [320.0, 240.0]
+
+    sweep = [image(_rot(0, a) @ _rot(1, b)) for a in (-8.0, 0.0, 8.0) for b in (-8.0, 0.0, 8.0)]
+    frame = affine.factorize(np.array(sweep)[:, :5])
+    views = np.array([image(_rot(1, th)) for th in thetas_deg])
+    A_p = affine.triangulate_affine(
+        *zip(*[affine.projection_matrix(frame.points, v[:5]) for v in sweep], strict=True), [v[5] for v in sweep]
+    )[0]
+    return views[:, :5], A_p, frame.points
+
+
+def test_leverages_sum_to_the_parameters_and_a_plain_four_light_fit_amplifies_the_missing_residual():
+    uv, _, X = _perspective_views([56.0])
+    h = affine.projection_leverages(X)
+    assert np.isclose(np.nansum(h), 4.0) and np.all((h > 0) & (h < 1))
+    assert np.isnan(affine.projection_leverages(X, np.arange(5) != 2)[2])
+    # With 4 lights Π is exactly determined: the fit passes through all four.
+    seen = np.arange(5) != int(np.argmax(h))
+    Pi, o = affine.projection_matrix(X, uv[0], seen)
+    assert np.allclose(affine.projection_residuals(X, uv[0], Pi, o)[seen], 0.0, atol=1e-9)
+
+
+def test_carried_residuals_keep_the_whole_sets_camera_when_the_highest_leverage_light_drops():
+    thetas = [55.0, 55.4, 56.0]
+    uv, A_p, X = _perspective_views(thetas)
+    full = [affine.projection_matrix(X, q) for q in uv]
+    res_ref = affine.projection_residuals(X, uv[1], *full[1])
+    assert np.sqrt(np.mean(res_ref**2)) > 0.3  # perspective the affine fit cannot explain
+    seen = np.arange(5) != int(np.argmax(affine.projection_leverages(X)))
+    want = affine.project_affine(*full[2], A_p)
+    plain = affine.project_affine(*affine.projection_matrix(X, uv[2], seen), A_p)
+    carried = affine.project_affine(*affine.projection_matrix_carried(X, uv[2], seen, res_ref), A_p)
+    # The plain 4-light Π moves p's prediction by pixels; the carried one by the residuals'
+    # change over 0.6 deg of turntable.
+    assert np.linalg.norm(plain - want) > 1.0
+    assert np.linalg.norm(carried - want) < 0.1 * np.linalg.norm(plain - want)
+    # Where the residuals have not changed it is the whole set's Π exactly.
+    same = affine.projection_residuals(X, uv[2], *full[2])
+    Pi, o = affine.projection_matrix_carried(X, uv[2], seen, same)
+    assert np.allclose(Pi, full[2][0]) and np.allclose(o, full[2][1])
+
+
+def _image_samples(uv, valid, times):
+    return [
+        ev.ImageSample(
+            k=i,
+            t=float(t),
+            phase="tangential",
+            q=np.zeros(6),
+            turntable_deg=float(t),
+            comparison_deg=None,
+            uv=np.where(v[:, None], u, np.nan),
+            valid=np.asarray(v, bool),
+            shape=(480, 640, 4),
+        )
+        for i, (u, v, t) in enumerate(zip(uv, valid, times, strict=True))
+    ]
+
+
+def test_assign_projections_carries_from_the_sample_nearest_in_the_image():
+    thetas = [0.0, 20.0, 50.0, 55.4, 56.0, 30.0]
+    uv, _, X = _perspective_views(thetas)
+    drop = int(np.argmax(affine.projection_leverages(X)))
+    valid = np.ones((len(thetas), 5), bool)
+    valid[4, drop] = False
+    samples = _image_samples(uv, valid, thetas)
+    ev.assign_projections(samples, X)
+    assert [s.pi_from for s in samples] == ["all"] * 4 + ["carried", "all"]
+    assert samples[4].pi_reference_t_s == 55.4  # not the previous sample in time (30 deg)
+    rep = ev.projection_report(samples, X)
+    assert rep["samples_by_source"] == {"all": 5, "carried": 1} and set(rep["rules"]) == {"all", "carried", "seen"}
+    # No sample saw every light: the lights seen, plainly; fewer than 4: no Π.
+    valid = np.ones((2, 5), bool)
+    valid[0, drop] = valid[1, drop] = False
+    valid[1, (drop + 1) % 5] = False
+    samples = _image_samples(uv[3:5], valid, thetas[3:5])
+    ev.assign_projections(samples, X)
+    assert samples[0].pi_from == "seen" and samples[1].pi_from is None and samples[1].Pi is None
+
+
+def test_bench_explores_light_drop_no_longer_moves_ps_prediction():
+    """bench_explore on main (640x480): at turntable -55.7 and -56.4 deg one light (the one the
+    rod touches, flagged cut for one frame) is missing; p's plain 4-light prediction jumped by
+    about 3 px from its neighbours', the carried one stays with them."""
+    d = json.loads(FIXTURE.read_text())
+    X, A_p = np.array(d["points"]), np.array(d["A_p"])
+    uv = [np.array([[np.nan if x is None else x for x in row] for row in s["uv"]]) for s in d["samples"]]
+    valid = [np.array(s["valid"]) for s in d["samples"]]
+    for mid in (i for i, v in enumerate(valid) if v.sum() == 4):
+        around = [affine.project_affine(*affine.projection_matrix(X, uv[j], valid[j]), A_p) for j in (mid - 1, mid + 1)]
+        ref = 0.5 * (around[0] + around[1])
+        plain = affine.project_affine(*affine.projection_matrix(X, uv[mid], valid[mid]), A_p)
+        samples = _image_samples(uv, valid, [s["t"] for s in d["samples"]])
+        ev.assign_projections(samples, X)
+        s = samples[mid]
+        assert s.pi_from == "carried" and s.pi_reference_t_s in (d["samples"][mid - 1]["t"], d["samples"][mid + 1]["t"])
+        carried = affine.project_affine(s.Pi, s.o, A_p)
+        step = np.linalg.norm(around[1] - around[0])
+        assert np.linalg.norm(plain - ref) > 2.0
+        assert np.linalg.norm(carried - ref) < max(2.0 * step, 0.3)

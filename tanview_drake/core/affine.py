@@ -31,6 +31,9 @@ __all__ = [
     "factorize",
     "projection_matrix",
     "projection_matrix_merged",
+    "projection_residuals",
+    "projection_matrix_carried",
+    "projection_leverages",
     "merged_points",
     "merged_rows",
     "camera_vectors",
@@ -366,6 +369,53 @@ def projection_matrix(
     Pi = PiT.T
     o = qm - Pi @ Am
     return Pi, o
+
+
+def projection_residuals(points: np.ndarray, uv: np.ndarray, Pi: np.ndarray, o: np.ndarray) -> np.ndarray:
+    """Each light's image less its affine projection, uv - (Π A + o) (n, 2) px, NaN where the image
+    or the coordinates are unknown: the part of the image Eq. 1 does not explain (perspective,
+    measurement noise)."""
+    A = np.asarray(points, dtype=float)
+    q = np.asarray(uv, dtype=float)
+    return q - (A @ np.asarray(Pi, float).T + np.asarray(o, float))
+
+
+def projection_leverages(points: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+    """The leverage h_jj of each valid light in the least-squares Π, o of Eq. 1 (n,; NaN for the
+    others): the diagonal of the hat matrix of the design [A_j - mean, 1]. Σ h_jj = 4 (three Π
+    columns and o per image axis); with 5 lights the residual has one degree of freedom per axis,
+    and leaving light j out moves Π's prediction at a point by its residual amplified up to
+    1 / (1 - h_jj): a 4-light Π is exactly determined (8 equations, 8 unknowns) and absorbs the
+    others' perspective error whole."""
+    A = np.asarray(points, dtype=float)
+    ok = np.all(np.isfinite(A), axis=1)
+    if valid is not None:
+        ok &= np.asarray(valid, dtype=bool).reshape(-1)
+    h = np.full(len(A), np.nan)
+    if ok.sum() >= 4:
+        X = np.column_stack([A[ok] - A[ok].mean(axis=0), np.ones(int(ok.sum()))])
+        h[ok] = np.sum(X * np.linalg.pinv(X).T, axis=1)
+    return h
+
+
+def projection_matrix_carried(
+    points: np.ndarray, uv: np.ndarray, valid: np.ndarray | None, residuals: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Π(t), o(t) of a light set from a subset of it (Eq. 1, Step 4): the lights seen now, each image
+    less its ``residuals`` row (:func:`projection_residuals` of the whole set's fit in a reference
+    frame where every light of it was seen).
+
+    Under perspective the least-squares Π of a set is the camera linearised near the set's
+    centroid, and each light keeps a residual e_j, smooth in the pose. With a light missing, the
+    plain fit of the others is another camera (linearised elsewhere; with 4 lights it passes
+    through them exactly and moves the prediction at a point by the missing light's residual
+    times up to 1 / (1 - h_jj), :func:`projection_leverages`). Carrying e_j from the reference
+    keeps the set's camera: where the residuals have not changed since, this returns the whole
+    set's least-squares Π exactly; otherwise it errs by their change, not by the amplified
+    residual. Lights without a residual are left out; DegenerateFrameError as
+    :func:`projection_matrix`."""
+    q = np.asarray(uv, dtype=float) - np.asarray(residuals, dtype=float)
+    return projection_matrix(points, q, valid)
 
 
 def merged_points(points: np.ndarray, pairs: np.ndarray, pair_t: np.ndarray | None = None) -> np.ndarray:

@@ -150,6 +150,8 @@ class ImageSample:
     contour: np.ndarray | None = None
     occ_at_contour: np.ndarray | None = None
     tracked_px: np.ndarray | None = None  # the row-parallel contour point followed from frame to frame
+    pi_from: str | None = None  # how Π(t) was fitted: a PiSource value (None: no Π)
+    pi_reference_t_s: float | None = None  # the sample whose residuals were carried (PiSource.CARRIED)
 
     @property
     def lights_valid(self) -> int:
@@ -167,6 +169,8 @@ class SampleRecord:
     lights_valid: int
     tracked_px: np.ndarray | None
     excluded: Exclusion | None = None
+    pi_from: str | None = None
+    pi_reference_t_s: float | None = None
     p_pred_px: np.ndarray | None = None
     silhouette_distance_px: float | None = None
     contour_tangent_deg: float | None = None
@@ -356,8 +360,6 @@ def measure_images(
             valid,
             image.shape,
         )
-        with contextlib.suppress(affine.DegenerateFrameError):
-            smp.Pi, smp.o = affine.projection_matrix(frame.points, uv, valid)
         with contextlib.suppress(tangent.ContourError):
             smp.contour = tangent.object_silhouette(image, spec)[1]
         if smp.contour is not None:
@@ -384,7 +386,77 @@ def measure_images(
                 prev_p = smp.tracked_px = found
         samples.append(smp)
         on_progress(0.8 + 0.15 * (m + 1) / max(len(order), 1), f"sample {m + 1}/{len(order)}")
+    assign_projections(samples, frame.points)
     return samples
+
+
+class PiSource(enum.Enum):
+    """How a sample's Π(t), o(t) were fitted (Eq. 1), and the rule (explore.json "projection")."""
+
+    ALL = ("all", "least squares over every light with affine coordinates")
+    CARRIED = (
+        "carried",
+        "a light missing: the lights seen, each image less its residual in the sample where every "
+        "light was seen whose images of the lights seen now are nearest (RMS px); the whole set's Π "
+        "exactly where the residuals have not changed since (core.affine.projection_matrix_carried)",
+    )
+    SEEN = ("seen", "a light missing and no sample saw every light: least squares over the lights seen")
+
+    def __init__(self, label: str, rule: str):
+        self.label = label
+        self.rule = rule
+
+
+def assign_projections(samples: list[ImageSample], points: np.ndarray) -> None:
+    """Π(t), o(t) of every sample with >= 4 lights seen (Eq. 1, Step 4), for the whole light set.
+
+    A 4-light Π is exactly determined (8 equations, 8 unknowns): it passes through the four and
+    takes up their perspective error whole, which a fifth light's leverage h_jj amplifies by up to
+    1 / (1 - h_jj) (`affine.projection_leverages`; 7x for a light at h = 0.86). So one frame that
+    loses a light — a flag that flickers where the rod touches it, a light behind the body — would
+    move p's predicted image by pixels. Where a light is missing, each seen light's residual is
+    carried from the sample that saw every light and whose images of the seen lights are nearest
+    (image only: the pose nearest in the image, before or after), which keeps the whole set's
+    camera (`affine.projection_matrix_carried`)."""
+    A = np.asarray(points, float)
+    full = np.all(np.isfinite(A), axis=1)
+    refs: list[tuple[ImageSample, np.ndarray]] = []
+    for smp in samples:
+        seen = np.asarray(smp.valid, bool) & full
+        if np.array_equal(seen, full):
+            with contextlib.suppress(affine.DegenerateFrameError):
+                smp.Pi, smp.o = affine.projection_matrix(A, smp.uv, seen)
+                smp.pi_from = PiSource.ALL.label
+                refs.append((smp, affine.projection_residuals(A, smp.uv, smp.Pi, smp.o)))
+    for smp in samples:
+        seen = np.asarray(smp.valid, bool) & full
+        if smp.pi_from is not None or seen.sum() < 4:
+            continue
+        near = [float(np.sqrt(np.mean(np.sum((r.uv[seen] - smp.uv[seen]) ** 2, axis=1)))) for r, _ in refs]
+        with contextlib.suppress(affine.DegenerateFrameError):
+            if near:
+                ref, res = refs[int(np.argmin(near))]
+                smp.Pi, smp.o = affine.projection_matrix_carried(A, smp.uv, seen, res)
+                smp.pi_from, smp.pi_reference_t_s = PiSource.CARRIED.label, ref.t
+            else:
+                smp.Pi, smp.o = affine.projection_matrix(A, smp.uv, seen)
+                smp.pi_from = PiSource.SEEN.label
+
+
+def projection_report(samples: list[ImageSample], points: np.ndarray) -> dict:
+    """explore.json's "projection": the rules, how many samples each served, and each light's
+    leverage in the whole set's Π (the conditioning of leaving it out)."""
+    h = affine.projection_leverages(points)
+    counts: dict[str, int] = {}
+    for smp in samples:
+        if smp.pi_from is not None:
+            counts[smp.pi_from] = counts.get(smp.pi_from, 0) + 1
+    return {
+        "rules": {s.label: s.rule for s in PiSource},
+        "samples_by_source": counts,
+        "leverage": [None if not np.isfinite(v) else float(v) for v in h],
+        "leave_one_out_gain": [None if not np.isfinite(v) else float(1.0 / max(1.0 - v, 1e-12)) for v in h],
+    }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -490,6 +562,8 @@ def evaluate_sample(
         smp.comparison_deg,
         smp.lights_valid,
         smp.tracked_px,
+        pi_from=smp.pi_from,
+        pi_reference_t_s=smp.pi_reference_t_s,
         rim_angle_deg=truth.rim_angle_deg,
         predicted_curvature_per_px=predicted_curvature(truth, spec.conic_half_arc_px, limits),
         predicted_curvature_at_p_per_px=truth.curvature_per_px,
@@ -612,6 +686,7 @@ def analyse(
     limits = ExclusionLimits.from_params(params, pixel_scale(s.camera.height), spec)
     n_l = len(s.end_effector.lights)
     samples = measure_images(s, run, logs, frame, camera, spec, params, phase_code, sample_every, prog)
+    out["projection"] = projection_report(samples, frame.points)
     views = choose_views(samples, range_deg, params, spec, limits, n_l)
     A_p, out["affine_p"] = triangulate_p(views, params, range_deg)
 
@@ -644,6 +719,9 @@ __all__ = [
     "ExclusionLimits",
     "SampleRecord",
     "ImageSample",
+    "PiSource",
+    "assign_projections",
+    "projection_report",
     "TruthAt",
     "truth_at",
     "predicted_curvature",
