@@ -6,6 +6,10 @@ re-orientation, the turntable (joint 4) over ±60 deg and the joint-5 comparison
 - contour-curvature error at p where p is not near an occlusion               target <= 10 %
 - max rim angle in the comparison (joint 5 is not normal to T_p(S))           target > 5 deg
 
+A sample missing a light has Π(t) of every light from the lights seen, their residuals carried
+from the nearest sample that saw every light (evaluation.explore.assign_projections); the counts
+and each light's leave-one-out gain (what a plain fit without it would amplify) are printed.
+
 Writes explore.json to --out (default out/bench_explore); `tanview explore` draws the figures.
 Takes a few minutes (the simulation runs at about real time at 640x480).
 
@@ -95,6 +99,11 @@ def main():
         f"{pk['predicted']['model_peak_over_full_turn_deg']:+.1f} deg)"
     )
     print(f"  p's affine triangulation residual             {sm['triangulation_rms_px']:.3f} px rms")
+    pr = data.get("projection") or {}
+    if pr:
+        gains = ", ".join("-" if g is None else f"{g:.1f}" for g in pr["leave_one_out_gain"])
+        print(f"  samples' Π(t) by source (projection.rules)     {pr['samples_by_source']}")
+        print(f"  lights' leave-one-out gain 1/(1-h_jj)         {gains}")
     print(f"  max |contour tangent angle at p| (unoccluded) {sm['max_abs_contour_tangent_deg_unoccluded']:.2f} deg")
     print(f"  range clipped by joint limits                 {sm['range_clipped']}")
     print(f"outputs in {args.out}")
