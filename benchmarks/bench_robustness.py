@@ -25,7 +25,13 @@ With `--budget`, a second table splits each run's final tangent-plane error into
 lights, Step 3's tangent, where Steps 4-7 stopped, Step 8's turn, the later rounds of Steps 4-8),
 each as the size of its increment of the two signed goal conditions (deg).
 
+With `--scenario FILE ...`, the scenario files given (your own set-ups, each overriding the
+packaged default key by key, as `tanview reorient --scenario FILE`) are run instead of the family,
+against the same targets (0.3 deg where the file sets 8 grey levels of noise or more). Each is
+loaded and checked before anything runs: a missing or invalid file is refused in one line, exit 2.
+
 Usage: .venv/bin/python benchmarks/bench_robustness.py [--workers 2] [--only noise_8 res_320x240] [--budget]
+       .venv/bin/python benchmarks/bench_robustness.py --scenario my_setup.yaml other.yaml [--workers 2]
 """
 
 from __future__ import annotations
@@ -199,20 +205,72 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+class BadInput(ValueError):
+    """A command line the benchmark cannot run; the message is one line naming the problem."""
+
+
+def family_jobs() -> list[tuple[str, str | None]]:
+    return [("default", None)] + [(p.stem, str(p)) for p in sorted(FAMILY.glob("*.yaml"))]
+
+
+def scenario_jobs(files: list[str]) -> list[tuple[str, str | None]]:
+    """(name, path) per scenario file, each loaded and checked here so that a bad file is refused
+    before minutes of rendering; the name is the file's stem, or its path where stems repeat
+    (the table is keyed by name)."""
+    from tanview_drake.sim.scenario import ScenarioError, load_scenario
+    from tanview_drake.sim.scenario_checks import check_scenario
+
+    stems = [Path(f).stem for f in files]
+    jobs = []
+    for f, stem in zip(files, stems, strict=True):
+        if not Path(f).is_file():
+            raise BadInput(f"--scenario: no such file: {f}")
+        try:
+            check_scenario(load_scenario(f))
+        except ScenarioError as exc:
+            raise BadInput(f"--scenario {f}: {exc}") from None
+        jobs.append((stem if stems.count(stem) == 1 else str(f), str(f)))
+    if len({name for name, _ in jobs}) < len(jobs):
+        raise BadInput("--scenario: a file is given twice")
+    return jobs
+
+
+def select_jobs(scenarios: list[str] | None, only: list[str] | None) -> list[tuple[str, str | None]]:
+    """The runs a command line asks for: the given scenario files, else the family (and the
+    default), narrowed by `--only` names, each of which must name one of them."""
+    jobs = scenario_jobs(scenarios) if scenarios else family_jobs()
+    if only:
+        unknown = sorted(set(only) - {name for name, _ in jobs})
+        if unknown:
+            raise BadInput(f"--only: no scenario named {', '.join(unknown)} (names: {', '.join(n for n, _ in jobs)})")
+        jobs = [j for j in jobs if j[0] in set(only)]
+    return jobs
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--workers", type=int, default=1, help="scenarios run at once, one process each")
     ap.add_argument("--only", nargs="*", help="scenario names (file stems, or 'default') to run")
+    ap.add_argument(
+        "--scenario",
+        nargs="+",
+        metavar="FILE",
+        help="scenario files to run instead of the family (each overrides the default key by key)",
+    )
     ap.add_argument("--budget", action="store_true", help="also print each run's error budget (ground truth)")
     ap.add_argument(
         "--renderer", choices=("vtk", "gl"), help="camera render engine for every run (gl: under `xvfb-run -a`)"
     )
     args = ap.parse_args(argv)
-    jobs = [("default", None)] + [(p.stem, str(p)) for p in sorted(FAMILY.glob("*.yaml"))]
-    if args.only:
-        jobs = [j for j in jobs if j[0] in set(args.only)]
+    try:
+        if args.workers < 1:
+            raise BadInput(f"--workers must be a whole number >= 1, got {args.workers}")
+        jobs = select_jobs(args.scenario, args.only)
+    except BadInput as exc:
+        print(f"bench_robustness: error: {exc}", file=sys.stderr)
+        return 2
     rows = []
-    with process_pool(max(1, args.workers)) as pool:
+    with process_pool(args.workers) as pool:
         futures = {pool.submit(run_one, name, path, args.budget, args.renderer): name for name, path in jobs}
         for f in as_completed(futures):
             try:
