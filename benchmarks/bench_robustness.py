@@ -11,7 +11,9 @@ time in separate processes, and prints one table:
   joint 4 keeps T_p(S) on a row only when its axis is normal to T_p(S), so the difference grows
   with the turn (camera roll, p off the optical axis);
 - Step 3's tangent error: the measured contour tangent [u v] at t0 against the image of the true
-  tangent plane at p (ground truth);
+  tangent plane at p (ground truth), beside the uncertainty Step 3 reports for it
+  (`tangent_fit.tangent_sigma_deg`, no ground truth): an error of several sigma is a tangent
+  the run trusted more than it should;
 - worst valid-light error: over every frame of the run, the largest distance of a light the
   tracker reported valid from the true projection of the light that identity is on (ground
   truth; identity -> light from the first frame each identity is valid)   target <= 0.2 px;
@@ -163,6 +165,7 @@ def run_one(name: str, path: str | None, budget: bool = False, renderer: str | N
         if "q4_restored" in r["step8"]
         else math.nan,
         "step3_err_deg": step3_tangent_error_deg(s, cam, np.radians(r["q0_deg"]), r["tangent_fit"]),
+        "step3_sigma_deg": float((r["tangent_fit"] or {}).get("tangent_sigma_deg", math.nan)),
         **dict(
             zip(("light_err_px", "swaps"), worst_valid_light_error_px(s, cam, uv[:m], valid[:m], x[:m]), strict=True)
         ),
@@ -190,7 +193,7 @@ def budget_table(rows: list[dict]) -> str:
 def table(rows: list[dict]) -> str:
     head = (
         f"{'scenario':26s} {'conv':>4s} {'upd':>4s} {'T_p err':>8s} {'target':>6s} {'servo':>7s} {'Step8 q4':>8s} "
-        f"{'Step3 tan':>9s} {'light px':>8s} {'swaps':>5s} {'wall s':>6s}"
+        f"{'Step3 tan':>9s} {'sigma':>6s} {'light px':>8s} {'swaps':>5s} {'wall s':>6s}"
     )
     out = [head, "-" * len(head)]
     for r in rows:
@@ -199,7 +202,8 @@ def table(rows: list[dict]) -> str:
         out.append(
             f"{r['name']:26s} {'yes' if r['converged'] else 'NO':>4s} {r['updates']:4d} {r['tp_err_deg']:7.3f}° "
             f"{tgt:5.2f}° {r['servo_tp_err_deg']:6.3f}° {r['step8_turn_deg']:7.2f}° "
-            f"{r['step3_err_deg']:8.3f}° {r['light_err_px']:8.3f} {r['swaps']:5d} {r['wall_s']:6.0f}"
+            f"{r['step3_err_deg']:8.3f}° {r.get('step3_sigma_deg', math.nan):5.3f}° "
+            f"{r['light_err_px']:8.3f} {r['swaps']:5d} {r['wall_s']:6.0f}"
             + ("" if ok else "   <- misses a target" + ("" if r["converged"] else f": {r['reason']}"))
         )
     return "\n".join(out)
@@ -287,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
                         "servo_tp_err_deg": math.nan,
                         "step8_turn_deg": math.nan,
                         "step3_err_deg": math.nan,
+                        "step3_sigma_deg": math.nan,
                         "light_err_px": math.nan,
                         "swaps": 0,
                         "wall_s": 0.0,

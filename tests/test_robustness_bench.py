@@ -66,3 +66,36 @@ def test_bad_input_is_one_line_exit_2(bench, tmp_path, capsys, text, args, says)
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("bench_robustness: error:") and says in lines[0], captured.err
     assert captured.out == ""
+
+
+def row(name: str, noise: float, tp: float, light: float, converged: bool = True) -> dict:
+    return {
+        "name": name,
+        "noise": noise,
+        "converged": converged,
+        "reason": "" if converged else "Steps 4-7 did not converge",
+        "updates": 14,
+        "tp_err_deg": tp,
+        "servo_tp_err_deg": tp,
+        "step8_turn_deg": -8.7,
+        "step3_err_deg": 0.05,
+        "step3_sigma_deg": 0.04,
+        "light_err_px": light,
+        "swaps": 0,
+        "wall_s": 30.0,
+    }
+
+
+def test_table_flags_each_target(bench):
+    lines = bench.table(
+        [
+            row("within", 0.0, 0.19, 0.19),
+            row("noisy_within", 8.0, 0.25, 0.1),
+            row("tangent_plane", 5.0, 0.25, 0.1),
+            row("light", 0.0, 0.1, 0.21),
+            row("stopped", 0.0, 0.1, 0.1, converged=False),
+        ]
+    ).splitlines()[2:]
+    missed = {line.split()[0] for line in lines if "misses a target" in line}
+    assert missed == {"tangent_plane", "light", "stopped"}
+    assert "did not converge" in next(line for line in lines if line.startswith("stopped"))
