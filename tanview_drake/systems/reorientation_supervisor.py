@@ -199,7 +199,7 @@ class SupervisorState:
     step8_views: tuple = ()  # Step 8: the lights (n, 2) at each finished probe, in step with samples
     step8_view: np.ndarray | None = None  # Step 8: the lights the probe measured (its frames' mean)
     step8: dict = field(default_factory=dict)
-    rounds: tuple = ()  # per finished round of Steps 4-8: {updates, q4_turn_deg, residual_after}
+    rounds: tuple = ()  # per finished round of Steps 4-8: {updates, q4_turn_deg, residual_after, last_step_refused}
     round_pose: tuple = ()  # the joint command where the last finished round's Step 8 ended
     pending_done: bool = False  # the return ends DONE (a later round given up), not FAILED
     # Step 2a: the lights tracked when the sweep started, those seen on the current outward leg
@@ -215,6 +215,12 @@ class SupervisorState:
     warm_jacobian: tuple = ()
     # This servo run started from the last round's Jacobian: one update within tolerance ends it.
     warm_run: bool = False
+    # Joints 5, 6's step commanded at this servo run's last update (rad; () before its first): a
+    # Newton iteration that converges takes shrinking steps, so a step at convergence larger than
+    # it comes from a Jacobian gone wrong (Broyden secants on noise-sized moves, issue 10).
+    servo_step: tuple = ()
+    # The converged run's last step was refused (that Jacobian is not offered to the next round).
+    jacobian_suspect: bool = False
     reason: str = ""
 
     def __deepcopy__(self, memo: dict) -> SupervisorState:
@@ -597,6 +603,7 @@ class ReorientationSupervisor(LeafSystem):
     def _start_servo(self, s: SupervisorState, t: float) -> None:
         s.q_servo0 = s.move.q_to.copy()
         s.ok_count = s.limit_count = s.nan_count = 0
+        s.servo_step, s.jacobian_suspect = (), False
         self._enter(s, Phase.SERVO, t)
 
     def _offset_limits(self, s: SupervisorState) -> np.ndarray:
@@ -672,6 +679,15 @@ class ReorientationSupervisor(LeafSystem):
         # one, and the round starts a Newton step from the goal: one update within tolerance (its
         # step is still taken) ends it.
         converged = s.ok_count >= (1 if s.warm_run else self.p.consecutive)
+        step = q_clip[4:6] - s.move.q_to[4:6]
+        if converged and s.servo_step and np.linalg.norm(step) > np.linalg.norm(s.servo_step):
+            # y is within tolerance where the arm stands, but the Jacobian predicts a step larger
+            # than the one that brought it there: a converging iteration's steps shrink, so that
+            # Jacobian is off (body_noise5: 0.75 deg from |y| = 0.0016, C 0.02 after Step 8, 0.63
+            # deg off T_p(S)). Stay where y was measured; the next round probes afresh.
+            q_clip, step, s.jacobian_suspect = s.move.q_to.copy(), np.zeros(2), True
+            record.q5, record.q6 = q_clip[4], q_clip[5]
+        s.servo_step = tuple(step)
         duration = self.p.move_fraction * self.p.control_period
         if converged:
             # The last step is of the order of the tolerance: blended at Step 8's speed between
@@ -817,6 +833,7 @@ class ReorientationSupervisor(LeafSystem):
         s.seen_updates = 0.0  # the controller counts its new run from 0 (0 while disabled)
         s.q_servo0 = s.move.q_to.copy()
         s.ok_count = s.limit_count = s.nan_count = 0
+        s.servo_step = ()
 
     def error_norm(self, y: Sequence[float]) -> float:
         """|y| for the convergence test: |s| (signed), or sqrt|C| (paper) so both are in radians."""
@@ -963,6 +980,7 @@ class ReorientationSupervisor(LeafSystem):
                 "updates": int(total - done_before),
                 "q4_turn_deg": float(np.degrees(s.step8["q4_restored"] - s.step8["q4_start"])),
                 "residual_after": err,
+                "last_step_refused": s.jacobian_suspect,
             },
         )
         s.step8["rounds"] = [dict(r) for r in s.rounds]
@@ -986,10 +1004,10 @@ class ReorientationSupervisor(LeafSystem):
         # period to start afresh, and Step 8 may have taken less. It starts from this round's
         # Jacobian: Step 8 turned joint 4 by a few degrees, which changes dC/dq5,6 little, and
         # probing it again would cost two control updates of every round.
-        if self._jacobian.HasValue(context):
+        if self._jacobian.HasValue(context) and not s.jacobian_suspect:
             J = np.asarray(self._jacobian.Eval(context), float)
             s.warm_jacobian = tuple(J.tolist()) if np.all(np.isfinite(J)) else ()
-        s.warm_run = bool(s.warm_jacobian)
+        s.warm_run, s.jacobian_suspect = bool(s.warm_jacobian), False
         self._enter(s, Phase.SERVO, t)
         s.servo_move, s.servo_move_t0 = "round", t
 
