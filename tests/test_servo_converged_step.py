@@ -1,6 +1,6 @@
 """The servo's converged step (ReorientationSupervisor, FixValue, no station): the Newton step
 commanded from the update that converges is taken when it is smaller than the step before it (a
-converging iteration's steps shrink) and refused when larger, Step 8 then starting where y was
+converging iteration's steps shrink) and refused when several times larger, Step 8 then starting where y was
 measured within tolerance (body_noise5, issue 10: a Jacobian gone wrong on noise-sized moves
 commanded 0.75 deg from |y| = 0.0016 and the run ended 0.63 deg off T_p(S))."""
 
@@ -32,7 +32,15 @@ def test_a_shrinking_converged_step_is_taken():
     assert not s.jacobian_suspect
 
 
-@pytest.mark.parametrize("jump", [(0.01, -0.02), (-0.003, 0.0)])
+def test_a_converged_step_within_noises_growth_is_taken():
+    """Near the goal successive steps are noise: one up to `converged_step_growth` times the one
+    before it is taken (0.0022 rad, then three times that)."""
+    s, before = converge(np.array([0.012, 0.011]) + (0.006, -0.0035))
+    assert s.move.q_to[4:6] - s.q_servo0[4:6] == pytest.approx(before + (0.006, -0.0035))
+    assert not s.jacobian_suspect
+
+
+@pytest.mark.parametrize("jump", [(0.01, -0.02), (-0.0095, 0.0)])
 def test_a_growing_converged_step_is_refused(jump):
     s, before = converge(np.array([0.012, 0.011]) + jump)
     assert s.move.q_to[4:6] - s.q_servo0[4:6] == pytest.approx(before)

@@ -143,6 +143,11 @@ class SupervisorParams:
     # image with C = 0, the goal under perspective too (p on the rim, its tangent on a row).
     restore_rounds: int = 3
     restore_tolerance: float = 2e-3
+    # A converged update's Newton step is refused when it is this many times the step before it.
+    # Near the goal both are image noise through J^-1, two draws of one 2-D Gaussian: their ratio
+    # exceeds k with probability 1 / (1 + k^2), 6% at 4 (a refusal then costs a round, ~3 updates).
+    # A Jacobian gone wrong commands far more (body_noise5: 14 times).
+    converged_step_growth: float = 4.0
 
     def step8_time_bound(self) -> float:
         """Simulated time Step 8 may take: every probe (and the final move) one longest move and
@@ -216,8 +221,8 @@ class SupervisorState:
     # This servo run started from the last round's Jacobian: one update within tolerance ends it.
     warm_run: bool = False
     # Joints 5, 6's step commanded at this servo run's last update (rad; () before its first): a
-    # Newton iteration that converges takes shrinking steps, so a step at convergence larger than
-    # it comes from a Jacobian gone wrong (Broyden secants on noise-sized moves, issue 10).
+    # Newton iteration that converges takes shrinking steps, so a step at convergence far larger
+    # than it comes from a Jacobian gone wrong (Broyden secants on noise-sized moves, issue 10).
     servo_step: tuple = ()
     # The converged run's last step was refused (that Jacobian is not offered to the next round).
     jacobian_suspect: bool = False
@@ -680,11 +685,12 @@ class ReorientationSupervisor(LeafSystem):
         # step is still taken) ends it.
         converged = s.ok_count >= (1 if s.warm_run else self.p.consecutive)
         step = q_clip[4:6] - s.move.q_to[4:6]
-        if converged and s.servo_step and np.linalg.norm(step) > np.linalg.norm(s.servo_step):
-            # y is within tolerance where the arm stands, but the Jacobian predicts a step larger
-            # than the one that brought it there: a converging iteration's steps shrink, so that
-            # Jacobian is off (body_noise5: 0.75 deg from |y| = 0.0016, C 0.02 after Step 8, 0.63
-            # deg off T_p(S)). Stay where y was measured; the next round probes afresh.
+        growth = self.p.converged_step_growth
+        if converged and s.servo_step and np.linalg.norm(step) > growth * np.linalg.norm(s.servo_step):
+            # y is within tolerance where the arm stands, but the Jacobian predicts a step far
+            # larger than the one that brought it there: a converging iteration's steps shrink, so
+            # that Jacobian is off (body_noise5: 0.75 deg from |y| = 0.0016, C 0.02 after Step 8,
+            # 0.63 deg off T_p(S)). Stay where y was measured; the next round probes afresh.
             q_clip, step, s.jacobian_suspect = s.move.q_to.copy(), np.zeros(2), True
             record.q5, record.q6 = q_clip[4], q_clip[5]
         s.servo_step = tuple(step)
