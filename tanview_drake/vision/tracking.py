@@ -1076,11 +1076,23 @@ def track_frame(
         for (i, j), c, t in zip(pairs, pair_uv, pair_t, strict=True):
             new_lk[[i, j]] += c - ((1.0 - t) * new_lk[i] + t * new_lk[j])
     by_frame = np.zeros(n, bool)
+    by_motion = np.zeros(n, bool)
+    # A light lost in this frame or the one before is where its own constant velocity takes it
+    # from its last measurement, to within one or two frames of acceleration (hundredths of a
+    # pixel): Eq. 1 fitted to the four others left is exactly determined and carries their whole
+    # perspective error (11 px far from Step 2's sweep, the exploration run at turntable -56 deg),
+    # and a velocity learnt from that jump threw the light out of its gate every third frame and
+    # swapped it with a neighbour 36 px away. A merged pair's lights are the pair's (rule 9).
+    in_pair = np.zeros(n, bool)
+    in_pair[pairs.reshape(-1)] = True
+    recent = (just_lost | (lost & (lost_for == 1))) & ~in_pair & (velocity is not None)
     if predicted is not None:
-        use = ~valid & _all(np.isfinite(predicted), axis=1)
+        use = ~valid & _all(np.isfinite(predicted), axis=1) & ~recent
         new_lk[use] = predicted[use]
         lost = lost | (use & ~prev_ok)
         by_frame = use
+        # (Shown as predicted all the same: the affine frame predicts it, its own motion better.)
+        by_motion = recent & ~valid & _all(np.isfinite(predicted), axis=1)
     # --- lost lights where the scene was when they were last seen (rule 10) ----
     by_return = np.zeros(n, bool)
     look = np.full(n, np.inf)  # a bound on the gate a lost light is looked for within
@@ -1118,8 +1130,8 @@ def track_frame(
         # prediction is good to a pixel or two, and a reflection a few radii from another light
         # must not pass for it (issue 14, fault 4).
         lost_all = np.flatnonzero(lost)
-        framed = (by_frame | by_return)[lost_all]
-        coasts = (coasting & ~by_frame & ~by_return)[lost_all]
+        framed = (by_frame | by_return | recent)[lost_all]
+        coasts = (coasting & ~by_frame & ~by_return & ~recent)[lost_all]
         # In a still scene a light lost for longer than it coasts, without the affine frame's
         # prediction, is where it stopped, not where its guess went (a guess extrapolated through
         # the end of a servo step can end far from it, and the others' mean motion no longer
@@ -1130,8 +1142,10 @@ def track_frame(
         stale = ~framed & ~coasts & (lost_for[lost_all] >= p.coast_frames)
         unbounded = still and 0 < len(left_clean) <= int(stale.sum())
         stale_gate = float(np.hypot(*np.asarray(image).shape[:2])) if unbounded else reacquire_gate
+        # A light lost one frame ago is looked for within its own tracking gate (rule 2's,
+        # widened by its velocity's change), around its constant-velocity prediction.
         for group, group_gate, candidates in (
-            (lost_all[framed], gate, left),
+            (lost_all[framed], np.where(recent[lost_all[framed]], gates[lost_all[framed]], gate), left),
             (lost_all[coasts], reacquire_gate, left),
             (lost_all[~framed & ~coasts & ~stale], reacquire_gate, left),
             # An image-wide gate only ever pairs stale lights with whole lights.
@@ -1203,7 +1217,9 @@ def track_frame(
     # was given (a light found again after a blank frame keeps its own, not the others' mean).
     # A light the affine frame predicted moves as predicted, and may coast on from there.
     # (Only after a frame it was seen or predicted in: the first prediction corrects a guess.)
-    motion = by_frame & (lost_for == 0) & _all(np.isfinite(new_lk - lk), axis=1)
+    # (Between two predictions only: a prediction less a measurement, or a measurement less a
+    # prediction, is the prediction's error, not the light's motion.)
+    motion = by_frame & ~valid & (lost_for == 0) & _all(np.isfinite(new_lk - lk), axis=1)
     own = np.where(motion[:, None], new_lk - lk, own)
     new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
     # ... and a light mis-tracked in this frame moves on as the others say (its measured motion,
@@ -1226,7 +1242,7 @@ def track_frame(
     runs = np.zeros(n) if tracked_frames is None or np.size(tracked_frames) != n else np.asarray(tracked_frames, float)
     withheld = _withheld(mistracked, valid, points, runs.reshape(n) >= 2)
     new_runs = np.where(valid, runs.reshape(n) + 1.0, 0.0)
-    shown_predicted = by_frame & ~valid
+    shown_predicted = (by_frame | by_motion) & ~valid
     held_uv = np.full((n, 2), np.nan)
     if _any(withheld):
         held_uv[withheld] = uv[withheld]
