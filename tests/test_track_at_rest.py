@@ -16,8 +16,8 @@ def _flag_blob_near(monkeypatch: pytest.MonkeyPatch, uv: np.ndarray) -> None:
     """cut_flags flags the blob at ``uv`` as cut (a whole light at the raster's threshold)."""
     original = tracking.cut_flags
 
-    def flagged(blobs, max_bias_px=0.1):  # noqa: ANN001, ANN202
-        out = original(blobs, max_bias_px).copy()
+    def flagged(blobs, max_bias_px=0.1, whole=None):  # noqa: ANN001, ANN202
+        out = original(blobs, max_bias_px, whole).copy()
         out[np.argmin(np.hypot(*(blobs.centroids - uv).T))] = True
         return out
 

@@ -4,6 +4,7 @@ velocity is learnt from the jump between its measurement and that prediction (wh
 of its gate every third frame and swapped it with a neighbour 36 px away)."""
 
 import numpy as np
+import pytest
 from test_light_tracker import render_discs
 
 from tanview_drake.vision.tracking import TrackParams, TrackResult, track_frame
@@ -90,3 +91,32 @@ def test_two_neighbours_lost_together_come_back_with_their_identities() -> None:
     """Light 1 hidden for a frame, then it and its neighbour 36 px away for one frame (no Eq. 1
     with three lights): both come back to their own blobs (the 46-frame swap at k = 1086)."""
     _check(_run({8: [1], 10: [1], 11: [0, 1], 14: [1], 15: [0, 1], 16: [1]}))
+
+
+def _cut_frame(uv: np.ndarray, light: int, depth_radii: float) -> np.ndarray:
+    """The discs at ``uv`` with light ``light``'s right-hand cap beyond ``depth_radii`` radii of
+    its centre cut off (a straight occluder's edge)."""
+    img = render_discs(uv, r=R_PX)
+    cx, cy = uv[light]
+    x0 = int(np.ceil(cx + depth_radii * R_PX))
+    img[int(cy - R_PX - 3) : int(cy + R_PX + 4), x0 : int(cx + R_PX + 4), :3] = 0
+    return img
+
+
+@pytest.mark.parametrize("depth_radii", [0.6, 0.8, 0.9])
+def test_a_light_cut_in_motion_is_flagged_or_within_issue_10s_bound(depth_radii: float) -> None:
+    """The hysteresis of rule 3 (a light whole before keeps the raster's full allowance) keeps no
+    light more than issue 10's 0.2 px from its image, and a deep cut (a cap of 0.2-0.4 radii) is
+    flagged at once."""
+    p = TrackParams(expected_size=(640, 480))
+    res = track_frame(None, render_discs(UV0, r=R_PX), 5, p)
+    who = [int(np.argmin(np.linalg.norm(UV0 - u, axis=1))) for u in res.uv].index(2)
+    for k in range(1, 6):
+        uv = UV0 + k * VEL
+        image = _cut_frame(uv, 2, depth_radii) if k == 5 else render_discs(uv, r=R_PX)
+        res = track_frame(res.uv, image, 5, p, res.last_known, None, None if k == 1 else res.velocity)
+        assert res.valid.sum() >= 4, (k, res.status_str)
+    if depth_radii <= 0.8:
+        assert not res.valid[who], res.status_str
+    if res.valid[who]:
+        assert np.linalg.norm(res.uv[who] - uv[2]) <= 0.2

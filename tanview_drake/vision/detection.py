@@ -1426,7 +1426,7 @@ def expected_light_radius(blobs: Blobs) -> float:
     return _finite_median(np.asarray(blobs.radii, float)) if len(blobs) else float("nan")
 
 
-def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
+def cut_flags(blobs: Blobs, max_bias_px: float = 0.1, whole: np.ndarray | None = None) -> np.ndarray:
     """True for blobs whose shape is not that of a whole light (Step 1: a light cut by the object,
     the arm, the rod, another light or the image edge must never be reported with a biased
     centroid).
@@ -1445,7 +1445,15 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     half-coverage outline one circle: the robust circle's centre within _EDGE_SHIFT_PER_BIAS
     ``max_bias_px`` of the plain fit's, or of what its own roughness moves it by
     (:attr:`Blobs.edge_shift`, :attr:`Blobs.edge_spread`). Every allowance is in units of the blob's
-    own radius r (px), none is an image-size constant."""
+    own radius r (px), none is an image-size constant.
+
+    ``whole`` (m,) bool, or None: blobs the caller has seen whole in the frame before (a tracked
+    light's, where its motion put it). Their raster allowance is the cap 0.4 / r, not twice this
+    frame's median: over five blobs that median swings 0.005-0.065 from frame to frame, and a
+    whole light that a rod touches without cutting (third moment 0.074-0.104, centre within
+    0.036 px: the exploration run at turntable -56 deg) was flagged whenever it dipped. The cap is
+    what a frame of noisy whole lights already allows any blob: every other test is unchanged,
+    and a cut that moves the centroid past the cap's bias is flagged at once."""
     m = len(blobs)
     if m == 0:
         return np.zeros(0, bool)
@@ -1454,7 +1462,10 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
     asym = np.asarray(blobs.asymmetry, float)
     raster = _RASTER_ASYMMETRY_PX2 / r
     if m >= 3:
+        cap = raster
         raster = np.minimum(_RASTER_ASYMMETRY_SPREAD * _finite_median(asym), raster)
+        if whole is not None:
+            raster = np.where(np.asarray(whole, bool).reshape(m), cap, raster)
     max_asym = _ASYMMETRY_PER_BIAS * float(max_bias_px) + raster
     small = r < _MIN_RADIUS_VS_OTHERS * _median_of_others(r) if m >= 2 else np.zeros(m, bool)
     fill = np.asarray(blobs.fill, float)

@@ -888,6 +888,7 @@ def track_frame(
     p = params or TrackParams()
     n = int(n_lights)
     measured = np.full((n, 2), np.nan) if previous_uv is None else np.array(previous_uv, float).reshape(n, 2)
+    previous_uv_arr = measured.copy()  # (before a withheld light's measurement fills it in)
     if mistracked_uv is not None and np.size(mistracked_uv) == 2 * n:
         # A light withheld in the previous frame (rule 8) was tracked there all the same.
         held = np.array(mistracked_uv, float).reshape(n, 2)
@@ -977,11 +978,22 @@ def track_frame(
     assigned_prev = np.flatnonzero((idx >= 0) & _all(np.isfinite(prev), axis=1))
     moved_px = np.hypot(*(dets[idx[assigned_prev]] - measured[assigned_prev]).T) if assigned_prev.size else np.zeros(0)
     still = bool(assigned_prev.size) and float(_median0(moved_px)) <= p.max_bias_px
+    # A light whole in the previous frame whose blob is where its constant velocity puts it (within
+    # max_bias_px) is judged by cut_flags' raster allowance for a whole light, not by this frame's
+    # median (rule 3's hysteresis: a light judged whole stays whole unless its shape clearly says
+    # otherwise; the rod touching light 1's rim in the exploration run flagged it frame to frame).
+    was_whole = _all(np.isfinite(previous_uv_arr), axis=1) & valid
+    held = np.zeros(m, bool)
+    for k in np.flatnonzero(was_whole):
+        held[idx[k]] = cut[idx[k]] and float(np.hypot(*(dets[idx[k]] - ahead[k]))) <= p.max_bias_px
+    if _any(held):
+        held &= ~cut_flags(blobs, p.max_bias_px, whole=held)
     # merged / border detections -> invalid light
     for k in np.flatnonzero(valid):
         # A light whole in the previous frame whose blob is where it was in a still scene: its
         # centroid is within max_bias_px of one accepted as unbiased, which is all the cut test asks.
         kept_whole = still and cut[idx[k]] and float(np.hypot(*(dets[idx[k]] - measured[k]))) <= p.max_bias_px
+        kept_whole = kept_whole or bool(held[idx[k]])
         if merged[idx[k]]:
             valid[k] = False
             notes.append(f"L{k} merged")
