@@ -35,8 +35,11 @@ Identity rules (what :func:`track_frame` does)
    assigned to either is invalid, except a light valid in the previous frame whose blob is
    within ``max_bias_px`` of it while the scene is still (the lights' median displacement below
    ``max_bias_px``): a rigid scene at rest cannot start to cut a light, so the flag is the
-   raster's noise at the test's threshold.  A detection is also treated as shared when a
-   previously-valid light that got no detection has it inside its gate and is
+   raster's noise at the test's threshold. In motion, a light valid in the previous frame whose
+   blob is within ``max_bias_px`` of its constant-velocity prediction is judged with the raster
+   allowance of a whole light (:func:`.detection.cut_flags`' ``whole``: the cap, not twice the
+   frame's noisy median third moment); every other shape test is unchanged.  A detection is also
+   treated as shared when a previously-valid light that got no detection has it inside its gate and is
    nearly as close to it as the light it was assigned to
    (``d_lost <= share_ratio * max(d_owner, 1 px)``): then both lights are
    invalid.
@@ -55,7 +58,10 @@ Identity rules (what :func:`track_frame` does)
    the affine frame (``points``) and four lights with coordinates are valid,
    set to the frame's prediction ``Π A_i + o`` (Eq. 1 fitted to them): a
    light that moves unlike the others (its depth differs) is then looked for
-   where it is, not where the mean motion puts it.  A leftover detection
+   where it is, not where the mean motion puts it. A light lost in this frame or the one before
+   keeps its own constant-velocity prediction instead, within its tracking gate (Eq. 1 of four
+   lights is exactly determined and carries their perspective error whole), and a velocity is
+   only ever the difference of two measurements or of two predictions.  A leftover detection
    (unassigned, clean, and farther than ``gate_px`` from every light valid in
    this or the previous frame, the latter's gate widened as in rule 2) may re-acquire a lost
    light if it lies within ``reacquire_gate_px`` of that light's last known position; a leftover
