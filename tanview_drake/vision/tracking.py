@@ -988,12 +988,13 @@ def track_frame(
     # max_bias_px) is judged by cut_flags' raster allowance for a whole light, not by this frame's
     # median (rule 3's hysteresis: a light judged whole stays whole unless its shape clearly says
     # otherwise; the rod touching light 1's rim in the exploration run flagged it frame to frame).
-    was_whole = _all(np.isfinite(previous_uv_arr), axis=1) & valid
     held = np.zeros(m, bool)
-    for k in np.flatnonzero(was_whole):
-        held[idx[k]] = cut[idx[k]] and float(np.hypot(*(dets[idx[k]] - ahead[k]))) <= p.max_bias_px
-    if _any(held):
-        held &= ~cut_flags(blobs, p.max_bias_px, whole=held)
+    if _any(cut):  # (most frames have no cut blob)
+        was_whole = _all(np.isfinite(previous_uv_arr), axis=1) & valid
+        for k in np.flatnonzero(was_whole):
+            held[idx[k]] = cut[idx[k]] and float(np.hypot(*(dets[idx[k]] - ahead[k]))) <= p.max_bias_px
+        if _any(held):
+            held &= ~cut_flags(blobs, p.max_bias_px, whole=held)
     # merged / border detections -> invalid light
     for k in np.flatnonzero(valid):
         # A light whole in the previous frame whose blob is where it was in a still scene: its
