@@ -35,8 +35,11 @@ Identity rules (what :func:`track_frame` does)
    assigned to either is invalid, except a light valid in the previous frame whose blob is
    within ``max_bias_px`` of it while the scene is still (the lights' median displacement below
    ``max_bias_px``): a rigid scene at rest cannot start to cut a light, so the flag is the
-   raster's noise at the test's threshold.  A detection is also treated as shared when a
-   previously-valid light that got no detection has it inside its gate and is
+   raster's noise at the test's threshold. In motion, a light valid in the previous frame whose
+   blob is within ``max_bias_px`` of its constant-velocity prediction is judged with the raster
+   allowance of a whole light (:func:`.detection.cut_flags`' ``whole``: the cap, not twice the
+   frame's noisy median third moment); every other shape test is unchanged.  A detection is also
+   treated as shared when a previously-valid light that got no detection has it inside its gate and is
    nearly as close to it as the light it was assigned to
    (``d_lost <= share_ratio * max(d_owner, 1 px)``): then both lights are
    invalid.
@@ -55,7 +58,10 @@ Identity rules (what :func:`track_frame` does)
    the affine frame (``points``) and four lights with coordinates are valid,
    set to the frame's prediction ``Π A_i + o`` (Eq. 1 fitted to them): a
    light that moves unlike the others (its depth differs) is then looked for
-   where it is, not where the mean motion puts it.  A leftover detection
+   where it is, not where the mean motion puts it. A light lost in this frame or the one before
+   keeps its own constant-velocity prediction instead, within its tracking gate (Eq. 1 of four
+   lights is exactly determined and carries their perspective error whole), and a velocity is
+   only ever the difference of two measurements or of two predictions.  A leftover detection
    (unassigned, clean, and farther than ``gate_px`` from every light valid in
    this or the previous frame, the latter's gate widened as in rule 2) may re-acquire a lost
    light if it lies within ``reacquire_gate_px`` of that light's last known position; a leftover
@@ -888,6 +894,7 @@ def track_frame(
     p = params or TrackParams()
     n = int(n_lights)
     measured = np.full((n, 2), np.nan) if previous_uv is None else np.array(previous_uv, float).reshape(n, 2)
+    previous_uv_arr = measured.copy()  # (before a withheld light's measurement fills it in)
     if mistracked_uv is not None and np.size(mistracked_uv) == 2 * n:
         # A light withheld in the previous frame (rule 8) was tracked there all the same.
         held = np.array(mistracked_uv, float).reshape(n, 2)
@@ -977,11 +984,23 @@ def track_frame(
     assigned_prev = np.flatnonzero((idx >= 0) & _all(np.isfinite(prev), axis=1))
     moved_px = np.hypot(*(dets[idx[assigned_prev]] - measured[assigned_prev]).T) if assigned_prev.size else np.zeros(0)
     still = bool(assigned_prev.size) and float(_median0(moved_px)) <= p.max_bias_px
+    # A light whole in the previous frame whose blob is where its constant velocity puts it (within
+    # max_bias_px) is judged by cut_flags' raster allowance for a whole light, not by this frame's
+    # median (rule 3's hysteresis: a light judged whole stays whole unless its shape clearly says
+    # otherwise; the rod touching light 1's rim in the exploration run flagged it frame to frame).
+    held = np.zeros(m, bool)
+    if _any(cut):  # (most frames have no cut blob)
+        was_whole = _all(np.isfinite(previous_uv_arr), axis=1) & valid
+        for k in np.flatnonzero(was_whole):
+            held[idx[k]] = cut[idx[k]] and float(np.hypot(*(dets[idx[k]] - ahead[k]))) <= p.max_bias_px
+        if _any(held):
+            held &= ~cut_flags(blobs, p.max_bias_px, whole=held)
     # merged / border detections -> invalid light
     for k in np.flatnonzero(valid):
         # A light whole in the previous frame whose blob is where it was in a still scene: its
         # centroid is within max_bias_px of one accepted as unbiased, which is all the cut test asks.
         kept_whole = still and cut[idx[k]] and float(np.hypot(*(dets[idx[k]] - measured[k]))) <= p.max_bias_px
+        kept_whole = kept_whole or bool(held[idx[k]])
         if merged[idx[k]]:
             valid[k] = False
             notes.append(f"L{k} merged")
@@ -1076,11 +1095,23 @@ def track_frame(
         for (i, j), c, t in zip(pairs, pair_uv, pair_t, strict=True):
             new_lk[[i, j]] += c - ((1.0 - t) * new_lk[i] + t * new_lk[j])
     by_frame = np.zeros(n, bool)
+    by_motion = np.zeros(n, bool)
+    # A light lost in this frame or the one before is where its own constant velocity takes it
+    # from its last measurement, to within one or two frames of acceleration (hundredths of a
+    # pixel): Eq. 1 fitted to the four others left is exactly determined and carries their whole
+    # perspective error (11 px far from Step 2's sweep, the exploration run at turntable -56 deg),
+    # and a velocity learnt from that jump threw the light out of its gate every third frame and
+    # swapped it with a neighbour 36 px away. A merged pair's lights are the pair's (rule 9).
+    in_pair = np.zeros(n, bool)
+    in_pair[pairs.reshape(-1)] = True
+    recent = (just_lost | (lost & (lost_for == 1))) & ~in_pair & (velocity is not None)
     if predicted is not None:
-        use = ~valid & _all(np.isfinite(predicted), axis=1)
+        use = ~valid & _all(np.isfinite(predicted), axis=1) & ~recent
         new_lk[use] = predicted[use]
         lost = lost | (use & ~prev_ok)
         by_frame = use
+        # (Shown as predicted all the same: the affine frame predicts it, its own motion better.)
+        by_motion = recent & ~valid & _all(np.isfinite(predicted), axis=1)
     # --- lost lights where the scene was when they were last seen (rule 10) ----
     by_return = np.zeros(n, bool)
     look = np.full(n, np.inf)  # a bound on the gate a lost light is looked for within
@@ -1118,8 +1149,8 @@ def track_frame(
         # prediction is good to a pixel or two, and a reflection a few radii from another light
         # must not pass for it (issue 14, fault 4).
         lost_all = np.flatnonzero(lost)
-        framed = (by_frame | by_return)[lost_all]
-        coasts = (coasting & ~by_frame & ~by_return)[lost_all]
+        framed = (by_frame | by_return | recent)[lost_all]
+        coasts = (coasting & ~by_frame & ~by_return & ~recent)[lost_all]
         # In a still scene a light lost for longer than it coasts, without the affine frame's
         # prediction, is where it stopped, not where its guess went (a guess extrapolated through
         # the end of a servo step can end far from it, and the others' mean motion no longer
@@ -1130,8 +1161,10 @@ def track_frame(
         stale = ~framed & ~coasts & (lost_for[lost_all] >= p.coast_frames)
         unbounded = still and 0 < len(left_clean) <= int(stale.sum())
         stale_gate = float(np.hypot(*np.asarray(image).shape[:2])) if unbounded else reacquire_gate
+        # A light lost one frame ago is looked for within its own tracking gate (rule 2's,
+        # widened by its velocity's change), around its constant-velocity prediction.
         for group, group_gate, candidates in (
-            (lost_all[framed], gate, left),
+            (lost_all[framed], np.where(recent[lost_all[framed]], gates[lost_all[framed]], gate), left),
             (lost_all[coasts], reacquire_gate, left),
             (lost_all[~framed & ~coasts & ~stale], reacquire_gate, left),
             # An image-wide gate only ever pairs stale lights with whole lights.
@@ -1203,7 +1236,9 @@ def track_frame(
     # was given (a light found again after a blank frame keeps its own, not the others' mean).
     # A light the affine frame predicted moves as predicted, and may coast on from there.
     # (Only after a frame it was seen or predicted in: the first prediction corrects a guess.)
-    motion = by_frame & (lost_for == 0) & _all(np.isfinite(new_lk - lk), axis=1)
+    # (Between two predictions only: a prediction less a measurement, or a measurement less a
+    # prediction, is the prediction's error, not the light's motion.)
+    motion = by_frame & ~valid & (lost_for == 0) & _all(np.isfinite(new_lk - lk), axis=1)
     own = np.where(motion[:, None], new_lk - lk, own)
     new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
     # ... and a light mis-tracked in this frame moves on as the others say (its measured motion,
@@ -1226,7 +1261,7 @@ def track_frame(
     runs = np.zeros(n) if tracked_frames is None or np.size(tracked_frames) != n else np.asarray(tracked_frames, float)
     withheld = _withheld(mistracked, valid, points, runs.reshape(n) >= 2)
     new_runs = np.where(valid, runs.reshape(n) + 1.0, 0.0)
-    shown_predicted = by_frame & ~valid
+    shown_predicted = (by_frame | by_motion) & ~valid
     held_uv = np.full((n, 2), np.nan)
     if _any(withheld):
         held_uv[withheld] = uv[withheld]
