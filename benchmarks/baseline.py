@@ -4,10 +4,14 @@ figures from separate runs incomparable; their ratio in one run is not)."""
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import importlib
 import inspect
+import shutil
 import subprocess
 import sys
+import tempfile
 import types
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,16 +23,32 @@ _SWAPPED = ("Blobs", "cut_flags", "detect_blobs", "expected_light_radius", "merg
 
 
 def load_detection(rev: str) -> types.ModuleType:
-    """vision/detection.py as it was at git revision `rev`, as a module of its own."""
-    src = subprocess.run(["git", "show", f"{rev}:{DETECTION}"], cwd=REPO, capture_output=True, text=True, check=False)
-    if src.returncode != 0:
-        sys.exit(f"bench: error: no {DETECTION} at revision {rev!r}: {src.stderr.strip()}")
-    name = f"baseline_detection_{rev}"
-    mod = types.ModuleType(name)
-    mod.__file__ = f"{rev}:{DETECTION}"
-    sys.modules[name] = mod  # dataclasses resolve their module by name
-    exec(compile(src.stdout, mod.__file__, "exec"), mod.__dict__)
-    return mod
+    """vision/detection.py as it was at git revision `rev`, as a module of its own, with the
+    modules of that revision's vision package it imports (`from .fxaa import ...`): they are
+    written to a temporary package, so the old detector runs with its own siblings."""
+    commit = subprocess.run(["git", "rev-parse", "--short", rev], cwd=REPO, capture_output=True, text=True, check=False)
+    if commit.returncode != 0:
+        sys.exit(f"bench: error: no revision {rev!r}: {commit.stderr.strip()}")
+    vision = str(Path(DETECTION).parent)
+    listed = subprocess.run(
+        ["git", "ls-tree", "--name-only", f"{rev}:{vision}"], cwd=REPO, capture_output=True, text=True, check=False
+    )
+    if listed.returncode != 0 or "detection.py" not in listed.stdout.split():
+        sys.exit(f"bench: error: no {DETECTION} at revision {rev!r}")
+    root = Path(tempfile.mkdtemp(prefix="tanview_baseline_"))
+    atexit.register(shutil.rmtree, root, ignore_errors=True)
+    package = root / f"baseline_vision_{commit.stdout.strip()}"
+    package.mkdir()
+    for name in listed.stdout.split():
+        if name.endswith(".py") and name != "__init__.py":
+            src = subprocess.run(["git", "show", f"{rev}:{vision}/{name}"], cwd=REPO, capture_output=True, check=True)
+            (package / name).write_bytes(src.stdout)
+    (package / "__init__.py").write_text("")
+    sys.path.insert(0, str(root))
+    try:
+        return importlib.import_module(f"{package.name}.detection")
+    finally:
+        sys.path.remove(str(root))
 
 
 @contextlib.contextmanager
