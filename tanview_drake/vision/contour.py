@@ -217,6 +217,23 @@ _CHROMA_FLOOR = 8.0
 _MAX_BACKGROUND_SHARE = 0.5
 
 
+def _local_exterior(
+    planes: list[np.ndarray], objectish: np.ndarray, vmin: np.ndarray, white_level: int
+) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """The local exterior colour B of every pixel (one float32 image per channel), the number of
+    exterior pixels it is the mean of, and the pixels near a light: B is the mean colour of the
+    pixels within `_BACKGROUND_RING_PX` that are not `objectish` or next to it (the outline's outer
+    neighbours may still hold a trace of the object) and not near a light (the lights' own blended
+    rims), 0 where there are none."""
+    r = _BACKGROUND_RING_PX
+    box = (2 * r + 1, 2 * r + 1)
+    near_light = cv2.dilate((vmin >= white_level).astype(np.uint8), np.ones(box, np.uint8)) > 0
+    bg = (~(cv2.dilate(objectish.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0) & ~near_light).astype(np.float32)
+    n_bg = cv2.boxFilter(bg, -1, box, normalize=False)
+    B = [cv2.boxFilter(p.astype(np.float32) * bg, -1, box, normalize=False) / np.maximum(n_bg, 1.0) for p in planes]
+    return B, n_bg, near_light
+
+
 def _chroma_ok_under_noise(
     planes: list[np.ndarray],
     chroma: list[np.ndarray],
@@ -251,13 +268,7 @@ def _chroma_ok_under_noise(
     s_eff = float(np.hypot(noise_std, 1.0 / math.sqrt(12.0)))  # and the average's rounding to uint8
     S = np.maximum(planes[0] + planes[1] + planes[2], 1e-6)
     c = _chroma(np.asarray(object_rgb, np.float32)[None, :3])[0]
-    r = _BACKGROUND_RING_PX
-    box = (2 * r + 1, 2 * r + 1)
-    tinted = chroma_ok & (vmax >= _CHROMA_FLOOR)
-    near_light = cv2.dilate((vmin >= white_level).astype(np.uint8), np.ones(box, np.uint8)) > 0
-    bg = (~(cv2.dilate(tinted.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0) & ~near_light).astype(np.float32)
-    n_bg = cv2.boxFilter(bg, -1, box, normalize=False)
-    B = [cv2.boxFilter(p * bg, -1, box, normalize=False) / np.maximum(n_bg, 1.0) for p in planes]
+    B, n_bg, _ = _local_exterior(planes, chroma_ok & (vmax >= _CHROMA_FLOOR), vmin, white_level)
     SB = B[0] + B[1] + B[2]
     lit = 3.0 * s_eff * np.sqrt(3.0 / np.maximum(n_bg, 1.0)) < SB
     e = [np.where(lit, B[k] / np.maximum(SB, 1e-6) - float(c[k]), 0.0) for k in range(3)]
@@ -299,14 +310,10 @@ def _mixed_edge_pixels(
     vmin = cv2.min(cv2.min(planes8[0], planes8[1]), planes8[2])
     k3 = np.ones((3, 3), np.uint8)
     near = (cv2.dilate(keep.astype(np.uint8), k3) > 0) & ~keep & ~chroma_ok & (vmin < white_level)
-    r = _BACKGROUND_RING_PX
-    box = (2 * r + 1, 2 * r + 1)
     # The object's own pixels below a raised floor (Step 3's edge up the limb's ramp) are not
     # background: only the segmentation's own floor tells dark pixels' colour from noise.
     tinted = chroma_ok & (vmax >= min(min_value, _CHROMA_FLOOR))
-    near_light = cv2.dilate((vmin >= white_level).astype(np.uint8), np.ones(box, np.uint8)) > 0
-    k5 = np.ones((5, 5), np.uint8)  # the outline's outer neighbours may still hold a trace of the object
-    bg = (~(cv2.dilate((keep | tinted).astype(np.uint8), k5) > 0) & ~near_light).astype(np.float32)
+    B_img, _, near_light = _local_exterior(planes8, keep | tinted, vmin, white_level)
     # A light in front of the limb is an occluder, not background: the outline there is the
     # light's, and the silhouette keeps its dent (which Step 3's smoothness test refuses).
     near &= ~near_light
@@ -316,9 +323,7 @@ def _mixed_edge_pixels(
     if not len(ys):
         return mixed, share
     # Only the outline's pixels are unmixed: the local background's sums (box filters) are read there.
-    w = cv2.boxFilter(bg, -1, box, normalize=False)[ys, xs]
-    B = np.column_stack([cv2.boxFilter(p.astype(np.float32) * bg, -1, box, normalize=False)[ys, xs] for p in planes8])
-    B /= np.maximum(w, 1.0)[:, None]
+    B = np.column_stack([b[ys, xs] for b in B_img])
     x = a[ys, xs, :3].astype(np.float32)
     o = np.asarray(object_rgb, np.float32)[:3]
     o = o / max(float(o.sum()), 1e-6)
