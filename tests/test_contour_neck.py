@@ -8,12 +8,10 @@ import dataclasses
 
 import cv2
 import numpy as np
-import pytest
 
 from tanview_drake.sim.diagram import tangent_spec
-from tanview_drake.sim.scenario import load_scenario
 from tanview_drake.vision import contour, contour_measures, contour_point
-from tests.test_contour_step3 import _render, _true_tangent_error_deg
+from tests.test_contour_step3 import _true_tangent_error_deg
 
 
 def _two_ellipses(neck_gap: float = 0.0) -> np.ndarray:
@@ -41,13 +39,6 @@ def test_convex_half_arc_ends_before_the_neck_and_not_on_a_single_ellipse():
     c1 = contour.object_contour(m, sigma=3.0)
     for j in range(0, len(c1), 97):
         assert contour.convex_half_arc(c1, j, 90.0, 6.0, 0.25) == (90.0, None)
-
-
-@pytest.fixture(scope="module")
-def default_frame():
-    s = load_scenario()
-    cam, rgba = _render(s)
-    return s, cam, rgba
 
 
 def test_step3_near_the_neck_keeps_its_conic_on_the_head(default_frame):

@@ -46,13 +46,6 @@ def _line_angle_deg(t: np.ndarray) -> float:
     return float((np.degrees(np.arctan2(t[1], t[0])) + 90.0) % 180.0 - 90.0)
 
 
-@pytest.fixture(scope="module")
-def default_frame():
-    s = load_scenario()
-    cam, rgba = _render(s)
-    return s, cam, rgba
-
-
 def test_step3_on_noisy_frames_measures_the_noise_and_averages_enough_frames(default_frame):
     """8 grey levels of noise (the most issue 10 asks for): Step 3 measures the noise on its first
     two frames, averages as many as that needs, and its tangent stays within its target of the
