@@ -1257,7 +1257,11 @@ def censored_noise_std(values: np.ndarray) -> float:
     the normal's. So the probits of the empirical CDF are a line in k of slope 1 / s, fitted by
     weighted least squares (each level's weight its probit's binomial precision) over the levels
     whose share is within _CDF_LO and _CDF_HI, one intercept per channel. 0 where no two levels of
-    a channel are (noise-free, or under a grey level)."""
+    a channel are (noise-free, or under a grey level).
+
+    Written here rather than scipy.stats.norm.fit on CensoredData (the censored maximum likelihood):
+    that iterates, about 19 ms for one ring against 0.05 ms for this closed-form line, and the
+    tracker reads a ring per light per frame at 30 Hz."""
     v = np.asarray(values)
     v = v.reshape(v.shape[0], -1) if v.ndim else v.reshape(1, 1)
     n, c = v.shape
