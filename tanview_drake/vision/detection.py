@@ -18,12 +18,11 @@ import bisect
 import functools
 import itertools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
-from scipy import ndimage, special
+from scipy import ndimage, optimize, special
 
 from .fxaa import _RESIDUAL_FLOOR as _FXAA_RESIDUAL_FLOOR
 from .fxaa import LUMA, fxaa_sphere_centres
@@ -1230,19 +1229,14 @@ _LEVELS = np.arange(255) + 0.5
 def _min3_mad_std() -> float:
     """1.4826 MAD of the minimum of three standard normals (0.7406): what :func:`_background_plane`
     reads on an unclipped ring of the brightness image (min over R, G, B) for channel noise of
-    std 1. (Bisection on the minimum's CDF, 1 - Phi(-x)^3, to a millionth.)"""
+    std 1. (Roots of the minimum's CDF, 1 - Phi(-x)^3: its median, then the half-width holding
+    half its mass about it.)"""
 
     def cdf(x: float) -> float:
         return 1.0 - float(special.ndtr(-x)) ** 3
 
-    def root(f: Callable[[float], float], lo: float, hi: float) -> float:
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if f(mid) < 0.0 else (lo, mid)
-        return 0.5 * (lo + hi)
-
-    med = root(lambda x: cdf(x) - 0.5, -5.0, 5.0)
-    return 1.4826 * root(lambda d: cdf(med + d) - cdf(med - d) - 0.5, 0.0, 5.0)
+    med = optimize.brentq(lambda x: cdf(x) - 0.5, -5.0, 5.0, xtol=1e-14)
+    return 1.4826 * optimize.brentq(lambda d: cdf(med + d) - cdf(med - d) - 0.5, 0.0, 5.0, xtol=1e-14)
 
 
 _MIN3_MAD_STD = _min3_mad_std()
