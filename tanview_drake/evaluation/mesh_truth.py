@@ -144,20 +144,33 @@ def _jet_normal(L: np.ndarray, n: np.ndarray, radius: float) -> tuple[np.ndarray
     """(normal at the origin, weighted RMS residual) of the height function z(x, y) over the
     plane normal to n fitted to the points L (the corner at the origin), Gaussian weights of sigma
     `radius`."""
-    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
+    e1, e2 = _tangent_frame(n)
     x, y, z = L @ e1, L @ e2, L @ n
-    cols = [np.ones_like(x), x, y, x * x, x * y, y * y]
-    if len(L) >= JET_CUBIC_VERTICES:
-        cols += [x**3, x * x * y, x * y * y, y**3]
-    M = np.column_stack(cols)
     w = np.exp(-0.5 * (np.hypot(x, y) / radius) ** 2)
-    sw = np.sqrt(w)
-    c = np.linalg.lstsq(M * sw[:, None], z * sw, rcond=None)[0]
-    residual = float(np.sqrt(np.sum(w * (M @ c - z) ** 2) / np.sum(w)))
+    c, fitted = _height_fit(x, y, z, np.sqrt(w), cubic=len(L) >= JET_CUBIC_VERTICES)
+    residual = float(np.sqrt(np.sum(w * (fitted - z) ** 2) / np.sum(w)))
     m = n - c[1] * e1 - c[2] * e2  # the graph's normal (-h_x, -h_y, 1) at the origin
     return m / np.linalg.norm(m), residual
+
+
+def _tangent_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors completing the unit normal n to a right-handed orthonormal frame."""
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(n, e1)
+
+
+def _height_fit(
+    x: np.ndarray, y: np.ndarray, z: np.ndarray, row_weights: np.ndarray, cubic: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares of the height function z = c0 + c1 x + c2 y + c3 x^2 + c4 xy + c5 y^2 (+ the
+    four cubic terms), each row scaled by `row_weights`: (coefficients, fitted heights)."""
+    cols = [np.ones_like(x), x, y, x * x, x * y, y * y]
+    if cubic:
+        cols += [x**3, x * x * y, x * y * y, y**3]
+    M = np.column_stack(cols)
+    c = np.linalg.lstsq(M * row_weights[:, None], z * row_weights, rcond=None)[0]
+    return c, M @ c
 
 
 def _boundary_edges(mesh: trimesh.Trimesh) -> np.ndarray:
@@ -282,14 +295,10 @@ def shape_operator(
     near = (np.linalg.norm(V - p, axis=1) < radius) & (VN @ n > 0.3)  # not the far side of a thin part
     if near.sum() < 12:
         raise ValueError(f"too few vertices ({int(near.sum())}) within {radius:g} m of p for a curvature fit")
-    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
+    e1, e2 = _tangent_frame(n)
     L = V[near] - p
     x, y, z = L @ e1, L @ e2, L @ n
-    M = np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y, x**3, x * x * y, x * y * y, y**3])
-    w = np.exp(-0.5 * (np.hypot(x, y) / (0.5 * radius)) ** 2)
-    c = np.linalg.lstsq(M * w[:, None], z * w, rcond=None)[0]
+    c, _ = _height_fit(x, y, z, np.exp(-0.5 * (np.hypot(x, y) / (0.5 * radius)) ** 2), cubic=True)
     hx, hy = c[1], c[2]
     H = np.array([[2 * c[3], c[4]], [c[4], 2 * c[5]]])
     # Weingarten map of the graph z = h(x, y) at 0: I^-1 II, with II = -H / sqrt(1 + |grad h|^2)
