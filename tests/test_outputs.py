@@ -76,7 +76,7 @@ def test_render_writes_scenario_provenance_and_verdict(tmp_path, tiny, capsys):
     assert prov["seed"] == load_scenario(tiny).seed and re.match(r"\d{4}-\d\d-\d\dT", prov["started_utc"])
     # The verdict is in the JSON and on the terminal, number and target on each line.
     names = [c["name"] for c in data["verdict"]["checks"]]
-    assert "lights tracked" in names
+    assert "visible lights tracked" in names and "worst tracked light vs true projection" in names
     assert data["verdict"]["passed"] == all(c["passed"] for c in data["verdict"]["checks"])
     assert "verdict:" in printed and "target <= 0.15 px" in printed
     assert [lt["model_light"] for lt in sorted(data["lights"], key=lambda x: x["model_light"])] == list(range(5))

@@ -33,7 +33,7 @@ EXPLORE_TARGETS = {
     "comparison_max_rim_angle_deg": 5.0,
 }
 FIG4_TARGETS = {"norm_at_initial_over_max": 1e-3}
-RENDER_TARGETS = {"rms_px": 0.15}
+RENDER_TARGETS = {"rms_px": 0.15, "worst_px": 0.2}
 
 # Step 8's record (the supervisor's, in radians): the joint-4 angles it holds, and what becomes of
 # them in the JSON. Its other keys (rms_px, final_rms_px, final_image_rotation_deg) already name
@@ -273,6 +273,7 @@ def reorient_table(summary: dict, out: str | Path) -> str:
 def render_json(report: dict, model_index: Sequence[int]) -> dict:
     """render.json: the `render` table as named fields, one entry per tracked light."""
     uv, valid, err = np.asarray(report["uv"]), np.asarray(report["valid"]), np.asarray(report["error_px"])
+    visible = np.asarray(report["visible"], bool)
     lights = [
         {
             "light": i,
@@ -280,6 +281,7 @@ def render_json(report: dict, model_index: Sequence[int]) -> dict:
             "u_px": float(uv[i, 0]),
             "v_px": float(uv[i, 1]),
             "valid": bool(valid[i]),
+            "visible": bool(visible[i]),
             "error_px": float(err[i]) if valid[i] else None,
         }
         for i in range(len(uv))
@@ -287,18 +289,25 @@ def render_json(report: dict, model_index: Sequence[int]) -> dict:
     return {
         "lights": lights,
         "lights_tracked": int(valid.sum()),
+        "lights_visible": int(visible.sum()),
+        "visible_lights_tracked": int((valid & visible).sum()),
         "n_lights": len(uv),
         "rms_error_px": report["rms_px"],
+        "worst_error_px": float(np.nanmax(err)) if valid.any() else None,
         "image": "render.png",
     }
 
 
 def render_verdict(data: dict) -> dict:
-    n, k = data["n_lights"], data["lights_tracked"]
+    """Every light a camera could see whole at this pose tracked (a light hidden by the object or
+    the arm, or outside the image, is no miss: tracking starts with any four, issue 10), and the
+    tracked ones near their true projections: RMS, and the worst one within issue 10's 0.2 px."""
+    v, k = data["lights_visible"], data["visible_lights_tracked"]
     return verdict(
         [
-            Check("lights tracked", f"{k}/{n}", "", f"{n}/{n}", k == n),
+            Check("visible lights tracked", f"{k}/{v}", "", f"{v}/{v}", k == v),
             _le("RMS tracking error vs true projection", data["rms_error_px"], RENDER_TARGETS["rms_px"], "px"),
+            _le("worst tracked light vs true projection", data["worst_error_px"], RENDER_TARGETS["worst_px"], "px"),
         ],
         note="target measured at 640x480",
     )

@@ -7,10 +7,12 @@ from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from ..evaluation import ground_truth
+from ..sim.light_projector import visible_light_projections
 from ..sim.station import make_station
 from ..sim.tracking import add_light_tracking
 from ..vision import assignment
@@ -73,16 +75,35 @@ def render_tracked(s: Scenario, out_dir: str | Path) -> dict:
     uv = diagram.GetOutputPort("light_uv").Eval(ctx).reshape(n, 2)
     valid = diagram.GetOutputPort("light_valid").Eval(ctx) > 0.5
     image = np.array(diagram.GetOutputPort("color_image").Eval(ctx).data, copy=True)
-    truth = ground_truth.true_light_projections(s, cam, plant.GetPositions(plant.GetMyContextFromRoot(ctx)))
+    q_now = plant.GetPositions(plant.GetMyContextFromRoot(ctx))
+    truth = ground_truth.true_light_projections(s, cam, q_now)
+    # Which lights a camera could see whole here (inside the image, not behind the object or the
+    # arm): a light hidden at the start pose is not a tracking miss (issue 10: tracking starts with
+    # any four), so the verdict counts the visible ones.
+    _, seen = visible_light_projections(s, cam, RigidTransform(ground_truth.object_pose(s, q_now)), q_now)
     match = match_to_truth(uv, truth)
     err = np.array([np.linalg.norm(uv[i] - truth[match[i]]) if valid[i] else np.nan for i in range(n)])
     outputs.write_png(out / "render.png", draw_tracks(image, uv, valid))
+    visible = np.array([bool(seen[match[i]]) for i in range(n)])
     rows = ["light  model#      u (px)      v (px)   error (px)"]
     for i in range(n):
         rows.append(
             f"{i:5d}  {match[i]:6d}  {uv[i, 0]:10.3f}  {uv[i, 1]:10.3f}  "
-            + (f"{err[i]:10.3f}" if valid[i] else "   invalid")
+            + (f"{err[i]:10.3f}" if valid[i] else "   invalid" + ("" if visible[i] else " (hidden here)"))
         )
     rms = float(np.sqrt(np.nanmean(err**2))) if valid.any() else float("nan")
-    rows.append(f"RMS tracking error {rms:.3f} px over {int(valid.sum())}/{n} lights; image: {out / 'render.png'}")
-    return {"uv": uv, "valid": valid, "truth": truth, "error_px": err, "rms_px": rms, "table": "\n".join(rows)}
+    hidden = n - int(visible.sum())
+    rows.append(
+        f"RMS tracking error {rms:.3f} px over {int(valid.sum())}/{n} lights"
+        + (f" ({hidden} hidden or outside the image at this pose)" if hidden else "")
+        + f"; image: {out / 'render.png'}"
+    )
+    return {
+        "uv": uv,
+        "valid": valid,
+        "visible": visible,
+        "truth": truth,
+        "error_px": err,
+        "rms_px": rms,
+        "table": "\n".join(rows),
+    }
