@@ -70,7 +70,11 @@ def test_silhouette_discriminant_vanishes_on_the_rim():
     x = ellipsoid.radial_projection(abc, [0.3, -0.5, 0.8])
     t = np.cross(ellipsoid.normal(abc, x), [0.2, 0.9, -0.1])
     eye = x - 2.0 * t / np.linalg.norm(t)  # a line of sight tangent at x
-    assert abs(ellipsoid.silhouette_discriminant(abc, eye, x - eye)) < 1e-12
+    # The discriminant b² - A (|e|² - 1) is a difference of terms of ~b² (~1e7 here): zero to
+    # rounding means within a few ulps of them, which is 9.3e-10 on one CPU and below 1e-12 on
+    # another (numpy's SIMD paths differ), so the tolerance is relative.
+    b = ((x - eye) / abc) @ (eye / abc)
+    assert abs(ellipsoid.silhouette_discriminant(abc, eye, x - eye)) < 64 * np.finfo(float).eps * b * b
     n = ellipsoid.normal(abc, x)
     assert ellipsoid.silhouette_discriminant(abc, eye, x - 1e-3 * n - eye) > 0  # inside: pierces
     assert ellipsoid.silhouette_discriminant(abc, eye, x + 1e-3 * n - eye) < 0  # outside: misses
