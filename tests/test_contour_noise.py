@@ -1,10 +1,11 @@
 """Step 3's chromaticity test on a noisy frame average (issue 10): the noise left in the average
-(about 0.9 grey levels after 32 frames of 5) inflates every dim limb pixel's distance to the
-object's chromaticity, so the plain test drops the dim pixels the clean frame keeps, and the
-silhouette's edge steps in, and the opening makes the flips' net step inward (a dropped outline
-pixel takes its staircase neighbours with it). The test read along the two-colour model of the
-outline (object and local exterior: black or the arm's grey), with the opening supported by it
-relaxed by the noise, keeps them; on a clean frame the two tests agree."""
+(about 0.9 grey levels after 32 frames of 5, Step 3's cap before it was raised) inflates every
+dim limb pixel's distance to the object's chromaticity, so the plain test drops the dim pixels
+the clean frame keeps, and the silhouette's edge steps in, and the opening makes the flips' net
+step inward (a dropped outline pixel takes its staircase neighbours with it). The test read
+along the two-colour model of the outline (object and local exterior: black or the arm's grey),
+with the opening supported by it relaxed by the noise, keeps them; on a clean frame the two
+tests agree."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from tests.test_contour_step3 import SCENARIOS, _render, _true_tangent_error_deg
 from tests.test_contour_unmix import OBJ, _radial_offset
 from tests.test_contour_unmix import _render as _render_sphere
 
-AVERAGE_NOISE = 0.9  # grey levels: 5 grey levels of camera noise averaged over Step 3's 32 frames
+AVERAGE_NOISE = 0.9  # grey levels: 5 grey levels of camera noise averaged over 32 frames
 
 
 @pytest.mark.parametrize("arm_from_deg", [None, -105.0])
@@ -68,7 +69,7 @@ def arm_behind_frame():
 
 
 def test_step3_with_the_arm_behind_the_limb_under_noise_stays_within_its_uncertainty(arm_behind_frame):
-    """Step 3 on four noise draws of 5 grey levels (32 frames each) with the arm behind the
+    """Step 3 on four noise draws of 5 grey levels (110 frames each) with the arm behind the
     limb: every tangent within twice its reported uncertainty of the true one and within the
     family's 0.2 deg target on average; its noise sigma is positive."""
     s, cam, clean = arm_behind_frame
@@ -81,7 +82,7 @@ def test_step3_with_the_arm_behind_the_limb_under_noise_stays_within_its_uncerta
             return add_image_noise(clean, s.image_noise_std, frame_seed(s.seed + 100 * draw, t))
 
         m = contour_point.measure_frames(frame, spec)
-        assert m.frames == spec.max_frames and m.sigma_frames_deg > 0.0
+        assert m.frames == contour_point.frames_needed(m.noise_std, spec) > 32 and m.sigma_frames_deg > 0.0
         errors.append(_true_tangent_error_deg(s, cam, m))
         sigmas.append(m.sigma_deg)
     errors, sigmas = np.array(errors), np.array(sigmas)

@@ -60,7 +60,8 @@ def test_step3_on_noisy_frames_measures_the_noise_and_averages_enough_frames(def
 
     m = contour_point.measure_frames(frame, spec)
     assert m.noise_std == pytest.approx(std, rel=0.15)
-    assert m.frames == spec.max_frames  # (8 / 0.5)^2 frames, capped
+    # (8 / 0.5)^2 frames for the measured noise: the cap is set for this, the issue's largest noise
+    assert m.frames == contour_point.frames_needed(m.noise_std, spec) > 32
     assert _true_tangent_error_deg(s, cam, m) < 0.3
     assert 0.0 < m.sigma_deg < 1.0 and m.sigma_frames_deg > 0.0
     # p (the head top along the silhouette's axis) moves along the contour with the noise, and
@@ -227,7 +228,7 @@ def test_step3_windows_follow_the_objects_image_size():
 def test_step3s_head_top_does_not_wander_with_the_noise_draw(default_frame):
     """p of `head_top` is where the contour's tangent is normal to the silhouette's axis. Found on
     the short local fit alone, it moved along the contour by about a pixel from one draw of 5 grey
-    levels of noise to the next (32 frames averaged), and the tangent there by up to 1.3 deg; on
+    levels of noise to the next (32 frames averaged then), and the tangent there by up to 1.3 deg; on
     the conic fitted over the whole arc (`point_with_conic_angle`) it stays put."""
     s, _, clean = default_frame
     spec = tangent_spec(s)
@@ -239,3 +240,13 @@ def test_step3s_head_top_does_not_wander_with_the_noise_draw(default_frame):
     points = np.array([m.point for m in ms])
     assert np.ptp(angles) < 0.2
     assert np.ptp(points, axis=0).max() < 0.3
+
+
+@pytest.mark.parametrize("std", [2.0, 5.0, 8.0])
+def test_step3_averages_enough_frames_to_reach_its_noise_target_up_to_issue_10s_largest_noise(std):
+    """Issue 10 asks for up to 8 grey levels of noise: Step 3's frame cap lets the average reach
+    `target_noise_grey` there (32 frames left 0.9 grey levels at 5, 1.4 at 8)."""
+    spec = contour_point.TangentSpec()
+    n = contour_point.frames_needed(std, spec)
+    assert std / np.sqrt(n) <= spec.target_noise_grey + 1e-9
+    assert n <= spec.max_frames

@@ -21,7 +21,7 @@ seed: 5
 strategy: {sweep_duration_s: 1.5, settle_s: 0.2}
 controller: {period_s: 0.5}
 """
-# Step 3 averages up to 32 frames (about 1.1 s at 30 Hz) before the servo starts.
+# Step 3 averages (3 / 0.5)^2 = 36 frames (about 1.2 s at 30 Hz) before the servo starts.
 T_END = 4.8
 
 

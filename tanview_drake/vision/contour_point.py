@@ -63,11 +63,15 @@ class TangentSpec:
     object_rgb: tuple = (0.45, 0.22, 0.07)
     exclude_rgb: tuple = ()  # other colours in the scene (the rod)
     # Frames averaged (the arm is at rest at t0): as many as bring the image noise down to
-    # `target_noise_grey`, at most `max_frames` (a second at 30 Hz). 0.5 grey levels: with more,
-    # the dim limb pixels flip across the segmentation's floor from frame to frame and Step 3's
-    # tangent scatters by 0.1-0.5 deg at 2 grey levels of noise (benchmarks/bench_step3.py).
+    # `target_noise_grey`, at most `max_frames`. 0.5 grey levels: with more, the dim limb pixels
+    # flip across the segmentation's floor from frame to frame and Step 3's tangent scatters by
+    # 0.1-0.5 deg at 2 grey levels of noise (benchmarks/bench_step3.py). The cap is what issue
+    # 10's largest noise, 8 grey levels, needs for that target, (8 / 0.5)^2 frames (8.5 s at
+    # 30 Hz): 32 frames (one second) left 0.9 grey levels at 5, and where the limb borders the
+    # arm's grey (noise_5_light_hidden's point) the tangent scattered 0.15 +- 0.04 deg over six
+    # draws against 0.12 +- 0.03 with the 110 frames 5 grey levels need (0.10 on the clean frame).
     target_noise_grey: float = 0.5
-    max_frames: int = 32
+    max_frames: int = 256
     groups: int = 4  # disjoint frame groups whose spread gives the tangent's noise uncertainty
     # On a noise-free frame (issue 10) the renders are not anti-aliased and the limb is where the
     # headlit shading falls to 0: the binary edge at the segmentation's floor (8 grey levels)
