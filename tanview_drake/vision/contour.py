@@ -63,6 +63,37 @@ def _chroma(rgb: np.ndarray) -> np.ndarray:
     return rgb / np.maximum(s, 1e-6)
 
 
+# A channel at or above this grey level is clipped: the sensor's 255 less a grey level of the
+# renderer's rounding.
+_CLIPPED_LEVEL = 254.0
+
+
+def _clipped_colour_dist2(planes: list[np.ndarray], chroma: list[np.ndarray], object_rgb: Sequence[float]) -> np.ndarray:
+    """Squared chromaticity distance of each pixel from the nearest colour the object can take in
+    an 8-bit image: min(255, k * object_rgb) for some brightness k. Where no channel is clipped
+    that is the object's own chromaticity (the plain test); where the headlight drives a channel
+    to 255 (a bright yellow's red and green) the pixel's chromaticity moves off the object's, yet
+    the pixel is the object's if its unclipped channels are a scaled copy of the object's and its
+    clipped ones would exceed 255 at that scale. k is read off the unclipped channels; a pixel
+    clipped in all three is white (the lights), which `silhouette_mask`'s white test refuses."""
+    c = np.maximum(np.asarray(object_rgb, np.float32)[:3], 1e-6)
+    chroma_c = c / c.sum()
+    d = sum((chroma[k] - chroma_c[k]) ** 2 for k in range(3))
+    clipped = [p >= _CLIPPED_LEVEL for p in planes]
+    any_clipped = clipped[0] | clipped[1] | clipped[2]
+    if not any_clipped.any():
+        return d
+    idx = np.nonzero(any_clipped)
+    x = np.stack([p[idx] for p in planes], axis=-1)
+    free = ~np.stack([cl[idx] for cl in clipped], axis=-1)
+    k = (x * free).sum(axis=-1) / np.maximum((c[None, :] * free).sum(axis=-1), 1e-6)
+    y = np.minimum(255.0, k[:, None] * c[None, :])
+    cy = y / np.maximum(y.sum(axis=-1, keepdims=True), 1e-6)
+    cx = x / np.maximum(x.sum(axis=-1, keepdims=True), 1e-6)
+    d[idx] = ((cx - cy) ** 2).sum(axis=-1)
+    return d
+
+
 def silhouette_mask(
     rgba: np.ndarray,
     object_rgb: Sequence[float],
@@ -84,7 +115,8 @@ def silhouette_mask(
     object when
 
     * its chromaticity is within ``tol`` (Euclidean, chromaticity units) of the
-      object's,
+      object's, or, where a channel is clipped at 255, of the clipped scaled copy
+      it would be (:func:`_clipped_colour_dist2`: a bright object's lit middle),
     * its largest channel is ``>= min_value`` (dark pixels have meaningless
       chromaticity; the headlight shading goes to zero at the limb, so this
       floor moves the boundary inwards by a small fraction of a pixel),
@@ -140,7 +172,7 @@ def silhouette_mask(
         d += (chroma[2] - c[2]) ** 2
         return d
 
-    d_obj = dist2(object_rgb)
+    d_obj = _clipped_colour_dist2(planes, chroma, object_rgb)
     chroma_ok = d_obj <= tol * tol
     near_ok = None
     if noise_std > 0:
