@@ -61,7 +61,7 @@ def scenario_path(name: str) -> str | None:
     for p in (SCEN / f"{name}.yaml", SCEN / "robustness" / f"{name}.yaml"):
         if p.exists():
             return str(p)
-    raise SystemExit(f"no scenario {name}")
+    raise FileNotFoundError(f"no shipped scenario or YAML file named {name}")
 
 
 def clean_frame(s) -> tuple[np.ndarray, object, np.ndarray]:
@@ -86,7 +86,8 @@ def clean_frame(s) -> tuple[np.ndarray, object, np.ndarray]:
 
 def main(argv: list[str] | None = None) -> int:
     from tanview_drake.sim.diagram import tangent_spec
-    from tanview_drake.sim.scenario import load_scenario
+    from tanview_drake.sim.scenario import ScenarioError, load_scenario
+    from tanview_drake.sim.scenario_checks import check_scenario
     from tanview_drake.vision import contour_point
     from tanview_drake.vision.image_noise import add_image_noise, frame_seed
 
@@ -104,12 +105,18 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--noise must be within [0, 64] grey levels, got {args.noise}")
     if args.trials < 1:
         ap.error(f"--trials must be a whole number >= 1, got {args.trials}")
+    # Every scenario is loaded and checked before anything renders: a bad file is one line, exit 2.
+    scenarios = []
+    for name in args.only:
+        try:
+            path = scenario_path(name)
+            scenarios.append((name, check_scenario(load_scenario(path) if path else load_scenario())))
+        except (ScenarioError, FileNotFoundError) as exc:
+            ap.error(f"{name}: {exc}")
     ratios: list[float] = []
     cols = ("trial", 5), ("angle", 8), ("sigma", 7), ("frames", 6), ("noise", 6), ("error", 7), ("ms", 5)
     print(f"{'scenario':20s} " + " ".join(f"{c:>{w}s}" for c, w in cols))
-    for name in args.only:
-        path = scenario_path(name)
-        s = load_scenario(path) if path else load_scenario()
+    for name, s in scenarios:
         if args.renderer:
             s = with_renderer(s, args.renderer)
         if args.noise is not None:
