@@ -581,6 +581,19 @@ def clean_floor_fractions(spec: TangentSpec) -> list[float]:
     return [float(x) for x in np.linspace(max(f - s, 0.0), f + s, n)]
 
 
+def robust_spread(x: np.ndarray) -> float:
+    """The spread of the edge levels' results as a standard deviation, read robustly: 1.4826 times
+    their median absolute deviation (the standard deviation of fewer than three). The median fit
+    does not follow a level whose edge runs into the limb's blended pixels, and neither may its
+    uncertainty: on the bunny's back the top two levels' conics bent 1.4 and 14 deg off the other
+    five (within 0.3 deg of each other), and their standard deviation made Step 3's sigma 5.4 deg
+    where its tangent was 0.15 deg off (issue 10)."""
+    x = np.asarray(x, float)
+    if len(x) < 3:
+        return float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
+    return 1.4826 * float(np.median(np.abs(x - np.median(x))))
+
+
 def _median_over_floors(
     rgba: np.ndarray, spec: TangentSpec, fractions: list[float], base: tuple, noise_std: float, frames: int
 ) -> TangentMeasurement:
@@ -603,13 +616,13 @@ def _median_over_floors(
         raise error
     if spec.mode == "image_point":
         key = np.array([m.angle_deg for m in results])
-        spread_deg = float(np.std(key, ddof=1))
+        spread_deg = robust_spread(key)
     else:
         t = np.mean([m.tangent for m in results], axis=0)
         key = np.array([float(m.point @ t) for m in results])
         # p's move along the contour turns the true tangent there by curvature x distance
         kappa = float(np.median([m.curvature for m in results]))
-        spread_deg = float(np.degrees(np.std(key, ddof=1) * kappa)) if math.isfinite(kappa) else 0.0
+        spread_deg = float(np.degrees(robust_spread(key) * kappa)) if math.isfinite(kappa) else 0.0
     m = results[int(np.argsort(key, kind="stable")[len(key) // 2])]
     sig = math.hypot(m.sigma_fit_deg, spread_deg) if math.isfinite(m.sigma_fit_deg) else spread_deg
     return replace(m, sigma_deg=sig, sigma_fit_deg=sig)
