@@ -14,7 +14,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import tests.test_contour_unmix as sphere
+from tanview_drake.vision import contour
+from tanview_drake.vision.contour import object_contour, silhouette_mask
 from tanview_drake.vision.contour_point import robust_spread
+from tanview_drake.vision.image_noise import add_image_noise
 
 
 def test_one_bent_level_does_not_make_the_levels_spread():
@@ -26,3 +30,43 @@ def test_one_bent_level_does_not_make_the_levels_spread():
     even = np.random.default_rng(0).normal(0.0, 0.1, 7)
     assert 0.4 * np.std(even, ddof=1) < robust_spread(even) < 2.5 * np.std(even, ddof=1)
     assert robust_spread(np.array([1.0, 2.0])) == pytest.approx(np.std([1.0, 2.0], ddof=1))
+
+
+def test_the_allowance_balances_the_flips_across_the_tolerance():
+    """The outline's noise-free margins u (in noise sigmas) drawn from a step density, measured
+    with unit noise: no allowance where the step is even or there are too few pixels, enough
+    where nothing lies above the tolerance, and for a thin tail the d that balances the flips,
+    f+ G(d) = f- G(-d)."""
+    rng = np.random.default_rng(1)
+
+    def measured(n_below: int, n_above: int) -> np.ndarray:
+        u = np.r_[rng.uniform(-8.0, 0.0, n_below), rng.uniform(0.0, 8.0, n_above)]
+        return u + rng.normal(0.0, 1.0, len(u))
+
+    G = contour._expected_overshoot
+    assert contour.balanced_allowance_sigmas(measured(2000, 2000)) == pytest.approx(0.0, abs=0.2)
+    assert contour.balanced_allowance_sigmas(measured(4, 0)) == 0.0
+    # nothing above: the flips out that are left are under a tenth of those at the plain tolerance
+    for _ in range(4):
+        d = contour.balanced_allowance_sigmas(measured(2000, 0))
+        assert G(-d) < 0.1 * G(0.0) and d <= contour._MAX_ALLOWANCE_SIGMAS
+    d = contour.balanced_allowance_sigmas(measured(4000, 400))
+    assert 0.1 * G(d) == pytest.approx(G(-d), rel=0.3)
+
+
+def test_a_point_sampled_outline_against_the_arm_keeps_its_place_under_noise(monkeypatch):
+    """A headlit sphere rendered as this project's renderers do, one sample a pixel, with the arm's
+    grey behind part of its outline: each outline pixel is the object's colour or the arm's, so
+    the noise of a frame average can only drop the dim object pixels across the along test.
+    Over eight draws the edge against the arm stays where the clean frame has it (a hundredth
+    of a pixel); at the plain tolerance it stepped in by 0.05 px at the segmentation's floor."""
+    monkeypatch.setattr(sphere, "SS", 1)
+    img, floor = sphere._render(arm_from_deg=-105.0), 8.0
+    c0 = object_contour(silhouette_mask(img, sphere.OBJ, min_value=floor), sigma=3.0)
+    ref = sphere._radial_offset(c0, -80, -30)
+    moves = []
+    for seed in range(8):
+        noisy = add_image_noise(img, 0.9, seed)
+        c = object_contour(silhouette_mask(noisy, sphere.OBJ, min_value=floor, noise_std=0.9), sigma=3.0)
+        moves.append(sphere._radial_offset(c, -80, -30) - ref)
+    assert abs(np.mean(moves)) < 0.025

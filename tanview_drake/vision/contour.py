@@ -257,8 +257,10 @@ def _chroma_ok_under_noise(
     dim pixels that pass on the clean frame fail at random, most against black (where every
     direction is off the segment), and the silhouette's edge steps in.
 
-    Here the distance along the segment is held to `tol`, as before, and the distance off it
-    to `tol` plus three of its noise sigmas (the chromaticity noise of x / sum(x) is
+    Here the distance along the segment is held to `tol` raised by as many of its noise sigmas
+    as keep the noise's flips across it balanced (`balanced_allowance_sigmas`: none where the
+    outline's pixels spread evenly across `tol`, up to three where they crowd below it), and the
+    distance off it to `tol` plus three of its noise sigmas (the chromaticity noise of x / sum(x) is
     noise_std sqrt(1 + 3 |c|^2 / 2) / sum(x) per direction). B is the mean colour of the
     exterior pixels within `_BACKGROUND_RING_PX` (not of the object's chromaticity, not next to
     it, not near a light); where it is black to the noise of that mean, there is no segment and
@@ -270,7 +272,12 @@ def _chroma_ok_under_noise(
     c = _chroma(np.asarray(object_rgb, np.float32)[None, :3])[0]
     B, n_bg, _ = _local_exterior(planes, chroma_ok & (vmax >= _CHROMA_FLOOR), vmin, white_level)
     SB = B[0] + B[1] + B[2]
-    lit = 3.0 * s_eff * np.sqrt(3.0 / np.maximum(n_bg, 1.0)) < SB
+    # Black reads above 0 in a frame average (its clipped frames, unclipped and rounded, are >= 0:
+    # 0.3-0.5 grey levels a channel at 0.9-1.5 of the average's noise), and the ring's mean of it
+    # passed the three sigmas of that mean on half the black outline of the bunny: the along test,
+    # toward that spurious grey, then dropped the dim limb pixels there. Lit: above three of one
+    # pixel's sigmas on the sum as well.
+    lit = 3.0 * s_eff * np.maximum(np.sqrt(3.0 / np.maximum(n_bg, 1.0)), 1.0) < SB
     e = [np.where(lit, B[k] / np.maximum(SB, 1e-6) - float(c[k]), 0.0) for k in range(3)]
     e_norm = np.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
     lit &= e_norm > 1e-6
@@ -279,7 +286,72 @@ def _chroma_ok_under_noise(
     off = np.sqrt(np.maximum(d_obj - along * along, 0.0))
     sigma = s_eff * math.sqrt(0.5 * (1.0 + 3.0 * float(c @ c))) / S
     off_ok = off <= tol + 3.0 * sigma
-    return (along <= tol) & off_ok, (along <= tol + slack * sigma) & off_ok
+    # The pixels the noise can flip across the along test: those on the outline (either side of it)
+    # against a lit exterior.
+    plain = ((along <= tol) & off_ok & (vmax >= _CHROMA_FLOOR)).astype(np.uint8)
+    k3 = np.ones((3, 3), np.uint8)
+    outline = (cv2.dilate(plain, k3) > 0) & ~(cv2.erode(plain, k3) > 0) & lit & off_ok & (vmax >= _CHROMA_FLOOR)
+    z = (along - tol) / sigma
+    k = balanced_allowance_sigmas(z[outline])
+    along_tol = tol + k * sigma
+    return (along <= along_tol) & off_ok, (along <= along_tol + slack * sigma) & off_ok
+
+
+# The outline's margins are read within this many noise sigmas of the along test's tolerance
+# (`balanced_allowance_sigmas`), in bins of `_STEP_BIN_SIGMAS`: beyond four the noise flips none across.
+_STEP_FIT_SIGMAS = 4.0
+_STEP_BIN_SIGMAS = 0.5
+# Fewer outline pixels than this there: no population to balance, the plain tolerance.
+_MIN_POPULATION = 8
+# The allowance's upper bound (sigmas): past three, the noise flips nothing more across.
+_MAX_ALLOWANCE_SIGMAS = 3.0
+
+
+def _expected_overshoot(d: np.ndarray | float) -> np.ndarray:
+    """G(d) = integral of Phi from -inf to d = d Phi(d) + phi(d) (`balanced_allowance_sigmas`)."""
+    from scipy.stats import norm
+
+    d = np.asarray(d, float)
+    return d * norm.cdf(d) + norm.pdf(d)
+
+
+def balanced_allowance_sigmas(z: np.ndarray) -> float:
+    """How many noise sigmas the along test's tolerance is raised by on a noisy image so that the
+    noise flips as many outline pixels in across it as out (issue 10). `z`: each outline pixel's
+    measured margin (along - tol) / sigma.
+
+    A hard test on a noisy value keeps a pixel of noise-free margin u with probability
+    Phi(d - u) at a tolerance raised by d sigmas. Over a population of density f- just below the
+    tolerance and f+ just above it, the expected count kept minus the noise-free count is
+    sigma (f+ G(d) - f- G(-d)), G(d) = d Phi(d) + phi(d): at d = 0, 0.4 sigma (f+ - f-). So where the
+    outline's pixels crowd below the tolerance and thin out above it, the noise drops more than
+    it adds and the edge steps in. That is so in this project's renders: they are point-sampled,
+    so an outline pixel against the arm is either the object's colour (along 0-0.06, its dim
+    pixels' rounding) or the arm's (0.18 and more), with FXAA's blends between; on the bunny's
+    back the noise of a 32-frame average (0.9 grey levels) dropped the dim object pixels against
+    the arm and tilted Step 3's tangent by 0.5-1.2 deg.
+
+    f- and f+ are fitted to the measured margins within `_STEP_FIT_SIGMAS` of the tolerance as
+    that step density seen through the noise (a bin [a, b] holds f+ (G(b) - G(a)) + f- (G(-a) -
+    G(-b)) pixels; non-negative least squares), and d solves f+ G(d) = f- G(-d): 0 where the two
+    are even (the duck's outline, with FXAA's blends spread across the tolerance; an
+    area-anti-aliased edge), up to `_MAX_ALLOWANCE_SIGMAS` where nothing lies above (the bunny's)."""
+    from scipy.optimize import nnls
+
+    z = np.asarray(z, float)
+    w = _STEP_FIT_SIGMAS
+    edges = np.arange(-w, w + 0.5 * _STEP_BIN_SIGMAS, _STEP_BIN_SIGMAS)
+    counts, _ = np.histogram(z, bins=edges)
+    if counts.sum() < _MIN_POPULATION:
+        return 0.0
+    G = _expected_overshoot
+    A = np.column_stack([G(edges[1:]) - G(edges[:-1]), G(-edges[:-1]) - G(-edges[1:])])
+    (f_above, f_below), _ = nnls(A, counts.astype(float))
+    if f_below <= 0.0 or f_above >= f_below:
+        return 0.0
+    d = np.linspace(0.0, _MAX_ALLOWANCE_SIGMAS, 301)
+    r = G(-d) / G(d)  # decreasing from 1
+    return float(np.interp(f_above / f_below, r[::-1], d[::-1]))
 
 
 def _mixed_edge_pixels(
