@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import tests.test_contour_unmix as sphere
+from tanview_drake.experiments import public
 from tanview_drake.vision import contour
 from tanview_drake.vision.contour import object_contour, silhouette_mask
 from tanview_drake.vision.contour_point import robust_spread
@@ -70,3 +71,35 @@ def test_a_point_sampled_outline_against_the_arm_keeps_its_place_under_noise(mon
         c = object_contour(silhouette_mask(noisy, sphere.OBJ, min_value=floor, noise_std=0.9), sigma=3.0)
         moves.append(sphere._radial_offset(c, -80, -30) - ref)
     assert abs(np.mean(moves)) < 0.025
+
+
+def test_an_uncertain_tangent_is_flagged_and_warned():
+    fit = {"point_px": [319.0, 214.5], "tangent_sigma_deg": 5.71, "warning": "Step 3: earlier"}
+    out = public.step3_uncertainty(fit, 0.3)
+    assert out["tangent_uncertain"] is True
+    parts = out["warning"].split("; ")
+    assert parts[0] == "Step 3: earlier" and "5.71 deg" in parts[1] and "carried on" in parts[1]
+    assert "tangent_uncertain" not in fit  # the run's own record is not changed
+    sure = public.step3_uncertainty({"tangent_sigma_deg": 0.2, "warning": ""}, 0.3)
+    assert sure["tangent_uncertain"] is False and sure["warning"] == ""
+    assert public.step3_uncertainty({"tangent_sigma_deg": None}, 0.3)["tangent_uncertain"] is False
+    assert public.step3_uncertainty(None, 0.3) is None
+
+
+def test_the_verdict_shows_steps_3_sigma_and_says_when_it_exceeds_the_target():
+    base = {"converged": True, "tangent_plane_error_deg": 0.6, "control_updates": 14}
+    v = public.reorient_verdict({**base, "tangent_fit": {"tangent_sigma_deg": 5.71, "tangent_uncertain": True}})
+    row = [c for c in v["checks"] if c["name"].startswith("Step 3")]
+    assert len(row) == 1 and row[0]["value"] == 5.71 and row[0]["passed"] is None
+    assert "Step 3" in v["note"]
+    v = public.reorient_verdict({**base, "tangent_fit": {"tangent_sigma_deg": 0.2, "tangent_uncertain": False}})
+    assert v["note"] == ""
+
+
+def test_the_warning_reaches_the_terminal_as_one_line(capsys):
+    from tanview_drake.cli import commands
+
+    fit = public.step3_uncertainty({"point_px": [1.0, 2.0], "tangent_sigma_deg": 2.0, "warning": ""}, 0.3)
+    commands.print_step3_warnings({"tangent_fit": fit})
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("tanview: warning: Step 3 cannot tell")

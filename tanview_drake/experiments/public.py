@@ -192,6 +192,7 @@ def reorient_json(r: dict, files: dict[str, str] | None = None) -> dict:
     """summary.json: a run_reorientation result in degrees and seconds with named fields (see
     docs/outputs.md), `files` (e.g. {"report": "report.png"}) listing the files written beside it."""
     out = {k: r.get(k) for k in SUMMARY_KEYS}
+    out["tangent_fit"] = step3_uncertainty(r.get("tangent_fit"), REORIENT_TARGETS["tangent_plane_error_deg"])
     out["reason_short"] = short_reason(r.get("reason"))
     out["phases"] = phases_public(r.get("phases"))
     out["history"] = history_public(r.get("history"))
@@ -200,6 +201,33 @@ def reorient_json(r: dict, files: dict[str, str] | None = None) -> dict:
         out["rod_angle_deg"] = None
     out.update(files or {})
     return out
+
+
+def step3_uncertainty(tangent_fit: dict | None, target_deg: float) -> dict | None:
+    """Step 3's record (`tangent_fit`) with `tangent_uncertain`: its own sigma on the tangent
+    (`tangent_sigma_deg`) exceeds `target_deg`, the tangent-plane error the run is judged by. Steps
+    4-7 turn the measured tangent's plane onto a row, so the final T_p(S) inherits Step 3's
+    error one to one, and a sigma above the target says the run cannot be expected to meet it,
+    whatever else goes right (the bunny's chest: sigma 2.3 deg, the conic over a contour bending
+    into the foot). The run carries on, and `warning` says so: the sigma is an estimate (error
+    / sigma RMS about 1.3 over the family's contours), and runs with a sigma over the target have
+    met it (res_320x240: sigma 0.49 deg, Step 3 0.02 deg off)."""
+    if not tangent_fit:
+        return tangent_fit
+    fit = dict(tangent_fit)
+    sigma = fit.get("tangent_sigma_deg")
+    uncertain = sigma is not None and math.isfinite(float(sigma)) and float(sigma) > target_deg
+    fit["tangent_uncertain"] = bool(uncertain)
+    if uncertain:
+        p = fit.get("point_px") or [math.nan, math.nan]
+        line = (
+            f"Step 3 cannot tell the contour tangent at ({p[0]:.1f}, {p[1]:.1f}) to the run's target: its own "
+            f"uncertainty is {float(sigma):.2f} deg (target {target_deg:g} deg on the tangent plane), and the "
+            "re-orientation that follows is no better than that (the run carried on): choose p where the contour is "
+            "smooth and evenly curved over Step 3's arc (contour_point), or lower the image noise"
+        )
+        fit["warning"] = "; ".join(filter(None, [fit.get("warning") or "", line]))
+    return fit
 
 
 def reorient_verdict(summary: dict) -> dict:
@@ -216,6 +244,17 @@ def reorient_verdict(summary: dict) -> dict:
         tpe,
         _le("control updates", summary.get("control_updates"), REORIENT_TARGETS["control_updates"], "updates"),
     ]
+    sigma = (summary.get("tangent_fit") or {}).get("tangent_sigma_deg")
+    if sigma is not None:
+        checks.append(
+            Check(
+                "Step 3's tangent sigma (its own)",
+                sigma,
+                "deg",
+                f"<= {REORIENT_TARGETS['tangent_plane_error_deg']:g}° (Step 3's estimate: not counted)",
+                None,
+            )
+        )
     if summary.get("rod_angle_deg") is not None:
         rod = summary["rod_angle_deg"]
         checks.append(
@@ -227,7 +266,13 @@ def reorient_verdict(summary: dict) -> dict:
                 None,
             )
         )
-    return verdict(checks, note="" if summary.get("converged") else f"reason: {short_reason(summary.get('reason'))}")
+    notes = [] if summary.get("converged") else [f"reason: {short_reason(summary.get('reason'))}"]
+    if (summary.get("tangent_fit") or {}).get("tangent_uncertain"):
+        notes.append(
+            "Step 3's own uncertainty on the contour tangent exceeds the tangent-plane target, so meeting it is "
+            "not to be expected (tangent_fit.warning)"
+        )
+    return verdict(checks, note="; ".join(notes))
 
 
 def reorient_table(summary: dict, out: str | Path) -> str:
