@@ -80,8 +80,10 @@ def test_an_uncertain_tangent_is_flagged_and_warned():
     parts = out["warning"].split("; ")
     assert parts[0] == "Step 3: earlier" and "5.71 deg" in parts[1] and "carried on" in parts[1]
     assert "tangent_uncertain" not in fit  # the run's own record is not changed
-    sure = public.step3_uncertainty({"tangent_sigma_deg": 0.2, "warning": ""}, 0.3)
+    # a sigma of 0.5 deg predicts an error of about 0.25 deg (Step 3's sigma is conservative)
+    sure = public.step3_uncertainty({"tangent_sigma_deg": 0.5, "warning": ""}, 0.3)
     assert sure["tangent_uncertain"] is False and sure["warning"] == ""
+    assert public.step3_uncertainty({"tangent_sigma_deg": 0.7, "point_px": [0, 0]}, 0.3)["tangent_uncertain"]
     assert public.step3_uncertainty({"tangent_sigma_deg": None}, 0.3)["tangent_uncertain"] is False
     assert public.step3_uncertainty(None, 0.3) is None
 

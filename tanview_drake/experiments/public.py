@@ -203,26 +203,33 @@ def reorient_json(r: dict, files: dict[str, str] | None = None) -> dict:
     return out
 
 
+# Step 3's sigma is conservative: over the family's and the meshes' contours its error is 0.57-0.66
+# of it in RMS (97-98 % within two sigmas, benchmarks/bench_step3.py --along), so the mean error a
+# sigma predicts is sqrt(2 / pi) x 0.6, about half of it.
+STEP3_ERROR_PER_SIGMA = 0.5
+
+
 def step3_uncertainty(tangent_fit: dict | None, target_deg: float) -> dict | None:
-    """Step 3's record (`tangent_fit`) with `tangent_uncertain`: its own sigma on the tangent
-    (`tangent_sigma_deg`) exceeds `target_deg`, the tangent-plane error the run is judged by. Steps
-    4-7 turn the measured tangent's plane onto a row, so the final T_p(S) inherits Step 3's
-    error one to one, and a sigma above the target says the run cannot be expected to meet it,
-    whatever else goes right (the bunny's chest: sigma 2.3 deg, the conic over a contour bending
-    into the foot). The run carries on, and `warning` says so: the sigma is an estimate (error
-    / sigma RMS about 1.3 over the family's contours), and runs with a sigma over the target have
-    met it (res_320x240: sigma 0.49 deg, Step 3 0.02 deg off)."""
+    """Step 3's record (`tangent_fit`) with `tangent_uncertain`: the error its own sigma on the
+    tangent predicts (`tangent_sigma_deg` x `STEP3_ERROR_PER_SIGMA`) exceeds `target_deg`, the
+    tangent-plane error the run is judged by. Steps 4-7 turn the measured tangent's plane onto a
+    row, so the final T_p(S) inherits Step 3's error one to one, and the run cannot be expected to
+    meet its target, whatever else goes right (the bunny's chest: sigma 2.3 deg, the conic over a
+    contour bending into the foot). The run carries on, and `warning` says so: the sigma is an
+    estimate, and a refusal would also stop the runs it overstates (the bunny's back under 5 grey
+    levels of noise before issue 10's fix: sigma 5.7 deg, Step 3 0.15 deg off on a clean frame)."""
     if not tangent_fit:
         return tangent_fit
     fit = dict(tangent_fit)
     sigma = fit.get("tangent_sigma_deg")
-    uncertain = sigma is not None and math.isfinite(float(sigma)) and float(sigma) > target_deg
+    uncertain = sigma is not None and math.isfinite(float(sigma)) and STEP3_ERROR_PER_SIGMA * float(sigma) > target_deg
     fit["tangent_uncertain"] = bool(uncertain)
     if uncertain:
         p = fit.get("point_px") or [math.nan, math.nan]
         line = (
             f"Step 3 cannot tell the contour tangent at ({p[0]:.1f}, {p[1]:.1f}) to the run's target: its own "
-            f"uncertainty is {float(sigma):.2f} deg (target {target_deg:g} deg on the tangent plane), and the "
+            f"uncertainty is {float(sigma):.2f} deg (an error of about {STEP3_ERROR_PER_SIGMA * float(sigma):.2f} deg, "
+            f"target {target_deg:g} deg on the tangent plane), and the "
             "re-orientation that follows is no better than that (the run carried on): choose p where the contour is "
             "smooth and evenly curved over Step 3's arc (contour_point), or lower the image noise"
         )
@@ -251,7 +258,8 @@ def reorient_verdict(summary: dict) -> dict:
                 "Step 3's tangent sigma (its own)",
                 sigma,
                 "deg",
-                f"<= {REORIENT_TARGETS['tangent_plane_error_deg']:g}° (Step 3's estimate: not counted)",
+                f"<= {REORIENT_TARGETS['tangent_plane_error_deg'] / STEP3_ERROR_PER_SIGMA:g}° "
+                "(Step 3's estimate: not counted)",
                 None,
             )
         )
