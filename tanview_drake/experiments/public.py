@@ -192,6 +192,7 @@ def reorient_json(r: dict, files: dict[str, str] | None = None) -> dict:
     """summary.json: a run_reorientation result in degrees and seconds with named fields (see
     docs/outputs.md), `files` (e.g. {"report": "report.png"}) listing the files written beside it."""
     out = {k: r.get(k) for k in SUMMARY_KEYS}
+    out["tangent_fit"] = step3_uncertainty(r.get("tangent_fit"), REORIENT_TARGETS["tangent_plane_error_deg"])
     out["reason_short"] = short_reason(r.get("reason"))
     out["phases"] = phases_public(r.get("phases"))
     out["history"] = history_public(r.get("history"))
@@ -200,6 +201,40 @@ def reorient_json(r: dict, files: dict[str, str] | None = None) -> dict:
         out["rod_angle_deg"] = None
     out.update(files or {})
     return out
+
+
+# Step 3's sigma is conservative: over the family's and the meshes' contours its error is 0.57-0.66
+# of it in RMS (97-98 % within two sigmas, benchmarks/bench_step3.py --along), so the mean error a
+# sigma predicts is sqrt(2 / pi) x 0.6, about half of it.
+STEP3_ERROR_PER_SIGMA = 0.5
+
+
+def step3_uncertainty(tangent_fit: dict | None, target_deg: float) -> dict | None:
+    """Step 3's record (`tangent_fit`) with `tangent_uncertain`: the error its own sigma on the
+    tangent predicts (`tangent_sigma_deg` x `STEP3_ERROR_PER_SIGMA`) exceeds `target_deg`, the
+    tangent-plane error the run is judged by. Steps 4-7 turn the measured tangent's plane onto a
+    row, so the final T_p(S) inherits Step 3's error one to one, and the run cannot be expected to
+    meet its target, whatever else goes right (the bunny's chest: sigma 2.3 deg, the conic over a
+    contour bending into the foot). The run carries on, and `warning` says so: the sigma is an
+    estimate, and a refusal would also stop the runs it overstates (the bunny's back under 5 grey
+    levels of noise before issue 10's fix: sigma 5.7 deg, Step 3 0.15 deg off on a clean frame)."""
+    if not tangent_fit:
+        return tangent_fit
+    fit = dict(tangent_fit)
+    sigma = fit.get("tangent_sigma_deg")
+    uncertain = sigma is not None and math.isfinite(float(sigma)) and STEP3_ERROR_PER_SIGMA * float(sigma) > target_deg
+    fit["tangent_uncertain"] = bool(uncertain)
+    if uncertain:
+        p = fit.get("point_px") or [math.nan, math.nan]
+        line = (
+            f"Step 3 cannot tell the contour tangent at ({p[0]:.1f}, {p[1]:.1f}) to the run's target: its own "
+            f"uncertainty is {float(sigma):.2f} deg (an error of about {STEP3_ERROR_PER_SIGMA * float(sigma):.2f} deg, "
+            f"target {target_deg:g} deg on the tangent plane), and the "
+            "re-orientation that follows is no better than that (the run carried on): choose p where the contour is "
+            "smooth and evenly curved over Step 3's arc (contour_point), or lower the image noise"
+        )
+        fit["warning"] = "; ".join(filter(None, [fit.get("warning") or "", line]))
+    return fit
 
 
 def reorient_verdict(summary: dict) -> dict:
@@ -216,6 +251,18 @@ def reorient_verdict(summary: dict) -> dict:
         tpe,
         _le("control updates", summary.get("control_updates"), REORIENT_TARGETS["control_updates"], "updates"),
     ]
+    sigma = (summary.get("tangent_fit") or {}).get("tangent_sigma_deg")
+    if sigma is not None:
+        checks.append(
+            Check(
+                "Step 3's tangent sigma (its own)",
+                sigma,
+                "deg",
+                f"<= {REORIENT_TARGETS['tangent_plane_error_deg'] / STEP3_ERROR_PER_SIGMA:g}° "
+                "(Step 3's estimate: not counted)",
+                None,
+            )
+        )
     if summary.get("rod_angle_deg") is not None:
         rod = summary["rod_angle_deg"]
         checks.append(
@@ -227,7 +274,13 @@ def reorient_verdict(summary: dict) -> dict:
                 None,
             )
         )
-    return verdict(checks, note="" if summary.get("converged") else f"reason: {short_reason(summary.get('reason'))}")
+    notes = [] if summary.get("converged") else [f"reason: {short_reason(summary.get('reason'))}"]
+    if (summary.get("tangent_fit") or {}).get("tangent_uncertain"):
+        notes.append(
+            "Step 3's own uncertainty on the contour tangent exceeds the tangent-plane target, so meeting it is "
+            "not to be expected (tangent_fit.warning)"
+        )
+    return verdict(checks, note="; ".join(notes))
 
 
 def reorient_table(summary: dict, out: str | Path) -> str:
