@@ -71,6 +71,9 @@ def test_c_out_of_tolerance_after_step8_runs_steps_4_to_8_again_up_to_the_rounds
     assert s.rounds[0]["residual_after"] == pytest.approx(3.0 * sup.p.restore_tolerance)
     assert s.rounds[0]["q4_turn_deg"] == pytest.approx(9.0, abs=0.1)
     enable = []
+    # The servo judges C's mean over the frames at rest before an update: the value its first
+    # update reads holds from the pause on (the arm does not move in between).
+    sup.GetInputPort("control_vector").FixValue(ctx, [1e-4, 1e-4])  # C at rest where round 2 starts
     for _ in range(75):
         enable.append(sup.GetOutputPort("servo_enable").Eval(ctx)[0])
         _step(sim)
@@ -186,6 +189,9 @@ def test_a_later_round_offers_the_controller_the_last_rounds_jacobian_for_its_fi
     _restore(sup, sim, ctx, sup.p.q_home[3] + D(9.0), y_during=(3.0 * sup.p.restore_tolerance, 0.0))
     assert _phase(sup, ctx) is Phase.SERVO and len(sup.state(ctx).rounds) == 1
     assert np.allclose(sup.GetOutputPort("initial_jacobian").Eval(ctx), J)
+    # The servo judges C's mean over the frames at rest before an update: the value its first
+    # update reads holds from the pause on (the arm does not move in between).
+    sup.GetInputPort("control_vector").FixValue(ctx, [1e-4, 1e-4])  # C at rest where round 2 starts
     for _ in range(75):  # the pause, then servo_enable rises: the controller reads the offer
         _step(sim)
     assert sup.GetOutputPort("servo_enable").Eval(ctx)[0] == 1.0

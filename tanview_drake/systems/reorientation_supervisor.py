@@ -148,6 +148,19 @@ class SupervisorParams:
     # exceeds k with probability 1 / (1 + k^2), 6% at 4 (a refusal then costs a round, ~3 updates).
     # A Jacobian gone wrong commands far more (body_noise5: 14 times).
     converged_step_growth: float = 4.0
+    # Convergence is judged on the mean of the control vector over the frames at rest before
+    # each update, not on one frame's: where the lights are a few pixels across, y moves from
+    # frame to frame by more than `tolerance` at a still pose (noise_5_res_320x240 under GL: 3.5e-3
+    # in s2, a light flagged in some frames and not others, centres jumping 0.1 px). A frame
+    # counts once the arm has settled after its step: critically damped at 20 rad/s, a lag
+    # decays to (1 + w t) exp(-w t) = 20% in 0.15 s, under 0.01 deg for the steps near the goal
+    # (<= 0.5 deg over 0.6 s); the servo's 0.4 s at rest leave 7-8 frames.
+    rest_settle: float = 0.15
+    # The mean is within `tolerance`, or within `noise_sigmas` of its own standard error (the
+    # frames' spread over the root of their number): a mean of a zero residual falls outside two
+    # of them with probability under 5% (chi-square with 1 or 2 degrees of freedom), and a
+    # tighter test asks for a zero the image cannot resolve.
+    noise_sigmas: float = 2.0
 
     def step8_time_bound(self) -> float:
         """Simulated time Step 8 may take: every probe (and the final move) one longest move and
@@ -226,6 +239,11 @@ class SupervisorState:
     servo_step: tuple = ()
     # The converged run's last step was refused (that Jacobian is not offered to the next round).
     jacobian_suspect: bool = False
+    # The control vector in the frames at rest since the last move (Steps 4-7, and Step 8's final
+    # probe), and its per-frame variance (trace) where the servo last judged it.
+    rest_y: tuple = ()
+    y_frame_var: float = 0.0
+    y_frame_dof: int = 0
     reason: str = ""
 
     def __deepcopy__(self, memo: dict) -> SupervisorState:
@@ -367,6 +385,28 @@ class ReorientationSupervisor(LeafSystem):
     def _go(self, s: SupervisorState, q_to: np.ndarray, duration: float, t: float, tag: str = "") -> None:
         s.move = motion.Move(s.move.position(t), np.asarray(q_to, float), t, duration)
         s.tag = tag
+        s.rest_y = ()
+
+    def _collect_rest_y(self, context: Context, s: SupervisorState, t: float) -> None:
+        """Keep this frame's control vector when the arm has settled after its last move."""
+        if s.move.done(t) and t - (s.move.t0 + s.move.duration) >= self.p.rest_settle - 1e-9:
+            y = self._y.Eval(context)
+            if np.all(np.isfinite(y)):
+                s.rest_y = s.rest_y + (tuple(float(v) for v in y),)
+
+    def _rest_mean(self, s: SupervisorState, var: tuple | None = None) -> tuple[np.ndarray, float, float]:
+        """(mean y, its noise floor, per-frame variance) over the frames at rest: the floor is
+        `noise_sigmas` standard errors of the mean, in the units of `error_norm`. `var`: a
+        per-frame variance measured elsewhere and its degrees of freedom, pooled with these
+        frames' own (few frames, as at Step 8's final probe, say little about their spread)."""
+        Y = np.array(s.rest_y, float).reshape(-1, 2)
+        n = len(Y)
+        dof = max(n - 1, 0)
+        own = float(np.trace(np.atleast_2d(np.cov(Y.T)))) if dof else 0.0
+        if var is not None and var[1] > 0:
+            own = (own * dof + var[0] * var[1]) / (dof + var[1])
+        se = np.sqrt(own / n)
+        return Y.mean(axis=0), self.error_norm([self.p.noise_sigmas * se, 0.0]), own
 
     def _queue(self, s: SupervisorState, t: float) -> bool:
         """Start the next queued move once the current one has finished; True when idle."""
@@ -622,6 +662,7 @@ class ReorientationSupervisor(LeafSystem):
     def _phase_servo(self, context: Context, s: SupervisorState, t: float) -> np.ndarray | None:
         # Steps 4–7: the controller closes the loop at its own rate; here its commands become
         # smooth joint targets and convergence is judged on each of its updates.
+        self._collect_rest_y(context, s, t)
         if s.servo_move:
             self._servo_move(context, s, t)
             return None
@@ -657,7 +698,13 @@ class ReorientationSupervisor(LeafSystem):
         total = s.updates_before + updates
         remeasured = self._remeasured.Eval(context)[0] if self._remeasured.HasValue(context) else 0.0
         y = self._y.Eval(context)
-        err = self.error_norm(y)
+        # The update's y is one frame's; its mean over the frames at rest is the pose's (the
+        # controller's own frame among them), judged against its own noise floor.
+        y_rest, floor = y, 0.0
+        if np.all(np.isfinite(y)) and s.rest_y:
+            y_rest, floor, var = self._rest_mean(s)
+            s.y_frame_var, s.y_frame_dof = var, len(s.rest_y) - 1
+        err = self.error_norm(y_rest)
         if np.isfinite(err) and (not s.best or err < s.best[0]):
             # y was measured at the command of the previous update, which the arm has reached.
             s.best = (err, tuple(s.move.q_to), t)
@@ -679,11 +726,21 @@ class ReorientationSupervisor(LeafSystem):
             pressed |= self._at_limit.Eval(context) > 0.5
         s.limit_count = s.limit_count + 1 if pressed.any() else 0
         s.nan_count = s.nan_count + 1 if not np.isfinite(err) else 0
-        s.ok_count = s.ok_count + 1 if err < self.p.tolerance else 0
+        s.ok_count = s.ok_count + 1 if err < max(self.p.tolerance, floor) else 0
         # Two in a row guard a Jacobian just probed; a later round's is the last round's converged
         # one, and the round starts a Newton step from the goal: one update within tolerance (its
         # step is still taken) ends it.
         converged = s.ok_count >= (1 if s.warm_run else self.p.consecutive)
+        if converged and len(s.rest_y) > 1 and self._jacobian.HasValue(context):
+            # The last step is the Newton step of the mean, not of the one frame the controller
+            # read (noise through J^-1), on the controller's Jacobian as updated at this update.
+            J = np.asarray(self._jacobian.Eval(context), float).reshape(2, 2)
+            newton = -np.linalg.lstsq(J, y_rest, rcond=None)[0]
+            if np.all(np.isfinite(newton)):
+                q_clip = s.move.q_to.copy()
+                q_clip[4:6] += newton
+                q_clip = self._clip(q_clip)
+                record.q5, record.q6 = q_clip[4], q_clip[5]
         step = q_clip[4:6] - s.move.q_to[4:6]
         growth = self.p.converged_step_growth
         if converged and s.servo_step and np.linalg.norm(step) > growth * np.linalg.norm(s.servo_step):
@@ -936,6 +993,8 @@ class ReorientationSupervisor(LeafSystem):
         return float(affine.image_procrustes(view, s.uv0, lights)[2])
 
     def _phase_restore_view(self, context: Context, s: SupervisorState, t: float) -> None:
+        if s.tag == "final":
+            self._collect_rest_y(context, s, t)
         rms = self._probe_rms(context, s, t)
         if rms is None:
             return
@@ -978,7 +1037,16 @@ class ReorientationSupervisor(LeafSystem):
         near zero (within `restore_tolerance`, on the still arm). Otherwise Steps 4-8 run again
         from here (a fresh Broyden run: its Jacobian was for the old joint 4), up to
         `restore_rounds`."""
-        err = self.error_norm(self._y.Eval(context))
+        # C at the restored view: the mean over the final probe's frames at rest (this frame's when
+        # the arm came to rest sooner), against the noise floor of that mean, its frames' spread
+        # pooled with the servo's last (a few frames say little about their own spread).
+        y = self._y.Eval(context)
+        if not s.rest_y and np.all(np.isfinite(y)):
+            s.rest_y = (tuple(float(v) for v in y),)
+        floor = 0.0
+        if s.rest_y:
+            y, floor, _ = self._rest_mean(s, (s.y_frame_var, s.y_frame_dof))
+        err = self.error_norm(y)
         total = s.updates_before + s.seen_updates
         done_before = sum(r["updates"] for r in s.rounds)
         s.rounds = s.rounds + (
@@ -991,7 +1059,7 @@ class ReorientationSupervisor(LeafSystem):
         )
         s.step8["rounds"] = [dict(r) for r in s.rounds]
         s.round_pose = tuple(s.move.q_to)
-        if not np.isfinite(err) or err < self.p.restore_tolerance:
+        if not np.isfinite(err) or err < max(self.p.restore_tolerance, floor):
             self._enter(s, Phase.DONE, t)
             return
         if len(s.rounds) >= self.p.restore_rounds:

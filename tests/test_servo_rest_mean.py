@@ -1,0 +1,109 @@
+"""Convergence judged on the control vector's mean over the frames at rest, against that mean's
+own noise floor (ReorientationSupervisor, FixValue, no station; issue 10): where one frame's y
+moves by more than `tolerance` at a still pose (noise_5_res_320x240 under GL: a light of 4.5 px
+flagged in some frames and not others), the servo converges when the mean is within
+`noise_sigmas` of its standard error, and not while the mean is off zero by more than that;
+its last step is the Newton step of the mean, and Step 8's end-of-round test reads the mean too."""
+
+import numpy as np
+import pytest
+from test_strategy_systems import _control_update, _phase, _step, _supervisor, _to_servo
+
+from tanview_drake.systems.phases import Phase
+
+
+def _at_rest(sup, sim, ctx, ys, seconds=1.0):
+    """The frames of one control period, the control vector cycling through `ys` (the arm moves
+    for the blend's share of it, then stands)."""
+    for k in range(int(round(30 * seconds)) - 1):
+        sup.GetInputPort("control_vector").FixValue(ctx, np.asarray(ys[k % len(ys)], float))
+        _step(sim)
+
+
+def _servo(ys_per_update, jacobian=None):
+    """A servo run whose control vector at rest cycles through ys_per_update[k] after update k."""
+    sup, sim, ctx = _supervisor()
+    if jacobian is not None:
+        sup.GetInputPort("controller_jacobian").FixValue(ctx, np.asarray(jacobian, float).ravel())
+    _to_servo(sup, sim, ctx)
+    offsets = np.zeros(2)
+    for n, ys in enumerate(ys_per_update, start=1):
+        _control_update(sup, sim, ctx, n, ys[-1], offsets)
+        if _phase(sup, ctx) is not Phase.SERVO:
+            break
+        offsets = offsets + 1e-3
+        _at_rest(sup, sim, ctx, ys)
+    return sup, sim, ctx
+
+
+def test_a_noisy_zero_converges_on_its_mean():
+    """Single frames at +-3 tolerances (never within tolerance), their mean at zero."""
+    tol = 2e-3
+    noisy = [(0.0, 3 * tol), (0.0, -3 * tol)]
+    sup, sim, ctx = _servo([[(0.3, 0.3)]] + [noisy] * 3)
+    assert _phase(sup, ctx) is Phase.RESTORE_VIEW, sup.state(ctx).reason
+
+
+def test_a_mean_off_zero_beyond_its_noise_does_not_converge():
+    """The same spread about a mean of 4 tolerances: many standard errors from zero."""
+    tol = 2e-3
+    off = [(0.0, 4 * tol + 0.5 * tol), (0.0, 4 * tol - 0.5 * tol)]
+    sup, sim, ctx = _servo([[(0.3, 0.3)]] + [off] * 3)
+    assert _phase(sup, ctx) is Phase.SERVO
+    assert sup.state(ctx).ok_count == 0
+
+
+def test_without_noise_the_tolerance_stands():
+    """Still frames (no spread) 1.5 tolerances off zero: not converged, as before the mean."""
+    tol = 2e-3
+    sup, sim, ctx = _servo([[(0.3, 0.3)]] + [[(0.0, 1.5 * tol)]] * 3)
+    assert _phase(sup, ctx) is Phase.SERVO
+
+
+def test_the_last_step_is_the_newton_step_of_the_mean():
+    """With the controller's Jacobian, the converged step is -J^-1 mean(y), not the controller's
+    step from its one frame (offsets 1e-3 rad further on each joint)."""
+    tol = 2e-3
+    J = np.array([[0.5, 0.1], [-0.2, 0.8]])
+    noisy = [(0.5 * tol, 3 * tol), (0.5 * tol, -3 * tol)]
+    sup, sim, ctx = _servo([[(0.3, 0.3)]] + [noisy] * 3, jacobian=J)
+    s = sup.state(ctx)
+    assert _phase(sup, ctx) is Phase.RESTORE_VIEW, s.reason
+    # From where y was measured (the arm at rest there: the blend starts from it). The mean's s2
+    # is within 3 tol over the number of frames at rest (7) of zero.
+    newton = s.move.q_to[4:6] - s.move.q_from[4:6]
+    expected = -np.linalg.solve(J, [0.5 * tol, 0.0])
+    assert np.linalg.norm(newton - expected) < np.linalg.norm(np.linalg.solve(J, [0.0, 3 * tol / 7]))
+    assert np.linalg.norm(newton - 1e-3) > tol  # the controller's step, 3.3e-3 away
+
+
+def _restore_noisy(sup, sim, ctx, ys, seconds=40.0):
+    """Step 8 on lights that deform with joint 4's distance from 5 deg off the start (as
+    test_step8_supervisor's), the control vector cycling through `ys` frame by frame."""
+    from test_strategy_systems import ortho_uv
+
+    uv0 = ortho_uv(np.eye(3))
+    q4_star = sup.p.q_home[3] + np.deg2rad(5.0)
+    for k in range(int(30 * seconds)):
+        q4 = sup.state(ctx).move.position(ctx.get_time())[3]
+        uv = uv0.copy()
+        uv[:, 0] = 320.0 + (uv0[:, 0] - 320.0) * (1.0 + 0.5 * abs(q4 - q4_star))
+        sup.GetInputPort("light_uv").FixValue(ctx, uv.ravel())
+        sup.GetInputPort("control_vector").FixValue(ctx, np.asarray(ys[k % len(ys)], float))
+        _step(sim)
+        if _phase(sup, ctx) is not Phase.RESTORE_VIEW:
+            break
+
+
+@pytest.mark.parametrize("spread, rounds", [(3.0, 1), (0.0, 2)])
+def test_the_round_ends_within_the_noise_of_c_at_the_restored_view(spread, rounds):
+    """After Step 8, C one frame 3 tolerances off zero: within its noise when the servo's frames at
+    rest spread by as much (the run ends, one round), another round when they were still."""
+    tol = 2e-3
+    at_rest = [(0.0, spread * tol), (0.0, -spread * tol)]
+    sup, sim, ctx = _servo([[(0.3, 0.3)]] + [at_rest] * 3)
+    assert _phase(sup, ctx) is Phase.RESTORE_VIEW
+    _restore_noisy(sup, sim, ctx, [(0.0, 3 * tol)])
+    s = sup.state(ctx)
+    assert len(s.rounds) == 1
+    assert (_phase(sup, ctx) is Phase.DONE) == (rounds == 1), s.reason
