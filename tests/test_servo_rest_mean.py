@@ -60,21 +60,29 @@ def test_without_noise_the_tolerance_stands():
     assert _phase(sup, ctx) is Phase.SERVO
 
 
-def test_the_last_step_is_the_newton_step_of_the_mean():
-    """With the controller's Jacobian, the converged step is -J^-1 mean(y), not the controller's
-    step from its one frame (offsets 1e-3 rad further on each joint)."""
+def test_the_controller_reads_the_mean_of_the_frames_at_rest():
+    """`control_vector_at_rest`: this frame's y while the arm moves or settles, then the mean of
+    the frames at rest so far (the controller's Newton step and Broyden secant are the pose's)."""
     tol = 2e-3
-    J = np.array([[0.5, 0.1], [-0.2, 0.8]])
-    noisy = [(0.5 * tol, 3 * tol), (0.5 * tol, -3 * tol)]
-    sup, sim, ctx = _servo([[(0.3, 0.3)]] + [noisy] * 3, jacobian=J)
-    s = sup.state(ctx)
-    assert _phase(sup, ctx) is Phase.RESTORE_VIEW, s.reason
-    # From where y was measured (the arm at rest there: the blend starts from it). The mean's s2
-    # is within 3 tol over the number of frames at rest (7) of zero.
-    newton = s.move.q_to[4:6] - s.move.q_from[4:6]
-    expected = -np.linalg.solve(J, [0.5 * tol, 0.0])
-    assert np.linalg.norm(newton - expected) < np.linalg.norm(np.linalg.solve(J, [0.0, 3 * tol / 7]))
-    assert np.linalg.norm(newton - 1e-3) > tol  # the controller's step, 3.3e-3 away
+    sup, sim, ctx = _supervisor()
+    _to_servo(sup, sim, ctx)
+    _control_update(sup, sim, ctx, 1, [0.3, 0.3], (0.01, 0.01))
+    out = sup.GetOutputPort("control_vector_at_rest")
+    seen, ys = [], [(tol, 3 * tol), (tol, -3 * tol), (tol, 0.0)]
+    for k in range(28):
+        sup.GetInputPort("control_vector").FixValue(ctx, np.asarray(ys[k % 3], float))
+        seen.append(out.Eval(ctx).copy())
+        _step(sim)
+    frames = [np.asarray(ys[k % 3], float) for k in range(len(seen))]
+    own = [k for k in range(len(seen)) if not np.allclose(seen[k], frames[k])]
+    # The blend (0.6 s) and its settling (0.15 s): one frame's value; from then on the running
+    # mean of the frames at rest, this one included.
+    rest = own[0] - 1
+    assert 21 <= rest <= 24 and own == list(range(rest + 1, len(seen)))
+    for k in range(rest, len(seen)):
+        assert seen[k] == pytest.approx(np.mean(frames[rest : k + 1], axis=0))
+    sup.GetInputPort("control_vector").FixValue(ctx, [np.nan, np.nan])
+    assert np.all(np.isnan(out.Eval(ctx)))  # no measurement is still none
 
 
 def _restore_noisy(sup, sim, ctx, ys, seconds=40.0):

@@ -281,7 +281,10 @@ def build_reorientation_diagram(
     for port in ("rejected_lights", "affine_frame"):
         builder.Connect(estimator.GetOutputPort(port), evaluator.GetInputPort(port))
     builder.Connect(supervisor.GetOutputPort("initial_view"), evaluator.GetInputPort("initial_view"))
-    builder.Connect(evaluator.GetOutputPort("control_vector"), controller.GetInputPort("control_vector"))
+    # The controller steps from C's mean over the frames at rest before its update (the supervisor
+    # keeps them), not from one frame's: where the lights are a few pixels across one frame's C
+    # moves by more than the tolerance at a still pose.
+    builder.Connect(supervisor.GetOutputPort("control_vector_at_rest"), controller.GetInputPort("control_vector"))
     builder.Connect(evaluator.GetOutputPort("control_vector"), supervisor.GetInputPort("control_vector"))
     builder.Connect(supervisor.GetOutputPort("servo_enable"), controller.GetInputPort("enable"))
     builder.Connect(controller.GetOutputPort("joint_offsets"), supervisor.GetInputPort("joint_offsets"))

@@ -272,7 +272,8 @@ class ReorientationSupervisor(LeafSystem):
     `tangent_plane_valid` (1), `servo_record` (6, ServoRecord: the latest control update),
     `offset_limits` (4: joints 5 and 6's limits as offsets from the servo start, for the controller),
     `tangent_fit` (abstract dict: Step 3's measurement as used), `initial_view` (abstract
-    InitialView: t0's lights and tangent, for the evaluator)."""
+    InitialView: t0's lights and tangent, for the evaluator), `control_vector_at_rest` (2: in
+    Steps 4-7, C's mean over the frames at rest since the arm's last step, for the controller)."""
 
     def __init__(self, params: SupervisorParams):
         super().__init__()
@@ -345,6 +346,15 @@ class ReorientationSupervisor(LeafSystem):
             lambda c, o: o.set_value(self.state(c).tangent_fit),
             prerequisites_of_calc=ticket,
         )
+        # The controller's control vector: its mean over the frames at rest since the arm's last
+        # move (this frame's among them), so that its Newton steps and Broyden secants are the
+        # pose's, not one frame's noise; this frame's where there are none (moving, or y undefined).
+        self.DeclareVectorOutputPort(
+            "control_vector_at_rest",
+            2,
+            lambda c, o: o.SetFromVector(self._y_at_rest(c)),
+            prerequisites_of_calc={self.time_ticket(), self._y.ticket(), *ticket},
+        )
         self.DeclareVectorOutputPort(
             "initial_jacobian",
             4,
@@ -387,12 +397,24 @@ class ReorientationSupervisor(LeafSystem):
         s.tag = tag
         s.rest_y = ()
 
+    def _at_rest(self, s: SupervisorState, t: float) -> bool:
+        return s.move.done(t) and t - (s.move.t0 + s.move.duration) >= self.p.rest_settle - 1e-9
+
     def _collect_rest_y(self, context: Context, s: SupervisorState, t: float) -> None:
         """Keep this frame's control vector when the arm has settled after its last move."""
-        if s.move.done(t) and t - (s.move.t0 + s.move.duration) >= self.p.rest_settle - 1e-9:
+        if self._at_rest(s, t):
             y = self._y.Eval(context)
             if np.all(np.isfinite(y)):
                 s.rest_y = s.rest_y + (tuple(float(v) for v in y),)
+
+    def _y_at_rest(self, context: Context) -> np.ndarray:
+        """The `control_vector_at_rest` output: in Steps 4-7, the mean of the frames at rest so
+        far and this one (the frames the supervisor judges the update by)."""
+        s, t = self.state(context), context.get_time()
+        y = np.asarray(self._y.Eval(context), float)
+        if s.phase is not Phase.SERVO or not np.all(np.isfinite(y)) or not self._at_rest(s, t):
+            return y
+        return np.mean(np.array(s.rest_y + (tuple(y),), float), axis=0)
 
     def _rest_mean(self, s: SupervisorState, var: tuple | None = None) -> tuple[np.ndarray, float, float]:
         """(mean y, its noise floor, per-frame variance) over the frames at rest: the floor is
@@ -662,6 +684,9 @@ class ReorientationSupervisor(LeafSystem):
     def _phase_servo(self, context: Context, s: SupervisorState, t: float) -> np.ndarray | None:
         # Steps 4–7: the controller closes the loop at its own rate; here its commands become
         # smooth joint targets and convergence is judged on each of its updates.
+        # The frames up to the last tick are those the controller averaged when it updated there
+        # (`control_vector_at_rest`); this update sees that update's count.
+        judged = s.rest_y
         self._collect_rest_y(context, s, t)
         if s.servo_move:
             self._servo_move(context, s, t)
@@ -698,13 +723,15 @@ class ReorientationSupervisor(LeafSystem):
         total = s.updates_before + updates
         remeasured = self._remeasured.Eval(context)[0] if self._remeasured.HasValue(context) else 0.0
         y = self._y.Eval(context)
-        # The update's y is one frame's; its mean over the frames at rest is the pose's (the
-        # controller's own frame among them), judged against its own noise floor.
-        y_rest, floor = y, 0.0
-        if np.all(np.isfinite(y)) and s.rest_y:
-            y_rest, floor, var = self._rest_mean(s)
-            s.y_frame_var, s.y_frame_dof = var, len(s.rest_y) - 1
-        err = self.error_norm(y_rest)
+        # One frame's y moves by more than the tolerance at a still pose where the lights are a few
+        # pixels across: its mean over the frames at rest is the pose's (the controller stepped
+        # from it), judged against its own noise floor.
+        floor = 0.0
+        if np.all(np.isfinite(y)) and judged:
+            s.rest_y = judged
+            y, floor, var = self._rest_mean(s)
+            s.y_frame_var, s.y_frame_dof = var, len(judged) - 1
+        err = self.error_norm(y)
         if np.isfinite(err) and (not s.best or err < s.best[0]):
             # y was measured at the command of the previous update, which the arm has reached.
             s.best = (err, tuple(s.move.q_to), t)
@@ -731,16 +758,6 @@ class ReorientationSupervisor(LeafSystem):
         # one, and the round starts a Newton step from the goal: one update within tolerance (its
         # step is still taken) ends it.
         converged = s.ok_count >= (1 if s.warm_run else self.p.consecutive)
-        if converged and len(s.rest_y) > 1 and self._jacobian.HasValue(context):
-            # The last step is the Newton step of the mean, not of the one frame the controller
-            # read (noise through J^-1), on the controller's Jacobian as updated at this update.
-            J = np.asarray(self._jacobian.Eval(context), float).reshape(2, 2)
-            newton = -np.linalg.lstsq(J, y_rest, rcond=None)[0]
-            if np.all(np.isfinite(newton)):
-                q_clip = s.move.q_to.copy()
-                q_clip[4:6] += newton
-                q_clip = self._clip(q_clip)
-                record.q5, record.q6 = q_clip[4], q_clip[5]
         step = q_clip[4:6] - s.move.q_to[4:6]
         growth = self.p.converged_step_growth
         if converged and s.servo_step and np.linalg.norm(step) > growth * np.linalg.norm(s.servo_step):
