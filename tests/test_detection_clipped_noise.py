@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from tanview_drake.vision import detection
-from tanview_drake.vision.detection import censored_noise_std, cut_flags, detect_blobs
+from tanview_drake.vision.detection import OUTLINE_ERROR_PX, censored_noise_std, cut_flags, detect_blobs
 from tanview_drake.vision.image_noise import add_image_noise
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -146,19 +146,46 @@ def light_beside_a_surface(rng: np.random.Generator, radius: float) -> tuple[np.
     return np.dstack([img, img, img, np.full_like(img, 255)]), cs
 
 
-def test_under_noise_a_light_beside_another_surface_keeps_its_outline():
-    """Under noise the FXAA fit's robust scale is the noise's, and a light in front of another
-    surface's edge is not fitted (its outline's circle stands, judged by its outline): whole and
-    within 0.2 px; the lights on black keep their fits. Without noise the fit is kept, as before."""
+def test_under_noise_a_light_beside_another_surface_is_fitted_where_its_outline_agrees():
+    """Under noise a light in front of another surface's edge keeps the FXAA fit only where the fit
+    and its outline's circle agree within the outline's budget (OUTLINE_ERROR_PX); where they do
+    not it is doubted (cut_flags refuses it). The lights on black keep their fits; every light
+    not refused is within 0.2 px. Without noise the fit is kept, as before."""
     rng = np.random.default_rng(21)
-    errs = []
-    for t in range(6):
+    errs, taken, doubted = [], 0, 0
+    for t in range(12):
         rgba, cs = light_beside_a_surface(rng, 4.5)
         assert detect_blobs(rgba, rim_fit=False).fxaa_fit.all()
-        b = detect_blobs(add_image_noise(rgba, 8.0, t), rim_fit=False)
+        noisy = add_image_noise(rgba, 8.0, t)
+        b, outline = detect_blobs(noisy, rim_fit=False), detect_blobs(noisy, rim_fit=False, fxaa_fit=False)
         d = np.linalg.norm(b.centroids[:, None] - cs[None], axis=2)
         k = d[:, 2].argmin()
-        assert not b.fxaa_fit[k] and np.delete(b.fxaa_fit, k).all(), b.fxaa_fit
-        assert not cut_flags(b).any()
-        errs += list(d.min(axis=1))
+        assert np.delete(b.fxaa_fit, k).all() and not np.delete(b.fxaa_doubt, k).any(), b.fxaa_fit
+        moved = float(np.min(np.linalg.norm(outline.centroids - b.centroids[k], axis=1)))
+        if b.fxaa_fit[k]:
+            assert moved <= OUTLINE_ERROR_PX and not b.fxaa_doubt[k]
+            taken += 1
+        else:
+            assert moved == 0.0  # the outline's circle stands
+            doubted += int(b.fxaa_doubt[k])
+        flags = cut_flags(b)
+        assert (flags[k] or not b.fxaa_doubt[k]) and not np.delete(flags, k).any()  # a doubt is refused
+        errs += list(d.min(axis=1)[~flags])
+    assert taken >= 6  # the fit is the rule beside a surface, a doubt the exception
     assert max(errs) <= MAX_VALID_ERR_PX, max(errs)
+
+
+def test_a_doubted_lights_correction_is_not_kept_for_reuse(monkeypatch):
+    """tracking._fit: a doubted light has no fitted point (NaN), so a frame at rest fits it again
+    rather than reusing a correction that was never its centre; the others keep theirs."""
+    from dataclasses import replace
+
+    import tanview_drake.vision.tracking as tracking
+    from tanview_drake.vision.detection import Blobs
+
+    blobs = Blobs(np.array([[10.0, 10.0], [30.0, 10.0]]), np.array([50, 50]), np.zeros(2, bool))
+    blobs.edge_fit = np.ones(2, bool)
+    doubt = np.array([False, True])
+    monkeypatch.setattr(tracking, "refine_fxaa", lambda b: replace(b, fxaa_doubt=doubt))
+    _, at, _, ran = tracking._fit(blobs, blobs.centroids.copy(), blobs.edge_fit)
+    assert ran and np.all(np.isfinite(at[0])) and np.all(np.isnan(at[1]))

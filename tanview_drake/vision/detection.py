@@ -90,6 +90,9 @@ class Blobs:
     edge_jitter: (m,) float, the image noise's std (px, per axis) of the outline circle's centre
         (its weights' noise per unit of coverage over the root of half its points; 0 where not
         ``edge_fit``): how far a still light's outline centre moves from frame to frame.
+    fxaa_doubt: (m,) bool, a light beside another surface under noise whose FXAA fit and outline
+        circle disagree by more than OUTLINE_ERROR_PX: neither is its centre to that accuracy
+        (:func:`fxaa_centres`; :func:`cut_flags` refuses it).
     fxaa_inputs: what :func:`refine_fxaa` needs to run the FXAA fit after a detection that skipped
         it (``fxaa_fit=False``; None else): views of the frame, valid while it is unchanged.
     """
@@ -113,6 +116,7 @@ class Blobs:
     edge_spread: np.ndarray | None = None
     fxaa_fit: np.ndarray | None = None
     edge_jitter: np.ndarray | None = None
+    fxaa_doubt: np.ndarray | None = None
     fxaa_inputs: tuple | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -132,6 +136,7 @@ class Blobs:
         self.edge_spread = np.zeros(m) if self.edge_spread is None else self.edge_spread
         self.fxaa_fit = np.zeros(m, bool) if self.fxaa_fit is None else self.fxaa_fit
         self.edge_jitter = np.zeros(m) if self.edge_jitter is None else self.edge_jitter
+        self.fxaa_doubt = np.zeros(m, bool) if self.fxaa_doubt is None else self.fxaa_doubt
         if self.coverage_centroids is None:
             self.coverage_centroids = np.array(self.centroids, float).reshape(m, 2)
 
@@ -300,6 +305,7 @@ def detect_blobs(
         cents, fitted = coverage.copy(), np.zeros(len(rows), bool)
     occluded = np.zeros(len(rows), bool)
     fxaa_kept = np.zeros(len(rows), bool)
+    fxaa_doubt = np.zeros(len(rows), bool)
     fxaa_inputs = None
     jitter = np.zeros(len(rows))
     edge_fit, edge_shift, edge_spread = np.zeros(len(rows), bool), np.zeros(len(rows)), np.zeros(len(rows))
@@ -334,7 +340,7 @@ def detect_blobs(
             if fxaa_fit:
                 # Under RenderEngineVtk the blended outline is FXAA's: the sphere seen through the
                 # pass gives the centre its point-sampled rim holds (fxaa.fxaa_sphere_centres).
-                cents, fxaa_kept = fxaa_centres(*fit_args)
+                cents, fxaa_kept, fxaa_doubt = fxaa_centres(*fit_args)
             else:
                 fxaa_inputs = fit_args
     # Deterministic order independent of OpenCV's contour order.
@@ -346,7 +352,7 @@ def detect_blobs(
     floats = np.array([cols[5], cols[6], cols[7], cols[8], cols[10], cols[11], edge_shift, edge_spread, jitter], float)[
         :, order
     ]
-    flags = np.array([cols[3], cols[9], fitted, occluded, edge_fit, fxaa_kept], bool)[:, order]
+    flags = np.array([cols[3], cols[9], fitted, occluded, edge_fit, fxaa_kept, fxaa_doubt], bool)[:, order]
     return Blobs(
         cents[order],
         np.asarray(cols[2], int)[order],
@@ -367,6 +373,7 @@ def detect_blobs(
         edge_spread=floats[7],
         fxaa_fit=flags[5],
         edge_jitter=floats[8],
+        fxaa_doubt=flags[6],
         fxaa_inputs=fxaa_inputs,
     )
 
@@ -379,8 +386,8 @@ def refine_fxaa(blobs: Blobs) -> Blobs:
     if blobs.fxaa_inputs is None:
         return blobs
     *args, order = blobs.fxaa_inputs
-    cents, kept = fxaa_centres(*args)
-    return replace(blobs, centroids=cents[order], fxaa_fit=kept[order], fxaa_inputs=None)
+    cents, kept, doubt = fxaa_centres(*args)
+    return replace(blobs, centroids=cents[order], fxaa_fit=kept[order], fxaa_doubt=doubt[order], fxaa_inputs=None)
 
 
 def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.ndarray, tuple]:
@@ -1045,6 +1052,9 @@ _FXAA_START_AMPLITUDE = 3.0
 # has the outline's radius within _SHADED_RADIUS_TOL and its centre within _SHADED_MAX_SHIFT_PX
 # of the outline circle's.
 _FXAA_MAX_RESIDUAL = 2.0
+# The half-coverage outline's circle's error budget under VTK: three quarters of the 0.2 px a
+# valid light may be off, the rest left to the noise (tracking.MOTION_OUTLINE_ERROR_PX reads it).
+OUTLINE_ERROR_PX = 0.15
 
 
 def fxaa_centres(
@@ -1057,14 +1067,15 @@ def fxaa_centres(
     ey: np.ndarray,
     eb: np.ndarray,
     noise: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The centres (m, 2) with those of the ``fit`` lights (their half-coverage outline one
     circle, :func:`edge_circle_centres`) refined by the FXAA fit
     (:func:`tanview_drake.vision.fxaa.fxaa_sphere_centres`) where it is kept (_FXAA_MAX_RESIDUAL).
     ``crops`` are :func:`detect_blobs`' per blob (brightness, own pixels, colour, noise), ``ox``,
     ``oy`` their origins, ``ex``, ``ey``, ``eb`` the outline points (image coordinates) and their
     blob (:func:`half_coverage_points`), ``noise`` each blob's background noise (grey levels).
-    Also which were refined (:attr:`Blobs.fxaa_fit`). The frame is one of FXAA'd lights where two
+    Also which were refined (:attr:`Blobs.fxaa_fit`) and which cannot be placed to
+    OUTLINE_ERROR_PX (:attr:`Blobs.fxaa_doubt`). The frame is one of FXAA'd lights where two
     or more fits explain their lights to within _FXAA_MAX_RESIDUAL; then every fit whose radius
     and centre are plausible is kept, whatever its residual (another surface's edge blended with
     the rim, which the robust steps leave out: its fit is still nearer than the outline's circle,
@@ -1090,11 +1101,11 @@ def fxaa_centres(
         & (np.abs(R / np.maximum(r_half, 1e-6) - 1.0) <= _SHADED_RADIUS_TOL)
         & (np.hypot(*(c + origin - centres[j]).T) <= _SHADED_MAX_SHIFT_PX)
     )
-    out, kept = centres.copy(), np.zeros(len(centres), bool)
+    out, kept, doubt = centres.copy(), np.zeros(len(centres), bool), np.zeros(len(centres), bool)
     if np.count_nonzero(plausible & (rms <= _FXAA_MAX_RESIDUAL * (_FXAA_RESIDUAL_FLOOR + noise[j]))) < (
         _POINT_SAMPLED_LIGHTS
     ):
-        return out, kept
+        return out, kept, doubt
     # Under noise the robust steps' scale is the noise's, and another surface's edge blended with
     # the rim (the rod across it, the object's silhouette behind it) is no longer left out, nor is
     # the background fitted beside it the surface's rather than the noise's: such a fit was 0.19-0.25
@@ -1104,10 +1115,20 @@ def fxaa_centres(
     # reads 0 (the rings' median), as before; a noise-free frame whose rings mostly hold other
     # surfaces' edges reads some spread there, and its fits beside them go too (res_320x240 0.195
     # -> 0.179 px, the worst valid light over the run).
-    use = plausible & ((noise[j] <= 0.0) | (beside <= 0.0))
+    # Where the fit and the outline's circle (two estimates of the centre, one from the rim's
+    # shading, one from its half-coverage contour) agree within the outline's own error budget
+    # OUTLINE_ERROR_PX, the fit is kept beside a surface too: it is the better of the two there
+    # (noise_5_res_320x240 under VTK, light 4 by the silhouette: 0.044 px RMS against the
+    # outline's 0.068, 95% of its frames); where they disagree by more, one of them is off by
+    # more than that budget and the image cannot say which: the light is doubted (cut_flags),
+    # every sample of that run's and of 8 grey levels' over 0.2 px among them.
+    beside_noise = (noise[j] > 0.0) & (beside > 0.0)
+    agree = np.hypot(*(c + origin - centres[j]).T) <= OUTLINE_ERROR_PX
+    use = plausible & (~beside_noise | agree)
     out[j[use]] = c[use] + origin[use]
     kept[j[use]] = True
-    return out, kept
+    doubt[j[plausible & beside_noise & ~agree]] = True
+    return out, kept, doubt
 
 
 def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
@@ -1484,6 +1505,7 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1, whole: np.ndarray | None =
         | small
         | (np.asarray(blobs.occluder_edge, bool) & ~fitted & (np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS))
         | (edge_shift_flags(blobs, max_bias_px) & ~fxaa)
+        | np.asarray(blobs.fxaa_doubt, bool)
     )
 
 

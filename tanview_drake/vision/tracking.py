@@ -146,6 +146,7 @@ import numpy as np
 from ..core import affine
 from .assignment import gated_assignment, initial_identities
 from .detection import (
+    OUTLINE_ERROR_PX,
     Blobs,
     cut_flags,
     detect_blobs,
@@ -679,7 +680,7 @@ REST_JITTER_STDS = 3.0
 # MOTION_OUTLINE_ERROR_PX (three quarters of the 0.2 px a valid light may be off, the rest left to
 # the noise) the fit runs on every frame, at rest or not: lights under 6 px of radius (320 x 240).
 OUTLINE_ROUGHNESS_PX2 = 0.9
-MOTION_OUTLINE_ERROR_PX = 0.15
+MOTION_OUTLINE_ERROR_PX = OUTLINE_ERROR_PX
 
 
 def rest_bound_px(blobs: Blobs) -> np.ndarray:
@@ -792,7 +793,8 @@ def _fit(blobs: Blobs, outline: np.ndarray, edge: np.ndarray) -> tuple[Blobs, np
     """:func:`fxaa_at_rest`'s return after the fit on the frame: its correction held at every
     ``edge`` blob's outline centre ``outline``, where a frame at rest may reuse it."""
     fitted = refine_fxaa(blobs)
-    at = np.where(edge[:, None], outline, np.nan)
+    # A doubted light's correction is not one to reuse: the next frame fits it again.
+    at = np.where((edge & ~np.asarray(fitted.fxaa_doubt, bool))[:, None], outline, np.nan)
     corr = np.where(edge[:, None], np.asarray(fitted.centroids, float) - outline, 0.0)
     return fitted, at, corr, True
 
