@@ -68,7 +68,9 @@ def _chroma(rgb: np.ndarray) -> np.ndarray:
 _CLIPPED_LEVEL = 254.0
 
 
-def _clipped_colour_dist2(planes: list[np.ndarray], chroma: list[np.ndarray], object_rgb: Sequence[float]) -> np.ndarray:
+def _clipped_colour_dist2(
+    planes: list[np.ndarray], chroma: list[np.ndarray], object_rgb: Sequence[float]
+) -> np.ndarray:
     """Squared chromaticity distance of each pixel from the nearest colour the object can take in
     an 8-bit image: min(255, k * object_rgb) for some brightness k. Where no channel is clipped
     that is the object's own chromaticity (the plain test); where the headlight drives a channel
