@@ -47,3 +47,12 @@ def test_a_clipped_pixel_of_another_colour_is_not_the_object():
     img[10:20, 100:110, :3] = (255, 30, 20)
     mask = contour.silhouette_mask(img, YELLOW, open_px=0, fill_holes=False) > 0
     assert not mask[10:20, 10:20].any() and not mask[10:20, 100:110].any()
+
+
+def test_a_pure_colour_clipped_in_its_one_channel_is_the_object():
+    """A pure red's clipped middle has no other channel to tell its brightness: the clip does."""
+    red = (1.0, 0.0, 0.0)
+    img = _headlit_disc(red, peak=900.0)
+    mask = contour.silhouette_mask(img, red) > 0
+    lit = img[..., :3].max(axis=-1) >= 8
+    assert abs(int(mask.sum()) - int(lit.sum())) < 0.02 * lit.sum()

@@ -89,6 +89,9 @@ def _clipped_colour_dist2(
     x = np.stack([p[idx] for p in planes], axis=-1)
     free = ~np.stack([cl[idx] for cl in clipped], axis=-1)
     k = (x * free).sum(axis=-1) / np.maximum((c[None, :] * free).sum(axis=-1), 1e-6)
+    # A clipped channel says k * c >= its level: where the free channels hold (almost) none of the
+    # object's colour (a pure red's green and blue) they cannot give k, and the clip does.
+    k = np.maximum(k, np.max(np.where(free, 0.0, _CLIPPED_LEVEL / c[None, :]), axis=-1))
     y = np.minimum(255.0, k[:, None] * c[None, :])
     cy = y / np.maximum(y.sum(axis=-1, keepdims=True), 1e-6)
     cx = x / np.maximum(x.sum(axis=-1, keepdims=True), 1e-6)
