@@ -115,3 +115,19 @@ def test_the_round_ends_within_the_noise_of_c_at_the_restored_view(spread, round
     s = sup.state(ctx)
     assert len(s.rounds) == 1
     assert (_phase(sup, ctx) is Phase.DONE) == (rounds == 1), s.reason
+
+
+def test_the_rest_frames_wait_for_the_joint_servo_to_settle():
+    """The servo's rest frames start when the arm's own joint servo has settled: 0.15 s at the
+    default gains, longer for a softer servo, as its step response says."""
+    from tanview_drake.core.motion import servo_settle_time
+    from tanview_drake.sim.diagram import supervisor_params
+    from tanview_drake.sim.scenario import load_scenario, with_overrides
+
+    assert abs(servo_settle_time(400.0, 40.0) - 0.15) < 0.002
+    soft = servo_settle_time(100.0, 20.0)
+    assert abs(soft - 2 * servo_settle_time(400.0, 40.0)) < 1e-9
+    # the lag left then, critically damped: (1 + w t) exp(-w t) = 0.2
+    w = 10.0
+    assert abs((1 + w * soft) * np.exp(-w * soft) - 0.2) < 1e-6
+    assert supervisor_params(with_overrides(load_scenario(), kp=100.0, kd=20.0)).rest_settle == soft

@@ -68,3 +68,15 @@ def blend_duration(q_from: np.ndarray, q_to: np.ndarray, speed_rad_s: float, min
     `min_duration`, so that a tiny move is not a jerk)."""
     dist = float(np.max(np.abs(np.asarray(q_to) - np.asarray(q_from))))
     return max(min_duration, blend_time(dist, speed_rad_s))
+
+
+def servo_settle_time(kp: float, kd: float, remaining: float = 0.2) -> float:
+    """Time (s) for the joint servo's lag after a blended step to decay to `remaining` of itself.
+    The servo q'' = kp (q_d - q) - kd q' has poles at kd / 2 -+ sqrt(kd^2 / 4 - kp); the slower
+    rate a (kd / 2 when under-damped, the envelope) bounds the lag by (1 + a t) exp(-a t), the
+    critically damped form: t solves (1 + x) exp(-x) = remaining, x = a t (2.99 at 0.2)."""
+    from scipy.optimize import brentq
+
+    a = 0.5 * kd - np.sqrt(max(0.25 * kd * kd - kp, 0.0))
+    x = brentq(lambda x: (1.0 + x) * np.exp(-x) - remaining, 1e-9, 60.0)
+    return float(x / a)

@@ -100,6 +100,9 @@ def supervisor_params(
         restore_rounds=st.restore_rounds,
         restore_tolerance=st.restore_tolerance,
         use_reference_view=use_reference_view,
+        # The frames the servo averages C over start once the arm's own joint servo has settled
+        # after a step: a softer kp or kd waits longer (0.15 s at the default 400, 40).
+        rest_settle=motion.servo_settle_time(s.kp, s.kd),
     )
 
 

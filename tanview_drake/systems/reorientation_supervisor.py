@@ -152,9 +152,11 @@ class SupervisorParams:
     # each update, not on one frame's: where the lights are a few pixels across, y moves from
     # frame to frame by more than `tolerance` at a still pose (noise_5_res_320x240 under GL: 3.5e-3
     # in s2, a light flagged in some frames and not others, centres jumping 0.1 px). A frame
-    # counts once the arm has settled after its step: critically damped at 20 rad/s, a lag
-    # decays to (1 + w t) exp(-w t) = 20% in 0.15 s, under 0.01 deg for the steps near the goal
-    # (<= 0.5 deg over 0.6 s); the servo's 0.4 s at rest leave 7-8 frames.
+    # counts once the arm has settled after its step (`motion.servo_settle_time` of the scenario's
+    # kp, kd): critically damped at 20 rad/s (the default), a lag decays to (1 + w t) exp(-w t) =
+    # 20% in 0.15 s, under 0.01 deg for the steps near the goal (<= 0.5 deg over 0.6 s); the
+    # servo's 0.4 s at rest leave 7-8 frames. Where none is left (a short period, a soft servo)
+    # the judged y is one frame's, as before.
     rest_settle: float = 0.15
     # The mean is within `tolerance`, or within `noise_sigmas` of its own standard error (the
     # frames' spread over the root of their number): a mean of a zero residual falls outside two
