@@ -207,7 +207,7 @@ def test_step3_warnings_reach_the_terminal(capsys):
     stderr after the table (a researcher reads the terminal first)."""
     from tanview_drake.cli import commands
 
-    commands.print_step3_warnings({"tangent_fit": {"warning": "Step 3: one; Step 3: two"}})
-    commands.print_step3_warnings({"tangent_fit": {"warning": ""}})
-    commands.print_step3_warnings({})
+    commands.print_step3_warnings({"warning": "Step 3: one; Step 3: two"})
+    commands.print_step3_warnings({"warning": ""})
+    commands.print_step3_warnings(None)
     assert capsys.readouterr().err.splitlines() == ["tanview: warning: Step 3: one", "tanview: warning: Step 3: two"]

@@ -102,6 +102,19 @@ def test_the_warning_reaches_the_terminal_as_one_line(capsys):
     from tanview_drake.cli import commands
 
     fit = public.step3_uncertainty({"point_px": [1.0, 2.0], "tangent_sigma_deg": 2.0, "warning": ""}, 0.3)
-    commands.print_step3_warnings({"tangent_fit": fit})
+    commands.print_step3_warnings(fit)
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("tanview: warning: Step 3 cannot tell")
+
+
+def test_explore_json_and_its_verdict_carry_the_uncertain_tangent():
+    """`tanview explore` turns about the T_p(S) the re-orientation measured, so a tangent Step 3
+    could not tell is flagged there too (the bunny's chest: sigma 2.3 deg, explore.json silent)."""
+    data = {"converged": True, "summary": {}, "contour_point": {"point_px": [300.0, 200.0], "tangent_sigma_deg": 2.3}}
+    out = public.explore_json(data)
+    assert out["contour_point"]["tangent_uncertain"] is True
+    assert "2.30 deg" in out["contour_point"]["warning"]
+    assert "Step 3" in public.explore_verdict(out, 10.0)["note"]
+    sure = public.explore_json({**data, "contour_point": {"point_px": [300.0, 200.0], "tangent_sigma_deg": 0.1}})
+    assert sure["contour_point"]["tangent_uncertain"] is False
+    assert "Step 3" not in public.explore_verdict(sure, 10.0)["note"]

@@ -615,14 +615,15 @@ def cmd_reorient(args: argparse.Namespace) -> int:
     out, prov = begin_run(args, s)
     summary = reorient_and_report(s, out, meshcat=meshcat_from(args), replay=not args.no_replay, provenance=prov)
     print(summary["table"])
-    print_step3_warnings(summary)
+    print_step3_warnings(summary.get("tangent_fit"))
     return 0 if summary["converged"] else 1
 
 
-def print_step3_warnings(summary: dict) -> None:
-    """Step 3's warnings on its tangent (`tangent_fit.warning` in summary.json: a curvature change
-    along the arc, an outline blended with the arm), one line each on stderr."""
-    warning = (summary.get("tangent_fit") or {}).get("warning") or ""
+def print_step3_warnings(tangent_fit: dict | None) -> None:
+    """Step 3's warnings on its tangent (its record's `warning`: summary.json's `tangent_fit`,
+    explore.json's `contour_point`: a curvature change along the arc, an outline blended with the
+    arm, a tangent less certain than the target), one line each on stderr."""
+    warning = (tangent_fit or {}).get("warning") or ""
     for line in filter(None, warning.split("; ")):
         print(f"tanview: warning: {line}", file=sys.stderr)
 
@@ -741,6 +742,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
         replay=not args.no_replay,
         provenance=prov,
     )
+    print_step3_warnings(data.get("contour_point"))
     if not data.get("converged"):
         print(f"re-orientation failed: {public.short_reason(data.get('reason'))}")
         print(f"outputs in {out}")

@@ -431,8 +431,12 @@ def fig4_verdict(key: dict) -> dict:
 # explore: explore.json
 def explore_json(data: dict) -> dict:
     """explore.json: explore's result with its times named in seconds (`t` -> `t_s`, phases'
-    `start_s`/`end_s`) and Step 8's joint-4 angles in degrees."""
+    `start_s`/`end_s`), Step 8's joint-4 angles in degrees, and Step 3's record (`contour_point`)
+    with `tangent_uncertain` (`step3_uncertainty`, judged by reorient's target: the tangential
+    motion turns about the T_p(S) the re-orientation measured, so it inherits Step 3's error)."""
     out = dict(data)
+    if data.get("contour_point"):
+        out["contour_point"] = step3_uncertainty(data["contour_point"], REORIENT_TARGETS["tangent_plane_error_deg"])
     out["phases"] = phases_public(data.get("phases"))
     if "step8" in data:
         out["step8"] = step8_public(data.get("step8"))
@@ -493,7 +497,13 @@ def explore_verdict(data: dict, comparison_deg: float) -> dict:
         limit = REORIENT_TARGETS["tangent_plane_error_deg"]
         target = f"<= {_fmt(limit, 'deg')} (reorient's)"
         checks.append(Check("re-orientation tangent-plane error (ground truth)", reo, "deg", target, None))
-    return verdict(checks, note="; ".join(["targets measured at 640x480, turntable ±60°", *explore_why_na(data)]))
+    notes = ["targets measured at 640x480, turntable ±60°", *explore_why_na(data)]
+    if (data.get("contour_point") or {}).get("tangent_uncertain"):
+        notes.append(
+            "Step 3's own uncertainty on the contour tangent exceeds the tangent-plane target: the turntable turns "
+            "about a T_p(S) no better than it (contour_point.warning)"
+        )
+    return verdict(checks, note="; ".join(notes))
 
 
 def explore_why_na(data: dict) -> list[str]:
