@@ -78,3 +78,47 @@ def tracking_with(detection: types.ModuleType) -> Iterator[None]:
     finally:
         for k, v in saved.items():
             setattr(tracking, k, v)
+
+
+LIGHT_TRACKER = "tanview_drake/systems/light_tracker.py"
+# The relative imports of the old sources that leave the vision package: pointed at today's
+# (core.affine and the port types are not what a tracker benchmark compares).
+_REDIRECTS = (
+    (b"from ..core import", b"from tanview_drake.core import"),
+    (b"from ..vision.tracking import", b"from .tracking import"),
+    (b"from .port_types import", b"from tanview_drake.systems.port_types import"),
+)
+
+
+def load_tracker(rev: str) -> types.ModuleType:
+    """systems/light_tracker.py as it was at git revision `rev`, on that revision's whole vision
+    package (tracking.py, detection.py and their siblings), as a module of its own: its
+    LightTracker runs the old update end to end, beside today's, in the same process."""
+    commit = subprocess.run(["git", "rev-parse", "--short", rev], cwd=REPO, capture_output=True, text=True, check=False)
+    if commit.returncode != 0:
+        sys.exit(f"bench: error: no revision {rev!r}: {commit.stderr.strip()}")
+    vision = str(Path(DETECTION).parent)
+    listed = subprocess.run(
+        ["git", "ls-tree", "--name-only", f"{rev}:{vision}"], cwd=REPO, capture_output=True, text=True, check=False
+    )
+    if listed.returncode != 0 or "tracking.py" not in listed.stdout.split():
+        sys.exit(f"bench: error: no {vision}/tracking.py at revision {rev!r}")
+    root = Path(tempfile.mkdtemp(prefix="tanview_baseline_tracker_"))
+    atexit.register(shutil.rmtree, root, ignore_errors=True)
+    package = root / f"baseline_tracker_{commit.stdout.strip()}"
+    package.mkdir()
+    files = [(f"{vision}/{name}", name) for name in listed.stdout.split() if name.endswith(".py")]
+    files.append((LIGHT_TRACKER, "light_tracker.py"))
+    for path, name in files:
+        src = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=REPO, capture_output=True, check=False)
+        if src.returncode != 0:
+            sys.exit(f"bench: error: no {path} at revision {rev!r}")
+        text = src.stdout
+        for old, new in _REDIRECTS:
+            text = text.replace(old, new)
+        (package / name).write_bytes(text if name != "__init__.py" else b"")
+    sys.path.insert(0, str(root))
+    try:
+        return importlib.import_module(f"{package.name}.light_tracker")
+    finally:
+        sys.path.remove(str(root))

@@ -6,8 +6,9 @@
   1 / (30 × render time);
 - cost of one AdaptiveController update and of one CEvaluator evaluation.
 
-- with --baseline REV, the tracker's update with the detector of git revision REV, timed in
-  turns with today's on the same frame (the machine's load changes between runs, not within one);
+- with --baseline REV, the update of git revision REV's LightTracker (its systems/light_tracker.py
+  on its whole vision package: benchmarks/baseline.load_tracker), a running tracker's on the same
+  frame, timed in turns with today's (the machine's load changes between runs, not within one);
 - with --noise S, the tracker's frames carry the camera's intensity noise of S grey levels
   (ImageNoise's, one fixed draw): its rings are read through the censored normal on black.
 
@@ -24,7 +25,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from baseline import load_detection, tracking_with  # noqa: E402
+from baseline import load_tracker  # noqa: E402
 
 from tanview_drake import AdaptiveController, CEvaluator, load_scenario
 from tanview_drake.core import affine
@@ -46,12 +47,12 @@ def main():
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds for the real-time factor")
-    ap.add_argument("--baseline", help="git revision whose vision/detection.py the tracker is also timed with")
+    ap.add_argument("--baseline", help="git revision whose LightTracker (and vision package) is also timed")
     ap.add_argument("--noise", type=float, default=0.0, help="intensity noise (grey levels) on the tracker's frames")
     args = ap.parse_args()
     if args.noise < 0.0:
         sys.exit(f"bench: error: --noise must be >= 0 grey levels, got {args.noise}")
-    baseline = load_detection(args.baseline) if args.baseline else None
+    baseline = load_tracker(args.baseline) if args.baseline else None
     s = load_scenario(data=f"camera: {{width: {args.width}, height: {args.height}}}")
 
     # Render: a new pose each frame so nothing is cached.
@@ -90,6 +91,17 @@ def main():
     for _ in range(RIM_FIT_EVIDENCE_FRAMES + 1):
         tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
         tracker_ctx.SetDiscreteState(tracker_state)
+    if baseline is not None:
+        # The old tracker brought to the same running state the same way, on its own context.
+        old_tracker = baseline.LightTracker(
+            tracker.n_lights, period=tracker.period, expected_size=tracker.params.expected_size, params=tracker.params
+        )
+        old_ctx = old_tracker.CreateDefaultContext()
+        old_tracker.GetInputPort("color_image").FixValue(old_ctx, frame)
+        old_state = old_ctx.get_discrete_state().Clone()
+        for _ in range(RIM_FIT_EVIDENCE_FRAMES + 1):
+            old_tracker.CalcForcedDiscreteVariableUpdate(old_ctx, old_state)
+            old_ctx.SetDiscreteState(old_state)
 
     # The first frame's update (uninitialised, the rim fit tried), as this benchmark timed it before.
     first_ctx = tracker.CreateDefaultContext()
@@ -121,8 +133,7 @@ def main():
         tracker.CalcForcedDiscreteVariableUpdate(first_ctx, tracker_state)
 
     def track_baseline():
-        with tracking_with(baseline):
-            tracker.CalcForcedDiscreteVariableUpdate(tracker_ctx, tracker_state)
+        old_tracker.CalcForcedDiscreteVariableUpdate(old_ctx, old_state)
 
     # Wall time, and the process's own CPU time (thread_time: OpenCV runs on one thread here),
     # which a loaded machine inflates far less than the wall time its waits add to. In alternating
@@ -211,7 +222,7 @@ def main():
     if baseline is not None:
         t_base = float(np.median(t_track_base))
         print(
-            f"tracker update with {args.baseline} detection {1e3 * t_base:7.2f} ms   "
+            f"tracker update with {args.baseline} tracker {1e3 * t_base:7.2f} ms   "
             f"({t_base / t_track:.2f}x today's, timed in turns; today / {args.baseline} {t_track / t_base:.2f})"
         )
         c_base = float(np.median(c_track_base))
