@@ -31,13 +31,19 @@ def gated_assignment(prev: np.ndarray, dets: np.ndarray, gate: float | np.ndarra
     assigned.  Returns (k,) detection index or -1.
     """
     k = prev.shape[0]
-    out = -np.ones(k, int)
+    out = np.full(k, -1)
     m = dets.shape[0]
-    rows = np.flatnonzero(np.all(np.isfinite(prev), axis=1))
+    # (The ufuncs' reductions and plain indexing: the same values as np.all, .sum and
+    # np.broadcast_to, whose wrappers cost more than the work on a few lights.)
+    rows = np.flatnonzero(np.logical_and.reduce(np.isfinite(prev), axis=1))
     if rows.size == 0 or m == 0:
         return out
-    d2 = ((prev[rows, None, :] - dets[None, :, :]) ** 2).sum(axis=2)
-    g2 = (np.broadcast_to(np.asarray(gate, float), (k,))[rows] ** 2)[:, None]
+    diff = prev[rows, None, :] - dets[None, :, :]
+    diff *= diff
+    d2 = diff[:, :, 0] + diff[:, :, 1]
+    gate = np.asarray(gate, float)
+    g2 = (gate[rows] if gate.ndim else np.full(rows.size, gate)) ** 2
+    g2 = g2[:, None]
     cost = np.empty((rows.size, m + rows.size))
     cost[:, m:] = g2
     cost[:, :m] = np.where(d2 <= g2, d2, np.inf)
