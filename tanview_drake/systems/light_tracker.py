@@ -261,7 +261,8 @@ class LightTracker(LeafSystem):
         state = context.get_discrete_state()
         prev_uv = np.asarray(state.value(self._uv_index), float)
         last_known = np.asarray(state.value(self._last_known_index), float)
-        frames = TrackerStats(state.value(self._stats_index)).frames
+        # (The stats by position, laid out as TrackerStats: its view costs more than the reads.)
+        n_blobs_before, _, frames = state.value(self._stats_index).tolist()
         try:
             image = self._read_image(context)
         except Exception:  # e.g. a render failure: report all invalid
@@ -276,7 +277,7 @@ class LightTracker(LeafSystem):
         prev_withheld = np.asarray(state.value(self._mistracked_uv_index), float)
         prev_runs = np.asarray(state.value(self._tracked_frames_index), float)
         rim_state = np.asarray(state.value(self._rim_fit_index), float)
-        rim_fit = rim_fit_due(rim_state, TrackerStats(state.value(self._stats_index)).n_blobs)
+        rim_fit = rim_fit_due(rim_state, n_blobs_before)
         res = track_frame(
             prev_uv.reshape(n, 2),
             image,
@@ -343,6 +344,5 @@ class LightTracker(LeafSystem):
         discrete_state.set_value(self._fxaa_at_index, res.fxaa_at.reshape(-1) if kept else none)
         correction = res.fxaa_correction.reshape(-1) if kept else np.zeros(2 * n)
         discrete_state.set_value(self._fxaa_correction_index, correction)
-        stats = TrackerStats(discrete_state.get_mutable_value(self._stats_index))
-        stats.n_blobs, stats.extra_blobs, stats.frames = res.n_blobs, res.extra_blobs, frames + 1.0
+        discrete_state.set_value(self._stats_index, np.array([res.n_blobs, res.extra_blobs, frames + 1.0], float))
         return EventStatus.Succeeded()

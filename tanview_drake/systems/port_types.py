@@ -35,6 +35,8 @@ def pair_ports(
     1 - t for the pair's first light, t for its second; NaN else) from the pairs (k, 2), their
     blobs' centroids (k, 2) and fractions t (k,)."""
     partner, uv, weight = np.full(n, -1.0), np.full((n, 2), np.nan), np.full(n, np.nan)
+    if not np.size(pairs):  # (nearly every frame: the conversions below cost more than the rest)
+        return partner, uv.reshape(-1), weight
     P = np.asarray(pairs, int).reshape(-1, 2)
     for (i, j), c, t in zip(P, np.asarray(pair_uv, float).reshape(-1, 2), np.asarray(pair_t, float), strict=True):
         partner[i], partner[j] = j, i
