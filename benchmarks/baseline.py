@@ -19,7 +19,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 DETECTION = "tanview_drake/vision/detection.py"
 # The names tracking.py takes from detection.py: swapped together so track_frame runs the old code.
-_SWAPPED = ("Blobs", "cut_flags", "detect_blobs", "expected_light_radius", "merged_flags", "partial_flags")
+_SWAPPED = ("Blobs", "area_flags", "cut_flags", "detect_blobs", "expected_light_radius")
 
 
 def load_detection(rev: str) -> types.ModuleType:
@@ -59,6 +59,13 @@ def tracking_with(detection: types.ModuleType) -> Iterator[None]:
     saved = {k: getattr(tracking, k) for k in _SWAPPED}
     try:
         for k in _SWAPPED:
+            if k == "area_flags" and not hasattr(detection, k):
+                # An earlier detector's two flags, each from its own median (the same values).
+                def both(areas, mr=1.8, pr=0.55, old=detection):
+                    return old.merged_flags(areas, mr), old.partial_flags(areas, pr)
+
+                setattr(tracking, k, both)
+                continue
             setattr(tracking, k, getattr(detection, k))
         if "rim_fit" not in inspect.signature(detection.detect_blobs).parameters:
             # An earlier detector always tries the rim fit: that is its cost.

@@ -29,6 +29,7 @@ from .fxaa import LUMA, fxaa_sphere_centres
 
 __all__ = [
     "Blobs",
+    "area_flags",
     "brightness_image",
     "censored_noise_std",
     "cut_flags",
@@ -868,6 +869,11 @@ except ImportError:  # pragma: no cover
     _lu_solve = None
 
 
+# any / all of a 1-d array (or along an axis given) by the ufuncs' reductions: the array methods'
+# Python wrappers cost more than the work on a few lights.
+_any, _all = np.logical_or.reduce, np.logical_and.reduce
+
+
 def _solve_normal(S: np.ndarray) -> list[tuple[float, float, float]]:
     """:func:`edge_circle_centres`' systems from their nine sums per light (``S`` (g, 9): the six
     distinct entries of the symmetric matrix, then the right-hand side) by LU, with a vanishing
@@ -948,26 +954,26 @@ def edge_circle_centres(
     coverage centroid (as :func:`shaded_sphere_centres` asks)."""
     centroids = np.asarray(centroids, float).reshape(-1, 2)
     m = centroids.shape[0]
-    centres, fitted, shift, spread = centroids.copy(), np.zeros(m, bool), np.zeros(m), np.zeros(m)
     blob = np.asarray(blob, int)
     counts = np.bincount(blob, minlength=m)
     enough = counts >= _EDGE_MIN_POINTS
     x, y = np.asarray(x, float), np.asarray(y, float)
-    if enough.all():  # the usual frame: no light to leave out
-        groups, gi = np.arange(m), blob
+    # (The ufuncs' reductions for .all / .max / .sum, and no selection by every index: the same
+    # values for fewer calls' overhead on five lights.)
+    if _all(enough):  # the usual frame: no light to leave out
+        groups, gi, n_g, c0 = np.arange(m), blob, counts, centroids
     else:
         groups = np.flatnonzero(enough)
         if groups.size == 0:
-            return centres, fitted, shift, spread
+            return centroids.copy(), np.zeros(m, bool), np.zeros(m), np.zeros(m)
         sel = enough[blob]
         gi, x, y = np.searchsorted(groups, blob[sel]), x[sel], y[sel]
-    n_g = counts[groups]
+        n_g, c0 = counts[groups], centroids[groups]
     g = groups.size
     # One row per light, padded: every sum below is one reduction over the rows (the points come
     # by blob, so the row-major cells of the mask are theirs in order).
-    nmax = int(n_g.max())
+    nmax = int(np.maximum.reduce(n_g))
     cells = np.arange(nmax) < n_g[:, None]
-    c0 = centroids[groups]
     # The normal equations of [2x 2y 1] p = x^2 + y^2 (a symmetric matrix: six distinct sums) and
     # their right-hand side are nine weighted sums per light, their powers of two folded in
     # (exactly: a product by 2 or 4 is not rounded, nor is (4a + 4b) / 4 against a + b).
@@ -1022,18 +1028,19 @@ def edge_circle_centres(
     p, plain = np.array(p, float).reshape(g, 3), np.array(plain, float).reshape(g, 3)
     R2 = p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2
     ok = (
-        ((np.abs(z) < 1.0).sum(axis=1) >= _EDGE_MIN_INLIERS * n_g)
+        (np.add.reduce(np.abs(z) < 1.0, axis=1) >= _EDGE_MIN_INLIERS * n_g)
         & (R2 > 0.0)
         & (np.abs(np.sqrt(np.maximum(R2, 0.0)) / np.maximum(np.asarray(radii, float)[groups], 1e-6) - 1.0) <= 0.2)
         & (np.hypot(p[:, 0], p[:, 1]) <= _SHADED_MAX_SHIFT_PX)
-        & np.isfinite(p).all(axis=1)
+        & _all(np.isfinite(p), axis=1)
     )
     # A whole light's roughness moves the robust centre by up to about one tolerance over the root
     # of the number of points, more on a light smaller than FXAA's blend spans (_FXAA_SPAN_PX).
     R = np.sqrt(np.maximum(R2, 1e-12))
-    if g == m and ok.all():  # the usual frame: every light fitted, nothing to select
+    if g == m and _all(ok):  # the usual frame: every light fitted, nothing to select
         shift = np.hypot(p[:, 0] - plain[:, 0], p[:, 1] - plain[:, 1])
         return c0 + p[:, :2], ok, shift, tol / np.sqrt(n_g) * np.maximum(1.0, _FXAA_SPAN_PX / R)
+    centres, fitted, shift, spread = centroids.copy(), np.zeros(m, bool), np.zeros(m), np.zeros(m)
     centres[groups[ok]] = c0[ok] + p[ok, :2]
     fitted[groups[ok]] = True
     shift[groups[ok]] = np.hypot(p[ok, 0] - plain[ok, 0], p[ok, 1] - plain[ok, 1])
@@ -1191,7 +1198,7 @@ def _median(v: np.ndarray) -> float:
 def _finite_median(v: np.ndarray) -> float:
     """np.median of a 1-d array, by partition where every entry is finite (the tracker takes a
     few a frame: np.median's overhead is most of their cost)."""
-    return _median(v) if np.isfinite(v).all() else float(np.median(v))
+    return _median(v) if _all(np.isfinite(v), axis=None) else float(np.median(v))
 
 
 def _background_plane(g: np.ndarray, components: np.ndarray, thr: int) -> tuple[np.ndarray | float, float]:
@@ -1398,6 +1405,15 @@ def partial_flags(areas: np.ndarray, ratio: float = 0.55) -> np.ndarray:
     return _area_vs_others(areas) < ratio
 
 
+def area_flags(
+    areas: np.ndarray, merge_ratio: float = 1.8, partial_ratio: float = 0.55
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`merged_flags` and :func:`partial_flags` from one leave-one-out median (the tracker
+    asks for both every frame)."""
+    ratio = _area_vs_others(areas)
+    return ratio > merge_ratio, ratio < partial_ratio
+
+
 # A straight cut that moves a disc's centroid by b (px) leaves its coverage covariance with an
 # anisotropy of about 3.5 b / r (measured on supersampled discs of radius 3-18 px cut at every
 # depth); the renderer's own raster leaves a whole light with up to ~3 / r**2 (its anti-aliasing
@@ -1477,7 +1493,8 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1, whole: np.ndarray | None =
     if m == 0:
         return np.zeros(0, bool)
     r = np.maximum(np.asarray(blobs.radii, float), 0.5)
-    max_aniso = _ANISOTROPY_PER_BIAS * float(max_bias_px) / r + _RASTER_ANISOTROPY_PX2 / r**2
+    r2 = r**2  # (read three times)
+    max_aniso = _ANISOTROPY_PER_BIAS * float(max_bias_px) / r + _RASTER_ANISOTROPY_PX2 / r2
     asym = np.asarray(blobs.asymmetry, float)
     raster = _RASTER_ASYMMETRY_PX2 / r
     if m >= 3:
@@ -1489,7 +1506,8 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1, whole: np.ndarray | None =
     small = r < _MIN_RADIUS_VS_OTHERS * _median_of_others(r) if m >= 2 else np.zeros(m, bool)
     fill = np.asarray(blobs.fill, float)
     fitted = np.asarray(blobs.shaded_fit, bool)
-    blur = np.clip(_median_of_others((1.0 - fill) * r**2), 0.0, _MAX_BLUR_PX2) if m >= 3 else np.zeros(m)
+    # (np.clip's values but for the sign of a zero, which no comparison below tells)
+    blur = np.minimum(np.maximum(_median_of_others((1.0 - fill) * r2), 0.0), _MAX_BLUR_PX2) if m >= 3 else np.zeros(m)
     # A light whose pixels a whole sphere seen through FXAA explains (Blobs.fxaa_fit, to within the
     # noise) has its outline's departure from one circle from the pass: the edge-shift test would
     # refuse it for FXAA's own blend (brighter lights have sharper rims, which the pass bends more:
@@ -1499,7 +1517,7 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1, whole: np.ndarray | None =
     return (
         (asym > max_asym)
         | (np.asarray(blobs.anisotropy) > max_aniso)
-        | (fill < 1.0 - _RASTER_FILL_DEFICIT_PX / r - blur / r**2)
+        | (fill < 1.0 - _RASTER_FILL_DEFICIT_PX / r - blur / r2)
         | (np.asarray(blobs.solidity) < 1.0 - _RASTER_SOLIDITY_PX / r)
         | np.asarray(blobs.crowded, bool)
         | small

@@ -148,12 +148,11 @@ from .assignment import gated_assignment, initial_identities
 from .detection import (
     OUTLINE_ERROR_PX,
     Blobs,
+    area_flags,
     cut_flags,
     detect_blobs,
     expected_light_radius,
-    merged_flags,
     merged_pair_fraction,
-    partial_flags,
     refine_fxaa,
 )
 
@@ -907,7 +906,9 @@ def track_frame(
     # position; its measurement went to the estimator, which rejects it by the affine fit).
     prev = np.where(np.isfinite(measured) & np.isfinite(lk), lk, measured)
     lk = np.where(np.isfinite(prev), prev, lk)
-    initialised = bool(_any(np.isfinite(lk), axis=None))
+    lk_ok = np.isfinite(lk)  # (lk is not written below)
+    initialised = bool(_any(lk_ok, axis=None))
+    lk_ok = _all(lk_ok, axis=1)
     vel = np.zeros((n, 2)) if velocity is None else _finite(np.array(velocity, float).reshape(n, 2))
     lost_for = np.zeros(n) if lost_frames is None else np.array(lost_frames, float).reshape(n)
     dv = np.zeros(n) if velocity_change is None else _finite(np.array(velocity_change, float).reshape(n))
@@ -938,8 +939,7 @@ def track_frame(
         return _invalid_result(n, f"detection failed: {e}", lk if initialised else None)
     m = len(blobs)
     extra = max(0, m - n)
-    merged = merged_flags(blobs.areas, p.merge_area_ratio)
-    partial = partial_flags(blobs.areas, p.partial_area_ratio)
+    merged, partial = area_flags(blobs.areas, p.merge_area_ratio, p.partial_area_ratio)
     cut = cut_flags(blobs, p.max_bias_px) & ~merged & ~partial
     clean = ~merged & ~partial & ~cut & ~blobs.touches_border
     dets = blobs.centroids
@@ -983,7 +983,8 @@ def track_frame(
     # cut a light that is not moving, and a whole light's shape verdict flickering at rest is the
     # raster's noise at the threshold of cut_flags (the doll at 320x240 held two lights lost in
     # Steps 4-7).
-    assigned_prev = np.flatnonzero((idx >= 0) & _all(np.isfinite(prev), axis=1))
+    prev_ok = _all(np.isfinite(prev), axis=1)  # (prev is first written after its last use below)
+    assigned_prev = np.flatnonzero((idx >= 0) & prev_ok)
     moved_px = np.hypot(*(dets[idx[assigned_prev]] - measured[assigned_prev]).T) if assigned_prev.size else np.zeros(0)
     still = bool(assigned_prev.size) and float(_median0(moved_px)) <= p.max_bias_px
     # A light whole in the previous frame whose blob is where its constant velocity puts it (within
@@ -1013,7 +1014,6 @@ def track_frame(
             valid[k] = False
             notes.append(f"L{k} at border")
     # shared detection: a lost light whose gate holds another light's blob
-    prev_ok = _all(np.isfinite(prev), axis=1)
     for L in np.flatnonzero(prev_ok & (idx < 0)):
         for M in np.flatnonzero(idx >= 0):
             D = dets[idx[M]]
@@ -1058,9 +1058,10 @@ def track_frame(
     steady = both & ~mistracked
 
     # --- predict lost lights by the mean displacement of the tracked ones ----
-    shift = (uv[steady] - prev[steady]).mean(axis=0) if _any(steady) else np.zeros(2)
+    v_steady = uv[steady] - prev[steady]  # (read three times below, never written)
+    shift = v_steady.mean(axis=0) if _any(steady) else np.zeros(2)
     new_lk = lk.copy()
-    lost = ~prev_ok & _all(np.isfinite(lk), axis=1)
+    lost = ~prev_ok & lk_ok
     # A lost light coasts along its speed profile, scaled as the others' velocities scale
     # against theirs: every motion of the strategy is one joint-space path (a sweep, a servo
     # step's blend), so all image velocities follow one speed profile, and two lights that merge
@@ -1068,10 +1069,10 @@ def track_frame(
     # others (the end of a sweep, after a stop: start_light_cut_b's two lights met, stopped and
     # went back while merged). One lost for longer follows the others' mean motion once the
     # profile no longer explains theirs.
-    k, fits = _profile_ratio(uv[steady] - prev[steady], prof[steady], radius)
+    k, fits = _profile_ratio(v_steady, prof[steady], radius)
     # (At rest every profile fits, k = 0: a light lost for long is then where it stopped, rule 5's
     # still scene, not coasting.)
-    moving = _is_moving(uv[steady] - prev[steady], radius)
+    moving = _is_moving(v_steady, radius)
     coasting = ((lost_for < p.coast_frames) | (fits & moving)) & (velocity is not None)  # else: mean motion
     own = np.where(coasting[:, None], k * prof, shift)
     own[coasting & ~np.isfinite(own).all(axis=1)] = shift
@@ -1203,7 +1204,7 @@ def track_frame(
                 notes.append(f"L{L} re-acquired")
 
     # --- new lights: identities hidden since the start ----------------------
-    never = ~_all(np.isfinite(lk), axis=1) & ~valid
+    never = ~lk_ok & ~valid
     if _any(never) and m:
         used = set(int(i) for i in idx[idx >= 0])
         anchors = np.vstack([uv[valid], ahead[prev_ok]])
@@ -1240,8 +1241,9 @@ def track_frame(
     # (Only after a frame it was seen or predicted in: the first prediction corrects a guess.)
     # (Between two predictions only: a prediction less a measurement, or a measurement less a
     # prediction, is the prediction's error, not the light's motion.)
-    motion = by_frame & ~valid & (lost_for == 0) & _all(np.isfinite(new_lk - lk), axis=1)
-    own = np.where(motion[:, None], new_lk - lk, own)
+    moved_lk = new_lk - lk
+    motion = by_frame & ~valid & (lost_for == 0) & _all(np.isfinite(moved_lk), axis=1)
+    own = np.where(motion[:, None], moved_lk, own)
     new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
     # ... and a light mis-tracked in this frame moves on as the others say (its measured motion,
     # off by its error, would be learnt into its prediction and its speed profile).
