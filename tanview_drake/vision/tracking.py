@@ -999,18 +999,22 @@ def track_frame(
         if _any(held):
             held &= ~cut_flags(blobs, p.max_bias_px, whole=held)
     # merged / border detections -> invalid light
-    for k in np.flatnonzero(valid):
+    # (The flags as Python lists: the same tests, without a numpy scalar per look-up.)
+    idx_l, cut_l, held_l = idx.tolist(), cut.tolist(), held.tolist()
+    merged_l, partial_l, border_l = merged.tolist(), partial.tolist(), np.asarray(blobs.touches_border).tolist()
+    for k in valid.nonzero()[0].tolist():
+        j = idx_l[k]
         # A light whole in the previous frame whose blob is where it was in a still scene: its
         # centroid is within max_bias_px of one accepted as unbiased, which is all the cut test asks.
-        kept_whole = still and cut[idx[k]] and float(np.hypot(*(dets[idx[k]] - measured[k]))) <= p.max_bias_px
-        kept_whole = kept_whole or bool(held[idx[k]])
-        if merged[idx[k]]:
+        kept_whole = still and cut_l[j] and float(np.hypot(*(dets[j] - measured[k]))) <= p.max_bias_px
+        kept_whole = kept_whole or held_l[j]
+        if merged_l[j]:
             valid[k] = False
             notes.append(f"L{k} merged")
-        elif partial[idx[k]] or (cut[idx[k]] and not kept_whole):
+        elif partial_l[j] or (cut_l[j] and not kept_whole):
             valid[k] = False
             notes.append(f"L{k} partly hidden")
-        elif blobs.touches_border[idx[k]]:
+        elif border_l[j]:
             valid[k] = False
             notes.append(f"L{k} at border")
     # shared detection: a lost light whose gate holds another light's blob
@@ -1059,7 +1063,8 @@ def track_frame(
 
     # --- predict lost lights by the mean displacement of the tracked ones ----
     v_steady = uv[steady] - prev[steady]  # (read three times below, never written)
-    shift = v_steady.mean(axis=0) if _any(steady) else np.zeros(2)
+    # (np.mean's values: the same sum over the same count, without its wrapper)
+    shift = np.add.reduce(v_steady, axis=0) / v_steady.shape[0] if _any(steady) else np.zeros(2)
     new_lk = lk.copy()
     lost = ~prev_ok & lk_ok
     # A lost light coasts along its speed profile, scaled as the others' velocities scale
@@ -1075,7 +1080,7 @@ def track_frame(
     moving = _is_moving(v_steady, radius)
     coasting = ((lost_for < p.coast_frames) | (fits & moving)) & (velocity is not None)  # else: mean motion
     own = np.where(coasting[:, None], k * prof, shift)
-    own[coasting & ~np.isfinite(own).all(axis=1)] = shift
+    own[coasting & ~_all(np.isfinite(own), axis=1)] = shift
     new_lk[lost] += own[lost]
     # lights that just became invalid go on from their previous position likewise,
     # except border blobs, whose (biased) centroid is still the best estimate
@@ -1277,7 +1282,7 @@ def track_frame(
         uv[withheld] = np.nan
         notes.append(f"L{'/L'.join(map(str, np.flatnonzero(withheld)))} mis-tracked, withheld")
 
-    nv = int(valid.sum())
+    nv = int(np.count_nonzero(valid))
     status = f"tracking {nv}/{n} valid, {m} blobs"
     if extra:
         status += f", {extra} extra"
