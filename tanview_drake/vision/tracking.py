@@ -940,8 +940,9 @@ def track_frame(
     m = len(blobs)
     extra = max(0, m - n)
     merged, partial = area_flags(blobs.areas, p.merge_area_ratio, p.partial_area_ratio)
-    cut = cut_flags(blobs, p.max_bias_px) & ~merged & ~partial
-    clean = ~merged & ~partial & ~cut & ~blobs.touches_border
+    # (De Morgan's: the same flags in fewer passes)
+    cut = cut_flags(blobs, p.max_bias_px) & ~(merged | partial)
+    clean = ~(merged | partial | cut | blobs.touches_border)
     dets = blobs.centroids
     radius = expected_light_radius(blobs)
     gate = p.gate(radius) if m else 0.0
@@ -1039,8 +1040,8 @@ def track_frame(
     from_belief, expected[both] = _mistracked(uv[both] - prev[both], prof[both], radius, still_px)
     # (Only a light doubted from its belief is asked about its measurement: every use below is
     # with from_belief.)
-    from_measured = from_belief.copy()
-    if _any(from_belief):
+    doubted = bool(_any(from_belief))
+    if doubted:
         from_measured, _ = _mistracked(uv[both] - measured[both], prof[both], radius, still_px)
     # A light put where the others' motion took it in the previous frame whose measurement has
     # moved as theirs since: the measurement was right after all (the whole image jumped, a
@@ -1049,13 +1050,15 @@ def track_frame(
     # moving at its own constant velocity, not jumping: a jump does not repeat itself frame after
     # frame (two lights that start to cross while the others stay, the synthetic scenes of the
     # tests, which no rigid scene makes).
-    off_then = measured[both] - prev[both]
-    again = np.hypot(*(uv[both] - measured[both] - off_then).T) <= MISTRACK_RADII * radius
-    repeated = again & (np.hypot(*off_then.T) > MISTRACK_RADII * radius)
-    believed = np.zeros(n, bool)
-    believed[both] = from_belief & (~from_measured | repeated)
-    prev[believed] = measured[believed]
-    mistracked[both] = from_belief & from_measured & ~repeated
+    # (Nothing doubted from its belief, as nearly always: no light believed, none mis-tracked.)
+    if doubted:
+        off_then = measured[both] - prev[both]
+        again = np.hypot(*(uv[both] - measured[both] - off_then).T) <= MISTRACK_RADII * radius
+        repeated = again & (np.hypot(*off_then.T) > MISTRACK_RADII * radius)
+        believed = np.zeros(n, bool)
+        believed[both] = from_belief & (~from_measured | repeated)
+        prev[believed] = measured[believed]
+        mistracked[both] = from_belief & from_measured & ~repeated
     # The scene's motion is the lights that moved as one: a mis-tracked light's jump is not the
     # scene moving (it would teach every light a speed profile of that jump, and at rest leave
     # none to hold the next jump against).
@@ -1081,14 +1084,17 @@ def track_frame(
     coasting = ((lost_for < p.coast_frames) | (fits & moving)) & (velocity is not None)  # else: mean motion
     own = np.where(coasting[:, None], k * prof, shift)
     own[coasting & ~_all(np.isfinite(own), axis=1)] = shift
-    new_lk[lost] += own[lost]
+    # (Each update by a mask below is skipped where the mask is empty: it would write nothing.)
+    if _any(lost):
+        new_lk[lost] += own[lost]
     # lights that just became invalid go on from their previous position likewise,
     # except border blobs, whose (biased) centroid is still the best estimate
     just_lost = prev_ok & ~valid
-    new_lk[just_lost] = prev[just_lost] + own[just_lost]
-    for k in np.flatnonzero(just_lost & (idx >= 0)):
-        if blobs.touches_border[idx[k]]:
-            new_lk[k] = dets[idx[k]]
+    if _any(just_lost):
+        new_lk[just_lost] = prev[just_lost] + own[just_lost]
+        for k in np.flatnonzero(just_lost & (idx >= 0)):
+            if blobs.touches_border[idx[k]]:
+                new_lk[k] = dets[idx[k]]
     # --- two lights merged into one blob: the midpoint's measurement (rule 9) ----
     pairs, pair_blobs, pair_t, pair_notes = _merged_pairs(
         blobs, clean, new_lk, ~valid, {int(i) for i in idx[valid]}, gate, radii, p.max_bias_px
@@ -1111,7 +1117,8 @@ def track_frame(
     # and a velocity learnt from that jump threw the light out of its gate every third frame and
     # swapped it with a neighbour 36 px away. A merged pair's lights are the pair's (rule 9).
     in_pair = np.zeros(n, bool)
-    in_pair[pairs.reshape(-1)] = True
+    if pairs.size:
+        in_pair[pairs.reshape(-1)] = True
     recent = (just_lost | (lost & (lost_for == 1))) & ~in_pair & (velocity is not None)
     if predicted is not None:
         use = ~valid & _all(np.isfinite(predicted), axis=1) & ~recent
@@ -1130,8 +1137,8 @@ def track_frame(
             by_return[L] = True
 
     # --- re-acquisition ------------------------------------------------------
-    used = set(int(i) for i in idx[idx >= 0])
     if _any(lost) and m:
+        used = set(int(i) for i in idx[idx >= 0])
         # A blob within the gate of a light tracked in this frame, or of one tracked in the
         # previous frame (its own, widened gate: the light may have just lost it), is not free.
         anchors = np.vstack([uv[valid], ahead[prev_ok]])
@@ -1232,8 +1239,9 @@ def track_frame(
                 notes.append(f"L{L} new")
     new_lk[valid] = uv[valid]
     # A light found in this frame is no longer part of a merge.
-    kept = ~valid[pairs].any(axis=1) if pairs.size else np.zeros(0, bool)
-    pairs, pair_uv, pair_t = pairs[kept], pair_uv[kept], pair_t[kept]
+    if pairs.size:
+        kept = ~_any(valid[pairs], axis=1)
+        pairs, pair_uv, pair_t = pairs[kept], pair_uv[kept], pair_t[kept]
     for (i, j), t in zip(pairs, pair_t, strict=True):
         notes.append(f"L{i}/L{j} merged: measured at t = {t:.3f}")
     # Each light's size while whole (rule 9); a light seen only merged or cut keeps its last.
@@ -1252,8 +1260,9 @@ def track_frame(
     new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
     # ... and a light mis-tracked in this frame moves on as the others say (its measured motion,
     # off by its error, would be learnt into its prediction and its speed profile).
-    new_vel[mistracked] = expected[mistracked]
-    new_lk[mistracked] = prev[mistracked] + expected[mistracked]
+    if _any(mistracked):
+        new_vel[mistracked] = expected[mistracked]
+        new_lk[mistracked] = prev[mistracked] + expected[mistracked]
     new_vel = _finite(new_vel)
     new_dv = np.hypot(*(new_vel - vel).T)
     # The speed profile moves on only while the scene moves (rule 5).
