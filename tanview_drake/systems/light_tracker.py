@@ -302,14 +302,16 @@ class LightTracker(LeafSystem):
         discrete_state.set_value(self._uv_index, res.uv.reshape(-1))
         discrete_state.set_value(self._valid_index, res.valid.astype(float))
         discrete_state.set_value(self._last_known_index, res.last_known.reshape(-1))
+        invalid = ~res.valid
         predicted = res.predicted if res.predicted.shape == (n,) else np.zeros(n, bool)
-        predicted = predicted & ~res.valid
+        predicted = predicted & invalid
         withheld = np.zeros(n, bool)
         if res.mistracked_uv.shape == (n, 2):
-            withheld = np.logical_and.reduce(np.isfinite(res.mistracked_uv), axis=1) & ~res.valid
+            withheld = np.logical_and.reduce(np.isfinite(res.mistracked_uv), axis=1) & invalid
         shown = np.where(res.valid[:, None], res.uv, np.where((predicted | withheld)[:, None], res.last_known, np.nan))
         status = np.where(res.valid, LIGHT_VALID, np.where(predicted, LIGHT_PREDICTED, LIGHT_LOST))
-        status[withheld] = LIGHT_MISTRACKED
+        if np.logical_or.reduce(withheld):
+            status[withheld] = LIGHT_MISTRACKED
         discrete_state.set_value(self._status_index, status)
         discrete_state.set_value(self._predicted_index, shown.reshape(-1))
         # A frame that could not be tracked at all (no image, nothing detected) changes no velocity:
@@ -338,11 +340,14 @@ class LightTracker(LeafSystem):
             discrete_state.get_mutable_vector(self._radius_index).SetAtIndex(0, res.radius_px)
         discrete_state.set_value(self._rim_fit_index, next_rim_fit_state(rim_state, rim_fit, res.blobs))
         # (A frame without them, nothing tracked, ends the rest period: the next one fits again.)
-        kept = res.outline_uv.shape == (n, 2)
-        none = np.full(2 * n, np.nan)
-        discrete_state.set_value(self._outline_uv_index, res.outline_uv.reshape(-1) if kept else none)
-        discrete_state.set_value(self._fxaa_at_index, res.fxaa_at.reshape(-1) if kept else none)
-        correction = res.fxaa_correction.reshape(-1) if kept else np.zeros(2 * n)
-        discrete_state.set_value(self._fxaa_correction_index, correction)
+        if res.outline_uv.shape == (n, 2):
+            discrete_state.set_value(self._outline_uv_index, res.outline_uv.reshape(-1))
+            discrete_state.set_value(self._fxaa_at_index, res.fxaa_at.reshape(-1))
+            discrete_state.set_value(self._fxaa_correction_index, res.fxaa_correction.reshape(-1))
+        else:
+            none = np.full(2 * n, np.nan)
+            discrete_state.set_value(self._outline_uv_index, none)
+            discrete_state.set_value(self._fxaa_at_index, none)
+            discrete_state.set_value(self._fxaa_correction_index, np.zeros(2 * n))
         discrete_state.set_value(self._stats_index, np.array([res.n_blobs, res.extra_blobs, frames + 1.0], float))
         return EventStatus.Succeeded()
