@@ -308,20 +308,20 @@ def detect_blobs(
     fxaa_kept = np.zeros(len(rows), bool)
     fxaa_doubt = np.zeros(len(rows), bool)
     fxaa_inputs = None
-    jitter = np.zeros(len(rows))
-    edge_fit, edge_shift, edge_spread = np.zeros(len(rows), bool), np.zeros(len(rows)), np.zeros(len(rows))
+    radii = np.asarray(cols[5], float)
     if np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS:  # only where cut_flags asks
+        jitter = np.zeros(len(rows))
+        edge_fit, edge_shift, edge_spread = np.zeros(len(rows), bool), np.zeros(len(rows)), np.zeros(len(rows))
         for j in np.flatnonzero(~fitted):
             occluded[j] = _occluder_edge(*crops[j])
     else:
         # An anti-aliased frame (RenderEngineVtk's FXAA, a real sensor): the rim is a blend, and
         # its half-coverage contour is the light's outline (edge_circle_centres).
         wgts, w_noise, ox, oy = (np.asarray(v) if k else list(v) for k, v in enumerate(zip(*weights, strict=True)))
+        w_noise = np.asarray(w_noise, float)
         ex, ey, eb = half_coverage_points(wgts)
         ex, ey = ex + ox[eb], ey + oy[eb]
-        e_cents, edge_fit, edge_shift, edge_spread = edge_circle_centres(
-            ex, ey, eb, coverage, np.asarray(cols[5], float), np.asarray(w_noise, float)
-        )
+        e_cents, edge_fit, edge_shift, edge_spread = edge_circle_centres(ex, ey, eb, coverage, radii, w_noise)
         # A lone rim fit where two or more whole outlines show rims that are not the model is an
         # anti-aliased rim that happened to pass (a VTK light over the object's edge at 320 x 240
         # was put 0.29 px off): the outline's circle is its centre too. Without such outlines (a
@@ -330,13 +330,14 @@ def detect_blobs(
             fitted &= ~edge_fit
         else:
             edge_fit &= ~fitted
-        edge_shift[fitted], edge_spread[fitted] = 0.0, 0.0
+        if _any(fitted):
+            edge_shift[fitted], edge_spread[fitted] = 0.0, 0.0
         cents = np.where(edge_fit[:, None], e_cents, cents)
         # Each outline point's noise is its weights' over the coverage's slope (about 1 per px);
         # the circle's centre averages half of them per axis.
         n_points = np.bincount(eb, minlength=len(rows)).astype(float)
-        jitter = np.where(edge_fit, np.asarray(w_noise, float) * np.sqrt(2.0 / np.maximum(n_points, 1.0)), 0.0)
-        if edge_fit.any():
+        jitter = np.where(edge_fit, w_noise * np.sqrt(2.0 / np.maximum(n_points, 1.0)), 0.0)
+        if _any(edge_fit):
             fit_args = (cents, edge_fit, crops, ox, oy, ex, ey, eb, np.asarray(cols[10], float))
             if fxaa_fit:
                 # Under RenderEngineVtk the blended outline is FXAA's: the sphere seen through the
