@@ -1352,14 +1352,15 @@ def _medians_of_others_few(vals: list[float]) -> list[float]:
     srt = sorted(vals)
     m = len(srt)
     n = m - 1
+    h = n // 2
+    # The j-th of the rest is srt[j] below the dropped value's rank, srt[j + 1] from it on (written
+    # out for j = h - 1 and h: a closure per value cost more than the medians).
+    lo_j, hi_j = min(h, m - 1), min(h + 1, m - 1)
     out = []
     for v in vals:
         pos = bisect.bisect_left(srt, v)
-
-        def kth(j: int, pos: int = pos) -> float:
-            return srt[j] if j < pos else srt[min(j + 1, m - 1)]
-
-        out.append(kth(n // 2) if n % 2 else 0.5 * (kth(n // 2 - 1) + kth(n // 2)))
+        upper = srt[h] if h < pos else srt[hi_j]
+        out.append(upper if n % 2 else 0.5 * ((srt[h - 1] if h - 1 < pos else srt[lo_j]) + upper))
     return out
 
 

@@ -1019,7 +1019,8 @@ def track_frame(
             valid[k] = False
             notes.append(f"L{k} at border")
     # shared detection: a lost light whose gate holds another light's blob
-    for L in np.flatnonzero(prev_ok & (idx < 0)):
+    unmatched = prev_ok & (idx < 0)
+    for L in np.flatnonzero(unmatched) if _any(unmatched) else ():
         for M in np.flatnonzero(idx >= 0):
             D = dets[idx[M]]
             dL = float(np.hypot(*(D - ahead[L])))
@@ -1128,16 +1129,19 @@ def track_frame(
         # (Shown as predicted all the same: the affine frame predicts it, its own motion better.)
         by_motion = recent & ~valid & _all(np.isfinite(predicted), axis=1)
     # --- lost lights where the scene was when they were last seen (rule 10) ----
-    by_return = np.zeros(n, bool)
-    look = np.full(n, np.inf)  # a bound on the gate a lost light is looked for within
-    for L in np.flatnonzero(lost & ~by_frame):
-        back = _return_prediction(int(L), uv, consistent, rest[L], prof, radius, points)
-        if back is not None:
-            new_lk[L], look[L] = back
-            by_return[L] = True
+    # (Both only for lost lights: nothing below reads them in a frame without one.)
+    any_lost = bool(_any(lost))
+    if any_lost:
+        by_return = np.zeros(n, bool)
+        look = np.full(n, np.inf)  # a bound on the gate a lost light is looked for within
+        for L in np.flatnonzero(lost & ~by_frame):
+            back = _return_prediction(int(L), uv, consistent, rest[L], prof, radius, points)
+            if back is not None:
+                new_lk[L], look[L] = back
+                by_return[L] = True
 
     # --- re-acquisition ------------------------------------------------------
-    if _any(lost) and m:
+    if any_lost and m:
         used = set(int(i) for i in idx[idx >= 0])
         # A blob within the gate of a light tracked in this frame, or of one tracked in the
         # previous frame (its own, widened gate: the light may have just lost it), is not free.
