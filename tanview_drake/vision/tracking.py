@@ -148,12 +148,11 @@ from .assignment import gated_assignment, initial_identities
 from .detection import (
     OUTLINE_ERROR_PX,
     Blobs,
+    area_flags,
     cut_flags,
     detect_blobs,
     expected_light_radius,
-    merged_flags,
     merged_pair_fraction,
-    partial_flags,
     refine_fxaa,
 )
 
@@ -907,7 +906,9 @@ def track_frame(
     # position; its measurement went to the estimator, which rejects it by the affine fit).
     prev = np.where(np.isfinite(measured) & np.isfinite(lk), lk, measured)
     lk = np.where(np.isfinite(prev), prev, lk)
-    initialised = bool(_any(np.isfinite(lk), axis=None))
+    lk_ok = np.isfinite(lk)  # (lk is not written below)
+    initialised = bool(_any(lk_ok, axis=None))
+    lk_ok = _all(lk_ok, axis=1)
     vel = np.zeros((n, 2)) if velocity is None else _finite(np.array(velocity, float).reshape(n, 2))
     lost_for = np.zeros(n) if lost_frames is None else np.array(lost_frames, float).reshape(n)
     dv = np.zeros(n) if velocity_change is None else _finite(np.array(velocity_change, float).reshape(n))
@@ -938,10 +939,10 @@ def track_frame(
         return _invalid_result(n, f"detection failed: {e}", lk if initialised else None)
     m = len(blobs)
     extra = max(0, m - n)
-    merged = merged_flags(blobs.areas, p.merge_area_ratio)
-    partial = partial_flags(blobs.areas, p.partial_area_ratio)
-    cut = cut_flags(blobs, p.max_bias_px) & ~merged & ~partial
-    clean = ~merged & ~partial & ~cut & ~blobs.touches_border
+    merged, partial = area_flags(blobs.areas, p.merge_area_ratio, p.partial_area_ratio)
+    # (De Morgan's: the same flags in fewer passes)
+    cut = cut_flags(blobs, p.max_bias_px) & ~(merged | partial)
+    clean = ~(merged | partial | cut | blobs.touches_border)
     dets = blobs.centroids
     radius = expected_light_radius(blobs)
     gate = p.gate(radius) if m else 0.0
@@ -983,7 +984,8 @@ def track_frame(
     # cut a light that is not moving, and a whole light's shape verdict flickering at rest is the
     # raster's noise at the threshold of cut_flags (the doll at 320x240 held two lights lost in
     # Steps 4-7).
-    assigned_prev = np.flatnonzero((idx >= 0) & _all(np.isfinite(prev), axis=1))
+    prev_ok = _all(np.isfinite(prev), axis=1)  # (prev is first written after its last use below)
+    assigned_prev = np.flatnonzero((idx >= 0) & prev_ok)
     moved_px = np.hypot(*(dets[idx[assigned_prev]] - measured[assigned_prev]).T) if assigned_prev.size else np.zeros(0)
     still = bool(assigned_prev.size) and float(_median0(moved_px)) <= p.max_bias_px
     # A light whole in the previous frame whose blob is where its constant velocity puts it (within
@@ -998,23 +1000,27 @@ def track_frame(
         if _any(held):
             held &= ~cut_flags(blobs, p.max_bias_px, whole=held)
     # merged / border detections -> invalid light
-    for k in np.flatnonzero(valid):
+    # (The flags as Python lists: the same tests, without a numpy scalar per look-up.)
+    idx_l, cut_l, held_l = idx.tolist(), cut.tolist(), held.tolist()
+    merged_l, partial_l, border_l = merged.tolist(), partial.tolist(), np.asarray(blobs.touches_border).tolist()
+    for k in valid.nonzero()[0].tolist():
+        j = idx_l[k]
         # A light whole in the previous frame whose blob is where it was in a still scene: its
         # centroid is within max_bias_px of one accepted as unbiased, which is all the cut test asks.
-        kept_whole = still and cut[idx[k]] and float(np.hypot(*(dets[idx[k]] - measured[k]))) <= p.max_bias_px
-        kept_whole = kept_whole or bool(held[idx[k]])
-        if merged[idx[k]]:
+        kept_whole = still and cut_l[j] and float(np.hypot(*(dets[j] - measured[k]))) <= p.max_bias_px
+        kept_whole = kept_whole or held_l[j]
+        if merged_l[j]:
             valid[k] = False
             notes.append(f"L{k} merged")
-        elif partial[idx[k]] or (cut[idx[k]] and not kept_whole):
+        elif partial_l[j] or (cut_l[j] and not kept_whole):
             valid[k] = False
             notes.append(f"L{k} partly hidden")
-        elif blobs.touches_border[idx[k]]:
+        elif border_l[j]:
             valid[k] = False
             notes.append(f"L{k} at border")
     # shared detection: a lost light whose gate holds another light's blob
-    prev_ok = _all(np.isfinite(prev), axis=1)
-    for L in np.flatnonzero(prev_ok & (idx < 0)):
+    unmatched = prev_ok & (idx < 0)
+    for L in np.flatnonzero(unmatched) if _any(unmatched) else ():
         for M in np.flatnonzero(idx >= 0):
             D = dets[idx[M]]
             dL = float(np.hypot(*(D - ahead[L])))
@@ -1035,8 +1041,8 @@ def track_frame(
     from_belief, expected[both] = _mistracked(uv[both] - prev[both], prof[both], radius, still_px)
     # (Only a light doubted from its belief is asked about its measurement: every use below is
     # with from_belief.)
-    from_measured = from_belief.copy()
-    if _any(from_belief):
+    doubted = bool(_any(from_belief))
+    if doubted:
         from_measured, _ = _mistracked(uv[both] - measured[both], prof[both], radius, still_px)
     # A light put where the others' motion took it in the previous frame whose measurement has
     # moved as theirs since: the measurement was right after all (the whole image jumped, a
@@ -1045,22 +1051,26 @@ def track_frame(
     # moving at its own constant velocity, not jumping: a jump does not repeat itself frame after
     # frame (two lights that start to cross while the others stay, the synthetic scenes of the
     # tests, which no rigid scene makes).
-    off_then = measured[both] - prev[both]
-    again = np.hypot(*(uv[both] - measured[both] - off_then).T) <= MISTRACK_RADII * radius
-    repeated = again & (np.hypot(*off_then.T) > MISTRACK_RADII * radius)
-    believed = np.zeros(n, bool)
-    believed[both] = from_belief & (~from_measured | repeated)
-    prev[believed] = measured[believed]
-    mistracked[both] = from_belief & from_measured & ~repeated
+    # (Nothing doubted from its belief, as nearly always: no light believed, none mis-tracked.)
+    if doubted:
+        off_then = measured[both] - prev[both]
+        again = np.hypot(*(uv[both] - measured[both] - off_then).T) <= MISTRACK_RADII * radius
+        repeated = again & (np.hypot(*off_then.T) > MISTRACK_RADII * radius)
+        believed = np.zeros(n, bool)
+        believed[both] = from_belief & (~from_measured | repeated)
+        prev[believed] = measured[believed]
+        mistracked[both] = from_belief & from_measured & ~repeated
     # The scene's motion is the lights that moved as one: a mis-tracked light's jump is not the
     # scene moving (it would teach every light a speed profile of that jump, and at rest leave
     # none to hold the next jump against).
     steady = both & ~mistracked
 
     # --- predict lost lights by the mean displacement of the tracked ones ----
-    shift = (uv[steady] - prev[steady]).mean(axis=0) if _any(steady) else np.zeros(2)
+    v_steady = uv[steady] - prev[steady]  # (read three times below, never written)
+    # (np.mean's values: the same sum over the same count, without its wrapper)
+    shift = np.add.reduce(v_steady, axis=0) / v_steady.shape[0] if _any(steady) else np.zeros(2)
     new_lk = lk.copy()
-    lost = ~prev_ok & _all(np.isfinite(lk), axis=1)
+    lost = ~prev_ok & lk_ok
     # A lost light coasts along its speed profile, scaled as the others' velocities scale
     # against theirs: every motion of the strategy is one joint-space path (a sweep, a servo
     # step's blend), so all image velocities follow one speed profile, and two lights that merge
@@ -1068,21 +1078,24 @@ def track_frame(
     # others (the end of a sweep, after a stop: start_light_cut_b's two lights met, stopped and
     # went back while merged). One lost for longer follows the others' mean motion once the
     # profile no longer explains theirs.
-    k, fits = _profile_ratio(uv[steady] - prev[steady], prof[steady], radius)
+    k, fits = _profile_ratio(v_steady, prof[steady], radius)
     # (At rest every profile fits, k = 0: a light lost for long is then where it stopped, rule 5's
     # still scene, not coasting.)
-    moving = _is_moving(uv[steady] - prev[steady], radius)
+    moving = _is_moving(v_steady, radius)
     coasting = ((lost_for < p.coast_frames) | (fits & moving)) & (velocity is not None)  # else: mean motion
     own = np.where(coasting[:, None], k * prof, shift)
-    own[coasting & ~np.isfinite(own).all(axis=1)] = shift
-    new_lk[lost] += own[lost]
+    own[coasting & ~_all(np.isfinite(own), axis=1)] = shift
+    # (Each update by a mask below is skipped where the mask is empty: it would write nothing.)
+    if _any(lost):
+        new_lk[lost] += own[lost]
     # lights that just became invalid go on from their previous position likewise,
     # except border blobs, whose (biased) centroid is still the best estimate
     just_lost = prev_ok & ~valid
-    new_lk[just_lost] = prev[just_lost] + own[just_lost]
-    for k in np.flatnonzero(just_lost & (idx >= 0)):
-        if blobs.touches_border[idx[k]]:
-            new_lk[k] = dets[idx[k]]
+    if _any(just_lost):
+        new_lk[just_lost] = prev[just_lost] + own[just_lost]
+        for k in np.flatnonzero(just_lost & (idx >= 0)):
+            if blobs.touches_border[idx[k]]:
+                new_lk[k] = dets[idx[k]]
     # --- two lights merged into one blob: the midpoint's measurement (rule 9) ----
     pairs, pair_blobs, pair_t, pair_notes = _merged_pairs(
         blobs, clean, new_lk, ~valid, {int(i) for i in idx[valid]}, gate, radii, p.max_bias_px
@@ -1105,7 +1118,8 @@ def track_frame(
     # and a velocity learnt from that jump threw the light out of its gate every third frame and
     # swapped it with a neighbour 36 px away. A merged pair's lights are the pair's (rule 9).
     in_pair = np.zeros(n, bool)
-    in_pair[pairs.reshape(-1)] = True
+    if pairs.size:
+        in_pair[pairs.reshape(-1)] = True
     recent = (just_lost | (lost & (lost_for == 1))) & ~in_pair & (velocity is not None)
     if predicted is not None:
         use = ~valid & _all(np.isfinite(predicted), axis=1) & ~recent
@@ -1115,17 +1129,20 @@ def track_frame(
         # (Shown as predicted all the same: the affine frame predicts it, its own motion better.)
         by_motion = recent & ~valid & _all(np.isfinite(predicted), axis=1)
     # --- lost lights where the scene was when they were last seen (rule 10) ----
-    by_return = np.zeros(n, bool)
-    look = np.full(n, np.inf)  # a bound on the gate a lost light is looked for within
-    for L in np.flatnonzero(lost & ~by_frame):
-        back = _return_prediction(int(L), uv, consistent, rest[L], prof, radius, points)
-        if back is not None:
-            new_lk[L], look[L] = back
-            by_return[L] = True
+    # (Both only for lost lights: nothing below reads them in a frame without one.)
+    any_lost = bool(_any(lost))
+    if any_lost:
+        by_return = np.zeros(n, bool)
+        look = np.full(n, np.inf)  # a bound on the gate a lost light is looked for within
+        for L in np.flatnonzero(lost & ~by_frame):
+            back = _return_prediction(int(L), uv, consistent, rest[L], prof, radius, points)
+            if back is not None:
+                new_lk[L], look[L] = back
+                by_return[L] = True
 
     # --- re-acquisition ------------------------------------------------------
-    used = set(int(i) for i in idx[idx >= 0])
-    if _any(lost) and m:
+    if any_lost and m:
+        used = set(int(i) for i in idx[idx >= 0])
         # A blob within the gate of a light tracked in this frame, or of one tracked in the
         # previous frame (its own, widened gate: the light may have just lost it), is not free.
         anchors = np.vstack([uv[valid], ahead[prev_ok]])
@@ -1203,7 +1220,7 @@ def track_frame(
                 notes.append(f"L{L} re-acquired")
 
     # --- new lights: identities hidden since the start ----------------------
-    never = ~_all(np.isfinite(lk), axis=1) & ~valid
+    never = ~lk_ok & ~valid
     if _any(never) and m:
         used = set(int(i) for i in idx[idx >= 0])
         anchors = np.vstack([uv[valid], ahead[prev_ok]])
@@ -1226,8 +1243,9 @@ def track_frame(
                 notes.append(f"L{L} new")
     new_lk[valid] = uv[valid]
     # A light found in this frame is no longer part of a merge.
-    kept = ~valid[pairs].any(axis=1) if pairs.size else np.zeros(0, bool)
-    pairs, pair_uv, pair_t = pairs[kept], pair_uv[kept], pair_t[kept]
+    if pairs.size:
+        kept = ~_any(valid[pairs], axis=1)
+        pairs, pair_uv, pair_t = pairs[kept], pair_uv[kept], pair_t[kept]
     for (i, j), t in zip(pairs, pair_t, strict=True):
         notes.append(f"L{i}/L{j} merged: measured at t = {t:.3f}")
     # Each light's size while whole (rule 9); a light seen only merged or cut keeps its last.
@@ -1240,13 +1258,15 @@ def track_frame(
     # (Only after a frame it was seen or predicted in: the first prediction corrects a guess.)
     # (Between two predictions only: a prediction less a measurement, or a measurement less a
     # prediction, is the prediction's error, not the light's motion.)
-    motion = by_frame & ~valid & (lost_for == 0) & _all(np.isfinite(new_lk - lk), axis=1)
-    own = np.where(motion[:, None], new_lk - lk, own)
+    moved_lk = new_lk - lk
+    motion = by_frame & ~valid & (lost_for == 0) & _all(np.isfinite(moved_lk), axis=1)
+    own = np.where(motion[:, None], moved_lk, own)
     new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
     # ... and a light mis-tracked in this frame moves on as the others say (its measured motion,
     # off by its error, would be learnt into its prediction and its speed profile).
-    new_vel[mistracked] = expected[mistracked]
-    new_lk[mistracked] = prev[mistracked] + expected[mistracked]
+    if _any(mistracked):
+        new_vel[mistracked] = expected[mistracked]
+        new_lk[mistracked] = prev[mistracked] + expected[mistracked]
     new_vel = _finite(new_vel)
     new_dv = np.hypot(*(new_vel - vel).T)
     # The speed profile moves on only while the scene moves (rule 5).
@@ -1275,7 +1295,7 @@ def track_frame(
         uv[withheld] = np.nan
         notes.append(f"L{'/L'.join(map(str, np.flatnonzero(withheld)))} mis-tracked, withheld")
 
-    nv = int(valid.sum())
+    nv = int(np.count_nonzero(valid))
     status = f"tracking {nv}/{n} valid, {m} blobs"
     if extra:
         status += f", {extra} extra"
