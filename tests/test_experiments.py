@@ -9,18 +9,26 @@ import pytest
 from tanview_drake.cli import main as cli
 from tanview_drake.experiments import accuracy
 from tanview_drake.sim.scenario import load_scenario
+from tests.test_outputs import undocumented
 
 LOW_RES = "camera: {width: 320, height: 240}\n"
 
 
+@pytest.fixture(scope="module")
+def fig4_out(tmp_path_factory):
+    """One `tanview fig4` at 320x240 (a whole rendered strategy run and the grids), read by the
+    tests of its figures and of its JSON's documentation."""
+    tmp = tmp_path_factory.mktemp("fig4")
+    (tmp / "low.yaml").write_text(LOW_RES)
+    out = tmp / "out"
+    code = cli.main(["fig4", "--scenario", str(tmp / "low.yaml"), "--grid", "5", "--span", "6", "--out", str(out)])
+    return code, out
+
+
 @pytest.mark.slow
-def test_fig4_small_grid(tmp_path):
-    (tmp_path / "low.yaml").write_text(LOW_RES)
-    out = tmp_path / "out"
-    assert (
-        cli.main(["fig4", "--scenario", str(tmp_path / "low.yaml"), "--grid", "5", "--span", "6", "--out", str(out)])
-        == 0
-    )
+def test_fig4_small_grid(fig4_out):
+    code, out = fig4_out
+    assert code == 0
     key = json.loads((out / "fig4.json").read_text())
     for name in ("fig4_ab.png", "fig4_valleys.png", "fig4_cf.png", "fig4_row_aligned.npz", "fig4_run.npz"):
         assert (out / name).stat().st_size > 1000, name
@@ -33,6 +41,18 @@ def test_fig4_small_grid(tmp_path):
     r = np.sqrt(g["C1"] ** 2 + g["C2"] ** 2)
     assert r[1, 2, 2] > 10 * r[0, 2, 2] and r[2, 2, 2] > 10 * r[0, 2, 2]
     assert key["strategy_run"]["converged"]
+
+
+@pytest.mark.slow
+def test_fig4_json_documented_with_verdict(fig4_out):
+    """On the module's one fig4 run: a run of its own (grid 3, span 4) repeated the strategy run for
+    keys that do not depend on the grid."""
+    code, out = fig4_out
+    assert code == 0
+    data = json.loads((out / "fig4.json").read_text())
+    check = data["verdict"]["checks"][0]
+    assert check["passed"] == (data["norm_at_initial_over_max"] <= 1e-3)
+    assert undocumented(out / "fig4.json") == set()
 
 
 @pytest.mark.slow
@@ -52,17 +72,20 @@ def test_bad_fig4_arguments_exit_2(tmp_path, capsys):
     assert "odd" in capsys.readouterr().err
 
 
-@pytest.mark.slow
-def test_accuracy_projected_independent_of_workers(tmp_path):
-    (tmp_path / "low.yaml").write_text(LOW_RES)
-    results = {}
+@pytest.fixture(scope="module")
+def accuracy_runs(tmp_path_factory):
+    """`tanview accuracy` twice (2 projected runs, with 1 and with 2 workers): (exit codes, output
+    directories) by number of workers."""
+    tmp = tmp_path_factory.mktemp("accuracy")
+    (tmp / "low.yaml").write_text(LOW_RES)
+    codes, outs = {}, {}
     for workers in (1, 2):
-        out = tmp_path / f"w{workers}"
-        code = cli.main(
+        outs[workers] = tmp / f"w{workers}"
+        codes[workers] = cli.main(
             [
                 "accuracy",
                 "--scenario",
-                str(tmp_path / "low.yaml"),
+                str(tmp / "low.yaml"),
                 "--runs",
                 "2",
                 "--workers",
@@ -72,11 +95,17 @@ def test_accuracy_projected_independent_of_workers(tmp_path):
                 "--seed",
                 "3",
                 "--out",
-                str(out),
+                str(outs[workers]),
             ]
         )
-        results[workers] = json.loads((out / "accuracy.json").read_text())
-        assert code == 0
+    return codes, outs
+
+
+@pytest.mark.slow
+def test_accuracy_projected_independent_of_workers(accuracy_runs):
+    codes, outs = accuracy_runs
+    assert codes == {1: 0, 2: 0}
+    results = {w: json.loads((out / "accuracy.json").read_text()) for w, out in outs.items()}
     a, b = results[1], results[2]
     for key in (
         "median_joint_error_deg",
@@ -98,4 +127,16 @@ def test_accuracy_projected_independent_of_workers(tmp_path):
     for r in a["runs"]:
         d = np.array(r["start_joints_deg"][4:6]) - np.array(a["goal_joints_deg"][4:6])
         assert np.all(np.abs(d) <= 45.0) and np.linalg.norm(d) > 1.0
-    assert (tmp_path / "w1" / "fig4j.png").stat().st_size > 1000
+    assert (outs[1] / "fig4j.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_accuracy_json_documented_with_verdict(accuracy_runs):
+    """On the module's accuracy runs: one of its own repeated a projected run for keys that do not
+    depend on the number of runs or the seed."""
+    _, outs = accuracy_runs
+    data = json.loads((outs[1] / "accuracy.json").read_text())
+    assert {c["name"] for c in data["verdict"]["checks"]} >= {"median joint error (joints 4-6)", "converged"}
+    assert set(data["runs"][0]["path_deg"][0]) == {"q5_deg", "q6_deg"}
+    assert data["provenance"]["seed"] == data["seed"]
+    assert undocumented(outs[1] / "accuracy.json") == set()

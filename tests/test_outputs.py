@@ -219,31 +219,6 @@ def test_reorient_is_reproduced_from_its_scenario_yaml(tmp_path, caplog):
 
 
 @pytest.mark.slow
-def test_accuracy_json_documented_with_verdict(tmp_path):
-    scen = tmp_path / "low.yaml"
-    scen.write_text(LOW)
-    out = tmp_path / "out"
-    cli.main(["accuracy", "--scenario", str(scen), "--runs", "1", "--camera", "projected", "--out", str(out)])
-    data = json.loads((out / "accuracy.json").read_text())
-    assert {c["name"] for c in data["verdict"]["checks"]} >= {"median joint error (joints 4-6)", "converged"}
-    assert set(data["runs"][0]["path_deg"][0]) == {"q5_deg", "q6_deg"}
-    assert data["provenance"]["seed"] == data["seed"]
-    assert undocumented(out / "accuracy.json") == set()
-
-
-@pytest.mark.slow
-def test_fig4_json_documented_with_verdict(tmp_path):
-    scen = tmp_path / "low.yaml"
-    scen.write_text(LOW)
-    out = tmp_path / "out"
-    assert cli.main(["fig4", "--scenario", str(scen), "--grid", "3", "--span", "4", "--out", str(out)]) == 0
-    data = json.loads((out / "fig4.json").read_text())
-    check = data["verdict"]["checks"][0]
-    assert check["passed"] == (data["norm_at_initial_over_max"] <= 1e-3)
-    assert undocumented(out / "fig4.json") == set()
-
-
-@pytest.mark.slow
 def test_explore_without_comparison(tmp_path, capsys):
     scen = tmp_path / "low.yaml"
     scen.write_text(LOW)
