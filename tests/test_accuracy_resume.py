@@ -1,5 +1,6 @@
 """`tanview accuracy --resume`: the sweep's resumable runner under the accuracy experiment. Runs
-already recorded are kept, the rest run, and the final table is the uninterrupted one's."""
+already recorded are kept, the rest run, and the final table is the uninterrupted one's (that
+test is in tests/test_experiments.py, on the accuracy run it shares there)."""
 
 import json
 from pathlib import Path
@@ -10,53 +11,6 @@ from tanview_drake.cli import main as cli
 from tanview_drake.experiments import accuracy
 
 LOW_RES = "camera: {width: 320, height: 240}\n"
-
-
-def _args(scen, out, *extra):
-    return ["accuracy", "--scenario", str(scen), "--runs", "2", "--camera", "projected", "--seed", "3"] + [
-        "--out",
-        str(out),
-        *extra,
-    ]
-
-
-def _without_times(runs):
-    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in runs]
-
-
-@pytest.mark.slow
-def test_resume_keeps_finished_runs_and_gives_the_same_table(tmp_path, monkeypatch, capsys):
-    scen = tmp_path / "low.yaml"
-    scen.write_text(LOW_RES)
-    whole = tmp_path / "whole"
-    assert cli.main(_args(scen, whole)) == 0
-    table = capsys.readouterr().out.split("verdict")[1].split("outputs in")[0]
-    lines = (whole / accuracy.RUNS_NAME).read_text().splitlines(keepends=True)
-    assert len(lines) == 2 and all(json.loads(x)["status"] == "ok" for x in lines)
-
-    # A run killed while writing its second record: one whole line, then part of the next.
-    cut = tmp_path / "cut"
-    cut.mkdir()
-    (cut / accuracy.RUNS_NAME).write_text(lines[0] + lines[1][: len(lines[1]) // 2])
-    ran = []
-    one_run = accuracy.one_run
-    monkeypatch.setattr(accuracy, "one_run", lambda job, meshcat=None: ran.append(job[1]) or one_run(job, meshcat))
-    assert cli.main(_args(scen, cut, "--resume")) == 0
-    assert ran == [json.loads(lines[1])["run"]]  # only the unfinished run ran again
-    assert capsys.readouterr().out.split("verdict")[1].split("outputs in")[0] == table
-
-    a = json.loads((whole / "accuracy.json").read_text())
-    b = json.loads((cut / "accuracy.json").read_text())
-    assert _without_times(a["runs"]) == _without_times(b["runs"])
-    assert {k: v for k, v in a["summary"].items() if k != "wall_time_s"} == {
-        k: v for k, v in b["summary"].items() if k != "wall_time_s"
-    }
-    assert len((cut / accuracy.RUNS_NAME).read_text().splitlines()) == 2
-
-    # Resuming a finished experiment runs nothing; other options are other runs.
-    ran.clear()
-    assert cli.main(_args(scen, cut, "--resume")) == 0
-    assert ran == []
 
 
 def test_a_recorded_experiment_is_refused_without_resume_and_resume_with_force(tmp_path, capsys):

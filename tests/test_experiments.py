@@ -1,6 +1,8 @@
 """Short versions of `tanview fig4` and `tanview accuracy`: the files appear with their keys and
 the numbers mean what they say."""
 
+import contextlib
+import io
 import json
 
 import numpy as np
@@ -75,35 +77,30 @@ def test_bad_fig4_arguments_exit_2(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def accuracy_runs(tmp_path_factory):
     """`tanview accuracy` twice (2 projected runs, with 1 and with 2 workers): (exit codes, output
-    directories) by number of workers."""
+    directories, printed output) by number of workers, and the scenario file."""
     tmp = tmp_path_factory.mktemp("accuracy")
-    (tmp / "low.yaml").write_text(LOW_RES)
-    codes, outs = {}, {}
+    scen = tmp / "low.yaml"
+    scen.write_text(LOW_RES)
+    codes, outs, printed = {}, {}, {}
     for workers in (1, 2):
         outs[workers] = tmp / f"w{workers}"
-        codes[workers] = cli.main(
-            [
-                "accuracy",
-                "--scenario",
-                str(tmp / "low.yaml"),
-                "--runs",
-                "2",
-                "--workers",
-                str(workers),
-                "--camera",
-                "projected",
-                "--seed",
-                "3",
-                "--out",
-                str(outs[workers]),
-            ]
-        )
-    return codes, outs
+        with contextlib.redirect_stdout(io.StringIO()) as stdout:
+            codes[workers] = cli.main(_accuracy_args(scen, outs[workers], "--workers", str(workers)))
+        printed[workers] = stdout.getvalue()
+    return codes, outs, printed, scen
+
+
+def _accuracy_args(scen, out, *extra):
+    return ["accuracy", "--scenario", str(scen), "--runs", "2", "--camera", "projected", "--seed", "3"] + [
+        "--out",
+        str(out),
+        *extra,
+    ]
 
 
 @pytest.mark.slow
 def test_accuracy_projected_independent_of_workers(accuracy_runs):
-    codes, outs = accuracy_runs
+    codes, outs, _, _ = accuracy_runs
     assert codes == {1: 0, 2: 0}
     results = {w: json.loads((out / "accuracy.json").read_text()) for w, out in outs.items()}
     a, b = results[1], results[2]
@@ -134,9 +131,51 @@ def test_accuracy_projected_independent_of_workers(accuracy_runs):
 def test_accuracy_json_documented_with_verdict(accuracy_runs):
     """On the module's accuracy runs: one of its own repeated a projected run for keys that do not
     depend on the number of runs or the seed."""
-    _, outs = accuracy_runs
+    _, outs, _, _ = accuracy_runs
     data = json.loads((outs[1] / "accuracy.json").read_text())
     assert {c["name"] for c in data["verdict"]["checks"]} >= {"median joint error (joints 4-6)", "converged"}
     assert set(data["runs"][0]["path_deg"][0]) == {"q5_deg", "q6_deg"}
     assert data["provenance"]["seed"] == data["seed"]
     assert undocumented(outs[1] / "accuracy.json") == set()
+
+
+def _without_times(runs):
+    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in runs]
+
+
+@pytest.mark.slow
+def test_resume_keeps_finished_runs_and_gives_the_same_table(accuracy_runs, tmp_path, monkeypatch, capsys):
+    """`tanview accuracy --resume` (the sweep's resumable runner under the accuracy experiment):
+    runs already recorded are kept, the rest run, and the final table is the uninterrupted one's.
+    The uninterrupted experiment is the module's one-worker run (the default number of workers),
+    here rather than in tests/test_accuracy_resume.py so it is not run a second time."""
+    codes, outs, printed, scen = accuracy_runs
+    whole = outs[1]
+    assert codes[1] == 0
+    table = printed[1].split("verdict")[1].split("outputs in")[0]
+    lines = (whole / accuracy.RUNS_NAME).read_text().splitlines(keepends=True)
+    assert len(lines) == 2 and all(json.loads(x)["status"] == "ok" for x in lines)
+
+    # A run killed while writing its second record: one whole line, then part of the next.
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    (cut / accuracy.RUNS_NAME).write_text(lines[0] + lines[1][: len(lines[1]) // 2])
+    ran = []
+    one_run = accuracy.one_run
+    monkeypatch.setattr(accuracy, "one_run", lambda job, meshcat=None: ran.append(job[1]) or one_run(job, meshcat))
+    assert cli.main(_accuracy_args(scen, cut, "--resume")) == 0
+    assert ran == [json.loads(lines[1])["run"]]  # only the unfinished run ran again
+    assert capsys.readouterr().out.split("verdict")[1].split("outputs in")[0] == table
+
+    a = json.loads((whole / "accuracy.json").read_text())
+    b = json.loads((cut / "accuracy.json").read_text())
+    assert _without_times(a["runs"]) == _without_times(b["runs"])
+    assert {k: v for k, v in a["summary"].items() if k != "wall_time_s"} == {
+        k: v for k, v in b["summary"].items() if k != "wall_time_s"
+    }
+    assert len((cut / accuracy.RUNS_NAME).read_text().splitlines()) == 2
+
+    # Resuming a finished experiment runs nothing; other options are other runs.
+    ran.clear()
+    assert cli.main(_accuracy_args(scen, cut, "--resume")) == 0
+    assert ran == []
