@@ -3,6 +3,7 @@ before it was fixed, as a test that fails if it comes back. Stand-in trials (mod
 spawned workers can unpickle them); nothing here simulates."""
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -159,18 +160,26 @@ def test_a_spec_whose_every_cell_cannot_run_is_refused(tmp_path, capsys):
 # --resume with another spec; two sweeps into one --out
 
 
-@pytest.fixture
-def finished(tmp_path) -> tuple[Path, Path]:
-    spec = _spec(tmp_path, "  - axes: [{field: noise_px, values: [0.05]}]\n")
-    out = tmp_path / "out"
+@pytest.fixture(scope="module")
+def finished_once(tmp_path_factory) -> Path:
+    """A finished sweep of stand-in trials, written once for the module (its summary figure costs
+    about a second); `finished` gives each test its own copy to change."""
+    tmp = tmp_path_factory.mktemp("finished")
+    spec = _spec(tmp, "  - axes: [{field: noise_px, values: [0.05]}]\n")
     sweep.run_sweep(
         sweep.expand(sweep.load_spec(str(spec))),
-        out,
+        tmp / "out",
         workers=1,
         trial_fn=_fake_result,
         spec=sweep.load_spec(str(spec)),
     )
-    return spec, out
+    return tmp
+
+
+@pytest.fixture
+def finished(finished_once, tmp_path) -> tuple[Path, Path]:
+    shutil.copytree(finished_once, tmp_path, dirs_exist_ok=True)
+    return tmp_path / "spec.yaml", tmp_path / "out"
 
 
 @pytest.mark.parametrize(
