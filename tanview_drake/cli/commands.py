@@ -88,12 +88,22 @@ def start_frame_checked(s: Scenario, camera: KinematicCamera | None = None) -> K
 
 
 def meshcat_from(args: argparse.Namespace) -> Meshcat | None:
-    """A live Meshcat server if --meshcat was given (its URL printed), else None."""
+    """A live Meshcat server if --meshcat was given (its URL printed), else None. The commands
+    start it before --out is touched: a host or port it cannot listen on is bad input, and once
+    --force had cleared --out the traceback also cost the earlier run's files."""
     if not getattr(args, "meshcat", False):
         return None
     from ..viz.meshcat import start_meshcat
 
-    meshcat = start_meshcat(args.meshcat_host, args.meshcat_port)
+    try:
+        meshcat = start_meshcat(args.meshcat_host, args.meshcat_port)
+    except RuntimeError as exc:
+        port = "Drake's first free port from 7000" if args.meshcat_port is None else f"port {args.meshcat_port}"
+        raise UsageError(
+            f"--meshcat cannot listen on host {args.meshcat_host!r}, {port} ({str(exc).rstrip('.')}): "
+            "the host must be an interface of this machine ('localhost', its address, or '*' for every one) "
+            "and the port free"
+        ) from None
     print(f"Meshcat: {meshcat.web_url()}", flush=True)
     return meshcat
 
@@ -612,8 +622,9 @@ def cmd_render(args: argparse.Namespace) -> int:
 def cmd_reorient(args: argparse.Namespace) -> int:
     s = scenario_from(args)
     start_frame_checked(s)
+    meshcat = meshcat_from(args)
     out, prov = begin_run(args, s)
-    summary = reorient_and_report(s, out, meshcat=meshcat_from(args), replay=not args.no_replay, provenance=prov)
+    summary = reorient_and_report(s, out, meshcat=meshcat, replay=not args.no_replay, provenance=prov)
     print(summary["table"])
     print_step3_warnings(summary)
     return 0 if summary["converged"] else 1
@@ -630,8 +641,9 @@ def print_step3_warnings(summary: dict) -> None:
 def cmd_fig4(args: argparse.Namespace) -> int:
     s = scenario_from(args)
     start_frame_checked(s)
+    meshcat = meshcat_from(args)
     out, prov = begin_run(args, s)
-    key = fig4_and_figures(s, out, n=args.grid, span_deg=args.span, meshcat=meshcat_from(args), provenance=prov)
+    key = fig4_and_figures(s, out, n=args.grid, span_deg=args.span, meshcat=meshcat, provenance=prov)
     print(
         f"|C| at the initial pose {key['norm_at_initial_pose']:.3e}, over the grid max "
         f"{key['norm_at_initial_over_max']:.3e}; grid minimum at joints 5, 6 = "
@@ -649,6 +661,7 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
         # The runs start elsewhere, but how the lights render (intensity, noise) is the scenario's.
         start_frame_checked(s)
     seed = s.seed if args.seed is None else args.seed
+    meshcat = meshcat_from(args)
     out, prov = begin_run(args, s, seed=seed)
     if args.workers > 1:
         note_workers(args.workers, args.runs)
@@ -661,7 +674,7 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
             args.camera,
             args.noise_px,
             seed,
-            meshcat=meshcat_from(args),
+            meshcat=meshcat,
             provenance=prov,
             resume=args.resume,
             box=args.box,
@@ -729,6 +742,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
         explore.check_contour_point(s, camera=cam)
     except contour_point.ContourError as exc:
         raise UsageError(f"contour point: {exc}") from None
+    meshcat = meshcat_from(args)
     out, prov = begin_run(args, s)
     data = explore_and_figures(
         s,
@@ -736,7 +750,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
         args.range,
         args.comparison,
         args.sample_every,
-        meshcat_from(args),
+        meshcat,
         cam,
         replay=not args.no_replay,
         provenance=prov,
