@@ -68,3 +68,48 @@ def test_meshcat_on_a_host_that_is_no_interface_is_refused_before_out_is_touched
     assert cli.main(argv) == 2
     _one_line(capsys.readouterr().err, "--meshcat", "'no such host'", "interface of this machine")
     _unchanged(out, files)
+
+
+# ---------------------------------------------------------------------------------------------
+# Files that are not UTF-8, and a directory given as a sweep spec
+
+
+@pytest.mark.parametrize(
+    ("data", "where"),
+    [
+        ("camera: {width: 800, height: 600}  # café\n".encode("latin-1"), "byte 0xe9 at line 1, column 41"),
+        (b"seed: 3\n# r\xe9sum\xe9\n", "byte 0xe9 at line 2, column 4"),
+        ("seed: 3\n".encode("utf-16"), "byte 0xff at line 1, column 1"),
+    ],
+)
+def test_a_scenario_not_in_utf8_names_the_line_and_column(tmp_path, capsys, data, where):
+    """Before: "'utf-8' codec can't decode byte 0xe9 in position 39: invalid continuation byte",
+    a byte offset no editor shows and no word of what to do."""
+    path = tmp_path / "s.yaml"
+    path.write_bytes(data)
+    assert cli.main(["scenario", "--show", str(path)]) == 2
+    _one_line(capsys.readouterr().err, "s.yaml", "not UTF-8", where, "save it as UTF-8")
+
+
+def test_a_sweep_spec_not_in_utf8_names_the_line_and_column(tmp_path, capsys):
+    spec = tmp_path / "spec.yaml"
+    text = "runs_per_cell: 1  # première\ngrids:\n  - name: n\n    axes:\n      - {field: noise_px, values: [0.1]}\n"
+    spec.write_bytes(text.encode("latin-1"))
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out)]) == 2
+    _one_line(capsys.readouterr().err, "spec.yaml", "not UTF-8", "byte 0xe8 at line 1, column 26")
+    assert not out.exists()
+
+
+def test_a_utf8_scenario_with_accents_still_loads(tmp_path, capsys):
+    path = tmp_path / "s.yaml"
+    path.write_text("# caméra à 4 m\ncamera: {distance_m: 4.0, far_m: 7.0}\n", encoding="utf-8")
+    assert cli.main(["scenario", "--show", str(path)]) == 0
+    assert "distance_m: 4.0" in capsys.readouterr().out
+
+
+def test_a_directory_as_the_sweep_spec_is_not_said_to_be_missing(tmp_path, capsys):
+    """Before: "sweep spec not found: DIR" for a directory that is there (a sweep's --out given in
+    the spec's place)."""
+    assert cli.main(["sweep", str(tmp_path)]) == 2
+    _one_line(capsys.readouterr().err, str(tmp_path), "is a directory, not a YAML file")

@@ -69,7 +69,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..sim.scenario import Scenario, ScenarioError, check_yaml_types, load_scenario, read_yaml, validate
+from ..sim.scenario import Scenario, ScenarioError, check_yaml_types, load_scenario, not_utf8, read_yaml, validate
 from . import outputs
 from .workers import process_pool
 
@@ -426,6 +426,9 @@ def find_spec(name_or_path: str) -> Path:
     p = Path(name_or_path)
     if p.is_file():
         return p
+    if p.is_dir():
+        # Not "not found": it is there, and may be a sweep's --out given in the spec's place.
+        raise SpecError(f"sweep spec {name_or_path} is a directory, not a YAML file")
     shipped = STUDIES_DIR / f"{p.stem}.yaml"
     if p.parent == Path(".") and shipped.is_file():
         return shipped
@@ -440,9 +443,11 @@ def load_spec(name_or_path: str) -> SweepSpec:
 
     path = find_spec(name_or_path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
         raw = read_yaml(text)
-    except (OSError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
+        raise SpecError(f"cannot read sweep spec {path}: {not_utf8(exc)}") from None
+    except OSError as exc:
         raise SpecError(f"cannot read sweep spec {path}: {exc}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)

@@ -1068,6 +1068,21 @@ def read_yaml(text: str) -> Any:
     return yaml.load(text, Loader=_strict_loader())  # noqa: S506 -- a SafeLoader subclass
 
 
+def not_utf8(exc: UnicodeDecodeError) -> str:
+    """Where a YAML file stops being UTF-8, in an editor's terms: Python's "'utf-8' codec can't
+    decode byte 0xe9 in position 39" counts bytes from the start, which no editor shows, and does
+    not say what to do. A comment's accented letter saved as Latin-1 (or a Windows code page) is
+    the usual cause."""
+    raw = bytes(exc.object)
+    before = raw[: exc.start]
+    line = before.count(b"\n") + 1
+    column = exc.start - (before.rfind(b"\n") + 1) + 1
+    return (
+        f"not UTF-8 text: byte 0x{raw[exc.start]:02x} at line {line}, column {column} "
+        "(saved in another encoding, e.g. Latin-1 or UTF-16): save it as UTF-8"
+    )
+
+
 # A scenario is a page of YAML (the packaged default is 2 kB); a file of more is not one.
 MAX_SCENARIO_BYTES = 1 << 20
 
@@ -1110,7 +1125,9 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
         # that /dev/zero is refused instead of filling the memory.
         text = data if data is not None else _read_bounded(Path(filename))
         raw = read_yaml(text)
-    except (OSError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"cannot read scenario {filename}: {not_utf8(exc)}") from None
+    except OSError as exc:
         raise ScenarioError(f"cannot read scenario {filename}: {exc}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
