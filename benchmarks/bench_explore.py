@@ -22,16 +22,19 @@ Usage: .venv/bin/python benchmarks/bench_explore.py [--width 640 --height 480 --
        [--tangent-angle DEG]  (p where the contour's tangent is at DEG to the rows; default the head top)
 """
 
-import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from tanview_drake import load_scenario
 from tanview_drake.evaluation import explore as truth
 from tanview_drake.evaluation import ground_truth
 from tanview_drake.experiments import explore
 from tanview_drake.sim.station import camera_model
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _options import OneLineParser, checked_camera, number  # noqa: E402
 
 
 def curvature_sources(s, res: dict, data: dict) -> None:
@@ -68,18 +71,19 @@ def curvature_sources(s, res: dict, data: dict) -> None:
 
 
 def main():
-    ap = argparse.ArgumentParser()
+    ap = OneLineParser()
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
-    ap.add_argument("--range", type=float, default=60.0)
-    ap.add_argument("--comparison", type=float, default=10.0)
-    ap.add_argument("--tangent-angle", type=float, default=None)
+    # The bounds of `tanview explore`'s own options.
+    ap.add_argument("--range", type=number("--range", 0.0, 180.0, lo_open=True, unit="of degrees"), default=60.0)
+    ap.add_argument("--comparison", type=number("--comparison", 0.0, 45.0, unit="of degrees"), default=10.0)
+    ap.add_argument("--tangent-angle", type=number("--tangent-angle", -180.0, 180.0, unit="of degrees"), default=None)
     ap.add_argument("--out", default="out/bench_explore")
     args = ap.parse_args()
     data = f"camera: {{width: {args.width}, height: {args.height}}}"
     if args.tangent_angle is not None:
         data += f"\ncontour_point: {{mode: tangent_angle, tangent_angle_deg: {args.tangent_angle}}}"
-    s = load_scenario(data=data)
+    s = checked_camera("bench_explore", data)
     t0 = time.perf_counter()
     res = explore.run_explore(s, range_deg=args.range, comparison_deg=args.comparison)
     data = explore.write_outputs(res, args.out)

@@ -206,6 +206,15 @@ def main(argv: list[str] | None = None) -> int:
     from tanview_drake.sim.scenario import load_scenario
 
     jobs = jobs_for(args.only)
+    names = [name for name, _, _, _ in jobs_for(None)]
+    unknown = [n for n in args.only or [] if n not in names]
+    if unknown:
+        # Before, an unknown name was dropped in silence (with a known one beside it, that one ran).
+        print(
+            f"bench_faults: error: --only: no fault scenario named {', '.join(unknown)} (names: {', '.join(names)})",
+            file=sys.stderr,
+        )
+        return 2
     if not jobs:
         print("bench_faults: error: no fault scenario to run", file=sys.stderr)
         return 2

@@ -24,13 +24,16 @@ Usage: xvfb-run -a .venv/bin/python benchmarks/bench_light_centroid.py [--scenar
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy import optimize
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _options import OneLineParser, image_size  # noqa: E402
 
 
 def shaded_sphere_fit(gray: np.ndarray, centre: np.ndarray, radius: float) -> tuple[np.ndarray, float]:
@@ -61,20 +64,24 @@ def shaded_sphere_fit(gray: np.ndarray, centre: np.ndarray, radius: float) -> tu
 def main(argv: list[str] | None = None) -> int:
     from tanview_drake.evaluation import ground_truth
     from tanview_drake.experiments.render import tracked_station
-    from tanview_drake.sim.scenario import load_scenario
+    from tanview_drake.sim.scenario import ScenarioError, load_scenario
+    from tanview_drake.sim.scenario_checks import check_scenario
     from tanview_drake.vision.detection import brightness_image, detect_blobs
 
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = OneLineParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scenario", help="scenario YAML (default: the packaged default)")
     ap.add_argument("--renderer", choices=("vtk", "gl"), default="gl")
-    ap.add_argument("--size", default=None, help="WxH, e.g. 320x240 (default: the scenario's)")
+    ap.add_argument("--size", type=image_size, default=None, help="WxH, e.g. 320x240 (default: the scenario's)")
     args = ap.parse_args(argv)
-    s = load_scenario(args.scenario) if args.scenario else load_scenario()
-    cam_kw = {"renderer": args.renderer}
-    if args.size:
-        w, h = (int(v) for v in args.size.lower().split("x"))
-        cam_kw.update(width=w, height=h)
-    s = dataclasses.replace(s, camera=dataclasses.replace(s.camera, **cam_kw))
+    try:
+        s = load_scenario(args.scenario) if args.scenario else load_scenario()
+        cam_kw = {"renderer": args.renderer}
+        if args.size:
+            cam_kw.update(width=args.size[0], height=args.size[1])
+        s = check_scenario(dataclasses.replace(s, camera=dataclasses.replace(s.camera, **cam_kw)))
+    except ScenarioError as exc:
+        print(f"bench_light_centroid: error: {exc}", file=sys.stderr)
+        return 2
     diagram, station, _, cam = tracked_station(s)
     ctx = diagram.CreateDefaultContext()
     plant = station.GetSubsystemByName("plant")

@@ -15,7 +15,6 @@ Usage: .venv/bin/python benchmarks/bench_pipeline.py [--width 640 --height 480 -
        [--baseline 2d6eb9c] [--noise 8]
 """
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -24,9 +23,10 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _options import OneLineParser, checked_camera, number  # noqa: E402
 from baseline import load_detection, tracking_with  # noqa: E402
 
-from tanview_drake import AdaptiveController, CEvaluator, load_scenario
+from tanview_drake import AdaptiveController, CEvaluator
 from tanview_drake.core import affine
 from tanview_drake.experiments.render import tracked_station
 from tanview_drake.sim.kinematic_camera import KinematicCamera
@@ -42,17 +42,22 @@ def median_time(fn, n):
 
 
 def main():
-    ap = argparse.ArgumentParser()
+    ap = OneLineParser()
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
-    ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds for the real-time factor")
+    ap.add_argument(
+        "--seconds",
+        type=number("--seconds", 0.0, lo_open=True, unit="of seconds"),
+        default=5.0,
+        help="simulated seconds for the real-time factor",
+    )
     ap.add_argument("--baseline", help="git revision whose vision/detection.py the tracker is also timed with")
     ap.add_argument("--noise", type=float, default=0.0, help="intensity noise (grey levels) on the tracker's frames")
     args = ap.parse_args()
     if args.noise < 0.0:
         sys.exit(f"bench: error: --noise must be >= 0 grey levels, got {args.noise}")
     baseline = load_detection(args.baseline) if args.baseline else None
-    s = load_scenario(data=f"camera: {{width: {args.width}, height: {args.height}}}")
+    s = checked_camera("bench_pipeline", f"camera: {{width: {args.width}, height: {args.height}}}")
 
     # Render: a new pose each frame so nothing is cached.
     cam = KinematicCamera(s)

@@ -17,7 +17,6 @@ Usage: .venv/bin/python benchmarks/bench_tracker_lod.py [--renderer vtk|gl] [--p
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 from pathlib import Path
@@ -29,6 +28,9 @@ import tanview_drake.sim.scenario as scenario_module
 from tanview_drake.sim import meshes, station
 from tanview_drake.sim.scenario import load_scenario
 from tanview_drake.vision import detection
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _options import OneLineParser, whole  # noqa: E402
 
 FAMILY = Path(scenario_module.__file__).parent / "scenarios" / "robustness"
 DEFAULT_SCENARIOS = ("default", "start_light_cut", "start_light_cut_b", "contour_head_right", "res_320x240")
@@ -83,9 +85,9 @@ def compare(fine: np.ndarray, coarse: np.ndarray) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--renderer", choices=("vtk", "gl"), default="vtk")
-    ap.add_argument("--poses", type=int, default=24)
+    ap.add_argument("--poses", type=whole("--poses"), default=24)
     ap.add_argument(
         "--sagitta",
         type=float,

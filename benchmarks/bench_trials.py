@@ -51,6 +51,9 @@ import numpy as np
 
 from tanview_drake.experiments.workers import process_pool
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _options import OneLineParser, checked_camera, whole  # noqa: E402
+
 # What the trial side (`trials`, run under another tree's package with --baseline) imports is
 # imported inside the functions that need it, and only names every tree since 2d6eb9c (issue 11's
 # "today") has: a baseline tree must run the SAME trial as this one, through its own experiment.
@@ -436,15 +439,19 @@ def _rtf(rows: list[dict]) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--runs", type=int, default=2, help="trials per camera mode (default 2)")
-    ap.add_argument("--frames", type=int, default=40, help="frames in each timed block of a renderer (default 40)")
-    ap.add_argument("--rounds", type=int, default=5, help="alternating blocks per renderer (default 5)")
+    ap = OneLineParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=whole("--runs"), default=2, help="trials per camera mode (default 2)")
+    ap.add_argument(
+        "--frames", type=whole("--frames"), default=40, help="frames in each timed block of a renderer (default 40)"
+    )
+    ap.add_argument("--rounds", type=whole("--rounds"), default=5, help="alternating blocks per renderer (default 5)")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--no-rendered", action="store_true", help="skip the rendered trials (minutes each)")
     ap.add_argument("--baseline", help="git revision whose projected trials to time against this tree's, alternating")
-    ap.add_argument("--ab-rounds", type=int, default=4, help="alternating rounds with --baseline (default 4)")
+    ap.add_argument(
+        "--ab-rounds", type=whole("--ab-rounds"), default=4, help="alternating rounds with --baseline (default 4)"
+    )
     ap.add_argument(
         "--ab-frames",
         action="store_true",
@@ -460,6 +467,8 @@ def main() -> None:
     ap.add_argument("--_frame-worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
     w, h = args.width, args.height
+    if not (args._trials_json or args._frame_worker):
+        checked_camera("bench_trials", f"camera: {{width: {w}, height: {h}}}")
     if args._trials_json:  # one side of --baseline, in its own interpreter
         camera, _, renderer = args._trials_json.partition("-")
         print(json.dumps(trials(w, h, camera, args.runs, renderer or "vtk")))

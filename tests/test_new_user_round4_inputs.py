@@ -2,6 +2,8 @@
 it comes back. Nothing here runs the strategy; the Meshcat cases render one start frame at most."""
 
 import socket
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -113,3 +115,43 @@ def test_a_directory_as_the_sweep_spec_is_not_said_to_be_missing(tmp_path, capsy
     the spec's place)."""
     assert cli.main(["sweep", str(tmp_path)]) == 2
     _one_line(capsys.readouterr().err, str(tmp_path), "is a directory, not a YAML file")
+
+
+# ---------------------------------------------------------------------------------------------
+# The benchmarks' options
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+@pytest.mark.parametrize(
+    ("script", "argv", "words"),
+    [
+        # ZeroDivisionError after the plant's timing
+        ("bench_trials.py", ["--runs", "0", "--no-rendered"], ["--runs", "whole number >= 1"]),
+        # a ScenarioError traceback from a worker process
+        ("bench_trials.py", ["--width", "0", "--no-rendered"], ["camera.width"]),
+        # a whole exploration run, then a TypeError
+        ("bench_explore.py", ["--range", "-5"], ["--range", "(0, 180]"]),
+        ("bench_explore.py", ["--width", "3", "--height", "3"], ["visible at the start pose"]),
+        # Drake's "condition 'boundary_time >= context_->get_time()' failed"
+        ("bench_pipeline.py", ["--seconds", "-1"], ["--seconds", "> 0"]),
+        # ValueError / ZeroDivisionError tracebacks
+        ("bench_light_centroid.py", ["--size", "abc"], ["--size", "WIDTHxHEIGHT"]),
+        ("bench_light_centroid.py", ["--size", "0x0", "--renderer", "vtk"], ["camera.width"]),
+        # exit 0 with a table of zeros
+        ("bench_tracker_lod.py", ["--poses", "0"], ["--poses"]),
+        # the unknown name dropped in silence, the known one run
+        ("bench_faults.py", ["--only", "zoom_in", "no_such_fault"], ["no_such_fault", "zoom_in"]),
+    ],
+)
+def test_a_benchmark_refuses_a_bad_option_in_one_line(script, argv, words):
+    proc = subprocess.run(
+        [sys.executable, str(BENCHMARKS / script), *argv], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stdout == ""
+    lines = proc.stderr.strip().splitlines()
+    assert "Traceback" not in proc.stderr and len(lines) == 1, proc.stderr
+    assert lines[0].startswith(f"{script.removesuffix('.py')}: error: ")
+    for w in words:
+        assert w in lines[0], f"{w!r} not in {lines[0]!r}"
