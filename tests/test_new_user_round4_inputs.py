@@ -1,6 +1,7 @@
 """A new user's bad inputs, round 4: what each showed before it was fixed, as a test that fails if
 it comes back. Nothing here runs the strategy; the Meshcat cases render one start frame at most."""
 
+import errno
 import socket
 import subprocess
 import sys
@@ -155,3 +156,36 @@ def test_a_benchmark_refuses_a_bad_option_in_one_line(script, argv, words):
     assert lines[0].startswith(f"{script.removesuffix('.py')}: error: ")
     for w in words:
         assert w in lines[0], f"{w!r} not in {lines[0]!r}"
+
+
+# ---------------------------------------------------------------------------------------------
+# A full disk
+
+
+def test_a_result_file_on_a_full_disk_is_one_line_naming_it(tmp_path):
+    """Before: `tanview render --out` on a full tmpfs ended in an OSError traceback (exit 1)."""
+    from tanview_drake.experiments import outputs
+
+    earlier = outputs.write_json(tmp_path / "render.json", {"earlier": True})
+
+    def full(f):
+        f.write(b"{")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    with pytest.raises(outputs.OutputError, match=r"cannot write .*render\.json: No space left on device"):
+        outputs._atomic(tmp_path / "render.json", full)
+    assert earlier.read_text().startswith("{\n") and '"earlier": true' in earlier.read_text()
+    assert [p.name for p in tmp_path.iterdir()] == ["render.json"]  # no temporary left
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_stdout_on_a_full_disk_is_one_line():
+    """Before: `tanview scenario --describe > /dev/full` (`make docs` on a full disk) was a
+    traceback."""
+    code = "import sys; from tanview_drake.cli.main import main; sys.exit(main(sys.argv[1:]))"
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run(
+            [sys.executable, "-c", code, "scenario", "--describe"], stdout=full, stderr=subprocess.PIPE, text=True
+        )
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "tanview: error: cannot write the standard output: No space left on device"

@@ -4,6 +4,8 @@ writes nothing. Every run writes, beside its results, the resolved scenario (sce
 `provenance` and a `verdict` block in its JSON (docs/outputs.md)."""
 
 import argparse
+import contextlib
+import errno
 import re
 import sys
 
@@ -81,6 +83,22 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"tanview: interrupted{interrupted_note(args)}", file=sys.stderr)
         return 130
+    except OSError as exc:
+        # A write to stdout that failed (no file name: the result files' errors are OutputError):
+        # `tanview scenario --describe > /dev/full`, a full disk under `make docs`, was a traceback.
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO) or exc.filename is not None:
+            raise
+        _drop_stdout()
+        print(f"tanview: error: cannot write the standard output: {exc.strerror}", file=sys.stderr)
+        return 2
+
+
+def _drop_stdout() -> None:
+    """stdout pointed at /dev/null, so that the interpreter's flush at exit adds no second error."""
+    import os
+
+    with contextlib.suppress(OSError, ValueError):
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
 if __name__ == "__main__":

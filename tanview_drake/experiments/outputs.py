@@ -39,7 +39,10 @@ def prepare_dir(path: str | Path) -> Path:
 
 def _atomic(path: Path, write: Callable[[Path], None]) -> Path:
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror}") from None
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would hide results from other users
@@ -47,9 +50,13 @@ def _atomic(path: Path, write: Callable[[Path], None]) -> Path:
         with os.fdopen(fd, "wb") as f:
             write(f)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.errno is not None:
+            # A full disk or a quota met mid-run: one line naming the file, not a traceback (the
+            # file itself is not half-written: the temporary is gone, an earlier one untouched).
+            raise OutputError(f"cannot write {path}: {exc.strerror}") from None
         raise
     return path
 
