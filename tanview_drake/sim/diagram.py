@@ -74,6 +74,10 @@ def tangent_spec(s: Scenario, outline_sigma: bool = True) -> tangent.TangentSpec
     )
 
 
+# The share of a joint servo's lag left when the arm counts as at rest for t0's view (Steps 2-3).
+SETTLED_LAG = 0.01
+
+
 def supervisor_params(
     s: Scenario, q_home: np.ndarray | None = None, use_reference_view: bool = False
 ) -> SupervisorParams:
@@ -94,7 +98,11 @@ def supervisor_params(
         move_fraction=st.move_fraction,
         sweep_amplitude=np.deg2rad(st.sweep_amplitude_deg),
         sweep_duration=st.sweep_duration_s,
-        settle=st.settle_s,
+        # The wait after the start move and after Step 2's sweep, before t0's view is taken: at least
+        # until the joint servo's lag has decayed to 1 % (0.33 s at the default 400, 40, so the
+        # 0.5 s of settle_s rules). A soft servo still swings there: kp 100, kd 8 (1.7 s) took t0's
+        # lights and contour half a degree off the commanded pose, and the run ended 2.1 deg off.
+        settle=max(st.settle_s, motion.servo_settle_time(s.kp, s.kd, remaining=SETTLED_LAG)),
         step8_range=np.deg2rad(st.step8_range_deg),
         step8_speed=np.deg2rad(st.step8_speed_deg_s),
         restore_rounds=st.restore_rounds,

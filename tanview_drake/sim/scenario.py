@@ -479,7 +479,9 @@ class StrategyParams:
     settle_s: float = param(
         0.5,
         """Wait after a move before measuring: after the start move and
-        after the Step-2 sweep (the arm and the tracker lag the command).""",
+        after the Step-2 sweep (the arm and the tracker lag the command). Lengthened to the joint
+        servo's settling time where that is longer (its lag decayed to 1 %, from kp and kd: 0.33 s
+        at the defaults, 1.7 s at kp 100, kd 8).""",
         "s",
         POSITIVE,
     )
