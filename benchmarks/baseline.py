@@ -22,10 +22,11 @@ DETECTION = "tanview_drake/vision/detection.py"
 _SWAPPED = ("Blobs", "area_flags", "cut_flags", "detect_blobs", "expected_light_radius")
 
 
-def load_detection(rev: str) -> types.ModuleType:
-    """vision/detection.py as it was at git revision `rev`, as a module of its own, with the
-    modules of that revision's vision package it imports (`from .fxaa import ...`): they are
-    written to a temporary package, so the old detector runs with its own siblings."""
+def _revision_package(rev: str, required: str, prefix: str) -> tuple[Path, Path, list[str]]:
+    """The vision package's file names at git revision `rev` (which must hold `required`), and an
+    empty temporary package to write them to (removed at exit): its root, for sys.path, and its
+    folder, named by the revision's short hash. One line and exit 2 if `rev` or `required` is not
+    there."""
     commit = subprocess.run(["git", "rev-parse", "--short", rev], cwd=REPO, capture_output=True, text=True, check=False)
     if commit.returncode != 0:
         sys.exit(f"bench: error: no revision {rev!r}: {commit.stderr.strip()}")
@@ -33,13 +34,22 @@ def load_detection(rev: str) -> types.ModuleType:
     listed = subprocess.run(
         ["git", "ls-tree", "--name-only", f"{rev}:{vision}"], cwd=REPO, capture_output=True, text=True, check=False
     )
-    if listed.returncode != 0 or "detection.py" not in listed.stdout.split():
-        sys.exit(f"bench: error: no {DETECTION} at revision {rev!r}")
+    if listed.returncode != 0 or required not in listed.stdout.split():
+        sys.exit(f"bench: error: no {vision}/{required} at revision {rev!r}")
     root = Path(tempfile.mkdtemp(prefix="tanview_baseline_"))
     atexit.register(shutil.rmtree, root, ignore_errors=True)
-    package = root / f"baseline_vision_{commit.stdout.strip()}"
+    package = root / f"{prefix}_{commit.stdout.strip()}"
     package.mkdir()
-    for name in listed.stdout.split():
+    return root, package, listed.stdout.split()
+
+
+def load_detection(rev: str) -> types.ModuleType:
+    """vision/detection.py as it was at git revision `rev`, as a module of its own, with the
+    modules of that revision's vision package it imports (`from .fxaa import ...`): they are
+    written to a temporary package, so the old detector runs with its own siblings."""
+    root, package, names = _revision_package(rev, "detection.py", "baseline_vision")
+    vision = str(Path(DETECTION).parent)
+    for name in names:
         if name.endswith(".py") and name != "__init__.py":
             src = subprocess.run(["git", "show", f"{rev}:{vision}/{name}"], cwd=REPO, capture_output=True, check=True)
             (package / name).write_bytes(src.stdout)
@@ -101,20 +111,9 @@ def load_tracker(rev: str) -> types.ModuleType:
     """systems/light_tracker.py as it was at git revision `rev`, on that revision's whole vision
     package (tracking.py, detection.py and their siblings), as a module of its own: its
     LightTracker runs the old update end to end, beside today's, in the same process."""
-    commit = subprocess.run(["git", "rev-parse", "--short", rev], cwd=REPO, capture_output=True, text=True, check=False)
-    if commit.returncode != 0:
-        sys.exit(f"bench: error: no revision {rev!r}: {commit.stderr.strip()}")
+    root, package, names = _revision_package(rev, "tracking.py", "baseline_tracker")
     vision = str(Path(DETECTION).parent)
-    listed = subprocess.run(
-        ["git", "ls-tree", "--name-only", f"{rev}:{vision}"], cwd=REPO, capture_output=True, text=True, check=False
-    )
-    if listed.returncode != 0 or "tracking.py" not in listed.stdout.split():
-        sys.exit(f"bench: error: no {vision}/tracking.py at revision {rev!r}")
-    root = Path(tempfile.mkdtemp(prefix="tanview_baseline_tracker_"))
-    atexit.register(shutil.rmtree, root, ignore_errors=True)
-    package = root / f"baseline_tracker_{commit.stdout.strip()}"
-    package.mkdir()
-    files = [(f"{vision}/{name}", name) for name in listed.stdout.split() if name.endswith(".py")]
+    files = [(f"{vision}/{name}", name) for name in names if name.endswith(".py")]
     files.append((LIGHT_TRACKER, "light_tracker.py"))
     for path, name in files:
         src = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=REPO, capture_output=True, check=False)
