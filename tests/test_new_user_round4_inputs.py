@@ -189,3 +189,13 @@ def test_stdout_on_a_full_disk_is_one_line():
         )
     assert proc.returncode == 2
     assert proc.stderr.strip() == "tanview: error: cannot write the standard output: No space left on device"
+
+
+@pytest.mark.parametrize("uri", ["http://example.com/x.obj", "https://example.com/dir/bunny.stl", "file:///tmp/x.obj"])
+def test_a_mesh_given_as_a_url_is_named_as_one(tmp_path, capsys, uri):
+    """Before: "mesh file not found: http:/example.com/x.obj" (Path() collapsed the scheme's "//"),
+    as if the file were missing rather than the kind of source unsupported."""
+    path = tmp_path / "s.yaml"
+    path.write_text(f"end_effector:\n  object: {{kind: mesh, mesh: '{uri}'}}\n")
+    assert cli.main(["scenario", "--show", str(path)]) == 2
+    _one_line(capsys.readouterr().err, uri, "is not a mesh source", "download the file and give its path")

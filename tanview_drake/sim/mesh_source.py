@@ -41,6 +41,13 @@ def resolve_mesh(uri: str) -> Path:
             path = Path(PackageMap().ResolveUrl(uri))
         except Exception as exc:  # noqa: BLE001 -- pydrake raises RuntimeError with long text
             raise MeshSourceError(f"cannot resolve {uri}: {' '.join(str(exc).split())}") from None
+    elif "://" in uri:
+        # Path() would collapse the scheme's "//" and report "not found: http:/...": name what it is.
+        scheme = uri.split("://", 1)[0]
+        raise MeshSourceError(
+            f"{uri}: {scheme}:// is not a mesh source this package reads (a path, package:// or "
+            "pybullet_data://); download the file and give its path"
+        )
     else:
         path = Path(uri).expanduser()
     if path.suffix.lower() not in MESH_SUFFIXES:
