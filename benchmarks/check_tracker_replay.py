@@ -8,21 +8,23 @@ The sequences: each scenario's start pose, held, then joints 4 and 5 stepped alo
 periods and motions (slow, fast, back), VTK frames with the scenario's own image noise drawn per
 frame time. The second half of each sequence also feeds the tracker an affine frame (the
 scenario's lights, centred: any affine transform of them is one), so the re-acquisition by Eq. 1
-and the identity check run too. Frames are rendered once and kept under --cache.
+and the identity check run too. Frames are rendered once and kept under --cache (both trackers
+read the same kept frames, so a cache older than today's renderer still compares like with like).
 
 Usage: .venv/bin/python benchmarks/check_tracker_replay.py [--baseline 4b83597] [--frames 150]
-       [--scenarios default noise_5 ...] [--cache /tmp/wt-speed/replay]
+       [--scenarios default noise_5 ...] [--cache DIR (default: the system's temporary folder)]
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _options import OneLineParser, whole  # noqa: E402
 from baseline import load_tracker  # noqa: E402
 
 ROBUSTNESS = Path(__file__).resolve().parents[1] / "tanview_drake/sim/scenarios/robustness"
@@ -152,14 +154,17 @@ def replay(name: str, n: int, cache: Path, old_module) -> tuple[int, list[str]]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = OneLineParser()
     ap.add_argument("--baseline", default="4b83597", help="git revision whose tracker to compare with")
-    ap.add_argument("--frames", type=int, default=150, help="frames per scenario")
+    ap.add_argument("--frames", type=whole("--frames"), default=150, help="frames per scenario")
     ap.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), help=f"from {', '.join(SCENARIOS)}")
-    ap.add_argument("--cache", type=Path, default=Path("/tmp/wt-speed/replay"), help="rendered frames kept here")
+    ap.add_argument(
+        "--cache",
+        type=Path,
+        default=Path(tempfile.gettempdir()) / "tanview_replay_frames",
+        help="rendered frames kept here",
+    )
     args = ap.parse_args()
-    if args.frames < 1:
-        sys.exit(f"replay: error: --frames must be >= 1, got {args.frames}")
     unknown = [x for x in args.scenarios if x != "default" and not (ROBUSTNESS / f"{x}.yaml").exists()]
     if unknown:
         sys.exit(f"replay: error: no scenario {', '.join(unknown)} (default or a robustness/ file's name)")

@@ -27,6 +27,11 @@ from scipy import ndimage, optimize, special
 from .fxaa import _RESIDUAL_FLOOR as _FXAA_RESIDUAL_FLOOR
 from .fxaa import LUMA, fxaa_sphere_centres
 
+# any / all of a 1-d array (or along an axis given) by the ufuncs' reductions: the array methods'
+# Python wrappers cost more than the work on a few lights (vision.tracking's too).
+_any, _all = np.logical_or.reduce, np.logical_and.reduce
+
+
 __all__ = [
     "Blobs",
     "area_flags",
@@ -868,11 +873,6 @@ try:  # np.linalg.solve's own gufunc (the same LU, the same values), if this num
     from numpy.linalg._umath_linalg import solve as _lu_solve
 except ImportError:  # pragma: no cover
     _lu_solve = None
-
-
-# any / all of a 1-d array (or along an axis given) by the ufuncs' reductions: the array methods'
-# Python wrappers cost more than the work on a few lights.
-_any, _all = np.logical_or.reduce, np.logical_and.reduce
 
 
 def _solve_normal(S: np.ndarray) -> list[tuple[float, float, float]]:

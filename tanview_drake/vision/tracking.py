@@ -148,6 +148,8 @@ from .assignment import gated_assignment, initial_identities
 from .detection import (
     OUTLINE_ERROR_PX,
     Blobs,
+    _all,
+    _any,
     area_flags,
     cut_flags,
     detect_blobs,
@@ -691,11 +693,6 @@ def rest_bound_px(blobs: Blobs) -> np.ndarray:
     return np.maximum(phase, REST_JITTER_STDS * np.sqrt(2.0) * np.asarray(blobs.edge_jitter, float))
 
 
-# any / all of a 1-d array (or along an axis given) by the ufuncs' reductions: the array methods'
-# Python wrappers cost more than the work on a few lights.
-_any, _all = np.logical_or.reduce, np.logical_and.reduce
-
-
 def _sum(a: np.ndarray) -> float:
     """np.sum(a) of every entry (its reduction, without the wrapper)."""
     return np.add.reduce(a, axis=None)
@@ -984,7 +981,9 @@ def track_frame(
     # cut a light that is not moving, and a whole light's shape verdict flickering at rest is the
     # raster's noise at the threshold of cut_flags (the doll at 320x240 held two lights lost in
     # Steps 4-7).
-    prev_ok = _all(np.isfinite(prev), axis=1)  # (prev is first written after its last use below)
+    # Which lights the previous frame had: taken before rule 8 below may put a believed light's
+    # measurement into prev (it had one: the rules below read prev_ok as the previous frame's).
+    prev_ok = _all(np.isfinite(prev), axis=1)
     assigned_prev = np.flatnonzero((idx >= 0) & prev_ok)
     moved_px = np.hypot(*(dets[idx[assigned_prev]] - measured[assigned_prev]).T) if assigned_prev.size else np.zeros(0)
     still = bool(assigned_prev.size) and float(_median0(moved_px)) <= p.max_bias_px
