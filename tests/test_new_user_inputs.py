@@ -12,6 +12,7 @@ from tanview_drake.cli import main as cli
 from tanview_drake.experiments import workers
 from tanview_drake.sim import scenario_checks
 from tanview_drake.sim.scenario import ScenarioError, load_scenario
+from tests.cli_checks import one_line as _one_line
 
 # Six lights within +-4 mm of a plane that faces the camera at the start (a new user's layout of
 # the first round): it converged 1.1-1.4 deg off with nothing said.
@@ -19,16 +20,6 @@ FACING_PLANE = (
     "end_effector: {lights: [[0.10, -0.120, 0.22], [-0.10, -0.116, 0.20], [0.09, -0.124, 0.06], "
     "[-0.09, -0.118, 0.05], [0.0, -0.123, 0.27], [0.02, -0.117, 0.13]]}"
 )
-
-
-def _one_line(stderr: str, kind: str, *words: str) -> str:
-    lines = stderr.splitlines()
-    assert "Traceback" not in stderr
-    assert len(lines) == 1, stderr
-    assert lines[0].startswith(f"tanview: {kind}: "), stderr
-    for w in words:
-        assert w in lines[0], f"{w!r} not in {lines[0]!r}"
-    return lines[0]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -12,17 +12,9 @@ from PIL import Image
 from tanview_drake.cli import main as cli
 from tanview_drake.sim import objects, scenario_checks
 from tanview_drake.sim.scenario import RENAMED_KEYS, ScenarioError, load_scenario
+from tests.cli_checks import one_line as _one_line
 
 POINT = "contour_point: {mode: image_point, point_px: [319, 214.5]}\n"
-
-
-def _one_line(stderr: str, kind: str, *words: str) -> str:
-    lines = stderr.strip().splitlines()
-    assert "Traceback" not in stderr
-    assert len(lines) == 1 and lines[0].startswith(f"tanview: {kind}: "), stderr
-    for w in words:
-        assert w in lines[0], f"{w!r} not in {lines[0]!r}"
-    return lines[0]
 
 
 @pytest.fixture(autouse=True)

@@ -10,6 +10,7 @@ import pytest
 
 from tanview_drake.cli import main as cli
 from tanview_drake.experiments import sweep
+from tests.cli_checks import one_line
 
 BASE = """\
 experiment: {camera_mode: projected}
@@ -19,12 +20,7 @@ seed: 5
 
 
 def _one_error(err: str, *words: str) -> str:
-    lines = err.strip().splitlines()
-    assert "Traceback" not in err
-    assert len(lines) == 1 and lines[0].startswith("tanview: error: "), err
-    for w in words:
-        assert w in lines[0], f"{w!r} not in {lines[0]!r}"
-    return lines[0]
+    return one_line(err, "error", *words)
 
 
 def _spec(tmp_path: Path, grids: str, name: str = "spec.yaml", head: str = BASE) -> Path:

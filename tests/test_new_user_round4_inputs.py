@@ -10,15 +10,11 @@ from pathlib import Path
 import pytest
 
 from tanview_drake.cli import main as cli
+from tests.cli_checks import one_line
 
 
 def _one_line(stderr: str, *words: str) -> str:
-    lines = stderr.strip().splitlines()
-    assert "Traceback" not in stderr
-    assert len(lines) == 1 and lines[0].startswith("tanview: error: "), stderr
-    for w in words:
-        assert w in lines[0], f"{w!r} not in {lines[0]!r}"
-    return lines[0]
+    return one_line(stderr, "error", *words)
 
 
 def _earlier_run(out: Path) -> dict[str, bytes]:
