@@ -110,7 +110,10 @@ _REDIRECTS = (
 def load_tracker(rev: str) -> types.ModuleType:
     """systems/light_tracker.py as it was at git revision `rev`, on that revision's whole vision
     package (tracking.py, detection.py and their siblings), as a module of its own: its
-    LightTracker runs the old update end to end, beside today's, in the same process."""
+    LightTracker runs the old update end to end, beside today's, in the same process. Unlike
+    bench_tracker's `load_tree` (the whole package exported), its port types and core.affine are
+    today's (_REDIRECTS), so the old tracker takes today's input values as they are, the affine
+    frame that check_tracker_replay feeds included (an exported tree's would be its own class)."""
     root, package, names = _revision_package(rev, "tracking.py", "baseline_tracker")
     vision = str(Path(DETECTION).parent)
     files = [(f"{vision}/{name}", name) for name in names if name.endswith(".py")]
