@@ -432,6 +432,11 @@ def find_spec(name_or_path: str) -> Path:
     shipped = STUDIES_DIR / f"{p.stem}.yaml"
     if p.parent == Path(".") and shipped.is_file():
         return shipped
+    from ..sim.files import why_missing
+
+    missing = why_missing(p)
+    if missing not in (None, "not found"):
+        raise SpecError(f"sweep spec {name_or_path} is {missing}")
     known = ", ".join(sorted(f.stem for f in STUDIES_DIR.glob("*.yaml")))
     raise SpecError(f"sweep spec not found: {name_or_path} (shipped studies: {known})")
 

@@ -53,6 +53,13 @@ def resolve_mesh(uri: str) -> Path:
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise MeshSourceError(f"{uri} is not a mesh file ({', '.join(MESH_SUFFIXES)})")
     if not path.is_file():
+        from .files import why_missing
+
+        missing = why_missing(path)
+        if missing is None:
+            raise MeshSourceError(f"mesh {path} is not a file (a directory?)")
+        if missing != "not found":
+            raise MeshSourceError(f"mesh {path} is {missing}")
         where = (
             ""
             if path.is_absolute()

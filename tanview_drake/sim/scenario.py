@@ -1106,14 +1106,17 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
     import yaml
     from pydrake.common.yaml import yaml_load_typed
 
+    from .files import why_missing
+
     if filename is None and data is None:
         filename = DEFAULT_SCENARIO
     if isinstance(filename, str) and not filename.strip():
         raise ScenarioError("the scenario file name is empty")
     if filename is not None and Path(filename).is_dir():
         raise ScenarioError(f"scenario {filename} is a directory, not a YAML file")
-    if filename is not None and not Path(filename).exists():
-        raise ScenarioError(f"scenario file not found: {filename}")
+    if filename is not None and (missing := why_missing(filename)) is not None:
+        what = f"not found: {filename}" if missing == "not found" else f"{filename} is {missing}"
+        raise ScenarioError(f"scenario file {what}")
     if filename is not None and Path(filename).suffix.lower() in (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae"):
         # A researcher's first try with their own object: the mesh given where its scenario goes
         # (before: "'utf-8' codec can't decode byte 0xd2", or "must be a mapping, got 'v -0.047 ...'").

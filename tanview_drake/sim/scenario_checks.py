@@ -98,6 +98,13 @@ def check_run_time(s: Scenario) -> None:
                 f"{key} ({when:g} s) is after the run's end: a run is given at most {t:.4g} s of simulated "
                 "time (Step 2's sweep, the update budget, Step 8), so the fault would never happen"
             )
+    # A zoom still under way when the run ends is not the zoom asked for (1e300 s: none of it).
+    if f.zooms() and f.zoom.t + f.zoom.duration_s > t:
+        raise ScenarioError(
+            f"faults.zoom ends at {f.zoom.t + f.zoom.duration_s:.4g} s (t + duration_s), after the run's end: a run "
+            f"is given at most {t:.4g} s of simulated time, so it would see only part of the zoom; shorten "
+            "faults.zoom.duration_s"
+        )
 
 
 def check_colours(s: Scenario) -> None:
