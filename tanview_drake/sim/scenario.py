@@ -563,6 +563,7 @@ class ZoomFault:
         between two frames.""",
         "s",
         NON_NEGATIVE,
+        also="t + duration_s before the run's end (its time budget)",
     )
 
 
