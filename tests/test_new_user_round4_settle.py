@@ -7,8 +7,23 @@ import numpy as np
 import pytest
 
 from tanview_drake.core import motion
-from tanview_drake.sim.diagram import SETTLED_LAG, supervisor_params
+from tanview_drake.sim.diagram import SETTLED_LAG, STEP8_SETTLED_LAG, supervisor_params
 from tanview_drake.sim.scenario import load_scenario
+from tanview_drake.systems.reorientation_supervisor import SupervisorParams
+
+
+def _worst_lag_after(kp: float, kd: float, t: float) -> float:
+    """The largest error of the step response of q'' = kp (1 - q) - kd q' from rest, from time t
+    on (the simulated response, not the bound's formula)."""
+    h = 1e-4
+    q = v = 0.0
+    worst = 0.0
+    for k in range(int((t + 5.0) / h)):
+        v += h * (kp * (1.0 - q) - kd * v)
+        q += h * v
+        if k * h >= t:
+            worst = max(worst, abs(1.0 - q))
+    return worst
 
 
 def test_the_default_servo_keeps_settle_s():
@@ -22,15 +37,15 @@ def test_a_soft_servo_waits_until_its_lag_has_decayed(kp, kd):
     s = load_scenario(data=f"kp: {kp}\nkd: {kd}\n")
     settle = supervisor_params(s).settle
     assert settle >= s.strategy.settle_s
-    # The step response of q'' = kp (1 - q) - kd q' from rest: its error stays within the settled
-    # share from `settle` on (checked on the simulated response, not on the bound's formula).
-    h = 1e-4
-    q = v = 0.0
-    worst_after = 0.0
-    for k in range(int((settle + 5.0) / h)):
-        v += h * (kp * (1.0 - q) - kd * v)
-        q += h * v
-        if k * h >= settle:
-            worst_after = max(worst_after, abs(1.0 - q))
-    assert worst_after <= SETTLED_LAG * 1.05
+    assert _worst_lag_after(kp, kd, settle) <= SETTLED_LAG * 1.05
     assert np.isfinite(settle)
+
+
+def test_step8_probes_wait_for_a_soft_servo_too():
+    """Round 4's "noticed": Step 8's probes waited a fixed 0.3 s after each move (measured at the
+    default kp 400, kd 40), which left kp 100, kd 8 most of its lag when a noisy view was probed."""
+    assert supervisor_params(load_scenario()).step8_hold == SupervisorParams.step8_hold
+    s = load_scenario(data="kp: 100.0\nkd: 8.0\n")
+    hold = supervisor_params(s).step8_hold
+    assert _worst_lag_after(s.kp, s.kd, SupervisorParams.step8_hold) > 10 * STEP8_SETTLED_LAG  # too short
+    assert _worst_lag_after(s.kp, s.kd, hold) <= STEP8_SETTLED_LAG * 1.05

@@ -76,6 +76,11 @@ def tangent_spec(s: Scenario, outline_sigma: bool = True) -> tangent.TangentSpec
 
 # The share of a joint servo's lag left when the arm counts as at rest for t0's view (Steps 2-3).
 SETTLED_LAG = 0.01
+# ... and the share left when a Step 8 probe may be measured without the lights being still (under
+# image noise they never are): 0.29 s at the default 400, 40, under the 0.3 s measured there
+# (SupervisorParams.step8_hold), which stands; kp 100, kd 8 waits 1.46 s, where 0.3 s left up to
+# 0.66 of the lag (the bound of core.motion.servo_settle_time) when the view was probed.
+STEP8_SETTLED_LAG = 0.02
 
 
 def supervisor_params(
@@ -105,6 +110,7 @@ def supervisor_params(
         settle=max(st.settle_s, motion.servo_settle_time(s.kp, s.kd, remaining=SETTLED_LAG)),
         step8_range=np.deg2rad(st.step8_range_deg),
         step8_speed=np.deg2rad(st.step8_speed_deg_s),
+        step8_hold=max(SupervisorParams.step8_hold, motion.servo_settle_time(s.kp, s.kd, remaining=STEP8_SETTLED_LAG)),
         restore_rounds=st.restore_rounds,
         restore_tolerance=st.restore_tolerance,
         use_reference_view=use_reference_view,
