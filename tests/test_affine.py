@@ -8,6 +8,7 @@ its column axis Rot^T e2 and its viewing direction Rot^T e3.
 import numpy as np
 import pytest
 
+from tanview_drake.core import affine
 from tanview_drake.core.affine import (
     AffineFrame,
     DegenerateFrameError,
@@ -438,3 +439,17 @@ def test_image_procrustes():
     assert rms2 > 1.0
     with pytest.raises(ValueError):
         image_procrustes(a, b, valid=np.array([1, 0, 0, 0, 0, 0], bool))
+
+
+def test_the_direct_svd_gives_numpys_own_numbers():
+    """affine._svd calls np.linalg.svd's gufunc without its wrapper (Theorem 1 at every frame): the
+    same LAPACK call, so the same bits, for the shapes Theorem 1 uses and for a rank-deficient one."""
+    rng = np.random.default_rng(5)
+    for shape in ((2, 3), (3, 4), (3, 4), (4, 3)):
+        for full in (False, True):
+            a = rng.normal(size=shape) * 10.0 ** rng.uniform(-4, 4)
+            if shape == (4, 3):
+                a[1] = 2.0 * a[0]
+            for mine, numpys in zip(affine._svd(a, full), np.linalg.svd(a, full_matrices=full), strict=True):
+                assert mine.shape == numpys.shape
+                assert np.array_equal(mine, numpys)

@@ -494,6 +494,27 @@ def triangulate_affine(
     return A, res, float(np.sqrt(np.mean(np.sum(res**2, axis=1)))), sv
 
 
+try:  # np.linalg.svd's own gufuncs (the same LAPACK call, the same numbers), if this numpy has them
+    from numpy.linalg._umath_linalg import svd_f as _svd_full
+    from numpy.linalg._umath_linalg import svd_s as _svd_reduced
+except ImportError:  # pragma: no cover
+    _svd_full = _svd_reduced = None
+
+
+def _svd(a: np.ndarray, full_matrices: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """np.linalg.svd(a, full_matrices) of a finite float64 matrix, its gufunc called directly: the
+    wrapper's checks and its error-state context cost more than the SVD of Theorem 1's 2 x 3 and
+    3 x 4 matrices, three of which run at every camera frame (CEvaluator). A result that is not
+    finite (LAPACK did not converge) goes through np.linalg.svd, which raises as before."""
+    gufunc = _svd_full if full_matrices else _svd_reduced
+    if gufunc is not None:
+        with np.errstate(all="ignore"):
+            u, s, vt = gufunc(a, signature="d->ddd")
+        if np.logical_and.reduce(np.isfinite(s)):
+            return u, s, vt
+    return np.linalg.svd(a, full_matrices=full_matrices)
+
+
 def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a × b of two 3-vectors with np.cross's own products and differences (the same numbers):
     np.cross spends ~50 µs on its general broadcasting, more than Theorem 1's two SVDs."""
@@ -511,11 +532,11 @@ def camera_vectors(Pi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     finite or not of rank 2.
     """
     Pi = np.asarray(Pi, dtype=float).reshape(2, 3)
-    if not np.all(np.isfinite(Pi)):
+    if not np.logical_and.reduce(np.isfinite(Pi), axis=None):
         raise DegenerateFrameError("projection matrix contains NaN/inf")
     # One SVD for the rank test and the pseudo-inverse (np.linalg.pinv's own arithmetic on it: the
     # same P), not two: this runs at every camera frame (Theorem 1, CEvaluator).
-    u, sv, vt = np.linalg.svd(Pi, full_matrices=False)
+    u, sv, vt = _svd(Pi, full_matrices=False)
     if sv[0] <= 0 or sv[1] / sv[0] < 1e-12:
         raise DegenerateFrameError("projection matrix has rank < 2: no viewing direction")
     P = vt.T @ ((1.0 / sv)[:, None] * u.T)
@@ -547,13 +568,15 @@ def _unit_kappa_lambda(X: np.ndarray, Cvec: np.ndarray, Xi0: np.ndarray, Q: np.n
     arbitrary scales of R, C (~1/|Pi|) and Xi (~1/|Pi|^2). kappa and lambda themselves are
     those of the unnormalised system, as Eq. (3) prescribes.
     """
-    M = np.column_stack([X, Cvec, Xi0, Q]).astype(float)
-    if not np.all(np.isfinite(M)):
+    # (np.column_stack's, np.linalg.norm's and np.all's values, without their wrappers: this runs
+    # twice at every camera frame)
+    M = np.array([X, Cvec, Xi0, Q], dtype=float).T
+    if not np.logical_and.reduce(np.isfinite(M), axis=None):
         return None
-    d = np.linalg.norm(M, axis=0)
-    if np.any(d == 0):
+    d = np.sqrt(np.add.reduce(M * M, axis=0))
+    if np.logical_or.reduce(d == 0):
         return None
-    _, sv, Vt = np.linalg.svd(M / d)
+    _, sv, Vt = _svd(M / d, full_matrices=True)
     if sv[2] < NULL_RANK_RTOL * sv[0]:
         return None
     nvec = Vt[-1]
