@@ -48,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 import tanview_drake.sim.scenario as scenario_module
+from tanview_drake.experiments.public import light_arm_note
 from tanview_drake.experiments.workers import process_pool
 
 FAMILY = Path(scenario_module.__file__).parent / "scenarios" / "robustness"
@@ -170,6 +171,7 @@ def run_one(name: str, path: str | None, budget: bool = False, renderer: str | N
             zip(("light_err_px", "swaps"), worst_valid_light_error_px(s, cam, uv[:m], valid[:m], x[:m]), strict=True)
         ),
         "budget": run_error_budget(s, r, cam) if budget else None,
+        "arm_overlap": r.get("light_arm_overlap"),
         "wall_s": time.perf_counter() - t0,
     }
 
@@ -206,6 +208,8 @@ def table(rows: list[dict]) -> str:
             f"{r['light_err_px']:8.3f} {r['swaps']:5d} {r['wall_s']:6.0f}"
             + ("" if ok else "   <- misses a target" + ("" if r["converged"] else f": {r['reason']}"))
         )
+    # (Ground truth: the set-up, not the tracker. Its frames still count in the light column.)
+    out += [f"{r['name']}: {light_arm_note(r['arm_overlap'])}" for r in rows if r.get("arm_overlap")]
     return "\n".join(out)
 
 

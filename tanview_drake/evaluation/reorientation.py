@@ -56,6 +56,7 @@ def evaluate_run(s: Scenario, result: dict, camera: KinematicCamera | None = Non
             s, camera_at(s, camera, _phase_start(result, "restore_view")), q_servo, sp
         )
     )
+    result["light_arm_overlap"] = light_arm_overlap(s, result)
     rod = tuple(s.end_effector.rod_rgba[:3])
     result["rod_angle_deg"] = float("nan")
     img = result.get("_image_final")
@@ -90,9 +91,34 @@ def servo_end_joints(result: dict) -> np.ndarray | None:
     return np.asarray(x[:6, max(k, end)], float)
 
 
+def light_arm_overlap(s: Scenario, result: dict) -> dict | None:
+    """Where the run took the arm through a light (`ground_truth.light_arm_depth_m`, at every
+    `plant_state` sample): None where it never did (or without that log), else the lights (model
+    indices), the arm's parts, the deepest reach (mm) and the first and last times (s). Such a
+    light is hidden in part by the solid it sinks into, which is what an occluder in front would
+    leave of it, and the tracker is judged on it all the same; the record says the set-up is one
+    a real arm would collide in (a light mounted where the forearm passes)."""
+    logs = result.get("_logs") or {}
+    if "plant_state" not in logs:
+        return None
+    t, x = logs["plant_state"]
+    depth = np.array([ground_truth.light_arm_depth_m(s, x[:6, k]) for k in range(len(t))])  # N x n x parts
+    if depth.size == 0 or float(depth.max()) <= 0.0:
+        return None
+    hit = np.flatnonzero(np.any(depth > 0.0, axis=(1, 2)))
+    lights, parts = np.nonzero(np.any(depth > 0.0, axis=0))
+    return {
+        "lights": sorted({int(i) for i in lights}),
+        "parts": sorted({ground_truth.ARM_PARTS[int(k)] for k in parts}),
+        "max_depth_mm": float(1e3 * depth.max()),
+        "from_s": float(t[hit[0]]),
+        "to_s": float(t[hit[-1]]),
+    }
+
+
 # Joint 4 is held during Steps 4-7: it has started Step 8's turn once it is this far from there
 # (far below any Step 8 motion, far above the controller's tracking error at rest).
 JOINT4_AT_REST_DEG = 1e-3
 
 
-__all__ = ["evaluate_run", "servo_end_joints"]
+__all__ = ["evaluate_run", "light_arm_overlap", "servo_end_joints"]

@@ -148,6 +148,7 @@ SUMMARY_KEYS = (
     "p_object_m",
     "p_normal_sigma_deg",
     "p_normal_note",
+    "light_arm_overlap",
     "history",
 )
 
@@ -280,7 +281,19 @@ def reorient_verdict(summary: dict) -> dict:
             "Step 3's own uncertainty on the contour tangent exceeds the tangent-plane target, so meeting it is "
             "not to be expected (tangent_fit.warning)"
         )
+    if summary.get("light_arm_overlap"):
+        notes.append(light_arm_note(summary["light_arm_overlap"]))
     return verdict(checks, note="; ".join(notes))
+
+
+def light_arm_note(overlap: dict) -> str:
+    """A sentence on `light_arm_overlap` (evaluation.reorientation): the arm passed through a light."""
+    lights, parts = ", ".join(str(i) for i in overlap["lights"]), " and ".join(overlap["parts"])
+    return (
+        f"the arm's {parts} passed through light {lights} (up to {overlap['max_depth_mm']:.1f} mm, "
+        f"t = {overlap['from_s']:.2f}-{overlap['to_s']:.2f} s): a real arm would collide with it there; move the "
+        "light farther from the wrist (light_arm_overlap)"
+    )
 
 
 def reorient_table(summary: dict, out: str | Path) -> str:

@@ -1,0 +1,60 @@
+"""Ground truth (evaluation only): a light the arm passes through. A light mounted where the forearm
+passes is hidden in part by the solid it sinks into; the run record and the verdict say so."""
+
+import numpy as np
+
+from tanview_drake.evaluation import ground_truth
+from tanview_drake.evaluation.reorientation import light_arm_overlap
+from tanview_drake.experiments.public import reorient_verdict
+from tanview_drake.sim.light_projector import arm_capsules
+from tanview_drake.sim.scenario import load_scenario
+
+
+def _light_at(s, q, world_point):
+    """The scenario with its light 0 moved (in the object frame) to `world_point` at joints q."""
+    T = ground_truth.object_pose(s, q)
+    p_O = T[:3, :3].T @ (np.asarray(world_point, float) - T[:3, 3])
+    lights = [list(map(float, p_O))] + [list(p) for p in s.end_effector.lights[1:]]
+    return load_scenario(data=f"end_effector: {{lights: {lights}}}")
+
+
+def test_the_default_lights_are_clear_of_the_arm():
+    s = load_scenario()
+    assert ground_truth.light_arm_depth_m(s, s.initial_q()).max() < 0.0
+
+
+def test_a_light_on_the_forearms_axis_reaches_in_by_its_radius_and_the_cylinder_s():
+    s = load_scenario()
+    q = s.initial_q()
+    A, B, R = arm_capsules(q)
+    forearm = ground_truth.ARM_PARTS.index("forearm")
+    middle = 0.5 * (A[forearm] + B[forearm])
+    depth = ground_truth.light_arm_depth_m(_light_at(s, q, middle), q)
+    assert np.isclose(depth[0, forearm], R[forearm] + s.end_effector.light_radius)
+    # Just past the flat end, along the axis: the end disc is nearer than the side.
+    axis = (B[forearm] - A[forearm]) / np.linalg.norm(B[forearm] - A[forearm])
+    beyond = B[forearm] + 0.003 * axis
+    depth = ground_truth.light_arm_depth_m(_light_at(s, q, beyond), q)
+    assert np.isclose(depth[0, forearm], s.end_effector.light_radius - 0.003)
+
+
+def test_the_run_record_and_the_verdict_name_the_overlap():
+    s = load_scenario()
+    q = s.initial_q()
+    A, B, R = arm_capsules(q)
+    forearm = ground_truth.ARM_PARTS.index("forearm")
+    axis = (B[forearm] - A[forearm]) / np.linalg.norm(B[forearm] - A[forearm])
+    side = np.cross(axis, np.eye(3)[int(np.argmin(np.abs(axis)))])
+    side /= np.linalg.norm(side)
+    touching = _light_at(s, q, 0.5 * (A[forearm] + B[forearm]) + (R[forearm] + 0.004) * side)
+    t = np.array([0.0, 1.0, 2.0])
+    x = np.zeros((12, 3))
+    x[:6] = q[:, None]
+    record = light_arm_overlap(touching, {"_logs": {"plant_state": (t, x)}})
+    assert record["lights"] == [0] and record["parts"] == ["forearm"]
+    assert np.isclose(record["max_depth_mm"], 1e3 * touching.end_effector.light_radius - 4.0)
+    assert (record["from_s"], record["to_s"]) == (0.0, 2.0)
+    assert light_arm_overlap(s, {"_logs": {"plant_state": (t, x)}}) is None
+    summary = {"converged": True, "tangent_plane_error_deg": 0.1, "control_updates": 10, "light_arm_overlap": record}
+    note = reorient_verdict(summary)["note"]
+    assert "forearm passed through light 0" in note and "collide" in note
