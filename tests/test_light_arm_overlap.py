@@ -6,7 +6,7 @@ import numpy as np
 from tanview_drake.evaluation import ground_truth
 from tanview_drake.evaluation.reorientation import light_arm_overlap
 from tanview_drake.experiments.public import reorient_verdict
-from tanview_drake.sim.light_projector import arm_capsules
+from tanview_drake.sim.light_projector import ARM_PARTS, arm_capsules
 from tanview_drake.sim.scenario import load_scenario
 
 
@@ -27,7 +27,7 @@ def test_a_light_on_the_forearms_axis_reaches_in_by_its_radius_and_the_cylinder_
     s = load_scenario()
     q = s.initial_q()
     A, B, R = arm_capsules(q)
-    forearm = ground_truth.ARM_PARTS.index("forearm")
+    forearm = ARM_PARTS.index("forearm")
     middle = 0.5 * (A[forearm] + B[forearm])
     depth = ground_truth.light_arm_depth_m(_light_at(s, q, middle), q)
     assert np.isclose(depth[0, forearm], R[forearm] + s.end_effector.light_radius)
@@ -42,7 +42,7 @@ def test_the_run_record_and_the_verdict_name_the_overlap():
     s = load_scenario()
     q = s.initial_q()
     A, B, R = arm_capsules(q)
-    forearm = ground_truth.ARM_PARTS.index("forearm")
+    forearm = ARM_PARTS.index("forearm")
     axis = (B[forearm] - A[forearm]) / np.linalg.norm(B[forearm] - A[forearm])
     side = np.cross(axis, np.eye(3)[int(np.argmin(np.abs(axis)))])
     side /= np.linalg.norm(side)
@@ -58,3 +58,18 @@ def test_the_run_record_and_the_verdict_name_the_overlap():
     summary = {"converged": True, "tangent_plane_error_deg": 0.1, "control_updates": 10, "light_arm_overlap": record}
     note = reorient_verdict(summary)["note"]
     assert "forearm passed through light 0" in note and "collide" in note
+
+
+def test_a_light_inside_the_forearm_at_the_start_is_warned_of():
+    """The 7 mm lights of a new user's layout (round 4), the lights_offset set-up's light 3: inside
+    the forearm from the first frame. `tanview reorient` prints the warning before the run."""
+    from tanview_drake.sim.scenario_checks import light_arm_warnings, scenario_warnings
+
+    assert light_arm_warnings(load_scenario()) == []
+    s = load_scenario(
+        data="end_effector: {light_radius: 0.007, lights: [[0.13, 0.01, 0.135], [-0.09, 0.09, 0.155], "
+        "[0.06, -0.11, 0.205], [-0.10, -0.07, 0.075], [0.10, 0.23, 0.105]]}"
+    )
+    (line,) = light_arm_warnings(s)
+    assert "lights[3] is 2.9 mm inside the arm's forearm" in line and "collide" in line
+    assert line in scenario_warnings(s, 0.3)

@@ -48,36 +48,13 @@ def true_light_projections(scenario: Scenario, camera: CameraModel, q: np.ndarra
     return camera.project(light_positions(scenario, q))
 
 
-# The arm's rendered solids near the wrist (core/puma's `camera` visuals, which sim.light_projector
-# models as capsules for its visibility test): flat-ended cylinders for the elbow and the forearm,
-# a sphere for the wrist.
-ARM_PARTS = ("elbow", "forearm", "wrist")
-
-
 def light_arm_depth_m(scenario: Scenario, q: np.ndarray) -> np.ndarray:
-    """(n, 3): how far each light's sphere reaches into each of the arm's solids (`ARM_PARTS`) at
-    joint angles q (m; 0 or less where it is clear of it). A light the arm passes through is a
-    collision no real arm makes: the camera sees what the solid's surface leaves of it, as of a
-    light an occluder in front cuts, but it is not a set-up the hardware allows."""
-    from ..sim.light_projector import arm_capsules
+    """(n, parts): how far each light's sphere reaches into each of the arm's rendered solids
+    (`sim.light_projector.ARM_PARTS`) at joint angles q (m; 0 or less where it is clear of it):
+    `sim.light_projector.arm_reach_m` at the lights' true positions."""
+    from ..sim.light_projector import arm_reach_m
 
-    A, B, R = arm_capsules(np.asarray(q, float))
-    L = light_positions(scenario, q)
-    axis = B - A
-    length = np.sqrt(np.einsum("ij,ij->i", axis, axis))
-    u = axis / np.where(length > 0, length, 1.0)[:, None]
-    rel = L[:, None, :] - A[None]  # n x parts x 3
-    t = np.einsum("nkj,kj->nk", rel, u)
-    radial = np.linalg.norm(rel - t[..., None] * u[None], axis=2)
-    # Signed distance to a flat-ended cylinder (a sphere where its length is 0): outside, the
-    # distance to the nearer of its side and its end discs; inside, minus that to the surface.
-    dz = np.maximum(np.maximum(-t, t - length[None]), 0.0)
-    dr = np.maximum(radial - R[None], 0.0)
-    inside = -np.minimum(R[None] - radial, np.minimum(t, length[None] - t))
-    dist = np.where((dz > 0) | (dr > 0), np.hypot(dz, dr), inside)
-    sphere = length == 0
-    dist[:, sphere] = np.linalg.norm(rel[:, sphere], axis=2) - R[sphere]
-    return float(scenario.end_effector.light_radius) - dist
+    return arm_reach_m(light_positions(scenario, q), q, float(scenario.end_effector.light_radius))
 
 
 @dataclass(frozen=True)

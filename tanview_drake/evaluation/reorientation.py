@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..sim.light_projector import ARM_PARTS
 from ..sim.scenario import Scenario
 from ..sim.station import camera_at, camera_model
 from ..vision import contour_point
@@ -109,7 +110,7 @@ def light_arm_overlap(s: Scenario, result: dict) -> dict | None:
     lights, parts = np.nonzero(np.any(depth > 0.0, axis=0))
     return {
         "lights": sorted({int(i) for i in lights}),
-        "parts": sorted({ground_truth.ARM_PARTS[int(k)] for k in parts}),
+        "parts": sorted({ARM_PARTS[int(k)] for k in parts}),
         "max_depth_mm": float(1e3 * depth.max()),
         "from_s": float(t[hit[0]]),
         "to_s": float(t[hit[-1]]),

@@ -92,6 +92,35 @@ def arm_capsules(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return origin + axis * z[:, :1], origin + axis * z[:, 1:], _CAPSULE_RADII
 
 
+# `_ARM_CAPSULES`' parts by name; the camera renders each as a flat-ended cylinder (the wrist's, of
+# length 0, as a sphere), core/puma's `camera` visuals.
+ARM_PARTS = ("elbow", "forearm", "wrist")
+
+
+def arm_reach_m(lights_W: np.ndarray, q: np.ndarray, light_radius: float) -> np.ndarray:
+    """(n, parts): how far each light's sphere (world positions n x 3) reaches into each of the
+    arm's rendered solids (`ARM_PARTS`) at joint angles q (m; 0 or less where it is clear of it).
+    A light the arm passes through is a collision no real arm makes: the camera sees what the
+    solid's surface leaves of it, as of a light an occluder in front cuts, but the hardware does
+    not allow the set-up. (The capsules of the visibility test would count their round caps.)"""
+    A, B, R = arm_capsules(np.asarray(q, float))
+    axis = B - A
+    length = np.sqrt(np.einsum("ij,ij->i", axis, axis))
+    u = axis / np.where(length > 0, length, 1.0)[:, None]
+    rel = np.asarray(lights_W, float)[:, None, :] - A[None]  # n x parts x 3
+    t = np.einsum("nkj,kj->nk", rel, u)
+    radial = np.linalg.norm(rel - t[..., None] * u[None], axis=2)
+    # Signed distance to a flat-ended cylinder: outside, to the nearer of its side and its end
+    # discs; inside, minus that to its surface.
+    dz = np.maximum(np.maximum(-t, t - length[None]), 0.0)
+    dr = np.maximum(radial - R[None], 0.0)
+    inside = -np.minimum(R[None] - radial, np.minimum(t, length[None] - t))
+    dist = np.where((dz > 0) | (dr > 0), np.hypot(dz, dr), inside)
+    sphere = length == 0
+    dist[:, sphere] = np.linalg.norm(rel[:, sphere], axis=2) - R[sphere]
+    return float(light_radius) - dist
+
+
 @dataclass(frozen=True)
 class LightGeometry:
     """What the occlusion tests need of the scenario, gathered once: the lights (n×3, object

@@ -12,7 +12,7 @@ from pydrake.math import RigidTransform
 
 from ..core import puma
 from . import objects
-from .light_projector import visible_light_projections
+from .light_projector import ARM_PARTS, arm_reach_m, visible_light_projections
 from .mesh_source import MeshSourceError
 from .scenario import Scenario, ScenarioError, validate
 from .station import CameraModel, camera_model, mount_transform
@@ -344,6 +344,7 @@ def scenario_warnings(s: Scenario, tangent_target_deg: float) -> list[str]:
             "(end_effector.rod_height, rod_length)"
         )
     warnings += mesh_warnings(s)
+    warnings += light_arm_warnings(s)
     sigma3_px, err = light_layout_conditioning(s)
     if err <= tangent_target_deg:
         return warnings
@@ -355,6 +356,22 @@ def scenario_warnings(s: Scenario, tangent_target_deg: float) -> list[str]:
         f"error, which alone may put T_p(S) {err:.2g} deg off (target {tangent_target_deg:g} deg); spread the "
         f"lights out of their plane ({out_of_plane * 1e3:.2g} mm rms now), add lights, or widen "
         "strategy.sweep_amplitude_deg"
+    ]
+
+
+def light_arm_warnings(s: Scenario) -> list[str]:
+    """A light inside the arm's solids at the start pose (`light_projector.arm_reach_m`): a layout
+    a real arm collides with. The run renders what the solid's surface leaves of the light, and
+    the run's record says where else the arm went through it (`light_arm_overlap`)."""
+    q = s.initial_q()
+    X_WO = object_pose(s, q)
+    L_W = np.asarray(s.end_effector.lights, float) @ X_WO.rotation().matrix().T + X_WO.translation()
+    reach = arm_reach_m(L_W, q, s.end_effector.light_radius)
+    return [
+        f"end_effector.lights[{i}] is {1e3 * reach[i, k]:.1f} mm inside the arm's {ARM_PARTS[k]} at the start pose "
+        "(initial_joints_deg): a real arm would collide with it, and the camera sees only what the arm's surface "
+        "leaves of it; move the light farther from the wrist"
+        for i, k in zip(*np.nonzero(reach > 0.0), strict=True)
     ]
 
 
