@@ -873,6 +873,10 @@ try:  # np.linalg.solve's own gufunc (the same LU, the same values), if this num
     from numpy.linalg._umath_linalg import solve as _lu_solve
 except ImportError:  # pragma: no cover
     _lu_solve = None
+try:  # np.einsum's kernel, which np.einsum calls without an optimize path
+    from numpy._core._multiarray_umath import c_einsum as _c_einsum
+except ImportError:  # pragma: no cover
+    _c_einsum = np.einsum
 
 
 def _solve_normal(S: np.ndarray) -> list[tuple[float, float, float]]:
@@ -993,22 +997,33 @@ def edge_circle_centres(
     # The padding is put far off every circle: the biweight gives it no weight and no inlier.
     Z = np.where(cells, 0.5 * x2 + 0.5j * y2, 1e6)
 
-    def solve(wk: np.ndarray) -> list[tuple[float, float, float]]:
-        """Each light's (c_x, c_y, K), by LAPACK's LU as np.linalg.solve (its gufunc called
+    def solve(wk: np.ndarray) -> np.ndarray:
+        """Each light's (c_x, c_y, K) (g, 3), by LAPACK's LU as np.linalg.solve (its gufunc called
         directly: the wrapper's checks are most of the cost on a few 3 x 3 systems)."""
-        S = np.einsum("gn,kgn->gk", wk, prods)  # (not matmul: BLAS threads stall on a busy machine)
-        N, rhs = S[:, _NORMAL_AT].reshape(-1, 3, 3), S[:, 6:, None]
+        # (np.einsum's own kernel, without its wrapper; not matmul: BLAS threads stall on a busy
+        # machine)
+        S = _c_einsum("gn,kgn->gk", wk, prods)
         if _lu_solve is not None:
-            p = _lu_solve(N, rhs, signature="dd->d")[..., 0]
-            if np.logical_and.reduce(np.isfinite(p), axis=None):
-                return p.tolist()
+            p = _lu_solve(S[:, _NORMAL_AT].reshape(-1, 3, 3), S[:, 6:, None], signature="dd->d")[..., 0]
+            if _all(np.isfinite(p), axis=None):
+                return p
         # A singular system (its gufunc gives NaN) goes through np.linalg.solve, which raises.
-        return _solve_normal(S)
+        return np.array(_solve_normal(S), float).reshape(g, 3)
 
-    def distance(p: list[tuple[float, float, float]]) -> np.ndarray:
+    centre = np.empty(g, complex)
+    # (A view of it as (g, 2) floats: the centres written in place, the same values as complex(x, y).)
+    centre_xy = centre.view(float).reshape(g, 2)
+
+    def distance(p: np.ndarray) -> np.ndarray:
         """Each point's distance (px) to its light's circle, in units of the biweight's reach."""
-        d = np.abs(Z - np.array([complex(px, py) for px, py, _ in p])[:, None])
-        d -= np.array([math.sqrt(max(K + (px * px + py * py), 0.0)) for px, py, K in p])[:, None]
+        centre_xy[...] = p[:, :2]
+        d = np.abs(Z - centre[:, None])
+        # (math.sqrt's and max's values, elementwise: IEEE's square root is exact to the rounding)
+        r = p[:, 0] * p[:, 0]
+        r += p[:, 1] * p[:, 1]
+        r += p[:, 2]
+        np.maximum(r, 0.0, out=r)
+        d -= np.sqrt(r, out=r)[:, None]
         d *= scale
         return d
 
@@ -1026,7 +1041,6 @@ def edge_circle_centres(
             wk *= wk
             p = solve(wk)
             z = distance(p)
-    p, plain = np.array(p, float).reshape(g, 3), np.array(plain, float).reshape(g, 3)
     R2 = p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2
     ok = (
         (np.add.reduce(np.abs(z) < 1.0, axis=1) >= _EDGE_MIN_INLIERS * n_g)
