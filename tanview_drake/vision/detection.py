@@ -30,6 +30,8 @@ from .fxaa import LUMA, fxaa_sphere_centres
 # any / all of a 1-d array (or along an axis given) by the ufuncs' reductions: the array methods'
 # Python wrappers cost more than the work on a few lights (vision.tracking's too).
 _any, _all = np.logical_or.reduce, np.logical_and.reduce
+# np.clip's ufunc, which np.clip's wrapper calls (the same values for less overhead).
+_clip = np.clip if not isinstance(getattr(np._core.umath, "clip", None), np.ufunc) else np._core.umath.clip
 
 
 __all__ = [
@@ -506,9 +508,9 @@ def _measure(
         wgt = v / np.maximum(peak - bg - hi_cut, 1.0)
     else:  # (a float64 divisor, as np.maximum's: the weights are float64 either way)
         wgt = v / np.float64(max(peak - bg - hi_cut, 1.0))
-    # np.clip's values, without its wrapper's overhead
-    np.maximum(wgt, 0.0, out=wgt)
-    np.minimum(wgt, 1.0, out=wgt)
+    # np.clip's values, by its ufunc without the wrapper's overhead (no weight is -0.0 or NaN here,
+    # where the ufunc and maximum / minimum would differ)
+    _clip(wgt, 0.0, 1.0, out=wgt)
     if lo_cut > 0.0:
         wgt[~foot | (v <= lo_cut)] = 0.0
     else:  # v <= 0 weighs 0 already (clipped)
@@ -520,8 +522,20 @@ def _measure(
     s = float(M[0, 0])
     if s <= 0.0:
         return None
-    # M[q, p] / s = E[y^q x^p], as Python floats in one conversion.
-    (_, mx, m02, m03), (my, m11, m12, _), (m20, m21, _, _), (m30, _, _, _) = (M / s).tolist()
+    # M[q, p] / s = E[y^q x^p]: the sums as Python floats in one conversion, each divided there
+    # (the same IEEE division as numpy's).
+    (_, mx, m02, m03), (my, m11, m12, _), (m20, m21, _, _), (m30, _, _, _) = M.tolist()
+    mx, m02, m03, my, m11, m12, m20, m21, m30 = (
+        mx / s,
+        m02 / s,
+        m03 / s,
+        my / s,
+        m11 / s,
+        m12 / s,
+        m20 / s,
+        m21 / s,
+        m30 / s,
+    )
     # Each pixel is a unit box: its own variance, 1/12 per axis, is not the light's.
     sxx = m02 - mx * mx - 1.0 / 12.0
     syy = m20 - my * my - 1.0 / 12.0
@@ -1004,7 +1018,8 @@ def edge_circle_centres(
         # machine)
         S = _c_einsum("gn,kgn->gk", wk, prods)
         if _lu_solve is not None:
-            p = _lu_solve(S[:, _NORMAL_AT].reshape(-1, 3, 3), S[:, 6:, None], signature="dd->d")[..., 0]
+            # (take: the fancy index's values, without its overhead)
+            p = _lu_solve(S.take(_NORMAL_AT, axis=1).reshape(-1, 3, 3), S[:, 6:, None], signature="dd->d")[..., 0]
             if _all(np.isfinite(p), axis=None):
                 return p
         # A singular system (its gufunc gives NaN) goes through np.linalg.solve, which raises.
@@ -1157,11 +1172,14 @@ def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
     """A light's plateau level and the noise on it, from its core (its thresholded pixels less a
     one-pixel rim): the level is a high percentile (not the noisy maximum), the noise the robust
     spread below it. Saturated and noise-free: (255, 0)."""
-    core = cv2.erode(own.view(np.uint8), _TOUCH).view(bool)  # 0 / 1 in, 0 / 1 out
-    v = g[core] if np.count_nonzero(core) >= 5 else g[own]
-    lo, hi = cv2.minMaxLoc(v)[:2]
+    own8 = own.view(np.uint8)
+    core = cv2.erode(own8, _TOUCH)  # 0 / 1 in, 0 / 1 out
+    mask = core if cv2.countNonZero(core) >= 5 else own8
+    # (The extremes over the mask: the values of the selection's, which only a noisy plateau needs.)
+    lo, hi = cv2.minMaxLoc(g, mask)[:2]
     if lo == hi:  # a saturated light without noise: nothing to estimate
-        return float(v[0]), 0.0
+        return float(lo), 0.0
+    v = g[mask.view(bool)]
     k = int(0.9 * (v.size - 1))
     level = float(np.partition(v, k)[k])
     dev = np.abs(v - level)
