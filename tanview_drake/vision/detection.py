@@ -423,11 +423,12 @@ def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.nda
         b = bright[y0:y1, x0:x1]
         np.minimum(block[:, :, 0], block[:, :, 1], out=b)
         np.minimum(b, block[:, :, 2], out=b)
-        exact = cv2.threshold(b, thr - 1, 255, cv2.THRESH_BINARY)[1]
-        # Every pixel of the minimum's binary is one of the grey level's: the same count, the same.
+        # Every pixel of the minimum's binary is one of the grey level's: they differ where a pixel
+        # of the grey level's binary has a minimum below the threshold (one masked extreme for the
+        # minimum's binary and two counts; an empty region holds nothing to differ).
         region = binary[y0:y1, x0:x1]
-        if cv2.countNonZero(exact) != cv2.countNonZero(region):
-            region[...] = exact
+        if cv2.minMaxLoc(b, region)[0] < thr and cv2.countNonZero(region):
+            region[...] = cv2.threshold(b, thr - 1, 255, cv2.THRESH_BINARY)[1]
             changed = True
     if changed:
         contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
