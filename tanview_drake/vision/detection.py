@@ -1527,39 +1527,87 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1, whole: np.ndarray | None =
     m = len(blobs)
     if m == 0:
         return np.zeros(0, bool)
-    r = np.maximum(np.asarray(blobs.radii, float), 0.5)
-    r2 = r**2  # (read three times)
-    max_aniso = _ANISOTROPY_PER_BIAS * float(max_bias_px) / r + _RASTER_ANISOTROPY_PX2 / r2
+    # Per blob in Python floats: the same IEEE operations in the same order as numpy's elementwise
+    # ones on a few blobs, for a fraction of their calls' overhead; every min / max propagates NaN
+    # as np.minimum / np.maximum do.
+    b = float(max_bias_px)
+    r = [_max_nan(x, 0.5) for x in np.asarray(blobs.radii, float).tolist()]
+    r2 = [x * x for x in r]  # (np.square's values, as r**2 on an array)
     asym = np.asarray(blobs.asymmetry, float)
-    raster = _RASTER_ASYMMETRY_PX2 / r
+    raster = [_RASTER_ASYMMETRY_PX2 / x for x in r]
     if m >= 3:
         cap = raster
-        raster = np.minimum(_RASTER_ASYMMETRY_SPREAD * _finite_median(asym), raster)
+        spread = _RASTER_ASYMMETRY_SPREAD * _finite_median(asym)
+        raster = [_min_nan(spread, x) for x in raster]
         if whole is not None:
-            raster = np.where(np.asarray(whole, bool).reshape(m), cap, raster)
-    max_asym = _ASYMMETRY_PER_BIAS * float(max_bias_px) + raster
-    small = r < _MIN_RADIUS_VS_OTHERS * _median_of_others(r) if m >= 2 else np.zeros(m, bool)
-    fill = np.asarray(blobs.fill, float)
+            held = np.asarray(whole, bool).reshape(m).tolist()
+            raster = [c if w else x for c, w, x in zip(cap, held, raster, strict=True)]
+    small = [False] * m
+    if m >= 2:
+        small = [x < _MIN_RADIUS_VS_OTHERS * o for x, o in zip(r, _medians_of_others_list(r), strict=True)]
+    fill = np.asarray(blobs.fill, float).tolist()
     fitted = np.asarray(blobs.shaded_fit, bool)
-    # (np.clip's values but for the sign of a zero, which no comparison below tells)
-    blur = np.minimum(np.maximum(_median_of_others((1.0 - fill) * r2), 0.0), _MAX_BLUR_PX2) if m >= 3 else np.zeros(m)
+    blur = [0.0] * m
+    if m >= 3:
+        deficit = _medians_of_others_list([(1.0 - f) * q for f, q in zip(fill, r2, strict=True)])
+        blur = [_min_nan(_max_nan(x, 0.0), _MAX_BLUR_PX2) for x in deficit]
     # A light whose pixels a whole sphere seen through FXAA explains (Blobs.fxaa_fit, to within the
     # noise) has its outline's departure from one circle from the pass: the edge-shift test would
     # refuse it for FXAA's own blend (brighter lights have sharper rims, which the pass bends more:
     # 2 of 5 at camera.light_intensity 4). The moment tests still judge it: a sliver of a light
     # hidden by the object's edge can leave the fit's residual within the noise (lights_offset).
-    fxaa = np.asarray(blobs.fxaa_fit, bool)
-    return (
-        (asym > max_asym)
-        | (np.asarray(blobs.anisotropy) > max_aniso)
-        | (fill < 1.0 - _RASTER_FILL_DEFICIT_PX / r - blur / r2)
-        | (np.asarray(blobs.solidity) < 1.0 - _RASTER_SOLIDITY_PX / r)
-        | np.asarray(blobs.crowded, bool)
-        | small
-        | (np.asarray(blobs.occluder_edge, bool) & ~fitted & (np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS))
-        | (edge_shift_flags(blobs, max_bias_px) & ~fxaa)
-        | np.asarray(blobs.fxaa_doubt, bool)
-    )
+    point_sampled = np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS
+    max_asym0 = _ASYMMETRY_PER_BIAS * b
+    max_aniso0 = _ANISOTROPY_PER_BIAS * b
+    shift0 = _EDGE_SHIFT_PER_BIAS * b
+    out = [
+        (a > max_asym0 + ra)
+        or (an > max_aniso0 / x + _RASTER_ANISOTROPY_PX2 / x2)
+        or (f < 1.0 - _RASTER_FILL_DEFICIT_PX / x - bl / x2)
+        or (so < 1.0 - _RASTER_SOLIDITY_PX / x)
+        or cr
+        or sm
+        or (oc and not fi and point_sampled)
+        or (sh > _max_nan(shift0, sp) and not fx)
+        or dt
+        for a, ra, an, x, x2, f, bl, so, cr, sm, oc, fi, sh, sp, fx, dt in zip(
+            asym.tolist(),
+            raster,
+            np.asarray(blobs.anisotropy, float).tolist(),
+            r,
+            r2,
+            fill,
+            blur,
+            np.asarray(blobs.solidity, float).tolist(),
+            np.asarray(blobs.crowded, bool).tolist(),
+            small,
+            np.asarray(blobs.occluder_edge, bool).tolist(),
+            fitted.tolist(),
+            np.asarray(blobs.edge_shift, float).tolist(),
+            np.asarray(blobs.edge_spread, float).tolist(),
+            np.asarray(blobs.fxaa_fit, bool).tolist(),
+            np.asarray(blobs.fxaa_doubt, bool).tolist(),
+            strict=True,
+        )
+    ]
+    return np.array(out, bool)
+
+
+def _max_nan(a: float, b: float) -> float:
+    """np.maximum of two floats (NaN if either is), where Python's max keeps its first argument."""
+    return a if a != a or a >= b else b
+
+
+def _min_nan(a: float, b: float) -> float:
+    """np.minimum of two floats (NaN if either is)."""
+    return a if a != a or a <= b else b
+
+
+def _medians_of_others_list(vals: list[float]) -> list[float]:
+    """:func:`_median_of_others` of a list of floats, as a list."""
+    if len(vals) <= _FEW_BLOBS and all(map(math.isfinite, vals)):
+        return _medians_of_others_few(vals)
+    return _median_of_others(np.array(vals, float)).tolist()
 
 
 def edge_shift_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
