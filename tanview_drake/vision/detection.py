@@ -924,23 +924,30 @@ def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndar
     for w, r in zip(weights, row0.tolist(), strict=True):
         stack[r : r + w.shape[0], : w.shape[1]] = w
     inside = stack > 0.5
+    # (The pairs' pixels gathered from the flat stack by take: the values of the 2-d selections
+    # by row and column, for a fraction of their cost.)
+    flat, inside_flat, width = stack.ravel(), inside.ravel(), stack.shape[1]
     xs, ys, rows = [], [], []
     for horizontal, lo, hi in _NEIGHBOUR_PAIRS:
         crossing = inside[lo] != inside[hi]
         # (A 1-d nonzero and divmod: the same indices, a fraction of a 2-d nonzero's cost.)
-        r, c = np.divmod(crossing.ravel().nonzero()[0], crossing.shape[1])
-        ab = stack[lo][r, c] + stack[hi][r, c]
+        k = crossing.ravel().nonzero()[0]
+        r, c = np.divmod(k, crossing.shape[1])
+        # Each pair's first pixel in the flat stack (a row of the horizontal pairs is one shorter
+        # than the stack's) and its neighbour, the next pixel or the next row's.
+        f = k + r if horizontal else k
+        ab = flat.take(f) + flat.take(f + (1 if horizontal else width))
         # Falling from inside to outside, the edge is as far past the inside pixel's far side as
         # the two weights' excess over one; rising, as far before the inside pixel.
-        e = np.where(inside[lo][r, c], ab - 0.5, 1.5 - ab)
+        e = np.where(inside_flat.take(f), ab - 0.5, 1.5 - ab)
         xs.append(c + e if horizontal else c.astype(float))
         ys.append(r.astype(float) if horizontal else r + e)
         rows.append(r)
     x, y = np.concatenate(xs), np.concatenate(ys)
     # Each stacked row's blob, looked up (the rows of a blob are consecutive).
-    blob = np.repeat(np.arange(len(heights)), heights)[np.concatenate(rows)]
+    blob = np.repeat(np.arange(len(heights)), heights).take(np.concatenate(rows))
     order = np.argsort(blob, kind="stable")
-    return x[order], (y - row0[blob])[order], blob[order]
+    return x.take(order), (y - row0.take(blob)).take(order), blob.take(order)
 
 
 # half_coverage_points' two passes: 4-neighbours along the rows, then along the columns.
