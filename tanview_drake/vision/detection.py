@@ -504,7 +504,8 @@ def _measure(
     # Dead zones of two noise stds at both ends: background noise weighs nothing, plateau
     # noise (a saturated light's pixels pulled below 255) does not dent the light.
     lo_cut, hi_cut = 2.0 * noise, 2.0 * plateau_noise
-    v = g - bg
+    # (On black, bg = 0.0: g - 0.0 is g itself, value for value; v is only read below.)
+    v = g if type(bg) is float and bg == 0.0 else g - bg
     if isinstance(bg, np.ndarray):
         wgt = v / np.maximum(peak - bg - hi_cut, 1.0)
     else:  # (a float64 divisor, as np.maximum's: the weights are float64 either way)
@@ -519,13 +520,11 @@ def _measure(
     # Every raw moment up to the third, sum w x^p y^q (p, q <= 3), in one product; coordinates
     # about the crop's centre keep the central moments below clear of cancellation.
     h, w = g.shape
-    M = _powers(h).T @ wgt @ _powers(w)
-    s = float(M[0, 0])
-    if s <= 0.0:
-        return None
     # M[q, p] / s = E[y^q x^p]: the sums as Python floats in one conversion, each divided there
     # (the same IEEE division as numpy's).
-    (_, mx, m02, m03), (my, m11, m12, _), (m20, m21, _, _), (m30, _, _, _) = M.tolist()
+    (s, mx, m02, m03), (my, m11, m12, _), (m20, m21, _, _), (m30, _, _, _) = (_powers(h).T @ wgt @ _powers(w)).tolist()
+    if s <= 0.0:
+        return None
     mx, m02, m03, my, m11, m12, m20, m21, m30 = (
         mx / s,
         m02 / s,
