@@ -126,6 +126,9 @@ class LightTracker(LeafSystem):
         if expected_size is not None:
             params = dataclasses.replace(params, expected_size=(int(expected_size[0]), int(expected_size[1])))
         self._params = params
+        # light_status when every light is valid (set_value copies it into the state)
+        self._all_valid = np.full(n, LIGHT_VALID)
+        self._all_valid.flags.writeable = False
 
         self._image_port = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U()))
         # Optional: the affine estimator's frame, (AffineFrame or None, message). With it, lights
@@ -302,16 +305,23 @@ class LightTracker(LeafSystem):
         discrete_state.set_value(self._uv_index, res.uv.reshape(-1))
         discrete_state.set_value(self._valid_index, res.valid.astype(float))
         discrete_state.set_value(self._last_known_index, res.last_known.reshape(-1))
-        invalid = ~res.valid
-        predicted = res.predicted if res.predicted.shape == (n,) else np.zeros(n, bool)
-        predicted = predicted & invalid
-        withheld = np.zeros(n, bool)
-        if res.mistracked_uv.shape == (n, 2):
-            withheld = np.logical_and.reduce(np.isfinite(res.mistracked_uv), axis=1) & invalid
-        shown = np.where(res.valid[:, None], res.uv, np.where((predicted | withheld)[:, None], res.last_known, np.nan))
-        status = np.where(res.valid, LIGHT_VALID, np.where(predicted, LIGHT_PREDICTED, LIGHT_LOST))
-        if np.logical_or.reduce(withheld):
-            status[withheld] = LIGHT_MISTRACKED
+        if res.valid.shape == (n,) and np.logical_and.reduce(res.valid):
+            # (Every light valid, as in most frames: none predicted or withheld, each shown at its
+            # measurement; the values of the selections below, without them.)
+            shown, status = res.uv, self._all_valid
+        else:
+            invalid = ~res.valid
+            predicted = res.predicted if res.predicted.shape == (n,) else np.zeros(n, bool)
+            predicted = predicted & invalid
+            withheld = np.zeros(n, bool)
+            if res.mistracked_uv.shape == (n, 2):
+                withheld = np.logical_and.reduce(np.isfinite(res.mistracked_uv), axis=1) & invalid
+            shown = np.where(
+                res.valid[:, None], res.uv, np.where((predicted | withheld)[:, None], res.last_known, np.nan)
+            )
+            status = np.where(res.valid, LIGHT_VALID, np.where(predicted, LIGHT_PREDICTED, LIGHT_LOST))
+            if np.logical_or.reduce(withheld):
+                status[withheld] = LIGHT_MISTRACKED
         discrete_state.set_value(self._status_index, status)
         discrete_state.set_value(self._predicted_index, shown.reshape(-1))
         # A frame that could not be tracked at all (no image, nothing detected) changes no velocity:
