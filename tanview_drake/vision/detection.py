@@ -30,6 +30,8 @@ from .fxaa import LUMA, fxaa_sphere_centres
 # any / all of a 1-d array (or along an axis given) by the ufuncs' reductions: the array methods'
 # Python wrappers cost more than the work on a few lights (vision.tracking's too).
 _any, _all = np.logical_or.reduce, np.logical_and.reduce
+# np.clip's ufunc, which np.clip's wrapper calls (the same values for less overhead).
+_clip = np.clip if not isinstance(getattr(np._core.umath, "clip", None), np.ufunc) else np._core.umath.clip
 
 
 __all__ = [
@@ -421,11 +423,12 @@ def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.nda
         b = bright[y0:y1, x0:x1]
         np.minimum(block[:, :, 0], block[:, :, 1], out=b)
         np.minimum(b, block[:, :, 2], out=b)
-        exact = cv2.threshold(b, thr - 1, 255, cv2.THRESH_BINARY)[1]
-        # Every pixel of the minimum's binary is one of the grey level's: the same count, the same.
+        # Every pixel of the minimum's binary is one of the grey level's: they differ where a pixel
+        # of the grey level's binary has a minimum below the threshold (one masked extreme for the
+        # minimum's binary and two counts; an empty region holds nothing to differ).
         region = binary[y0:y1, x0:x1]
-        if cv2.countNonZero(exact) != cv2.countNonZero(region):
-            region[...] = exact
+        if cv2.minMaxLoc(b, region)[0] < thr and cv2.countNonZero(region):
+            region[...] = cv2.threshold(b, thr - 1, 255, cv2.THRESH_BINARY)[1]
             changed = True
     if changed:
         contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
@@ -501,14 +504,15 @@ def _measure(
     # Dead zones of two noise stds at both ends: background noise weighs nothing, plateau
     # noise (a saturated light's pixels pulled below 255) does not dent the light.
     lo_cut, hi_cut = 2.0 * noise, 2.0 * plateau_noise
-    v = g - bg
+    # (On black, bg = 0.0: g - 0.0 is g itself, value for value; v is only read below.)
+    v = g if type(bg) is float and bg == 0.0 else g - bg
     if isinstance(bg, np.ndarray):
         wgt = v / np.maximum(peak - bg - hi_cut, 1.0)
     else:  # (a float64 divisor, as np.maximum's: the weights are float64 either way)
         wgt = v / np.float64(max(peak - bg - hi_cut, 1.0))
-    # np.clip's values, without its wrapper's overhead
-    np.maximum(wgt, 0.0, out=wgt)
-    np.minimum(wgt, 1.0, out=wgt)
+    # np.clip's values, by its ufunc without the wrapper's overhead (no weight is -0.0 or NaN here,
+    # where the ufunc and maximum / minimum would differ)
+    _clip(wgt, 0.0, 1.0, out=wgt)
     if lo_cut > 0.0:
         wgt[~foot | (v <= lo_cut)] = 0.0
     else:  # v <= 0 weighs 0 already (clipped)
@@ -516,12 +520,22 @@ def _measure(
     # Every raw moment up to the third, sum w x^p y^q (p, q <= 3), in one product; coordinates
     # about the crop's centre keep the central moments below clear of cancellation.
     h, w = g.shape
-    M = _powers(h).T @ wgt @ _powers(w)
-    s = float(M[0, 0])
+    # M[q, p] / s = E[y^q x^p]: the sums as Python floats in one conversion, each divided there
+    # (the same IEEE division as numpy's).
+    (s, mx, m02, m03), (my, m11, m12, _), (m20, m21, _, _), (m30, _, _, _) = (_powers(h).T @ wgt @ _powers(w)).tolist()
     if s <= 0.0:
         return None
-    # M[q, p] / s = E[y^q x^p], as Python floats in one conversion.
-    (_, mx, m02, m03), (my, m11, m12, _), (m20, m21, _, _), (m30, _, _, _) = (M / s).tolist()
+    mx, m02, m03, my, m11, m12, m20, m21, m30 = (
+        mx / s,
+        m02 / s,
+        m03 / s,
+        my / s,
+        m11 / s,
+        m12 / s,
+        m20 / s,
+        m21 / s,
+        m30 / s,
+    )
     # Each pixel is a unit box: its own variance, 1/12 per axis, is not the light's.
     sxx = m02 - mx * mx - 1.0 / 12.0
     syy = m20 - my * my - 1.0 / 12.0
@@ -873,6 +887,10 @@ try:  # np.linalg.solve's own gufunc (the same LU, the same values), if this num
     from numpy.linalg._umath_linalg import solve as _lu_solve
 except ImportError:  # pragma: no cover
     _lu_solve = None
+try:  # np.einsum's kernel, which np.einsum calls without an optimize path
+    from numpy._core._multiarray_umath import c_einsum as _c_einsum
+except ImportError:  # pragma: no cover
+    _c_einsum = np.einsum
 
 
 def _solve_normal(S: np.ndarray) -> list[tuple[float, float, float]]:
@@ -905,23 +923,30 @@ def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndar
     for w, r in zip(weights, row0.tolist(), strict=True):
         stack[r : r + w.shape[0], : w.shape[1]] = w
     inside = stack > 0.5
+    # (The pairs' pixels gathered from the flat stack by take: the values of the 2-d selections
+    # by row and column, for a fraction of their cost.)
+    flat, inside_flat, width = stack.ravel(), inside.ravel(), stack.shape[1]
     xs, ys, rows = [], [], []
     for horizontal, lo, hi in _NEIGHBOUR_PAIRS:
         crossing = inside[lo] != inside[hi]
         # (A 1-d nonzero and divmod: the same indices, a fraction of a 2-d nonzero's cost.)
-        r, c = np.divmod(crossing.ravel().nonzero()[0], crossing.shape[1])
-        ab = stack[lo][r, c] + stack[hi][r, c]
+        k = crossing.ravel().nonzero()[0]
+        r, c = np.divmod(k, crossing.shape[1])
+        # Each pair's first pixel in the flat stack (a row of the horizontal pairs is one shorter
+        # than the stack's) and its neighbour, the next pixel or the next row's.
+        f = k + r if horizontal else k
+        ab = flat.take(f) + flat.take(f + (1 if horizontal else width))
         # Falling from inside to outside, the edge is as far past the inside pixel's far side as
         # the two weights' excess over one; rising, as far before the inside pixel.
-        e = np.where(inside[lo][r, c], ab - 0.5, 1.5 - ab)
+        e = np.where(inside_flat.take(f), ab - 0.5, 1.5 - ab)
         xs.append(c + e if horizontal else c.astype(float))
         ys.append(r.astype(float) if horizontal else r + e)
         rows.append(r)
     x, y = np.concatenate(xs), np.concatenate(ys)
     # Each stacked row's blob, looked up (the rows of a blob are consecutive).
-    blob = np.repeat(np.arange(len(heights)), heights)[np.concatenate(rows)]
+    blob = np.repeat(np.arange(len(heights)), heights).take(np.concatenate(rows))
     order = np.argsort(blob, kind="stable")
-    return x[order], (y - row0[blob])[order], blob[order]
+    return x.take(order), (y - row0.take(blob)).take(order), blob.take(order)
 
 
 # half_coverage_points' two passes: 4-neighbours along the rows, then along the columns.
@@ -993,22 +1018,34 @@ def edge_circle_centres(
     # The padding is put far off every circle: the biweight gives it no weight and no inlier.
     Z = np.where(cells, 0.5 * x2 + 0.5j * y2, 1e6)
 
-    def solve(wk: np.ndarray) -> list[tuple[float, float, float]]:
-        """Each light's (c_x, c_y, K), by LAPACK's LU as np.linalg.solve (its gufunc called
+    def solve(wk: np.ndarray) -> np.ndarray:
+        """Each light's (c_x, c_y, K) (g, 3), by LAPACK's LU as np.linalg.solve (its gufunc called
         directly: the wrapper's checks are most of the cost on a few 3 x 3 systems)."""
-        S = np.einsum("gn,kgn->gk", wk, prods)  # (not matmul: BLAS threads stall on a busy machine)
-        N, rhs = S[:, _NORMAL_AT].reshape(-1, 3, 3), S[:, 6:, None]
+        # (np.einsum's own kernel, without its wrapper; not matmul: BLAS threads stall on a busy
+        # machine)
+        S = _c_einsum("gn,kgn->gk", wk, prods)
         if _lu_solve is not None:
-            p = _lu_solve(N, rhs, signature="dd->d")[..., 0]
-            if np.logical_and.reduce(np.isfinite(p), axis=None):
-                return p.tolist()
+            # (take: the fancy index's values, without its overhead)
+            p = _lu_solve(S.take(_NORMAL_AT, axis=1).reshape(-1, 3, 3), S[:, 6:, None], signature="dd->d")[..., 0]
+            if _all(np.isfinite(p), axis=None):
+                return p
         # A singular system (its gufunc gives NaN) goes through np.linalg.solve, which raises.
-        return _solve_normal(S)
+        return np.array(_solve_normal(S), float).reshape(g, 3)
 
-    def distance(p: list[tuple[float, float, float]]) -> np.ndarray:
+    centre = np.empty(g, complex)
+    # (A view of it as (g, 2) floats: the centres written in place, the same values as complex(x, y).)
+    centre_xy = centre.view(float).reshape(g, 2)
+
+    def distance(p: np.ndarray) -> np.ndarray:
         """Each point's distance (px) to its light's circle, in units of the biweight's reach."""
-        d = np.abs(Z - np.array([complex(px, py) for px, py, _ in p])[:, None])
-        d -= np.array([math.sqrt(max(K + (px * px + py * py), 0.0)) for px, py, K in p])[:, None]
+        centre_xy[...] = p[:, :2]
+        d = np.abs(Z - centre[:, None])
+        # (math.sqrt's and max's values, elementwise: IEEE's square root is exact to the rounding)
+        r = p[:, 0] * p[:, 0]
+        r += p[:, 1] * p[:, 1]
+        r += p[:, 2]
+        np.maximum(r, 0.0, out=r)
+        d -= np.sqrt(r, out=r)[:, None]
         d *= scale
         return d
 
@@ -1026,7 +1063,6 @@ def edge_circle_centres(
             wk *= wk
             p = solve(wk)
             z = distance(p)
-    p, plain = np.array(p, float).reshape(g, 3), np.array(plain, float).reshape(g, 3)
     R2 = p[:, 2] + p[:, 0] ** 2 + p[:, 1] ** 2
     ok = (
         (np.add.reduce(np.abs(z) < 1.0, axis=1) >= _EDGE_MIN_INLIERS * n_g)
@@ -1143,11 +1179,14 @@ def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
     """A light's plateau level and the noise on it, from its core (its thresholded pixels less a
     one-pixel rim): the level is a high percentile (not the noisy maximum), the noise the robust
     spread below it. Saturated and noise-free: (255, 0)."""
-    core = cv2.erode(own.view(np.uint8), _TOUCH).view(bool)  # 0 / 1 in, 0 / 1 out
-    v = g[core] if np.count_nonzero(core) >= 5 else g[own]
-    lo, hi = cv2.minMaxLoc(v)[:2]
+    own8 = own.view(np.uint8)
+    core = cv2.erode(own8, _TOUCH)  # 0 / 1 in, 0 / 1 out
+    mask = core if cv2.countNonZero(core) >= 5 else own8
+    # (The extremes over the mask: the values of the selection's, which only a noisy plateau needs.)
+    lo, hi = cv2.minMaxLoc(g, mask)[:2]
     if lo == hi:  # a saturated light without noise: nothing to estimate
-        return float(v[0]), 0.0
+        return float(lo), 0.0
+    v = g[mask.view(bool)]
     k = int(0.9 * (v.size - 1))
     level = float(np.partition(v, k)[k])
     dev = np.abs(v - level)
@@ -1494,39 +1533,87 @@ def cut_flags(blobs: Blobs, max_bias_px: float = 0.1, whole: np.ndarray | None =
     m = len(blobs)
     if m == 0:
         return np.zeros(0, bool)
-    r = np.maximum(np.asarray(blobs.radii, float), 0.5)
-    r2 = r**2  # (read three times)
-    max_aniso = _ANISOTROPY_PER_BIAS * float(max_bias_px) / r + _RASTER_ANISOTROPY_PX2 / r2
+    # Per blob in Python floats: the same IEEE operations in the same order as numpy's elementwise
+    # ones on a few blobs, for a fraction of their calls' overhead; every min / max propagates NaN
+    # as np.minimum / np.maximum do.
+    b = float(max_bias_px)
+    r = [_max_nan(x, 0.5) for x in np.asarray(blobs.radii, float).tolist()]
+    r2 = [x * x for x in r]  # (np.square's values, as r**2 on an array)
     asym = np.asarray(blobs.asymmetry, float)
-    raster = _RASTER_ASYMMETRY_PX2 / r
+    raster = [_RASTER_ASYMMETRY_PX2 / x for x in r]
     if m >= 3:
         cap = raster
-        raster = np.minimum(_RASTER_ASYMMETRY_SPREAD * _finite_median(asym), raster)
+        spread = _RASTER_ASYMMETRY_SPREAD * _finite_median(asym)
+        raster = [_min_nan(spread, x) for x in raster]
         if whole is not None:
-            raster = np.where(np.asarray(whole, bool).reshape(m), cap, raster)
-    max_asym = _ASYMMETRY_PER_BIAS * float(max_bias_px) + raster
-    small = r < _MIN_RADIUS_VS_OTHERS * _median_of_others(r) if m >= 2 else np.zeros(m, bool)
-    fill = np.asarray(blobs.fill, float)
+            held = np.asarray(whole, bool).reshape(m).tolist()
+            raster = [c if w else x for c, w, x in zip(cap, held, raster, strict=True)]
+    small = [False] * m
+    if m >= 2:
+        small = [x < _MIN_RADIUS_VS_OTHERS * o for x, o in zip(r, _medians_of_others_list(r), strict=True)]
+    fill = np.asarray(blobs.fill, float).tolist()
     fitted = np.asarray(blobs.shaded_fit, bool)
-    # (np.clip's values but for the sign of a zero, which no comparison below tells)
-    blur = np.minimum(np.maximum(_median_of_others((1.0 - fill) * r2), 0.0), _MAX_BLUR_PX2) if m >= 3 else np.zeros(m)
+    blur = [0.0] * m
+    if m >= 3:
+        deficit = _medians_of_others_list([(1.0 - f) * q for f, q in zip(fill, r2, strict=True)])
+        blur = [_min_nan(_max_nan(x, 0.0), _MAX_BLUR_PX2) for x in deficit]
     # A light whose pixels a whole sphere seen through FXAA explains (Blobs.fxaa_fit, to within the
     # noise) has its outline's departure from one circle from the pass: the edge-shift test would
     # refuse it for FXAA's own blend (brighter lights have sharper rims, which the pass bends more:
     # 2 of 5 at camera.light_intensity 4). The moment tests still judge it: a sliver of a light
     # hidden by the object's edge can leave the fit's residual within the noise (lights_offset).
-    fxaa = np.asarray(blobs.fxaa_fit, bool)
-    return (
-        (asym > max_asym)
-        | (np.asarray(blobs.anisotropy) > max_aniso)
-        | (fill < 1.0 - _RASTER_FILL_DEFICIT_PX / r - blur / r2)
-        | (np.asarray(blobs.solidity) < 1.0 - _RASTER_SOLIDITY_PX / r)
-        | np.asarray(blobs.crowded, bool)
-        | small
-        | (np.asarray(blobs.occluder_edge, bool) & ~fitted & (np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS))
-        | (edge_shift_flags(blobs, max_bias_px) & ~fxaa)
-        | np.asarray(blobs.fxaa_doubt, bool)
-    )
+    point_sampled = np.count_nonzero(fitted) >= _POINT_SAMPLED_LIGHTS
+    max_asym0 = _ASYMMETRY_PER_BIAS * b
+    max_aniso0 = _ANISOTROPY_PER_BIAS * b
+    shift0 = _EDGE_SHIFT_PER_BIAS * b
+    out = [
+        (a > max_asym0 + ra)
+        or (an > max_aniso0 / x + _RASTER_ANISOTROPY_PX2 / x2)
+        or (f < 1.0 - _RASTER_FILL_DEFICIT_PX / x - bl / x2)
+        or (so < 1.0 - _RASTER_SOLIDITY_PX / x)
+        or cr
+        or sm
+        or (oc and not fi and point_sampled)
+        or (sh > _max_nan(shift0, sp) and not fx)
+        or dt
+        for a, ra, an, x, x2, f, bl, so, cr, sm, oc, fi, sh, sp, fx, dt in zip(
+            asym.tolist(),
+            raster,
+            np.asarray(blobs.anisotropy, float).tolist(),
+            r,
+            r2,
+            fill,
+            blur,
+            np.asarray(blobs.solidity, float).tolist(),
+            np.asarray(blobs.crowded, bool).tolist(),
+            small,
+            np.asarray(blobs.occluder_edge, bool).tolist(),
+            fitted.tolist(),
+            np.asarray(blobs.edge_shift, float).tolist(),
+            np.asarray(blobs.edge_spread, float).tolist(),
+            np.asarray(blobs.fxaa_fit, bool).tolist(),
+            np.asarray(blobs.fxaa_doubt, bool).tolist(),
+            strict=True,
+        )
+    ]
+    return np.array(out, bool)
+
+
+def _max_nan(a: float, b: float) -> float:
+    """np.maximum of two floats (NaN if either is), where Python's max keeps its first argument."""
+    return a if a != a or a >= b else b
+
+
+def _min_nan(a: float, b: float) -> float:
+    """np.minimum of two floats (NaN if either is)."""
+    return a if a != a or a <= b else b
+
+
+def _medians_of_others_list(vals: list[float]) -> list[float]:
+    """:func:`_median_of_others` of a list of floats, as a list."""
+    if len(vals) <= _FEW_BLOBS and all(map(math.isfinite, vals)):
+        return _medians_of_others_few(vals)
+    return _median_of_others(np.array(vals, float)).tolist()
 
 
 def edge_shift_flags(blobs: Blobs, max_bias_px: float = 0.1) -> np.ndarray:
