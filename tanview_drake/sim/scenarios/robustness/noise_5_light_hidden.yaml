@@ -1,4 +1,4 @@
-# Robustness family (issue 10): start_light_hidden's start pose (lights[3] behind the object, the
+# Robustness family (issue 10): start_light_hidden's start pose (lights[3] inside the forearm, the
 # arm's wrist behind the head top) with intensity noise of 5 grey levels. The limb pixels that blend
 # the object with the grey arm sit at the edge of Step 3's colour test, and the noise left in its
 # frame average flips some of them: Step 3's tangent 0.14 +- 0.04 deg off over six noise draws
