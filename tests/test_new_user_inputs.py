@@ -77,7 +77,13 @@ def test_a_near_planar_layout_is_warned_of_in_one_line(tmp_path, capsys):
     path = tmp_path / "flat.yaml"
     path.write_text(FACING_PLANE + "\n")
     assert cli.main(["scenario", "--show", str(path)]) == 0
-    line = _one_line(capsys.readouterr().err, "warning", "end_effector.lights", "nearly coplanar", "deg off")
+    # This layout also puts lights 3 and 5 inside the forearm and the wrist at the start: each is
+    # its own warning line (scenario_checks.light_arm_warnings), named apart from the layout's.
+    err = capsys.readouterr().err.splitlines()
+    arm = [x for x in err if "inside the arm's" in x]
+    assert [x.split(" is ")[0] for x in arm] == [f"tanview: warning: end_effector.lights[{i}]" for i in (3, 5)]
+    rest = "\n".join(x for x in err if x not in arm) + "\n"
+    line = _one_line(rest, "warning", "end_effector.lights", "nearly coplanar", "deg off")
     predicted = scenario_checks.light_layout_conditioning(load_scenario(path))[1]
     assert f"{predicted:.2g} deg off" in line
 
