@@ -1102,7 +1102,10 @@ def track_frame(
     notes += pair_notes
     pair_uv = dets[pair_blobs]
     consistent = valid & ~mistracked
-    predicted = _affine_prediction(points, uv, consistent, pairs, pair_uv, pair_t)
+    # With every light tracked (most frames) nothing below reads Eq. 1's prediction but a withheld
+    # light, for which it is fitted there, to the same lights (uv is not written in between).
+    every_valid = bool(_all(valid))
+    predicted = None if every_valid else _affine_prediction(points, uv, consistent, pairs, pair_uv, pair_t)
     if predicted is None and pairs.size:
         # Without Eq. 1's prediction each pair's guesses are moved together so that the point
         # at t between them is the measured one: they separate from where the lights are.
@@ -1286,6 +1289,8 @@ def track_frame(
     held_uv = np.full((n, 2), np.nan)
     if _any(withheld):
         held_uv[withheld] = uv[withheld]
+        if every_valid:
+            predicted = _affine_prediction(points, uv, consistent, pairs, pair_uv, pair_t)
         if predicted is not None:
             by_eq1 = withheld & _all(np.isfinite(predicted), axis=1)
             new_lk[by_eq1] = predicted[by_eq1]
