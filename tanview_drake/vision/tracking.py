@@ -731,10 +731,24 @@ def fxaa_at_rest(
     light (:func:`_outline_doubted`). ``max_bias_px`` is the tracker's (cut_flags).
     Returns the blobs (centroids corrected), each blob's fitted point and correction (m, 2; NaN
     and 0 where none) and whether the fit ran."""
+    return _fxaa_at_rest(blobs, outline_uv, fxaa_at, fxaa_correction, max_bias_px)[:4]
+
+
+def _fxaa_at_rest(
+    blobs: Blobs,
+    outline_uv: np.ndarray | None,
+    fxaa_at: np.ndarray | None,
+    fxaa_correction: np.ndarray | None,
+    max_bias_px: float,
+) -> tuple[Blobs, np.ndarray, np.ndarray, bool, np.ndarray | None]:
+    """:func:`fxaa_at_rest`'s return and, where it took them for the blobs it returns, their
+    :func:`cut_flags` at ``max_bias_px`` (None else): the tracker's own test of the same blobs
+    (in motion the outline's test is taken on every frame, and is a third of the tracker's cost
+    outside detection)."""
     m = len(blobs)
     at, corr = np.full((m, 2), np.nan), np.zeros((m, 2))
     if not m or blobs.fxaa_inputs is None:
-        return blobs, at, corr, False
+        return blobs, at, corr, False, None
     outline = np.asarray(blobs.centroids, float)
     bound = rest_bound_px(blobs)
     edge = np.asarray(blobs.edge_fit, bool)
@@ -745,10 +759,12 @@ def fxaa_at_rest(
     if prev.size:
         j, d = _nearest(outline, prev)
         if _any(j < 0) or _any(d > bound[np.maximum(j, 0)]):  # in motion
-            radius = float(np.median(np.asarray(blobs.radii, float)[edge])) if edge.any() else np.inf
-            if OUTLINE_ROUGHNESS_PX2 / radius <= MOTION_OUTLINE_ERROR_PX and not _outline_doubted(blobs, max_bias_px):
-                return blobs, at, corr, False
-            return _fit(blobs, outline, edge)
+            radius = float(_median0(np.asarray(blobs.radii, float)[edge])) if _any(edge) else np.inf
+            if OUTLINE_ROUGHNESS_PX2 / radius <= MOTION_OUTLINE_ERROR_PX:
+                cut = cut_flags(blobs, max_bias_px)
+                if not _outline_doubted(blobs, max_bias_px, cut):
+                    return blobs, at, corr, False, cut
+            return *_fit(blobs, outline, edge), None
         tracked = np.zeros(m, bool)
         tracked[j] = True
     else:
@@ -769,17 +785,17 @@ def fxaa_at_rest(
             shallow.__dict__.update(blobs.__dict__)
             shallow.centroids, shallow.fxaa_inputs = outline + corr, None
             blobs = shallow
-        return blobs, at, corr, False
-    return _fit(blobs, outline, edge)
+        return blobs, at, corr, False, None
+    return *_fit(blobs, outline, edge), None
 
 
-def _outline_doubted(blobs: Blobs, max_bias_px: float) -> bool:
+def _outline_doubted(blobs: Blobs, max_bias_px: float, cut: np.ndarray | None = None) -> bool:
     """Whether a blob is refused by a test that the FXAA fit may overrule (:func:`cut_flags`: the
     outline's edge shift, for a whole sphere seen through the pass; brighter lights' sharper rims,
     which FXAA bends more). Such a frame in motion is fitted too, or those lights would be lost for
-    as long as the arm moves."""
+    as long as the arm moves. ``cut``: the blobs' cut_flags at ``max_bias_px``, if taken."""
     edge = np.asarray(blobs.edge_fit, bool)
-    cut = cut_flags(blobs, max_bias_px) & edge
+    cut = (cut_flags(blobs, max_bias_px) if cut is None else cut) & edge
     if not cut.any():
         return False
     return bool(_any(cut & ~cut_flags(replace(blobs, fxaa_fit=edge), max_bias_px)))
@@ -929,7 +945,7 @@ def track_frame(
             fxaa_fit=False,
         )
         outline = np.asarray(blobs.centroids, float).copy()
-        blobs, blob_at, blob_corr, fxaa_fitted = fxaa_at_rest(
+        blobs, blob_at, blob_corr, fxaa_fitted, cut = _fxaa_at_rest(
             blobs, outline_uv, fxaa_at, fxaa_correction, p.max_bias_px
         )
     except Exception as e:  # defensive: never take the simulation down
@@ -938,7 +954,7 @@ def track_frame(
     extra = max(0, m - n)
     merged, partial = area_flags(blobs.areas, p.merge_area_ratio, p.partial_area_ratio)
     # (De Morgan's: the same flags in fewer passes)
-    cut = cut_flags(blobs, p.max_bias_px) & ~(merged | partial)
+    cut = (cut_flags(blobs, p.max_bias_px) if cut is None else cut) & ~(merged | partial)
     clean = ~(merged | partial | cut | blobs.touches_border)
     dets = blobs.centroids
     radius = expected_light_radius(blobs)
