@@ -8,6 +8,8 @@ Plain numpy + scipy; no Drake.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -31,8 +33,19 @@ def gated_assignment(prev: np.ndarray, dets: np.ndarray, gate: float | np.ndarra
     assigned.  Returns (k,) detection index or -1.
     """
     k = prev.shape[0]
-    out = np.full(k, -1)
     m = dets.shape[0]
+    if 0 < k <= _FEW and 0 < m <= _FEW:
+        unique = _unique_in_gate(prev, dets, gate)
+        if unique is not None:
+            return unique
+    return _solved(prev, dets, gate)
+
+
+def _solved(prev: np.ndarray, dets: np.ndarray, gate: float | np.ndarray) -> np.ndarray:
+    """:func:`gated_assignment` by the solver, for any input."""
+    k = prev.shape[0]
+    m = dets.shape[0]
+    out = np.full(k, -1)
     # (The ufuncs' reductions and plain indexing: the same values as np.all, .sum and
     # np.broadcast_to, whose wrappers cost more than the work on a few lights.)
     rows = np.flatnonzero(np.logical_and.reduce(np.isfinite(prev), axis=1))
@@ -51,6 +64,46 @@ def gated_assignment(prev: np.ndarray, dets: np.ndarray, gate: float | np.ndarra
     taken = cols < m
     out[rows[r_ind[taken]]] = cols[taken]
     return out
+
+
+# Up to this many rows and detections the usual frame's assignment is looked for in Python floats
+# first (numpy's overhead on a few lights is most of the general path's cost).
+_FEW = 16
+
+
+def _unique_in_gate(prev: np.ndarray, dets: np.ndarray, gate: float | np.ndarray) -> np.ndarray | None:
+    """:func:`gated_assignment`'s result when it is the only optimum, as in nearly every frame:
+    each row has at most one detection within its gate, strictly inside it, and no two rows the
+    same one (every other assignment then costs strictly more, whatever the solver's order of
+    ties). None otherwise, and for a gate that is not finite. The squared distances are the
+    general path's operations in its order (the gate tests are the same comparisons)."""
+    g = np.asarray(gate, float)
+    if g.ndim and g.shape != (prev.shape[0],):
+        return None
+    gates = g.tolist() if g.ndim else [float(g)] * prev.shape[0]
+    points = dets.tolist()
+    out, taken = [], set()
+    for (px, py), gi in zip(prev.tolist(), gates, strict=True):
+        g2 = gi * gi
+        if not math.isfinite(g2):
+            return None
+        if not (math.isfinite(px) and math.isfinite(py)):
+            out.append(-1)  # never assigned
+            continue
+        hit = -1
+        for j, (qx, qy) in enumerate(points):
+            dx, dy = px - qx, py - qy
+            d2 = dx * dx + dy * dy
+            if d2 <= g2:
+                if hit >= 0 or d2 == g2:
+                    return None  # two candidates, or a tie with leaving the row unassigned
+                hit = j
+        if hit >= 0:
+            if hit in taken:
+                return None
+            taken.add(hit)
+        out.append(hit)
+    return np.array(out)
 
 
 def match_points(points: np.ndarray, targets: np.ndarray) -> np.ndarray:
