@@ -1044,8 +1044,15 @@ def track_frame(
                 if valid[M]:
                     notes.append(f"L{L}/L{M} share a blob")
                 valid[M] = False
-    uv = np.full((n, 2), np.nan)
-    uv[valid] = dets[idx[valid]]
+    # Every light tracked, as in most frames: none is lost, just lost or merged (a light assigned
+    # here was valid in the previous frame), so the coasting, merged pairs, Eq. 1's prediction and
+    # re-acquisition below have nothing to move or find; each is skipped in such a frame.
+    every_valid = bool(_all(valid))
+    if every_valid:
+        uv = dets[idx]
+    else:
+        uv = np.full((n, 2), np.nan)
+        uv[valid] = dets[idx[valid]]
 
     # --- lights mis-tracked in this frame (rule 8) ------------------------------
     both = valid & prev_ok
@@ -1082,70 +1089,77 @@ def track_frame(
 
     # --- predict lost lights by the mean displacement of the tracked ones ----
     v_steady = uv[steady] - prev[steady]  # (read three times below, never written)
-    # (np.mean's values: the same sum over the same count, without its wrapper)
-    shift = np.add.reduce(v_steady, axis=0) / v_steady.shape[0] if _any(steady) else np.zeros(2)
+    moving = _is_moving(v_steady, radius)
     new_lk = lk.copy()
     lost = ~prev_ok & lk_ok
-    # A lost light coasts along its speed profile, scaled as the others' velocities scale
-    # against theirs: every motion of the strategy is one joint-space path (a sweep, a servo
-    # step's blend), so all image velocities follow one speed profile, and two lights that merge
-    # come apart where their own motion takes them, crossing (Step 8) or turning back with the
-    # others (the end of a sweep, after a stop: start_light_cut_b's two lights met, stopped and
-    # went back while merged). One lost for longer follows the others' mean motion once the
-    # profile no longer explains theirs.
-    k, fits = _profile_ratio(v_steady, prof[steady], radius)
-    # (At rest every profile fits, k = 0: a light lost for long is then where it stopped, rule 5's
-    # still scene, not coasting.)
-    moving = _is_moving(v_steady, radius)
-    coasting = ((lost_for < p.coast_frames) | (fits & moving)) & (velocity is not None)  # else: mean motion
-    own = np.where(coasting[:, None], k * prof, shift)
-    own[coasting & ~_all(np.isfinite(own), axis=1)] = shift
-    # (Each update by a mask below is skipped where the mask is empty: it would write nothing.)
-    if _any(lost):
-        new_lk[lost] += own[lost]
-    # lights that just became invalid go on from their previous position likewise,
-    # except border blobs, whose (biased) centroid is still the best estimate
-    just_lost = prev_ok & ~valid
-    if _any(just_lost):
-        new_lk[just_lost] = prev[just_lost] + own[just_lost]
-        for k in np.flatnonzero(just_lost & (idx >= 0)):
-            if blobs.touches_border[idx[k]]:
-                new_lk[k] = dets[idx[k]]
-    # --- two lights merged into one blob: the midpoint's measurement (rule 9) ----
-    pairs, pair_blobs, pair_t, pair_notes = _merged_pairs(
-        blobs, clean, new_lk, ~valid, {int(i) for i in idx[valid]}, gate, radii, p.max_bias_px
-    )
-    notes += pair_notes
-    pair_uv = dets[pair_blobs]
-    consistent = valid & ~mistracked
-    # With every light tracked (most frames) nothing below reads Eq. 1's prediction but a withheld
-    # light, for which it is fitted there, to the same lights (uv is not written in between).
-    every_valid = bool(_all(valid))
-    predicted = None if every_valid else _affine_prediction(points, uv, consistent, pairs, pair_uv, pair_t)
-    if predicted is None and pairs.size:
-        # Without Eq. 1's prediction each pair's guesses are moved together so that the point
-        # at t between them is the measured one: they separate from where the lights are.
-        for (i, j), c, t in zip(pairs, pair_uv, pair_t, strict=True):
-            new_lk[[i, j]] += c - ((1.0 - t) * new_lk[i] + t * new_lk[j])
-    by_frame = np.zeros(n, bool)
-    by_motion = np.zeros(n, bool)
-    # A light lost in this frame or the one before is where its own constant velocity takes it
-    # from its last measurement, to within one or two frames of acceleration (hundredths of a
-    # pixel): Eq. 1 fitted to the four others left is exactly determined and carries their whole
-    # perspective error (11 px far from Step 2's sweep, the exploration run at turntable -56 deg),
-    # and a velocity learnt from that jump threw the light out of its gate every third frame and
-    # swapped it with a neighbour 36 px away. A merged pair's lights are the pair's (rule 9).
-    in_pair = np.zeros(n, bool)
-    if pairs.size:
-        in_pair[pairs.reshape(-1)] = True
-    recent = (just_lost | (lost & (lost_for == 1))) & ~in_pair & (velocity is not None)
-    if predicted is not None:
-        use = ~valid & _all(np.isfinite(predicted), axis=1) & ~recent
-        new_lk[use] = predicted[use]
-        lost = lost | (use & ~prev_ok)
-        by_frame = use
-        # (Shown as predicted all the same: the affine frame predicts it, its own motion better.)
-        by_motion = recent & ~valid & _all(np.isfinite(predicted), axis=1)
+    if every_valid:
+        # (Nothing below reads Eq. 1's prediction then but a withheld light, for which it is fitted
+        # there, to the same lights: uv is not written in between.)
+        pairs, pair_blobs, pair_t = np.zeros((0, 2), int), np.zeros(0, int), np.zeros(0)
+        pair_uv = dets[pair_blobs]
+        consistent = valid & ~mistracked
+        predicted = None
+        by_frame = np.zeros(n, bool)
+        by_motion = np.zeros(n, bool)
+    else:
+        # (np.mean's values: the same sum over the same count, without its wrapper)
+        shift = np.add.reduce(v_steady, axis=0) / v_steady.shape[0] if _any(steady) else np.zeros(2)
+        # A lost light coasts along its speed profile, scaled as the others' velocities scale
+        # against theirs: every motion of the strategy is one joint-space path (a sweep, a servo
+        # step's blend), so all image velocities follow one speed profile, and two lights that merge
+        # come apart where their own motion takes them, crossing (Step 8) or turning back with the
+        # others (the end of a sweep, after a stop: start_light_cut_b's two lights met, stopped and
+        # went back while merged). One lost for longer follows the others' mean motion once the
+        # profile no longer explains theirs.
+        k, fits = _profile_ratio(v_steady, prof[steady], radius)
+        # (At rest every profile fits, k = 0: a light lost for long is then where it stopped, rule 5's
+        # still scene, not coasting.)
+        coasting = ((lost_for < p.coast_frames) | (fits & moving)) & (velocity is not None)  # else: mean motion
+        own = np.where(coasting[:, None], k * prof, shift)
+        own[coasting & ~_all(np.isfinite(own), axis=1)] = shift
+        # (Each update by a mask below is skipped where the mask is empty: it would write nothing.)
+        if _any(lost):
+            new_lk[lost] += own[lost]
+        # lights that just became invalid go on from their previous position likewise,
+        # except border blobs, whose (biased) centroid is still the best estimate
+        just_lost = prev_ok & ~valid
+        if _any(just_lost):
+            new_lk[just_lost] = prev[just_lost] + own[just_lost]
+            for k in np.flatnonzero(just_lost & (idx >= 0)):
+                if blobs.touches_border[idx[k]]:
+                    new_lk[k] = dets[idx[k]]
+        # --- two lights merged into one blob: the midpoint's measurement (rule 9) ----
+        pairs, pair_blobs, pair_t, pair_notes = _merged_pairs(
+            blobs, clean, new_lk, ~valid, {int(i) for i in idx[valid]}, gate, radii, p.max_bias_px
+        )
+        notes += pair_notes
+        pair_uv = dets[pair_blobs]
+        consistent = valid & ~mistracked
+        predicted = _affine_prediction(points, uv, consistent, pairs, pair_uv, pair_t)
+        if predicted is None and pairs.size:
+            # Without Eq. 1's prediction each pair's guesses are moved together so that the point
+            # at t between them is the measured one: they separate from where the lights are.
+            for (i, j), c, t in zip(pairs, pair_uv, pair_t, strict=True):
+                new_lk[[i, j]] += c - ((1.0 - t) * new_lk[i] + t * new_lk[j])
+        by_frame = np.zeros(n, bool)
+        by_motion = np.zeros(n, bool)
+        # A light lost in this frame or the one before is where its own constant velocity takes it
+        # from its last measurement, to within one or two frames of acceleration (hundredths of a
+        # pixel): Eq. 1 fitted to the four others left is exactly determined and carries their whole
+        # perspective error (11 px far from Step 2's sweep, the exploration run at turntable -56 deg),
+        # and a velocity learnt from that jump threw the light out of its gate every third frame and
+        # swapped it with a neighbour 36 px away. A merged pair's lights are the pair's (rule 9).
+        in_pair = np.zeros(n, bool)
+        if pairs.size:
+            in_pair[pairs.reshape(-1)] = True
+        recent = (just_lost | (lost & (lost_for == 1))) & ~in_pair & (velocity is not None)
+        if predicted is not None:
+            use = ~valid & _all(np.isfinite(predicted), axis=1) & ~recent
+            new_lk[use] = predicted[use]
+            lost = lost | (use & ~prev_ok)
+            by_frame = use
+            # (Shown as predicted all the same: the affine frame predicts it, its own motion better.)
+            by_motion = recent & ~valid & _all(np.isfinite(predicted), axis=1)
     # --- lost lights where the scene was when they were last seen (rule 10) ----
     # (Both only for lost lights: nothing below reads them in a frame without one.)
     any_lost = bool(_any(lost))
@@ -1259,16 +1273,22 @@ def track_frame(
                 valid[L] = True
                 uv[L] = dets[j]
                 notes.append(f"L{L} new")
-    new_lk[valid] = uv[valid]
+    if every_valid:
+        new_lk = uv.copy()
+    else:
+        new_lk[valid] = uv[valid]
     # A light found in this frame is no longer part of a merge.
     if pairs.size:
         kept = ~_any(valid[pairs], axis=1)
         pairs, pair_uv, pair_t = pairs[kept], pair_uv[kept], pair_t[kept]
-    for (i, j), t in zip(pairs, pair_t, strict=True):
-        notes.append(f"L{i}/L{j} merged: measured at t = {t:.3f}")
+        for (i, j), t in zip(pairs, pair_t, strict=True):
+            notes.append(f"L{i}/L{j} merged: measured at t = {t:.3f}")
     # Each light's size while whole (rule 9); a light seen only merged or cut keeps its last.
-    whole = valid & (idx >= 0)
-    whole[whole] = clean[idx[whole]]
+    if every_valid:
+        whole = clean[idx]
+    else:
+        whole = valid & (idx >= 0)
+        whole[whole] = clean[idx[whole]]
     radii[whole] = np.asarray(blobs.radii, float)[idx[whole]]
     # Velocities: measured where a light was valid in both frames, else the motion its prediction
     # was given (a light found again after a blank frame keeps its own, not the others' mean).
@@ -1276,10 +1296,13 @@ def track_frame(
     # (Only after a frame it was seen or predicted in: the first prediction corrects a guess.)
     # (Between two predictions only: a prediction less a measurement, or a measurement less a
     # prediction, is the prediction's error, not the light's motion.)
-    moved_lk = new_lk - lk
-    motion = by_frame & ~valid & (lost_for == 0) & _all(np.isfinite(moved_lk), axis=1)
-    own = np.where(motion[:, None], moved_lk, own)
-    new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
+    if every_valid:
+        new_vel = uv - prev
+    else:
+        moved_lk = new_lk - lk
+        motion = by_frame & ~valid & (lost_for == 0) & _all(np.isfinite(moved_lk), axis=1)
+        own = np.where(motion[:, None], moved_lk, own)
+        new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
     # ... and a light mis-tracked in this frame moves on as the others say (its measured motion,
     # off by its error, would be learnt into its prediction and its speed profile).
     if _any(mistracked):
@@ -1289,7 +1312,7 @@ def track_frame(
     new_dv = np.hypot(*(new_vel - vel).T)
     # The speed profile moves on only while the scene moves (rule 5).
     new_prof = new_vel if moving else prof
-    lost_for = np.where(valid | by_frame, 0.0, lost_for + 1.0)
+    lost_for = np.zeros(n) if every_valid else np.where(valid | by_frame, 0.0, lost_for + 1.0)
     # Rule 10's snapshots: at rest, every consistent light's position, for each of them.
     if not moving:
         fresh = valid & ~mistracked
@@ -1357,8 +1380,11 @@ def _keep_fxaa(
     :func:`fxaa_at_rest`) in ``res`` (per light, NaN where not valid)."""
     n = len(assigned)
     ok = (assigned >= 0) & res.valid[:n].astype(bool)
-    j = assigned[ok]
-    res.outline_uv, res.fxaa_at = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
-    res.fxaa_correction = np.zeros((n, 2))
-    res.outline_uv[ok], res.fxaa_at[ok], res.fxaa_correction[ok] = outline[j], at[j], corr[j]
+    if _all(ok):  # (every light valid: each row is its blob's, nothing to fill in)
+        res.outline_uv, res.fxaa_at, res.fxaa_correction = outline[assigned], at[assigned], corr[assigned]
+    else:
+        j = assigned[ok]
+        res.outline_uv, res.fxaa_at = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
+        res.fxaa_correction = np.zeros((n, 2))
+        res.outline_uv[ok], res.fxaa_at[ok], res.fxaa_correction[ok] = outline[j], at[j], corr[j]
     res.fxaa_fitted = fitted
