@@ -1000,9 +1000,14 @@ def track_frame(
     # Which lights the previous frame had: taken before rule 8 below may put a believed light's
     # measurement into prev (it had one: the rules below read prev_ok as the previous frame's).
     prev_ok = _all(np.isfinite(prev), axis=1)
-    assigned_prev = np.flatnonzero((idx >= 0) & prev_ok)
-    moved_px = np.hypot(*(dets[idx[assigned_prev]] - measured[assigned_prev]).T) if assigned_prev.size else np.zeros(0)
-    still = bool(assigned_prev.size) and float(_median0(moved_px)) <= p.max_bias_px
+    if n and _all(valid):  # (each light assigned, so valid in the previous frame: no selection)
+        moved_px = np.hypot(*(dets[idx] - measured).T)
+    else:
+        assigned_prev = np.flatnonzero(valid & prev_ok)
+        moved_px = np.zeros(0)
+        if assigned_prev.size:
+            moved_px = np.hypot(*(dets[idx[assigned_prev]] - measured[assigned_prev]).T)
+    still = bool(moved_px.size) and float(_median0(moved_px)) <= p.max_bias_px
     # A light whole in the previous frame whose blob is where its constant velocity puts it (within
     # max_bias_px) is judged by cut_flags' raster allowance for a whole light, not by this frame's
     # median (rule 3's hysteresis: a light judged whole stays whole unless its shape clearly says
@@ -1057,10 +1062,14 @@ def track_frame(
     # --- lights mis-tracked in this frame (rule 8) ------------------------------
     both = valid & prev_ok
     mistracked = np.zeros(n, bool)
-    expected = np.zeros((n, 2))
     # (Still: within the bias Step 1 tolerates or the centroids' jitter at rest, STILL_RADII.)
     still_px = max(p.max_bias_px, STILL_RADII * radius)
-    from_belief, expected[both] = _mistracked(uv[both] - prev[both], prof[both], radius, still_px)
+    if every_valid:  # (both is every light: the rows without a selection; neither is written)
+        v_both = uv - prev
+        from_belief, expected = _mistracked(v_both, prof, radius, still_px)
+    else:
+        expected = np.zeros((n, 2))
+        from_belief, expected[both] = _mistracked(uv[both] - prev[both], prof[both], radius, still_px)
     # (Only a light doubted from its belief is asked about its measurement: every use below is
     # with from_belief.)
     doubted = bool(_any(from_belief))
@@ -1088,7 +1097,8 @@ def track_frame(
     steady = both & ~mistracked
 
     # --- predict lost lights by the mean displacement of the tracked ones ----
-    v_steady = uv[steady] - prev[steady]  # (read three times below, never written)
+    # (read three times below, never written; with every light valid and none doubted, as above)
+    v_steady = v_both if every_valid and not doubted else uv[steady] - prev[steady]
     moving = _is_moving(v_steady, radius)
     new_lk = lk.copy()
     lost = ~prev_ok & lk_ok
@@ -1322,7 +1332,8 @@ def track_frame(
     # where Eq. 1 fitted to the others puts it when they determine it (else the others' motion),
     # tracked on in the next frame from there.
     runs = np.zeros(n) if tracked_frames is None or np.size(tracked_frames) != n else np.asarray(tracked_frames, float)
-    withheld = _withheld(mistracked, valid, points, runs.reshape(n) >= 2)
+    # (Nothing doubted, as nearly always: none mis-tracked, none withheld.)
+    withheld = _withheld(mistracked, valid, points, runs.reshape(n) >= 2) if doubted else np.zeros(n, bool)
     new_runs = np.where(valid, runs.reshape(n) + 1.0, 0.0)
     shown_predicted = (by_frame | by_motion) & ~valid
     held_uv = np.full((n, 2), np.nan)
