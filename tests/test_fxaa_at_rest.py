@@ -169,3 +169,24 @@ def test_lights_too_small_for_their_outline_are_fitted_in_motion_too(fit_calls: 
     uv = run.step(frame)
     assert len(fit_calls) == calls + 1
     assert np.max(np.linalg.norm(uv - matched(uv, fresh.centroids), axis=1)) < 1e-3
+
+
+def test_in_motion_the_cut_flags_handed_to_the_tracker_are_the_returned_blobs():
+    """fxaa_at_rest's motion test takes cut_flags of the blobs it returns, which the tracker then
+    reads instead of taking them again: they must be those blobs' flags at the tracker's
+    max_bias_px, with fxaa_at_rest's own return unchanged (and none handed over when the fit ran,
+    its blobs are new)."""
+    from tanview_drake.vision.tracking import _fxaa_at_rest, fxaa_at_rest
+
+    frame = fxaa_frame(np.array([0.06, -0.04]))
+    blobs = detect_blobs(frame[..., :3], rim_fit=False, fxaa_fit=False)
+    prev = np.asarray(blobs.centroids, float) - np.array([0.06, -0.04])  # the lights moved since
+    for bias in (0.1, 0.02):
+        *out, cut = _fxaa_at_rest(blobs, prev, None, None, bias)
+        public = fxaa_at_rest(blobs, prev, None, None, bias)
+        assert out[0] is public[0] and out[3] is public[3] is False
+        assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(out[1:3], public[1:3], strict=True))
+        assert cut is not None and cut.tolist() == detection.cut_flags(out[0], bias).tolist()
+    # At rest (the previous outline where it is) the fit runs: no flags handed over.
+    *out, cut = _fxaa_at_rest(blobs, np.asarray(blobs.centroids, float), None, None, 0.1)
+    assert out[3] is True and cut is None
