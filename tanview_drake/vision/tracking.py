@@ -731,10 +731,24 @@ def fxaa_at_rest(
     light (:func:`_outline_doubted`). ``max_bias_px`` is the tracker's (cut_flags).
     Returns the blobs (centroids corrected), each blob's fitted point and correction (m, 2; NaN
     and 0 where none) and whether the fit ran."""
+    return _fxaa_at_rest(blobs, outline_uv, fxaa_at, fxaa_correction, max_bias_px)[:4]
+
+
+def _fxaa_at_rest(
+    blobs: Blobs,
+    outline_uv: np.ndarray | None,
+    fxaa_at: np.ndarray | None,
+    fxaa_correction: np.ndarray | None,
+    max_bias_px: float,
+) -> tuple[Blobs, np.ndarray, np.ndarray, bool, np.ndarray | None]:
+    """:func:`fxaa_at_rest`'s return and, where it took them for the blobs it returns, their
+    :func:`cut_flags` at ``max_bias_px`` (None else): the tracker's own test of the same blobs
+    (in motion the outline's test is taken on every frame, and is a third of the tracker's cost
+    outside detection)."""
     m = len(blobs)
     at, corr = np.full((m, 2), np.nan), np.zeros((m, 2))
     if not m or blobs.fxaa_inputs is None:
-        return blobs, at, corr, False
+        return blobs, at, corr, False, None
     outline = np.asarray(blobs.centroids, float)
     bound = rest_bound_px(blobs)
     edge = np.asarray(blobs.edge_fit, bool)
@@ -745,10 +759,12 @@ def fxaa_at_rest(
     if prev.size:
         j, d = _nearest(outline, prev)
         if _any(j < 0) or _any(d > bound[np.maximum(j, 0)]):  # in motion
-            radius = float(np.median(np.asarray(blobs.radii, float)[edge])) if edge.any() else np.inf
-            if OUTLINE_ROUGHNESS_PX2 / radius <= MOTION_OUTLINE_ERROR_PX and not _outline_doubted(blobs, max_bias_px):
-                return blobs, at, corr, False
-            return _fit(blobs, outline, edge)
+            radius = float(_median0(np.asarray(blobs.radii, float)[edge])) if _any(edge) else np.inf
+            if OUTLINE_ROUGHNESS_PX2 / radius <= MOTION_OUTLINE_ERROR_PX:
+                cut = cut_flags(blobs, max_bias_px)
+                if not _outline_doubted(blobs, max_bias_px, cut):
+                    return blobs, at, corr, False, cut
+            return *_fit(blobs, outline, edge), None
         tracked = np.zeros(m, bool)
         tracked[j] = True
     else:
@@ -769,17 +785,17 @@ def fxaa_at_rest(
             shallow.__dict__.update(blobs.__dict__)
             shallow.centroids, shallow.fxaa_inputs = outline + corr, None
             blobs = shallow
-        return blobs, at, corr, False
-    return _fit(blobs, outline, edge)
+        return blobs, at, corr, False, None
+    return *_fit(blobs, outline, edge), None
 
 
-def _outline_doubted(blobs: Blobs, max_bias_px: float) -> bool:
+def _outline_doubted(blobs: Blobs, max_bias_px: float, cut: np.ndarray | None = None) -> bool:
     """Whether a blob is refused by a test that the FXAA fit may overrule (:func:`cut_flags`: the
     outline's edge shift, for a whole sphere seen through the pass; brighter lights' sharper rims,
     which FXAA bends more). Such a frame in motion is fitted too, or those lights would be lost for
-    as long as the arm moves."""
+    as long as the arm moves. ``cut``: the blobs' cut_flags at ``max_bias_px``, if taken."""
     edge = np.asarray(blobs.edge_fit, bool)
-    cut = cut_flags(blobs, max_bias_px) & edge
+    cut = (cut_flags(blobs, max_bias_px) if cut is None else cut) & edge
     if not cut.any():
         return False
     return bool(_any(cut & ~cut_flags(replace(blobs, fxaa_fit=edge), max_bias_px)))
@@ -929,7 +945,7 @@ def track_frame(
             fxaa_fit=False,
         )
         outline = np.asarray(blobs.centroids, float).copy()
-        blobs, blob_at, blob_corr, fxaa_fitted = fxaa_at_rest(
+        blobs, blob_at, blob_corr, fxaa_fitted, cut = _fxaa_at_rest(
             blobs, outline_uv, fxaa_at, fxaa_correction, p.max_bias_px
         )
     except Exception as e:  # defensive: never take the simulation down
@@ -938,7 +954,7 @@ def track_frame(
     extra = max(0, m - n)
     merged, partial = area_flags(blobs.areas, p.merge_area_ratio, p.partial_area_ratio)
     # (De Morgan's: the same flags in fewer passes)
-    cut = cut_flags(blobs, p.max_bias_px) & ~(merged | partial)
+    cut = (cut_flags(blobs, p.max_bias_px) if cut is None else cut) & ~(merged | partial)
     clean = ~(merged | partial | cut | blobs.touches_border)
     dets = blobs.centroids
     radius = expected_light_radius(blobs)
@@ -984,9 +1000,14 @@ def track_frame(
     # Which lights the previous frame had: taken before rule 8 below may put a believed light's
     # measurement into prev (it had one: the rules below read prev_ok as the previous frame's).
     prev_ok = _all(np.isfinite(prev), axis=1)
-    assigned_prev = np.flatnonzero((idx >= 0) & prev_ok)
-    moved_px = np.hypot(*(dets[idx[assigned_prev]] - measured[assigned_prev]).T) if assigned_prev.size else np.zeros(0)
-    still = bool(assigned_prev.size) and float(_median0(moved_px)) <= p.max_bias_px
+    if n and _all(valid):  # (each light assigned, so valid in the previous frame: no selection)
+        moved_px = np.hypot(*(dets[idx] - measured).T)
+    else:
+        assigned_prev = np.flatnonzero(valid & prev_ok)
+        moved_px = np.zeros(0)
+        if assigned_prev.size:
+            moved_px = np.hypot(*(dets[idx[assigned_prev]] - measured[assigned_prev]).T)
+    still = bool(moved_px.size) and float(_median0(moved_px)) <= p.max_bias_px
     # A light whole in the previous frame whose blob is where its constant velocity puts it (within
     # max_bias_px) is judged by cut_flags' raster allowance for a whole light, not by this frame's
     # median (rule 3's hysteresis: a light judged whole stays whole unless its shape clearly says
@@ -1028,16 +1049,27 @@ def track_frame(
                 if valid[M]:
                     notes.append(f"L{L}/L{M} share a blob")
                 valid[M] = False
-    uv = np.full((n, 2), np.nan)
-    uv[valid] = dets[idx[valid]]
+    # Every light tracked, as in most frames: none is lost, just lost or merged (a light assigned
+    # here was valid in the previous frame), so the coasting, merged pairs, Eq. 1's prediction and
+    # re-acquisition below have nothing to move or find; each is skipped in such a frame.
+    every_valid = bool(_all(valid))
+    if every_valid:
+        uv = dets[idx]
+    else:
+        uv = np.full((n, 2), np.nan)
+        uv[valid] = dets[idx[valid]]
 
     # --- lights mis-tracked in this frame (rule 8) ------------------------------
     both = valid & prev_ok
     mistracked = np.zeros(n, bool)
-    expected = np.zeros((n, 2))
     # (Still: within the bias Step 1 tolerates or the centroids' jitter at rest, STILL_RADII.)
     still_px = max(p.max_bias_px, STILL_RADII * radius)
-    from_belief, expected[both] = _mistracked(uv[both] - prev[both], prof[both], radius, still_px)
+    if every_valid:  # (both is every light: the rows without a selection; neither is written)
+        v_both = uv - prev
+        from_belief, expected = _mistracked(v_both, prof, radius, still_px)
+    else:
+        expected = np.zeros((n, 2))
+        from_belief, expected[both] = _mistracked(uv[both] - prev[both], prof[both], radius, still_px)
     # (Only a light doubted from its belief is asked about its measurement: every use below is
     # with from_belief.)
     doubted = bool(_any(from_belief))
@@ -1065,68 +1097,79 @@ def track_frame(
     steady = both & ~mistracked
 
     # --- predict lost lights by the mean displacement of the tracked ones ----
-    v_steady = uv[steady] - prev[steady]  # (read three times below, never written)
-    # (np.mean's values: the same sum over the same count, without its wrapper)
-    shift = np.add.reduce(v_steady, axis=0) / v_steady.shape[0] if _any(steady) else np.zeros(2)
+    # (read three times below, never written; with every light valid and none doubted, as above)
+    v_steady = v_both if every_valid and not doubted else uv[steady] - prev[steady]
+    moving = _is_moving(v_steady, radius)
     new_lk = lk.copy()
     lost = ~prev_ok & lk_ok
-    # A lost light coasts along its speed profile, scaled as the others' velocities scale
-    # against theirs: every motion of the strategy is one joint-space path (a sweep, a servo
-    # step's blend), so all image velocities follow one speed profile, and two lights that merge
-    # come apart where their own motion takes them, crossing (Step 8) or turning back with the
-    # others (the end of a sweep, after a stop: start_light_cut_b's two lights met, stopped and
-    # went back while merged). One lost for longer follows the others' mean motion once the
-    # profile no longer explains theirs.
-    k, fits = _profile_ratio(v_steady, prof[steady], radius)
-    # (At rest every profile fits, k = 0: a light lost for long is then where it stopped, rule 5's
-    # still scene, not coasting.)
-    moving = _is_moving(v_steady, radius)
-    coasting = ((lost_for < p.coast_frames) | (fits & moving)) & (velocity is not None)  # else: mean motion
-    own = np.where(coasting[:, None], k * prof, shift)
-    own[coasting & ~_all(np.isfinite(own), axis=1)] = shift
-    # (Each update by a mask below is skipped where the mask is empty: it would write nothing.)
-    if _any(lost):
-        new_lk[lost] += own[lost]
-    # lights that just became invalid go on from their previous position likewise,
-    # except border blobs, whose (biased) centroid is still the best estimate
-    just_lost = prev_ok & ~valid
-    if _any(just_lost):
-        new_lk[just_lost] = prev[just_lost] + own[just_lost]
-        for k in np.flatnonzero(just_lost & (idx >= 0)):
-            if blobs.touches_border[idx[k]]:
-                new_lk[k] = dets[idx[k]]
-    # --- two lights merged into one blob: the midpoint's measurement (rule 9) ----
-    pairs, pair_blobs, pair_t, pair_notes = _merged_pairs(
-        blobs, clean, new_lk, ~valid, {int(i) for i in idx[valid]}, gate, radii, p.max_bias_px
-    )
-    notes += pair_notes
-    pair_uv = dets[pair_blobs]
-    consistent = valid & ~mistracked
-    predicted = _affine_prediction(points, uv, consistent, pairs, pair_uv, pair_t)
-    if predicted is None and pairs.size:
-        # Without Eq. 1's prediction each pair's guesses are moved together so that the point
-        # at t between them is the measured one: they separate from where the lights are.
-        for (i, j), c, t in zip(pairs, pair_uv, pair_t, strict=True):
-            new_lk[[i, j]] += c - ((1.0 - t) * new_lk[i] + t * new_lk[j])
-    by_frame = np.zeros(n, bool)
-    by_motion = np.zeros(n, bool)
-    # A light lost in this frame or the one before is where its own constant velocity takes it
-    # from its last measurement, to within one or two frames of acceleration (hundredths of a
-    # pixel): Eq. 1 fitted to the four others left is exactly determined and carries their whole
-    # perspective error (11 px far from Step 2's sweep, the exploration run at turntable -56 deg),
-    # and a velocity learnt from that jump threw the light out of its gate every third frame and
-    # swapped it with a neighbour 36 px away. A merged pair's lights are the pair's (rule 9).
-    in_pair = np.zeros(n, bool)
-    if pairs.size:
-        in_pair[pairs.reshape(-1)] = True
-    recent = (just_lost | (lost & (lost_for == 1))) & ~in_pair & (velocity is not None)
-    if predicted is not None:
-        use = ~valid & _all(np.isfinite(predicted), axis=1) & ~recent
-        new_lk[use] = predicted[use]
-        lost = lost | (use & ~prev_ok)
-        by_frame = use
-        # (Shown as predicted all the same: the affine frame predicts it, its own motion better.)
-        by_motion = recent & ~valid & _all(np.isfinite(predicted), axis=1)
+    if every_valid:
+        # (Nothing below reads Eq. 1's prediction then but a withheld light, for which it is fitted
+        # there, to the same lights: uv is not written in between.)
+        pairs, pair_blobs, pair_t = np.zeros((0, 2), int), np.zeros(0, int), np.zeros(0)
+        pair_uv = dets[pair_blobs]
+        consistent = valid & ~mistracked
+        predicted = None
+        by_frame = np.zeros(n, bool)
+        by_motion = np.zeros(n, bool)
+    else:
+        # (np.mean's values: the same sum over the same count, without its wrapper)
+        shift = np.add.reduce(v_steady, axis=0) / v_steady.shape[0] if _any(steady) else np.zeros(2)
+        # A lost light coasts along its speed profile, scaled as the others' velocities scale
+        # against theirs: every motion of the strategy is one joint-space path (a sweep, a servo
+        # step's blend), so all image velocities follow one speed profile, and two lights that merge
+        # come apart where their own motion takes them, crossing (Step 8) or turning back with the
+        # others (the end of a sweep, after a stop: start_light_cut_b's two lights met, stopped and
+        # went back while merged). One lost for longer follows the others' mean motion once the
+        # profile no longer explains theirs.
+        k, fits = _profile_ratio(v_steady, prof[steady], radius)
+        # (At rest every profile fits, k = 0: a light lost for long is then where it stopped, rule 5's
+        # still scene, not coasting.)
+        coasting = ((lost_for < p.coast_frames) | (fits & moving)) & (velocity is not None)  # else: mean motion
+        own = np.where(coasting[:, None], k * prof, shift)
+        own[coasting & ~_all(np.isfinite(own), axis=1)] = shift
+        # (Each update by a mask below is skipped where the mask is empty: it would write nothing.)
+        if _any(lost):
+            new_lk[lost] += own[lost]
+        # lights that just became invalid go on from their previous position likewise,
+        # except border blobs, whose (biased) centroid is still the best estimate
+        just_lost = prev_ok & ~valid
+        if _any(just_lost):
+            new_lk[just_lost] = prev[just_lost] + own[just_lost]
+            for k in np.flatnonzero(just_lost & (idx >= 0)):
+                if blobs.touches_border[idx[k]]:
+                    new_lk[k] = dets[idx[k]]
+        # --- two lights merged into one blob: the midpoint's measurement (rule 9) ----
+        pairs, pair_blobs, pair_t, pair_notes = _merged_pairs(
+            blobs, clean, new_lk, ~valid, {int(i) for i in idx[valid]}, gate, radii, p.max_bias_px
+        )
+        notes += pair_notes
+        pair_uv = dets[pair_blobs]
+        consistent = valid & ~mistracked
+        predicted = _affine_prediction(points, uv, consistent, pairs, pair_uv, pair_t)
+        if predicted is None and pairs.size:
+            # Without Eq. 1's prediction each pair's guesses are moved together so that the point
+            # at t between them is the measured one: they separate from where the lights are.
+            for (i, j), c, t in zip(pairs, pair_uv, pair_t, strict=True):
+                new_lk[[i, j]] += c - ((1.0 - t) * new_lk[i] + t * new_lk[j])
+        by_frame = np.zeros(n, bool)
+        by_motion = np.zeros(n, bool)
+        # A light lost in this frame or the one before is where its own constant velocity takes it
+        # from its last measurement, to within one or two frames of acceleration (hundredths of a
+        # pixel): Eq. 1 fitted to the four others left is exactly determined and carries their whole
+        # perspective error (11 px far from Step 2's sweep, the exploration run at turntable -56 deg),
+        # and a velocity learnt from that jump threw the light out of its gate every third frame and
+        # swapped it with a neighbour 36 px away. A merged pair's lights are the pair's (rule 9).
+        in_pair = np.zeros(n, bool)
+        if pairs.size:
+            in_pair[pairs.reshape(-1)] = True
+        recent = (just_lost | (lost & (lost_for == 1))) & ~in_pair & (velocity is not None)
+        if predicted is not None:
+            use = ~valid & _all(np.isfinite(predicted), axis=1) & ~recent
+            new_lk[use] = predicted[use]
+            lost = lost | (use & ~prev_ok)
+            by_frame = use
+            # (Shown as predicted all the same: the affine frame predicts it, its own motion better.)
+            by_motion = recent & ~valid & _all(np.isfinite(predicted), axis=1)
     # --- lost lights where the scene was when they were last seen (rule 10) ----
     # (Both only for lost lights: nothing below reads them in a frame without one.)
     any_lost = bool(_any(lost))
@@ -1240,16 +1283,22 @@ def track_frame(
                 valid[L] = True
                 uv[L] = dets[j]
                 notes.append(f"L{L} new")
-    new_lk[valid] = uv[valid]
+    if every_valid:
+        new_lk = uv.copy()
+    else:
+        new_lk[valid] = uv[valid]
     # A light found in this frame is no longer part of a merge.
     if pairs.size:
         kept = ~_any(valid[pairs], axis=1)
         pairs, pair_uv, pair_t = pairs[kept], pair_uv[kept], pair_t[kept]
-    for (i, j), t in zip(pairs, pair_t, strict=True):
-        notes.append(f"L{i}/L{j} merged: measured at t = {t:.3f}")
+        for (i, j), t in zip(pairs, pair_t, strict=True):
+            notes.append(f"L{i}/L{j} merged: measured at t = {t:.3f}")
     # Each light's size while whole (rule 9); a light seen only merged or cut keeps its last.
-    whole = valid & (idx >= 0)
-    whole[whole] = clean[idx[whole]]
+    if every_valid:
+        whole = clean[idx]
+    else:
+        whole = valid & (idx >= 0)
+        whole[whole] = clean[idx[whole]]
     radii[whole] = np.asarray(blobs.radii, float)[idx[whole]]
     # Velocities: measured where a light was valid in both frames, else the motion its prediction
     # was given (a light found again after a blank frame keeps its own, not the others' mean).
@@ -1257,10 +1306,13 @@ def track_frame(
     # (Only after a frame it was seen or predicted in: the first prediction corrects a guess.)
     # (Between two predictions only: a prediction less a measurement, or a measurement less a
     # prediction, is the prediction's error, not the light's motion.)
-    moved_lk = new_lk - lk
-    motion = by_frame & ~valid & (lost_for == 0) & _all(np.isfinite(moved_lk), axis=1)
-    own = np.where(motion[:, None], moved_lk, own)
-    new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
+    if every_valid:
+        new_vel = uv - prev
+    else:
+        moved_lk = new_lk - lk
+        motion = by_frame & ~valid & (lost_for == 0) & _all(np.isfinite(moved_lk), axis=1)
+        own = np.where(motion[:, None], moved_lk, own)
+        new_vel = np.where((valid & prev_ok)[:, None], uv - prev, own)
     # ... and a light mis-tracked in this frame moves on as the others say (its measured motion,
     # off by its error, would be learnt into its prediction and its speed profile).
     if _any(mistracked):
@@ -1270,7 +1322,7 @@ def track_frame(
     new_dv = np.hypot(*(new_vel - vel).T)
     # The speed profile moves on only while the scene moves (rule 5).
     new_prof = new_vel if moving else prof
-    lost_for = np.where(valid | by_frame, 0.0, lost_for + 1.0)
+    lost_for = np.zeros(n) if every_valid else np.where(valid | by_frame, 0.0, lost_for + 1.0)
     # Rule 10's snapshots: at rest, every consistent light's position, for each of them.
     if not moving:
         fresh = valid & ~mistracked
@@ -1280,12 +1332,15 @@ def track_frame(
     # where Eq. 1 fitted to the others puts it when they determine it (else the others' motion),
     # tracked on in the next frame from there.
     runs = np.zeros(n) if tracked_frames is None or np.size(tracked_frames) != n else np.asarray(tracked_frames, float)
-    withheld = _withheld(mistracked, valid, points, runs.reshape(n) >= 2)
+    # (Nothing doubted, as nearly always: none mis-tracked, none withheld.)
+    withheld = _withheld(mistracked, valid, points, runs.reshape(n) >= 2) if doubted else np.zeros(n, bool)
     new_runs = np.where(valid, runs.reshape(n) + 1.0, 0.0)
     shown_predicted = (by_frame | by_motion) & ~valid
     held_uv = np.full((n, 2), np.nan)
     if _any(withheld):
         held_uv[withheld] = uv[withheld]
+        if every_valid:
+            predicted = _affine_prediction(points, uv, consistent, pairs, pair_uv, pair_t)
         if predicted is not None:
             by_eq1 = withheld & _all(np.isfinite(predicted), axis=1)
             new_lk[by_eq1] = predicted[by_eq1]
@@ -1336,8 +1391,11 @@ def _keep_fxaa(
     :func:`fxaa_at_rest`) in ``res`` (per light, NaN where not valid)."""
     n = len(assigned)
     ok = (assigned >= 0) & res.valid[:n].astype(bool)
-    j = assigned[ok]
-    res.outline_uv, res.fxaa_at = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
-    res.fxaa_correction = np.zeros((n, 2))
-    res.outline_uv[ok], res.fxaa_at[ok], res.fxaa_correction[ok] = outline[j], at[j], corr[j]
+    if _all(ok):  # (every light valid: each row is its blob's, nothing to fill in)
+        res.outline_uv, res.fxaa_at, res.fxaa_correction = outline[assigned], at[assigned], corr[assigned]
+    else:
+        j = assigned[ok]
+        res.outline_uv, res.fxaa_at = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
+        res.fxaa_correction = np.zeros((n, 2))
+        res.outline_uv[ok], res.fxaa_at[ok], res.fxaa_correction[ok] = outline[j], at[j], corr[j]
     res.fxaa_fitted = fitted
