@@ -49,3 +49,28 @@ def test_step8_probes_wait_for_a_soft_servo_too():
     hold = supervisor_params(s).step8_hold
     assert _worst_lag_after(s.kp, s.kd, SupervisorParams.step8_hold) > 10 * STEP8_SETTLED_LAG  # too short
     assert _worst_lag_after(s.kp, s.kd, hold) <= STEP8_SETTLED_LAG * 1.05
+
+
+@pytest.mark.parametrize(
+    ("text", "warned"),
+    [
+        ("", False),
+        ("kp: 100.0\nkd: 20.0\n", False),  # 0.30 s to 20 %, within the 0.4 s at rest
+        ("kp: 25.0\nkd: 10.0\n", True),  # 0.60 s: 0.209 deg in 16 updates
+        ("kp: 25.0\nkd: 10.0\ncontroller: {period_s: 2.0}\n", False),  # 0.8 s at rest
+        ("kp: 100.0\nkd: 20.0\nstrategy: {move_fraction: 0.8}\n", True),  # 0.2 s at rest
+    ],
+)
+def test_a_servo_too_soft_for_the_controllers_period_is_warned_of(text, warned):
+    """After a servo step's blend the next update comes (1 - move_fraction) x period_s later: a
+    servo whose lag has not decayed to 20 % by then leaves no frame at rest, and every update reads
+    C of a moving arm (kp 9, kd 6: 0.476 deg)."""
+    from tanview_drake.sim.scenario_checks import scenario_warnings, servo_rest_warnings
+
+    s = load_scenario(data=text) if text else load_scenario()
+    lines = servo_rest_warnings(s)
+    assert bool(lines) == warned
+    if warned:
+        (line,) = lines
+        assert f"kp {s.kp:g}, kd {s.kd:g}" in line and "controller.period_s" in line
+        assert line in scenario_warnings(s, 0.3)

@@ -10,7 +10,7 @@ refused with one line naming the key (ScenarioError) instead of failing, or runn
 import numpy as np
 from pydrake.math import RigidTransform
 
-from ..core import puma
+from ..core import motion, puma
 from . import objects
 from .light_projector import ARM_PARTS, arm_reach_m, visible_light_projections
 from .mesh_source import MeshSourceError
@@ -345,6 +345,7 @@ def scenario_warnings(s: Scenario, tangent_target_deg: float) -> list[str]:
         )
     warnings += mesh_warnings(s)
     warnings += light_arm_warnings(s)
+    warnings += servo_rest_warnings(s)
     sigma3_px, err = light_layout_conditioning(s)
     if err <= tangent_target_deg:
         return warnings
@@ -356,6 +357,24 @@ def scenario_warnings(s: Scenario, tangent_target_deg: float) -> list[str]:
         f"error, which alone may put T_p(S) {err:.2g} deg off (target {tangent_target_deg:g} deg); spread the "
         f"lights out of their plane ({out_of_plane * 1e3:.2g} mm rms now), add lights, or widen "
         "strategy.sweep_amplitude_deg"
+    ]
+
+
+def servo_rest_warnings(s: Scenario) -> list[str]:
+    """A joint servo (kp, kd) too soft for the controller's period: after each servo step's blend
+    (strategy.move_fraction of controller.period_s) the lag must decay to 20 % of itself
+    (`core.motion.servo_settle_time`) before the next update, or no frame is at rest and every
+    update reads C (Eq. 3) of an arm still moving (kp 25, kd 10: 0.209 deg in 16 updates; kp 9,
+    kd 6: 0.476 deg, where the default reaches 0.099 deg in 14)."""
+    settle = motion.servo_settle_time(s.kp, s.kd)
+    at_rest = (1.0 - s.strategy.move_fraction) * s.controller.period_s
+    if settle <= at_rest:
+        return []
+    return [
+        f"the joint servo (kp {s.kp:g}, kd {s.kd:g}) needs {settle:.2f} s after a step for its lag to decay to 20 %, "
+        f"longer than the {at_rest:.2f} s a servo step leaves at rest before the next update "
+        "((1 - strategy.move_fraction) x controller.period_s): each update reads C while the arm still moves; "
+        "raise kp and kd, or lengthen controller.period_s"
     ]
 
 
