@@ -69,6 +69,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..sim.files import why_missing
 from ..sim.scenario import Scenario, ScenarioError, check_yaml_types, load_scenario, not_utf8, read_yaml, validate
 from . import outputs
 from .workers import process_pool
@@ -432,8 +433,6 @@ def find_spec(name_or_path: str) -> Path:
     shipped = STUDIES_DIR / f"{p.stem}.yaml"
     if p.parent == Path(".") and shipped.is_file():
         return shipped
-    from ..sim.files import why_missing
-
     missing = why_missing(p)
     if missing not in (None, "not found"):
         raise SpecError(f"sweep spec {name_or_path} is {missing}")

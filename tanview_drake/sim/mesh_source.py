@@ -7,6 +7,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from .files import why_missing
+
 __all__ = ["MESH_SUFFIXES", "PYBULLET_HINT", "MeshSourceError", "resolve_mesh"]
 
 # The mesh files trimesh reads here, and the renderer and Meshcat after smoothing (as OBJ).
@@ -53,8 +55,6 @@ def resolve_mesh(uri: str) -> Path:
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise MeshSourceError(f"{uri} is not a mesh file ({', '.join(MESH_SUFFIXES)})")
     if not path.is_file():
-        from .files import why_missing
-
         missing = why_missing(path)
         if missing is None:
             raise MeshSourceError(f"mesh {path} is not a file (a directory?)")

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..core import broyden, puma
 from .faults_image import OcclusionFault, ReflectionFault
+from .files import why_missing
 from .scenario_fields import COLOUR, COUNT, FINITE, NON_NEGATIVE, POSITIVE, Range, _num, param
 
 DEFAULT_SCENARIO = Path(__file__).parent / "scenarios" / "default.yaml"
@@ -1106,8 +1107,6 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
     impossible values raise ScenarioError (one line naming the key)."""
     import yaml
     from pydrake.common.yaml import yaml_load_typed
-
-    from .files import why_missing
 
     if filename is None and data is None:
         filename = DEFAULT_SCENARIO

@@ -205,6 +205,11 @@ def _camera(s: Scenario) -> CameraModel:
         raise ScenarioError(f"nominal_joints_deg: {exc}") from None
 
 
+def lights_world(s: Scenario, X_WO: RigidTransform) -> np.ndarray:
+    """The lights' world positions (n x 3) with the object at X_WO."""
+    return np.asarray(s.end_effector.lights, float) @ X_WO.rotation().matrix().T + X_WO.translation()
+
+
 def object_pose(s: Scenario, q: np.ndarray) -> RigidTransform:
     """Pose of the object frame O in the world at joint angles q (rad), from the DH kinematics
     (which the plant matches, tests/test_puma.py)."""
@@ -384,7 +389,7 @@ def light_arm_warnings(s: Scenario) -> list[str]:
     the run's record says where else the arm went through it (`light_arm_overlap`)."""
     q = s.initial_q()
     X_WO = object_pose(s, q)
-    L_W = np.asarray(s.end_effector.lights, float) @ X_WO.rotation().matrix().T + X_WO.translation()
+    L_W = lights_world(s, X_WO)
     reach = arm_reach_m(L_W, q, s.end_effector.light_radius)
     return [
         f"end_effector.lights[{i}] is {1e3 * reach[i, k]:.1f} mm inside the arm's {ARM_PARTS[k]} at the start pose "
@@ -516,7 +521,7 @@ def check_start_view(s: Scenario, cam: CameraModel, X_WO: RigidTransform) -> Non
     (inside the image, not behind the object or the arm), and no two of them on one blob."""
     uv, valid = visible_light_projections(s, cam, X_WO, s.initial_q())
     eye = cam.X_WC.translation()
-    L_W = np.asarray(s.end_effector.lights, float) @ X_WO.rotation().matrix().T + X_WO.translation()
+    L_W = lights_world(s, X_WO)
     r_px = s.end_effector.light_radius * cam.fx / np.linalg.norm(L_W - eye, axis=1)
     if valid.sum() < MIN_VISIBLE_LIGHTS:
         # Only to word the message: visible_light_projections counts a disc that crosses the border as unseen.
