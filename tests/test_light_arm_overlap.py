@@ -3,10 +3,11 @@ passes is hidden in part by the solid it sinks into; the run record and the verd
 
 import numpy as np
 
+from tanview_drake.core import puma
 from tanview_drake.evaluation import ground_truth
 from tanview_drake.evaluation.reorientation import light_arm_overlap
 from tanview_drake.experiments.public import reorient_verdict
-from tanview_drake.sim.light_projector import ARM_PARTS, arm_capsules
+from tanview_drake.sim.light_projector import ARM_PARTS, link_frames
 from tanview_drake.sim.scenario import load_scenario
 
 
@@ -18,6 +19,14 @@ def _light_at(s, q, world_point):
     return load_scenario(data=f"end_effector: {{lights: {lights}}}")
 
 
+def _axis(q, part):
+    """The end points (world) of a solid's axis (`core.puma.CAMERA_SOLIDS`) and its radius."""
+    solid = puma.CAMERA_SOLIDS[ARM_PARTS.index(part)]
+    T = link_frames(q)[solid.link]
+    direction = T[:3, 0] if solid.shape == "box" else T[:3, 2]
+    return T[:3, 3] + solid.span[0] * direction, T[:3, 3] + solid.span[1] * direction, solid.radius
+
+
 def test_the_default_lights_are_clear_of_the_arm():
     s = load_scenario()
     assert ground_truth.light_arm_depth_m(s, s.initial_q()).max() < 0.0
@@ -26,27 +35,53 @@ def test_the_default_lights_are_clear_of_the_arm():
 def test_a_light_on_the_forearms_axis_reaches_in_by_its_radius_and_the_cylinder_s():
     s = load_scenario()
     q = s.initial_q()
-    A, B, R = arm_capsules(q)
+    A, B, R = _axis(q, "forearm")
     forearm = ARM_PARTS.index("forearm")
-    middle = 0.5 * (A[forearm] + B[forearm])
+    middle = 0.5 * (A + B)
     depth = ground_truth.light_arm_depth_m(_light_at(s, q, middle), q)
-    assert np.isclose(depth[0, forearm], R[forearm] + s.end_effector.light_radius)
+    assert np.isclose(depth[0, forearm], R + s.end_effector.light_radius)
     # Just past the flat end, along the axis: the end disc is nearer than the side.
-    axis = (B[forearm] - A[forearm]) / np.linalg.norm(B[forearm] - A[forearm])
-    beyond = B[forearm] + 0.003 * axis
+    axis = (B - A) / np.linalg.norm(B - A)
+    beyond = B + 0.003 * axis
     depth = ground_truth.light_arm_depth_m(_light_at(s, q, beyond), q)
     assert np.isclose(depth[0, forearm], s.end_effector.light_radius - 0.003)
+
+
+def test_every_solid_the_camera_renders_is_tested_the_upper_arm_s_box_and_the_flange_too():
+    """The upper arm (link 2's box) and the flange (link 6's disc) were not modelled before: a
+    light mounted into them went unreported. Each solid's depth is read at its own centre and just
+    off a box's corner, where the distance is to the corner (not to either face)."""
+    s = load_scenario()
+    q = s.initial_q() + np.deg2rad([10.0, -20.0, 15.0, 30.0, -25.0, 40.0])
+    r = s.end_effector.light_radius
+    assert set(ARM_PARTS) >= {"pedestal", "upper arm", "elbow", "forearm", "wrist", "flange"}
+    for part in ARM_PARTS:
+        A, B, R = _axis(q, part)
+        depth = ground_truth.light_arm_depth_m(_light_at(s, q, 0.5 * (A + B)), q)
+        k = ARM_PARTS.index(part)
+        # At the centre the nearest surface is the side, or an end where the solid is shorter.
+        inner = R if A is B or np.allclose(A, B) else min(R, 0.5 * np.linalg.norm(B - A))
+        assert np.isclose(depth[0, k], inner + r), part
+    # 3 mm beyond the upper arm's box corner along its diagonal: sqrt(3) x 3 mm from the corner.
+    T = link_frames(q)[puma.CAMERA_SOLIDS[ARM_PARTS.index("upper arm")].link]
+    solid = puma.CAMERA_SOLIDS[ARM_PARTS.index("upper arm")]
+    corner_L = np.array([solid.span[1], solid.radius, solid.radius]) + 0.003
+    depth = ground_truth.light_arm_depth_m(_light_at(s, q, T[:3, :3] @ corner_L + T[:3, 3]), q)
+    assert np.isclose(depth[0, ARM_PARTS.index("upper arm")], r - np.sqrt(3.0) * 0.003)
+    # A light pressed 2 mm into the flange's face, on its axis.
+    A, B, R = _axis(q, "flange")
+    depth = ground_truth.light_arm_depth_m(_light_at(s, q, B + (r - 0.002) * (B - A) / np.linalg.norm(B - A)), q)
+    assert np.isclose(depth[0, ARM_PARTS.index("flange")], 0.002)
 
 
 def test_the_run_record_and_the_verdict_name_the_overlap():
     s = load_scenario()
     q = s.initial_q()
-    A, B, R = arm_capsules(q)
-    forearm = ARM_PARTS.index("forearm")
-    axis = (B[forearm] - A[forearm]) / np.linalg.norm(B[forearm] - A[forearm])
+    A, B, R = _axis(q, "forearm")
+    axis = (B - A) / np.linalg.norm(B - A)
     side = np.cross(axis, np.eye(3)[int(np.argmin(np.abs(axis)))])
     side /= np.linalg.norm(side)
-    touching = _light_at(s, q, 0.5 * (A[forearm] + B[forearm]) + (R[forearm] + 0.004) * side)
+    touching = _light_at(s, q, 0.5 * (A + B) + (R + 0.004) * side)
     t = np.array([0.0, 1.0, 2.0])
     x = np.zeros((12, 3))
     x[:6] = q[:, None]

@@ -14,7 +14,7 @@
   <material name="pedestal"><color rgba="0.4 0.4 0.43 1"/></material>
   <link name="base">
     <inertial><mass value="50"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial>
-    <visual name="base_camera"><origin xyz="0 0 0.23590"/><geometry><cylinder radius="0.09" length="0.47180"/></geometry><material name="pedestal_grey"/><drake:illustration_properties enabled="false"/></visual>
+    <visual name="base_camera"><origin xyz="0 0 0.2359"/><geometry><cylinder radius="0.09" length="0.4718"/></geometry><material name="pedestal_grey"/><drake:illustration_properties enabled="false"/></visual>
     <visual name="base_segment0"><origin xyz="0.00000 0.00000 0.26590" rpy="0 0 0"/><geometry><cylinder radius="0.1" length="0.53180"/></geometry><material name="pedestal"/><drake:perception_properties enabled="false"/></visual>
   </link>
   <link name="link1">
@@ -32,7 +32,7 @@
   </joint>
   <link name="link2">
     <inertial><mass value="17.4"/><inertia ixx="0.286014" ixy="0" ixz="0" iyy="0.286014" iyz="0" izz="0.03132"/></inertial>
-    <visual name="link2_camera"><origin xyz="0.21590 0 0" rpy="0 1.570796 0"/><geometry><box size="0.1 0.1 0.43180"/></geometry><material name="puma_grey"/><drake:illustration_properties enabled="false"/></visual>
+    <visual name="link2_camera"><origin xyz="0.2159 0 0" rpy="0 1.570796 0"/><geometry><box size="0.1 0.1 0.4318"/></geometry><material name="puma_grey"/><drake:illustration_properties enabled="false"/></visual>
     <visual name="link2_segment0"><origin xyz="0.21590 0.00000 0.00000" rpy="0 1.570796 0"/><geometry><cylinder radius="0.06" length="0.43180"/></geometry><material name="link"/><drake:perception_properties enabled="false"/></visual>
     <visual name="link2_joint2"><origin xyz="0.00000 0.00000 0.00000" rpy="0 0 0"/><geometry><cylinder radius="0.1" length="0.24000"/></geometry><material name="housing"/><drake:perception_properties enabled="false"/></visual>
   </link>
@@ -59,7 +59,7 @@
   </joint>
   <link name="link4">
     <inertial><mass value="0.82"/><inertia ixx="0.0130688" ixy="0" ixz="0" iyy="0.0130688" iyz="0" izz="0.000656"/></inertial>
-    <visual name="link4_camera"><origin xyz="0 0 0.21590"/><geometry><cylinder radius="0.04" length="0.35180"/></geometry><material name="puma_grey"/><drake:illustration_properties enabled="false"/></visual>
+    <visual name="link4_camera"><origin xyz="0 0 0.2159"/><geometry><cylinder radius="0.04" length="0.3518"/></geometry><material name="puma_grey"/><drake:illustration_properties enabled="false"/></visual>
     <visual name="link4_segment0"><origin xyz="0.00000 0.00000 0.21590" rpy="0 0 0"/><geometry><cylinder radius="0.045" length="0.43180"/></geometry><material name="link"/><drake:perception_properties enabled="false"/></visual>
     <visual name="link4_joint4"><origin xyz="0.00000 0.00000 0.00000" rpy="0 0 0"/><geometry><cylinder radius="0.055" length="0.06000"/></geometry><material name="housing"/><drake:perception_properties enabled="false"/></visual>
   </link>

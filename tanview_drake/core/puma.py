@@ -8,6 +8,7 @@ by construction, the DH product A1...A6 (tests hold the two together to 1e-9).
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -137,6 +138,56 @@ def _illustration(i: int) -> list[str]:
     return lines
 
 
+@dataclass(frozen=True)
+class CameraSolid:
+    """What the camera renders of one link (its `camera` visual), in the link's frame (link i's
+    frame is DH frame i - 1 turned by q_i; 0 = the base): a cylinder along z from ``span[0]`` to
+    ``span[1]``, a box along x over ``span`` with a square section of half side ``radius``, or a
+    sphere at the origin. The one description of the arm's solids: the URDF's camera visuals
+    (`urdf_text`) and the geometry tests on them (`sim.light_projector`) both read it."""
+
+    name: str
+    link: int
+    shape: str  # "cylinder" | "box" | "sphere"
+    span: tuple[float, float]
+    radius: float
+
+
+# (The values the README's renders were made with: the camera still sees the same arm.)
+CAMERA_SOLIDS = (
+    CameraSolid("pedestal", 0, "cylinder", (0.0, float(DH_D[0]) - 0.2), 0.09),
+    CameraSolid("shoulder", 1, "cylinder", (-0.1, 0.1), 0.08),
+    CameraSolid("upper arm", 2, "box", (0.0, float(DH_A[1])), 0.05),
+    CameraSolid("elbow", 3, "cylinder", (0.0, float(DH_D[2])), 0.06),
+    CameraSolid("forearm", 4, "cylinder", (0.04, float(DH_D[3]) - 0.04), 0.04),
+    CameraSolid("wrist", 5, "sphere", (0.0, 0.0), 0.04),
+    CameraSolid("flange", 6, "cylinder", (-0.02, 0.0), 0.03),
+)
+
+
+def _num(v: float) -> str:
+    """A length for the URDF: rounded to 10 um (as the file has always had them), no trailing zeros."""
+    text = f"{v:.5f}".rstrip("0").rstrip(".")
+    return "0" if text in ("", "-0") else text
+
+
+def _camera_visual(solid: CameraSolid, material: str) -> str:
+    """`solid`'s URDF visual, rendered by the camera only."""
+    name = "base_camera" if solid.link == 0 else f"link{solid.link}_camera"
+    mid, length = _num(0.5 * (solid.span[0] + solid.span[1])), _num(solid.span[1] - solid.span[0])
+    if solid.shape == "cylinder":
+        geometry = f'<origin xyz="0 0 {mid}"/><geometry><cylinder radius="{_num(solid.radius)}" length="{length}"/>'
+    elif solid.shape == "box":
+        side = _num(2.0 * solid.radius)
+        geometry = f'<origin xyz="{mid} 0 0" rpy="0 {np.pi / 2:.6f} 0"/><geometry><box size="{side} {side} {length}"/>'
+    else:
+        geometry = f'<origin xyz="0 0 0"/><geometry><sphere radius="{_num(solid.radius)}"/>'
+    return (
+        f'    <visual name="{name}">{geometry}</geometry><material name="{material}"/>'
+        '<drake:illustration_properties enabled="false"/></visual>'
+    )
+
+
 def urdf_text() -> str:
     """URDF of the arm. Joint i turns about z of DH frame i-1; the fixed part of DH row i-1
     (Tz(d) Tx(a) Rx(alpha)) is the origin of joint i, so link i's frame is DH frame i after
@@ -162,24 +213,10 @@ def urdf_text() -> str:
         f'  <material name="pedestal"><color rgba="{_rgba(PEDESTAL_RGBA)}"/></material>',
         '  <link name="base">',
         '    <inertial><mass value="50"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial>',
-        f'    <visual name="base_camera"><origin xyz="0 0 {DH_D[0] / 2 - 0.1:.5f}"/><geometry><cylinder radius="0.09" '
-        f'length="{DH_D[0] - 0.2:.5f}"/></geometry><material name="pedestal_grey"/>'
-        '<drake:illustration_properties enabled="false"/></visual>',
+        _camera_visual(CAMERA_SOLIDS[0], "pedestal_grey"),
         *_illustration(0),
         "  </link>",
     ]
-    # The camera's geometry of each link (unchanged: the renders, and so the results, stay as measured).
-    link_vis = {
-        1: '<origin xyz="0 0 0"/><geometry><cylinder radius="0.08" length="0.2"/></geometry>',
-        2: f'<origin xyz="{DH_A[1] / 2:.5f} 0 0" rpy="0 {np.pi / 2:.6f} 0"/>'
-        f'<geometry><box size="0.1 0.1 {DH_A[1]:.5f}"/></geometry>',
-        3: f'<origin xyz="0 0 {DH_D[2] / 2:.5f}"/>'
-        f'<geometry><cylinder radius="0.06" length="{DH_D[2]:.5f}"/></geometry>',
-        4: f'<origin xyz="0 0 {DH_D[3] / 2:.5f}"/>'
-        f'<geometry><cylinder radius="0.04" length="{DH_D[3] - 0.08:.5f}"/></geometry>',
-        5: '<origin xyz="0 0 0"/><geometry><sphere radius="0.04"/></geometry>',
-        6: '<origin xyz="0 0 -0.01"/><geometry><cylinder radius="0.03" length="0.02"/></geometry>',
-    }
     lengths = [0.2, DH_A[1], DH_D[2], DH_D[3], 0.08, 0.02]
     radii = [0.08, 0.06, 0.06, 0.04, 0.04, 0.03]
     parent = "base"
@@ -192,8 +229,7 @@ def urdf_text() -> str:
             f'  <link name="link{i}">',
             f'    <inertial><mass value="{LINK_MASS[i - 1]}"/><inertia ixx="{ixx:.6g}" ixy="0" ixz="0" '
             f'iyy="{iyy:.6g}" iyz="0" izz="{izz:.6g}"/></inertial>',
-            f'    <visual name="link{i}_camera">{link_vis[i]}<material name="puma_grey"/>'
-            '<drake:illustration_properties enabled="false"/></visual>',
+            _camera_visual(CAMERA_SOLIDS[i], "puma_grey"),
             *_illustration(i),
             "  </link>",
             f'  <joint name="joint{i}" type="revolute">',

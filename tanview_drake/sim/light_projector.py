@@ -66,58 +66,72 @@ def _segment_distances(p0: np.ndarray, P1: np.ndarray, A: np.ndarray, B: np.ndar
     return np.sqrt(np.einsum("ijk,ijk->ij", gap, gap)), s
 
 
-# The arm's visual geometry near the wrist as capsules along the z axis of a link's frame (link L's
-# frame is DH frame L-1 turned by q_L about that axis, core/puma.urdf_text): (link, z0, z1, radius)
-# for the elbow, the forearm and the wrist, the parts that can stand between the camera and a light.
-_ARM_CAPSULES = (
-    (3, 0.0, puma.DH_D[2], 0.06),
-    (4, 0.04, puma.DH_D[3] - 0.04, 0.04),
-    (5, 0.0, 0.0, 0.04),
-)
-_CAPSULE_RADII = np.array([c[3] for c in _ARM_CAPSULES])
+# The parts of the arm that can stand between the camera and a light, the elbow, the forearm and
+# the wrist (`core.puma.CAMERA_SOLIDS`), as capsules along their links' z axes.
+_VIEW_BLOCKERS = tuple(s for s in puma.CAMERA_SOLIDS if s.name in ("elbow", "forearm", "wrist"))
+_CAPSULE_RADII = np.array([s.radius for s in _VIEW_BLOCKERS])
+
+
+def link_frames(q: np.ndarray) -> np.ndarray:
+    """(7, 4, 4) the poses of the base and of links 1..6 in the world at joint angles q (link i's
+    frame is DH frame i - 1 turned by q_i about its z axis, `core.puma.urdf_text`)."""
+    frames = np.empty((7, 4, 4))
+    frames[0] = T = np.eye(4)
+    for i in range(6):
+        c, s = np.cos(q[i]), np.sin(q[i])
+        frames[i + 1] = T @ np.array([[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+        T = T @ puma.dh_transform(q[i], puma.DH_D[i], puma.DH_A[i], puma.DH_ALPHA[i])
+    return frames
 
 
 def arm_capsules(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The arm's capsules (`_ARM_CAPSULES`) in the world: end points A, B (m×3 each) and radii (m).
-    A capsule lies along its link's z axis, which the turn by q_L leaves unchanged, so DH frames
-    0..4 are all it needs."""
+    """The capsules of the parts that can hide a light (`_VIEW_BLOCKERS`) in the world: end points
+    A, B (m×3 each) and radii (m). A capsule lies along its link's z axis, which the turn by q_L
+    leaves unchanged, so DH frames 0..4 are all it needs."""
     T = np.eye(4)
     frames = [T]
     for i in range(4):
         T = T @ puma.dh_transform(q[i], puma.DH_D[i], puma.DH_A[i], puma.DH_ALPHA[i])
         frames.append(T)
-    F = np.array([frames[link - 1] for link, *_ in _ARM_CAPSULES])  # m×4×4
-    z = np.array([[c[1], c[2]] for c in _ARM_CAPSULES])  # m×2
+    F = np.array([frames[s.link - 1] for s in _VIEW_BLOCKERS])  # m×4×4
+    z = np.array([s.span for s in _VIEW_BLOCKERS])  # m×2
     origin, axis = F[:, :3, 3], F[:, :3, 2]
     return origin + axis * z[:, :1], origin + axis * z[:, 1:], _CAPSULE_RADII
 
 
-# `_ARM_CAPSULES`' parts by name; the camera renders each as a flat-ended cylinder (the wrist's, of
-# length 0, as a sphere), core/puma's `camera` visuals.
-ARM_PARTS = ("elbow", "forearm", "wrist")
+# The arm's rendered solids by name (`core.puma.CAMERA_SOLIDS`), in `arm_reach_m`'s order.
+ARM_PARTS = tuple(s.name for s in puma.CAMERA_SOLIDS)
+
+
+def _solid_distance(p: np.ndarray, solid: puma.CameraSolid) -> np.ndarray:
+    """Signed distance (m) of points p (n x 3, the solid's link frame) to `solid`'s surface:
+    negative inside."""
+    lo, hi = solid.span
+    if solid.shape == "sphere":
+        return np.linalg.norm(p, axis=1) - solid.radius
+    if solid.shape == "box":  # along x, a square section
+        q = np.abs(p - [0.5 * (lo + hi), 0.0, 0.0]) - [0.5 * (hi - lo), solid.radius, solid.radius]
+        return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+    # A flat-ended cylinder along z: outside, to the nearer of its side and its end discs; inside,
+    # minus that to its surface.
+    dz = np.maximum(lo - p[:, 2], p[:, 2] - hi)
+    dr = np.hypot(p[:, 0], p[:, 1]) - solid.radius
+    return np.hypot(np.maximum(dz, 0.0), np.maximum(dr, 0.0)) + np.minimum(np.maximum(dz, dr), 0.0)
 
 
 def arm_reach_m(lights_W: np.ndarray, q: np.ndarray, light_radius: float) -> np.ndarray:
     """(n, parts): how far each light's sphere (world positions n x 3) reaches into each of the
-    arm's rendered solids (`ARM_PARTS`) at joint angles q (m; 0 or less where it is clear of it).
-    A light the arm passes through is a collision no real arm makes: the camera sees what the
-    solid's surface leaves of it, as of a light an occluder in front cuts, but the hardware does
-    not allow the set-up. (The capsules of the visibility test would count their round caps.)"""
-    A, B, R = arm_capsules(np.asarray(q, float))
-    axis = B - A
-    length = np.sqrt(np.einsum("ij,ij->i", axis, axis))
-    u = axis / np.where(length > 0, length, 1.0)[:, None]
-    rel = np.asarray(lights_W, float)[:, None, :] - A[None]  # n x parts x 3
-    t = np.einsum("nkj,kj->nk", rel, u)
-    radial = np.linalg.norm(rel - t[..., None] * u[None], axis=2)
-    # Signed distance to a flat-ended cylinder: outside, to the nearer of its side and its end
-    # discs; inside, minus that to its surface.
-    dz = np.maximum(np.maximum(-t, t - length[None]), 0.0)
-    dr = np.maximum(radial - R[None], 0.0)
-    inside = -np.minimum(R[None] - radial, np.minimum(t, length[None] - t))
-    dist = np.where((dz > 0) | (dr > 0), np.hypot(dz, dr), inside)
-    sphere = length == 0
-    dist[:, sphere] = np.linalg.norm(rel[:, sphere], axis=2) - R[sphere]
+    arm's rendered solids (`ARM_PARTS`, the pedestal's to the flange's) at joint angles q (m; 0 or
+    less where it is clear of it). A light the arm passes through is a collision no real arm makes:
+    the camera sees what the solid's surface leaves of it, as of a light an occluder in front cuts,
+    but the hardware does not allow the set-up. (The capsules of the visibility test would count
+    their round caps.)"""
+    frames = link_frames(np.asarray(q, float))
+    L = np.asarray(lights_W, float).reshape(-1, 3)
+    dist = np.empty((len(L), len(puma.CAMERA_SOLIDS)))
+    for k, solid in enumerate(puma.CAMERA_SOLIDS):
+        T = frames[solid.link]
+        dist[:, k] = _solid_distance((L - T[:3, 3]) @ T[:3, :3], solid)
     return float(light_radius) - dist
 
 
