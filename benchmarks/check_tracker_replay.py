@@ -8,9 +8,7 @@ The sequences: each scenario's start pose, held, then joints 4 and 5 stepped alo
 periods and motions (slow, fast, back), VTK frames with the scenario's own image noise drawn per
 frame time. The second half of each sequence also feeds the tracker an affine frame (the
 scenario's lights, centred: any affine transform of them is one), so the re-acquisition by Eq. 1
-and the identity check run too. (bench_tracker.py --tree's replay, which came first, reports the
-largest differences on five scenarios without the affine frame; this one asks for equality and
-exits 1 on the first mismatch.) Frames are rendered once and kept under --cache (both trackers
+and the identity check run too. Frames are rendered once and kept under --cache (both trackers
 read the same kept frames, so a cache older than today's renderer still compares like with like).
 
 Usage: .venv/bin/python benchmarks/check_tracker_replay.py [--baseline 4b83597] [--frames 150]
