@@ -1050,6 +1050,11 @@ def _strict_loader() -> type:
     def construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode) -> dict:
         seen: dict = {}
         for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                # `<<: *base` is not a key given twice: the mapping's own keys override what it
+                # merges (SafeLoader.construct_mapping flattens it below, as yaml_load_typed reads
+                # it). Constructing the `<<` key itself failed: "no constructor for ...:merge".
+                continue
             key = loader.construct_object(key_node)
             if key in seen:
                 mark = key_node.start_mark
@@ -1070,6 +1075,21 @@ def read_yaml(text: str) -> Any:
     import yaml
 
     return yaml.load(text, Loader=_strict_loader())  # noqa: S506 -- a SafeLoader subclass
+
+
+def yaml_problem(exc: Exception) -> str:
+    """A YAML parse error (read_yaml's) in one line: where, and what in the user's terms. For
+    scenarios and sweep specs alike: the spec's said only "not valid YAML at line 2, column 1",
+    not that a key was given twice there."""
+    mark = getattr(exc, "problem_mark", None)
+    at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+    problem = getattr(exc, "problem", None) or "parse error"
+    if "'\\t'" in problem:
+        problem += " (YAML indents with spaces, never tabs)"
+    if problem == "but found another document":
+        # PyYAML's "expected a single document in the stream; but found another document".
+        problem = "a second YAML document starts here (a `---` line): the file must hold one"
+    return f"not valid YAML{at}: {problem}"
 
 
 def not_utf8(exc: UnicodeDecodeError) -> str:
@@ -1135,12 +1155,7 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None) -
     except OSError as exc:
         raise ScenarioError(f"cannot read scenario {filename}: {exc}") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or "parse error"
-        if "'\\t'" in problem:
-            problem += " (YAML indents with spaces, never tabs)"
-        raise ScenarioError(f"bad scenario {where}: not valid YAML{at}: {problem}") from None
+        raise ScenarioError(f"bad scenario {where}: {yaml_problem(exc)}") from None
     if raw is not None:
         check_yaml_types(raw, Scenario)
     try:
