@@ -70,7 +70,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..sim.files import why_missing
-from ..sim.scenario import Scenario, ScenarioError, check_yaml_types, load_scenario, not_utf8, read_yaml, validate
+from ..sim.scenario import (
+    Scenario,
+    ScenarioError,
+    check_yaml_types,
+    load_scenario,
+    not_utf8,
+    read_yaml,
+    validate,
+    yaml_problem,
+)
 from . import outputs
 from .workers import process_pool
 
@@ -389,10 +398,19 @@ def expand(spec: SweepSpec) -> list[Trial]:
         names.add(name)
         fields = [a.field for a in grid.axes]
         if len(set(fields)) != len(fields):
-            raise SpecError(f"grid {name!r} has an axis twice")
+            twice = next(f for f in fields if fields.count(f) > 1)
+            raise SpecError(f"grid {name!r} has the axis {twice!r} twice")
         values = [axis_values(a) for a in grid.axes]
         for a, v in zip(grid.axes, values, strict=True):
             _check_choices(spec, a, v)
+            # A value listed twice made two cells of one setting: the table showed one of them,
+            # with half the runs, and the other's trials were counted in the total only.
+            twice = next((x for i, x in enumerate(v) if x in v[:i]), None)
+            if twice is not None:
+                raise SpecError(
+                    f"axis {a.field!r} lists the value {twice!r} twice: each value once "
+                    "(more runs of a cell: raise runs_per_cell)"
+                )
         for combo in itertools.product(*values):
             settings = dict(zip(fields, combo, strict=False))
             try:
@@ -454,9 +472,7 @@ def load_spec(name_or_path: str) -> SweepSpec:
     except OSError as exc:
         raise SpecError(f"cannot read sweep spec {path}: {exc}") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise SpecError(f"bad sweep spec {path}: not valid YAML{where}") from None
+        raise SpecError(f"bad sweep spec {path}: {yaml_problem(exc)}") from None
     if raw is None:  # empty, or only comments: yaml_load_typed wants a mapping
         raw, text = {}, "{}"
     check_yaml_types(raw, SweepSpec, error=SpecError, root="spec")
