@@ -364,7 +364,7 @@ def _mesh_files(d):
 BAD_MESHES = [
     ("millimetres.obj", ["end_effector.object", "millimetres", "scale 0.001"]),
     ("no_faces.obj", ["end_effector.object.mesh", "no triangles"]),
-    ("empty.obj", ["end_effector.object.mesh", "no triangles"]),
+    ("empty.obj", ["end_effector.object.mesh", "empty file (0 bytes)"]),
     ("garbage.obj", ["end_effector.object.mesh", "binary data"]),
     ("flat.obj", ["end_effector.object.mesh", "flat"]),
     ("nan.obj", ["end_effector.object.mesh", "not finite"]),

@@ -164,6 +164,9 @@ def load_raw_mesh(path: Path) -> trimesh.Trimesh:
     smoothing see a connected surface (OBJ files split vertices at texture seams)."""
     import trimesh
 
+    if path.stat().st_size == 0:
+        # Said "has no triangles", as a file with faces but no vertices: a save that failed.
+        raise MeshSourceError(f"mesh {path} is an empty file (0 bytes)")
     if path.suffix.lower() == ".obj" and b"\0" in path.read_bytes():
         # trimesh would try to guess a text encoding for it (and fail on a missing module).
         raise MeshSourceError(f"cannot read mesh {path}: binary data in an OBJ file, which is text")
@@ -172,7 +175,12 @@ def load_raw_mesh(path: Path) -> trimesh.Trimesh:
     try:
         loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # noqa: BLE001 -- trimesh raises many kinds on a bad file
-        raise MeshSourceError(f"cannot read mesh {path}: {' '.join(str(exc).split())}") from None
+        # trimesh's own words name its parser's failure ("list index out of range" for a PLY
+        # header cut short), not the file's: say which format it failed to read.
+        kind = path.suffix.lstrip(".").upper() or "mesh"
+        raise MeshSourceError(
+            f"cannot read mesh {path}: not a valid {kind} file (the reader stopped at: {' '.join(str(exc).split())})"
+        ) from None
     if len(getattr(loaded, "faces", ())) == 0:
         raise MeshSourceError(f"mesh {path} has no triangles")
     vertices = np.asarray(loaded.vertices, float)
