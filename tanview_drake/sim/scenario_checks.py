@@ -7,6 +7,8 @@ geometry (the station's camera model, the object's pose from the arm's kinematic
 refused with one line naming the key (ScenarioError) instead of failing, or running on, later.
 """
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from pydrake.math import RigidTransform
 
@@ -16,6 +18,9 @@ from .light_projector import ARM_PARTS, arm_reach_m, visible_light_projections
 from .mesh_source import MeshSourceError
 from .scenario import Scenario, ScenarioError, validate
 from .station import CameraModel, camera_model, mount_transform
+
+if TYPE_CHECKING:
+    from ..vision.detection import Blobs
 
 # The affine frame's third axis is the lights' spread out of their best-fit plane: below 1 % of
 # their largest spread, that axis is mostly tracking noise and Step 2's factorisation is not rank 3.
@@ -190,6 +195,15 @@ def check_object_scale(s: Scenario) -> None:
     size = float(2.0 * np.linalg.norm(half))
     if size >= s.camera.distance_m:
         o = s.end_effector.object
+        if o.scale > 1.0:
+            # Scale 1000 (millimetres to metres turned the wrong way) was asked whether the
+            # file is in millimetres "(scale 1)", a scale still 1000 times its own units.
+            raise ScenarioError(
+                f"end_effector.object is {2.0 * half.max():.4g} m across (mesh {o.mesh} at end_effector.object.scale "
+                f"{o.scale:g}), not less than camera.distance_m ({s.camera.distance_m:g} m): the scale multiplies "
+                f"the file's units into metres, so {o.scale:g} enlarges the mesh ({2.0 * half.max() / o.scale:.4g} "
+                "units across in its file); a file in millimetres takes scale 0.001, centimetres 0.01, inches 0.0254"
+            )
         raise ScenarioError(
             f"end_effector.object is {2.0 * half.max():.4g} m across ({size:.4g} m on its bounding box's diagonal; "
             f"mesh {o.mesh} at end_effector.object.scale {o.scale:g}), not less than camera.distance_m "
@@ -636,6 +650,15 @@ def check_start_frame(s: Scenario, image: np.ndarray) -> None:
     # A light sphere renders as a saturated disc only when its rim is lit past the threshold too;
     # a shaded one weighs less than a disc of its radius (detection.cut_flags' fill test).
     shaded = np.asarray(blobs.fill, float) < 1.0 - detection._RASTER_FILL_DEFICIT_PX / r
+    if np.count_nonzero(shaded) > len(blobs) - MIN_VISIBLE_LIGHTS and 2 * np.count_nonzero(shaded) <= len(blobs):
+        # Most lights render as full discs, so the light intensity is not the cause: the few
+        # that do not are cut by an outline in front of them (a start with joints 4-6 at 30, 60,
+        # -30 deg, the head's limb across one light, the forearm through another, was told
+        # "raise camera.light_intensity", with the median fill 1.00 in the same line).
+        raise ScenarioError(
+            f"{head}: {_cut_lights_text(s, blobs, shaded)}; the other {len(blobs) - np.count_nonzero(shaded)} are "
+            "too few: change initial_joints_deg or move those lights (`tanview render --scenario F` shows the frame)"
+        )
     if np.count_nonzero(shaded) > len(blobs) - MIN_VISIBLE_LIGHTS:
         raise ScenarioError(
             f"{head}: {np.count_nonzero(shaded)} of the {len(blobs)} lights are not saturated discs (their "
@@ -649,6 +672,26 @@ def check_start_frame(s: Scenario, image: np.ndarray) -> None:
         f"asymmetric or cut, median asymmetry {np.median(blobs.asymmetry):.2g}) under camera.light_intensity "
         f"{s.camera.light_intensity:g}: change it (the default {default:g} renders whole discs) or the start pose; "
         "`tanview render --scenario F` shows the frame"
+    )
+
+
+def _cut_lights_text(s: Scenario, blobs: "Blobs", cut: np.ndarray) -> str:
+    """The cut blobs of the start frame as the scenario's lights: each named by the light whose
+    true projection is nearest (within two of its radii), with where it is in the image."""
+    cam = _camera(s)
+    X_WO = object_pose(s, s.initial_q())
+    uv, _ = visible_light_projections(s, cam, X_WO, s.initial_q())
+    r_px = s.end_effector.light_radius * cam.fx / np.linalg.norm(lights_world(s, X_WO) - cam.X_WC.translation(), axis=1)
+    names = []
+    for c in np.asarray(blobs.centroids, float)[cut]:
+        d = np.linalg.norm(uv - c, axis=1)
+        k = int(np.argmin(d))
+        light = f"lights[{k}]" if d[k] < 2.0 * r_px[k] else "a blob"
+        names.append(f"{light} at ({c[0]:.0f}, {c[1]:.0f}) px")
+    n = int(np.count_nonzero(cut))
+    return (
+        f"{n} of the {len(cut)} lights render as part discs ({', '.join(names)}): cut by the object's or the "
+        "arm's outline in front of them, or passing through the arm"
     )
 
 
