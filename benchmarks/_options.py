@@ -58,6 +58,21 @@ def number(
     return parse
 
 
+def workers_error(workers: int) -> str | None:
+    """Why --workers K is refused (K processes at once, one scenario or run each), or None: at
+    least 1 and at most `tanview`'s own bound (experiments.workers.max_workers). Unbounded, 99
+    workers started 99 rendering processes on 2 cores, where tanview refuses beyond 8."""
+    from tanview_drake.experiments.workers import MAX_WORKERS_PER_CORE, cpu_cores, max_workers
+
+    if 1 <= workers <= max_workers():
+        return None
+    return (
+        f"--workers must be a whole number in [1, {max_workers()}], got {workers} ({MAX_WORKERS_PER_CORE} per core "
+        f"on this machine's {cpu_cores()}: each worker renders in its own process, and more than the cores only "
+        "take turns)"
+    )
+
+
 def image_size(text: str) -> tuple[int, int]:
     """The `type` of --size: WxH (the camera's own bounds are the scenario's to judge)."""
     m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)

@@ -43,6 +43,9 @@ import tanview_drake.sim.scenario as scenario_module
 from tanview_drake.core import puma
 from tanview_drake.experiments.workers import process_pool
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _options import workers_error  # noqa: E402
+
 FAULTS_DIR = Path(scenario_module.__file__).parent / "scenarios" / "faults"
 # (file stem, issue 14's fault number, what the row must show)
 FAULT_FILES = [
@@ -198,8 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         "--renderer", choices=("vtk", "gl"), help="camera render engine for every run (gl: under `xvfb-run -a`)"
     )
     args = ap.parse_args(argv)
-    if args.workers < 1:
-        print("bench_faults: error: --workers must be >= 1", file=sys.stderr)
+    if (why := workers_error(args.workers)) is not None:
+        print(f"bench_faults: error: {why}", file=sys.stderr)
         return 2
     from bench_robustness import with_renderer
 

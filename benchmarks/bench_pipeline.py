@@ -53,10 +53,14 @@ def main():
         help="simulated seconds for the real-time factor",
     )
     ap.add_argument("--baseline", help="git revision whose LightTracker (and vision package) is also timed")
-    ap.add_argument("--noise", type=float, default=0.0, help="intensity noise (grey levels) on the tracker's frames")
+    ap.add_argument(
+        "--noise",
+        # The scenario's image_noise_std bounds: 300 ran, a noise wider than the 8-bit range.
+        type=number("--noise", 0.0, 255.0, unit="of grey levels"),
+        default=0.0,
+        help="intensity noise (grey levels) on the tracker's frames",
+    )
     args = ap.parse_args()
-    if args.noise < 0.0:
-        sys.exit(f"bench: error: --noise must be >= 0 grey levels, got {args.noise}")
     baseline = load_tracker(args.baseline) if args.baseline else None
     s = checked_camera("bench_pipeline", f"camera: {{width: {args.width}, height: {args.height}}}")
 

@@ -51,6 +51,9 @@ import tanview_drake.sim.scenario as scenario_module
 from tanview_drake.experiments.public import light_arm_note
 from tanview_drake.experiments.workers import process_pool
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _options import workers_error  # noqa: E402
+
 FAMILY = Path(scenario_module.__file__).parent / "scenarios" / "robustness"
 MAX_VALID_ERR_PX = 0.2
 
@@ -271,8 +274,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     try:
-        if args.workers < 1:
-            raise BadInput(f"--workers must be a whole number >= 1, got {args.workers}")
+        if (why := workers_error(args.workers)) is not None:
+            raise BadInput(why)
         jobs = select_jobs(args.scenario, args.only)
     except BadInput as exc:
         print(f"bench_robustness: error: {exc}", file=sys.stderr)
