@@ -84,7 +84,7 @@ def step3_tangent_error_deg(s, cam, q0: np.ndarray, fit: dict) -> float:
 
 
 def worst_valid_light_error_px(
-    s, cam, uv_log: np.ndarray, valid_log: np.ndarray, x_log: np.ndarray
+    s, cam, uv_log: np.ndarray, valid_log: np.ndarray, x_log: np.ndarray, t_log: np.ndarray | None = None
 ) -> tuple[float, int]:
     """Largest error of a valid light over the run. Tracker sample k + 1 holds what the tracker saw
     in the frame rendered at plant sample k (both logs publish at the tracker's update times,
@@ -93,17 +93,25 @@ def worst_valid_light_error_px(
     one: the error is taken against the nearer of the two, an evaluation artefact otherwise
     worth up to 0.6 px at Step 8's speeds. Also returns the number of identity swaps: samples at
     which a valid identity is on another light's image (nearer to it than to its own, and more
-    than 2 px from its own); those samples are left out of the worst error."""
+    than 2 px from its own); those samples are left out of the worst error.
+
+    With a camera fault (faults.zoom, faults.camera_bump) the truth is projected through the
+    camera the frame was rendered by (station.camera_at at the plant sample's time, `t_log`):
+    against the start's camera, a 1.3x zoom read 48 px and 17 swaps, a 5 cm bump 30 px, where
+    the tracker followed the lights."""
     from tanview_drake.evaluation import ground_truth
+    from tanview_drake.sim.station import camera_at
 
     n = valid_log.shape[1]
     uv, valid, x = uv_log[1:].reshape(-1, n, 2), valid_log[1:] > 0.5, x_log[:-1]
     q, v = x[:, :6], x[:, 6:12]
     h = s.plant_time_step
+    moves = t_log is not None and (s.faults.zooms() or s.faults.bumps())
+    cams = [camera_at(s, cam, float(tk)) for tk in t_log[:-1]] if moves else [cam] * len(q)
     truths = np.array(
         [
-            [ground_truth.true_light_projections(s, cam, qk + a * h * vk) for a in (0.0, 1.0)]
-            for qk, vk in zip(q, v, strict=True)
+            [ground_truth.true_light_projections(s, ck, qk + a * h * vk) for a in (0.0, 1.0)]
+            for qk, vk, ck in zip(q, v, cams, strict=True)
         ]
     )
     light_of = -np.ones(n, int)
@@ -155,7 +163,7 @@ def run_one(name: str, path: str | None, budget: bool = False, renderer: str | N
     ctx = r["_context"]
     uv = sinks["light_uv"].FindLog(ctx).data().T
     valid = sinks["light_valid"].FindLog(ctx).data().T
-    x = r["_logs"]["plant_state"][1].T
+    t_x, x = r["_logs"]["plant_state"][0], r["_logs"]["plant_state"][1].T
     m = min(len(uv), len(x))
     return {
         "name": name,
@@ -171,7 +179,11 @@ def run_one(name: str, path: str | None, budget: bool = False, renderer: str | N
         "step3_err_deg": step3_tangent_error_deg(s, cam, np.radians(r["q0_deg"]), r["tangent_fit"]),
         "step3_sigma_deg": float((r["tangent_fit"] or {}).get("tangent_sigma_deg", math.nan)),
         **dict(
-            zip(("light_err_px", "swaps"), worst_valid_light_error_px(s, cam, uv[:m], valid[:m], x[:m]), strict=True)
+            zip(
+                ("light_err_px", "swaps"),
+                worst_valid_light_error_px(s, cam, uv[:m], valid[:m], x[:m], t_x[:m]),
+                strict=True,
+            )
         ),
         "budget": run_error_budget(s, r, cam) if budget else None,
         "arm_overlap": r.get("light_arm_overlap"),

@@ -99,3 +99,30 @@ def test_table_flags_each_target(bench):
     missed = {line.split()[0] for line in lines if "misses a target" in line}
     assert missed == {"tangent_plane", "light", "stopped"}
     assert "did not converge" in next(line for line in lines if line.startswith("stopped"))
+
+
+@pytest.mark.parametrize(
+    "faults", ["zoom: {t: 1.0, factor: 1.3, duration_s: 0.5}", "camera_bump: {t: 1.0, shift_m: [0.02, -0.01, 0.05]}"]
+)
+def test_the_light_error_under_a_camera_fault_is_against_the_camera_that_rendered_the_frame(bench, faults):
+    """A tracker that follows the lights through a zoom or a bump exactly is 0 px off. Before, the
+    truth was projected through the start's camera: zoom_in with noise 5 read 48 px and 17 swaps,
+    camera_shift_bump at 1024x576 30 px."""
+    import numpy as np
+
+    from tanview_drake.evaluation import ground_truth
+    from tanview_drake.sim.scenario import load_scenario
+    from tanview_drake.sim.station import camera_at, camera_model
+
+    s = load_scenario(data=f"faults: {{{faults}}}")
+    cam = camera_model(s)
+    t = np.arange(0.0, 2.5, 1.0 / s.camera.fps)
+    q = s.initial_q()
+    x = np.tile(np.concatenate([q, np.zeros(6)]), (len(t), 1))
+    seen = [ground_truth.true_light_projections(s, camera_at(s, cam, tk), q).ravel() for tk in t]
+    uv = np.vstack([seen[:1], seen[:-1]])  # tracker sample k + 1 holds the frame of plant sample k
+    valid = np.ones((len(t), len(s.end_effector.lights)))
+    worst, swaps = bench.worst_valid_light_error_px(s, cam, uv, valid, x, t)
+    assert worst < 1e-6 and swaps == 0
+    worst_then, swaps_then = bench.worst_valid_light_error_px(s, cam, uv, valid, x)
+    assert worst_then > 1.0 or swaps_then > 0
