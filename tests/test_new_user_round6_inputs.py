@@ -166,6 +166,19 @@ def test_lights_cut_at_the_start_are_named_and_not_blamed_on_the_light_intensity
     assert {p.name: p.read_bytes() for p in out.iterdir()} == files
 
 
+def test_render_of_a_start_the_run_refuses_says_why(tmp_path, capsys):
+    """Before: `tanview render` printed "RMS tracking error nan px over 0/5 lights" and the
+    verdict "0/4 tracked", and nothing said why (the frame is still rendered and written)."""
+    f = tmp_path / "s.yaml"
+    f.write_text("initial_joints_deg: [0, 90, -90, 30, 60, -30]\n")
+    assert cli.main(["render", "--scenario", str(f), "--out", str(tmp_path / "o")]) == 0
+    captured = capsys.readouterr()
+    assert "RMS tracking error nan" not in captured.out and "no light tracked over 0/5 lights" in captured.out
+    notes = [x for x in captured.err.splitlines() if x.startswith("tanview: note:")]
+    assert len(notes) == 1 and "refuse this start" in notes[0] and "lights[2] at (" in notes[0]
+    assert (tmp_path / "o" / "render.png").is_file()
+
+
 # ---------------------------------------------------------------------------------------------
 # The benchmarks' options
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..experiments import outputs, public
 from ..experiments.sweep import MAX_TRIALS
-from ..sim.scenario import Scenario
+from ..sim.scenario import Scenario, ScenarioError
 from .errors import UsageError
 
 if TYPE_CHECKING:
@@ -616,6 +616,15 @@ def cmd_render(args: argparse.Namespace) -> int:
     out, prov = begin_run(args, s)
     report = render_and_report(s, out, provenance=prov)
     print(report["table"])
+    from ..sim.scenario_checks import MIN_VISIBLE_LIGHTS
+
+    if report["lights_tracked"] < MIN_VISIBLE_LIGHTS:
+        # render shows a start the other commands refuse; it said "0/4 tracked" and not why.
+        try:
+            start_frame_checked(s)
+        except ScenarioError as exc:
+            note = f"tanview: note: reorient, explore, fig4 and rendered accuracy refuse this start: {exc}"
+            print(note, file=sys.stderr)
     return 0
 
 

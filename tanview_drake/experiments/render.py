@@ -93,8 +93,10 @@ def render_tracked(s: Scenario, out_dir: str | Path) -> dict:
         )
     rms = float(np.sqrt(np.nanmean(err**2))) if valid.any() else float("nan")
     hidden = n - int(visible.sum())
+    # Read as a measurement ("RMS tracking error nan px") where the tracker had nothing to measure.
+    rms_text = f"RMS tracking error {rms:.3f} px" if valid.any() else "no light tracked"
     rows.append(
-        f"RMS tracking error {rms:.3f} px over {int(valid.sum())}/{n} lights"
+        f"{rms_text} over {int(valid.sum())}/{n} lights"
         + (f" ({hidden} hidden or outside the image at this pose)" if hidden else "")
         + f"; image: {out / 'render.png'}"
     )
