@@ -108,3 +108,16 @@ def test_a_light_inside_the_forearm_at_the_start_is_warned_of():
     (line,) = light_arm_warnings(s)
     assert "lights[3] is 2.9 mm inside the arm's forearm" in line and "collide" in line
     assert line in scenario_warnings(s, 0.3)
+
+
+def test_a_light_in_two_solids_at_once_is_one_warning_naming_both():
+    """The flange's disc lies inside the wrist's sphere: a light there reaches into both, and the
+    start's warning is one line for it, by the deeper solid, the other named beside it."""
+    from tanview_drake.sim.scenario_checks import light_arm_warnings
+
+    s = load_scenario()
+    q = s.initial_q()
+    A, B, _ = _axis(q, "flange")
+    lines = light_arm_warnings(_light_at(s, q, 0.5 * (A + B)))
+    (line,) = [x for x in lines if x.startswith("end_effector.lights[0]")]
+    assert "inside the arm's wrist (and its flange)" in line

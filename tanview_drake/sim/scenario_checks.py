@@ -405,12 +405,19 @@ def light_arm_warnings(s: Scenario) -> list[str]:
     X_WO = object_pose(s, q)
     L_W = lights_world(s, X_WO)
     reach = arm_reach_m(L_W, q, s.end_effector.light_radius)
-    return [
-        f"end_effector.lights[{i}] is {1e3 * reach[i, k]:.1f} mm inside the arm's {ARM_PARTS[k]} at the start pose "
-        "(initial_joints_deg): a real arm would collide with it, and the camera sees only what the arm's surface "
-        "leaves of it; move the light farther from the wrist"
-        for i, k in zip(*np.nonzero(reach > 0.0), strict=True)
-    ]
+    lines = []
+    # One line per light, by the solid it reaches deepest into (the solids overlap at the joints:
+    # the flange's disc lies inside the wrist's sphere).
+    for i in np.flatnonzero(np.any(reach > 0.0, axis=1)):
+        k = int(np.argmax(reach[i]))
+        also = [ARM_PARTS[j] for j in np.flatnonzero(reach[i] > 0.0) if j != k]
+        lines.append(
+            f"end_effector.lights[{i}] is {1e3 * reach[i, k]:.1f} mm inside the arm's {ARM_PARTS[k]}"
+            + (f" (and its {', '.join(also)})" if also else "")
+            + " at the start pose (initial_joints_deg): a real arm would collide with it, and the camera sees only "
+            "what the arm's surface leaves of it; move the light farther from the arm"
+        )
+    return lines
 
 
 def mesh_warnings(s: Scenario) -> list[str]:
