@@ -243,32 +243,44 @@ def detect_blobs(
     kernel = _ellipse(2 * dil + 1) if dil > 0 else None
     kernel2 = _ellipse(4 * dil + 1) if dil > 0 else None
     m_border = int(border_margin)
-    rows = []
-    rims = []
+    boxes = []
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
         if w * h < min_area:  # cheap check first: the box bounds the area
             continue
-        x0, y0 = max(x - pad, 0), max(y - pad, 0)
-        x1, y1 = min(x + w + pad, W), min(y + h + pad, H)
-        bin_crop = binary[y0:y1, x0:x1]
-        n_lab, lab_crop = cv2.connectedComponents(bin_crop, connectivity=8, ltype=cv2.CV_32S)
-        components = lab_crop != 0
-        if n_lab == 2:
-            own, others = components, None
-        else:
-            own = lab_crop == lab_crop[int(c[0, 0, 1]) - y0, int(c[0, 0, 0]) - x0]
-            others = components & ~own
-        area = int(np.count_nonzero(own))
-        if area < min_area:
-            continue
-        g = bright[y0:y1, x0:x1].astype(np.float32)
+        boxes.append((c, x, y, w, h, max(x - pad, 0), max(y - pad, 0), min(x + w + pad, W), min(y + h + pad, H)))
+    # The usual blob (alone in its crop, on a flat background, without the rim fit) is measured in
+    # one pass over all crops at once (_stacked_measures); any other by itself, on its own crop.
+    stacked = None
+    if boxes and subtract_background and not rim_fit:
+        stacked = _stacked_measures(bright, boxes, dil, kernel, thr)
+    rows = []
+    rims = []
+    for k, (c, x, y, w, h, x0, y0, x1, y1) in enumerate(boxes):
         # A colour frame: the rim of a white light is grey, an occluder's edge may not be.
         rgb = a[y0:y1, x0:x1, :3] if gray is None else None
-        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit)
+        if stacked is not None and stacked[0][k]:
+            area, meas = stacked[1][k], stacked[2](k)
+            if area < min_area:
+                continue
+        else:
+            bin_crop = binary[y0:y1, x0:x1]
+            n_lab, lab_crop = cv2.connectedComponents(bin_crop, connectivity=8, ltype=cv2.CV_32S)
+            components = lab_crop != 0
+            if n_lab == 2:
+                own, others = components, None
+            else:
+                own = lab_crop == lab_crop[int(c[0, 0, 1]) - y0, int(c[0, 0, 0]) - x0]
+                others = components & ~own
+            area = int(np.count_nonzero(own))
+            if area < min_area:
+                continue
+            g = bright[y0:y1, x0:x1].astype(np.float32)
+            meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit)
+            meas = None if meas is None else (*meas, (g, own))
         if meas is None:
             continue
-        cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise), wgt = meas
+        cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise), wgt, (g, own) = meas
         if rim_fit:
             rim_x, rim_y = rim_x + x0, rim_y + y0
         rims.append((rim_x, rim_y, rim_v, rim_noise, (g, own, rgb, rim_noise), (*wgt, x0, y0)))
@@ -399,6 +411,97 @@ def refine_fxaa(blobs: Blobs) -> Blobs:
     return replace(blobs, centroids=cents[order], fxaa_fit=kept[order], fxaa_doubt=doubt[order], fxaa_inputs=None)
 
 
+def _crop_stack(image: np.ndarray, boxes: list[tuple], gap: int) -> np.ndarray:
+    """The crops ``image[y0:y1, x0:x1]`` of ``boxes`` (:func:`detect_blobs`' rows, the crop's
+    corners last) as one (k, hb, wb) array of zeros, each crop at its layer's top-left corner with
+    at least ``gap`` rows and columns of zeros below and right of it: a filter of reach ``gap`` or
+    less run on its (k hb, wb) view reads no other crop's pixel."""
+    hs = [y1 - y0 for *_, y0, _, y1 in boxes]
+    ws = [x1 - x0 for *_, x0, _, x1, _ in boxes]
+    stack = np.zeros((len(boxes), max(hs) + gap, max(ws) + gap), image.dtype)
+    for layer, (*_, x0, y0, x1, y1) in zip(stack, boxes, strict=True):
+        layer[: y1 - y0, : x1 - x0] = image[y0:y1, x0:x1]
+    return stack
+
+
+def _stacked_measures(
+    bright: np.ndarray, boxes: list[tuple], dil: int, kernel: np.ndarray | None, thr: int
+) -> tuple[list[bool], list[int], object]:
+    """:func:`_measure` (``rim_fit=False``, ``subtract_background``) of the usual blob, alone in
+    its crop, on a black background (every pixel outside its footprint 0) and more than ``dil``
+    px from its crop's edges (not where the image's edge clips it), for every crop of ``boxes`` at
+    once: each numpy / OpenCV call costs a few microseconds whatever its size, and five lights'
+    crops took ~25 of them each. The crops are one stack (:func:`_crop_stack`) whose gaps are
+    zeros, each step run once on it. Away from its crop's edges a blob's dilation stays inside the
+    crop and its erosion never reads the crop's border (OpenCV's rule there, set for an erosion,
+    matters only to a blob the image's edge clips: that one is measured on its own crop). Only the
+    moments stay per blob (on views: :func:`_shape`), a product whose sums another shape would
+    block differently. Returns which crops were measured here, their areas and a function of the
+    crop index giving :func:`_measure`'s tuple (None where no pixel weighs anything) and the
+    crop's brightness and own pixels (views)."""
+    gap = max(dil, 1)
+    stack = _crop_stack(bright, boxes, gap)
+    k, hb, wb = stack.shape
+    flat = stack.reshape(k * hb, wb)
+    # (0 / 255 masks, OpenCV's: its saturating subtraction tests one mask's cover of another.)
+    own = cv2.threshold(flat, thr - 1, 255, cv2.THRESH_BINARY)[1]
+    n_lab, labels = cv2.connectedComponents(own, connectivity=8, ltype=cv2.CV_32S)
+    if n_lab - 1 == len(boxes):  # every crop holds one component at least, its own blob's
+        fast = [True] * k
+    else:
+        per_layer = labels.reshape(k, -1)
+        last = np.maximum.reduce(per_layer, axis=1)
+        fast = (last == np.minimum.reduce(np.where(per_layer > 0, per_layer, n_lab), axis=1)).tolist()
+    foot = cv2.dilate(own, kernel) if kernel is not None else own
+    lit_outside = np.maximum.reduce(cv2.subtract(flat, foot).reshape(k, -1), axis=1).tolist()
+    foot_px = np.add.reduce(foot.reshape(k, -1), axis=1).tolist()
+    areas = (np.add.reduce(own.reshape(k, -1), axis=1) // 255).tolist()
+    for j, (_, x, y, w, h, x0, y0, x1, y1) in enumerate(boxes):
+        fast[j] = (
+            fast[j]
+            and min(x - x0, y - y0, x1 - x - w, y1 - y - h) > dil
+            and lit_outside[j] == 0
+            and (y1 - y0) * (x1 - x0) - foot_px[j] // 255 >= 8
+        )
+    if not any(fast):
+        return fast, areas, None
+    # _plateau: the core (the blob less a one-pixel rim) if of 5 pixels or more, else the blob; a
+    # saturated one (all 255) is the usual light's, any other is read from its values.
+    core = cv2.erode(own, _TOUCH)
+    cored = (np.add.reduce(core.reshape(k, -1), axis=1) >= 5 * 255).tolist()
+    sat = cv2.threshold(flat, 254, 255, cv2.THRESH_BINARY)[1]
+    core_sat = np.maximum.reduce(cv2.subtract(core, sat).reshape(k, -1), axis=1).tolist()
+    own_sat = np.maximum.reduce(cv2.subtract(own, sat).reshape(k, -1), axis=1).tolist() if not all(cored) else None
+    g = stack.astype(np.float32)
+    plateaus = []
+    for j, (*_, x0, y0, x1, y1) in enumerate(boxes):
+        if not fast[j] or (core_sat if cored[j] else own_sat)[j] == 0:
+            plateaus.append((255.0, 0.0))
+            continue
+        mask = (core if cored[j] else own).reshape(k, hb, wb)[j, : y1 - y0, : x1 - x0]
+        lo, hi = cv2.minMaxLoc(stack[j, : y1 - y0, : x1 - x0], mask)[:2]
+        plateaus.append((float(lo), 0.0) if lo == hi else _plateau_spread(g[j, : y1 - y0, : x1 - x0][mask.view(bool)]))
+    # _measure's weights (its background 0.0: peak - 0.0 is peak), each crop's divisor broadcast
+    # over its layer; outside the footprint every pixel is 0 and weighs 0 (its product by the
+    # footprint, a no-op here).
+    wgt = g / np.array([max(pk - 2.0 * pn, 1.0) for pk, pn in plateaus])[:, None, None]
+    _clip(wgt, 0.0, 1.0, out=wgt)
+    own = own.reshape(k, hb, wb) > 0
+
+    def measure(j: int) -> tuple | None:
+        *_, x0, y0, x1, y1 = boxes[j]
+        h, w = y1 - y0, x1 - x0
+        shape = _shape(wgt[j, :h, :w])
+        if shape is None:
+            return None
+        cx, cy, radius, aniso, fill, asym = shape
+        rim = (_NO_PIXELS, _NO_PIXELS, _NO_VALUES, plateaus[j][1])
+        crop = (g[j, :h, :w], own[j, :h, :w])
+        return cx, cy, radius, aniso, fill, False, 0.0, asym, rim, (wgt[j, :h, :w], 0.0), crop
+
+    return fast, areas, measure
+
+
 def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.ndarray, tuple]:
     """A colour frame's brightness (min over R, G, B), its threshold at ``thr`` (0 / 255) and the
     outer contours of that binary image, as :func:`detect_blobs` reads them. OpenCV's grey level
@@ -517,9 +620,31 @@ def _measure(
         wgt[~foot | (v <= lo_cut)] = 0.0
     else:  # v <= 0 weighs 0 already (clipped)
         np.multiply(wgt, foot, out=wgt)
+    shape = _shape(wgt)
+    if shape is None:
+        return None
+    cx, cy, radius, aniso, fill, asym = shape
+    if rim_fit:
+        out = ~foot if others is None else ~(foot | others)
+        if isinstance(bg, np.ndarray):
+            bg_max = float(np.max(g[out] - bg[out])) if out.any() else 0.0
+        else:
+            bg_max = cv2.minMaxLoc(g, out.view(np.uint8))[1] - bg if out.any() else 0.0
+        rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise)
+    else:
+        rim = (_NO_PIXELS, _NO_PIXELS, _NO_VALUES, plateau_noise)
+    # The weights' own noise (per unit of coverage) sets how far noise moves a half-level crossing.
+    w_noise = noise / max(peak - float(np.mean(bg)) - hi_cut, 1.0) if noise > 0.0 else 0.0
+    return cx, cy, radius, aniso, fill, crowded, noise, asym, rim, (wgt, w_noise)
+
+
+def _shape(wgt: np.ndarray) -> tuple[float, float, float, float, float, float] | None:
+    """A blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill and
+    asymmetry (:class:`Blobs`) from its crop's coverage weights ``wgt`` (a view of a larger array
+    gives the same values: BLAS packs its operands); None if no pixel weighs anything."""
     # Every raw moment up to the third, sum w x^p y^q (p, q <= 3), in one product; coordinates
     # about the crop's centre keep the central moments below clear of cancellation.
-    h, w = g.shape
+    h, w = wgt.shape
     # M[q, p] / s = E[y^q x^p]: the sums as Python floats in one conversion, each divided there
     # (the same IEEE division as numpy's).
     (s, mx, m02, m03), (my, m11, m12, _), (m20, m21, _, _), (m30, _, _, _) = (_powers(h).T @ wgt @ _powers(w)).tolist()
@@ -552,19 +677,8 @@ def _measure(
     u21 = m12 - my * m02 - 2.0 * mx * m11 + 2.0 * mx * mx * my
     u12 = m21 - mx * m20 - 2.0 * my * m11 + 2.0 * mx * my * my
     asym = float(np.hypot(u30 - 3.0 * u12, 3.0 * u21 - u03)) / radius**2
-    if rim_fit:
-        out = ~foot if others is None else ~(foot | others)
-        if isinstance(bg, np.ndarray):
-            bg_max = float(np.max(g[out] - bg[out])) if out.any() else 0.0
-        else:
-            bg_max = cv2.minMaxLoc(g, out.view(np.uint8))[1] - bg if out.any() else 0.0
-        rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise)
-    else:
-        rim = (_NO_PIXELS, _NO_PIXELS, _NO_VALUES, plateau_noise)
     cx, cy = mx + 0.5 * w, my + 0.5 * h
-    # The weights' own noise (per unit of coverage) sets how far noise moves a half-level crossing.
-    w_noise = noise / max(peak - float(np.mean(bg)) - hi_cut, 1.0) if noise > 0.0 else 0.0
-    return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym, rim, (wgt, w_noise)
+    return cx, cy, radius, aniso, s / (np.pi * radius**2), asym
 
 
 _NO_PIXELS = np.zeros(0, np.intp)
@@ -1186,7 +1300,12 @@ def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
     lo, hi = cv2.minMaxLoc(g, mask)[:2]
     if lo == hi:  # a saturated light without noise: nothing to estimate
         return float(lo), 0.0
-    v = g[mask.view(bool)]
+    return _plateau_spread(g[mask.view(bool)])
+
+
+def _plateau_spread(v: np.ndarray) -> tuple[float, float]:
+    """:func:`_plateau`'s level and noise from the core's values ``v`` (float32; selections by
+    partition: their order does not matter)."""
     k = int(0.9 * (v.size - 1))
     level = float(np.partition(v, k)[k])
     dev = np.abs(v - level)
