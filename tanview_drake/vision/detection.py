@@ -229,11 +229,11 @@ def detect_blobs(
     if a.ndim == 3 and a.shape[2] in (3, 4):
         if not a.flags.c_contiguous:
             a = np.ascontiguousarray(a)
-        bright, binary, contours = _colour_blobs(a, thr, pad)
+        binary, contours = _colour_blobs(a, thr, pad)
         gray = None
     else:
-        gray = bright = brightness_image(a)
-        _, binary = cv2.threshold(bright, thr - 1, 255, cv2.THRESH_BINARY)
+        gray = brightness_image(a)
+        _, binary = cv2.threshold(gray, thr - 1, 255, cv2.THRESH_BINARY)
         # One outer contour per 8-connected component gives every blob's box for a fraction of a
         # full-frame labelling; the components are labelled inside each box only.
         contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
@@ -251,9 +251,13 @@ def detect_blobs(
         boxes.append((c, x, y, w, h, max(x - pad, 0), max(y - pad, 0), min(x + w + pad, W), min(y + h + pad, H)))
     # The usual blob (alone in its crop, on a flat background, without the rim fit) is measured in
     # one pass over all crops at once (_stacked_measures); any other by itself, on its own crop.
+    if not boxes:
+        return Blobs.empty()
+    # Every crop's brightness (min over R, G, B) in one stack: the frame's is never taken whole.
+    stack = _crop_stack(a if gray is None else gray, boxes, max(dil, 1))
     stacked = None
-    if boxes and subtract_background and not rim_fit:
-        stacked = _stacked_measures(bright, boxes, dil, kernel, thr)
+    if subtract_background and not rim_fit:
+        stacked = _stacked_measures(stack, boxes, dil, kernel, thr)
     rows = []
     rims = []
     for k, (c, x, y, w, h, x0, y0, x1, y1) in enumerate(boxes):
@@ -275,7 +279,7 @@ def detect_blobs(
             area = int(np.count_nonzero(own))
             if area < min_area:
                 continue
-            g = bright[y0:y1, x0:x1].astype(np.float32)
+            g = stack[k, : y1 - y0, : x1 - x0].astype(np.float32)
             meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit)
             meas = None if meas is None else (*meas, (g, own))
         if meas is None:
@@ -412,35 +416,39 @@ def refine_fxaa(blobs: Blobs) -> Blobs:
 
 
 def _crop_stack(image: np.ndarray, boxes: list[tuple], gap: int) -> np.ndarray:
-    """The crops ``image[y0:y1, x0:x1]`` of ``boxes`` (:func:`detect_blobs`' rows, the crop's
-    corners last) as one (k, hb, wb) array of zeros, each crop at its layer's top-left corner with
-    at least ``gap`` rows and columns of zeros below and right of it: a filter of reach ``gap`` or
-    less run on its (k hb, wb) view reads no other crop's pixel."""
+    """The brightness (:func:`brightness_image`) of the crops ``image[y0:y1, x0:x1]`` of ``boxes``
+    (:func:`detect_blobs`' rows, the crop's corners last) as one (k, hb, wb) uint8 array of zeros,
+    each crop at its layer's top-left corner with at least ``gap`` rows and columns of zeros below
+    and right of it: a filter of reach ``gap`` or less run on its (k hb, wb) view reads no other
+    crop's pixel."""
     hs = [y1 - y0 for *_, y0, _, y1 in boxes]
     ws = [x1 - x0 for *_, x0, _, x1, _ in boxes]
-    stack = np.zeros((len(boxes), max(hs) + gap, max(ws) + gap), image.dtype)
+    stack = np.zeros((len(boxes), max(hs) + gap, max(ws) + gap), np.uint8)
     for layer, (*_, x0, y0, x1, y1) in zip(stack, boxes, strict=True):
-        layer[: y1 - y0, : x1 - x0] = image[y0:y1, x0:x1]
+        out, block = layer[: y1 - y0, : x1 - x0], image[y0:y1, x0:x1]
+        if block.ndim == 2:
+            out[...] = block
+        else:
+            np.minimum(block[:, :, 0], block[:, :, 1], out=out)
+            np.minimum(out, block[:, :, 2], out=out)
     return stack
 
 
 def _stacked_measures(
-    bright: np.ndarray, boxes: list[tuple], dil: int, kernel: np.ndarray | None, thr: int
+    stack: np.ndarray, boxes: list[tuple], dil: int, kernel: np.ndarray | None, thr: int
 ) -> tuple[list[bool], list[int], object]:
     """:func:`_measure` (``rim_fit=False``, ``subtract_background``) of the usual blob, alone in
     its crop, on a black background (every pixel outside its footprint 0) and more than ``dil``
     px from its crop's edges (not where the image's edge clips it), for every crop of ``boxes`` at
     once: each numpy / OpenCV call costs a few microseconds whatever its size, and five lights'
-    crops took ~25 of them each. The crops are one stack (:func:`_crop_stack`) whose gaps are
-    zeros, each step run once on it. Away from its crop's edges a blob's dilation stays inside the
+    crops took ~25 of them each. The crops are one ``stack`` (:func:`_crop_stack`, its gaps at
+    least ``dil`` px and zeros), each step run once on it. Away from its crop's edges a blob's dilation stays inside the
     crop and its erosion never reads the crop's border (OpenCV's rule there, set for an erosion,
     matters only to a blob the image's edge clips: that one is measured on its own crop). Only the
     moments stay per blob (on views: :func:`_shape`), a product whose sums another shape would
     block differently. Returns which crops were measured here, their areas and a function of the
     crop index giving :func:`_measure`'s tuple (None where no pixel weighs anything) and the
     crop's brightness and own pixels (views)."""
-    gap = max(dil, 1)
-    stack = _crop_stack(bright, boxes, gap)
     k, hb, wb = stack.shape
     flat = stack.reshape(k * hb, wb)
     # (0 / 255 masks, OpenCV's: its saturating subtraction tests one mask's cover of another.)
@@ -502,29 +510,34 @@ def _stacked_measures(
     return fast, areas, measure
 
 
-def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.ndarray, tuple]:
-    """A colour frame's brightness (min over R, G, B), its threshold at ``thr`` (0 / 255) and the
-    outer contours of that binary image, as :func:`detect_blobs` reads them. OpenCV's grey level
-    (a weighted mean of R, G, B, rounded: never below their minimum, test_colour_blobs checks every
-    colour) reaches the threshold wherever the minimum does: its bright regions hold every blob,
-    and the minimum is taken in their boxes only, padded by ``pad`` px as every blob's crop is
-    (elsewhere the brightness array is not written: nothing reads it). Where the minimum leaves a
-    region's binary as the grey level's (white lights; a saturated colour, the rod's green or the
-    object's orange, is dark in both), its contours are the blobs'; else the corrected binary
-    image is traced again. One SIMD pass over the frame instead of a 1 x 3 erosion of its bytes."""
+def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, tuple]:
+    """A colour frame's brightness (min over R, G, B) thresholded at ``thr`` (0 / 255) and the
+    outer contours of that binary image, as :func:`detect_blobs` reads them. In an opaque RGBA
+    frame (every alpha at ``thr`` or more, as a render's) the bytes are thresholded at once and a
+    pixel's four bytes read as one int32 are all set (-1) exactly where its R, G and B are: two
+    SIMD passes over the frame, and one for the check. Otherwise, OpenCV's grey level (a weighted
+    mean of R, G, B, rounded: never below their minimum, test_colour_blobs checks every colour)
+    reaches the threshold wherever the minimum does: its bright regions hold every blob, and the
+    minimum is taken in their boxes only, padded by ``pad`` px as every blob's crop is. Where the
+    minimum leaves a region's binary as the grey level's (white lights; a saturated colour, the
+    rod's green or the object's orange, is dark in both), its contours are the blobs'; else the
+    corrected binary image is traced again."""
     H, W = a.shape[:2]
+    if a.shape[2] == 4 and np.little_endian:  # (alpha the int32's top byte, its sign)
+        t = cv2.threshold(a.reshape(H, W * 4), thr - 1, 255, cv2.THRESH_BINARY)[1].view(np.int32)
+        if cv2.minMaxLoc(t)[1] < 0.0:
+            binary = cv2.compare(t, -1, cv2.CMP_EQ)
+            return binary, cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0]
     grey = cv2.cvtColor(a, cv2.COLOR_RGBA2GRAY if a.shape[2] == 4 else cv2.COLOR_RGB2GRAY)
     _, binary = cv2.threshold(grey, thr - 1, 255, cv2.THRESH_BINARY, dst=grey)
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    bright = np.empty((H, W), np.uint8)
     changed = False
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
         x0, y0 = max(x - pad, 0), max(y - pad, 0)
         x1, y1 = min(x + w + pad, W), min(y + h + pad, H)
         block = a[y0:y1, x0:x1]
-        b = bright[y0:y1, x0:x1]
-        np.minimum(block[:, :, 0], block[:, :, 1], out=b)
+        b = np.minimum(block[:, :, 0], block[:, :, 1])
         np.minimum(b, block[:, :, 2], out=b)
         # Every pixel of the minimum's binary is one of the grey level's: they differ where a pixel
         # of the grey level's binary has a minimum below the threshold (one masked extreme for the
@@ -535,7 +548,7 @@ def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.nda
             changed = True
     if changed:
         contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    return bright, binary, contours
+    return binary, contours
 
 
 @functools.lru_cache(maxsize=16)
