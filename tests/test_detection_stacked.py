@@ -74,8 +74,8 @@ def frames() -> dict[str, np.ndarray]:
 def per_blob(monkeypatch: pytest.MonkeyPatch, img: np.ndarray, **kw: object) -> detection.Blobs:
     """detect_blobs with the stacked pass taking no blob (each measured on its own crop)."""
 
-    def none_stacked(bright, boxes, dil, kernel, thr):
-        return [False] * len(boxes), [0] * len(boxes), None
+    def none_stacked(stack, boxes, dil, kernel, thr):
+        return [False] * len(boxes), [0] * len(boxes), None, None
 
     with monkeypatch.context() as m:
         m.setattr(detection, "_stacked_measures", none_stacked)
@@ -129,3 +129,28 @@ def test_stacked_pass_takes_the_usual_blobs_and_leaves_the_others(monkeypatch: p
     assert stacked_count(monkeypatch, f["shaded"], **kw) == (0, 5)
     # The rim fit keeps the per-blob path.
     assert stacked_count(monkeypatch, f["whole"], rim_fit=True, fxaa_fit=False) == (0, 0)
+
+
+def test_outline_points_of_the_stacked_weights_are_those_of_the_crops():
+    """The usual frame's outline points come from the weights' stack itself: the points, their
+    order and every value are half_coverage_points' of the crops' list."""
+    import cv2
+
+    for name in ("whole", "small", "left_4.5", "grey_image"):
+        img = frames()[name]
+        a = img if img.ndim == 3 else img
+        binary = cv2.threshold(a if a.ndim == 2 else a[..., :3].min(axis=2), 199, 255, cv2.THRESH_BINARY)[1]
+        contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        H, W = binary.shape
+        boxes = []
+        for c in contours:
+            x, y, w, h = cv2.boundingRect(c)
+            boxes.append((c, x, y, w, h, max(x - 6, 0), max(y - 6, 0), min(x + w + 6, W), min(y + h + 6, H)))
+        stack = detection._crop_stack(img, boxes, 2)
+        fast, _, _, weights = detection._stacked_measures(stack, boxes, 2, detection._ellipse(5), 200)
+        assert all(fast), name
+        crops = [weights[j, : y1 - y0, : x1 - x0] for j, (*_, x0, y0, x1, y1) in enumerate(boxes)]
+        for got, want in zip(
+            detection._layers_outline_points(weights), detection.half_coverage_points(crops), strict=True
+        ):
+            assert got.dtype == want.dtype and np.array_equal(got, want), name

@@ -342,7 +342,10 @@ def detect_blobs(
         # its half-coverage contour is the light's outline (edge_circle_centres).
         wgts, w_noise, ox, oy = (np.asarray(v) if k else list(v) for k, v in enumerate(zip(*weights, strict=True)))
         w_noise = np.asarray(w_noise, float)
-        ex, ey, eb = half_coverage_points(wgts)
+        if stacked is not None and len(rows) == len(boxes) and all(stacked[0]):
+            ex, ey, eb = _layers_outline_points(stacked[3])  # (the usual frame: every crop stacked)
+        else:
+            ex, ey, eb = half_coverage_points(wgts)
         ex, ey = ex + ox[eb], ey + oy[eb]
         e_cents, edge_fit, edge_shift, edge_spread = edge_circle_centres(ex, ey, eb, coverage, radii, w_noise)
         # A lone rim fit where two or more whole outlines show rims that are not the model is an
@@ -420,23 +423,22 @@ def _crop_stack(image: np.ndarray, boxes: list[tuple], gap: int) -> np.ndarray:
     (:func:`detect_blobs`' rows, the crop's corners last) as one (k, hb, wb) uint8 array of zeros,
     each crop at its layer's top-left corner with at least ``gap`` rows and columns of zeros below
     and right of it: a filter of reach ``gap`` or less run on its (k hb, wb) view reads no other
-    crop's pixel."""
+    crop's pixel. A colour image's crops are copied whole first, their minimum over R, G, B taken
+    once for all (each channel a strided view: one call instead of two per crop)."""
     hs = [y1 - y0 for *_, y0, _, y1 in boxes]
     ws = [x1 - x0 for *_, x0, _, x1, _ in boxes]
-    stack = np.zeros((len(boxes), max(hs) + gap, max(ws) + gap), np.uint8)
+    stack = np.zeros((len(boxes), max(hs) + gap, max(ws) + gap, *image.shape[2:]), np.uint8)
     for layer, (*_, x0, y0, x1, y1) in zip(stack, boxes, strict=True):
-        out, block = layer[: y1 - y0, : x1 - x0], image[y0:y1, x0:x1]
-        if block.ndim == 2:
-            out[...] = block
-        else:
-            np.minimum(block[:, :, 0], block[:, :, 1], out=out)
-            np.minimum(out, block[:, :, 2], out=out)
-    return stack
+        layer[: y1 - y0, : x1 - x0] = image[y0:y1, x0:x1]
+    if image.ndim == 2:
+        return stack
+    bright = np.minimum(stack[..., 0], stack[..., 1])
+    return np.minimum(bright, stack[..., 2], out=bright)
 
 
 def _stacked_measures(
     stack: np.ndarray, boxes: list[tuple], dil: int, kernel: np.ndarray | None, thr: int
-) -> tuple[list[bool], list[int], object]:
+) -> tuple[list[bool], list[int], object, np.ndarray | None]:
     """:func:`_measure` (``rim_fit=False``, ``subtract_background``) of the usual blob, alone in
     its crop, on a black background (every pixel outside its footprint 0) and more than ``dil``
     px from its crop's edges (not where the image's edge clips it), for every crop of ``boxes`` at
@@ -446,9 +448,10 @@ def _stacked_measures(
     crop and its erosion never reads the crop's border (OpenCV's rule there, set for an erosion,
     matters only to a blob the image's edge clips: that one is measured on its own crop). Only the
     moments stay per blob (on views: :func:`_shape`), a product whose sums another shape would
-    block differently. Returns which crops were measured here, their areas and a function of the
+    block differently. Returns which crops were measured here, their areas, a function of the
     crop index giving :func:`_measure`'s tuple (None where no pixel weighs anything) and the
-    crop's brightness and own pixels (views)."""
+    crop's brightness and own pixels (views), and the (k, hb, wb) stack of the weights (every
+    crop's outermost pixels 0 where measured here: a blob's footprint stays off its crop's edge)."""
     k, hb, wb = stack.shape
     flat = stack.reshape(k * hb, wb)
     # (0 / 255 masks, OpenCV's: its saturating subtraction tests one mask's cover of another.)
@@ -472,7 +475,7 @@ def _stacked_measures(
             and (y1 - y0) * (x1 - x0) - foot_px[j] // 255 >= 8
         )
     if not any(fast):
-        return fast, areas, None
+        return fast, areas, None, None
     # _plateau: the core (the blob less a one-pixel rim) if of 5 pixels or more, else the blob; a
     # saturated one (all 255) is the usual light's, any other is read from its values.
     core = cv2.erode(own, _TOUCH)
@@ -507,15 +510,15 @@ def _stacked_measures(
         crop = (g[j, :h, :w], own[j, :h, :w])
         return cx, cy, radius, aniso, fill, False, 0.0, asym, rim, (wgt[j, :h, :w], 0.0), crop
 
-    return fast, areas, measure
+    return fast, areas, measure, wgt
 
 
 def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, tuple]:
     """A colour frame's brightness (min over R, G, B) thresholded at ``thr`` (0 / 255) and the
-    outer contours of that binary image, as :func:`detect_blobs` reads them. In an opaque RGBA
-    frame (every alpha at ``thr`` or more, as a render's) the bytes are thresholded at once and a
-    pixel's four bytes read as one int32 are all set (-1) exactly where its R, G and B are: two
-    SIMD passes over the frame, and one for the check. Otherwise, OpenCV's grey level (a weighted
+    outer contours of that binary image, as :func:`detect_blobs` reads them. In an RGBA frame
+    each byte is compared with its channel's threshold (R, G and B with ``thr``, alpha with 0) and
+    a pixel's four results read as one int32 are all set (-1) exactly where its R, G and B reach
+    it: two SIMD passes over the frame. In an RGB frame, OpenCV's grey level (a weighted
     mean of R, G, B, rounded: never below their minimum, test_colour_blobs checks every colour)
     reaches the threshold wherever the minimum does: its bright regions hold every blob, and the
     minimum is taken in their boxes only, padded by ``pad`` px as every blob's crop is. Where the
@@ -523,12 +526,12 @@ def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, tuple]
     rod's green or the object's orange, is dark in both), its contours are the blobs'; else the
     corrected binary image is traced again."""
     H, W = a.shape[:2]
-    if a.shape[2] == 4 and np.little_endian:  # (alpha the int32's top byte, its sign)
-        t = cv2.threshold(a.reshape(H, W * 4), thr - 1, 255, cv2.THRESH_BINARY)[1].view(np.int32)
-        if cv2.minMaxLoc(t)[1] < 0.0:
-            binary = cv2.compare(t, -1, cv2.CMP_EQ)
-            return binary, cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0]
-    grey = cv2.cvtColor(a, cv2.COLOR_RGBA2GRAY if a.shape[2] == 4 else cv2.COLOR_RGB2GRAY)
+    if a.shape[2] == 4:
+        # (alpha compared with 0: always set)
+        t = cv2.compare(a, (thr, thr, thr, 0), cv2.CMP_GE).view(np.int32).reshape(H, W)
+        binary = cv2.compare(t, -1, cv2.CMP_EQ)
+        return binary, cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0]
+    grey = cv2.cvtColor(a, cv2.COLOR_RGB2GRAY)
     _, binary = cv2.threshold(grey, thr - 1, 255, cv2.THRESH_BINARY, dst=grey)
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     changed = False
@@ -1049,6 +1052,25 @@ def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndar
     stack = np.zeros((sum(heights), max(w.shape[1] for w in weights) + 1), np.float32)
     for w, r in zip(weights, row0.tolist(), strict=True):
         stack[r : r + w.shape[0], : w.shape[1]] = w
+    return _stack_outline_points(stack, row0, np.repeat(np.arange(len(heights)), heights))
+
+
+def _layers_outline_points(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`half_coverage_points` of the crops of a (k, hb, wb) stack of coverage weights
+    (:func:`_stacked_measures`', each crop at its layer's top-left corner, zeros around), each of
+    whose outermost pixels weighs 1/2 or less: then no pair at a crop's edge crosses 1/2, and the
+    points are those of the crops' own list, each the same sum, stacked without a copy per crop."""
+    k, hb, wb = weights.shape
+    return _stack_outline_points(
+        weights.astype(np.float32).reshape(k * hb, wb), np.arange(0, k * hb, hb), np.repeat(np.arange(k), hb)
+    )
+
+
+def _stack_outline_points(
+    stack: np.ndarray, row0: np.ndarray, row_blob: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`half_coverage_points` of a float32 stack of crops, each crop's first row ``row0``
+    and each row's crop ``row_blob``."""
     inside = stack > 0.5
     # (The pairs' pixels gathered from the flat stack by take: the values of the 2-d selections
     # by row and column, for a fraction of their cost.)
@@ -1071,7 +1093,7 @@ def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndar
         rows.append(r)
     x, y = np.concatenate(xs), np.concatenate(ys)
     # Each stacked row's blob, looked up (the rows of a blob are consecutive).
-    blob = np.repeat(np.arange(len(heights)), heights).take(np.concatenate(rows))
+    blob = row_blob.take(np.concatenate(rows))
     order = np.argsort(blob, kind="stable")
     return x.take(order), (y - row0.take(blob)).take(order), blob.take(order)
 
