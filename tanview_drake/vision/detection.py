@@ -444,11 +444,11 @@ def _stacked_measures(
     px from its crop's edges (not where the image's edge clips it), for every crop of ``boxes`` at
     once: each numpy / OpenCV call costs a few microseconds whatever its size, and five lights'
     crops took ~25 of them each. The crops are one ``stack`` (:func:`_crop_stack`, its gaps at
-    least ``dil`` px and zeros), each step run once on it. Away from its crop's edges a blob's dilation stays inside the
-    crop and its erosion never reads the crop's border (OpenCV's rule there, set for an erosion,
-    matters only to a blob the image's edge clips: that one is measured on its own crop). Only the
-    moments stay per blob (on views: :func:`_shape`), a product whose sums another shape would
-    block differently. Returns which crops were measured here, their areas, a function of the
+    least ``dil`` px and zeros), each step run once on it. Away from its crop's edges a blob's
+    dilation stays inside the crop and its erosion never reads the crop's border (OpenCV's rule
+    there, set for an erosion, matters only to a blob the image's edge clips: that one is measured
+    on its own crop). Only the moments stay per blob (on views: :func:`_shape`), a product whose
+    sums another shape would block differently. Returns which crops were measured here, their areas, a function of the
     crop index giving :func:`_measure`'s tuple (None where no pixel weighs anything) and the
     crop's brightness and own pixels (views), and the (k, hb, wb) stack of the weights (every
     crop's outermost pixels 0 where measured here: a blob's footprint stays off its crop's edge)."""
@@ -465,21 +465,17 @@ def _stacked_measures(
         fast = (last == np.minimum.reduce(np.where(per_layer > 0, per_layer, n_lab), axis=1)).tolist()
     foot = cv2.dilate(own, kernel) if kernel is not None else own
     lit_outside = np.maximum.reduce(cv2.subtract(flat, foot).reshape(k, -1), axis=1).tolist()
-    foot_px = np.add.reduce(foot.reshape(k, -1), axis=1).tolist()
-    areas = (np.add.reduce(own.reshape(k, -1), axis=1) // 255).tolist()
+    areas = (cv2.reduce(own.reshape(k, -1), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() // 255).tolist()
+    # (_measure's flat background needs 8 pixels outside the footprint: a crop more than dil px
+    # wider than the blob's w x h box on every side has 2 (w + h) + 4 >= 8 beyond its dilation.)
     for j, (_, x, y, w, h, x0, y0, x1, y1) in enumerate(boxes):
-        fast[j] = (
-            fast[j]
-            and min(x - x0, y - y0, x1 - x - w, y1 - y - h) > dil
-            and lit_outside[j] == 0
-            and (y1 - y0) * (x1 - x0) - foot_px[j] // 255 >= 8
-        )
+        fast[j] = fast[j] and min(x - x0, y - y0, x1 - x - w, y1 - y - h) > dil and lit_outside[j] == 0
     if not any(fast):
         return fast, areas, None, None
     # _plateau: the core (the blob less a one-pixel rim) if of 5 pixels or more, else the blob; a
     # saturated one (all 255) is the usual light's, any other is read from its values.
     core = cv2.erode(own, _TOUCH)
-    cored = (np.add.reduce(core.reshape(k, -1), axis=1) >= 5 * 255).tolist()
+    cored = (cv2.reduce(core.reshape(k, -1), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() >= 5 * 255).tolist()
     sat = cv2.threshold(flat, 254, 255, cv2.THRESH_BINARY)[1]
     core_sat = np.maximum.reduce(cv2.subtract(core, sat).reshape(k, -1), axis=1).tolist()
     own_sat = np.maximum.reduce(cv2.subtract(own, sat).reshape(k, -1), axis=1).tolist() if not all(cored) else None
