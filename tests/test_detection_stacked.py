@@ -75,7 +75,7 @@ def per_blob(monkeypatch: pytest.MonkeyPatch, img: np.ndarray, **kw: object) -> 
     """detect_blobs with the stacked pass taking no blob (each measured on its own crop)."""
 
     def none_stacked(stack, boxes, dil, kernel, thr):
-        return [False] * len(boxes), [0] * len(boxes), None, None
+        return detection._Stacked([False] * len(boxes), [0] * len(boxes), None, None)
 
     with monkeypatch.context() as m:
         m.setattr(detection, "_stacked_measures", none_stacked)
@@ -89,7 +89,7 @@ def stacked_count(monkeypatch: pytest.MonkeyPatch, img: np.ndarray, **kw: object
 
     def counting(*args):
         out = real(*args)
-        taken.append((sum(out[0]), len(out[0])))
+        taken.append((sum(out.fast), len(out.fast)))
         return out
 
     with monkeypatch.context() as m:

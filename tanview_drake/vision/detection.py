@@ -18,7 +18,9 @@ import bisect
 import functools
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -249,12 +251,12 @@ def detect_blobs(
         if w * h < min_area:  # cheap check first: the box bounds the area
             continue
         boxes.append((c, x, y, w, h, max(x - pad, 0), max(y - pad, 0), min(x + w + pad, W), min(y + h + pad, H)))
-    # The usual blob (alone in its crop, on a flat background, without the rim fit) is measured in
-    # one pass over all crops at once (_stacked_measures); any other by itself, on its own crop.
     if not boxes:
         return Blobs.empty()
     # Every crop's brightness (min over R, G, B) in one stack: the frame's is never taken whole.
     stack = _crop_stack(a if gray is None else gray, boxes, max(dil, 1))
+    # The usual blob (alone in its crop, on black, without the rim fit) is measured in one pass
+    # over all crops at once (_stacked_measures); any other by itself, on its own crop.
     stacked = None
     if subtract_background and not rim_fit:
         stacked = _stacked_measures(stack, boxes, dil, kernel, thr)
@@ -263,8 +265,8 @@ def detect_blobs(
     for k, (c, x, y, w, h, x0, y0, x1, y1) in enumerate(boxes):
         # A colour frame: the rim of a white light is grey, an occluder's edge may not be.
         rgb = a[y0:y1, x0:x1, :3] if gray is None else None
-        if stacked is not None and stacked[0][k]:
-            area, meas = stacked[1][k], stacked[2](k)
+        if stacked is not None and stacked.fast[k]:
+            area, meas = stacked.areas[k], stacked.measure(k)
             if area < min_area:
                 continue
         else:
@@ -342,8 +344,8 @@ def detect_blobs(
         # its half-coverage contour is the light's outline (edge_circle_centres).
         wgts, w_noise, ox, oy = (np.asarray(v) if k else list(v) for k, v in enumerate(zip(*weights, strict=True)))
         w_noise = np.asarray(w_noise, float)
-        if stacked is not None and len(rows) == len(boxes) and all(stacked[0]):
-            ex, ey, eb = _layers_outline_points(stacked[3])  # (the usual frame: every crop stacked)
+        if stacked is not None and len(rows) == len(boxes) and all(stacked.fast):
+            ex, ey, eb = _layers_outline_points(stacked.weights)  # (the usual frame: every crop stacked)
         else:
             ex, ey, eb = half_coverage_points(wgts)
         ex, ey = ex + ox[eb], ey + oy[eb]
@@ -436,9 +438,16 @@ def _crop_stack(image: np.ndarray, boxes: list[tuple], gap: int) -> np.ndarray:
     return np.minimum(bright, stack[..., 2], out=bright)
 
 
-def _stacked_measures(
-    stack: np.ndarray, boxes: list[tuple], dil: int, kernel: np.ndarray | None, thr: int
-) -> tuple[list[bool], list[int], object, np.ndarray | None]:
+class _Stacked(NamedTuple):
+    """:func:`_stacked_measures`' result."""
+
+    fast: list[bool]
+    areas: list[int]
+    measure: Callable[[int], tuple | None] | None
+    weights: np.ndarray | None
+
+
+def _stacked_measures(stack: np.ndarray, boxes: list[tuple], dil: int, kernel: np.ndarray | None, thr: int) -> _Stacked:
     """:func:`_measure` (``rim_fit=False``, ``subtract_background``) of the usual blob, alone in
     its crop, on a black background (every pixel outside its footprint 0) and more than ``dil``
     px from its crop's edges (not where the image's edge clips it), for every crop of ``boxes`` at
@@ -448,10 +457,11 @@ def _stacked_measures(
     dilation stays inside the crop and its erosion never reads the crop's border (OpenCV's rule
     there, set for an erosion, matters only to a blob the image's edge clips: that one is measured
     on its own crop). Only the moments stay per blob (on views: :func:`_shape`), a product whose
-    sums another shape would block differently. Returns which crops were measured here, their areas, a function of the
-    crop index giving :func:`_measure`'s tuple (None where no pixel weighs anything) and the
-    crop's brightness and own pixels (views), and the (k, hb, wb) stack of the weights (every
-    crop's outermost pixels 0 where measured here: a blob's footprint stays off its crop's edge)."""
+    sums another shape would block differently. Returns which crops were measured here, their
+    areas, a function of the crop index giving :func:`_measure`'s tuple (None where no pixel
+    weighs anything) and the crop's brightness and own pixels (views), and the (k, hb, wb) stack
+    of the weights (every crop's outermost pixels 0 where measured here: a blob's footprint stays
+    off its crop's edge)."""
     k, hb, wb = stack.shape
     flat = stack.reshape(k * hb, wb)
     # (0 / 255 masks, OpenCV's: its saturating subtraction tests one mask's cover of another.)
@@ -471,7 +481,7 @@ def _stacked_measures(
     for j, (_, x, y, w, h, x0, y0, x1, y1) in enumerate(boxes):
         fast[j] = fast[j] and min(x - x0, y - y0, x1 - x - w, y1 - y - h) > dil and lit_outside[j] == 0
     if not any(fast):
-        return fast, areas, None, None
+        return _Stacked(fast, areas, None, None)
     # _plateau: the core (the blob less a one-pixel rim) if of 5 pixels or more, else the blob; a
     # saturated one (all 255) is the usual light's, any other is read from its values.
     core = cv2.erode(own, _TOUCH)
@@ -506,7 +516,7 @@ def _stacked_measures(
         crop = (g[j, :h, :w], own[j, :h, :w])
         return cx, cy, radius, aniso, fill, False, 0.0, asym, rim, (wgt[j, :h, :w], 0.0), crop
 
-    return fast, areas, measure, wgt
+    return _Stacked(fast, areas, measure, wgt)
 
 
 def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, tuple]:
