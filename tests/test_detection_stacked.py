@@ -154,3 +154,21 @@ def test_outline_points_of_the_stacked_weights_are_those_of_the_crops():
             detection._layers_outline_points(weights), detection.half_coverage_points(crops), strict=True
         ):
             assert got.dtype == want.dtype and np.array_equal(got, want), name
+
+
+def test_crops_of_very_different_sizes_are_measured_each_on_its_own(monkeypatch: pytest.MonkeyPatch):
+    """A bright region far larger than the lights would make every layer of the stack its size:
+    no stack then, each crop's brightness taken from the frame, the same values as the stack's."""
+    img = rgba(sum(disc(x, y, 5.0) for x, y in LIGHTS[:3]))
+    img[66:112, 20:150, :3] = 255
+    kw = dict(rim_fit=False, fxaa_fit=False)
+    assert stacked_count(monkeypatch, img, **kw) == (0, 0)
+    a = detection.detect_blobs(img, **kw)
+    with monkeypatch.context() as m:
+        m.setattr(detection, "_STACK_AREA_RATIO", float("inf"))
+        assert stacked_count(monkeypatch, img, **kw) == (4, 4)
+        b = detection.detect_blobs(img, **kw)
+    assert len(a) == 4
+    for f in FIELDS:
+        va, vb = np.asarray(getattr(a, f)), np.asarray(getattr(b, f))
+        assert va.dtype == vb.dtype and np.array_equal(va, vb, equal_nan=True), f

@@ -253,12 +253,19 @@ def detect_blobs(
         boxes.append((c, x, y, w, h, max(x - pad, 0), max(y - pad, 0), min(x + w + pad, W), min(y + h + pad, H)))
     if not boxes:
         return Blobs.empty()
-    # Every crop's brightness (min over R, G, B) in one stack: the frame's is never taken whole.
-    stack = _crop_stack(a if gray is None else gray, boxes, max(dil, 1))
+    # Every crop's brightness (min over R, G, B) in one stack (the frame's is never taken whole),
+    # unless the crops' sizes differ so much that its layers, each the largest crop's size, would
+    # hold more than _STACK_AREA_RATIO times their pixels.
+    ch = [y1 - y0 for *_, y0, _, y1 in boxes]
+    cw = [x1 - x0 for *_, x0, _, x1, _ in boxes]
+    gap = max(dil, 1)
+    stack = None
+    if len(boxes) * (max(ch) + gap) * (max(cw) + gap) <= _STACK_AREA_RATIO * sum(map(int.__mul__, ch, cw)):
+        stack = _crop_stack(a if gray is None else gray, boxes, gap)
     # The usual blob (alone in its crop, on black, without the rim fit) is measured in one pass
     # over all crops at once (_stacked_measures); any other by itself, on its own crop.
     stacked = None
-    if subtract_background and not rim_fit:
+    if stack is not None and subtract_background and not rim_fit:
         stacked = _stacked_measures(stack, boxes, dil, kernel, thr)
     rows = []
     rims = []
@@ -281,7 +288,9 @@ def detect_blobs(
             area = int(np.count_nonzero(own))
             if area < min_area:
                 continue
-            g = stack[k, : y1 - y0, : x1 - x0].astype(np.float32)
+            g = (stack[k, : y1 - y0, : x1 - x0] if stack is not None else brightness_image(a[y0:y1, x0:x1])).astype(
+                np.float32
+            )
             meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit)
             meas = None if meas is None else (*meas, (g, own))
         if meas is None:
@@ -418,6 +427,12 @@ def refine_fxaa(blobs: Blobs) -> Blobs:
     *args, order = blobs.fxaa_inputs
     cents, kept, doubt = fxaa_centres(*args)
     return replace(blobs, centroids=cents[order], fxaa_fit=kept[order], fxaa_doubt=doubt[order], fxaa_inputs=None)
+
+
+# The stack's layers are each as large as the largest crop: beyond about this many times the
+# crops' own pixels its per-pixel work costs what the per-crop calls it saves (five lights of
+# 9 px radius at 640 x 480 and one bright region: 7-14 % less at 2.3-2.9 times, even at 3.5-3.9).
+_STACK_AREA_RATIO = 3.0
 
 
 def _crop_stack(image: np.ndarray, boxes: list[tuple], gap: int) -> np.ndarray:
