@@ -478,6 +478,10 @@ def _stacked_measures(stack: np.ndarray, boxes: list[tuple], dil: int, kernel: n
     of the weights (every crop's outermost pixels 0 where measured here: a blob's footprint stays
     off its crop's edge)."""
     k, hb, wb = stack.shape
+    # A noisy or lit background shows in a crop's first row already, outside the footprint of any
+    # blob measured here: where no crop's is black (noise on the frame), none is.
+    if not _any(np.maximum.reduce(stack[:, 0, :], axis=1) == 0):
+        return _Stacked([False] * k, [0] * k, None, None)
     flat = stack.reshape(k * hb, wb)
     # (0 / 255 masks, OpenCV's: its saturating subtraction tests one mask's cover of another.)
     own = cv2.threshold(flat, thr - 1, 255, cv2.THRESH_BINARY)[1]
