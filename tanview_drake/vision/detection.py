@@ -18,7 +18,9 @@ import bisect
 import functools
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -229,11 +231,11 @@ def detect_blobs(
     if a.ndim == 3 and a.shape[2] in (3, 4):
         if not a.flags.c_contiguous:
             a = np.ascontiguousarray(a)
-        bright, binary, contours = _colour_blobs(a, thr, pad)
+        binary, contours = _colour_blobs(a, thr, pad)
         gray = None
     else:
-        gray = bright = brightness_image(a)
-        _, binary = cv2.threshold(bright, thr - 1, 255, cv2.THRESH_BINARY)
+        gray = brightness_image(a)
+        _, binary = cv2.threshold(gray, thr - 1, 255, cv2.THRESH_BINARY)
         # One outer contour per 8-connected component gives every blob's box for a fraction of a
         # full-frame labelling; the components are labelled inside each box only.
         contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
@@ -243,32 +245,57 @@ def detect_blobs(
     kernel = _ellipse(2 * dil + 1) if dil > 0 else None
     kernel2 = _ellipse(4 * dil + 1) if dil > 0 else None
     m_border = int(border_margin)
-    rows = []
-    rims = []
+    boxes = []
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
         if w * h < min_area:  # cheap check first: the box bounds the area
             continue
-        x0, y0 = max(x - pad, 0), max(y - pad, 0)
-        x1, y1 = min(x + w + pad, W), min(y + h + pad, H)
-        bin_crop = binary[y0:y1, x0:x1]
-        n_lab, lab_crop = cv2.connectedComponents(bin_crop, connectivity=8, ltype=cv2.CV_32S)
-        components = lab_crop != 0
-        if n_lab == 2:
-            own, others = components, None
-        else:
-            own = lab_crop == lab_crop[int(c[0, 0, 1]) - y0, int(c[0, 0, 0]) - x0]
-            others = components & ~own
-        area = int(np.count_nonzero(own))
-        if area < min_area:
-            continue
-        g = bright[y0:y1, x0:x1].astype(np.float32)
+        boxes.append((c, x, y, w, h, max(x - pad, 0), max(y - pad, 0), min(x + w + pad, W), min(y + h + pad, H)))
+    if not boxes:
+        return Blobs.empty()
+    # Every crop's brightness (min over R, G, B) in one stack (the frame's is never taken whole),
+    # unless the crops' sizes differ so much that its layers, each the largest crop's size, would
+    # hold more than _STACK_AREA_RATIO times their pixels.
+    ch = [y1 - y0 for *_, y0, _, y1 in boxes]
+    cw = [x1 - x0 for *_, x0, _, x1, _ in boxes]
+    gap = max(dil, 1)
+    stack = None
+    if len(boxes) * (max(ch) + gap) * (max(cw) + gap) <= _STACK_AREA_RATIO * sum(map(int.__mul__, ch, cw)):
+        stack = _crop_stack(a if gray is None else gray, boxes, gap)
+    # The usual blob (alone in its crop, on black, without the rim fit) is measured in one pass
+    # over all crops at once (_stacked_measures); any other by itself, on its own crop.
+    stacked = None
+    if stack is not None and subtract_background and not rim_fit:
+        stacked = _stacked_measures(stack, boxes, dil, kernel, thr)
+    rows = []
+    rims = []
+    for k, (c, x, y, w, h, x0, y0, x1, y1) in enumerate(boxes):
         # A colour frame: the rim of a white light is grey, an occluder's edge may not be.
         rgb = a[y0:y1, x0:x1, :3] if gray is None else None
-        meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit)
+        if stacked is not None and stacked.fast[k]:
+            area, meas = stacked.areas[k], stacked.measure(k)
+            if area < min_area:
+                continue
+        else:
+            bin_crop = binary[y0:y1, x0:x1]
+            n_lab, lab_crop = cv2.connectedComponents(bin_crop, connectivity=8, ltype=cv2.CV_32S)
+            components = lab_crop != 0
+            if n_lab == 2:
+                own, others = components, None
+            else:
+                own = lab_crop == lab_crop[int(c[0, 0, 1]) - y0, int(c[0, 0, 0]) - x0]
+                others = components & ~own
+            area = int(np.count_nonzero(own))
+            if area < min_area:
+                continue
+            g = (stack[k, : y1 - y0, : x1 - x0] if stack is not None else brightness_image(a[y0:y1, x0:x1])).astype(
+                np.float32
+            )
+            meas = _measure(g, own, others, components, kernel, kernel2, thr, subtract_background, rgb, rim_fit)
+            meas = None if meas is None else (*meas, (g, own))
         if meas is None:
             continue
-        cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise), wgt = meas
+        cx, cy, radius, aniso, fill, crowded, noise, asym, (rim_y, rim_x, rim_v, rim_noise), wgt, (g, own) = meas
         if rim_fit:
             rim_x, rim_y = rim_x + x0, rim_y + y0
         rims.append((rim_x, rim_y, rim_v, rim_noise, (g, own, rgb, rim_noise), (*wgt, x0, y0)))
@@ -326,7 +353,10 @@ def detect_blobs(
         # its half-coverage contour is the light's outline (edge_circle_centres).
         wgts, w_noise, ox, oy = (np.asarray(v) if k else list(v) for k, v in enumerate(zip(*weights, strict=True)))
         w_noise = np.asarray(w_noise, float)
-        ex, ey, eb = half_coverage_points(wgts)
+        if stacked is not None and len(rows) == len(boxes) and all(stacked.fast):
+            ex, ey, eb = _layers_outline_points(stacked.weights)  # (the usual frame: every crop stacked)
+        else:
+            ex, ey, eb = half_coverage_points(wgts)
         ex, ey = ex + ox[eb], ey + oy[eb]
         e_cents, edge_fit, edge_shift, edge_spread = edge_circle_centres(ex, ey, eb, coverage, radii, w_noise)
         # A lone rim fit where two or more whole outlines show rims that are not the model is an
@@ -399,29 +429,143 @@ def refine_fxaa(blobs: Blobs) -> Blobs:
     return replace(blobs, centroids=cents[order], fxaa_fit=kept[order], fxaa_doubt=doubt[order], fxaa_inputs=None)
 
 
-def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.ndarray, tuple]:
-    """A colour frame's brightness (min over R, G, B), its threshold at ``thr`` (0 / 255) and the
-    outer contours of that binary image, as :func:`detect_blobs` reads them. OpenCV's grey level
-    (a weighted mean of R, G, B, rounded: never below their minimum, test_colour_blobs checks every
-    colour) reaches the threshold wherever the minimum does: its bright regions hold every blob,
-    and the minimum is taken in their boxes only, padded by ``pad`` px as every blob's crop is
-    (elsewhere the brightness array is not written: nothing reads it). Where the minimum leaves a
-    region's binary as the grey level's (white lights; a saturated colour, the rod's green or the
-    object's orange, is dark in both), its contours are the blobs'; else the corrected binary
-    image is traced again. One SIMD pass over the frame instead of a 1 x 3 erosion of its bytes."""
+# The stack's layers are each as large as the largest crop: beyond about this many times the
+# crops' own pixels its per-pixel work costs what the per-crop calls it saves (five lights of
+# 9 px radius at 640 x 480 and one bright region: 7-14 % less at 2.3-2.9 times, even at 3.5-3.9).
+_STACK_AREA_RATIO = 3.0
+
+
+def _crop_stack(image: np.ndarray, boxes: list[tuple], gap: int) -> np.ndarray:
+    """The brightness (:func:`brightness_image`) of the crops ``image[y0:y1, x0:x1]`` of ``boxes``
+    (:func:`detect_blobs`' rows, the crop's corners last) as one (k, hb, wb) uint8 array of zeros,
+    each crop at its layer's top-left corner with at least ``gap`` rows and columns of zeros below
+    and right of it: a filter of reach ``gap`` or less run on its (k hb, wb) view reads no other
+    crop's pixel. A colour image's crops are copied whole first, their minimum over R, G, B taken
+    once for all (each channel a strided view: one call instead of two per crop)."""
+    hs = [y1 - y0 for *_, y0, _, y1 in boxes]
+    ws = [x1 - x0 for *_, x0, _, x1, _ in boxes]
+    stack = np.zeros((len(boxes), max(hs) + gap, max(ws) + gap, *image.shape[2:]), np.uint8)
+    for layer, (*_, x0, y0, x1, y1) in zip(stack, boxes, strict=True):
+        layer[: y1 - y0, : x1 - x0] = image[y0:y1, x0:x1]
+    if image.ndim == 2:
+        return stack
+    bright = np.minimum(stack[..., 0], stack[..., 1])
+    return np.minimum(bright, stack[..., 2], out=bright)
+
+
+class _Stacked(NamedTuple):
+    """:func:`_stacked_measures`' result."""
+
+    fast: list[bool]
+    areas: list[int]
+    measure: Callable[[int], tuple | None] | None
+    weights: np.ndarray | None
+
+
+def _stacked_measures(stack: np.ndarray, boxes: list[tuple], dil: int, kernel: np.ndarray | None, thr: int) -> _Stacked:
+    """:func:`_measure` (``rim_fit=False``, ``subtract_background``) of the usual blob, alone in
+    its crop, on a black background (every pixel outside its footprint 0) and more than ``dil``
+    px from its crop's edges (not where the image's edge clips it), for every crop of ``boxes`` at
+    once: each numpy / OpenCV call costs a few microseconds whatever its size, and five lights'
+    crops took ~25 of them each. The crops are one ``stack`` (:func:`_crop_stack`, its gaps at
+    least ``dil`` px and zeros), each step run once on it. Away from its crop's edges a blob's
+    dilation stays inside the crop and its erosion never reads the crop's border (OpenCV's rule
+    there, set for an erosion, matters only to a blob the image's edge clips: that one is measured
+    on its own crop). Only the moments stay per blob (on views: :func:`_shape`), a product whose
+    sums another shape would block differently. Returns which crops were measured here, their
+    areas, a function of the crop index giving :func:`_measure`'s tuple (None where no pixel
+    weighs anything) and the crop's brightness and own pixels (views), and the (k, hb, wb) stack
+    of the weights (every crop's outermost pixels 0 where measured here: a blob's footprint stays
+    off its crop's edge)."""
+    k, hb, wb = stack.shape
+    # A noisy or lit background shows in a crop's first row already, outside the footprint of any
+    # blob measured here: where no crop's is black (noise on the frame), none is.
+    if not _any(np.maximum.reduce(stack[:, 0, :], axis=1) == 0):
+        return _Stacked([False] * k, [0] * k, None, None)
+    flat = stack.reshape(k * hb, wb)
+    # (0 / 255 masks, OpenCV's: its saturating subtraction tests one mask's cover of another.)
+    own = cv2.threshold(flat, thr - 1, 255, cv2.THRESH_BINARY)[1]
+    n_lab, labels = cv2.connectedComponents(own, connectivity=8, ltype=cv2.CV_32S)
+    if n_lab - 1 == len(boxes):  # every crop holds one component at least, its own blob's
+        fast = [True] * k
+    else:
+        per_layer = labels.reshape(k, -1)
+        last = np.maximum.reduce(per_layer, axis=1)
+        fast = (last == np.minimum.reduce(np.where(per_layer > 0, per_layer, n_lab), axis=1)).tolist()
+    foot = cv2.dilate(own, kernel) if kernel is not None else own
+    lit_outside = np.maximum.reduce(cv2.subtract(flat, foot).reshape(k, -1), axis=1).tolist()
+    areas = (cv2.reduce(own.reshape(k, -1), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() // 255).tolist()
+    # (_measure's flat background needs 8 pixels outside the footprint: a crop more than dil px
+    # wider than the blob's w x h box on every side has 2 (w + h) + 4 >= 8 beyond its dilation.)
+    for j, (_, x, y, w, h, x0, y0, x1, y1) in enumerate(boxes):
+        fast[j] = fast[j] and min(x - x0, y - y0, x1 - x - w, y1 - y - h) > dil and lit_outside[j] == 0
+    if not any(fast):
+        return _Stacked(fast, areas, None, None)
+    # _plateau: the core (the blob less a one-pixel rim) if of 5 pixels or more, else the blob; a
+    # saturated one (all 255) is the usual light's, any other is read from its values.
+    core = cv2.erode(own, _TOUCH)
+    cored = (cv2.reduce(core.reshape(k, -1), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() >= 5 * 255).tolist()
+    sat = cv2.threshold(flat, 254, 255, cv2.THRESH_BINARY)[1]
+    core_sat = np.maximum.reduce(cv2.subtract(core, sat).reshape(k, -1), axis=1).tolist()
+    own_sat = np.maximum.reduce(cv2.subtract(own, sat).reshape(k, -1), axis=1).tolist() if not all(cored) else None
+    g = stack.astype(np.float32)
+    plateaus = []
+    for j, (*_, x0, y0, x1, y1) in enumerate(boxes):
+        if not fast[j] or (core_sat if cored[j] else own_sat)[j] == 0:
+            plateaus.append((255.0, 0.0))
+            continue
+        mask = (core if cored[j] else own).reshape(k, hb, wb)[j, : y1 - y0, : x1 - x0]
+        lo, hi = cv2.minMaxLoc(stack[j, : y1 - y0, : x1 - x0], mask)[:2]
+        plateaus.append((float(lo), 0.0) if lo == hi else _plateau_spread(g[j, : y1 - y0, : x1 - x0][mask.view(bool)]))
+    # _measure's weights (its background 0.0: peak - 0.0 is peak), each crop's divisor broadcast
+    # over its layer; outside the footprint every pixel is 0 and weighs 0 (its product by the
+    # footprint, a no-op here).
+    wgt = g / np.array([max(pk - 2.0 * pn, 1.0) for pk, pn in plateaus])[:, None, None]
+    _clip(wgt, 0.0, 1.0, out=wgt)
+    own = own.reshape(k, hb, wb) > 0
+
+    def measure(j: int) -> tuple | None:
+        *_, x0, y0, x1, y1 = boxes[j]
+        h, w = y1 - y0, x1 - x0
+        shape = _shape(wgt[j, :h, :w])
+        if shape is None:
+            return None
+        cx, cy, radius, aniso, fill, asym = shape
+        rim = (_NO_PIXELS, _NO_PIXELS, _NO_VALUES, plateaus[j][1])
+        crop = (g[j, :h, :w], own[j, :h, :w])
+        return cx, cy, radius, aniso, fill, False, 0.0, asym, rim, (wgt[j, :h, :w], 0.0), crop
+
+    return _Stacked(fast, areas, measure, wgt)
+
+
+def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, tuple]:
+    """A colour frame's brightness (min over R, G, B) thresholded at ``thr`` (0 / 255) and the
+    outer contours of that binary image, as :func:`detect_blobs` reads them. In an RGBA frame
+    each byte is compared with its channel's threshold (R, G and B with ``thr``, alpha with 0) and
+    a pixel's four results read as one int32 are all set (-1) exactly where its R, G and B reach
+    it: two SIMD passes over the frame. In an RGB frame, OpenCV's grey level (a weighted
+    mean of R, G, B, rounded: never below their minimum, test_colour_blobs checks every colour)
+    reaches the threshold wherever the minimum does: its bright regions hold every blob, and the
+    minimum is taken in their boxes only, padded by ``pad`` px as every blob's crop is. Where the
+    minimum leaves a region's binary as the grey level's (white lights; a saturated colour, the
+    rod's green or the object's orange, is dark in both), its contours are the blobs'; else the
+    corrected binary image is traced again."""
     H, W = a.shape[:2]
-    grey = cv2.cvtColor(a, cv2.COLOR_RGBA2GRAY if a.shape[2] == 4 else cv2.COLOR_RGB2GRAY)
+    if a.shape[2] == 4:
+        # (alpha compared with 0: always set)
+        t = cv2.compare(a, (thr, thr, thr, 0), cv2.CMP_GE).view(np.int32).reshape(H, W)
+        binary = cv2.compare(t, -1, cv2.CMP_EQ)
+        return binary, cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0]
+    grey = cv2.cvtColor(a, cv2.COLOR_RGB2GRAY)
     _, binary = cv2.threshold(grey, thr - 1, 255, cv2.THRESH_BINARY, dst=grey)
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    bright = np.empty((H, W), np.uint8)
     changed = False
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
         x0, y0 = max(x - pad, 0), max(y - pad, 0)
         x1, y1 = min(x + w + pad, W), min(y + h + pad, H)
         block = a[y0:y1, x0:x1]
-        b = bright[y0:y1, x0:x1]
-        np.minimum(block[:, :, 0], block[:, :, 1], out=b)
+        b = np.minimum(block[:, :, 0], block[:, :, 1])
         np.minimum(b, block[:, :, 2], out=b)
         # Every pixel of the minimum's binary is one of the grey level's: they differ where a pixel
         # of the grey level's binary has a minimum below the threshold (one masked extreme for the
@@ -432,7 +576,7 @@ def _colour_blobs(a: np.ndarray, thr: int, pad: int) -> tuple[np.ndarray, np.nda
             changed = True
     if changed:
         contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    return bright, binary, contours
+    return binary, contours
 
 
 @functools.lru_cache(maxsize=16)
@@ -517,9 +661,31 @@ def _measure(
         wgt[~foot | (v <= lo_cut)] = 0.0
     else:  # v <= 0 weighs 0 already (clipped)
         np.multiply(wgt, foot, out=wgt)
+    shape = _shape(wgt)
+    if shape is None:
+        return None
+    cx, cy, radius, aniso, fill, asym = shape
+    if rim_fit:
+        out = ~foot if others is None else ~(foot | others)
+        if isinstance(bg, np.ndarray):
+            bg_max = float(np.max(g[out] - bg[out])) if out.any() else 0.0
+        else:
+            bg_max = cv2.minMaxLoc(g, out.view(np.uint8))[1] - bg if out.any() else 0.0
+        rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise)
+    else:
+        rim = (_NO_PIXELS, _NO_PIXELS, _NO_VALUES, plateau_noise)
+    # The weights' own noise (per unit of coverage) sets how far noise moves a half-level crossing.
+    w_noise = noise / max(peak - float(np.mean(bg)) - hi_cut, 1.0) if noise > 0.0 else 0.0
+    return cx, cy, radius, aniso, fill, crowded, noise, asym, rim, (wgt, w_noise)
+
+
+def _shape(wgt: np.ndarray) -> tuple[float, float, float, float, float, float] | None:
+    """A blob's coverage-weighted centroid (crop coordinates), moment radius, anisotropy, fill and
+    asymmetry (:class:`Blobs`) from its crop's coverage weights ``wgt`` (a view of a larger array
+    gives the same values: BLAS packs its operands); None if no pixel weighs anything."""
     # Every raw moment up to the third, sum w x^p y^q (p, q <= 3), in one product; coordinates
     # about the crop's centre keep the central moments below clear of cancellation.
-    h, w = g.shape
+    h, w = wgt.shape
     # M[q, p] / s = E[y^q x^p]: the sums as Python floats in one conversion, each divided there
     # (the same IEEE division as numpy's).
     (s, mx, m02, m03), (my, m11, m12, _), (m20, m21, _, _), (m30, _, _, _) = (_powers(h).T @ wgt @ _powers(w)).tolist()
@@ -552,19 +718,8 @@ def _measure(
     u21 = m12 - my * m02 - 2.0 * mx * m11 + 2.0 * mx * mx * my
     u12 = m21 - mx * m20 - 2.0 * my * m11 + 2.0 * mx * my * my
     asym = float(np.hypot(u30 - 3.0 * u12, 3.0 * u21 - u03)) / radius**2
-    if rim_fit:
-        out = ~foot if others is None else ~(foot | others)
-        if isinstance(bg, np.ndarray):
-            bg_max = float(np.max(g[out] - bg[out])) if out.any() else 0.0
-        else:
-            bg_max = cv2.minMaxLoc(g, out.view(np.uint8))[1] - bg if out.any() else 0.0
-        rim = _rim_pixels(g, bg, foot, bg_max, plateau_noise)
-    else:
-        rim = (_NO_PIXELS, _NO_PIXELS, _NO_VALUES, plateau_noise)
     cx, cy = mx + 0.5 * w, my + 0.5 * h
-    # The weights' own noise (per unit of coverage) sets how far noise moves a half-level crossing.
-    w_noise = noise / max(peak - float(np.mean(bg)) - hi_cut, 1.0) if noise > 0.0 else 0.0
-    return cx, cy, radius, aniso, s / (np.pi * radius**2), crowded, noise, asym, rim, (wgt, w_noise)
+    return cx, cy, radius, aniso, s / (np.pi * radius**2), asym
 
 
 _NO_PIXELS = np.zeros(0, np.intp)
@@ -922,6 +1077,25 @@ def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndar
     stack = np.zeros((sum(heights), max(w.shape[1] for w in weights) + 1), np.float32)
     for w, r in zip(weights, row0.tolist(), strict=True):
         stack[r : r + w.shape[0], : w.shape[1]] = w
+    return _stack_outline_points(stack, row0, np.repeat(np.arange(len(heights)), heights))
+
+
+def _layers_outline_points(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`half_coverage_points` of the crops of a (k, hb, wb) stack of coverage weights
+    (:func:`_stacked_measures`', each crop at its layer's top-left corner, zeros around), each of
+    whose outermost pixels weighs 1/2 or less: then no pair at a crop's edge crosses 1/2, and the
+    points are those of the crops' own list, each the same sum, stacked without a copy per crop."""
+    k, hb, wb = weights.shape
+    return _stack_outline_points(
+        weights.astype(np.float32).reshape(k * hb, wb), np.arange(0, k * hb, hb), np.repeat(np.arange(k), hb)
+    )
+
+
+def _stack_outline_points(
+    stack: np.ndarray, row0: np.ndarray, row_blob: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`half_coverage_points` of a float32 stack of crops, each crop's first row ``row0``
+    and each row's crop ``row_blob``."""
     inside = stack > 0.5
     # (The pairs' pixels gathered from the flat stack by take: the values of the 2-d selections
     # by row and column, for a fraction of their cost.)
@@ -944,7 +1118,7 @@ def half_coverage_points(weights: list[np.ndarray]) -> tuple[np.ndarray, np.ndar
         rows.append(r)
     x, y = np.concatenate(xs), np.concatenate(ys)
     # Each stacked row's blob, looked up (the rows of a blob are consecutive).
-    blob = np.repeat(np.arange(len(heights)), heights).take(np.concatenate(rows))
+    blob = row_blob.take(np.concatenate(rows))
     order = np.argsort(blob, kind="stable")
     return x.take(order), (y - row0.take(blob)).take(order), blob.take(order)
 
@@ -1186,7 +1360,12 @@ def _plateau(g: np.ndarray, own: np.ndarray) -> tuple[float, float]:
     lo, hi = cv2.minMaxLoc(g, mask)[:2]
     if lo == hi:  # a saturated light without noise: nothing to estimate
         return float(lo), 0.0
-    v = g[mask.view(bool)]
+    return _plateau_spread(g[mask.view(bool)])
+
+
+def _plateau_spread(v: np.ndarray) -> tuple[float, float]:
+    """:func:`_plateau`'s level and noise from the core's values ``v`` (float32; selections by
+    partition: their order does not matter)."""
     k = int(0.9 * (v.size - 1))
     level = float(np.partition(v, k)[k])
     dev = np.abs(v - level)
