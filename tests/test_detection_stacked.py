@@ -172,3 +172,22 @@ def test_crops_of_very_different_sizes_are_measured_each_on_its_own(monkeypatch:
     for f in FIELDS:
         va, vb = np.asarray(getattr(a, f)), np.asarray(getattr(b, f))
         assert va.dtype == vb.dtype and np.array_equal(va, vb, equal_nan=True), f
+
+
+def test_each_crop_s_outline_points_are_its_own_whatever_crop_follows():
+    """half_coverage_points stacks the crops with a zero row between them: a pair from that row to
+    the next crop's first row spans two crops. Where the image's top edge clips the next crop (its
+    first row inside), that crossing gave the crop above a point below its own last row (a 6 x 6
+    crop's blob 0 at y = 6.5), an outlier in that light's outline circle."""
+    from tanview_drake.vision.detection import half_coverage_points
+
+    yy, xx = np.mgrid[0:14, 0:14]
+    disc = np.clip(5.0 - np.hypot(xx - 6.7, yy - 7.2), 0.0, 1.0)
+    clipped = np.clip(4.0 - np.hypot(xx[:8, :10] - 4.3, yy[:8, :10] + 1.0), 0.0, 1.0)  # cut by the top edge
+    assert (clipped[0] > 0.5).any()
+    alone = half_coverage_points([disc])
+    x, y, b = half_coverage_points([disc, clipped])
+    assert np.array_equal(x[b == 0], alone[0]) and np.array_equal(y[b == 0], alone[1])
+    assert y[b == 0].max() < disc.shape[0]
+    x1, y1, _ = half_coverage_points([clipped])
+    assert np.array_equal(x[b == 1], x1) and np.array_equal(y[b == 1], y1)

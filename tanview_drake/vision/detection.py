@@ -1106,6 +1106,14 @@ def _stack_outline_points(
         # (A 1-d nonzero and divmod: the same indices, a fraction of a 2-d nonzero's cost.)
         k = crossing.ravel().nonzero()[0]
         r, c = np.divmod(k, crossing.shape[1])
+        if not horizontal:
+            # A pair from the zero row under a crop to the next crop's first row spans two crops:
+            # where the image's top edge clips that crop (its first row inside), the point went to
+            # the crop above, an outlier in that light's outline circle. No crop's points depend
+            # on another's.
+            same = row_blob.take(r) == row_blob.take(r + 1)
+            if not _all(same):
+                k, r, c = k[same], r[same], c[same]
         # Each pair's first pixel in the flat stack (a row of the horizontal pairs is one shorter
         # than the stack's) and its neighbour, the next pixel or the next row's.
         f = k + r if horizontal else k
