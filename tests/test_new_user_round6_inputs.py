@@ -102,21 +102,32 @@ def test_distinct_values_still_expand(tmp_path):
 # Meshes
 
 
-def test_a_mesh_scale_above_one_is_not_asked_about_millimetres_at_a_larger_scale():
+# A cube 0.5 units on a side, in a file of the test's own (the packaged meshes need pybullet, an
+# optional extra that a clean install does not have).
+_CUBE_OBJ = "".join(f"v {x} {y} {z}\n" for x in (-0.25, 0.25) for y in (-0.25, 0.25) for z in (-0.25, 0.25)) + (
+    "f 1 2 4 3\nf 5 7 8 6\nf 1 5 6 2\nf 3 4 8 7\nf 1 3 7 5\nf 2 6 8 4\n"
+)
+
+
+def _cube_at_scale(tmp_path, scale):
+    mesh = tmp_path / "cube.obj"
+    mesh.write_text(_CUBE_OBJ)
+    return load_scenario(data=f"end_effector: {{object: {{kind: mesh, mesh: {mesh}, scale: {scale}}}}}")
+
+
+def test_a_mesh_scale_above_one_is_not_asked_about_millimetres_at_a_larger_scale(tmp_path):
     """Before, at scale 1000 (metres from millimetres turned the wrong way): "are the mesh's units
     millimetres (scale 1), ...", a scale that still enlarges the file's units."""
-    s = load_scenario(data="end_effector: {object: {kind: mesh, mesh: pybullet_data://duck.obj, scale: 1000}}")
     with pytest.raises(ScenarioError) as info:
-        check_object_scale(s)
+        check_object_scale(_cube_at_scale(tmp_path, 1000))
     text = str(info.value)
     assert "1000 enlarges the mesh" in text and "millimetres takes scale 0.001" in text
     assert "(scale 1)" not in text
 
 
-def test_a_scale_of_ten_is_said_to_enlarge_the_mesh_too():
-    s = load_scenario(data="end_effector: {object: {kind: mesh, mesh: pybullet_data://duck.obj, scale: 10}}")
+def test_a_scale_of_ten_is_said_to_enlarge_the_mesh_too(tmp_path):
     with pytest.raises(ScenarioError, match="enlarges"):
-        check_object_scale(s)
+        check_object_scale(_cube_at_scale(tmp_path, 10))
 
 
 @pytest.mark.parametrize(
