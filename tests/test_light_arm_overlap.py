@@ -121,3 +121,22 @@ def test_a_light_in_two_solids_at_once_is_one_warning_naming_both():
     lines = light_arm_warnings(_light_at(s, q, 0.5 * (A + B)))
     (line,) = [x for x in lines if x.startswith("end_effector.lights[0]")]
     assert "inside the arm's wrist (and its flange)" in line
+
+
+def test_the_solids_frames_are_the_plant_s_links():
+    """The light-arm test places each camera solid in its link's frame (`link_frames`): those are
+    MultibodyPlant's poses of the URDF's links, at any joint angles."""
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModelsFromString(puma.urdf_text(), "urdf")
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base"))
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    q = np.deg2rad([30.0, -20.0, 25.0, 60.0, -35.0, 70.0])
+    plant.SetPositions(context, q)
+    frames = link_frames(q)
+    for i in range(7):
+        X = plant.GetFrameByName("base" if i == 0 else f"link{i}").CalcPoseInWorld(context).GetAsMatrix4()
+        assert np.allclose(X, frames[i], atol=1e-12), i

@@ -72,15 +72,26 @@ _VIEW_BLOCKERS = tuple(s for s in puma.CAMERA_SOLIDS if s.name in ("elbow", "for
 _CAPSULE_RADII = np.array([s.radius for s in _VIEW_BLOCKERS])
 
 
+def _dh_frames(q: np.ndarray, upto: int) -> list[np.ndarray]:
+    """DH frames 0..upto (4 x 4, the world's) at joint angles q."""
+    T = np.eye(4)
+    frames = [T]
+    for i in range(upto):
+        T = T @ puma.dh_transform(q[i], puma.DH_D[i], puma.DH_A[i], puma.DH_ALPHA[i])
+        frames.append(T)
+    return frames
+
+
 def link_frames(q: np.ndarray) -> np.ndarray:
     """(7, 4, 4) the poses of the base and of links 1..6 in the world at joint angles q (link i's
     frame is DH frame i - 1 turned by q_i about its z axis, `core.puma.urdf_text`)."""
+    dh = _dh_frames(q, 5)
     frames = np.empty((7, 4, 4))
-    frames[0] = T = np.eye(4)
+    frames[0] = dh[0]
     for i in range(6):
-        c, s = np.cos(q[i]), np.sin(q[i])
-        frames[i + 1] = T @ np.array([[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
-        T = T @ puma.dh_transform(q[i], puma.DH_D[i], puma.DH_A[i], puma.DH_ALPHA[i])
+        turn = np.eye(4)
+        turn[:2, :2] = [[np.cos(q[i]), -np.sin(q[i])], [np.sin(q[i]), np.cos(q[i])]]
+        frames[i + 1] = dh[i] @ turn
     return frames
 
 
@@ -88,11 +99,7 @@ def arm_capsules(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The capsules of the parts that can hide a light (`_VIEW_BLOCKERS`) in the world: end points
     A, B (m×3 each) and radii (m). A capsule lies along its link's z axis, which the turn by q_L
     leaves unchanged, so DH frames 0..4 are all it needs."""
-    T = np.eye(4)
-    frames = [T]
-    for i in range(4):
-        T = T @ puma.dh_transform(q[i], puma.DH_D[i], puma.DH_A[i], puma.DH_ALPHA[i])
-        frames.append(T)
+    frames = _dh_frames(q, 4)
     F = np.array([frames[s.link - 1] for s in _VIEW_BLOCKERS])  # m×4×4
     z = np.array([s.span for s in _VIEW_BLOCKERS])  # m×2
     origin, axis = F[:, :3, 3], F[:, :3, 2]
