@@ -62,15 +62,11 @@ def workers_error(workers: int) -> str | None:
     """Why --workers K is refused (K processes at once, one scenario or run each), or None: at
     least 1 and at most `tanview`'s own bound (experiments.workers.max_workers). Unbounded, 99
     workers started 99 rendering processes on 2 cores, where tanview refuses beyond 8."""
-    from tanview_drake.experiments.workers import MAX_WORKERS_PER_CORE, cpu_cores, max_workers
+    from tanview_drake.experiments.workers import max_workers, max_workers_reason
 
     if 1 <= workers <= max_workers():
         return None
-    return (
-        f"--workers must be a whole number in [1, {max_workers()}], got {workers} ({MAX_WORKERS_PER_CORE} per core "
-        f"on this machine's {cpu_cores()}: each worker renders in its own process, and more than the cores only "
-        "take turns)"
-    )
+    return f"--workers must be a whole number in [1, {max_workers()}], got {workers} ({max_workers_reason()})"
 
 
 def image_size(text: str) -> tuple[int, int]:

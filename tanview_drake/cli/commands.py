@@ -285,13 +285,9 @@ def add_meshcat(p: argparse.ArgumentParser) -> None:
 
 def workers_option() -> Callable[[str], int]:
     """The argparse `type` of --workers: 1 to experiments.workers.max_workers(), saying why."""
-    from ..experiments.workers import MAX_WORKERS_PER_CORE, cpu_cores, max_workers
+    from ..experiments.workers import max_workers, max_workers_reason
 
-    why = (
-        f" ({MAX_WORKERS_PER_CORE} per core on this machine's {cpu_cores()}: each worker is a CPU-bound process "
-        "with its own Drake, and more than the cores only take turns)"
-    )
-    return whole_number("--workers", 1, max_workers(), why=why)
+    return whole_number("--workers", 1, max_workers(), why=f" ({max_workers_reason()})")
 
 
 def add_workers(p: argparse.ArgumentParser, help: str) -> argparse.Action:

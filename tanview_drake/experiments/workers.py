@@ -8,7 +8,7 @@ import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 
-__all__ = ["MAX_WORKERS_PER_CORE", "cpu_cores", "max_workers", "process_pool", "workers_note"]
+__all__ = ["MAX_WORKERS_PER_CORE", "cpu_cores", "max_workers", "max_workers_reason", "process_pool", "workers_note"]
 
 # A worker is one CPU-bound process (its own Drake, renderer and diagrams, one OpenCV thread), so
 # workers beyond the cores only take turns on them. Up to four per core is allowed (a machine
@@ -29,6 +29,14 @@ def cpu_cores() -> int:
 def max_workers() -> int:
     """The most local worker processes `--workers` accepts: MAX_WORKERS_PER_CORE per core."""
     return MAX_WORKERS_PER_CORE * cpu_cores()
+
+
+def max_workers_reason() -> str:
+    """Why `max_workers` bounds --workers, for the refusal's line (tanview's and the benchmarks')."""
+    return (
+        f"{MAX_WORKERS_PER_CORE} per core on this machine's {cpu_cores()}: each worker is a CPU-bound process "
+        "with its own Drake, and more than the cores only take turns"
+    )
 
 
 def workers_note(workers: int, tasks: int | None = None) -> str:
